@@ -1,0 +1,124 @@
+"""8-bit PNG input/output with the checks a submission needs.
+
+Frames and ground truth are 8-bit sRGB PNG, RGBA with straight alpha (or RGB with a
+declared background). Pillow reads and writes them (it ships with scikit-image's
+dependencies, decodes every PNG colour type and reports the mode and bit depth, which
+the validator needs to reject 16-bit and palette files).
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from .errors import TexmorphError
+
+__all__ = ["read_rgba", "write_rgba", "png_size", "inspect_png", "PNG_SIGNATURE", "atomic_write_bytes",
+           "to_uint8", "rgb_to_rgba"]
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def to_uint8(img: np.ndarray) -> np.ndarray:
+    """Float [0, 1] -> uint8 with round-half-to-even, clipped."""
+    return np.clip(np.rint(np.asarray(img, dtype=np.float64) * 255.0), 0, 255).astype(np.uint8)
+
+
+def rgb_to_rgba(rgb: np.ndarray, background: tuple[float, float, float]) -> np.ndarray:
+    """Alpha for an RGB frame with a declared background (metrics.md): 1 where any channel
+    differs from the background by more than 8/255, else 0. ``rgb`` is float [H, W, 3]."""
+    bg = np.asarray(background, dtype=np.float64).reshape(1, 1, 3)
+    diff = np.abs(np.rint(rgb * 255.0) - np.rint(bg * 255.0)).max(axis=-1)
+    alpha = (diff > 8).astype(rgb.dtype)
+    return np.concatenate([rgb, alpha[..., None]], axis=-1)
+
+
+def png_size(path: str | Path) -> tuple[int, int]:
+    """(width, height) from the PNG header, without decoding."""
+    with open(path, "rb") as f:
+        head = f.read(24)
+    if len(head) < 24 or head[:8] != PNG_SIGNATURE or head[12:16] != b"IHDR":
+        raise TexmorphError(f"{path}: not a PNG file")
+    w, h = struct.unpack(">II", head[16:24])
+    return int(w), int(h)
+
+
+def inspect_png(path: str | Path) -> tuple[str | None, dict]:
+    """Decode a PNG fully and describe it. Returns ``(problem, info)``; ``problem`` is None
+    for an 8-bit RGB/RGBA PNG, else a sentence saying what is wrong with the file."""
+    from PIL import Image
+
+    path = Path(path)
+    with open(path, "rb") as f:
+        sig = f.read(8)
+    if sig != PNG_SIGNATURE:
+        return f"not a PNG file (first bytes {sig[:8]!r})", {}
+    try:
+        with Image.open(path) as im:
+            im.load()  # a truncated file fails here
+            mode, size = im.mode, im.size
+    except Exception as e:  # Pillow raises several types for corrupt data
+        return f"PNG cannot be decoded ({type(e).__name__}: {e})", {}
+    info = {"mode": mode, "width": size[0], "height": size[1]}
+    if mode in ("I;16", "I;16B", "I", "I;16L") or mode.endswith("16"):
+        return "16-bit PNG; frames must be 8-bit per channel", info
+    if mode == "P" or mode == "PA":
+        return "palette PNG; frames must be 8-bit RGBA (or RGB)", info
+    if mode not in ("RGBA", "RGB"):
+        return f"PNG of mode {mode!r}; frames must be 8-bit RGBA (or RGB with a declared background)", info
+    return None, info
+
+
+def read_rgba(path: str | Path, background: tuple[float, float, float] | None = None) -> np.ndarray:
+    """Read an 8-bit RGB(A) PNG as float32 ``[H, W, 4]`` in [0, 1].
+
+    An RGB file gets its alpha from ``background`` (see :func:`rgb_to_rgba`); without a
+    background an RGB file is opaque.
+    """
+    from PIL import Image
+
+    with Image.open(path) as im:
+        im.load()
+        if im.mode not in ("RGBA", "RGB"):
+            raise TexmorphError(f"{path}: expected an 8-bit RGBA or RGB PNG, got mode {im.mode!r}")
+        arr = np.asarray(im, dtype=np.float32) / 255.0
+    if arr.shape[-1] == 3:
+        if background is None:
+            arr = np.concatenate([arr, np.ones_like(arr[..., :1])], axis=-1)
+        else:
+            arr = rgb_to_rgba(arr, background).astype(np.float32)
+    return arr
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> None:
+    """Write to a temporary name in the same folder, then rename: readers never see half a file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_rgba(path: str | Path, img: np.ndarray) -> None:
+    """Write float ``[H, W, 4]`` (or uint8) straight-alpha sRGB as an 8-bit RGBA PNG, atomically."""
+    import io
+
+    from PIL import Image
+
+    arr = np.asarray(img)
+    if arr.ndim != 3 or arr.shape[-1] not in (3, 4):
+        raise TexmorphError(f"write_rgba: image must have shape [H, W, 4] or [H, W, 3], got {list(arr.shape)}")
+    if arr.dtype != np.uint8:
+        arr = to_uint8(arr)
+    buf = io.BytesIO()
+    Image.fromarray(arr, mode="RGBA" if arr.shape[-1] == 4 else "RGB").save(buf, format="PNG", compress_level=6)
+    atomic_write_bytes(path, buf.getvalue())

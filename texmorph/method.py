@@ -1,0 +1,162 @@
+"""The Method interface: a cheap spec and a lazily imported implementation.
+
+A plugin module (registered under the ``texmorph.methods`` entry-point group) exposes a
+:class:`MethodSpec`. The spec imports only ``texmorph``; its ``implementation`` string
+(``"package.module:Class"``) is imported only when the method runs. See docs/methods.md.
+
+The implementation follows :class:`Method`::
+
+    impl = spec.build(config)                 # Class(spec=spec, config=config)
+    impl.prepare(inputs, workdir, progress)   # expensive work, once per pair
+    rgba = impl.render(camera, t)             # any camera, any t in [0, 1] -> [H, W, 4]
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Mapping, Protocol, runtime_checkable
+
+import numpy as np
+
+from .errors import TexmorphError, check_id
+from .types import Camera, Capture, Pair
+
+__all__ = ["MethodSpec", "Method", "MethodInputs", "TRACKS", "INPUTS", "OUTPUTS", "Progress", "NoConfig"]
+
+TRACKS = ("multiview", "image-pair")
+#: What a method may ask for. ``endpoints`` (the ground-truth renders at the evaluation
+#: cameras) is allowed only on the image-pair track.
+INPUTS = ("source_views", "target_views", "source_mesh", "target_mesh", "endpoints")
+OUTPUTS = ("rgba", "geometry", "correspondence")
+
+#: ``progress(done, total, message)``; methods call it during ``prepare``.
+Progress = Callable[[float, float, str], None]
+
+
+@dataclass(frozen=True)
+class NoConfig:
+    """A method without options."""
+
+
+@dataclass(frozen=True)
+class MethodSpec:
+    """Everything about a method that can be known without importing it."""
+
+    id: str
+    name: str
+    version: str
+    description: str  # one line, shown by `texmorph ls methods`
+    track: str  # "multiview" or "image-pair"
+    implementation: str  # "module:Class", imported lazily
+    inputs: tuple[str, ...] = ("source_views", "target_views")
+    outputs: tuple[str, ...] = ("rgba",)
+    config: type = NoConfig  # frozen dataclass with a default for every field
+    url: str = ""
+    paper: str = ""
+    license: str = ""
+
+    def __post_init__(self) -> None:
+        check_id("method", self.id)
+        if self.track not in TRACKS:
+            raise TexmorphError(f"method {self.id!r}: track must be one of {TRACKS}, got {self.track!r}")
+        bad = [i for i in self.inputs if i not in INPUTS]
+        if bad:
+            raise TexmorphError(f"method {self.id!r}: unknown inputs {bad}; known: {list(INPUTS)}")
+        if "endpoints" in self.inputs and self.track != "image-pair":
+            raise TexmorphError(
+                f"method {self.id!r}: only image-pair methods may use the evaluation endpoints; "
+                "multiview methods see the input views only")
+        bad = [o for o in self.outputs if o not in OUTPUTS]
+        if bad or "rgba" not in self.outputs:
+            raise TexmorphError(f"method {self.id!r}: outputs must include 'rgba' and be among {list(OUTPUTS)}")
+        if not (dataclasses.is_dataclass(self.config) and self.config.__dataclass_params__.frozen):  # type: ignore[attr-defined]
+            raise TexmorphError(f"method {self.id!r}: config must be a frozen dataclass")
+
+    def make_config(self, overrides: Mapping[str, Any] | None = None) -> Any:
+        """The default config with ``overrides`` (values parsed from strings where needed)."""
+        fields = {f.name: f for f in dataclasses.fields(self.config)}
+        kwargs: dict[str, Any] = {}
+        for k, v in (overrides or {}).items():
+            if k not in fields:
+                raise TexmorphError(
+                    f"method {self.id!r} has no option {k!r}; options: {sorted(fields) or '(none)'}")
+            kwargs[k] = _coerce(v, fields[k], self.id)
+        return self.config(**kwargs)
+
+    def config_dict(self, config: Any) -> dict[str, Any]:
+        return dataclasses.asdict(config)
+
+    def record(self) -> dict[str, Any]:
+        """The method record of predictions.json / results.json."""
+        return {"id": self.id, "name": self.name, "version": self.version, "url": self.url,
+                "paper": self.paper, "license": self.license}
+
+    def build(self, config: Any | None = None) -> "Method":
+        from .registry import import_object
+
+        cls = import_object(self.implementation, what=f"method {self.id!r}")
+        return cls(spec=self, config=config if config is not None else self.make_config())
+
+
+def _coerce(value: Any, f: dataclasses.Field, method_id: str) -> Any:
+    if not isinstance(value, str):
+        return value
+    typ = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", str(f.type))
+    try:
+        if typ == "bool":
+            if value.lower() in ("1", "true", "yes", "on"):
+                return True
+            if value.lower() in ("0", "false", "no", "off"):
+                return False
+            raise ValueError(value)
+        if typ == "int":
+            return int(value)
+        if typ == "float":
+            return float(value)
+    except ValueError:
+        raise TexmorphError(f"method {method_id!r}: option {f.name!r} expects {typ}, got {value!r}") from None
+    return value
+
+
+@dataclass(frozen=True)
+class MethodInputs:
+    """What a method is given for one pair (only what its spec's ``inputs`` allow)."""
+
+    pair_id: str
+    source: Capture | None  # input views of A (None unless "source_views" is requested)
+    target: Capture | None
+    cameras: Mapping[str, Camera]  # the evaluation cameras (poses only, always given)
+    resolution: tuple[int, int]  # (width, height)
+    background: tuple[float, float, float]
+    endpoints: Mapping[str, tuple[Path, Path]] = field(default_factory=dict)  # image-pair track only
+    source_mesh: Path | None = None
+    target_mesh: Path | None = None
+
+    @classmethod
+    def for_pair(cls, spec: MethodSpec, pair: Pair, resolution: tuple[int, int],
+                 background: tuple[float, float, float]) -> "MethodInputs":
+        want = set(spec.inputs)
+        return cls(
+            pair_id=pair.id,
+            source=pair.source if "source_views" in want else None,
+            target=pair.target if "target_views" in want else None,
+            cameras=dict(pair.cameras),
+            resolution=resolution,
+            background=background,
+            endpoints={c: (pair.gt_source[c], pair.gt_target[c]) for c in pair.cameras} if "endpoints" in want else {},
+            source_mesh=pair.source.mesh_path if "source_mesh" in want else None,
+            target_mesh=pair.target.mesh_path if "target_mesh" in want else None,
+        )
+
+
+@runtime_checkable
+class Method(Protocol):
+    """A method implementation. Constructed as ``Class(spec=spec, config=config)``."""
+
+    def prepare(self, inputs: MethodInputs, workdir: Path, progress: Progress) -> None:
+        """Do the expensive per-pair work (fitting, optimisation). May cache under workdir."""
+
+    def render(self, camera: Camera, t: float) -> np.ndarray:
+        """RGBA float ``[camera.height, camera.width, 4]``, straight-alpha sRGB in [0, 1]."""

@@ -1,0 +1,160 @@
+"""The Metric interface: one record per metric, and the data a metric sees.
+
+A metric is declared by a :class:`MetricSpec` (cheap: no heavy imports) and implemented
+by a function named in ``compute`` as ``"module:function"``, imported only when scoring.
+Several specs may name the same function (a *family*, e.g. delta_e, delta_e_max,
+delta_e_2000 and delta_e_unmatched come from one optical-flow pass); the scorer calls
+each function once per view and keeps the values whose ids it asked for.
+
+``scope="view"`` functions receive a :class:`ViewData` (one pair, one evaluation camera)
+and return ``{metric_id: float}``; the per-pair value is the mean over the pair's cameras.
+``scope="pair"`` functions receive a :class:`PairData` (all views and the run's cost).
+The benchmark value is the macro mean over pairs (``aggregation="mean"``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from .errors import TexmorphError, check_id
+
+__all__ = ["MetricSpec", "ViewData", "PairData", "PairCost", "NEEDS", "SCOPES"]
+
+#: What a metric may need; the scorer skips a metric (value absent, reason recorded)
+#: when a pair cannot provide it.
+NEEDS = ("frames", "endpoints", "cost", "geometry", "parts", "mesh")
+SCOPES = ("view", "pair")
+AGGREGATIONS = ("mean",)
+
+
+@dataclass(frozen=True)
+class MetricSpec:
+    """One metric: identity, formula version, direction, aggregation, needs, implementation."""
+
+    id: str  # e.g. "mse_ssim"; becomes a results key
+    version: str  # formula version; bumped on any change of definition, stored with results
+    higher_is_better: bool  # direction; there is no default on purpose
+    description: str  # one line, shown by `texmorph ls metrics`
+    compute: str  # "module:function", imported lazily
+    aggregation: str = "mean"  # over cameras of a pair, then over pairs (macro)
+    scope: str = "view"  # "view" or "pair"
+    needs: tuple[str, ...] = ("frames", "endpoints")
+    label: str = ""  # column title in tables (Markdown/CSV); defaults to id
+    latex: str = ""  # column title in LaTeX tables; defaults to label
+    paper: bool = False  # one of the paper's three headline metrics
+    fmt: str = ".3f"  # number format in tables
+    unit: str = ""
+
+    def __post_init__(self) -> None:
+        check_id("metric", self.id)
+        if not isinstance(self.higher_is_better, bool):
+            raise TexmorphError(f"metric {self.id!r}: higher_is_better must be True or False")
+        if self.scope not in SCOPES:
+            raise TexmorphError(f"metric {self.id!r}: scope must be one of {SCOPES}, got {self.scope!r}")
+        if self.aggregation not in AGGREGATIONS:
+            raise TexmorphError(
+                f"metric {self.id!r}: aggregation must be one of {AGGREGATIONS}, got {self.aggregation!r}")
+        bad = [n for n in self.needs if n not in NEEDS]
+        if bad:
+            raise TexmorphError(f"metric {self.id!r}: unknown needs {bad}; known: {list(NEEDS)}")
+        if ":" not in self.compute:
+            raise TexmorphError(f"metric {self.id!r}: compute must be 'module:function', got {self.compute!r}")
+
+    @property
+    def title(self) -> str:
+        return self.label or self.id
+
+    def record(self) -> dict[str, Any]:
+        """The record stored in results.json for this metric."""
+        return {"version": self.version, "higher_is_better": self.higher_is_better,
+                "aggregation": self.aggregation}
+
+    def load(self) -> Callable[..., Mapping[str, float]]:
+        from .registry import import_object
+
+        return import_object(self.compute, what=f"metric {self.id!r}")
+
+
+class ViewData:
+    """One pair seen from one evaluation camera: the K frames and the two endpoints.
+
+    Shapes: ``frames`` float32 ``[K, H, W, 4]``; ``ga``, ``gb`` float32 ``[H, W, 4]``;
+    all straight-alpha sRGB in [0, 1]. Shared intermediates are computed once and
+    cached through :meth:`memo`, so that metric families can share work (SSIMs, Lab
+    images, grayscale) without knowing about each other.
+    """
+
+    def __init__(self, frames: np.ndarray, ga: np.ndarray, gb: np.ndarray, times: tuple[float, ...],
+                 background: tuple[float, float, float] = (1.0, 1.0, 1.0), pair_id: str = "",
+                 camera_id: str = ""):
+        frames = np.asarray(frames, dtype=np.float32)
+        if frames.ndim != 4 or frames.shape[-1] != 4:
+            raise TexmorphError(f"ViewData: frames must have shape [K, H, W, 4], got {list(frames.shape)}")
+        K, H, W, _ = frames.shape
+        for name, g in (("ga", ga), ("gb", gb)):
+            if np.shape(g) != (H, W, 4):
+                raise TexmorphError(f"ViewData: {name} must have shape {[H, W, 4]}, got {list(np.shape(g))}")
+        if len(times) != K:
+            raise TexmorphError(f"ViewData: {K} frames but {len(times)} times")
+        self.frames = frames
+        self.ga = np.asarray(ga, dtype=np.float32)
+        self.gb = np.asarray(gb, dtype=np.float32)
+        self.times = np.asarray(times, dtype=np.float64)
+        self.background = tuple(float(b) for b in background)
+        self.pair_id, self.camera_id = pair_id, camera_id
+        self._cache: dict[str, Any] = {}
+
+    @property
+    def K(self) -> int:
+        return self.frames.shape[0]
+
+    def memo(self, key: str, fn: Callable[[], Any]) -> Any:
+        """Compute ``fn()`` once per view under ``key``."""
+        if key not in self._cache:
+            self._cache[key] = fn()
+        return self._cache[key]
+
+    def composite(self, img: np.ndarray) -> np.ndarray:
+        """``rgb * alpha + bg * (1 - alpha)`` in float64, shape ``[..., 3]``."""
+        img = np.asarray(img, dtype=np.float64)
+        a = img[..., 3:4]
+        return img[..., :3] * a + np.asarray(self.background) * (1.0 - a)
+
+    @property
+    def frames_rgb(self) -> np.ndarray:
+        """[K, H, W, 3] float64, frames composited over the background."""
+        return self.memo("frames_rgb", lambda: self.composite(self.frames))
+
+    @property
+    def ga_rgb(self) -> np.ndarray:
+        return self.memo("ga_rgb", lambda: self.composite(self.ga))
+
+    @property
+    def gb_rgb(self) -> np.ndarray:
+        return self.memo("gb_rgb", lambda: self.composite(self.gb))
+
+    @property
+    def frame_masks(self) -> np.ndarray:
+        """[K, H, W] bool, ``alpha > 0.5``."""
+        return self.memo("frame_masks", lambda: self.frames[..., 3] > 0.5)
+
+
+@dataclass(frozen=True)
+class PairCost:
+    """What running the method on one pair cost (absent for submissions that do not say)."""
+
+    seconds: float | None = None
+    peak_memory_mb: float | None = None
+    device: str = ""
+
+
+@dataclass
+class PairData:
+    """All views of one pair plus its cost; what ``scope="pair"`` metrics receive."""
+
+    pair_id: str
+    views: list[ViewData]
+    cost: PairCost = field(default_factory=PairCost)
