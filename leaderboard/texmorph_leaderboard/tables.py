@@ -1,0 +1,410 @@
+"""Paper-style tables (Markdown, LaTeX, CSV) from loaded results files.
+
+Everything a table needs comes from the results files themselves: values from
+``aggregate``, directions from ``metrics[id]["higher_is_better"]``, failures from
+``per_pair[pair]["error"]``. The metric registry is consulted only for column titles
+and number formats, and only for metrics that are registered (the table must render
+results whose metric plugin is not installed).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import warnings
+from dataclasses import dataclass
+from typing import Any, Iterable, Mapping, Sequence
+
+from texmorph.errors import TexmorphError
+
+from .results import LeaderboardWarning
+
+__all__ = ["table", "FORMATS", "PAPER_METRICS", "DEFAULT_METRICS", "ENDPOINT_PSNR_MIN_DB", "TRACK_MARKS",
+           "FLAG_MARK"]
+
+FORMATS = ("csv", "latex", "markdown")
+#: The paper's three headline metrics (Table 2), in the paper's order.
+PAPER_METRICS = ("mse_ssim", "delta_e", "ei")
+#: Default columns: the paper's three, then the metrics that keep them honest, then cost.
+DEFAULT_METRICS = PAPER_METRICS + ("delta_e_max", "ei_silhouette", "ghosting", "endpoint_psnr", "seconds")
+#: Rows whose aggregate endpoint PSNR is below this are flagged (docs/metrics.md).
+ENDPOINT_PSNR_MIN_DB = 20.0
+#: How the Track column shows each track.
+TRACK_MARKS = {"image-pair": "2D", "multiview": "3D"}
+FLAG_MARK = "‡"
+
+# Titles, formats and directions for the default columns, used only when a metric is not
+# registered (titles, format) or a results file does not state the direction. An entry:
+# (label, latex title, number format, higher_is_better).
+_FALLBACK: dict[str, tuple[str, str, str, bool]] = {
+    "mse_ssim": ("MSE-SSIM", "MSE-SSIM", ".3f", False),
+    "delta_e": ("ΔE", r"$\Delta E$", ".2f", False),
+    "ei": ("EI", "EI", ".1f", False),
+    "delta_e_max": ("ΔE max", r"$\Delta E_{\max}$", ".2f", False),
+    "ei_silhouette": ("EI silhouette", r"EI$_{\mathrm{sil}}$", ".1f", False),
+    "ghosting": ("Ghosting", "Ghosting", ".3f", False),
+    "endpoint_psnr": ("Endpoint PSNR", r"PSNR$_{\mathrm{end}}$", ".2f", True),
+    "seconds": ("s / pair", "s/pair", ".1f", False),
+}
+_ARROWS = {True: "↑", False: "↓", None: ""}
+_LATEX_ARROWS = {True: r"$\uparrow$", False: r"$\downarrow$", None: ""}
+_CSV_FIXED = ("method", "method_name", "method_version", "track", "split", "split_sha256", "pairs_ok",
+              "pairs_total", "endpoint_flag")
+
+
+@dataclass(frozen=True)
+class _Column:
+    id: str
+    label: str  # Markdown title
+    latex: str  # LaTeX title (already LaTeX)
+    fmt: str
+    higher_is_better: bool | None  # None: unknown or contradictory; no arrow, no bold
+
+
+@dataclass(frozen=True)
+class _Row:
+    method_id: str
+    name: str
+    method_version: str
+    track: str
+    split: str
+    split_sha256: str
+    pairs_ok: int
+    pairs_total: int
+    values: Mapping[str, float | None]
+    endpoint_psnr: float | None
+    date: str
+    source: str
+
+    @property
+    def flagged(self) -> bool | None:
+        """Endpoint-fidelity flag; None when the results do not report endpoint PSNR."""
+        if self.endpoint_psnr is None:
+            return None
+        return self.endpoint_psnr < ENDPOINT_PSNR_MIN_DB
+
+    @property
+    def partial(self) -> bool:
+        return self.pairs_ok < self.pairs_total
+
+
+def table(results: Sequence[Mapping[str, Any]], fmt: str = "markdown",
+          metrics: Sequence[str] | None = None) -> str:
+    """Render results (as from :func:`~texmorph_leaderboard.collect`) as a paper-style table.
+
+    One row per (method, split); rows grouped by split (alphabetical) and, within a split,
+    sorted by the first paper metric shown (best first, missing last). The best value of
+    each column within a split is bold (ties all bold; compared at the displayed
+    precision); "—" (LaTeX "--") marks a value the results do not report. ``fmt`` is one of
+    :data:`FORMATS`; ``metrics`` picks the metric columns (default :data:`DEFAULT_METRICS`).
+
+        >>> print(table(collect("runs/"), "markdown"))  # doctest: +SKIP
+        | Method | Track | Split | MSE-SSIM ↓ | ΔE ↓ | EI ↓ | ...
+    """
+    if fmt not in FORMATS:
+        raise TexmorphError(f"unknown table format {fmt!r}; available: {', '.join(FORMATS)}")
+    if not results:
+        raise TexmorphError("no results to tabulate")
+    ids = _metric_ids(metrics)
+    rows = _dedupe([_row(r, ids) for r in results])
+    columns = _columns(results, ids)
+    _check_comparable(results, rows, ids)
+    rows = _sort(rows, columns)
+    bold = _bold(rows, columns)
+    if fmt == "csv":
+        return _csv(rows, columns)
+    if fmt == "latex":
+        return _latex(rows, columns, bold)
+    return _markdown(rows, columns, bold)
+
+
+# ---------------------------------------------------------------------------- rows & columns
+
+def _metric_ids(metrics: Sequence[str] | None) -> list[str]:
+    if metrics is None:
+        return list(DEFAULT_METRICS)
+    if isinstance(metrics, str):
+        raise TexmorphError(f"metrics must be a list of metric ids, got the string {metrics!r}")
+    ids: list[str] = []
+    for m in metrics:
+        if not isinstance(m, str) or not m:
+            raise TexmorphError(f"metrics must be metric ids (strings), got {m!r}")
+        if m not in ids:
+            ids.append(m)
+    return ids
+
+
+def _number(v: Any) -> float | None:
+    """A reportable value: a real number that is not NaN (±inf is kept: a perfect PSNR is inf)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return None
+    v = float(v)
+    return None if math.isnan(v) else v
+
+
+def _row(res: Mapping[str, Any], ids: Iterable[str]) -> _Row:
+    method, split = res["method"], res["split"]
+    per_pair = res.get("per_pair") or {}
+    ok = [p for p in per_pair.values() if isinstance(p, Mapping) and not p.get("error")]
+    aggregate = res.get("aggregate") or {}
+    values: dict[str, float | None] = {}
+    for mid in ids:
+        v = _number(aggregate.get(mid))
+        if v is None and mid == "seconds" and "seconds" not in aggregate:
+            # Cost is recorded per pair by the runner; the mean over completed pairs.
+            secs = [s for s in (_number(p.get("seconds")) for p in ok) if s is not None]
+            v = sum(secs) / len(secs) if secs else None
+        values[mid] = v
+    return _Row(method_id=str(method["id"]), name=str(method.get("name") or method["id"]),
+                method_version=str(method.get("version", "")), track=str(res.get("track", "")),
+                split=str(split["id"]), split_sha256=str(split.get("sha256", "")), pairs_ok=len(ok),
+                pairs_total=len(per_pair), values=values,
+                endpoint_psnr=_number(aggregate.get("endpoint_psnr")), date=str(res.get("date", "")),
+                source=str(res.get("_path", "")))
+
+
+def _dedupe(rows: list[_Row]) -> list[_Row]:
+    """One row per (method, split): of several results files the newest (by "date") wins."""
+    kept: dict[tuple[str, str], _Row] = {}
+    for r in rows:
+        key = (r.method_id, r.split)
+        old = kept.get(key)
+        if old is None:
+            kept[key] = r
+            continue
+        new, dropped = (r, old) if r.date > old.date else (old, r)
+        warnings.warn(f"method {r.method_id!r} has several results on split {r.split!r}; keeping the newest "
+                      f"({new.source or new.date!r}), ignoring {dropped.source or dropped.date!r}",
+                      LeaderboardWarning, stacklevel=4)
+        kept[key] = new
+    return list(kept.values())
+
+
+def _registered_metrics() -> Mapping[str, Any]:
+    try:
+        from texmorph.registry import registry
+
+        return registry.metrics.all()
+    except Exception as e:  # a broken plugin must not break a table of finished results
+        warnings.warn(f"metric registry unavailable ({type(e).__name__}: {e}); using metric ids as titles",
+                      LeaderboardWarning, stacklevel=4)
+        return {}
+
+
+def _columns(results: Sequence[Mapping[str, Any]], ids: Sequence[str]) -> list[_Column]:
+    specs = _registered_metrics()
+    columns = []
+    for mid in ids:
+        spec = specs.get(mid)
+        fb = _FALLBACK.get(mid)
+        stated = {rec["higher_is_better"] for rec in (_record(r, mid) for r in results)
+                  if isinstance(rec.get("higher_is_better"), bool)}
+        if len(stated) == 1:
+            hib: bool | None = stated.pop()
+        elif len(stated) > 1:
+            warnings.warn(f"results disagree on the direction of metric {mid!r}; its column gets no arrow "
+                          "and no bold", LeaderboardWarning, stacklevel=3)
+            hib = None
+        elif spec is not None:
+            hib = spec.higher_is_better
+        elif fb is not None:
+            hib = fb[3]
+        else:
+            hib = None
+        if spec is not None and spec.label:
+            label = spec.label
+        elif fb is not None:
+            label = fb[0]
+        else:
+            label = mid
+        if spec is not None and spec.latex:
+            latex = spec.latex
+        elif fb is not None:  # a registered label may hold non-ASCII (ΔE) that pdflatex rejects
+            latex = fb[1]
+        else:
+            latex = _latex_escape(label)
+        fmt = spec.fmt if spec is not None and spec.fmt else (fb[2] if fb is not None else ".3f")
+        columns.append(_Column(mid, label, latex, fmt, hib))
+    return columns
+
+
+def _record(res: Mapping[str, Any], mid: str) -> Mapping[str, Any]:
+    rec = (res.get("metrics") or {}).get(mid)
+    return rec if isinstance(rec, Mapping) else {}
+
+
+def _check_comparable(results: Sequence[Mapping[str, Any]], rows: Sequence[_Row], ids: Sequence[str]) -> None:
+    """Warn where rows that share a split were not scored on the same data or metric versions."""
+    by_split: dict[str, list[Mapping[str, Any]]] = {}
+    for res in results:
+        by_split.setdefault(str(res["split"]["id"]), []).append(res)
+    for split, group in sorted(by_split.items()):
+        shas = sorted({str(r["split"].get("sha256", "")) for r in group} - {""})
+        if len(shas) > 1:
+            warnings.warn(f"split {split!r}: results were scored on different split contents "
+                          f"(sha256 {', '.join(s[:12] for s in shas)}); rows are not comparable",
+                          LeaderboardWarning, stacklevel=3)
+        for mid in ids:
+            versions = sorted({str(_record(r, mid)["version"]) for r in group if "version" in _record(r, mid)})
+            if len(versions) > 1:
+                warnings.warn(f"split {split!r}: metric {mid!r} was computed with different versions "
+                              f"({', '.join(versions)}); its values are not comparable",
+                              LeaderboardWarning, stacklevel=3)
+
+
+def _sort_key_column(columns: Sequence[_Column]) -> _Column | None:
+    for mid in PAPER_METRICS:
+        for c in columns:
+            if c.id == mid:
+                return c
+    return columns[0] if columns else None
+
+
+def _sort(rows: list[_Row], columns: Sequence[_Column]) -> list[_Row]:
+    key_col = _sort_key_column(columns)
+
+    def key(r: _Row) -> tuple:
+        v = r.values.get(key_col.id) if key_col is not None else None
+        if v is None:
+            score = (1, 0.0)
+        else:
+            score = (0, -v if key_col.higher_is_better else v)
+        return (r.split, score, r.name.lower(), r.method_id)
+
+    return sorted(rows, key=key)
+
+
+def _shown(v: float, fmt: str) -> float:
+    """The value as the table displays it, so that displayed ties are all bold."""
+    try:
+        return float(format(v, fmt))
+    except (ValueError, TypeError):
+        return v
+
+
+def _bold(rows: Sequence[_Row], columns: Sequence[_Column]) -> set[tuple[int, str]]:
+    """(row index, metric id) of the best cells: per column, within the same split."""
+    out: set[tuple[int, str]] = set()
+    for c in columns:
+        if c.higher_is_better is None:
+            continue
+        best: dict[str, float] = {}
+        for r in rows:
+            v = r.values.get(c.id)
+            if v is None:
+                continue
+            s = _shown(v, c.fmt)
+            if r.split not in best or (s > best[r.split] if c.higher_is_better else s < best[r.split]):
+                best[r.split] = s
+        for i, r in enumerate(rows):
+            v = r.values.get(c.id)
+            if v is not None and _shown(v, c.fmt) == best[r.split]:
+                out.add((i, c.id))
+    return out
+
+
+# ---------------------------------------------------------------------------- renderers
+
+def _fmt_value(v: float, fmt: str, infinity: str) -> str:
+    if math.isinf(v):
+        return infinity if v > 0 else "-" + infinity
+    try:
+        return format(v, fmt)
+    except (ValueError, TypeError):
+        return repr(v)
+
+
+def _legend(rows: Sequence[_Row], missing: str) -> list[str]:
+    """Notes under the table; the flag and pair notes only when some row carries them."""
+    lines = [f"Bold: best per column within a split (ties all bold); {missing} = not reported.",
+             "Track: 2D = image-pair (the method sees only the two endpoint images), 3D = multiview."]
+    if any(r.flagged for r in rows):
+        lines.append(f"{FLAG_MARK} endpoint PSNR below {ENDPOINT_PSNR_MIN_DB:g} dB: the method does not "
+                     "reproduce its endpoints; its other scores are not comparable.")
+    if any(r.partial for r in rows):
+        lines.append("(k/n pairs): the method failed on n - k of the n pairs (errors in its results file).")
+    return lines
+
+
+def _pairs_note(r: _Row) -> str:
+    return f" ({r.pairs_ok}/{r.pairs_total} pairs)" if r.partial else ""
+
+
+_MD_SPECIAL = set("\\`*_[]|<>")
+
+
+def _md_escape(s: str) -> str:
+    return "".join("\\" + ch if ch in _MD_SPECIAL else ch for ch in s).replace("\n", " ")
+
+
+def _markdown(rows: Sequence[_Row], columns: Sequence[_Column], bold: set[tuple[int, str]]) -> str:
+    header = ["Method", "Track", "Split"] + [f"{c.label} {_ARROWS[c.higher_is_better]}".rstrip()
+                                             for c in columns]
+    header = [_md_escape(h) for h in header]
+    lines = ["| " + " | ".join(header) + " |",
+             "|" + "|".join([":---", ":---:", ":---"] + ["---:"] * len(columns)) + "|"]
+    for i, r in enumerate(rows):
+        method = _md_escape(r.name) + (" " + FLAG_MARK if r.flagged else "") + _pairs_note(r)
+        cells = [method, TRACK_MARKS.get(r.track, _md_escape(r.track)), _md_escape(r.split)]
+        for c in columns:
+            v = r.values.get(c.id)
+            if v is None:
+                cells.append("—")
+            else:
+                s = _fmt_value(v, c.fmt, "∞")
+                cells.append(f"**{s}**" if (i, c.id) in bold else s)
+        lines.append("| " + " | ".join(cells) + " |")
+    lines.append("")
+    for text in _legend(rows, "—"):  # our own text: nothing to escape
+        lines += [text, ""]
+    return "\n".join(lines).rstrip("\n") + "\n"
+
+
+_LATEX_SPECIAL = {"\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_",
+                  "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}", "^": r"\textasciicircum{}",
+                  "<": r"\textless{}", ">": r"\textgreater{}", "|": r"\textbar{}"}
+
+
+def _latex_escape(s: str) -> str:
+    return "".join(_LATEX_SPECIAL.get(ch, ch) for ch in s).replace("\n", " ")
+
+
+def _latex(rows: Sequence[_Row], columns: Sequence[_Column], bold: set[tuple[int, str]]) -> str:
+    ncol = 3 + len(columns)
+    header = ["Method", "Track", "Split"] + [f"{c.latex} {_LATEX_ARROWS[c.higher_is_better]}".rstrip()
+                                             for c in columns]
+    flag = r"\textsuperscript{\ddag}"
+    lines = [r"\begin{tabular}{lcl" + "r" * len(columns) + "}", r"\toprule", " & ".join(header) + r" \\",
+             r"\midrule"]
+    for i, r in enumerate(rows):
+        if i > 0 and r.split != rows[i - 1].split:
+            lines.append(r"\midrule")
+        method = _latex_escape(r.name) + (flag if r.flagged else "") + _pairs_note(r)
+        cells = [method, TRACK_MARKS.get(r.track, _latex_escape(r.track)), _latex_escape(r.split)]
+        for c in columns:
+            v = r.values.get(c.id)
+            if v is None:
+                cells.append("--")
+            else:
+                s = _fmt_value(v, c.fmt, r"$\infty$")
+                cells.append(rf"\textbf{{{s}}}" if (i, c.id) in bold else s)
+        lines.append(" & ".join(cells) + r" \\")
+    lines.append(r"\bottomrule")
+    for text in _legend(rows, "--"):
+        note = _latex_escape(text).replace(FLAG_MARK, flag)
+        lines.append(rf"\multicolumn{{{ncol}}}{{l}}{{\footnotesize {note}}} \\")
+    lines.append(r"\end{tabular}")
+    return "\n".join(lines) + "\n"
+
+
+def _csv(rows: Sequence[_Row], columns: Sequence[_Column]) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(list(_CSV_FIXED) + [f"{c.id} {_ARROWS[c.higher_is_better]}".rstrip() for c in columns])
+    for r in rows:
+        flag = "" if r.flagged is None else ("true" if r.flagged else "false")
+        fixed = [r.method_id, r.name, r.method_version, r.track, r.split, r.split_sha256, r.pairs_ok,
+                 r.pairs_total, flag]
+        w.writerow(fixed + ["" if r.values.get(c.id) is None else repr(r.values[c.id]) for c in columns])
+    return buf.getvalue()

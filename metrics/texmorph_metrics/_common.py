@@ -1,0 +1,97 @@
+"""Intermediates shared by several metric families, cached per view with ``ViewData.memo``.
+
+Conventions (metrics.md; docs/metrics.md repeats them):
+
+- composited image: ``rgb * alpha + bg * (1 - alpha)`` in float64 (``ViewData.frames_rgb``);
+- 8-bit grayscale: ``u8 = clip(rint(rgb * 255), 0, 255)`` (round half to even), then
+  ``cv2.cvtColor(u8, cv2.COLOR_RGB2GRAY)`` (0.299 R + 0.587 G + 0.114 B, rounded);
+- CIELAB: ``colour.sRGB_to_XYZ`` (IEC 61966-2-1 decoding, D65) then ``colour.XYZ_to_Lab``
+  with the CIE 1931 2 degree D65 white passed explicitly; L in [0, 100].
+"""
+
+from __future__ import annotations
+
+import warnings
+from types import ModuleType
+from typing import Any
+
+import numpy as np
+
+from texmorph.metric import ViewData
+
+__all__ = ["colour_module", "d65_white", "srgb_to_lab", "to_gray_u8", "frames_gray", "lab_images", "ssim_vs_endpoints",
+           "mask_u8", "intermediate"]
+
+_PREFIX = "texmorph_metrics."
+
+
+def colour_module() -> ModuleType:
+    """``colour``, imported without its warning that matplotlib is missing (plots are not used)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        import colour
+    return colour
+
+
+def d65_white() -> np.ndarray:
+    """CIE 1931 2 degree D65 white point, xy chromaticity."""
+    return np.asarray(colour_module().CCS_ILLUMINANTS["CIE 1931 2 Degree Standard Observer"]["D65"])
+
+
+def srgb_to_lab(rgb: np.ndarray) -> np.ndarray:
+    """sRGB-encoded ``[..., 3]`` in [0, 1] -> CIELAB ``[..., 3]`` (D65, L in [0, 100]), float64."""
+    colour = colour_module()
+    white = d65_white()
+    xyz = colour.sRGB_to_XYZ(np.asarray(rgb, dtype=np.float64), illuminant=white)
+    return np.asarray(colour.XYZ_to_Lab(xyz, illuminant=white), dtype=np.float64)
+
+
+def to_gray_u8(rgb: np.ndarray) -> np.ndarray:
+    """Composited RGB ``[N, H, W, 3]`` float -> 8-bit grayscale ``[N, H, W]`` uint8."""
+    import cv2
+
+    u8 = np.clip(np.rint(np.asarray(rgb, dtype=np.float64) * 255.0), 0, 255).astype(np.uint8)
+    return np.stack([cv2.cvtColor(img, cv2.COLOR_RGB2GRAY) for img in u8])
+
+
+def mask_u8(masks: np.ndarray) -> np.ndarray:
+    """Boolean masks ``[N, H, W]`` -> uint8 0/255, the image Canny sees for silhouettes."""
+    return np.where(masks, np.uint8(255), np.uint8(0))
+
+
+def frames_gray(view: ViewData) -> np.ndarray:
+    """``[K, H, W]`` uint8: 8-bit grayscale of the composited frames (DIS flow and EI use it)."""
+    return view.memo(_PREFIX + "frames_gray", lambda: to_gray_u8(view.frames_rgb))
+
+
+def lab_images(view: ViewData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """CIELAB of the composited frames ``[K, H, W, 3]``, of GA ``[H, W, 3]`` and GB ``[H, W, 3]``.
+
+    One colour-science call on all K + 2 images (its per-call overhead dominates at small sizes).
+    """
+    def compute() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        lab = srgb_to_lab(np.concatenate([view.frames_rgb, view.ga_rgb[None], view.gb_rgb[None]]))
+        return lab[:-2], lab[-2], lab[-1]
+
+    return view.memo(_PREFIX + "lab", compute)
+
+
+def ssim_vs_endpoints(view: ViewData) -> dict[str, Any]:
+    """SSIM of every composited frame against GA and GB, and of GA against GB.
+
+    Returns ``{"a": [K], "b": [K], "ab": float}`` with ``a[k] = SSIM(F[k], GA)``,
+    ``b[k] = SSIM(F[k], GB)`` and ``ab = SSIM(GA, GB)``.
+    """
+    def compute() -> dict[str, Any]:
+        from ._ssim import ssim_table
+
+        xs = np.concatenate([view.frames_rgb, view.ga_rgb[None]])
+        table = ssim_table(xs, np.stack([view.ga_rgb, view.gb_rgb]))  # [K + 1, 2]
+        return {"a": table[:-1, 0], "b": table[:-1, 1], "ab": float(table[-1, 1])}
+
+    return view.memo(_PREFIX + "ssim_vs_endpoints", compute)
+
+
+def intermediate(view: ViewData) -> np.ndarray:
+    """Indices k of the intermediate frames, ``0 < t_k < 1``."""
+    return np.flatnonzero((view.times > 0.0) & (view.times < 1.0))

@@ -1,0 +1,48 @@
+"""Endpoint fidelity: how well F[0] reproduces GA and F[K-1] reproduces GB."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from texmorph.metric import ViewData
+
+from ._common import colour_module, lab_images, ssim_vs_endpoints
+
+__all__ = ["endpoints", "psnr", "PSNR_CAP_DB", "LOW_PSNR_DB"]
+
+#: PSNR of identical images is infinite; it is reported as this many dB instead.
+PSNR_CAP_DB = 100.0
+#: Tables flag a method whose endpoint PSNR is below this (metrics.md).
+LOW_PSNR_DB = 20.0
+
+
+def psnr(x: np.ndarray, y: np.ndarray) -> float:
+    """PSNR in dB of two composited images ``[H, W, 3]`` in [0, 1], capped at 100 dB.
+
+        PSNR = min(100, 10 log10(1 / MSE)),  MSE over all pixels and channels
+
+    >>> round(psnr(np.zeros((2, 2, 3)), np.full((2, 2, 3), 0.1)), 6)
+    20.0
+    """
+    mse = float(np.mean((np.asarray(x, dtype=np.float64) - np.asarray(y, dtype=np.float64)) ** 2))
+    if mse <= 10.0 ** (-PSNR_CAP_DB / 10.0):
+        return PSNR_CAP_DB
+    return float(10.0 * np.log10(1.0 / mse))
+
+
+def endpoints(view: ViewData) -> dict[str, float]:
+    """``endpoint_psnr``, ``endpoint_ssim`` and ``endpoint_delta_e`` of one view.
+
+    Each is the mean of the value for (F[0], GA) and for (F[K-1], GB), on composited images:
+    PSNR (:func:`psnr`), SSIM (as in MSE-SSIM) and the mean over all pixels of the CIE 1976
+    DeltaE between the two images' CIELAB colours. Frames: ``view.frames`` ``[K, H, W, 4]``.
+    """
+    rgb = view.frames_rgb
+    s = ssim_vs_endpoints(view)
+    lab, lab_a, lab_b = lab_images(view)
+    colour = colour_module()
+    de_a = float(np.mean(colour.delta_E(lab[0], lab_a, method="CIE 1976")))
+    de_b = float(np.mean(colour.delta_E(lab[-1], lab_b, method="CIE 1976")))
+    return {"endpoint_psnr": 0.5 * (psnr(rgb[0], view.ga_rgb) + psnr(rgb[-1], view.gb_rgb)),
+            "endpoint_ssim": 0.5 * (float(s["a"][0]) + float(s["b"][-1])),
+            "endpoint_delta_e": 0.5 * (de_a + de_b)}

@@ -1,0 +1,37 @@
+"""MSE-SSIM: structural stability of the morph against the ideal SSIM trajectory (paper metric)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from texmorph.metric import ViewData
+
+from ._common import ssim_vs_endpoints
+
+__all__ = ["mse_ssim", "mse_ssim_from_ssims"]
+
+
+def mse_ssim_from_ssims(times: np.ndarray, ssim_a: np.ndarray, ssim_b: np.ndarray, s_ab: float) -> float:
+    """MSE-SSIM from the SSIMs of the frames against the endpoints.
+
+    ``times``: ``[K]`` t_k; ``ssim_a``, ``ssim_b``: ``[K]`` SSIM(F[k], GA), SSIM(F[k], GB);
+    ``s_ab`` = SSIM(GA, GB). With ideal(k, A) = (1 - t_k) + t_k s_AB and
+    ideal(k, B) = (1 - t_k) s_AB + t_k:
+
+        MSE-SSIM = (1/K) sum_k [(ideal(k, A) - ssim_a[k])^2 + (ideal(k, B) - ssim_b[k])^2]
+
+    >>> round(mse_ssim_from_ssims(np.array([0.0, 0.5, 1.0]), np.array([1.0, 1.0, 0.5]),
+    ...                           np.array([0.5, 0.5, 1.0]), 0.5), 6)  # frozen middle: 2 * 0.25^2 / 3
+    0.041667
+    """
+    t = np.asarray(times, dtype=np.float64)
+    ideal_a = (1.0 - t) + t * s_ab
+    ideal_b = (1.0 - t) * s_ab + t
+    err = (ideal_a - np.asarray(ssim_a)) ** 2 + (ideal_b - np.asarray(ssim_b)) ** 2
+    return float(err.mean())
+
+
+def mse_ssim(view: ViewData) -> dict[str, float]:
+    """``{"mse_ssim": ...}`` for one view (frames ``[K, H, W, 4]``, composited over the background)."""
+    s = ssim_vs_endpoints(view)
+    return {"mse_ssim": mse_ssim_from_ssims(view.times, s["a"], s["b"], s["ab"])}

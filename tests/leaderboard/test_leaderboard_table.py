@@ -1,0 +1,326 @@
+"""Leaderboard tables from results.json files: bold, arrows, flags, escaping, CSV, sorting."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import texmorph_leaderboard as lb
+from texmorph.errors import TexmorphError
+from texmorph.metric import MetricSpec
+from texmorph_leaderboard import LeaderboardWarning, collect, render_leaderboard, table
+from texmorph_leaderboard import tables as table_mod
+
+LOWER = ("mse_ssim", "delta_e", "ei", "delta_e_max", "ei_silhouette", "ghosting", "seconds")
+
+
+@pytest.fixture(autouse=True)
+def no_registry(monkeypatch):
+    """Titles from the built-in fallbacks, whatever metric plugins are installed."""
+    monkeypatch.setattr(table_mod, "_registered_metrics", lambda: {})
+
+
+def results(method="crossfade", name=None, split="mini", track="image-pair", aggregate=None, per_pair=None,
+            directions=None, date="2026-12-12T10:00:00", sha="ab" * 32):
+    aggregate = dict(aggregate or {})
+    directions = dict({m: False for m in LOWER}, endpoint_psnr=True, **(directions or {}))
+    return {"format": "texmorph-results", "format_version": 1, "texmorph_version": "0.1.0", "git_hash": "0" * 40,
+            "date": date, "split": {"id": split, "sha256": sha},
+            "method": {"id": method, "name": name or method, "version": "1", "url": "", "paper": "",
+                       "license": "", "config": {}},
+            "track": track, "predictions_sha256": "cd" * 32,
+            "metrics": {m: {"version": "1", "higher_is_better": d, "aggregation": "mean"}
+                        for m, d in directions.items() if m != "seconds"},
+            "aggregate": aggregate,
+            "per_pair": per_pair if per_pair is not None else {"plate-bowl": {"seconds": 1.5},
+                                                               "dog-lion": {"seconds": 2.5}},
+            "env": {"python": "3.11", "device": "cpu"}}
+
+
+def write(path: Path, data) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(data) if not isinstance(data, str) else data, encoding="utf-8")
+    return path
+
+
+@pytest.fixture
+def runs(tmp_path) -> Path:
+    root = tmp_path / "runs"
+    write(root / "mini" / "crossfade" / "results.json", results(
+        "crossfade", "Cross-fade", aggregate={"mse_ssim": 0.02, "delta_e": 3.1, "ei": 12.0, "ghosting": 0.3,
+                                              "endpoint_psnr": 25.0}))
+    write(root / "mini" / "cut" / "results.json", results(
+        "cut", "Cut_50% & #1", track="multiview",
+        aggregate={"mse_ssim": 0.05, "delta_e": 1.1, "ei": 9.0, "ghosting": 0.0, "endpoint_psnr": 15.0},
+        per_pair={"plate-bowl": {"seconds": 1.0}, "dog-lion": {"seconds": 3.0},
+                  "bad-pair": {"error": "ValueError: frames missing"}}))
+    write(root / "mini" / "nodelta" / "results.json", results(
+        "nodelta", "No Delta", track="multiview", aggregate={"ei": 20.0, "endpoint_psnr": 30.0}))
+    write(root / "test" / "crossfade" / "results.json", results(
+        "crossfade", "Cross-fade", split="test", aggregate={"mse_ssim": 0.5, "delta_e": 9.0, "ei": 40.0,
+                                                            "endpoint_psnr": 22.0}))
+    write(root / "foreign" / "results.json", {"format": "someone-elses-results", "score": 1})
+    write(root / "mini" / "crossfade" / "predictions.json", {"format": "texmorph-predictions"})
+    return root
+
+
+def md_rows(text: str) -> tuple[list[str], dict[tuple[str, str], dict[str, str]], list[str]]:
+    """Header, {(method cell start, split): {header: cell}}, and the lines after the table."""
+    lines = text.splitlines()
+    table_lines = [ln for ln in lines if ln.startswith("|")]
+    after = lines[len(table_lines):]
+    split_cells = lambda ln: [c.strip() for c in ln.strip().strip("|").split(" | ")]  # noqa: E731
+    header = split_cells(table_lines[0])
+    rows = {}
+    for ln in table_lines[2:]:
+        cells = dict(zip(header, split_cells(ln)))
+        rows[(cells["Method"].split(" ")[0], cells["Split"])] = cells
+    return header, rows, after
+
+
+def render(root, fmt="markdown", **kw):
+    with pytest.warns(LeaderboardWarning, match="someone-elses-results"):
+        return render_leaderboard(root, fmt, **kw)
+
+
+# ---------------------------------------------------------------------------- collect
+
+def test_collect_skips_foreign_format_with_a_warning(runs):
+    with pytest.warns(LeaderboardWarning, match=r"foreign.*someone-elses-results.*texmorph-results"):
+        found = collect(runs)
+    assert sorted((r["method"]["id"], r["split"]["id"]) for r in found) == [
+        ("crossfade", "mini"), ("crossfade", "test"), ("cut", "mini"), ("nodelta", "mini")]
+    assert all(Path(r["_path"]).name == "results.json" for r in found)
+
+
+def test_collect_names_the_file_with_invalid_json(tmp_path):
+    bad = write(tmp_path / "a" / "b" / "results.json", "{not json")
+    with pytest.raises(TexmorphError, match="not valid JSON") as e:
+        collect(tmp_path)
+    assert str(bad) in str(e.value)
+
+
+def test_collect_rejects_newer_format_and_missing_keys(tmp_path):
+    write(tmp_path / "new" / "results.json", dict(results(), format_version=99))
+    with pytest.raises(TexmorphError, match="format_version 99.*upgrade"):
+        collect(tmp_path / "new")
+    broken = results()
+    del broken["aggregate"]
+    write(tmp_path / "old" / "results.json", broken)
+    with pytest.raises(TexmorphError, match=r"lacks \['aggregate'\]"):
+        collect(tmp_path / "old")
+
+
+def test_render_errors_are_clear(tmp_path, runs):
+    with pytest.raises(TexmorphError, match="unknown leaderboard format 'html'; available: csv, latex, markdown"):
+        render_leaderboard(runs, "html")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(TexmorphError, match="no texmorph results found"):
+        render_leaderboard(tmp_path / "empty")
+    with pytest.raises(TexmorphError, match="does not exist"):
+        render_leaderboard(tmp_path / "nowhere")
+    with pytest.raises(TexmorphError, match="available: csv, latex, markdown"):
+        table([results()], "xlsx")
+
+
+# ---------------------------------------------------------------------------- markdown
+
+def test_markdown_columns_and_arrows(runs):
+    header, _, _ = md_rows(render(runs))
+    assert header == ["Method", "Track", "Split", "MSE-SSIM ↓", "ΔE ↓", "EI ↓", "ΔE max ↓", "EI silhouette ↓",
+                      "Ghosting ↓", "Endpoint PSNR ↑", "s / pair ↓"]
+
+
+def test_markdown_bold_goes_to_the_best_cell_per_direction_and_split(runs):
+    _, rows, _ = md_rows(render(runs))
+    cf, cut, nod, test = rows[("Cross-fade", "mini")], rows[("Cut\\_50%", "mini")], rows[("No", "mini")], \
+        rows[("Cross-fade", "test")]
+    # lower is better
+    assert cf["MSE-SSIM ↓"] == "**0.020**" and cut["MSE-SSIM ↓"] == "0.050"
+    assert cut["ΔE ↓"] == "**1.10**" and cf["ΔE ↓"] == "3.10"
+    assert cut["EI ↓"] == "**9.0**" and cf["EI ↓"] == "12.0" and nod["EI ↓"] == "20.0"
+    assert cut["Ghosting ↓"] == "**0.000**" and cf["Ghosting ↓"] == "0.300"
+    # higher is better
+    assert nod["Endpoint PSNR ↑"] == "**30.00**"
+    assert cf["Endpoint PSNR ↑"] == "25.00" and cut["Endpoint PSNR ↑"] == "15.00"
+    # best within its own split, although worse than every row of the other split
+    assert test["MSE-SSIM ↓"] == "**0.500**" and test["Endpoint PSNR ↑"] == "**22.00**"
+    # missing: a dash, never bold
+    assert nod["MSE-SSIM ↓"] == "—" and nod["ΔE ↓"] == "—" and cf["ΔE max ↓"] == "—"
+    # seconds: mean of the per-pair seconds of the completed pairs
+    assert cf["s / pair ↓"] == "2.0" and cut["s / pair ↓"] == "2.0"
+
+
+def test_markdown_tracks_flags_failed_pairs_and_legend(runs):
+    text = render(runs)
+    _, rows, after = md_rows(text)
+    cut = rows[("Cut\\_50%", "mini")]
+    assert cut["Method"] == "Cut\\_50% & #1 ‡ (2/3 pairs)"
+    assert cut["Track"] == "3D" and rows[("Cross-fade", "mini")]["Track"] == "2D"
+    assert rows[("Cross-fade", "mini")]["Method"] == "Cross-fade"  # 25 dB: not flagged, all pairs ok
+    legend = "\n".join(after)
+    assert after[0] == ""  # a blank line ends the table
+    assert "‡ endpoint PSNR below 20 dB" in legend
+    assert "(k/n pairs)" in legend and "2D = image-pair" in legend and "3D = multiview" in legend
+
+
+def test_no_flag_legend_without_flagged_rows(tmp_path):
+    text = table([results(aggregate={"mse_ssim": 0.1, "endpoint_psnr": 20.0})], "markdown")
+    assert "‡" not in text and "(k/n pairs)" not in text
+
+
+def test_ties_are_all_bold(tmp_path):
+    res = [results("a", aggregate={"mse_ssim": 0.1, "endpoint_psnr": 30.0}),
+           results("b", aggregate={"mse_ssim": 0.1, "endpoint_psnr": 30.0}),
+           results("c", aggregate={"mse_ssim": 0.3, "endpoint_psnr": 29.0})]
+    _, rows, _ = md_rows(table(res, "markdown"))
+    assert [rows[(m, "mini")]["MSE-SSIM ↓"] for m in "abc"] == ["**0.100**", "**0.100**", "0.300"]
+    assert [rows[(m, "mini")]["Endpoint PSNR ↑"] for m in "abc"] == ["**30.00**", "**30.00**", "29.00"]
+
+
+def test_infinite_endpoint_psnr_is_a_value_not_a_flag():
+    res = [results("exact", aggregate={"mse_ssim": 0.2, "endpoint_psnr": math.inf}),
+           results("blur", aggregate={"mse_ssim": 0.1, "endpoint_psnr": 18.0})]
+    _, rows, _ = md_rows(table(res, "markdown"))
+    assert rows[("exact", "mini")]["Endpoint PSNR ↑"] == "**∞**"
+    assert rows[("exact", "mini")]["Method"] == "exact"
+    assert rows[("blur", "mini")]["Method"] == "blur ‡"
+
+
+def test_sorting_by_split_then_first_paper_metric_missing_last(runs):
+    text = render(runs)
+    order = [(c[0].split(" ")[0], c[2]) for c in
+             ([x.strip() for x in ln.strip("|").split(" | ")] for ln in text.splitlines()[2:] if ln.startswith("|"))]
+    assert order == [("Cross-fade", "mini"), ("Cut\\_50%", "mini"), ("No", "mini"), ("Cross-fade", "test")]
+
+
+def test_sorting_follows_the_direction_of_the_sort_column():
+    res = [results("low", aggregate={"endpoint_psnr": 21.0}), results("high", aggregate={"endpoint_psnr": 35.0}),
+           results("none", aggregate={})]
+    text = table(res, "markdown", metrics=["endpoint_psnr"])
+    assert [ln.split(" | ")[0].strip("| ") for ln in text.splitlines()[2:5]] == ["high", "low", "none"]
+
+
+def test_direction_comes_from_the_results_for_unknown_metrics():
+    res = [results("a", aggregate={"my_score": 0.9}, directions={"my_score": True}),
+           results("b", aggregate={"my_score": 0.7}, directions={"my_score": True})]
+    _, rows, _ = md_rows(table(res, "markdown", metrics=["my_score"]))
+    assert rows[("a", "mini")]["my\\_score ↑"] == "**0.900**"
+    assert rows[("b", "mini")]["my\\_score ↑"] == "0.700"
+
+
+def test_contradictory_directions_warn_and_bold_nothing():
+    res = [results("a", aggregate={"x": 1.0}, directions={"x": True}),
+           results("b", aggregate={"x": 2.0}, directions={"x": False})]
+    with pytest.warns(LeaderboardWarning, match="disagree on the direction of metric 'x'"):
+        text = table(res, "markdown", metrics=["x"])
+    assert "**" not in text.split("\n\n")[0]
+
+
+def test_registered_titles_and_formats_win(monkeypatch):
+    spec = MetricSpec(id="mse_ssim", version="1", higher_is_better=False, description="d", compute="m:f",
+                      label="MSE(SSIM)", latex=r"MSE$_\mathrm{SSIM}$", fmt=".4f", paper=True)
+    monkeypatch.setattr(table_mod, "_registered_metrics", lambda: {"mse_ssim": spec})
+    res = [results(aggregate={"mse_ssim": 0.12345})]
+    assert "| MSE(SSIM) ↓ |" in table(res, "markdown", metrics=["mse_ssim"])
+    assert "**0.1235**" in table(res, "markdown", metrics=["mse_ssim"])
+    assert r"MSE$_\mathrm{SSIM}$ $\downarrow$" in table(res, "latex", metrics=["mse_ssim"])
+
+
+def test_duplicate_method_and_split_keeps_the_newest():
+    old = results("a", aggregate={"mse_ssim": 0.9}, date="2026-01-01T00:00:00")
+    new = results("a", aggregate={"mse_ssim": 0.1}, date="2026-12-01T00:00:00")
+    with pytest.warns(LeaderboardWarning, match="several results"):
+        text = table([new, old], "csv")
+    rows = list(csv.DictReader(io.StringIO(text)))
+    assert len(rows) == 1 and float(rows[0]["mse_ssim ↓"]) == 0.1
+
+
+def test_different_split_contents_warn():
+    with pytest.warns(LeaderboardWarning, match="different split contents"):
+        table([results("a", sha="11" * 32), results("b", sha="22" * 32)], "markdown")
+
+
+# ---------------------------------------------------------------------------- latex
+
+def test_latex_block_rules_escaping_bold_and_flags(runs):
+    text = render(runs, "latex")
+    lines = text.splitlines()
+    assert lines[0] == r"\begin{tabular}{lclrrrrrrrr}" and lines[-1] == r"\end{tabular}"
+    assert lines[1] == r"\toprule" and lines[3] == r"\midrule" and r"\bottomrule" in lines
+    assert r"MSE-SSIM $\downarrow$" in lines[2] and r"PSNR$_{\mathrm{end}}$ $\uparrow$" in lines[2]
+    cut = next(ln for ln in lines if ln.startswith("Cut"))
+    assert cut.startswith(r"Cut\_50\% \& \#1\textsuperscript{\ddag} (2/3 pairs) & 3D & mini & 0.050 & \textbf{1.10}")
+    nod = next(ln for ln in lines if ln.startswith("No Delta"))
+    assert nod.split(" & ")[3:5] == ["--", "--"] and r"\textbf{30.00}" in nod
+    # a rule between the two splits
+    i_test = next(i for i, ln in enumerate(lines) if " & test & " in ln)
+    assert lines[i_test - 1] == r"\midrule"
+    notes = [ln for ln in lines if ln.startswith(r"\multicolumn{11}{l}")]
+    assert any(r"\textsuperscript{\ddag} endpoint PSNR below 20 dB" in n for n in notes)
+    assert "‡" not in text and "—" not in text  # no Unicode marks that pdflatex may reject
+
+
+@pytest.mark.skipif(shutil.which("pdflatex") is None, reason="pdflatex not installed (apt: texlive-latex-base "
+                                                              "texlive-latex-recommended); LaTeX not compiled")
+def test_latex_compiles_with_booktabs(runs, tmp_path):
+    body = render(runs, "latex")
+    doc = tmp_path / "doc.tex"
+    doc.write_text("\\documentclass{article}\n\\usepackage{booktabs}\n\\usepackage[margin=5mm,landscape]"
+                   "{geometry}\n\\begin{document}\n\\small\n" + body + "\\end{document}\n", encoding="utf-8")
+    proc = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", doc.name], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout[-3000:]
+    assert (tmp_path / "doc.pdf").exists()
+
+
+# ---------------------------------------------------------------------------- csv
+
+def test_csv_is_machine_readable_with_full_precision(tmp_path):
+    precise = 0.12345678901234567
+    root = tmp_path / "r"
+    write(root / "a" / "results.json", results("a", "A, \"quoted\"", aggregate={
+        "mse_ssim": precise, "delta_e": 1 / 3, "endpoint_psnr": 15.0}, per_pair={
+        "p": {"seconds": 1.0}, "q": {"error": "RuntimeError: boom"}}))
+    write(root / "b" / "results.json", results("b", track="multiview", split="test", aggregate={
+        "mse_ssim": 0.5, "endpoint_psnr": math.inf}))
+    text = render_leaderboard(root, "csv")
+    reader = csv.DictReader(io.StringIO(text))
+    fields = reader.fieldnames
+    assert fields[:9] == ["method", "method_name", "method_version", "track", "split", "split_sha256",
+                          "pairs_ok", "pairs_total", "endpoint_flag"]
+    assert fields[9:12] == ["mse_ssim ↓", "delta_e ↓", "ei ↓"] and "endpoint_psnr ↑" in fields
+    a, b = list(reader)
+    assert a["method"] == "a" and a["method_name"] == 'A, "quoted"' and a["track"] == "image-pair"
+    assert float(a["mse_ssim ↓"]) == precise and float(a["delta_e ↓"]) == 1 / 3
+    assert a["split_sha256"] == "ab" * 32 and (a["pairs_ok"], a["pairs_total"]) == ("1", "2")
+    assert a["endpoint_flag"] == "true" and b["endpoint_flag"] == "false"
+    assert a["ei ↓"] == "" and float(b["endpoint_psnr ↑"]) == math.inf
+    assert "**" not in text and "—" not in text
+
+
+def test_csv_flag_is_empty_without_endpoint_psnr():
+    rows = list(csv.DictReader(io.StringIO(table([results(aggregate={"mse_ssim": 0.1})], "csv"))))
+    assert rows[0]["endpoint_flag"] == ""
+
+
+# ---------------------------------------------------------------------------- package
+
+def test_main_table_is_collect_plus_table(runs):
+    with pytest.warns(LeaderboardWarning):
+        assert lb.main_table(runs, "markdown") == render(runs, "markdown")
+
+
+def test_import_is_light():
+    code = ("import sys, texmorph_leaderboard; heavy = [m for m in ('torch', 'mitsuba', 'cv2', 'texmorph_metrics', "
+            "'texmorph_methods', 'texmorph_datasets') if m in sys.modules]; print(heavy)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"

@@ -1,0 +1,314 @@
+"""The `texmorph` command line.
+
+Exit codes: 0 success; 1 the run finished but some pair failed (recorded in the
+results); 2 bad input (unknown id, invalid submission, refused overwrite).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any, Sequence
+
+from . import __version__
+from .errors import TexmorphError
+
+EXIT_OK, EXIT_PAIR_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="texmorph",
+        description="texmorph: the open benchmark for textured 3D morphing. Build splits, run methods, "
+                    "score predictions, print paper tables.",
+        epilog="Data (built splits, caches) lives in $TEXMORPH_HOME (default ~/.cache/texmorph) or --data-dir.")
+    p.add_argument("--version", action="version", version=f"texmorph {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+
+    def data_arg(sp: argparse.ArgumentParser) -> None:
+        sp.add_argument("--data-dir", help="where splits are built and cached (default: $TEXMORPH_HOME or "
+                                           "~/.cache/texmorph)")
+
+    ls = sub.add_parser("ls", help="list methods, metrics or splits (and broken plugins)")
+    ls.add_argument("what", choices=["methods", "metrics", "splits"])
+    ls.add_argument("--json", action="store_true", help="machine-readable output")
+
+    b = sub.add_parser("build", help="build a split (rendered ground truth) into the data directory")
+    b.add_argument("--split", required=True, help="split id (see `texmorph ls splits`)")
+    b.add_argument("--force", action="store_true", help="rebuild even if already built")
+    data_arg(b)
+
+    e = sub.add_parser("eval", help="run a method on a split, write predictions and results, print the table")
+    e.add_argument("--method", required=True, help="method id (see `texmorph ls methods`)")
+    e.add_argument("--split", default="mini", help="split id or path to a split folder (default: mini)")
+    e.add_argument("--out", default="runs", help="runs folder; writes OUT/<method>/<split>/ (default: runs)")
+    e.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a method config field (repeatable)")
+    e.add_argument("--metrics", help="comma-separated metric ids (default: all registered)")
+    e.add_argument("--pairs", help="comma-separated pair ids (default: all)")
+    e.add_argument("--force", action="store_true", help="discard an earlier run with another config or split")
+    e.add_argument("--no-progress", action="store_true", help="no progress bars")
+    data_arg(e)
+
+    x = sub.add_parser("export", help="write a split in the public layout for third-party methods")
+    x.add_argument("--split", required=True)
+    x.add_argument("--out", required=True, help="new folder to write")
+    data_arg(x)
+
+    s = sub.add_parser("score", help="validate and score a predictions folder (same code as eval)")
+    s.add_argument("predictions", help="folder with predictions.json and <pair>/<camera>/<k>.png")
+    s.add_argument("--split", required=True)
+    s.add_argument("--out", help="results file (default: PREDICTIONS/results.json)")
+    s.add_argument("--overwrite", action="store_true", help="replace an existing, different results file")
+    s.add_argument("--metrics", help="comma-separated metric ids (default: all registered)")
+    data_arg(s)
+
+    v = sub.add_parser("validate", help="check a predictions folder without scoring it")
+    v.add_argument("predictions")
+    v.add_argument("--split", required=True)
+    data_arg(v)
+
+    lb = sub.add_parser("leaderboard", help="paper-style table of every results.json below DIR")
+    lb.add_argument("dir")
+    lb.add_argument("--format", default="markdown", choices=["markdown", "latex", "csv"])
+    lb.add_argument("--metrics", help="comma-separated metric ids (default: the paper's and the extras)")
+    return p
+
+
+def _csv(s: str | None) -> list[str] | None:
+    return [x.strip() for x in s.split(",") if x.strip()] if s else None
+
+
+def _metric_specs(ids: list[str] | None) -> list[Any]:
+    from .registry import registry
+
+    specs = registry.metric_specs(ids)
+    if not specs:
+        raise TexmorphError("no metrics are registered; is texmorph installed (pip install -e .)?")
+    return specs
+
+
+def _progress_bar(desc: str) -> Any:
+    from tqdm.auto import tqdm
+
+    bar = tqdm(desc=desc, unit="view", dynamic_ncols=True)
+
+    def cb(done: float, total: float, msg: str) -> None:
+        bar.total = total
+        bar.n = done
+        bar.set_postfix_str(msg[:40])
+        bar.refresh()
+
+    return bar, cb
+
+
+def _load_split(name: str, data_dir: str | None, build: bool = True) -> Any:
+    from .splits import data_dir as ddir
+    from .splits import load_split
+
+    p = Path(name)
+    if (p / "split.json").is_file():
+        return load_split(name)
+    from .registry import registry
+
+    spec = registry.split(name)
+    from .splits import split_dir
+
+    if not (split_dir(spec, ddir(data_dir)) / "split.json").is_file() and build:
+        print(f"building split {spec.id!r} (first use) into {ddir(data_dir)}", file=sys.stderr)
+        bar, cb = _progress_bar(f"build {spec.id}")
+        try:
+            return load_split(name, ddir(data_dir), progress=cb)
+        finally:
+            bar.close()
+    return load_split(name, ddir(data_dir), build=build)
+
+
+def cmd_ls(args: argparse.Namespace) -> int:
+    from .registry import registry
+
+    group = {"methods": registry.methods, "metrics": registry.metrics, "splits": registry.splits}[args.what]
+    specs = group.all()
+    rows: list[dict[str, Any]] = []
+    for sid, spec in specs.items():
+        row: dict[str, Any] = {"id": sid, "status": "ok", "description": spec.description,
+                               "version": spec.version, "origin": group.origin(sid)}
+        if args.what == "methods":
+            row["track"] = spec.track
+            try:  # the implementation module must at least be findable
+                import importlib.util
+
+                mod = spec.implementation.split(":")[0]
+                if importlib.util.find_spec(mod) is None:
+                    row["status"] = f"broken: implementation module {mod!r} not found"
+            except (ImportError, ValueError) as e:
+                row["status"] = f"broken: {e}"
+        elif args.what == "metrics":
+            row["direction"] = "higher" if spec.higher_is_better else "lower"
+            row["scope"] = spec.scope
+        else:
+            row["pairs"] = spec.pairs
+            row["resolution"] = "x".join(map(str, spec.resolution))
+            row["K"] = spec.K
+        rows.append(row)
+    for br in group.broken:
+        rows.append({"id": br.id, "status": f"broken: {br.reason}", "description": "",
+                     "origin": f"{br.entry_point} ({br.distribution})"})
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return EXIT_OK
+    cols = {"methods": ["id", "track", "version", "status", "description"],
+            "metrics": ["id", "direction", "version", "status", "description"],
+            "splits": ["id", "pairs", "resolution", "K", "version", "status", "description"]}[args.what]
+    table = [[str(r.get(c, "")) for c in cols] for r in rows]
+    widths = [max([len(c)] + [len(t[i]) for t in table]) for i, c in enumerate(cols[:-1])]
+    print("  ".join(c.upper().ljust(w) for c, w in zip(cols[:-1], widths)) + "  " + cols[-1].upper())
+    for t in table:
+        print("  ".join(v.ljust(w) for v, w in zip(t[:-1], widths)) + "  " + t[-1])
+    return EXIT_OK
+
+
+def cmd_build(args: argparse.Namespace) -> int:
+    import time
+
+    from .registry import registry
+    from .splits import build_split, data_dir
+
+    spec = registry.split(args.split)
+    t0 = time.perf_counter()
+    bar, cb = _progress_bar(f"build {spec.id}")
+    try:
+        root = build_split(spec, data_dir(args.data_dir), cb, force=args.force)
+    finally:
+        bar.close()
+    from .types import Split
+
+    split = Split.load(root)
+    print(f"split {split.id!r} v{split.version}: {len(split.pairs)} pairs at "
+          f"{split.resolution[0]}x{split.resolution[1]}, K={split.K}, sha256 {split.sha256}\n  {root}  "
+          f"({time.perf_counter() - t0:.1f} s)")
+    return EXIT_OK
+
+
+def _overrides(items: list[str]) -> dict[str, str]:
+    out = {}
+    for it in items:
+        if "=" not in it:
+            raise TexmorphError(f"--set expects KEY=VALUE, got {it!r}")
+        k, v = it.split("=", 1)
+        out[k.strip()] = v
+    return out
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    from .registry import registry
+    from .report import results_table
+    from .runner import evaluate
+
+    spec = registry.method(args.method)
+    specs = _metric_specs(_csv(args.metrics))
+    split = _load_split(args.split, args.data_dir)
+    outcome = evaluate(spec, split, Path(args.out), specs, _overrides(args.set), force=args.force,
+                       show_progress=not args.no_progress, pairs=_csv(args.pairs))
+    if outcome.resumed:
+        print(f"resumed: {len(outcome.resumed)} finished pair(s) reused ({', '.join(outcome.resumed)})",
+              file=sys.stderr)
+    print(results_table(outcome.results, specs))
+    print(f"\nresults: {outcome.results_path} ({outcome.write_status})")
+    if outcome.failed:
+        print(f"{len(outcome.failed)} pair(s) failed: {', '.join(outcome.failed)} (errors in the results file; "
+              "re-run the same command to retry them)", file=sys.stderr)
+        return EXIT_PAIR_FAILED
+    return EXIT_OK
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from .export import export_split
+
+    split = _load_split(args.split, args.data_dir)
+    out = export_split(split, args.out)
+    print(f"exported split {split.id!r} ({len(split.pairs)} pairs, sha256 {split.sha256[:12]}) to {out}")
+    return EXIT_OK
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    from .validate import validate_predictions
+
+    split = _load_split(args.split, args.data_dir)
+    rep = validate_predictions(args.predictions, split)
+    print(rep.format())
+    return EXIT_OK if rep.ok else EXIT_BAD_INPUT
+
+
+def cmd_score(args: argparse.Namespace) -> int:
+    from .metric import PairCost
+    from .report import results_table
+    from .results import build_results, write_results
+    from .scoring import predictions_sha256, score_predictions
+    from .validate import SubmissionError, validate_predictions
+
+    split = _load_split(args.split, args.data_dir)
+    pred = Path(args.predictions)
+    out = Path(args.out) if args.out else pred / "results.json"
+    if out.exists() and not args.overwrite:  # refuse before the expensive part
+        from .results import ResultsExistError
+
+        raise ResultsExistError(f"{out} already exists; pass --overwrite to replace it, or --out elsewhere")
+    specs = _metric_specs(_csv(args.metrics))
+    rep = validate_predictions(pred, split)
+    if not rep.ok:
+        raise SubmissionError(rep)
+    for w in rep.warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    bg = rep.manifest.get("background")
+    frame_bg = tuple(float(b) for b in bg) if bg else None
+    costs = {p: PairCost(seconds=float(s)) for p, s in rep.manifest.get("seconds_per_pair", {}).items()}
+    bar, cb = _progress_bar("scoring")
+    try:
+        score = score_predictions(pred, split, specs, frame_background=frame_bg, costs=costs, progress=cb)
+    finally:
+        bar.close()
+    doc = build_results(split, rep.manifest, score, predictions_sha256(pred), device="unknown (submitted)")
+    status = write_results(out, doc, overwrite=args.overwrite)
+    print(results_table(doc, specs))
+    print(f"\nresults: {out} ({status})")
+    return EXIT_PAIR_FAILED if score.failed else EXIT_OK
+
+
+def cmd_leaderboard(args: argparse.Namespace) -> int:
+    import importlib
+
+    try:
+        lb = importlib.import_module("texmorph_leaderboard")
+    except ImportError as e:
+        raise TexmorphError(f"the leaderboard package is not installed ({e}); pip install -e . in the "
+                            "texmorph checkout") from e
+    print(lb.render_leaderboard(args.dir, args.format, _csv(args.metrics)))
+    return EXIT_OK
+
+
+COMMANDS = {"ls": cmd_ls, "build": cmd_build, "eval": cmd_eval, "export": cmd_export, "score": cmd_score,
+            "validate": cmd_validate, "leaderboard": cmd_leaderboard}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if not args.command:
+        parser.print_help()
+        return EXIT_BAD_INPUT
+    try:
+        return COMMANDS[args.command](args)
+    except TexmorphError as e:
+        print(f"texmorph {args.command}: error: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print(f"\ntexmorph {args.command}: interrupted; finished work is kept, re-run the same command to resume",
+              file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

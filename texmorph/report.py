@@ -1,0 +1,66 @@
+"""A plain-text table of one results file (what `eval` and `score` print)."""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Mapping
+
+from .metric import MetricSpec
+
+__all__ = ["results_table", "ordered_metrics", "DEFAULT_COLUMNS"]
+
+#: What the terminal table shows (every metric is in results.json).
+DEFAULT_COLUMNS = ("mse_ssim", "delta_e", "ei", "delta_e_max", "ei_silhouette", "ghosting", "endpoint_psnr",
+                   "seconds", "peak_memory_mb")
+
+
+def ordered_metrics(specs: list[MetricSpec]) -> list[MetricSpec]:
+    """The paper's three first (in the paper's order), then the rest in registry order."""
+    paper_order = {"mse_ssim": 0, "delta_e": 1, "ei": 2}
+    return sorted(specs, key=lambda s: (0 if s.paper else 1, paper_order.get(s.id, 99)))
+
+
+def _fmt(v: Any, fmt: str) -> str:
+    if not isinstance(v, (int, float)) or (isinstance(v, float) and not math.isfinite(v)):
+        return "-"
+    return format(v, fmt)
+
+
+def results_table(doc: Mapping[str, Any], specs: list[MetricSpec], columns: tuple[str, ...] | None = DEFAULT_COLUMNS
+                  ) -> str:
+    """Rows: each pair, then the macro mean; columns: metrics with direction arrows.
+
+    ``columns`` picks metrics (default :data:`DEFAULT_COLUMNS`; None for all of ``specs``).
+    """
+    specs = [s for s in ordered_metrics(specs) if s.id in doc.get("metrics", {})]
+    if columns is not None:
+        shown = [s for s in specs if s.id in columns]
+        specs = shown or specs
+    head = ["pair"] + [f"{s.title} {'↑' if s.higher_is_better else '↓'}" for s in specs]
+    rows = []
+    for pid, vals in doc.get("per_pair", {}).items():
+        if "error" in vals:
+            rows.append([pid, "FAILED: " + str(vals["error"])[:80]])
+        else:
+            rows.append([pid] + [_fmt(vals.get(s.id), s.fmt) for s in specs])
+    agg = doc.get("aggregate", {})
+    rows.append([f"mean ({len(doc.get('per_pair', {})) - len(doc.get('pairs_failed', []))} pairs)"]
+                + [_fmt(agg.get(s.id), s.fmt) for s in specs])
+    widths = [max(len(head[i]), *(len(r[i]) for r in rows if i < len(r) and not r[1].startswith("FAILED")))
+              if i else max(len(head[0]), *(len(r[0]) for r in rows)) for i in range(len(head))]
+    method = doc.get("method", {})
+    title = (f"{method.get('name') or method.get('id')} [{doc.get('track')}] on "
+             f"{doc.get('split', {}).get('id')} (sha256 {doc.get('split', {}).get('sha256', '')[:12]})")
+    lines = [title, "  ".join(h.rjust(w) if i else h.ljust(w) for i, (h, w) in enumerate(zip(head, widths)))]
+    lines.append("  ".join("-" * w for w in widths))
+    for r in rows:
+        if len(r) == 2 and r[1].startswith("FAILED"):
+            lines.append(r[0].ljust(widths[0]) + "  " + r[1])
+        else:
+            if r is rows[-1]:
+                lines.append("  ".join("-" * w for w in widths))
+            lines.append("  ".join(c.rjust(w) if i else c.ljust(w) for i, (c, w) in enumerate(zip(r, widths))))
+    flag = agg.get("endpoint_psnr")
+    if isinstance(flag, (int, float)) and flag < 20:
+        lines.append(f"note: endpoint PSNR {flag:.1f} dB < 20 dB: this method does not reproduce its endpoints")
+    return "\n".join(lines)

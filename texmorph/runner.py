@@ -1,0 +1,285 @@
+"""`texmorph eval`: run a method on every pair of a split, write predictions, score them.
+
+Layout under ``out/<method>/<split>/`` (append-only, resumable)::
+
+    run.json              identity of the run: method, config, split sha256
+    predictions/          the submission layout of formats.md (predictions.json + frames)
+    pairs/<pair>.json     per-pair status: ok (seconds, peak memory, device) or error
+    work/<pair>/          the method's scratch space (caches, checkpoints)
+    .scores/<pair>.json   per-pair scores keyed by frame hashes and metric versions
+    results.json          the scored results
+
+A pair's frames are rendered into a hidden folder and renamed into place when complete,
+so an interrupted run never leaves a pair that looks finished but is not.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import sys
+import threading
+import time
+import traceback
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from .errors import TexmorphError, check_id
+from .imageio import atomic_write_bytes, write_rgba
+from .method import MethodInputs, MethodSpec
+from .metric import MetricSpec, PairCost
+from .results import build_results, write_results
+from .scoring import ScoreCache, predictions_sha256, score_predictions
+from .types import Camera, Split
+from .validate import PREDICTIONS_FORMAT_VERSION, SubmissionError, frame_name, validate_predictions
+
+__all__ = ["evaluate", "EvalOutcome", "render_pair", "check_frame", "run_dir"]
+
+
+@dataclass
+class EvalOutcome:
+    results: dict[str, Any]
+    results_path: Path
+    failed: list[str]
+    resumed: list[str]
+    write_status: str
+
+
+def run_dir(out: Path, method_id: str, split_id: str) -> Path:
+    return Path(out) / check_id("method", method_id) / check_id("split", split_id)
+
+
+class PeakMemory:
+    """Peak resident memory of this process while the block runs (polls /proc, 20 Hz)."""
+
+    def __init__(self, interval: float = 0.05):
+        self.interval, self.peak_mb = interval, 0.0
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    @staticmethod
+    def rss_mb() -> float:
+        try:
+            with open("/proc/self/statm") as f:
+                return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+        except (OSError, ValueError):
+            import resource
+
+            return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+    def _poll(self) -> None:
+        while not self._stop.wait(self.interval):
+            self.peak_mb = max(self.peak_mb, self.rss_mb())
+
+    def __enter__(self) -> "PeakMemory":
+        self.peak_mb = self.rss_mb()
+        self._thread = threading.Thread(target=self._poll, daemon=True)
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        if self._thread:
+            self._thread.join()
+        self.peak_mb = max(self.peak_mb, self.rss_mb())
+
+
+def check_frame(img: Any, camera: Camera, method_id: str, t: float) -> np.ndarray:
+    """A method's frame, checked: ``[H, W, 4]`` finite values in [0, 1]."""
+    arr = np.asarray(img)
+    want = (camera.height, camera.width, 4)
+    if arr.shape != want:
+        raise TexmorphError(f"method {method_id!r} rendered shape {list(arr.shape)} at camera {camera.id!r}, "
+                            f"t={t:g}; expected {list(want)} (H, W, RGBA)")
+    arr = arr.astype(np.float32, copy=False)
+    if not np.all(np.isfinite(arr)):
+        raise TexmorphError(f"method {method_id!r} rendered non-finite values at camera {camera.id!r}, t={t:g}")
+    lo, hi = float(arr.min()), float(arr.max())
+    if lo < -1e-3 or hi > 1 + 1e-3:
+        raise TexmorphError(f"method {method_id!r} rendered values in [{lo:.4g}, {hi:.4g}] at camera "
+                            f"{camera.id!r}, t={t:g}; expected straight-alpha RGBA in [0, 1]")
+    return np.clip(arr, 0.0, 1.0)
+
+
+def render_pair(impl: Any, spec: MethodSpec, split: Split, pair_id: str, dest: Path,
+                tick: Callable[[str], None]) -> None:
+    """Render every camera and time of one pair into ``dest`` (the final folder), atomically."""
+    pair = split.pair(pair_id)
+    partial = dest.parent / f".{dest.name}.partial"
+    shutil.rmtree(partial, ignore_errors=True)
+    partial.mkdir(parents=True)
+    try:
+        for cid, cam in pair.cameras.items():
+            for k, t in enumerate(split.times):
+                frame = check_frame(impl.render(cam, float(t)), cam, spec.id, t)
+                write_rgba(partial / cid / frame_name(k), frame)
+                tick(f"{pair_id} {cid} t={t:.2f}")
+        if hasattr(impl, "export_geometry") and "geometry" in spec.outputs:
+            for k, t in enumerate(split.times):
+                impl.export_geometry(float(t), partial / "geometry" / f"{k:03d}.ply")
+        if dest.exists():
+            shutil.rmtree(dest)
+        os.replace(partial, dest)
+    except BaseException:
+        shutil.rmtree(partial, ignore_errors=True)
+        raise
+
+
+def _config_hash(spec: MethodSpec, config: dict[str, Any]) -> str:
+    blob = json.dumps({"id": spec.id, "version": spec.version, "config": config}, sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def _device_of(impl: Any) -> str:
+    dev = getattr(impl, "device", None)
+    if dev:
+        return str(dev)
+    torch = sys.modules.get("torch")
+    if torch is not None and torch.cuda.is_available():
+        return f"cuda:{torch.cuda.get_device_name(0)}"
+    return "cpu"
+
+
+def _write_json(path: Path, doc: Any) -> None:
+    atomic_write_bytes(path, (json.dumps(doc, indent=2) + "\n").encode())
+
+
+def evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[MetricSpec],
+             config_overrides: dict[str, Any] | None = None, force: bool = False,
+             show_progress: bool = True, pairs: list[str] | None = None) -> EvalOutcome:
+    """Run ``spec`` on ``split`` (all pairs, or ``pairs``), then score with ``metrics``.
+
+    Resumes a previous run with the same method config and split sha256; refuses to
+    mix runs that differ (``force=True`` discards the old one).
+    """
+    from tqdm.auto import tqdm
+
+    config = spec.make_config(config_overrides)
+    config_dict = spec.config_dict(config)
+    root = run_dir(Path(out), spec.id, split.id)
+    identity = {"method": spec.record(), "config": config_dict, "config_hash": _config_hash(spec, config_dict),
+                "split": {"id": split.id, "sha256": split.sha256}}
+    ident_path = root / "run.json"
+    if ident_path.is_file():
+        old = json.loads(ident_path.read_text())
+        if old != identity:
+            if not force:
+                raise TexmorphError(
+                    f"{root} holds a run with a different method version/config or split "
+                    f"(old config hash {old.get('config_hash')}, split sha {old.get('split', {}).get('sha256', '')[:12]}; "
+                    f"new {identity['config_hash']}, {split.sha256[:12]}). Use --out for a separate run, or "
+                    "--force to discard the old predictions")
+            for sub in ("predictions", "pairs", ".scores"):
+                shutil.rmtree(root / sub, ignore_errors=True)
+    root.mkdir(parents=True, exist_ok=True)
+    _write_json(ident_path, identity)
+    pred = root / "predictions"
+    pred.mkdir(exist_ok=True)
+    status_dir = root / "pairs"
+    status_dir.mkdir(exist_ok=True)
+
+    wanted = pairs or [p.id for p in split.pairs]
+    for pid in wanted:
+        split.pair(pid)  # unknown ids fail now, with the list of pairs
+    statuses: dict[str, dict[str, Any]] = {}
+    resumed: list[str] = []
+    for pid in wanted:
+        sp = status_dir / f"{pid}.json"
+        if sp.is_file() and (pred / pid).is_dir():
+            st = json.loads(sp.read_text())
+            if st.get("status") == "ok":
+                statuses[pid] = st
+                resumed.append(pid)
+
+    frames_per_pair = {pid: len(split.pair(pid).cameras) * split.K for pid in wanted}
+    total = sum(frames_per_pair.values())
+    done0 = sum(frames_per_pair[p] for p in resumed)
+    bar = tqdm(total=total, initial=done0, unit="frame", desc=f"{spec.id} on {split.id}", disable=not show_progress,
+               dynamic_ncols=True)
+    impl = None
+
+    def manifest() -> dict[str, Any]:
+        return {"format": "texmorph-predictions", "format_version": PREDICTIONS_FORMAT_VERSION,
+                "split": split.id, "times": list(split.times), "track": spec.track,
+                "background": list(split.background), "method": {**spec.record(), "config": config_dict},
+                "hardware": _hardware(),
+                "seconds_per_pair": {p: s["seconds"] for p, s in statuses.items() if s.get("status") == "ok"}}
+
+    try:
+        for pid in wanted:
+            if pid in statuses:
+                continue
+            pair = split.pair(pid)
+            bar.set_postfix_str(f"{pid}: prepare")
+            t0 = time.perf_counter()
+            rendered = [0]
+
+            def tick(msg: str) -> None:
+                rendered[0] += 1
+                bar.update(1)
+
+            try:
+                with PeakMemory() as mem:
+                    if impl is None:
+                        impl = spec.build(config)
+                    inputs = MethodInputs.for_pair(spec, pair, split.resolution, split.background)
+                    work = root / "work" / pid
+                    work.mkdir(parents=True, exist_ok=True)
+                    impl.prepare(inputs, work, lambda d, n, msg: bar.set_postfix_str(f"{pid}: {msg}"))
+                    render_pair(impl, spec, split, pid, pred / pid, tick)
+                st = {"status": "ok", "seconds": time.perf_counter() - t0, "peak_memory_mb": mem.peak_mb,
+                      "device": _device_of(impl)}
+            except (KeyboardInterrupt, SystemExit):
+                raise
+            except Exception as e:
+                st = {"status": "error", "error": f"{type(e).__name__}: {e}",
+                      "traceback": traceback.format_exc(limit=12), "seconds": time.perf_counter() - t0}
+                bar.write(f"pair {pid} failed: {st['error']}")
+                bar.update(frames_per_pair[pid] - rendered[0])
+            statuses[pid] = st
+            _write_json(status_dir / f"{pid}.json", st)
+            _write_json(pred / "predictions.json", manifest())
+    finally:
+        bar.close()
+    _write_json(pred / "predictions.json", manifest())
+
+    ok = [p for p in wanted if statuses[p].get("status") == "ok"]
+    errors = {p: statuses[p]["error"] for p in wanted if statuses[p].get("status") != "ok"}
+    report = validate_predictions(pred, split, pairs=ok)
+    if not report.ok:
+        raise SubmissionError(report)
+    costs = {p: PairCost(statuses[p]["seconds"], statuses[p].get("peak_memory_mb"), statuses[p].get("device", ""))
+             for p in ok}
+    sbar = tqdm(total=len(ok), unit="pair", desc="scoring", disable=not show_progress, dynamic_ncols=True)
+    try:
+        score = score_predictions(pred, split, metrics, pairs=wanted, frame_background=split.background,
+                                  costs=costs, errors=errors, cache=ScoreCache(root / ".scores"),
+                                  progress=lambda i, n, pid: (sbar.update(i - sbar.n), sbar.set_postfix_str(pid)))
+    finally:
+        sbar.close()
+    devices = sorted({c.device for c in costs.values() if c.device}) or ["cpu"]
+    doc = build_results(split, manifest(), score, predictions_sha256(pred), config=config_dict,
+                        device=", ".join(devices))
+    res_path = root / "results.json"
+    status = write_results(res_path, doc, keep_previous=True)
+    return EvalOutcome(doc, res_path, score.failed, resumed, status)
+
+
+def _hardware() -> str:
+    import platform
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return f"{os.cpu_count()}x {cpu}"

@@ -1,0 +1,228 @@
+"""Scoring a predictions folder: the one code path behind `texmorph eval` and `texmorph score`.
+
+``score`` never imports method code; it reads frames from disk, builds one
+:class:`~texmorph.metric.ViewData` per (pair, camera) and hands it to every metric
+function once. Shared intermediates are computed once per view (``ViewData.memo``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import traceback
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable, Mapping
+
+import numpy as np
+
+from .errors import TexmorphError
+from .imageio import read_rgba
+from .metric import MetricSpec, PairCost, PairData, ViewData
+from .types import Pair, Split
+from .validate import frame_name
+
+__all__ = ["score_predictions", "score_pair", "ScoreResult", "load_view", "predictions_sha256", "aggregate"]
+
+ProgressFn = Callable[[int, int, str], None]
+
+
+@dataclass
+class ScoreResult:
+    specs: list[MetricSpec]
+    per_pair: dict[str, dict[str, Any]] = field(default_factory=dict)
+    aggregate: dict[str, float] = field(default_factory=dict)
+    aggregate_by: dict[str, dict[str, dict[str, float]]] = field(default_factory=dict)
+
+    @property
+    def failed(self) -> list[str]:
+        return [p for p, v in self.per_pair.items() if "error" in v]
+
+
+def load_view(pred_dir: Path, split: Split, pair: Pair, camera_id: str,
+              frame_background: tuple[float, float, float] | None) -> ViewData:
+    """Frames ``[K, H, W, 4]`` of one pair/camera and its two ground-truth endpoints."""
+    frames = np.stack([read_rgba(pred_dir / pair.id / camera_id / frame_name(k), frame_background)
+                       for k in range(split.K)])
+    ga = read_rgba(pair.gt_source[camera_id])
+    gb = read_rgba(pair.gt_target[camera_id])
+    return ViewData(frames, ga, gb, split.times, split.background, pair.id, camera_id)
+
+
+def _group(specs: Iterable[MetricSpec]) -> dict[str, list[MetricSpec]]:
+    groups: dict[str, list[MetricSpec]] = defaultdict(list)
+    for s in specs:
+        groups[s.compute].append(s)
+    return dict(groups)
+
+
+def _finite(v: Any) -> float | None:
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return None
+    return f if math.isfinite(f) else None
+
+
+def score_pair(pred_dir: Path, split: Split, pair: Pair, specs: list[MetricSpec],
+               frame_background: tuple[float, float, float] | None = None,
+               cost: PairCost | None = None) -> dict[str, float]:
+    """Per-pair values: mean over the pair's cameras of each view-scope metric, plus pair-scope ones."""
+    groups = _group(specs)
+    fns = {c: ss[0].load() for c, ss in groups.items()}
+    view_groups = {c: ss for c, ss in groups.items() if ss[0].scope == "view"}
+    pair_groups = {c: ss for c, ss in groups.items() if ss[0].scope == "pair"}
+    per_camera: dict[str, list[float]] = defaultdict(list)
+    views: list[ViewData] = []
+    for cid in pair.cameras:
+        view = load_view(pred_dir, split, pair, cid, frame_background)
+        for compute, ss in view_groups.items():
+            out = fns[compute](view)
+            for s in ss:
+                if s.id not in out:
+                    raise TexmorphError(f"metric function {compute} returned no value for {s.id!r} "
+                                        f"(returned {sorted(out)})")
+                per_camera[s.id].append(float(out[s.id]))
+        view._cache.clear()  # keep memory flat: intermediates are per view
+        if pair_groups:
+            views.append(view)
+    values: dict[str, float] = {}
+    for mid, vals in per_camera.items():
+        f = _finite(np.mean(vals))
+        if f is not None:
+            values[mid] = f
+    if pair_groups:
+        pdata = PairData(pair.id, views, cost or PairCost())
+        for compute, ss in pair_groups.items():
+            out = fns[compute](pdata)
+            for s in ss:
+                f = _finite(out.get(s.id))
+                if f is not None:
+                    values[s.id] = f
+    return values
+
+
+def aggregate(per_pair: Mapping[str, Mapping[str, Any]], specs: list[MetricSpec]) -> dict[str, float]:
+    """Macro mean over the pairs that have a value (failed pairs have none)."""
+    out: dict[str, float] = {}
+    for s in specs:
+        vals = [v[s.id] for v in per_pair.values() if isinstance(v.get(s.id), (int, float))]
+        if vals:
+            out[s.id] = float(np.mean(vals))
+    return out
+
+
+def score_predictions(pred_dir: str | Path, split: Split, specs: list[MetricSpec],
+                      pairs: Iterable[str] | None = None,
+                      frame_background: tuple[float, float, float] | None = None,
+                      costs: Mapping[str, PairCost] | None = None,
+                      errors: Mapping[str, str] | None = None,
+                      cache: "ScoreCache | None" = None,
+                      progress: ProgressFn | None = None) -> ScoreResult:
+    """Score ``pred_dir`` (already validated) on ``pairs`` (default: all of the split).
+
+    ``errors`` are pairs that failed upstream (the method raised); they are recorded,
+    not scored. A pair whose scoring raises is recorded with its error too; the other
+    pairs are still scored.
+    """
+    pred_dir = Path(pred_dir)
+    res = ScoreResult(specs=list(specs))
+    wanted = list(pairs) if pairs is not None else [p.id for p in split.pairs]
+    for pid, err in (errors or {}).items():
+        res.per_pair[pid] = {"error": err}
+    todo = [p for p in wanted if p not in res.per_pair]
+    for i, pid in enumerate(todo):
+        pair = split.pair(pid)
+        if progress:
+            progress(i, len(todo), pid)
+        cost = (costs or {}).get(pid)
+        key = None
+        if cache is not None:
+            key = cache.key(pred_dir / pid, split, specs, frame_background, cost)
+            hit = cache.get(pid, key)
+            if hit is not None:
+                res.per_pair[pid] = hit
+                continue
+        try:
+            values = score_pair(pred_dir, split, pair, specs, frame_background, cost)
+        except Exception as e:  # one broken pair must not sink the run
+            res.per_pair[pid] = {"error": f"scoring failed: {type(e).__name__}: {e}",
+                                 "traceback": traceback.format_exc(limit=8)}
+            continue
+        res.per_pair[pid] = values
+        if cache is not None and key is not None:
+            cache.put(pid, key, values)
+    if progress:
+        progress(len(todo), len(todo), "")
+    for pid in wanted:  # stable order: the split's
+        res.per_pair[pid] = res.per_pair.pop(pid)
+    res.aggregate = aggregate(res.per_pair, res.specs)
+    res.aggregate_by = _aggregate_by(res.per_pair, split, res.specs)
+    return res
+
+
+def _aggregate_by(per_pair: Mapping[str, Mapping[str, Any]], split: Split,
+                  specs: list[MetricSpec]) -> dict[str, dict[str, dict[str, float]]]:
+    out: dict[str, dict[str, dict[str, float]]] = {}
+    for field_name, key_fn in (("kind", lambda p: p.kind), ("group", lambda p: p.group),
+                               ("category", lambda p: f"{p.category[0]}->{p.category[1]}")):
+        buckets: dict[str, dict[str, Mapping[str, Any]]] = defaultdict(dict)
+        for pid, vals in per_pair.items():
+            buckets[key_fn(split.pair(pid)) or "-"][pid] = vals
+        if len(buckets) > 1 or field_name == "kind":
+            out[field_name] = {k: aggregate(v, specs) for k, v in sorted(buckets.items())}
+    return out
+
+
+def _sha_files(root: Path, exclude: tuple[str, ...] = ()) -> str:
+    h = hashlib.sha256()
+    for p in sorted(root.rglob("*")):
+        rel = p.relative_to(root).as_posix()
+        if not p.is_file() or rel in exclude or any(part.startswith(".") for part in p.relative_to(root).parts):
+            continue
+        h.update(rel.encode() + b"\0" + hashlib.sha256(p.read_bytes()).digest())
+    return h.hexdigest()
+
+
+def predictions_sha256(pred_dir: Path) -> str:
+    """sha256 over every file of the submission (path and content), results.json excluded."""
+    return _sha_files(Path(pred_dir), exclude=("results.json",))
+
+
+class ScoreCache:
+    """Per-pair scores keyed by the pair's frame hashes, split hash and metric versions.
+
+    Lets an interrupted `texmorph eval` resume without rescoring finished pairs.
+    """
+
+    def __init__(self, root: Path):
+        self.root = Path(root)
+
+    def key(self, pair_dir: Path, split: Split, specs: list[MetricSpec],
+            frame_background: tuple[float, float, float] | None, cost: PairCost | None) -> str:
+        h = hashlib.sha256()
+        h.update(_sha_files(pair_dir).encode())
+        h.update(f"{split.sha256}|{frame_background}|{cost}".encode())
+        for s in sorted(specs, key=lambda s: s.id):
+            h.update(f"|{s.id}:{s.version}".encode())
+        return h.hexdigest()
+
+    def get(self, pair_id: str, key: str) -> dict[str, Any] | None:
+        import json
+
+        p = self.root / f"{pair_id}.json"
+        if not p.is_file():
+            return None
+        try:
+            d = json.loads(p.read_text())
+        except json.JSONDecodeError:
+            return None
+        return d["values"] if d.get("key") == key else None
+
+    def put(self, pair_id: str, key: str, values: Mapping[str, Any]) -> None:
+        import json
+
+        from .imageio import atomic_write_bytes
+
+        atomic_write_bytes(self.root / f"{pair_id}.json", json.dumps({"key": key, "values": values}).encode())

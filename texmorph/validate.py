@@ -1,0 +1,232 @@
+"""Validation of a predictions folder against a split (formats.md, "Predictions").
+
+Every problem is collected, not only the first, so that a submitter fixes them all in
+one go. ``validate_predictions`` never writes anything.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable
+
+from .errors import ID_PATTERN, TexmorphError
+from .imageio import inspect_png
+from .types import Split
+
+__all__ = ["validate_predictions", "ValidationReport", "SubmissionError", "PREDICTIONS_FORMAT_VERSION",
+           "frame_name", "MAX_GEOMETRY_BYTES", "MAX_MANIFEST_BYTES"]
+
+PREDICTIONS_FORMAT_VERSION = 1
+MAX_MANIFEST_BYTES = 1 << 20  # predictions.json
+MAX_GEOMETRY_BYTES = 256 << 20  # one geometry/<k>.ply or correspondence.npz
+OPTIONAL_PAIR_ENTRIES = ("geometry", "correspondence.npz")
+IGNORED_TOP_LEVEL = ("predictions.json", "results.json", "README.md", "README.txt")
+MAX_LISTED = 20  # per kind of problem, before "... and N more"
+
+
+def frame_name(k: int) -> str:
+    return f"{k:03d}.png"
+
+
+def max_frame_bytes(width: int, height: int) -> int:
+    """A generous bound on an honest 8-bit RGBA PNG (uncompressed size plus slack)."""
+    return 4 * width * height + height * 64 + (1 << 16)
+
+
+class SubmissionError(TexmorphError):
+    """A predictions folder with problems; ``report`` lists every one of them."""
+
+    def __init__(self, report: "ValidationReport"):
+        self.report = report
+        super().__init__(report.format())
+
+
+@dataclass
+class ValidationReport:
+    root: Path
+    split_id: str
+    errors: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+    manifest: dict[str, Any] = field(default_factory=dict)
+    rgb_frames: int = 0  # frames given as RGB (need the declared background)
+
+    @property
+    def ok(self) -> bool:
+        return not self.errors
+
+    def format(self) -> str:
+        lines = [f"Predictions {self.root} against split {self.split_id!r}: "
+                 f"{len(self.errors)} problem(s), {len(self.warnings)} warning(s)."]
+        lines += [f"  error: {e}" for e in _clip(self.errors)]
+        lines += [f"  warning: {w}" for w in _clip(self.warnings)]
+        return "\n".join(lines)
+
+
+def _clip(items: list[str]) -> list[str]:
+    return items if len(items) <= 3 * MAX_LISTED else items[: 3 * MAX_LISTED] + [
+        f"... and {len(items) - 3 * MAX_LISTED} more"]
+
+
+def _check_manifest(root: Path, split: Split, rep: ValidationReport) -> None:
+    path = root / "predictions.json"
+    if not path.is_file():
+        rep.errors.append("predictions.json is missing (see docs/formats.md, 'Predictions')")
+        return
+    if path.stat().st_size > MAX_MANIFEST_BYTES:
+        rep.errors.append(f"predictions.json is {path.stat().st_size} bytes; the limit is {MAX_MANIFEST_BYTES}")
+        return
+    try:
+        m = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        rep.errors.append(f"predictions.json is not valid JSON: {e}")
+        return
+    if not isinstance(m, dict):
+        rep.errors.append("predictions.json must hold a JSON object")
+        return
+    rep.manifest = m
+    if m.get("format") != "texmorph-predictions":
+        rep.errors.append(f"predictions.json: 'format' must be 'texmorph-predictions', got {m.get('format')!r}")
+    fv = m.get("format_version")
+    if fv != PREDICTIONS_FORMAT_VERSION:
+        rep.errors.append(f"predictions.json: format_version {fv!r} is not supported (expected "
+                          f"{PREDICTIONS_FORMAT_VERSION})")
+    if m.get("split") != split.id:
+        rep.errors.append(f"predictions.json: split is {m.get('split')!r}, but scoring against {split.id!r}")
+    times = m.get("times")
+    if not isinstance(times, list) or len(times) != split.K or not all(
+            isinstance(t, (int, float)) and math.isclose(t, s, abs_tol=1e-6) for t, s in zip(times, split.times)):
+        rep.errors.append(f"predictions.json: times must equal the split's {list(split.times)}, got {times!r}")
+    if m.get("track") not in ("multiview", "image-pair"):
+        rep.errors.append(f"predictions.json: track must be 'multiview' or 'image-pair', got {m.get('track')!r}")
+    method = m.get("method")
+    if not isinstance(method, dict) or not isinstance(method.get("id"), str) or not ID_PATTERN.match(method["id"]):
+        rep.errors.append("predictions.json: method.id must be an id matching [a-z0-9][a-z0-9_-]*, got "
+                          f"{(method or {}).get('id') if isinstance(method, dict) else method!r}")
+    bg = m.get("background")
+    if bg is not None and not (isinstance(bg, list) and len(bg) == 3 and all(
+            isinstance(b, (int, float)) and 0 <= b <= 1 for b in bg)):
+        rep.errors.append(f"predictions.json: background must be three numbers in [0, 1], got {bg!r}")
+    spp = m.get("seconds_per_pair", {})
+    if not isinstance(spp, dict) or not all(isinstance(v, (int, float)) and v >= 0 for v in spp.values()):
+        rep.errors.append("predictions.json: seconds_per_pair must map pair ids to non-negative numbers")
+
+
+def _inside(root: Path, p: Path) -> bool:
+    try:
+        p.resolve().relative_to(root)
+        return True
+    except ValueError:
+        return False
+
+
+def validate_predictions(root: str | Path, split: Split, pairs: Iterable[str] | None = None,
+                         check_manifest: bool = True) -> ValidationReport:
+    """Check every file a submission must have, and nothing it must not.
+
+    ``pairs`` limits the check to some pairs (``texmorph eval`` scores the pairs that
+    ran); by default every pair of the split is required.
+    """
+    root = Path(root)
+    rep = ValidationReport(root, split.id)
+    if not root.is_dir():
+        rep.errors.append(f"{root} is not a folder")
+        return rep
+    real_root = root.resolve()
+    if check_manifest:
+        _check_manifest(root, split, rep)
+    wanted = list(pairs) if pairs is not None else [p.id for p in split.pairs]
+    known = {p.id for p in split.pairs}
+    W, H = split.resolution
+    limit = max_frame_bytes(W, H)
+
+    for entry in sorted(root.iterdir()):
+        name = entry.name
+        if name in IGNORED_TOP_LEVEL or name.startswith("."):
+            continue
+        if not ID_PATTERN.match(name):
+            rep.errors.append(f"unexpected entry {name!r}: pair folders must be pair ids matching "
+                              "[a-z0-9][a-z0-9_-]*")
+        elif name not in known:
+            rep.errors.append(f"unknown pair {name!r}: split {split.id!r} has pairs {sorted(known)}")
+        elif not entry.is_dir():
+            rep.errors.append(f"{name} must be a folder")
+        if entry.is_symlink() and not _inside(real_root, entry):
+            rep.errors.append(f"{name} is a link that points outside the predictions folder")
+
+    empty_frames = 0
+    for pid in wanted:
+        pair = split.pair(pid)
+        pdir = root / pid
+        if not pdir.is_dir():
+            rep.errors.append(f"pair {pid}: folder missing (expected {pid}/<camera>/<k>.png for cameras "
+                              f"{list(pair.cameras)})")
+            continue
+        for entry in sorted(pdir.iterdir()):
+            if entry.name.startswith("."):
+                continue
+            if entry.name in OPTIONAL_PAIR_ENTRIES:
+                files = [entry] if entry.is_file() else [f for f in entry.rglob("*") if f.is_file()]
+                for f in files:
+                    if not _inside(real_root, f):
+                        rep.errors.append(f"{f.relative_to(root)} points outside the predictions folder")
+                    elif f.stat().st_size > MAX_GEOMETRY_BYTES:
+                        rep.errors.append(f"{f.relative_to(root)} is {f.stat().st_size} bytes; limit "
+                                          f"{MAX_GEOMETRY_BYTES}")
+                continue
+            if entry.name not in pair.cameras:
+                rep.errors.append(f"pair {pid}: unknown camera {entry.name!r}; cameras are {list(pair.cameras)}"
+                                  f" (optional entries: {list(OPTIONAL_PAIR_ENTRIES)})")
+        for cid in pair.cameras:
+            cdir = pdir / cid
+            if not cdir.is_dir():
+                rep.errors.append(f"pair {pid}, camera {cid}: folder missing")
+                continue
+            expected = {frame_name(k) for k in range(split.K)}
+            for f in sorted(cdir.iterdir()):
+                if f.name not in expected and not f.name.startswith("."):
+                    rep.errors.append(f"{pid}/{cid}/{f.name}: unexpected file; frames are 000.png .. "
+                                      f"{frame_name(split.K - 1)} for K = {split.K}")
+            for k in range(split.K):
+                f = cdir / frame_name(k)
+                rel = f"{pid}/{cid}/{f.name}"
+                if not f.exists() and not f.is_symlink():
+                    rep.errors.append(f"{rel}: missing (t = {split.times[k]:g})")
+                    continue
+                if not _inside(real_root, f):
+                    rep.errors.append(f"{rel}: points outside the predictions folder")
+                    continue
+                if not f.is_file():
+                    rep.errors.append(f"{rel}: not a regular file")
+                    continue
+                size = f.stat().st_size
+                if size > limit:
+                    rep.errors.append(f"{rel}: {size} bytes, over the {limit}-byte limit for a {W}x{H} frame")
+                    continue
+                problem, info = inspect_png(f)
+                if problem:
+                    rep.errors.append(f"{rel}: {problem}")
+                    continue
+                if (info["width"], info["height"]) != (W, H):
+                    rep.errors.append(f"{rel}: size {info['width']}x{info['height']}, expected {W}x{H}")
+                    continue
+                if info["mode"] == "RGB":
+                    rep.rgb_frames += 1
+                elif _fully_transparent(f):
+                    empty_frames += 1
+    if rep.rgb_frames and check_manifest and rep.manifest and rep.manifest.get("background") is None:
+        rep.errors.append(f"{rep.rgb_frames} frame(s) are RGB without alpha, but predictions.json declares no "
+                          "'background' colour to recover alpha from")
+    if empty_frames:
+        rep.warnings.append(f"{empty_frames} frame(s) are entirely transparent (valid, but they score as empty)")
+    return rep
+
+
+def _fully_transparent(path: Path) -> bool:
+    from PIL import Image
+
+    with Image.open(path) as im:
+        lo, hi = im.getchannel("A").getextrema()
+    return hi == 0
