@@ -70,6 +70,12 @@ def _parser() -> argparse.ArgumentParser:
     v.add_argument("--split", required=True)
     data_arg(v)
 
+    tm = sub.add_parser("test-method", help="conformance checklist for a method (built-in or plugin)")
+    tm.add_argument("method")
+    tm.add_argument("--split", default="test", help="split to try it on (default: test)")
+    tm.add_argument("--pair", help="pair id (default: the split's first)")
+    data_arg(tm)
+
     lb = sub.add_parser("leaderboard", help="paper-style table of every results.json below DIR")
     lb.add_argument("dir")
     lb.add_argument("--format", default="markdown", choices=["markdown", "latex", "csv"])
@@ -277,6 +283,22 @@ def cmd_score(args: argparse.Namespace) -> int:
     return EXIT_PAIR_FAILED if score.failed else EXIT_OK
 
 
+def cmd_test_method(args: argparse.Namespace) -> int:
+    from .conformance import check_method
+    from .registry import registry
+
+    spec = registry.method(args.method)
+    split = _load_split(args.split, args.data_dir)
+    print(f"texmorph test-method {spec.id} ({spec.track}, v{spec.version}) on {split.id}")
+    marks = {"pass": "PASS", "warn": "WARN", "fail": "FAIL"}
+    checks = check_method(spec, split, args.pair,
+                          report=lambda c: print(f"  {marks[c.status]}  {c.name}" + (f": {c.detail}" if c.detail else "")))
+    failed = [c for c in checks if c.status == "fail"]
+    print(f"{len(checks) - len(failed)}/{len(checks)} checks passed without failure"
+          + (f"; {len(failed)} failed" if failed else ""))
+    return EXIT_BAD_INPUT if failed else EXIT_OK
+
+
 def cmd_leaderboard(args: argparse.Namespace) -> int:
     import importlib
 
@@ -285,12 +307,13 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
     except ImportError as e:
         raise TexmorphError(f"the leaderboard package is not installed ({e}); pip install -e . in the "
                             "texmorph checkout") from e
-    print(lb.render_leaderboard(args.dir, args.format, _csv(args.metrics)))
+    sys.stdout.write(lb.render_leaderboard(args.dir, args.format, _csv(args.metrics)))
     return EXIT_OK
 
 
 COMMANDS = {"ls": cmd_ls, "build": cmd_build, "eval": cmd_eval, "export": cmd_export, "score": cmd_score,
-            "validate": cmd_validate, "leaderboard": cmd_leaderboard}
+            "validate": cmd_validate, "test-method": cmd_test_method,
+            "leaderboard": cmd_leaderboard}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

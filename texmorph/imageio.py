@@ -54,22 +54,28 @@ def inspect_png(path: str | Path) -> tuple[str | None, dict]:
 
     path = Path(path)
     with open(path, "rb") as f:
-        sig = f.read(8)
-    if sig != PNG_SIGNATURE:
-        return f"not a PNG file (first bytes {sig[:8]!r})", {}
+        head = f.read(33)
+    if head[:8] != PNG_SIGNATURE:
+        return f"not a PNG file (first bytes {head[:8]!r})", {}
+    if len(head) < 33 or head[12:16] != b"IHDR":
+        return "PNG header (IHDR) is missing or cut short", {}
+    # The header, read directly: Pillow silently reduces 16-bit RGBA to 8 bits.
+    bit_depth, colour_type = head[24], head[25]
+    info = {"width": struct.unpack(">I", head[16:20])[0], "height": struct.unpack(">I", head[20:24])[0],
+            "bit_depth": bit_depth, "colour_type": colour_type}
+    if bit_depth == 16:
+        return "16-bit PNG; frames must be 8-bit per channel", info
+    if colour_type == 3:
+        return "palette PNG; frames must be 8-bit RGBA (or RGB)", info
+    if colour_type not in (2, 6) or bit_depth != 8:
+        kind = {0: "grayscale", 4: "grayscale+alpha"}.get(colour_type, f"colour type {colour_type}")
+        return f"{kind} PNG ({bit_depth}-bit); frames must be 8-bit RGBA (or RGB with a declared background)", info
     try:
         with Image.open(path) as im:
             im.load()  # a truncated file fails here
-            mode, size = im.mode, im.size
+            info["mode"] = im.mode
     except Exception as e:  # Pillow raises several types for corrupt data
-        return f"PNG cannot be decoded ({type(e).__name__}: {e})", {}
-    info = {"mode": mode, "width": size[0], "height": size[1]}
-    if mode in ("I;16", "I;16B", "I", "I;16L") or mode.endswith("16"):
-        return "16-bit PNG; frames must be 8-bit per channel", info
-    if mode == "P" or mode == "PA":
-        return "palette PNG; frames must be 8-bit RGBA (or RGB)", info
-    if mode not in ("RGBA", "RGB"):
-        return f"PNG of mode {mode!r}; frames must be 8-bit RGBA (or RGB with a declared background)", info
+        return f"PNG cannot be decoded ({type(e).__name__}: {e})", info
     return None, info
 
 

@@ -34,18 +34,19 @@ ENDPOINT_PSNR_MIN_DB = 20.0
 TRACK_MARKS = {"image-pair": "2D", "multiview": "3D"}
 FLAG_MARK = "‡"
 
-# Titles, formats and directions for the default columns, used only when a metric is not
-# registered (titles, format) or a results file does not state the direction. An entry:
-# (label, latex title, number format, higher_is_better).
-_FALLBACK: dict[str, tuple[str, str, str, bool]] = {
-    "mse_ssim": ("MSE-SSIM", "MSE-SSIM", ".3f", False),
-    "delta_e": ("ΔE", r"$\Delta E$", ".2f", False),
-    "ei": ("EI", "EI", ".1f", False),
-    "delta_e_max": ("ΔE max", r"$\Delta E_{\max}$", ".2f", False),
-    "ei_silhouette": ("EI silhouette", r"EI$_{\mathrm{sil}}$", ".1f", False),
-    "ghosting": ("Ghosting", "Ghosting", ".3f", False),
-    "endpoint_psnr": ("Endpoint PSNR", r"PSNR$_{\mathrm{end}}$", ".2f", True),
-    "seconds": ("s / pair", "s/pair", ".1f", False),
+# Titles, formats, units and directions of the default columns (as the built-in metric
+# specs declare them), used only when a metric is not registered (titles, format, unit)
+# or a results file does not state its direction. An entry:
+# (label, latex title, number format, unit, higher_is_better).
+_FALLBACK: dict[str, tuple[str, str, str, str, bool]] = {
+    "mse_ssim": ("MSE-SSIM", "MSE-SSIM", ".3f", "", False),
+    "delta_e": ("ΔE", r"$\Delta E$", ".2f", "", False),
+    "ei": ("EI", "EI", ".1f", "", False),
+    "delta_e_max": ("ΔE max", r"$\Delta E_{\max}$", ".2f", "", False),
+    "ei_silhouette": ("EI sil.", r"EI$_{\mathrm{sil}}$", ".1f", "", False),
+    "ghosting": ("Ghosting", "Ghosting", ".3f", "", False),
+    "endpoint_psnr": ("PSNR₀₁", r"PSNR$_{01}$", ".1f", "dB", True),
+    "seconds": ("Time", "Time", ".1f", "s", False),
 }
 _ARROWS = {True: "↑", False: "↓", None: ""}
 _LATEX_ARROWS = {True: r"$\uparrow$", False: r"$\downarrow$", None: ""}
@@ -209,7 +210,7 @@ def _columns(results: Sequence[Mapping[str, Any]], ids: Sequence[str]) -> list[_
         elif spec is not None:
             hib = spec.higher_is_better
         elif fb is not None:
-            hib = fb[3]
+            hib = fb[4]
         else:
             hib = None
         if spec is not None and spec.label:
@@ -225,6 +226,9 @@ def _columns(results: Sequence[Mapping[str, Any]], ids: Sequence[str]) -> list[_
         else:
             latex = _latex_escape(label)
         fmt = spec.fmt if spec is not None and spec.fmt else (fb[2] if fb is not None else ".3f")
+        unit = spec.unit if spec is not None else (fb[3] if fb is not None else "")
+        if unit:
+            label, latex = f"{label} ({unit})", f"{latex} ({_latex_escape(unit)})"
         columns.append(_Column(mid, label, latex, fmt, hib))
     return columns
 
@@ -315,10 +319,12 @@ def _fmt_value(v: float, fmt: str, infinity: str) -> str:
         return repr(v)
 
 
-def _legend(rows: Sequence[_Row], missing: str) -> list[str]:
+def _legend(rows: Sequence[_Row], columns: Sequence[_Column], missing: str) -> list[str]:
     """Notes under the table; the flag and pair notes only when some row carries them."""
     lines = [f"Bold: best per column within a split (ties all bold); {missing} = not reported.",
              "Track: 2D = image-pair (the method sees only the two endpoint images), 3D = multiview."]
+    if any(c.id == "seconds" for c in columns):
+        lines.append("Time: the method's wall seconds per pair, mean over the pairs it completed.")
     if any(r.flagged for r in rows):
         lines.append(f"{FLAG_MARK} endpoint PSNR below {ENDPOINT_PSNR_MIN_DB:g} dB: the method does not "
                      "reproduce its endpoints; its other scores are not comparable.")
@@ -356,7 +362,7 @@ def _markdown(rows: Sequence[_Row], columns: Sequence[_Column], bold: set[tuple[
                 cells.append(f"**{s}**" if (i, c.id) in bold else s)
         lines.append("| " + " | ".join(cells) + " |")
     lines.append("")
-    for text in _legend(rows, "—"):  # our own text: nothing to escape
+    for text in _legend(rows, columns, "—"):  # our own text: nothing to escape
         lines += [text, ""]
     return "\n".join(lines).rstrip("\n") + "\n"
 
@@ -391,7 +397,7 @@ def _latex(rows: Sequence[_Row], columns: Sequence[_Column], bold: set[tuple[int
                 cells.append(rf"\textbf{{{s}}}" if (i, c.id) in bold else s)
         lines.append(" & ".join(cells) + r" \\")
     lines.append(r"\bottomrule")
-    for text in _legend(rows, "--"):
+    for text in _legend(rows, columns, "--"):
         note = _latex_escape(text).replace(FLAG_MARK, flag)
         lines.append(rf"\multicolumn{{{ncol}}}{{l}}{{\footnotesize {note}}} \\")
     lines.append(r"\end{tabular}")

@@ -19,6 +19,7 @@ from texmorph.metric import MetricSpec
 from texmorph_leaderboard import LeaderboardWarning, collect, render_leaderboard, table
 from texmorph_leaderboard import tables as table_mod
 
+REAL_REGISTRY = table_mod._registered_metrics
 LOWER = ("mse_ssim", "delta_e", "ei", "delta_e_max", "ei_silhouette", "ghosting", "seconds")
 
 
@@ -135,8 +136,8 @@ def test_render_errors_are_clear(tmp_path, runs):
 
 def test_markdown_columns_and_arrows(runs):
     header, _, _ = md_rows(render(runs))
-    assert header == ["Method", "Track", "Split", "MSE-SSIM ↓", "ΔE ↓", "EI ↓", "ΔE max ↓", "EI silhouette ↓",
-                      "Ghosting ↓", "Endpoint PSNR ↑", "s / pair ↓"]
+    assert header == ["Method", "Track", "Split", "MSE-SSIM ↓", "ΔE ↓", "EI ↓", "ΔE max ↓", "EI sil. ↓",
+                      "Ghosting ↓", "PSNR₀₁ (dB) ↑", "Time (s) ↓"]
 
 
 def test_markdown_bold_goes_to_the_best_cell_per_direction_and_split(runs):
@@ -149,14 +150,14 @@ def test_markdown_bold_goes_to_the_best_cell_per_direction_and_split(runs):
     assert cut["EI ↓"] == "**9.0**" and cf["EI ↓"] == "12.0" and nod["EI ↓"] == "20.0"
     assert cut["Ghosting ↓"] == "**0.000**" and cf["Ghosting ↓"] == "0.300"
     # higher is better
-    assert nod["Endpoint PSNR ↑"] == "**30.00**"
-    assert cf["Endpoint PSNR ↑"] == "25.00" and cut["Endpoint PSNR ↑"] == "15.00"
+    assert nod["PSNR₀₁ (dB) ↑"] == "**30.0**"
+    assert cf["PSNR₀₁ (dB) ↑"] == "25.0" and cut["PSNR₀₁ (dB) ↑"] == "15.0"
     # best within its own split, although worse than every row of the other split
-    assert test["MSE-SSIM ↓"] == "**0.500**" and test["Endpoint PSNR ↑"] == "**22.00**"
+    assert test["MSE-SSIM ↓"] == "**0.500**" and test["PSNR₀₁ (dB) ↑"] == "**22.0**"
     # missing: a dash, never bold
     assert nod["MSE-SSIM ↓"] == "—" and nod["ΔE ↓"] == "—" and cf["ΔE max ↓"] == "—"
-    # seconds: mean of the per-pair seconds of the completed pairs
-    assert cf["s / pair ↓"] == "2.0" and cut["s / pair ↓"] == "2.0"
+    # seconds: mean of the per-pair seconds of the completed pairs (a three-way tie: all bold)
+    assert cf["Time (s) ↓"] == cut["Time (s) ↓"] == nod["Time (s) ↓"] == "**2.0**"
 
 
 def test_markdown_tracks_flags_failed_pairs_and_legend(runs):
@@ -183,14 +184,14 @@ def test_ties_are_all_bold(tmp_path):
            results("c", aggregate={"mse_ssim": 0.3, "endpoint_psnr": 29.0})]
     _, rows, _ = md_rows(table(res, "markdown"))
     assert [rows[(m, "mini")]["MSE-SSIM ↓"] for m in "abc"] == ["**0.100**", "**0.100**", "0.300"]
-    assert [rows[(m, "mini")]["Endpoint PSNR ↑"] for m in "abc"] == ["**30.00**", "**30.00**", "29.00"]
+    assert [rows[(m, "mini")]["PSNR₀₁ (dB) ↑"] for m in "abc"] == ["**30.0**", "**30.0**", "29.0"]
 
 
 def test_infinite_endpoint_psnr_is_a_value_not_a_flag():
     res = [results("exact", aggregate={"mse_ssim": 0.2, "endpoint_psnr": math.inf}),
            results("blur", aggregate={"mse_ssim": 0.1, "endpoint_psnr": 18.0})]
     _, rows, _ = md_rows(table(res, "markdown"))
-    assert rows[("exact", "mini")]["Endpoint PSNR ↑"] == "**∞**"
+    assert rows[("exact", "mini")]["PSNR₀₁ (dB) ↑"] == "**∞**"
     assert rows[("exact", "mini")]["Method"] == "exact"
     assert rows[("blur", "mini")]["Method"] == "blur ‡"
 
@@ -235,6 +236,17 @@ def test_registered_titles_and_formats_win(monkeypatch):
     assert r"MSE$_\mathrm{SSIM}$ $\downarrow$" in table(res, "latex", metrics=["mse_ssim"])
 
 
+def test_renders_with_the_installed_metric_plugins(monkeypatch, runs, tmp_path):
+    monkeypatch.setattr(table_mod, "_registered_metrics", REAL_REGISTRY)
+    header, rows, _ = md_rows(render(runs))
+    assert len(header) == 11 and header[3].endswith("↓") and len(rows) == 4
+    assert sum("↑" in h for h in header) == 1
+    latex = render(runs, "latex")
+    assert latex.count(r"$\uparrow$") == 1 and latex.count(r"$\downarrow$") == 7
+    if shutil.which("pdflatex"):
+        compile_latex(latex, tmp_path)
+
+
 def test_duplicate_method_and_split_keeps_the_newest():
     old = results("a", aggregate={"mse_ssim": 0.9}, date="2026-01-01T00:00:00")
     new = results("a", aggregate={"mse_ssim": 0.1}, date="2026-12-01T00:00:00")
@@ -256,11 +268,11 @@ def test_latex_block_rules_escaping_bold_and_flags(runs):
     lines = text.splitlines()
     assert lines[0] == r"\begin{tabular}{lclrrrrrrrr}" and lines[-1] == r"\end{tabular}"
     assert lines[1] == r"\toprule" and lines[3] == r"\midrule" and r"\bottomrule" in lines
-    assert r"MSE-SSIM $\downarrow$" in lines[2] and r"PSNR$_{\mathrm{end}}$ $\uparrow$" in lines[2]
+    assert r"MSE-SSIM $\downarrow$" in lines[2] and r"PSNR$_{01}$ (dB) $\uparrow$" in lines[2]
     cut = next(ln for ln in lines if ln.startswith("Cut"))
     assert cut.startswith(r"Cut\_50\% \& \#1\textsuperscript{\ddag} (2/3 pairs) & 3D & mini & 0.050 & \textbf{1.10}")
     nod = next(ln for ln in lines if ln.startswith("No Delta"))
-    assert nod.split(" & ")[3:5] == ["--", "--"] and r"\textbf{30.00}" in nod
+    assert nod.split(" & ")[3:5] == ["--", "--"] and r"\textbf{30.0}" in nod
     # a rule between the two splits
     i_test = next(i for i, ln in enumerate(lines) if " & test & " in ln)
     assert lines[i_test - 1] == r"\midrule"
@@ -272,7 +284,21 @@ def test_latex_block_rules_escaping_bold_and_flags(runs):
 @pytest.mark.skipif(shutil.which("pdflatex") is None, reason="pdflatex not installed (apt: texlive-latex-base "
                                                               "texlive-latex-recommended); LaTeX not compiled")
 def test_latex_compiles_with_booktabs(runs, tmp_path):
-    body = render(runs, "latex")
+    compile_latex(render(runs, "latex"), tmp_path)
+    nasty = table([results("x", NASTY, split="mini_v2", aggregate={"mse_ssim": 0.1})], "latex")
+    compile_latex(nasty, tmp_path)
+
+
+NASTY = "a_b&c%d$e#f{g}h~i^j\\k<l>m|n"
+
+
+def test_latex_escapes_every_special_character():
+    row = table([results("x", NASTY, split="mini_v2", aggregate={"mse_ssim": 0.1})], "latex").splitlines()[4]
+    assert row.startswith(r"a\_b\&c\%d\$e\#f\{g\}h\textasciitilde{}i\textasciicircum{}j\textbackslash{}k"
+                          r"\textless{}l\textgreater{}m\textbar{}n & 2D & mini\_v2 & ")
+
+
+def compile_latex(body: str, tmp_path: Path) -> None:
     doc = tmp_path / "doc.tex"
     doc.write_text("\\documentclass{article}\n\\usepackage{booktabs}\n\\usepackage[margin=5mm,landscape]"
                    "{geometry}\n\\begin{document}\n\\small\n" + body + "\\end{document}\n", encoding="utf-8")
@@ -324,3 +350,10 @@ def test_import_is_light():
             "'texmorph_methods', 'texmorph_datasets') if m in sys.modules]; print(heavy)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
+
+
+def test_markdown_escapes_names_so_the_table_keeps_its_columns():
+    text = table([results("x", "a|b *c* _d_", aggregate={"mse_ssim": 0.1})], "markdown")
+    row = text.splitlines()[2]
+    assert row.startswith(r"| a\|b \*c\* \_d\_ | 2D | mini | ")
+    assert row.replace(r"\|", "").count("|") == 12

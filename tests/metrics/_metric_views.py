@@ -33,6 +33,12 @@ def flat(size: int, rgb: tuple[float, float, float], alpha: float = 1.0) -> np.n
     return img
 
 
+def grey_of_lightness(L: float) -> float:
+    """The sRGB grey level whose CIE L* is ``L`` (L > 8): Y = ((L + 16) / 116)^3, then sRGB encoding."""
+    Y = ((L + 16) / 116) ** 3
+    return 1.055 * Y ** (1 / 2.4) - 0.055
+
+
 def patch(size: int, rgb: tuple[float, float, float], lo: int, hi: int) -> np.ndarray:
     """A transparent ``[size, size, 4]`` image with an opaque square ``[lo:hi, lo:hi]`` of colour ``rgb``."""
     img = np.zeros((size, size, 4), dtype=np.float32)

@@ -1,0 +1,1 @@
+"""Example texmorph plugin (see docs/methods.md)."""

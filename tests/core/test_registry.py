@@ -1,0 +1,93 @@
+"""Plugins through entry points; cheap imports; import boundaries."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from conftest import texmorph_cli
+from texmorph import TexmorphError, UnknownIdError
+from texmorph.registry import registry
+
+HEAVY = ["torch", "mitsuba", "drjit", "pycolmap", "cv2", "skimage", "colour", "trimesh"]
+
+
+def test_builtins_are_registered_through_entry_points():
+    assert {"crossfade", "cut"} <= set(registry.methods.all())
+    assert {"test", "mini"} <= set(registry.splits.all())
+    ids = set(registry.metrics.all())
+    assert {"mse_ssim", "delta_e", "delta_e_max", "delta_e_2000", "delta_e_unmatched", "ei", "ei_silhouette",
+            "endpoint_psnr", "endpoint_ssim", "endpoint_delta_e", "ghosting", "seconds", "peak_memory_mb"} <= ids
+    assert "crossfade = texmorph_methods.crossfade:spec" in registry.methods.origin("crossfade")
+
+
+def test_every_metric_is_one_complete_record():
+    for spec in registry.metrics.all().values():
+        rec = spec.record()
+        assert rec["version"] and isinstance(rec["higher_is_better"], bool) and rec["aggregation"] == "mean"
+
+
+def test_unknown_and_duplicate_ids():
+    with pytest.raises(UnknownIdError, match="Did you mean: crossfade"):
+        registry.method("crosfade")
+    with pytest.raises(TexmorphError, match="duplicate method id 'crossfade'"):
+        registry.methods.add(registry.method("crossfade"))
+
+
+def test_import_and_listing_load_no_heavy_module():
+    code = ("import sys, texmorph, texmorph.cli, io, contextlib\n"
+            "from texmorph.registry import registry\n"
+            "for w in ('methods', 'metrics', 'splits'):\n"
+            "    with contextlib.redirect_stdout(io.StringIO()):\n"
+            "        texmorph.cli.main(['ls', w])\n"
+            f"print([m for m in {HEAVY!r} if m in sys.modules])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]", out.stdout + out.stderr
+
+
+def _fake_dist(tmp_path: Path, entries: str) -> Path:
+    d = tmp_path / "site"
+    info = d / "fakeplugin-0.1.dist-info"
+    info.mkdir(parents=True)
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: fakeplugin\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text(entries)
+    return d
+
+
+def test_broken_plugin_is_listed_as_broken_not_crashing(tmp_path):
+    site = _fake_dist(tmp_path, "[texmorph.methods]\nghost = no_such_module_xyz:spec\n"
+                                "dupe = texmorph_methods.cut:spec\n")
+    r = texmorph_cli("ls", "methods", "--json", env={"PYTHONPATH": str(site)})
+    assert r.returncode == 0, r.stderr
+    rows = {row["id"]: row for row in json.loads(r.stdout)}
+    assert rows["crossfade"]["status"] == "ok"
+    assert rows["ghost"]["status"].startswith("broken") and "no_such_module_xyz" in rows["ghost"]["status"]
+    assert "duplicate method id 'cut'" in rows["dupe"]["status"]
+    r = texmorph_cli("eval", "--method", "ghost", "--split", "test", env={"PYTHONPATH": str(site)})
+    assert r.returncode == 2 and "installed but broken" in r.stderr
+
+
+def test_a_third_party_method_plugs_in_like_a_builtin(tmp_path):
+    site = _fake_dist(tmp_path, "[texmorph.methods]\nmy-blend = my_blend_plugin:spec\n")
+    (site / "my_blend_plugin.py").write_text(
+        "from texmorph import MethodSpec\n"
+        "spec = MethodSpec(id='my-blend', name='Mine', version='0.1', description='third-party test',\n"
+        "                  track='image-pair', implementation='texmorph_methods.image_pair:CrossFade',\n"
+        "                  inputs=('endpoints',),\n"
+        "                  config=__import__('texmorph_methods.crossfade', fromlist=['x']).CrossFadeConfig)\n")
+    r = texmorph_cli("ls", "methods", env={"PYTHONPATH": str(site)})
+    assert r.returncode == 0 and "my-blend" in r.stdout and "third-party test" in r.stdout
+
+
+def test_import_boundaries_hold():
+    exe = Path(sys.executable).with_name("lint-imports")
+    if not exe.exists():
+        pytest.skip("import-linter is not installed (pip install -e '.[test]')")
+    root = Path(__file__).resolve().parents[2]
+    r = subprocess.run([str(exe), "--config", str(root / "pyproject.toml")], capture_output=True, text=True,
+                       cwd=root)
+    assert r.returncode == 0, r.stdout + r.stderr

@@ -1,0 +1,132 @@
+"""`texmorph eval`: resume, failing pairs, no silent overwrite, config identity."""
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from texmorph import MethodSpec, TexmorphError
+from texmorph.registry import registry
+from texmorph.runner import evaluate
+
+PREPARED: list[str] = []
+
+
+@dataclass(frozen=True)
+class FlakyConfig:
+    fail_on: str = ""  # pair id whose prepare raises
+    grey: float = 0.5
+
+
+class Flaky:
+    """A real (if dull) multiview method: a grey disc that grows with t."""
+
+    def __init__(self, spec, config):
+        self.config = config
+
+    def prepare(self, inputs, workdir, progress):
+        PREPARED.append(inputs.pair_id)
+        assert inputs.source is not None and not inputs.endpoints  # multiview: no GT endpoints
+        if inputs.pair_id == self.config.fail_on:
+            raise RuntimeError(f"cannot morph {inputs.pair_id}")
+        progress(1, 1, "ready")
+
+    def render(self, camera, t):
+        yy, xx = np.mgrid[0:camera.height, 0:camera.width] / camera.height
+        alpha = (np.hypot(xx - 0.5, yy - 0.5) < 0.2 + 0.1 * t).astype(np.float32)
+        return np.dstack([np.full_like(alpha, self.config.grey)] * 3 + [alpha])
+
+
+SPEC = MethodSpec(id="flaky-test", name="Flaky", version="1", description="test method", track="multiview",
+                  implementation=f"{__name__}:Flaky", config=FlakyConfig)
+
+
+@pytest.fixture(autouse=True)
+def registered():
+    registry.methods.add(SPEC)
+    PREPARED.clear()
+    yield
+    registry.methods.remove(SPEC.id)
+
+
+def metrics():
+    return registry.metric_specs(["mse_ssim", "ei", "seconds"])
+
+
+def test_failing_pair_is_recorded_and_the_rest_runs_then_resume(tiny_split, tmp_path):
+    out = evaluate(SPEC, tiny_split, tmp_path, metrics(), {"fail_on": "disc-square"}, show_progress=False)
+    assert out.failed == ["disc-square"]
+    per = out.results["per_pair"]
+    assert "RuntimeError: cannot morph disc-square" in per["disc-square"]["error"]
+    assert set(per["square-disc"]) >= {"mse_ssim", "ei", "seconds"}
+    assert out.results["pairs_failed"] == ["disc-square"]
+    assert out.results["aggregate"]["mse_ssim"] == per["square-disc"]["mse_ssim"]
+    assert PREPARED == ["disc-square", "square-disc"]
+
+    # A run with the same config resumes: the finished pair is not recomputed, the failed one is retried
+    # (and fails again, since the config is the same).
+    PREPARED.clear()
+    again = evaluate(SPEC, tiny_split, tmp_path, metrics(), {"fail_on": "disc-square"}, show_progress=False)
+    assert PREPARED == ["disc-square"] and again.resumed == ["square-disc"]
+    assert again.write_status == "unchanged"
+
+
+def test_interrupted_pair_leaves_no_finished_looking_output(tiny_split, tmp_path):
+    class Interrupt(Flaky):
+        calls = 0
+
+        def render(self, camera, t):
+            Interrupt.calls += 1
+            if Interrupt.calls == 7:
+                raise KeyboardInterrupt
+            return super().render(camera, t)
+
+    spec = MethodSpec(id="interrupt-test", name="I", version="1", description="", track="multiview",
+                      implementation=f"{__name__}:Flaky", config=FlakyConfig)
+    import texmorph.method as m
+
+    orig = m.MethodSpec.build
+    m.MethodSpec.build = lambda self, config=None: Interrupt(self, config or self.make_config())
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            evaluate(spec, tiny_split, tmp_path, metrics(), show_progress=False)
+    finally:
+        m.MethodSpec.build = orig
+    pred = tmp_path / "interrupt-test" / "tiny" / "predictions"
+    assert not (pred / "disc-square").exists()  # 7 < 2 cameras x 5 times: first pair unfinished
+    assert not list(pred.glob(".*partial"))
+    PREPARED.clear()
+    out = evaluate(spec, tiny_split, tmp_path, metrics(), show_progress=False)
+    assert not out.failed and PREPARED == ["disc-square", "square-disc"]
+
+
+def test_other_config_is_refused_unless_forced(tiny_split, tmp_path):
+    evaluate(SPEC, tiny_split, tmp_path, metrics(), show_progress=False)
+    with pytest.raises(TexmorphError, match="different method version/config"):
+        evaluate(SPEC, tiny_split, tmp_path, metrics(), {"grey": "0.7"}, show_progress=False)
+    res = tmp_path / "flaky-test" / "tiny" / "results.json"
+    first = json.loads(res.read_text())
+    out = evaluate(SPEC, tiny_split, tmp_path, metrics(), {"grey": "0.7"}, force=True, show_progress=False)
+    assert out.results["method"]["config"]["grey"] == 0.7
+    assert "previous results kept as results.previous-" in out.write_status
+    kept = [p for p in res.parent.glob("results.previous-*.json")]
+    assert len(kept) == 1 and json.loads(kept[0].read_text())["aggregate"] == first["aggregate"]
+
+
+def test_bad_frames_are_reported_with_the_expected_shape(tiny_split, tmp_path):
+    class Wrong(Flaky):
+        def render(self, camera, t):
+            return np.zeros((camera.height, camera.width, 3))
+
+    import texmorph.method as m
+
+    orig = m.MethodSpec.build
+    m.MethodSpec.build = lambda self, config=None: Wrong(self, config or self.make_config())
+    try:
+        out = evaluate(SPEC, tiny_split, tmp_path, metrics(), show_progress=False)
+    finally:
+        m.MethodSpec.build = orig
+    assert all("rendered shape [32, 32, 3]" in v["error"] and "expected [32, 32, 4]" in v["error"]
+               for v in out.results["per_pair"].values())

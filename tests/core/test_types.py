@@ -1,0 +1,94 @@
+"""Camera conventions, ids, split loading."""
+
+import json
+
+import numpy as np
+import pytest
+
+from texmorph import Camera, TexmorphError
+from texmorph.errors import InvalidIdError, UnknownIdError, check_id
+from texmorph.types import Capture, Split
+
+
+def random_rotation(rng):
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    return q * np.sign(np.linalg.det(q))
+
+
+def test_look_at_points_the_camera_at_the_target():
+    cam = Camera.look_at((3, 0, 0), width=64, height=48, fov_x_deg=50)
+    # OpenGL: the camera looks down its -Z axis
+    assert np.allclose(cam.c2w[:3, 2], [1, 0, 0])
+    assert np.allclose(cam.project(np.zeros((1, 3))), [[32, 24]])
+    # +Z world is up in the image (smaller row); seen from +X facing -X, +Y is to the right
+    up, right = cam.project(np.array([[0, 0, 0.5], [0, 0.5, 0]]))
+    assert up[1] < 24 and np.isclose(up[0], 32)
+    assert right[0] > 32 and np.isclose(right[1], 24)
+
+
+def test_opengl_opencv_round_trip_and_projection_model():
+    rng = np.random.default_rng()
+    for _ in range(5):
+        c2w = np.eye(4)
+        c2w[:3, :3] = random_rotation(rng)
+        c2w[:3, 3] = rng.normal(size=3) * 3
+        cam = Camera(80, 60, 70.0, 72.0, 41.0, 29.5, c2w)
+        cv = cam.opencv_c2w()
+        assert np.allclose(cv[:3, 0], c2w[:3, 0]) and np.allclose(cv[:3, 1], -c2w[:3, 1])
+        back = Camera.from_opencv(cam.K, cv, 80, 60)
+        assert back == cam
+        # the NeRF pinhole model, written out: a point at depth d in front of the camera
+        d, x, y = 2.5, 0.3, -0.2
+        p_cam_gl = np.array([x, y, -d, 1.0])
+        p_world = (c2w @ p_cam_gl)[:3]
+        u, v = cam.project(p_world[None])[0]
+        assert np.isclose(u, 41.0 + 70.0 * x / d) and np.isclose(v, 29.5 - 72.0 * y / d)
+
+
+def test_nerf_intrinsics_from_angle_and_json_round_trip():
+    cam = Camera.from_nerf({"camera_angle_x": np.radians(90)}, np.eye(4), width=64, height=32)
+    assert np.isclose(cam.fx, 32) and (cam.cx, cam.cy) == (32, 16)
+    again = Camera.from_json(json.loads(json.dumps(cam.to_json())))
+    assert again == cam and np.isclose(again.fov_x_deg, 90)
+    with pytest.raises(TexmorphError, match="camera_angle_x"):
+        Camera.from_nerf({"w": 4, "h": 4}, np.eye(4))
+
+
+def test_camera_rejects_bad_shapes_and_values():
+    with pytest.raises(TexmorphError, match=r"shape \[4, 4\]"):
+        Camera(4, 4, 1, 1, 2, 2, np.eye(3))
+    with pytest.raises(TexmorphError, match="positive"):
+        Camera(4, 4, -1, 1, 2, 2, np.eye(4))
+    with pytest.raises(TexmorphError, match="non-finite"):
+        Camera(4, 4, 1, 1, 2, 2, np.full((4, 4), np.nan))
+
+
+def test_ids_are_safe_path_components():
+    assert check_id("pair", "dog-lion_2") == "dog-lion_2"
+    for bad in ["", "Dog", "../x", "a/b", "-a", "a b", "é"]:
+        with pytest.raises(InvalidIdError, match=r"\[a-z0-9\]"):
+            check_id("pair", bad)
+
+
+def test_unknown_id_suggests_and_lists():
+    e = UnknownIdError("method", "crossfad", ["crossfade", "cut"])
+    assert "Did you mean: crossfade?" in str(e) and "Available: crossfade, cut" in str(e)
+
+
+def test_split_load(tiny_split):
+    s = tiny_split
+    assert s.id == "tiny" and s.K == 5 and s.resolution == (32, 32) and len(s.pairs) == 2
+    p = s.pair("disc-square")
+    assert list(p.cameras) == ["ring-00", "ring-01"] and p.cameras["ring-00"].id == "ring-00"
+    assert p.gt_source["ring-00"].is_file() and len(p.source) == 4
+    imgs = p.source.load_images()
+    assert imgs.shape == (4, 32, 32, 4) and imgs.dtype == np.float32
+    with pytest.raises(UnknownIdError, match="Available: disc-square, square-disc"):
+        s.pair("nope")
+
+
+def test_capture_load_explains_a_wrong_folder(tmp_path):
+    with pytest.raises(TexmorphError, match="transforms_train.json"):
+        Capture.load(tmp_path)
+    with pytest.raises(TexmorphError, match="split.json is missing"):
+        Split.load(tmp_path)

@@ -1,0 +1,48 @@
+"""Saving frames and ground truth as 8-bit PNG and reading them back moves scores only a little."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from texmorph_metrics.colour import delta_e
+from texmorph_metrics.edges import ei
+from texmorph_metrics.fidelity import endpoints
+from texmorph_metrics.ghosting import ghosting
+from texmorph_metrics.structure import mse_ssim
+
+import _metric_views as mv
+
+#: Largest change allowed from 8-bit rounding (half a level, 0.002, per channel), per metric.
+TOLERANCE = {"mse_ssim": 1e-3, "delta_e": 0.1, "delta_e_max": 0.5, "delta_e_2000": 0.1,
+             "delta_e_unmatched": 0.01, "ei": 0.2, "ei_silhouette": 0.2, "endpoint_psnr": 0.5,
+             "endpoint_ssim": 1e-3, "endpoint_delta_e": 0.1, "ghosting": 0.01}
+
+
+def scores(frames: np.ndarray, ga: np.ndarray, gb: np.ndarray) -> dict[str, float]:
+    view = mv.view(frames, ga, gb)
+    out: dict[str, float] = {}
+    for fn in (mse_ssim, delta_e, ei, endpoints, ghosting):
+        out.update(fn(view))
+    return out
+
+
+def _sequences() -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    frames, ga, gb = mv.clean_morph(64, 11)
+    # K = 9 keeps the cross-fade's alphas (multiples of 1/8) off the ghosting thresholds 0.1 and 0.9,
+    # which float alphas of an 11-frame cross-fade hit exactly (8-bit alphas never do: see docs).
+    return {"clean": (frames, ga, gb), "cut": (mv.cut(ga, gb, 11), ga, gb),
+            "crossfade": (mv.crossfade(ga, gb, 9), ga, gb), "reversed": (frames[::-1], ga, gb)}
+
+
+@pytest.mark.parametrize("name", ["clean", "cut", "crossfade", "reversed"])
+def test_png_roundtrip_changes_scores_within_rounding(name: str, tmp_path: Path) -> None:
+    frames, ga, gb = _sequences()[name]
+    before = scores(frames, ga, gb)
+    after = scores(mv.png_roundtrip(frames, tmp_path, "f"), mv.png_roundtrip(ga, tmp_path, "ga"),
+                   mv.png_roundtrip(gb, tmp_path, "gb"))
+    assert set(before) == set(TOLERANCE)
+    for key, tol in TOLERANCE.items():
+        assert abs(after[key] - before[key]) <= tol, f"{name}: {key} {before[key]} -> {after[key]} (tol {tol})"

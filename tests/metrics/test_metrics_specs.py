@@ -1,0 +1,85 @@
+"""The metric records: one per id, versioned, directed, registered, and cheap to import."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from texmorph.metric import MetricSpec, PairCost, PairData
+from texmorph.registry import registry
+from texmorph_metrics.specs import ALL, COLOUR, COST, EDGES, FIDELITY, GHOSTING, STRUCTURE
+
+import _metric_views as mv
+
+FAMILIES = {"structure": STRUCTURE, "colour": COLOUR, "edges": EDGES, "fidelity": FIDELITY,
+            "ghosting": GHOSTING, "cost": COST}
+
+
+def test_every_spec_has_a_version_a_direction_and_a_label() -> None:
+    ids = [s.id for s in ALL]
+    assert len(ids) == len(set(ids))
+    for s in ALL:
+        assert isinstance(s, MetricSpec)
+        assert s.version == "1", s.id
+        assert isinstance(s.higher_is_better, bool), s.id
+        assert s.description and "\n" not in s.description, s.id
+        assert s.label and s.latex, s.id
+        format(1.23456, s.fmt)
+    assert {s.id for s in ALL if s.paper} == {"mse_ssim", "delta_e", "ei"}
+    assert [s.id for s in ALL if s.higher_is_better] == ["endpoint_psnr", "endpoint_ssim"]
+
+
+def test_families_are_the_declared_tuples() -> None:
+    assert [s.id for s in STRUCTURE] == ["mse_ssim"]
+    assert [s.id for s in COLOUR] == ["delta_e", "delta_e_max", "delta_e_2000", "delta_e_unmatched"]
+    assert [s.id for s in EDGES] == ["ei", "ei_silhouette"]
+    assert [s.id for s in FIDELITY] == ["endpoint_psnr", "endpoint_ssim", "endpoint_delta_e"]
+    assert [s.id for s in GHOSTING] == ["ghosting"]
+    assert [s.id for s in COST] == ["seconds", "peak_memory_mb"]
+    for s in COST:
+        assert s.scope == "pair" and s.needs == ("cost",)
+
+
+def test_entry_points_register_every_spec() -> None:
+    found = registry.metrics.all()
+    assert not [b for b in registry.metrics.broken if b.id in FAMILIES]
+    for s in ALL:
+        assert found[s.id] == s
+
+
+def test_compute_functions_return_the_ids_of_the_specs_naming_them() -> None:
+    frames, ga, gb = mv.clean_morph(32, 5)
+    by_compute: dict[str, list[MetricSpec]] = {}
+    for s in ALL:
+        by_compute.setdefault(s.compute, []).append(s)
+    assert len(by_compute) == len(FAMILIES)
+    for compute, specs in by_compute.items():
+        fn = specs[0].load()
+        if specs[0].scope == "view":
+            out = fn(mv.view(frames, ga, gb))
+        else:
+            out = fn(PairData("p", [mv.view(frames, ga, gb)], PairCost(seconds=2.5, peak_memory_mb=300.0)))
+        assert {s.id for s in specs} <= set(out), compute
+        assert all(isinstance(v, float) and np.isfinite(v) for v in out.values()), (compute, out)
+
+
+def test_cost_omits_what_was_not_reported() -> None:
+    from texmorph_metrics.cost import cost
+
+    assert cost(PairData("p", [], PairCost(seconds=1.5, peak_memory_mb=64.0))) == {"seconds": 1.5,
+                                                                                    "peak_memory_mb": 64.0}
+    assert cost(PairData("p", [], PairCost(seconds=3))) == {"seconds": 3.0}
+    assert cost(PairData("p", [])) == {}
+
+
+@pytest.mark.slow
+def test_importing_the_specs_loads_no_heavy_library() -> None:
+    code = ("import sys, texmorph, texmorph_metrics.specs\n"
+            "from texmorph.registry import registry\n"
+            "registry.metric_specs()\n"
+            "print(','.join(m for m in ('cv2', 'skimage', 'colour', 'torch', 'scipy') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "", f"importing the metric specs loaded: {out.stdout.strip()}"

@@ -1,0 +1,121 @@
+"""`texmorph test-method ID`: a checklist any method (built-in or third-party) should pass.
+
+Runs the method on one pair of a split and checks what the runner and the scorer rely
+on: the spec loads, the implementation builds and prepares, frames have the right shape
+and range at every evaluation camera and at times between the grid, rendering is
+deterministic, multiview methods render at cameras they were never asked about, and the
+endpoints are reproduced (a method below 20 dB endpoint PSNR is flagged in tables).
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from .imageio import read_rgba
+from .method import MethodInputs, MethodSpec
+from .runner import check_frame
+from .types import Camera, Split
+
+__all__ = ["check_method", "Check"]
+
+
+@dataclass
+class Check:
+    name: str
+    status: str  # "pass" | "warn" | "fail"
+    detail: str = ""
+
+
+def _psnr(x: np.ndarray, y: np.ndarray, bg: tuple[float, float, float]) -> float:
+    def comp(i: np.ndarray) -> np.ndarray:
+        return i[..., :3] * i[..., 3:] + np.asarray(bg) * (1 - i[..., 3:])
+
+    mse = float(np.mean((comp(x.astype(np.float64)) - comp(y.astype(np.float64))) ** 2))
+    return 100.0 if mse == 0 else min(100.0, 10 * math.log10(1.0 / mse))
+
+
+def _orbit(camera: Camera, degrees: float) -> Camera:
+    """The same camera rotated about the world Z axis (a view nobody asked for)."""
+    a = math.radians(degrees)
+    rot = np.eye(4)
+    rot[:2, :2] = [[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]]
+    return Camera(camera.width, camera.height, camera.fx, camera.fy, camera.cx, camera.cy, rot @ camera.c2w)
+
+
+def check_method(spec: MethodSpec, split: Split, pair_id: str | None = None,
+                 report: Callable[[Check], None] | None = None) -> list[Check]:
+    checks: list[Check] = []
+
+    def add(name: str, ok: bool | None, detail: str = "", warn: bool = False) -> bool:
+        status = "pass" if ok else ("warn" if warn else "fail")
+        c = Check(name, status, detail)
+        checks.append(c)
+        if report:
+            report(c)
+        return bool(ok)
+
+    try:
+        config = spec.make_config()
+        impl = spec.build(config)
+    except Exception as e:
+        add("spec builds its implementation with the default config", False, f"{type(e).__name__}: {e}")
+        return checks
+    add("spec builds its implementation with the default config", True, spec.implementation)
+    pair = split.pair(pair_id) if pair_id else split.pairs[0]
+    inputs = MethodInputs.for_pair(spec, pair, split.resolution, split.background)
+    t0 = time.perf_counter()
+    try:
+        with tempfile.TemporaryDirectory() as work:
+            impl.prepare(inputs, Path(work), lambda *a: None)
+    except Exception as e:
+        add(f"prepare on pair {pair.id}", False, f"{type(e).__name__}: {e}")
+        return checks
+    add(f"prepare on pair {pair.id}", True, f"{time.perf_counter() - t0:.1f} s")
+
+    frames: dict[tuple[str, float], np.ndarray] = {}
+    times = sorted({0.0, 0.37, 0.5, 1.0})
+    try:
+        for cid, cam in pair.cameras.items():
+            for t in times:
+                frames[cid, t] = check_frame(impl.render(cam, t), cam, spec.id, t)
+        add("frames are [H, W, 4] in [0, 1] at every evaluation camera, also between grid times", True,
+            f"{len(frames)} frames, t in {times}")
+    except Exception as e:
+        add("frames are [H, W, 4] in [0, 1] at every evaluation camera, also between grid times", False,
+            f"{type(e).__name__}: {e}")
+        return checks
+
+    cid, cam = next(iter(pair.cameras.items()))
+    again = check_frame(impl.render(cam, 0.37), cam, spec.id, 0.37)
+    add("rendering is deterministic (same camera and t give the same frame)",
+        bool(np.array_equal(again, frames[cid, 0.37])),
+        f"max difference {float(np.abs(again - frames[cid, 0.37]).max()):.3g}")
+
+    if spec.track == "multiview":
+        try:
+            other = _orbit(cam, 17.0)
+            check_frame(impl.render(other, 0.5), other, spec.id, 0.5)
+            add("renders at a camera that is not an evaluation camera (multiview)", True)
+        except Exception as e:
+            add("renders at a camera that is not an evaluation camera (multiview)", False, f"{type(e).__name__}: {e}")
+
+    mid = [frames[c, 0.5] for c in pair.cameras]
+    nonempty = any(float(f[..., 3].max()) > 0 for f in mid)
+    add("the middle frame is not empty", nonempty, "" if nonempty else "all middle frames are entirely transparent",
+        warn=True)
+
+    psnrs = []
+    for c in pair.cameras:
+        psnrs.append(_psnr(frames[c, 0.0], read_rgba(pair.gt_source[c]), split.background))
+        psnrs.append(_psnr(frames[c, 1.0], read_rgba(pair.gt_target[c]), split.background))
+    mean = float(np.mean(psnrs))
+    add("endpoints reproduce A at t = 0 and B at t = 1 (PSNR >= 20 dB, else flagged in tables)", mean >= 20,
+        f"mean endpoint PSNR {mean:.1f} dB", warn=True)
+    return checks
