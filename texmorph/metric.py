@@ -112,10 +112,18 @@ class ViewData:
         return self.frames.shape[0]
 
     def memo(self, key: str, fn: Callable[[], Any]) -> Any:
-        """Compute ``fn()`` once per view under ``key``."""
+        """Compute ``fn()`` once per view under ``key``.
+
+        Keys are namespaced by the package that computes them (``"texmorph_metrics.lab"``);
+        unprefixed keys are the core's (``frames_rgb``, ``ga_rgb``, ``gb_rgb``, ``frame_masks``).
+        """
         if key not in self._cache:
             self._cache[key] = fn()
         return self._cache[key]
+
+    def clear(self) -> None:
+        """Drop the cached intermediates (the scorer does so after each view to keep memory flat)."""
+        self._cache.clear()
 
     def composite(self, img: np.ndarray) -> np.ndarray:
         """``rgb * alpha + bg * (1 - alpha)`` in float64, shape ``[..., 3]``."""

@@ -84,7 +84,7 @@ def score_pair(pred_dir: Path, split: Split, pair: Pair, specs: list[MetricSpec]
                     raise TexmorphError(f"metric function {compute} returned no value for {s.id!r} "
                                         f"(returned {sorted(out)})")
                 per_camera[s.id].append(float(out[s.id]))
-        view._cache.clear()  # keep memory flat: intermediates are per view
+        view.clear()  # keep memory flat: intermediates are per view
         if pair_groups:
             views.append(view)
     values: dict[str, float] = {}

@@ -6,7 +6,6 @@ import subprocess
 import sys
 
 import numpy as np
-import pytest
 
 from texmorph.metric import MetricSpec, PairCost, PairData
 from texmorph.registry import registry
@@ -75,7 +74,6 @@ def test_cost_omits_what_was_not_reported() -> None:
     assert cost(PairData("p", [])) == {}
 
 
-@pytest.mark.slow
 def test_importing_the_specs_loads_no_heavy_library() -> None:
     code = ("import sys, texmorph, texmorph_metrics.specs\n"
             "from texmorph.registry import registry\n"

@@ -1,0 +1,90 @@
+"""Time the scoring of one pair of the mini split (K = 11 frames x 8 views at 128x128).
+
+Runs the cross-fade on the first pair (into a temporary folder), then times:
+  * PNG decoding of the frames and endpoints of one view (texmorph.scoring.load_view),
+  * each metric family on one view (fresh ViewData each repeat, so nothing is cached),
+  * the whole per-pair scoring (texmorph.scoring.score_pair), as `eval` and `score` run it,
+and prints the share of the pair's time spent decoding PNGs.
+
+    .venv/bin/python benchmarks/bench_scoring.py [--split mini] [--repeats 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from texmorph.metric import ViewData
+from texmorph.registry import registry
+from texmorph.runner import evaluate
+from texmorph.scoring import load_view, score_pair
+from texmorph.splits import data_dir, load_split
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--split", default="mini")
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args()
+
+    split = load_split(args.split, data_dir())
+    pair = split.pairs[0]
+    specs = [s for s in registry.metric_specs() if s.scope == "view"]
+    families = defaultdict(list)
+    for s in specs:
+        families[s.compute].append(s.id)
+    W, H = split.resolution
+    print(f"split {split.id}: pair {pair.id}, {len(pair.cameras)} views x K={split.K} frames at {W}x{H}")
+
+    with tempfile.TemporaryDirectory() as tmp:
+        evaluate(registry.method("crossfade"), split, Path(tmp), registry.metric_specs(["seconds"]),
+                 pairs=[pair.id], show_progress=False)
+        pred = Path(tmp) / "crossfade" / split.id / "predictions"
+        cams = list(pair.cameras)
+
+        decode = []
+        for _ in range(args.repeats):
+            t0 = time.perf_counter()
+            views = [load_view(pred, split, pair, c, split.background) for c in cams]
+            decode.append((time.perf_counter() - t0) / len(cams))
+        per_family: dict[str, list[float]] = defaultdict(list)
+        for _ in range(args.repeats):
+            for v in views:
+                fresh = ViewData(v.frames, v.ga, v.gb, split.times, split.background)
+                for compute in families:
+                    fn = registry.metric(families[compute][0]).load()
+                    t0 = time.perf_counter()
+                    fn(fresh)
+                    per_family[compute].append(time.perf_counter() - t0)
+        pair_times = []
+        for _ in range(args.repeats):
+            t0 = time.perf_counter()
+            score_pair(pred, split, pair, specs, split.background)
+            pair_times.append(time.perf_counter() - t0)
+
+    view_decode = float(np.median(decode))
+    fam = {c: float(np.median(ts)) for c, ts in per_family.items()}
+    view_total = view_decode + sum(fam.values())
+    pair_total = float(np.median(pair_times))
+    frames_per_view = split.K + 2
+    print(f"\nper view ({split.K} frames + 2 endpoints):")
+    print(f"  {'PNG decoding':<44} {view_decode * 1e3:8.1f} ms  ({100 * view_decode / view_total:4.1f} %)"
+          f"  = {view_decode / frames_per_view * 1e3:.2f} ms per PNG")
+    for c, t in sorted(fam.items(), key=lambda kv: -kv[1]):
+        name = f"{c.split(':')[1]} ({', '.join(families[c])})"
+        print(f"  {name[:44]:<44} {t * 1e3:8.1f} ms  ({100 * t / view_total:4.1f} %)"
+              f"  = {t / split.K * 1e3:.2f} ms per frame")
+    print(f"  {'sum':<44} {view_total * 1e3:8.1f} ms")
+    print(f"\nper pair ({len(cams)} views, score_pair as eval/score run it): {pair_total:.2f} s; "
+          f"PNG decoding share {100 * view_decode * len(cams) / pair_total:.1f} %")
+    n_pairs = len(split.pairs)
+    print(f"whole split ({n_pairs} pairs, one process): ~{pair_total * n_pairs:.1f} s")
+
+
+if __name__ == "__main__":
+    main()
