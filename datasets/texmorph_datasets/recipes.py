@@ -70,7 +70,7 @@ TEST_RECIPE = SplitRecipe(
 
 MINI_RECIPE = SplitRecipe(
     id="mini",
-    pairs=(_pair("plate", "bowl", "tableware", 0, 1), _pair("apple", "orange", "fruit"),
+    pairs=(_pair("plate", "bowl", "tableware", 0, 3), _pair("apple", "orange", "fruit"),
            _pair("dog", "cow", "quadruped")),
     resolution=(128, 128), n_input=24, n_eval=8, times=DEFAULT_TIMES, spp=64,
 )

@@ -202,7 +202,7 @@ class Atlas:
     >>> atlas = Atlas(64)
     >>> c = atlas.add(np.zeros((16, 32, 3)))
     >>> atlas.to_atlas_uv(c, np.array([[0.0, 0.0], [1.0, 1.0]])).round(4).tolist()
-    [[0.0312, 0.7188], [0.4688, 0.9688]]
+    [[0.0312, 0.7188], [0.5312, 0.9688]]
     """
 
     def __init__(self, size: int, pad: int = 2):

@@ -1,0 +1,24 @@
+"""3D Gaussian splatting engine shared by the point-based methods.
+
+* :class:`Gaussians` — the container (3DGS parametrisation);
+* :func:`render` — gsplat on CUDA, our differentiable rasterizer on the CPU;
+* :func:`fit` — 3DGS fitting of a :class:`~texmorph.types.Capture`;
+* :func:`read_ply` / :func:`write_ply` — the standard 3DGS PLY layout.
+
+docs/gaussians.md describes the design, the semantics and the measured figures.
+"""
+
+from .model import Gaussians, eval_sh, rgb_to_sh, sh_to_rgb
+from .ply import read_ply, write_ply
+from .render import RenderOutput, render
+
+__all__ = ["Gaussians", "render", "RenderOutput", "eval_sh", "rgb_to_sh", "sh_to_rgb", "read_ply", "write_ply",
+           "fit", "FitConfig", "PRESETS", "fit_cached", "evaluate"]
+
+
+def __getattr__(name: str):
+    if name in ("fit", "FitConfig", "PRESETS", "fit_cached", "evaluate"):
+        from . import fitting as _fit
+
+        return getattr(_fit, name)
+    raise AttributeError(name)

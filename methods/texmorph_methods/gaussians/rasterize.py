@@ -1,0 +1,211 @@
+"""EWA projection and the fast differentiable CPU rasterizer (plain PyTorch autograd).
+
+Semantics (shared with :mod:`.reference`, the slow dense twin, and documented in
+docs/gaussians.md):
+
+* projection: ``Sigma2d = J W Sigma W^T J^T + 0.3 I`` with ``J`` the Jacobian of the
+  pinhole projection at the camera-space mean (``x/z`` and ``y/z`` clamped to 1.3x the
+  field of view as in 3DGS and gsplat); Gaussians with ``z <= near`` are culled;
+* a pair (pixel, Gaussian) contributes iff the pixel centre lies within the 3-sigma
+  ellipse (``d^2 <= 9``, Mahalanobis in the 2D covariance) and its
+  ``alpha = min(0.99, opacity * exp(-d^2 / 2))`` is at least 1/255;
+* pairs are composited front to back in the order of the Gaussians' camera depths;
+  a pixel stops at the first pair that would bring its transmittance below 1e-4 (that
+  pair is not drawn), as in 3DGS and gsplat;
+* ``rgb = sum_i w_i c_i + T bg``, ``alpha = sum_i w_i = 1 - T``,
+  ``depth = sum_i w_i z_i / max(alpha, 1e-10)`` with ``w_i = alpha_i prod_{j<i} (1 - alpha_j)``.
+
+The fast path enumerates only the pairs inside each Gaussian's footprint (the bounding
+box of the ellipse where both conditions can hold), sorts them by (pixel, depth) and
+composites with a segmented prefix sum of ``log(1 - alpha)`` in float64.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+
+from texmorph.errors import TexmorphError
+
+__all__ = ["Projected", "project", "rasterize_fast", "RasterOutput", "LOW_PASS", "ALPHA_MIN", "ALPHA_MAX",
+           "T_MIN", "SIGMA_EXTENT", "NEAR_PLANE", "DEFAULT_MAX_PAIRS", "pair_thresholds"]
+
+LOW_PASS = 0.3  # px^2 added to the projected covariance (3DGS / gsplat eps2d)
+ALPHA_MIN = 1.0 / 255.0  # pairs with a smaller alpha are skipped
+ALPHA_MAX = 0.99  # alpha is clamped to this
+T_MIN = 1e-4  # a pixel stops before its transmittance would drop below this
+SIGMA_EXTENT = 3.0  # footprint: the 3-sigma ellipse
+NEAR_PLANE = 0.01  # Gaussians with camera depth z <= this are culled
+DEFAULT_MAX_PAIRS = 40_000_000  # refuse scenes beyond this many (pixel, Gaussian) pairs (~ several GB)
+
+
+@dataclass(eq=False)
+class Projected:
+    """Screen-space Gaussians for one camera (all ``[N, ...]``, differentiable)."""
+
+    means2d: torch.Tensor  # [N, 2] pixel coordinates (x right, y down; pixel (i, j) centre at (j+.5, i+.5))
+    cov2d: torch.Tensor  # [N, 3] (a, b, c) of [[a, b], [b, c]], low-pass included
+    conics: torch.Tensor  # [N, 3] inverse of cov2d, same layout
+    depths: torch.Tensor  # [N] camera-space z (OpenCV, > 0 in front)
+    valid: torch.Tensor  # [N] bool, z > near and a finite, positive-definite cov2d
+
+
+def _check_camera_mats(viewmat: torch.Tensor, K: torch.Tensor) -> None:
+    if tuple(viewmat.shape) != (4, 4) or tuple(K.shape) != (3, 3):
+        raise TexmorphError(f"project: viewmat must be [4, 4] and K [3, 3], got {list(viewmat.shape)} "
+                            f"and {list(K.shape)}")
+
+
+def project(means: torch.Tensor, covars: torch.Tensor, viewmat: torch.Tensor, K: torch.Tensor,
+            width: int, height: int, near: float = NEAR_PLANE, low_pass: float = LOW_PASS) -> Projected:
+    """EWA-project world Gaussians: ``means`` ``[N, 3]``, ``covars`` ``[N, 3, 3]``,
+    ``viewmat`` ``[4, 4]`` (OpenCV world-to-camera), ``K`` ``[3, 3]``."""
+    if means.ndim != 2 or means.shape[1] != 3 or tuple(covars.shape) != (means.shape[0], 3, 3):
+        raise TexmorphError(f"project: need means [N, 3] and covars [N, 3, 3], got {list(means.shape)} "
+                            f"and {list(covars.shape)}")
+    _check_camera_mats(viewmat, K)
+    R, t = viewmat[:3, :3], viewmat[:3, 3]
+    pc = means @ R.T + t
+    cov_c = R @ covars @ R.T
+    tx, ty, tz = pc.unbind(-1)
+    valid = tz > near
+    z = torch.where(valid, tz, torch.ones_like(tz))  # keep culled ones finite (no NaN gradients)
+    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    tan_fovx, tan_fovy = 0.5 * width / fx, 0.5 * height / fy
+    lim_x_pos, lim_x_neg = (width - cx) / fx + 0.3 * tan_fovx, cx / fx + 0.3 * tan_fovx
+    lim_y_pos, lim_y_neg = (height - cy) / fy + 0.3 * tan_fovy, cy / fy + 0.3 * tan_fovy
+    u, v = tx / z, ty / z
+    uc = torch.minimum(torch.maximum(u, -lim_x_neg), lim_x_pos)
+    vc = torch.minimum(torch.maximum(v, -lim_y_neg), lim_y_pos)
+    zero = torch.zeros_like(z)
+    J = torch.stack([fx / z, zero, -fx * uc / z, zero, fy / z, -fy * vc / z], -1).reshape(-1, 2, 3)
+    cov2 = J @ cov_c @ J.transpose(1, 2)
+    a = cov2[:, 0, 0] + low_pass
+    b = cov2[:, 0, 1]
+    c = cov2[:, 1, 1] + low_pass
+    det = a * c - b * b
+    valid = valid & (det > 0) & torch.isfinite(det)
+    det = torch.where(valid, det, torch.ones_like(det))
+    conics = torch.stack([c / det, -b / det, a / det], -1)
+    means2d = torch.stack([fx * u + cx, fy * v + cy], -1)
+    return Projected(means2d, torch.stack([a, b, c], -1), conics, tz, valid)
+
+
+def pair_thresholds(opacities: torch.Tensor) -> torch.Tensor:
+    """Largest ``d^2`` at which a pair can still be drawn: ``min(9, 2 ln(255 o))`` ``[N]``
+    (``alpha >= 1/255`` needs ``o exp(-d^2/2) >= 1/255``; <= 0 means never)."""
+    return torch.clamp(2.0 * torch.log(opacities.clamp_min(1e-30) / ALPHA_MIN), max=SIGMA_EXTENT ** 2)
+
+
+@dataclass(eq=False)
+class RasterOutput:
+    rgb: torch.Tensor  # [H, W, D] composited features over the background
+    alpha: torch.Tensor  # [H, W] accumulated alpha (1 - final transmittance)
+    depth: torch.Tensor  # [H, W] expected depth, sum w z / max(alpha, 1e-10)
+    n_pairs: int  # pairs drawn (after all cuts)
+    n_candidate_pairs: int  # pairs enumerated in the footprints
+
+
+def _segment_starts(pix: torch.Tensor) -> torch.Tensor:
+    """For sorted keys ``pix`` ``[P]``, the index of the first element of each element's run."""
+    P = pix.shape[0]
+    flag = torch.ones(P, dtype=torch.bool)
+    if P > 1:
+        flag[1:] = pix[1:] != pix[:-1]
+    pos = torch.where(flag, torch.arange(P), torch.zeros(P, dtype=torch.long))
+    return torch.cummax(pos, 0).values
+
+
+def _check_raster_inputs(proj: Projected, colors: torch.Tensor, opacities: torch.Tensor,
+                         background: torch.Tensor, width: int, height: int) -> int:
+    n = proj.means2d.shape[0]
+    if colors.ndim != 2 or colors.shape[0] != n or tuple(opacities.shape) != (n,) or \
+            tuple(background.shape) != (colors.shape[1],):
+        raise TexmorphError(
+            f"rasterize: need colors [N, D], opacities [N], background [D] for N = {n} projected Gaussians; "
+            f"got colors {list(colors.shape)}, opacities {list(opacities.shape)}, background "
+            f"{list(background.shape)}")
+    if int(width) <= 0 or int(height) <= 0:
+        raise TexmorphError(f"rasterize: image size must be positive, got {width}x{height}")
+    return n
+
+
+def rasterize_fast(proj: Projected, colors: torch.Tensor, opacities: torch.Tensor, background: torch.Tensor,
+                   width: int, height: int, max_pairs: int = DEFAULT_MAX_PAIRS) -> RasterOutput:
+    """Composite projected Gaussians: ``colors`` ``[N, D]``, ``opacities`` ``[N]`` (in (0, 1)),
+    ``background`` ``[D]``. Differentiable in everything but the (discrete) pair selection."""
+    _check_raster_inputs(proj, colors, opacities, background, width, height)
+    W, H = int(width), int(height)
+    dt = colors.dtype
+    D = colors.shape[1]
+    with torch.no_grad():
+        # 1. candidate Gaussians, in depth order, and their footprint boxes
+        thr = pair_thresholds(opacities.detach())
+        idx = torch.nonzero(proj.valid & (thr > 0)).squeeze(1)
+        idx = idx[torch.argsort(proj.depths.detach()[idx], stable=True)]
+        m2 = proj.means2d.detach()[idx]
+        cv = proj.cov2d.detach()[idx]
+        k = torch.sqrt(thr[idx])
+        ex, ey = k * torch.sqrt(cv[:, 0]), k * torch.sqrt(cv[:, 2])
+        lim = float(4 * max(W, H) + 16)  # far-away centres: clamped for the box only (a superset)
+        mx, my = m2[:, 0].clamp(-lim, lim), m2[:, 1].clamp(-lim, lim)
+        x0 = torch.ceil(mx - ex - 0.5).clamp(0, W).long()
+        x1 = torch.floor(mx + ex - 0.5).clamp(-1, W - 1).long()
+        y0 = torch.ceil(my - ey - 0.5).clamp(0, H).long()
+        y1 = torch.floor(my + ey - 0.5).clamp(-1, H - 1).long()
+        nx, ny = (x1 - x0 + 1).clamp_min(0), (y1 - y0 + 1).clamp_min(0)
+        counts = nx * ny
+        n_cand = int(counts.sum())
+        if n_cand > max_pairs:
+            raise TexmorphError(
+                f"rasterize: {n_cand} (pixel, Gaussian) pairs in the footprints of {len(idx)} Gaussians at "
+                f"{W}x{H} exceeds max_pairs={max_pairs}; lower the resolution, shrink the Gaussians "
+                f"(scale clamp) or raise max_pairs if memory allows (~200 bytes per pair)")
+        # 2. enumerate the pairs (Gaussian rank r = depth order, pixel row / col)
+        r = torch.repeat_interleave(counts)
+        local = torch.arange(n_cand) - (torch.cumsum(counts, 0) - counts)[r]
+        nxr = nx[r]
+        row_in = torch.div(local, nxr, rounding_mode="floor")
+        col = x0[r] + (local - row_in * nxr)
+        row = y0[r] + row_in
+        del local, nxr, row_in
+        px, py = col.to(dt) + 0.5, row.to(dt) + 0.5
+        con = proj.conics.detach()[idx]
+        dx, dy = px - m2[r, 0], py - m2[r, 1]  # unclamped means: exact d^2
+        d2 = con[r, 0] * dx * dx + 2.0 * con[r, 1] * dx * dy + con[r, 2] * dy * dy
+        keep = d2 <= thr[idx][r]
+        # 3. sort by (pixel, depth): pairs are generated in depth order, so a stable sort by pixel
+        pix = (row * W + col)[keep]
+        r, px, py, d2 = r[keep], px[keep], py[keep], d2[keep]
+        pix, order = torch.sort(pix, stable=True)
+        r, px, py, d2 = r[order], px[order], py[order], d2[order]
+        # 4. transmittance cut: drop pairs from the one that would bring T below T_MIN on
+        al = (opacities.detach()[idx][r] * torch.exp(-0.5 * d2)).clamp_max(ALPHA_MAX)
+        lg = torch.log1p(-al.double())
+        cs = torch.cumsum(lg, 0)
+        st = _segment_starts(pix)
+        keep = (cs - (cs[st] - lg[st])) >= math.log(T_MIN)
+        pix, px, py = pix[keep], px[keep], py[keep]
+        gi = idx[r[keep]]
+        st = _segment_starts(pix)
+        del al, lg, cs, d2, r, order, keep
+    n_pairs = int(pix.shape[0])
+    # 5. the differentiable part, on the drawn pairs only
+    params = torch.cat([proj.means2d, proj.conics, opacities[:, None]], 1).index_select(0, gi)
+    dx = px - params[:, 0]
+    dy = py - params[:, 1]
+    d2 = params[:, 2] * dx * dx + 2.0 * params[:, 3] * dx * dy + params[:, 4] * dy * dy
+    alpha = (params[:, 5] * torch.exp(-0.5 * d2)).clamp_max(ALPHA_MAX)
+    lg = torch.log1p(-alpha.double())
+    excl = torch.cumsum(lg, 0) - lg
+    log_t = excl - excl[st]
+    w = alpha * torch.exp(log_t).to(dt)
+    feats = torch.cat([colors, proj.depths[:, None].to(dt), torch.ones_like(proj.depths[:, None], dtype=dt)], 1)
+    contrib = feats.index_select(0, gi) * w[:, None]
+    acc = torch.zeros(H * W, D + 2, dtype=dt).index_add(0, pix, contrib)
+    acc_alpha = acc[:, D + 1]
+    rgb = acc[:, :D] + (1.0 - acc_alpha)[:, None] * background[None, :].to(dt)
+    depth = acc[:, D] / acc_alpha.clamp_min(1e-10)
+    return RasterOutput(rgb.reshape(H, W, D), acc_alpha.reshape(H, W), depth.reshape(H, W), n_pairs, n_cand)

@@ -1,0 +1,144 @@
+"""``render(gaussians, camera)``: one interface, two back ends.
+
+* ``"gsplat"``: ``gsplat.rasterization`` on CUDA (imported only when used; chosen by
+  ``backend="auto"`` when ``torch.cuda.is_available()`` and gsplat imports);
+* ``"cpu"``: our differentiable rasterizer (:func:`.rasterize.rasterize_fast`);
+* ``"reference"``: the dense twin (:func:`.reference.rasterize_reference`), tiny scenes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import torch
+
+from texmorph.errors import TexmorphError
+from texmorph.types import Camera
+
+from .model import Gaussians, covariance_3d, eval_sh, num_sh_bases
+from .rasterize import DEFAULT_MAX_PAIRS, LOW_PASS, NEAR_PLANE, Projected, project, rasterize_fast
+
+__all__ = ["RenderOutput", "render", "camera_tensors", "gaussian_colors", "BACKENDS", "resolve_backend"]
+
+BACKENDS = ("auto", "cpu", "reference", "gsplat")
+
+
+@dataclass(eq=False)
+class RenderOutput:
+    rgb: torch.Tensor  # [H, W, 3] colour composited over the background (sRGB, as trained)
+    alpha: torch.Tensor  # [H, W] accumulated alpha
+    depth: torch.Tensor  # [H, W] expected camera z-depth (sum w z / alpha; meaningless where alpha ~ 0)
+    means2d: torch.Tensor  # [N, 2] projected centres (pixels); call .retain_grad() before backward
+    visible: torch.Tensor  # [N] bool, the Gaussian is in front of the camera and was projected
+    n_pairs: int  # (pixel, Gaussian) pairs drawn (-1 where the back end does not say)
+    backend: str  # "cpu", "reference" or "gsplat"
+
+
+def camera_tensors(camera: Camera, dtype: torch.dtype = torch.float32,
+                   device: torch.device | str = "cpu") -> tuple[torch.Tensor, torch.Tensor]:
+    """(viewmat ``[4, 4]`` OpenCV world-to-camera, K ``[3, 3]``) as tensors."""
+    return (torch.as_tensor(camera.opencv_w2c(), dtype=dtype, device=device),
+            torch.as_tensor(camera.K, dtype=dtype, device=device))
+
+
+def gaussian_colors(g: Gaussians, camera: Camera, sh_degree: int) -> torch.Tensor:
+    """RGB ``[N, 3]`` seen from ``camera``: ``max(SH(dir) + 0.5, 0)``, dir = unit(mean - camera centre)."""
+    campos = torch.as_tensor(camera.position, dtype=g.dtype, device=g.device)
+    dirs = g.means - campos
+    dirs = dirs / dirs.norm(dim=1, keepdim=True).clamp_min(1e-12)
+    return torch.clamp_min(eval_sh(sh_degree, g.sh, dirs) + 0.5, 0.0)
+
+
+def _gsplat_available() -> bool:
+    if not torch.cuda.is_available():
+        return False
+    try:
+        import gsplat  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def resolve_backend(backend: str) -> str:
+    if backend not in BACKENDS:
+        raise TexmorphError(f"Unknown render backend {backend!r}. Available: {', '.join(BACKENDS)}")
+    if backend == "auto":
+        return "gsplat" if _gsplat_available() else "cpu"
+    return backend
+
+
+def _background(background: Sequence[float] | torch.Tensor, dtype, device) -> torch.Tensor:
+    bg = torch.as_tensor(background, dtype=dtype, device=device).reshape(-1)
+    if bg.shape != (3,):
+        raise TexmorphError(f"background must be 3 values (RGB), got shape {list(bg.shape)}")
+    return bg
+
+
+def render(gaussians: Gaussians, camera: Camera, background: Sequence[float] | torch.Tensor = (1.0, 1.0, 1.0),
+           sh_degree: int | None = None, backend: str = "auto",
+           max_pairs: int = DEFAULT_MAX_PAIRS) -> RenderOutput:
+    """Render ``gaussians`` from ``camera`` (differentiable).
+
+    ``sh_degree`` (default: all stored) uses the first ``(sh_degree + 1)^2`` coefficients.
+
+    >>> from texmorph.types import Camera
+    >>> g = Gaussians.random(200, seed=0)
+    >>> out = render(g, Camera.look_at([2.7, 0, 0], width=32, height=24, fov_x_deg=45), backend="cpu")
+    >>> tuple(out.rgb.shape), tuple(out.alpha.shape), tuple(out.depth.shape)
+    ((24, 32, 3), (24, 32), (24, 32))
+    """
+    deg = gaussians.sh_degree if sh_degree is None else int(sh_degree)
+    if deg > gaussians.sh_degree or deg < 0:
+        raise TexmorphError(f"render: sh_degree={deg} but the Gaussians store degree {gaussians.sh_degree} "
+                            f"(use 0..{gaussians.sh_degree})")
+    be = resolve_backend(backend)
+    bg = _background(background, gaussians.dtype, gaussians.device)
+    if be == "gsplat":
+        return _render_gsplat(gaussians, camera, bg, deg)
+    if gaussians.device.type != "cpu":
+        raise TexmorphError(f"the {be!r} back end runs on the CPU; the Gaussians are on {gaussians.device}")
+    viewmat, K = camera_tensors(camera, gaussians.dtype)
+    covars = covariance_3d(gaussians.quats, gaussians.scales)
+    proj = project(gaussians.means, covars, viewmat, K, camera.width, camera.height)
+    colors = gaussian_colors(gaussians, camera, deg)
+    opac = gaussians.opacities
+    if be == "cpu":
+        out = rasterize_fast(proj, colors, opac, bg, camera.width, camera.height, max_pairs=max_pairs)
+    else:
+        from .reference import rasterize_reference
+
+        out = rasterize_reference(proj, colors, opac, bg, camera.width, camera.height)
+    return RenderOutput(out.rgb, out.alpha, out.depth, proj.means2d, proj.valid, out.n_pairs, be)
+
+
+def project_gaussians(gaussians: Gaussians, camera: Camera) -> Projected:
+    """Our EWA projection of ``gaussians`` for ``camera`` (for tests and tools)."""
+    viewmat, K = camera_tensors(camera, gaussians.dtype, gaussians.device)
+    return project(gaussians.means, covariance_3d(gaussians.quats, gaussians.scales), viewmat, K,
+                   camera.width, camera.height)
+
+
+def _render_gsplat(g: Gaussians, camera: Camera, bg: torch.Tensor, deg: int) -> RenderOutput:
+    """gsplat >= 1.0 ``rasterization`` (untested here: no CUDA on the development machine)."""
+    import gsplat
+
+    dev = g.device
+    if dev.type != "cuda":
+        raise TexmorphError(f"the gsplat back end needs the Gaussians on a CUDA device, got {dev} "
+                            f"(use g.to('cuda'))")
+    viewmat, K = camera_tensors(camera, torch.float32, dev)
+    k = num_sh_bases(deg)
+    colors, alphas, meta = gsplat.rasterization(
+        means=g.means, quats=g.quats, scales=g.scales, opacities=g.opacities, colors=g.sh[:, :k],
+        viewmats=viewmat[None], Ks=K[None], width=camera.width, height=camera.height,
+        near_plane=NEAR_PLANE, eps2d=LOW_PASS, sh_degree=deg, packed=False, render_mode="RGB+ED",
+        rasterize_mode="classic")
+    alpha = alphas[0, ..., 0]
+    rgb = colors[0, ..., :3] + (1.0 - alpha)[..., None] * bg  # no `backgrounds=`: D would be 4 here
+    depth = colors[0, ..., 3]  # "ED": gsplat already divides by alpha.clamp(min=1e-10)
+    means2d = meta["means2d"]
+    means2d = means2d[0] if means2d.ndim == 3 else means2d
+    radii = meta["radii"][0]
+    visible = (radii > 0).all(-1) if radii.ndim == 2 else radii > 0
+    return RenderOutput(rgb, alpha, depth, means2d, visible, -1, "gsplat")

@@ -1,0 +1,146 @@
+"""The built-in split recipes: cheap to list, readable by Split.load, deterministic."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from texmorph_datasets.recipes import MINI, MINI_RECIPE, TEST, TEST_RECIPE
+
+
+def test_recipes_import_only_texmorph():
+    code = ("import sys, texmorph_datasets.recipes as r\n"
+            "heavy = [m for m in ('mitsuba', 'drjit', 'trimesh', 'PIL', 'scipy') if m in sys.modules]\n"
+            "print('HEAVY', heavy, r.TEST.id, r.MINI.id)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert "HEAVY [] test mini" in out
+
+
+def test_specs_match_recipes():
+    for spec, recipe in ((TEST, TEST_RECIPE), (MINI, MINI_RECIPE)):
+        assert spec.pairs == len(recipe.pairs) and spec.K == len(recipe.times)
+        assert spec.resolution == recipe.resolution
+    assert MINI.K == 11 and MINI_RECIPE.n_input >= 24 and MINI_RECIPE.n_eval == 8
+    assert TEST.K == 5 and TEST_RECIPE.times == (0.0, 0.25, 0.5, 0.75, 1.0)
+
+
+@pytest.mark.parametrize("recipe", [TEST_RECIPE, MINI_RECIPE], ids=["test", "mini"])
+def test_eval_cameras_never_input_views(recipe):
+    from texmorph_datasets.cameras import input_and_eval_cameras, min_separation_deg
+
+    inputs, evals = input_and_eval_cameras(recipe.n_input, recipe.n_eval, recipe.resolution, recipe.radius,
+                                           recipe.fov_x_deg, recipe.eval_elevation_deg)
+    assert len(inputs) == recipe.n_input and [c.id for c in evals] == [f"ring-{k:02d}" for k in range(recipe.n_eval)]
+    sep = min_separation_deg(np.array([c.position for c in inputs]), np.array([c.position for c in evals]))
+    assert sep >= 5.0
+    assert not any(np.allclose(a.c2w, b.c2w, atol=1e-3) for a in inputs for b in evals)
+
+
+def test_objects_fill_the_frame():
+    """Every point of the unit sphere projects inside the image (objects are never cut off)."""
+    from texmorph_datasets.cameras import input_and_eval_cameras
+
+    inputs, evals = input_and_eval_cameras(24, 8, (128, 128), 2.7, 45.0, 20.0)
+    rng = np.random.default_rng(0)
+    pts = rng.normal(size=(2000, 3))
+    pts /= np.linalg.norm(pts, axis=1, keepdims=True)
+    for cam in inputs + evals:
+        uv = cam.project(pts)
+        assert uv.min() > 0 and uv.max() < 128
+
+
+def _file_hashes(root: Path) -> dict[str, str]:
+    return {p.relative_to(root).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+_BUILD = ("import sys\nfrom pathlib import Path\nfrom texmorph.splits import build_split\n"
+          "from texmorph_datasets.recipes import TEST\n"
+          "print(build_split(TEST, Path(sys.argv[1])))\n")
+
+
+@pytest.fixture(scope="module")
+def built_twice(tmp_path_factory):
+    """The test split built in this process and again in a fresh one (Mitsuba determinism
+    across processes, not just within one)."""
+    from texmorph.splits import build_split
+
+    a_data, b_data = tmp_path_factory.mktemp("a"), tmp_path_factory.mktemp("b")
+    calls = []
+    a = build_split(TEST, a_data, lambda d, t, m: calls.append((d, t, m)))
+    out = subprocess.run([sys.executable, "-c", _BUILD, str(b_data)], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    return a, Path(out.stdout.strip().splitlines()[-1]), calls
+
+
+@pytest.mark.slow
+def test_build_is_deterministic(built_twice):
+    a, b, _ = built_twice
+    ha, hb = _file_hashes(a), _file_hashes(b)
+    assert ha.keys() == hb.keys()
+    diff = [k for k in ha if ha[k] != hb[k]]
+    assert not diff, diff[:10]
+    assert json.loads((a / "split.json").read_text())["sha256"] == json.loads((b / "split.json").read_text())["sha256"]
+
+
+@pytest.mark.slow
+def test_built_split_layout(built_twice):
+    from texmorph.imageio import inspect_png, read_rgba
+    from texmorph.splits import verify_split
+    from texmorph.types import Split
+
+    root, _, calls = built_twice
+    verify_split(root)
+    split = Split.load(root)
+    doc = json.loads((root / "split.json").read_text())
+    assert doc["format"] == "texmorph-split" and doc["format_version"] == 1 and doc["id"] == "test"
+    assert split.times == TEST_RECIPE.times and split.resolution == (64, 64) and split.background == (1, 1, 1)
+    assert doc["render"]["variant"] in ("llvm_ad_rgb", "scalar_rgb") and doc["render"]["spp"] == TEST_RECIPE.spp
+    assert [p.id for p in split.pairs] == ["plate-bowl", "apple-orange"]
+    assert calls[-1][0] == calls[-1][1] == 4 * (8 + 3)  # progress counts views
+    for pair in split.pairs:
+        assert pair.category == (pair.id.split("-")[0], pair.id.split("-")[1])
+        for cap in (pair.source, pair.target):
+            assert len(cap) == 8 and cap.mesh_path is not None and cap.parts_path is not None
+            assert cap.meta["licence"] and cap.meta["category"] in pair.category
+            parts = json.loads(cap.parts_path.read_text())
+            assert len(parts["face_labels"]) > 0
+            imgs = cap.load_images()
+            assert imgs.shape == (8, 64, 64, 4)
+            assert imgs[..., 3].max() == 1.0 and imgs[:, 0, 0, 3].max() == 0.0  # object on transparent bg
+            assert 0.05 < imgs[..., 3].mean() < 0.9
+            for cam in cap.cameras:
+                assert not any(np.allclose(cam.c2w, ec.c2w, atol=1e-3) for ec in pair.cameras.values())
+        assert list(pair.cameras) == ["ring-00", "ring-01", "ring-02"]
+        for cid in pair.cameras:
+            for path in (pair.gt_source[cid], pair.gt_target[cid]):
+                assert inspect_png(path)[0] is None
+                assert read_rgba(path).shape == (64, 64, 4)
+
+
+@pytest.mark.slow
+def test_depth_matches_geometry(built_twice):
+    """Stored depth agrees with the GT mesh: the depth at the object's nearest pixel is
+    about the camera distance minus the mesh's extent toward the camera."""
+    from PIL import Image
+
+    from texmorph.types import Split
+
+    root, _, _ = built_twice
+    cap = Split.load(root).pairs[1].source  # the apple
+    doc = json.loads((cap.root / "transforms_train.json").read_text())
+    import trimesh
+
+    mesh = trimesh.load(cap.mesh_path, process=False)
+    for frame, cam in zip(doc["frames"][:3], cap.cameras):
+        d = np.asarray(Image.open(cap.root / frame["depth_file_path"]), dtype=np.float64) * doc["depth_unit_scale_factor"]
+        w2c = cam.opencv_w2c()
+        z = mesh.vertices @ w2c[:3, :3].T + w2c[:3, 3]
+        assert abs(d[d > 0].min() - z[:, 2].min()) < 0.05
+        assert d[d > 0].max() <= z[:, 2].max() + 0.05
