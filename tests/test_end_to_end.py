@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from conftest import texmorph_cli
+from texmorph_testing import texmorph_cli
 
 pytestmark = pytest.mark.slow
 
@@ -64,13 +64,19 @@ def test_eval_export_score_leaderboard(test_split, texmorph_home, tmp_path):
     assert json.loads((export / "split.json").read_text())["sha256"] == test_split.sha256
     pred = tmp_path / "pred"
     independent_crossfade(export, pred)
+    ours_dir = runs / "crossfade" / "test" / "predictions"
+    worst = max(int(np.abs(np.asarray(Image.open(f), np.int16)
+                           - np.asarray(Image.open(ours_dir / f.relative_to(pred)), np.int16)).max())
+                for f in pred.rglob("*.png"))
+    assert worst <= 1  # the two cross-fades agree up to 8-bit rounding (in fact exactly, both round once)
     r = texmorph_cli("score", str(pred), "--split", "test", env=env)
     assert r.returncode == 0, r.stderr
     theirs = json.loads((pred / "results.json").read_text())
     for metric, ours in res["aggregate"].items():
         if metric in ("seconds", "peak_memory_mb"):
             continue
-        assert theirs["aggregate"][metric] == pytest.approx(ours, rel=1e-3, abs=1e-3), metric
+        # optical flow amplifies a 1/255 difference (ΔE max moves by ~0.5 %), hence equal frames above
+        assert theirs["aggregate"][metric] == pytest.approx(ours, rel=1e-6, abs=1e-9), metric
     r = texmorph_cli("score", str(pred), "--split", "test", env=env)
     assert r.returncode == 2 and "--overwrite" in r.stderr
 

@@ -79,8 +79,9 @@ def inspect_png(path: str | Path) -> tuple[str | None, dict]:
     return None, info
 
 
-def read_rgba(path: str | Path, background: tuple[float, float, float] | None = None) -> np.ndarray:
-    """Read an 8-bit RGB(A) PNG as float32 ``[H, W, 4]`` in [0, 1].
+def read_rgba(path: str | Path, background: tuple[float, float, float] | None = None,
+              dtype: type = np.float32) -> np.ndarray:
+    """Read an 8-bit RGB(A) PNG as float ``[H, W, 4]`` in [0, 1] (float32 unless ``dtype``).
 
     An RGB file gets its alpha from ``background`` (see :func:`rgb_to_rgba`); without a
     background an RGB file is opaque.
@@ -91,12 +92,12 @@ def read_rgba(path: str | Path, background: tuple[float, float, float] | None = 
         im.load()
         if im.mode not in ("RGBA", "RGB"):
             raise TexmorphError(f"{path}: expected an 8-bit RGBA or RGB PNG, got mode {im.mode!r}")
-        arr = np.asarray(im, dtype=np.float32) / 255.0
+        arr = np.asarray(im, dtype=dtype) / dtype(255.0)
     if arr.shape[-1] == 3:
         if background is None:
             arr = np.concatenate([arr, np.ones_like(arr[..., :1])], axis=-1)
         else:
-            arr = rgb_to_rgba(arr, background).astype(np.float32)
+            arr = rgb_to_rgba(arr, background).astype(dtype)
     return arr
 
 

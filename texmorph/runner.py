@@ -96,7 +96,8 @@ def check_frame(img: Any, camera: Camera, method_id: str, t: float) -> np.ndarra
     if arr.shape != want:
         raise TexmorphError(f"method {method_id!r} rendered shape {list(arr.shape)} at camera {camera.id!r}, "
                             f"t={t:g}; expected {list(want)} (H, W, RGBA)")
-    arr = arr.astype(np.float32, copy=False)
+    if arr.dtype != np.float64:  # float64 is kept: rounding to 8 bits happens once, at the end
+        arr = arr.astype(np.float32, copy=False)
     if not np.all(np.isfinite(arr)):
         raise TexmorphError(f"method {method_id!r} rendered non-finite values at camera {camera.id!r}, t={t:g}")
     lo, hi = float(arr.min()), float(arr.max())

@@ -40,7 +40,7 @@ def premultiplied_blend(a: np.ndarray, b: np.ndarray, t: float, space: str = "sr
     rgb = np.divide(prem, alpha, out=np.zeros_like(prem), where=alpha > 0)
     if space == "linear":
         rgb = linear_to_srgb(rgb)
-    return np.concatenate([np.clip(rgb, 0, 1), alpha], axis=-1).astype(np.float32)
+    return np.concatenate([np.clip(rgb, 0, 1), alpha], axis=-1)
 
 
 class _EndpointMethod:
@@ -54,7 +54,9 @@ class _EndpointMethod:
     def prepare(self, inputs: MethodInputs, workdir: Path, progress: Any) -> None:
         if not inputs.endpoints:
             raise TexmorphError(f"method {self.spec.id!r} needs the endpoint images (image-pair track)")
-        self._ends = {cid: (read_rgba(pa), read_rgba(pb)) for cid, (pa, pb) in inputs.endpoints.items()}
+        # float64, so that blending and the final rounding to 8 bits happen at full precision
+        self._ends = {cid: (read_rgba(pa, dtype=np.float64), read_rgba(pb, dtype=np.float64))
+                      for cid, (pa, pb) in inputs.endpoints.items()}
         self._cams = dict(inputs.cameras)
 
     def endpoints(self, camera: Camera) -> tuple[np.ndarray, np.ndarray]:

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import texmorph_cli
+from texmorph_testing import texmorph_cli
 from texmorph import TexmorphError, UnknownIdError
 from texmorph.registry import registry
 

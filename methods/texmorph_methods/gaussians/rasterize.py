@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
 from texmorph.errors import TexmorphError
@@ -108,14 +109,87 @@ class RasterOutput:
     n_candidate_pairs: int  # pairs enumerated in the footprints
 
 
-def _segment_starts(pix: torch.Tensor) -> torch.Tensor:
-    """For sorted keys ``pix`` ``[P]``, the index of the first element of each element's run."""
-    P = pix.shape[0]
-    flag = torch.ones(P, dtype=torch.bool)
-    if P > 1:
-        flag[1:] = pix[1:] != pix[:-1]
-    pos = torch.where(flag, torch.arange(P), torch.zeros(P, dtype=torch.long))
-    return torch.cummax(pos, 0).values
+def _stable_argsort_small(keys: torch.Tensor) -> torch.Tensor:
+    """Stable argsort of non-negative int64 ``keys`` ``[P]`` below 2^32: LSD radix sort with
+    numpy's 16-bit radix argsort (about 10x faster than a comparison sort here)."""
+    k = keys.numpy()
+    if k.size == 0:
+        return torch.zeros(0, dtype=torch.long)
+    top = int(k.max())
+    if top >= 2 ** 32:
+        return torch.sort(keys, stable=True).indices
+    order = np.argsort((k & 0xFFFF).astype(np.uint16), kind="stable")
+    if top >= 2 ** 16:
+        high = (k[order] >> 16).astype(np.uint16)
+        order = order[np.argsort(high, kind="stable")]
+    return torch.from_numpy(order)
+
+
+def _segments(pix: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """For sorted keys ``pix`` ``[P]``: (first index, last index) of each element's run."""
+    _, counts = torch.unique_consecutive(pix, return_counts=True)
+    ends = torch.cumsum(counts, 0)
+    return torch.repeat_interleave(ends - counts, counts), torch.repeat_interleave(ends - 1, counts)
+
+
+class _Composite(torch.autograd.Function):
+    """Front-to-back compositing of sorted pairs, with a hand-written backward.
+
+    Inputs: ``params`` ``[N, 6]`` (mx, my, conic a, b, c, opacity), ``feats`` ``[N, F]``;
+    per pair (sorted by pixel, then depth): Gaussian ``gi``, pixel ``pix``, pixel centre
+    ``pxy`` ``[P, 2]``. Output ``[n_pix, F + 1]``: ``sum w f`` and ``sum w``. The pairs past
+    the transmittance cut are dropped here (saved indices refer to the kept ones).
+    """
+
+    @staticmethod
+    def forward(ctx, params, feats, gi, pix, pxy, n_pix, stats):
+        q = params.index_select(0, gi)
+        dx, dy = pxy[:, 0] - q[:, 0], pxy[:, 1] - q[:, 1]
+        d2 = q[:, 2] * dx * dx + 2.0 * q[:, 3] * dx * dy + q[:, 4] * dy * dy
+        e = torch.exp(-0.5 * d2)
+        g = q[:, 5] * e
+        alpha = g.clamp_max(ALPHA_MAX)
+        lg = torch.log1p(-alpha.double())
+        cs = torch.cumsum(lg, 0)
+        st, _ = _segments(pix)
+        keep = (cs - (cs[st] - lg[st])) >= math.log(T_MIN)  # inclusive: T after this pair
+        if not bool(keep.all()):
+            kk = torch.nonzero(keep).squeeze(1)
+            gi, pix, dx, dy, e, g, alpha, lg = (t.index_select(0, kk) for t in (gi, pix, dx, dy, e, g, alpha, lg))
+            cs = torch.cumsum(lg, 0)
+            st, _ = _segments(pix)
+        excl = cs - lg
+        T = torch.exp(excl - excl[st]).to(alpha.dtype)
+        w = alpha * T
+        F = feats.shape[1]
+        out = torch.zeros(n_pix, F + 1, dtype=feats.dtype)
+        out[:, :F].index_add_(0, pix, feats.index_select(0, gi) * w[:, None])
+        out[:, F].index_add_(0, pix, w)
+        ctx.save_for_backward(params, feats, gi, pix, dx, dy, e, g, alpha, T, w)
+        stats["n_pairs"] = int(gi.shape[0])
+        return out
+
+    @staticmethod
+    def backward(ctx, grad_out):
+        params, feats, gi, pix, dx, dy, e, g, alpha, T, w = ctx.saved_tensors
+        F = feats.shape[1]
+        G = grad_out.index_select(0, pix)  # [P, F + 1]
+        grad_feats = torch.zeros_like(feats).index_add_(0, gi, G[:, :F] * w[:, None])
+        v = (G[:, :F] * feats.index_select(0, gi)).sum(1) + G[:, F]  # dL/dw per pair
+        cwv = torch.cumsum((w * v).double(), 0)
+        _, last = _segments(pix)
+        behind = (cwv[last] - cwv).to(w.dtype)  # sum of w v over the later pairs of the pixel
+        d_alpha = T * v - behind / (1.0 - alpha)
+        d_g = torch.where(g < ALPHA_MAX, d_alpha, torch.zeros_like(d_alpha))
+        d_d2 = -0.5 * d_g * g
+        q = params.index_select(0, gi)
+        grads = torch.stack([
+            -2.0 * d_d2 * (q[:, 2] * dx + q[:, 3] * dy),
+            -2.0 * d_d2 * (q[:, 3] * dx + q[:, 4] * dy),
+            d_d2 * dx * dx, 2.0 * d_d2 * dx * dy, d_d2 * dy * dy,
+            d_g * e], 1)
+        grad_params = torch.zeros_like(params).index_add_(0, gi, grads)
+        return grad_params, grad_feats, None, None, None, None, None
 
 
 def _check_raster_inputs(proj: Projected, colors: torch.Tensor, opacities: torch.Tensor,
@@ -165,47 +239,34 @@ def rasterize_fast(proj: Projected, colors: torch.Tensor, opacities: torch.Tenso
                 f"(scale clamp) or raise max_pairs if memory allows (~200 bytes per pair)")
         # 2. enumerate the pairs (Gaussian rank r = depth order, pixel row / col)
         r = torch.repeat_interleave(counts)
-        local = torch.arange(n_cand) - (torch.cumsum(counts, 0) - counts)[r]
-        nxr = nx[r]
-        row_in = torch.div(local, nxr, rounding_mode="floor")
-        col = x0[r] + (local - row_in * nxr)
-        row = y0[r] + row_in
-        del local, nxr, row_in
-        px, py = col.to(dt) + 0.5, row.to(dt) + 0.5
+        ints = torch.stack([x0, y0, nx, torch.cumsum(counts, 0) - counts], 1).index_select(0, r)
+        local = torch.arange(n_cand) - ints[:, 3]
+        row_in = torch.div(local, ints[:, 2], rounding_mode="floor")
+        col = ints[:, 0] + (local - row_in * ints[:, 2])
+        row = ints[:, 1] + row_in
+        del local, row_in, ints
         con = proj.conics.detach()[idx]
-        dx, dy = px - m2[r, 0], py - m2[r, 1]  # unclamped means: exact d^2
-        d2 = con[r, 0] * dx * dx + 2.0 * con[r, 1] * dx * dy + con[r, 2] * dy * dy
-        keep = d2 <= thr[idx][r]
-        # 3. sort by (pixel, depth): pairs are generated in depth order, so a stable sort by pixel
-        pix = (row * W + col)[keep]
-        r, px, py, d2 = r[keep], px[keep], py[keep], d2[keep]
-        pix, order = torch.sort(pix, stable=True)
-        r, px, py, d2 = r[order], px[order], py[order], d2[order]
-        # 4. transmittance cut: drop pairs from the one that would bring T below T_MIN on
-        al = (opacities.detach()[idx][r] * torch.exp(-0.5 * d2)).clamp_max(ALPHA_MAX)
-        lg = torch.log1p(-al.double())
-        cs = torch.cumsum(lg, 0)
-        st = _segment_starts(pix)
-        keep = (cs - (cs[st] - lg[st])) >= math.log(T_MIN)
-        pix, px, py = pix[keep], px[keep], py[keep]
-        gi = idx[r[keep]]
-        st = _segment_starts(pix)
-        del al, lg, cs, d2, r, order, keep
-    n_pairs = int(pix.shape[0])
-    # 5. the differentiable part, on the drawn pairs only
-    params = torch.cat([proj.means2d, proj.conics, opacities[:, None]], 1).index_select(0, gi)
-    dx = px - params[:, 0]
-    dy = py - params[:, 1]
-    d2 = params[:, 2] * dx * dx + 2.0 * params[:, 3] * dx * dy + params[:, 4] * dy * dy
-    alpha = (params[:, 5] * torch.exp(-0.5 * d2)).clamp_max(ALPHA_MAX)
-    lg = torch.log1p(-alpha.double())
-    excl = torch.cumsum(lg, 0) - lg
-    log_t = excl - excl[st]
-    w = alpha * torch.exp(log_t).to(dt)
-    feats = torch.cat([colors, proj.depths[:, None].to(dt), torch.ones_like(proj.depths[:, None], dtype=dt)], 1)
-    contrib = feats.index_select(0, gi) * w[:, None]
-    acc = torch.zeros(H * W, D + 2, dtype=dt).index_add(0, pix, contrib)
+        fl = torch.cat([m2, con, thr[idx][:, None]], 1).index_select(0, r)
+        px, py = col.to(dt) + 0.5, row.to(dt) + 0.5
+        dx, dy = px - fl[:, 0], py - fl[:, 1]  # unclamped means: exact d^2
+        d2 = fl[:, 2] * dx * dx + 2.0 * fl[:, 3] * dx * dy + fl[:, 4] * dy * dy
+        kept = torch.nonzero(d2 <= fl[:, 5]).squeeze(1)
+        del fl, dx, dy, d2
+        # 3. sort by (pixel, depth): pairs come in depth order, so a stable sort by pixel
+        pix = (row * W + col).index_select(0, kept)
+        order = _stable_argsort_small(pix)
+        pix = pix.index_select(0, order)
+        sel = kept.index_select(0, order)
+        pxy = torch.stack([px, py], 1).index_select(0, sel)
+        gi = idx.index_select(0, r.index_select(0, sel))
+        del r, px, py, col, row, kept, order, sel
+    # 4. the differentiable compositing (transmittance cut inside)
+    params = torch.cat([proj.means2d, proj.conics, opacities[:, None]], 1)
+    feats = torch.cat([colors, proj.depths[:, None].to(dt)], 1)
+    stats: dict = {}
+    acc = _Composite.apply(params, feats, gi, pix, pxy, H * W, stats)
     acc_alpha = acc[:, D + 1]
     rgb = acc[:, :D] + (1.0 - acc_alpha)[:, None] * background[None, :].to(dt)
     depth = acc[:, D] / acc_alpha.clamp_min(1e-10)
+    n_pairs = stats["n_pairs"]
     return RasterOutput(rgb.reshape(H, W, D), acc_alpha.reshape(H, W), depth.reshape(H, W), n_pairs, n_cand)
