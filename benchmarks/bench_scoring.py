@@ -80,6 +80,8 @@ def main() -> None:
         print(f"  {name[:44]:<44} {t * 1e3:8.1f} ms  ({100 * t / view_total:4.1f} %)"
               f"  = {t / split.K * 1e3:.2f} ms per frame")
     print(f"  {'sum':<44} {view_total * 1e3:8.1f} ms")
+    print("  (intermediates shared through ViewData.memo, e.g. the SSIM table, are charged to the family that "
+          "runs first)")
     print(f"\nper pair ({len(cams)} views, score_pair as eval/score run it): {pair_total:.2f} s; "
           f"PNG decoding share {100 * view_decode * len(cams) / pair_total:.1f} %")
     n_pairs = len(split.pairs)

@@ -102,7 +102,7 @@ def _progress_bar(desc: str) -> Any:
     bar = tqdm(desc=desc, unit="view", dynamic_ncols=True)
 
     def cb(done: float, total: float, msg: str) -> None:
-        bar.total = total
+        bar.total = int(total)
         bar.n = done
         bar.set_postfix_str(msg[:40])
         bar.refresh()
@@ -223,6 +223,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
               file=sys.stderr)
     print(results_table(outcome.results, specs))
     print(f"\nresults: {outcome.results_path} ({outcome.write_status})")
+    if outcome.sheets:
+        print(f"pictures: {outcome.sheets[0].parent}/ ({len(outcome.sheets)} contact sheet(s): GT A, frames, GT B)")
     if outcome.failed:
         print(f"{len(outcome.failed)} pair(s) failed: {', '.join(outcome.failed)} (errors in the results file; "
               "re-run the same command to retry them)", file=sys.stderr)

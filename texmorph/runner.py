@@ -8,6 +8,7 @@ Layout under ``out/<method>/<split>/`` (append-only, resumable)::
     work/<pair>/          the method's scratch space (caches, checkpoints)
     .scores/<pair>.json   per-pair scores keyed by frame hashes and metric versions
     results.json          the scored results
+    sheets/<pair>.png     contact sheet: GT A, the K frames, GT B, for up to three cameras
 
 A pair's frames are rendered into a hidden folder and renamed into place when complete,
 so an interrupted run never leaves a pair that looks finished but is not.
@@ -45,6 +46,7 @@ __all__ = ["evaluate", "EvalOutcome", "render_pair", "check_frame", "run_dir"]
 class EvalOutcome:
     results: dict[str, Any]
     results_path: Path
+    sheets: list[Path]
     failed: list[str]
     resumed: list[str]
     write_status: str
@@ -268,7 +270,10 @@ def evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Metr
                         device=", ".join(devices))
     res_path = root / "results.json"
     status = write_results(res_path, doc, keep_previous=True)
-    return EvalOutcome(doc, res_path, score.failed, resumed, status)
+    from .sheets import write_sheets
+
+    sheets = write_sheets(pred, split, ok, root / "sheets")
+    return EvalOutcome(doc, res_path, sheets, score.failed, resumed, status)
 
 
 def _hardware() -> str:

@@ -107,6 +107,7 @@ class RasterOutput:
     depth: torch.Tensor  # [H, W] expected depth, sum w z / max(alpha, 1e-10)
     n_pairs: int  # pairs drawn (after all cuts)
     n_candidate_pairs: int  # pairs enumerated in the footprints
+    touched: torch.Tensor  # [N] bool, the Gaussian's footprint box meets the image (3DGS: radii > 0)
 
 
 def _stable_argsort_small(keys: torch.Tensor) -> torch.Tensor:
@@ -268,5 +269,7 @@ def rasterize_fast(proj: Projected, colors: torch.Tensor, opacities: torch.Tenso
     acc_alpha = acc[:, D + 1]
     rgb = acc[:, :D] + (1.0 - acc_alpha)[:, None] * background[None, :].to(dt)
     depth = acc[:, D] / acc_alpha.clamp_min(1e-10)
-    n_pairs = stats["n_pairs"]
-    return RasterOutput(rgb.reshape(H, W, D), acc_alpha.reshape(H, W), depth.reshape(H, W), n_pairs, n_cand)
+    touched = torch.zeros(proj.means2d.shape[0], dtype=torch.bool)
+    touched[idx[counts > 0]] = True
+    return RasterOutput(rgb.reshape(H, W, D), acc_alpha.reshape(H, W), depth.reshape(H, W), stats["n_pairs"],
+                        n_cand, touched)

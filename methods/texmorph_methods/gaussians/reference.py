@@ -51,4 +51,7 @@ def rasterize_reference(proj: Projected, colors: torch.Tensor, opacities: torch.
     depth = (w @ proj.depths[order].to(dt)) / acc.clamp_min(1e-10)
     n_pairs = int((alpha > 0).sum())
     D = colors.shape[1]
-    return RasterOutput(rgb.reshape(H, W, D), acc.reshape(H, W), depth.reshape(H, W), n_pairs, int(drawn.sum()))
+    touched = torch.zeros(n, dtype=torch.bool)
+    touched[order] = drawn.any(0)
+    return RasterOutput(rgb.reshape(H, W, D), acc.reshape(H, W), depth.reshape(H, W), n_pairs, int(drawn.sum()),
+                        touched)

@@ -30,7 +30,7 @@ class RenderOutput:
     alpha: torch.Tensor  # [H, W] accumulated alpha
     depth: torch.Tensor  # [H, W] expected camera z-depth (sum w z / alpha; meaningless where alpha ~ 0)
     means2d: torch.Tensor  # [N, 2] projected centres (pixels); call .retain_grad() before backward
-    visible: torch.Tensor  # [N] bool, the Gaussian is in front of the camera and was projected
+    visible: torch.Tensor  # [N] bool, in front of the camera with a footprint on the image (radii > 0)
     n_pairs: int  # (pixel, Gaussian) pairs drawn (-1 where the back end does not say)
     backend: str  # "cpu", "reference" or "gsplat"
 
@@ -109,7 +109,7 @@ def render(gaussians: Gaussians, camera: Camera, background: Sequence[float] | t
         from .reference import rasterize_reference
 
         out = rasterize_reference(proj, colors, opac, bg, camera.width, camera.height)
-    return RenderOutput(out.rgb, out.alpha, out.depth, proj.means2d, proj.valid, out.n_pairs, be)
+    return RenderOutput(out.rgb, out.alpha, out.depth, proj.means2d, out.touched, out.n_pairs, be)
 
 
 def project_gaussians(gaussians: Gaussians, camera: Camera) -> Projected:

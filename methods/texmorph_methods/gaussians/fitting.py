@@ -1,0 +1,607 @@
+"""Fit 3D Gaussians to a multi-view capture (3DGS optimisation, CPU or gsplat).
+
+``fit(capture, config)`` initialises Gaussians from the capture's alpha masks (visual
+hull) or at random, then optimises L1 + 0.2 D-SSIM + an alpha loss with Adam (a learning
+rate per parameter), with 3DGS adaptive density control (clone / split / prune, opacity
+reset) under a hard cap on the count, the SH degree raised over time and a clamp on the
+scales. ``fit_cached`` stores the result per capture content hash and config hash;
+``fit_and_evaluate`` reports PSNR / SSIM on views never trained on.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+import torch
+
+from texmorph.errors import TexmorphError, UnknownIdError
+from texmorph.types import Camera, Capture
+
+from .losses import psnr, ssim
+from .model import Gaussians, num_sh_bases, rgb_to_sh
+from .render import render
+
+__all__ = ["FitConfig", "PRESETS", "preset", "fit", "fit_cached", "fit_and_evaluate", "evaluate", "FitReport",
+           "EvalResult", "capture_hash", "config_hash", "prepare_views", "hull_points", "split_views",
+           "FIT_VERSION"]
+
+#: Bumped when a change to the fitting code changes its results (part of the cache key).
+FIT_VERSION = "1"
+
+
+@dataclass(frozen=True)
+class FitConfig:
+    """Everything a fit depends on (its hash is part of the cache key)."""
+
+    name: str = "custom"  # preset name, for reports
+    resolution: int = 128  # train (and evaluate) with the longer image side at this many pixels; 0 = native
+    iterations: int = 3000  # optimisation steps, one view each
+    seed: int = 0  # seeds torch (initialisation, view order, backgrounds, splits)
+    init: str = "hull"  # "hull": points on the visual hull of the alpha masks; "random": in the unit ball
+    init_points: int = 6000  # initial number of Gaussians
+    init_opacity: float = 0.3  # initial opacity of every Gaussian
+    hull_grid: int = 64  # voxels per side of the [-1, 1]^3 carving grid
+    sh_degree: int = 1  # final SH degree (0..3)
+    sh_increase_every: int = 1000  # raise the active SH degree by one every this many steps
+    lr_means: float = 1.6e-3  # position learning rate at the start (world units; objects fit the unit sphere)
+    lr_means_final: float = 1.6e-5  # ... decayed exponentially to this at the last step
+    lr_sh0: float = 2.5e-3  # degree-0 SH (base colour)
+    lr_shN: float = 2.5e-3 / 20  # higher SH degrees
+    lr_opacity: float = 5e-2  # logit opacity
+    lr_scales: float = 5e-3  # log scales
+    lr_quats: float = 1e-3  # quaternions
+    lambda_dssim: float = 0.2  # loss = (1 - l) L1 + l (1 - SSIM) + lambda_alpha L1(alpha)
+    lambda_alpha: float = 0.1  # weight of the L1 loss between rendered and captured alpha
+    random_background: bool = True  # composite each training view over a random colour (learns clean alpha)
+    densify_from: int = 300  # first step of adaptive density control
+    densify_until: int = 2000  # no density control from this step on
+    densify_every: int = 100  # clone / split / prune every this many steps
+    grad_threshold: float = 2e-4  # mean view-space positional gradient (NDC units, as 3DGS) to densify
+    percent_dense: float = 0.01  # clone if max scale <= this (x scene extent 1), else split
+    max_gaussians: int = 40_000  # hard cap on the count
+    prune_opacity: float = 0.005  # prune below this opacity
+    prune_scale: float = 0.1  # prune Gaussians whose largest scale exceeds this (world units)
+    opacity_reset_every: int = 0  # reset opacities to <= 0.01 every this many steps (0: never)
+    max_scale: float = 0.05  # scale clamp (world units), bounds footprints and so the pair count
+    holdout_every: int = 0  # hold out views i with i % k == 0 for evaluation (0: train on all)
+    checkpoint_every: int = 250  # write a resumable checkpoint every this many steps (with checkpoint_dir)
+    background: tuple[float, float, float] = (1.0, 1.0, 1.0)  # evaluation background (the split's)
+    backend: str = "auto"  # render back end: auto | cpu | gsplat
+
+    def __post_init__(self) -> None:
+        if self.init not in ("hull", "random"):
+            raise TexmorphError(f"FitConfig.init must be 'hull' or 'random', got {self.init!r}")
+        num_sh_bases(self.sh_degree)
+        if self.iterations < 0 or self.max_gaussians < 1 or self.init_points < 1:
+            raise TexmorphError(f"FitConfig: iterations >= 0, max_gaussians >= 1 and init_points >= 1 needed, got "
+                                f"{self.iterations}, {self.max_gaussians}, {self.init_points}")
+
+    def to_json(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+PRESETS: dict[str, FitConfig] = {
+    # CI: 64 px, a few hundred steps, under a minute on 2 CPU cores
+    "test": FitConfig(name="test", resolution=64, iterations=300, init_points=2000, max_gaussians=6000,
+                      sh_degree=0, densify_from=100, densify_until=250, densify_every=50, checkpoint_every=100,
+                      lr_means=3e-3, lr_means_final=1e-4, max_scale=0.08),
+    # the benchmark's own fits: 128 px, at most 10 minutes per object on 2 CPU cores
+    "default": FitConfig(name="default"),
+    # GPU (gsplat): native resolution, the 3DGS schedule
+    "quality": FitConfig(name="quality", resolution=0, iterations=30_000, init_points=20_000, sh_degree=3,
+                         max_gaussians=1_000_000, densify_from=500, densify_until=15_000, densify_every=100,
+                         opacity_reset_every=3000, lr_means=1.6e-4, lr_means_final=1.6e-6,
+                         sh_increase_every=1000, max_scale=0.1, checkpoint_every=2000),
+}
+
+
+def preset(name: str) -> FitConfig:
+    if name not in PRESETS:
+        raise UnknownIdError("fit preset", name, PRESETS)
+    return PRESETS[name]
+
+
+def config_hash(config: FitConfig) -> str:
+    doc = {"fit_version": FIT_VERSION, "config": config.to_json()}
+    doc["config"].pop("checkpoint_every", None)  # does not change the result
+    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
+
+
+def capture_hash(capture: Capture) -> str:
+    """sha256 over the capture's transforms files and image bytes, in view order."""
+    h = hashlib.sha256()
+    for name in ("transforms_train.json", "transforms_test.json"):
+        p = Path(capture.root) / name
+        if p.is_file():
+            h.update(name.encode() + b"\0" + p.read_bytes())
+    for p in capture.image_paths:
+        h.update(Path(p).name.encode() + b"\0" + Path(p).read_bytes())
+    return h.hexdigest()
+
+
+# --- data ---------------------------------------------------------------------------
+
+
+def _resize_rgba(img: np.ndarray, w: int, h: int) -> np.ndarray:
+    """Resize straight-alpha RGBA ``[H, W, 4]`` with area averaging of premultiplied colour."""
+    if img.shape[1] == w and img.shape[0] == h:
+        return img.astype(np.float32)
+    from PIL import Image
+
+    a = img[..., 3:4]
+    chans = np.concatenate([img[..., :3] * a, a], -1).astype(np.float32)
+    out = np.stack([np.asarray(Image.fromarray(chans[..., c], mode="F").resize((w, h), Image.BOX))
+                    for c in range(4)], -1)
+    alpha = np.clip(out[..., 3:4], 0, 1)
+    rgb = np.where(alpha > 1e-6, out[..., :3] / np.maximum(alpha, 1e-6), 0.0)
+    return np.concatenate([np.clip(rgb, 0, 1), alpha], -1).astype(np.float32)
+
+
+def _scaled_camera(cam: Camera, w: int, h: int) -> Camera:
+    sx, sy = w / cam.width, h / cam.height
+    return Camera(w, h, cam.fx * sx, cam.fy * sy, cam.cx * sx, cam.cy * sy, cam.c2w, cam.id)
+
+
+def prepare_views(cameras: Sequence[Camera], images: np.ndarray, resolution: int) -> tuple[list[Camera], np.ndarray]:
+    """Cameras and straight-alpha images ``[N, H, W, 4]`` at ``resolution`` (longer side; 0 = as is)."""
+    images = np.asarray(images)
+    if images.ndim != 4 or images.shape[-1] != 4 or len(cameras) != images.shape[0]:
+        raise TexmorphError(f"need images [N, H, W, 4] for N = {len(cameras)} cameras, got {list(images.shape)}")
+    out_c, out_i = [], []
+    for cam, img in zip(cameras, images):
+        if resolution and max(cam.width, cam.height) != resolution:
+            s = resolution / max(cam.width, cam.height)
+            w, h = max(1, round(cam.width * s)), max(1, round(cam.height * s))
+        else:
+            w, h = cam.width, cam.height
+        if img.shape[:2] != (cam.height, cam.width):
+            raise TexmorphError(f"image of shape {list(img.shape)} does not match its camera "
+                                f"({cam.width}x{cam.height})")
+        out_c.append(_scaled_camera(cam, w, h))
+        out_i.append(_resize_rgba(img, w, h))
+    return out_c, np.stack(out_i)
+
+
+def split_views(n: int, holdout_every: int) -> tuple[list[int], list[int]]:
+    """(train, held-out) view indices: every ``holdout_every``-th view (0, k, 2k, ...) is held out."""
+    if holdout_every <= 0:
+        return list(range(n)), []
+    held = [i for i in range(n) if i % holdout_every == 0]
+    train = [i for i in range(n) if i % holdout_every != 0]
+    if not train:
+        raise TexmorphError(f"holdout_every={holdout_every} leaves no training view out of {n}")
+    return train, held
+
+
+# --- initialisation -------------------------------------------------------------------
+
+
+def _project_np(cam: Camera, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    w2c = cam.opencv_w2c()
+    pc = pts @ w2c[:3, :3].T + w2c[:3, 3]
+    z = pc[:, 2]
+    zs = np.where(z > 1e-6, z, 1.0)
+    x = cam.fx * pc[:, 0] / zs + cam.cx
+    y = cam.fy * pc[:, 1] / zs + cam.cy
+    return x, y, z
+
+
+def hull_points(cameras: Sequence[Camera], images: np.ndarray, n_points: int, grid: int,
+                gen: torch.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Points ``[n, 3]`` and colours ``[n, 3]`` on the surface of the visual hull.
+
+    Voxel centres in the unit ball are carved by every view whose (1-pixel dilated) alpha
+    mask is below 0.5 where they project; points outside a view's image are kept. The
+    surface voxels (an empty 6-neighbour) are sampled with a uniform jitter.
+    """
+    lin = (np.arange(grid) + 0.5) / grid * 2 - 1
+    P = np.stack(np.meshgrid(lin, lin, lin, indexing="ij"), -1).reshape(-1, 3)
+    occ = np.linalg.norm(P, axis=1) <= 1.0
+    col_sum = np.zeros((P.shape[0], 3))
+    col_n = np.zeros(P.shape[0])
+    from scipy.ndimage import maximum_filter
+
+    for cam, img in zip(cameras, images):
+        a = maximum_filter(img[..., 3], size=3)
+        x, y, z = _project_np(cam, P)
+        j, i = np.floor(x).astype(np.int64), np.floor(y).astype(np.int64)
+        inside = (z > 0) & (j >= 0) & (j < cam.width) & (i >= 0) & (i < cam.height)
+        av = np.zeros(P.shape[0])
+        av[inside] = a[i[inside], j[inside]]
+        occ &= ~(inside & (av < 0.5))
+        fg = inside & (img[np.clip(i, 0, cam.height - 1), np.clip(j, 0, cam.width - 1), 3] > 0.5)
+        col_sum[fg] += img[i[fg], j[fg], :3]
+        col_n[fg] += 1
+    vox = occ.reshape(grid, grid, grid)
+    pad = np.pad(vox, 1)
+    interior = vox.copy()
+    for ax in range(3):
+        for s in (-1, 1):
+            interior &= np.roll(pad, s, axis=ax)[1:-1, 1:-1, 1:-1]
+    surface = np.flatnonzero((vox & ~interior).reshape(-1))
+    if surface.size == 0:
+        raise TexmorphError("visual hull is empty: the alpha masks carve away the whole unit sphere "
+                            "(are the cameras and masks consistent? is the object inside the unit sphere?)")
+    pick = torch.randint(0, surface.size, (n_points,), generator=gen).numpy()
+    jitter = (torch.rand(n_points, 3, generator=gen, dtype=torch.float64).numpy() - 0.5) * (2.0 / grid)
+    pts = P[surface[pick]] + jitter
+    colors = np.where(col_n[surface[pick], None] > 0, col_sum[surface[pick]] / np.maximum(col_n[surface[pick], None], 1),
+                      0.5)
+    return pts, colors
+
+
+def _initial_gaussians(cfg: FitConfig, cameras: Sequence[Camera], images: np.ndarray,
+                       gen: torch.Generator) -> Gaussians:
+    if cfg.init == "hull":
+        pts, cols = hull_points(cameras, images, cfg.init_points, cfg.hull_grid, gen)
+    else:
+        d = torch.randn(cfg.init_points, 3, generator=gen, dtype=torch.float64)
+        r = torch.rand(cfg.init_points, 1, generator=gen, dtype=torch.float64) ** (1 / 3)
+        pts = (d / d.norm(dim=1, keepdim=True) * r).numpy()
+        cols = torch.rand(cfg.init_points, 3, generator=gen, dtype=torch.float64).numpy()
+    from scipy.spatial import cKDTree
+
+    dist, _ = cKDTree(pts).query(pts, k=4)
+    scale = np.sqrt(np.mean(dist[:, 1:] ** 2, axis=1))
+    scale = np.clip(scale, 1e-4, cfg.max_scale)
+    g = Gaussians.from_points(torch.as_tensor(pts, dtype=torch.float32), torch.as_tensor(cols, dtype=torch.float32),
+                              torch.as_tensor(scale, dtype=torch.float32), opacity=cfg.init_opacity,
+                              sh_degree=cfg.sh_degree)
+    return g
+
+
+# --- optimiser and density control -----------------------------------------------------
+
+
+class _Adam:
+    """Adam over the Gaussians' tensors, with a learning rate per tensor (SH: per degree) and
+    state that follows clone / split / prune (new Gaussians start with zero moments)."""
+
+    def __init__(self, g: Gaussians, lrs: dict[str, Any], betas=(0.9, 0.999), eps: float = 1e-15):
+        self.lrs, self.betas, self.eps = lrs, betas, eps
+        self.m = {k: torch.zeros_like(t) for k, t in zip(Gaussians.FIELDS, g.tensors())}
+        self.v = {k: torch.zeros_like(t) for k, t in zip(Gaussians.FIELDS, g.tensors())}
+        self.step_count = 0
+
+    @torch.no_grad()
+    def step(self, g: Gaussians) -> None:
+        self.step_count += 1
+        b1, b2 = self.betas
+        bc1, bc2 = 1 - b1 ** self.step_count, 1 - b2 ** self.step_count
+        for k in Gaussians.FIELDS:
+            p = getattr(g, k)
+            if p.grad is None:
+                continue
+            m, v = self.m[k], self.v[k]
+            m.mul_(b1).add_(p.grad, alpha=1 - b1)
+            v.mul_(b2).addcmul_(p.grad, p.grad, value=1 - b2)
+            upd = (m / bc1) / ((v / bc2).sqrt_().add_(self.eps))
+            p.sub_(upd * self.lrs[k])
+            p.grad = None
+
+    def select(self, keep: torch.Tensor) -> None:
+        for k in Gaussians.FIELDS:
+            self.m[k], self.v[k] = self.m[k][keep], self.v[k][keep]
+
+    def append(self, n: int) -> None:
+        for k in Gaussians.FIELDS:
+            for st in (self.m, self.v):
+                st[k] = torch.cat([st[k], st[k].new_zeros((n, *st[k].shape[1:]))])
+
+    def reset(self, key: str) -> None:
+        self.m[key].zero_()
+        self.v[key].zero_()
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"m": self.m, "v": self.v, "step": self.step_count}
+
+    def load_state_dict(self, d: dict[str, Any]) -> None:
+        self.m, self.v, self.step_count = d["m"], d["v"], int(d["step"])
+
+
+def _params(g: Gaussians) -> Gaussians:
+    return g.detach().requires_grad_(True)
+
+
+@torch.no_grad()
+def densify_and_prune(g: Gaussians, adam: _Adam, grad_acc: torch.Tensor, count: torch.Tensor, cfg: FitConfig,
+                      gen: torch.Generator) -> tuple[Gaussians, dict[str, int]]:
+    """3DGS adaptive density control under ``cfg.max_gaussians``: clone small / split large
+    Gaussians whose mean view-space positional gradient is >= ``grad_threshold``, then prune
+    the transparent and the too large ones. Returns the new Gaussians (leaf tensors)."""
+    n0 = g.n
+    avg = grad_acc / count.clamp_min(1)
+    cand = avg >= cfg.grad_threshold
+    smax = g.log_scales.exp().max(1).values
+    budget = max(0, cfg.max_gaussians - n0)  # each clone or split adds one Gaussian
+    ci = torch.nonzero(cand).squeeze(1)
+    if ci.numel() > budget:
+        ci = ci[torch.argsort(avg[ci], descending=True, stable=True)[:budget]]
+    big = smax[ci] > cfg.percent_dense
+    clone_i, split_i = ci[~big], ci[big]
+    # clones: copies (3DGS); splits: two samples of N(mean, Sigma), scales / 1.6, original removed
+    from .model import quat_to_rotmat
+
+    reps = split_i.repeat(2)
+    s = g.log_scales[reps].exp()
+    samples = torch.randn(reps.numel(), 3, generator=gen, dtype=g.dtype) * s
+    new_means = (quat_to_rotmat(g.quats[reps]) @ samples[:, :, None])[:, :, 0] + g.means[reps]
+    split_g = Gaussians(new_means, g.quats[reps], g.log_scales[reps] - math.log(1.6), g.logit_opacities[reps],
+                        g.sh[reps])
+    keep = torch.ones(n0, dtype=torch.bool)
+    keep[split_i] = False
+    g2 = Gaussians.cat([g.index(keep), g.index(clone_i), split_g])
+    adam.select(keep)
+    adam.append(clone_i.numel() + split_g.n)
+    # prune
+    op = torch.sigmoid(g2.logit_opacities)
+    alive = (op >= cfg.prune_opacity) & (g2.log_scales.exp().max(1).values <= cfg.prune_scale)
+    if not bool(alive.any()):  # never prune everything
+        alive[torch.argmax(op)] = True
+    g3 = g2.index(alive)
+    adam.select(alive)
+    stats = {"cloned": int(clone_i.numel()), "split": int(split_i.numel()), "pruned": int((~alive).sum()),
+             "n": g3.n}
+    return _params(g3), stats
+
+
+# --- fitting --------------------------------------------------------------------------
+
+
+def _gt_tensors(images: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+    t = torch.as_tensor(images, dtype=torch.float32)
+    a = t[..., 3]
+    return t[..., :3] * a[..., None], a  # premultiplied colour, alpha
+
+
+def _lr_means(cfg: FitConfig, it: int) -> float:
+    f = min(1.0, it / max(1, cfg.iterations))
+    return math.exp((1 - f) * math.log(cfg.lr_means) + f * math.log(cfg.lr_means_final))
+
+
+def fit(capture: Capture, config: FitConfig, progress: bool = True, checkpoint_dir: str | os.PathLike | None = None,
+        callback: Callable[[int, dict[str, float]], None] | None = None,
+        views: tuple[Sequence[Camera], np.ndarray] | None = None) -> Gaussians:
+    """Fit Gaussians to ``capture`` (its training views: all but the held-out ones).
+
+    ``progress``: a tqdm bar with loss, PSNR and count. ``checkpoint_dir``: resumable
+    checkpoints are written there every ``config.checkpoint_every`` steps and a fit
+    restarts from the last one (same capture and config). ``callback(step, stats)`` runs
+    after every step. ``views`` replaces the capture's (cameras, images) if given.
+    Deterministic for a seed on the CPU (same torch version and thread count).
+
+    >>> g = fit(Capture.load("capture/"), PRESETS["test"])  # doctest: +SKIP
+    """
+    cfg = config
+    torch.manual_seed(cfg.seed)
+    gen = torch.Generator().manual_seed(cfg.seed)
+    if views is None:
+        cams_all, imgs_all = list(capture.cameras), capture.load_images()
+    else:
+        cams_all, imgs_all = list(views[0]), np.asarray(views[1])
+    cams_all, imgs_all = prepare_views(cams_all, imgs_all, cfg.resolution)
+    train, _ = split_views(len(cams_all), cfg.holdout_every)
+    cams = [cams_all[i] for i in train]
+    imgs = imgs_all[train]
+    prem, alpha = _gt_tensors(imgs)
+    key = hashlib.sha256((config_hash(cfg) + _views_hash(cams, imgs)).encode()).hexdigest()
+
+    ckpt_path = Path(checkpoint_dir) / "checkpoint.pt" if checkpoint_dir is not None else None
+    start = 0
+    order: list[int] = []
+    state = _load_checkpoint(ckpt_path, key)
+    if state is not None:
+        g = _params(Gaussians.from_state_dict(state["gaussians"]))
+        adam = _Adam(g, {})
+        adam.load_state_dict(state["adam"])
+        grad_acc, count = state["grad_acc"], state["count"]
+        gen.set_state(state["gen"])
+        torch.set_rng_state(state["torch_rng"])
+        start, order = int(state["step"]), list(state["order"])
+    else:
+        g = _params(_initial_gaussians(cfg, cams, imgs, gen))
+        adam = _Adam(g, {})
+        grad_acc, count = torch.zeros(g.n), torch.zeros(g.n)
+    k = num_sh_bases(cfg.sh_degree)
+    lr_sh = torch.full((1, k, 1), cfg.lr_shN)
+    lr_sh[0, 0, 0] = cfg.lr_sh0
+    adam.lrs = {"means": _lr_means(cfg, start), "quats": cfg.lr_quats, "log_scales": cfg.lr_scales,
+                "logit_opacities": cfg.lr_opacity, "sh": lr_sh}
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=cfg.iterations, initial=start, desc=f"fit[{cfg.name}]", unit="step", dynamic_ncols=True)
+    fixed_bg = torch.tensor(cfg.background, dtype=torch.float32)
+    max_log_scale = math.log(cfg.max_scale)
+    for it in range(start, cfg.iterations):
+        if not order:
+            order = torch.randperm(len(cams), generator=gen).tolist()
+        v = order.pop()
+        bg = torch.rand(3, generator=gen) if cfg.random_background else fixed_bg
+        deg = min(cfg.sh_degree, it // max(1, cfg.sh_increase_every))
+        out = render(g, cams[v], background=bg, sh_degree=deg, backend=cfg.backend)
+        out.means2d.retain_grad()
+        gt = prem[v] + (1 - alpha[v])[..., None] * bg
+        l1 = (out.rgb - gt).abs().mean()
+        loss = (1 - cfg.lambda_dssim) * l1 + cfg.lambda_dssim * (1 - ssim(out.rgb, gt)) \
+            + cfg.lambda_alpha * (out.alpha - alpha[v]).abs().mean()
+        loss.backward()
+        with torch.no_grad():
+            if out.means2d.grad is not None:
+                gr = out.means2d.grad.float() * torch.tensor([cams[v].width / 2, cams[v].height / 2])
+                vis = out.visible
+                grad_acc[vis] += gr[vis].norm(dim=1)
+                count[vis] += 1
+            adam.lrs["means"] = _lr_means(cfg, it)
+            adam.step(g)
+            g.log_scales.clamp_(max=max_log_scale)
+        step = it + 1
+        stats = {"loss": float(loss), "psnr": psnr(out.rgb, gt), "n": g.n, "pairs": out.n_pairs}
+        if cfg.densify_from <= step < cfg.densify_until and step % cfg.densify_every == 0:
+            g, dstats = densify_and_prune(g, adam, grad_acc, count, cfg, gen)
+            grad_acc, count = torch.zeros(g.n), torch.zeros(g.n)
+            stats.update(dstats)
+        if cfg.opacity_reset_every and step % cfg.opacity_reset_every == 0 and step < cfg.densify_until:
+            with torch.no_grad():
+                g.logit_opacities.clamp_(max=math.log(0.01 / 0.99))
+            adam.reset("logit_opacities")
+        if bar is not None:
+            bar.set_postfix(loss=f"{stats['loss']:.4f}", psnr=f"{stats['psnr']:.2f}", n=g.n, refresh=False)
+            bar.update(1)
+        if ckpt_path is not None and (step % cfg.checkpoint_every == 0 or step == cfg.iterations):
+            _save_checkpoint(ckpt_path, {"key": key, "step": step, "gaussians": g.state_dict(),
+                                         "adam": adam.state_dict(), "grad_acc": grad_acc, "count": count,
+                                         "gen": gen.get_state(), "torch_rng": torch.get_rng_state(),
+                                         "order": list(order)})
+        if callback is not None:
+            callback(step, stats)
+    if bar is not None:
+        bar.close()
+    return g.detach()
+
+
+def _views_hash(cams: Sequence[Camera], imgs: np.ndarray) -> str:
+    h = hashlib.sha256()
+    for c in cams:
+        h.update(json.dumps(c.to_json(), sort_keys=True).encode())
+    h.update(np.ascontiguousarray(imgs, dtype=np.float32).tobytes())
+    return h.hexdigest()
+
+
+def _save_checkpoint(path: Path, state: dict[str, Any]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    torch.save(state, tmp)
+    os.replace(tmp, path)
+
+
+def _load_checkpoint(path: Path | None, key: str) -> dict[str, Any] | None:
+    if path is None or not path.is_file():
+        return None
+    state = torch.load(path, weights_only=False)
+    if state.get("key") != key:  # another capture or config: start afresh
+        return None
+    return state
+
+
+# --- evaluation, caching -----------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class EvalResult:
+    psnr: float  # mean over views, dB, RGB over the background
+    ssim: float  # mean over views (skimage, Gaussian window 11, sigma 1.5)
+    per_view: tuple[tuple[float, float], ...]  # (psnr, ssim) per view
+    renders: np.ndarray  # [N, H, W, 3] renders over the background
+    truth: np.ndarray  # [N, H, W, 3] ground truth over the background
+
+
+@torch.no_grad()
+def evaluate(gaussians: Gaussians, cameras: Sequence[Camera], images: np.ndarray,
+             background: Sequence[float] = (1.0, 1.0, 1.0), backend: str = "auto") -> EvalResult:
+    """PSNR / SSIM of renders against straight-alpha ``images`` ``[N, H, W, 4]`` composited over
+    ``background`` (the cameras must match the images' sizes)."""
+    from skimage.metrics import structural_similarity
+
+    images = np.asarray(images, dtype=np.float32)
+    if images.ndim != 4 or images.shape[0] != len(cameras) or images.shape[-1] != 4:
+        raise TexmorphError(f"evaluate: need images [N, H, W, 4] for N = {len(cameras)} cameras, got "
+                            f"{list(images.shape)}")
+    bg = np.asarray(background, dtype=np.float32)
+    dev = gaussians.device
+    renders, truth, per = [], [], []
+    for cam, img in zip(cameras, images):
+        out = render(gaussians, cam, background=torch.as_tensor(bg, device=dev), backend=backend)
+        r = out.rgb.clamp(0, 1).cpu().numpy().astype(np.float64)
+        t = (img[..., :3] * img[..., 3:] + bg * (1 - img[..., 3:])).astype(np.float64)
+        mse = float(np.mean((r - t) ** 2))
+        p = float("inf") if mse == 0 else -10 * math.log10(mse)
+        s = float(structural_similarity(r, t, channel_axis=-1, data_range=1.0, gaussian_weights=True, sigma=1.5,
+                                        use_sample_covariance=False))
+        renders.append(r.astype(np.float32))
+        truth.append(t.astype(np.float32))
+        per.append((p, s))
+    return EvalResult(float(np.mean([p for p, _ in per])), float(np.mean([s for _, s in per])), tuple(per),
+                      np.stack(renders), np.stack(truth))
+
+
+def default_cache_dir() -> Path:
+    from texmorph.splits import data_dir
+
+    return data_dir() / "gaussians"
+
+
+def fit_cached(capture: Capture, config: FitConfig, cache_dir: str | os.PathLike | None = None,
+               progress: bool = True) -> Gaussians:
+    """``fit`` with a cache: ``cache_dir/<capture hash>-<config hash>.ply`` (default
+    ``$TEXMORPH_HOME/gaussians``); an interrupted fit resumes from its checkpoint."""
+    from .ply import read_ply, write_ply
+
+    root = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    stem = f"{capture_hash(capture)[:20]}-{config_hash(config)[:12]}"
+    ply = root / f"{stem}.ply"
+    if ply.is_file():
+        return read_ply(ply)
+    t0 = time.perf_counter()
+    ckpt = root / f"{stem}.checkpoint"
+    g = fit(capture, config, progress=progress, checkpoint_dir=ckpt)
+    write_ply(ply, g)
+    meta = {"capture": str(capture.root), "config": config.to_json(), "fit_version": FIT_VERSION,
+            "seconds": round(time.perf_counter() - t0, 2), "n_gaussians": g.n, "torch": torch.__version__}
+    (root / f"{stem}.json").write_text(json.dumps(meta, indent=2) + "\n")
+    for p in ckpt.glob("*"):
+        p.unlink()
+    ckpt.rmdir()
+    return read_ply(ply)  # what a later cache hit returns (float32 PLY), bit for bit
+
+
+@dataclass(frozen=True, eq=False)
+class FitReport:
+    gaussians: Gaussians
+    eval: EvalResult | None  # on held-out views (None if there are none)
+    seconds: float  # wall time of the fit (0 on a cache hit)
+    eval_source: str  # "holdout every k-th view" or "separate eval views"
+    n_train: int
+    n_eval: int
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def fit_and_evaluate(capture: Capture, config: FitConfig,
+                     eval_views: tuple[Sequence[Camera], np.ndarray] | Capture | None = None,
+                     progress: bool = True, checkpoint_dir: str | os.PathLike | None = None) -> FitReport:
+    """Fit and score on views never trained on.
+
+    With ``eval_views`` (a Capture, or (cameras, straight-alpha images)), train on all the
+    capture's views and evaluate on those; otherwise hold out every
+    ``config.holdout_every``-th view (8 if the config says 0).
+    """
+    if eval_views is None:
+        cfg = config if config.holdout_every > 0 else dataclasses.replace(config, holdout_every=8)
+        cams_all, imgs_all = prepare_views(list(capture.cameras), capture.load_images(), cfg.resolution)
+        train, held = split_views(len(cams_all), cfg.holdout_every)
+        ev_c, ev_i = [cams_all[i] for i in held], imgs_all[held]
+        source = f"every {cfg.holdout_every}th input view held out"
+    else:
+        cfg = dataclasses.replace(config, holdout_every=0)
+        if isinstance(eval_views, Capture):
+            ev_c, ev_i = list(eval_views.cameras), eval_views.load_images()
+        else:
+            ev_c, ev_i = list(eval_views[0]), np.asarray(eval_views[1])
+        ev_c, ev_i = prepare_views(ev_c, ev_i, cfg.resolution)
+        train, held = list(range(len(capture))), list(range(len(ev_c)))
+        source = "separate evaluation views"
+    t0 = time.perf_counter()
+    g = fit(capture, cfg, progress=progress, checkpoint_dir=checkpoint_dir)
+    seconds = time.perf_counter() - t0
+    ev = evaluate(g, ev_c, ev_i, cfg.background, cfg.backend) if ev_c else None
+    return FitReport(g, ev, seconds, source, len(train), len(held))

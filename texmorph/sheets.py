@@ -1,0 +1,67 @@
+"""Pictures of morphs: one contact sheet per pair (rows: cameras; columns: GA, F[0..K-1], GB)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .imageio import atomic_write_bytes, read_rgba, to_uint8
+from .types import Split
+from .validate import frame_name
+
+__all__ = ["morph_sheet", "write_sheets"]
+
+
+def morph_sheet(pred_dir: Path, split: Split, pair_id: str, max_cameras: int = 3, pad: int = 2) -> np.ndarray:
+    """uint8 ``[rows * (H + pad) + label, (K + 2) * (W + pad), 3]``, composited over the background.
+
+    The first and last columns are the ground truth (GA, GB), framed in grey.
+    """
+    pair = split.pair(pair_id)
+    W, H = split.resolution
+    bg = np.asarray(split.background)
+    cams = list(pair.cameras)[:max_cameras]
+    cols = split.K + 2
+    label_h = 12
+    sheet = np.full((label_h + len(cams) * (H + pad), cols * (W + pad), 3), 0.85)
+
+    def put(img: np.ndarray, r: int, c: int) -> None:
+        rgb = img[..., :3] * img[..., 3:] + bg * (1 - img[..., 3:])
+        y, x = label_h + r * (H + pad), c * (W + pad)
+        sheet[y:y + H, x:x + W] = rgb
+
+    for r, cid in enumerate(cams):
+        put(read_rgba(pair.gt_source[cid]), r, 0)
+        for k in range(split.K):
+            put(read_rgba(pred_dir / pair_id / cid / frame_name(k), split.background), r, k + 1)
+        put(read_rgba(pair.gt_target[cid]), r, cols - 1)
+    out = to_uint8(sheet)
+    try:
+        from PIL import Image, ImageDraw
+
+        im = Image.fromarray(out)
+        draw = ImageDraw.Draw(im)
+        labels = ["GT A"] + [f"t={t:.2g}" for t in split.times] + ["GT B"]
+        for c, text in enumerate(labels):
+            draw.text((c * (W + pad) + 2, 0), text, fill=(40, 40, 40))
+        out = np.asarray(im)
+    except (ImportError, OSError):  # labels are a nicety; the pictures are the content
+        pass
+    return out
+
+
+def write_sheets(pred_dir: Path, split: Split, pairs: list[str], out_dir: Path) -> list[Path]:
+    """Write ``out_dir/<pair>.png`` for each pair; returns the paths."""
+    import io
+
+    from PIL import Image
+
+    paths = []
+    for pid in pairs:
+        buf = io.BytesIO()
+        Image.fromarray(morph_sheet(pred_dir, split, pid)).save(buf, format="PNG")
+        path = Path(out_dir) / f"{pid}.png"
+        atomic_write_bytes(path, buf.getvalue())
+        paths.append(path)
+    return paths
