@@ -34,11 +34,24 @@ def _parser() -> argparse.ArgumentParser:
     ls = sub.add_parser("ls", help="list methods, metrics or splits (and broken plugins)")
     ls.add_argument("what", choices=["methods", "metrics", "splits"])
     ls.add_argument("--json", action="store_true", help="machine-readable output")
+    data_arg(ls)
 
     b = sub.add_parser("build", help="build a split (rendered ground truth) into the data directory")
-    b.add_argument("--split", required=True, help="split id (see `texmorph ls splits`)")
+    which = b.add_mutually_exclusive_group(required=True)
+    which.add_argument("--split", help="split id (see `texmorph ls splits`)")
+    which.add_argument("--pairs", metavar="FILE.yaml", help="build a custom split from your own objects "
+                                                            "(see docs/datasets.md); needs --name")
+    b.add_argument("--name", help="id of the custom split built from --pairs")
+    b.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a render setting of a custom split (repeatable)")
     b.add_argument("--force", action="store_true", help="rebuild even if already built")
     data_arg(b)
+
+    sh = sub.add_parser("show", help="contact sheet of a split's sources and targets (PNG)")
+    sh.add_argument("--split", required=True)
+    sh.add_argument("--out", required=True, help="PNG file to write")
+    sh.add_argument("--per-row", type=int, default=4, help="pairs per row (default 4)")
+    data_arg(sh)
 
     e = sub.add_parser("eval", help="run a method on a split, write predictions and results, print the table")
     e.add_argument("--method", required=True, help="method id (see `texmorph ls methods`)")
@@ -158,7 +171,13 @@ def cmd_ls(args: argparse.Namespace) -> int:
             row["pairs"] = spec.pairs
             row["resolution"] = "x".join(map(str, spec.resolution))
             row["K"] = spec.K
+            row["groups"] = len(spec.groups)
+            row["categories"] = len(spec.categories)
         rows.append(row)
+    if args.what == "splits":
+        from .splits import custom_splits, data_dir
+
+        rows += [{**r, "status": "ok (custom, built)"} for r in custom_splits(data_dir(getattr(args, "data_dir", None)))]
     for br in group.broken:
         rows.append({"id": br.id, "status": f"broken: {br.reason}", "description": "",
                      "origin": f"{br.entry_point} ({br.distribution})"})
@@ -167,7 +186,8 @@ def cmd_ls(args: argparse.Namespace) -> int:
         return EXIT_OK
     cols = {"methods": ["id", "track", "version", "status", "description"],
             "metrics": ["id", "direction", "version", "status", "description"],
-            "splits": ["id", "pairs", "resolution", "K", "version", "status", "description"]}[args.what]
+            "splits": ["id", "pairs", "groups", "categories", "resolution", "K", "version", "status",
+                       "description"]}[args.what]
     table = [[str(r.get(c, "")) for c in cols] for r in rows]
     widths = [max([len(c)] + [len(t[i]) for t in table]) for i, c in enumerate(cols[:-1])]
     print("  ".join(c.upper().ljust(w) for c, w in zip(cols[:-1], widths)) + "  " + cols[-1].upper())
@@ -182,13 +202,24 @@ def cmd_build(args: argparse.Namespace) -> int:
     from .registry import registry
     from .splits import build_split, data_dir
 
-    spec = registry.split(args.split)
     t0 = time.perf_counter()
-    bar, cb = _progress_bar(f"build {spec.id}")
-    try:
-        root = build_split(spec, data_dir(args.data_dir), cb, force=args.force)
-    finally:
-        bar.close()
+    if args.pairs:
+        from .splits import build_custom_split
+
+        if not args.name:
+            raise TexmorphError("--pairs needs --name (the id of the split to build)")
+        bar, cb = _progress_bar(f"build {args.name}")
+        try:
+            root = build_custom_split(args.pairs, args.name, data_dir(args.data_dir), cb, _overrides(args.set))
+        finally:
+            bar.close()
+    else:
+        spec = registry.split(args.split)
+        bar, cb = _progress_bar(f"build {spec.id}")
+        try:
+            root = build_split(spec, data_dir(args.data_dir), cb, force=args.force)
+        finally:
+            bar.close()
     from .types import Split
 
     split = Split.load(root)
@@ -229,6 +260,15 @@ def cmd_eval(args: argparse.Namespace) -> int:
         print(f"{len(outcome.failed)} pair(s) failed: {', '.join(outcome.failed)} (errors in the results file; "
               "re-run the same command to retry them)", file=sys.stderr)
         return EXIT_PAIR_FAILED
+    return EXIT_OK
+
+
+def cmd_show(args: argparse.Namespace) -> int:
+    from .sheets import save_png, split_sheet
+
+    split = _load_split(args.split, args.data_dir)
+    save_png(Path(args.out), split_sheet(split, per_row=args.per_row))
+    print(f"wrote {args.out}: {len(split.pairs)} pairs of split {split.id!r} (source | target, first eval camera)")
     return EXIT_OK
 
 
@@ -313,7 +353,7 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-COMMANDS = {"ls": cmd_ls, "build": cmd_build, "eval": cmd_eval, "export": cmd_export, "score": cmd_score,
+COMMANDS = {"ls": cmd_ls, "build": cmd_build, "show": cmd_show, "eval": cmd_eval, "export": cmd_export, "score": cmd_score,
             "validate": cmd_validate, "test-method": cmd_test_method,
             "leaderboard": cmd_leaderboard}
 

@@ -29,6 +29,8 @@ from .splits import SplitSpec
 __all__ = ["registry", "Registry", "Broken", "import_object", "GROUPS"]
 
 GROUPS = {"methods": "texmorph.methods", "metrics": "texmorph.metrics", "splits": "texmorph.datasets"}
+#: Entry-point group of split builders that take user input (``pairs``: a pairs.yaml file).
+BUILDERS_GROUP = "texmorph.builders"
 _TYPES = {"methods": MethodSpec, "metrics": MetricSpec, "splits": SplitSpec}
 
 T = TypeVar("T")
@@ -141,6 +143,16 @@ class Registry:
 
     def split(self, sid: str) -> SplitSpec:
         return self.splits.get(sid)
+
+    def builder(self, name: str) -> Any:
+        """A split builder from the ``texmorph.builders`` group (loaded on demand)."""
+        eps = {ep.name: ep for ep in entry_points(group=BUILDERS_GROUP)}
+        if name not in eps:
+            raise UnknownIdError("split builder", name, eps)
+        try:
+            return eps[name].load()
+        except Exception as e:
+            raise TexmorphError(f"split builder {name!r} ({eps[name].value}) cannot be loaded: {e}") from e
 
     def metric_specs(self, ids: Iterable[str] | None = None) -> list[MetricSpec]:
         if ids is None:

@@ -10,7 +10,7 @@ from .imageio import atomic_write_bytes, read_rgba, to_uint8
 from .types import Split
 from .validate import frame_name
 
-__all__ = ["morph_sheet", "write_sheets"]
+__all__ = ["morph_sheet", "write_sheets", "split_sheet", "save_png"]
 
 
 def morph_sheet(pred_dir: Path, split: Split, pair_id: str, max_cameras: int = 3, pad: int = 2) -> np.ndarray:
@@ -65,3 +65,44 @@ def write_sheets(pred_dir: Path, split: Split, pairs: list[str], out_dir: Path) 
         atomic_write_bytes(path, buf.getvalue())
         paths.append(path)
     return paths
+
+
+def save_png(path: Path, img: np.ndarray) -> None:
+    import io
+
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(img).save(buf, format="PNG")
+    atomic_write_bytes(Path(path), buf.getvalue())
+
+
+def split_sheet(split: Split, per_row: int = 4, camera_index: int = 0, pad: int = 4) -> np.ndarray:
+    """uint8 contact sheet of a split: per pair, source and target at one evaluation camera,
+    labelled with the pair id and categories; ``per_row`` pairs per row."""
+    from PIL import Image, ImageDraw
+
+    W, H = split.resolution
+    bg = np.asarray(split.background)
+    label_h = 12
+    tile_w, tile_h = 2 * W + pad, H + label_h
+    n = len(split.pairs)
+    rows = max(1, -(-n // per_row))
+    cols = min(per_row, max(1, n))
+    sheet = np.full((rows * (tile_h + pad) + pad, cols * (tile_w + pad) + pad, 3), 0.85)
+    for i, pair in enumerate(split.pairs):
+        r, c = divmod(i, per_row)
+        y, x = pad + r * (tile_h + pad) + label_h, pad + c * (tile_w + pad)
+        cid = list(pair.cameras)[min(camera_index, len(pair.cameras) - 1)]
+        for j, path in enumerate((pair.gt_source[cid], pair.gt_target[cid])):
+            img = read_rgba(path)
+            sheet[y:y + H, x + j * (W + pad):x + j * (W + pad) + W] = img[..., :3] * img[..., 3:] + bg * (
+                1 - img[..., 3:])
+    im = Image.fromarray(to_uint8(sheet))
+    draw = ImageDraw.Draw(im)
+    for i, pair in enumerate(split.pairs):
+        r, c = divmod(i, per_row)
+        cat = f" ({pair.category[0]}->{pair.category[1]})" if pair.category[0] else ""
+        draw.text((pad + c * (tile_w + pad) + 1, pad + r * (tile_h + pad)), (pair.id + cat)[: tile_w // 6],
+                  fill=(30, 30, 30))
+    return np.asarray(im)

@@ -26,7 +26,7 @@ from .errors import TexmorphError, check_id
 from .types import Split
 
 __all__ = ["SplitSpec", "data_dir", "split_dir", "build_split", "load_split", "hash_split_folder",
-           "verify_split"]
+           "verify_split", "build_custom_split", "custom_split_dir"]
 
 HASH_EXCLUDE = ("split.json",)
 
@@ -40,7 +40,8 @@ class SplitSpec:
     pairs: int = 0  # number of pairs (for listings)
     resolution: tuple[int, int] = (0, 0)
     K: int = 11
-    groups: tuple[str, ...] = ()
+    groups: tuple[str, ...] = ()  # e.g. ("animals", "fruit", "tableware", "cross")
+    categories: tuple[str, ...] = ()  # object categories used by the pairs
 
     def __post_init__(self) -> None:
         check_id("split", self.id)
@@ -82,6 +83,37 @@ def hash_split_folder(root: Path) -> str:
     return h.hexdigest()
 
 
+def _finish(tmp: Path, dest: Path, expected_id: str, version: str) -> None:
+    """Record version and sha256 in the builder's split.json, check it loads, move it into place."""
+    manifest_path = tmp / "split.json"
+    if not manifest_path.is_file():
+        raise TexmorphError("the split builder wrote no split.json")
+    manifest = json.loads(manifest_path.read_text())
+    if manifest.get("id") != expected_id:
+        raise TexmorphError(f"the split builder wrote id {manifest.get('id')!r}, expected {expected_id!r}")
+    manifest["version"] = version
+    manifest.pop("sha256", None)
+    manifest_path.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+    manifest["sha256"] = hash_split_folder(tmp)
+    manifest_path.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+    Split.load(tmp)  # refuse to install a split we cannot read back
+    if dest.exists():
+        shutil.rmtree(dest)
+    os.replace(tmp, dest)
+
+
+def _build_into(dest: Path, expected_id: str, version: str, run: Callable[[Path], None]) -> Path:
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}.", dir=dest.parent))
+    try:
+        run(tmp)
+        _finish(tmp, dest, expected_id, version)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return dest
+
+
 def build_split(spec: SplitSpec, data: Path, progress: Callable[[float, float, str], None] | None = None,
                 force: bool = False) -> Path:
     """Build ``spec`` under ``data`` unless already built; returns the split folder."""
@@ -90,29 +122,34 @@ def build_split(spec: SplitSpec, data: Path, progress: Callable[[float, float, s
     dest = split_dir(spec, data)
     if (dest / "split.json").is_file() and not force:
         return dest
-    dest.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}.", dir=dest.parent))
-    try:
-        builder = import_object(spec.build, what=f"split builder {spec.id!r}")
-        builder(tmp, progress or (lambda *a: None))
-        manifest_path = tmp / "split.json"
-        if not manifest_path.is_file():
-            raise TexmorphError(f"split builder {spec.build} wrote no split.json")
-        manifest = json.loads(manifest_path.read_text())
-        if manifest.get("id") != spec.id:
-            raise TexmorphError(f"split builder {spec.build} wrote id {manifest.get('id')!r}, expected {spec.id!r}")
-        manifest["version"] = spec.version
-        manifest_path.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
-        manifest["sha256"] = hash_split_folder(tmp)
-        manifest_path.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
-        Split.load(tmp)  # refuse to install a split we cannot read back
-        if dest.exists():
-            shutil.rmtree(dest)
-        os.replace(tmp, dest)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return dest
+    builder = import_object(spec.build, what=f"split builder {spec.id!r}")
+    return _build_into(dest, spec.id, spec.version, lambda tmp: builder(tmp, progress or (lambda *a: None)))
+
+
+def custom_split_dir(name: str, data: Path) -> Path:
+    return data / "splits" / "custom" / check_id("split", name)
+
+
+def build_custom_split(pairs_file: str | Path, name: str, data: Path,
+                       progress: Callable[[float, float, str], None] | None = None,
+                       overrides: dict[str, Any] | None = None) -> Path:
+    """``texmorph build --pairs FILE --name NAME``: the user's own pairs, through the builder
+    registered under the ``texmorph.builders`` entry-point group as ``pairs``.
+
+    The builder's signature: ``build(pairs_file, name, out, progress, overrides) -> None``
+    (it writes a split folder into ``out``, like a split spec's builder).
+    """
+    from .registry import registry
+
+    if name in registry.splits.all():
+        raise TexmorphError(f"split id {name!r} is a built-in split; choose another --name")
+    pairs_file = Path(pairs_file)
+    if not pairs_file.is_file():
+        raise TexmorphError(f"pairs file {pairs_file} does not exist")
+    builder = registry.builder("pairs")
+    dest = custom_split_dir(name, data)
+    return _build_into(dest, name, "custom", lambda tmp: builder(pairs_file, name, tmp, progress or (lambda *a: None),
+                                                                 dict(overrides or {})))
 
 
 def verify_split(root: Path) -> str:
@@ -135,15 +172,30 @@ def load_split(name_or_path: str, data: Path | None = None, build: bool = True,
         return Split.load(p)
     from .registry import registry
 
+    data = data or data_dir()
+    if name_or_path not in registry.splits.all() and (custom_split_dir(name_or_path, data) / "split.json").is_file():
+        return Split.load(custom_split_dir(name_or_path, data))
     spec = registry.split(name_or_path)
-    root = split_dir(spec, data or data_dir())
+    root = split_dir(spec, data)
     if not (root / "split.json").is_file():
         if not build:
             raise TexmorphError(f"split {spec.id!r} is not built; run `texmorph build --split {spec.id}`")
-        build_split(spec, data or data_dir(), progress)
+        build_split(spec, data, progress)
     return Split.load(root)
 
 
-def describe(spec: SplitSpec) -> dict[str, Any]:
-    return {"id": spec.id, "version": spec.version, "pairs": spec.pairs, "resolution": list(spec.resolution),
-            "K": spec.K, "description": spec.description}
+def custom_splits(data: Path) -> list[dict[str, Any]]:
+    """Custom splits built with `texmorph build --pairs` (read from their manifests)."""
+    out = []
+    for m in sorted((data / "splits" / "custom").glob("*/split.json")):
+        try:
+            d = json.loads(m.read_text())
+        except (OSError, json.JSONDecodeError):
+            continue
+        pairs = d.get("pairs", [])
+        out.append({"id": d.get("id", m.parent.name), "version": d.get("version", "custom"), "pairs": len(pairs),
+                    "resolution": "x".join(map(str, d.get("resolution", []))), "K": len(d.get("times", [])),
+                    "groups": len({p.get("group", "") for p in pairs}),
+                    "categories": len({c for p in pairs for c in p.get("category", [])}),
+                    "description": d.get("description", f"custom split ({m.parent})")})
+    return out

@@ -43,7 +43,7 @@ class FitConfig:
     """Everything a fit depends on (its hash is part of the cache key)."""
 
     name: str = "custom"  # preset name, for reports
-    resolution: int = 128  # train (and evaluate) with the longer image side at this many pixels; 0 = native
+    resolution: int = 128  # train and evaluate with the longer image side downscaled to this (0: native)
     iterations: int = 3000  # optimisation steps, one view each
     seed: int = 0  # seeds torch (initialisation, view order, backgrounds, splits)
     init: str = "hull"  # "hull": points on the visual hull of the alpha masks; "random": in the unit ball
@@ -152,13 +152,14 @@ def _scaled_camera(cam: Camera, w: int, h: int) -> Camera:
 
 
 def prepare_views(cameras: Sequence[Camera], images: np.ndarray, resolution: int) -> tuple[list[Camera], np.ndarray]:
-    """Cameras and straight-alpha images ``[N, H, W, 4]`` at ``resolution`` (longer side; 0 = as is)."""
+    """Cameras and straight-alpha images ``[N, H, W, 4]`` downscaled so that the longer side is
+    at most ``resolution`` (0: as they are; images are never upscaled)."""
     images = np.asarray(images)
     if images.ndim != 4 or images.shape[-1] != 4 or len(cameras) != images.shape[0]:
         raise TexmorphError(f"need images [N, H, W, 4] for N = {len(cameras)} cameras, got {list(images.shape)}")
     out_c, out_i = [], []
     for cam, img in zip(cameras, images):
-        if resolution and max(cam.width, cam.height) != resolution:
+        if resolution and max(cam.width, cam.height) > resolution:
             s = resolution / max(cam.width, cam.height)
             w, h = max(1, round(cam.width * s)), max(1, round(cam.height * s))
         else:
@@ -446,7 +447,7 @@ def fit(capture: Capture, config: FitConfig, progress: bool = True, checkpoint_d
             adam.step(g)
             g.log_scales.clamp_(max=max_log_scale)
         step = it + 1
-        stats = {"loss": float(loss), "psnr": psnr(out.rgb, gt), "n": g.n, "pairs": out.n_pairs}
+        stats = {"loss": float(loss.detach()), "psnr": psnr(out.rgb, gt), "n": g.n, "pairs": out.n_pairs}
         if cfg.densify_from <= step < cfg.densify_until and step % cfg.densify_every == 0:
             g, dstats = densify_and_prune(g, adam, grad_acc, count, cfg, gen)
             grad_acc, count = torch.zeros(g.n), torch.zeros(g.n)
@@ -545,13 +546,23 @@ def fit_cached(capture: Capture, config: FitConfig, cache_dir: str | os.PathLike
                progress: bool = True) -> Gaussians:
     """``fit`` with a cache: ``cache_dir/<capture hash>-<config hash>.ply`` (default
     ``$TEXMORPH_HOME/gaussians``); an interrupted fit resumes from its checkpoint."""
+    return _fit_cached(capture, config, cache_dir, progress)[0]
+
+
+def cache_path(capture: Capture, config: FitConfig, cache_dir: str | os.PathLike | None = None) -> Path:
+    """Where :func:`fit_cached` stores the fit of ``capture`` with ``config``."""
+    root = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    return root / f"{capture_hash(capture)[:20]}-{config_hash(config)[:12]}.ply"
+
+
+def _fit_cached(capture: Capture, config: FitConfig, cache_dir: str | os.PathLike | None,
+                progress: bool) -> tuple[Gaussians, bool]:
     from .ply import read_ply, write_ply
 
-    root = Path(cache_dir) if cache_dir is not None else default_cache_dir()
-    stem = f"{capture_hash(capture)[:20]}-{config_hash(config)[:12]}"
-    ply = root / f"{stem}.ply"
+    ply = cache_path(capture, config, cache_dir)
+    root, stem = ply.parent, ply.stem
     if ply.is_file():
-        return read_ply(ply)
+        return read_ply(ply), True
     t0 = time.perf_counter()
     ckpt = root / f"{stem}.checkpoint"
     g = fit(capture, config, progress=progress, checkpoint_dir=ckpt)
@@ -562,7 +573,7 @@ def fit_cached(capture: Capture, config: FitConfig, cache_dir: str | os.PathLike
     for p in ckpt.glob("*"):
         p.unlink()
     ckpt.rmdir()
-    return read_ply(ply)  # what a later cache hit returns (float32 PLY), bit for bit
+    return read_ply(ply), False  # what a later cache hit returns (float32 PLY), bit for bit
 
 
 @dataclass(frozen=True, eq=False)
@@ -578,12 +589,14 @@ class FitReport:
 
 def fit_and_evaluate(capture: Capture, config: FitConfig,
                      eval_views: tuple[Sequence[Camera], np.ndarray] | Capture | None = None,
-                     progress: bool = True, checkpoint_dir: str | os.PathLike | None = None) -> FitReport:
+                     progress: bool = True, checkpoint_dir: str | os.PathLike | None = None,
+                     cache_dir: str | os.PathLike | None = None) -> FitReport:
     """Fit and score on views never trained on.
 
     With ``eval_views`` (a Capture, or (cameras, straight-alpha images)), train on all the
     capture's views and evaluate on those; otherwise hold out every
-    ``config.holdout_every``-th view (8 if the config says 0).
+    ``config.holdout_every``-th view (8 if the config says 0). With ``cache_dir`` the fit
+    goes through :func:`fit_cached` (``seconds`` is then 0 on a cache hit).
     """
     if eval_views is None:
         cfg = config if config.holdout_every > 0 else dataclasses.replace(config, holdout_every=8)
@@ -601,7 +614,10 @@ def fit_and_evaluate(capture: Capture, config: FitConfig,
         train, held = list(range(len(capture))), list(range(len(ev_c)))
         source = "separate evaluation views"
     t0 = time.perf_counter()
-    g = fit(capture, cfg, progress=progress, checkpoint_dir=checkpoint_dir)
-    seconds = time.perf_counter() - t0
+    if cache_dir is not None:
+        g, hit = _fit_cached(capture, cfg, cache_dir, progress)
+    else:
+        g, hit = fit(capture, cfg, progress=progress, checkpoint_dir=checkpoint_dir), False
+    seconds = 0.0 if hit else time.perf_counter() - t0
     ev = evaluate(g, ev_c, ev_i, cfg.background, cfg.backend) if ev_c else None
     return FitReport(g, ev, seconds, source, len(train), len(held))
