@@ -113,9 +113,11 @@ def check_method(spec: MethodSpec, split: Split, pair_id: str | None = None,
 
     psnrs = []
     for c in pair.cameras:
-        psnrs.append(_psnr(frames[c, 0.0], read_rgba(pair.gt_source[c]), split.background))
-        psnrs.append(_psnr(frames[c, 1.0], read_rgba(pair.gt_target[c]), split.background))
-    mean = float(np.mean(psnrs))
+        if c in pair.gt_source:
+            psnrs.append(_psnr(frames[c, 0.0], read_rgba(pair.gt_source[c]), split.background))
+        if c in pair.gt_target:
+            psnrs.append(_psnr(frames[c, 1.0], read_rgba(pair.gt_target[c]), split.background))
+    mean = float(np.mean(psnrs)) if psnrs else float("nan")
     add("endpoints reproduce A at t = 0 and B at t = 1 (PSNR >= 20 dB, else flagged in tables)", mean >= 20,
         f"mean endpoint PSNR {mean:.1f} dB", warn=True)
     return checks

@@ -130,7 +130,8 @@ class MethodInputs:
     cameras: Mapping[str, Camera]  # the evaluation cameras (poses only, always given)
     resolution: tuple[int, int]  # (width, height)
     background: tuple[float, float, float]
-    endpoints: Mapping[str, tuple[Path, Path]] = field(default_factory=dict)  # image-pair track only
+    # image-pair track only: camera id -> (GA, GB) paths, at the cameras that have both
+    endpoints: Mapping[str, tuple[Path, Path]] = field(default_factory=dict)
     source_mesh: Path | None = None
     target_mesh: Path | None = None
 
@@ -145,7 +146,8 @@ class MethodInputs:
             cameras=dict(pair.cameras),
             resolution=resolution,
             background=background,
-            endpoints={c: (pair.gt_source[c], pair.gt_target[c]) for c in pair.cameras} if "endpoints" in want else {},
+            endpoints={c: (pair.gt_source[c], pair.gt_target[c]) for c in pair.cameras
+                       if c in pair.gt_source and c in pair.gt_target} if "endpoints" in want else {},
             source_mesh=pair.source.mesh_path if "source_mesh" in want else None,
             target_mesh=pair.target.mesh_path if "target_mesh" in want else None,
         )

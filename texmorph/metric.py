@@ -23,9 +23,11 @@ from .errors import TexmorphError, check_id
 
 __all__ = ["MetricSpec", "ViewData", "PairData", "PairCost", "NEEDS", "SCOPES"]
 
-#: What a metric may need; the scorer skips a metric (value absent, reason recorded)
-#: when a pair cannot provide it.
-NEEDS = ("frames", "endpoints", "cost", "geometry", "parts", "mesh")
+#: What a metric may need; the scorer skips a metric for a view that cannot provide it
+#: (the value is then absent, never invented). ``endpoints``: both GA and GB at the view;
+#: ``endpoint``: at least one of them (real captures have ground truth of one object only,
+#: at that object's own held-out photos).
+NEEDS = ("frames", "endpoints", "endpoint", "cost", "geometry", "parts", "mesh")
 SCOPES = ("view", "pair")
 AGGREGATIONS = ("mean",)
 
@@ -87,7 +89,7 @@ class ViewData:
     images, grayscale) without knowing about each other.
     """
 
-    def __init__(self, frames: np.ndarray, ga: np.ndarray, gb: np.ndarray, times: tuple[float, ...],
+    def __init__(self, frames: np.ndarray, ga: np.ndarray | None, gb: np.ndarray | None, times: tuple[float, ...],
                  background: tuple[float, float, float] = (1.0, 1.0, 1.0), pair_id: str = "",
                  camera_id: str = ""):
         frames = np.asarray(frames, dtype=np.float32)
@@ -95,13 +97,13 @@ class ViewData:
             raise TexmorphError(f"ViewData: frames must have shape [K, H, W, 4], got {list(frames.shape)}")
         K, H, W, _ = frames.shape
         for name, g in (("ga", ga), ("gb", gb)):
-            if np.shape(g) != (H, W, 4):
+            if g is not None and np.shape(g) != (H, W, 4):
                 raise TexmorphError(f"ViewData: {name} must have shape {[H, W, 4]}, got {list(np.shape(g))}")
         if len(times) != K:
             raise TexmorphError(f"ViewData: {K} frames but {len(times)} times")
         self.frames = frames
-        self.ga = np.asarray(ga, dtype=np.float32)
-        self.gb = np.asarray(gb, dtype=np.float32)
+        self.ga = None if ga is None else np.asarray(ga, dtype=np.float32)
+        self.gb = None if gb is None else np.asarray(gb, dtype=np.float32)
         self.times = np.asarray(times, dtype=np.float64)
         self.background = tuple(float(b) for b in background)
         self.pair_id, self.camera_id = pair_id, camera_id
@@ -137,12 +139,20 @@ class ViewData:
         return self.memo("frames_rgb", lambda: self.composite(self.frames))
 
     @property
-    def ga_rgb(self) -> np.ndarray:
-        return self.memo("ga_rgb", lambda: self.composite(self.ga))
+    def ga_rgb(self) -> np.ndarray | None:
+        return None if self.ga is None else self.memo("ga_rgb", lambda: self.composite(self.ga))
 
     @property
-    def gb_rgb(self) -> np.ndarray:
-        return self.memo("gb_rgb", lambda: self.composite(self.gb))
+    def gb_rgb(self) -> np.ndarray | None:
+        return None if self.gb is None else self.memo("gb_rgb", lambda: self.composite(self.gb))
+
+    def provides(self, needs: tuple[str, ...]) -> bool:
+        """Whether this view has what a metric with these ``needs`` requires."""
+        if "endpoints" in needs and (self.ga is None or self.gb is None):
+            return False
+        if "endpoint" in needs and self.ga is None and self.gb is None:
+            return False
+        return True
 
     @property
     def frame_masks(self) -> np.ndarray:

@@ -45,8 +45,8 @@ def load_view(pred_dir: Path, split: Split, pair: Pair, camera_id: str,
     """Frames ``[K, H, W, 4]`` of one pair/camera and its two ground-truth endpoints."""
     frames = np.stack([read_rgba(pred_dir / pair.id / camera_id / frame_name(k), frame_background)
                        for k in range(split.K)])
-    ga = read_rgba(pair.gt_source[camera_id])
-    gb = read_rgba(pair.gt_target[camera_id])
+    ga = read_rgba(pair.gt_source[camera_id]) if camera_id in pair.gt_source else None
+    gb = read_rgba(pair.gt_target[camera_id]) if camera_id in pair.gt_target else None
     return ViewData(frames, ga, gb, split.times, split.background, pair.id, camera_id)
 
 
@@ -68,7 +68,11 @@ def _finite(v: Any) -> float | None:
 def score_pair(pred_dir: Path, split: Split, pair: Pair, specs: list[MetricSpec],
                frame_background: tuple[float, float, float] | None = None,
                cost: PairCost | None = None) -> dict[str, float]:
-    """Per-pair values: mean over the pair's cameras of each view-scope metric, plus pair-scope ones."""
+    """Per-pair values: mean over the pair's cameras of each view-scope metric, plus pair-scope ones.
+
+    A metric is averaged over the cameras that provide what it needs; a metric that no
+    camera of the pair can compute is absent from the pair's values.
+    """
     groups = _group(specs)
     fns = {c: ss[0].load() for c, ss in groups.items()}
     view_groups = {c: ss for c, ss in groups.items() if ss[0].scope == "view"}
@@ -78,6 +82,8 @@ def score_pair(pred_dir: Path, split: Split, pair: Pair, specs: list[MetricSpec]
     for cid in pair.cameras:
         view = load_view(pred_dir, split, pair, cid, frame_background)
         for compute, ss in view_groups.items():
+            if not view.provides(ss[0].needs):
+                continue  # e.g. no ground truth of B at a phone capture's own photos
             out = fns[compute](view)
             for s in ss:
                 if s.id not in out:

@@ -32,10 +32,12 @@ def morph_sheet(pred_dir: Path, split: Split, pair_id: str, max_cameras: int = 3
         sheet[y:y + H, x:x + W] = rgb
 
     for r, cid in enumerate(cams):
-        put(read_rgba(pair.gt_source[cid]), r, 0)
+        if cid in pair.gt_source:  # phone pairs lack ground truth at some cameras: left grey
+            put(read_rgba(pair.gt_source[cid]), r, 0)
         for k in range(split.K):
             put(read_rgba(pred_dir / pair_id / cid / frame_name(k), split.background), r, k + 1)
-        put(read_rgba(pair.gt_target[cid]), r, cols - 1)
+        if cid in pair.gt_target:
+            put(read_rgba(pair.gt_target[cid]), r, cols - 1)
     out = to_uint8(sheet)
     try:
         from PIL import Image, ImageDraw
@@ -93,9 +95,10 @@ def split_sheet(split: Split, per_row: int = 4, camera_index: int = 0, pad: int 
     for i, pair in enumerate(split.pairs):
         r, c = divmod(i, per_row)
         y, x = pad + r * (tile_h + pad) + label_h, pad + c * (tile_w + pad)
-        cid = list(pair.cameras)[min(camera_index, len(pair.cameras) - 1)]
-        for j, path in enumerate((pair.gt_source[cid], pair.gt_target[cid])):
-            img = read_rgba(path)
+        for j, gts in enumerate((pair.gt_source, pair.gt_target)):
+            if not gts:
+                continue
+            img = read_rgba(list(gts.values())[min(camera_index, len(gts) - 1)])
             sheet[y:y + H, x + j * (W + pad):x + j * (W + pad) + W] = img[..., :3] * img[..., 3:] + bg * (
                 1 - img[..., 3:])
     im = Image.fromarray(to_uint8(sheet))

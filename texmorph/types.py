@@ -250,8 +250,11 @@ class Pair:
     source: Capture
     target: Capture
     cameras: Mapping[str, Camera]  # evaluation cameras by id, never among the input views
-    gt_source: Mapping[str, Path]  # camera id -> ground-truth render of A (endpoint t = 0)
-    gt_target: Mapping[str, Path]  # camera id -> ground-truth render of B (endpoint t = 1)
+    # camera id -> ground-truth image of A (endpoint t = 0) / of B (t = 1). Synthetic and scan
+    # pairs have both at every camera; a phone pair has A's only at A's held-out photos, B's
+    # only at B's, and none at the ring cameras.
+    gt_source: Mapping[str, Path]
+    gt_target: Mapping[str, Path]
     category: tuple[str, str] = ("", "")  # (source category, target category)
     group: str = ""  # e.g. "tableware", or "cross" for cross-category pairs
     kind: str = "synthetic"  # synthetic | scan | phone
@@ -314,8 +317,8 @@ class Split:
                 source=Capture.load(proot / "source"),
                 target=Capture.load(proot / "target"),
                 cameras=cams,
-                gt_source={c: proot / "eval" / "source" / f"{c}.png" for c in cams},
-                gt_target={c: proot / "eval" / "target" / f"{c}.png" for c in cams},
+                gt_source={c: f for c in cams if (f := proot / "eval" / "source" / f"{c}.png").is_file()},
+                gt_target={c: f for c in cams if (f := proot / "eval" / "target" / f"{c}.png").is_file()},
                 category=tuple(pd.get("category", ["", ""])),  # type: ignore[arg-type]
                 group=pd.get("group", ""),
                 kind=pd.get("kind", "synthetic"),

@@ -64,14 +64,19 @@ def frames_gray(view: ViewData) -> np.ndarray:
     return view.memo(_PREFIX + "frames_gray", lambda: to_gray_u8(view.frames_rgb))
 
 
-def lab_images(view: ViewData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """CIELAB of the composited frames ``[K, H, W, 3]``, of GA ``[H, W, 3]`` and GB ``[H, W, 3]``.
+def lab_images(view: ViewData) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """CIELAB of the composited frames ``[K, H, W, 3]``, of GA ``[H, W, 3]`` and GB ``[H, W, 3]``
+    (None for an endpoint the view does not have).
 
     One colour-science call on all K + 2 images (its per-call overhead dominates at small sizes).
     """
-    def compute() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        lab = srgb_to_lab(np.concatenate([view.frames_rgb, view.ga_rgb[None], view.gb_rgb[None]]))
-        return lab[:-2], lab[-2], lab[-1]
+    def compute() -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        ends = [g for g in (view.ga_rgb, view.gb_rgb) if g is not None]
+        lab = srgb_to_lab(np.concatenate([view.frames_rgb] + [g[None] for g in ends]))
+        rest = iter(lab[view.K:])
+        lab_a = next(rest) if view.ga_rgb is not None else None
+        lab_b = next(rest) if view.gb_rgb is not None else None
+        return lab[:view.K], lab_a, lab_b
 
     return view.memo(_PREFIX + "lab", compute)
 
@@ -80,14 +85,21 @@ def ssim_vs_endpoints(view: ViewData) -> dict[str, Any]:
     """SSIM of every composited frame against GA and GB, and of GA against GB.
 
     Returns ``{"a": [K], "b": [K], "ab": float}`` with ``a[k] = SSIM(F[k], GA)``,
-    ``b[k] = SSIM(F[k], GB)`` and ``ab = SSIM(GA, GB)``.
+    ``b[k] = SSIM(F[k], GB)`` and ``ab = SSIM(GA, GB)``; keys whose endpoint the view lacks
+    are absent.
     """
     def compute() -> dict[str, Any]:
         from ._ssim import ssim_table
 
-        xs = np.concatenate([view.frames_rgb, view.ga_rgb[None]])
-        table = ssim_table(xs, np.stack([view.ga_rgb, view.gb_rgb]))  # [K + 1, 2]
-        return {"a": table[:-1, 0], "b": table[:-1, 1], "ab": float(table[-1, 1])}
+        if view.ga_rgb is not None and view.gb_rgb is not None:
+            xs = np.concatenate([view.frames_rgb, view.ga_rgb[None]])
+            table = ssim_table(xs, np.stack([view.ga_rgb, view.gb_rgb]))  # [K + 1, 2]
+            return {"a": table[:-1, 0], "b": table[:-1, 1], "ab": float(table[-1, 1])}
+        out: dict[str, Any] = {}
+        for key, g in (("a", view.ga_rgb), ("b", view.gb_rgb)):
+            if g is not None:
+                out[key] = ssim_table(view.frames_rgb, g[None])[:, 0]
+        return out
 
     return view.memo(_PREFIX + "ssim_vs_endpoints", compute)
 

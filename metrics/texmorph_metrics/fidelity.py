@@ -36,13 +36,18 @@ def endpoints(view: ViewData) -> dict[str, float]:
     Each is the mean of the value for (F[0], GA) and for (F[K-1], GB), on composited images:
     PSNR (:func:`psnr`), SSIM (as in MSE-SSIM) and the mean over all pixels of the CIE 1976
     DeltaE between the two images' CIELAB colours. Frames: ``view.frames`` ``[K, H, W, 4]``.
+    A view with the ground truth of one object only (a phone capture's own held-out photo)
+    gives that object's value alone.
     """
     rgb = view.frames_rgb
     s = ssim_vs_endpoints(view)
     lab, lab_a, lab_b = lab_images(view)
     colour = colour_module()
-    de_a = float(np.mean(colour.delta_E(lab[0], lab_a, method="CIE 1976")))
-    de_b = float(np.mean(colour.delta_E(lab[-1], lab_b, method="CIE 1976")))
-    return {"endpoint_psnr": 0.5 * (psnr(rgb[0], view.ga_rgb) + psnr(rgb[-1], view.gb_rgb)),
-            "endpoint_ssim": 0.5 * (float(s["a"][0]) + float(s["b"][-1])),
-            "endpoint_delta_e": 0.5 * (de_a + de_b)}
+    vals: dict[str, list[float]] = {"endpoint_psnr": [], "endpoint_ssim": [], "endpoint_delta_e": []}
+    for k, g, lab_g, key in ((0, view.ga_rgb, lab_a, "a"), (-1, view.gb_rgb, lab_b, "b")):
+        if g is None:
+            continue
+        vals["endpoint_psnr"].append(psnr(rgb[k], g))
+        vals["endpoint_ssim"].append(float(s[key][k]))
+        vals["endpoint_delta_e"].append(float(np.mean(colour.delta_E(lab[k], lab_g, method="CIE 1976"))))
+    return {m: float(np.mean(v)) for m, v in vals.items()}

@@ -12,6 +12,10 @@ from texmorph.metric import MetricSpec
 __all__ = ["STRUCTURE", "COLOUR", "EDGES", "FIDELITY", "GHOSTING", "COST", "ALL"]
 
 _PKG = "texmorph_metrics"
+#: Metrics of the frames alone (computable on phone pairs, which lack ground truth at most cameras).
+_FRAMES_ONLY = ("frames",)
+#: Endpoint fidelity: at least one of GA, GB (a phone capture's own held-out photo has one).
+_ONE_ENDPOINT = ("frames", "endpoint")
 
 STRUCTURE: tuple[MetricSpec, ...] = (
     MetricSpec(id="mse_ssim", version="1", higher_is_better=False,
@@ -25,39 +29,39 @@ _DELTA_E = f"{_PKG}.colour:delta_e"
 COLOUR: tuple[MetricSpec, ...] = (
     MetricSpec(id="delta_e", version="1", higher_is_better=False,
                description="Colour consistency: mean CIE76 DeltaE of flow-matched pixels in consecutive frames",
-               compute=_DELTA_E, label="ΔE", latex=r"$\Delta E$", paper=True, fmt=".2f"),
+               compute=_DELTA_E, needs=_FRAMES_ONLY, label="ΔE", latex=r"$\Delta E$", paper=True, fmt=".2f"),
     MetricSpec(id="delta_e_max", version="1", higher_is_better=False,
                description="Worst step of delta_e: max over consecutive frame pairs of the mean CIE76 DeltaE",
-               compute=_DELTA_E, label="ΔE max", latex=r"$\Delta E_{\max}$", fmt=".2f"),
+               compute=_DELTA_E, needs=_FRAMES_ONLY, label="ΔE max", latex=r"$\Delta E_{\max}$", fmt=".2f"),
     MetricSpec(id="delta_e_2000", version="1", higher_is_better=False,
                description="delta_e with the CIEDE2000 colour difference",
-               compute=_DELTA_E, label="ΔE₀₀", latex=r"$\Delta E_{00}$", fmt=".2f"),
+               compute=_DELTA_E, needs=_FRAMES_ONLY, label="ΔE₀₀", latex=r"$\Delta E_{00}$", fmt=".2f"),
     MetricSpec(id="delta_e_unmatched", version="1", higher_is_better=False,
                description="Fraction of foreground pixels with no flow match in the next frame's foreground",
-               compute=_DELTA_E, label="ΔE unmatched", latex=r"$\Delta E$ unm.", fmt=".3f"),
+               compute=_DELTA_E, needs=_FRAMES_ONLY, label="ΔE unmatched", latex=r"$\Delta E$ unm.", fmt=".3f"),
 )
 
 _EI = f"{_PKG}.edges:ei"
 EDGES: tuple[MetricSpec, ...] = (
     MetricSpec(id="ei", version="1", higher_is_better=False,
                description="Edge integrity: Canny edge components minus one, mean over frames",
-               compute=_EI, label="EI", latex=r"EI", paper=True, fmt=".1f"),
+               compute=_EI, needs=_FRAMES_ONLY, label="EI", latex=r"EI", paper=True, fmt=".1f"),
     MetricSpec(id="ei_silhouette", version="1", higher_is_better=False,
                description="EI of the alpha mask: silhouette fragmentation alone",
-               compute=_EI, label="EI sil.", latex=r"EI$_\mathrm{sil}$", fmt=".1f"),
+               compute=_EI, needs=_FRAMES_ONLY, label="EI sil.", latex=r"EI$_\mathrm{sil}$", fmt=".1f"),
 )
 
 _ENDPOINTS = f"{_PKG}.fidelity:endpoints"
 FIDELITY: tuple[MetricSpec, ...] = (
     MetricSpec(id="endpoint_psnr", version="1", higher_is_better=True,
                description="Endpoint fidelity: PSNR of F[0] vs GA and F[K-1] vs GB (mean; capped at 100 dB)",
-               compute=_ENDPOINTS, label="PSNR₀₁", latex=r"PSNR$_{01}$", fmt=".1f", unit="dB"),
+               compute=_ENDPOINTS, needs=_ONE_ENDPOINT, label="PSNR₀₁", latex=r"PSNR$_{01}$", fmt=".1f", unit="dB"),
     MetricSpec(id="endpoint_ssim", version="1", higher_is_better=True,
                description="Endpoint fidelity: SSIM of F[0] vs GA and F[K-1] vs GB (mean)",
-               compute=_ENDPOINTS, label="SSIM₀₁", latex=r"SSIM$_{01}$", fmt=".3f"),
+               compute=_ENDPOINTS, needs=_ONE_ENDPOINT, label="SSIM₀₁", latex=r"SSIM$_{01}$", fmt=".3f"),
     MetricSpec(id="endpoint_delta_e", version="1", higher_is_better=False,
                description="Endpoint fidelity: mean per-pixel CIE76 DeltaE of F[0] vs GA and F[K-1] vs GB",
-               compute=_ENDPOINTS, label="ΔE₀₁", latex=r"$\Delta E_{01}$", fmt=".2f"),
+               compute=_ENDPOINTS, needs=_ONE_ENDPOINT, label="ΔE₀₁", latex=r"$\Delta E_{01}$", fmt=".2f"),
 )
 
 GHOSTING: tuple[MetricSpec, ...] = (

@@ -1,0 +1,50 @@
+"""Scoring: per-pair = mean over cameras, macro mean over pairs, views without ground truth."""
+
+import shutil
+
+import numpy as np
+import pytest
+
+from texmorph.registry import registry
+from texmorph.scoring import load_view, score_predictions
+from texmorph.types import Split
+from test_validate import write_valid_predictions
+
+
+def test_pair_is_the_camera_mean_and_benchmark_the_pair_mean(tiny_split, tmp_path):
+    pred = write_valid_predictions(tiny_split, tmp_path / "pred")
+    specs = registry.metric_specs(["mse_ssim", "ei", "endpoint_psnr"])
+    res = score_predictions(pred, tiny_split, specs)
+    fns = {s.id: s.load() for s in specs}
+    for pair in tiny_split.pairs:
+        per_cam = [fns["mse_ssim"](load_view(pred, tiny_split, pair, c, None))["mse_ssim"] for c in pair.cameras]
+        assert res.per_pair[pair.id]["mse_ssim"] == pytest.approx(np.mean(per_cam), rel=1e-12)
+    assert res.aggregate["ei"] == pytest.approx(np.mean([v["ei"] for v in res.per_pair.values()]))
+    assert set(res.aggregate_by["kind"]) == {"synthetic"}
+
+
+def test_views_without_ground_truth_score_only_what_they_can(tiny_split_dir, tmp_path):
+    """Like a phone pair: ring-00 has GT of A only, ring-01 none at all."""
+    root = tmp_path / "split"
+    shutil.copytree(tiny_split_dir, root)
+    for pair in ("disc-square", "square-disc"):
+        (root / pair / "eval" / "target" / "ring-00.png").unlink()
+        (root / pair / "eval" / "source" / "ring-01.png").unlink()
+        (root / pair / "eval" / "target" / "ring-01.png").unlink()
+    split = Split.load(root)
+    assert list(split.pairs[0].gt_source) == ["ring-00"] and not split.pairs[0].gt_target
+    pred = write_valid_predictions(split, tmp_path / "pred")
+    specs = registry.metric_specs(["mse_ssim", "ghosting", "ei", "delta_e", "endpoint_psnr"])
+    res = score_predictions(pred, split, specs)
+    vals = res.per_pair["disc-square"]
+    assert "mse_ssim" not in vals and "ghosting" not in vals  # need both endpoints at a view
+    assert {"ei", "delta_e", "endpoint_psnr"} <= set(vals)
+    # endpoint PSNR from the one view that has GA: F[0] (flat grey 0.5) against GA
+    view = load_view(pred, split, split.pair("disc-square"), "ring-00", None)
+    comp_f = view.frames_rgb[0]
+    mse = np.mean((comp_f - view.ga_rgb) ** 2)
+    assert vals["endpoint_psnr"] == pytest.approx(10 * np.log10(1 / mse), rel=1e-9)
+    # and the ei value is the mean over both cameras (frames-only metric)
+    ei = registry.metric("ei").load()
+    assert vals["ei"] == pytest.approx(np.mean([ei(load_view(pred, split, split.pair("disc-square"), c, None))["ei"]
+                                                for c in ("ring-00", "ring-01")]))

@@ -1,0 +1,175 @@
+"""Fitting: the loss goes down, seeds are deterministic, the cap holds, resume, cache, CLI."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from texmorph.errors import TexmorphError
+from texmorph.types import Capture
+from texmorph_methods.gaussians import Gaussians, read_ply
+from texmorph_methods.gaussians.fitting import (PRESETS, FitConfig, cache_path, evaluate, fit, fit_and_evaluate,
+                                                fit_cached, hull_points, prepare_views, split_views)
+
+from .helpers import write_tiny_capture
+
+TINY = FitConfig(name="tiny", resolution=32, iterations=40, init_points=300, max_gaussians=600, hull_grid=32,
+                 sh_degree=1, sh_increase_every=20, densify_from=10, densify_until=35, densify_every=10,
+                 checkpoint_every=10, lr_means=3e-3, lr_means_final=1e-4, max_scale=0.1)
+
+
+@pytest.fixture(scope="module")
+def capture(tmp_path_factory) -> Capture:
+    return Capture.load(write_tiny_capture(tmp_path_factory.mktemp("cap") / "object"))
+
+
+def _same(a: Gaussians, b: Gaussians) -> bool:
+    return a.n == b.n and all(torch.equal(x, y) for x, y in zip(a.tensors(), b.tensors()))
+
+
+def test_presets_are_frozen_and_sane():
+    assert set(PRESETS) == {"test", "default", "quality"}
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        PRESETS["default"].iterations = 1  # type: ignore[misc]
+    assert PRESETS["test"].resolution == 64 and PRESETS["default"].resolution == 128
+    with pytest.raises(TexmorphError, match="init must be 'hull' or 'random'"):
+        FitConfig(init="sphere")
+
+
+def test_hull_points_lie_on_the_object(capture):
+    cams, imgs = prepare_views(list(capture.cameras), capture.load_images(), 32)
+    pts, cols = hull_points(cams, imgs, 500, 32, torch.Generator().manual_seed(0))
+    assert pts.shape == (500, 3) and cols.shape == (500, 3)
+    assert np.linalg.norm(pts, axis=1).max() < 1.05
+    for cam, img in zip(cams, imgs):  # every point projects onto the (dilated) mask
+        uv = cam.project(pts)
+        j, i = np.clip(uv[:, 0].astype(int), 0, 31), np.clip(uv[:, 1].astype(int), 0, 31)
+        from scipy.ndimage import maximum_filter
+        assert (maximum_filter(img[..., 3], size=5)[i, j] > 0.3).mean() > 0.97
+
+
+def test_fit_reduces_the_loss_and_is_deterministic(capture):
+    cams, imgs = prepare_views(list(capture.cameras), capture.load_images(), 32)
+    before = evaluate(fit(capture, dataclasses.replace(TINY, iterations=0), progress=False), cams, imgs)
+    losses: list[float] = []
+    a = fit(capture, TINY, progress=False, callback=lambda step, s: losses.append(s["loss"]))
+    after = evaluate(a, cams, imgs)
+    assert after.psnr > before.psnr + 3.0, (before.psnr, after.psnr)
+    assert np.mean(losses[-10:]) < 0.85 * np.mean(losses[:10])
+    b = fit(capture, TINY, progress=False)
+    assert _same(a, b), "same seed, different result"
+    c = fit(capture, dataclasses.replace(TINY, seed=1), progress=False)
+    assert not _same(a, c)
+
+
+def test_random_init_also_fits(capture):
+    cfg = dataclasses.replace(TINY, init="random", iterations=30)
+    losses: list[float] = []
+    fit(capture, cfg, progress=False, callback=lambda step, s: losses.append(s["loss"]))
+    assert np.mean(losses[-8:]) < np.mean(losses[:8])
+
+
+def test_densification_respects_the_cap(capture):
+    cap = 380
+    cfg = dataclasses.replace(TINY, grad_threshold=1e-12, max_gaussians=cap, prune_opacity=0.0, iterations=36)
+    counts: list[int] = []
+    events: list[dict] = []
+
+    def cb(step, s):
+        counts.append(s["n"])
+        if "cloned" in s:
+            events.append(s)
+
+    g = fit(capture, cfg, progress=False, callback=cb)
+    assert events and events[0]["cloned"] + events[0]["split"] > 0  # it did densify
+    assert max(counts) <= cap and g.n <= cap
+    assert max(counts) == cap  # and filled the budget
+
+
+def test_resume_from_checkpoint_gives_the_same_result(capture, tmp_path):
+    full = fit(capture, TINY, progress=False, checkpoint_dir=tmp_path / "a")
+
+    class Stop(Exception):
+        pass
+
+    def stop_at_25(step, s):
+        if step == 25:
+            raise Stop
+
+    with pytest.raises(Stop):
+        fit(capture, TINY, progress=False, checkpoint_dir=tmp_path / "b", callback=stop_at_25)
+    assert (tmp_path / "b" / "checkpoint.pt").is_file()
+    steps: list[int] = []
+    resumed = fit(capture, TINY, progress=False, checkpoint_dir=tmp_path / "b",
+                  callback=lambda step, s: steps.append(step))
+    assert steps[0] == 21  # restarted after the checkpoint of step 20
+    assert _same(full, resumed)
+    # a checkpoint of another config is ignored, not resumed
+    other = dataclasses.replace(TINY, seed=5, iterations=12)
+    steps.clear()
+    fit(capture, other, progress=False, checkpoint_dir=tmp_path / "b", callback=lambda step, s: steps.append(step))
+    assert steps[0] == 1
+
+
+def test_fit_cache(capture, tmp_path):
+    cfg = dataclasses.replace(TINY, iterations=12)
+    g1 = fit_cached(capture, cfg, cache_dir=tmp_path, progress=False)
+    ply = cache_path(capture, cfg, tmp_path)
+    assert ply.is_file() and json.loads(ply.with_suffix(".json").read_text())["n_gaussians"] == g1.n
+    assert not ply.with_suffix(".checkpoint").exists()
+    called: list[int] = []
+    import texmorph_methods.gaussians.fitting as F
+    orig = F.fit
+    try:
+        F.fit = lambda *a, **k: called.append(1)  # type: ignore[assignment]
+        g2 = fit_cached(capture, cfg, cache_dir=tmp_path, progress=False)
+    finally:
+        F.fit = orig
+    assert not called and _same(g1, g2)
+    assert cache_path(capture, dataclasses.replace(cfg, seed=3), tmp_path) != ply
+
+
+def test_heldout_evaluation_never_trains_on_eval_views(capture):
+    train, held = split_views(8, 8)
+    assert held == [0] and 0 not in train
+    seen: list[int] = []
+    cfg = dataclasses.replace(TINY, iterations=8, holdout_every=4)
+    import texmorph_methods.gaussians.fitting as F
+    orig = F.render
+
+    def spy(g, cam, **kw):
+        seen.append(cam.c2w.tobytes())
+        return orig(g, cam, **kw)
+
+    F.render = spy
+    try:
+        rep = fit_and_evaluate(capture, cfg, progress=False)
+    finally:
+        F.render = orig
+    held_poses = {capture.cameras[i].c2w.tobytes() for i in (0, 4)}
+    assert rep.n_eval == 2 and rep.n_train == 6
+    assert not held_poses & set(seen[:8])  # the 8 training steps used no held-out view
+    assert np.isfinite(rep.eval.psnr) and 0 < rep.eval.ssim <= 1
+
+
+@pytest.mark.slow
+def test_cli_fit_writes_ply_picture_and_reports(capture, tmp_path, capsys):
+    from texmorph_methods.gaussians.cli import fit_command
+
+    out, pic = tmp_path / "splat.ply", tmp_path / "views.png"
+    rc = fit_command([str(capture.root), "--out", str(out), "--preset", "test", "--iterations", "30",
+                      "--cache-dir", str(tmp_path / "cache"), "--views-out", str(pic), "--no-progress"])
+    text = capsys.readouterr().out
+    assert rc == 0, text
+    assert "held-out PSNR" in text and "SSIM" in text
+    assert read_ply(out).n > 0
+    from texmorph.imageio import read_rgba
+    assert read_rgba(pic).shape[1] == 2 * 32 + 2
+    rc = fit_command([str(tmp_path / "nothing"), "--out", str(out)])
+    assert rc == 2
+    with pytest.raises(SystemExit):
+        fit_command(["--help"])
