@@ -1,0 +1,207 @@
+"""Photos (+ masks, or a COLMAP model) -> a normalised capture folder (NeRF-synthetic layout)."""
+
+from __future__ import annotations
+
+import logging
+import os
+import re
+import shutil
+import tempfile
+import time
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from texmorph.errors import TexmorphError
+from texmorph.types import Capture
+
+from ..capture_io import write_capture, write_json
+from .geometry import (Similarity, Undistorter, convergence_point, normalisation, object_point_mask,
+                       project_views, shared_pinhole, texmorph_camera)
+from .masks import compute_masks, match_masks, read_mask
+from .options import SfMOptions
+from .sfm import Reconstruction, list_images, load_colmap_model, reconstruct
+
+__all__ = ["load_photo_capture", "object_seeds", "read_source_notes", "PHONE_FORMAT_VERSION"]
+
+log = logging.getLogger(__name__)
+
+#: version of the "texmorph" metadata a phone capture writes
+PHONE_FORMAT_VERSION = 1
+_STAGES = 6  # features, matching, mapping, masks, normalisation, writing
+
+
+def read_source_notes(photos: Path) -> dict[str, Any]:
+    """Licence and attribution from a ``SOURCE.txt`` beside or above the photo folder
+    (``Licence: ...`` line, ``Attribution ...`` paragraph), and the files to copy along."""
+    out: dict[str, Any] = {}
+    for folder in (photos, photos.parent):
+        src = folder / "SOURCE.txt"
+        if not src.is_file():
+            continue
+        text = src.read_text(errors="replace")
+        lines = text.splitlines()
+        for k, line in enumerate(lines):
+            m = re.match(r"\s*Licen[cs]e\s*:\s*(.*)", line)
+            if m and "licence" not in out:
+                out["licence"] = m.group(1).strip()
+            if line.startswith("Attribution") and "attribution" not in out:
+                para = [line.split(":", 1)[-1].strip()]
+                j = k + 1
+                while j < len(lines) and lines[j].startswith((" ", "\t")):
+                    para.append(lines[j].strip())
+                    j += 1
+                out["attribution"] = " ".join(p for p in para if p)
+        out["notice_files"] = [str(p) for p in sorted(folder.iterdir())
+                               if p.is_file() and (p.name == "SOURCE.txt" or p.name.upper().startswith("LICENSE"))]
+        break
+    return out
+
+
+def object_seeds(rec: Reconstruction) -> dict[str, np.ndarray]:
+    """Pixels ``[N, 2]`` per photo of the points that probably belong to the object, for
+    GrabCut: observed in at least 3 views and within half the median camera distance of
+    the point the cameras converge on (the object an orbit looks at)."""
+    c = convergence_point(rec.views)
+    dist_cam = np.median([np.linalg.norm(v.centre - c) for v in rec.views])
+    near = np.linalg.norm(rec.points - c, axis=1) <= 0.5 * dist_cam
+    long_track = np.array([len(t) >= 3 for t in rec.tracks], bool)
+    keep = near & long_track
+    seeds = {v.name: [] for v in rec.views}
+    for k in np.nonzero(keep)[0]:
+        for vi, xy in rec.tracks[k]:
+            seeds[rec.views[vi].name].append(xy)
+    return {n: np.array(s).reshape(-1, 2) for n, s in seeds.items()}
+
+
+def _photo(path: Path) -> np.ndarray:
+    from PIL import Image
+
+    with Image.open(path) as im:
+        return np.asarray(im.convert("RGB"))
+
+
+def _frames_json(doc: dict[str, Any], cams: list, names: list[str], prefix: str) -> dict[str, Any]:
+    """Add per-frame intrinsics and the source photo to a transforms document."""
+    for f, cam, name in zip(doc["frames"], cams, names):
+        f.update({"fl_x": cam.fx, "fl_y": cam.fy, "cx": cam.cx, "cy": cam.cy, "w": cam.width, "h": cam.height,
+                  "source_image": name})
+        f["file_path"] = f["file_path"].replace("images/", prefix, 1)
+    return doc
+
+
+def load_photo_capture(photos: str | Path, out: str | Path, masks: str | Path | None = None,
+                       colmap_model: str | Path | None = None, options: SfMOptions = SfMOptions(),
+                       progress: Callable[[int, int, str], None] | None = None, *,
+                       meta: Mapping[str, Any] | None = None) -> Capture:
+    """Turn a folder of photos of one object into a normalised texmorph capture at ``out``.
+
+    Structure from motion (pycolmap, CPU) unless ``colmap_model`` gives an existing model
+    (binary or text) of these photos; undistortion to one shared pinhole; masks from
+    ``masks`` (one per photo, white = object; names in docs/phone_captures.md) or computed
+    with GrabCut; object-centred normalisation (centred, inside the unit sphere, +Z up);
+    then ``out/transforms_train.json`` and ``out/transforms_test.json`` (every
+    ``options.test_every``-th view) with straight-alpha RGBA PNGs. ``progress(done, total,
+    message)`` is called at each stage. ``meta`` adds to or overrides the capture metadata
+    (e.g. ``{"licence": ..., "attribution": ...}``; by default read from a SOURCE.txt
+    beside the photos).
+
+    >>> cap = load_photo_capture("axe/images", "/tmp/axe", masks="axe/masks")  # doctest: +SKIP
+    >>> len(cap), cap.meta["source"]                                          # doctest: +SKIP
+    (48, 'phone')
+    """
+    photos, out = Path(photos), Path(out)
+    t_start = time.perf_counter()
+    report = progress or (lambda done, total, msg: None)
+    names = list_images(photos)
+    given = match_masks(masks, names) if masks is not None else None
+
+    # 1-3: poses
+    if colmap_model is not None:
+        report(0, _STAGES, f"reading COLMAP model {colmap_model}")
+        rec = load_colmap_model(colmap_model, photos)
+        from .sfm import check_registration
+
+        check_registration(rec, options, masked=given is not None)
+        report(3, _STAGES, f"COLMAP model: {len(rec.views)} of {len(rec.images)} photos posed")
+    else:
+        with tempfile.TemporaryDirectory(prefix="texmorph_sfm_") as work:
+            rec = reconstruct(photos, Path(work), options, masks=given,
+                              progress=lambda d, t, m: report(d, _STAGES, m))
+            keep_model = Path(work) / "model"
+            out.mkdir(parents=True, exist_ok=True)
+            if (out / "colmap").exists():
+                shutil.rmtree(out / "colmap")
+            shutil.copytree(keep_model, out / "colmap" / "sparse" / "0")
+    log.info("%d of %d photos posed", len(rec.views), len(rec.images))
+
+    # 4: masks at the photos' resolution
+    size = (rec.views[0].width, rec.views[0].height)
+    if given is not None:
+        report(3, _STAGES, "reading masks")
+        mask_of = {v.name: read_mask(given[v.name], (v.width, v.height)) for v in rec.views}
+        mask_source = "given"
+    else:
+        report(3, _STAGES, f"computing {len(rec.views)} masks with GrabCut")
+        mask_of = compute_masks(photos, [v.name for v in rec.views], object_seeds(rec))
+        mask_source = "computed (GrabCut seeded from the sparse points)"
+
+    # 5: normalisation
+    report(4, _STAGES, "object-centred normalisation")
+    on_object = object_point_mask(rec, mask_of, options.mask_inlier_fraction)
+    T: Similarity = normalisation(rec, rec.points[on_object], options.up, options.radius_percentile,
+                                  options.object_radius)
+
+    # 6: undistort, write
+    report(5, _STAGES, f"undistorting and writing {len(rec.views)} views")
+    K_full, out_size, K_out = shared_pinhole(rec.views, options.resolution)
+    und = Undistorter(K_full, size)
+    cams, imgs = [], []
+    for v in rec.views:
+        cams.append(texmorph_camera(v, K_out, out_size, T))
+        imgs.append(und.rgba(v, _photo(photos / v.name), mask_of[v.name], out_size).astype(np.float32))
+    idx = np.arange(len(cams))
+    test = idx[idx % options.test_every == 0] if options.test_every else idx[:0]
+    train = np.setdiff1d(idx, test)
+    view_names = [v.name for v in rec.views]
+    notes = read_source_notes(photos)
+    obj = T.points(rec.points[on_object])
+    doc_meta: dict[str, Any] = {
+        "source": "phone", "phone_format_version": PHONE_FORMAT_VERSION,
+        "photos": str(photos), "masks": mask_source, "colmap_model": str(colmap_model) if colmap_model else None,
+        "registration": dict(rec.stats),
+        "normalisation": {**T.to_json(), "up": options.up, "object_points": int(on_object.sum()),
+                          "object_points_inside_unit_sphere": float(np.mean(np.linalg.norm(obj, axis=1) <= 1.0))},
+        "undistortion": {"target": "PINHOLE", "fl": float(K_full[0, 0]), "photo_size": list(size)},
+        "options": options.to_json(),
+        "held_out": [view_names[k] for k in test],
+        "licence": notes.get("licence", "unknown"), "attribution": notes.get("attribution", ""),
+    }
+    doc_meta.update(dict(meta or {}))
+    out.mkdir(parents=True, exist_ok=True)
+    for stale in ("images", "test", "transforms_train.json", "transforms_test.json"):
+        p = out / stale
+        if p.is_dir():
+            shutil.rmtree(p)
+        elif p.exists():
+            p.unlink()
+    tr_cams = [cams[k] for k in train]
+    write_capture(out, tr_cams, [imgs[k] for k in train], doc_meta)
+    import json
+
+    doc = json.loads((out / "transforms_train.json").read_text())
+    write_json(out / "transforms_train.json", _frames_json(doc, tr_cams, [view_names[k] for k in train], "images/"))
+    if len(test):
+        with tempfile.TemporaryDirectory(prefix=".test_", dir=out) as tmp:
+            te_cams = [cams[k] for k in test]
+            write_capture(Path(tmp), te_cams, [imgs[k] for k in test], doc_meta)
+            (out / "test").mkdir()
+            for f in sorted((Path(tmp) / "images").iterdir()):
+                os.replace(f, out / "test" / f.name)
+            doc = json.loads((Path(tmp) / "transforms_train.json").read_text())
+            write_json(out / "transforms_test.json", _frames_json(doc, te_cams, [view_names[k] for k in test], "test/"))
+    for f in notes.get("notice_files", []):
+        shutil.copyfile(f, out / Path(f).name)
+    report(_STAGES, _STAGES, f"capture written to {out} in {time.perf_counter() - t_start:.0f} s")
+    return Capture.load(out)

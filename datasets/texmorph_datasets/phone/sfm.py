@@ -1,0 +1,305 @@
+"""Structure from motion with pycolmap on the CPU, or an existing COLMAP model.
+
+pycolmap is imported inside the functions: importing texmorph_datasets stays cheap.
+"""
+
+from __future__ import annotations
+
+import logging
+import shutil
+import time
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+from texmorph.errors import TexmorphError
+
+from .options import SfMOptions
+
+__all__ = ["Reconstruction", "RegistrationError", "View", "reconstruct", "load_colmap_model", "list_images",
+           "IMAGE_SUFFIXES"]
+
+log = logging.getLogger(__name__)
+
+IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".tif", ".tiff", ".bmp", ".webp")
+Progress = Callable[[int, int, str], None]
+
+
+class RegistrationError(TexmorphError):
+    """Too few photos registered; the message names them and the options to try."""
+
+
+@dataclass(frozen=True, eq=False)
+class View:
+    """One registered photo: its COLMAP camera and its pose."""
+
+    name: str  # file name relative to the photo folder, as COLMAP stores it
+    model: str  # COLMAP camera model name, e.g. "SIMPLE_RADIAL"
+    params: np.ndarray  # COLMAP camera parameters of that model
+    width: int
+    height: int
+    c2w_cv: np.ndarray  # [4, 4] camera-to-world, OpenCV convention (COLMAP's), model units
+    camera: Any = field(repr=False)  # the pycolmap.Camera (projection with distortion)
+
+    @property
+    def K(self) -> np.ndarray:
+        """[3, 3] pinhole part of the camera (distortion excluded)."""
+        return np.asarray(self.camera.calibration_matrix(), dtype=np.float64)
+
+    @property
+    def centre(self) -> np.ndarray:
+        return self.c2w_cv[:3, 3].copy()
+
+
+@dataclass(frozen=True, eq=False)
+class Reconstruction:
+    """A sparse reconstruction of a photo folder, in COLMAP's (arbitrary) world frame."""
+
+    images: tuple[str, ...]  # every photo of the folder (names relative to it), sorted
+    views: tuple[View, ...]  # the registered ones, sorted by name
+    points: np.ndarray  # [P, 3] sparse 3D points
+    colors: np.ndarray  # [P, 3] uint8 colours
+    tracks: tuple[tuple[tuple[int, np.ndarray], ...], ...]  # per point: (view index, [2] pixel xy)
+    stats: Mapping[str, Any]  # registration statistics (written to the capture metadata)
+    model_path: Path | None = None  # where the model is stored (COLMAP binary), if anywhere
+
+    @property
+    def registered(self) -> tuple[str, ...]:
+        return tuple(v.name for v in self.views)
+
+    @property
+    def unregistered(self) -> tuple[str, ...]:
+        reg = set(self.registered)
+        return tuple(n for n in self.images if n not in reg)
+
+
+def list_images(folder: Path) -> list[str]:
+    """Photo file names in ``folder`` (not recursive), sorted."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise TexmorphError(f"photo folder {folder} does not exist or is not a folder")
+    names = sorted(p.name for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
+    if not names:
+        raise TexmorphError(f"{folder} holds no photos (looked for {', '.join(IMAGE_SUFFIXES)})")
+    return names
+
+
+def _from_pycolmap(rec: Any, images: Sequence[str], stats: dict[str, Any], model_path: Path | None
+                   ) -> Reconstruction:
+    by_name = {}
+    for im in rec.images.values():
+        if im.has_pose:
+            by_name[im.name] = im
+    names = sorted(by_name)
+    views, index = [], {}
+    for k, n in enumerate(names):
+        im = by_name[n]
+        cam = rec.cameras[im.camera_id]
+        w2c = np.eye(4)
+        w2c[:3, :4] = np.asarray(im.cam_from_world().matrix(), dtype=np.float64)
+        views.append(View(n, cam.model.name, np.asarray(cam.params, dtype=np.float64).copy(), int(cam.width),
+                          int(cam.height), np.linalg.inv(w2c), cam))
+        index[im.image_id] = k
+    pts, cols, tracks = [], [], []
+    for pid in sorted(rec.points3D):
+        p = rec.points3D[pid]
+        obs = []
+        for el in p.track.elements:
+            if el.image_id in index:
+                xy = np.asarray(rec.images[el.image_id].points2D[el.point2D_idx].xy, dtype=np.float64)
+                obs.append((index[el.image_id], xy))
+        if obs:
+            pts.append(np.asarray(p.xyz, dtype=np.float64))
+            cols.append(np.asarray(p.color, dtype=np.uint8))
+            tracks.append(tuple(obs))
+    missing = sorted(set(images) - set(names)) if images else []
+    all_images = tuple(sorted(set(images) | set(names)))
+    stats = {**stats, "num_images": len(all_images), "num_registered": len(names),
+             "unregistered": missing, "num_points3D": len(pts),
+             "mean_reprojection_error_px": float(rec.compute_mean_reprojection_error())}
+    return Reconstruction(all_images, tuple(views), np.array(pts).reshape(-1, 3), np.array(cols, np.uint8).reshape(-1, 3),
+                          tuple(tracks), stats, model_path)
+
+
+def load_colmap_model(path: str | Path, images_dir: str | Path | None = None) -> Reconstruction:
+    """Read an existing COLMAP model (a folder with ``cameras/images/points3D`` as ``.bin``
+    or ``.txt``). With ``images_dir``, photos of the folder missing from the model count as
+    unregistered.
+
+    >>> rec = load_colmap_model("sparse/0", "images")            # doctest: +SKIP
+    >>> len(rec.views), rec.stats["mean_reprojection_error_px"]  # doctest: +SKIP
+    (48, 0.105)
+    """
+    import pycolmap
+
+    path = Path(path)
+    if not path.is_dir() or not any((path / f"cameras.{e}").is_file() for e in ("bin", "txt")):
+        found = sorted(p.name for p in path.iterdir()) if path.is_dir() else "no such folder"
+        raise TexmorphError(f"{path} is not a COLMAP model: expected cameras.bin or cameras.txt (+ images, "
+                            f"points3D); found: {found}")
+    rec = pycolmap.Reconstruction(str(path))
+    images = list_images(Path(images_dir)) if images_dir is not None else []
+    rec_obj = _from_pycolmap(rec, images, {"source": "colmap_model", "model": str(path)}, path)
+    unknown = sorted(set(rec_obj.registered) - set(images)) if images else []
+    if unknown:
+        raise TexmorphError(f"COLMAP model {path} names {len(unknown)} images that are not in {images_dir}: "
+                            f"{unknown[:10]}{' ...' if len(unknown) > 10 else ''}")
+    return rec_obj
+
+
+def _advice(opts: SfMOptions, masked: bool) -> str:
+    tips = []
+    if not masked:
+        tips.append("give masks (masks=FOLDER; black = background): on a turntable the background does not "
+                    "move with the object")
+    if opts.camera_model not in ("SIMPLE_RADIAL", "SIMPLE_PINHOLE", "RADIAL"):
+        tips.append(f"camera_model='SIMPLE_RADIAL' (now {opts.camera_model!r}; many distortion parameters "
+                    "over-fit the first pairs)")
+    if opts.max_image_size != -1:
+        tips.append(f"max_image_size=-1 (now {opts.max_image_size}: small objects lose features when photos "
+                    "are downscaled)")
+    tips.append(f"peak_threshold={opts.peak_threshold / 2:.4g} (more features on low-contrast surfaces)")
+    tips.append(f"abs_pose_min_num_inliers={max(8, opts.abs_pose_min_num_inliers // 2)} and "
+                f"init_min_num_inliers={max(30, opts.init_min_num_inliers // 2)}")
+    if not opts.estimate_affine_shape:
+        tips.append("estimate_affine_shape=True, domain_size_pooling=True (wide baselines)")
+    if opts.camera_mode == "per_image":
+        tips.append("camera_mode='auto' or 'single' (shared intrinsics)")
+    return "; ".join(tips)
+
+
+def check_registration(rec: Reconstruction, opts: SfMOptions, masked: bool) -> None:
+    """Raise :class:`RegistrationError` below ``opts.min_registered_fraction``; warn below 1."""
+    n, total = len(rec.views), len(rec.images)
+    missing = list(rec.unregistered)
+    if n >= total:
+        return
+    shown = ", ".join(missing[:20]) + (f" and {len(missing) - 20} more" if len(missing) > 20 else "")
+    msg = f"registered {n} of {total} photos ({100.0 * n / total:.0f}%); unregistered: {shown}"
+    if n < opts.min_registered_fraction * total:
+        raise RegistrationError(f"{msg}. Below the required {opts.min_registered_fraction:.0%}; "
+                                f"try: {_advice(opts, masked)}")
+    warnings.warn(msg, stacklevel=3)
+    log.warning(msg)
+
+
+def _masks_for_colmap(names: Sequence[str], masks: Mapping[str, Path], out: Path) -> Path:
+    """COLMAP reads the mask of ``a/b.jpg`` from ``<mask_path>/a/b.jpg.png`` (0 = ignore);
+    write that layout (binary PNG, white = object) from the matched user masks."""
+    from .masks import read_mask
+
+    from PIL import Image
+
+    out.mkdir(parents=True, exist_ok=True)
+    for n in names:
+        m = read_mask(masks[n])
+        Image.fromarray(np.where(m, 255, 0).astype(np.uint8)).save(out / f"{n}.png")
+    return out
+
+
+def reconstruct(images_dir: str | Path, work_dir: str | Path, options: SfMOptions = SfMOptions(),
+                masks: Mapping[str, Path] | None = None, progress: Progress | None = None) -> Reconstruction:
+    """Feature extraction, matching and incremental mapping with pycolmap on the CPU.
+
+    ``masks`` maps photo names to mask files (white = object), used to drop background
+    features when ``options.mask_features``. The COLMAP database and the chosen (largest)
+    model are kept in ``work_dir`` (``database.db``, ``sparse/``). Raises
+    :class:`RegistrationError` when fewer than ``options.min_registered_fraction`` of the
+    photos register.
+
+    >>> rec = reconstruct("axe/images", "/tmp/axe_sfm", masks=match_masks(...))  # doctest: +SKIP
+    >>> len(rec.views)                                                          # doctest: +SKIP
+    48
+    """
+    import pycolmap
+
+    images_dir, work_dir = Path(images_dir), Path(work_dir)
+    names = list_images(images_dir)
+    if len(names) < 3:
+        raise TexmorphError(f"{images_dir}: structure from motion needs at least 3 photos, found {len(names)}")
+    report = progress or (lambda done, total, msg: None)
+    if work_dir.exists():
+        shutil.rmtree(work_dir)
+    work_dir.mkdir(parents=True)
+    db = work_dir / "database.db"
+    pycolmap.set_random_seed(int(options.seed))
+    threads = int(options.num_threads)
+    timings: dict[str, float] = {}
+
+    reader = pycolmap.ImageReaderOptions()
+    reader.camera_model = options.camera_model
+    masked = bool(masks) and options.mask_features
+    if masks and masked:
+        reader.mask_path = str(_masks_for_colmap(names, masks, work_dir / "colmap_masks"))
+    extraction = pycolmap.FeatureExtractionOptions()
+    extraction.num_threads = threads
+    extraction.max_image_size = int(options.max_image_size)
+    sift = extraction.sift
+    sift.max_num_features = int(options.max_num_features)
+    sift.peak_threshold = float(options.peak_threshold)
+    sift.estimate_affine_shape = bool(options.estimate_affine_shape)
+    sift.domain_size_pooling = bool(options.domain_size_pooling)
+    mode = {"auto": pycolmap.CameraMode.AUTO, "single": pycolmap.CameraMode.SINGLE,
+            "per_image": pycolmap.CameraMode.PER_IMAGE}[options.camera_mode]
+    report(0, 3, f"SIFT features of {len(names)} photos{' (masked)' if masked else ''}")
+    log.info("extracting features of %d photos in %s (masked: %s)", len(names), images_dir, masked)
+    t = time.perf_counter()
+    pycolmap.extract_features(db, images_dir, image_names=names, camera_mode=mode, reader_options=reader,
+                              extraction_options=extraction, device=pycolmap.Device.cpu)
+    timings["extract_s"] = time.perf_counter() - t
+
+    matching = pycolmap.FeatureMatchingOptions()
+    matching.num_threads = threads
+    matching.guided_matching = bool(options.guided_matching)
+    verification = pycolmap.TwoViewGeometryOptions()
+    verification.min_num_inliers = int(options.min_num_inliers)
+    verification.ransac.random_seed = int(options.seed)
+    matcher = options.matcher if options.matcher != "auto" else ("exhaustive" if len(names) <= 150 else "sequential")
+    report(1, 3, f"{matcher} matching")
+    log.info("%s matching", matcher)
+    t = time.perf_counter()
+    if matcher == "exhaustive":
+        pycolmap.match_exhaustive(db, matching_options=matching, verification_options=verification,
+                                  device=pycolmap.Device.cpu)
+    else:
+        pairing = pycolmap.SequentialPairingOptions()
+        pairing.overlap = int(options.sequential_overlap)
+        pycolmap.match_sequential(db, matching_options=matching, pairing_options=pairing,
+                                  verification_options=verification, device=pycolmap.Device.cpu)
+    timings["match_s"] = time.perf_counter() - t
+
+    pipeline = pycolmap.IncrementalPipelineOptions()
+    pipeline.num_threads = threads
+    pipeline.random_seed = int(options.seed)
+    pipeline.min_model_size = int(options.min_model_size)
+    pipeline.multiple_models = bool(options.multiple_models)
+    pipeline.mapper.init_min_num_inliers = int(options.init_min_num_inliers)
+    pipeline.mapper.abs_pose_min_num_inliers = int(options.abs_pose_min_num_inliers)
+    pipeline.mapper.init_min_tri_angle = float(options.init_min_tri_angle)
+    pipeline.mapper.random_seed = int(options.seed)
+    sparse = work_dir / "sparse"
+    sparse.mkdir()
+    report(2, 3, "incremental mapping")
+    log.info("incremental mapping")
+    t = time.perf_counter()
+    models = pycolmap.incremental_mapping(db, images_dir, sparse, pipeline)
+    timings["map_s"] = time.perf_counter() - t
+    report(3, 3, "mapping done")
+    sizes = {int(k): int(r.num_reg_images()) for k, r in models.items()}
+    stats: dict[str, Any] = {"source": "pycolmap", "pycolmap": pycolmap.__version__, "masked_features": masked,
+                             "matcher": matcher, "model_sizes": sorted(sizes.values(), reverse=True),
+                             **{k: round(v, 1) for k, v in timings.items()}}
+    log.info("models (registered images): %s; %s", sizes, timings)
+    if not models:
+        empty = Reconstruction(tuple(names), (), np.zeros((0, 3)), np.zeros((0, 3), np.uint8), (), stats)
+        check_registration(empty, options, masked)
+    best = max(models, key=lambda k: (models[k].num_reg_images(), models[k].num_points3D()))
+    chosen = work_dir / "model"
+    chosen.mkdir()
+    models[best].write(str(chosen))
+    rec = _from_pycolmap(models[best], names, stats, chosen)
+    check_registration(rec, options, masked)
+    return rec
