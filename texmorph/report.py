@@ -41,12 +41,15 @@ def results_table(doc: Mapping[str, Any], specs: list[MetricSpec], columns: tupl
     for pid, vals in doc.get("per_pair", {}).items():
         if "error" in vals:
             rows.append([pid, "FAILED: " + str(vals["error"])[:80]])
+        elif "skipped" in vals:
+            rows.append([pid, "SKIPPED: " + str(vals["skipped"])[:80]])
         else:
             rows.append([pid] + [_fmt(vals.get(s.id), s.fmt) for s in specs])
     agg = doc.get("aggregate", {})
-    rows.append([f"mean ({len(doc.get('per_pair', {})) - len(doc.get('pairs_failed', []))} pairs)"]
+    scored = sum(1 for v in doc.get("per_pair", {}).values() if "error" not in v and "skipped" not in v)
+    rows.append([f"mean ({scored} pairs)"]
                 + [_fmt(agg.get(s.id), s.fmt) for s in specs])
-    widths = [max(len(head[i]), *(len(r[i]) for r in rows if i < len(r) and not r[1].startswith("FAILED")))
+    widths = [max(len(head[i]), *(len(r[i]) for r in rows if i < len(r) and len(r) > 2))
               if i else max(len(head[0]), *(len(r[0]) for r in rows)) for i in range(len(head))]
     method = doc.get("method", {})
     title = (f"{method.get('name') or method.get('id')} [{doc.get('track')}] on "
@@ -54,7 +57,7 @@ def results_table(doc: Mapping[str, Any], specs: list[MetricSpec], columns: tupl
     lines = [title, "  ".join(h.rjust(w) if i else h.ljust(w) for i, (h, w) in enumerate(zip(head, widths)))]
     lines.append("  ".join("-" * w for w in widths))
     for r in rows:
-        if len(r) == 2 and r[1].startswith("FAILED"):
+        if len(r) == 2:
             lines.append(r[0].ljust(widths[0]) + "  " + r[1])
         else:
             if r is rows[-1]:

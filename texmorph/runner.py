@@ -133,6 +133,16 @@ def render_pair(impl: Any, spec: MethodSpec, split: Split, pair_id: str, dest: P
         raise
 
 
+def _cannot_run(spec: MethodSpec, pair: Any) -> str:
+    """Why ``spec`` cannot run on ``pair`` at all (not a failure: the pair is skipped), or ''."""
+    if "endpoints" in spec.inputs:
+        missing = [c for c in pair.cameras if c not in pair.gt_source or c not in pair.gt_target]
+        if missing:
+            return (f"image-pair methods need both endpoint images at every evaluation camera; pair {pair.id!r} "
+                    f"({pair.kind}) has them at none of {missing[:3]}{'...' if len(missing) > 3 else ''}")
+    return ""
+
+
 def _config_hash(spec: MethodSpec, config: dict[str, Any]) -> str:
     blob = json.dumps({"id": spec.id, "version": spec.version, "config": config}, sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
@@ -218,6 +228,11 @@ def evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Metr
             if pid in statuses:
                 continue
             pair = split.pair(pid)
+            reason = _cannot_run(spec, pair)
+            if reason:
+                statuses[pid] = {"status": "skipped", "reason": reason}
+                bar.update(frames_per_pair[pid])
+                continue
             bar.set_postfix_str(f"{pid}: prepare")
             t0 = time.perf_counter()
             rendered = [0]
@@ -252,7 +267,8 @@ def evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Metr
     _write_json(pred / "predictions.json", manifest())
 
     ok = [p for p in wanted if statuses[p].get("status") == "ok"]
-    errors = {p: statuses[p]["error"] for p in wanted if statuses[p].get("status") != "ok"}
+    errors = {p: statuses[p]["error"] for p in wanted if statuses[p].get("status") == "error"}
+    skipped = {p: statuses[p]["reason"] for p in wanted if statuses[p].get("status") == "skipped"}
     report = validate_predictions(pred, split, pairs=ok)
     if not report.ok:
         raise SubmissionError(report)
@@ -261,7 +277,7 @@ def evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Metr
     sbar = tqdm(total=len(ok), unit="pair", desc="scoring", disable=not show_progress, dynamic_ncols=True)
     try:
         score = score_predictions(pred, split, metrics, pairs=wanted, frame_background=split.background,
-                                  costs=costs, errors=errors, cache=ScoreCache(root / ".scores"),
+                                  costs=costs, errors=errors, skipped=skipped, cache=ScoreCache(root / ".scores"),
                                   progress=lambda i, n, pid: (sbar.update(i - sbar.n), sbar.set_postfix_str(pid)))
     finally:
         sbar.close()

@@ -124,12 +124,14 @@ def score_predictions(pred_dir: str | Path, split: Split, specs: list[MetricSpec
                       frame_background: tuple[float, float, float] | None = None,
                       costs: Mapping[str, PairCost] | None = None,
                       errors: Mapping[str, str] | None = None,
+                      skipped: Mapping[str, str] | None = None,
                       cache: "ScoreCache | None" = None,
                       progress: ProgressFn | None = None) -> ScoreResult:
     """Score ``pred_dir`` (already validated) on ``pairs`` (default: all of the split).
 
-    ``errors`` are pairs that failed upstream (the method raised); they are recorded,
-    not scored. A pair whose scoring raises is recorded with its error too; the other
+    ``errors`` are pairs that failed upstream (the method raised); ``skipped`` are pairs
+    the method cannot take by its track (image-pair methods on phone pairs). Both are
+    recorded, not scored; only errors count as failures. A pair whose scoring raises is recorded with its error too; the other
     pairs are still scored.
     """
     pred_dir = Path(pred_dir)
@@ -137,6 +139,8 @@ def score_predictions(pred_dir: str | Path, split: Split, specs: list[MetricSpec
     wanted = list(pairs) if pairs is not None else [p.id for p in split.pairs]
     for pid, err in (errors or {}).items():
         res.per_pair[pid] = {"error": err}
+    for pid, why in (skipped or {}).items():
+        res.per_pair[pid] = {"skipped": why}
     todo = [p for p in wanted if p not in res.per_pair]
     for i, pid in enumerate(todo):
         pair = split.pair(pid)

@@ -130,3 +130,19 @@ def test_bad_frames_are_reported_with_the_expected_shape(tiny_split, tmp_path):
         m.MethodSpec.build = orig
     assert all("rendered shape [32, 32, 3]" in v["error"] and "expected [32, 32, 4]" in v["error"]
                for v in out.results["per_pair"].values())
+
+
+def test_image_pair_methods_skip_pairs_without_endpoints(tiny_split_dir, tmp_path):
+    import shutil
+
+    from texmorph.types import Split
+
+    root = tmp_path / "split"
+    shutil.copytree(tiny_split_dir, root)
+    (root / "square-disc" / "eval" / "target" / "ring-01.png").unlink()  # like a phone pair
+    split = Split.load(root)
+    out = evaluate(registry.method("crossfade"), split, tmp_path / "runs", metrics(), show_progress=False)
+    assert not out.failed
+    assert "need both endpoint images" in out.results["per_pair"]["square-disc"]["skipped"]
+    assert "mse_ssim" in out.results["per_pair"]["disc-square"]
+    assert out.results["aggregate"]["mse_ssim"] == out.results["per_pair"]["disc-square"]["mse_ssim"]
