@@ -147,7 +147,7 @@ def _number(v: Any) -> float | None:
 def _row(res: Mapping[str, Any], ids: Iterable[str]) -> _Row:
     method, split = res["method"], res["split"]
     per_pair = res.get("per_pair") or {}
-    ok = [p for p in per_pair.values() if isinstance(p, Mapping) and not p.get("error")]
+    ok = [p for p in per_pair.values() if isinstance(p, Mapping) and not p.get("error") and not p.get("skipped")]
     aggregate = res.get("aggregate") or {}
     values: dict[str, float | None] = {}
     for mid in ids:
