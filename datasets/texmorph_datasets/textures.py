@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["uv_grid", "value_noise", "fbm", "mix", "ceramic_glaze", "apple_skin", "orange_skin",
-           "stem_bark", "fur", "patches", "Atlas", "Chart", "to_uint8"]
+           "pear_skin", "banana_skin", "stem_bark", "fur", "patches", "Atlas", "Chart", "to_uint8"]
 
 
 def to_uint8(img: np.ndarray) -> np.ndarray:
@@ -140,10 +140,10 @@ def apple_skin(h: int, w: int, rng: np.random.Generator) -> np.ndarray:
     return np.clip(img, 0, 1)
 
 
-def orange_skin(h: int, w: int, rng: np.random.Generator) -> np.ndarray:
-    """Orange peel: warm orange, low-frequency tone variation, fine dark pores."""
+def orange_skin(h: int, w: int, rng: np.random.Generator, colour=(0.96, 0.52, 0.06)) -> np.ndarray:
+    """Orange (or lemon: another ``colour``) peel: tone variation, fine dark pores."""
     u, v = uv_grid(h, w)
-    base = np.array([0.96, 0.52, 0.06]) * rng.uniform(0.92, 1.05)
+    base = np.array(colour) * rng.uniform(0.92, 1.05)
     tone = fbm(h, w, (4, 8), rng, octaves=3)
     img = mix(base, base * np.array([0.9, 0.75, 0.5]), tone * 0.8)
     pores = value_noise(h, w, (h // 2, w // 2), rng)
@@ -151,6 +151,36 @@ def orange_skin(h: int, w: int, rng: np.random.Generator) -> np.ndarray:
     pole = np.minimum(v, 1 - v)
     img = mix(np.array([0.55, 0.45, 0.1]), img, _smoothstep(0.0, 0.05, pole))
     return np.clip(img, 0, 1)
+
+
+def pear_skin(h: int, w: int, rng: np.random.Generator) -> np.ndarray:
+    """Pear skin: green to yellow with a soft blush, dense brown lenticel speckle, russet top."""
+    u, v = uv_grid(h, w)
+    green = np.array([0.62, 0.72, 0.22]) * rng.uniform(0.9, 1.1)
+    yellow = np.array([0.86, 0.78, 0.3])
+    t = fbm(h, w, (3, 5), rng, octaves=3)
+    img = mix(green, yellow, 0.3 + 0.8 * (t - 0.5) + 0.3 * v)
+    blush = fbm(h, w, (2, 3), rng, octaves=2)
+    img = mix(img, np.array([0.75, 0.35, 0.15]), 0.5 * _smoothstep(0.6, 0.8, blush))
+    spots = value_noise(h, w, (h // 2, w // 2), rng) > 0.82
+    img[spots] = img[spots] * 0.55 + 0.45 * np.array([0.45, 0.32, 0.12])
+    img = mix(img, np.array([0.5, 0.35, 0.15]), 0.8 * _smoothstep(0.82, 0.98, v))
+    return np.clip(img, 0, 1)
+
+
+def banana_skin(h: int, w: int, rng: np.random.Generator) -> np.ndarray:
+    """Banana peel along ``v`` (tube arclength): yellow, green-tinged toward the stem end
+    (``v = 1``), brown sugar spots by ripeness, dark tips."""
+    u, v = uv_grid(h, w)
+    ripe = rng.uniform(0.0, 1.0)
+    yellow = np.array([0.96, 0.82, 0.18])
+    img = mix(yellow, np.array([0.55, 0.7, 0.2]), (1 - ripe) * _smoothstep(0.55, 0.95, v))
+    ridge = 0.5 + 0.5 * np.cos(2 * np.pi * 5 * u)
+    img = img * (0.9 + 0.1 * ridge)[..., None]
+    spots = value_noise(h, w, (h // 4, w // 6), rng)
+    img = mix(img, np.array([0.4, 0.25, 0.08]), _smoothstep(0.92 - 0.12 * ripe, 0.97 - 0.12 * ripe, spots))
+    tips = 1 - _smoothstep(0.0, 0.04, np.minimum(v, 1 - v))
+    return np.clip(mix(img, np.array([0.2, 0.14, 0.06]), tips), 0, 1)
 
 
 def stem_bark(h: int, w: int, rng: np.random.Generator, colour=(0.36, 0.23, 0.10)) -> np.ndarray:

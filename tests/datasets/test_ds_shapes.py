@@ -51,20 +51,19 @@ def test_outward_orientation(shape):
     assert m.volume > 0  # faces wind outward (parts are closed surfaces)
 
 
-@pytest.mark.parametrize("category", CATEGORIES)
-def test_deterministic(category):
-    a, b = make(category, 3), make(category, 3)
+def test_deterministic(shape):
+    """The same category and seed give identical arrays (a fresh generation against the fixture's);
+    test_ds_generators.py checks that another seed differs."""
+    a, b = shape, make(shape.category, shape.seed)
     assert np.array_equal(a.mesh.vertices, b.mesh.vertices)
     assert np.array_equal(a.mesh.faces, b.mesh.faces)
     assert np.array_equal(a.mesh.visual.uv, b.mesh.visual.uv)
     assert np.array_equal(np.asarray(a.mesh.visual.material.image), np.asarray(b.mesh.visual.material.image))
     assert np.array_equal(a.face_labels, b.face_labels)
-    c = make(category, 4)
-    assert not np.array_equal(np.asarray(a.mesh.visual.material.image), np.asarray(c.mesh.visual.material.image))
 
 
 def test_animals_face_plus_x():
-    for cat in ("dog", "cow"):
+    for cat in ("dog", "cow", "goose"):
         s = make(cat)
         v = np.asarray(s.mesh.vertices)
         head = s.labels.index("head")

@@ -28,6 +28,7 @@ from texmorph.errors import TexmorphError
 from texmorph.types import Camera
 
 from .colour import linear_to_srgb
+from .normals import smooth_vertex_normals
 from .settings import RenderResult, RenderSettings
 from .variant import activate
 
@@ -45,22 +46,6 @@ def view_seed(base_seed: int, index: int) -> int:
 def mitsuba_to_world(camera: Camera) -> np.ndarray:
     """[4, 4] Mitsuba sensor ``to_world`` for an OpenGL camera-to-world matrix."""
     return np.asarray(camera.c2w, dtype=np.float64) @ _GL_TO_MITSUBA
-
-
-def smooth_vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Area-weighted vertex normals ``[V, 3]``, shared by vertices at the same position, so
-    UV seams (duplicated vertices) do not show as shading creases."""
-    v = np.asarray(vertices, dtype=np.float64)
-    f = np.asarray(faces, dtype=np.int64)
-    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])  # length = 2 * area
-    _, group = np.unique(np.round(v, 6), axis=0, return_inverse=True)
-    group = group.reshape(-1)
-    acc = np.zeros((group.max() + 1, 3))
-    for k in range(3):
-        np.add.at(acc, group[f[:, k]], fn)
-    n = acc[group]
-    norm = np.linalg.norm(n, axis=1, keepdims=True)
-    return np.where(norm > 0, n / np.maximum(norm, 1e-30), np.array([0.0, 0.0, 1.0]))
 
 
 def _texture_array(mesh: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -178,7 +163,9 @@ class ObjectRenderer:
         nlen = np.linalg.norm(n, axis=-1, keepdims=True)
         n = np.where(nlen > 1e-12, n / np.maximum(nlen, 1e-12), 0.0)
         rgba = np.concatenate([rgb, alpha[..., None]], axis=-1)
-        return RenderResult(rgba.astype(np.float32), depth.astype(np.float32), n.astype(np.float32))
+        linear = np.concatenate([np.clip(raw[..., :3], 0.0, None), alpha[..., None]], axis=-1)
+        return RenderResult(rgba.astype(np.float32), depth.astype(np.float32), n.astype(np.float32),
+                            linear.astype(np.float32))
 
     def render_all(self, cameras: list[Camera], start_index: int = 0, progress=None) -> list[RenderResult]:
         """Render cameras in order; view ``k`` uses seed index ``start_index + k``."""

@@ -63,8 +63,10 @@ class RenderResult:
       (OpenGL -Z) to the surface, averaged over the covered part of the pixel; 0 where
       alpha is 0.
     * ``normals`` ``[H, W, 3]`` float32: unit world-space shading normals; 0 where alpha is 0.
+    * ``linear`` ``[H, W, 4]`` float32: the film's linear, premultiplied RGBA (for EXR).
     """
 
     rgba: np.ndarray
     depth: np.ndarray
     normals: np.ndarray
+    linear: np.ndarray | None = None  # [H, W, 4] float32 linear RGB, premultiplied by alpha (the raw film)

@@ -1,0 +1,122 @@
+"""Custom pairs files and the resumable object cache, on tiny renders."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from texmorph.errors import TexmorphError
+
+TINY = "render: {resolution: 24, spp: 2, n_input: 3, n_eval: 2, max_depth: 2, normals: false}\n"
+
+
+def _build(tmp_path: Path, text: str, name: str = "mine", overrides=None):
+    from texmorph.splits import build_custom_split
+
+    f = tmp_path / "pairs.yaml"
+    f.write_text(text)
+    msgs = []
+    root = build_custom_split(f, name, tmp_path / "data", lambda d, t, m: msgs.append(m), overrides or {})
+    return root, msgs
+
+
+def test_one_bad_entry_the_rest_builds(tmp_path):
+    from texmorph.types import Split
+
+    (tmp_path / "notamesh.obj").write_text("this is not an OBJ file\n")
+    text = TINY + (
+        "objects:\n  apple: {procedural: apple, seed: 2}\n"
+        "pairs:\n"
+        "  - {id: good, source: apple, target: {procedural: pear, seed: 1}}\n"
+        "  - {id: missing, source: apple, target: {gso: no/such/folder}}\n"
+        "  - {id: broken, source: {mesh: notamesh.obj}, target: apple}\n"
+    )
+    root, msgs = _build(tmp_path, text, overrides={"spp": "1"})
+    doc = json.loads((root / "split.json").read_text())
+    assert doc["id"] == "mine" and [p["id"] for p in doc["pairs"]] == ["good"]
+    failed = {f["pair"]: f["error"] for f in doc["failed_entries"]}
+    assert set(failed) == {"missing", "broken"}
+    assert "pairs[1].target" in failed["missing"] and "does not exist" in failed["missing"]
+    assert "pairs[2].source" in failed["broken"]
+    assert any("FAILED missing" in m for m in msgs)
+    split = Split.load(root)
+    assert split.resolution == (24, 24) and doc["render"]["spp"] == 1  # --set beats the YAML
+    assert len(split.pairs[0].source) == 3 and list(split.pairs[0].cameras) == ["ring-00", "ring-01"]
+
+
+def test_no_pair_buildable_is_an_error(tmp_path):
+    with pytest.raises(TexmorphError, match="no pair"):
+        _build(tmp_path, TINY + "pairs:\n  - {source: {procedural: nosuch}, target: {mesh: nope.obj}}\n")
+
+
+def test_phone_entry_without_loader_is_a_per_entry_error(tmp_path, monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "texmorph_datasets.phone", None)  # loader absent -> ImportError
+    (tmp_path / "photos").mkdir()
+    text = TINY + ("pairs:\n  - {id: ok, source: {procedural: orange}, target: {procedural: lemon}}\n"
+                   "  - {id: ph, source: {photos: photos}, target: {photos: photos}}\n")
+    root, _ = _build(tmp_path, text)
+    doc = json.loads((root / "split.json").read_text())
+    assert [p["id"] for p in doc["pairs"]] == ["ok"]
+    assert "phone-capture loader" in doc["failed_entries"][0]["error"]
+
+
+def test_unknown_render_key(tmp_path):
+    with pytest.raises(TexmorphError, match="unknown render setting 'sp'"):
+        _build(tmp_path, "render: {sp: 3}\npairs:\n  - {source: {procedural: apple}, target: {procedural: pear}}\n")
+
+
+def test_killed_build_resumes_from_the_cache(tmp_path):
+    """A finished object's cache entry is reused; a missing one (the object a killed build
+    was rendering) is rendered again; the split is identical either way."""
+    import hashlib
+
+    from texmorph.splits import build_split
+    from texmorph_datasets.recipes import TEST
+
+    data = tmp_path / "data"
+    first = []
+    a = build_split(TEST, data, lambda d, t, m: first.append(m))
+    cache = data / "cache" / "objects"
+    entries = sorted(p for p in cache.iterdir() if not p.name.startswith("."))
+    assert len(entries) == 4 and all((e / "object.json").is_file() for e in entries)
+    hashes = {p.relative_to(a).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+              for p in a.rglob("*") if p.is_file()}
+    import shutil
+
+    shutil.rmtree(entries[0])  # the object being rendered when the build was killed
+    (cache / f".{entries[0].name}.partial-1-deadbeef").mkdir()  # and its half-written leftovers
+    again = []
+    b = build_split(TEST, data, lambda d, t, m: again.append(m), force=True)
+    assert sum(m.endswith(": cached") for m in again) == 3 and sum(m.endswith(": rendered") for m in again) == 1
+    assert {p.relative_to(b).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in b.rglob("*") if p.is_file()} == hashes
+
+
+def test_exr_and_normal_maps(tmp_path):
+    """Optional linear EXR (OpenImageIO) and normal maps, next to the sRGB PNGs."""
+    import numpy as np
+    from PIL import Image
+
+    oiio = pytest.importorskip("OpenImageIO", reason="OpenImageIO is not installed: no EXR output")
+    from texmorph.imageio import read_rgba
+
+    text = ("render: {resolution: 24, spp: 4, n_input: 2, n_eval: 1, max_depth: 2, exr: true, normals: true}\n"
+            "pairs:\n  - {id: aa, source: {procedural: apple}, target: {procedural: orange}}\n")
+    root, _ = _build(tmp_path, text)
+    doc = json.loads((root / "aa" / "source" / "transforms_train.json").read_text())
+    frame = doc["frames"][0]
+    exr = oiio.ImageBuf(str(root / "aa" / "source" / frame["exr_file_path"]))
+    lin = np.asarray(exr.get_pixels(oiio.FLOAT)).reshape(24, 24, 4)
+    png = read_rgba(root / "aa" / "source" / frame["file_path"])
+    assert np.allclose(lin[..., 3], png[..., 3], atol=1.5 / 255)  # same coverage (PNG alpha is 8-bit)
+    from texmorph_datasets.render import linear_to_srgb
+
+    fg = png[..., 3] > 0.99
+    assert np.allclose(linear_to_srgb(lin[..., :3][fg]), png[..., :3][fg], atol=2 / 255)
+    nrm = np.asarray(Image.open(root / "aa" / "source" / frame["normal_file_path"]), dtype=float)
+    n = nrm[fg] / 127.5 - 1
+    assert np.allclose(np.linalg.norm(n, axis=1), 1, atol=0.03) and (nrm[png[..., 3] == 0] == 0).all()
