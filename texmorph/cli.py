@@ -89,11 +89,40 @@ def _parser() -> argparse.ArgumentParser:
     tm.add_argument("--pair", help="pair id (default: the split's first)")
     data_arg(tm)
 
+    # Commands that plugin packages contribute (entry-point group texmorph.commands), e.g.
+    # `texmorph fit` from texmorph_methods' Gaussian engine; they parse their own arguments.
+    for name, help_text in _plugin_commands().items():
+        pc = sub.add_parser(name, help=help_text, add_help=False)
+        pc.add_argument("args", nargs=argparse.REMAINDER)
+
     lb = sub.add_parser("leaderboard", help="paper-style table of every results.json below DIR")
     lb.add_argument("dir")
     lb.add_argument("--format", default="markdown", choices=["markdown", "latex", "csv"])
     lb.add_argument("--metrics", help="comma-separated metric ids (default: the paper's and the extras)")
     return p
+
+
+PLUGIN_COMMANDS_GROUP = "texmorph.commands"
+_PLUGIN_HELP = {"fit": "fit 3D Gaussians to one capture, report held-out PSNR/SSIM, write a 3DGS PLY"}
+
+
+def _plugin_commands() -> dict[str, str]:
+    """Names of plugin commands, from entry-point metadata only (nothing is imported)."""
+    from importlib.metadata import entry_points
+
+    return {ep.name: _PLUGIN_HELP.get(ep.name, f"provided by {ep.value}")
+            for ep in entry_points(group=PLUGIN_COMMANDS_GROUP)}
+
+
+def run_plugin_command(name: str, argv: list[str]) -> int:
+    from importlib.metadata import entry_points
+
+    eps = {ep.name: ep for ep in entry_points(group=PLUGIN_COMMANDS_GROUP)}
+    try:
+        fn = eps[name].load()
+    except Exception as e:
+        raise TexmorphError(f"command {name!r} ({eps[name].value}) cannot be loaded: {e}") from e
+    return int(fn(list(argv)))
 
 
 def _csv(s: str | None) -> list[str] | None:
@@ -359,12 +388,21 @@ COMMANDS = {"ls": cmd_ls, "build": cmd_build, "show": cmd_show, "eval": cmd_eval
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] not in COMMANDS and argv[0] in _plugin_commands():
+        try:  # a plugin command parses its own arguments (argparse's REMAINDER drops a leading --flag)
+            return run_plugin_command(argv[0], argv[1:])
+        except TexmorphError as e:
+            print(f"texmorph {argv[0]}: error: {e}", file=sys.stderr)
+            return EXIT_BAD_INPUT
     parser = _parser()
     args = parser.parse_args(argv)
     if not args.command:
         parser.print_help()
         return EXIT_BAD_INPUT
     try:
+        if args.command not in COMMANDS:
+            return run_plugin_command(args.command, args.args)
         return COMMANDS[args.command](args)
     except TexmorphError as e:
         print(f"texmorph {args.command}: error: {e}", file=sys.stderr)

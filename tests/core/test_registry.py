@@ -91,3 +91,10 @@ def test_import_boundaries_hold():
     r = subprocess.run([str(exe), "--config", str(root / "pyproject.toml")], capture_output=True, text=True,
                        cwd=root)
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_plugin_commands_route_through_entry_points():
+    r = texmorph_cli("--help")
+    assert "fit" in r.stdout  # listed from entry-point metadata
+    r = texmorph_cli("fit", "--help")
+    assert r.returncode == 0 and "usage: texmorph fit" in r.stdout

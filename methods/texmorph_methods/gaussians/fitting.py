@@ -44,14 +44,14 @@ class FitConfig:
 
     name: str = "custom"  # preset name, for reports
     resolution: int = 128  # train and evaluate with the longer image side downscaled to this (0: native)
-    iterations: int = 3000  # optimisation steps, one view each
+    iterations: int = 2000  # optimisation steps, one view each
     seed: int = 0  # seeds torch (initialisation, view order, backgrounds, splits)
     init: str = "hull"  # "hull": points on the visual hull of the alpha masks; "random": in the unit ball
     init_points: int = 6000  # initial number of Gaussians
     init_opacity: float = 0.3  # initial opacity of every Gaussian
     hull_grid: int = 64  # voxels per side of the [-1, 1]^3 carving grid
     sh_degree: int = 1  # final SH degree (0..3)
-    sh_increase_every: int = 1000  # raise the active SH degree by one every this many steps
+    sh_increase_every: int = 600  # raise the active SH degree by one every this many steps
     lr_means: float = 1.6e-3  # position learning rate at the start (world units; objects fit the unit sphere)
     lr_means_final: float = 1.6e-5  # ... decayed exponentially to this at the last step
     lr_sh0: float = 2.5e-3  # degree-0 SH (base colour)
@@ -63,7 +63,7 @@ class FitConfig:
     lambda_alpha: float = 0.1  # weight of the L1 loss between rendered and captured alpha
     random_background: bool = True  # composite each training view over a random colour (learns clean alpha)
     densify_from: int = 300  # first step of adaptive density control
-    densify_until: int = 2000  # no density control from this step on
+    densify_until: int = 1400  # no density control from this step on
     densify_every: int = 100  # clone / split / prune every this many steps
     grad_threshold: float = 2e-4  # mean view-space positional gradient (NDC units, as 3DGS) to densify
     percent_dense: float = 0.01  # clone if max scale <= this (x scene extent 1), else split
@@ -334,11 +334,11 @@ def densify_and_prune(g: Gaussians, adam: _Adam, grad_acc: torch.Tensor, count: 
 
     reps = split_i.repeat(2)
     s = g.log_scales[reps].exp()
-    samples = torch.randn(reps.numel(), 3, generator=gen, dtype=g.dtype) * s
+    samples = torch.randn(reps.numel(), 3, generator=gen, dtype=g.dtype).to(g.device) * s
     new_means = (quat_to_rotmat(g.quats[reps]) @ samples[:, :, None])[:, :, 0] + g.means[reps]
     split_g = Gaussians(new_means, g.quats[reps], g.log_scales[reps] - math.log(1.6), g.logit_opacities[reps],
                         g.sh[reps])
-    keep = torch.ones(n0, dtype=torch.bool)
+    keep = torch.ones(n0, dtype=torch.bool, device=g.device)
     keep[split_i] = False
     g2 = Gaussians.cat([g.index(keep), g.index(clone_i), split_g])
     adam.select(keep)
@@ -378,7 +378,8 @@ def fit(capture: Capture, config: FitConfig, progress: bool = True, checkpoint_d
     checkpoints are written there every ``config.checkpoint_every`` steps and a fit
     restarts from the last one (same capture and config). ``callback(step, stats)`` runs
     after every step. ``views`` replaces the capture's (cameras, images) if given.
-    Deterministic for a seed on the CPU (same torch version and thread count).
+    Deterministic for a seed on the CPU (same torch version and thread count). Runs on CUDA
+    through gsplat when ``config.backend`` resolves to it; returns CPU tensors either way.
 
     >>> g = fit(Capture.load("capture/"), PRESETS["test"])  # doctest: +SKIP
     """
@@ -393,7 +394,10 @@ def fit(capture: Capture, config: FitConfig, progress: bool = True, checkpoint_d
     train, _ = split_views(len(cams_all), cfg.holdout_every)
     cams = [cams_all[i] for i in train]
     imgs = imgs_all[train]
-    prem, alpha = _gt_tensors(imgs)
+    from .render import resolve_backend
+
+    dev = torch.device("cuda" if resolve_backend(cfg.backend) == "gsplat" else "cpu")
+    prem, alpha = (t.to(dev) for t in _gt_tensors(imgs))
     key = hashlib.sha256((config_hash(cfg) + _views_hash(cams, imgs)).encode()).hexdigest()
 
     ckpt_path = Path(checkpoint_dir) / "checkpoint.pt" if checkpoint_dir is not None else None
@@ -401,19 +405,19 @@ def fit(capture: Capture, config: FitConfig, progress: bool = True, checkpoint_d
     order: list[int] = []
     state = _load_checkpoint(ckpt_path, key)
     if state is not None:
-        g = _params(Gaussians.from_state_dict(state["gaussians"]))
+        g = _params(Gaussians.from_state_dict(state["gaussians"]).to(dev))
         adam = _Adam(g, {})
         adam.load_state_dict(state["adam"])
-        grad_acc, count = state["grad_acc"], state["count"]
+        grad_acc, count = state["grad_acc"].to(dev), state["count"].to(dev)
         gen.set_state(state["gen"])
         torch.set_rng_state(state["torch_rng"])
         start, order = int(state["step"]), list(state["order"])
     else:
-        g = _params(_initial_gaussians(cfg, cams, imgs, gen))
+        g = _params(_initial_gaussians(cfg, cams, imgs, gen).to(dev))
         adam = _Adam(g, {})
-        grad_acc, count = torch.zeros(g.n), torch.zeros(g.n)
+        grad_acc, count = torch.zeros(g.n, device=dev), torch.zeros(g.n, device=dev)
     k = num_sh_bases(cfg.sh_degree)
-    lr_sh = torch.full((1, k, 1), cfg.lr_shN)
+    lr_sh = torch.full((1, k, 1), cfg.lr_shN, device=dev)
     lr_sh[0, 0, 0] = cfg.lr_sh0
     adam.lrs = {"means": _lr_means(cfg, start), "quats": cfg.lr_quats, "log_scales": cfg.lr_scales,
                 "logit_opacities": cfg.lr_opacity, "sh": lr_sh}
@@ -422,13 +426,13 @@ def fit(capture: Capture, config: FitConfig, progress: bool = True, checkpoint_d
         from tqdm.auto import tqdm
 
         bar = tqdm(total=cfg.iterations, initial=start, desc=f"fit[{cfg.name}]", unit="step", dynamic_ncols=True)
-    fixed_bg = torch.tensor(cfg.background, dtype=torch.float32)
+    fixed_bg = torch.tensor(cfg.background, dtype=torch.float32, device=dev)
     max_log_scale = math.log(cfg.max_scale)
     for it in range(start, cfg.iterations):
         if not order:
             order = torch.randperm(len(cams), generator=gen).tolist()
         v = order.pop()
-        bg = torch.rand(3, generator=gen) if cfg.random_background else fixed_bg
+        bg = torch.rand(3, generator=gen).to(dev) if cfg.random_background else fixed_bg
         deg = min(cfg.sh_degree, it // max(1, cfg.sh_increase_every))
         out = render(g, cams[v], background=bg, sh_degree=deg, backend=cfg.backend)
         out.means2d.retain_grad()
@@ -439,7 +443,9 @@ def fit(capture: Capture, config: FitConfig, progress: bool = True, checkpoint_d
         loss.backward()
         with torch.no_grad():
             if out.means2d.grad is not None:
-                gr = out.means2d.grad.float() * torch.tensor([cams[v].width / 2, cams[v].height / 2])
+                # pixels -> NDC units, as the 3DGS threshold expects (gsplat's means2d: [1, N, 2])
+                gr = out.means2d.grad.reshape(-1, 2).float() * torch.tensor(
+                    [cams[v].width / 2, cams[v].height / 2], device=dev)
                 vis = out.visible
                 grad_acc[vis] += gr[vis].norm(dim=1)
                 count[vis] += 1
@@ -450,7 +456,7 @@ def fit(capture: Capture, config: FitConfig, progress: bool = True, checkpoint_d
         stats = {"loss": float(loss.detach()), "psnr": psnr(out.rgb, gt), "n": g.n, "pairs": out.n_pairs}
         if cfg.densify_from <= step < cfg.densify_until and step % cfg.densify_every == 0:
             g, dstats = densify_and_prune(g, adam, grad_acc, count, cfg, gen)
-            grad_acc, count = torch.zeros(g.n), torch.zeros(g.n)
+            grad_acc, count = torch.zeros(g.n, device=dev), torch.zeros(g.n, device=dev)
             stats.update(dstats)
         if cfg.opacity_reset_every and step % cfg.opacity_reset_every == 0 and step < cfg.densify_until:
             with torch.no_grad():
@@ -468,7 +474,7 @@ def fit(capture: Capture, config: FitConfig, progress: bool = True, checkpoint_d
             callback(step, stats)
     if bar is not None:
         bar.close()
-    return g.detach()
+    return g.detach().to("cpu")
 
 
 def _views_hash(cams: Sequence[Camera], imgs: np.ndarray) -> str:
@@ -519,6 +525,10 @@ def evaluate(gaussians: Gaussians, cameras: Sequence[Camera], images: np.ndarray
         raise TexmorphError(f"evaluate: need images [N, H, W, 4] for N = {len(cameras)} cameras, got "
                             f"{list(images.shape)}")
     bg = np.asarray(background, dtype=np.float32)
+    from .render import resolve_backend
+
+    if resolve_backend(backend) == "gsplat":
+        gaussians = gaussians.to("cuda")
     dev = gaussians.device
     renders, truth, per = [], [], []
     for cam, img in zip(cameras, images):

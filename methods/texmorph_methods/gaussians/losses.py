@@ -26,7 +26,7 @@ def ssim(a: torch.Tensor, b: torch.Tensor, window: int = 11, sigma: float = 1.5)
         raise TexmorphError(f"ssim: need two [H, W, C] images of the same shape, got {list(a.shape)} and "
                             f"{list(b.shape)}")
     C = a.shape[2]
-    g = gaussian_window(window, sigma, a.dtype)
+    g = gaussian_window(window, sigma, a.dtype).to(a.device)
     k = 5 * C  # the five blurred maps of every channel in one grouped convolution
     kx = g.reshape(1, 1, 1, -1).expand(k, 1, 1, window)
     ky = g.reshape(1, 1, -1, 1).expand(k, 1, window, 1)

@@ -29,7 +29,7 @@ class RenderOutput:
     rgb: torch.Tensor  # [H, W, 3] colour composited over the background (sRGB, as trained)
     alpha: torch.Tensor  # [H, W] accumulated alpha
     depth: torch.Tensor  # [H, W] expected camera z-depth (sum w z / alpha; meaningless where alpha ~ 0)
-    means2d: torch.Tensor  # [N, 2] projected centres (pixels); call .retain_grad() before backward
+    means2d: torch.Tensor  # [N, 2] projected centres (pixels; gsplat: [1, N, 2]); .retain_grad() before backward
     visible: torch.Tensor  # [N] bool, in front of the camera with a footprint on the image (radii > 0)
     n_pairs: int  # (pixel, Gaussian) pairs drawn (-1 where the back end does not say)
     backend: str  # "cpu", "reference" or "gsplat"
@@ -137,8 +137,9 @@ def _render_gsplat(g: Gaussians, camera: Camera, bg: torch.Tensor, deg: int) -> 
     alpha = alphas[0, ..., 0]
     rgb = colors[0, ..., :3] + (1.0 - alpha)[..., None] * bg  # no `backgrounds=`: D would be 4 here
     depth = colors[0, ..., 3]  # "ED": gsplat already divides by alpha.clamp(min=1e-10)
-    means2d = meta["means2d"]
-    means2d = means2d[0] if means2d.ndim == 3 else means2d
+    means2d = meta["means2d"]  # [1, N, 2]: kept whole, its .grad is what densification reads
+    if means2d.requires_grad:
+        means2d.retain_grad()
     radii = meta["radii"][0]
     visible = (radii > 0).all(-1) if radii.ndim == 2 else radii > 0
     return RenderOutput(rgb, alpha, depth, means2d, visible, -1, "gsplat")

@@ -1,0 +1,147 @@
+"""Fitting quality and time: the mini split's objects and the real scans in ../shared/assets.
+
+    .venv/bin/python benchmarks/bench_fit.py --home /tmp/texmorph_home [--preset default]
+        [--set mini,scans] [--objects plate-s0,spot] [--threads 1] [--json out.json]
+
+* ``mini``: the built-in ``mini`` split (built under ``--home`` if missing); each object is
+  fitted on its 24 input views and scored on the pair's 8 evaluation cameras (ring, never
+  among the input views) against ``eval/<role>/<camera>.png``.
+* ``scans``: GSO horse / bull / plate / bowl, spot and bob, normalised (bounding-box centre
+  at the origin, farthest vertex at 0.95, +Z up) and rendered by the dataset pipeline
+  (``texmorph_datasets.render.ObjectRenderer``) with the mini recipe's cameras and render
+  settings; written as captures under ``--home/bench_scans/`` (rendered once).
+
+PSNR / SSIM: RGB over the split's white background, at the preset's resolution.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+SCANS = {  # name -> (folder, mesh file, up axis)
+    "gso_horse": ("gso_horse", "model.obj", "z"),
+    "gso_bull": ("gso_bull", "model.obj", "z"),
+    "gso_plate": ("gso_plate", "model.obj", "z"),
+    "gso_bowl": ("gso_bowl", "model.obj", "z"),
+    "spot": ("spot", "spot.obj", "y"),
+    "bob": ("bob", "bob_tri.obj", "y"),
+}
+
+
+def mini_objects(home: Path):
+    """[(object id, capture, eval cameras, eval images)] of the mini split (built if missing)."""
+    from texmorph.imageio import read_rgba
+    from texmorph.registry import registry
+    from texmorph.splits import build_split
+    from texmorph.types import Split
+
+    split = Split.load(build_split(registry.split("mini"), home))
+    doc = json.loads((split.root / "split.json").read_text())
+    objs = {}
+    for pd, pair in zip(doc["pairs"], split.pairs):
+        for role, cap, gts in (("source", pair.source, pair.gt_source), ("target", pair.target, pair.gt_target)):
+            oid = pd[f"{role}_object"]
+            if oid in objs:
+                continue
+            cams = [pair.cameras[c] for c in pair.cameras]
+            objs[oid] = (oid, "synthetic", cap, cams, np.stack([read_rgba(gts[c]) for c in pair.cameras]))
+    return list(objs.values())
+
+
+def render_scan(name: str, assets: Path, out: Path):
+    """Render one real scan as a capture + eval views with the mini recipe's settings."""
+    import trimesh
+
+    from texmorph.imageio import read_rgba, write_rgba
+    from texmorph.types import Camera, Capture
+    from texmorph_datasets.builder import render_settings_for
+    from texmorph_datasets.cameras import input_and_eval_cameras
+    from texmorph_datasets.capture_io import write_capture
+    from texmorph_datasets.recipes import MINI_RECIPE as R
+    from texmorph_datasets.render import ObjectRenderer
+    from texmorph_datasets.shapes.geometry import normalise
+
+    folder, mesh_file, up = SCANS[name]
+    root = out / name
+    inputs, evals = input_and_eval_cameras(R.n_input, R.n_eval, R.resolution, R.radius, R.fov_x_deg,
+                                           R.eval_elevation_deg)
+    if not (root / "capture" / "transforms_train.json").is_file():
+        mesh = trimesh.load(assets / folder / mesh_file, force="mesh", process=False)
+        v = np.asarray(mesh.vertices, dtype=np.float64)
+        if up == "y":  # y-up -> z-up: rotate +90 degrees about X
+            v = v @ np.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]])
+        mesh.vertices = normalise(v, 0.95)
+        renderer = ObjectRenderer(mesh, render_settings_for(R))
+        res = [renderer.render(c, index=k) for k, c in enumerate(inputs + evals)]
+        write_capture(root / "capture", inputs, [r.rgba for r in res[:len(inputs)]],
+                      {"object": name, "kind": "scan", "source": str(assets / folder)})
+        for cam, r in zip(evals, res[len(inputs):]):
+            write_rgba(root / "eval" / f"{cam.id}.png", r.rgba)
+    cap = Capture.load(root / "capture")
+    imgs = np.stack([read_rgba(root / "eval" / f"{c.id}.png") for c in evals])
+    return name, "scan", cap, list(evals), imgs
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--home", required=True, help="TEXMORPH_HOME for the mini split and the rendered scans")
+    p.add_argument("--assets", default=str(Path(__file__).resolve().parents[2] / "shared" / "assets"))
+    p.add_argument("--preset", default="default")
+    p.add_argument("--set", default="mini,scans")
+    p.add_argument("--objects", default="", help="comma-separated object ids to run (default: all)")
+    p.add_argument("--threads", type=int, default=1,
+                   help="torch threads (1 is fastest when other jobs share the CPU)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", default=None, help="append rows to this JSON-lines file")
+    a = p.parse_args(argv)
+
+    import torch
+
+    from texmorph_methods.gaussians.fitting import fit_and_evaluate, preset
+
+    torch.set_num_threads(a.threads)
+    home = Path(a.home)
+    cfg = dataclasses.replace(preset(a.preset), seed=a.seed)
+    wanted = {o for o in a.objects.split(",") if o}
+    objects = []
+    sets = a.set.split(",")
+    if "mini" in sets:
+        objects += [o for o in mini_objects(home) if not wanted or o[0] in wanted]
+    if "scans" in sets:
+        assets = Path(a.assets)
+        if not assets.is_dir():
+            print(f"scans: skipped ({assets} not found)")
+        else:
+            for name in SCANS:
+                if not wanted or name in wanted:
+                    objects.append(render_scan(name, assets, home / "bench_scans"))
+    rows = []
+    for oid, kind, cap, cams, imgs in objects:
+        t0 = time.perf_counter()
+        rep = fit_and_evaluate(cap, cfg, eval_views=(cams, imgs), progress=sys.stderr.isatty())
+        row = {"object": oid, "kind": kind, "preset": cfg.name, "psnr": round(rep.eval.psnr, 3),
+               "ssim": round(rep.eval.ssim, 4), "seconds": round(rep.seconds, 1), "n_gaussians": rep.gaussians.n,
+               "n_train": rep.n_train, "n_eval": rep.n_eval, "threads": a.threads,
+               "load_avg": round(os.getloadavg()[0], 2), "wall": round(time.perf_counter() - t0, 1)}
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+        if a.json:
+            with open(a.json, "a") as f:
+                f.write(json.dumps(row) + "\n")
+    print("\n| object | kind | PSNR dB | SSIM | seconds | #Gaussians |\n|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['object']} | {r['kind']} | {r['psnr']:.2f} | {r['ssim']:.4f} | {r['seconds']:.0f} | "
+              f"{r['n_gaussians']} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
