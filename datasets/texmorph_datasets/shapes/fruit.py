@@ -28,7 +28,16 @@ def _sphere_profile(rings: int, squash: float, top_dimple: float, bottom_dimple:
 def _fruit(rng: np.random.Generator, category: str, seed: int, skin_tile: np.ndarray, squash: float,
            top_dimple: float, bottom_dimple: float, widen_top: float, lobes: int, lobe_amp: float,
            stem: tuple[float, float, float, tuple[float, float, float]]) -> TexturedShape:
+    """A near-spherical fruit from the parametric sphere profile."""
     prof, s = _sphere_profile(64, squash, top_dimple, bottom_dimple, widen_top)
+    return _skin_and_stem(rng, category, seed, prof, s, skin_tile, lobes, lobe_amp, stem, stem_sink=0.05)
+
+
+def _skin_and_stem(rng: np.random.Generator, category: str, seed: int, prof: np.ndarray, s: np.ndarray,
+                   tile: np.ndarray, lobes: int, lobe_amp: float,
+                   stem: tuple[float, float, float, tuple[float, float, float]], stem_sink: float) -> TexturedShape:
+    """Revolve the skin profile ``prof [M, 2]`` (r, z) with ``lobes`` radial lobes, add a capsule
+    stem (length, radius, lean, bark colour) sunk ``stem_sink`` into the top pole."""
     phase = rng.uniform(0, 2 * np.pi)
 
     def radial(phi: np.ndarray, ss: np.ndarray) -> np.ndarray:
@@ -39,9 +48,9 @@ def _fruit(rng: np.random.Generator, category: str, seed: int, skin_tile: np.nda
     top_z = float(prof[-1, 1])
     length, radius, lean, colour = stem
     tip = np.array([lean * rng.uniform(-1, 1), lean * rng.uniform(-1, 1), top_z + length])
-    st = capsule([0.0, 0.0, top_z - 0.05], tip, radius, radius * 0.7, "stem", segments=12, rings=12)
+    st = capsule([0.0, 0.0, top_z - stem_sink], tip, radius, radius * 0.7, "stem", segments=12, rings=12)
     stem_tile = stem_bark(60, 60, rng, colour)
-    return assemble([(body, skin_tile, True), (st, stem_tile, True)], LABELS, Atlas(512), category, seed,
+    return assemble([(body, tile, True), (st, stem_tile, True)], LABELS, Atlas(512), category, seed,
                     f"texmorph_datasets.shapes:{category}", VERSION)
 
 
@@ -69,19 +78,7 @@ def _revolved(rng: np.random.Generator, category: str, seed: int, control: np.nd
     """A fruit from a profile ``control [M, 2]`` of (r, z) from the bottom pole to the top."""
     prof, s = resample(chaikin(control, 4), 72)
     prof[0, 0] = prof[-1, 0] = 0.0
-    phase = rng.uniform(0, 2 * np.pi)
-
-    def radial(phi: np.ndarray, ss: np.ndarray) -> np.ndarray:
-        return 1.0 + lobe_amp * np.cos(lobes * phi + phase) * np.sin(np.pi * ss)
-
-    v, f, uv, _ = revolve(prof, 96, s, radial)
-    body = Part(v, f, uv, "skin")
-    top_z = float(prof[-1, 1])
-    length, radius, lean, colour = stem
-    tip = np.array([lean * rng.uniform(-1, 1), lean * rng.uniform(-1, 1), top_z + length])
-    st = capsule([0.0, 0.0, top_z - 0.04], tip, radius, radius * 0.7, "stem", segments=12, rings=12)
-    return assemble([(body, tile, True), (st, stem_bark(60, 60, rng, colour), True)], LABELS, Atlas(512), category,
-                    seed, f"texmorph_datasets.shapes:{category}", VERSION)
+    return _skin_and_stem(rng, category, seed, prof, s, tile, lobes, lobe_amp, stem, stem_sink=0.04)
 
 
 def pear(seed: int = 0) -> TexturedShape:
