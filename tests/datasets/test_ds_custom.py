@@ -101,7 +101,12 @@ def test_exr_and_normal_maps(tmp_path):
     import numpy as np
     from PIL import Image
 
-    oiio = pytest.importorskip("OpenImageIO", reason="OpenImageIO is not installed: no EXR output")
+    import importlib.util
+    import subprocess
+    import sys
+
+    if importlib.util.find_spec("OpenImageIO") is None:
+        pytest.skip("OpenImageIO is not installed: no EXR output")
     from texmorph.imageio import read_rgba
 
     text = ("render: {resolution: 24, spp: 4, n_input: 2, n_eval: 1, max_depth: 2, exr: true, normals: true}\n"
@@ -109,8 +114,13 @@ def test_exr_and_normal_maps(tmp_path):
     root, _ = _build(tmp_path, text)
     doc = json.loads((root / "aa" / "source" / "transforms_train.json").read_text())
     frame = doc["frames"][0]
-    exr = oiio.ImageBuf(str(root / "aa" / "source" / frame["exr_file_path"]))
-    lin = np.asarray(exr.get_pixels(oiio.FLOAT)).reshape(24, 24, 4)
+    # Read back in a child process: OpenImageIO's bindings print nanobind leak reports when the
+    # interpreter that imported them exits, which would bury pytest's summary line.
+    npy = tmp_path / "exr.npy"
+    subprocess.run([sys.executable, "-c", "import sys, numpy as np, OpenImageIO as oiio; "
+                    "b = oiio.ImageBuf(sys.argv[1]); np.save(sys.argv[2], np.asarray(b.get_pixels(oiio.FLOAT)))",
+                    str(root / "aa" / "source" / frame["exr_file_path"]), str(npy)], check=True)
+    lin = np.load(npy).reshape(24, 24, 4)
     png = read_rgba(root / "aa" / "source" / frame["file_path"])
     assert np.allclose(lin[..., 3], png[..., 3], atol=1.5 / 255)  # same coverage (PNG alpha is 8-bit)
     from texmorph_datasets.render import linear_to_srgb
