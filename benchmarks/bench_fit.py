@@ -61,7 +61,7 @@ def render_scan(name: str, assets: Path, out: Path):
     import trimesh
 
     from texmorph.imageio import read_rgba, write_rgba
-    from texmorph.types import Camera, Capture
+    from texmorph.types import Capture
     from texmorph_datasets.builder import render_settings_for
     from texmorph_datasets.cameras import input_and_eval_cameras
     from texmorph_datasets.capture_io import write_capture

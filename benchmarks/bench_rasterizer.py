@@ -121,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print(f"torch {torch.__version__}, {a.threads} threads, load average {os.getloadavg()[0]:.2f} "
           f"(noisy if others share the CPU)")
-    print(f"| backend | N | res | fwd+bwd ms (median) | min ms | pairs drawn | Mpairs/s | peak MiB |")
+    print("| backend | N | res | fwd+bwd ms (median) | min ms | pairs drawn | Mpairs/s | peak MiB |")
     print("|---|---|---|---|---|---|---|---|")
     for r in rows:
         if "skipped" in r:

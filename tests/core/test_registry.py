@@ -1,8 +1,6 @@
 """Plugins through entry points; cheap imports; import boundaries."""
 
 import json
-import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path

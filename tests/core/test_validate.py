@@ -5,7 +5,6 @@ import os
 import shutil
 
 import numpy as np
-import pytest
 from PIL import Image
 
 from texmorph.cli import main

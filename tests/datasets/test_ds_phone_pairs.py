@@ -1,6 +1,5 @@
 """A custom split with a phone pair: evaluation at each capture's own held-out photos."""
 
-import json
 from pathlib import Path
 
 import numpy as np

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import subprocess
 import sys
 
@@ -14,7 +13,7 @@ from texmorph.errors import TexmorphError
 from texmorph.types import Camera
 from texmorph_methods.gaussians import Gaussians, render, rgb_to_sh
 from texmorph_methods.gaussians.model import covariance_3d, eval_sh
-from texmorph_methods.gaussians.rasterize import LOW_PASS, project, rasterize_fast
+from texmorph_methods.gaussians.rasterize import LOW_PASS, project
 from texmorph_methods.gaussians.render import camera_tensors, gaussian_colors, project_gaussians
 
 from .helpers import fresh_seed, rel_err

@@ -13,12 +13,11 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from texmorph.errors import TexmorphError
 from texmorph.types import Capture
 
 from ..capture_io import write_capture, write_json
 from .geometry import (Similarity, Undistorter, convergence_point, normalisation, object_point_mask,
-                       project_views, shared_pinhole, texmorph_camera)
+                       shared_pinhole, texmorph_camera)
 from .masks import compute_masks, match_masks, read_mask
 from .options import SfMOptions
 from .sfm import Reconstruction, list_images, load_colmap_model, reconstruct

@@ -27,7 +27,7 @@ from texmorph.errors import TexmorphError, UnknownIdError
 from texmorph.types import Camera, Capture
 
 from .losses import psnr, ssim
-from .model import Gaussians, num_sh_bases, rgb_to_sh
+from .model import Gaussians, num_sh_bases
 from .render import render
 
 __all__ = ["FitConfig", "PRESETS", "preset", "fit", "fit_cached", "fit_and_evaluate", "evaluate", "FitReport",

@@ -114,7 +114,7 @@ class Gaussians:
                 self.sh.shape[0] != n or self.sh.shape[2] != 3:
             raise TexmorphError(
                 "Gaussians: inconsistent shapes; expected means [N, 3], quats [N, 4], log_scales [N, 3], "
-                f"logit_opacities [N], sh [N, K, 3]; got " +
+                "logit_opacities [N], sh [N, K, 3]; got " +
                 ", ".join(f"{k} {list(v)}" for k, v in got.items()) + f", sh {list(self.sh.shape)}")
         sh_degree_from_bases(self.sh.shape[1])
         dtypes = {t.dtype for t in self.tensors()}
