@@ -26,10 +26,26 @@ _PREFIX = "texmorph_metrics."
 
 
 def colour_module() -> ModuleType:
-    """``colour``, imported without its warning that matplotlib is missing (plots are not used)."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        import colour
+    """``colour``, imported without its warning that matplotlib is missing (plots are not used).
+
+    colour-science imports OpenImageIO for its image I/O when it is installed; the metrics
+    use none of that, and OpenImageIO's bindings print a nanobind leak report when the
+    interpreter exits, burying the last lines of every scoring run (and of pytest). So
+    OpenImageIO is hidden while colour is first imported, unless something imported it
+    already; a later ``import OpenImageIO`` works as usual.
+    """
+    import sys
+
+    hide = "colour" not in sys.modules and "OpenImageIO" not in sys.modules
+    if hide:
+        sys.modules["OpenImageIO"] = None  # type: ignore[assignment]  # makes the import fail cleanly
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            import colour
+    finally:
+        if hide:
+            del sys.modules["OpenImageIO"]
     return colour
 
 
