@@ -152,26 +152,21 @@ def _progress_bar(desc: str) -> Any:
     return bar, cb
 
 
-def _load_split(name: str, data_dir: str | None, build: bool = True) -> Any:
+def _load_split(name: str, data_dir: str | None) -> Any:
+    """``load_split`` with a message and a progress bar when a registered split is built first."""
     from .splits import data_dir as ddir
-    from .splits import load_split
+    from .splits import load_split, pending_build
 
-    p = Path(name)
-    if (p / "split.json").is_file():
-        return load_split(name)
-    from .registry import registry
-
-    spec = registry.split(name)
-    from .splits import split_dir
-
-    if not (split_dir(spec, ddir(data_dir)) / "split.json").is_file() and build:
-        print(f"building split {spec.id!r} (first use) into {ddir(data_dir)}", file=sys.stderr)
-        bar, cb = _progress_bar(f"build {spec.id}")
-        try:
-            return load_split(name, ddir(data_dir), progress=cb)
-        finally:
-            bar.close()
-    return load_split(name, ddir(data_dir), build=build)
+    data = ddir(data_dir)
+    spec = pending_build(name, data)
+    if spec is None:
+        return load_split(name, data)
+    print(f"building split {spec.id!r} (first use) into {data}", file=sys.stderr)
+    bar, cb = _progress_bar(f"build {spec.id}")
+    try:
+        return load_split(name, data, progress=cb)
+    finally:
+        bar.close()
 
 
 def cmd_ls(args: argparse.Namespace) -> int:

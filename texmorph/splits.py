@@ -22,11 +22,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-from .errors import TexmorphError, check_id
+from .errors import TexmorphError, UnknownIdError, check_id
 from .types import Split
 
 __all__ = ["SplitSpec", "data_dir", "split_dir", "build_split", "load_split", "hash_split_folder",
-           "verify_split", "build_custom_split", "custom_split_dir"]
+           "verify_split", "build_custom_split", "custom_split_dir", "custom_splits", "pending_build"]
 
 HASH_EXCLUDE = ("split.json",)
 
@@ -164,17 +164,34 @@ def verify_split(root: Path) -> str:
     return actual
 
 
+def pending_build(name_or_path: str, data: Path) -> SplitSpec | None:
+    """The registered split that :func:`load_split` would have to build first, else None."""
+    if (Path(name_or_path) / "split.json").is_file():
+        return None
+    from .registry import registry
+
+    specs = registry.splits.all()
+    if name_or_path not in specs or (split_dir(specs[name_or_path], data) / "split.json").is_file():
+        return None
+    return specs[name_or_path]
+
+
 def load_split(name_or_path: str, data: Path | None = None, build: bool = True,
                progress: Callable[[float, float, str], None] | None = None) -> Split:
-    """A split by registered id (built on first use) or by path to a split folder."""
+    """A split by path to a split folder, by registered id (built on first use), or by the
+    name of a custom split built with `texmorph build --pairs`."""
     p = Path(name_or_path)
     if (p / "split.json").is_file():
         return Split.load(p)
     from .registry import registry
 
     data = data or data_dir()
-    if name_or_path not in registry.splits.all() and (custom_split_dir(name_or_path, data) / "split.json").is_file():
-        return Split.load(custom_split_dir(name_or_path, data))
+    specs = registry.splits.all()
+    if name_or_path not in specs:
+        if (custom_split_dir(name_or_path, data) / "split.json").is_file():
+            return Split.load(custom_split_dir(name_or_path, data))
+        if not any(b.id == name_or_path for b in registry.splits.broken):
+            raise UnknownIdError("split", name_or_path, [*specs, *(c["id"] for c in custom_splits(data))])
     spec = registry.split(name_or_path)
     root = split_dir(spec, data)
     if not (root / "split.json").is_file():

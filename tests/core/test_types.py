@@ -92,3 +92,17 @@ def test_capture_load_explains_a_wrong_folder(tmp_path):
         Capture.load(tmp_path)
     with pytest.raises(TexmorphError, match="split.json is missing"):
         Split.load(tmp_path)
+
+
+def test_custom_splits_are_found_by_name(tmp_path, capsys):
+    """A split built with `texmorph build --pairs` lives under splits/custom/<name>/ and every
+    verb that takes --split finds it by name; unknown names list it among the available ones."""
+    from texmorph.cli import main
+    from texmorph.splits import custom_split_dir
+    from texmorph_testing import write_tiny_split
+
+    write_tiny_split(custom_split_dir("my-pairs", tmp_path), split_id="my-pairs")
+    assert main(["show", "--split", "my-pairs", "--data-dir", str(tmp_path), "--out", str(tmp_path / "s.png")]) == 0
+    assert (tmp_path / "s.png").is_file()
+    assert main(["show", "--split", "my-pairz", "--data-dir", str(tmp_path), "--out", str(tmp_path / "t.png")]) == 2
+    assert "Did you mean: my-pairs?" in capsys.readouterr().err
