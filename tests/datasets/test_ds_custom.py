@@ -54,7 +54,11 @@ def test_no_pair_buildable_is_an_error(tmp_path):
 def test_phone_entry_without_loader_is_a_per_entry_error(tmp_path, monkeypatch):
     import sys
 
+    import texmorph_datasets
+
     monkeypatch.setitem(sys.modules, "texmorph_datasets.phone", None)  # loader absent -> ImportError
+    # `from . import phone` finds an already imported submodule as a package attribute first
+    monkeypatch.delattr(texmorph_datasets, "phone", raising=False)
     (tmp_path / "photos").mkdir()
     text = TINY + ("pairs:\n  - {id: ok, source: {procedural: orange}, target: {procedural: lemon}}\n"
                    "  - {id: ph, source: {photos: photos}, target: {photos: photos}}\n")
