@@ -14,15 +14,7 @@ import numpy as np
 
 from texmorph import Camera, MethodInputs, MethodSpec, TexmorphError
 from texmorph.imageio import read_rgba
-
-
-def srgb_to_linear(c: np.ndarray) -> np.ndarray:
-    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
-
-
-def linear_to_srgb(c: np.ndarray) -> np.ndarray:
-    c = np.clip(c, 0.0, 1.0)
-    return np.where(c <= 0.0031308, c * 12.92, 1.055 * np.power(c, 1 / 2.4) - 0.055)
+from texmorph.srgb import linear_to_srgb, srgb_to_linear
 
 
 def premultiplied_blend(a: np.ndarray, b: np.ndarray, t: float, space: str = "srgb") -> np.ndarray:
