@@ -200,6 +200,24 @@ def test_projection_matches_gsplat_torch_impl():
     np.testing.assert_allclose(ours.conics[ok].numpy(), conics[ok].numpy(), rtol=1e-3, atol=1e-6)
 
 
+@pytest.mark.parametrize("degree", [0, 1, 2, 3])
+def test_sh_matches_gsplat_torch_impl(degree):
+    gsplat = pytest.importorskip("gsplat", reason="gsplat is not installed (optional extra): cannot compare "
+                                                  "with its pure-torch spherical harmonics")
+    try:
+        from gsplat.cuda._torch_impl import _spherical_harmonics
+    except ImportError as e:
+        pytest.skip(f"gsplat {getattr(gsplat, '__version__', '?')} has no gsplat.cuda._torch_impl."
+                    f"_spherical_harmonics ({e})")
+    gen = torch.Generator().manual_seed(fresh_seed())
+    sh = torch.randn(300, 16, 3, generator=gen, dtype=torch.float64)
+    dirs = torch.randn(300, 3, generator=gen, dtype=torch.float64)
+    dirs = dirs / dirs.norm(dim=1, keepdim=True)
+    ours = eval_sh(degree, sh[:, :(degree + 1) ** 2], dirs)
+    theirs = _spherical_harmonics(degree, dirs, sh)
+    np.testing.assert_allclose(ours.numpy(), theirs.numpy(), rtol=1e-10, atol=1e-12)
+
+
 def test_errors_say_what_was_wrong():
     with pytest.raises(TexmorphError, match=r"means \[N, 3\].*got means \[4, 2\]"):
         Gaussians(torch.zeros(4, 2), torch.zeros(4, 4), torch.zeros(4, 3), torch.zeros(4), torch.zeros(4, 1, 3))
