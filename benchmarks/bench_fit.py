@@ -1,7 +1,7 @@
 """Fitting quality and time: the mini split's objects and the real scans in ../shared/assets.
 
     .venv/bin/python benchmarks/bench_fit.py --home /tmp/texmorph_home [--preset default]
-        [--set mini,scans] [--objects plate-s0,spot] [--threads 1] [--json out.json]
+        [--set mini,scans] [--objects plate-s0,spot] [--threads 1] [--json out.json] [--pictures DIR]
 
 * ``mini``: the built-in ``mini`` split (built under ``--home`` if missing); each object is
   fitted on its 24 input views and scored on the pair's 8 evaluation cameras (ring, never
@@ -101,6 +101,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="torch threads (1 is fastest when other jobs share the CPU)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", default=None, help="append rows to this JSON-lines file")
+    p.add_argument("--pictures", default=None,
+                   help="write <object>.png here: ground truth | render for 4 evaluation views")
     a = p.parse_args(argv)
 
     import torch
@@ -133,6 +135,12 @@ def main(argv: list[str] | None = None) -> int:
                "load_avg": round(os.getloadavg()[0], 2), "wall": round(time.perf_counter() - t0, 1)}
         rows.append(row)
         print(json.dumps(row), flush=True)
+        if a.pictures:
+            from texmorph.imageio import write_rgba
+            from texmorph_methods.gaussians.cli import side_by_side
+
+            Path(a.pictures).mkdir(parents=True, exist_ok=True)
+            write_rgba(Path(a.pictures) / f"{oid}.png", side_by_side(rep.eval.truth, rep.eval.renders, max_views=4))
         if a.json:
             with open(a.json, "a") as f:
                 f.write(json.dumps(row) + "\n")

@@ -52,6 +52,16 @@ def test_hull_points_lie_on_the_object(capture):
         assert (maximum_filter(img[..., 3], size=5)[i, j] > 0.3).mean() > 0.97
 
 
+def test_hull_volume_draws_points_inside(capture):
+    cams, imgs = prepare_views(list(capture.cameras), capture.load_images(), 32)
+    surf, _ = hull_points(cams, imgs, 2000, 32, torch.Generator().manual_seed(0))
+    vol, cols = hull_points(cams, imgs, 2000, 32, torch.Generator().manual_seed(0), volume=1.0)
+    assert vol.shape == (2000, 3) and np.isfinite(cols).all()
+    # the tiny object is a blob: points drawn inside lie nearer its centre than surface points
+    c = surf.mean(0)
+    assert np.linalg.norm(vol - c, axis=1).mean() < 0.9 * np.linalg.norm(surf - c, axis=1).mean()
+
+
 def test_fit_reduces_the_loss_and_is_deterministic(capture):
     cams, imgs = prepare_views(list(capture.cameras), capture.load_images(), 32)
     before = evaluate(fit(capture, dataclasses.replace(TINY, iterations=0), progress=False), cams, imgs)
@@ -173,3 +183,64 @@ def test_cli_fit_writes_ply_picture_and_reports(capture, tmp_path, capsys):
     assert rc == 2
     with pytest.raises(SystemExit):
         fit_command(["--help"])
+
+
+def _tray_views(size: int = 64):
+    """A concave 'tray' of small opaque Gaussians: a checkered floor at z = -0.3 (radius
+    0.6) and a plain wall up to z = 0.25, seen from 16 cameras above and below."""
+    from texmorph.types import Camera
+    from texmorph_methods.gaussians import render, rgb_to_sh
+
+    rng = np.random.default_rng(0)
+    r = 0.6 * np.sqrt(rng.random(6000))
+    th = rng.random(6000) * 2 * np.pi
+    floor = np.stack([r * np.cos(th), r * np.sin(th), np.full(6000, -0.3)], 1)
+    check = ((np.floor(floor[:, 0] / 0.15) + np.floor(floor[:, 1] / 0.15)) % 2)[:, None]
+    fcol = check * [0.9, 0.2, 0.1] + (1 - check) * [0.1, 0.3, 0.9]
+    th = rng.random(4000) * 2 * np.pi
+    wall = np.stack([0.6 * np.cos(th), 0.6 * np.sin(th), rng.uniform(-0.3, 0.25, 4000)], 1)
+    pts = np.concatenate([floor, wall])
+    cols = np.concatenate([fcol, np.tile([0.8, 0.8, 0.7], (4000, 1))])
+    g = Gaussians.from_points(torch.as_tensor(pts, dtype=torch.float32), torch.as_tensor(cols, dtype=torch.float32),
+                              torch.full((pts.shape[0],), 0.02), opacity=0.95, sh_degree=0)
+    cams, imgs = [], []
+    for k in range(16):
+        az, el = 2 * np.pi * k / 16, np.radians([75, 55, 35, -40][k % 4])
+        eye = 2.7 * np.array([np.cos(az) * np.cos(el), np.sin(az) * np.cos(el), np.sin(el)])
+        cam = Camera.look_at(eye, width=size, height=size, fov_x_deg=45)
+        with torch.no_grad():
+            out = render(g, cam, background=(0.0, 0.0, 0.0), backend="cpu")
+        a = out.alpha.numpy()
+        rgb = np.where(a[..., None] > 1e-6, out.rgb.numpy() / np.maximum(a[..., None], 1e-6), 0.0)
+        cams.append(cam)
+        imgs.append(np.concatenate([np.clip(rgb, 0, 1), a[..., None]], -1))
+    del rgb_to_sh
+    return cams, np.stack(imgs).astype(np.float32)
+
+
+def test_photo_carving_opens_a_concavity_and_keeps_the_silhouettes():
+    from texmorph_methods.gaussians.fitting import _surface, photo_carve, visual_hull
+
+    cams, imgs = _tray_views()
+    grid = 40
+    P, hull = visual_hull(cams, imgs, grid)
+    carved = photo_carve(cams, imgs, P, hull, grid, tau=0.08)
+    assert carved.sum() < hull.sum() and not (carved & ~hull).any()
+
+    def top_centre(occ):  # median over the columns of the tray's centre of their highest voxel
+        z = np.where(occ, P[:, 2], -np.inf).reshape(grid, grid, grid).max(2)
+        c = np.hypot(P[:, 0], P[:, 1]).reshape(grid, grid, grid)[..., 0] < 0.3
+        return float(np.median(z[c]))
+
+    # the hull closes the tray with a lid near the rim (z = 0.25); carving goes down to the floor
+    assert top_centre(hull) > 0.1, top_centre(hull)
+    assert top_centre(carved) < -0.15, top_centre(carved)
+    # every mask pixel is still covered by a surface voxel (in 2x2 cells, as the carver counts)
+    s = P[_surface(carved.reshape(grid, grid, grid)).reshape(-1)]
+    for cam, img in zip(cams, imgs):
+        uv = cam.project(s)
+        cov = np.zeros((33, 33), bool)
+        ok = (uv[:, 0] >= 0) & (uv[:, 0] < 64) & (uv[:, 1] >= 0) & (uv[:, 1] < 64)
+        cov[(uv[ok, 1] // 2).astype(int), (uv[ok, 0] // 2).astype(int)] = True
+        i, j = np.nonzero(img[..., 3] > 0.5)
+        assert cov[i // 2, j // 2].mean() > 0.99

@@ -31,11 +31,12 @@ from .model import Gaussians, num_sh_bases
 from .render import render
 
 __all__ = ["FitConfig", "PRESETS", "preset", "fit", "fit_cached", "fit_and_evaluate", "evaluate", "FitReport",
-           "EvalResult", "capture_hash", "config_hash", "prepare_views", "hull_points", "split_views",
+           "EvalResult", "capture_hash", "config_hash", "prepare_views", "hull_points", "visual_hull",
+           "photo_carve", "split_views",
            "FIT_VERSION"]
 
 #: Bumped when a change to the fitting code changes its results (part of the cache key).
-FIT_VERSION = "1"
+FIT_VERSION = "2"
 
 
 @dataclass(frozen=True)
@@ -50,6 +51,8 @@ class FitConfig:
     init_points: int = 6000  # initial number of Gaussians
     init_opacity: float = 0.3  # initial opacity of every Gaussian
     hull_grid: int = 64  # voxels per side of the [-1, 1]^3 carving grid
+    hull_volume: float = 0.0  # fraction of the initial points drawn inside the hull, not on its surface
+    carve_tau: float = 0.05  # space-carve the hull: RMS colour deviation a surface voxel may have (0: off)
     sh_degree: int = 1  # final SH degree (0..3)
     sh_increase_every: int = 600  # raise the active SH degree by one every this many steps
     lr_means: float = 1.6e-3  # position learning rate at the start (world units; objects fit the unit sphere)
@@ -95,7 +98,7 @@ PRESETS: dict[str, FitConfig] = {
                       sh_degree=0, densify_from=100, densify_until=250, densify_every=50, checkpoint_every=100,
                       lr_means=3e-3, lr_means_final=1e-4, max_scale=0.08),
     # the benchmark's own fits: 128 px, at most 10 minutes per object on 2 CPU cores
-    "default": FitConfig(name="default"),
+    "default": FitConfig(name="default", opacity_reset_every=500),
     # GPU (gsplat): native resolution, the 3DGS schedule
     "quality": FitConfig(name="quality", resolution=0, iterations=30_000, init_points=20_000, sh_degree=3,
                          max_gaussians=1_000_000, densify_from=500, densify_until=15_000, densify_every=100,
@@ -196,21 +199,25 @@ def _project_np(cam: Camera, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray, n
     return x, y, z
 
 
-def hull_points(cameras: Sequence[Camera], images: np.ndarray, n_points: int, grid: int,
-                gen: torch.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """Points ``[n, 3]`` and colours ``[n, 3]`` on the surface of the visual hull.
+def _surface(vox: np.ndarray) -> np.ndarray:
+    """Occupied voxels with an empty 6-neighbour (outside the grid counts as empty)."""
+    pad = np.pad(vox, 1)
+    interior = vox.copy()
+    for ax in range(3):
+        for s in (-1, 1):
+            interior &= np.roll(pad, s, axis=ax)[1:-1, 1:-1, 1:-1]
+    return vox & ~interior
 
-    Voxel centres in the unit ball are carved by every view whose (1-pixel dilated) alpha
-    mask is below 0.5 where they project; points outside a view's image are kept. The
-    surface voxels (an empty 6-neighbour) are sampled with a uniform jitter.
-    """
+
+def visual_hull(cameras: Sequence[Camera], images: np.ndarray, grid: int) -> tuple[np.ndarray, np.ndarray]:
+    """Voxel centres ``[grid**3, 3]`` of ``[-1, 1]^3`` and the occupancy ``[grid**3]`` of the
+    visual hull: voxels in the unit ball that no view's (1-pixel dilated) alpha mask carves
+    away (below 0.5 where the voxel centre projects; views that do not see it keep it)."""
+    from scipy.ndimage import maximum_filter
+
     lin = (np.arange(grid) + 0.5) / grid * 2 - 1
     P = np.stack(np.meshgrid(lin, lin, lin, indexing="ij"), -1).reshape(-1, 3)
     occ = np.linalg.norm(P, axis=1) <= 1.0
-    col_sum = np.zeros((P.shape[0], 3))
-    col_n = np.zeros(P.shape[0])
-    from scipy.ndimage import maximum_filter
-
     for cam, img in zip(cameras, images):
         a = maximum_filter(img[..., 3], size=3)
         x, y, z = _project_np(cam, P)
@@ -219,31 +226,126 @@ def hull_points(cameras: Sequence[Camera], images: np.ndarray, n_points: int, gr
         av = np.zeros(P.shape[0])
         av[inside] = a[i[inside], j[inside]]
         occ &= ~(inside & (av < 0.5))
-        fg = inside & (img[np.clip(i, 0, cam.height - 1), np.clip(j, 0, cam.width - 1), 3] > 0.5)
-        col_sum[fg] += img[i[fg], j[fg], :3]
-        col_n[fg] += 1
+    return P, occ
+
+
+class _VoxelViews:
+    """The occupied voxels seen by each view: pixel, depth, in-mask flag and colour."""
+
+    def __init__(self, cameras: Sequence[Camera], images: np.ndarray, pts: np.ndarray):
+        self.cameras, self.views = list(cameras), []
+        for cam, img in zip(cameras, images):
+            x, y, z = _project_np(cam, pts)
+            j = np.clip(np.floor(x).astype(np.int64), 0, cam.width - 1)
+            i = np.clip(np.floor(y).astype(np.int64), 0, cam.height - 1)
+            ok = (z > 0) & (x >= 0) & (x < cam.width) & (y >= 0) & (y < cam.height) & (img[i, j, 3] > 0.5)
+            self.views.append((i, j, z, ok, img[i, j, :3].astype(np.float64)))
+
+    def visible_colours(self, sel: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
+        """Colours ``[S, V, 3]`` and visibility ``[S, V]`` of the voxels ``sel`` (indices)
+        among themselves: a voxel is visible in a view if it lies in the mask and within
+        ``tol`` of the nearest selected voxel over its pixel's 3x3 neighbourhood."""
+        from scipy.ndimage import grey_erosion
+
+        cols = np.zeros((sel.size, len(self.views), 3))
+        vis = np.zeros((sel.size, len(self.views)), bool)
+        for v, (cam, (i, j, z, ok, c)) in enumerate(zip(self.cameras, self.views)):
+            zb = np.full((cam.height, cam.width), np.inf)
+            np.minimum.at(zb, (i[sel], j[sel]), z[sel])
+            zb = grey_erosion(zb, size=3)  # voxels cover about 2 px: close the gaps between centres
+            vis[:, v] = ok[sel] & (z[sel] <= zb[i[sel], j[sel]] + tol)
+            cols[:, v] = c[sel]
+        return cols, vis
+
+    def uncovered(self, alive: np.ndarray, cand: np.ndarray) -> np.ndarray:
+        """Which of the voxels ``cand`` (indices) are, in some view where they lie in the
+        mask, over a 2x2-pixel cell that no voxel of ``alive`` (a mask) covers."""
+        out = np.zeros(cand.size, bool)
+        for cam, (i, j, z, ok, c) in zip(self.cameras, self.views):
+            cnt = np.zeros((cam.height // 2 + 1, cam.width // 2 + 1), np.int64)
+            np.add.at(cnt, (i[alive] // 2, j[alive] // 2), 1)
+            out |= ok[cand] & (cnt[i[cand] // 2, j[cand] // 2] == 0)
+        return out
+
+
+def photo_carve(cameras: Sequence[Camera], images: np.ndarray, P: np.ndarray, occ: np.ndarray, grid: int,
+                tau: float, max_iter: int = 100) -> np.ndarray:
+    """Space carving (Kutulakos and Seitz 2000) of the occupancy ``occ`` ``[grid**3]``.
+
+    A visual hull cannot carve concavities: it closes a plate or a bowl with a lid at the
+    height of its rim, and Gaussians started there stay as floaters. Each pass removes the
+    surface voxels whose colour over the views that see them (z-buffered against the
+    current surface) has an RMS deviation above ``tau``, except where that would uncover
+    part of a silhouette (a hole through a thin plate). It stops when a pass removes nothing.
+    """
+    idx = np.flatnonzero(occ)
+    vv = _VoxelViews(cameras, images, P[idx])
+    alive = np.ones(idx.size, bool)
+    full = np.zeros(grid ** 3, bool)
+    for _ in range(max_iter):
+        full[:] = False
+        full[idx[alive]] = True
+        s_ix = np.flatnonzero(_surface(full.reshape(grid, grid, grid)).reshape(-1)[idx] & alive)
+        cols, vis = vv.visible_colours(s_ix, tol=2.0 / grid)
+        nv = vis.sum(1)
+        mean = (cols * vis[..., None]).sum(1) / np.maximum(nv, 1)[:, None]
+        rms = np.sqrt(((((cols - mean[:, None]) ** 2) * vis[..., None]).sum(1) / np.maximum(nv, 1)[:, None]).mean(1))
+        bad = (nv >= 2) & (rms > tau)
+        if bad.any():
+            trial = alive.copy()
+            trial[s_ix[bad]] = False
+            cand = np.flatnonzero(bad)
+            bad[cand[vv.uncovered(trial, s_ix[cand])]] = False
+        if not bad.any():
+            break
+        alive[s_ix[bad]] = False
+    out = np.zeros(grid ** 3, bool)
+    out[idx[alive]] = True
+    return out
+
+
+def hull_points(cameras: Sequence[Camera], images: np.ndarray, n_points: int, grid: int,
+                gen: torch.Generator, volume: float = 0.0, carve_tau: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Points ``[n, 3]`` and colours ``[n, 3]`` on the surface of the visual hull.
+
+    Voxel centres in the unit ball are carved by every view whose (1-pixel dilated) alpha
+    mask is below 0.5 where they project; points outside a view's image are kept. With
+    ``carve_tau > 0`` the hull is then space-carved for photo-consistency
+    (:func:`photo_carve`). The surface voxels (an empty 6-neighbour) are sampled with a
+    uniform jitter; a fraction ``volume`` of the points is drawn inside instead. A point's
+    colour is the mean over the views that see its voxel (z-buffered against the surface).
+    """
+    P, occ = visual_hull(cameras, images, grid)
+    if carve_tau > 0:
+        occ = photo_carve(cameras, images, P, occ, grid, carve_tau)
     vox = occ.reshape(grid, grid, grid)
-    pad = np.pad(vox, 1)
-    interior = vox.copy()
-    for ax in range(3):
-        for s in (-1, 1):
-            interior &= np.roll(pad, s, axis=ax)[1:-1, 1:-1, 1:-1]
-    surface = np.flatnonzero((vox & ~interior).reshape(-1))
+    surface = np.flatnonzero(_surface(vox).reshape(-1))
     if surface.size == 0:
         raise TexmorphError("visual hull is empty: the alpha masks carve away the whole unit sphere "
                             "(are the cameras and masks consistent? is the object inside the unit sphere?)")
-    pick = torch.randint(0, surface.size, (n_points,), generator=gen).numpy()
+    n_vol = int(round(n_points * min(max(volume, 0.0), 1.0)))
+    pick = torch.randint(0, surface.size, (n_points - n_vol,), generator=gen).numpy()
+    idx = surface[pick]
+    if n_vol:
+        inside = np.flatnonzero(occ)
+        idx = np.concatenate([idx, inside[torch.randint(0, inside.size, (n_vol,), generator=gen).numpy()]])
     jitter = (torch.rand(n_points, 3, generator=gen, dtype=torch.float64).numpy() - 0.5) * (2.0 / grid)
-    pts = P[surface[pick]] + jitter
-    colors = np.where(col_n[surface[pick], None] > 0, col_sum[surface[pick]] / np.maximum(col_n[surface[pick], None], 1),
-                      0.5)
+    pts = P[idx] + jitter
+    # colours: the mean over the views that see each surface voxel (grey where none does)
+    cols, vis = _VoxelViews(cameras, images, P[surface]).visible_colours(np.arange(surface.size), tol=2.0 / grid)
+    nv = vis.sum(1)
+    surf_col = np.where(nv[:, None] > 0, (cols * vis[..., None]).sum(1) / np.maximum(nv, 1)[:, None], 0.5)
+    where = np.searchsorted(surface, idx)
+    on_surface = (where < surface.size) & (surface[np.minimum(where, surface.size - 1)] == idx)
+    colors = np.where(on_surface[:, None], surf_col[np.minimum(where, surface.size - 1)], 0.5)
     return pts, colors
 
 
 def _initial_gaussians(cfg: FitConfig, cameras: Sequence[Camera], images: np.ndarray,
                        gen: torch.Generator) -> Gaussians:
     if cfg.init == "hull":
-        pts, cols = hull_points(cameras, images, cfg.init_points, cfg.hull_grid, gen)
+        pts, cols = hull_points(cameras, images, cfg.init_points, cfg.hull_grid, gen, cfg.hull_volume,
+                                cfg.carve_tau)
     else:
         d = torch.randn(cfg.init_points, 3, generator=gen, dtype=torch.float64)
         r = torch.rand(cfg.init_points, 1, generator=gen, dtype=torch.float64) ** (1 / 3)
@@ -434,18 +536,19 @@ def fit(capture: Capture, config: FitConfig, progress: bool = True, checkpoint_d
         v = order.pop()
         bg = torch.rand(3, generator=gen).to(dev) if cfg.random_background else fixed_bg
         deg = min(cfg.sh_degree, it // max(1, cfg.sh_increase_every))
-        out = render(g, cams[v], background=bg, sh_degree=deg, backend=cfg.backend)
+        cam_v, prem_v, alpha_v = cams[v], prem[v], alpha[v]
+        out = render(g, cam_v, background=bg, sh_degree=deg, backend=cfg.backend)
         out.means2d.retain_grad()
-        gt = prem[v] + (1 - alpha[v])[..., None] * bg
+        gt = prem_v + (1 - alpha_v)[..., None] * bg
         l1 = (out.rgb - gt).abs().mean()
         loss = (1 - cfg.lambda_dssim) * l1 + cfg.lambda_dssim * (1 - ssim(out.rgb, gt)) \
-            + cfg.lambda_alpha * (out.alpha - alpha[v]).abs().mean()
+            + cfg.lambda_alpha * (out.alpha - alpha_v).abs().mean()
         loss.backward()
         with torch.no_grad():
             if out.means2d.grad is not None:
                 # pixels -> NDC units, as the 3DGS threshold expects (gsplat's means2d: [1, N, 2])
                 gr = out.means2d.grad.reshape(-1, 2).float() * torch.tensor(
-                    [cams[v].width / 2, cams[v].height / 2], device=dev)
+                    [cam_v.width / 2, cam_v.height / 2], device=dev)
                 vis = out.visible
                 grad_acc[vis] += gr[vis].norm(dim=1)
                 count[vis] += 1
