@@ -15,7 +15,7 @@ from texmorph_methods.gaussians import Gaussians, read_ply
 from texmorph_methods.gaussians.fitting import (PRESETS, FitConfig, cache_path, evaluate, fit, fit_and_evaluate,
                                                 fit_cached, hull_points, prepare_views, split_views)
 
-from .helpers import write_tiny_capture
+from .helpers import render_rgba, write_tiny_capture
 
 TINY = FitConfig(name="tiny", resolution=32, iterations=40, init_points=300, max_gaussians=600, hull_grid=32,
                  sh_degree=1, sh_increase_every=20, densify_from=10, densify_until=35, densify_every=10,
@@ -189,7 +189,6 @@ def _tray_views(size: int = 64):
     """A concave 'tray' of small opaque Gaussians: a checkered floor at z = -0.3 (radius
     0.6) and a plain wall up to z = 0.25, seen from 16 cameras above and below."""
     from texmorph.types import Camera
-    from texmorph_methods.gaussians import render, rgb_to_sh
 
     rng = np.random.default_rng(0)
     r = 0.6 * np.sqrt(rng.random(6000))
@@ -207,14 +206,8 @@ def _tray_views(size: int = 64):
     for k in range(16):
         az, el = 2 * np.pi * k / 16, np.radians([75, 55, 35, -40][k % 4])
         eye = 2.7 * np.array([np.cos(az) * np.cos(el), np.sin(az) * np.cos(el), np.sin(el)])
-        cam = Camera.look_at(eye, width=size, height=size, fov_x_deg=45)
-        with torch.no_grad():
-            out = render(g, cam, background=(0.0, 0.0, 0.0), backend="cpu")
-        a = out.alpha.numpy()
-        rgb = np.where(a[..., None] > 1e-6, out.rgb.numpy() / np.maximum(a[..., None], 1e-6), 0.0)
-        cams.append(cam)
-        imgs.append(np.concatenate([np.clip(rgb, 0, 1), a[..., None]], -1))
-    del rgb_to_sh
+        cams.append(Camera.look_at(eye, width=size, height=size, fov_x_deg=45))
+        imgs.append(render_rgba(g, cams[-1]))
     return cams, np.stack(imgs).astype(np.float32)
 
 

@@ -178,14 +178,19 @@ def test_projection_matches_autograd_jacobian():
     assert bool(p.valid.all())
 
 
-def test_projection_matches_gsplat_torch_impl():
+def _gsplat_torch_impl(name: str, what: str):
+    """``gsplat.cuda._torch_impl.<name>`` (pure torch, runs on a CPU), or skip saying why."""
     gsplat = pytest.importorskip("gsplat", reason="gsplat is not installed (optional extra): cannot compare "
-                                                  "with its pure-torch projection")
+                                                  f"with its pure-torch {what}")
     try:
-        from gsplat.cuda._torch_impl import _fully_fused_projection
-    except ImportError as e:
-        pytest.skip(f"gsplat {getattr(gsplat, '__version__', '?')} has no gsplat.cuda._torch_impl."
-                    f"_fully_fused_projection ({e})")
+        from gsplat.cuda import _torch_impl
+        return getattr(_torch_impl, name)
+    except (ImportError, AttributeError) as e:
+        pytest.skip(f"gsplat {getattr(gsplat, '__version__', '?')} has no gsplat.cuda._torch_impl.{name} ({e})")
+
+
+def test_projection_matches_gsplat_torch_impl():
+    _fully_fused_projection = _gsplat_torch_impl("_fully_fused_projection", "projection")
     g = Gaussians.random(200, seed=fresh_seed(), radius=0.8, dtype=torch.float32)
     cam = Camera.look_at([2.0, -1.5, 0.7], width=64, height=48, fov_x_deg=50)
     vm, K = camera_tensors(cam, torch.float32)
@@ -202,13 +207,7 @@ def test_projection_matches_gsplat_torch_impl():
 
 @pytest.mark.parametrize("degree", [0, 1, 2, 3])
 def test_sh_matches_gsplat_torch_impl(degree):
-    gsplat = pytest.importorskip("gsplat", reason="gsplat is not installed (optional extra): cannot compare "
-                                                  "with its pure-torch spherical harmonics")
-    try:
-        from gsplat.cuda._torch_impl import _spherical_harmonics
-    except ImportError as e:
-        pytest.skip(f"gsplat {getattr(gsplat, '__version__', '?')} has no gsplat.cuda._torch_impl."
-                    f"_spherical_harmonics ({e})")
+    _spherical_harmonics = _gsplat_torch_impl("_spherical_harmonics", "spherical harmonics")
     gen = torch.Generator().manual_seed(fresh_seed())
     sh = torch.randn(300, 16, 3, generator=gen, dtype=torch.float64)
     dirs = torch.randn(300, 3, generator=gen, dtype=torch.float64)

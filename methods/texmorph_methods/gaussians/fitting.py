@@ -257,6 +257,12 @@ class _VoxelViews:
             cols[:, v] = c[sel]
         return cols, vis
 
+    @staticmethod
+    def mean_colour(cols: np.ndarray, vis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Mean colour ``[S, 3]`` over the visible views, and their count ``[S]``."""
+        nv = vis.sum(1)
+        return (cols * vis[..., None]).sum(1) / np.maximum(nv, 1)[:, None], nv
+
     def uncovered(self, alive: np.ndarray, cand: np.ndarray) -> np.ndarray:
         """Which of the voxels ``cand`` (indices) are, in some view where they lie in the
         mask, over a 2x2-pixel cell that no voxel of ``alive`` (a mask) covers."""
@@ -287,8 +293,7 @@ def photo_carve(cameras: Sequence[Camera], images: np.ndarray, P: np.ndarray, oc
         full[idx[alive]] = True
         s_ix = np.flatnonzero(_surface(full.reshape(grid, grid, grid)).reshape(-1)[idx] & alive)
         cols, vis = vv.visible_colours(s_ix, tol=2.0 / grid)
-        nv = vis.sum(1)
-        mean = (cols * vis[..., None]).sum(1) / np.maximum(nv, 1)[:, None]
+        mean, nv = vv.mean_colour(cols, vis)
         rms = np.sqrt(((((cols - mean[:, None]) ** 2) * vis[..., None]).sum(1) / np.maximum(nv, 1)[:, None]).mean(1))
         bad = (nv >= 2) & (rms > tau)
         if bad.any():
@@ -331,13 +336,12 @@ def hull_points(cameras: Sequence[Camera], images: np.ndarray, n_points: int, gr
         idx = np.concatenate([idx, inside[torch.randint(0, inside.size, (n_vol,), generator=gen).numpy()]])
     jitter = (torch.rand(n_points, 3, generator=gen, dtype=torch.float64).numpy() - 0.5) * (2.0 / grid)
     pts = P[idx] + jitter
-    # colours: the mean over the views that see each surface voxel (grey where none does)
+    # colours: the mean over the views that see each surface voxel (grey where none does, and inside)
     cols, vis = _VoxelViews(cameras, images, P[surface]).visible_colours(np.arange(surface.size), tol=2.0 / grid)
-    nv = vis.sum(1)
-    surf_col = np.where(nv[:, None] > 0, (cols * vis[..., None]).sum(1) / np.maximum(nv, 1)[:, None], 0.5)
-    where = np.searchsorted(surface, idx)
-    on_surface = (where < surface.size) & (surface[np.minimum(where, surface.size - 1)] == idx)
-    colors = np.where(on_surface[:, None], surf_col[np.minimum(where, surface.size - 1)], 0.5)
+    mean, nv = _VoxelViews.mean_colour(cols, vis)
+    grid_col = np.full((P.shape[0], 3), 0.5)
+    grid_col[surface] = np.where(nv[:, None] > 0, mean, 0.5)
+    colors = grid_col[idx]
     return pts, colors
 
 
@@ -536,19 +540,18 @@ def fit(capture: Capture, config: FitConfig, progress: bool = True, checkpoint_d
         v = order.pop()
         bg = torch.rand(3, generator=gen).to(dev) if cfg.random_background else fixed_bg
         deg = min(cfg.sh_degree, it // max(1, cfg.sh_increase_every))
-        cam_v, prem_v, alpha_v = cams[v], prem[v], alpha[v]
-        out = render(g, cam_v, background=bg, sh_degree=deg, backend=cfg.backend)
+        out = render(g, cams[v], background=bg, sh_degree=deg, backend=cfg.backend)
         out.means2d.retain_grad()
-        gt = prem_v + (1 - alpha_v)[..., None] * bg
+        gt = prem[v] + (1 - alpha[v])[..., None] * bg
         l1 = (out.rgb - gt).abs().mean()
         loss = (1 - cfg.lambda_dssim) * l1 + cfg.lambda_dssim * (1 - ssim(out.rgb, gt)) \
-            + cfg.lambda_alpha * (out.alpha - alpha_v).abs().mean()
+            + cfg.lambda_alpha * (out.alpha - alpha[v]).abs().mean()
         loss.backward()
         with torch.no_grad():
             if out.means2d.grad is not None:
                 # pixels -> NDC units, as the 3DGS threshold expects (gsplat's means2d: [1, N, 2])
                 gr = out.means2d.grad.reshape(-1, 2).float() * torch.tensor(
-                    [cam_v.width / 2, cam_v.height / 2], device=dev)
+                    [cams[v].width / 2, cams[v].height / 2], device=dev)
                 vis = out.visible
                 grad_acc[vis] += gr[vis].norm(dim=1)
                 count[vis] += 1
