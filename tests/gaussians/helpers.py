@@ -61,3 +61,86 @@ def write_tiny_capture(root: Path, n_views: int = 8, size: int = 32, seed: int =
         frames.append({"file_path": f"images/{k:03d}.png", **cam.to_json()})
     (root / "transforms_train.json").write_text(json.dumps({"frames": frames}))
     return root
+
+
+def tray_views(size: int = 64):
+    """A concave 'tray' of small opaque Gaussians: a checkered floor at z = -0.3 (radius
+    0.6) and a plain wall up to z = 0.25, seen from 16 cameras above and below. Returns the
+    cameras, the straight-alpha images and the Gaussians."""
+    from texmorph_methods.gaussians import Gaussians
+
+    rng = np.random.default_rng(0)
+    r = 0.6 * np.sqrt(rng.random(6000))
+    th = rng.random(6000) * 2 * np.pi
+    floor = np.stack([r * np.cos(th), r * np.sin(th), np.full(6000, -0.3)], 1)
+    check = ((np.floor(floor[:, 0] / 0.15) + np.floor(floor[:, 1] / 0.15)) % 2)[:, None]
+    fcol = check * [0.9, 0.2, 0.1] + (1 - check) * [0.1, 0.3, 0.9]
+    th = rng.random(4000) * 2 * np.pi
+    wall = np.stack([0.6 * np.cos(th), 0.6 * np.sin(th), rng.uniform(-0.3, 0.25, 4000)], 1)
+    pts = np.concatenate([floor, wall])
+    cols = np.concatenate([fcol, np.tile([0.8, 0.8, 0.7], (4000, 1))])
+    g = Gaussians.from_points(torch.as_tensor(pts, dtype=torch.float32), torch.as_tensor(cols, dtype=torch.float32),
+                              torch.full((pts.shape[0],), 0.02), opacity=0.95, sh_degree=0)
+    cams, imgs = [], []
+    for k in range(16):
+        az, el = 2 * np.pi * k / 16, np.radians([75, 55, 35, -40][k % 4])
+        eye = 2.7 * np.array([np.cos(az) * np.cos(el), np.sin(az) * np.cos(el), np.sin(el)])
+        cams.append(Camera.look_at(eye, width=size, height=size, fov_x_deg=45))
+        imgs.append(render_rgba(g, cams[-1]))
+    return cams, np.stack(imgs).astype(np.float32), g
+
+
+def mitsuba_tray(size: int = 64, n_views: int = 16, spp: int = 16):
+    """A textured tray (floor disk of radius 0.6 at z = -0.3 with random colour cells, a
+    plain cream wall up to z = 0.25) rendered by Mitsuba (the dataset renderer, ambient
+    light) from ``n_views`` cameras above and below, no two at one elevation. Returns the
+    cameras, the straight-alpha images ``[V, H, W, 4]`` and Mitsuba's z-depths ``[V, H, W]``."""
+    import trimesh
+    from PIL import Image
+
+    from texmorph_datasets.render import AMBIENT, ObjectRenderer, RenderSettings
+
+    rng = np.random.default_rng(0)
+    # texture: random cells on the left half (the floor's uv), cream on the right (the wall)
+    tex = np.empty((128, 128, 3), np.uint8)
+    cells = rng.integers(20, 236, (8, 4, 3))
+    tex[:, :64] = np.kron(cells, np.ones((16, 16, 1), np.int64)).astype(np.uint8)
+    tex[:, 64:] = (215, 205, 180)
+    n_seg, n_ring = 48, 8
+    th = np.linspace(0, 2 * np.pi, n_seg, endpoint=False)
+    verts, uvs, faces = [[0.0, 0.0, -0.3]], [[0.25, 0.5]], []
+    for r in range(1, n_ring + 1):
+        rad = 0.6 * r / n_ring
+        for t in th:
+            x, y = rad * np.cos(t), rad * np.sin(t)
+            verts.append([x, y, -0.3])
+            uvs.append([0.25 + x / 0.6 * 0.24, 0.5 + y / 0.6 * 0.49])
+    ring = lambda r, k: 1 + (r - 1) * n_seg + k % n_seg  # noqa: E731
+    for k in range(n_seg):
+        faces.append([0, ring(1, k), ring(1, k + 1)])
+    for r in range(1, n_ring):
+        for k in range(n_seg):
+            a, b, c, d = ring(r, k), ring(r, k + 1), ring(r + 1, k + 1), ring(r + 1, k)
+            faces += [[a, d, c], [a, c, b]]
+    base = len(verts)
+    for z in (-0.3, 0.25):  # the wall: a cylinder of the outer ring's radius
+        for t in th:
+            verts.append([0.6 * np.cos(t), 0.6 * np.sin(t), z])
+            uvs.append([0.75, 0.5])
+    for k in range(n_seg):
+        a, b = base + k, base + (k + 1) % n_seg
+        c, d = b + n_seg, a + n_seg
+        faces += [[a, b, c], [a, c, d]]
+    vis = trimesh.visual.TextureVisuals(uv=np.array(uvs), image=Image.fromarray(tex))
+    mesh = trimesh.Trimesh(np.array(verts), np.array(faces), visual=vis, process=False)
+    r = ObjectRenderer(mesh, RenderSettings(spp=spp, seed=1, max_depth=2, lighting=AMBIENT))
+    cams, imgs, depths = [], [], []
+    for k in range(n_views):
+        az = 2 * np.pi * k / n_views + rng.uniform(-0.15, 0.15)
+        el = np.radians([75, 55, 35, -40][k % 4] + rng.uniform(-8, 8))
+        eye = 2.7 * np.array([np.cos(az) * np.cos(el), np.sin(az) * np.cos(el), np.sin(el)])
+        cams.append(Camera.look_at(eye, width=size, height=size, fov_x_deg=45))
+        res = r.render(cams[-1], index=k)
+        imgs.append(res.rgba)
+        depths.append(res.depth)
+    return cams, np.stack(imgs).astype(np.float32), np.stack(depths)

@@ -15,7 +15,7 @@ from texmorph_methods.gaussians import Gaussians, read_ply
 from texmorph_methods.gaussians.fitting import (PRESETS, FitConfig, cache_path, evaluate, fit, fit_and_evaluate,
                                                 fit_cached, hull_points, prepare_views, split_views)
 
-from .helpers import render_rgba, write_tiny_capture
+from .helpers import tray_views, write_tiny_capture
 
 TINY = FitConfig(name="tiny", resolution=32, iterations=40, init_points=300, max_gaussians=600, hull_grid=32,
                  sh_degree=1, sh_increase_every=20, densify_from=10, densify_until=35, densify_every=10,
@@ -185,36 +185,10 @@ def test_cli_fit_writes_ply_picture_and_reports(capture, tmp_path, capsys):
         fit_command(["--help"])
 
 
-def _tray_views(size: int = 64):
-    """A concave 'tray' of small opaque Gaussians: a checkered floor at z = -0.3 (radius
-    0.6) and a plain wall up to z = 0.25, seen from 16 cameras above and below."""
-    from texmorph.types import Camera
-
-    rng = np.random.default_rng(0)
-    r = 0.6 * np.sqrt(rng.random(6000))
-    th = rng.random(6000) * 2 * np.pi
-    floor = np.stack([r * np.cos(th), r * np.sin(th), np.full(6000, -0.3)], 1)
-    check = ((np.floor(floor[:, 0] / 0.15) + np.floor(floor[:, 1] / 0.15)) % 2)[:, None]
-    fcol = check * [0.9, 0.2, 0.1] + (1 - check) * [0.1, 0.3, 0.9]
-    th = rng.random(4000) * 2 * np.pi
-    wall = np.stack([0.6 * np.cos(th), 0.6 * np.sin(th), rng.uniform(-0.3, 0.25, 4000)], 1)
-    pts = np.concatenate([floor, wall])
-    cols = np.concatenate([fcol, np.tile([0.8, 0.8, 0.7], (4000, 1))])
-    g = Gaussians.from_points(torch.as_tensor(pts, dtype=torch.float32), torch.as_tensor(cols, dtype=torch.float32),
-                              torch.full((pts.shape[0],), 0.02), opacity=0.95, sh_degree=0)
-    cams, imgs = [], []
-    for k in range(16):
-        az, el = 2 * np.pi * k / 16, np.radians([75, 55, 35, -40][k % 4])
-        eye = 2.7 * np.array([np.cos(az) * np.cos(el), np.sin(az) * np.cos(el), np.sin(el)])
-        cams.append(Camera.look_at(eye, width=size, height=size, fov_x_deg=45))
-        imgs.append(render_rgba(g, cams[-1]))
-    return cams, np.stack(imgs).astype(np.float32)
-
-
 def test_photo_carving_opens_a_concavity_and_keeps_the_silhouettes():
     from texmorph_methods.gaussians.fitting import _surface, photo_carve, visual_hull
 
-    cams, imgs = _tray_views()
+    cams, imgs, _ = tray_views()
     grid = 40
     P, hull = visual_hull(cams, imgs, grid)
     carved = photo_carve(cams, imgs, P, hull, grid, tau=0.08)

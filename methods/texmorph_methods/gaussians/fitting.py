@@ -32,11 +32,11 @@ from .render import render
 
 __all__ = ["FitConfig", "PRESETS", "preset", "fit", "fit_cached", "fit_and_evaluate", "evaluate", "FitReport",
            "EvalResult", "capture_hash", "config_hash", "prepare_views", "hull_points", "visual_hull",
-           "photo_carve", "split_views",
+           "photo_carve", "stereo_carve", "split_views",
            "FIT_VERSION"]
 
 #: Bumped when a change to the fitting code changes its results (part of the cache key).
-FIT_VERSION = "2"
+FIT_VERSION = "3"
 
 
 @dataclass(frozen=True)
@@ -52,6 +52,7 @@ class FitConfig:
     init_opacity: float = 0.3  # initial opacity of every Gaussian
     hull_grid: int = 64  # voxels per side of the [-1, 1]^3 carving grid
     hull_volume: float = 0.0  # fraction of the initial points drawn inside the hull, not on its surface
+    stereo_planes: int = 64  # plane-sweep stereo depths carve the hull's free space first (0: off)
     carve_tau: float = 0.05  # space-carve the hull: RMS colour deviation a surface voxel may have (0: off)
     sh_degree: int = 1  # final SH degree (0..3)
     sh_increase_every: int = 600  # raise the active SH degree by one every this many steps
@@ -309,18 +310,48 @@ def photo_carve(cameras: Sequence[Camera], images: np.ndarray, P: np.ndarray, oc
     return out
 
 
+#: stereo runs on the training views downscaled to at most this many pixels on the longer side
+STEREO_MAX_SIDE = 256
+
+
+def stereo_carve(cameras: Sequence[Camera], images: np.ndarray, P: np.ndarray, occ: np.ndarray, grid: int,
+                 planes: int = 64) -> np.ndarray:
+    """``occ`` without the free space that plane-sweep stereo proves (:mod:`.stereo`).
+
+    Depth maps (ZNCC over 5x5 grey patches, the best 2 of the 4 nearest views, textured
+    pixels only) are kept where another view's depth agrees within 0.6 voxel; a voxel more
+    than 1.5 voxels in front of the kept depth in at least 2 views is removed. Runs on the
+    views downscaled to at most ``STEREO_MAX_SIDE`` pixels.
+    """
+    from .stereo import consistent_depths, free_space_carve, plane_sweep_depths
+
+    side = max(max(c.width, c.height) for c in cameras)
+    if side > STEREO_MAX_SIDE:
+        cams, imgs = prepare_views(cameras, images, STEREO_MAX_SIDE)
+    else:
+        cams, imgs = list(cameras), images
+    voxel = 2.0 / grid
+    depths = plane_sweep_depths(cams, imgs, P, occ, grid, planes=planes)
+    depths = consistent_depths(cams, depths, tol=0.6 * voxel, min_views=1)
+    return free_space_carve(cams, depths, P, occ, grid, margin=1.5 * voxel, min_votes=2)
+
+
 def hull_points(cameras: Sequence[Camera], images: np.ndarray, n_points: int, grid: int,
-                gen: torch.Generator, volume: float = 0.0, carve_tau: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+                gen: torch.Generator, volume: float = 0.0, carve_tau: float = 0.0,
+                stereo_planes: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Points ``[n, 3]`` and colours ``[n, 3]`` on the surface of the visual hull.
 
     Voxel centres in the unit ball are carved by every view whose (1-pixel dilated) alpha
     mask is below 0.5 where they project; points outside a view's image are kept. With
-    ``carve_tau > 0`` the hull is then space-carved for photo-consistency
-    (:func:`photo_carve`). The surface voxels (an empty 6-neighbour) are sampled with a
+    ``stereo_planes > 0`` the free space that plane-sweep stereo proves is removed
+    (:func:`stereo_carve`); with ``carve_tau > 0`` the rest is then space-carved for
+    photo-consistency (:func:`photo_carve`). The surface voxels (an empty 6-neighbour) are sampled with a
     uniform jitter; a fraction ``volume`` of the points is drawn inside instead. A point's
     colour is the mean over the views that see its voxel (z-buffered against the surface).
     """
     P, occ = visual_hull(cameras, images, grid)
+    if stereo_planes > 0:
+        occ = stereo_carve(cameras, images, P, occ, grid, stereo_planes)
     if carve_tau > 0:
         occ = photo_carve(cameras, images, P, occ, grid, carve_tau)
     vox = occ.reshape(grid, grid, grid)
@@ -349,7 +380,7 @@ def _initial_gaussians(cfg: FitConfig, cameras: Sequence[Camera], images: np.nda
                        gen: torch.Generator) -> Gaussians:
     if cfg.init == "hull":
         pts, cols = hull_points(cameras, images, cfg.init_points, cfg.hull_grid, gen, cfg.hull_volume,
-                                cfg.carve_tau)
+                                cfg.carve_tau, cfg.stereo_planes)
     else:
         d = torch.randn(cfg.init_points, 3, generator=gen, dtype=torch.float64)
         r = torch.rand(cfg.init_points, 1, generator=gen, dtype=torch.float64) ** (1 / 3)

@@ -1,0 +1,234 @@
+"""Plane-sweep stereo for the initialisation: depth maps from the training views, and the
+free space they prove, carved out of the visual hull.
+
+A visual hull closes every concavity (the inside of a bowl) with a lid at the height of its
+rim, and colour-consistency carving cannot remove a lid whose colour agrees across views.
+Stereo can: where a view has a reliable depth behind a hull voxel, the ray from the camera
+to that depth passed through the voxel, so the voxel is empty.
+
+``sweep_costs`` is the fast cost volume (box-filtered ZNCC, all planes at once);
+``sweep_costs_reference`` is its slow twin (an explicit patch per pixel and plane), for tests.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from texmorph.types import Camera
+
+__all__ = ["features", "neighbours", "sweep_costs", "sweep_costs_reference", "plane_sweep_depths", "consistent_depths",
+           "free_space_carve"]
+
+
+def features(img: np.ndarray) -> np.ndarray:
+    """The matched channels ``[3, H, W]`` of a straight-alpha RGBA image: its RGB composited
+    over mid grey (colour, not grey: an isoluminant texture has no grey-level contrast)."""
+    a = img[..., 3:4]
+    return np.moveaxis(img[..., :3] * a + 0.5 * (1 - a), -1, 0)
+
+
+def neighbours(cameras: Sequence[Camera], ref: int, k: int) -> list[int]:
+    """The ``k`` views whose direction from the origin is closest to view ``ref``'s."""
+    pos = np.stack([np.asarray(c.position, dtype=np.float64) for c in cameras])
+    d = pos / np.linalg.norm(pos, axis=1, keepdims=True)
+    cos = d @ d[ref]
+    cos[ref] = -np.inf
+    return [int(i) for i in np.argsort(-cos, kind="stable")[:k]]
+
+
+def _box(x: torch.Tensor, r: int) -> torch.Tensor:
+    return F.avg_pool2d(x, 2 * r + 1, stride=1, padding=r, count_include_pad=False)
+
+
+def _backproject(cam: Camera, depth: torch.Tensor, rows: slice, cols: slice) -> torch.Tensor:
+    """World points ``[..., h, w, 3]`` at z-depth ``depth`` (``[D, 1, 1]`` or ``[h, w]``) of the pixel
+    centres in ``rows`` x ``cols``."""
+    jj, ii = np.meshgrid(np.arange(cam.width)[cols] + 0.5, np.arange(cam.height)[rows] + 0.5)
+    rays = torch.as_tensor(np.stack([(jj - cam.cx) / cam.fx, (ii - cam.cy) / cam.fy, np.ones_like(jj)], -1),
+                           dtype=torch.float32)
+    c2w = torch.as_tensor(cam.opencv_c2w(), dtype=torch.float32)
+    return (rays * depth[..., None]) @ c2w[:3, :3].T + c2w[:3, 3]
+
+
+def _sample(cam: Camera, maps: torch.Tensor, X: torch.Tensor) -> torch.Tensor:
+    """Bilinear samples ``[C, *X.shape[:-1]]`` of ``maps`` ``[C, H, W]`` (zero outside) where the
+    world points ``X`` project in ``cam``."""
+    w2c = torch.as_tensor(cam.opencv_w2c(), dtype=torch.float32)
+    pc = X @ w2c[:3, :3].T + w2c[:3, 3]
+    z = pc[..., 2]
+    zs = torch.where(z > 1e-6, z, torch.ones_like(z))
+    x = cam.fx * pc[..., 0] / zs + cam.cx
+    y = cam.fy * pc[..., 1] / zs + cam.cy
+    g = torch.stack([x / cam.width * 2 - 1, y / cam.height * 2 - 1], -1)
+    g = torch.where((z > 1e-6)[..., None], g, torch.full_like(g, -9.0))
+    shape = X.shape[:-1]
+    s = F.grid_sample(maps[None], g.reshape(1, -1, shape[-1], 2), mode="bilinear", padding_mode="zeros",
+                      align_corners=False)[0]
+    return s.reshape(maps.shape[0], *shape)
+
+
+def sweep_costs(cameras: Sequence[Camera], feats: torch.Tensor, alphas: torch.Tensor, ref: int, nbrs: Sequence[int],
+                depths: torch.Tensor, window: int = 2, rows: slice = slice(None),
+                cols: slice = slice(None)) -> torch.Tensor:
+    """ZNCC ``[K, D, h, w]`` of view ``ref``'s ``(2 window + 1)^2`` patches (``feats``
+    ``[V, C, H, W]``: each channel's patch mean removed, the C patches as one vector) with
+    each neighbour's, warped through the fronto-parallel planes at z-depths ``depths``
+    ``[D]`` of the reference camera (pixels ``rows`` x ``cols``). -1 where the plane's point
+    falls outside the neighbour's mask (alpha < 0.5 there)."""
+    cam = cameras[ref]
+    C = feats.shape[1]
+    Iref = feats[ref][:, rows, cols][None]  # [1, C, h, w]
+    mu_i = _box(Iref, window)
+    var_i = (_box(Iref * Iref, window) - mu_i ** 2).clamp_min(0).sum(1)
+    X = _backproject(cam, depths.float()[:, None, None], rows, cols)  # [D, h, w, 3]
+    out = []
+    for n in nbrs:
+        s = _sample(cameras[n], torch.cat([feats[n], alphas[n][None]]), X)  # [C + 1, D, h, w]
+        W = s[:C].transpose(0, 1)  # [D, C, h, w]
+        mu_w = _box(W, window)
+        var_w = (_box(W * W, window) - mu_w ** 2).clamp_min(0).sum(1)
+        cov = (_box(W * Iref, window) - mu_w * mu_i).sum(1)
+        ncc = cov / torch.sqrt(var_w * var_i + 1e-8)
+        out.append(torch.where(s[C] > 0.5, ncc, torch.full_like(ncc, -1.0)))
+    return torch.stack(out)
+
+
+def sweep_costs_reference(cameras: Sequence[Camera], feats: torch.Tensor, alphas: torch.Tensor, ref: int,
+                          nbrs: Sequence[int], depths: torch.Tensor, window: int = 2) -> torch.Tensor:
+    """Slow twin of :func:`sweep_costs` over the whole image: one explicit patch (clipped at
+    the image border) per pixel, plane and neighbour, ZNCC by its definition."""
+    cam = cameras[ref]
+    H, W = cam.height, cam.width
+    out = torch.full((len(nbrs), depths.numel(), H, W), -1.0, dtype=torch.float64)
+    for k, n in enumerate(nbrs):
+        for d, z in enumerate(depths.tolist()):
+            X = _backproject(cam, torch.full((H, W), float(z)), slice(None), slice(None))
+            s = _sample(cameras[n], torch.cat([feats[n], alphas[n][None]]), X).double()
+            C = feats.shape[1]
+            for i in range(H):
+                for j in range(W):
+                    if s[C, i, j] <= 0.5:
+                        continue
+                    r0, r1 = max(0, i - window), min(H, i + window + 1)
+                    c0, c1 = max(0, j - window), min(W, j + window + 1)
+                    a = feats[ref][:, r0:r1, c0:c1].double().reshape(C, -1)
+                    b = s[:C, r0:r1, c0:c1].reshape(C, -1)
+                    a, b = a - a.mean(1, keepdim=True), b - b.mean(1, keepdim=True)
+                    va, vb = (a * a).mean(1).sum(), (b * b).mean(1).sum()
+                    out[k, d, i, j] = (a * b).mean(1).sum() / torch.sqrt(va * vb + 1e-8)
+    return out
+
+
+def plane_sweep_depths(cameras: Sequence[Camera], images: np.ndarray, P: np.ndarray, occ: np.ndarray, grid: int,
+                       planes: int = 64, n_neighbours: int = 4, best: int = 2, window: int = 2,
+                       min_std: float = 0.02, min_ncc: float = 0.6) -> list[np.ndarray]:
+    """A z-depth map ``[H, W]`` per view (0 where no reliable depth) by plane sweep.
+
+    The planes span the depths of the occupied voxels ``P[occ]`` in that view; a plane's
+    point must lie in an occupied voxel (the surface is inside the visual hull). The score
+    of a depth is the mean ZNCC of the ``best`` of the ``n_neighbours`` nearest views
+    (occlusion-robust); the argmax is refined by a parabola through its neighbours. A depth
+    is kept where the score exceeds ``min_ncc``, the patch's colour std (RMS over the
+    channels) exceeds ``min_std`` (textureless patches match anywhere) and the whole patch
+    is in the mask.
+    """
+    from scipy.ndimage import binary_erosion
+
+    feats = torch.as_tensor(np.stack([features(i) for i in images]), dtype=torch.float32)
+    alphas = torch.as_tensor(np.asarray(images)[..., 3], dtype=torch.float32)
+    occ_t = torch.as_tensor(occ.reshape(grid, grid, grid))
+    pocc = P[occ]
+    out = []
+    for r, cam in enumerate(cameras):
+        depth = np.zeros((cam.height, cam.width), np.float32)
+        m = np.asarray(images[r])[..., 3] > 0.5
+        if not m.any() or pocc.size == 0:
+            out.append(depth)
+            continue
+        ii, jj = np.nonzero(m)
+        pad = window + 1
+        rows = slice(max(0, ii.min() - pad), min(cam.height, ii.max() + pad + 1))
+        cols = slice(max(0, jj.min() - pad), min(cam.width, jj.max() + pad + 1))
+        w2c = cam.opencv_w2c()
+        zv = pocc @ w2c[2, :3] + w2c[2, 3]
+        zmin, zmax = max(float(zv.min()) - 2.0 / grid, 1e-3), float(zv.max()) + 2.0 / grid
+        ds = torch.linspace(zmin, zmax, planes, dtype=torch.float32)
+        C = sweep_costs(cameras, feats, alphas, r, neighbours(cameras, r, n_neighbours), ds, window, rows, cols)
+        C = torch.topk(C, min(best, C.shape[0]), dim=0).values.mean(0)  # [D, h, w]
+        X = _backproject(cam, ds[:, None, None], rows, cols)
+        vi = torch.floor((X + 1) / 2 * grid).long()
+        inside = ((vi >= 0) & (vi < grid)).all(-1)
+        vi = vi.clamp(0, grid - 1)
+        C = torch.where(inside & occ_t[vi[..., 0], vi[..., 1], vi[..., 2]], C, torch.full_like(C, -2.0))
+        score, k = C.max(0)
+        km, kp = (k - 1).clamp_min(0), (k + 1).clamp_max(planes - 1)
+        cm, cp = C.gather(0, km[None])[0], C.gather(0, kp[None])[0]
+        den = cm - 2 * score + cp
+        ok_fit = (k > 0) & (k < planes - 1) & (cm > -1.5) & (cp > -1.5) & (den < 0)
+        off = torch.where(ok_fit, 0.5 * (cm - cp) / den.clamp(max=-1e-6), torch.zeros_like(score)).clamp(-0.5, 0.5)
+        step = float(ds[1] - ds[0]) if planes > 1 else 0.0
+        d = ds[k] + off * step
+        f = feats[r][:, rows, cols][None]
+        std = (_box(f * f, window) - _box(f, window) ** 2).clamp_min(0).mean(1).sqrt()[0]
+        # the whole window in the mask: a window across the silhouette matches the background
+        inner = torch.as_tensor(binary_erosion(m, np.ones((2 * window + 1,) * 2, bool))[rows, cols])
+        keep = (score > min_ncc) & (std > min_std) & inner
+        depth[rows, cols] = torch.where(keep, d, torch.zeros_like(d)).numpy()
+        out.append(depth)
+    return out
+
+
+def _pixels(cam: Camera, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    w2c = cam.opencv_w2c()
+    pc = pts @ w2c[:3, :3].T + w2c[:3, 3]
+    z = pc[:, 2]
+    zs = np.where(z > 1e-6, z, 1.0)
+    x, y = cam.fx * pc[:, 0] / zs + cam.cx, cam.fy * pc[:, 1] / zs + cam.cy
+    j, i = np.floor(x).astype(np.int64), np.floor(y).astype(np.int64)
+    inside = (z > 1e-6) & (j >= 0) & (j < cam.width) & (i >= 0) & (i < cam.height)
+    return np.where(inside, i, 0), np.where(inside, j, 0), z, inside
+
+
+def consistent_depths(cameras: Sequence[Camera], depths: Sequence[np.ndarray], tol: float,
+                      min_views: int = 1) -> list[np.ndarray]:
+    """``depths`` with each depth kept only where at least ``min_views`` other views' depth
+    maps agree within ``tol`` (world units) at the pixel where its point projects."""
+    out = []
+    for r, cam in enumerate(cameras):
+        d = depths[r]
+        i, j = np.nonzero(d > 0)
+        z = d[i, j].astype(np.float64)
+        pc = np.stack([(j + 0.5 - cam.cx) / cam.fx * z, (i + 0.5 - cam.cy) / cam.fy * z, z], 1)
+        c2w = cam.opencv_c2w()
+        pw = pc @ c2w[:3, :3].T + c2w[:3, 3]
+        votes = np.zeros(z.size, np.int64)
+        for n, cn in enumerate(cameras):
+            if n == r:
+                continue
+            ii, jj, zz, inside = _pixels(cn, pw)
+            dn = np.where(inside, depths[n][ii, jj], 0.0)
+            votes += (dn > 0) & (np.abs(dn - zz) < tol)
+        keep = votes >= min_views
+        dd = np.zeros_like(d)
+        dd[i[keep], j[keep]] = d[i[keep], j[keep]]
+        out.append(dd)
+    return out
+
+
+def free_space_carve(cameras: Sequence[Camera], depths: Sequence[np.ndarray], P: np.ndarray, occ: np.ndarray,
+                     grid: int, margin: float, min_votes: int = 2) -> np.ndarray:
+    """``occ`` without the voxels that at least ``min_votes`` views see more than ``margin``
+    (world units) in front of their depth (the ray to the surface passed through them)."""
+    idx = np.flatnonzero(occ)
+    votes = np.zeros(idx.size, np.int64)
+    for cam, d in zip(cameras, depths):
+        i, j, z, inside = _pixels(cam, P[idx])
+        dv = np.where(inside, d[i, j], 0.0)
+        votes += (dv > 0) & (z < dv - margin)
+    out = occ.copy()
+    out[idx[votes >= min_votes]] = False
+    return out

@@ -1,0 +1,89 @@
+"""Plane-sweep stereo for the initialisation, on a tray rendered by Mitsuba: the fast cost
+volume matches its slow twin, the depths agree with Mitsuba's where there is texture, and
+the free space they prove opens the concavity."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from texmorph_methods.gaussians.fitting import _surface, prepare_views, stereo_carve, visual_hull
+from texmorph_methods.gaussians.stereo import (consistent_depths, features, neighbours, plane_sweep_depths,
+                                               sweep_costs, sweep_costs_reference)
+
+from .helpers import fresh_seed, mitsuba_tray
+
+GRID = 40
+
+
+@pytest.fixture(scope="module")
+def tray():
+    return mitsuba_tray()
+
+
+def test_sweep_costs_match_the_reference_twin(tray):
+    cams, imgs, _ = tray
+    seed = fresh_seed()
+    gen = torch.Generator().manual_seed(seed)
+    cams, imgs = prepare_views(cams, imgs, 20)  # the twin loops over every pixel
+    feats = torch.as_tensor(np.stack([features(i) for i in imgs]), dtype=torch.float32)
+    alphas = torch.as_tensor(imgs[..., 3], dtype=torch.float32)
+    ref = int(torch.randint(0, len(cams), (1,), generator=gen))
+    nbrs = neighbours(cams, ref, 2)
+    depths = 2.0 + torch.rand(5, generator=gen) * 1.4
+    fast = sweep_costs(cams, feats, alphas, ref, nbrs, depths, window=2).double()
+    slow = sweep_costs_reference(cams, feats, alphas, ref, nbrs, depths, window=2)
+    assert fast.shape == slow.shape == (2, 5, 20, 20)
+    # box-filtered moments in float32 against explicit float64 patches; flat patches (var ~ 0)
+    # make ZNCC ill-conditioned, so compare where both patches have some texture
+    err = (fast - slow).abs()
+    assert float(err.median()) < 1e-4, f"seed {seed}"
+    assert float((err < 1e-2).double().mean()) > 0.97, f"seed {seed}"
+
+
+def test_neighbours_are_the_closest_views(tray):
+    cams, _, _ = tray
+    nb = neighbours(cams, 0, 3)
+    assert 0 not in nb and len(set(nb)) == 3
+    d = lambda k: float(np.dot(cams[k].position, cams[0].position))  # noqa: E731
+    others = sorted((k for k in range(len(cams)) if k != 0), key=d, reverse=True)
+    assert [d(k) for k in nb] == [d(k) for k in others[:3]]
+
+
+def test_plane_sweep_depths_agree_with_mitsuba_on_the_textured_floor(tray):
+    cams, imgs, truth = tray
+    P, hull = visual_hull(cams, imgs, GRID)
+    depths = consistent_depths(cams, plane_sweep_depths(cams, imgs, P, hull, GRID, planes=64), tol=0.6 * 2 / GRID)
+    e = np.concatenate([np.abs(d - t)[(d > 0) & (t > 0)] for d, t in zip(depths, truth)])
+    cover = np.mean([((d > 0) & (t > 0)).sum() / (t > 0).sum() for d, t in zip(depths, truth)])
+    # a voxel is 0.05 wide; the outliers are at the rim, where a patch spans a depth edge
+    assert np.median(e) < 0.03, np.median(e)
+    assert np.mean(e < 0.05) > 0.7, np.mean(e < 0.05)
+    assert 0.15 < cover < 0.9, cover  # the cells' edges are matched; the flat cells and the plain wall are not
+    for d, img in zip(depths, imgs):
+        assert not (d[img[..., 3] < 0.5] > 0).any()  # no depth outside the mask
+
+
+def test_stereo_carving_opens_the_concavity_and_keeps_the_silhouettes(tray):
+    cams, imgs, _ = tray
+    grid = GRID
+    P, hull = visual_hull(cams, imgs, grid)
+    carved = stereo_carve(cams, imgs, P, hull, grid, planes=64)
+    assert carved.sum() < hull.sum() and not (carved & ~hull).any()
+
+    def top_centre(occ):  # median over the tray's centre columns of their highest voxel
+        z = np.where(occ, P[:, 2], -np.inf).reshape(grid, grid, grid).max(2)
+        c = np.hypot(P[:, 0], P[:, 1]).reshape(grid, grid, grid)[..., 0] < 0.3
+        return float(np.median(z[c]))
+
+    assert top_centre(hull) > 0.1, top_centre(hull)
+    assert top_centre(carved) < -0.15, top_centre(carved)
+    s = P[_surface(carved.reshape(grid, grid, grid)).reshape(-1)]
+    for cam, img in zip(cams, imgs):
+        uv = cam.project(s)
+        cov = np.zeros((33, 33), bool)
+        ok = (uv[:, 0] >= 0) & (uv[:, 0] < 64) & (uv[:, 1] >= 0) & (uv[:, 1] < 64)
+        cov[(uv[ok, 1] // 2).astype(int), (uv[ok, 0] // 2).astype(int)] = True
+        i, j = np.nonzero(img[..., 3] > 0.5)
+        assert cov[i // 2, j // 2].mean() > 0.98
