@@ -87,3 +87,10 @@ def test_stereo_carving_opens_the_concavity_and_keeps_the_silhouettes(tray):
         cov[(uv[ok, 1] // 2).astype(int), (uv[ok, 0] // 2).astype(int)] = True
         i, j = np.nonzero(img[..., 3] > 0.5)
         assert cov[i // 2, j // 2].mean() > 0.98
+
+
+def test_one_view_gives_no_depths(tray):
+    cams, imgs, _ = tray
+    P, hull = visual_hull(cams[:1], imgs[:1], GRID)
+    (d,) = plane_sweep_depths(cams[:1], imgs[:1], P, hull, GRID, planes=8)
+    assert d.shape == imgs.shape[1:3] and not d.any()

@@ -146,7 +146,7 @@ def plane_sweep_depths(cameras: Sequence[Camera], images: np.ndarray, P: np.ndar
     for r, cam in enumerate(cameras):
         depth = np.zeros((cam.height, cam.width), np.float32)
         m = np.asarray(images[r])[..., 3] > 0.5
-        if not m.any() or pocc.size == 0:
+        if not m.any() or pocc.size == 0 or len(cameras) < 2:
             out.append(depth)
             continue
         ii, jj = np.nonzero(m)
