@@ -39,6 +39,7 @@ ALPHA_MAX = 0.99  # alpha is clamped to this
 T_MIN = 1e-4  # a pixel stops before its transmittance would drop below this
 SIGMA_EXTENT = 3.0  # footprint: the 3-sigma ellipse
 NEAR_PLANE = 0.01  # Gaussians with camera depth z <= this are culled
+SPAN_SLACK = 0.1  # px each side of a row's chord: covers the float32 rounding of the exact d^2 test
 DEFAULT_MAX_PAIRS = 40_000_000  # refuse scenes beyond this many (pixel, Gaussian) pairs (~ several GB)
 
 
@@ -231,22 +232,36 @@ def rasterize_fast(proj: Projected, colors: torch.Tensor, opacities: torch.Tenso
         y0 = torch.ceil(my - ey - 0.5).clamp(0, H).long()
         y1 = torch.floor(my + ey - 0.5).clamp(-1, H - 1).long()
         nx, ny = (x1 - x0 + 1).clamp_min(0), (y1 - y0 + 1).clamp_min(0)
-        counts = nx * ny
-        n_cand = int(counts.sum())
+        ny = torch.where(nx > 0, ny, torch.zeros_like(ny))
+        counts = nx * ny  # the footprint box (3DGS's touched test)
+        con = proj.conics.detach()[idx]
+        # 2. enumerate the pairs, row by row: (Gaussian rank r = depth order, row), then the
+        # columns of that row's chord of the ellipse d^2 <= thr (widened by SPAN_SLACK px,
+        # so a superset of the pairs the exact test below keeps). An elongated, tilted
+        # footprint fills a small part of its box; the box would enumerate it all.
+        rr = torch.repeat_interleave(ny)  # [R] Gaussian rank per (Gaussian, row)
+        row = y0.index_select(0, rr) + (torch.arange(rr.numel()) - (torch.cumsum(ny, 0) - ny).index_select(0, rr))
+        q = torch.cat([con, m2, thr[idx][:, None]], 1).double().index_select(0, rr)  # float64: exact chords
+        qa, qb, qc = q[:, 0], q[:, 1], q[:, 2]
+        dyr = row.double() + 0.5 - q[:, 4]
+        disc = (qb * qb - qa * qc) * dyr * dyr + qa * q[:, 5]  # < 0: the row misses the ellipse
+        half = torch.sqrt(disc.clamp_min(0)) / qa + SPAN_SLACK
+        cen = q[:, 3] - qb * dyr / qa - 0.5
+        c0 = torch.maximum(torch.ceil(cen - half).clamp(-1, W).long(), x0.index_select(0, rr))
+        c1 = torch.minimum(torch.floor(cen + half).clamp(-1, W).long(), x1.index_select(0, rr))
+        ncol = (c1 - c0 + 1).clamp_min(0)
+        del q, qa, qb, qc, dyr, disc, half, cen
+        n_cand = int(ncol.sum())
         if n_cand > max_pairs:
             raise TexmorphError(
                 f"rasterize: {n_cand} (pixel, Gaussian) pairs in the footprints of {len(idx)} Gaussians at "
                 f"{W}x{H} exceeds max_pairs={max_pairs}; lower the resolution, shrink the Gaussians "
                 f"(scale clamp) or raise max_pairs if memory allows (~200 bytes per pair)")
-        # 2. enumerate the pairs (Gaussian rank r = depth order, pixel row / col)
-        r = torch.repeat_interleave(counts)
-        ints = torch.stack([x0, y0, nx, torch.cumsum(counts, 0) - counts], 1).index_select(0, r)
-        local = torch.arange(n_cand) - ints[:, 3]
-        row_in = torch.div(local, ints[:, 2], rounding_mode="floor")
-        col = ints[:, 0] + (local - row_in * ints[:, 2])
-        row = ints[:, 1] + row_in
-        del local, row_in, ints
-        con = proj.conics.detach()[idx]
+        seg = torch.repeat_interleave(ncol)  # [n_cand] (Gaussian, row) index per pair
+        col = c0.index_select(0, seg) + (torch.arange(n_cand) - (torch.cumsum(ncol, 0) - ncol).index_select(0, seg))
+        row = row.index_select(0, seg)
+        r = rr.index_select(0, seg)
+        del seg, rr, c0, c1, ncol
         fl = torch.cat([m2, con, thr[idx][:, None]], 1).index_select(0, r)
         px, py = col.to(dt) + 0.5, row.to(dt) + 0.5
         dx, dy = px - fl[:, 0], py - fl[:, 1]  # unclamped means: exact d^2
