@@ -144,3 +144,25 @@ def mitsuba_tray(size: int = 64, n_views: int = 16, spp: int = 16):
         imgs.append(res.rgba)
         depths.append(res.depth)
     return cams, np.stack(imgs).astype(np.float32), np.stack(depths)
+
+
+def top_centre(P: np.ndarray, occ: np.ndarray, grid: int) -> float:
+    """Median, over the voxel columns within 0.3 of the tray's axis, of their highest
+    occupied voxel's z (a lid near the rim, or the floor once carved)."""
+    z = np.where(occ, P[:, 2], -np.inf).reshape(grid, grid, grid).max(2)
+    c = np.hypot(P[:, 0], P[:, 1]).reshape(grid, grid, grid)[..., 0] < 0.3
+    return float(np.median(z[c]))
+
+
+def mask_coverage(P: np.ndarray, occ: np.ndarray, grid: int, cam: Camera, img: np.ndarray) -> float:
+    """Fraction of the mask pixels of ``img`` whose 2x2 cell (as the carvers count) holds the
+    projection of a surface voxel of ``occ``."""
+    from texmorph_methods.gaussians.fitting import _surface
+
+    s = P[_surface(occ.reshape(grid, grid, grid)).reshape(-1)]
+    uv = cam.project(s)
+    cov = np.zeros((cam.height // 2 + 1, cam.width // 2 + 1), bool)
+    ok = (uv[:, 0] >= 0) & (uv[:, 0] < cam.width) & (uv[:, 1] >= 0) & (uv[:, 1] < cam.height)
+    cov[(uv[ok, 1] // 2).astype(int), (uv[ok, 0] // 2).astype(int)] = True
+    i, j = np.nonzero(img[..., 3] > 0.5)
+    return float(cov[i // 2, j // 2].mean())

@@ -15,7 +15,7 @@ from texmorph_methods.gaussians import Gaussians, read_ply
 from texmorph_methods.gaussians.fitting import (PRESETS, FitConfig, cache_path, evaluate, fit, fit_and_evaluate,
                                                 fit_cached, hull_points, prepare_views, split_views)
 
-from .helpers import tray_views, write_tiny_capture
+from .helpers import mask_coverage, top_centre, tray_views, write_tiny_capture
 
 TINY = FitConfig(name="tiny", resolution=32, iterations=40, init_points=300, max_gaussians=600, hull_grid=32,
                  sh_degree=1, sh_increase_every=20, densify_from=10, densify_until=35, densify_every=10,
@@ -186,7 +186,7 @@ def test_cli_fit_writes_ply_picture_and_reports(capture, tmp_path, capsys):
 
 
 def test_photo_carving_opens_a_concavity_and_keeps_the_silhouettes():
-    from texmorph_methods.gaussians.fitting import _surface, photo_carve, visual_hull
+    from texmorph_methods.gaussians.fitting import photo_carve, visual_hull
 
     cams, imgs, _ = tray_views()
     grid = 40
@@ -194,20 +194,9 @@ def test_photo_carving_opens_a_concavity_and_keeps_the_silhouettes():
     carved = photo_carve(cams, imgs, P, hull, grid, tau=0.08)
     assert carved.sum() < hull.sum() and not (carved & ~hull).any()
 
-    def top_centre(occ):  # median over the columns of the tray's centre of their highest voxel
-        z = np.where(occ, P[:, 2], -np.inf).reshape(grid, grid, grid).max(2)
-        c = np.hypot(P[:, 0], P[:, 1]).reshape(grid, grid, grid)[..., 0] < 0.3
-        return float(np.median(z[c]))
-
     # the hull closes the tray with a lid near the rim (z = 0.25); carving goes down to the floor
-    assert top_centre(hull) > 0.1, top_centre(hull)
-    assert top_centre(carved) < -0.15, top_centre(carved)
+    assert top_centre(P, hull, grid) > 0.1, top_centre(P, hull, grid)
+    assert top_centre(P, carved, grid) < -0.15, top_centre(P, carved, grid)
     # every mask pixel is still covered by a surface voxel (in 2x2 cells, as the carver counts)
-    s = P[_surface(carved.reshape(grid, grid, grid)).reshape(-1)]
     for cam, img in zip(cams, imgs):
-        uv = cam.project(s)
-        cov = np.zeros((33, 33), bool)
-        ok = (uv[:, 0] >= 0) & (uv[:, 0] < 64) & (uv[:, 1] >= 0) & (uv[:, 1] < 64)
-        cov[(uv[ok, 1] // 2).astype(int), (uv[ok, 0] // 2).astype(int)] = True
-        i, j = np.nonzero(img[..., 3] > 0.5)
-        assert cov[i // 2, j // 2].mean() > 0.99
+        assert mask_coverage(P, carved, grid, cam, img) > 0.99

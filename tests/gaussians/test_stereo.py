@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 import torch
 
-from texmorph_methods.gaussians.fitting import _surface, prepare_views, stereo_carve, visual_hull
+from texmorph_methods.gaussians.fitting import prepare_views, stereo_carve, visual_hull
 from texmorph_methods.gaussians.stereo import (consistent_depths, features, neighbours, plane_sweep_depths,
                                                sweep_costs, sweep_costs_reference)
 
-from .helpers import fresh_seed, mitsuba_tray
+from .helpers import fresh_seed, mask_coverage, mitsuba_tray, top_centre
 
 GRID = 40
 
@@ -72,21 +72,10 @@ def test_stereo_carving_opens_the_concavity_and_keeps_the_silhouettes(tray):
     carved = stereo_carve(cams, imgs, P, hull, grid, planes=64)
     assert carved.sum() < hull.sum() and not (carved & ~hull).any()
 
-    def top_centre(occ):  # median over the tray's centre columns of their highest voxel
-        z = np.where(occ, P[:, 2], -np.inf).reshape(grid, grid, grid).max(2)
-        c = np.hypot(P[:, 0], P[:, 1]).reshape(grid, grid, grid)[..., 0] < 0.3
-        return float(np.median(z[c]))
-
-    assert top_centre(hull) > 0.1, top_centre(hull)
-    assert top_centre(carved) < -0.15, top_centre(carved)
-    s = P[_surface(carved.reshape(grid, grid, grid)).reshape(-1)]
+    assert top_centre(P, hull, grid) > 0.1, top_centre(P, hull, grid)
+    assert top_centre(P, carved, grid) < -0.15, top_centre(P, carved, grid)
     for cam, img in zip(cams, imgs):
-        uv = cam.project(s)
-        cov = np.zeros((33, 33), bool)
-        ok = (uv[:, 0] >= 0) & (uv[:, 0] < 64) & (uv[:, 1] >= 0) & (uv[:, 1] < 64)
-        cov[(uv[ok, 1] // 2).astype(int), (uv[ok, 0] // 2).astype(int)] = True
-        i, j = np.nonzero(img[..., 3] > 0.5)
-        assert cov[i // 2, j // 2].mean() > 0.98
+        assert mask_coverage(P, carved, grid, cam, img) > 0.98
 
 
 def test_one_view_gives_no_depths(tray):

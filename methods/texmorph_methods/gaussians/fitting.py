@@ -318,8 +318,8 @@ def stereo_carve(cameras: Sequence[Camera], images: np.ndarray, P: np.ndarray, o
                  planes: int = 64) -> np.ndarray:
     """``occ`` without the free space that plane-sweep stereo proves (:mod:`.stereo`).
 
-    Depth maps (ZNCC over 5x5 grey patches, the best 2 of the 4 nearest views, textured
-    pixels only) are kept where another view's depth agrees within 0.6 voxel; a voxel more
+    Depth maps (ZNCC over 5x5 colour patches, the best 2 of the 4 nearest views, textured
+    pixels whose patch lies in the mask) are kept where another view's depth agrees within 0.6 voxel; a voxel more
     than 1.5 voxels in front of the kept depth in at least 2 views is removed. Runs on the
     views downscaled to at most ``STEREO_MAX_SIDE`` pixels.
     """

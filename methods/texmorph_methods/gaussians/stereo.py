@@ -142,12 +142,13 @@ def plane_sweep_depths(cameras: Sequence[Camera], images: np.ndarray, P: np.ndar
     alphas = torch.as_tensor(np.asarray(images)[..., 3], dtype=torch.float32)
     occ_t = torch.as_tensor(occ.reshape(grid, grid, grid))
     pocc = P[occ]
-    out = []
+    out = [np.zeros((cam.height, cam.width), np.float32) for cam in cameras]
+    if len(cameras) < 2 or pocc.size == 0:  # no neighbour to match, or no hull to sweep
+        return out
     for r, cam in enumerate(cameras):
-        depth = np.zeros((cam.height, cam.width), np.float32)
+        depth = out[r]
         m = np.asarray(images[r])[..., 3] > 0.5
-        if not m.any() or pocc.size == 0 or len(cameras) < 2:
-            out.append(depth)
+        if not m.any():
             continue
         ii, jj = np.nonzero(m)
         pad = window + 1
@@ -178,16 +179,14 @@ def plane_sweep_depths(cameras: Sequence[Camera], images: np.ndarray, P: np.ndar
         inner = torch.as_tensor(binary_erosion(m, np.ones((2 * window + 1,) * 2, bool))[rows, cols])
         keep = (score > min_ncc) & (std > min_std) & inner
         depth[rows, cols] = torch.where(keep, d, torch.zeros_like(d)).numpy()
-        out.append(depth)
     return out
 
 
 def _pixels(cam: Camera, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    w2c = cam.opencv_w2c()
-    pc = pts @ w2c[:3, :3].T + w2c[:3, 3]
-    z = pc[:, 2]
-    zs = np.where(z > 1e-6, z, 1.0)
-    x, y = cam.fx * pc[:, 0] / zs + cam.cx, cam.fy * pc[:, 1] / zs + cam.cy
+    """Pixel row, column (0 outside), camera depth and in-image flag of world points ``pts``."""
+    from .fitting import _project_np
+
+    x, y, z = _project_np(cam, pts)
     j, i = np.floor(x).astype(np.int64), np.floor(y).astype(np.int64)
     inside = (z > 1e-6) & (j >= 0) & (j < cam.width) & (i >= 0) & (i < cam.height)
     return np.where(inside, i, 0), np.where(inside, j, 0), z, inside
