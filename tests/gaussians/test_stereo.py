@@ -65,11 +65,34 @@ def test_plane_sweep_depths_agree_with_mitsuba_on_the_textured_floor(tray):
         assert not (d[img[..., 3] < 0.5] > 0).any()  # no depth outside the mask
 
 
-def test_stereo_carving_opens_the_concavity_and_keeps_the_silhouettes(tray):
+def test_patches_across_the_silhouette_add_depths_at_the_mask_edge_only(tray):
+    cams, imgs, truth = tray
+    P, hull = visual_hull(cams, imgs, GRID)
+    inner = plane_sweep_depths(cams, imgs, P, hull, GRID, planes=64)
+    edge = plane_sweep_depths(cams, imgs, P, hull, GRID, planes=64, patch_in_mask=False)
+    from scipy.ndimage import binary_erosion
+
+    added = 0
+    for a, b, img in zip(inner, edge, imgs):
+        m = img[..., 3] > 0.5
+        assert not (b[~m] > 0).any()  # still nothing outside the mask
+        inside = binary_erosion(m, np.ones((5, 5), bool))
+        np.testing.assert_array_equal(a[inside], b[inside])  # the same depths away from the edge
+        assert not (a[m & ~inside] > 0).any()
+        added += int((b[m & ~inside] > 0).sum())
+    assert added > 0
+    # the patches across the tray's rim span a depth edge: less accurate, but within a voxel (0.05)
+    edge = consistent_depths(cams, edge, tol=0.6 * 2 / GRID)
+    e = np.concatenate([np.abs(d - t)[(d > 0) & (t > 0)] for d, t in zip(edge, truth)])
+    assert np.median(e) < 0.04, np.median(e)
+
+
+@pytest.mark.parametrize("patch_in_mask", [True, False])
+def test_stereo_carving_opens_the_concavity_and_keeps_the_silhouettes(tray, patch_in_mask):
     cams, imgs, _ = tray
     grid = GRID
     P, hull = visual_hull(cams, imgs, grid)
-    carved = stereo_carve(cams, imgs, P, hull, grid, planes=64)
+    carved = stereo_carve(cams, imgs, P, hull, grid, planes=64, patch_in_mask=patch_in_mask)
     assert carved.sum() < hull.sum() and not (carved & ~hull).any()
 
     assert top_centre(P, hull, grid) > 0.1, top_centre(P, hull, grid)

@@ -36,7 +36,7 @@ __all__ = ["FitConfig", "PRESETS", "preset", "fit", "fit_cached", "fit_and_evalu
            "FIT_VERSION"]
 
 #: Bumped when a change to the fitting code changes its results (part of the cache key).
-FIT_VERSION = "3"
+FIT_VERSION = "4"
 
 
 @dataclass(frozen=True)
@@ -52,7 +52,8 @@ class FitConfig:
     init_opacity: float = 0.3  # initial opacity of every Gaussian
     hull_grid: int = 64  # voxels per side of the [-1, 1]^3 carving grid
     hull_volume: float = 0.0  # fraction of the initial points drawn inside the hull, not on its surface
-    stereo_planes: int = 64  # plane-sweep stereo depths carve the hull's free space first (0: off)
+    stereo_planes: int = 128  # plane-sweep stereo depths carve the hull's free space first (0: off)
+    stereo_patch_in_mask: bool = False  # stereo keeps a depth only if its whole 5x5 patch is in the mask
     carve_tau: float = 0.05  # space-carve the hull: RMS colour deviation a surface voxel may have (0: off)
     sh_degree: int = 1  # final SH degree (0..3)
     sh_increase_every: int = 600  # raise the active SH degree by one every this many steps
@@ -97,7 +98,7 @@ PRESETS: dict[str, FitConfig] = {
     # CI: 64 px, a few hundred steps, under a minute on 2 CPU cores
     "test": FitConfig(name="test", resolution=64, iterations=300, init_points=2000, max_gaussians=6000,
                       sh_degree=0, densify_from=100, densify_until=250, densify_every=50, checkpoint_every=100,
-                      lr_means=3e-3, lr_means_final=1e-4, max_scale=0.08),
+                      lr_means=3e-3, lr_means_final=1e-4, max_scale=0.08, stereo_planes=64),
     # the benchmark's own fits: 128 px, at most 10 minutes per object on 2 CPU cores
     "default": FitConfig(name="default", opacity_reset_every=500),
     # GPU (gsplat): native resolution, the 3DGS schedule
@@ -315,13 +316,16 @@ STEREO_MAX_SIDE = 256
 
 
 def stereo_carve(cameras: Sequence[Camera], images: np.ndarray, P: np.ndarray, occ: np.ndarray, grid: int,
-                 planes: int = 64) -> np.ndarray:
+                 planes: int = 128, patch_in_mask: bool = False) -> np.ndarray:
     """``occ`` without the free space that plane-sweep stereo proves (:mod:`.stereo`).
 
-    Depth maps (ZNCC over 5x5 colour patches, the best 2 of the 4 nearest views, textured
-    pixels whose patch lies in the mask) are kept where another view's depth agrees within 0.6 voxel; a voxel more
-    than 1.5 voxels in front of the kept depth in at least 2 views is removed. Runs on the
-    views downscaled to at most ``STEREO_MAX_SIDE`` pixels.
+    Depth maps (``planes`` planes, ZNCC over 5x5 colour patches, the best 2 of the 4
+    nearest views, textured pixels in the mask; with ``patch_in_mask`` only those whose
+    whole patch is in it) are kept where another view's depth agrees within 0.6 voxel; a
+    voxel more than 1.5 voxels in front of the kept depth in at least 2 views is removed,
+    but a 2x2 cell of a mask left without voxels gets back the deepest voxel removed over
+    it (a silhouette is never uncovered, as in :func:`photo_carve`). Runs on
+    the views downscaled to at most ``STEREO_MAX_SIDE`` pixels.
     """
     from .stereo import consistent_depths, free_space_carve, plane_sweep_depths
 
@@ -331,14 +335,33 @@ def stereo_carve(cameras: Sequence[Camera], images: np.ndarray, P: np.ndarray, o
     else:
         cams, imgs = list(cameras), images
     voxel = 2.0 / grid
-    depths = plane_sweep_depths(cams, imgs, P, occ, grid, planes=planes)
+    depths = plane_sweep_depths(cams, imgs, P, occ, grid, planes=planes, patch_in_mask=patch_in_mask)
     depths = consistent_depths(cams, depths, tol=0.6 * voxel, min_views=1)
-    return free_space_carve(cams, depths, P, occ, grid, margin=1.5 * voxel, min_votes=2)
+    carved = free_space_carve(cams, depths, P, occ, grid, margin=1.5 * voxel, min_votes=2)
+    # as photo_carve: never uncover a silhouette (wrong depths at a rim would punch through a
+    # wall). Per view, each 2x2 mask cell left without a voxel gets back the deepest voxel
+    # removed over it: the one nearest the surface that the ray should have reached.
+    idx = np.flatnonzero(occ)
+    alive = carved[idx]
+    if alive.all():
+        return carved
+    for cam, (i, j, z, ok, _) in zip(cams, _VoxelViews(cams, imgs, P[idx]).views):
+        cw = cam.width // 2 + 1
+        cnt = np.zeros((cam.height // 2 + 1) * cw, np.int64)
+        np.add.at(cnt, (i[alive] // 2) * cw + j[alive] // 2, 1)
+        cell = (i // 2) * cw + j // 2
+        cand = np.flatnonzero(~alive & ok & (cnt[cell] == 0))
+        if cand.size:
+            cand = cand[np.argsort(-z[cand], kind="stable")]
+            _, first = np.unique(cell[cand], return_index=True)
+            alive[cand[first]] = True
+    carved[idx[alive]] = True
+    return carved
 
 
 def hull_points(cameras: Sequence[Camera], images: np.ndarray, n_points: int, grid: int,
                 gen: torch.Generator, volume: float = 0.0, carve_tau: float = 0.0,
-                stereo_planes: int = 0) -> tuple[np.ndarray, np.ndarray]:
+                stereo_planes: int = 0, stereo_patch_in_mask: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Points ``[n, 3]`` and colours ``[n, 3]`` on the surface of the visual hull.
 
     Voxel centres in the unit ball are carved by every view whose (1-pixel dilated) alpha
@@ -351,7 +374,7 @@ def hull_points(cameras: Sequence[Camera], images: np.ndarray, n_points: int, gr
     """
     P, occ = visual_hull(cameras, images, grid)
     if stereo_planes > 0:
-        occ = stereo_carve(cameras, images, P, occ, grid, stereo_planes)
+        occ = stereo_carve(cameras, images, P, occ, grid, stereo_planes, stereo_patch_in_mask)
     if carve_tau > 0:
         occ = photo_carve(cameras, images, P, occ, grid, carve_tau)
     vox = occ.reshape(grid, grid, grid)
@@ -380,7 +403,7 @@ def _initial_gaussians(cfg: FitConfig, cameras: Sequence[Camera], images: np.nda
                        gen: torch.Generator) -> Gaussians:
     if cfg.init == "hull":
         pts, cols = hull_points(cameras, images, cfg.init_points, cfg.hull_grid, gen, cfg.hull_volume,
-                                cfg.carve_tau, cfg.stereo_planes)
+                                cfg.carve_tau, cfg.stereo_planes, cfg.stereo_patch_in_mask)
     else:
         d = torch.randn(cfg.init_points, 3, generator=gen, dtype=torch.float64)
         r = torch.rand(cfg.init_points, 1, generator=gen, dtype=torch.float64) ** (1 / 3)

@@ -125,7 +125,7 @@ def sweep_costs_reference(cameras: Sequence[Camera], feats: torch.Tensor, alphas
 
 def plane_sweep_depths(cameras: Sequence[Camera], images: np.ndarray, P: np.ndarray, occ: np.ndarray, grid: int,
                        planes: int = 64, n_neighbours: int = 4, best: int = 2, window: int = 2,
-                       min_std: float = 0.02, min_ncc: float = 0.6) -> list[np.ndarray]:
+                       min_std: float = 0.02, min_ncc: float = 0.6, patch_in_mask: bool = True) -> list[np.ndarray]:
     """A z-depth map ``[H, W]`` per view (0 where no reliable depth) by plane sweep.
 
     The planes span the depths of the occupied voxels ``P[occ]`` in that view; a plane's
@@ -133,8 +133,9 @@ def plane_sweep_depths(cameras: Sequence[Camera], images: np.ndarray, P: np.ndar
     of a depth is the mean ZNCC of the ``best`` of the ``n_neighbours`` nearest views
     (occlusion-robust); the argmax is refined by a parabola through its neighbours. A depth
     is kept where the score exceeds ``min_ncc``, the patch's colour std (RMS over the
-    channels) exceeds ``min_std`` (textureless patches match anywhere) and the whole patch
-    is in the mask.
+    channels) exceeds ``min_std`` (textureless patches match anywhere) and, with
+    ``patch_in_mask``, the whole patch is in the mask (a patch across the silhouette
+    partly matches the background; without the test the depths reach the mask's edge).
     """
     from scipy.ndimage import binary_erosion
 
@@ -175,9 +176,11 @@ def plane_sweep_depths(cameras: Sequence[Camera], images: np.ndarray, P: np.ndar
         d = ds[k] + off * step
         f = feats[r][:, rows, cols][None]
         std = (_box(f * f, window) - _box(f, window) ** 2).clamp_min(0).mean(1).sqrt()[0]
-        # the whole window in the mask: a window across the silhouette matches the background
-        inner = torch.as_tensor(binary_erosion(m, np.ones((2 * window + 1,) * 2, bool))[rows, cols])
-        keep = (score > min_ncc) & (std > min_std) & inner
+        keep = (score > min_ncc) & (std > min_std)
+        if patch_in_mask:  # the whole window in the mask: a window across the silhouette matches the background
+            keep &= torch.as_tensor(binary_erosion(m, np.ones((2 * window + 1,) * 2, bool))[rows, cols])
+        else:
+            keep &= torch.as_tensor(m[rows, cols])
         depth[rows, cols] = torch.where(keep, d, torch.zeros_like(d)).numpy()
     return out
 
