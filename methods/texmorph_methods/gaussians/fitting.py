@@ -265,15 +265,36 @@ class _VoxelViews:
         nv = vis.sum(1)
         return (cols * vis[..., None]).sum(1) / np.maximum(nv, 1)[:, None], nv
 
+    @staticmethod
+    def _cells(cam: Camera, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+        """Index of the 2x2-pixel cell of pixels (``i``, ``j``): silhouettes are counted in cells."""
+        return (i // 2) * (cam.width // 2 + 1) + j // 2
+
+    def _cell_counts(self, cam: Camera, i: np.ndarray, j: np.ndarray, alive: np.ndarray) -> np.ndarray:
+        """Number of voxels of ``alive`` (a mask) over each 2x2-pixel cell."""
+        return np.bincount(self._cells(cam, i[alive], j[alive]), minlength=(cam.height // 2 + 1) * (cam.width // 2 + 1))
+
     def uncovered(self, alive: np.ndarray, cand: np.ndarray) -> np.ndarray:
         """Which of the voxels ``cand`` (indices) are, in some view where they lie in the
         mask, over a 2x2-pixel cell that no voxel of ``alive`` (a mask) covers."""
         out = np.zeros(cand.size, bool)
         for cam, (i, j, z, ok, c) in zip(self.cameras, self.views):
-            cnt = np.zeros((cam.height // 2 + 1, cam.width // 2 + 1), np.int64)
-            np.add.at(cnt, (i[alive] // 2, j[alive] // 2), 1)
-            out |= ok[cand] & (cnt[i[cand] // 2, j[cand] // 2] == 0)
+            cnt = self._cell_counts(cam, i, j, alive)
+            out |= ok[cand] & (cnt[self._cells(cam, i[cand], j[cand])] == 0)
         return out
+
+    def restore_deepest(self, alive: np.ndarray) -> np.ndarray:
+        """``alive`` (a mask) with, per view, the deepest removed voxel back over each 2x2
+        mask cell that no voxel of ``alive`` covers (views in order, each seeing the last's)."""
+        alive = alive.copy()
+        for cam, (i, j, z, ok, c) in zip(self.cameras, self.views):
+            cell = self._cells(cam, i, j)
+            cand = np.flatnonzero(~alive & ok & (self._cell_counts(cam, i, j, alive)[cell] == 0))
+            if cand.size:
+                cand = cand[np.argsort(-z[cand], kind="stable")]
+                _, first = np.unique(cell[cand], return_index=True)
+                alive[cand[first]] = True
+        return alive
 
 
 def photo_carve(cameras: Sequence[Camera], images: np.ndarray, P: np.ndarray, occ: np.ndarray, grid: int,
@@ -339,23 +360,11 @@ def stereo_carve(cameras: Sequence[Camera], images: np.ndarray, P: np.ndarray, o
     depths = consistent_depths(cams, depths, tol=0.6 * voxel, min_views=1)
     carved = free_space_carve(cams, depths, P, occ, grid, margin=1.5 * voxel, min_votes=2)
     # as photo_carve: never uncover a silhouette (wrong depths at a rim would punch through a
-    # wall). Per view, each 2x2 mask cell left without a voxel gets back the deepest voxel
-    # removed over it: the one nearest the surface that the ray should have reached.
+    # wall); the deepest removed voxel over a cell is the one nearest the surface the ray reached
     idx = np.flatnonzero(occ)
-    alive = carved[idx]
-    if alive.all():
+    if carved[idx].all():
         return carved
-    for cam, (i, j, z, ok, _) in zip(cams, _VoxelViews(cams, imgs, P[idx]).views):
-        cw = cam.width // 2 + 1
-        cnt = np.zeros((cam.height // 2 + 1) * cw, np.int64)
-        np.add.at(cnt, (i[alive] // 2) * cw + j[alive] // 2, 1)
-        cell = (i // 2) * cw + j // 2
-        cand = np.flatnonzero(~alive & ok & (cnt[cell] == 0))
-        if cand.size:
-            cand = cand[np.argsort(-z[cand], kind="stable")]
-            _, first = np.unique(cell[cand], return_index=True)
-            alive[cand[first]] = True
-    carved[idx[alive]] = True
+    carved[idx[_VoxelViews(cams, imgs, P[idx]).restore_deepest(carved[idx])]] = True
     return carved
 
 
