@@ -1,7 +1,7 @@
 """Benchmark the Gaussian rasterizers: forward + backward time, pairs per second, peak memory.
 
     .venv/bin/python benchmarks/bench_rasterizer.py [--threads 2] [--repeats 7] [--sizes 64,128,256]
-        [--counts 1000,10000,50000] [--reference-limit 42000000] [--json out.json]
+        [--counts 1000,10000,50000] [--reference-limit 42000000] [--mode antialiased|classic] [--json out.json]
 
 Scene: ``Gaussians.random(n)`` (uniform in a ball of radius 0.8, scales log-uniform in
 [0.005, 0.03], random rotations and opacities, SH degree 0), one camera at distance 2.8
@@ -39,7 +39,7 @@ def _rss_kib() -> int:
         return int(f.read().split()[1]) * (os.sysconf("SC_PAGE_SIZE") // 1024)
 
 
-def child(backend: str, n: int, res: int, repeats: int, threads: int) -> dict:
+def child(backend: str, n: int, res: int, repeats: int, threads: int, mode: str) -> dict:
     import resource
 
     import torch
@@ -57,7 +57,7 @@ def child(backend: str, n: int, res: int, repeats: int, threads: int) -> dict:
         if cuda:
             torch.cuda.synchronize()
         t = time.perf_counter()
-        out = render(gg, cam, backend=backend)
+        out = render(gg, cam, backend=backend, rasterize_mode=mode)
         (out.rgb.sum() + out.alpha.sum()).backward()
         if cuda:
             torch.cuda.synchronize()
@@ -78,7 +78,7 @@ def child(backend: str, n: int, res: int, repeats: int, threads: int) -> dict:
     med = statistics.median(times)
     return {"backend": backend, "n": n, "res": res, "ms": 1000 * med, "ms_min": 1000 * min(times),
             "pairs": pairs, "pairs_per_s": pairs / med if med > 0 else 0.0, "peak_mib": peak_mib,
-            "threads": threads, "repeats": repeats}
+            "threads": threads, "repeats": repeats, "mode": mode}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -89,12 +89,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--counts", default="1000,10000,50000")
     p.add_argument("--reference-limit", type=float, default=42e6, help="max H*W*N for the dense twin")
     p.add_argument("--backends", default="cpu,reference,gsplat")
+    p.add_argument("--mode", default="antialiased", choices=("antialiased", "classic"), help="rasterize_mode")
     p.add_argument("--json", default=None, help="also write the rows as JSON")
     p.add_argument("--child", default=None, help=argparse.SUPPRESS)
     a = p.parse_args(argv)
     if a.child:
         be, n, res = a.child.split(":")
-        print(json.dumps(child(be, int(n), int(res), a.repeats, a.threads)))
+        print(json.dumps(child(be, int(n), int(res), a.repeats, a.threads, a.mode)))
         return 0
     import torch
 
@@ -111,7 +112,8 @@ def main(argv: list[str] | None = None) -> int:
                                  f"{a.reference_limit:.3g}"})
                     continue
                 cmd = [sys.executable, __file__, "--child", f"{be}:{n}:{res}", "--repeats",
-                       str(a.repeats if be != "reference" else max(3, a.repeats // 2)), "--threads", str(a.threads)]
+                       str(a.repeats if be != "reference" else max(3, a.repeats // 2)), "--threads", str(a.threads),
+                       "--mode", a.mode]
                 r = subprocess.run(cmd, capture_output=True, text=True)
                 if r.returncode != 0:
                     rows.append({"backend": be, "n": n, "res": res, "skipped": r.stderr.strip().splitlines()[-1]})
@@ -119,8 +121,8 @@ def main(argv: list[str] | None = None) -> int:
                     rows.append(json.loads(r.stdout.strip().splitlines()[-1]))
                 _print_row(rows[-1])
     print()
-    print(f"torch {torch.__version__}, {a.threads} threads, load average {os.getloadavg()[0]:.2f} "
-          f"(noisy if others share the CPU)")
+    print(f"torch {torch.__version__}, rasterize_mode {a.mode}, {a.threads} threads, "
+          f"load average {os.getloadavg()[0]:.2f} (noisy if others share the CPU)")
     print("| backend | N | res | fwd+bwd ms (median) | min ms | pairs drawn | Mpairs/s | peak MiB |")
     print("|---|---|---|---|---|---|---|---|")
     for r in rows:

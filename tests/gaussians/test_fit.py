@@ -38,6 +38,9 @@ def test_presets_are_frozen_and_sane():
     assert PRESETS["test"].resolution == 64 and PRESETS["default"].resolution == 128
     with pytest.raises(TexmorphError, match="init must be 'hull' or 'random'"):
         FitConfig(init="sphere")
+    assert all(c.rasterize_mode == "antialiased" for c in PRESETS.values())
+    with pytest.raises(TexmorphError, match="rasterize_mode must be one of classic, antialiased, got 'mip'"):
+        FitConfig(rasterize_mode="mip")
 
 
 def test_hull_points_lie_on_the_object(capture):
@@ -177,6 +180,10 @@ def test_cli_fit_writes_ply_picture_and_reports(capture, tmp_path, capsys):
     assert rc == 0, text
     assert "held-out PSNR" in text and "SSIM" in text
     assert read_ply(out).n > 0
+    from texmorph_methods.gaussians.ply import ply_comments
+    assert "rasterize_mode antialiased" in ply_comments(out)  # how to render it
+    cached = list((tmp_path / "cache").rglob("*.ply"))
+    assert len(cached) == 1 and "rasterize_mode antialiased" in ply_comments(cached[0])
     from texmorph.imageio import read_rgba
     assert read_rgba(pic).shape[1] == 2 * 32 + 2
     rc = fit_command([str(tmp_path / "nothing"), "--out", str(out)])

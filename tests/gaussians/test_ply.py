@@ -21,6 +21,19 @@ def test_round_trip_is_exact(tmp_path, degree):
         assert torch.equal(a, b)
 
 
+def test_comments_are_written_and_read_back(tmp_path):
+    from texmorph_methods.gaussians.ply import ply_comments
+
+    g = Gaussians.random(5, seed=0)
+    path = write_ply(tmp_path / "c.ply", g, comments=["rasterize_mode antialiased", "made by a test"])
+    assert ply_comments(path) == ["texmorph 3D Gaussians (3DGS layout)", "rasterize_mode antialiased",
+                                  "made by a test"]
+    assert all(torch.equal(a, b) for a, b in zip(g.tensors(), read_ply(path).tensors()))
+    with pytest.raises(TexmorphError, match="one ASCII line"):
+        write_ply(tmp_path / "d.ply", g, comments=["two\nlines"])
+    assert not (tmp_path / "d.ply").exists()
+
+
 def test_layout_matches_3dgs(tmp_path):
     k = 16
     g = Gaussians.random(3, sh_degree=3, seed=1)

@@ -37,9 +37,10 @@ def _loss_weights(seed: int, h: int, w: int) -> torch.Tensor:
     return torch.randn(h, w, 5, generator=torch.Generator().manual_seed(seed), dtype=torch.float64)
 
 
-def _render_and_grads(g: Gaussians, cam: Camera, bg: torch.Tensor, backend: str, wts: torch.Tensor):
+def _render_and_grads(g: Gaussians, cam: Camera, bg: torch.Tensor, backend: str, wts: torch.Tensor,
+                      mode: str = "classic"):
     gg = g.detach().requires_grad_()
-    out = render(gg, cam, background=bg, backend=backend)
+    out = render(gg, cam, background=bg, backend=backend, rasterize_mode=mode)
     loss = (out.rgb * wts[..., :3]).sum() + (out.alpha * wts[..., 3]).sum() \
         + (out.depth * out.alpha.detach() * wts[..., 4]).sum()
     loss.backward()
@@ -51,13 +52,16 @@ def _render_and_grads(g: Gaussians, cam: Camera, bg: torch.Tensor, backend: str,
     dict(n=60, width=29, height=37, sh_degree=1, opaque=False),
     dict(n=80, width=40, height=30, sh_degree=3, opaque=True),
     dict(n=120, width=24, height=24, sh_degree=2, opaque=True),
+    dict(n=60, width=32, height=24, sh_degree=1, opaque=True, mode="antialiased"),
+    dict(n=40, width=24, height=30, sh_degree=0, opaque=False, mode="antialiased"),
 ])
 def test_fast_matches_reference_in_value_and_gradient(case):
     seed = fresh_seed()
     g, cam, bg = _random_scene(seed, case["n"], case["width"], case["height"], case["sh_degree"], case["opaque"])
     wts = _loss_weights(seed, case["height"], case["width"])
-    fast, gf = _render_and_grads(g, cam, bg, "cpu", wts)
-    ref, gr = _render_and_grads(g, cam, bg, "reference", wts)
+    mode = case.get("mode", "classic")
+    fast, gf = _render_and_grads(g, cam, bg, "cpu", wts, mode)
+    ref, gr = _render_and_grads(g, cam, bg, "reference", wts, mode)
     msg = f"seed={seed} (replay with GAUSSIANS_TEST_SEED={seed}), case={case}"
     assert fast.n_pairs == ref.n_pairs, msg
     assert fast.n_pairs > 0, msg
@@ -91,7 +95,7 @@ def _single(opacity: float, scale: float, size: int = 33, dtype=torch.float64, r
 def test_single_isotropic_gaussian_known_values():
     o, s = 0.7, 0.05
     g, cam = _single(o, s)
-    out = render(g, cam, background=(0.0, 0.0, 0.0), backend="cpu")
+    out = render(g, cam, background=(0.0, 0.0, 0.0), backend="cpu", rasterize_mode="classic")
     sigma2 = (cam.fx * s / 3.0) ** 2 + LOW_PASS  # projected variance + low-pass
     ii, jj = np.mgrid[0:33, 0:33]
     d2 = ((jj + 0.5 - 16.5) ** 2 + (ii + 0.5 - 16.5) ** 2) / sigma2
@@ -105,9 +109,45 @@ def test_single_isotropic_gaussian_known_values():
     assert float(out.depth[16, 16]) == pytest.approx(3.0, rel=1e-12)
 
 
+def _thin_disc(opacity: float, thickness: float, tilt_deg: float, size: int = 41):
+    """One flat Gaussian (0.15 x 0.15 x ``thickness``) tilted ``tilt_deg`` from facing the camera."""
+    g, cam = _single(opacity, 0.15, size)
+    g.log_scales.data[:] = torch.log(torch.tensor([0.15, 0.15, thickness], dtype=torch.float64))
+    h = np.radians(90.0 - tilt_deg) / 2  # rotate about x: the disc's normal (z) turns towards the camera (-y)
+    g.quats.data[:] = torch.tensor([np.cos(h), np.sin(h), 0.0, 0.0], dtype=torch.float64)
+    return g, cam
+
+
+@pytest.mark.parametrize("tilt_deg", [0.0, 80.0, 89.5])
+def test_antialiased_keeps_a_thin_footprint_s_weight(tilt_deg):
+    """Mip-Splatting's 2D filter: opacity x sqrt(det S / det(S + 0.3 I)) keeps the integral of
+    alpha over the image at o 2 pi sqrt(det S) (S: the footprint without the low-pass), where
+    classic grows it to o 2 pi sqrt(det(S + 0.3 I)); both agree on a footprint wider than a pixel."""
+    o = 0.9
+    g, cam = _thin_disc(o, 1e-4, tilt_deg)
+    p = project_gaussians(g, cam)
+    a, b, c = (float(x) for x in p.cov2d[0])
+    det, det_raw = a * c - b * b, (a - LOW_PASS) * (c - LOW_PASS) - b * b
+    comp = float(p.compensation[0])
+    assert comp == pytest.approx(np.sqrt(det_raw / det), rel=1e-10)
+
+    def integral(o_eff):  # continuous integral of the drawn alpha: the ellipse d^2 <= t is drawn
+        t = min(9.0, 2 * np.log(255 * o_eff))
+        return o_eff * 2 * np.pi * np.sqrt(det) * (1 - np.exp(-t / 2))
+
+    sums = {m: float(render(g, cam, background=(0.0, 0.0, 0.0), backend="cpu", rasterize_mode=m).alpha.sum())
+            for m in ("classic", "antialiased")}
+    assert sums["classic"] == pytest.approx(integral(o), rel=0.02)
+    assert sums["antialiased"] == pytest.approx(integral(o * comp), rel=0.05)  # a small ellipse: coarser sum
+    if tilt_deg == 0.0:  # facing the camera (sigma ~ 2.8 px): the filter changes little
+        assert sums["antialiased"] == pytest.approx(sums["classic"], rel=0.05)
+    else:  # towards edge-on, classic draws far more alpha than the disc's true (projected) area
+        assert sums["classic"] > (1.3 if tilt_deg < 89 else 5.0) * sums["antialiased"]
+
+
 def test_alpha_is_clamped_at_099():
     g, cam = _single(0.999, 0.05)
-    out = render(g, cam, background=(1.0, 1.0, 1.0), backend="cpu")
+    out = render(g, cam, background=(1.0, 1.0, 1.0), backend="cpu", rasterize_mode="classic")
     assert float(out.alpha.max()) == pytest.approx(0.99, abs=1e-12)
 
 
@@ -118,8 +158,8 @@ def test_compositing_order_follows_depth():
     bg = torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64)
     g = Gaussians.from_points(means, cols, 0.08, opacity=0.6)
     for perm in ([0, 1], [1, 0]):  # the order in the container does not matter
-        out = render(g.index(torch.tensor(perm)), cam, background=bg, backend="cpu")
-        a_near, a_far = 0.6, 0.6  # both centred on pixel (10, 10)
+        out = render(g.index(torch.tensor(perm)), cam, background=bg, backend="cpu", rasterize_mode="classic")
+        a_near, a_far = 0.6, 0.6  # both centred on pixel (10, 10); classic: peak alpha = opacity
         expect = a_near * cols[1] + (1 - a_near) * a_far * cols[0] + (1 - a_near) * (1 - a_far) * bg
         np.testing.assert_allclose(out.rgb[10, 10].numpy(), expect.numpy(), rtol=1e-10)
         assert float(out.alpha[10, 10]) == pytest.approx(1 - 0.4 * 0.4, rel=1e-12)
@@ -195,14 +235,17 @@ def test_projection_matches_gsplat_torch_impl():
     cam = Camera.look_at([2.0, -1.5, 0.7], width=64, height=48, fov_x_deg=50)
     vm, K = camera_tensors(cam, torch.float32)
     cov = covariance_3d(g.quats, g.scales)
-    res = _fully_fused_projection(g.means, cov, vm[None], K[None], cam.width, cam.height, eps2d=LOW_PASS)
-    radii, means2d, depths, conics = res[0][0], res[1][0], res[2][0], res[3][0]
+    res = _fully_fused_projection(g.means, cov, vm[None], K[None], cam.width, cam.height, eps2d=LOW_PASS,
+                                  calc_compensations=True)
+    radii, means2d, depths, conics, comp = res[0][0], res[1][0], res[2][0], res[3][0], res[4][0]
     ours = project(g.means, cov, vm, K, cam.width, cam.height)
     ok = (radii > 0).all(-1) if radii.ndim == 2 else radii > 0
     assert int(ok.sum()) > 0
     np.testing.assert_allclose(ours.means2d[ok].numpy(), means2d[ok].numpy(), rtol=1e-4, atol=1e-3)
     np.testing.assert_allclose(ours.depths[ok].numpy(), depths[ok].numpy(), rtol=1e-5)
     np.testing.assert_allclose(ours.conics[ok].numpy(), conics[ok].numpy(), rtol=1e-3, atol=1e-6)
+    # rasterize_mode="antialiased": the opacity factor sqrt(det(S) / det(S + eps2d I))
+    np.testing.assert_allclose(ours.compensation[ok].numpy(), comp[ok].numpy(), rtol=1e-4, atol=1e-6)
 
 
 @pytest.mark.parametrize("degree", [0, 1, 2, 3])
@@ -225,6 +268,8 @@ def test_errors_say_what_was_wrong():
         render(g, cam, sh_degree=2)
     with pytest.raises(TexmorphError, match="Unknown render backend 'vulkan'"):
         render(g, cam, backend="vulkan")
+    with pytest.raises(TexmorphError, match="Unknown rasterize_mode 'mip'. Available: classic, antialiased"):
+        render(g, cam, rasterize_mode="mip")
     with pytest.raises(TexmorphError, match="exceeds max_pairs=10"):
         render(g, cam, backend="cpu", max_pairs=10)
     with pytest.raises(TexmorphError, match="background must be 3 values"):

@@ -9,11 +9,11 @@ docs/gaussians.md describes the design, the semantics and the measured figures.
 """
 
 from .model import Gaussians, eval_sh, rgb_to_sh, sh_to_rgb
-from .ply import read_ply, write_ply
+from .ply import ply_comments, read_ply, write_ply
 from .render import RenderOutput, render
 
 __all__ = ["Gaussians", "render", "RenderOutput", "eval_sh", "rgb_to_sh", "sh_to_rgb", "read_ply", "write_ply",
-           "fit", "FitConfig", "PRESETS", "fit_cached", "evaluate"]
+           "ply_comments", "fit", "FitConfig", "PRESETS", "fit_cached", "evaluate"]
 
 
 def __getattr__(name: str):

@@ -67,7 +67,7 @@ def _run(args: argparse.Namespace) -> int:
     from texmorph.imageio import write_rgba
     from texmorph.types import Capture
 
-    from .fitting import default_cache_dir, fit_and_evaluate, preset
+    from .fitting import default_cache_dir, fit_and_evaluate, ply_comments_for, preset
     from .ply import write_ply
 
     cfg = preset(args.preset)
@@ -88,7 +88,7 @@ def _run(args: argparse.Namespace) -> int:
     device = "cuda (gsplat)" if cfg.backend in ("auto", "gsplat") and torch.cuda.is_available() else "cpu"
     print(f"fitting {capture.root} ({len(capture)} views) with preset {cfg.name!r}, seed {cfg.seed}, on {device}")
     rep = fit_and_evaluate(capture, cfg, eval_views=eval_views, progress=not args.no_progress, cache_dir=cache)
-    out = write_ply(args.out, rep.gaussians)
+    out = write_ply(args.out, rep.gaussians, comments=ply_comments_for(cfg))
     when = f"{rep.seconds:.1f} s" if rep.seconds > 0 else "from the cache"
     print(f"{rep.gaussians.n} Gaussians ({when}) trained on {rep.n_train} views -> {out}")
     if rep.eval is None:

@@ -36,7 +36,7 @@ __all__ = ["FitConfig", "PRESETS", "preset", "fit", "fit_cached", "fit_and_evalu
            "FIT_VERSION"]
 
 #: Bumped when a change to the fitting code changes its results (part of the cache key).
-FIT_VERSION = "4"
+FIT_VERSION = "5"
 
 
 @dataclass(frozen=True)
@@ -81,11 +81,18 @@ class FitConfig:
     checkpoint_every: int = 250  # write a resumable checkpoint every this many steps (with checkpoint_dir)
     background: tuple[float, float, float] = (1.0, 1.0, 1.0)  # evaluation background (the split's)
     backend: str = "auto"  # render back end: auto | cpu | gsplat
+    rasterize_mode: str = "antialiased"  # antialiased (Mip-Splatting's 2D filter) | classic (3DGS); render the
+    # fitted Gaussians in the same mode (docs/gaussians.md)
 
     def __post_init__(self) -> None:
         if self.init not in ("hull", "random"):
             raise TexmorphError(f"FitConfig.init must be 'hull' or 'random', got {self.init!r}")
         num_sh_bases(self.sh_degree)
+        from .render import RASTERIZE_MODES
+
+        if self.rasterize_mode not in RASTERIZE_MODES:
+            raise TexmorphError(f"FitConfig.rasterize_mode must be one of {', '.join(RASTERIZE_MODES)}, got "
+                                f"{self.rasterize_mode!r}")
         if self.iterations < 0 or self.max_gaussians < 1 or self.init_points < 1:
             raise TexmorphError(f"FitConfig: iterations >= 0, max_gaussians >= 1 and init_points >= 1 needed, got "
                                 f"{self.iterations}, {self.max_gaussians}, {self.init_points}")
@@ -603,7 +610,7 @@ def fit(capture: Capture, config: FitConfig, progress: bool = True, checkpoint_d
         v = order.pop()
         bg = torch.rand(3, generator=gen).to(dev) if cfg.random_background else fixed_bg
         deg = min(cfg.sh_degree, it // max(1, cfg.sh_increase_every))
-        out = render(g, cams[v], background=bg, sh_degree=deg, backend=cfg.backend)
+        out = render(g, cams[v], background=bg, sh_degree=deg, backend=cfg.backend, rasterize_mode=cfg.rasterize_mode)
         out.means2d.retain_grad()
         gt = prem[v] + (1 - alpha[v])[..., None] * bg
         l1 = (out.rgb - gt).abs().mean()
@@ -684,7 +691,8 @@ class EvalResult:
 
 @torch.no_grad()
 def evaluate(gaussians: Gaussians, cameras: Sequence[Camera], images: np.ndarray,
-             background: Sequence[float] = (1.0, 1.0, 1.0), backend: str = "auto") -> EvalResult:
+             background: Sequence[float] = (1.0, 1.0, 1.0), backend: str = "auto",
+             rasterize_mode: str = "antialiased") -> EvalResult:
     """PSNR / SSIM of renders against straight-alpha ``images`` ``[N, H, W, 4]`` composited over
     ``background`` (the cameras must match the images' sizes)."""
     from skimage.metrics import structural_similarity
@@ -701,7 +709,8 @@ def evaluate(gaussians: Gaussians, cameras: Sequence[Camera], images: np.ndarray
     dev = gaussians.device
     renders, truth, per = [], [], []
     for cam, img in zip(cameras, images):
-        out = render(gaussians, cam, background=torch.as_tensor(bg, device=dev), backend=backend)
+        out = render(gaussians, cam, background=torch.as_tensor(bg, device=dev), backend=backend,
+                     rasterize_mode=rasterize_mode)
         r = out.rgb.clamp(0, 1).cpu().numpy().astype(np.float64)
         t = (img[..., :3] * img[..., 3:] + bg * (1 - img[..., 3:])).astype(np.float64)
         mse = float(np.mean((r - t) ** 2))
@@ -734,6 +743,11 @@ def cache_path(capture: Capture, config: FitConfig, cache_dir: str | os.PathLike
     return root / f"{capture_hash(capture)[:20]}-{config_hash(config)[:12]}.ply"
 
 
+def ply_comments_for(config: FitConfig) -> list[str]:
+    """PLY header comments that say how to render a fit: its rasterize mode, preset and version."""
+    return [f"rasterize_mode {config.rasterize_mode}", f"fit preset {config.name}, FIT_VERSION {FIT_VERSION}"]
+
+
 def _fit_cached(capture: Capture, config: FitConfig, cache_dir: str | os.PathLike | None,
                 progress: bool) -> tuple[Gaussians, bool]:
     from .ply import read_ply, write_ply
@@ -745,7 +759,7 @@ def _fit_cached(capture: Capture, config: FitConfig, cache_dir: str | os.PathLik
     t0 = time.perf_counter()
     ckpt = root / f"{stem}.checkpoint"
     g = fit(capture, config, progress=progress, checkpoint_dir=ckpt)
-    write_ply(ply, g)
+    write_ply(ply, g, comments=ply_comments_for(config))
     meta = {"capture": str(capture.root), "config": config.to_json(), "fit_version": FIT_VERSION,
             "seconds": round(time.perf_counter() - t0, 2), "n_gaussians": g.n, "torch": torch.__version__}
     (root / f"{stem}.json").write_text(json.dumps(meta, indent=2) + "\n")
@@ -798,5 +812,5 @@ def fit_and_evaluate(capture: Capture, config: FitConfig,
     else:
         g, hit = fit(capture, cfg, progress=progress, checkpoint_dir=checkpoint_dir), False
     seconds = 0.0 if hit else time.perf_counter() - t0
-    ev = evaluate(g, ev_c, ev_i, cfg.background, cfg.backend) if ev_c else None
+    ev = evaluate(g, ev_c, ev_i, cfg.background, cfg.backend, cfg.rasterize_mode) if ev_c else None
     return FitReport(g, ev, seconds, source, len(train), len(held))

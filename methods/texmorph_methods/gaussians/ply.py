@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 import torch
@@ -24,7 +25,7 @@ from texmorph.imageio import atomic_write_bytes
 
 from .model import Gaussians, sh_degree_from_bases
 
-__all__ = ["write_ply", "read_ply", "ply_property_names"]
+__all__ = ["write_ply", "read_ply", "ply_comments", "ply_property_names"]
 
 
 def ply_property_names(sh_degree: int) -> list[str]:
@@ -34,8 +35,14 @@ def ply_property_names(sh_degree: int) -> list[str]:
             + [f"rot_{i}" for i in range(4)])
 
 
-def write_ply(path: str | os.PathLike, gaussians: Gaussians) -> Path:
-    """Write ``gaussians`` to ``path`` (float32, binary little-endian); returns the path."""
+def write_ply(path: str | os.PathLike, gaussians: Gaussians, comments: Sequence[str] = ()) -> Path:
+    """Write ``gaussians`` to ``path`` (float32, binary little-endian); returns the path.
+
+    ``comments`` become extra ``comment`` header lines (one line each, ASCII), e.g. the
+    ``rasterize_mode`` the Gaussians were fitted with; readers ignore them."""
+    for c in comments:
+        if "\n" in c or "\r" in c or not c.isascii():
+            raise TexmorphError(f"write_ply: a comment must be one ASCII line, got {c!r}")
     g = gaussians.detach().to(device="cpu", dtype=torch.float32)
     n, k = g.n, g.sh.shape[1]
     names = ply_property_names(g.sh_degree)
@@ -49,7 +56,8 @@ def write_ply(path: str | os.PathLike, gaussians: Gaussians) -> Path:
     rec = np.empty(n, dtype=np.dtype([(nm, "<f4") for nm in names]))
     rec[:] = np.ascontiguousarray(data).view(rec.dtype).reshape(n)
     header = ("ply\nformat binary_little_endian 1.0\ncomment texmorph 3D Gaussians (3DGS layout)\n"
-              f"element vertex {n}\n" + "".join(f"property float {nm}\n" for nm in names) + "end_header\n")
+              + "".join(f"comment {c}\n" for c in comments) + f"element vertex {n}\n"
+              + "".join(f"property float {nm}\n" for nm in names) + "end_header\n")
     path = Path(path)
     atomic_write_bytes(path, header.encode("ascii") + rec.tobytes())
     return path
@@ -58,6 +66,18 @@ def write_ply(path: str | os.PathLike, gaussians: Gaussians) -> Path:
 _PLY_TYPES = {"float": "f4", "float32": "f4", "double": "f8", "float64": "f8", "uchar": "u1", "uint8": "u1",
               "char": "i1", "int8": "i1", "ushort": "u2", "uint16": "u2", "short": "i2", "int16": "i2",
               "uint": "u4", "uint32": "u4", "int": "i4", "int32": "i4"}
+
+
+def ply_comments(path: str | os.PathLike) -> list[str]:
+    """The ``comment`` lines of a PLY header, without the keyword (e.g.
+    ``["texmorph 3D Gaussians (3DGS layout)", "rasterize_mode antialiased"]``)."""
+    path = Path(path)
+    with open(path, "rb") as f:
+        head = f.read(1 << 16)
+    end = head.find(b"end_header\n")
+    if not head.startswith(b"ply") or end < 0:
+        raise TexmorphError(f"{path}: not a PLY file (no 'ply' magic / 'end_header' in its first 64 KiB)")
+    return [ln[8:] for ln in head[:end].decode("ascii", errors="replace").splitlines() if ln.startswith("comment ")]
 
 
 def read_ply(path: str | os.PathLike, dtype: torch.dtype = torch.float32) -> Gaussians:

@@ -52,6 +52,7 @@ class Projected:
     conics: torch.Tensor  # [N, 3] inverse of cov2d, same layout
     depths: torch.Tensor  # [N] camera-space z (OpenCV, > 0 in front)
     valid: torch.Tensor  # [N] bool, z > near and a finite, positive-definite cov2d
+    compensation: torch.Tensor  # [N] sqrt(det(cov2d without low-pass) / det(cov2d)) (gsplat "antialiased")
 
 
 def _check_camera_mats(viewmat: torch.Tensor, K: torch.Tensor) -> None:
@@ -90,9 +91,11 @@ def project(means: torch.Tensor, covars: torch.Tensor, viewmat: torch.Tensor, K:
     det = a * c - b * b
     valid = valid & (det > 0) & torch.isfinite(det)
     det = torch.where(valid, det, torch.ones_like(det))
+    det_raw = (a - low_pass) * (c - low_pass) - b * b
+    comp = torch.sqrt(torch.clamp(det_raw / det, min=1e-20, max=1.0))
     conics = torch.stack([c / det, -b / det, a / det], -1)
     means2d = torch.stack([fx * u + cx, fy * v + cy], -1)
-    return Projected(means2d, torch.stack([a, b, c], -1), conics, tz, valid)
+    return Projected(means2d, torch.stack([a, b, c], -1), conics, tz, valid, comp)
 
 
 def pair_thresholds(opacities: torch.Tensor) -> torch.Tensor:

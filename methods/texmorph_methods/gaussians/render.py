@@ -19,9 +19,11 @@ from texmorph.types import Camera
 from .model import Gaussians, covariance_3d, eval_sh, num_sh_bases
 from .rasterize import DEFAULT_MAX_PAIRS, LOW_PASS, NEAR_PLANE, Projected, project, rasterize_fast
 
-__all__ = ["RenderOutput", "render", "camera_tensors", "gaussian_colors", "BACKENDS", "resolve_backend"]
+__all__ = ["RenderOutput", "render", "camera_tensors", "gaussian_colors", "BACKENDS", "RASTERIZE_MODES",
+           "resolve_backend"]
 
 BACKENDS = ("auto", "cpu", "reference", "gsplat")
+RASTERIZE_MODES = ("classic", "antialiased")  # gsplat's names; see docs/gaussians.md
 
 
 @dataclass(eq=False)
@@ -77,10 +79,15 @@ def _background(background: Sequence[float] | torch.Tensor, dtype, device) -> to
 
 def render(gaussians: Gaussians, camera: Camera, background: Sequence[float] | torch.Tensor = (1.0, 1.0, 1.0),
            sh_degree: int | None = None, backend: str = "auto",
-           max_pairs: int = DEFAULT_MAX_PAIRS) -> RenderOutput:
+           max_pairs: int = DEFAULT_MAX_PAIRS, rasterize_mode: str = "antialiased") -> RenderOutput:
     """Render ``gaussians`` from ``camera`` (differentiable).
 
     ``sh_degree`` (default: all stored) uses the first ``(sh_degree + 1)^2`` coefficients.
+    ``rasterize_mode`` as gsplat's: ``"antialiased"`` (Mip-Splatting's 2D filter: each
+    opacity is also scaled by ``Projected.compensation``, so a footprint thinner than a
+    pixel keeps its weight instead of growing; what every fitting preset trains with) or
+    ``"classic"`` (3DGS: the 0.3 px low-pass widens a footprint at full opacity; use it for
+    splats trained by the original 3DGS code).
 
     >>> from texmorph.types import Camera
     >>> g = Gaussians.random(200, seed=0)
@@ -92,10 +99,12 @@ def render(gaussians: Gaussians, camera: Camera, background: Sequence[float] | t
     if deg > gaussians.sh_degree or deg < 0:
         raise TexmorphError(f"render: sh_degree={deg} but the Gaussians store degree {gaussians.sh_degree} "
                             f"(use 0..{gaussians.sh_degree})")
+    if rasterize_mode not in RASTERIZE_MODES:
+        raise TexmorphError(f"Unknown rasterize_mode {rasterize_mode!r}. Available: {', '.join(RASTERIZE_MODES)}")
     be = resolve_backend(backend)
     bg = _background(background, gaussians.dtype, gaussians.device)
     if be == "gsplat":
-        return _render_gsplat(gaussians, camera, bg, deg)
+        return _render_gsplat(gaussians, camera, bg, deg, rasterize_mode)
     if gaussians.device.type != "cpu":
         raise TexmorphError(f"the {be!r} back end runs on the CPU; the Gaussians are on {gaussians.device}")
     viewmat, K = camera_tensors(camera, gaussians.dtype)
@@ -103,6 +112,8 @@ def render(gaussians: Gaussians, camera: Camera, background: Sequence[float] | t
     proj = project(gaussians.means, covars, viewmat, K, camera.width, camera.height)
     colors = gaussian_colors(gaussians, camera, deg)
     opac = gaussians.opacities
+    if rasterize_mode == "antialiased":
+        opac = opac * proj.compensation
     if be == "cpu":
         out = rasterize_fast(proj, colors, opac, bg, camera.width, camera.height, max_pairs=max_pairs)
     else:
@@ -119,7 +130,7 @@ def project_gaussians(gaussians: Gaussians, camera: Camera) -> Projected:
                    camera.width, camera.height)
 
 
-def _render_gsplat(g: Gaussians, camera: Camera, bg: torch.Tensor, deg: int) -> RenderOutput:
+def _render_gsplat(g: Gaussians, camera: Camera, bg: torch.Tensor, deg: int, mode: str) -> RenderOutput:
     """gsplat >= 1.0 ``rasterization`` (untested here: no CUDA on the development machine)."""
     import gsplat
 
@@ -133,7 +144,7 @@ def _render_gsplat(g: Gaussians, camera: Camera, bg: torch.Tensor, deg: int) -> 
         means=g.means, quats=g.quats, scales=g.scales, opacities=g.opacities, colors=g.sh[:, :k],
         viewmats=viewmat[None], Ks=K[None], width=camera.width, height=camera.height,
         near_plane=NEAR_PLANE, eps2d=LOW_PASS, sh_degree=deg, packed=False, render_mode="RGB+ED",
-        rasterize_mode="classic")
+        rasterize_mode=mode)
     alpha = alphas[0, ..., 0]
     rgb = colors[0, ..., :3] + (1.0 - alpha)[..., None] * bg  # no `backgrounds=`: D would be 4 here
     depth = colors[0, ..., 3]  # "ED": gsplat already divides by alpha.clamp(min=1e-10)
