@@ -73,11 +73,16 @@ def ply_comments(path: str | os.PathLike) -> list[str]:
     ``["texmorph 3D Gaussians (3DGS layout)", "rasterize_mode antialiased"]``)."""
     path = Path(path)
     with open(path, "rb") as f:
-        head = f.read(1 << 16)
-    end = head.find(b"end_header\n")
-    if not head.startswith(b"ply") or end < 0:
-        raise TexmorphError(f"{path}: not a PLY file (no 'ply' magic / 'end_header' in its first 64 KiB)")
-    return [ln[8:] for ln in head[:end].decode("ascii", errors="replace").splitlines() if ln.startswith("comment ")]
+        lines, _ = _header_lines(path, f.read(1 << 16))
+    return [ln[8:] for ln in lines if ln.startswith("comment ")]
+
+
+def _header_lines(path: Path, raw: bytes) -> tuple[list[str], int]:
+    """(header lines, offset of the binary body) of a PLY whose first bytes are ``raw``."""
+    end = raw.find(b"end_header\n")
+    if not raw.startswith(b"ply") or end < 0:
+        raise TexmorphError(f"{path}: not a PLY file (no 'ply' magic / 'end_header')")
+    return raw[:end].decode("ascii", errors="replace").splitlines(), end + len(b"end_header\n")
 
 
 def read_ply(path: str | os.PathLike, dtype: torch.dtype = torch.float32) -> Gaussians:
@@ -85,10 +90,7 @@ def read_ply(path: str | os.PathLike, dtype: torch.dtype = torch.float32) -> Gau
     ``vertex`` are ignored). Raises :class:`TexmorphError` saying which property is missing."""
     path = Path(path)
     raw = path.read_bytes()
-    end = raw.find(b"end_header\n")
-    if not raw.startswith(b"ply") or end < 0:
-        raise TexmorphError(f"{path}: not a PLY file (no 'ply' magic / 'end_header')")
-    lines = raw[:end].decode("ascii", errors="replace").splitlines()
+    lines, body = _header_lines(path, raw)
     fmt, elements, current = None, [], None
     for ln in lines:
         parts = ln.split()
@@ -119,7 +121,7 @@ def read_ply(path: str | os.PathLike, dtype: torch.dtype = torch.float32) -> Gau
         raise TexmorphError(f"{path}: list properties in 'vertex' are not supported")
     endian = "<" if fmt == "binary_little_endian" else ">"
     dt = np.dtype([(nm, endian + t) for t, nm in vert["props"]])
-    rec = np.frombuffer(raw, dtype=dt, count=vert["count"], offset=end + len(b"end_header\n"))
+    rec = np.frombuffer(raw, dtype=dt, count=vert["count"], offset=body)
     have = set(dt.names)
     n_rest = len([nm for nm in dt.names if nm.startswith("f_rest_")])
     if n_rest % 3:
