@@ -65,6 +65,20 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--no-progress", action="store_true", help="no progress bars")
     data_arg(e)
 
+    mo = sub.add_parser("morph", help="morph two objects of your own: orbit-and-morph MP4, frames, per-t PLYs")
+    mo.add_argument("source", help="capture folder, mesh file, GSO folder, photo folder or procedural:CATEGORY[:SEED]")
+    mo.add_argument("target", help="the same kinds as SOURCE")
+    mo.add_argument("--out", required=True, help="folder to write (morph.mp4, frames/, geometry/, gaussians/)")
+    mo.add_argument("--method", default="semmorph3d", help="a multiview method id (default: semmorph3d)")
+    mo.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a method config field (repeatable)")
+    mo.add_argument("--frames", type=int, default=96, help="video frames: one orbit while t goes 0 -> 1 (default 96)")
+    mo.add_argument("--size", type=int, default=256, help="video frame size in pixels (default 256)")
+    mo.add_argument("--steps", type=int, default=11, help="times at which PLYs and the strip are written (default 11)")
+    mo.add_argument("--fps", type=int, default=24)
+    mo.add_argument("--no-progress", action="store_true", help="no progress bars")
+    data_arg(mo)
+
     x = sub.add_parser("export", help="write a split in the public layout for third-party methods")
     x.add_argument("--split", required=True)
     x.add_argument("--out", required=True, help="new folder to write")
@@ -87,6 +101,8 @@ def _parser() -> argparse.ArgumentParser:
     tm.add_argument("method")
     tm.add_argument("--split", default="test", help="split to try it on (default: test)")
     tm.add_argument("--pair", help="pair id (default: the split's first)")
+    tm.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a field of the method's config (repeatable)")
     data_arg(tm)
 
     # Commands that plugin packages contribute (entry-point group texmorph.commands), e.g.
@@ -349,6 +365,31 @@ def cmd_score(args: argparse.Namespace) -> int:
     return EXIT_PAIR_FAILED if score.failed else EXIT_OK
 
 
+def cmd_morph(args: argparse.Namespace) -> int:
+    from .morph import resolve_captures, run_morph
+    from .registry import registry
+    from .splits import data_dir
+
+    spec = registry.method(args.method)
+    config = spec.make_config(_overrides(args.set))
+    if args.frames < 2 or args.size < 8 or args.steps < 2:
+        raise TexmorphError(f"need --frames >= 2, --size >= 8 and --steps >= 2, got {args.frames}, {args.size}, "
+                            f"{args.steps}")
+    bar, cb = _progress_bar("prepare inputs")
+    try:
+        a, b = resolve_captures(args.source, args.target, data_dir(args.data_dir), cb)
+    finally:
+        bar.close()
+    doc = run_morph(spec, config, a, b, Path(args.out), frames=args.frames, size=args.size, steps=args.steps,
+                    fps=args.fps, show_progress=not args.no_progress,
+                    inputs_desc={"source": args.source, "target": args.target})
+    print(f"morph {args.source} -> {args.target} with {spec.id}: prepared in {doc['prepare_seconds']:.1f} s")
+    for k, v in doc["written"].items():
+        print(f"  {k}: {v}")
+    print(f"  {Path(args.out) / 'morph.json'}")
+    return EXIT_OK
+
+
 def cmd_test_method(args: argparse.Namespace) -> int:
     from .conformance import check_method
     from .registry import registry
@@ -357,7 +398,7 @@ def cmd_test_method(args: argparse.Namespace) -> int:
     split = _load_split(args.split, args.data_dir)
     print(f"texmorph test-method {spec.id} ({spec.track}, v{spec.version}) on {split.id}")
     marks = {"pass": "PASS", "warn": "WARN", "fail": "FAIL"}
-    checks = check_method(spec, split, args.pair,
+    checks = check_method(spec, split, args.pair, overrides=_overrides(args.set),
                           report=lambda c: print(f"  {marks[c.status]}  {c.name}" + (f": {c.detail}" if c.detail else "")))
     failed = [c for c in checks if c.status == "fail"]
     print(f"{len(checks) - len(failed)}/{len(checks)} checks passed without failure"
@@ -378,7 +419,7 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
 
 
 COMMANDS = {"ls": cmd_ls, "build": cmd_build, "show": cmd_show, "eval": cmd_eval, "export": cmd_export, "score": cmd_score,
-            "validate": cmd_validate, "test-method": cmd_test_method,
+            "validate": cmd_validate, "test-method": cmd_test_method, "morph": cmd_morph,
             "leaderboard": cmd_leaderboard}
 
 

@@ -50,7 +50,8 @@ def _orbit(camera: Camera, degrees: float) -> Camera:
 
 
 def check_method(spec: MethodSpec, split: Split, pair_id: str | None = None,
-                 report: Callable[[Check], None] | None = None) -> list[Check]:
+                 report: Callable[[Check], None] | None = None,
+                 overrides: dict[str, str] | None = None) -> list[Check]:
     checks: list[Check] = []
 
     def add(name: str, ok: bool | None, detail: str = "", warn: bool = False) -> bool:
@@ -61,13 +62,14 @@ def check_method(spec: MethodSpec, split: Split, pair_id: str | None = None,
             report(c)
         return bool(ok)
 
+    what = "the default config" if not overrides else f"its config with {overrides}"
     try:
-        config = spec.make_config()
+        config = spec.make_config(overrides)
         impl = spec.build(config)
     except Exception as e:
-        add("spec builds its implementation with the default config", False, f"{type(e).__name__}: {e}")
+        add(f"spec builds its implementation with {what}", False, f"{type(e).__name__}: {e}")
         return checks
-    add("spec builds its implementation with the default config", True, spec.implementation)
+    add(f"spec builds its implementation with {what}", True, spec.implementation)
     pair = split.pair(pair_id) if pair_id else split.pairs[0]
     inputs = MethodInputs.for_pair(spec, pair, split.resolution, split.background)
     t0 = time.perf_counter()

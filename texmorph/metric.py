@@ -15,6 +15,7 @@ The benchmark value is the macro mean over pairs (``aggregation="mean"``).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Callable, Mapping
 
 import numpy as np
@@ -27,7 +28,7 @@ __all__ = ["MetricSpec", "ViewData", "PairData", "PairCost", "NEEDS", "SCOPES"]
 #: (the value is then absent, never invented). ``endpoints``: both GA and GB at the view;
 #: ``endpoint``: at least one of them (real captures have ground truth of one object only,
 #: at that object's own held-out photos).
-NEEDS = ("frames", "endpoints", "endpoint", "cost", "geometry", "parts", "mesh")
+NEEDS = ("frames", "endpoints", "endpoint", "cost", "geometry", "parts", "mesh", "correspondence")
 SCOPES = ("view", "pair")
 AGGREGATIONS = ("mean",)
 
@@ -171,8 +172,35 @@ class PairCost:
 
 @dataclass
 class PairData:
-    """All views of one pair plus its cost; what ``scope="pair"`` metrics receive."""
+    """All views of one pair plus its cost and optional outputs; what ``scope="pair"``
+    metrics receive.
+
+    ``geometry`` maps a frame index k to the submitted ``geometry/<k>.ply`` (only those
+    present); ``correspondence`` is the submitted ``correspondence.npz``; the ground-truth
+    meshes and part labels of A and B are given where the split has them.
+    """
 
     pair_id: str
     views: list[ViewData]
     cost: PairCost = field(default_factory=PairCost)
+    times: tuple[float, ...] = ()
+    geometry: dict[int, Path] = field(default_factory=dict)
+    correspondence: Path | None = None
+    source_mesh: Path | None = None
+    target_mesh: Path | None = None
+    source_parts: Path | None = None
+    target_parts: Path | None = None
+
+    def provides(self, needs: tuple[str, ...]) -> bool:
+        """Whether this pair has what a pair-scope metric with these ``needs`` requires."""
+        if "cost" in needs and self.cost.seconds is None and self.cost.peak_memory_mb is None:
+            return False
+        if "geometry" in needs and not self.geometry:
+            return False
+        if "mesh" in needs and (self.source_mesh is None or self.target_mesh is None):
+            return False
+        if "parts" in needs and (self.source_parts is None or self.target_parts is None):
+            return False
+        if "correspondence" in needs and self.correspondence is None:
+            return False
+        return True

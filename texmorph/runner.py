@@ -125,6 +125,10 @@ def render_pair(impl: Any, spec: MethodSpec, split: Split, pair_id: str, dest: P
         if hasattr(impl, "export_geometry") and "geometry" in spec.outputs:
             for k, t in enumerate(split.times):
                 impl.export_geometry(float(t), partial / "geometry" / f"{k:03d}.ply")
+        if hasattr(impl, "correspondence") and "correspondence" in spec.outputs:
+            arrays = {k: np.asarray(v) for k, v in impl.correspondence().items()}
+            with open(partial / "correspondence.npz", "wb") as f:
+                np.savez_compressed(f, **arrays)
         if dest.exists():
             shutil.rmtree(dest)
         os.replace(partial, dest)
@@ -252,6 +256,8 @@ def evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Metr
                     render_pair(impl, spec, split, pid, pred / pid, tick)
                 st = {"status": "ok", "seconds": time.perf_counter() - t0, "peak_memory_mb": mem.peak_mb,
                       "device": _device_of(impl)}
+                if callable(getattr(impl, "summary", None)):
+                    st["report"] = _jsonable(impl.summary())
             except (KeyboardInterrupt, SystemExit):
                 raise
             except Exception as e:
@@ -282,14 +288,21 @@ def evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Metr
     finally:
         sbar.close()
     devices = sorted({c.device for c in costs.values() if c.device}) or ["cpu"]
+    reports = {p: statuses[p]["report"] for p in ok if "report" in statuses[p]}
     doc = build_results(split, manifest(), score, predictions_sha256(pred), config=config_dict,
-                        device=", ".join(devices))
+                        device=", ".join(devices), extra={"method_reports": reports} if reports else None)
     res_path = root / "results.json"
     status = write_results(res_path, doc, keep_previous=True)
     from .sheets import write_sheets
 
     sheets = write_sheets(pred, split, ok, root / "sheets")
     return EvalOutcome(doc, res_path, sheets, score.failed, resumed, status)
+
+
+def _jsonable(x: Any) -> Any:
+    """A method's report as plain JSON (numpy scalars and tuples converted; NaN and inf as None)."""
+    return json.loads(json.dumps(x, default=lambda o: o.item() if hasattr(o, "item") else str(o)),
+                      parse_constant=lambda c: None)
 
 
 def _hardware() -> str:

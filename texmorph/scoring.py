@@ -23,7 +23,7 @@ from .metric import MetricSpec, PairCost, PairData, ViewData
 from .types import Pair, Split
 from .validate import frame_name
 
-__all__ = ["score_predictions", "score_pair", "ScoreResult", "load_view", "predictions_sha256", "aggregate"]
+__all__ = ["score_predictions", "score_pair", "pair_data", "ScoreResult", "load_view", "predictions_sha256", "aggregate"]
 
 ProgressFn = Callable[[int, int, str], None]
 
@@ -48,6 +48,16 @@ def load_view(pred_dir: Path, split: Split, pair: Pair, camera_id: str,
     ga = read_rgba(pair.gt_source[camera_id]) if camera_id in pair.gt_source else None
     gb = read_rgba(pair.gt_target[camera_id]) if camera_id in pair.gt_target else None
     return ViewData(frames, ga, gb, split.times, split.background, pair.id, camera_id)
+
+
+def pair_data(pred_dir: Path, split: Split, pair: Pair, views: list[ViewData],
+              cost: PairCost | None = None) -> PairData:
+    """What pair-scope metrics see: the views, the cost, the optional outputs, the GT meshes."""
+    geo_dir = Path(pred_dir) / pair.id / "geometry"
+    geometry = {k: p for k in range(split.K) if (p := geo_dir / f"{k:03d}.ply").is_file()}
+    corr = Path(pred_dir) / pair.id / "correspondence.npz"
+    return PairData(pair.id, views, cost or PairCost(), tuple(split.times), geometry, corr if corr.is_file() else None,
+                    pair.source.mesh_path, pair.target.mesh_path, pair.source.parts_path, pair.target.parts_path)
 
 
 def _group(specs: Iterable[MetricSpec]) -> dict[str, list[MetricSpec]]:
@@ -99,8 +109,10 @@ def score_pair(pred_dir: Path, split: Split, pair: Pair, specs: list[MetricSpec]
         if f is not None:
             values[mid] = f
     if pair_groups:
-        pdata = PairData(pair.id, views, cost or PairCost())
+        pdata = pair_data(pred_dir, split, pair, views, cost)
         for compute, ss in pair_groups.items():
+            if not pdata.provides(ss[0].needs):
+                continue  # e.g. no geometry submitted, or no part labels in this split
             out = fns[compute](pdata)
             for s in ss:
                 f = _finite(out.get(s.id))

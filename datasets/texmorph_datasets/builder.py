@@ -83,7 +83,10 @@ def _object_descriptor(obj: Any) -> dict[str, Any]:
         from .shapes import generator_version
 
         version = generator_version(obj.category)
-        return {"kind": "synthetic", "category": obj.category, "seed": obj.seed, "generator_version": version}
+        doc = {"kind": "synthetic", "category": obj.category, "seed": obj.seed, "generator_version": version}
+        if obj.yaw_deg:
+            doc["yaw_deg"] = obj.yaw_deg
+        return doc
     if isinstance(obj, ScanRecipe):
         from .scan import LOADER_VERSION, content_hash, find_mesh
 
@@ -136,6 +139,14 @@ def _load_object(obj: Any):
         shape = make(obj.category, obj.seed)
         meta = {"object": obj.id, "category": obj.category, "seed": obj.seed, "kind": "synthetic",
                 "generator": shape.generator, "generator_version": shape.generator_version, "licence": LICENCE}
+        if obj.yaw_deg:
+            import numpy as np
+
+            a = np.radians(obj.yaw_deg)
+            rot = np.eye(4)
+            rot[:2, :2] = [[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]
+            shape.mesh.apply_transform(rot)  # the GT mesh, renders and parts turn together
+            meta["yaw_deg"] = obj.yaw_deg
         return shape.mesh, shape, meta
     from .scan import load_textured_mesh
 
@@ -383,6 +394,7 @@ def write_split(recipe: SplitRecipe, out: Path, pairs: Sequence[Any], jobs_by_id
         "format_version": 1,
         "id": recipe.id,
         "description": recipe.description,
+        **({} if recipe.aligned else {"aligned": False}),  # absent: aligned (the manifests of earlier splits)
         "times": list(recipe.times),
         "resolution": list(recipe.resolution),
         "background": [1.0, 1.0, 1.0],

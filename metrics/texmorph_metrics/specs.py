@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from texmorph.metric import MetricSpec
 
-__all__ = ["STRUCTURE", "COLOUR", "EDGES", "FIDELITY", "GHOSTING", "COST", "ALL"]
+__all__ = ["STRUCTURE", "COLOUR", "EDGES", "FIDELITY", "GHOSTING", "COST", "GEOMETRY", "ALL"]
 
 _PKG = "texmorph_metrics"
 #: Metrics of the frames alone (computable on phone pairs, which lack ground truth at most cameras).
@@ -81,4 +81,33 @@ COST: tuple[MetricSpec, ...] = (
                unit="MB"),
 )
 
-ALL: tuple[MetricSpec, ...] = STRUCTURE + COLOUR + EDGES + FIDELITY + GHOSTING + COST
+_CHAMFER = f"{_PKG}.geometry3d:chamfer_endpoints"
+_PARTS = f"{_PKG}.geometry3d:part_transfer"
+GEOMETRY: tuple[MetricSpec, ...] = (
+    MetricSpec(id="chamfer_endpoints", version="1", higher_is_better=False,
+               description="Chamfer distance of the exported geometry at t=0 / t=1 to A's / B's ground-truth mesh "
+                           "(mean of the two; object-radius units)",
+               compute=_CHAMFER, scope="pair", needs=("geometry", "mesh"), label="CD₀₁", latex=r"CD$_{01}$",
+               fmt=".4f"),
+    MetricSpec(id="chamfer_t0", version="1", higher_is_better=False,
+               description="Chamfer distance of the exported geometry at t=0 to A's ground-truth mesh",
+               compute=_CHAMFER, scope="pair", needs=("geometry", "mesh"), label="CD₀", latex=r"CD$_0$", fmt=".4f"),
+    MetricSpec(id="chamfer_t1", version="1", higher_is_better=False,
+               description="Chamfer distance of the exported geometry at t=1 to B's ground-truth mesh",
+               compute=_CHAMFER, scope="pair", needs=("geometry", "mesh"), label="CD₁", latex=r"CD$_1$", fmt=".4f"),
+    MetricSpec(id="part_transfer", version="1", higher_is_better=True,
+               description="Fraction of source points the correspondence sends to the target part of the same name",
+               compute=_PARTS, scope="pair", needs=("correspondence", "mesh", "parts"), label="Parts",
+               latex=r"Parts", fmt=".3f"),
+    MetricSpec(id="part_transfer_floor", version="1", higher_is_better=True,
+               description="part_transfer of the identity map (nearest target part at the same position): the floor "
+                           "a correspondence must beat",
+               compute=_PARTS, scope="pair", needs=("correspondence", "mesh", "parts"), label="Parts floor",
+               latex=r"Parts$_\mathrm{id}$", fmt=".3f"),
+    MetricSpec(id="part_transfer_margin", version="1", higher_is_better=True,
+               description="part_transfer minus part_transfer_floor",
+               compute=_PARTS, scope="pair", needs=("correspondence", "mesh", "parts"), label="Parts margin",
+               latex=r"Parts$_\Delta$", fmt="+.3f"),
+)
+
+ALL: tuple[MetricSpec, ...] = STRUCTURE + COLOUR + EDGES + FIDELITY + GHOSTING + COST + GEOMETRY
