@@ -1,0 +1,140 @@
+"""SemMorph3D's costs and the hybrid graph's effect, on the fitted objects of a split.
+
+    .venv/bin/python benchmarks/bench_semmorph3d.py [--split mini] [--pair dog-cow] [--threads 2]
+
+Prints, for the pair's two fitted objects (fits must be cached, e.g. by one `texmorph eval`):
+
+* scaffold costs: each extractor's time and chamfer distance to the ground-truth mesh
+  (object-radius units), watertightness and Euler characteristic, at 2000 vertices;
+* the hybrid graph: k-NN edges added and rejected as shortcuts, and how much rejecting
+  them changes the geodesic matrix (share of vertex pairs whose distance changes by more
+  than 5 %), against mesh-only geodesics;
+* one training step split into its parts (features + Pi, flow, ARAP path, geodesic term,
+  backward), measured against each other in the same process;
+* rendering one frame of the morph.
+
+Figures depend on the machine's load: compare the rows of one run, not runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+
+import numpy as np
+import torch
+
+
+def _timed(fn, repeat: int = 5) -> float:
+    fn()
+    t0 = time.perf_counter()
+    for _ in range(repeat):
+        fn()
+    return (time.perf_counter() - t0) / repeat
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--split", default="mini")
+    ap.add_argument("--pair", default="dog-cow")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--skip-extractors", action="store_true", help="only the default (density) extractor")
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+
+    from texmorph.splits import load_split
+    from texmorph_methods.gaussians.fitting import PRESETS, fit_cached
+    from texmorph_methods.geometry.extract import EXTRACTORS, extract_mesh
+    from texmorph_methods.geometry.graph import geodesics, hybrid_graph, mesh_graph
+    from texmorph_methods.geometry.mesh import chamfer, load_mesh, sample_surface
+    from texmorph_methods.semmorph3d.losses import alignment, arap_path, geodesic_distortion
+    from texmorph_methods.semmorph3d.scaffold import build_scaffold
+    from texmorph_methods.semmorph3d.spec import SemMorphConfig
+    from texmorph_methods.semmorph3d.train import MorphNets, _pis, _Side
+
+    split = load_split(args.split)
+    pair = split.pair(args.pair)
+    cfg = SemMorphConfig()
+    print(f"pair {pair.id} of {split.id}, {torch.get_num_threads()} threads")
+    scaffolds = []
+    for role, cap in (("A", pair.source), ("B", pair.target)):
+        g = fit_cached(cap, PRESETS[cfg.fit_preset], progress=False)
+        gt = load_mesh(cap.mesh_path)
+        radius = float(np.linalg.norm(gt.vertices, axis=1).max())
+        gs, _ = sample_surface(gt, 20000, 0)
+        for method in (("density",) if args.skip_extractors else EXTRACTORS):
+            res = extract_mesh(g, method, cfg.mesh_vertices, cfg.mesh_resolution, list(cap.cameras))
+            ps, _ = sample_surface(res.mesh, 20000, 1)
+            print(f"  {role} {cap.meta.get('object', '?'):12s} {method:8s} {res.seconds:6.2f} s  chamfer "
+                  f"{chamfer(ps, gs) / radius:.4f}  watertight {res.mesh.is_watertight()}  "
+                  f"euler {res.mesh.euler_number()}  ({res.full.n_vertices} -> {res.mesh.n_vertices} vertices)")
+        sc = build_scaffold(g, list(cap.cameras), cfg)
+        v, f = sc.vertices, sc.faces
+        t0 = time.perf_counter()
+        kept = hybrid_graph(v, f, k=cfg.knn)
+        t_graph = time.perf_counter() - t0
+        leaky = hybrid_graph(v, f, k=cfg.knn, reject_shortcuts=False)
+        t0 = time.perf_counter()
+        d_kept = geodesics(kept, np.float64)
+        t_geo = time.perf_counter() - t0
+        d_leaky = geodesics(leaky, np.float64)
+        d_mesh = geodesics(mesh_graph(v, f), np.float64)
+        off = ~np.eye(len(v), dtype=bool)
+        changed = np.abs(d_leaky - d_kept)[off] > 0.05 * d_kept[off]
+        print(f"  {role} hybrid graph: {kept.n_mesh_edges} mesh edges, {kept.n_knn_added} k-NN edges kept, "
+              f"{kept.n_knn_rejected} rejected as shortcuts; graph {t_graph:.2f} s, all-pairs Dijkstra {t_geo:.2f} s")
+        print(f"  {role} without the rejection {100 * changed.mean():.2f} % of vertex pairs get >5 % shorter; "
+              f"k-NN edges shorten mesh paths by {100 * np.median(1 - d_kept[off] / d_mesh[off]):.1f} % (median)")
+        scaffolds.append(sc)
+
+    a, b = _Side.of(scaffolds[0]), _Side.of(scaffolds[1])
+    nets = MorphNets(cfg.hidden, cfg.layers)
+    rows = torch.randperm(a.v.shape[0])[:cfg.geo_rows]
+    times = [0.0, 0.3, 0.6, 0.85, 1.0]
+
+    def features():
+        return _pis(nets, a, b, cfg.sigma)
+
+    def step():
+        pi, pr = _pis(nets, a, b, cfg.sigma)
+        disp = pi @ b.v - a.v
+        states = [a.v] + [nets.flow(a.v, disp, t, a.adj) for t in times[1:]]
+        loss = cfg.lambda_align * (alignment(states[-1], pi, b.v) + ((b.v - pr @ states[-1]) ** 2).sum(-1).mean()) \
+            + arap_path(states, times, a.arap_edges) + geodesic_distortion(pi, a.geo, b.geo, rows)
+        loss.backward()
+
+    with torch.no_grad():
+        pi, _ = features()
+        disp = pi @ b.v - a.v
+        st = [a.v] + [nets.flow(a.v, disp, t, a.adj) for t in times[1:]]
+    t_feat = _timed(lambda: features())
+    t_flow = _timed(lambda: [nets.flow(a.v, disp, t, a.adj) for t in times[1:]])
+    t_arap = _timed(lambda: arap_path(st, times, a.arap_edges))
+    t_geo = _timed(lambda: geodesic_distortion(pi, a.geo, b.geo, rows))
+    t_step = _timed(step)
+    print(f"  one training step ({len(times) - 2} intermediate times, {a.v.shape[0]}x{b.v.shape[0]} Pi): "
+          f"{t_step * 1000:.0f} ms forward + backward; forward parts: features + Pi {t_feat * 1000:.0f} ms, "
+          f"flow x{len(times) - 1} {t_flow * 1000:.0f} ms, ARAP path {t_arap * 1000:.0f} ms, "
+          f"geodesic term ({cfg.geo_rows} rows) {t_geo * 1000:.0f} ms")
+
+    from texmorph.method import MethodInputs
+    from texmorph.registry import registry
+
+    spec = registry.method("semmorph3d")
+    impl = spec.build(dataclasses.replace(cfg, iterations=20, colour_iterations=20))
+    import tempfile
+    from pathlib import Path
+
+    with tempfile.TemporaryDirectory() as work:
+        impl.prepare(MethodInputs.for_pair(spec, pair, split.resolution, split.background), Path(work),
+                     lambda *x: None)
+    cam = next(iter(pair.cameras.values()))
+    t_build = _timed(lambda: (impl._cache.clear(), impl.gaussians_at(0.5)))
+    t_frame = _timed(lambda: impl.render(cam, 0.5))
+    print(f"  render at t = 0.5 ({impl.gaussians_at(0.5).n} Gaussians, {cam.width}x{cam.height}): Gaussians at t "
+          f"{t_build * 1000:.0f} ms, a frame {t_frame * 1000:.0f} ms (cached state)")
+
+
+if __name__ == "__main__":
+    main()

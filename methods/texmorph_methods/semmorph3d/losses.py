@@ -1,0 +1,74 @@
+"""The losses of SemMorph3D (paper Eqs. 5-9), each a plain function of tensors.
+
+Where the paper writes a sum (a squared Frobenius norm), these take the mean over the
+same terms, so that a weight does not depend on the mesh size; docs/semmorph3d.md lists
+this with the other choices.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import torch
+
+from texmorph.errors import TexmorphError
+
+from ..geometry.arap import arap_energy
+
+__all__ = ["geodesic_distortion", "arap_path", "texture_smoothness", "alignment", "SMOOTH_EPS"]
+
+#: The constant of Eq. 7 ("a small constant 1e-5 to ensure numerical stability").
+SMOOTH_EPS = 1e-5
+
+
+def geodesic_distortion(pi: torch.Tensor, d_source: torch.Tensor, d_target: torch.Tensor,
+                        rows: torch.Tensor | None = None) -> torch.Tensor:
+    """Eq. 5: ``mean((Pi D_T Pi^T - D_S)^2)`` over the ``rows x rows`` block (all rows if None).
+
+    ``pi [n, m]``, ``d_source [n, n]``, ``d_target [m, m]``; ``rows [s]`` a subset of
+    source vertices (the same subset of rows and columns: an unbiased estimate of the full
+    mean at ``s^2 / n^2`` of its cost).
+    """
+    n, m = pi.shape
+    if d_source.shape != (n, n) or d_target.shape != (m, m):
+        raise TexmorphError(f"geodesic_distortion: Pi is {[n, m]}, so D_S must be {[n, n]} and D_T {[m, m]}; got "
+                            f"{list(d_source.shape)} and {list(d_target.shape)}")
+    if rows is not None:
+        pi = pi[rows]
+        d_source = d_source[rows][:, rows]
+    g = pi @ d_target @ pi.T
+    return ((g - d_source) ** 2).mean()
+
+
+def arap_path(states: Sequence[torch.Tensor], times: Sequence[float], edges: torch.Tensor,
+              weights: torch.Tensor | None = None) -> torch.Tensor:
+    """Eq. 6 as a path energy: ``sum_k E_arap(X(t_k), X(t_k+1)) / (t_k+1 - t_k)`` over the
+    sampled times ``0 = t_0 < ... < t_T = 1``.
+
+    Dividing each step by its length makes the sum a discretisation of
+    ``integral |dX/dt|^2_arap dt``: the same value for any number of samples along a
+    uniform path, so adding time samples later in training does not change the loss' scale.
+    """
+    if len(states) != len(times) or len(states) < 2:
+        raise TexmorphError(f"arap_path: need as many states as times (at least 2), got {len(states)} and {len(times)}")
+    x = torch.stack(list(states[:-1]))
+    y = torch.stack(list(states[1:]))
+    dt = torch.as_tensor([b - a for a, b in zip(times[:-1], times[1:])], dtype=x.dtype)
+    if (dt <= 0).any():
+        raise TexmorphError(f"arap_path: times must increase, got {list(times)}")
+    return (arap_energy(x, y, edges, weights) / dt).sum()
+
+
+def texture_smoothness(colours: torch.Tensor, edges: torch.Tensor, geodesic: torch.Tensor) -> torch.Tensor:
+    """Eq. 7: ``mean over mesh edges (i, j) of |C_i - C_j|^2 / (D_g(i, j) + 1e-5)``.
+
+    ``colours [..., V, 3]``, ``edges [E, 2]``, ``geodesic [E]`` (the geodesic distance of
+    each edge's ends, in object units).
+    """
+    diff = colours[..., edges[:, 0], :] - colours[..., edges[:, 1], :]
+    return ((diff ** 2).sum(-1) / (geodesic + SMOOTH_EPS)).mean()
+
+
+def alignment(v_end: torch.Tensor, pi: torch.Tensor, v_target: torch.Tensor) -> torch.Tensor:
+    """Eq. 8: ``mean_i |V_S(1)_i - (Pi V_T)_i|^2``."""
+    return ((v_end - pi @ v_target) ** 2).sum(-1).mean()

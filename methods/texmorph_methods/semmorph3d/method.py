@@ -1,0 +1,372 @@
+"""SemMorph3D behind texmorph's Method interface (and all its variants: one class, config
+switches).
+
+``prepare`` runs, per pair: the two Gaussian fits (cached per object), the two scaffolds
+(base mesh, graph, geodesics; cached per fit), the binding of each object's Gaussians to
+its scaffold, the training of the correspondence and the flow, and the colour paths.
+``render(camera, t)`` builds the Gaussians at t and renders them through the engine;
+``export_geometry(t, path)`` writes the morphed mesh with vertex colours,
+``export_gaussians(t, path)`` a 3DGS PLY, ``correspondence()`` where each source vertex goes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from texmorph import Camera, MethodInputs, MethodSpec, TexmorphError
+
+from ..gaussians.model import SH_C0, Gaussians, rgb_to_sh
+from ..geometry.mesh import Mesh, closest_points
+from .appearance import ColourPath, canonical_colours, vertex_weights_filled
+from .binding import Binding, bind, face_frames, quat_multiply, rotmat_to_quat
+from .scaffold import Scaffold, build_scaffold
+from .train import TRAIN_FIELDS, TRAIN_VERSION, Trajectory, load_networks, save_networks, train_pair
+
+__all__ = ["SemMorph3D", "check_config"]
+
+def check_config(cfg: Any) -> None:
+    """What the config record cannot check without importing the engine: the fit preset."""
+    from ..gaussians.fitting import PRESETS
+
+    if cfg.fit_preset not in PRESETS:
+        raise TexmorphError(f"semmorph3d: unknown fit_preset {cfg.fit_preset!r}. Available: {', '.join(PRESETS)}")
+
+
+@dataclass(eq=False)
+class _Anchored:
+    """One object's Gaussians bound to its scaffold."""
+
+    g: Gaussians
+    scaffold: Scaffold
+    binding: Binding | None  # mesh anchor
+    node: torch.Tensor | None  # [N] nearest scaffold point (point anchor)
+    node_offset: torch.Tensor | None  # [N, 3]
+    weights: torch.Tensor  # sparse [V, N]: Gaussians -> vertex colours
+
+    @classmethod
+    def of(cls, g: Gaussians, sc: Scaffold) -> "_Anchored":
+        """Bind ``g`` to ``sc``. Vertex colours average the bound Gaussians weighted by opacity:
+        a faint Gaussian inside the object (its colour is whatever the fit left there) must
+        not set the colour of the surface around it."""
+        mu = g.means.detach().double().numpy()
+        op = g.opacities.detach().float()
+        if sc.faces is not None:
+            b = bind(sc.mesh, mu)
+            w = vertex_weights_filled(b.vertex_weights(sc.n, op), sc.vertices, mu, np.nonzero(op.numpy() > 0.5)[0])
+            return cls(g, sc, b, None, None, w)
+        from scipy.spatial import cKDTree
+
+        _, nn = cKDTree(sc.vertices).query(mu, k=1)
+        node = torch.as_tensor(nn, dtype=torch.int64)
+        off = torch.as_tensor(mu - sc.vertices[nn], dtype=torch.float32)
+        tot = torch.zeros(sc.n).index_add_(0, node, op)
+        w = torch.sparse_coo_tensor(torch.stack([node, torch.arange(len(nn))]), op / tot[node].clamp_min(1e-12),
+                                    (sc.n, len(nn)), check_invariants=True)
+        return cls(g, sc, None, node, off, vertex_weights_filled(w.coalesce(), sc.vertices, mu,
+                                                                  np.nonzero(op.numpy() > 0.5)[0]))
+
+    def means(self, vertices: torch.Tensor) -> torch.Tensor:
+        if self.binding is not None:
+            return self.binding.positions(vertices)
+        return vertices[self.node] + self.node_offset
+
+    def rotations(self, vertices: torch.Tensor, rest: torch.Tensor) -> torch.Tensor:
+        """Quaternions with each Gaussian's rotation carried by its face's rotation from ``rest``."""
+        if self.binding is None:
+            return self.g.quats
+        fr = face_frames(vertices, self.binding.faces)[self.binding.face]
+        f0 = face_frames(rest, self.binding.faces)[self.binding.face]
+        q = rotmat_to_quat(fr @ f0.transpose(-1, -2))
+        return quat_multiply(q, self.g.quats / self.g.quats.norm(dim=1, keepdim=True))
+
+    def vertex_colours(self, colours: torch.Tensor) -> torch.Tensor:
+        return torch.sparse.mm(self.weights, colours)
+
+
+def _smoothstep(x: torch.Tensor) -> torch.Tensor:
+    x = x.clamp(0, 1)
+    return x * x * (3 - 2 * x)
+
+
+def _axis_matched(log_a: torch.Tensor, log_b: torch.Tensor) -> torch.Tensor:
+    """B's log-scales assigned to A's axes by rank (A's flattest axis gets B's flattest scale)."""
+    order = torch.argsort(log_a, dim=1)
+    out = torch.empty_like(log_a)
+    out.scatter_(1, order, torch.sort(log_b, dim=1).values)
+    return out
+
+
+class SemMorph3D:
+    def __init__(self, spec: MethodSpec, config: Any):
+        check_config(config)
+        self.spec, self.config = spec, config
+        self.stage_seconds: dict[str, float] = {}
+        self.device = "cpu"
+        self._cache: dict[float, Gaussians] = {}  # the Gaussians at the last few t (runners go camera by camera)
+
+    # --- prepare ---------------------------------------------------------------------
+    def prepare(self, inputs: MethodInputs, workdir: Path, progress: Any) -> None:
+        from ..gaussians.fitting import PRESETS, cache_path, default_cache_dir, fit_cached
+        from ..gaussians.render import resolve_backend
+
+        cfg = self.config
+        if inputs.source is None or inputs.target is None:
+            raise TexmorphError(f"method {self.spec.id!r} needs the input views of both objects")
+        self._cache = {}
+        self.stage_seconds = {}
+        self.background = tuple(inputs.background)
+        fcfg = dataclasses.replace(PRESETS[cfg.fit_preset], background=tuple(inputs.background))
+        self.device = "cuda" if resolve_backend(fcfg.backend) == "gsplat" else "cpu"
+        fits, fit_ids = [], []
+        for name, cap in (("fit_a", inputs.source), ("fit_b", inputs.target)):
+            progress(0, 1, f"{name}: Gaussian fit ({cfg.fit_preset}, cached per object)")
+            t0 = time.perf_counter()
+            fits.append(fit_cached(cap, fcfg, progress=False))
+            fit_ids.append(cache_path(cap, fcfg).stem)
+            self.stage_seconds[name] = time.perf_counter() - t0
+        sc_dir = default_cache_dir().parent / "semmorph3d" / "scaffolds"
+        scs = []
+        t0 = time.perf_counter()
+        for g, cap, fid in zip(fits, (inputs.source, inputs.target), fit_ids):
+            progress(0, 1, f"scaffold: {cfg.anchor} ({cfg.mesh_extractor}, {cfg.mesh_vertices} vertices), geodesics")
+            scs.append(build_scaffold(g, list(cap.cameras), cfg, sc_dir, fid))
+        self.stage_seconds["scaffolds"] = time.perf_counter() - t0
+        # what building the scaffolds cost now (0 for a scaffold read from the cache; its stats keep the build time)
+        self.stage_seconds["mesh"] = sum(float(s.stats.get("mesh_seconds", 0)) for s in scs if not s.stats.get("cached"))
+        self.stage_seconds["geodesics"] = sum(float(s.stats.get("geodesic_seconds", 0)) for s in scs
+                                              if not s.stats.get("cached"))
+        self.scaffold_stats = [s.stats for s in scs]
+        t0 = time.perf_counter()
+        self.a = _Anchored.of(fits[0], scs[0])
+        self.b = _Anchored.of(fits[1], scs[1])
+        self.stage_seconds["binding"] = time.perf_counter() - t0
+
+        train_doc = {"fits": fit_ids, "version": TRAIN_VERSION, **{k: getattr(cfg, k) for k in TRAIN_FIELDS}}
+        if cfg.init_from:
+            train_doc["init_from_sha256"] = hashlib.sha256(Path(cfg.init_from).read_bytes()).hexdigest() \
+                if Path(cfg.init_from).is_file() else "missing"
+        key = hashlib.sha256(json.dumps(train_doc, sort_keys=True).encode()).hexdigest()
+        net_path = Path(workdir) / "networks.pt"
+        t0 = time.perf_counter()
+        init = load_networks(cfg.init_from) if cfg.init_from else None
+        cached = None
+        if net_path.is_file():  # a resumed run: this pair was trained, its frames were not all written
+            try:
+                d = load_networks(net_path)
+                cached = d if d.get("key") == key else None
+            except TexmorphError:
+                cached = None
+        if cached is not None:
+            traj = train_pair(scs[0], scs[1], dataclasses.replace(cfg, finetune_iterations=0), None, init=cached)
+            traj.history, traj.seconds = cached.get("history", []), float(cached.get("seconds", 0.0))
+            self.trained_from_cache = True
+        else:
+            traj = train_pair(scs[0], scs[1], cfg, lambda i, n, msg: progress(i, n, msg), init=init)
+            save_networks(net_path, traj, cfg, key)  # kept with the run: init_from=<run>/work/<pair>/networks.pt
+            self.trained_from_cache = False
+        self.traj: Trajectory = traj
+        self.stage_seconds["training"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        self._setup_paths()
+        self.stage_seconds["colours"] = time.perf_counter() - t0
+        self.stage_seconds["rendering"] = 0.0
+
+    def _setup_paths(self) -> None:
+        """Targets at t = 1 (partners, colours), the B side of the bidirectional morph, and
+        the colour paths with their time-dependent term."""
+        cfg = self.config
+        from scipy.spatial import cKDTree
+
+        a, b, traj = self.a, self.b, self.traj
+        self.v_end = traj.vertices(1.0)
+        with torch.no_grad():
+            mu_end = a.means(self.v_end)
+        tree_b = cKDTree(b.g.means.detach().double().numpy())
+        _, partner = tree_b.query(mu_end.double().numpy(), k=1)
+        self.partner = torch.as_tensor(partner, dtype=torch.int64)
+        ca = canonical_colours(a.g)
+        cb = canonical_colours(b.g)
+        vc_a = a.vertex_colours(ca)  # [n, 3]
+        vc_b = b.vertex_colours(cb)  # [m, 3]
+        if cfg.colour_target == "pi":
+            target = self._gaussian_from_vertices(a, traj.pi @ vc_b)
+        else:
+            target = cb[self.partner]
+        self.path_a = ColourPath.linear(ca, target)
+        self.path_a.optimise(a.weights, a.scaffold.edges, a.scaffold.edge_geodesic(), cfg.lambda_smooth,
+                             cfg.colour_fidelity, cfg.colour_iterations, cfg.seed)
+        self.path_b = None
+        if cfg.bidirectional:
+            self._setup_reverse(vc_a, cb)
+
+    @staticmethod
+    def _gaussian_from_vertices(side: _Anchored, vertex_values: torch.Tensor) -> torch.Tensor:
+        """Per-Gaussian values ``[N, C]`` interpolated from vertex values ``[V, C]`` (barycentric)."""
+        if side.binding is not None:
+            w = side.binding.bary.clamp(0, 1)
+            w = w / w.sum(1, keepdim=True).clamp_min(1e-12)
+            vid = side.binding.faces[side.binding.face]  # [N, 3]
+            return (w[..., None] * vertex_values[vid]).sum(1)
+        return vertex_values[side.node]
+
+    def _setup_reverse(self, vc_a: torch.Tensor, cb: torch.Tensor) -> None:
+        """Put B's scaffold on A's morphed surface: each B vertex follows the point of A's
+        t = 1 scaffold nearest to it, plus its residual scaled by t, so V_B(1) = V_B."""
+        a, b, traj = self.a, self.b, self.traj
+        vb = torch.as_tensor(b.scaffold.vertices, dtype=torch.float32)
+        v_end = self.v_end.double().numpy()
+        if a.scaffold.faces is not None:
+            q, _, face = closest_points(Mesh(v_end, a.scaffold.faces), b.scaffold.vertices)
+            bd = bind(Mesh(v_end, a.scaffold.faces), q)  # q lies on its face: offset 0
+            self._rev_face = torch.as_tensor(a.scaffold.faces[face], dtype=torch.int64)
+            self._rev_bary = bd.bary
+        else:
+            from scipy.spatial import cKDTree
+
+            _, nn = cKDTree(v_end).query(b.scaffold.vertices, k=1)
+            self._rev_face = torch.as_tensor(np.stack([nn] * 3, 1), dtype=torch.int64)
+            self._rev_bary = torch.full((len(nn), 3), 1.0 / 3.0)
+        on_a = (self._rev_bary[..., None] * self.v_end[self._rev_face]).sum(1)
+        self._rev_residual = vb - on_a
+        src_col = self._gaussian_from_vertices(b, traj.pi_reverse @ vc_a)
+        self.path_b = ColourPath.linear(src_col, cb)
+        cfg = self.config
+        self.path_b.optimise(b.weights, b.scaffold.edges, b.scaffold.edge_geodesic(), cfg.lambda_smooth,
+                             cfg.colour_fidelity, cfg.colour_iterations, cfg.seed + 1)
+        gen = torch.Generator().manual_seed(cfg.seed)
+        self._switch_a = torch.rand(a.g.n, generator=gen)
+        self._switch_b = torch.rand(b.g.n, generator=gen)
+
+    # --- the morph at t -----------------------------------------------------------------
+    def _handover(self, t: float, switch: torch.Tensor) -> torch.Tensor:
+        """Weight of B's Gaussians at t (A's get 1 minus it), per Gaussian ``[N]``."""
+        cfg = self.config
+        lo, hi = cfg.handover_start, cfg.handover_end
+        if cfg.handover == "fade":
+            return _smoothstep(torch.full_like(switch, (t - lo) / (hi - lo)))
+        width = 0.1 * (hi - lo)
+        centre = lo + width / 2 + switch * (hi - lo - width)
+        return _smoothstep((t - centre) / width + 0.5)
+
+    @torch.no_grad()
+    def vertices_at(self, t: float) -> torch.Tensor:
+        return self.traj.vertices(t)
+
+    @torch.no_grad()
+    def gaussians_at(self, t: float) -> Gaussians:
+        """The morph's Gaussians at ``t`` (both sets for the bidirectional variant)."""
+        t = float(t)
+        if t in self._cache:
+            return self._cache[t]
+        cfg = self.config
+        a, b = self.a, self.b
+        v = self.vertices_at(t)
+        va0 = self.traj.v_src
+        ga = a.g
+        means = a.means(v)
+        quats = a.rotations(v, va0) if cfg.face_rotations else ga.quats
+        sh = ga.sh.clone()
+        sh[:, 0] = rgb_to_sh(self.path_a.at(t))
+        if not cfg.bidirectional:
+            gp = b.g.index(self.partner)
+            if sh.shape[1] > 1 and gp.sh.shape[1] == sh.shape[1]:
+                sh[:, 1:] = (1 - t) * ga.sh[:, 1:] + t * gp.sh[:, 1:]
+            scales = (1 - t) * ga.scales + t * torch.exp(_axis_matched(ga.log_scales, gp.log_scales))
+            op = (1 - t) * ga.opacities + t * gp.opacities
+            out = Gaussians(means, quats, torch.log(scales), torch.logit(op.clamp(1e-6, 1 - 1e-6)), sh)
+        else:
+            h_a = self._handover(t, self._switch_a)
+            op_a = ga.opacities * (1 - h_a)
+            side_a = Gaussians(means, quats, ga.log_scales, torch.logit(op_a.clamp(1e-6, 1 - 1e-6)), sh)
+            gb = b.g
+            vb = (self._rev_bary[..., None] * v[self._rev_face]).sum(1) + t * self._rev_residual
+            shb = gb.sh.clone()
+            shb[:, 0] = rgb_to_sh(self.path_b.at(t))
+            vb0 = torch.as_tensor(b.scaffold.vertices, dtype=torch.float32)
+            qb = b.rotations(vb, vb0) if cfg.face_rotations else gb.quats
+            op_b = gb.opacities * self._handover(t, self._switch_b)
+            side_b = Gaussians(b.means(vb), qb, gb.log_scales, torch.logit(op_b.clamp(1e-6, 1 - 1e-6)), shb)
+            keep_a, keep_b = op_a > 1e-4, op_b > 1e-4
+            out = Gaussians.cat([side_a.index(keep_a), side_b.index(keep_b)])
+        if len(self._cache) >= 16:
+            self._cache.pop(next(iter(self._cache)))
+        self._cache[t] = out
+        return out
+
+    def render(self, camera: Camera, t: float) -> np.ndarray:
+        from ..gaussians.render import render
+
+        t0 = time.perf_counter()
+        g = self.gaussians_at(float(t))
+        if self.device == "cuda":
+            g = g.to("cuda")
+        with torch.no_grad():
+            out = render(g, camera, background=(0.0, 0.0, 0.0))
+        alpha = out.alpha.clamp(0, 1).cpu().numpy()
+        prem = out.rgb.clamp(0, 1).cpu().numpy()
+        rgb = np.divide(prem, alpha[..., None], out=np.zeros_like(prem), where=alpha[..., None] > 1e-6)
+        self.stage_seconds["rendering"] = self.stage_seconds.get("rendering", 0.0) + time.perf_counter() - t0
+        return np.concatenate([np.clip(rgb, 0, 1), alpha[..., None]], -1).astype(np.float32)
+
+    # --- outputs ------------------------------------------------------------------------
+    @torch.no_grad()
+    def export_geometry(self, t: float, path: Path) -> None:
+        """The morph's geometry at ``t`` as PLY: the deformed mesh with vertex colours (A's
+        mesh; for the bidirectional morph B's mesh from t = 0.5 on); for anchor='points',
+        the centres of the Gaussians with opacity above 0.5 (at most 20 000, evenly chosen)."""
+        t = float(t)
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if self.a.scaffold.faces is None:
+            import trimesh
+
+            g = self.gaussians_at(t)
+            keep = torch.nonzero(g.opacities > 0.5).squeeze(1)
+            keep = keep[torch.linspace(0, len(keep) - 1, min(len(keep), 20_000)).long()] if len(keep) else keep
+            cols = (g.sh[keep, 0] * SH_C0 + 0.5).clamp(0, 1).numpy()
+            c = np.concatenate([np.round(cols * 255), np.full((len(cols), 1), 255)], 1).astype(np.uint8)
+            trimesh.PointCloud(g.means[keep].double().numpy(), colors=c).export(path)
+            return
+        v = self.vertices_at(t)
+        side, verts = self.a, v
+        colours = self.a.vertex_colours(self.path_a.at(t))
+        if self.config.bidirectional and t >= 0.5:
+            side = self.b
+            verts = (self._rev_bary[..., None] * v[self._rev_face]).sum(1) + t * self._rev_residual
+            colours = self.b.vertex_colours(self.path_b.at(t))
+        Mesh(verts.double().numpy(), side.scaffold.faces).save(path, colours.numpy())
+
+    def export_gaussians(self, t: float, path: Path) -> None:
+        """The morph's Gaussians at ``t`` as a 3DGS PLY (antialiased rasterize mode)."""
+        from ..gaussians.ply import write_ply
+
+        write_ply(Path(path), self.gaussians_at(float(t)), comments=["rasterize_mode antialiased",
+                                                                       f"semmorph3d {self.spec.id} t={float(t):g}"])
+
+    def correspondence(self) -> dict[str, np.ndarray]:
+        """Where each source scaffold vertex goes on the target: ``source_points [n, 3]`` (A's
+        vertices at t = 0), ``target_points [n, 3]`` (the target vertex of highest Pi) and
+        ``target_points_soft [n, 3]`` (``Pi V_T``), all in the normalised frames."""
+        pi = self.traj.pi
+        return {"source_points": self.traj.v_src.double().numpy(),
+                "target_points": self.traj.v_tgt[pi.argmax(1)].double().numpy(),
+                "target_points_soft": (pi @ self.traj.v_tgt).double().numpy()}
+
+    def summary(self) -> dict[str, Any]:
+        """Per-pair facts worth recording: stage seconds, scaffold statistics, final losses."""
+        last = self.traj.history[-1] if self.traj.history else {}
+        pi = self.traj.pi
+        ent = float(-(pi * torch.log(pi.clamp_min(1e-12))).sum(1).mean())
+        return {"stages": {k: round(v, 3) for k, v in self.stage_seconds.items()},
+                "training_seconds_when_trained": round(self.traj.seconds, 3), "resumed_training": self.trained_from_cache,
+                "scaffolds": self.scaffold_stats, "final_losses": {k: v for k, v in last.items() if k != "it"},
+                "pi_entropy": round(ent, 4), "pi_coverage": round(float(len(torch.unique(pi.argmax(1)))) / pi.shape[1], 4)}

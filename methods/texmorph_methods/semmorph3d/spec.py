@@ -1,0 +1,144 @@
+"""Specs of SemMorph3D, its ablations and the NeuroMorph recipe (cheap: imports only texmorph).
+
+One implementation (``texmorph_methods.semmorph3d.method:SemMorph3D``), one config class;
+each variant is its own method id whose config differs only in its defaults, so that
+tables show it as a row and ``--set`` can still change any field. docs/semmorph3d.md
+describes every field and where it departs from the paper.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from texmorph import MethodSpec, TexmorphError
+
+__all__ = ["SemMorphConfig", "SEMMORPH3D", "SEMMORPH3D_BI", "NO_MESH", "NO_SMOOTH", "NO_GEO", "NO_ARAP",
+           "NEUROMORPH", "SPECS"]
+
+#: Fields with a fixed set of values.
+CHOICES = {"mesh_extractor": ("density", "tsdf", "poisson"), "anchor": ("mesh", "points"),
+           "graph": ("hybrid", "mesh"), "colour_target": ("pi", "nearest"), "handover": ("fade", "dissolve"),
+           "geo_schedule": ("always", "warmup")}
+PAPER = "Li et al., SemMorph3D: Unsupervised Semantic-Aware 3D Morphing via Mesh-Guided Gaussians"
+IMPL = "texmorph_methods.semmorph3d.method:SemMorph3D"
+
+
+@dataclass(frozen=True)
+class SemMorphConfig:
+    # --- inputs: fits and base meshes ---
+    fit_preset: str = "default"  # Gaussian fit of A and B (texmorph_methods.gaussians.PRESETS), shared by every pair
+    mesh_extractor: str = "density"  # density | tsdf | poisson (texmorph_methods.geometry.extract)
+    mesh_resolution: int = 128  # voxels along the longest side of the extraction grid
+    mesh_vertices: int = 2000  # vertices after decimation (the size of Pi and of the geodesic matrices)
+    anchor: str = "mesh"  # mesh: Gaussians bound to faces (Eq. 1); points: flow on Gaussian centres (no-mesh ablation)
+    # --- geodesics (the hybrid graph) ---
+    graph: str = "hybrid"  # hybrid: mesh edges + k-NN shortcuts (paper); mesh: mesh edges only (NeuroMorph)
+    knn: int = 8  # neighbours per vertex in the k-NN graph
+    reject_shortcuts: bool = True  # drop k-NN edges whose mesh path is over 2x their length (gaps between parts)
+    # --- networks ---
+    hidden: int = 128  # width of both GCNs
+    layers: int = 5  # graph convolutions per GCN (the paper's 5)
+    sigma: float = 100.0  # softmax temperature of Pi (Eq. 2; NeuroMorph's 100)
+    # --- optimisation ---
+    iterations: int = 500  # Adam steps (the paper: 500-1000)
+    lr: float = 3e-3  # Adam learning rate, both networks
+    time_samples: int = 3  # intermediate times per step after the warm-up (ARAP path, Eq. 6)
+    warmup: float = 0.5  # fraction of the steps with no intermediate time (NeuroMorph's schedule)
+    geo_rows: int = 500  # rows of Pi per step in the geodesic term (unbiased subset of Eq. 5)
+    lambda_geo: float = 1.0  # weight of L_geo (geodesic distances normalised by their mean)
+    lambda_arap: float = 1.0  # weight of L_arap
+    lambda_align: float = 2000.0  # weight of L_align (mean squared distance, object units)
+    align_reverse: float = 1.0  # relative weight of NeuroMorph's reverse alignment |V_T - Pi' V(1)|^2 (not in Eq. 8)
+    geo_schedule: str = "always"  # always | warmup (NeuroMorph switches the geodesic term off after the warm-up)
+    seed: int = 0  # seeds the networks, the row subsets and the time samples
+    # --- appearance ---
+    lambda_smooth: float = 1.0  # weight of L_smooth on the time-dependent vertex colours (Eq. 7); 0: linear colours
+    colour_fidelity: float = 1.0  # weight pulling the time-dependent colours to the linear interpolation
+    colour_iterations: int = 200  # Adam steps on the time-dependent SH (after the geometry, for the final Pi)
+    colour_target: str = "pi"  # pi: target colours carried through Pi (paper); nearest: nearest target Gaussian at t=1
+    face_rotations: bool = False  # rotate the Gaussians with their faces (our extension)
+    # --- bidirectional morph (semmorph3d-bi) ---
+    bidirectional: bool = False  # also carry B's own Gaussians backwards and hand over from A's to B's
+    handover: str = "fade"  # fade: all of A's Gaussians fade out as B's fade in; dissolve: each at its own random time
+    handover_start: float = 0.3  # the handover happens for t in [start, end]
+    handover_end: float = 0.7
+    # --- reuse (intra-category) ---
+    init_from: str = ""  # networks.pt of an earlier run: start from its networks
+    finetune_iterations: int = 0  # Adam steps after init_from (0: use the networks as they are)
+
+    def __post_init__(self) -> None:
+        for k, choices in CHOICES.items():
+            if getattr(self, k) not in choices:
+                raise TexmorphError(f"semmorph3d: {k} must be one of {', '.join(choices)}, got {getattr(self, k)!r}")
+        if not 0.0 <= self.handover_start < self.handover_end <= 1.0:
+            raise TexmorphError(f"semmorph3d: need 0 <= handover_start < handover_end <= 1, got "
+                                f"{self.handover_start}, {self.handover_end}")
+        for k in ("iterations", "time_samples", "geo_rows", "colour_iterations", "finetune_iterations", "knn"):
+            if getattr(self, k) < 0:
+                raise TexmorphError(f"semmorph3d: {k} must be >= 0, got {getattr(self, k)}")
+        if self.mesh_vertices < 50 or self.mesh_resolution < 16 or self.layers < 1 or self.hidden < 1:
+            raise TexmorphError(f"semmorph3d: need mesh_vertices >= 50, mesh_resolution >= 16, layers >= 1 and "
+                                f"hidden >= 1, got {self.mesh_vertices}, {self.mesh_resolution}, {self.layers}, "
+                                f"{self.hidden}")
+        if not 0.0 <= self.warmup <= 1.0 or self.sigma <= 0 or self.lr <= 0:
+            raise TexmorphError(f"semmorph3d: need warmup in [0, 1], sigma > 0 and lr > 0, got {self.warmup}, "
+                                f"{self.sigma}, {self.lr}")
+
+
+@dataclass(frozen=True)
+class _BiConfig(SemMorphConfig):
+    bidirectional: bool = True
+
+
+@dataclass(frozen=True)
+class _NoMeshConfig(SemMorphConfig):
+    anchor: str = "points"
+
+
+@dataclass(frozen=True)
+class _NoSmoothConfig(SemMorphConfig):
+    lambda_smooth: float = 0.0
+
+
+@dataclass(frozen=True)
+class _NoGeoConfig(SemMorphConfig):
+    lambda_geo: float = 0.0
+
+
+@dataclass(frozen=True)
+class _NoArapConfig(SemMorphConfig):
+    lambda_arap: float = 0.0
+
+
+@dataclass(frozen=True)
+class _NeuroMorphConfig(SemMorphConfig):
+    graph: str = "mesh"
+    lambda_smooth: float = 0.0
+    geo_schedule: str = "warmup"
+
+
+def _spec(id: str, name: str, description: str, config: type, paper: str = PAPER) -> MethodSpec:
+    return MethodSpec(id=id, name=name, version="1", description=description, track="multiview",
+                      implementation=IMPL, inputs=("source_views", "target_views"),
+                      outputs=("rgba", "geometry", "correspondence"), config=config, paper=paper,
+                      license="Apache-2.0")
+
+
+SEMMORPH3D = _spec("semmorph3d", "SemMorph3D",
+                   "Mesh-guided Gaussian morph: GCN correspondence and flow on extracted meshes, dual-domain losses",
+                   SemMorphConfig)
+SEMMORPH3D_BI = _spec("semmorph3d-bi", "SemMorph3D (bidirectional)",
+                      "SemMorph3D with B's own Gaussians carried backwards and a handover, so both endpoints are fits",
+                      _BiConfig)
+NO_MESH = _spec("semmorph3d-no-mesh", "SemMorph3D w/o mesh guidance",
+                "Ablation: the flow on Gaussian centres over a k-NN graph, no mesh anchor", _NoMeshConfig)
+NO_SMOOTH = _spec("semmorph3d-no-smooth", "SemMorph3D w/o L_smooth",
+                  "Ablation: no texture-aware smoothness loss (colours interpolated linearly)", _NoSmoothConfig)
+NO_GEO = _spec("semmorph3d-no-geo", "SemMorph3D w/o L_geo", "Ablation: no geodesic distortion loss", _NoGeoConfig)
+NO_ARAP = _spec("semmorph3d-no-arap", "SemMorph3D w/o L_arap", "Ablation: no ARAP loss", _NoArapConfig)
+NEUROMORPH = _spec("neuromorph", "NeuroMorph-like",
+                   "NeuroMorph's recipe on the same meshes: mesh geodesics, ARAP + alignment + geodesic, no texture loss",
+                   _NeuroMorphConfig, paper="Eisenberger et al., NeuroMorph: Unsupervised Shape Interpolation and "
+                                            "Correspondence in One Go, CVPR 2021")
+
+SPECS = (SEMMORPH3D, SEMMORPH3D_BI, NO_MESH, NO_SMOOTH, NO_GEO, NO_ARAP, NEUROMORPH)

@@ -1,0 +1,216 @@
+"""SemMorph3D's parts on small real meshes: binding (Eq. 1 / 4), the networks (Eqs. 2, 3),
+each loss against a hand-computed value, training determinism and convergence."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from texmorph.errors import TexmorphError
+from texmorph_methods.gaussians.model import quat_to_rotmat
+from texmorph_methods.geometry.arap import directed_edges
+from texmorph_methods.geometry.graph import geodesics, hybrid_graph
+from texmorph_methods.geometry.mesh import Mesh, chamfer, sample_surface, unique_edges, vertex_normals
+from texmorph_methods.semmorph3d.binding import bind, rotmat_to_quat
+from texmorph_methods.semmorph3d.losses import (SMOOTH_EPS, alignment, arap_path, geodesic_distortion,
+                                                texture_smoothness)
+from texmorph_methods.semmorph3d.networks import FeatureNet, FlowNet, normalized_adjacency, soft_correspondence
+from texmorph_methods.semmorph3d.scaffold import Scaffold
+from texmorph_methods.semmorph3d.spec import SemMorphConfig
+from texmorph_methods.semmorph3d.train import train_pair
+
+from .helpers import box, icosphere, tetra
+
+
+def _random_rotation(seed: int) -> np.ndarray:
+    q = np.random.default_rng(seed).normal(size=4)
+    return quat_to_rotmat(torch.as_tensor(q[None], dtype=torch.float64))[0].numpy()
+
+
+def test_binding_round_trip_reproduces_every_mean():
+    m = icosphere(2, radius=0.7)
+    rng = np.random.default_rng(0)
+    means = rng.normal(size=(2000, 3))
+    means = 0.7 * means / np.linalg.norm(means, axis=1, keepdims=True) * rng.uniform(0.9, 1.1, (2000, 1))
+    b = bind(m, means)
+    v = torch.as_tensor(m.vertices, dtype=torch.float32)
+    back = b.positions(v).double().numpy()
+    assert np.abs(back - means).max() < 2e-6
+    assert torch.allclose(b.bary.sum(1), torch.ones(b.n), atol=1e-5)
+    # the offsets are signed distances to the face planes (outside > 0 for points beyond the sphere)
+    assert (b.offset[torch.as_tensor(np.linalg.norm(means, axis=1) > 0.75)] > 0).all()
+
+
+def test_binding_follows_a_rigid_motion_of_the_mesh():
+    m = box()
+    rng = np.random.default_rng(1)
+    means, _ = sample_surface(m, 500, seed=2)
+    means = means + 0.02 * rng.normal(size=means.shape)
+    b = bind(m, means)
+    R, tvec = _random_rotation(3), np.array([0.2, -0.1, 0.4])
+    moved = torch.as_tensor(m.vertices @ R.T + tvec, dtype=torch.float32)
+    np.testing.assert_allclose(b.positions(moved).double().numpy(), means @ R.T + tvec, atol=3e-6)
+
+
+def test_binding_rejects_bad_shapes():
+    with pytest.raises(TexmorphError, match=r"means must be \[N, 3\]"):
+        bind(icosphere(1), np.zeros((4, 2)))
+
+
+def test_rotmat_to_quat_round_trip():
+    R = torch.stack([torch.as_tensor(_random_rotation(s)) for s in range(50)])
+    q = rotmat_to_quat(R)
+    assert torch.allclose(quat_to_rotmat(q), R, atol=1e-10)
+    assert torch.allclose(q.norm(dim=1), torch.ones(50, dtype=q.dtype))
+
+
+def test_flow_is_exactly_the_rest_shape_at_t0_and_continuous():
+    torch.manual_seed(0)
+    m = icosphere(2)
+    v = torch.as_tensor(m.vertices, dtype=torch.float32)
+    adj = normalized_adjacency(unique_edges(m.faces), m.n_vertices)
+    flow = FlowNet(hidden=32, layers=5)
+    disp = torch.randn_like(v)
+    assert torch.equal(flow(v, disp, 0.0, adj), v)
+    a, b = flow(v, disp, 0.5, adj), flow(v, disp, 0.5 + 1e-4, adj)
+    assert (a - b).abs().max() < 1e-3 and not torch.equal(a, v)
+    with pytest.raises(TexmorphError, match="scalar"):
+        flow(v, disp, torch.tensor([0.1, 0.2]), adj)
+
+
+def test_correspondence_rows_sum_to_one():
+    torch.manual_seed(0)
+    a, b = icosphere(2), box()
+    net = FeatureNet(hidden=32)
+    fa = net(torch.as_tensor(a.vertices, dtype=torch.float32), torch.as_tensor(vertex_normals(a.vertices, a.faces),
+             dtype=torch.float32), normalized_adjacency(unique_edges(a.faces), a.n_vertices))
+    fb = net(torch.as_tensor(b.vertices, dtype=torch.float32), torch.as_tensor(vertex_normals(b.vertices, b.faces),
+             dtype=torch.float32), normalized_adjacency(unique_edges(b.faces), b.n_vertices))
+    assert torch.allclose(fa.norm(dim=1), torch.ones(len(fa)), atol=1e-5)
+    pi = soft_correspondence(fa, fb, 100.0)
+    assert pi.shape == (a.n_vertices, b.n_vertices)
+    assert torch.allclose(pi.sum(1), torch.ones(len(pi)), atol=1e-5) and (pi >= 0).all()
+
+
+def test_normalized_adjacency_is_symmetric_with_self_loops():
+    A = normalized_adjacency(np.array([[0, 1], [1, 2]]), 3).to_dense()
+    expected = np.array([[1 / 2, 1 / math.sqrt(6), 0], [1 / math.sqrt(6), 1 / 3, 1 / math.sqrt(6)],
+                         [0, 1 / math.sqrt(6), 1 / 2]])
+    np.testing.assert_allclose(A.numpy(), expected, rtol=1e-6)
+
+
+def test_geodesic_distortion_hand_computed():
+    pi = torch.tensor([[1.0, 0.0], [0.5, 0.5]])
+    d_t = torch.tensor([[0.0, 2.0], [2.0, 0.0]])
+    d_s = torch.tensor([[0.0, 1.0], [1.0, 0.0]])
+    # Pi D_T Pi^T = [[0, 1], [1, 1]]; minus D_S = [[0, 0], [0, 1]]; mean of squares = 1/4
+    assert float(geodesic_distortion(pi, d_s, d_t)) == pytest.approx(0.25)
+    # on the row subset {1}: (1 - 0)^2
+    assert float(geodesic_distortion(pi, d_s, d_t, torch.tensor([1]))) == pytest.approx(1.0)
+    with pytest.raises(TexmorphError, match="D_S must be"):
+        geodesic_distortion(pi, torch.zeros(3, 3), d_t)
+
+
+def test_texture_smoothness_hand_computed_on_a_tetrahedron():
+    m = tetra()
+    e = torch.as_tensor(unique_edges(m.faces))
+    c = torch.tensor([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    d = torch.as_tensor(np.linalg.norm(m.vertices[e[:, 0]] - m.vertices[e[:, 1]], axis=1), dtype=torch.float32)
+    # edges from vertex 0: |dC|^2 = 1 over length 1; the other three: |dC|^2 = 2 over length sqrt(2)
+    expected = (3 * 1 / (1 + SMOOTH_EPS) + 3 * 2 / (math.sqrt(2) + SMOOTH_EPS)) / 6
+    assert float(texture_smoothness(c, e, d)) == pytest.approx(expected, rel=1e-6)
+
+
+def test_alignment_hand_computed():
+    v_end = torch.tensor([[1.0, 0, 0], [0, 0, 0]])
+    pi = torch.tensor([[0.0, 1.0], [1.0, 0.0]])
+    v_t = torch.tensor([[0.0, 0, 0], [0, 2.0, 0]])
+    # Pi V_T = [[0, 2, 0], [0, 0, 0]]: squared distances 1 + 4 and 0
+    assert float(alignment(v_end, pi, v_t)) == pytest.approx(2.5)
+
+
+def test_arap_path_of_a_uniform_scaling_hand_computed():
+    m = tetra()
+    e = torch.as_tensor(directed_edges(m.faces))
+    x = torch.as_tensor(m.vertices, dtype=torch.float64)
+    s = 2.0
+    times = [0.0, 0.25, 1.0]
+    states = [x * (1 + (s - 1) * t) for t in times]
+    # step a -> b of a scaling: E = ((b - a) / a)^2, divided by the step's length
+    a_ = [1 + (s - 1) * t for t in times]
+    expected = sum(((a_[k + 1] - a_[k]) / a_[k]) ** 2 / (times[k + 1] - times[k]) for k in range(2))
+    assert float(arap_path(states, times, e)) == pytest.approx(expected, rel=1e-12)
+    with pytest.raises(TexmorphError, match="increase"):
+        arap_path(states, [0.0, 0.5, 0.5], e)
+
+
+def _scaffold(mesh: Mesh) -> Scaffold:
+    g = hybrid_graph(mesh.vertices, mesh.faces, k=6)
+    return Scaffold(mesh.vertices, mesh.faces, vertex_normals(mesh.vertices, mesh.faces), unique_edges(mesh.faces),
+                    geodesics(g))
+
+
+_SMALL = dataclasses.replace(SemMorphConfig(), hidden=32, iterations=40, geo_rows=100, time_samples=2)
+
+
+def test_training_is_deterministic():
+    a, b = _scaffold(icosphere(2, 0.6)), _scaffold(box((1.2, 0.6, 0.5)))
+    t1 = train_pair(a, b, _SMALL)
+    t2 = train_pair(a, b, _SMALL)
+    assert torch.equal(t1.pi, t2.pi)
+    assert torch.equal(t1.vertices(0.37), t2.vertices(0.37))
+    t3 = train_pair(a, b, dataclasses.replace(_SMALL, seed=1))
+    assert not torch.equal(t1.pi, t3.pi)
+
+
+def test_training_moves_the_source_onto_the_target():
+    """A sphere morphs into a box: at t = 1 the deformed sphere lies on the box, at t = 0 it is
+    the sphere exactly, and the path in between is continuous."""
+    sphere, target = icosphere(2, 0.6), box((1.4, 0.6, 0.5))
+    a, b = _scaffold(sphere), _scaffold(target)
+    cfg = dataclasses.replace(_SMALL, iterations=150)
+    traj = train_pair(a, b, cfg)
+    tb, _ = sample_surface(target, 5000, 0)
+    before = chamfer(sphere.vertices, tb)
+    after = chamfer(traj.vertices(1.0).double().numpy(), tb)
+    assert after < 0.4 * before, (before, after)
+    assert torch.equal(traj.vertices(0.0), torch.as_tensor(sphere.vertices, dtype=torch.float32))
+    steps = [traj.vertices(t) for t in np.linspace(0, 1, 21)]
+    jumps = [float((q - p).norm(dim=1).max()) for p, q in zip(steps, steps[1:])]
+    assert max(jumps) < 0.2
+    assert traj.history[0]["loss"] > traj.history[-1]["loss"]
+
+
+def test_vertex_colours_average_bound_gaussians_and_never_go_black():
+    """Every vertex gets a colour from Gaussians with weight: a Gaussian off a face's corner
+    has weight 0 there (it once produced black vertices that L_smooth spread as dark spots)."""
+    from texmorph_methods.semmorph3d.appearance import ColourPath, vertex_weights_filled
+
+    m = icosphere(2, 0.7)
+    rng = np.random.default_rng(0)
+    means, _ = sample_surface(m, 3000, seed=1)
+    means = means + 0.01 * rng.normal(size=means.shape)
+    b = bind(m, means)
+    op = torch.as_tensor(rng.uniform(0.05, 1.0, len(means)), dtype=torch.float32)
+    w = vertex_weights_filled(b.vertex_weights(m.n_vertices, op), m.vertices, means)
+    rows = torch.zeros(m.n_vertices).index_add_(0, w.indices()[0], w.values())
+    assert torch.allclose(rows, torch.ones(m.n_vertices), atol=1e-5)  # every row averages, none is empty
+    grey = torch.full((len(means), 3), 0.6)
+    assert torch.allclose(torch.sparse.mm(w, grey), torch.full((m.n_vertices, 3), 0.6), atol=1e-5)
+
+    c0 = torch.as_tensor(rng.uniform(0, 1, (len(means), 3)), dtype=torch.float32)
+    c1 = torch.as_tensor(rng.uniform(0, 1, (len(means), 3)), dtype=torch.float32)
+    path = ColourPath.linear(c0, c1)
+    e = unique_edges(m.faces)
+    d = np.linalg.norm(m.vertices[e[:, 0]] - m.vertices[e[:, 1]], axis=1)
+    from texmorph_methods.semmorph3d.losses import texture_smoothness
+
+    before = float(texture_smoothness(torch.sparse.mm(w, path.at(0.5)), torch.as_tensor(e), torch.as_tensor(d)))
+    losses = path.optimise(w, e, d, lambda_smooth=1.0, fidelity=1.0, iterations=60, seed=0)
+    after = float(texture_smoothness(torch.sparse.mm(w, path.at(0.5)), torch.as_tensor(e), torch.as_tensor(d)))
+    assert after < before and losses[-1] < losses[0]
+    assert torch.equal(path.at(0.0), c0.clamp(0, 1)) and torch.equal(path.at(1.0), c1.clamp(0, 1))
