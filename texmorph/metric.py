@@ -9,7 +9,8 @@ each function once per view and keeps the values whose ids it asked for.
 ``scope="view"`` functions receive a :class:`ViewData` (one pair, one evaluation camera)
 and return ``{metric_id: float}``; the per-pair value is the mean over the pair's cameras.
 ``scope="pair"`` functions receive a :class:`PairData` (all views and the run's cost).
-The benchmark value is the macro mean over pairs (``aggregation="mean"``).
+The benchmark value is the macro mean over pairs (``aggregation="mean"``), or the worst
+camera and pair (``aggregation="min"``, for figures that must hold everywhere).
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ __all__ = ["MetricSpec", "ViewData", "PairData", "PairCost", "NEEDS", "SCOPES"]
 #: at that object's own held-out photos).
 NEEDS = ("frames", "endpoints", "endpoint", "cost", "geometry", "parts", "mesh", "correspondence")
 SCOPES = ("view", "pair")
-AGGREGATIONS = ("mean",)
+AGGREGATIONS = ("mean", "min")
 
 
 @dataclass(frozen=True)
@@ -42,7 +43,7 @@ class MetricSpec:
     higher_is_better: bool  # direction; there is no default on purpose
     description: str  # one line, shown by `texmorph ls metrics`
     compute: str  # "module:function", imported lazily
-    aggregation: str = "mean"  # over cameras of a pair, then over pairs (macro)
+    aggregation: str = "mean"  # over cameras of a pair, then over pairs (macro); "min": the worst
     scope: str = "view"  # "view" or "pair"
     needs: tuple[str, ...] = ("frames", "endpoints")
     label: str = ""  # column title in tables (Markdown/CSV); defaults to id

@@ -7,11 +7,44 @@ from typing import Any, Mapping
 
 from .metric import MetricSpec
 
-__all__ = ["results_table", "ordered_metrics", "DEFAULT_COLUMNS"]
+__all__ = ["results_table", "ordered_metrics", "DEFAULT_COLUMNS", "validity_notes", "ENDPOINT_PSNR_MIN_DB",
+           "ENDPOINT_MARGIN_MIN_DB", "COVERAGE_MIN"]
 
 #: What the terminal table shows (every metric is in results.json).
-DEFAULT_COLUMNS = ("mse_ssim", "delta_e", "ei", "delta_e_max", "ei_silhouette", "ghosting", "endpoint_psnr",
-                   "seconds", "peak_memory_mb")
+DEFAULT_COLUMNS = ("mse_ssim", "delta_e", "ei", "delta_e_max", "ei_silhouette", "ghosting", "coverage",
+                   "endpoint_psnr", "seconds", "peak_memory_mb")
+
+# Validity bars (docs/metrics.md, "Validity"); tables flag rows that miss one.
+#: Endpoint PSNR (mean of t = 0 and t = 1, mean over cameras and pairs) below this.
+ENDPOINT_PSNR_MIN_DB = 20.0
+#: Endpoint margin (the worse end, the worst camera and pair) below this: an end frame
+#: nearer to the other object than to its own (a frozen, swapped or static sequence).
+ENDPOINT_MARGIN_MIN_DB = 0.5
+#: coverage_min (the worst intermediate frame, camera and pair) below this: an empty frame,
+#: or one covering less than half or more than twice the area the endpoints interpolate to.
+COVERAGE_MIN = 0.5
+
+
+def validity_notes(aggregate: Mapping[str, Any]) -> list[str]:
+    """Why a set of aggregate values misses a validity bar, in words (empty: it passes).
+
+    >>> validity_notes({"coverage_min": 0.0, "endpoint_psnr": 30.0})
+    ['intermediate frames: the worst covers 0.00 of the expected area (bar 0.5)']
+    """
+    def num(key: str) -> float | None:
+        v = aggregate.get(key)
+        return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) else None
+
+    out = []
+    psnr, margin, cov = num("endpoint_psnr"), num("endpoint_margin"), num("coverage_min")
+    if psnr is not None and psnr < ENDPOINT_PSNR_MIN_DB:
+        out.append(f"endpoints: PSNR {psnr:.1f} dB (bar {ENDPOINT_PSNR_MIN_DB:g} dB)")
+    if margin is not None and margin < ENDPOINT_MARGIN_MIN_DB:
+        out.append(f"endpoints: an end frame is only {margin:+.1f} dB nearer to its own object than to the other "
+                   f"(bar {ENDPOINT_MARGIN_MIN_DB:g} dB)")
+    if cov is not None and cov < COVERAGE_MIN:
+        out.append(f"intermediate frames: the worst covers {cov:.2f} of the expected area (bar {COVERAGE_MIN:g})")
+    return out
 
 
 def ordered_metrics(specs: list[MetricSpec]) -> list[MetricSpec]:
@@ -63,7 +96,6 @@ def results_table(doc: Mapping[str, Any], specs: list[MetricSpec], columns: tupl
             if r is rows[-1]:
                 lines.append("  ".join("-" * w for w in widths))
             lines.append("  ".join(c.rjust(w) if i else c.ljust(w) for i, (c, w) in enumerate(zip(r, widths))))
-    flag = agg.get("endpoint_psnr")
-    if isinstance(flag, (int, float)) and flag < 20:
-        lines.append(f"note: endpoint PSNR {flag:.1f} dB < 20 dB: this method does not reproduce its endpoints")
+    for note in validity_notes(agg):
+        lines.append(f"flagged: {note}; the other scores are not comparable")
     return "\n".join(lines)

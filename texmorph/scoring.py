@@ -78,7 +78,8 @@ def _finite(v: Any) -> float | None:
 def score_pair(pred_dir: Path, split: Split, pair: Pair, specs: list[MetricSpec],
                frame_background: tuple[float, float, float] | None = None,
                cost: PairCost | None = None) -> dict[str, float]:
-    """Per-pair values: mean over the pair's cameras of each view-scope metric, plus pair-scope ones.
+    """Per-pair values: mean (or minimum, by the spec's ``aggregation``) over the pair's cameras
+    of each view-scope metric, plus pair-scope ones.
 
     A metric is averaged over the cameras that provide what it needs; a metric that no
     camera of the pair can compute is absent from the pair's values.
@@ -104,8 +105,9 @@ def score_pair(pred_dir: Path, split: Split, pair: Pair, specs: list[MetricSpec]
         if pair_groups:
             views.append(view)
     values: dict[str, float] = {}
+    how = {s.id: s.aggregation for s in specs}
     for mid, vals in per_camera.items():
-        f = _finite(np.mean(vals))
+        f = _finite(np.min(vals) if how.get(mid) == "min" else np.mean(vals))
         if f is not None:
             values[mid] = f
     if pair_groups:
@@ -122,12 +124,13 @@ def score_pair(pred_dir: Path, split: Split, pair: Pair, specs: list[MetricSpec]
 
 
 def aggregate(per_pair: Mapping[str, Mapping[str, Any]], specs: list[MetricSpec]) -> dict[str, float]:
-    """Macro mean over the pairs that have a value (failed pairs have none)."""
+    """Macro mean (or, for ``aggregation="min"``, the minimum) over the pairs that have a
+    value (failed pairs have none)."""
     out: dict[str, float] = {}
     for s in specs:
         vals = [v[s.id] for v in per_pair.values() if isinstance(v.get(s.id), (int, float))]
         if vals:
-            out[s.id] = float(np.mean(vals))
+            out[s.id] = float(np.min(vals) if s.aggregation == "min" else np.mean(vals))
     return out
 
 

@@ -25,6 +25,7 @@ MAX_GEOMETRY_BYTES = 256 << 20  # one geometry/<k>.ply or correspondence.npz
 OPTIONAL_PAIR_ENTRIES = ("geometry", "correspondence.npz")
 IGNORED_TOP_LEVEL = ("predictions.json", "results.json", "README.md", "README.txt")
 MAX_LISTED = 20  # per kind of problem, before "... and N more"
+MAX_SECONDS_PER_PAIR = 30 * 24 * 3600.0  # a reported time beyond this is a typo or a game, not a measurement
 
 
 def frame_name(k: int) -> str:
@@ -79,9 +80,12 @@ def _check_manifest(root: Path, split: Split, rep: ValidationReport) -> None:
         rep.errors.append(f"predictions.json is {path.stat().st_size} bytes; the limit is {MAX_MANIFEST_BYTES}")
         return
     try:
-        m = json.loads(path.read_text())
+        m = json.loads(path.read_text(), parse_constant=_no_constant, parse_int=_bounded_int)
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         rep.errors.append(f"predictions.json is not valid JSON: {e}")
+        return
+    except ValueError as e:  # NaN / Infinity, or an integer too long to be a count or a time
+        rep.errors.append(f"predictions.json: {e}")
         return
     if not isinstance(m, dict):
         rep.errors.append("predictions.json must hold a JSON object")
@@ -110,8 +114,31 @@ def _check_manifest(root: Path, split: Split, rep: ValidationReport) -> None:
             isinstance(b, (int, float)) and 0 <= b <= 1 for b in bg)):
         rep.errors.append(f"predictions.json: background must be three numbers in [0, 1], got {bg!r}")
     spp = m.get("seconds_per_pair", {})
-    if not isinstance(spp, dict) or not all(isinstance(v, (int, float)) and v >= 0 for v in spp.values()):
-        rep.errors.append("predictions.json: seconds_per_pair must map pair ids to non-negative numbers")
+    if not isinstance(spp, dict):
+        rep.errors.append(f"predictions.json: seconds_per_pair must map pair ids to seconds, got {type(spp).__name__}")
+        return
+    known = {p.id for p in split.pairs}
+    bad = {k: v for k, v in spp.items() if isinstance(v, bool) or not isinstance(v, (int, float))
+           or not math.isfinite(v) or not 0 <= v <= MAX_SECONDS_PER_PAIR}
+    if bad:
+        rep.errors.append("predictions.json: seconds_per_pair must map pair ids to finite seconds in "
+                          f"[0, {MAX_SECONDS_PER_PAIR:g}] (30 days), got " + ", ".join(
+                              _clip([f"{k}: {v!r}" for k, v in bad.items()])))
+    unknown = sorted(set(spp) - known)
+    if unknown:
+        rep.errors.append(f"predictions.json: seconds_per_pair names pairs that are not in split {split.id!r}: "
+                          + ", ".join(_clip(unknown)) + f" (pairs: {', '.join(_clip(sorted(known)))})")
+
+
+def _no_constant(name: str):
+    raise ValueError(f"{name} is not a number a submission may report (use a finite value or leave the key out)")
+
+
+def _bounded_int(text: str) -> int:
+    if len(text.lstrip("-")) > 18:
+        raise ValueError(f"the integer {text[:20]}... has {len(text.lstrip('-'))} digits; no field takes more "
+                         "than 18")
+    return int(text)
 
 
 def _inside(root: Path, p: Path) -> bool:

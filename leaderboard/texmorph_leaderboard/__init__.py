@@ -21,7 +21,7 @@ from typing import Sequence
 from texmorph.errors import TexmorphError
 
 from .results import RESULTS_FORMAT, RESULTS_FORMAT_VERSION, LeaderboardWarning, collect
-from .tables import DEFAULT_METRICS, ENDPOINT_PSNR_MIN_DB, FLAG_MARK, FORMATS, PAPER_METRICS, TRACK_MARKS, table
+from .tables import DEFAULT_METRICS, ENDPOINT_PSNR_MIN_DB, FLAG_MARK, FORMATS, PAPER_METRICS, TRACK_MARKS, flags, table
 
 __all__ = ["collect", "table", "main_table", "render_leaderboard", "LeaderboardWarning", "FORMATS",
            "PAPER_METRICS", "DEFAULT_METRICS", "ENDPOINT_PSNR_MIN_DB", "TRACK_MARKS", "FLAG_MARK",

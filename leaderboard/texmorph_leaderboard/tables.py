@@ -17,22 +17,24 @@ from dataclasses import dataclass
 from typing import Any, Iterable, Mapping, Sequence
 
 from texmorph.errors import TexmorphError
+from texmorph.report import COVERAGE_MIN, ENDPOINT_MARGIN_MIN_DB, ENDPOINT_PSNR_MIN_DB, validity_notes
 
 from .results import LeaderboardWarning
 
-__all__ = ["table", "FORMATS", "PAPER_METRICS", "DEFAULT_METRICS", "ENDPOINT_PSNR_MIN_DB", "TRACK_MARKS",
-           "FLAG_MARK"]
+__all__ = ["table", "FORMATS", "PAPER_METRICS", "DEFAULT_METRICS", "ENDPOINT_PSNR_MIN_DB", "ENDPOINT_MARGIN_MIN_DB",
+           "COVERAGE_MIN", "TRACK_MARKS", "FLAG_MARK", "INTERMEDIATE_MARK", "flags"]
 
 FORMATS = ("csv", "latex", "markdown")
 #: The paper's three headline metrics (Table 2), in the paper's order.
 PAPER_METRICS = ("mse_ssim", "delta_e", "ei")
 #: Default columns: the paper's three, then the metrics that keep them honest, then cost.
-DEFAULT_METRICS = PAPER_METRICS + ("delta_e_max", "ei_silhouette", "ghosting", "endpoint_psnr", "seconds")
-#: Rows whose aggregate endpoint PSNR is below this are flagged (docs/metrics.md).
-ENDPOINT_PSNR_MIN_DB = 20.0
+DEFAULT_METRICS = PAPER_METRICS + ("delta_e_max", "ei_silhouette", "ghosting", "coverage", "endpoint_psnr", "seconds")
+# The validity bars (ENDPOINT_PSNR_MIN_DB, ENDPOINT_MARGIN_MIN_DB, COVERAGE_MIN) are
+# texmorph.report's: one definition, shared with the table `eval` prints.
 #: How the Track column shows each track.
 TRACK_MARKS = {"image-pair": "2D", "multiview": "3D"}
-FLAG_MARK = "‡"
+FLAG_MARK = "‡"  # endpoints not reproduced
+INTERMEDIATE_MARK = "§"  # intermediate frames empty or out of proportion
 
 # Titles, formats, units and directions of the default columns (as the built-in metric
 # specs declare them), used only when a metric is not registered (titles, format, unit)
@@ -45,13 +47,14 @@ _FALLBACK: dict[str, tuple[str, str, str, str, bool]] = {
     "delta_e_max": ("ΔE max", r"$\Delta E_{\max}$", ".2f", "", False),
     "ei_silhouette": ("EI sil.", r"EI$_{\mathrm{sil}}$", ".1f", "", False),
     "ghosting": ("Ghosting", "Ghosting", ".3f", "", False),
+    "coverage": ("Coverage", "Cov.", ".2f", "", True),
     "endpoint_psnr": ("PSNR₀₁", r"PSNR$_{01}$", ".1f", "dB", True),
     "seconds": ("Time", "Time", ".1f", "s", False),
 }
 _ARROWS = {True: "↑", False: "↓", None: ""}
 _LATEX_ARROWS = {True: r"$\uparrow$", False: r"$\downarrow$", None: ""}
 _CSV_FIXED = ("method", "method_name", "method_version", "track", "split", "split_sha256", "pairs_ok",
-              "pairs_total", "endpoint_flag")
+              "pairs_total", "endpoint_flag", "intermediate_flag")
 
 
 @dataclass(frozen=True)
@@ -77,13 +80,28 @@ class _Row:
     endpoint_psnr: float | None
     date: str
     source: str
+    endpoint_margin: float | None = None
+    coverage_min: float | None = None
 
     @property
     def flagged(self) -> bool | None:
-        """Endpoint-fidelity flag; None when the results do not report endpoint PSNR."""
-        if self.endpoint_psnr is None:
+        """Endpoint flag: PSNR below the bar, or an end frame nearer to the other object;
+        None when the results report neither figure."""
+        if self.endpoint_psnr is None and self.endpoint_margin is None:
             return None
-        return self.endpoint_psnr < ENDPOINT_PSNR_MIN_DB
+        return bool((self.endpoint_psnr is not None and self.endpoint_psnr < ENDPOINT_PSNR_MIN_DB)
+                    or (self.endpoint_margin is not None and self.endpoint_margin < ENDPOINT_MARGIN_MIN_DB))
+
+    @property
+    def intermediate_flagged(self) -> bool | None:
+        """Intermediate-frame flag (coverage); None when the results do not report it."""
+        if self.coverage_min is None:
+            return None
+        return self.coverage_min < COVERAGE_MIN
+
+    @property
+    def marks(self) -> str:
+        return (FLAG_MARK if self.flagged else "") + (INTERMEDIATE_MARK if self.intermediate_flagged else "")
 
     @property
     def partial(self) -> bool:
@@ -162,7 +180,17 @@ def _row(res: Mapping[str, Any], ids: Iterable[str]) -> _Row:
                 split=str(split["id"]), split_sha256=str(split.get("sha256", "")), pairs_ok=len(ok),
                 pairs_total=len(per_pair), values=values,
                 endpoint_psnr=_number(aggregate.get("endpoint_psnr")), date=str(res.get("date", "")),
-                source=str(res.get("_path", "")))
+                source=str(res.get("_path", "")), endpoint_margin=_number(aggregate.get("endpoint_margin")),
+                coverage_min=_number(aggregate.get("coverage_min")))
+
+
+def flags(res: Mapping[str, Any]) -> list[str]:
+    """Why a results document's row is flagged, in words (empty: not flagged).
+
+        >>> flags({"aggregate": {"coverage_min": 0.0}})
+        ['intermediate frames: the worst covers 0.00 of the expected area (bar 0.5)']
+    """
+    return validity_notes(res.get("aggregate") or {})
 
 
 def _dedupe(rows: list[_Row]) -> list[_Row]:
@@ -326,8 +354,13 @@ def _legend(rows: Sequence[_Row], columns: Sequence[_Column], missing: str) -> l
     if any(c.id == "seconds" for c in columns):
         lines.append("Time: the method's wall seconds per pair, mean over the pairs it completed.")
     if any(r.flagged for r in rows):
-        lines.append(f"{FLAG_MARK} endpoint PSNR below {ENDPOINT_PSNR_MIN_DB:g} dB: the method does not "
-                     "reproduce its endpoints; its other scores are not comparable.")
+        lines.append(f"{FLAG_MARK} endpoints not reproduced (PSNR below {ENDPOINT_PSNR_MIN_DB:g} dB, or an end "
+                     f"frame within {ENDPOINT_MARGIN_MIN_DB:g} dB of the other object): its other scores are not "
+                     "comparable.")
+    if any(r.intermediate_flagged for r in rows):
+        lines.append(f"{INTERMEDIATE_MARK} intermediate frames empty or out of proportion (an intermediate frame "
+                     f"covers less than {COVERAGE_MIN:g} or more than {1 / COVERAGE_MIN:g} times the area the "
+                     "endpoints interpolate to): its other scores are not comparable.")
     if any(r.partial for r in rows):
         lines.append("(k/n pairs): the method failed on n - k of the n pairs (errors in its results file).")
     return lines
@@ -351,7 +384,7 @@ def _markdown(rows: Sequence[_Row], columns: Sequence[_Column], bold: set[tuple[
     lines = ["| " + " | ".join(header) + " |",
              "|" + "|".join([":---", ":---:", ":---"] + ["---:"] * len(columns)) + "|"]
     for i, r in enumerate(rows):
-        method = _md_escape(r.name) + (" " + FLAG_MARK if r.flagged else "") + _pairs_note(r)
+        method = _md_escape(r.name) + (" " + r.marks if r.marks else "") + _pairs_note(r)
         cells = [method, TRACK_MARKS.get(r.track, _md_escape(r.track)), _md_escape(r.split)]
         for c in columns:
             v = r.values.get(c.id)
@@ -381,12 +414,14 @@ def _latex(rows: Sequence[_Row], columns: Sequence[_Column], bold: set[tuple[int
     header = ["Method", "Track", "Split"] + [f"{c.latex} {_LATEX_ARROWS[c.higher_is_better]}".rstrip()
                                              for c in columns]
     flag = r"\textsuperscript{\ddag}"
+    iflag = r"\textsuperscript{\S}"
     lines = [r"\begin{tabular}{lcl" + "r" * len(columns) + "}", r"\toprule", " & ".join(header) + r" \\",
              r"\midrule"]
     for i, r in enumerate(rows):
         if i > 0 and r.split != rows[i - 1].split:
             lines.append(r"\midrule")
-        method = _latex_escape(r.name) + (flag if r.flagged else "") + _pairs_note(r)
+        method = _latex_escape(r.name) + (flag if r.flagged else "") + (iflag if r.intermediate_flagged else "") \
+            + _pairs_note(r)
         cells = [method, TRACK_MARKS.get(r.track, _latex_escape(r.track)), _latex_escape(r.split)]
         for c in columns:
             v = r.values.get(c.id)
@@ -398,7 +433,7 @@ def _latex(rows: Sequence[_Row], columns: Sequence[_Column], bold: set[tuple[int
         lines.append(" & ".join(cells) + r" \\")
     lines.append(r"\bottomrule")
     for text in _legend(rows, columns, "--"):
-        note = _latex_escape(text).replace(FLAG_MARK, flag)
+        note = _latex_escape(text).replace(FLAG_MARK, flag).replace(INTERMEDIATE_MARK, iflag)
         lines.append(rf"\multicolumn{{{ncol}}}{{l}}{{\footnotesize {note}}} \\")
     lines.append(r"\end{tabular}")
     return "\n".join(lines) + "\n"
@@ -410,7 +445,8 @@ def _csv(rows: Sequence[_Row], columns: Sequence[_Column]) -> str:
     w.writerow(list(_CSV_FIXED) + [f"{c.id} {_ARROWS[c.higher_is_better]}".rstrip() for c in columns])
     for r in rows:
         flag = "" if r.flagged is None else ("true" if r.flagged else "false")
+        iflag = "" if r.intermediate_flagged is None else ("true" if r.intermediate_flagged else "false")
         fixed = [r.method_id, r.name, r.method_version, r.track, r.split, r.split_sha256, r.pairs_ok,
-                 r.pairs_total, flag]
+                 r.pairs_total, flag, iflag]
         w.writerow(fixed + ["" if r.values.get(c.id) is None else repr(r.values[c.id]) for c in columns])
     return buf.getvalue()

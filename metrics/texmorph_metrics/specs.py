@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from texmorph.metric import MetricSpec
 
-__all__ = ["STRUCTURE", "COLOUR", "EDGES", "FIDELITY", "GHOSTING", "COST", "GEOMETRY", "ALL"]
+__all__ = ["STRUCTURE", "COLOUR", "EDGES", "FIDELITY", "GHOSTING", "VALIDITY", "COST", "GEOMETRY", "ALL"]
 
 _PKG = "texmorph_metrics"
 #: Metrics of the frames alone (computable on phone pairs, which lack ground truth at most cameras).
@@ -70,6 +70,22 @@ GHOSTING: tuple[MetricSpec, ...] = (
                compute=f"{_PKG}.ghosting:ghosting", label="Ghosting", latex=r"Ghosting", fmt=".3f"),
 )
 
+_COVERAGE = f"{_PKG}.validity:coverage"
+VALIDITY: tuple[MetricSpec, ...] = (
+    MetricSpec(id="coverage", version="1", higher_is_better=True,
+               description="Presence: intermediate frames' covered area (sum of alpha) against the endpoints' "
+                           "interpolated area, min(r, 1/r), mean over frames",
+               compute=_COVERAGE, label="Coverage", latex=r"Cov.", fmt=".2f"),
+    MetricSpec(id="coverage_min", version="1", higher_is_better=True,
+               description="coverage of the worst intermediate frame; the worst camera and pair (tables flag < 0.5)",
+               compute=_COVERAGE, aggregation="min", label="Cov. min", latex=r"Cov.$_{\min}$", fmt=".2f"),
+    MetricSpec(id="endpoint_margin", version="1", higher_is_better=True,
+               description="How much nearer each end frame is to its own ground truth than to the other object's "
+                           "(PSNR difference, the worse end; the worst camera and pair; tables flag < 0.5 dB)",
+               compute=f"{_PKG}.validity:endpoint_margin", aggregation="min", label="Ends margin",
+               latex=r"PSNR$_{\pm}$", fmt=".1f", unit="dB"),
+)
+
 _COST = f"{_PKG}.cost:cost"
 COST: tuple[MetricSpec, ...] = (
     MetricSpec(id="seconds", version="1", higher_is_better=False,
@@ -110,4 +126,4 @@ GEOMETRY: tuple[MetricSpec, ...] = (
                latex=r"Parts$_\Delta$", fmt="+.3f"),
 )
 
-ALL: tuple[MetricSpec, ...] = STRUCTURE + COLOUR + EDGES + FIDELITY + GHOSTING + COST + GEOMETRY
+ALL: tuple[MetricSpec, ...] = STRUCTURE + COLOUR + EDGES + FIDELITY + GHOSTING + VALIDITY + COST + GEOMETRY

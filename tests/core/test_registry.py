@@ -26,7 +26,8 @@ def test_builtins_are_registered_through_entry_points():
 def test_every_metric_is_one_complete_record():
     for spec in registry.metrics.all().values():
         rec = spec.record()
-        assert rec["version"] and isinstance(rec["higher_is_better"], bool) and rec["aggregation"] == "mean"
+        assert rec["version"] and isinstance(rec["higher_is_better"], bool) and rec["aggregation"] in ("mean", "min")
+    assert {m for m, s in registry.metrics.all().items() if s.aggregation == "min"} == {"coverage_min", "endpoint_margin"}
 
 
 def test_unknown_and_duplicate_ids():

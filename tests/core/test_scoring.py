@@ -48,3 +48,24 @@ def test_views_without_ground_truth_score_only_what_they_can(tiny_split_dir, tmp
     ei = registry.metric("ei").load()
     assert vals["ei"] == pytest.approx(np.mean([ei(load_view(pred, split, split.pair("disc-square"), c, None))["ei"]
                                                 for c in ("ring-00", "ring-01")]))
+
+
+def test_min_aggregation_takes_the_worst_camera_and_pair(tiny_split, tmp_path):
+    """coverage_min must hold everywhere: one empty frame at one camera of one pair is the figure."""
+    from texmorph.imageio import read_rgba, write_rgba
+
+    pred = write_valid_predictions(tiny_split, tmp_path / "pred")
+    for pair in tiny_split.pairs:  # a solid cross-fade-free morph: A's image, then B's
+        for cid in pair.cameras:
+            for k in range(tiny_split.K):
+                src = pair.gt_source[cid] if tiny_split.times[k] < 0.5 else pair.gt_target[cid]
+                write_rgba(pred / pair.id / cid / f"{k:03d}.png", read_rgba(src))
+    specs = registry.metric_specs(["coverage", "coverage_min"])
+    before = score_predictions(pred, tiny_split, specs)
+    assert before.aggregate["coverage_min"] > 0.5
+    pair, cid = tiny_split.pairs[1], list(tiny_split.pairs[1].cameras)[0]
+    write_rgba(pred / pair.id / cid / "002.png", np.zeros((*tiny_split.resolution[::-1], 4), np.float32))
+    after = score_predictions(pred, tiny_split, specs)
+    assert after.per_pair[pair.id]["coverage_min"] == 0.0 and after.aggregate["coverage_min"] == 0.0
+    assert after.per_pair[tiny_split.pairs[0].id] == before.per_pair[tiny_split.pairs[0].id]
+    assert 0.0 < after.aggregate["coverage"] < before.aggregate["coverage"]  # the mean moves, the min says it

@@ -132,3 +132,41 @@ def test_score_cli_rejects_and_writes_nothing(tiny_split_dir, tiny_split, tmp_pa
     assert rc == 2
     assert "folder missing" in err and "1 problem(s)" in err
     assert sorted(p.relative_to(pred) for p in pred.rglob("*")) == before
+
+
+def _manifest_with(pred, text_patch):
+    path = pred / "predictions.json"
+    path.write_text(text_patch(path.read_text()))
+
+
+def test_degenerate_numbers_in_the_manifest_are_refused(tiny_split, tmp_path):
+    """Times that would silently drop a pair from the Time mean, and numbers that crash a parser."""
+    p0, p1 = (p.id for p in tiny_split.pairs)
+    cases = {
+        "infinite": (f'"{p0}": Infinity', "Infinity is not a number a submission may report"),
+        "nan": (f'"{p0}": NaN', "NaN is not a number a submission may report"),
+        "overflowing float": (f'"{p0}": 1e999', f"{p0}: inf"),
+        "absurd": (f'"{p0}": 1e12', "finite seconds in [0, 2.592e+06] (30 days)"),
+        "negative": (f'"{p0}": -1', f"{p0}: -1"),
+        "5000 digits": (f'"{p0}": 1' + "0" * 5000, "has 5001 digits; no field takes more than 18"),
+        "boolean": (f'"{p0}": true', f"{p0}: True"),
+        "unknown pair": (f'"{p0}": 1.5, "no-such-pair": 2', "names pairs that are not in split 'tiny': no-such-pair"),
+    }
+    for name, (entry, message) in cases.items():
+        pred = write_valid_predictions(tiny_split, tmp_path / name.replace(" ", "-"))
+        _manifest_with(pred, lambda s: s[:-1] + ', "seconds_per_pair": {' + entry + "}}")
+        rep = validate_predictions(pred, tiny_split)
+        assert not rep.ok and any(message in e for e in rep.errors), (name, rep.errors)
+    pred = write_valid_predictions(tiny_split, tmp_path / "fine")
+    _manifest_with(pred, lambda s: s[:-1] + f', "seconds_per_pair": {{"{p0}": 12.5, "{p1}": 0}}}}')
+    assert validate_predictions(pred, tiny_split).ok
+
+
+def test_a_huge_integer_elsewhere_is_refused_not_a_crash(tiny_split_dir, tiny_split, tmp_path, capsys):
+    pred = write_valid_predictions(tiny_split, tmp_path / "pred")
+    _manifest_with(pred, lambda s: s.replace('"format_version": 1', '"format_version": ' + "9" * 5000))
+    rep = validate_predictions(pred, tiny_split)
+    assert not rep.ok and "has 5000 digits" in rep.format()
+    rc = main(["score", str(pred), "--split", str(tiny_split_dir)])
+    assert rc != 0 and "has 5000 digits" in capsys.readouterr().err
+    assert not (pred / "results.json").exists()

@@ -137,7 +137,7 @@ def test_render_errors_are_clear(tmp_path, runs):
 def test_markdown_columns_and_arrows(runs):
     header, _, _ = md_rows(render(runs))
     assert header == ["Method", "Track", "Split", "MSE-SSIM ↓", "ΔE ↓", "EI ↓", "ΔE max ↓", "EI sil. ↓",
-                      "Ghosting ↓", "PSNR₀₁ (dB) ↑", "Time (s) ↓"]
+                      "Ghosting ↓", "Coverage ↑", "PSNR₀₁ (dB) ↑", "Time (s) ↓"]
 
 
 def test_markdown_bold_goes_to_the_best_cell_per_direction_and_split(runs):
@@ -169,7 +169,7 @@ def test_markdown_tracks_flags_failed_pairs_and_legend(runs):
     assert rows[("Cross-fade", "mini")]["Method"] == "Cross-fade"  # 25 dB: not flagged, all pairs ok
     legend = "\n".join(after)
     assert after[0] == ""  # a blank line ends the table
-    assert "‡ endpoint PSNR below 20 dB" in legend
+    assert "‡ endpoints not reproduced (PSNR below 20 dB, or an end frame within 0.5 dB of the other object)" in legend
     assert "(k/n pairs)" in legend and "2D = image-pair" in legend and "3D = multiview" in legend
 
 
@@ -239,10 +239,10 @@ def test_registered_titles_and_formats_win(monkeypatch):
 def test_renders_with_the_installed_metric_plugins(monkeypatch, runs, tmp_path):
     monkeypatch.setattr(table_mod, "_registered_metrics", REAL_REGISTRY)
     header, rows, _ = md_rows(render(runs))
-    assert len(header) == 11 and header[3].endswith("↓") and len(rows) == 4
-    assert sum("↑" in h for h in header) == 1
+    assert len(header) == 12 and header[3].endswith("↓") and len(rows) == 4
+    assert sum("↑" in h for h in header) == 2  # coverage and endpoint PSNR
     latex = render(runs, "latex")
-    assert latex.count(r"$\uparrow$") == 1 and latex.count(r"$\downarrow$") == 7
+    assert latex.count(r"$\uparrow$") == 2 and latex.count(r"$\downarrow$") == 7
     if shutil.which("pdflatex"):
         compile_latex(latex, tmp_path)
 
@@ -266,7 +266,7 @@ def test_different_split_contents_warn():
 def test_latex_block_rules_escaping_bold_and_flags(runs):
     text = render(runs, "latex")
     lines = text.splitlines()
-    assert lines[0] == r"\begin{tabular}{lclrrrrrrrr}" and lines[-1] == r"\end{tabular}"
+    assert lines[0] == r"\begin{tabular}{lclrrrrrrrrr}" and lines[-1] == r"\end{tabular}"
     assert lines[1] == r"\toprule" and lines[3] == r"\midrule" and r"\bottomrule" in lines
     assert r"MSE-SSIM $\downarrow$" in lines[2] and r"PSNR$_{01}$ (dB) $\uparrow$" in lines[2]
     cut = next(ln for ln in lines if ln.startswith("Cut"))
@@ -276,8 +276,8 @@ def test_latex_block_rules_escaping_bold_and_flags(runs):
     # a rule between the two splits
     i_test = next(i for i, ln in enumerate(lines) if " & test & " in ln)
     assert lines[i_test - 1] == r"\midrule"
-    notes = [ln for ln in lines if ln.startswith(r"\multicolumn{11}{l}")]
-    assert any(r"\textsuperscript{\ddag} endpoint PSNR below 20 dB" in n for n in notes)
+    notes = [ln for ln in lines if ln.startswith(r"\multicolumn{12}{l}")]
+    assert any(r"\textsuperscript{\ddag} endpoints not reproduced (PSNR below 20 dB" in n for n in notes)
     assert "‡" not in text and "—" not in text  # no Unicode marks that pdflatex may reject
 
 
@@ -321,9 +321,9 @@ def test_csv_is_machine_readable_with_full_precision(tmp_path):
     text = render_leaderboard(root, "csv")
     reader = csv.DictReader(io.StringIO(text))
     fields = reader.fieldnames
-    assert fields[:9] == ["method", "method_name", "method_version", "track", "split", "split_sha256",
-                          "pairs_ok", "pairs_total", "endpoint_flag"]
-    assert fields[9:12] == ["mse_ssim ↓", "delta_e ↓", "ei ↓"] and "endpoint_psnr ↑" in fields
+    assert fields[:10] == ["method", "method_name", "method_version", "track", "split", "split_sha256",
+                           "pairs_ok", "pairs_total", "endpoint_flag", "intermediate_flag"]
+    assert fields[10:13] == ["mse_ssim ↓", "delta_e ↓", "ei ↓"] and "endpoint_psnr ↑" in fields
     a, b = list(reader)
     assert a["method"] == "a" and a["method_name"] == 'A, "quoted"' and a["track"] == "image-pair"
     assert float(a["mse_ssim ↓"]) == precise and float(a["delta_e ↓"]) == 1 / 3
@@ -356,4 +356,4 @@ def test_markdown_escapes_names_so_the_table_keeps_its_columns():
     text = table([results("x", "a|b *c* _d_", aggregate={"mse_ssim": 0.1})], "markdown")
     row = text.splitlines()[2]
     assert row.startswith(r"| a\|b \*c\* \_d\_ | 2D | mini | ")
-    assert row.replace(r"\|", "").count("|") == 12
+    assert row.replace(r"\|", "").count("|") == 13

@@ -9,12 +9,12 @@ import numpy as np
 
 from texmorph.metric import MetricSpec, PairCost, PairData
 from texmorph.registry import registry
-from texmorph_metrics.specs import ALL, COLOUR, COST, EDGES, FIDELITY, GEOMETRY, GHOSTING, STRUCTURE
+from texmorph_metrics.specs import ALL, COLOUR, COST, EDGES, FIDELITY, GEOMETRY, GHOSTING, STRUCTURE, VALIDITY
 
 import _metric_views as mv
 
 FAMILIES = {"structure": STRUCTURE, "colour": COLOUR, "edges": EDGES, "fidelity": FIDELITY,
-            "ghosting": GHOSTING, "cost": COST, "geometry": GEOMETRY}
+            "ghosting": GHOSTING, "validity": VALIDITY, "cost": COST, "geometry": GEOMETRY}
 
 
 def test_every_spec_has_a_version_a_direction_and_a_label() -> None:
@@ -28,8 +28,10 @@ def test_every_spec_has_a_version_a_direction_and_a_label() -> None:
         assert s.label and s.latex, s.id
         format(1.23456, s.fmt)
     assert {s.id for s in ALL if s.paper} == {"mse_ssim", "delta_e", "ei"}
-    assert [s.id for s in ALL if s.higher_is_better] == ["endpoint_psnr", "endpoint_ssim", "part_transfer",
-                                                         "part_transfer_floor", "part_transfer_margin"]
+    assert [s.id for s in ALL if s.higher_is_better] == ["endpoint_psnr", "endpoint_ssim", "coverage", "coverage_min",
+                                                         "endpoint_margin", "part_transfer", "part_transfer_floor",
+                                                         "part_transfer_margin"]
+    assert [s.id for s in ALL if s.aggregation == "min"] == ["coverage_min", "endpoint_margin"]
 
 
 def test_families_are_the_declared_tuples() -> None:
@@ -38,6 +40,7 @@ def test_families_are_the_declared_tuples() -> None:
     assert [s.id for s in EDGES] == ["ei", "ei_silhouette"]
     assert [s.id for s in FIDELITY] == ["endpoint_psnr", "endpoint_ssim", "endpoint_delta_e"]
     assert [s.id for s in GHOSTING] == ["ghosting"]
+    assert [s.id for s in VALIDITY] == ["coverage", "coverage_min", "endpoint_margin"]
     assert [s.id for s in COST] == ["seconds", "peak_memory_mb"]
     for s in COST:
         assert s.scope == "pair" and s.needs == ("cost",)
@@ -61,7 +64,7 @@ def test_compute_functions_return_the_ids_of_the_specs_naming_them() -> None:
         if s in GEOMETRY:
             continue  # they read submitted files and GT meshes: tests/metrics/test_metrics_geometry.py
         by_compute.setdefault(s.compute, []).append(s)
-    assert len(by_compute) == len(FAMILIES) - 1
+    assert len(by_compute) == len(FAMILIES)  # geometry left out, validity has two functions
     for compute, specs in by_compute.items():
         fn = specs[0].load()
         if specs[0].scope == "view":

@@ -1,0 +1,153 @@
+"""The degenerate-submission corpus: every way of gaming the table we know of, each caught.
+
+Each submission is generated from the `test` split's export alone (what a third party
+gets: the ground-truth endpoint renders at the evaluation cameras), scored with the
+default table's metrics, and must be exposed by the flag or default column this file
+names for it. docs/metrics.md ("How each metric can be gamed and what catches it")
+lists the same corpus. The cross-fade is the honest 2D reference the relative checks
+compare against; it must itself pass both validity flags (so the flags are not on for
+everything), and is caught only by ghosting.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from texmorph.export import export_split
+from texmorph.imageio import read_rgba, write_rgba
+from texmorph.registry import registry
+from texmorph.scoring import score_predictions
+from texmorph.types import Split
+from texmorph.validate import frame_name, validate_predictions
+from texmorph_leaderboard import DEFAULT_METRICS, FLAG_MARK, table
+from texmorph_leaderboard.tables import INTERMEDIATE_MARK, flags
+
+pytestmark = pytest.mark.slow
+
+METRICS = [m for m in DEFAULT_METRICS if m != "seconds"] + ["coverage_min", "endpoint_margin"]
+
+
+def _blend(ga: np.ndarray, gb: np.ndarray, t: float) -> np.ndarray:
+    """The premultiplied cross-fade of two straight-alpha images, back to straight alpha."""
+    pa, pb = ga[..., :3] * ga[..., 3:], gb[..., :3] * gb[..., 3:]
+    alpha = (1 - t) * ga[..., 3:] + t * gb[..., 3:]
+    rgb = np.where(alpha > 0, ((1 - t) * pa + t * pb) / np.maximum(alpha, 1e-8), 0.0)
+    return np.concatenate([rgb, alpha], -1)
+
+
+def _blur(img: np.ndarray) -> np.ndarray:
+    import cv2
+
+    return np.clip(cv2.GaussianBlur(img.astype(np.float32), (0, 0), 2.0), 0, 1)
+
+
+def _sequence(kind: str, ga: np.ndarray, gb: np.ndarray, times: np.ndarray, rng: np.random.Generator) -> list:
+    K = len(times)
+    fade = [_blend(ga, gb, float(t)) for t in times]
+    if kind == "crossfade":
+        return fade
+    if kind == "empty":
+        return [ga] + [np.zeros_like(ga)] * (K - 2) + [gb]
+    if kind == "frozen":
+        return [ga] * K
+    if kind == "cut":
+        return [ga if t < 0.5 else gb for t in times]
+    if kind == "noise":
+        return [rng.random(ga.shape).astype(np.float32) for _ in times]
+    if kind == "static-blur":
+        return [_blur(_blend(ga, gb, 0.5))] * K
+    if kind == "repeated":
+        return [ga] + [fade[K // 2]] * (K - 2) + [gb]
+    if kind == "shuffled":
+        mid = list(range(1, K - 1))
+        order = mid[1:] + mid[:1]  # a derangement: no intermediate frame stays at its own time
+        return [ga] + [fade[k] for k in order] + [gb]
+    if kind == "swapped":
+        return fade[::-1]
+    raise ValueError(kind)
+
+
+# what exposes each degenerate submission: a flag ("endpoint", "intermediate") or a default
+# column with a rule against the cross-fade (factor) or a bar (absolute)
+CORPUS = {
+    "empty": ("intermediate", None),
+    "frozen": ("endpoint", None),
+    "swapped": ("endpoint", None),
+    "static-blur": ("endpoint", None),
+    "noise": ("endpoint", None),
+    "cut": ("delta_e_max", ("x", 2.0)),  # one jump from A to B (measured 2.8x the cross-fade's worst step)
+    "repeated": ("delta_e_max", ("x", 1.5)),  # A, the middle frame K - 2 times, B (measured 1.9x)
+    "shuffled": ("mse_ssim", ("x", 5.0)),  # SSIM to A / B no longer follows t (measured 18x)
+    "crossfade": ("ghosting", ("above", 0.1)),  # semi-transparent where the silhouettes differ
+}
+
+
+@pytest.fixture(scope="module")
+def corpus(test_split, tmp_path_factory):
+    root = tmp_path_factory.mktemp("corpus")
+    export = Split.load(export_split(test_split, root / "export"))
+    rng = np.random.default_rng(0)
+    specs = registry.metric_specs(METRICS)
+    results = {}
+    for kind in CORPUS:
+        pred = root / kind
+        pred.mkdir()
+        (pred / "predictions.json").write_text(json.dumps({
+            "format": "texmorph-predictions", "format_version": 1, "split": export.id, "times": list(export.times),
+            "track": "image-pair", "method": {"id": kind, "name": kind, "version": "1"}}))
+        for pair in export.pairs:
+            for cid in pair.cameras:
+                ga, gb = read_rgba(pair.gt_source[cid]), read_rgba(pair.gt_target[cid])
+                for k, img in enumerate(_sequence(kind, ga, gb, np.asarray(export.times), rng)):
+                    write_rgba(pred / pair.id / cid / frame_name(k), img)
+        assert validate_predictions(pred, export).ok, kind
+        res = score_predictions(pred, export, specs)
+        assert not res.failed, (kind, res.per_pair)
+        results[kind] = {"format": "texmorph-results", "format_version": 1, "method": {"id": kind, "name": kind},
+                         "track": "image-pair", "split": {"id": export.id, "sha256": export.sha256},
+                         "metrics": {s.id: {"version": s.version, "higher_is_better": s.higher_is_better}
+                                     for s in specs},
+                         "per_pair": res.per_pair, "aggregate": res.aggregate}
+    return results
+
+
+@pytest.mark.parametrize("kind", sorted(CORPUS))
+def test_each_degenerate_submission_is_exposed(corpus, kind):
+    by, rule = CORPUS[kind]
+    agg, ref = corpus[kind]["aggregate"], corpus["crossfade"]["aggregate"]
+    notes = flags(corpus[kind])
+    if by == "endpoint":
+        assert any(n.startswith("endpoints:") for n in notes), (kind, notes, agg)
+    elif by == "intermediate":
+        assert any(n.startswith("intermediate frames:") for n in notes), (kind, notes, agg)
+    else:
+        assert by in DEFAULT_METRICS, f"{kind} must be caught by a default column, {by!r} is not one"
+        how, bar = rule
+        if how == "x":
+            assert agg[by] >= bar * ref[by], (kind, by, agg[by], ref[by])
+        else:
+            assert agg[by] > bar, (kind, by, agg[by])
+
+
+def test_the_honest_reference_passes_both_flags(corpus):
+    assert flags(corpus["crossfade"]) == [], corpus["crossfade"]["aggregate"]
+    assert corpus["crossfade"]["aggregate"]["coverage"] == pytest.approx(1.0, abs=0.02)
+
+
+def test_flags_and_marks_appear_in_the_default_table(corpus):
+    md = table(list(corpus.values()), "markdown")
+    rows = {line.split(" | ")[0].lstrip("| ").split(" ")[0]: line for line in md.splitlines() if line.startswith("| ")}
+    assert INTERMEDIATE_MARK in rows["empty"] and FLAG_MARK not in rows["empty"]
+    for kind in ("frozen", "swapped", "static-blur", "noise"):
+        assert FLAG_MARK in rows[kind], rows[kind]
+    assert FLAG_MARK not in rows["crossfade"] and INTERMEDIATE_MARK not in rows["crossfade"]
+    assert "Coverage ↑" in md.splitlines()[0]
+    csv = table(list(corpus.values()), "csv").splitlines()
+    head = csv[0].split(",")
+    empty = next(r.split(",") for r in csv[1:] if r.startswith("empty,"))
+    assert empty[head.index("intermediate_flag")] == "true" and empty[head.index("endpoint_flag")] == "false"
+
