@@ -111,8 +111,9 @@ def _parser() -> argparse.ArgumentParser:
         pc = sub.add_parser(name, help=help_text, add_help=False)
         pc.add_argument("args", nargs=argparse.REMAINDER)
 
-    lb = sub.add_parser("leaderboard", help="paper-style table of every results.json below DIR")
-    lb.add_argument("dir")
+    lb = sub.add_parser("leaderboard", help="paper-style table of every results.json below DIR (several "
+                                            "folders and results files may be given)")
+    lb.add_argument("dir", nargs="+", help="folders searched for results.json, or results files")
     lb.add_argument("--format", default="markdown", choices=["markdown", "latex", "csv"])
     lb.add_argument("--metrics", help="comma-separated metric ids (default: the paper's and the extras)")
     return p

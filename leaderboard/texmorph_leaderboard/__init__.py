@@ -28,8 +28,10 @@ __all__ = ["collect", "table", "main_table", "render_leaderboard", "LeaderboardW
            "RESULTS_FORMAT", "RESULTS_FORMAT_VERSION"]
 
 
-def render_leaderboard(root: str | Path, fmt: str = "markdown", metrics: Sequence[str] | None = None) -> str:
-    """The leaderboard of every ``results.json`` below ``root``, as ``fmt`` (one of :data:`FORMATS`).
+def render_leaderboard(root: str | Path | Sequence[str | Path], fmt: str = "markdown",
+                       metrics: Sequence[str] | None = None) -> str:
+    """The leaderboard of every ``results.json`` below ``root`` (a folder or a results file,
+    or a list of them), as ``fmt`` (one of :data:`FORMATS`).
 
     Raises :class:`~texmorph.errors.TexmorphError` for an unknown format (naming the
     available ones), a missing directory, an unreadable results file, or when no results
@@ -40,9 +42,13 @@ def render_leaderboard(root: str | Path, fmt: str = "markdown", metrics: Sequenc
     """
     if fmt not in FORMATS:
         raise TexmorphError(f"unknown leaderboard format {fmt!r}; available: {', '.join(FORMATS)}")
-    results = collect(root)
+    roots = [root] if isinstance(root, (str, Path)) else list(root)
+    results = [r for one in roots for r in collect(one)]
+    seen: set[str] = set()
+    results = [r for r in results  # a file found through two of the roots counts once
+               if not (str(Path(r["_path"]).resolve()) in seen or seen.add(str(Path(r["_path"]).resolve())))]
     if not results:
-        raise TexmorphError(f"no texmorph results found under {str(root)!r} "
+        raise TexmorphError(f"no texmorph results found under {', '.join(repr(str(r)) for r in roots)} "
                             f"(looked for results.json files with format {RESULTS_FORMAT!r})")
     return table(results, fmt, metrics)
 

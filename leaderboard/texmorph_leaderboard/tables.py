@@ -10,10 +10,12 @@ results whose metric plugin is not installed).
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
+import json
 import math
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from typing import Any, Iterable, Mapping, Sequence
 
 from texmorph.errors import TexmorphError
@@ -54,7 +56,7 @@ _FALLBACK: dict[str, tuple[str, str, str, str, bool]] = {
 _ARROWS = {True: "↑", False: "↓", None: ""}
 _LATEX_ARROWS = {True: r"$\uparrow$", False: r"$\downarrow$", None: ""}
 _CSV_FIXED = ("method", "method_name", "method_version", "track", "split", "split_sha256", "pairs_ok",
-              "pairs_total", "endpoint_flag", "intermediate_flag")
+              "pairs_total", "pairs_skipped", "endpoint_flag", "intermediate_flag")
 
 
 @dataclass(frozen=True)
@@ -82,6 +84,10 @@ class _Row:
     source: str
     endpoint_margin: float | None = None
     coverage_min: float | None = None
+    pairs_skipped: int = 0
+    counts: Mapping[str, int] = field(default_factory=dict)  # metric id -> pairs its value is over
+    config: Mapping[str, Any] = field(default_factory=dict)
+    config_key: str = ""
 
     @property
     def flagged(self) -> bool | None:
@@ -112,7 +118,8 @@ def table(results: Sequence[Mapping[str, Any]], fmt: str = "markdown",
           metrics: Sequence[str] | None = None) -> str:
     """Render results (as from :func:`~texmorph_leaderboard.collect`) as a paper-style table.
 
-    One row per (method, split); rows grouped by split (alphabetical) and, within a split,
+    One row per (method, config, split), labelled by the config keys that differ when a
+    method has several configs; rows grouped by split (alphabetical) and, within a split,
     sorted by the first paper metric shown (best first, missing last). The best value of
     each column within a split is bold (ties all bold; compared at the displayed
     precision); "—" (LaTeX "--") marks a value the results do not report. ``fmt`` is one of
@@ -165,9 +172,12 @@ def _number(v: Any) -> float | None:
 def _row(res: Mapping[str, Any], ids: Iterable[str]) -> _Row:
     method, split = res["method"], res["split"]
     per_pair = res.get("per_pair") or {}
-    ok = [p for p in per_pair.values() if isinstance(p, Mapping) and not p.get("error") and not p.get("skipped")]
+    entries = [p for p in per_pair.values() if isinstance(p, Mapping)]
+    skipped = [p for p in entries if p.get("skipped") and not p.get("error")]
+    ok = [p for p in entries if not p.get("error") and not p.get("skipped")]
     aggregate = res.get("aggregate") or {}
     values: dict[str, float | None] = {}
+    counts: dict[str, int] = {}
     for mid in ids:
         v = _number(aggregate.get(mid))
         if v is None and mid == "seconds" and "seconds" not in aggregate:
@@ -175,10 +185,14 @@ def _row(res: Mapping[str, Any], ids: Iterable[str]) -> _Row:
             secs = [s for s in (_number(p.get("seconds")) for p in ok) if s is not None]
             v = sum(secs) / len(secs) if secs else None
         values[mid] = v
+        counts[mid] = sum(1 for p in ok if _number(p.get(mid)) is not None) if v is not None else 0
+    config = method.get("config") if isinstance(method.get("config"), Mapping) else {}
+    key = hashlib.sha256(json.dumps(config, sort_keys=True, default=str).encode()).hexdigest()[:16]
     return _Row(method_id=str(method["id"]), name=str(method.get("name") or method["id"]),
                 method_version=str(method.get("version", "")), track=str(res.get("track", "")),
                 split=str(split["id"]), split_sha256=str(split.get("sha256", "")), pairs_ok=len(ok),
-                pairs_total=len(per_pair), values=values,
+                pairs_total=len(entries) - len(skipped), values=values, pairs_skipped=len(skipped),
+                counts=counts, config=config, config_key=key,
                 endpoint_psnr=_number(aggregate.get("endpoint_psnr")), date=str(res.get("date", "")),
                 source=str(res.get("_path", "")), endpoint_margin=_number(aggregate.get("endpoint_margin")),
                 coverage_min=_number(aggregate.get("coverage_min")))
@@ -194,20 +208,47 @@ def flags(res: Mapping[str, Any]) -> list[str]:
 
 
 def _dedupe(rows: list[_Row]) -> list[_Row]:
-    """One row per (method, split): of several results files the newest (by "date") wins."""
-    kept: dict[tuple[str, str], _Row] = {}
+    """One row per (method, config, split). Two configs of one method are two rows, labelled
+    by what differs between them; of several results of the *same* config (a rerun) the
+    newest (by "date") wins, with a warning naming both files."""
+    kept: dict[tuple[str, str, str], _Row] = {}
     for r in rows:
-        key = (r.method_id, r.split)
+        key = (r.method_id, r.config_key, r.split)
         old = kept.get(key)
         if old is None:
             kept[key] = r
             continue
         new, dropped = (r, old) if r.date > old.date else (old, r)
-        warnings.warn(f"method {r.method_id!r} has several results on split {r.split!r}; keeping the newest "
-                      f"({new.source or new.date!r}), ignoring {dropped.source or dropped.date!r}",
+        warnings.warn(f"method {r.method_id!r} has several results with the same config on split {r.split!r}; "
+                      f"keeping the newest ({new.source or new.date!r}), ignoring {dropped.source or dropped.date!r}",
                       LeaderboardWarning, stacklevel=4)
         kept[key] = new
-    return list(kept.values())
+    return _label_configs(list(kept.values()))
+
+
+def _short(v: Any) -> str:
+    if isinstance(v, str) and ("/" in v or len(v) > 24):
+        v = v.rstrip("/").rsplit("/", 1)[-1] or v  # a path: its last part
+        return v if len(v) <= 24 else v[:21] + "..."
+    return json.dumps(v) if not isinstance(v, str) or not v else v
+
+
+def _label_configs(rows: list[_Row]) -> list[_Row]:
+    """Append the config keys that differ between a method's configs to its rows' names."""
+    by_method: dict[str, list[_Row]] = {}
+    for r in rows:
+        by_method.setdefault(r.method_id, []).append(r)
+    out = []
+    for r in rows:
+        group = by_method[r.method_id]
+        if len({g.config_key for g in group}) < 2:
+            out.append(r)
+            continue
+        keys = sorted({k for g in group for k in g.config} )
+        diff = [k for k in keys if len({json.dumps(g.config.get(k), sort_keys=True, default=str) for g in group}) > 1]
+        label = ", ".join(f"{k}={_short(r.config[k])}" for k in diff if k in r.config) or "default"
+        out.append(replace(r, name=f"{r.name} [{label}]"))
+    return out
 
 
 def _registered_metrics() -> Mapping[str, Any]:
@@ -363,11 +404,24 @@ def _legend(rows: Sequence[_Row], columns: Sequence[_Column], missing: str) -> l
                      "endpoints interpolate to): its other scores are not comparable.")
     if any(r.partial for r in rows):
         lines.append("(k/n pairs): the method failed on n - k of the n pairs (errors in its results file).")
+    if any(r.pairs_skipped for r in rows):
+        lines.append("(s skipped): pairs the method does not take by its track (e.g. image-pair methods on phone "
+                     "pairs); not failures, not in the means.")
+    if any(_fewer(r, c.id) for r in rows for c in columns):
+        lines.append("[k] after a value: it is over k of the row's pairs only (the other pairs do not provide it, "
+                     "e.g. no geometry or no part labels).")
     return lines
 
 
 def _pairs_note(r: _Row) -> str:
-    return f" ({r.pairs_ok}/{r.pairs_total} pairs)" if r.partial else ""
+    note = f" ({r.pairs_ok}/{r.pairs_total} pairs)" if r.partial else ""
+    return note + (f" ({r.pairs_skipped} skipped)" if r.pairs_skipped else "")
+
+
+def _fewer(r: _Row, mid: str) -> int | None:
+    """The number of pairs a value is over, when that is fewer than the row's scored pairs."""
+    n = r.counts.get(mid, 0)
+    return n if 0 < n < r.pairs_ok else None
 
 
 _MD_SPECIAL = set("\\`*_[]|<>")
@@ -392,7 +446,8 @@ def _markdown(rows: Sequence[_Row], columns: Sequence[_Column], bold: set[tuple[
                 cells.append("—")
             else:
                 s = _fmt_value(v, c.fmt, "∞")
-                cells.append(f"**{s}**" if (i, c.id) in bold else s)
+                n = _fewer(r, c.id)
+                cells.append((f"**{s}**" if (i, c.id) in bold else s) + (f" \\[{n}\\]" if n else ""))
         lines.append("| " + " | ".join(cells) + " |")
     lines.append("")
     for text in _legend(rows, columns, "—"):  # our own text: nothing to escape
@@ -429,7 +484,8 @@ def _latex(rows: Sequence[_Row], columns: Sequence[_Column], bold: set[tuple[int
                 cells.append("--")
             else:
                 s = _fmt_value(v, c.fmt, r"$\infty$")
-                cells.append(rf"\textbf{{{s}}}" if (i, c.id) in bold else s)
+                n = _fewer(r, c.id)
+                cells.append((rf"\textbf{{{s}}}" if (i, c.id) in bold else s) + (f" [{n}]" if n else ""))
         lines.append(" & ".join(cells) + r" \\")
     lines.append(r"\bottomrule")
     for text in _legend(rows, columns, "--"):
@@ -442,11 +498,13 @@ def _latex(rows: Sequence[_Row], columns: Sequence[_Column], bold: set[tuple[int
 def _csv(rows: Sequence[_Row], columns: Sequence[_Column]) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(list(_CSV_FIXED) + [f"{c.id} {_ARROWS[c.higher_is_better]}".rstrip() for c in columns])
+    w.writerow(list(_CSV_FIXED) + [f"{c.id} {_ARROWS[c.higher_is_better]}".rstrip() for c in columns]
+               + [f"{c.id} pairs" for c in columns])
     for r in rows:
         flag = "" if r.flagged is None else ("true" if r.flagged else "false")
         iflag = "" if r.intermediate_flagged is None else ("true" if r.intermediate_flagged else "false")
         fixed = [r.method_id, r.name, r.method_version, r.track, r.split, r.split_sha256, r.pairs_ok,
-                 r.pairs_total, flag, iflag]
-        w.writerow(fixed + ["" if r.values.get(c.id) is None else repr(r.values[c.id]) for c in columns])
+                 r.pairs_total, r.pairs_skipped, flag, iflag]
+        w.writerow(fixed + ["" if r.values.get(c.id) is None else repr(r.values[c.id]) for c in columns]
+                   + [r.counts.get(c.id, 0) for c in columns])
     return buf.getvalue()

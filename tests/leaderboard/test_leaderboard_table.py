@@ -247,10 +247,46 @@ def test_renders_with_the_installed_metric_plugins(monkeypatch, runs, tmp_path):
         compile_latex(latex, tmp_path)
 
 
+def test_two_configs_of_one_method_are_two_rows_labelled_by_their_difference():
+    a = results("semmorph3d", "SemMorph3D", aggregate={"mse_ssim": 0.04})
+    b = results("semmorph3d", "SemMorph3D", aggregate={"mse_ssim": 0.03})
+    a["method"]["config"] = {"iterations": 500, "init_from": "", "seed": 0}
+    b["method"]["config"] = {"iterations": 500, "init_from": "/runs/semmorph3d/full/work/dog-lion/networks.pt",
+                             "seed": 0, "finetune_iterations": 50}
+    rows = list(csv.DictReader(io.StringIO(table([a, b], "csv"))))  # no warning: nothing is dropped
+    assert sorted(r["method_name"] for r in rows) == [
+        "SemMorph3D [finetune_iterations=50, init_from=networks.pt]", 'SemMorph3D [init_from=""]']
+    md = table([a, b], "markdown")
+    assert "SemMorph3D \\[finetune\\_iterations=50, init\\_from=networks.pt\\]" in md
+
+
+def test_several_folders_and_files_make_one_table(runs, tmp_path):
+    other = write(tmp_path / "elsewhere" / "results.json", results("other", aggregate={"mse_ssim": 0.5}))
+    with pytest.warns(LeaderboardWarning, match="someone-elses-results"):
+        text = render_leaderboard([runs / "mini", other, runs], "csv")  # runs/mini is found twice: once
+    rows = list(csv.DictReader(io.StringIO(text)))
+    assert sorted((r["method"], r["split"]) for r in rows) == [
+        ("crossfade", "mini"), ("crossfade", "test"), ("cut", "mini"), ("nodelta", "mini"), ("other", "mini")]
+
+
+def test_skipped_pairs_are_not_failures_and_thin_values_say_their_pair_count():
+    per_pair = {"plate-bowl": {"mse_ssim": 0.1, "chamfer_endpoints": 0.02}, "dog-cow": {"mse_ssim": 0.2},
+                "phone-pair": {"skipped": "image-pair methods need ground truth at the evaluation cameras"}}
+    res = results("m", "M", per_pair=per_pair, aggregate={"mse_ssim": 0.15, "chamfer_endpoints": 0.02})
+    md = table([res], "markdown", metrics=["mse_ssim", "chamfer_endpoints"])
+    row = md.splitlines()[2]
+    assert "(1 skipped)" in row and "/3 pairs" not in row and "(2/" not in row
+    assert "**0.150** |" in row and "\\[1\\]" in row  # the chamfer value is over 1 of the 2 scored pairs
+    assert "[k] after a value" in md and "(s skipped)" in md
+    rows = list(csv.DictReader(io.StringIO(table([res], "csv", metrics=["mse_ssim", "chamfer_endpoints"]))))
+    assert (rows[0]["pairs_ok"], rows[0]["pairs_total"], rows[0]["pairs_skipped"]) == ("2", "2", "1")
+    assert (rows[0]["mse_ssim pairs"], rows[0]["chamfer_endpoints pairs"]) == ("2", "1")
+
+
 def test_duplicate_method_and_split_keeps_the_newest():
     old = results("a", aggregate={"mse_ssim": 0.9}, date="2026-01-01T00:00:00")
     new = results("a", aggregate={"mse_ssim": 0.1}, date="2026-12-01T00:00:00")
-    with pytest.warns(LeaderboardWarning, match="several results"):
+    with pytest.warns(LeaderboardWarning, match="several results with the same config"):
         text = table([new, old], "csv")
     rows = list(csv.DictReader(io.StringIO(text)))
     assert len(rows) == 1 and float(rows[0]["mse_ssim ↓"]) == 0.1
@@ -321,9 +357,9 @@ def test_csv_is_machine_readable_with_full_precision(tmp_path):
     text = render_leaderboard(root, "csv")
     reader = csv.DictReader(io.StringIO(text))
     fields = reader.fieldnames
-    assert fields[:10] == ["method", "method_name", "method_version", "track", "split", "split_sha256",
-                           "pairs_ok", "pairs_total", "endpoint_flag", "intermediate_flag"]
-    assert fields[10:13] == ["mse_ssim ↓", "delta_e ↓", "ei ↓"] and "endpoint_psnr ↑" in fields
+    assert fields[:11] == ["method", "method_name", "method_version", "track", "split", "split_sha256",
+                           "pairs_ok", "pairs_total", "pairs_skipped", "endpoint_flag", "intermediate_flag"]
+    assert fields[11:14] == ["mse_ssim ↓", "delta_e ↓", "ei ↓"] and "endpoint_psnr ↑" in fields
     a, b = list(reader)
     assert a["method"] == "a" and a["method_name"] == 'A, "quoted"' and a["track"] == "image-pair"
     assert float(a["mse_ssim ↓"]) == precise and float(a["delta_e ↓"]) == 1 / 3
@@ -357,3 +393,12 @@ def test_markdown_escapes_names_so_the_table_keeps_its_columns():
     row = text.splitlines()[2]
     assert row.startswith(r"| a\|b \*c\* \_d\_ | 2D | mini | ")
     assert row.replace(r"\|", "").count("|") == 13
+
+
+def test_cli_takes_several_roots(runs, tmp_path, capsys):
+    from texmorph.cli import main
+
+    other = write(tmp_path / "b" / "results.json", results("other", aggregate={"mse_ssim": 0.5}))
+    assert main(["leaderboard", str(runs / "mini"), str(other), "--format", "csv"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert len(out) == 1 + 4 and any(ln.startswith("other,") for ln in out)  # 3 rows of runs/mini + other
