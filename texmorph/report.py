@@ -11,7 +11,7 @@ __all__ = ["results_table", "ordered_metrics", "DEFAULT_COLUMNS", "validity_note
            "ENDPOINT_MARGIN_MIN_DB", "COVERAGE_MIN"]
 
 #: What the terminal table shows (every metric is in results.json).
-DEFAULT_COLUMNS = ("mse_ssim", "delta_e", "ei", "delta_e_max", "ei_silhouette", "ghosting", "coverage",
+DEFAULT_COLUMNS = ("mse_ssim", "mse_ssim_paper", "delta_e", "ei", "delta_e_max", "ei_silhouette", "ghosting", "coverage",
                    "endpoint_psnr", "seconds", "peak_memory_mb")
 
 # Validity bars (docs/metrics.md, "Validity"); tables flag rows that miss one.

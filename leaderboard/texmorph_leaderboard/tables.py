@@ -30,7 +30,8 @@ FORMATS = ("csv", "latex", "markdown")
 #: The paper's three headline metrics (Table 2), in the paper's order.
 PAPER_METRICS = ("mse_ssim", "delta_e", "ei")
 #: Default columns: the paper's three, then the metrics that keep them honest, then cost.
-DEFAULT_METRICS = PAPER_METRICS + ("delta_e_max", "ei_silhouette", "ghosting", "coverage", "endpoint_psnr", "seconds")
+DEFAULT_METRICS = PAPER_METRICS + ("mse_ssim_paper", "delta_e_max", "ei_silhouette", "ghosting", "coverage",
+                                   "endpoint_psnr", "seconds")
 # The validity bars (ENDPOINT_PSNR_MIN_DB, ENDPOINT_MARGIN_MIN_DB, COVERAGE_MIN) are
 # texmorph.report's: one definition, shared with the table `eval` prints.
 #: How the Track column shows each track.
@@ -44,6 +45,7 @@ INTERMEDIATE_MARK = "§"  # intermediate frames empty or out of proportion
 # (label, latex title, number format, unit, higher_is_better).
 _FALLBACK: dict[str, tuple[str, str, str, str, bool]] = {
     "mse_ssim": ("MSE-SSIM", "MSE-SSIM", ".3f", "", False),
+    "mse_ssim_paper": ("MSE-SSIM (paper)", r"MSE-SSIM$_\mathrm{p}$", ".3f", "", False),
     "delta_e": ("ΔE", r"$\Delta E$", ".2f", "", False),
     "ei": ("EI", "EI", ".1f", "", False),
     "delta_e_max": ("ΔE max", r"$\Delta E_{\max}$", ".2f", "", False),

@@ -23,6 +23,11 @@ STRUCTURE: tuple[MetricSpec, ...] = (
                            "linear trajectory",
                compute=f"{_PKG}.structure:mse_ssim", label="MSE-SSIM", latex=r"MSE-SSIM", paper=True,
                fmt=".3f"),
+    MetricSpec(id="mse_ssim_paper", version="1", higher_is_better=False,
+               description="MSE-SSIM on the paper's scale: SSIM(F[k], GA) against 1 - t_k and SSIM(F[k], GB) "
+                           "against t_k",
+               compute=f"{_PKG}.structure:mse_ssim", label="MSE-SSIM (paper)", latex=r"MSE-SSIM$_\mathrm{p}$",
+               fmt=".3f"),
 )
 
 _DELTA_E = f"{_PKG}.colour:delta_e"

@@ -8,7 +8,7 @@ from texmorph.metric import ViewData
 
 from ._common import ssim_vs_endpoints
 
-__all__ = ["mse_ssim", "mse_ssim_from_ssims"]
+__all__ = ["mse_ssim", "mse_ssim_from_ssims", "mse_ssim_paper_from_ssims"]
 
 
 def mse_ssim_from_ssims(times: np.ndarray, ssim_a: np.ndarray, ssim_b: np.ndarray, s_ab: float) -> float:
@@ -31,7 +31,25 @@ def mse_ssim_from_ssims(times: np.ndarray, ssim_a: np.ndarray, ssim_b: np.ndarra
     return float(err.mean())
 
 
+def mse_ssim_paper_from_ssims(times: np.ndarray, ssim_a: np.ndarray, ssim_b: np.ndarray) -> float:
+    """The paper-scale reading: SSIM to A should fall from 1 to 0 and SSIM to B rise from 0 to 1.
+
+        MSE-SSIM (paper) = (1/K) sum_k [((1 - t_k) - ssim_a[k])^2 + (t_k - ssim_b[k])^2]
+
+    Its floor is set by how alike A and B are (SSIM(GA, GB) > 0 keeps even exact endpoints
+    away from the line), not by the method.
+
+    >>> round(mse_ssim_paper_from_ssims(np.array([0.0, 1.0]), np.array([1.0, 0.5]), np.array([0.5, 1.0])), 6)
+    0.25
+    """
+    t = np.asarray(times, dtype=np.float64)
+    err = ((1.0 - t) - np.asarray(ssim_a)) ** 2 + (t - np.asarray(ssim_b)) ** 2
+    return float(err.mean())
+
+
 def mse_ssim(view: ViewData) -> dict[str, float]:
-    """``{"mse_ssim": ...}`` for one view (frames ``[K, H, W, 4]``, composited over the background)."""
+    """``{"mse_ssim": ..., "mse_ssim_paper": ...}`` for one view (frames ``[K, H, W, 4]``,
+    composited over the background); one SSIM pass for both readings."""
     s = ssim_vs_endpoints(view)
-    return {"mse_ssim": mse_ssim_from_ssims(view.times, s["a"], s["b"], s["ab"])}
+    return {"mse_ssim": mse_ssim_from_ssims(view.times, s["a"], s["b"], s["ab"]),
+            "mse_ssim_paper": mse_ssim_paper_from_ssims(view.times, s["a"], s["b"])}

@@ -16,7 +16,7 @@ from texmorph_metrics.structure import mse_ssim
 import _metric_views as mv
 
 #: Largest change allowed from 8-bit rounding (half a level, 0.002, per channel), per metric.
-TOLERANCE = {"mse_ssim": 1e-3, "delta_e": 0.1, "delta_e_max": 0.5, "delta_e_2000": 0.1,
+TOLERANCE = {"mse_ssim": 1e-3, "mse_ssim_paper": 1e-3, "delta_e": 0.1, "delta_e_max": 0.5, "delta_e_2000": 0.1,
              "delta_e_unmatched": 0.01, "ei": 0.2, "ei_silhouette": 0.2, "endpoint_psnr": 0.5,
              "endpoint_ssim": 1e-3, "endpoint_delta_e": 0.1, "ghosting": 0.01}
 

@@ -35,7 +35,7 @@ def test_every_spec_has_a_version_a_direction_and_a_label() -> None:
 
 
 def test_families_are_the_declared_tuples() -> None:
-    assert [s.id for s in STRUCTURE] == ["mse_ssim"]
+    assert [s.id for s in STRUCTURE] == ["mse_ssim", "mse_ssim_paper"]
     assert [s.id for s in COLOUR] == ["delta_e", "delta_e_max", "delta_e_2000", "delta_e_unmatched"]
     assert [s.id for s in EDGES] == ["ei", "ei_silhouette"]
     assert [s.id for s in FIDELITY] == ["endpoint_psnr", "endpoint_ssim", "endpoint_delta_e"]

@@ -85,3 +85,26 @@ def test_frozen_middle_scores_worse_than_the_clean_morph() -> None:
     clean = mse_ssim(mv.view(frames, ga, gb))["mse_ssim"]
     bad = mse_ssim(mv.view(frozen, ga, gb))["mse_ssim"]
     assert bad > 2 * clean
+
+
+def test_paper_scale_reading_by_hand_and_on_the_cross_fade():
+    """SSIM to A against 1 - t and SSIM to B against t; the values independent of the module."""
+    from skimage.metrics import structural_similarity
+
+    from texmorph_metrics.structure import mse_ssim, mse_ssim_paper_from_ssims
+
+    t = np.array([0.0, 0.5, 1.0])
+    assert mse_ssim_paper_from_ssims(t, np.array([1.0, 0.7, 0.2]), np.array([0.2, 0.4, 1.0])) == pytest.approx(
+        ((0.2 ** 2 + 0.1 ** 2) + 0.2 ** 2 + 0.2 ** 2) / 3)
+    frames, ga, gb = mv.clean_morph(48, 5)
+    view = mv.view(frames, ga, gb)
+    comp = view.frames_rgb
+    ss = lambda x, y: structural_similarity(x, y, gaussian_weights=True, sigma=1.5,  # noqa: E731
+                                            use_sample_covariance=False, data_range=1.0, channel_axis=-1)
+    ts = np.linspace(0, 1, 5)
+    expect = np.mean([((1 - tk) - ss(comp[k], view.ga_rgb)) ** 2 + (tk - ss(comp[k], view.gb_rgb)) ** 2
+                      for k, tk in enumerate(ts)])
+    assert mse_ssim(view)["mse_ssim_paper"] == pytest.approx(expect, rel=1e-6)
+    # exact endpoints still score 2 s_AB^2 / K at the two ends alone: the floor is set by the pair
+    s_ab = ss(view.ga_rgb, view.gb_rgb)
+    assert mse_ssim(view)["mse_ssim_paper"] >= 2 * s_ab ** 2 / 5 - 1e-12
