@@ -23,7 +23,7 @@ from texmorph.errors import TexmorphError
 from .results import RESULTS_FORMAT, RESULTS_FORMAT_VERSION, LeaderboardWarning, collect
 from .tables import DEFAULT_METRICS, ENDPOINT_PSNR_MIN_DB, FLAG_MARK, FORMATS, PAPER_METRICS, TRACK_MARKS, flags, table
 
-__all__ = ["collect", "table", "main_table", "render_leaderboard", "LeaderboardWarning", "FORMATS",
+__all__ = ["collect", "table", "render_leaderboard", "LeaderboardWarning", "FORMATS",
            "PAPER_METRICS", "DEFAULT_METRICS", "ENDPOINT_PSNR_MIN_DB", "TRACK_MARKS", "FLAG_MARK",
            "RESULTS_FORMAT", "RESULTS_FORMAT_VERSION"]
 
@@ -51,8 +51,3 @@ def render_leaderboard(root: str | Path | Sequence[str | Path], fmt: str = "mark
         raise TexmorphError(f"no texmorph results found under {', '.join(repr(str(r)) for r in roots)} "
                             f"(looked for results.json files with format {RESULTS_FORMAT!r})")
     return table(results, fmt, metrics)
-
-
-def main_table(root: str | Path, fmt: str = "markdown") -> str:
-    """:func:`collect` + :func:`table` with the default columns (what the CLI prints)."""
-    return render_leaderboard(root, fmt)

@@ -53,3 +53,26 @@ def test_conformance_fails_a_broken_method(tiny_split):
     checks = {c.name.split(" (")[0]: c for c in check_method(spec, tiny_split)}
     frames = next(c for n, c in checks.items() if n.startswith("frames are"))
     assert frames.status == "fail" and "rendered values in" in frames.detail
+
+
+class InRangeJittery:
+    """Valid frames in [0, 1], but a different frame on every call: only the determinism check
+    can catch it (the range check, which stops the broken method above first, passes)."""
+
+    def __init__(self, spec, config):
+        self.rng = np.random.default_rng()
+
+    def prepare(self, inputs, workdir, progress):
+        pass
+
+    def render(self, camera, t):
+        return self.rng.random((camera.height, camera.width, 4))
+
+
+def test_conformance_fails_a_non_deterministic_method_with_valid_frames(tiny_split):
+    spec = MethodSpec(id="in-range-jittery", name="J", version="0", description="", track="multiview",
+                      implementation=f"{__name__}:InRangeJittery")
+    checks = {c.name.split(" (")[0]: c for c in check_method(spec, tiny_split)}
+    assert next(c for n, c in checks.items() if n.startswith("frames are")).status == "pass"
+    det = checks["rendering is deterministic"]
+    assert det.status == "fail" and "max difference" in det.detail

@@ -84,8 +84,8 @@ def test_a_third_party_method_plugs_in_like_a_builtin(tmp_path):
 
 def test_import_boundaries_hold():
     exe = Path(sys.executable).with_name("lint-imports")
-    if not exe.exists():
-        pytest.skip("import-linter is not installed (pip install -e '.[test]')")
+    # import-linter is a test dependency (pyproject's [test] extra): missing, it is a broken setup, not a skip
+    assert exe.exists(), f"{exe} not found: import-linter is a test dependency (pip install -e '.[test]')"
     root = Path(__file__).resolve().parents[2]
     r = subprocess.run([str(exe), "--config", str(root / "pyproject.toml")], capture_output=True, text=True,
                        cwd=root)

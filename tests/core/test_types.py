@@ -27,7 +27,7 @@ def test_look_at_points_the_camera_at_the_target():
 
 
 def test_opengl_opencv_round_trip_and_projection_model():
-    rng = np.random.default_rng()
+    rng = np.random.default_rng(20261215)  # fixed: a failure reproduces
     for _ in range(5):
         c2w = np.eye(4)
         c2w[:3, :3] = random_rotation(rng)

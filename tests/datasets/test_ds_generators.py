@@ -36,16 +36,24 @@ def test_category_normalised_labelled_and_seeded(category):
         assert set(np.unique(s.face_labels)) == set(range(len(s.labels)))
         tex = np.asarray(s.mesh.visual.material.image)
         assert tex.shape[0] * tex.shape[1] >= 4 * len(s.mesh.faces) or tex.shape[0] >= 512  # finer than the mesh
-    # seeds differ in shape (not only scale) and in texture
+    # seeds differ in shape, not only in scale: compare the normalised extents, which do not
+    # depend on the vertex count, and the surfaces themselves (chamfer of normalised samples)
     va, vb = np.asarray(a.mesh.vertices), np.asarray(b.mesh.vertices)
     ext_a, ext_b = np.ptp(va, 0), np.ptp(vb, 0)
-    same_topology = va.shape == vb.shape
-    assert not same_topology or not np.allclose(ext_a / ext_a.max(), ext_b / ext_b.max(), atol=5e-3) or \
-        not np.allclose(va, vb * (np.abs(va).max() / np.abs(vb).max()), atol=1e-3)
-    ta, tb = np.asarray(a.mesh.visual.material.image), np.asarray(b.mesh.visual.material.image)
-    if ta.shape == tb.shape:  # a different pattern, not the same bitmap
-        used = (ta.sum(-1) > 0) | (tb.sum(-1) > 0)
-        assert (np.abs(ta.astype(int) - tb.astype(int)).max(-1)[used] > 8).mean() > 0.05
+    shape_differs = not np.allclose(ext_a / ext_a.max(), ext_b / ext_b.max(), atol=5e-3)
+    if not shape_differs:
+        from scipy.spatial import cKDTree
+
+        pa = a.mesh.sample(4000, seed=0) / ext_a.max() if hasattr(a.mesh, "sample") else va / ext_a.max()
+        pb = b.mesh.sample(4000, seed=0) / ext_b.max() if hasattr(b.mesh, "sample") else vb / ext_b.max()
+        shape_differs = cKDTree(pb).query(pa)[0].mean() + cKDTree(pa).query(pb)[0].mean() > 2e-3
+    assert shape_differs, f"{category}: seeds 0 and 1 give the same shape up to scale"
+    # and in texture: a different pattern, compared at a common size (never skipped)
+    import cv2
+
+    ta, tb = (np.asarray(x.mesh.visual.material.image.convert("RGB"), dtype=np.float32) for x in (a, b))
+    tb = cv2.resize(tb, (ta.shape[1], ta.shape[0]), interpolation=cv2.INTER_AREA) if tb.shape != ta.shape else tb
+    assert (np.abs(ta - tb).max(-1) > 8).mean() > 0.05, f"{category}: seeds 0 and 1 give the same texture"
 
 
 @pytest.mark.parametrize("category", GROUPS["animals"])

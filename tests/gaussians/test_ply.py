@@ -43,7 +43,12 @@ def test_layout_matches_3dgs(tmp_path):
     lines = head.decode().splitlines()
     assert lines[:2] == ["ply", "format binary_little_endian 1.0"]
     props = [ln.split()[2] for ln in lines if ln.startswith("property")]
-    assert props == ply_property_names(3)
+    # the 3DGS layout written out (graphdeco-inria/gaussian-splatting's save_ply), not read from the writer
+    expected = (["x", "y", "z", "nx", "ny", "nz", "f_dc_0", "f_dc_1", "f_dc_2"] + [f"f_rest_{i}" for i in range(45)]
+                + ["opacity", "scale_0", "scale_1", "scale_2", "rot_0", "rot_1", "rot_2", "rot_3"])
+    assert props == expected
+    assert all(ln.split()[1] == "float" for ln in lines if ln.startswith("property"))
+    assert "element vertex 3" in lines
     assert props[:9] == ["x", "y", "z", "nx", "ny", "nz", "f_dc_0", "f_dc_1", "f_dc_2"]
     assert props[-8:] == ["opacity", "scale_0", "scale_1", "scale_2", "rot_0", "rot_1", "rot_2", "rot_3"]
     assert len([p for p in props if p.startswith("f_rest_")]) == 45

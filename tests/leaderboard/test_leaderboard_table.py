@@ -13,7 +13,6 @@ from pathlib import Path
 
 import pytest
 
-import texmorph_leaderboard as lb
 from texmorph.errors import TexmorphError
 from texmorph.metric import MetricSpec
 from texmorph_leaderboard import LeaderboardWarning, collect, render_leaderboard, table
@@ -376,11 +375,6 @@ def test_csv_flag_is_empty_without_endpoint_psnr():
 
 
 # ---------------------------------------------------------------------------- package
-
-def test_main_table_is_collect_plus_table(runs):
-    with pytest.warns(LeaderboardWarning):
-        assert lb.main_table(runs, "markdown") == render(runs, "markdown")
-
 
 def test_import_is_light():
     code = ("import sys, texmorph_leaderboard; heavy = [m for m in ('torch', 'mitsuba', 'cv2', 'texmorph_metrics', "

@@ -41,7 +41,7 @@ def grey_patch_sequence(lightness: list[float], size: int = 32) -> np.ndarray:
 
 
 def test_lab_matches_the_hand_coded_conversion() -> None:
-    rng = np.random.default_rng()
+    rng = np.random.default_rng(20261215)  # fixed: a failure reproduces
     rgb = np.concatenate([rng.random((500, 3)), np.eye(3), [[0, 0, 0], [1, 1, 1], [0.04, 0.04, 0.04]]])
     np.testing.assert_allclose(srgb_to_lab(rgb), lab_by_hand(rgb), atol=1e-6)
     assert srgb_to_lab(np.ones(3))[0] == pytest.approx(100.0, abs=1e-6)
