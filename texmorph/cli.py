@@ -84,18 +84,25 @@ def _parser() -> argparse.ArgumentParser:
     x.add_argument("--out", required=True, help="new folder to write")
     data_arg(x)
 
-    s = sub.add_parser("score", help="validate and score a predictions folder (same code as eval)")
-    s.add_argument("predictions", help="folder with predictions.json and <pair>/<camera>/<k>.png")
+    s = sub.add_parser("score", help="validate and score a predictions folder or bundle (same code as eval)")
+    s.add_argument("predictions", help="folder with predictions.json and <pair>/<camera>/<k>.png, or a bundle "
+                                       "written by `texmorph pack` (.tar.gz)")
     s.add_argument("--split", required=True)
-    s.add_argument("--out", help="results file (default: PREDICTIONS/results.json)")
+    s.add_argument("--out", help="results file (default: PREDICTIONS/results.json; for a bundle "
+                                 "SUBMISSION.results.json beside it)")
     s.add_argument("--overwrite", action="store_true", help="replace an existing, different results file")
     s.add_argument("--metrics", help="comma-separated metric ids (default: all registered)")
     data_arg(s)
 
-    v = sub.add_parser("validate", help="check a predictions folder without scoring it")
+    v = sub.add_parser("validate", help="check a predictions folder or bundle without scoring it")
     v.add_argument("predictions")
     v.add_argument("--split", required=True)
     data_arg(v)
+
+    pk = sub.add_parser("pack", help="a submission bundle: predictions, sha256 manifest, method card, results")
+    pk.add_argument("predictions", help="predictions folder (as `eval` writes it, or your own)")
+    pk.add_argument("--out", required=True, help="SUBMISSION.tar.gz to write")
+    pk.add_argument("--inputs-used", default="", help="what the method used, for the card (default: the track's)")
 
     tm = sub.add_parser("test-method", help="conformance checklist for a method (built-in or plugin)")
     tm.add_argument("method")
@@ -322,30 +329,72 @@ def cmd_export(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _opened(predictions: str, stack: Any) -> tuple[Path, dict | None]:
+    """A predictions folder, or a bundle extracted (after its checks) into a temporary folder."""
+    from .bundle import extract, is_bundle
+
+    if not is_bundle(predictions):
+        return Path(predictions), None
+    import tempfile
+
+    tmp = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="texmorph-bundle-")))
+    pred, manifest = extract(predictions, tmp / "bundle")
+    print(f"bundle {predictions}: {len(manifest['files'])} files, all matching the manifest's sha256",
+          file=sys.stderr)
+    return pred, manifest
+
+
 def cmd_validate(args: argparse.Namespace) -> int:
+    import contextlib
+
     from .validate import validate_predictions
 
     split = _load_split(args.split, args.data_dir)
-    rep = validate_predictions(args.predictions, split)
-    print(rep.format())
+    with contextlib.ExitStack() as stack:
+        pred, _ = _opened(args.predictions, stack)
+        rep = validate_predictions(pred, split)
+        print(rep.format())
     return EXIT_OK if rep.ok else EXIT_BAD_INPUT
 
 
+def cmd_pack(args: argparse.Namespace) -> int:
+    from .bundle import pack
+
+    out = pack(args.predictions, args.out, args.inputs_used)
+    print(f"bundle: {out} ({out.stat().st_size} bytes); score it with `texmorph score {out} --split ID`")
+    return EXIT_OK
+
+
 def cmd_score(args: argparse.Namespace) -> int:
+    import contextlib
+
+    from .bundle import is_bundle
+
+    split = _load_split(args.split, args.data_dir)
+    given = Path(args.predictions)
+    if args.out:
+        out = Path(args.out)
+    elif is_bundle(given):
+        out = given.with_name(given.name.rsplit(".t", 1)[0] + ".results.json")
+    else:
+        out = given / "results.json"
+    if out.exists() and not args.overwrite:  # refuse before the expensive part
+        from .results import ResultsExistError
+
+        raise ResultsExistError(f"{out} already exists; pass --overwrite to replace it, or --out elsewhere")
+    specs = _metric_specs(_csv(args.metrics))
+    with contextlib.ExitStack() as stack:
+        pred, _ = _opened(args.predictions, stack)
+        return _score_folder(pred, split, specs, out, args)
+
+
+def _score_folder(pred: Path, split, specs, out: Path, args: argparse.Namespace) -> int:
     from .metric import PairCost
     from .report import results_table
     from .results import build_results, write_results
     from .scoring import predictions_sha256, score_predictions
     from .validate import SubmissionError, validate_predictions
 
-    split = _load_split(args.split, args.data_dir)
-    pred = Path(args.predictions)
-    out = Path(args.out) if args.out else pred / "results.json"
-    if out.exists() and not args.overwrite:  # refuse before the expensive part
-        from .results import ResultsExistError
-
-        raise ResultsExistError(f"{out} already exists; pass --overwrite to replace it, or --out elsewhere")
-    specs = _metric_specs(_csv(args.metrics))
     rep = validate_predictions(pred, split)
     if not rep.ok:
         raise SubmissionError(rep)
@@ -420,7 +469,7 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
 
 
 COMMANDS = {"ls": cmd_ls, "build": cmd_build, "show": cmd_show, "eval": cmd_eval, "export": cmd_export, "score": cmd_score,
-            "validate": cmd_validate, "test-method": cmd_test_method, "morph": cmd_morph,
+            "validate": cmd_validate, "pack": cmd_pack, "test-method": cmd_test_method, "morph": cmd_morph,
             "leaderboard": cmd_leaderboard}
 
 

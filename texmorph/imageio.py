@@ -47,9 +47,13 @@ def png_size(path: str | Path) -> tuple[int, int]:
     return int(w), int(h)
 
 
-def inspect_png(path: str | Path) -> tuple[str | None, dict]:
+def inspect_png(path: str | Path, expected_size: tuple[int, int] | None = None) -> tuple[str | None, dict]:
     """Decode a PNG fully and describe it. Returns ``(problem, info)``; ``problem`` is None
-    for an 8-bit RGB/RGBA PNG, else a sentence saying what is wrong with the file."""
+    for an 8-bit RGB/RGBA PNG, else a sentence saying what is wrong with the file.
+
+    With ``expected_size`` (W, H), a header that declares another size is refused *before*
+    decoding: a few hundred bytes can declare a 100000 x 100000 image (a decompression bomb).
+    """
     from PIL import Image
 
     path = Path(path)
@@ -63,6 +67,9 @@ def inspect_png(path: str | Path) -> tuple[str | None, dict]:
     bit_depth, colour_type = head[24], head[25]
     info = {"width": struct.unpack(">I", head[16:20])[0], "height": struct.unpack(">I", head[20:24])[0],
             "bit_depth": bit_depth, "colour_type": colour_type}
+    if expected_size is not None and (info["width"], info["height"]) != tuple(expected_size):
+        return (f"size {info['width']}x{info['height']} (from the PNG header, not decoded), expected "
+                f"{expected_size[0]}x{expected_size[1]}"), info
     if bit_depth == 16:
         return "16-bit PNG; frames must be 8-bit per channel", info
     if colour_type == 3:

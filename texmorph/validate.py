@@ -232,12 +232,9 @@ def validate_predictions(root: str | Path, split: Split, pairs: Iterable[str] | 
                 if size > limit:
                     rep.errors.append(f"{rel}: {size} bytes, over the {limit}-byte limit for a {W}x{H} frame")
                     continue
-                problem, info = inspect_png(f)
+                problem, info = inspect_png(f, expected_size=(W, H))  # the size from the header, before decoding
                 if problem:
                     rep.errors.append(f"{rel}: {problem}")
-                    continue
-                if (info["width"], info["height"]) != (W, H):
-                    rep.errors.append(f"{rel}: size {info['width']}x{info['height']}, expected {W}x{H}")
                     continue
                 if info["mode"] == "RGB":
                     rep.rgb_frames += 1

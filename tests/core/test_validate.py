@@ -73,7 +73,7 @@ def test_every_problem_in_one_report(tiny_split, tmp_path):
     text = rep.format()
     expected = [
         f"{p0.id}/{c0}/004.png: missing",
-        f"{p0.id}/{c0}/001.png: size 16x16, expected 32x32",
+        f"{p0.id}/{c0}/001.png: size 16x16 (from the PNG header, not decoded), expected 32x32",
         f"{p0.id}/{c0}/002.png: not a PNG file",
         f"{p0.id}/{c0}/003.png: PNG cannot be decoded",
         f"{p0.id}/{c1}/000.png: 16-bit PNG",
