@@ -118,6 +118,15 @@ def _parser() -> argparse.ArgumentParser:
         pc = sub.add_parser(name, help=help_text, add_help=False)
         pc.add_argument("args", nargs=argparse.REMAINDER)
 
+    st = sub.add_parser("site", help="a static leaderboard site: sortable tables, a page per method and pair "
+                                     "with animations, filmstrips and curves")
+    st.add_argument("runs", nargs="+", help="folders searched for results.json, results files, or bundles")
+    st.add_argument("--out", required=True, help="folder to write the site into (index.html)")
+    st.add_argument("--split", action="append", default=[], help="a split folder or id with the ground truth "
+                                                                 "(default: the data folder); repeatable")
+    st.add_argument("--metrics", help="comma-separated metric ids for the tables (default: the leaderboard's)")
+    data_arg(st)
+
     lb = sub.add_parser("leaderboard", help="paper-style table of every results.json below DIR (several "
                                             "folders and results files may be given)")
     lb.add_argument("dir", nargs="+", help="folders searched for results.json, or results files")
@@ -412,6 +421,13 @@ def _score_folder(pred: Path, split, specs, out: Path, args: argparse.Namespace)
     status = write_results(out, doc, overwrite=args.overwrite)
     print(results_table(doc, specs))
     print(f"\nresults: {out} ({status})")
+    from .sheets import write_animations, write_sheets
+
+    ok = [p for p, v in score.per_pair.items() if "error" not in v and "skipped" not in v]
+    sheets = out.parent / ("sheets" if out.name == "results.json" else out.name.replace(".json", "") + "-sheets")
+    write_sheets(pred, split, ok, sheets)
+    write_animations(pred, split, ok, sheets)
+    print(f"pictures: {sheets}/ (contact sheet and orbit-and-morph animation per pair)")
     return EXIT_PAIR_FAILED if score.failed else EXIT_OK
 
 
@@ -468,9 +484,23 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_site(args: argparse.Namespace) -> int:
+    import importlib
+
+    try:
+        site = importlib.import_module("texmorph_leaderboard.site")
+    except ImportError as e:
+        raise TexmorphError(f"the site needs the leaderboard package with jinja2 and matplotlib ({e}); "
+                            "pip install -e . in the texmorph checkout") from e
+    index = site.build_site(args.runs, args.out, data_dir=args.data_dir, metrics=_csv(args.metrics),
+                            splits=args.split, progress=lambda msg: print(msg, file=sys.stderr))
+    print(f"site: {index} (open it in a browser; it needs no server)")
+    return EXIT_OK
+
+
 COMMANDS = {"ls": cmd_ls, "build": cmd_build, "show": cmd_show, "eval": cmd_eval, "export": cmd_export, "score": cmd_score,
             "validate": cmd_validate, "pack": cmd_pack, "test-method": cmd_test_method, "morph": cmd_morph,
-            "leaderboard": cmd_leaderboard}
+            "leaderboard": cmd_leaderboard, "site": cmd_site}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -51,6 +51,9 @@ class MetricSpec:
     paper: bool = False  # one of the paper's three headline metrics
     fmt: str = ".3f"  # number format in tables
     unit: str = ""
+    # optional "module:function": ViewData -> {name: {"x": [...], "y": [...], "ideal": [...]?,
+    # "xlabel": str, "ylabel": str}}, the per-frame curves behind the number (plots on the site)
+    series: str = ""
 
     def __post_init__(self) -> None:
         check_id("metric", self.id)
@@ -80,6 +83,14 @@ class MetricSpec:
         from .registry import import_object
 
         return import_object(self.compute, what=f"metric {self.id!r}")
+
+    def load_series(self) -> Callable[..., Mapping[str, Mapping[str, Any]]] | None:
+        """The per-frame curves function, or None when the metric declares none."""
+        if not self.series:
+            return None
+        from .registry import import_object
+
+        return import_object(self.series, what=f"metric {self.id!r} (series)")
 
 
 class ViewData:

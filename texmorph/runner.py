@@ -9,6 +9,7 @@ Layout under ``out/<method>/<split>/`` (append-only, resumable)::
     .scores/<pair>.json   per-pair scores keyed by frame hashes and metric versions
     results.json          the scored results
     sheets/<pair>.png     contact sheet: GT A, the K frames, GT B, for up to three cameras
+    sheets/<pair>.webp    orbit-and-morph animation (and <pair>.mp4 with imageio-ffmpeg)
 
 A pair's frames are rendered into a hidden folder and renamed into place when complete,
 so an interrupted run never leaves a pair that looks finished but is not.
@@ -293,9 +294,10 @@ def evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Metr
                         device=", ".join(devices), extra={"method_reports": reports} if reports else None)
     res_path = root / "results.json"
     status = write_results(res_path, doc, keep_previous=True)
-    from .sheets import write_sheets
+    from .sheets import write_animations, write_sheets
 
     sheets = write_sheets(pred, split, ok, root / "sheets")
+    write_animations(pred, split, ok, root / "sheets")  # <pair>.webp / .mp4 beside each contact sheet
     return EvalOutcome(doc, res_path, sheets, score.failed, resumed, status)
 
 

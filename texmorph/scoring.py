@@ -203,16 +203,18 @@ def _aggregate_by(per_pair: Mapping[str, Mapping[str, Any]], split: Split,
 def _sha_files(root: Path, exclude: tuple[str, ...] = ()) -> str:
     h = hashlib.sha256()
     for p in sorted(root.rglob("*")):
-        rel = p.relative_to(root).as_posix()
-        if not p.is_file() or rel in exclude or any(part.startswith(".") for part in p.relative_to(root).parts):
+        parts = p.relative_to(root).parts
+        rel = "/".join(parts)
+        if not p.is_file() or parts[0] in exclude or any(part.startswith(".") for part in parts):
             continue
         h.update(rel.encode() + b"\0" + hashlib.sha256(p.read_bytes()).digest())
     return h.hexdigest()
 
 
 def predictions_sha256(pred_dir: Path) -> str:
-    """sha256 over every file of the submission (path and content), results.json excluded."""
-    return _sha_files(Path(pred_dir), exclude=("results.json",))
+    """sha256 over every file of the submission (path and content); results.json and the
+    pictures `score` writes (sheets/) excluded."""
+    return _sha_files(Path(pred_dir), exclude=("results.json", "sheets"))
 
 
 class ScoreCache:

@@ -10,7 +10,7 @@ from .imageio import atomic_write_bytes, read_rgba, to_uint8
 from .types import Split
 from .validate import frame_name
 
-__all__ = ["morph_sheet", "write_sheets", "split_sheet", "save_png"]
+__all__ = ["morph_sheet", "write_sheets", "split_sheet", "save_png", "orbit_frames", "write_animations"]
 
 
 def morph_sheet(pred_dir: Path, split: Split, pair_id: str, max_cameras: int = 3, pad: int = 2) -> np.ndarray:
@@ -67,6 +67,65 @@ def write_sheets(pred_dir: Path, split: Split, pairs: list[str], out_dir: Path) 
         atomic_write_bytes(path, buf.getvalue())
         paths.append(path)
     return paths
+
+
+def orbit_frames(pred_dir: Path, split: Split, pair_id: str, steps: int | None = None) -> list[np.ndarray]:
+    """uint8 frames ``[H, W, 3]`` (composited) of an orbit-and-morph from the submitted frames.
+
+    Step i shows evaluation camera ``i mod C`` (the ring, in order) at the grid time nearest
+    to ``i / (steps - 1)``: the camera circles the object while t goes from 0 to 1. The
+    default ``steps = C (K - 1) + 1`` makes one circle per grid step of t and shows every
+    frame of the submission at least once.
+    """
+    pair = split.pair(pair_id)
+    cams = list(pair.cameras)
+    n = steps or len(cams) * (split.K - 1) + 1
+    bg = np.asarray(split.background)
+    cache: dict[tuple[str, int], np.ndarray] = {}
+    out = []
+    for i in range(n):
+        cid = cams[i % len(cams)]
+        k = int(round(i / max(n - 1, 1) * (split.K - 1)))
+        if (cid, k) not in cache:
+            img = read_rgba(pred_dir / pair_id / cid / frame_name(k), split.background)
+            cache[cid, k] = to_uint8(img[..., :3] * img[..., 3:] + bg * (1 - img[..., 3:]))
+        out.append(cache[cid, k])
+    return out
+
+
+def write_animations(pred_dir: Path, split: Split, pairs: list[str], out_dir: Path, fps: int = 8) -> list[Path]:
+    """Write ``out_dir/<pair>.webp`` (animated WebP, Pillow) and ``out_dir/<pair>.mp4`` (H.264
+    through imageio-ffmpeg, when installed) of :func:`orbit_frames`; returns the paths written."""
+    import io
+
+    from PIL import Image
+
+    written = []
+    for pid in pairs:
+        frames = orbit_frames(Path(pred_dir), split, pid)
+        buf = io.BytesIO()
+        ims = [Image.fromarray(f) for f in frames]
+        ims[0].save(buf, format="WEBP", save_all=True, append_images=ims[1:], duration=int(1000 / fps), loop=0,
+                    quality=80, method=4)
+        path = Path(out_dir) / f"{pid}.webp"
+        atomic_write_bytes(path, buf.getvalue())
+        written.append(path)
+        try:
+            import imageio_ffmpeg
+        except ImportError:
+            continue
+        mp4 = Path(out_dir) / f"{pid}.mp4"
+        tmp = mp4.with_name(f".{mp4.name}.partial.mp4")
+        h, w = frames[0].shape[:2]
+        writer = imageio_ffmpeg.write_frames(str(tmp), (w, h), fps=fps, codec="libx264", pix_fmt_out="yuv420p",
+                                             macro_block_size=1, quality=8)
+        writer.send(None)
+        for f in frames:
+            writer.send(np.ascontiguousarray(f))
+        writer.close()
+        tmp.replace(mp4)
+        written.append(mp4)
+    return written
 
 
 def save_png(path: Path, img: np.ndarray) -> None:

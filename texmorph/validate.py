@@ -23,7 +23,7 @@ PREDICTIONS_FORMAT_VERSION = 1
 MAX_MANIFEST_BYTES = 1 << 20  # predictions.json
 MAX_GEOMETRY_BYTES = 256 << 20  # one geometry/<k>.ply or correspondence.npz
 OPTIONAL_PAIR_ENTRIES = ("geometry", "correspondence.npz")
-IGNORED_TOP_LEVEL = ("predictions.json", "results.json", "README.md", "README.txt")
+IGNORED_TOP_LEVEL = ("predictions.json", "results.json", "README.md", "README.txt", "sheets")
 MAX_LISTED = 20  # per kind of problem, before "... and N more"
 MAX_SECONDS_PER_PAIR = 30 * 24 * 3600.0  # a reported time beyond this is a typo or a game, not a measurement
 

@@ -13,7 +13,7 @@ from texmorph.metric import ViewData
 
 from ._common import colour_module, frames_gray, lab_images
 
-__all__ = ["delta_e", "flow_matches", "MIN_FLOW_SIDE"]
+__all__ = ["delta_e", "delta_e_series", "flow_matches", "MIN_FLOW_SIDE"]
 
 #: DIS refuses images whose width and height are both below this.
 MIN_FLOW_SIDE = 12
@@ -49,6 +49,20 @@ def delta_e(view: ViewData) -> dict[str, float]:
 
     Frames: ``view.frames`` ``[K, H, W, 4]`` with K >= 2.
     """
+    steps76, steps00, unmatched = view.memo("texmorph_metrics.delta_e_steps", lambda: _delta_e_steps(view))
+    return {"delta_e": float(steps76.mean()), "delta_e_max": float(steps76.max()),
+            "delta_e_2000": float(steps00.mean()), "delta_e_unmatched": float(unmatched)}
+
+
+def delta_e_series(view: ViewData) -> dict[str, dict]:
+    """The CIE76 step_k of ``delta_e`` over the step midpoints (t_k + t_k+1) / 2."""
+    steps76, _, _ = view.memo("texmorph_metrics.delta_e_steps", lambda: _delta_e_steps(view))
+    t = np.asarray(view.times, dtype=np.float64)
+    return {"delta_e_steps": {"x": (0.5 * (t[:-1] + t[1:])).tolist(), "y": steps76.tolist(), "xlabel": "t",
+                              "ylabel": "ΔE of the step (CIE76)"}}
+
+
+def _delta_e_steps(view: ViewData) -> tuple[np.ndarray, np.ndarray, float]:
     import cv2
 
     K, H, W, _ = view.frames.shape
@@ -86,5 +100,4 @@ def delta_e(view: ViewData) -> dict[str, float]:
         steps76[matched] = np.bincount(step_of, d76, minlength=K - 1)[matched] / counts[matched]
         steps00[matched] = np.bincount(step_of, d00, minlength=K - 1)[matched] / counts[matched]
     unmatched = (n_fg - int(counts.sum())) / n_fg if n_fg else 0.0
-    return {"delta_e": float(steps76.mean()), "delta_e_max": float(steps76.max()),
-            "delta_e_2000": float(steps00.mean()), "delta_e_unmatched": float(unmatched)}
+    return steps76, steps00, float(unmatched)

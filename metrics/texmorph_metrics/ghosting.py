@@ -8,7 +8,7 @@ from texmorph.metric import ViewData
 
 from ._common import intermediate
 
-__all__ = ["ghosting", "semi_transparent_fraction"]
+__all__ = ["ghosting", "semi_transparent_fraction", "ghosting_series"]
 
 
 def semi_transparent_fraction(alpha: np.ndarray) -> float:
@@ -40,3 +40,14 @@ def ghosting(view: ViewData) -> dict[str, float]:
     excess = [max(0.0, semi_transparent_fraction(view.frames[k, ..., 3])
                   - ((1.0 - view.times[k]) * g_a + view.times[k] * g_b)) for k in ks]
     return {"ghosting": float(np.mean(excess))}
+
+
+def ghosting_series(view: ViewData) -> dict[str, dict]:
+    """The excess semi-transparency of each intermediate frame (the terms ``ghosting`` averages)."""
+    ks = intermediate(view)
+    g_a = semi_transparent_fraction(view.ga[..., 3])
+    g_b = semi_transparent_fraction(view.gb[..., 3])
+    y = [max(0.0, semi_transparent_fraction(view.frames[k, ..., 3]) - ((1.0 - view.times[k]) * g_a
+                                                                         + view.times[k] * g_b)) for k in ks]
+    return {"ghosting_per_t": {"x": [float(view.times[k]) for k in ks], "y": y, "xlabel": "t",
+                               "ylabel": "excess semi-transparency"}}

@@ -22,7 +22,7 @@ STRUCTURE: tuple[MetricSpec, ...] = (
                description="Structural stability: mean squared deviation of SSIM(F[k], GA/GB) from the ideal "
                            "linear trajectory",
                compute=f"{_PKG}.structure:mse_ssim", label="MSE-SSIM", latex=r"MSE-SSIM", paper=True,
-               fmt=".3f"),
+               fmt=".3f", series=f"{_PKG}.structure:ssim_series"),
     MetricSpec(id="mse_ssim_paper", version="1", higher_is_better=False,
                description="MSE-SSIM on the paper's scale: SSIM(F[k], GA) against 1 - t_k and SSIM(F[k], GB) "
                            "against t_k",
@@ -34,7 +34,8 @@ _DELTA_E = f"{_PKG}.colour:delta_e"
 COLOUR: tuple[MetricSpec, ...] = (
     MetricSpec(id="delta_e", version="1", higher_is_better=False,
                description="Colour consistency: mean CIE76 DeltaE of flow-matched pixels in consecutive frames",
-               compute=_DELTA_E, needs=_FRAMES_ONLY, label="ΔE", latex=r"$\Delta E$", paper=True, fmt=".2f"),
+               compute=_DELTA_E, needs=_FRAMES_ONLY, label="ΔE", latex=r"$\Delta E$", paper=True, fmt=".2f",
+               series=f"{_PKG}.colour:delta_e_series"),
     MetricSpec(id="delta_e_max", version="1", higher_is_better=False,
                description="Worst step of delta_e: max over consecutive frame pairs of the mean CIE76 DeltaE",
                compute=_DELTA_E, needs=_FRAMES_ONLY, label="ΔE max", latex=r"$\Delta E_{\max}$", fmt=".2f"),
@@ -72,7 +73,8 @@ FIDELITY: tuple[MetricSpec, ...] = (
 GHOSTING: tuple[MetricSpec, ...] = (
     MetricSpec(id="ghosting", version="1", higher_is_better=False,
                description="Semi-transparency of intermediate frames beyond the endpoints' anti-aliasing",
-               compute=f"{_PKG}.ghosting:ghosting", label="Ghosting", latex=r"Ghosting", fmt=".3f"),
+               compute=f"{_PKG}.ghosting:ghosting", label="Ghosting", latex=r"Ghosting", fmt=".3f",
+               series=f"{_PKG}.ghosting:ghosting_series"),
 )
 
 _COVERAGE = f"{_PKG}.validity:coverage"

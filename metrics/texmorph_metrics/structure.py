@@ -8,7 +8,7 @@ from texmorph.metric import ViewData
 
 from ._common import ssim_vs_endpoints
 
-__all__ = ["mse_ssim", "mse_ssim_from_ssims", "mse_ssim_paper_from_ssims"]
+__all__ = ["mse_ssim", "mse_ssim_from_ssims", "mse_ssim_paper_from_ssims", "ssim_series"]
 
 
 def mse_ssim_from_ssims(times: np.ndarray, ssim_a: np.ndarray, ssim_b: np.ndarray, s_ab: float) -> float:
@@ -53,3 +53,13 @@ def mse_ssim(view: ViewData) -> dict[str, float]:
     s = ssim_vs_endpoints(view)
     return {"mse_ssim": mse_ssim_from_ssims(view.times, s["a"], s["b"], s["ab"]),
             "mse_ssim_paper": mse_ssim_paper_from_ssims(view.times, s["a"], s["b"])}
+
+
+def ssim_series(view: ViewData) -> dict[str, dict]:
+    """SSIM(F[k], GA) and SSIM(F[k], GB) over t, with the ideal lines of ``mse_ssim``."""
+    s = ssim_vs_endpoints(view)
+    t = np.asarray(view.times, dtype=np.float64)
+    return {"ssim_to_a": {"x": t.tolist(), "y": np.asarray(s["a"]).tolist(),
+                          "ideal": ((1.0 - t) + t * s["ab"]).tolist(), "xlabel": "t", "ylabel": "SSIM(F_t, GA)"},
+            "ssim_to_b": {"x": t.tolist(), "y": np.asarray(s["b"]).tolist(),
+                          "ideal": ((1.0 - t) * s["ab"] + t).tolist(), "xlabel": "t", "ylabel": "SSIM(F_t, GB)"}}

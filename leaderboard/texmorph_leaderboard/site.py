@@ -1,0 +1,414 @@
+"""`texmorph site RUNS... --out DIR`: a static leaderboard site (docs/leaderboard.md, "Site").
+
+Pages, all plain files that open from the file system or any static host (no server, no
+network): ``index.html`` (every split's table), ``split-<split>.html`` (the table, the
+tables per group and category, the pairs), ``method-<id>-<config>.html`` (the method card
+and its per-pair values), ``pair-<split>-<pair>.html`` (for every method: the orbit-and-morph
+animation (animated WebP, and MP4 when imageio-ffmpeg is installed), the filmstrip of its
+frames over t per camera, its values; and the curves over t of every metric that declares
+them, all methods on one plot: SSIM against the ideal line, Delta-E per step, ghosting per
+t). Tables sort by clicking a column (``site.js``), or by opening a page with
+``#sort=<metric>[:asc|:desc]``.
+
+Runs are read like ``texmorph leaderboard`` reads them (several folders, results files, and
+submission bundles, which are checked and extracted under ``DIR/_submissions/``). Pictures
+come from each run's ``sheets/`` when present, else are made from its predictions; curves
+need the split's ground truth in the data folder (a page says so when it is missing).
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+from texmorph.errors import TexmorphError
+
+from .results import collect
+from .tables import (DEFAULT_METRICS, TRACK_MARKS, _bold, _columns, _dedupe, _fewer, _fmt_value, _row, _Row, _sort,
+                     validity_notes)
+
+__all__ = ["build_site"]
+
+_HERE = Path(__file__).resolve().parent
+ProgressFn = Callable[[str], None]
+
+
+@dataclass
+class _Run:
+    row: _Row
+    res: Mapping[str, Any]
+    page: str
+    pred: Path | None = None  # the predictions folder, when it is there
+    sheets: Path | None = None  # a folder with <pair>.png / .webp / .mp4
+    split: Any = None  # the loaded split (ground truth), when available
+    extra: dict = field(default_factory=dict)
+
+
+def _page_id(r: _Row) -> str:
+    return f"method-{r.method_id}-{r.config_key[:8]}.html"
+
+
+def _arrow(c) -> str:
+    return {True: "↑", False: "↓"}.get(c.higher_is_better, "")
+
+
+def _locate(res: Mapping[str, Any]) -> tuple[Path | None, Path | None]:
+    """(predictions folder, sheets folder) of a results file, as `eval` and `score` lay them out."""
+    path = Path(res["_path"])
+    for pred in (path.parent / "predictions", path.parent):
+        if (pred / "predictions.json").is_file():
+            break
+    else:
+        pred = None
+    for sheets in (path.parent / "sheets", path.parent / (path.name.replace(".json", "") + "-sheets")):
+        if sheets.is_dir():
+            break
+    else:
+        sheets = None
+    return pred, sheets
+
+
+def _expand(roots: Sequence[str | Path], out: Path) -> list[dict[str, Any]]:
+    from texmorph.bundle import extract, is_bundle
+
+    results: list[dict[str, Any]] = []
+    for root in roots:
+        if is_bundle(root):
+            dest = out / "_submissions" / Path(root).name.split(".t")[0]
+            shutil.rmtree(dest, ignore_errors=True)
+            pred, manifest = extract(root, dest)
+            if not (pred / "results.json").is_file():
+                raise TexmorphError(f"{root}: the bundle holds no results.json; score it first "
+                                    f"(texmorph score {root} --split ID) and pack the scored folder")
+            results += collect(pred / "results.json")
+        else:
+            results += collect(root)
+    seen: set[str] = set()
+    unique = []
+    for r in results:
+        key = str(Path(r["_path"]).resolve())
+        if key not in seen:
+            seen.add(key)
+            unique.append(r)
+    if not unique:
+        raise TexmorphError(f"no texmorph results found under {', '.join(repr(str(r)) for r in roots)}")
+    return unique
+
+
+def _cells(r: _Row, columns, bold: set, index: int) -> list[dict[str, Any]]:
+    cells = []
+    for c in columns:
+        v = r.values.get(c.id)
+        if v is None:
+            cells.append({"value": "", "text": "—", "best": False})
+            continue
+        n = _fewer(r, c.id)
+        cells.append({"value": repr(float(v)), "text": _fmt_value(v, c.fmt, "∞") + (f" [{n}]" if n else ""),
+                      "best": (index, c.id) in bold})
+    return cells
+
+
+def _table(rows: list[_Row], columns, runs: Mapping[str, _Run]) -> dict[str, Any]:
+    rows = _sort(rows, columns)
+    bold = _bold(rows, columns)
+    out = []
+    for i, r in enumerate(rows):
+        run = runs[r.source]
+        notes = validity_notes(run.res.get("aggregate") or {})
+        pairs_note = (f" ({r.pairs_ok}/{r.pairs_total} pairs)" if r.partial else "") + \
+            (f" ({r.pairs_skipped} skipped)" if r.pairs_skipped else "")
+        out.append({"key": f"{r.method_id}-{r.config_key[:8]}", "name": r.name, "method_page": run.page,
+                    "track": TRACK_MARKS.get(r.track, r.track), "marks": r.marks, "flag_notes": "; ".join(notes),
+                    "pairs_note": pairs_note, "cells": _cells(r, columns, bold, i)})
+    return {"columns": [{"id": c.id, "label": c.label, "arrow": _arrow(c), "higher": bool(c.higher_is_better)}
+                        for c in columns], "rows": out}
+
+
+def _load_split(split_id: str, data_dir: Path | None, given: Mapping[str, Any]):
+    if split_id in given:
+        return given[split_id]
+    try:
+        from texmorph.splits import data_dir as default_data_dir
+        from texmorph.splits import load_split
+
+        return load_split(split_id, default_data_dir(data_dir), build=False)
+    except Exception:  # not built here, or unknown: pictures from sheets only, no curves
+        return None
+
+
+def _series_specs() -> list[Any]:
+    try:
+        from texmorph.registry import registry
+
+        return [s for s in registry.metrics.all().values() if getattr(s, "series", "")]
+    except Exception:
+        return []
+
+
+def _curves(runs: list[_Run], pair_id: str) -> dict[str, dict[str, Any]]:
+    """{series name: {"xlabel", "ylabel", "ideal": (x, y) | None, "lines": {method name: (x, y)}}}."""
+    import numpy as np
+
+    from texmorph.scoring import load_view
+
+    specs = _series_specs()
+    fns = {}
+    for s in specs:  # one function per family
+        fns.setdefault(s.series, s)
+    curves: dict[str, dict[str, Any]] = {}
+    for run in runs:
+        if run.pred is None or run.split is None or not (run.pred / pair_id).is_dir():
+            continue
+        pair = run.split.pair(pair_id)
+        acc: dict[str, list] = {}
+        meta: dict[str, dict] = {}
+        bg = (json.loads((run.pred / "predictions.json").read_text()).get("background")
+              if (run.pred / "predictions.json").is_file() else None)
+        for cid in pair.cameras:
+            view = load_view(run.pred, run.split, pair, cid, tuple(bg) if bg else None)
+            for series_fn, spec in fns.items():
+                if not view.provides(spec.needs):
+                    continue
+                for name, ser in spec.load_series()(view).items():
+                    acc.setdefault(name, []).append((np.asarray(ser["x"]), np.asarray(ser["y"]),
+                                                     np.asarray(ser["ideal"]) if "ideal" in ser else None))
+                    meta[name] = ser
+            view.clear()
+        for name, items in acc.items():
+            x = items[0][0]
+            y = np.mean([it[1] for it in items], axis=0)
+            entry = curves.setdefault(name, {"xlabel": meta[name].get("xlabel", "t"),
+                                             "ylabel": meta[name].get("ylabel", name), "ideal": None, "lines": {}})
+            if items[0][2] is not None and entry["ideal"] is None:
+                entry["ideal"] = (x, np.mean([it[2] for it in items], axis=0))
+            label = run.row.name if sum(r.row.name == run.row.name for r in runs) == 1 else \
+                f"{run.row.name} [{run.row.method_id}]"
+            entry["lines"][label] = (x, y)
+    return curves
+
+
+def _plot(curve: Mapping[str, Any], title: str, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(4.6, 3.0), dpi=100)
+    if curve["ideal"] is not None:
+        ax.plot(*curve["ideal"], color="black", linestyle="--", linewidth=1.2, label="ideal (mse_ssim)")
+    for name, (x, y) in curve["lines"].items():
+        ax.plot(x, y, marker="o", markersize=3, linewidth=1.4, label=name)
+    ax.set_xlabel(curve["xlabel"])
+    ax.set_ylabel(curve["ylabel"])
+    ax.set_title(title, fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, frameon=False)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, format="svg", metadata={"Date": None})
+    plt.close(fig)
+
+
+def build_site(roots: Sequence[str | Path], out: str | Path, data_dir: str | Path | None = None,
+               metrics: Sequence[str] | None = None, splits: Sequence[str | Path] = (),
+               progress: ProgressFn | None = None) -> Path:
+    """Write the site for the runs below ``roots`` into ``out``; returns ``out / "index.html"``.
+
+    The ground truth of a split (for the curves, and pictures a run folder lacks) is found in
+    ``splits`` (split folders or ids), else in the data folder; a split is never built here.
+    """
+    import jinja2
+
+    from texmorph import __version__
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    say = progress or (lambda msg: None)
+    results = _expand([str(r) for r in roots], out)
+    ids = list(metrics) if metrics else list(DEFAULT_METRICS)
+    rows = _dedupe([_row(r, ids) for r in results])
+    by_path = {r["_path"]: r for r in results}
+    columns = _columns(results, ids)
+    given: dict[str, Any] = {}
+    for sp in splits:
+        from texmorph.splits import data_dir as default_data_dir
+        from texmorph.splits import load_split
+
+        loaded = load_split(str(sp), default_data_dir(data_dir), build=False)
+        given[loaded.id] = loaded
+    splits_loaded: dict[str, Any] = {}
+    runs: dict[str, _Run] = {}
+    for r in rows:
+        res = by_path[r.source]
+        pred, sheets = _locate(res)
+        if r.split not in splits_loaded:
+            splits_loaded[r.split] = _load_split(r.split, Path(data_dir) if data_dir else None, given)
+        split = splits_loaded[r.split]
+        if split is not None and split.sha256 != r.split_sha256:
+            split = None  # another version of the split: its ground truth is not this run's
+        runs[r.source] = _Run(r, res, _page_id(r), pred, sheets, split)
+
+    env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(_HERE / "templates")),
+                             autoescape=jinja2.select_autoescape(["html"]))
+    (out / "static").mkdir(exist_ok=True)
+    for f in ("site.js", "site.css"):
+        shutil.copyfile(_HERE / "static" / f, out / "static" / f)
+    generated = time.strftime("%Y-%m-%d %H:%M %Z")
+    split_ids = sorted({r.split for r in rows})
+    nav = [{"id": s, "page": f"split-{s}.html"} for s in split_ids]
+    common = {"splits": nav, "version": __version__, "generated": generated}
+
+    def write(name: str, template: str, **kw: Any) -> None:
+        (out / name).write_text(env.get_template(template).render(**common, **kw), encoding="utf-8")
+
+    index_splits = []
+    for s in split_ids:
+        srows = [r for r in rows if r.split == s]
+        sruns = [runs[r.source] for r in srows]
+        table = _table(srows, columns, runs)
+        index_splits.append({"id": s, "page": f"split-{s}.html", "table": table, "n_methods": len(srows),
+                             "n_pairs": max(r.pairs_total + r.pairs_skipped for r in srows),
+                             "sha": srows[0].split_sha256})
+        # per group / category: aggregate_by of each results file
+        groups = []
+        fields = sorted({f for run in sruns for f in (run.res.get("aggregate_by") or {})})
+        for fld in fields:
+            names = sorted({n for run in sruns for n in (run.res.get("aggregate_by") or {}).get(fld, {})})
+            if len(names) < 2:
+                continue
+            for name in names:
+                grows = []
+                for run in sruns:
+                    agg = ((run.res.get("aggregate_by") or {}).get(fld) or {}).get(name)
+                    if agg is None:
+                        continue
+                    vals = {c.id: (float(agg[c.id]) if isinstance(agg.get(c.id), (int, float)) else None)
+                            for c in columns}
+                    n = sum(1 for pid, pv in (run.res.get("per_pair") or {}).items()
+                            if isinstance(pv, Mapping) and "error" not in pv and "skipped" not in pv)
+                    grows.append(_Row(**{**run.row.__dict__, "values": vals, "counts": {c.id: n for c in columns}}))
+                if grows:
+                    groups.append({"field": fld, "name": name, "table": _table(grows, columns, runs)})
+        pairs_meta: dict[str, str] = {}
+        for run in sruns:
+            for pid in (run.res.get("per_pair") or {}):
+                pairs_meta.setdefault(pid, "")
+            if run.split is not None:
+                for p in run.split.pairs:
+                    if p.id in pairs_meta:
+                        pairs_meta[p.id] = f"{p.category[0]} → {p.category[1]}" if p.category[0] else p.kind
+        pair_list = [{"id": p, "page": f"pair-{s}-{p}.html", "category": c} for p, c in sorted(pairs_meta.items())]
+        write(f"split-{s}.html", "split.html", title=f"Split {s}",
+              split={"table": table, "groups": groups, "pairs": pair_list})
+        say(f"split {s}: {len(srows)} rows, {len(pair_list)} pairs")
+
+        # pair pages
+        for p in pair_list:
+            pid = p["id"]
+            methods = []
+            for r in _sort(srows, columns):
+                run = runs[r.source]
+                vals = (run.res.get("per_pair") or {}).get(pid)
+                entry: dict[str, Any] = {"name": r.name, "method_page": run.page, "marks": r.marks}
+                if not isinstance(vals, Mapping):
+                    continue
+                if "error" in vals:
+                    entry["error"] = str(vals["error"])
+                elif "skipped" in vals:
+                    entry["skipped"] = str(vals["skipped"])
+                else:
+                    entry["vals"] = [{"label": c.label, "text": _fmt_value(vals[c.id], c.fmt, "∞")}
+                                       for c in columns if isinstance(vals.get(c.id), (int, float))]
+                    entry.update(_pictures(run, pid, out))
+                methods.append(entry)
+            plots = []
+            note = ""
+            have = [runs[r.source] for r in srows if runs[r.source].split is not None and runs[r.source].pred]
+            if have:
+                for name, curve in sorted(_curves(have, pid).items()):
+                    rel = f"assets/plots/{s}/{pid}-{name}.svg"
+                    _plot(curve, f"{pid}: {curve['ylabel']}", out / rel)
+                    plots.append({"src": rel, "title": curve["ylabel"]})
+            else:
+                note = (f"No curves: split {s!r} (the same version as the runs) is not built in the data folder, "
+                        "or no run has its predictions here.")
+            write(p["page"], "pair.html", title=f"Pair {pid} ({s})",
+                  pair={"split": s, "split_page": f"split-{s}.html", "category": p["category"], "plots": plots,
+                        "plots_note": note, "methods": methods})
+        say(f"split {s}: {len(pair_list)} pair pages")
+
+    # method pages: one per method and config
+    by_page: dict[str, list[_Run]] = {}
+    for run in runs.values():
+        by_page.setdefault(run.page, []).append(run)
+    for page, mruns in by_page.items():
+        first = mruns[0]
+        m = first.res["method"]
+        spec_desc = ""
+        try:
+            from texmorph.registry import registry
+
+            spec_desc = registry.method(first.row.method_id).description
+        except Exception:
+            pass
+        secs = [s for s in ((pv.get("seconds") if isinstance(pv, Mapping) else None)
+                            for run in mruns for pv in (run.res.get("per_pair") or {}).values())
+                if isinstance(s, (int, float))]
+        card = [("id", m.get("id")), ("name", m.get("name")), ("version", m.get("version", "")),
+                ("description", spec_desc or "—"), ("paper", m.get("paper") or "—"), ("code", m.get("url") or "—"),
+                ("licence", m.get("license") or "—"), ("track", first.res.get("track")),
+                ("inputs used", {"multiview": "the input views of A and B, and the evaluation cameras",
+                                 "image-pair": "the ground-truth endpoint images at each evaluation camera"}
+                 .get(first.res.get("track"), "—")),
+                ("hardware", first.res.get("hardware") or "—"),
+                ("time per pair", f"{sum(secs) / len(secs):.1f} s (mean over {len(secs)} pairs)" if secs else "—")]
+        mruns_out = []
+        for run in sorted(mruns, key=lambda x: x.row.split):
+            pairs = []
+            for pid, pv in sorted((run.res.get("per_pair") or {}).items()):
+                if not isinstance(pv, Mapping):
+                    continue
+                status = "failed" if "error" in pv else ("skipped" if "skipped" in pv else "")
+                pairs.append({"id": pid, "page": f"pair-{run.row.split}-{pid}.html", "status": status,
+                              "cells": [{"value": repr(float(pv[c.id])) if isinstance(pv.get(c.id), (int, float))
+                                         else "", "text": _fmt_value(pv[c.id], c.fmt, "∞")
+                                         if isinstance(pv.get(c.id), (int, float)) else "—"} for c in columns]})
+            mruns_out.append({"name": run.row.name, "split": run.row.split, "split_page": f"split-{run.row.split}.html",
+                              "config": json.dumps(run.row.config, sort_keys=True),
+                              "flag_notes": "; ".join(validity_notes(run.res.get("aggregate") or {})),
+                              "columns": [{"id": c.id, "label": c.label, "arrow": _arrow(c),
+                                           "higher": bool(c.higher_is_better)} for c in columns], "pairs": pairs})
+        write(page, "method.html", title=html.unescape(first.row.name), method={"card": card, "runs": mruns_out})
+    # the index's `splits` are the navigation entries with their tables
+    (out / "index.html").write_text(env.get_template("index.html").render(
+        splits=index_splits, version=__version__, generated=generated, title="Leaderboard"), encoding="utf-8")
+    say(f"site: {out / 'index.html'}")
+    return out / "index.html"
+
+
+def _pictures(run: _Run, pid: str, out: Path) -> dict[str, str]:
+    """Copy (or make) the filmstrip and the animation of one run's pair into the site."""
+    dest = out / "assets" / run.page.removesuffix(".html") / run.row.split
+    dest.mkdir(parents=True, exist_ok=True)
+    found: dict[str, str] = {}
+    src = run.sheets
+    for ext, key in ((".png", "sheet"), (".webp", "animation"), (".mp4", "video")):
+        if src is not None and (src / f"{pid}{ext}").is_file():
+            shutil.copyfile(src / f"{pid}{ext}", dest / f"{pid}{ext}")
+            found[key] = str((dest / f"{pid}{ext}").relative_to(out))
+    if ("sheet" not in found or "animation" not in found) and run.pred is not None and run.split is not None \
+            and (run.pred / pid).is_dir():
+        from texmorph.sheets import write_animations, write_sheets
+
+        if "sheet" not in found:
+            write_sheets(run.pred, run.split, [pid], dest)
+            found["sheet"] = str((dest / f"{pid}.png").relative_to(out))
+        if "animation" not in found:
+            for p in write_animations(run.pred, run.split, [pid], dest):
+                found["animation" if p.suffix == ".webp" else "video"] = str(p.relative_to(out))
+    return found

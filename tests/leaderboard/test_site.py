@@ -1,0 +1,126 @@
+"""The static site: built from real runs (cross-fade and cut evaluated on the tiny split, plus a
+bundle), every page, link and image resolving, and in headless Chromium (Debian's package):
+no console errors, no broken images, table sorting that works. A screenshot of the index is
+written to $TEXMORPH_TEST_ARTIFACTS (default: .pytest_artifacts/ in the checkout)."""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+from html.parser import HTMLParser
+from pathlib import Path
+
+import pytest
+
+from texmorph.bundle import pack
+from texmorph.cli import main
+from texmorph.registry import registry
+from texmorph.runner import evaluate
+from texmorph_leaderboard.site import build_site
+
+pytestmark = pytest.mark.slow
+ROOT = Path(__file__).resolve().parents[2]
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser") or shutil.which("google-chrome")
+
+
+class _Links(HTMLParser):
+    def __init__(self):
+        super().__init__()
+        self.refs: list[str] = []
+
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        for key in ("href", "src"):
+            if a.get(key):
+                self.refs.append(a[key])
+
+
+@pytest.fixture(scope="module")
+def site(tiny_split_dir, tmp_path_factory):
+    from texmorph.types import Split
+
+    tiny_split = Split.load(tiny_split_dir)
+    root = tmp_path_factory.mktemp("site")
+    runs = root / "runs"
+    metrics = registry.metric_specs(["mse_ssim", "mse_ssim_paper", "delta_e", "ei", "delta_e_max", "ei_silhouette",
+                                     "ghosting", "coverage", "coverage_min", "endpoint_margin", "endpoint_psnr",
+                                     "seconds"])
+    for mid in ("crossfade", "cut"):
+        out = evaluate(registry.method(mid), tiny_split, runs, metrics, show_progress=False)
+        assert not out.failed
+    # a third-party submission, packed and scored from its bundle
+    sub_pred = runs / "cut" / tiny_split.id / "predictions"
+    third = root / "third"
+    shutil.copytree(sub_pred, third)
+    (third / "results.json").unlink(missing_ok=True)
+    m = (third / "predictions.json").read_text().replace('"id": "cut"', '"id": "their-cut"')
+    (third / "predictions.json").write_text(m)
+    assert main(["score", str(third), "--split", str(tiny_split_dir), "--metrics", "mse_ssim,delta_e,ei,ghosting,"
+                 "coverage,coverage_min,endpoint_margin,endpoint_psnr"]) == 0
+    bundle = pack(third, root / "their-cut.tar.gz")
+    out = root / "www"
+    index = build_site([runs, bundle], out, splits=[tiny_split_dir])
+    return out, index, tiny_split
+
+
+def test_every_page_link_and_image_resolves(site):
+    out, index, split = site
+    pages = sorted(out.glob("*.html"))
+    names = {p.name for p in pages}
+    assert {"index.html", f"split-{split.id}.html"} <= names
+    assert {f"pair-{split.id}-{p.id}.html" for p in split.pairs} <= names
+    assert len([n for n in names if n.startswith("method-")]) == 3  # crossfade, cut, their-cut
+    for page in pages:
+        parser = _Links()
+        parser.feed(page.read_text())
+        for ref in parser.refs:
+            if ref.startswith(("http://", "https://", "#")):
+                continue
+            target = (out / ref.split("#")[0]).resolve()
+            assert target.is_file(), f"{page.name}: {ref} does not resolve"
+    pair_page = (out / f"pair-{split.id}-{split.pairs[0].id}.html").read_text()
+    assert pair_page.count('class="anim"') == 3 and pair_page.count('class="strip"') == 3
+    assert ".mp4" in pair_page and "ssim_to_a" in pair_page and "delta_e_steps" in pair_page
+    assert "ghosting_per_t" in pair_page
+    svg = next((out / "assets" / "plots" / split.id).glob("*-ssim_to_a.svg")).read_text()
+    assert "<svg" in svg and "Cross-fade" in svg and "ideal" in svg
+    method = next(out.glob("method-crossfade-*.html")).read_text()
+    assert "licence" in method and "image-pair" in method and "time per pair" in method
+
+
+def _chromium(url: str, *extra: str) -> subprocess.CompletedProcess:
+    return subprocess.run([CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--enable-logging=stderr",
+                           "--v=0", "--virtual-time-budget=3000", *extra, url],
+                          capture_output=True, text=True, timeout=120)
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="Chromium is not installed (apt-get install chromium); "
+                                             ".ci/run installs it when it runs as root")
+def test_pages_load_in_chromium_without_errors_and_tables_sort(site):
+    out, index, split = site
+    for page in ["index.html", f"split-{split.id}.html", f"pair-{split.id}-{split.pairs[0].id}.html",
+                 next(out.glob("method-cut-*.html")).name]:
+        r = _chromium((out / page).as_uri(), "--dump-dom")
+        console = [ln for ln in r.stderr.splitlines() if "CONSOLE" in ln]
+        assert not console, (page, console)
+        assert 'data-ready="true"' in r.stdout, page
+        assert 'data-broken-images="0"' in r.stdout, (page, re.findall(r'data-broken-images="\d+"', r.stdout))
+    # sorting: by ghosting, ascending, the cut (0) comes before the cross-fade; descending the other way
+    table = out / f"split-{split.id}.html"
+    order = {}
+    for direction in ("asc", "desc"):
+        dom = _chromium(table.as_uri() + f"#sort=ghosting:{direction}", "--dump-dom").stdout
+        main_table = dom.split('id="table-main"', 1)[1].split("</table>", 1)[0]
+        order[direction] = re.findall(r'<tr data-method="([\w-]+)-[0-9a-f]{8}"', main_table)
+        assert f'data-sorted-by="ghosting:{direction}"' in dom
+    assert order["asc"].index("cut") < order["asc"].index("crossfade")  # ghosting 0.02 before 0.2
+    assert order["desc"].index("crossfade") < order["desc"].index("cut")
+    assert sorted(order["asc"]) == sorted(order["desc"]) == ["crossfade", "cut", "their-cut"]
+    artefacts = Path(os.environ.get("TEXMORPH_TEST_ARTIFACTS", ROOT / ".pytest_artifacts"))
+    artefacts.mkdir(parents=True, exist_ok=True)
+    shot = artefacts / "site-index.png"
+    shot.unlink(missing_ok=True)
+    _chromium(index.as_uri(), f"--screenshot={shot}", "--window-size=1280,900")
+    assert shot.is_file() and shot.stat().st_size > 10_000
