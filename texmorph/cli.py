@@ -46,12 +46,14 @@ def _parser() -> argparse.ArgumentParser:
                    help="override a render setting of a custom split (repeatable)")
     b.add_argument("--force", action="store_true", help="rebuild even if already built")
     data_arg(b)
+    b.add_argument("--no-progress", action="store_true", help="no progress bars")
 
     sh = sub.add_parser("show", help="contact sheet of a split's sources and targets (PNG)")
     sh.add_argument("--split", required=True)
     sh.add_argument("--out", required=True, help="PNG file to write")
     sh.add_argument("--per-row", type=int, default=4, help="pairs per row (default 4)")
     data_arg(sh)
+    sh.add_argument("--no-progress", action="store_true", help="no progress bars")
 
     e = sub.add_parser("eval", help="run a method on a split, write predictions and results, print the table")
     e.add_argument("--method", required=True, help="method id (see `texmorph ls methods`)")
@@ -83,6 +85,7 @@ def _parser() -> argparse.ArgumentParser:
     x.add_argument("--split", required=True)
     x.add_argument("--out", required=True, help="new folder to write")
     data_arg(x)
+    x.add_argument("--no-progress", action="store_true", help="no progress bars")
 
     s = sub.add_parser("score", help="validate and score a predictions folder or bundle (same code as eval)")
     s.add_argument("predictions", help="folder with predictions.json and <pair>/<camera>/<k>.png, or a bundle "
@@ -93,11 +96,13 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--overwrite", action="store_true", help="replace an existing, different results file")
     s.add_argument("--metrics", help="comma-separated metric ids (default: all registered)")
     data_arg(s)
+    s.add_argument("--no-progress", action="store_true", help="no progress bars")
 
     v = sub.add_parser("validate", help="check a predictions folder or bundle without scoring it")
     v.add_argument("predictions")
     v.add_argument("--split", required=True)
     data_arg(v)
+    v.add_argument("--no-progress", action="store_true", help="no progress bars")
 
     pk = sub.add_parser("pack", help="a submission bundle: predictions, sha256 manifest, method card, results")
     pk.add_argument("predictions", help="predictions folder (as `eval` writes it, or your own)")
@@ -111,6 +116,7 @@ def _parser() -> argparse.ArgumentParser:
     tm.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a field of the method's config (repeatable)")
     data_arg(tm)
+    tm.add_argument("--no-progress", action="store_true", help="no progress bars")
 
     # Commands that plugin packages contribute (entry-point group texmorph.commands), e.g.
     # `texmorph fit` from texmorph_methods' Gaussian engine; they parse their own arguments.
@@ -126,6 +132,7 @@ def _parser() -> argparse.ArgumentParser:
                                                                  "(default: the data folder); repeatable")
     st.add_argument("--metrics", help="comma-separated metric ids for the tables (default: the leaderboard's)")
     data_arg(st)
+    st.add_argument("--no-progress", action="store_true", help="no progress bars")
 
     lb = sub.add_parser("leaderboard", help="paper-style table of every results.json below DIR (several "
                                             "folders and results files may be given)")
@@ -171,10 +178,13 @@ def _metric_specs(ids: list[str] | None) -> list[Any]:
     return specs
 
 
+_SHOW_PROGRESS = True  # --no-progress, on every command that can run long
+
+
 def _progress_bar(desc: str) -> Any:
     from tqdm.auto import tqdm
 
-    bar = tqdm(desc=desc, unit="view", dynamic_ncols=True)
+    bar = tqdm(desc=desc, unit="view", dynamic_ncols=True, disable=not _SHOW_PROGRESS)
 
     def cb(done: float, total: float, msg: str) -> None:
         bar.total = int(total)
@@ -202,6 +212,26 @@ def _load_split(name: str, data_dir: str | None) -> Any:
         bar.close()
 
 
+def _config_fields(spec: Any) -> list[dict[str, Any]] | str:
+    """A method's config fields (name, type, default), what `--set KEY=VALUE` accepts."""
+    import dataclasses
+
+    try:
+        cfg = spec.make_config()
+    except Exception as e:  # a broken plugin is listed, not fatal
+        return f"unavailable: {type(e).__name__}: {e}"
+    if not dataclasses.is_dataclass(cfg):
+        return []
+    out = []
+    for f in dataclasses.fields(cfg):
+        typ = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", str(f.type))
+        default = getattr(cfg, f.name)
+        out.append({"name": f.name, "type": typ,
+                    "default": default if isinstance(default, (bool, int, float, str, type(None))) else
+                    (list(default) if isinstance(default, (list, tuple)) else repr(default))})
+    return out
+
+
 def cmd_ls(args: argparse.Namespace) -> int:
     from .registry import registry
 
@@ -213,6 +243,7 @@ def cmd_ls(args: argparse.Namespace) -> int:
                                "version": spec.version, "origin": group.origin(sid)}
         if args.what == "methods":
             row["track"] = spec.track
+            row["config"] = _config_fields(spec)
             try:  # the implementation module must at least be findable
                 import importlib.util
 
@@ -493,7 +524,8 @@ def cmd_site(args: argparse.Namespace) -> int:
         raise TexmorphError(f"the site needs the leaderboard package with jinja2 and matplotlib ({e}); "
                             "pip install -e . in the texmorph checkout") from e
     index = site.build_site(args.runs, args.out, data_dir=args.data_dir, metrics=_csv(args.metrics),
-                            splits=args.split, progress=lambda msg: print(msg, file=sys.stderr))
+                            splits=args.split, progress=(lambda msg: print(msg, file=sys.stderr)) if _SHOW_PROGRESS
+                            else None)
     print(f"site: {index} (open it in a browser; it needs no server)")
     return EXIT_OK
 
@@ -516,6 +548,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not args.command:
         parser.print_help()
         return EXIT_BAD_INPUT
+    global _SHOW_PROGRESS
+    _SHOW_PROGRESS = not getattr(args, "no_progress", False)
     try:
         if args.command not in COMMANDS:
             return run_plugin_command(args.command, args.args)

@@ -89,15 +89,31 @@ class MethodSpec:
         return dataclasses.asdict(config)
 
     def record(self) -> dict[str, Any]:
-        """The method record of predictions.json / results.json."""
+        """The method record of predictions.json / results.json, with the installed package
+        that provides the implementation and its version (a plugin's own, not texmorph's)."""
         return {"id": self.id, "name": self.name, "version": self.version, "url": self.url,
-                "paper": self.paper, "license": self.license}
+                "paper": self.paper, "license": self.license, "package": _package_of(self.implementation)}
 
     def build(self, config: Any | None = None) -> "Method":
         from .registry import import_object
 
         cls = import_object(self.implementation, what=f"method {self.id!r}")
         return cls(spec=self, config=config if config is not None else self.make_config())
+
+
+def _package_of(implementation: str) -> dict[str, str]:
+    """{"name", "version"} of the distribution that installs ``implementation``'s top-level
+    package (empty strings when it is not an installed distribution, e.g. a path on sys.path)."""
+    from importlib import metadata
+
+    top = implementation.split(":")[0].split(".")[0]
+    try:
+        names = metadata.packages_distributions().get(top) or []
+        if names:
+            return {"name": names[0], "version": metadata.version(names[0])}
+    except Exception:  # metadata of a broken environment must not break a run
+        pass
+    return {"name": "", "version": ""}
 
 
 def _coerce(value: Any, f: dataclasses.Field, method_id: str) -> Any:

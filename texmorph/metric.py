@@ -31,6 +31,8 @@ __all__ = ["MetricSpec", "ViewData", "PairData", "PairCost", "NEEDS", "SCOPES"]
 #: at that object's own held-out photos).
 NEEDS = ("frames", "endpoints", "endpoint", "cost", "geometry", "parts", "mesh", "correspondence")
 SCOPES = ("view", "pair")
+#: What a view (one camera) can provide; the rest only a pair.
+VIEW_NEEDS = ("frames", "endpoints", "endpoint")
 AGGREGATIONS = ("mean", "min")
 
 
@@ -67,6 +69,10 @@ class MetricSpec:
         bad = [n for n in self.needs if n not in NEEDS]
         if bad:
             raise TexmorphError(f"metric {self.id!r}: unknown needs {bad}; known: {list(NEEDS)}")
+        if self.scope == "view" and not set(self.needs) <= set(VIEW_NEEDS):
+            raise TexmorphError(
+                f"metric {self.id!r}: a view-scope metric can only need {list(VIEW_NEEDS)} (one camera's frames and "
+                f"ground truth); {sorted(set(self.needs) - set(VIEW_NEEDS))} come with scope='pair'")
         if ":" not in self.compute:
             raise TexmorphError(f"metric {self.id!r}: compute must be 'module:function', got {self.compute!r}")
 
@@ -75,9 +81,11 @@ class MetricSpec:
         return self.label or self.id
 
     def record(self) -> dict[str, Any]:
-        """The record stored in results.json for this metric."""
+        """The record stored in results.json for this metric: what it is and how tables show it
+        (so that a table of old results renders as they were scored, with no registry)."""
         return {"version": self.version, "higher_is_better": self.higher_is_better,
-                "aggregation": self.aggregation}
+                "aggregation": self.aggregation, "label": self.title, "latex": self.latex or self.title,
+                "fmt": self.fmt, "unit": self.unit, "description": self.description}
 
     def load(self) -> Callable[..., Mapping[str, float]]:
         from .registry import import_object

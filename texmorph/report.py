@@ -69,7 +69,8 @@ def results_table(doc: Mapping[str, Any], specs: list[MetricSpec], columns: tupl
     if columns is not None:
         shown = [s for s in specs if s.id in columns]
         specs = shown or specs
-    head = ["pair"] + [f"{s.title} {'↑' if s.higher_is_better else '↓'}" for s in specs]
+    head = ["pair"] + [f"{s.title}{f' ({s.unit})' if s.unit else ''} {'↑' if s.higher_is_better else '↓'}"
+                       for s in specs]
     rows = []
     for pid, vals in doc.get("per_pair", {}).items():
         if "error" in vals:

@@ -39,22 +39,6 @@ TRACK_MARKS = {"image-pair": "2D", "multiview": "3D"}
 FLAG_MARK = "‡"  # endpoints not reproduced
 INTERMEDIATE_MARK = "§"  # intermediate frames empty or out of proportion
 
-# Titles, formats, units and directions of the default columns (as the built-in metric
-# specs declare them), used only when a metric is not registered (titles, format, unit)
-# or a results file does not state its direction. An entry:
-# (label, latex title, number format, unit, higher_is_better).
-_FALLBACK: dict[str, tuple[str, str, str, str, bool]] = {
-    "mse_ssim": ("MSE-SSIM", "MSE-SSIM", ".3f", "", False),
-    "mse_ssim_paper": ("MSE-SSIM (paper)", r"MSE-SSIM$_\mathrm{p}$", ".3f", "", False),
-    "delta_e": ("ΔE", r"$\Delta E$", ".2f", "", False),
-    "ei": ("EI", "EI", ".1f", "", False),
-    "delta_e_max": ("ΔE max", r"$\Delta E_{\max}$", ".2f", "", False),
-    "ei_silhouette": ("EI sil.", r"EI$_{\mathrm{sil}}$", ".1f", "", False),
-    "ghosting": ("Ghosting", "Ghosting", ".3f", "", False),
-    "coverage": ("Coverage", "Cov.", ".2f", "", True),
-    "endpoint_psnr": ("PSNR₀₁", r"PSNR$_{01}$", ".1f", "dB", True),
-    "seconds": ("Time", "Time", ".1f", "s", False),
-}
 _ARROWS = {True: "↑", False: "↓", None: ""}
 _LATEX_ARROWS = {True: r"$\uparrow$", False: r"$\downarrow$", None: ""}
 _CSV_FIXED = ("method", "method_name", "method_version", "track", "split", "split_sha256", "pairs_ok",
@@ -265,39 +249,41 @@ def _registered_metrics() -> Mapping[str, Any]:
 
 
 def _columns(results: Sequence[Mapping[str, Any]], ids: Sequence[str]) -> list[_Column]:
-    specs = _registered_metrics()
+    """Each column's title, LaTeX title, format, unit and direction, as the results files
+    record them (``metrics[id]``, written from the metric's spec when it was scored); for
+    files that predate those fields, from the metric registry; else the id, no arrow."""
+    specs: Mapping[str, Any] | None = None
     columns = []
     for mid in ids:
-        spec = specs.get(mid)
-        fb = _FALLBACK.get(mid)
-        stated = {rec["higher_is_better"] for rec in (_record(r, mid) for r in results)
-                  if isinstance(rec.get("higher_is_better"), bool)}
-        if len(stated) == 1:
-            hib: bool | None = stated.pop()
-        elif len(stated) > 1:
+        recs = [rec for rec in (_record(r, mid) for r in results) if rec]
+        stated = {rec["higher_is_better"] for rec in recs if isinstance(rec.get("higher_is_better"), bool)}
+        if len(stated) > 1:
             warnings.warn(f"results disagree on the direction of metric {mid!r}; its column gets no arrow "
                           "and no bold", LeaderboardWarning, stacklevel=3)
+        described = next((rec for rec in recs if isinstance(rec.get("label"), str)), None)
+        spec = None
+        if described is None or not stated:
+            if specs is None:
+                specs = _registered_metrics()
+            spec = specs.get(mid)
+        if len(stated) == 1:
+            hib: bool | None = next(iter(stated))
+        elif len(stated) > 1:
             hib = None
+        else:
+            hib = spec.higher_is_better if spec is not None else None
+        if described is not None:
+            label, latex = described["label"], str(described.get("latex") or _latex_escape(described["label"]))
+            fmt, unit = str(described.get("fmt") or ".3f"), str(described.get("unit") or "")
         elif spec is not None:
-            hib = spec.higher_is_better
-        elif fb is not None:
-            hib = fb[4]
+            label, latex = spec.label or mid, spec.latex or _latex_escape(spec.label or mid)
+            fmt, unit = spec.fmt or ".3f", spec.unit or ""
         else:
-            hib = None
-        if spec is not None and spec.label:
-            label = spec.label
-        elif fb is not None:
-            label = fb[0]
-        else:
-            label = mid
-        if spec is not None and spec.latex:
-            latex = spec.latex
-        elif fb is not None:  # a registered label may hold non-ASCII (ΔE) that pdflatex rejects
-            latex = fb[1]
-        else:
-            latex = _latex_escape(label)
-        fmt = spec.fmt if spec is not None and spec.fmt else (fb[2] if fb is not None else ".3f")
-        unit = spec.unit if spec is not None else (fb[3] if fb is not None else "")
+            label, latex, fmt, unit = mid, _latex_escape(mid), ".3f", ""
+        try:
+            format(1.0, fmt)
+        except (ValueError, TypeError):
+            fmt = ".3f"
         if unit:
             label, latex = f"{label} ({unit})", f"{latex} ({_latex_escape(unit)})"
         columns.append(_Column(mid, label, latex, fmt, hib))

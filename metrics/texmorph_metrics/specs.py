@@ -97,7 +97,7 @@ _COST = f"{_PKG}.cost:cost"
 COST: tuple[MetricSpec, ...] = (
     MetricSpec(id="seconds", version="1", higher_is_better=False,
                description="Wall-clock seconds the method took for the pair",
-               compute=_COST, scope="pair", needs=("cost",), label="Time", latex=r"Time", fmt=".1f", unit="s"),
+               compute=_COST, scope="pair", needs=("cost",), label="Time", latex=r"Time", fmt=".3g", unit="s"),
     MetricSpec(id="peak_memory_mb", version="1", higher_is_better=False,
                description="Peak resident memory of the method for the pair",
                compute=_COST, scope="pair", needs=("cost",), label="Memory", latex=r"Memory", fmt=".0f",

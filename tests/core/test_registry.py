@@ -97,3 +97,13 @@ def test_plugin_commands_route_through_entry_points():
     assert "fit" in r.stdout  # listed from entry-point metadata
     r = texmorph_cli("fit", "--help")
     assert r.returncode == 0 and "usage: texmorph fit" in r.stdout
+
+
+def test_a_need_the_scope_cannot_provide_is_an_error_not_a_silent_call():
+    from texmorph.errors import TexmorphError
+    from texmorph.metric import MetricSpec
+
+    with pytest.raises(TexmorphError, match=r"a view-scope metric can only need .*\['cost'\] come with scope='pair'"):
+        MetricSpec(id="x", version="1", higher_is_better=False, description="d", compute="m:f", needs=("frames", "cost"))
+    MetricSpec(id="x", version="1", higher_is_better=False, description="d", compute="m:f", scope="pair",
+               needs=("cost",))

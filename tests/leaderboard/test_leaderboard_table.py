@@ -17,9 +17,12 @@ from texmorph.errors import TexmorphError
 from texmorph.metric import MetricSpec
 from texmorph_leaderboard import LeaderboardWarning, collect, render_leaderboard, table
 from texmorph_leaderboard import tables as table_mod
+from texmorph_metrics.specs import ALL as ALL_SPECS
 
 REAL_REGISTRY = table_mod._registered_metrics
-LOWER = ("mse_ssim", "delta_e", "ei", "delta_e_max", "ei_silhouette", "ghosting", "seconds")
+#: The records results files carry (written from the specs when they were scored).
+SPECS = {s.id: s for s in ALL_SPECS}
+LOWER = ("mse_ssim", "mse_ssim_paper", "delta_e", "ei", "delta_e_max", "ei_silhouette", "ghosting", "seconds")
 
 
 @pytest.fixture(autouse=True)
@@ -31,14 +34,14 @@ def no_registry(monkeypatch):
 def results(method="crossfade", name=None, split="mini", track="image-pair", aggregate=None, per_pair=None,
             directions=None, date="2026-12-12T10:00:00", sha="ab" * 32):
     aggregate = dict(aggregate or {})
-    directions = dict({m: False for m in LOWER}, endpoint_psnr=True, **(directions or {}))
+    directions = dict({m: False for m in LOWER}, endpoint_psnr=True, coverage=True, **(directions or {}))
     return {"format": "texmorph-results", "format_version": 1, "texmorph_version": "0.1.0", "git_hash": "0" * 40,
             "date": date, "split": {"id": split, "sha256": sha},
             "method": {"id": method, "name": name or method, "version": "1", "url": "", "paper": "",
                        "license": "", "config": {}},
             "track": track, "predictions_sha256": "cd" * 32,
-            "metrics": {m: {"version": "1", "higher_is_better": d, "aggregation": "mean"}
-                        for m, d in directions.items() if m != "seconds"},
+            "metrics": {m: {**(SPECS[m].record() if m in SPECS else {"version": "1", "aggregation": "mean"}),
+                            "higher_is_better": d} for m, d in directions.items()},
             "aggregate": aggregate,
             "per_pair": per_pair if per_pair is not None else {"plate-bowl": {"seconds": 1.5},
                                                                "dog-lion": {"seconds": 2.5}},
@@ -157,7 +160,7 @@ def test_markdown_bold_goes_to_the_best_cell_per_direction_and_split(runs):
     # missing: a dash, never bold
     assert nod["MSE-SSIM ↓"] == "—" and nod["ΔE ↓"] == "—" and cf["ΔE max ↓"] == "—"
     # seconds: mean of the per-pair seconds of the completed pairs (a three-way tie: all bold)
-    assert cf["Time (s) ↓"] == cut["Time (s) ↓"] == nod["Time (s) ↓"] == "**2.0**"
+    assert cf["Time (s) ↓"] == cut["Time (s) ↓"] == nod["Time (s) ↓"] == "**2**"
 
 
 def test_markdown_tracks_flags_failed_pairs_and_legend(runs):
@@ -226,14 +229,20 @@ def test_contradictory_directions_warn_and_bold_nothing():
     assert "**" not in text.split("\n\n")[0]
 
 
-def test_registered_titles_and_formats_win(monkeypatch):
+def test_titles_and_formats_come_from_the_results_and_the_registry_only_for_old_files(monkeypatch):
     spec = MetricSpec(id="mse_ssim", version="1", higher_is_better=False, description="d", compute="m:f",
                       label="MSE(SSIM)", latex=r"MSE$_\mathrm{SSIM}$", fmt=".4f", paper=True)
     monkeypatch.setattr(table_mod, "_registered_metrics", lambda: {"mse_ssim": spec})
-    res = [results(aggregate={"mse_ssim": 0.12345})]
-    assert "| MSE(SSIM) ↓ |" in table(res, "markdown", metrics=["mse_ssim"])
-    assert "**0.1235**" in table(res, "markdown", metrics=["mse_ssim"])
-    assert r"MSE$_\mathrm{SSIM}$ $\downarrow$" in table(res, "latex", metrics=["mse_ssim"])
+    res = [results(aggregate={"mse_ssim": 0.12345})]  # records written from today's spec: MSE-SSIM, .3f
+    assert "| MSE-SSIM ↓ |" in table(res, "markdown", metrics=["mse_ssim"])
+    assert "**0.123**" in table(res, "markdown", metrics=["mse_ssim"])
+    old = results(aggregate={"mse_ssim": 0.12345})
+    old["metrics"]["mse_ssim"] = {"version": "1", "higher_is_better": False}  # a file from before the records
+    assert "| MSE(SSIM) ↓ |" in table([old], "markdown", metrics=["mse_ssim"])
+    assert "**0.1235**" in table([old], "markdown", metrics=["mse_ssim"])
+    assert r"MSE$_\mathrm{SSIM}$ $\downarrow$" in table([old], "latex", metrics=["mse_ssim"])
+    monkeypatch.setattr(table_mod, "_registered_metrics", lambda: {})
+    assert "| mse\\_ssim ↓ |" in table([old], "markdown", metrics=["mse_ssim"])  # neither: the id
 
 
 def test_renders_with_the_installed_metric_plugins(monkeypatch, runs, tmp_path):
