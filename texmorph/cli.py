@@ -139,6 +139,12 @@ def _parser() -> argparse.ArgumentParser:
     lb.add_argument("dir", nargs="+", help="folders searched for results.json, or results files")
     lb.add_argument("--format", default="markdown", choices=["markdown", "latex", "csv"])
     lb.add_argument("--metrics", help="comma-separated metric ids (default: the paper's and the extras)")
+    lb.add_argument("--paper", metavar="OUT", help="write the paper's Table 2 and Table 3 (LaTeX booktabs, with a "
+                                                  "standalone tables.tex) and figure strips into OUT")
+    lb.add_argument("--strips", help="with --paper: comma-separated pair ids to draw as strips over t (PNG, PDF)")
+    lb.add_argument("--camera", help="with --strips: the evaluation camera (default: each pair's first)")
+    lb.add_argument("--split", action="append", default=[], help="with --strips: a split folder or id holding the "
+                                                                 "ground truth (default: the data folder)")
     return p
 
 
@@ -511,6 +517,14 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
     except ImportError as e:
         raise TexmorphError(f"the leaderboard package is not installed ({e}); pip install -e . in the "
                             "texmorph checkout") from e
+    if args.paper:
+        from texmorph_leaderboard.paper import write_paper
+
+        results = [r for d in args.dir for r in lb.collect(d)]
+        for path in write_paper(results, args.paper, strips=_csv(args.strips) or (), camera=args.camera,
+                                splits=args.split):
+            print(f"wrote {path}")
+        return EXIT_OK
     sys.stdout.write(lb.render_leaderboard(args.dir, args.format, _csv(args.metrics)))
     return EXIT_OK
 

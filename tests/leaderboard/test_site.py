@@ -124,3 +124,29 @@ def test_pages_load_in_chromium_without_errors_and_tables_sort(site):
     shot.unlink(missing_ok=True)
     _chromium(index.as_uri(), f"--screenshot={shot}", "--window-size=1280,900")
     assert shot.is_file() and shot.stat().st_size > 10_000
+
+
+@pytest.mark.skipif(shutil.which("pdflatex") is None, reason="pdflatex not installed (apt: texlive-latex-base "
+                                                             "texlive-latex-recommended); .ci/run installs it as root")
+def test_paper_tables_compile_and_strips_are_written(site, tmp_path):
+    import json
+
+    out_site, _, split = site
+    runs = out_site.parent / "runs"
+    # an ablation row, as the semmorph3d variants declare it (ablation_of), from the cut's results
+    ab = json.loads(next(runs.glob("cut/*/results.json")).read_text())
+    ab["method"].update(id="cut-no-switch", name="Cut w/o switch", ablation_of="cut")
+    (runs / "cut-no-switch" / split.id).mkdir(parents=True)
+    (runs / "cut-no-switch" / split.id / "results.json").write_text(json.dumps(ab))
+    paper = tmp_path / "paper"
+    assert main(["leaderboard", str(runs), "--paper", str(paper), "--strips", split.pairs[0].id,
+                 "--split", str(split.root)]) == 0
+    t2, t3 = (paper / "table2.tex").read_text(), (paper / "table3.tex").read_text()
+    assert "Cross-fade" in t2 and "Cut w/o switch" not in t2 and r"\toprule" in t2 and "MSE-SSIM" in t2
+    assert "Cut w/o switch" in t3 and "Hard cut" in t3 and "Cross-fade" not in t3
+    proc = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "tables.tex"], cwd=paper,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout[-3000:]
+    assert (paper / "tables.pdf").stat().st_size > 1000
+    strip = paper / f"strip-{split.id}-{split.pairs[0].id}"
+    assert strip.with_suffix(".png").is_file() and strip.with_suffix(".pdf").read_bytes()[:4] == b"%PDF"

@@ -117,11 +117,12 @@ class _NeuroMorphConfig(SemMorphConfig):
     geo_schedule: str = "warmup"
 
 
-def _spec(id: str, name: str, description: str, config: type, paper: str = PAPER) -> MethodSpec:
+def _spec(id: str, name: str, description: str, config: type, paper: str = PAPER,
+          ablation_of: str = "") -> MethodSpec:
     return MethodSpec(id=id, name=name, version="1", description=description, track="multiview",
                       implementation=IMPL, inputs=("source_views", "target_views"),
                       outputs=("rgba", "geometry", "correspondence"), config=config, paper=paper,
-                      license="Apache-2.0")
+                      license="Apache-2.0", ablation_of=ablation_of)
 
 
 SEMMORPH3D = _spec("semmorph3d", "SemMorph3D",
@@ -131,11 +132,15 @@ SEMMORPH3D_BI = _spec("semmorph3d-bi", "SemMorph3D (bidirectional)",
                       "SemMorph3D with B's own Gaussians carried backwards and a handover, so both endpoints are fits",
                       _BiConfig)
 NO_MESH = _spec("semmorph3d-no-mesh", "SemMorph3D w/o mesh guidance",
-                "Ablation: the flow on Gaussian centres over a k-NN graph, no mesh anchor", _NoMeshConfig)
+                "Ablation: the flow on Gaussian centres over a k-NN graph, no mesh anchor", _NoMeshConfig,
+                ablation_of="semmorph3d")
 NO_SMOOTH = _spec("semmorph3d-no-smooth", "SemMorph3D w/o L_smooth",
-                  "Ablation: no texture-aware smoothness loss (colours interpolated linearly)", _NoSmoothConfig)
-NO_GEO = _spec("semmorph3d-no-geo", "SemMorph3D w/o L_geo", "Ablation: no geodesic distortion loss", _NoGeoConfig)
-NO_ARAP = _spec("semmorph3d-no-arap", "SemMorph3D w/o L_arap", "Ablation: no ARAP loss", _NoArapConfig)
+                  "Ablation: no texture-aware smoothness loss (colours interpolated linearly)", _NoSmoothConfig,
+                  ablation_of="semmorph3d")
+NO_GEO = _spec("semmorph3d-no-geo", "SemMorph3D w/o L_geo", "Ablation: no geodesic distortion loss", _NoGeoConfig,
+               ablation_of="semmorph3d")
+NO_ARAP = _spec("semmorph3d-no-arap", "SemMorph3D w/o L_arap", "Ablation: no ARAP loss", _NoArapConfig,
+                ablation_of="semmorph3d")
 NEUROMORPH = _spec("neuromorph", "NeuroMorph-like",
                    "NeuroMorph's recipe on the same meshes: mesh geodesics, ARAP + alignment + geodesic, no texture loss",
                    _NeuroMorphConfig, paper="Eisenberger et al., NeuroMorph: Unsupervised Shape Interpolation and "

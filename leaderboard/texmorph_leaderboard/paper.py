@@ -1,0 +1,148 @@
+"""Paper artefacts: ``texmorph leaderboard RUNS... --paper OUT [--strips PAIR,...]``.
+
+Writes, from the same results the tables read:
+
+- ``OUT/table2.tex``: the paper's Table 2, the methods (every row that is not an ablation)
+  with MSE-SSIM, ΔE and EI, then the columns that keep them honest;
+- ``OUT/table3.tex``: the paper's Table 3, each ablated method with its ablations (methods
+  whose record says ``ablation_of``), when the results hold any;
+- ``OUT/tables.tex``: a standalone document that inputs both (``pdflatex tables.tex``);
+- ``OUT/strip-<split>-<pair>.png`` and ``.pdf`` for each pair asked for: one row per
+  method, the frames over t at one evaluation camera, GT A and GB framing them.
+
+Each table is a booktabs ``tabular`` block (docs/leaderboard.md, "LaTeX").
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from texmorph.errors import TexmorphError
+
+from .tables import table
+
+__all__ = ["write_paper", "TABLE2_METRICS", "TABLE3_METRICS"]
+
+#: Table 2: the paper's three, then the honesty columns.
+TABLE2_METRICS = ("mse_ssim", "delta_e", "ei", "mse_ssim_paper", "ghosting", "coverage", "endpoint_psnr", "seconds")
+#: Table 3: the paper's ablation columns (EI, MSE-SSIM), the paper-scale reading, ΔE and ghosting.
+TABLE3_METRICS = ("ei", "mse_ssim", "mse_ssim_paper", "delta_e", "ghosting", "endpoint_psnr")
+
+
+def _ablation_of(res: Mapping[str, Any]) -> str:
+    return str((res.get("method") or {}).get("ablation_of") or "")
+
+
+def write_paper(results: Sequence[Mapping[str, Any]], out: str | Path, strips: Sequence[str] = (),
+                camera: str | None = None, table2: Sequence[str] | None = None,
+                table3: Sequence[str] | None = None, splits: Sequence[str | Path] = ()) -> list[Path]:
+    """Write the paper artefacts for ``results`` into ``out``; returns the files written.
+
+    Strips need the split's ground truth: found in ``splits`` (folders or ids), else the data
+    folder (never built here)."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    main = [r for r in results if not _ablation_of(r)]
+    if not main:
+        raise TexmorphError("no non-ablation method in the results: Table 2 would be empty")
+    (out / "table2.tex").write_text(table(main, "latex", metrics=list(table2 or TABLE2_METRICS)), encoding="utf-8")
+    written.append(out / "table2.tex")
+    bases = {_ablation_of(r) for r in results if _ablation_of(r)}
+    ablated = [r for r in results if _ablation_of(r) or str(r["method"]["id"]) in bases]
+    inputs = ["table2"]
+    if ablated:
+        (out / "table3.tex").write_text(table(ablated, "latex", metrics=list(table3 or TABLE3_METRICS)),
+                                        encoding="utf-8")
+        written.append(out / "table3.tex")
+        inputs.append("table3")
+    doc = ["\\documentclass{article}", "\\usepackage{booktabs}", "\\usepackage[margin=12mm,landscape]{geometry}",
+           "\\begin{document}", "\\small"]
+    captions = {"table2": "Methods on the benchmark (texmorph, generated).",
+                "table3": "Ablations (texmorph, generated)."}
+    for name in inputs:
+        doc += ["\\begin{table}[h]", "\\centering", f"\\caption{{{captions[name]}}}", f"\\input{{{name}.tex}}",
+                "\\end{table}"]
+    doc.append("\\end{document}")
+    (out / "tables.tex").write_text("\n".join(doc) + "\n", encoding="utf-8")
+    written.append(out / "tables.tex")
+    given = {}
+    if strips:
+        from texmorph.splits import load_split
+
+        for sp in splits:
+            loaded = load_split(str(sp), build=False)
+            given[loaded.id] = loaded
+    for pid in strips:
+        written += _strips(results, pid, out, camera, given)
+    return written
+
+
+def _strips(results: Sequence[Mapping[str, Any]], pair_id: str, out: Path, camera: str | None,
+            given: Mapping[str, Any]) -> list[Path]:
+    from PIL import Image, ImageDraw
+
+    from texmorph.imageio import read_rgba
+    from texmorph.splits import load_split
+    from texmorph.validate import frame_name
+
+    written = []
+    by_split: dict[str, list[Mapping[str, Any]]] = {}
+    for r in results:
+        if pair_id in (r.get("per_pair") or {}):
+            by_split.setdefault(str(r["split"]["id"]), []).append(r)
+    if not by_split:
+        raise TexmorphError(f"--strips: no results hold pair {pair_id!r}")
+    for split_id, rs in sorted(by_split.items()):
+        rows, names, split = [], [], None
+        for r in sorted(rs, key=lambda x: str(x["method"].get("name") or x["method"]["id"])):
+            path = Path(r["_path"])
+            pred = next((p for p in (path.parent / "predictions", path.parent) if (p / pair_id).is_dir()), None)
+            if pred is None:
+                continue
+            if split is None and split_id in given:
+                split = given[split_id]
+            if split is None:
+                try:
+                    split = load_split(split_id, build=False)
+                except Exception as e:
+                    raise TexmorphError(f"--strips {pair_id}: split {split_id!r} is not built here ({e})") from e
+            pair = split.pair(pair_id)
+            cam = camera or next(iter(pair.cameras))
+            if cam not in pair.cameras:
+                raise TexmorphError(f"--camera {cam!r}: pair {pair_id} has cameras {list(pair.cameras)}")
+            bg = np.asarray(split.background)
+
+            def comp(img):
+                return np.clip(img[..., :3] * img[..., 3:] + bg * (1 - img[..., 3:]), 0, 1)
+
+            blank = np.full((split.resolution[1], split.resolution[0], 3), 0.85)
+            ga = comp(read_rgba(pair.gt_source[cam])) if cam in pair.gt_source else blank
+            gb = comp(read_rgba(pair.gt_target[cam])) if cam in pair.gt_target else blank
+            frames = [comp(read_rgba(pred / pair_id / cam / frame_name(k), split.background)) for k in range(split.K)]
+            rows.append([ga] + frames + [gb])
+            names.append(str(r["method"].get("name") or r["method"]["id"]))
+        if not rows:
+            continue
+        h, w = rows[0][0].shape[:2]
+        label_w, head_h, pad = 150, 16, 2
+        sheet = np.ones((head_h + len(rows) * (h + pad), label_w + len(rows[0]) * (w + pad), 3))
+        for i, row in enumerate(rows):
+            for j, img in enumerate(row):
+                y, x = head_h + i * (h + pad), label_w + j * (w + pad)
+                sheet[y:y + h, x:x + w] = img
+        im = Image.fromarray((sheet * 255 + 0.5).astype(np.uint8))
+        draw = ImageDraw.Draw(im)
+        heads = ["GT A"] + [f"t={t:.2g}" for t in split.times] + ["GT B"]
+        for j, text in enumerate(heads):
+            draw.text((label_w + j * (w + pad) + 2, 2), text, fill=(30, 30, 30))
+        for i, name in enumerate(names):
+            draw.text((4, head_h + i * (h + pad) + h // 2 - 6), name[:22], fill=(30, 30, 30))
+        stem = out / f"strip-{split_id}-{pair_id}"
+        im.save(stem.with_suffix(".png"))
+        im.save(stem.with_suffix(".pdf"), resolution=150)
+        written += [stem.with_suffix(".png"), stem.with_suffix(".pdf")]
+    return written
