@@ -518,10 +518,9 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
         raise TexmorphError(f"the leaderboard package is not installed ({e}); pip install -e . in the "
                             "texmorph checkout") from e
     if args.paper:
-        from texmorph_leaderboard.paper import write_paper
-
+        paper = importlib.import_module("texmorph_leaderboard.paper")  # a plugin package: found at run time
         results = [r for d in args.dir for r in lb.collect(d)]
-        for path in write_paper(results, args.paper, strips=_csv(args.strips) or (), camera=args.camera,
+        for path in paper.write_paper(results, args.paper, strips=_csv(args.strips) or (), camera=args.camera,
                                 splits=args.split):
             print(f"wrote {path}")
         return EXIT_OK
