@@ -570,6 +570,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     except TexmorphError as e:
         print(f"texmorph {args.command}: error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except OSError as e:
+        import errno
+
+        if e.errno not in (errno.EACCES, errno.EPERM, errno.EROFS):
+            raise
+        where = e.filename or "a file"
+        print(f"texmorph {args.command}: error: cannot write {where}: {e.strerror}. Choose a writable data folder "
+              f"with --data-dir or TEXMORPH_HOME (now {getattr(args, 'data_dir', None) or 'the default'}), and a "
+              "writable --out", file=sys.stderr)
+        return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print(f"\ntexmorph {args.command}: interrupted; finished work is kept, re-run the same command to resume",
               file=sys.stderr)

@@ -108,6 +108,17 @@ def read_rgba(path: str | Path, background: tuple[float, float, float] | None = 
     return arr
 
 
+def follow_umask(path: str | Path, folder: bool = False) -> None:
+    """Give ``path`` the mode a plain ``open`` / ``mkdir`` would (0666 / 0777 less the umask).
+
+    ``tempfile.mkstemp`` and ``mkdtemp`` create 0600 files and 0700 folders, which, renamed
+    into place, would keep a shared data folder or shared results unreadable by colleagues.
+    """
+    mask = os.umask(0)
+    os.umask(mask)
+    os.chmod(path, (0o777 if folder else 0o666) & ~mask)
+
+
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
     """Write to a temporary name in the same folder, then rename: readers never see half a file."""
     path = Path(path)
@@ -116,6 +127,7 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)
+        follow_umask(tmp)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

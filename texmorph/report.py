@@ -71,32 +71,31 @@ def results_table(doc: Mapping[str, Any], specs: list[MetricSpec], columns: tupl
         specs = shown or specs
     head = ["pair"] + [f"{s.title}{f' ({s.unit})' if s.unit else ''} {'↑' if s.higher_is_better else '↓'}"
                        for s in specs]
-    rows = []
+    rows: list[tuple[bool, list[str]]] = []  # (a note row: failed / skipped, cells)
     for pid, vals in doc.get("per_pair", {}).items():
         if "error" in vals:
-            rows.append([pid, "FAILED: " + str(vals["error"])[:80]])
+            rows.append((True, [pid, "FAILED: " + str(vals["error"])[:80]]))
         elif "skipped" in vals:
-            rows.append([pid, "SKIPPED: " + str(vals["skipped"])[:80]])
+            rows.append((True, [pid, "SKIPPED: " + str(vals["skipped"])[:80]]))
         else:
-            rows.append([pid] + [_fmt(vals.get(s.id), s.fmt) for s in specs])
+            rows.append((False, [pid] + [_fmt(vals.get(s.id), s.fmt) for s in specs]))
     agg = doc.get("aggregate", {})
     scored = sum(1 for v in doc.get("per_pair", {}).values() if "error" not in v and "skipped" not in v)
-    rows.append([f"mean ({scored} pairs)"]
-                + [_fmt(agg.get(s.id), s.fmt) for s in specs])
-    widths = [max(len(head[i]), *(len(r[i]) for r in rows if i < len(r) and len(r) > 2))
-              if i else max(len(head[0]), *(len(r[0]) for r in rows)) for i in range(len(head))]
+    rows.append((False, [f"mean ({scored} pairs)"] + [_fmt(agg.get(s.id), s.fmt) for s in specs]))
+    widths = [max([len(head[i])] + [len(cells[i]) for note, cells in rows if i == 0 or not note])
+              for i in range(len(head))]
     method = doc.get("method", {})
     title = (f"{method.get('name') or method.get('id')} [{doc.get('track')}] on "
              f"{doc.get('split', {}).get('id')} (sha256 {doc.get('split', {}).get('sha256', '')[:12]})")
     lines = [title, "  ".join(h.rjust(w) if i else h.ljust(w) for i, (h, w) in enumerate(zip(head, widths)))]
     lines.append("  ".join("-" * w for w in widths))
-    for r in rows:
-        if len(r) == 2:
-            lines.append(r[0].ljust(widths[0]) + "  " + r[1])
+    for n, (note, cells) in enumerate(rows):
+        if note:
+            lines.append(cells[0].ljust(widths[0]) + "  " + cells[1])
         else:
-            if r is rows[-1]:
+            if n == len(rows) - 1:
                 lines.append("  ".join("-" * w for w in widths))
-            lines.append("  ".join(c.rjust(w) if i else c.ljust(w) for i, (c, w) in enumerate(zip(r, widths))))
+            lines.append("  ".join(c.rjust(w) if i else c.ljust(w) for i, (c, w) in enumerate(zip(cells, widths))))
     for note in validity_notes(agg):
         lines.append(f"flagged: {note}; the other scores are not comparable")
     return "\n".join(lines)

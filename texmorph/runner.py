@@ -179,6 +179,13 @@ def evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Metr
 
     config = spec.make_config(config_overrides)
     config_dict = spec.config_dict(config)
+    try:  # a bad value is refused here, once, before anything is written (not as a failure of every pair)
+        impl_at_start = spec.build(config)
+    except TexmorphError:
+        raise
+    except Exception as e:
+        raise TexmorphError(f"method {spec.id!r} cannot be built with config {config_dict}: "
+                            f"{type(e).__name__}: {e}") from e
     root = run_dir(Path(out), spec.id, split.id)
     identity = {"method": spec.record(), "config": config_dict, "config_hash": _config_hash(spec, config_dict),
                 "split": {"id": split.id, "sha256": split.sha256}}
@@ -219,7 +226,7 @@ def evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Metr
     done0 = sum(frames_per_pair[p] for p in resumed)
     bar = tqdm(total=total, initial=done0, unit="frame", desc=f"{spec.id} on {split.id}", disable=not show_progress,
                dynamic_ncols=True)
-    impl = None
+    impl = impl_at_start
 
     def manifest() -> dict[str, Any]:
         return {"format": "texmorph-predictions", "format_version": PREDICTIONS_FORMAT_VERSION,

@@ -106,6 +106,9 @@ def _build_into(dest: Path, expected_id: str, version: str, run: Callable[[Path]
     dest.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}.", dir=dest.parent))
     try:
+        from .imageio import follow_umask
+
+        follow_umask(tmp, folder=True)
         run(tmp)
         _finish(tmp, dest, expected_id, version)
     except BaseException:

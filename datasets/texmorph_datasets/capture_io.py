@@ -83,6 +83,9 @@ def write_exr(path: Path, linear_rgba: np.ndarray) -> None:
             raise TexmorphError(f"cannot write {path}: {oiio.geterror()}")
         out.write_image(img)
         out.close()
+        from texmorph.imageio import follow_umask
+
+        follow_umask(tmp)
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):

@@ -147,6 +147,12 @@ def load_textured_mesh(path: str | Path, up: str = "z", yaw_deg: float = 0.0, ra
     mesh = loaded
     if not hasattr(mesh, "faces") or len(mesh.faces) == 0:
         raise TexmorphError(f"{mesh_file}: no triangles")
+    verts = np.asarray(mesh.vertices, dtype=np.float64)
+    bad = ~np.isfinite(verts).all(axis=1)
+    if bad.any():
+        first = np.flatnonzero(bad)[:5].tolist()
+        raise TexmorphError(f"{mesh_file}: {int(bad.sum())} of {len(verts)} vertices are NaN or infinite (vertex "
+                            f"indices {first}{' ...' if bad.sum() > 5 else ''}); every vertex must be finite")
     uv = getattr(mesh.visual, "uv", None)
     if uv is None or len(uv) != len(mesh.vertices):
         raise TexmorphError(f"{mesh_file}: untextured mesh (no per-vertex texture coordinates); texmorph needs a "

@@ -119,6 +119,13 @@ def table(results: Sequence[Mapping[str, Any]], fmt: str = "markdown",
     if not results:
         raise TexmorphError("no results to tabulate")
     ids = _metric_ids(metrics)
+    if metrics is not None:
+        known = {m for r in results for m in (r.get("metrics") or {})} | {m for r in results for m in
+                                                                           (r.get("aggregate") or {})}
+        unknown = [m for m in ids if m not in known and m not in _registered_metrics()]
+        if unknown:
+            raise TexmorphError(f"unknown metric(s) {unknown}: no results file reports them and no installed metric "
+                                f"has that id; reported: {', '.join(sorted(known)) or '(none)'}")
     rows = _dedupe([_row(r, ids) for r in results])
     columns = _columns(results, ids)
     _check_comparable(results, rows, ids)

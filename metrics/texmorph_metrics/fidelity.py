@@ -8,12 +8,11 @@ from texmorph.metric import ViewData
 
 from ._common import colour_module, lab_images, ssim_vs_endpoints
 
-__all__ = ["endpoints", "psnr", "PSNR_CAP_DB", "LOW_PSNR_DB"]
+__all__ = ["endpoints", "psnr", "PSNR_CAP_DB"]
 
 #: PSNR of identical images is infinite; it is reported as this many dB instead.
 PSNR_CAP_DB = 100.0
-#: Tables flag a method whose endpoint PSNR is below this (metrics.md).
-LOW_PSNR_DB = 20.0
+# (The tables' 20 dB bar is texmorph.report.ENDPOINT_PSNR_MIN_DB: one definition.)
 
 
 def psnr(x: np.ndarray, y: np.ndarray) -> float:

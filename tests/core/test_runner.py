@@ -2,6 +2,7 @@
 
 import json
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -145,3 +146,43 @@ def test_image_pair_methods_skip_pairs_without_endpoints(tiny_split_dir, tmp_pat
     assert "need both endpoint images" in out.results["per_pair"]["square-disc"]["skipped"]
     assert "mse_ssim" in out.results["per_pair"]["disc-square"]
     assert out.results["aggregate"]["mse_ssim"] == out.results["per_pair"]["disc-square"]["mse_ssim"]
+
+
+def test_one_metric_only_prints_its_table(tiny_split, tmp_path, capsys):
+    """`--metrics ei` (exactly one column) used to crash the report after results.json was written."""
+    from texmorph.report import results_table
+
+    out = evaluate(registry.method("crossfade"), tiny_split, tmp_path / "runs", registry.metric_specs(["ei"]),
+                   show_progress=False)
+    text = results_table(out.results, registry.metric_specs(["ei"]))
+    assert "EI ↓" in text and f"mean ({len(tiny_split.pairs)} pairs)" in text
+
+
+class _Picky:
+    def __init__(self, spec, config):
+        raise ValueError("strength must be below 1")
+
+
+def test_a_config_the_method_refuses_fails_once_at_start_and_writes_nothing(tiny_split, tmp_path):
+    spec = MethodSpec(id="picky", name="P", version="0", description="", track="multiview",
+                      implementation=f"{__name__}:_Picky")
+    with pytest.raises(TexmorphError, match="cannot be built with config .*ValueError: strength must be below 1"):
+        evaluate(spec, tiny_split, tmp_path / "runs", registry.metric_specs(["ei"]), show_progress=False)
+    assert not (tmp_path / "runs").exists() or not any((tmp_path / "runs").rglob("*.json"))
+
+
+def test_a_read_only_data_folder_is_a_message_not_a_traceback(tmp_path, capsys):
+    import os
+
+    from texmorph.cli import main
+
+    if os.geteuid() == 0:
+        ro = Path("/sys/texmorph-data")  # refused even to root (EPERM), like a read-only mount
+    else:
+        (tmp_path / "ro").mkdir()
+        (tmp_path / "ro").chmod(0o555)
+        ro = tmp_path / "ro" / "data"
+    rc = main(["build", "--split", "test", "--data-dir", str(ro), "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "cannot write" in err and "--data-dir or TEXMORPH_HOME" in err, err
+    assert "Traceback" not in err

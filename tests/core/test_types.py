@@ -106,3 +106,26 @@ def test_custom_splits_are_found_by_name(tmp_path, capsys):
     assert (tmp_path / "s.png").is_file()
     assert main(["show", "--split", "my-pairz", "--data-dir", str(tmp_path), "--out", str(tmp_path / "t.png")]) == 2
     assert "Did you mean: my-pairs?" in capsys.readouterr().err
+
+
+def test_written_files_and_folders_follow_the_umask(tmp_path):
+    """mkstemp / mkdtemp make 0600 / 0700; renamed into place they would hide shared results."""
+    import os
+    import stat
+
+    from texmorph.imageio import atomic_write_bytes, follow_umask
+
+    old = os.umask(0o022)
+    try:
+        atomic_write_bytes(tmp_path / "a.json", b"{}")
+        assert stat.S_IMODE((tmp_path / "a.json").stat().st_mode) == 0o644
+        import tempfile
+
+        d = tempfile.mkdtemp(dir=tmp_path)
+        follow_umask(d, folder=True)
+        assert stat.S_IMODE(os.stat(d).st_mode) == 0o755
+        os.umask(0o077)
+        atomic_write_bytes(tmp_path / "b.json", b"{}")
+        assert stat.S_IMODE((tmp_path / "b.json").stat().st_mode) == 0o600
+    finally:
+        os.umask(old)

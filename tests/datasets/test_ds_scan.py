@@ -62,3 +62,21 @@ def test_gso_layouts_and_errors(tmp_path):
         load_textured_mesh(tmp_path / "plain" / "box.ply")
     with pytest.raises(TexmorphError, match="no such file"):
         load_textured_mesh(tmp_path / "missing")
+
+
+def test_a_mesh_with_non_finite_vertices_is_refused_with_the_file_named(tmp_path):
+    import trimesh
+    from PIL import Image
+
+    box = trimesh.creation.box()
+    uv = np.random.default_rng(0).random((len(box.vertices), 2))
+    verts = box.vertices.astype(object)
+    verts[3] = ["nan", 0.5, 0.5]
+    verts[5] = [0.5, "inf", 0.5]
+    (tmp_path / "m").mkdir()
+    lines = [f"v {x} {y} {z}" for x, y, z in verts] + [f"vt {a} {b}" for a, b in uv]
+    lines += [f"f {a}/{a} {b}/{b} {c}/{c}" for a, b, c in box.faces + 1]
+    (tmp_path / "m" / "model.obj").write_text("\n".join(lines) + "\n")
+    Image.fromarray(np.full((8, 8, 3), 128, np.uint8)).save(tmp_path / "m" / "texture.png")
+    with pytest.raises(TexmorphError, match=r"model.obj: 2 of 8 vertices are NaN or infinite \(vertex indices \[3, 5\]"):
+        load_textured_mesh(tmp_path / "m")

@@ -406,3 +406,8 @@ def test_cli_takes_several_roots(runs, tmp_path, capsys):
     assert main(["leaderboard", str(runs / "mini"), str(other), "--format", "csv"]) == 0
     out = capsys.readouterr().out.splitlines()
     assert len(out) == 1 + 4 and any(ln.startswith("other,") for ln in out)  # 3 rows of runs/mini + other
+
+
+def test_an_unknown_metric_column_is_an_error_naming_what_is_reported():
+    with pytest.raises(TexmorphError, match=r"unknown metric\(s\) \['bogus'\].*reported: .*mse_ssim"):
+        table([results(aggregate={"mse_ssim": 0.1})], "markdown", metrics=["mse_ssim", "bogus"])

@@ -50,3 +50,20 @@ def test_wrong_endpoints_score_worse() -> None:
     assert bad["endpoint_psnr"] < good["endpoint_psnr"] - 20
     assert bad["endpoint_ssim"] < good["endpoint_ssim"] - 0.1
     assert bad["endpoint_delta_e"] > good["endpoint_delta_e"] + 5
+
+
+def test_psnr_cap_applies_at_mse_1e_10_and_not_above() -> None:
+    """PSNR = min(100, 10 log10(1 / MSE)); MSE <= 1e-10 reports 100 (docs/metrics.md)."""
+    a = np.zeros((10, 10, 3))
+    for mse, expect in ((5e-10, 10 * np.log10(1 / 5e-10)), (5e-11, 100.0), (2e-9, 10 * np.log10(1 / 2e-9))):
+        b = np.full((10, 10, 3), np.sqrt(mse))
+        assert psnr(a, b) == pytest.approx(expect, abs=1e-6), mse
+    assert 93.0 < psnr(a, np.full((10, 10, 3), np.sqrt(5e-10))) < 93.1
+
+
+def test_the_target_endpoint_is_the_last_frame() -> None:
+    frames, ga, gb = mv.clean_morph(32, 5)
+    frames = mv.crossfade(ga, gb, 5)  # exact GA at k = 0 and exact GB at k = K - 1 only
+    out = endpoints(mv.view(frames, ga, gb))
+    assert out["endpoint_psnr"] == pytest.approx(100.0, abs=1e-9)
+    assert out["endpoint_ssim"] == pytest.approx(1.0, abs=1e-9) and out["endpoint_delta_e"] == pytest.approx(0.0, abs=1e-6)

@@ -70,3 +70,13 @@ def test_semi_transparent_holes_score_worse() -> None:
     holed = frames.copy()
     holed[1:-1, 20:40, 20:40, 3] *= 0.5
     assert ghosting(mv.view(holed, ga, gb))["ghosting"] > ghosting(mv.view(frames, ga, gb))["ghosting"] + 0.05
+
+
+def test_the_three_alpha_bounds_are_strict_and_exact_on_float_input():
+    """g = #(0.1 < alpha < 0.9) / #(alpha > 0.02), strict inequalities at the documented values."""
+    from texmorph_metrics.ghosting import semi_transparent_fraction as g
+
+    # 0.021 is visible, 0.02 is not; 0.105 is semi-transparent, 0.1 is not; 0.895 is, 0.9 is not
+    a = np.array([[0.021, 0.02, 0.105, 0.1], [0.895, 0.9, 1.0, 0.0]])
+    assert g(a) == pytest.approx(2 / 6)  # visible: 0.021, 0.105, 0.1, 0.895, 0.9, 1.0; semi: 0.105, 0.895
+    assert g(np.array([[0.0205, 0.5]])) == pytest.approx(1 / 2)  # 0.0205 > 0.02 is visible

@@ -40,7 +40,7 @@ def test_coverage_of_a_cross_fade_is_one_and_soft_alpha_counts_by_its_value():
 def test_endpoint_margin_by_hand_and_its_sign_for_frozen_and_swapped():
     ga, gb = mv.flat(8, (0.2, 0.2, 0.2)), mv.flat(8, (0.6, 0.6, 0.6))
     near_a = mv.flat(8, (0.25, 0.25, 0.25))
-    frames = np.stack([near_a, gb, gb])
+    frames = np.stack([near_a, ga, gb])  # the margin reads the last frame, not the one before
     m0 = psnr(near_a[..., :3], ga[..., :3]) - psnr(near_a[..., :3], gb[..., :3])
     assert endpoint_margin(mv.view(frames, ga, gb))["endpoint_margin"] == pytest.approx(m0, abs=1e-9)
     assert m0 == pytest.approx(20 * np.log10(0.35 / 0.05), abs=1e-5)  # float32 images; m1 = 100 - PSNR(B, A)
@@ -49,3 +49,16 @@ def test_endpoint_margin_by_hand_and_its_sign_for_frozen_and_swapped():
         psnr(ga[..., :3], gb[..., :3]) - 100.0)
     static = np.stack([near_a] * 3)  # one image at both ends: m1 = -m0, so the margin is never positive
     assert endpoint_margin(mv.view(static, ga, gb))["endpoint_margin"] == pytest.approx(-m0)
+
+
+def test_coverage_edge_cases_empty_endpoints_and_a_single_intermediate_frame():
+    empty = np.zeros((8, 8, 4), np.float32)
+    ga, gb = _squares()
+    # both endpoints empty: an empty frame is as expected (1), any covered pixel is not (0)
+    assert coverage(mv.view(np.stack([empty, empty, empty]), empty, empty))["coverage"] == 1.0
+    some = empty.copy()
+    some[2, 2, 3] = 0.05  # a faint pixel is covered area too
+    assert coverage(mv.view(np.stack([empty, some, empty]), empty, empty))["coverage"] == 0.0
+    # K = 3: the one intermediate frame counts; K = 2: there is none
+    assert coverage(mv.view(np.stack([ga, np.zeros_like(ga), gb]), ga, gb)) == {"coverage": 0.0, "coverage_min": 0.0}
+    assert coverage(mv.view(np.stack([ga, gb]), ga, gb)) == {"coverage": 1.0, "coverage_min": 1.0}
