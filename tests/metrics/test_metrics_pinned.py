@@ -71,3 +71,13 @@ def test_grayscale_conversion_by_hand():
     # 255 * 0.299 = 76.2, 255 * 0.587 = 149.7, 255 * 0.114 = 29.1; 0.5 -> rint(127.5) = 128 (half to even);
     # out of range clips: (255, 0, 128) -> 76.2 + 0 + 14.6 = 90.8 -> 91
     assert to_gray_u8(rgb)[0, 0].tolist() == [0, 255, 76, 150, 29, 128, 91]
+
+
+def test_intermediate_frames_are_strictly_between_0_and_1():
+    """0 < t_k < 1: with K = 11 that is t = 0.1 .. 0.9 (k = 1 .. 9), both ends excluded."""
+    from texmorph_metrics._common import intermediate
+
+    import _metric_views as mv
+
+    frames, ga, gb = mv.clean_morph(16, 11)
+    assert intermediate(mv.view(frames, ga, gb)).tolist() == list(range(1, 10))

@@ -92,5 +92,9 @@ def test_too_small_or_misshapen_images_are_refused_with_the_shapes() -> None:
         ssim(np.zeros((10, 30, 3)), np.zeros((10, 30, 3)))
     with pytest.raises(TexmorphError, match=r"\[1, 16, 16\]"):
         ssim_table(np.zeros((1, 16, 16)), np.zeros((1, 16, 16, 3)))
+    with pytest.raises(TexmorphError, match=r"must have shape \[N, H, W, 3\], got \[1, 16, 16, 4\]"):
+        ssim_table(np.zeros((1, 16, 16, 4)), np.zeros((1, 16, 16, 3)))  # RGBA: four dimensions, wrong channels
+    with pytest.raises(TexmorphError, match=r"got \[16, 16, 3\]"):
+        ssim_table(np.zeros((16, 16, 3)), np.zeros((1, 16, 16, 3)))  # three channels, one dimension short
     with pytest.raises(TexmorphError, match="sizes differ"):
         ssim_table(np.zeros((1, 16, 16, 3)), np.zeros((1, 16, 17, 3)))
