@@ -43,7 +43,10 @@ def test_eval_export_score_leaderboard(test_split, texmorph_home, tmp_path):
     res = json.loads((runs / "crossfade" / "test" / "results.json").read_text())
     assert res["format"] == "texmorph-results" and res["split"]["sha256"] == test_split.sha256
     assert set(res["per_pair"]) == {p.id for p in test_split.pairs} and not res["pairs_failed"]
-    assert res["metrics"]["mse_ssim"] == {"version": "1", "higher_is_better": False, "aggregation": "mean"}
+    assert res["metrics"]["mse_ssim"] == {"version": "1", "higher_is_better": False, "aggregation": "mean",
+                                          "label": "MSE-SSIM", "latex": "MSE-SSIM", "fmt": ".3f", "unit": "",
+                                          "description": "Structural stability: mean squared deviation of "
+                                                         "SSIM(F[k], GA/GB) from the ideal linear trajectory"}
     assert res["aggregate"]["endpoint_psnr"] >= 99  # the cross-fade reproduces its endpoints exactly
 
     again = texmorph_cli("eval", "--method", "crossfade", "--split", "test", "--out", str(runs), env=env)

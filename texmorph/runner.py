@@ -53,6 +53,19 @@ class EvalOutcome:
     write_status: str
 
 
+def _science(identity: Any) -> dict[str, Any]:
+    """What decides whether a run folder's predictions can be reused: the method (id,
+    version, name), its config and the split; not provenance (the installed package) or how
+    tables group it (ablation_of)."""
+    if not isinstance(identity, dict):
+        return {"damaged": True}
+    method = identity.get("method") if isinstance(identity.get("method"), dict) else {}
+    return {"method": {k: v for k, v in method.items() if k not in ("package", "ablation_of")},
+            "config": identity.get("config"),
+            "config_hash": identity.get("config_hash"), "split": identity.get("split"),
+            **({"damaged": identity["damaged"]} if "damaged" in identity else {})}
+
+
 def run_dir(out: Path, method_id: str, split_id: str) -> Path:
     return Path(out) / check_id("method", method_id) / check_id("split", split_id)
 
@@ -191,14 +204,20 @@ def evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Metr
                 "split": {"id": split.id, "sha256": split.sha256}}
     ident_path = root / "run.json"
     if ident_path.is_file():
-        old = json.loads(ident_path.read_text())
-        if old != identity:
+        try:
+            old = json.loads(ident_path.read_text())
+        except (ValueError, UnicodeDecodeError):
+            old = {"damaged": str(ident_path)}
+        if _science(old) != _science(identity):
             if not force:
+                what = ("identity (run.json damaged)" if "damaged" in old else " and ".join(
+                    k for k in ("method", "config", "split") if _science(old).get(k) != _science(identity).get(k)))
                 raise TexmorphError(
-                    f"{root} holds a run with a different method version/config or split "
-                    f"(old config hash {old.get('config_hash')}, split sha {old.get('split', {}).get('sha256', '')[:12]}; "
-                    f"new {identity['config_hash']}, {split.sha256[:12]}). Use --out for a separate run, or "
-                    "--force to discard the old predictions")
+                    f"{root} holds a run with a different {what or 'method version/config'} "
+                    f"(old config hash {old.get('config_hash')}, split sha {str(old.get('split', {}).get('sha256', ''))[:12]}, "
+                    f"method {old.get('method', {}).get('id')} v{old.get('method', {}).get('version')}; new "
+                    f"{identity['config_hash']}, {split.sha256[:12]}, {spec.id} v{spec.version}). Use --out for a "
+                    "separate run, or --force to discard the old predictions")
             for sub in ("predictions", "pairs", ".scores"):
                 shutil.rmtree(root / sub, ignore_errors=True)
     root.mkdir(parents=True, exist_ok=True)

@@ -104,7 +104,7 @@ def test_interrupted_pair_leaves_no_finished_looking_output(tiny_split, tmp_path
 
 def test_other_config_is_refused_unless_forced(tiny_split, tmp_path):
     evaluate(SPEC, tiny_split, tmp_path, metrics(), show_progress=False)
-    with pytest.raises(TexmorphError, match="different method version/config"):
+    with pytest.raises(TexmorphError, match="holds a run with a different config .*--force"):
         evaluate(SPEC, tiny_split, tmp_path, metrics(), {"grey": "0.7"}, show_progress=False)
     res = tmp_path / "flaky-test" / "tiny" / "results.json"
     first = json.loads(res.read_text())
@@ -186,3 +186,19 @@ def test_a_read_only_data_folder_is_a_message_not_a_traceback(tmp_path, capsys):
     err = capsys.readouterr().err
     assert rc == 2 and "cannot write" in err and "--data-dir or TEXMORPH_HOME" in err, err
     assert "Traceback" not in err
+
+
+def test_provenance_in_run_json_does_not_block_a_resume_but_a_damaged_one_says_so(tiny_split, tmp_path):
+    spec = registry.method("crossfade")
+    metrics = registry.metric_specs(["ei"])
+    out = evaluate(spec, tiny_split, tmp_path / "runs", metrics, show_progress=False)
+    ident = out.results_path.parent / "run.json"
+    doc = json.loads(ident.read_text())
+    doc["method"]["package"] = {"name": "texmorph", "version": "0.0.1-older"}  # another install, same science
+    ident.write_text(json.dumps(doc))
+    again = evaluate(spec, tiny_split, tmp_path / "runs", metrics, show_progress=False)
+    assert set(again.resumed) == {p.id for p in tiny_split.pairs}
+    ident.write_text("{not json")
+    with pytest.raises(TexmorphError, match="run.json damaged.*--force"):
+        evaluate(spec, tiny_split, tmp_path / "runs", metrics, show_progress=False)
+    evaluate(spec, tiny_split, tmp_path / "runs", metrics, show_progress=False, force=True)  # --force recovers
