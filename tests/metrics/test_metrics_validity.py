@@ -62,3 +62,18 @@ def test_coverage_edge_cases_empty_endpoints_and_a_single_intermediate_frame():
     # K = 3: the one intermediate frame counts; K = 2: there is none
     assert coverage(mv.view(np.stack([ga, np.zeros_like(ga), gb]), ga, gb)) == {"coverage": 0.0, "coverage_min": 0.0}
     assert coverage(mv.view(np.stack([ga, gb]), ga, gb)) == {"coverage": 1.0, "coverage_min": 1.0}
+
+
+def test_coverage_of_tiny_areas_and_a_frame_at_5_percent():
+    ga, gb = _squares()
+    # a frame covering 5 % of the expected area scores 0.05, not 0
+    faint = np.zeros_like(ga)
+    faint[..., 3] = 0.05 * 28 / (16 * 16)  # 5 % of the 28 px expected at t = 0.25, spread over the image
+    out = coverage(mv.view(np.stack([ga, faint, gb]), ga, gb))  # K = 3: t = 0.5, expected 40 px
+    assert out["coverage"] == pytest.approx(0.05 * 28 / 40, rel=1e-5)
+    # sub-pixel areas are areas: endpoints of 0.05 px and a frame of 0.05 px agree (1)
+    dot_a, dot_b = np.zeros((8, 8, 4), np.float32), np.zeros((8, 8, 4), np.float32)
+    dot_a[1, 1, 3] = dot_b[6, 6, 3] = 0.05
+    mid = np.zeros((8, 8, 4), np.float32)
+    mid[3, 3, 3] = 0.05
+    assert coverage(mv.view(np.stack([dot_a, mid, dot_b]), dot_a, dot_b))["coverage"] == pytest.approx(1.0, abs=1e-6)
