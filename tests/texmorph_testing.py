@@ -78,3 +78,16 @@ def texmorph_cli(*args: str, env: dict | None = None, cwd: Path | None = None):
     e.update(env or {})
     return subprocess.run([sys.executable, "-m", "texmorph", *args], capture_output=True, text=True, env=e,
                           cwd=cwd, timeout=900)
+
+
+@pytest.fixture(autouse=True)
+def one_torch_thread():
+    """One intra-op torch thread for a test folder's tests (import it into its conftest.py):
+    CI shares its two cores with the rest of the suite, and OpenMP worker threads waiting for
+    a busy core make small tensor ops many times slower."""
+    import torch
+
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)

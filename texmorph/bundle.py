@@ -15,7 +15,6 @@ before decoding it).
 
 from __future__ import annotations
 
-import hashlib
 import io
 import json
 import os
@@ -25,6 +24,7 @@ from pathlib import Path, PurePosixPath
 from typing import Any
 
 from .errors import TexmorphError
+from .splits import _file_sha256 as _sha256  # the split manifest's file hash
 
 __all__ = ["pack", "extract", "is_bundle", "BUNDLE_FORMAT", "BUNDLE_FORMAT_VERSION", "MAX_MEMBERS",
            "MAX_FILE_BYTES", "MAX_TOTAL_BYTES"]
@@ -46,14 +46,6 @@ def is_bundle(path: str | os.PathLike) -> bool:
     """Whether ``path`` names a bundle file (``.tar.gz`` / ``.tgz``) rather than a folder."""
     p = Path(path)
     return p.is_file() and (p.name.endswith(".tar.gz") or p.name.endswith(".tgz"))
-
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def pack(pred: str | os.PathLike, out: str | os.PathLike, inputs_used: str = "") -> Path:

@@ -519,7 +519,7 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
                             "texmorph checkout") from e
     if args.paper:
         paper = importlib.import_module("texmorph_leaderboard.paper")  # a plugin package: found at run time
-        results = [r for d in args.dir for r in lb.collect(d)]
+        results = lb.collect_many(args.dir)
         for path in paper.write_paper(results, args.paper, strips=_csv(args.strips) or (), camera=args.camera,
                                 splits=args.split):
             print(f"wrote {path}")

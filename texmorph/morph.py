@@ -185,15 +185,8 @@ def run_morph(spec: MethodSpec, config: Any, source: Capture, target: Capture, o
 
 def _write_video(path: Path, frames: list[np.ndarray], fps: int) -> str:
     """H.264 MP4 through imageio-ffmpeg; says why when it cannot."""
-    try:
-        import imageio_ffmpeg
-    except ImportError:
+    from .sheets import write_mp4
+
+    if not write_mp4(path, frames, fps):
         return "not written: imageio-ffmpeg is not installed (pip install imageio-ffmpeg); the frames are in frames/"
-    h, w = frames[0].shape[:2]
-    writer = imageio_ffmpeg.write_frames(str(path), (w, h), fps=fps, codec="libx264", pix_fmt_out="yuv420p",
-                                         macro_block_size=1, quality=8)
-    writer.send(None)
-    for f in frames:
-        writer.send(np.ascontiguousarray(f))
-    writer.close()
     return path.name

@@ -7,8 +7,8 @@ from typing import Any, Mapping
 
 from .metric import MetricSpec
 
-__all__ = ["results_table", "ordered_metrics", "DEFAULT_COLUMNS", "validity_notes", "ENDPOINT_PSNR_MIN_DB",
-           "ENDPOINT_MARGIN_MIN_DB", "COVERAGE_MIN"]
+__all__ = ["results_table", "ordered_metrics", "DEFAULT_COLUMNS", "validity_notes", "validity_flags",
+           "ENDPOINT_PSNR_MIN_DB", "ENDPOINT_MARGIN_MIN_DB", "COVERAGE_MIN"]
 
 #: What the terminal table shows (every metric is in results.json).
 DEFAULT_COLUMNS = ("mse_ssim", "mse_ssim_paper", "delta_e", "ei", "delta_e_max", "ei_silhouette", "ghosting", "coverage",
@@ -25,18 +25,28 @@ ENDPOINT_MARGIN_MIN_DB = 0.5
 COVERAGE_MIN = 0.5
 
 
+def _num(v: Any) -> float | None:
+    """A reported number (±inf kept: an infinite PSNR is a value), None for NaN or non-numbers."""
+    return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) and not math.isnan(v) else None
+
+
+def validity_flags(aggregate: Mapping[str, Any]) -> dict[str, bool | None]:
+    """``{"endpoint": ..., "intermediate": ...}``: whether the aggregate misses the endpoint
+    bars (PSNR, margin) or the coverage bar; None where it reports neither figure."""
+    psnr, margin, cov = (_num(aggregate.get(k)) for k in ("endpoint_psnr", "endpoint_margin", "coverage_min"))
+    endpoint = None if psnr is None and margin is None else bool(
+        (psnr is not None and psnr < ENDPOINT_PSNR_MIN_DB) or (margin is not None and margin < ENDPOINT_MARGIN_MIN_DB))
+    return {"endpoint": endpoint, "intermediate": None if cov is None else cov < COVERAGE_MIN}
+
+
 def validity_notes(aggregate: Mapping[str, Any]) -> list[str]:
     """Why a set of aggregate values misses a validity bar, in words (empty: it passes).
 
     >>> validity_notes({"coverage_min": 0.0, "endpoint_psnr": 30.0})
     ['intermediate frames: the worst covers 0.00 of the expected area (bar 0.5)']
     """
-    def num(key: str) -> float | None:
-        v = aggregate.get(key)
-        return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) else None
-
     out = []
-    psnr, margin, cov = num("endpoint_psnr"), num("endpoint_margin"), num("coverage_min")
+    psnr, margin, cov = (_num(aggregate.get(k)) for k in ("endpoint_psnr", "endpoint_margin", "coverage_min"))
     if psnr is not None and psnr < ENDPOINT_PSNR_MIN_DB:
         out.append(f"endpoints: PSNR {psnr:.1f} dB (bar {ENDPOINT_PSNR_MIN_DB:g} dB)")
     if margin is not None and margin < ENDPOINT_MARGIN_MIN_DB:

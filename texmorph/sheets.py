@@ -10,7 +10,7 @@ from .imageio import atomic_write_bytes, read_rgba, to_uint8
 from .types import Split
 from .validate import frame_name
 
-__all__ = ["morph_sheet", "write_sheets", "split_sheet", "save_png", "orbit_frames", "write_animations"]
+__all__ = ["morph_sheet", "write_sheets", "split_sheet", "save_png", "orbit_frames", "write_animations", "write_mp4"]
 
 
 def morph_sheet(pred_dir: Path, split: Split, pair_id: str, max_cameras: int = 3, pad: int = 2) -> np.ndarray:
@@ -110,22 +110,30 @@ def write_animations(pred_dir: Path, split: Split, pairs: list[str], out_dir: Pa
         path = Path(out_dir) / f"{pid}.webp"
         atomic_write_bytes(path, buf.getvalue())
         written.append(path)
-        try:
-            import imageio_ffmpeg
-        except ImportError:
-            continue
         mp4 = Path(out_dir) / f"{pid}.mp4"
-        tmp = mp4.with_name(f".{mp4.name}.partial.mp4")
-        h, w = frames[0].shape[:2]
-        writer = imageio_ffmpeg.write_frames(str(tmp), (w, h), fps=fps, codec="libx264", pix_fmt_out="yuv420p",
-                                             macro_block_size=1, quality=8)
-        writer.send(None)
-        for f in frames:
-            writer.send(np.ascontiguousarray(f))
-        writer.close()
-        tmp.replace(mp4)
-        written.append(mp4)
+        if write_mp4(mp4, frames, fps):
+            written.append(mp4)
     return written
+
+
+def write_mp4(path: Path, frames: list[np.ndarray], fps: int) -> bool:
+    """H.264 MP4 of uint8 ``[H, W, 3]`` frames through imageio-ffmpeg, written under a
+    temporary name and renamed; False (nothing written) when imageio-ffmpeg is missing."""
+    try:
+        import imageio_ffmpeg
+    except ImportError:
+        return False
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.partial.mp4")
+    h, w = frames[0].shape[:2]
+    writer = imageio_ffmpeg.write_frames(str(tmp), (w, h), fps=fps, codec="libx264", pix_fmt_out="yuv420p",
+                                         macro_block_size=1, quality=8)
+    writer.send(None)
+    for f in frames:
+        writer.send(np.ascontiguousarray(f))
+    writer.close()
+    tmp.replace(path)
+    return True
 
 
 def save_png(path: Path, img: np.ndarray) -> None:

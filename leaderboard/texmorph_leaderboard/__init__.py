@@ -20,10 +20,10 @@ from typing import Sequence
 
 from texmorph.errors import TexmorphError
 
-from .results import RESULTS_FORMAT, RESULTS_FORMAT_VERSION, LeaderboardWarning, collect
+from .results import RESULTS_FORMAT, RESULTS_FORMAT_VERSION, LeaderboardWarning, collect, collect_many
 from .tables import DEFAULT_METRICS, ENDPOINT_PSNR_MIN_DB, FLAG_MARK, FORMATS, PAPER_METRICS, TRACK_MARKS, flags, table
 
-__all__ = ["collect", "table", "render_leaderboard", "LeaderboardWarning", "FORMATS",
+__all__ = ["collect", "collect_many", "table", "render_leaderboard", "LeaderboardWarning", "FORMATS",
            "PAPER_METRICS", "DEFAULT_METRICS", "ENDPOINT_PSNR_MIN_DB", "TRACK_MARKS", "FLAG_MARK",
            "RESULTS_FORMAT", "RESULTS_FORMAT_VERSION"]
 
@@ -43,10 +43,7 @@ def render_leaderboard(root: str | Path | Sequence[str | Path], fmt: str = "mark
     if fmt not in FORMATS:
         raise TexmorphError(f"unknown leaderboard format {fmt!r}; available: {', '.join(FORMATS)}")
     roots = [root] if isinstance(root, (str, Path)) else list(root)
-    results = [r for one in roots for r in collect(one)]
-    seen: set[str] = set()
-    results = [r for r in results  # a file found through two of the roots counts once
-               if not (str(Path(r["_path"]).resolve()) in seen or seen.add(str(Path(r["_path"]).resolve())))]
+    results = collect_many(roots)
     if not results:
         raise TexmorphError(f"no texmorph results found under {', '.join(repr(str(r)) for r in roots)} "
                             f"(looked for results.json files with format {RESULTS_FORMAT!r})")

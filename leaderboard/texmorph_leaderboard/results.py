@@ -9,7 +9,7 @@ from typing import Any
 
 from texmorph.errors import TexmorphError
 
-__all__ = ["collect", "LeaderboardWarning", "RESULTS_FORMAT", "RESULTS_FORMAT_VERSION", "RESULTS_NAME"]
+__all__ = ["collect", "collect_many", "LeaderboardWarning", "RESULTS_FORMAT", "RESULTS_FORMAT_VERSION", "RESULTS_NAME"]
 
 RESULTS_NAME = "results.json"
 RESULTS_FORMAT = "texmorph-results"
@@ -47,6 +47,21 @@ def collect(root: str | Path) -> list[dict[str, Any]]:
         res = _read(path)
         if res is not None:
             out.append(res)
+    return out
+
+
+def collect_many(roots: "str | Path | list[str | Path] | tuple[str | Path, ...]") -> list[dict[str, Any]]:
+    """:func:`collect` over several folders and results files; a file reached through two of
+    them counts once (compared by resolved path)."""
+    roots = [roots] if isinstance(roots, (str, Path)) else list(roots)
+    seen: set[str] = set()
+    out = []
+    for root in roots:
+        for res in collect(root):
+            key = str(Path(res["_path"]).resolve())
+            if key not in seen:
+                seen.add(key)
+                out.append(res)
     return out
 
 

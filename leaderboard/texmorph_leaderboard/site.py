@@ -22,15 +22,15 @@ import html
 import json
 import shutil
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
 from texmorph.errors import TexmorphError
 
-from .results import collect
-from .tables import (DEFAULT_METRICS, TRACK_MARKS, _bold, _columns, _dedupe, _fewer, _fmt_value, _row, _Row, _sort,
-                     validity_notes)
+from .results import collect_many
+from .tables import (DEFAULT_METRICS, TRACK_MARKS, _bold, _columns, _dedupe, _fewer, _fmt_value, _pairs_note, _row,
+                     _Row, _sort, validity_notes)
 
 __all__ = ["build_site"]
 
@@ -46,7 +46,6 @@ class _Run:
     pred: Path | None = None  # the predictions folder, when it is there
     sheets: Path | None = None  # a folder with <pair>.png / .webp / .mp4
     split: Any = None  # the loaded split (ground truth), when available
-    extra: dict = field(default_factory=dict)
 
 
 def _page_id(r: _Row) -> str:
@@ -74,30 +73,25 @@ def _locate(res: Mapping[str, Any]) -> tuple[Path | None, Path | None]:
 
 
 def _expand(roots: Sequence[str | Path], out: Path) -> list[dict[str, Any]]:
+    """The results below ``roots``; a bundle is checked and extracted under ``out/_submissions``."""
     from texmorph.bundle import extract, is_bundle
 
-    results: list[dict[str, Any]] = []
+    found: list[str | Path] = []
     for root in roots:
         if is_bundle(root):
             dest = out / "_submissions" / Path(root).name.split(".t")[0]
             shutil.rmtree(dest, ignore_errors=True)
-            pred, manifest = extract(root, dest)
+            pred, _ = extract(root, dest)
             if not (pred / "results.json").is_file():
                 raise TexmorphError(f"{root}: the bundle holds no results.json; score it first "
                                     f"(texmorph score {root} --split ID) and pack the scored folder")
-            results += collect(pred / "results.json")
+            found.append(pred / "results.json")
         else:
-            results += collect(root)
-    seen: set[str] = set()
-    unique = []
-    for r in results:
-        key = str(Path(r["_path"]).resolve())
-        if key not in seen:
-            seen.add(key)
-            unique.append(r)
-    if not unique:
+            found.append(root)
+    results = collect_many(found)
+    if not results:
         raise TexmorphError(f"no texmorph results found under {', '.join(repr(str(r)) for r in roots)}")
-    return unique
+    return results
 
 
 def _cells(r: _Row, columns, bold: set, index: int) -> list[dict[str, Any]]:
@@ -120,11 +114,9 @@ def _table(rows: list[_Row], columns, runs: Mapping[str, _Run]) -> dict[str, Any
     for i, r in enumerate(rows):
         run = runs[r.source]
         notes = validity_notes(run.res.get("aggregate") or {})
-        pairs_note = (f" ({r.pairs_ok}/{r.pairs_total} pairs)" if r.partial else "") + \
-            (f" ({r.pairs_skipped} skipped)" if r.pairs_skipped else "")
         out.append({"key": f"{r.method_id}-{r.config_key[:8]}", "name": r.name, "method_page": run.page,
                     "track": TRACK_MARKS.get(r.track, r.track), "marks": r.marks, "flag_notes": "; ".join(notes),
-                    "pairs_note": pairs_note, "cells": _cells(r, columns, bold, i)})
+                    "pairs_note": _pairs_note(r), "cells": _cells(r, columns, bold, i)})
     return {"columns": [{"id": c.id, "label": c.label, "arrow": _arrow(c), "higher": bool(c.higher_is_better)}
                         for c in columns], "rows": out}
 

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any, Iterable, Mapping, Sequence
 
 from texmorph.errors import TexmorphError
-from texmorph.report import COVERAGE_MIN, ENDPOINT_MARGIN_MIN_DB, ENDPOINT_PSNR_MIN_DB, validity_notes
+from texmorph.report import COVERAGE_MIN, ENDPOINT_MARGIN_MIN_DB, ENDPOINT_PSNR_MIN_DB, validity_flags, validity_notes
 
 from .results import LeaderboardWarning
 
@@ -78,18 +78,18 @@ class _Row:
     @property
     def flagged(self) -> bool | None:
         """Endpoint flag: PSNR below the bar, or an end frame nearer to the other object;
-        None when the results report neither figure."""
-        if self.endpoint_psnr is None and self.endpoint_margin is None:
-            return None
-        return bool((self.endpoint_psnr is not None and self.endpoint_psnr < ENDPOINT_PSNR_MIN_DB)
-                    or (self.endpoint_margin is not None and self.endpoint_margin < ENDPOINT_MARGIN_MIN_DB))
+        None when the results report neither figure (texmorph.report.validity_flags)."""
+        return self._flags["endpoint"]
 
     @property
     def intermediate_flagged(self) -> bool | None:
         """Intermediate-frame flag (coverage); None when the results do not report it."""
-        if self.coverage_min is None:
-            return None
-        return self.coverage_min < COVERAGE_MIN
+        return self._flags["intermediate"]
+
+    @property
+    def _flags(self) -> dict[str, bool | None]:
+        return validity_flags({"endpoint_psnr": self.endpoint_psnr, "endpoint_margin": self.endpoint_margin,
+                               "coverage_min": self.coverage_min})
 
     @property
     def marks(self) -> str:

@@ -1,13 +1,3 @@
-"""One intra-op thread for these tests: CI shares its cores with the rest of the suite, and
-OpenMP worker threads waiting for a busy core make small tensor ops many times slower."""
+"""One intra-op thread for these tests (see texmorph_testing.one_torch_thread)."""
 
-import pytest
-import torch
-
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+from texmorph_testing import one_torch_thread  # noqa: F401  (an autouse fixture)

@@ -1,12 +1,3 @@
-"""One intra-op thread (as in the Gaussian tests): CI shares its two cores with the suite."""
+"""One intra-op thread, as in the Gaussian tests (see texmorph_testing.one_torch_thread)."""
 
-import pytest
-import torch
-
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+from texmorph_testing import one_torch_thread  # noqa: F401  (an autouse fixture)
