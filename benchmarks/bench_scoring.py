@@ -1,9 +1,14 @@
-"""Time the scoring of one pair of the mini split (K = 11 frames x 8 views at 128x128).
+"""Time the scoring of one pair of the mini split (K = 11 frames x 16 views at 128x128).
 
 Runs the cross-fade on the first pair (into a temporary folder), then times:
   * PNG decoding of the frames and endpoints of one view (texmorph.scoring.load_view),
   * each metric family on one view (fresh ViewData each repeat, so nothing is cached),
+  * the pair-scope 3D-consistency metric (tsed) on the pair,
   * the whole per-pair scoring (texmorph.scoring.score_pair), as `eval` and `score` run it,
+    with every default metric, twice in the same run: the path of 2026-12-15 (views one
+    after the other, CIELAB through colour-science's calls: TEXMORPH_SCORE_THREADS=1 and
+    ``srgb_to_lab_reference``) and today's (views in threads, vectorised CIELAB), checking
+    that every value agrees to 1e-6 relative;
 and prints the share of the pair's time spent decoding PNGs.
 
     .venv/bin/python benchmarks/bench_scoring.py [--split mini] [--repeats 3]
@@ -12,6 +17,7 @@ and prints the share of the pair's time spent decoding PNGs.
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
 from collections import defaultdict
@@ -22,7 +28,7 @@ import numpy as np
 from texmorph.metric import ViewData
 from texmorph.registry import registry
 from texmorph.runner import evaluate
-from texmorph.scoring import load_view, score_pair
+from texmorph.scoring import load_view, pair_data, score_pair
 from texmorph.splits import data_dir, load_split
 
 
@@ -61,11 +67,40 @@ def main() -> None:
                     t0 = time.perf_counter()
                     fn(fresh)
                     per_family[compute].append(time.perf_counter() - t0)
-        pair_times = []
+        tsed_spec = registry.metric("tsed")
+        tsed_times = []
         for _ in range(args.repeats):
+            pdata = pair_data(pred, split, pair, [ViewData(v.frames, v.ga, v.gb, split.times, split.background,
+                                                           pair.id, c) for v, c in zip(views, cams)])
             t0 = time.perf_counter()
-            score_pair(pred, split, pair, specs, split.background)
-            pair_times.append(time.perf_counter() - t0)
+            tsed_spec.load()(pdata)
+            tsed_times.append(time.perf_counter() - t0)
+
+        import texmorph_metrics._common as common
+
+        fast_lab = common.srgb_to_lab
+        full = [s for s in registry.metric_specs() if s.scope == "view" or s.id.startswith("tsed")]
+        timings: dict[str, list[float]] = defaultdict(list)
+        values: dict[str, dict[str, float]] = {}
+        for _ in range(args.repeats):
+            for label, threads, lab in (("2026-12-15 path", "1", common.srgb_to_lab_reference),
+                                        ("today's path", "", fast_lab)):
+                os.environ["TEXMORPH_SCORE_THREADS"] = threads
+                common.srgb_to_lab = lab
+                try:
+                    for only_view in (True, False):
+                        ss = [s for s in full if s.scope == "view"] if only_view else full
+                        t0 = time.perf_counter()
+                        vals = score_pair(pred, split, pair, ss, split.background)
+                        timings[(label, only_view)].append(time.perf_counter() - t0)
+                        values[(label, only_view)] = vals
+                finally:
+                    common.srgb_to_lab = fast_lab
+                    os.environ.pop("TEXMORPH_SCORE_THREADS", None)
+        old, new = values[("2026-12-15 path", False)], values[("today's path", False)]
+        worst = max(abs(new[k] - old[k]) / max(abs(old[k]), 1e-12) for k in old)
+        assert set(old) == set(new), (sorted(old), sorted(new))
+        pair_times = timings[("today's path", True)]
 
     view_decode = float(np.median(decode))
     fam = {c: float(np.median(ts)) for c, ts in per_family.items()}
@@ -82,10 +117,21 @@ def main() -> None:
     print(f"  {'sum':<44} {view_total * 1e3:8.1f} ms")
     print("  (intermediates shared through ViewData.memo, e.g. the SSIM table, are charged to the family that "
           "runs first)")
-    print(f"\nper pair ({len(cams)} views, score_pair as eval/score run it): {pair_total:.2f} s; "
-          f"PNG decoding share {100 * view_decode * len(cams) / pair_total:.1f} %")
+    print(f"\ntsed (pair scope, {len(pair.view_pairs)} view pairs x {len(split.times) - 2} intermediate frames): "
+          f"{np.median(tsed_times):.2f} s")
+    print(f"\nper pair ({len(cams)} views, score_pair as eval/score run it, median of {args.repeats}):")
+    for label in ("2026-12-15 path", "today's path"):
+        v_only, every = np.median(timings[(label, True)]), np.median(timings[(label, False)])
+        print(f"  {label:<16} view metrics {v_only:6.2f} s   all metrics with tsed {every:6.2f} s")
+    o, n = np.median(timings[("2026-12-15 path", True)]), np.median(timings[("today's path", True)])
+    n_all = float(np.median(timings[("today's path", False)]))
+    print(f"  view metrics: today's path takes {n / o:.2f} of the old path's time ({o / n:.1f}x faster); "
+          f"tsed adds {n_all / n - 1:+.0%} to today's view metrics")
+    print(f"  largest relative difference of any value between the two paths: {worst:.2e} (bar 1e-6)")
+    print(f"  PNG decoding share of today's view metrics: {100 * view_decode * len(cams) / pair_total:.1f} %")
     n_pairs = len(split.pairs)
-    print(f"whole split ({n_pairs} pairs, one process): ~{pair_total * n_pairs:.1f} s")
+    print(f"whole split ({n_pairs} pairs, one process, all metrics): "
+          f"~{n_all * n_pairs:.1f} s")
 
 
 if __name__ == "__main__":

@@ -29,7 +29,7 @@ __all__ = ["MetricSpec", "ViewData", "PairData", "PairCost", "NEEDS", "SCOPES"]
 #: (the value is then absent, never invented). ``endpoints``: both GA and GB at the view;
 #: ``endpoint``: at least one of them (real captures have ground truth of one object only,
 #: at that object's own held-out photos).
-NEEDS = ("frames", "endpoints", "endpoint", "cost", "geometry", "parts", "mesh", "correspondence")
+NEEDS = ("frames", "endpoints", "endpoint", "cost", "geometry", "parts", "mesh", "correspondence", "view_pairs")
 SCOPES = ("view", "pair")
 #: What a view (one camera) can provide; the rest only a pair.
 VIEW_NEEDS = ("frames", "endpoints", "endpoint")
@@ -197,7 +197,9 @@ class PairData:
 
     ``geometry`` maps a frame index k to the submitted ``geometry/<k>.ply`` (only those
     present); ``correspondence`` is the submitted ``correspondence.npz``; the ground-truth
-    meshes and part labels of A and B are given where the split has them.
+    meshes and part labels of A and B are given where the split has them. ``cameras`` are
+    the pair's evaluation cameras by id and ``view_pairs`` its close camera pairs (both views
+    of each among ``views``), for metrics that compare views with each other.
     """
 
     pair_id: str
@@ -210,6 +212,15 @@ class PairData:
     target_mesh: Path | None = None
     source_parts: Path | None = None
     target_parts: Path | None = None
+    cameras: Mapping[str, Any] = field(default_factory=dict)  # camera id -> texmorph.types.Camera
+    view_pairs: tuple[tuple[str, str], ...] = ()
+
+    def view(self, camera_id: str) -> ViewData:
+        """The view of ``camera_id``."""
+        for v in self.views:
+            if v.camera_id == camera_id:
+                return v
+        raise TexmorphError(f"pair {self.pair_id!r}: no view {camera_id!r}; views: {[v.camera_id for v in self.views]}")
 
     def provides(self, needs: tuple[str, ...]) -> bool:
         """Whether this pair has what a pair-scope metric with these ``needs`` requires."""
@@ -223,4 +234,9 @@ class PairData:
             return False
         if "correspondence" in needs and self.correspondence is None:
             return False
+        if "view_pairs" in needs:
+            have = {v.camera_id for v in self.views}
+            if not any(a in have and b in have and a in self.cameras and b in self.cameras
+                       for a, b in self.view_pairs):
+                return False
         return True

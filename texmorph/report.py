@@ -11,8 +11,8 @@ __all__ = ["results_table", "ordered_metrics", "DEFAULT_COLUMNS", "validity_note
            "ENDPOINT_PSNR_MIN_DB", "ENDPOINT_MARGIN_MIN_DB", "COVERAGE_MIN"]
 
 #: What the terminal table shows (every metric is in results.json).
-DEFAULT_COLUMNS = ("mse_ssim", "mse_ssim_paper", "delta_e", "ei", "delta_e_max", "ei_silhouette", "ghosting", "coverage",
-                   "endpoint_psnr", "seconds", "peak_memory_mb")
+DEFAULT_COLUMNS = ("mse_ssim", "mse_ssim_paper", "delta_e", "ei", "delta_e_max", "ei_silhouette", "ghosting", "tsed",
+                   "coverage", "endpoint_psnr", "seconds", "peak_memory_mb")
 
 # Validity bars (docs/metrics.md, "Validity"); tables flag rows that miss one.
 #: Endpoint PSNR (mean of t = 0 and t = 1, mean over cameras and pairs) below this.

@@ -57,7 +57,8 @@ def pair_data(pred_dir: Path, split: Split, pair: Pair, views: list[ViewData],
     geometry = {k: p for k in range(split.K) if (p := geo_dir / f"{k:03d}.ply").is_file()}
     corr = Path(pred_dir) / pair.id / "correspondence.npz"
     return PairData(pair.id, views, cost or PairCost(), tuple(split.times), geometry, corr if corr.is_file() else None,
-                    pair.source.mesh_path, pair.target.mesh_path, pair.source.parts_path, pair.target.parts_path)
+                    pair.source.mesh_path, pair.target.mesh_path, pair.source.parts_path, pair.target.parts_path,
+                    cameras=dict(pair.cameras), view_pairs=tuple(pair.view_pairs))
 
 
 def _group(specs: Iterable[MetricSpec]) -> dict[str, list[MetricSpec]]:
@@ -75,6 +76,22 @@ def _finite(v: Any) -> float | None:
     return f if math.isfinite(f) else None
 
 
+def score_threads() -> int:
+    """Threads that score the views of a pair: ``TEXMORPH_SCORE_THREADS``, else the CPU count (at most 4)."""
+    import os
+
+    env = os.environ.get("TEXMORPH_SCORE_THREADS", "").strip()
+    if env:
+        try:
+            n = int(env)
+        except ValueError:
+            raise TexmorphError(f"TEXMORPH_SCORE_THREADS must be a positive integer, got {env!r}") from None
+        if n < 1:
+            raise TexmorphError(f"TEXMORPH_SCORE_THREADS must be a positive integer, got {env!r}")
+        return n
+    return max(1, min(4, os.cpu_count() or 1))
+
+
 def score_pair(pred_dir: Path, split: Split, pair: Pair, specs: list[MetricSpec],
                frame_background: tuple[float, float, float] | None = None,
                cost: PairCost | None = None) -> dict[str, float]:
@@ -88,10 +105,10 @@ def score_pair(pred_dir: Path, split: Split, pair: Pair, specs: list[MetricSpec]
     fns = {c: ss[0].load() for c, ss in groups.items()}
     view_groups = {c: ss for c, ss in groups.items() if ss[0].scope == "view"}
     pair_groups = {c: ss for c, ss in groups.items() if ss[0].scope == "pair"}
-    per_camera: dict[str, list[float]] = defaultdict(list)
-    views: list[ViewData] = []
-    for cid in pair.cameras:
+
+    def one_view(cid: str) -> tuple[ViewData, dict[str, float]]:
         view = load_view(pred_dir, split, pair, cid, frame_background)
+        got: dict[str, float] = {}
         for compute, ss in view_groups.items():
             if not view.provides(ss[0].needs):
                 continue  # e.g. no ground truth of B at a phone capture's own photos
@@ -100,8 +117,25 @@ def score_pair(pred_dir: Path, split: Split, pair: Pair, specs: list[MetricSpec]
                 if s.id not in out:
                     raise TexmorphError(f"metric function {compute} returned no value for {s.id!r} "
                                         f"(returned {sorted(out)})")
-                per_camera[s.id].append(float(out[s.id]))
+                got[s.id] = float(out[s.id])
         view.clear()  # keep memory flat: intermediates are per view
+        return view, got
+
+    cams = list(pair.cameras)
+    workers = score_threads()
+    if workers > 1 and len(cams) > 1:
+        # views are independent; NumPy and OpenCV release the GIL in their heavy calls
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(min(workers, len(cams))) as ex:
+            done = list(ex.map(one_view, cams))  # in camera order, whatever order they finish in
+    else:
+        done = [one_view(c) for c in cams]
+    per_camera: dict[str, list[float]] = defaultdict(list)
+    views: list[ViewData] = []
+    for view, got in done:
+        for mid, v in got.items():
+            per_camera[mid].append(v)
         if pair_groups:
             views.append(view)
     values: dict[str, float] = {}

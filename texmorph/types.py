@@ -258,10 +258,28 @@ class Pair:
     category: tuple[str, str] = ("", "")  # (source category, target category)
     group: str = ""  # e.g. "tableware", or "cross" for cross-category pairs
     kind: str = "synthetic"  # synthetic | scan | phone
+    # close camera pairs (a ring camera and its companion, ``ring-00``/``ring-00b``) on which the
+    # 3D-consistency metric matches features; empty where the split has none (phone pairs)
+    view_pairs: tuple[tuple[str, str], ...] = ()
 
     @property
     def camera_ids(self) -> tuple[str, ...]:
         return tuple(self.cameras)
+
+
+def _view_pairs(doc: Any, cams: Mapping[str, Camera], where: Path) -> tuple[tuple[str, str], ...]:
+    """``view_pairs`` of a cameras.json: a list of two distinct known camera ids each."""
+    if not isinstance(doc, list):
+        raise TexmorphError(f"{where}: view_pairs must be a list of [camera, camera], got {type(doc).__name__}")
+    out = []
+    for vp in doc:
+        if not (isinstance(vp, list) and len(vp) == 2 and all(isinstance(c, str) for c in vp) and vp[0] != vp[1]):
+            raise TexmorphError(f"{where}: each view pair must be two different camera ids, got {vp!r}")
+        missing = [c for c in vp if c not in cams]
+        if missing:
+            raise TexmorphError(f"{where}: view pair {vp} names unknown cameras {missing}; cameras: {sorted(cams)}")
+        out.append((vp[0], vp[1]))
+    return tuple(out)
 
 
 @dataclass(frozen=True)
@@ -312,6 +330,7 @@ class Split:
             proot = root / pid
             cams_doc = json.loads((proot / "eval" / "cameras.json").read_text())
             cams = {check_id("camera", cid): Camera.from_json(c, id=cid) for cid, c in cams_doc["cameras"].items()}
+            view_pairs = _view_pairs(cams_doc.get("view_pairs", []), cams, proot / "eval" / "cameras.json")
             pairs.append(Pair(
                 id=pid,
                 source=Capture.load(proot / "source"),
@@ -322,6 +341,7 @@ class Split:
                 category=tuple(pd.get("category", ["", ""])),  # type: ignore[arg-type]
                 group=pd.get("group", ""),
                 kind=pd.get("kind", "synthetic"),
+                view_pairs=view_pairs,
             ))
         w, h = d["resolution"]
         return cls(id=d["id"], version=str(d.get("version", "")), root=root, pairs=tuple(pairs),

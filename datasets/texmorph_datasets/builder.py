@@ -371,7 +371,7 @@ def write_split(recipe: SplitRecipe, out: Path, pairs: Sequence[Any], jobs_by_id
     import numpy as np
     from importlib.metadata import version
 
-    from .cameras import min_separation_deg
+    from .cameras import companion_view_pairs, min_separation_deg
 
     for pair in pairs:
         proot = out / pair.id
@@ -379,9 +379,11 @@ def write_split(recipe: SplitRecipe, out: Path, pairs: Sequence[Any], jobs_by_id
             ent = Path(jobs_by_id[obj.id].entry)
             _link_tree(ent / "capture", proot / role)
             _link_tree(ent / "eval", proot / "eval" / role)
+        view_pairs = companion_view_pairs([c.id for c in evals])
         write_json(proot / "eval" / "cameras.json", {
             "camera_convention": "opengl",
             "cameras": {c.id: c.to_json() for c in evals},
+            **({"view_pairs": [list(vp) for vp in view_pairs]} if view_pairs else {}),
         })
     separation = min_separation_deg(np.array([c.position for c in inputs]), np.array([c.position for c in evals]))
     used = dict.fromkeys(o.id for p in pairs for o in (p.source, p.target))
@@ -416,6 +418,7 @@ def write_split(recipe: SplitRecipe, out: Path, pairs: Sequence[Any], jobs_by_id
             "cameras": {"radius": recipe.radius, "fov_x_deg": recipe.fov_x_deg, "n_input": recipe.n_input,
                         "input_layout": "fibonacci-sphere", "n_eval": recipe.n_eval, "eval_layout": "ring",
                         "eval_elevation_deg": recipe.eval_elevation_deg,
+                        "eval_companion_deg": recipe.eval_companion_deg, "n_eval_views": len(evals),
                         "min_eval_input_separation_deg": round(separation, 3)},
         },
         "licence": LICENCE if licences == [LICENCE] else "; ".join(x for x in licences if x),
@@ -434,7 +437,8 @@ def build_synthetic_split(recipe: SplitRecipe, out: Path, progress: Progress) ->
     out = Path(out)
     settings = render_settings_for(recipe)
     inputs, evals = input_and_eval_cameras(recipe.n_input, recipe.n_eval, recipe.resolution, recipe.radius,
-                                           recipe.fov_x_deg, recipe.eval_elevation_deg)
+                                           recipe.fov_x_deg, recipe.eval_elevation_deg,
+                                           companion_deg=recipe.eval_companion_deg)
     objects = list(dict.fromkeys(o for p in recipe.pairs for o in (p.source, p.target)))
     views = len(inputs) + len(evals)
     cache = cache_dir_for(out)

@@ -41,7 +41,7 @@ Progress = Callable[[float, float, str], None]
 #: render settings a pairs file (``render:``) or ``--set`` may override -> parser
 RENDER_KEYS: dict[str, Callable[[Any], Any]] = {
     "resolution": lambda v: _resolution(v), "spp": int, "n_input": int, "n_eval": int, "max_depth": int,
-    "seed": int, "radius": float, "fov_x_deg": float, "eval_elevation_deg": float,
+    "seed": int, "radius": float, "fov_x_deg": float, "eval_elevation_deg": float, "eval_companion_deg": float,
     "depth": lambda v: _bool(v), "normals": lambda v: _bool(v), "exr": lambda v: _bool(v),
 }
 _FIELD = {"depth": "write_depth", "normals": "write_normals", "exr": "write_exr"}
@@ -259,7 +259,8 @@ def build_pairs_split(pairs_file: Path, name: str, out: Path, progress: Progress
     # renderable objects go through the shared object cache; phone entries through the loader
     settings = render_settings_for(recipe)
     inputs, evals = input_and_eval_cameras(recipe.n_input, recipe.n_eval, recipe.resolution, recipe.radius,
-                                           recipe.fov_x_deg, recipe.eval_elevation_deg)
+                                           recipe.fov_x_deg, recipe.eval_elevation_deg,
+                                           companion_deg=recipe.eval_companion_deg)
     renderable = list(dict.fromkeys(r for p in ok_pairs for r in (p["source_recipe"], p["target_recipe"])
                                     if not isinstance(r, tuple)))
     views = len(inputs) + len(evals)

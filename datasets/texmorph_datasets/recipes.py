@@ -91,6 +91,9 @@ class SplitRecipe:
     radius: float = 2.7  # camera distance from the origin
     fov_x_deg: float = 45.0
     eval_elevation_deg: float = 20.0
+    # each ring camera's companion ring-XXb this much further in azimuth (0: none): close view
+    # pairs for the 3D-consistency metric (tsed), which cannot match features at the ring's 45 deg
+    eval_companion_deg: float = 10.0
     write_depth: bool = True
     write_normals: bool = True  # normal/<k>.png world-space normal maps
     write_exr: bool = False  # exr/<k>.exr linear premultiplied RGBA (OpenImageIO)
@@ -188,18 +191,20 @@ def _spec(recipe: SplitRecipe, version: str, description: str, build: str) -> Sp
                      groups=tuple(dict.fromkeys(p.group for p in recipe.pairs)), categories=_categories(recipe))
 
 
-TEST = _spec(TEST_RECIPE, "2", "Tiny CI split: 2 synthetic pairs at 64x64, 8 input and 3 eval views, K=5.",
+TEST = _spec(TEST_RECIPE, "3", "Tiny CI split: 2 synthetic pairs at 64x64, 8 input views, 3 ring cameras and their "
+             "3 close companions, K=5.",
              "texmorph_datasets.recipes:build_test")
-MINI = _spec(MINI_RECIPE, "2", "Embedded default: 3 synthetic pairs (tableware, fruit, animals) at 128x128, "
-             "24 input and 8 eval views, K=11.", "texmorph_datasets.recipes:build_mini")
-MINI_YAW = _spec(MINI_YAW_RECIPE, "1", "mini with every target turned about +Z by a seeded yaw (60-300 degrees): "
+MINI = _spec(MINI_RECIPE, "3", "Embedded default: 3 synthetic pairs (tableware, fruit, animals) at 128x128, "
+             "24 input views, 8 ring cameras and their 8 close companions, K=11.", "texmorph_datasets.recipes:build_mini")
+MINI_YAW = _spec(MINI_YAW_RECIPE, "2", "mini with every target turned about +Z by a seeded yaw (60-300 degrees): "
                  "objects are not aligned, so the identity map no longer transfers parts.",
                  "texmorph_datasets.recipes:build_mini_yaw")
 _N_SCAN = sum(p.group == "scan" for p in FULL_RECIPE.pairs)
-FULL = _spec(FULL_RECIPE, "1" if _N_SCAN else "1-noscan",
+FULL = _spec(FULL_RECIPE, "2" if _N_SCAN else "2-noscan",
              f"The benchmark: {len(_INTRA)} intra-category and {len(_CROSS)} cross-category procedural pairs"
              + (f" and {_N_SCAN} scanned-object pairs" if _N_SCAN else " (no ../shared/assets: no scan pairs)")
-             + f", 4 groups, {len(_GROUP_OF)} categories, 256x256, 48 input and 8 eval views, K=11.",
+             + f", 4 groups, {len(_GROUP_OF)} categories, 256x256, 48 input views, 8 ring cameras and their 8 close "
+             "companions, K=11.",
              "texmorph_datasets.recipes:build_full")
 
 

@@ -26,8 +26,9 @@ from .tables import table
 
 __all__ = ["write_paper", "TABLE2_METRICS", "TABLE3_METRICS"]
 
-#: Table 2: the paper's three, then the honesty columns.
-TABLE2_METRICS = ("mse_ssim", "delta_e", "ei", "mse_ssim_paper", "ghosting", "coverage", "endpoint_psnr", "seconds")
+#: Table 2: the paper's three, then the honesty columns (3D consistency among them).
+TABLE2_METRICS = ("mse_ssim", "delta_e", "ei", "mse_ssim_paper", "ghosting", "tsed", "coverage", "endpoint_psnr",
+                  "seconds")
 #: Table 3: the paper's ablation columns (EI, MSE-SSIM), the paper-scale reading, ΔE and ghosting.
 TABLE3_METRICS = ("ei", "mse_ssim", "mse_ssim_paper", "delta_e", "ghosting", "endpoint_psnr")
 

@@ -30,8 +30,8 @@ FORMATS = ("csv", "latex", "markdown")
 #: The paper's three headline metrics (Table 2), in the paper's order.
 PAPER_METRICS = ("mse_ssim", "delta_e", "ei")
 #: Default columns: the paper's three, then the metrics that keep them honest, then cost.
-DEFAULT_METRICS = PAPER_METRICS + ("mse_ssim_paper", "delta_e_max", "ei_silhouette", "ghosting", "coverage",
-                                   "endpoint_psnr", "seconds")
+DEFAULT_METRICS = PAPER_METRICS + ("mse_ssim_paper", "delta_e_max", "ei_silhouette", "ghosting", "tsed",
+                                   "coverage", "endpoint_psnr", "seconds")
 # The validity bars (ENDPOINT_PSNR_MIN_DB, ENDPOINT_MARGIN_MIN_DB, COVERAGE_MIN) are
 # texmorph.report's: one definition, shared with the table `eval` prints.
 #: How the Track column shows each track.

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 from texmorph.metric import MetricSpec
 
-__all__ = ["STRUCTURE", "COLOUR", "EDGES", "FIDELITY", "GHOSTING", "VALIDITY", "COST", "GEOMETRY", "ALL"]
+__all__ = ["STRUCTURE", "COLOUR", "EDGES", "FIDELITY", "GHOSTING", "VALIDITY", "CONSISTENCY", "COST", "GEOMETRY",
+           "ALL"]
 
 _PKG = "texmorph_metrics"
 #: Metrics of the frames alone (computable on phone pairs, which lack ground truth at most cameras).
@@ -93,6 +94,26 @@ VALIDITY: tuple[MetricSpec, ...] = (
                latex=r"PSNR$_{\pm}$", fmt=".1f", unit="dB"),
 )
 
+_TSED = f"{_PKG}.consistency:tsed"
+#: Across views: frames of close camera pairs (ring-00 / ring-00b) at one t must show one 3D object.
+CONSISTENCY: tuple[MetricSpec, ...] = (
+    MetricSpec(id="tsed", version="1", higher_is_better=True,
+               description="3D consistency (TSED): share of (close view pair, intermediate t) whose SIFT matches "
+                           "have a median symmetric epipolar distance <= 2 px under the known cameras (>= 10 "
+                           "matches)",
+               compute=_TSED, scope="pair", needs=("frames", "view_pairs"), label="TSED", latex=r"TSED",
+               fmt=".2f"),
+    MetricSpec(id="tsed_sed", version="1", higher_is_better=False,
+               description="Median symmetric epipolar distance of all SIFT matches between close views at the "
+                           "intermediate times (pixels)",
+               compute=_TSED, scope="pair", needs=("frames", "view_pairs"), label="SED", latex=r"SED", fmt=".2f",
+               unit="px"),
+    MetricSpec(id="tsed_matches", version="1", higher_is_better=True,
+               description="Mean number of SIFT matches per (close view pair, intermediate t): what tsed rests on",
+               compute=_TSED, scope="pair", needs=("frames", "view_pairs"), label="Matches",
+               latex=r"Matches", fmt=".0f"),
+)
+
 _COST = f"{_PKG}.cost:cost"
 COST: tuple[MetricSpec, ...] = (
     MetricSpec(id="seconds", version="1", higher_is_better=False,
@@ -133,4 +154,5 @@ GEOMETRY: tuple[MetricSpec, ...] = (
                latex=r"Parts$_\Delta$", fmt="+.3f"),
 )
 
-ALL: tuple[MetricSpec, ...] = STRUCTURE + COLOUR + EDGES + FIDELITY + GHOSTING + VALIDITY + COST + GEOMETRY
+ALL: tuple[MetricSpec, ...] = (STRUCTURE + COLOUR + EDGES + FIDELITY + GHOSTING + VALIDITY + CONSISTENCY + COST
+                                + GEOMETRY)

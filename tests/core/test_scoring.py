@@ -23,6 +23,24 @@ def test_pair_is_the_camera_mean_and_benchmark_the_pair_mean(tiny_split, tmp_pat
     assert set(res.aggregate_by["kind"]) == {"synthetic"}
 
 
+def test_views_scored_in_threads_give_the_serial_values(tiny_split, tmp_path, monkeypatch):
+    from texmorph.errors import TexmorphError
+    from texmorph.scoring import score_pair, score_threads
+
+    pred = write_valid_predictions(tiny_split, tmp_path / "pred")
+    specs = registry.metric_specs()
+    pair = tiny_split.pairs[0]
+    monkeypatch.setenv("TEXMORPH_SCORE_THREADS", "1")
+    serial = score_pair(pred, tiny_split, pair, specs)
+    monkeypatch.setenv("TEXMORPH_SCORE_THREADS", "3")
+    assert score_threads() == 3
+    assert score_pair(pred, tiny_split, pair, specs) == serial  # exactly: same order of the camera mean
+    for bad in ("0", "two"):
+        monkeypatch.setenv("TEXMORPH_SCORE_THREADS", bad)
+        with pytest.raises(TexmorphError, match=f"TEXMORPH_SCORE_THREADS must be a positive integer, got '{bad}'"):
+            score_threads()
+
+
 def test_views_without_ground_truth_score_only_what_they_can(tiny_split_dir, tmp_path):
     """Like a phone pair: ring-00 has GT of A only, ring-01 none at all."""
     root = tmp_path / "split"

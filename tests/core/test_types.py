@@ -129,3 +129,29 @@ def test_written_files_and_folders_follow_the_umask(tmp_path):
         assert stat.S_IMODE((tmp_path / "b.json").stat().st_mode) == 0o600
     finally:
         os.umask(old)
+
+
+@pytest.mark.parametrize("pairs, match", [
+    ([["ring-00", "ring-01"]], None),
+    ([["ring-00", "ring-07"]], r"names unknown cameras \['ring-07'\]; cameras: \['ring-00', 'ring-01'\]"),
+    ([["ring-00", "ring-00"]], "two different camera ids"),
+    ([["ring-00"]], "two different camera ids"),
+    ({"ring-00": "ring-01"}, "must be a list"),
+])
+def test_view_pairs_are_loaded_and_checked(tiny_split_dir, tmp_path, pairs, match):
+    import shutil
+
+    from texmorph.errors import TexmorphError
+    from texmorph.types import Split
+
+    root = tmp_path / "s"
+    shutil.copytree(tiny_split_dir, root)
+    f = root / "disc-square" / "eval" / "cameras.json"
+    doc = json.loads(f.read_text())
+    f.write_text(json.dumps({**doc, "view_pairs": pairs}))
+    if match is None:
+        assert Split.load(root).pair("disc-square").view_pairs == (("ring-00", "ring-01"),)
+        assert Split.load(root).pair("square-disc").view_pairs == ()  # none listed: none
+    else:
+        with pytest.raises(TexmorphError, match=match):
+            Split.load(root)

@@ -43,7 +43,7 @@ def test_one_bad_entry_the_rest_builds(tmp_path):
     assert any("FAILED missing" in m for m in msgs)
     split = Split.load(root)
     assert split.resolution == (24, 24) and doc["render"]["spp"] == 1  # --set beats the YAML
-    assert len(split.pairs[0].source) == 3 and list(split.pairs[0].cameras) == ["ring-00", "ring-01"]
+    assert len(split.pairs[0].source) == 3 and sorted(split.pairs[0].cameras) == ["ring-00", "ring-00b", "ring-01", "ring-01b"]
 
 
 def test_no_pair_buildable_is_an_error(tmp_path):

@@ -35,11 +35,19 @@ def test_eval_cameras_never_input_views(recipe):
     from texmorph_datasets.cameras import input_and_eval_cameras, min_separation_deg
 
     inputs, evals = input_and_eval_cameras(recipe.n_input, recipe.n_eval, recipe.resolution, recipe.radius,
-                                           recipe.fov_x_deg, recipe.eval_elevation_deg)
-    assert len(inputs) == recipe.n_input and [c.id for c in evals] == [f"ring-{k:02d}" for k in range(recipe.n_eval)]
+                                           recipe.fov_x_deg, recipe.eval_elevation_deg,
+                                           companion_deg=recipe.eval_companion_deg)
+    ring = [f"ring-{k:02d}" for k in range(recipe.n_eval)]
+    assert len(inputs) == recipe.n_input and [c.id for c in evals] == ring + [r + "b" for r in ring]
     sep = min_separation_deg(np.array([c.position for c in inputs]), np.array([c.position for c in evals]))
     assert sep >= 5.0
     assert not any(np.allclose(a.c2w, b.c2w, atol=1e-3) for a in inputs for b in evals)
+    # the companions move neither the input views nor the ring (so renders and fits carry over)
+    inputs0, evals0 = input_and_eval_cameras(recipe.n_input, recipe.n_eval, recipe.resolution, recipe.radius,
+                                             recipe.fov_x_deg, recipe.eval_elevation_deg)
+    assert [c.id for c in evals0] == ring
+    assert all(np.array_equal(a.c2w, b.c2w) for a, b in zip(inputs, inputs0))
+    assert all(np.array_equal(a.c2w, b.c2w) for a, b in zip(evals[:recipe.n_eval], evals0))
 
 
 def test_objects_fill_the_frame():
@@ -103,7 +111,7 @@ def test_built_split_layout(built_twice):
     assert split.times == TEST_RECIPE.times and split.resolution == (64, 64) and split.background == (1, 1, 1)
     assert doc["render"]["variant"] in ("llvm_ad_rgb", "scalar_rgb") and doc["render"]["spp"] == TEST_RECIPE.spp
     assert [p.id for p in split.pairs] == ["plate-bowl", "apple-orange"]
-    assert calls[-1][0] == calls[-1][1] == 4 * (8 + 3)  # progress counts views
+    assert calls[-1][0] == calls[-1][1] == 4 * (8 + 3 + 3)  # progress counts views (ring + companions)
     for pair in split.pairs:
         assert pair.category == (pair.id.split("-")[0], pair.id.split("-")[1])
         for cap in (pair.source, pair.target):
@@ -117,7 +125,12 @@ def test_built_split_layout(built_twice):
             assert 0.05 < imgs[..., 3].mean() < 0.9
             for cam in cap.cameras:
                 assert not any(np.allclose(cam.c2w, ec.c2w, atol=1e-3) for ec in pair.cameras.values())
-        assert list(pair.cameras) == ["ring-00", "ring-01", "ring-02"]
+        assert sorted(pair.cameras) == ["ring-00", "ring-00b", "ring-01", "ring-01b", "ring-02", "ring-02b"]
+        assert pair.view_pairs == (("ring-00", "ring-00b"), ("ring-01", "ring-01b"), ("ring-02", "ring-02b"))
+        for a, b in pair.view_pairs:  # the companion: 10 degrees further in azimuth, same elevation and distance
+            pa, pb = pair.cameras[a].position, pair.cameras[b].position
+            assert np.degrees(np.arctan2(pb[1], pb[0]) - np.arctan2(pa[1], pa[0])) % 360 == pytest.approx(10.0)
+            assert pa[2] == pytest.approx(pb[2]) and np.linalg.norm(pa) == pytest.approx(np.linalg.norm(pb))
         for cid in pair.cameras:
             for path in (pair.gt_source[cid], pair.gt_target[cid]):
                 assert inspect_png(path)[0] is None

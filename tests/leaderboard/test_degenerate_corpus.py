@@ -45,7 +45,23 @@ def _blur(img: np.ndarray) -> np.ndarray:
     return np.clip(cv2.GaussianBlur(img.astype(np.float32), (0, 0), 2.0), 0, 1)
 
 
-def _sequence(kind: str, ga: np.ndarray, gb: np.ndarray, times: np.ndarray, rng: np.random.Generator) -> list:
+def _smooth_warp(img: np.ndarray, seed: int, amp_px: float) -> np.ndarray:
+    """``img`` warped by a seeded random smooth displacement field (largest displacement amp_px)."""
+    import cv2
+
+    H, W = img.shape[:2]
+    d = cv2.resize(np.random.default_rng(seed).standard_normal((4, 4, 2)).astype(np.float32), (W, H),
+                   interpolation=cv2.INTER_CUBIC)
+    d *= amp_px / float(np.abs(d).max())
+    xs, ys = np.meshgrid(np.arange(W, dtype=np.float32), np.arange(H, dtype=np.float32))
+    pre = np.concatenate([img[..., :3] * img[..., 3:], img[..., 3:]], -1).astype(np.float32)
+    out = cv2.remap(pre, xs + d[..., 0], ys + d[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+    a = out[..., 3:]
+    return np.concatenate([np.where(a > 0, out[..., :3] / np.maximum(a, 1e-8), 0.0), a], -1).clip(0, 1)
+
+
+def _sequence(kind: str, ga: np.ndarray, gb: np.ndarray, times: np.ndarray, rng: np.random.Generator,
+              view: int = 0) -> list:
     K = len(times)
     fade = [_blend(ga, gb, float(t)) for t in times]
     if kind == "crossfade":
@@ -68,6 +84,11 @@ def _sequence(kind: str, ga: np.ndarray, gb: np.ndarray, times: np.ndarray, rng:
         return [ga] + [fade[k] for k in order] + [gb]
     if kind == "swapped":
         return fade[::-1]
+    if kind == "per-view-warp":
+        # a per-view 2D morph: every view plausible alone (the cross-fade, bent by a smooth field), but each
+        # view bent by its own field, so that the views at one t no longer show one 3D object
+        amp = 0.10 * ga.shape[1]
+        return [f if t in (0.0, 1.0) else _smooth_warp(f, view, amp) for f, t in zip(fade, times)]
     raise ValueError(kind)
 
 
@@ -83,6 +104,8 @@ CORPUS = {
     "repeated": ("delta_e_max", ("x", 1.5)),  # A, the middle frame K - 2 times, B (measured 1.9x)
     "shuffled": ("mse_ssim", ("x", 5.0)),  # SSIM to A / B no longer follows t (measured 18x)
     "crossfade": ("ghosting", ("above", 0.1)),  # semi-transparent where the silhouettes differ
+    # each view warped by its own smooth field (10 % of the width): views disagree (measured 0.33 vs 1.00)
+    "per-view-warp": ("tsed", ("below-ref", 0.3)),
 }
 
 
@@ -100,9 +123,9 @@ def corpus(test_split, tmp_path_factory):
             "format": "texmorph-predictions", "format_version": 1, "split": export.id, "times": list(export.times),
             "track": "image-pair", "method": {"id": kind, "name": kind, "version": "1"}}))
         for pair in export.pairs:
-            for cid in pair.cameras:
+            for v, cid in enumerate(sorted(pair.cameras)):
                 ga, gb = read_rgba(pair.gt_source[cid]), read_rgba(pair.gt_target[cid])
-                for k, img in enumerate(_sequence(kind, ga, gb, np.asarray(export.times), rng)):
+                for k, img in enumerate(_sequence(kind, ga, gb, np.asarray(export.times), rng, v)):
                     write_rgba(pred / pair.id / cid / frame_name(k), img)
         assert validate_predictions(pred, export).ok, kind
         res = score_predictions(pred, export, specs)
@@ -129,6 +152,8 @@ def test_each_degenerate_submission_is_exposed(corpus, kind):
         how, bar = rule
         if how == "x":
             assert agg[by] >= bar * ref[by], (kind, by, agg[by], ref[by])
+        elif how == "below-ref":
+            assert agg[by] <= ref[by] - bar, (kind, by, agg[by], ref[by])
         else:
             assert agg[by] > bar, (kind, by, agg[by])
 

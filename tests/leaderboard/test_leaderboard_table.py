@@ -34,7 +34,7 @@ def no_registry(monkeypatch):
 def results(method="crossfade", name=None, split="mini", track="image-pair", aggregate=None, per_pair=None,
             directions=None, date="2026-12-12T10:00:00", sha="ab" * 32):
     aggregate = dict(aggregate or {})
-    directions = dict({m: False for m in LOWER}, endpoint_psnr=True, coverage=True, **(directions or {}))
+    directions = dict({m: False for m in LOWER}, endpoint_psnr=True, coverage=True, tsed=True, **(directions or {}))
     return {"format": "texmorph-results", "format_version": 1, "texmorph_version": "0.1.0", "git_hash": "0" * 40,
             "date": date, "split": {"id": split, "sha256": sha},
             "method": {"id": method, "name": name or method, "version": "1", "url": "", "paper": "",
@@ -140,7 +140,7 @@ def test_markdown_columns_and_arrows(runs):
     header, _, _ = md_rows(render(runs))
     assert header == ["Method", "Track", "Split", "MSE-SSIM ↓", "ΔE ↓", "EI ↓", "MSE-SSIM (paper) ↓", "ΔE max ↓",
                       "EI sil. ↓",
-                      "Ghosting ↓", "Coverage ↑", "PSNR₀₁ (dB) ↑", "Time (s) ↓"]
+                      "Ghosting ↓", "TSED ↑", "Coverage ↑", "PSNR₀₁ (dB) ↑", "Time (s) ↓"]
 
 
 def test_markdown_bold_goes_to_the_best_cell_per_direction_and_split(runs):
@@ -248,10 +248,10 @@ def test_titles_and_formats_come_from_the_results_and_the_registry_only_for_old_
 def test_renders_with_the_installed_metric_plugins(monkeypatch, runs, tmp_path):
     monkeypatch.setattr(table_mod, "_registered_metrics", REAL_REGISTRY)
     header, rows, _ = md_rows(render(runs))
-    assert len(header) == 13 and header[3].endswith("↓") and len(rows) == 4
-    assert sum("↑" in h for h in header) == 2  # coverage and endpoint PSNR
+    assert len(header) == 14 and header[3].endswith("↓") and len(rows) == 4
+    assert sum("↑" in h for h in header) == 3  # tsed, coverage and endpoint PSNR
     latex = render(runs, "latex")
-    assert latex.count(r"$\uparrow$") == 2 and latex.count(r"$\downarrow$") == 8
+    assert latex.count(r"$\uparrow$") == 3 and latex.count(r"$\downarrow$") == 8
     if shutil.which("pdflatex"):
         compile_latex(latex, tmp_path)
 
@@ -311,7 +311,7 @@ def test_different_split_contents_warn():
 def test_latex_block_rules_escaping_bold_and_flags(runs):
     text = render(runs, "latex")
     lines = text.splitlines()
-    assert lines[0] == r"\begin{tabular}{lclrrrrrrrrrr}" and lines[-1] == r"\end{tabular}"
+    assert lines[0] == r"\begin{tabular}{lclrrrrrrrrrrr}" and lines[-1] == r"\end{tabular}"
     assert lines[1] == r"\toprule" and lines[3] == r"\midrule" and r"\bottomrule" in lines
     assert r"MSE-SSIM $\downarrow$" in lines[2] and r"PSNR$_{01}$ (dB) $\uparrow$" in lines[2]
     cut = next(ln for ln in lines if ln.startswith("Cut"))
@@ -321,7 +321,7 @@ def test_latex_block_rules_escaping_bold_and_flags(runs):
     # a rule between the two splits
     i_test = next(i for i, ln in enumerate(lines) if " & test & " in ln)
     assert lines[i_test - 1] == r"\midrule"
-    notes = [ln for ln in lines if ln.startswith(r"\multicolumn{13}{l}")]
+    notes = [ln for ln in lines if ln.startswith(r"\multicolumn{14}{l}")]
     assert any(r"\textsuperscript{\ddag} endpoints not reproduced (PSNR below 20 dB" in n for n in notes)
     assert "‡" not in text and "—" not in text  # no Unicode marks that pdflatex may reject
 
@@ -396,7 +396,7 @@ def test_markdown_escapes_names_so_the_table_keeps_its_columns():
     text = table([results("x", "a|b *c* _d_", aggregate={"mse_ssim": 0.1})], "markdown")
     row = text.splitlines()[2]
     assert row.startswith(r"| a\|b \*c\* \_d\_ | 2D | mini | ")
-    assert row.replace(r"\|", "").count("|") == 14
+    assert row.replace(r"\|", "").count("|") == 15
 
 
 def test_cli_takes_several_roots(runs, tmp_path, capsys):

@@ -109,3 +109,18 @@ def png_roundtrip(img: np.ndarray, folder: Path, name: str) -> np.ndarray:
     path = Path(folder) / f"{name}.png"
     write_rgba(path, img)
     return read_rgba(path)
+
+
+def view_pair_data(frames: np.ndarray):
+    """A PairData of two views showing the same ``frames`` from two cameras 10 degrees apart on a
+    ring (a close view pair, as the splits' ``ring-00`` / ``ring-00b``), for pair-scope metrics."""
+    from texmorph.metric import PairData
+    from texmorph.types import Camera
+
+    frames = np.asarray(frames, dtype=np.float32)
+    K, H, W, _ = frames.shape
+    cams = {c: Camera.look_at([2.7 * np.cos(np.radians(az)), 2.7 * np.sin(np.radians(az)), 1.0], (0, 0, 0),
+                              (0, 0, 1), width=W, height=H, fov_x_deg=45.0, id=c)
+            for c, az in (("a", 0.0), ("b", 10.0))}
+    views = [ViewData(frames, None, None, times(K), camera_id=c) for c in cams]
+    return PairData("p", views, times=times(K), cameras=cams, view_pairs=(("a", "b"),))

@@ -123,3 +123,18 @@ def test_frames_too_small_for_dis_are_refused() -> None:
 def test_scores_repeat_exactly() -> None:
     frames, ga, gb = mv.clean_morph(64, 11)
     assert delta_e(mv.view(frames, ga, gb)) == delta_e(mv.view(frames.copy(), ga, gb))
+
+
+def test_fast_lab_equals_colour_science_calls() -> None:
+    # the vectorised hot path against its slow twin (colour.sRGB_to_XYZ then colour.XYZ_to_Lab), including
+    # values on both sides of the sRGB decoding knee and image stacks as the scorer passes them
+    from texmorph_metrics._common import srgb_to_lab_reference
+
+    rng = np.random.default_rng(20261217)
+    knee = 0.04045
+    rgb = np.concatenate([rng.random((4000, 3)), np.eye(3), [[0, 0, 0], [1, 1, 1]],
+                          np.full((3, 3), knee) + np.array([[-1e-7], [0.0], [1e-7]])])
+    fast, ref = srgb_to_lab(rgb), srgb_to_lab_reference(rgb)
+    np.testing.assert_allclose(fast, ref, rtol=1e-10, atol=1e-10)
+    stack = rng.random((3, 7, 5, 3))
+    np.testing.assert_allclose(srgb_to_lab(stack), srgb_to_lab_reference(stack), rtol=1e-10, atol=1e-10)

@@ -9,12 +9,13 @@ import numpy as np
 
 from texmorph.metric import MetricSpec, PairCost, PairData
 from texmorph.registry import registry
-from texmorph_metrics.specs import ALL, COLOUR, COST, EDGES, FIDELITY, GEOMETRY, GHOSTING, STRUCTURE, VALIDITY
+from texmorph_metrics.specs import (ALL, COLOUR, CONSISTENCY, COST, EDGES, FIDELITY, GEOMETRY, GHOSTING, STRUCTURE,
+                                    VALIDITY)
 
 import _metric_views as mv
 
 FAMILIES = {"structure": STRUCTURE, "colour": COLOUR, "edges": EDGES, "fidelity": FIDELITY,
-            "ghosting": GHOSTING, "validity": VALIDITY, "cost": COST, "geometry": GEOMETRY}
+            "ghosting": GHOSTING, "validity": VALIDITY, "consistency": CONSISTENCY, "cost": COST, "geometry": GEOMETRY}
 
 
 def test_every_spec_has_a_version_a_direction_and_a_label() -> None:
@@ -29,8 +30,8 @@ def test_every_spec_has_a_version_a_direction_and_a_label() -> None:
         format(1.23456, s.fmt)
     assert {s.id for s in ALL if s.paper} == {"mse_ssim", "delta_e", "ei"}
     assert [s.id for s in ALL if s.higher_is_better] == ["endpoint_psnr", "endpoint_ssim", "coverage", "coverage_min",
-                                                         "endpoint_margin", "part_transfer", "part_transfer_floor",
-                                                         "part_transfer_margin"]
+                                                         "endpoint_margin", "tsed", "tsed_matches", "part_transfer",
+                                                         "part_transfer_floor", "part_transfer_margin"]
     assert [s.id for s in ALL if s.aggregation == "min"] == ["coverage_min", "endpoint_margin"]
 
 
@@ -41,6 +42,9 @@ def test_families_are_the_declared_tuples() -> None:
     assert [s.id for s in FIDELITY] == ["endpoint_psnr", "endpoint_ssim", "endpoint_delta_e"]
     assert [s.id for s in GHOSTING] == ["ghosting"]
     assert [s.id for s in VALIDITY] == ["coverage", "coverage_min", "endpoint_margin"]
+    assert [s.id for s in CONSISTENCY] == ["tsed", "tsed_sed", "tsed_matches"]
+    for s in CONSISTENCY:
+        assert s.scope == "pair" and "view_pairs" in s.needs
     assert [s.id for s in COST] == ["seconds", "peak_memory_mb"]
     for s in COST:
         assert s.scope == "pair" and s.needs == ("cost",)
@@ -69,6 +73,8 @@ def test_compute_functions_return_the_ids_of_the_specs_naming_them() -> None:
         fn = specs[0].load()
         if specs[0].scope == "view":
             out = fn(mv.view(frames, ga, gb))
+        elif specs[0] in CONSISTENCY:
+            out = fn(mv.view_pair_data(frames))
         else:
             out = fn(PairData("p", [mv.view(frames, ga, gb)], PairCost(seconds=2.5, peak_memory_mb=300.0)))
         assert {s.id for s in specs} <= set(out), compute

@@ -1,0 +1,160 @@
+"""The 3D-consistency metric (tsed): epipolar geometry against an independent computation,
+its parameters pinned with literal values, and its calibration on real renders.
+
+The geometry is checked against OpenCV's own eight-point estimate from exact projections
+(not this module's formula). The decision thresholds are pinned by images whose answer
+follows from the documented literal values: a rectified camera pair (the second camera
+translated along the first one's x axis) has horizontal epipolar lines, so a frame shifted
+vertically by d pixels has a median symmetric epipolar distance of about d.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from texmorph.errors import TexmorphError
+from texmorph.metric import PairData, ViewData
+from texmorph.types import Camera
+from texmorph_metrics import consistency as C
+
+
+def _cams(w: int = 128):
+    a = Camera.look_at([2.7, 0.0, 1.0], (0, 0, 0), (0, 0, 1), width=w, height=w, fov_x_deg=45.0, id="a")
+    b = Camera.look_at([2.5, 1.0, 1.1], (0, 0, 0), (0, 0, 1), width=w, height=w, fov_x_deg=45.0, id="b")
+    return a, b
+
+
+def _rectified(w: int = 128):
+    """Two cameras with the same orientation, the second 0.3 along the first's +x axis."""
+    a = Camera.look_at([2.7, 0.0, 0.0], (0, 0, 0), (0, 0, 1), width=w, height=w, fov_x_deg=45.0, id="a")
+    c2w = np.array(a.c2w)
+    c2w[:3, 3] += 0.3 * c2w[:3, 0]
+    b = Camera(a.width, a.height, a.fx, a.fy, a.cx, a.cy, c2w, "b")
+    return a, b
+
+
+def test_fundamental_matrix_agrees_with_opencv_eight_point():
+    import cv2
+
+    a, b = _cams()
+    pts = np.random.default_rng(0).uniform(-0.6, 0.6, (60, 3))
+    p1, p2 = a.project(pts), b.project(pts)
+    F_cv, _ = cv2.findFundamentalMat(p1, p2, cv2.FM_8POINT)
+    F = C.fundamental_matrix(a, b)
+    F_cv = F_cv / np.linalg.norm(F_cv)
+    assert min(np.abs(F - F_cv).max(), np.abs(F + F_cv).max()) < 1e-5
+    assert np.abs(C.symmetric_epipolar_distance(F, p1, p2)).max() < 1e-8
+
+
+def test_symmetric_epipolar_distance_by_hand():
+    # rectified pair: epipolar lines are the image rows, both point-to-line distances are |dy|
+    a, b = _rectified()
+    F = C.fundamental_matrix(a, b)
+    d = C.symmetric_epipolar_distance(F, np.array([[10.0, 20.0], [50.0, 60.0]]), np.array([[15.0, 23.0], [2.0, 60.0]]))
+    assert d == pytest.approx([3.0, 0.0], abs=1e-9)
+
+
+def test_parameters_are_the_documented_literals():
+    assert (C.MIN_MATCHES, C.MAX_SED, C.RATIO, C.CONTRAST_THRESHOLD, C.UPSCALE_TO) == (10, 2.0, 0.8, 0.02, 256)
+    assert [C.upscale_factor(s, s) for s in (64, 128, 256, 512)] == [4.0, 2.0, 1.0, 1.0]
+    assert C.MAX_FRAMES == 5
+    assert C.checked_frames(np.linspace(0, 1, 11)).tolist() == [1, 3, 5, 7, 9]
+    assert C.checked_frames(np.linspace(0, 1, 5)).tolist() == [1, 2, 3]
+    assert C.checked_frames(np.linspace(0, 1, 2)).tolist() == []
+
+
+def _texture(w: int = 128) -> np.ndarray:
+    """An opaque textured RGBA image (smooth random blobs, what SIFT finds many features on)."""
+    import cv2
+
+    rng = np.random.default_rng(3)
+    img = cv2.resize(rng.random((16, 16, 3)).astype(np.float32), (w, w), interpolation=cv2.INTER_CUBIC)
+    return np.concatenate([np.clip(img, 0, 1), np.ones((w, w, 1), np.float32)], -1)
+
+
+def _shift(img: np.ndarray, dx: float, dy: float) -> np.ndarray:
+    import cv2
+
+    M = np.float32([[1, 0, dx], [0, 1, dy]])
+    return cv2.warpAffine(img, M, img.shape[1::-1], flags=cv2.INTER_CUBIC, borderMode=cv2.BORDER_REFLECT)
+
+
+def _pair(frames_a: np.ndarray, frames_b: np.ndarray, cams) -> PairData:
+    times = tuple(np.linspace(0, 1, len(frames_a)))
+    views = [ViewData(frames_a, None, None, times, camera_id="a"), ViewData(frames_b, None, None, times, camera_id="b")]
+    return PairData("p", views, times=times, cameras={"a": cams[0], "b": cams[1]}, view_pairs=(("a", "b"),))
+
+
+@pytest.mark.parametrize("dy, consistent", [(0.0, True), (1.6, True), (2.4, False), (4.0, False)])
+def test_max_sed_is_two_pixels(dy, consistent):
+    # along the epipolar lines (dx) any disparity is consistent; across them (dy) the median SED is dy
+    img = _texture()
+    shifted = _shift(img, 5.0, dy)
+    v = C.tsed(_pair(np.stack([img] * 3), np.stack([shifted] * 3), _rectified()))
+    assert v["tsed_matches"] >= 30
+    assert v["tsed_sed"] == pytest.approx(dy, abs=0.25)
+    assert v["tsed"] == (1.0 if consistent else 0.0)
+
+
+def test_too_few_matches_is_not_consistent():
+    # a flat frame has no features: nothing can be checked, so the frame is not consistent
+    img = _texture()
+    flat = np.concatenate([np.full((128, 128, 3), 0.5, np.float32), np.ones((128, 128, 1), np.float32)], -1)
+    v = C.tsed(_pair(np.stack([img, flat, img]), np.stack([img, flat, img]), _rectified()))
+    assert v["tsed"] == 0.0 and v["tsed_matches"] == 0.0
+    assert C.is_consistent(10, 2.0) and not C.is_consistent(9, 0.0) and not C.is_consistent(10, 2.01)
+
+
+def test_only_intermediate_frames_count():
+    img = _texture()
+    bad = _shift(img, 0.0, 4.0)
+    good = np.stack([img, img, img])
+    # the endpoints of view b disagree, the intermediate one agrees: consistent
+    v = C.tsed(_pair(good, np.stack([bad, img, bad]), _rectified()))
+    assert v["tsed"] == 1.0
+
+
+def test_pair_without_view_pairs_does_not_provide_it():
+    img = np.stack([_texture()] * 3)
+    p = _pair(img, img, _rectified())
+    assert p.provides(("view_pairs",))
+    p.view_pairs = ()
+    assert not p.provides(("view_pairs",))
+    p.view_pairs = (("a", "zz"),)
+    assert not p.provides(("view_pairs",))
+    with pytest.raises(TexmorphError, match="no view 'zz'"):
+        p.view("zz")
+
+
+@pytest.mark.slow
+def test_ground_truth_is_consistent_and_per_view_warps_are_not(test_split):
+    """Calibration on real renders: each view's ground truth at every t is 3D-consistent; the
+    same frames warped by a different smooth field in each view are not."""
+    import cv2
+
+    from texmorph.imageio import read_rgba
+
+    pair = test_split.pair("plate-bowl")
+    assert pair.view_pairs == (("ring-00", "ring-00b"), ("ring-01", "ring-01b"), ("ring-02", "ring-02b"))
+    K = test_split.K
+    gt = {c: np.stack([read_rgba(pair.gt_source[c])] * K) for c in pair.cameras}
+
+    def warped(c: str, seed: int) -> np.ndarray:
+        H, W = gt[c].shape[1:3]
+        d = cv2.resize(np.random.default_rng(seed).standard_normal((4, 4, 2)).astype(np.float32), (W, H),
+                       interpolation=cv2.INTER_CUBIC)
+        d *= 0.10 * W / np.abs(d).max()
+        xs, ys = np.meshgrid(np.arange(W, dtype=np.float32), np.arange(H, dtype=np.float32))
+        return np.stack([cv2.remap(f, xs + d[..., 0], ys + d[..., 1], cv2.INTER_LINEAR,
+                                   borderMode=cv2.BORDER_REPLICATE) for f in gt[c]])
+
+    def score(frames) -> dict[str, float]:
+        views = [ViewData(frames[c], None, None, test_split.times, camera_id=c) for c in pair.cameras]
+        return C.tsed(PairData(pair.id, views, times=test_split.times, cameras=dict(pair.cameras),
+                               view_pairs=pair.view_pairs))
+
+    good = score(gt)
+    bad = score({c: warped(c, i) for i, c in enumerate(sorted(pair.cameras))})
+    assert good["tsed"] == 1.0 and good["tsed_sed"] < 1.0
+    assert bad["tsed"] <= 0.7 and bad["tsed_sed"] > 1.5 * good["tsed_sed"]
