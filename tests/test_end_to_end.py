@@ -103,6 +103,6 @@ def test_build_and_listing(texmorph_home, test_split, tmp_path):
 
 
 def test_test_method_on_builtins(texmorph_home, test_split):
-    for method in ("crossfade", "cut"):
+    for method in ("crossfade", "cut", "flow-morph"):
         r = texmorph_cli("test-method", method, "--data-dir", str(texmorph_home))
         assert r.returncode == 0 and "FAIL" not in r.stdout, r.stdout + r.stderr

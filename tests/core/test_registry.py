@@ -107,3 +107,29 @@ def test_a_need_the_scope_cannot_provide_is_an_error_not_a_silent_call():
         MetricSpec(id="x", version="1", higher_is_better=False, description="d", compute="m:f", needs=("frames", "cost"))
     MetricSpec(id="x", version="1", higher_is_better=False, description="d", compute="m:f", scope="pair",
                needs=("cost",))
+
+
+def test_flow_morph_reproduces_the_endpoints_and_moves_the_silhouette(test_split):
+    """The 2D baseline on real renders: exact endpoints, a middle frame whose silhouette lies
+    between A's and B's (covered area near the mean), and less ghosting than the cross-fade."""
+    import numpy as np
+
+    from texmorph.imageio import read_rgba
+    from texmorph.method import MethodInputs
+
+    pair = test_split.pair("apple-orange")
+    morph, cross = registry.method("flow-morph").build(), registry.method("crossfade").build()
+    inputs = MethodInputs.for_pair(registry.method("flow-morph"), pair, test_split.resolution, test_split.background)
+    for m in (morph, cross):
+        m.prepare(inputs, None, None)
+    cam = pair.cameras["ring-00"]
+    ga, gb = read_rgba(pair.gt_source["ring-00"], dtype=np.float64), read_rgba(pair.gt_target["ring-00"], dtype=np.float64)
+    np.testing.assert_array_equal(morph.render(cam, 0.0), ga)
+    np.testing.assert_array_equal(morph.render(cam, 1.0), gb)
+    mid, fade = morph.render(cam, 0.5), cross.render(cam, 0.5)
+    assert mid.shape == ga.shape and np.isfinite(mid).all() and 0 <= mid.min() and mid.max() <= 1
+    area = mid[..., 3].sum() / (0.5 * (ga[..., 3].sum() + gb[..., 3].sum()))
+    assert 0.85 < area < 1.15
+    semi = lambda img: float(((img[..., 3] > 0.1) & (img[..., 3] < 0.9)).mean())  # noqa: E731
+    assert semi(mid) < semi(fade)
+    assert np.array_equal(morph.render(cam, 0.5), mid)  # deterministic
