@@ -109,6 +109,13 @@ def _parser() -> argparse.ArgumentParser:
     pk.add_argument("--out", required=True, help="SUBMISSION.tar.gz to write")
     pk.add_argument("--inputs-used", default="", help="what the method used, for the card (default: the track's)")
 
+    vf = sub.add_parser("verify", help="check a split (its files against the sha256 recorded at build) or a run "
+                                       "folder (its split and every finished pair's frames against their hashes)")
+    vf.add_argument("target", help="split id, split folder, or run folder (OUT/<method>/<split>, with run.json)")
+    vf.add_argument("--split", help="for a run folder: the split (id or folder) it was made on (default: the id "
+                                    "its run.json records)")
+    data_arg(vf)
+
     tm = sub.add_parser("test-method", help="conformance checklist for a method (built-in or plugin)")
     tm.add_argument("method")
     tm.add_argument("--split", default="test", help="split to try it on (default: test)")
@@ -441,6 +448,9 @@ def _score_folder(pred: Path, split, specs, out: Path, args: argparse.Namespace)
     from .scoring import predictions_sha256, score_predictions
     from .validate import SubmissionError, validate_predictions
 
+    from .splits import verify_split
+
+    verify_split(split.root)  # ground truth that changed since it was built would give other scores
     rep = validate_predictions(pred, split)
     if not rep.ok:
         raise SubmissionError(rep)
@@ -490,6 +500,46 @@ def cmd_morph(args: argparse.Namespace) -> int:
     for k, v in doc["written"].items():
         print(f"  {k}: {v}")
     print(f"  {Path(args.out) / 'morph.json'}")
+    return EXIT_OK
+
+
+def cmd_verify(args: argparse.Namespace) -> int:
+    import json
+
+    from .runner import _changed_frames
+    from .splits import verify_split
+
+    target = Path(args.target)
+    if (target / "run.json").is_file():
+        ident = json.loads((target / "run.json").read_text())
+        sid, sha = ident.get("split", {}).get("id", ""), ident.get("split", {}).get("sha256", "")
+        split = _load_split(args.split or sid, args.data_dir)
+        verify_split(split.root)
+        if split.sha256 != sha:
+            raise TexmorphError(f"run {target} was made on split {sid!r} with sha256 {sha[:12]}, but the split "
+                                f"here is {split.sha256[:12]}: a different build; its scores are not comparable")
+        bad_pairs = 0
+        for st_path in sorted((target / "pairs").glob("*.json")):
+            st = json.loads(st_path.read_text())
+            pid = st_path.stem
+            if st.get("status") != "ok":
+                print(f"{pid}: {st.get('status')} (not checked)")
+                continue
+            bad = _changed_frames(target / "predictions" / pid, st.get("frames_sha256"), split.pair(pid), split.K)
+            how = "hashes" if st.get("frames_sha256") else "presence only (run of before the frame hashes)"
+            if bad:
+                bad_pairs += 1
+                print(f"{pid}: {len(bad)} file(s) missing or changed: {', '.join(bad[:5])}{' ...' if len(bad) > 5 else ''}")
+            else:
+                print(f"{pid}: ok ({how})")
+        print(f"split {split.id} v{split.version}: ok (sha256 {split.sha256[:12]})")
+        if bad_pairs:
+            print(f"{bad_pairs} pair(s) damaged: `texmorph eval` with the same --out renders them again")
+            return EXIT_PAIR_FAILED
+        return EXIT_OK
+    split = _load_split(args.target, args.data_dir)
+    verify_split(split.root)
+    print(f"split {split.id} v{split.version} at {split.root}: ok (sha256 {split.sha256})")
     return EXIT_OK
 
 
@@ -545,7 +595,7 @@ def cmd_site(args: argparse.Namespace) -> int:
 
 COMMANDS = {"ls": cmd_ls, "build": cmd_build, "show": cmd_show, "eval": cmd_eval, "export": cmd_export, "score": cmd_score,
             "validate": cmd_validate, "pack": cmd_pack, "test-method": cmd_test_method, "morph": cmd_morph,
-            "leaderboard": cmd_leaderboard, "site": cmd_site}
+            "leaderboard": cmd_leaderboard, "site": cmd_site, "verify": cmd_verify}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -27,7 +27,7 @@ import time
 import traceback
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
@@ -180,6 +180,26 @@ def _write_json(path: Path, doc: Any) -> None:
     atomic_write_bytes(path, (json.dumps(doc, indent=2) + "\n").encode())
 
 
+def _frame_hashes(pair_dir: Path) -> dict[str, str]:
+    """sha256 of every file a pair's rendering wrote (``<camera>/<k>.png``, geometry, ...), by relative path."""
+    from .splits import _file_sha256
+
+    return {p.relative_to(pair_dir).as_posix(): _file_sha256(p) for p in sorted(pair_dir.rglob("*")) if p.is_file()}
+
+
+def _changed_frames(pair_dir: Path, recorded: Mapping[str, str] | None, pair: Any, K: int) -> list[str]:
+    """Files of a finished pair that are missing or differ from the hashes recorded when they
+    were written; without recorded hashes (runs of before), the frames that are missing."""
+    from .splits import _file_sha256
+    from .validate import frame_name
+
+    if not recorded:
+        return [f"{c}/{frame_name(k)}" for c in pair.cameras for k in range(K)
+                if not (pair_dir / c / frame_name(k)).is_file()]
+    return [rel for rel, digest in recorded.items()
+            if not (pair_dir / rel).is_file() or _file_sha256(pair_dir / rel) != digest]
+
+
 def evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[MetricSpec],
              config_overrides: dict[str, Any] | None = None, force: bool = False,
              show_progress: bool = True, pairs: list[str] | None = None) -> EvalOutcome:
@@ -190,6 +210,9 @@ def evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Metr
     """
     from tqdm.auto import tqdm
 
+    from .splits import verify_split
+
+    verify_split(split.root)  # damaged ground truth is refused before anything runs (docs/datasets.md)
     config = spec.make_config(config_overrides)
     config_dict = spec.config_dict(config)
     try:  # a bad value is refused here, once, before anything is written (not as a failure of every pair)
@@ -232,13 +255,25 @@ def evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Metr
         split.pair(pid)  # unknown ids fail now, with the list of pairs
     statuses: dict[str, dict[str, Any]] = {}
     resumed: list[str] = []
+    redone: dict[str, list[str]] = {}
     for pid in wanted:
         sp = status_dir / f"{pid}.json"
         if sp.is_file() and (pred / pid).is_dir():
-            st = json.loads(sp.read_text())
+            try:
+                st = json.loads(sp.read_text())
+            except (ValueError, UnicodeDecodeError):
+                continue  # a damaged status: the pair runs again
             if st.get("status") == "ok":
+                bad = _changed_frames(pred / pid, st.get("frames_sha256"), split.pair(pid), split.K)
+                if bad:  # frames lost or overwritten since they were written (e.g. by a concurrent run)
+                    redone[pid] = bad
+                    shutil.rmtree(pred / pid, ignore_errors=True)
+                    continue
                 statuses[pid] = st
                 resumed.append(pid)
+    for pid, bad in redone.items():
+        print(f"pair {pid}: {len(bad)} frame(s) missing or changed since they were written "
+              f"({', '.join(bad[:3])}{' ...' if len(bad) > 3 else ''}); running it again", file=sys.stderr)
 
     frames_per_pair = {pid: len(split.pair(pid).cameras) * split.K for pid in wanted}
     total = sum(frames_per_pair.values())
@@ -282,7 +317,7 @@ def evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Metr
                     impl.prepare(inputs, work, lambda d, n, msg: bar.set_postfix_str(f"{pid}: {msg}"))
                     render_pair(impl, spec, split, pid, pred / pid, tick)
                 st = {"status": "ok", "seconds": time.perf_counter() - t0, "peak_memory_mb": mem.peak_mb,
-                      "device": _device_of(impl)}
+                      "device": _device_of(impl), "frames_sha256": _frame_hashes(pred / pid)}
                 if callable(getattr(impl, "summary", None)):
                     st["report"] = _jsonable(impl.summary())
             except (KeyboardInterrupt, SystemExit):

@@ -26,9 +26,14 @@ from .errors import TexmorphError, UnknownIdError, check_id
 from .types import Split
 
 __all__ = ["SplitSpec", "data_dir", "split_dir", "build_split", "load_split", "hash_split_folder",
-           "verify_split", "build_custom_split", "custom_split_dir", "custom_splits", "pending_build"]
+           "verify_split", "damaged_files", "write_files_manifest", "repair_command", "FILES_MANIFEST",
+           "build_custom_split", "custom_split_dir", "custom_splits", "pending_build"]
 
-HASH_EXCLUDE = ("split.json",)
+#: not hashed: the manifest itself, the per-file manifest and the README that `texmorph export` adds
+HASH_EXCLUDE = ("split.json", "files.sha256", "README.txt")
+#: per-file manifest of a built split, `sha256sum` format (``<hex>  <relative path>``):
+#: names the damaged files when a split no longer matches its sha256
+FILES_MANIFEST = "files.sha256"
 
 
 @dataclass(frozen=True)
@@ -83,6 +88,36 @@ def hash_split_folder(root: Path) -> str:
     return h.hexdigest()
 
 
+def _hashed_files(root: Path) -> list[Path]:
+    return [p for p in sorted(Path(root).rglob("*"))
+            if p.is_file() and p.relative_to(root).as_posix() not in HASH_EXCLUDE and not p.name.startswith(".")]
+
+
+def write_files_manifest(root: Path) -> Path:
+    """Write ``files.sha256`` (one ``<sha256>  <path>`` line per hashed file) into ``root``."""
+    root = Path(root)
+    lines = [f"{_file_sha256(p)}  {p.relative_to(root).as_posix()}" for p in _hashed_files(root)]
+    path = root / FILES_MANIFEST
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def damaged_files(root: Path) -> dict[str, list[str]]:
+    """Files of ``root`` that differ from its ``files.sha256``: ``{"missing": [...], "changed":
+    [...], "extra": [...]}`` (empty lists when it matches). Sizes are not recorded, so every
+    file is hashed (``mini`` 0.1 s, ``full`` about 2 s on 2 cores)."""
+    root = Path(root)
+    want: dict[str, str] = {}
+    for line in (root / FILES_MANIFEST).read_text().splitlines():
+        if line.strip():
+            digest, rel = line.split("  ", 1)
+            want[rel] = digest
+    have = {p.relative_to(root).as_posix(): p for p in _hashed_files(root)}
+    return {"missing": sorted(set(want) - set(have)),
+            "changed": sorted(r for r in set(want) & set(have) if _file_sha256(have[r]) != want[r]),
+            "extra": sorted(set(have) - set(want))}
+
+
 def _finish(tmp: Path, dest: Path, expected_id: str, version: str) -> None:
     """Record version and sha256 in the builder's split.json, check it loads, move it into place."""
     manifest_path = tmp / "split.json"
@@ -96,6 +131,7 @@ def _finish(tmp: Path, dest: Path, expected_id: str, version: str) -> None:
     manifest_path.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
     manifest["sha256"] = hash_split_folder(tmp)
     manifest_path.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+    write_files_manifest(tmp)
     Split.load(tmp)  # refuse to install a split we cannot read back
     if dest.exists():
         shutil.rmtree(dest)
@@ -155,16 +191,39 @@ def build_custom_split(pairs_file: str | Path, name: str, data: Path,
                                                                  dict(overrides or {})))
 
 
+def repair_command(root: Path) -> str:
+    """The command that rebuilds the split in ``root`` (its files re-rendered where damaged)."""
+    try:
+        manifest = json.loads((Path(root) / "split.json").read_text())
+    except (OSError, ValueError):
+        manifest = {}
+    sid = manifest.get("id", "ID")
+    if manifest.get("version") == "custom":
+        return f"texmorph build --pairs <your pairs file> --name {sid} --force"
+    return f"texmorph build --split {sid} --force"
+
+
 def verify_split(root: Path) -> str:
-    """Recompute the split's sha256; raise if it differs from the one recorded."""
-    manifest = json.loads((Path(root) / "split.json").read_text())
+    """Recompute the split's sha256; raise, naming the damaged files (from ``files.sha256``)
+    and the command that repairs them, if it differs from the one recorded. Returns the sha256."""
+    root = Path(root)
+    try:
+        manifest = json.loads((root / "split.json").read_text())
+    except (OSError, ValueError) as e:
+        raise TexmorphError(f"split folder {root}: split.json cannot be read ({type(e).__name__}: {e}); "
+                            f"rebuild it with `{repair_command(root)}`") from None
     actual = hash_split_folder(root)
-    if manifest.get("sha256") != actual:
-        raise TexmorphError(
-            f"split folder {root} does not match its recorded sha256 "
-            f"({manifest.get('sha256')!r} recorded, {actual!r} found): it was modified; rebuild it "
-            "with `texmorph build --split ID --force`")
-    return actual
+    if manifest.get("sha256") == actual:
+        return actual
+    detail = ""
+    if (root / FILES_MANIFEST).is_file():
+        bad = damaged_files(root)
+        parts = [f"{k} {len(v)}: {', '.join(v[:5])}{' ...' if len(v) > 5 else ''}" for k, v in bad.items() if v]
+        detail = ("; " + "; ".join(parts)) if parts else "; every file matches files.sha256, so split.json changed"
+    raise TexmorphError(
+        f"split folder {root} does not match its recorded sha256 ({str(manifest.get('sha256'))[:12]} recorded, "
+        f"{actual[:12]} found): it was modified{detail}. Scores on it would not be the benchmark's; rebuild it "
+        f"with `{repair_command(root)}` (damaged cached renders are rendered again)")
 
 
 def pending_build(name_or_path: str, data: Path) -> SplitSpec | None:

@@ -164,6 +164,16 @@ def _licence_of(lines: list[str]) -> str:
     return "see attribution"
 
 
+def _entry_intact(entry: Path) -> bool:
+    """Whether a cache entry's files match the ``files.sha256`` written with it (entries of
+    before that manifest are trusted)."""
+    from texmorph.splits import FILES_MANIFEST, damaged_files
+
+    if not (entry / FILES_MANIFEST).is_file():
+        return True
+    return not any(damaged_files(entry).values())
+
+
 def render_object(job: ObjectJob) -> dict[str, Any]:
     """Render one object into its cache entry (atomically); returns the object's metadata."""
     from texmorph.imageio import write_rgba
@@ -173,7 +183,16 @@ def render_object(job: ObjectJob) -> dict[str, Any]:
 
     entry = Path(job.entry)
     if (entry / "object.json").is_file():
-        return json.loads((entry / "object.json").read_text())
+        if _entry_intact(entry):
+            return json.loads((entry / "object.json").read_text())
+        # a split's files are hard links into this entry: damage done through a split shows here,
+        # and is repaired by rendering the object again
+        aside = entry.parent / f".{entry.name}.damaged-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+        try:
+            os.replace(entry, aside)
+        except OSError:
+            pass
+        shutil.rmtree(aside, ignore_errors=True)
     mesh, shape, meta = _load_object(job.obj)
     meta.update(dict(job.extra_meta))
     renderer = ObjectRenderer(mesh, job.settings)
@@ -200,6 +219,9 @@ def render_object(job: ObjectJob) -> dict[str, Any]:
                 "parts": list(shape.labels) if shape is not None else [],
                 "render_seconds": round(seconds, 3), "views": len(cams)}
         write_json(tmp / "object.json", info)
+        from texmorph.splits import write_files_manifest
+
+        write_files_manifest(tmp)
         try:
             os.replace(tmp, entry)
         except OSError:  # another build finished the same entry first: keep theirs
@@ -229,11 +251,13 @@ def render_objects(jobs: list[ObjectJob], progress: Progress, views: int) -> dic
     todo = []
     for job in jobs:
         ent = Path(job.entry)
-        if (ent / "object.json").is_file():
+        if (ent / "object.json").is_file() and _entry_intact(ent):
             results[job.obj.id] = json.loads((ent / "object.json").read_text())
             done_views[job.obj.id] = views
             progress(sum(done_views.values()), total, f"{job.obj.id}: cached")
         else:
+            if (ent / "object.json").is_file():
+                progress(sum(done_views.values()), total, f"{job.obj.id}: cached renders damaged, rendering again")
             todo.append(job)
     if not todo:
         return results

@@ -132,6 +132,14 @@ def test_bad_frames_are_reported_with_the_expected_shape(tiny_split, tmp_path):
                for v in out.results["per_pair"].values())
 
 
+def _rehash(root: Path) -> None:
+    from texmorph.splits import hash_split_folder
+
+    doc = json.loads((root / "split.json").read_text())
+    doc["sha256"] = hash_split_folder(root)
+    (root / "split.json").write_text(json.dumps(doc))
+
+
 def test_image_pair_methods_skip_pairs_without_endpoints(tiny_split_dir, tmp_path):
     import shutil
 
@@ -140,6 +148,7 @@ def test_image_pair_methods_skip_pairs_without_endpoints(tiny_split_dir, tmp_pat
     root = tmp_path / "split"
     shutil.copytree(tiny_split_dir, root)
     (root / "square-disc" / "eval" / "target" / "ring-01.png").unlink()  # like a phone pair
+    _rehash(root)  # a split built that way, not one damaged after its build
     split = Split.load(root)
     out = evaluate(registry.method("crossfade"), split, tmp_path / "runs", metrics(), show_progress=False)
     assert not out.failed
@@ -202,3 +211,52 @@ def test_provenance_in_run_json_does_not_block_a_resume_but_a_damaged_one_says_s
     with pytest.raises(TexmorphError, match="run.json damaged.*--force"):
         evaluate(spec, tiny_split, tmp_path / "runs", metrics, show_progress=False)
     evaluate(spec, tiny_split, tmp_path / "runs", metrics, show_progress=False, force=True)  # --force recovers
+
+
+def test_resume_checks_the_frames_of_finished_pairs_and_redoes_what_changed(tiny_split, tmp_path, capsys):
+    first = evaluate(SPEC, tiny_split, tmp_path, metrics(), show_progress=False)
+    pred = first.results_path.parent / "predictions"
+    status = json.loads((first.results_path.parent / "pairs" / "disc-square.json").read_text())
+    assert len(status["frames_sha256"]) == len(tiny_split.pair("disc-square").cameras) * tiny_split.K
+    frame = pred / "disc-square" / "ring-00" / "002.png"
+    original = frame.read_bytes()
+    frame.write_bytes(original[: len(original) // 2])  # truncated, as by a killed concurrent writer
+    (pred / "square-disc" / "ring-01" / "004.png").unlink()
+    PREPARED.clear()
+    again = evaluate(SPEC, tiny_split, tmp_path, metrics(), show_progress=False)
+    err = capsys.readouterr().err
+    assert "pair disc-square: 1 frame(s) missing or changed since they were written (ring-00/002.png)" in err
+    assert "pair square-disc: 1 frame(s) missing or changed" in err
+    assert sorted(PREPARED) == ["disc-square", "square-disc"] and again.resumed == []
+    assert frame.read_bytes() == original
+    for k in ("mse_ssim", "ei"):  # rendered again, scored as before (seconds are remeasured)
+        assert again.results["aggregate"][k] == first.results["aggregate"][k]
+
+
+def test_a_damaged_split_is_refused_before_anything_runs(tiny_split_dir, tmp_path):
+    import shutil
+
+    from texmorph.types import Split
+
+    root = tmp_path / "split"
+    shutil.copytree(tiny_split_dir, root)
+    gt = root / "disc-square" / "eval" / "target" / "ring-01.png"
+    gt.write_bytes(gt.read_bytes()[:-20])
+    with pytest.raises(TexmorphError, match="does not match its recorded sha256") as e:
+        evaluate(SPEC, Split.load(root), tmp_path / "runs", metrics(), show_progress=False)
+    assert PREPARED == [] and not (tmp_path / "runs").exists()
+    assert "texmorph build --split tiny --force" in str(e.value)
+
+
+def test_verify_command_checks_a_run_folder(tiny_split, tiny_split_dir, tmp_path, capsys):
+    from texmorph.cli import main
+
+    out = evaluate(SPEC, tiny_split, tmp_path, metrics(), show_progress=False)
+    run = out.results_path.parent
+    assert main(["verify", str(run), "--split", str(tiny_split_dir)]) == 0
+    assert "disc-square: ok (hashes)" in capsys.readouterr().out
+    (run / "predictions" / "square-disc" / "ring-00" / "001.png").write_bytes(b"not a png")
+    assert main(["verify", str(run), "--split", str(tiny_split_dir)]) == 1
+    text = capsys.readouterr().out
+    assert "square-disc: 1 file(s) missing or changed: ring-00/001.png" in text and "disc-square: ok" in text
+    assert main(["verify", str(tiny_split_dir)]) == 0

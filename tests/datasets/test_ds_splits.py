@@ -157,3 +157,31 @@ def test_depth_matches_geometry(built_twice):
         z = mesh.vertices @ w2c[:3, :3].T + w2c[:3, 3]
         assert abs(d[d > 0].min() - z[:, 2].min()) < 0.05
         assert d[d > 0].max() <= z[:, 2].max() + 0.05
+
+
+@pytest.mark.slow
+def test_damage_is_named_and_build_force_renders_it_again(tmp_path):
+    """Split files are hard links into the object cache: damage done through the split is in the
+    cache too. Verification names the file and the repair; `build --force` re-renders the damaged
+    object (not relinking the damaged render) and the file comes back byte for byte."""
+    from texmorph.errors import TexmorphError
+    from texmorph.splits import build_split, verify_split
+
+    data = tmp_path / "home"
+    root = build_split(TEST, data)
+    assert (root / "files.sha256").is_file()
+    gt = root / "plate-bowl" / "eval" / "target" / "ring-01b.png"
+    other = root / "plate-bowl" / "eval" / "target" / "ring-02.png"
+    original = gt.read_bytes()
+    gt.write_bytes(other.read_bytes())  # another valid PNG: only a hash can tell
+    with pytest.raises(TexmorphError, match=r"changed 1: plate-bowl/eval/target/ring-01b\.png") as e:
+        verify_split(root)
+    assert "texmorph build --split test --force" in str(e.value)
+    msgs: list[str] = []
+    build_split(TEST, data, progress=lambda d, n, m: msgs.append(m), force=True)
+    assert any("cached renders damaged, rendering again" in m for m in msgs)
+    assert gt.read_bytes() == original
+    verify_split(root)
+    (root / "apple-orange" / "source" / "images" / "003.png").unlink()
+    with pytest.raises(TexmorphError, match=r"missing 1: apple-orange/source/images/003\.png"):
+        verify_split(root)
