@@ -71,18 +71,26 @@ def check_method(spec: MethodSpec, split: Split, pair_id: str | None = None,
         return checks
     add(f"spec builds its implementation with {what}", True, spec.implementation)
     pair = split.pair(pair_id) if pair_id else split.pairs[0]
-    inputs = MethodInputs.for_pair(spec, pair, split.resolution, split.background)
+    times = sorted({0.0, 0.37, 0.5, 1.0})
+    inputs = MethodInputs.for_pair(spec, pair, split.resolution, split.background, tuple(times))
     t0 = time.perf_counter()
+    work_dir = tempfile.TemporaryDirectory()
+    work = Path(work_dir.name)
     try:
-        with tempfile.TemporaryDirectory() as work:
-            impl.prepare(inputs, Path(work), lambda *a: None)
+        impl.prepare(inputs, work, lambda *a: None)
     except Exception as e:
         add(f"prepare on pair {pair.id}", False, f"{type(e).__name__}: {e}")
+        work_dir.cleanup()
         return checks
     add(f"prepare on pair {pair.id}", True, f"{time.perf_counter() - t0:.1f} s")
+    try:
+        return _after_prepare(checks, add, spec, impl, pair, split, times)
+    finally:
+        work_dir.cleanup()  # after rendering: a method may keep what it computed under its workdir
 
+
+def _after_prepare(checks, add, spec, impl, pair, split, times) -> list:
     frames: dict[tuple[str, float], np.ndarray] = {}
-    times = sorted({0.0, 0.37, 0.5, 1.0})
     try:
         for cid, cam in pair.cameras.items():
             for t in times:

@@ -152,10 +152,13 @@ class MethodInputs:
     endpoints: Mapping[str, tuple[Path, Path]] = field(default_factory=dict)
     source_mesh: Path | None = None
     target_mesh: Path | None = None
+    # the times the frames will be asked for (a method may render any t; programs that compute
+    # all frames at once, e.g. external methods, use it); empty when unknown
+    times: tuple[float, ...] = ()
 
     @classmethod
     def for_pair(cls, spec: MethodSpec, pair: Pair, resolution: tuple[int, int],
-                 background: tuple[float, float, float]) -> "MethodInputs":
+                 background: tuple[float, float, float], times: tuple[float, ...] = ()) -> "MethodInputs":
         want = set(spec.inputs)
         return cls(
             pair_id=pair.id,
@@ -168,6 +171,7 @@ class MethodInputs:
                        if c in pair.gt_source and c in pair.gt_target} if "endpoints" in want else {},
             source_mesh=pair.source.mesh_path if "source_mesh" in want else None,
             target_mesh=pair.target.mesh_path if "target_mesh" in want else None,
+            times=tuple(float(t) for t in times),
         )
 
 

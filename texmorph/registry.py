@@ -96,6 +96,21 @@ class _Group(Generic[T]):
             except Exception as e:  # a broken plugin must not break the listing
                 reason = traceback.format_exception_only(type(e), e)[-1].strip()
                 self.broken.append(Broken(ep.name, declared, dist, reason))
+        if self.kind == "methods":  # external methods declared by TOML files ($TEXMORPH_METHOD_FILES)
+            from .external import ENV_METHOD_FILES, load_method_file, method_files
+
+            for f in method_files():
+                declared = f"{ENV_METHOD_FILES}: {f}"
+                try:
+                    item = load_method_file(f)
+                    if item.id in specs:
+                        raise TexmorphError(f"duplicate method id {item.id!r}: declared by {self._origin[item.id]} "
+                                            f"and by {f}")
+                    specs[item.id] = item
+                    self._origin[item.id] = declared
+                except Exception as e:
+                    reason = traceback.format_exception_only(type(e), e)[-1].strip()
+                    self.broken.append(Broken(f.stem, declared, "(file)", reason))
         self._specs = specs
         return specs
 
@@ -103,6 +118,10 @@ class _Group(Generic[T]):
         specs = self._load()
         if sid in specs:
             return specs[sid]
+        if self.kind == "methods" and sid.endswith(".toml"):  # `--method path/to/spec.toml`
+            from .external import load_method_file
+
+            return load_method_file(sid)  # type: ignore[return-value]
         for b in self.broken:
             if b.id == sid:
                 raise TexmorphError(f"{self.kind[:-1]} {sid!r} is installed but broken: {b.reason}")

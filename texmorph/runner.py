@@ -214,7 +214,7 @@ def evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Metr
 
     verify_split(split.root)  # damaged ground truth is refused before anything runs (docs/datasets.md)
     config = spec.make_config(config_overrides)
-    config_dict = spec.config_dict(config)
+    config_dict = json.loads(json.dumps(spec.config_dict(config)))  # as run.json holds it (tuples are lists)
     try:  # a bad value is refused here, once, before anything is written (not as a failure of every pair)
         impl_at_start = spec.build(config)
     except TexmorphError:
@@ -311,7 +311,7 @@ def evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Metr
                 with PeakMemory() as mem:
                     if impl is None:
                         impl = spec.build(config)
-                    inputs = MethodInputs.for_pair(spec, pair, split.resolution, split.background)
+                    inputs = MethodInputs.for_pair(spec, pair, split.resolution, split.background, split.times)
                     work = root / "work" / pid
                     work.mkdir(parents=True, exist_ok=True)
                     impl.prepare(inputs, work, lambda d, n, msg: bar.set_postfix_str(f"{pid}: {msg}"))
