@@ -206,13 +206,62 @@ def evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Metr
     """Run ``spec`` on ``split`` (all pairs, or ``pairs``), then score with ``metrics``.
 
     Resumes a previous run with the same method config and split sha256; refuses to
+    mix runs that differ (``force=True`` discards the old one). One run folder has one
+    writer at a time: a second ``evaluate`` on the same folder, in any process, is refused
+    while the first holds its lock (``<run>/.lock``; the lock goes with the process).
+    """
+    from .splits import verify_split
+
+    verify_split(split.root)  # damaged ground truth is refused before anything runs (docs/datasets.md)
+    with _RunLock(run_dir(Path(out), spec.id, split.id)):
+        return _evaluate(spec, split, out, metrics, config_overrides, force, show_progress, pairs)
+
+
+class _RunLock:
+    """An exclusive ``flock`` on ``<root>/.lock`` (released by the kernel if the process dies)."""
+
+    def __init__(self, root: Path):
+        self.root, self.fh = Path(root), None
+
+    def __enter__(self) -> "_RunLock":
+        import fcntl
+
+        self.root.mkdir(parents=True, exist_ok=True)
+        self.fh = open(self.root / ".lock", "a+")
+        try:
+            fcntl.flock(self.fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            self.fh.seek(0)
+            holder = self.fh.read().strip() or "another process"
+            self.fh.close()
+            raise TexmorphError(f"{self.root} is being written by another `texmorph eval` ({holder}); wait for it "
+                                "to finish, or give this run another --out") from None
+        self.fh.seek(0)
+        self.fh.truncate()
+        self.fh.write(f"pid {os.getpid()} since {time.strftime('%Y-%m-%d %H:%M:%S')}\n")
+        self.fh.flush()
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        import fcntl
+
+        if self.fh is not None:
+            self.fh.seek(0)
+            self.fh.truncate()
+            fcntl.flock(self.fh.fileno(), fcntl.LOCK_UN)
+            self.fh.close()
+
+
+def _evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[MetricSpec],
+             config_overrides: dict[str, Any] | None = None, force: bool = False,
+             show_progress: bool = True, pairs: list[str] | None = None) -> EvalOutcome:
+    """Run ``spec`` on ``split`` (all pairs, or ``pairs``), then score with ``metrics``.
+
+    Resumes a previous run with the same method config and split sha256; refuses to
     mix runs that differ (``force=True`` discards the old one).
     """
     from tqdm.auto import tqdm
 
-    from .splits import verify_split
-
-    verify_split(split.root)  # damaged ground truth is refused before anything runs (docs/datasets.md)
     config = spec.make_config(config_overrides)
     config_dict = json.loads(json.dumps(spec.config_dict(config)))  # as run.json holds it (tuples are lists)
     try:  # a bad value is refused here, once, before anything is written (not as a failure of every pair)

@@ -260,3 +260,29 @@ def test_verify_command_checks_a_run_folder(tiny_split, tiny_split_dir, tmp_path
     text = capsys.readouterr().out
     assert "square-disc: 1 file(s) missing or changed: ring-00/001.png" in text and "disc-square: ok" in text
     assert main(["verify", str(tiny_split_dir)]) == 0
+
+
+def test_a_second_writer_of_the_same_run_folder_is_refused(tiny_split, tmp_path):
+    import subprocess
+    import sys
+    import time as _time
+
+    from texmorph.runner import run_dir
+
+    root = run_dir(tmp_path, SPEC.id, tiny_split.id)
+    holder = subprocess.Popen([sys.executable, "-c", (
+        "import fcntl, os, sys, time\n"
+        f"os.makedirs({str(root)!r}, exist_ok=True)\n"
+        f"f = open({str(root / '.lock')!r}, 'a+'); fcntl.flock(f, fcntl.LOCK_EX)\n"
+        "f.seek(0); f.truncate(); f.write(f'pid {os.getpid()} since now'); f.flush()\n"
+        "print('locked', flush=True); time.sleep(60)\n")], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        with pytest.raises(TexmorphError, match=rf"being written by another `texmorph eval` \(pid {holder.pid} since"):
+            evaluate(SPEC, tiny_split, tmp_path, metrics(), show_progress=False)
+    finally:
+        holder.kill()
+        holder.wait()
+    _time.sleep(0.1)
+    out = evaluate(SPEC, tiny_split, tmp_path, metrics(), show_progress=False)  # the lock died with its holder
+    assert not out.failed
