@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 from typing import Any, Sequence
@@ -16,6 +17,8 @@ from . import __version__
 from .errors import TexmorphError
 
 EXIT_OK, EXIT_PAIR_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+#: texmorph itself failed (a bug): one line on stderr, the traceback in a crash log
+EXIT_INTERNAL = 3
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -634,6 +637,34 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"\ntexmorph {args.command}: interrupted; finished work is kept, re-run the same command to resume",
               file=sys.stderr)
         return 130
+    except Exception as e:  # a bug of texmorph (or of a plugin): not a failed pair, not bad input
+        log = _crash_log(args, argv)
+        print(f"texmorph {args.command}: internal error: {type(e).__name__}: {e}\n"
+              f"  the traceback is in {log}; please report it with that file", file=sys.stderr)
+        return EXIT_INTERNAL
+
+
+def _crash_log(args: argparse.Namespace, argv: Sequence[str]) -> str:
+    """Write the current exception's traceback to a crash log; returns its path."""
+    import tempfile
+    import time
+    import traceback
+
+    from . import __version__
+
+    text = (f"texmorph {__version__}, {time.strftime('%Y-%m-%d %H:%M:%S')}\n$ texmorph {' '.join(argv)}\n\n"
+            + traceback.format_exc())
+    for folder in (Path(getattr(args, "data_dir", None) or os.environ.get("TEXMORPH_HOME", "~/.cache/texmorph"))
+                   .expanduser() / "logs", Path(tempfile.gettempdir())):
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            path = folder / f"crash-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}.txt"
+            path.write_text(text)
+            return str(path)
+        except OSError:
+            continue
+    sys.stderr.write(text)
+    return "(could not be written; printed above)"
 
 
 if __name__ == "__main__":

@@ -133,3 +133,21 @@ def test_flow_morph_reproduces_the_endpoints_and_moves_the_silhouette(test_split
     semi = lambda img: float(((img[..., 3] > 0.1) & (img[..., 3] < 0.9)).mean())  # noqa: E731
     assert semi(mid) < semi(fade)
     assert np.array_equal(morph.render(cam, 0.5), mid)  # deterministic
+
+
+def test_an_internal_error_has_its_own_exit_code_and_a_crash_log(tmp_path, monkeypatch, capsys):
+    import re
+
+    from texmorph import cli
+
+    def boom(args):
+        raise RuntimeError("boom in a command")
+
+    monkeypatch.setenv("TEXMORPH_HOME", str(tmp_path))
+    monkeypatch.setitem(cli.COMMANDS, "ls", boom)
+    assert cli.main(["ls", "methods"]) == cli.EXIT_INTERNAL == 3
+    err = capsys.readouterr().err
+    assert "texmorph ls: internal error: RuntimeError: boom in a command" in err and len(err.splitlines()) == 2
+    log = re.search(r"the traceback is in (\S+);", err).group(1)
+    text = open(log).read()
+    assert "$ texmorph ls methods" in text and "Traceback" in text and "boom in a command" in text
