@@ -138,9 +138,33 @@ def _finish(tmp: Path, dest: Path, expected_id: str, version: str) -> None:
     os.replace(tmp, dest)
 
 
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_stale_partials(dest: Path) -> list[Path]:
+    """Remove the partial build folders ``.<name>.<pid>.*`` of ``dest`` whose build process is
+    gone (a build killed with SIGKILL leaves one); returns what was removed."""
+    removed = []
+    for p in Path(dest).parent.glob(f".{Path(dest).name}.*"):
+        parts = p.name.split(".")
+        pid = parts[2] if len(parts) > 3 else ""
+        if p.is_dir() and pid.isdigit() and not _pid_alive(int(pid)):
+            shutil.rmtree(p, ignore_errors=True)
+            removed.append(p)
+    return removed
+
+
 def _build_into(dest: Path, expected_id: str, version: str, run: Callable[[Path], None]) -> Path:
     dest.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}.", dir=dest.parent))
+    remove_stale_partials(dest)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}.{os.getpid()}.", dir=dest.parent))
     try:
         from .imageio import follow_umask
 

@@ -155,3 +155,22 @@ def test_view_pairs_are_loaded_and_checked(tiny_split_dir, tmp_path, pairs, matc
     else:
         with pytest.raises(TexmorphError, match=match):
             Split.load(root)
+
+
+def test_partial_builds_of_dead_processes_are_removed(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    from texmorph.splits import remove_stale_partials
+
+    dest = tmp_path / "splits" / "mini-v3"
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                          text=True).stdout.strip()
+    stale = tmp_path / "splits" / f".mini-v3.{dead}.abc123"
+    live = tmp_path / "splits" / f".mini-v3.{os.getpid()}.def456"
+    other = tmp_path / "splits" / f".mini-yaw-v2.{dead}.x"
+    for p in (stale, live, other):
+        p.mkdir(parents=True)
+    assert remove_stale_partials(dest) == [stale]
+    assert not stale.exists() and live.exists() and other.exists()
