@@ -117,7 +117,10 @@ def main() -> None:
     print(f"  {'sum':<44} {view_total * 1e3:8.1f} ms")
     print("  (intermediates shared through ViewData.memo, e.g. the SSIM table, are charged to the family that "
           "runs first)")
-    print(f"\ntsed (pair scope, {len(pair.view_pairs)} view pairs x {len(split.times) - 2} intermediate frames): "
+    from texmorph_metrics.consistency import checked_frames
+
+    print(f"\ntsed (pair scope, {len(pair.view_pairs)} view pairs x {len(checked_frames(np.asarray(split.times)))} "
+          f"checked frames): "
           f"{np.median(tsed_times):.2f} s")
     print(f"\nper pair ({len(cams)} views, score_pair as eval/score run it, median of {args.repeats}):")
     for label in ("2026-12-15 path", "today's path"):

@@ -112,6 +112,9 @@ def main() -> None:
                   f"matches {v['tsed_matches']:.0f}  ({time.perf_counter() - t0:.2f} s)", flush=True)
         for spec in args.runs:
             name, pred = spec.split("=", 1)
+            if not (Path(pred) / pair.id).is_dir():
+                print(f"{pair.id:14s} {name:10s} (not in {pred}: skipped)")
+                continue
 
             def frames(i, c, pred=Path(pred)):
                 return np.stack([read_rgba(pred / pair.id / c / frame_name(k)) for k in range(split.K)])
@@ -126,9 +129,9 @@ def main() -> None:
                 rows.setdefault(label, []).append(v)
                 print(f"{pair.id:14s} {label:10s} tsed {v['tsed']:.3f}  median SED {v['tsed_sed']:.2f} px  "
                       f"matches {v['tsed_matches']:.0f}", flush=True)
-    print(f"\nmean over the {len(split.pairs)} pairs of {split.id} v{split.version}:")
+    print(f"\nmean over the pairs of {split.id} v{split.version} (of {len(split.pairs)}) each row has:")
     for kind, vals in rows.items():
-        print(f"  {kind:10s} tsed {np.mean([v['tsed'] for v in vals]):.3f}  "
+        print(f"  {kind:10s} ({len(vals)} pairs) tsed {np.mean([v['tsed'] for v in vals]):.3f}  "
               f"median SED {np.mean([v['tsed_sed'] for v in vals]):.2f} px  "
               f"matches {np.mean([v['tsed_matches'] for v in vals]):.0f}")
 
