@@ -330,6 +330,11 @@ def cmd_build(args: argparse.Namespace) -> int:
     print(f"split {split.id!r} v{split.version}: {len(split.pairs)} pairs at "
           f"{split.resolution[0]}x{split.resolution[1]}, K={split.K}, sha256 {split.sha256}\n  {root}  "
           f"({time.perf_counter() - t0:.1f} s)")
+    failed = split.meta.get("failed_entries") or []
+    if failed:  # in full, not only as a fragment of the progress bar
+        print(f"{len(failed)} pair(s) of the pairs file were not built:", file=sys.stderr)
+        for f in failed:
+            print(f"  {f.get('pair')}: {f.get('error')}", file=sys.stderr)
     return EXIT_OK
 
 

@@ -134,3 +134,17 @@ def test_exr_and_normal_maps(tmp_path):
     nrm = np.asarray(Image.open(root / "aa" / "source" / frame["normal_file_path"]), dtype=float)
     n = nrm[fg] / 127.5 - 1
     assert np.allclose(np.linalg.norm(n, axis=1), 1, atol=0.03) and (nrm[png[..., 3] == 0] == 0).all()
+
+
+def test_build_prints_each_pair_it_could_not_build_in_full(tmp_path):
+    from texmorph_testing import texmorph_cli
+
+    f = tmp_path / "pairs.yaml"
+    f.write_text(TINY + "pairs:\n  - {id: good, source: {procedural: apple}, target: {procedural: pear}}\n"
+                        "  - {id: missing, source: {procedural: apple}, target: {gso: no/such/folder}}\n")
+    r = texmorph_cli("build", "--pairs", str(f), "--name", "mine", "--data-dir", str(tmp_path / "data"),
+                     "--set", "spp=1", "--no-progress")
+    assert r.returncode == 0, r.stderr
+    assert "1 pair(s) of the pairs file were not built:" in r.stderr
+    line = next(ln for ln in r.stderr.splitlines() if ln.startswith("  missing: "))
+    assert "pairs[1].target" in line and "does not exist" in line
