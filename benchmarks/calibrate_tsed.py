@@ -33,13 +33,11 @@ from texmorph.metric import PairData, ViewData
 from texmorph.splits import load_split
 from texmorph.validate import frame_name
 from texmorph_metrics.consistency import tsed
+from texmorph_methods.image_pair import premultiplied_blend
 
 
 def blend(ga: np.ndarray, gb: np.ndarray, t: float) -> np.ndarray:
-    pa, pb = ga[..., :3] * ga[..., 3:], gb[..., :3] * gb[..., 3:]
-    alpha = (1 - t) * ga[..., 3:] + t * gb[..., 3:]
-    rgb = np.where(alpha > 0, ((1 - t) * pa + t * pb) / np.maximum(alpha, 1e-8), 0.0)
-    return np.concatenate([rgb, alpha], -1).astype(np.float32)
+    return premultiplied_blend(ga, gb, t).astype(np.float32)  # the cross-fade baseline's own blend
 
 
 def smooth_warp(img: np.ndarray, rng: np.random.Generator, amp_px: float, grid: int = 4) -> np.ndarray:

@@ -14,7 +14,7 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
@@ -74,22 +74,20 @@ def check_method(spec: MethodSpec, split: Split, pair_id: str | None = None,
     times = sorted({0.0, 0.37, 0.5, 1.0})
     inputs = MethodInputs.for_pair(spec, pair, split.resolution, split.background, tuple(times))
     t0 = time.perf_counter()
-    work_dir = tempfile.TemporaryDirectory()
-    work = Path(work_dir.name)
-    try:
-        impl.prepare(inputs, work, lambda *a: None)
-    except Exception as e:
-        add(f"prepare on pair {pair.id}", False, f"{type(e).__name__}: {e}")
-        work_dir.cleanup()
-        return checks
-    add(f"prepare on pair {pair.id}", True, f"{time.perf_counter() - t0:.1f} s")
-    try:
-        return _after_prepare(checks, add, spec, impl, pair, split, times)
-    finally:
-        work_dir.cleanup()  # after rendering: a method may keep what it computed under its workdir
+    # the workdir lives until the frames are checked: a method may keep what it computed there
+    with tempfile.TemporaryDirectory() as work:
+        try:
+            impl.prepare(inputs, Path(work), lambda *a: None)
+        except Exception as e:
+            add(f"prepare on pair {pair.id}", False, f"{type(e).__name__}: {e}")
+            return checks
+        add(f"prepare on pair {pair.id}", True, f"{time.perf_counter() - t0:.1f} s")
+        return _check_rendering(checks, add, spec, impl, pair, split, times)
 
 
-def _after_prepare(checks, add, spec, impl, pair, split, times) -> list:
+def _check_rendering(checks: list[Check], add: Callable[..., bool], spec: MethodSpec, impl: Any, pair: Any,
+                     split: Split, times: list[float]) -> list[Check]:
+    """The checks of a prepared method's frames (``check_method`` after ``prepare``)."""
     frames: dict[tuple[str, float], np.ndarray] = {}
     try:
         for cid, cam in pair.cameras.items():

@@ -269,8 +269,7 @@ class ExternalMethod:
         inp = self._inputs
         if inp is None:
             raise TexmorphError(f"method {self.spec.id!r}: render before prepare")
-        cid = camera.id if camera.id in inp.cameras else next(
-            (c for c, cam in inp.cameras.items() if cam == camera.with_id(c)), "")
+        cid = inp.camera_id(camera)
         if not cid:
             raise TexmorphError(f"method {self.spec.id!r} is an external program: it renders at the evaluation "
                                 f"cameras {sorted(inp.cameras)}, got camera {camera.id or '(no id)'!r}")

@@ -174,6 +174,13 @@ class MethodInputs:
             times=tuple(float(t) for t in times),
         )
 
+    def camera_id(self, camera: Camera) -> str:
+        """The id of the evaluation camera ``camera`` is: its own id when that is one of
+        ``cameras``, else the id of an evaluation camera equal to it; "" when it is none."""
+        if camera.id in self.cameras:
+            return camera.id
+        return next((c for c, cam in self.cameras.items() if cam == camera.with_id(c)), "")
+
 
 @runtime_checkable
 class Method(Protocol):

@@ -255,11 +255,7 @@ class _RunLock:
 def _evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[MetricSpec],
              config_overrides: dict[str, Any] | None = None, force: bool = False,
              show_progress: bool = True, pairs: list[str] | None = None) -> EvalOutcome:
-    """Run ``spec`` on ``split`` (all pairs, or ``pairs``), then score with ``metrics``.
-
-    Resumes a previous run with the same method config and split sha256; refuses to
-    mix runs that differ (``force=True`` discards the old one).
-    """
+    """:func:`evaluate` once the split is verified and the run folder locked."""
     from tqdm.auto import tqdm
 
     config = spec.make_config(config_overrides)

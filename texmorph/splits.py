@@ -20,7 +20,7 @@ import shutil
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Mapping
 
 from .errors import TexmorphError, UnknownIdError, check_id
 from .types import Split
@@ -74,47 +74,54 @@ def _file_sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def hash_split_folder(root: Path) -> str:
-    """sha256 over every file (relative path + content hash) and split.json minus its sha256."""
+def _hashed_files(root: Path) -> list[Path]:
+    """The files a split's sha256 covers, in hashing order."""
+    return [p for p in sorted(Path(root).rglob("*"))
+            if p.is_file() and p.relative_to(root).as_posix() not in HASH_EXCLUDE and not p.name.startswith(".")]
+
+
+def _file_digests(root: Path) -> dict[str, str]:
+    """``{relative path: sha256}`` of the hashed files of ``root``, in hashing order."""
+    root = Path(root)
+    return {p.relative_to(root).as_posix(): _file_sha256(p) for p in _hashed_files(root)}
+
+
+def hash_split_folder(root: Path, digests: Mapping[str, str] | None = None) -> str:
+    """sha256 over every file (relative path + content hash) and split.json minus its sha256.
+
+    ``digests``: the files' hashes as :func:`_file_digests` gives them, when already computed."""
     root = Path(root)
     h = hashlib.sha256()
-    for p in sorted(root.rglob("*")):
-        rel = p.relative_to(root).as_posix()
-        if p.is_file() and rel not in HASH_EXCLUDE and not p.name.startswith("."):
-            h.update(f"{rel}\0{_file_sha256(p)}\n".encode())
+    for rel, digest in (_file_digests(root) if digests is None else digests).items():
+        h.update(f"{rel}\0{digest}\n".encode())
     manifest = json.loads((root / "split.json").read_text())
     manifest.pop("sha256", None)
     h.update(json.dumps(manifest, sort_keys=True, separators=(",", ":")).encode())
     return h.hexdigest()
 
 
-def _hashed_files(root: Path) -> list[Path]:
-    return [p for p in sorted(Path(root).rglob("*"))
-            if p.is_file() and p.relative_to(root).as_posix() not in HASH_EXCLUDE and not p.name.startswith(".")]
-
-
-def write_files_manifest(root: Path) -> Path:
+def write_files_manifest(root: Path, digests: Mapping[str, str] | None = None) -> Path:
     """Write ``files.sha256`` (one ``<sha256>  <path>`` line per hashed file) into ``root``."""
     root = Path(root)
-    lines = [f"{_file_sha256(p)}  {p.relative_to(root).as_posix()}" for p in _hashed_files(root)]
+    lines = [f"{d}  {rel}" for rel, d in (_file_digests(root) if digests is None else digests).items()]
     path = root / FILES_MANIFEST
     path.write_text("\n".join(lines) + "\n")
     return path
 
 
-def damaged_files(root: Path) -> dict[str, list[str]]:
+def damaged_files(root: Path, digests: Mapping[str, str] | None = None) -> dict[str, list[str]]:
     """Files of ``root`` that differ from its ``files.sha256``: ``{"missing": [...], "changed":
     [...], "extra": [...]}`` (empty lists when it matches). Sizes are not recorded, so every
-    file is hashed (``mini`` 0.1 s, ``full`` about 2 s on 2 cores)."""
+    file is hashed (``mini`` 0.1 s, ``full`` about 2 s on 2 cores), unless ``digests`` gives them."""
     root = Path(root)
     want: dict[str, str] = {}
     for line in (root / FILES_MANIFEST).read_text().splitlines():
         if line.strip():
             digest, rel = line.split("  ", 1)
             want[rel] = digest
-    have = {p.relative_to(root).as_posix(): p for p in _hashed_files(root)}
+    have = _file_digests(root) if digests is None else digests
     return {"missing": sorted(set(want) - set(have)),
-            "changed": sorted(r for r in set(want) & set(have) if _file_sha256(have[r]) != want[r]),
+            "changed": sorted(r for r in set(want) & set(have) if have[r] != want[r]),
             "extra": sorted(set(have) - set(want))}
 
 
@@ -129,9 +136,10 @@ def _finish(tmp: Path, dest: Path, expected_id: str, version: str) -> None:
     manifest["version"] = version
     manifest.pop("sha256", None)
     manifest_path.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
-    manifest["sha256"] = hash_split_folder(tmp)
+    digests = _file_digests(tmp)  # every file hashed once, for the sha256 and for files.sha256
+    manifest["sha256"] = hash_split_folder(tmp, digests)
     manifest_path.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
-    write_files_manifest(tmp)
+    write_files_manifest(tmp, digests)
     Split.load(tmp)  # refuse to install a split we cannot read back
     if dest.exists():
         shutil.rmtree(dest)
@@ -236,12 +244,13 @@ def verify_split(root: Path) -> str:
     except (OSError, ValueError) as e:
         raise TexmorphError(f"split folder {root}: split.json cannot be read ({type(e).__name__}: {e}); "
                             f"rebuild it with `{repair_command(root)}`") from None
-    actual = hash_split_folder(root)
+    digests = _file_digests(root)
+    actual = hash_split_folder(root, digests)
     if manifest.get("sha256") == actual:
         return actual
     detail = ""
     if (root / FILES_MANIFEST).is_file():
-        bad = damaged_files(root)
+        bad = damaged_files(root, digests)
         parts = [f"{k} {len(v)}: {', '.join(v[:5])}{' ...' if len(v) > 5 else ''}" for k, v in bad.items() if v]
         detail = ("; " + "; ".join(parts)) if parts else "; every file matches files.sha256, so split.json changed"
     raise TexmorphError(

@@ -41,7 +41,7 @@ class _EndpointMethod:
     def __init__(self, spec: MethodSpec, config: Any):
         self.spec, self.config = spec, config
         self._ends: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-        self._cams: dict[str, Camera] = {}
+        self._inputs: MethodInputs | None = None
 
     def prepare(self, inputs: MethodInputs, workdir: Path, progress: Any) -> None:
         if not inputs.endpoints:
@@ -49,12 +49,10 @@ class _EndpointMethod:
         # float64, so that blending and the final rounding to 8 bits happen at full precision
         self._ends = {cid: (read_rgba(pa, dtype=np.float64), read_rgba(pb, dtype=np.float64))
                       for cid, (pa, pb) in inputs.endpoints.items()}
-        self._cams = dict(inputs.cameras)
+        self._inputs = inputs
 
     def endpoints(self, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
-        cid = camera.id
-        if cid not in self._ends:
-            cid = next((c for c, cam in self._cams.items() if cam == camera.with_id(c)), "")
+        cid = self._inputs.camera_id(camera) if self._inputs is not None else ""
         if cid not in self._ends:
             raise TexmorphError(
                 f"method {self.spec.id!r} is image-pair: it can only render at the evaluation cameras "

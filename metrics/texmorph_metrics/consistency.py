@@ -30,7 +30,6 @@ Also returned: ``tsed_sed``, the median SED over all matches of all intermediate
 
 from __future__ import annotations
 
-import os
 import threading
 from typing import Any
 
@@ -177,19 +176,18 @@ def sift_matches(gray1: np.ndarray, gray2: np.ndarray) -> tuple[np.ndarray, np.n
     return _match(_features(gray1, sift), _features(gray2, sift))
 
 
-def _workers() -> int:
-    return max(1, min(4, os.cpu_count() or 1))
-
-
 def tsed_frame_pairs(gray1: np.ndarray, gray2: np.ndarray, F: np.ndarray, alpha1: np.ndarray | None = None,
                      alpha2: np.ndarray | None = None) -> list[tuple[int, float, np.ndarray]]:
     """Per frame k of two views ``[N, H, W]`` uint8 (and their alphas ``[N, H, W]``, which only
     bound where features are looked for): (matches, median SED or inf, SEDs ``[M]``).
 
-    The SIFT extractions run in a small thread pool (OpenCV releases the GIL; each thread has
-    its own detector); the result does not depend on the order they finish in.
+    The SIFT extractions run in the scorer's thread pool size (``TEXMORPH_SCORE_THREADS``;
+    OpenCV releases the GIL; each thread has its own detector); the result does not depend on
+    the order they finish in.
     """
     from concurrent.futures import ThreadPoolExecutor
+
+    from texmorph.scoring import score_threads
 
     local = threading.local()
 
@@ -201,7 +199,7 @@ def tsed_frame_pairs(gray1: np.ndarray, gray2: np.ndarray, F: np.ndarray, alpha1
     n = len(gray1)
     jobs = [(gray1[k], None if alpha1 is None else alpha1[k]) for k in range(n)] + \
            [(gray2[k], None if alpha2 is None else alpha2[k]) for k in range(n)]
-    with ThreadPoolExecutor(_workers()) as ex:
+    with ThreadPoolExecutor(score_threads()) as ex:
         fs = list(ex.map(feats, jobs))
     out = []
     for k in range(n):
