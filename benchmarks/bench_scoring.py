@@ -5,10 +5,11 @@ Runs the cross-fade on the first pair (into a temporary folder), then times:
   * each metric family on one view (fresh ViewData each repeat, so nothing is cached),
   * the pair-scope 3D-consistency metric (tsed) on the pair,
   * the whole per-pair scoring (texmorph.scoring.score_pair), as `eval` and `score` run it,
-    with every default metric, twice in the same run: the path of 2026-12-15 (views one
-    after the other, CIELAB through colour-science's calls: TEXMORPH_SCORE_THREADS=1 and
-    ``srgb_to_lab_reference``) and today's (views in threads, vectorised CIELAB), checking
-    that every value agrees to 1e-6 relative;
+    with every default metric, twice in the same run: the path of 2026-12-15 (``old_path``:
+    views one after the other, CIELAB of every pixel through colour-science's calls,
+    OpenCV's brute-force matcher in tsed) and today's (views in threads with one-thread
+    libraries, vectorised CIELAB of the covered pixels, one distance matrix per match),
+    checking that every value agrees to 1e-6 relative;
 and prints the share of the pair's time spent decoding PNGs.
 
     .venv/bin/python benchmarks/bench_scoring.py [--split mini] [--repeats 3]
@@ -17,11 +18,13 @@ and prints the share of the pair's time spent decoding PNGs.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import tempfile
 import time
 from collections import defaultdict
 from pathlib import Path
+from typing import Iterator
 
 import numpy as np
 
@@ -30,6 +33,47 @@ from texmorph.registry import registry
 from texmorph.runner import evaluate
 from texmorph.scoring import load_view, pair_data, score_pair
 from texmorph.splits import data_dir, load_split
+
+
+OLD, NEW = "path of 2026-12-15", "today's path"
+PATHS = (OLD, NEW)
+
+
+@contextlib.contextmanager
+def old_path() -> Iterator[None]:
+    """The scoring path as it was on 2026-12-15, emulated on today's code: views one after
+    the other (``TEXMORPH_SCORE_THREADS=1``), CIELAB of every pixel through colour-science's
+    own calls, and tsed's matches from OpenCV's brute-force matcher (two runs per frame
+    pair). Everything else (the metrics' formulas) is shared, so the values must agree."""
+    import texmorph_metrics._common as common
+    import texmorph_metrics.consistency as consistency
+
+    def lab_every_pixel(view):
+        def compute():
+            ends = [g for g in (view.ga_rgb, view.gb_rgb) if g is not None]
+            lab = common.srgb_to_lab_reference(np.concatenate([view.frames_rgb] + [g[None] for g in ends]))
+            rest = iter(lab[view.K:])
+            lab_a = next(rest) if view.ga_rgb is not None else None
+            lab_b = next(rest) if view.gb_rgb is not None else None
+            return lab[:view.K], lab_a, lab_b
+        return view.memo("texmorph_metrics.lab", compute)
+
+    saved = (common.lab_images, consistency._match, os.environ.get("TEXMORPH_SCORE_THREADS"))
+    import texmorph_metrics.colour as colour_mod
+    import texmorph_metrics.fidelity as fidelity_mod
+
+    os.environ["TEXMORPH_SCORE_THREADS"] = "1"
+    colour_mod.lab_images = fidelity_mod.lab_images = lab_every_pixel
+    consistency._match = consistency._match_reference
+    try:
+        yield
+    finally:
+        colour_mod.lab_images = fidelity_mod.lab_images = saved[0]
+        consistency._match = saved[1]
+        if saved[2] is None:
+            os.environ.pop("TEXMORPH_SCORE_THREADS", None)
+        else:
+            os.environ["TEXMORPH_SCORE_THREADS"] = saved[2]
 
 
 def main() -> None:
@@ -76,31 +120,22 @@ def main() -> None:
             tsed_spec.load()(pdata)
             tsed_times.append(time.perf_counter() - t0)
 
-        import texmorph_metrics._common as common
-
-        fast_lab = common.srgb_to_lab
+        timings: dict[tuple[str, bool], list[float]] = defaultdict(list)
+        values: dict[tuple[str, bool], dict[str, float]] = {}
         full = [s for s in registry.metric_specs() if s.scope == "view" or s.id.startswith("tsed")]
-        timings: dict[str, list[float]] = defaultdict(list)
-        values: dict[str, dict[str, float]] = {}
         for _ in range(args.repeats):
-            for label, threads, lab in (("2026-12-15 path", "1", common.srgb_to_lab_reference),
-                                        ("today's path", "", fast_lab)):
-                os.environ["TEXMORPH_SCORE_THREADS"] = threads
-                common.srgb_to_lab = lab
-                try:
+            for label in PATHS:
+                with old_path() if label == OLD else contextlib.nullcontext():
                     for only_view in (True, False):
                         ss = [s for s in full if s.scope == "view"] if only_view else full
                         t0 = time.perf_counter()
                         vals = score_pair(pred, split, pair, ss, split.background)
                         timings[(label, only_view)].append(time.perf_counter() - t0)
                         values[(label, only_view)] = vals
-                finally:
-                    common.srgb_to_lab = fast_lab
-                    os.environ.pop("TEXMORPH_SCORE_THREADS", None)
-        old, new = values[("2026-12-15 path", False)], values[("today's path", False)]
-        worst = max(abs(new[k] - old[k]) / max(abs(old[k]), 1e-12) for k in old)
+        old, new = values[(OLD, False)], values[(NEW, False)]
         assert set(old) == set(new), (sorted(old), sorted(new))
-        pair_times = timings[("today's path", True)]
+        worst = max(abs(new[k] - old[k]) / max(abs(old[k]), 1e-12) for k in old)
+        pair_times = timings[(NEW, True)]
 
     view_decode = float(np.median(decode))
     fam = {c: float(np.median(ts)) for c, ts in per_family.items()}
@@ -123,13 +158,15 @@ def main() -> None:
           f"checked frames): "
           f"{np.median(tsed_times):.2f} s")
     print(f"\nper pair ({len(cams)} views, score_pair as eval/score run it, median of {args.repeats}):")
-    for label in ("2026-12-15 path", "today's path"):
+    for label in PATHS:
         v_only, every = np.median(timings[(label, True)]), np.median(timings[(label, False)])
-        print(f"  {label:<16} view metrics {v_only:6.2f} s   all metrics with tsed {every:6.2f} s")
-    o, n = np.median(timings[("2026-12-15 path", True)]), np.median(timings[("today's path", True)])
-    n_all = float(np.median(timings[("today's path", False)]))
+        print(f"  {label:<24} view metrics {v_only:6.2f} s   all metrics with tsed {every:6.2f} s")
+    o, n = np.median(timings[(OLD, True)]), np.median(timings[(NEW, True)])
+    o_all, n_all = float(np.median(timings[(OLD, False)])), float(np.median(timings[(NEW, False)]))
     print(f"  view metrics: today's path takes {n / o:.2f} of the old path's time ({o / n:.1f}x faster); "
           f"tsed adds {n_all / n - 1:+.0%} to today's view metrics")
+    print(f"  all metrics with tsed: today's path takes {n_all / o_all:.2f} of the old path's time "
+          f"({o_all / n_all:.1f}x faster), {n_all / o:.2f} of the old path's view metrics alone")
     print(f"  largest relative difference of any value between the two paths: {worst:.2e} (bar 1e-6)")
     print(f"  PNG decoding share of today's view metrics: {100 * view_decode * len(cams) / pair_total:.1f} %")
     n_pairs = len(split.pairs)

@@ -7,13 +7,14 @@ function once. Shared intermediates are computed once per view (``ViewData.memo`
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import math
 import traceback
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterable, Mapping
+from typing import Any, Callable, Iterable, Iterator, Mapping
 
 import numpy as np
 
@@ -92,6 +93,28 @@ def score_threads() -> int:
     return max(1, min(4, os.cpu_count() or 1))
 
 
+@contextlib.contextmanager
+def library_threads(n: int) -> Iterator[None]:
+    """Within the block, the BLAS of NumPy and OpenCV's own pool use ``n`` threads each
+    (restored after it).
+
+    The scorer parallelises over views (and tsed over frames) with its own threads; their
+    NumPy products and OpenCV calls must not each start a pool of their own as well: on
+    the 2-core machine, OpenBLAS's spinning workers made a descriptor product 5x slower
+    when the scorer's two threads ran beside them.
+    """
+    import cv2
+    from threadpoolctl import threadpool_limits
+
+    before = cv2.getNumThreads()
+    cv2.setNumThreads(n)
+    try:
+        with threadpool_limits(limits=n):
+            yield
+    finally:
+        cv2.setNumThreads(before)
+
+
 def score_pair(pred_dir: Path, split: Split, pair: Pair, specs: list[MetricSpec],
                frame_background: tuple[float, float, float] | None = None,
                cost: PairCost | None = None) -> dict[str, float]:
@@ -127,7 +150,7 @@ def score_pair(pred_dir: Path, split: Split, pair: Pair, specs: list[MetricSpec]
         # views are independent; NumPy and OpenCV release the GIL in their heavy calls
         from concurrent.futures import ThreadPoolExecutor
 
-        with ThreadPoolExecutor(min(workers, len(cams))) as ex:
+        with ThreadPoolExecutor(min(workers, len(cams))) as ex, library_threads(1):
             done = list(ex.map(one_view, cams))  # in camera order, whatever order they finish in
     else:
         done = [one_view(c) for c in cams]

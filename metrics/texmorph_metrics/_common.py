@@ -130,11 +130,18 @@ def lab_images(view: ViewData) -> tuple[np.ndarray, np.ndarray | None, np.ndarra
     """CIELAB of the composited frames ``[K, H, W, 3]``, of GA ``[H, W, 3]`` and GB ``[H, W, 3]``
     (None for an endpoint the view does not have).
 
-    One colour-science call on all K + 2 images (its per-call overhead dominates at small sizes).
+    One conversion of all K + 2 images, of their covered pixels only: where alpha is 0 the
+    composited image is the background colour exactly, whose CIELAB is converted once
+    (the renders are 60-80 % background, so this is 2-4x less work; ``srgb_to_lab`` is
+    elementwise, so the values are those of converting every pixel).
     """
     def compute() -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
-        ends = [g for g in (view.ga_rgb, view.gb_rgb) if g is not None]
-        lab = srgb_to_lab(np.concatenate([view.frames_rgb] + [g[None] for g in ends]))
+        ends = [(g, rgb) for g, rgb in ((view.ga, view.ga_rgb), (view.gb, view.gb_rgb)) if g is not None]
+        rgb = np.concatenate([view.frames_rgb] + [e[1][None] for e in ends])
+        covered = np.concatenate([view.frames[..., 3]] + [e[0][None, ..., 3] for e in ends]) != 0
+        lab = np.empty_like(rgb)
+        lab[...] = srgb_to_lab(np.asarray(view.background, dtype=np.float64))
+        lab[covered] = srgb_to_lab(rgb[covered])
         rest = iter(lab[view.K:])
         lab_a = next(rest) if view.ga_rgb is not None else None
         lab_b = next(rest) if view.gb_rgb is not None else None

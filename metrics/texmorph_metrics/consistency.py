@@ -152,7 +152,40 @@ def _features(gray: np.ndarray, sift: Any, alpha: np.ndarray | None = None) -> t
 
 def _match(f1: tuple[np.ndarray, np.ndarray | None], f2: tuple[np.ndarray, np.ndarray | None]
            ) -> tuple[np.ndarray, np.ndarray]:
-    """Mutual ratio-test matches between two feature sets: points ``[M, 2]``, ``[M, 2]``."""
+    """Mutual ratio-test matches between two feature sets: points ``[M, 2]``, ``[M, 2]``.
+
+    The same matches as :func:`_match_reference` (OpenCV's exact matcher), from one distance
+    matrix instead of two matcher runs: OpenCV's SIFT descriptors are integer-valued, so
+    the squared L2 distances are exact integers in float32 whatever the summation order,
+    and their square roots are the distances OpenCV compares (IEEE square roots
+    are correctly rounded). Ties keep the lower index, as OpenCV does.
+    """
+    (p1, d1), (p2, d2) = f1, f2
+    empty = np.zeros((0, 2))
+    if d1 is None or d2 is None or len(p1) < 2 or len(p2) < 2:
+        return empty, empty
+    a, b = np.asarray(d1, dtype=np.float32), np.asarray(d2, dtype=np.float32)
+    if not (np.array_equal(a, np.rint(a)) and np.array_equal(b, np.rint(b))):
+        return _match_reference(f1, f2)  # not OpenCV SIFT's integer descriptors: no exactness argument
+    # squared distances: integers below 2^24 (descriptors are scaled to norm 512), exact in float32
+    sq = np.maximum((a * a).sum(1)[:, None] + (b * b).sum(1)[None, :] - 2.0 * (a @ b.T), 0.0)  # [N1, N2]
+    dist = np.sqrt(sq)
+    rows = np.arange(len(a))
+    first = np.argmin(dist, axis=1)  # best (the lower index on ties)
+    best = dist[rows, first].astype(np.float64)
+    dist[rows, first] = np.inf
+    second = dist[rows, np.argmin(dist, axis=1)].astype(np.float64)
+    dist[rows, first] = best
+    back = np.argmin(dist, axis=0)  # best of image 1 for each feature of image 2 (the lower index on ties)
+    keep = (best < RATIO * second) & (back[first] == rows)
+    if not keep.any():
+        return empty, empty
+    return p1[rows[keep]], p2[first[keep]]
+
+
+def _match_reference(f1: tuple[np.ndarray, np.ndarray | None], f2: tuple[np.ndarray, np.ndarray | None]
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """The readable twin of :func:`_match`: OpenCV's brute-force matcher, twice."""
     import cv2
 
     (p1, d1), (p2, d2) = f1, f2
@@ -187,7 +220,7 @@ def tsed_frame_pairs(gray1: np.ndarray, gray2: np.ndarray, F: np.ndarray, alpha1
     """
     from concurrent.futures import ThreadPoolExecutor
 
-    from texmorph.scoring import score_threads
+    from texmorph.scoring import library_threads, score_threads
 
     local = threading.local()
 
@@ -199,8 +232,12 @@ def tsed_frame_pairs(gray1: np.ndarray, gray2: np.ndarray, F: np.ndarray, alpha1
     n = len(gray1)
     jobs = [(gray1[k], None if alpha1 is None else alpha1[k]) for k in range(n)] + \
            [(gray2[k], None if alpha2 is None else alpha2[k]) for k in range(n)]
-    with ThreadPoolExecutor(score_threads()) as ex:
-        fs = list(ex.map(feats, jobs))
+    workers = score_threads()
+    if workers > 1:
+        with ThreadPoolExecutor(workers) as ex, library_threads(1):
+            fs = list(ex.map(feats, jobs))
+    else:
+        fs = [feats(j) for j in jobs]
     out = []
     for k in range(n):
         p1, p2 = _match(fs[k], fs[n + k])

@@ -87,3 +87,19 @@ def test_min_aggregation_takes_the_worst_camera_and_pair(tiny_split, tmp_path):
     assert after.per_pair[pair.id]["coverage_min"] == 0.0 and after.aggregate["coverage_min"] == 0.0
     assert after.per_pair[tiny_split.pairs[0].id] == before.per_pair[tiny_split.pairs[0].id]
     assert 0.0 < after.aggregate["coverage"] < before.aggregate["coverage"]  # the mean moves, the min says it
+
+
+def test_library_threads_limits_blas_and_opencv_inside_and_restores_them():
+    import cv2
+    from threadpoolctl import threadpool_info
+
+    from texmorph.scoring import library_threads
+
+    cv2.setNumThreads(2)
+    blas_before = [p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"]
+    assert blas_before, threadpool_info()  # NumPy's OpenBLAS is loaded, so the check below is not vacuous
+    with library_threads(1):
+        assert cv2.getNumThreads() == 1
+        assert all(p["num_threads"] == 1 for p in threadpool_info() if p["user_api"] == "blas")
+    assert cv2.getNumThreads() == 2
+    assert [p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"] == blas_before

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from texmorph.errors import TexmorphError
+from texmorph.metric import ViewData
 from texmorph_metrics._common import srgb_to_lab
 from texmorph_metrics.colour import delta_e, flow_matches
 
@@ -138,3 +139,20 @@ def test_fast_lab_equals_colour_science_calls() -> None:
     np.testing.assert_allclose(fast, ref, rtol=1e-10, atol=1e-10)
     stack = rng.random((3, 7, 5, 3))
     np.testing.assert_allclose(srgb_to_lab(stack), srgb_to_lab_reference(stack), rtol=1e-10, atol=1e-10)
+
+
+def test_lab_of_covered_pixels_equals_converting_every_pixel() -> None:
+    # lab_images converts only the pixels with alpha > 0 and fills the rest with the
+    # background's CIELAB; that must equal converting every composited pixel
+    from texmorph_metrics._common import lab_images, srgb_to_lab_reference
+
+    rng = np.random.default_rng(20261218)
+    frames = rng.random((4, 9, 11, 4)).astype(np.float32)
+    frames[..., 3] = np.where(rng.random((4, 9, 11)) < 0.6, 0.0, frames[..., 3])  # 60 % uncovered
+    ga, gb = frames[0].copy(), frames[-1].copy()
+    gb[..., 3] = 0.0  # an endpoint with nothing on it
+    for bg in ((1.0, 1.0, 1.0), (0.0, 0.0, 0.0), (0.2, 0.5, 0.9)):
+        v = ViewData(frames, ga, gb, mv.times(4), background=bg)
+        lab, lab_a, lab_b = lab_images(v)
+        for got, rgb in ((lab, v.frames_rgb), (lab_a, v.ga_rgb), (lab_b, v.gb_rgb)):
+            np.testing.assert_allclose(got, srgb_to_lab_reference(rgb), rtol=1e-10, atol=1e-10)

@@ -158,3 +158,44 @@ def test_ground_truth_is_consistent_and_per_view_warps_are_not(test_split):
     bad = score({c: warped(c, i) for i, c in enumerate(sorted(pair.cameras))})
     assert good["tsed"] == 1.0 and good["tsed_sed"] < 1.0
     assert bad["tsed"] <= 0.7 and bad["tsed_sed"] > 1.5 * good["tsed_sed"]
+
+
+@pytest.mark.slow
+def test_fast_matcher_equals_opencv_brute_force_on_real_renders(test_split):
+    """The one-distance-matrix matcher against its twin (OpenCV's BFMatcher, run both ways):
+    the same matches, in the same order, on every ground-truth view pair of the `test` split
+    and on frames that share few features (A's render at one view, B's at its companion)."""
+    from texmorph.imageio import read_rgba
+    from texmorph_metrics._common import to_gray_u8
+
+    sift = C._sift()
+    compared = 0
+    for pair in test_split.pairs:
+        for a, b in pair.view_pairs:
+            for src_a, src_b in ((pair.gt_source, pair.gt_source), (pair.gt_source, pair.gt_target)):
+                fa, fb = (read_rgba(src[c]) for src, c in ((src_a, a), (src_b, b)))
+                ga, gb = (to_gray_u8((f[..., :3] * f[..., 3:] + (1 - f[..., 3:]))[None])[0] for f in (fa, fb))
+                f1, f2 = C._features(ga, sift, fa[..., 3]), C._features(gb, sift, fb[..., 3])
+                assert f1[1] is not None and np.array_equal(f1[1], np.rint(f1[1]))  # integer-valued descriptors
+                fast, ref = C._match(f1, f2), C._match_reference(f1, f2)
+                np.testing.assert_array_equal(fast[0], ref[0])
+                np.testing.assert_array_equal(fast[1], ref[1])
+                compared += len(ref[0])
+    assert compared > 200
+
+
+def test_fast_matcher_handles_ties_and_tiny_sets_as_opencv_does():
+    # duplicated descriptors make exact ties for the best and for the second best; a set of
+    # one feature has no second best (no match at all, as OpenCV's knnMatch gives one neighbour)
+    rng = np.random.default_rng(3)
+    d1 = np.rint(rng.random((40, 128)) * 60).astype(np.float32)
+    d2 = np.concatenate([d1[:10] + 1, d1[:5] + 1, np.rint(rng.random((20, 128)) * 60)]).astype(np.float32)
+    p1, p2 = rng.random((40, 2)) * 100, rng.random((35, 2)) * 100
+    for f1, f2 in (((p1, d1), (p2, d2)), ((p2, d2), (p1, d1)), ((p1[:1], d1[:1]), (p2, d2))):
+        fast, ref = C._match(f1, f2), C._match_reference(f1, f2)
+        np.testing.assert_array_equal(fast[0], ref[0])
+        np.testing.assert_array_equal(fast[1], ref[1])
+    # features 0-4 of image 1 have two identical candidates: the ratio test rejects them all
+    got = C._match((p1, d1), (p2, d2))[0]
+    assert not any((got == p1[i]).all(axis=1).any() for i in range(5))
+    assert any((got == p1[i]).all(axis=1).any() for i in range(5, 10))
