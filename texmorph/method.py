@@ -93,7 +93,8 @@ class MethodSpec:
         """The method record of predictions.json / results.json, with the installed package
         that provides the implementation and its version (a plugin's own, not texmorph's)."""
         return {"id": self.id, "name": self.name, "version": self.version, "url": self.url,
-                "paper": self.paper, "license": self.license, "package": _package_of(self.implementation),
+                "paper": self.paper, "license": self.license, "inputs": list(self.inputs),
+                "package": _package_of(self.implementation),
                 **({"ablation_of": self.ablation_of} if self.ablation_of else {})}
 
     def build(self, config: Any | None = None) -> "Method":

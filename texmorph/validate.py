@@ -109,6 +109,17 @@ def _check_manifest(root: Path, split: Split, rep: ValidationReport) -> None:
     if not isinstance(method, dict) or not isinstance(method.get("id"), str) or not ID_PATTERN.match(method["id"]):
         rep.errors.append("predictions.json: method.id must be an id matching [a-z0-9][a-z0-9_-]*, got "
                           f"{(method or {}).get('id') if isinstance(method, dict) else method!r}")
+    inputs = method.get("inputs") if isinstance(method, dict) else None
+    if inputs is not None:
+        from .method import INPUTS
+
+        if not isinstance(inputs, list) or not all(isinstance(i, str) and i in INPUTS for i in inputs):
+            rep.errors.append(f"predictions.json: method.inputs must be a list of the inputs the method used, "
+                              f"from {list(INPUTS)}; got {inputs!r}")
+        elif "endpoints" in inputs and m.get("track") != "image-pair":
+            rep.errors.append("predictions.json: method.inputs names 'endpoints' (the ground-truth renders at the "
+                              f"evaluation cameras), which only the image-pair track may use; track is "
+                              f"{m.get('track')!r}")
     bg = m.get("background")
     if bg is not None and not (isinstance(bg, list) and len(bg) == 3 and all(
             isinstance(b, (int, float)) and 0 <= b <= 1 for b in bg)):

@@ -38,11 +38,14 @@ DEFAULT_METRICS = PAPER_METRICS + ("mse_ssim_paper", "delta_e_max", "ei_silhouet
 TRACK_MARKS = {"image-pair": "2D", "multiview": "3D"}
 FLAG_MARK = "‡"  # endpoints not reproduced
 INTERMEDIATE_MARK = "§"  # intermediate frames empty or out of proportion
+MESH_MARK = "†"  # the method was given the ground-truth meshes of A and B (not only images)
+#: inputs that make a row "not from images alone" (texmorph.method.INPUTS)
+MESH_INPUTS = ("source_mesh", "target_mesh")
 
 _ARROWS = {True: "↑", False: "↓", None: ""}
 _LATEX_ARROWS = {True: r"$\uparrow$", False: r"$\downarrow$", None: ""}
 _CSV_FIXED = ("method", "method_name", "method_version", "track", "split", "split_sha256", "pairs_ok",
-              "pairs_total", "pairs_skipped", "endpoint_flag", "intermediate_flag")
+              "pairs_total", "pairs_skipped", "endpoint_flag", "intermediate_flag", "inputs")
 
 
 @dataclass(frozen=True)
@@ -74,6 +77,12 @@ class _Row:
     counts: Mapping[str, int] = field(default_factory=dict)  # metric id -> pairs its value is over
     config: Mapping[str, Any] = field(default_factory=dict)
     config_key: str = ""
+    inputs: tuple[str, ...] = ()  # what the method declares it used (method.inputs); () when undeclared
+
+    @property
+    def uses_meshes(self) -> bool:
+        """Whether the method was given (or declares it used) the ground-truth meshes."""
+        return any(i in MESH_INPUTS for i in self.inputs)
 
     @property
     def flagged(self) -> bool | None:
@@ -93,7 +102,8 @@ class _Row:
 
     @property
     def marks(self) -> str:
-        return (FLAG_MARK if self.flagged else "") + (INTERMEDIATE_MARK if self.intermediate_flagged else "")
+        return (MESH_MARK if self.uses_meshes else "") + (FLAG_MARK if self.flagged else "") + \
+            (INTERMEDIATE_MARK if self.intermediate_flagged else "")
 
     @property
     def partial(self) -> bool:
@@ -181,11 +191,13 @@ def _row(res: Mapping[str, Any], ids: Iterable[str]) -> _Row:
         counts[mid] = sum(1 for p in ok if _number(p.get(mid)) is not None) if v is not None else 0
     config = method.get("config") if isinstance(method.get("config"), Mapping) else {}
     key = hashlib.sha256(json.dumps(config, sort_keys=True, default=str).encode()).hexdigest()[:16]
+    inputs = method.get("inputs")
+    inputs = tuple(str(i) for i in inputs) if isinstance(inputs, (list, tuple)) else ()
     return _Row(method_id=str(method["id"]), name=str(method.get("name") or method["id"]),
                 method_version=str(method.get("version", "")), track=str(res.get("track", "")),
                 split=str(split["id"]), split_sha256=str(split.get("sha256", "")), pairs_ok=len(ok),
                 pairs_total=len(entries) - len(skipped), values=values, pairs_skipped=len(skipped),
-                counts=counts, config=config, config_key=key,
+                counts=counts, config=config, config_key=key, inputs=inputs,
                 endpoint_psnr=_number(aggregate.get("endpoint_psnr")), date=str(res.get("date", "")),
                 source=str(res.get("_path", "")), endpoint_margin=_number(aggregate.get("endpoint_margin")),
                 coverage_min=_number(aggregate.get("coverage_min")))
@@ -389,6 +401,9 @@ def _legend(rows: Sequence[_Row], columns: Sequence[_Column], missing: str) -> l
              "Track: 2D = image-pair (the method sees only the two endpoint images), 3D = multiview."]
     if any(c.id == "seconds" for c in columns):
         lines.append("Time: the method's wall seconds per pair, mean over the pairs it completed.")
+    if any(r.uses_meshes for r in rows):
+        lines.append(f"{MESH_MARK} given the ground-truth meshes of A and B, not only images (declared by the "
+                     "method's inputs): a different task from the image-only rows.")
     if any(r.flagged for r in rows):
         lines.append(f"{FLAG_MARK} endpoints not reproduced (PSNR below {ENDPOINT_PSNR_MIN_DB:g} dB, or an end "
                      f"frame within {ENDPOINT_MARGIN_MIN_DB:g} dB of the other object): its other scores are not "
@@ -465,13 +480,14 @@ def _latex(rows: Sequence[_Row], columns: Sequence[_Column], bold: set[tuple[int
                                              for c in columns]
     flag = r"\textsuperscript{\ddag}"
     iflag = r"\textsuperscript{\S}"
+    mflag = r"\textsuperscript{\dag}"
     lines = [r"\begin{tabular}{lcl" + "r" * len(columns) + "}", r"\toprule", " & ".join(header) + r" \\",
              r"\midrule"]
     for i, r in enumerate(rows):
         if i > 0 and r.split != rows[i - 1].split:
             lines.append(r"\midrule")
-        method = _latex_escape(r.name) + (flag if r.flagged else "") + (iflag if r.intermediate_flagged else "") \
-            + _pairs_note(r)
+        method = _latex_escape(r.name) + (mflag if r.uses_meshes else "") + (flag if r.flagged else "") \
+            + (iflag if r.intermediate_flagged else "") + _pairs_note(r)
         cells = [method, TRACK_MARKS.get(r.track, _latex_escape(r.track)), _latex_escape(r.split)]
         for c in columns:
             v = r.values.get(c.id)
@@ -484,7 +500,7 @@ def _latex(rows: Sequence[_Row], columns: Sequence[_Column], bold: set[tuple[int
         lines.append(" & ".join(cells) + r" \\")
     lines.append(r"\bottomrule")
     for text in _legend(rows, columns, "--"):
-        note = _latex_escape(text).replace(FLAG_MARK, flag).replace(INTERMEDIATE_MARK, iflag)
+        note = _latex_escape(text).replace(FLAG_MARK, flag).replace(INTERMEDIATE_MARK, iflag).replace(MESH_MARK, mflag)
         lines.append(rf"\multicolumn{{{ncol}}}{{l}}{{\footnotesize {note}}} \\")
     lines.append(r"\end{tabular}")
     return "\n".join(lines) + "\n"
@@ -499,7 +515,7 @@ def _csv(rows: Sequence[_Row], columns: Sequence[_Column]) -> str:
         flag = "" if r.flagged is None else ("true" if r.flagged else "false")
         iflag = "" if r.intermediate_flagged is None else ("true" if r.intermediate_flagged else "false")
         fixed = [r.method_id, r.name, r.method_version, r.track, r.split, r.split_sha256, r.pairs_ok,
-                 r.pairs_total, r.pairs_skipped, flag, iflag]
+                 r.pairs_total, r.pairs_skipped, flag, iflag, " ".join(r.inputs)]
         w.writerow(fixed + ["" if r.values.get(c.id) is None else repr(r.values[c.id]) for c in columns]
                    + [r.counts.get(c.id, 0) for c in columns])
     return buf.getvalue()

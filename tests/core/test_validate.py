@@ -170,3 +170,21 @@ def test_a_huge_integer_elsewhere_is_refused_not_a_crash(tiny_split_dir, tiny_sp
     rc = main(["score", str(pred), "--split", str(tiny_split_dir)])
     assert rc != 0 and "has 5000 digits" in capsys.readouterr().err
     assert not (pred / "results.json").exists()
+
+
+def test_declared_inputs_are_checked_against_the_known_inputs_and_the_track(tiny_split, tmp_path):
+    pred = write_valid_predictions(tiny_split, tmp_path / "pred")
+    doc = json.loads((pred / "predictions.json").read_text())
+
+    def with_inputs(inputs, track="image-pair"):
+        (pred / "predictions.json").write_text(json.dumps({**doc, "track": track,
+                                                           "method": {**doc["method"], "inputs": inputs}}))
+        return validate_predictions(pred, tiny_split)
+
+    assert with_inputs(["endpoints"]).ok
+    assert with_inputs(["source_views", "target_views", "source_mesh", "target_mesh"], "multiview").ok
+    text = with_inputs(["source_views", "gt_depth"], "multiview").format()
+    assert "method.inputs must be a list of the inputs the method used" in text and "'gt_depth'" in text
+    assert "'source_mesh'" in text  # what is available
+    assert "only the image-pair track may use" in with_inputs(["endpoints"], "multiview").format()
+    assert not with_inputs("endpoints").ok  # a string, not a list

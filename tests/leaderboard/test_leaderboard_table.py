@@ -366,9 +366,9 @@ def test_csv_is_machine_readable_with_full_precision(tmp_path):
     text = render_leaderboard(root, "csv")
     reader = csv.DictReader(io.StringIO(text))
     fields = reader.fieldnames
-    assert fields[:11] == ["method", "method_name", "method_version", "track", "split", "split_sha256",
-                           "pairs_ok", "pairs_total", "pairs_skipped", "endpoint_flag", "intermediate_flag"]
-    assert fields[11:14] == ["mse_ssim ↓", "delta_e ↓", "ei ↓"] and "endpoint_psnr ↑" in fields
+    assert fields[:12] == ["method", "method_name", "method_version", "track", "split", "split_sha256",
+                           "pairs_ok", "pairs_total", "pairs_skipped", "endpoint_flag", "intermediate_flag", "inputs"]
+    assert fields[12:15] == ["mse_ssim ↓", "delta_e ↓", "ei ↓"] and "endpoint_psnr ↑" in fields
     a, b = list(reader)
     assert a["method"] == "a" and a["method_name"] == 'A, "quoted"' and a["track"] == "image-pair"
     assert float(a["mse_ssim ↓"]) == precise and float(a["delta_e ↓"]) == 1 / 3
@@ -411,3 +411,23 @@ def test_cli_takes_several_roots(runs, tmp_path, capsys):
 def test_an_unknown_metric_column_is_an_error_naming_what_is_reported():
     with pytest.raises(TexmorphError, match=r"unknown metric\(s\) \['bogus'\].*reported: .*mse_ssim"):
         table([results(aggregate={"mse_ssim": 0.1})], "markdown", metrics=["mse_ssim", "bogus"])
+
+
+def test_a_method_given_the_ground_truth_meshes_is_marked_in_every_format():
+    images = results("semmorph3d", "SemMorph3D", track="multiview", aggregate={"mse_ssim": 0.05})
+    images["method"]["inputs"] = ["source_views", "target_views"]
+    meshes = results("mesh-morph", "Mesh morph", track="multiview", aggregate={"mse_ssim": 0.04})
+    meshes["method"]["inputs"] = ["source_views", "target_views", "source_mesh", "target_mesh"]
+    undeclared = results("old", "Old run", track="multiview", aggregate={"mse_ssim": 0.06})  # no inputs: no mark
+    md = table([images, meshes, undeclared], "markdown")
+    _, rows, after = md_rows(md)
+    assert rows[("Mesh", "mini")]["Method"] == "Mesh morph †"
+    assert rows[("SemMorph3D", "mini")]["Method"] == "SemMorph3D" and rows[("Old", "mini")]["Method"] == "Old run"
+    assert any(line.startswith("† given the ground-truth meshes of A and B") for line in after)
+    tex = table([images, meshes], "latex")
+    assert r"Mesh morph\textsuperscript{\dag}" in tex and r"\textsuperscript{\dag} given the ground-truth" in tex
+    assert "SemMorph3D\\textsuperscript" not in tex
+    rows = {r["method"]: r for r in csv.DictReader(io.StringIO(table([images, meshes, undeclared], "csv")))}
+    assert rows["mesh-morph"]["inputs"] == "source_views target_views source_mesh target_mesh"
+    assert rows["semmorph3d"]["inputs"] == "source_views target_views" and rows["old"]["inputs"] == ""
+    assert "†" not in table([images, undeclared], "markdown")  # no legend line without a marked row
