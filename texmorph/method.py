@@ -104,6 +104,22 @@ class MethodSpec:
         return cls(spec=self, config=config if config is not None else self.make_config())
 
 
+def declared_inputs(spec: "MethodSpec", config: Mapping[str, Any]) -> list[str]:
+    """What a run of ``spec`` with ``config`` (a config dict) says it used: the config's
+    ``inputs_used`` when it has one (adapters whose outputs come from elsewhere, e.g.
+    ``mesh-sequence``: a comma-separated string or a list of :data:`INPUTS`), else the
+    spec's ``inputs``."""
+    given = config.get("inputs_used") if isinstance(config, Mapping) else None
+    if given is None or given == "":
+        return list(spec.inputs)
+    items = [i.strip() for i in given.split(",")] if isinstance(given, str) else list(given)
+    bad = [i for i in items if i not in INPUTS]
+    if bad or not items:
+        raise TexmorphError(f"method {spec.id!r}: inputs_used must name inputs from {list(INPUTS)} "
+                            f"(comma-separated), got {given!r}")
+    return items
+
+
 def _package_of(implementation: str) -> dict[str, str]:
     """{"name", "version"} of the distribution that installs ``implementation``'s top-level
     package (empty strings when it is not an installed distribution, e.g. a path on sys.path)."""

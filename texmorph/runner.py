@@ -33,7 +33,7 @@ import numpy as np
 
 from .errors import TexmorphError, check_id
 from .imageio import atomic_write_bytes, write_rgba
-from .method import MethodInputs, MethodSpec
+from .method import MethodInputs, MethodSpec, declared_inputs
 from .metric import MetricSpec, PairCost
 from .results import build_results, write_results
 from .scoring import ScoreCache, predictions_sha256, score_predictions
@@ -260,6 +260,7 @@ def _evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Met
 
     config = spec.make_config(config_overrides)
     config_dict = json.loads(json.dumps(spec.config_dict(config)))  # as run.json holds it (tuples are lists)
+    declared_inputs(spec, config_dict)  # a bad inputs_used fails here, before anything runs
     try:  # a bad value is refused here, once, before anything is written (not as a failure of every pair)
         impl_at_start = spec.build(config)
     except TexmorphError:
@@ -330,7 +331,8 @@ def _evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Met
     def manifest() -> dict[str, Any]:
         return {"format": "texmorph-predictions", "format_version": PREDICTIONS_FORMAT_VERSION,
                 "split": split.id, "times": list(split.times), "track": spec.track,
-                "background": list(split.background), "method": {**spec.record(), "config": config_dict},
+                "background": list(split.background),
+                "method": {**spec.record(), "inputs": declared_inputs(spec, config_dict), "config": config_dict},
                 "hardware": _hardware(),
                 "seconds_per_pair": {p: s["seconds"] for p, s in statuses.items() if s.get("status") == "ok"}}
 

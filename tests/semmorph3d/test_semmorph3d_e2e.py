@@ -108,3 +108,33 @@ def test_morph_command_writes_video_frames_and_plys(semmorph_run, test_split, tm
     assert len(list((out / "gaussians").glob("*.ply"))) == 3
     assert (out / "strip.png").is_file()
     assert (out / "morph.mp4").is_file() and (out / "morph.mp4").stat().st_size > 1000, doc["written"]["video"]
+
+
+def test_neuromorph_shown_as_a_mesh(semmorph_run, test_split):
+    """`neuromorph-mesh`: the morphed scaffold with vertex colours, rendered flat by pyrender at
+    the evaluation cameras: opaque surfaces (no Gaussian haze), the same geometry as the
+    Gaussian rendering of the same recipe."""
+    import trimesh
+
+    from texmorph.types import Camera
+    from texmorph_methods.geometry.raster import render_mesh
+
+    try:
+        render_mesh(trimesh.creation.icosphere(), Camera.look_at([3.0, 0, 0], width=8, height=8, fov_x_deg=40))
+    except Exception as e:  # noqa: BLE001
+        pytest.skip(f"no headless OpenGL here: {e}")
+    runs, env, _ = semmorph_run
+    r = texmorph_cli("eval", "--method", "neuromorph-mesh", "--split", "test", "--out", str(runs), "--no-progress",
+                     "--pairs", "plate-bowl", *SMALL, env=env)
+    assert r.returncode == 0, r.stdout + r.stderr
+    res = json.loads((runs / "neuromorph-mesh" / "test" / "results.json").read_text())
+    vals = res["per_pair"]["plate-bowl"]
+    assert res["method"]["config"]["render"] == "mesh"
+    assert vals["ghosting"] < 0.05 and vals["coverage_min"] > 0.5, vals
+    assert vals["endpoint_psnr"] > 14, vals  # flat vertex colours of a 400-vertex mesh against the textured render
+    assert vals["chamfer_t0"] < 0.1, vals
+    from texmorph.imageio import read_rgba
+
+    frame = read_rgba(runs / "neuromorph-mesh" / "test" / "predictions" / "plate-bowl" / "ring-00" / "005.png")
+    covered = frame[..., 3] > 0
+    assert covered.sum() > 100 and (frame[..., 3][covered] > 0.99).mean() > 0.7  # solid, only the rim is partial

@@ -302,10 +302,34 @@ class SemMorph3D:
         self._cache[t] = out
         return out
 
+    @torch.no_grad()
+    def mesh_at(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The morph's mesh at ``t``: vertices ``[V, 3]``, faces ``[F, 3]``, vertex colours
+        ``[V, 3]`` in [0, 1] (what :meth:`export_geometry` writes)."""
+        t = float(t)
+        if self.a.scaffold.faces is None:
+            raise TexmorphError(f"method {self.spec.id!r}: render='mesh' needs a mesh anchor (anchor='mesh'), "
+                                f"got anchor={self.config.anchor!r}")
+        v = self.vertices_at(t)
+        side, verts = self.a, v
+        colours = self.a.vertex_colours(self.path_a.at(t))
+        if self.config.bidirectional and t >= 0.5:
+            side = self.b
+            verts = (self._rev_bary[..., None] * v[self._rev_face]).sum(1) + t * self._rev_residual
+            colours = self.b.vertex_colours(self.path_b.at(t))
+        return verts.double().numpy(), side.scaffold.faces, colours.clamp(0, 1).double().numpy()
+
     def render(self, camera: Camera, t: float) -> np.ndarray:
         from ..gaussians.render import render
 
         t0 = time.perf_counter()
+        if self.config.render == "mesh":
+            from ..geometry.raster import render_mesh
+
+            verts, faces, colours = self.mesh_at(float(t))
+            out = render_mesh(Mesh(verts, faces), camera, vertex_colors=colours)
+            self.stage_seconds["rendering"] = self.stage_seconds.get("rendering", 0.0) + time.perf_counter() - t0
+            return out
         g = self.gaussians_at(float(t))
         if self.device == "cuda":
             g = g.to("cuda")
@@ -336,14 +360,8 @@ class SemMorph3D:
             c = np.concatenate([np.round(cols * 255), np.full((len(cols), 1), 255)], 1).astype(np.uint8)
             trimesh.PointCloud(g.means[keep].double().numpy(), colors=c).export(path)
             return
-        v = self.vertices_at(t)
-        side, verts = self.a, v
-        colours = self.a.vertex_colours(self.path_a.at(t))
-        if self.config.bidirectional and t >= 0.5:
-            side = self.b
-            verts = (self._rev_bary[..., None] * v[self._rev_face]).sum(1) + t * self._rev_residual
-            colours = self.b.vertex_colours(self.path_b.at(t))
-        Mesh(verts.double().numpy(), side.scaffold.faces).save(path, colours.numpy())
+        verts, faces, colours = self.mesh_at(t)
+        Mesh(verts, faces).save(path, colours)
 
     def export_gaussians(self, t: float, path: Path) -> None:
         """The morph's Gaussians at ``t`` as a 3DGS PLY (antialiased rasterize mode)."""

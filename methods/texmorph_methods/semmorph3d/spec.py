@@ -13,12 +13,12 @@ from dataclasses import dataclass
 from texmorph import MethodSpec, TexmorphError
 
 __all__ = ["SemMorphConfig", "SEMMORPH3D", "SEMMORPH3D_BI", "NO_MESH", "NO_SMOOTH", "NO_GEO", "NO_ARAP",
-           "NEUROMORPH", "SPECS"]
+           "NEUROMORPH", "NEUROMORPH_MESH", "SPECS"]
 
 #: Fields with a fixed set of values.
 CHOICES = {"mesh_extractor": ("density", "tsdf", "poisson"), "anchor": ("mesh", "points"),
            "graph": ("hybrid", "mesh"), "colour_target": ("pi", "nearest"), "handover": ("fade", "dissolve"),
-           "geo_schedule": ("always", "warmup")}
+           "geo_schedule": ("always", "warmup"), "render": ("gaussians", "mesh")}
 PAPER = "Li et al., SemMorph3D: Unsupervised Semantic-Aware 3D Morphing via Mesh-Guided Gaussians"
 IMPL = "texmorph_methods.semmorph3d.method:SemMorph3D"
 
@@ -62,6 +62,8 @@ class SemMorphConfig:
     handover: str = "fade"  # fade: all of A's Gaussians fade out as B's fade in; dissolve: each at its own random time
     handover_start: float = 0.3  # the handover happens for t in [start, end]
     handover_end: float = 0.7
+    # --- output ---
+    render: str = "gaussians"  # gaussians: the morphed Gaussians; mesh: the morphed scaffold mesh with vertex colours (pyrender, flat)
     # --- reuse (intra-category) ---
     init_from: str = ""  # networks.pt of an earlier run: start from its networks
     finetune_iterations: int = 0  # Adam steps after init_from (0: use the networks as they are)
@@ -70,6 +72,9 @@ class SemMorphConfig:
         for k, choices in CHOICES.items():
             if getattr(self, k) not in choices:
                 raise TexmorphError(f"semmorph3d: {k} must be one of {', '.join(choices)}, got {getattr(self, k)!r}")
+        if self.render == "mesh" and self.anchor != "mesh":
+            raise TexmorphError(f"semmorph3d: render='mesh' shows the morphed mesh, which needs anchor='mesh', got "
+                                f"anchor={self.anchor!r}")
         if not 0.0 <= self.handover_start < self.handover_end <= 1.0:
             raise TexmorphError(f"semmorph3d: need 0 <= handover_start < handover_end <= 1, got "
                                 f"{self.handover_start}, {self.handover_end}")
@@ -117,6 +122,11 @@ class _NeuroMorphConfig(SemMorphConfig):
     geo_schedule: str = "warmup"
 
 
+@dataclass(frozen=True)
+class _NeuroMorphMeshConfig(_NeuroMorphConfig):
+    render: str = "mesh"
+
+
 def _spec(id: str, name: str, description: str, config: type, paper: str = PAPER,
           ablation_of: str = "") -> MethodSpec:
     return MethodSpec(id=id, name=name, version="1", description=description, track="multiview",
@@ -145,5 +155,9 @@ NEUROMORPH = _spec("neuromorph", "NeuroMorph-like",
                    "NeuroMorph's recipe on the same meshes: mesh geodesics, ARAP + alignment + geodesic, no texture loss",
                    _NeuroMorphConfig, paper="Eisenberger et al., NeuroMorph: Unsupervised Shape Interpolation and "
                                             "Correspondence in One Go, CVPR 2021")
+NEUROMORPH_MESH = _spec("neuromorph-mesh", "NeuroMorph-like (mesh)",
+                        "The NeuroMorph recipe shown as the paper shows it: the morphed mesh with vertex colours, "
+                        "rendered flat (pyrender), no Gaussians",
+                        _NeuroMorphMeshConfig, paper=NEUROMORPH.paper)
 
-SPECS = (SEMMORPH3D, SEMMORPH3D_BI, NO_MESH, NO_SMOOTH, NO_GEO, NO_ARAP, NEUROMORPH)
+SPECS = (SEMMORPH3D, SEMMORPH3D_BI, NO_MESH, NO_SMOOTH, NO_GEO, NO_ARAP, NEUROMORPH, NEUROMORPH_MESH)
