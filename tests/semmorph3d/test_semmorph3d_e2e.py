@@ -135,6 +135,7 @@ def test_neuromorph_shown_as_a_mesh(semmorph_run, test_split):
     assert vals["chamfer_t0"] < 0.1, vals
     from texmorph.imageio import read_rgba
 
-    frame = read_rgba(runs / "neuromorph-mesh" / "test" / "predictions" / "plate-bowl" / "ring-00" / "005.png")
+    middle = f"{test_split.K // 2:03d}.png"  # t = 0.5
+    frame = read_rgba(runs / "neuromorph-mesh" / "test" / "predictions" / "plate-bowl" / "ring-00" / middle)
     covered = frame[..., 3] > 0
     assert covered.sum() > 100 and (frame[..., 3][covered] > 0.99).mean() > 0.7  # solid, only the rim is partial
