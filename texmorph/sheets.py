@@ -1,4 +1,6 @@
-"""Pictures of morphs: one contact sheet per pair (rows: cameras; columns: GA, F[0..K-1], GB)."""
+"""Pictures of morphs: one contact sheet per pair (rows: cameras; columns: GA, F[0..K-1], GB), and,
+when the method submitted meshes (``geometry/<k>.ply``), a last row showing them at the
+first camera, drawn flat by the mesh renderer."""
 
 from __future__ import annotations
 
@@ -24,7 +26,10 @@ def morph_sheet(pred_dir: Path, split: Split, pair_id: str, max_cameras: int = 3
     cams = list(pair.cameras)[:max_cameras]
     cols = split.K + 2
     label_h = 12
-    sheet = np.full((label_h + len(cams) * (H + pad), cols * (W + pad), 3), 0.85)
+    geometry = _geometry_row(pred_dir / pair_id / "geometry", split, pair.cameras[cams[0]].with_id(cams[0])) \
+        if cams else None
+    rows = len(cams) + (geometry is not None)
+    sheet = np.full((label_h + rows * (H + pad), cols * (W + pad), 3), 0.85)
 
     def put(img: np.ndarray, r: int, c: int) -> None:
         rgb = img[..., :3] * img[..., 3:] + bg * (1 - img[..., 3:])
@@ -38,6 +43,9 @@ def morph_sheet(pred_dir: Path, split: Split, pair_id: str, max_cameras: int = 3
             put(read_rgba(pred_dir / pair_id / cid / frame_name(k), split.background), r, k + 1)
         if cid in pair.gt_target:
             put(read_rgba(pair.gt_target[cid]), r, cols - 1)
+    if geometry is not None:  # the submitted geometry at the first camera, one column per t
+        for k, img in geometry.items():
+            put(img, len(cams), k + 1)
     out = to_uint8(sheet)
     try:
         from PIL import Image, ImageDraw
@@ -51,6 +59,28 @@ def morph_sheet(pred_dir: Path, split: Split, pair_id: str, max_cameras: int = 3
     except (ImportError, OSError):  # labels are a nicety; the pictures are the content
         pass
     return out
+
+
+def _geometry_row(folder: Path, split: Split, camera) -> dict[int, np.ndarray] | None:
+    """The submitted ``geometry/<k>.ply`` meshes drawn by the mesh renderer (texmorph.raster:
+    flat colours) at ``camera``, by frame index; None when there are none or no mesh
+    renderer here (a contact sheet is a picture: it never fails a run)."""
+    if not folder.is_dir():
+        return None
+    from .errors import TexmorphError
+
+    out: dict[int, np.ndarray] = {}
+    for k in range(split.K):
+        path = folder / f"{k:03d}.ply"
+        if not path.is_file():
+            continue
+        try:
+            from .raster import render_mesh
+
+            out[k] = render_mesh(path, camera)
+        except TexmorphError:  # a point cloud (not a mesh), or no OpenGL here
+            continue
+    return out or None
 
 
 def write_sheets(pred_dir: Path, split: Split, pairs: list[str], out_dir: Path) -> list[Path]:

@@ -49,7 +49,7 @@ class MeshSequence:
                                 f"(expected <k>{'|'.join(MESH_SUFFIXES)} for k = 000 .. "
                                 f"{len(self.times) - 1:03d}; present: {', '.join(present) or 'nothing'})")
         self.files, self._loaded = files, {}
-        from .geometry.raster import as_trimesh
+        from texmorph.raster import as_trimesh
 
         for k, f in enumerate(files):  # read and check every mesh now: a bad file fails the pair at once
             progress(k, len(files), f"reading {f.name}")
@@ -60,6 +60,6 @@ class MeshSequence:
         return int(np.argmin(np.abs(self.times - float(t))))
 
     def render(self, camera: Camera, t: float) -> np.ndarray:
-        from .geometry.raster import render_mesh
+        from texmorph.raster import render_mesh
 
         return render_mesh(self._loaded[self.frame_index(t)], camera, supersample=int(self.config.supersample))

@@ -28,7 +28,7 @@ def _write_sequence(split, root, suffix=".glb", skip=None):
 @pytest.mark.slow
 def test_a_folder_of_textured_meshes_is_rendered_scored_and_marked(test_split, texmorph_home, tmp_path):
     try:
-        from texmorph_methods.geometry.raster import render_mesh
+        from texmorph.raster import render_mesh
         from texmorph.types import Camera
 
         render_mesh(trimesh.creation.icosphere(), Camera.look_at([3.0, 0, 0], width=8, height=8, fov_x_deg=40))

@@ -117,7 +117,7 @@ def test_neuromorph_shown_as_a_mesh(semmorph_run, test_split):
     import trimesh
 
     from texmorph.types import Camera
-    from texmorph_methods.geometry.raster import render_mesh
+    from texmorph.raster import render_mesh
 
     try:
         render_mesh(trimesh.creation.icosphere(), Camera.look_at([3.0, 0, 0], width=8, height=8, fov_x_deg=40))

@@ -324,7 +324,7 @@ class SemMorph3D:
 
         t0 = time.perf_counter()
         if self.config.render == "mesh":
-            from ..geometry.raster import render_mesh
+            from texmorph.raster import render_mesh
 
             verts, faces, colours = self.mesh_at(float(t))
             out = render_mesh(Mesh(verts, faces), camera, vertex_colors=colours)

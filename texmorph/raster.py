@@ -9,7 +9,7 @@ averaged on premultiplied colour, as Mitsuba's box reconstruction filter average
 samples. Lighting is *flat*: each pixel shows the surface's own colour (its vertex colour
 or texture), unlit: what a texture-free mesh morph is, and, on convex surfaces, what
 Mitsuba renders under the ``ambient`` lighting (a constant environment of radiance 1);
-tests/methods/test_raster.py measures the two against each other.
+tests/core/test_raster.py measures the two against each other.
 
 The OpenGL context is created once per thread and resolution and reused (creating one
 costs about a tenth of a second with Mesa's software rasteriser).

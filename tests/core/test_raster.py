@@ -15,7 +15,7 @@ import trimesh
 from texmorph.errors import TexmorphError
 from texmorph.types import Camera
 
-raster = pytest.importorskip("texmorph_methods.geometry.raster")
+from texmorph import raster
 
 
 def _renders_or_skip():
@@ -100,3 +100,34 @@ def test_pyrender_and_mitsuba_agree_on_the_split_objects(test_split):
                     (cap.root.name, cid, np.median(diff) * 255, np.percentile(diff, 95) * 255)
                 coloured += 1
     assert checked == 4 * len(test_split.pairs) and coloured == 4
+
+
+def test_contact_sheets_add_a_row_for_submitted_meshes(tiny_split, tmp_path):
+    """A method that submits geometry/<k>.ply gets its meshes drawn, one column per t, in a
+    last row of its contact sheet; without meshes (or with a point cloud) the sheet is as before."""
+    _renders_or_skip()
+    from texmorph.imageio import write_rgba
+    from texmorph.sheets import morph_sheet
+
+    pair = tiny_split.pairs[0]
+    W, H = tiny_split.resolution
+    pred = tmp_path / "pred"
+    for cid in pair.cameras:
+        for k in range(tiny_split.K):
+            write_rgba(pred / pair.id / cid / f"{k:03d}.png", np.zeros((H, W, 4), np.float32))
+    rows = min(3, len(pair.cameras))
+    plain = morph_sheet(pred, tiny_split, pair.id)
+    assert plain.shape[0] == 12 + rows * (H + 2)
+    (pred / pair.id / "geometry").mkdir()
+    for k in range(tiny_split.K):  # a red sphere growing with t
+        s = trimesh.creation.icosphere(radius=0.2 + 0.1 * k)
+        s.visual.vertex_colors = np.tile([255, 0, 0, 255], (len(s.vertices), 1)).astype(np.uint8)
+        s.export(pred / pair.id / "geometry" / f"{k:03d}.ply")
+    sheet = morph_sheet(pred, tiny_split, pair.id)
+    assert sheet.shape[0] == 12 + (rows + 1) * (H + 2)
+    last = sheet[12 + rows * (H + 2):12 + rows * (H + 2) + H]
+    red = (last[..., 0] > 200) & (last[..., 1] < 60)
+    cols = [red[:, (k + 1) * (W + 2):(k + 1) * (W + 2) + W].sum() for k in range(tiny_split.K)]
+    assert cols[0] > 0 and all(b >= a for a, b in zip(cols, cols[1:])) and cols[-1] > cols[0], cols
+    trimesh.PointCloud(np.zeros((3, 3))).export(pred / pair.id / "geometry" / "000.ply")  # not a mesh: skipped
+    assert morph_sheet(pred, tiny_split, pair.id).shape == sheet.shape
