@@ -129,24 +129,31 @@ class ViewData:
         self.background = tuple(float(b) for b in background)
         self.pair_id, self.camera_id = pair_id, camera_id
         self._cache: dict[str, Any] = {}
+        self._keep: set[str] = set()
 
     @property
     def K(self) -> int:
         return self.frames.shape[0]
 
-    def memo(self, key: str, fn: Callable[[], Any]) -> Any:
+    def memo(self, key: str, fn: Callable[[], Any], keep: bool = False) -> Any:
         """Compute ``fn()`` once per view under ``key``.
 
         Keys are namespaced by the package that computes them (``"texmorph_metrics.lab"``);
         unprefixed keys are the core's (``frames_rgb``, ``ga_rgb``, ``gb_rgb``, ``frame_masks``).
+        ``keep=True`` marks a small intermediate that pair-scope metrics use again after the
+        view's own metrics (e.g. the 8-bit grayscale frames): :meth:`clear` leaves it.
         """
         if key not in self._cache:
             self._cache[key] = fn()
+        if keep:
+            self._keep.add(key)
         return self._cache[key]
 
     def clear(self) -> None:
-        """Drop the cached intermediates (the scorer does so after each view to keep memory flat)."""
-        self._cache.clear()
+        """Drop the cached intermediates except those memoised with ``keep=True`` (the scorer
+        clears each view after its metrics to keep memory flat)."""
+        for key in [k for k in self._cache if k not in self._keep]:
+            del self._cache[key]
 
     def composite(self, img: np.ndarray) -> np.ndarray:
         """``rgb * alpha + bg * (1 - alpha)`` in float64, shape ``[..., 3]``."""

@@ -122,8 +122,9 @@ def mask_u8(masks: np.ndarray) -> np.ndarray:
 
 
 def frames_gray(view: ViewData) -> np.ndarray:
-    """``[K, H, W]`` uint8: 8-bit grayscale of the composited frames (DIS flow and EI use it)."""
-    return view.memo(_PREFIX + "frames_gray", lambda: to_gray_u8(view.frames_rgb))
+    """``[K, H, W]`` uint8: 8-bit grayscale of the composited frames (DIS flow, EI and tsed use
+    it; kept through ``ViewData.clear`` for tsed, which runs after the view metrics)."""
+    return view.memo(_PREFIX + "frames_gray", lambda: to_gray_u8(view.frames_rgb), keep=True)
 
 
 def lab_images(view: ViewData) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
