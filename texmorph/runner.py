@@ -55,12 +55,13 @@ class EvalOutcome:
 
 def _science(identity: Any) -> dict[str, Any]:
     """What decides whether a run folder's predictions can be reused: the method (id,
-    version, name), its config and the split; not provenance (the installed package) or how
-    tables group it (ablation_of)."""
+    version, name), its config and the split; not provenance (the installed package), how
+    tables group it (ablation_of) or what it declares it used (inputs: the spec's, or the
+    config's ``inputs_used``, which the config already holds)."""
     if not isinstance(identity, dict):
         return {"damaged": True}
     method = identity.get("method") if isinstance(identity.get("method"), dict) else {}
-    return {"method": {k: v for k, v in method.items() if k not in ("package", "ablation_of")},
+    return {"method": {k: v for k, v in method.items() if k not in ("package", "ablation_of", "inputs")},
             "config": identity.get("config"),
             "config_hash": identity.get("config_hash"), "split": identity.get("split"),
             **({"damaged": identity["damaged"]} if "damaged" in identity else {})}
@@ -279,8 +280,13 @@ def _evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Met
             old = {"damaged": str(ident_path)}
         if _science(old) != _science(identity):
             if not force:
+                was, now = _science(old), _science(identity)
                 what = ("identity (run.json damaged)" if "damaged" in old else " and ".join(
-                    k for k in ("method", "config", "split") if _science(old).get(k) != _science(identity).get(k)))
+                    k for k in ("method", "config", "split") if was.get(k) != now.get(k)))
+                fields = sorted(k for k in set(was.get("method") or {}) | set(now.get("method") or {})
+                                if (was.get("method") or {}).get(k) != (now.get("method") or {}).get(k))
+                if fields:
+                    what += f" ({', '.join(fields)} of the method record)"
                 raise TexmorphError(
                     f"{root} holds a run with a different {what or 'method version/config'} "
                     f"(old config hash {old.get('config_hash')}, split sha {str(old.get('split', {}).get('sha256', ''))[:12]}, "

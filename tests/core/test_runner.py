@@ -286,3 +286,21 @@ def test_a_second_writer_of_the_same_run_folder_is_refused(tiny_split, tmp_path)
     _time.sleep(0.1)
     out = evaluate(SPEC, tiny_split, tmp_path, metrics(), show_progress=False)  # the lock died with its holder
     assert not out.failed
+
+
+def test_a_run_whose_record_lacks_only_the_declared_inputs_resumes_and_a_new_version_is_named(tiny_split, tmp_path):
+    # run folders written before method records carried `inputs` stay resumable: what a method
+    # declares it used is description, not what its frames depend on (the config holds inputs_used)
+    evaluate(SPEC, tiny_split, tmp_path, metrics(), show_progress=False)
+    ident = tmp_path / "flaky-test" / "tiny" / "run.json"
+    doc = json.loads(ident.read_text())
+    assert doc["method"]["inputs"] == list(SPEC.inputs)
+    del doc["method"]["inputs"]
+    ident.write_text(json.dumps(doc))
+    out = evaluate(SPEC, tiny_split, tmp_path, metrics(), show_progress=False)
+    assert not out.failed
+    # a different version is refused, and the message says which field of the method record differs
+    doc["method"]["version"] = "0"
+    ident.write_text(json.dumps(doc))
+    with pytest.raises(TexmorphError, match=r"a different method \(version of the method record\)"):
+        evaluate(SPEC, tiny_split, tmp_path, metrics(), show_progress=False)
