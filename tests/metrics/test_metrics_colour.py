@@ -138,3 +138,54 @@ def test_fast_lab_equals_colour_science_calls() -> None:
     np.testing.assert_allclose(fast, ref, rtol=1e-10, atol=1e-10)
     stack = rng.random((3, 7, 5, 3))
     np.testing.assert_allclose(srgb_to_lab(stack), srgb_to_lab_reference(stack), rtol=1e-10, atol=1e-10)
+
+
+def test_dis_needs_12_pixels_on_the_longer_side_only() -> None:
+    # docs/metrics.md: "optical flow needs a width or height of at least 12": 12x12, 8x32 and 32x8
+    # score (a grey square L* 50 -> 60: DeltaE76 10), 11x11 is refused
+    g50, g60 = mv.grey_of_lightness(50.0), mv.grey_of_lightness(60.0)
+    for h, w in [(12, 12), (8, 32), (32, 8)]:
+        frames = np.zeros((2, h, w, 4), dtype=np.float32)
+        frames[:, 2:6, 2:6] = (g50, g50, g50, 1.0)
+        frames[1, 2:6, 2:6, :3] = g60
+        got = delta_e(mv.view(frames, frames[0], frames[1]))
+        assert got["delta_e"] == pytest.approx(10.0, abs=1e-3), (h, w)
+    tiny = np.zeros((2, 11, 11, 4), dtype=np.float32)
+    with pytest.raises(TexmorphError, match="11x11"):
+        delta_e(mv.view(tiny, tiny[0], tiny[0]))
+
+
+def test_a_single_matched_pixel_counts() -> None:
+    # one opaque pixel, L* 50 then 60, in place: its one match is step 0's mean (DeltaE76 10)
+    g50, g60 = mv.grey_of_lightness(50.0), mv.grey_of_lightness(60.0)
+    frames = np.zeros((2, 32, 32, 4), dtype=np.float32)
+    frames[0, 16, 16] = (g50, g50, g50, 1.0)
+    frames[1, 16, 16] = (g60, g60, g60, 1.0)
+    got = delta_e(mv.view(frames, frames[0], frames[1]))
+    assert got["delta_e"] == pytest.approx(10.0, abs=1e-3)
+    assert got["delta_e_max"] == pytest.approx(10.0, abs=1e-3)
+    assert got["delta_e_2000"] == pytest.approx(ciede2000_lightness_only(50.0, 60.0), abs=1e-3)
+    assert got["delta_e_unmatched"] == 0.0
+
+
+def test_flow_runs_from_each_frame_to_the_next() -> None:
+    # a flat grey 16 x 16 square moving right by 3 px a frame: the flow F[k] -> F[k+1] is +3 px, so
+    # every foreground pixel lands in the next square (the colour is equal: DeltaE 0). A flow
+    # towards the previous frame (-3 px) would leave 3/8 of the pixels unmatched.
+    g = mv.grey_of_lightness(50.0)
+    frames = np.zeros((4, 64, 64, 4), dtype=np.float32)
+    for k in range(4):
+        frames[k, 20:36, 8 + 3 * k:24 + 3 * k] = (g, g, g, 1.0)
+    got = delta_e(mv.view(frames, frames[0], frames[-1]))
+    assert got["delta_e_unmatched"] < 0.05
+    assert got["delta_e"] == pytest.approx(0.0, abs=1e-6)
+
+
+def test_flow_matches_rejects_targets_below_the_last_row() -> None:
+    src = np.ones((3, 4), dtype=bool)
+    flow = np.zeros((3, 4, 2), dtype=np.float32)
+    flow[2, 1] = (0.0, 1.0)  # row 2 + 1 = 3 = H: outside
+    flow[0, 3] = (0.0, 2.0)  # row 2: inside
+    p, q = flow_matches(flow, src, src)
+    assert (2, 1) not in set(map(tuple, p)) and len(p) == 11
+    assert dict(zip(map(tuple, p), map(tuple, q)))[(0, 3)] == (2, 3)

@@ -158,3 +158,48 @@ def test_ground_truth_is_consistent_and_per_view_warps_are_not(test_split):
     bad = score({c: warped(c, i) for i, c in enumerate(sorted(pair.cameras))})
     assert good["tsed"] == 1.0 and good["tsed_sed"] < 1.0
     assert bad["tsed"] <= 0.7 and bad["tsed_sed"] > 1.5 * good["tsed_sed"]
+
+
+def _opencv_features(gray: np.ndarray, alpha: np.ndarray | None = None):
+    """docs/metrics.md's steps 1-2 as direct OpenCV calls with the literal parameters: crop to the
+    covered part (alpha > 0) plus 8 px (clipped to the frame), upscale by 256 / max(H, W) when below
+    256 (cv2.INTER_CUBIC), cv2.SIFT_create(contrastThreshold=0.02), keypoints mapped back to the
+    frame's pixels with pixel centres at j + 0.5."""
+    import cv2
+
+    H, W = gray.shape
+    y0, y1, x0, x1 = 0, H, 0, W
+    if alpha is not None and (alpha > 0).any():
+        ys, xs = np.nonzero(alpha > 0)
+        y0, y1, x0, x1 = max(0, ys.min() - 8), min(H, ys.max() + 9), max(0, xs.min() - 8), min(W, xs.max() + 9)
+    crop = np.ascontiguousarray(gray[y0:y1, x0:x1])
+    s = max(1.0, 256 / max(H, W))
+    big = crop if s == 1.0 else cv2.resize(crop, (round(crop.shape[1] * s), round(crop.shape[0] * s)),
+                                           interpolation=cv2.INTER_CUBIC)
+    kps, desc = cv2.SIFT_create(contrastThreshold=0.02).detectAndCompute(big, None)
+    pts = np.array([k.pt for k in kps], dtype=np.float64).reshape(-1, 2) + 0.5
+    pts = pts * [crop.shape[1] / big.shape[1], crop.shape[0] / big.shape[0]] + [x0, y0]
+    return pts, desc
+
+
+def test_features_are_opencv_sift_of_the_cropped_upscaled_frame():
+    # the crop does change SIFT's output next to the silhouette (a coarse octave sees the crop's
+    # border), so the 8 px margin is part of the definition, checked here with the other parameters
+    import _metric_views as mv
+
+    from texmorph_metrics._common import to_gray_u8
+
+    cases = []
+    for size, cx, cy in [(64, 0.45, 0.5), (128, 0.45, 0.5), (128, 0.2, 0.8)]:  # the last one cropped at the frame's edge
+        d = mv.disc(size, cx * size, cy * size, 0.3 * size)
+        cases.append((to_gray_u8(mv.view(np.stack([d, d]), d, d).frames_rgb)[0], d[..., 3]))
+    tex = to_gray_u8(_texture(128)[None, ..., :3])[0]
+    cases += [(tex, None), (tex[:96], None), (tex[:, :100], None),  # s = 2 (both sides), 2.56 (not an integer)
+              (to_gray_u8(_texture(256)[None, ..., :3])[0], None),  # no upscale
+              (tex, np.zeros((128, 128))), (tex, np.ones((128, 128)))]  # nothing covered / everything: no crop
+    for i, (gray, alpha) in enumerate(cases):
+        pts, desc = C._features(gray, C._sift(), alpha)
+        ref_pts, ref_desc = _opencv_features(gray, alpha)
+        assert pts.shape == ref_pts.shape and len(pts) > 0, i
+        np.testing.assert_allclose(pts, ref_pts, rtol=0, atol=1e-9, err_msg=str(i))
+        np.testing.assert_array_equal(desc, ref_desc, err_msg=str(i))

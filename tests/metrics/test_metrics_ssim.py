@@ -88,8 +88,10 @@ def test_the_window_sigma_is_pinned() -> None:
 
 
 def test_too_small_or_misshapen_images_are_refused_with_the_shapes() -> None:
-    with pytest.raises(TexmorphError, match="at least 11x11"):
+    with pytest.raises(TexmorphError, match=r"at least 11x11 pixels \(the window\), got 10x30$"):
         ssim(np.zeros((10, 30, 3)), np.zeros((10, 30, 3)))
+    with pytest.raises(TexmorphError, match=r"got 30x10$"):
+        ssim(np.zeros((30, 10, 3)), np.zeros((30, 10, 3)))
     with pytest.raises(TexmorphError, match=r"\[1, 16, 16\]"):
         ssim_table(np.zeros((1, 16, 16)), np.zeros((1, 16, 16, 3)))
     with pytest.raises(TexmorphError, match=r"must have shape \[N, H, W, 3\], got \[1, 16, 16, 4\]"):
