@@ -16,9 +16,11 @@ noise) is not consistent: nothing in it can be checked.
 
 Parameters (version 1; docs/metrics.md pins them, tests pin them with literal values):
 composited over the split's background, 8-bit grayscale as the other metrics
-(``_common.to_gray_u8``); images smaller than 256 px on their longer side upscaled by the
-smallest integer factor s that reaches 256 (bicubic, ``cv2.INTER_CUBIC``; SIFT finds 2-5x
-more matches on the benchmark's 64-128 px renders), keypoints mapped back to the frame's
+(``_common.to_gray_u8``); cropped to the covered part (alpha > 0) plus ``CROP_MARGIN`` = 8
+pixels (part of the definition: SIFT sees the crop's border); images smaller than 256 px on
+their longer side upscaled by s = 256 / max(H, W), the crop's size rounded to whole pixels
+(bicubic, ``cv2.INTER_CUBIC``; SIFT finds 2-5x more matches on the benchmark's 64-128 px
+renders), keypoints mapped back to the frame's
 pixels; ``cv2.SIFT_create(contrastThreshold=0.02)`` (OpenCV's other defaults); exact
 nearest neighbours in L2, Lowe ratio test 0.8, kept only if mutual (the best match both
 ways); ``MIN_MATCHES = 10``; ``MAX_SED = 2.0`` pixels of the frame at any resolution.
@@ -50,7 +52,7 @@ MAX_SED = 2.0
 RATIO = 0.8
 #: SIFT's contrast threshold (OpenCV's default is 0.04; the renders' smooth textures need less)
 CONTRAST_THRESHOLD = 0.02
-#: frames are upscaled (integer factor, bicubic) until their longer side reaches this
+#: frames are upscaled (bicubic) by UPSCALE_TO / max(H, W) when their longer side is shorter than this
 UPSCALE_TO = 256
 
 _GL_TO_CV = np.diag([1.0, -1.0, -1.0, 1.0])
@@ -121,8 +123,10 @@ CROP_MARGIN = 8
 def _crop_box(alpha: np.ndarray | None, H: int, W: int) -> tuple[int, int, int, int]:
     """(y0, y1, x0, x1): the frame's covered part (alpha > 0) plus ``CROP_MARGIN``, or all of it.
 
-    Outside it the composited frame is the flat background, where SIFT finds nothing (its
-    keypoints need contrast), so cropping only saves time.
+    Outside it the composited frame is the flat background, where SIFT finds no keypoints;
+    but its scale space sees the crop's border, so the margin changes the keypoints found
+    near the object (it is part of tsed's definition, pinned by a test), and the crop saves
+    the time of searching the background.
     """
     if alpha is None:
         return 0, H, 0, W
