@@ -80,3 +80,31 @@ def test_a_mesh_with_non_finite_vertices_is_refused_with_the_file_named(tmp_path
     Image.fromarray(np.full((8, 8, 3), 128, np.uint8)).save(tmp_path / "m" / "texture.png")
     with pytest.raises(TexmorphError, match=r"model.obj: 2 of 8 vertices are NaN or infinite \(vertex indices \[3, 5\]"):
         load_textured_mesh(tmp_path / "m")
+
+
+def test_full_scan_group_objects_face_plus_x_and_its_pairs_are_listed():
+    """The scan group of `full` v3 (needs ../shared/assets): 14 pairs over 13 scans, each animal
+    turned to face +X like the procedural ones. Checked on the geometry: an animal is longest
+    along X, and its upper part (head, neck, frill, fin) lies in front (x > 0); a turn of 90
+    or 180 degrees fails one of the two (the yaws were chosen on renders from -Y, +Z and +X)."""
+    from texmorph_datasets.recipes import (FULL, FULL_RECIPE, HARD_SCAN_PAIRS, SCAN_ASSETS, _scan_objects,
+                                           shared_assets_dir)
+
+    root = shared_assets_dir()
+    if root is None or not all((root / n).is_dir() for n in SCAN_ASSETS):
+        pytest.skip("../shared/assets (or one of its 13 scans) is not here: full is built without scan pairs")
+    scan_pairs = [p for p in FULL_RECIPE.pairs if p.group == "scan"]
+    assert FULL.version == "3" and FULL.pairs == 55 and len(scan_pairs) == 14
+    ids = {p.id for p in scan_pairs}
+    assert set(HARD_SCAN_PAIRS) <= ids and {"gso-unicorn-gso-horse", "gso-spinosaurus-gso-therizinosaurus",
+                                            "gso-trex-gso-styracosaurus"} <= ids
+    objects = _scan_objects(root)
+    assert {o.id for p in scan_pairs for o in (p.source, p.target) if o.kind == "scan"} == set(objects)
+    for oid, r in objects.items():
+        if r.category not in ("horse", "cow", "dinosaur", "dragon", "orca"):
+            continue
+        v = load_textured_mesh(r.path, r.up, r.yaw_deg).mesh.vertices
+        ext = np.ptp(v, axis=0)
+        upper = v[v[:, 2] > np.percentile(v[:, 2], 80)]
+        assert ext[0] > 1.5 * ext[1], (oid, ext)
+        assert upper[:, 0].mean() > 0.1, (oid, upper[:, 0].mean())
