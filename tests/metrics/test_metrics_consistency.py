@@ -103,6 +103,7 @@ def test_too_few_matches_is_not_consistent():
     flat = np.concatenate([np.full((128, 128, 3), 0.5, np.float32), np.ones((128, 128, 1), np.float32)], -1)
     v = C.tsed(_pair(np.stack([img, flat, img]), np.stack([img, flat, img]), _rectified()))
     assert v["tsed"] == 0.0 and v["tsed_matches"] == 0.0
+    assert v["tsed_sed"] == float("inf")  # no match anywhere: no median to report
     assert C.is_consistent(10, 2.0) and not C.is_consistent(9, 0.0) and not C.is_consistent(10, 2.01)
 
 
@@ -244,3 +245,89 @@ def test_features_are_opencv_sift_of_the_cropped_upscaled_frame():
         assert pts.shape == ref_pts.shape and len(pts) > 0, i
         np.testing.assert_allclose(pts, ref_pts, rtol=0, atol=1e-9, err_msg=str(i))
         np.testing.assert_array_equal(desc, ref_desc, err_msg=str(i))
+
+
+def test_each_frame_is_matched_with_the_same_frame_of_the_other_view():
+    # a different texture at every t, the companion view its copy shifted along the epipolar
+    # lines: every (view pair, t) is consistent only if frame k of one view meets frame k of the other
+    import cv2
+
+    def texture(seed: int) -> np.ndarray:
+        rng = np.random.default_rng(seed)
+        img = cv2.resize(rng.random((16, 16, 3)).astype(np.float32), (128, 128), interpolation=cv2.INTER_CUBIC)
+        return np.concatenate([np.clip(img, 0, 1), np.ones((128, 128, 1), np.float32)], -1)
+
+    frames = np.stack([texture(10 + k) for k in range(5)])
+    shifted = np.stack([_shift(f, 5.0, 0.0) for f in frames])
+    v = C.tsed(_pair(frames, shifted, _rectified()))
+    assert v["tsed"] == 1.0 and v["tsed_matches"] >= 30 and v["tsed_sed"] < 0.5
+
+
+def test_a_view_pair_naming_a_missing_view_is_skipped():
+    img = _texture()
+    p = _pair(np.stack([img] * 3), np.stack([_shift(img, 5.0, 0.0)] * 3), _rectified())
+    alone = C.tsed(p)
+    p.view_pairs = (("a", "b"), ("a", "zz"), ("zz", "b"))
+    assert C.tsed(p) == alone and alone["tsed"] == 1.0
+
+
+def test_the_ratio_test_is_strict_and_two_features_are_enough():
+    # descriptor distances of exactly 4 and 5 put the best at exactly 0.8 of the second best:
+    # OpenCV's `distance < 0.8 * distance` rejects it, and so must the fast matcher
+    d1 = np.zeros((2, 128), np.float32)
+    d1[1, 1] = 60.0
+    d2 = np.zeros((2, 128), np.float32)
+    d2[0, 0], d2[1, 0] = 4.0, 5.0
+    p1, p2 = np.array([[1.0, 1.0], [2.0, 2.0]]), np.array([[3.0, 3.0], [4.0, 4.0]])
+    for f1, f2 in (((p1, d1), (p2, d2)), ((p2, d2), (p1, d1))):
+        ref, fast = C._match_reference(f1, f2), C._match(f1, f2)
+        np.testing.assert_array_equal(fast[0], ref[0])
+        np.testing.assert_array_equal(fast[1], ref[1])
+    assert len(C._match((p1, d1), (p2, d2))[0]) == 0
+    # two features on each side, each far nearer one of the other side's: both match
+    d2 = np.zeros((2, 128), np.float32)
+    d2[0, 2], d2[1, 1] = 1.0, 59.0
+    got, ref = C._match((p1, d1), (p2, d2)), C._match_reference((p1, d1), (p2, d2))
+    assert len(got[0]) == 2 and np.array_equal(got[0], ref[0]) and np.array_equal(got[1], ref[1])
+    # one feature on a side: no second best, no match (OpenCV's knnMatch has one neighbour)
+    assert len(C._match((p1[:1], d1[:1]), (p2, d2))[0]) == 0 == len(C._match_reference((p1[:1], d1[:1]),
+                                                                                         (p2, d2))[0])
+
+
+def test_fast_matcher_equals_opencv_on_sift_features_of_a_texture():
+    # hundreds of real SIFT descriptors, many near the ratio bar: the fast matcher's distances
+    # must be OpenCV's exactly (the same matches), not only its nearest neighbours
+    import cv2
+
+    from texmorph_metrics._common import to_gray_u8
+
+    img = _texture(192)
+    M = cv2.getRotationMatrix2D((96, 96), 7.0, 1.05)
+    other = cv2.warpAffine(img, M, (192, 192), flags=cv2.INTER_CUBIC, borderMode=cv2.BORDER_REFLECT)
+    sift = C._sift()
+    f1, f2 = (C._features(to_gray_u8(x[None, ..., :3])[0], sift) for x in (img, other))
+    assert len(f1[0]) > 60 and len(f2[0]) > 60
+    fast, ref = C._match(f1, f2), C._match_reference(f1, f2)
+    assert len(ref[0]) > 20
+    np.testing.assert_array_equal(fast[0], ref[0])
+    np.testing.assert_array_equal(fast[1], ref[1])
+
+
+def test_the_ratio_test_sees_true_distances_of_unit_norm_descriptors():
+    # SIFT descriptors have norm about 512; a best match at 0.82 of the second best (246 against
+    # 300) must be rejected. Distances computed with any other weight on the dot product (which
+    # keeps the nearest neighbours of equal-norm vectors) move it across the 0.8 bar
+    def at(distance: float, axis: int) -> np.ndarray:
+        theta = 2 * np.arcsin(distance / 1024.0)
+        v = np.zeros(128)
+        v[0], v[axis] = 512 * np.cos(theta), 512 * np.sin(theta)
+        return np.rint(v)
+
+    d1 = np.zeros((2, 128), np.float32)
+    d1[0, 0], d1[1, 3] = 512.0, 512.0
+    for best, second, matched in ((246.0, 300.0, False), (230.0, 300.0, True)):
+        d2 = np.stack([at(best, 1), at(second, 2)]).astype(np.float32)
+        f1, f2 = (np.array([[1.0, 1.0], [2.0, 2.0]]), d1), (np.array([[3.0, 3.0], [4.0, 4.0]]), d2)
+        ref, fast = C._match_reference(f1, f2), C._match(f1, f2)
+        assert len(ref[0]) == len(fast[0]) == (1 if matched else 0), (best, second)
+        np.testing.assert_array_equal(fast[0], ref[0])
