@@ -62,6 +62,9 @@ TESTS_FOR = {
     # tsed, without its slow calibration test (it renders the `test` split: 9 s quiet, a minute
     # under load, on every surviving mutant); re-run the survivors with --full, which includes it
     "metrics/texmorph_metrics/consistency.py": ["-m", "not slow", f"{_M}consistency.py", f"{_M}specs.py", _CORE],
+    # the scoring path: per-pair scoring and aggregation (test_scoring), and what the runner
+    # builds on it (the score cache, predictions hashes, aggregate_by, resume: test_runner)
+    "texmorph/scoring.py": [_CORE, "tests/core/test_runner.py", "tests/core/test_validate.py"],
 }
 _SWAP = {ast.Lt: ast.LtE, ast.LtE: ast.Lt, ast.Gt: ast.GtE, ast.GtE: ast.Gt, ast.Eq: ast.NotEq, ast.NotEq: ast.Eq,
          ast.Add: ast.Sub, ast.Sub: ast.Add, ast.Mult: ast.Div, ast.Div: ast.Mult, ast.And: ast.Or, ast.Or: ast.And}

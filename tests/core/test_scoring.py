@@ -103,3 +103,42 @@ def test_library_threads_limits_blas_and_opencv_inside_and_restores_them():
         assert all(p["num_threads"] == 1 for p in threadpool_info() if p["user_api"] == "blas")
     assert cv2.getNumThreads() == 2
     assert [p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"] == blas_before
+
+
+def test_aggregate_by_splits_the_means_only_where_there_is_more_than_one_bucket(tiny_split, tmp_path):
+    pred = write_valid_predictions(tiny_split, tmp_path / "pred")
+    specs = registry.metric_specs(["ei"])
+    res = score_predictions(pred, tiny_split, specs)
+    pairs = tiny_split.pairs
+    fields = {"kind": lambda p: p.kind, "group": lambda p: p.group,
+              "category": lambda p: f"{p.category[0]}->{p.category[1]}"}
+    for name, key in fields.items():
+        buckets = {}
+        for p in pairs:
+            buckets.setdefault(key(p) or "-", []).append(res.per_pair[p.id]["ei"])
+        if name != "kind" and len(buckets) == 1:
+            assert name not in res.aggregate_by, (name, buckets)  # one bucket says nothing the mean does not
+            continue
+        assert set(res.aggregate_by[name]) == set(buckets)
+        for b, vals in buckets.items():
+            assert res.aggregate_by[name][b]["ei"] == pytest.approx(np.mean(vals), rel=1e-12)
+
+
+def test_the_score_cache_returns_values_only_for_the_same_key(tiny_split, tmp_path):
+    from texmorph.scoring import ScoreCache
+
+    pred = write_valid_predictions(tiny_split, tmp_path / "pred")
+    specs = registry.metric_specs(["ei"])
+    cache = ScoreCache(tmp_path / ".scores")
+    pid = tiny_split.pairs[0].id
+    key = cache.key(pred / pid, tiny_split, specs, None, None)
+    assert cache.get(pid, key) is None
+    cache.put(pid, key, {"ei": 1.5})
+    assert cache.get(pid, key) == {"ei": 1.5}
+    # another metric version or other frames give another key: the stored values are not theirs
+    other = cache.key(pred / pid, tiny_split, registry.metric_specs(["ei", "ghosting"]), None, None)
+    assert other != key and cache.get(pid, other) is None
+    frame = next((pred / pid).rglob("*.png"))
+    frame.write_bytes(frame.read_bytes() + b"\0")
+    changed = cache.key(pred / pid, tiny_split, specs, None, None)
+    assert changed != key and cache.get(pid, changed) is None
