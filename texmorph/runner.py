@@ -261,7 +261,7 @@ def _evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Met
 
     config = spec.make_config(config_overrides)
     config_dict = json.loads(json.dumps(spec.config_dict(config)))  # as run.json holds it (tuples are lists)
-    declared_inputs(spec, config_dict)  # a bad inputs_used fails here, before anything runs
+    inputs_used = declared_inputs(spec, config_dict)  # a bad inputs_used fails here, before anything runs
     try:  # a bad value is refused here, once, before anything is written (not as a failure of every pair)
         impl_at_start = spec.build(config)
     except TexmorphError:
@@ -338,7 +338,7 @@ def _evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Met
         return {"format": "texmorph-predictions", "format_version": PREDICTIONS_FORMAT_VERSION,
                 "split": split.id, "times": list(split.times), "track": spec.track,
                 "background": list(split.background),
-                "method": {**spec.record(), "inputs": declared_inputs(spec, config_dict), "config": config_dict},
+                "method": {**spec.record(), "inputs": inputs_used, "config": config_dict},
                 "hardware": _hardware(),
                 "seconds_per_pair": {p: s["seconds"] for p, s in statuses.items() if s.get("status") == "ok"}}
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Sequence
 
+import numpy as np
 import torch
 
 from texmorph.errors import TexmorphError
@@ -19,8 +20,8 @@ from texmorph.types import Camera
 from .model import Gaussians, covariance_3d, eval_sh, num_sh_bases
 from .rasterize import DEFAULT_MAX_PAIRS, LOW_PASS, NEAR_PLANE, Projected, project, rasterize_fast
 
-__all__ = ["RenderOutput", "render", "camera_tensors", "gaussian_colors", "BACKENDS", "RASTERIZE_MODES",
-           "resolve_backend"]
+__all__ = ["RenderOutput", "render", "render_rgba", "camera_tensors", "gaussian_colors", "BACKENDS",
+           "RASTERIZE_MODES", "resolve_backend"]
 
 BACKENDS = ("auto", "cpu", "reference", "gsplat")
 RASTERIZE_MODES = ("classic", "antialiased")  # gsplat's names; see docs/gaussians.md
@@ -121,6 +122,19 @@ def render(gaussians: Gaussians, camera: Camera, background: Sequence[float] | t
 
         out = rasterize_reference(proj, colors, opac, bg, camera.width, camera.height)
     return RenderOutput(out.rgb, out.alpha, out.depth, proj.means2d, out.touched, out.n_pairs, be)
+
+
+@torch.no_grad()
+def render_rgba(gaussians: Gaussians, camera: Camera, device: str = "cpu") -> np.ndarray:
+    """What a method returns for a frame: ``[H, W, 4]`` float32, straight-alpha RGB in [0, 1]
+    (premultiplied colour divided by coverage where it exceeds 1e-6, else 0) and the
+    coverage as alpha; rendered over black on ``device`` ("cpu" or "cuda")."""
+    g = gaussians.to("cuda") if device == "cuda" else gaussians
+    out = render(g, camera, background=(0.0, 0.0, 0.0))
+    alpha = out.alpha.clamp(0, 1).cpu().numpy()
+    prem = out.rgb.clamp(0, 1).cpu().numpy()
+    rgb = np.divide(prem, alpha[..., None], out=np.zeros_like(prem), where=alpha[..., None] > 1e-6)
+    return np.concatenate([np.clip(rgb, 0, 1), alpha[..., None]], -1).astype(np.float32)
 
 
 def project_gaussians(gaussians: Gaussians, camera: Camera) -> Projected:

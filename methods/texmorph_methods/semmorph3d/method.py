@@ -320,7 +320,7 @@ class SemMorph3D:
         return verts.double().numpy(), side.scaffold.faces, colours.clamp(0, 1).double().numpy()
 
     def render(self, camera: Camera, t: float) -> np.ndarray:
-        from ..gaussians.render import render
+        from ..gaussians.render import render_rgba
 
         t0 = time.perf_counter()
         if self.config.render == "mesh":
@@ -330,16 +330,9 @@ class SemMorph3D:
             out = render_mesh(Mesh(verts, faces), camera, vertex_colors=colours)
             self.stage_seconds["rendering"] = self.stage_seconds.get("rendering", 0.0) + time.perf_counter() - t0
             return out
-        g = self.gaussians_at(float(t))
-        if self.device == "cuda":
-            g = g.to("cuda")
-        with torch.no_grad():
-            out = render(g, camera, background=(0.0, 0.0, 0.0))
-        alpha = out.alpha.clamp(0, 1).cpu().numpy()
-        prem = out.rgb.clamp(0, 1).cpu().numpy()
-        rgb = np.divide(prem, alpha[..., None], out=np.zeros_like(prem), where=alpha[..., None] > 1e-6)
+        out = render_rgba(self.gaussians_at(float(t)), camera, self.device)
         self.stage_seconds["rendering"] = self.stage_seconds.get("rendering", 0.0) + time.perf_counter() - t0
-        return np.concatenate([np.clip(rgb, 0, 1), alpha[..., None]], -1).astype(np.float32)
+        return out
 
     # --- outputs ------------------------------------------------------------------------
     @torch.no_grad()
