@@ -9,10 +9,10 @@ __version__ = "0.1.0"
 
 from .errors import TexmorphError, UnknownIdError  # noqa: E402
 from .metric import MetricSpec, PairCost, PairData, ViewData  # noqa: E402
-from .method import Method, MethodInputs, MethodSpec, NoConfig  # noqa: E402
+from .method import Method, MethodInputs, MethodSpec, NoConfig, Resources  # noqa: E402
 from .splits import SplitSpec  # noqa: E402
 from .types import DEFAULT_TIMES, Camera, Capture, Pair, Split  # noqa: E402
 
 __all__ = ["__version__", "TexmorphError", "UnknownIdError", "MetricSpec", "ViewData", "PairData", "PairCost",
-           "Method", "MethodInputs", "MethodSpec", "NoConfig", "SplitSpec", "Camera", "Capture", "Pair",
+           "Method", "MethodInputs", "MethodSpec", "NoConfig", "Resources", "SplitSpec", "Camera", "Capture", "Pair",
            "Split", "DEFAULT_TIMES"]

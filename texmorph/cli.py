@@ -34,6 +34,19 @@ def _parser() -> argparse.ArgumentParser:
         sp.add_argument("--data-dir", help="where splits are built and cached (default: $TEXMORPH_HOME or "
                                            "~/.cache/texmorph)")
 
+    def executor_args(sp: argparse.ArgumentParser, unit: str) -> None:
+        g = sp.add_argument_group("where the work runs (docs/cluster.md)")
+        g.add_argument("--executor", choices=["local", "ray"], default="local",
+                       help=f"local: here, one after another (default); ray: one Ray task per {unit} "
+                            "(pip install 'texmorph[ray]')")
+        g.add_argument("--address", help="with --executor ray: an existing Ray cluster ('auto', HOST:PORT, "
+                                         "ray://HOST:10001); default: start a local Ray on this machine")
+        g.add_argument("--workers", type=int, help="with --executor ray and no --address: CPU slots of the local "
+                                                   "Ray (default: this machine's cores)")
+        if unit.startswith("object preparation"):
+            g.add_argument("--resources", metavar="cpus=N,gpus=N,memory_mb=N",
+                           help="with --executor ray: what each task asks for, instead of the method spec's")
+
     ls = sub.add_parser("ls", help="list methods, metrics or splits (and broken plugins)")
     ls.add_argument("what", choices=["methods", "metrics", "splits"])
     ls.add_argument("--json", action="store_true", help="machine-readable output")
@@ -50,6 +63,7 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--force", action="store_true", help="rebuild even if already built")
     data_arg(b)
     b.add_argument("--no-progress", action="store_true", help="no progress bars")
+    executor_args(b, "object render")
 
     sh = sub.add_parser("show", help="contact sheet of a split's sources and targets (PNG)")
     sh.add_argument("--split", required=True)
@@ -69,6 +83,7 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--force", action="store_true", help="discard an earlier run with another config or split")
     e.add_argument("--no-progress", action="store_true", help="no progress bars")
     data_arg(e)
+    executor_args(e, "object preparation (its fit) and per pair")
 
     mo = sub.add_parser("morph", help="morph two objects of your own: orbit-and-morph MP4, frames, per-t PLYs")
     mo.add_argument("source", help="capture folder, mesh file, GSO folder, photo folder or procedural:CATEGORY[:SEED]")
@@ -301,12 +316,38 @@ def cmd_ls(args: argparse.Namespace) -> int:
 
 
 def cmd_build(args: argparse.Namespace) -> int:
+    import contextlib
     import time
 
+    from .splits import data_dir
+
+    t0 = time.perf_counter()
+    ray = _ray_options(args)
+    with contextlib.ExitStack() as stack:
+        if ray is not None:  # the objects' renders become Ray tasks (texmorph_datasets.builder.render_objects)
+            from .executor import use_ray
+
+            args.data_dir = str(data_dir(args.data_dir).resolve())  # workers may start elsewhere
+            stack.enter_context(use_ray(ray, args.data_dir))
+        root = _build(args)
+    from .types import Split
+
+    split = Split.load(root)
+    print(f"split {split.id!r} v{split.version}: {len(split.pairs)} pairs at "
+          f"{split.resolution[0]}x{split.resolution[1]}, K={split.K}, sha256 {split.sha256}\n  {root}  "
+          f"({time.perf_counter() - t0:.1f} s)")
+    failed = split.meta.get("failed_entries") or []
+    if failed:  # in full, not only as a fragment of the progress bar
+        print(f"{len(failed)} pair(s) of the pairs file were not built:", file=sys.stderr)
+        for f in failed:
+            print(f"  {f.get('pair')}: {f.get('error')}", file=sys.stderr)
+    return EXIT_OK
+
+
+def _build(args: argparse.Namespace) -> Path:
     from .registry import registry
     from .splits import build_split, data_dir
 
-    t0 = time.perf_counter()
     if args.pairs:
         from .splits import build_custom_split
 
@@ -324,18 +365,22 @@ def cmd_build(args: argparse.Namespace) -> int:
             root = build_split(spec, data_dir(args.data_dir), cb, force=args.force)
         finally:
             bar.close()
-    from .types import Split
+    return root
 
-    split = Split.load(root)
-    print(f"split {split.id!r} v{split.version}: {len(split.pairs)} pairs at "
-          f"{split.resolution[0]}x{split.resolution[1]}, K={split.K}, sha256 {split.sha256}\n  {root}  "
-          f"({time.perf_counter() - t0:.1f} s)")
-    failed = split.meta.get("failed_entries") or []
-    if failed:  # in full, not only as a fragment of the progress bar
-        print(f"{len(failed)} pair(s) of the pairs file were not built:", file=sys.stderr)
-        for f in failed:
-            print(f"  {f.get('pair')}: {f.get('error')}", file=sys.stderr)
-    return EXIT_OK
+
+def _ray_options(args: argparse.Namespace) -> Any:
+    """The RayOptions of ``--executor ray`` (None for local); --address/--workers without it are refused."""
+    from .executor import RayOptions
+
+    if args.executor != "ray":
+        given = [f"--{k}" for k in ("address", "workers", "resources") if getattr(args, k, None) is not None]
+        if given:
+            raise TexmorphError(f"{' and '.join(given)} apply to --executor ray only (now --executor {args.executor})")
+        return None
+    from .executor import parse_resources
+
+    res = getattr(args, "resources", None)
+    return RayOptions(address=args.address, workers=args.workers, resources=parse_resources(res) if res else None)
 
 
 def _overrides(items: list[str]) -> dict[str, str]:
@@ -357,7 +402,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     specs = _metric_specs(_csv(args.metrics))
     split = _load_split(args.split, args.data_dir)
     outcome = evaluate(spec, split, Path(args.out), specs, _overrides(args.set), force=args.force,
-                       show_progress=not args.no_progress, pairs=_csv(args.pairs))
+                       show_progress=not args.no_progress, pairs=_csv(args.pairs), ray=_ray_options(args))
     if outcome.resumed:
         print(f"resumed: {len(outcome.resumed)} finished pair(s) reused ({', '.join(outcome.resumed)})",
               file=sys.stderr)

@@ -9,6 +9,12 @@ The implementation follows :class:`Method`::
     impl = spec.build(config)                 # Class(spec=spec, config=config)
     impl.prepare(inputs, workdir, progress)   # expensive work, once per pair
     rgba = impl.render(camera, t)             # any camera, any t in [0, 1] -> [H, W, 4]
+
+Optionally, ``impl.prepare_object(capture, background, progress)`` does the work that
+depends on one object alone (a Gaussian fit), into a cache where ``prepare`` finds it; an
+executor that spreads a split over workers (``--executor ray``) runs it once per object,
+ahead of the pairs that use the object. A spec's ``resources`` say what one such unit of
+work needs of a worker.
 """
 
 from __future__ import annotations
@@ -23,7 +29,8 @@ import numpy as np
 from .errors import TexmorphError, check_id
 from .types import Camera, Capture, Pair
 
-__all__ = ["MethodSpec", "Method", "MethodInputs", "TRACKS", "INPUTS", "OUTPUTS", "Progress", "NoConfig"]
+__all__ = ["MethodSpec", "Method", "MethodInputs", "Resources", "TRACKS", "INPUTS", "OUTPUTS", "Progress",
+           "NoConfig"]
 
 TRACKS = ("multiview", "image-pair")
 #: What a method may ask for. ``endpoints`` (the ground-truth renders at the evaluation
@@ -38,6 +45,44 @@ Progress = Callable[[float, float, str], None]
 @dataclass(frozen=True)
 class NoConfig:
     """A method without options."""
+
+
+@dataclass(frozen=True)
+class Resources:
+    """What one unit of a method's work (one pair, or one object's preparation) needs of a
+    worker when a split is spread over a cluster (``texmorph eval --executor ray``); the
+    task's torch and OpenMP threads are set to ``cpus``.
+
+    >>> Resources(cpus=2, memory_mb=4000).ray_options()
+    {'num_cpus': 2.0, 'num_gpus': 0.0, 'memory': 4194304000}
+    """
+
+    cpus: float = 1.0  # CPU cores (Ray's num_cpus)
+    gpus: float = 0.0  # GPUs (Ray's num_gpus); a method that needs CUDA declares 1
+    memory_mb: int = 0  # memory reserved per task in MiB (0: no reservation)
+
+    def __post_init__(self) -> None:
+        import math
+
+        for name in ("cpus", "gpus", "memory_mb"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v < 0:
+                raise TexmorphError(f"Resources.{name} must be a finite number >= 0, got {v!r}")
+        if self.cpus <= 0:
+            raise TexmorphError(f"Resources.cpus must be > 0 (a task needs a core), got {self.cpus!r}")
+
+    @property
+    def threads(self) -> int:
+        return max(1, int(self.cpus))
+
+    def ray_options(self) -> dict[str, Any]:
+        opts: dict[str, Any] = {"num_cpus": float(self.cpus), "num_gpus": float(self.gpus)}
+        if self.memory_mb:
+            opts["memory"] = int(self.memory_mb) * 1024 * 1024
+        return opts
+
+    def to_json(self) -> dict[str, Any]:
+        return {"cpus": self.cpus, "gpus": self.gpus, "memory_mb": self.memory_mb}
 
 
 @dataclass(frozen=True)
@@ -57,9 +102,13 @@ class MethodSpec:
     paper: str = ""
     license: str = ""
     ablation_of: str = ""  # id of the method this one ablates (paper tables put it in the ablation table)
+    resources: Resources = Resources()  # per task on a cluster (--executor ray)
 
     def __post_init__(self) -> None:
         check_id("method", self.id)
+        if not isinstance(self.resources, Resources):
+            raise TexmorphError(f"method {self.id!r}: resources must be a texmorph.method.Resources, "
+                                f"got {type(self.resources).__name__}")
         if self.track not in TRACKS:
             raise TexmorphError(f"method {self.id!r}: track must be one of {TRACKS}, got {self.track!r}")
         bad = [i for i in self.inputs if i not in INPUTS]
@@ -201,7 +250,12 @@ class MethodInputs:
 
 @runtime_checkable
 class Method(Protocol):
-    """A method implementation. Constructed as ``Class(spec=spec, config=config)``."""
+    """A method implementation. Constructed as ``Class(spec=spec, config=config)``.
+
+    It may also have ``prepare_object(capture, background, progress)``: the work that
+    depends on one object alone (e.g. its Gaussian fit), cached where ``prepare`` finds it.
+    A cluster executor runs it once per object before the pairs (see the module docstring).
+    """
 
     def prepare(self, inputs: MethodInputs, workdir: Path, progress: Progress) -> None:
         """Do the expensive per-pair work (fitting, optimisation). May cache under workdir."""

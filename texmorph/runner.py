@@ -32,6 +32,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from .errors import TexmorphError, check_id
+from .executor import RayOptions
 from .imageio import atomic_write_bytes, write_rgba
 from .method import MethodInputs, MethodSpec, declared_inputs
 from .metric import MetricSpec, PairCost
@@ -40,7 +41,7 @@ from .scoring import ScoreCache, predictions_sha256, score_predictions
 from .types import Camera, Split
 from .validate import PREDICTIONS_FORMAT_VERSION, SubmissionError, frame_name, validate_predictions
 
-__all__ = ["evaluate", "EvalOutcome", "render_pair", "check_frame", "run_dir"]
+__all__ = ["evaluate", "EvalOutcome", "render_pair", "run_pair", "check_frame", "run_dir"]
 
 
 @dataclass
@@ -203,19 +204,23 @@ def _changed_frames(pair_dir: Path, recorded: Mapping[str, str] | None, pair: An
 
 def evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[MetricSpec],
              config_overrides: dict[str, Any] | None = None, force: bool = False,
-             show_progress: bool = True, pairs: list[str] | None = None) -> EvalOutcome:
+             show_progress: bool = True, pairs: list[str] | None = None,
+             ray: "RayOptions | None" = None) -> EvalOutcome:
     """Run ``spec`` on ``split`` (all pairs, or ``pairs``), then score with ``metrics``.
 
     Resumes a previous run with the same method config and split sha256; refuses to
     mix runs that differ (``force=True`` discards the old one). One run folder has one
     writer at a time: a second ``evaluate`` on the same folder, in any process, is refused
     while the first holds its lock (``<run>/.lock``; the lock goes with the process).
+
+    With ``ray`` (:class:`texmorph.executor.RayOptions`) the objects' preparations and the
+    pairs run as Ray tasks (docs/cluster.md); the results are those of a local run.
     """
     from .splits import verify_split
 
     verify_split(split.root)  # damaged ground truth is refused before anything runs (docs/datasets.md)
     with _RunLock(run_dir(Path(out), spec.id, split.id)):
-        return _evaluate(spec, split, out, metrics, config_overrides, force, show_progress, pairs)
+        return _evaluate(spec, split, out, metrics, config_overrides, force, show_progress, pairs, ray)
 
 
 class _RunLock:
@@ -254,8 +259,9 @@ class _RunLock:
 
 
 def _evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[MetricSpec],
-             config_overrides: dict[str, Any] | None = None, force: bool = False,
-             show_progress: bool = True, pairs: list[str] | None = None) -> EvalOutcome:
+              config_overrides: dict[str, Any] | None = None, force: bool = False,
+              show_progress: bool = True, pairs: list[str] | None = None,
+              ray: "RayOptions | None" = None) -> EvalOutcome:
     """:func:`evaluate` once the split is verified and the run folder locked."""
     from tqdm.auto import tqdm
 
@@ -342,47 +348,40 @@ def _evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Met
                 "hardware": _hardware(),
                 "seconds_per_pair": {p: s["seconds"] for p, s in statuses.items() if s.get("status") == "ok"}}
 
+    todo = []
+    for pid in wanted:
+        if pid in statuses:
+            continue
+        reason = _cannot_run(spec, split.pair(pid))
+        if reason:
+            statuses[pid] = {"status": "skipped", "reason": reason}
+            bar.update(frames_per_pair[pid])
+            continue
+        todo.append(pid)
+
+    def record(pid: str, st: dict[str, Any]) -> None:
+        statuses[pid] = st
+        if st.get("status") == "error":
+            bar.write(f"pair {pid} failed: {st['error']}")
+        _write_json(status_dir / f"{pid}.json", st)
+        _write_json(pred / "predictions.json", manifest())
+
     try:
-        for pid in wanted:
-            if pid in statuses:
-                continue
-            pair = split.pair(pid)
-            reason = _cannot_run(spec, pair)
-            if reason:
-                statuses[pid] = {"status": "skipped", "reason": reason}
-                bar.update(frames_per_pair[pid])
-                continue
-            bar.set_postfix_str(f"{pid}: prepare")
-            t0 = time.perf_counter()
-            rendered = [0]
+        if ray is None:
+            for pid in todo:
+                bar.set_postfix_str(f"{pid}: prepare")
+                rendered = [0]
 
-            def tick(msg: str) -> None:
-                rendered[0] += 1
-                bar.update(1)
+                def tick(msg: str) -> None:
+                    rendered[0] += 1
+                    bar.update(1)
 
-            try:
-                with PeakMemory() as mem:
-                    if impl is None:
-                        impl = spec.build(config)
-                    inputs = MethodInputs.for_pair(spec, pair, split.resolution, split.background, split.times)
-                    work = root / "work" / pid
-                    work.mkdir(parents=True, exist_ok=True)
-                    impl.prepare(inputs, work, lambda d, n, msg: bar.set_postfix_str(f"{pid}: {msg}"))
-                    render_pair(impl, spec, split, pid, pred / pid, tick)
-                st = {"status": "ok", "seconds": time.perf_counter() - t0, "peak_memory_mb": mem.peak_mb,
-                      "device": _device_of(impl), "frames_sha256": _frame_hashes(pred / pid)}
-                if callable(getattr(impl, "summary", None)):
-                    st["report"] = _jsonable(impl.summary())
-            except (KeyboardInterrupt, SystemExit):
-                raise
-            except Exception as e:
-                st = {"status": "error", "error": f"{type(e).__name__}: {e}",
-                      "traceback": traceback.format_exc(limit=12), "seconds": time.perf_counter() - t0}
-                bar.write(f"pair {pid} failed: {st['error']}")
+                st, impl = run_pair(spec, config, split, pid, root, impl,
+                                    note=lambda msg, pid=pid: bar.set_postfix_str(f"{pid}: {msg}"), tick=tick)
                 bar.update(frames_per_pair[pid] - rendered[0])
-            statuses[pid] = st
-            _write_json(status_dir / f"{pid}.json", st)
-            _write_json(pred / "predictions.json", manifest())
+                record(pid, st)
+        else:
+            _run_on_ray(ray, spec, config, type(impl), split, todo, root, bar, frames_per_pair, record)
     finally:
         bar.close()
     _write_json(pred / "predictions.json", manifest())
@@ -413,6 +412,161 @@ def _evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Met
     sheets = write_sheets(pred, split, ok, root / "sheets")
     write_animations(pred, split, ok, root / "sheets")  # <pair>.webp / .mp4 beside each contact sheet
     return EvalOutcome(doc, res_path, sheets, score.failed, resumed, status)
+
+
+def run_pair(spec: MethodSpec, config: Any, split: Split, pid: str, root: Path, impl: Any = None,
+             note: Callable[[str], None] = lambda msg: None,
+             tick: Callable[[str], None] = lambda msg: None) -> tuple[dict[str, Any], Any]:
+    """Prepare ``spec`` on one pair and render its frames into ``root/predictions/<pid>``
+    (atomically); returns the pair's status (ok: seconds, peak memory, device, the frames'
+    sha256; error: the message and traceback) and the implementation, for reuse. Exceptions
+    of the method are the status, not raised; an interrupt is raised."""
+    pair = split.pair(pid)
+    t0 = time.perf_counter()
+    pred = root / "predictions"
+    try:
+        with PeakMemory() as mem:
+            if impl is None:
+                impl = spec.build(config)
+            inputs = MethodInputs.for_pair(spec, pair, split.resolution, split.background, split.times)
+            work = root / "work" / pid
+            work.mkdir(parents=True, exist_ok=True)
+            impl.prepare(inputs, work, lambda d, n, msg: note(msg))
+            render_pair(impl, spec, split, pid, pred / pid, tick)
+        st = {"status": "ok", "seconds": time.perf_counter() - t0, "peak_memory_mb": mem.peak_mb,
+              "device": _device_of(impl), "frames_sha256": _frame_hashes(pred / pid)}
+        if callable(getattr(impl, "summary", None)):
+            st["report"] = _jsonable(impl.summary())
+    except (KeyboardInterrupt, SystemExit):
+        raise
+    except Exception as e:
+        st = {"status": "error", "error": f"{type(e).__name__}: {e}",
+              "traceback": traceback.format_exc(limit=12), "seconds": time.perf_counter() - t0}
+    return st, impl
+
+
+# --- Ray (texmorph.executor) -------------------------------------------------------------
+
+def _pair_task(spec: MethodSpec, config: Any, split_root: str, pid: str, root: str, threads: int,
+               *after: Any) -> dict[str, Any]:
+    """A pair on a Ray worker (``after``: the object tasks it waits for). Its status is
+    returned to the driver, which writes it."""
+    from .executor import set_task_threads
+
+    set_task_threads(threads)
+    st, _ = run_pair(spec, config, Split.load(Path(split_root)), pid, Path(root))
+    st["worker"] = f"{os.uname().nodename}:{os.getpid()}"
+    return st
+
+
+def _object_task(spec: MethodSpec, config: Any, capture_root: str, background: tuple[float, float, float],
+                 threads: int) -> dict[str, Any]:
+    """One object's ``prepare_object`` on a Ray worker; a failure is returned, not raised (the
+    pairs that use the object still run, and fail with the method's own error and traceback)."""
+    from .executor import set_task_threads
+    from .types import Capture
+
+    set_task_threads(threads)
+    t0 = time.perf_counter()
+    try:
+        spec.build(config).prepare_object(Capture.load(Path(capture_root)), tuple(background), lambda *a: None)
+    except (KeyboardInterrupt, SystemExit):
+        raise
+    except Exception as e:
+        return {"capture": capture_root, "error": f"{type(e).__name__}: {e}", "seconds": time.perf_counter() - t0}
+    return {"capture": capture_root, "seconds": time.perf_counter() - t0}
+
+
+def _object_roles(spec: MethodSpec) -> tuple[str, ...]:
+    return tuple(r for r, i in (("source", "source_views"), ("target", "target_views")) if i in spec.inputs)
+
+
+def _capture_key(capture: Any) -> str:
+    """Content identity of a capture (its transforms and images): an object used by several
+    pairs sits in a folder per pair, and is prepared once."""
+    from .splits import _file_sha256
+
+    root = Path(capture.root)
+    files = sorted({*(p for p in root.glob("transforms_*.json")), *(Path(p) for p in capture.image_paths)})
+    h = hashlib.sha256()
+    for f in files:
+        h.update(f"{f.relative_to(root).as_posix()} {_file_sha256(f)}\n".encode())
+    return h.hexdigest()
+
+
+def _run_on_ray(options: RayOptions, spec: MethodSpec, config: Any, impl_cls: type, split: Split, todo: list[str],
+                root: Path,
+                bar: Any, frames_per_pair: Mapping[str, int], record: Callable[[str, dict[str, Any]], None]) -> None:
+    """Run ``todo``'s pairs as Ray tasks (after one task per object their method prepares),
+    recording each status as it comes back; the bar counts the frames of running pairs from
+    their partial folders on the shared file system."""
+    from .executor import RayCluster, TaskLost
+    from .splits import data_dir
+
+    if not todo:
+        return
+    root = root.resolve()
+    resources = options.resources or spec.resources
+    opts = resources.ray_options()
+    threads = resources.threads
+    with RayCluster(options, env={"TEXMORPH_HOME": str(data_dir().resolve())}) as cluster:
+        cluster.check_fits(opts, f"method {spec.id!r} (resources {resources.to_json()})")
+        objects: dict[str, Any] = {}  # capture content key -> its prepare_object task
+        names: dict[str, str] = {}
+        after: dict[str, list[Any]] = {pid: [] for pid in todo}
+        if callable(getattr(impl_cls, "prepare_object", None)):
+            for pid in todo:
+                pair = split.pair(pid)
+                for role in _object_roles(spec):
+                    cap = getattr(pair, role)
+                    key = _capture_key(cap)
+                    if key not in objects:
+                        names[key] = str(cap.meta.get("object") or f"{pid}/{role}")
+                        objects[key] = cluster.submit(_object_task, spec, config, str(Path(cap.root).resolve()),
+                                                      tuple(split.background), threads, options=opts,
+                                                      name=f"prepare {names[key]}")
+                    after[pid].append(objects[key])
+        running: dict[Any, str] = {}
+        for pid in todo:
+            ref = cluster.submit(_pair_task, spec, config, str(Path(split.root).resolve()), pid, str(root), threads,
+                                 *after[pid], options=opts, name=f"{spec.id} {pid}")
+            running[ref] = pid
+        counted = {pid: 0 for pid in todo}
+        obj_left = dict(objects)
+        pred = root / "predictions"
+        try:
+            while running:
+                for ref in cluster.wait(list(obj_left.values()), timeout=0):
+                    key = next(k for k, r in obj_left.items() if r == ref)
+                    del obj_left[key]
+                    try:
+                        res = cluster.result(ref)
+                    except Exception as e:  # noqa: BLE001 - the pairs that need it report it
+                        res = {"error": f"{type(e).__name__}: {e}"}
+                    if res.get("error"):
+                        bar.write(f"preparing {names[key]} failed: {res['error']} (its pairs will say more)")
+                for ref in cluster.wait(list(running), timeout=0.5):
+                    pid = running.pop(ref)
+                    try:
+                        st = cluster.result(ref)
+                    except TaskLost as e:
+                        st = {"status": "error", "error": f"TaskLost: {e}", "traceback": "", "seconds": 0.0}
+                    except Exception as e:  # noqa: BLE001 - e.g. an object task it waited for was lost
+                        st = {"status": "error", "error": f"{type(e).__name__}: {e}", "traceback": "",
+                              "seconds": 0.0}
+                    bar.update(frames_per_pair[pid] - counted[pid])
+                    counted[pid] = frames_per_pair[pid]
+                    record(pid, st)
+                for pid in running.values():  # frames of running pairs, as their partial folders show them
+                    n = min(frames_per_pair[pid], sum(1 for _ in (pred / f".{pid}.partial").glob("*/*.png")))
+                    if n > counted[pid]:
+                        bar.update(n - counted[pid])
+                        counted[pid] = n
+                bar.set_postfix_str(f"ray: {len(running)} pair(s) left"
+                                    + (f", {len(obj_left)} object(s) preparing" if obj_left else ""))
+        except BaseException:
+            cluster.cancel([*running, *obj_left.values()])
+            raise
 
 
 def _jsonable(x: Any) -> Any:

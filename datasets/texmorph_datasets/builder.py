@@ -262,10 +262,20 @@ def render_objects(jobs: list[ObjectJob], progress: Progress, views: int) -> dic
     if not todo:
         return results
     Path(todo[0].entry).parent.mkdir(parents=True, exist_ok=True)
-    workers = min(_workers(len(todo)), len(todo))
+    from texmorph.executor import current_ray
+
     from .render import choose_variant
 
     choice = choose_variant()
+    cluster = current_ray()
+    if cluster is not None:  # `build --executor ray`: one task per object, on the cluster's workers
+        for oid, res in _run_on_ray(cluster, todo, choice):
+            results[oid] = res
+            done_views[oid] = views
+            progress(sum(done_views.values()), total,
+                     f"{oid}: {'FAILED' if isinstance(res, Exception) else 'rendered'} (ray)")
+        return results
+    workers = min(_workers(len(todo)), len(todo))
     if workers <= 1:
         for job in todo:
             try:
@@ -286,6 +296,29 @@ def render_objects(jobs: list[ObjectJob], progress: Progress, views: int) -> dic
         done_views[oid] = views
         progress(sum(done_views.values()), total, f"{oid}: {'rendered' if kind == 'done' else 'FAILED'}")
     return results
+
+
+def _ray_render_task(job: ObjectJob, choice: Any) -> dict[str, Any]:
+    """One object's renders on a Ray worker (one CPU: one Dr.Jit thread)."""
+    _init_worker(choice, 1, None)
+    return render_object(job)
+
+
+def _run_on_ray(cluster: Any, jobs: list[ObjectJob], choice: Any):
+    """Yield ``(object id, metadata or Exception)`` as the objects' Ray tasks finish."""
+    refs = {cluster.submit(_ray_render_task, job, choice, options={"num_cpus": 1.0}, name=f"render {job.obj.id}"):
+            job.obj.id for job in jobs}
+    try:
+        while refs:
+            for ref in cluster.wait(list(refs), timeout=1.0):
+                oid = refs.pop(ref)
+                try:
+                    yield oid, cluster.result(ref)
+                except Exception as e:  # noqa: BLE001 - reported per object, like a local failure
+                    yield oid, e
+    except BaseException:
+        cluster.cancel(list(refs))
+        raise
 
 
 def _run_workers(jobs: list[ObjectJob], workers: int, choice: Any, threads: int):

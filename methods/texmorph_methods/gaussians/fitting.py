@@ -10,6 +10,7 @@ scales. ``fit_cached`` stores the result per capture content hash and config has
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import json
@@ -756,17 +757,42 @@ def _fit_cached(capture: Capture, config: FitConfig, cache_dir: str | os.PathLik
     root, stem = ply.parent, ply.stem
     if ply.is_file():
         return read_ply(ply), True
+    root.mkdir(parents=True, exist_ok=True)
+    with _cache_lock(root / f"{stem}.lock"):  # one fitter per entry; others wait, then read its PLY
+        if ply.is_file():
+            return read_ply(ply), True
+        return _fit_into_cache(capture, config, ply, progress), False
+
+
+@contextlib.contextmanager
+def _cache_lock(path: Path):
+    """An exclusive ``flock`` on ``path`` (blocking; released by the kernel if the process dies):
+    two processes fitting the same object, e.g. two pairs of a split on two Ray workers, fit it once."""
+    import fcntl
+
+    with open(path, "a") as fh:
+        fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
+
+
+def _fit_into_cache(capture: Capture, config: FitConfig, ply: Path, progress: bool) -> Gaussians:
+    from .ply import read_ply, write_ply
+
+    root, stem = ply.parent, ply.stem
     t0 = time.perf_counter()
     ckpt = root / f"{stem}.checkpoint"
     g = fit(capture, config, progress=progress, checkpoint_dir=ckpt)
-    write_ply(ply, g, comments=ply_comments_for(config))
     meta = {"capture": str(capture.root), "config": config.to_json(), "fit_version": FIT_VERSION,
             "seconds": round(time.perf_counter() - t0, 2), "n_gaussians": g.n, "torch": torch.__version__}
     (root / f"{stem}.json").write_text(json.dumps(meta, indent=2) + "\n")
+    write_ply(ply, g, comments=ply_comments_for(config))  # last (atomic): a PLY in the cache is a finished fit
     for p in ckpt.glob("*"):
         p.unlink()
     ckpt.rmdir()
-    return read_ply(ply), False  # what a later cache hit returns (float32 PLY), bit for bit
+    return read_ply(ply)  # what a later cache hit returns (float32 PLY), bit for bit
 
 
 @dataclass(frozen=True, eq=False)

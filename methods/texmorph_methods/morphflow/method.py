@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from texmorph import Camera, MethodInputs, MethodSpec, TexmorphError
+from texmorph import Camera, Capture, MethodInputs, MethodSpec, TexmorphError
 
 from ..gaussians.model import SH_C0, Gaussians
 
@@ -170,6 +170,13 @@ class MorphFlow:
         self.spec, self.config = spec, config
         self.stage_seconds: dict[str, float] = {}
         self.device = "cpu"
+
+    def prepare_object(self, capture: Capture, background: tuple[float, float, float], progress: Any) -> None:
+        """One object's Gaussian fit, into the cache where :meth:`prepare` finds it."""
+        from ..gaussians.fitting import PRESETS, fit_cached
+
+        fit_cached(capture, dataclasses.replace(PRESETS[self.config.fit_preset], background=tuple(background)),
+                   progress=False)
 
     def prepare(self, inputs: MethodInputs, workdir: Path, progress: Any) -> None:
         from ..gaussians.fitting import PRESETS, fit_cached

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from texmorph import Camera, MethodInputs, MethodSpec, TexmorphError
+from texmorph import Camera, Capture, MethodInputs, MethodSpec, TexmorphError
 
 from ..gaussians.model import SH_C0, Gaussians, rgb_to_sh
 from ..geometry.mesh import Mesh, closest_points
@@ -114,6 +114,18 @@ class SemMorph3D:
         self._cache: dict[float, Gaussians] = {}  # the Gaussians at the last few t (runners go camera by camera)
 
     # --- prepare ---------------------------------------------------------------------
+    def prepare_object(self, capture: Capture, background: tuple[float, float, float], progress: Any) -> None:
+        """One object's Gaussian fit and scaffold (mesh, graph, geodesics), into the caches where
+        :meth:`prepare` finds them; a cluster executor runs it once per object of a split."""
+        from ..gaussians.fitting import PRESETS, cache_path, default_cache_dir, fit_cached
+
+        fcfg = dataclasses.replace(PRESETS[self.config.fit_preset], background=tuple(background))
+        progress(0, 2, f"Gaussian fit ({self.config.fit_preset})")
+        g = fit_cached(capture, fcfg, progress=False)
+        progress(1, 2, f"scaffold ({self.config.anchor})")
+        build_scaffold(g, list(capture.cameras), self.config, default_cache_dir().parent / "semmorph3d" / "scaffolds",
+                       cache_path(capture, fcfg).stem)
+
     def prepare(self, inputs: MethodInputs, workdir: Path, progress: Any) -> None:
         from ..gaussians.fitting import PRESETS, cache_path, default_cache_dir, fit_cached
         from ..gaussians.render import resolve_backend

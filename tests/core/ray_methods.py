@@ -1,0 +1,90 @@
+"""Methods for the Ray executor's tests; imported by the Ray workers too (the tests put this
+folder on their PYTHONPATH), so they live in a module of their own."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from texmorph import MethodSpec, Resources
+from texmorph_methods.image_pair import CrossFade
+
+
+@dataclass(frozen=True)
+class KillConfig:
+    marker_dir: str = ""  # a pair's first attempt leaves a marker here and SIGKILLs its own worker
+    space: str = "srgb"  # as crossfade's config
+
+
+class KillOnce(CrossFade):
+    """The cross-fade, except that the first attempt at each pair kills its worker process
+    (SIGKILL, mid-task: after prepare, before any frame); the retried attempt runs normally."""
+
+    def prepare(self, inputs, workdir, progress):
+        super().prepare(inputs, workdir, progress)
+        marker = Path(self.config.marker_dir) / f"{inputs.pair_id}.killed"
+        if not marker.exists():
+            marker.write_text(str(os.getpid()))
+            os.kill(os.getpid(), signal.SIGKILL)
+
+
+KILL_ONCE = MethodSpec(id="kill-once", name="Kill once", version="1", description="crossfade, killed once per pair",
+                       track="image-pair", implementation=f"{__name__}:KillOnce", inputs=("endpoints",),
+                       config=KillConfig)
+
+
+@dataclass(frozen=True)
+class ObjectConfig:
+    cache_dir: str = ""  # prepare_object writes <object>.json here; prepare refuses a pair without them
+    fail_on: str = ""  # pair id whose prepare raises
+    log: str = ""  # prepare_object appends one line per call
+
+
+class PerObject:
+    """A multiview method with per-object work: ``prepare_object`` stores each object's mean
+    colour; ``prepare`` reads both (and fails if they are missing); frames are a disc of the
+    mean colour of A, then of B, growing with t."""
+
+    def __init__(self, spec, config):
+        self.spec, self.config = spec, config
+
+    @staticmethod
+    def _name(capture) -> str:
+        return f"{Path(capture.root).parent.name}-{Path(capture.root).name}"
+
+    def prepare_object(self, capture, background, progress):
+        imgs = capture.load_images()
+        w = imgs[..., 3:]
+        colour = (imgs[..., :3] * w).sum((0, 1, 2)) / max(float(w.sum()), 1e-6)
+        Path(self.config.cache_dir, f"{self._name(capture)}.json").write_text(json.dumps(colour.tolist()))
+        with open(self.config.log, "a") as f:
+            f.write(f"{self._name(capture)} {os.getpid()}\n")
+
+    def prepare(self, inputs, workdir, progress):
+        if inputs.pair_id == self.config.fail_on:
+            raise RuntimeError(f"cannot morph {inputs.pair_id}")
+        self.colours = []
+        for cap in (inputs.source, inputs.target):
+            path = Path(self.config.cache_dir, f"{self._name(cap)}.json")
+            if not path.is_file():
+                raise RuntimeError(f"{path.name} was not prepared before the pair")
+            self.colours.append(np.array(json.loads(path.read_text()), np.float32))
+
+    def render(self, camera, t):
+        yy, xx = np.mgrid[0:camera.height, 0:camera.width] / camera.height
+        alpha = (np.hypot(xx - 0.5, yy - 0.5) < 0.2 + 0.1 * t).astype(np.float32)
+        rgb = (1 - t) * self.colours[0] + t * self.colours[1]
+        return np.dstack([np.broadcast_to(rgb, alpha.shape + (3,)), alpha[..., None]]).astype(np.float32)
+
+
+PER_OBJECT = MethodSpec(id="per-object", name="Per object", version="1", description="per-object preparation",
+                        track="multiview", implementation=f"{__name__}:PerObject", config=ObjectConfig)
+
+NEEDS_GPU = MethodSpec(id="needs-gpu", name="Needs a GPU", version="1", description="declares one GPU",
+                       track="multiview", implementation=f"{__name__}:PerObject", config=ObjectConfig,
+                       resources=Resources(cpus=1, gpus=1))
