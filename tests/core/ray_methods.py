@@ -41,7 +41,8 @@ KILL_ONCE = MethodSpec(id="kill-once", name="Kill once", version="1", descriptio
 @dataclass(frozen=True)
 class ObjectConfig:
     cache_dir: str = ""  # prepare_object writes <object>.json here; prepare refuses a pair without them
-    fail_on: str = ""  # pair id whose prepare raises
+    fail_on: str = ""  # pair id whose prepare raises while the file fail_while exists
+    fail_while: str = ""
     log: str = ""  # prepare_object appends one line per call
 
 
@@ -66,7 +67,7 @@ class PerObject:
             f.write(f"{self._name(capture)} {os.getpid()}\n")
 
     def prepare(self, inputs, workdir, progress):
-        if inputs.pair_id == self.config.fail_on:
+        if inputs.pair_id == self.config.fail_on and Path(self.config.fail_while).exists():
             raise RuntimeError(f"cannot morph {inputs.pair_id}")
         self.colours = []
         for cap in (inputs.source, inputs.target):

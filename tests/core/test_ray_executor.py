@@ -66,8 +66,11 @@ def test_ray_eval_equals_local_and_retries_killed_workers(ray_cluster, test_spli
     assert not list((root / "predictions").glob(".*.partial"))  # the killed attempts left nothing behind
 
 
-def test_ray_failure_is_recorded_like_a_local_one(ray_cluster, tiny_split, tmp_path):
-    cfg = {"cache_dir": str(tmp_path / "objects"), "log": str(tmp_path / "log.txt"), "fail_on": "disc-square"}
+def test_ray_failure_is_recorded_like_a_local_one_and_resumes_without_ray(ray_cluster, tiny_split, tmp_path):
+    flag = tmp_path / "failing"
+    flag.touch()
+    cfg = {"cache_dir": str(tmp_path / "objects"), "log": str(tmp_path / "log.txt"), "fail_on": "disc-square",
+           "fail_while": str(flag)}
     (tmp_path / "objects").mkdir()
     metrics = registry.metric_specs(["mse_ssim", "endpoint_psnr"])
     out = evaluate(ray_methods.PER_OBJECT, tiny_split, tmp_path / "ray", metrics, cfg, show_progress=False,
@@ -76,10 +79,12 @@ def test_ray_failure_is_recorded_like_a_local_one(ray_cluster, tiny_split, tmp_p
     st = json.loads((tmp_path / "ray" / "per-object" / tiny_split.id / "pairs" / "disc-square.json").read_text())
     assert st["status"] == "error" and st["error"] == "RuntimeError: cannot morph disc-square"
     assert "Traceback" in st["traceback"] and "ray_methods.py" in st["traceback"]
-    # the other pair ran, and a corrected run resumes it rather than running it again
-    again = evaluate(ray_methods.PER_OBJECT, tiny_split, tmp_path / "ray", metrics, {**cfg, "fail_on": ""},
-                     show_progress=False, ray=RayOptions(), force=True)
-    assert not again.failed
+    # the same command in-process retries the failed pair and reuses the one Ray finished
+    flag.unlink()
+    again = evaluate(ray_methods.PER_OBJECT, tiny_split, tmp_path / "ray", metrics, cfg, show_progress=False)
+    assert not again.failed and again.resumed == ["square-disc"]
+    local = evaluate(ray_methods.PER_OBJECT, tiny_split, tmp_path / "local", metrics, cfg, show_progress=False)
+    assert _scores(again.results) == _scores(local.results)
 
 
 def test_ray_prepares_each_object_once_before_its_pairs(ray_cluster, tiny_split, tmp_path):
