@@ -120,6 +120,23 @@ def test_poor_registration_message_names_images_and_options():
     assert "masks" in msg and "SIMPLE_RADIAL" in msg and "peak_threshold" in msg
 
 
+def test_registration_ladder_only_relaxes_and_skips_steps_that_change_nothing():
+    from texmorph_datasets.phone import SfMOptions
+    from texmorph_datasets.phone.sfm import ladder_steps
+
+    steps = ladder_steps(SfMOptions())
+    assert [n for n, _ in steps] == ["given", "relaxed mapper", "more features", "affine features"]
+    last = steps[-1][1]
+    assert (last.abs_pose_min_num_inliers, last.init_min_num_inliers, last.init_min_tri_angle) == (15, 50, 4.0)
+    assert last.peak_threshold == 0.0033 and last.estimate_affine_shape and last.domain_size_pooling
+    # a user's options already looser than a step are kept; a step that would change nothing is left out
+    mine = SfMOptions(abs_pose_min_num_inliers=10, init_min_num_inliers=20, init_min_tri_angle=2.0,
+                      peak_threshold=0.001)
+    steps = ladder_steps(mine)
+    assert [n for n, _ in steps] == ["given", "affine features"]
+    assert steps[1][1].abs_pose_min_num_inliers == 10 and steps[1][1].peak_threshold == 0.001
+
+
 # --- the reference model --------------------------------------------------------------
 
 @needs_axe
@@ -304,18 +321,28 @@ def test_sfm_capture_normalisation(sfm_capture):
 @needs_axe
 @pytest.mark.slow
 def test_computed_masks_match_given_masks(sfm_capture):
-    """GrabCut masks seeded from the reconstruction's points vs the axe's hand-made masks, on
-    every 4th photo. Measured on all 48: mean IoU 0.956, median 0.971, worst 0.72 (IMG_8839,
-    an end-on view whose receding body has no seed points); on this subset mean 0.952,
-    worst 0.72. The thresholds leave a margin for other pycolmap builds."""
+    """Computed masks vs the axe's hand-made masks. GrabCut per view, seeded from the
+    reconstruction's points (measured on all 48: mean IoU 0.956, worst 0.72, IMG_8839, an
+    end-on view whose receding body has no seed points), then made consistent across views
+    through the voted hull (measured with the reference poses on all 48: mean 0.949 ->
+    0.969, worst 0.714 -> 0.933). The hull needs every view's first mask; the comparison is
+    on every 4th photo. The thresholds leave a margin for other pycolmap builds."""
     from texmorph_datasets.phone import compute_masks, load_colmap_model, mask_iou, match_masks, object_seeds, read_mask
+    from texmorph_datasets.phone.capture import likely_object_points
+    from texmorph_datasets.phone.hull import hull_masks
 
     cap, _ = sfm_capture
     rec = load_colmap_model(cap.root / "colmap" / "sparse" / "0", AXE / "images")
-    names = [v.name for v in rec.views][::4]
+    names = [v.name for v in rec.views]
     seeds = object_seeds(rec)
-    computed = compute_masks(AXE / "images", names, seeds)
+    first = compute_masks(AXE / "images", names, seeds)
     given = match_masks(AXE / "masks", names)
-    ious = np.array([mask_iou(computed[n], read_mask(given[n])) for n in names])
-    print(f"\nGrabCut vs given masks on {len(names)} photos: IoU mean {ious.mean():.3f} min {ious.min():.3f}")
-    assert ious.mean() >= 0.90 and ious.min() >= 0.6, dict(zip(names, ious.round(3)))
+    sub = names[::4]
+    ious = np.array([mask_iou(first[n], read_mask(given[n])) for n in sub])
+    print(f"\nGrabCut vs given masks on {len(sub)} photos: IoU mean {ious.mean():.3f} min {ious.min():.3f}")
+    assert ious.mean() >= 0.90 and ious.min() >= 0.6, dict(zip(sub, ious.round(3)))
+    hull = hull_masks(rec, AXE / "images", first, rec.points[likely_object_points(rec)], seeds, vote=0.95)
+    hious = np.array([mask_iou(hull[n], read_mask(given[n])) for n in sub])
+    print(f"hull-consistent masks: IoU mean {hious.mean():.3f} min {hious.min():.3f}")
+    assert hious.mean() >= 0.95 and hious.min() >= 0.85, dict(zip(sub, hious.round(3)))
+    assert hious.min() > ious.min() + 0.1  # the view GrabCut cuts short is repaired by the others

@@ -58,15 +58,20 @@ def read_source_notes(photos: Path) -> dict[str, Any]:
     return out
 
 
-def object_seeds(rec: Reconstruction) -> dict[str, np.ndarray]:
-    """Pixels ``[N, 2]`` per photo of the points that probably belong to the object, for
-    GrabCut: observed in at least 3 views and within half the median camera distance of
-    the point the cameras converge on (the object an orbit looks at)."""
+def likely_object_points(rec: Reconstruction) -> np.ndarray:
+    """Bool ``[P]``: the sparse points that probably belong to the object: observed in at
+    least 3 views and within half the median camera distance of the point the cameras
+    converge on (the object an orbit looks at)."""
     c = convergence_point(rec.views)
     dist_cam = np.median([np.linalg.norm(v.centre - c) for v in rec.views])
     near = np.linalg.norm(rec.points - c, axis=1) <= 0.5 * dist_cam
     long_track = np.array([len(t) >= 3 for t in rec.tracks], bool)
-    keep = near & long_track
+    return near & long_track
+
+
+def object_seeds(rec: Reconstruction) -> dict[str, np.ndarray]:
+    """Pixels ``[N, 2]`` per photo of the :func:`likely_object_points`, for GrabCut."""
+    keep = likely_object_points(rec)
     seeds = {v.name: [] for v in rec.views}
     for k in np.nonzero(keep)[0]:
         for vi, xy in rec.tracks[k]:
@@ -134,17 +139,34 @@ def load_photo_capture(photos: str | Path, out: str | Path, masks: str | Path | 
                 shutil.rmtree(out / "colmap")
             shutil.copytree(keep_model, out / "colmap" / "sparse" / "0")
     log.info("%d of %d photos posed", len(rec.views), len(rec.images))
+    t_sfm = time.perf_counter() - t_start
 
     # 4: masks at the photos' resolution
     size = (rec.views[0].width, rec.views[0].height)
+    mask_timing: dict[str, float] = {}
+    mask_hull_stats: dict[str, Any] = {}
     if given is not None:
         report(3, _STAGES, "reading masks")
         mask_of = {v.name: read_mask(given[v.name], (v.width, v.height)) for v in rec.views}
         mask_source = "given"
     else:
         report(3, _STAGES, f"computing {len(rec.views)} masks with GrabCut")
-        mask_of = compute_masks(photos, [v.name for v in rec.views], object_seeds(rec))
+        t = time.perf_counter()
+        seeds = object_seeds(rec)
+        mask_of = compute_masks(photos, [v.name for v in rec.views], seeds)
+        mask_timing["grabcut"] = round(time.perf_counter() - t, 1)
         mask_source = "computed (GrabCut seeded from the sparse points)"
+        if options.mask_hull:
+            from .hull import hull_masks
+
+            report(3, _STAGES, f"making the {len(rec.views)} masks consistent across views (voted hull)")
+            hm = hull_masks(rec, photos, mask_of, rec.points[likely_object_points(rec)], seeds,
+                            rounds=options.mask_hull_rounds, vote=options.mask_hull_vote)
+            mask_of = dict(hm)
+            mask_timing["mask_hull"] = hm.stats["seconds"]
+            mask_hull_stats = {k: v for k, v in hm.stats.items() if k != "seconds"}
+            mask_source = (f"computed (GrabCut seeded from the sparse points, refined against a voted visual hull "
+                           f"of them: vote {options.mask_hull_vote:g}, {options.mask_hull_rounds} round(s))")
 
     # 5: normalisation
     report(4, _STAGES, "object-centred normalisation")
@@ -154,6 +176,7 @@ def load_photo_capture(photos: str | Path, out: str | Path, masks: str | Path | 
 
     # 6: undistort, write
     report(5, _STAGES, f"undistorting and writing {len(rec.views)} views")
+    t_write = time.perf_counter()
     K_full, out_size, K_out = shared_pinhole(rec.views, options.resolution)
     und = Undistorter(K_full, size)
     cams, imgs = [], []
@@ -170,6 +193,9 @@ def load_photo_capture(photos: str | Path, out: str | Path, masks: str | Path | 
         "source": "phone", "phone_format_version": PHONE_FORMAT_VERSION,
         "photos": str(photos), "masks": mask_source, "colmap_model": str(colmap_model) if colmap_model else None,
         "registration": dict(rec.stats),
+        **({"mask_hull": mask_hull_stats} if mask_hull_stats else {}),
+        # seconds per stage (sfm: extraction, matching, mapping and any ladder steps, or reading a model)
+        "stage_seconds": {"sfm": round(t_sfm, 1), **mask_timing, "undistort": round(time.perf_counter() - t_write, 1)},
         "normalisation": {**T.to_json(), "up": options.up, "object_points": int(on_object.sum()),
                           "object_points_inside_unit_sphere": float(np.mean(np.linalg.norm(obj, axis=1) <= 1.0))},
         "undistortion": {"target": "PINHOLE", "fl": float(K_full[0, 0]), "photo_size": list(size)},

@@ -93,6 +93,27 @@ class SfMOptions:
     # Fraction of the photos that must register; below it a RegistrationError names the
     # unregistered photos and the options to try. Above it but below 1, a warning.
     min_registered_fraction: float = 0.8
+    # When fewer than all photos register, try the documented ladder of relaxed options
+    # (texmorph_datasets.phone.sfm.LADDER: mapper thresholds, then more SIFT features, then
+    # affine-covariant features), cheapest first, and keep the best model; what each step
+    # gave is recorded in the capture's metadata (registration.ladder).
+    ladder: bool = True
+    # The ladder stops at the first step that registers at least this fraction of the
+    # photos. On the skull, 0.95 stops after the mapper step (64/66 in 12 s more); 1.0 goes
+    # on through re-extraction with more and affine features for one more photo (65/66,
+    # about 15 more minutes on 2 cores).
+    ladder_until: float = 0.95
+
+    # --- computed masks (when none are given) ----------------------------------------
+    # Make the per-view GrabCut masks agree across views: a voted visual hull of them (a
+    # voxel stays when inside the masks of at least `mask_hull_vote` of the views that see
+    # it, or when it holds a sparse object point), and each view's mask refined by GrabCut
+    # against the hull's silhouette, `mask_hull_rounds` times (phone/hull.py). On the axe:
+    # IoU against its hand-made masks mean 0.949 -> 0.969, worst view 0.714 -> 0.933 (vote
+    # 0.9: worst 0.90; 1.0, the strict hull: 0.83; a second round: mean 0.968).
+    mask_hull: bool = True
+    mask_hull_vote: float = 0.95
+    mask_hull_rounds: int = 1
 
     # --- normalisation and output ---------------------------------------------------
     # How +Z is found: "cameras" = the mean of the cameras' up vectors (a photographer
@@ -125,6 +146,7 @@ class SfMOptions:
         choice("matcher", _MATCHERS)
         choice("up", _UP)
         for name, lo, hi in (("min_registered_fraction", 0.0, 1.0), ("mask_inlier_fraction", 0.0, 1.0),
+                             ("ladder_until", 0.0, 1.0), ("mask_hull_vote", 0.5, 1.0),
                              ("radius_percentile", 50.0, 100.0), ("object_radius", 0.01, 1.0),
                              ("peak_threshold", 1e-6, 1.0)):
             v = getattr(self, name)
@@ -132,6 +154,9 @@ class SfMOptions:
                 raise TexmorphError(f"SfMOptions.{name} = {v!r}; expected a value in [{lo}, {hi}]")
         if self.resolution < 0 or (0 < self.resolution < 16):
             raise TexmorphError(f"SfMOptions.resolution = {self.resolution}; expected 0 (photo size) or >= 16")
+        if self.mask_hull_rounds < 1:
+            raise TexmorphError(f"SfMOptions.mask_hull_rounds = {self.mask_hull_rounds}; expected >= 1 "
+                                "(mask_hull=False turns the refinement off)")
         if self.test_every < 0 or self.test_every == 1:
             raise TexmorphError(f"SfMOptions.test_every = {self.test_every}; expected 0 (no test views) or >= 2")
 
