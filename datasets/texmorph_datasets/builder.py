@@ -222,6 +222,7 @@ def render_object(job: ObjectJob) -> dict[str, Any]:
         from texmorph.splits import write_files_manifest
 
         write_files_manifest(tmp)
+        _read_only(tmp)
         try:
             os.replace(tmp, entry)
         except OSError:  # another build finished the same entry first: keep theirs
@@ -230,6 +231,18 @@ def render_object(job: ObjectJob) -> dict[str, Any]:
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return info
+
+
+def _read_only(folder: Path) -> None:
+    """Drop the write bits of every file of a cache entry: a split's files are hard links to
+    them, so an edit through a split would otherwise change the cache (and every split that
+    links the entry). A user other than root then cannot write them; root can, and a build
+    still notices such damage from the entry's files.sha256 (docs/datasets.md, Integrity)."""
+    import stat
+
+    for f in folder.rglob("*"):
+        if f.is_file() and not f.is_symlink():
+            os.chmod(f, stat.S_IMODE(f.stat().st_mode) & ~0o222)
 
 
 def _workers(n_jobs: int) -> int:

@@ -324,8 +324,8 @@ def test_computed_masks_match_given_masks(sfm_capture):
     """Computed masks vs the axe's hand-made masks. GrabCut per view, seeded from the
     reconstruction's points (measured on all 48: mean IoU 0.956, worst 0.72, IMG_8839, an
     end-on view whose receding body has no seed points), then made consistent across views
-    through the voted hull (measured with the reference poses on all 48: mean 0.949 ->
-    0.969, worst 0.714 -> 0.933). The hull needs every view's first mask; the comparison is
+    through the voted hull, two rounds (measured with the reference poses on all 48: mean
+    0.949 -> 0.968, worst 0.714 -> 0.940). The hull needs every view's first mask; the comparison is
     on every 4th photo. The thresholds leave a margin for other pycolmap builds."""
     from texmorph_datasets.phone import compute_masks, load_colmap_model, mask_iou, match_masks, object_seeds, read_mask
     from texmorph_datasets.phone.capture import likely_object_points

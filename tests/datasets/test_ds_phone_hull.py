@@ -88,7 +88,7 @@ def test_voted_hull_repairs_a_view_that_lost_half_the_object_and_one_that_kept_b
     for n in ("03.png", "11.png"):
         assert mask_iou(out[n], truth[n]) > 0.9, n
     assert np.mean([mask_iou(out[n], truth[n]) for n in truth]) > 0.9
-    assert out.stats["rounds"] == 1 and out.stats["voxels"][0] == len(centres)
+    assert out.stats["rounds"] == 2 and out.stats["voxels"][0] == len(centres)
 
 
 def test_hull_masks_refuse_missing_first_masks(sphere_scene):

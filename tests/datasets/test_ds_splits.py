@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -173,6 +174,12 @@ def test_damage_is_named_and_build_force_renders_it_again(tmp_path):
     gt = root / "plate-bowl" / "eval" / "target" / "ring-01b.png"
     other = root / "plate-bowl" / "eval" / "target" / "ring-02.png"
     original = gt.read_bytes()
+    # the cache's files are read-only: a user other than root cannot damage them through a split
+    assert not any(f.stat().st_mode & 0o222 for f in (root / "plate-bowl").rglob("*.png"))
+    if os.geteuid() != 0:
+        with pytest.raises(PermissionError):
+            gt.write_bytes(b"x")
+    os.chmod(gt, 0o644)  # as someone who insists would
     gt.write_bytes(other.read_bytes())  # another valid PNG: only a hash can tell
     with pytest.raises(TexmorphError, match=r"changed 1: plate-bowl/eval/target/ring-01b\.png") as e:
         verify_split(root)

@@ -147,7 +147,7 @@ def _refine(rgb: np.ndarray, sil: np.ndarray, seeds_xy: np.ndarray, scale: float
 
 
 def hull_masks(rec: Reconstruction, images_dir: str | Path, masks: Mapping[str, np.ndarray],
-               object_points: np.ndarray, seeds: Mapping[str, np.ndarray] | None = None, *, rounds: int = 1,
+               object_points: np.ndarray, seeds: Mapping[str, np.ndarray] | None = None, *, rounds: int = 2,
                cells: int = 96, vote: float = 0.95, band: float = 0.03, work_size: int = 640, iterations: int = 4,
                progress: Callable[[int, int, str], None] | None = None) -> HullMasks:
     """Masks of every view of ``rec`` made consistent with each other (module docstring).

@@ -109,11 +109,12 @@ class SfMOptions:
     # voxel stays when inside the masks of at least `mask_hull_vote` of the views that see
     # it, or when it holds a sparse object point), and each view's mask refined by GrabCut
     # against the hull's silhouette, `mask_hull_rounds` times (phone/hull.py). On the axe:
-    # IoU against its hand-made masks mean 0.949 -> 0.969, worst view 0.714 -> 0.933 (vote
-    # 0.9: worst 0.90; 1.0, the strict hull: 0.83; a second round: mean 0.968).
+    # IoU against its hand-made masks mean 0.949 -> 0.968, worst view 0.714 -> 0.940 (one
+    # round: 0.969 / 0.933; vote 0.9: worst 0.90; 1.0, the strict hull: 0.83). On the skull
+    # the second round restores the shadowed back of the cranium that one round still cuts.
     mask_hull: bool = True
     mask_hull_vote: float = 0.95
-    mask_hull_rounds: int = 1
+    mask_hull_rounds: int = 2
 
     # --- normalisation and output ---------------------------------------------------
     # How +Z is found: "cameras" = the mean of the cameras' up vectors (a photographer
