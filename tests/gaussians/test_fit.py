@@ -43,6 +43,23 @@ def test_presets_are_frozen_and_sane():
         FitConfig(rasterize_mode="mip")
 
 
+#: config_hash of each preset, as cached fits were keyed when it was pinned: a change here
+#: orphans every cached fit, so it must come with a FIT_VERSION bump (and a new pin)
+PINNED_PRESET_HASHES = {
+    "test": "aac6cc08a7be42925c5219c0b970cbeef882bc69df9884904e4407432ca35a9b",
+    "default": "774b21604f8d3829e9002d15ccb146aeb77b5cc365a93139f9394d7fca7e7251",
+    "quality": "a038217e7d9300486b6ae41ebd512703ad50c36eb7f166bee402057ae2d7e073",
+}
+
+
+def test_preset_hashes_are_pinned():
+    from texmorph_methods.gaussians.fitting import FIT_VERSION, config_hash
+
+    assert FIT_VERSION == "5"
+    assert {name: config_hash(cfg) for name, cfg in PRESETS.items()} == PINNED_PRESET_HASHES
+    # checkpoint_every does not change a fit, so it is not part of the key
+    assert config_hash(dataclasses.replace(PRESETS["test"], checkpoint_every=7)) == PINNED_PRESET_HASHES["test"]
+
 def test_hull_points_lie_on_the_object(capture):
     cams, imgs = prepare_views(list(capture.cameras), capture.load_images(), 32)
     pts, cols = hull_points(cams, imgs, 500, 32, torch.Generator().manual_seed(0))
