@@ -155,13 +155,38 @@ class Camera:
         return np.linalg.inv(self.opencv_c2w())
 
     def project(self, points: np.ndarray) -> np.ndarray:
-        """Project world points ``[N, 3]`` to pixel coordinates ``[N, 2]`` (x right, y down)."""
+        """Project world points ``[N, 3]`` to pixel coordinates ``[N, 2]`` (x right, y down).
+
+        The projective map: divided by the depth whatever its sign (a point behind the camera
+        lands where its mirror image would), as epipolar geometry wants; :meth:`project_points`
+        also gives the depths and keeps the pixels of such points finite."""
+        pc = self._camera_points(points, "project")
+        return np.stack([self.fx * pc[:, 0] / pc[:, 2] + self.cx, self.fy * pc[:, 1] / pc[:, 2] + self.cy], -1)
+
+    def project_points(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Pixel coordinates ``x``, ``y`` ``[N]`` (x right, y down) and depth ``z`` ``[N]`` (OpenCV
+        camera z: > 0 in front) of world points ``[N, 3]``.
+
+        A point at a depth <= 1e-6 (on or behind the camera plane) is divided by 1 instead,
+        so that its pixel stays finite: test ``z > 0`` to keep the points in front.
+
+        >>> cam = Camera.from_fov(64, 64, fov_x_deg=90.0, c2w=np.eye(4))
+        >>> [v.tolist() for v in cam.project_points(np.array([[0.0, 0.0, -2.0]]))]
+        [[32.0], [32.0], [2.0]]
+        """
+        pc = self._camera_points(points, "project_points")
+        z = pc[:, 2]
+        zs = np.where(z > 1e-6, z, 1.0)
+        return self.fx * pc[:, 0] / zs + self.cx, self.fy * pc[:, 1] / zs + self.cy, z
+
+    def _camera_points(self, points: np.ndarray, what: str) -> np.ndarray:
+        """World points ``[N, 3]`` in OpenCV camera coordinates ``[N, 3]`` (float64): the one
+        world-to-camera transform that both projections share."""
         pts = np.asarray(points, dtype=np.float64)
         if pts.ndim != 2 or pts.shape[1] != 3:
-            raise TexmorphError(f"project: points must have shape [N, 3], got {list(pts.shape)}")
+            raise TexmorphError(f"{what}: points must have shape [N, 3], got {list(pts.shape)}")
         w2c = self.opencv_w2c()
-        pc = pts @ w2c[:3, :3].T + w2c[:3, 3]
-        return np.stack([self.fx * pc[:, 0] / pc[:, 2] + self.cx, self.fy * pc[:, 1] / pc[:, 2] + self.cy], -1)
+        return pts @ w2c[:3, :3].T + w2c[:3, 3]
 
     def with_id(self, id: str) -> "Camera":
         return Camera(self.width, self.height, self.fx, self.fy, self.cx, self.cy, self.c2w, id)

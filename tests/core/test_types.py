@@ -45,6 +45,39 @@ def test_opengl_opencv_round_trip_and_projection_model():
         assert np.isclose(u, 41.0 + 70.0 * x / d) and np.isclose(v, 29.5 - 72.0 * y / d)
 
 
+
+def _project_np_as_it_was(cam, pts):
+    """The projection the Gaussians' initialisation wrote out before Camera.project_points."""
+    w2c = cam.opencv_w2c()
+    pc = pts @ w2c[:3, :3].T + w2c[:3, 3]
+    z = pc[:, 2]
+    zs = np.where(z > 1e-6, z, 1.0)
+    return cam.fx * pc[:, 0] / zs + cam.cx, cam.fy * pc[:, 1] / zs + cam.cy, z
+
+
+def test_project_points_is_the_old_formula_bit_for_bit():
+    rng = np.random.default_rng(20270107)  # fixed: a failure reproduces
+    for _ in range(5):
+        c2w = np.eye(4)
+        c2w[:3, :3] = random_rotation(rng)
+        c2w[:3, 3] = rng.normal(size=3) * 3
+        cam = Camera(80, 60, 70.0, 72.0, 41.0, 29.5, c2w)
+        pts = rng.normal(size=(500, 3)) * 2  # in front, behind and beside the camera
+        pts[:3] = (c2w @ np.array([[0.3, 0.1, -1e-7, 1], [0, 0, 0, 1], [0.2, -0.4, 1.0, 1]]).T).T[:, :3]
+        x, y, z = cam.project_points(pts)
+        for got, want in zip((x, y, z), _project_np_as_it_was(cam, pts)):
+            assert got.dtype == np.float64 and np.array_equal(got, want)
+        assert np.isfinite(x).all() and np.isfinite(y).all() and (z[:3] <= 1e-6).all()
+        front = z > 1e-6
+        assert front.any() and not front.all()
+        # Camera.project is the same map in front of the camera (and the projective one behind)
+        assert np.array_equal(cam.project(pts[front]), np.stack([x[front], y[front]], -1))
+        pc = (np.linalg.inv(cam.opencv_c2w()) @ np.c_[pts, np.ones(len(pts))].T).T
+        assert np.allclose(cam.project(pts[~front][3:]), (pc[~front][3:, :2] / pc[~front][3:, 2:3]) * [70.0, 72.0]
+                           + [41.0, 29.5])
+    with pytest.raises(TexmorphError, match=r"project_points: points must have shape \[N, 3\], got \[4\]"):
+        cam.project_points(np.zeros(4))
+
 def test_nerf_intrinsics_from_angle_and_json_round_trip():
     cam = Camera.from_nerf({"camera_angle_x": np.radians(90)}, np.eye(4), width=64, height=32)
     assert np.isclose(cam.fx, 32) and (cam.cx, cam.cy) == (32, 16)

@@ -199,16 +199,6 @@ def split_views(n: int, holdout_every: int) -> tuple[list[int], list[int]]:
 # --- initialisation -------------------------------------------------------------------
 
 
-def _project_np(cam: Camera, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    w2c = cam.opencv_w2c()
-    pc = pts @ w2c[:3, :3].T + w2c[:3, 3]
-    z = pc[:, 2]
-    zs = np.where(z > 1e-6, z, 1.0)
-    x = cam.fx * pc[:, 0] / zs + cam.cx
-    y = cam.fy * pc[:, 1] / zs + cam.cy
-    return x, y, z
-
-
 def _surface(vox: np.ndarray) -> np.ndarray:
     """Occupied voxels with an empty 6-neighbour (outside the grid counts as empty)."""
     pad = np.pad(vox, 1)
@@ -230,7 +220,7 @@ def visual_hull(cameras: Sequence[Camera], images: np.ndarray, grid: int) -> tup
     occ = np.linalg.norm(P, axis=1) <= 1.0
     for cam, img in zip(cameras, images):
         a = maximum_filter(img[..., 3], size=3)
-        x, y, z = _project_np(cam, P)
+        x, y, z = cam.project_points(P)
         j, i = np.floor(x).astype(np.int64), np.floor(y).astype(np.int64)
         inside = (z > 0) & (j >= 0) & (j < cam.width) & (i >= 0) & (i < cam.height)
         av = np.zeros(P.shape[0])
@@ -245,7 +235,7 @@ class _VoxelViews:
     def __init__(self, cameras: Sequence[Camera], images: np.ndarray, pts: np.ndarray):
         self.cameras, self.views = list(cameras), []
         for cam, img in zip(cameras, images):
-            x, y, z = _project_np(cam, pts)
+            x, y, z = cam.project_points(pts)
             j = np.clip(np.floor(x).astype(np.int64), 0, cam.width - 1)
             i = np.clip(np.floor(y).astype(np.int64), 0, cam.height - 1)
             ok = (z > 0) & (x >= 0) & (x < cam.width) & (y >= 0) & (y < cam.height) & (img[i, j, 3] > 0.5)

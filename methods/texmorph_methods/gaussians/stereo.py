@@ -187,9 +187,7 @@ def plane_sweep_depths(cameras: Sequence[Camera], images: np.ndarray, P: np.ndar
 
 def _pixels(cam: Camera, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Pixel row, column (0 outside), camera depth and in-image flag of world points ``pts``."""
-    from .fitting import _project_np
-
-    x, y, z = _project_np(cam, pts)
+    x, y, z = cam.project_points(pts)
     j, i = np.floor(x).astype(np.int64), np.floor(y).astype(np.int64)
     inside = (z > 1e-6) & (j >= 0) & (j < cam.width) & (i >= 0) & (i < cam.height)
     return np.where(inside, i, 0), np.where(inside, j, 0), z, inside
