@@ -157,7 +157,7 @@ def top_centre(P: np.ndarray, occ: np.ndarray, grid: int) -> float:
 def mask_coverage(P: np.ndarray, occ: np.ndarray, grid: int, cam: Camera, img: np.ndarray) -> float:
     """Fraction of the mask pixels of ``img`` whose 2x2 cell (as the carvers count) holds the
     projection of a surface voxel of ``occ``."""
-    from texmorph_methods.gaussians.fitting import _surface
+    from texmorph_methods.gaussians.init import _surface
 
     s = P[_surface(occ.reshape(grid, grid, grid)).reshape(-1)]
     uv = cam.project(s)

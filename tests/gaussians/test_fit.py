@@ -210,7 +210,7 @@ def test_cli_fit_writes_ply_picture_and_reports(capture, tmp_path, capsys):
 
 
 def test_photo_carving_opens_a_concavity_and_keeps_the_silhouettes():
-    from texmorph_methods.gaussians.fitting import photo_carve, visual_hull
+    from texmorph_methods.gaussians.init import photo_carve, visual_hull
 
     cams, imgs, _ = tray_views()
     grid = 40

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from texmorph_methods.gaussians.fitting import prepare_views, stereo_carve, visual_hull
+from texmorph_methods.gaussians.fitting import prepare_views
+from texmorph_methods.gaussians.init import stereo_carve, visual_hull
 from texmorph_methods.gaussians.stereo import (consistent_depths, features, neighbours, plane_sweep_depths,
                                                sweep_costs, sweep_costs_reference)
 
