@@ -30,11 +30,13 @@ from texmorph.types import Camera, Capture
 from .init import STEREO_MAX_SIDE, _initial_gaussians, hull_points, photo_carve, stereo_carve, visual_hull
 from .losses import psnr, ssim
 from .model import Gaussians, num_sh_bases
+from .optim import _Adam, _params
 from .render import render
+from .strategy import DensityStrategy
 
 __all__ = ["FitConfig", "PRESETS", "preset", "fit", "fit_cached", "fit_and_evaluate", "evaluate", "FitReport",
            "EvalResult", "capture_hash", "config_hash", "prepare_views", "hull_points", "visual_hull",
-           "photo_carve", "stereo_carve", "split_views",
+           "photo_carve", "stereo_carve", "split_views", "STEREO_MAX_SIDE",
            "FIT_VERSION"]
 
 #: Bumped when a change to the fitting code changes its results (part of the cache key).
@@ -197,101 +199,6 @@ def split_views(n: int, holdout_every: int) -> tuple[list[int], list[int]]:
     return train, held
 
 
-# --- optimiser and density control -----------------------------------------------------
-
-
-class _Adam:
-    """Adam over the Gaussians' tensors, with a learning rate per tensor (SH: per degree) and
-    state that follows clone / split / prune (new Gaussians start with zero moments)."""
-
-    def __init__(self, g: Gaussians, lrs: dict[str, Any], betas=(0.9, 0.999), eps: float = 1e-15):
-        self.lrs, self.betas, self.eps = lrs, betas, eps
-        self.m = {k: torch.zeros_like(t) for k, t in zip(Gaussians.FIELDS, g.tensors())}
-        self.v = {k: torch.zeros_like(t) for k, t in zip(Gaussians.FIELDS, g.tensors())}
-        self.step_count = 0
-
-    @torch.no_grad()
-    def step(self, g: Gaussians) -> None:
-        self.step_count += 1
-        b1, b2 = self.betas
-        bc1, bc2 = 1 - b1 ** self.step_count, 1 - b2 ** self.step_count
-        for k in Gaussians.FIELDS:
-            p = getattr(g, k)
-            if p.grad is None:
-                continue
-            m, v = self.m[k], self.v[k]
-            m.mul_(b1).add_(p.grad, alpha=1 - b1)
-            v.mul_(b2).addcmul_(p.grad, p.grad, value=1 - b2)
-            upd = (m / bc1) / ((v / bc2).sqrt_().add_(self.eps))
-            p.sub_(upd * self.lrs[k])
-            p.grad = None
-
-    def select(self, keep: torch.Tensor) -> None:
-        for k in Gaussians.FIELDS:
-            self.m[k], self.v[k] = self.m[k][keep], self.v[k][keep]
-
-    def append(self, n: int) -> None:
-        for k in Gaussians.FIELDS:
-            for st in (self.m, self.v):
-                st[k] = torch.cat([st[k], st[k].new_zeros((n, *st[k].shape[1:]))])
-
-    def reset(self, key: str) -> None:
-        self.m[key].zero_()
-        self.v[key].zero_()
-
-    def state_dict(self) -> dict[str, Any]:
-        return {"m": self.m, "v": self.v, "step": self.step_count}
-
-    def load_state_dict(self, d: dict[str, Any]) -> None:
-        self.m, self.v, self.step_count = d["m"], d["v"], int(d["step"])
-
-
-def _params(g: Gaussians) -> Gaussians:
-    return g.detach().requires_grad_(True)
-
-
-@torch.no_grad()
-def densify_and_prune(g: Gaussians, adam: _Adam, grad_acc: torch.Tensor, count: torch.Tensor, cfg: FitConfig,
-                      gen: torch.Generator) -> tuple[Gaussians, dict[str, int]]:
-    """3DGS adaptive density control under ``cfg.max_gaussians``: clone small / split large
-    Gaussians whose mean view-space positional gradient is >= ``grad_threshold``, then prune
-    the transparent and the too large ones. Returns the new Gaussians (leaf tensors)."""
-    n0 = g.n
-    avg = grad_acc / count.clamp_min(1)
-    cand = avg >= cfg.grad_threshold
-    smax = g.log_scales.exp().max(1).values
-    budget = max(0, cfg.max_gaussians - n0)  # each clone or split adds one Gaussian
-    ci = torch.nonzero(cand).squeeze(1)
-    if ci.numel() > budget:
-        ci = ci[torch.argsort(avg[ci], descending=True, stable=True)[:budget]]
-    big = smax[ci] > cfg.percent_dense
-    clone_i, split_i = ci[~big], ci[big]
-    # clones: copies (3DGS); splits: two samples of N(mean, Sigma), scales / 1.6, original removed
-    from .model import quat_to_rotmat
-
-    reps = split_i.repeat(2)
-    s = g.log_scales[reps].exp()
-    samples = torch.randn(reps.numel(), 3, generator=gen, dtype=g.dtype).to(g.device) * s
-    new_means = (quat_to_rotmat(g.quats[reps]) @ samples[:, :, None])[:, :, 0] + g.means[reps]
-    split_g = Gaussians(new_means, g.quats[reps], g.log_scales[reps] - math.log(1.6), g.logit_opacities[reps],
-                        g.sh[reps])
-    keep = torch.ones(n0, dtype=torch.bool, device=g.device)
-    keep[split_i] = False
-    g2 = Gaussians.cat([g.index(keep), g.index(clone_i), split_g])
-    adam.select(keep)
-    adam.append(clone_i.numel() + split_g.n)
-    # prune
-    op = torch.sigmoid(g2.logit_opacities)
-    alive = (op >= cfg.prune_opacity) & (g2.log_scales.exp().max(1).values <= cfg.prune_scale)
-    if not bool(alive.any()):  # never prune everything
-        alive[torch.argmax(op)] = True
-    g3 = g2.index(alive)
-    adam.select(alive)
-    stats = {"cloned": int(clone_i.numel()), "split": int(split_i.numel()), "pruned": int((~alive).sum()),
-             "n": g3.n}
-    return _params(g3), stats
-
-
 # --- fitting --------------------------------------------------------------------------
 
 
@@ -341,18 +248,19 @@ def fit(capture: Capture, config: FitConfig, progress: bool = True, checkpoint_d
     start = 0
     order: list[int] = []
     state = _load_checkpoint(ckpt_path, key)
+    strategy = DensityStrategy.from_config(cfg)
     if state is not None:
         g = _params(Gaussians.from_state_dict(state["gaussians"]).to(dev))
         adam = _Adam(g, {})
         adam.load_state_dict(state["adam"])
-        grad_acc, count = state["grad_acc"].to(dev), state["count"].to(dev)
+        strategy.load_state_dict({k: state[k].to(dev) for k in ("grad_acc", "count")})
         gen.set_state(state["gen"])
         torch.set_rng_state(state["torch_rng"])
         start, order = int(state["step"]), list(state["order"])
     else:
         g = _params(_initial_gaussians(cfg, cams, imgs, gen).to(dev))
         adam = _Adam(g, {})
-        grad_acc, count = torch.zeros(g.n, device=dev), torch.zeros(g.n, device=dev)
+        strategy.reset_state(g.n, dev)
     k = num_sh_bases(cfg.sh_degree)
     lr_sh = torch.full((1, k, 1), cfg.lr_shN, device=dev)
     lr_sh[0, 0, 0] = cfg.lr_sh0
@@ -372,39 +280,27 @@ def fit(capture: Capture, config: FitConfig, progress: bool = True, checkpoint_d
         bg = torch.rand(3, generator=gen).to(dev) if cfg.random_background else fixed_bg
         deg = min(cfg.sh_degree, it // max(1, cfg.sh_increase_every))
         out = render(g, cams[v], background=bg, sh_degree=deg, backend=cfg.backend, rasterize_mode=cfg.rasterize_mode)
-        out.means2d.retain_grad()
+        strategy.step_pre_backward(out)
         gt = prem[v] + (1 - alpha[v])[..., None] * bg
         l1 = (out.rgb - gt).abs().mean()
         loss = (1 - cfg.lambda_dssim) * l1 + cfg.lambda_dssim * (1 - ssim(out.rgb, gt)) \
             + cfg.lambda_alpha * (out.alpha - alpha[v]).abs().mean()
         loss.backward()
+        strategy.step_post_backward(out, cams[v])
         with torch.no_grad():
-            if out.means2d.grad is not None:
-                # pixels -> NDC units, as the 3DGS threshold expects (gsplat's means2d: [1, N, 2])
-                gr = out.means2d.grad.reshape(-1, 2).float() * torch.tensor(
-                    [cams[v].width / 2, cams[v].height / 2], device=dev)
-                vis = out.visible
-                grad_acc[vis] += gr[vis].norm(dim=1)
-                count[vis] += 1
             adam.lrs["means"] = _lr_means(cfg, it)
             adam.step(g)
             g.log_scales.clamp_(max=max_log_scale)
         step = it + 1
         stats = {"loss": float(loss.detach()), "psnr": psnr(out.rgb, gt), "n": g.n, "pairs": out.n_pairs}
-        if cfg.densify_from <= step < cfg.densify_until and step % cfg.densify_every == 0:
-            g, dstats = densify_and_prune(g, adam, grad_acc, count, cfg, gen)
-            grad_acc, count = torch.zeros(g.n, device=dev), torch.zeros(g.n, device=dev)
-            stats.update(dstats)
-        if cfg.opacity_reset_every and step % cfg.opacity_reset_every == 0 and step < cfg.densify_until:
-            with torch.no_grad():
-                g.logit_opacities.clamp_(max=math.log(0.01 / 0.99))
-            adam.reset("logit_opacities")
+        g, dstats = strategy.step_post_optimizer(g, adam, step, gen)
+        stats.update(dstats)
         if bar is not None:
             bar.set_postfix(loss=f"{stats['loss']:.4f}", psnr=f"{stats['psnr']:.2f}", n=g.n, refresh=False)
             bar.update(1)
         if ckpt_path is not None and (step % cfg.checkpoint_every == 0 or step == cfg.iterations):
             _save_checkpoint(ckpt_path, {"key": key, "step": step, "gaussians": g.state_dict(),
-                                         "adam": adam.state_dict(), "grad_acc": grad_acc, "count": count,
+                                         "adam": adam.state_dict(), **strategy.state_dict(),
                                          "gen": gen.get_state(), "torch_rng": torch.get_rng_state(),
                                          "order": list(order)})
         if callback is not None:

@@ -1,0 +1,61 @@
+"""The optimiser of a fit: Adam over the Gaussians' tensors, with a learning rate per tensor
+and moments that follow the density control's clone / split / prune (:mod:`.strategy`)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+
+from .model import Gaussians
+
+
+class _Adam:
+    """Adam over the Gaussians' tensors, with a learning rate per tensor (SH: per degree) and
+    state that follows clone / split / prune (new Gaussians start with zero moments)."""
+
+    def __init__(self, g: Gaussians, lrs: dict[str, Any], betas=(0.9, 0.999), eps: float = 1e-15):
+        self.lrs, self.betas, self.eps = lrs, betas, eps
+        self.m = {k: torch.zeros_like(t) for k, t in zip(Gaussians.FIELDS, g.tensors())}
+        self.v = {k: torch.zeros_like(t) for k, t in zip(Gaussians.FIELDS, g.tensors())}
+        self.step_count = 0
+
+    @torch.no_grad()
+    def step(self, g: Gaussians) -> None:
+        self.step_count += 1
+        b1, b2 = self.betas
+        bc1, bc2 = 1 - b1 ** self.step_count, 1 - b2 ** self.step_count
+        for k in Gaussians.FIELDS:
+            p = getattr(g, k)
+            if p.grad is None:
+                continue
+            m, v = self.m[k], self.v[k]
+            m.mul_(b1).add_(p.grad, alpha=1 - b1)
+            v.mul_(b2).addcmul_(p.grad, p.grad, value=1 - b2)
+            upd = (m / bc1) / ((v / bc2).sqrt_().add_(self.eps))
+            p.sub_(upd * self.lrs[k])
+            p.grad = None
+
+    def select(self, keep: torch.Tensor) -> None:
+        for k in Gaussians.FIELDS:
+            self.m[k], self.v[k] = self.m[k][keep], self.v[k][keep]
+
+    def append(self, n: int) -> None:
+        for k in Gaussians.FIELDS:
+            for st in (self.m, self.v):
+                st[k] = torch.cat([st[k], st[k].new_zeros((n, *st[k].shape[1:]))])
+
+    def reset(self, key: str) -> None:
+        self.m[key].zero_()
+        self.v[key].zero_()
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"m": self.m, "v": self.v, "step": self.step_count}
+
+    def load_state_dict(self, d: dict[str, Any]) -> None:
+        self.m, self.v, self.step_count = d["m"], d["v"], int(d["step"])
+
+
+def _params(g: Gaussians) -> Gaussians:
+    """Fresh leaf tensors of ``g`` that require grad: what the optimiser updates in place."""
+    return g.detach().requires_grad_(True)
