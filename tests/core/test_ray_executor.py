@@ -156,7 +156,8 @@ def test_concurrent_fits_of_one_object_fit_it_once(tiny_split_dir, tmp_path):
     for its lock and reads the PLY (the cache entry is written once)."""
     code = (
         "import sys, dataclasses; from texmorph.types import Capture; "
-        "from texmorph_methods.gaussians.fitting import PRESETS, _fit_cached; "
+        "from texmorph_methods.gaussians.cache import _fit_cached; "
+        "from texmorph_methods.gaussians.fitting import PRESETS; "
         "cfg = dataclasses.replace(PRESETS['test'], resolution=32, iterations=30, init_points=300, "
         "densify_from=10, densify_until=20, densify_every=10, checkpoint_every=10, stereo_planes=8); "
         "g, cached = _fit_cached(Capture.load(sys.argv[1]), cfg, sys.argv[2], False); "

@@ -16,9 +16,13 @@ __all__ = ["Gaussians", "render", "RenderOutput", "eval_sh", "rgb_to_sh", "sh_to
            "ply_comments", "fit", "FitConfig", "PRESETS", "fit_cached", "evaluate"]
 
 
-def __getattr__(name: str):
-    if name in ("fit", "FitConfig", "PRESETS", "fit_cached", "evaluate"):
-        from . import fitting as _fit
+#: the fitting's names, imported on first use (they pull in scipy, the stereo and the training loop)
+_LAZY = {"fit": "fitting", "FitConfig": "fitting", "PRESETS": "fitting", "fit_cached": "cache", "evaluate": "evaluation"}
 
-        return getattr(_fit, name)
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
     raise AttributeError(name)

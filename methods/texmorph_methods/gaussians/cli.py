@@ -67,7 +67,9 @@ def _run(args: argparse.Namespace) -> int:
     from texmorph.imageio import write_rgba
     from texmorph.types import Capture
 
-    from .fitting import default_cache_dir, fit_and_evaluate, ply_comments_for, preset
+    from .cache import default_cache_dir, ply_comments_for
+    from .evaluation import fit_and_evaluate
+    from .fitting import preset
     from .ply import write_ply
 
     cfg = preset(args.preset)

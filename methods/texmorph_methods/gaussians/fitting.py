@@ -1,23 +1,23 @@
 """Fit 3D Gaussians to a multi-view capture (3DGS optimisation, CPU or gsplat).
 
 ``fit(capture, config)`` initialises Gaussians from the capture's alpha masks (visual
-hull) or at random, then optimises L1 + 0.2 D-SSIM + an alpha loss with Adam (a learning
-rate per parameter), with 3DGS adaptive density control (clone / split / prune, opacity
-reset) under a hard cap on the count, the SH degree raised over time and a clamp on the
-scales. ``fit_cached`` stores the result per capture content hash and config hash;
-``fit_and_evaluate`` reports PSNR / SSIM on views never trained on.
+hull, :mod:`.init`) or at random, then optimises L1 + 0.2 D-SSIM + an alpha loss with Adam
+(a learning rate per parameter, :mod:`.optim`), with 3DGS adaptive density control (clone /
+split / prune, opacity reset, :mod:`.strategy`) under a hard cap on the count, the SH degree
+raised over time and a clamp on the scales. ``fit_cached`` (:mod:`.cache`) stores the result
+per capture content hash and config hash; ``fit_and_evaluate`` (:mod:`.evaluation`) reports
+PSNR / SSIM on views never trained on. This module keeps the configs, the views and ``fit``;
+the others' public names are importable from here too.
 """
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import hashlib
 import json
 import math
 import os
-import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -334,165 +334,16 @@ def _load_checkpoint(path: Path | None, key: str) -> dict[str, Any] | None:
     return state
 
 
-# --- evaluation, caching -----------------------------------------------------------
+#: the public names of the cache and the evaluation, importable from here as they always were
+#: (lazily: those modules import this one)
+_ELSEWHERE = {"default_cache_dir": "cache", "fit_cached": "cache", "cache_path": "cache", "ply_comments_for": "cache",
+              "evaluate": "evaluation", "EvalResult": "evaluation", "fit_and_evaluate": "evaluation",
+              "FitReport": "evaluation"}
 
 
-@dataclass(frozen=True, eq=False)
-class EvalResult:
-    psnr: float  # mean over views, dB, RGB over the background
-    ssim: float  # mean over views (skimage, Gaussian window 11, sigma 1.5)
-    per_view: tuple[tuple[float, float], ...]  # (psnr, ssim) per view
-    renders: np.ndarray  # [N, H, W, 3] renders over the background
-    truth: np.ndarray  # [N, H, W, 3] ground truth over the background
+def __getattr__(name: str) -> Any:
+    if name in _ELSEWHERE:
+        import importlib
 
-
-@torch.no_grad()
-def evaluate(gaussians: Gaussians, cameras: Sequence[Camera], images: np.ndarray,
-             background: Sequence[float] = (1.0, 1.0, 1.0), backend: str = "auto",
-             rasterize_mode: str = "antialiased") -> EvalResult:
-    """PSNR / SSIM of renders against straight-alpha ``images`` ``[N, H, W, 4]`` composited over
-    ``background`` (the cameras must match the images' sizes)."""
-    from skimage.metrics import structural_similarity
-
-    images = np.asarray(images, dtype=np.float32)
-    if images.ndim != 4 or images.shape[0] != len(cameras) or images.shape[-1] != 4:
-        raise TexmorphError(f"evaluate: need images [N, H, W, 4] for N = {len(cameras)} cameras, got "
-                            f"{list(images.shape)}")
-    bg = np.asarray(background, dtype=np.float32)
-    from .render import resolve_backend
-
-    if resolve_backend(backend) == "gsplat":
-        gaussians = gaussians.to("cuda")
-    dev = gaussians.device
-    renders, truth, per = [], [], []
-    for cam, img in zip(cameras, images):
-        out = render(gaussians, cam, background=torch.as_tensor(bg, device=dev), backend=backend,
-                     rasterize_mode=rasterize_mode)
-        r = out.rgb.clamp(0, 1).cpu().numpy().astype(np.float64)
-        t = (img[..., :3] * img[..., 3:] + bg * (1 - img[..., 3:])).astype(np.float64)
-        mse = float(np.mean((r - t) ** 2))
-        p = float("inf") if mse == 0 else -10 * math.log10(mse)
-        s = float(structural_similarity(r, t, channel_axis=-1, data_range=1.0, gaussian_weights=True, sigma=1.5,
-                                        use_sample_covariance=False))
-        renders.append(r.astype(np.float32))
-        truth.append(t.astype(np.float32))
-        per.append((p, s))
-    return EvalResult(float(np.mean([p for p, _ in per])), float(np.mean([s for _, s in per])), tuple(per),
-                      np.stack(renders), np.stack(truth))
-
-
-def default_cache_dir() -> Path:
-    from texmorph.splits import data_dir
-
-    return data_dir() / "gaussians"
-
-
-def fit_cached(capture: Capture, config: FitConfig, cache_dir: str | os.PathLike | None = None,
-               progress: bool = True) -> Gaussians:
-    """``fit`` with a cache: ``cache_dir/<capture hash>-<config hash>.ply`` (default
-    ``$TEXMORPH_HOME/gaussians``); an interrupted fit resumes from its checkpoint."""
-    return _fit_cached(capture, config, cache_dir, progress)[0]
-
-
-def cache_path(capture: Capture, config: FitConfig, cache_dir: str | os.PathLike | None = None) -> Path:
-    """Where :func:`fit_cached` stores the fit of ``capture`` with ``config``."""
-    root = Path(cache_dir) if cache_dir is not None else default_cache_dir()
-    return root / f"{capture_hash(capture)[:20]}-{config_hash(config)[:12]}.ply"
-
-
-def ply_comments_for(config: FitConfig) -> list[str]:
-    """PLY header comments that say how to render a fit: its rasterize mode, preset and version."""
-    return [f"rasterize_mode {config.rasterize_mode}", f"fit preset {config.name}, FIT_VERSION {FIT_VERSION}"]
-
-
-def _fit_cached(capture: Capture, config: FitConfig, cache_dir: str | os.PathLike | None,
-                progress: bool) -> tuple[Gaussians, bool]:
-    from .ply import read_ply, write_ply
-
-    ply = cache_path(capture, config, cache_dir)
-    root, stem = ply.parent, ply.stem
-    if ply.is_file():
-        return read_ply(ply), True
-    root.mkdir(parents=True, exist_ok=True)
-    with _cache_lock(root / f"{stem}.lock"):  # one fitter per entry; others wait, then read its PLY
-        if ply.is_file():
-            return read_ply(ply), True
-        return _fit_into_cache(capture, config, ply, progress), False
-
-
-@contextlib.contextmanager
-def _cache_lock(path: Path):
-    """An exclusive ``flock`` on ``path`` (blocking; released by the kernel if the process dies):
-    two processes fitting the same object, e.g. two pairs of a split on two Ray workers, fit it once."""
-    import fcntl
-
-    with open(path, "a") as fh:
-        fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
-
-
-def _fit_into_cache(capture: Capture, config: FitConfig, ply: Path, progress: bool) -> Gaussians:
-    from .ply import read_ply, write_ply
-
-    root, stem = ply.parent, ply.stem
-    t0 = time.perf_counter()
-    ckpt = root / f"{stem}.checkpoint"
-    g = fit(capture, config, progress=progress, checkpoint_dir=ckpt)
-    meta = {"capture": str(capture.root), "config": config.to_json(), "fit_version": FIT_VERSION,
-            "seconds": round(time.perf_counter() - t0, 2), "n_gaussians": g.n, "torch": torch.__version__}
-    (root / f"{stem}.json").write_text(json.dumps(meta, indent=2) + "\n")
-    write_ply(ply, g, comments=ply_comments_for(config))  # last (atomic): a PLY in the cache is a finished fit
-    for p in ckpt.glob("*"):
-        p.unlink()
-    ckpt.rmdir()
-    return read_ply(ply)  # what a later cache hit returns (float32 PLY), bit for bit
-
-
-@dataclass(frozen=True, eq=False)
-class FitReport:
-    gaussians: Gaussians
-    eval: EvalResult | None  # on held-out views (None if there are none)
-    seconds: float  # wall time of the fit (0 on a cache hit)
-    eval_source: str  # "holdout every k-th view" or "separate eval views"
-    n_train: int
-    n_eval: int
-    extra: dict[str, Any] = field(default_factory=dict)
-
-
-def fit_and_evaluate(capture: Capture, config: FitConfig,
-                     eval_views: tuple[Sequence[Camera], np.ndarray] | Capture | None = None,
-                     progress: bool = True, checkpoint_dir: str | os.PathLike | None = None,
-                     cache_dir: str | os.PathLike | None = None) -> FitReport:
-    """Fit and score on views never trained on.
-
-    With ``eval_views`` (a Capture, or (cameras, straight-alpha images)), train on all the
-    capture's views and evaluate on those; otherwise hold out every
-    ``config.holdout_every``-th view (8 if the config says 0). With ``cache_dir`` the fit
-    goes through :func:`fit_cached` (``seconds`` is then 0 on a cache hit).
-    """
-    if eval_views is None:
-        cfg = config if config.holdout_every > 0 else dataclasses.replace(config, holdout_every=8)
-        cams_all, imgs_all = prepare_views(list(capture.cameras), capture.load_images(), cfg.resolution)
-        train, held = split_views(len(cams_all), cfg.holdout_every)
-        ev_c, ev_i = [cams_all[i] for i in held], imgs_all[held]
-        source = f"every {cfg.holdout_every}th input view held out"
-    else:
-        cfg = dataclasses.replace(config, holdout_every=0)
-        if isinstance(eval_views, Capture):
-            ev_c, ev_i = list(eval_views.cameras), eval_views.load_images()
-        else:
-            ev_c, ev_i = list(eval_views[0]), np.asarray(eval_views[1])
-        ev_c, ev_i = prepare_views(ev_c, ev_i, cfg.resolution)
-        train, held = list(range(len(capture))), list(range(len(ev_c)))
-        source = "separate evaluation views"
-    t0 = time.perf_counter()
-    if cache_dir is not None:
-        g, hit = _fit_cached(capture, cfg, cache_dir, progress)
-    else:
-        g, hit = fit(capture, cfg, progress=progress, checkpoint_dir=checkpoint_dir), False
-    seconds = 0.0 if hit else time.perf_counter() - t0
-    ev = evaluate(g, ev_c, ev_i, cfg.background, cfg.backend, cfg.rasterize_mode) if ev_c else None
-    return FitReport(g, ev, seconds, source, len(train), len(held))
+        return getattr(importlib.import_module(f".{_ELSEWHERE[name]}", __package__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
