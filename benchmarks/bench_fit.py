@@ -132,7 +132,8 @@ def main(argv: list[str] | None = None) -> int:
         row = {"object": oid, "kind": kind, "preset": cfg.name, "psnr": round(rep.eval.psnr, 3),
                "ssim": round(rep.eval.ssim, 4), "seconds": round(rep.seconds, 1), "n_gaussians": rep.gaussians.n,
                "n_train": rep.n_train, "n_eval": rep.n_eval, "threads": a.threads,
-               "load_avg": round(os.getloadavg()[0], 2), "wall": round(time.perf_counter() - t0, 1)}
+               "load_avg": round(os.getloadavg()[0], 2), "wall": round(time.perf_counter() - t0, 1),
+               "stage_seconds": {k: round(v, 2) for k, v in rep.stage_seconds.items()}}
         rows.append(row)
         print(json.dumps(row), flush=True)
         if a.pictures:

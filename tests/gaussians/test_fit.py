@@ -12,8 +12,9 @@ import torch
 from texmorph.errors import TexmorphError
 from texmorph.types import Capture
 from texmorph_methods.gaussians import Gaussians, read_ply
-from texmorph_methods.gaussians.fitting import (PRESETS, FitConfig, cache_path, evaluate, fit, fit_and_evaluate,
-                                                fit_cached, hull_points, prepare_views, split_views)
+from texmorph_methods.gaussians.fitting import (FIT_STAGES, PRESETS, FitConfig, cache_path, evaluate, fit,
+                                                fit_and_evaluate, fit_cached, hull_points, prepare_views,
+                                                split_views)
 
 from .helpers import mask_coverage, top_centre, tray_views, write_tiny_capture
 
@@ -90,8 +91,10 @@ def test_fit_reduces_the_loss_and_is_deterministic(capture):
     after = evaluate(a, cams, imgs)
     assert after.psnr > before.psnr + 3.0, (before.psnr, after.psnr)
     assert np.mean(losses[-10:]) < 0.85 * np.mean(losses[:10])
-    b = fit(capture, TINY, progress=False)
-    assert _same(a, b), "same seed, different result"
+    times: dict[str, float] = {}
+    b = fit(capture, TINY, progress=False, stage_seconds=times)
+    assert _same(a, b), "same seed, different result (or timing the stages changed it)"
+    assert tuple(times) == FIT_STAGES and all(v >= 0 for v in times.values()) and times["training"] > 0
     c = fit(capture, dataclasses.replace(TINY, seed=1), progress=False)
     assert not _same(a, c)
 
@@ -161,6 +164,23 @@ def test_fit_cache(capture, tmp_path):
         F.fit = orig
     assert not called and _same(g1, g2)
     assert cache_path(capture, dataclasses.replace(cfg, seed=3), tmp_path) != ply
+
+
+def test_stage_seconds_in_the_cache_record_and_the_report(capture, tmp_path):
+    cfg = dataclasses.replace(TINY, iterations=12)
+    rep = fit_and_evaluate(capture, cfg, progress=False, cache_dir=tmp_path)
+    stages = (*FIT_STAGES, "cache_write", "evaluation")
+    assert tuple(rep.stage_seconds) == stages and all(v >= 0 for v in rep.stage_seconds.values())
+    assert rep.stage_seconds["visual_hull"] > 0 and rep.stage_seconds["training"] > 0
+    ply = cache_path(capture, dataclasses.replace(cfg, holdout_every=8), tmp_path)
+    meta = json.loads(ply.with_suffix(".json").read_text())
+    assert tuple(meta["stage_seconds"]) == (*FIT_STAGES, "cache_write")
+    assert meta["stage_seconds"] == {k: round(v, 3) for k, v in rep.stage_seconds.items() if k != "evaluation"}
+    assert sum(meta["stage_seconds"][k] for k in FIT_STAGES) <= meta["seconds"] + 0.01  # the fit's parts (rounded)
+    assert [p.name for p in tmp_path.iterdir() if ".partial" in p.name] == []
+    again = fit_and_evaluate(capture, cfg, progress=False, cache_dir=tmp_path)  # a hit: read, score
+    assert tuple(again.stage_seconds) == ("cache_read", "evaluation") and again.seconds == 0
+    assert _same(rep.gaussians, again.gaussians)
 
 
 def test_heldout_evaluation_never_trains_on_eval_views(capture):

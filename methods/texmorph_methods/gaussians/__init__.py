@@ -17,7 +17,8 @@ __all__ = ["Gaussians", "render", "RenderOutput", "eval_sh", "rgb_to_sh", "sh_to
 
 
 #: the fitting's names, imported on first use (they pull in scipy, the stereo and the training loop)
-_LAZY = {"fit": "fitting", "FitConfig": "fitting", "PRESETS": "fitting", "fit_cached": "cache", "evaluate": "evaluation"}
+_LAZY = {"fit": "fitting", "FitConfig": "fitting", "PRESETS": "fitting", "fit_cached": "cache",
+         "evaluate": "evaluation"}
 
 
 def __getattr__(name: str):

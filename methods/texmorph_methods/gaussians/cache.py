@@ -1,6 +1,7 @@
 """The cache of fits: ``fit_cached`` stores a fit per capture content hash and config hash
-(``<capture hash>-<config hash>.ply`` with a ``.json`` record beside it), one fitter per
-entry across processes (an ``flock``), and resumes an interrupted fit from its checkpoint.
+(``<capture hash>-<config hash>.ply`` with a ``.json`` record beside it: config, versions,
+count, seconds and ``stage_seconds``), one fitter per entry across processes (an ``flock``),
+and resumes an interrupted fit from its checkpoint.
 """
 
 from __future__ import annotations
@@ -47,18 +48,29 @@ def ply_comments_for(config: FitConfig) -> list[str]:
     return [f"rasterize_mode {config.rasterize_mode}", f"fit preset {config.name}, FIT_VERSION {FIT_VERSION}"]
 
 
-def _fit_cached(capture: Capture, config: FitConfig, cache_dir: str | os.PathLike | None,
-                progress: bool) -> tuple[Gaussians, bool]:
-    """The cached fit and whether it was a hit (fit_cached's work, with what fit_and_evaluate needs to know)."""
+def _fit_cached(capture: Capture, config: FitConfig, cache_dir: str | os.PathLike | None, progress: bool,
+                stage_seconds: dict[str, float] | None = None) -> tuple[Gaussians, bool]:
+    """The cached fit and whether it was a hit (fit_cached's work, with what fit_and_evaluate
+    needs to know); ``stage_seconds`` gets ``cache_read`` on a hit, the fit's stages and
+    ``cache_write`` otherwise."""
+    times = stage_seconds if stage_seconds is not None else {}
     ply = cache_path(capture, config, cache_dir)
     root, stem = ply.parent, ply.stem
     if ply.is_file():
-        return read_ply(ply), True
+        return _read_entry(ply, times), True
     root.mkdir(parents=True, exist_ok=True)
     with _cache_lock(root / f"{stem}.lock"):  # one fitter per entry; others wait, then read its PLY
         if ply.is_file():
-            return read_ply(ply), True
-        return _fit_into_cache(capture, config, ply, progress), False
+            return _read_entry(ply, times), True
+        return _fit_into_cache(capture, config, ply, progress, times), False
+
+
+def _read_entry(ply: Path, stage_seconds: dict[str, float]) -> Gaussians:
+    """A cache hit, timed: reading a large fit is a cost too."""
+    t0 = time.perf_counter()
+    g = read_ply(ply)
+    stage_seconds["cache_read"] = time.perf_counter() - t0
+    return g
 
 
 @contextlib.contextmanager
@@ -75,17 +87,25 @@ def _cache_lock(path: Path):
             fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
 
 
-def _fit_into_cache(capture: Capture, config: FitConfig, ply: Path, progress: bool) -> Gaussians:
+def _fit_into_cache(capture: Capture, config: FitConfig, ply: Path, progress: bool,
+                    stage_seconds: dict[str, float]) -> Gaussians:
     """Fit into the cache entry ``ply`` (under its lock): resumable checkpoints beside it while
-    it runs, then its JSON record, the PLY last."""
+    it runs, then its JSON record, the PLY last; ``stage_seconds`` gets the fit's stages and
+    ``cache_write`` (writing the PLY), as the record does."""
     root, stem = ply.parent, ply.stem
     t0 = time.perf_counter()
     ckpt = root / f"{stem}.checkpoint"
-    g = fitting.fit(capture, config, progress=progress, checkpoint_dir=ckpt)  # looked up now: a patched fit
+    # fitting.fit looked up now, not at import: a replaced fit is the one called
+    g = fitting.fit(capture, config, progress=progress, checkpoint_dir=ckpt, stage_seconds=stage_seconds)
+    t1 = time.perf_counter()
+    partial = root / f"{stem}.ply.partial"  # the PLY under another name first: the record says what it cost
+    write_ply(partial, g, comments=ply_comments_for(config))
+    stage_seconds["cache_write"] = time.perf_counter() - t1
     meta = {"capture": str(capture.root), "config": config.to_json(), "fit_version": FIT_VERSION,
-            "seconds": round(time.perf_counter() - t0, 2), "n_gaussians": g.n, "torch": torch.__version__}
+            "seconds": round(t1 - t0, 2), "n_gaussians": g.n, "torch": torch.__version__,
+            "stage_seconds": {k: round(v, 3) for k, v in stage_seconds.items()}}
     (root / f"{stem}.json").write_text(json.dumps(meta, indent=2) + "\n")
-    write_ply(ply, g, comments=ply_comments_for(config))  # last (atomic): a PLY in the cache is a finished fit
+    os.replace(partial, ply)  # last (atomic): a PLY in the cache is a finished fit
     for p in ckpt.glob("*"):
         p.unlink()
     ckpt.rmdir()

@@ -93,6 +93,7 @@ def _run(args: argparse.Namespace) -> int:
     out = write_ply(args.out, rep.gaussians, comments=ply_comments_for(cfg))
     when = f"{rep.seconds:.1f} s" if rep.seconds > 0 else "from the cache"
     print(f"{rep.gaussians.n} Gaussians ({when}) trained on {rep.n_train} views -> {out}")
+    print("seconds per stage: " + ", ".join(f"{k} {v:.2f}" for k, v in rep.stage_seconds.items() if v > 0))
     if rep.eval is None:
         print("no held-out views: nothing to evaluate")
         return 0

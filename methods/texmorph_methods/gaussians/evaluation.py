@@ -80,6 +80,9 @@ class FitReport:
     n_train: int
     n_eval: int
     extra: dict[str, Any] = field(default_factory=dict)
+    #: seconds per stage of this call: the fit's (fitting.FIT_STAGES) and ``cache_write`` when it
+    #: fitted, ``cache_read`` on a cache hit, ``evaluation`` (preparing and scoring the views) always
+    stage_seconds: dict[str, float] = field(default_factory=dict)
 
 
 def fit_and_evaluate(capture: Capture, config: FitConfig,
@@ -93,6 +96,8 @@ def fit_and_evaluate(capture: Capture, config: FitConfig,
     ``config.holdout_every``-th view (8 if the config says 0). With ``cache_dir`` the fit
     goes through :func:`fit_cached` (``seconds`` is then 0 on a cache hit).
     """
+    stages: dict[str, float] = {}
+    t0 = time.perf_counter()
     if eval_views is None:
         cfg = config if config.holdout_every > 0 else dataclasses.replace(config, holdout_every=8)
         cams_all, imgs_all = prepare_views(list(capture.cameras), capture.load_images(), cfg.resolution)
@@ -108,11 +113,15 @@ def fit_and_evaluate(capture: Capture, config: FitConfig,
         ev_c, ev_i = prepare_views(ev_c, ev_i, cfg.resolution)
         train, held = list(range(len(capture))), list(range(len(ev_c)))
         source = "separate evaluation views"
+    t_views = time.perf_counter() - t0
     t0 = time.perf_counter()
     if cache_dir is not None:
-        g, hit = _fit_cached(capture, cfg, cache_dir, progress)
+        g, hit = _fit_cached(capture, cfg, cache_dir, progress, stages)
     else:
-        g, hit = fitting.fit(capture, cfg, progress=progress, checkpoint_dir=checkpoint_dir), False
+        g = fitting.fit(capture, cfg, progress=progress, checkpoint_dir=checkpoint_dir, stage_seconds=stages)
+        hit = False
     seconds = 0.0 if hit else time.perf_counter() - t0
+    t0 = time.perf_counter()
     ev = evaluate(g, ev_c, ev_i, cfg.background, cfg.backend, cfg.rasterize_mode) if ev_c else None
-    return FitReport(g, ev, seconds, source, len(train), len(held))
+    stages["evaluation"] = t_views + time.perf_counter() - t0
+    return FitReport(g, ev, seconds, source, len(train), len(held), stage_seconds=stages)

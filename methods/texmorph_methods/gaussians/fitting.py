@@ -17,6 +17,7 @@ import hashlib
 import json
 import math
 import os
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -37,10 +38,15 @@ from .strategy import DensityStrategy
 __all__ = ["FitConfig", "PRESETS", "preset", "fit", "fit_cached", "fit_and_evaluate", "evaluate", "FitReport",
            "EvalResult", "capture_hash", "config_hash", "prepare_views", "hull_points", "visual_hull",
            "photo_carve", "stereo_carve", "split_views", "STEREO_MAX_SIDE",
-           "FIT_VERSION"]
+           "FIT_VERSION", "FIT_STAGES"]
 
 #: Bumped when a change to the fitting code changes its results (part of the cache key).
 FIT_VERSION = "5"
+
+#: the stages whose seconds ``fit`` reports (``stage_seconds``): loading, downscaling and hashing
+#: the training views; the initialisation's visual hull, stereo carving, photo carving and the
+#: rest of it (sampling, colours, scales); the optimisation steps; reading and writing checkpoints
+FIT_STAGES = ("views", "visual_hull", "stereo_carve", "photo_carve", "init_gaussians", "training", "checkpoints")
 
 
 @dataclass(frozen=True)
@@ -215,19 +221,25 @@ def _lr_means(cfg: FitConfig, it: int) -> float:
 
 def fit(capture: Capture, config: FitConfig, progress: bool = True, checkpoint_dir: str | os.PathLike | None = None,
         callback: Callable[[int, dict[str, float]], None] | None = None,
-        views: tuple[Sequence[Camera], np.ndarray] | None = None) -> Gaussians:
+        views: tuple[Sequence[Camera], np.ndarray] | None = None,
+        stage_seconds: dict[str, float] | None = None) -> Gaussians:
     """Fit Gaussians to ``capture`` (its training views: all but the held-out ones).
 
     ``progress``: a tqdm bar with loss, PSNR and count. ``checkpoint_dir``: resumable
     checkpoints are written there every ``config.checkpoint_every`` steps and a fit
     restarts from the last one (same capture and config). ``callback(step, stats)`` runs
     after every step. ``views`` replaces the capture's (cameras, images) if given.
+    ``stage_seconds``, if given, gets the seconds of each of :data:`FIT_STAGES` (0 for a stage
+    that did not run, e.g. the initialisation of a resumed fit); timing changes nothing else.
     Deterministic for a seed on the CPU (same torch version and thread count). Runs on CUDA
     through gsplat when ``config.backend`` resolves to it; returns CPU tensors either way.
 
     >>> g = fit(Capture.load("capture/"), PRESETS["test"])  # doctest: +SKIP
     """
     cfg = config
+    times = stage_seconds if stage_seconds is not None else {}
+    times.update(dict.fromkeys(FIT_STAGES, 0.0))
+    t0 = time.perf_counter()
     torch.manual_seed(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
     if views is None:
@@ -243,11 +255,14 @@ def fit(capture: Capture, config: FitConfig, progress: bool = True, checkpoint_d
     dev = torch.device("cuda" if resolve_backend(cfg.backend) == "gsplat" else "cpu")
     prem, alpha = (t.to(dev) for t in _gt_tensors(imgs))
     key = hashlib.sha256((config_hash(cfg) + _views_hash(cams, imgs)).encode()).hexdigest()
+    times["views"] = time.perf_counter() - t0
 
     ckpt_path = Path(checkpoint_dir) / "checkpoint.pt" if checkpoint_dir is not None else None
     start = 0
     order: list[int] = []
+    t0 = time.perf_counter()
     state = _load_checkpoint(ckpt_path, key)
+    times["checkpoints"] = time.perf_counter() - t0
     strategy = DensityStrategy.from_config(cfg)
     if state is not None:
         g = _params(Gaussians.from_state_dict(state["gaussians"]).to(dev))
@@ -258,9 +273,12 @@ def fit(capture: Capture, config: FitConfig, progress: bool = True, checkpoint_d
         torch.set_rng_state(state["torch_rng"])
         start, order = int(state["step"]), list(state["order"])
     else:
-        g = _params(_initial_gaussians(cfg, cams, imgs, gen).to(dev))
+        t0 = time.perf_counter()
+        g = _params(_initial_gaussians(cfg, cams, imgs, gen, times).to(dev))
         adam = _Adam(g, {})
         strategy.reset_state(g.n, dev)
+        times["init_gaussians"] = (time.perf_counter() - t0 - times["visual_hull"] - times["stereo_carve"]
+                                   - times["photo_carve"])
     k = num_sh_bases(cfg.sh_degree)
     lr_sh = torch.full((1, k, 1), cfg.lr_shN, device=dev)
     lr_sh[0, 0, 0] = cfg.lr_sh0
@@ -273,6 +291,7 @@ def fit(capture: Capture, config: FitConfig, progress: bool = True, checkpoint_d
         bar = tqdm(total=cfg.iterations, initial=start, desc=f"fit[{cfg.name}]", unit="step", dynamic_ncols=True)
     fixed_bg = torch.tensor(cfg.background, dtype=torch.float32, device=dev)
     max_log_scale = math.log(cfg.max_scale)
+    t_loop, t_ckpt = time.perf_counter(), 0.0
     for it in range(start, cfg.iterations):
         if not order:
             order = torch.randperm(len(cams), generator=gen).tolist()
@@ -299,12 +318,16 @@ def fit(capture: Capture, config: FitConfig, progress: bool = True, checkpoint_d
             bar.set_postfix(loss=f"{stats['loss']:.4f}", psnr=f"{stats['psnr']:.2f}", n=g.n, refresh=False)
             bar.update(1)
         if ckpt_path is not None and (step % cfg.checkpoint_every == 0 or step == cfg.iterations):
+            t0 = time.perf_counter()
             _save_checkpoint(ckpt_path, {"key": key, "step": step, "gaussians": g.state_dict(),
                                          "adam": adam.state_dict(), **strategy.state_dict(),
                                          "gen": gen.get_state(), "torch_rng": torch.get_rng_state(),
                                          "order": list(order)})
+            t_ckpt += time.perf_counter() - t0
         if callback is not None:
             callback(step, stats)
+    times["training"] = time.perf_counter() - t_loop - t_ckpt
+    times["checkpoints"] += t_ckpt
     if bar is not None:
         bar.close()
     return g.detach().to("cpu")

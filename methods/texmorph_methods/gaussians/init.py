@@ -9,6 +9,7 @@ Seitz 2000); ``_initial_gaussians`` turns a ``FitConfig`` into the Gaussians ``f
 
 from __future__ import annotations
 
+import time
 from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
@@ -195,7 +196,8 @@ def stereo_carve(cameras: Sequence[Camera], images: np.ndarray, P: np.ndarray, o
 
 def hull_points(cameras: Sequence[Camera], images: np.ndarray, n_points: int, grid: int,
                 gen: torch.Generator, volume: float = 0.0, carve_tau: float = 0.0,
-                stereo_planes: int = 0, stereo_patch_in_mask: bool = False) -> tuple[np.ndarray, np.ndarray]:
+                stereo_planes: int = 0, stereo_patch_in_mask: bool = False,
+                stage_seconds: dict[str, float] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Points ``[n, 3]`` and colours ``[n, 3]`` on the surface of the visual hull.
 
     Voxel centres in the unit ball are carved by every view whose (1-pixel dilated) alpha
@@ -205,12 +207,19 @@ def hull_points(cameras: Sequence[Camera], images: np.ndarray, n_points: int, gr
     photo-consistency (:func:`photo_carve`). The surface voxels (an empty 6-neighbour) are sampled with a
     uniform jitter; a fraction ``volume`` of the points is drawn inside instead. A point's
     colour is the mean over the views that see its voxel (z-buffered against the surface).
+    ``stage_seconds``, if given, gets the seconds of ``visual_hull``, ``stereo_carve`` and
+    ``photo_carve`` (0 for a stage that does not run).
     """
+    t0 = time.perf_counter()
     P, occ = visual_hull(cameras, images, grid)
+    t1 = time.perf_counter()
     if stereo_planes > 0:
         occ = stereo_carve(cameras, images, P, occ, grid, stereo_planes, stereo_patch_in_mask)
+    t2 = time.perf_counter()
     if carve_tau > 0:
         occ = photo_carve(cameras, images, P, occ, grid, carve_tau)
+    if stage_seconds is not None:
+        stage_seconds.update(visual_hull=t1 - t0, stereo_carve=t2 - t1, photo_carve=time.perf_counter() - t2)
     vox = occ.reshape(grid, grid, grid)
     surface = np.flatnonzero(_surface(vox).reshape(-1))
     if surface.size == 0:
@@ -233,11 +242,14 @@ def hull_points(cameras: Sequence[Camera], images: np.ndarray, n_points: int, gr
     return pts, colors
 
 
-def _initial_gaussians(cfg: FitConfig, cameras: Sequence[Camera], images: np.ndarray,
-                       gen: torch.Generator) -> Gaussians:
+def _initial_gaussians(cfg: FitConfig, cameras: Sequence[Camera], images: np.ndarray, gen: torch.Generator,
+                       stage_seconds: dict[str, float] | None = None) -> Gaussians:
+    """The Gaussians a fit starts from: isotropic, at the hull points or at random in the unit
+    ball, scaled by the distance to their 3 nearest neighbours (``stage_seconds``: as
+    :func:`hull_points`)."""
     if cfg.init == "hull":
         pts, cols = hull_points(cameras, images, cfg.init_points, cfg.hull_grid, gen, cfg.hull_volume,
-                                cfg.carve_tau, cfg.stereo_planes, cfg.stereo_patch_in_mask)
+                                cfg.carve_tau, cfg.stereo_planes, cfg.stereo_patch_in_mask, stage_seconds)
     else:
         d = torch.randn(cfg.init_points, 3, generator=gen, dtype=torch.float64)
         r = torch.rand(cfg.init_points, 1, generator=gen, dtype=torch.float64) ** (1 / 3)
