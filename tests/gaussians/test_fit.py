@@ -12,8 +12,9 @@ import torch
 from texmorph.errors import TexmorphError
 from texmorph.types import Capture
 from texmorph_methods.gaussians import Gaussians, read_ply
-from texmorph_methods.gaussians.fitting import (PRESETS, FitConfig, cache_path, evaluate, fit, fit_and_evaluate,
-                                                fit_cached, hull_points, prepare_views, split_views)
+from texmorph_methods.gaussians.fitting import (FIT_STAGES, PRESETS, FitConfig, cache_path, evaluate, fit,
+                                                fit_and_evaluate, fit_cached, hull_points, prepare_views,
+                                                split_views)
 
 from .helpers import mask_coverage, top_centre, tray_views, write_tiny_capture
 
@@ -42,6 +43,23 @@ def test_presets_are_frozen_and_sane():
     with pytest.raises(TexmorphError, match="rasterize_mode must be one of classic, antialiased, got 'mip'"):
         FitConfig(rasterize_mode="mip")
 
+
+#: config_hash of each preset, as cached fits were keyed when it was pinned: a change here
+#: orphans every cached fit, so it must come with a FIT_VERSION bump (and a new pin)
+PINNED_PRESET_HASHES = {
+    "test": "aac6cc08a7be42925c5219c0b970cbeef882bc69df9884904e4407432ca35a9b",
+    "default": "774b21604f8d3829e9002d15ccb146aeb77b5cc365a93139f9394d7fca7e7251",
+    "quality": "a038217e7d9300486b6ae41ebd512703ad50c36eb7f166bee402057ae2d7e073",
+}
+
+
+def test_preset_hashes_are_pinned():
+    from texmorph_methods.gaussians.fitting import FIT_VERSION, config_hash
+
+    assert FIT_VERSION == "5"
+    assert {name: config_hash(cfg) for name, cfg in PRESETS.items()} == PINNED_PRESET_HASHES
+    # checkpoint_every does not change a fit, so it is not part of the key
+    assert config_hash(dataclasses.replace(PRESETS["test"], checkpoint_every=7)) == PINNED_PRESET_HASHES["test"]
 
 def test_hull_points_lie_on_the_object(capture):
     cams, imgs = prepare_views(list(capture.cameras), capture.load_images(), 32)
@@ -73,8 +91,10 @@ def test_fit_reduces_the_loss_and_is_deterministic(capture):
     after = evaluate(a, cams, imgs)
     assert after.psnr > before.psnr + 3.0, (before.psnr, after.psnr)
     assert np.mean(losses[-10:]) < 0.85 * np.mean(losses[:10])
-    b = fit(capture, TINY, progress=False)
-    assert _same(a, b), "same seed, different result"
+    times: dict[str, float] = {}
+    b = fit(capture, TINY, progress=False, stage_seconds=times)
+    assert _same(a, b), "same seed, different result (or timing the stages changed it)"
+    assert tuple(times) == FIT_STAGES and all(v >= 0 for v in times.values()) and times["training"] > 0
     c = fit(capture, dataclasses.replace(TINY, seed=1), progress=False)
     assert not _same(a, c)
 
@@ -146,6 +166,23 @@ def test_fit_cache(capture, tmp_path):
     assert cache_path(capture, dataclasses.replace(cfg, seed=3), tmp_path) != ply
 
 
+def test_stage_seconds_in_the_cache_record_and_the_report(capture, tmp_path):
+    cfg = dataclasses.replace(TINY, iterations=12)
+    rep = fit_and_evaluate(capture, cfg, progress=False, cache_dir=tmp_path)
+    stages = (*FIT_STAGES, "cache_write", "evaluation")
+    assert tuple(rep.stage_seconds) == stages and all(v >= 0 for v in rep.stage_seconds.values())
+    assert rep.stage_seconds["visual_hull"] > 0 and rep.stage_seconds["training"] > 0
+    ply = cache_path(capture, dataclasses.replace(cfg, holdout_every=8), tmp_path)
+    meta = json.loads(ply.with_suffix(".json").read_text())
+    assert tuple(meta["stage_seconds"]) == (*FIT_STAGES, "cache_write")
+    assert meta["stage_seconds"] == {k: round(v, 3) for k, v in rep.stage_seconds.items() if k != "evaluation"}
+    assert sum(meta["stage_seconds"][k] for k in FIT_STAGES) <= meta["seconds"] + 0.01  # the fit's parts (rounded)
+    assert [p.name for p in tmp_path.iterdir() if ".partial" in p.name] == []
+    again = fit_and_evaluate(capture, cfg, progress=False, cache_dir=tmp_path)  # a hit: read, score
+    assert tuple(again.stage_seconds) == ("cache_read", "evaluation") and again.seconds == 0
+    assert _same(rep.gaussians, again.gaussians)
+
+
 def test_heldout_evaluation_never_trains_on_eval_views(capture):
     train, held = split_views(8, 8)
     assert held == [0] and 0 not in train
@@ -193,7 +230,7 @@ def test_cli_fit_writes_ply_picture_and_reports(capture, tmp_path, capsys):
 
 
 def test_photo_carving_opens_a_concavity_and_keeps_the_silhouettes():
-    from texmorph_methods.gaussians.fitting import photo_carve, visual_hull
+    from texmorph_methods.gaussians.init import photo_carve, visual_hull
 
     cams, imgs, _ = tray_views()
     grid = 40

@@ -1,23 +1,24 @@
 """Fit 3D Gaussians to a multi-view capture (3DGS optimisation, CPU or gsplat).
 
 ``fit(capture, config)`` initialises Gaussians from the capture's alpha masks (visual
-hull) or at random, then optimises L1 + 0.2 D-SSIM + an alpha loss with Adam (a learning
-rate per parameter), with 3DGS adaptive density control (clone / split / prune, opacity
-reset) under a hard cap on the count, the SH degree raised over time and a clamp on the
-scales. ``fit_cached`` stores the result per capture content hash and config hash;
-``fit_and_evaluate`` reports PSNR / SSIM on views never trained on.
+hull, :mod:`.init`) or at random, then optimises L1 + 0.2 D-SSIM + an alpha loss with Adam
+(a learning rate per parameter, :mod:`.optim`), with 3DGS adaptive density control (clone /
+split / prune, opacity reset, :mod:`.strategy`) under a hard cap on the count, the SH degree
+raised over time and a clamp on the scales. ``fit_cached`` (:mod:`.cache`) stores the result
+per capture content hash and config hash; ``fit_and_evaluate`` (:mod:`.evaluation`) reports
+PSNR / SSIM on views never trained on. This module keeps the configs, the views and ``fit``;
+the others' public names are importable from here too.
 """
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import hashlib
 import json
 import math
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -27,17 +28,25 @@ import torch
 from texmorph.errors import TexmorphError, UnknownIdError
 from texmorph.types import Camera, Capture
 
+from .init import STEREO_MAX_SIDE, _initial_gaussians, hull_points, photo_carve, stereo_carve, visual_hull
 from .losses import psnr, ssim
 from .model import Gaussians, num_sh_bases
+from .optim import _Adam, _params
 from .render import render
+from .strategy import DensityStrategy
 
 __all__ = ["FitConfig", "PRESETS", "preset", "fit", "fit_cached", "fit_and_evaluate", "evaluate", "FitReport",
            "EvalResult", "capture_hash", "config_hash", "prepare_views", "hull_points", "visual_hull",
-           "photo_carve", "stereo_carve", "split_views",
-           "FIT_VERSION"]
+           "photo_carve", "stereo_carve", "split_views", "STEREO_MAX_SIDE",
+           "FIT_VERSION", "FIT_STAGES"]
 
 #: Bumped when a change to the fitting code changes its results (part of the cache key).
 FIT_VERSION = "5"
+
+#: the stages whose seconds ``fit`` reports (``stage_seconds``): loading, downscaling and hashing
+#: the training views; the initialisation's visual hull, stereo carving, photo carving and the
+#: rest of it (sampling, colours, scales); the optimisation steps; reading and writing checkpoints
+FIT_STAGES = ("views", "visual_hull", "stereo_carve", "photo_carve", "init_gaussians", "training", "checkpoints")
 
 
 @dataclass(frozen=True)
@@ -196,342 +205,6 @@ def split_views(n: int, holdout_every: int) -> tuple[list[int], list[int]]:
     return train, held
 
 
-# --- initialisation -------------------------------------------------------------------
-
-
-def _project_np(cam: Camera, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    w2c = cam.opencv_w2c()
-    pc = pts @ w2c[:3, :3].T + w2c[:3, 3]
-    z = pc[:, 2]
-    zs = np.where(z > 1e-6, z, 1.0)
-    x = cam.fx * pc[:, 0] / zs + cam.cx
-    y = cam.fy * pc[:, 1] / zs + cam.cy
-    return x, y, z
-
-
-def _surface(vox: np.ndarray) -> np.ndarray:
-    """Occupied voxels with an empty 6-neighbour (outside the grid counts as empty)."""
-    pad = np.pad(vox, 1)
-    interior = vox.copy()
-    for ax in range(3):
-        for s in (-1, 1):
-            interior &= np.roll(pad, s, axis=ax)[1:-1, 1:-1, 1:-1]
-    return vox & ~interior
-
-
-def visual_hull(cameras: Sequence[Camera], images: np.ndarray, grid: int) -> tuple[np.ndarray, np.ndarray]:
-    """Voxel centres ``[grid**3, 3]`` of ``[-1, 1]^3`` and the occupancy ``[grid**3]`` of the
-    visual hull: voxels in the unit ball that no view's (1-pixel dilated) alpha mask carves
-    away (below 0.5 where the voxel centre projects; views that do not see it keep it)."""
-    from scipy.ndimage import maximum_filter
-
-    lin = (np.arange(grid) + 0.5) / grid * 2 - 1
-    P = np.stack(np.meshgrid(lin, lin, lin, indexing="ij"), -1).reshape(-1, 3)
-    occ = np.linalg.norm(P, axis=1) <= 1.0
-    for cam, img in zip(cameras, images):
-        a = maximum_filter(img[..., 3], size=3)
-        x, y, z = _project_np(cam, P)
-        j, i = np.floor(x).astype(np.int64), np.floor(y).astype(np.int64)
-        inside = (z > 0) & (j >= 0) & (j < cam.width) & (i >= 0) & (i < cam.height)
-        av = np.zeros(P.shape[0])
-        av[inside] = a[i[inside], j[inside]]
-        occ &= ~(inside & (av < 0.5))
-    return P, occ
-
-
-class _VoxelViews:
-    """The occupied voxels seen by each view: pixel, depth, in-mask flag and colour."""
-
-    def __init__(self, cameras: Sequence[Camera], images: np.ndarray, pts: np.ndarray):
-        self.cameras, self.views = list(cameras), []
-        for cam, img in zip(cameras, images):
-            x, y, z = _project_np(cam, pts)
-            j = np.clip(np.floor(x).astype(np.int64), 0, cam.width - 1)
-            i = np.clip(np.floor(y).astype(np.int64), 0, cam.height - 1)
-            ok = (z > 0) & (x >= 0) & (x < cam.width) & (y >= 0) & (y < cam.height) & (img[i, j, 3] > 0.5)
-            self.views.append((i, j, z, ok, img[i, j, :3].astype(np.float64)))
-
-    def visible_colours(self, sel: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
-        """Colours ``[S, V, 3]`` and visibility ``[S, V]`` of the voxels ``sel`` (indices)
-        among themselves: a voxel is visible in a view if it lies in the mask and within
-        ``tol`` of the nearest selected voxel over its pixel's 3x3 neighbourhood."""
-        from scipy.ndimage import grey_erosion
-
-        cols = np.zeros((sel.size, len(self.views), 3))
-        vis = np.zeros((sel.size, len(self.views)), bool)
-        for v, (cam, (i, j, z, ok, c)) in enumerate(zip(self.cameras, self.views)):
-            zb = np.full((cam.height, cam.width), np.inf)
-            np.minimum.at(zb, (i[sel], j[sel]), z[sel])
-            zb = grey_erosion(zb, size=3)  # voxels cover about 2 px: close the gaps between centres
-            vis[:, v] = ok[sel] & (z[sel] <= zb[i[sel], j[sel]] + tol)
-            cols[:, v] = c[sel]
-        return cols, vis
-
-    @staticmethod
-    def mean_colour(cols: np.ndarray, vis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Mean colour ``[S, 3]`` over the visible views, and their count ``[S]``."""
-        nv = vis.sum(1)
-        return (cols * vis[..., None]).sum(1) / np.maximum(nv, 1)[:, None], nv
-
-    @staticmethod
-    def _cells(cam: Camera, i: np.ndarray, j: np.ndarray) -> np.ndarray:
-        """Index of the 2x2-pixel cell of pixels (``i``, ``j``): silhouettes are counted in cells."""
-        return (i // 2) * (cam.width // 2 + 1) + j // 2
-
-    def _cell_counts(self, cam: Camera, i: np.ndarray, j: np.ndarray, alive: np.ndarray) -> np.ndarray:
-        """Number of voxels of ``alive`` (a mask) over each 2x2-pixel cell."""
-        return np.bincount(self._cells(cam, i[alive], j[alive]), minlength=(cam.height // 2 + 1) * (cam.width // 2 + 1))
-
-    def uncovered(self, alive: np.ndarray, cand: np.ndarray) -> np.ndarray:
-        """Which of the voxels ``cand`` (indices) are, in some view where they lie in the
-        mask, over a 2x2-pixel cell that no voxel of ``alive`` (a mask) covers."""
-        out = np.zeros(cand.size, bool)
-        for cam, (i, j, z, ok, c) in zip(self.cameras, self.views):
-            cnt = self._cell_counts(cam, i, j, alive)
-            out |= ok[cand] & (cnt[self._cells(cam, i[cand], j[cand])] == 0)
-        return out
-
-    def restore_deepest(self, alive: np.ndarray) -> np.ndarray:
-        """``alive`` (a mask) with, per view, the deepest removed voxel back over each 2x2
-        mask cell that no voxel of ``alive`` covers (views in order, each seeing the last's)."""
-        alive = alive.copy()
-        for cam, (i, j, z, ok, c) in zip(self.cameras, self.views):
-            cell = self._cells(cam, i, j)
-            cand = np.flatnonzero(~alive & ok & (self._cell_counts(cam, i, j, alive)[cell] == 0))
-            if cand.size:
-                cand = cand[np.argsort(-z[cand], kind="stable")]
-                _, first = np.unique(cell[cand], return_index=True)
-                alive[cand[first]] = True
-        return alive
-
-
-def photo_carve(cameras: Sequence[Camera], images: np.ndarray, P: np.ndarray, occ: np.ndarray, grid: int,
-                tau: float, max_iter: int = 100) -> np.ndarray:
-    """Space carving (Kutulakos and Seitz 2000) of the occupancy ``occ`` ``[grid**3]``.
-
-    A visual hull cannot carve concavities: it closes a plate or a bowl with a lid at the
-    height of its rim, and Gaussians started there stay as floaters. Each pass removes the
-    surface voxels whose colour over the views that see them (z-buffered against the
-    current surface) has an RMS deviation above ``tau``, except where that would uncover
-    part of a silhouette (a hole through a thin plate). It stops when a pass removes nothing.
-    """
-    idx = np.flatnonzero(occ)
-    vv = _VoxelViews(cameras, images, P[idx])
-    alive = np.ones(idx.size, bool)
-    full = np.zeros(grid ** 3, bool)
-    for _ in range(max_iter):
-        full[:] = False
-        full[idx[alive]] = True
-        s_ix = np.flatnonzero(_surface(full.reshape(grid, grid, grid)).reshape(-1)[idx] & alive)
-        cols, vis = vv.visible_colours(s_ix, tol=2.0 / grid)
-        mean, nv = vv.mean_colour(cols, vis)
-        rms = np.sqrt(((((cols - mean[:, None]) ** 2) * vis[..., None]).sum(1) / np.maximum(nv, 1)[:, None]).mean(1))
-        bad = (nv >= 2) & (rms > tau)
-        if bad.any():
-            trial = alive.copy()
-            trial[s_ix[bad]] = False
-            cand = np.flatnonzero(bad)
-            bad[cand[vv.uncovered(trial, s_ix[cand])]] = False
-        if not bad.any():
-            break
-        alive[s_ix[bad]] = False
-    out = np.zeros(grid ** 3, bool)
-    out[idx[alive]] = True
-    return out
-
-
-#: stereo runs on the training views downscaled to at most this many pixels on the longer side
-STEREO_MAX_SIDE = 256
-
-
-def stereo_carve(cameras: Sequence[Camera], images: np.ndarray, P: np.ndarray, occ: np.ndarray, grid: int,
-                 planes: int = 128, patch_in_mask: bool = False) -> np.ndarray:
-    """``occ`` without the free space that plane-sweep stereo proves (:mod:`.stereo`).
-
-    Depth maps (``planes`` planes, ZNCC over 5x5 colour patches, the best 2 of the 4
-    nearest views, textured pixels in the mask; with ``patch_in_mask`` only those whose
-    whole patch is in it) are kept where another view's depth agrees within 0.6 voxel; a
-    voxel more than 1.5 voxels in front of the kept depth in at least 2 views is removed,
-    but a 2x2 cell of a mask left without voxels gets back the deepest voxel removed over
-    it (a silhouette is never uncovered, as in :func:`photo_carve`). Runs on
-    the views downscaled to at most ``STEREO_MAX_SIDE`` pixels.
-    """
-    from .stereo import consistent_depths, free_space_carve, plane_sweep_depths
-
-    side = max(max(c.width, c.height) for c in cameras)
-    if side > STEREO_MAX_SIDE:
-        cams, imgs = prepare_views(cameras, images, STEREO_MAX_SIDE)
-    else:
-        cams, imgs = list(cameras), images
-    voxel = 2.0 / grid
-    depths = plane_sweep_depths(cams, imgs, P, occ, grid, planes=planes, patch_in_mask=patch_in_mask)
-    depths = consistent_depths(cams, depths, tol=0.6 * voxel, min_views=1)
-    carved = free_space_carve(cams, depths, P, occ, grid, margin=1.5 * voxel, min_votes=2)
-    # as photo_carve: never uncover a silhouette (wrong depths at a rim would punch through a
-    # wall); the deepest removed voxel over a cell is the one nearest the surface the ray reached
-    idx = np.flatnonzero(occ)
-    if carved[idx].all():
-        return carved
-    carved[idx[_VoxelViews(cams, imgs, P[idx]).restore_deepest(carved[idx])]] = True
-    return carved
-
-
-def hull_points(cameras: Sequence[Camera], images: np.ndarray, n_points: int, grid: int,
-                gen: torch.Generator, volume: float = 0.0, carve_tau: float = 0.0,
-                stereo_planes: int = 0, stereo_patch_in_mask: bool = False) -> tuple[np.ndarray, np.ndarray]:
-    """Points ``[n, 3]`` and colours ``[n, 3]`` on the surface of the visual hull.
-
-    Voxel centres in the unit ball are carved by every view whose (1-pixel dilated) alpha
-    mask is below 0.5 where they project; points outside a view's image are kept. With
-    ``stereo_planes > 0`` the free space that plane-sweep stereo proves is removed
-    (:func:`stereo_carve`); with ``carve_tau > 0`` the rest is then space-carved for
-    photo-consistency (:func:`photo_carve`). The surface voxels (an empty 6-neighbour) are sampled with a
-    uniform jitter; a fraction ``volume`` of the points is drawn inside instead. A point's
-    colour is the mean over the views that see its voxel (z-buffered against the surface).
-    """
-    P, occ = visual_hull(cameras, images, grid)
-    if stereo_planes > 0:
-        occ = stereo_carve(cameras, images, P, occ, grid, stereo_planes, stereo_patch_in_mask)
-    if carve_tau > 0:
-        occ = photo_carve(cameras, images, P, occ, grid, carve_tau)
-    vox = occ.reshape(grid, grid, grid)
-    surface = np.flatnonzero(_surface(vox).reshape(-1))
-    if surface.size == 0:
-        raise TexmorphError("visual hull is empty: the alpha masks carve away the whole unit sphere "
-                            "(are the cameras and masks consistent? is the object inside the unit sphere?)")
-    n_vol = int(round(n_points * min(max(volume, 0.0), 1.0)))
-    pick = torch.randint(0, surface.size, (n_points - n_vol,), generator=gen).numpy()
-    idx = surface[pick]
-    if n_vol:
-        inside = np.flatnonzero(occ)
-        idx = np.concatenate([idx, inside[torch.randint(0, inside.size, (n_vol,), generator=gen).numpy()]])
-    jitter = (torch.rand(n_points, 3, generator=gen, dtype=torch.float64).numpy() - 0.5) * (2.0 / grid)
-    pts = P[idx] + jitter
-    # colours: the mean over the views that see each surface voxel (grey where none does, and inside)
-    cols, vis = _VoxelViews(cameras, images, P[surface]).visible_colours(np.arange(surface.size), tol=2.0 / grid)
-    mean, nv = _VoxelViews.mean_colour(cols, vis)
-    grid_col = np.full((P.shape[0], 3), 0.5)
-    grid_col[surface] = np.where(nv[:, None] > 0, mean, 0.5)
-    colors = grid_col[idx]
-    return pts, colors
-
-
-def _initial_gaussians(cfg: FitConfig, cameras: Sequence[Camera], images: np.ndarray,
-                       gen: torch.Generator) -> Gaussians:
-    if cfg.init == "hull":
-        pts, cols = hull_points(cameras, images, cfg.init_points, cfg.hull_grid, gen, cfg.hull_volume,
-                                cfg.carve_tau, cfg.stereo_planes, cfg.stereo_patch_in_mask)
-    else:
-        d = torch.randn(cfg.init_points, 3, generator=gen, dtype=torch.float64)
-        r = torch.rand(cfg.init_points, 1, generator=gen, dtype=torch.float64) ** (1 / 3)
-        pts = (d / d.norm(dim=1, keepdim=True) * r).numpy()
-        cols = torch.rand(cfg.init_points, 3, generator=gen, dtype=torch.float64).numpy()
-    from scipy.spatial import cKDTree
-
-    dist, _ = cKDTree(pts).query(pts, k=4)
-    scale = np.sqrt(np.mean(dist[:, 1:] ** 2, axis=1))
-    scale = np.clip(scale, 1e-4, cfg.max_scale)
-    g = Gaussians.from_points(torch.as_tensor(pts, dtype=torch.float32), torch.as_tensor(cols, dtype=torch.float32),
-                              torch.as_tensor(scale, dtype=torch.float32), opacity=cfg.init_opacity,
-                              sh_degree=cfg.sh_degree)
-    return g
-
-
-# --- optimiser and density control -----------------------------------------------------
-
-
-class _Adam:
-    """Adam over the Gaussians' tensors, with a learning rate per tensor (SH: per degree) and
-    state that follows clone / split / prune (new Gaussians start with zero moments)."""
-
-    def __init__(self, g: Gaussians, lrs: dict[str, Any], betas=(0.9, 0.999), eps: float = 1e-15):
-        self.lrs, self.betas, self.eps = lrs, betas, eps
-        self.m = {k: torch.zeros_like(t) for k, t in zip(Gaussians.FIELDS, g.tensors())}
-        self.v = {k: torch.zeros_like(t) for k, t in zip(Gaussians.FIELDS, g.tensors())}
-        self.step_count = 0
-
-    @torch.no_grad()
-    def step(self, g: Gaussians) -> None:
-        self.step_count += 1
-        b1, b2 = self.betas
-        bc1, bc2 = 1 - b1 ** self.step_count, 1 - b2 ** self.step_count
-        for k in Gaussians.FIELDS:
-            p = getattr(g, k)
-            if p.grad is None:
-                continue
-            m, v = self.m[k], self.v[k]
-            m.mul_(b1).add_(p.grad, alpha=1 - b1)
-            v.mul_(b2).addcmul_(p.grad, p.grad, value=1 - b2)
-            upd = (m / bc1) / ((v / bc2).sqrt_().add_(self.eps))
-            p.sub_(upd * self.lrs[k])
-            p.grad = None
-
-    def select(self, keep: torch.Tensor) -> None:
-        for k in Gaussians.FIELDS:
-            self.m[k], self.v[k] = self.m[k][keep], self.v[k][keep]
-
-    def append(self, n: int) -> None:
-        for k in Gaussians.FIELDS:
-            for st in (self.m, self.v):
-                st[k] = torch.cat([st[k], st[k].new_zeros((n, *st[k].shape[1:]))])
-
-    def reset(self, key: str) -> None:
-        self.m[key].zero_()
-        self.v[key].zero_()
-
-    def state_dict(self) -> dict[str, Any]:
-        return {"m": self.m, "v": self.v, "step": self.step_count}
-
-    def load_state_dict(self, d: dict[str, Any]) -> None:
-        self.m, self.v, self.step_count = d["m"], d["v"], int(d["step"])
-
-
-def _params(g: Gaussians) -> Gaussians:
-    return g.detach().requires_grad_(True)
-
-
-@torch.no_grad()
-def densify_and_prune(g: Gaussians, adam: _Adam, grad_acc: torch.Tensor, count: torch.Tensor, cfg: FitConfig,
-                      gen: torch.Generator) -> tuple[Gaussians, dict[str, int]]:
-    """3DGS adaptive density control under ``cfg.max_gaussians``: clone small / split large
-    Gaussians whose mean view-space positional gradient is >= ``grad_threshold``, then prune
-    the transparent and the too large ones. Returns the new Gaussians (leaf tensors)."""
-    n0 = g.n
-    avg = grad_acc / count.clamp_min(1)
-    cand = avg >= cfg.grad_threshold
-    smax = g.log_scales.exp().max(1).values
-    budget = max(0, cfg.max_gaussians - n0)  # each clone or split adds one Gaussian
-    ci = torch.nonzero(cand).squeeze(1)
-    if ci.numel() > budget:
-        ci = ci[torch.argsort(avg[ci], descending=True, stable=True)[:budget]]
-    big = smax[ci] > cfg.percent_dense
-    clone_i, split_i = ci[~big], ci[big]
-    # clones: copies (3DGS); splits: two samples of N(mean, Sigma), scales / 1.6, original removed
-    from .model import quat_to_rotmat
-
-    reps = split_i.repeat(2)
-    s = g.log_scales[reps].exp()
-    samples = torch.randn(reps.numel(), 3, generator=gen, dtype=g.dtype).to(g.device) * s
-    new_means = (quat_to_rotmat(g.quats[reps]) @ samples[:, :, None])[:, :, 0] + g.means[reps]
-    split_g = Gaussians(new_means, g.quats[reps], g.log_scales[reps] - math.log(1.6), g.logit_opacities[reps],
-                        g.sh[reps])
-    keep = torch.ones(n0, dtype=torch.bool, device=g.device)
-    keep[split_i] = False
-    g2 = Gaussians.cat([g.index(keep), g.index(clone_i), split_g])
-    adam.select(keep)
-    adam.append(clone_i.numel() + split_g.n)
-    # prune
-    op = torch.sigmoid(g2.logit_opacities)
-    alive = (op >= cfg.prune_opacity) & (g2.log_scales.exp().max(1).values <= cfg.prune_scale)
-    if not bool(alive.any()):  # never prune everything
-        alive[torch.argmax(op)] = True
-    g3 = g2.index(alive)
-    adam.select(alive)
-    stats = {"cloned": int(clone_i.numel()), "split": int(split_i.numel()), "pruned": int((~alive).sum()),
-             "n": g3.n}
-    return _params(g3), stats
-
-
 # --- fitting --------------------------------------------------------------------------
 
 
@@ -548,19 +221,25 @@ def _lr_means(cfg: FitConfig, it: int) -> float:
 
 def fit(capture: Capture, config: FitConfig, progress: bool = True, checkpoint_dir: str | os.PathLike | None = None,
         callback: Callable[[int, dict[str, float]], None] | None = None,
-        views: tuple[Sequence[Camera], np.ndarray] | None = None) -> Gaussians:
+        views: tuple[Sequence[Camera], np.ndarray] | None = None,
+        stage_seconds: dict[str, float] | None = None) -> Gaussians:
     """Fit Gaussians to ``capture`` (its training views: all but the held-out ones).
 
     ``progress``: a tqdm bar with loss, PSNR and count. ``checkpoint_dir``: resumable
     checkpoints are written there every ``config.checkpoint_every`` steps and a fit
     restarts from the last one (same capture and config). ``callback(step, stats)`` runs
     after every step. ``views`` replaces the capture's (cameras, images) if given.
+    ``stage_seconds``, if given, gets the seconds of each of :data:`FIT_STAGES` (0 for a stage
+    that did not run, e.g. the initialisation of a resumed fit); timing changes nothing else.
     Deterministic for a seed on the CPU (same torch version and thread count). Runs on CUDA
     through gsplat when ``config.backend`` resolves to it; returns CPU tensors either way.
 
     >>> g = fit(Capture.load("capture/"), PRESETS["test"])  # doctest: +SKIP
     """
     cfg = config
+    times = stage_seconds if stage_seconds is not None else {}
+    times.update(dict.fromkeys(FIT_STAGES, 0.0))
+    t0 = time.perf_counter()
     torch.manual_seed(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
     if views is None:
@@ -576,23 +255,30 @@ def fit(capture: Capture, config: FitConfig, progress: bool = True, checkpoint_d
     dev = torch.device("cuda" if resolve_backend(cfg.backend) == "gsplat" else "cpu")
     prem, alpha = (t.to(dev) for t in _gt_tensors(imgs))
     key = hashlib.sha256((config_hash(cfg) + _views_hash(cams, imgs)).encode()).hexdigest()
+    times["views"] = time.perf_counter() - t0
 
     ckpt_path = Path(checkpoint_dir) / "checkpoint.pt" if checkpoint_dir is not None else None
     start = 0
     order: list[int] = []
+    t0 = time.perf_counter()
     state = _load_checkpoint(ckpt_path, key)
+    times["checkpoints"] = time.perf_counter() - t0
+    strategy = DensityStrategy.from_config(cfg)
     if state is not None:
         g = _params(Gaussians.from_state_dict(state["gaussians"]).to(dev))
         adam = _Adam(g, {})
         adam.load_state_dict(state["adam"])
-        grad_acc, count = state["grad_acc"].to(dev), state["count"].to(dev)
+        strategy.load_state_dict({k: state[k].to(dev) for k in ("grad_acc", "count")})
         gen.set_state(state["gen"])
         torch.set_rng_state(state["torch_rng"])
         start, order = int(state["step"]), list(state["order"])
     else:
-        g = _params(_initial_gaussians(cfg, cams, imgs, gen).to(dev))
+        t0 = time.perf_counter()
+        g = _params(_initial_gaussians(cfg, cams, imgs, gen, times).to(dev))
         adam = _Adam(g, {})
-        grad_acc, count = torch.zeros(g.n, device=dev), torch.zeros(g.n, device=dev)
+        strategy.reset_state(g.n, dev)
+        times["init_gaussians"] = (time.perf_counter() - t0 - times["visual_hull"] - times["stereo_carve"]
+                                   - times["photo_carve"])
     k = num_sh_bases(cfg.sh_degree)
     lr_sh = torch.full((1, k, 1), cfg.lr_shN, device=dev)
     lr_sh[0, 0, 0] = cfg.lr_sh0
@@ -605,6 +291,7 @@ def fit(capture: Capture, config: FitConfig, progress: bool = True, checkpoint_d
         bar = tqdm(total=cfg.iterations, initial=start, desc=f"fit[{cfg.name}]", unit="step", dynamic_ncols=True)
     fixed_bg = torch.tensor(cfg.background, dtype=torch.float32, device=dev)
     max_log_scale = math.log(cfg.max_scale)
+    t_loop, t_ckpt = time.perf_counter(), 0.0
     for it in range(start, cfg.iterations):
         if not order:
             order = torch.randperm(len(cams), generator=gen).tolist()
@@ -612,43 +299,35 @@ def fit(capture: Capture, config: FitConfig, progress: bool = True, checkpoint_d
         bg = torch.rand(3, generator=gen).to(dev) if cfg.random_background else fixed_bg
         deg = min(cfg.sh_degree, it // max(1, cfg.sh_increase_every))
         out = render(g, cams[v], background=bg, sh_degree=deg, backend=cfg.backend, rasterize_mode=cfg.rasterize_mode)
-        out.means2d.retain_grad()
+        strategy.step_pre_backward(out)
         gt = prem[v] + (1 - alpha[v])[..., None] * bg
         l1 = (out.rgb - gt).abs().mean()
         loss = (1 - cfg.lambda_dssim) * l1 + cfg.lambda_dssim * (1 - ssim(out.rgb, gt)) \
             + cfg.lambda_alpha * (out.alpha - alpha[v]).abs().mean()
         loss.backward()
+        strategy.step_post_backward(out, cams[v])
         with torch.no_grad():
-            if out.means2d.grad is not None:
-                # pixels -> NDC units, as the 3DGS threshold expects (gsplat's means2d: [1, N, 2])
-                gr = out.means2d.grad.reshape(-1, 2).float() * torch.tensor(
-                    [cams[v].width / 2, cams[v].height / 2], device=dev)
-                vis = out.visible
-                grad_acc[vis] += gr[vis].norm(dim=1)
-                count[vis] += 1
             adam.lrs["means"] = _lr_means(cfg, it)
             adam.step(g)
             g.log_scales.clamp_(max=max_log_scale)
         step = it + 1
         stats = {"loss": float(loss.detach()), "psnr": psnr(out.rgb, gt), "n": g.n, "pairs": out.n_pairs}
-        if cfg.densify_from <= step < cfg.densify_until and step % cfg.densify_every == 0:
-            g, dstats = densify_and_prune(g, adam, grad_acc, count, cfg, gen)
-            grad_acc, count = torch.zeros(g.n, device=dev), torch.zeros(g.n, device=dev)
-            stats.update(dstats)
-        if cfg.opacity_reset_every and step % cfg.opacity_reset_every == 0 and step < cfg.densify_until:
-            with torch.no_grad():
-                g.logit_opacities.clamp_(max=math.log(0.01 / 0.99))
-            adam.reset("logit_opacities")
+        g, dstats = strategy.step_post_optimizer(g, adam, step, gen)
+        stats.update(dstats)
         if bar is not None:
             bar.set_postfix(loss=f"{stats['loss']:.4f}", psnr=f"{stats['psnr']:.2f}", n=g.n, refresh=False)
             bar.update(1)
         if ckpt_path is not None and (step % cfg.checkpoint_every == 0 or step == cfg.iterations):
+            t0 = time.perf_counter()
             _save_checkpoint(ckpt_path, {"key": key, "step": step, "gaussians": g.state_dict(),
-                                         "adam": adam.state_dict(), "grad_acc": grad_acc, "count": count,
+                                         "adam": adam.state_dict(), **strategy.state_dict(),
                                          "gen": gen.get_state(), "torch_rng": torch.get_rng_state(),
                                          "order": list(order)})
+            t_ckpt += time.perf_counter() - t0
         if callback is not None:
             callback(step, stats)
+    times["training"] = time.perf_counter() - t_loop - t_ckpt
+    times["checkpoints"] += t_ckpt
     if bar is not None:
         bar.close()
     return g.detach().to("cpu")
@@ -678,165 +357,16 @@ def _load_checkpoint(path: Path | None, key: str) -> dict[str, Any] | None:
     return state
 
 
-# --- evaluation, caching -----------------------------------------------------------
+#: the public names of the cache and the evaluation, importable from here as they always were
+#: (lazily: those modules import this one)
+_ELSEWHERE = {"default_cache_dir": "cache", "fit_cached": "cache", "cache_path": "cache", "ply_comments_for": "cache",
+              "evaluate": "evaluation", "EvalResult": "evaluation", "fit_and_evaluate": "evaluation",
+              "FitReport": "evaluation"}
 
 
-@dataclass(frozen=True, eq=False)
-class EvalResult:
-    psnr: float  # mean over views, dB, RGB over the background
-    ssim: float  # mean over views (skimage, Gaussian window 11, sigma 1.5)
-    per_view: tuple[tuple[float, float], ...]  # (psnr, ssim) per view
-    renders: np.ndarray  # [N, H, W, 3] renders over the background
-    truth: np.ndarray  # [N, H, W, 3] ground truth over the background
+def __getattr__(name: str) -> Any:
+    if name in _ELSEWHERE:
+        import importlib
 
-
-@torch.no_grad()
-def evaluate(gaussians: Gaussians, cameras: Sequence[Camera], images: np.ndarray,
-             background: Sequence[float] = (1.0, 1.0, 1.0), backend: str = "auto",
-             rasterize_mode: str = "antialiased") -> EvalResult:
-    """PSNR / SSIM of renders against straight-alpha ``images`` ``[N, H, W, 4]`` composited over
-    ``background`` (the cameras must match the images' sizes)."""
-    from skimage.metrics import structural_similarity
-
-    images = np.asarray(images, dtype=np.float32)
-    if images.ndim != 4 or images.shape[0] != len(cameras) or images.shape[-1] != 4:
-        raise TexmorphError(f"evaluate: need images [N, H, W, 4] for N = {len(cameras)} cameras, got "
-                            f"{list(images.shape)}")
-    bg = np.asarray(background, dtype=np.float32)
-    from .render import resolve_backend
-
-    if resolve_backend(backend) == "gsplat":
-        gaussians = gaussians.to("cuda")
-    dev = gaussians.device
-    renders, truth, per = [], [], []
-    for cam, img in zip(cameras, images):
-        out = render(gaussians, cam, background=torch.as_tensor(bg, device=dev), backend=backend,
-                     rasterize_mode=rasterize_mode)
-        r = out.rgb.clamp(0, 1).cpu().numpy().astype(np.float64)
-        t = (img[..., :3] * img[..., 3:] + bg * (1 - img[..., 3:])).astype(np.float64)
-        mse = float(np.mean((r - t) ** 2))
-        p = float("inf") if mse == 0 else -10 * math.log10(mse)
-        s = float(structural_similarity(r, t, channel_axis=-1, data_range=1.0, gaussian_weights=True, sigma=1.5,
-                                        use_sample_covariance=False))
-        renders.append(r.astype(np.float32))
-        truth.append(t.astype(np.float32))
-        per.append((p, s))
-    return EvalResult(float(np.mean([p for p, _ in per])), float(np.mean([s for _, s in per])), tuple(per),
-                      np.stack(renders), np.stack(truth))
-
-
-def default_cache_dir() -> Path:
-    from texmorph.splits import data_dir
-
-    return data_dir() / "gaussians"
-
-
-def fit_cached(capture: Capture, config: FitConfig, cache_dir: str | os.PathLike | None = None,
-               progress: bool = True) -> Gaussians:
-    """``fit`` with a cache: ``cache_dir/<capture hash>-<config hash>.ply`` (default
-    ``$TEXMORPH_HOME/gaussians``); an interrupted fit resumes from its checkpoint."""
-    return _fit_cached(capture, config, cache_dir, progress)[0]
-
-
-def cache_path(capture: Capture, config: FitConfig, cache_dir: str | os.PathLike | None = None) -> Path:
-    """Where :func:`fit_cached` stores the fit of ``capture`` with ``config``."""
-    root = Path(cache_dir) if cache_dir is not None else default_cache_dir()
-    return root / f"{capture_hash(capture)[:20]}-{config_hash(config)[:12]}.ply"
-
-
-def ply_comments_for(config: FitConfig) -> list[str]:
-    """PLY header comments that say how to render a fit: its rasterize mode, preset and version."""
-    return [f"rasterize_mode {config.rasterize_mode}", f"fit preset {config.name}, FIT_VERSION {FIT_VERSION}"]
-
-
-def _fit_cached(capture: Capture, config: FitConfig, cache_dir: str | os.PathLike | None,
-                progress: bool) -> tuple[Gaussians, bool]:
-    from .ply import read_ply, write_ply
-
-    ply = cache_path(capture, config, cache_dir)
-    root, stem = ply.parent, ply.stem
-    if ply.is_file():
-        return read_ply(ply), True
-    root.mkdir(parents=True, exist_ok=True)
-    with _cache_lock(root / f"{stem}.lock"):  # one fitter per entry; others wait, then read its PLY
-        if ply.is_file():
-            return read_ply(ply), True
-        return _fit_into_cache(capture, config, ply, progress), False
-
-
-@contextlib.contextmanager
-def _cache_lock(path: Path):
-    """An exclusive ``flock`` on ``path`` (blocking; released by the kernel if the process dies):
-    two processes fitting the same object, e.g. two pairs of a split on two Ray workers, fit it once."""
-    import fcntl
-
-    with open(path, "a") as fh:
-        fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
-
-
-def _fit_into_cache(capture: Capture, config: FitConfig, ply: Path, progress: bool) -> Gaussians:
-    from .ply import read_ply, write_ply
-
-    root, stem = ply.parent, ply.stem
-    t0 = time.perf_counter()
-    ckpt = root / f"{stem}.checkpoint"
-    g = fit(capture, config, progress=progress, checkpoint_dir=ckpt)
-    meta = {"capture": str(capture.root), "config": config.to_json(), "fit_version": FIT_VERSION,
-            "seconds": round(time.perf_counter() - t0, 2), "n_gaussians": g.n, "torch": torch.__version__}
-    (root / f"{stem}.json").write_text(json.dumps(meta, indent=2) + "\n")
-    write_ply(ply, g, comments=ply_comments_for(config))  # last (atomic): a PLY in the cache is a finished fit
-    for p in ckpt.glob("*"):
-        p.unlink()
-    ckpt.rmdir()
-    return read_ply(ply)  # what a later cache hit returns (float32 PLY), bit for bit
-
-
-@dataclass(frozen=True, eq=False)
-class FitReport:
-    gaussians: Gaussians
-    eval: EvalResult | None  # on held-out views (None if there are none)
-    seconds: float  # wall time of the fit (0 on a cache hit)
-    eval_source: str  # "holdout every k-th view" or "separate eval views"
-    n_train: int
-    n_eval: int
-    extra: dict[str, Any] = field(default_factory=dict)
-
-
-def fit_and_evaluate(capture: Capture, config: FitConfig,
-                     eval_views: tuple[Sequence[Camera], np.ndarray] | Capture | None = None,
-                     progress: bool = True, checkpoint_dir: str | os.PathLike | None = None,
-                     cache_dir: str | os.PathLike | None = None) -> FitReport:
-    """Fit and score on views never trained on.
-
-    With ``eval_views`` (a Capture, or (cameras, straight-alpha images)), train on all the
-    capture's views and evaluate on those; otherwise hold out every
-    ``config.holdout_every``-th view (8 if the config says 0). With ``cache_dir`` the fit
-    goes through :func:`fit_cached` (``seconds`` is then 0 on a cache hit).
-    """
-    if eval_views is None:
-        cfg = config if config.holdout_every > 0 else dataclasses.replace(config, holdout_every=8)
-        cams_all, imgs_all = prepare_views(list(capture.cameras), capture.load_images(), cfg.resolution)
-        train, held = split_views(len(cams_all), cfg.holdout_every)
-        ev_c, ev_i = [cams_all[i] for i in held], imgs_all[held]
-        source = f"every {cfg.holdout_every}th input view held out"
-    else:
-        cfg = dataclasses.replace(config, holdout_every=0)
-        if isinstance(eval_views, Capture):
-            ev_c, ev_i = list(eval_views.cameras), eval_views.load_images()
-        else:
-            ev_c, ev_i = list(eval_views[0]), np.asarray(eval_views[1])
-        ev_c, ev_i = prepare_views(ev_c, ev_i, cfg.resolution)
-        train, held = list(range(len(capture))), list(range(len(ev_c)))
-        source = "separate evaluation views"
-    t0 = time.perf_counter()
-    if cache_dir is not None:
-        g, hit = _fit_cached(capture, cfg, cache_dir, progress)
-    else:
-        g, hit = fit(capture, cfg, progress=progress, checkpoint_dir=checkpoint_dir), False
-    seconds = 0.0 if hit else time.perf_counter() - t0
-    ev = evaluate(g, ev_c, ev_i, cfg.background, cfg.backend, cfg.rasterize_mode) if ev_c else None
-    return FitReport(g, ev, seconds, source, len(train), len(held))
+        return getattr(importlib.import_module(f".{_ELSEWHERE[name]}", __package__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -1,0 +1,112 @@
+"""The cache of fits: ``fit_cached`` stores a fit per capture content hash and config hash
+(``<capture hash>-<config hash>.ply`` with a ``.json`` record beside it: config, versions,
+count, seconds and ``stage_seconds``), one fitter per entry across processes (an ``flock``),
+and resumes an interrupted fit from its checkpoint.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import time
+from pathlib import Path
+
+import torch
+
+from texmorph.types import Capture
+
+from . import fitting
+from .fitting import FIT_VERSION, FitConfig, capture_hash, config_hash
+from .model import Gaussians
+from .ply import read_ply, write_ply
+
+__all__ = ["fit_cached", "cache_path", "default_cache_dir", "ply_comments_for"]
+
+
+def default_cache_dir() -> Path:
+    from texmorph.splits import data_dir
+
+    return data_dir() / "gaussians"
+
+
+def fit_cached(capture: Capture, config: FitConfig, cache_dir: str | os.PathLike | None = None,
+               progress: bool = True) -> Gaussians:
+    """``fit`` with a cache: ``cache_dir/<capture hash>-<config hash>.ply`` (default
+    ``$TEXMORPH_HOME/gaussians``); an interrupted fit resumes from its checkpoint."""
+    return _fit_cached(capture, config, cache_dir, progress)[0]
+
+
+def cache_path(capture: Capture, config: FitConfig, cache_dir: str | os.PathLike | None = None) -> Path:
+    """Where :func:`fit_cached` stores the fit of ``capture`` with ``config``."""
+    root = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    return root / f"{capture_hash(capture)[:20]}-{config_hash(config)[:12]}.ply"
+
+
+def ply_comments_for(config: FitConfig) -> list[str]:
+    """PLY header comments that say how to render a fit: its rasterize mode, preset and version."""
+    return [f"rasterize_mode {config.rasterize_mode}", f"fit preset {config.name}, FIT_VERSION {FIT_VERSION}"]
+
+
+def _fit_cached(capture: Capture, config: FitConfig, cache_dir: str | os.PathLike | None, progress: bool,
+                stage_seconds: dict[str, float] | None = None) -> tuple[Gaussians, bool]:
+    """The cached fit and whether it was a hit (fit_cached's work, with what fit_and_evaluate
+    needs to know); ``stage_seconds`` gets ``cache_read`` on a hit, the fit's stages and
+    ``cache_write`` otherwise."""
+    times = stage_seconds if stage_seconds is not None else {}
+    ply = cache_path(capture, config, cache_dir)
+    root, stem = ply.parent, ply.stem
+    if ply.is_file():
+        return _read_entry(ply, times), True
+    root.mkdir(parents=True, exist_ok=True)
+    with _cache_lock(root / f"{stem}.lock"):  # one fitter per entry; others wait, then read its PLY
+        if ply.is_file():
+            return _read_entry(ply, times), True
+        return _fit_into_cache(capture, config, ply, progress, times), False
+
+
+def _read_entry(ply: Path, stage_seconds: dict[str, float]) -> Gaussians:
+    """A cache hit, timed: reading a large fit is a cost too."""
+    t0 = time.perf_counter()
+    g = read_ply(ply)
+    stage_seconds["cache_read"] = time.perf_counter() - t0
+    return g
+
+
+@contextlib.contextmanager
+def _cache_lock(path: Path):
+    """An exclusive ``flock`` on ``path`` (blocking; released by the kernel if the process dies):
+    two processes fitting the same object, e.g. two pairs of a split on two Ray workers, fit it once."""
+    import fcntl
+
+    with open(path, "a") as fh:
+        fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
+
+
+def _fit_into_cache(capture: Capture, config: FitConfig, ply: Path, progress: bool,
+                    stage_seconds: dict[str, float]) -> Gaussians:
+    """Fit into the cache entry ``ply`` (under its lock): resumable checkpoints beside it while
+    it runs, then its JSON record, the PLY last; ``stage_seconds`` gets the fit's stages and
+    ``cache_write`` (writing the PLY), as the record does."""
+    root, stem = ply.parent, ply.stem
+    t0 = time.perf_counter()
+    ckpt = root / f"{stem}.checkpoint"
+    # fitting.fit looked up now, not at import: a replaced fit is the one called
+    g = fitting.fit(capture, config, progress=progress, checkpoint_dir=ckpt, stage_seconds=stage_seconds)
+    t1 = time.perf_counter()
+    partial = root / f"{stem}.ply.partial"  # the PLY under another name first: the record says what it cost
+    write_ply(partial, g, comments=ply_comments_for(config))
+    stage_seconds["cache_write"] = time.perf_counter() - t1
+    meta = {"capture": str(capture.root), "config": config.to_json(), "fit_version": FIT_VERSION,
+            "seconds": round(t1 - t0, 2), "n_gaussians": g.n, "torch": torch.__version__,
+            "stage_seconds": {k: round(v, 3) for k, v in stage_seconds.items()}}
+    (root / f"{stem}.json").write_text(json.dumps(meta, indent=2) + "\n")
+    os.replace(partial, ply)  # last (atomic): a PLY in the cache is a finished fit
+    for p in ckpt.glob("*"):
+        p.unlink()
+    ckpt.rmdir()
+    return read_ply(ply)  # what a later cache hit returns (float32 PLY), bit for bit
