@@ -9,16 +9,20 @@ import numpy as np
 
 from texmorph import Camera, MethodInputs, MethodSpec, TexmorphError
 
-__all__ = ["MeshSequence", "MESH_SUFFIXES"]
+__all__ = ["MeshSequence", "MESH_SUFFIXES", "ALIGN"]
 
 #: file types read, in the order they are looked for
 MESH_SUFFIXES = (".ply", ".obj", ".glb")
+#: how the meshes reach the object frame: as they are, or fitted to the input views
+ALIGN = ("none", "views")
 
 
 class MeshSequence:
     def __init__(self, spec: MethodSpec, config: Any):
         if int(config.supersample) < 1:
             raise TexmorphError(f"mesh-sequence: supersample must be >= 1, got {config.supersample}")
+        if config.align not in ALIGN:
+            raise TexmorphError(f"mesh-sequence: align must be one of {list(ALIGN)}, got {config.align!r}")
         self.spec, self.config = spec, config
         self.files: list[Path] = []
         self.times: np.ndarray = np.zeros(0)
@@ -54,6 +58,30 @@ class MeshSequence:
         for k, f in enumerate(files):  # read and check every mesh now: a bad file fails the pair at once
             progress(k, len(files), f"reading {f.name}")
             self._loaded[k] = as_trimesh(f)
+        self.alignment: dict[str, Any] = {}
+        if cfg.align == "views":
+            self._align(inputs, progress)
+
+    def _align(self, inputs: MethodInputs, progress: Any) -> None:
+        """Move every mesh into the object frame: A's views fit the first mesh, B's the last,
+        and frame k gets the similarity between the two at its time."""
+        from .mesh_align import align_to_views, interpolate
+
+        if inputs.source is None or inputs.target is None:
+            raise TexmorphError("mesh-sequence: align=views needs the input views of both objects")
+        fits = {}
+        for role, cap, k in (("source", inputs.source, 0), ("target", inputs.target, len(self.files) - 1)):
+            progress(0, 2, f"aligning frame {k:03d} to the {role}'s {len(cap)} input views")
+            fits[role] = align_to_views(self._loaded[k], list(cap.cameras), cap.load_images())
+        for k, t in enumerate(self.times):
+            m = self._loaded[k].copy()
+            m.apply_transform(interpolate(fits["source"].matrix, fits["target"].matrix, float(t)))
+            self._loaded[k] = m
+        self.alignment = {role: {"silhouette_fscore": round(a.fscore, 4), "scale": round(a.scale, 5),
+                                 "matrix": np.round(a.matrix, 6).tolist()} for role, a in fits.items()}
+
+    def summary(self) -> dict[str, Any]:
+        return {"alignment": self.alignment} if self.alignment else {}
 
     def frame_index(self, t: float) -> int:
         """The frame whose time is nearest to ``t`` (exact for the split's own times)."""

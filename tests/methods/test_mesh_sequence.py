@@ -79,3 +79,58 @@ def test_missing_frames_and_folders_are_named(test_split, texmorph_home, tmp_pat
     assert r.returncode == 2 and "inputs_used must name inputs from" in r.stdout + r.stderr
     assert not (tmp_path / "runs2" / "mesh-sequence").exists() or not any(
         (tmp_path / "runs2" / "mesh-sequence").rglob("*.png"))
+
+
+@pytest.mark.slow
+def test_meshes_in_a_frame_of_their_own_are_placed_from_the_input_views(test_split, tmp_path):
+    """align=views: the ground-truth meshes, moved into a 'generative model's frame' (y up:
+    turned 90 degrees about X, then 20 degrees about the new up, scaled by 0.6, shifted), are
+    put back from the input views' silhouettes alone: the rendered endpoints cover the
+    ground-truth silhouettes as the unmoved meshes do, and the recovered similarity undoes
+    the move."""
+    import numpy as np
+    from scipy.spatial.transform import Rotation
+
+    from texmorph.imageio import read_rgba
+    from texmorph.method import MethodInputs
+    from texmorph.registry import registry
+
+    try:
+        from texmorph.raster import render_mesh
+        from texmorph.types import Camera
+
+        render_mesh(trimesh.creation.icosphere(), Camera.look_at([3.0, 0, 0], width=8, height=8, fov_x_deg=40))
+    except Exception as e:  # noqa: BLE001
+        pytest.skip(f"no headless OpenGL here: {e}")
+    move = np.eye(4)
+    move[:3, :3] = 0.6 * (Rotation.from_euler("y", 20, degrees=True) * Rotation.from_euler("x", 90, degrees=True)
+                          ).as_matrix()
+    move[:3, 3] = [0.1, -0.2, 0.05]
+    root = tmp_path / "own-frame"
+    for pair in test_split.pairs:
+        for k, t in enumerate(test_split.times):
+            m = trimesh.load((pair.source if t < 0.5 else pair.target).mesh_path, process=False)
+            m.apply_transform(move)
+            (root / pair.id).mkdir(parents=True, exist_ok=True)
+            m.export(root / pair.id / f"{k:03d}.glb")
+    spec = registry.method("mesh-sequence")
+    for aligned in (False, True):
+        impl = spec.build(spec.make_config({"root": str(root), "align": "views" if aligned else "none"}))
+        for pair in test_split.pairs:
+            inputs = MethodInputs.for_pair(spec, pair, test_split.resolution, test_split.background, test_split.times)
+            impl.prepare(inputs, tmp_path, lambda *a: None)
+            ious = []
+            for cid, cam in pair.cameras.items():
+                for t, gt in ((0.0, pair.gt_source[cid]), (1.0, pair.gt_target[cid])):
+                    a, b = impl.render(cam, t)[..., 3] >= 0.5, read_rgba(gt)[..., 3] >= 0.5
+                    ious.append((a & b).sum() / max((a | b).sum(), 1))
+            if aligned:
+                assert min(ious) > 0.85, (pair.id, np.round(ious, 3))
+                rep = impl.summary()["alignment"]
+                assert rep["source"]["silhouette_fscore"] > 0.75, rep  # 3000 samples cannot fill every pixel: 1 is out of reach
+                # recovered o move has unit scale; its rotation is the identity only up to the object's
+                # symmetries (silhouettes cannot tell a plate from the plate upside down)
+                undo = np.asarray(rep["source"]["matrix"]) @ move
+                assert abs(np.cbrt(np.linalg.det(undo[:3, :3])) - 1) < 0.1, undo
+            else:
+                assert np.mean(ious) < 0.5, (pair.id, np.round(ious, 3))  # as written, the meshes miss
