@@ -495,8 +495,8 @@ def _capture_key(capture: Any) -> str:
 
 
 def _run_on_ray(options: RayOptions, spec: MethodSpec, config: Any, impl_cls: type, split: Split, todo: list[str],
-                root: Path,
-                bar: Any, frames_per_pair: Mapping[str, int], record: Callable[[str, dict[str, Any]], None]) -> None:
+                root: Path, bar: Any, frames_per_pair: Mapping[str, int],
+                record: Callable[[str, dict[str, Any]], None]) -> None:
     """Run ``todo``'s pairs as Ray tasks (after one task per object their method prepares),
     recording each status as it comes back; the bar counts the frames of running pairs from
     their partial folders on the shared file system."""
