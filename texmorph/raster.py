@@ -66,7 +66,9 @@ def as_trimesh(mesh: Any, vertex_colors: np.ndarray | None = None) -> Any:
     if isinstance(mesh, (str, os.PathLike)):
         loaded = trimesh.load(os.fspath(mesh), process=False)
         if isinstance(loaded, trimesh.Scene):
-            loaded = loaded.dump(concatenate=True) if loaded.geometry else None
+            # the scene flattened into one mesh (Scene.to_geometry; dump(concatenate=True) before trimesh 4.6)
+            flat = getattr(loaded, "to_geometry", None) or (lambda: loaded.dump(concatenate=True))
+            loaded = flat() if loaded.geometry else None
         if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
             raise TexmorphError(f"{os.fspath(mesh)}: not a triangle mesh (got {type(loaded).__name__})")
         mesh = loaded
