@@ -66,7 +66,7 @@ def as_trimesh(mesh: Any, vertex_colors: np.ndarray | None = None) -> Any:
     if isinstance(mesh, (str, os.PathLike)):
         loaded = trimesh.load(os.fspath(mesh), process=False)
         if isinstance(loaded, trimesh.Scene):
-            # the scene flattened into one mesh (Scene.to_geometry; dump(concatenate=True) before trimesh 4.6)
+            # the scene flattened into one mesh (Scene.to_geometry; dump(concatenate=True) in older trimesh)
             flat = getattr(loaded, "to_geometry", None) or (lambda: loaded.dump(concatenate=True))
             loaded = flat() if loaded.geometry else None
         if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
