@@ -121,19 +121,22 @@ class Undistorter:
         return np.concatenate([col, a[..., None]], axis=-1)
 
 
+def project_view(view: View, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(xy [P, 2] pixels, depth [P], in_frame [P] bool)`` of world ``points`` through the view's
+    distorted camera (x right, y down, pixel centres at +0.5; xy is -1 behind the camera)."""
+    w2c = np.linalg.inv(view.c2w_cv)
+    pc = points @ w2c[:3, :3].T + w2c[:3, 3]
+    front = pc[:, 2] > 1e-9
+    xy = np.full((len(points), 2), -1.0)
+    if front.any():
+        xy[front] = np.asarray(view.camera.img_from_cam(pc[front]), dtype=np.float64)
+    ok = front & (xy[:, 0] >= 0) & (xy[:, 0] < view.width) & (xy[:, 1] >= 0) & (xy[:, 1] < view.height)
+    return xy, pc[:, 2], ok
+
+
 def project_views(rec: Reconstruction, points: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
     """For each view: ``(xy [P, 2], in_frame [P] bool)`` of ``points`` through its distorted camera."""
-    out = []
-    for v in rec.views:
-        w2c = np.linalg.inv(v.c2w_cv)
-        pc = points @ w2c[:3, :3].T + w2c[:3, 3]
-        front = pc[:, 2] > 1e-9
-        xy = np.full((len(points), 2), -1.0)
-        if front.any():
-            xy[front] = np.asarray(v.camera.img_from_cam(pc[front]), dtype=np.float64)
-        ok = front & (xy[:, 0] >= 0) & (xy[:, 0] < v.width) & (xy[:, 1] >= 0) & (xy[:, 1] < v.height)
-        out.append((xy, ok))
-    return out
+    return [(xy, ok) for xy, _, ok in (project_view(v, points) for v in rec.views)]
 
 
 def object_point_mask(rec: Reconstruction, masks: Mapping[str, np.ndarray], min_fraction: float,

@@ -21,6 +21,8 @@ import numpy as np
 
 from texmorph.errors import TexmorphError
 
+from .geometry import project_view
+from .masks import grabcut_from_seeds
 from .sfm import Reconstruction
 
 __all__ = ["HullMasks", "hull_masks", "voted_hull", "hull_silhouette"]
@@ -30,19 +32,6 @@ class HullMasks(dict):
     """``{photo name: bool [H, W] mask}`` with ``stats`` (rounds, voxels, seconds)."""
 
     stats: dict[str, Any]
-
-
-def _project(view: Any, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(xy [P, 2] pixels, depth [P], in_frame [P])`` of world points through a view's
-    distorted camera (x right, y down, pixel centres at +0.5)."""
-    w2c = np.linalg.inv(view.c2w_cv)
-    pc = pts @ w2c[:3, :3].T + w2c[:3, 3]
-    front = pc[:, 2] > 1e-9
-    xy = np.full((len(pts), 2), -1.0)
-    if front.any():
-        xy[front] = np.asarray(view.camera.img_from_cam(pc[front]), dtype=np.float64)
-    ok = front & (xy[:, 0] >= 0) & (xy[:, 0] < view.width) & (xy[:, 1] >= 0) & (xy[:, 1] < view.height)
-    return xy, pc[:, 2], ok
 
 
 def _grid(points: np.ndarray, cells: int, margin: float) -> tuple[np.ndarray, float, tuple[int, int, int]]:
@@ -75,7 +64,7 @@ def voted_hull(rec: Reconstruction, masks: Mapping[str, np.ndarray], object_poin
     seen = np.zeros(len(centres), np.int32)
     for v in rec.views:
         m = masks[v.name]
-        xy, _, ok = _project(v, centres)
+        xy, _, ok = project_view(v, centres)
         ij = np.floor(xy[ok]).astype(int)
         inside[ok] += m[ij[:, 1], ij[:, 0]]
         seen[ok] += 1
@@ -102,7 +91,7 @@ def hull_silhouette(view: Any, centres: np.ndarray, size: float, scale: float) -
 
     w, h = max(1, round(view.width * scale)), max(1, round(view.height * scale))
     sil = np.zeros((h, w), np.uint8)
-    xy, depth, ok = _project(view, centres)
+    xy, depth, ok = project_view(view, centres)
     if not ok.any():
         return sil.astype(bool)
     f = float(view.K[0, 0]) * scale
@@ -131,19 +120,13 @@ def _refine(rgb: np.ndarray, sil: np.ndarray, seeds_xy: np.ndarray, scale: float
     gc = np.full((h, w), cv2.GC_BGD, np.uint8)
     gc[cv2.dilate(s8, k) == 1] = cv2.GC_PR_BGD
     gc[s8 == 1] = cv2.GC_PR_FGD
-    gc[cv2.erode(s8, k) == 1] = cv2.GC_FGD
+    core = cv2.erode(s8, k) == 1
+    gc[core] = cv2.GC_FGD
     pts = np.round(np.asarray(seeds_xy).reshape(-1, 2) * scale - 0.5).astype(int)
     pts = pts[(pts[:, 0] >= 0) & (pts[:, 0] < w) & (pts[:, 1] >= 0) & (pts[:, 1] < h)]
     gc[pts[:, 1], pts[:, 0]] = cv2.GC_FGD
-    bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
-    cv2.grabCut(cv2.cvtColor(small, cv2.COLOR_RGB2BGR), gc, None, bgd, fgd, iterations, cv2.GC_INIT_WITH_MASK)
-    fg = np.isin(gc, (cv2.GC_FGD, cv2.GC_PR_FGD)).astype(np.uint8)
-    n, lab = cv2.connectedComponents(fg, connectivity=8)
-    if n > 2:  # the component(s) that overlap the silhouette's core
-        core = cv2.erode(s8, k) == 1
-        keep = np.unique(lab[core & (fg == 1)]) if core.any() else np.unique(lab[s8 == 1])
-        fg = np.isin(lab, keep[keep > 0]).astype(np.uint8)
-    return cv2.morphologyEx(fg, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))) == 1
+    # the component(s) that overlap the silhouette's core are the object
+    return grabcut_from_seeds(small, gc, core if core.any() else s8 == 1, iterations) == 1
 
 
 def hull_masks(rec: Reconstruction, images_dir: str | Path, masks: Mapping[str, np.ndarray],

@@ -108,18 +108,27 @@ def grabcut_mask(rgb: np.ndarray, seeds_xy: np.ndarray, *, work_size: int = 640,
     gc[(sure == 1) & (fg_prob == 1)] = cv2.GC_FGD
     white = (small >= white_level).all(axis=2)
     gc[white & (fg_prob == 0)] = cv2.GC_BGD
-    bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
-    cv2.grabCut(cv2.cvtColor(small, cv2.COLOR_RGB2BGR), gc, None, bgd, fgd, iterations, cv2.GC_INIT_WITH_MASK)
-    fg = np.isin(gc, (cv2.GC_FGD, cv2.GC_PR_FGD)).astype(np.uint8)
-    # keep the connected components that hold seeds: GrabCut leaves specks of look-alike background
-    n, lab = cv2.connectedComponents(fg, connectivity=8)
-    if n > 2:
-        keep = np.unique(lab[sure == 1])
-        fg = np.isin(lab, keep[keep > 0]).astype(np.uint8)
-    fg = cv2.morphologyEx(fg, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5)))
+    fg = grabcut_from_seeds(small, gc, sure == 1, iterations)
     if s < 1:
         fg = cv2.resize(fg.astype(np.float32), (W, H), interpolation=cv2.INTER_LINEAR) >= 0.5
     return fg.astype(bool)
+
+
+def grabcut_from_seeds(rgb: np.ndarray, gc: np.ndarray, keep: np.ndarray, iterations: int) -> np.ndarray:
+    """GrabCut of ``rgb`` uint8 ``[h, w, 3]`` from the seed labels ``gc`` ``[h, w]`` (OpenCV's
+    GC_BGD / GC_PR_BGD / GC_PR_FGD / GC_FGD, updated in place); of the foreground, the
+    connected components that overlap ``keep`` (bool ``[h, w]``) are kept (GrabCut leaves
+    specks of look-alike background), closed with a 5 px ellipse. Returns uint8 ``[h, w]``."""
+    import cv2
+
+    bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
+    cv2.grabCut(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), gc, None, bgd, fgd, iterations, cv2.GC_INIT_WITH_MASK)
+    fg = np.isin(gc, (cv2.GC_FGD, cv2.GC_PR_FGD)).astype(np.uint8)
+    n, lab = cv2.connectedComponents(fg, connectivity=8)
+    if n > 2:
+        labels = np.unique(lab[keep])
+        fg = np.isin(lab, labels[labels > 0]).astype(np.uint8)
+    return cv2.morphologyEx(fg, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5)))
 
 
 def compute_masks(images_dir: Path, names: Sequence[str], seeds: Mapping[str, np.ndarray],
