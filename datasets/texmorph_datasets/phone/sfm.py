@@ -358,7 +358,6 @@ def reconstruct(images_dir: str | Path, work_dir: str | Path, options: SfMOption
     if work_dir.exists():
         shutil.rmtree(work_dir)
     work_dir.mkdir(parents=True)
-    pycolmap.set_random_seed(int(options.seed))
     masked = bool(masks) and options.mask_features
     masks_dir = _masks_for_colmap(names, masks, work_dir / "colmap_masks") if masks and masked else None
 
