@@ -500,7 +500,7 @@ def _run_on_ray(options: RayOptions, spec: MethodSpec, config: Any, impl_cls: ty
     """Run ``todo``'s pairs as Ray tasks (after one task per object their method prepares),
     recording each status as it comes back; the bar counts the frames of running pairs from
     their partial folders on the shared file system."""
-    from .executor import RayCluster, TaskLost
+    from .executor import TaskLost, use_ray
     from .splits import data_dir
 
     if not todo:
@@ -509,7 +509,7 @@ def _run_on_ray(options: RayOptions, spec: MethodSpec, config: Any, impl_cls: ty
     resources = options.resources or spec.resources
     opts = resources.ray_options()
     threads = resources.threads
-    with RayCluster(options, env={"TEXMORPH_HOME": str(data_dir().resolve())}) as cluster:
+    with use_ray(options, data_dir()) as cluster:
         cluster.check_fits(opts, f"method {spec.id!r} (resources {resources.to_json()})")
         objects: dict[str, Any] = {}  # capture content key -> its prepare_object task
         names: dict[str, str] = {}
