@@ -26,13 +26,19 @@ def test_look_at_points_the_camera_at_the_target():
     assert right[0] > 32 and np.isclose(right[1], 24)
 
 
+def _random_camera(rng) -> Camera:
+    """An 80x60 camera with a random pose (rotation from ``rng``, centre within a few units)."""
+    c2w = np.eye(4)
+    c2w[:3, :3] = random_rotation(rng)
+    c2w[:3, 3] = rng.normal(size=3) * 3
+    return Camera(80, 60, 70.0, 72.0, 41.0, 29.5, c2w)
+
+
 def test_opengl_opencv_round_trip_and_projection_model():
     rng = np.random.default_rng(20261215)  # fixed: a failure reproduces
     for _ in range(5):
-        c2w = np.eye(4)
-        c2w[:3, :3] = random_rotation(rng)
-        c2w[:3, 3] = rng.normal(size=3) * 3
-        cam = Camera(80, 60, 70.0, 72.0, 41.0, 29.5, c2w)
+        cam = _random_camera(rng)
+        c2w = cam.c2w
         cv = cam.opencv_c2w()
         assert np.allclose(cv[:3, 0], c2w[:3, 0]) and np.allclose(cv[:3, 1], -c2w[:3, 1])
         back = Camera.from_opencv(cam.K, cv, 80, 60)
@@ -58,10 +64,8 @@ def _project_np_as_it_was(cam, pts):
 def test_project_points_is_the_old_formula_bit_for_bit():
     rng = np.random.default_rng(20270107)  # fixed: a failure reproduces
     for _ in range(5):
-        c2w = np.eye(4)
-        c2w[:3, :3] = random_rotation(rng)
-        c2w[:3, 3] = rng.normal(size=3) * 3
-        cam = Camera(80, 60, 70.0, 72.0, 41.0, 29.5, c2w)
+        cam = _random_camera(rng)
+        c2w = cam.c2w
         pts = rng.normal(size=(500, 3)) * 2  # in front, behind and beside the camera
         pts[:3] = (c2w @ np.array([[0.3, 0.1, -1e-7, 1], [0, 0, 0, 1], [0.2, -0.4, 1.0, 1]]).T).T[:, :3]
         x, y, z = cam.project_points(pts)
