@@ -2,6 +2,12 @@
 
     .venv/bin/python benchmarks/bench_fit.py --home /tmp/texmorph_home [--preset default]
         [--set mini,scans] [--objects plate-s0,spot] [--threads 1] [--json out.json] [--pictures DIR]
+        [--baseline CHECKOUT]
+
+``--baseline`` fits every object with another checkout's code too (e.g. ``git worktree add
+/tmp/base HEAD~3``), in the same run, each object first with the baseline and then with
+this checkout, each fit in its own process, and prints the speed-up and the PSNR change
+per object: the way to compare fit speed on a machine whose load moves.
 
 * ``mini``: the built-in ``mini`` split (built under ``--home`` if missing); each object is
   fitted on its 24 input views and scored on the pair's 8 evaluation cameras (ring, never
@@ -103,7 +109,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", default=None, help="append rows to this JSON-lines file")
     p.add_argument("--pictures", default=None,
                    help="write <object>.png here: ground truth | render for 4 evaluation views")
+    p.add_argument("--baseline", default=None, help="a checkout of another revision, fitted side by side")
     a = p.parse_args(argv)
+    if a.baseline:
+        return side_by_side_run(a)
 
     import torch
 
@@ -149,6 +158,52 @@ def main(argv: list[str] | None = None) -> int:
     for r in rows:
         print(f"| {r['object']} | {r['kind']} | {r['psnr']:.2f} | {r['ssim']:.4f} | {r['seconds']:.0f} | "
               f"{r['n_gaussians']} |")
+    return 0
+
+
+def side_by_side_run(a) -> int:
+    """Each object fitted by the baseline checkout, then by this one, in child processes."""
+    import subprocess
+    import tempfile
+
+    home = Path(a.home)
+    ids = []
+    if "mini" in a.set.split(","):
+        ids += [("mini", o[0]) for o in mini_objects(home)]
+    if "scans" in a.set.split(","):
+        ids += [("scans", name) for name in SCANS]
+    wanted = {o for o in a.objects.split(",") if o}
+    ids = [(s, o) for s, o in ids if not wanted or o in wanted]
+    root = os.path.abspath(a.baseline)
+    base_env = dict(os.environ, PYTHONPATH=os.pathsep.join(os.path.join(root, d) for d in
+                                                           ("", "methods", "datasets", "metrics", "leaderboard")))
+    here_env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    pairs = []
+    for which, oid in ids:
+        row = {}
+        for label, env in (("baseline", base_env), ("current", here_env)):
+            with tempfile.NamedTemporaryFile("r", suffix=".jsonl") as out:
+                cmd = [sys.executable, __file__, "--home", a.home, "--assets", a.assets, "--preset", a.preset,
+                       "--set", which, "--objects", oid, "--threads", str(a.threads), "--seed", str(a.seed),
+                       "--json", out.name]
+                res = subprocess.run(cmd, env=env, stdout=subprocess.DEVNULL)
+                lines = out.read().splitlines()
+            if res.returncode != 0 or not lines:
+                print(f"{oid} ({label}): failed with exit code {res.returncode}", flush=True)
+                break
+            row[label] = json.loads(lines[-1])
+            print(json.dumps(dict(row[label], code=label)), flush=True)
+            if a.json:
+                with open(a.json, "a") as f:
+                    f.write(json.dumps(dict(row[label], code=label)) + "\n")
+        if len(row) == 2:
+            pairs.append((oid, row["baseline"], row["current"]))
+    print(f"\nbaseline: {root}; {a.preset}, {a.threads} threads; each object's two fits back to back")
+    print("| object | baseline s | current s | speed-up | baseline PSNR | current PSNR | change dB |")
+    print("|---|---|---|---|---|---|---|")
+    for oid, b, c in pairs:
+        print(f"| {oid} | {b['seconds']:.0f} | {c['seconds']:.0f} | {b['seconds'] / c['seconds']:.2f}x | "
+              f"{b['psnr']:.2f} | {c['psnr']:.2f} | {c['psnr'] - b['psnr']:+.2f} |")
     return 0
 
 

@@ -2,6 +2,11 @@
 
     .venv/bin/python benchmarks/bench_rasterizer.py [--threads 2] [--repeats 7] [--sizes 64,128,256]
         [--counts 1000,10000,50000] [--reference-limit 42000000] [--mode antialiased|classic] [--json out.json]
+        [--baseline CHECKOUT]
+
+``--baseline`` times the ``cpu`` back end of another checkout too (e.g. ``git worktree add
+/tmp/base HEAD~3``), in the same run, each configuration right before the current code's,
+and prints the ratio: the way to compare a change on a machine whose load moves.
 
 Scene: ``Gaussians.random(n)`` (uniform in a ball of radius 0.8, scales log-uniform in
 [0.005, 0.03], random rotations and opacities, SH degree 0), one camera at distance 2.8
@@ -91,6 +96,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--backends", default="cpu,reference,gsplat")
     p.add_argument("--mode", default="antialiased", choices=("antialiased", "classic"), help="rasterize_mode")
     p.add_argument("--json", default=None, help="also write the rows as JSON")
+    p.add_argument("--baseline", default=None, help="a checkout of another revision: its cpu back end is timed "
+                                                    "too, as backend 'baseline'")
     p.add_argument("--child", default=None, help=argparse.SUPPRESS)
     a = p.parse_args(argv)
     if a.child:
@@ -106,19 +113,24 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for res in map(int, a.sizes.split(",")):
         for n in map(int, a.counts.split(",")):
-            for be in backends:
+            for be in (["baseline"] if a.baseline else []) + backends:
                 if be == "reference" and res * res * n > a.reference_limit:
                     rows.append({"backend": be, "n": n, "res": res, "skipped": f"H*W*N = {res * res * n:.3g} > "
                                  f"{a.reference_limit:.3g}"})
                     continue
-                cmd = [sys.executable, __file__, "--child", f"{be}:{n}:{res}", "--repeats",
-                       str(a.repeats if be != "reference" else max(3, a.repeats // 2)), "--threads", str(a.threads),
-                       "--mode", a.mode]
-                r = subprocess.run(cmd, capture_output=True, text=True)
+                env = dict(os.environ)
+                if be == "baseline":  # the other checkout's packages first on the path
+                    root = os.path.abspath(a.baseline)
+                    env["PYTHONPATH"] = os.pathsep.join(os.path.join(root, d) for d in
+                                                        ("", "methods", "datasets", "metrics", "leaderboard"))
+                cmd = [sys.executable, __file__, "--child", f"{'cpu' if be == 'baseline' else be}:{n}:{res}",
+                       "--repeats", str(a.repeats if be != "reference" else max(3, a.repeats // 2)),
+                       "--threads", str(a.threads), "--mode", a.mode]
+                r = subprocess.run(cmd, capture_output=True, text=True, env=env)
                 if r.returncode != 0:
                     rows.append({"backend": be, "n": n, "res": res, "skipped": r.stderr.strip().splitlines()[-1]})
                 else:
-                    rows.append(json.loads(r.stdout.strip().splitlines()[-1]))
+                    rows.append(dict(json.loads(r.stdout.strip().splitlines()[-1]), backend=be))
                 _print_row(rows[-1])
     print()
     print(f"torch {torch.__version__}, rasterize_mode {a.mode}, {a.threads} threads, "
@@ -131,6 +143,16 @@ def main(argv: list[str] | None = None) -> int:
         else:
             print(f"| {r['backend']} | {r['n']} | {r['res']}² | {r['ms']:.1f} | {r['ms_min']:.1f} | {r['pairs']} | "
                   f"{r['pairs_per_s'] / 1e6:.2f} | {r['peak_mib']:.0f} |")
+    base = {(r["n"], r["res"]): r["ms"] for r in rows if r["backend"] == "baseline" and "ms" in r}
+    if base:
+        print()
+        print(f"cpu against the baseline ({a.baseline}), same run:")
+        print("| N | res | baseline ms | cpu ms | speed-up |")
+        print("|---|---|---|---|---|")
+        for r in rows:
+            if r["backend"] == "cpu" and "ms" in r and (r["n"], r["res"]) in base:
+                b = base[(r["n"], r["res"])]
+                print(f"| {r['n']} | {r['res']}² | {b:.1f} | {r['ms']:.1f} | {b / r['ms']:.2f}x |")
     if a.json:
         with open(a.json, "w") as f:
             json.dump(rows, f, indent=2)

@@ -47,16 +47,16 @@ def test_presets_are_frozen_and_sane():
 #: config_hash of each preset, as cached fits were keyed when it was pinned: a change here
 #: orphans every cached fit, so it must come with a FIT_VERSION bump (and a new pin)
 PINNED_PRESET_HASHES = {
-    "test": "aac6cc08a7be42925c5219c0b970cbeef882bc69df9884904e4407432ca35a9b",
-    "default": "774b21604f8d3829e9002d15ccb146aeb77b5cc365a93139f9394d7fca7e7251",
-    "quality": "a038217e7d9300486b6ae41ebd512703ad50c36eb7f166bee402057ae2d7e073",
+    "test": "34df2f29f344ceba74968d5c60eb8d1d1bde2445de6b9cc117eeacdc2af6bf10",
+    "default": "dd044bb6054f2e3af47915ce811b42236038d7f0ff89b359200013e31c59ce7d",
+    "quality": "b8a35d97ac3ba59635bb8fcd284d300cab1faa9b0d4ed0df6c18ca0e7690e845",
 }
 
 
 def test_preset_hashes_are_pinned():
     from texmorph_methods.gaussians.fitting import FIT_VERSION, config_hash
 
-    assert FIT_VERSION == "5"
+    assert FIT_VERSION == "6"
     assert {name: config_hash(cfg) for name, cfg in PRESETS.items()} == PINNED_PRESET_HASHES
     # checkpoint_every does not change a fit, so it is not part of the key
     assert config_hash(dataclasses.replace(PRESETS["test"], checkpoint_every=7)) == PINNED_PRESET_HASHES["test"]

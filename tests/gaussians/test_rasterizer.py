@@ -54,6 +54,8 @@ def _render_and_grads(g: Gaussians, cam: Camera, bg: torch.Tensor, backend: str,
     dict(n=120, width=24, height=24, sh_degree=2, opaque=True),
     dict(n=60, width=32, height=24, sh_degree=1, opaque=True, mode="antialiased"),
     dict(n=40, width=24, height=30, sh_degree=0, opaque=False, mode="antialiased"),
+    # 5 x 4 tiles, the last row and column partial, footprints wider than a tile
+    dict(n=150, width=70, height=52, sh_degree=1, opaque=True, mode="antialiased"),
 ])
 def test_fast_matches_reference_in_value_and_gradient(case):
     seed = fresh_seed()
@@ -70,6 +72,29 @@ def test_fast_matches_reference_in_value_and_gradient(case):
     for name, a, b in zip(Gaussians.FIELDS, gf, gr):
         assert b is not None and float(b.abs().sum()) > 0, f"no gradient for {name}: {msg}"
         assert rel_err(a, b) <= 1e-5, f"gradient of {name}: rel err {rel_err(a, b):.2e}; {msg}"
+
+
+def test_thread_count_does_not_change_a_render():
+    """The tiles are shared out over torch's threads; each tile and each tile-list entry is
+    written by one thread and the entries are summed in list order, so 1 and 3 threads give
+    the same bits, forward and backward."""
+    g, cam, bg = _random_scene(fresh_seed(), 300, 83, 61, 1, opaque=True)
+    g = g.to(dtype=torch.float32)
+    wts = _loss_weights(7, 61, 83).float()
+    before = torch.get_num_threads()
+    try:
+        runs = []
+        for threads in (1, 3):
+            torch.set_num_threads(threads)
+            runs.append(_render_and_grads(g, cam, bg.float(), "cpu", wts, "antialiased"))
+    finally:
+        torch.set_num_threads(before)
+    (a, ga), (b, gb) = runs
+    assert a.n_pairs == b.n_pairs > 0
+    for name in ("rgb", "alpha", "depth"):
+        assert torch.equal(getattr(a, name), getattr(b, name)), name
+    for name, x, y in zip(Gaussians.FIELDS, ga, gb):
+        assert torch.equal(x, y), f"gradient of {name}"
 
 
 def test_transmittance_cut_and_clamp_are_exercised():

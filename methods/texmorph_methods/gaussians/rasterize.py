@@ -1,4 +1,4 @@
-"""EWA projection and the fast differentiable CPU rasterizer (plain PyTorch autograd).
+"""EWA projection and the fast differentiable CPU rasterizer (a torch autograd Function over numba kernels).
 
 Semantics (shared with :mod:`.reference`, the slow dense twin, and documented in
 docs/gaussians.md):
@@ -15,14 +15,17 @@ docs/gaussians.md):
 * ``rgb = sum_i w_i c_i + T bg``, ``alpha = sum_i w_i = 1 - T``,
   ``depth = sum_i w_i z_i / max(alpha, 1e-10)`` with ``w_i = alpha_i prod_{j<i} (1 - alpha_j)``.
 
-The fast path enumerates only the pairs inside each Gaussian's footprint (the bounding
-box of the ellipse where both conditions can hold), sorts them by (pixel, depth) and
-composites with a segmented prefix sum of ``log(1 - alpha)`` in float64.
+The fast path (:mod:`.tiles`, compiled with numba) bins the Gaussians' footprint boxes
+(the bounding box of the ellipse where both conditions can hold) into 16 x 16 pixel tiles
+in depth order and, per tile, walks them front to back over the pixels of each box: no
+pair list and no sort. Its backward recomputes the tile's pairs and walks them back to
+front, as 3DGS and gsplat do. All of it in float64, split over ``torch.get_num_threads()``
+threads by tile.
 """
 
 from __future__ import annotations
 
-import math
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,8 +42,7 @@ ALPHA_MAX = 0.99  # alpha is clamped to this
 T_MIN = 1e-4  # a pixel stops before its transmittance would drop below this
 SIGMA_EXTENT = 3.0  # footprint: the 3-sigma ellipse
 NEAR_PLANE = 0.01  # Gaussians with camera depth z <= this are culled
-SPAN_SLACK = 0.1  # px each side of a row's chord: covers the float32 rounding of the exact d^2 test
-DEFAULT_MAX_PAIRS = 40_000_000  # refuse scenes beyond this many (pixel, Gaussian) pairs (~ several GB)
+DEFAULT_MAX_PAIRS = 100_000_000  # refuse scenes whose footprint boxes hold more (pixel, Gaussian) pairs
 
 
 @dataclass(eq=False)
@@ -114,87 +116,68 @@ class RasterOutput:
     touched: torch.Tensor  # [N] bool, the Gaussian's footprint box meets the image (3DGS: radii > 0)
 
 
-def _stable_argsort_small(keys: torch.Tensor) -> torch.Tensor:
-    """Stable argsort of non-negative int64 ``keys`` ``[P]`` below 2^32: LSD radix sort with
-    numpy's 16-bit radix argsort (about 10x faster than a comparison sort here)."""
-    k = keys.numpy()
-    if k.size == 0:
-        return torch.zeros(0, dtype=torch.long)
-    top = int(k.max())
-    if top >= 2 ** 32:
-        return torch.sort(keys, stable=True).indices
-    order = np.argsort((k & 0xFFFF).astype(np.uint16), kind="stable")
-    if top >= 2 ** 16:
-        high = (k[order] >> 16).astype(np.uint16)
-        order = order[np.argsort(high, kind="stable")]
-    return torch.from_numpy(order)
+_POOLS: dict = {}  # (process id, thread count) -> ThreadPoolExecutor, made on first use (a fork's own)
 
 
-def _segments(pix: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """For sorted keys ``pix`` ``[P]``: (first index, last index) of each element's run."""
-    _, counts = torch.unique_consecutive(pix, return_counts=True)
-    ends = torch.cumsum(counts, 0)
-    return torch.repeat_interleave(ends - counts, counts), torch.repeat_interleave(ends - 1, counts)
+def _run_sliced(kernel, tiles_by_cost: np.ndarray, *args) -> None:
+    """Run ``kernel(tiles, *args)`` over the tiles, dealt round-robin (costliest first) to
+    ``torch.get_num_threads()`` Python threads (the kernels release the GIL)."""
+    n = max(1, min(torch.get_num_threads(), len(tiles_by_cost)))
+    if n == 1:
+        kernel(tiles_by_cost, *args)
+        return
+    key = (os.getpid(), n)  # a forked child has none of its parent's threads: it makes its own pool
+    if key not in _POOLS:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _POOLS[key] = ThreadPoolExecutor(max_workers=n, thread_name_prefix="texmorph-raster")
+    futures = [_POOLS[key].submit(kernel, np.ascontiguousarray(tiles_by_cost[c::n]), *args) for c in range(n)]
+    for f in futures:
+        f.result()
 
 
 class _Composite(torch.autograd.Function):
-    """Front-to-back compositing of sorted pairs, with a hand-written backward.
+    """Front-to-back compositing over the tiles (:mod:`.tiles`), with a hand-written backward.
 
     Inputs: ``params`` ``[N, 6]`` (mx, my, conic a, b, c, opacity), ``feats`` ``[N, F]``;
-    per pair (sorted by pixel, then depth): Gaussian ``gi``, pixel ``pix``, pixel centre
-    ``pxy`` ``[P, 2]``. Output ``[n_pix, F + 1]``: ``sum w f`` and ``sum w``. The pairs past
-    the transmittance cut are dropped here (saved indices refer to the kept ones).
+    ``tiling``: the no-grad part (the candidates' ranks in depth order, their thresholds
+    and boxes, the tile lists). Output ``[H * W, F + 1]``: ``sum w f`` and ``sum w``.
     """
 
     @staticmethod
-    def forward(ctx, params, feats, gi, pix, pxy, n_pix, stats):
-        q = params.index_select(0, gi)
-        dx, dy = pxy[:, 0] - q[:, 0], pxy[:, 1] - q[:, 1]
-        d2 = q[:, 2] * dx * dx + 2.0 * q[:, 3] * dx * dy + q[:, 4] * dy * dy
-        e = torch.exp(-0.5 * d2)
-        g = q[:, 5] * e
-        alpha = g.clamp_max(ALPHA_MAX)
-        lg = torch.log1p(-alpha.double())
-        cs = torch.cumsum(lg, 0)
-        st, _ = _segments(pix)
-        keep = (cs - (cs[st] - lg[st])) >= math.log(T_MIN)  # inclusive: T after this pair
-        if not bool(keep.all()):
-            kk = torch.nonzero(keep).squeeze(1)
-            gi, pix, dx, dy, e, g, alpha, lg = (t.index_select(0, kk) for t in (gi, pix, dx, dy, e, g, alpha, lg))
-            cs = torch.cumsum(lg, 0)
-            st, _ = _segments(pix)
-        excl = cs - lg
-        T = torch.exp(excl - excl[st]).to(alpha.dtype)
-        w = alpha * T
-        F = feats.shape[1]
-        out = torch.zeros(n_pix, F + 1, dtype=feats.dtype)
-        out[:, :F].index_add_(0, pix, feats.index_select(0, gi) * w[:, None])
-        out[:, F].index_add_(0, pix, w)
-        ctx.save_for_backward(params, feats, gi, pix, dx, dy, e, g, alpha, T, w)
-        stats["n_pairs"] = int(gi.shape[0])
-        return out
+    def forward(ctx, params, feats, tiling, stats):
+        from . import tiles as tk
+
+        idx, thr, box, start, entries, tiles, W, H, ntx = tiling
+        P = params.detach().index_select(0, idx).double().numpy()
+        Fe = feats.detach().index_select(0, idx).double().numpy()
+        F = Fe.shape[1]
+        out = np.zeros((H * W, F + 1))
+        t_final = np.ones(H * W)
+        stop = np.zeros(H * W, np.int64)
+        drawn = np.zeros(len(start) - 1, np.int64)
+        _run_sliced(tk.composite_tiles, tiles, start, entries, P, Fe, thr, box, W, H, ntx, T_MIN, ALPHA_MAX, out,
+                    t_final, stop, drawn)
+        stats["n_pairs"] = int(drawn.sum())
+        ctx.tiling, ctx.P, ctx.Fe, ctx.t_final, ctx.stop = tiling, P, Fe, t_final, stop
+        ctx.shapes = (params.shape, feats.shape, params.dtype, feats.dtype)
+        return torch.from_numpy(out).to(feats.dtype)
 
     @staticmethod
     def backward(ctx, grad_out):
-        params, feats, gi, pix, dx, dy, e, g, alpha, T, w = ctx.saved_tensors
-        F = feats.shape[1]
-        G = grad_out.index_select(0, pix)  # [P, F + 1]
-        grad_feats = torch.zeros_like(feats).index_add_(0, gi, G[:, :F] * w[:, None])
-        v = (G[:, :F] * feats.index_select(0, gi)).sum(1) + G[:, F]  # dL/dw per pair
-        cwv = torch.cumsum((w * v).double(), 0)
-        _, last = _segments(pix)
-        behind = (cwv[last] - cwv).to(w.dtype)  # sum of w v over the later pairs of the pixel
-        d_alpha = T * v - behind / (1.0 - alpha)
-        d_g = torch.where(g < ALPHA_MAX, d_alpha, torch.zeros_like(d_alpha))
-        d_d2 = -0.5 * d_g * g
-        q = params.index_select(0, gi)
-        grads = torch.stack([
-            -2.0 * d_d2 * (q[:, 2] * dx + q[:, 3] * dy),
-            -2.0 * d_d2 * (q[:, 3] * dx + q[:, 4] * dy),
-            d_d2 * dx * dx, 2.0 * d_d2 * dx * dy, d_d2 * dy * dy,
-            d_g * e], 1)
-        grad_params = torch.zeros_like(params).index_add_(0, gi, grads)
-        return grad_params, grad_feats, None, None, None, None, None
+        from . import tiles as tk
+
+        idx, thr, box, start, entries, tiles, W, H, ntx = ctx.tiling
+        P, Fe = ctx.P, ctx.Fe
+        (n, _), (_, F), pdt, fdt = ctx.shapes
+        G = np.ascontiguousarray(grad_out.detach().double().numpy())
+        per_entry = np.zeros((len(entries), 6 + F))
+        _run_sliced(tk.composite_grad_tiles, tiles, start, entries, P, Fe, thr, box, W, H, ntx, ALPHA_MAX,
+                    ctx.t_final, ctx.stop, G, per_entry)
+        g = torch.from_numpy(tk.reduce_entries(entries, per_entry, len(idx)))
+        grad_params = torch.zeros(n, 6, dtype=pdt).index_copy_(0, idx, g[:, :6].to(pdt))
+        grad_feats = torch.zeros(n, F, dtype=fdt).index_copy_(0, idx, g[:, 6:].to(fdt))
+        return grad_params, grad_feats, None, None
 
 
 def _check_raster_inputs(proj: Projected, colors: torch.Tensor, opacities: torch.Tensor,
@@ -237,53 +220,26 @@ def rasterize_fast(proj: Projected, colors: torch.Tensor, opacities: torch.Tenso
         nx, ny = (x1 - x0 + 1).clamp_min(0), (y1 - y0 + 1).clamp_min(0)
         ny = torch.where(nx > 0, ny, torch.zeros_like(ny))
         counts = nx * ny  # the footprint box (3DGS's touched test)
-        con = proj.conics.detach()[idx]
-        # 2. enumerate the pairs, row by row: (Gaussian rank r = depth order, row), then the
-        # columns of that row's chord of the ellipse d^2 <= thr (widened by SPAN_SLACK px,
-        # so a superset of the pairs the exact test below keeps). An elongated, tilted
-        # footprint fills a small part of its box; the box would enumerate it all.
-        rr = torch.repeat_interleave(ny)  # [R] Gaussian rank per (Gaussian, row)
-        row = y0.index_select(0, rr) + (torch.arange(rr.numel()) - (torch.cumsum(ny, 0) - ny).index_select(0, rr))
-        q = torch.cat([con, m2, thr[idx][:, None]], 1).double().index_select(0, rr)  # float64: exact chords
-        qa, qb, qc = q[:, 0], q[:, 1], q[:, 2]
-        dyr = row.double() + 0.5 - q[:, 4]
-        disc = (qb * qb - qa * qc) * dyr * dyr + qa * q[:, 5]  # < 0: the row misses the ellipse
-        half = torch.sqrt(disc.clamp_min(0)) / qa + SPAN_SLACK
-        cen = q[:, 3] - qb * dyr / qa - 0.5
-        c0 = torch.maximum(torch.ceil(cen - half).clamp(-1, W).long(), x0.index_select(0, rr))
-        c1 = torch.minimum(torch.floor(cen + half).clamp(-1, W).long(), x1.index_select(0, rr))
-        ncol = (c1 - c0 + 1).clamp_min(0)
-        del q, qa, qb, qc, dyr, disc, half, cen
-        n_cand = int(ncol.sum())
+        n_cand = int(counts.sum())
         if n_cand > max_pairs:
             raise TexmorphError(
                 f"rasterize: {n_cand} (pixel, Gaussian) pairs in the footprints of {len(idx)} Gaussians at "
                 f"{W}x{H} exceeds max_pairs={max_pairs}; lower the resolution, shrink the Gaussians "
-                f"(scale clamp) or raise max_pairs if memory allows (~200 bytes per pair)")
-        seg = torch.repeat_interleave(ncol)  # [n_cand] (Gaussian, row) index per pair
-        col = c0.index_select(0, seg) + (torch.arange(n_cand) - (torch.cumsum(ncol, 0) - ncol).index_select(0, seg))
-        row = row.index_select(0, seg)
-        r = rr.index_select(0, seg)
-        del seg, rr, c0, c1, ncol
-        fl = torch.cat([m2, con, thr[idx][:, None]], 1).index_select(0, r)
-        px, py = col.to(dt) + 0.5, row.to(dt) + 0.5
-        dx, dy = px - fl[:, 0], py - fl[:, 1]  # unclamped means: exact d^2
-        d2 = fl[:, 2] * dx * dx + 2.0 * fl[:, 3] * dx * dy + fl[:, 4] * dy * dy
-        kept = torch.nonzero(d2 <= fl[:, 5]).squeeze(1)
-        del fl, dx, dy, d2
-        # 3. sort by (pixel, depth): pairs come in depth order, so a stable sort by pixel
-        pix = (row * W + col).index_select(0, kept)
-        order = _stable_argsort_small(pix)
-        pix = pix.index_select(0, order)
-        sel = kept.index_select(0, order)
-        pxy = torch.stack([px, py], 1).index_select(0, sel)
-        gi = idx.index_select(0, r.index_select(0, sel))
-        del r, px, py, col, row, kept, order, sel
-    # 4. the differentiable compositing (transmittance cut inside)
+                f"(scale clamp) or raise max_pairs (the time grows with the pairs)")
+        # 2. the tile lists (each tile's Gaussians in depth order), costliest tiles first
+        from . import tiles as tk
+
+        box = torch.stack([x0, x1, y0, y1], 1).numpy()
+        ntx, nty = -(-W // tk.TILE), -(-H // tk.TILE)
+        start, entries = tk.bin_tiles(box[:, 0].copy(), box[:, 1].copy(), box[:, 2].copy(), box[:, 3].copy(),
+                                      ntx, nty)
+        tiles = np.argsort(-np.diff(start), kind="stable")
+        tiling = (idx, thr[idx].double().numpy(), np.ascontiguousarray(box), start, entries, tiles, W, H, ntx)
+    # 3. the differentiable compositing (transmittance cut inside)
     params = torch.cat([proj.means2d, proj.conics, opacities[:, None]], 1)
     feats = torch.cat([colors, proj.depths[:, None].to(dt)], 1)
     stats: dict = {}
-    acc = _Composite.apply(params, feats, gi, pix, pxy, H * W, stats)
+    acc = _Composite.apply(params, feats, tiling, stats)
     acc_alpha = acc[:, D + 1]
     rgb = acc[:, :D] + (1.0 - acc_alpha)[:, None] * background[None, :].to(dt)
     depth = acc[:, D] / acc_alpha.clamp_min(1e-10)
