@@ -110,6 +110,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--pictures", default=None,
                    help="write <object>.png here: ground truth | render for 4 evaluation views")
     p.add_argument("--baseline", default=None, help="a checkout of another revision, fitted side by side")
+    p.add_argument("--cache", default=None,
+                   help="a fit cache folder (e.g. $TEXMORPH_HOME/gaussians): fits found there are scored "
+                        "without refitting (seconds 0), the others are fitted and cached")
     a = p.parse_args(argv)
     if a.baseline:
         return side_by_side_run(a)
@@ -137,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for oid, kind, cap, cams, imgs in objects:
         t0 = time.perf_counter()
-        rep = fit_and_evaluate(cap, cfg, eval_views=(cams, imgs), progress=sys.stderr.isatty())
+        rep = fit_and_evaluate(cap, cfg, eval_views=(cams, imgs), progress=sys.stderr.isatty(), cache_dir=a.cache)
         row = {"object": oid, "kind": kind, "preset": cfg.name, "psnr": round(rep.eval.psnr, 3),
                "ssim": round(rep.eval.ssim, 4), "seconds": round(rep.seconds, 1), "n_gaussians": rep.gaussians.n,
                "n_train": rep.n_train, "n_eval": rep.n_eval, "threads": a.threads,

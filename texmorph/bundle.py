@@ -24,7 +24,7 @@ from pathlib import Path, PurePosixPath
 from typing import Any
 
 from .errors import TexmorphError
-from .splits import _file_sha256 as _sha256  # the split manifest's file hash
+from .hashing import file_sha256 as _sha256  # the split manifest's file hash
 
 __all__ = ["pack", "extract", "is_bundle", "BUNDLE_FORMAT", "BUNDLE_FORMAT_VERSION", "MAX_MEMBERS",
            "MAX_FILE_BYTES", "MAX_TOTAL_BYTES"]

@@ -34,11 +34,9 @@ class Check:
 
 
 def _psnr(x: np.ndarray, y: np.ndarray, bg: tuple[float, float, float]) -> float:
-    def comp(i: np.ndarray) -> np.ndarray:
-        return i[..., :3] * i[..., 3:] + np.asarray(bg) * (1 - i[..., 3:])
+    from .imageops import over_background, psnr
 
-    mse = float(np.mean((comp(x.astype(np.float64)) - comp(y.astype(np.float64))) ** 2))
-    return 100.0 if mse == 0 else min(100.0, 10 * math.log10(1.0 / mse))
+    return psnr(over_background(x, bg), over_background(y, bg))
 
 
 def _orbit(camera: Camera, degrees: float) -> Camera:

@@ -157,9 +157,9 @@ class ViewData:
 
     def composite(self, img: np.ndarray) -> np.ndarray:
         """``rgb * alpha + bg * (1 - alpha)`` in float64, shape ``[..., 3]``."""
-        img = np.asarray(img, dtype=np.float64)
-        a = img[..., 3:4]
-        return img[..., :3] * a + np.asarray(self.background) * (1.0 - a)
+        from .imageops import over_background
+
+        return over_background(img, self.background)
 
     @property
     def frames_rgb(self) -> np.ndarray:

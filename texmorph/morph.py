@@ -116,7 +116,9 @@ def orbit_cameras(n: int, size: int, elevation_deg: float = 20.0, radius: float 
 
 
 def _over(img: np.ndarray, bg: tuple[float, float, float]) -> np.ndarray:
-    return img[..., :3] * img[..., 3:] + np.asarray(bg) * (1 - img[..., 3:])
+    from .imageops import over_background
+
+    return over_background(img, bg)
 
 
 def run_morph(spec: MethodSpec, config: Any, source: Capture, target: Capture, out: Path, *, frames: int = 96,

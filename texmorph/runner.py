@@ -184,22 +184,22 @@ def _write_json(path: Path, doc: Any) -> None:
 
 def _frame_hashes(pair_dir: Path) -> dict[str, str]:
     """sha256 of every file a pair's rendering wrote (``<camera>/<k>.png``, geometry, ...), by relative path."""
-    from .splits import _file_sha256
+    from .hashing import folder_digests
 
-    return {p.relative_to(pair_dir).as_posix(): _file_sha256(p) for p in sorted(pair_dir.rglob("*")) if p.is_file()}
+    return folder_digests(pair_dir)
 
 
 def _changed_frames(pair_dir: Path, recorded: Mapping[str, str] | None, pair: Any, K: int) -> list[str]:
     """Files of a finished pair that are missing or differ from the hashes recorded when they
     were written; without recorded hashes (runs of before), the frames that are missing."""
-    from .splits import _file_sha256
+    from .hashing import file_sha256
     from .validate import frame_name
 
     if not recorded:
         return [f"{c}/{frame_name(k)}" for c in pair.cameras for k in range(K)
                 if not (pair_dir / c / frame_name(k)).is_file()]
     return [rel for rel, digest in recorded.items()
-            if not (pair_dir / rel).is_file() or _file_sha256(pair_dir / rel) != digest]
+            if not (pair_dir / rel).is_file() or file_sha256(pair_dir / rel) != digest]
 
 
 def evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[MetricSpec],
@@ -484,14 +484,9 @@ def _object_roles(spec: MethodSpec) -> tuple[str, ...]:
 def _capture_key(capture: Any) -> str:
     """Content identity of a capture (its transforms and images): an object used by several
     pairs sits in a folder per pair, and is prepared once."""
-    from .splits import _file_sha256
+    from .hashing import capture_sha256
 
-    root = Path(capture.root)
-    files = sorted({*(p for p in root.glob("transforms_*.json")), *(Path(p) for p in capture.image_paths)})
-    h = hashlib.sha256()
-    for f in files:
-        h.update(f"{f.relative_to(root).as_posix()} {_file_sha256(f)}\n".encode())
-    return h.hexdigest()
+    return capture_sha256(capture)
 
 
 def _run_on_ray(options: RayOptions, spec: MethodSpec, config: Any, impl_cls: type, split: Split, todo: list[str],

@@ -258,13 +258,14 @@ def _aggregate_by(per_pair: Mapping[str, Mapping[str, Any]], split: Split,
 
 
 def _sha_files(root: Path, exclude: tuple[str, ...] = ()) -> str:
+    """sha256 over (relative path, file sha256) of the files below ``root``, hidden ones and
+    those under a top-level name in ``exclude`` left out."""
+    from .hashing import folder_digests
+
     h = hashlib.sha256()
-    for p in sorted(root.rglob("*")):
-        parts = p.relative_to(root).parts
-        rel = "/".join(parts)
-        if not p.is_file() or parts[0] in exclude or any(part.startswith(".") for part in parts):
-            continue
-        h.update(rel.encode() + b"\0" + hashlib.sha256(p.read_bytes()).digest())
+    digests = folder_digests(root, skip=lambda parts: parts[0] in exclude or any(p.startswith(".") for p in parts))
+    for rel, digest in digests.items():
+        h.update(rel.encode() + b"\0" + bytes.fromhex(digest))
     return h.hexdigest()
 
 

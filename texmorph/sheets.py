@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from .imageio import atomic_write_bytes, read_rgba, to_uint8
+from .imageops import over_background
 from .types import Split
 from .validate import frame_name
 
@@ -32,7 +33,7 @@ def morph_sheet(pred_dir: Path, split: Split, pair_id: str, max_cameras: int = 3
     sheet = np.full((label_h + rows * (H + pad), cols * (W + pad), 3), 0.85)
 
     def put(img: np.ndarray, r: int, c: int) -> None:
-        rgb = img[..., :3] * img[..., 3:] + bg * (1 - img[..., 3:])
+        rgb = over_background(img, bg)
         y, x = label_h + r * (H + pad), c * (W + pad)
         sheet[y:y + H, x:x + W] = rgb
 
@@ -118,7 +119,7 @@ def orbit_frames(pred_dir: Path, split: Split, pair_id: str, steps: int | None =
         k = int(round(i / max(n - 1, 1) * (split.K - 1)))
         if (cid, k) not in cache:
             img = read_rgba(pred_dir / pair_id / cid / frame_name(k), split.background)
-            cache[cid, k] = to_uint8(img[..., :3] * img[..., 3:] + bg * (1 - img[..., 3:]))
+            cache[cid, k] = to_uint8(over_background(img, bg))
         out.append(cache[cid, k])
     return out
 
@@ -196,8 +197,7 @@ def split_sheet(split: Split, per_row: int = 4, camera_index: int = 0, pad: int 
             if not gts:
                 continue
             img = read_rgba(list(gts.values())[min(camera_index, len(gts) - 1)])
-            sheet[y:y + H, x + j * (W + pad):x + j * (W + pad) + W] = img[..., :3] * img[..., 3:] + bg * (
-                1 - img[..., 3:])
+            sheet[y:y + H, x + j * (W + pad):x + j * (W + pad) + W] = over_background(img, bg)
     im = Image.fromarray(to_uint8(sheet))
     draw = ImageDraw.Draw(im)
     for i, pair in enumerate(split.pairs):

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any, Callable, Mapping
 
 from .errors import TexmorphError, UnknownIdError, check_id
+from .hashing import folder_digests
 from .types import Split
 
 __all__ = ["SplitSpec", "data_dir", "split_dir", "build_split", "load_split", "hash_split_folder",
@@ -66,24 +67,9 @@ def split_dir(spec: SplitSpec, data: Path) -> Path:
     return data / "splits" / f"{spec.id}-v{spec.version}"
 
 
-def _file_sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
-def _hashed_files(root: Path) -> list[Path]:
-    """The files a split's sha256 covers, in hashing order."""
-    return [p for p in sorted(Path(root).rglob("*"))
-            if p.is_file() and p.relative_to(root).as_posix() not in HASH_EXCLUDE and not p.name.startswith(".")]
-
-
 def _file_digests(root: Path) -> dict[str, str]:
     """``{relative path: sha256}`` of the hashed files of ``root``, in hashing order."""
-    root = Path(root)
-    return {p.relative_to(root).as_posix(): _file_sha256(p) for p in _hashed_files(root)}
+    return folder_digests(root, skip=lambda parts: "/".join(parts) in HASH_EXCLUDE or parts[-1].startswith("."))
 
 
 def hash_split_folder(root: Path, digests: Mapping[str, str] | None = None) -> str:

@@ -360,9 +360,9 @@ def crop_to_resolution(rgba: Any, camera: Any, resolution: tuple[int, int]) -> t
 
     ``rgba``: float [h, w, 4] straight alpha; returns (rgba [H, W, 4], Camera).
     """
-    import cv2
     import numpy as np
 
+    from texmorph.imageops import resize_rgba
     from texmorph.types import Camera
 
     W, H = resolution
@@ -374,14 +374,10 @@ def crop_to_resolution(rgba: Any, camera: Any, resolution: tuple[int, int]) -> t
     y0 = float(np.clip(v - ch / 2, 0, h - ch))
     xi, yi = int(round(x0)), int(round(y0))
     cwi, chi = min(w - xi, int(round(cw))), min(h - yi, int(round(ch)))
-    crop = rgba[yi:yi + chi, xi:xi + cwi].astype(np.float32)
-    prem = np.concatenate([crop[..., :3] * crop[..., 3:], crop[..., 3:]], -1)
-    small = cv2.resize(prem, (W, H), interpolation=cv2.INTER_AREA)
-    a = small[..., 3:]
-    rgb = np.divide(small[..., :3], a, out=np.zeros_like(small[..., :3]), where=a > 1e-6)
+    small = resize_rgba(rgba[yi:yi + chi, xi:xi + cwi], W, H)
     sx, sy = W / cwi, H / chi
     cam = Camera(W, H, camera.fx * sx, camera.fy * sy, (camera.cx - xi) * sx, (camera.cy - yi) * sy, camera.c2w)
-    return np.clip(np.concatenate([rgb, a], -1), 0, 1), cam
+    return small, cam
 
 
 def _phone_eval_view(root: Path, frame: dict, resolution: tuple[int, int], dest: Path) -> dict:

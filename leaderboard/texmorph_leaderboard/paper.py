@@ -21,6 +21,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from texmorph.errors import TexmorphError
+from texmorph.imageops import over_background
 
 from .tables import table
 
@@ -118,7 +119,7 @@ def _strips(results: Sequence[Mapping[str, Any]], pair_id: str, out: Path, camer
             bg = np.asarray(split.background)
 
             def comp(img):
-                return np.clip(img[..., :3] * img[..., 3:] + bg * (1 - img[..., 3:]), 0, 1)
+                return np.clip(over_background(img, bg), 0, 1)
 
             blank = np.full((split.resolution[1], split.resolution[0], 3), 0.85)
             ga = comp(read_rgba(pair.gt_source[cam])) if cam in pair.gt_source else blank

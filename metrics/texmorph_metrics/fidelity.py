@@ -4,29 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from texmorph.imageops import PSNR_CAP_DB, psnr  # one PSNR for every package, capped at 100 dB
 from texmorph.metric import ViewData
 
 from ._common import colour_module, lab_images, ssim_vs_endpoints
 
 __all__ = ["endpoints", "psnr", "PSNR_CAP_DB"]
 
-#: PSNR of identical images is infinite; it is reported as this many dB instead.
-PSNR_CAP_DB = 100.0
 # (The tables' 20 dB bar is texmorph.report.ENDPOINT_PSNR_MIN_DB: one definition.)
-
-
-def psnr(x: np.ndarray, y: np.ndarray) -> float:
-    """PSNR in dB of two composited images ``[H, W, 3]`` in [0, 1], capped at 100 dB.
-
-        PSNR = min(100, 10 log10(1 / MSE)),  MSE over all pixels and channels
-
-    >>> round(psnr(np.zeros((2, 2, 3)), np.full((2, 2, 3), 0.1)), 6)
-    20.0
-    """
-    mse = float(np.mean((np.asarray(x, dtype=np.float64) - np.asarray(y, dtype=np.float64)) ** 2))
-    if mse <= 10.0 ** (-PSNR_CAP_DB / 10.0):
-        return PSNR_CAP_DB
-    return float(10.0 * np.log10(1.0 / mse))
 
 
 def endpoints(view: ViewData) -> dict[str, float]:

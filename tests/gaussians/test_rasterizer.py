@@ -12,7 +12,7 @@ import torch
 from texmorph.errors import TexmorphError
 from texmorph.types import Camera
 from texmorph_methods.gaussians import Gaussians, render, rgb_to_sh
-from texmorph_methods.gaussians.model import covariance_3d, eval_sh
+from texmorph_methods.gaussians.model import covariance_3d, eval_sh, quat_to_rotmat
 from texmorph_methods.gaussians.rasterize import LOW_PASS, project
 from texmorph_methods.gaussians.render import camera_tensors, gaussian_colors, project_gaussians
 
@@ -241,6 +241,29 @@ def test_projection_matches_autograd_jacobian():
         inv = torch.linalg.inv(c2)
         np.testing.assert_allclose(p.conics[i].numpy(), [inv[0, 0], inv[0, 1], inv[1, 1]], rtol=1e-10)
     assert bool(p.valid.all())
+
+
+def test_factored_projection_matches_the_covariance_path():
+    """render projects from (rotation, scales) without forming Sigma; the same 2D
+    covariances, conics and compensations as from covariance_3d, values and gradients."""
+    g, cam, _ = _random_scene(fresh_seed(), 300, 64, 48, 0)
+    vm, K = camera_tensors(cam, torch.float64)
+    outs = []
+    for factored in (False, True):
+        gg = g.detach().requires_grad_()
+        cov = None if factored else covariance_3d(gg.quats, gg.scales)
+        p = project(gg.means, cov, vm, K, cam.width, cam.height,
+                    factors=(quat_to_rotmat(gg.quats), gg.scales) if factored else None)
+        w = torch.linspace(-1, 1, 300, dtype=torch.float64)[:, None]
+        ((p.cov2d * w).sum() + (p.conics * w).sum() + (p.compensation * w[:, 0]).sum()).backward()
+        outs.append((p, [gg.means.grad, gg.quats.grad, gg.log_scales.grad]))
+    (a, ga), (b, gb) = outs
+    assert torch.equal(a.valid, b.valid) and bool(a.valid.any())
+    for name in ("cov2d", "conics", "compensation", "means2d", "depths"):
+        np.testing.assert_allclose(getattr(b, name).detach().numpy(), getattr(a, name).detach().numpy(),
+                                   rtol=1e-10, atol=1e-12, err_msg=name)
+    for x, y in zip(ga, gb):
+        np.testing.assert_allclose(y.numpy(), x.numpy(), rtol=1e-8, atol=1e-10)
 
 
 def _gsplat_torch_impl(name: str, what: str):

@@ -6,7 +6,6 @@ and scores on held-out views or a separate set.
 from __future__ import annotations
 
 import dataclasses
-import math
 import os
 import time
 from dataclasses import dataclass, field
@@ -16,6 +15,7 @@ import numpy as np
 import torch
 
 from texmorph.errors import TexmorphError
+from texmorph.imageops import over_background, psnr
 from texmorph.types import Camera, Capture
 
 from . import fitting
@@ -59,9 +59,8 @@ def evaluate(gaussians: Gaussians, cameras: Sequence[Camera], images: np.ndarray
         out = render(gaussians, cam, background=torch.as_tensor(bg, device=dev), backend=backend,
                      rasterize_mode=rasterize_mode)
         r = out.rgb.clamp(0, 1).cpu().numpy().astype(np.float64)
-        t = (img[..., :3] * img[..., 3:] + bg * (1 - img[..., 3:])).astype(np.float64)
-        mse = float(np.mean((r - t) ** 2))
-        p = float("inf") if mse == 0 else -10 * math.log10(mse)
+        t = over_background(img, bg)
+        p = psnr(r, t)
         s = float(structural_similarity(r, t, channel_axis=-1, data_range=1.0, gaussian_weights=True, sigma=1.5,
                                         use_sample_covariance=False))
         renders.append(r.astype(np.float32))

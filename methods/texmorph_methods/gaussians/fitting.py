@@ -26,6 +26,8 @@ import numpy as np
 import torch
 
 from texmorph.errors import TexmorphError, UnknownIdError
+from texmorph.hashing import capture_sha256
+from texmorph.imageops import resize_rgba
 from texmorph.types import Camera, Capture
 
 from .init import STEREO_MAX_SIDE, _initial_gaussians, hull_points, photo_carve, stereo_carve, visual_hull
@@ -141,33 +143,12 @@ def config_hash(config: FitConfig) -> str:
 
 
 def capture_hash(capture: Capture) -> str:
-    """sha256 over the capture's transforms files and image bytes, in view order."""
-    h = hashlib.sha256()
-    for name in ("transforms_train.json", "transforms_test.json"):
-        p = Path(capture.root) / name
-        if p.is_file():
-            h.update(name.encode() + b"\0" + p.read_bytes())
-    for p in capture.image_paths:
-        h.update(Path(p).name.encode() + b"\0" + Path(p).read_bytes())
-    return h.hexdigest()
+    """The capture's content identity (:func:`texmorph.hashing.capture_sha256`: its transforms
+    files and images), part of a cached fit's key."""
+    return capture_sha256(capture)
 
 
 # --- data ---------------------------------------------------------------------------
-
-
-def _resize_rgba(img: np.ndarray, w: int, h: int) -> np.ndarray:
-    """Resize straight-alpha RGBA ``[H, W, 4]`` with area averaging of premultiplied colour."""
-    if img.shape[1] == w and img.shape[0] == h:
-        return img.astype(np.float32)
-    from PIL import Image
-
-    a = img[..., 3:4]
-    chans = np.concatenate([img[..., :3] * a, a], -1).astype(np.float32)
-    out = np.stack([np.asarray(Image.fromarray(chans[..., c], mode="F").resize((w, h), Image.BOX))
-                    for c in range(4)], -1)
-    alpha = np.clip(out[..., 3:4], 0, 1)
-    rgb = np.where(alpha > 1e-6, out[..., :3] / np.maximum(alpha, 1e-6), 0.0)
-    return np.concatenate([np.clip(rgb, 0, 1), alpha], -1).astype(np.float32)
 
 
 def _scaled_camera(cam: Camera, w: int, h: int) -> Camera:
@@ -192,7 +173,7 @@ def prepare_views(cameras: Sequence[Camera], images: np.ndarray, resolution: int
             raise TexmorphError(f"image of shape {list(img.shape)} does not match its camera "
                                 f"({cam.width}x{cam.height})")
         out_c.append(_scaled_camera(cam, w, h))
-        out_i.append(_resize_rgba(img, w, h))
+        out_i.append(resize_rgba(img, w, h))
     return out_c, np.stack(out_i)
 
 

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import math
-
 import torch
 import torch.nn.functional as F
 
 from texmorph.errors import TexmorphError
+from texmorph.imageops import psnr_from_mse
 
 __all__ = ["ssim", "psnr", "gaussian_window"]
 
@@ -42,6 +41,5 @@ def ssim(a: torch.Tensor, b: torch.Tensor, window: int = 11, sigma: float = 1.5)
 
 
 def psnr(a: torch.Tensor, b: torch.Tensor) -> float:
-    """PSNR in dB for images in [0, 1]: ``-10 log10(mean((a - b)^2))``."""
-    mse = float(torch.mean((a.detach().double() - b.detach().double()) ** 2))
-    return float("inf") if mse == 0 else -10.0 * math.log10(mse)
+    """PSNR in dB for images in [0, 1]: ``-10 log10(mean((a - b)^2))``, capped at 100 (texmorph.imageops)."""
+    return psnr_from_mse(float(torch.mean((a.detach().double() - b.detach().double()) ** 2)))

@@ -63,17 +63,28 @@ def _check_camera_mats(viewmat: torch.Tensor, K: torch.Tensor) -> None:
                             f"and {list(K.shape)}")
 
 
-def project(means: torch.Tensor, covars: torch.Tensor, viewmat: torch.Tensor, K: torch.Tensor,
-            width: int, height: int, near: float = NEAR_PLANE, low_pass: float = LOW_PASS) -> Projected:
+def project(means: torch.Tensor, covars: torch.Tensor | None, viewmat: torch.Tensor, K: torch.Tensor,
+            width: int, height: int, near: float = NEAR_PLANE, low_pass: float = LOW_PASS,
+            factors: tuple[torch.Tensor, torch.Tensor] | None = None) -> Projected:
     """EWA-project world Gaussians: ``means`` ``[N, 3]``, ``covars`` ``[N, 3, 3]``,
-    ``viewmat`` ``[4, 4]`` (OpenCV world-to-camera), ``K`` ``[3, 3]``."""
-    if means.ndim != 2 or means.shape[1] != 3 or tuple(covars.shape) != (means.shape[0], 3, 3):
+    ``viewmat`` ``[4, 4]`` (OpenCV world-to-camera), ``K`` ``[3, 3]``.
+
+    ``factors`` = (rotations ``[N, 3, 3]``, scales ``[N, 3]``) instead of ``covars``: the
+    same ``J W Sigma W^T J^T`` from ``Sigma = R diag(s)^2 R^T`` without forming ``Sigma``,
+    as the two rows of ``J W R diag(s)`` (elementwise; several times cheaper than the
+    batched 3x3 products, forward and backward). What :func:`.render.render` uses."""
+    n = means.shape[0] if means.ndim == 2 else -1
+    if factors is not None:
+        rot, sc = factors
+        if means.ndim != 2 or means.shape[1] != 3 or tuple(rot.shape) != (n, 3, 3) or tuple(sc.shape) != (n, 3):
+            raise TexmorphError(f"project: need means [N, 3], rotations [N, 3, 3] and scales [N, 3], got "
+                                f"{list(means.shape)}, {list(rot.shape)} and {list(sc.shape)}")
+    elif covars is None or means.ndim != 2 or means.shape[1] != 3 or tuple(covars.shape) != (n, 3, 3):
         raise TexmorphError(f"project: need means [N, 3] and covars [N, 3, 3], got {list(means.shape)} "
-                            f"and {list(covars.shape)}")
+                            f"and {None if covars is None else list(covars.shape)}")
     _check_camera_mats(viewmat, K)
     R, t = viewmat[:3, :3], viewmat[:3, 3]
     pc = means @ R.T + t
-    cov_c = R @ covars @ R.T
     tx, ty, tz = pc.unbind(-1)
     valid = tz > near
     z = torch.where(valid, tz, torch.ones_like(tz))  # keep culled ones finite (no NaN gradients)
@@ -84,12 +95,21 @@ def project(means: torch.Tensor, covars: torch.Tensor, viewmat: torch.Tensor, K:
     u, v = tx / z, ty / z
     uc = torch.minimum(torch.maximum(u, -lim_x_neg), lim_x_pos)
     vc = torch.minimum(torch.maximum(v, -lim_y_neg), lim_y_pos)
-    zero = torch.zeros_like(z)
-    J = torch.stack([fx / z, zero, -fx * uc / z, zero, fy / z, -fy * vc / z], -1).reshape(-1, 2, 3)
-    cov2 = J @ cov_c @ J.transpose(1, 2)
-    a = cov2[:, 0, 0] + low_pass
-    b = cov2[:, 0, 1]
-    c = cov2[:, 1, 1] + low_pass
+    if factors is None:
+        zero = torch.zeros_like(z)
+        J = torch.stack([fx / z, zero, -fx * uc / z, zero, fy / z, -fy * vc / z], -1).reshape(-1, 2, 3)
+        cov2 = J @ (R @ covars @ R.T) @ J.transpose(1, 2)
+        a = cov2[:, 0, 0] + low_pass
+        b = cov2[:, 0, 1]
+        c = cov2[:, 1, 1] + low_pass
+    else:  # the rows of J W (J = [[fx/z, 0, -fx uc/z], [0, fy/z, -fy vc/z]]), then of J W R diag(s)
+        ju = (fx / z)[:, None] * R[0] - (fx * uc / z)[:, None] * R[2]  # [N, 3]
+        jv = (fy / z)[:, None] * R[1] - (fy * vc / z)[:, None] * R[2]
+        mu = (rot * ju[:, :, None]).sum(1) * sc
+        mv = (rot * jv[:, :, None]).sum(1) * sc
+        a = (mu * mu).sum(-1) + low_pass
+        b = (mu * mv).sum(-1)
+        c = (mv * mv).sum(-1) + low_pass
     det = a * c - b * b
     valid = valid & (det > 0) & torch.isfinite(det)
     det = torch.where(valid, det, torch.ones_like(det))

@@ -17,7 +17,7 @@ import torch
 from texmorph.errors import TexmorphError
 from texmorph.types import Camera
 
-from .model import Gaussians, covariance_3d, eval_sh, num_sh_bases
+from .model import Gaussians, covariance_3d, eval_sh, num_sh_bases, quat_to_rotmat
 from .rasterize import DEFAULT_MAX_PAIRS, LOW_PASS, NEAR_PLANE, Projected, project, rasterize_fast
 
 __all__ = ["RenderOutput", "render", "render_rgba", "camera_tensors", "gaussian_colors", "BACKENDS",
@@ -109,8 +109,8 @@ def render(gaussians: Gaussians, camera: Camera, background: Sequence[float] | t
     if gaussians.device.type != "cpu":
         raise TexmorphError(f"the {be!r} back end runs on the CPU; the Gaussians are on {gaussians.device}")
     viewmat, K = camera_tensors(camera, gaussians.dtype)
-    covars = covariance_3d(gaussians.quats, gaussians.scales)
-    proj = project(gaussians.means, covars, viewmat, K, camera.width, camera.height)
+    proj = project(gaussians.means, None, viewmat, K, camera.width, camera.height,
+                   factors=(quat_to_rotmat(gaussians.quats), gaussians.scales))
     colors = gaussian_colors(gaussians, camera, deg)
     opac = gaussians.opacities
     if rasterize_mode == "antialiased":

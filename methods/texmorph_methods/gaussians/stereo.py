@@ -18,6 +18,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from texmorph.imageops import over_background
 from texmorph.types import Camera
 
 __all__ = ["features", "neighbours", "sweep_costs", "sweep_costs_reference", "plane_sweep_depths", "consistent_depths",
@@ -27,8 +28,7 @@ __all__ = ["features", "neighbours", "sweep_costs", "sweep_costs_reference", "pl
 def features(img: np.ndarray) -> np.ndarray:
     """The matched channels ``[3, H, W]`` of a straight-alpha RGBA image: its RGB composited
     over mid grey (colour, not grey: an isoluminant texture has no grey-level contrast)."""
-    a = img[..., 3:4]
-    return np.moveaxis(img[..., :3] * a + 0.5 * (1 - a), -1, 0)
+    return np.moveaxis(over_background(img, (0.5, 0.5, 0.5)).astype(np.float32), -1, 0)
 
 
 def neighbours(cameras: Sequence[Camera], ref: int, k: int) -> list[int]:

@@ -70,6 +70,14 @@ def _chord(i, r, P, thr, box, tx0, tx1):  # pragma: no cover - compiled
     return j0, j1, dy
 
 
+@numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _d2(j, mx, a, b, c, dy):  # pragma: no cover - compiled
+    """``(dx, d^2)`` of pixel column ``j`` (one expression for the forward and the backward,
+    which must agree to the bit on which pairs are drawn)."""
+    dx = j + 0.5 - mx
+    return dx, a * dx * dx + 2.0 * b * dx * dy + c * dy * dy
+
+
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def composite_tiles(tiles, start, entries, P, Fe, thr, box, W, H, ntx, t_min, alpha_max, out, t_final, stop,
                     drawn):  # pragma: no cover - compiled
@@ -104,8 +112,7 @@ def composite_tiles(tiles, start, entries, P, Fe, thr, box, W, H, ntx, t_min, al
                     q = (i - ty0) * TILE + (j - tx0)
                     if stop_q[q] < end:
                         continue
-                    dx = j + 0.5 - mx
-                    d2 = a * dx * dx + 2.0 * b * dx * dy + c * dy * dy
+                    dx, d2 = _d2(j, mx, a, b, c, dy)
                     if not d2 <= th:
                         continue
                     al = min(o * np.exp(-0.5 * d2), alpha_max)
@@ -162,8 +169,7 @@ def composite_grad_tiles(tiles, start, entries, P, Fe, thr, box, W, H, ntx, alph
                     q = (i - ty0) * TILE + (j - tx0)
                     if k >= stop_q[q]:
                         continue
-                    dx = j + 0.5 - mx
-                    d2 = a * dx * dx + 2.0 * b * dx * dy + c * dy * dy
+                    dx, d2 = _d2(j, mx, a, b, c, dy)
                     if not d2 <= th:
                         continue
                     e = np.exp(-0.5 * d2)
