@@ -132,7 +132,7 @@ class RasterOutput:
     alpha: torch.Tensor  # [H, W] accumulated alpha (1 - final transmittance)
     depth: torch.Tensor  # [H, W] expected depth, sum w z / max(alpha, 1e-10)
     n_pairs: int  # pairs drawn (after all cuts)
-    n_candidate_pairs: int  # pairs enumerated in the footprints
+    n_candidate_pairs: int  # (pixel, Gaussian) pairs in the footprint boxes (what max_pairs bounds)
     touched: torch.Tensor  # [N] bool, the Gaussian's footprint box meets the image (3DGS: radii > 0)
 
 
@@ -249,12 +249,11 @@ def rasterize_fast(proj: Projected, colors: torch.Tensor, opacities: torch.Tenso
         # 2. the tile lists (each tile's Gaussians in depth order), costliest tiles first
         from . import tiles as tk
 
-        box = torch.stack([x0, x1, y0, y1], 1).numpy()
+        box = torch.stack([x0, x1, y0, y1], 1).numpy()  # [R, 4] int64, contiguous
         ntx, nty = -(-W // tk.TILE), -(-H // tk.TILE)
-        start, entries = tk.bin_tiles(box[:, 0].copy(), box[:, 1].copy(), box[:, 2].copy(), box[:, 3].copy(),
-                                      ntx, nty)
+        start, entries = tk.bin_tiles(box, ntx, nty)
         tiles = np.argsort(-np.diff(start), kind="stable")
-        tiling = (idx, thr[idx].double().numpy(), np.ascontiguousarray(box), start, entries, tiles, W, H, ntx)
+        tiling = (idx, thr[idx].double().numpy(), box, start, entries, tiles, W, H, ntx)
     # 3. the differentiable compositing (transmittance cut inside)
     params = torch.cat([proj.means2d, proj.conics, opacities[:, None]], 1)
     feats = torch.cat([colors, proj.depths[:, None].to(dt)], 1)

@@ -24,27 +24,27 @@ TILE = 16  # pixels per tile side
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def bin_tiles(x0, x1, y0, y1, ntx, nty):  # pragma: no cover - compiled
-    """Tile lists of the boxes ``[x0, x1] x [y0, y1]`` (int64 ``[R]``, inclusive, in depth
+def bin_tiles(box, ntx, nty):  # pragma: no cover - compiled
+    """Tile lists of the boxes ``box`` ``[R, 4]`` (x0, x1, y0, y1, int64, inclusive, in depth
     order; empty where ``x1 < x0`` or ``y1 < y0``): ``(start [T + 1], entries [L])`` with the
     Gaussians of tile ``t`` in ``entries[start[t]:start[t + 1]]``, still in depth order."""
-    R = x0.shape[0]
+    R = box.shape[0]
     start = np.zeros(ntx * nty + 1, np.int64)
     for r in range(R):
-        if x1[r] < x0[r] or y1[r] < y0[r]:
+        if box[r, 1] < box[r, 0] or box[r, 3] < box[r, 2]:
             continue
-        for ty in range(y0[r] // TILE, y1[r] // TILE + 1):
-            for tx in range(x0[r] // TILE, x1[r] // TILE + 1):
+        for ty in range(box[r, 2] // TILE, box[r, 3] // TILE + 1):
+            for tx in range(box[r, 0] // TILE, box[r, 1] // TILE + 1):
                 start[ty * ntx + tx + 1] += 1
     for t in range(ntx * nty):
         start[t + 1] += start[t]
     fill = start[:-1].copy()
     entries = np.empty(start[-1], np.int64)
     for r in range(R):
-        if x1[r] < x0[r] or y1[r] < y0[r]:
+        if box[r, 1] < box[r, 0] or box[r, 3] < box[r, 2]:
             continue
-        for ty in range(y0[r] // TILE, y1[r] // TILE + 1):
-            for tx in range(x0[r] // TILE, x1[r] // TILE + 1):
+        for ty in range(box[r, 2] // TILE, box[r, 3] // TILE + 1):
+            for tx in range(box[r, 0] // TILE, box[r, 1] // TILE + 1):
                 t = ty * ntx + tx
                 entries[fill[t]] = r
                 fill[t] += 1
@@ -71,6 +71,14 @@ def _chord(i, r, P, thr, box, tx0, tx1):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _tile_bounds(t, ntx, W, H):  # pragma: no cover - compiled
+    """Pixel columns ``[tx0, tx1]`` and rows ``[ty0, ty1]`` of tile ``t`` (the last row and
+    column of tiles are cut at the image's edge)."""
+    tx0, ty0 = (t % ntx) * TILE, (t // ntx) * TILE
+    return tx0, min(tx0 + TILE, W) - 1, ty0, min(ty0 + TILE, H) - 1
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _d2(j, mx, a, b, c, dy):  # pragma: no cover - compiled
     """``(dx, d^2)`` of pixel column ``j`` (one expression for the forward and the backward,
     which must agree to the bit on which pairs are drawn)."""
@@ -92,8 +100,7 @@ def composite_tiles(tiles, start, entries, P, Fe, thr, box, W, H, ntx, t_min, al
     stop_q = np.empty(TILE * TILE, np.int64)
     for ti in range(tiles.shape[0]):
         t = tiles[ti]
-        tx0, ty0 = (t % ntx) * TILE, (t // ntx) * TILE
-        tx1, ty1 = min(tx0 + TILE, W) - 1, min(ty0 + TILE, H) - 1
+        tx0, tx1, ty0, ty1 = _tile_bounds(t, ntx, W, H)
         npix = (tx1 - tx0 + 1) * (ty1 - ty0 + 1)
         end = start[t + 1]
         for q in range(TILE * TILE):
@@ -149,8 +156,7 @@ def composite_grad_tiles(tiles, start, entries, P, Fe, thr, box, W, H, ntx, alph
     behind = np.empty(TILE * TILE)
     for ti in range(tiles.shape[0]):
         t = tiles[ti]
-        tx0, ty0 = (t % ntx) * TILE, (t // ntx) * TILE
-        tx1, ty1 = min(tx0 + TILE, W) - 1, min(ty0 + TILE, H) - 1
+        tx0, tx1, ty0, ty1 = _tile_bounds(t, ntx, W, H)
         last = start[t] - 1
         for i in range(ty0, ty1 + 1):
             for j in range(tx0, tx1 + 1):
