@@ -178,9 +178,13 @@ def side_by_side_run(a) -> int:
     wanted = {o for o in a.objects.split(",") if o}
     ids = [(s, o) for s, o in ids if not wanted or o in wanted]
     root = os.path.abspath(a.baseline)
-    base_env = dict(os.environ, PYTHONPATH=os.pathsep.join(os.path.join(root, d) for d in
+
+    def checkout_env(checkout: str) -> dict:  # that checkout's packages first on the path
+        return dict(os.environ, PYTHONPATH=os.pathsep.join(os.path.join(checkout, d) for d in
                                                            ("", "methods", "datasets", "metrics", "leaderboard")))
-    here_env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+
+    base_env = checkout_env(root)
+    here_env = checkout_env(str(Path(__file__).resolve().parents[1]))  # this file's checkout, wherever it is
     pairs = []
     for which, oid in ids:
         row = {}

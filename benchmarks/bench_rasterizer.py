@@ -26,6 +26,7 @@ import statistics
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 
 def _scene(n: int, res: int):
@@ -118,11 +119,10 @@ def main(argv: list[str] | None = None) -> int:
                     rows.append({"backend": be, "n": n, "res": res, "skipped": f"H*W*N = {res * res * n:.3g} > "
                                  f"{a.reference_limit:.3g}"})
                     continue
-                env = dict(os.environ)
-                if be == "baseline":  # the other checkout's packages first on the path
-                    root = os.path.abspath(a.baseline)
-                    env["PYTHONPATH"] = os.pathsep.join(os.path.join(root, d) for d in
-                                                        ("", "methods", "datasets", "metrics", "leaderboard"))
+                # the packages of the checkout timed first on the path: the baseline's, or this file's
+                root = os.path.abspath(a.baseline) if be == "baseline" else str(Path(__file__).resolve().parents[1])
+                env = dict(os.environ, PYTHONPATH=os.pathsep.join(os.path.join(root, d) for d in
+                                                                  ("", "methods", "datasets", "metrics", "leaderboard")))
                 cmd = [sys.executable, __file__, "--child", f"{'cpu' if be == 'baseline' else be}:{n}:{res}",
                        "--repeats", str(a.repeats if be != "reference" else max(3, a.repeats // 2)),
                        "--threads", str(a.threads), "--mode", a.mode]

@@ -47,16 +47,16 @@ def test_presets_are_frozen_and_sane():
 #: config_hash of each preset, as cached fits were keyed when it was pinned: a change here
 #: orphans every cached fit, so it must come with a FIT_VERSION bump (and a new pin)
 PINNED_PRESET_HASHES = {
-    "test": "34df2f29f344ceba74968d5c60eb8d1d1bde2445de6b9cc117eeacdc2af6bf10",
-    "default": "dd044bb6054f2e3af47915ce811b42236038d7f0ff89b359200013e31c59ce7d",
-    "quality": "b8a35d97ac3ba59635bb8fcd284d300cab1faa9b0d4ed0df6c18ca0e7690e845",
+    "test": "8fa3f1a63ff68159044f21ca813f6db76fd604911dfa6e71f4d195ee99135206",
+    "default": "c6aba4b2d796864385baa6d85e50ff118ee824d0c1c5c41949cbe3acae4583e8",
+    "quality": "d562d376ad0022d0240dc2fa95b7948485b0f97e1590f3cacf2e4a3f46d21ef7",
 }
 
 
 def test_preset_hashes_are_pinned():
     from texmorph_methods.gaussians.fitting import FIT_VERSION, config_hash
 
-    assert FIT_VERSION == "6"
+    assert FIT_VERSION == "7"
     assert {name: config_hash(cfg) for name, cfg in PRESETS.items()} == PINNED_PRESET_HASHES
     # checkpoint_every does not change a fit, so it is not part of the key
     assert config_hash(dataclasses.replace(PRESETS["test"], checkpoint_every=7)) == PINNED_PRESET_HASHES["test"]

@@ -45,7 +45,9 @@ __all__ = ["FitConfig", "PRESETS", "preset", "fit", "fit_cached", "fit_and_evalu
 #: Bumped when a change to the fitting code changes its results (part of the cache key).
 #: 6: the tile rasterizer (compositing in float64) and OpenCV's box filter in the stereo
 #: initialisation; the same method as 5, but the fits differ from 5's in the rounding.
-FIT_VERSION = "6"
+#: 7: the compiled projection (float64 per Gaussian, :mod:`.fused`) and float64 footprint
+#: boxes; the same method, the rounding differs again.
+FIT_VERSION = "7"
 
 #: the stages whose seconds ``fit`` reports (``stage_seconds``): loading, downscaling and hashing
 #: the training views; the initialisation's visual hull, stereo carving, photo carving and the

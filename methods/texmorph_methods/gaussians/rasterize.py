@@ -222,38 +222,29 @@ def rasterize_fast(proj: Projected, colors: torch.Tensor, opacities: torch.Tenso
     W, H = int(width), int(height)
     dt = colors.dtype
     D = colors.shape[1]
+    from . import tiles as tk
+
     with torch.no_grad():
-        # 1. candidate Gaussians, in depth order, and their footprint boxes
+        # 1. candidate Gaussians, in depth order (a stable sort), and their footprint boxes
         thr = pair_thresholds(opacities.detach())
-        idx = torch.nonzero(proj.valid & (thr > 0)).squeeze(1)
-        idx = idx[torch.argsort(proj.depths.detach()[idx], stable=True)]
-        m2 = proj.means2d.detach()[idx]
-        cv = proj.cov2d.detach()[idx]
-        k = torch.sqrt(thr[idx])
-        ex, ey = k * torch.sqrt(cv[:, 0]), k * torch.sqrt(cv[:, 2])
-        lim = float(4 * max(W, H) + 16)  # far-away centres: clamped for the box only (a superset)
-        mx, my = m2[:, 0].clamp(-lim, lim), m2[:, 1].clamp(-lim, lim)
-        x0 = torch.ceil(mx - ex - 0.5).clamp(0, W).long()
-        x1 = torch.floor(mx + ex - 0.5).clamp(-1, W - 1).long()
-        y0 = torch.ceil(my - ey - 0.5).clamp(0, H).long()
-        y1 = torch.floor(my + ey - 0.5).clamp(-1, H - 1).long()
-        nx, ny = (x1 - x0 + 1).clamp_min(0), (y1 - y0 + 1).clamp_min(0)
-        ny = torch.where(nx > 0, ny, torch.zeros_like(ny))
-        counts = nx * ny  # the footprint box (3DGS's touched test)
+        cand = (proj.valid & (thr > 0)).numpy()
+        idx_np = np.flatnonzero(cand)
+        idx_np = idx_np[np.argsort(proj.depths.detach().numpy()[idx_np], kind="stable")]
+        thr_np = thr.double().numpy()
+        box, counts = tk.footprint_boxes(idx_np, proj.means2d.detach().double().numpy(),
+                                         proj.cov2d.detach().double().numpy(), thr_np, W, H)
         n_cand = int(counts.sum())
         if n_cand > max_pairs:
             raise TexmorphError(
-                f"rasterize: {n_cand} (pixel, Gaussian) pairs in the footprints of {len(idx)} Gaussians at "
+                f"rasterize: {n_cand} (pixel, Gaussian) pairs in the footprints of {len(idx_np)} Gaussians at "
                 f"{W}x{H} exceeds max_pairs={max_pairs}; lower the resolution, shrink the Gaussians "
                 f"(scale clamp) or raise max_pairs (the time grows with the pairs)")
         # 2. the tile lists (each tile's Gaussians in depth order), costliest tiles first
-        from . import tiles as tk
-
-        box = torch.stack([x0, x1, y0, y1], 1).numpy()  # [R, 4] int64, contiguous
         ntx, nty = -(-W // tk.TILE), -(-H // tk.TILE)
         start, entries = tk.bin_tiles(box, ntx, nty)
         tiles = np.argsort(-np.diff(start), kind="stable")
-        tiling = (idx, thr[idx].double().numpy(), box, start, entries, tiles, W, H, ntx)
+        idx = torch.from_numpy(idx_np)
+        tiling = (idx, thr_np[idx_np], box, start, entries, tiles, W, H, ntx)
     # 3. the differentiable compositing (transmittance cut inside)
     params = torch.cat([proj.means2d, proj.conics, opacities[:, None]], 1)
     feats = torch.cat([colors, proj.depths[:, None].to(dt)], 1)
@@ -263,6 +254,6 @@ def rasterize_fast(proj: Projected, colors: torch.Tensor, opacities: torch.Tenso
     rgb = acc[:, :D] + (1.0 - acc_alpha)[:, None] * background[None, :].to(dt)
     depth = acc[:, D] / acc_alpha.clamp_min(1e-10)
     touched = torch.zeros(proj.means2d.shape[0], dtype=torch.bool)
-    touched[idx[counts > 0]] = True
+    touched[torch.from_numpy(idx_np[counts > 0])] = True
     return RasterOutput(rgb.reshape(H, W, D), acc_alpha.reshape(H, W), depth.reshape(H, W), stats["n_pairs"],
                         n_cand, touched)

@@ -109,8 +109,14 @@ def render(gaussians: Gaussians, camera: Camera, background: Sequence[float] | t
     if gaussians.device.type != "cpu":
         raise TexmorphError(f"the {be!r} back end runs on the CPU; the Gaussians are on {gaussians.device}")
     viewmat, K = camera_tensors(camera, gaussians.dtype)
-    proj = project(gaussians.means, None, viewmat, K, camera.width, camera.height,
-                   factors=(quat_to_rotmat(gaussians.quats), gaussians.scales))
+    if be == "cpu":  # the compiled projection; the reference back end keeps the PyTorch twin
+        from .fused import project_fused
+
+        proj = project_fused(gaussians.means, gaussians.quats, gaussians.scales, viewmat, K, camera.width,
+                             camera.height)
+    else:
+        proj = project(gaussians.means, None, viewmat, K, camera.width, camera.height,
+                       factors=(quat_to_rotmat(gaussians.quats), gaussians.scales))
     colors = gaussian_colors(gaussians, camera, deg)
     opac = gaussians.opacities
     if rasterize_mode == "antialiased":

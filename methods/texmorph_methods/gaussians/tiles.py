@@ -18,9 +18,37 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["TILE", "bin_tiles", "composite_tiles", "composite_grad_tiles", "reduce_entries"]
+__all__ = ["TILE", "BOX_SLACK", "footprint_boxes", "bin_tiles", "composite_tiles", "composite_grad_tiles", "reduce_entries"]
 
 TILE = 16  # pixels per tile side
+
+
+BOX_SLACK = 1e-4  # px each side of a footprint box: a superset, the exact d^2 test decides
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def footprint_boxes(idx, means2d, cov2d, thr, W, H):  # pragma: no cover - compiled
+    """The footprint boxes ``[R, 4]`` (x0, x1, y0, y1 of the pixels, inclusive, int64; empty
+    where ``x1 < x0`` or ``y1 < y0``) of the Gaussians ``idx`` ``[R]``: the pixels whose
+    centre lies within ``sqrt(thr cov)`` of the mean on each axis (the bounding box of the
+    ellipse ``d^2 <= thr``), widened by ``BOX_SLACK``; and their pixel counts ``[R]``.
+    Centres far outside the image are clamped for the box only (the box stays a superset)."""
+    R = idx.shape[0]
+    box = np.empty((R, 4), np.int64)
+    counts = np.empty(R, np.int64)
+    lim = 4.0 * max(W, H) + 16.0
+    for r in range(R):
+        n = idx[r]
+        k = np.sqrt(thr[n])
+        ex, ey = k * np.sqrt(cov2d[n, 0]) + BOX_SLACK, k * np.sqrt(cov2d[n, 2]) + BOX_SLACK
+        mx, my = min(max(means2d[n, 0], -lim), lim), min(max(means2d[n, 1], -lim), lim)
+        x0 = int(min(max(np.ceil(mx - ex - 0.5), 0.0), W))
+        x1 = int(min(max(np.floor(mx + ex - 0.5), -1.0), W - 1.0))
+        y0 = int(min(max(np.ceil(my - ey - 0.5), 0.0), H))
+        y1 = int(min(max(np.floor(my + ey - 0.5), -1.0), H - 1.0))
+        box[r, 0], box[r, 1], box[r, 2], box[r, 3] = x0, x1, y0, y1
+        counts[r] = max(x1 - x0 + 1, 0) * max(y1 - y0 + 1, 0)
+    return box, counts
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -154,6 +182,7 @@ def composite_grad_tiles(tiles, start, entries, P, Fe, thr, box, W, H, ntx, alph
     Tr = np.empty(TILE * TILE)
     stop_q = np.empty(TILE * TILE, np.int64)
     behind = np.empty(TILE * TILE)
+    gf = np.empty(F)
     for ti in range(tiles.shape[0]):
         t = tiles[ti]
         tx0, tx1, ty0, ty1 = _tile_bounds(t, ntx, W, H)
@@ -169,6 +198,10 @@ def composite_grad_tiles(tiles, start, entries, P, Fe, thr, box, W, H, ntx, alph
         for k in range(last, start[t] - 1, -1):
             r = entries[k]
             mx, a, b, c, o, th = P[r, 0], P[r, 2], P[r, 3], P[r, 4], P[r, 5], thr[r]
+            # the entry's sums in locals (registers), written once: the same additions in the same order
+            g0 = g1 = g2 = g3 = g4 = g5 = 0.0
+            for f in range(F):
+                gf[f] = 0.0
             for i in range(max(box[r, 2], ty0), min(box[r, 3], ty1) + 1):
                 j0, j1, dy = _chord(i, r, P, thr, box, tx0, tx1)
                 for j in range(j0, j1 + 1):
@@ -188,17 +221,20 @@ def composite_grad_tiles(tiles, start, entries, P, Fe, thr, box, W, H, ntx, alph
                     v = G[p, F]  # dL/dw of this pair
                     for f in range(F):
                         v += G[p, f] * Fe[r, f]
-                        grad[k, 6 + f] += G[p, f] * w
+                        gf[f] += G[p, f] * w
                     d_alpha = Ti * v - behind[q] / (1.0 - al)
                     behind[q] += w * v
                     if g < alpha_max:
                         d_d2 = -0.5 * d_alpha * g
-                        grad[k, 0] += -2.0 * d_d2 * (a * dx + b * dy)
-                        grad[k, 1] += -2.0 * d_d2 * (b * dx + c * dy)
-                        grad[k, 2] += d_d2 * dx * dx
-                        grad[k, 3] += 2.0 * d_d2 * dx * dy
-                        grad[k, 4] += d_d2 * dy * dy
-                        grad[k, 5] += d_alpha * e
+                        g0 += -2.0 * d_d2 * (a * dx + b * dy)
+                        g1 += -2.0 * d_d2 * (b * dx + c * dy)
+                        g2 += d_d2 * dx * dx
+                        g3 += 2.0 * d_d2 * dx * dy
+                        g4 += d_d2 * dy * dy
+                        g5 += d_alpha * e
+            grad[k, 0], grad[k, 1], grad[k, 2], grad[k, 3], grad[k, 4], grad[k, 5] = g0, g1, g2, g3, g4, g5
+            for f in range(F):
+                grad[k, 6 + f] = gf[f]
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
