@@ -1,7 +1,7 @@
 """Fitting quality and time: the mini split's objects and the real scans in ../shared/assets.
 
     .venv/bin/python benchmarks/bench_fit.py --home /tmp/texmorph_home [--preset default]
-        [--set mini,scans] [--objects plate-s0,spot] [--threads 1] [--json out.json] [--pictures DIR]
+        [--set mini,scans] [--objects plate-s0,spot] [--threads 2] [--json out.json] [--pictures DIR]
         [--baseline CHECKOUT]
 
 ``--baseline`` fits every object with another checkout's code too (e.g. ``git worktree add
@@ -103,8 +103,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--preset", default="default")
     p.add_argument("--set", default="mini,scans")
     p.add_argument("--objects", default="", help="comma-separated object ids to run (default: all)")
-    p.add_argument("--threads", type=int, default=1,
-                   help="torch threads (1 is fastest when other jobs share the CPU)")
+    p.add_argument("--threads", type=int, default=0,
+                   help="torch threads (default 0: torch's own default, the cores, as texmorph eval runs; "
+                        "1 is fastest when other jobs share the CPU)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", default=None, help="append rows to this JSON-lines file")
     p.add_argument("--pictures", default=None,
@@ -121,7 +122,8 @@ def main(argv: list[str] | None = None) -> int:
 
     from texmorph_methods.gaussians.fitting import fit_and_evaluate, preset
 
-    torch.set_num_threads(a.threads)
+    if a.threads > 0:
+        torch.set_num_threads(a.threads)
     home = Path(a.home)
     cfg = dataclasses.replace(preset(a.preset), seed=a.seed)
     wanted = {o for o in a.objects.split(",") if o}
@@ -143,7 +145,7 @@ def main(argv: list[str] | None = None) -> int:
         rep = fit_and_evaluate(cap, cfg, eval_views=(cams, imgs), progress=sys.stderr.isatty(), cache_dir=a.cache)
         row = {"object": oid, "kind": kind, "preset": cfg.name, "psnr": round(rep.eval.psnr, 3),
                "ssim": round(rep.eval.ssim, 4), "seconds": round(rep.seconds, 1), "n_gaussians": rep.gaussians.n,
-               "n_train": rep.n_train, "n_eval": rep.n_eval, "threads": a.threads,
+               "n_train": rep.n_train, "n_eval": rep.n_eval, "threads": torch.get_num_threads(),
                "load_avg": round(os.getloadavg()[0], 2), "wall": round(time.perf_counter() - t0, 1),
                "stage_seconds": {k: round(v, 2) for k, v in rep.stage_seconds.items()}}
         rows.append(row)
@@ -205,7 +207,7 @@ def side_by_side_run(a) -> int:
                     f.write(json.dumps(dict(row[label], code=label)) + "\n")
         if len(row) == 2:
             pairs.append((oid, row["baseline"], row["current"]))
-    print(f"\nbaseline: {root}; {a.preset}, {a.threads} threads; each object's two fits back to back")
+    print(f"\nbaseline: {root}; {a.preset}, {a.threads or 'default'} threads; each object's two fits back to back")
     print("| object | baseline s | current s | speed-up | baseline PSNR | current PSNR | change dB |")
     print("|---|---|---|---|---|---|---|")
     for oid, b, c in pairs:
