@@ -163,8 +163,9 @@ def test_concurrent_fits_of_one_object_fit_it_once(tiny_split_dir, tmp_path):
         "import sys, dataclasses; from texmorph.types import Capture; "
         "from texmorph_methods.gaussians.cache import _fit_cached; "
         "from texmorph_methods.gaussians.fitting import PRESETS; "
-        "cfg = dataclasses.replace(PRESETS['test'], resolution=32, iterations=30, init_points=300, "
-        "densify_from=10, densify_until=20, densify_every=10, checkpoint_every=10, stereo_planes=8); "
+        "t = PRESETS['test']; cfg = dataclasses.replace(t, resolution=32, iterations=30, checkpoint_every=10, "
+        "init=dataclasses.replace(t.init, points=300, stereo_planes=8), densify=dataclasses.replace(t.densify, "
+        "densify_from=10, densify_until=20, densify_every=10)); "
         "g, cached = _fit_cached(Capture.load(sys.argv[1]), cfg, sys.argv[2], False); "
         "print('cached' if cached else 'fitted', g.n)")
     cap = str(tiny_split_dir / "disc-square" / "source")

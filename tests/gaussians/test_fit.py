@@ -12,15 +12,16 @@ import torch
 from texmorph.errors import TexmorphError
 from texmorph.types import Capture
 from texmorph_methods.gaussians import Gaussians, read_ply
-from texmorph_methods.gaussians.fitting import (FIT_STAGES, PRESETS, FitConfig, cache_path, evaluate, fit,
-                                                fit_and_evaluate, fit_cached, hull_points, prepare_views,
-                                                split_views)
+from texmorph_methods.gaussians.fitting import (FIT_STAGES, PRESETS, DensifyConfig, FitConfig, InitConfig,
+                                                OptimConfig, cache_path, evaluate, fit, fit_and_evaluate,
+                                                fit_cached, hull_points, prepare_views, split_views)
 
 from .helpers import mask_coverage, top_centre, tray_views, write_tiny_capture
 
-TINY = FitConfig(name="tiny", resolution=32, iterations=40, init_points=300, max_gaussians=600, hull_grid=32,
-                 sh_degree=1, sh_increase_every=20, densify_from=10, densify_until=35, densify_every=10,
-                 checkpoint_every=10, lr_means=3e-3, lr_means_final=1e-4, max_scale=0.1)
+TINY = FitConfig(name="tiny", resolution=32, iterations=40, sh_degree=1, sh_increase_every=20, checkpoint_every=10,
+                 max_scale=0.1, init=InitConfig(points=300, hull_grid=32),
+                 optim=OptimConfig(lr_means=3e-3, lr_means_final=1e-4),
+                 densify=DensifyConfig(densify_from=10, densify_until=35, densify_every=10, max_gaussians=600))
 
 
 @pytest.fixture(scope="module")
@@ -37,8 +38,16 @@ def test_presets_are_frozen_and_sane():
     with pytest.raises(dataclasses.FrozenInstanceError):
         PRESETS["default"].iterations = 1  # type: ignore[misc]
     assert PRESETS["test"].resolution == 64 and PRESETS["default"].resolution == 128
-    with pytest.raises(TexmorphError, match="init must be 'hull' or 'random'"):
-        FitConfig(init="sphere")
+    with pytest.raises(TexmorphError, match="InitConfig.kind must be 'hull' or 'random', got 'sphere'"):
+        InitConfig(kind="sphere")
+    with pytest.raises(TexmorphError, match="FitConfig.init must be a InitConfig, got 'hull'"):
+        FitConfig(init="hull")  # type: ignore[arg-type]
+    with pytest.raises(TexmorphError, match="max_gaussians must be >= 1, got 0"):
+        DensifyConfig(max_gaussians=0)
+    # the composed config's JSON (what the cache records) nests the parts
+    doc = PRESETS["test"].to_json()
+    assert doc["init"]["points"] == 2000 and doc["densify"]["max_gaussians"] == 6000 and \
+        doc["optim"]["lr_means"] == 3e-3
     assert all(c.rasterize_mode == "antialiased" for c in PRESETS.values())
     with pytest.raises(TexmorphError, match="rasterize_mode must be one of classic, antialiased, got 'mip'"):
         FitConfig(rasterize_mode="mip")
@@ -47,9 +56,9 @@ def test_presets_are_frozen_and_sane():
 #: config_hash of each preset, as cached fits were keyed when it was pinned: a change here
 #: orphans every cached fit, so it must come with a FIT_VERSION bump (and a new pin)
 PINNED_PRESET_HASHES = {
-    "test": "8fa3f1a63ff68159044f21ca813f6db76fd604911dfa6e71f4d195ee99135206",
-    "default": "c6aba4b2d796864385baa6d85e50ff118ee824d0c1c5c41949cbe3acae4583e8",
-    "quality": "d562d376ad0022d0240dc2fa95b7948485b0f97e1590f3cacf2e4a3f46d21ef7",
+    "test": "ec02ece702376c7df90cea38db8b4a1b18dbeabaf45f8f8045f8666474847086",
+    "default": "e64c42d04afb00efc479ba1c13c028311693779a6b24bde95091818205d8b6a5",
+    "quality": "8b5c15170084a0ddcfe59bb8facc6d6cf0728ca7b1c450936c9d9f8c6226d2d1",
 }
 
 
@@ -100,7 +109,7 @@ def test_fit_reduces_the_loss_and_is_deterministic(capture):
 
 
 def test_random_init_also_fits(capture):
-    cfg = dataclasses.replace(TINY, init="random", iterations=30)
+    cfg = dataclasses.replace(TINY, init=dataclasses.replace(TINY.init, kind="random"), iterations=30)
     losses: list[float] = []
     fit(capture, cfg, progress=False, callback=lambda step, s: losses.append(s["loss"]))
     assert np.mean(losses[-8:]) < np.mean(losses[:8])
@@ -108,7 +117,8 @@ def test_random_init_also_fits(capture):
 
 def test_densification_respects_the_cap(capture):
     cap = 380
-    cfg = dataclasses.replace(TINY, grad_threshold=1e-12, max_gaussians=cap, prune_opacity=0.0, iterations=36)
+    cfg = dataclasses.replace(TINY, iterations=36, densify=dataclasses.replace(
+        TINY.densify, grad_threshold=1e-12, max_gaussians=cap, prune_opacity=0.0))
     counts: list[int] = []
     events: list[dict] = []
 

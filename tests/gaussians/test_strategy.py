@@ -3,6 +3,7 @@ split and pruned, the cap, the schedule, the opacity reset and the optimiser's m
 
 from __future__ import annotations
 
+import dataclasses
 from types import SimpleNamespace
 
 import numpy as np
@@ -119,8 +120,9 @@ def test_schedule_and_opacity_reset():
 def test_from_config_reads_the_fields_of_the_same_names():
     from texmorph_methods.gaussians.fitting import PRESETS
 
-    cfg = PRESETS["default"]
+    cfg = PRESETS["default"].densify
     s = DensityStrategy.from_config(cfg)
-    for name in ("grad_threshold", "percent_dense", "max_gaussians", "prune_opacity", "prune_scale", "densify_from",
-                 "densify_until", "densify_every", "opacity_reset_every"):
+    names = [f.name for f in dataclasses.fields(cfg)]
+    assert len(names) == 9  # every DensifyConfig field reaches the strategy
+    for name in names:
         assert getattr(s, name) == getattr(cfg, name), name

@@ -30,14 +30,14 @@ from texmorph.hashing import capture_sha256
 from texmorph.imageops import resize_rgba
 from texmorph.types import Camera, Capture
 
-from .init import STEREO_MAX_SIDE, _initial_gaussians, hull_points, photo_carve, stereo_carve, visual_hull
+from .init import STEREO_MAX_SIDE, InitConfig, _initial_gaussians, hull_points, photo_carve, stereo_carve, visual_hull
 from .losses import psnr, ssim
 from .model import Gaussians, num_sh_bases
-from .optim import _Adam, _params
+from .optim import OptimConfig, _Adam, _params
 from .render import render
-from .strategy import DensityStrategy
+from .strategy import DensifyConfig, DensityStrategy
 
-__all__ = ["FitConfig", "PRESETS", "preset", "fit", "fit_cached", "fit_and_evaluate", "evaluate", "FitReport",
+__all__ = ["FitConfig", "InitConfig", "OptimConfig", "DensifyConfig", "PRESETS", "preset", "fit", "fit_cached", "fit_and_evaluate", "evaluate", "FitReport",
            "EvalResult", "capture_hash", "config_hash", "prepare_views", "hull_points", "visual_hull",
            "photo_carve", "stereo_carve", "split_views", "STEREO_MAX_SIDE",
            "FIT_VERSION", "FIT_STAGES"]
@@ -46,7 +46,8 @@ __all__ = ["FitConfig", "PRESETS", "preset", "fit", "fit_cached", "fit_and_evalu
 #: 6: the tile rasterizer (compositing in float64) and OpenCV's box filter in the stereo
 #: initialisation; the same method as 5, but the fits differ from 5's in the rounding.
 #: 7: the compiled projection (float64 per Gaussian, :mod:`.fused`) and float64 footprint
-#: boxes; the same method, the rounding differs again.
+#: boxes; the same method, the rounding differs again. The config is composed (its JSON
+#: nests ``init``, ``optim`` and ``densify``), so the config hashes changed too.
 FIT_VERSION = "7"
 
 #: the stages whose seconds ``fit`` reports (``stage_seconds``): loading, downscaling and hashing
@@ -57,61 +58,43 @@ FIT_STAGES = ("views", "visual_hull", "stereo_carve", "photo_carve", "init_gauss
 
 @dataclass(frozen=True)
 class FitConfig:
-    """Everything a fit depends on (its hash is part of the cache key)."""
+    """Everything a fit depends on (its hash is part of the cache key), composed of the
+    initialisation's, the optimisation's and the density control's configs.
+
+    >>> cfg = FitConfig(iterations=500, densify=DensifyConfig(max_gaussians=8000))
+    >>> cfg.init.kind, cfg.optim.lambda_dssim, cfg.densify.max_gaussians
+    ('hull', 0.2, 8000)
+    """
 
     name: str = "custom"  # preset name, for reports
     resolution: int = 128  # train and evaluate with the longer image side downscaled to this (0: native)
     iterations: int = 2000  # optimisation steps, one view each
     seed: int = 0  # seeds torch (initialisation, view order, backgrounds, splits)
-    init: str = "hull"  # "hull": points on the visual hull of the alpha masks; "random": in the unit ball
-    init_points: int = 6000  # initial number of Gaussians
-    init_opacity: float = 0.3  # initial opacity of every Gaussian
-    hull_grid: int = 64  # voxels per side of the [-1, 1]^3 carving grid
-    hull_volume: float = 0.0  # fraction of the initial points drawn inside the hull, not on its surface
-    stereo_planes: int = 128  # plane-sweep stereo depths carve the hull's free space first (0: off)
-    stereo_patch_in_mask: bool = False  # stereo keeps a depth only if its whole 5x5 patch is in the mask
-    carve_tau: float = 0.05  # space-carve the hull: RMS colour deviation a surface voxel may have (0: off)
     sh_degree: int = 1  # final SH degree (0..3)
     sh_increase_every: int = 600  # raise the active SH degree by one every this many steps
-    lr_means: float = 1.6e-3  # position learning rate at the start (world units; objects fit the unit sphere)
-    lr_means_final: float = 1.6e-5  # ... decayed exponentially to this at the last step
-    lr_sh0: float = 2.5e-3  # degree-0 SH (base colour)
-    lr_shN: float = 2.5e-3 / 20  # higher SH degrees
-    lr_opacity: float = 5e-2  # logit opacity
-    lr_scales: float = 5e-3  # log scales
-    lr_quats: float = 1e-3  # quaternions
-    lambda_dssim: float = 0.2  # loss = (1 - l) L1 + l (1 - SSIM) + lambda_alpha L1(alpha)
-    lambda_alpha: float = 0.1  # weight of the L1 loss between rendered and captured alpha
-    random_background: bool = True  # composite each training view over a random colour (learns clean alpha)
-    densify_from: int = 300  # first step of adaptive density control
-    densify_until: int = 1400  # no density control from this step on
-    densify_every: int = 100  # clone / split / prune every this many steps
-    grad_threshold: float = 2e-4  # mean view-space positional gradient (NDC units, as 3DGS) to densify
-    percent_dense: float = 0.01  # clone if max scale <= this (x scene extent 1), else split
-    max_gaussians: int = 40_000  # hard cap on the count
-    prune_opacity: float = 0.005  # prune below this opacity
-    prune_scale: float = 0.1  # prune Gaussians whose largest scale exceeds this (world units)
-    opacity_reset_every: int = 0  # reset opacities to <= 0.01 every this many steps (0: never)
-    max_scale: float = 0.05  # scale clamp (world units), bounds footprints and so the pair count
+    max_scale: float = 0.05  # scale clamp (world units) at the start and every step, bounds footprints and pairs
     holdout_every: int = 0  # hold out views i with i % k == 0 for evaluation (0: train on all)
     checkpoint_every: int = 250  # write a resumable checkpoint every this many steps (with checkpoint_dir)
     background: tuple[float, float, float] = (1.0, 1.0, 1.0)  # evaluation background (the split's)
     backend: str = "auto"  # render back end: auto | cpu | gsplat
     rasterize_mode: str = "antialiased"  # antialiased (Mip-Splatting's 2D filter) | classic (3DGS); render the
     # fitted Gaussians in the same mode (docs/gaussians.md)
+    init: InitConfig = InitConfig()  # where the fit starts (module init)
+    optim: OptimConfig = OptimConfig()  # loss weights and learning rates (module optim)
+    densify: DensifyConfig = DensifyConfig()  # adaptive density control (module strategy)
 
     def __post_init__(self) -> None:
-        if self.init not in ("hull", "random"):
-            raise TexmorphError(f"FitConfig.init must be 'hull' or 'random', got {self.init!r}")
         num_sh_bases(self.sh_degree)
         from .render import RASTERIZE_MODES
 
         if self.rasterize_mode not in RASTERIZE_MODES:
             raise TexmorphError(f"FitConfig.rasterize_mode must be one of {', '.join(RASTERIZE_MODES)}, got "
                                 f"{self.rasterize_mode!r}")
-        if self.iterations < 0 or self.max_gaussians < 1 or self.init_points < 1:
-            raise TexmorphError(f"FitConfig: iterations >= 0, max_gaussians >= 1 and init_points >= 1 needed, got "
-                                f"{self.iterations}, {self.max_gaussians}, {self.init_points}")
+        if self.iterations < 0:
+            raise TexmorphError(f"FitConfig.iterations must be >= 0, got {self.iterations}")
+        for name, kind in (("init", InitConfig), ("optim", OptimConfig), ("densify", DensifyConfig)):
+            if not isinstance(getattr(self, name), kind):
+                raise TexmorphError(f"FitConfig.{name} must be a {kind.__name__}, got {getattr(self, name)!r}")
 
     def to_json(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -119,16 +102,19 @@ class FitConfig:
 
 PRESETS: dict[str, FitConfig] = {
     # CI: 64 px, a few hundred steps, under a minute on 2 CPU cores
-    "test": FitConfig(name="test", resolution=64, iterations=300, init_points=2000, max_gaussians=6000,
-                      sh_degree=0, densify_from=100, densify_until=250, densify_every=50, checkpoint_every=100,
-                      lr_means=3e-3, lr_means_final=1e-4, max_scale=0.08, stereo_planes=64),
+    "test": FitConfig(name="test", resolution=64, iterations=300, sh_degree=0, max_scale=0.08, checkpoint_every=100,
+                      init=InitConfig(points=2000, stereo_planes=64),
+                      optim=OptimConfig(lr_means=3e-3, lr_means_final=1e-4),
+                      densify=DensifyConfig(densify_from=100, densify_until=250, densify_every=50,
+                                            max_gaussians=6000)),
     # the benchmark's own fits: 128 px, at most 10 minutes per object on 2 CPU cores
-    "default": FitConfig(name="default", opacity_reset_every=500),
+    "default": FitConfig(name="default", densify=DensifyConfig(opacity_reset_every=500)),
     # GPU (gsplat): native resolution, the 3DGS schedule
-    "quality": FitConfig(name="quality", resolution=0, iterations=30_000, init_points=20_000, sh_degree=3,
-                         max_gaussians=1_000_000, densify_from=500, densify_until=15_000, densify_every=100,
-                         opacity_reset_every=3000, lr_means=1.6e-4, lr_means_final=1.6e-6,
-                         sh_increase_every=1000, max_scale=0.1, checkpoint_every=2000),
+    "quality": FitConfig(name="quality", resolution=0, iterations=30_000, sh_degree=3, sh_increase_every=1000,
+                         max_scale=0.1, checkpoint_every=2000, init=InitConfig(points=20_000),
+                         optim=OptimConfig(lr_means=1.6e-4, lr_means_final=1.6e-6),
+                         densify=DensifyConfig(densify_from=500, densify_until=15_000, densify_every=100,
+                                               max_gaussians=1_000_000, opacity_reset_every=3000)),
 }
 
 
@@ -201,7 +187,7 @@ def _gt_tensors(images: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
 
 def _lr_means(cfg: FitConfig, it: int) -> float:
     f = min(1.0, it / max(1, cfg.iterations))
-    return math.exp((1 - f) * math.log(cfg.lr_means) + f * math.log(cfg.lr_means_final))
+    return math.exp((1 - f) * math.log(cfg.optim.lr_means) + f * math.log(cfg.optim.lr_means_final))
 
 
 def fit(capture: Capture, config: FitConfig, progress: bool = True, checkpoint_dir: str | os.PathLike | None = None,
@@ -248,7 +234,7 @@ def fit(capture: Capture, config: FitConfig, progress: bool = True, checkpoint_d
     t0 = time.perf_counter()
     state = _load_checkpoint(ckpt_path, key)
     times["checkpoints"] = time.perf_counter() - t0
-    strategy = DensityStrategy.from_config(cfg)
+    strategy = DensityStrategy.from_config(cfg.densify)
     if state is not None:
         g = _params(Gaussians.from_state_dict(state["gaussians"]).to(dev))
         adam = _Adam(g, {})
@@ -265,10 +251,11 @@ def fit(capture: Capture, config: FitConfig, progress: bool = True, checkpoint_d
         times["init_gaussians"] = (time.perf_counter() - t0 - times["visual_hull"] - times["stereo_carve"]
                                    - times["photo_carve"])
     k = num_sh_bases(cfg.sh_degree)
-    lr_sh = torch.full((1, k, 1), cfg.lr_shN, device=dev)
-    lr_sh[0, 0, 0] = cfg.lr_sh0
-    adam.lrs = {"means": _lr_means(cfg, start), "quats": cfg.lr_quats, "log_scales": cfg.lr_scales,
-                "logit_opacities": cfg.lr_opacity, "sh": lr_sh}
+    oc = cfg.optim
+    lr_sh = torch.full((1, k, 1), oc.lr_shN, device=dev)
+    lr_sh[0, 0, 0] = oc.lr_sh0
+    adam.lrs = {"means": _lr_means(cfg, start), "quats": oc.lr_quats, "log_scales": oc.lr_scales,
+                "logit_opacities": oc.lr_opacity, "sh": lr_sh}
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -281,14 +268,14 @@ def fit(capture: Capture, config: FitConfig, progress: bool = True, checkpoint_d
         if not order:
             order = torch.randperm(len(cams), generator=gen).tolist()
         v = order.pop()
-        bg = torch.rand(3, generator=gen).to(dev) if cfg.random_background else fixed_bg
+        bg = torch.rand(3, generator=gen).to(dev) if oc.random_background else fixed_bg
         deg = min(cfg.sh_degree, it // max(1, cfg.sh_increase_every))
         out = render(g, cams[v], background=bg, sh_degree=deg, backend=cfg.backend, rasterize_mode=cfg.rasterize_mode)
         strategy.step_pre_backward(out)
         gt = prem[v] + (1 - alpha[v])[..., None] * bg
         l1 = (out.rgb - gt).abs().mean()
-        loss = (1 - cfg.lambda_dssim) * l1 + cfg.lambda_dssim * (1 - ssim(out.rgb, gt)) \
-            + cfg.lambda_alpha * (out.alpha - alpha[v]).abs().mean()
+        loss = (1 - oc.lambda_dssim) * l1 + oc.lambda_dssim * (1 - ssim(out.rgb, gt)) \
+            + oc.lambda_alpha * (out.alpha - alpha[v]).abs().mean()
         loss.backward()
         strategy.step_post_backward(out, cams[v])
         with torch.no_grad():

@@ -4,12 +4,14 @@ Gaussians on them (or at random in the unit ball).
 
 ``hull_points`` runs the stages in order: ``visual_hull`` (the masks), ``stereo_carve``
 (the free space that stereo depths prove), ``photo_carve`` (space carving, Kutulakos and
-Seitz 2000); ``_initial_gaussians`` turns a ``FitConfig`` into the Gaussians ``fit`` starts from.
+Seitz 2000); ``_initial_gaussians`` turns a ``FitConfig`` (its :class:`InitConfig`) into the
+Gaussians ``fit`` starts from.
 """
 
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
@@ -23,7 +25,27 @@ from .model import Gaussians
 if TYPE_CHECKING:
     from .fitting import FitConfig
 
-__all__ = ["visual_hull", "photo_carve", "stereo_carve", "hull_points", "STEREO_MAX_SIDE"]
+__all__ = ["InitConfig", "visual_hull", "photo_carve", "stereo_carve", "hull_points", "STEREO_MAX_SIDE"]
+
+
+@dataclass(frozen=True)
+class InitConfig:
+    """Where a fit starts (``FitConfig.init``)."""
+
+    kind: str = "hull"  # "hull": points on the carved visual hull of the alpha masks; "random": in the unit ball
+    points: int = 6000  # initial number of Gaussians
+    opacity: float = 0.3  # initial opacity of every Gaussian
+    hull_grid: int = 64  # voxels per side of the [-1, 1]^3 carving grid
+    hull_volume: float = 0.0  # fraction of the initial points drawn inside the hull, not on its surface
+    stereo_planes: int = 128  # plane-sweep stereo depths carve the hull's free space first (0: off)
+    stereo_patch_in_mask: bool = False  # stereo keeps a depth only if its whole 5x5 patch is in the mask
+    carve_tau: float = 0.05  # space-carve the hull: RMS colour deviation a surface voxel may have (0: off)
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("hull", "random"):
+            raise TexmorphError(f"InitConfig.kind must be 'hull' or 'random', got {self.kind!r}")
+        if self.points < 1:
+            raise TexmorphError(f"InitConfig.points must be >= 1, got {self.points}")
 
 
 def _surface(vox: np.ndarray) -> np.ndarray:
@@ -247,20 +269,21 @@ def _initial_gaussians(cfg: FitConfig, cameras: Sequence[Camera], images: np.nda
     """The Gaussians a fit starts from: isotropic, at the hull points or at random in the unit
     ball, scaled by the distance to their 3 nearest neighbours (``stage_seconds``: as
     :func:`hull_points`)."""
-    if cfg.init == "hull":
-        pts, cols = hull_points(cameras, images, cfg.init_points, cfg.hull_grid, gen, cfg.hull_volume,
-                                cfg.carve_tau, cfg.stereo_planes, cfg.stereo_patch_in_mask, stage_seconds)
+    ic = cfg.init
+    if ic.kind == "hull":
+        pts, cols = hull_points(cameras, images, ic.points, ic.hull_grid, gen, ic.hull_volume,
+                                ic.carve_tau, ic.stereo_planes, ic.stereo_patch_in_mask, stage_seconds)
     else:
-        d = torch.randn(cfg.init_points, 3, generator=gen, dtype=torch.float64)
-        r = torch.rand(cfg.init_points, 1, generator=gen, dtype=torch.float64) ** (1 / 3)
+        d = torch.randn(ic.points, 3, generator=gen, dtype=torch.float64)
+        r = torch.rand(ic.points, 1, generator=gen, dtype=torch.float64) ** (1 / 3)
         pts = (d / d.norm(dim=1, keepdim=True) * r).numpy()
-        cols = torch.rand(cfg.init_points, 3, generator=gen, dtype=torch.float64).numpy()
+        cols = torch.rand(ic.points, 3, generator=gen, dtype=torch.float64).numpy()
     from scipy.spatial import cKDTree
 
     dist, _ = cKDTree(pts).query(pts, k=4)
     scale = np.sqrt(np.mean(dist[:, 1:] ** 2, axis=1))
     scale = np.clip(scale, 1e-4, cfg.max_scale)
     g = Gaussians.from_points(torch.as_tensor(pts, dtype=torch.float32), torch.as_tensor(cols, dtype=torch.float32),
-                              torch.as_tensor(scale, dtype=torch.float32), opacity=cfg.init_opacity,
+                              torch.as_tensor(scale, dtype=torch.float32), opacity=ic.opacity,
                               sh_degree=cfg.sh_degree)
     return g

@@ -3,11 +3,30 @@ and moments that follow the density control's clone / split / prune (:mod:`.stra
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import torch
 
 from .model import Gaussians
+
+__all__ = ["OptimConfig"]
+
+
+@dataclass(frozen=True)
+class OptimConfig:
+    """What a training step minimises, and how fast each tensor moves (``FitConfig.optim``)."""
+
+    lr_means: float = 1.6e-3  # position learning rate at the start (world units; objects fit the unit sphere)
+    lr_means_final: float = 1.6e-5  # ... decayed exponentially to this at the last step
+    lr_sh0: float = 2.5e-3  # degree-0 SH (base colour)
+    lr_shN: float = 2.5e-3 / 20  # higher SH degrees
+    lr_opacity: float = 5e-2  # logit opacity
+    lr_scales: float = 5e-3  # log scales
+    lr_quats: float = 1e-3  # quaternions
+    lambda_dssim: float = 0.2  # loss = (1 - l) L1 + l (1 - SSIM) + lambda_alpha L1(alpha)
+    lambda_alpha: float = 0.1  # weight of the L1 loss between rendered and captured alpha
+    random_background: bool = True  # composite each training view over a random colour (learns clean alpha)
 
 
 class _Adam:

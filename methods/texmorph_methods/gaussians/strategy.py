@@ -28,15 +28,33 @@ from .model import Gaussians, quat_to_rotmat
 from .optim import _Adam, _params
 
 if TYPE_CHECKING:
-    from .fitting import FitConfig
     from .render import RenderOutput
 
-__all__ = ["DensityStrategy"]
+__all__ = ["DensifyConfig", "DensityStrategy"]
+
+
+@dataclass(frozen=True)
+class DensifyConfig:
+    """The density control's schedule and thresholds (``FitConfig.densify``; 3DGS's names)."""
+
+    densify_from: int = 300  # first step of adaptive density control
+    densify_until: int = 1400  # no density control from this step on
+    densify_every: int = 100  # clone / split / prune every this many steps
+    grad_threshold: float = 2e-4  # mean view-space positional gradient (NDC units, as 3DGS) to densify
+    percent_dense: float = 0.01  # clone if max scale <= this (x scene extent 1), else split
+    max_gaussians: int = 40_000  # hard cap on the count
+    prune_opacity: float = 0.005  # prune below this opacity
+    prune_scale: float = 0.1  # prune Gaussians whose largest scale exceeds this (world units)
+    opacity_reset_every: int = 0  # reset opacities to <= 0.01 every this many steps (0: never)
+
+    def __post_init__(self) -> None:
+        if self.max_gaussians < 1:
+            raise TexmorphError(f"DensifyConfig.max_gaussians must be >= 1, got {self.max_gaussians}")
 
 
 @dataclass(eq=False)
 class DensityStrategy:
-    """3DGS adaptive density control (the ``FitConfig`` fields of the same names): every
+    """3DGS adaptive density control (the :class:`DensifyConfig` fields of the same names): every
     ``densify_every`` steps in ``[densify_from, densify_until)`` clone small / split large
     Gaussians whose mean view-space positional gradient is >= ``grad_threshold``, then prune
     the transparent and the too large ones; every ``opacity_reset_every`` steps (0: never)
@@ -55,7 +73,7 @@ class DensityStrategy:
     count: torch.Tensor = field(default_factory=lambda: torch.zeros(0), repr=False)  # [N] views that saw each one
 
     @classmethod
-    def from_config(cls, cfg: FitConfig) -> DensityStrategy:
+    def from_config(cls, cfg: DensifyConfig) -> DensityStrategy:
         return cls(cfg.grad_threshold, cfg.percent_dense, cfg.max_gaussians, cfg.prune_opacity, cfg.prune_scale,
                    cfg.densify_from, cfg.densify_until, cfg.densify_every, cfg.opacity_reset_every)
 
