@@ -33,41 +33,56 @@ def _rotmat(q0, q1, q2, q3):  # pragma: no cover - compiled
             2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)), (w, x, y, z), n
 
 
+@numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _project_one(n, means, quats, scales, V, cam, near, low_pass, ju, jv, pu, pv):  # pragma: no cover - compiled
+    """Gaussian ``n``'s forward quantities, one expression for the forward and the backward
+    (which recomputes them): its camera point ``(tx, ty, tz)``, ``ok0`` (in front of the near
+    plane), the ``z`` divided by, ``u = x/z``, ``v = y/z`` and their clamped ``uc``, ``vc``;
+    the rotation ``Rq``, the normalised quaternion and its norm; the rows ``ju``, ``jv`` of
+    J W and ``pu``, ``pv`` of J W R (written into the given arrays, each ``[3]``); the 2D
+    covariance ``(a, b, c)`` with the low-pass, ``det`` (1 where not ``ok``), ``ok`` and the
+    determinant without the low-pass."""
+    fx, fy, lxn, lxp, lyn, lyp = cam[0], cam[1], cam[4], cam[5], cam[6], cam[7]
+    m0, m1, m2 = means[n, 0], means[n, 1], means[n, 2]
+    tx = V[0, 0] * m0 + V[0, 1] * m1 + V[0, 2] * m2 + V[0, 3]
+    ty = V[1, 0] * m0 + V[1, 1] * m1 + V[1, 2] * m2 + V[1, 3]
+    tz = V[2, 0] * m0 + V[2, 1] * m1 + V[2, 2] * m2 + V[2, 3]
+    ok0 = tz > near
+    z = tz if ok0 else 1.0
+    u, v = tx / z, ty / z
+    uc, vc = min(max(u, -lxn), lxp), min(max(v, -lyn), lyp)
+    Rq, qh, qn = _rotmat(quats[n, 0], quats[n, 1], quats[n, 2], quats[n, 3])
+    for i in range(3):
+        ju[i] = fx / z * V[0, i] - fx * uc / z * V[2, i]
+        jv[i] = fy / z * V[1, i] - fy * vc / z * V[2, i]
+    a = b = c = 0.0
+    for k in range(3):  # column k of J W R diag(s)
+        pu[k] = ju[0] * Rq[k] + ju[1] * Rq[3 + k] + ju[2] * Rq[6 + k]
+        pv[k] = jv[0] * Rq[k] + jv[1] * Rq[3 + k] + jv[2] * Rq[6 + k]
+        mu, mv = pu[k] * scales[n, k], pv[k] * scales[n, k]
+        a += mu * mu
+        b += mu * mv
+        c += mv * mv
+    a += low_pass
+    c += low_pass
+    det = a * c - b * b
+    ok = ok0 and det > 0.0 and np.isfinite(det)
+    if not ok:
+        det = 1.0
+    det_raw = (a - low_pass) * (c - low_pass) - b * b
+    return tx, ty, tz, ok0, z, u, v, uc, vc, Rq, qh, qn, a, b, c, det, ok, det_raw
+
+
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _forward(means, quats, scales, V, cam, near, low_pass, out, valid):  # pragma: no cover - compiled
     """``out`` ``[N, 10]``: means2d (2), conic (3), depth, compensation, cov2d (3);
     ``valid`` ``[N]``. ``V`` the [4, 4] world-to-camera, ``cam`` (fx, fy, cx, cy, the four
     clamp limits of x/z and y/z)."""
-    fx, fy, cx, cy, lxn, lxp, lyn, lyp = cam[0], cam[1], cam[2], cam[3], cam[4], cam[5], cam[6], cam[7]
+    fx, fy, cx, cy = cam[0], cam[1], cam[2], cam[3]
+    ju, jv, pu, pv = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
     for n in range(means.shape[0]):
-        m0, m1, m2 = means[n, 0], means[n, 1], means[n, 2]
-        tx = V[0, 0] * m0 + V[0, 1] * m1 + V[0, 2] * m2 + V[0, 3]
-        ty = V[1, 0] * m0 + V[1, 1] * m1 + V[1, 2] * m2 + V[1, 3]
-        tz = V[2, 0] * m0 + V[2, 1] * m1 + V[2, 2] * m2 + V[2, 3]
-        ok = tz > near
-        z = tz if ok else 1.0
-        u, v = tx / z, ty / z
-        uc, vc = min(max(u, -lxn), lxp), min(max(v, -lyn), lyp)
-        Rq, _, _ = _rotmat(quats[n, 0], quats[n, 1], quats[n, 2], quats[n, 3])
-        a = b = c = 0.0
-        for k in range(3):  # column k of J W R diag(s)
-            ju = 0.0
-            jv = 0.0
-            for i in range(3):
-                wi = Rq[3 * i + k]
-                ju += (fx / z * V[0, i] - fx * uc / z * V[2, i]) * wi
-                jv += (fy / z * V[1, i] - fy * vc / z * V[2, i]) * wi
-            mu, mv = ju * scales[n, k], jv * scales[n, k]
-            a += mu * mu
-            b += mu * mv
-            c += mv * mv
-        a += low_pass
-        c += low_pass
-        det = a * c - b * b
-        ok = ok and det > 0.0 and np.isfinite(det)
-        if not ok:
-            det = 1.0
-        det_raw = (a - low_pass) * (c - low_pass) - b * b
+        _, _, tz, _, _, u, v, _, _, _, _, _, a, b, c, det, ok, det_raw = _project_one(
+            n, means, quats, scales, V, cam, near, low_pass, ju, jv, pu, pv)
         out[n, 0] = fx * u + cx
         out[n, 1] = fy * v + cy
         out[n, 2] = c / det
@@ -86,42 +101,14 @@ def _backward(means, quats, scales, V, cam, near, low_pass, g_out, g_means, g_qu
               g_scales):  # pragma: no cover - compiled
     """dL/d(means, quats, scales) from ``g_out`` ``[N, 7]`` (dL/d means2d, conic, depth,
     compensation), recomputing the forward's intermediates per Gaussian."""
-    fx, fy, cx, cy, lxn, lxp, lyn, lyp = cam[0], cam[1], cam[2], cam[3], cam[4], cam[5], cam[6], cam[7]
-    ju = np.empty(3)
-    jv = np.empty(3)
-    pu = np.empty(3)
-    pv = np.empty(3)
+    fx, fy, lxn, lxp, lyn, lyp = cam[0], cam[1], cam[4], cam[5], cam[6], cam[7]
+    ju, jv, pu, pv = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
     gju = np.empty(3)
     gjv = np.empty(3)
     gR = np.empty(9)
     for n in range(means.shape[0]):
-        m0, m1, m2 = means[n, 0], means[n, 1], means[n, 2]
-        tx = V[0, 0] * m0 + V[0, 1] * m1 + V[0, 2] * m2 + V[0, 3]
-        ty = V[1, 0] * m0 + V[1, 1] * m1 + V[1, 2] * m2 + V[1, 3]
-        tz = V[2, 0] * m0 + V[2, 1] * m1 + V[2, 2] * m2 + V[2, 3]
-        ok0 = tz > near
-        z = tz if ok0 else 1.0
-        u, v = tx / z, ty / z
-        uc, vc = min(max(u, -lxn), lxp), min(max(v, -lyn), lyp)
-        Rq, qh, qn = _rotmat(quats[n, 0], quats[n, 1], quats[n, 2], quats[n, 3])
-        for i in range(3):
-            ju[i] = fx / z * V[0, i] - fx * uc / z * V[2, i]
-            jv[i] = fy / z * V[1, i] - fy * vc / z * V[2, i]
-        a = b = c = 0.0
-        for k in range(3):
-            pu[k] = ju[0] * Rq[k] + ju[1] * Rq[3 + k] + ju[2] * Rq[6 + k]
-            pv[k] = jv[0] * Rq[k] + jv[1] * Rq[3 + k] + jv[2] * Rq[6 + k]
-            mu, mv = pu[k] * scales[n, k], pv[k] * scales[n, k]
-            a += mu * mu
-            b += mu * mv
-            c += mv * mv
-        a += low_pass
-        c += low_pass
-        det = a * c - b * b
-        ok = ok0 and det > 0.0 and np.isfinite(det)
-        if not ok:
-            det = 1.0
-        det_raw = (a - low_pass) * (c - low_pass) - b * b
+        tx, ty, _, ok0, z, u, v, uc, vc, Rq, qh, qn, a, b, c, det, ok, det_raw = _project_one(
+            n, means, quats, scales, V, cam, near, low_pass, ju, jv, pu, pv)
         # conic = (c, -b, a) / det
         gc0, gc1, gc2 = g_out[n, 2], g_out[n, 3], g_out[n, 4]
         ga = gc2 / det
