@@ -179,14 +179,11 @@ def side_by_side_run(a) -> int:
         ids += [("scans", name) for name in SCANS]
     wanted = {o for o in a.objects.split(",") if o}
     ids = [(s, o) for s, o in ids if not wanted or o in wanted]
+    from _checkout import HERE, checkout_env
+
     root = os.path.abspath(a.baseline)
-
-    def checkout_env(checkout: str) -> dict:  # that checkout's packages first on the path
-        return dict(os.environ, PYTHONPATH=os.pathsep.join(os.path.join(checkout, d) for d in
-                                                           ("", "methods", "datasets", "metrics", "leaderboard")))
-
     base_env = checkout_env(root)
-    here_env = checkout_env(str(Path(__file__).resolve().parents[1]))  # this file's checkout, wherever it is
+    here_env = checkout_env(HERE)  # this file's checkout, wherever it is
     pairs = []
     for which, oid in ids:
         row = {}

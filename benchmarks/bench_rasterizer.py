@@ -26,7 +26,6 @@ import statistics
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 
 def _scene(n: int, res: int):
@@ -106,6 +105,7 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(child(be, int(n), int(res), a.repeats, a.threads, a.mode)))
         return 0
     import torch
+    from _checkout import HERE, checkout_env
 
     backends = a.backends.split(",")
     if "gsplat" in backends and not torch.cuda.is_available():
@@ -120,9 +120,7 @@ def main(argv: list[str] | None = None) -> int:
                                  f"{a.reference_limit:.3g}"})
                     continue
                 # the packages of the checkout timed first on the path: the baseline's, or this file's
-                root = os.path.abspath(a.baseline) if be == "baseline" else str(Path(__file__).resolve().parents[1])
-                env = dict(os.environ, PYTHONPATH=os.pathsep.join(os.path.join(root, d) for d in
-                                                                  ("", "methods", "datasets", "metrics", "leaderboard")))
+                env = checkout_env(a.baseline if be == "baseline" else HERE)
                 cmd = [sys.executable, __file__, "--child", f"{'cpu' if be == 'baseline' else be}:{n}:{res}",
                        "--repeats", str(a.repeats if be != "reference" else max(3, a.repeats // 2)),
                        "--threads", str(a.threads), "--mode", a.mode]

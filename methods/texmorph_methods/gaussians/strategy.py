@@ -16,7 +16,7 @@ In a training step (what :func:`~.fitting.fit` does)::
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import TYPE_CHECKING, Any
 
 import torch
@@ -74,8 +74,7 @@ class DensityStrategy:
 
     @classmethod
     def from_config(cls, cfg: DensifyConfig) -> DensityStrategy:
-        return cls(cfg.grad_threshold, cfg.percent_dense, cfg.max_gaussians, cfg.prune_opacity, cfg.prune_scale,
-                   cfg.densify_from, cfg.densify_until, cfg.densify_every, cfg.opacity_reset_every)
+        return cls(**{f.name: getattr(cfg, f.name) for f in fields(cfg)})  # the fields of the same names
 
     def reset_state(self, n: int, device: torch.device | str = "cpu") -> None:
         """Zero the statistics for ``n`` Gaussians (at the start, and after each densification)."""

@@ -18,7 +18,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["TILE", "BOX_SLACK", "footprint_boxes", "bin_tiles", "composite_tiles", "composite_grad_tiles", "reduce_entries"]
+__all__ = ["TILE", "BOX_SLACK", "footprint_boxes", "bin_tiles", "composite_tiles", "composite_grad_tiles",
+           "reduce_entries"]
 
 TILE = 16  # pixels per tile side
 
