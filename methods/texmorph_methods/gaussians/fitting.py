@@ -38,8 +38,8 @@ from .render import render
 from .strategy import DensifyConfig, DensityStrategy
 
 __all__ = ["FitConfig", "InitConfig", "OptimConfig", "DensifyConfig", "PRESETS", "preset", "fit", "fit_cached",
-           "fit_and_evaluate", "evaluate", "FitReport", "EvalResult", "capture_hash", "config_hash", "prepare_views", "hull_points", "visual_hull",
-           "photo_carve", "stereo_carve", "split_views", "STEREO_MAX_SIDE",
+           "fit_and_evaluate", "evaluate", "FitReport", "EvalResult", "capture_hash", "config_hash", "prepare_views",
+           "hull_points", "visual_hull", "photo_carve", "stereo_carve", "split_views", "STEREO_MAX_SIDE",
            "FIT_VERSION", "FIT_STAGES"]
 
 #: Bumped when a change to the fitting code changes its results (part of the cache key).
