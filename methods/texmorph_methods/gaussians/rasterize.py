@@ -1,5 +1,9 @@
 """EWA projection and the fast differentiable CPU rasterizer (a torch autograd Function over numba kernels).
 
+``project`` is the projection in PyTorch: the twin of :func:`.fused.project_fused`, the
+compiled projection that :func:`.render.render` uses on the CPU back end (the reference
+back end uses ``project``).
+
 Semantics (shared with :mod:`.reference`, the slow dense twin, and documented in
 docs/gaussians.md):
 
