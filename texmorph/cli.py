@@ -252,7 +252,7 @@ def _progress_bar(desc: str) -> Any:
     def cb(done: float, total: float, msg: str) -> None:
         bar.total = int(total)
         bar.n = done
-        bar.set_postfix_str(msg[:40])
+        bar.set_postfix_str(msg[:70])
         bar.refresh()
 
     return bar, cb

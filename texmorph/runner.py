@@ -381,6 +381,7 @@ def _evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Met
 
                 def tick(msg: str) -> None:
                     rendered[0] += 1
+                    bar.set_postfix_str(f"rendering {msg}", refresh=False)  # drawn by the update
                     bar.update(1)
 
                 # a fresh implementation per pair (the first is the one built to check the config): what

@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import math
+import threading
 import traceback
 from collections import defaultdict
 from dataclasses import dataclass, field
@@ -118,9 +119,10 @@ def library_threads(n: int) -> Iterator[None]:
 
 def score_pair(pred_dir: Path, split: Split, pair: Pair, specs: list[MetricSpec],
                frame_background: tuple[float, float, float] | None = None,
-               cost: PairCost | None = None) -> dict[str, float]:
+               cost: PairCost | None = None, on_view: Callable[[int, int], None] | None = None) -> dict[str, float]:
     """Per-pair values: mean (or minimum, by the spec's ``aggregation``) over the pair's cameras
-    of each view-scope metric, plus pair-scope ones.
+    of each view-scope metric, plus pair-scope ones. ``on_view(done, views)`` hears of each
+    camera scored (from the scoring threads).
 
     A metric is averaged over the cameras that provide what it needs; a metric that no
     camera of the pair can compute is absent from the pair's values.
@@ -143,9 +145,14 @@ def score_pair(pred_dir: Path, split: Split, pair: Pair, specs: list[MetricSpec]
                                         f"(returned {sorted(out)})")
                 got[s.id] = float(out[s.id])
         view.clear()  # keep memory flat: intermediates are per view
+        if on_view is not None:
+            with lock:
+                finished[0] += 1
+                on_view(finished[0], len(cams))
         return view, got
 
     cams = list(pair.cameras)
+    finished, lock = [0], threading.Lock()
     workers = score_threads()
     if workers > 1 and len(cams) > 1:
         # views are independent; NumPy and OpenCV release the GIL in their heavy calls
@@ -228,7 +235,9 @@ def score_predictions(pred_dir: str | Path, split: Split, specs: list[MetricSpec
                 res.per_pair[pid] = hit
                 continue
         try:
-            values = score_pair(pred_dir, split, pair, specs, frame_background, cost)
+            values = score_pair(pred_dir, split, pair, specs, frame_background, cost,
+                                None if progress is None else
+                                lambda k, n, i=i, pid=pid: progress(i, len(todo), f"{pid}: {k}/{n} views"))
         except Exception as e:  # one broken pair must not sink the run
             res.per_pair[pid] = {"error": f"scoring failed: {type(e).__name__}: {e}",
                                  "traceback": traceback.format_exc(limit=8)}

@@ -210,7 +210,8 @@ def _load_phone(e: dict, out: Path, progress: Progress):
     load = getattr(phone, "load_photo_capture", None)
     if load is None:
         raise TexmorphError(f"{name}: texmorph_datasets.phone has no load_photo_capture")
-    kwargs: dict[str, Any] = {"masks": Path(e["masks"]) if e.get("masks") else None, "progress": progress}
+    kwargs: dict[str, Any] = {"masks": Path(e["masks"]) if e.get("masks") else None,
+                              "progress": lambda d, n, m: progress(d, n, f"{name}: {m}")}
     if e["_kind"] == "colmap":
         photos = Path(e.get("images") or Path(e["colmap"]).parent.parent / "images")
         kwargs["colmap_model"] = Path(e["colmap"])

@@ -108,6 +108,31 @@ def test_fit_reduces_the_loss_and_is_deterministic(capture):
     assert not _same(a, c)
 
 
+def test_a_fit_reports_its_stages_and_steps(capture, tmp_path):
+    told: list[tuple[int, int, str]] = []
+    steps: list[tuple[int, float, int]] = []
+    g = fit(capture, TINY, progress=lambda done, total, msg: told.append((done, total, msg)),
+            callback=lambda step, s: steps.append((step, s["psnr"], s["n"])))
+    assert [s for s, _, _ in steps] == list(range(1, TINY.iterations + 1))  # the callback gets every step
+    assert all(np.isfinite(p) and p > 0 and n > 0 for _, p, n in steps)
+    msgs = [m for _, _, m in told]
+    # the initialisation's stages, in order, then the steps with their PSNR and count
+    first = {stage: next(i for i, m in enumerate(msgs) if m.startswith(stage))
+             for stage in ("visual hull", "stereo, 128 planes: view 1/8", "photo carving, pass 1", "step 1/40")}
+    assert list(first.values()) == sorted(first.values()), msgs[:12]
+    assert sum(m.startswith("stereo, 128 planes: view ") for m in msgs) == 8
+    last = told[-1]
+    assert last[:2] == (40, 40) and last[2].startswith("step 40/40, PSNR ") and last[2].endswith(f", {g.n} Gaussians")
+    assert [d for d, _, m in told if m.startswith("step ")] == list(range(1, 41))  # every 40/200-th step: all
+    # through the cache: a fit, then a hit that says so
+    told.clear()
+    fit_cached(capture, TINY, cache_dir=tmp_path, progress=lambda d, n, m: told.append((d, n, m)))
+    assert told[-1][2].startswith("step 40/40")
+    told.clear()
+    fit_cached(capture, TINY, cache_dir=tmp_path, progress=lambda d, n, m: told.append((d, n, m)))
+    assert [m for _, _, m in told] == [f"reading the cached fit {cache_path(capture, TINY, tmp_path).name}"]
+
+
 def test_random_init_also_fits(capture):
     cfg = dataclasses.replace(TINY, init=dataclasses.replace(TINY.init, kind="random"), iterations=30)
     losses: list[float] = []

@@ -11,13 +11,14 @@ import json
 import os
 import time
 from pathlib import Path
+from typing import Callable
 
 import torch
 
 from texmorph.types import Capture
 
 from . import fitting
-from .fitting import FIT_VERSION, FitConfig, capture_hash, config_hash
+from .fitting import FIT_VERSION, FitConfig, Progress, capture_hash, config_hash
 from .model import Gaussians
 from .ply import read_ply, write_ply
 
@@ -31,9 +32,11 @@ def default_cache_dir() -> Path:
 
 
 def fit_cached(capture: Capture, config: FitConfig, cache_dir: str | os.PathLike | None = None,
-               progress: bool = True) -> Gaussians:
+               progress: bool | Progress = True) -> Gaussians:
     """``fit`` with a cache: ``cache_dir/<capture hash>-<config hash>.ply`` (default
-    ``$TEXMORPH_HOME/gaussians``); an interrupted fit resumes from its checkpoint."""
+    ``$TEXMORPH_HOME/gaussians``); an interrupted fit resumes from its checkpoint.
+    ``progress`` is ``fit``'s (a callable also hears of a cache hit, and of a wait for
+    another process fitting the same object)."""
     return _fit_cached(capture, config, cache_dir, progress)[0]
 
 
@@ -48,7 +51,7 @@ def ply_comments_for(config: FitConfig) -> list[str]:
     return [f"rasterize_mode {config.rasterize_mode}", f"fit preset {config.name}, FIT_VERSION {FIT_VERSION}"]
 
 
-def _fit_cached(capture: Capture, config: FitConfig, cache_dir: str | os.PathLike | None, progress: bool,
+def _fit_cached(capture: Capture, config: FitConfig, cache_dir: str | os.PathLike | None, progress: bool | Progress,
                 stage_seconds: dict[str, float] | None = None) -> tuple[Gaussians, bool]:
     """The cached fit and whether it was a hit (fit_cached's work, with what fit_and_evaluate
     needs to know); ``stage_seconds`` gets ``cache_read`` on a hit, the fit's stages and
@@ -56,11 +59,14 @@ def _fit_cached(capture: Capture, config: FitConfig, cache_dir: str | os.PathLik
     times = stage_seconds if stage_seconds is not None else {}
     ply = cache_path(capture, config, cache_dir)
     root, stem = ply.parent, ply.stem
+    tell = progress if callable(progress) else (lambda done, total, msg: None)
     if ply.is_file():
+        tell(0, 0, f"reading the cached fit {ply.name}")
         return _read_entry(ply, times), True
     root.mkdir(parents=True, exist_ok=True)
-    with _cache_lock(root / f"{stem}.lock"):  # one fitter per entry; others wait, then read its PLY
+    with _cache_lock(root / f"{stem}.lock", lambda: tell(0, 0, "waiting for another process fitting this object")):  # one fitter per entry; others wait, then read its PLY
         if ply.is_file():
+            tell(0, 0, f"reading the cached fit {ply.name}")
             return _read_entry(ply, times), True
         return _fit_into_cache(capture, config, ply, progress, times), False
 
@@ -74,20 +80,25 @@ def _read_entry(ply: Path, stage_seconds: dict[str, float]) -> Gaussians:
 
 
 @contextlib.contextmanager
-def _cache_lock(path: Path):
-    """An exclusive ``flock`` on ``path`` (blocking; released by the kernel if the process dies):
-    two processes fitting the same object, e.g. two pairs of a split on two Ray workers, fit it once."""
+def _cache_lock(path: Path, waiting: Callable[[], None] = lambda: None):
+    """An exclusive ``flock`` on ``path`` (blocking, after ``waiting()`` if another process holds
+    it; released by the kernel if the process dies): two processes fitting the same object, e.g.
+    two pairs of a split on two Ray workers, fit it once."""
     import fcntl
 
     with open(path, "a") as fh:
-        fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
+        try:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            waiting()
+            fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
         try:
             yield
         finally:
             fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
 
 
-def _fit_into_cache(capture: Capture, config: FitConfig, ply: Path, progress: bool,
+def _fit_into_cache(capture: Capture, config: FitConfig, ply: Path, progress: bool | Progress,
                     stage_seconds: dict[str, float]) -> Gaussians:
     """Fit into the cache entry ``ply`` (under its lock): resumable checkpoints beside it while
     it runs, then its JSON record, the PLY last; ``stage_seconds`` gets the fit's stages and

@@ -86,7 +86,7 @@ class FitReport:
 
 def fit_and_evaluate(capture: Capture, config: FitConfig,
                      eval_views: tuple[Sequence[Camera], np.ndarray] | Capture | None = None,
-                     progress: bool = True, checkpoint_dir: str | os.PathLike | None = None,
+                     progress: bool | fitting.Progress = True, checkpoint_dir: str | os.PathLike | None = None,
                      cache_dir: str | os.PathLike | None = None) -> FitReport:
     """Fit and score on views never trained on.
 

@@ -190,13 +190,61 @@ def _lr_means(cfg: FitConfig, it: int) -> float:
     return math.exp((1 - f) * math.log(cfg.optim.lr_means) + f * math.log(cfg.optim.lr_means_final))
 
 
-def fit(capture: Capture, config: FitConfig, progress: bool = True, checkpoint_dir: str | os.PathLike | None = None,
+#: ``progress(done, total, message)``, the form of progress texmorph's methods, builders and runner
+#: pass around; ``fit`` reports its initialisation's stages and its steps through one
+Progress = Callable[[int, int, str], None]
+
+
+class _FitProgress:
+    """What a fit shows while it runs: a tqdm bar (``progress=True``), messages to a
+    :data:`Progress` callable (the stages of the initialisation, then every
+    ``iterations / 200``-th step with its PSNR and count), or nothing."""
+
+    def __init__(self, progress: bool | Progress, cfg: FitConfig):
+        self.fn = progress if callable(progress) else None
+        self.total = cfg.iterations
+        self.every = max(1, cfg.iterations // 200)
+        self.bar = None
+        self.psnr: list[float] = []
+        self.desc = f"fit[{cfg.name}]"
+
+    def stage(self, msg: str) -> None:
+        if self.fn is not None:
+            self.fn(0, self.total, msg)
+
+    def start(self, step: int, progress: bool | Progress) -> None:
+        if progress is True:
+            from tqdm.auto import tqdm
+
+            self.bar = tqdm(total=self.total, initial=step, desc=self.desc, unit="step", dynamic_ncols=True)
+
+    def step(self, step: int, stats: dict[str, float], n_views: int) -> None:
+        self.psnr = (self.psnr + [stats["psnr"]])[-n_views:]  # the mean over the last pass over the views
+        if self.bar is not None:
+            self.bar.set_postfix(loss=f"{stats['loss']:.4f}", psnr=f"{stats['psnr']:.2f}", n=stats["n"],
+                                 refresh=False)
+            self.bar.update(1)
+        if self.fn is not None and (step % self.every == 0 or step == self.total):
+            self.fn(step, self.total, f"step {step}/{self.total}, PSNR {np.mean(self.psnr):.2f} dB, "
+                                      f"{int(stats['n'])} Gaussians")
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def fit(capture: Capture, config: FitConfig, progress: bool | Progress = True,
+        checkpoint_dir: str | os.PathLike | None = None,
         callback: Callable[[int, dict[str, float]], None] | None = None,
         views: tuple[Sequence[Camera], np.ndarray] | None = None,
         stage_seconds: dict[str, float] | None = None) -> Gaussians:
     """Fit Gaussians to ``capture`` (its training views: all but the held-out ones).
 
-    ``progress``: a tqdm bar with loss, PSNR and count. ``checkpoint_dir``: resumable
+    ``progress``: ``True``, a tqdm bar with loss, PSNR and count; a callable
+    ``progress(done, total, message)`` (:data:`Progress`) hears of the initialisation's
+    stages (visual hull, each view's stereo sweep, the carving passes) and of every
+    ``iterations / 200``-th step (``"step 120/2000, PSNR 24.31 dB, 7512 Gaussians"``: the
+    training views' PSNR averaged over the last pass over them). ``checkpoint_dir``: resumable
     checkpoints are written there every ``config.checkpoint_every`` steps and a fit
     restarts from the last one (same capture and config). ``callback(step, stats)`` runs
     after every step. ``views`` replaces the capture's (cameras, images) if given.
@@ -208,6 +256,7 @@ def fit(capture: Capture, config: FitConfig, progress: bool = True, checkpoint_d
     >>> g = fit(Capture.load("capture/"), PRESETS["test"])  # doctest: +SKIP
     """
     cfg = config
+    shown = _FitProgress(progress, cfg)
     times = stage_seconds if stage_seconds is not None else {}
     times.update(dict.fromkeys(FIT_STAGES, 0.0))
     t0 = time.perf_counter()
@@ -245,7 +294,7 @@ def fit(capture: Capture, config: FitConfig, progress: bool = True, checkpoint_d
         start, order = int(state["step"]), list(state["order"])
     else:
         t0 = time.perf_counter()
-        g = _params(_initial_gaussians(cfg, cams, imgs, gen, times).to(dev))
+        g = _params(_initial_gaussians(cfg, cams, imgs, gen, times, progress=shown.stage).to(dev))
         adam = _Adam(g, {})
         strategy.reset_state(g.n, dev)
         times["init_gaussians"] = (time.perf_counter() - t0 - times["visual_hull"] - times["stereo_carve"]
@@ -256,11 +305,7 @@ def fit(capture: Capture, config: FitConfig, progress: bool = True, checkpoint_d
     lr_sh[0, 0, 0] = oc.lr_sh0
     adam.lrs = {"means": _lr_means(cfg, start), "quats": oc.lr_quats, "log_scales": oc.lr_scales,
                 "logit_opacities": oc.lr_opacity, "sh": lr_sh}
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=cfg.iterations, initial=start, desc=f"fit[{cfg.name}]", unit="step", dynamic_ncols=True)
+    shown.start(start, progress)
     fixed_bg = torch.tensor(cfg.background, dtype=torch.float32, device=dev)
     max_log_scale = math.log(cfg.max_scale)
     t_loop, t_ckpt = time.perf_counter(), 0.0
@@ -286,9 +331,7 @@ def fit(capture: Capture, config: FitConfig, progress: bool = True, checkpoint_d
         stats = {"loss": float(loss.detach()), "psnr": psnr(out.rgb, gt), "n": g.n, "pairs": out.n_pairs}
         g, dstats = strategy.step_post_optimizer(g, adam, step, gen)
         stats.update(dstats)
-        if bar is not None:
-            bar.set_postfix(loss=f"{stats['loss']:.4f}", psnr=f"{stats['psnr']:.2f}", n=g.n, refresh=False)
-            bar.update(1)
+        shown.step(step, stats, len(cams))
         if ckpt_path is not None and (step % cfg.checkpoint_every == 0 or step == cfg.iterations):
             t0 = time.perf_counter()
             _save_checkpoint(ckpt_path, {"key": key, "step": step, "gaussians": g.state_dict(),
@@ -300,8 +343,7 @@ def fit(capture: Capture, config: FitConfig, progress: bool = True, checkpoint_d
             callback(step, stats)
     times["training"] = time.perf_counter() - t_loop - t_ckpt
     times["checkpoints"] += t_ckpt
-    if bar is not None:
-        bar.close()
+    shown.close()
     return g.detach().to("cpu")
 
 

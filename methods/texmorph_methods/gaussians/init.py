@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Sequence
+from typing import TYPE_CHECKING, Callable, Sequence
 
 import numpy as np
 import torch
@@ -145,7 +145,7 @@ class _VoxelViews:
 
 
 def photo_carve(cameras: Sequence[Camera], images: np.ndarray, P: np.ndarray, occ: np.ndarray, grid: int,
-                tau: float, max_iter: int = 100) -> np.ndarray:
+                tau: float, max_iter: int = 100, progress: Callable[[str], None] | None = None) -> np.ndarray:
     """Space carving (Kutulakos and Seitz 2000) of the occupancy ``occ`` ``[grid**3]``.
 
     A visual hull cannot carve concavities: it closes a plate or a bowl with a lid at the
@@ -153,12 +153,15 @@ def photo_carve(cameras: Sequence[Camera], images: np.ndarray, P: np.ndarray, oc
     surface voxels whose colour over the views that see them (z-buffered against the
     current surface) has an RMS deviation above ``tau``, except where that would uncover
     part of a silhouette (a hole through a thin plate). It stops when a pass removes nothing.
+    ``progress(message)`` is called before each pass.
     """
     idx = np.flatnonzero(occ)
     vv = _VoxelViews(cameras, images, P[idx])
     alive = np.ones(idx.size, bool)
     full = np.zeros(grid ** 3, bool)
-    for _ in range(max_iter):
+    for k in range(max_iter):
+        if progress is not None:
+            progress(f"photo carving, pass {k + 1}, {int(alive.sum())} voxels")
         full[:] = False
         full[idx[alive]] = True
         s_ix = np.flatnonzero(_surface(full.reshape(grid, grid, grid)).reshape(-1)[idx] & alive)
@@ -184,7 +187,8 @@ STEREO_MAX_SIDE = 256
 
 
 def stereo_carve(cameras: Sequence[Camera], images: np.ndarray, P: np.ndarray, occ: np.ndarray, grid: int,
-                 planes: int = 128, patch_in_mask: bool = False) -> np.ndarray:
+                 planes: int = 128, patch_in_mask: bool = False,
+                 progress: Callable[[str], None] | None = None) -> np.ndarray:
     """``occ`` without the free space that plane-sweep stereo proves (:mod:`.stereo`).
 
     Depth maps (``planes`` planes, ZNCC over 5x5 colour patches, the best 2 of the 4
@@ -193,7 +197,8 @@ def stereo_carve(cameras: Sequence[Camera], images: np.ndarray, P: np.ndarray, o
     voxel more than 1.5 voxels in front of the kept depth in at least 2 views is removed,
     but a 2x2 cell of a mask left without voxels gets back the deepest voxel removed over
     it (a silhouette is never uncovered, as in :func:`photo_carve`). Runs on
-    the views downscaled to at most ``STEREO_MAX_SIDE`` pixels.
+    the views downscaled to at most ``STEREO_MAX_SIDE`` pixels. ``progress(message)`` is called
+    before each view's sweep.
     """
     from .fitting import prepare_views
     from .stereo import consistent_depths, free_space_carve, plane_sweep_depths
@@ -204,7 +209,9 @@ def stereo_carve(cameras: Sequence[Camera], images: np.ndarray, P: np.ndarray, o
     else:
         cams, imgs = list(cameras), images
     voxel = 2.0 / grid
-    depths = plane_sweep_depths(cams, imgs, P, occ, grid, planes=planes, patch_in_mask=patch_in_mask)
+    depths = plane_sweep_depths(cams, imgs, P, occ, grid, planes=planes, patch_in_mask=patch_in_mask,
+                                progress=None if progress is None else
+                                lambda k, n: progress(f"stereo, {planes} planes: view {k + 1}/{n}"))
     depths = consistent_depths(cams, depths, tol=0.6 * voxel, min_views=1)
     carved = free_space_carve(cams, depths, P, occ, grid, margin=1.5 * voxel, min_votes=2)
     # as photo_carve: never uncover a silhouette (wrong depths at a rim would punch through a
@@ -219,7 +226,8 @@ def stereo_carve(cameras: Sequence[Camera], images: np.ndarray, P: np.ndarray, o
 def hull_points(cameras: Sequence[Camera], images: np.ndarray, n_points: int, grid: int,
                 gen: torch.Generator, volume: float = 0.0, carve_tau: float = 0.0,
                 stereo_planes: int = 0, stereo_patch_in_mask: bool = False,
-                stage_seconds: dict[str, float] | None = None) -> tuple[np.ndarray, np.ndarray]:
+                stage_seconds: dict[str, float] | None = None,
+                progress: Callable[[str], None] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Points ``[n, 3]`` and colours ``[n, 3]`` on the surface of the visual hull.
 
     Voxel centres in the unit ball are carved by every view whose (1-pixel dilated) alpha
@@ -230,16 +238,18 @@ def hull_points(cameras: Sequence[Camera], images: np.ndarray, n_points: int, gr
     uniform jitter; a fraction ``volume`` of the points is drawn inside instead. A point's
     colour is the mean over the views that see its voxel (z-buffered against the surface).
     ``stage_seconds``, if given, gets the seconds of ``visual_hull``, ``stereo_carve`` and
-    ``photo_carve`` (0 for a stage that does not run).
+    ``photo_carve`` (0 for a stage that does not run); ``progress(message)`` hears of each stage.
     """
+    report = progress or (lambda msg: None)
     t0 = time.perf_counter()
+    report(f"visual hull, {grid}^3 voxels")
     P, occ = visual_hull(cameras, images, grid)
     t1 = time.perf_counter()
     if stereo_planes > 0:
-        occ = stereo_carve(cameras, images, P, occ, grid, stereo_planes, stereo_patch_in_mask)
+        occ = stereo_carve(cameras, images, P, occ, grid, stereo_planes, stereo_patch_in_mask, progress=report)
     t2 = time.perf_counter()
     if carve_tau > 0:
-        occ = photo_carve(cameras, images, P, occ, grid, carve_tau)
+        occ = photo_carve(cameras, images, P, occ, grid, carve_tau, progress=report)
     if stage_seconds is not None:
         stage_seconds.update(visual_hull=t1 - t0, stereo_carve=t2 - t1, photo_carve=time.perf_counter() - t2)
     vox = occ.reshape(grid, grid, grid)
@@ -265,14 +275,15 @@ def hull_points(cameras: Sequence[Camera], images: np.ndarray, n_points: int, gr
 
 
 def _initial_gaussians(cfg: FitConfig, cameras: Sequence[Camera], images: np.ndarray, gen: torch.Generator,
-                       stage_seconds: dict[str, float] | None = None) -> Gaussians:
+                       stage_seconds: dict[str, float] | None = None,
+                       progress: Callable[[str], None] | None = None) -> Gaussians:
     """The Gaussians a fit starts from: isotropic, at the hull points or at random in the unit
-    ball, scaled by the distance to their 3 nearest neighbours (``stage_seconds``: as
-    :func:`hull_points`)."""
+    ball, scaled by the distance to their 3 nearest neighbours (``stage_seconds``, ``progress``:
+    as :func:`hull_points`)."""
     ic = cfg.init
     if ic.kind == "hull":
         pts, cols = hull_points(cameras, images, ic.points, ic.hull_grid, gen, ic.hull_volume,
-                                ic.carve_tau, ic.stereo_planes, ic.stereo_patch_in_mask, stage_seconds)
+                                ic.carve_tau, ic.stereo_planes, ic.stereo_patch_in_mask, stage_seconds, progress)
     else:
         d = torch.randn(ic.points, 3, generator=gen, dtype=torch.float64)
         r = torch.rand(ic.points, 1, generator=gen, dtype=torch.float64) ** (1 / 3)

@@ -12,7 +12,7 @@ to that depth passed through the voxel, so the voxel is empty.
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 import torch
@@ -138,7 +138,8 @@ def sweep_costs_reference(cameras: Sequence[Camera], feats: torch.Tensor, alphas
 
 def plane_sweep_depths(cameras: Sequence[Camera], images: np.ndarray, P: np.ndarray, occ: np.ndarray, grid: int,
                        planes: int = 64, n_neighbours: int = 4, best: int = 2, window: int = 2,
-                       min_std: float = 0.02, min_ncc: float = 0.6, patch_in_mask: bool = True) -> list[np.ndarray]:
+                       min_std: float = 0.02, min_ncc: float = 0.6, patch_in_mask: bool = True,
+                       progress: Callable[[int, int], None] | None = None) -> list[np.ndarray]:
     """A z-depth map ``[H, W]`` per view (0 where no reliable depth) by plane sweep.
 
     The planes span the depths of the occupied voxels ``P[occ]`` in that view; a plane's
@@ -149,6 +150,7 @@ def plane_sweep_depths(cameras: Sequence[Camera], images: np.ndarray, P: np.ndar
     channels) exceeds ``min_std`` (textureless patches match anywhere) and, with
     ``patch_in_mask``, the whole patch is in the mask (a patch across the silhouette
     partly matches the background; without the test the depths reach the mask's edge).
+    ``progress(done, views)`` is called before each view's sweep.
     """
     from scipy.ndimage import binary_erosion
 
@@ -160,6 +162,8 @@ def plane_sweep_depths(cameras: Sequence[Camera], images: np.ndarray, P: np.ndar
     if len(cameras) < 2 or pocc.size == 0:  # no neighbour to match, or no hull to sweep
         return out
     for r, cam in enumerate(cameras):
+        if progress is not None:
+            progress(r, len(cameras))
         depth = out[r]
         m = np.asarray(images[r])[..., 3] > 0.5
         if not m.any():

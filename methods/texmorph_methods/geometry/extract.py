@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 import torch
@@ -148,20 +148,25 @@ def _solid(occ: np.ndarray, close_iterations: int = 1) -> np.ndarray:
 
 
 def density_mesh(g: Gaussians, cameras: Sequence[Camera] | None = None, resolution: int = 128,
-                 level: float = 0.3, blur: float = 1.0, close_iterations: int = 1) -> Mesh:
+                 level: float = 0.3, blur: float = 1.0, close_iterations: int = 1,
+                 progress: Callable[[str], None] | None = None) -> Mesh:
     """The ``"density"`` extractor (module docstring), before decimation.
 
     With ``cameras`` the inside is also taken from the rendered depth maps (what no view
     sees as free space), so that a shell of Gaussians with a gap still gives a solid, and
-    voxels outside a rendered silhouette are removed.
+    voxels outside a rendered silhouette are removed. ``progress(message)`` hears of each stage.
     """
     from scipy import ndimage
 
+    report = progress or (lambda msg: None)
+    report(f"density grid of {g.n} Gaussians, {resolution} voxels a side")
     grid = density_grid(g, resolution)
     occ = grid.values > level
     if cameras:
+        report(f"free space from {len(cameras)} depth renders")
         free, sil_free = free_space(g, cameras, grid)
         occ = (occ | ~free) & ~sil_free
+    report("solid and marching cubes")
     occ = _solid(occ, close_iterations)
     field = ndimage.gaussian_filter(occ.astype(np.float32), blur) if blur > 0 else occ.astype(np.float32)
     return _marching_cubes(field, 0.5, grid.origin, grid.voxel)
@@ -339,19 +344,23 @@ class ExtractResult:
 
 
 def extract_mesh(g: Gaussians, method: str = "density", n_vertices: int = 2000, resolution: int = 128,
-                 cameras: Sequence[Camera] | None = None) -> ExtractResult:
+                 cameras: Sequence[Camera] | None = None,
+                 progress: Callable[[str], None] | None = None) -> ExtractResult:
     """A closed one-component mesh of the fitted Gaussians ``g``, decimated to about
     ``n_vertices`` vertices. ``cameras`` (the training views) are needed by ``"tsdf"`` and
-    ``"poisson"``."""
+    ``"poisson"``. ``progress(message)`` hears of each stage."""
     if method not in EXTRACTORS:
         raise TexmorphError(f"Unknown mesh extractor {method!r}. Available: {', '.join(EXTRACTORS)}")
+    report = progress or (lambda msg: None)
     t0 = time.perf_counter()
     if method == "density":
-        full = density_mesh(g, cameras, resolution)
+        full = density_mesh(g, cameras, resolution, progress=report)
     else:
         if not cameras:
             raise TexmorphError(f"mesh extractor {method!r} needs the training cameras")
+        report(f"{method} mesh from {len(cameras)} depth renders")
         full = tsdf_mesh(g, cameras, resolution) if method == "tsdf" else poisson_mesh(g, cameras)
     full = largest_component(full)
+    report(f"decimating {full.n_vertices} vertices to {n_vertices}")
     mesh = decimate(full, n_vertices)
     return ExtractResult(mesh, full, time.perf_counter() - t0, method)

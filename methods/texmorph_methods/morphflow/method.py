@@ -176,7 +176,7 @@ class MorphFlow:
         from ..gaussians.fitting import PRESETS, fit_cached
 
         fit_cached(capture, dataclasses.replace(PRESETS[self.config.fit_preset], background=tuple(background)),
-                   progress=False)
+                   progress=lambda d, n, m: progress(d, n, f"Gaussian fit: {m}"))
 
     def prepare(self, inputs: MethodInputs, workdir: Path, progress: Any) -> None:
         from ..gaussians.fitting import PRESETS, fit_cached
@@ -192,7 +192,8 @@ class MorphFlow:
         for name, cap in (("fit_a", inputs.source), ("fit_b", inputs.target)):
             progress(0, 1, f"{name}: Gaussian fit ({cfg.fit_preset}, cached per object)")
             t0 = time.perf_counter()
-            fits.append(fit_cached(cap, fcfg, progress=False).detach())
+            fits.append(fit_cached(cap, fcfg, progress=lambda d, n, m, name=name: progress(d, n, f"{name}: {m}"))
+                        .detach())
             self.stage_seconds[name] = time.perf_counter() - t0
         self.a, self.b = fits
         progress(0, 1, f"transport: debiased Sinkhorn between {cfg.support} + {cfg.support} support points")

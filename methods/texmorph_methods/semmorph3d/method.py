@@ -121,7 +121,7 @@ class SemMorph3D:
 
         fcfg = dataclasses.replace(PRESETS[self.config.fit_preset], background=tuple(background))
         progress(0, 2, f"Gaussian fit ({self.config.fit_preset})")
-        g = fit_cached(capture, fcfg, progress=False)
+        g = fit_cached(capture, fcfg, progress=lambda d, n, m: progress(d, n, f"Gaussian fit: {m}"))
         progress(1, 2, f"scaffold ({self.config.anchor})")
         build_scaffold(g, list(capture.cameras), self.config, default_cache_dir().parent / "semmorph3d" / "scaffolds",
                        cache_path(capture, fcfg).stem)
@@ -142,7 +142,7 @@ class SemMorph3D:
         for name, cap in (("fit_a", inputs.source), ("fit_b", inputs.target)):
             progress(0, 1, f"{name}: Gaussian fit ({cfg.fit_preset}, cached per object)")
             t0 = time.perf_counter()
-            fits.append(fit_cached(cap, fcfg, progress=False))
+            fits.append(fit_cached(cap, fcfg, progress=lambda d, n, m, name=name: progress(d, n, f"{name}: {m}")))
             fit_ids.append(cache_path(cap, fcfg).stem)
             self.stage_seconds[name] = time.perf_counter() - t0
         sc_dir = default_cache_dir().parent / "semmorph3d" / "scaffolds"
@@ -150,7 +150,8 @@ class SemMorph3D:
         t0 = time.perf_counter()
         for g, cap, fid in zip(fits, (inputs.source, inputs.target), fit_ids):
             progress(0, 1, f"scaffold: {cfg.anchor} ({cfg.mesh_extractor}, {cfg.mesh_vertices} vertices), geodesics")
-            scs.append(build_scaffold(g, list(cap.cameras), cfg, sc_dir, fid))
+            scs.append(build_scaffold(g, list(cap.cameras), cfg, sc_dir, fid,
+                                      lambda m: progress(0, 1, f"scaffold: {m}")))
         self.stage_seconds["scaffolds"] = time.perf_counter() - t0
         # what building the scaffolds cost now (0 for a scaffold read from the cache; its stats keep the build time)
         self.stage_seconds["mesh"] = sum(float(s.stats.get("mesh_seconds", 0)) for s in scs if not s.stats.get("cached"))

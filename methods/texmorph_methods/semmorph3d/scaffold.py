@@ -14,7 +14,7 @@ import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 import torch
@@ -138,9 +138,9 @@ def _knn_graph(p: np.ndarray, k: int) -> HybridGraph:
 
 
 def build_scaffold(g: Gaussians, cameras: Sequence[Camera], config: Any, cache_dir: Path | None = None,
-                   fit_id: str = "") -> Scaffold:
+                   fit_id: str = "", progress: Callable[[str], None] = lambda msg: None) -> Scaffold:
     """The scaffold of one fitted object (cached under ``cache_dir`` by ``fit_id`` and the
-    scaffold fields of ``config`` when both are given)."""
+    scaffold fields of ``config`` when both are given); ``progress(message)`` hears of each stage."""
     path = None
     if cache_dir is not None and fit_id:
         path = Path(cache_dir) / f"{scaffold_key(fit_id, config)}.npz"
@@ -151,7 +151,7 @@ def build_scaffold(g: Gaussians, cameras: Sequence[Camera], config: Any, cache_d
     stats: dict[str, Any] = {}
     t0 = time.perf_counter()
     if config.anchor == "mesh":
-        res = extract_mesh(g, config.mesh_extractor, config.mesh_vertices, config.mesh_resolution, cameras)
+        res = extract_mesh(g, config.mesh_extractor, config.mesh_vertices, config.mesh_resolution, cameras, progress)
         mesh = res.mesh
         v, f = mesh.vertices, mesh.faces
         normals = vertex_normals(v, f)
@@ -179,6 +179,7 @@ def build_scaffold(g: Gaussians, cameras: Sequence[Camera], config: Any, cache_d
         edges = graph.edges
     else:
         raise TexmorphError(f"semmorph3d: anchor must be 'mesh' or 'points', got {config.anchor!r}")
+    progress(f"geodesics between {len(v)} vertices")
     D = geodesics(graph)
     stats.update(geodesic_seconds=round(time.perf_counter() - t1, 3), graph_edges=int(len(graph.edges)),
                  knn_added=graph.n_knn_added, knn_rejected=graph.n_knn_rejected)
