@@ -30,6 +30,7 @@ from texmorph.hashing import capture_sha256
 from texmorph.imageops import resize_rgba
 from texmorph.types import Camera, Capture
 
+from .fpstate import pinned_float_state
 from .init import STEREO_MAX_SIDE, InitConfig, _initial_gaussians, hull_points, photo_carve, stereo_carve, visual_hull
 from .losses import psnr, ssim
 from .model import Gaussians, num_sh_bases
@@ -233,6 +234,7 @@ class _FitProgress:
             self.bar.close()
 
 
+@pinned_float_state(flush_denormal=False)  # the same bits whatever ran before in the process (module fpstate)
 def fit(capture: Capture, config: FitConfig, progress: bool | Progress = True,
         checkpoint_dir: str | os.PathLike | None = None,
         callback: Callable[[int, dict[str, float]], None] | None = None,

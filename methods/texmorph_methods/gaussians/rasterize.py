@@ -37,6 +37,8 @@ import torch
 
 from texmorph.errors import TexmorphError
 
+from .fpstate import flushes_denormals, set_thread_state
+
 __all__ = ["Projected", "project", "rasterize_fast", "RasterOutput", "LOW_PASS", "ALPHA_MIN", "ALPHA_MAX",
            "T_MIN", "SIGMA_EXTENT", "NEAR_PLANE", "DEFAULT_MAX_PAIRS", "pair_thresholds"]
 
@@ -155,9 +157,18 @@ def _run_sliced(kernel, tiles_by_cost: np.ndarray, *args) -> None:
         from concurrent.futures import ThreadPoolExecutor
 
         _POOLS[key] = ThreadPoolExecutor(max_workers=n, thread_name_prefix="texmorph-raster")
-    futures = [_POOLS[key].submit(kernel, np.ascontiguousarray(tiles_by_cost[c::n]), *args) for c in range(n)]
+    flush = flushes_denormals()  # the pool's threads compute in the caller's floating-point state (.fpstate)
+    futures = [_POOLS[key].submit(_in_state, flush, kernel, np.ascontiguousarray(tiles_by_cost[c::n]), *args)
+               for c in range(n)]
     for f in futures:
         f.result()
+
+
+def _in_state(flush_denormal: bool, kernel, *args) -> None:
+    """``kernel(*args)`` in a pool thread set to the caller's denormal handling: a thread keeps
+    the state of the thread that created it, which may have been another."""
+    set_thread_state(flush_denormal)
+    kernel(*args)
 
 
 class _Composite(torch.autograd.Function):

@@ -24,6 +24,7 @@ from torch import nn
 
 from texmorph.errors import TexmorphError
 
+from ..gaussians.fpstate import pinned_float_state
 from .losses import alignment, arap_path, geodesic_distortion
 from .networks import FeatureNet, FlowNet, soft_correspondence
 from .scaffold import Scaffold
@@ -108,6 +109,7 @@ def _times(k: int, gen: torch.Generator) -> list[float]:
     return [0.0] + [(i + 0.05 + 0.9 * ui) / k for i, ui in enumerate(u)] + [1.0]
 
 
+@pinned_float_state(flush_denormal=True)  # in every thread torch uses, and back as it was after (gaussians.fpstate)
 def train_pair(src: Scaffold, tgt: Scaffold, config: Any, progress: Callable[[int, int, str], None] | None = None,
                init: dict[str, Any] | None = None) -> Trajectory:
     """Optimise the networks for ``src -> tgt`` (module docstring). ``init``: networks from
