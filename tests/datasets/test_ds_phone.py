@@ -120,6 +120,40 @@ def test_poor_registration_message_names_images_and_options():
     assert "masks" in msg and "SIMPLE_RADIAL" in msg and "peak_threshold" in msg
 
 
+@needs_axe
+def test_pycolmap_log_goes_to_the_capture_log_file_not_the_terminal(tmp_path, capfd):
+    """SfM on 8 of the axe's photos, downscaled (too small to register: the loader gives up after
+    one step): glog's hundreds of lines, written from C++ to file descriptor 2, land in
+    ``out/colmap/sfm.log`` between the loader's stages, the error names that file, and the
+    terminal keeps only the user's progress."""
+    from PIL import Image
+
+    from texmorph_datasets.phone import RegistrationError, SfMOptions, load_photo_capture
+
+    names = sorted(p.name for p in (AXE / "images").iterdir())[:8]
+    (tmp_path / "images").mkdir()
+    (tmp_path / "masks").mkdir()
+    for n in names:
+        with Image.open(AXE / "images" / n) as im:
+            im.resize((432, 288), Image.LANCZOS).save(tmp_path / "images" / n, quality=90)
+        with Image.open(AXE / "masks" / f"{Path(n).stem}_mask.png") as m:
+            m.resize((432, 288), Image.NEAREST).save(tmp_path / "masks" / f"{Path(n).stem}.png")
+    out = tmp_path / "out"
+    told: list[str] = []
+    with pytest.raises(RegistrationError) as e:
+        load_photo_capture(tmp_path / "images", out, masks=tmp_path / "masks",
+                           options=SfMOptions(ladder=False, resolution=96), progress=lambda d, n, m: told.append(m))
+    log = out / "colmap" / "sfm.log"
+    assert f"pycolmap's log: {log}" in str(e.value)
+    text = log.read_text()
+    assert "feature_extraction.cc" in text and "incremental_pipeline.cc" in text  # glog's lines
+    assert ": SIFT features of 8 photos (masked)\n" in text and ": incremental mapping\n" in text  # and our stages
+    assert text.count("\n") > 100
+    terminal = capfd.readouterr()
+    assert ".cc:" not in terminal.err and ".cc:" not in terminal.out, terminal.err[:2000]
+    assert told[:3] == ["SIFT features of 8 photos (masked)", "exhaustive matching", "incremental mapping"]
+
+
 def test_registration_ladder_only_relaxes_and_skips_steps_that_change_nothing():
     from texmorph_datasets.phone import SfMOptions
     from texmorph_datasets.phone.sfm import ladder_steps
@@ -221,6 +255,8 @@ def sfm_capture(tmp_path_factory) -> tuple[Capture, float]:
     cap = load_photo_capture(AXE / "images", out, masks=AXE / "masks", progress=lambda d, n, m: stages.append((d, n, m)))
     seconds = time.perf_counter() - t
     assert stages[0][0] == 0 and stages[-1][0] == stages[-1][1]
+    assert any(m.startswith("incremental mapping: 48 registrations so far") for _, _, m in stages)
+    assert "incremental_pipeline.cc" in (out / "colmap" / "sfm.log").read_text()  # pycolmap's log, beside its model
     return cap, seconds
 
 

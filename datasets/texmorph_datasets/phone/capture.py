@@ -20,7 +20,7 @@ from .geometry import (Similarity, Undistorter, convergence_point, normalisation
                        shared_pinhole, texmorph_camera)
 from .masks import compute_masks, match_masks, read_mask
 from .options import SfMOptions
-from .sfm import Reconstruction, list_images, load_colmap_model, reconstruct
+from .sfm import SFM_LOG, Reconstruction, list_images, load_colmap_model, reconstruct
 
 __all__ = ["load_photo_capture", "object_seeds", "read_source_notes", "PHONE_FORMAT_VERSION"]
 
@@ -107,7 +107,9 @@ def load_photo_capture(photos: str | Path, out: str | Path, masks: str | Path | 
     with GrabCut; object-centred normalisation (centred, inside the unit sphere, +Z up);
     then ``out/transforms_train.json`` and ``out/transforms_test.json`` (every
     ``options.test_every``-th view) with straight-alpha RGBA PNGs. ``progress(done, total,
-    message)`` is called at each stage. ``meta`` adds to or overrides the capture metadata
+    message)`` is called at each stage (and inside the SfM: each ladder step's stages, each
+    photo the mapper registers). pycolmap's log lines go to ``out/colmap/sfm.log``, not to
+    the terminal. ``meta`` adds to or overrides the capture metadata
     (e.g. ``{"licence": ..., "attribution": ...}``; by default read from a SOURCE.txt
     beside the photos).
 
@@ -130,14 +132,12 @@ def load_photo_capture(photos: str | Path, out: str | Path, masks: str | Path | 
         check_registration(rec, options, masked=given is not None)
         report(3, _STAGES, f"COLMAP model: {len(rec.views)} of {len(rec.images)} photos posed")
     else:
+        if (out / "colmap").exists():  # a model and log of an earlier run
+            shutil.rmtree(out / "colmap")
         with tempfile.TemporaryDirectory(prefix="texmorph_sfm_") as work:
-            rec = reconstruct(photos, Path(work), options, masks=given,
-                              progress=lambda d, t, m: report(d, _STAGES, m))
-            keep_model = Path(work) / "model"
-            out.mkdir(parents=True, exist_ok=True)
-            if (out / "colmap").exists():
-                shutil.rmtree(out / "colmap")
-            shutil.copytree(keep_model, out / "colmap" / "sparse" / "0")
+            rec = reconstruct(photos, Path(work), options, masks=given, progress=lambda d, t, m: report(d, _STAGES, m),
+                              log_file=out / "colmap" / SFM_LOG)
+            shutil.copytree(Path(work) / "model", out / "colmap" / "sparse" / "0")
     log.info("%d of %d photos posed", len(rec.views), len(rec.images))
     t_sfm = time.perf_counter() - t_start
 

@@ -5,13 +5,16 @@ pycolmap is imported inside the functions: importing texmorph_datasets stays che
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import os
 import shutil
+import sys
 import time
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Iterator, Mapping, Sequence
 
 import numpy as np
 
@@ -20,12 +23,84 @@ from texmorph.errors import TexmorphError
 from .options import SfMOptions
 
 __all__ = ["Reconstruction", "RegistrationError", "View", "reconstruct", "load_colmap_model", "list_images",
-           "IMAGE_SUFFIXES", "LADDER", "ladder_steps"]
+           "IMAGE_SUFFIXES", "LADDER", "ladder_steps", "ColmapLog", "SFM_LOG"]
 
 log = logging.getLogger(__name__)
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".tif", ".tiff", ".bmp", ".webp")
 Progress = Callable[[int, int, str], None]
+
+
+#: the name of the file, in a capture's ``colmap/`` folder (``reconstruct``: in its work folder),
+#: that gets pycolmap's log lines and the loader's own log records
+SFM_LOG = "sfm.log"
+
+
+class ColmapLog:
+    """pycolmap's log lines (COLMAP logs through glog, from C++, to file descriptor 2: hundreds
+    of lines per capture) go to ``path`` instead of the terminal while a pycolmap call runs
+    (``with log.capturing(): pycolmap...``); between the calls the terminal is the user's, for
+    their progress. :meth:`note` writes a line of ours between glog's (the stage that follows).
+
+    The file descriptor, not ``sys.stderr``, is redirected: glog writes to it directly. A
+    Python callback that pycolmap calls in the middle of a call (the mapper's next-image
+    callback) reports through :meth:`to_terminal`.
+    """
+
+    def __init__(self, path: str | os.PathLike):
+        self.path = Path(path)
+        self._saved: int | None = None  # the terminal's file descriptor while fd 2 is the log
+        self._file: Any = None
+
+    def __enter__(self) -> "ColmapLog":
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = open(self.path, "w", buffering=1)  # a new log for each run
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+
+    def note(self, msg: str) -> None:
+        if self._file is not None:
+            self._file.write(f"texmorph {time.strftime('%Y-%m-%d %H:%M:%S')}: {msg}\n")
+
+    @contextlib.contextmanager
+    def capturing(self) -> Iterator[None]:
+        """File descriptor 2 points at the log for the block (nested blocks are one)."""
+        if self._saved is not None or self._file is None:
+            yield
+            return
+        self._redirect()
+        try:
+            yield
+        finally:
+            self._restore()
+
+    @contextlib.contextmanager
+    def to_terminal(self) -> Iterator[None]:
+        """The terminal back for the block, inside :meth:`capturing` (a progress report)."""
+        if self._saved is None:
+            yield
+            return
+        self._restore()
+        try:
+            yield
+        finally:
+            self._redirect()
+
+    def _redirect(self) -> None:
+        sys.stderr.flush()
+        self._file.flush()
+        self._saved = os.dup(2)
+        os.dup2(self._file.fileno(), 2)
+
+    def _restore(self) -> None:
+        sys.stderr.flush()
+        os.dup2(self._saved, 2)
+        os.close(self._saved)
+        self._saved = None
 
 
 class RegistrationError(TexmorphError):
@@ -172,9 +247,9 @@ def _advice(opts: SfMOptions, masked: bool) -> str:
 
 
 def check_registration(rec: Reconstruction, opts: SfMOptions, masked: bool,
-                       tried: Sequence[Mapping[str, Any]] = ()) -> None:
+                       tried: Sequence[Mapping[str, Any]] = (), log_file: Path | None = None) -> None:
     """Raise :class:`RegistrationError` below ``opts.min_registered_fraction`` (naming what
-    the ladder ``tried``, if anything); warn below 1."""
+    the ladder ``tried``, if anything, and pycolmap's ``log_file``); warn below 1."""
     n, total = len(rec.views), len(rec.images)
     missing = list(rec.unregistered)
     if n >= total:
@@ -186,8 +261,9 @@ def check_registration(rec: Reconstruction, opts: SfMOptions, masked: bool,
         if len(tried) > 1:
             ladder = " after the ladder of options (" + "; ".join(
                 f"{e['step']}: {e['registered']}" for e in tried) + " registered)"
+        where = f" (pycolmap's log: {log_file})" if log_file is not None else ""
         raise RegistrationError(f"{msg}{ladder}. Below the required {opts.min_registered_fraction:.0%}; "
-                                f"try: {_advice(opts, masked)}")
+                                f"try: {_advice(opts, masked)}{where}")
     warnings.warn(msg, stacklevel=3)
     log.warning(msg)
 
@@ -252,7 +328,7 @@ def _changed(a: SfMOptions, b: SfMOptions) -> dict[str, Any]:
 
 
 def _extract_and_match(pycolmap: Any, db: Path, images_dir: Path, names: Sequence[str], options: SfMOptions,
-                       masks_dir: Path | None, report: Progress) -> dict[str, float]:
+                       masks_dir: Path | None, report: Progress, clog: ColmapLog) -> dict[str, float]:
     """SIFT features of every photo into a new database ``db``, then matching and two-view
     verification; returns the seconds of each."""
     threads = int(options.num_threads)
@@ -274,8 +350,9 @@ def _extract_and_match(pycolmap: Any, db: Path, images_dir: Path, names: Sequenc
     log.info("extracting features of %d photos in %s (masked: %s)", len(names), images_dir, masks_dir is not None)
     timings: dict[str, float] = {}
     t = time.perf_counter()
-    pycolmap.extract_features(db, images_dir, image_names=list(names), camera_mode=mode, reader_options=reader,
-                              extraction_options=extraction, device=pycolmap.Device.cpu)
+    with clog.capturing():
+        pycolmap.extract_features(db, images_dir, image_names=list(names), camera_mode=mode, reader_options=reader,
+                                  extraction_options=extraction, device=pycolmap.Device.cpu)
     timings["extract_s"] = time.perf_counter() - t
 
     matching = pycolmap.FeatureMatchingOptions()
@@ -288,14 +365,15 @@ def _extract_and_match(pycolmap: Any, db: Path, images_dir: Path, names: Sequenc
     report(1, 3, f"{matcher} matching")
     log.info("%s matching", matcher)
     t = time.perf_counter()
-    if matcher == "exhaustive":
-        pycolmap.match_exhaustive(db, matching_options=matching, verification_options=verification,
-                                  device=pycolmap.Device.cpu)
-    else:
-        pairing = pycolmap.SequentialPairingOptions()
-        pairing.overlap = int(options.sequential_overlap)
-        pycolmap.match_sequential(db, matching_options=matching, pairing_options=pairing,
-                                  verification_options=verification, device=pycolmap.Device.cpu)
+    with clog.capturing():
+        if matcher == "exhaustive":
+            pycolmap.match_exhaustive(db, matching_options=matching, verification_options=verification,
+                                      device=pycolmap.Device.cpu)
+        else:
+            pairing = pycolmap.SequentialPairingOptions()
+            pairing.overlap = int(options.sequential_overlap)
+            pycolmap.match_sequential(db, matching_options=matching, pairing_options=pairing,
+                                      verification_options=verification, device=pycolmap.Device.cpu)
     timings["match_s"] = time.perf_counter() - t
     return timings
 
@@ -304,10 +382,11 @@ def _matcher(options: SfMOptions, n: int) -> str:
     return options.matcher if options.matcher != "auto" else ("exhaustive" if n <= 150 else "sequential")
 
 
-def _map(pycolmap: Any, db: Path, images_dir: Path, sparse: Path, options: SfMOptions, report: Progress
-         ) -> tuple[Any, dict[int, int], float]:
+def _map(pycolmap: Any, db: Path, images_dir: Path, sparse: Path, options: SfMOptions, report: Progress,
+         clog: ColmapLog, n_photos: int) -> tuple[Any, dict[int, int], float]:
     """Incremental mapping of ``db`` into ``sparse``; the best model (most registered photos,
-    then most points, or None), every model's size and the seconds."""
+    then most points, or None), every model's size and the seconds. Reports each photo the
+    mapper registers (of all the models it tries: a count of work done, not of the result)."""
     pipeline = pycolmap.IncrementalPipelineOptions()
     pipeline.num_threads = int(options.num_threads)
     pipeline.random_seed = int(options.seed)
@@ -320,8 +399,16 @@ def _map(pycolmap: Any, db: Path, images_dir: Path, sparse: Path, options: SfMOp
     sparse.mkdir(parents=True)
     report(2, 3, "incremental mapping")
     log.info("incremental mapping")
+    added = [0]
+
+    def next_image() -> None:  # called by the mapper, inside the pycolmap call
+        added[0] += 1
+        with clog.to_terminal():
+            report(2, 3, f"incremental mapping: {added[0]} registrations so far, {n_photos} photos")
+
     t = time.perf_counter()
-    models = pycolmap.incremental_mapping(db, images_dir, sparse, pipeline)
+    with clog.capturing():
+        models = pycolmap.incremental_mapping(db, images_dir, sparse, pipeline, next_image_callback=next_image)
     seconds = time.perf_counter() - t
     report(3, 3, "mapping done")
     sizes = {int(k): int(r.num_reg_images()) for k, r in models.items()}
@@ -332,7 +419,8 @@ def _map(pycolmap: Any, db: Path, images_dir: Path, sparse: Path, options: SfMOp
 
 
 def reconstruct(images_dir: str | Path, work_dir: str | Path, options: SfMOptions = SfMOptions(),
-                masks: Mapping[str, Path] | None = None, progress: Progress | None = None) -> Reconstruction:
+                masks: Mapping[str, Path] | None = None, progress: Progress | None = None,
+                log_file: str | Path | None = None) -> Reconstruction:
     """Feature extraction, matching and incremental mapping with pycolmap on the CPU.
 
     ``masks`` maps photo names to mask files (white = object), used to drop background
@@ -341,8 +429,11 @@ def reconstruct(images_dir: str | Path, work_dir: str | Path, options: SfMOption
     :data:`LADDER` are tried in turn (reusing the features and matches where a step changes
     only the mapper) until one registers that many; the best model is kept, and what each step tried and gave is in
     ``stats["ladder"]``. The COLMAP database and the chosen model are kept in ``work_dir``
-    (``database*.db``, ``model/``). Raises :class:`RegistrationError` when even the best
-    model registers fewer than ``options.min_registered_fraction`` of the photos.
+    (``database*.db``, ``model/``). pycolmap's log lines go to ``log_file`` (default
+    ``work_dir/sfm.log``, :class:`ColmapLog`), not to the terminal; ``progress(done, total,
+    message)`` hears of each stage of each ladder step and of each photo the mapper
+    registers. Raises :class:`RegistrationError` when even the best model registers fewer
+    than ``options.min_registered_fraction`` of the photos (its message names the log).
 
     >>> rec = reconstruct("axe/images", "/tmp/axe_sfm", masks=match_masks(...))  # doctest: +SKIP
     >>> len(rec.views)                                                          # doctest: +SKIP
@@ -365,31 +456,43 @@ def reconstruct(images_dir: str | Path, work_dir: str | Path, options: SfMOption
     tried: list[dict[str, Any]] = []
     best: tuple[tuple[int, int], int, Any, dict[str, Any]] | None = None  # (size key, step, model, stats)
     db, db_options = None, None
-    for k, (name, opts) in enumerate(steps):
-        if k and best is not None and best[0][0] >= options.ladder_until * len(names):
-            break  # enough photos registered: the ladder stops
-        pycolmap.set_random_seed(int(opts.seed))
-        t0 = time.perf_counter()
-        timings: dict[str, float] = {}
-        reuse = db is not None and all(getattr(opts, f) == getattr(db_options, f)
-                                       for f in (*_EXTRACTION_FIELDS, *_MATCHING_FIELDS))
-        if not reuse:
-            db, db_options = work_dir / ("database.db" if k == 0 else f"database-{k}.db"), opts
-            timings.update(_extract_and_match(pycolmap, db, images_dir, names, opts, masks_dir,
-                                              lambda d, n, m, name=name: report(d, n, m if k == 0 else f"{name}: {m}")))
-        model, sizes, timings["map_s"] = _map(pycolmap, db, images_dir, work_dir / f"sparse-{k}", opts,
-                                              lambda d, n, m, name=name: report(d, n, m if k == 0 else f"{name}: {m}"))
-        n_reg = int(model.num_reg_images()) if model is not None else 0
-        n_pts = int(model.num_points3D()) if model is not None else 0
-        entry = {"step": name, "changes": _changed(options, opts), "registered": n_reg, "points3D": n_pts,
-                 "reused_features": reuse, "model_sizes": sorted(sizes.values(), reverse=True),
-                 **{key: round(v, 1) for key, v in timings.items()}, "seconds": round(time.perf_counter() - t0, 1)}
-        tried.append(entry)
-        log.info("registration step %r: %d of %d photos (%.0f s)", name, n_reg, len(names), entry["seconds"])
-        if model is not None and (best is None or (n_reg, n_pts) > best[0]):
-            best = ((n_reg, n_pts), k, model, {**entry, "matcher": _matcher(opts, len(names))})
-        if n_reg < options.ladder_until * len(names) and k + 1 < len(steps):
-            report(3, 3, f"{n_reg} of {len(names)} photos registered; trying {steps[k + 1][0]}")
+    log_path = Path(log_file) if log_file is not None else work_dir / SFM_LOG
+    with ColmapLog(log_path) as clog:
+
+        def tell(d: int, n: int, m: str) -> None:  # the user, and the log between glog's lines
+            clog.note(m)
+            report(d, n, m)
+
+        for k, (name, opts) in enumerate(steps):
+            if k and best is not None and best[0][0] >= options.ladder_until * len(names):
+                break  # enough photos registered: the ladder stops
+            label = "" if k == 0 else f"ladder step {k + 1}/{len(steps)}, {name}: "
+
+            def step_report(d: int, n: int, m: str, label: str = label) -> None:
+                tell(d, n, label + m)
+
+            pycolmap.set_random_seed(int(opts.seed))
+            t0 = time.perf_counter()
+            timings: dict[str, float] = {}
+            reuse = db is not None and all(getattr(opts, f) == getattr(db_options, f)
+                                           for f in (*_EXTRACTION_FIELDS, *_MATCHING_FIELDS))
+            if not reuse:
+                db, db_options = work_dir / ("database.db" if k == 0 else f"database-{k}.db"), opts
+                timings.update(_extract_and_match(pycolmap, db, images_dir, names, opts, masks_dir, step_report, clog))
+            model, sizes, timings["map_s"] = _map(pycolmap, db, images_dir, work_dir / f"sparse-{k}", opts,
+                                                  step_report, clog, len(names))
+            n_reg = int(model.num_reg_images()) if model is not None else 0
+            n_pts = int(model.num_points3D()) if model is not None else 0
+            entry = {"step": name, "changes": _changed(options, opts), "registered": n_reg, "points3D": n_pts,
+                     "reused_features": reuse, "model_sizes": sorted(sizes.values(), reverse=True),
+                     **{key: round(v, 1) for key, v in timings.items()}, "seconds": round(time.perf_counter() - t0, 1)}
+            tried.append(entry)
+            log.info("registration step %r: %d of %d photos (%.0f s)", name, n_reg, len(names), entry["seconds"])
+            if model is not None and (best is None or (n_reg, n_pts) > best[0]):
+                best = ((n_reg, n_pts), k, model, {**entry, "matcher": _matcher(opts, len(names))})
+            if n_reg < options.ladder_until * len(names) and k + 1 < len(steps):
+                tell(3, 3, f"{n_reg} of {len(names)} photos registered; trying ladder step {k + 2}/{len(steps)}, "
+                           f"{steps[k + 1][0]}")
     chosen_stats = best[3] if best is not None else {"matcher": _matcher(options, len(names)), "model_sizes": []}
     stats: dict[str, Any] = {"source": "pycolmap", "pycolmap": pycolmap.__version__, "masked_features": masked,
                              "matcher": chosen_stats["matcher"], "model_sizes": chosen_stats["model_sizes"],
@@ -399,10 +502,10 @@ def reconstruct(images_dir: str | Path, work_dir: str | Path, options: SfMOption
     chosen_opts = steps[best[1]][1] if best is not None else options
     if best is None:
         empty = Reconstruction(tuple(names), (), np.zeros((0, 3)), np.zeros((0, 3), np.uint8), (), stats)
-        check_registration(empty, chosen_opts, masked, tried)
+        check_registration(empty, chosen_opts, masked, tried, log_path)
     chosen = work_dir / "model"
     chosen.mkdir()
     best[2].write(str(chosen))
     rec = _from_pycolmap(best[2], names, stats, chosen)
-    check_registration(rec, chosen_opts, masked, tried)
+    check_registration(rec, chosen_opts, masked, tried, log_path)
     return rec
