@@ -56,16 +56,16 @@ def test_presets_are_frozen_and_sane():
 #: config_hash of each preset, as cached fits were keyed when it was pinned: a change here
 #: orphans every cached fit, so it must come with a FIT_VERSION bump (and a new pin)
 PINNED_PRESET_HASHES = {
-    "test": "ec02ece702376c7df90cea38db8b4a1b18dbeabaf45f8f8045f8666474847086",
-    "default": "e64c42d04afb00efc479ba1c13c028311693779a6b24bde95091818205d8b6a5",
-    "quality": "8b5c15170084a0ddcfe59bb8facc6d6cf0728ca7b1c450936c9d9f8c6226d2d1",
+    "test": "00443f0da704d3f6ff5e32295e2ab999b0f8f990feafad312ccc3b02091e0ab5",
+    "default": "04ab7d00e4a85f0eab583dcfdbfb5bf2a1055bf3dfb0e6f86561f5e63c787bcf",
+    "quality": "5b270a2e0634c70966e276319afe991b413dec7f007d210a473c8ee3b0469185",
 }
 
 
 def test_preset_hashes_are_pinned():
     from texmorph_methods.gaussians.fitting import FIT_VERSION, config_hash
 
-    assert FIT_VERSION == "7"
+    assert FIT_VERSION == "8"
     assert {name: config_hash(cfg) for name, cfg in PRESETS.items()} == PINNED_PRESET_HASHES
     # checkpoint_every does not change a fit, so it is not part of the key
     assert config_hash(dataclasses.replace(PRESETS["test"], checkpoint_every=7)) == PINNED_PRESET_HASHES["test"]
@@ -131,6 +131,23 @@ def test_a_fit_reports_its_stages_and_steps(capture, tmp_path):
     told.clear()
     fit_cached(capture, TINY, cache_dir=tmp_path, progress=lambda d, n, m: told.append((d, n, m)))
     assert [m for _, _, m in told] == [f"reading the cached fit {cache_path(capture, TINY, tmp_path).name}"]
+
+
+def test_coarse_steps_train_at_half_the_resolution_first(capture, monkeypatch):
+    import texmorph_methods.gaussians.fitting as F
+
+    widths: list[int] = []
+    orig = F.render
+
+    def spy(g, cam, **kw):
+        widths.append(cam.width)
+        return orig(g, cam, **kw)
+
+    monkeypatch.setattr(F, "render", spy)
+    g = fit(capture, dataclasses.replace(TINY, iterations=12, coarse_steps=5), progress=False)
+    assert widths == [16] * 5 + [32] * 7 and g.n > 0
+    with pytest.raises(TexmorphError, match="coarse_steps must be >= 0"):
+        dataclasses.replace(TINY, coarse_steps=-1)
 
 
 def test_random_init_also_fits(capture):

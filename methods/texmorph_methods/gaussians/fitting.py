@@ -49,7 +49,9 @@ __all__ = ["FitConfig", "InitConfig", "OptimConfig", "DensifyConfig", "PRESETS",
 #: 7: the compiled projection (float64 per Gaussian, :mod:`.fused`) and float64 footprint
 #: boxes; the same method, the rounding differs again. The config is composed (its JSON
 #: nests ``init``, ``optim`` and ``densify``), so the config hashes changed too.
-FIT_VERSION = "7"
+#: 8: the plane sweep's cost volume compiled (float64, only where the hull is) and
+#: ``FitConfig.coarse_steps``; the same stereo, the rounding differs.
+FIT_VERSION = "8"
 
 #: the stages whose seconds ``fit`` reports (``stage_seconds``): loading, downscaling and hashing
 #: the training views; the initialisation's visual hull, stereo carving, photo carving and the
@@ -70,6 +72,7 @@ class FitConfig:
     name: str = "custom"  # preset name, for reports
     resolution: int = 128  # train and evaluate with the longer image side downscaled to this (0: native)
     iterations: int = 2000  # optimisation steps, one view each
+    coarse_steps: int = 0  # the first this many steps train on the views at half the resolution (coarse to fine)
     seed: int = 0  # seeds torch (initialisation, view order, backgrounds, splits)
     sh_degree: int = 1  # final SH degree (0..3)
     sh_increase_every: int = 600  # raise the active SH degree by one every this many steps
@@ -91,8 +94,9 @@ class FitConfig:
         if self.rasterize_mode not in RASTERIZE_MODES:
             raise TexmorphError(f"FitConfig.rasterize_mode must be one of {', '.join(RASTERIZE_MODES)}, got "
                                 f"{self.rasterize_mode!r}")
-        if self.iterations < 0:
-            raise TexmorphError(f"FitConfig.iterations must be >= 0, got {self.iterations}")
+        if self.iterations < 0 or self.coarse_steps < 0:
+            raise TexmorphError(f"FitConfig.iterations and coarse_steps must be >= 0, got {self.iterations} and "
+                                f"{self.coarse_steps}")
         for name, kind in (("init", InitConfig), ("optim", OptimConfig), ("densify", DensifyConfig)):
             if not isinstance(getattr(self, name), kind):
                 raise TexmorphError(f"FitConfig.{name} must be a {kind.__name__}, got {getattr(self, name)!r}")
@@ -276,6 +280,10 @@ def fit(capture: Capture, config: FitConfig, progress: bool | Progress = True,
 
     dev = torch.device("cuda" if resolve_backend(cfg.backend) == "gsplat" else "cpu")
     prem, alpha = (t.to(dev) for t in _gt_tensors(imgs))
+    if cfg.coarse_steps:  # the same views at half the resolution, for the first steps
+        half = max(1, max(max(c.width, c.height) for c in cams) // 2)
+        cams_c, imgs_c = prepare_views(cams, imgs, half)
+        prem_c, alpha_c = (t.to(dev) for t in _gt_tensors(imgs_c))
     key = hashlib.sha256((config_hash(cfg) + _views_hash(cams, imgs)).encode()).hexdigest()
     times["views"] = time.perf_counter() - t0
 
@@ -317,14 +325,15 @@ def fit(capture: Capture, config: FitConfig, progress: bool | Progress = True,
         v = order.pop()
         bg = torch.rand(3, generator=gen).to(dev) if oc.random_background else fixed_bg
         deg = min(cfg.sh_degree, it // max(1, cfg.sh_increase_every))
-        out = render(g, cams[v], background=bg, sh_degree=deg, backend=cfg.backend, rasterize_mode=cfg.rasterize_mode)
+        cam, pm, am = (cams_c[v], prem_c[v], alpha_c[v]) if it < cfg.coarse_steps else (cams[v], prem[v], alpha[v])
+        out = render(g, cam, background=bg, sh_degree=deg, backend=cfg.backend, rasterize_mode=cfg.rasterize_mode)
         strategy.step_pre_backward(out)
-        gt = prem[v] + (1 - alpha[v])[..., None] * bg
+        gt = pm + (1 - am)[..., None] * bg
         l1 = (out.rgb - gt).abs().mean()
         loss = (1 - oc.lambda_dssim) * l1 + oc.lambda_dssim * (1 - ssim(out.rgb, gt)) \
-            + oc.lambda_alpha * (out.alpha - alpha[v]).abs().mean()
+            + oc.lambda_alpha * (out.alpha - am).abs().mean()
         loss.backward()
-        strategy.step_post_backward(out, cams[v])
+        strategy.step_post_backward(out, cam)
         with torch.no_grad():
             adam.lrs["means"] = _lr_means(cfg, it)
             adam.step(g)

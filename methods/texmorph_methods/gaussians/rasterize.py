@@ -152,16 +152,36 @@ def _run_sliced(kernel, tiles_by_cost: np.ndarray, *args) -> None:
     if n == 1:
         kernel(tiles_by_cost, *args)
         return
-    key = (os.getpid(), n)  # a forked child has none of its parent's threads: it makes its own pool
+    pool = _pool(n)
+    flush = flushes_denormals()  # the pool's threads compute in the caller's floating-point state (.fpstate)
+    futures = [pool.submit(_in_state, flush, kernel, np.ascontiguousarray(tiles_by_cost[c::n]), *args)
+               for c in range(n)]
+    for f in futures:
+        f.result()
+
+
+def _run_jobs(kernel, jobs: list[tuple]) -> None:
+    """``kernel(*job)`` for each job, over ``torch.get_num_threads()`` Python threads (the pool of
+    :func:`_run_sliced`; compiled kernels release the GIL), each job writing its own output."""
+    n = max(1, min(torch.get_num_threads(), len(jobs)))
+    if n == 1:
+        for job in jobs:
+            kernel(*job)
+        return
+    flush = flushes_denormals()
+    pool = _pool(n)
+    for f in [pool.submit(_in_state, flush, kernel, *job) for job in jobs]:
+        f.result()
+
+
+def _pool(n: int):
+    """The pool of ``n`` threads of this process (made on first use; a forked child makes its own)."""
+    key = (os.getpid(), n)
     if key not in _POOLS:
         from concurrent.futures import ThreadPoolExecutor
 
         _POOLS[key] = ThreadPoolExecutor(max_workers=n, thread_name_prefix="texmorph-raster")
-    flush = flushes_denormals()  # the pool's threads compute in the caller's floating-point state (.fpstate)
-    futures = [_POOLS[key].submit(_in_state, flush, kernel, np.ascontiguousarray(tiles_by_cost[c::n]), *args)
-               for c in range(n)]
-    for f in futures:
-        f.result()
+    return _POOLS[key]
 
 
 def _in_state(flush_denormal: bool, kernel, *args) -> None:

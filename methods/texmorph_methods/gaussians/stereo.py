@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from typing import Callable, Sequence
 
+import numba
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -86,28 +87,160 @@ def _sample(cam: Camera, maps: torch.Tensor, X: torch.Tensor) -> torch.Tensor:
 
 def sweep_costs(cameras: Sequence[Camera], feats: torch.Tensor, alphas: torch.Tensor, ref: int, nbrs: Sequence[int],
                 depths: torch.Tensor, window: int = 2, rows: slice = slice(None),
-                cols: slice = slice(None)) -> torch.Tensor:
+                cols: slice = slice(None), valid: torch.Tensor | None = None) -> torch.Tensor:
     """ZNCC ``[K, D, h, w]`` of view ``ref``'s ``(2 window + 1)^2`` patches (``feats``
     ``[V, C, H, W]``: each channel's patch mean removed, the C patches as one vector) with
     each neighbour's, warped through the fronto-parallel planes at z-depths ``depths``
-    ``[D]`` of the reference camera (pixels ``rows`` x ``cols``). -1 where the plane's point
-    falls outside the neighbour's mask (alpha < 0.5 there)."""
+    ``[D]`` of the reference camera (pixels ``rows`` x ``cols``; a patch is clipped at their
+    border). -1 where the plane's point falls outside the neighbour's mask (alpha < 0.5 there);
+    -2 where ``valid`` (``[D, h, w]`` bool, default all) is False: those are not computed.
+
+    A compiled pass per neighbour and plane (:func:`_zncc_planes`, float64): bilinear samples
+    of the neighbour (zero outside it, as ``grid_sample``) where a valid pixel's patch needs
+    them, then the patch moments from summed-area tables; the neighbours run in
+    ``torch.get_num_threads()`` threads.
+    """
     cam = cameras[ref]
-    C = feats.shape[1]
-    Iref = feats[ref][:, rows, cols][None]  # [1, C, h, w]
-    mu_i = _box(Iref, window)
-    var_i = (_box(Iref * Iref, window) - mu_i ** 2).clamp_min(0).sum(1)
-    X = _backproject(cam, depths.float()[:, None, None], rows, cols)  # [D, h, w, 3]
-    out = []
-    for n in nbrs:
-        s = _sample(cameras[n], torch.cat([feats[n], alphas[n][None]]), X)  # [C + 1, D, h, w]
-        W = s[:C].transpose(0, 1)  # [D, C, h, w]
-        mu_w = _box(W, window)
-        var_w = (_box(W * W, window) - mu_w ** 2).clamp_min(0).sum(1)
-        cov = (_box(W * Iref, window) - mu_w * mu_i).sum(1)
-        ncc = cov / torch.sqrt(var_w * var_i + 1e-8)
-        out.append(torch.where(s[C] > 0.5, ncc, torch.full_like(ncc, -1.0)))
-    return torch.stack(out)
+    H, W = cam.height, cam.width
+    r0, r1, _ = rows.indices(H)
+    c0, c1, _ = cols.indices(W)
+    Iref = np.ascontiguousarray(feats[ref][:, r0:r1, c0:c1].numpy(), dtype=np.float64)
+    jj, ii = np.meshgrid(np.arange(c0, c1) + 0.5, np.arange(r0, r1) + 0.5)
+    rays = np.stack([(jj - cam.cx) / cam.fx, (ii - cam.cy) / cam.fy, np.ones_like(jj)], -1)  # [h, w, 3]
+    c2w = cam.opencv_c2w()
+    d = np.ascontiguousarray(depths.detach().double().numpy().reshape(-1))
+    out = np.empty((len(nbrs), d.size, r1 - r0, c1 - c0), np.float32)
+    ok = (np.ones(out.shape[1:], np.bool_) if valid is None
+          else np.ascontiguousarray(valid.numpy().reshape(out.shape[1:]), dtype=np.bool_))
+    from scipy.ndimage import maximum_filter1d
+
+    need = ok.view(np.uint8)  # the patches of valid pixels: ok dilated by the window, per plane
+    for axis in (1, 2):
+        need = maximum_filter1d(need, 2 * window + 1, axis=axis, mode="constant", cval=0)
+    need = need.view(np.bool_)
+    jobs = []
+    for k, n in enumerate(nbrs):
+        cn = cameras[n]
+        w2c = cn.opencv_w2c()
+        a = np.ascontiguousarray(rays @ (w2c[:3, :3] @ c2w[:3, :3]).T)  # camera-n coordinates: d * a + b
+        b = w2c[:3, :3] @ c2w[:3, 3] + w2c[:3, 3]
+        maps = np.ascontiguousarray(torch.cat([feats[n], alphas[n][None]]).numpy(), dtype=np.float64)
+        jobs.append((Iref, a, b, float(cn.fx), float(cn.fy), float(cn.cx), float(cn.cy), maps, d, int(window),
+                     ok, need, out[k]))
+    from .rasterize import _run_jobs
+
+    _run_jobs(_zncc_planes, jobs)
+    return torch.from_numpy(out)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _sat(x: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover - compiled
+    """Summed-area table ``out`` ``[h + 1, w + 1]`` of ``x`` ``[h, w]``."""
+    h, w = x.shape
+    for i in range(h + 1):
+        out[i, 0] = 0.0
+    for j in range(w + 1):
+        out[0, j] = 0.0
+    for i in range(h):
+        row = 0.0
+        for j in range(w):
+            row += x[i, j]
+            out[i + 1, j + 1] = out[i, j + 1] + row
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _zncc_planes(Iref, a, b, fx, fy, cx, cy, maps, depths, r, ok, need, out):  # pragma: no cover - compiled
+    """``out[D, h, w]``: the ZNCC of ``Iref`` ``[C, h, w]`` with ``maps[:C]`` (``[C + 1, Hn, Wn]``,
+    alpha last) sampled where pixel (i, j) at depth ``depths[k]`` lands in the neighbour,
+    ``d * a[i, j] + b`` in its camera coordinates; -1 where the sampled alpha is <= 0.5, -2
+    where ``ok[k]`` is False; samples are taken only where ``need[k]`` (``ok`` dilated by
+    the patch) says a patch uses them."""
+    C, h, w = Iref.shape
+    Hn, Wn = maps.shape[1], maps.shape[2]
+    cnt = np.empty((h, w))
+    for i in range(h):
+        for j in range(w):
+            cnt[i, j] = (min(i + r, h - 1) - max(i - r, 0) + 1) * (min(j + r, w - 1) - max(j - r, 0) + 1)
+    mu_i = np.empty((C, h, w))
+    var_i = np.zeros((h, w))
+    t1 = np.empty((h + 1, w + 1))
+    t2 = np.empty((h + 1, w + 1))
+    for c in range(C):
+        _sat(Iref[c], t1)
+        _sat(Iref[c] * Iref[c], t2)
+        for i in range(h):
+            i0, i1 = max(i - r, 0), min(i + r, h - 1) + 1
+            for j in range(w):
+                j0, j1 = max(j - r, 0), min(j + r, w - 1) + 1
+                m = (t1[i1, j1] - t1[i0, j1] - t1[i1, j0] + t1[i0, j0]) / cnt[i, j]
+                e = (t2[i1, j1] - t2[i0, j1] - t2[i1, j0] + t2[i0, j0]) / cnt[i, j]
+                mu_i[c, i, j] = m
+                var_i[i, j] += max(e - m * m, 0.0)
+    Wp = np.empty((C, h, w))
+    ap = np.empty((h, w))
+    sw = np.empty((C, h + 1, w + 1))
+    sww = np.empty((C, h + 1, w + 1))
+    swi = np.empty((C, h + 1, w + 1))
+    prod = np.empty((h, w))
+    for k in range(depths.size):
+        dk = depths[k]
+        for i in range(h):
+            for j in range(w):
+                z = dk * a[i, j, 2] + b[2]
+                for c in range(C):
+                    Wp[c, i, j] = 0.0
+                ap[i, j] = 0.0
+                if z <= 1e-6 or not need[k, i, j]:
+                    continue
+                x = fx * (dk * a[i, j, 0] + b[0]) / z + cx - 0.5  # grid_sample, align_corners=False
+                y = fy * (dk * a[i, j, 1] + b[1]) / z + cy - 0.5
+                if not (x > -1.0 and y > -1.0 and x < Wn and y < Hn):
+                    continue
+                x0, y0 = int(np.floor(x)), int(np.floor(y))
+                fx1, fy1 = x - x0, y - y0
+                for dy in range(2):
+                    yy = y0 + dy
+                    if yy < 0 or yy >= Hn:
+                        continue
+                    wy = fy1 if dy else 1.0 - fy1
+                    for dx in range(2):
+                        xx = x0 + dx
+                        if xx < 0 or xx >= Wn:
+                            continue
+                        wgt = wy * (fx1 if dx else 1.0 - fx1)
+                        for c in range(C):
+                            Wp[c, i, j] += wgt * maps[c, yy, xx]
+                        ap[i, j] += wgt * maps[C, yy, xx]
+        for c in range(C):
+            _sat(Wp[c], sw[c])
+            for i in range(h):
+                for j in range(w):
+                    prod[i, j] = Wp[c, i, j] * Wp[c, i, j]
+            _sat(prod, sww[c])
+            for i in range(h):
+                for j in range(w):
+                    prod[i, j] = Wp[c, i, j] * Iref[c, i, j]
+            _sat(prod, swi[c])
+        for i in range(h):
+            i0, i1 = max(i - r, 0), min(i + r, h - 1) + 1
+            for j in range(w):
+                if not ok[k, i, j]:
+                    out[k, i, j] = -2.0
+                    continue
+                if ap[i, j] <= 0.5:
+                    out[k, i, j] = -1.0
+                    continue
+                j0, j1 = max(j - r, 0), min(j + r, w - 1) + 1
+                n = cnt[i, j]
+                var_w = 0.0
+                cov = 0.0
+                for c in range(C):
+                    m = (sw[c, i1, j1] - sw[c, i0, j1] - sw[c, i1, j0] + sw[c, i0, j0]) / n
+                    e = (sww[c, i1, j1] - sww[c, i0, j1] - sww[c, i1, j0] + sww[c, i0, j0]) / n
+                    x = (swi[c, i1, j1] - swi[c, i0, j1] - swi[c, i1, j0] + swi[c, i0, j0]) / n
+                    var_w += max(e - m * m, 0.0)
+                    cov += x - m * mu_i[c, i, j]
+                out[k, i, j] = cov / np.sqrt(var_w * var_i[i, j] + 1e-8)
 
 
 def sweep_costs_reference(cameras: Sequence[Camera], feats: torch.Tensor, alphas: torch.Tensor, ref: int,
@@ -176,13 +309,13 @@ def plane_sweep_depths(cameras: Sequence[Camera], images: np.ndarray, P: np.ndar
         zv = pocc @ w2c[2, :3] + w2c[2, 3]
         zmin, zmax = max(float(zv.min()) - 2.0 / grid, 1e-3), float(zv.max()) + 2.0 / grid
         ds = torch.linspace(zmin, zmax, planes, dtype=torch.float32)
-        C = sweep_costs(cameras, feats, alphas, r, neighbours(cameras, r, n_neighbours), ds, window, rows, cols)
-        C = torch.topk(C, min(best, C.shape[0]), dim=0).values.mean(0)  # [D, h, w]
         X = _backproject(cam, ds[:, None, None], rows, cols)
         vi = torch.floor((X + 1) / 2 * grid).long()
         inside = ((vi >= 0) & (vi < grid)).all(-1)
         vi = vi.clamp(0, grid - 1)
-        C = torch.where(inside & occ_t[vi[..., 0], vi[..., 1], vi[..., 2]], C, torch.full_like(C, -2.0))
+        valid = inside & occ_t[vi[..., 0], vi[..., 1], vi[..., 2]]  # [D, h, w] the plane's point is in the hull
+        C = sweep_costs(cameras, feats, alphas, r, neighbours(cameras, r, n_neighbours), ds, window, rows, cols, valid)
+        C = torch.topk(C, min(best, C.shape[0]), dim=0).values.mean(0)  # [D, h, w]
         score, k = C.max(0)
         km, kp = (k - 1).clamp_min(0), (k + 1).clamp_max(planes - 1)
         cm, cp = C.gather(0, km[None])[0], C.gather(0, kp[None])[0]
