@@ -6,8 +6,10 @@
 
 ``--baseline`` fits every object with another checkout's code too (e.g. ``git worktree add
 /tmp/base HEAD~3``), in the same run, each object first with the baseline and then with
-this checkout, each fit in its own process, and prints the speed-up and the PSNR change
-per object: the way to compare fit speed on a machine whose load moves.
+this checkout, each fit in its own process, and prints the PSNR change and the speed-up
+per object: wall seconds, CPU seconds of the process (``getrusage``: all its threads; what
+to compare on a machine whose load moves) and the work (steps, the sum over steps of the
+Gaussians and of the (pixel, Gaussian) pairs drawn, counted through ``fit``'s callback).
 
 * ``mini``: the built-in ``mini`` split (built under ``--home`` if missing); each object is
   fitted on its 24 input views and scored on the pair's 8 evaluation cameras (ring, never
@@ -23,6 +25,7 @@ PSNR / SSIM: RGB over the split's white background, at the preset's resolution.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import os
@@ -141,12 +144,14 @@ def main(argv: list[str] | None = None) -> int:
                     objects.append(render_scan(name, assets, home / "bench_scans"))
     rows = []
     for oid, kind, cap, cams, imgs in objects:
-        t0 = time.perf_counter()
-        rep = fit_and_evaluate(cap, cfg, eval_views=(cams, imgs), progress=sys.stderr.isatty(), cache_dir=a.cache)
+        t0, c0 = time.perf_counter(), _cpu_seconds()
+        with _counting_work() as work:
+            rep = fit_and_evaluate(cap, cfg, eval_views=(cams, imgs), progress=sys.stderr.isatty(), cache_dir=a.cache)
         row = {"object": oid, "kind": kind, "preset": cfg.name, "psnr": round(rep.eval.psnr, 3),
                "ssim": round(rep.eval.ssim, 4), "seconds": round(rep.seconds, 1), "n_gaussians": rep.gaussians.n,
                "n_train": rep.n_train, "n_eval": rep.n_eval, "threads": torch.get_num_threads(),
                "load_avg": round(os.getloadavg()[0], 2), "wall": round(time.perf_counter() - t0, 1),
+               "cpu_seconds": round(_cpu_seconds() - c0, 1), **work,
                "stage_seconds": {k: round(v, 2) for k, v in rep.stage_seconds.items()}}
         rows.append(row)
         print(json.dumps(row), flush=True)
@@ -164,6 +169,42 @@ def main(argv: list[str] | None = None) -> int:
         print(f"| {r['object']} | {r['kind']} | {r['psnr']:.2f} | {r['ssim']:.4f} | {r['seconds']:.0f} | "
               f"{r['n_gaussians']} |")
     return 0
+
+
+def _cpu_seconds() -> float:
+    """CPU seconds of this process, all its threads (a load-independent measure of the work
+    done, unlike the wall clock on a shared machine; spinning OpenMP workers count too)."""
+    import resource
+
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
+@contextlib.contextmanager
+def _counting_work():
+    """The work of the fits inside the block: steps, the sum over steps of the Gaussians and
+    of the (pixel, Gaussian) pairs drawn (from ``fit``'s per-step callback, which every
+    FIT_VERSION has, so a baseline checkout is counted the same way)."""
+    from texmorph_methods.gaussians import fitting
+
+    work = {"steps": 0, "gaussian_steps": 0, "pairs": 0}
+    orig = fitting.fit
+
+    def counted(*args, callback=None, **kw):
+        def cb(step, stats):
+            work["steps"] += 1
+            work["gaussian_steps"] += int(stats["n"])
+            work["pairs"] += max(0, int(stats.get("pairs", 0)))
+            if callback is not None:
+                callback(step, stats)
+
+        return orig(*args, callback=cb, **kw)
+
+    fitting.fit = counted
+    try:
+        yield work
+    finally:
+        fitting.fit = orig
 
 
 def side_by_side_run(a) -> int:
@@ -205,11 +246,14 @@ def side_by_side_run(a) -> int:
         if len(row) == 2:
             pairs.append((oid, row["baseline"], row["current"]))
     print(f"\nbaseline: {root}; {a.preset}, {a.threads or 'default'} threads; each object's two fits back to back")
-    print("| object | baseline s | current s | speed-up | baseline PSNR | current PSNR | change dB |")
-    print("|---|---|---|---|---|---|---|")
+    print("| object | baseline PSNR | current PSNR | change dB | baseline s | current s | wall ratio | "
+          "CPU s (baseline / current) | CPU ratio | steps | Gaussian-steps ratio | pairs ratio |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for oid, b, c in pairs:
-        print(f"| {oid} | {b['seconds']:.0f} | {c['seconds']:.0f} | {b['seconds'] / c['seconds']:.2f}x | "
-              f"{b['psnr']:.2f} | {c['psnr']:.2f} | {c['psnr'] - b['psnr']:+.2f} |")
+        print(f"| {oid} | {b['psnr']:.2f} | {c['psnr']:.2f} | {c['psnr'] - b['psnr']:+.2f} | {b['seconds']:.0f} | "
+              f"{c['seconds']:.0f} | {b['seconds'] / c['seconds']:.2f}x | {b['cpu_seconds']:.0f} / "
+              f"{c['cpu_seconds']:.0f} | {b['cpu_seconds'] / c['cpu_seconds']:.2f}x | {b['steps']} / {c['steps']} | "
+              f"{b['gaussian_steps'] / max(1, c['gaussian_steps']):.2f}x | {b['pairs'] / max(1, c['pairs']):.2f}x |")
     return 0
 
 
