@@ -56,16 +56,16 @@ def test_presets_are_frozen_and_sane():
 #: config_hash of each preset, as cached fits were keyed when it was pinned: a change here
 #: orphans every cached fit, so it must come with a FIT_VERSION bump (and a new pin)
 PINNED_PRESET_HASHES = {
-    "test": "ec02ece702376c7df90cea38db8b4a1b18dbeabaf45f8f8045f8666474847086",
-    "default": "e64c42d04afb00efc479ba1c13c028311693779a6b24bde95091818205d8b6a5",
-    "quality": "8b5c15170084a0ddcfe59bb8facc6d6cf0728ca7b1c450936c9d9f8c6226d2d1",
+    "test": "00443f0da704d3f6ff5e32295e2ab999b0f8f990feafad312ccc3b02091e0ab5",
+    "default": "04ab7d00e4a85f0eab583dcfdbfb5bf2a1055bf3dfb0e6f86561f5e63c787bcf",
+    "quality": "5b270a2e0634c70966e276319afe991b413dec7f007d210a473c8ee3b0469185",
 }
 
 
 def test_preset_hashes_are_pinned():
     from texmorph_methods.gaussians.fitting import FIT_VERSION, config_hash
 
-    assert FIT_VERSION == "7"
+    assert FIT_VERSION == "8"
     assert {name: config_hash(cfg) for name, cfg in PRESETS.items()} == PINNED_PRESET_HASHES
     # checkpoint_every does not change a fit, so it is not part of the key
     assert config_hash(dataclasses.replace(PRESETS["test"], checkpoint_every=7)) == PINNED_PRESET_HASHES["test"]
@@ -106,6 +106,48 @@ def test_fit_reduces_the_loss_and_is_deterministic(capture):
     assert tuple(times) == FIT_STAGES and all(v >= 0 for v in times.values()) and times["training"] > 0
     c = fit(capture, dataclasses.replace(TINY, seed=1), progress=False)
     assert not _same(a, c)
+
+
+def test_a_fit_reports_its_stages_and_steps(capture, tmp_path):
+    told: list[tuple[int, int, str]] = []
+    steps: list[tuple[int, float, int]] = []
+    g = fit(capture, TINY, progress=lambda done, total, msg: told.append((done, total, msg)),
+            callback=lambda step, s: steps.append((step, s["psnr"], s["n"])))
+    assert [s for s, _, _ in steps] == list(range(1, TINY.iterations + 1))  # the callback gets every step
+    assert all(np.isfinite(p) and p > 0 and n > 0 for _, p, n in steps)
+    msgs = [m for _, _, m in told]
+    # the initialisation's stages, in order, then the steps with their PSNR and count
+    first = {stage: next(i for i, m in enumerate(msgs) if m.startswith(stage))
+             for stage in ("visual hull", "stereo, 128 planes: view 1/8", "photo carving, pass 1", "step 1/40")}
+    assert list(first.values()) == sorted(first.values()), msgs[:12]
+    assert sum(m.startswith("stereo, 128 planes: view ") for m in msgs) == 8
+    last = told[-1]
+    assert last[:2] == (40, 40) and last[2].startswith("step 40/40, PSNR ") and last[2].endswith(f", {g.n} Gaussians")
+    assert [d for d, _, m in told if m.startswith("step ")] == list(range(1, 41))  # every 40/200-th step: all
+    # through the cache: a fit, then a hit that says so
+    told.clear()
+    fit_cached(capture, TINY, cache_dir=tmp_path, progress=lambda d, n, m: told.append((d, n, m)))
+    assert told[-1][2].startswith("step 40/40")
+    told.clear()
+    fit_cached(capture, TINY, cache_dir=tmp_path, progress=lambda d, n, m: told.append((d, n, m)))
+    assert [m for _, _, m in told] == [f"reading the cached fit {cache_path(capture, TINY, tmp_path).name}"]
+
+
+def test_coarse_steps_train_at_half_the_resolution_first(capture, monkeypatch):
+    import texmorph_methods.gaussians.fitting as F
+
+    widths: list[int] = []
+    orig = F.render
+
+    def spy(g, cam, **kw):
+        widths.append(cam.width)
+        return orig(g, cam, **kw)
+
+    monkeypatch.setattr(F, "render", spy)
+    g = fit(capture, dataclasses.replace(TINY, iterations=12, coarse_steps=5), progress=False)
+    assert widths == [16] * 5 + [32] * 7 and g.n > 0
+    with pytest.raises(TexmorphError, match="coarse_steps must be >= 0"):
+        dataclasses.replace(TINY, coarse_steps=-1)
 
 
 def test_random_init_also_fits(capture):

@@ -30,6 +30,7 @@ from texmorph.hashing import capture_sha256
 from texmorph.imageops import resize_rgba
 from texmorph.types import Camera, Capture
 
+from .fpstate import pinned_float_state
 from .init import STEREO_MAX_SIDE, InitConfig, _initial_gaussians, hull_points, photo_carve, stereo_carve, visual_hull
 from .losses import psnr, ssim
 from .model import Gaussians, num_sh_bases
@@ -48,7 +49,9 @@ __all__ = ["FitConfig", "InitConfig", "OptimConfig", "DensifyConfig", "PRESETS",
 #: 7: the compiled projection (float64 per Gaussian, :mod:`.fused`) and float64 footprint
 #: boxes; the same method, the rounding differs again. The config is composed (its JSON
 #: nests ``init``, ``optim`` and ``densify``), so the config hashes changed too.
-FIT_VERSION = "7"
+#: 8: the plane sweep's cost volume compiled (float64, only where the hull is) and
+#: ``FitConfig.coarse_steps``; the same stereo, the rounding differs.
+FIT_VERSION = "8"
 
 #: the stages whose seconds ``fit`` reports (``stage_seconds``): loading, downscaling and hashing
 #: the training views; the initialisation's visual hull, stereo carving, photo carving and the
@@ -69,6 +72,7 @@ class FitConfig:
     name: str = "custom"  # preset name, for reports
     resolution: int = 128  # train and evaluate with the longer image side downscaled to this (0: native)
     iterations: int = 2000  # optimisation steps, one view each
+    coarse_steps: int = 0  # the first this many steps train on the views at half the resolution (coarse to fine)
     seed: int = 0  # seeds torch (initialisation, view order, backgrounds, splits)
     sh_degree: int = 1  # final SH degree (0..3)
     sh_increase_every: int = 600  # raise the active SH degree by one every this many steps
@@ -90,8 +94,9 @@ class FitConfig:
         if self.rasterize_mode not in RASTERIZE_MODES:
             raise TexmorphError(f"FitConfig.rasterize_mode must be one of {', '.join(RASTERIZE_MODES)}, got "
                                 f"{self.rasterize_mode!r}")
-        if self.iterations < 0:
-            raise TexmorphError(f"FitConfig.iterations must be >= 0, got {self.iterations}")
+        if self.iterations < 0 or self.coarse_steps < 0:
+            raise TexmorphError(f"FitConfig.iterations and coarse_steps must be >= 0, got {self.iterations} and "
+                                f"{self.coarse_steps}")
         for name, kind in (("init", InitConfig), ("optim", OptimConfig), ("densify", DensifyConfig)):
             if not isinstance(getattr(self, name), kind):
                 raise TexmorphError(f"FitConfig.{name} must be a {kind.__name__}, got {getattr(self, name)!r}")
@@ -190,13 +195,62 @@ def _lr_means(cfg: FitConfig, it: int) -> float:
     return math.exp((1 - f) * math.log(cfg.optim.lr_means) + f * math.log(cfg.optim.lr_means_final))
 
 
-def fit(capture: Capture, config: FitConfig, progress: bool = True, checkpoint_dir: str | os.PathLike | None = None,
+#: ``progress(done, total, message)``, the form of progress texmorph's methods, builders and runner
+#: pass around; ``fit`` reports its initialisation's stages and its steps through one
+Progress = Callable[[int, int, str], None]
+
+
+class _FitProgress:
+    """What a fit shows while it runs: a tqdm bar (``progress=True``), messages to a
+    :data:`Progress` callable (the stages of the initialisation, then every
+    ``iterations / 200``-th step with its PSNR and count), or nothing."""
+
+    def __init__(self, progress: bool | Progress, cfg: FitConfig):
+        self.fn = progress if callable(progress) else None
+        self.total = cfg.iterations
+        self.every = max(1, cfg.iterations // 200)
+        self.bar = None
+        self.psnr: list[float] = []
+        self.desc = f"fit[{cfg.name}]"
+
+    def stage(self, msg: str) -> None:
+        if self.fn is not None:
+            self.fn(0, self.total, msg)
+
+    def start(self, step: int, progress: bool | Progress) -> None:
+        if progress is True:
+            from tqdm.auto import tqdm
+
+            self.bar = tqdm(total=self.total, initial=step, desc=self.desc, unit="step", dynamic_ncols=True)
+
+    def step(self, step: int, stats: dict[str, float], n_views: int) -> None:
+        self.psnr = (self.psnr + [stats["psnr"]])[-n_views:]  # the mean over the last pass over the views
+        if self.bar is not None:
+            self.bar.set_postfix(loss=f"{stats['loss']:.4f}", psnr=f"{stats['psnr']:.2f}", n=stats["n"],
+                                 refresh=False)
+            self.bar.update(1)
+        if self.fn is not None and (step % self.every == 0 or step == self.total):
+            self.fn(step, self.total, f"step {step}/{self.total}, PSNR {np.mean(self.psnr):.2f} dB, "
+                                      f"{int(stats['n'])} Gaussians")
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+@pinned_float_state(flush_denormal=False)  # the same bits whatever ran before in the process (module fpstate)
+def fit(capture: Capture, config: FitConfig, progress: bool | Progress = True,
+        checkpoint_dir: str | os.PathLike | None = None,
         callback: Callable[[int, dict[str, float]], None] | None = None,
         views: tuple[Sequence[Camera], np.ndarray] | None = None,
         stage_seconds: dict[str, float] | None = None) -> Gaussians:
     """Fit Gaussians to ``capture`` (its training views: all but the held-out ones).
 
-    ``progress``: a tqdm bar with loss, PSNR and count. ``checkpoint_dir``: resumable
+    ``progress``: ``True``, a tqdm bar with loss, PSNR and count; a callable
+    ``progress(done, total, message)`` (:data:`Progress`) hears of the initialisation's
+    stages (visual hull, each view's stereo sweep, the carving passes) and of every
+    ``iterations / 200``-th step (``"step 120/2000, PSNR 24.31 dB, 7512 Gaussians"``: the
+    training views' PSNR averaged over the last pass over them). ``checkpoint_dir``: resumable
     checkpoints are written there every ``config.checkpoint_every`` steps and a fit
     restarts from the last one (same capture and config). ``callback(step, stats)`` runs
     after every step. ``views`` replaces the capture's (cameras, images) if given.
@@ -208,6 +262,7 @@ def fit(capture: Capture, config: FitConfig, progress: bool = True, checkpoint_d
     >>> g = fit(Capture.load("capture/"), PRESETS["test"])  # doctest: +SKIP
     """
     cfg = config
+    shown = _FitProgress(progress, cfg)
     times = stage_seconds if stage_seconds is not None else {}
     times.update(dict.fromkeys(FIT_STAGES, 0.0))
     t0 = time.perf_counter()
@@ -225,6 +280,10 @@ def fit(capture: Capture, config: FitConfig, progress: bool = True, checkpoint_d
 
     dev = torch.device("cuda" if resolve_backend(cfg.backend) == "gsplat" else "cpu")
     prem, alpha = (t.to(dev) for t in _gt_tensors(imgs))
+    if cfg.coarse_steps:  # the same views at half the resolution, for the first steps
+        half = max(1, max(max(c.width, c.height) for c in cams) // 2)
+        cams_c, imgs_c = prepare_views(cams, imgs, half)
+        prem_c, alpha_c = (t.to(dev) for t in _gt_tensors(imgs_c))
     key = hashlib.sha256((config_hash(cfg) + _views_hash(cams, imgs)).encode()).hexdigest()
     times["views"] = time.perf_counter() - t0
 
@@ -245,7 +304,7 @@ def fit(capture: Capture, config: FitConfig, progress: bool = True, checkpoint_d
         start, order = int(state["step"]), list(state["order"])
     else:
         t0 = time.perf_counter()
-        g = _params(_initial_gaussians(cfg, cams, imgs, gen, times).to(dev))
+        g = _params(_initial_gaussians(cfg, cams, imgs, gen, times, progress=shown.stage).to(dev))
         adam = _Adam(g, {})
         strategy.reset_state(g.n, dev)
         times["init_gaussians"] = (time.perf_counter() - t0 - times["visual_hull"] - times["stereo_carve"]
@@ -256,11 +315,7 @@ def fit(capture: Capture, config: FitConfig, progress: bool = True, checkpoint_d
     lr_sh[0, 0, 0] = oc.lr_sh0
     adam.lrs = {"means": _lr_means(cfg, start), "quats": oc.lr_quats, "log_scales": oc.lr_scales,
                 "logit_opacities": oc.lr_opacity, "sh": lr_sh}
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=cfg.iterations, initial=start, desc=f"fit[{cfg.name}]", unit="step", dynamic_ncols=True)
+    shown.start(start, progress)
     fixed_bg = torch.tensor(cfg.background, dtype=torch.float32, device=dev)
     max_log_scale = math.log(cfg.max_scale)
     t_loop, t_ckpt = time.perf_counter(), 0.0
@@ -270,14 +325,15 @@ def fit(capture: Capture, config: FitConfig, progress: bool = True, checkpoint_d
         v = order.pop()
         bg = torch.rand(3, generator=gen).to(dev) if oc.random_background else fixed_bg
         deg = min(cfg.sh_degree, it // max(1, cfg.sh_increase_every))
-        out = render(g, cams[v], background=bg, sh_degree=deg, backend=cfg.backend, rasterize_mode=cfg.rasterize_mode)
+        cam, pm, am = (cams_c[v], prem_c[v], alpha_c[v]) if it < cfg.coarse_steps else (cams[v], prem[v], alpha[v])
+        out = render(g, cam, background=bg, sh_degree=deg, backend=cfg.backend, rasterize_mode=cfg.rasterize_mode)
         strategy.step_pre_backward(out)
-        gt = prem[v] + (1 - alpha[v])[..., None] * bg
+        gt = pm + (1 - am)[..., None] * bg
         l1 = (out.rgb - gt).abs().mean()
         loss = (1 - oc.lambda_dssim) * l1 + oc.lambda_dssim * (1 - ssim(out.rgb, gt)) \
-            + oc.lambda_alpha * (out.alpha - alpha[v]).abs().mean()
+            + oc.lambda_alpha * (out.alpha - am).abs().mean()
         loss.backward()
-        strategy.step_post_backward(out, cams[v])
+        strategy.step_post_backward(out, cam)
         with torch.no_grad():
             adam.lrs["means"] = _lr_means(cfg, it)
             adam.step(g)
@@ -286,9 +342,7 @@ def fit(capture: Capture, config: FitConfig, progress: bool = True, checkpoint_d
         stats = {"loss": float(loss.detach()), "psnr": psnr(out.rgb, gt), "n": g.n, "pairs": out.n_pairs}
         g, dstats = strategy.step_post_optimizer(g, adam, step, gen)
         stats.update(dstats)
-        if bar is not None:
-            bar.set_postfix(loss=f"{stats['loss']:.4f}", psnr=f"{stats['psnr']:.2f}", n=g.n, refresh=False)
-            bar.update(1)
+        shown.step(step, stats, len(cams))
         if ckpt_path is not None and (step % cfg.checkpoint_every == 0 or step == cfg.iterations):
             t0 = time.perf_counter()
             _save_checkpoint(ckpt_path, {"key": key, "step": step, "gaussians": g.state_dict(),
@@ -300,8 +354,7 @@ def fit(capture: Capture, config: FitConfig, progress: bool = True, checkpoint_d
             callback(step, stats)
     times["training"] = time.perf_counter() - t_loop - t_ckpt
     times["checkpoints"] += t_ckpt
-    if bar is not None:
-        bar.close()
+    shown.close()
     return g.detach().to("cpu")
 
 

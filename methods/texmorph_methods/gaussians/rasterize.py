@@ -37,6 +37,8 @@ import torch
 
 from texmorph.errors import TexmorphError
 
+from .fpstate import flushes_denormals, set_thread_state
+
 __all__ = ["Projected", "project", "rasterize_fast", "RasterOutput", "LOW_PASS", "ALPHA_MIN", "ALPHA_MAX",
            "T_MIN", "SIGMA_EXTENT", "NEAR_PLANE", "DEFAULT_MAX_PAIRS", "pair_thresholds"]
 
@@ -150,14 +152,43 @@ def _run_sliced(kernel, tiles_by_cost: np.ndarray, *args) -> None:
     if n == 1:
         kernel(tiles_by_cost, *args)
         return
-    key = (os.getpid(), n)  # a forked child has none of its parent's threads: it makes its own pool
+    pool = _pool(n)
+    flush = flushes_denormals()  # the pool's threads compute in the caller's floating-point state (.fpstate)
+    futures = [pool.submit(_in_state, flush, kernel, np.ascontiguousarray(tiles_by_cost[c::n]), *args)
+               for c in range(n)]
+    for f in futures:
+        f.result()
+
+
+def _run_jobs(kernel, jobs: list[tuple]) -> None:
+    """``kernel(*job)`` for each job, over ``torch.get_num_threads()`` Python threads (the pool of
+    :func:`_run_sliced`; compiled kernels release the GIL), each job writing its own output."""
+    n = max(1, min(torch.get_num_threads(), len(jobs)))
+    if n == 1:
+        for job in jobs:
+            kernel(*job)
+        return
+    flush = flushes_denormals()
+    pool = _pool(n)
+    for f in [pool.submit(_in_state, flush, kernel, *job) for job in jobs]:
+        f.result()
+
+
+def _pool(n: int):
+    """The pool of ``n`` threads of this process (made on first use; a forked child makes its own)."""
+    key = (os.getpid(), n)
     if key not in _POOLS:
         from concurrent.futures import ThreadPoolExecutor
 
         _POOLS[key] = ThreadPoolExecutor(max_workers=n, thread_name_prefix="texmorph-raster")
-    futures = [_POOLS[key].submit(kernel, np.ascontiguousarray(tiles_by_cost[c::n]), *args) for c in range(n)]
-    for f in futures:
-        f.result()
+    return _POOLS[key]
+
+
+def _in_state(flush_denormal: bool, kernel, *args) -> None:
+    """``kernel(*args)`` in a pool thread set to the caller's denormal handling: a thread keeps
+    the state of the thread that created it, which may have been another."""
+    set_thread_state(flush_denormal)
+    kernel(*args)
 
 
 class _Composite(torch.autograd.Function):
