@@ -42,7 +42,7 @@ class MetricSpec:
 
     id: str  # e.g. "mse_ssim"; becomes a results key
     version: str  # formula version; bumped on any change of definition, stored with results
-    higher_is_better: bool  # direction; there is no default on purpose
+    higher_is_better: bool | None  # direction; no default on purpose; None only for a reference figure (below)
     description: str  # one line, shown by `texmorph ls metrics`
     compute: str  # "module:function", imported lazily
     aggregation: str = "mean"  # over cameras of a pair, then over pairs (macro); "min": the worst
@@ -56,11 +56,19 @@ class MetricSpec:
     # optional "module:function": ViewData -> {name: {"x": [...], "y": [...], "ideal": [...]?,
     # "xlabel": str, "ylabel": str}}, the per-frame curves behind the number (plots on the site)
     series: str = ""
+    # a figure of the pair, the same for every method scored on it (SSIM(GA, GB)): shown beside the
+    # scores to read them, never a score itself; it has no direction (higher_is_better=None), tables
+    # give it no arrow and no bold, and comparisons skip it
+    reference: bool = False
 
     def __post_init__(self) -> None:
         check_id("metric", self.id)
-        if not isinstance(self.higher_is_better, bool):
-            raise TexmorphError(f"metric {self.id!r}: higher_is_better must be True or False")
+        if self.reference and self.higher_is_better is not None:
+            raise TexmorphError(f"metric {self.id!r}: a reference figure (reference=True) has no direction; "
+                                f"higher_is_better must be None, got {self.higher_is_better!r}")
+        if not self.reference and not isinstance(self.higher_is_better, bool):
+            raise TexmorphError(f"metric {self.id!r}: higher_is_better must be True or False (None only with "
+                                "reference=True, for a figure of the pair that is not a score)")
         if self.scope not in SCOPES:
             raise TexmorphError(f"metric {self.id!r}: scope must be one of {SCOPES}, got {self.scope!r}")
         if self.aggregation not in AGGREGATIONS:
@@ -85,7 +93,8 @@ class MetricSpec:
         (so that a table of old results renders as they were scored, with no registry)."""
         return {"version": self.version, "higher_is_better": self.higher_is_better,
                 "aggregation": self.aggregation, "label": self.title, "latex": self.latex or self.title,
-                "fmt": self.fmt, "unit": self.unit, "description": self.description}
+                "fmt": self.fmt, "unit": self.unit, "description": self.description,
+                **({"reference": True} if self.reference else {})}
 
     def load(self) -> Callable[..., Mapping[str, float]]:
         from .registry import import_object

@@ -87,6 +87,16 @@ class MeshSequence:
         """The frame whose time is nearest to ``t`` (exact for the split's own times)."""
         return int(np.argmin(np.abs(self.times - float(t))))
 
+    def export_geometry(self, t: float, path: Path) -> None:
+        """The mesh of ``t`` (aligned, with ``align=views``) as PLY, vertices in the file's order: the
+        geometry the frames show, for the 3D metrics (a sequence of one connectivity is scored over t)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        m = self._loaded[self.frame_index(t)]
+        import trimesh
+
+        trimesh.Trimesh(np.asarray(m.vertices), np.asarray(m.faces), process=False).export(path)
+
     def render(self, camera: Camera, t: float) -> np.ndarray:
         from texmorph.raster import render_mesh
 

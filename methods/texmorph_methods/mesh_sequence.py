@@ -40,7 +40,7 @@ spec = MethodSpec(
     track="multiview",
     implementation="texmorph_methods.mesh_render:MeshSequence",
     inputs=("source_views", "target_views"),
-    outputs=("rgba",),
+    outputs=("rgba", "geometry"),
     config=MeshSequenceConfig,
     license="Apache-2.0",
 )

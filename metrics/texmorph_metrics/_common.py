@@ -21,6 +21,7 @@ import numpy as np
 from texmorph.metric import ViewData
 
 __all__ = ["colour_module", "d65_white", "srgb_to_lab", "srgb_to_lab_reference", "to_gray_u8", "frames_gray", "lab_images", "ssim_vs_endpoints",
+           "ssim_vs_endpoints_fg",
            "mask_u8", "intermediate"]
 
 _PREFIX = "texmorph_metrics."
@@ -172,6 +173,25 @@ def ssim_vs_endpoints(view: ViewData) -> dict[str, Any]:
         return out
 
     return view.memo(_PREFIX + "ssim_vs_endpoints", compute)
+
+
+def ssim_vs_endpoints_fg(view: ViewData) -> dict[str, Any]:
+    """Foreground SSIM (``_ssim.ssim_table_fg``: the SSIM map averaged over the union of the two images'
+    ``alpha > 0.5``) of every composited frame against GA and GB, and of GA against GB; the view must
+    have both endpoints.
+
+    Returns ``{"a": [K], "b": [K], "ab": float}`` as :func:`ssim_vs_endpoints` does.
+    """
+    def compute() -> dict[str, Any]:
+        from ._ssim import ssim_table_fg
+
+        xs = np.concatenate([view.frames_rgb, view.ga_rgb[None]])
+        masks = np.concatenate([view.frame_masks, (view.ga[..., 3] > 0.5)[None]])
+        refs = np.stack([view.ga_rgb, view.gb_rgb])
+        _, fg = ssim_table_fg(xs, refs, masks, np.stack([view.ga[..., 3] > 0.5, view.gb[..., 3] > 0.5]))
+        return {"a": fg[:-1, 0], "b": fg[:-1, 1], "ab": float(fg[-1, 1])}
+
+    return view.memo(_PREFIX + "ssim_vs_endpoints_fg", compute)
 
 
 def intermediate(view: ViewData) -> np.ndarray:

@@ -12,12 +12,14 @@ separable filtering over a whole batch of images at once.
 
 from __future__ import annotations
 
+from typing import Iterator
+
 import cv2
 import numpy as np
 
 from texmorph.errors import TexmorphError
 
-__all__ = ["ssim", "ssim_table", "ssim_reference", "SIGMA", "TRUNCATE", "RADIUS", "K1", "K2"]
+__all__ = ["ssim", "ssim_table", "ssim_table_fg", "ssim_reference", "ssim_fg_reference", "SIGMA", "TRUNCATE", "RADIUS", "K1", "K2"]
 
 SIGMA = 1.5
 TRUNCATE = 3.5
@@ -61,6 +63,25 @@ def _check(name: str, arr: np.ndarray) -> np.ndarray:
     return arr
 
 
+def _ssim_maps(xs: np.ndarray, refs: np.ndarray) -> Iterator[np.ndarray]:
+    """For each ref j: the SSIM maps ``[N, H - 10, W - 10, 3]`` of every x against it, cropped by the window
+    radius (means and second moments of each image filtered once, shared by every pair)."""
+    xs, refs = _check("xs", xs), _check("refs", refs)
+    if xs.shape[1:] != refs.shape[1:]:
+        raise TexmorphError(f"SSIM: image sizes differ: xs {list(xs.shape)}, refs {list(refs.shape)}")
+    mu_x, mu_r = _blur(xs), _blur(refs)
+    var_x = _blur(xs * xs) - mu_x * mu_x  # population variance: filters are normalised
+    var_r = _blur(refs * refs) - mu_r * mu_r
+    r = RADIUS
+    inner = (slice(None), slice(r, -r), slice(r, -r))
+    for j in range(refs.shape[0]):
+        ref = refs[j:j + 1]
+        mr, vr = mu_r[j:j + 1], var_r[j:j + 1]
+        cov = _blur(xs * ref) - mu_x * mr
+        s = ((2 * mu_x * mr + _C1) * (2 * cov + _C2)) / ((mu_x**2 + mr**2 + _C1) * (var_x + vr + _C2))
+        yield s[inner]
+
+
 def ssim_table(xs: np.ndarray, refs: np.ndarray) -> np.ndarray:
     """SSIM of every image in ``xs`` against every image in ``refs``.
 
@@ -78,22 +99,44 @@ def ssim_table(xs: np.ndarray, refs: np.ndarray) -> np.ndarray:
     >>> round(float(ssim_table(a, b)[0, 0]), 6) == round((2 * .2 * .8 + 1e-4) / (.04 + .64 + 1e-4), 6)
     True
     """
-    xs, refs = _check("xs", xs), _check("refs", refs)
-    if xs.shape[1:] != refs.shape[1:]:
-        raise TexmorphError(f"SSIM: image sizes differ: xs {list(xs.shape)}, refs {list(refs.shape)}")
-    mu_x, mu_r = _blur(xs), _blur(refs)
-    var_x = _blur(xs * xs) - mu_x * mu_x  # population variance: filters are normalised
-    var_r = _blur(refs * refs) - mu_r * mu_r
-    r = RADIUS
-    inner = (slice(None), slice(r, -r), slice(r, -r))
-    out = np.empty((xs.shape[0], refs.shape[0]), dtype=np.float64)
-    for j in range(refs.shape[0]):
-        ref = refs[j:j + 1]
-        mr, vr = mu_r[j:j + 1], var_r[j:j + 1]
-        cov = _blur(xs * ref) - mu_x * mr
-        s = ((2 * mu_x * mr + _C1) * (2 * cov + _C2)) / ((mu_x**2 + mr**2 + _C1) * (var_x + vr + _C2))
-        out[:, j] = s[inner].reshape(xs.shape[0], -1).mean(axis=1, dtype=np.float64)
+    out = np.empty((np.shape(xs)[0], np.shape(refs)[0]), dtype=np.float64)
+    for j, maps in enumerate(_ssim_maps(xs, refs)):
+        out[:, j] = maps.reshape(maps.shape[0], -1).mean(axis=1, dtype=np.float64)
     return out
+
+
+def ssim_table_fg(xs: np.ndarray, refs: np.ndarray, masks_x: np.ndarray, masks_r: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """SSIM and foreground SSIM of every image in ``xs`` against every image in ``refs``.
+
+    ``xs`` ``[N, H, W, 3]``, ``refs`` ``[M, H, W, 3]`` as in :func:`ssim_table`; ``masks_x`` ``[N, H, W]``
+    and ``masks_r`` ``[M, H, W]`` bool, each image's foreground (alpha > 0.5). Returns ``(full, fg)``, both
+    ``[N, M]``: ``full`` is :func:`ssim_table`; ``fg[i, j]`` is the mean of the same SSIM map (channel
+    mean, cropped by 5 pixels) over the pixels of the crop in the foreground of ``xs[i]`` or of
+    ``refs[j]`` (their union), and 1.0 where that union is empty (both images are the plain background
+    there, so they agree).
+
+    >>> import numpy as np
+    >>> a = np.full((1, 16, 16, 3), 0.2); b = np.full((1, 16, 16, 3), 0.8)
+    >>> m = np.zeros((1, 16, 16), bool); m[0, 6:9, 6:9] = True
+    >>> [round(float(v[0, 0]), 6) for v in ssim_table_fg(a, b, m, m)] == [round(float(ssim_table(a, b)[0, 0]), 6)] * 2
+    True
+    """
+    masks_x, masks_r = np.asarray(masks_x, dtype=bool), np.asarray(masks_r, dtype=bool)
+    n, m = np.shape(xs)[0], np.shape(refs)[0]
+    if masks_x.shape != tuple(np.shape(xs)[:3]) or masks_r.shape != tuple(np.shape(refs)[:3]):
+        raise TexmorphError(f"SSIM: masks must have shapes {list(np.shape(xs)[:3])} and {list(np.shape(refs)[:3])}, "
+                            f"got {list(masks_x.shape)} and {list(masks_r.shape)}")
+    r = RADIUS
+    mx = masks_x[:, r:-r, r:-r]
+    full, fg = np.empty((n, m), dtype=np.float64), np.empty((n, m), dtype=np.float64)
+    for j, maps in enumerate(_ssim_maps(xs, refs)):
+        full[:, j] = maps.reshape(n, -1).mean(axis=1, dtype=np.float64)
+        union = (mx | masks_r[j, r:-r, r:-r][None]).reshape(n, -1)
+        count = union.sum(axis=1)
+        total = np.where(union, maps.mean(axis=-1).reshape(n, -1), 0.0).sum(axis=1, dtype=np.float64)
+        fg[:, j] = np.where(count > 0, total / np.maximum(count, 1), 1.0)
+    return full, fg
 
 
 def ssim(x: np.ndarray, y: np.ndarray) -> float:
@@ -112,3 +155,19 @@ def ssim_reference(x: np.ndarray, y: np.ndarray) -> float:
     return float(structural_similarity(
         np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64), gaussian_weights=True,
         sigma=SIGMA, use_sample_covariance=False, data_range=1.0, channel_axis=-1))
+
+
+def ssim_fg_reference(x: np.ndarray, y: np.ndarray, mask: np.ndarray) -> float:
+    """The slow twin of :func:`ssim_table_fg`'s foreground SSIM: scikit-image's full SSIM map of
+    ``x``, ``y`` (``[H, W, 3]``), averaged over the channels, cropped by the window radius, then
+    averaged over the pixels where ``mask`` (``[H, W]`` bool, the union of the two foregrounds) holds;
+    1.0 when it holds nowhere in the crop."""
+    from skimage.metrics import structural_similarity
+
+    _, smap = structural_similarity(
+        np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64), gaussian_weights=True,
+        sigma=SIGMA, use_sample_covariance=False, data_range=1.0, channel_axis=-1, full=True)
+    r = RADIUS
+    inner = smap[r:-r, r:-r].mean(axis=-1)
+    keep = np.asarray(mask, dtype=bool)[r:-r, r:-r]
+    return float(inner[keep].mean()) if keep.any() else 1.0

@@ -10,7 +10,7 @@ from __future__ import annotations
 from texmorph.metric import MetricSpec
 
 __all__ = ["STRUCTURE", "COLOUR", "EDGES", "FIDELITY", "GHOSTING", "VALIDITY", "CONSISTENCY", "COST", "GEOMETRY",
-           "ALL"]
+           "DEFORMATION", "ALL"]
 
 _PKG = "texmorph_metrics"
 #: Metrics of the frames alone (computable on phone pairs, which lack ground truth at most cameras).
@@ -29,6 +29,19 @@ STRUCTURE: tuple[MetricSpec, ...] = (
                            "against t_k",
                compute=f"{_PKG}.structure:mse_ssim", label="MSE-SSIM (paper)", latex=r"MSE-SSIM$_\mathrm{p}$",
                fmt=".3f"),
+    MetricSpec(id="ssim_ab", version="1", higher_is_better=None, reference=True,
+               description="SSIM(GA, GB), how alike the two endpoints look: a figure of the pair (no direction) that "
+                           "sets the floor of mse_ssim_paper",
+               compute=f"{_PKG}.structure:mse_ssim", label="s_AB", latex=r"$s_{AB}$", fmt=".3f"),
+    MetricSpec(id="mse_ssim_paper_fg", version="1", higher_is_better=False,
+               description="mse_ssim_paper with the foreground SSIM: each SSIM map averaged over the union of the two "
+                           "images' foregrounds instead of the whole image",
+               compute=f"{_PKG}.structure:mse_ssim_fg", label="MSE-SSIM (paper, fg)",
+               latex=r"MSE-SSIM$_\mathrm{p,fg}$", fmt=".3f"),
+    MetricSpec(id="ssim_ab_fg", version="1", higher_is_better=None, reference=True,
+               description="Foreground SSIM(GA, GB) (the map averaged over the union of the two foregrounds): a figure "
+                           "of the pair, the floor of mse_ssim_paper_fg",
+               compute=f"{_PKG}.structure:mse_ssim_fg", label="s_AB fg", latex=r"$s_{AB}^\mathrm{fg}$", fmt=".3f"),
 )
 
 _DELTA_E = f"{_PKG}.colour:delta_e"
@@ -154,5 +167,28 @@ GEOMETRY: tuple[MetricSpec, ...] = (
                latex=r"Parts$_\Delta$", fmt="+.3f"),
 )
 
+_DEFORM = f"{_PKG}.deformation:deformation"
+#: The exported geometry over t (every geometry/<k>.ply, one vertex order): how the shape deforms in between.
+DEFORMATION: tuple[MetricSpec, ...] = (
+    MetricSpec(id="arap_energy", version="1", higher_is_better=False,
+               description="ARAP energy of each exported mesh against the mesh at t=0 (uniform weights, best rotation "
+                           "per vertex), over the rest edges' squared lengths; mean over t > 0",
+               compute=_DEFORM, scope="pair", needs=("geometry",), label="ARAP", latex=r"$E_\mathrm{ARAP}$",
+               fmt=".4f"),
+    MetricSpec(id="edge_stretch_p95", version="1", higher_is_better=False,
+               description="95th percentile over the edges and t > 0 of each mesh edge's stretch against t=0, "
+                           "max(l/l0, l0/l) (1: no edge changed length)",
+               compute=_DEFORM, scope="pair", needs=("geometry",), label="Stretch p95", latex=r"Stretch$_{95}$",
+               fmt=".2f"),
+    MetricSpec(id="flip_rate", version="1", higher_is_better=False,
+               description="Share of triangles whose normal at some t points against their t=0 normal turned by the "
+                           "best rotation of their neighbourhood (folds, not rigid turns)",
+               compute=_DEFORM, scope="pair", needs=("geometry",), label="Flips", latex=r"Flips", fmt=".4f"),
+    MetricSpec(id="tear_rate", version="1", higher_is_better=False,
+               description="Share of the 8-nearest-neighbour pairs of points (vertices, Gaussian centres) at t=0 whose "
+                           "distance more than doubles at some t",
+               compute=_DEFORM, scope="pair", needs=("geometry",), label="Tears", latex=r"Tears", fmt=".4f"),
+)
+
 ALL: tuple[MetricSpec, ...] = (STRUCTURE + COLOUR + EDGES + FIDELITY + GHOSTING + VALIDITY + CONSISTENCY + COST
-                                + GEOMETRY)
+                                + GEOMETRY + DEFORMATION)

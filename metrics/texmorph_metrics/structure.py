@@ -1,4 +1,10 @@
-"""MSE-SSIM: structural stability of the morph against the ideal SSIM trajectory (paper metric)."""
+"""MSE-SSIM: structural stability of the morph against the ideal SSIM trajectory (paper metric).
+
+Beside it: ``ssim_ab`` = SSIM(GA, GB), the figure of the pair that sets the floor of the paper's
+scale, and the foreground readings (``mse_ssim_paper_fg``, ``ssim_ab_fg``), whose SSIM maps are
+averaged over the objects (the union of the two images' alpha > 0.5) instead of the whole image,
+most of which is the background both endpoints share.
+"""
 
 from __future__ import annotations
 
@@ -6,9 +12,9 @@ import numpy as np
 
 from texmorph.metric import ViewData
 
-from ._common import ssim_vs_endpoints
+from ._common import ssim_vs_endpoints, ssim_vs_endpoints_fg
 
-__all__ = ["mse_ssim", "mse_ssim_from_ssims", "mse_ssim_paper_from_ssims", "ssim_series"]
+__all__ = ["mse_ssim", "mse_ssim_fg", "mse_ssim_from_ssims", "mse_ssim_paper_from_ssims", "ssim_series"]
 
 
 def mse_ssim_from_ssims(times: np.ndarray, ssim_a: np.ndarray, ssim_b: np.ndarray, s_ab: float) -> float:
@@ -48,11 +54,18 @@ def mse_ssim_paper_from_ssims(times: np.ndarray, ssim_a: np.ndarray, ssim_b: np.
 
 
 def mse_ssim(view: ViewData) -> dict[str, float]:
-    """``{"mse_ssim": ..., "mse_ssim_paper": ...}`` for one view (frames ``[K, H, W, 4]``,
-    composited over the background); one SSIM pass for both readings."""
+    """``{"mse_ssim": ..., "mse_ssim_paper": ..., "ssim_ab": SSIM(GA, GB)}`` for one view (frames
+    ``[K, H, W, 4]``, composited over the background); one SSIM pass for all three."""
     s = ssim_vs_endpoints(view)
     return {"mse_ssim": mse_ssim_from_ssims(view.times, s["a"], s["b"], s["ab"]),
-            "mse_ssim_paper": mse_ssim_paper_from_ssims(view.times, s["a"], s["b"])}
+            "mse_ssim_paper": mse_ssim_paper_from_ssims(view.times, s["a"], s["b"]), "ssim_ab": s["ab"]}
+
+
+def mse_ssim_fg(view: ViewData) -> dict[str, float]:
+    """``{"mse_ssim_paper_fg": ..., "ssim_ab_fg": ...}``: the paper's scale and SSIM(GA, GB) with the
+    foreground SSIM (each map averaged over the union of the two images' foregrounds)."""
+    s = ssim_vs_endpoints_fg(view)
+    return {"mse_ssim_paper_fg": mse_ssim_paper_from_ssims(view.times, s["a"], s["b"]), "ssim_ab_fg": s["ab"]}
 
 
 def ssim_series(view: ViewData) -> dict[str, dict]:

@@ -26,7 +26,9 @@ def test_builtins_are_registered_through_entry_points():
 def test_every_metric_is_one_complete_record():
     for spec in registry.metrics.all().values():
         rec = spec.record()
-        assert rec["version"] and isinstance(rec["higher_is_better"], bool) and rec["aggregation"] in ("mean", "min")
+        # a direction, or none for a reference figure of the pair (s_AB), which says so
+        assert rec["version"] and rec["aggregation"] in ("mean", "min")
+        assert isinstance(rec["higher_is_better"], bool) or (rec["higher_is_better"] is None and rec["reference"])
     assert {m for m, s in registry.metrics.all().items() if s.aggregation == "min"} == {"coverage_min", "endpoint_margin"}
 
 
@@ -107,6 +109,18 @@ def test_a_need_the_scope_cannot_provide_is_an_error_not_a_silent_call():
         MetricSpec(id="x", version="1", higher_is_better=False, description="d", compute="m:f", needs=("frames", "cost"))
     MetricSpec(id="x", version="1", higher_is_better=False, description="d", compute="m:f", scope="pair",
                needs=("cost",))
+
+
+def test_only_a_reference_figure_has_no_direction():
+    from texmorph.errors import TexmorphError
+    from texmorph.metric import MetricSpec
+
+    with pytest.raises(TexmorphError, match=r"higher_is_better must be True or False \(None only with reference=True"):
+        MetricSpec(id="x", version="1", higher_is_better=None, description="d", compute="m:f")
+    with pytest.raises(TexmorphError, match="a reference figure .* has no direction"):
+        MetricSpec(id="x", version="1", higher_is_better=True, description="d", compute="m:f", reference=True)
+    rec = MetricSpec(id="x", version="1", higher_is_better=None, description="d", compute="m:f", reference=True).record()
+    assert rec["higher_is_better"] is None and rec["reference"] is True
 
 
 def test_flow_morph_reproduces_the_endpoints_and_moves_the_silhouette(test_split, tmp_path):

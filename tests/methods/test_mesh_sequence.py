@@ -135,3 +135,41 @@ def test_meshes_in_a_frame_of_their_own_are_placed_from_the_input_views(test_spl
                 assert abs(np.cbrt(np.linalg.det(undo[:3, :3])) - 1) < 0.1, undo
             else:
                 assert np.mean(ious) < 0.5, (pair.id, np.round(ious, 3))  # as written, the meshes miss
+
+
+@pytest.mark.slow
+def test_a_mesh_deformed_with_one_connectivity_is_scored_over_t(test_split, texmorph_home, tmp_path):
+    """A's ground-truth mesh scaled by 1 + t/2 about the origin at each t: its geometry files keep A's faces,
+    so the deformation metrics apply, with the values a uniform scaling has by hand: ARAP (s - 1)^2 at each t,
+    mean over t = .25 .. 1 of (t/2)^2 = 0.1171875; every edge stretched by s, the 95th percentile over the
+    four steps the last one's 1.5; no flip, no pair more than doubled. The cut of the slow test above
+    (A's mesh, then B's) has no value over t."""
+    import numpy as np
+
+    try:
+        from texmorph.raster import render_mesh
+        from texmorph.types import Camera
+
+        render_mesh(trimesh.creation.icosphere(), Camera.look_at([3.0, 0, 0], width=8, height=8, fov_x_deg=40))
+    except Exception as e:  # noqa: BLE001
+        pytest.skip(f"no headless OpenGL here: {e}")
+    root = tmp_path / "meshes"
+    for pair in test_split.pairs:
+        (root / pair.id).mkdir(parents=True)
+        for k, t in enumerate(test_split.times):
+            m = trimesh.load(pair.source_truth.mesh_path, force="mesh", process=False)
+            trimesh.Trimesh(np.asarray(m.vertices) * (1 + 0.5 * t), m.faces, process=False).export(
+                root / pair.id / f"{k:03d}.ply")
+    runs = tmp_path / "runs"
+    r = texmorph_cli("eval", "--method", "mesh-sequence", "--split", "test", "--out", str(runs), "--no-progress",
+                     "--set", f"root={root}", "--metrics", "arap_energy,edge_stretch_p95,flip_rate,tear_rate,chamfer_t0",
+                     env={"TEXMORPH_HOME": str(texmorph_home)})
+    assert r.returncode == 0, r.stdout + r.stderr
+    res = json.loads((runs / "mesh-sequence" / "test" / "results.json").read_text())
+    for pid, v in res["per_pair"].items():
+        assert v["arap_energy"] == pytest.approx(0.1171875, rel=1e-5), (pid, v)
+        assert v["edge_stretch_p95"] == pytest.approx(1.5, rel=1e-5), (pid, v)
+        assert v["flip_rate"] == 0.0 and v["tear_rate"] == 0.0, (pid, v)
+        assert v["chamfer_t0"] < 1e-3, (pid, v)  # A's own mesh at t = 0
+    geo = runs / "mesh-sequence" / "test" / "predictions" / test_split.pairs[0].id / "geometry"
+    assert sorted(p.name for p in geo.iterdir()) == [f"{k:03d}.ply" for k in range(test_split.K)]

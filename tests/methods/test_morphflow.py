@@ -84,6 +84,31 @@ def test_endpoints_are_the_fits_exactly_and_the_morph_repeats():
     np.testing.assert_allclose(op[:a.n].numpy(), 0.45, rtol=1e-5)  # smoothstep(0.5) = 0.5 of 0.9
 
 
+def test_geometry_is_the_gaussians_centres_in_one_order_at_every_t(tmp_path):
+    # The point clouds of geometry/<k>.ply: A's opaque Gaussians carried by t, then B's carried back by 1 - t,
+    # the same Gaussians at every t, so the tear rate can follow them (and the mesh metrics do not apply).
+    from texmorph.metric import PairData
+    from texmorph_metrics.deformation import deformation
+    import trimesh
+
+    a = _cloud(_sphere(300, 0.5, seed=5), (0.8, 0.2, 0.2), seed=5)
+    b = _cloud(_sphere(200, 0.3, (0.3, 0.0, 0.0), seed=6), (0.2, 0.2, 0.8), seed=6, opacity=0.4)
+    m = MorphFlow(MORPHFLOW, CFG)
+    m.a, m.b, m._cache = a, b, {}
+    m.fwd, m.bwd = dual_flows(a, b, CFG)
+    times = (0.0, 0.5, 1.0)
+    paths = {k: tmp_path / f"{k:03d}.ply" for k in range(3)}
+    for k, t in enumerate(times):
+        m.export_geometry(t, paths[k])
+    pts = [np.asarray(trimesh.load(paths[k], process=False).vertices) for k in range(3)]
+    # B's Gaussians have opacity 0.4 < 0.5: A's 300 alone, the same count at every t
+    assert [len(p) for p in pts] == [300, 300, 300]
+    np.testing.assert_allclose(pts[0], a.means.double().numpy(), atol=1e-6)  # t = 0: A's centres
+    np.testing.assert_allclose(pts[2], (a.means + m.fwd.dx).double().numpy(), atol=1e-6)
+    out = deformation(PairData("p", [], times=times, geometry=paths))
+    assert set(out) == {"tear_rate"} and 0.0 <= out["tear_rate"] < 0.5
+
+
 def test_support_pick_is_mass_weighted_seeded_and_skips_faint_gaussians():
     g = _cloud(_sphere(500, 0.5, seed=5), (0.5, 0.5, 0.5))
     logit = g.logit_opacities.clone()
@@ -136,5 +161,8 @@ def test_morphflow_on_the_test_split_end_to_end(test_split, texmorph_home, tmp_p
             assert vals["tsed"] >= 0.8, (pid, vals)
         rep = res["method_reports"][pid]
         assert rep["support"] == [1024, 1024] and set(rep["stages"]) >= {"fit_a", "fit_b", "transport", "rendering"}
+        # its geometry over t: the Gaussians' centres, one order at every t (no faces: no mesh metrics)
+        assert 0.0 <= vals["tear_rate"] < 0.5 and "arap_energy" not in vals, (pid, vals)
+        assert vals["chamfer_t0"] < 0.2 and vals["chamfer_t1"] < 0.2, (pid, vals)
     r = texmorph_cli("test-method", "morphflow", "--data-dir", str(texmorph_home), *SMALL, env=env)
     assert r.returncode == 0 and "FAIL" not in r.stdout, r.stdout + r.stderr

@@ -11,12 +11,16 @@ from texmorph_metrics.colour import delta_e
 from texmorph_metrics.edges import ei
 from texmorph_metrics.fidelity import endpoints
 from texmorph_metrics.ghosting import ghosting
-from texmorph_metrics.structure import mse_ssim
+from texmorph_metrics.structure import mse_ssim, mse_ssim_fg
 
 import _metric_views as mv
 
 #: Largest change allowed from 8-bit rounding (half a level, 0.002, per channel), per metric.
-TOLERANCE = {"mse_ssim": 1e-3, "mse_ssim_paper": 1e-3, "delta_e": 0.1, "delta_e_max": 0.5, "delta_e_2000": 0.1,
+TOLERANCE = {"mse_ssim": 1e-3, "mse_ssim_paper": 1e-3, "ssim_ab": 1e-3,
+             # the foreground is alpha > 0.5: a cross-fade's alpha of exactly 0.5 is 128/255 once rounded, and
+             # its pixels join the foreground
+             "mse_ssim_paper_fg": 2e-3, "ssim_ab_fg": 1e-3,
+             "delta_e": 0.1, "delta_e_max": 0.5, "delta_e_2000": 0.1,
              "delta_e_unmatched": 0.01, "ei": 0.2, "ei_silhouette": 0.2, "endpoint_psnr": 0.5,
              "endpoint_ssim": 1e-3, "endpoint_delta_e": 0.1, "ghosting": 0.01}
 
@@ -24,7 +28,7 @@ TOLERANCE = {"mse_ssim": 1e-3, "mse_ssim_paper": 1e-3, "delta_e": 0.1, "delta_e_
 def scores(frames: np.ndarray, ga: np.ndarray, gb: np.ndarray) -> dict[str, float]:
     view = mv.view(frames, ga, gb)
     out: dict[str, float] = {}
-    for fn in (mse_ssim, delta_e, ei, endpoints, ghosting):
+    for fn in (mse_ssim, mse_ssim_fg, delta_e, ei, endpoints, ghosting):
         out.update(fn(view))
     return out
 

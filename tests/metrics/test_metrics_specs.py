@@ -9,13 +9,15 @@ import numpy as np
 
 from texmorph.metric import MetricSpec, PairCost, PairData
 from texmorph.registry import registry
-from texmorph_metrics.specs import (ALL, COLOUR, CONSISTENCY, COST, EDGES, FIDELITY, GEOMETRY, GHOSTING, STRUCTURE,
+from texmorph_metrics.specs import (ALL, COLOUR, CONSISTENCY, COST, DEFORMATION, EDGES, FIDELITY, GEOMETRY, GHOSTING,
+                                    STRUCTURE,
                                     VALIDITY)
 
 import _metric_views as mv
 
 FAMILIES = {"structure": STRUCTURE, "colour": COLOUR, "edges": EDGES, "fidelity": FIDELITY,
-            "ghosting": GHOSTING, "validity": VALIDITY, "consistency": CONSISTENCY, "cost": COST, "geometry": GEOMETRY}
+            "ghosting": GHOSTING, "validity": VALIDITY, "consistency": CONSISTENCY, "cost": COST, "geometry": GEOMETRY,
+            "deformation": DEFORMATION}
 
 
 def test_every_spec_has_a_version_a_direction_and_a_label() -> None:
@@ -24,7 +26,8 @@ def test_every_spec_has_a_version_a_direction_and_a_label() -> None:
     for s in ALL:
         assert isinstance(s, MetricSpec)
         assert s.version == "1", s.id
-        assert isinstance(s.higher_is_better, bool), s.id
+        # a direction, except for the reference figures of the pair, which have none by declaration
+        assert isinstance(s.higher_is_better, bool) if not s.reference else s.higher_is_better is None, s.id
         assert s.description and "\n" not in s.description, s.id
         assert s.label and s.latex, s.id
         format(1.23456, s.fmt)
@@ -33,10 +36,13 @@ def test_every_spec_has_a_version_a_direction_and_a_label() -> None:
                                                          "endpoint_margin", "tsed", "tsed_matches", "part_transfer",
                                                          "part_transfer_floor", "part_transfer_margin"]
     assert [s.id for s in ALL if s.aggregation == "min"] == ["coverage_min", "endpoint_margin"]
+    assert [s.id for s in ALL if s.reference] == ["ssim_ab", "ssim_ab_fg"]
+    assert [s.id for s in ALL if s.higher_is_better is False and s.id.startswith(("arap", "edge", "flip", "tear"))] \
+        == ["arap_energy", "edge_stretch_p95", "flip_rate", "tear_rate"]
 
 
 def test_families_are_the_declared_tuples() -> None:
-    assert [s.id for s in STRUCTURE] == ["mse_ssim", "mse_ssim_paper"]
+    assert [s.id for s in STRUCTURE] == ["mse_ssim", "mse_ssim_paper", "ssim_ab", "mse_ssim_paper_fg", "ssim_ab_fg"]
     assert [s.id for s in COLOUR] == ["delta_e", "delta_e_max", "delta_e_2000", "delta_e_unmatched"]
     assert [s.id for s in EDGES] == ["ei", "ei_silhouette"]
     assert [s.id for s in FIDELITY] == ["endpoint_psnr", "endpoint_ssim", "endpoint_delta_e"]
@@ -52,6 +58,9 @@ def test_families_are_the_declared_tuples() -> None:
                                         "part_transfer_floor", "part_transfer_margin"]
     for s in GEOMETRY:
         assert s.scope == "pair" and "mesh" in s.needs
+    assert [s.id for s in DEFORMATION] == ["arap_energy", "edge_stretch_p95", "flip_rate", "tear_rate"]
+    for s in DEFORMATION:  # the exported geometry alone: no ground truth
+        assert s.scope == "pair" and s.needs == ("geometry",)
 
 
 def test_entry_points_register_every_spec() -> None:
@@ -65,10 +74,11 @@ def test_compute_functions_return_the_ids_of_the_specs_naming_them() -> None:
     frames, ga, gb = mv.clean_morph(32, 5)
     by_compute: dict[str, list[MetricSpec]] = {}
     for s in ALL:
-        if s in GEOMETRY:
-            continue  # they read submitted files and GT meshes: tests/metrics/test_metrics_geometry.py
+        if s in GEOMETRY or s in DEFORMATION:
+            continue  # they read submitted files: tests/metrics/test_metrics_geometry.py, test_metrics_deformation.py
         by_compute.setdefault(s.compute, []).append(s)
-    assert len(by_compute) == len(FAMILIES)  # geometry left out, validity has two functions
+    # geometry and deformation left out; structure (whole image and foreground) and validity have two functions
+    assert len(by_compute) == len(FAMILIES) - 2 + 2
     for compute, specs in by_compute.items():
         fn = specs[0].load()
         if specs[0].scope == "view":

@@ -232,6 +232,34 @@ class MorphFlow:
         self.stage_seconds["rendering"] = self.stage_seconds.get("rendering", 0.0) + time.perf_counter() - t0
         return out
 
+    #: Gaussians of each side a geometry file holds at most (evenly chosen; the same ones at every t).
+    GEOMETRY_POINTS = 20_000
+
+    def _geometry_pick(self, g: Gaussians) -> torch.Tensor:
+        """Indices of the Gaussians of one fit that the geometry files hold: opacity at least 0.5 in the fit,
+        at most :attr:`GEOMETRY_POINTS` of them, evenly spread over the fit's order."""
+        keep = torch.nonzero(g.opacities.detach() >= 0.5).squeeze(1)
+        if len(keep) > self.GEOMETRY_POINTS:
+            keep = keep[torch.linspace(0, len(keep) - 1, self.GEOMETRY_POINTS).long()]
+        return keep
+
+    @torch.no_grad()
+    def export_geometry(self, t: float, path: Path) -> None:
+        """The centres of the morph's Gaussians at ``t`` as a PLY point cloud, in one order at every t:
+        A's Gaussians of opacity at least 0.5 carried by t along the forward flow, then B's carried by 1 - t
+        along the backward flow (at most 20 000 of each, the same ones at every t), so that point i is one
+        Gaussian over t (docs/metrics.md, "Geometry over t"). Both sets are always there: at t = 0 B's
+        Gaussians sit where the backward flow puts them on A, with no opacity in the frames."""
+        import trimesh
+
+        t = float(t)
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        ia, ib = self._geometry_pick(self.a), self._geometry_pick(self.b)
+        xa = self.a.means[ia].double() + t * self.fwd.dx[ia].double()
+        xb = self.b.means[ib].double() + (1.0 - t) * self.bwd.dx[ib].double()
+        trimesh.PointCloud(torch.cat([xa, xb]).numpy()).export(path)
+
     def summary(self) -> dict[str, Any]:
         """Per-pair facts: stage seconds, support sizes, the mean shift of each flow."""
         return {"stages": {k: round(v, 3) for k, v in self.stage_seconds.items()},
