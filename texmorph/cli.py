@@ -82,6 +82,12 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--metrics", help="comma-separated metric ids (default: all registered)")
     e.add_argument("--pairs", help="comma-separated pair ids (default: all)")
     e.add_argument("--force", action="store_true", help="discard an earlier run with another config or split")
+    e.add_argument("--seeds", metavar="S1,S2,...", help="run once per seed (the method's `seed` config field) into "
+                                                        "OUT/<method>/<split>/seed-<s>/ and write one results.json of "
+                                                        "all of them: tables show mean and 95%% CI over pairs x seeds")
+    e.add_argument("--sweep", action="append", default=[], metavar="KEY=V1,V2,...",
+                   help="run every config of the grid of these values (repeatable: their product), each in "
+                        "OUT/<method>/<split>/<config hash>/; one table row per config")
     e.add_argument("--no-progress", action="store_true", help="no progress bars")
     data_arg(e)
     executor_args(e, "object preparation (its fit) and per pair")
@@ -188,6 +194,12 @@ def _parser() -> argparse.ArgumentParser:
                                            "submission bundles (checked and re-scored from their frames)")
     lb.add_argument("--format", default="markdown", choices=["markdown", "latex", "csv"])
     lb.add_argument("--metrics", help="comma-separated metric ids (default: the paper's and the extras)")
+    lb.add_argument("--ci", choices=["auto", "on", "off"], default="auto",
+                    help="show each value with its 95%% confidence interval over pairs x seeds and a Pairs x seeds "
+                         "column (auto: when some row has several seeds)")
+    lb.add_argument("--compare", nargs=2, metavar=("A", "B"),
+                    help="instead of the table: the paired difference A - B per metric, its 95%% CI and a paired "
+                         "permutation p-value; A and B are method ids, METHOD@CONFIG_HASH, or a row's name")
     lb.add_argument("--paper", metavar="OUT", help="write the paper's Table 2 and Table 3 (LaTeX booktabs, with a "
                                                   "standalone tables.tex) and figure strips into OUT")
     lb.add_argument("--strips", help="with --paper: comma-separated pair ids to draw as strips over t (PNG, PDF)")
@@ -316,7 +328,8 @@ def cmd_ls(args: argparse.Namespace) -> int:
             except (ImportError, ValueError) as e:
                 row["status"] = f"broken: {e}"
         elif args.what == "metrics":
-            row["direction"] = "higher" if spec.higher_is_better else "lower"
+            row["direction"] = ("none (pair)" if spec.higher_is_better is None
+                                else "higher" if spec.higher_is_better else "lower")
             row["scope"] = spec.scope
         else:
             row["pairs"] = spec.pairs
@@ -436,12 +449,23 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from .registry import registry
     from .report import results_table
     from .runner import evaluate
+    from .studies import check_seed_field, evaluate_seeds, parse_seeds, parse_sweep
 
     spec = registry.method(args.method)
     specs = _metric_specs(_csv(args.metrics))
+    seeds = parse_seeds(args.seeds) if args.seeds is not None else None
+    sweep = parse_sweep(args.sweep) if args.sweep else None
+    if seeds is not None:
+        check_seed_field(spec)  # before the split is built
     split = _load_split(args.split, args.data_dir)
-    outcome = evaluate(spec, split, Path(args.out), specs, _overrides(args.set), force=args.force,
-                       show_progress=not args.no_progress, pairs=_csv(args.pairs), ray=_ray_options(args))
+    if sweep is not None:
+        return _eval_sweep(args, spec, split, specs, sweep, seeds)
+    if seeds is not None:
+        outcome = evaluate_seeds(spec, split, Path(args.out), specs, seeds, _overrides(args.set), force=args.force,
+                                 show_progress=not args.no_progress, pairs=_csv(args.pairs), ray=_ray_options(args))
+    else:
+        outcome = evaluate(spec, split, Path(args.out), specs, _overrides(args.set), force=args.force,
+                           show_progress=not args.no_progress, pairs=_csv(args.pairs), ray=_ray_options(args))
     if outcome.resumed:
         print(f"resumed: {len(outcome.resumed)} finished pair(s) reused ({', '.join(outcome.resumed)})",
               file=sys.stderr)
@@ -452,6 +476,41 @@ def cmd_eval(args: argparse.Namespace) -> int:
     if outcome.failed:
         print(f"{len(outcome.failed)} pair(s) failed: {', '.join(outcome.failed)} (errors in the results file; "
               "re-run the same command to retry them)", file=sys.stderr)
+        return EXIT_PAIR_FAILED
+    return EXIT_OK
+
+
+def _eval_sweep(args: argparse.Namespace, spec: Any, split: Any, specs: list[Any], sweep: Any,
+                seeds: list[int] | None) -> int:
+    """`eval --sweep`: every config of the grid, then one table with a row per config (the leaderboard's,
+    rows labelled by the values that differ)."""
+    import importlib
+
+    from .studies import evaluate_sweep
+
+    runs = evaluate_sweep(spec, split, Path(args.out), specs, sweep, _overrides(args.set), seeds=seeds,
+                          force=args.force, show_progress=not args.no_progress, pairs=_csv(args.pairs),
+                          ray=_ray_options(args))
+    for run in runs:
+        what = ", ".join(f"{k}={v}" for k, v in run.values.items())
+        print(f"{what}: {run.outcome.results_path} ({run.outcome.write_status})", file=sys.stderr)
+    docs = [dict(r.outcome.results, _path=str(r.outcome.results_path)) for r in runs]
+    try:
+        lb = importlib.import_module("texmorph_leaderboard")  # a plugin package: found at run time
+    except ImportError:
+        from .report import results_table
+
+        print("\n\n".join(results_table(d, specs) for d in docs))
+    else:
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the rows are one method's configs: nothing to warn about
+            print(lb.table(docs, "markdown", [m for m in lb.DEFAULT_METRICS if m in {s.id for s in specs}] or None))
+    failed = [f"{', '.join(f'{k}={v}' for k, v in r.values.items())}: {p}" for r in runs for p in r.outcome.failed]
+    if failed:
+        print(f"{len(failed)} pair(s) failed: {'; '.join(failed)} (errors in the results files; re-run the same "
+              "command to retry them)", file=sys.stderr)
         return EXIT_PAIR_FAILED
     return EXIT_OK
 
@@ -720,7 +779,13 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
                                           splits=args.split):
                 print(f"wrote {path}")
         return EXIT_OK
-    sys.stdout.write(lb.render_leaderboard(args.dir, args.format, _csv(args.metrics), splits=args.split))
+    if args.compare:
+        if args.format == "latex":
+            raise TexmorphError("--compare writes markdown or csv (--format markdown|csv), not latex")
+        sys.stdout.write(lb.render_comparison(args.dir, args.compare[0], args.compare[1], args.format,
+                                              _csv(args.metrics), splits=args.split))
+        return EXIT_OK
+    sys.stdout.write(lb.render_leaderboard(args.dir, args.format, _csv(args.metrics), splits=args.split, ci=args.ci))
     return EXIT_OK
 
 

@@ -12,8 +12,9 @@ __all__ = ["results_table", "ordered_metrics", "DEFAULT_COLUMNS", "validity_note
            "COVERAGE_MIN", "GROUND_TRUTH_COPY_DB"]
 
 #: What the terminal table shows (every metric is in results.json).
-DEFAULT_COLUMNS = ("mse_ssim", "mse_ssim_paper", "delta_e", "ei", "delta_e_max", "ei_silhouette", "ghosting", "tsed",
-                   "coverage", "endpoint_psnr", "seconds", "peak_memory_mb")
+DEFAULT_COLUMNS = ("mse_ssim", "mse_ssim_paper", "ssim_ab", "delta_e", "ei", "delta_e_max", "ei_silhouette", "ghosting",
+                   "tsed", "coverage", "endpoint_psnr", "chamfer_t0", "chamfer_t1", "arap_energy", "tear_rate",
+                   "seconds", "peak_memory_mb")
 
 # Validity bars (docs/metrics.md, "Validity"); tables flag rows that miss one.
 #: Endpoint PSNR (mean of t = 0 and t = 1, mean over cameras and pairs) below this.
@@ -102,14 +103,17 @@ def results_table(doc: Mapping[str, Any], specs: list[MetricSpec], columns: tupl
                   ) -> str:
     """Rows: each pair, then the macro mean; columns: metrics with direction arrows.
 
-    ``columns`` picks metrics (default :data:`DEFAULT_COLUMNS`; None for all of ``specs``).
+    ``columns`` picks metrics (default :data:`DEFAULT_COLUMNS`, those that some pair reports; None for all of
+    ``specs``). A multi-seed document (``texmorph eval --seeds``) shows each pair's mean over its seeds, and
+    its 95 % intervals in a last row.
     """
     specs = [s for s in ordered_metrics(specs) if s.id in doc.get("metrics", {})]
     if columns is not None:
-        shown = [s for s in specs if s.id in columns]
+        reported = {m for v in doc.get("per_pair", {}).values() if isinstance(v, Mapping) for m in v}
+        shown = [s for s in specs if s.id in columns and s.id in reported]  # a column no pair reports says nothing
         specs = shown or specs
-    head = ["pair"] + [f"{s.title}{f' ({s.unit})' if s.unit else ''} {'↑' if s.higher_is_better else '↓'}"
-                       for s in specs]
+    arrows = {True: " ↑", False: " ↓", None: ""}
+    head = ["pair"] + [f"{s.title}{f' ({s.unit})' if s.unit else ''}{arrows[s.higher_is_better]}" for s in specs]
     rows: list[tuple[bool, list[str]]] = []  # (a note row: failed / skipped, cells)
     for pid, vals in doc.get("per_pair", {}).items():
         if "error" in vals:
@@ -120,19 +124,28 @@ def results_table(doc: Mapping[str, Any], specs: list[MetricSpec], columns: tupl
             rows.append((False, [pid] + [_fmt(vals.get(s.id), s.fmt) for s in specs]))
     agg = doc.get("aggregate", {})
     scored = sum(1 for v in doc.get("per_pair", {}).values() if "error" not in v and "skipped" not in v)
-    rows.append((False, [f"mean ({scored} pairs)"] + [_fmt(agg.get(s.id), s.fmt) for s in specs]))
+    seeds = doc.get("seeds") if isinstance(doc.get("seeds"), list) and doc.get("per_seed") else None
+    over = f"{scored} pairs" + (f" x {len(seeds)} seeds" if seeds else "")
+    rows.append((False, [f"mean ({over})"] + [_fmt(agg.get(s.id), s.fmt) for s in specs]))
+    intervals = (doc.get("ci") or {}).get("intervals") if isinstance(doc.get("ci"), Mapping) else None
+    if isinstance(intervals, Mapping) and intervals:
+        level = (doc.get("ci") or {}).get("level", 0.95)
+        rows.append((False, [f"{100 * float(level):g} % CI"] + [
+            f"[{_fmt(intervals[s.id][0], s.fmt)}, {_fmt(intervals[s.id][1], s.fmt)}]"
+            if isinstance(intervals.get(s.id), list) and len(intervals[s.id]) == 2 else "-" for s in specs]))
     widths = [max([len(head[i])] + [len(cells[i]) for note, cells in rows if i == 0 or not note])
               for i in range(len(head))]
     method = doc.get("method", {})
     title = (f"{method.get('name') or method.get('id')} [{doc.get('track')}] on "
-             f"{doc.get('split', {}).get('id')} (sha256 {doc.get('split', {}).get('sha256', '')[:12]})")
+             f"{doc.get('split', {}).get('id')} (sha256 {doc.get('split', {}).get('sha256', '')[:12]})"
+             + (f", seeds {', '.join(map(str, seeds))}: each pair's mean over its seeds" if seeds else ""))
     lines = [title, "  ".join(h.rjust(w) if i else h.ljust(w) for i, (h, w) in enumerate(zip(head, widths)))]
     lines.append("  ".join("-" * w for w in widths))
     for n, (note, cells) in enumerate(rows):
         if note:
             lines.append(cells[0].ljust(widths[0]) + "  " + cells[1])
         else:
-            if n == len(rows) - 1:
+            if n == len(rows) - 1 - (1 if isinstance(intervals, Mapping) and intervals else 0):
                 lines.append("  ".join("-" * w for w in widths))
             lines.append("  ".join(c.rjust(w) if i else c.ljust(w) for i, (c, w) in enumerate(zip(cells, widths))))
     for note in validity_notes(agg) + [n for n in [ground_truth_copy_note(doc)] if n]:

@@ -16,10 +16,15 @@ from .imageio import atomic_write_bytes
 from .scoring import ScoreResult
 from .types import Split
 
-__all__ = ["RESULTS_FORMAT_VERSION", "build_results", "score_submission", "write_results", "read_results", "git_hash",
-           "environment", "ResultsExistError"]
+__all__ = ["RESULTS_FORMAT_VERSION", "SEEDS_FORMAT_VERSION", "build_results", "combine_seeds", "score_submission",
+           "write_results", "read_results", "git_hash", "environment", "ResultsExistError"]
 
+#: The format of a results file of one run.
 RESULTS_FORMAT_VERSION = 1
+#: The format of the results file of a multi-seed run (``texmorph eval --seeds``): ``per_pair`` holds the
+#: means over the seeds, ``per_seed`` each seed's own values (formats.md); a reader of format 1 must not
+#: take its ``per_pair`` for one run's.
+SEEDS_FORMAT_VERSION = 2
 
 
 class ResultsExistError(TexmorphError):
@@ -84,6 +89,94 @@ def build_results(split: Split, manifest: Mapping[str, Any], score: ScoreResult,
     }
     if extra:
         doc.update(extra)
+    return doc
+
+
+def _seed_mean(entries: Mapping[str, Mapping[str, Any]], how: Mapping[str, str]) -> dict[str, Any]:
+    """One pair's values over its scored seeds: each number's mean (the minimum for ``aggregation="min"``
+    metrics, which must hold everywhere), and how many seeds it is over."""
+    keys: list[str] = []
+    for e in entries.values():
+        keys += [k for k, v in e.items() if k not in keys and isinstance(v, (int, float)) and not isinstance(v, bool)]
+    out: dict[str, Any] = {}
+    for k in keys:
+        vals = [float(e[k]) for e in entries.values() if isinstance(e.get(k), (int, float))
+                and not isinstance(e.get(k), bool)]
+        out[k] = min(vals) if how.get(k) == "min" else sum(vals) / len(vals)
+    out["seeds"] = len(entries)
+    return out
+
+
+def combine_seeds(split: Split, runs: Mapping[str, Mapping[str, Any]], specs: list[Any],
+                  folders: Mapping[str, str]) -> dict[str, Any]:
+    """The one results document of a multi-seed run (format :data:`SEEDS_FORMAT_VERSION`, formats.md)
+    from each seed's results document (``runs``: seed as text -> document, in seed order; ``folders``:
+    seed -> its run folder, relative to the results file).
+
+    ``per_pair[pair]`` is the pair's mean over the seeds that scored it (``seeds``: how many; a
+    ``failed_seeds`` map when some failed; the error itself when every seed failed), ``aggregate`` the
+    macro mean over pairs of those means (the minimum for ``aggregation="min"``), ``per_seed`` each
+    seed's own ``per_pair`` and ``aggregate``, and ``ci`` the 95 % interval of each aggregate
+    (:func:`texmorph.stats.bootstrap_ci`, over pairs x seeds).
+    """
+    import copy
+    import hashlib
+
+    from .scoring import _aggregate_by, aggregate
+    from .stats import CONFIDENCE, RESAMPLES, RNG_SEED, bootstrap_ci, cells
+
+    seeds = list(runs)
+    first = runs[seeds[0]]
+    how = {sp.id: sp.aggregation for sp in specs}
+    order = list(first.get("per_pair") or {})
+    for doc in runs.values():
+        order += [p for p in doc.get("per_pair") or {} if p not in order]
+    per_pair: dict[str, Any] = {}
+    for pid in order:
+        entries = {sd: runs[sd]["per_pair"][pid] for sd in seeds if pid in (runs[sd].get("per_pair") or {})}
+        ok = {sd: e for sd, e in entries.items() if "error" not in e and "skipped" not in e}
+        errors = {sd: str(e["error"]) for sd, e in entries.items() if "error" in e}
+        if ok:
+            per_pair[pid] = _seed_mean(ok, how)
+            if errors:
+                per_pair[pid]["failed_seeds"] = errors
+        elif errors:
+            per_pair[pid] = {"error": "; ".join(f"seed {sd}: {e}" for sd, e in errors.items())}
+        else:
+            per_pair[pid] = {"skipped": next(str(e["skipped"]) for e in entries.values())}
+    method = copy.deepcopy(dict(first.get("method") or {}))
+    config = dict(method.get("config") or {})
+    config["seed"] = [int(sd) if sd.lstrip("-").isdigit() else sd for sd in seeds]
+    method["config"] = config
+    digest = hashlib.sha256("".join(f"{sd}:{runs[sd].get('predictions_sha256', '')}\n" for sd in seeds).encode())
+    doc: dict[str, Any] = {k: copy.deepcopy(v) for k, v in first.items() if k not in ("method_reports",)}
+    doc.update({
+        "format_version": SEEDS_FORMAT_VERSION,
+        "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "git_hash": git_hash(),
+        "method": method,
+        "seeds": config["seed"],
+        "predictions_sha256": digest.hexdigest(),
+        "aggregate": aggregate(per_pair, specs),
+        "aggregate_by": _aggregate_by(per_pair, split, specs),
+        "pairs_total": len(per_pair),
+        "pairs_failed": [p for p in order if "error" in per_pair[p] or "failed_seeds" in per_pair[p]],
+        "per_pair": per_pair,
+        "per_seed": {sd: {"folder": folders[sd], "predictions_sha256": runs[sd].get("predictions_sha256", ""),
+                          "pairs_failed": list(runs[sd].get("pairs_failed") or []),
+                          "aggregate": runs[sd].get("aggregate") or {}, "per_pair": runs[sd].get("per_pair") or {},
+                          **({"method_reports": runs[sd]["method_reports"]} if runs[sd].get("method_reports")
+                             else {})} for sd in seeds},
+    })
+    intervals = {}
+    for sp in specs:
+        if sp.aggregation != "mean" or getattr(sp, "reference", False):
+            continue
+        ci = bootstrap_ci(cells(doc, sp.id))
+        if ci is not None:
+            intervals[sp.id] = [ci[0], ci[1]]
+    doc["ci"] = {"level": CONFIDENCE, "method": "percentile bootstrap over pairs, then seeds within each pair",
+                 "resamples": RESAMPLES, "rng_seed": RNG_SEED, "intervals": intervals}
     return doc
 
 

@@ -207,7 +207,8 @@ def _changed_frames(pair_dir: Path, recorded: Mapping[str, str] | None, pair: An
 def evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[MetricSpec],
              config_overrides: dict[str, Any] | None = None, force: bool = False,
              show_progress: bool = True, pairs: list[str] | None = None,
-             ray: "RayOptions | None" = None) -> EvalOutcome:
+             ray: "RayOptions | None" = None, root: Path | None = None,
+             write_results_file: bool = True) -> EvalOutcome:
     """Run ``spec`` on ``split`` (all pairs, or ``pairs``), then score with ``metrics``.
 
     Resumes a previous run with the same method config and split sha256; refuses to
@@ -217,14 +218,20 @@ def evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Metr
 
     With ``ray`` (:class:`texmorph.executor.RayOptions`) the objects' preparations and the
     pairs run as Ray tasks (docs/cluster.md); the results are those of a local run.
+
+    ``root`` is the run folder (default ``out/<method>/<split>``; :mod:`texmorph.studies` puts one seed or
+    one config of a study in a folder of its own); without ``write_results_file`` the results are returned
+    but not written (a seed of a multi-seed run, whose one results file holds every seed).
     """
     from .splits import verified_digests
 
     # damaged ground truth is refused before anything runs (docs/datasets.md); the digests check,
     # before scoring, that nothing changed it while the method ran
     _, digests = verified_digests(split.root)
-    with _RunLock(run_dir(Path(out), spec.id, split.id)):
-        return _evaluate(spec, split, out, metrics, config_overrides, force, show_progress, pairs, ray, digests)
+    root = Path(root) if root is not None else run_dir(Path(out), spec.id, split.id)
+    with _RunLock(root):
+        return _evaluate(spec, split, out, metrics, config_overrides, force, show_progress, pairs, ray, digests,
+                         root=root, write_results_file=write_results_file)
 
 
 class _RunLock:
@@ -265,9 +272,10 @@ class _RunLock:
 def _evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[MetricSpec],
               config_overrides: dict[str, Any] | None = None, force: bool = False,
               show_progress: bool = True, pairs: list[str] | None = None,
-              ray: "RayOptions | None" = None, digests: Mapping[str, str] | None = None) -> EvalOutcome:
+              ray: "RayOptions | None" = None, digests: Mapping[str, str] | None = None,
+              root: Path | None = None, write_results_file: bool = True) -> EvalOutcome:
     """:func:`evaluate` once the split is verified (``digests``: its files' hashes then) and
-    the run folder locked."""
+    the run folder (``root``) locked."""
     from tqdm.auto import tqdm
 
     config = spec.make_config(config_overrides)
@@ -280,7 +288,7 @@ def _evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Met
     except Exception as e:
         raise TexmorphError(f"method {spec.id!r} cannot be built with config {config_dict}: "
                             f"{type(e).__name__}: {e}") from e
-    root = run_dir(Path(out), spec.id, split.id)
+    root = Path(root) if root is not None else run_dir(Path(out), spec.id, split.id)
     identity = {"method": spec.record(), "config": config_dict, "config_hash": _config_hash(spec, config_dict),
                 "split": {"id": split.id, "sha256": split.sha256}}
     ident_path = root / "run.json"
@@ -421,7 +429,7 @@ def _evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Met
     doc = build_results(split, manifest(), score, predictions_sha256(pred), config=config_dict,
                         device=", ".join(devices), extra={"method_reports": reports} if reports else None)
     res_path = root / "results.json"
-    status = write_results(res_path, doc, keep_previous=True)
+    status = write_results(res_path, doc, keep_previous=True) if write_results_file else "not written"
     from .sheets import write_animations, write_sheets
 
     sheets = write_sheets(pred, split, ok, root / "sheets")

@@ -23,16 +23,18 @@ from texmorph.errors import TexmorphError
 
 from .results import (RESULTS_FORMAT, RESULTS_FORMAT_VERSION, LeaderboardWarning, RefusedSubmission, collect,
                       collect_many, collect_with_bundles, load_splits, read_bundle)
+from .compare import comparison
 from .tables import DEFAULT_METRICS, ENDPOINT_PSNR_MIN_DB, FLAG_MARK, FORMATS, PAPER_METRICS, TRACK_MARKS, flags, table
 
 __all__ = ["collect", "collect_many", "collect_with_bundles", "read_bundle", "table", "render_leaderboard",
+           "render_comparison", "comparison",
            "LeaderboardWarning", "RefusedSubmission", "FORMATS", "PAPER_METRICS", "DEFAULT_METRICS",
            "ENDPOINT_PSNR_MIN_DB", "TRACK_MARKS", "FLAG_MARK", "RESULTS_FORMAT", "RESULTS_FORMAT_VERSION"]
 
 
 def render_leaderboard(root: str | Path | Sequence[str | Path], fmt: str = "markdown",
                        metrics: Sequence[str] | None = None, splits: Sequence[str | Path] = (),
-                       data_dir: str | Path | None = None) -> str:
+                       data_dir: str | Path | None = None, ci: str = "auto") -> str:
     """The leaderboard of every results file below ``root`` (a folder, a results file or a
     submission bundle, or a list of them), as ``fmt`` (one of :data:`FORMATS`).
 
@@ -44,7 +46,28 @@ def render_leaderboard(root: str | Path | Sequence[str | Path], fmt: str = "mark
 
         >>> print(render_leaderboard("runs/", "markdown"))  # doctest: +SKIP
         | Method | Track | Split | MSE-SSIM ↓ | ΔE ↓ | EI ↓ | ...
+
+    ``ci``: confidence intervals, as :func:`~texmorph_leaderboard.table` takes it.
     """
+    results = _collected(root, fmt, splits, data_dir)
+    return table(results, fmt, metrics, ci=ci)
+
+
+def render_comparison(root: str | Path | Sequence[str | Path], a: str, b: str, fmt: str = "markdown",
+                      metrics: Sequence[str] | None = None, splits: Sequence[str | Path] = (),
+                      data_dir: str | Path | None = None) -> str:
+    """The paired comparison of rows ``a`` and ``b`` of the results below ``root`` (found as
+    :func:`render_leaderboard` finds them): :func:`~texmorph_leaderboard.comparison`.
+
+        >>> print(render_comparison("runs/", "crossfade", "cut"))  # doctest: +SKIP
+        A = Cross-fade (`crossfade@44136fa3`), B = Cut (`cut@44136fa3`), split mini: 3 pairs matched ...
+    """
+    return comparison(_collected(root, "markdown", splits, data_dir), a, b, fmt, metrics)
+
+
+def _collected(root: str | Path | Sequence[str | Path], fmt: str, splits: Sequence[str | Path],
+               data_dir: str | Path | None) -> list:
+    """The results below ``root`` (folders, results files, bundles re-scored), or an error naming why none."""
     import tempfile
 
     from texmorph.bundle import is_bundle
@@ -59,4 +82,4 @@ def render_leaderboard(root: str | Path | Sequence[str | Path], fmt: str = "mark
             raise TexmorphError(f"no texmorph results found under {', '.join(repr(str(r)) for r in roots)} "
                                 f"(looked for results.json and *.results.json files with format {RESULTS_FORMAT!r})"
                                 + "".join(f"\n  {why}" for why in refused))
-        return table(results, fmt, metrics)
+        return results

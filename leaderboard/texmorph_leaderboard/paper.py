@@ -29,9 +29,11 @@ __all__ = ["write_paper", "TABLE2_METRICS", "TABLE3_METRICS"]
 
 #: Table 2: the paper's three, then the honesty columns (3D consistency among them).
 TABLE2_METRICS = ("mse_ssim", "delta_e", "ei", "mse_ssim_paper", "ghosting", "tsed", "coverage", "endpoint_psnr",
-                  "seconds")
-#: Table 3: the paper's ablation columns (EI, MSE-SSIM), the paper-scale reading, ΔE and ghosting.
-TABLE3_METRICS = ("ei", "mse_ssim", "mse_ssim_paper", "delta_e", "ghosting", "endpoint_psnr")
+                  "chamfer_t0", "chamfer_t1", "seconds")
+#: Table 3: the paper's ablation columns (EI, MSE-SSIM), the paper-scale reading, ΔE and ghosting, then the
+#: geometry where the ablated terms act: CD at both ends, and the distortion and tears between them.
+TABLE3_METRICS = ("ei", "mse_ssim", "mse_ssim_paper", "delta_e", "ghosting", "endpoint_psnr", "chamfer_t0",
+                  "chamfer_t1", "arap_energy", "edge_stretch_p95", "flip_rate", "tear_rate")
 
 
 def _ablation_of(res: Mapping[str, Any]) -> str:

@@ -23,7 +23,8 @@ RESULTS_SUFFIX = ".results.json"
 RESCORE_TOLERANCE = 0.01
 RESULTS_FORMAT = "texmorph-results"
 #: The newest results format_version this package reads.
-RESULTS_FORMAT_VERSION = 1
+#: The newest results format read: 2 is a multi-seed run's (texmorph eval --seeds; docs/formats.md).
+RESULTS_FORMAT_VERSION = 2
 #: Keys a texmorph results file must have for a table row.
 _REQUIRED = ("split", "method", "track", "metrics", "aggregate", "per_pair")
 

@@ -24,18 +24,22 @@ from typing import Any, Iterable, Mapping, Sequence
 from texmorph.errors import TexmorphError
 from texmorph.report import (COVERAGE_MIN, ENDPOINT_MARGIN_MIN_DB, ENDPOINT_PSNR_MIN_DB, GROUND_TRUTH_COPY_DB,
                              ground_truth_copies, ground_truth_copy_note, validity_flags, validity_notes)
+from texmorph.stats import seeds_of
 
 from .results import LeaderboardWarning
 
-__all__ = ["table", "FORMATS", "PAPER_METRICS", "DEFAULT_METRICS", "ENDPOINT_PSNR_MIN_DB", "ENDPOINT_MARGIN_MIN_DB",
-           "COVERAGE_MIN", "TRACK_MARKS", "FLAG_MARK", "INTERMEDIATE_MARK", "COPY_MARK", "flags"]
+__all__ = ["table", "FORMATS", "CI_MODES", "PAPER_METRICS", "DEFAULT_METRICS", "ENDPOINT_PSNR_MIN_DB",
+           "ENDPOINT_MARGIN_MIN_DB", "COVERAGE_MIN", "TRACK_MARKS", "FLAG_MARK", "INTERMEDIATE_MARK", "COPY_MARK", "flags"]
 
 FORMATS = ("csv", "latex", "markdown")
 #: The paper's three headline metrics (Table 2), in the paper's order.
 PAPER_METRICS = ("mse_ssim", "delta_e", "ei")
-#: Default columns: the paper's three, then the metrics that keep them honest, then cost.
-DEFAULT_METRICS = PAPER_METRICS + ("mse_ssim_paper", "delta_e_max", "ei_silhouette", "ghosting", "tsed",
-                                   "coverage", "endpoint_psnr", "seconds")
+#: Default columns: the paper's three (the paper's scale beside them with s_AB, the pair's SSIM(GA, GB) that
+#: sets its floor), the metrics that keep them honest, the geometry a 3D method exports (CD at each end, its
+#: distortion and tears over t), then cost.
+DEFAULT_METRICS = PAPER_METRICS + ("mse_ssim_paper", "ssim_ab", "delta_e_max", "ei_silhouette", "ghosting", "tsed",
+                                   "coverage", "endpoint_psnr", "chamfer_t0", "chamfer_t1", "arap_energy", "tear_rate",
+                                   "seconds")
 # The validity bars (ENDPOINT_PSNR_MIN_DB, ENDPOINT_MARGIN_MIN_DB, COVERAGE_MIN) are
 # texmorph.report's: one definition, shared with the table `eval` prints.
 #: How the Track column shows each track.
@@ -86,6 +90,8 @@ class _Row:
     config_key: str = ""
     inputs: tuple[str, ...] = ()  # what the method declares it used (method.inputs); () when undeclared
     copies: tuple[str, ...] = ()  # pairs whose end frames are the held-out ground truth (multiview only)
+    seeds: int = 1  # seeds per pair (texmorph eval --seeds); 1 for a plain run
+    ci: Mapping[str, tuple[float, float]] = field(default_factory=dict)  # metric id -> 95 % interval, when asked
 
     @property
     def uses_meshes(self) -> bool:
@@ -124,7 +130,7 @@ class _Row:
 
 
 def table(results: Sequence[Mapping[str, Any]], fmt: str = "markdown",
-          metrics: Sequence[str] | None = None) -> str:
+          metrics: Sequence[str] | None = None, ci: str = "auto") -> str:
     """Render results (as from :func:`~texmorph_leaderboard.collect`) as a paper-style table.
 
     One row per (method, config, split), labelled by the config keys that differ when a
@@ -133,6 +139,9 @@ def table(results: Sequence[Mapping[str, Any]], fmt: str = "markdown",
     each column within a split is bold (ties all bold; compared at the displayed
     precision); "—" (LaTeX "--") marks a value the results do not report. ``fmt`` is one of
     :data:`FORMATS`; ``metrics`` picks the metric columns (default :data:`DEFAULT_METRICS`).
+    ``ci``: "on" shows each value with its 95 % interval over pairs x seeds and a Pairs x seeds column
+    (:mod:`texmorph.stats`; the CSV gets ``<id> ci_low`` / ``<id> ci_high`` columns), "off" never,
+    "auto" (default) when some row has several seeds (``texmorph eval --seeds``).
 
         >>> print(table(collect("runs/"), "markdown"))  # doctest: +SKIP
         | Method | Track | Split | MSE-SSIM ↓ | ΔE ↓ | EI ↓ | ...
@@ -149,9 +158,13 @@ def table(results: Sequence[Mapping[str, Any]], fmt: str = "markdown",
         if unknown:
             raise TexmorphError(f"unknown metric(s) {unknown}: no results file reports them and no installed metric "
                                 f"has that id; reported: {', '.join(sorted(known)) or '(none)'}")
+    if ci not in CI_MODES:
+        raise TexmorphError(f"unknown ci mode {ci!r}; available: {', '.join(CI_MODES)}")
     rows = _dedupe([_row(r, ids) for r in results])
     columns = _columns(results, ids)
     _check_comparable(results, rows, ids)
+    if ci == "on" or (ci == "auto" and any(r.seeds > 1 for r in rows)):
+        rows = _with_intervals(rows, results, columns)
     rows = _sort(rows, columns)
     bold = _bold(rows, columns)
     if fmt == "csv":
@@ -159,6 +172,82 @@ def table(results: Sequence[Mapping[str, Any]], fmt: str = "markdown",
     if fmt == "latex":
         return _latex(rows, columns, bold)
     return _markdown(rows, columns, bold)
+
+
+# ---------------------------------------------------------------------------- intervals (texmorph.stats)
+
+#: When tables show confidence intervals (:func:`table`'s ``ci``).
+CI_MODES = ("auto", "on", "off")
+
+
+def _with_intervals(rows: list[_Row], results: Sequence[Mapping[str, Any]], columns: Sequence[_Column]) -> list[_Row]:
+    """Each row with the 95 % interval of each column's value (:func:`texmorph.stats.bootstrap_ci` over its
+    pairs x seeds): columns of a mean only (a minimum's bootstrap says nothing useful), not reference
+    figures, and only where the interval's mean is the row's value (a file whose ``aggregate`` is its own)."""
+    from texmorph.stats import bootstrap_ci, cells, macro_mean
+
+    docs = {_identity(r): r for r in results}
+    out = []
+    for row in rows:
+        doc = docs.get((row.method_id, row.config_key, row.split, row.source, row.date))
+        intervals: dict[str, tuple[float, float]] = {}
+        for c in columns:
+            v = row.values.get(c.id)
+            if doc is None or v is None or c.higher_is_better is None or _aggregation(doc, c.id) != "mean":
+                continue
+            cl = cells(doc, c.id)
+            mean = macro_mean(cl)
+            if mean is None or not math.isclose(mean, v, rel_tol=1e-9, abs_tol=1e-12):
+                continue
+            got = bootstrap_ci(cl)
+            if got is not None:
+                intervals[c.id] = got
+        out.append(replace(row, ci=intervals))
+    return out
+
+
+def _identity(res: Mapping[str, Any]) -> tuple[str, str, str, str, str]:
+    """What ties a row to its results document (as :func:`_row` computes it)."""
+    method = res["method"]
+    config = method.get("config") if isinstance(method.get("config"), Mapping) else {}
+    key = hashlib.sha256(json.dumps(config, sort_keys=True, default=str).encode()).hexdigest()[:16]
+    return (str(method["id"]), key, str(res["split"]["id"]), str(res.get("_path", "")), str(res.get("date", "")))
+
+
+def _aggregation(res: Mapping[str, Any], mid: str) -> str:
+    """A metric's aggregation: the registered spec's, else what the file records, else "mean"."""
+    spec = _registered_metrics().get(mid)
+    if spec is not None:
+        return str(spec.aggregation)
+    rec = _record(res, mid)
+    return str(rec.get("aggregation", "mean"))
+
+
+def _half_width(r: _Row, mid: str) -> float | None:
+    """The larger distance from a row's value to either end of its interval (the ± a cell shows)."""
+    iv, v = r.ci.get(mid), r.values.get(mid)
+    if iv is None or v is None:
+        return None
+    return max(v - iv[0], iv[1] - v, 0.0)
+
+
+def _with_ci(text: str, r: _Row, c: _Column, pm: str) -> str:
+    """A cell's text with ``pm`` (± or LaTeX's) and the half-width of its interval, when it has one."""
+    h = _half_width(r, c.id)
+    if h is None:
+        return text
+    infinity = "∞" if pm == "±" else r"$\infty$"
+    return f"{text} {pm} {_fmt_value(h, c.fmt.lstrip('+- '), infinity)}"
+
+
+def _shows_ci(rows: Sequence[_Row]) -> bool:
+    """Whether the table shows intervals (and the Pairs x seeds column): some row has one."""
+    return any(r.ci for r in rows)
+
+
+def _n_cell(r: _Row, times: str) -> str:
+    """Pairs x seeds of a row: its scored pairs and its seeds per pair."""
+    return f"{r.pairs_ok}{times}{r.seeds}"
 
 
 # ---------------------------------------------------------------------------- rows & columns
@@ -208,7 +297,7 @@ def _row(res: Mapping[str, Any], ids: Iterable[str]) -> _Row:
     inputs = tuple(str(i) for i in inputs) if isinstance(inputs, (list, tuple)) else ()
     name = str(method.get("name") or method["id"])
     name = name if len(name) <= MAX_NAME_CHARS else name[:MAX_NAME_CHARS - 3] + "..."
-    return _Row(method_id=str(method["id"]), name=name,
+    return _Row(method_id=str(method["id"]), name=name, seeds=len(seeds_of(res)),
                 method_version=str(method.get("version", "")), track=str(res.get("track", "")),
                 split=str(split["id"]), split_sha256=str(split.get("sha256", "")), pairs_ok=len(ok),
                 pairs_total=len(entries) - len(skipped), values=values, pairs_skipped=len(skipped),
@@ -298,7 +387,9 @@ def _columns(results: Sequence[Mapping[str, Any]], ids: Sequence[str]) -> list[_
             specs = _registered_metrics()
         spec = specs.get(mid)
         hib: bool | None
-        if spec is not None:
+        if spec is not None and getattr(spec, "reference", False):
+            hib = None  # a figure of the pair (s_AB), not a score: no arrow, no bold
+        elif spec is not None:
             hib = bool(spec.higher_is_better)
             against = [str(r.get("_path") or r["method"].get("id")) for r, rec in recs
                        if isinstance(rec.get("higher_is_better"), bool) and rec["higher_is_better"] != hib]
@@ -423,6 +514,14 @@ def _legend(rows: Sequence[_Row], columns: Sequence[_Column], missing: str) -> l
              "Track: 2D = image-pair (the method sees only the two endpoint images), 3D = multiview."]
     if any(c.id == "seconds" for c in columns):
         lines.append("Time: the method's wall seconds per pair, mean over the pairs it completed.")
+    if _shows_ci(rows):
+        lines.append("±: the 95 % confidence interval of the mean over pairs × seeds (percentile bootstrap, pairs "
+                     "drawn with replacement, then each drawn pair's seeds; 10 000 resamples), shown as the larger "
+                     "distance from the mean to either end of it. Pairs × seeds: the scored pairs and the seeds "
+                     "per pair. Minima (Cov. min, Ends margin) and figures of the pair (s_AB) have no interval.")
+    if any(c.higher_is_better is None and _registered_reference(c.id) for c in columns):
+        lines.append("s_AB: SSIM(GA, GB), how alike the two endpoints look: a figure of the pairs, the same for every "
+                     "method on them, not a score (no arrow, no bold); it sets the floor of MSE-SSIM (paper).")
     if any(r.uses_meshes for r in rows):
         lines.append(f"{MESH_MARK} given the ground-truth meshes of A and B, not only images (declared by the "
                      "method's inputs): a different task from the image-only rows.")
@@ -449,6 +548,10 @@ def _legend(rows: Sequence[_Row], columns: Sequence[_Column], missing: str) -> l
     return lines
 
 
+def _registered_reference(mid: str) -> bool:
+    return bool(getattr(_registered_metrics().get(mid), "reference", False))
+
+
 def _pairs_note(r: _Row) -> str:
     note = f" ({r.pairs_ok}/{r.pairs_total} pairs)" if r.partial else ""
     return note + (f" ({r.pairs_skipped} skipped)" if r.pairs_skipped else "")
@@ -468,14 +571,17 @@ def _md_escape(s: str) -> str:
 
 
 def _markdown(rows: Sequence[_Row], columns: Sequence[_Column], bold: set[tuple[int, str]]) -> str:
-    header = ["Method", "Track", "Split"] + [f"{c.label} {_ARROWS[c.higher_is_better]}".rstrip()
-                                             for c in columns]
+    with_ci = _shows_ci(rows)
+    header = ["Method", "Track", "Split"] + (["Pairs × seeds"] if with_ci else []) + [
+        f"{c.label} {_ARROWS[c.higher_is_better]}".rstrip() for c in columns]
     header = [_md_escape(h) for h in header]
     lines = ["| " + " | ".join(header) + " |",
-             "|" + "|".join([":---", ":---:", ":---"] + ["---:"] * len(columns)) + "|"]
+             "|" + "|".join([":---", ":---:", ":---"] + ([":---:"] if with_ci else []) + ["---:"] * len(columns))
+             + "|"]
     for i, r in enumerate(rows):
         method = _md_escape(r.name) + (" " + r.marks if r.marks else "") + _pairs_note(r)
-        cells = [method, TRACK_MARKS.get(r.track, _md_escape(r.track)), _md_escape(r.split)]
+        cells = [method, TRACK_MARKS.get(r.track, _md_escape(r.track)), _md_escape(r.split)] + (
+            [_n_cell(r, " × ")] if with_ci else [])
         for c in columns:
             v = r.values.get(c.id)
             if v is None:
@@ -483,7 +589,8 @@ def _markdown(rows: Sequence[_Row], columns: Sequence[_Column], bold: set[tuple[
             else:
                 s = _fmt_value(v, c.fmt, "∞")
                 n = _fewer(r, c.id)
-                cells.append((f"**{s}**" if (i, c.id) in bold else s) + (f" \\[{n}\\]" if n else ""))
+                cells.append(_with_ci(f"**{s}**" if (i, c.id) in bold else s, r, c, "±")
+                             + (f" \\[{n}\\]" if n else ""))
         lines.append("| " + " | ".join(cells) + " |")
     lines.append("")
     for text in _legend(rows, columns, "—"):  # our own text: nothing to escape
@@ -501,21 +608,24 @@ def _latex_escape(s: str) -> str:
 
 
 def _latex(rows: Sequence[_Row], columns: Sequence[_Column], bold: set[tuple[int, str]]) -> str:
-    ncol = 3 + len(columns)
-    header = ["Method", "Track", "Split"] + [f"{c.latex} {_LATEX_ARROWS[c.higher_is_better]}".rstrip()
-                                             for c in columns]
+    with_ci = _shows_ci(rows)
+    ncol = 3 + len(columns) + (1 if with_ci else 0)
+    header = ["Method", "Track", "Split"] + ([r"$n \times s$"] if with_ci else []) + [
+        f"{c.latex} {_LATEX_ARROWS[c.higher_is_better]}".rstrip() for c in columns]
     flag = r"\textsuperscript{\ddag}"
     iflag = r"\textsuperscript{\S}"
     mflag = r"\textsuperscript{\dag}"
     cflag = r"\textsuperscript{\P}"
-    lines = [r"\begin{tabular}{lcl" + "r" * len(columns) + "}", r"\toprule", " & ".join(header) + r" \\",
+    lines = [r"\begin{tabular}{lcl" + ("c" if with_ci else "") + "r" * len(columns) + "}", r"\toprule",
+             " & ".join(header) + r" \\",
              r"\midrule"]
     for i, r in enumerate(rows):
         if i > 0 and r.split != rows[i - 1].split:
             lines.append(r"\midrule")
         method = _latex_escape(r.name) + (mflag if r.uses_meshes else "") + (flag if r.flagged else "") \
             + (iflag if r.intermediate_flagged else "") + (cflag if r.copies_ground_truth else "") + _pairs_note(r)
-        cells = [method, TRACK_MARKS.get(r.track, _latex_escape(r.track)), _latex_escape(r.split)]
+        cells = [method, TRACK_MARKS.get(r.track, _latex_escape(r.track)), _latex_escape(r.split)] + (
+            [_n_cell(r, r" $\times$ ")] if with_ci else [])
         for c in columns:
             v = r.values.get(c.id)
             if v is None:
@@ -523,11 +633,12 @@ def _latex(rows: Sequence[_Row], columns: Sequence[_Column], bold: set[tuple[int
             else:
                 s = _fmt_value(v, c.fmt, r"$\infty$")
                 n = _fewer(r, c.id)
-                cells.append((rf"\textbf{{{s}}}" if (i, c.id) in bold else s) + (f" [{n}]" if n else ""))
+                cells.append(_with_ci(rf"\textbf{{{s}}}" if (i, c.id) in bold else s, r, c, r"$\pm$")
+                             + (f" [{n}]" if n else ""))
         lines.append(" & ".join(cells) + r" \\")
     lines.append(r"\bottomrule")
     for text in _legend(rows, columns, "--"):
-        note = _latex_escape(text).replace(FLAG_MARK, flag).replace(INTERMEDIATE_MARK, iflag).replace(
+        note = _latex_escape(text).replace("±", r"$\pm$").replace("×", r"$\times$").replace(FLAG_MARK, flag).replace(INTERMEDIATE_MARK, iflag).replace(
             MESH_MARK, mflag).replace(COPY_MARK, cflag)
         lines.append(rf"\multicolumn{{{ncol}}}{{l}}{{\footnotesize {note}}} \\")
     lines.append(r"\end{tabular}")
@@ -545,14 +656,19 @@ def _csv_text(v: Any) -> Any:
 def _csv(rows: Sequence[_Row], columns: Sequence[_Column]) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow([_csv_text(h) for h in list(_CSV_FIXED) + [f"{c.id} {_ARROWS[c.higher_is_better]}".rstrip()
-                                                          for c in columns] + [f"{c.id} pairs" for c in columns]])
+    with_ci = _shows_ci(rows)
+    w.writerow([_csv_text(h) for h in list(_CSV_FIXED) + (["seeds"] if with_ci else [])
+                + [f"{c.id} {_ARROWS[c.higher_is_better]}".rstrip() for c in columns] + [f"{c.id} pairs" for c in columns]
+                + ([f"{c.id} {end}" for c in columns for end in ("ci_low", "ci_high")] if with_ci else [])])
     for r in rows:
         flag = "" if r.flagged is None else ("true" if r.flagged else "false")
         iflag = "" if r.intermediate_flagged is None else ("true" if r.intermediate_flagged else "false")
         fixed = [_csv_text(v) for v in (r.method_id, r.name, r.method_version, r.track, r.split, r.split_sha256)] + [
             r.pairs_ok, r.pairs_total, r.pairs_skipped, flag, iflag, "true" if r.copies_ground_truth else "false",
             _csv_text(" ".join(r.inputs))]
-        w.writerow(fixed + ["" if r.values.get(c.id) is None else repr(r.values[c.id]) for c in columns]
-                   + [r.counts.get(c.id, 0) for c in columns])
+        w.writerow(fixed + ([r.seeds] if with_ci else [])
+                   + ["" if r.values.get(c.id) is None else repr(r.values[c.id]) for c in columns]
+                   + [r.counts.get(c.id, 0) for c in columns]
+                   + ([("" if c.id not in r.ci else repr(r.ci[c.id][j])) for c in columns for j in (0, 1)]
+                      if with_ci else []))
     return buf.getvalue()

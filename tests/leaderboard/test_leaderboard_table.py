@@ -138,9 +138,9 @@ def test_render_errors_are_clear(tmp_path, runs):
 
 def test_markdown_columns_and_arrows(runs):
     header, _, _ = md_rows(render(runs))
-    assert header == ["Method", "Track", "Split", "MSE-SSIM ↓", "ΔE ↓", "EI ↓", "MSE-SSIM (paper) ↓", "ΔE max ↓",
-                      "EI sil. ↓",
-                      "Ghosting ↓", "TSED ↑", "Coverage ↑", "PSNR₀₁ (dB) ↑", "Time (s) ↓"]
+    assert header == ["Method", "Track", "Split", "MSE-SSIM ↓", "ΔE ↓", "EI ↓", "MSE-SSIM (paper) ↓", "s\\_AB",
+                      "ΔE max ↓", "EI sil. ↓", "Ghosting ↓", "TSED ↑", "Coverage ↑", "PSNR₀₁ (dB) ↑", "CD₀ ↓", "CD₁ ↓",
+                      "ARAP ↓", "Tears ↓", "Time (s) ↓"]
 
 
 def test_markdown_bold_goes_to_the_best_cell_per_direction_and_split(runs):
@@ -334,10 +334,11 @@ def test_a_multiview_row_whose_end_frames_are_the_ground_truth_is_flagged_in_eve
 def test_renders_with_the_installed_metric_plugins(monkeypatch, runs, tmp_path):
     monkeypatch.setattr(table_mod, "_registered_metrics", REAL_REGISTRY)
     header, rows, _ = md_rows(render(runs))
-    assert len(header) == 14 and header[3].endswith("↓") and len(rows) == 4
+    assert len(header) == 19 and header[3].endswith("↓") and len(rows) == 4
     assert sum("↑" in h for h in header) == 3  # tsed, coverage and endpoint PSNR
+    assert header[7] == "s\\_AB"  # a figure of the pair: no direction
     latex = render(runs, "latex")
-    assert latex.count(r"$\uparrow$") == 3 and latex.count(r"$\downarrow$") == 8
+    assert latex.count(r"$\uparrow$") == 3 and latex.count(r"$\downarrow$") == 12
     if shutil.which("pdflatex"):
         compile_latex(latex, tmp_path)
 
@@ -397,7 +398,7 @@ def test_different_split_contents_warn():
 def test_latex_block_rules_escaping_bold_and_flags(runs):
     text = render(runs, "latex")
     lines = text.splitlines()
-    assert lines[0] == r"\begin{tabular}{lclrrrrrrrrrrr}" and lines[-1] == r"\end{tabular}"
+    assert lines[0] == r"\begin{tabular}{lclrrrrrrrrrrrrrrrr}" and lines[-1] == r"\end{tabular}"
     assert lines[1] == r"\toprule" and lines[3] == r"\midrule" and r"\bottomrule" in lines
     assert r"MSE-SSIM $\downarrow$" in lines[2] and r"PSNR$_{01}$ (dB) $\uparrow$" in lines[2]
     cut = next(ln for ln in lines if ln.startswith("Cut"))
@@ -407,7 +408,7 @@ def test_latex_block_rules_escaping_bold_and_flags(runs):
     # a rule between the two splits
     i_test = next(i for i, ln in enumerate(lines) if " & test & " in ln)
     assert lines[i_test - 1] == r"\midrule"
-    notes = [ln for ln in lines if ln.startswith(r"\multicolumn{14}{l}")]
+    notes = [ln for ln in lines if ln.startswith(r"\multicolumn{19}{l}")]
     assert any(r"\textsuperscript{\ddag} endpoints not reproduced (PSNR below 20 dB" in n for n in notes)
     assert "‡" not in text and "—" not in text  # no Unicode marks that pdflatex may reject
 
@@ -483,7 +484,7 @@ def test_markdown_escapes_names_so_the_table_keeps_its_columns():
     text = table([results("x", "a|b *c* _d_", aggregate={"mse_ssim": 0.1})], "markdown")
     row = text.splitlines()[2]
     assert row.startswith(r"| a\|b \*c\* \_d\_ | 2D | mini | ")
-    assert row.replace(r"\|", "").count("|") == 15
+    assert row.replace(r"\|", "").count("|") == 20
 
 
 def test_cli_takes_several_roots(runs, tmp_path, capsys):
