@@ -471,7 +471,10 @@ def cmd_eval(args: argparse.Namespace) -> int:
               file=sys.stderr)
     print(results_table(outcome.results, specs))
     print(f"\nresults: {outcome.results_path} ({outcome.write_status})")
-    if outcome.sheets:
+    if outcome.sheets and seeds is not None:
+        print(f"pictures: {outcome.results_path.parent}/seed-<s>/sheets/ ({len(outcome.sheets)} contact sheet(s): "
+              "GT A, frames, GT B)")
+    elif outcome.sheets:
         print(f"pictures: {outcome.sheets[0].parent}/ ({len(outcome.sheets)} contact sheet(s): GT A, frames, GT B)")
     if outcome.failed:
         print(f"{len(outcome.failed)} pair(s) failed: {', '.join(outcome.failed)} (errors in the results file; "

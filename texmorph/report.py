@@ -111,7 +111,7 @@ def results_table(doc: Mapping[str, Any], specs: list[MetricSpec], columns: tupl
     if columns is not None:
         reported = {m for v in doc.get("per_pair", {}).values() if isinstance(v, Mapping) for m in v}
         shown = [s for s in specs if s.id in columns and s.id in reported]  # a column no pair reports says nothing
-        specs = shown or specs
+        specs = sorted(shown, key=lambda s: columns.index(s.id)) or specs  # in the order of ``columns``
     arrows = {True: " ↑", False: " ↓", None: ""}
     head = ["pair"] + [f"{s.title}{f' ({s.unit})' if s.unit else ''}{arrows[s.higher_is_better]}" for s in specs]
     rows: list[tuple[bool, list[str]]] = []  # (a note row: failed / skipped, cells)

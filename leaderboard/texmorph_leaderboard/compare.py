@@ -115,9 +115,13 @@ def comparison(results: Sequence[Mapping[str, Any]], a: str, b: str, fmt: str = 
             sentences.append(_sentence(c, got, "A", "B", better))
         if first is None:
             continue
-        n = (f"{first.pairs} pairs × {first.seeds} seeds matched" if first.matched_on == "pairs x seeds" else
-             f"{first.pairs} pairs matched (each side's seeds averaged per pair first: A has {pa.row.seeds} seed(s), "
-             f"B {pb.row.seeds})")
+        if first.matched_on == "pairs x seeds":
+            n = f"{first.pairs} pairs × {first.seeds} seeds matched"
+        elif pa.row.seeds == pb.row.seeds == 1:
+            n = f"{first.pairs} pairs matched (one run of each)"
+        else:
+            n = (f"{first.pairs} pairs matched (each side's seeds averaged per pair first: A has {pa.row.seeds} "
+                 f"seed(s), B {pb.row.seeds})")
         out_md += [f"A = {_md_escape(pa.row.name)} (`{pa.handle}`), B = {_md_escape(pb.row.name)} (`{pb.handle}`), "
                    f"split {_md_escape(split)}: {n}", "",
                    "| Metric | A | B | A − B | 95 % CI of A − B | p | better |",

@@ -113,13 +113,12 @@ def deformation(pair: PairData) -> dict[str, float]:
         out["tear_rate"] = tear
     if seq.faces is not None:
         edges = edges_of(seq.faces)
-        energies = arap_energies(seq.points, edges)
+        energies, flip = _mesh_over_t(seq.points, seq.faces, edges)
         if energies is not None:
             out["arap_energy"] = float(np.mean(energies))
         stretch = edge_stretch(seq.points, edges)
         if stretch is not None:
             out["edge_stretch_p95"] = stretch
-        flip = flips(seq.points, seq.faces, edges)
         if flip is not None:
             out["flip_rate"] = flip
     return out
@@ -141,11 +140,12 @@ def _covariances(rest: np.ndarray, moved: np.ndarray, edges: np.ndarray) -> np.n
     """``S [N, 3, 3]``, ``S_i = sum_{j in N(i)} e_ij e'_ij^T`` with e the edge at rest, e' moved (an edge
     adds the same outer product to both its ends)."""
     i, j = edges[:, 0], edges[:, 1]
-    outer = np.einsum("ea,eb->eab", rest[i] - rest[j], moved[i] - moved[j])
-    s = np.zeros((len(rest), 3, 3))
-    np.add.at(s, i, outer)
-    np.add.at(s, j, outer)
-    return s
+    outer = np.einsum("ea,eb->eab", rest[i] - rest[j], moved[i] - moved[j]).reshape(-1, 9)
+    n = len(rest)
+    ends = np.concatenate([i, j])
+    s = np.stack([np.bincount(ends, weights=np.concatenate([outer[:, c], outer[:, c]]), minlength=n)
+                  for c in range(9)], axis=1)
+    return s.reshape(n, 3, 3)
 
 
 def _rotations(s: np.ndarray) -> np.ndarray:
@@ -163,23 +163,41 @@ def _rotations(s: np.ndarray) -> np.ndarray:
     return r
 
 
-def arap_energies(points: np.ndarray, edges: np.ndarray) -> np.ndarray | None:
-    """``E_k`` ``[K - 1]`` for k = 1 .. K-1 (module docstring) of ``points [K, N, 3]`` over mesh ``edges
-    [E, 2]``; None when the rest edges all have length 0."""
+def _mesh_over_t(points: np.ndarray, faces: np.ndarray | None, edges: np.ndarray
+                 ) -> tuple[np.ndarray | None, float | None]:
+    """``(E_k [K - 1] or None, flip_rate or None)`` in one pass over the steps (the covariances of a step
+    serve both); ``faces`` None: the energies only."""
     rest = points[0]
     i, j = edges[:, 0], edges[:, 1]
     e0 = rest[i] - rest[j]
     denom = 2.0 * float((e0 * e0).sum())
-    if not denom > 0:
-        return None
-    out = []
+    f = None if faces is None else np.asarray(faces, dtype=np.int64)
+    live = flipped = n0 = None
+    if f is not None:
+        n0 = np.cross(rest[f[:, 1]] - rest[f[:, 0]], rest[f[:, 2]] - rest[f[:, 0]])
+        live = np.linalg.norm(n0, axis=1) > 0
+        flipped = np.zeros(len(f), dtype=bool)
+    energies = []
     for moved in points[1:]:
-        r = _rotations(_covariances(rest, moved, edges))
-        e1 = moved[i] - moved[j]
-        res_i = e1 - np.einsum("eab,eb->ea", r[i], e0)
-        res_j = e1 - np.einsum("eab,eb->ea", r[j], e0)
-        out.append(float((res_i * res_i).sum() + (res_j * res_j).sum()) / denom)
-    return np.asarray(out)
+        s = _covariances(rest, moved, edges)
+        if denom > 0:
+            r = _rotations(s)
+            e1 = moved[i] - moved[j]
+            res_i = e1 - np.einsum("eab,eb->ea", r[i], e0)
+            res_j = e1 - np.einsum("eab,eb->ea", r[j], e0)
+            energies.append(float((res_i * res_i).sum() + (res_j * res_j).sum()) / denom)
+        if f is not None and live.any():
+            rf = _rotations(s[f[:, 0]] + s[f[:, 1]] + s[f[:, 2]])
+            nk = np.cross(moved[f[:, 1]] - moved[f[:, 0]], moved[f[:, 2]] - moved[f[:, 0]])
+            flipped |= np.einsum("fa,fab,fb->f", nk, rf, n0) < 0
+    flip = float(np.mean(flipped[live])) if f is not None and live.any() else None
+    return (np.asarray(energies) if denom > 0 else None), flip
+
+
+def arap_energies(points: np.ndarray, edges: np.ndarray) -> np.ndarray | None:
+    """``E_k`` ``[K - 1]`` for k = 1 .. K-1 (module docstring) of ``points [K, N, 3]`` over mesh ``edges
+    [E, 2]``; None when the rest edges all have length 0."""
+    return _mesh_over_t(points, None, edges)[0]
 
 
 def _stretch_values(l0: np.ndarray, lk: np.ndarray) -> np.ndarray:
@@ -203,19 +221,7 @@ def edge_stretch(points: np.ndarray, edges: np.ndarray) -> float | None:
 def flips(points: np.ndarray, faces: np.ndarray, edges: np.ndarray) -> float | None:
     """``flip_rate`` of ``points [K, N, 3]`` with ``faces [F, 3]`` (``edges`` their edges); None without
     a face of non-zero area at t = 0."""
-    f = np.asarray(faces, dtype=np.int64)
-    rest = points[0]
-    n0 = np.cross(rest[f[:, 1]] - rest[f[:, 0]], rest[f[:, 2]] - rest[f[:, 0]])
-    live = np.linalg.norm(n0, axis=1) > 0
-    if not live.any():
-        return None
-    flipped = np.zeros(len(f), dtype=bool)
-    for moved in points[1:]:
-        s = _covariances(rest, moved, edges)
-        r = _rotations(s[f[:, 0]] + s[f[:, 1]] + s[f[:, 2]])
-        nk = np.cross(moved[f[:, 1]] - moved[f[:, 0]], moved[f[:, 2]] - moved[f[:, 0]])
-        flipped |= np.einsum("fa,fab,fb->f", nk, r, n0) < 0
-    return float(np.mean(flipped[live]))
+    return _mesh_over_t(points, faces, edges)[1]
 
 
 def _neighbour_pairs(rest: np.ndarray, k: int) -> np.ndarray:

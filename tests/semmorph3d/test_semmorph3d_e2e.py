@@ -46,6 +46,10 @@ def test_eval_writes_frames_geometry_correspondence_and_3d_scores(semmorph_run, 
         # a real 3D morph: solid in between (cross-fade is at 0.2-0.3), its t = 0 frame is the fit of A
         assert vals["ghosting"] < 0.1, vals
         assert vals["chamfer_t0"] < 0.1 and vals["chamfer_t1"] < 0.15, vals
+        # its geometry over t is A's mesh deformed, one connectivity: the deformation metrics apply (measured on
+        # this preset: ARAP 0.016-0.034, stretch p95 1.24-1.40, flips 0.005, tears 0.0006-0.12)
+        assert 0 < vals["arap_energy"] < 0.2 and 1 < vals["edge_stretch_p95"] < 3, vals
+        assert 0 <= vals["flip_rate"] < 0.1 and 0 <= vals["tear_rate"] < 0.5, vals
         assert 0.0 <= vals["part_transfer"] <= 1.0 and "part_transfer_floor" in vals
         rep = res["method_reports"][pid]
         assert set(rep["stages"]) >= {"fit_a", "fit_b", "mesh", "geodesics", "binding", "training", "rendering"}
