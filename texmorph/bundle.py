@@ -39,7 +39,7 @@ MAX_MEMBERS = 200_000  # full: 47 pairs x 8 cameras x 11 frames = 4136 frames, p
 MAX_FILE_BYTES = 256 << 20  # the geometry limit of the validator
 MAX_TOTAL_BYTES = 8 << 30
 MAX_MANIFEST_BYTES = 64 << 20
-#: What one pair's optional outputs (geometry/<k>.ply, correspondence.npz) may add up to in a
+#: What one pair's optional outputs (geometry/<k>.ply, correspondence.npz, gaussians/<k>.ply) may add up to in a
 #: bundle checked against a split (SemMorph3D writes about 2 MB per mesh, 11 of them per pair).
 GEOMETRY_BYTES_PER_PAIR = 128 << 20
 #: The top-level files (predictions.json, results.json, a README) of a bundle checked against a split.

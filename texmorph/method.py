@@ -41,7 +41,11 @@ INPUTS = ("source_views", "target_views", "source_mesh", "target_mesh", "source_
           "endpoints")
 #: the inputs that are ground truth of the objects' shape; a row given any is marked †
 GROUND_TRUTH_INPUTS = ("source_mesh", "target_mesh", "source_depth", "target_depth")
-OUTPUTS = ("rgba", "geometry", "correspondence")
+#: What a method may write besides its frames: ``geometry/<k>.ply`` (a mesh or points per t, via
+#: ``export_geometry(t, path)``), ``correspondence.npz`` (``correspondence()``), ``gaussians/<k>.ply``
+#: (its 3D Gaussians per t in the 3DGS PLY layout, via ``export_gaussians(t, path)``: for viewers,
+#: never scored; docs/formats.md).
+OUTPUTS = ("rgba", "geometry", "correspondence", "gaussians")
 
 #: ``progress(done, total, message)``; methods call it during ``prepare``.
 Progress = Callable[[float, float, str], None]

@@ -13,6 +13,7 @@ Output::
     DIR/strip.png           the morph at --ply-steps times from one camera, side by side
     DIR/geometry/<k>.ply    the method's geometry at t_k (if it exports geometry)
     DIR/gaussians/<k>.ply   the method's Gaussians at t_k (if it exports them)
+    DIR/viewer.html         the Gaussians and mesh over t in 3D, one file (if either was written; docs/viewer.md)
     DIR/morph.json          what was run: method, config, inputs, times, stage seconds
 """
 
@@ -181,6 +182,14 @@ def run_morph(spec: MethodSpec, config: Any, source: Capture, target: Capture, o
         written["gaussians"] = f"gaussians/000..{steps - 1:03d}.ply"
     video_note = _write_video(out / "morph.mp4", video, fps)
     written["video"] = video_note
+    if "geometry" in written or "gaussians" in written:  # the 3D view beside the video (docs/viewer.md)
+        from .viewer import encode_scene, scene_from_folder, write_viewer_page
+
+        title = f"{(inputs_desc or {}).get('source', 'A')} → {(inputs_desc or {}).get('target', 'B')} ({spec.name})"
+        scene = scene_from_folder(out, times, background=background, title=title, max_gaussians=200_000)
+        write_viewer_page(encode_scene(scene), out / "viewer.html", title,
+                          f"{spec.name}, {steps} recorded times; the video is morph.mp4.")
+        written["viewer"] = "viewer.html"
     doc = {"format": "texmorph-morph", "method": {**spec.record(), "config": spec.config_dict(config)},
            "inputs": inputs_desc or {"source": str(source.root), "target": str(target.root)},
            "frames": frames, "size": size, "times": times, "prepare_seconds": round(prepare_s, 2),

@@ -143,6 +143,9 @@ def render_pair(impl: Any, spec: MethodSpec, split: Split, pair_id: str, dest: P
         if hasattr(impl, "export_geometry") and "geometry" in spec.outputs:
             for k, t in enumerate(split.times):
                 impl.export_geometry(float(t), partial / "geometry" / f"{k:03d}.ply")
+        if hasattr(impl, "export_gaussians") and "gaussians" in spec.outputs:
+            for k, t in enumerate(split.times):
+                impl.export_gaussians(float(t), partial / "gaussians" / f"{k:03d}.ply")
         if hasattr(impl, "correspondence") and "correspondence" in spec.outputs:
             arrays = {k: np.asarray(v) for k, v in impl.correspondence().items()}
             with open(partial / "correspondence.npz", "wb") as f:

@@ -22,7 +22,7 @@ __all__ = ["validate_predictions", "ValidationReport", "SubmissionError", "PREDI
 PREDICTIONS_FORMAT_VERSION = 1
 MAX_MANIFEST_BYTES = 1 << 20  # predictions.json
 MAX_GEOMETRY_BYTES = 256 << 20  # one geometry/<k>.ply or correspondence.npz
-OPTIONAL_PAIR_ENTRIES = ("geometry", "correspondence.npz")
+OPTIONAL_PAIR_ENTRIES = ("geometry", "correspondence.npz", "gaussians")
 IGNORED_TOP_LEVEL = ("predictions.json", "results.json", "README.md", "README.txt", "sheets")
 MAX_LISTED = 20  # per kind of problem, before "... and N more"
 MAX_SECONDS_PER_PAIR = 30 * 24 * 3600.0  # a reported time beyond this is a typo or a game, not a measurement
@@ -33,6 +33,24 @@ METHOD_TEXT_FIELDS = {"name": 200, "version": 100, "description": 4000, "paper":
 
 def frame_name(k: int) -> str:
     return f"{k:03d}.png"
+
+
+def _check_gaussians(f: Path, root: Path, K: int, rep: "ValidationReport") -> None:
+    """``gaussians/<k>.ply``: a frame number of the split, a 3DGS PLY whose size is what its header
+    says, at most MAX_GAUSSIANS_BYTES (the viewers read these files)."""
+    from .splats import MAX_GAUSSIANS_BYTES, inspect_gaussians_ply
+
+    rel = f.relative_to(root)
+    if f.parent.name != "gaussians" or f.name not in {frame_name(k).replace(".png", ".ply") for k in range(K)}:
+        rep.errors.append(f"{rel}: unexpected file; Gaussians are gaussians/000.ply .. "
+                          f"{frame_name(K - 1).replace('.png', '.ply')} for K = {K}")
+    elif f.stat().st_size > MAX_GAUSSIANS_BYTES:
+        rep.errors.append(f"{rel} is {f.stat().st_size} bytes; limit {MAX_GAUSSIANS_BYTES} for a gaussians/<k>.ply")
+    else:
+        try:
+            inspect_gaussians_ply(f)
+        except (TexmorphError, OSError) as e:
+            rep.errors.append(f"{rel}: {e}")
 
 
 def max_frame_bytes(width: int, height: int) -> int:
@@ -229,6 +247,8 @@ def validate_predictions(root: str | Path, split: Split, pairs: Iterable[str] | 
                     elif f.stat().st_size > MAX_GEOMETRY_BYTES:
                         rep.errors.append(f"{f.relative_to(root)} is {f.stat().st_size} bytes; limit "
                                           f"{MAX_GEOMETRY_BYTES}")
+                    elif entry.name == "gaussians":
+                        _check_gaussians(f, root, split.K, rep)
                 continue
             if entry.name not in pair.cameras:
                 rep.errors.append(f"pair {pid}: unknown camera {entry.name!r}; cameras are {list(pair.cameras)}"

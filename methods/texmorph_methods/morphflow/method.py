@@ -232,6 +232,12 @@ class MorphFlow:
         self.stage_seconds["rendering"] = self.stage_seconds.get("rendering", 0.0) + time.perf_counter() - t0
         return out
 
+    def export_gaussians(self, t: float, path: Path) -> None:
+        """The Gaussians rendered at ``t`` (both sets, opacities handed over) as a 3DGS PLY, for viewers."""
+        from ..gaussians.ply import write_ply
+
+        write_ply(Path(path), self.gaussians_at(float(t)), comments=[f"morphflow {self.spec.id} t={float(t):g}"])
+
     def summary(self) -> dict[str, Any]:
         """Per-pair facts: stage seconds, support sizes, the mean shift of each flow."""
         return {"stages": {k: round(v, 3) for k, v in self.stage_seconds.items()},

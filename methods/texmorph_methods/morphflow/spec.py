@@ -48,5 +48,5 @@ MORPHFLOW = MethodSpec(
     description="Debiased Sinkhorn transport between the two Gaussian fits (position + colour, mass from opacity "
                 "and size), dual flows, both sets rendered along their flows with opacities handed over",
     track="multiview", implementation="texmorph_methods.morphflow.method:MorphFlow",
-    inputs=("source_views", "target_views"), outputs=("rgba",), config=MorphFlowConfig,
+    inputs=("source_views", "target_views"), outputs=("rgba", "gaussians"), config=MorphFlowConfig,
     paper="Tsai, Sun and Chen, Multiview Regenerative Morphing with Dual Flows, ECCV 2022", license="Apache-2.0")

@@ -131,7 +131,7 @@ def _spec(id: str, name: str, description: str, config: type, paper: str = PAPER
           ablation_of: str = "") -> MethodSpec:
     return MethodSpec(id=id, name=name, version="1", description=description, track="multiview",
                       implementation=IMPL, inputs=("source_views", "target_views"),
-                      outputs=("rgba", "geometry", "correspondence"), config=config, paper=paper,
+                      outputs=("rgba", "geometry", "correspondence", "gaussians"), config=config, paper=paper,
                       license="Apache-2.0", ablation_of=ablation_of)
 
 

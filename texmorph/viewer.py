@@ -1,0 +1,358 @@
+"""The interactive 3D view of a morph: its Gaussians (and its mesh) at the K times, in one web page
+that needs no server and downloads nothing (docs/viewer.md).
+
+A method that writes ``gaussians/<k>.ply`` (3DGS PLY per t) or ``geometry/<k>.ply`` (a mesh
+or points per t) can be looked at in 3D: :func:`scene_from_folder` reads them, reduces them to
+what a page loads in seconds (the most visible Gaussians; meshes by vertex clustering), and
+:func:`encode_scene` packs them into a compact binary (17 bytes per Gaussian: position as
+three 16-bit integers in the scene's box, colour and opacity as bytes, log scales and the
+quaternion as bytes). ``static/viewer.js`` is the renderer: WebGL 2, the Gaussians splatted
+as screen-space ellipses sorted back to front, the mesh drawn flat, a time slider (one stop
+per recorded t), play/pause and an orbit camera (drag to turn, wheel to zoom, +Z up).
+
+Used by ``texmorph view`` (:func:`write_viewer_page`: one self-contained HTML file),
+``texmorph morph`` (``viewer.html`` beside ``morph.mp4``) and ``texmorph site`` (pair pages
+load the same renderer and a data file: :func:`write_viewer_data`).
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+import struct
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from .errors import TexmorphError
+from .splats import GaussianCloud, compact, read_gaussians_ply
+
+__all__ = ["ViewerScene", "scene_from_folder", "encode_scene", "decode_header", "write_viewer_page",
+           "write_viewer_data", "has_3d_output", "budget_gaussians", "MAGIC", "BYTES_PER_GAUSSIAN"]
+
+MAGIC = b"TMVIEW1\0"
+#: position 3 x uint16, colour and opacity 4 x uint8, log scale 3 x uint8, quaternion 4 x uint8 (wxyz)
+BYTES_PER_GAUSSIAN = 17
+_STATIC = Path(__file__).resolve().parent / "static"
+
+
+@dataclass(frozen=True)
+class _Mesh:
+    vertices: np.ndarray  # [V, 3]
+    colours: np.ndarray  # [V, 3] in [0, 1]
+    faces: np.ndarray  # [F, 3] int; empty: a point cloud
+
+
+@dataclass
+class ViewerScene:
+    """What the page shows: per recorded time, Gaussians and/or a mesh, plus the background."""
+
+    times: list[float]
+    gaussians: list[GaussianCloud | None]
+    meshes: list[_Mesh | None]
+    background: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    title: str = ""
+    notes: list[str] = field(default_factory=list)  # what was reduced, for the page
+
+    @property
+    def n_gaussians(self) -> int:
+        return max((g.n for g in self.gaussians if g is not None), default=0)
+
+
+def has_3d_output(folder: Path) -> bool:
+    """Whether a pair's (or a morph's) folder holds Gaussians or geometry per t."""
+    return any((Path(folder) / sub).is_dir() and any((Path(folder) / sub).glob("*.ply"))
+               for sub in ("gaussians", "geometry"))
+
+
+def budget_gaussians(megabytes: float, K: int) -> int:
+    """Gaussians per t that fit ``megabytes`` of page data over ``K`` times (base64 in a page: 4/3)."""
+    return max(500, int(megabytes * 1e6 / (K * BYTES_PER_GAUSSIAN * 4 / 3)))
+
+
+def _read_mesh(path: Path, max_faces: int) -> _Mesh:
+    import trimesh
+
+    try:
+        m = trimesh.load(str(path), process=False)
+    except Exception as e:  # a stranger's file: any parse failure is bad input
+        raise TexmorphError(f"{path}: not a mesh or point cloud trimesh reads ({type(e).__name__}: {e})") from e
+    v = np.asarray(getattr(m, "vertices", np.zeros((0, 3))), dtype=np.float64)
+    faces = np.asarray(getattr(m, "faces", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
+    cols = None
+    visual = getattr(m, "visual", None)
+    try:
+        vc = getattr(visual, "vertex_colors", None) if visual is not None else None
+        if vc is None and hasattr(m, "colors"):
+            vc = m.colors
+        if vc is not None and len(vc) == len(v):
+            cols = np.asarray(vc, dtype=np.float64)[:, :3] / 255.0
+    except Exception:  # a texture we cannot bake: flat grey
+        cols = None
+    if cols is None:
+        cols = np.full((len(v), 3), 0.7)
+    if not np.isfinite(v).all():
+        raise TexmorphError(f"{path}: non-finite vertex positions")
+    if len(faces) > max_faces:
+        v, cols, faces = _cluster(v, cols, faces, max_faces)
+    elif not len(faces) and len(v) > max_faces:  # a point cloud: an even subset
+        keep = np.linspace(0, len(v) - 1, max_faces).astype(np.int64)
+        v, cols = v[keep], cols[keep]
+    return _Mesh(v, cols, faces)
+
+
+def _cluster(v: np.ndarray, c: np.ndarray, f: np.ndarray, max_faces: int) -> tuple[np.ndarray, ...]:
+    """Vertex clustering: vertices merged per cell of a grid, coarser until at most ``max_faces``
+    faces remain (degenerate ones dropped); positions and colours are the cell means."""
+    lo, hi = v.min(0), v.max(0)
+    span = np.maximum(hi - lo, 1e-9)
+    g = 512
+    while True:
+        cell = np.minimum((v - lo) / span * g, g - 1).astype(np.int64)
+        key = (cell[:, 0] * g + cell[:, 1]) * g + cell[:, 2]
+        uniq, inv = np.unique(key, return_inverse=True)
+        nf = inv[f]
+        nf = nf[(nf[:, 0] != nf[:, 1]) & (nf[:, 1] != nf[:, 2]) & (nf[:, 0] != nf[:, 2])]
+        nf = np.unique(np.sort(nf, axis=1), axis=0) if len(nf) else nf
+        if len(nf) <= max_faces or g <= 8:
+            break
+        g //= 2
+    # keep the winding of the first face of each merged triple: re-take faces in original order
+    faces = inv[f]
+    ok = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])
+    faces = faces[ok]
+    _, first = np.unique(np.sort(faces, axis=1), axis=0, return_index=True)
+    faces = faces[np.sort(first)]
+    counts = np.bincount(inv, minlength=len(uniq)).astype(np.float64)[:, None]
+    nv = np.zeros((len(uniq), 3))
+    nc = np.zeros((len(uniq), 3))
+    np.add.at(nv, inv, v)
+    np.add.at(nc, inv, c)
+    return nv / counts, nc / counts, faces
+
+
+def scene_from_folder(folder: str | Path, times: Sequence[float], *, max_gaussians: int = 60_000,
+                      max_faces: int = 40_000, background: Sequence[float] = (1.0, 1.0, 1.0),
+                      title: str = "") -> ViewerScene:
+    """The viewer scene of one morph: ``folder/gaussians/<k>.ply`` and ``folder/geometry/<k>.ply``
+    for ``k < len(times)`` (either may be absent, not both). At most ``max_gaussians`` Gaussians per t
+    (the most visible) and ``max_faces`` triangles (or points) per mesh are kept; the page says so."""
+    folder = Path(folder)
+    K = len(times)
+    if not has_3d_output(folder):
+        raise TexmorphError(f"{folder}: no gaussians/<k>.ply and no geometry/<k>.ply: the method wrote no 3D "
+                            "output to look at (image-pair methods have none; docs/viewer.md)")
+    gs: list[GaussianCloud | None] = []
+    ms: list[_Mesh | None] = []
+    notes = []
+    reduced = 0
+    for k in range(K):
+        gp, mp = folder / "gaussians" / f"{k:03d}.ply", folder / "geometry" / f"{k:03d}.ply"
+        if gp.is_file():
+            cloud = read_gaussians_ply(gp)
+            if cloud.n > max_gaussians:
+                reduced = max(reduced, cloud.n)
+            gs.append(compact(cloud, max_gaussians))
+        else:
+            gs.append(None)
+        ms.append(_read_mesh(mp, max_faces) if mp.is_file() else None)
+    if reduced:
+        notes.append(f"Gaussians: the {max_gaussians:,} most visible of up to {reduced:,} per t")
+    if all(g is None for g in gs) and all(m is None for m in ms):
+        raise TexmorphError(f"{folder}: none of gaussians/000..{K - 1:03d}.ply or geometry/000..{K - 1:03d}.ply "
+                            f"exists for the {K} times")
+    return ViewerScene([float(t) for t in times], gs, ms, tuple(float(x) for x in background), title, notes)
+
+
+def _quantise(x: np.ndarray, lo: np.ndarray, hi: np.ndarray, levels: int) -> np.ndarray:
+    span = np.where(hi - lo > 1e-12, hi - lo, 1.0)
+    return np.clip(np.rint((x - lo) / span * (levels - 1)), 0, levels - 1)
+
+
+def encode_scene(scene: ViewerScene) -> bytes:
+    """The binary the page decodes: ``MAGIC``, a little-endian uint32 header length, the JSON header,
+    then 4-byte-aligned arrays at the offsets the header gives (docs/viewer.md, "Data")."""
+    pts = [g.means for g in scene.gaussians if g is not None and g.n] + \
+          [m.vertices for m in scene.meshes if m is not None and len(m.vertices)]
+    if not pts:
+        raise TexmorphError("the scene is empty: no Gaussian and no vertex at any t")
+    allp = np.concatenate(pts)
+    lo, hi = np.percentile(allp, 0.05, axis=0), np.percentile(allp, 99.95, axis=0)  # far outliers are clipped
+    pad = 0.02 * float(np.max(hi - lo) or 1.0)
+    lo, hi = lo - pad, hi + pad
+    logs = [np.log(np.maximum(g.scales, 1e-12)) for g in scene.gaussians if g is not None and g.n]
+    s_lo = float(np.percentile(np.concatenate(logs), 0.1)) if logs else 0.0
+    s_hi = float(np.percentile(np.concatenate(logs), 99.9)) if logs else 1.0
+    s_hi = max(s_hi, s_lo + 1e-3)
+    blobs: list[bytes] = []
+    offset = 0
+
+    def put(arr: np.ndarray) -> dict[str, int]:
+        nonlocal offset
+        b = np.ascontiguousarray(arr).tobytes()
+        entry = {"offset": offset, "bytes": len(b)}
+        b += b"\0" * (-len(b) % 4)
+        blobs.append(b)
+        offset += len(b)
+        return entry
+
+    frames = []
+    for t, g, m in zip(scene.times, scene.gaussians, scene.meshes):
+        fr: dict[str, Any] = {"t": t}
+        if g is not None and g.n:
+            fr["gaussians"] = {
+                "n": g.n,
+                "position": put(_quantise(g.means, lo, hi, 65536).astype("<u2")),
+                "rgba": put(np.concatenate([np.rint(g.colours * 255), np.rint(g.opacities[:, None] * 255)], 1)
+                            .clip(0, 255).astype(np.uint8)),
+                "scale": put(_quantise(np.log(np.maximum(g.scales, 1e-12)), np.full(3, s_lo), np.full(3, s_hi), 256)
+                             .astype(np.uint8)),
+                "rotation": put(np.rint(g.quats * 127.5 + 127.5).clip(0, 255).astype(np.uint8))}
+        if m is not None and len(m.vertices):
+            fr["mesh"] = {"vertices": len(m.vertices), "faces": len(m.faces),
+                          "position": put(_quantise(m.vertices, lo, hi, 65536).astype("<u2")),
+                          "rgb": put(np.rint(m.colours * 255).clip(0, 255).astype(np.uint8)),
+                          "index": put(m.faces.astype("<u4")) if len(m.faces) else None}
+        frames.append(fr)
+    header = {"format": "texmorph-view", "format_version": 1, "title": scene.title,
+              "background": list(scene.background), "box": [lo.tolist(), hi.tolist()], "log_scale": [s_lo, s_hi],
+              "frames": frames, "notes": scene.notes}
+    hb = json.dumps(header, separators=(",", ":")).encode()
+    hb += b" " * (-(len(MAGIC) + 4 + len(hb)) % 4)
+    return MAGIC + struct.pack("<I", len(hb)) + hb + b"".join(blobs)
+
+
+def decode_header(data: bytes) -> dict[str, Any]:
+    """The JSON header of :func:`encode_scene`'s binary (what the page reads first)."""
+    if data[:len(MAGIC)] != MAGIC:
+        raise TexmorphError("not a texmorph viewer scene (bad magic)")
+    (n,) = struct.unpack_from("<I", data, len(MAGIC))
+    return json.loads(data[len(MAGIC) + 4:len(MAGIC) + 4 + n])
+
+
+def _static(name: str) -> str:
+    return (_STATIC / name).read_text(encoding="utf-8")
+
+
+def _script_safe(text: str) -> str:
+    """Text that cannot close the <script> element it is inlined into."""
+    return text.replace("</", "<\\/")
+
+
+def write_viewer_page(data: bytes, path: str | Path, title: str, note: str = "") -> Path:
+    """One self-contained HTML file (renderer, styles and data inlined): opens from the file system."""
+    path = Path(path)
+    b64 = base64.b64encode(data).decode("ascii")
+    page = f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>{html.escape(title)} - texmorph view</title>
+<meta name="viewport" content="width=device-width, initial-scale=1">
+<style>{_static("viewer.css")}
+body {{ font: 15px/1.45 system-ui, sans-serif; margin: 0 auto; max-width: 1100px; padding: 1em 2em; color: #222; }}
+</style></head>
+<body><h1>{html.escape(title)}</h1>
+<p class="tmv-note">{html.escape(note)} Drag to turn, wheel to zoom, space to play or pause, arrows to step t.
+Page data {len(b64) / 1e6:.1f} MB (made by <code>texmorph view</code>).</p>
+<div id="viewer" class="tmv-host" data-key="scene"></div>
+<script>{_script_safe(_static("viewer.js"))}</script>
+<script>TexmorphViewer.mount(document.getElementById("viewer"), "{b64}");</script>
+</body></html>
+"""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(page, encoding="utf-8")
+    return path
+
+
+def write_viewer_data(data: bytes, path: str | Path, key: str) -> int:
+    """``path`` (a .js file) that registers the scene as ``TEXMORPH_SCENES[key]`` when a page loads it
+    with a script element (a page opened from the file system may not fetch files; it may load
+    scripts). Returns the file's size in bytes."""
+    if not key.replace("-", "").replace("_", "").replace(".", "").isalnum():
+        raise TexmorphError(f"viewer data key {key!r} must be letters, digits, '-', '_' or '.'")
+    path = Path(path)
+    text = (f'(window.TEXMORPH_SCENES = window.TEXMORPH_SCENES || {{}})["{key}"] = '
+            f'"{base64.b64encode(data).decode("ascii")}";\n')
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text, encoding="ascii")
+    return len(text)
+
+
+def open_view(folder: Path, pair: str | None = None, out: Path | None = None, max_gaussians: int = 200_000) -> Path:
+    """``texmorph view``: the viewer page of a `texmorph morph` folder (``morph.json``) or of one pair
+    of a run (a run folder ``OUT/<method>/<split>`` or its predictions folder); returns the page."""
+    from .errors import check_id
+
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise TexmorphError(f"{folder}: no such folder (expected a run folder, a predictions folder or a "
+                            "`texmorph morph` folder)")
+    if max_gaussians < 100:
+        raise TexmorphError(f"--max-gaussians must be at least 100, got {max_gaussians}")
+    if (folder / "morph.json").is_file():
+        doc = _json(folder / "morph.json")
+        times = doc.get("times")
+        if not _times_ok(times):
+            raise TexmorphError(f"{folder / 'morph.json'}: 'times' is not a list of times in [0, 1]")
+        name = str((doc.get("method") or {}).get("name") or (doc.get("method") or {}).get("id") or "morph")
+        inputs = doc.get("inputs") or {}
+        title = f"{inputs.get('source', 'A')} → {inputs.get('target', 'B')} ({name})"
+        scene = scene_from_folder(folder, times, max_gaussians=max_gaussians, title=title)
+        return write_viewer_page(encode_scene(scene), out or folder / "viewer.html", title)
+    pred = next((p for p in (folder / "predictions", folder) if (p / "predictions.json").is_file()), None)
+    if pred is None:
+        raise TexmorphError(f"{folder}: neither a `texmorph morph` folder (morph.json) nor a run or predictions "
+                            "folder (predictions.json)")
+    doc = _json(pred / "predictions.json")
+    times = doc.get("times")
+    if not _times_ok(times):
+        raise TexmorphError(f"{pred / 'predictions.json'}: 'times' is not a list of times in [0, 1]")
+    with3d = sorted(p.name for p in pred.iterdir() if p.is_dir() and not p.name.startswith(".") and has_3d_output(p))
+    if pair is not None:
+        check_id("pair", pair)
+        if pair not in with3d:
+            raise TexmorphError(f"pair {pair!r} has no gaussians/ or geometry/ in {pred}; pairs with 3D output: "
+                                f"{', '.join(with3d) or '(none: this method wrote no 3D output)'}")
+    elif not with3d:
+        raise TexmorphError(f"{pred}: no pair has gaussians/<k>.ply or geometry/<k>.ply; the method wrote no 3D "
+                            "output (image-pair methods have none)")
+    pid = pair or with3d[0]
+    method = doc.get("method") if isinstance(doc.get("method"), dict) else {}
+    name = str(method.get("name") or method.get("id") or "method")
+    bg = doc.get("background") if isinstance(doc.get("background"), list) and len(doc["background"]) == 3 else \
+        (1.0, 1.0, 1.0)
+    title = f"{pid}: {name}"
+    scene = scene_from_folder(pred / pid, times, max_gaussians=max_gaussians, title=title, background=bg)
+    note = f"Pair {pid} of split {doc.get('split', '?')}, {len(times)} recorded times."
+    if len(with3d) > 1 and pair is None:
+        note += f" Other pairs: {', '.join(with3d[1:])} (--pair)."
+    return write_viewer_page(encode_scene(scene), out or folder / f"viewer-{pid}.html", title, note)
+
+
+def _json(path: Path) -> dict[str, Any]:
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as e:
+        raise TexmorphError(f"{path}: not readable JSON ({e})") from e
+    if not isinstance(doc, dict):
+        raise TexmorphError(f"{path}: expected a JSON object")
+    return doc
+
+
+def _times_ok(times: Any) -> bool:
+    return isinstance(times, list) and 2 <= len(times) <= 1000 and all(
+        isinstance(t, (int, float)) and not isinstance(t, bool) and 0.0 <= t <= 1.0 for t in times)
+
+
+def serve(page: Path, port: int) -> None:
+    """Serve ``page``'s folder on 127.0.0.1:``port`` until Ctrl-C (the page needs no server; this is for
+    looking at it from another machine through an SSH tunnel)."""
+    import functools
+    import http.server
+
+    if not 1 <= port <= 65535:
+        raise TexmorphError(f"--serve needs a port in 1..65535, got {port}")
+    handler = functools.partial(http.server.SimpleHTTPRequestHandler, directory=str(Path(page).parent))
+    with http.server.ThreadingHTTPServer(("127.0.0.1", port), handler) as httpd:
+        httpd.serve_forever()
