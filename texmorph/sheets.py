@@ -29,17 +29,19 @@ def sheets_dir(results: Path, pred: Path) -> Path:
                              + "-sheets")
 
 
-def morph_sheet(pred_dir: Path, split: Split, pair_id: str, max_cameras: int = 3, pad: int = 2) -> np.ndarray:
+def morph_sheet(pred_dir: Path, split: Split, pair_id: str, max_cameras: int = 3, pad: int = 2,
+                labels: bool = True) -> np.ndarray:
     """uint8 ``[rows * (H + pad) + label, (K + 2) * (W + pad), 3]``, composited over the background.
 
-    The first and last columns are the ground truth (GA, GB), framed in grey.
+    The first and last columns are the ground truth (GA, GB), framed in grey. ``labels=False``
+    leaves out the band of column titles (label = 0), for a page that sets them as text.
     """
     pair = split.pair(pair_id)
     W, H = split.resolution
     bg = np.asarray(split.background)
     cams = list(pair.cameras)[:max_cameras]
     cols = split.K + 2
-    label_h = 12
+    label_h = 12 if labels else 0
     geometry = _geometry_row(pred_dir / pair_id / "geometry", split, pair.cameras[cams[0]].with_id(cams[0])) \
         if cams else None
     rows = len(cams) + (geometry is not None)
@@ -61,6 +63,8 @@ def morph_sheet(pred_dir: Path, split: Split, pair_id: str, max_cameras: int = 3
         for k, img in geometry.items():
             put(img, len(cams), k + 1)
     out = to_uint8(sheet)
+    if not labels:
+        return out
     try:
         from PIL import Image, ImageDraw
 

@@ -17,7 +17,7 @@ re-scored from its frames, which needs them and the split (docs/leaderboard.md,
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Mapping, Sequence
 
 from texmorph.errors import TexmorphError
 
@@ -32,7 +32,8 @@ __all__ = ["collect", "collect_many", "collect_with_bundles", "read_bundle", "ta
 
 def render_leaderboard(root: str | Path | Sequence[str | Path], fmt: str = "markdown",
                        metrics: Sequence[str] | None = None, splits: Sequence[str | Path] = (),
-                       data_dir: str | Path | None = None) -> str:
+                       data_dir: str | Path | None = None, highlight: Sequence[str] = (),
+                       study: Mapping[str, Any] | None = None) -> str:
     """The leaderboard of every results file below ``root`` (a folder, a results file or a
     submission bundle, or a list of them), as ``fmt`` (one of :data:`FORMATS`).
 
@@ -40,7 +41,9 @@ def render_leaderboard(root: str | Path | Sequence[str | Path], fmt: str = "mark
     ``splits``, folders or ids, else the data folder); a bundle that fails is left out with a
     :class:`LeaderboardWarning` saying why. Raises :class:`~texmorph.errors.TexmorphError` for
     an unknown format (naming the available ones), a missing directory, an unreadable results
-    file, or when no results are found (naming every refused bundle).
+    file, or when no results are found (naming every refused bundle). ``highlight``: method ids
+    whose rows are marked as ours; ``study``: user-study scores (:func:`texmorph_leaderboard.study.
+    score_answers`) added as "User" columns.
 
         >>> print(render_leaderboard("runs/", "markdown"))  # doctest: +SKIP
         | Method | Track | Split | MSE-SSIM ↓ | ΔE ↓ | EI ↓ | ...
@@ -59,4 +62,9 @@ def render_leaderboard(root: str | Path | Sequence[str | Path], fmt: str = "mark
             raise TexmorphError(f"no texmorph results found under {', '.join(repr(str(r)) for r in roots)} "
                                 f"(looked for results.json and *.results.json files with format {RESULTS_FORMAT!r})"
                                 + "".join(f"\n  {why}" for why in refused))
-        return table(results, fmt, metrics)
+        if study is not None:
+            from .study import join_user_scores
+
+            results, user_ids = join_user_scores(results, study)
+            metrics = list(metrics or DEFAULT_METRICS) + [u for u in user_ids if u not in (metrics or ())]
+        return table(results, fmt, metrics, highlight=highlight)

@@ -40,28 +40,39 @@ def _ablation_of(res: Mapping[str, Any]) -> str:
 
 def write_paper(results: Sequence[Mapping[str, Any]], out: str | Path, strips: Sequence[str] = (),
                 camera: str | None = None, table2: Sequence[str] | None = None,
-                table3: Sequence[str] | None = None, splits: Sequence[str | Path] = ()) -> list[Path]:
+                table3: Sequence[str] | None = None, splits: Sequence[str | Path] = (),
+                highlight: Sequence[str] = (), study: Mapping[str, Any] | None = None) -> list[Path]:
     """Write the paper artefacts for ``results`` into ``out``; returns the files written.
 
     Strips need the split's ground truth: found in ``splits`` (folders or ids), else the data
-    folder (never built here)."""
+    folder (never built here); their rows are the table's rows, in the table's order, labelled as
+    the table labels them. ``highlight``: method ids shaded as ours; ``study``: user-study scores
+    (texmorph study-score), whose "User" columns join both tables, as the paper's Table 3 has one."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     written = []
+    user: list[str] = []
+    if study is not None:
+        from .study import join_user_scores
+
+        results, user = join_user_scores(results, study)
     main = [r for r in results if not _ablation_of(r)]
     if not main:
         raise TexmorphError("no non-ablation method in the results: Table 2 would be empty")
-    (out / "table2.tex").write_text(table(main, "latex", metrics=list(table2 or TABLE2_METRICS)), encoding="utf-8")
+    hl2 = [h for h in highlight if any(str(r["method"]["id"]) == h for r in main)]
+    (out / "table2.tex").write_text(table(main, "latex", metrics=list(table2 or TABLE2_METRICS) + user,
+                                          highlight=hl2), encoding="utf-8")
     written.append(out / "table2.tex")
     bases = {_ablation_of(r) for r in results if _ablation_of(r)}
     ablated = [r for r in results if _ablation_of(r) or str(r["method"]["id"]) in bases]
     inputs = ["table2"]
     if ablated:
-        (out / "table3.tex").write_text(table(ablated, "latex", metrics=list(table3 or TABLE3_METRICS)),
-                                        encoding="utf-8")
+        hl3 = [h for h in highlight if any(str(r["method"]["id"]) == h for r in ablated)]
+        (out / "table3.tex").write_text(table(ablated, "latex", metrics=list(table3 or TABLE3_METRICS) + user,
+                                              highlight=hl3), encoding="utf-8")
         written.append(out / "table3.tex")
         inputs.append("table3")
-    doc = ["\\documentclass{article}", "\\usepackage{booktabs}", "\\usepackage[margin=12mm,landscape]{geometry}",
+    doc = ["\\documentclass{article}", "\\usepackage{booktabs}", "\\usepackage[table]{xcolor}", "\\usepackage[margin=12mm,landscape]{geometry}",
            "\\begin{document}", "\\small"]
     captions = {"table2": "Methods on the benchmark (texmorph, generated).",
                 "table3": "Ablations (texmorph, generated)."}
@@ -79,13 +90,17 @@ def write_paper(results: Sequence[Mapping[str, Any]], out: str | Path, strips: S
             loaded = load_split(str(sp), build=False)
             given[loaded.id] = loaded
     for pid in strips:
-        written += _strips(results, pid, out, camera, given)
+        written += _strips(results, pid, out, camera, given, list(table2 or TABLE2_METRICS))
     return written
 
 
 def _strips(results: Sequence[Mapping[str, Any]], pair_id: str, out: Path, camera: str | None,
-            given: Mapping[str, Any]) -> list[Path]:
-    from PIL import Image, ImageDraw
+            given: Mapping[str, Any], metrics: Sequence[str]) -> list[Path]:
+    """One strip per split holding ``pair_id``: the rows in the order of the tables (their labels, configs
+    told apart), GT A, the frames at one camera, GT B."""
+    from PIL import Image, ImageDraw, ImageFont
+
+    from .tables import _columns, _dedupe, _row, _sort
 
     from texmorph.imageio import read_rgba
     from texmorph.splits import load_split
@@ -98,9 +113,13 @@ def _strips(results: Sequence[Mapping[str, Any]], pair_id: str, out: Path, camer
             by_split.setdefault(str(r["split"]["id"]), []).append(r)
     if not by_split:
         raise TexmorphError(f"--strips: no results hold pair {pair_id!r}")
+    ids = list(metrics)
     for split_id, rs in sorted(by_split.items()):
         rows, names, split = [], [], None
-        for r in sorted(rs, key=lambda x: str(x["method"].get("name") or x["method"]["id"])):
+        by_source = {str(r.get("_path", "")): r for r in rs}
+        ordered = [(by_source[row.source], row) for row in _sort(_dedupe([_row(r, ids) for r in rs]),
+                                                                 _columns(rs, ids)) if row.source in by_source]
+        for r, trow in ordered:
             path = Path(r["_path"])
             pred = next((p for p in ([Path(r["_pred"])] if r.get("_pred") else []) + [path.parent / "predictions",
                                                                                     path.parent]
@@ -128,11 +147,14 @@ def _strips(results: Sequence[Mapping[str, Any]], pair_id: str, out: Path, camer
             gb = comp(read_rgba(pair.gt_target[cam])) if cam in pair.gt_target else blank
             frames = [comp(read_rgba(pred / pair_id / cam / frame_name(k), split.background)) for k in range(split.K)]
             rows.append([ga] + frames + [gb])
-            names.append(str(r["method"].get("name") or r["method"]["id"]))
+            names.append(trow.name + (" " + trow.marks if trow.marks else ""))
         if not rows:
             continue
         h, w = rows[0][0].shape[:2]
-        label_w, head_h, pad = 150, 16, 2
+        font = ImageFont.load_default(size=max(11, min(18, h // 5)))
+        measure = ImageDraw.Draw(Image.new("RGB", (8, 8)))
+        label_w = 12 + max(int(measure.textlength(n, font=font)) for n in names)
+        head_h, pad = 6 + int(font.size * 1.3), 2
         sheet = np.ones((head_h + len(rows) * (h + pad), label_w + len(rows[0]) * (w + pad), 3))
         for i, row in enumerate(rows):
             for j, img in enumerate(row):
@@ -142,9 +164,9 @@ def _strips(results: Sequence[Mapping[str, Any]], pair_id: str, out: Path, camer
         draw = ImageDraw.Draw(im)
         heads = ["GT A"] + [f"t={t:.2g}" for t in split.times] + ["GT B"]
         for j, text in enumerate(heads):
-            draw.text((label_w + j * (w + pad) + 2, 2), text, fill=(30, 30, 30))
+            draw.text((label_w + j * (w + pad) + w / 2, head_h / 2), text, fill=(30, 30, 30), font=font, anchor="mm")
         for i, name in enumerate(names):
-            draw.text((4, head_h + i * (h + pad) + h // 2 - 6), name[:22], fill=(30, 30, 30))
+            draw.text((6, head_h + i * (h + pad) + h / 2), name, fill=(30, 30, 30), font=font, anchor="lm")
         stem = out / f"strip-{split_id}-{pair_id}"
         im.save(stem.with_suffix(".png"))
         im.save(stem.with_suffix(".pdf"), resolution=150)

@@ -27,8 +27,8 @@ from texmorph.report import (COVERAGE_MIN, ENDPOINT_MARGIN_MIN_DB, ENDPOINT_PSNR
 
 from .results import LeaderboardWarning
 
-__all__ = ["table", "FORMATS", "PAPER_METRICS", "DEFAULT_METRICS", "ENDPOINT_PSNR_MIN_DB", "ENDPOINT_MARGIN_MIN_DB",
-           "COVERAGE_MIN", "TRACK_MARKS", "FLAG_MARK", "INTERMEDIATE_MARK", "COPY_MARK", "flags"]
+__all__ = ["table", "FORMATS", "PAPER_METRICS", "DEFAULT_METRICS", "DEFAULT_SORT", "ENDPOINT_PSNR_MIN_DB",
+           "ENDPOINT_MARGIN_MIN_DB", "COVERAGE_MIN", "TRACK_MARKS", "FLAG_MARK", "INTERMEDIATE_MARK", "COPY_MARK", "flags"]
 
 FORMATS = ("csv", "latex", "markdown")
 #: The paper's three headline metrics (Table 2), in the paper's order.
@@ -36,6 +36,13 @@ PAPER_METRICS = ("mse_ssim", "delta_e", "ei")
 #: Default columns: the paper's three, then the metrics that keep them honest, then cost.
 DEFAULT_METRICS = PAPER_METRICS + ("mse_ssim_paper", "delta_e_max", "ei_silhouette", "ghosting", "tsed",
                                    "coverage", "endpoint_psnr", "seconds")
+#: The default order of the rows within a split (docs/leaderboard.md, "Order"): the rows with a validity
+#: mark (‡ § ¶) after the others, then the weakest link of these two columns, i.e. the worse of a row's two
+#: ranks, then the mean of the two. No single column is safe: every one is won by a submission of the
+#: degenerate corpus that carries no mark (MSE-SSIM and ΔE max by the cross-fade, ghosting, ΔE and EI by
+#: the cut, MSE-SSIM (paper) by a per-view warp), but each of those is worst or nearly worst on ghosting (the
+#: blends) or on ΔE max (the cut, a repeated or shuffled frame).
+DEFAULT_SORT = ("ghosting", "delta_e_max")
 # The validity bars (ENDPOINT_PSNR_MIN_DB, ENDPOINT_MARGIN_MIN_DB, COVERAGE_MIN) are
 # texmorph.report's: one definition, shared with the table `eval` prints.
 #: How the Track column shows each track.
@@ -44,6 +51,10 @@ FLAG_MARK = "‡"  # endpoints not reproduced
 INTERMEDIATE_MARK = "§"  # intermediate frames empty or out of proportion
 MESH_MARK = "†"  # the method was given ground truth of A's and B's shape (meshes or depth), not only images
 COPY_MARK = "¶"  # a multiview row whose end frames are the held-out evaluation images
+#: Columns a user study adds (texmorph_leaderboard.study.join_user_scores): "user_<criterion>", the
+#: Bradley-Terry score of the row's method; not metrics, so their presentation is fixed here.
+USER_PREFIX = "user_"
+USER_CRITERIA = {"structure": "structure", "texture": "texture", "edges": "edges", "overall": "overall"}
 #: Longest method name a table shows (a results file's name is free text).
 MAX_NAME_CHARS = 120
 #: inputs that make a row "not from images alone" (texmorph.method.INPUTS)
@@ -62,6 +73,7 @@ class _Column:
     latex: str  # LaTeX title (already LaTeX)
     fmt: str
     higher_is_better: bool | None  # None: unknown or contradictory; no arrow, no bold
+    unit: str = ""  # the registered unit, also in label and latex (the site sets it on a line of its own)
 
 
 @dataclass(frozen=True)
@@ -124,15 +136,18 @@ class _Row:
 
 
 def table(results: Sequence[Mapping[str, Any]], fmt: str = "markdown",
-          metrics: Sequence[str] | None = None) -> str:
+          metrics: Sequence[str] | None = None, highlight: Sequence[str] = ()) -> str:
     """Render results (as from :func:`~texmorph_leaderboard.collect`) as a paper-style table.
 
     One row per (method, config, split), labelled by the config keys that differ when a
     method has several configs; rows grouped by split (alphabetical) and, within a split,
-    sorted by the first paper metric shown (best first, missing last). The best value of
+    sorted by :data:`DEFAULT_SORT` (else the first paper metric shown; best first, flagged rows
+    after the others, missing last). The best value of
     each column within a split is bold (ties all bold; compared at the displayed
     precision); "—" (LaTeX "--") marks a value the results do not report. ``fmt`` is one of
-    :data:`FORMATS`; ``metrics`` picks the metric columns (default :data:`DEFAULT_METRICS`).
+    :data:`FORMATS`; ``metrics`` picks the metric columns (default :data:`DEFAULT_METRICS`);
+    the rows of the method ids in ``highlight`` are marked "(ours)" (LaTeX: shaded, which needs
+    ``\\usepackage[table]{xcolor}``).
 
         >>> print(table(collect("runs/"), "markdown"))  # doctest: +SKIP
         | Method | Track | Split | MSE-SSIM ↓ | ΔE ↓ | EI ↓ | ...
@@ -156,9 +171,21 @@ def table(results: Sequence[Mapping[str, Any]], fmt: str = "markdown",
     bold = _bold(rows, columns)
     if fmt == "csv":
         return _csv(rows, columns)
+    ours = _highlighted(rows, highlight)
     if fmt == "latex":
-        return _latex(rows, columns, bold)
-    return _markdown(rows, columns, bold)
+        return _latex(rows, columns, bold, ours)
+    return _markdown(rows, columns, bold, ours)
+
+
+def _highlighted(rows: Sequence[_Row], highlight: Sequence[str]) -> set[int]:
+    """Indices of the rows of the ``highlight`` method ids; an id that names no row is refused."""
+    if isinstance(highlight, str):
+        highlight = [highlight]
+    missing = [h for h in highlight if not any(r.method_id == h for r in rows)]
+    if missing:
+        raise TexmorphError(f"--highlight {', '.join(missing)}: no row of that method id; methods in the table: "
+                            f"{', '.join(sorted({r.method_id for r in rows}))}")
+    return {i for i, r in enumerate(rows) if r.method_id in highlight}
 
 
 # ---------------------------------------------------------------------------- rows & columns
@@ -316,13 +343,16 @@ def _columns(results: Sequence[Mapping[str, Any]], ids: Sequence[str]) -> list[_
         if spec is not None:
             label, latex = spec.label or mid, spec.latex or _latex_escape(spec.label or mid)
             fmt, unit = spec.fmt or ".3f", spec.unit or ""
+        elif mid.startswith(USER_PREFIX) and mid[len(USER_PREFIX):] in USER_CRITERIA:
+            crit = USER_CRITERIA[mid[len(USER_PREFIX):]]
+            label, latex, fmt, unit, hib = f"User {crit}", f"User {crit}", ".2f", "", True
         else:
             label, latex, fmt, unit = mid, _latex_escape(mid), ".3f", ""
         if not _SAFE_FMT.fullmatch(fmt):
             fmt = ".3f"
         if unit:
             label, latex = f"{label} ({unit})", f"{latex} ({_latex_escape(unit)})"
-        columns.append(_Column(mid, label, latex, fmt, hib))
+        columns.append(_Column(mid, label, latex, fmt, hib, unit))
     return columns
 
 
@@ -356,6 +386,8 @@ def _check_comparable(results: Sequence[Mapping[str, Any]], rows: Sequence[_Row]
 
 
 def _sort_key_column(columns: Sequence[_Column]) -> _Column | None:
+    """The single sort column when the DEFAULT_SORT pair is not shown: the first paper metric shown, else
+    the first column."""
     for mid in PAPER_METRICS:
         for c in columns:
             if c.id == mid:
@@ -363,18 +395,57 @@ def _sort_key_column(columns: Sequence[_Column]) -> _Column | None:
     return columns[0] if columns else None
 
 
-def _sort(rows: list[_Row], columns: Sequence[_Column]) -> list[_Row]:
-    key_col = _sort_key_column(columns)
+def _sort_columns(columns: Sequence[_Column]) -> list[_Column]:
+    """The columns the default order reads: DEFAULT_SORT when all of it is shown, else one column."""
+    by_id = {c.id: c for c in columns}
+    if all(m in by_id and by_id[m].higher_is_better is not None for m in DEFAULT_SORT):
+        return [by_id[m] for m in DEFAULT_SORT]
+    c = _sort_key_column(columns)
+    return [c] if c is not None else []
 
-    def key(r: _Row) -> tuple:
-        v = r.values.get(key_col.id) if key_col is not None else None
-        if v is None:
-            score = (1, 0.0)
-        else:
-            score = (0, -v if key_col.higher_is_better else v)
+
+def _ranks(rows: Sequence[_Row], c: _Column) -> dict[int, int]:
+    """Competition ranks (1 = best, ties share the rank, compared as displayed) of the rows' values of
+    ``c`` within each split; a row without a value gets the split's row count plus one."""
+    out: dict[int, int] = {}
+    for split in {r.split for r in rows}:
+        members = [i for i, r in enumerate(rows) if r.split == split]
+        vals = {i: _shown(rows[i].values[c.id], c.fmt) for i in members if rows[i].values.get(c.id) is not None}
+        for i in members:
+            if i not in vals:
+                out[i] = len(members) + 1
+                continue
+            better = sum(1 for j, v in vals.items() if (v > vals[i] if c.higher_is_better else v < vals[i]))
+            out[i] = better + 1
+    return out
+
+
+def _sort(rows: list[_Row], columns: Sequence[_Column]) -> list[_Row]:
+    """Within a split: rows with a value of the sort column(s) first, and among them the unflagged
+    ones (no ‡ § ¶: their scores are comparable) before the flagged, then by the DEFAULT_SORT weakest
+    link (the worse rank, then the mean rank), else by the one sort column, best first."""
+    cols = _sort_columns(columns)
+    single = [_sort_key_column(columns)] if len(cols) > 1 else cols
+    ranks = [_ranks(rows, c) for c in cols] if len(cols) > 1 else []
+    # a split where no row has both DEFAULT_SORT values is ordered by the one sort column
+    paired = {r.split for r in rows if len(cols) > 1 and all(r.values.get(c.id) is not None for c in cols)}
+    rows_i = list(enumerate(rows))
+
+    def key(item: tuple[int, _Row]) -> tuple:
+        i, r = item
+        flagged = bool(r.flagged or r.intermediate_flagged or r.copies_ground_truth)
+        if not cols:
+            return (r.split, (0, flagged, 0.0), r.name.lower(), r.method_id)
+        if r.split in paired:
+            missing = any(r.values.get(c.id) is None for c in cols)
+            rk = [rank[i] for rank in ranks]
+            return (r.split, (int(missing), flagged, max(rk), sum(rk) / len(rk)), r.name.lower(), r.method_id)
+        c = single[0]
+        v = r.values.get(c.id)
+        score = (1, flagged, 0.0) if v is None else (0, flagged, -v if c.higher_is_better else v)
         return (r.split, score, r.name.lower(), r.method_id)
 
-    return sorted(rows, key=key)
+    return [r for _, r in sorted(rows_i, key=key)]
 
 
 def _shown(v: float, fmt: str) -> float:
@@ -438,6 +509,9 @@ def _legend(rows: Sequence[_Row], columns: Sequence[_Column], missing: str) -> l
         lines.append(f"{INTERMEDIATE_MARK} intermediate frames empty or out of proportion (an intermediate frame "
                      f"covers less than {COVERAGE_MIN:g} or more than {1 / COVERAGE_MIN:g} times the area the "
                      "endpoints interpolate to): its other scores are not comparable.")
+    if any(c.id.startswith(USER_PREFIX) and c.id[len(USER_PREFIX):] in USER_CRITERIA for c in columns):
+        lines.append("User: the Bradley-Terry score of the method in a two-alternative user study, per criterion "
+                     "(the scores of a study's methods sum to 1; texmorph study-score gives their 95% intervals).")
     if any(r.partial for r in rows):
         lines.append("(k/n pairs): the method failed on n - k of the n pairs (errors in its results file).")
     if any(r.pairs_skipped for r in rows):
@@ -467,14 +541,16 @@ def _md_escape(s: str) -> str:
     return "".join("\\" + ch if ch in _MD_SPECIAL else ch for ch in s).replace("\n", " ")
 
 
-def _markdown(rows: Sequence[_Row], columns: Sequence[_Column], bold: set[tuple[int, str]]) -> str:
+def _markdown(rows: Sequence[_Row], columns: Sequence[_Column], bold: set[tuple[int, str]],
+              ours: set[int] = frozenset()) -> str:
     header = ["Method", "Track", "Split"] + [f"{c.label} {_ARROWS[c.higher_is_better]}".rstrip()
                                              for c in columns]
     header = [_md_escape(h) for h in header]
     lines = ["| " + " | ".join(header) + " |",
              "|" + "|".join([":---", ":---:", ":---"] + ["---:"] * len(columns)) + "|"]
     for i, r in enumerate(rows):
-        method = _md_escape(r.name) + (" " + r.marks if r.marks else "") + _pairs_note(r)
+        method = _md_escape(r.name) + (" " + r.marks if r.marks else "") + _pairs_note(r) + (" (ours)" if i in ours
+                                                                                           else "")
         cells = [method, TRACK_MARKS.get(r.track, _md_escape(r.track)), _md_escape(r.split)]
         for c in columns:
             v = r.values.get(c.id)
@@ -500,7 +576,8 @@ def _latex_escape(s: str) -> str:
     return "".join(_LATEX_SPECIAL.get(ch, ch) for ch in s).replace("\n", " ")
 
 
-def _latex(rows: Sequence[_Row], columns: Sequence[_Column], bold: set[tuple[int, str]]) -> str:
+def _latex(rows: Sequence[_Row], columns: Sequence[_Column], bold: set[tuple[int, str]],
+           ours: set[int] = frozenset()) -> str:
     ncol = 3 + len(columns)
     header = ["Method", "Track", "Split"] + [f"{c.latex} {_LATEX_ARROWS[c.higher_is_better]}".rstrip()
                                              for c in columns]
@@ -524,7 +601,7 @@ def _latex(rows: Sequence[_Row], columns: Sequence[_Column], bold: set[tuple[int
                 s = _fmt_value(v, c.fmt, r"$\infty$")
                 n = _fewer(r, c.id)
                 cells.append((rf"\textbf{{{s}}}" if (i, c.id) in bold else s) + (f" [{n}]" if n else ""))
-        lines.append(" & ".join(cells) + r" \\")
+        lines.append((r"\rowcolor{black!7} " if i in ours else "") + " & ".join(cells) + r" \\")
     lines.append(r"\bottomrule")
     for text in _legend(rows, columns, "--"):
         note = _latex_escape(text).replace(FLAG_MARK, flag).replace(INTERMEDIATE_MARK, iflag).replace(
