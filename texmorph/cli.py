@@ -179,8 +179,60 @@ def _parser() -> argparse.ArgumentParser:
                                                                  "the curves and to re-score bundles (default: the "
                                                                  "data folder); repeatable")
     st.add_argument("--metrics", help="comma-separated metric ids for the tables (default: the leaderboard's)")
+    st.add_argument("--title", default="Leaderboard", help="the site's title (the index's heading and every page's "
+                                                          "name; default: Leaderboard)")
+    st.add_argument("--highlight", action="append", default=[], metavar="METHOD",
+                    help="mark the rows and morphs of this method id as ours (repeatable)")
+    st.add_argument("--viewer-mb", type=float, default=4.0, help="most data per 3D view on a pair page, in MB "
+                                                                 "(default 4; the Gaussians are reduced to fit)")
+    st.add_argument("--study", metavar="RESULTS.json", help="user-study scores (texmorph study-score) to add as "
+                                                            "User columns")
     data_arg(st)
     st.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+    vw = sub.add_parser("view", help="an interactive 3D view of a morph (Gaussians and mesh over t) in the browser; "
+                                     "one HTML file, no server needed")
+    vw.add_argument("folder", help="a run folder (OUT/<method>/<split>, or its predictions folder) or a "
+                                   "`texmorph morph` folder")
+    vw.add_argument("--pair", help="for a run folder: the pair to show (default: the first with 3D output)")
+    vw.add_argument("--out", help="the HTML file to write (default: FOLDER/viewer[-PAIR].html)")
+    vw.add_argument("--max-gaussians", type=int, default=200_000, help="most Gaussians per t (the most visible are "
+                                                                       "kept; default 200000)")
+    vw.add_argument("--no-open", action="store_true", help="write the page, do not open a browser")
+    vw.add_argument("--serve", type=int, metavar="PORT", help="also serve the page on http://127.0.0.1:PORT/ until "
+                                                              "Ctrl-C (for a remote machine: ssh -L PORT:127.0.0.1:PORT)")
+
+    sy = sub.add_parser("study", help="a static two-alternative forced-choice user study of the runs' morphs "
+                                      "(no server: the answers download as JSON)")
+    sy.add_argument("runs", nargs="+", help="run folders or results files, as for `texmorph site`")
+    sy.add_argument("--out", required=True, help="folder to write the study into (index.html)")
+    sy.add_argument("--pairs", help="comma-separated pair ids (default: every pair two methods share)")
+    sy.add_argument("--methods", help="comma-separated method ids (default: every method)")
+    sy.add_argument("--criteria", default="structure,texture,edges,overall",
+                    help="comma-separated criteria asked on every trial (default: structure,texture,edges,overall; "
+                         "known: structure, texture, edges, overall)")
+    sy.add_argument("--repeats", type=float, default=0.2, help="share of the trials shown a second time, sides "
+                                                               "swapped, for consistency (default 0.2)")
+    sy.add_argument("--checks", type=int, default=2, help="attention checks: a morph against its own frozen copy "
+                                                          "(default 2)")
+    sy.add_argument("--split", action="append", default=[], help="a split folder or id with the ground truth "
+                                                                 "(default: the data folder); repeatable")
+    sy.add_argument("--title", default="Which morph is better?", help="the study's title")
+    sy.add_argument("--seed", type=int, default=0, help="seeds the attention checks' choice (each participant's "
+                                                        "order is seeded by their id)")
+    data_arg(sy)
+
+    ss = sub.add_parser("study-score", help="Bradley-Terry scores per method and criterion, with bootstrap CIs, "
+                                            "from the answers of a study")
+    ss.add_argument("answers", nargs="+", help="answers files (JSON, as the study downloads them) or folders of them")
+    ss.add_argument("--study", help="the study's study.json (default: answers must agree on one; needed to check "
+                                    "them)", required=True)
+    ss.add_argument("--out", required=True, help="results file to write (JSON)")
+    ss.add_argument("--bootstrap", type=int, default=1000, help="bootstrap resamples of the participants "
+                                                                "(default 1000)")
+    ss.add_argument("--max-failed-checks", type=int, default=0, help="participants who failed more attention checks "
+                                                                     "are left out (default 0)")
+    ss.add_argument("--seed", type=int, default=0, help="seeds the bootstrap")
 
     lb = sub.add_parser("leaderboard", help="paper-style table of every results.json below DIR (several "
                                             "folders and results files may be given)")
@@ -194,6 +246,11 @@ def _parser() -> argparse.ArgumentParser:
     lb.add_argument("--camera", help="with --strips: the evaluation camera (default: each pair's first)")
     lb.add_argument("--split", action="append", default=[], help="for bundles and --strips: a split folder or id "
                                                                  "holding the ground truth (default: the data folder)")
+    lb.add_argument("--highlight", action="append", default=[], metavar="METHOD",
+                    help="mark the rows of this method id as ours: '(ours)' in Markdown, a shaded row in LaTeX "
+                         "(repeatable)")
+    lb.add_argument("--study", metavar="RESULTS.json", help="user-study scores (texmorph study-score) to add as "
+                                                            "User columns")
     return p
 
 
@@ -717,11 +774,22 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
         with tempfile.TemporaryDirectory(prefix="texmorph-leaderboard-") as work:  # bundles are re-scored here
             results, _ = lb.collect_with_bundles(args.dir, work, splits=lb.load_splits(args.split))
             for path in paper.write_paper(results, args.paper, strips=_csv(args.strips) or (), camera=args.camera,
-                                          splits=args.split):
+                                          splits=args.split, highlight=args.highlight,
+                                          study=_study_results(args.study)):
                 print(f"wrote {path}")
         return EXIT_OK
-    sys.stdout.write(lb.render_leaderboard(args.dir, args.format, _csv(args.metrics), splits=args.split))
+    sys.stdout.write(lb.render_leaderboard(args.dir, args.format, _csv(args.metrics), splits=args.split,
+                                           highlight=args.highlight, study=_study_results(args.study)))
     return EXIT_OK
+
+
+def _study_results(path: str | None) -> Any:
+    """The scores of ``texmorph study-score`` (checked), or None."""
+    if path is None:
+        return None
+    from texmorph_leaderboard.study import load_study_results
+
+    return load_study_results(path)
 
 
 @_warnings_as_lines
@@ -735,15 +803,58 @@ def cmd_site(args: argparse.Namespace) -> int:
                             "pip install -e . in the texmorph checkout") from e
     index = site.build_site(args.runs, args.out, data_dir=args.data_dir, metrics=_csv(args.metrics),
                             splits=args.split, progress=(lambda msg: print(msg, file=sys.stderr)) if _SHOW_PROGRESS
-                            else None)
+                            else None, title=args.title, highlight=args.highlight, viewer_mb=args.viewer_mb,
+                            study=_study_results(args.study))
     print(f"site: {index} (open it in a browser; it needs no server)")
+    return EXIT_OK
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    from .viewer import open_view
+
+    page = open_view(Path(args.folder), pair=args.pair, out=Path(args.out) if args.out else None,
+                     max_gaussians=args.max_gaussians)
+    print(f"view: {page} (one file: open it in a browser; it needs no server)")
+    if args.serve:
+        from .viewer import serve
+
+        print(f"serving {page.parent} on http://127.0.0.1:{args.serve}/{page.name} (Ctrl-C to stop)")
+        serve(page, args.serve)
+    elif not args.no_open:
+        import webbrowser
+
+        webbrowser.open(page.resolve().as_uri())
+    return EXIT_OK
+
+
+@_warnings_as_lines
+def cmd_study(args: argparse.Namespace) -> int:
+    from texmorph_leaderboard.study import build_study
+
+    index = build_study(args.runs, args.out, pairs=_csv(args.pairs), methods=_csv(args.methods),
+                        criteria=_csv(args.criteria) or [], repeats=args.repeats, checks=args.checks,
+                        splits=args.split, data_dir=args.data_dir, title=args.title, seed=args.seed)
+    print(f"study: {index} (put the folder on any static host, or send it as a zip; participants open index.html, "
+          "and their answers download as JSON)")
+    return EXIT_OK
+
+
+def cmd_study_score(args: argparse.Namespace) -> int:
+    from texmorph_leaderboard.study import format_scores, score_answers, write_study_results
+
+    res = score_answers(args.answers, args.study, bootstrap=args.bootstrap, max_failed_checks=args.max_failed_checks,
+                        seed=args.seed)
+    write_study_results(res, Path(args.out))
+    sys.stdout.write(format_scores(res))
+    print(f"results: {args.out}")
     return EXIT_OK
 
 
 COMMANDS = {"ls": cmd_ls, "build": cmd_build, "show": cmd_show, "eval": cmd_eval, "export": cmd_export, "score": cmd_score,
             "validate": cmd_validate, "pack": cmd_pack, "test-method": cmd_test_method, "morph": cmd_morph,
             "leaderboard": cmd_leaderboard, "site": cmd_site, "verify": cmd_verify,
-            "install-method": cmd_install_method, "new-method": cmd_new_method}
+            "install-method": cmd_install_method, "new-method": cmd_new_method, "view": cmd_view, "study": cmd_study,
+            "study-score": cmd_study_score}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
