@@ -233,6 +233,11 @@ def decode_header(data: bytes) -> dict[str, Any]:
     return json.loads(data[len(MAGIC) + 4:len(MAGIC) + 4 + n])
 
 
+def _size(n: int) -> str:
+    """A size in bytes as a page states it (kB below 0.1 MB)."""
+    return f"{n / 1e6:.1f} MB" if n >= 100_000 else f"{max(1, round(n / 1e3))} kB"
+
+
 def _static(name: str) -> str:
     return (_STATIC / name).read_text(encoding="utf-8")
 
@@ -254,7 +259,7 @@ body {{ font: 15px/1.45 system-ui, sans-serif; margin: 0 auto; max-width: 1100px
 </style></head>
 <body><h1>{html.escape(title)}</h1>
 <p class="tmv-note">{html.escape(note)} Drag to turn, wheel to zoom, space to play or pause, arrows to step t.
-Page data {len(b64) / 1e6:.1f} MB (made by <code>texmorph view</code>).</p>
+Page data {_size(len(b64))} (made by <code>texmorph view</code>).</p>
 <div id="viewer" class="tmv-host" data-key="scene"></div>
 <script>{_script_safe(_static("viewer.js"))}</script>
 <script>TexmorphViewer.mount(document.getElementById("viewer"), "{b64}");</script>

@@ -610,6 +610,8 @@ def _viewer(run: _Run, pid: str, out: Path, megabytes: float) -> dict[str, Any]:
     stem = run.page.removesuffix(".html")
     rel = f"assets/{stem}/{run.row.split}/{pid}.view.js"
     size = write_viewer_data(data, _inside(out, rel), f"{stem}-{pid}")
-    return {"viewer": {"src": rel, "key": f"{stem}-{pid}", "mb": f"{size / 1e6:.1f}", "times": len(times),
+    from texmorph.viewer import _size
+
+    return {"viewer": {"src": rel, "key": f"{stem}-{pid}", "size": _size(size), "times": len(times),
                        "gaussians": scene.n_gaussians, "notes": "; ".join(scene.notes),
                        "mesh": any(m is not None for m in scene.meshes)}}
