@@ -25,11 +25,12 @@ from texmorph.imageops import over_background
 
 from .tables import table
 
-__all__ = ["write_paper", "TABLE2_METRICS", "TABLE3_METRICS"]
+__all__ = ["write_paper", "strip_rows", "TABLE2_METRICS", "TABLE3_METRICS"]
 
-#: Table 2: the paper's three, then the honesty columns (3D consistency among them).
-TABLE2_METRICS = ("mse_ssim", "delta_e", "ei", "mse_ssim_paper", "ghosting", "tsed", "coverage", "endpoint_psnr",
-                  "seconds")
+#: Table 2: the paper's three, then the honesty columns (3D consistency among them; ghosting and ΔE max
+#: are also the default order, tables.DEFAULT_SORT).
+TABLE2_METRICS = ("mse_ssim", "delta_e", "ei", "mse_ssim_paper", "delta_e_max", "ghosting", "tsed", "coverage",
+                  "endpoint_psnr", "seconds")
 #: Table 3: the paper's ablation columns (EI, MSE-SSIM), the paper-scale reading, ΔE and ghosting.
 TABLE3_METRICS = ("ei", "mse_ssim", "mse_ssim_paper", "delta_e", "ghosting", "endpoint_psnr")
 
@@ -94,13 +95,22 @@ def write_paper(results: Sequence[Mapping[str, Any]], out: str | Path, strips: S
     return written
 
 
+def strip_rows(results: Sequence[Mapping[str, Any]], metrics: Sequence[str]) -> list[tuple[Mapping[str, Any], Any]]:
+    """(results, table row) in the order the table of ``metrics`` shows them, one per row (a rerun's
+    older results left out as the table leaves them out); the row's ``name`` is its label."""
+    from .tables import _columns, _dedupe, _row, _sort
+
+    ids = list(metrics)
+    by_source = {str(r.get("_path", "")): r for r in results}
+    return [(by_source[row.source], row) for row in _sort(_dedupe([_row(r, ids) for r in results]),
+                                                          _columns(results, ids)) if row.source in by_source]
+
+
 def _strips(results: Sequence[Mapping[str, Any]], pair_id: str, out: Path, camera: str | None,
             given: Mapping[str, Any], metrics: Sequence[str]) -> list[Path]:
     """One strip per split holding ``pair_id``: the rows in the order of the tables (their labels, configs
     told apart), GT A, the frames at one camera, GT B."""
     from PIL import Image, ImageDraw, ImageFont
-
-    from .tables import _columns, _dedupe, _row, _sort
 
     from texmorph.imageio import read_rgba
     from texmorph.splits import load_split
@@ -113,13 +123,9 @@ def _strips(results: Sequence[Mapping[str, Any]], pair_id: str, out: Path, camer
             by_split.setdefault(str(r["split"]["id"]), []).append(r)
     if not by_split:
         raise TexmorphError(f"--strips: no results hold pair {pair_id!r}")
-    ids = list(metrics)
     for split_id, rs in sorted(by_split.items()):
         rows, names, split = [], [], None
-        by_source = {str(r.get("_path", "")): r for r in rs}
-        ordered = [(by_source[row.source], row) for row in _sort(_dedupe([_row(r, ids) for r in rs]),
-                                                                 _columns(rs, ids)) if row.source in by_source]
-        for r, trow in ordered:
+        for r, trow in strip_rows(rs, metrics):
             path = Path(r["_path"])
             pred = next((p for p in ([Path(r["_pred"])] if r.get("_pred") else []) + [path.parent / "predictions",
                                                                                     path.parent]

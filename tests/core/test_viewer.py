@@ -183,3 +183,26 @@ def test_viewer_page_draws_the_morph_and_the_slider_changes_it(ball_run, tmp_pat
     assert np.abs(a - b_).max(-1).mean() > 0.01  # a ball at t = 0, a flat disc in another colour at t = 1
     # the ball's colour is A's, the disc's B's: the mean drawn colour follows them
     assert np.linalg.norm(a[(np.abs(a - 1).max(-1) > 0.1)].mean(0) - b_[(np.abs(b_ - 1).max(-1) > 0.1)].mean(0)) > 0.1
+
+
+def test_morph_writes_the_viewer_beside_its_video(tiny_split_dir, tmp_path):
+    from texmorph.morph import run_morph
+    from texmorph.viewer import _STATIC
+
+    split = Split.load(tiny_split_dir)
+    pair = split.pairs[0]
+    out = tmp_path / "morph"
+    doc = run_morph(SPLAT_BALL, SPLAT_BALL.make_config(), pair.source, pair.target, out, frames=4, size=24, steps=3,
+                    show_progress=False, inputs_desc={"source": "disc", "target": "square"})
+    assert doc["written"]["viewer"] == "viewer.html" and doc["written"]["gaussians"] == "gaussians/000..002.ply"
+    page = (out / "viewer.html").read_text()
+    assert "<title>disc → square (Splat ball) - texmorph view</title>" in page
+    assert (_STATIC / "viewer.js").read_text().split("\n", 3)[2] in page  # the renderer is inlined: one file
+    import base64
+    import re
+
+    h = decode_header(base64.b64decode(re.search(r'mount\(document.getElementById\("viewer"\), "([^"]+)"', page)[1]))
+    assert [f["t"] for f in h["frames"]] == [0.0, 0.5, 1.0]
+    assert all("gaussians" in f and "mesh" in f for f in h["frames"])
+    # `texmorph view` reads the same folder
+    assert main(["view", str(out), "--out", str(tmp_path / "again.html"), "--no-open"]) == 0

@@ -185,3 +185,26 @@ def test_flags_and_marks_appear_in_the_default_table(corpus):
     empty = next(r.split(",") for r in csv[1:] if r.startswith("empty,"))
     assert empty[head.index("intermediate_flag")] == "true" and empty[head.index("endpoint_flag")] == "false"
 
+
+
+def test_no_degenerate_submission_heads_the_default_order(corpus):
+    """The default order (tables.DEFAULT_SORT: flagged rows last, then the weakest link of ghosting and
+    ΔE max) puts the honest reference first; a single column would not: each is won by a submission
+    that carries no mark (docs/leaderboard.md, "Order")."""
+    from texmorph_leaderboard.tables import DEFAULT_SORT
+
+    assert DEFAULT_SORT == ("ghosting", "delta_e_max")
+    md = table(list(corpus.values()), "markdown")
+    order = [ln.split(" | ")[0].lstrip("| ").split(" ")[0] for ln in md.splitlines()[2:] if ln.startswith("| ")]
+    assert order[0] == "crossfade", order
+    assert set(order[-6:]) == {k for k, v in corpus.items() if flags(v)}  # the marked rows last
+    unflagged = {k: v["aggregate"] for k, v in corpus.items() if not flags(v)}
+    specs = {s.id: s for s in registry.metric_specs(METRICS)}
+
+    def winner(mid: str) -> str:
+        sign = -1 if specs[mid].higher_is_better else 1
+        return min(unflagged, key=lambda k: sign * unflagged[k][mid])
+
+    assert winner("mse_ssim") == "crossfade" and winner("delta_e_max") == "crossfade"  # the blend
+    assert winner("ghosting") == "cut" and winner("delta_e") == "cut"  # the cut
+    assert winner("mse_ssim_paper") == "per-view-warp"  # frames unlike both endpoints

@@ -518,3 +518,55 @@ def test_a_method_given_the_ground_truth_meshes_is_marked_in_every_format():
     assert rows["mesh-morph"]["inputs"] == "source_views target_views source_mesh target_mesh"
     assert rows["semmorph3d"]["inputs"] == "source_views target_views" and rows["old"]["inputs"] == ""
     assert "†" not in table([images, undeclared], "markdown")  # no legend line without a marked row
+
+
+def test_default_order_is_the_weakest_link_of_ghosting_and_delta_e_max_flagged_rows_last():
+    # a blend (ghosting worst), a cut (ΔE max worst), a solid morph good on both, and a flagged row best on both
+    res = [results("blend", aggregate={"ghosting": 0.21, "delta_e_max": 4.1, "mse_ssim": 0.001,
+                                       "endpoint_psnr": 100.0}),
+           results("cut", aggregate={"ghosting": 0.002, "delta_e_max": 33.0, "mse_ssim": 0.025,
+                                     "endpoint_psnr": 100.0}),
+           results("solid", aggregate={"ghosting": 0.035, "delta_e_max": 6.8, "mse_ssim": 0.022,
+                                       "endpoint_psnr": 33.7}),
+           results("grey", aggregate={"ghosting": 0.0, "delta_e_max": 0.0, "mse_ssim": 0.3, "endpoint_psnr": 11.0})]
+    text = table(res, "markdown")
+    order = [ln.split(" | ")[0].strip("| ").split(" ")[0] for ln in text.splitlines()[2:6]]
+    # solid ranks 3 and 3 (the flagged grey row is first on both, and last for its mark); blend and cut 4 on one
+    assert order == ["solid", "blend", "cut", "grey"]
+    # without ΔE max shown, the first paper metric orders the rows (the blend first on MSE-SSIM)
+    text = table(res, "markdown", metrics=["mse_ssim", "ghosting"])
+    assert [ln.split(" | ")[0].strip("| ") for ln in text.splitlines()[2:6]] == ["blend", "solid", "cut", "grey ‡"]
+
+
+def test_highlight_marks_our_rows_and_refuses_an_unknown_method():
+    res = [results("ours", aggregate={"mse_ssim": 0.1}), results("theirs", aggregate={"mse_ssim": 0.2})]
+    md = table(res, "markdown", highlight=["ours"])
+    assert "| ours (ours) |" in md and "| theirs |" in md
+    tex = table(res, "latex", highlight=["ours"])
+    assert [ln.startswith(r"\rowcolor") for ln in tex.splitlines() if " & " in ln and "ours" in ln.split(" & ")[0]] \
+        == [True]
+    assert not any(ln.startswith(r"\rowcolor") and "theirs" in ln for ln in tex.splitlines())
+    with pytest.raises(TexmorphError, match="--highlight nope: no row of that method id; methods in the table: "
+                                            "ours, theirs"):
+        table(res, "markdown", highlight=["nope"])
+
+
+def test_paper_strips_follow_the_table_order_and_tell_configs_apart(tmp_path):
+    from texmorph_leaderboard.paper import TABLE2_METRICS, strip_rows
+
+    long_name = "SemMorph3D with a rather long method name"
+    res = []
+    for i, (iters, ghost, demax) in enumerate(((50, 0.03, 7.0), (500, 0.02, 6.0))):
+        r = results("semmorph3d", long_name, aggregate={"ghosting": ghost, "delta_e_max": demax, "mse_ssim": 0.03})
+        r["method"]["config"] = {"finetune_iterations": iters}
+        res.append({**r, "_path": str(write(tmp_path / f"s{i}" / "results.json", r))})
+    r = results("crossfade", "Cross-fade", aggregate={"ghosting": 0.2, "delta_e_max": 4.0, "mse_ssim": 0.001})
+    res.append({**r, "_path": str(write(tmp_path / "c" / "results.json", r))})
+    rows = strip_rows(res, TABLE2_METRICS)
+    md = table(res, "markdown", metrics=list(TABLE2_METRICS))
+    table_names = [ln.split(" | ")[0].lstrip("| ").replace("\\[", "[").replace("\\]", "]").replace("\\_", "_")
+                   for ln in md.splitlines()[2:5]]
+    assert [row.name for _, row in rows] == table_names
+    # whole names, configs told apart; the weakest link orders them (500: ranks 1 and 2; the blend 3 and 1)
+    assert table_names == [f"{long_name} [finetune_iterations=500]", "Cross-fade",
+                           f"{long_name} [finetune_iterations=50]"]
