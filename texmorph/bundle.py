@@ -74,9 +74,11 @@ def split_limits(split: Any) -> dict[str, int]:
     W, H = split.resolution
     frames = sum(len(p.cameras) for p in split.pairs) * split.K
     pairs = len(split.pairs)
-    folders = pairs * (2 + max((len(p.cameras) for p in split.pairs), default=0))
+    # per pair: its folder, geometry/ and gaussians/, a folder per camera; K geometry and K Gaussian files
+    # and correspondence.npz
+    folders = pairs * (3 + max((len(p.cameras) for p in split.pairs), default=0))
     total = frames * max_frame_bytes(W, H) + pairs * GEOMETRY_BYTES_PER_PAIR + TOP_LEVEL_BYTES
-    return {"max_members": min(MAX_MEMBERS, frames + pairs * (split.K + 1) + folders + 16),
+    return {"max_members": min(MAX_MEMBERS, frames + pairs * (2 * split.K + 1) + folders + 16),
             "max_total_bytes": min(MAX_TOTAL_BYTES, total)}
 
 

@@ -107,6 +107,24 @@ def test_eval_writes_the_gaussians_output_and_validation_checks_it(ball_run):
         bad.write_bytes(keep)
 
 
+def test_a_bundle_with_geometry_and_gaussians_fits_what_its_split_allows(ball_run, tmp_path):
+    """The member bound of a bundle checked against a split counts K Gaussian files per pair too."""
+    from texmorph.bundle import extract, pack, split_limits
+
+    run, split = ball_run
+    bundle = pack(run / "predictions", tmp_path / "ball.tar.gz")
+    pred, _ = extract(bundle, tmp_path / "x", **split_limits(split))
+    assert len(list(pred.rglob("gaussians/*.ply"))) == len(list(pred.rglob("geometry/*.ply"))) == 2 * split.K
+    assert validate_predictions(pred, split).ok
+    # `full` (47 pairs, 8 cameras, K = 11): a SemMorph3D bundle with every optional output fits
+    from types import SimpleNamespace
+
+    full = SimpleNamespace(resolution=(256, 256), K=11,
+                           pairs=[SimpleNamespace(cameras={f"c{i}": None for i in range(8)}) for _ in range(47)])
+    per_pair = 8 * 11 + 11 + 11 + 1 + (1 + 8 + 2)  # frames, geometry, gaussians, correspondence; folders
+    assert split_limits(full)["max_members"] >= 47 * per_pair + 3
+
+
 def test_the_scene_packs_every_time_within_its_quantisation(ball_run):
     run, split = ball_run
     pid = split.pairs[0].id
