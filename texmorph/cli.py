@@ -199,8 +199,9 @@ def _parser() -> argparse.ArgumentParser:
     vw.add_argument("--max-gaussians", type=int, default=200_000, help="most Gaussians per t (the most visible are "
                                                                        "kept; default 200000)")
     vw.add_argument("--no-open", action="store_true", help="write the page, do not open a browser")
-    vw.add_argument("--serve", type=int, metavar="PORT", help="also serve the page on http://127.0.0.1:PORT/ until "
-                                                              "Ctrl-C (for a remote machine: ssh -L PORT:127.0.0.1:PORT)")
+    vw.add_argument("--serve", type=int, metavar="PORT",
+                    help="also serve the page on http://127.0.0.1:PORT/ until Ctrl-C (for a remote machine: "
+                         "ssh -L PORT:127.0.0.1:PORT)")
 
     sy = sub.add_parser("study", help="a static two-alternative forced-choice user study of the runs' morphs "
                                       "(no server: the answers download as JSON)")
@@ -787,9 +788,18 @@ def _study_results(path: str | None) -> Any:
     """The scores of ``texmorph study-score`` (checked), or None."""
     if path is None:
         return None
-    from texmorph_leaderboard.study import load_study_results
+    return _study_module().load_study_results(path)
 
-    return load_study_results(path)
+
+def _study_module() -> Any:
+    """texmorph_leaderboard.study, found at run time (a plugin package: the core does not import it)."""
+    import importlib
+
+    try:
+        return importlib.import_module("texmorph_leaderboard.study")
+    except ImportError as e:
+        raise TexmorphError(f"the study kit needs the leaderboard package ({e}); pip install -e . in the texmorph "
+                            "checkout") from e
 
 
 @_warnings_as_lines
@@ -829,23 +839,20 @@ def cmd_view(args: argparse.Namespace) -> int:
 
 @_warnings_as_lines
 def cmd_study(args: argparse.Namespace) -> int:
-    from texmorph_leaderboard.study import build_study
-
-    index = build_study(args.runs, args.out, pairs=_csv(args.pairs), methods=_csv(args.methods),
-                        criteria=_csv(args.criteria) or [], repeats=args.repeats, checks=args.checks,
-                        splits=args.split, data_dir=args.data_dir, title=args.title, seed=args.seed)
+    index = _study_module().build_study(args.runs, args.out, pairs=_csv(args.pairs), methods=_csv(args.methods),
+                                        criteria=_csv(args.criteria) or [], repeats=args.repeats, checks=args.checks,
+                                        splits=args.split, data_dir=args.data_dir, title=args.title, seed=args.seed)
     print(f"study: {index} (put the folder on any static host, or send it as a zip; participants open index.html, "
           "and their answers download as JSON)")
     return EXIT_OK
 
 
 def cmd_study_score(args: argparse.Namespace) -> int:
-    from texmorph_leaderboard.study import format_scores, score_answers, write_study_results
-
-    res = score_answers(args.answers, args.study, bootstrap=args.bootstrap, max_failed_checks=args.max_failed_checks,
-                        seed=args.seed)
-    write_study_results(res, Path(args.out))
-    sys.stdout.write(format_scores(res))
+    study = _study_module()
+    res = study.score_answers(args.answers, args.study, bootstrap=args.bootstrap,
+                              max_failed_checks=args.max_failed_checks, seed=args.seed)
+    study.write_study_results(res, Path(args.out))
+    sys.stdout.write(study.format_scores(res))
     print(f"results: {args.out}")
     return EXIT_OK
 

@@ -57,6 +57,10 @@ def write_paper(results: Sequence[Mapping[str, Any]], out: str | Path, strips: S
         from .study import join_user_scores
 
         results, user = join_user_scores(results, study)
+    unknown = [h for h in highlight if not any(str(r["method"]["id"]) == h for r in results)]
+    if unknown:
+        raise TexmorphError(f"--highlight {', '.join(unknown)}: no row of that method id; methods: "
+                            f"{', '.join(sorted({str(r['method']['id']) for r in results}))}")
     main = [r for r in results if not _ablation_of(r)]
     if not main:
         raise TexmorphError("no non-ablation method in the results: Table 2 would be empty")
@@ -73,7 +77,8 @@ def write_paper(results: Sequence[Mapping[str, Any]], out: str | Path, strips: S
                                               highlight=hl3), encoding="utf-8")
         written.append(out / "table3.tex")
         inputs.append("table3")
-    doc = ["\\documentclass{article}", "\\usepackage{booktabs}", "\\usepackage[table]{xcolor}", "\\usepackage[margin=12mm,landscape]{geometry}",
+    doc = ["\\documentclass{article}", "\\usepackage{booktabs}", "\\usepackage[table]{xcolor}",
+           "\\usepackage[margin=12mm,landscape]{geometry}",
            "\\begin{document}", "\\small"]
     captions = {"table2": "Methods on the benchmark (texmorph, generated).",
                 "table3": "Ablations (texmorph, generated)."}

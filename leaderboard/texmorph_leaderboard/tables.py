@@ -28,7 +28,8 @@ from texmorph.report import (COVERAGE_MIN, ENDPOINT_MARGIN_MIN_DB, ENDPOINT_PSNR
 from .results import LeaderboardWarning
 
 __all__ = ["table", "FORMATS", "PAPER_METRICS", "DEFAULT_METRICS", "DEFAULT_SORT", "ENDPOINT_PSNR_MIN_DB",
-           "ENDPOINT_MARGIN_MIN_DB", "COVERAGE_MIN", "TRACK_MARKS", "FLAG_MARK", "INTERMEDIATE_MARK", "COPY_MARK", "flags"]
+           "ENDPOINT_MARGIN_MIN_DB", "COVERAGE_MIN", "TRACK_MARKS", "FLAG_MARK", "INTERMEDIATE_MARK", "COPY_MARK",
+           "flags", "USER_PREFIX", "USER_CRITERIA"]
 
 FORMATS = ("csv", "latex", "markdown")
 #: The paper's three headline metrics (Table 2), in the paper's order.

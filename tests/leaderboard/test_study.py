@@ -154,6 +154,10 @@ def test_scripted_participants_click_through_and_their_answers_score_to_their_ra
     assert all(c.startswith("**") for c in user), row  # best of the column
     assert float(user[-1].strip("*")) == pytest.approx(res["scores"]["overall"][key["splat-ball"]]["score"], abs=0.005)
     assert "User: the Bradley-Terry score" in md
+    from texmorph_leaderboard.site import build_site
+
+    index = build_site([root / "runs"], tmp_path / "www", study=res).read_text()
+    assert "User overall" in index and index.count('<th data-col="user_') == 4
     # answers tampered with are refused, naming the file and what is wrong
     tampered = json.loads(files[1].read_text())
     tampered["answers"][0]["left"] = tampered["answers"][0]["right"]
