@@ -196,8 +196,8 @@ def _parser() -> argparse.ArgumentParser:
                                    "`texmorph morph` folder")
     vw.add_argument("--pair", help="for a run folder: the pair to show (default: the first with 3D output)")
     vw.add_argument("--out", help="the HTML file to write (default: FOLDER/viewer[-PAIR].html)")
-    vw.add_argument("--max-gaussians", type=int, default=200_000, help="most Gaussians per t (the most visible are "
-                                                                       "kept; default 200000)")
+    vw.add_argument("--max-gaussians", type=int, help="most Gaussians per t (the most visible are kept; default: "
+                                                      "what fits 32 MB of page data, e.g. 128000 per t for 11 times)")
     vw.add_argument("--no-open", action="store_true", help="write the page, do not open a browser")
     vw.add_argument("--serve", type=int, metavar="PORT",
                     help="also serve the page on http://127.0.0.1:PORT/ until Ctrl-C (for a remote machine: "

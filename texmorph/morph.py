@@ -183,10 +183,11 @@ def run_morph(spec: MethodSpec, config: Any, source: Capture, target: Capture, o
     video_note = _write_video(out / "morph.mp4", video, fps)
     written["video"] = video_note
     if "geometry" in written or "gaussians" in written:  # the 3D view beside the video (docs/viewer.md)
-        from .viewer import encode_scene, scene_from_folder, write_viewer_page
+        from .viewer import PAGE_MB, budget_gaussians, encode_scene, scene_from_folder, write_viewer_page
 
         title = f"{(inputs_desc or {}).get('source', 'A')} → {(inputs_desc or {}).get('target', 'B')} ({spec.name})"
-        scene = scene_from_folder(out, times, background=background, title=title, max_gaussians=200_000)
+        scene = scene_from_folder(out, times, background=background, title=title,
+                                  max_gaussians=budget_gaussians(PAGE_MB, steps))
         write_viewer_page(encode_scene(scene), out / "viewer.html", title,
                           f"{spec.name}, {steps} recorded times; the video is morph.mp4.")
         written["viewer"] = "viewer.html"

@@ -284,16 +284,21 @@ def write_viewer_data(data: bytes, path: str | Path, key: str) -> int:
     return len(text)
 
 
-def open_view(folder: Path, pair: str | None = None, out: Path | None = None, max_gaussians: int = 200_000) -> Path:
+#: Page data a `texmorph view` or `texmorph morph` page holds at most by default (the Gaussians are reduced to fit).
+PAGE_MB = 32.0
+
+
+def open_view(folder: Path, pair: str | None = None, out: Path | None = None, max_gaussians: int | None = None) -> Path:
     """``texmorph view``: the viewer page of a `texmorph morph` folder (``morph.json``) or of one pair
-    of a run (a run folder ``OUT/<method>/<split>`` or its predictions folder); returns the page."""
+    of a run (a run folder ``OUT/<method>/<split>`` or its predictions folder); returns the page. At most
+    ``max_gaussians`` per t (default: what fits PAGE_MB of page data over the recorded times)."""
     from .errors import check_id
 
     folder = Path(folder)
     if not folder.is_dir():
         raise TexmorphError(f"{folder}: no such folder (expected a run folder, a predictions folder or a "
                             "`texmorph morph` folder)")
-    if max_gaussians < 100:
+    if max_gaussians is not None and max_gaussians < 100:
         raise TexmorphError(f"--max-gaussians must be at least 100, got {max_gaussians}")
     if (folder / "morph.json").is_file():
         doc = _json(folder / "morph.json")
@@ -303,7 +308,8 @@ def open_view(folder: Path, pair: str | None = None, out: Path | None = None, ma
         name = str((doc.get("method") or {}).get("name") or (doc.get("method") or {}).get("id") or "morph")
         inputs = doc.get("inputs") or {}
         title = f"{inputs.get('source', 'A')} → {inputs.get('target', 'B')} ({name})"
-        scene = scene_from_folder(folder, times, max_gaussians=max_gaussians, title=title)
+        scene = scene_from_folder(folder, times, max_gaussians=max_gaussians or budget_gaussians(PAGE_MB, len(times)),
+                                  title=title)
         return write_viewer_page(encode_scene(scene), out or folder / "viewer.html", title)
     pred = next((p for p in (folder / "predictions", folder) if (p / "predictions.json").is_file()), None)
     if pred is None:
@@ -328,7 +334,8 @@ def open_view(folder: Path, pair: str | None = None, out: Path | None = None, ma
     bg = doc.get("background") if isinstance(doc.get("background"), list) and len(doc["background"]) == 3 else \
         (1.0, 1.0, 1.0)
     title = f"{pid}: {name}"
-    scene = scene_from_folder(pred / pid, times, max_gaussians=max_gaussians, title=title, background=bg)
+    scene = scene_from_folder(pred / pid, times, max_gaussians=max_gaussians or budget_gaussians(PAGE_MB, len(times)),
+                              title=title, background=bg)
     note = f"Pair {pid} of split {doc.get('split', '?')}, {len(times)} recorded times."
     if len(with3d) > 1 and pair is None:
         note += f" Other pairs: {', '.join(with3d[1:])} (--pair)."

@@ -35,8 +35,8 @@ from typing import Any, Callable, Mapping, Sequence
 from texmorph.errors import TexmorphError
 
 from .results import collect_with_bundles, load_splits
-from .tables import (DEFAULT_METRICS, TRACK_MARKS, _bold, _columns, _dedupe, _fewer, _fmt_value, _pairs_note, _row,
-                     _Row, _sort, flags)
+from .tables import (DEFAULT_METRICS, TRACK_MARKS, USER_PREFIX, _bold, _columns, _dedupe, _fewer, _fmt_value,
+                     _pairs_note, _row, _Row, _sort, flags)
 
 __all__ = ["build_site"]
 
@@ -162,6 +162,11 @@ def _header(c) -> dict[str, Any]:
     label, unit = c.label, c.unit
     if unit and label.endswith(f" ({unit})"):
         label = label[:-len(unit) - 3]
+    # a long title may wrap at its spaces (a short one never), never inside a word ("MSE-SSIM" keeps its
+    # hyphen: U+2011)
+    label = label.replace("-", "\u2011")
+    if len(label) <= 10:
+        label = label.replace(" ", "\u00a0")
     return {"id": c.id, "label": label, "unit": unit, "arrow": _arrow(c), "higher": bool(c.higher_is_better)}
 
 
@@ -253,7 +258,8 @@ def _plot(curve: Mapping[str, Any], path: Path) -> None:
 
     n = len(curve["lines"]) + (curve["ideal"] is not None)
     rows = -(-n // 2)
-    fig, ax = plt.subplots(figsize=(4.6, 2.9 + 0.22 * rows), dpi=100)
+    height = 2.9 + 0.22 * rows
+    fig, ax = plt.subplots(figsize=(4.6, height), dpi=100)
     if curve["ideal"] is not None:
         ax.plot(*curve["ideal"], color="black", linestyle="--", linewidth=1.2, label="ideal (mse_ssim)")
     for name, (x, y) in curve["lines"].items():
@@ -262,7 +268,7 @@ def _plot(curve: Mapping[str, Any], path: Path) -> None:
     ax.set_ylabel(curve["ylabel"])
     ax.grid(alpha=0.3)
     fig.legend(*ax.get_legend_handles_labels(), loc="lower center", ncol=2, fontsize=7.5, frameon=False)
-    fig.tight_layout(rect=(0, 0.075 * rows + 0.02, 1, 1))
+    fig.tight_layout(rect=(0, (0.17 * rows + 0.06) / height, 1, 1))
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, format="svg", metadata={"Date": None})
     plt.close(fig)
@@ -287,7 +293,9 @@ def _metrics_page(columns) -> list[dict[str, str]]:
         spec = specs.get(c.id)
         out.append({"id": c.id, "label": c.label, "arrow": _arrow(c),
                     "direction": {True: "higher is better", False: "lower is better"}.get(c.higher_is_better, "—"),
-                    "description": getattr(spec, "description", "") or "not registered here: titled by its id",
+                    "description": getattr(spec, "description", "") or (
+                        "the method's Bradley-Terry score in a user study, on this criterion (texmorph study-score; "
+                        "docs/study.md)" if c.id.startswith(USER_PREFIX) else "not registered here: titled by its id"),
                     "version": getattr(spec, "version", "") or "—"})
     return out
 
@@ -345,6 +353,7 @@ def build_site(roots: Sequence[str | Path], out: str | Path, data_dir: str | Pat
                             f"{', '.join(sorted({r.method_id for r in rows}))}")
     by_path = {r["_path"]: r for r in results}
     columns = _columns(results, ids)
+    pair_columns = [c for c in columns if not c.id.startswith(USER_PREFIX)]  # a study scores methods, not pairs
     splits_loaded: dict[str, Any] = {}
     runs: dict[str, _Run] = {}
     for r in rows:
@@ -441,7 +450,7 @@ def build_site(roots: Sequence[str | Path], out: str | Path, data_dir: str | Pat
                 elif "skipped" in vals:
                     entry["skipped"] = str(vals["skipped"])
                 else:
-                    pr = {c.id: _number_or_none(vals.get(c.id)) for c in columns}
+                    pr = {c.id: _number_or_none(vals.get(c.id)) for c in pair_columns}
                     vrows.append(_Row(**{**r.__dict__, "values": pr, "counts": {}}))
                     entry.update(_pictures(run, pid, out))
                     entry.update(_viewer(run, pid, out, viewer_mb))
@@ -461,7 +470,7 @@ def build_site(roots: Sequence[str | Path], out: str | Path, data_dir: str | Pat
             write(p["page"], "pair.html", title=f"Pair {pid} ({s})",
                   pair={"id": pid, "split": s, "split_page": f"split-{s}.html", "category": p["category"],
                         "plots": plots, "plots_note": note, "methods": methods, "ends": ends,
-                        "scores": _table(vrows, columns, runs, ours) if vrows else None,
+                        "scores": _table(vrows, pair_columns, runs, ours) if vrows else None,
                         "viewers": [m for m in methods if m.get("viewer")]})
         say(f"split {s}: {len(pair_list)} pair pages")
 

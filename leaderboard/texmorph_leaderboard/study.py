@@ -113,100 +113,109 @@ def build_study(roots: Sequence[str | Path], out: str | Path, pairs: Sequence[st
     from .results import load_splits
 
     given = load_splits(list(splits), data_dir)
-    results, _ = _expand([str(r) for r in roots], out, given, data_dir, None)
-    rows = _dedupe([_row(r, []) for r in results])
-    by_path = {r["_path"]: r for r in results}
-    if methods:
-        unknown = [m for m in methods if not any(r.method_id == m for r in rows)]
-        if unknown:
-            raise TexmorphError(f"--methods {', '.join(unknown)}: no run of that method; methods found: "
-                                f"{', '.join(sorted({r.method_id for r in rows}))}")
-        rows = [r for r in rows if r.method_id in methods]
-    systems: dict[str, _System] = {}
-    media: dict[tuple[str, str], dict[str, str]] = {}  # (split, pair) -> {system key: animation}
-    frozen: dict[tuple[str, str, str], str] = {}
-    loaded: dict[str, Any] = {}
-    # participants see aliases, never method ids (file names and the page's data included)
-    rng = random.Random(seed)
-    all_keys = sorted({f"{r.method_id}-{r.config_key[:8]}" for r in rows})
-    order = list(range(1, len(all_keys) + 1))
-    rng.shuffle(order)
-    alias = {k: f"s{n}" for k, n in zip(all_keys, order)}
-    for r in sorted(rows, key=lambda r: (r.split, r.method_id, r.config_key)):
-        key = f"{r.method_id}-{r.config_key[:8]}"
-        res = by_path[r.source]
-        pred, sheets = _locate(res)
-        if r.split not in loaded:
-            loaded[r.split] = _load_split(r.split, Path(data_dir) if data_dir else None, given)
-        split = loaded[r.split]
-        if split is not None and split.sha256 != r.split_sha256:
-            split = None
-        for pid, vals in sorted((res.get("per_pair") or {}).items()):
-            if (pairs and pid not in pairs) or not isinstance(vals, Mapping) or "error" in vals or "skipped" in vals:
-                continue
-            dest = _inside(out, f"media/{r.split}/{pid}")
-            dest.mkdir(parents=True, exist_ok=True)
-            anim = _inside(out, f"media/{r.split}/{pid}/{alias[key]}.webp")
-            if sheets is not None and (sheets / f"{pid}.webp").is_file():
-                shutil.copyfile(sheets / f"{pid}.webp", anim)
-            elif pred is not None and split is not None and (pred / pid).is_dir():
-                from texmorph.sheets import write_animations
+    import tempfile
 
-                made = write_animations(pred, split, [pid], dest)
-                for p in made:
-                    p.replace(_inside(out, f"media/{r.split}/{pid}/{alias[key]}{p.suffix}"))
-            else:
-                continue
-            still = _inside(out, f"media/{r.split}/{pid}/{alias[key]}-still.png")
-            _first_frame(anim, still)
-            systems[key] = _System(key, r.method_id, r.name, r.config_key)
-            media.setdefault((r.split, pid), {})[key] = f"media/{r.split}/{pid}/{alias[key]}.webp"
-            frozen[(r.split, pid, key)] = f"media/{r.split}/{pid}/{alias[key]}-still.png"
-    trials = []
-    for (split_id, pid), m in sorted(media.items()):
-        keys = sorted(m)
-        for i in range(len(keys)):
-            for j in range(i + 1, len(keys)):
-                trials.append({"id": f"t{len(trials) + 1:03d}", "split": split_id, "pair": pid, "a": keys[i],
-                               "b": keys[j], "media": {keys[i]: m[keys[i]], keys[j]: m[keys[j]]}})
-    if not trials:
-        raise TexmorphError("no trial to make: no pair was completed by two of the chosen methods"
-                            + (f" (pairs {', '.join(pairs)})" if pairs else "")
-                            + f"; methods with animations: {', '.join(sorted(systems)) or '(none)'}")
-    n_rep = int(math.ceil(float(repeats) * len(trials))) if repeats else 0
-    rep_ids = sorted(rng.sample([t["id"] for t in trials], min(n_rep, len(trials))))
-    check_list = []
-    pool = sorted(frozen)
-    for c in range(int(checks)):
-        split_id, pid, key = pool[rng.randrange(len(pool))]
-        check_list.append({"id": f"c{c + 1:02d}", "split": split_id, "pair": pid, "system": key,
-                           "morph": media[(split_id, pid)][key], "frozen": frozen[(split_id, pid, key)]})
-    doc = {"format": STUDY_FORMAT, "format_version": 1, "title": title, "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-           "criteria": [{"id": c, "question": CRITERIA[c][0], "hint": CRITERIA[c][1]} for c in crit],
-           "systems": {k: {"method": s.method, "name": s.name, "config_key": s.config_key, "alias": alias[k],
-                           "splits": sorted({t["split"] for t in trials if k in (t["a"], t["b"])})}
-                       for k, s in sorted(systems.items())},
-           "trials": trials, "repeats": rep_ids, "checks": check_list, "seed": seed}
-    raw = (json.dumps(doc, indent=1, sort_keys=True) + "\n").encode()
-    doc["id"] = _sha256(raw)[:16]
-    raw = (json.dumps(doc, indent=1, sort_keys=True) + "\n").encode()
-    _inside(out, "study.json").write_bytes(raw)
-    sha = _sha256(raw)
-    # what the page reads: the study without method names (participants must not know which is which)
-    public = {"id": doc["id"], "sha256": sha, "title": title, "criteria": doc["criteria"],
-              "trials": [{"id": t["id"], "a": alias[t["a"]], "b": alias[t["b"]],
-                          "media": {alias[k]: v for k, v in t["media"].items()}} for t in trials],
-              "repeats": rep_ids, "checks": [{"id": c["id"], "system": alias[c["system"]], "morph": c["morph"],
-                                               "frozen": c["frozen"]} for c in check_list]}
-    _inside(out, "study-data.js").write_text("window.TEXMORPH_STUDY = " + json.dumps(public).replace("</", "<\\/")
-                                             + ";\n", encoding="utf-8")
-    for f in ("study.js", "study.css"):
-        shutil.copyfile(_HERE / "static" / f, _inside(out, f))
-    import html
+    work = tempfile.mkdtemp(prefix="texmorph-study-")  # bundles are extracted (and re-scored) here, not in out
+    try:
+        results, _ = _expand([str(r) for r in roots], Path(work), given, data_dir, None)
+        rows = _dedupe([_row(r, []) for r in results])
+        by_path = {r["_path"]: r for r in results}
+        if methods:
+            unknown = [m for m in methods if not any(r.method_id == m for r in rows)]
+            if unknown:
+                raise TexmorphError(f"--methods {', '.join(unknown)}: no run of that method; methods found: "
+                                    f"{', '.join(sorted({r.method_id for r in rows}))}")
+            rows = [r for r in rows if r.method_id in methods]
+        systems: dict[str, _System] = {}
+        media: dict[tuple[str, str], dict[str, str]] = {}  # (split, pair) -> {system key: animation}
+        frozen: dict[tuple[str, str, str], str] = {}
+        loaded: dict[str, Any] = {}
+        # participants see aliases, never method ids (file names and the page's data included)
+        rng = random.Random(seed)
+        all_keys = sorted({f"{r.method_id}-{r.config_key[:8]}" for r in rows})
+        order = list(range(1, len(all_keys) + 1))
+        rng.shuffle(order)
+        alias = {k: f"s{n}" for k, n in zip(all_keys, order)}
+        for r in sorted(rows, key=lambda r: (r.split, r.method_id, r.config_key)):
+            key = f"{r.method_id}-{r.config_key[:8]}"
+            res = by_path[r.source]
+            pred, sheets = _locate(res)
+            if r.split not in loaded:
+                loaded[r.split] = _load_split(r.split, Path(data_dir) if data_dir else None, given)
+            split = loaded[r.split]
+            if split is not None and split.sha256 != r.split_sha256:
+                split = None
+            for pid, vals in sorted((res.get("per_pair") or {}).items()):
+                if (pairs and pid not in pairs) or not isinstance(vals, Mapping) or "error" in vals \
+                        or "skipped" in vals:
+                    continue
+                dest = _inside(out, f"media/{r.split}/{pid}")
+                dest.mkdir(parents=True, exist_ok=True)
+                anim = _inside(out, f"media/{r.split}/{pid}/{alias[key]}.webp")
+                if sheets is not None and (sheets / f"{pid}.webp").is_file():
+                    shutil.copyfile(sheets / f"{pid}.webp", anim)
+                elif pred is not None and split is not None and (pred / pid).is_dir():
+                    from texmorph.sheets import write_animations
 
-    page = (_HERE / "templates" / "study.html").read_text(encoding="utf-8").replace("{{ title }}", html.escape(title))
-    _inside(out, "index.html").write_text(page, encoding="utf-8")
-    return out / "index.html"
+                    made = write_animations(pred, split, [pid], dest)
+                    for p in made:
+                        p.replace(_inside(out, f"media/{r.split}/{pid}/{alias[key]}{p.suffix}"))
+                else:
+                    continue
+                still = _inside(out, f"media/{r.split}/{pid}/{alias[key]}-still.png")
+                _first_frame(anim, still)
+                systems[key] = _System(key, r.method_id, r.name, r.config_key)
+                media.setdefault((r.split, pid), {})[key] = f"media/{r.split}/{pid}/{alias[key]}.webp"
+                frozen[(r.split, pid, key)] = f"media/{r.split}/{pid}/{alias[key]}-still.png"
+        trials = []
+        for (split_id, pid), m in sorted(media.items()):
+            keys = sorted(m)
+            for i in range(len(keys)):
+                for j in range(i + 1, len(keys)):
+                    trials.append({"id": f"t{len(trials) + 1:03d}", "split": split_id, "pair": pid, "a": keys[i],
+                                   "b": keys[j], "media": {keys[i]: m[keys[i]], keys[j]: m[keys[j]]}})
+        if not trials:
+            raise TexmorphError("no trial to make: no pair was completed by two of the chosen methods"
+                                + (f" (pairs {', '.join(pairs)})" if pairs else "")
+                                + f"; methods with animations: {', '.join(sorted(systems)) or '(none)'}")
+        n_rep = int(math.ceil(float(repeats) * len(trials))) if repeats else 0
+        rep_ids = sorted(rng.sample([t["id"] for t in trials], min(n_rep, len(trials))))
+        check_list = []
+        pool = sorted(frozen)
+        for c in range(int(checks)):
+            split_id, pid, key = pool[rng.randrange(len(pool))]
+            check_list.append({"id": f"c{c + 1:02d}", "split": split_id, "pair": pid, "system": key,
+                               "morph": media[(split_id, pid)][key], "frozen": frozen[(split_id, pid, key)]})
+        doc = {"format": STUDY_FORMAT, "format_version": 1, "title": title,
+               "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+               "criteria": [{"id": c, "question": CRITERIA[c][0], "hint": CRITERIA[c][1]} for c in crit],
+               "systems": {k: {"method": s.method, "name": s.name, "config_key": s.config_key, "alias": alias[k],
+                               "splits": sorted({t["split"] for t in trials if k in (t["a"], t["b"])})}
+                           for k, s in sorted(systems.items())},
+               "trials": trials, "repeats": rep_ids, "checks": check_list, "seed": seed}
+        raw = (json.dumps(doc, indent=1, sort_keys=True) + "\n").encode()
+        doc["id"] = _sha256(raw)[:16]
+        raw = (json.dumps(doc, indent=1, sort_keys=True) + "\n").encode()
+        _inside(out, "study.json").write_bytes(raw)
+        sha = _sha256(raw)
+        # what the page reads: the study without method names (participants must not know which is which)
+        public = {"id": doc["id"], "sha256": sha, "title": title, "criteria": doc["criteria"],
+                  "trials": [{"id": t["id"], "a": alias[t["a"]], "b": alias[t["b"]],
+                              "media": {alias[k]: v for k, v in t["media"].items()}} for t in trials],
+                  "repeats": rep_ids, "checks": [{"id": c["id"], "system": alias[c["system"]], "morph": c["morph"],
+                                                   "frozen": c["frozen"]} for c in check_list]}
+        _inside(out, "study-data.js").write_text("window.TEXMORPH_STUDY = " + json.dumps(public).replace("</", "<\\/")
+                                                 + ";\n", encoding="utf-8")
+        for f in ("study.js", "study.css"):
+            shutil.copyfile(_HERE / "static" / f, _inside(out, f))
+        import html
+
+        page = (_HERE / "templates" / "study.html").read_text(encoding="utf-8").replace("{{ title }}",
+                                                                                        html.escape(title))
+        _inside(out, "index.html").write_text(page, encoding="utf-8")
+        return out / "index.html"
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
 
 
 def _first_frame(webp: Path, png: Path) -> None:
