@@ -144,8 +144,13 @@ def render_pair(impl: Any, spec: MethodSpec, split: Split, pair_id: str, dest: P
             for k, t in enumerate(split.times):
                 impl.export_geometry(float(t), partial / "geometry" / f"{k:03d}.ply")
         if hasattr(impl, "export_gaussians") and "gaussians" in spec.outputs:
-            for k, t in enumerate(split.times):
-                impl.export_gaussians(float(t), partial / "gaussians" / f"{k:03d}.ply")
+            from .splats import reduce_gaussians_ply
+
+            for k, t in enumerate(split.times):  # for viewers: the most visible, SH degree 0 (texmorph.splats)
+                full = partial / "gaussians" / f".{k:03d}.full.ply"
+                impl.export_gaussians(float(t), full)
+                reduce_gaussians_ply(full, partial / "gaussians" / f"{k:03d}.ply")
+                full.unlink()
         if hasattr(impl, "correspondence") and "correspondence" in spec.outputs:
             arrays = {k: np.asarray(v) for k, v in impl.correspondence().items()}
             with open(partial / "correspondence.npz", "wb") as f:

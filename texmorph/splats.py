@@ -19,8 +19,8 @@ import numpy as np
 
 from .errors import TexmorphError
 
-__all__ = ["GaussianCloud", "inspect_gaussians_ply", "read_gaussians_ply", "compact", "SH_C0", "REQUIRED",
-           "MAX_GAUSSIANS_BYTES"]
+__all__ = ["GaussianCloud", "inspect_gaussians_ply", "read_gaussians_ply", "compact", "reduce_gaussians_ply",
+           "SH_C0", "REQUIRED", "MAX_GAUSSIANS_BYTES", "VIEW_MAX_GAUSSIANS"]
 
 #: The zeroth SH basis: colour = 0.5 + SH_C0 * f_dc.
 SH_C0 = 0.28209479177387814
@@ -139,3 +139,41 @@ def compact(cloud: GaussianCloud, max_gaussians: int) -> GaussianCloud:
     keep = np.sort(np.argpartition(-weight, max_gaussians - 1)[:max_gaussians])
     return GaussianCloud(cloud.means[keep], cloud.quats[keep], cloud.scales[keep], cloud.opacities[keep],
                          cloud.colours[keep])
+
+
+#: The most Gaussians per t that `texmorph eval` keeps in ``gaussians/<k>.ply`` (the most visible; a
+#: fit of the GPU preset has up to a million): the output is for viewers, and a run's disk use stays
+#: at most about 7 MB per t (SH degree 0: 17 floats per Gaussian).
+VIEW_MAX_GAUSSIANS = 100_000
+_VIEW_PROPS = ("x", "y", "z", "nx", "ny", "nz", "f_dc_0", "f_dc_1", "f_dc_2", "opacity", "scale_0", "scale_1",
+               "scale_2", "rot_0", "rot_1", "rot_2", "rot_3")
+
+
+def reduce_gaussians_ply(src: str | os.PathLike, dst: str | os.PathLike,
+                         max_gaussians: int = VIEW_MAX_GAUSSIANS) -> int:
+    """Write ``dst``: the 3DGS PLY ``src`` with at most ``max_gaussians`` Gaussians (the most visible,
+    as :func:`compact` picks them) and SH degree 0 (the view-independent colour; ``f_rest_*``
+    dropped), the kept values bit for bit. Returns the number written."""
+    src, dst = Path(src), Path(dst)
+    inspect_gaussians_ply(src)
+    raw = src.read_bytes()
+    count, dt, body = _header(src, raw[:_HEADER_MAX])
+    rec = np.frombuffer(raw, dtype=dt, count=count, offset=body)
+    if count > max_gaussians:
+        logit = np.clip(rec["opacity"].astype(np.float64), -60, 60)
+        s = np.sort(np.stack([rec[f"scale_{i}"].astype(np.float64) for i in range(3)], 1), axis=1)
+        weight = -np.logaddexp(0, -logit) + s[:, 2] + s[:, 1]  # log(opacity · s_max · s_mid), as compact()
+        keep = np.sort(np.argpartition(-weight, max_gaussians - 1)[:max_gaussians])
+        rec = rec[keep]
+    out = np.zeros(len(rec), dtype=np.dtype([(n, "<f4") for n in _VIEW_PROPS]))
+    for n in _VIEW_PROPS:
+        if n in dt.names:
+            out[n] = rec[n]
+    header = ("ply\nformat binary_little_endian 1.0\ncomment texmorph 3D Gaussians (3DGS layout), SH degree 0, "
+              f"at most {max_gaussians} of {count}\nelement vertex {len(out)}\n"
+              + "".join(f"property float {n}\n" for n in _VIEW_PROPS) + "end_header\n")
+    from .imageio import atomic_write_bytes
+
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(dst, header.encode("ascii") + out.tobytes())
+    return len(out)

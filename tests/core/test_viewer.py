@@ -47,6 +47,23 @@ def test_ply_is_read_without_torch_as_the_engine_wrote_it(tmp_path):
     assert set(np.round(kept.opacities, 9)) <= set(np.round(c.opacities[np.argsort(-w)[:10]], 9))
 
 
+def test_eval_keeps_the_most_visible_gaussians_at_sh_degree_0_bit_for_bit(tmp_path):
+    from texmorph.splats import reduce_gaussians_ply
+    from texmorph_methods.gaussians.ply import read_ply
+
+    g = _gaussians(500, seed=3)
+    full = write_ply(tmp_path / "full.ply", g)
+    assert reduce_gaussians_ply(full, tmp_path / "view.ply", max_gaussians=120) == 120
+    small = read_ply(tmp_path / "view.ply")
+    assert small.sh.shape[1] == 1  # f_rest dropped: degree 0
+    picked = compact(read_gaussians_ply(full), 120)
+    np.testing.assert_array_equal(small.means.numpy(), picked.means.astype(np.float32))
+    idx = [int(np.flatnonzero((g.means.numpy() == m).all(1))[0]) for m in small.means.numpy()]
+    np.testing.assert_array_equal(small.logit_opacities.numpy(), g.logit_opacities.numpy()[idx])
+    np.testing.assert_array_equal(small.sh[:, 0].numpy(), g.sh[idx, 0].numpy())
+    assert reduce_gaussians_ply(full, tmp_path / "all.ply") == 500  # under the bound: all kept
+
+
 def test_a_broken_or_hostile_ply_is_refused_with_what_is_wrong(tmp_path):
     path = write_ply(tmp_path / "g.ply", _gaussians())
     raw = path.read_bytes()
