@@ -39,7 +39,7 @@ MAX_MEMBERS = 200_000  # full: 47 pairs x 8 cameras x 11 frames = 4136 frames, p
 MAX_FILE_BYTES = 256 << 20  # the geometry limit of the validator
 MAX_TOTAL_BYTES = 8 << 30
 MAX_MANIFEST_BYTES = 64 << 20
-#: What one pair's optional outputs (geometry/<k>.ply, correspondence.npz) may add up to in a
+#: What one pair's optional outputs (geometry/<k>.ply, correspondence.npz, gaussians/<k>.ply) may add up to in a
 #: bundle checked against a split (SemMorph3D writes about 2 MB per mesh, 11 of them per pair).
 GEOMETRY_BYTES_PER_PAIR = 128 << 20
 #: The top-level files (predictions.json, results.json, a README) of a bundle checked against a split.
@@ -74,9 +74,11 @@ def split_limits(split: Any) -> dict[str, int]:
     W, H = split.resolution
     frames = sum(len(p.cameras) for p in split.pairs) * split.K
     pairs = len(split.pairs)
-    folders = pairs * (2 + max((len(p.cameras) for p in split.pairs), default=0))
+    # per pair: its folder, geometry/ and gaussians/, a folder per camera; K geometry and K Gaussian files
+    # and correspondence.npz
+    folders = pairs * (3 + max((len(p.cameras) for p in split.pairs), default=0))
     total = frames * max_frame_bytes(W, H) + pairs * GEOMETRY_BYTES_PER_PAIR + TOP_LEVEL_BYTES
-    return {"max_members": min(MAX_MEMBERS, frames + pairs * (split.K + 1) + folders + 16),
+    return {"max_members": min(MAX_MEMBERS, frames + pairs * (2 * split.K + 1) + folders + 16),
             "max_total_bytes": min(MAX_TOTAL_BYTES, total)}
 
 

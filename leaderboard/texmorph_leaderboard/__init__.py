@@ -17,7 +17,7 @@ re-scored from its frames, which needs them and the split (docs/leaderboard.md,
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Mapping, Sequence
 
 from texmorph.errors import TexmorphError
 
@@ -34,7 +34,8 @@ __all__ = ["collect", "collect_many", "collect_with_bundles", "read_bundle", "ta
 
 def render_leaderboard(root: str | Path | Sequence[str | Path], fmt: str = "markdown",
                        metrics: Sequence[str] | None = None, splits: Sequence[str | Path] = (),
-                       data_dir: str | Path | None = None, ci: str = "auto") -> str:
+                       data_dir: str | Path | None = None, ci: str = "auto", highlight: Sequence[str] = (),
+                       study: Mapping[str, Any] | None = None) -> str:
     """The leaderboard of every results file below ``root`` (a folder, a results file or a
     submission bundle, or a list of them), as ``fmt`` (one of :data:`FORMATS`).
 
@@ -42,7 +43,9 @@ def render_leaderboard(root: str | Path | Sequence[str | Path], fmt: str = "mark
     ``splits``, folders or ids, else the data folder); a bundle that fails is left out with a
     :class:`LeaderboardWarning` saying why. Raises :class:`~texmorph.errors.TexmorphError` for
     an unknown format (naming the available ones), a missing directory, an unreadable results
-    file, or when no results are found (naming every refused bundle).
+    file, or when no results are found (naming every refused bundle). ``highlight``: method ids
+    whose rows are marked as ours; ``study``: user-study scores (:func:`texmorph_leaderboard.study.
+    score_answers`) added as "User" columns.
 
         >>> print(render_leaderboard("runs/", "markdown"))  # doctest: +SKIP
         | Method | Track | Split | MSE-SSIM ↓ | ΔE ↓ | EI ↓ | ...
@@ -50,7 +53,12 @@ def render_leaderboard(root: str | Path | Sequence[str | Path], fmt: str = "mark
     ``ci``: confidence intervals, as :func:`~texmorph_leaderboard.table` takes it.
     """
     results = _collected(root, fmt, splits, data_dir)
-    return table(results, fmt, metrics, ci=ci)
+    if study is not None:
+        from .study import join_user_scores
+
+        results, user_ids = join_user_scores(results, study)
+        metrics = list(metrics or DEFAULT_METRICS) + [u for u in user_ids if u not in (metrics or ())]
+    return table(results, fmt, metrics, ci=ci, highlight=highlight)
 
 
 def render_comparison(root: str | Path | Sequence[str | Path], a: str, b: str, fmt: str = "markdown",
