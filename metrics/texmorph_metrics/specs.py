@@ -10,7 +10,7 @@ from __future__ import annotations
 from texmorph.metric import MetricSpec
 
 __all__ = ["STRUCTURE", "COLOUR", "EDGES", "FIDELITY", "GHOSTING", "VALIDITY", "CONSISTENCY", "COST", "GEOMETRY",
-           "ALL"]
+           "DETAIL", "FLOATERS", "ALL"]
 
 _PKG = "texmorph_metrics"
 #: Metrics of the frames alone (computable on phone pairs, which lack ground truth at most cameras).
@@ -154,5 +154,31 @@ GEOMETRY: tuple[MetricSpec, ...] = (
                latex=r"Parts$_\Delta$", fmt="+.3f"),
 )
 
+_DETAIL = f"{_PKG}.detail:detail_retention"
+#: Does the texture survive the morph (the "grey mud" of a soft correspondence or a cross-dissolve)?
+DETAIL: tuple[MetricSpec, ...] = (
+    MetricSpec(id="detail_retention", version="1", higher_is_better=True,
+               description="Texture contrast inside the object (RMS luma gradient) of each frame against the "
+                           "endpoints' interpolated, min(r, 1/r), mean over all frames",
+               compute=_DETAIL, label="Detail", latex=r"Detail", fmt=".2f",
+               series=f"{_PKG}.detail:detail_retention_series"),
+    MetricSpec(id="detail_retention_min", version="1", higher_is_better=True,
+               description="detail_retention of the worst frame; the worst camera and pair",
+               compute=_DETAIL, aggregation="min", label="Detail min", latex=r"Detail$_{\min}$", fmt=".2f"),
+)
+
+_FLOATERS = f"{_PKG}.floaters:floaters"
+#: Detached blobs beside the object that the endpoints do not have.
+FLOATERS: tuple[MetricSpec, ...] = (
+    MetricSpec(id="floater_excess", version="1", higher_is_better=False,
+               description="Share of the foreground outside its largest connected piece, beyond the endpoints' "
+                           "interpolated share, mean over all frames",
+               compute=_FLOATERS, label="Floaters", latex=r"Floaters", fmt=".3f",
+               series=f"{_PKG}.floaters:floaters_series"),
+    MetricSpec(id="floater_excess_max", version="1", higher_is_better=False,
+               description="floater_excess of the worst frame of a view (mean over cameras and pairs)",
+               compute=_FLOATERS, label="Floaters max", latex=r"Floaters$_{\max}$", fmt=".3f"),
+)
+
 ALL: tuple[MetricSpec, ...] = (STRUCTURE + COLOUR + EDGES + FIDELITY + GHOSTING + VALIDITY + CONSISTENCY + COST
-                                + GEOMETRY)
+                                + GEOMETRY + DETAIL + FLOATERS)

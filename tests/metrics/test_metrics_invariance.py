@@ -8,8 +8,10 @@ import numpy as np
 import pytest
 
 from texmorph_metrics.colour import delta_e
+from texmorph_metrics.detail import detail_retention
 from texmorph_metrics.edges import ei
 from texmorph_metrics.fidelity import endpoints
+from texmorph_metrics.floaters import floaters
 from texmorph_metrics.ghosting import ghosting
 from texmorph_metrics.structure import mse_ssim
 
@@ -18,13 +20,14 @@ import _metric_views as mv
 #: Largest change allowed from 8-bit rounding (half a level, 0.002, per channel), per metric.
 TOLERANCE = {"mse_ssim": 1e-3, "mse_ssim_paper": 1e-3, "delta_e": 0.1, "delta_e_max": 0.5, "delta_e_2000": 0.1,
              "delta_e_unmatched": 0.01, "ei": 0.2, "ei_silhouette": 0.2, "endpoint_psnr": 0.5,
-             "endpoint_ssim": 1e-3, "endpoint_delta_e": 0.1, "ghosting": 0.01}
+             "endpoint_ssim": 1e-3, "endpoint_delta_e": 0.1, "ghosting": 0.01, "detail_retention": 0.02,
+             "detail_retention_min": 0.03, "floater_excess": 0.005, "floater_excess_max": 0.01}
 
 
 def scores(frames: np.ndarray, ga: np.ndarray, gb: np.ndarray) -> dict[str, float]:
     view = mv.view(frames, ga, gb)
     out: dict[str, float] = {}
-    for fn in (mse_ssim, delta_e, ei, endpoints, ghosting):
+    for fn in (mse_ssim, delta_e, ei, endpoints, ghosting, detail_retention, floaters):
         out.update(fn(view))
     return out
 

@@ -7,6 +7,8 @@ import pytest
 from skimage.metrics import structural_similarity
 
 from texmorph_metrics.colour import delta_e, delta_e_series
+from texmorph_metrics.detail import detail_retention, detail_retention_series
+from texmorph_metrics.floaters import floaters, floaters_series
 from texmorph_metrics.ghosting import ghosting, ghosting_series
 from texmorph_metrics.structure import mse_ssim, ssim_series
 
@@ -48,3 +50,14 @@ def test_delta_e_and_ghosting_series_are_the_terms_of_their_numbers():
         g = ghosting_series(view)["ghosting_per_t"]
         assert g["x"] == pytest.approx([0.25, 0.5, 0.75])
         assert np.mean(g["y"]) == pytest.approx(ghosting(view)["ghosting"])
+
+
+def test_detail_and_floater_series_are_the_terms_of_their_numbers():
+    frames, ga, gb = mv.clean_morph(48, 5)
+    for fr in (frames, mv.crossfade(ga, gb, 5), mv.cut(ga, gb, 5)):
+        view = mv.view(fr, ga, gb)
+        d, s = detail_retention(view), detail_retention_series(view)["detail_retention_per_t"]
+        assert s["x"] == pytest.approx([0, 0.25, 0.5, 0.75, 1]) and s["ideal"] == [1.0] * 5
+        assert np.mean(s["y"]) == pytest.approx(d["detail_retention"]) and min(s["y"]) == d["detail_retention_min"]
+        f, e = floaters(view), floaters_series(view)["floater_excess_per_t"]
+        assert np.mean(e["y"]) == pytest.approx(f["floater_excess"]) and max(e["y"]) == f["floater_excess_max"]

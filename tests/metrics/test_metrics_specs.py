@@ -9,13 +9,14 @@ import numpy as np
 
 from texmorph.metric import MetricSpec, PairCost, PairData
 from texmorph.registry import registry
-from texmorph_metrics.specs import (ALL, COLOUR, CONSISTENCY, COST, EDGES, FIDELITY, GEOMETRY, GHOSTING, STRUCTURE,
-                                    VALIDITY)
+from texmorph_metrics.specs import (ALL, COLOUR, CONSISTENCY, COST, DETAIL, EDGES, FIDELITY, FLOATERS, GEOMETRY,
+                                    GHOSTING, STRUCTURE, VALIDITY)
 
 import _metric_views as mv
 
 FAMILIES = {"structure": STRUCTURE, "colour": COLOUR, "edges": EDGES, "fidelity": FIDELITY,
-            "ghosting": GHOSTING, "validity": VALIDITY, "consistency": CONSISTENCY, "cost": COST, "geometry": GEOMETRY}
+            "ghosting": GHOSTING, "validity": VALIDITY, "consistency": CONSISTENCY, "cost": COST, "geometry": GEOMETRY,
+            "detail": DETAIL, "floaters": FLOATERS}
 
 
 def test_every_spec_has_a_version_a_direction_and_a_label() -> None:
@@ -31,8 +32,9 @@ def test_every_spec_has_a_version_a_direction_and_a_label() -> None:
     assert {s.id for s in ALL if s.paper} == {"mse_ssim", "delta_e", "ei"}
     assert [s.id for s in ALL if s.higher_is_better] == ["endpoint_psnr", "endpoint_ssim", "coverage", "coverage_min",
                                                          "endpoint_margin", "tsed", "tsed_matches", "part_transfer",
-                                                         "part_transfer_floor", "part_transfer_margin"]
-    assert [s.id for s in ALL if s.aggregation == "min"] == ["coverage_min", "endpoint_margin"]
+                                                         "part_transfer_floor", "part_transfer_margin",
+                                                         "detail_retention", "detail_retention_min"]
+    assert [s.id for s in ALL if s.aggregation == "min"] == ["coverage_min", "endpoint_margin", "detail_retention_min"]
 
 
 def test_families_are_the_declared_tuples() -> None:
@@ -52,6 +54,10 @@ def test_families_are_the_declared_tuples() -> None:
                                         "part_transfer_floor", "part_transfer_margin"]
     for s in GEOMETRY:
         assert s.scope == "pair" and "mesh" in s.needs
+    assert [s.id for s in DETAIL] == ["detail_retention", "detail_retention_min"]
+    assert [s.id for s in FLOATERS] == ["floater_excess", "floater_excess_max"]
+    for s in DETAIL + FLOATERS:
+        assert s.scope == "view" and s.needs == ("frames", "endpoints")
 
 
 def test_entry_points_register_every_spec() -> None:
