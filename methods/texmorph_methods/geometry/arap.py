@@ -24,7 +24,8 @@ import torch
 
 from texmorph.errors import TexmorphError
 
-__all__ = ["directed_edges", "cotangent_weights", "arap_energy", "arap_reference", "best_rotations"]
+__all__ = ["directed_edges", "cotangent_weights", "arap_energy", "arap_reference", "best_rotations", "face_edges",
+           "arap_energy_edges"]
 
 
 def directed_edges(faces: np.ndarray) -> np.ndarray:
@@ -113,3 +114,38 @@ def arap_reference(x: np.ndarray, y: np.ndarray, edges: np.ndarray, weights: np.
             num += wij * float(r @ r)
             den += wij * float((x[j] - x[i]) @ (x[j] - x[i]))
     return num / max(den, 1e-20)
+
+
+def face_edges(faces: np.ndarray) -> np.ndarray:
+    """The edges of every face, listed once per face ``[3F, 2]`` (an interior edge twice): the
+    neighbourhood NeuroMorph's ARAP sums over (``triv[:, [0, 1]], [0, 2], [1, 2]``)."""
+    f = np.asarray(faces, dtype=np.int64)
+    return np.concatenate([f[:, [0, 1]], f[:, [0, 2]], f[:, [1, 2]]])
+
+
+def arap_energy_edges(x: torch.Tensor, y: torch.Tensor, edges: torch.Tensor, reg: float = 1e-6) -> torch.Tensor:
+    """NeuroMorph's ARAP energy of deforming ``x`` into ``y`` (``[V, 3]`` each), unnormalised:
+
+        S_v  = sum over edges (i, j) at v of (y_i - y_j)(x_i - x_j)^T,   R_v = the rotation nearest S_v
+        E    = sum_(i, j) |(y_i - y_j) - (R_i + R_j) / 2 (x_i - x_j)|^2 + reg |y - x|^2
+
+    over ``edges [E, 2]`` (undirected, as :func:`face_edges` lists them). The rotations are
+    constant for autograd (NeuroMorph differentiates through its SVD)."""
+    if x.shape != y.shape or x.ndim != 2 or x.shape[1] != 3:
+        raise TexmorphError(f"arap_energy_edges: x and y must both be [V, 3], got {list(x.shape)} and {list(y.shape)}")
+    i, j = edges[:, 0], edges[:, 1]
+    ex = x[i] - x[j]
+    ey = y[i] - y[j]
+    with torch.no_grad():
+        outer = ey.detach()[:, :, None] * ex.detach()[:, None, :]  # [E, 3, 3]
+        S = torch.zeros(x.shape[0], 3, 3, dtype=x.dtype)
+        S.index_add_(0, i, outer)
+        S.index_add_(0, j, outer)
+        U, _, Vh = torch.linalg.svd(S)
+        det = torch.det(U @ Vh)
+        D = torch.ones(x.shape[0], 3, dtype=x.dtype)
+        D[:, 2] = torch.where(det < 0, -1.0, 1.0).to(x.dtype)
+        R = (U * D[:, None, :]) @ Vh  # maps x-differences onto y-differences
+        Re = 0.5 * (R[i] + R[j])
+    r = ey - (Re @ ex[:, :, None])[..., 0]
+    return (r ** 2).sum() + reg * ((y - x) ** 2).sum()

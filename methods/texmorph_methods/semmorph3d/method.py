@@ -28,8 +28,8 @@ from ..gaussians.model import SH_C0, Gaussians, rgb_to_sh
 from ..geometry.mesh import Mesh, closest_points
 from .appearance import ColourPath, canonical_colours, vertex_weights_filled
 from .binding import Binding, bind, face_frames, quat_multiply, rotmat_to_quat
-from .scaffold import Scaffold, build_scaffold
-from .train import TRAIN_FIELDS, TRAIN_VERSION, Trajectory, load_networks, save_networks, train_pair
+from .scaffold import Scaffold, build_scaffold, scaffold_key
+from .train import COLOUR_FIELDS, TRAIN_FIELDS, TRAIN_VERSION, Trajectory, load_networks, save_networks, train_pair
 
 __all__ = ["SemMorph3D", "check_config"]
 
@@ -53,14 +53,15 @@ class _Anchored:
     weights: torch.Tensor  # sparse [V, N]: Gaussians -> vertex colours
 
     @classmethod
-    def of(cls, g: Gaussians, sc: Scaffold) -> "_Anchored":
-        """Bind ``g`` to ``sc``. Vertex colours average the bound Gaussians weighted by opacity:
-        a faint Gaussian inside the object (its colour is whatever the fit left there) must
-        not set the colour of the surface around it."""
+    def of(cls, g: Gaussians, sc: Scaffold, binding: Binding | None = None) -> "_Anchored":
+        """Bind ``g`` to ``sc`` (or take ``binding``, e.g. a refined one, which reproduces ``g``).
+        Vertex colours average the bound Gaussians weighted by opacity: a faint Gaussian inside
+        the object (its colour is whatever the fit left there) must not set the colour of the
+        surface around it."""
         mu = g.means.detach().double().numpy()
         op = g.opacities.detach().float()
         if sc.faces is not None:
-            b = bind(sc.mesh, mu)
+            b = bind(sc.mesh, mu) if binding is None else binding
             w = vertex_weights_filled(b.vertex_weights(sc.n, op), sc.vertices, mu, np.nonzero(op.numpy() > 0.5)[0])
             return cls(g, sc, b, None, None, w)
         from scipy.spatial import cKDTree
@@ -90,6 +91,69 @@ class _Anchored:
 
     def vertex_colours(self, colours: torch.Tensor) -> torch.Tensor:
         return torch.sparse.mm(self.weights, colours)
+
+    @property
+    def mean_edge(self) -> float:
+        e = self.scaffold.edges
+        v = self.scaffold.vertices
+        return float(np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1).mean())
+
+    def near_surface(self, opacity_min: float = 0.5, offset_edges: float = 2.0) -> np.ndarray:
+        """Indices of the opaque Gaussians near the surface: opacity above ``opacity_min`` and (mesh
+        anchor) within ``offset_edges`` mean edge lengths of their face (all of them if none is)."""
+        keep = self.g.opacities.detach() > opacity_min
+        if self.binding is not None:
+            keep &= self.binding.offset.abs() <= offset_edges * self.mean_edge
+        idx = torch.nonzero(keep).squeeze(1).numpy()
+        return idx if len(idx) else np.arange(self.g.n)
+
+
+#: Rounds of uniform Laplacian smoothing of the vertex colours that make the low-frequency
+#: colour of ``appearance='detail'`` (each round averages a vertex with its neighbours' mean).
+LF_SMOOTHING = 2
+
+
+def _smooth_vertices(values: torch.Tensor, edges: np.ndarray, rounds: int, lam: float = 0.5) -> torch.Tensor:
+    """``values [V, C]`` after ``rounds`` of ``x <- (1 - lam) x + lam mean(neighbours)``."""
+    e = torch.as_tensor(edges, dtype=torch.int64)
+    i = torch.cat([e[:, 0], e[:, 1]])
+    j = torch.cat([e[:, 1], e[:, 0]])
+    deg = torch.zeros(values.shape[0]).index_add_(0, i, torch.ones(len(i))).clamp_min(1)[:, None]
+    x = values.float()
+    for _ in range(rounds):
+        x = (1 - lam) * x + lam * torch.zeros_like(x).index_add_(0, i, x[j]) / deg
+    return x
+
+
+def _local_correlation(pos: torch.Tensor, x: torch.Tensor, y: torch.Tensor, k: int = 16) -> torch.Tensor:
+    """``[N]`` in [0, 1]: the correlation of ``x`` and ``y`` (``[N, C]``, all channels together)
+    over each point's ``k`` nearest neighbours in ``pos [N, 3]``, negative values clamped to 0."""
+    from scipy.spatial import cKDTree
+
+    _, nn = cKDTree(pos.double().numpy()).query(pos.double().numpy(), k=min(k, len(pos)))
+    nn = torch.as_tensor(nn, dtype=torch.int64).reshape(len(pos), -1)
+    xs, ys = x[nn], y[nn]  # [N, k, C]
+    xs = xs - xs.mean(1, keepdim=True)
+    ys = ys - ys.mean(1, keepdim=True)
+    num = (xs * ys).sum((1, 2))
+    den = (xs.pow(2).sum((1, 2)) * ys.pow(2).sum((1, 2))).sqrt().clamp_min(1e-12)
+    return (num / den).clamp(0, 1)
+
+
+@dataclass(eq=False)
+class _DetailPath:
+    """Colours of one object's Gaussians for ``appearance='detail'`` (SemMorph3D._setup_detail)."""
+
+    lf0: torch.Tensor  # [N, 3] low-frequency colour at t = 0
+    lf1: torch.Tensor  # [N, 3] ... at t = 1
+    hf0: torch.Tensor  # [N, 3] detail at t = 0
+    hf1: torch.Tensor  # [N, 3] ... at t = 1
+    rho: torch.Tensor  # [N] how alike the two details are, in [0, 1]
+    sh_rest_other: torch.Tensor  # [N, K - 1, 3] the partner's view-dependent SH (the other end's)
+
+    def at(self, t: float) -> torch.Tensor:
+        norm = torch.sqrt((1 - t) ** 2 + t ** 2 + 2 * t * (1 - t) * self.rho).clamp_min(1e-6)[:, None]
+        return ((1 - t) * self.lf0 + t * self.lf1 + ((1 - t) * self.hf0 + t * self.hf1) / norm).clamp(0, 1)
 
 
 def _smoothstep(x: torch.Tensor) -> torch.Tensor:
@@ -158,11 +222,30 @@ class SemMorph3D:
                                               if not s.stats.get("cached"))
         self.scaffold_stats = [s.stats for s in scs]
         t0 = time.perf_counter()
-        self.a = _Anchored.of(fits[0], scs[0])
-        self.b = _Anchored.of(fits[1], scs[1])
+        self.refine_stats: list[dict[str, Any]] = []
+        if cfg.refine_steps > 0:
+            anchored = []
+            for g, cap, sc, fid in zip(fits, (inputs.source, inputs.target), scs, fit_ids):
+                model, st = self._refined(g, cap, sc, fcfg, fid, progress)
+                self.refine_stats.append(st)
+                v0 = torch.as_tensor(sc.vertices, dtype=torch.float32)
+                with torch.no_grad():
+                    anchored.append(_Anchored.of(model.gaussians(v0), sc, model.binding))
+            self.a, self.b = anchored
+            self.stage_seconds["refine"] = sum(float(st.get("seconds", 0)) for st in self.refine_stats
+                                               if not st.get("cached"))
+        else:
+            self.a = _Anchored.of(fits[0], scs[0])
+            self.b = _Anchored.of(fits[1], scs[1])
         self.stage_seconds["binding"] = time.perf_counter() - t0
+        colours = None
+        if cfg.smooth_in_training:
+            colours = (self.a.vertex_colours(canonical_colours(self.a.g)),
+                       self.b.vertex_colours(canonical_colours(self.b.g)))
 
         train_doc = {"fits": fit_ids, "version": TRAIN_VERSION, **{k: getattr(cfg, k) for k in TRAIN_FIELDS}}
+        if cfg.smooth_in_training:
+            train_doc.update({k: getattr(cfg, k) for k in COLOUR_FIELDS})
         if cfg.init_from:
             train_doc["init_from_sha256"] = hashlib.sha256(Path(cfg.init_from).read_bytes()).hexdigest() \
                 if Path(cfg.init_from).is_file() else "missing"
@@ -178,11 +261,12 @@ class SemMorph3D:
             except TexmorphError:
                 cached = None
         if cached is not None:
-            traj = train_pair(scs[0], scs[1], dataclasses.replace(cfg, finetune_iterations=0), None, init=cached)
+            traj = train_pair(scs[0], scs[1], dataclasses.replace(cfg, finetune_iterations=0, flow_refine_iterations=0),
+                              None, init=cached, colours=colours)
             traj.history, traj.seconds = cached.get("history", []), float(cached.get("seconds", 0.0))
             self.trained_from_cache = True
         else:
-            traj = train_pair(scs[0], scs[1], cfg, lambda i, n, msg: progress(i, n, msg), init=init)
+            traj = train_pair(scs[0], scs[1], cfg, lambda i, n, msg: progress(i, n, msg), init=init, colours=colours)
             save_networks(net_path, traj, cfg, key)  # kept with the run: init_from=<run>/work/<pair>/networks.pt
             self.trained_from_cache = False
         self.traj: Trajectory = traj
@@ -191,6 +275,29 @@ class SemMorph3D:
         self._setup_paths()
         self.stage_seconds["colours"] = time.perf_counter() - t0
         self.stage_seconds["rendering"] = 0.0
+
+    def _refined(self, g: Gaussians, capture: Capture, sc: Scaffold, fcfg: Any, fit_id: str, progress: Any):
+        """The mesh-bound model of one object refined on its input views (:mod:`.refine`),
+        cached beside the scaffolds by fit, scaffold and refinement fields."""
+        from ..gaussians.fitting import default_cache_dir
+        from .refine import REFINE_FIELDS, REFINE_VERSION, BoundModel, refine_binding
+
+        cfg = self.config
+        doc = {"version": REFINE_VERSION, "fit": fit_id, "scaffold": scaffold_key(fit_id, cfg),
+               **{k: getattr(cfg, k) for k in REFINE_FIELDS}}
+        key = hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:20]
+        path = default_cache_dir().parent / "semmorph3d" / "bound" / f"{key}.pt"
+        if path.is_file():
+            d = torch.load(path, weights_only=False)
+            return BoundModel.from_state(d["model"]), {**d["stats"], "cached": True}
+        model, stats = refine_binding(g, sc.mesh, list(capture.cameras), capture.load_images(), fcfg, cfg.refine_steps,
+                                      cfg.refine_offset_weight, cfg.refine_lr_offset, cfg.seed,
+                                      lambda i, n, msg: progress(i, n, msg))
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + ".tmp")
+        torch.save({"model": model.state(), "stats": stats, "doc": doc}, tmp)
+        tmp.replace(path)
+        return model, stats
 
     def _setup_paths(self) -> None:
         """Targets at t = 1 (partners, colours), the B side of the bidirectional morph, and
@@ -202,9 +309,9 @@ class SemMorph3D:
         self.v_end = traj.vertices(1.0)
         with torch.no_grad():
             mu_end = a.means(self.v_end)
-        tree_b = cKDTree(b.g.means.detach().double().numpy())
-        _, partner = tree_b.query(mu_end.double().numpy(), k=1)
-        self.partner = torch.as_tensor(partner, dtype=torch.int64)
+        pool_b = b.near_surface() if cfg.partners == "opaque" else np.arange(b.g.n)
+        _, nn = cKDTree(b.g.means.detach().double().numpy()[pool_b]).query(mu_end.double().numpy(), k=1)
+        self.partner = torch.as_tensor(pool_b[nn], dtype=torch.int64)
         ca = canonical_colours(a.g)
         cb = canonical_colours(b.g)
         vc_a = a.vertex_colours(ca)  # [n, 3]
@@ -214,11 +321,55 @@ class SemMorph3D:
         else:
             target = cb[self.partner]
         self.path_a = ColourPath.linear(ca, target)
-        self.path_a.optimise(a.weights, a.scaffold.edges, a.scaffold.edge_geodesic(), cfg.lambda_smooth,
-                             cfg.colour_fidelity, cfg.colour_iterations, cfg.seed)
+        if cfg.appearance == "paper":
+            self.path_a.optimise(a.weights, a.scaffold.edges, a.scaffold.edge_geodesic(), cfg.lambda_smooth,
+                                 cfg.colour_fidelity, cfg.colour_iterations, cfg.seed)
         self.path_b = None
         if cfg.bidirectional:
             self._setup_reverse(vc_a, cb)
+        self._fade_a = self._fade_b = None
+        if cfg.floater_offset > 0:
+            self._fade_a, self._fade_b = self._far_or_faint(a), self._far_or_faint(b)
+        if cfg.appearance == "detail":
+            self._setup_detail(ca, cb, vc_a, vc_b)
+
+    def _far_or_faint(self, side: _Anchored) -> torch.Tensor:
+        """``[N]`` bool: Gaussians that leave the morph at its start (A) or join it at its end (B):
+        farther than ``floater_offset`` mean edge lengths off their face, or nearly transparent."""
+        far = side.g.opacities.detach() < 0.05
+        if side.binding is not None:
+            far |= side.binding.offset.abs() > self.config.floater_offset * side.mean_edge
+        return far
+
+    def _setup_detail(self, ca: torch.Tensor, cb: torch.Tensor, vc_a: torch.Tensor, vc_b: torch.Tensor) -> None:
+        """``appearance='detail'``: each Gaussian's colour is a low-frequency part, carried through
+        Pi (vertex colours smoothed over the mesh), plus a detail part: its own at one end, its
+        partner's on the other object at the other (A's Gaussians: the B Gaussian nearest to
+        where it is at t = 1; B's: the A Gaussian nearest to where it is at t = 0). The detail is
+        blended with the variance-preserving weights ((1-t) h0 + t h1) / sqrt((1-t)^2 + t^2 +
+        2 t (1-t) rho), rho in [0, 1] the correlation of the two details around the Gaussian
+        (how alike the partners are): alike partners blend linearly, unrelated ones keep their
+        contrast instead of averaging to a grey."""
+        from scipy.spatial import cKDTree
+
+        a, b, traj = self.a, self.b, self.traj
+        lf_va = _smooth_vertices(vc_a, a.scaffold.edges, LF_SMOOTHING)
+        lf_vb = _smooth_vertices(vc_b, b.scaffold.edges, LF_SMOOTHING)
+        lf_a = self._gaussian_from_vertices(a, lf_va)
+        lf_b = self._gaussian_from_vertices(b, lf_vb)
+        hf_a, hf_b = ca - lf_a, cb - lf_b
+        with torch.no_grad():
+            v0 = self.traj.v_src
+            vb0 = (self._rev_bary[..., None] * v0[self._rev_face]).sum(1)  # B's scaffold on A's rest surface
+            mu_b0 = b.means(vb0)
+        pool_a = a.near_surface() if self.config.partners == "opaque" else np.arange(a.g.n)
+        _, nn = cKDTree(a.g.means.detach().double().numpy()[pool_a]).query(mu_b0.double().numpy(), k=1)
+        partner_a = torch.as_tensor(pool_a[nn], dtype=torch.int64)
+        pa, pb = self.partner, partner_a
+        self._detail_a = _DetailPath(lf_a, self._gaussian_from_vertices(a, traj.pi @ lf_vb), hf_a, hf_b[pa],
+                                     _local_correlation(a.g.means.detach(), hf_a, hf_b[pa]), b.g.sh[pa, 1:])
+        self._detail_b = _DetailPath(self._gaussian_from_vertices(b, traj.pi_reverse @ lf_va), lf_b, hf_a[pb], hf_b,
+                                     _local_correlation(b.g.means.detach(), hf_a[pb], hf_b), a.g.sh[pb, 1:])
 
     @staticmethod
     def _gaussian_from_vertices(side: _Anchored, vertex_values: torch.Tensor) -> torch.Tensor:
@@ -252,8 +403,9 @@ class SemMorph3D:
         src_col = self._gaussian_from_vertices(b, traj.pi_reverse @ vc_a)
         self.path_b = ColourPath.linear(src_col, cb)
         cfg = self.config
-        self.path_b.optimise(b.weights, b.scaffold.edges, b.scaffold.edge_geodesic(), cfg.lambda_smooth,
-                             cfg.colour_fidelity, cfg.colour_iterations, cfg.seed + 1)
+        if cfg.appearance == "paper":
+            self.path_b.optimise(b.weights, b.scaffold.edges, b.scaffold.edge_geodesic(), cfg.lambda_smooth,
+                                 cfg.colour_fidelity, cfg.colour_iterations, cfg.seed + 1)
         gen = torch.Generator().manual_seed(cfg.seed)
         self._switch_a = torch.rand(a.g.n, generator=gen)
         self._switch_b = torch.rand(b.g.n, generator=gen)
@@ -287,25 +439,33 @@ class SemMorph3D:
         means = a.means(v)
         quats = a.rotations(v, va0) if cfg.face_rotations else ga.quats
         sh = ga.sh.clone()
-        sh[:, 0] = rgb_to_sh(self.path_a.at(t))
+        detail = cfg.appearance == "detail"
+        sh[:, 0] = rgb_to_sh(self._detail_a.at(t) if detail else self.path_a.at(t))
+        fade_a = 1.0 if self._fade_a is None else torch.where(self._fade_a, 1 - _smoothstep(torch.tensor(t / 0.1)), 1.0)
         if not cfg.bidirectional:
             gp = b.g.index(self.partner)
             if sh.shape[1] > 1 and gp.sh.shape[1] == sh.shape[1]:
                 sh[:, 1:] = (1 - t) * ga.sh[:, 1:] + t * gp.sh[:, 1:]
             scales = (1 - t) * ga.scales + t * torch.exp(_axis_matched(ga.log_scales, gp.log_scales))
-            op = (1 - t) * ga.opacities + t * gp.opacities
+            op = ((1 - t) * ga.opacities + t * gp.opacities) * fade_a
             out = Gaussians(means, quats, torch.log(scales), torch.logit(op.clamp(1e-6, 1 - 1e-6)), sh)
         else:
             h_a = self._handover(t, self._switch_a)
-            op_a = ga.opacities * (1 - h_a)
+            op_a = ga.opacities * (1 - h_a) * fade_a
+            if detail and sh.shape[1] > 1 and self._detail_a.sh_rest_other.shape[1] == sh.shape[1] - 1:
+                sh[:, 1:] = (1 - t) * ga.sh[:, 1:] + t * self._detail_a.sh_rest_other
             side_a = Gaussians(means, quats, ga.log_scales, torch.logit(op_a.clamp(1e-6, 1 - 1e-6)), sh)
             gb = b.g
             vb = (self._rev_bary[..., None] * v[self._rev_face]).sum(1) + t * self._rev_residual
             shb = gb.sh.clone()
-            shb[:, 0] = rgb_to_sh(self.path_b.at(t))
+            shb[:, 0] = rgb_to_sh(self._detail_b.at(t) if detail else self.path_b.at(t))
+            if detail and shb.shape[1] > 1 and self._detail_b.sh_rest_other.shape[1] == shb.shape[1] - 1:
+                shb[:, 1:] = (1 - t) * self._detail_b.sh_rest_other + t * gb.sh[:, 1:]
             vb0 = torch.as_tensor(b.scaffold.vertices, dtype=torch.float32)
             qb = b.rotations(vb, vb0) if cfg.face_rotations else gb.quats
-            op_b = gb.opacities * self._handover(t, self._switch_b)
+            fade_b = 1.0 if self._fade_b is None else torch.where(self._fade_b,
+                                                                  _smoothstep(torch.tensor((t - 0.9) / 0.1)), 1.0)
+            op_b = gb.opacities * self._handover(t, self._switch_b) * fade_b
             side_b = Gaussians(b.means(vb), qb, gb.log_scales, torch.logit(op_b.clamp(1e-6, 1 - 1e-6)), shb)
             keep_a, keep_b = op_a > 1e-4, op_b > 1e-4
             out = Gaussians.cat([side_a.index(keep_a), side_b.index(keep_b)])
@@ -389,7 +549,12 @@ class SemMorph3D:
         last = self.traj.history[-1] if self.traj.history else {}
         pi = self.traj.pi
         ent = float(-(pi * torch.log(pi.clamp_min(1e-12))).sum(1).mean())
-        return {"stages": {k: round(v, 3) for k, v in self.stage_seconds.items()},
-                "training_seconds_when_trained": round(self.traj.seconds, 3), "resumed_training": self.trained_from_cache,
-                "scaffolds": self.scaffold_stats, "final_losses": {k: v for k, v in last.items() if k != "it"},
-                "pi_entropy": round(ent, 4), "pi_coverage": round(float(len(torch.unique(pi.argmax(1)))) / pi.shape[1], 4)}
+        out = {"stages": {k: round(v, 3) for k, v in self.stage_seconds.items()},
+               "training_seconds_when_trained": round(self.traj.seconds, 3), "resumed_training": self.trained_from_cache,
+               "scaffolds": self.scaffold_stats, "final_losses": {k: v for k, v in last.items() if k != "it"},
+               "pi_entropy": round(ent, 4), "pi_coverage": round(float(len(torch.unique(pi.argmax(1)))) / pi.shape[1], 4)}
+        if self.traj.stats:
+            out["correspondence"] = self.traj.stats
+        if self.refine_stats:
+            out["refined_binding"] = self.refine_stats
+        return out

@@ -48,16 +48,24 @@ class GCN(nn.Module):
 
 
 class FeatureNet(nn.Module):
-    """Per-vertex descriptors from (position, normal), centred over the shape's vertices and
-    L2-normalised (Eq. 2). Without the centring, ReLU features start nearly parallel (every
-    cosine near 1), Pi starts almost uniform and stays soft for hundreds of steps."""
+    """Per-vertex descriptors from (position, normal) and ``extra_inputs`` more channels (e.g.
+    intrinsic descriptors), centred over the shape's vertices and L2-normalised (Eq. 2).
+    Without the centring, ReLU features start nearly parallel (every cosine near 1), Pi starts
+    almost uniform and stays soft for hundreds of steps."""
 
-    def __init__(self, hidden: int = 128, layers: int = 5, dim: int = 128):
+    def __init__(self, hidden: int = 128, layers: int = 5, dim: int = 128, extra_inputs: int = 0):
         super().__init__()
-        self.gcn = GCN(6, dim, hidden, layers)
+        self.extra_inputs = int(extra_inputs)
+        self.gcn = GCN(6 + self.extra_inputs, dim, hidden, layers)
 
-    def forward(self, vertices: torch.Tensor, normals: torch.Tensor, adj: torch.Tensor) -> torch.Tensor:
-        f = self.gcn(torch.cat([vertices, normals], 1), adj)
+    def forward(self, vertices: torch.Tensor, normals: torch.Tensor, adj: torch.Tensor,
+                extra: torch.Tensor | None = None) -> torch.Tensor:
+        """``vertices``, ``normals`` ``[V, 3]``, ``extra`` ``[V, extra_inputs]`` -> unit ``[V, dim]``."""
+        got = 0 if extra is None else int(extra.shape[1])
+        if got != self.extra_inputs:
+            raise TexmorphError(f"FeatureNet: built for {self.extra_inputs} extra input channels, got {got}")
+        x = torch.cat([vertices, normals] + ([] if extra is None else [extra]), 1)
+        f = self.gcn(x, adj)
         f = f - f.mean(0, keepdim=True)
         return f / f.norm(dim=1, keepdim=True).clamp_min(1e-8)
 

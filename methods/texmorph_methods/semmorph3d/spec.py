@@ -12,13 +12,15 @@ from dataclasses import dataclass
 
 from texmorph import MethodSpec, TexmorphError
 
-__all__ = ["SemMorphConfig", "SEMMORPH3D", "SEMMORPH3D_BI", "NO_MESH", "NO_SMOOTH", "NO_GEO", "NO_ARAP",
-           "NEUROMORPH", "NEUROMORPH_MESH", "SPECS"]
+__all__ = ["SemMorphConfig", "SEMMORPH3D", "SEMMORPH3D_BI", "SEMMORPH3D_PLUS", "NO_MESH", "NO_SMOOTH", "NO_GEO",
+           "NO_ARAP", "NEUROMORPH", "NEUROMORPH_MESH", "SPECS"]
 
 #: Fields with a fixed set of values.
 CHOICES = {"mesh_extractor": ("density", "tsdf", "poisson"), "anchor": ("mesh", "points"),
            "graph": ("hybrid", "mesh"), "colour_target": ("pi", "nearest"), "handover": ("fade", "dissolve"),
-           "geo_schedule": ("always", "warmup"), "render": ("gaussians", "mesh")}
+           "geo_schedule": ("always", "warmup"), "render": ("gaussians", "mesh"), "recipe": ("semmorph3d", "neuromorph"),
+           "descriptors": ("none", "spectral"), "align": ("none", "rotation"), "correspondence": ("softmax", "sinkhorn"),
+           "appearance": ("paper", "detail"), "partners": ("all", "opaque")}
 PAPER = "Li et al., SemMorph3D: Unsupervised Semantic-Aware 3D Morphing via Mesh-Guided Gaussians"
 IMPL = "texmorph_methods.semmorph3d.method:SemMorph3D"
 
@@ -31,6 +33,9 @@ class SemMorphConfig:
     mesh_resolution: int = 128  # voxels along the longest side of the extraction grid
     mesh_vertices: int = 2000  # vertices after decimation (the size of Pi and of the geodesic matrices)
     anchor: str = "mesh"  # mesh: Gaussians bound to faces (Eq. 1); points: flow on Gaussian centres (no-mesh ablation)
+    refine_steps: int = 0  # steps of the mesh-bound model on the input views after binding (0: bind the fit as it is)
+    refine_offset_weight: float = 0.01  # penalty on (d / mean edge length)^2 during the refinement
+    refine_lr_offset: float = 2e-4  # Adam step of the normal offsets d (object units)
     # --- geodesics (the hybrid graph) ---
     graph: str = "hybrid"  # hybrid: mesh edges + k-NN shortcuts (paper); mesh: mesh edges only (NeuroMorph)
     knn: int = 8  # neighbours per vertex in the k-NN graph
@@ -50,6 +55,13 @@ class SemMorphConfig:
     lambda_align: float = 2000.0  # weight of L_align (mean squared distance, object units)
     align_reverse: float = 1.0  # relative weight of NeuroMorph's reverse alignment |V_T - Pi' V(1)|^2 (not in Eq. 8)
     geo_schedule: str = "always"  # always | warmup (NeuroMorph switches the geodesic term off after the warm-up)
+    recipe: str = "semmorph3d"  # semmorph3d | neuromorph (NeuroMorph's loss sums, time schedule and ARAP; train.py)
+    smooth_in_training: bool = False  # L_smooth on (1 - t) C_A + t Pi C_B inside training: its gradient reaches Pi (Eq. 9)
+    descriptors: str = "none"  # none | spectral: HKS + WKS of the mesh Laplacian as extra GCN inputs (rotation invariant)
+    align: str = "none"  # none | rotation: global rotation search before Pi; the morph turns from A's pose to B's
+    correspondence: str = "softmax"  # softmax: Eq. 2; sinkhorn: annealed log-domain Sinkhorn on the trained cosines
+    sinkhorn_eps: float = 0.005  # final entropic temperature of the Sinkhorn correspondence (cosine units)
+    flow_refine_iterations: int = 0  # flow-only Adam steps against the Sinkhorn Pi (features frozen)
     seed: int = 0  # seeds the networks, the row subsets and the time samples
     # --- appearance ---
     lambda_smooth: float = 1.0  # weight of L_smooth on the time-dependent vertex colours (Eq. 7); 0: linear colours
@@ -57,6 +69,12 @@ class SemMorphConfig:
     colour_iterations: int = 200  # Adam steps on the time-dependent SH (after the geometry, for the final Pi)
     colour_target: str = "pi"  # pi: target colours carried through Pi (paper); nearest: nearest target Gaussian at t=1
     face_rotations: bool = False  # rotate the Gaussians with their faces (our extension)
+    partners: str = "all"  # B partners of A's Gaussians (opacity, scales, nearest colours): all | opaque (opacity
+    # above 0.5 and within 2 mean edge lengths of B's mesh)
+    appearance: str = "paper"  # paper: colour paths of Sec. 3.2; detail: low frequencies through Pi, detail from the
+    # partners on the other object, both objects' Gaussians drawn (needs bidirectional)
+    floater_offset: float = 0.0  # > 0: Gaussians farther than this many mean edge lengths off their face, or with
+    # opacity < 0.05, fade out over t in [0, 0.1] (B's: fade in over [0.9, 1]) instead of swinging with it
     # --- bidirectional morph (semmorph3d-bi) ---
     bidirectional: bool = False  # also carry B's own Gaussians backwards and hand over from A's to B's
     handover: str = "fade"  # fade: all of A's Gaussians fade out as B's fade in; dissolve: each at its own random time
@@ -78,13 +96,25 @@ class SemMorphConfig:
         if not 0.0 <= self.handover_start < self.handover_end <= 1.0:
             raise TexmorphError(f"semmorph3d: need 0 <= handover_start < handover_end <= 1, got "
                                 f"{self.handover_start}, {self.handover_end}")
-        for k in ("iterations", "time_samples", "geo_rows", "colour_iterations", "finetune_iterations", "knn"):
+        for k in ("iterations", "time_samples", "geo_rows", "colour_iterations", "finetune_iterations", "knn",
+                  "refine_steps", "flow_refine_iterations"):
             if getattr(self, k) < 0:
                 raise TexmorphError(f"semmorph3d: {k} must be >= 0, got {getattr(self, k)}")
         if self.mesh_vertices < 50 or self.mesh_resolution < 16 or self.layers < 1 or self.hidden < 1:
             raise TexmorphError(f"semmorph3d: need mesh_vertices >= 50, mesh_resolution >= 16, layers >= 1 and "
                                 f"hidden >= 1, got {self.mesh_vertices}, {self.mesh_resolution}, {self.layers}, "
                                 f"{self.hidden}")
+        if self.appearance == "detail" and not self.bidirectional:
+            raise TexmorphError("semmorph3d: appearance='detail' draws B's own Gaussians too: it needs "
+                                "bidirectional=true")
+        if (self.refine_steps or self.descriptors != "none" or self.align != "none") and self.anchor != "mesh":
+            raise TexmorphError(f"semmorph3d: refine_steps, descriptors and align need a mesh (anchor='mesh'), got "
+                                f"anchor={self.anchor!r}")
+        if self.sinkhorn_eps <= 0 or self.refine_offset_weight < 0 or self.refine_lr_offset <= 0 \
+                or self.floater_offset < 0:
+            raise TexmorphError(f"semmorph3d: need sinkhorn_eps > 0, refine_offset_weight >= 0, refine_lr_offset > 0 "
+                                f"and floater_offset >= 0, got {self.sinkhorn_eps}, {self.refine_offset_weight}, "
+                                f"{self.refine_lr_offset}, {self.floater_offset}")
         if not 0.0 <= self.warmup <= 1.0 or self.sigma <= 0 or self.lr <= 0:
             raise TexmorphError(f"semmorph3d: need warmup in [0, 1], sigma > 0 and lr > 0, got {self.warmup}, "
                                 f"{self.sigma}, {self.lr}")
@@ -93,6 +123,20 @@ class SemMorphConfig:
 @dataclass(frozen=True)
 class _BiConfig(SemMorphConfig):
     bidirectional: bool = True
+
+
+@dataclass(frozen=True)
+class _PlusConfig(SemMorphConfig):
+    refine_steps: int = 300
+    face_rotations: bool = True
+    descriptors: str = "spectral"
+    align: str = "rotation"
+    correspondence: str = "sinkhorn"
+    flow_refine_iterations: int = 150
+    bidirectional: bool = True
+    appearance: str = "detail"
+    partners: str = "opaque"
+    floater_offset: float = 3.0
 
 
 @dataclass(frozen=True)
@@ -141,6 +185,10 @@ SEMMORPH3D = _spec("semmorph3d", "SemMorph3D",
 SEMMORPH3D_BI = _spec("semmorph3d-bi", "SemMorph3D (bidirectional)",
                       "SemMorph3D with B's own Gaussians carried backwards and a handover, so both endpoints are fits",
                       _BiConfig)
+SEMMORPH3D_PLUS = _spec("semmorph3d-plus", "SemMorph3D+ (ours)",
+                        "Beyond the paper: intrinsic descriptors and a rotation search before Pi, a sharp Sinkhorn Pi, "
+                        "refined mesh-bound Gaussians, detail carried from both objects, no floaters", _PlusConfig,
+                        paper="texmorph's extension of " + PAPER)
 NO_MESH = _spec("semmorph3d-no-mesh", "SemMorph3D w/o mesh guidance",
                 "Ablation: the flow on Gaussian centres over a k-NN graph, no mesh anchor", _NoMeshConfig,
                 ablation_of="semmorph3d")
@@ -160,4 +208,4 @@ NEUROMORPH_MESH = _spec("neuromorph-mesh", "NeuroMorph-like (mesh)",
                         "rendered flat (pyrender), no Gaussians",
                         _NeuroMorphMeshConfig, paper=NEUROMORPH.paper)
 
-SPECS = (SEMMORPH3D, SEMMORPH3D_BI, NO_MESH, NO_SMOOTH, NO_GEO, NO_ARAP, NEUROMORPH, NEUROMORPH_MESH)
+SPECS = (SEMMORPH3D, SEMMORPH3D_BI, SEMMORPH3D_PLUS, NO_MESH, NO_SMOOTH, NO_GEO, NO_ARAP, NEUROMORPH, NEUROMORPH_MESH)

@@ -1,14 +1,30 @@
 """Training the correspondence and the morphing flow of one pair (paper Sec. 3.3).
 
 ``train_pair(src, tgt, config)`` optimises both GCNs with Adam on
-``lambda_geo L_geo + lambda_arap L_arap + lambda_align L_align`` (Eqs. 5, 6, 8; L_smooth,
-Eq. 7, acts on the colours and is optimised in :mod:`.appearance`), and returns a
-:class:`Trajectory`: the vertices at any t, Pi, and the networks to save.
+``lambda_geo L_geo + lambda_arap L_arap + lambda_align L_align`` (Eqs. 5, 6, 8) and, with
+``smooth_in_training``, ``lambda_smooth L_smooth`` (Eq. 7) on the vertex colours
+``C(t) = (1 - t) C_A + t Pi C_B`` at the sampled times, so that L_smooth's gradient reaches Pi
+(Eq. 9 as one objective); it returns a :class:`Trajectory`: the vertices at any t, Pi, and
+the networks to save. The time-dependent colour term itself is fitted in :mod:`.appearance`.
 
-Schedule (NeuroMorph's): for the first ``warmup`` fraction of the steps the path is the
-single step 0 -> 1; afterwards each step draws ``time_samples`` stratified intermediate
-times. Every random choice comes from one generator seeded by ``config.seed``, so a
-CPU run is repeatable for the same torch version and thread count.
+Schedule (``recipe="semmorph3d"``): for the first ``warmup`` fraction of the steps the path is
+the single step 0 -> 1; afterwards each step draws ``time_samples`` stratified intermediate
+times. ``recipe="neuromorph"`` is NeuroMorph's training as its public code has it
+(``interpolation_net.py``, ``main_train.py``): uniform times k / (T + 1), T = 0 for the first
+half of the steps, then 1, 3 and 7 (its 300 / 450 / 525 of 600 epochs); the symmetric,
+unnormalised ARAP of consecutive states (:func:`~texmorph_methods.geometry.arap.arap_energy_edges`)
+from V itself to t = 1; alignment ``(201 / n)(|Pi V_T - X(1)|^2 + |V_T - Pi' X(1)|^2)`` (sums);
+``lambda_geo mean((Pi D_T Pi^T - D_S)^2)`` on unnormalised geodesics, switched off after the
+first half.
+
+``semmorph3d-plus`` adds (not in the paper): intrinsic descriptors (HKS / WKS,
+:mod:`texmorph_methods.geometry.spectral`) as extra GCN inputs (``descriptors``); a global
+rotation search (``align="rotation"``, :func:`.correspondence.rotation_search`) that turns A
+into B's frame before Pi, the trajectory turning rigidly from A's pose to B's while it
+morphs; and a sharp Pi (``correspondence="sinkhorn"``, annealed log-domain Sinkhorn on the
+trained features' cosines) against which the flow alone is trained for
+``flow_refine_iterations`` more steps. Every random choice comes from one generator seeded by
+``config.seed``, so a CPU run is repeatable for the same torch version and thread count.
 """
 
 from __future__ import annotations
@@ -24,12 +40,13 @@ from torch import nn
 
 from texmorph.errors import TexmorphError
 
-from .losses import alignment, arap_path, geodesic_distortion
+from ..geometry.arap import arap_energy_edges, face_edges
+from .losses import alignment, arap_path, geodesic_distortion, texture_smoothness
 from .networks import FeatureNet, FlowNet, soft_correspondence
 from .scaffold import Scaffold
 
-__all__ = ["MorphNets", "Trajectory", "train_pair", "save_networks", "load_networks", "NETWORKS_FORMAT",
-           "TRAIN_FIELDS", "TRAIN_VERSION"]
+__all__ = ["MorphNets", "Trajectory", "Alignment", "train_pair", "save_networks", "load_networks", "NETWORKS_FORMAT",
+           "TRAIN_FIELDS", "COLOUR_FIELDS", "TRAIN_VERSION"]
 
 NETWORKS_FORMAT = "texmorph-semmorph3d-networks-1"
 #: Bumped when a change here changes what training produces (part of the cache key).
@@ -39,13 +56,18 @@ TRAIN_VERSION = "1"
 TRAIN_FIELDS = ("mesh_extractor", "mesh_resolution", "mesh_vertices", "anchor", "graph", "knn", "reject_shortcuts",
                 "hidden", "layers", "sigma", "iterations", "lr", "time_samples", "warmup", "geo_rows", "lambda_geo",
                 "lambda_arap", "lambda_align", "align_reverse", "geo_schedule", "seed", "init_from",
-                "finetune_iterations")
+                "finetune_iterations", "recipe", "smooth_in_training", "descriptors", "align", "correspondence",
+                "sinkhorn_eps", "flow_refine_iterations")
+#: with smooth_in_training, the colours enter training: the fields that decide them are part of the key
+COLOUR_FIELDS = ("fit_preset", "refine_steps", "refine_offset_weight", "refine_lr_offset", "lambda_smooth")
+#: HKS and WKS channels of the ``descriptors="spectral"`` GCN inputs, from this many eigenpairs
+N_HKS, N_WKS, N_EIGEN = 8, 16, 64
 
 
 class MorphNets(nn.Module):
-    def __init__(self, hidden: int = 128, layers: int = 5):
+    def __init__(self, hidden: int = 128, layers: int = 5, extra_inputs: int = 0):
         super().__init__()
-        self.features = FeatureNet(hidden, layers)
+        self.features = FeatureNet(hidden, layers, extra_inputs=extra_inputs)
         self.flow = FlowNet(hidden, layers)
 
 
@@ -58,14 +80,55 @@ class _Side:
     adj: torch.Tensor  # sparse [V, V]
     arap_edges: torch.Tensor  # [2E, 2] directed
     geo: torch.Tensor  # [V, V] normalised by its mean
+    geo_raw: torch.Tensor  # [V, V] object units (NeuroMorph's)
+    face_edges: torch.Tensor | None  # [3F, 2] the edges of every face (NeuroMorph's ARAP)
+    desc: torch.Tensor | None = None  # [V, D] extra GCN inputs (intrinsic descriptors)
 
     @classmethod
     def of(cls, sc: Scaffold) -> "_Side":
         dir_edges = np.concatenate([sc.edges, sc.edges[:, ::-1]])
         geo = torch.as_tensor(sc.geodesic, dtype=torch.float32)
+        fe = None if sc.faces is None else torch.as_tensor(face_edges(sc.faces), dtype=torch.int64)
         return cls(torch.as_tensor(sc.vertices, dtype=torch.float32), torch.as_tensor(sc.normals, dtype=torch.float32),
                    sc.adjacency(), torch.as_tensor(np.ascontiguousarray(dir_edges), dtype=torch.int64),
-                   geo / geo.mean().clamp_min(1e-12))
+                   geo / geo.mean().clamp_min(1e-12), geo, fe)
+
+
+@dataclass(frozen=True, eq=False)
+class Alignment:
+    """A rigid motion ``x -> R (x - c_src) + c_tgt`` taking the source into the target's frame,
+    and the path from the identity to it: at t the rotation by (1 - t) of R's angle back, about
+    the centre ``(1 - t) c_src + t c_tgt``."""
+
+    R: torch.Tensor  # [3, 3]
+    c_src: torch.Tensor  # [3]
+    c_tgt: torch.Tensor  # [3]
+
+    @classmethod
+    def identity(cls) -> "Alignment":
+        return cls(torch.eye(3), torch.zeros(3), torch.zeros(3))
+
+    @property
+    def is_identity(self) -> bool:
+        return bool(torch.equal(self.R, torch.eye(3)) and torch.equal(self.c_src, self.c_tgt))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Source frame -> target frame, ``[..., 3]``."""
+        return (x - self.c_src) @ self.R.T + self.c_tgt
+
+    def rotation_back(self, t: float) -> torch.Tensor:
+        """``[3, 3]`` the rotation from the target frame back to the world at t (R^T at t = 0, I at 1)."""
+        from scipy.spatial.transform import Rotation
+
+        rv = Rotation.from_matrix(self.R.T.double().numpy()).as_rotvec()
+        return torch.as_tensor(Rotation.from_rotvec((1.0 - t) * rv).as_matrix(), dtype=self.R.dtype)
+
+    def to_world(self, x: torch.Tensor, t: float) -> torch.Tensor:
+        """Points ``[..., 3]`` of the morph in the target frame at time t -> the world."""
+        if self.is_identity:
+            return x
+        centre = (1.0 - t) * self.c_src + t * self.c_tgt
+        return (x - self.c_tgt) @ self.rotation_back(t).T + centre
 
 
 @dataclass(eq=False)
@@ -73,31 +136,66 @@ class Trajectory:
     """The trained morph of the source scaffold: ``vertices(t)`` for any t in [0, 1]."""
 
     nets: MorphNets
-    v_src: torch.Tensor  # [n, 3]
+    v_src: torch.Tensor  # [n, 3] the source vertices (world)
     v_tgt: torch.Tensor  # [m, 3]
     pi: torch.Tensor  # [n, m] rows sum to 1
     pi_reverse: torch.Tensor  # [m, n] rows sum to 1 (column softmax of the same similarities)
     adj: torch.Tensor
     history: list[dict[str, float]] = field(default_factory=list)
     seconds: float = 0.0
+    align: Alignment = field(default_factory=Alignment.identity)  # source -> target frame (identity: none)
+    stats: dict[str, Any] = field(default_factory=dict)  # rotation search, Pi's sharpness
+
+    @property
+    def v_flow(self) -> torch.Tensor:
+        """The source vertices in the frame the flow runs in (the target's, after the alignment)."""
+        return self.align.forward(self.v_src)
 
     @property
     def displacement(self) -> torch.Tensor:
-        return self.pi @ self.v_tgt - self.v_src
+        return self.pi @ self.v_tgt - self.v_flow
 
     @torch.no_grad()
     def vertices(self, t: float) -> torch.Tensor:
-        """``V_S(t)`` ``[n, 3]`` (Eq. 3); exactly ``V_S`` at t = 0."""
+        """``V_S(t)`` ``[n, 3]`` (Eq. 3, turned from A's pose to B's by the alignment, if any);
+        exactly ``V_S`` at t = 0."""
         t = float(t)
         if not 0.0 <= t <= 1.0:
             raise TexmorphError(f"t must lie in [0, 1], got {t}")
-        return self.nets.flow(self.v_src, self.displacement, t, self.adj)
+        if t == 0.0:
+            return self.v_src.clone()
+        return self.align.to_world(self.nets.flow(self.v_flow, self.displacement, t, self.adj), t)
+
+
+def _features(nets: MorphNets, a: _Side, b: _Side) -> tuple[torch.Tensor, torch.Tensor]:
+    return nets.features(a.v, a.nrm, a.adj, a.desc), nets.features(b.v, b.nrm, b.adj, b.desc)
 
 
 def _pis(nets: MorphNets, a: _Side, b: _Side, sigma: float) -> tuple[torch.Tensor, torch.Tensor]:
-    fa = nets.features(a.v, a.nrm, a.adj)
-    fb = nets.features(b.v, b.nrm, b.adj)
+    fa, fb = _features(nets, a, b)
     return soft_correspondence(fa, fb, sigma), soft_correspondence(fb, fa, sigma)
+
+
+def _neuromorph_times(it: int, iterations: int) -> list[float]:
+    """NeuroMorph's schedule (SettingsFaust): T = 0, then 1, 3, 7 at 1/2, 3/4, 7/8 of the steps;
+    the states at k / (T + 1), k = 1..T + 1, after the rest state."""
+    f = it / max(1, iterations)
+    n_t = 0 if f < 0.5 else 1 if f < 0.75 else 3 if f < 0.875 else 7
+    return [0.0] + [k / (n_t + 1) for k in range(1, n_t + 2)]
+
+
+def _spectral_inputs(a: Scaffold, b: Scaffold) -> tuple[torch.Tensor, torch.Tensor]:
+    """HKS / WKS of both scaffolds, standardised by the statistics of the two together (the same
+    affine map for both, so that equal descriptors stay equal)."""
+    from ..geometry.spectral import spectral_descriptors
+
+    if a.faces is None or b.faces is None:
+        raise TexmorphError("semmorph3d: descriptors='spectral' needs mesh scaffolds (anchor='mesh')")
+    da = spectral_descriptors(a.vertices, a.faces, N_EIGEN, N_HKS, N_WKS)
+    db = spectral_descriptors(b.vertices, b.faces, N_EIGEN, N_HKS, N_WKS)
+    both = np.concatenate([da, db])
+    mu, sd = both.mean(0), both.std(0) + 1e-9
+    return (torch.as_tensor((da - mu) / sd, dtype=torch.float32), torch.as_tensor((db - mu) / sd, dtype=torch.float32))
 
 
 def _times(k: int, gen: torch.Generator) -> list[float]:
@@ -109,44 +207,97 @@ def _times(k: int, gen: torch.Generator) -> list[float]:
 
 
 def train_pair(src: Scaffold, tgt: Scaffold, config: Any, progress: Callable[[int, int, str], None] | None = None,
-               init: dict[str, Any] | None = None) -> Trajectory:
+               init: dict[str, Any] | None = None,
+               colours: tuple[torch.Tensor, torch.Tensor] | None = None) -> Trajectory:
     """Optimise the networks for ``src -> tgt`` (module docstring). ``init``: networks from
-    :func:`load_networks` to start from (then ``config.finetune_iterations`` steps)."""
+    :func:`load_networks` to start from (then ``config.finetune_iterations`` steps).
+    ``colours``: the vertex colours ``([n, 3], [m, 3])`` of both scaffolds, needed with
+    ``config.smooth_in_training``."""
     torch.set_flush_denormal(True)  # softmax(100 cos) underflows to denormals: 8x slower without
     torch.manual_seed(config.seed)
     gen = torch.Generator().manual_seed(config.seed)
+    t0 = time.perf_counter()
     a, b = _Side.of(src), _Side.of(tgt)
-    nets = MorphNets(config.hidden, config.layers)
+    stats: dict[str, Any] = {}
+    if config.descriptors == "spectral":
+        a.desc, b.desc = _spectral_inputs(src, tgt)
+    align = Alignment.identity()
+    if config.align == "rotation":
+        from .correspondence import rotation_search
+
+        fit = rotation_search(src.vertices, tgt.vertices,
+                              None if a.desc is None else a.desc.double().numpy(),
+                              None if b.desc is None else b.desc.double().numpy(), seed=config.seed)
+        align = Alignment(torch.as_tensor(fit.R, dtype=torch.float32), torch.as_tensor(fit.centre_src, dtype=torch.float32),
+                          torch.as_tensor(fit.centre_tgt, dtype=torch.float32))
+        stats["rotation"] = {"angle_deg": round(fit.angle_deg, 2), "score": round(fit.score, 5),
+                             "identity_score": round(fit.identity_score, 5)}
+        if not align.is_identity:
+            a.v = align.forward(a.v)
+            a.nrm = a.nrm @ align.R.T
+    stats["prepare_seconds"] = round(time.perf_counter() - t0, 3)
+    if config.smooth_in_training and colours is None:
+        raise TexmorphError("semmorph3d: smooth_in_training needs the vertex colours of both scaffolds")
+    nets = MorphNets(config.hidden, config.layers, 0 if a.desc is None else a.desc.shape[1])
     iterations = config.iterations
     if init is not None:
         nets.load_state_dict(init["state"])
         iterations = config.finetune_iterations
     if config.geo_schedule not in ("always", "warmup"):
         raise TexmorphError(f"semmorph3d: geo_schedule must be 'always' or 'warmup', got {config.geo_schedule!r}")
+    neuro = config.recipe == "neuromorph"
     opt = torch.optim.Adam(nets.parameters(), lr=config.lr)
     n = a.v.shape[0]
     n_rows = min(config.geo_rows, n)
     warm_steps = int(round(config.warmup * iterations))
+    if config.smooth_in_training:
+        c_a, c_b = (c.float() for c in colours)
+        s_edges = torch.as_tensor(src.edges, dtype=torch.int64)
+        s_geo = torch.as_tensor(src.edge_geodesic(), dtype=torch.float32)
     history: list[dict[str, float]] = []
-    t0 = time.perf_counter()
     for it in range(iterations):
         warm = it < warm_steps
         pi, pi_rev = _pis(nets, a, b, config.sigma)
         disp = pi @ b.v - a.v
-        times = _times(0 if warm else config.time_samples, gen)
+        if neuro:
+            times = _neuromorph_times(it, iterations)
+            warm = it < iterations // 2
+        else:
+            times = _times(0 if warm else config.time_samples, gen)
         states = [a.v] + [nets.flow(a.v, disp, t, a.adj) for t in times[1:]]
-        terms: dict[str, torch.Tensor] = {"align": alignment(states[-1], pi, b.v)}
-        loss = config.lambda_align * terms["align"]
-        if config.align_reverse > 0:
-            terms["align_reverse"] = ((b.v - pi_rev @ states[-1]) ** 2).sum(-1).mean()
-            loss = loss + config.lambda_align * config.align_reverse * terms["align_reverse"]
-        if config.lambda_arap > 0:
-            terms["arap"] = arap_path(states, times, a.arap_edges)
-            loss = loss + config.lambda_arap * terms["arap"]
-        if config.lambda_geo > 0 and (config.geo_schedule == "always" or warm):
-            rows = torch.randperm(n, generator=gen)[:n_rows]
-            terms["geo"] = geodesic_distortion(pi, a.geo, b.geo, rows)
-            loss = loss + config.lambda_geo * terms["geo"]
+        terms: dict[str, torch.Tensor] = {}
+        if neuro:
+            scale = 201.0 / n
+            terms["align"] = scale * ((pi @ b.v - states[-1]) ** 2).sum()
+            terms["align_reverse"] = scale * ((b.v - pi_rev @ states[-1]) ** 2).sum()
+            loss = config.lambda_align * (terms["align"] + terms["align_reverse"])
+            if config.lambda_arap > 0:
+                terms["arap"] = sum(arap_energy_edges(x, y, a.face_edges) + arap_energy_edges(y, x, a.face_edges)
+                                    for x, y in zip(states[:-1], states[1:]))
+                loss = loss + config.lambda_arap * terms["arap"]
+            if config.lambda_geo > 0 and warm:
+                rows = torch.randperm(n, generator=gen)[:n_rows]
+                terms["geo"] = geodesic_distortion(pi, a.geo_raw, b.geo_raw, rows)
+                loss = loss + config.lambda_geo * terms["geo"]
+        else:
+            terms["align"] = alignment(states[-1], pi, b.v)
+            loss = config.lambda_align * terms["align"]
+            if config.align_reverse > 0:
+                terms["align_reverse"] = ((b.v - pi_rev @ states[-1]) ** 2).sum(-1).mean()
+                loss = loss + config.lambda_align * config.align_reverse * terms["align_reverse"]
+            if config.lambda_arap > 0:
+                terms["arap"] = arap_path(states, times, a.arap_edges)
+                loss = loss + config.lambda_arap * terms["arap"]
+            if config.lambda_geo > 0 and (config.geo_schedule == "always" or warm):
+                rows = torch.randperm(n, generator=gen)[:n_rows]
+                terms["geo"] = geodesic_distortion(pi, a.geo, b.geo, rows)
+                loss = loss + config.lambda_geo * terms["geo"]
+        if config.smooth_in_training and config.lambda_smooth > 0:
+            ts = times[1:-1] or [float(torch.rand(1, generator=gen))]
+            tt = torch.as_tensor(ts, dtype=torch.float32)[:, None, None]
+            cols = (1 - tt) * c_a + tt * (pi @ c_b)  # [T, n, 3]: the target colours carried through Pi
+            terms["smooth"] = texture_smoothness(cols, s_edges, s_geo)
+            loss = loss + config.lambda_smooth * terms["smooth"]
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
@@ -157,8 +308,48 @@ def train_pair(src: Scaffold, tgt: Scaffold, config: Any, progress: Callable[[in
             progress(it + 1, iterations, f"train {it + 1}/{iterations} loss {rec['loss']:.4g}")
     with torch.no_grad():
         pi, pi_rev = _pis(nets, a, b, config.sigma)
+        if config.correspondence == "sinkhorn":
+            from .correspondence import sharp_correspondence
+
+            t1 = time.perf_counter()
+            fa, fb = _features(nets, a, b)
+            pi = sharp_correspondence(fa, fb, eps_end=config.sinkhorn_eps)
+            pi_rev = pi.T / pi.T.sum(1, keepdim=True).clamp_min(1e-30)
+            stats["sinkhorn_seconds"] = round(time.perf_counter() - t1, 3)
+    if config.correspondence == "sinkhorn" and config.flow_refine_iterations > 0:
+        history += _refine_flow(nets, a, b, pi, pi_rev, config, gen, progress, t0)
     nets.eval()
-    return Trajectory(nets, a.v, b.v, pi, pi_rev, a.adj, history, time.perf_counter() - t0)
+    return Trajectory(nets, torch.as_tensor(src.vertices, dtype=torch.float32), b.v, pi, pi_rev, a.adj, history,
+                      time.perf_counter() - t0, align, stats)
+
+
+def _refine_flow(nets: MorphNets, a: _Side, b: _Side, pi: torch.Tensor, pi_rev: torch.Tensor, config: Any,
+                 gen: torch.Generator, progress: Callable[[int, int, str], None] | None, t0: float
+                 ) -> list[dict[str, float]]:
+    """Train the flow alone for ``flow_refine_iterations`` steps against a fixed (sharp) Pi:
+    alignment forward and reverse, and the ARAP path over stratified times."""
+    opt = torch.optim.Adam(nets.flow.parameters(), lr=config.lr)
+    disp = (pi @ b.v - a.v).detach()
+    target = (pi @ b.v).detach()
+    out = []
+    n_it = config.flow_refine_iterations
+    for it in range(n_it):
+        times = _times(config.time_samples, gen)
+        states = [a.v] + [nets.flow(a.v, disp, t, a.adj) for t in times[1:]]
+        terms = {"align": ((states[-1] - target) ** 2).sum(-1).mean(),
+                 "align_reverse": ((b.v - pi_rev @ states[-1]) ** 2).sum(-1).mean()}
+        loss = config.lambda_align * (terms["align"] + config.align_reverse * terms["align_reverse"])
+        if config.lambda_arap > 0:
+            terms["arap"] = arap_path(states, times, a.arap_edges)
+            loss = loss + config.lambda_arap * terms["arap"]
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        out.append({"it": config.iterations + it, "loss": float(loss.detach()),
+                    **{k: float(v.detach()) for k, v in terms.items()}, "seconds": time.perf_counter() - t0})
+        if progress is not None and (it % 10 == 0 or it == n_it - 1):
+            progress(it + 1, n_it, f"flow against the sharp Pi {it + 1}/{n_it} loss {out[-1]['loss']:.4g}")
+    return out
 
 
 def save_networks(path: Path, traj: Trajectory, config: Any, key: str) -> None:

@@ -1,0 +1,172 @@
+"""A sharp, near-bijective correspondence and a global rotation search (``semmorph3d-plus``;
+not in the paper).
+
+* :func:`sinkhorn_log`: entropic optimal transport in the log domain, ``P = exp((S + f 1^T
+  + 1 g^T) / eps)`` with marginals a (rows) and b (columns), by alternating exact updates
+  of the potentials f, g (stable for any eps: no exp of the scores is ever formed).
+* :func:`sharp_correspondence`: Sinkhorn on the GCN's cosine similarities with eps annealed
+  from ``eps_start`` to ``eps_end`` (each stage warm-started from the last), returned as a
+  row-stochastic Pi = P / a. Where the paper's row softmax lets many source vertices pick
+  the same target vertex (about half the target is nobody's best match), the column
+  marginal makes every target vertex receive its share.
+* :func:`rotation_search`: the rotation about the centroids that best superimposes two point
+  sets with per-point descriptors (coarse over a fixed grid of rotations, then a few ICP
+  steps with descriptor-augmented matches), preferring the smallest angle among near-ties
+  (rotationally symmetric objects, already aligned pairs).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from texmorph.errors import TexmorphError
+
+__all__ = ["sinkhorn_log", "sharp_correspondence", "rotation_search", "RotationFit", "rotation_angle_deg",
+           "pi_stats"]
+
+
+def sinkhorn_log(scores: torch.Tensor, eps: float, iterations: int, log_a: torch.Tensor | None = None,
+                 log_b: torch.Tensor | None = None, f: torch.Tensor | None = None,
+                 g: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """Potentials ``(f [n], g [m])`` after ``iterations`` rounds (g then f, so the rows of
+    ``P = exp((S + f + g) / eps)`` sum exactly to a). ``scores [n, m]``; marginals as logs
+    (default uniform, 1/n and 1/m); ``f``, ``g`` warm starts."""
+    if scores.ndim != 2:
+        raise TexmorphError(f"sinkhorn_log: scores must be [n, m], got {list(scores.shape)}")
+    if eps <= 0 or iterations < 1:
+        raise TexmorphError(f"sinkhorn_log: need eps > 0 and iterations >= 1, got {eps}, {iterations}")
+    n, m = scores.shape
+    s = scores.double()
+    la = torch.full((n,), -np.log(n), dtype=s.dtype) if log_a is None else log_a.double()
+    lb = torch.full((m,), -np.log(m), dtype=s.dtype) if log_b is None else log_b.double()
+    f = torch.zeros(n, dtype=s.dtype) if f is None else f.double()
+    g = torch.zeros(m, dtype=s.dtype) if g is None else g.double()
+    for _ in range(iterations):
+        g = eps * (lb - torch.logsumexp((s + f[:, None]) / eps, dim=0))
+        f = eps * (la - torch.logsumexp((s + g[None, :]) / eps, dim=1))
+    return f, g
+
+
+def sharp_correspondence(fa: torch.Tensor, fb: torch.Tensor, eps_start: float = 0.05, eps_end: float = 0.005,
+                         stages: int = 6, iterations: int = 30) -> torch.Tensor:
+    """Row-stochastic ``Pi [n, m]`` from unit descriptors ``fa [n, d]``, ``fb [m, d]`` by annealed
+    log-domain Sinkhorn on their cosines (module docstring), uniform marginals."""
+    with torch.no_grad():
+        s = fa.double() @ fb.double().T
+        n = s.shape[0]
+        f = g = None
+        for eps in np.geomspace(eps_start, eps_end, max(1, stages)):
+            f, g = sinkhorn_log(s, float(eps), iterations, f=f, g=g)
+        log_p = (s + f[:, None] + g[None, :]) / eps_end
+        return torch.exp(log_p + np.log(n)).float()
+
+
+def pi_stats(pi: torch.Tensor) -> dict[str, float]:
+    """Sharpness of a row-stochastic Pi: mean row entropy (nats), the share of target vertices
+    that are some source vertex's best match, and the largest column sum over its mean."""
+    p = pi.double()
+    ent = float(-(p * torch.log(p.clamp_min(1e-300))).sum(1).mean())
+    cov = float(len(torch.unique(p.argmax(1)))) / p.shape[1]
+    col = p.sum(0)
+    return {"entropy": round(ent, 4), "coverage": round(cov, 4), "column_max_over_mean": round(float(col.max() / col.mean()), 3)}
+
+
+@dataclass(frozen=True)
+class RotationFit:
+    """``x -> R (x - centre_src) + centre_tgt`` takes the source onto the target."""
+
+    R: np.ndarray  # [3, 3]
+    centre_src: np.ndarray  # [3]
+    centre_tgt: np.ndarray  # [3]
+    score: float  # symmetric mean nearest-neighbour distance in the joint (position, descriptor) space
+    identity_score: float  # the same for R = I
+    angle_deg: float  # rotation angle of R
+
+    def apply(self, x: np.ndarray) -> np.ndarray:
+        return (np.asarray(x) - self.centre_src) @ self.R.T + self.centre_tgt
+
+
+def rotation_angle_deg(R: np.ndarray) -> float:
+    return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0))))
+
+
+def _score(pa: np.ndarray, pb: np.ndarray, tree_b, w_da: np.ndarray, w_db: np.ndarray) -> float:
+    """Symmetric mean nearest-neighbour distance between [pa, w da] and [pb, w db]."""
+    from scipy.spatial import cKDTree
+
+    xa = np.concatenate([pa, w_da], 1)
+    xb = np.concatenate([pb, w_db], 1)
+    d1, _ = tree_b.query(xa, k=1)
+    d2, _ = cKDTree(xa).query(xb, k=1)
+    return float(d1.mean() + d2.mean()) / 2
+
+
+def _kabsch(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """The rotation R minimising sum |R p_i - q_i|^2 (both centred)."""
+    u, _, vt = np.linalg.svd(q.T @ p)
+    d = np.sign(np.linalg.det(u @ vt))
+    return u @ np.diag([1.0, 1.0, d]) @ vt
+
+
+def rotation_search(src: np.ndarray, tgt: np.ndarray, desc_src: np.ndarray | None = None,
+                    desc_tgt: np.ndarray | None = None, descriptor_weight: float = 0.1, n_rotations: int = 4096,
+                    n_points: int = 400, refine: int = 8, icp_steps: int = 15, tie: float = 0.03,
+                    seed: int = 0) -> RotationFit:
+    """The rotation about the centroids taking ``src [n, 3]`` onto ``tgt [m, 3]`` (module docstring).
+
+    ``desc_*``: per-point descriptors ``[n, d]``, ``[m, d]`` (rotation invariant, e.g.
+    :func:`~texmorph_methods.geometry.spectral.spectral_descriptors`), standardised jointly and
+    weighted by ``descriptor_weight`` against positions. Candidates: the identity and
+    ``n_rotations`` seeded uniform rotations, ranked by the one-sided distance of the turned
+    source to the target; the ``refine`` best go through ``icp_steps``
+    steps of Kabsch on mutual matches; among the results within ``tie`` (relative) of the best
+    score the smallest rotation wins.
+    """
+    from scipy.spatial import cKDTree
+    from scipy.spatial.transform import Rotation
+
+    src, tgt = np.asarray(src, dtype=np.float64), np.asarray(tgt, dtype=np.float64)
+    if src.ndim != 2 or src.shape[1] != 3 or tgt.ndim != 2 or tgt.shape[1] != 3:
+        raise TexmorphError(f"rotation_search: need points [n, 3] and [m, 3], got {list(src.shape)} and "
+                            f"{list(tgt.shape)}")
+    rng = np.random.default_rng(seed)
+    ia = rng.choice(len(src), min(n_points, len(src)), replace=False)
+    ib = rng.choice(len(tgt), min(n_points, len(tgt)), replace=False)
+    ca, cb = src.mean(0), tgt.mean(0)
+    pa, pb = src[ia] - ca, tgt[ib] - cb
+    if desc_src is not None and desc_tgt is not None:
+        da, db = np.asarray(desc_src, np.float64)[ia], np.asarray(desc_tgt, np.float64)[ib]
+        both = np.concatenate([da, db])
+        mu, sd = both.mean(0), both.std(0) + 1e-9
+        w_da, w_db = descriptor_weight * (da - mu) / sd, descriptor_weight * (db - mu) / sd
+    else:
+        w_da, w_db = np.zeros((len(pa), 0)), np.zeros((len(pb), 0))
+    tree_b = cKDTree(np.concatenate([pb, w_db], 1))
+    rots = np.concatenate([np.eye(3)[None], Rotation.random(n_rotations, random_state=seed).as_matrix()])
+    # coarse ranking: the one-sided distance of the turned source to the target, all candidates in one query
+    turned = np.einsum("rij,pj->rpi", rots, pa)  # [R, n, 3]
+    q = np.concatenate([turned, np.broadcast_to(w_da, (len(rots),) + w_da.shape)], 2).reshape(-1, 3 + w_da.shape[1])
+    coarse = tree_b.query(q, k=1)[0].reshape(len(rots), -1).mean(1)
+    identity_score = _score(pa, pb, tree_b, w_da, w_db)
+    results = []
+    for i in np.argsort(coarse)[:refine].tolist() + ([0] if 0 not in np.argsort(coarse)[:refine] else []):
+        R = rots[i]
+        for _ in range(icp_steps):
+            xa = np.concatenate([pa @ R.T, w_da], 1)
+            _, j = tree_b.query(xa, k=1)  # each source point's match
+            _, k = cKDTree(xa).query(np.concatenate([pb, w_db], 1), k=1)  # each target point's match
+            p = np.concatenate([pa, pa[k]])
+            q = np.concatenate([pb[j], pb])
+            R_new = _kabsch(p, q)
+            if np.abs(R_new - R).max() < 1e-7:
+                break
+            R = R_new
+        results.append((_score(pa @ R.T, pb, tree_b, w_da, w_db), R))
+    results.append((identity_score, np.eye(3)))  # exactly the identity when it ties: no drift on aligned pairs
+    best = min(s for s, _ in results)
+    near = [(rotation_angle_deg(R), s, R) for s, R in results if s <= best * (1 + tie)]
+    angle, score, R = min(near, key=lambda x: x[0])
+    return RotationFit(R, ca, cb, float(score), identity_score, float(angle))
