@@ -43,6 +43,9 @@ def main() -> None:
     ap.add_argument("--tag", default="")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--no-3d", action="store_true", help="skip the pair-scope metrics (tsed, chamfer, parts)")
+    ap.add_argument("--tsed", action="store_true", help="also score tsed (80 SIFT extractions a pair: slow)")
+    ap.add_argument("--networks", default="", help="networks.pt of an earlier run with the same training fields "
+                                                   "(e.g. a `texmorph eval` work folder): used instead of training")
     args = ap.parse_args()
 
     import torch
@@ -71,6 +74,19 @@ def main() -> None:
     impl = spec.build(config)
     from texmorph.method import MethodInputs
 
+    if args.networks:  # trained by an earlier run whose code computed the same training: rekey it for this one
+        from texmorph_methods.semmorph3d.train import COLOUR_FIELDS, TRAIN_VERSION
+        from texmorph_methods.gaussians.fitting import PRESETS, cache_path
+
+        fcfg = dataclasses.replace(PRESETS[config.fit_preset], background=tuple(split.background))
+        doc = {"fits": [cache_path(pair.source, fcfg).stem, cache_path(pair.target, fcfg).stem],
+               "version": TRAIN_VERSION, **{k: getattr(config, k) for k in TRAIN_FIELDS}}
+        if config.smooth_in_training:
+            doc.update({k: getattr(config, k) for k in COLOUR_FIELDS})
+        d = torch.load(args.networks, weights_only=False)
+        d["key"] = hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
+        torch.save(d, work / "networks.pt")
+
     inputs = MethodInputs.for_pair(spec, pair, split.resolution, split.background, split.times)
     t0 = time.perf_counter()
     impl.prepare(inputs, work, lambda i, n, msg: None)
@@ -80,7 +96,7 @@ def main() -> None:
     render_pair(impl, spec, split, pair.id, pred / pair.id, lambda msg: None)
     t_render = time.perf_counter() - t0
     metrics = [m for m in registry.metric_specs(None) if (not args.no_3d or m.scope == "view") and m.id not in
-               ("seconds", "peak_memory_mb")]
+               ("seconds", "peak_memory_mb") and (args.tsed or not m.id.startswith("tsed"))]
     t0 = time.perf_counter()
     vals = score_pair(pred, split, pair, metrics)
     t_score = time.perf_counter() - t0

@@ -85,7 +85,10 @@ def test_sharp_correspondence_is_near_bijective_where_the_softmax_is_not():
     perm = torch.randperm(n, generator=g)
     fb = torch.nn.functional.normalize(fa[perm] + 0.35 * torch.randn(n, 16, generator=g), dim=1)
     soft = soft_correspondence(fa, fb, 100.0)
-    sharp = sharp_correspondence(fa, fb, eps_end=0.01)
+    sharp, pot = sharp_correspondence(fa, fb, eps_end=0.01)
+    from texmorph_methods.semmorph3d.correspondence import pi_from_potentials
+
+    torch.testing.assert_close(pi_from_potentials(fa, fb, pot), sharp)
     torch.testing.assert_close(sharp.sum(1), torch.ones(n), rtol=1e-5, atol=1e-5)
     assert pi_stats(sharp)["coverage"] > pi_stats(soft)["coverage"] + 0.1
     assert pi_stats(sharp)["column_max_over_mean"] < 1.05 < pi_stats(soft)["column_max_over_mean"]

@@ -12,19 +12,20 @@ not in the paper).
 * :func:`rotation_search`: the rotation about the centroids that best superimposes two point
   sets with per-point descriptors (coarse over a fixed grid of rotations, then a few ICP
   steps with descriptor-augmented matches), preferring the smallest angle among near-ties
-  (rotationally symmetric objects, already aligned pairs).
+  (a turn must explain the shapes clearly better than no turn: symmetric objects, aligned pairs).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
 
 from texmorph.errors import TexmorphError
 
-__all__ = ["sinkhorn_log", "sharp_correspondence", "rotation_search", "RotationFit", "rotation_angle_deg",
+__all__ = ["sinkhorn_log", "sharp_correspondence", "pi_from_potentials", "rotation_search", "RotationFit", "rotation_angle_deg",
            "pi_stats"]
 
 
@@ -32,18 +33,18 @@ def sinkhorn_log(scores: torch.Tensor, eps: float, iterations: int, log_a: torch
                  log_b: torch.Tensor | None = None, f: torch.Tensor | None = None,
                  g: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
     """Potentials ``(f [n], g [m])`` after ``iterations`` rounds (g then f, so the rows of
-    ``P = exp((S + f + g) / eps)`` sum exactly to a). ``scores [n, m]``; marginals as logs
-    (default uniform, 1/n and 1/m); ``f``, ``g`` warm starts."""
+    ``P = exp((S + f + g) / eps)`` sum exactly to a). ``scores [n, m]`` (its dtype is kept);
+    marginals as logs (default uniform, 1/n and 1/m); ``f``, ``g`` warm starts."""
     if scores.ndim != 2:
         raise TexmorphError(f"sinkhorn_log: scores must be [n, m], got {list(scores.shape)}")
     if eps <= 0 or iterations < 1:
         raise TexmorphError(f"sinkhorn_log: need eps > 0 and iterations >= 1, got {eps}, {iterations}")
     n, m = scores.shape
-    s = scores.double()
-    la = torch.full((n,), -np.log(n), dtype=s.dtype) if log_a is None else log_a.double()
-    lb = torch.full((m,), -np.log(m), dtype=s.dtype) if log_b is None else log_b.double()
-    f = torch.zeros(n, dtype=s.dtype) if f is None else f.double()
-    g = torch.zeros(m, dtype=s.dtype) if g is None else g.double()
+    s = scores
+    la = torch.full((n,), -np.log(n), dtype=s.dtype) if log_a is None else log_a.to(s.dtype)
+    lb = torch.full((m,), -np.log(m), dtype=s.dtype) if log_b is None else log_b.to(s.dtype)
+    f = torch.zeros(n, dtype=s.dtype) if f is None else f.to(s.dtype)
+    g = torch.zeros(m, dtype=s.dtype) if g is None else g.to(s.dtype)
     for _ in range(iterations):
         g = eps * (lb - torch.logsumexp((s + f[:, None]) / eps, dim=0))
         f = eps * (la - torch.logsumexp((s + g[None, :]) / eps, dim=1))
@@ -51,17 +52,25 @@ def sinkhorn_log(scores: torch.Tensor, eps: float, iterations: int, log_a: torch
 
 
 def sharp_correspondence(fa: torch.Tensor, fb: torch.Tensor, eps_start: float = 0.05, eps_end: float = 0.005,
-                         stages: int = 6, iterations: int = 30) -> torch.Tensor:
+                         stages: int = 6, iterations: int = 20) -> tuple[torch.Tensor, dict[str, Any]]:
     """Row-stochastic ``Pi [n, m]`` from unit descriptors ``fa [n, d]``, ``fb [m, d]`` by annealed
-    log-domain Sinkhorn on their cosines (module docstring), uniform marginals."""
+    log-domain Sinkhorn on their cosines (module docstring), uniform marginals; and the
+    potentials that rebuild it (:func:`pi_from_potentials`)."""
     with torch.no_grad():
-        s = fa.double() @ fb.double().T
-        n = s.shape[0]
+        s = fa.float() @ fb.float().T  # float32: logsumexp keeps it exact enough, at half the cost of float64
         f = g = None
         for eps in np.geomspace(eps_start, eps_end, max(1, stages)):
             f, g = sinkhorn_log(s, float(eps), iterations, f=f, g=g)
-        log_p = (s + f[:, None] + g[None, :]) / eps_end
-        return torch.exp(log_p + np.log(n)).float()
+        pot = {"f": f, "g": g, "eps": float(eps_end)}
+        return pi_from_potentials(fa, fb, pot), pot
+
+
+def pi_from_potentials(fa: torch.Tensor, fb: torch.Tensor, potentials: dict[str, Any]) -> torch.Tensor:
+    """``Pi = n exp((cos + f + g) / eps)`` with the rows renormalised (exact to rounding already)."""
+    with torch.no_grad():
+        s = fa.float() @ fb.float().T
+        log_p = (s + potentials["f"][:, None] + potentials["g"][None, :]) / potentials["eps"]
+        return torch.softmax(log_p, dim=1)
 
 
 def pi_stats(pi: torch.Tensor) -> dict[str, float]:
@@ -112,8 +121,8 @@ def _kabsch(p: np.ndarray, q: np.ndarray) -> np.ndarray:
 
 
 def rotation_search(src: np.ndarray, tgt: np.ndarray, desc_src: np.ndarray | None = None,
-                    desc_tgt: np.ndarray | None = None, descriptor_weight: float = 0.1, n_rotations: int = 4096,
-                    n_points: int = 400, refine: int = 8, icp_steps: int = 15, tie: float = 0.03,
+                    desc_tgt: np.ndarray | None = None, descriptor_weight: float = 0.1, n_rotations: int = 2048,
+                    n_points: int = 400, refine: int = 12, icp_steps: int = 15, tie: float = 0.1,
                     seed: int = 0) -> RotationFit:
     """The rotation about the centroids taking ``src [n, 3]`` onto ``tgt [m, 3]`` (module docstring).
 
@@ -121,9 +130,10 @@ def rotation_search(src: np.ndarray, tgt: np.ndarray, desc_src: np.ndarray | Non
     :func:`~texmorph_methods.geometry.spectral.spectral_descriptors`), standardised jointly and
     weighted by ``descriptor_weight`` against positions. Candidates: the identity and
     ``n_rotations`` seeded uniform rotations, ranked by the one-sided distance of the turned
-    source to the target; the ``refine`` best go through ``icp_steps``
-    steps of Kabsch on mutual matches; among the results within ``tie`` (relative) of the best
-    score the smallest rotation wins.
+    source's positions to the target's; the ``refine`` best go through ``icp_steps`` steps of
+    Kabsch on mutual matches in the joint space; among the results within ``tie`` (relative) of
+    the best score the smallest rotation wins: a turn must explain the shapes clearly better
+    than no turn (rotationally symmetric objects, pairs that are already aligned).
     """
     from scipy.spatial import cKDTree
     from scipy.spatial.transform import Rotation
@@ -146,10 +156,10 @@ def rotation_search(src: np.ndarray, tgt: np.ndarray, desc_src: np.ndarray | Non
         w_da, w_db = np.zeros((len(pa), 0)), np.zeros((len(pb), 0))
     tree_b = cKDTree(np.concatenate([pb, w_db], 1))
     rots = np.concatenate([np.eye(3)[None], Rotation.random(n_rotations, random_state=seed).as_matrix()])
-    # coarse ranking: the one-sided distance of the turned source to the target, all candidates in one query
-    turned = np.einsum("rij,pj->rpi", rots, pa)  # [R, n, 3]
-    q = np.concatenate([turned, np.broadcast_to(w_da, (len(rots),) + w_da.shape)], 2).reshape(-1, 3 + w_da.shape[1])
-    coarse = tree_b.query(q, k=1)[0].reshape(len(rots), -1).mean(1)
+    # coarse ranking: the one-sided distance of the turned source to the target by position alone (a 3D
+    # tree answers the R x n queries fast), all candidates in one query
+    turned = np.einsum("rij,pj->rpi", rots, pa).reshape(-1, 3)  # [R n, 3]
+    coarse = cKDTree(pb).query(turned, k=1)[0].reshape(len(rots), -1).mean(1)
     identity_score = _score(pa, pb, tree_b, w_da, w_db)
     results = []
     for i in np.argsort(coarse)[:refine].tolist() + ([0] if 0 not in np.argsort(coarse)[:refine] else []):

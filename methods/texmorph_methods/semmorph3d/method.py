@@ -108,11 +108,6 @@ class _Anchored:
         return idx if len(idx) else np.arange(self.g.n)
 
 
-#: Rounds of uniform Laplacian smoothing of the vertex colours that make the low-frequency
-#: colour of ``appearance='detail'`` (each round averages a vertex with its neighbours' mean).
-LF_SMOOTHING = 2
-
-
 def _smooth_vertices(values: torch.Tensor, edges: np.ndarray, rounds: int, lam: float = 0.5) -> torch.Tensor:
     """``values [V, C]`` after ``rounds`` of ``x <- (1 - lam) x + lam mean(neighbours)``."""
     e = torch.as_tensor(edges, dtype=torch.int64)
@@ -283,7 +278,7 @@ class SemMorph3D:
         from .refine import REFINE_FIELDS, REFINE_VERSION, BoundModel, refine_binding
 
         cfg = self.config
-        doc = {"version": REFINE_VERSION, "fit": fit_id, "scaffold": scaffold_key(fit_id, cfg),
+        doc = {"version": REFINE_VERSION, "fit": fit_id, "scaffold": scaffold_key(fit_id, cfg), "seed": cfg.seed,
                **{k: getattr(cfg, k) for k in REFINE_FIELDS}}
         key = hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:20]
         path = default_cache_dir().parent / "semmorph3d" / "bound" / f"{key}.pt"
@@ -343,7 +338,8 @@ class SemMorph3D:
 
     def _setup_detail(self, ca: torch.Tensor, cb: torch.Tensor, vc_a: torch.Tensor, vc_b: torch.Tensor) -> None:
         """``appearance='detail'``: each Gaussian's colour is a low-frequency part, carried through
-        Pi (vertex colours smoothed over the mesh), plus a detail part: its own at one end, its
+        Pi (vertex colours smoothed over the mesh ``detail_lowpass`` times: the colour of the part),
+        plus a detail part (the rest of its colour): its own at one end, its
         partner's on the other object at the other (A's Gaussians: the B Gaussian nearest to
         where it is at t = 1; B's: the A Gaussian nearest to where it is at t = 0). The detail is
         blended with the variance-preserving weights ((1-t) h0 + t h1) / sqrt((1-t)^2 + t^2 +
@@ -353,8 +349,8 @@ class SemMorph3D:
         from scipy.spatial import cKDTree
 
         a, b, traj = self.a, self.b, self.traj
-        lf_va = _smooth_vertices(vc_a, a.scaffold.edges, LF_SMOOTHING)
-        lf_vb = _smooth_vertices(vc_b, b.scaffold.edges, LF_SMOOTHING)
+        lf_va = _smooth_vertices(vc_a, a.scaffold.edges, self.config.detail_lowpass)
+        lf_vb = _smooth_vertices(vc_b, b.scaffold.edges, self.config.detail_lowpass)
         lf_a = self._gaussian_from_vertices(a, lf_va)
         lf_b = self._gaussian_from_vertices(b, lf_vb)
         hf_a, hf_b = ca - lf_a, cb - lf_b

@@ -172,7 +172,7 @@ def refine_binding(g: Gaussians, mesh: Mesh, cameras: Sequence[Camera], images: 
             with torch.no_grad():
                 params["log_scales"].clamp_(max=max_log_scale)
             if progress is not None and (it % 25 == 0 or it == steps - 1):
-                progress(it + 1, steps, f"refine binding {it + 1}/{steps} loss {float(loss):.4f}")
+                progress(it + 1, steps, f"refine binding {it + 1}/{steps} loss {float(loss.detach()):.4f}")
         with torch.no_grad():
             q = params["q_local"] / params["q_local"].norm(dim=1, keepdim=True).clamp_min(1e-12)
             model = BoundModel(Binding(b0.face, b0.bary, params["offset"].detach().clone(), b0.faces), q.detach(),

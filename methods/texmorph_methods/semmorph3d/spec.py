@@ -73,6 +73,8 @@ class SemMorphConfig:
     # above 0.5 and within 2 mean edge lengths of B's mesh)
     appearance: str = "paper"  # paper: colour paths of Sec. 3.2; detail: low frequencies through Pi, detail from the
     # partners on the other object, both objects' Gaussians drawn (needs bidirectional)
+    detail_lowpass: int = 40  # appearance='detail': rounds of mesh smoothing of the vertex colours that leave the
+    # part colours (carried through Pi); the rest is the detail (carried by the partners)
     floater_offset: float = 0.0  # > 0: Gaussians farther than this many mean edge lengths off their face, or with
     # opacity < 0.05, fade out over t in [0, 0.1] (B's: fade in over [0.9, 1]) instead of swinging with it
     # --- bidirectional morph (semmorph3d-bi) ---
@@ -97,7 +99,7 @@ class SemMorphConfig:
             raise TexmorphError(f"semmorph3d: need 0 <= handover_start < handover_end <= 1, got "
                                 f"{self.handover_start}, {self.handover_end}")
         for k in ("iterations", "time_samples", "geo_rows", "colour_iterations", "finetune_iterations", "knn",
-                  "refine_steps", "flow_refine_iterations"):
+                  "refine_steps", "flow_refine_iterations", "detail_lowpass"):
             if getattr(self, k) < 0:
                 raise TexmorphError(f"semmorph3d: {k} must be >= 0, got {getattr(self, k)}")
         if self.mesh_vertices < 50 or self.mesh_resolution < 16 or self.layers < 1 or self.hidden < 1:
@@ -127,6 +129,7 @@ class _BiConfig(SemMorphConfig):
 
 @dataclass(frozen=True)
 class _PlusConfig(SemMorphConfig):
+    iterations: int = 300
     refine_steps: int = 300
     face_rotations: bool = True
     descriptors: str = "spectral"
@@ -161,9 +164,18 @@ class _NoArapConfig(SemMorphConfig):
 
 @dataclass(frozen=True)
 class _NeuroMorphConfig(SemMorphConfig):
+    """NeuroMorph's training as its public code sets it (interpolation_net.py, main_train.py):
+    lr 1e-4, 600 steps, lambda_geo 50 (unnormalised geodesics), alignment weight 1 on its
+    (201 / n)-scaled sums, the 0 / 1 / 3 / 7 time schedule and its symmetric ARAP (train.py)."""
+
     graph: str = "mesh"
     lambda_smooth: float = 0.0
     geo_schedule: str = "warmup"
+    recipe: str = "neuromorph"
+    lr: float = 1e-4
+    iterations: int = 600
+    lambda_geo: float = 50.0
+    lambda_align: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -200,7 +212,8 @@ NO_GEO = _spec("semmorph3d-no-geo", "SemMorph3D w/o L_geo", "Ablation: no geodes
 NO_ARAP = _spec("semmorph3d-no-arap", "SemMorph3D w/o L_arap", "Ablation: no ARAP loss", _NoArapConfig,
                 ablation_of="semmorph3d")
 NEUROMORPH = _spec("neuromorph", "NeuroMorph-like",
-                   "NeuroMorph's recipe on the same meshes: mesh geodesics, ARAP + alignment + geodesic, no texture loss",
+                   "NeuroMorph's training recipe (its weights, lr, time schedule, symmetric ARAP) with our GCNs on the "
+                   "same meshes; no texture loss",
                    _NeuroMorphConfig, paper="Eisenberger et al., NeuroMorph: Unsupervised Shape Interpolation and "
                                             "Correspondence in One Go, CVPR 2021")
 NEUROMORPH_MESH = _spec("neuromorph-mesh", "NeuroMorph-like (mesh)",

@@ -145,6 +145,7 @@ class Trajectory:
     seconds: float = 0.0
     align: Alignment = field(default_factory=Alignment.identity)  # source -> target frame (identity: none)
     stats: dict[str, Any] = field(default_factory=dict)  # rotation search, Pi's sharpness
+    potentials: dict[str, Any] | None = None  # the Sinkhorn potentials f, g and eps of a sharp Pi (to rebuild it)
 
     @property
     def v_flow(self) -> torch.Tensor:
@@ -222,7 +223,14 @@ def train_pair(src: Scaffold, tgt: Scaffold, config: Any, progress: Callable[[in
     if config.descriptors == "spectral":
         a.desc, b.desc = _spectral_inputs(src, tgt)
     align = Alignment.identity()
-    if config.align == "rotation":
+    if init is not None and init.get("align") is not None and config.align == "rotation":
+        d = init["align"]  # the alignment the networks were trained in (a search again could differ)
+        align = Alignment(d["R"], d["c_src"], d["c_tgt"])
+        stats.update(init.get("stats") or {})
+        if not align.is_identity:
+            a.v = align.forward(a.v)
+            a.nrm = a.nrm @ align.R.T
+    elif config.align == "rotation":
         from .correspondence import rotation_search
 
         fit = rotation_search(src.vertices, tgt.vertices,
@@ -308,19 +316,24 @@ def train_pair(src: Scaffold, tgt: Scaffold, config: Any, progress: Callable[[in
             progress(it + 1, iterations, f"train {it + 1}/{iterations} loss {rec['loss']:.4g}")
     with torch.no_grad():
         pi, pi_rev = _pis(nets, a, b, config.sigma)
+        potentials = None
         if config.correspondence == "sinkhorn":
-            from .correspondence import sharp_correspondence
+            from .correspondence import pi_from_potentials, sharp_correspondence
 
             t1 = time.perf_counter()
             fa, fb = _features(nets, a, b)
-            pi = sharp_correspondence(fa, fb, eps_end=config.sinkhorn_eps)
+            if init is not None and init.get("potentials") is not None and iterations == 0:
+                potentials = init["potentials"]
+                pi = pi_from_potentials(fa, fb, potentials)
+            else:
+                pi, potentials = sharp_correspondence(fa, fb, eps_end=config.sinkhorn_eps)
+                stats["sinkhorn_seconds"] = round(time.perf_counter() - t1, 3)
             pi_rev = pi.T / pi.T.sum(1, keepdim=True).clamp_min(1e-30)
-            stats["sinkhorn_seconds"] = round(time.perf_counter() - t1, 3)
     if config.correspondence == "sinkhorn" and config.flow_refine_iterations > 0:
         history += _refine_flow(nets, a, b, pi, pi_rev, config, gen, progress, t0)
     nets.eval()
     return Trajectory(nets, torch.as_tensor(src.vertices, dtype=torch.float32), b.v, pi, pi_rev, a.adj, history,
-                      time.perf_counter() - t0, align, stats)
+                      time.perf_counter() - t0, align, stats, potentials)
 
 
 def _refine_flow(nets: MorphNets, a: _Side, b: _Side, pi: torch.Tensor, pi_rev: torch.Tensor, config: Any,
@@ -358,7 +371,9 @@ def save_networks(path: Path, traj: Trajectory, config: Any, key: str) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     torch.save({"format": NETWORKS_FORMAT, "key": key, "config": dataclasses.asdict(config),
-                "state": traj.nets.state_dict(), "history": traj.history, "seconds": traj.seconds}, tmp)
+                "state": traj.nets.state_dict(), "history": traj.history, "seconds": traj.seconds,
+                "align": {"R": traj.align.R, "c_src": traj.align.c_src, "c_tgt": traj.align.c_tgt},
+                "potentials": traj.potentials, "stats": traj.stats}, tmp)
     tmp.replace(path)
 
 
