@@ -104,8 +104,13 @@ def main() -> None:
                     for c in pair.cameras])
     flo = np.array([floaters_series(load_view(pred, split, pair, c, None))["floater_excess_per_t"]["y"]
                     for c in pair.cameras])
+    from texmorph_metrics.fidelity import psnr
+
+    p0 = np.mean([psnr(v.frames_rgb[0], v.ga_rgb) for v in (load_view(pred, split, pair, c, None) for c in pair.cameras)])
+    p1 = np.mean([psnr(v.frames_rgb[-1], v.gb_rgb) for v in (load_view(pred, split, pair, c, None) for c in pair.cameras)])
+    vals["psnr_t0"], vals["psnr_t1"] = float(p0), float(p1)
     rep = impl.summary()
-    keys = ["endpoint_psnr", "endpoint_margin", "mse_ssim", "delta_e", "delta_e_max", "ei", "ei_silhouette",
+    keys = ["psnr_t0", "psnr_t1", "endpoint_psnr", "endpoint_margin", "mse_ssim", "delta_e", "delta_e_max", "ei", "ei_silhouette",
             "ghosting", "coverage_min", "detail_retention", "detail_retention_min", "floater_excess",
             "floater_excess_max", "tsed", "chamfer_t1", "part_transfer", "part_transfer_margin"]
     print(f"{tag}  {args.split}/{pair.id}  prepare {t_prep:.1f} s  render {t_render:.1f} s  score {t_score:.1f} s")

@@ -407,6 +407,14 @@ class SemMorph3D:
         self._switch_b = torch.rand(b.g.n, generator=gen)
 
     # --- the morph at t -----------------------------------------------------------------
+    def _residual_weight(self, t: float) -> float:
+        """How much of its residual (its own place minus its place on A's morphed surface) a vertex
+        of B has covered at t: t (``residual='linear'``), or a smoothstep over [handover_end, 1]."""
+        if self.config.residual == "linear":
+            return float(t)
+        lo = self.config.handover_end
+        return float(_smoothstep(torch.tensor((t - lo) / max(1e-9, 1.0 - lo)))) if lo < 1 else float(t >= 1)
+
     def _handover(self, t: float, switch: torch.Tensor) -> torch.Tensor:
         """Weight of B's Gaussians at t (A's get 1 minus it), per Gaussian ``[N]``."""
         cfg = self.config
@@ -452,7 +460,7 @@ class SemMorph3D:
                 sh[:, 1:] = (1 - t) * ga.sh[:, 1:] + t * self._detail_a.sh_rest_other
             side_a = Gaussians(means, quats, ga.log_scales, torch.logit(op_a.clamp(1e-6, 1 - 1e-6)), sh)
             gb = b.g
-            vb = (self._rev_bary[..., None] * v[self._rev_face]).sum(1) + t * self._rev_residual
+            vb = (self._rev_bary[..., None] * v[self._rev_face]).sum(1) + self._residual_weight(t) * self._rev_residual
             shb = gb.sh.clone()
             shb[:, 0] = rgb_to_sh(self._detail_b.at(t) if detail else self.path_b.at(t))
             if detail and shb.shape[1] > 1 and self._detail_b.sh_rest_other.shape[1] == shb.shape[1] - 1:
@@ -483,7 +491,7 @@ class SemMorph3D:
         colours = self.a.vertex_colours(self.path_a.at(t))
         if self.config.bidirectional and t >= 0.5:
             side = self.b
-            verts = (self._rev_bary[..., None] * v[self._rev_face]).sum(1) + t * self._rev_residual
+            verts = (self._rev_bary[..., None] * v[self._rev_face]).sum(1) + self._residual_weight(t) * self._rev_residual
             colours = self.b.vertex_colours(self.path_b.at(t))
         return verts.double().numpy(), side.scaffold.faces, colours.clamp(0, 1).double().numpy()
 

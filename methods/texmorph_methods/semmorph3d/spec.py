@@ -20,7 +20,7 @@ CHOICES = {"mesh_extractor": ("density", "tsdf", "poisson"), "anchor": ("mesh", 
            "graph": ("hybrid", "mesh"), "colour_target": ("pi", "nearest"), "handover": ("fade", "dissolve"),
            "geo_schedule": ("always", "warmup"), "render": ("gaussians", "mesh"), "recipe": ("semmorph3d", "neuromorph"),
            "descriptors": ("none", "spectral"), "align": ("none", "rotation"), "correspondence": ("softmax", "sinkhorn"),
-           "appearance": ("paper", "detail"), "partners": ("all", "opaque")}
+           "appearance": ("paper", "detail"), "partners": ("all", "opaque"), "residual": ("linear", "late")}
 PAPER = "Li et al., SemMorph3D: Unsupervised Semantic-Aware 3D Morphing via Mesh-Guided Gaussians"
 IMPL = "texmorph_methods.semmorph3d.method:SemMorph3D"
 
@@ -82,6 +82,8 @@ class SemMorphConfig:
     handover: str = "fade"  # fade: all of A's Gaussians fade out as B's fade in; dissolve: each at its own random time
     handover_start: float = 0.3  # the handover happens for t in [start, end]
     handover_end: float = 0.7
+    residual: str = "linear"  # B's way from A's morphed surface to its own: linear (t x residual) | late (a smoothstep
+    # over [handover_end, 1]: B's Gaussians lie on A's surface while both are drawn)
     # --- output ---
     render: str = "gaussians"  # gaussians: the morphed Gaussians; mesh: the morphed scaffold mesh with vertex colours (pyrender, flat)
     # --- reuse (intra-category) ---
