@@ -9,15 +9,14 @@ import numpy as np
 
 from texmorph.metric import MetricSpec, PairCost, PairData
 from texmorph.registry import registry
-from texmorph_metrics.specs import (ALL, COLOUR, CONSISTENCY, COST, DEFORMATION, EDGES, FIDELITY, GEOMETRY, GHOSTING,
-                                    STRUCTURE,
-                                    VALIDITY)
+from texmorph_metrics.specs import (ALL, COLOUR, CONSISTENCY, COST, DEFORMATION, DETAIL, EDGES, FIDELITY, FLOATERS,
+                                    GEOMETRY, GHOSTING, STRUCTURE, VALIDITY)
 
 import _metric_views as mv
 
 FAMILIES = {"structure": STRUCTURE, "colour": COLOUR, "edges": EDGES, "fidelity": FIDELITY,
             "ghosting": GHOSTING, "validity": VALIDITY, "consistency": CONSISTENCY, "cost": COST, "geometry": GEOMETRY,
-            "deformation": DEFORMATION}
+            "deformation": DEFORMATION, "detail": DETAIL, "floaters": FLOATERS}
 
 
 def test_every_spec_has_a_version_a_direction_and_a_label() -> None:
@@ -34,8 +33,9 @@ def test_every_spec_has_a_version_a_direction_and_a_label() -> None:
     assert {s.id for s in ALL if s.paper} == {"mse_ssim", "delta_e", "ei"}
     assert [s.id for s in ALL if s.higher_is_better] == ["endpoint_psnr", "endpoint_ssim", "coverage", "coverage_min",
                                                          "endpoint_margin", "tsed", "tsed_matches", "part_transfer",
-                                                         "part_transfer_floor", "part_transfer_margin"]
-    assert [s.id for s in ALL if s.aggregation == "min"] == ["coverage_min", "endpoint_margin"]
+                                                         "part_transfer_floor", "part_transfer_margin",
+                                                         "detail_retention", "detail_retention_min"]
+    assert [s.id for s in ALL if s.aggregation == "min"] == ["coverage_min", "endpoint_margin", "detail_retention_min"]
     assert [s.id for s in ALL if s.reference] == ["ssim_ab", "ssim_ab_fg"]
     assert [s.id for s in ALL if s.higher_is_better is False and s.id.startswith(("arap", "edge", "flip", "tear"))] \
         == ["arap_energy", "edge_stretch_p95", "flip_rate", "tear_rate"]
@@ -61,6 +61,10 @@ def test_families_are_the_declared_tuples() -> None:
     assert [s.id for s in DEFORMATION] == ["arap_energy", "edge_stretch_p95", "flip_rate", "tear_rate"]
     for s in DEFORMATION:  # the exported geometry alone: no ground truth
         assert s.scope == "pair" and s.needs == ("geometry",)
+    assert [s.id for s in DETAIL] == ["detail_retention", "detail_retention_min"]
+    assert [s.id for s in FLOATERS] == ["floater_excess", "floater_excess_max"]
+    for s in DETAIL + FLOATERS:
+        assert s.scope == "view" and s.needs == ("frames", "endpoints")
 
 
 def test_entry_points_register_every_spec() -> None:
