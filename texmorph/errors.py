@@ -6,7 +6,7 @@ import difflib
 import re
 from typing import Iterable
 
-__all__ = ["TexmorphError", "UnknownIdError", "InvalidIdError", "check_id", "ID_PATTERN"]
+__all__ = ["TexmorphError", "UnknownIdError", "InvalidIdError", "WorkerError", "check_id", "ID_PATTERN"]
 
 ID_PATTERN = re.compile(r"^[a-z0-9][a-z0-9_-]*\Z")  # \Z, not $: "x\n" is not an id
 
@@ -33,6 +33,13 @@ class UnknownIdError(TexmorphError, KeyError):
 
 class InvalidIdError(TexmorphError, ValueError):
     """An id that would not be a safe path component."""
+
+
+class WorkerError(RuntimeError):
+    """A worker process of texmorph died or failed for a reason that is not the user's input
+    (a crash, a broken protocol, no worker left). Deliberately not a :class:`TexmorphError`:
+    the command line reports it as an internal error (exit 3, the traceback in a crash log),
+    never as bad input (exit 2)."""
 
 
 def check_id(kind: str, value: object) -> str:

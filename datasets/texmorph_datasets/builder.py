@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-from texmorph.errors import TexmorphError
+from texmorph.errors import TexmorphError, WorkerError
 
 from .capture_io import DEPTH_UNIT, write_json
 from .recipes import LICENCE, ObjectRecipe, ScanRecipe, SplitRecipe
@@ -378,7 +378,7 @@ def _run_workers(jobs: list[ObjectJob], workers: int, choice: Any, threads: int)
             proc.stdin.flush()
             ready = proc.stdout.readline()
             if not ready:
-                raise TexmorphError(f"render worker exited at start-up (status {proc.wait()})")
+                raise WorkerError(f"render worker exited at start-up (status {proc.wait()})")
             while True:
                 try:
                     current = todo.get_nowait()
@@ -389,8 +389,8 @@ def _run_workers(jobs: list[ObjectJob], workers: int, choice: Any, threads: int)
                 while True:
                     line = proc.stdout.readline()
                     if not line:
-                        raise TexmorphError(f"render worker died while rendering {current.obj.id} "
-                                            f"(status {proc.wait()})")
+                        raise WorkerError(f"render worker died while rendering {current.obj.id} "
+                                          f"(status {proc.wait()})")
                     msg = json.loads(line)
                     if "progress" in msg:
                         events.put(("progress", *msg["progress"]))
@@ -398,7 +398,9 @@ def _run_workers(jobs: list[ObjectJob], workers: int, choice: Any, threads: int)
                         events.put(("done", msg["done"], msg["meta"]))
                         break
                     elif "error" in msg:
-                        events.put(("error", msg["error"], TexmorphError(msg["message"])))
+                        # as in one process: the object's bad input a TexmorphError, anything else a plain error
+                        kind = TexmorphError if msg.get("bad_input") else RuntimeError
+                        events.put(("error", msg["error"], kind(msg["message"])))
                         break
                 current = None
             proc.stdin.write("\n")
@@ -432,7 +434,7 @@ def _run_workers(jobs: list[ObjectJob], workers: int, choice: Any, threads: int)
         yield ev
     while not todo.empty():  # every worker died: the rest failed
         job = todo.get_nowait()
-        yield ("error", job.obj.id, TexmorphError("no render worker left"))
+        yield ("error", job.obj.id, WorkerError("no render worker left"))
 
 
 def _link_tree(src: Path, dst: Path) -> None:
@@ -577,6 +579,13 @@ def write_split(recipe: SplitRecipe, out: Path, pairs: Sequence[Any], jobs_by_id
     write_json(out / "split.json", doc)
 
 
+def render_failure(failed: dict[str, Exception]) -> Exception:
+    """The error of a build whose objects failed: bad input (exit 2) only when every failure was
+    the input's fault, else an internal :class:`WorkerError` (exit 3) naming them all."""
+    text = "objects failed to render: " + "; ".join(f"{k}: {type(v).__name__}: {v}" for k, v in failed.items())
+    return TexmorphError(text) if all(isinstance(v, TexmorphError) for v in failed.values()) else WorkerError(text)
+
+
 def build_synthetic_split(recipe: SplitRecipe, out: Path, progress: Progress) -> None:
     """Build a recipe's split into ``out`` (rendering through the object cache)."""
     from .cameras import input_and_eval_cameras
@@ -595,8 +604,7 @@ def build_synthetic_split(recipe: SplitRecipe, out: Path, progress: Progress) ->
     results = render_objects(jobs, progress, views)
     failed = {oid: r for oid, r in results.items() if isinstance(r, Exception)}
     if failed:
-        raise TexmorphError("objects failed to render: " + "; ".join(f"{k}: {type(v).__name__}: {v}"
-                                                                      for k, v in failed.items()))
+        raise render_failure(failed)
     write_split(recipe, out, recipe.pairs, {j.obj.id: j for j in jobs}, results, settings, inputs, evals)
     total = float(len(objects) * views)
     progress(total, total, "done")

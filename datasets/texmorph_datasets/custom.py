@@ -28,7 +28,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any, Callable
 
-from texmorph.errors import TexmorphError
+from texmorph.errors import TexmorphError, WorkerError
 
 from .capture_io import write_json
 from .recipes import ObjectRecipe, PairRecipe, ScanRecipe, SplitRecipe
@@ -230,7 +230,7 @@ def _load_phone(e: dict, out: Path, progress: Progress):
 def build_pairs_split(pairs_file: Path, name: str, out: Path, progress: Progress,
                       overrides: dict[str, str] | None = None) -> None:
     """The ``texmorph.builders`` entry point ``pairs``: build the pairs of ``pairs_file`` into ``out``."""
-    from .builder import cache_dir_for, make_jobs, render_objects, render_settings_for, write_split
+    from .builder import cache_dir_for, make_jobs, render_failure, render_objects, render_settings_for, write_split
     from .cameras import input_and_eval_cameras
 
     out = Path(out)
@@ -269,6 +269,9 @@ def build_pairs_split(pairs_file: Path, name: str, out: Path, progress: Progress
     jobs = make_jobs(renderable, recipe, settings, inputs, evals, cache) if renderable else []
     results = render_objects(jobs, progress, views) if jobs else {}
     bad_objects = {oid: r for oid, r in results.items() if isinstance(r, Exception)}
+    dead = {oid: r for oid, r in bad_objects.items() if isinstance(r, WorkerError)}
+    if dead:  # a dead render worker is no bad entry: the build stops (exit 3); a re-run resumes from the cache
+        raise render_failure(dead)
     phone_caps: dict[int, Any] = {}
     built: list[PairRecipe] = []
     phone_pairs: list[tuple[dict, Any, Any]] = []

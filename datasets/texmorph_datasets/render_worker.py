@@ -5,7 +5,8 @@ caller's ``__main__`` is never re-imported). Protocol, one line per message: the
 writes a base64 pickle of ``(variant choice, Dr.Jit threads)``, then one base64 pickled
 :class:`~texmorph_datasets.builder.ObjectJob` per line (an empty line ends the worker);
 the worker answers JSON lines ``{"progress": [id, k, n]}``, ``{"done": id, "meta": {...}}``
-or ``{"error": id, "message": "..."}``.
+or ``{"error": id, "message": "...", "bad_input": bool}`` (``bad_input``: the object's own fault,
+a :class:`~texmorph.errors.TexmorphError`; the parent reports anything else as an internal error).
 """
 
 from __future__ import annotations
@@ -24,6 +25,8 @@ def main() -> int:
     def send(msg: dict) -> None:
         out.write(json.dumps(msg) + "\n")
         out.flush()
+
+    from texmorph.errors import TexmorphError
 
     from . import builder
 
@@ -44,7 +47,7 @@ def main() -> int:
             meta = builder.render_object(job)
             send({"done": job.obj.id, "meta": meta})
         except Exception as e:  # noqa: BLE001 - reported to the parent, per object
-            send({"error": job.obj.id, "message": f"{type(e).__name__}: {e}",
+            send({"error": job.obj.id, "message": f"{type(e).__name__}: {e}", "bad_input": isinstance(e, TexmorphError),
                   "traceback": traceback.format_exc()[-2000:]})
     return 0
 

@@ -230,3 +230,57 @@ def test_a_render_worker_that_hangs_at_the_end_is_killed_and_the_build_goes_on(m
     time.sleep(0.2)
     out = subprocess.run(["pgrep", "-f", "while True: time.sleep"], capture_output=True, text=True)
     assert not out.stdout.strip(), "the hanging worker is still running"
+
+
+def _dying_worker(monkeypatch) -> None:
+    """Render workers that start, take their first job and die (exit 5) before answering."""
+    import sys
+
+    from texmorph_datasets import builder
+
+    die = ("import json, sys\n"
+           "sys.stdin.readline(); print(json.dumps({'ready': True}), flush=True)\n"
+           "sys.stdin.readline(); sys.exit(5)\n")
+    monkeypatch.setattr(builder, "WORKER_ARGV", [sys.executable, "-c", die])
+    monkeypatch.setenv("TEXMORPH_BUILD_WORKERS", "2")
+
+
+def test_a_render_worker_that_dies_is_an_internal_error_not_bad_input(tmp_path, monkeypatch, capsys):
+    """A dying render worker raised TexmorphError, documented as bad user input, so `texmorph
+    build` exited 2 ("bad input") for what is texmorph's own failure: it must exit 3."""
+    from texmorph import cli
+    from texmorph.errors import WorkerError
+
+    _dying_worker(monkeypatch)
+    monkeypatch.setenv("TEXMORPH_HOME", str(tmp_path / "home"))
+    monkeypatch.delenv("TEXMORPH_OBJECT_CACHE", raising=False)
+    assert cli.main(["build", "--split", "test", "--data-dir", str(tmp_path / "data")]) == cli.EXIT_INTERNAL == 3
+    err = capsys.readouterr().err
+    assert f"internal error: {WorkerError.__name__}: objects failed to render" in err
+    assert "render worker died while rendering" in err and "(status 5)" in err
+
+
+def test_a_dying_worker_stops_a_custom_build_instead_of_failing_its_entries(tmp_path, monkeypatch):
+    """A custom split lists an entry's own failures and builds the rest; a dead worker is not
+    the entry's fault, so it is an internal error, not a `failed_entries` line."""
+    from texmorph.errors import TexmorphError, WorkerError
+    from texmorph.splits import build_custom_split
+
+    _dying_worker(monkeypatch)
+    monkeypatch.delenv("TEXMORPH_OBJECT_CACHE", raising=False)
+    f = tmp_path / "pairs.yaml"
+    f.write_text("render: {resolution: 24, spp: 1, n_input: 3, n_eval: 2, max_depth: 2, normals: false}\n"
+                 "pairs:\n  - {id: a-b, source: {procedural: apple}, target: {procedural: pear}}\n")
+    with pytest.raises(WorkerError, match="render worker died while rendering") as info:
+        build_custom_split(f, "mine", tmp_path / "data", lambda d, t, m: None, {})
+    assert not isinstance(info.value, TexmorphError)
+
+
+def test_render_failure_is_bad_input_only_when_every_object_was():
+    from texmorph.errors import TexmorphError, WorkerError
+    from texmorph_datasets.builder import render_failure
+
+    bad = render_failure({"a": TexmorphError("not square"), "b": TexmorphError("no texture")})
+    assert type(bad) is TexmorphError and "a: TexmorphError: not square; b: TexmorphError: no texture" in str(bad)
+    assert type(render_failure({"a": TexmorphError("x"), "b": RuntimeError("segfault")})) is WorkerError
+    assert type(render_failure({"b": WorkerError("no render worker left")})) is WorkerError
