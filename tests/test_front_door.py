@@ -1,0 +1,178 @@
+"""The front door tells the truth: the README's and docs' split tables against the registry,
+and every `texmorph VERB --flag` they name against that verb's `--help` (issue #34)."""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+DOCS = sorted((ROOT / "docs").glob("*.md"))
+
+#: what the split tables are compared with: the registered SplitSpec and its recipe, printed by a
+#: fresh interpreter (the recipes read ../shared/assets when they are imported)
+_SPLIT_FACTS = r"""
+import importlib
+import importlib.util
+import json
+from texmorph.registry import registry
+from texmorph_datasets import recipes
+out = {}
+for sid, recipe in (("test", recipes.TEST_RECIPE), ("mini", recipes.MINI_RECIPE),
+                    ("mini-yaw", recipes.MINI_YAW_RECIPE), ("full", recipes.FULL_RECIPE)):
+    spec = registry.split(sid)
+    kinds = [p.kind for p in recipe.pairs] + (["phone"] if sid == "full" and recipes._PHONE else [])
+    objects = list(dict.fromkeys(o for p in recipe.pairs for o in (p.source, p.target)))
+    out[sid] = {"version": spec.version, "pairs": spec.pairs, "groups": len(spec.groups),
+                "categories": len(spec.categories), "resolution": "%dx%d" % tuple(spec.resolution), "K": spec.K,
+                "input": recipe.n_input, "ring": recipe.n_eval,
+                "companions": recipe.n_eval if recipe.eval_companion_deg else 0,
+                "procedural": kinds.count("synthetic"), "scan": kinds.count("scan"), "phone": kinds.count("phone"),
+                "objects": len(objects), "objects_procedural": sum(o.kind == "synthetic" for o in objects),
+                "objects_scan": sum(o.kind == "scan" for o in objects)}
+print(json.dumps(out))
+"""
+
+
+def _split_facts(assets: Path) -> dict:
+    from texmorph_datasets.recipes import ENV_ASSETS
+
+    env = {**__import__("os").environ, ENV_ASSETS: str(assets)}
+    r = subprocess.run([sys.executable, "-c", _SPLIT_FACTS], capture_output=True, text=True, env=env, timeout=120)
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout)
+
+
+@pytest.fixture(scope="module")
+def split_facts(tmp_path_factory) -> dict[str, dict]:
+    """The facts with every shared asset present (what the docs describe) and with none."""
+    from texmorph_datasets.recipes import PHONE_ASSETS, SCAN_ASSETS
+
+    full = tmp_path_factory.mktemp("assets")
+    for name in SCAN_ASSETS:
+        (full / name).mkdir()
+    for name in PHONE_ASSETS:
+        (full / name / "images").mkdir(parents=True)
+    return {"assets": _split_facts(full), "none": _split_facts(tmp_path_factory.mktemp("no-assets"))}
+
+
+def _tables(text: str) -> list[list[dict[str, str]]]:
+    """Every Markdown table of ``text`` as rows of {header: cell} (``\\|`` inside a cell kept)."""
+    tables, lines = [], text.splitlines()
+    for i, line in enumerate(lines[:-1]):
+        if line.strip().startswith("|") and re.match(r"^\s*\|(\s*:?-+:?\s*\|)+\s*$", lines[i + 1]) and (
+                i == 0 or not lines[i - 1].strip().startswith("|")):
+            def cells(row: str) -> list[str]:
+                return [c.strip() for c in re.split(r"(?<!\\)\|", row.strip())[1:-1]]
+
+            head, rows = cells(line), []
+            for row in lines[i + 2:]:
+                if not row.strip().startswith("|"):
+                    break
+                rows.append(dict(zip(head, cells(row))))
+            tables.append(rows)
+    return tables
+
+
+def _split_rows(path: Path) -> dict[str, dict[str, str]]:
+    rows = {}
+    for table in _tables(path.read_text()):
+        if table and "split" in table[0] and "pairs" in table[0]:
+            rows.update({r["split"].strip("`"): r for r in table})
+    return rows
+
+
+def _first_int(cell: str) -> int:
+    m = re.match(r"\s*(\d+)", cell)
+    assert m, f"no number at the start of {cell!r}"
+    return int(m.group(1))
+
+
+@pytest.mark.parametrize("doc", [README, ROOT / "docs" / "datasets.md"], ids=lambda p: p.name)
+def test_the_split_tables_match_the_registry(doc, split_facts):
+    rows = _split_rows(doc)
+    facts = split_facts["assets"]
+    assert set(facts) <= set(rows), f"{doc.name}: no split table row for {sorted(set(facts) - set(rows))}"
+    for sid, f in facts.items():
+        row, where = rows[sid], f"{doc.name}, split {sid}"
+        for column in ("pairs", "groups", "categories", "resolution", "input views", "eval views"):
+            assert column in row, f"{where}: the split table has no {column!r} column"
+        assert _first_int(row["pairs"]) == f["pairs"], f"{where}: pairs {row['pairs']!r}, the registry says {f['pairs']}"
+        for kind in ("procedural", "scan", "phone"):  # "56: 41 procedural + 14 scan + 1 phone"
+            m = re.search(rf"(\d+) {kind}\b", row["pairs"])
+            assert m is None or int(m.group(1)) == f[kind], f"{where}: {m.group(0)!r}, the recipe has {f[kind]}"
+        assert _first_int(row["groups"]) == f["groups"], f"{where}: groups {row['groups']!r}, registry {f['groups']}"
+        assert _first_int(row["categories"]) == f["categories"], (
+            f"{where}: categories {row['categories']!r}, the registry says {f['categories']}")
+        assert row["resolution"] == f["resolution"], f"{where}: {row['resolution']!r}, registry {f['resolution']}"
+        assert _first_int(row["input views"]) == f["input"], f"{where}: input views {row['input views']!r}"
+        m = re.match(r"(\d+) ring \+ (\d+) companions", row["eval views"])
+        assert m and (int(m.group(1)), int(m.group(2))) == (f["ring"], f["companions"]), (
+            f"{where}: eval views {row['eval views']!r}, the recipe has {f['ring']} ring + {f['companions']} companions")
+        k_cell = row.get("K") or row.get("times (K)")
+        assert k_cell is not None and int(re.findall(r"\d+", k_cell)[-1]) == f["K"], f"{where}: K {k_cell!r}"
+        if "version" in row:
+            assert row["version"] == f["version"], f"{where}: version {row['version']!r}, registry {f['version']}"
+
+
+def test_the_full_split_without_assets_and_its_views_are_as_the_docs_say(split_facts):
+    none, full = split_facts["none"]["full"], split_facts["assets"]["full"]
+    m = re.search(r"without it `full` is version `([^`]+)`: (\d+) pairs, (\d+) groups, (\d+) categories",
+                  " ".join(README.read_text().split()))
+    assert m, "README: the sentence on `full` without ../shared/assets is gone"
+    said = (m.group(1), int(m.group(2)), int(m.group(3)), int(m.group(4)))
+    registry = (f"{none['version']}", none["pairs"], none["groups"], none["categories"])
+    assert said == registry, f"README says full without assets is {said}, the registry {registry}"
+    views = full["input"] + full["ring"] + full["companions"]
+    claims = 0
+    for doc in [README, *DOCS]:
+        text = " ".join(doc.read_text().split())
+        for m in re.finditer(r"(\d+) objects(?: \((\d+) procedural, (\d+) scans\))? x (\d+) views = ([\d,]+) views",
+                             text):
+            claims += 1
+            n, views_said, total = int(m.group(1)), int(m.group(4)), int(m.group(5).replace(",", ""))
+            assert (n, views_said, total) == (full["objects"], views, full["objects"] * views), (
+                f"{doc.name}: {m.group(0)!r}; full renders {full['objects']} objects x {views} views")
+            if m.group(2):
+                assert (int(m.group(2)), int(m.group(3))) == (full["objects_procedural"], full["objects_scan"])
+    assert claims, "docs/datasets.md no longer says how many views full renders"
+
+
+def test_the_gaussians_api_table_imports_from_the_package():
+    """docs/gaussians.md promised names the package did not export (``fit_and_evaluate``)."""
+    import texmorph_methods.gaussians as gaussians
+
+    text = (ROOT / "docs" / "gaussians.md").read_text()
+    api = text[text.index("## API"):text.index("## Semantics")]
+    names = {m.group(1) for m in re.finditer(r"^\| `(?:texmorph_methods\.gaussians\.)?([A-Za-z_]\w*)\(", api, re.M)}
+    names |= set(re.findall(r"`([a-z_]+)\(path", api))
+    assert {"Gaussians", "render", "fit", "fit_cached", "fit_and_evaluate", "evaluate", "read_ply"} <= names
+    missing = sorted(n for n in names if not hasattr(gaussians, n) and n != "fit_command")
+    assert not missing, f"docs/gaussians.md's API table names {missing}, which texmorph_methods.gaussians lacks"
+
+
+def test_the_modules_named_in_pyproject_comments_exist():
+    """pyproject.toml named ``texmorph_methods.geometry.raster``, which never existed."""
+    comments = [line.split("#", 1)[1] for line in (ROOT / "pyproject.toml").read_text().splitlines() if "#" in line]
+    named = {m for c in comments for m in re.findall(r"\b(texmorph(?:_[a-z]+)?(?:\.[a-z_]+)+)", c)}
+    assert named, "no module named in pyproject.toml's comments (the test looks at nothing)"
+    for dotted in sorted(named):
+        module, _, attr = dotted.rpartition(".")
+        try:
+            found = importlib.util.find_spec(dotted) is not None
+        except ModuleNotFoundError:  # a name inside a module: texmorph.scoring.library_threads
+            found = False
+        if not found and module:
+            try:
+                found = hasattr(importlib.import_module(module), attr)
+            except ModuleNotFoundError:
+                found = False
+        assert found, f"pyproject.toml names {dotted}, which does not exist"
