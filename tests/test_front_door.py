@@ -176,3 +176,61 @@ def test_the_modules_named_in_pyproject_comments_exist():
             except ModuleNotFoundError:
                 found = False
         assert found, f"pyproject.toml names {dotted}, which does not exist"
+
+
+def _code_texts(text: str) -> list[str]:
+    """The code of a Markdown page: inline code spans (a table's ``\\|`` read as ``|``) and the
+    lines of fenced and indented blocks, a block's continuation lines (``[--x]``, ``--x``) joined."""
+    out: list[tuple[str, str]] = []
+    fenced = False
+    for line in text.splitlines():
+        if line.lstrip().startswith("```"):
+            fenced = not fenced
+        elif fenced or line.startswith("    "):
+            if out and out[-1][0] == "block" and re.match(r"\s+(\[|--)", line):
+                out[-1] = ("block", out[-1][1] + " " + line.strip())
+            else:
+                out.append(("block", line))
+        else:
+            out += [("span", m.group(1).replace("\0", "|")) for m in re.finditer(r"`([^`]*)`", line.replace("\\|", "\0"))]
+    return [t for _, t in out]
+
+
+def _documented_commands() -> dict[str, dict[str, set[str]]]:
+    """``{verb: {flag: {pages}}}`` of every ``texmorph VERB ... --flag`` the README and docs/ show."""
+    found: dict[str, dict[str, set[str]]] = {}
+    for page in [README, *DOCS]:
+        for code in _code_texts(page.read_text()):
+            code = re.sub(r"\s#.*$", "", code)  # a shell comment
+            for m in re.finditer(r"(?:^|[\s/(])texmorph\s+([a-z][a-z-]*)(.*?)(?=[\s/]texmorph\s|&&|;|$)", code):
+                flags = found.setdefault(m.group(1), {})
+                flags.setdefault("", set()).add(page.name)
+                for flag in re.findall(r"(?<![\w-])--[a-z][a-z0-9-]*", m.group(2)):
+                    flags.setdefault(flag, set()).add(page.name)
+    return found
+
+
+def _help(verb: str, capsys) -> str:
+    from texmorph import cli
+
+    with pytest.raises(SystemExit) as info:
+        cli.main([verb, "--help"])
+    out = capsys.readouterr()
+    assert info.value.code == 0, f"texmorph {verb} --help exited {info.value.code}: {out.err.strip()[-300:]}"
+    return out.out
+
+
+def test_every_verb_and_flag_the_docs_name_is_in_its_help(capsys):
+    documented = _documented_commands()
+    assert {"eval", "build", "score", "leaderboard", "site", "fit"} <= set(documented)
+    wrong = []
+    for verb, flags in sorted(documented.items()):
+        try:
+            text = _help(verb, capsys)
+        except AssertionError as e:
+            wrong.append(f"texmorph {verb} ({', '.join(sorted(flags['']))}): {e}")
+            continue
+        for flag, pages in sorted(flags.items()):
+            if flag and not re.search(rf"(?<![\w-]){re.escape(flag)}(?![\w-])", text):
+                wrong.append(f"texmorph {verb} {flag} ({', '.join(sorted(pages))}): not in `texmorph {verb} --help`")
+    assert not wrong, "the docs name what the command line does not have:\n  " + "\n  ".join(wrong)
