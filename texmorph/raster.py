@@ -105,8 +105,8 @@ def render_mesh(mesh: Any, camera: Camera, vertex_colors: np.ndarray | None = No
 
     >>> import trimesh
     >>> cam = Camera.look_at([3.0, 0.0, 0.0], width=32, height=32, fov_x_deg=40)
-    >>> img = render_mesh(trimesh.creation.icosphere(radius=0.5), cam)  # doctest: +SKIP
-    >>> img.shape, float(img[16, 16, 3])  # doctest: +SKIP
+    >>> img = render_mesh(trimesh.creation.icosphere(radius=0.5), cam)
+    >>> img.shape, float(img[16, 16, 3])
     ((32, 32, 4), 1.0)
     """
     if int(supersample) < 1:

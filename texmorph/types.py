@@ -57,7 +57,7 @@ class Camera:
     """A pinhole camera.
 
     >>> cam = Camera.from_fov(64, 64, fov_x_deg=90.0, c2w=np.eye(4))
-    >>> cam.fx, cam.cx
+    >>> round(cam.fx, 9), cam.cx  # 32 / tan(45 deg), within a rounding of 32
     (32.0, 32.0)
     >>> cam.project(np.array([[0.0, 0.0, -1.0]])).tolist()  # straight ahead -> image centre
     [[32.0, 32.0]]

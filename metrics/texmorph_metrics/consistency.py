@@ -69,7 +69,7 @@ def fundamental_matrix(cam1: Any, cam2: Any) -> np.ndarray:
     >>> b = Camera.look_at([2.6, 0.7, 1], width=64, height=64, fov_x_deg=45)
     >>> x = np.array([[0.1, 0.2, 0.3]])
     >>> p1, p2 = np.c_[a.project(x), [1.0]], np.c_[b.project(x), [1.0]]
-    >>> abs(float(p2 @ fundamental_matrix(a, b) @ p1[0])) < 1e-9
+    >>> abs(float(p2[0] @ fundamental_matrix(a, b) @ p1[0])) < 1e-9
     True
     """
     w1 = np.linalg.inv(np.asarray(cam1.c2w, dtype=np.float64) @ _GL_TO_CV)  # world -> OpenCV camera 1

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from texmorph.errors import TexmorphError
 from texmorph.metric import PairData
 from texmorph.scoring import pair_data
 from texmorph_metrics.geometry3d import chamfer, chamfer_endpoints, part_transfer
@@ -101,7 +102,7 @@ def test_part_transfer_refuses_a_malformed_file(tmp_path):
     np.savez(tmp_path / "correspondence.npz", source_points=np.zeros((3, 3)))
     pd = PairData("p", [], correspondence=tmp_path / "correspondence.npz", source_mesh=tmp_path / "a.ply",
                   target_mesh=tmp_path / "a.ply", source_parts=tmp_path / "a.json", target_parts=tmp_path / "a.json")
-    with pytest.raises(Exception, match=r"missing arrays \['target_points'\]"):
+    with pytest.raises(TexmorphError, match=r"missing arrays \['target_points'\]"):
         part_transfer(pd)
 
 

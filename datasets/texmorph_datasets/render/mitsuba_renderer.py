@@ -70,10 +70,10 @@ def _texture_array(mesh: Any) -> tuple[np.ndarray, np.ndarray]:
 class ObjectRenderer:
     """Renders one textured mesh from any number of cameras.
 
-    >>> from texmorph_datasets.shapes import make  # doctest: +SKIP
-    >>> r = ObjectRenderer(make("apple").mesh, RenderSettings(spp=16))  # doctest: +SKIP
-    >>> res = r.render(Camera.look_at([2.7, 0, 1], width=64, height=64, fov_x_deg=45), index=0)  # doctest: +SKIP
-    >>> res.rgba.shape, res.depth.shape, res.normals.shape  # doctest: +SKIP
+    >>> from texmorph_datasets.shapes import make
+    >>> r = ObjectRenderer(make("apple").mesh, RenderSettings(spp=16))
+    >>> res = r.render(Camera.look_at([2.7, 0, 1], width=64, height=64, fov_x_deg=45), index=0)
+    >>> res.rgba.shape, res.depth.shape, res.normals.shape
     ((64, 64, 4), (64, 64), (64, 64, 3))
     """
 

@@ -4,7 +4,7 @@ Each generator ``f(seed) -> TexturedShape`` returns a normalised mesh (bounding 
 centred at the origin, inside the unit sphere, +Z up, animals facing +X) with a real
 UV bitmap texture and per-face part labels; the same seed gives identical arrays.
 
->>> shape = make("plate", seed=0)  # doctest: +SKIP
+>>> shape = make("plate", seed=0)
 >>> shape.mesh.visual.uv.shape[1], shape.labels
 (2, ('base', 'wall', 'rim'))
 """
