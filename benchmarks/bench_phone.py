@@ -39,7 +39,9 @@ def table(name: str, meta: dict, wall: float | None) -> list[str]:
                     f"({parts}) |")
     for k in ("grabcut", "mask_hull", "undistort"):
         if k in stages:
-            rows.append(f"| {dict(grabcut='masks: GrabCut per view', mask_hull='masks: consistency rounds', undistort='undistortion and writing')[k]} | {stages[k]:.1f} |")
+            label = dict(grabcut="masks: GrabCut per view", mask_hull="masks: consistency rounds",
+                         undistort="undistortion and writing")[k]
+            rows.append(f"| {label} | {stages[k]:.1f} |")
     if wall is not None:
         rows.append(f"| **whole loader** | **{wall:.1f}** |")
     return rows

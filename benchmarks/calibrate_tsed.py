@@ -104,7 +104,7 @@ def main() -> None:
         gts = {c: (read_rgba(pair.gt_source[c]), read_rgba(pair.gt_target[c])) for c in pair.cameras}
         for kind in args.kinds.split(","):
             t0 = time.perf_counter()
-            v = pair_value(split, pair, lambda i, c: sequences(kind, *gts[c], times, rng, i))
+            v = pair_value(split, pair, lambda i, c, kind=kind, gts=gts: sequences(kind, *gts[c], times, rng, i))
             rows.setdefault(kind, []).append(v)
             print(f"{pair.id:14s} {kind:10s} tsed {v['tsed']:.3f}  median SED {v['tsed_sed']:.2f} px  "
                   f"matches {v['tsed_matches']:.0f}  ({time.perf_counter() - t0:.2f} s)", flush=True)
@@ -114,10 +114,10 @@ def main() -> None:
                 print(f"{pair.id:14s} {name:10s} (not in {pred}: skipped)")
                 continue
 
-            def frames(i, c, pred=Path(pred)):
+            def frames(i, c, pred=Path(pred), pair=pair):
                 return np.stack([read_rgba(pred / pair.id / c / frame_name(k)) for k in range(split.K)])
 
-            def ahead(i, c, pred=Path(pred)):
+            def ahead(i, c, pred=Path(pred), pair=pair):
                 ks = [k if k in (0, split.K - 1) or not c.endswith("b") else min(k + 1, split.K - 1)
                       for k in range(split.K)]
                 return np.stack([read_rgba(pred / pair.id / c / frame_name(k)) for k in ks])

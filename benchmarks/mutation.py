@@ -235,7 +235,8 @@ def main() -> None:
     ap.add_argument("--full", action="store_true", help="run the whole test list TESTS for every file")
     ap.add_argument("--only", nargs="*", default=[], metavar="FILE:LINE[:COL]",
                     help="only the mutants at these places (file relative to the checkout)")
-    ap.add_argument("--log", default=None, help="where to write the log (default: a new benchmarks/logs/mutation-<date>*.md)")
+    ap.add_argument("--log", default=None,
+                    help="where to write the log (default: a new benchmarks/logs/mutation-<date>*.md)")
     ap.add_argument("--list", action="store_true", help="count the mutants per file (each one with --only) and exit")
     args = ap.parse_args()
     mutants = [m for f in args.files for m in mutants_of(ROOT / f)]

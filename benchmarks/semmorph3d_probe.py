@@ -68,7 +68,8 @@ def main() -> None:
     train_key = hashlib.sha256(json.dumps({k: getattr(config, k) for k in TRAIN_FIELDS}, sort_keys=True,
                                           default=str).encode()).hexdigest()[:12]
     out = Path(args.out)
-    tag = args.tag or f"{args.method}-{hashlib.sha256(json.dumps(dataclasses.asdict(config), sort_keys=True, default=str).encode()).hexdigest()[:8]}"
+    config_json = json.dumps(dataclasses.asdict(config), sort_keys=True, default=str)
+    tag = args.tag or f"{args.method}-{hashlib.sha256(config_json.encode()).hexdigest()[:8]}"
     work = out / "work" / args.split / args.pair / train_key
     work.mkdir(parents=True, exist_ok=True)
     impl = spec.build(config)
@@ -106,12 +107,13 @@ def main() -> None:
                     for c in pair.cameras])
     from texmorph_metrics.fidelity import psnr
 
-    p0 = np.mean([psnr(v.frames_rgb[0], v.ga_rgb) for v in (load_view(pred, split, pair, c, None) for c in pair.cameras)])
-    p1 = np.mean([psnr(v.frames_rgb[-1], v.gb_rgb) for v in (load_view(pred, split, pair, c, None) for c in pair.cameras)])
+    views = [load_view(pred, split, pair, c, None) for c in pair.cameras]
+    p0 = np.mean([psnr(v.frames_rgb[0], v.ga_rgb) for v in views])
+    p1 = np.mean([psnr(v.frames_rgb[-1], v.gb_rgb) for v in views])
     vals["psnr_t0"], vals["psnr_t1"] = float(p0), float(p1)
     rep = impl.summary()
-    keys = ["psnr_t0", "psnr_t1", "endpoint_psnr", "endpoint_margin", "mse_ssim", "delta_e", "delta_e_max", "ei", "ei_silhouette",
-            "ghosting", "coverage_min", "detail_retention", "detail_retention_min", "floater_excess",
+    keys = ["psnr_t0", "psnr_t1", "endpoint_psnr", "endpoint_margin", "mse_ssim", "delta_e", "delta_e_max", "ei",
+            "ei_silhouette", "ghosting", "coverage_min", "detail_retention", "detail_retention_min", "floater_excess",
             "floater_excess_max", "tsed", "chamfer_t1", "part_transfer", "part_transfer_margin"]
     print(f"{tag}  {args.split}/{pair.id}  prepare {t_prep:.1f} s  render {t_render:.1f} s  score {t_score:.1f} s")
     print("  " + "  ".join(f"{k}={vals[k]:.4g}" for k in keys if k in vals))
@@ -119,12 +121,13 @@ def main() -> None:
     print("  detail per t (worst camera):      " + " ".join(f"{x:.2f}" for x in det.min(0)))
     print("  floaters per t (worst camera):    " + " ".join(f"{x:.3f}" for x in flo.max(0)))
     print("  stages: " + json.dumps(rep.get("stages", {})))
-    print(f"  pi entropy {rep.get('pi_entropy')} coverage {rep.get('pi_coverage')}  " + json.dumps(rep.get("correspondence", {})))
+    print(f"  pi entropy {rep.get('pi_entropy')} coverage {rep.get('pi_coverage')}  "
+          + json.dumps(rep.get("correspondence", {})))
     if rep.get("refined_binding"):
         for st in rep["refined_binding"]:
-            print("  refined: " + json.dumps({k: st.get(k) for k in ("psnr_free_fit", "psnr_bound_before", "psnr_bound_after",
-                                                                      "offset_hist_before", "offset_hist_after", "seconds",
-                                                                      "cached")}))
+            shown = ("psnr_free_fit", "psnr_bound_before", "psnr_bound_after", "offset_hist_before",
+                     "offset_hist_after", "seconds", "cached")
+            print("  refined: " + json.dumps({k: st.get(k) for k in shown}))
     rec = {"tag": tag, "method": args.method, "split": args.split, "pair": pair.id, "set": args.set, "values": vals,
            "detail_per_t_mean": det.mean(0).tolist(), "detail_per_t_min": det.min(0).tolist(),
            "floaters_per_t_max": flo.max(0).tolist(), "report": rep, "seconds": {"prepare": t_prep, "render": t_render}}

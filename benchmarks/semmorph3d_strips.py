@@ -31,7 +31,8 @@ def main() -> None:
     ap.add_argument("--camera", default="ring-02")
     ap.add_argument("--row", action="append", default=[], metavar="LABEL=PREDICTIONS_DIR")
     ap.add_argument("--times", default="0,0.2,0.4,0.5,0.6,0.8,1")
-    ap.add_argument("--zoom", type=float, default=0.6, help="side of the zoomed square, as a share of the crop's shorter side")
+    ap.add_argument("--zoom", type=float, default=0.6,
+                    help="side of the zoomed square, as a share of the crop's shorter side")
     ap.add_argument("--scale", type=int, default=2, help="upsampling of every panel (nearest)")
     ap.add_argument("--out", required=True)
     args = ap.parse_args()

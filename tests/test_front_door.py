@@ -105,7 +105,7 @@ def test_the_split_tables_match_the_registry(doc, split_facts):
         row, where = rows[sid], f"{doc.name}, split {sid}"
         for column in ("pairs", "groups", "categories", "resolution", "input views", "eval views"):
             assert column in row, f"{where}: the split table has no {column!r} column"
-        assert _first_int(row["pairs"]) == f["pairs"], f"{where}: pairs {row['pairs']!r}, the registry says {f['pairs']}"
+        assert _first_int(row["pairs"]) == f["pairs"], f"{where}: pairs {row['pairs']!r}, registry {f['pairs']}"
         for kind in ("procedural", "scan", "phone"):  # "56: 41 procedural + 14 scan + 1 phone"
             m = re.search(rf"(\d+) {kind}\b", row["pairs"])
             assert m is None or int(m.group(1)) == f[kind], f"{where}: {m.group(0)!r}, the recipe has {f[kind]}"
@@ -116,7 +116,7 @@ def test_the_split_tables_match_the_registry(doc, split_facts):
         assert _first_int(row["input views"]) == f["input"], f"{where}: input views {row['input views']!r}"
         m = re.match(r"(\d+) ring \+ (\d+) companions", row["eval views"])
         assert m and (int(m.group(1)), int(m.group(2))) == (f["ring"], f["companions"]), (
-            f"{where}: eval views {row['eval views']!r}, the recipe has {f['ring']} ring + {f['companions']} companions")
+            f"{where}: eval views {row['eval views']!r}, the recipe: {f['ring']} ring + {f['companions']} companions")
         k_cell = row.get("K") or row.get("times (K)")
         assert k_cell is not None and int(re.findall(r"\d+", k_cell)[-1]) == f["K"], f"{where}: K {k_cell!r}"
         if "version" in row:
@@ -192,7 +192,8 @@ def _code_texts(text: str) -> list[str]:
             else:
                 out.append(("block", line))
         else:
-            out += [("span", m.group(1).replace("\0", "|")) for m in re.finditer(r"`([^`]*)`", line.replace("\\|", "\0"))]
+            spans = re.finditer(r"`([^`]*)`", line.replace("\\|", "\0"))
+            out += [("span", m.group(1).replace("\0", "|")) for m in spans]
     return [t for _, t in out]
 
 

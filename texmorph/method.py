@@ -405,7 +405,8 @@ def _stage_depth(truth: Any, dest: Path, spec: MethodSpec, pair: Pair, role: str
     paths = tuple(getattr(truth, "depth_paths", ()) or ())
     if not paths:
         raise TexmorphError(f"method {spec.id!r} declares {role}_depth, but pair {pair.id!r} was built without "
-                            f"depth maps of its {role} (split recipes write them by default; custom splits: depth=true)")
+                            f"depth maps of its {role} (split recipes write them by default; custom splits: "
+                            "depth=true)")
     capture = getattr(pair, role)
     frames = []
     for img, d in zip(capture.image_paths, paths):

@@ -69,7 +69,8 @@ def object_entry(arg: str) -> dict[str, Any] | None:
                 entry["masks"] = str((p / "masks").resolve())
             return entry
     raise TexmorphError(f"{arg}: not a capture folder (no transforms_train.json), not a mesh file "
-                        f"({', '.join(_MESH_SUFFIXES)}), not a GSO folder (meshes/model.obj) and not a folder of photos")
+                        f"({', '.join(_MESH_SUFFIXES)}), not a GSO folder (meshes/model.obj) and not a folder of "
+                        "photos")
 
 
 def _object_capture(entry: dict[str, Any], data: Path, progress: Callable[[float, float, str], None],

@@ -316,7 +316,8 @@ def _evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Met
                     what += f" ({', '.join(fields)} of the method record)"
                 raise TexmorphError(
                     f"{root} holds a run with a different {what or 'method version/config'} "
-                    f"(old config hash {old.get('config_hash')}, split sha {str(old.get('split', {}).get('sha256', ''))[:12]}, "
+                    f"(old config hash {old.get('config_hash')}, "
+                    f"split sha {str(old.get('split', {}).get('sha256', ''))[:12]}, "
                     f"method {old.get('method', {}).get('id')} v{old.get('method', {}).get('version')}; new "
                     f"{identity['config_hash']}, {split.sha256[:12]}, {spec.id} v{spec.version}). Use --out for a "
                     "separate run, or --force to discard the old predictions")
@@ -395,7 +396,7 @@ def _evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Met
                 bar.set_postfix_str(f"{pid}: prepare")
                 rendered = [0]
 
-                def tick(msg: str) -> None:
+                def tick(msg: str, rendered: list[int] = rendered) -> None:
                     rendered[0] += 1
                     bar.set_postfix_str(f"rendering {msg}", refresh=False)  # drawn by the update
                     bar.update(1)

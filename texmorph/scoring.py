@@ -25,7 +25,8 @@ from .metric import MetricSpec, PairCost, PairData, ViewData
 from .types import Pair, Split
 from .validate import frame_name
 
-__all__ = ["score_predictions", "score_pair", "pair_data", "ScoreResult", "load_view", "predictions_sha256", "aggregate"]
+__all__ = ["score_predictions", "score_pair", "pair_data", "ScoreResult", "load_view", "predictions_sha256",
+           "aggregate"]
 
 ProgressFn = Callable[[int, int, str], None]
 
@@ -211,8 +212,8 @@ def score_predictions(pred_dir: str | Path, split: Split, specs: list[MetricSpec
 
     ``errors`` are pairs that failed upstream (the method raised); ``skipped`` are pairs
     the method cannot take by its track (image-pair methods on phone pairs). Both are
-    recorded, not scored; only errors count as failures. A pair whose scoring raises is recorded with its error too; the other
-    pairs are still scored.
+    recorded, not scored; only errors count as failures. A pair whose scoring raises is recorded with its error too;
+    the other pairs are still scored.
     """
     pred_dir = Path(pred_dir)
     res = ScoreResult(specs=list(specs))

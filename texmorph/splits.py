@@ -27,8 +27,9 @@ from .hashing import folder_digests
 from .types import Split
 
 __all__ = ["SplitSpec", "data_dir", "split_dir", "build_split", "load_split", "hash_split_folder",
-           "verify_split", "verified_digests", "check_unchanged", "damaged_files", "write_files_manifest", "repair_command", "FILES_MANIFEST",
-           "build_custom_split", "custom_split_dir", "custom_splits", "pending_build"]
+           "verify_split", "verified_digests", "check_unchanged", "damaged_files", "write_files_manifest",
+           "repair_command", "FILES_MANIFEST", "build_custom_split", "custom_split_dir", "custom_splits",
+           "pending_build"]
 
 #: not hashed: the manifest itself, the per-file manifest and the README that `texmorph export` adds
 HASH_EXCLUDE = ("split.json", "files.sha256", "README.txt")

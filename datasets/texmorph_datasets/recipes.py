@@ -222,7 +222,8 @@ TEST = _spec(TEST_RECIPE, "4", "Tiny CI split: 2 synthetic pairs at 64x64, 8 inp
              "3 close companions, K=5.",
              "texmorph_datasets.recipes:build_test")
 MINI = _spec(MINI_RECIPE, "4", "Embedded default: 3 synthetic pairs (tableware, fruit, animals) at 128x128, "
-             "24 input views, 8 ring cameras and their 8 close companions, K=11.", "texmorph_datasets.recipes:build_mini")
+             "24 input views, 8 ring cameras and their 8 close companions, K=11.",
+             "texmorph_datasets.recipes:build_mini")
 MINI_YAW = _spec(MINI_YAW_RECIPE, "3", "mini with every target turned about +Z by a seeded yaw (60-300 degrees): "
                  "objects are not aligned, so the identity map no longer transfers parts.",
                  "texmorph_datasets.recipes:build_mini_yaw")

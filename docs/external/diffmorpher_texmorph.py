@@ -60,7 +60,8 @@ def main() -> int:
             rgb = np.asarray(frame.convert("RGB").resize((W, H), Image.LANCZOS), dtype=np.float64) / 255
             alpha = (np.abs(rgb - bg).max(-1, keepdims=True) > 8 / 255).astype(np.float64)
             img = np.concatenate([rgb, alpha], -1)
-            Image.fromarray(np.clip(np.rint(img * 255), 0, 255).astype(np.uint8), "RGBA").save(out / cam / f"{k:03d}.png")
+            rgba8 = np.clip(np.rint(img * 255), 0, 255).astype(np.uint8)
+            Image.fromarray(rgba8, "RGBA").save(out / cam / f"{k:03d}.png")
     return 0
 
 

@@ -29,7 +29,8 @@ from .tables import DEFAULT_METRICS, ENDPOINT_PSNR_MIN_DB, FLAG_MARK, FORMATS, P
 __all__ = ["collect", "collect_many", "collect_with_bundles", "read_bundle", "table", "render_leaderboard",
            "render_comparison", "comparison",
            "LeaderboardWarning", "RefusedSubmission", "FORMATS", "PAPER_METRICS", "DEFAULT_METRICS",
-           "ENDPOINT_PSNR_MIN_DB", "TRACK_MARKS", "FLAG_MARK", "RESULTS_FORMAT", "RESULTS_FORMAT_VERSION"]
+           "ENDPOINT_PSNR_MIN_DB", "TRACK_MARKS", "FLAG_MARK", "RESULTS_FORMAT", "RESULTS_FORMAT_VERSION",
+           "flags"]
 
 
 def render_leaderboard(root: str | Path | Sequence[str | Path], fmt: str = "markdown",

@@ -152,7 +152,7 @@ def _strips(results: Sequence[Mapping[str, Any]], pair_id: str, out: Path, camer
                 raise TexmorphError(f"--camera {cam!r}: pair {pair_id} has cameras {list(pair.cameras)}")
             bg = np.asarray(split.background)
 
-            def comp(img):
+            def comp(img, bg=bg):
                 return np.clip(over_background(img, bg), 0, 1)
 
             blank = np.full((split.resolution[1], split.resolution[0], 3), 0.85)

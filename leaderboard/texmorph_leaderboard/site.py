@@ -227,7 +227,7 @@ def _curves(runs: list[_Run], pair_id: str) -> dict[str, dict[str, Any]]:
               if (run.pred / "predictions.json").is_file() else None)
         for cid in pair.cameras:
             view = load_view(run.pred, run.split, pair, cid, tuple(bg) if bg else None)
-            for series_fn, spec in fns.items():
+            for spec in fns.values():
                 if not view.provides(spec.needs):
                     continue
                 for name, ser in spec.load_series()(view).items():
@@ -484,7 +484,7 @@ def build_site(roots: Sequence[str | Path], out: str | Path, data_dir: str | Pat
         first = mruns[0]
         m = first.res["method"]
 
-        def text(*keys: str) -> str:  # the card is what the results say, never this process's registry
+        def text(*keys: str, m: Mapping[str, Any] = m) -> str:  # the card is what the results say, not the registry
             return next((v for k in keys if isinstance(v := m.get(k), str) and v), "—")
 
         rescored = first.res.get("rescored") if isinstance(first.res.get("rescored"), Mapping) else None

@@ -716,8 +716,8 @@ def _latex(rows: Sequence[_Row], columns: Sequence[_Column], bold: set[tuple[int
         lines.append((r"\rowcolor{black!7} " if i in ours else "") + " & ".join(cells) + r" \\")
     lines.append(r"\bottomrule")
     for text in _legend(rows, columns, "--"):
-        note = _latex_escape(text).replace("±", r"$\pm$").replace("×", r"$\times$").replace(FLAG_MARK, flag).replace(INTERMEDIATE_MARK, iflag).replace(
-            MESH_MARK, mflag).replace(COPY_MARK, cflag)
+        note = (_latex_escape(text).replace("±", r"$\pm$").replace("×", r"$\times$").replace(FLAG_MARK, flag)
+                .replace(INTERMEDIATE_MARK, iflag).replace(MESH_MARK, mflag).replace(COPY_MARK, cflag))
         lines.append(rf"\multicolumn{{{ncol}}}{{l}}{{\footnotesize {note}}} \\")
     lines.append(r"\end{tabular}")
     return "\n".join(lines) + "\n"
@@ -736,7 +736,8 @@ def _csv(rows: Sequence[_Row], columns: Sequence[_Column]) -> str:
     w = csv.writer(buf, lineterminator="\n")
     with_ci = _shows_ci(rows)
     w.writerow([_csv_text(h) for h in list(_CSV_FIXED) + (["seeds"] if with_ci else [])
-                + [f"{c.id} {_ARROWS[c.higher_is_better]}".rstrip() for c in columns] + [f"{c.id} pairs" for c in columns]
+                + [f"{c.id} {_ARROWS[c.higher_is_better]}".rstrip() for c in columns]
+                + [f"{c.id} pairs" for c in columns]
                 + ([f"{c.id} {end}" for c in columns for end in ("ci_low", "ci_high")] if with_ci else [])])
     for r in rows:
         flag = "" if r.flagged is None else ("true" if r.flagged else "false")

@@ -20,9 +20,8 @@ import numpy as np
 
 from texmorph.metric import ViewData
 
-__all__ = ["colour_module", "d65_white", "srgb_to_lab", "srgb_to_lab_reference", "to_gray_u8", "frames_gray", "lab_images", "ssim_vs_endpoints",
-           "ssim_vs_endpoints_fg",
-           "mask_u8", "intermediate"]
+__all__ = ["colour_module", "d65_white", "srgb_to_lab", "srgb_to_lab_reference", "to_gray_u8", "frames_gray",
+           "lab_images", "ssim_vs_endpoints", "ssim_vs_endpoints_fg", "mask_u8", "intermediate"]
 
 _PREFIX = "texmorph_metrics."
 _IMPORT_LOCK = threading.Lock()

@@ -19,7 +19,8 @@ import numpy as np
 
 from texmorph.errors import TexmorphError
 
-__all__ = ["ssim", "ssim_table", "ssim_table_fg", "ssim_reference", "ssim_fg_reference", "SIGMA", "TRUNCATE", "RADIUS", "K1", "K2"]
+__all__ = ["ssim", "ssim_table", "ssim_table_fg", "ssim_reference", "ssim_fg_reference", "SIGMA", "TRUNCATE", "RADIUS",
+           "K1", "K2"]
 
 SIGMA = 1.5
 TRUNCATE = 3.5

@@ -37,12 +37,13 @@ from typing import Any
 
 import numpy as np
 
-from texmorph.metric import PairData, ViewData
+from texmorph.metric import PairData
 
 from ._common import frames_gray
 
 __all__ = ["tsed", "fundamental_matrix", "symmetric_epipolar_distance", "sift_matches", "tsed_frame_pairs",
-           "upscale_factor", "is_consistent", "checked_frames", "MAX_FRAMES", "MIN_MATCHES", "MAX_SED", "RATIO", "CONTRAST_THRESHOLD", "UPSCALE_TO"]
+           "upscale_factor", "is_consistent", "checked_frames", "MAX_FRAMES", "MIN_MATCHES", "MAX_SED", "RATIO",
+           "CONTRAST_THRESHOLD", "UPSCALE_TO"]
 
 #: a (view pair, t) needs at least this many matches to be checked at all
 MIN_MATCHES = 10

@@ -86,5 +86,5 @@ def detail_retention(view: ViewData) -> dict[str, float]:
 
 def detail_retention_series(view: ViewData) -> dict[str, dict]:
     """The per-frame scores s_k that ``detail_retention`` averages."""
-    return {"detail_retention_per_t": {"x": [float(t) for t in view.times], "y": _per_frame(view), "ideal": [1.0] * view.K,
-                                       "xlabel": "t", "ylabel": "detail retention"}}
+    return {"detail_retention_per_t": {"x": [float(t) for t in view.times], "y": _per_frame(view),
+                                       "ideal": [1.0] * view.K, "xlabel": "t", "ylabel": "detail retention"}}

@@ -85,7 +85,8 @@ SNOOP = MethodSpec(id="gt-snoop", name="GT snoop", version="1", description="loo
                    track="multiview", implementation=f"{__name__}:Snoop", config=SnoopConfig)
 GIVEN = MethodSpec(id="gt-given", name="GT given", version="1", description="declares the ground truth",
                    track="multiview", implementation=f"{__name__}:Given", config=SnoopConfig,
-                   inputs=("source_views", "target_views", "source_mesh", "target_mesh", "source_depth", "target_depth"))
+                   inputs=("source_views", "target_views", "source_mesh", "target_mesh", "source_depth",
+                           "target_depth"))
 
 
 @pytest.fixture()
@@ -201,7 +202,8 @@ def test_a_split_of_format_1_is_refused_with_the_command_that_rebuilds_it(tiny_s
     doc = json.loads((old / "split.json").read_text())
     doc["format_version"] = 1
     (old / "split.json").write_text(json.dumps(doc))
-    with pytest.raises(TexmorphError, match=r"format_version 1 keeps the ground truth.*texmorph build --split tiny --force"):
+    with pytest.raises(TexmorphError,
+                       match=r"format_version 1 keeps the ground truth.*texmorph build --split tiny --force"):
         Split.load(old)
 
 

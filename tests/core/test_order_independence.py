@@ -8,7 +8,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import pytest
 
 from texmorph import MethodSpec
 from texmorph.conformance import check_method

@@ -29,7 +29,8 @@ def test_every_metric_is_one_complete_record():
         # a direction, or none for a reference figure of the pair (s_AB), which says so
         assert rec["version"] and rec["aggregation"] in ("mean", "min")
         assert isinstance(rec["higher_is_better"], bool) or (rec["higher_is_better"] is None and rec["reference"])
-    assert {m for m, s in registry.metrics.all().items() if s.aggregation == "min"} == {"coverage_min", "endpoint_margin"}
+    minima = {m for m, s in registry.metrics.all().items() if s.aggregation == "min"}
+    assert minima == {"coverage_min", "endpoint_margin"}
 
 
 def test_unknown_and_duplicate_ids():
@@ -106,7 +107,8 @@ def test_a_need_the_scope_cannot_provide_is_an_error_not_a_silent_call():
     from texmorph.metric import MetricSpec
 
     with pytest.raises(TexmorphError, match=r"a view-scope metric can only need .*\['cost'\] come with scope='pair'"):
-        MetricSpec(id="x", version="1", higher_is_better=False, description="d", compute="m:f", needs=("frames", "cost"))
+        MetricSpec(id="x", version="1", higher_is_better=False, description="d", compute="m:f",
+                   needs=("frames", "cost"))
     MetricSpec(id="x", version="1", higher_is_better=False, description="d", compute="m:f", scope="pair",
                needs=("cost",))
 
@@ -119,7 +121,8 @@ def test_only_a_reference_figure_has_no_direction():
         MetricSpec(id="x", version="1", higher_is_better=None, description="d", compute="m:f")
     with pytest.raises(TexmorphError, match="a reference figure .* has no direction"):
         MetricSpec(id="x", version="1", higher_is_better=True, description="d", compute="m:f", reference=True)
-    rec = MetricSpec(id="x", version="1", higher_is_better=None, description="d", compute="m:f", reference=True).record()
+    rec = MetricSpec(id="x", version="1", higher_is_better=None, description="d", compute="m:f",
+                     reference=True).record()
     assert rec["higher_is_better"] is None and rec["reference"] is True
 
 
@@ -138,7 +141,8 @@ def test_flow_morph_reproduces_the_endpoints_and_moves_the_silhouette(test_split
     for m in (morph, cross):
         m.prepare(inputs, None, None)
     cam = pair.cameras["ring-00"]
-    ga, gb = read_rgba(pair.gt_source["ring-00"], dtype=np.float64), read_rgba(pair.gt_target["ring-00"], dtype=np.float64)
+    ga = read_rgba(pair.gt_source["ring-00"], dtype=np.float64)
+    gb = read_rgba(pair.gt_target["ring-00"], dtype=np.float64)
     np.testing.assert_array_equal(morph.render(cam, 0.0), ga)
     np.testing.assert_array_equal(morph.render(cam, 1.0), gb)
     mid, fade = morph.render(cam, 0.5), cross.render(cam, 0.5)

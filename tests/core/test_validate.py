@@ -154,7 +154,7 @@ def test_degenerate_numbers_in_the_manifest_are_refused(tiny_split, tmp_path):
     }
     for name, (entry, message) in cases.items():
         pred = write_valid_predictions(tiny_split, tmp_path / name.replace(" ", "-"))
-        _manifest_with(pred, lambda s: s[:-1] + ', "seconds_per_pair": {' + entry + "}}")
+        _manifest_with(pred, lambda s, entry=entry: s[:-1] + ', "seconds_per_pair": {' + entry + "}}")
         rep = validate_predictions(pred, tiny_split)
         assert not rep.ok and any(message in e for e in rep.errors), (name, rep.errors)
     pred = write_valid_predictions(tiny_split, tmp_path / "fine")

@@ -43,7 +43,8 @@ def test_one_bad_entry_the_rest_builds(tmp_path):
     assert any("FAILED missing" in m for m in msgs)
     split = Split.load(root)
     assert split.resolution == (24, 24) and doc["render"]["spp"] == 1  # --set beats the YAML
-    assert len(split.pairs[0].source) == 3 and sorted(split.pairs[0].cameras) == ["ring-00", "ring-00b", "ring-01", "ring-01b"]
+    assert len(split.pairs[0].source) == 3
+    assert sorted(split.pairs[0].cameras) == ["ring-00", "ring-00b", "ring-01", "ring-01b"]
 
 
 def test_no_pair_buildable_is_an_error(tmp_path):
@@ -119,7 +120,8 @@ def test_exr_and_normal_maps(tmp_path):
     # split format 2: the EXR and normal maps are ground truth, in truth/, named by truth.json
     doc = json.loads((root / "aa" / "truth" / "source" / "truth.json").read_text())
     frame = doc["frames"][0]
-    assert "exr_file_path" not in json.loads((root / "aa" / "source" / "transforms_train.json").read_text())["frames"][0]
+    train = json.loads((root / "aa" / "source" / "transforms_train.json").read_text())
+    assert "exr_file_path" not in train["frames"][0]
     # Read back in a child process: OpenImageIO's bindings print nanobind leak reports when the
     # interpreter that imported them exits, which would bury pytest's summary line.
     npy = tmp_path / "exr.npy"

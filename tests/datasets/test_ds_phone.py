@@ -252,7 +252,8 @@ def sfm_capture(tmp_path_factory) -> tuple[Capture, float]:
     out = tmp_path_factory.mktemp("phone") / "axe_sfm"
     stages = []
     t = time.perf_counter()
-    cap = load_photo_capture(AXE / "images", out, masks=AXE / "masks", progress=lambda d, n, m: stages.append((d, n, m)))
+    cap = load_photo_capture(AXE / "images", out, masks=AXE / "masks",
+                             progress=lambda d, n, m: stages.append((d, n, m)))
     seconds = time.perf_counter() - t
     assert stages[0][0] == 0 and stages[-1][0] == stages[-1][1]
     assert any(m.startswith("incremental mapping: 48 registrations so far") for _, _, m in stages)

@@ -78,7 +78,8 @@ def test_a_mesh_with_non_finite_vertices_is_refused_with_the_file_named(tmp_path
     lines += [f"f {a}/{a} {b}/{b} {c}/{c}" for a, b, c in box.faces + 1]
     (tmp_path / "m" / "model.obj").write_text("\n".join(lines) + "\n")
     Image.fromarray(np.full((8, 8, 3), 128, np.uint8)).save(tmp_path / "m" / "texture.png")
-    with pytest.raises(TexmorphError, match=r"model.obj: 2 of 8 vertices are NaN or infinite \(vertex indices \[3, 5\]"):
+    with pytest.raises(TexmorphError,
+                       match=r"model.obj: 2 of 8 vertices are NaN or infinite \(vertex indices \[3, 5\]"):
         load_textured_mesh(tmp_path / "m")
 
 

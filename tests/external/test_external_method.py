@@ -5,11 +5,9 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from texmorph import TexmorphError
@@ -124,7 +122,8 @@ def test_listed_and_checked_like_the_others(other_env, tiny_split_dir, tmp_path)
     ('id = "x"\ntrack = "3d"\n[run]\ncommand = ["a"]\n', r"track must be one of \['multiview', 'image-pair'\]"),
     ('id = "x"\ntrack = "image-pair"\ncolour = 1\n[run]\ncommand = ["a"]\n', r"unknown keys \['colour'\]"),
     ('id = "x"\ntrack = "image-pair"\n[run]\ncommand = "python run.py"\n', "must be a list"),
-    ('id = "x"\ntrack = "image-pair"\n[run]\ncommand = ["{python}", "m.py"]\n', "gives no interpreter: add an \\[env\\] table"),
+    ('id = "x"\ntrack = "image-pair"\n[run]\ncommand = ["{python}", "m.py"]\n',
+     "gives no interpreter: add an \\[env\\] table"),
     ('id = "x"\ntrack = "multiview"\ngranularity = "view"\n[run]\ncommand = ["a"]\n', "granularity"),
     ('id = "x"\ntrack = "image-pair"\n[run]\ncommand = ["a"]\ntimeout_s = -1\n', "timeout_s must be a positive"),
 ])

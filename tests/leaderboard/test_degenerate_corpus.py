@@ -12,7 +12,6 @@ everything), and is caught only by ghosting.
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest

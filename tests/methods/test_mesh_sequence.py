@@ -128,7 +128,8 @@ def test_meshes_in_a_frame_of_their_own_are_placed_from_the_input_views(test_spl
             if aligned:
                 assert min(ious) > 0.85, (pair.id, np.round(ious, 3))
                 rep = impl.summary()["alignment"]
-                assert rep["source"]["silhouette_fscore"] > 0.75, rep  # 3000 samples cannot fill every pixel: 1 is out of reach
+                # 3000 samples cannot fill every pixel: 1 is out of reach
+                assert rep["source"]["silhouette_fscore"] > 0.75, rep
                 # recovered o move has unit scale; its rotation is the identity only up to the object's
                 # symmetries (silhouettes cannot tell a plate from the plate upside down)
                 undo = np.asarray(rep["source"]["matrix"]) @ move
@@ -162,7 +163,8 @@ def test_a_mesh_deformed_with_one_connectivity_is_scored_over_t(test_split, texm
                 root / pair.id / f"{k:03d}.ply")
     runs = tmp_path / "runs"
     r = texmorph_cli("eval", "--method", "mesh-sequence", "--split", "test", "--out", str(runs), "--no-progress",
-                     "--set", f"root={root}", "--metrics", "arap_energy,edge_stretch_p95,flip_rate,tear_rate,chamfer_t0",
+                     "--set", f"root={root}",
+                     "--metrics", "arap_energy,edge_stretch_p95,flip_rate,tear_rate,chamfer_t0",
                      env={"TEXMORPH_HOME": str(texmorph_home)})
     assert r.returncode == 0, r.stdout + r.stderr
     res = json.loads((runs / "mesh-sequence" / "test" / "results.json").read_text())

@@ -232,7 +232,8 @@ def test_features_are_opencv_sift_of_the_cropped_upscaled_frame():
     from texmorph_metrics._common import to_gray_u8
 
     cases = []
-    for size, cx, cy in [(64, 0.45, 0.5), (128, 0.45, 0.5), (128, 0.2, 0.8)]:  # the last one cropped at the frame's edge
+    # the last one cropped at the frame's edge
+    for size, cx, cy in [(64, 0.45, 0.5), (128, 0.45, 0.5), (128, 0.2, 0.8)]:
         d = mv.disc(size, cx * size, cy * size, 0.3 * size)
         cases.append((to_gray_u8(mv.view(np.stack([d, d]), d, d).frames_rgb)[0], d[..., 3]))
     tex = to_gray_u8(_texture(128)[None, ..., :3])[0]

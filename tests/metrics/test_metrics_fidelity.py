@@ -66,4 +66,5 @@ def test_the_target_endpoint_is_the_last_frame() -> None:
     frames = mv.crossfade(ga, gb, 5)  # exact GA at k = 0 and exact GB at k = K - 1 only
     out = endpoints(mv.view(frames, ga, gb))
     assert out["endpoint_psnr"] == pytest.approx(100.0, abs=1e-9)
-    assert out["endpoint_ssim"] == pytest.approx(1.0, abs=1e-9) and out["endpoint_delta_e"] == pytest.approx(0.0, abs=1e-6)
+    assert out["endpoint_ssim"] == pytest.approx(1.0, abs=1e-9)
+    assert out["endpoint_delta_e"] == pytest.approx(0.0, abs=1e-6)

@@ -49,7 +49,8 @@ def horseshoe(gap_angle_deg: float = 20.0, R: float = 0.7, r: float = 0.12, nu: 
             faces += [[a, c, b], [b, c, d]]
     c0 = len(verts)
     c1 = c0 + 1
-    verts = np.concatenate([verts, [[R * np.cos(u[0]), R * np.sin(u[0]), 0], [R * np.cos(u[-1]), R * np.sin(u[-1]), 0]]])
+    ends = [[R * np.cos(u[0]), R * np.sin(u[0]), 0], [R * np.cos(u[-1]), R * np.sin(u[-1]), 0]]
+    verts = np.concatenate([verts, ends])
     last = (nu - 1) * nv
     for j in range(nv):
         faces.append([c0, j, (j + 1) % nv])

@@ -12,13 +12,14 @@ import torch
 
 from texmorph.errors import TexmorphError
 from texmorph.types import Camera
-from texmorph_methods.geometry.arap import arap_energy, arap_reference, best_rotations, cotangent_weights, directed_edges
-from texmorph_methods.geometry.extract import density_mesh, extract_mesh, poisson_mesh, tsdf_mesh
+from texmorph_methods.geometry.arap import (arap_energy, arap_reference, best_rotations, cotangent_weights,
+                                            directed_edges)
+from texmorph_methods.geometry.extract import density_mesh, extract_mesh
 from texmorph_methods.geometry.graph import HybridGraph, dijkstra_reference, geodesics, hybrid_graph, mesh_graph
 from texmorph_methods.geometry.mesh import (Mesh, chamfer, closest_points, closest_points_brute, decimate,
                                             sample_surface)
 
-from .helpers import box, horseshoe, icosphere, surface_gaussians, tetra
+from .helpers import box, horseshoe, icosphere, surface_gaussians
 
 
 @pytest.mark.parametrize("mesh", [icosphere(2), box()], ids=["icosphere", "box"])
@@ -122,7 +123,8 @@ def test_arap_matches_the_per_vertex_twin_with_and_without_weights():
     w = cotangent_weights(x, m.faces, e)
     assert (w > 0).all()
     for weights in (None, w):
-        fast = float(arap_energy(_tensor(x), _tensor(y), torch.as_tensor(e), None if weights is None else _tensor(weights)))
+        w_t = None if weights is None else _tensor(weights)
+        fast = float(arap_energy(_tensor(x), _tensor(y), torch.as_tensor(e), w_t))
         assert fast == pytest.approx(arap_reference(x, y, e, weights), rel=1e-10)
 
 

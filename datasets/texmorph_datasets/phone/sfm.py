@@ -195,8 +195,8 @@ def _from_pycolmap(rec: Any, images: Sequence[str], stats: dict[str, Any], model
     stats = {**stats, "num_images": len(all_images), "num_registered": len(names),
              "unregistered": missing, "num_points3D": len(pts),
              "mean_reprojection_error_px": float(rec.compute_mean_reprojection_error())}
-    return Reconstruction(all_images, tuple(views), np.array(pts).reshape(-1, 3), np.array(cols, np.uint8).reshape(-1, 3),
-                          tuple(tracks), stats, model_path)
+    return Reconstruction(all_images, tuple(views), np.array(pts).reshape(-1, 3),
+                          np.array(cols, np.uint8).reshape(-1, 3), tuple(tracks), stats, model_path)
 
 
 def load_colmap_model(path: str | Path, images_dir: str | Path | None = None) -> Reconstruction:
@@ -496,7 +496,8 @@ def reconstruct(images_dir: str | Path, work_dir: str | Path, options: SfMOption
     chosen_stats = best[3] if best is not None else {"matcher": _matcher(options, len(names)), "model_sizes": []}
     stats: dict[str, Any] = {"source": "pycolmap", "pycolmap": pycolmap.__version__, "masked_features": masked,
                              "matcher": chosen_stats["matcher"], "model_sizes": chosen_stats["model_sizes"],
-                             **{key: chosen_stats[key] for key in ("extract_s", "match_s", "map_s") if key in chosen_stats},
+                             **{key: chosen_stats[key] for key in ("extract_s", "match_s", "map_s")
+                                if key in chosen_stats},
                              "ladder": tried, "chosen_step": chosen_stats.get("step", "none"),
                              "seconds": round(sum(e["seconds"] for e in tried), 1)}
     chosen_opts = steps[best[1]][1] if best is not None else options

@@ -73,8 +73,8 @@ def llvm_candidates() -> list[str | None]:
     if env:
         found.append(env)
     found += ["/usr/lib/x86_64-linux-gnu/libLLVM.so.19.1", "/usr/lib/x86_64-linux-gnu/libLLVM-19.so"]
-    pattern = sorted(glob.glob("/usr/lib/x86_64-linux-gnu/libLLVM*.so*") + glob.glob("/usr/lib/llvm-*/lib/libLLVM*.so*"),
-                     key=lambda p: (-(_llvm_major(p) or 0), p))
+    libs = glob.glob("/usr/lib/x86_64-linux-gnu/libLLVM*.so*") + glob.glob("/usr/lib/llvm-*/lib/libLLVM*.so*")
+    pattern = sorted(libs, key=lambda p: (-(_llvm_major(p) or 0), p))
     found += pattern
     out: list[str | None] = []
     for p in found:

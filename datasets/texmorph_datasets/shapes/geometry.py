@@ -341,7 +341,8 @@ def assemble(parts: Sequence[tuple[Part, "np.ndarray | Solid", bool]], labels: S
     """Merge parts into one normalised textured trimesh mesh.
 
     ``parts`` holds ``(part, tile, periodic_u)``: each part's chart texture ``tile``
-    ``[h, w, 3]`` (float sRGB, or a :class:`Solid` baked from the part's surface) goes into ``atlas`` and the part's uv are remapped into it.
+    ``[h, w, 3]`` (float sRGB, or a :class:`Solid` baked from the part's surface) goes into ``atlas`` and the
+    part's uv are remapped into it.
     Face labels come from each part's ``label`` (or its per-face ``face_labels``).
     """
     import trimesh

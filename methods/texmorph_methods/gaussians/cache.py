@@ -64,7 +64,8 @@ def _fit_cached(capture: Capture, config: FitConfig, cache_dir: str | os.PathLik
         tell(0, 0, f"reading the cached fit {ply.name}")
         return _read_entry(ply, times), True
     root.mkdir(parents=True, exist_ok=True)
-    with _cache_lock(root / f"{stem}.lock", lambda: tell(0, 0, "waiting for another process fitting this object")):  # one fitter per entry; others wait, then read its PLY
+    # one fitter per entry; others wait, then read its PLY
+    with _cache_lock(root / f"{stem}.lock", lambda: tell(0, 0, "waiting for another process fitting this object")):
         if ply.is_file():
             tell(0, 0, f"reading the cached fit {ply.name}")
             return _read_entry(ply, times), True

@@ -125,7 +125,7 @@ class _VoxelViews:
         """Which of the voxels ``cand`` (indices) are, in some view where they lie in the
         mask, over a 2x2-pixel cell that no voxel of ``alive`` (a mask) covers."""
         out = np.zeros(cand.size, bool)
-        for cam, (i, j, z, ok, c) in zip(self.cameras, self.views):
+        for cam, (i, j, _z, ok, _c) in zip(self.cameras, self.views):
             cnt = self._cell_counts(cam, i, j, alive)
             out |= ok[cand] & (cnt[self._cells(cam, i[cand], j[cand])] == 0)
         return out
@@ -134,7 +134,7 @@ class _VoxelViews:
         """``alive`` (a mask) with, per view, the deepest removed voxel back over each 2x2
         mask cell that no voxel of ``alive`` covers (views in order, each seeing the last's)."""
         alive = alive.copy()
-        for cam, (i, j, z, ok, c) in zip(self.cameras, self.views):
+        for cam, (i, j, z, ok, _c) in zip(self.cameras, self.views):
             cell = self._cells(cam, i, j)
             cand = np.flatnonzero(~alive & ok & (self._cell_counts(cam, i, j, alive)[cell] == 0))
             if cand.size:

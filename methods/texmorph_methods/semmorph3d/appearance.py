@@ -63,7 +63,8 @@ class ColourPath:
         return ((1 - t) * self.c0 + t * self.c1 + t * (1 - t) * self.delta).clamp(0, 1)
 
     def optimise(self, weights: torch.Tensor, edges: np.ndarray, edge_geodesic: np.ndarray, lambda_smooth: float,
-                 fidelity: float, iterations: int, seed: int = 0, lr: float = 0.05, batch_times: int = 4) -> list[float]:
+                 fidelity: float, iterations: int, seed: int = 0, lr: float = 0.05,
+                 batch_times: int = 4) -> list[float]:
         """Fit ``delta`` (module docstring); returns the loss per step. No-op if
         ``lambda_smooth`` is 0 (the colours stay linear)."""
         if lambda_smooth <= 0 or iterations <= 0:

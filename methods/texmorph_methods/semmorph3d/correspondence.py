@@ -25,8 +25,8 @@ import torch
 
 from texmorph.errors import TexmorphError
 
-__all__ = ["sinkhorn_log", "sharp_correspondence", "pi_from_potentials", "rotation_search", "RotationFit", "rotation_angle_deg",
-           "pi_stats"]
+__all__ = ["sinkhorn_log", "sharp_correspondence", "pi_from_potentials", "rotation_search", "RotationFit",
+           "rotation_angle_deg", "pi_stats"]
 
 
 def sinkhorn_log(scores: torch.Tensor, eps: float, iterations: int, log_a: torch.Tensor | None = None,
@@ -80,7 +80,8 @@ def pi_stats(pi: torch.Tensor) -> dict[str, float]:
     ent = float(-(p * torch.log(p.clamp_min(1e-300))).sum(1).mean())
     cov = float(len(torch.unique(p.argmax(1)))) / p.shape[1]
     col = p.sum(0)
-    return {"entropy": round(ent, 4), "coverage": round(cov, 4), "column_max_over_mean": round(float(col.max() / col.mean()), 3)}
+    return {"entropy": round(ent, 4), "coverage": round(cov, 4),
+            "column_max_over_mean": round(float(col.max() / col.mean()), 3)}
 
 
 @dataclass(frozen=True)

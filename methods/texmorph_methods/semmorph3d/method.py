@@ -213,7 +213,8 @@ class SemMorph3D:
                                       lambda m: progress(0, 1, f"scaffold: {m}")))
         self.stage_seconds["scaffolds"] = time.perf_counter() - t0
         # what building the scaffolds cost now (0 for a scaffold read from the cache; its stats keep the build time)
-        self.stage_seconds["mesh"] = sum(float(s.stats.get("mesh_seconds", 0)) for s in scs if not s.stats.get("cached"))
+        self.stage_seconds["mesh"] = sum(float(s.stats.get("mesh_seconds", 0)) for s in scs
+                                         if not s.stats.get("cached"))
         self.stage_seconds["geodesics"] = sum(float(s.stats.get("geodesic_seconds", 0)) for s in scs
                                               if not s.stats.get("cached"))
         self.scaffold_stats = [s.stats for s in scs]
@@ -492,7 +493,8 @@ class SemMorph3D:
         colours = self.a.vertex_colours(self.path_a.at(t))
         if self.config.bidirectional and t >= 0.5:
             side = self.b
-            verts = (self._rev_bary[..., None] * v[self._rev_face]).sum(1) + self._residual_weight(t) * self._rev_residual
+            verts = ((self._rev_bary[..., None] * v[self._rev_face]).sum(1)
+                     + self._residual_weight(t) * self._rev_residual)
             colours = self.b.vertex_colours(self.path_b.at(t))
         return verts.double().numpy(), side.scaffold.faces, colours.clamp(0, 1).double().numpy()
 
@@ -555,9 +557,11 @@ class SemMorph3D:
         pi = self.traj.pi
         ent = float(-(pi * torch.log(pi.clamp_min(1e-12))).sum(1).mean())
         out = {"stages": {k: round(v, 3) for k, v in self.stage_seconds.items()},
-               "training_seconds_when_trained": round(self.traj.seconds, 3), "resumed_training": self.trained_from_cache,
+               "training_seconds_when_trained": round(self.traj.seconds, 3),
+               "resumed_training": self.trained_from_cache,
                "scaffolds": self.scaffold_stats, "final_losses": {k: v for k, v in last.items() if k != "it"},
-               "pi_entropy": round(ent, 4), "pi_coverage": round(float(len(torch.unique(pi.argmax(1)))) / pi.shape[1], 4)}
+               "pi_entropy": round(ent, 4),
+               "pi_coverage": round(float(len(torch.unique(pi.argmax(1)))) / pi.shape[1], 4)}
         if self.traj.stats:
             out["correspondence"] = self.traj.stats
         if self.refine_stats:

@@ -66,9 +66,9 @@ class Scaffold:
     def save(self, path: Path) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(path.name + ".tmp.npz")
-        np.savez(tmp, vertices=self.vertices, faces=self.faces if self.faces is not None else np.zeros((0, 3), np.int64),
-                 normals=self.normals, edges=self.edges, geodesic=self.geodesic,
-                 stats=np.frombuffer(json.dumps(self.stats).encode(), dtype=np.uint8))
+        faces = self.faces if self.faces is not None else np.zeros((0, 3), np.int64)
+        np.savez(tmp, vertices=self.vertices, faces=faces, normals=self.normals, edges=self.edges,
+                 geodesic=self.geodesic, stats=np.frombuffer(json.dumps(self.stats).encode(), dtype=np.uint8))
         tmp.replace(path)
 
     @classmethod

@@ -18,9 +18,10 @@ __all__ = ["SemMorphConfig", "SEMMORPH3D", "SEMMORPH3D_BI", "SEMMORPH3D_PLUS", "
 #: Fields with a fixed set of values.
 CHOICES = {"mesh_extractor": ("density", "tsdf", "poisson"), "anchor": ("mesh", "points"),
            "graph": ("hybrid", "mesh"), "colour_target": ("pi", "nearest"), "handover": ("fade", "dissolve"),
-           "geo_schedule": ("always", "warmup"), "render": ("gaussians", "mesh"), "recipe": ("semmorph3d", "neuromorph"),
-           "descriptors": ("none", "spectral"), "align": ("none", "rotation"), "correspondence": ("softmax", "sinkhorn"),
-           "appearance": ("paper", "detail"), "partners": ("all", "opaque"), "residual": ("linear", "late")}
+           "geo_schedule": ("always", "warmup"), "render": ("gaussians", "mesh"),
+           "recipe": ("semmorph3d", "neuromorph"), "descriptors": ("none", "spectral"), "align": ("none", "rotation"),
+           "correspondence": ("softmax", "sinkhorn"), "appearance": ("paper", "detail"), "partners": ("all", "opaque"),
+           "residual": ("linear", "late")}
 PAPER = "Li et al., SemMorph3D: Unsupervised Semantic-Aware 3D Morphing via Mesh-Guided Gaussians"
 IMPL = "texmorph_methods.semmorph3d.method:SemMorph3D"
 
@@ -56,8 +57,10 @@ class SemMorphConfig:
     align_reverse: float = 1.0  # relative weight of NeuroMorph's reverse alignment |V_T - Pi' V(1)|^2 (not in Eq. 8)
     geo_schedule: str = "always"  # always | warmup (NeuroMorph switches the geodesic term off after the warm-up)
     recipe: str = "semmorph3d"  # semmorph3d | neuromorph (NeuroMorph's loss sums, time schedule and ARAP; train.py)
-    smooth_in_training: bool = False  # L_smooth on (1 - t) C_A + t Pi C_B inside training: its gradient reaches Pi (Eq. 9)
-    descriptors: str = "none"  # none | spectral: HKS + WKS of the mesh Laplacian as extra GCN inputs (rotation invariant)
+    # L_smooth on (1 - t) C_A + t Pi C_B inside training: its gradient reaches Pi (Eq. 9)
+    smooth_in_training: bool = False
+    # none | spectral: HKS + WKS of the mesh Laplacian as extra GCN inputs (rotation invariant)
+    descriptors: str = "none"
     align: str = "none"  # none | rotation: global rotation search before Pi; the morph turns from A's pose to B's
     correspondence: str = "softmax"  # softmax: Eq. 2; sinkhorn: annealed log-domain Sinkhorn on the trained cosines
     sinkhorn_eps: float = 0.005  # final entropic temperature of the Sinkhorn correspondence (cosine units)
@@ -85,7 +88,8 @@ class SemMorphConfig:
     residual: str = "linear"  # B's way from A's morphed surface to its own: linear (t x residual) | late (a smoothstep
     # over [handover_end, 1]: B's Gaussians lie on A's surface while both are drawn)
     # --- output ---
-    render: str = "gaussians"  # gaussians: the morphed Gaussians; mesh: the morphed scaffold mesh with vertex colours (pyrender, flat)
+    # gaussians: the morphed Gaussians; mesh: the morphed scaffold mesh with vertex colours (pyrender, flat)
+    render: str = "gaussians"
     # --- reuse (intra-category) ---
     init_from: str = ""  # networks.pt of an earlier run: start from its networks
     finetune_iterations: int = 0  # Adam steps after init_from (0: use the networks as they are)

@@ -238,7 +238,8 @@ def train_pair(src: Scaffold, tgt: Scaffold, config: Any, progress: Callable[[in
         fit = rotation_search(src.vertices, tgt.vertices,
                               None if a.desc is None else a.desc.double().numpy(),
                               None if b.desc is None else b.desc.double().numpy(), seed=config.seed)
-        align = Alignment(torch.as_tensor(fit.R, dtype=torch.float32), torch.as_tensor(fit.centre_src, dtype=torch.float32),
+        align = Alignment(torch.as_tensor(fit.R, dtype=torch.float32),
+                          torch.as_tensor(fit.centre_src, dtype=torch.float32),
                           torch.as_tensor(fit.centre_tgt, dtype=torch.float32))
         stats["rotation"] = {"angle_deg": round(fit.angle_deg, 2), "score": round(fit.score, 5),
                              "identity_score": round(fit.identity_score, 5)}
@@ -386,6 +387,7 @@ def load_networks(path: str | Path) -> dict[str, Any]:
                             "in its work/<pair>/ folder)")
     d = torch.load(p, weights_only=False)
     if not isinstance(d, dict) or d.get("format") != NETWORKS_FORMAT:
-        raise TexmorphError(f"init_from: {p} is not a semmorph3d networks file (format "
-                            f"{d.get('format') if isinstance(d, dict) else type(d).__name__!r}, expected {NETWORKS_FORMAT})")
+        got = d.get("format") if isinstance(d, dict) else type(d).__name__
+        raise TexmorphError(f"init_from: {p} is not a semmorph3d networks file (format {got!r}, "
+                            f"expected {NETWORKS_FORMAT})")
     return d
