@@ -235,3 +235,51 @@ def test_every_verb_and_flag_the_docs_name_is_in_its_help(capsys):
             if flag and not re.search(rf"(?<![\w-]){re.escape(flag)}(?![\w-])", text):
                 wrong.append(f"texmorph {verb} {flag} ({', '.join(sorted(pages))}): not in `texmorph {verb} --help`")
     assert not wrong, "the docs name what the command line does not have:\n  " + "\n  ".join(wrong)
+
+
+def _section_commands(page: Path, heading: str) -> list[list[str]]:
+    """The ``texmorph ...`` lines of the fenced blocks under ``## heading`` of ``page``."""
+    import shlex
+
+    sections = {part.split("\n", 1)[0]: part for part in page.read_text().split("\n## ")}
+    body = sections[heading]
+    cmds = []
+    for block in re.findall(r"```bash\n(.*?)```", body, re.S):
+        for line in block.splitlines():
+            words = shlex.split(line, comments=True)
+            if words and words[0] == "texmorph":
+                cmds.append(words[1:])
+    assert cmds, f"{page.name}: no texmorph command under {heading!r}"
+    return cmds
+
+
+@pytest.mark.slow
+def test_the_quick_start_runs_as_written(test_split, texmorph_home, tmp_path):
+    """The quick start's first evaluation and first table, verbatim, in a fresh folder."""
+    from texmorph_testing import texmorph_cli
+
+    page = ROOT / "docs" / "quickstart.md"
+    outputs = []
+    for args in _section_commands(page, "First evaluation") + _section_commands(page, "First table"):
+        r = texmorph_cli(*args, env={"TEXMORPH_HOME": str(texmorph_home)}, cwd=tmp_path)
+        assert r.returncode == 0, (
+            f"texmorph {' '.join(args)}: exit {r.returncode}\n{r.stdout[-2000:]}{r.stderr[-2000:]}")
+        outputs.append((args, r.stdout))
+    tables = [out for args, out in outputs if args[0] == "leaderboard"]
+    assert tables and all("Cross-fade" in t and "Hard cut" in t for t in tables), tables
+    assert (tmp_path / "site" / "index.html").is_file()
+
+
+def test_every_docs_page_is_indexed_and_every_relative_link_resolves():
+    index = (ROOT / "docs" / "index.md").read_text()
+    readme = README.read_text()
+    for page in DOCS:
+        if page.name != "index.md":
+            assert f"]({page.name})" in index, f"docs/index.md does not list {page.name}"
+            assert f"](docs/{page.name})" in readme, f"README.md's layout table does not link docs/{page.name}"
+    broken = []
+    for page in [README, *DOCS]:
+        for target in re.findall(r"\]\(([^)\s#]+)(?:#[^)]*)?\)", page.read_text()):
+            if not re.match(r"[a-z]+:", target) and not (page.parent / target).exists():
+                broken.append(f"{page.relative_to(ROOT)}: {target}")
+    assert not broken, "links to files that do not exist:\n  " + "\n  ".join(broken)
