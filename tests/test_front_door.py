@@ -283,3 +283,15 @@ def test_every_docs_page_is_indexed_and_every_relative_link_resolves():
             if not re.match(r"[a-z]+:", target) and not (page.parent / target).exists():
                 broken.append(f"{page.relative_to(ROOT)}: {target}")
     assert not broken, "links to files that do not exist:\n  " + "\n  ".join(broken)
+
+
+@pytest.mark.parametrize("package", ["texmorph", "texmorph_methods", "texmorph_metrics", "texmorph_datasets",
+                                     "texmorph_leaderboard"])
+def test_every_package_ships_its_type_hints(package):
+    """PEP 561: a py.typed marker in the package and in pyproject.toml's package-data."""
+    import importlib.resources
+    import tomllib
+
+    assert (importlib.resources.files(package) / "py.typed").is_file()
+    data = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]
+    assert "py.typed" in data.get(package, []), f"pyproject.toml's package-data does not ship {package}/py.typed"

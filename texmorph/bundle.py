@@ -161,7 +161,10 @@ def read_manifest(bundle: str | os.PathLike) -> dict[str, Any]:
                                     f"got {info.name if info is not None else 'an empty archive'!r}")
             if info.size > MAX_MANIFEST_BYTES:
                 raise TexmorphError(f"{bundle}: {MANIFEST} is {info.size} bytes (limit {MAX_MANIFEST_BYTES})")
-            data = tar.extractfile(info).read()
+            member = tar.extractfile(info)
+            if member is None:
+                raise TexmorphError(f"{bundle}: {MANIFEST} is not a regular file")
+            data = member.read()
     except (tarfile.TarError, OSError, EOFError, zlib_error()) as e:
         raise TexmorphError(f"{bundle}: not a readable .tar.gz bundle ({type(e).__name__}: {e})") from e
     try:
@@ -258,7 +261,10 @@ def extract(bundle: str | os.PathLike, dest: str | os.PathLike, max_members: int
             problems.append(f"{MANIFEST} is {man_info.size} bytes (limit {MAX_MANIFEST_BYTES})")
         elif not problems:
             try:
-                manifest = json.loads(tar.extractfile(man_info).read())
+                member = tar.extractfile(man_info)
+                if member is None:
+                    raise ValueError(f"{MANIFEST} is not a regular file")
+                manifest = json.loads(member.read())
             except (ValueError, UnicodeDecodeError) as e:
                 problems.append(f"{MANIFEST} is not valid JSON: {e}")
         if man_info is not None and not problems and not isinstance(manifest, dict):

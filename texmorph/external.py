@@ -63,7 +63,7 @@ import sys
 import threading
 import time
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Mapping, cast
 
 import numpy as np
 
@@ -441,7 +441,8 @@ class ExternalMethod:
         self._extra: dict[str, Any] = {}  # cameras asked for that are not evaluation cameras (multiview)
         self._runs = 0
         # [env]: built on first use (eval, test-method), before any pair runs
-        self._python = str(install_environment(spec)) if prog.environment is not None else prog.python
+        self._python = (str(install_environment(cast(ExternalSpec, spec))) if prog.environment is not None
+                        else prog.python)  # a spec that carries a program is load_method_file's ExternalSpec
 
     # -- preparing and running -------------------------------------------------------
     def prepare(self, inputs: MethodInputs, workdir: Path, progress: Any) -> None:

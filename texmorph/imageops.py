@@ -39,7 +39,7 @@ def psnr_from_mse(mse: float) -> float:
 def psnr(x: np.ndarray, y: np.ndarray) -> float:
     """PSNR (dB, capped at 100) of two images in [0, 1], the MSE over all pixels and channels
     in float64."""
-    return psnr_from_mse(np.mean((np.asarray(x, dtype=np.float64) - np.asarray(y, dtype=np.float64)) ** 2))
+    return psnr_from_mse(float(np.mean((np.asarray(x, dtype=np.float64) - np.asarray(y, dtype=np.float64)) ** 2)))
 
 
 def resize_rgba(img: np.ndarray, width: int, height: int) -> np.ndarray:

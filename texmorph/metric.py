@@ -177,11 +177,13 @@ class ViewData:
 
     @property
     def ga_rgb(self) -> np.ndarray | None:
-        return None if self.ga is None else self.memo("ga_rgb", lambda: self.composite(self.ga))
+        ga = self.ga
+        return None if ga is None else self.memo("ga_rgb", lambda: self.composite(ga))
 
     @property
     def gb_rgb(self) -> np.ndarray | None:
-        return None if self.gb is None else self.memo("gb_rgb", lambda: self.composite(self.gb))
+        gb = self.gb
+        return None if gb is None else self.memo("gb_rgb", lambda: self.composite(gb))
 
     def provides(self, needs: tuple[str, ...]) -> bool:
         """Whether this view has what a metric with these ``needs`` requires."""

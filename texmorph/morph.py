@@ -173,13 +173,15 @@ def run_morph(spec: MethodSpec, config: Any, source: Capture, target: Capture, o
 
     Image.fromarray(np.clip(np.rint(np.concatenate(strip, 1) * 255), 0, 255).astype(np.uint8)).save(out / "strip.png")
     written = {"frames": len(video), "strip": "strip.png"}
-    if callable(getattr(impl, "export_geometry", None)):
+    export_geometry = getattr(impl, "export_geometry", None)
+    if callable(export_geometry):
         for k, t in enumerate(tqdm(times, desc="geometry", disable=not show_progress, dynamic_ncols=True)):
-            impl.export_geometry(t, out / "geometry" / f"{k:03d}.ply")
+            export_geometry(t, out / "geometry" / f"{k:03d}.ply")
         written["geometry"] = f"geometry/000..{steps - 1:03d}.ply"
-    if callable(getattr(impl, "export_gaussians", None)):
+    export_gaussians = getattr(impl, "export_gaussians", None)
+    if callable(export_gaussians):
         for k, t in enumerate(times):
-            impl.export_gaussians(t, out / "gaussians" / f"{k:03d}.ply")
+            export_gaussians(t, out / "gaussians" / f"{k:03d}.ply")
         written["gaussians"] = f"gaussians/000..{steps - 1:03d}.ply"
     video_note = _write_video(out / "morph.mp4", video, fps)
     written["video"] = video_note
@@ -195,7 +197,7 @@ def run_morph(spec: MethodSpec, config: Any, source: Capture, target: Capture, o
     doc = {"format": "texmorph-morph", "method": {**spec.record(), "config": spec.config_dict(config)},
            "inputs": inputs_desc or {"source": str(source.root), "target": str(target.root)},
            "frames": frames, "size": size, "times": times, "prepare_seconds": round(prepare_s, 2),
-           "report": impl.summary() if callable(getattr(impl, "summary", None)) else {}, "written": written}
+           "report": summary() if callable(summary := getattr(impl, "summary", None)) else {}, "written": written}
     (out / "morph.json").write_text(json.dumps(doc, indent=2, default=str) + "\n")
     return doc
 

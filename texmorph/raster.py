@@ -64,7 +64,7 @@ def as_trimesh(mesh: Any, vertex_colors: np.ndarray | None = None) -> Any:
     import trimesh
 
     if isinstance(mesh, (str, os.PathLike)):
-        loaded = trimesh.load(os.fspath(mesh), process=False)
+        loaded: Any = trimesh.load(os.fspath(mesh), process=False)
         if isinstance(loaded, trimesh.Scene):
             # the scene flattened into one mesh (Scene.to_geometry; dump(concatenate=True) in older trimesh)
             flat = getattr(loaded, "to_geometry", None) or (lambda: loaded.dump(concatenate=True))

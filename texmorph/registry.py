@@ -19,7 +19,7 @@ import importlib
 import traceback
 from dataclasses import dataclass
 from importlib.metadata import entry_points
-from typing import Any, Generic, Iterable, TypeVar
+from typing import Any, Generic, Iterable, TypeVar, cast
 
 from .errors import TexmorphError, UnknownIdError
 from .metric import MetricSpec
@@ -91,7 +91,7 @@ class _Group(Generic[T]):
                         raise TexmorphError(
                             f"duplicate {self.kind[:-1]} id {sid!r}: declared by {self._origin[sid]} "
                             f"and by {declared} ({dist})")
-                    specs[sid] = item
+                    specs[sid] = cast(T, item)  # checked against _TYPES[kind] above
                     self._origin[sid] = f"{declared} ({dist})"
             except Exception as e:  # a broken plugin must not break the listing
                 reason = traceback.format_exception_only(type(e), e)[-1].strip()
@@ -106,7 +106,7 @@ class _Group(Generic[T]):
                     if item.id in specs:
                         raise TexmorphError(f"duplicate method id {item.id!r}: declared by {self._origin[item.id]} "
                                             f"and by {f}")
-                    specs[item.id] = item
+                    specs[item.id] = cast(T, item)  # the methods group: an ExternalSpec is a MethodSpec
                     self._origin[item.id] = declared
                 except Exception as e:
                     reason = traceback.format_exception_only(type(e), e)[-1].strip()

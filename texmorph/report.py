@@ -148,6 +148,6 @@ def results_table(doc: Mapping[str, Any], specs: list[MetricSpec], columns: tupl
             if n == len(rows) - 1 - (1 if isinstance(intervals, Mapping) and intervals else 0):
                 lines.append("  ".join("-" * w for w in widths))
             lines.append("  ".join(c.rjust(w) if i else c.ljust(w) for i, (c, w) in enumerate(zip(cells, widths))))
-    for note in validity_notes(agg) + [n for n in [ground_truth_copy_note(doc)] if n]:
-        lines.append(f"flagged: {note}; the other scores are not comparable")
+    for flagged in validity_notes(agg) + [n for n in [ground_truth_copy_note(doc)] if n]:
+        lines.append(f"flagged: {flagged}; the other scores are not comparable")
     return "\n".join(lines)

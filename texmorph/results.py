@@ -129,8 +129,8 @@ def combine_seeds(split: Split, runs: Mapping[str, Mapping[str, Any]], specs: li
     first = runs[seeds[0]]
     how = {sp.id: sp.aggregation for sp in specs}
     order = list(first.get("per_pair") or {})
-    for doc in runs.values():
-        order += [p for p in doc.get("per_pair") or {} if p not in order]
+    for run in runs.values():
+        order += [p for p in run.get("per_pair") or {} if p not in order]
     per_pair: dict[str, Any] = {}
     for pid in order:
         entries = {sd: runs[sd]["per_pair"][pid] for sd in seeds if pid in (runs[sd].get("per_pair") or {})}
@@ -197,7 +197,7 @@ def score_submission(pred: str | Path, split: Split, specs: list[Any], progress:
     if not rep.ok:
         raise SubmissionError(rep)
     bg = rep.manifest.get("background")
-    frame_bg = tuple(float(b) for b in bg) if bg else None
+    frame_bg = (float(bg[0]), float(bg[1]), float(bg[2])) if bg else None
     costs = {p: PairCost(seconds=float(s)) for p, s in rep.manifest.get("seconds_per_pair", {}).items()}
     score = score_predictions(pred, split, specs, frame_background=frame_bg, costs=costs, progress=progress)
     return build_results(split, rep.manifest, score, predictions_sha256(pred), device="unknown (submitted)"), rep

@@ -62,7 +62,7 @@ def _science(identity: Any) -> dict[str, Any]:
     it used (inputs: the spec's, or the config's ``inputs_used``, which the config already holds)."""
     if not isinstance(identity, dict):
         return {"damaged": True}
-    method = identity.get("method") if isinstance(identity.get("method"), dict) else {}
+    method = m if isinstance(m := identity.get("method"), dict) else {}
     provenance = ("package", "ablation_of", "inputs", "description")
     return {"method": {k: v for k, v in method.items() if k not in provenance},
             "config": identity.get("config"),
@@ -154,7 +154,7 @@ def render_pair(impl: Any, spec: MethodSpec, split: Split, pair_id: str, dest: P
         if hasattr(impl, "correspondence") and "correspondence" in spec.outputs:
             arrays = {k: np.asarray(v) for k, v in impl.correspondence().items()}
             with open(partial / "correspondence.npz", "wb") as f:
-                np.savez_compressed(f, **arrays)
+                np.savez_compressed(f, **arrays)  # type: ignore[arg-type]  # numpy's stub: allow_pickle
         if dest.exists():
             shutil.rmtree(dest)
         os.replace(partial, dest)
@@ -176,6 +176,12 @@ def _cannot_run(spec: MethodSpec, pair: Any) -> str:
 def _config_hash(spec: MethodSpec, config: dict[str, Any]) -> str:
     blob = json.dumps({"id": spec.id, "version": spec.version, "config": config}, sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def _tell(bar: Any, done: int, message: str) -> None:
+    """Move a tqdm bar to ``done`` and show ``message`` (the scoring's progress callback)."""
+    bar.update(done - bar.n)
+    bar.set_postfix_str(message)
 
 
 def _device_of(impl: Any) -> str:
@@ -246,7 +252,8 @@ class _RunLock:
     """An exclusive ``flock`` on ``<root>/.lock`` (released by the kernel if the process dies)."""
 
     def __init__(self, root: Path):
-        self.root, self.fh = Path(root), None
+        self.root = Path(root)
+        self.fh: Any = None  # the open lock file while held
 
     def __enter__(self) -> "_RunLock":
         import fcntl
@@ -360,7 +367,7 @@ def _evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Met
     done0 = sum(frames_per_pair[p] for p in resumed)
     bar = tqdm(total=total, initial=done0, unit="frame", desc=f"{spec.id} on {split.id}", disable=not show_progress,
                dynamic_ncols=True)
-    impl = impl_at_start
+    impl: Any = impl_at_start  # the first pair's (built to check the config); None: build one per pair
     provenance = _jsonable(spec.provenance(config))  # how it ran (e.g. a program's time-out), not its science
 
     def manifest() -> dict[str, Any]:
@@ -404,8 +411,10 @@ def _evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Met
                 # a fresh implementation per pair (the first is the one built to check the config): what
                 # a method computed for one pair cannot reach the next, so a pair scores the same
                 # alone, after others, resumed or on a Ray worker
-                st, _ = run_pair(spec, config, split, pid, root, impl,
-                                 note=lambda msg, pid=pid: bar.set_postfix_str(f"{pid}: {msg}"), tick=tick)
+                def note(msg: str, pid: str = pid) -> None:
+                    bar.set_postfix_str(f"{pid}: {msg}")
+
+                st, _ = run_pair(spec, config, split, pid, root, impl, note=note, tick=tick)
                 impl = None
                 bar.update(frames_per_pair[pid] - rendered[0])
                 record(pid, st)
@@ -431,7 +440,7 @@ def _evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Met
     try:
         score = score_predictions(pred, split, metrics, pairs=wanted, frame_background=split.background,
                                   costs=costs, errors=errors, skipped=skipped, cache=ScoreCache(root / ".scores"),
-                                  progress=lambda i, n, pid: (sbar.update(i - sbar.n), sbar.set_postfix_str(pid)))
+                                  progress=lambda i, n, pid: _tell(sbar, i, pid))
     finally:
         sbar.close()
     devices = sorted({c.device for c in costs.values() if c.device}) or ["cpu"]
@@ -512,7 +521,8 @@ def _object_task(spec: MethodSpec, config: Any, capture_root: str, background: t
     try:
         with tempfile.TemporaryDirectory(prefix="texmorph-inputs-") as stage:
             capture = stage_capture(Capture.load(Path(capture_root)), Path(stage) / "capture")
-            spec.build(config).prepare_object(capture, tuple(background), lambda *a: None)
+            impl: Any = spec.build(config)  # a method that prepares per object (Method has no prepare_object)
+            impl.prepare_object(capture, tuple(background), lambda *a: None)
     except (KeyboardInterrupt, SystemExit):
         raise
     except Exception as e:

@@ -235,10 +235,12 @@ def score_predictions(pred_dir: str | Path, split: Split, specs: list[MetricSpec
             if hit is not None:
                 res.per_pair[pid] = hit
                 continue
+        views_done = None
+        if progress is not None:
+            def views_done(k: int, n: int, i: int = i, pid: str = pid, tell: Callable = progress) -> None:
+                tell(i, len(todo), f"{pid}: {k}/{n} views")
         try:
-            values = score_pair(pred_dir, split, pair, specs, frame_background, cost,
-                                None if progress is None else
-                                lambda k, n, i=i, pid=pid: progress(i, len(todo), f"{pid}: {k}/{n} views"))
+            values = score_pair(pred_dir, split, pair, specs, frame_background, cost, views_done)
         except Exception as e:  # one broken pair must not sink the run
             res.per_pair[pid] = {"error": f"scoring failed: {type(e).__name__}: {e}",
                                  "traceback": traceback.format_exc(limit=8)}

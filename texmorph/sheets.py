@@ -70,8 +70,7 @@ def morph_sheet(pred_dir: Path, split: Split, pair_id: str, max_cameras: int = 3
 
         im = Image.fromarray(out)
         draw = ImageDraw.Draw(im)
-        labels = ["GT A"] + [f"t={t:.2g}" for t in split.times] + ["GT B"]
-        for c, text in enumerate(labels):
+        for c, text in enumerate(["GT A"] + [f"t={t:.2g}" for t in split.times] + ["GT B"]):
             draw.text((c * (W + pad) + 2, 0), text, fill=(40, 40, 40))
         out = np.asarray(im)
     except (ImportError, OSError):  # labels are a nicety; the pictures are the content

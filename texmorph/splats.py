@@ -167,7 +167,7 @@ def reduce_gaussians_ply(src: str | os.PathLike, dst: str | os.PathLike,
         rec = rec[keep]
     out = np.zeros(len(rec), dtype=np.dtype([(n, "<f4") for n in _VIEW_PROPS]))
     for n in _VIEW_PROPS:
-        if n in dt.names:
+        if n in (dt.names or ()):
             out[n] = rec[n]
     header = ("ply\nformat binary_little_endian 1.0\ncomment texmorph 3D Gaussians (3DGS layout), SH degree 0, "
               f"at most {max_gaussians} of {count}\nelement vertex {len(out)}\n"

@@ -154,20 +154,20 @@ def evaluate_seeds(spec: MethodSpec, split: Split, out: str | Path, metrics: lis
                 for sub in ("predictions", "pairs", ".scores", "results.json"):
                     p = root / sub
                     shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
-                for sub in root.glob("seed-*"):
-                    shutil.rmtree(sub, ignore_errors=True)
+                for old_seed in root.glob("seed-*"):
+                    shutil.rmtree(old_seed, ignore_errors=True)
         _write_json(ident_path, identity)
         runs: dict[str, dict[str, Any]] = {}
         folders: dict[str, str] = {}
         sheets: list[Path] = []
         resumed: list[str] = []
         for s in seeds:
-            sub = root / f"seed-{s}"
+            seed_root = root / f"seed-{s}"
             outcome = evaluate(spec, split, out, metrics, {**overrides, SEED_FIELD: str(s)}, force=force,
-                               show_progress=show_progress, pairs=pairs, ray=ray, root=sub,
+                               show_progress=show_progress, pairs=pairs, ray=ray, root=seed_root,
                                write_results_file=False)
             runs[str(s)] = outcome.results
-            folders[str(s)] = sub.name
+            folders[str(s)] = seed_root.name
             sheets += outcome.sheets
             resumed += [f"seed {s}: {p}" for p in outcome.resumed]
         doc = combine_seeds(split, runs, metrics, folders)

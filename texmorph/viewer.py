@@ -23,7 +23,7 @@ import json
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Sequence, TypeGuard
 
 import numpy as np
 
@@ -164,7 +164,8 @@ def scene_from_folder(folder: str | Path, times: Sequence[float], *, max_gaussia
     if all(g is None for g in gs) and all(m is None for m in ms):
         raise TexmorphError(f"{folder}: none of gaussians/000..{K - 1:03d}.ply or geometry/000..{K - 1:03d}.ply "
                             f"exists for the {K} times")
-    return ViewerScene([float(t) for t in times], gs, ms, tuple(float(x) for x in background), title, notes)
+    rgb = (float(background[0]), float(background[1]), float(background[2]))
+    return ViewerScene([float(t) for t in times], gs, ms, rgb, title, notes)
 
 
 def _quantise(x: np.ndarray, lo: np.ndarray, hi: np.ndarray, levels: int) -> np.ndarray:
@@ -329,10 +330,9 @@ def open_view(folder: Path, pair: str | None = None, out: Path | None = None, ma
         raise TexmorphError(f"{pred}: no pair has gaussians/<k>.ply or geometry/<k>.ply; the method wrote no 3D "
                             "output (image-pair methods have none)")
     pid = pair or with3d[0]
-    method = doc.get("method") if isinstance(doc.get("method"), dict) else {}
+    method = m if isinstance(m := doc.get("method"), dict) else {}
     name = str(method.get("name") or method.get("id") or "method")
-    bg = doc.get("background") if isinstance(doc.get("background"), list) and len(doc["background"]) == 3 else \
-        (1.0, 1.0, 1.0)
+    bg = b if isinstance(b := doc.get("background"), list) and len(b) == 3 else (1.0, 1.0, 1.0)
     title = f"{pid}: {name}"
     scene = scene_from_folder(pred / pid, times, max_gaussians=max_gaussians or budget_gaussians(PAGE_MB, len(times)),
                               title=title, background=bg)
@@ -352,7 +352,7 @@ def _json(path: Path) -> dict[str, Any]:
     return doc
 
 
-def _times_ok(times: Any) -> bool:
+def _times_ok(times: Any) -> TypeGuard[list[float]]:
     return isinstance(times, list) and 2 <= len(times) <= 1000 and all(
         isinstance(t, (int, float)) and not isinstance(t, bool) and 0.0 <= t <= 1.0 for t in times)
 
