@@ -30,7 +30,7 @@ def test_every_metric_is_one_complete_record():
         assert rec["version"] and rec["aggregation"] in ("mean", "min")
         assert isinstance(rec["higher_is_better"], bool) or (rec["higher_is_better"] is None and rec["reference"])
     minima = {m for m, s in registry.metrics.all().items() if s.aggregation == "min"}
-    assert minima == {"coverage_min", "endpoint_margin"}
+    assert minima == {"coverage_min", "endpoint_margin", "detail_retention_min"}
 
 
 def test_unknown_and_duplicate_ids():
