@@ -279,10 +279,22 @@ def test_every_docs_page_is_indexed_and_every_relative_link_resolves():
             assert f"](docs/{page.name})" in readme, f"README.md's layout table does not link docs/{page.name}"
     broken = []
     for page in [README, *DOCS]:
-        for target in re.findall(r"\]\(([^)\s#]+)(?:#[^)]*)?\)", page.read_text()):
-            if not re.match(r"[a-z]+:", target) and not (page.parent / target).exists():
+        for target, anchor in re.findall(r"\]\(([^)\s#]*)(?:#([^)\s]*))?\)", page.read_text()):
+            if re.match(r"[a-z]+:", target):
+                continue
+            path = page.parent / target if target else page
+            if not path.exists():
                 broken.append(f"{page.relative_to(ROOT)}: {target}")
-    assert not broken, "links to files that do not exist:\n  " + "\n  ".join(broken)
+            elif anchor and path.suffix == ".md" and anchor not in _anchors(path):
+                broken.append(f"{page.relative_to(ROOT)}: {target}#{anchor} (no such heading)")
+    assert not broken, "links to files or headings that do not exist:\n  " + "\n  ".join(broken)
+
+
+def _anchors(page: Path) -> set[str]:
+    """The heading anchors of a Markdown page, as GitHub makes them (lower case, punctuation dropped,
+    spaces to hyphens)."""
+    heads = re.findall(r"^#{1,6}\s+(.+?)\s*$", page.read_text(), re.M)
+    return {re.sub(r"[^\w\- ]", "", h.lower()).replace(" ", "-") for h in heads}
 
 
 @pytest.mark.parametrize("package", ["texmorph", "texmorph_methods", "texmorph_metrics", "texmorph_datasets",
