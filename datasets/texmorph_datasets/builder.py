@@ -581,9 +581,13 @@ def write_split(recipe: SplitRecipe, out: Path, pairs: Sequence[Any], jobs_by_id
 
 def render_failure(failed: dict[str, Exception]) -> Exception:
     """The error of a build whose objects failed: bad input (exit 2) only when every failure was
-    the input's fault, else an internal :class:`WorkerError` (exit 3) naming them all."""
+    the input's fault, else an internal :class:`WorkerError` (exit 3) naming them all. A Ray task
+    that did not come back (:class:`~texmorph.executor.TaskLost`) is a lost worker, not bad input."""
+    from texmorph.executor import TaskLost
+
     text = "objects failed to render: " + "; ".join(f"{k}: {type(v).__name__}: {v}" for k, v in failed.items())
-    return TexmorphError(text) if all(isinstance(v, TexmorphError) for v in failed.values()) else WorkerError(text)
+    bad_input = all(isinstance(v, TexmorphError) and not isinstance(v, TaskLost) for v in failed.values())
+    return TexmorphError(text) if bad_input else WorkerError(text)
 
 
 def build_synthetic_split(recipe: SplitRecipe, out: Path, progress: Progress) -> None:

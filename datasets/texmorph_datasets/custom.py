@@ -269,8 +269,10 @@ def build_pairs_split(pairs_file: Path, name: str, out: Path, progress: Progress
     jobs = make_jobs(renderable, recipe, settings, inputs, evals, cache) if renderable else []
     results = render_objects(jobs, progress, views) if jobs else {}
     bad_objects = {oid: r for oid, r in results.items() if isinstance(r, Exception)}
-    dead = {oid: r for oid, r in bad_objects.items() if isinstance(r, WorkerError)}
-    if dead:  # a dead render worker is no bad entry: the build stops (exit 3); a re-run resumes from the cache
+    from texmorph.executor import TaskLost
+
+    dead = {oid: r for oid, r in bad_objects.items() if isinstance(r, (WorkerError, TaskLost))}
+    if dead:  # a dead render worker (or lost Ray task) is no bad entry: the build stops (exit 3); a re-run resumes
         raise render_failure(dead)
     phone_caps: dict[int, Any] = {}
     built: list[PairRecipe] = []

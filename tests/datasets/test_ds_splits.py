@@ -278,9 +278,12 @@ def test_a_dying_worker_stops_a_custom_build_instead_of_failing_its_entries(tmp_
 
 def test_render_failure_is_bad_input_only_when_every_object_was():
     from texmorph.errors import TexmorphError, WorkerError
+    from texmorph.executor import TaskLost
     from texmorph_datasets.builder import render_failure
 
     bad = render_failure({"a": TexmorphError("not square"), "b": TexmorphError("no texture")})
     assert type(bad) is TexmorphError and "a: TexmorphError: not square; b: TexmorphError: no texture" in str(bad)
     assert type(render_failure({"a": TexmorphError("x"), "b": RuntimeError("segfault")})) is WorkerError
     assert type(render_failure({"b": WorkerError("no render worker left")})) is WorkerError
+    # `build --executor ray`: a task whose node died is no bad input either
+    assert type(render_failure({"a": TexmorphError("x"), "b": TaskLost("lost")})) is WorkerError
