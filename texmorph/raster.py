@@ -64,7 +64,7 @@ def as_trimesh(mesh: Any, vertex_colors: np.ndarray | None = None) -> Any:
     import trimesh
 
     if isinstance(mesh, (str, os.PathLike)):
-        loaded = trimesh.load(os.fspath(mesh), process=False)
+        loaded: Any = trimesh.load(os.fspath(mesh), process=False)
         if isinstance(loaded, trimesh.Scene):
             # the scene flattened into one mesh (Scene.to_geometry; dump(concatenate=True) in older trimesh)
             flat = getattr(loaded, "to_geometry", None) or (lambda: loaded.dump(concatenate=True))
@@ -105,8 +105,8 @@ def render_mesh(mesh: Any, camera: Camera, vertex_colors: np.ndarray | None = No
 
     >>> import trimesh
     >>> cam = Camera.look_at([3.0, 0.0, 0.0], width=32, height=32, fov_x_deg=40)
-    >>> img = render_mesh(trimesh.creation.icosphere(radius=0.5), cam)  # doctest: +SKIP
-    >>> img.shape, float(img[16, 16, 3])  # doctest: +SKIP
+    >>> img = render_mesh(trimesh.creation.icosphere(radius=0.5), cam)
+    >>> img.shape, float(img[16, 16, 3])
     ((32, 32, 4), 1.0)
     """
     if int(supersample) < 1:

@@ -37,12 +37,13 @@ from typing import Any
 
 import numpy as np
 
-from texmorph.metric import PairData, ViewData
+from texmorph.metric import PairData
 
 from ._common import frames_gray
 
 __all__ = ["tsed", "fundamental_matrix", "symmetric_epipolar_distance", "sift_matches", "tsed_frame_pairs",
-           "upscale_factor", "is_consistent", "checked_frames", "MAX_FRAMES", "MIN_MATCHES", "MAX_SED", "RATIO", "CONTRAST_THRESHOLD", "UPSCALE_TO"]
+           "upscale_factor", "is_consistent", "checked_frames", "MAX_FRAMES", "MIN_MATCHES", "MAX_SED", "RATIO",
+           "CONTRAST_THRESHOLD", "UPSCALE_TO"]
 
 #: a (view pair, t) needs at least this many matches to be checked at all
 MIN_MATCHES = 10
@@ -69,7 +70,7 @@ def fundamental_matrix(cam1: Any, cam2: Any) -> np.ndarray:
     >>> b = Camera.look_at([2.6, 0.7, 1], width=64, height=64, fov_x_deg=45)
     >>> x = np.array([[0.1, 0.2, 0.3]])
     >>> p1, p2 = np.c_[a.project(x), [1.0]], np.c_[b.project(x), [1.0]]
-    >>> abs(float(p2 @ fundamental_matrix(a, b) @ p1[0])) < 1e-9
+    >>> abs(float(p2[0] @ fundamental_matrix(a, b) @ p1[0])) < 1e-9
     True
     """
     w1 = np.linalg.inv(np.asarray(cam1.c2w, dtype=np.float64) @ _GL_TO_CV)  # world -> OpenCV camera 1
