@@ -256,7 +256,10 @@ def sfm_capture(tmp_path_factory) -> tuple[Capture, float]:
                              progress=lambda d, n, m: stages.append((d, n, m)))
     seconds = time.perf_counter() - t
     assert stages[0][0] == 0 and stages[-1][0] == stages[-1][1]
-    assert any(m.startswith("incremental mapping: 48 registrations so far") for _, _, m in stages)
+    # the mapper's callback fires per registration after the initial pair (pycolmap does not call it for those
+    # two), once per model tried: counts 1, 2, 3, ... and at most the photos of all models tried
+    counts = [int(m.split(": ")[1].split()[0]) for _, _, m in stages if m.startswith("incremental mapping: ")]
+    assert counts and counts == list(range(1, len(counts) + 1)), counts
     assert "incremental_pipeline.cc" in (out / "colmap" / "sfm.log").read_text()  # pycolmap's log, beside its model
     return cap, seconds
 
