@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 
+from texmorph_ci_gate import pytest_runtest_makereport  # noqa: F401  (the hook: a skip for want of a CI tool fails under CI)
 from texmorph_testing import write_tiny_split
 
 
@@ -65,3 +66,4 @@ def example_env(texmorph_home) -> Path:
         pytest.skip(f"could not install numpy and Pillow into a virtualenv (no package registry?): {r.stderr[-300:]}")
     assert r.returncode == 0, r.stdout + r.stderr
     return environment_dir(load_method_file(EXAMPLE_TOML).program.environment, texmorph_home)
+

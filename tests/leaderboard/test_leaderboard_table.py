@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import csv
 import io
 import json
@@ -339,7 +340,7 @@ def test_renders_with_the_installed_metric_plugins(monkeypatch, runs, tmp_path):
     assert header[7] == "s\\_AB"  # a figure of the pair: no direction
     latex = render(runs, "latex")
     assert latex.count(r"$\uparrow$") == 3 and latex.count(r"$\downarrow$") == 12
-    if shutil.which("pdflatex"):
+    if shutil.which("pdflatex") or os.environ.get("CI", "").lower() == "true":  # under CI pdflatex must be there
         compile_latex(latex, tmp_path)
 
 

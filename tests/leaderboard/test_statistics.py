@@ -3,6 +3,7 @@ known (the same cells shifted by a constant; identical seeds)."""
 
 from __future__ import annotations
 
+import os
 import csv
 import io
 import shutil
@@ -86,7 +87,7 @@ def test_single_seed_rows_get_intervals_over_pairs_on_request_and_latex_compiles
     assert "| 3 × 1 |" in md and " ± " in md
     latex = table([d], "latex", ["ei", "mse_ssim"], ci="on")
     assert r"$n \times s$" in latex and r" $\pm$ " in latex and r"3 $\times$ 1" in latex
-    if shutil.which("pdflatex"):
+    if shutil.which("pdflatex") or os.environ.get("CI", "").lower() == "true":  # under CI pdflatex must be there
         from test_leaderboard_table import compile_latex
 
         compile_latex(latex, tmp_path)
