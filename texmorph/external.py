@@ -340,7 +340,7 @@ def _copy(src: Path, dst: Path) -> None:
 def environment_dir(env: Environment, data: Path | None = None) -> Path:
     """Where the environment of ``env`` lives: ``<data>/envs/<key[:16]>`` (shared by every
     method file that declares the same environment)."""
-    from .splits import data_dir
+    from .home import data_dir
 
     return data_dir(data) / "envs" / env.key[:16]
 

@@ -168,7 +168,7 @@ class MethodSpec:
                 **({"ablation_of": self.ablation_of} if self.ablation_of else {})}
 
     def build(self, config: Any | None = None) -> "Method":
-        from .registry import import_object
+        from .loading import import_object
 
         cls = import_object(self.implementation, what=f"method {self.id!r}")
         return cls(spec=self, config=config if config is not None else self.make_config())

@@ -97,7 +97,7 @@ class MetricSpec:
                 **({"reference": True} if self.reference else {})}
 
     def load(self) -> Callable[..., Mapping[str, float]]:
-        from .registry import import_object
+        from .loading import import_object
 
         return import_object(self.compute, what=f"metric {self.id!r}")
 
@@ -105,7 +105,7 @@ class MetricSpec:
         """The per-frame curves function, or None when the metric declares none."""
         if not self.series:
             return None
-        from .registry import import_object
+        from .loading import import_object
 
         return import_object(self.series, what=f"metric {self.id!r} (series)")
 

@@ -3,7 +3,7 @@
 Built-ins register exactly as third-party packages do, under the entry-point groups
 ``texmorph.methods``, ``texmorph.metrics`` and ``texmorph.datasets``. An entry point
 resolves to one spec record (:class:`~texmorph.method.MethodSpec`,
-:class:`~texmorph.metric.MetricSpec`, :class:`~texmorph.splits.SplitSpec`) or a
+:class:`~texmorph.metric.MetricSpec`, :class:`~texmorph.splitspec.SplitSpec`) or a
 sequence of them. Loading an entry point imports only the spec module, never the
 implementation. A plugin that fails to load is kept as :class:`Broken` with the
 reason, so that listings show it instead of crashing.
@@ -15,16 +15,16 @@ reason, so that listings show it instead of crashing.
 
 from __future__ import annotations
 
-import importlib
 import traceback
 from dataclasses import dataclass
 from importlib.metadata import entry_points
 from typing import Any, Generic, Iterable, TypeVar
 
 from .errors import TexmorphError, UnknownIdError
+from .loading import import_object  # re-exported: plugins written against texmorph.registry use it
 from .metric import MetricSpec
 from .method import MethodSpec
-from .splits import SplitSpec
+from .splitspec import SplitSpec
 
 __all__ = ["registry", "Registry", "Broken", "import_object", "GROUPS"]
 
@@ -34,24 +34,6 @@ BUILDERS_GROUP = "texmorph.builders"
 _TYPES = {"methods": MethodSpec, "metrics": MetricSpec, "splits": SplitSpec}
 
 T = TypeVar("T")
-
-
-def import_object(path: str, what: str = "object") -> Any:
-    """Import ``"package.module:attr"``; errors say which plugin failed and why."""
-    module, _, attr = path.partition(":")
-    if not module or not attr:
-        raise TexmorphError(f"{what}: expected 'module:attribute', got {path!r}")
-    try:
-        mod = importlib.import_module(module)
-    except ImportError as e:
-        raise TexmorphError(f"{what}: cannot import {module!r} ({type(e).__name__}: {e})") from e
-    try:
-        obj: Any = mod
-        for part in attr.split("."):
-            obj = getattr(obj, part)
-    except AttributeError:
-        raise TexmorphError(f"{what}: module {module!r} has no attribute {attr!r}") from None
-    return obj
 
 
 @dataclass(frozen=True)

@@ -122,7 +122,7 @@ def combine_seeds(split: Split, runs: Mapping[str, Mapping[str, Any]], specs: li
     import copy
     import hashlib
 
-    from .scoring import _aggregate_by, aggregate
+    from .scoring import aggregate_by_group, aggregate
     from .stats import CONFIDENCE, RESAMPLES, RNG_SEED, bootstrap_ci, cells
 
     seeds = list(runs)
@@ -158,7 +158,7 @@ def combine_seeds(split: Split, runs: Mapping[str, Mapping[str, Any]], specs: li
         "seeds": config["seed"],
         "predictions_sha256": digest.hexdigest(),
         "aggregate": aggregate(per_pair, specs),
-        "aggregate_by": _aggregate_by(per_pair, split, specs),
+        "aggregate_by": aggregate_by_group(per_pair, split, specs),
         "pairs_total": len(per_pair),
         "pairs_failed": [p for p in order if "error" in per_pair[p] or "failed_seeds" in per_pair[p]],
         "per_pair": per_pair,

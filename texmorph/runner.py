@@ -42,7 +42,8 @@ from .scoring import ScoreCache, predictions_sha256, score_predictions
 from .types import Camera, Split
 from .validate import PREDICTIONS_FORMAT_VERSION, SubmissionError, frame_name, validate_predictions
 
-__all__ = ["evaluate", "EvalOutcome", "render_pair", "run_pair", "check_frame", "run_dir"]
+__all__ = ["evaluate", "EvalOutcome", "render_pair", "run_pair", "check_frame", "run_dir", "run_science", "config_hash",
+           "write_json", "changed_frames", "RunLock"]
 
 
 @dataclass
@@ -55,7 +56,7 @@ class EvalOutcome:
     write_status: str
 
 
-def _science(identity: Any) -> dict[str, Any]:
+def run_science(identity: Any) -> dict[str, Any]:
     """What decides whether a run folder's predictions can be reused: the method (id,
     version, name), its config and the split; not provenance (the installed package), how
     tables group it (ablation_of), how its card describes it (description) or what it declares
@@ -173,7 +174,7 @@ def _cannot_run(spec: MethodSpec, pair: Any) -> str:
     return ""
 
 
-def _config_hash(spec: MethodSpec, config: dict[str, Any]) -> str:
+def config_hash(spec: MethodSpec, config: dict[str, Any]) -> str:
     blob = json.dumps({"id": spec.id, "version": spec.version, "config": config}, sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
@@ -188,7 +189,7 @@ def _device_of(impl: Any) -> str:
     return "cpu"
 
 
-def _write_json(path: Path, doc: Any) -> None:
+def write_json(path: Path, doc: Any) -> None:
     atomic_write_bytes(path, (json.dumps(doc, indent=2) + "\n").encode())
 
 
@@ -199,7 +200,7 @@ def _frame_hashes(pair_dir: Path) -> dict[str, str]:
     return folder_digests(pair_dir)
 
 
-def _changed_frames(pair_dir: Path, recorded: Mapping[str, str] | None, pair: Any, K: int) -> list[str]:
+def changed_frames(pair_dir: Path, recorded: Mapping[str, str] | None, pair: Any, K: int) -> list[str]:
     """Files of a finished pair that are missing or differ from the hashes recorded when they
     were written; without recorded hashes (runs of before), the frames that are missing."""
     from .hashing import file_sha256
@@ -237,18 +238,18 @@ def evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Metr
     # before scoring, that nothing changed it while the method ran
     _, digests = verified_digests(split.root)
     root = Path(root) if root is not None else run_dir(Path(out), spec.id, split.id)
-    with _RunLock(root):
+    with RunLock(root):
         return _evaluate(spec, split, out, metrics, config_overrides, force, show_progress, pairs, ray, digests,
                          root=root, write_results_file=write_results_file)
 
 
-class _RunLock:
+class RunLock:
     """An exclusive ``flock`` on ``<root>/.lock`` (released by the kernel if the process dies)."""
 
     def __init__(self, root: Path):
         self.root, self.fh = Path(root), None
 
-    def __enter__(self) -> "_RunLock":
+    def __enter__(self) -> "RunLock":
         import fcntl
 
         self.root.mkdir(parents=True, exist_ok=True)
@@ -297,7 +298,7 @@ def _evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Met
         raise TexmorphError(f"method {spec.id!r} cannot be built with config {config_dict}: "
                             f"{type(e).__name__}: {e}") from e
     root = Path(root) if root is not None else run_dir(Path(out), spec.id, split.id)
-    identity = {"method": spec.record(), "config": config_dict, "config_hash": _config_hash(spec, config_dict),
+    identity = {"method": spec.record(), "config": config_dict, "config_hash": config_hash(spec, config_dict),
                 "split": {"id": split.id, "sha256": split.sha256}}
     ident_path = root / "run.json"
     if ident_path.is_file():
@@ -305,9 +306,9 @@ def _evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Met
             old = json.loads(ident_path.read_text())
         except (ValueError, UnicodeDecodeError):
             old = {"damaged": str(ident_path)}
-        if _science(old) != _science(identity):
+        if run_science(old) != run_science(identity):
             if not force:
-                was, now = _science(old), _science(identity)
+                was, now = run_science(old), run_science(identity)
                 what = ("identity (run.json damaged)" if "damaged" in old else " and ".join(
                     k for k in ("method", "config", "split") if was.get(k) != now.get(k)))
                 fields = sorted(k for k in set(was.get("method") or {}) | set(now.get("method") or {})
@@ -323,7 +324,7 @@ def _evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Met
             for sub in ("predictions", "pairs", ".scores"):
                 shutil.rmtree(root / sub, ignore_errors=True)
     root.mkdir(parents=True, exist_ok=True)
-    _write_json(ident_path, identity)
+    write_json(ident_path, identity)
     pred = root / "predictions"
     pred.mkdir(exist_ok=True)
     status_dir = root / "pairs"
@@ -343,7 +344,7 @@ def _evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Met
             except (ValueError, UnicodeDecodeError):
                 continue  # a damaged status: the pair runs again
             if st.get("status") == "ok":
-                bad = _changed_frames(pred / pid, st.get("frames_sha256"), split.pair(pid), split.K)
+                bad = changed_frames(pred / pid, st.get("frames_sha256"), split.pair(pid), split.K)
                 if bad:  # frames lost or overwritten since they were written (e.g. by a concurrent run)
                     redone[pid] = bad
                     shutil.rmtree(pred / pid, ignore_errors=True)
@@ -386,8 +387,8 @@ def _evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Met
         statuses[pid] = st
         if st.get("status") == "error":
             bar.write(f"pair {pid} failed: {st['error']}")
-        _write_json(status_dir / f"{pid}.json", st)
-        _write_json(pred / "predictions.json", manifest())
+        write_json(status_dir / f"{pid}.json", st)
+        write_json(pred / "predictions.json", manifest())
 
     try:
         if ray is None:
@@ -412,7 +413,7 @@ def _evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Met
             _run_on_ray(ray, spec, config, type(impl), split, todo, root, bar, frames_per_pair, record)
     finally:
         bar.close()
-    _write_json(pred / "predictions.json", manifest())
+    write_json(pred / "predictions.json", manifest())
 
     ok = [p for p in wanted if statuses[p].get("status") == "ok"]
     errors = {p: statuses[p]["error"] for p in wanted if statuses[p].get("status") == "error"}

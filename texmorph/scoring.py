@@ -25,7 +25,8 @@ from .metric import MetricSpec, PairCost, PairData, ViewData
 from .types import Pair, Split
 from .validate import frame_name
 
-__all__ = ["score_predictions", "score_pair", "pair_data", "ScoreResult", "load_view", "predictions_sha256", "aggregate"]
+__all__ = ["score_predictions", "score_pair", "pair_data", "ScoreResult", "load_view", "predictions_sha256",
+           "aggregate", "aggregate_by_group"]
 
 ProgressFn = Callable[[int, int, str], None]
 
@@ -250,12 +251,14 @@ def score_predictions(pred_dir: str | Path, split: Split, specs: list[MetricSpec
     for pid in wanted:  # stable order: the split's
         res.per_pair[pid] = res.per_pair.pop(pid)
     res.aggregate = aggregate(res.per_pair, res.specs)
-    res.aggregate_by = _aggregate_by(res.per_pair, split, res.specs)
+    res.aggregate_by = aggregate_by_group(res.per_pair, split, res.specs)
     return res
 
 
-def _aggregate_by(per_pair: Mapping[str, Mapping[str, Any]], split: Split,
-                  specs: list[MetricSpec]) -> dict[str, dict[str, dict[str, float]]]:
+def aggregate_by_group(per_pair: Mapping[str, Mapping[str, Any]], split: Split,
+                       specs: list[MetricSpec]) -> dict[str, dict[str, dict[str, float]]]:
+    """The results' ``aggregate_by``: the means per kind, and per group and per category pair
+    where there is more than one."""
     out: dict[str, dict[str, dict[str, float]]] = {}
     for field_name, key_fn in (("kind", lambda p: p.kind), ("group", lambda p: p.group),
                                ("category", lambda p: f"{p.category[0]}->{p.category[1]}")):

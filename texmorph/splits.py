@@ -1,4 +1,5 @@
-"""Split specs (cheap records, registered under ``texmorph.datasets``), building and hashing.
+"""Split folders: built from a :class:`~texmorph.splitspec.SplitSpec`, hashed, verified, and found
+by id (registered splits, built on first use, and custom ones) or by path.
 
 A split spec names a builder ``"module:function"`` with the signature::
 
@@ -18,12 +19,14 @@ import json
 import os
 import shutil
 import tempfile
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
 from .errors import TexmorphError, UnknownIdError, check_id
 from .hashing import folder_digests
+from .home import data_dir
+from .registry import registry
+from .splitspec import SplitSpec
 from .types import Split
 
 __all__ = ["SplitSpec", "data_dir", "split_dir", "build_split", "load_split", "hash_split_folder",
@@ -35,32 +38,6 @@ HASH_EXCLUDE = ("split.json", "files.sha256", "README.txt")
 #: per-file manifest of a built split, `sha256sum` format (``<hex>  <relative path>``):
 #: names the damaged files when a split no longer matches its sha256
 FILES_MANIFEST = "files.sha256"
-
-
-@dataclass(frozen=True)
-class SplitSpec:
-    id: str
-    version: str  # bump when the recipe or rendering changes what is built
-    description: str
-    build: str  # "module:function"
-    pairs: int = 0  # number of pairs (for listings)
-    resolution: tuple[int, int] = (0, 0)
-    K: int = 11
-    groups: tuple[str, ...] = ()  # e.g. ("animals", "fruit", "tableware", "cross")
-    categories: tuple[str, ...] = ()  # object categories used by the pairs
-
-    def __post_init__(self) -> None:
-        check_id("split", self.id)
-        if ":" not in self.build:
-            raise TexmorphError(f"split {self.id!r}: build must be 'module:function', got {self.build!r}")
-
-
-def data_dir(override: str | os.PathLike | None = None) -> Path:
-    """``--data-dir``, else ``$TEXMORPH_HOME``, else ``~/.cache/texmorph``."""
-    if override:
-        return Path(override).expanduser()
-    env = os.environ.get("TEXMORPH_HOME")
-    return Path(env).expanduser() if env else Path.home() / ".cache" / "texmorph"
 
 
 def split_dir(spec: SplitSpec, data: Path) -> Path:
@@ -174,7 +151,7 @@ def _build_into(dest: Path, expected_id: str, version: str, run: Callable[[Path]
 def build_split(spec: SplitSpec, data: Path, progress: Callable[[float, float, str], None] | None = None,
                 force: bool = False) -> Path:
     """Build ``spec`` under ``data`` unless already built; returns the split folder."""
-    from .registry import import_object
+    from .loading import import_object
 
     dest = split_dir(spec, data)
     if (dest / "split.json").is_file() and not force:
@@ -196,8 +173,6 @@ def build_custom_split(pairs_file: str | Path, name: str, data: Path,
     The builder's signature: ``build(pairs_file, name, out, progress, overrides) -> None``
     (it writes a split folder into ``out``, like a split spec's builder).
     """
-    from .registry import registry
-
     if name in registry.splits.all():
         raise TexmorphError(f"split id {name!r} is a built-in split; choose another --name")
     pairs_file = Path(pairs_file)
@@ -278,8 +253,6 @@ def pending_build(name_or_path: str, data: Path) -> SplitSpec | None:
     """The registered split that :func:`load_split` would have to build first, else None."""
     if (Path(name_or_path) / "split.json").is_file():
         return None
-    from .registry import registry
-
     specs = registry.splits.all()
     if name_or_path not in specs or (split_dir(specs[name_or_path], data) / "split.json").is_file():
         return None
@@ -293,8 +266,6 @@ def load_split(name_or_path: str, data: Path | None = None, build: bool = True,
     p = Path(name_or_path)
     if (p / "split.json").is_file():
         return Split.load(p)
-    from .registry import registry
-
     data = data or data_dir()
     specs = registry.splits.all()
     if name_or_path not in specs:

@@ -28,7 +28,7 @@ from .errors import TexmorphError
 from .executor import RayOptions
 from .method import MethodSpec
 from .metric import MetricSpec
-from .runner import EvalOutcome, _config_hash, _RunLock, _science, _write_json, evaluate, run_dir
+from .runner import EvalOutcome, RunLock, config_hash, evaluate, run_dir, run_science, write_json
 from .types import Split
 
 __all__ = ["SEED_FIELD", "evaluate_seeds", "evaluate_sweep", "parse_seeds", "parse_sweep", "check_seed_field",
@@ -135,16 +135,16 @@ def evaluate_seeds(spec: MethodSpec, split: Split, out: str | Path, metrics: lis
                if k != SEED_FIELD}
     root = Path(root) if root is not None else run_dir(Path(out), spec.id, split.id)
     identity = {"study": "seeds", "method": spec.record(), "config": science,
-                "config_hash": _config_hash(spec, science), "split": {"id": split.id, "sha256": split.sha256},
+                "config_hash": config_hash(spec, science), "split": {"id": split.id, "sha256": split.sha256},
                 "seeds": seeds}
-    with _RunLock(root):
+    with RunLock(root):
         ident_path = root / "run.json"
         if ident_path.is_file():
             try:
                 old = json.loads(ident_path.read_text())
             except (ValueError, UnicodeDecodeError):
                 old = {"damaged": str(ident_path)}
-            if _science(old) != _science(identity) or old.get("study") != "seeds":
+            if run_science(old) != run_science(identity) or old.get("study") != "seeds":
                 if not force:
                     what = ("a single run (no --seeds)" if isinstance(old, dict) and old.get("study") != "seeds"
                             and "damaged" not in old else "a run of another method, config or split")
@@ -156,7 +156,7 @@ def evaluate_seeds(spec: MethodSpec, split: Split, out: str | Path, metrics: lis
                     shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
                 for sub in root.glob("seed-*"):
                     shutil.rmtree(sub, ignore_errors=True)
-        _write_json(ident_path, identity)
+        write_json(ident_path, identity)
         runs: dict[str, dict[str, Any]] = {}
         folders: dict[str, str] = {}
         sheets: list[Path] = []
@@ -215,7 +215,7 @@ def evaluate_sweep(spec: MethodSpec, split: Split, out: str | Path, metrics: lis
         science = json.loads(json.dumps(spec.config_dict(config), default=str))
         if seeds is not None:
             science.pop(SEED_FIELD, None)
-        digest = _config_hash(spec, science)
+        digest = config_hash(spec, science)
         if digest in seen:
             raise TexmorphError(f"--sweep values {seen[digest]} and {values} give the same config of {spec.id!r}")
         seen[digest] = values
@@ -245,4 +245,4 @@ def _record_sweep(base: Path, spec: MethodSpec, split: Split, folder: str, value
         doc = {}
     doc = {"format": "texmorph-sweep", "format_version": 1, "method": spec.id, "split": split.id,
            "runs": {**(doc.get("runs") or {}), folder: dict(values)}}
-    _write_json(path, doc)
+    write_json(path, doc)

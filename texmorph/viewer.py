@@ -31,12 +31,14 @@ from .errors import TexmorphError
 from .splats import GaussianCloud, compact, read_gaussians_ply
 
 __all__ = ["ViewerScene", "scene_from_folder", "encode_scene", "decode_header", "write_viewer_page",
-           "write_viewer_data", "has_3d_output", "budget_gaussians", "MAGIC", "BYTES_PER_GAUSSIAN"]
+           "write_viewer_data", "has_3d_output", "budget_gaussians", "size_text", "MAGIC", "BYTES_PER_GAUSSIAN",
+           "STATIC_DIR"]
 
 MAGIC = b"TMVIEW1\0"
 #: position 3 x uint16, colour and opacity 4 x uint8, log scale 3 x uint8, quaternion 4 x uint8 (wxyz)
 BYTES_PER_GAUSSIAN = 17
-_STATIC = Path(__file__).resolve().parent / "static"
+#: the viewer's script and style (inlined into a page; the site copies them)
+STATIC_DIR = Path(__file__).resolve().parent / "static"
 
 
 @dataclass(frozen=True)
@@ -233,13 +235,13 @@ def decode_header(data: bytes) -> dict[str, Any]:
     return json.loads(data[len(MAGIC) + 4:len(MAGIC) + 4 + n])
 
 
-def _size(n: int) -> str:
+def size_text(n: int) -> str:
     """A size in bytes as a page states it (kB below 0.1 MB)."""
     return f"{n / 1e6:.1f} MB" if n >= 100_000 else f"{max(1, round(n / 1e3))} kB"
 
 
 def _static(name: str) -> str:
-    return (_STATIC / name).read_text(encoding="utf-8")
+    return (STATIC_DIR / name).read_text(encoding="utf-8")
 
 
 def _script_safe(text: str) -> str:
@@ -259,7 +261,7 @@ body {{ font: 15px/1.45 system-ui, sans-serif; margin: 0 auto; max-width: 1100px
 </style></head>
 <body><h1>{html.escape(title)}</h1>
 <p class="tmv-note">{html.escape(note)} Drag to turn, wheel to zoom, space to play or pause, arrows to step t.
-Page data {_size(len(b64))} (made by <code>texmorph view</code>).</p>
+Page data {size_text(len(b64))} (made by <code>texmorph view</code>).</p>
 <div id="viewer" class="tmv-host" data-key="scene"></div>
 <script>{_script_safe(_static("viewer.js"))}</script>
 <script>TexmorphViewer.mount(document.getElementById("viewer"), "{b64}");</script>

@@ -33,7 +33,8 @@ from .capture_io import DEPTH_UNIT, write_json
 from .recipes import LICENCE, ObjectRecipe, ScanRecipe, SplitRecipe
 
 __all__ = ["build_synthetic_split", "render_settings_for", "cache_dir_for", "object_key", "render_objects",
-           "write_split", "separate_truth", "PUBLIC_META", "ENV_WORKERS", "ENV_CACHE", "CACHE_VERSION", "ObjectJob"]
+           "write_split", "separate_truth", "PUBLIC_META", "ENV_WORKERS", "ENV_CACHE", "CACHE_VERSION", "ObjectJob",
+           "init_worker", "render_object", "make_jobs"]
 
 ENV_WORKERS = "TEXMORPH_BUILD_WORKERS"
 ENV_CACHE = "TEXMORPH_OBJECT_CACHE"
@@ -116,12 +117,12 @@ def object_key(obj: Any, settings: Any, inputs: Sequence, evals: Sequence, flags
 _QUEUE = None  # progress sink in a worker process: put((object id, views done, views))
 
 
-def _init_worker(choice: Any, threads: int, queue: Any) -> None:
-    """Pool initialiser: reuse the parent's variant choice (no probe), limit Dr.Jit threads."""
+def init_worker(choice: Any, threads: int, queue: Any) -> None:
+    """A render worker's start: reuse the parent's variant choice (no probe), limit Dr.Jit threads."""
     global _QUEUE
     from .render import variant as var
 
-    var._CHOICE = choice
+    var.use_choice(choice)
     if choice.llvm_path:
         os.environ[var.ENV_LLVM] = choice.llvm_path
     var.activate(choice.variant)
@@ -313,7 +314,7 @@ def render_objects(jobs: list[ObjectJob], progress: Progress, views: int) -> dic
 
 def _ray_render_task(job: ObjectJob, choice: Any) -> dict[str, Any]:
     """One object's renders on a Ray worker (one CPU: one Dr.Jit thread)."""
-    _init_worker(choice, 1, None)
+    init_worker(choice, 1, None)
     return render_object(job)
 
 

@@ -310,7 +310,7 @@ def build_pairs_split(pairs_file: Path, name: str, out: Path, progress: Progress
     recipe = replace(recipe, pairs=tuple(built))
     write_split(recipe, out, built, {j.obj.id: j for j in jobs}, results, settings, inputs, evals, extra)
     if phone_pairs:
-        _add_phone_pairs(out, phone_pairs, recipe.resolution)
+        add_phone_pairs(out, phone_pairs, recipe.resolution)
     shutil.rmtree(out / ".phone", ignore_errors=True)
     for f in failed:
         progress(1, 1, f"FAILED {f['pair']}: {f['error']}")
@@ -326,7 +326,7 @@ def _public(e: Any) -> Any:
 _PHONE_PRIVATE_META = ("photos", "colmap_model")
 
 
-def _add_phone_pairs(out: Path, phone_pairs: list, resolution: tuple[int, int]) -> None:
+def add_phone_pairs(out: Path, phone_pairs: list, resolution: tuple[int, int]) -> None:
     """Phone pairs: nobody can photograph A from B's cameras, so the evaluation cameras are
     each capture's own held-out photos (its ``transforms_test.json``): ``a-<k>`` with A's
     photo in ``eval/source/`` (endpoint t = 0) and ``b-<k>`` with B's in ``eval/target/``

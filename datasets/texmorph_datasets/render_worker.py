@@ -33,7 +33,7 @@ def main() -> int:
         def put(self, item):
             send({"progress": list(item)})
 
-    builder._init_worker(choice, threads, _Q())
+    builder.init_worker(choice, threads, _Q())
     send({"ready": True})
     for line in sys.stdin:
         line = line.strip()

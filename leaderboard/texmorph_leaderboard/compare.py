@@ -19,8 +19,8 @@ from typing import Any, Mapping, Sequence
 from texmorph.errors import TexmorphError
 
 from .results import LeaderboardWarning
-from .tables import (DEFAULT_METRICS, _aggregation, _Column, _columns, _fmt_value, _label_configs, _md_escape,
-                     _metric_ids, _registered_metrics, _Row, _row)
+from .tables import (DEFAULT_METRICS, aggregation_of, Column, metric_columns, format_value, label_configs, md_escape,
+                     chosen_metric_ids, registered_metrics, Row, result_row)
 
 __all__ = ["comparison", "COMPARE_FORMATS", "SIGNIFICANCE"]
 
@@ -31,7 +31,7 @@ SIGNIFICANCE = 0.05
 
 @dataclass(frozen=True)
 class _Pick:
-    row: _Row
+    row: Row
     doc: Mapping[str, Any]
 
     @property
@@ -43,12 +43,12 @@ def _rows(results: Sequence[Mapping[str, Any]], ids: Sequence[str]) -> list[_Pic
     """One row per (method, config, split) as the tables have them (the newest of reruns), labelled."""
     kept: dict[tuple[str, str, str], _Pick] = {}
     for res in results:
-        r = _row(res, ids)
+        r = result_row(res, ids)
         key = (r.method_id, r.config_key, r.split)
         if key not in kept or r.date > kept[key].row.date:
             kept[key] = _Pick(r, res)
     picks = list(kept.values())
-    labelled = _label_configs([p.row for p in picks])
+    labelled = label_configs([p.row for p in picks])
     return [_Pick(r, p.doc) for r, p in zip(labelled, picks)]
 
 
@@ -77,7 +77,7 @@ def comparison(results: Sequence[Mapping[str, Any]], a: str, b: str, fmt: str = 
         raise TexmorphError(f"--compare writes {' or '.join(COMPARE_FORMATS)}, not {fmt!r}")
     if not results:
         raise TexmorphError("no results to compare")
-    ids = _metric_ids(metrics if metrics is not None else DEFAULT_METRICS)
+    ids = chosen_metric_ids(metrics if metrics is not None else DEFAULT_METRICS)
     picks = _rows(results, ids)
     splits = sorted({p.row.split for p in picks})
     found = [(sp, _select(picks, a, sp), _select(picks, b, sp)) for sp in splits]
@@ -87,8 +87,8 @@ def comparison(results: Sequence[Mapping[str, Any]], a: str, b: str, fmt: str = 
         raise TexmorphError(f"no split has both {a!r} and {b!r}; rows: " + "; ".join(have))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", LeaderboardWarning)  # the table of the same results says them
-        columns = _columns(results, ids)
-    registered = _registered_metrics()
+        columns = metric_columns(results, ids)
+    registered = registered_metrics()
     out_md: list[str] = []
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
@@ -99,7 +99,7 @@ def comparison(results: Sequence[Mapping[str, Any]], a: str, b: str, fmt: str = 
         for c in columns:
             if c.higher_is_better is None or getattr(registered.get(c.id), "reference", False):
                 continue
-            if _aggregation(pa.doc, c.id) != "mean":
+            if aggregation_of(pa.doc, c.id) != "mean":
                 continue
             got = compare(cells(pa.doc, c.id), cells(pb.doc, c.id), c.id)
             if got is None:
@@ -109,7 +109,7 @@ def comparison(results: Sequence[Mapping[str, Any]], a: str, b: str, fmt: str = 
                         repr(got.diff), repr(got.ci[0]), repr(got.ci[1]), repr(got.p), got.pairs, got.seeds,
                         got.matched_on])
             better = _better(c, got.diff, got.p)
-            lines.append(f"| {_md_escape(c.label)} {'↑' if c.higher_is_better else '↓'} | {_v(got.a, c)} | "
+            lines.append(f"| {md_escape(c.label)} {'↑' if c.higher_is_better else '↓'} | {_v(got.a, c)} | "
                          f"{_v(got.b, c)} | {_v(got.diff, c, signed=True)} | [{_v(got.ci[0], c, signed=True)}, "
                          f"{_v(got.ci[1], c, signed=True)}] | {got.p:.3g} | {better or '—'} |")
             sentences.append(_sentence(c, got, "A", "B", better))
@@ -122,8 +122,8 @@ def comparison(results: Sequence[Mapping[str, Any]], a: str, b: str, fmt: str = 
         else:
             n = (f"{first.pairs} pairs matched (each side's seeds averaged per pair first: A has {pa.row.seeds} "
                  f"seed(s), B {pb.row.seeds})")
-        out_md += [f"A = {_md_escape(pa.row.name)} (`{pa.handle}`), B = {_md_escape(pb.row.name)} (`{pb.handle}`), "
-                   f"split {_md_escape(split)}: {n}", "",
+        out_md += [f"A = {md_escape(pa.row.name)} (`{pa.handle}`), B = {md_escape(pb.row.name)} (`{pb.handle}`), "
+                   f"split {md_escape(split)}: {n}", "",
                    "| Metric | A | B | A − B | 95 % CI of A − B | p | better |",
                    "|:---|---:|---:|---:|:---:|---:|:---:|", *lines, "", *[f"- {t}" for t in sentences], ""]
     if not out_md:
@@ -138,18 +138,18 @@ def comparison(results: Sequence[Mapping[str, Any]], a: str, b: str, fmt: str = 
     return "\n".join(out_md).rstrip("\n") + "\n"
 
 
-def _better(c: _Column, diff: float, p: float) -> str:
+def _better(c: Column, diff: float, p: float) -> str:
     if p >= SIGNIFICANCE or diff == 0:
         return ""
     return "A" if (diff > 0) == bool(c.higher_is_better) else "B"
 
 
-def _v(x: float, c: _Column, signed: bool = False) -> str:
+def _v(x: float, c: Column, signed: bool = False) -> str:
     fmt = c.fmt.lstrip("+- ")
-    return _fmt_value(x, ("+" if signed else "") + fmt, "∞").replace("-", "−")
+    return format_value(x, ("+" if signed else "") + fmt, "∞").replace("-", "−")
 
 
-def _sentence(c: _Column, got: Any, a: str, b: str, better: str) -> str:
+def _sentence(c: Column, got: Any, a: str, b: str, better: str) -> str:
     size = _v(abs(got.diff), c)
     ci = f"95 % CI of {a} − {b}: {_v(got.ci[0], c, signed=True)} to {_v(got.ci[1], c, signed=True)}"
     cells_ = f"{got.pairs} pairs × {got.seeds} seeds" if got.matched_on == "pairs x seeds" else f"{got.pairs} pairs"

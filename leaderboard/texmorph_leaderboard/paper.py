@@ -105,12 +105,12 @@ def write_paper(results: Sequence[Mapping[str, Any]], out: str | Path, strips: S
 def strip_rows(results: Sequence[Mapping[str, Any]], metrics: Sequence[str]) -> list[tuple[Mapping[str, Any], Any]]:
     """(results, table row) in the order the table of ``metrics`` shows them, one per row (a rerun's
     older results left out as the table leaves them out); the row's ``name`` is its label."""
-    from .tables import _columns, _dedupe, _row, _sort
+    from .tables import metric_columns, dedupe_rows, result_row, sort_rows
 
     ids = list(metrics)
     by_source = {str(r.get("_path", "")): r for r in results}
-    return [(by_source[row.source], row) for row in _sort(_dedupe([_row(r, ids) for r in results]),
-                                                          _columns(results, ids)) if row.source in by_source]
+    return [(by_source[row.source], row) for row in sort_rows(dedupe_rows([result_row(r, ids) for r in results]),
+                                                          metric_columns(results, ids)) if row.source in by_source]
 
 
 def _strips(results: Sequence[Mapping[str, Any]], pair_id: str, out: Path, camera: str | None,

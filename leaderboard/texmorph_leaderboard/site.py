@@ -16,7 +16,7 @@ re-scored from their frames; a bundle that fails is refused, with its reason on 
 Pictures come from each run's sheets when present, else are made from its predictions; curves
 need the split's ground truth in the data folder (a page says so when it is missing).
 
-The site writes only below ``DIR``, through :func:`_inside` (every name it writes is checked,
+The site writes only below ``DIR``, through :func:`~texmorph_leaderboard.runs.inside` (every name it writes is checked,
 links are never followed out), and deletes only below ``DIR/_submissions/``, a folder it
 marks as its own (``.texmorph-site``) when it creates it.
 """
@@ -25,33 +25,27 @@ from __future__ import annotations
 
 import html
 import json
-import re
 import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 from texmorph.errors import TexmorphError
 
-from .results import collect_with_bundles, load_splits
-from .tables import (DEFAULT_METRICS, TRACK_MARKS, USER_PREFIX, _bold, _columns, _dedupe, _fewer, _fmt_value,
-                     _pairs_note, _row, _Row, _sort, flags)
+from .results import load_splits
+from .runs import MARKER, SUBMISSIONS, ProgressFn, collect_runs, inside, load_split_or_none, locate_run
+from .tables import (DEFAULT_METRICS, TRACK_MARKS, USER_PREFIX, Row, best_cells, dedupe_rows, fewer_pairs, flags,
+                     format_value, metric_columns, pairs_note, result_row, sort_rows)
 
-__all__ = ["build_site"]
+__all__ = ["build_site", "SUBMISSIONS", "MARKER"]
 
 _HERE = Path(__file__).resolve().parent
-ProgressFn = Callable[[str], None]
-#: The folder of DIR where bundles are extracted, and the marker that says the site made it.
-SUBMISSIONS = "_submissions"
-MARKER = ".texmorph-site"
-#: A name the site may give a file or folder it writes.
-_SAFE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
 
 
 @dataclass
 class _Run:
-    row: _Row
+    row: Row
     res: Mapping[str, Any]
     page: str
     pred: Path | None = None  # the predictions folder, when it is there
@@ -59,7 +53,7 @@ class _Run:
     split: Any = None  # the loaded split (ground truth), when available
 
 
-def _page_id(r: _Row) -> str:
+def _page_id(r: Row) -> str:
     return f"method-{r.method_id}-{r.config_key[:8]}.html"
 
 
@@ -67,93 +61,29 @@ def _arrow(c) -> str:
     return {True: "↑", False: "↓"}.get(c.higher_is_better, "")
 
 
-def _inside(out: Path, rel: str | Path) -> Path:
-    """``out / rel`` after checking that it stays in ``out``: every part a plain name, no link on
-    the way (an existing link could point anywhere); raises TexmorphError otherwise."""
-    parts = Path(rel).parts
-    if not parts or any(not _SAFE_NAME.fullmatch(p) for p in parts):
-        raise TexmorphError(f"refusing to write {str(rel)!r} into the site: not a plain relative name")
-    path = out
-    for p in parts:
-        path = path / p
-        if path.is_symlink():
-            raise TexmorphError(f"refusing to write through {path}: it is a link (the site writes only inside "
-                                f"{out})")
-    return path
-
-
-def _locate(res: Mapping[str, Any]) -> tuple[Path | None, Path | None]:
-    """(predictions folder, sheets folder) of a results file, as `eval` and `score` lay them out
-    (a bundle's: its extracted predictions, no sheets)."""
-    if res.get("_pred"):
-        return Path(res["_pred"]), None
-    path = Path(res["_path"])
-    for pred in (path.parent / "predictions", path.parent):
-        if (pred / "predictions.json").is_file():
-            break
-    else:
-        pred = None
-    candidates = [path.parent / "sheets", path.parent / (path.name.removesuffix(".json") + "-sheets")]
-    if pred is not None:
-        from texmorph.sheets import sheets_dir
-
-        candidates.insert(0, sheets_dir(path, pred))
-    sheets = next((c for c in candidates if c.is_dir()), None)
-    return pred, sheets
-
-
-def _submissions(out: Path) -> Path:
-    """``out/_submissions``, made and marked as the site's own, or refused when something else is there."""
-    subs = out / SUBMISSIONS
-    if subs.is_symlink() or (subs.exists() and not subs.is_dir()):
-        raise TexmorphError(f"{subs} is a link or a file; the site extracts bundles into a folder of its own there. "
-                            "Choose another --out")
-    if subs.is_dir() and not (subs / MARKER).is_file():
-        raise TexmorphError(f"{subs} exists but was not made by `texmorph site` (no {MARKER} in it), and the site "
-                            "replaces what is in it; choose another --out, or remove that folder")
-    subs.mkdir(parents=True, exist_ok=True)
-    (subs / MARKER).write_text("made by `texmorph site`: bundles are extracted here, one folder per bundle "
-                               "named by its sha256; the site replaces them on every run\n")
-    return subs
-
-
-def _expand(roots: Sequence[str | Path], out: Path, given: dict[str, Any], data_dir: str | Path | None,
-            progress: ProgressFn | None) -> tuple[list[dict[str, Any]], list[str]]:
-    """The results below ``roots``, and why each refused bundle was; a bundle is extracted
-    under ``out/_submissions/<content hash>`` and re-scored from its frames."""
-    from texmorph.bundle import is_bundle
-
-    work = _submissions(out) if any(is_bundle(r) for r in roots) else out / SUBMISSIONS
-    results, refused = collect_with_bundles(roots, work, splits=given, data_dir=data_dir, progress=progress)
-    if not results:
-        raise TexmorphError(f"no texmorph results found under {', '.join(repr(str(r)) for r in roots)}"
-                            + "".join(f"\n  {why}" for why in refused))
-    return results, refused
-
-
-def _cells(r: _Row, columns, bold: set, index: int) -> list[dict[str, Any]]:
+def _cells(r: Row, columns, bold: set, index: int) -> list[dict[str, Any]]:
     cells = []
     for c in columns:
         v = r.values.get(c.id)
         if v is None:
             cells.append({"value": "", "text": "—", "best": False})
             continue
-        n = _fewer(r, c.id)
-        cells.append({"value": repr(float(v)), "text": _fmt_value(v, c.fmt, "∞") + (f" [{n}]" if n else ""),
+        n = fewer_pairs(r, c.id)
+        cells.append({"value": repr(float(v)), "text": format_value(v, c.fmt, "∞") + (f" [{n}]" if n else ""),
                       "best": (index, c.id) in bold})
     return cells
 
 
-def _table(rows: list[_Row], columns, runs: Mapping[str, _Run], ours: Sequence[str] = ()) -> dict[str, Any]:
-    rows = _sort(rows, columns)
-    bold = _bold(rows, columns)
+def _table(rows: list[Row], columns, runs: Mapping[str, _Run], ours: Sequence[str] = ()) -> dict[str, Any]:
+    rows = sort_rows(rows, columns)
+    bold = best_cells(rows, columns)
     out = []
     for i, r in enumerate(rows):
         run = runs[r.source]
         notes = flags(run.res)
         out.append({"key": f"{r.method_id}-{r.config_key[:8]}", "name": r.name, "method_page": run.page,
                     "track": TRACK_MARKS.get(r.track, r.track), "marks": r.marks, "flag_notes": "; ".join(notes),
-                    "pairs_note": _pairs_note(r), "cells": _cells(r, columns, bold, i), "ours": r.method_id in ours})
+                    "pairs_note": pairs_note(r), "cells": _cells(r, columns, bold, i), "ours": r.method_id in ours})
     return {"columns": [_header(c) for c in columns], "rows": out, "sort": _sort_note(columns)}
 
 
@@ -171,9 +101,9 @@ def _header(c) -> dict[str, Any]:
 
 
 def _sort_note(columns) -> str:
-    from .tables import _sort_columns
+    from .tables import sort_columns
 
-    cols = _sort_columns(columns)
+    cols = sort_columns(columns)
     if len(cols) > 1:
         return (f"Default order: rows marked ‡ § ¶ after the others, then the worse of each row's ranks on "
                 f"{' and '.join(c.label for c in cols)} (no single column is safe from a degenerate submission; "
@@ -183,18 +113,6 @@ def _sort_note(columns) -> str:
     c = cols[0]
     return (f"Rows are ordered by {c.label} ({'higher' if c.higher_is_better else 'lower'} is better), rows marked "
             "‡ § ¶ after the others; click a column title to sort by it.")
-
-
-def _load_split(split_id: str, data_dir: Path | None, given: Mapping[str, Any]):
-    if split_id in given:
-        return given[split_id]
-    try:
-        from texmorph.splits import data_dir as default_data_dir
-        from texmorph.splits import load_split
-
-        return load_split(split_id, default_data_dir(data_dir), build=False)
-    except Exception:  # not built here, or unknown: pictures from sheets only, no curves
-        return None
 
 
 def _series_specs() -> list[Any]:
@@ -277,7 +195,7 @@ def _plot(curve: Mapping[str, Any], path: Path) -> None:
 def _seconds_text(v: float, columns) -> str:
     """Seconds as every page of the site shows them: the Time column's format, then " s"."""
     fmt = next((c.fmt for c in columns if c.id == "seconds"), ".3g")
-    return f"{_fmt_value(v, fmt, '∞')} s"
+    return f"{format_value(v, fmt, '∞')} s"
 
 
 def _metrics_page(columns) -> list[dict[str, str]]:
@@ -301,7 +219,7 @@ def _metrics_page(columns) -> list[dict[str, str]]:
 
 
 def _group_sizes(split: Any) -> dict[str, dict[str, int]]:
-    """{aggregate_by field: {group name: pairs}} of a loaded split (texmorph.scoring._aggregate_by's keys)."""
+    """{aggregate_by field: {group name: pairs}} of a loaded split (texmorph.scoring.aggregate_by_group's keys)."""
     if split is None:
         return {}
     out: dict[str, dict[str, int]] = {"kind": {}, "group": {}, "category": {}}
@@ -338,29 +256,29 @@ def build_site(roots: Sequence[str | Path], out: str | Path, data_dir: str | Pat
     out.mkdir(parents=True, exist_ok=True)
     say = progress or (lambda msg: None)
     given = load_splits(list(splits), data_dir)
-    results, refused = _expand([str(r) for r in roots], out, given, data_dir, progress)
+    results, refused = collect_runs([str(r) for r in roots], out, given, data_dir, progress)
     ids = list(metrics) if metrics else list(DEFAULT_METRICS)
     if study is not None:
         from .study import join_user_scores
 
         results, user_ids = join_user_scores(results, study)
         ids += [u for u in user_ids if u not in ids]
-    rows = _dedupe([_row(r, ids) for r in results])
+    rows = dedupe_rows([result_row(r, ids) for r in results])
     ours = [highlight] if isinstance(highlight, str) else list(highlight)
     missing = [h for h in ours if not any(r.method_id == h for r in rows)]
     if missing:
         raise TexmorphError(f"--highlight {', '.join(missing)}: no row of that method id; methods: "
                             f"{', '.join(sorted({r.method_id for r in rows}))}")
     by_path = {r["_path"]: r for r in results}
-    columns = _columns(results, ids)
+    columns = metric_columns(results, ids)
     pair_columns = [c for c in columns if not c.id.startswith(USER_PREFIX)]  # a study scores methods, not pairs
     splits_loaded: dict[str, Any] = {}
     runs: dict[str, _Run] = {}
     for r in rows:
         res = by_path[r.source]
-        pred, sheets = _locate(res)
+        pred, sheets = locate_run(res)
         if r.split not in splits_loaded:
-            splits_loaded[r.split] = _load_split(r.split, Path(data_dir) if data_dir else None, given)
+            splits_loaded[r.split] = load_split_or_none(r.split, Path(data_dir) if data_dir else None, given)
         split = splits_loaded[r.split]
         if split is not None and split.sha256 != r.split_sha256:
             split = None  # another version of the split: its ground truth is not this run's
@@ -368,20 +286,20 @@ def build_site(roots: Sequence[str | Path], out: str | Path, data_dir: str | Pat
 
     env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(_HERE / "templates")),
                              autoescape=jinja2.select_autoescape(["html"]))
-    _inside(out, "static").mkdir(exist_ok=True)
+    inside(out, "static").mkdir(exist_ok=True)
     for f in ("site.js", "site.css"):
-        shutil.copyfile(_HERE / "static" / f, _inside(out, f"static/{f}"))
-    from texmorph.viewer import _STATIC as viewer_static
+        shutil.copyfile(_HERE / "static" / f, inside(out, f"static/{f}"))
+    from texmorph.viewer import STATIC_DIR as viewer_static
 
     for f in ("viewer.js", "viewer.css"):
-        shutil.copyfile(viewer_static / f, _inside(out, f"static/{f}"))
+        shutil.copyfile(viewer_static / f, inside(out, f"static/{f}"))
     generated = time.strftime("%Y-%m-%d %H:%M %Z")
     split_ids = sorted({r.split for r in rows})
     nav = [{"id": s, "page": f"split-{s}.html"} for s in split_ids]
     common = {"splits": nav, "version": __version__, "generated": generated, "site_title": title}
 
     def write(name: str, template: str, **kw: Any) -> None:
-        _inside(out, name).write_text(env.get_template(template).render(**common, **kw), encoding="utf-8")
+        inside(out, name).write_text(env.get_template(template).render(**common, **kw), encoding="utf-8")
 
     index_splits = []
     for s in split_ids:
@@ -415,7 +333,7 @@ def build_site(roots: Sequence[str | Path], out: str | Path, data_dir: str | Pat
                             for c in columns}
                     n = sum(1 for pid, pv in (run.res.get("per_pair") or {}).items()
                             if isinstance(pv, Mapping) and "error" not in pv and "skipped" not in pv)
-                    grows.append(_Row(**{**run.row.__dict__, "values": vals, "counts": {c.id: n for c in columns}}))
+                    grows.append(Row(**{**run.row.__dict__, "values": vals, "counts": {c.id: n for c in columns}}))
                 if grows:
                     label = name.replace("->", " → ")
                     groups.append({"field": fld, "name": label, "pairs": sizes.get(fld, {}).get(name),
@@ -438,7 +356,7 @@ def build_site(roots: Sequence[str | Path], out: str | Path, data_dir: str | Pat
             pid = p["id"]
             methods = []
             vrows = []
-            for r in _sort(srows, columns):
+            for r in sort_rows(srows, columns):
                 run = runs[r.source]
                 vals = (run.res.get("per_pair") or {}).get(pid)
                 if not isinstance(vals, Mapping):
@@ -451,7 +369,7 @@ def build_site(roots: Sequence[str | Path], out: str | Path, data_dir: str | Pat
                     entry["skipped"] = str(vals["skipped"])
                 else:
                     pr = {c.id: _number_or_none(vals.get(c.id)) for c in pair_columns}
-                    vrows.append(_Row(**{**r.__dict__, "values": pr, "counts": {}}))
+                    vrows.append(Row(**{**r.__dict__, "values": pr, "counts": {}}))
                     entry.update(_pictures(run, pid, out))
                     entry.update(_viewer(run, pid, out, viewer_mb))
                 methods.append(entry)
@@ -461,7 +379,7 @@ def build_site(roots: Sequence[str | Path], out: str | Path, data_dir: str | Pat
             if have:
                 for name, curve in sorted(_curves(have, pid).items()):
                     rel = f"assets/plots/{s}/{pid}-{name}.svg"
-                    _plot(curve, _inside(out, rel))
+                    _plot(curve, inside(out, rel))
                     plots.append({"src": rel, "title": curve["ylabel"], "name": name})
             else:
                 note = (f"No curves: split {s!r} (the same version as the runs) is not built in the data folder, "
@@ -510,7 +428,7 @@ def build_site(roots: Sequence[str | Path], out: str | Path, data_dir: str | Pat
                 status = "failed" if "error" in pv else ("skipped" if "skipped" in pv else "")
                 pairs.append({"id": pid, "page": f"pair-{run.row.split}-{pid}.html", "status": status,
                               "cells": [{"value": repr(float(pv[c.id])) if isinstance(pv.get(c.id), (int, float))
-                                         else "", "text": _fmt_value(pv[c.id], c.fmt, "∞")
+                                         else "", "text": format_value(pv[c.id], c.fmt, "∞")
                                          if isinstance(pv.get(c.id), (int, float)) else "—"} for c in columns]})
             mruns_out.append({"name": run.row.name, "split": run.row.split, "split_page": f"split-{run.row.split}.html",
                               "config": json.dumps(run.row.config, sort_keys=True),
@@ -519,7 +437,7 @@ def build_site(roots: Sequence[str | Path], out: str | Path, data_dir: str | Pat
         write(page, "method.html", title=html.unescape(first.row.name), method={"card": card, "runs": mruns_out})
     write("metrics.html", "metrics.html", title="Columns and marks", metrics=_metrics_page(columns))
     # the index's `splits` are the navigation entries with their tables
-    _inside(out, "index.html").write_text(env.get_template("index.html").render(
+    inside(out, "index.html").write_text(env.get_template("index.html").render(
         splits=index_splits, version=__version__, generated=generated, title=title, site_title=title,
         refused=refused, index=True), encoding="utf-8")
     say(f"site: {out / 'index.html'}")
@@ -547,7 +465,7 @@ def _endpoints(run: _Run | None, pid: str, out: Path) -> list[dict[str, Any]]:
 
     pair = run.split.pair(pid)
     cam = next(iter(pair.cameras))
-    dest = _inside(out, f"assets/ends/{run.row.split}")
+    dest = inside(out, f"assets/ends/{run.row.split}")
     dest.mkdir(parents=True, exist_ok=True)
     ends = []
     for side, gts, label in (("a", pair.gt_source, "A (t = 0)"), ("b", pair.gt_target, "B (t = 1)")):
@@ -555,7 +473,7 @@ def _endpoints(run: _Run | None, pid: str, out: Path) -> list[dict[str, Any]]:
             continue
         img = read_rgba(gts[cam])
         rel = f"assets/ends/{run.row.split}/{pid}-{side}.png"
-        save_png(_inside(out, rel), to_uint8(over_background(img, tuple(run.split.background))))
+        save_png(inside(out, rel), to_uint8(over_background(img, tuple(run.split.background))))
         h, w = img.shape[:2]
         k = _scale(w)
         ends.append({"src": rel, "label": label, "width": w * k, "height": h * k})
@@ -566,7 +484,7 @@ def _pictures(run: _Run, pid: str, out: Path) -> dict[str, Any]:
     """Copy (or make) the filmstrip and the animation of one run's pair into the site. The filmstrip
     is made without its baked-in titles when the predictions and the split are here (the page sets
     them as text); the animation is shown at an integer scale of its size."""
-    dest = _inside(out, f"assets/{run.page.removesuffix('.html')}/{run.row.split}")
+    dest = inside(out, f"assets/{run.page.removesuffix('.html')}/{run.row.split}")
     dest.mkdir(parents=True, exist_ok=True)
     found: dict[str, Any] = {}
     src = run.sheets
@@ -618,9 +536,9 @@ def _viewer(run: _Run, pid: str, out: Path, megabytes: float) -> dict[str, Any]:
         return {"viewer_error": str(e)}
     stem = run.page.removesuffix(".html")
     rel = f"assets/{stem}/{run.row.split}/{pid}.view.js"
-    size = write_viewer_data(data, _inside(out, rel), f"{stem}-{pid}")
-    from texmorph.viewer import _size
+    size = write_viewer_data(data, inside(out, rel), f"{stem}-{pid}")
+    from texmorph.viewer import size_text
 
-    return {"viewer": {"src": rel, "key": f"{stem}-{pid}", "size": _size(size), "times": len(times),
+    return {"viewer": {"src": rel, "key": f"{stem}-{pid}", "size": size_text(size), "times": len(times),
                        "gaussians": scene.n_gaussians, "notes": "; ".join(scene.notes),
                        "mesh": any(m is not None for m in scene.meshes)}}

@@ -90,7 +90,8 @@ def build_study(roots: Sequence[str | Path], out: str | Path, pairs: Sequence[st
     re-scored); a method's animation is its run's ``sheets/<pair>.webp``, else made from its frames
     and the split's cameras. Writes only inside ``out``.
     """
-    from .site import _dedupe, _expand, _inside, _load_split, _locate, _row
+    from .runs import collect_runs, inside, load_split_or_none, locate_run
+    from .tables import dedupe_rows, result_row
 
     out = Path(out)
     crit = list(criteria)
@@ -117,8 +118,8 @@ def build_study(roots: Sequence[str | Path], out: str | Path, pairs: Sequence[st
 
     work = tempfile.mkdtemp(prefix="texmorph-study-")  # bundles are extracted (and re-scored) here, not in out
     try:
-        results, _ = _expand([str(r) for r in roots], Path(work), given, data_dir, None)
-        rows = _dedupe([_row(r, []) for r in results])
+        results, _ = collect_runs([str(r) for r in roots], Path(work), given, data_dir, None)
+        rows = dedupe_rows([result_row(r, []) for r in results])
         by_path = {r["_path"]: r for r in results}
         if methods:
             unknown = [m for m in methods if not any(r.method_id == m for r in rows)]
@@ -139,9 +140,9 @@ def build_study(roots: Sequence[str | Path], out: str | Path, pairs: Sequence[st
         for r in sorted(rows, key=lambda r: (r.split, r.method_id, r.config_key)):
             key = f"{r.method_id}-{r.config_key[:8]}"
             res = by_path[r.source]
-            pred, sheets = _locate(res)
+            pred, sheets = locate_run(res)
             if r.split not in loaded:
-                loaded[r.split] = _load_split(r.split, Path(data_dir) if data_dir else None, given)
+                loaded[r.split] = load_split_or_none(r.split, Path(data_dir) if data_dir else None, given)
             split = loaded[r.split]
             if split is not None and split.sha256 != r.split_sha256:
                 split = None
@@ -149,9 +150,9 @@ def build_study(roots: Sequence[str | Path], out: str | Path, pairs: Sequence[st
                 if (pairs and pid not in pairs) or not isinstance(vals, Mapping) or "error" in vals \
                         or "skipped" in vals:
                     continue
-                dest = _inside(out, f"media/{r.split}/{pid}")
+                dest = inside(out, f"media/{r.split}/{pid}")
                 dest.mkdir(parents=True, exist_ok=True)
-                anim = _inside(out, f"media/{r.split}/{pid}/{alias[key]}.webp")
+                anim = inside(out, f"media/{r.split}/{pid}/{alias[key]}.webp")
                 if sheets is not None and (sheets / f"{pid}.webp").is_file():
                     shutil.copyfile(sheets / f"{pid}.webp", anim)
                 elif pred is not None and split is not None and (pred / pid).is_dir():
@@ -159,10 +160,10 @@ def build_study(roots: Sequence[str | Path], out: str | Path, pairs: Sequence[st
 
                     made = write_animations(pred, split, [pid], dest)
                     for p in made:
-                        p.replace(_inside(out, f"media/{r.split}/{pid}/{alias[key]}{p.suffix}"))
+                        p.replace(inside(out, f"media/{r.split}/{pid}/{alias[key]}{p.suffix}"))
                 else:
                     continue
-                still = _inside(out, f"media/{r.split}/{pid}/{alias[key]}-still.png")
+                still = inside(out, f"media/{r.split}/{pid}/{alias[key]}-still.png")
                 _first_frame(anim, still)
                 systems[key] = _System(key, r.method_id, r.name, r.config_key)
                 media.setdefault((r.split, pid), {})[key] = f"media/{r.split}/{pid}/{alias[key]}.webp"
@@ -196,7 +197,7 @@ def build_study(roots: Sequence[str | Path], out: str | Path, pairs: Sequence[st
         raw = (json.dumps(doc, indent=1, sort_keys=True) + "\n").encode()
         doc["id"] = _sha256(raw)[:16]
         raw = (json.dumps(doc, indent=1, sort_keys=True) + "\n").encode()
-        _inside(out, "study.json").write_bytes(raw)
+        inside(out, "study.json").write_bytes(raw)
         sha = _sha256(raw)
         # what the page reads: the study without method names (participants must not know which is which)
         public = {"id": doc["id"], "sha256": sha, "title": title, "criteria": doc["criteria"],
@@ -204,15 +205,15 @@ def build_study(roots: Sequence[str | Path], out: str | Path, pairs: Sequence[st
                               "media": {alias[k]: v for k, v in t["media"].items()}} for t in trials],
                   "repeats": rep_ids, "checks": [{"id": c["id"], "system": alias[c["system"]], "morph": c["morph"],
                                                    "frozen": c["frozen"]} for c in check_list]}
-        _inside(out, "study-data.js").write_text("window.TEXMORPH_STUDY = " + json.dumps(public).replace("</", "<\\/")
-                                                 + ";\n", encoding="utf-8")
+        inside(out, "study-data.js").write_text("window.TEXMORPH_STUDY = " + json.dumps(public).replace("</", "<\\/")
+                                                + ";\n", encoding="utf-8")
         for f in ("study.js", "study.css"):
-            shutil.copyfile(_HERE / "static" / f, _inside(out, f))
+            shutil.copyfile(_HERE / "static" / f, inside(out, f))
         import html
 
         page = (_HERE / "templates" / "study.html").read_text(encoding="utf-8").replace("{{ title }}",
                                                                                         html.escape(title))
-        _inside(out, "index.html").write_text(page, encoding="utf-8")
+        inside(out, "index.html").write_text(page, encoding="utf-8")
         return out / "index.html"
     finally:
         shutil.rmtree(work, ignore_errors=True)

@@ -30,7 +30,7 @@ from .results import LeaderboardWarning
 
 __all__ = ["table", "FORMATS", "CI_MODES", "PAPER_METRICS", "DEFAULT_METRICS", "DEFAULT_SORT", "ENDPOINT_PSNR_MIN_DB",
            "ENDPOINT_MARGIN_MIN_DB", "COVERAGE_MIN", "TRACK_MARKS", "FLAG_MARK", "INTERMEDIATE_MARK", "COPY_MARK",
-           "flags", "USER_PREFIX", "USER_CRITERIA"]
+           "flags", "USER_PREFIX", "USER_CRITERIA", "sweep_table"]
 
 FORMATS = ("csv", "latex", "markdown")
 #: The paper's three headline metrics (Table 2), in the paper's order.
@@ -72,7 +72,7 @@ _CSV_FIXED = ("method", "method_name", "method_version", "track", "split", "spli
 
 
 @dataclass(frozen=True)
-class _Column:
+class Column:
     id: str
     label: str  # Markdown title
     latex: str  # LaTeX title (already LaTeX)
@@ -82,7 +82,7 @@ class _Column:
 
 
 @dataclass(frozen=True)
-class _Row:
+class Row:
     method_id: str
     name: str
     method_version: str
@@ -166,23 +166,23 @@ def table(results: Sequence[Mapping[str, Any]], fmt: str = "markdown",
         raise TexmorphError(f"unknown table format {fmt!r}; available: {', '.join(FORMATS)}")
     if not results:
         raise TexmorphError("no results to tabulate")
-    ids = _metric_ids(metrics)
+    ids = chosen_metric_ids(metrics)
     if metrics is not None:
         known = {m for r in results for m in (r.get("metrics") or {})} | {m for r in results for m in
                                                                            (r.get("aggregate") or {})}
-        unknown = [m for m in ids if m not in known and m not in _registered_metrics()]
+        unknown = [m for m in ids if m not in known and m not in registered_metrics()]
         if unknown:
             raise TexmorphError(f"unknown metric(s) {unknown}: no results file reports them and no installed metric "
                                 f"has that id; reported: {', '.join(sorted(known)) or '(none)'}")
     if ci not in CI_MODES:
         raise TexmorphError(f"unknown ci mode {ci!r}; available: {', '.join(CI_MODES)}")
-    rows = _dedupe([_row(r, ids) for r in results])
-    columns = _columns(results, ids)
+    rows = dedupe_rows([result_row(r, ids) for r in results])
+    columns = metric_columns(results, ids)
     _check_comparable(results, rows, ids)
     if ci == "on" or (ci == "auto" and any(r.seeds > 1 for r in rows)):
         rows = _with_intervals(rows, results, columns)
-    rows = _sort(rows, columns)
-    bold = _bold(rows, columns)
+    rows = sort_rows(rows, columns)
+    bold = best_cells(rows, columns)
     if fmt == "csv":
         return _csv(rows, columns)
     ours = _highlighted(rows, highlight)
@@ -191,7 +191,14 @@ def table(results: Sequence[Mapping[str, Any]], fmt: str = "markdown",
     return _markdown(rows, columns, bold, ours)
 
 
-def _highlighted(rows: Sequence[_Row], highlight: Sequence[str]) -> set[int]:
+def sweep_table(results: Sequence[Mapping[str, Any]], metric_ids: Sequence[str]) -> str:
+    """``texmorph eval --sweep``'s table (entry point ``texmorph.tables: sweep``): one Markdown row per
+    config, on the leaderboard's metrics among those scored (all of them when none is)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the rows are one method's configs: nothing to warn about
+        return table(results, "markdown", [m for m in DEFAULT_METRICS if m in set(metric_ids)] or None)
+
+def _highlighted(rows: Sequence[Row], highlight: Sequence[str]) -> set[int]:
     """Indices of the rows of the ``highlight`` method ids; an id that names no row is refused."""
     if isinstance(highlight, str):
         highlight = [highlight]
@@ -208,7 +215,7 @@ def _highlighted(rows: Sequence[_Row], highlight: Sequence[str]) -> set[int]:
 CI_MODES = ("auto", "on", "off")
 
 
-def _with_intervals(rows: list[_Row], results: Sequence[Mapping[str, Any]], columns: Sequence[_Column]) -> list[_Row]:
+def _with_intervals(rows: list[Row], results: Sequence[Mapping[str, Any]], columns: Sequence[Column]) -> list[Row]:
     """Each row with the 95 % interval of each column's value (:func:`texmorph.stats.bootstrap_ci` over its
     pairs x seeds): columns of a mean only (a minimum's bootstrap says nothing useful), not reference
     figures, and only where the interval's mean is the row's value (a file whose ``aggregate`` is its own)."""
@@ -221,7 +228,7 @@ def _with_intervals(rows: list[_Row], results: Sequence[Mapping[str, Any]], colu
         intervals: dict[str, tuple[float, float]] = {}
         for c in columns:
             v = row.values.get(c.id)
-            if doc is None or v is None or c.higher_is_better is None or _aggregation(doc, c.id) != "mean":
+            if doc is None or v is None or c.higher_is_better is None or aggregation_of(doc, c.id) != "mean":
                 continue
             cl = cells(doc, c.id)
             mean = macro_mean(cl)
@@ -235,23 +242,23 @@ def _with_intervals(rows: list[_Row], results: Sequence[Mapping[str, Any]], colu
 
 
 def _identity(res: Mapping[str, Any]) -> tuple[str, str, str, str, str]:
-    """What ties a row to its results document (as :func:`_row` computes it)."""
+    """What ties a row to its results document (as :func:`result_row` computes it)."""
     method = res["method"]
     config = method.get("config") if isinstance(method.get("config"), Mapping) else {}
     key = hashlib.sha256(json.dumps(config, sort_keys=True, default=str).encode()).hexdigest()[:16]
     return (str(method["id"]), key, str(res["split"]["id"]), str(res.get("_path", "")), str(res.get("date", "")))
 
 
-def _aggregation(res: Mapping[str, Any], mid: str) -> str:
+def aggregation_of(res: Mapping[str, Any], mid: str) -> str:
     """A metric's aggregation: the registered spec's, else what the file records, else "mean"."""
-    spec = _registered_metrics().get(mid)
+    spec = registered_metrics().get(mid)
     if spec is not None:
         return str(spec.aggregation)
     rec = _record(res, mid)
     return str(rec.get("aggregation", "mean"))
 
 
-def _half_width(r: _Row, mid: str) -> float | None:
+def _half_width(r: Row, mid: str) -> float | None:
     """The larger distance from a row's value to either end of its interval (the ± a cell shows)."""
     iv, v = r.ci.get(mid), r.values.get(mid)
     if iv is None or v is None:
@@ -259,28 +266,28 @@ def _half_width(r: _Row, mid: str) -> float | None:
     return max(v - iv[0], iv[1] - v, 0.0)
 
 
-def _with_ci(text: str, r: _Row, c: _Column, pm: str) -> str:
+def _with_ci(text: str, r: Row, c: Column, pm: str) -> str:
     """A cell's text with ``pm`` (± or LaTeX's) and the half-width of its interval, when it has one."""
     h = _half_width(r, c.id)
     if h is None:
         return text
     infinity = "∞" if pm == "±" else r"$\infty$"
-    return f"{text} {pm} {_fmt_value(h, c.fmt.lstrip('+- '), infinity)}"
+    return f"{text} {pm} {format_value(h, c.fmt.lstrip('+- '), infinity)}"
 
 
-def _shows_ci(rows: Sequence[_Row]) -> bool:
+def _shows_ci(rows: Sequence[Row]) -> bool:
     """Whether the table shows intervals (and the Pairs x seeds column): some row has one."""
     return any(r.ci for r in rows)
 
 
-def _n_cell(r: _Row, times: str) -> str:
+def _n_cell(r: Row, times: str) -> str:
     """Pairs x seeds of a row: its scored pairs and its seeds per pair."""
     return f"{r.pairs_ok}{times}{r.seeds}"
 
 
 # ---------------------------------------------------------------------------- rows & columns
 
-def _metric_ids(metrics: Sequence[str] | None) -> list[str]:
+def chosen_metric_ids(metrics: Sequence[str] | None) -> list[str]:
     if metrics is None:
         return list(DEFAULT_METRICS)
     if isinstance(metrics, str):
@@ -302,7 +309,7 @@ def _number(v: Any) -> float | None:
     return None if math.isnan(v) else v
 
 
-def _row(res: Mapping[str, Any], ids: Iterable[str]) -> _Row:
+def result_row(res: Mapping[str, Any], ids: Iterable[str]) -> Row:
     method, split = res["method"], res["split"]
     per_pair = res.get("per_pair") or {}
     entries = [p for p in per_pair.values() if isinstance(p, Mapping)]
@@ -325,14 +332,14 @@ def _row(res: Mapping[str, Any], ids: Iterable[str]) -> _Row:
     inputs = tuple(str(i) for i in inputs) if isinstance(inputs, (list, tuple)) else ()
     name = str(method.get("name") or method["id"])
     name = name if len(name) <= MAX_NAME_CHARS else name[:MAX_NAME_CHARS - 3] + "..."
-    return _Row(method_id=str(method["id"]), name=name, seeds=len(seeds_of(res)),
-                method_version=str(method.get("version", "")), track=str(res.get("track", "")),
-                split=str(split["id"]), split_sha256=str(split.get("sha256", "")), pairs_ok=len(ok),
-                pairs_total=len(entries) - len(skipped), values=values, pairs_skipped=len(skipped),
-                counts=counts, config=config, config_key=key, inputs=inputs, copies=tuple(ground_truth_copies(res)),
-                endpoint_psnr=_number(aggregate.get("endpoint_psnr")), date=str(res.get("date", "")),
-                source=str(res.get("_path", "")), endpoint_margin=_number(aggregate.get("endpoint_margin")),
-                coverage_min=_number(aggregate.get("coverage_min")))
+    return Row(method_id=str(method["id"]), name=name, seeds=len(seeds_of(res)),
+               method_version=str(method.get("version", "")), track=str(res.get("track", "")),
+               split=str(split["id"]), split_sha256=str(split.get("sha256", "")), pairs_ok=len(ok),
+               pairs_total=len(entries) - len(skipped), values=values, pairs_skipped=len(skipped),
+               counts=counts, config=config, config_key=key, inputs=inputs, copies=tuple(ground_truth_copies(res)),
+               endpoint_psnr=_number(aggregate.get("endpoint_psnr")), date=str(res.get("date", "")),
+               source=str(res.get("_path", "")), endpoint_margin=_number(aggregate.get("endpoint_margin")),
+               coverage_min=_number(aggregate.get("coverage_min")))
 
 
 def flags(res: Mapping[str, Any]) -> list[str]:
@@ -345,11 +352,11 @@ def flags(res: Mapping[str, Any]) -> list[str]:
     return validity_notes(res.get("aggregate") or {}) + ([copy] if copy else [])
 
 
-def _dedupe(rows: list[_Row]) -> list[_Row]:
+def dedupe_rows(rows: list[Row]) -> list[Row]:
     """One row per (method, config, split). Two configs of one method are two rows, labelled
     by what differs between them; of several results of the *same* config (a rerun) the
     newest (by "date") wins, with a warning naming both files."""
-    kept: dict[tuple[str, str, str], _Row] = {}
+    kept: dict[tuple[str, str, str], Row] = {}
     for r in rows:
         key = (r.method_id, r.config_key, r.split)
         old = kept.get(key)
@@ -361,7 +368,7 @@ def _dedupe(rows: list[_Row]) -> list[_Row]:
                       f"keeping the newest ({new.source or new.date!r}), ignoring {dropped.source or dropped.date!r}",
                       LeaderboardWarning, stacklevel=4)
         kept[key] = new
-    return _label_configs(list(kept.values()))
+    return label_configs(list(kept.values()))
 
 
 def _short(v: Any) -> str:
@@ -371,9 +378,9 @@ def _short(v: Any) -> str:
     return json.dumps(v) if not isinstance(v, str) or not v else v
 
 
-def _label_configs(rows: list[_Row]) -> list[_Row]:
+def label_configs(rows: list[Row]) -> list[Row]:
     """Append the config keys that differ between a method's configs to its rows' names."""
-    by_method: dict[str, list[_Row]] = {}
+    by_method: dict[str, list[Row]] = {}
     for r in rows:
         by_method.setdefault(r.method_id, []).append(r)
     out = []
@@ -389,7 +396,7 @@ def _label_configs(rows: list[_Row]) -> list[_Row]:
     return out
 
 
-def _registered_metrics() -> Mapping[str, Any]:
+def registered_metrics() -> Mapping[str, Any]:
     try:
         from texmorph.registry import registry
 
@@ -400,7 +407,7 @@ def _registered_metrics() -> Mapping[str, Any]:
         return {}
 
 
-def _columns(results: Sequence[Mapping[str, Any]], ids: Sequence[str]) -> list[_Column]:
+def metric_columns(results: Sequence[Mapping[str, Any]], ids: Sequence[str]) -> list[Column]:
     """Each column's title, LaTeX title, format, unit and direction. Presentation comes from the
     registered metric spec, else the escaped id and ``.3f``: never from a results file (a file's
     ``metrics[id]`` records carry labels, but they are input, and input is not markup). The
@@ -412,7 +419,7 @@ def _columns(results: Sequence[Mapping[str, Any]], ids: Sequence[str]) -> list[_
         recs = [(r, rec) for r in results if (rec := _record(r, mid))]
         stated = {rec["higher_is_better"] for _, rec in recs if isinstance(rec.get("higher_is_better"), bool)}
         if specs is None:
-            specs = _registered_metrics()
+            specs = registered_metrics()
         spec = specs.get(mid)
         hib: bool | None
         if spec is not None and getattr(spec, "reference", False):
@@ -444,7 +451,7 @@ def _columns(results: Sequence[Mapping[str, Any]], ids: Sequence[str]) -> list[_
             fmt = ".3f"
         if unit:
             label, latex = f"{label} ({unit})", f"{latex} ({_latex_escape(unit)})"
-        columns.append(_Column(mid, label, latex, fmt, hib, unit))
+        columns.append(Column(mid, label, latex, fmt, hib, unit))
     return columns
 
 
@@ -458,7 +465,7 @@ def _record(res: Mapping[str, Any], mid: str) -> Mapping[str, Any]:
     return rec if isinstance(rec, Mapping) else {}
 
 
-def _check_comparable(results: Sequence[Mapping[str, Any]], rows: Sequence[_Row], ids: Sequence[str]) -> None:
+def _check_comparable(results: Sequence[Mapping[str, Any]], rows: Sequence[Row], ids: Sequence[str]) -> None:
     """Warn where rows that share a split were not scored on the same data or metric versions."""
     by_split: dict[str, list[Mapping[str, Any]]] = {}
     for res in results:
@@ -477,7 +484,7 @@ def _check_comparable(results: Sequence[Mapping[str, Any]], rows: Sequence[_Row]
                               LeaderboardWarning, stacklevel=3)
 
 
-def _sort_key_column(columns: Sequence[_Column]) -> _Column | None:
+def _sort_key_column(columns: Sequence[Column]) -> Column | None:
     """The single sort column when the DEFAULT_SORT pair is not shown: the first paper metric shown, else
     the first column."""
     for mid in PAPER_METRICS:
@@ -487,7 +494,7 @@ def _sort_key_column(columns: Sequence[_Column]) -> _Column | None:
     return columns[0] if columns else None
 
 
-def _sort_columns(columns: Sequence[_Column]) -> list[_Column]:
+def sort_columns(columns: Sequence[Column]) -> list[Column]:
     """The columns the default order reads: DEFAULT_SORT when all of it is shown, else one column."""
     by_id = {c.id: c for c in columns}
     if all(m in by_id and by_id[m].higher_is_better is not None for m in DEFAULT_SORT):
@@ -496,7 +503,7 @@ def _sort_columns(columns: Sequence[_Column]) -> list[_Column]:
     return [c] if c is not None else []
 
 
-def _ranks(rows: Sequence[_Row], c: _Column) -> dict[int, int]:
+def _ranks(rows: Sequence[Row], c: Column) -> dict[int, int]:
     """Competition ranks (1 = best, ties share the rank, compared as displayed) of the rows' values of
     ``c`` within each split; a row without a value gets the split's row count plus one."""
     out: dict[int, int] = {}
@@ -512,18 +519,18 @@ def _ranks(rows: Sequence[_Row], c: _Column) -> dict[int, int]:
     return out
 
 
-def _sort(rows: list[_Row], columns: Sequence[_Column]) -> list[_Row]:
+def sort_rows(rows: list[Row], columns: Sequence[Column]) -> list[Row]:
     """Within a split: rows with a value of the sort column(s) first, and among them the unflagged
     ones (no ‡ § ¶: their scores are comparable) before the flagged, then by the DEFAULT_SORT weakest
     link (the worse rank, then the mean rank), else by the one sort column, best first."""
-    cols = _sort_columns(columns)
+    cols = sort_columns(columns)
     single = [_sort_key_column(columns)] if len(cols) > 1 else cols
     ranks = [_ranks(rows, c) for c in cols] if len(cols) > 1 else []
     # a split where no row has both DEFAULT_SORT values is ordered by the one sort column
     paired = {r.split for r in rows if len(cols) > 1 and all(r.values.get(c.id) is not None for c in cols)}
     rows_i = list(enumerate(rows))
 
-    def key(item: tuple[int, _Row]) -> tuple:
+    def key(item: tuple[int, Row]) -> tuple:
         i, r = item
         flagged = bool(r.flagged or r.intermediate_flagged or r.copies_ground_truth)
         if not cols:
@@ -548,7 +555,7 @@ def _shown(v: float, fmt: str) -> float:
         return v
 
 
-def _bold(rows: Sequence[_Row], columns: Sequence[_Column]) -> set[tuple[int, str]]:
+def best_cells(rows: Sequence[Row], columns: Sequence[Column]) -> set[tuple[int, str]]:
     """(row index, metric id) of the best cells: per column, within the same split."""
     out: set[tuple[int, str]] = set()
     for c in columns:
@@ -571,7 +578,7 @@ def _bold(rows: Sequence[_Row], columns: Sequence[_Column]) -> set[tuple[int, st
 
 # ---------------------------------------------------------------------------- renderers
 
-def _fmt_value(v: float, fmt: str, infinity: str) -> str:
+def format_value(v: float, fmt: str, infinity: str) -> str:
     if math.isinf(v):
         return infinity if v > 0 else "-" + infinity
     try:
@@ -580,7 +587,7 @@ def _fmt_value(v: float, fmt: str, infinity: str) -> str:
         return repr(v)
 
 
-def _legend(rows: Sequence[_Row], columns: Sequence[_Column], missing: str) -> list[str]:
+def _legend(rows: Sequence[Row], columns: Sequence[Column], missing: str) -> list[str]:
     """Notes under the table; the flag and pair notes only when some row carries them."""
     lines = [f"Bold: best per column within a split (ties all bold); {missing} = not reported.",
              "Track: 2D = image-pair (the method sees only the two endpoint images), 3D = multiview."]
@@ -617,22 +624,22 @@ def _legend(rows: Sequence[_Row], columns: Sequence[_Column], missing: str) -> l
     if any(r.pairs_skipped for r in rows):
         lines.append("(s skipped): pairs the method does not take by its track (e.g. image-pair methods on phone "
                      "pairs); not failures, not in the means.")
-    if any(_fewer(r, c.id) for r in rows for c in columns):
+    if any(fewer_pairs(r, c.id) for r in rows for c in columns):
         lines.append("[k] after a value: it is over k of the row's pairs only (the other pairs do not provide it, "
                      "e.g. no geometry or no part labels).")
     return lines
 
 
 def _registered_reference(mid: str) -> bool:
-    return bool(getattr(_registered_metrics().get(mid), "reference", False))
+    return bool(getattr(registered_metrics().get(mid), "reference", False))
 
 
-def _pairs_note(r: _Row) -> str:
+def pairs_note(r: Row) -> str:
     note = f" ({r.pairs_ok}/{r.pairs_total} pairs)" if r.partial else ""
     return note + (f" ({r.pairs_skipped} skipped)" if r.pairs_skipped else "")
 
 
-def _fewer(r: _Row, mid: str) -> int | None:
+def fewer_pairs(r: Row, mid: str) -> int | None:
     """The number of pairs a value is over, when that is fewer than the row's scored pairs."""
     n = r.counts.get(mid, 0)
     return n if 0 < n < r.pairs_ok else None
@@ -641,31 +648,31 @@ def _fewer(r: _Row, mid: str) -> int | None:
 _MD_SPECIAL = set("\\`*_[]|<>")
 
 
-def _md_escape(s: str) -> str:
+def md_escape(s: str) -> str:
     return "".join("\\" + ch if ch in _MD_SPECIAL else ch for ch in s).replace("\n", " ")
 
 
-def _markdown(rows: Sequence[_Row], columns: Sequence[_Column], bold: set[tuple[int, str]],
+def _markdown(rows: Sequence[Row], columns: Sequence[Column], bold: set[tuple[int, str]],
               ours: set[int] = frozenset()) -> str:
     with_ci = _shows_ci(rows)
     header = ["Method", "Track", "Split"] + (["Pairs × seeds"] if with_ci else []) + [
         f"{c.label} {_ARROWS[c.higher_is_better]}".rstrip() for c in columns]
-    header = [_md_escape(h) for h in header]
+    header = [md_escape(h) for h in header]
     lines = ["| " + " | ".join(header) + " |",
              "|" + "|".join([":---", ":---:", ":---"] + ([":---:"] if with_ci else []) + ["---:"] * len(columns))
              + "|"]
     for i, r in enumerate(rows):
-        method = _md_escape(r.name) + (" " + r.marks if r.marks else "") + _pairs_note(r) + (" (ours)" if i in ours
+        method = md_escape(r.name) + (" " + r.marks if r.marks else "") + pairs_note(r) + (" (ours)" if i in ours
                                                                                            else "")
-        cells = [method, TRACK_MARKS.get(r.track, _md_escape(r.track)), _md_escape(r.split)] + (
+        cells = [method, TRACK_MARKS.get(r.track, md_escape(r.track)), md_escape(r.split)] + (
             [_n_cell(r, " × ")] if with_ci else [])
         for c in columns:
             v = r.values.get(c.id)
             if v is None:
                 cells.append("—")
             else:
-                s = _fmt_value(v, c.fmt, "∞")
-                n = _fewer(r, c.id)
+                s = format_value(v, c.fmt, "∞")
+                n = fewer_pairs(r, c.id)
                 cells.append(_with_ci(f"**{s}**" if (i, c.id) in bold else s, r, c, "±")
                              + (f" \\[{n}\\]" if n else ""))
         lines.append("| " + " | ".join(cells) + " |")
@@ -684,7 +691,7 @@ def _latex_escape(s: str) -> str:
     return "".join(_LATEX_SPECIAL.get(ch, ch) for ch in s).replace("\n", " ")
 
 
-def _latex(rows: Sequence[_Row], columns: Sequence[_Column], bold: set[tuple[int, str]],
+def _latex(rows: Sequence[Row], columns: Sequence[Column], bold: set[tuple[int, str]],
            ours: set[int] = frozenset()) -> str:
     with_ci = _shows_ci(rows)
     ncol = 3 + len(columns) + (1 if with_ci else 0)
@@ -701,7 +708,7 @@ def _latex(rows: Sequence[_Row], columns: Sequence[_Column], bold: set[tuple[int
         if i > 0 and r.split != rows[i - 1].split:
             lines.append(r"\midrule")
         method = _latex_escape(r.name) + (mflag if r.uses_meshes else "") + (flag if r.flagged else "") \
-            + (iflag if r.intermediate_flagged else "") + (cflag if r.copies_ground_truth else "") + _pairs_note(r)
+            + (iflag if r.intermediate_flagged else "") + (cflag if r.copies_ground_truth else "") + pairs_note(r)
         cells = [method, TRACK_MARKS.get(r.track, _latex_escape(r.track)), _latex_escape(r.split)] + (
             [_n_cell(r, r" $\times$ ")] if with_ci else [])
         for c in columns:
@@ -709,8 +716,8 @@ def _latex(rows: Sequence[_Row], columns: Sequence[_Column], bold: set[tuple[int
             if v is None:
                 cells.append("--")
             else:
-                s = _fmt_value(v, c.fmt, r"$\infty$")
-                n = _fewer(r, c.id)
+                s = format_value(v, c.fmt, r"$\infty$")
+                n = fewer_pairs(r, c.id)
                 cells.append(_with_ci(rf"\textbf{{{s}}}" if (i, c.id) in bold else s, r, c, r"$\pm$")
                              + (f" [{n}]" if n else ""))
         lines.append((r"\rowcolor{black!7} " if i in ours else "") + " & ".join(cells) + r" \\")
@@ -731,7 +738,7 @@ def _csv_text(v: Any) -> Any:
     return v
 
 
-def _csv(rows: Sequence[_Row], columns: Sequence[_Column]) -> str:
+def _csv(rows: Sequence[Row], columns: Sequence[Column]) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     with_ci = _shows_ci(rows)

@@ -48,10 +48,10 @@ def axis_rotations() -> list[np.ndarray]:
 
 
 def _hull_surface(cameras: Sequence[Camera], images: np.ndarray, grid: int) -> np.ndarray:
-    from .gaussians.init import _surface, visual_hull
+    from .gaussians.init import surface_voxels, visual_hull
 
     P, occ = visual_hull(cameras, images, grid)
-    surf = _surface(occ.reshape(grid, grid, grid)).reshape(-1)
+    surf = surface_voxels(occ.reshape(grid, grid, grid)).reshape(-1)
     if surf.sum() < 20:
         raise TexmorphError(f"align_to_views: the views' visual hull has {int(surf.sum())} surface voxels; "
                             "are the views' alpha masks empty?")

@@ -222,7 +222,7 @@ def test_viewer_page_draws_the_morph_and_the_slider_changes_it(ball_run, tmp_pat
 
 def test_morph_writes_the_viewer_beside_its_video(tiny_split_dir, tmp_path):
     from texmorph.morph import run_morph
-    from texmorph.viewer import _STATIC
+    from texmorph.viewer import STATIC_DIR
 
     split = Split.load(tiny_split_dir)
     pair = split.pairs[0]
@@ -232,7 +232,7 @@ def test_morph_writes_the_viewer_beside_its_video(tiny_split_dir, tmp_path):
     assert doc["written"]["viewer"] == "viewer.html" and doc["written"]["gaussians"] == "gaussians/000..002.ply"
     page = (out / "viewer.html").read_text()
     assert "<title>disc → square (Splat ball) - texmorph view</title>" in page
-    assert (_STATIC / "viewer.js").read_text().split("\n", 3)[2] in page  # the renderer is inlined: one file
+    assert (STATIC_DIR / "viewer.js").read_text().split("\n", 3)[2] in page  # the renderer is inlined: one file
     import base64
     import re
 

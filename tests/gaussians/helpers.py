@@ -157,9 +157,9 @@ def top_centre(P: np.ndarray, occ: np.ndarray, grid: int) -> float:
 def mask_coverage(P: np.ndarray, occ: np.ndarray, grid: int, cam: Camera, img: np.ndarray) -> float:
     """Fraction of the mask pixels of ``img`` whose 2x2 cell (as the carvers count) holds the
     projection of a surface voxel of ``occ``."""
-    from texmorph_methods.gaussians.init import _surface
+    from texmorph_methods.gaussians.init import surface_voxels
 
-    s = P[_surface(occ.reshape(grid, grid, grid)).reshape(-1)]
+    s = P[surface_voxels(occ.reshape(grid, grid, grid)).reshape(-1)]
     uv = cam.project(s)
     cov = np.zeros((cam.height // 2 + 1, cam.width // 2 + 1), bool)
     ok = (uv[:, 0] >= 0) & (uv[:, 0] < cam.width) & (uv[:, 1] >= 0) & (uv[:, 1] < cam.height)

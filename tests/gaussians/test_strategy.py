@@ -13,7 +13,7 @@ import torch
 from texmorph.errors import TexmorphError
 from texmorph.types import Camera
 from texmorph_methods.gaussians import Gaussians
-from texmorph_methods.gaussians.optim import _Adam, _params
+from texmorph_methods.gaussians.optim import GaussianAdam, trainable
 from texmorph_methods.gaussians.strategy import DensityStrategy
 
 CAM = Camera(4, 2, 1.0, 1.0, 2.0, 1.0, np.eye(4))  # NDC gradient = pixel gradient * (2, 1)
@@ -27,8 +27,8 @@ def _six() -> Gaussians:
     quats = torch.zeros(n, 4)
     quats[:, 0] = 1
     means = torch.arange(n * 3, dtype=torch.float32).reshape(n, 3) / 10
-    return _params(Gaussians(means, quats, scales.log()[:, None].repeat(1, 3).contiguous(),
-                             torch.log(ops / (1 - ops)), torch.zeros(n, 1, 3)))
+    return trainable(Gaussians(means, quats, scales.log()[:, None].repeat(1, 3).contiguous(),
+                               torch.log(ops / (1 - ops)), torch.zeros(n, 1, 3)))
 
 
 def _strategy(**kw) -> DensityStrategy:
@@ -64,7 +64,7 @@ def test_statistics_are_mean_ndc_gradients_over_the_views_that_see_each_gaussian
 
 def test_densify_and_prune_clones_splits_and_prunes_the_expected_gaussians():
     g = _six()
-    adam = _Adam(g, {})
+    adam = GaussianAdam(g, {})
     for k in Gaussians.FIELDS:
         adam.m[k].fill_(1.0)
     s = _accumulated(_strategy())
@@ -81,7 +81,7 @@ def test_densify_and_prune_clones_splits_and_prunes_the_expected_gaussians():
     assert s.grad_acc.tolist() == [0.0] * 6 and s.count.tolist() == [0.0] * 6  # statistics restart
     # without the cap, 5 is cloned as well
     s = _accumulated(_strategy(max_gaussians=100))
-    _, stats = s.densify_and_prune(_six(), _Adam(_six(), {}), torch.Generator().manual_seed(0))
+    _, stats = s.densify_and_prune(_six(), GaussianAdam(_six(), {}), torch.Generator().manual_seed(0))
     assert stats == {"cloned": 2, "split": 1, "pruned": 2, "n": 7}
 
 
@@ -89,11 +89,11 @@ def test_never_prunes_everything_and_checks_its_statistics():
     g = _six()
     s = _strategy(prune_opacity=0.99)
     s.reset_state(6)
-    g2, stats = s.densify_and_prune(g, _Adam(g, {}), torch.Generator().manual_seed(0))
+    g2, stats = s.densify_and_prune(g, GaussianAdam(g, {}), torch.Generator().manual_seed(0))
     assert stats == {"cloned": 0, "split": 0, "pruned": 5, "n": 1} and g2.n == 1
     s.reset_state(4)
     with pytest.raises(TexmorphError, match=r"statistics for \[4\] Gaussians, got 6 \(call reset_state"):
-        s.densify_and_prune(g, _Adam(g, {}), torch.Generator())
+        s.densify_and_prune(g, GaussianAdam(g, {}), torch.Generator())
     with pytest.raises(TexmorphError, match=r"missing \['count'\]; has \['grad_acc'\]"):
         s.load_state_dict({"grad_acc": torch.zeros(6)})
 
@@ -101,7 +101,7 @@ def test_never_prunes_everything_and_checks_its_statistics():
 def test_schedule_and_opacity_reset():
     s = _accumulated(_strategy(opacity_reset_every=3))
     g = _six()
-    adam = _Adam(g, {})
+    adam = GaussianAdam(g, {})
     adam.m["logit_opacities"].fill_(1.0)
     gen = torch.Generator().manual_seed(0)
     g1, stats = s.step_post_optimizer(g, adam, 1, gen)  # before densify_from, no reset step

@@ -19,7 +19,7 @@ from texmorph_leaderboard import LeaderboardWarning, collect, render_leaderboard
 from texmorph_leaderboard import tables as table_mod
 from texmorph_metrics.specs import ALL as ALL_SPECS
 
-REAL_REGISTRY = table_mod._registered_metrics
+REAL_REGISTRY = table_mod.registered_metrics
 #: The records results files carry (written from the specs when they were scored).
 SPECS = {s.id: s for s in ALL_SPECS}
 LOWER = ("mse_ssim", "mse_ssim_paper", "delta_e", "ei", "delta_e_max", "ei_silhouette", "ghosting", "seconds")
@@ -28,7 +28,7 @@ LOWER = ("mse_ssim", "mse_ssim_paper", "delta_e", "ei", "delta_e_max", "ei_silho
 @pytest.fixture(autouse=True)
 def builtin_registry(monkeypatch):
     """Titles from the built-in metric specs, whatever other metric plugins are installed."""
-    monkeypatch.setattr(table_mod, "_registered_metrics", lambda: SPECS)
+    monkeypatch.setattr(table_mod, "registered_metrics", lambda: SPECS)
 
 
 def results(method="crossfade", name=None, split="mini", track="image-pair", aggregate=None, per_pair=None,
@@ -232,12 +232,12 @@ def test_contradictory_directions_warn_and_bold_nothing():
 def test_titles_and_formats_come_from_the_registry_else_the_escaped_id(monkeypatch):
     spec = MetricSpec(id="mse_ssim", version="1", higher_is_better=False, description="d", compute="m:f",
                       label="MSE(SSIM)", latex=r"MSE$_\mathrm{SSIM}$", fmt=".4f", paper=True)
-    monkeypatch.setattr(table_mod, "_registered_metrics", lambda: {"mse_ssim": spec})
+    monkeypatch.setattr(table_mod, "registered_metrics", lambda: {"mse_ssim": spec})
     res = [results(aggregate={"mse_ssim": 0.12345})]  # its records say MSE-SSIM, .3f: the registry wins
     assert "| MSE(SSIM) ↓ |" in table(res, "markdown", metrics=["mse_ssim"])
     assert "**0.1235**" in table(res, "markdown", metrics=["mse_ssim"])
     assert r"MSE$_\mathrm{SSIM}$ $\downarrow$" in table(res, "latex", metrics=["mse_ssim"])
-    monkeypatch.setattr(table_mod, "_registered_metrics", lambda: {})
+    monkeypatch.setattr(table_mod, "registered_metrics", lambda: {})
     md = table(res, "markdown", metrics=["mse_ssim"])
     assert "| mse\\_ssim ↓ |" in md and "**0.123**" in md  # not registered: the id, the default format
     assert r"mse\_ssim $\downarrow$" in table(res, "latex", metrics=["mse_ssim"])
@@ -332,7 +332,7 @@ def test_a_multiview_row_whose_end_frames_are_the_ground_truth_is_flagged_in_eve
 
 
 def test_renders_with_the_installed_metric_plugins(monkeypatch, runs, tmp_path):
-    monkeypatch.setattr(table_mod, "_registered_metrics", REAL_REGISTRY)
+    monkeypatch.setattr(table_mod, "registered_metrics", REAL_REGISTRY)
     header, rows, _ = md_rows(render(runs))
     assert len(header) == 19 and header[3].endswith("↓") and len(rows) == 4
     assert sum("↑" in h for h in header) == 3  # tsed, coverage and endpoint PSNR

@@ -22,7 +22,7 @@ PAIRS = ("apple-orange", "dog-cow", "plate-bowl")
 
 @pytest.fixture(autouse=True)
 def builtin_registry(monkeypatch):
-    monkeypatch.setattr(table_mod, "_registered_metrics", lambda: SPECS)
+    monkeypatch.setattr(table_mod, "registered_metrics", lambda: SPECS)
 
 
 def doc(method: str, values: dict[str, dict[str, dict[int, float]]], seeds=(0,), name=None, config=None,
@@ -124,7 +124,7 @@ def test_compare_names_rows_and_refuses_what_it_cannot_match():
     b = doc("crossfade", _values(rng, (0,)))
     with pytest.raises(TexmorphError, match=r"'semmorph3d' names 2 rows on split 'mini'; name one as METHOD@CONFIG"):
         comparison([a, a2, b], "semmorph3d", "crossfade", metrics=["ei"])
-    key = table_mod._row(a2, ["ei"]).config_key
+    key = table_mod.result_row(a2, ["ei"]).config_key
     md = comparison([a, a2, b], f"semmorph3d@{key[:6]}", "crossfade", metrics=["ei"])
     assert f"(`semmorph3d@{key[:8]}`)" in md and "3 pairs matched" in md
     # by the name the table shows

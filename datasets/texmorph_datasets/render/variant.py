@@ -24,7 +24,7 @@ from pathlib import Path
 
 from texmorph.errors import TexmorphError
 
-__all__ = ["VariantChoice", "llvm_candidates", "probe_llvm", "choose_variant", "activate", "ENV_VARIANT"]
+__all__ = ["VariantChoice", "llvm_candidates", "probe_llvm", "choose_variant", "use_choice", "activate", "ENV_VARIANT"]
 
 ENV_VARIANT = "TEXMORPH_MITSUBA_VARIANT"
 ENV_LLVM = "DRJIT_LIBLLVM_PATH"
@@ -172,6 +172,12 @@ def choose_variant(refresh: bool = False) -> VariantChoice:
             _write_disk_cache(c)
     _CHOICE = c
     return c
+
+
+def use_choice(choice: VariantChoice) -> None:
+    """Adopt a choice made elsewhere (a render worker reuses its parent's): no probe, no disk cache."""
+    global _CHOICE
+    _CHOICE = choice
 
 
 def activate(variant: str = "") -> str:

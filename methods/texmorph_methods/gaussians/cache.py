@@ -22,7 +22,7 @@ from .fitting import FIT_VERSION, FitConfig, Progress, capture_hash, config_hash
 from .model import Gaussians
 from .ply import read_ply, write_ply
 
-__all__ = ["fit_cached", "cache_path", "default_cache_dir", "ply_comments_for"]
+__all__ = ["fit_cached", "cache_path", "default_cache_dir", "ply_comments_for", "fit_cached_with_hit"]
 
 
 def default_cache_dir() -> Path:
@@ -37,7 +37,7 @@ def fit_cached(capture: Capture, config: FitConfig, cache_dir: str | os.PathLike
     ``$TEXMORPH_HOME/gaussians``); an interrupted fit resumes from its checkpoint.
     ``progress`` is ``fit``'s (a callable also hears of a cache hit, and of a wait for
     another process fitting the same object)."""
-    return _fit_cached(capture, config, cache_dir, progress)[0]
+    return fit_cached_with_hit(capture, config, cache_dir, progress)[0]
 
 
 def cache_path(capture: Capture, config: FitConfig, cache_dir: str | os.PathLike | None = None) -> Path:
@@ -51,8 +51,8 @@ def ply_comments_for(config: FitConfig) -> list[str]:
     return [f"rasterize_mode {config.rasterize_mode}", f"fit preset {config.name}, FIT_VERSION {FIT_VERSION}"]
 
 
-def _fit_cached(capture: Capture, config: FitConfig, cache_dir: str | os.PathLike | None, progress: bool | Progress,
-                stage_seconds: dict[str, float] | None = None) -> tuple[Gaussians, bool]:
+def fit_cached_with_hit(capture: Capture, config: FitConfig, cache_dir: str | os.PathLike | None,
+                        progress: bool | Progress, stage_seconds: dict[str, float] | None = None) -> tuple[Gaussians, bool]:
     """The cached fit and whether it was a hit (fit_cached's work, with what fit_and_evaluate
     needs to know); ``stage_seconds`` gets ``cache_read`` on a hit, the fit's stages and
     ``cache_write`` otherwise."""

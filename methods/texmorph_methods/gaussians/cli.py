@@ -1,6 +1,7 @@
 """``texmorph fit CAPTURE_DIR --out splat.ply``: fit one capture, report held-out quality.
 
-Wired into the core CLI as ``texmorph fit`` (the core calls :func:`fit_command` lazily).
+Wired into the core CLI as ``texmorph fit`` by :data:`texmorph_methods.commands.FIT` (the core calls
+:func:`fit_command` lazily).
 """
 
 from __future__ import annotations

@@ -19,7 +19,7 @@ from texmorph.imageops import over_background, psnr
 from texmorph.types import Camera, Capture
 
 from . import fitting
-from .cache import _fit_cached
+from .cache import fit_cached_with_hit
 from .fitting import FitConfig, prepare_views, split_views
 from .model import Gaussians
 from .render import render
@@ -115,7 +115,7 @@ def fit_and_evaluate(capture: Capture, config: FitConfig,
     t_views = time.perf_counter() - t0
     t0 = time.perf_counter()
     if cache_dir is not None:
-        g, hit = _fit_cached(capture, cfg, cache_dir, progress, stages)
+        g, hit = fit_cached_with_hit(capture, cfg, cache_dir, progress, stages)
     else:
         g = fitting.fit(capture, cfg, progress=progress, checkpoint_dir=checkpoint_dir, stage_seconds=stages)
         hit = False

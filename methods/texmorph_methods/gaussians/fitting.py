@@ -27,16 +27,16 @@ import torch
 
 from texmorph.errors import TexmorphError, UnknownIdError
 from texmorph.hashing import capture_sha256
-from texmorph.imageops import resize_rgba
 from texmorph.types import Camera, Capture
 
 from .fpstate import pinned_float_state
-from .init import STEREO_MAX_SIDE, InitConfig, _initial_gaussians, hull_points, photo_carve, stereo_carve, visual_hull
+from .init import STEREO_MAX_SIDE, InitConfig, hull_points, photo_carve, stereo_carve, visual_hull
 from .losses import psnr, ssim
 from .model import Gaussians, num_sh_bases
-from .optim import OptimConfig, _Adam, _params
+from .optim import OptimConfig, GaussianAdam, trainable
 from .render import render
 from .strategy import DensifyConfig, DensityStrategy
+from .views import prepare_views
 
 __all__ = ["FitConfig", "InitConfig", "OptimConfig", "DensifyConfig", "PRESETS", "preset", "fit", "fit_cached",
            "fit_and_evaluate", "evaluate", "FitReport", "EvalResult", "capture_hash", "config_hash", "prepare_views",
@@ -144,30 +144,30 @@ def capture_hash(capture: Capture) -> str:
 # --- data ---------------------------------------------------------------------------
 
 
-def _scaled_camera(cam: Camera, w: int, h: int) -> Camera:
-    sx, sy = w / cam.width, h / cam.height
-    return Camera(w, h, cam.fx * sx, cam.fy * sy, cam.cx * sx, cam.cy * sy, cam.c2w, cam.id)
+def _initial_gaussians(cfg: FitConfig, cameras: Sequence[Camera], images: np.ndarray, gen: torch.Generator,
+                       stage_seconds: dict[str, float] | None = None,
+                       progress: Callable[[str], None] | None = None) -> Gaussians:
+    """The Gaussians a fit starts from: isotropic, at the hull points or at random in the unit
+    ball, scaled by the distance to their 3 nearest neighbours (``stage_seconds``, ``progress``:
+    as :func:`hull_points`)."""
+    ic = cfg.init
+    if ic.kind == "hull":
+        pts, cols = hull_points(cameras, images, ic.points, ic.hull_grid, gen, ic.hull_volume,
+                                ic.carve_tau, ic.stereo_planes, ic.stereo_patch_in_mask, stage_seconds, progress)
+    else:
+        d = torch.randn(ic.points, 3, generator=gen, dtype=torch.float64)
+        r = torch.rand(ic.points, 1, generator=gen, dtype=torch.float64) ** (1 / 3)
+        pts = (d / d.norm(dim=1, keepdim=True) * r).numpy()
+        cols = torch.rand(ic.points, 3, generator=gen, dtype=torch.float64).numpy()
+    from scipy.spatial import cKDTree
 
-
-def prepare_views(cameras: Sequence[Camera], images: np.ndarray, resolution: int) -> tuple[list[Camera], np.ndarray]:
-    """Cameras and straight-alpha images ``[N, H, W, 4]`` downscaled so that the longer side is
-    at most ``resolution`` (0: as they are; images are never upscaled)."""
-    images = np.asarray(images)
-    if images.ndim != 4 or images.shape[-1] != 4 or len(cameras) != images.shape[0]:
-        raise TexmorphError(f"need images [N, H, W, 4] for N = {len(cameras)} cameras, got {list(images.shape)}")
-    out_c, out_i = [], []
-    for cam, img in zip(cameras, images):
-        if resolution and max(cam.width, cam.height) > resolution:
-            s = resolution / max(cam.width, cam.height)
-            w, h = max(1, round(cam.width * s)), max(1, round(cam.height * s))
-        else:
-            w, h = cam.width, cam.height
-        if img.shape[:2] != (cam.height, cam.width):
-            raise TexmorphError(f"image of shape {list(img.shape)} does not match its camera "
-                                f"({cam.width}x{cam.height})")
-        out_c.append(_scaled_camera(cam, w, h))
-        out_i.append(resize_rgba(img, w, h))
-    return out_c, np.stack(out_i)
+    dist, _ = cKDTree(pts).query(pts, k=4)
+    scale = np.sqrt(np.mean(dist[:, 1:] ** 2, axis=1))
+    scale = np.clip(scale, 1e-4, cfg.max_scale)
+    g = Gaussians.from_points(torch.as_tensor(pts, dtype=torch.float32), torch.as_tensor(cols, dtype=torch.float32),
+                              torch.as_tensor(scale, dtype=torch.float32), opacity=ic.opacity,
+                              sh_degree=cfg.sh_degree)
+    return g
 
 
 def split_views(n: int, holdout_every: int) -> tuple[list[int], list[int]]:
@@ -295,8 +295,8 @@ def fit(capture: Capture, config: FitConfig, progress: bool | Progress = True,
     times["checkpoints"] = time.perf_counter() - t0
     strategy = DensityStrategy.from_config(cfg.densify)
     if state is not None:
-        g = _params(Gaussians.from_state_dict(state["gaussians"]).to(dev))
-        adam = _Adam(g, {})
+        g = trainable(Gaussians.from_state_dict(state["gaussians"]).to(dev))
+        adam = GaussianAdam(g, {})
         adam.load_state_dict(state["adam"])
         strategy.load_state_dict({k: state[k].to(dev) for k in ("grad_acc", "count")})
         gen.set_state(state["gen"])
@@ -304,8 +304,8 @@ def fit(capture: Capture, config: FitConfig, progress: bool | Progress = True,
         start, order = int(state["step"]), list(state["order"])
     else:
         t0 = time.perf_counter()
-        g = _params(_initial_gaussians(cfg, cams, imgs, gen, times, progress=shown.stage).to(dev))
-        adam = _Adam(g, {})
+        g = trainable(_initial_gaussians(cfg, cams, imgs, gen, times, progress=shown.stage).to(dev))
+        adam = GaussianAdam(g, {})
         strategy.reset_state(g.n, dev)
         times["init_gaussians"] = (time.perf_counter() - t0 - times["visual_hull"] - times["stereo_carve"]
                                    - times["photo_carve"])

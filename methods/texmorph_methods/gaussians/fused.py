@@ -241,7 +241,7 @@ def project_fused(means: torch.Tensor, quats: torch.Tensor, scales: torch.Tensor
     >>> tuple(p.means2d.shape), tuple(p.conics.shape), int(p.valid.sum())
     ((50, 2), (50, 3), 50)
     """
-    from .rasterize import LOW_PASS, NEAR_PLANE, Projected, _check_camera_mats
+    from .rasterize import LOW_PASS, NEAR_PLANE, Projected, check_camera_mats
 
     n = means.shape[0] if means.ndim == 2 else -1
     if means.ndim != 2 or means.shape[1] != 3 or tuple(quats.shape) != (n, 4) or tuple(scales.shape) != (n, 3):
@@ -249,7 +249,7 @@ def project_fused(means: torch.Tensor, quats: torch.Tensor, scales: torch.Tensor
                             f"{list(means.shape)}, {list(quats.shape)} and {list(scales.shape)}")
     if means.device.type != "cpu":
         raise TexmorphError(f"project_fused runs on the CPU; the Gaussians are on {means.device}")
-    _check_camera_mats(viewmat, K)
+    check_camera_mats(viewmat, K)
     V, cam = _camera_consts(viewmat, K, int(width), int(height))
     m2d, conics, depths, comp, cov2d, valid = _ProjectFused.apply(
         means, quats, scales, V, cam, float(NEAR_PLANE if near is None else near),

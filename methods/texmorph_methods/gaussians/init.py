@@ -4,15 +4,14 @@ Gaussians on them (or at random in the unit ball).
 
 ``hull_points`` runs the stages in order: ``visual_hull`` (the masks), ``stereo_carve``
 (the free space that stereo depths prove), ``photo_carve`` (space carving, Kutulakos and
-Seitz 2000); ``_initial_gaussians`` turns a ``FitConfig`` (its :class:`InitConfig`) into the
-Gaussians ``fit`` starts from.
+Seitz 2000); the fit (:mod:`.fitting`) places its first Gaussians on the points.
 """
 
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Callable, Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 import torch
@@ -20,12 +19,10 @@ import torch
 from texmorph.errors import TexmorphError
 from texmorph.types import Camera
 
-from .model import Gaussians
+from .views import prepare_views
 
-if TYPE_CHECKING:
-    from .fitting import FitConfig
-
-__all__ = ["InitConfig", "visual_hull", "photo_carve", "stereo_carve", "hull_points", "STEREO_MAX_SIDE"]
+__all__ = ["InitConfig", "visual_hull", "photo_carve", "stereo_carve", "hull_points", "surface_voxels",
+           "STEREO_MAX_SIDE"]
 
 
 @dataclass(frozen=True)
@@ -48,7 +45,7 @@ class InitConfig:
             raise TexmorphError(f"InitConfig.points must be >= 1, got {self.points}")
 
 
-def _surface(vox: np.ndarray) -> np.ndarray:
+def surface_voxels(vox: np.ndarray) -> np.ndarray:
     """Occupied voxels with an empty 6-neighbour (outside the grid counts as empty)."""
     pad = np.pad(vox, 1)
     interior = vox.copy()
@@ -164,7 +161,7 @@ def photo_carve(cameras: Sequence[Camera], images: np.ndarray, P: np.ndarray, oc
             progress(f"photo carving, pass {k + 1}, {int(alive.sum())} voxels")
         full[:] = False
         full[idx[alive]] = True
-        s_ix = np.flatnonzero(_surface(full.reshape(grid, grid, grid)).reshape(-1)[idx] & alive)
+        s_ix = np.flatnonzero(surface_voxels(full.reshape(grid, grid, grid)).reshape(-1)[idx] & alive)
         cols, vis = vv.visible_colours(s_ix, tol=2.0 / grid)
         mean, nv = vv.mean_colour(cols, vis)
         rms = np.sqrt(((((cols - mean[:, None]) ** 2) * vis[..., None]).sum(1) / np.maximum(nv, 1)[:, None]).mean(1))
@@ -200,7 +197,6 @@ def stereo_carve(cameras: Sequence[Camera], images: np.ndarray, P: np.ndarray, o
     the views downscaled to at most ``STEREO_MAX_SIDE`` pixels. ``progress(message)`` is called
     before each view's sweep.
     """
-    from .fitting import prepare_views
     from .stereo import consistent_depths, free_space_carve, plane_sweep_depths
 
     side = max(max(c.width, c.height) for c in cameras)
@@ -253,7 +249,7 @@ def hull_points(cameras: Sequence[Camera], images: np.ndarray, n_points: int, gr
     if stage_seconds is not None:
         stage_seconds.update(visual_hull=t1 - t0, stereo_carve=t2 - t1, photo_carve=time.perf_counter() - t2)
     vox = occ.reshape(grid, grid, grid)
-    surface = np.flatnonzero(_surface(vox).reshape(-1))
+    surface = np.flatnonzero(surface_voxels(vox).reshape(-1))
     if surface.size == 0:
         raise TexmorphError("visual hull is empty: the alpha masks carve away the whole unit sphere "
                             "(are the cameras and masks consistent? is the object inside the unit sphere?)")
@@ -272,29 +268,3 @@ def hull_points(cameras: Sequence[Camera], images: np.ndarray, n_points: int, gr
     grid_col[surface] = np.where(nv[:, None] > 0, mean, 0.5)
     colors = grid_col[idx]
     return pts, colors
-
-
-def _initial_gaussians(cfg: FitConfig, cameras: Sequence[Camera], images: np.ndarray, gen: torch.Generator,
-                       stage_seconds: dict[str, float] | None = None,
-                       progress: Callable[[str], None] | None = None) -> Gaussians:
-    """The Gaussians a fit starts from: isotropic, at the hull points or at random in the unit
-    ball, scaled by the distance to their 3 nearest neighbours (``stage_seconds``, ``progress``:
-    as :func:`hull_points`)."""
-    ic = cfg.init
-    if ic.kind == "hull":
-        pts, cols = hull_points(cameras, images, ic.points, ic.hull_grid, gen, ic.hull_volume,
-                                ic.carve_tau, ic.stereo_planes, ic.stereo_patch_in_mask, stage_seconds, progress)
-    else:
-        d = torch.randn(ic.points, 3, generator=gen, dtype=torch.float64)
-        r = torch.rand(ic.points, 1, generator=gen, dtype=torch.float64) ** (1 / 3)
-        pts = (d / d.norm(dim=1, keepdim=True) * r).numpy()
-        cols = torch.rand(ic.points, 3, generator=gen, dtype=torch.float64).numpy()
-    from scipy.spatial import cKDTree
-
-    dist, _ = cKDTree(pts).query(pts, k=4)
-    scale = np.sqrt(np.mean(dist[:, 1:] ** 2, axis=1))
-    scale = np.clip(scale, 1e-4, cfg.max_scale)
-    g = Gaussians.from_points(torch.as_tensor(pts, dtype=torch.float32), torch.as_tensor(cols, dtype=torch.float32),
-                              torch.as_tensor(scale, dtype=torch.float32), opacity=ic.opacity,
-                              sh_degree=cfg.sh_degree)
-    return g

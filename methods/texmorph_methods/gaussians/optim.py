@@ -10,7 +10,7 @@ import torch
 
 from .model import Gaussians
 
-__all__ = ["OptimConfig"]
+__all__ = ["OptimConfig", "GaussianAdam", "trainable"]
 
 
 @dataclass(frozen=True)
@@ -29,7 +29,7 @@ class OptimConfig:
     random_background: bool = True  # composite each training view over a random colour (learns clean alpha)
 
 
-class _Adam:
+class GaussianAdam:
     """Adam over the Gaussians' tensors, with a learning rate per tensor (SH: per degree) and
     state that follows clone / split / prune (new Gaussians start with zero moments)."""
 
@@ -75,6 +75,6 @@ class _Adam:
         self.m, self.v, self.step_count = d["m"], d["v"], int(d["step"])
 
 
-def _params(g: Gaussians) -> Gaussians:
+def trainable(g: Gaussians) -> Gaussians:
     """Fresh leaf tensors of ``g`` that require grad: what the optimiser updates in place."""
     return g.detach().requires_grad_(True)

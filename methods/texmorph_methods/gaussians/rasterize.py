@@ -40,7 +40,8 @@ from texmorph.errors import TexmorphError
 from .fpstate import flushes_denormals, set_thread_state
 
 __all__ = ["Projected", "project", "rasterize_fast", "RasterOutput", "LOW_PASS", "ALPHA_MIN", "ALPHA_MAX",
-           "T_MIN", "SIGMA_EXTENT", "NEAR_PLANE", "DEFAULT_MAX_PAIRS", "pair_thresholds"]
+           "T_MIN", "SIGMA_EXTENT", "NEAR_PLANE", "DEFAULT_MAX_PAIRS", "pair_thresholds", "check_camera_mats",
+           "check_raster_inputs", "run_jobs"]
 
 LOW_PASS = 0.3  # px^2 added to the projected covariance (3DGS / gsplat eps2d)
 ALPHA_MIN = 1.0 / 255.0  # pairs with a smaller alpha are skipped
@@ -63,7 +64,7 @@ class Projected:
     compensation: torch.Tensor  # [N] sqrt(det(cov2d without low-pass) / det(cov2d)) (gsplat "antialiased")
 
 
-def _check_camera_mats(viewmat: torch.Tensor, K: torch.Tensor) -> None:
+def check_camera_mats(viewmat: torch.Tensor, K: torch.Tensor) -> None:
     if tuple(viewmat.shape) != (4, 4) or tuple(K.shape) != (3, 3):
         raise TexmorphError(f"project: viewmat must be [4, 4] and K [3, 3], got {list(viewmat.shape)} "
                             f"and {list(K.shape)}")
@@ -88,7 +89,7 @@ def project(means: torch.Tensor, covars: torch.Tensor | None, viewmat: torch.Ten
     elif covars is None or means.ndim != 2 or means.shape[1] != 3 or tuple(covars.shape) != (n, 3, 3):
         raise TexmorphError(f"project: need means [N, 3] and covars [N, 3, 3], got {list(means.shape)} "
                             f"and {None if covars is None else list(covars.shape)}")
-    _check_camera_mats(viewmat, K)
+    check_camera_mats(viewmat, K)
     R, t = viewmat[:3, :3], viewmat[:3, 3]
     pc = means @ R.T + t
     tx, ty, tz = pc.unbind(-1)
@@ -160,7 +161,7 @@ def _run_sliced(kernel, tiles_by_cost: np.ndarray, *args) -> None:
         f.result()
 
 
-def _run_jobs(kernel, jobs: list[tuple]) -> None:
+def run_jobs(kernel, jobs: list[tuple]) -> None:
     """``kernel(*job)`` for each job, over ``torch.get_num_threads()`` Python threads (the pool of
     :func:`_run_sliced`; compiled kernels release the GIL), each job writing its own output."""
     n = max(1, min(torch.get_num_threads(), len(jobs)))
@@ -235,8 +236,8 @@ class _Composite(torch.autograd.Function):
         return grad_params, grad_feats, None, None
 
 
-def _check_raster_inputs(proj: Projected, colors: torch.Tensor, opacities: torch.Tensor,
-                         background: torch.Tensor, width: int, height: int) -> int:
+def check_raster_inputs(proj: Projected, colors: torch.Tensor, opacities: torch.Tensor,
+                        background: torch.Tensor, width: int, height: int) -> int:
     n = proj.means2d.shape[0]
     if colors.ndim != 2 or colors.shape[0] != n or tuple(opacities.shape) != (n,) or \
             tuple(background.shape) != (colors.shape[1],):
@@ -253,7 +254,7 @@ def rasterize_fast(proj: Projected, colors: torch.Tensor, opacities: torch.Tenso
                    width: int, height: int, max_pairs: int = DEFAULT_MAX_PAIRS) -> RasterOutput:
     """Composite projected Gaussians: ``colors`` ``[N, D]``, ``opacities`` ``[N]`` (in (0, 1)),
     ``background`` ``[D]``. Differentiable in everything but the (discrete) pair selection."""
-    _check_raster_inputs(proj, colors, opacities, background, width, height)
+    check_raster_inputs(proj, colors, opacities, background, width, height)
     W, H = int(width), int(height)
     dt = colors.dtype
     D = colors.shape[1]

@@ -11,7 +11,7 @@ import torch
 
 from texmorph.errors import TexmorphError
 
-from .rasterize import ALPHA_MAX, ALPHA_MIN, SIGMA_EXTENT, T_MIN, Projected, RasterOutput, _check_raster_inputs
+from .rasterize import ALPHA_MAX, ALPHA_MIN, SIGMA_EXTENT, T_MIN, Projected, RasterOutput, check_raster_inputs
 
 __all__ = ["rasterize_reference", "MAX_DENSE_ELEMENTS"]
 
@@ -21,7 +21,7 @@ MAX_DENSE_ELEMENTS = 60_000_000  # H * W * N above this is refused (several GB w
 def rasterize_reference(proj: Projected, colors: torch.Tensor, opacities: torch.Tensor,
                         background: torch.Tensor, width: int, height: int) -> RasterOutput:
     """Dense compositing: ``colors`` ``[N, D]``, ``opacities`` ``[N]``, ``background`` ``[D]``."""
-    n = _check_raster_inputs(proj, colors, opacities, background, width, height)
+    n = check_raster_inputs(proj, colors, opacities, background, width, height)
     W, H = int(width), int(height)
     if H * W * n > MAX_DENSE_ELEMENTS:
         raise TexmorphError(f"rasterize_reference: {H}x{W} pixels x {n} Gaussians = {H * W * n} elements "

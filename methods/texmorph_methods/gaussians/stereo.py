@@ -127,9 +127,9 @@ def sweep_costs(cameras: Sequence[Camera], feats: torch.Tensor, alphas: torch.Te
         maps = np.ascontiguousarray(torch.cat([feats[n], alphas[n][None]]).numpy(), dtype=np.float64)
         jobs.append((Iref, a, b, float(cn.fx), float(cn.fy), float(cn.cx), float(cn.cy), maps, d, int(window),
                      ok, need, out[k]))
-    from .rasterize import _run_jobs
+    from .rasterize import run_jobs
 
-    _run_jobs(_zncc_planes, jobs)
+    run_jobs(_zncc_planes, jobs)
     return torch.from_numpy(out)
 
 

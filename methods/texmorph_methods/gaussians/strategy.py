@@ -25,7 +25,7 @@ from texmorph.errors import TexmorphError
 from texmorph.types import Camera
 
 from .model import Gaussians, quat_to_rotmat
-from .optim import _Adam, _params
+from .optim import GaussianAdam, trainable
 
 if TYPE_CHECKING:
     from .render import RenderOutput
@@ -107,7 +107,7 @@ class DensityStrategy:
         self.grad_acc[vis] += gr[vis].norm(dim=1)
         self.count[vis] += 1
 
-    def step_post_optimizer(self, g: Gaussians, adam: _Adam, step: int,
+    def step_post_optimizer(self, g: Gaussians, adam: GaussianAdam, step: int,
                             gen: torch.Generator) -> tuple[Gaussians, dict[str, int]]:
         """After the optimiser's ``step``-th step (1-based): densify and prune, then reset the
         opacities, where the schedule says. Returns the Gaussians (new leaf tensors after a
@@ -121,7 +121,8 @@ class DensityStrategy:
 
     # --- the operations --------------------------------------------------------------------
     @torch.no_grad()
-    def densify_and_prune(self, g: Gaussians, adam: _Adam, gen: torch.Generator) -> tuple[Gaussians, dict[str, int]]:
+    def densify_and_prune(self, g: Gaussians, adam: GaussianAdam,
+                          gen: torch.Generator) -> tuple[Gaussians, dict[str, int]]:
         """Clone / split under ``max_gaussians`` (the largest gradients first), then prune;
         ``adam``'s moments follow and the statistics restart at zero. Returns the new Gaussians
         (leaf tensors) and the counts ``cloned``, ``split``, ``pruned`` and ``n``."""
@@ -160,10 +161,10 @@ class DensityStrategy:
         self.reset_state(g3.n, self.grad_acc.device)
         stats = {"cloned": int(clone_i.numel()), "split": int(split_i.numel()), "pruned": int((~alive).sum()),
                  "n": g3.n}
-        return _params(g3), stats
+        return trainable(g3), stats
 
     @torch.no_grad()
-    def reset_opacities(self, g: Gaussians, adam: _Adam) -> None:
+    def reset_opacities(self, g: Gaussians, adam: GaussianAdam) -> None:
         """Clamp the opacities to <= 0.01 in place (3DGS: floaters must earn theirs back) and
         zero their moments."""
         g.logit_opacities.clamp_(max=math.log(0.01 / 0.99))
