@@ -96,9 +96,51 @@ def test_import_boundaries_hold():
 
 def test_plugin_commands_route_through_entry_points():
     r = texmorph_cli("--help")
-    assert "fit" in r.stdout  # listed from entry-point metadata
-    r = texmorph_cli("fit", "--help")
+    listed = r.stdout.split()
+    for name in ("fit", "leaderboard", "site", "study", "study-score"):  # the plugin packages' commands
+        assert name in listed, r.stdout
+    assert "paper-style table of every results.json" in r.stdout  # their help lines, from their CommandSpec
+    r = texmorph_cli("fit", "--help")  # it parses its own arguments
     assert r.returncode == 0 and "usage: texmorph fit" in r.stdout
+    r = texmorph_cli("leaderboard", "--help")  # its options are in the core's parser
+    assert r.returncode == 0 and "usage: texmorph leaderboard" in r.stdout and "--compare A B" in r.stdout
+    r = texmorph_cli("site", "runs")  # an argparse usage error, as for a built-in command
+    assert r.returncode == 2 and "the following arguments are required: --out" in r.stderr
+
+
+def test_a_third_party_command_plugs_in_like_the_leaderboard(tmp_path):
+    site = _fake_dist(tmp_path, "[texmorph.commands]\nhello = my_hello_plugin:HELLO\n"
+                                "ghost = no_such_module_xyz:COMMAND\n")
+    (site / "my_hello_plugin.py").write_text(
+        "from texmorph.cli.plugins import CommandSpec\n"
+        "from texmorph.errors import TexmorphError\n"
+        "def run(args):\n"
+        "    if args.name == 'nobody':\n"
+        "        raise TexmorphError('nobody to greet')\n"
+        "    print('hello', args.name)\n"
+        "    return 0\n"
+        "HELLO = CommandSpec(help='greets a name', run='my_hello_plugin:run',\n"
+        "                    arguments=lambda p: p.add_argument('name'))\n")
+    env = {"PYTHONPATH": str(site)}
+    r = texmorph_cli("--help", env=env)
+    assert "greets a name" in r.stdout and "broken: command 'ghost'" in r.stdout
+    r = texmorph_cli("hello", "world", env=env)
+    assert r.returncode == 0 and r.stdout.strip() == "hello world", r.stderr
+    r = texmorph_cli("hello", "nobody", env=env)  # its errors get the CLI's exit codes
+    assert r.returncode == 2 and "texmorph hello: error: nobody to greet" in r.stderr
+    r = texmorph_cli("ghost", env=env)
+    assert r.returncode == 2 and "cannot be loaded" in r.stderr and "no_such_module_xyz" in r.stderr
+
+
+def test_the_core_loads_no_plugin_package_by_name():
+    """import-linter sees imports, not ``importlib.import_module("texmorph_...")``: the core finds
+    plugins through entry points only, so no module of it names a plugin package to import."""
+    import re
+
+    root = Path(__file__).resolve().parents[2] / "texmorph"
+    plugin = re.compile(r"""import_module\(\s*["']texmorph_|__import__\(\s*["']texmorph_""")
+    found = [f"{p.relative_to(root)}" for p in root.rglob("*.py") if plugin.search(p.read_text())]
+    assert found == []
 
 
 def test_a_need_the_scope_cannot_provide_is_an_error_not_a_silent_call():
