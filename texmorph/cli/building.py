@@ -8,10 +8,10 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import TexmorphError
-from .common import (EXIT_BAD_INPUT, EXIT_OK, EXIT_PAIR_FAILED, csv_ids, data_dir_arg, executor_args, load_split_shown,
-                     metric_specs, no_progress_arg, overrides, progress_bar, ray_options, shows_progress)
+from .common import (EXIT_OK, EXIT_PAIR_FAILED, data_dir_arg, executor_args, load_split_shown, no_progress_arg,
+                     overrides, progress_bar, ray_options, shows_progress)
 
-__all__ = ['add_build', 'cmd_build', 'add_show', 'cmd_show', 'add_export', 'cmd_export', 'add_verify', 'cmd_verify']
+__all__ = ["add_build", "cmd_build", "add_show", "cmd_show", "add_export", "cmd_export", "add_verify", "cmd_verify"]
 
 
 def add_build(sub: Any) -> None:

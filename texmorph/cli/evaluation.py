@@ -7,11 +7,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from ..errors import TexmorphError
-from .common import (EXIT_BAD_INPUT, EXIT_OK, EXIT_PAIR_FAILED, csv_ids, data_dir_arg, executor_args, load_split_shown,
-                     metric_specs, no_progress_arg, overrides, progress_bar, ray_options, shows_progress)
+from .common import (EXIT_OK, EXIT_PAIR_FAILED, csv_ids, data_dir_arg, executor_args, load_split_shown, metric_specs,
+                     no_progress_arg, overrides, ray_options, shows_progress)
 
-__all__ = ['add_eval', 'cmd_eval']
+__all__ = ["add_eval", "cmd_eval"]
 
 
 def add_eval(sub: Any) -> None:

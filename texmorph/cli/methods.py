@@ -1,17 +1,17 @@
-"""``texmorph test-method``, ``install-method`` and ``new-method``: a method checked, its environment made, its skeleton written."""
+"""``texmorph test-method``, ``install-method`` and ``new-method``: a method checked, its environment
+made, its skeleton written."""
 
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 from typing import Any
 
 from ..errors import TexmorphError
-from .common import (EXIT_BAD_INPUT, EXIT_OK, EXIT_PAIR_FAILED, csv_ids, data_dir_arg, executor_args, load_split_shown,
-                     metric_specs, no_progress_arg, overrides, progress_bar, ray_options, shows_progress)
+from .common import EXIT_BAD_INPUT, EXIT_OK, data_dir_arg, load_split_shown, no_progress_arg, overrides, shows_progress
 
-__all__ = ['add_test_method', 'cmd_test_method', 'add_install_method', 'cmd_install_method', 'add_new_method', 'cmd_new_method']
+__all__ = ["add_test_method", "cmd_test_method", "add_install_method", "cmd_install_method", "add_new_method",
+           "cmd_new_method"]
 
 
 def add_test_method(sub: Any) -> None:

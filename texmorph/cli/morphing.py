@@ -3,15 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 from typing import Any
 
 from ..errors import TexmorphError
-from .common import (EXIT_BAD_INPUT, EXIT_OK, EXIT_PAIR_FAILED, csv_ids, data_dir_arg, executor_args, load_split_shown,
-                     metric_specs, no_progress_arg, overrides, progress_bar, ray_options, shows_progress)
+from .common import EXIT_OK, data_dir_arg, no_progress_arg, overrides, progress_bar, shows_progress
 
-__all__ = ['add_morph', 'cmd_morph', 'add_view', 'cmd_view']
+__all__ = ["add_morph", "cmd_morph", "add_view", "cmd_view"]
 
 
 def add_morph(sub: Any) -> None:

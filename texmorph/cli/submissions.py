@@ -7,11 +7,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from ..errors import TexmorphError
-from .common import (EXIT_BAD_INPUT, EXIT_OK, EXIT_PAIR_FAILED, csv_ids, data_dir_arg, executor_args, load_split_shown,
-                     metric_specs, no_progress_arg, overrides, progress_bar, ray_options, shows_progress)
+from .common import (EXIT_BAD_INPUT, EXIT_OK, EXIT_PAIR_FAILED, csv_ids, data_dir_arg, load_split_shown, metric_specs,
+                     no_progress_arg, progress_bar, shows_progress)
 
-__all__ = ['add_score', 'cmd_score', 'add_validate', 'cmd_validate', 'add_pack', 'cmd_pack']
+__all__ = ["add_score", "cmd_score", "add_validate", "cmd_validate", "add_pack", "cmd_pack"]
 
 
 def add_score(sub: Any) -> None:

@@ -20,11 +20,6 @@ def _scaled_camera(cam: Camera, w: int, h: int) -> Camera:
     return Camera(w, h, cam.fx * sx, cam.fy * sy, cam.cx * sx, cam.cy * sy, cam.c2w, cam.id)
 
 
-def _scaled_camera(cam: Camera, w: int, h: int) -> Camera:
-    sx, sy = w / cam.width, h / cam.height
-    return Camera(w, h, cam.fx * sx, cam.fy * sy, cam.cx * sx, cam.cy * sy, cam.c2w, cam.id)
-
-
 def prepare_views(cameras: Sequence[Camera], images: np.ndarray, resolution: int) -> tuple[list[Camera], np.ndarray]:
     """Cameras and straight-alpha images ``[N, H, W, 4]`` downscaled so that the longer side is
     at most ``resolution`` (0: as they are; images are never upscaled)."""
