@@ -23,6 +23,20 @@ def test_recipes_import_only_texmorph():
     assert "HEAVY [] test mini" in out
 
 
+def test_recipes_look_at_the_shared_assets_when_full_is_first_used_not_at_import(tmp_path):
+    """The records module probes no file system when imported: ``full``'s version and pairs come
+    from what ../shared/assets holds when ``FULL`` is first asked for."""
+    code = ("import pathlib, sys, texmorph_datasets.recipes as r\n"
+            "root = pathlib.Path(sys.argv[1])\n"
+            "for n in r.SCAN_ASSETS:\n"
+            "    (root / n).mkdir(parents=True)\n"  # the scans arrive after the import
+            "print(r.FULL.version, r.FULL.pairs, len(r.FULL_RECIPE.pairs), r.FULL is r.full_spec())\n")
+    env = {**os.environ, "TEXMORPH_SHARED_ASSETS": str(tmp_path)}
+    out = subprocess.run([sys.executable, "-c", code, str(tmp_path)], capture_output=True, text=True, env=env,
+                         check=True).stdout
+    assert out.split() == ["5-nophone", "55", "55", "True"]
+
+
 def test_specs_match_recipes():
     for spec, recipe in ((TEST, TEST_RECIPE), (MINI, MINI_RECIPE)):
         assert spec.pairs == len(recipe.pairs) and spec.K == len(recipe.times)
