@@ -46,9 +46,11 @@ def test_import_and_listing_load_no_heavy_module():
             "for w in ('methods', 'metrics', 'splits'):\n"
             "    with contextlib.redirect_stdout(io.StringIO()):\n"
             "        texmorph.cli.main(['ls', w])\n"
-            f"print([m for m in {HEAVY!r} if m in sys.modules])")
+            f"print([m for m in {HEAVY!r} if m in sys.modules])\n"
+            "print(sorted(m for m in sys.modules if m.startswith(('texmorph_leaderboard', 'texmorph_methods.commands'))))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "[]", out.stdout + out.stderr
+    # nor the plugin commands' modules: a built-in command loads no plugin command
+    assert out.stdout.split("\n")[:2] == ["[]", "[]"], out.stdout + out.stderr
 
 
 def _fake_dist(tmp_path: Path, entries: str) -> Path:
@@ -97,9 +99,51 @@ def test_import_boundaries_hold():
 
 def test_plugin_commands_route_through_entry_points():
     r = texmorph_cli("--help")
-    assert "fit" in r.stdout  # listed from entry-point metadata
-    r = texmorph_cli("fit", "--help")
+    listed = r.stdout.split()
+    for name in ("fit", "leaderboard", "site", "study", "study-score"):  # the plugin packages' commands
+        assert name in listed, r.stdout
+    assert "paper-style table of every results.json" in r.stdout  # their help lines, from their CommandSpec
+    r = texmorph_cli("fit", "--help")  # it parses its own arguments
     assert r.returncode == 0 and "usage: texmorph fit" in r.stdout
+    r = texmorph_cli("leaderboard", "--help")  # its options are in the core's parser
+    assert r.returncode == 0 and "usage: texmorph leaderboard" in r.stdout and "--compare A B" in r.stdout
+    r = texmorph_cli("site", "runs")  # an argparse usage error, as for a built-in command
+    assert r.returncode == 2 and "the following arguments are required: --out" in r.stderr
+
+
+def test_a_third_party_command_plugs_in_like_the_leaderboard(tmp_path):
+    site = _fake_dist(tmp_path, "[texmorph.commands]\nhello = my_hello_plugin:HELLO\n"
+                                "ghost = no_such_module_xyz:COMMAND\n")
+    (site / "my_hello_plugin.py").write_text(
+        "from texmorph.cli.plugins import CommandSpec\n"
+        "from texmorph.errors import TexmorphError\n"
+        "def run(args):\n"
+        "    if args.name == 'nobody':\n"
+        "        raise TexmorphError('nobody to greet')\n"
+        "    print('hello', args.name)\n"
+        "    return 0\n"
+        "HELLO = CommandSpec(help='greets a name', run='my_hello_plugin:run',\n"
+        "                    arguments=lambda p: p.add_argument('name'))\n")
+    env = {"PYTHONPATH": str(site)}
+    r = texmorph_cli("--help", env=env)
+    assert "greets a name" in r.stdout and "broken: command 'ghost'" in r.stdout
+    r = texmorph_cli("hello", "world", env=env)
+    assert r.returncode == 0 and r.stdout.strip() == "hello world", r.stderr
+    r = texmorph_cli("hello", "nobody", env=env)  # its errors get the CLI's exit codes
+    assert r.returncode == 2 and "texmorph hello: error: nobody to greet" in r.stderr
+    r = texmorph_cli("ghost", env=env)
+    assert r.returncode == 2 and "cannot be loaded" in r.stderr and "no_such_module_xyz" in r.stderr
+
+
+def test_the_core_loads_no_plugin_package_by_name():
+    """import-linter sees imports, not ``importlib.import_module("texmorph_...")``: the core finds
+    plugins through entry points only, so no module of it names a plugin package to import."""
+    import re
+
+    root = Path(__file__).resolve().parents[2] / "texmorph"
+    plugin = re.compile(r"""import_module\(\s*["']texmorph_|__import__\(\s*["']texmorph_""")
+    found = [f"{p.relative_to(root)}" for p in root.rglob("*.py") if plugin.search(p.read_text())]
+    assert found == []
 
 
 def test_a_need_the_scope_cannot_provide_is_an_error_not_a_silent_call():
