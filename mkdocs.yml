@@ -26,6 +26,7 @@ nav:
   - The reference method:
       - SemMorph3D: semmorph3d.md
       - Gaussians: gaussians.md
+  - Architecture: architecture.md
   - API reference: api.md
 validation:
   links:

@@ -154,8 +154,8 @@ def evaluate_seeds(spec: MethodSpec, split: Split, out: str | Path, metrics: lis
                 for sub in ("predictions", "pairs", ".scores", "results.json"):
                     p = root / sub
                     shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
-                for sub in root.glob("seed-*"):
-                    shutil.rmtree(sub, ignore_errors=True)
+                for old_seed in root.glob("seed-*"):
+                    shutil.rmtree(old_seed, ignore_errors=True)
         write_json(ident_path, identity)
         runs: dict[str, dict[str, Any]] = {}
         folders: dict[str, str] = {}

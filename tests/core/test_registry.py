@@ -47,7 +47,8 @@ def test_import_and_listing_load_no_heavy_module():
             "    with contextlib.redirect_stdout(io.StringIO()):\n"
             "        texmorph.cli.main(['ls', w])\n"
             f"print([m for m in {HEAVY!r} if m in sys.modules])\n"
-            "print(sorted(m for m in sys.modules if m.startswith(('texmorph_leaderboard', 'texmorph_methods.commands'))))")
+            "print(sorted(m for m in sys.modules\n"
+            "             if m.startswith(('texmorph_leaderboard', 'texmorph_methods.commands'))))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     # nor the plugin commands' modules: a built-in command loads no plugin command
     assert out.stdout.split("\n")[:2] == ["[]", "[]"], out.stdout + out.stderr

@@ -100,7 +100,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"texmorph {first}: error: {spec}", file=sys.stderr)
             return EXIT_BAD_INPUT
         if spec is not None and spec.arguments is None:  # it parses its own arguments (REMAINDER drops a --flag)
-            return _guarded(first, lambda: int(spec.function()(argv[1:])), argv, None)
+            own = spec
+            return _guarded(first, lambda: int(own.function()(argv[1:])), argv, None)
     parser = _parser(plugins)
     args = parser.parse_args(argv)
     if not args.command:
@@ -109,8 +110,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command in COMMANDS:
         run = COMMANDS[args.command]
         return _guarded(args.command, lambda: int(run(args)), argv, getattr(args, "data_dir", None))
-    spec = plugins[args.command]  # loaded by _plugins_for: it is the command of this call
-    return _guarded(args.command, lambda: int(spec.function()(args)), argv, getattr(args, "data_dir", None))
+    found = plugins[args.command]  # loaded by _plugins_for: it is the command of this call
+    if not isinstance(found, CommandSpec):  # argparse knew it, so it loaded; kept for the type checker
+        raise RuntimeError(f"texmorph {args.command}: the command's plugin did not load: {found}")
+    command = found
+    return _guarded(args.command, lambda: int(command.function()(args)), argv, getattr(args, "data_dir", None))
 
 
 def _guarded(command: str, call: Callable[[], int], argv: Sequence[str], data_dir: str | None) -> int:

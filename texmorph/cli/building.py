@@ -163,7 +163,8 @@ def cmd_verify(args: argparse.Namespace) -> int:
             how = "hashes" if st.get("frames_sha256") else "presence only (run of before the frame hashes)"
             if bad:
                 bad_pairs += 1
-                print(f"{pid}: {len(bad)} file(s) missing or changed: {', '.join(bad[:5])}{' ...' if len(bad) > 5 else ''}")
+                more = " ..." if len(bad) > 5 else ""
+                print(f"{pid}: {len(bad)} file(s) missing or changed: {', '.join(bad[:5])}{more}")
             else:
                 print(f"{pid}: ok ({how})")
         print(f"split {split.id} v{split.version}: ok (sha256 {split.sha256[:12]})")

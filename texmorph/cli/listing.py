@@ -41,7 +41,7 @@ def _config_fields(spec: Any) -> list[dict[str, Any]] | str:
 def cmd_ls(args: argparse.Namespace) -> int:
     from ..registry import registry
 
-    group = {"methods": registry.methods, "metrics": registry.metrics, "splits": registry.splits}[args.what]
+    group: Any = {"methods": registry.methods, "metrics": registry.metrics, "splits": registry.splits}[args.what]
     specs = group.all()
     rows: list[dict[str, Any]] = []
     for sid, spec in specs.items():
@@ -72,7 +72,8 @@ def cmd_ls(args: argparse.Namespace) -> int:
     if args.what == "splits":
         from ..splits import custom_splits, data_dir
 
-        rows += [{**r, "status": "ok (custom, built)"} for r in custom_splits(data_dir(getattr(args, "data_dir", None)))]
+        built = custom_splits(data_dir(getattr(args, "data_dir", None)))
+        rows += [{**r, "status": "ok (custom, built)"} for r in built]
     for br in group.broken:
         rows.append({"id": br.id, "status": f"broken: {br.reason}", "description": "",
                      "origin": f"{br.entry_point} ({br.distribution})"})

@@ -55,7 +55,8 @@ def cmd_test_method(args: argparse.Namespace) -> int:
     print(f"texmorph test-method {spec.id} ({spec.track}, v{spec.version}) on {split.id}")
     marks = {"pass": "PASS", "warn": "WARN", "fail": "FAIL"}
     checks = check_method(spec, split, args.pair, overrides=overrides(args.set), order_check=not args.no_order_check,
-                          report=lambda c: print(f"  {marks[c.status]}  {c.name}" + (f": {c.detail}" if c.detail else "")))
+                          report=lambda c: print(f"  {marks[c.status]}  {c.name}"
+                                                 + (f": {c.detail}" if c.detail else "")))
     failed = [c for c in checks if c.status == "fail"]
     print(f"{len(checks) - len(failed)}/{len(checks)} checks passed without failure"
           + (f"; {len(failed)} failed" if failed else ""))

@@ -52,7 +52,8 @@ def ply_comments_for(config: FitConfig) -> list[str]:
 
 
 def fit_cached_with_hit(capture: Capture, config: FitConfig, cache_dir: str | os.PathLike | None,
-                        progress: bool | Progress, stage_seconds: dict[str, float] | None = None) -> tuple[Gaussians, bool]:
+                        progress: bool | Progress,
+                        stage_seconds: dict[str, float] | None = None) -> tuple[Gaussians, bool]:
     """The cached fit and whether it was a hit (fit_cached's work, with what fit_and_evaluate
     needs to know); ``stage_seconds`` gets ``cache_read`` on a hit, the fit's stages and
     ``cache_write`` otherwise."""
