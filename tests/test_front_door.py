@@ -29,7 +29,7 @@ out = {}
 for sid, recipe in (("test", recipes.TEST_RECIPE), ("mini", recipes.MINI_RECIPE),
                     ("mini-yaw", recipes.MINI_YAW_RECIPE), ("full", recipes.FULL_RECIPE)):
     spec = registry.split(sid)
-    kinds = [p.kind for p in recipe.pairs] + (["phone"] if sid == "full" and recipes._PHONE else [])
+    kinds = [p.kind for p in recipe.pairs] + (["phone"] if sid == "full" and recipes.phone_root() is not None else [])
     objects = list(dict.fromkeys(o for p in recipe.pairs for o in (p.source, p.target)))
     out[sid] = {"version": spec.version, "pairs": spec.pairs, "groups": len(spec.groups),
                 "categories": len(spec.categories), "resolution": "%dx%d" % tuple(spec.resolution), "K": spec.K,
