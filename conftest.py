@@ -23,7 +23,8 @@ def _doctest_home(request, tmp_path, monkeypatch):
         from texmorph.types import Camera
 
         try:
-            render_mesh(trimesh.creation.icosphere(radius=0.5), Camera.look_at([3.0, 0, 0], width=8, height=8,
-                                                                               fov_x_deg=40))
+            render_mesh(
+                trimesh.creation.icosphere(radius=0.5), Camera.look_at([3.0, 0, 0], width=8, height=8, fov_x_deg=40)
+            )
         except TexmorphError as e:
             pytest.skip(f"no headless OpenGL here: {e}")

@@ -80,8 +80,9 @@ def render_scan(name: str, assets: Path, out: Path):
 
     folder, mesh_file, up = SCANS[name]
     root = out / name
-    inputs, evals = input_and_eval_cameras(R.n_input, R.n_eval, R.resolution, R.radius, R.fov_x_deg,
-                                           R.eval_elevation_deg)
+    inputs, evals = input_and_eval_cameras(
+        R.n_input, R.n_eval, R.resolution, R.radius, R.fov_x_deg, R.eval_elevation_deg
+    )
     if not (root / "capture" / "transforms_train.json").is_file():
         mesh = trimesh.load(assets / folder / mesh_file, force="mesh", process=False)
         v = np.asarray(mesh.vertices, dtype=np.float64)
@@ -90,9 +91,13 @@ def render_scan(name: str, assets: Path, out: Path):
         mesh.vertices = normalise(v, 0.95)
         renderer = ObjectRenderer(mesh, render_settings_for(R))
         res = [renderer.render(c, index=k) for k, c in enumerate(inputs + evals)]
-        write_capture(root / "capture", inputs, [r.rgba for r in res[:len(inputs)]],
-                      {"object": name, "kind": "scan", "source": str(assets / folder)})
-        for cam, r in zip(evals, res[len(inputs):]):
+        write_capture(
+            root / "capture",
+            inputs,
+            [r.rgba for r in res[: len(inputs)]],
+            {"object": name, "kind": "scan", "source": str(assets / folder)},
+        )
+        for cam, r in zip(evals, res[len(inputs) :]):
             write_rgba(root / "eval" / f"{cam.id}.png", r.rgba)
     cap = Capture.load(root / "capture")
     imgs = np.stack([read_rgba(root / "eval" / f"{c.id}.png") for c in evals])
@@ -106,17 +111,25 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--preset", default="default")
     p.add_argument("--set", default="mini,scans")
     p.add_argument("--objects", default="", help="comma-separated object ids to run (default: all)")
-    p.add_argument("--threads", type=int, default=0,
-                   help="torch threads (default 0: torch's own default, the cores, as texmorph eval runs; "
-                        "1 is fastest when other jobs share the CPU)")
+    p.add_argument(
+        "--threads",
+        type=int,
+        default=0,
+        help="torch threads (default 0: torch's own default, the cores, as texmorph eval runs; "
+        "1 is fastest when other jobs share the CPU)",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", default=None, help="append rows to this JSON-lines file")
-    p.add_argument("--pictures", default=None,
-                   help="write <object>.png here: ground truth | render for 4 evaluation views")
+    p.add_argument(
+        "--pictures", default=None, help="write <object>.png here: ground truth | render for 4 evaluation views"
+    )
     p.add_argument("--baseline", default=None, help="a checkout of another revision, fitted side by side")
-    p.add_argument("--cache", default=None,
-                   help="a fit cache folder (e.g. $TEXMORPH_HOME/gaussians): fits found there are scored "
-                        "without refitting (seconds 0), the others are fitted and cached")
+    p.add_argument(
+        "--cache",
+        default=None,
+        help="a fit cache folder (e.g. $TEXMORPH_HOME/gaussians): fits found there are scored "
+        "without refitting (seconds 0), the others are fitted and cached",
+    )
     a = p.parse_args(argv)
     if a.baseline:
         return side_by_side_run(a)
@@ -147,12 +160,23 @@ def main(argv: list[str] | None = None) -> int:
         t0, c0 = time.perf_counter(), _cpu_seconds()
         with _counting_work() as work:
             rep = fit_and_evaluate(cap, cfg, eval_views=(cams, imgs), progress=sys.stderr.isatty(), cache_dir=a.cache)
-        row = {"object": oid, "kind": kind, "preset": cfg.name, "psnr": round(rep.eval.psnr, 3),
-               "ssim": round(rep.eval.ssim, 4), "seconds": round(rep.seconds, 1), "n_gaussians": rep.gaussians.n,
-               "n_train": rep.n_train, "n_eval": rep.n_eval, "threads": torch.get_num_threads(),
-               "load_avg": round(os.getloadavg()[0], 2), "wall": round(time.perf_counter() - t0, 1),
-               "cpu_seconds": round(_cpu_seconds() - c0, 1), **work,
-               "stage_seconds": {k: round(v, 2) for k, v in rep.stage_seconds.items()}}
+        row = {
+            "object": oid,
+            "kind": kind,
+            "preset": cfg.name,
+            "psnr": round(rep.eval.psnr, 3),
+            "ssim": round(rep.eval.ssim, 4),
+            "seconds": round(rep.seconds, 1),
+            "n_gaussians": rep.gaussians.n,
+            "n_train": rep.n_train,
+            "n_eval": rep.n_eval,
+            "threads": torch.get_num_threads(),
+            "load_avg": round(os.getloadavg()[0], 2),
+            "wall": round(time.perf_counter() - t0, 1),
+            "cpu_seconds": round(_cpu_seconds() - c0, 1),
+            **work,
+            "stage_seconds": {k: round(v, 2) for k, v in rep.stage_seconds.items()},
+        }
         rows.append(row)
         print(json.dumps(row), flush=True)
         if a.pictures:
@@ -166,8 +190,10 @@ def main(argv: list[str] | None = None) -> int:
                 f.write(json.dumps(row) + "\n")
     print("\n| object | kind | PSNR dB | SSIM | seconds | #Gaussians |\n|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['object']} | {r['kind']} | {r['psnr']:.2f} | {r['ssim']:.4f} | {r['seconds']:.0f} | "
-              f"{r['n_gaussians']} |")
+        print(
+            f"| {r['object']} | {r['kind']} | {r['psnr']:.2f} | {r['ssim']:.4f} | {r['seconds']:.0f} | "
+            f"{r['n_gaussians']} |"
+        )
     return 0
 
 
@@ -230,9 +256,26 @@ def side_by_side_run(a) -> int:
         row = {}
         for label, env in (("baseline", base_env), ("current", here_env)):
             with tempfile.NamedTemporaryFile("r", suffix=".jsonl") as out:
-                cmd = [sys.executable, __file__, "--home", a.home, "--assets", a.assets, "--preset", a.preset,
-                       "--set", which, "--objects", oid, "--threads", str(a.threads), "--seed", str(a.seed),
-                       "--json", out.name]
+                cmd = [
+                    sys.executable,
+                    __file__,
+                    "--home",
+                    a.home,
+                    "--assets",
+                    a.assets,
+                    "--preset",
+                    a.preset,
+                    "--set",
+                    which,
+                    "--objects",
+                    oid,
+                    "--threads",
+                    str(a.threads),
+                    "--seed",
+                    str(a.seed),
+                    "--json",
+                    out.name,
+                ]
                 res = subprocess.run(cmd, env=env, stdout=subprocess.DEVNULL)
                 lines = out.read().splitlines()
             if res.returncode != 0 or not lines:
@@ -246,14 +289,18 @@ def side_by_side_run(a) -> int:
         if len(row) == 2:
             pairs.append((oid, row["baseline"], row["current"]))
     print(f"\nbaseline: {root}; {a.preset}, {a.threads or 'default'} threads; each object's two fits back to back")
-    print("| object | baseline PSNR | current PSNR | change dB | baseline s | current s | wall ratio | "
-          "CPU s (baseline / current) | CPU ratio | steps | Gaussian-steps ratio | pairs ratio |")
+    print(
+        "| object | baseline PSNR | current PSNR | change dB | baseline s | current s | wall ratio | "
+        "CPU s (baseline / current) | CPU ratio | steps | Gaussian-steps ratio | pairs ratio |"
+    )
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for oid, b, c in pairs:
-        print(f"| {oid} | {b['psnr']:.2f} | {c['psnr']:.2f} | {c['psnr'] - b['psnr']:+.2f} | {b['seconds']:.0f} | "
-              f"{c['seconds']:.0f} | {b['seconds'] / c['seconds']:.2f}x | {b['cpu_seconds']:.0f} / "
-              f"{c['cpu_seconds']:.0f} | {b['cpu_seconds'] / c['cpu_seconds']:.2f}x | {b['steps']} / {c['steps']} | "
-              f"{b['gaussian_steps'] / max(1, c['gaussian_steps']):.2f}x | {b['pairs'] / max(1, c['pairs']):.2f}x |")
+        print(
+            f"| {oid} | {b['psnr']:.2f} | {c['psnr']:.2f} | {c['psnr'] - b['psnr']:+.2f} | {b['seconds']:.0f} | "
+            f"{c['seconds']:.0f} | {b['seconds'] / c['seconds']:.2f}x | {b['cpu_seconds']:.0f} / "
+            f"{c['cpu_seconds']:.0f} | {b['cpu_seconds'] / c['cpu_seconds']:.2f}x | {b['steps']} / {c['steps']} | "
+            f"{b['gaussian_steps'] / max(1, c['gaussian_steps']):.2f}x | {b['pairs'] / max(1, c['pairs']):.2f}x |"
+        )
     return 0
 
 

@@ -29,18 +29,26 @@ CAPTURES = {"axe": ("micropasts_socketed_axe", True), "skull": ("alansartlog_sku
 def table(name: str, meta: dict, wall: float | None) -> list[str]:
     reg = meta.get("registration", {})
     stages = meta.get("stage_seconds", {})
-    rows = [f"### {name}: {reg.get('num_registered')} of {reg.get('num_images')} photos registered "
-            f"(chosen step: {reg.get('chosen_step', 'given')}), masks {meta.get('masks', '?').split(' (')[0]}", "",
-            "| stage | seconds |", "|---|---|"]
+    rows = [
+        f"### {name}: {reg.get('num_registered')} of {reg.get('num_images')} photos registered "
+        f"(chosen step: {reg.get('chosen_step', 'given')}), masks {meta.get('masks', '?').split(' (')[0]}",
+        "",
+        "| stage | seconds |",
+        "|---|---|",
+    ]
     for step in reg.get("ladder", []):
         parts = ", ".join(f"{k[:-2]} {step[k]:.1f}" for k in ("extract_s", "match_s", "map_s") if k in step)
         reuse = " (features reused)" if step.get("reused_features") else ""
-        rows.append(f"| SfM, {step['step']}: {step['registered']} registered{reuse} | {step['seconds']:.1f} "
-                    f"({parts}) |")
+        rows.append(
+            f"| SfM, {step['step']}: {step['registered']} registered{reuse} | {step['seconds']:.1f} ({parts}) |"
+        )
     for k in ("grabcut", "mask_hull", "undistort"):
         if k in stages:
-            label = dict(grabcut="masks: GrabCut per view", mask_hull="masks: consistency rounds",
-                         undistort="undistortion and writing")[k]
+            label = dict(
+                grabcut="masks: GrabCut per view",
+                mask_hull="masks: consistency rounds",
+                undistort="undistortion and writing",
+            )[k]
             rows.append(f"| {label} | {stages[k]:.1f} |")
     if wall is not None:
         rows.append(f"| **whole loader** | **{wall:.1f}** |")

@@ -77,13 +77,23 @@ def child(backend: str, n: int, res: int, repeats: int, threads: int, mode: str)
         t, pairs = once()
         times.append(t)
     if cuda:
-        peak_mib = torch.cuda.max_memory_allocated() / 2 ** 20
+        peak_mib = torch.cuda.max_memory_allocated() / 2**20
     else:
         peak_mib = max(0, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss0) / 1024
     med = statistics.median(times)
-    return {"backend": backend, "n": n, "res": res, "ms": 1000 * med, "ms_min": 1000 * min(times),
-            "pairs": pairs, "pairs_per_s": pairs / med if med > 0 else 0.0, "peak_mib": peak_mib,
-            "threads": threads, "repeats": repeats, "mode": mode}
+    return {
+        "backend": backend,
+        "n": n,
+        "res": res,
+        "ms": 1000 * med,
+        "ms_min": 1000 * min(times),
+        "pairs": pairs,
+        "pairs_per_s": pairs / med if med > 0 else 0.0,
+        "peak_mib": peak_mib,
+        "threads": threads,
+        "repeats": repeats,
+        "mode": mode,
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -96,8 +106,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--backends", default="cpu,reference,gsplat")
     p.add_argument("--mode", default="antialiased", choices=("antialiased", "classic"), help="rasterize_mode")
     p.add_argument("--json", default=None, help="also write the rows as JSON")
-    p.add_argument("--baseline", default=None, help="a checkout of another revision: its cpu back end is timed "
-                                                    "too, as backend 'baseline'")
+    p.add_argument(
+        "--baseline",
+        default=None,
+        help="a checkout of another revision: its cpu back end is timed too, as backend 'baseline'",
+    )
     p.add_argument("--child", default=None, help=argparse.SUPPRESS)
     a = p.parse_args(argv)
     if a.child:
@@ -116,14 +129,29 @@ def main(argv: list[str] | None = None) -> int:
         for n in map(int, a.counts.split(",")):
             for be in (["baseline"] if a.baseline else []) + backends:
                 if be == "reference" and res * res * n > a.reference_limit:
-                    rows.append({"backend": be, "n": n, "res": res, "skipped": f"H*W*N = {res * res * n:.3g} > "
-                                 f"{a.reference_limit:.3g}"})
+                    rows.append(
+                        {
+                            "backend": be,
+                            "n": n,
+                            "res": res,
+                            "skipped": f"H*W*N = {res * res * n:.3g} > {a.reference_limit:.3g}",
+                        }
+                    )
                     continue
                 # the packages of the checkout timed first on the path: the baseline's, or this file's
                 env = checkout_env(a.baseline if be == "baseline" else HERE)
-                cmd = [sys.executable, __file__, "--child", f"{'cpu' if be == 'baseline' else be}:{n}:{res}",
-                       "--repeats", str(a.repeats if be != "reference" else max(3, a.repeats // 2)),
-                       "--threads", str(a.threads), "--mode", a.mode]
+                cmd = [
+                    sys.executable,
+                    __file__,
+                    "--child",
+                    f"{'cpu' if be == 'baseline' else be}:{n}:{res}",
+                    "--repeats",
+                    str(a.repeats if be != "reference" else max(3, a.repeats // 2)),
+                    "--threads",
+                    str(a.threads),
+                    "--mode",
+                    a.mode,
+                ]
                 r = subprocess.run(cmd, capture_output=True, text=True, env=env)
                 if r.returncode != 0:
                     rows.append({"backend": be, "n": n, "res": res, "skipped": r.stderr.strip().splitlines()[-1]})
@@ -131,16 +159,20 @@ def main(argv: list[str] | None = None) -> int:
                     rows.append(dict(json.loads(r.stdout.strip().splitlines()[-1]), backend=be))
                 _print_row(rows[-1])
     print()
-    print(f"torch {torch.__version__}, rasterize_mode {a.mode}, {a.threads} threads, "
-          f"load average {os.getloadavg()[0]:.2f} (noisy if others share the CPU)")
+    print(
+        f"torch {torch.__version__}, rasterize_mode {a.mode}, {a.threads} threads, "
+        f"load average {os.getloadavg()[0]:.2f} (noisy if others share the CPU)"
+    )
     print("| backend | N | res | fwd+bwd ms (median) | min ms | pairs drawn | Mpairs/s | peak MiB |")
     print("|---|---|---|---|---|---|---|---|")
     for r in rows:
         if "skipped" in r:
             print(f"| {r['backend']} | {r['n']} | {r['res']}² | skipped: {r['skipped']} | | | | |")
         else:
-            print(f"| {r['backend']} | {r['n']} | {r['res']}² | {r['ms']:.1f} | {r['ms_min']:.1f} | {r['pairs']} | "
-                  f"{r['pairs_per_s'] / 1e6:.2f} | {r['peak_mib']:.0f} |")
+            print(
+                f"| {r['backend']} | {r['n']} | {r['res']}² | {r['ms']:.1f} | {r['ms_min']:.1f} | {r['pairs']} | "
+                f"{r['pairs_per_s'] / 1e6:.2f} | {r['peak_mib']:.0f} |"
+            )
     base = {(r["n"], r["res"]): r["ms"] for r in rows if r["backend"] == "baseline" and "ms" in r}
     if base:
         print()
@@ -161,8 +193,11 @@ def _print_row(r: dict) -> None:
     if "skipped" in r:
         print(f"{r['backend']:>9} N={r['n']:>6} {r['res']:>4}^2  skipped ({r['skipped']})", flush=True)
     else:
-        print(f"{r['backend']:>9} N={r['n']:>6} {r['res']:>4}^2  {r['ms']:8.1f} ms  {r['pairs']:>9} pairs  "
-              f"{r['pairs_per_s'] / 1e6:6.2f} Mpairs/s  peak {r['peak_mib']:7.0f} MiB", flush=True)
+        print(
+            f"{r['backend']:>9} N={r['n']:>6} {r['res']:>4}^2  {r['ms']:8.1f} ms  {r['pairs']:>9} pairs  "
+            f"{r['pairs_per_s'] / 1e6:6.2f} Mpairs/s  peak {r['peak_mib']:7.0f} MiB",
+            flush=True,
+        )
 
 
 if __name__ == "__main__":

@@ -52,10 +52,11 @@ def old_path() -> Iterator[None]:
         def compute():
             ends = [g for g in (view.ga_rgb, view.gb_rgb) if g is not None]
             lab = common.srgb_to_lab_reference(np.concatenate([view.frames_rgb] + [g[None] for g in ends]))
-            rest = iter(lab[view.K:])
+            rest = iter(lab[view.K :])
             lab_a = next(rest) if view.ga_rgb is not None else None
             lab_b = next(rest) if view.gb_rgb is not None else None
-            return lab[:view.K], lab_a, lab_b
+            return lab[: view.K], lab_a, lab_b
+
         return view.memo("texmorph_metrics.lab", compute)
 
     saved = (common.lab_images, consistency._match, os.environ.get("TEXMORPH_SCORE_THREADS"))
@@ -92,8 +93,14 @@ def main() -> None:
     print(f"split {split.id}: pair {pair.id}, {len(pair.cameras)} views x K={split.K} frames at {W}x{H}")
 
     with tempfile.TemporaryDirectory() as tmp:
-        evaluate(registry.method("crossfade"), split, Path(tmp), registry.metric_specs(["seconds"]),
-                 pairs=[pair.id], show_progress=False)
+        evaluate(
+            registry.method("crossfade"),
+            split,
+            Path(tmp),
+            registry.metric_specs(["seconds"]),
+            pairs=[pair.id],
+            show_progress=False,
+        )
         pred = Path(tmp) / "crossfade" / split.id / "predictions"
         cams = list(pair.cameras)
 
@@ -114,8 +121,15 @@ def main() -> None:
         tsed_spec = registry.metric("tsed")
         tsed_times = []
         for _ in range(args.repeats):
-            pdata = pair_data(pred, split, pair, [ViewData(v.frames, v.ga, v.gb, split.times, split.background,
-                                                           pair.id, c) for v, c in zip(views, cams)])
+            pdata = pair_data(
+                pred,
+                split,
+                pair,
+                [
+                    ViewData(v.frames, v.ga, v.gb, split.times, split.background, pair.id, c)
+                    for v, c in zip(views, cams)
+                ],
+            )
             t0 = time.perf_counter()
             tsed_spec.load()(pdata)
             tsed_times.append(time.perf_counter() - t0)
@@ -143,35 +157,45 @@ def main() -> None:
     pair_total = float(np.median(pair_times))
     frames_per_view = split.K + 2
     print(f"\nper view ({split.K} frames + 2 endpoints):")
-    print(f"  {'PNG decoding':<44} {view_decode * 1e3:8.1f} ms  ({100 * view_decode / view_total:4.1f} %)"
-          f"  = {view_decode / frames_per_view * 1e3:.2f} ms per PNG")
+    print(
+        f"  {'PNG decoding':<44} {view_decode * 1e3:8.1f} ms  ({100 * view_decode / view_total:4.1f} %)"
+        f"  = {view_decode / frames_per_view * 1e3:.2f} ms per PNG"
+    )
     for c, t in sorted(fam.items(), key=lambda kv: -kv[1]):
         name = f"{c.split(':')[1]} ({', '.join(families[c])})"
-        print(f"  {name[:44]:<44} {t * 1e3:8.1f} ms  ({100 * t / view_total:4.1f} %)"
-              f"  = {t / split.K * 1e3:.2f} ms per frame")
+        print(
+            f"  {name[:44]:<44} {t * 1e3:8.1f} ms  ({100 * t / view_total:4.1f} %)"
+            f"  = {t / split.K * 1e3:.2f} ms per frame"
+        )
     print(f"  {'sum':<44} {view_total * 1e3:8.1f} ms")
-    print("  (intermediates shared through ViewData.memo, e.g. the SSIM table, are charged to the family that "
-          "runs first)")
+    print(
+        "  (intermediates shared through ViewData.memo, e.g. the SSIM table, are charged to the family that runs first)"
+    )
     from texmorph_metrics.consistency import checked_frames
 
-    print(f"\ntsed (pair scope, {len(pair.view_pairs)} view pairs x {len(checked_frames(np.asarray(split.times)))} "
-          f"checked frames): "
-          f"{np.median(tsed_times):.2f} s")
+    print(
+        f"\ntsed (pair scope, {len(pair.view_pairs)} view pairs x {len(checked_frames(np.asarray(split.times)))} "
+        f"checked frames): "
+        f"{np.median(tsed_times):.2f} s"
+    )
     print(f"\nper pair ({len(cams)} views, score_pair as eval/score run it, median of {args.repeats}):")
     for label in PATHS:
         v_only, every = np.median(timings[(label, True)]), np.median(timings[(label, False)])
         print(f"  {label:<24} view metrics {v_only:6.2f} s   all metrics with tsed {every:6.2f} s")
     o, n = np.median(timings[(OLD, True)]), np.median(timings[(NEW, True)])
     o_all, n_all = float(np.median(timings[(OLD, False)])), float(np.median(timings[(NEW, False)]))
-    print(f"  view metrics: today's path takes {n / o:.2f} of the old path's time ({o / n:.1f}x faster); "
-          f"tsed adds {n_all / n - 1:+.0%} to today's view metrics")
-    print(f"  all metrics with tsed: today's path takes {n_all / o_all:.2f} of the old path's time "
-          f"({o_all / n_all:.1f}x faster), {n_all / o:.2f} of the old path's view metrics alone")
+    print(
+        f"  view metrics: today's path takes {n / o:.2f} of the old path's time ({o / n:.1f}x faster); "
+        f"tsed adds {n_all / n - 1:+.0%} to today's view metrics"
+    )
+    print(
+        f"  all metrics with tsed: today's path takes {n_all / o_all:.2f} of the old path's time "
+        f"({o_all / n_all:.1f}x faster), {n_all / o:.2f} of the old path's view metrics alone"
+    )
     print(f"  largest relative difference of any value between the two paths: {worst:.2e} (bar 1e-6)")
     print(f"  PNG decoding share of today's view metrics: {100 * view_decode * len(cams) / pair_total:.1f} %")
     n_pairs = len(split.pairs)
-    print(f"whole split ({n_pairs} pairs, one process, all metrics): "
-          f"~{n_all * n_pairs:.1f} s")
+    print(f"whole split ({n_pairs} pairs, one process, all metrics): ~{n_all * n_pairs:.1f} s")
 
 
 if __name__ == "__main__":

@@ -63,12 +63,14 @@ def main() -> None:
         gt = load_mesh(truth.mesh_path)
         radius = float(np.linalg.norm(gt.vertices, axis=1).max())
         gs, _ = sample_surface(gt, 20000, 0)
-        for method in (("density",) if args.skip_extractors else EXTRACTORS):
+        for method in ("density",) if args.skip_extractors else EXTRACTORS:
             res = extract_mesh(g, method, cfg.mesh_vertices, cfg.mesh_resolution, list(cap.cameras))
             ps, _ = sample_surface(res.mesh, 20000, 1)
-            print(f"  {role} {truth.meta.get('object', '?'):12s} {method:8s} {res.seconds:6.2f} s  chamfer "
-                  f"{chamfer(ps, gs) / radius:.4f}  watertight {res.mesh.is_watertight()}  "
-                  f"euler {res.mesh.euler_number()}  ({res.full.n_vertices} -> {res.mesh.n_vertices} vertices)")
+            print(
+                f"  {role} {truth.meta.get('object', '?'):12s} {method:8s} {res.seconds:6.2f} s  chamfer "
+                f"{chamfer(ps, gs) / radius:.4f}  watertight {res.mesh.is_watertight()}  "
+                f"euler {res.mesh.euler_number()}  ({res.full.n_vertices} -> {res.mesh.n_vertices} vertices)"
+            )
         sc = build_scaffold(g, list(cap.cameras), cfg)
         v, f = sc.vertices, sc.faces
         t0 = time.perf_counter()
@@ -82,15 +84,19 @@ def main() -> None:
         d_mesh = geodesics(mesh_graph(v, f), np.float64)
         off = ~np.eye(len(v), dtype=bool)
         changed = np.abs(d_leaky - d_kept)[off] > 0.05 * d_kept[off]
-        print(f"  {role} hybrid graph: {kept.n_mesh_edges} mesh edges, {kept.n_knn_added} k-NN edges kept, "
-              f"{kept.n_knn_rejected} rejected as shortcuts; graph {t_graph:.2f} s, all-pairs Dijkstra {t_geo:.2f} s")
-        print(f"  {role} without the rejection {100 * changed.mean():.2f} % of vertex pairs get >5 % shorter; "
-              f"k-NN edges shorten mesh paths by {100 * np.median(1 - d_kept[off] / d_mesh[off]):.1f} % (median)")
+        print(
+            f"  {role} hybrid graph: {kept.n_mesh_edges} mesh edges, {kept.n_knn_added} k-NN edges kept, "
+            f"{kept.n_knn_rejected} rejected as shortcuts; graph {t_graph:.2f} s, all-pairs Dijkstra {t_geo:.2f} s"
+        )
+        print(
+            f"  {role} without the rejection {100 * changed.mean():.2f} % of vertex pairs get >5 % shorter; "
+            f"k-NN edges shorten mesh paths by {100 * np.median(1 - d_kept[off] / d_mesh[off]):.1f} % (median)"
+        )
         scaffolds.append(sc)
 
     a, b = _Side.of(scaffolds[0]), _Side.of(scaffolds[1])
     nets = MorphNets(cfg.hidden, cfg.layers)
-    rows = torch.randperm(a.v.shape[0])[:cfg.geo_rows]
+    rows = torch.randperm(a.v.shape[0])[: cfg.geo_rows]
     times = [0.0, 0.3, 0.6, 0.85, 1.0]
 
     def features():
@@ -100,8 +106,11 @@ def main() -> None:
         pi, pr = _pis(nets, a, b, cfg.sigma)
         disp = pi @ b.v - a.v
         states = [a.v] + [nets.flow(a.v, disp, t, a.adj) for t in times[1:]]
-        loss = cfg.lambda_align * (alignment(states[-1], pi, b.v) + ((b.v - pr @ states[-1]) ** 2).sum(-1).mean()) \
-            + arap_path(states, times, a.arap_edges) + geodesic_distortion(pi, a.geo, b.geo, rows)
+        loss = (
+            cfg.lambda_align * (alignment(states[-1], pi, b.v) + ((b.v - pr @ states[-1]) ** 2).sum(-1).mean())
+            + arap_path(states, times, a.arap_edges)
+            + geodesic_distortion(pi, a.geo, b.geo, rows)
+        )
         loss.backward()
 
     with torch.no_grad():
@@ -113,10 +122,12 @@ def main() -> None:
     t_arap = _timed(lambda: arap_path(st, times, a.arap_edges))
     t_geo = _timed(lambda: geodesic_distortion(pi, a.geo, b.geo, rows))
     t_step = _timed(step)
-    print(f"  one training step ({len(times) - 2} intermediate times, {a.v.shape[0]}x{b.v.shape[0]} Pi): "
-          f"{t_step * 1000:.0f} ms forward + backward; forward parts: features + Pi {t_feat * 1000:.0f} ms, "
-          f"flow x{len(times) - 1} {t_flow * 1000:.0f} ms, ARAP path {t_arap * 1000:.0f} ms, "
-          f"geodesic term ({cfg.geo_rows} rows) {t_geo * 1000:.0f} ms")
+    print(
+        f"  one training step ({len(times) - 2} intermediate times, {a.v.shape[0]}x{b.v.shape[0]} Pi): "
+        f"{t_step * 1000:.0f} ms forward + backward; forward parts: features + Pi {t_feat * 1000:.0f} ms, "
+        f"flow x{len(times) - 1} {t_flow * 1000:.0f} ms, ARAP path {t_arap * 1000:.0f} ms, "
+        f"geodesic term ({cfg.geo_rows} rows) {t_geo * 1000:.0f} ms"
+    )
 
     from texmorph.method import MethodInputs
     from texmorph.registry import registry
@@ -127,13 +138,18 @@ def main() -> None:
     from pathlib import Path
 
     with tempfile.TemporaryDirectory() as work:
-        impl.prepare(MethodInputs.for_pair(spec, pair, split.resolution, split.background, stage=Path(work) / "inputs"),
-                     Path(work), lambda *x: None)
+        impl.prepare(
+            MethodInputs.for_pair(spec, pair, split.resolution, split.background, stage=Path(work) / "inputs"),
+            Path(work),
+            lambda *x: None,
+        )
     cam = next(iter(pair.cameras.values()))
     t_build = _timed(lambda: (impl._cache.clear(), impl.gaussians_at(0.5)))
     t_frame = _timed(lambda: impl.render(cam, 0.5))
-    print(f"  render at t = 0.5 ({impl.gaussians_at(0.5).n} Gaussians, {cam.width}x{cam.height}): Gaussians at t "
-          f"{t_build * 1000:.0f} ms, a frame {t_frame * 1000:.0f} ms (cached state)")
+    print(
+        f"  render at t = 0.5 ({impl.gaussians_at(0.5).n} Gaussians, {cam.width}x{cam.height}): Gaussians at t "
+        f"{t_build * 1000:.0f} ms, a frame {t_frame * 1000:.0f} ms (cached state)"
+    )
 
 
 if __name__ == "__main__":

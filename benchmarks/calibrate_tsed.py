@@ -50,14 +50,16 @@ def smooth_warp(img: np.ndarray, rng: np.random.Generator, amp_px: float, grid: 
     d *= amp_px / max(float(np.abs(d).max()), 1e-8)
     xs, ys = np.meshgrid(np.arange(W, dtype=np.float32), np.arange(H, dtype=np.float32))
     pre = np.concatenate([img[..., :3] * img[..., 3:], img[..., 3:]], -1)
-    out = cv2.remap(pre, xs + d[..., 0], ys + d[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
-                    borderValue=0)
+    out = cv2.remap(
+        pre, xs + d[..., 0], ys + d[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0
+    )
     a = out[..., 3:]
     return np.concatenate([np.where(a > 0, out[..., :3] / np.maximum(a, 1e-8), 0.0), a], -1).clip(0, 1)
 
 
-def sequences(kind: str, ga: np.ndarray, gb: np.ndarray, times: np.ndarray, rng: np.random.Generator,
-              view_index: int) -> np.ndarray:
+def sequences(
+    kind: str, ga: np.ndarray, gb: np.ndarray, times: np.ndarray, rng: np.random.Generator, view_index: int
+) -> np.ndarray:
     if kind == "gt-A":
         return np.stack([ga] * len(times))
     if kind == "gt-B":
@@ -83,10 +85,13 @@ def sequences(kind: str, ga: np.ndarray, gb: np.ndarray, times: np.ndarray, rng:
 
 
 def pair_value(split, pair, frames_of) -> dict[str, float]:
-    views = [ViewData(frames_of(i, cid), None, None, split.times, split.background, pair.id, cid)
-             for i, cid in enumerate(pair.cameras)]
-    pdata = PairData(pair.id, views, times=tuple(split.times), cameras=dict(pair.cameras),
-                     view_pairs=tuple(pair.view_pairs))
+    views = [
+        ViewData(frames_of(i, cid), None, None, split.times, split.background, pair.id, cid)
+        for i, cid in enumerate(pair.cameras)
+    ]
+    pdata = PairData(
+        pair.id, views, times=tuple(split.times), cameras=dict(pair.cameras), view_pairs=tuple(pair.view_pairs)
+    )
     return tsed(pdata)
 
 
@@ -106,8 +111,11 @@ def main() -> None:
             t0 = time.perf_counter()
             v = pair_value(split, pair, lambda i, c, kind=kind, gts=gts: sequences(kind, *gts[c], times, rng, i))
             rows.setdefault(kind, []).append(v)
-            print(f"{pair.id:14s} {kind:10s} tsed {v['tsed']:.3f}  median SED {v['tsed_sed']:.2f} px  "
-                  f"matches {v['tsed_matches']:.0f}  ({time.perf_counter() - t0:.2f} s)", flush=True)
+            print(
+                f"{pair.id:14s} {kind:10s} tsed {v['tsed']:.3f}  median SED {v['tsed_sed']:.2f} px  "
+                f"matches {v['tsed_matches']:.0f}  ({time.perf_counter() - t0:.2f} s)",
+                flush=True,
+            )
         for spec in args.runs:
             name, pred = spec.split("=", 1)
             if not (Path(pred) / pair.id).is_dir():
@@ -118,20 +126,27 @@ def main() -> None:
                 return np.stack([read_rgba(pred / pair.id / c / frame_name(k)) for k in range(split.K)])
 
             def ahead(i, c, pred=Path(pred), pair=pair):
-                ks = [k if k in (0, split.K - 1) or not c.endswith("b") else min(k + 1, split.K - 1)
-                      for k in range(split.K)]
+                ks = [
+                    k if k in (0, split.K - 1) or not c.endswith("b") else min(k + 1, split.K - 1)
+                    for k in range(split.K)
+                ]
                 return np.stack([read_rgba(pred / pair.id / c / frame_name(k)) for k in ks])
 
             for label, fn in ((name, frames), (name + "+1", ahead)):
                 v = pair_value(split, pair, fn)
                 rows.setdefault(label, []).append(v)
-                print(f"{pair.id:14s} {label:10s} tsed {v['tsed']:.3f}  median SED {v['tsed_sed']:.2f} px  "
-                      f"matches {v['tsed_matches']:.0f}", flush=True)
+                print(
+                    f"{pair.id:14s} {label:10s} tsed {v['tsed']:.3f}  median SED {v['tsed_sed']:.2f} px  "
+                    f"matches {v['tsed_matches']:.0f}",
+                    flush=True,
+                )
     print(f"\nmean over the pairs of {split.id} v{split.version} (of {len(split.pairs)}) each row has:")
     for kind, vals in rows.items():
-        print(f"  {kind:10s} ({len(vals)} pairs) tsed {np.mean([v['tsed'] for v in vals]):.3f}  "
-              f"median SED {np.mean([v['tsed_sed'] for v in vals]):.2f} px  "
-              f"matches {np.mean([v['tsed_matches'] for v in vals]):.0f}")
+        print(
+            f"  {kind:10s} ({len(vals)} pairs) tsed {np.mean([v['tsed'] for v in vals]):.3f}  "
+            f"median SED {np.mean([v['tsed_sed'] for v in vals]):.2f} px  "
+            f"matches {np.mean([v['tsed_matches'] for v in vals]):.0f}"
+        )
 
 
 if __name__ == "__main__":

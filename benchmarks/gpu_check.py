@@ -41,9 +41,11 @@ def environment() -> bool:
     _say("## Environment\n")
     _say(f"- python {sys.version.split()[0]}, torch {torch.__version__} (CUDA build: {torch.version.cuda})")
     if not torch.cuda.is_available():
-        _say("- **no CUDA device visible to torch**: the GPU path cannot be checked here. A CPU build of torch "
-             "(scripts/setup.sh installs one) needs a CUDA build first, e.g. "
-             "`.venv/bin/python -m pip install torch==2.13.0 --index-url https://download.pytorch.org/whl/cu126`")
+        _say(
+            "- **no CUDA device visible to torch**: the GPU path cannot be checked here. A CPU build of torch "
+            "(scripts/setup.sh installs one) needs a CUDA build first, e.g. "
+            "`.venv/bin/python -m pip install torch==2.13.0 --index-url https://download.pytorch.org/whl/cu126`"
+        )
         return False
     p = torch.cuda.get_device_properties(0)
     _say(f"- GPU: {p.name}, {p.total_memory / 2**30:.0f} GiB, compute capability {p.major}.{p.minor}")
@@ -51,8 +53,9 @@ def environment() -> bool:
         import gsplat
     except ImportError:
         _say("- gsplat missing: installing it (`pip install 'gsplat>=1.4'`)")
-        r = subprocess.run([sys.executable, "-m", "pip", "install", "-q", "gsplat>=1.4"], capture_output=True,
-                           text=True)
+        r = subprocess.run(
+            [sys.executable, "-m", "pip", "install", "-q", "gsplat>=1.4"], capture_output=True, text=True
+        )
         if r.returncode:
             _say(f"- **could not install gsplat** (no package index reachable?):\n\n```\n{r.stderr[-1500:]}\n```")
             return False
@@ -72,8 +75,10 @@ def compare() -> bool:
     _say("\n## CPU rasterizer vs gsplat (CUDA)\n")
     _say("| scene | mode | SH | camera | rgb max abs | alpha max abs | grad | rel L2 | ok |")
     _say("|---|---|---|---|---|---|---|---|---|")
-    cams = [Camera.look_at([2.7, 0.3, 0.4], width=96, height=72, fov_x_deg=45, id="front"),
-            Camera.look_at([-0.6, -2.4, 1.2], width=80, height=80, fov_x_deg=50, id="oblique")]
+    cams = [
+        Camera.look_at([2.7, 0.3, 0.4], width=96, height=72, fov_x_deg=45, id="front"),
+        Camera.look_at([-0.6, -2.4, 1.2], width=80, height=80, fov_x_deg=50, id="oblique"),
+    ]
     ok_all = True
     for n, seed in ((300, 0), (3000, 1)):
         for deg in (0, 3):
@@ -88,9 +93,11 @@ def compare() -> bool:
                         weights = torch.rand(tuple(out.rgb.shape), generator=w).to(dev)
                         loss = (out.rgb * weights).sum() + 0.5 * out.alpha.sum()
                         grads = torch.autograd.grad(loss, list(g.tensors()), allow_unused=True)
-                        outs[be] = (out.rgb.detach().cpu(), out.alpha.detach().cpu(),
-                                    {k: (gr.detach().cpu() if gr is not None else None)
-                                     for k, gr in zip(g.FIELDS, grads)})
+                        outs[be] = (
+                            out.rgb.detach().cpu(),
+                            out.alpha.detach().cpu(),
+                            {k: (gr.detach().cpu() if gr is not None else None) for k, gr in zip(g.FIELDS, grads)},
+                        )
                     (rc, ac, gc), (rg, ag, gg) = outs["cpu"], outs["gsplat"]
                     d_rgb, d_a = float((rc - rg).abs().max()), float((ac - ag).abs().max())
                     for k in gc:
@@ -99,8 +106,10 @@ def compare() -> bool:
                         rel = float((gc[k] - gg[k]).norm() / gc[k].norm().clamp_min(1e-12))
                         ok = d_rgb < 2e-3 and d_a < 2e-3 and rel < 2e-2
                         ok_all &= ok
-                        _say(f"| {n} Gaussians, seed {seed} | {mode} | {deg} | {cam.id} | {d_rgb:.2e} | {d_a:.2e} "
-                             f"| {k} | {rel:.2e} | {'yes' if ok else '**no**'} |")
+                        _say(
+                            f"| {n} Gaussians, seed {seed} | {mode} | {deg} | {cam.id} | {d_rgb:.2e} | {d_a:.2e} "
+                            f"| {k} | {rel:.2e} | {'yes' if ok else '**no**'} |"
+                        )
     return ok_all
 
 
@@ -144,8 +153,10 @@ def main() -> int:
     ok = compare()
     if not args.skip_fits:
         fits(args.capture, args.quality_iterations)
-    _say(f"\n{'all comparisons within tolerance' if ok else '**some comparisons failed**'}; "
-         f"{time.perf_counter() - t0:.0f} s in all")
+    _say(
+        f"\n{'all comparisons within tolerance' if ok else '**some comparisons failed**'}; "
+        f"{time.perf_counter() - t0:.0f} s in all"
+    )
     return 0 if ok else 1
 
 

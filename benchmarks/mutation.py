@@ -52,11 +52,23 @@ TESTS = ["tests/metrics", "tests/core/test_scoring.py"]
 _M, _CORE = "tests/metrics/test_metrics_", "tests/core/test_scoring.py"
 TESTS_FOR = {
     # delta_e and its series; the PNG round-trip invariance; the scorer calls delta_e
-    "metrics/texmorph_metrics/colour.py": [f"{_M}colour.py", f"{_M}series.py", f"{_M}invariance.py",
-                                           f"{_M}specs.py", _CORE],
+    "metrics/texmorph_metrics/colour.py": [
+        f"{_M}colour.py",
+        f"{_M}series.py",
+        f"{_M}invariance.py",
+        f"{_M}specs.py",
+        _CORE,
+    ],
     # SSIM itself, then the metrics built on it: MSE-SSIM (structure, series), endpoint_ssim (fidelity)
-    "metrics/texmorph_metrics/_ssim.py": [f"{_M}ssim.py", f"{_M}structure.py", f"{_M}series.py",
-                                          f"{_M}fidelity.py", f"{_M}invariance.py", f"{_M}specs.py", _CORE],
+    "metrics/texmorph_metrics/_ssim.py": [
+        f"{_M}ssim.py",
+        f"{_M}structure.py",
+        f"{_M}series.py",
+        f"{_M}fidelity.py",
+        f"{_M}invariance.py",
+        f"{_M}specs.py",
+        _CORE,
+    ],
     # chamfer_endpoints, part_transfer (nothing else imports geometry3d; test_metrics_specs skips them)
     "metrics/texmorph_metrics/geometry3d.py": [f"{_M}geometry.py", _CORE],
     # tsed, without its slow calibration test (it renders the `test` split: 9 s quiet, a minute
@@ -66,8 +78,20 @@ TESTS_FOR = {
     # builds on it (the score cache, predictions hashes, aggregate_by, resume: test_runner)
     "texmorph/scoring.py": [_CORE, "tests/core/test_runner.py", "tests/core/test_validate.py"],
 }
-_SWAP = {ast.Lt: ast.LtE, ast.LtE: ast.Lt, ast.Gt: ast.GtE, ast.GtE: ast.Gt, ast.Eq: ast.NotEq, ast.NotEq: ast.Eq,
-         ast.Add: ast.Sub, ast.Sub: ast.Add, ast.Mult: ast.Div, ast.Div: ast.Mult, ast.And: ast.Or, ast.Or: ast.And}
+_SWAP = {
+    ast.Lt: ast.LtE,
+    ast.LtE: ast.Lt,
+    ast.Gt: ast.GtE,
+    ast.GtE: ast.Gt,
+    ast.Eq: ast.NotEq,
+    ast.NotEq: ast.Eq,
+    ast.Add: ast.Sub,
+    ast.Sub: ast.Add,
+    ast.Mult: ast.Div,
+    ast.Div: ast.Mult,
+    ast.And: ast.Or,
+    ast.Or: ast.And,
+}
 
 
 @dataclass(frozen=True)
@@ -88,8 +112,11 @@ def _docstring_lines(tree: ast.AST) -> set[int]:
     for node in ast.walk(tree):
         if isinstance(node, (ast.Module, ast.FunctionDef, ast.ClassDef, ast.AsyncFunctionDef)) and node.body:
             first = node.body[0]
-            if isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant) and \
-                    isinstance(first.value.value, str):
+            if (
+                isinstance(first, ast.Expr)
+                and isinstance(first.value, ast.Constant)
+                and isinstance(first.value.value, str)
+            ):
                 out.update(range(first.lineno, first.end_lineno + 1))
     return out
 
@@ -101,8 +128,9 @@ def mutants_of(path: Path) -> list[Mutant]:
     out = []
 
     def mutant(node: ast.AST, what: str, kind: str) -> Mutant:
-        return Mutant(rel, node.lineno, node.col_offset, what, kind, type(node).__name__,
-                      (node.end_lineno, node.end_col_offset))
+        return Mutant(
+            rel, node.lineno, node.col_offset, what, kind, type(node).__name__, (node.end_lineno, node.end_col_offset)
+        )
 
     for node in ast.walk(tree):
         line = getattr(node, "lineno", 0)
@@ -112,14 +140,11 @@ def mutants_of(path: Path) -> list[Mutant]:
             new = node.value + 1 if isinstance(node.value, int) else (node.value * 1.1 if node.value else 0.1)
             out.append(mutant(node, f"{node.value!r} -> {new!r}", "const"))
         elif isinstance(node, (ast.BinOp, ast.BoolOp)) and type(node.op) in _SWAP:
-            out.append(mutant(node, f"{type(node.op).__name__} -> "
-                              f"{_SWAP[type(node.op)].__name__}", "op"))
+            out.append(mutant(node, f"{type(node.op).__name__} -> {_SWAP[type(node.op)].__name__}", "op"))
         elif isinstance(node, ast.Compare) and len(node.ops) == 1 and type(node.ops[0]) in _SWAP:
-            out.append(mutant(node, f"{type(node.ops[0]).__name__} -> "
-                              f"{_SWAP[type(node.ops[0])].__name__}", "op"))
+            out.append(mutant(node, f"{type(node.ops[0]).__name__} -> {_SWAP[type(node.ops[0])].__name__}", "op"))
         elif isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id in ("max", "min"):
-            out.append(mutant(node, f"{node.func.id} -> "
-                              f"{'min' if node.func.id == 'max' else 'max'}", "call"))
+            out.append(mutant(node, f"{node.func.id} -> {'min' if node.func.id == 'max' else 'max'}", "call"))
     return out
 
 
@@ -131,9 +156,13 @@ class _Apply(ast.NodeTransformer):
         self.applied = 0
 
     def _here(self, node, kind: str) -> bool:
-        here = (self.m.kind == kind and getattr(node, "lineno", -1) == self.m.line
-                and getattr(node, "col_offset", -1) == self.m.col and type(node).__name__ == self.m.node
-                and (getattr(node, "end_lineno", -1), getattr(node, "end_col_offset", -1)) == self.m.end)
+        here = (
+            self.m.kind == kind
+            and getattr(node, "lineno", -1) == self.m.line
+            and getattr(node, "col_offset", -1) == self.m.col
+            and type(node).__name__ == self.m.node
+            and (getattr(node, "end_lineno", -1), getattr(node, "end_col_offset", -1)) == self.m.end
+        )
         self.applied += here
         return here
 
@@ -183,12 +212,23 @@ def tests_for(file: str, full: bool = False) -> list[str]:
 
 
 def _run_tests(copy: Path, timeout: float, tests: list[str]) -> str:
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(str(copy / p) for p in
-                                                       (".", "metrics", "methods", "datasets", "leaderboard", "tests")),
-               OMP_NUM_THREADS="1", PYTHONDONTWRITEBYTECODE="1")
+    env = dict(
+        os.environ,
+        PYTHONPATH=os.pathsep.join(
+            str(copy / p) for p in (".", "metrics", "methods", "datasets", "leaderboard", "tests")
+        ),
+        OMP_NUM_THREADS="1",
+        PYTHONDONTWRITEBYTECODE="1",
+    )
     try:
-        r = subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests], cwd=copy,
-                           env=env, capture_output=True, text=True, timeout=timeout)
+        r = subprocess.run(
+            [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests],
+            cwd=copy,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+        )
     except subprocess.TimeoutExpired:
         return "timeout"
     return "survived" if r.returncode == 0 else "killed"
@@ -197,8 +237,13 @@ def _run_tests(copy: Path, timeout: float, tests: list[str]) -> str:
 def _worker(mutants: list[Mutant], timeouts: dict[str, float], full: bool, results: dict) -> None:
     with tempfile.TemporaryDirectory(prefix="texmorph-mut-") as tmp:
         copy = Path(tmp) / "repo"
-        shutil.copytree(ROOT, copy, ignore=shutil.ignore_patterns(".venv", ".git", "__pycache__", ".pytest_cache",
-                                                                  "mutants", ".pytest_artifacts"))
+        shutil.copytree(
+            ROOT,
+            copy,
+            ignore=shutil.ignore_patterns(
+                ".venv", ".git", "__pycache__", ".pytest_cache", "mutants", ".pytest_artifacts"
+            ),
+        )
         for m in mutants:
             src = copy / m.file
             original = src.read_text()
@@ -227,16 +272,28 @@ def _selected(m: Mutant, only: list[str]) -> bool:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--files", nargs="*", default=sorted(str(p.relative_to(ROOT)) for p in
-                                                          (ROOT / "metrics" / "texmorph_metrics").glob("*.py")
-                                                          if p.name not in ("__init__.py", "specs.py")))
+    ap.add_argument(
+        "--files",
+        nargs="*",
+        default=sorted(
+            str(p.relative_to(ROOT))
+            for p in (ROOT / "metrics" / "texmorph_metrics").glob("*.py")
+            if p.name not in ("__init__.py", "specs.py")
+        ),
+    )
     ap.add_argument("--limit", type=int, default=0, help="at most this many mutants (0: all)")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--full", action="store_true", help="run the whole test list TESTS for every file")
-    ap.add_argument("--only", nargs="*", default=[], metavar="FILE:LINE[:COL]",
-                    help="only the mutants at these places (file relative to the checkout)")
-    ap.add_argument("--log", default=None,
-                    help="where to write the log (default: a new benchmarks/logs/mutation-<date>*.md)")
+    ap.add_argument(
+        "--only",
+        nargs="*",
+        default=[],
+        metavar="FILE:LINE[:COL]",
+        help="only the mutants at these places (file relative to the checkout)",
+    )
+    ap.add_argument(
+        "--log", default=None, help="where to write the log (default: a new benchmarks/logs/mutation-<date>*.md)"
+    )
     ap.add_argument("--list", action="store_true", help="count the mutants per file (each one with --only) and exit")
     args = ap.parse_args()
     mutants = [m for f in args.files for m in mutants_of(ROOT / f)]
@@ -251,15 +308,18 @@ def main() -> None:
         print(f"{len(mutants):5d}  in all")
         return
     if args.limit:
-        mutants = mutants[:args.limit]
+        mutants = mutants[: args.limit]
     files = [f for f in args.files if any(m.file == f for m in mutants)]
     t0 = time.perf_counter()
     # each distinct test list once on the unmutated copy: it must pass, and its time sets the timeout
     clean: dict[tuple[str, ...], float] = {}
     with tempfile.TemporaryDirectory() as tmp:
         copy = Path(tmp) / "repo"
-        shutil.copytree(ROOT, copy, ignore=shutil.ignore_patterns(".venv", ".git", "__pycache__", ".pytest_cache",
-                                                                  ".pytest_artifacts"))
+        shutil.copytree(
+            ROOT,
+            copy,
+            ignore=shutil.ignore_patterns(".venv", ".git", "__pycache__", ".pytest_cache", ".pytest_artifacts"),
+        )
         for f in files:
             tests = tuple(tests_for(f, args.full))
             if tests in clean:
@@ -277,12 +337,19 @@ def main() -> None:
     chunks = [mutants[i::jobs] for i in range(jobs)]
     with cf.ThreadPoolExecutor(jobs) as ex:
         list(ex.map(lambda ch: _worker(ch, timeouts, args.full, results), chunks))
-    lines = [f"# Mutation testing, {time.strftime('%Y-%m-%d')}", "",
-             f"{len(mutants)} mutants, {time.perf_counter() - t0:.0f} s, {jobs} job(s)"
-             + (f"; only {' '.join(args.only)}" if args.only else ""), "",
-             "Tests run against each mutant (`pytest -x`), and their clean run:", ""]
-    lines += [f"- `{f}`: `{shlex.join(tests_for(f, args.full))}` ({clean[tuple(tests_for(f, args.full))]:.1f} s)"
-              for f in files]
+    lines = [
+        f"# Mutation testing, {time.strftime('%Y-%m-%d')}",
+        "",
+        f"{len(mutants)} mutants, {time.perf_counter() - t0:.0f} s, {jobs} job(s)"
+        + (f"; only {' '.join(args.only)}" if args.only else ""),
+        "",
+        "Tests run against each mutant (`pytest -x`), and their clean run:",
+        "",
+    ]
+    lines += [
+        f"- `{f}`: `{shlex.join(tests_for(f, args.full))}` ({clean[tuple(tests_for(f, args.full))]:.1f} s)"
+        for f in files
+    ]
     lines += ["", "| file | mutants | killed | survived | timeout | killed % |", "|---|---|---|---|---|---|"]
     for f in files:
         ms = [m for m in mutants if m.file == f]
@@ -291,8 +358,13 @@ def main() -> None:
         to = sum(results[m] == "timeout" for m in ms)
         lines.append(f"| {f} | {len(ms)} | {k} | {s} | {to} | {100 * (k + to) / len(ms):.0f} |")
     k_all = sum(v in ("killed", "timeout") for v in results.values())
-    lines += ["", f"**{100 * k_all / max(len(results), 1):.1f} % killed** ({k_all} of {len(results)})", "",
-              "Survivors:", ""]
+    lines += [
+        "",
+        f"**{100 * k_all / max(len(results), 1):.1f} % killed** ({k_all} of {len(results)})",
+        "",
+        "Survivors:",
+        "",
+    ]
     lines += [f"- `{m.file}:{m.line}` (col {m.col}) {m.what}" for m in mutants if results.get(m) == "survived"]
     text = "\n".join(lines) + "\n"
     print(text)

@@ -65,8 +65,10 @@ def match(a, b):
     if da is None or db is None or len(ka) < 2 or len(kb) < 2:
         return np.zeros((0, 2)), np.zeros((0, 2))
     m = [x[0] for x in bf.knnMatch(da, db, k=2) if len(x) == 2 and x[0].distance < 0.75 * x[1].distance]
-    return (np.array([ka[x.queryIdx].pt for x in m]).reshape(-1, 2),
-            np.array([kb[x.trainIdx].pt for x in m]).reshape(-1, 2))
+    return (
+        np.array([ka[x.queryIdx].pt for x in m]).reshape(-1, 2),
+        np.array([kb[x.trainIdx].pt for x in m]).reshape(-1, 2),
+    )
 
 
 def main() -> None:
@@ -84,8 +86,11 @@ def main() -> None:
                 fw = fundamental(p.cameras[c1], p.cameras[cams[(i + 3) % len(cams)]])
                 dw = sed(fw, p1, p2) if len(p1) else np.array([np.inf])
                 out.append((len(p1), float(np.median(d)), float(np.median(dw))))
-            print(f"{pid} {side} matches {[o[0] for o in out]} median SED (px) {[round(o[1], 2) for o in out]} "
-                  f"wrong-F control {[round(o[2], 1) for o in out]}", flush=True)
+            print(
+                f"{pid} {side} matches {[o[0] for o in out]} median SED (px) {[round(o[1], 2) for o in out]} "
+                f"wrong-F control {[round(o[2], 1) for o in out]}",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":

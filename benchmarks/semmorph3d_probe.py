@@ -44,8 +44,12 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--no-3d", action="store_true", help="skip the pair-scope metrics (tsed, chamfer, parts)")
     ap.add_argument("--tsed", action="store_true", help="also score tsed (80 SIFT extractions a pair: slow)")
-    ap.add_argument("--networks", default="", help="networks.pt of an earlier run with the same training fields "
-                                                   "(e.g. a `texmorph eval` work folder): used instead of training")
+    ap.add_argument(
+        "--networks",
+        default="",
+        help="networks.pt of an earlier run with the same training fields "
+        "(e.g. a `texmorph eval` work folder): used instead of training",
+    )
     args = ap.parse_args()
 
     import torch
@@ -65,8 +69,9 @@ def main() -> None:
     config = spec.make_config(_parse_set(args.set))
     split = load_split(args.split)
     pair = split.pair(args.pair)
-    train_key = hashlib.sha256(json.dumps({k: getattr(config, k) for k in TRAIN_FIELDS}, sort_keys=True,
-                                          default=str).encode()).hexdigest()[:12]
+    train_key = hashlib.sha256(
+        json.dumps({k: getattr(config, k) for k in TRAIN_FIELDS}, sort_keys=True, default=str).encode()
+    ).hexdigest()[:12]
     out = Path(args.out)
     config_json = json.dumps(dataclasses.asdict(config), sort_keys=True, default=str)
     tag = args.tag or f"{args.method}-{hashlib.sha256(config_json.encode()).hexdigest()[:8]}"
@@ -80,8 +85,11 @@ def main() -> None:
         from texmorph_methods.gaussians.fitting import PRESETS, cache_path
 
         fcfg = dataclasses.replace(PRESETS[config.fit_preset], background=tuple(split.background))
-        doc = {"fits": [cache_path(pair.source, fcfg).stem, cache_path(pair.target, fcfg).stem],
-               "version": TRAIN_VERSION, **{k: getattr(config, k) for k in TRAIN_FIELDS}}
+        doc = {
+            "fits": [cache_path(pair.source, fcfg).stem, cache_path(pair.target, fcfg).stem],
+            "version": TRAIN_VERSION,
+            **{k: getattr(config, k) for k in TRAIN_FIELDS},
+        }
         if config.smooth_in_training:
             doc.update({k: getattr(config, k) for k in COLOUR_FIELDS})
         d = torch.load(args.networks, weights_only=False)
@@ -96,15 +104,25 @@ def main() -> None:
     t0 = time.perf_counter()
     render_pair(impl, spec, split, pair.id, pred / pair.id, lambda msg: None)
     t_render = time.perf_counter() - t0
-    metrics = [m for m in registry.metric_specs(None) if (not args.no_3d or m.scope == "view") and m.id not in
-               ("seconds", "peak_memory_mb") and (args.tsed or not m.id.startswith("tsed"))]
+    metrics = [
+        m
+        for m in registry.metric_specs(None)
+        if (not args.no_3d or m.scope == "view")
+        and m.id not in ("seconds", "peak_memory_mb")
+        and (args.tsed or not m.id.startswith("tsed"))
+    ]
     t0 = time.perf_counter()
     vals = score_pair(pred, split, pair, metrics)
     t_score = time.perf_counter() - t0
-    det = np.array([detail_retention_series(load_view(pred, split, pair, c, None))["detail_retention_per_t"]["y"]
-                    for c in pair.cameras])
-    flo = np.array([floaters_series(load_view(pred, split, pair, c, None))["floater_excess_per_t"]["y"]
-                    for c in pair.cameras])
+    det = np.array(
+        [
+            detail_retention_series(load_view(pred, split, pair, c, None))["detail_retention_per_t"]["y"]
+            for c in pair.cameras
+        ]
+    )
+    flo = np.array(
+        [floaters_series(load_view(pred, split, pair, c, None))["floater_excess_per_t"]["y"] for c in pair.cameras]
+    )
     from texmorph_metrics.fidelity import psnr
 
     views = [load_view(pred, split, pair, c, None) for c in pair.cameras]
@@ -112,25 +130,62 @@ def main() -> None:
     p1 = np.mean([psnr(v.frames_rgb[-1], v.gb_rgb) for v in views])
     vals["psnr_t0"], vals["psnr_t1"] = float(p0), float(p1)
     rep = impl.summary()
-    keys = ["psnr_t0", "psnr_t1", "endpoint_psnr", "endpoint_margin", "mse_ssim", "delta_e", "delta_e_max", "ei",
-            "ei_silhouette", "ghosting", "coverage_min", "detail_retention", "detail_retention_min", "floater_excess",
-            "floater_excess_max", "tsed", "chamfer_t1", "part_transfer", "part_transfer_margin"]
+    keys = [
+        "psnr_t0",
+        "psnr_t1",
+        "endpoint_psnr",
+        "endpoint_margin",
+        "mse_ssim",
+        "delta_e",
+        "delta_e_max",
+        "ei",
+        "ei_silhouette",
+        "ghosting",
+        "coverage_min",
+        "detail_retention",
+        "detail_retention_min",
+        "floater_excess",
+        "floater_excess_max",
+        "tsed",
+        "chamfer_t1",
+        "part_transfer",
+        "part_transfer_margin",
+    ]
     print(f"{tag}  {args.split}/{pair.id}  prepare {t_prep:.1f} s  render {t_render:.1f} s  score {t_score:.1f} s")
     print("  " + "  ".join(f"{k}={vals[k]:.4g}" for k in keys if k in vals))
     print("  detail per t (mean over cameras): " + " ".join(f"{x:.2f}" for x in det.mean(0)))
     print("  detail per t (worst camera):      " + " ".join(f"{x:.2f}" for x in det.min(0)))
     print("  floaters per t (worst camera):    " + " ".join(f"{x:.3f}" for x in flo.max(0)))
     print("  stages: " + json.dumps(rep.get("stages", {})))
-    print(f"  pi entropy {rep.get('pi_entropy')} coverage {rep.get('pi_coverage')}  "
-          + json.dumps(rep.get("correspondence", {})))
+    print(
+        f"  pi entropy {rep.get('pi_entropy')} coverage {rep.get('pi_coverage')}  "
+        + json.dumps(rep.get("correspondence", {}))
+    )
     if rep.get("refined_binding"):
         for st in rep["refined_binding"]:
-            shown = ("psnr_free_fit", "psnr_bound_before", "psnr_bound_after", "offset_hist_before",
-                     "offset_hist_after", "seconds", "cached")
+            shown = (
+                "psnr_free_fit",
+                "psnr_bound_before",
+                "psnr_bound_after",
+                "offset_hist_before",
+                "offset_hist_after",
+                "seconds",
+                "cached",
+            )
             print("  refined: " + json.dumps({k: st.get(k) for k in shown}))
-    rec = {"tag": tag, "method": args.method, "split": args.split, "pair": pair.id, "set": args.set, "values": vals,
-           "detail_per_t_mean": det.mean(0).tolist(), "detail_per_t_min": det.min(0).tolist(),
-           "floaters_per_t_max": flo.max(0).tolist(), "report": rep, "seconds": {"prepare": t_prep, "render": t_render}}
+    rec = {
+        "tag": tag,
+        "method": args.method,
+        "split": args.split,
+        "pair": pair.id,
+        "set": args.set,
+        "values": vals,
+        "detail_per_t_mean": det.mean(0).tolist(),
+        "detail_per_t_min": det.min(0).tolist(),
+        "floaters_per_t_max": flo.max(0).tolist(),
+        "report": rep,
+        "seconds": {"prepare": t_prep, "render": t_render},
+    }
     with open(out / "probe.jsonl", "a") as f:
         f.write(json.dumps(rec, default=str) + "\n")
 

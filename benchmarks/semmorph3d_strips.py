@@ -31,8 +31,9 @@ def main() -> None:
     ap.add_argument("--camera", default="ring-02")
     ap.add_argument("--row", action="append", default=[], metavar="LABEL=PREDICTIONS_DIR")
     ap.add_argument("--times", default="0,0.2,0.4,0.5,0.6,0.8,1")
-    ap.add_argument("--zoom", type=float, default=0.6,
-                    help="side of the zoomed square, as a share of the crop's shorter side")
+    ap.add_argument(
+        "--zoom", type=float, default=0.6, help="side of the zoomed square, as a share of the crop's shorter side"
+    )
     ap.add_argument("--scale", type=int, default=2, help="upsampling of every panel (nearest)")
     ap.add_argument("--out", required=True)
     args = ap.parse_args()
@@ -67,8 +68,9 @@ def main() -> None:
     ph, pw = (y1 - y0) * s, (x1 - x0) * s
     label_w, gap = 150, 4
     zoom_w = ph  # the zoomed square is as tall as a panel
-    sheet = Image.new("RGB", (label_w + len(ks) * (pw + gap) + gap + zoom_w, len(rows) * (ph + gap) + 22),
-                      (255, 255, 255))
+    sheet = Image.new(
+        "RGB", (label_w + len(ks) * (pw + gap) + gap + zoom_w, len(rows) * (ph + gap) + 22), (255, 255, 255)
+    )
     draw = ImageDraw.Draw(sheet)
     for j, t in enumerate(times):
         draw.text((label_w + j * (pw + gap) + pw // 2 - 12, 4), f"t={t:g}", fill=(0, 0, 0))
@@ -83,9 +85,10 @@ def main() -> None:
             sheet.paste(Image.fromarray(crop).resize((pw, ph), Image.NEAREST), (label_w + j * (pw + gap), top))
         f = frames[mid] if frames[mid] is not blank else frames[0]
         zy, zx = (y0 + y1) // 2 - zs // 2, (x0 + x1) // 2 - zs // 2
-        z = (np.clip(_composite(f)[zy:zy + zs, zx:zx + zs], 0, 1) * 255).astype(np.uint8)
-        sheet.paste(Image.fromarray(z).resize((zoom_w, zoom_w), Image.NEAREST),
-                    (label_w + len(ks) * (pw + gap) + gap, top))
+        z = (np.clip(_composite(f)[zy : zy + zs, zx : zx + zs], 0, 1) * 255).astype(np.uint8)
+        sheet.paste(
+            Image.fromarray(z).resize((zoom_w, zoom_w), Image.NEAREST), (label_w + len(ks) * (pw + gap) + gap, top)
+        )
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     if args.out.endswith(".jpg"):
         sheet.save(args.out, quality=88)

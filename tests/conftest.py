@@ -66,4 +66,3 @@ def example_env(texmorph_home) -> Path:
         pytest.skip(f"could not install numpy and Pillow into a virtualenv (no package registry?): {r.stderr[-300:]}")
     assert r.returncode == 0, r.stdout + r.stderr
     return environment_dir(load_method_file(EXAMPLE_TOML).program.environment, texmorph_home)
-

@@ -28,9 +28,18 @@ def independent_crossfade(export: Path, pred: Path) -> None:
                 out = np.clip(np.rint(np.concatenate([rgb, alpha], -1) * 255), 0, 255).astype(np.uint8)
                 (pred / pair["id"] / cam).mkdir(parents=True, exist_ok=True)
                 Image.fromarray(out, "RGBA").save(pred / pair["id"] / cam / f"{k:03d}.png")
-    (pred / "predictions.json").write_text(json.dumps({
-        "format": "texmorph-predictions", "format_version": 1, "split": split["id"], "times": split["times"],
-        "track": "image-pair", "method": {"id": "my-crossfade", "name": "Independent cross-fade"}}))
+    (pred / "predictions.json").write_text(
+        json.dumps(
+            {
+                "format": "texmorph-predictions",
+                "format_version": 1,
+                "split": split["id"],
+                "times": split["times"],
+                "track": "image-pair",
+                "method": {"id": "my-crossfade", "name": "Independent cross-fade"},
+            }
+        )
+    )
 
 
 def test_eval_export_score_leaderboard(test_split, texmorph_home, tmp_path):
@@ -43,10 +52,17 @@ def test_eval_export_score_leaderboard(test_split, texmorph_home, tmp_path):
     res = json.loads((runs / "crossfade" / "test" / "results.json").read_text())
     assert res["format"] == "texmorph-results" and res["split"]["sha256"] == test_split.sha256
     assert set(res["per_pair"]) == {p.id for p in test_split.pairs} and not res["pairs_failed"]
-    assert res["metrics"]["mse_ssim"] == {"version": "1", "higher_is_better": False, "aggregation": "mean",
-                                          "label": "MSE-SSIM", "latex": "MSE-SSIM", "fmt": ".3f", "unit": "",
-                                          "description": "Structural stability: mean squared deviation of "
-                                                         "SSIM(F[k], GA/GB) from the ideal linear trajectory"}
+    assert res["metrics"]["mse_ssim"] == {
+        "version": "1",
+        "higher_is_better": False,
+        "aggregation": "mean",
+        "label": "MSE-SSIM",
+        "latex": "MSE-SSIM",
+        "fmt": ".3f",
+        "unit": "",
+        "description": "Structural stability: mean squared deviation of "
+        "SSIM(F[k], GA/GB) from the ideal linear trajectory",
+    }
     assert res["aggregate"]["endpoint_psnr"] >= 99  # the cross-fade reproduces its endpoints exactly
 
     again = texmorph_cli("eval", "--method", "crossfade", "--split", "test", "--out", str(runs), env=env)
@@ -68,9 +84,14 @@ def test_eval_export_score_leaderboard(test_split, texmorph_home, tmp_path):
     pred = tmp_path / "pred"
     independent_crossfade(export, pred)
     ours_dir = runs / "crossfade" / "test" / "predictions"
-    worst = max(int(np.abs(np.asarray(Image.open(f), np.int16)
-                           - np.asarray(Image.open(ours_dir / f.relative_to(pred)), np.int16)).max())
-                for f in pred.rglob("*.png"))
+    worst = max(
+        int(
+            np.abs(
+                np.asarray(Image.open(f), np.int16) - np.asarray(Image.open(ours_dir / f.relative_to(pred)), np.int16)
+            ).max()
+        )
+        for f in pred.rglob("*.png")
+    )
     assert worst <= 1  # the two cross-fades agree up to 8-bit rounding (in fact exactly, both round once)
     r = texmorph_cli("score", str(pred), "--split", "test", env=env)
     assert r.returncode == 0, r.stderr

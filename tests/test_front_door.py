@@ -68,13 +68,17 @@ def _tables(text: str) -> list[list[dict[str, str]]]:
     """Every Markdown table of ``text`` as rows of {header: cell} (``\\|`` inside a cell kept)."""
     tables, lines = [], text.splitlines()
     for i, line in enumerate(lines[:-1]):
-        if line.strip().startswith("|") and re.match(r"^\s*\|(\s*:?-+:?\s*\|)+\s*$", lines[i + 1]) and (
-                i == 0 or not lines[i - 1].strip().startswith("|")):
+        if (
+            line.strip().startswith("|")
+            and re.match(r"^\s*\|(\s*:?-+:?\s*\|)+\s*$", lines[i + 1])
+            and (i == 0 or not lines[i - 1].strip().startswith("|"))
+        ):
+
             def cells(row: str) -> list[str]:
                 return [c.strip() for c in re.split(r"(?<!\\)\|", row.strip())[1:-1]]
 
             head, rows = cells(line), []
-            for row in lines[i + 2:]:
+            for row in lines[i + 2 :]:
                 if not row.strip().startswith("|"):
                     break
                 rows.append(dict(zip(head, cells(row))))
@@ -111,12 +115,14 @@ def test_the_split_tables_match_the_registry(doc, split_facts):
             assert m is None or int(m.group(1)) == f[kind], f"{where}: {m.group(0)!r}, the recipe has {f[kind]}"
         assert _first_int(row["groups"]) == f["groups"], f"{where}: groups {row['groups']!r}, registry {f['groups']}"
         assert _first_int(row["categories"]) == f["categories"], (
-            f"{where}: categories {row['categories']!r}, the registry says {f['categories']}")
+            f"{where}: categories {row['categories']!r}, the registry says {f['categories']}"
+        )
         assert row["resolution"] == f["resolution"], f"{where}: {row['resolution']!r}, registry {f['resolution']}"
         assert _first_int(row["input views"]) == f["input"], f"{where}: input views {row['input views']!r}"
         m = re.match(r"(\d+) ring \+ (\d+) companions", row["eval views"])
         assert m and (int(m.group(1)), int(m.group(2))) == (f["ring"], f["companions"]), (
-            f"{where}: eval views {row['eval views']!r}, the recipe: {f['ring']} ring + {f['companions']} companions")
+            f"{where}: eval views {row['eval views']!r}, the recipe: {f['ring']} ring + {f['companions']} companions"
+        )
         k_cell = row.get("K") or row.get("times (K)")
         assert k_cell is not None and int(re.findall(r"\d+", k_cell)[-1]) == f["K"], f"{where}: K {k_cell!r}"
         if "version" in row:
@@ -125,8 +131,10 @@ def test_the_split_tables_match_the_registry(doc, split_facts):
 
 def test_the_full_split_without_assets_and_its_views_are_as_the_docs_say(split_facts):
     none, full = split_facts["none"]["full"], split_facts["assets"]["full"]
-    m = re.search(r"without it `full` is version `([^`]+)`: (\d+) pairs, (\d+) groups, (\d+) categories",
-                  " ".join(README.read_text().split()))
+    m = re.search(
+        r"without it `full` is version `([^`]+)`: (\d+) pairs, (\d+) groups, (\d+) categories",
+        " ".join(README.read_text().split()),
+    )
     assert m, "README: the sentence on `full` without ../shared/assets is gone"
     said = (m.group(1), int(m.group(2)), int(m.group(3)), int(m.group(4)))
     registry = (f"{none['version']}", none["pairs"], none["groups"], none["categories"])
@@ -135,12 +143,14 @@ def test_the_full_split_without_assets_and_its_views_are_as_the_docs_say(split_f
     claims = 0
     for doc in [README, *DOCS]:
         text = " ".join(doc.read_text().split())
-        for m in re.finditer(r"(\d+) objects(?: \((\d+) procedural, (\d+) scans\))? x (\d+) views = ([\d,]+) views",
-                             text):
+        for m in re.finditer(
+            r"(\d+) objects(?: \((\d+) procedural, (\d+) scans\))? x (\d+) views = ([\d,]+) views", text
+        ):
             claims += 1
             n, views_said, total = int(m.group(1)), int(m.group(4)), int(m.group(5).replace(",", ""))
             assert (n, views_said, total) == (full["objects"], views, full["objects"] * views), (
-                f"{doc.name}: {m.group(0)!r}; full renders {full['objects']} objects x {views} views")
+                f"{doc.name}: {m.group(0)!r}; full renders {full['objects']} objects x {views} views"
+            )
             if m.group(2):
                 assert (int(m.group(2)), int(m.group(3))) == (full["objects_procedural"], full["objects_scan"])
     assert claims, "docs/datasets.md no longer says how many views full renders"
@@ -151,7 +161,7 @@ def test_the_gaussians_api_table_imports_from_the_package():
     import texmorph_methods.gaussians as gaussians
 
     text = (ROOT / "docs" / "gaussians.md").read_text()
-    api = text[text.index("## API"):text.index("## Semantics")]
+    api = text[text.index("## API") : text.index("## Semantics")]
     names = {m.group(1) for m in re.finditer(r"^\| `(?:texmorph_methods\.gaussians\.)?([A-Za-z_]\w*)\(", api, re.M)}
     names |= set(re.findall(r"`([a-z_]+)\(path", api))
     assert {"Gaussians", "render", "fit", "fit_cached", "fit_and_evaluate", "evaluate", "read_ply"} <= names
@@ -263,7 +273,8 @@ def test_the_quick_start_runs_as_written(test_split, texmorph_home, tmp_path):
     for args in _section_commands(page, "First evaluation") + _section_commands(page, "First table"):
         r = texmorph_cli(*args, env={"TEXMORPH_HOME": str(texmorph_home)}, cwd=tmp_path)
         assert r.returncode == 0, (
-            f"texmorph {' '.join(args)}: exit {r.returncode}\n{r.stdout[-2000:]}{r.stderr[-2000:]}")
+            f"texmorph {' '.join(args)}: exit {r.returncode}\n{r.stdout[-2000:]}{r.stderr[-2000:]}"
+        )
         outputs.append((args, r.stdout))
     tables = [out for args, out in outputs if args[0] == "leaderboard"]
     assert tables and all("Cross-fade" in t and "Hard cut" in t for t in tables), tables
@@ -297,8 +308,9 @@ def _anchors(page: Path) -> set[str]:
     return {re.sub(r"[^\w\- ]", "", h.lower()).replace(" ", "-") for h in heads}
 
 
-@pytest.mark.parametrize("package", ["texmorph", "texmorph_methods", "texmorph_metrics", "texmorph_datasets",
-                                     "texmorph_leaderboard"])
+@pytest.mark.parametrize(
+    "package", ["texmorph", "texmorph_methods", "texmorph_metrics", "texmorph_datasets", "texmorph_leaderboard"]
+)
 def test_every_package_ships_its_type_hints(package):
     """PEP 561: a py.typed marker in the package and in pyproject.toml's package-data."""
     import importlib.resources

@@ -23,8 +23,18 @@ import pytest
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser") or shutil.which("google-chrome")
 #: How the tests run Chromium: headless, no sandbox (root in CI), no GPU (SwiftShader draws WebGL), no network.
-FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-extensions",
-         "--disable-default-apps", "--disable-sync", "--no-first-run", "--mute-audio", "--hide-scrollbars")
+FLAGS = (
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-extensions",
+    "--disable-default-apps",
+    "--disable-sync",
+    "--no-first-run",
+    "--mute-audio",
+    "--hide-scrollbars",
+)
 
 
 def need_chromium() -> str:
@@ -44,11 +54,22 @@ class Browser:
         binary = need_chromium()
         to_child_r, self._to_child = os.pipe()
         self._from_child, from_child_w = os.pipe()
-        cmd = " ".join([binary, *FLAGS, f"--window-size={width},{height}", "--remote-debugging-pipe",
-                        f"--user-data-dir={Path(downloads or '/tmp') / '.chromium-profile'}", "about:blank"])
-        self.proc = subprocess.Popen(["bash", "-c", f"exec {cmd} 3<&{to_child_r} 4>&{from_child_w}"],
-                                     pass_fds=(to_child_r, from_child_w), stdout=subprocess.DEVNULL,
-                                     stderr=subprocess.DEVNULL)
+        cmd = " ".join(
+            [
+                binary,
+                *FLAGS,
+                f"--window-size={width},{height}",
+                "--remote-debugging-pipe",
+                f"--user-data-dir={Path(downloads or '/tmp') / '.chromium-profile'}",
+                "about:blank",
+            ]
+        )
+        self.proc = subprocess.Popen(
+            ["bash", "-c", f"exec {cmd} 3<&{to_child_r} 4>&{from_child_w}"],
+            pass_fds=(to_child_r, from_child_w),
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
         os.close(to_child_r)
         os.close(from_child_w)
         self._id = 0
@@ -80,14 +101,18 @@ class Browser:
                         self._cond.notify_all()
                 else:
                     if msg.get("method") == "Runtime.consoleAPICalled":
-                        self.console.append(" ".join(str(a.get("value", a.get("description", "")))
-                                                     for a in msg["params"].get("args", [])))
+                        self.console.append(
+                            " ".join(
+                                str(a.get("value", a.get("description", ""))) for a in msg["params"].get("args", [])
+                            )
+                        )
                     elif msg.get("method") == "Runtime.exceptionThrown":
                         self.console.append("exception: " + json.dumps(msg["params"]["exceptionDetails"])[:500])
                     self.events.put(msg)
 
-    def send(self, method: str, params: dict[str, Any] | None = None, session: str | None = None,
-             timeout: float = 60.0) -> dict[str, Any]:
+    def send(
+        self, method: str, params: dict[str, Any] | None = None, session: str | None = None, timeout: float = 60.0
+    ) -> dict[str, Any]:
         self._id += 1
         msg: dict[str, Any] = {"id": self._id, "method": method, "params": params or {}}
         if session:
@@ -111,8 +136,10 @@ class Browser:
         page = Page(self, session)
         page.call("Page.enable")
         page.call("Runtime.enable")
-        page.call("Emulation.setDeviceMetricsOverride", {"width": width, "height": height, "deviceScaleFactor": 1,
-                                                         "mobile": False})
+        page.call(
+            "Emulation.setDeviceMetricsOverride",
+            {"width": width, "height": height, "deviceScaleFactor": 1, "mobile": False},
+        )
         page.goto(url)
         return page
 
@@ -151,8 +178,9 @@ class Page:
 
     def js(self, expression: str, timeout: float = 60.0) -> Any:
         """The value of ``expression`` in the page (promises awaited); raises on a JavaScript error."""
-        r = self.call("Runtime.evaluate", {"expression": expression, "returnByValue": True, "awaitPromise": True},
-                      timeout)
+        r = self.call(
+            "Runtime.evaluate", {"expression": expression, "returnByValue": True, "awaitPromise": True}, timeout
+        )
         if "exceptionDetails" in r:
             raise RuntimeError(f"JavaScript error in {expression[:80]!r}: {r['exceptionDetails']}")
         return r.get("result", {}).get("value")
@@ -183,10 +211,18 @@ class Page:
         """A screenshot of one element (by CSS selector), e.g. a canvas."""
         import base64
 
-        box = self.js(f"(() => {{ const r = document.querySelector({json.dumps(selector)}).getBoundingClientRect();"
-                      " return [r.x + window.scrollX, r.y + window.scrollY, r.width, r.height]; })()")
-        data = self.call("Page.captureScreenshot", {"format": "png", "captureBeyondViewport": True, "clip": {
-            "x": box[0], "y": box[1], "width": box[2], "height": box[3], "scale": 1}})["data"]
+        box = self.js(
+            f"(() => {{ const r = document.querySelector({json.dumps(selector)}).getBoundingClientRect();"
+            " return [r.x + window.scrollX, r.y + window.scrollY, r.width, r.height]; })()"
+        )
+        data = self.call(
+            "Page.captureScreenshot",
+            {
+                "format": "png",
+                "captureBeyondViewport": True,
+                "clip": {"x": box[0], "y": box[1], "width": box[2], "height": box[3], "scale": 1},
+            },
+        )["data"]
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_bytes(base64.b64decode(data))

@@ -13,6 +13,23 @@ from .method import Method, MethodInputs, MethodSpec, NoConfig, Resources  # noq
 from .splitspec import SplitSpec  # noqa: E402
 from .types import DEFAULT_TIMES, Camera, Capture, Pair, Split  # noqa: E402
 
-__all__ = ["__version__", "TexmorphError", "UnknownIdError", "MetricSpec", "ViewData", "PairData", "PairCost",
-           "Method", "MethodInputs", "MethodSpec", "NoConfig", "Resources", "SplitSpec", "Camera", "Capture", "Pair",
-           "Split", "DEFAULT_TIMES"]
+__all__ = [
+    "__version__",
+    "TexmorphError",
+    "UnknownIdError",
+    "MetricSpec",
+    "ViewData",
+    "PairData",
+    "PairCost",
+    "Method",
+    "MethodInputs",
+    "MethodSpec",
+    "NoConfig",
+    "Resources",
+    "SplitSpec",
+    "Camera",
+    "Capture",
+    "Pair",
+    "Split",
+    "DEFAULT_TIMES",
+]

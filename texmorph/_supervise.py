@@ -34,8 +34,12 @@ def _prctl(option: int, value: int) -> bool:
     """``prctl(option, value)``; False where there is no prctl (not Linux) or it fails."""
     try:
         libc = ctypes.CDLL(None, use_errno=True)
-        return libc.prctl(ctypes.c_int(option), ctypes.c_ulong(value), ctypes.c_ulong(0), ctypes.c_ulong(0),
-                          ctypes.c_ulong(0)) == 0
+        return (
+            libc.prctl(
+                ctypes.c_int(option), ctypes.c_ulong(value), ctypes.c_ulong(0), ctypes.c_ulong(0), ctypes.c_ulong(0)
+            )
+            == 0
+        )
     except (OSError, AttributeError):
         return False
 
@@ -54,7 +58,7 @@ def _descendants(root: int) -> list[int]:
         try:
             with open(f"/proc/{name}/stat", "rb") as f:
                 data = f.read()
-            fields = data[data.rindex(b")") + 2:].split()
+            fields = data[data.rindex(b")") + 2 :].split()
             state, ppid = fields[0], int(fields[1])
         except (OSError, ValueError, IndexError):
             continue
@@ -135,9 +139,11 @@ class _CappedLog:
     def close(self) -> None:
         if self.dropped:
             total = self.written + self.dropped + len(self.window)
-            self.f.write(f"\n[texmorph: the program's output was {total} bytes; "
-                         f"the log keeps the first {self.written} and the last {len(self.window)}, "
-                         f"{self.dropped} bytes in between were left out]\n".encode())
+            self.f.write(
+                f"\n[texmorph: the program's output was {total} bytes; "
+                f"the log keeps the first {self.written} and the last {len(self.window)}, "
+                f"{self.dropped} bytes in between were left out]\n".encode()
+            )
         self.f.write(bytes(self.window))
         self.f.close()
 
@@ -146,7 +152,7 @@ def main(argv: list[str]) -> int:
     if "--" not in argv:
         print("usage: _supervise.py --log LOG --head BYTES --tail BYTES -- ARGV...", file=sys.stderr)
         return 2
-    opts, cmd = argv[:argv.index("--")], argv[argv.index("--") + 1:]
+    opts, cmd = argv[: argv.index("--")], argv[argv.index("--") + 1 :]
     kw = dict(zip(opts[0::2], opts[1::2]))
     log = _CappedLog(kw["--log"], int(kw["--head"]), int(kw["--tail"]))
     parent = os.getppid()
@@ -205,8 +211,10 @@ def main(argv: list[str]) -> int:
                 break
             log.write(data)
     if stopped:
-        log.note(f"stopped by signal {stopped} ({signal.Signals(stopped).name}): the program and every process "
-                 "it started were killed")
+        log.note(
+            f"stopped by signal {stopped} ({signal.Signals(stopped).name}): the program and every process "
+            "it started were killed"
+        )
         code = 128 + stopped
     elif status and os.WIFSIGNALED(status[0]):
         sig = os.WTERMSIG(status[0])

@@ -27,8 +27,20 @@ from typing import Any
 from .errors import TexmorphError
 from .hashing import file_sha256 as _sha256  # the split manifest's file hash
 
-__all__ = ["pack", "extract", "read_manifest", "split_limits", "is_bundle", "inputs_in_words", "BUNDLE_FORMAT",
-           "BUNDLE_FORMAT_VERSION", "MAX_MEMBERS", "MAX_FILE_BYTES", "MAX_TOTAL_BYTES", "GEOMETRY_BYTES_PER_PAIR"]
+__all__ = [
+    "pack",
+    "extract",
+    "read_manifest",
+    "split_limits",
+    "is_bundle",
+    "inputs_in_words",
+    "BUNDLE_FORMAT",
+    "BUNDLE_FORMAT_VERSION",
+    "MAX_MEMBERS",
+    "MAX_FILE_BYTES",
+    "MAX_TOTAL_BYTES",
+    "GEOMETRY_BYTES_PER_PAIR",
+]
 
 BUNDLE_FORMAT = "texmorph-bundle"
 BUNDLE_FORMAT_VERSION = 1
@@ -47,11 +59,17 @@ TOP_LEVEL_BYTES = 64 << 20
 
 _CARD_KEYS = ("id", "name", "version", "description", "url", "code", "paper", "license", "config", "inputs")
 #: How the card says what a method declares it used (texmorph.method.INPUTS).
-_INPUT_WORDS = {"source_views": "the input views of A", "target_views": "the input views of B",
-                "source_mesh": "the ground-truth mesh of A", "target_mesh": "the ground-truth mesh of B",
-                "endpoints": "the ground-truth endpoint images at each evaluation camera"}
-_TRACK_INPUTS = {"multiview": "the input views of A and B and the evaluation cameras",
-                 "image-pair": "the ground-truth endpoint images at each evaluation camera"}
+_INPUT_WORDS = {
+    "source_views": "the input views of A",
+    "target_views": "the input views of B",
+    "source_mesh": "the ground-truth mesh of A",
+    "target_mesh": "the ground-truth mesh of B",
+    "endpoints": "the ground-truth endpoint images at each evaluation camera",
+}
+_TRACK_INPUTS = {
+    "multiview": "the input views of A and B and the evaluation cameras",
+    "image-pair": "the ground-truth endpoint images at each evaluation camera",
+}
 
 
 def inputs_in_words(inputs: Any, track: Any) -> str:
@@ -78,8 +96,10 @@ def split_limits(split: Any) -> dict[str, int]:
     # and correspondence.npz
     folders = pairs * (3 + max((len(p.cameras) for p in split.pairs), default=0))
     total = frames * max_frame_bytes(W, H) + pairs * GEOMETRY_BYTES_PER_PAIR + TOP_LEVEL_BYTES
-    return {"max_members": min(MAX_MEMBERS, frames + pairs * (2 * split.K + 1) + folders + 16),
-            "max_total_bytes": min(MAX_TOTAL_BYTES, total)}
+    return {
+        "max_members": min(MAX_MEMBERS, frames + pairs * (2 * split.K + 1) + folders + 16),
+        "max_total_bytes": min(MAX_TOTAL_BYTES, total),
+    }
 
 
 def is_bundle(path: str | os.PathLike) -> bool:
@@ -116,13 +136,22 @@ def pack(pred: str | os.PathLike, out: str | os.PathLike, inputs_used: str = "")
             files[f"{PREDICTIONS}/{rel}"] = {"size": f.stat().st_size, "sha256": _sha256(f)}
     method = m.get("method") if isinstance(m.get("method"), dict) else {}
     secs = m.get("seconds_per_pair") if isinstance(m.get("seconds_per_pair"), dict) else {}
-    card = {**{k: method.get(k) for k in _CARD_KEYS if k in method}, "track": m.get("track"),
-            "split": m.get("split"), "hardware": m.get("hardware", ""),
-            "inputs_used": inputs_used or inputs_in_words(method.get("inputs"), m.get("track")),
-            "seconds_per_pair": secs}
-    manifest = {"format": BUNDLE_FORMAT, "format_version": BUNDLE_FORMAT_VERSION,
-                "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "card": card, "files": files,
-                "results": f"{PREDICTIONS}/results.json" if f"{PREDICTIONS}/results.json" in files else None}
+    card = {
+        **{k: method.get(k) for k in _CARD_KEYS if k in method},
+        "track": m.get("track"),
+        "split": m.get("split"),
+        "hardware": m.get("hardware", ""),
+        "inputs_used": inputs_used or inputs_in_words(method.get("inputs"), m.get("track")),
+        "seconds_per_pair": secs,
+    }
+    manifest = {
+        "format": BUNDLE_FORMAT,
+        "format_version": BUNDLE_FORMAT_VERSION,
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "card": card,
+        "files": files,
+        "results": f"{PREDICTIONS}/results.json" if f"{PREDICTIONS}/results.json" in files else None,
+    }
     from . import __version__
 
     manifest["texmorph_version"] = __version__
@@ -135,7 +164,7 @@ def pack(pred: str | os.PathLike, out: str | os.PathLike, inputs_used: str = "")
             info.size, info.mtime, info.mode = len(data), int(time.time()), 0o644
             tar.addfile(info, io.BytesIO(data))
             for name in files:
-                src = pred / name[len(PREDICTIONS) + 1:]
+                src = pred / name[len(PREDICTIONS) + 1 :]
                 info = tar.gettarinfo(str(src), arcname=name)
                 info.uid = info.gid = 0
                 info.uname = info.gname = ""
@@ -157,8 +186,10 @@ def read_manifest(bundle: str | os.PathLike) -> dict[str, Any]:
         with tarfile.open(bundle, "r:*") as tar:
             info = tar.next()
             if info is None or info.name != MANIFEST or not info.isreg():
-                raise TexmorphError(f"{bundle}: the first member must be {MANIFEST} (as `texmorph pack` writes it), "
-                                    f"got {info.name if info is not None else 'an empty archive'!r}")
+                raise TexmorphError(
+                    f"{bundle}: the first member must be {MANIFEST} (as `texmorph pack` writes it), "
+                    f"got {info.name if info is not None else 'an empty archive'!r}"
+                )
             if info.size > MAX_MANIFEST_BYTES:
                 raise TexmorphError(f"{bundle}: {MANIFEST} is {info.size} bytes (limit {MAX_MANIFEST_BYTES})")
             member = tar.extractfile(info)
@@ -190,8 +221,13 @@ def _check_name(name: str) -> str | None:
     return None
 
 
-def extract(bundle: str | os.PathLike, dest: str | os.PathLike, max_members: int = MAX_MEMBERS,
-            max_file_bytes: int = MAX_FILE_BYTES, max_total_bytes: int = MAX_TOTAL_BYTES) -> tuple[Path, dict]:
+def extract(
+    bundle: str | os.PathLike,
+    dest: str | os.PathLike,
+    max_members: int = MAX_MEMBERS,
+    max_file_bytes: int = MAX_FILE_BYTES,
+    max_total_bytes: int = MAX_TOTAL_BYTES,
+) -> tuple[Path, dict]:
     """Check ``bundle`` and extract its predictions under ``dest`` (which must not exist or be
     empty); returns ``(predictions folder, manifest)``. Raises :class:`TexmorphError` listing
     every problem found; nothing is left under ``dest`` when it raises."""
@@ -230,8 +266,9 @@ def extract(bundle: str | os.PathLike, dest: str | os.PathLike, max_members: int
                     continue
                 if info.isreg():
                     if info.size > max_file_bytes:
-                        problems.append(f"member {info.name!r}: {info.size} bytes, over the {max_file_bytes}-byte "
-                                        "limit per file")
+                        problems.append(
+                            f"member {info.name!r}: {info.size} bytes, over the {max_file_bytes}-byte limit per file"
+                        )
                         break  # reading on would decompress it: stop here
                     total += info.size
                     if total > max_total_bytes:
@@ -250,8 +287,9 @@ def extract(bundle: str | os.PathLike, dest: str | os.PathLike, max_members: int
             if under is not None:
                 below.setdefault(under, []).append(n)
         for under, names in below.items():
-            problems.append(f"{len(names)} member(s) lie below {under!r}, which is a file, not a folder "
-                            f"(e.g. {names[0]!r})")
+            problems.append(
+                f"{len(names)} member(s) lie below {under!r}, which is a file, not a folder (e.g. {names[0]!r})"
+            )
         man_info = by_name.get(MANIFEST)
         manifest: Any = {}
         listed: dict[str, Any] | None = None
@@ -273,8 +311,10 @@ def extract(bundle: str | os.PathLike, dest: str | os.PathLike, max_members: int
             if manifest.get("format") != BUNDLE_FORMAT:
                 problems.append(f"{MANIFEST}: format must be {BUNDLE_FORMAT!r}, got {manifest.get('format')!r}")
             elif manifest.get("format_version") != BUNDLE_FORMAT_VERSION:
-                problems.append(f"{MANIFEST}: format_version {manifest.get('format_version')!r} is not supported "
-                                f"(expected {BUNDLE_FORMAT_VERSION})")
+                problems.append(
+                    f"{MANIFEST}: format_version {manifest.get('format_version')!r} is not supported "
+                    f"(expected {BUNDLE_FORMAT_VERSION})"
+                )
             listed = manifest.get("files") if isinstance(manifest.get("files"), dict) else None
             if listed is None:
                 problems.append(f"{MANIFEST}: 'files' must map names to size and sha256")
@@ -287,11 +327,16 @@ def extract(bundle: str | os.PathLike, dest: str | os.PathLike, max_members: int
                 for n in sorted(present & set(listed)):
                     rec = listed[n]
                     if not isinstance(rec, dict) or rec.get("size") != by_name[n].size:
-                        problems.append(f"member {n!r}: size {by_name[n].size}, the manifest says "
-                                        f"{rec.get('size') if isinstance(rec, dict) else rec!r}")
+                        problems.append(
+                            f"member {n!r}: size {by_name[n].size}, the manifest says "
+                            f"{rec.get('size') if isinstance(rec, dict) else rec!r}"
+                        )
         if problems:
-            raise TexmorphError(f"{bundle}: refused, {len(problems)} problem(s):\n  " + "\n  ".join(problems[:50])
-                                + (f"\n  ... and {len(problems) - 50} more" if len(problems) > 50 else ""))
+            raise TexmorphError(
+                f"{bundle}: refused, {len(problems)} problem(s):\n  "
+                + "\n  ".join(problems[:50])
+                + (f"\n  ... and {len(problems) - 50} more" if len(problems) > 50 else "")
+            )
         dest.mkdir(parents=True, exist_ok=True)
         try:
             tar.extractall(dest, members=[m for m in members if m.name.rstrip("/") != MANIFEST], filter="data")
@@ -301,8 +346,9 @@ def extract(bundle: str | os.PathLike, dest: str | os.PathLike, max_members: int
                 if got != rec.get("sha256"):
                     bad.append(f"{n}: sha256 {got[:16]}..., the manifest says {str(rec.get('sha256'))[:16]}...")
             if bad:
-                raise TexmorphError(f"{bundle}: refused, {len(bad)} file(s) do not match the manifest:\n  "
-                                    + "\n  ".join(bad[:50]))
+                raise TexmorphError(
+                    f"{bundle}: refused, {len(bad)} file(s) do not match the manifest:\n  " + "\n  ".join(bad[:50])
+                )
         except BaseException:
             import shutil
 

@@ -49,9 +49,14 @@ def _orbit(camera: Camera, degrees: float) -> Camera:
     return Camera(camera.width, camera.height, camera.fx, camera.fy, camera.cx, camera.cy, rot @ camera.c2w)
 
 
-def check_method(spec: MethodSpec, split: Split, pair_id: str | None = None,
-                 report: Callable[[Check], None] | None = None,
-                 overrides: dict[str, str] | None = None, order_check: bool = True) -> list[Check]:
+def check_method(
+    spec: MethodSpec,
+    split: Split,
+    pair_id: str | None = None,
+    report: Callable[[Check], None] | None = None,
+    overrides: dict[str, str] | None = None,
+    order_check: bool = True,
+) -> list[Check]:
     """Run the checklist of the module docstring on one pair (``pair_id``, else the first);
     ``order_check`` adds the check that costs two more ``prepare`` calls (another pair, then
     this one again on the same implementation)."""
@@ -78,8 +83,9 @@ def check_method(spec: MethodSpec, split: Split, pair_id: str | None = None,
     t0 = time.perf_counter()
     # the workdir lives until the frames are checked: a method may keep what it computed there
     with tempfile.TemporaryDirectory() as work, tempfile.TemporaryDirectory() as stage:
-        inputs = MethodInputs.for_pair(spec, pair, split.resolution, split.background, tuple(times),
-                                       stage=Path(stage) / "inputs")
+        inputs = MethodInputs.for_pair(
+            spec, pair, split.resolution, split.background, tuple(times), stage=Path(stage) / "inputs"
+        )
         try:
             impl.prepare(inputs, Path(work), lambda *a: None)
         except Exception as e:
@@ -95,12 +101,19 @@ def check_method(spec: MethodSpec, split: Split, pair_id: str | None = None,
 
 
 def _needs_missing_endpoints(spec: MethodSpec, pair: Any) -> bool:
-    return "endpoints" in spec.inputs and any(c not in pair.gt_source or c not in pair.gt_target
-                                              for c in pair.cameras)
+    return "endpoints" in spec.inputs and any(c not in pair.gt_source or c not in pair.gt_target for c in pair.cameras)
 
 
-def _check_order(add: Callable[..., bool], spec: MethodSpec, config: Any, pair: Any, other: Any, split: Split,
-                 times: list[float], frames: dict[tuple[str, float], np.ndarray]) -> None:
+def _check_order(
+    add: Callable[..., bool],
+    spec: MethodSpec,
+    config: Any,
+    pair: Any,
+    other: Any,
+    split: Split,
+    times: list[float],
+    frames: dict[tuple[str, float], np.ndarray],
+) -> None:
     """One implementation prepared on ``other``, rendered there, then prepared on ``pair``:
     its frames of ``pair`` must be the bits of a fresh one's (what the method kept from the
     other pair, in the instance or in the process, must not change a pair's scores)."""
@@ -108,12 +121,22 @@ def _check_order(add: Callable[..., bool], spec: MethodSpec, config: Any, pair: 
     try:
         impl = spec.build(config)
         with tempfile.TemporaryDirectory() as work, tempfile.TemporaryDirectory() as stage:
-            impl.prepare(MethodInputs.for_pair(spec, other, split.resolution, split.background, tuple(times),
-                                               stage=Path(stage) / "other"), Path(work) / "other", lambda *a: None)
+            impl.prepare(
+                MethodInputs.for_pair(
+                    spec, other, split.resolution, split.background, tuple(times), stage=Path(stage) / "other"
+                ),
+                Path(work) / "other",
+                lambda *a: None,
+            )
             for cam in other.cameras.values():
                 impl.render(cam, 0.5)
-            impl.prepare(MethodInputs.for_pair(spec, pair, split.resolution, split.background, tuple(times),
-                                               stage=Path(stage) / "pair"), Path(work) / "pair", lambda *a: None)
+            impl.prepare(
+                MethodInputs.for_pair(
+                    spec, pair, split.resolution, split.background, tuple(times), stage=Path(stage) / "pair"
+                ),
+                Path(work) / "pair",
+                lambda *a: None,
+            )
             diff = {}
             for (cid, t), want in frames.items():
                 got = check_frame(impl.render(pair.cameras[cid], t), pair.cameras[cid], spec.id, t)
@@ -123,33 +146,56 @@ def _check_order(add: Callable[..., bool], spec: MethodSpec, config: Any, pair: 
         add(name, False, f"{type(e).__name__}: {e}")
         return
     worst = max(diff.items(), key=lambda kv: kv[1]) if diff else None
-    add(name, not diff, f"after pair {other.id}: " + (
-        f"{len(diff)} of {len(frames)} frames differ (largest: camera {worst[0][0]}, t = {worst[0][1]:g}, "
-        f"max difference {worst[1]:.3g}); reset what prepare computes for a pair, per pair" if worst
-        else f"{len(frames)} frames identical"))
+    add(
+        name,
+        not diff,
+        f"after pair {other.id}: "
+        + (
+            f"{len(diff)} of {len(frames)} frames differ (largest: camera {worst[0][0]}, t = {worst[0][1]:g}, "
+            f"max difference {worst[1]:.3g}); reset what prepare computes for a pair, per pair"
+            if worst
+            else f"{len(frames)} frames identical"
+        ),
+    )
 
 
-def _check_rendering(checks: list[Check], add: Callable[..., bool], spec: MethodSpec, impl: Any, pair: Any,
-                     split: Split, times: list[float], frames: dict[tuple[str, float], np.ndarray]) -> list[Check]:
+def _check_rendering(
+    checks: list[Check],
+    add: Callable[..., bool],
+    spec: MethodSpec,
+    impl: Any,
+    pair: Any,
+    split: Split,
+    times: list[float],
+    frames: dict[tuple[str, float], np.ndarray],
+) -> list[Check]:
     """The checks of a prepared method's frames (``check_method`` after ``prepare``); the
     frames at the evaluation cameras go into ``frames``."""
     try:
         for cid, cam in pair.cameras.items():
             for t in times:
                 frames[cid, t] = check_frame(impl.render(cam, t), cam, spec.id, t)
-        add("frames are [H, W, 4] in [0, 1] at every evaluation camera, also between grid times", True,
-            f"{len(frames)} frames, t in {times}")
+        add(
+            "frames are [H, W, 4] in [0, 1] at every evaluation camera, also between grid times",
+            True,
+            f"{len(frames)} frames, t in {times}",
+        )
     except Exception as e:
-        add("frames are [H, W, 4] in [0, 1] at every evaluation camera, also between grid times", False,
-            f"{type(e).__name__}: {e}")
+        add(
+            "frames are [H, W, 4] in [0, 1] at every evaluation camera, also between grid times",
+            False,
+            f"{type(e).__name__}: {e}",
+        )
         frames.clear()
         return checks
 
     cid, cam = next(iter(pair.cameras.items()))
     again = check_frame(impl.render(cam, 0.37), cam, spec.id, 0.37)
-    add("rendering is deterministic (same camera and t give the same frame)",
+    add(
+        "rendering is deterministic (same camera and t give the same frame)",
         bool(np.array_equal(again, frames[cid, 0.37])),
-        f"max difference {float(np.abs(again - frames[cid, 0.37]).max()):.3g}")
+        f"max difference {float(np.abs(again - frames[cid, 0.37]).max()):.3g}",
+    )
 
     if spec.track == "multiview":
         try:
@@ -161,8 +207,12 @@ def _check_rendering(checks: list[Check], add: Callable[..., bool], spec: Method
 
     mid = [frames[c, 0.5] for c in pair.cameras]
     nonempty = any(float(f[..., 3].max()) > 0 for f in mid)
-    add("the middle frame is not empty", nonempty, "" if nonempty else "all middle frames are entirely transparent",
-        warn=True)
+    add(
+        "the middle frame is not empty",
+        nonempty,
+        "" if nonempty else "all middle frames are entirely transparent",
+        warn=True,
+    )
 
     psnrs = []
     for c in pair.cameras:
@@ -171,6 +221,10 @@ def _check_rendering(checks: list[Check], add: Callable[..., bool], spec: Method
         if c in pair.gt_target:
             psnrs.append(_psnr(frames[c, 1.0], read_rgba(pair.gt_target[c]), split.background))
     mean = float(np.mean(psnrs)) if psnrs else float("nan")
-    add("endpoints reproduce A at t = 0 and B at t = 1 (PSNR >= 20 dB, else flagged in tables)", mean >= 20,
-        f"mean endpoint PSNR {mean:.1f} dB", warn=True)
+    add(
+        "endpoints reproduce A at t = 0 and B at t = 1 (PSNR >= 20 dB, else flagged in tables)",
+        mean >= 20,
+        f"mean endpoint PSNR {mean:.1f} dB",
+        warn=True,
+    )
     return checks

@@ -43,16 +43,23 @@ class RayOptions:
     #                             autoscaler is adding) before they are given up as TaskLost (--node-wait)
 
     def __post_init__(self) -> None:
-        if self.workers is not None and (isinstance(self.workers, bool) or not isinstance(self.workers, int)
-                                         or self.workers < 1):
+        if self.workers is not None and (
+            isinstance(self.workers, bool) or not isinstance(self.workers, int) or self.workers < 1
+        ):
             raise TexmorphError(f"--workers must be a positive integer, got {self.workers!r}")
         if self.workers is not None and self.address:
-            raise TexmorphError("--workers sizes the local Ray that texmorph starts; with --address the "
-                                "cluster's own resources decide (drop one of the two)")
+            raise TexmorphError(
+                "--workers sizes the local Ray that texmorph starts; with --address the "
+                "cluster's own resources decide (drop one of the two)"
+            )
         if not isinstance(self.max_retries, int) or self.max_retries < 0:
             raise TexmorphError(f"max_retries must be an integer >= 0, got {self.max_retries!r}")
-        if (isinstance(self.node_wait_s, bool) or not isinstance(self.node_wait_s, (int, float))
-                or not math.isfinite(self.node_wait_s) or self.node_wait_s < 0):
+        if (
+            isinstance(self.node_wait_s, bool)
+            or not isinstance(self.node_wait_s, (int, float))
+            or not math.isfinite(self.node_wait_s)
+            or self.node_wait_s < 0
+        ):
             raise TexmorphError(f"--node-wait must be a finite number of seconds >= 0, got {self.node_wait_s!r}")
 
 
@@ -65,8 +72,9 @@ def parse_resources(text: str) -> Any:
     for item in filter(None, (i.strip() for i in text.split(","))):
         key, sep, value = item.partition("=")
         if not sep or key.strip() not in fields:
-            raise TexmorphError(f"--resources takes KEY=VALUE items separated by commas, KEY among "
-                                f"{sorted(fields)}; got {item!r}")
+            raise TexmorphError(
+                f"--resources takes KEY=VALUE items separated by commas, KEY among {sorted(fields)}; got {item!r}"
+            )
         try:
             kw[key.strip()] = fields[key.strip()](value.strip())
         except ValueError:
@@ -83,8 +91,10 @@ def _import_ray() -> Any:
     try:
         import ray
     except ImportError:
-        raise TexmorphError("--executor ray needs Ray, an optional extra: pip install 'texmorph[ray]' "
-                            "(or pip install 'ray>=2.9'); --executor local runs here without it") from None
+        raise TexmorphError(
+            "--executor ray needs Ray, an optional extra: pip install 'texmorph[ray]' "
+            "(or pip install 'ray>=2.9'); --executor local runs here without it"
+        ) from None
     return ray
 
 
@@ -110,9 +120,12 @@ class RayCluster:
         if self.options.address:
             kw["address"] = self.options.address
         else:  # "local": a new Ray, even where $RAY_ADDRESS or a `ray start` of this machine names a cluster
-            kw.update(address="local", num_cpus=self.options.workers or os.cpu_count() or 1,
-                      include_dashboard=False,
-                      object_store_memory=100 * 1024 * 1024)  # the tasks pass paths and small dicts only
+            kw.update(
+                address="local",
+                num_cpus=self.options.workers or os.cpu_count() or 1,
+                include_dashboard=False,
+                object_store_memory=100 * 1024 * 1024,
+            )  # the tasks pass paths and small dicts only
         try:
             ray.init(**kw)
         except Exception as e:  # noqa: BLE001 - Ray's own errors are many; say where we tried
@@ -135,23 +148,33 @@ class RayCluster:
     def unplaceable(self, options: dict[str, Any]) -> str:
         """Why no alive node can run a task with ``options`` (a task runs on one node: the
         cluster's sum does not count), or '' when one can."""
-        need = {k: v for k, v in (("CPU", options.get("num_cpus", 1)), ("GPU", options.get("num_gpus", 0)),
-                                  ("memory", options.get("memory", 0))) if v}
+        need = {
+            k: v
+            for k, v in (
+                ("CPU", options.get("num_cpus", 1)),
+                ("GPU", options.get("num_gpus", 0)),
+                ("memory", options.get("memory", 0)),
+            )
+            if v
+        }
         nodes = self.nodes()
         if any(all(n.get(k, 0) >= v for k, v in need.items()) for n in nodes):
             return ""
         most = {k: max((n.get(k, 0) for n in nodes), default=0) for k in need}
         total = {k: sum(n.get(k, 0) for n in nodes) for k in need}
-        return (f"asks for {_amounts(need)} per task, but no node of the Ray cluster has that (the most one node "
-                f"has: {_amounts(most)}; {len(nodes)} node{'s' if len(nodes) != 1 else ''} alive, "
-                f"{_amounts(total)} in all)")
+        return (
+            f"asks for {_amounts(need)} per task, but no node of the Ray cluster has that (the most one node "
+            f"has: {_amounts(most)}; {len(nodes)} node{'s' if len(nodes) != 1 else ''} alive, "
+            f"{_amounts(total)} in all)"
+        )
 
     def check_fits(self, options: dict[str, Any], what: str) -> None:
         """Refuse, before anything is submitted, a task no node of the cluster could run."""
         why = self.unplaceable(options)
         if why:
-            raise TexmorphError(f"{what} {why}; give a local Ray more with --workers, or run on a cluster with "
-                                "a node that has them")
+            raise TexmorphError(
+                f"{what} {why}; give a local Ray more with --workers, or run on a cluster with a node that has them"
+            )
 
     def placement_lost(self, options: dict[str, Any]) -> str:
         """'' while tasks with ``options`` can be placed, or have been unplaceable for at most
@@ -168,17 +191,21 @@ class RayCluster:
             return ""
         since = self._stuck.setdefault(key, now)
         waited = now - since
-        self._verdict[key] = (f"waited {waited:.0f} s (--node-wait {self.options.node_wait_s:g}) for a node that "
-                              f"can run it: it {why}; the node that had them may have been lost: start one and run "
-                              "the same command again (what finished is kept)"
-                              if waited >= self.options.node_wait_s else "")
+        self._verdict[key] = (
+            f"waited {waited:.0f} s (--node-wait {self.options.node_wait_s:g}) for a node that "
+            f"can run it: it {why}; the node that had them may have been lost: start one and run "
+            "the same command again (what finished is kept)"
+            if waited >= self.options.node_wait_s
+            else ""
+        )
         return self._verdict[key]
 
     def submit(self, fn: Callable[..., Any], *args: Any, options: dict[str, Any], name: str) -> Any:
         if self.env:  # per task, so that it holds on a cluster someone else connected to as well
             options = {**options, "runtime_env": {"env_vars": self.env}}
-        remote = self.ray.remote(fn).options(name=name, max_retries=self.options.max_retries,
-                                             retry_exceptions=False, **options)
+        remote = self.ray.remote(fn).options(
+            name=name, max_retries=self.options.max_retries, retry_exceptions=False, **options
+        )
         return remote.remote(*args)
 
     def wait(self, refs: Sequence[Any], timeout: float) -> list[Any]:
@@ -197,10 +224,17 @@ class RayCluster:
         except exc.RayTaskError as e:
             cause = e.as_instanceof_cause() if hasattr(e, "as_instanceof_cause") else e
             raise cause from None
-        except (exc.WorkerCrashedError, exc.NodeDiedError, exc.ObjectLostError, exc.TaskCancelledError,
-                exc.RaySystemError) as e:
-            raise TaskLost(f"the Ray task did not come back after {self.options.max_retries} retries: "
-                           f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}") from None
+        except (
+            exc.WorkerCrashedError,
+            exc.NodeDiedError,
+            exc.ObjectLostError,
+            exc.TaskCancelledError,
+            exc.RaySystemError,
+        ) as e:
+            raise TaskLost(
+                f"the Ray task did not come back after {self.options.max_retries} retries: "
+                f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
+            ) from None
 
     def cancel(self, refs: Sequence[Any]) -> None:
         for r in refs:

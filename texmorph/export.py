@@ -41,8 +41,10 @@ and score it with `texmorph score PRED --split {id}`.
 
 
 #: what each track's export holds of a pair (relative paths or folders)
-_TRACK_PARTS = {"multiview": ("source", "target", "eval/cameras.json"),
-                "image-pair": ("eval/cameras.json", "eval/source", "eval/target")}
+_TRACK_PARTS = {
+    "multiview": ("source", "target", "eval/cameras.json"),
+    "image-pair": ("eval/cameras.json", "eval/source", "eval/target"),
+}
 
 
 def _track_ignore(split_root: Path, track: str):
@@ -57,6 +59,7 @@ def _track_ignore(split_root: Path, track: str):
         elif len(rel) == 2 and rel[1] == "eval":
             out += [n for n in names if f"eval/{n}" not in keep]
         return out
+
     return ignore
 
 
@@ -76,11 +79,19 @@ def export_split(split: Split, out: str | Path, track: str | None = None) -> Pat
         shutil.copytree(root, tmp, ignore=_track_ignore(root, track) if track else shutil.ignore_patterns(".*"))
         if track:  # the hashes name files this folder does not have
             (tmp / "files.sha256").unlink(missing_ok=True)
-        (tmp / "README.txt").write_text(README.format(
-            what=f": the inputs of the {track} track only (no ground truth)" if track else "",
-            id=split.id, version=split.version, sha256=split.sha256, times=list(split.times),
-            first=frame_name(0)[:-4], last=frame_name(split.K - 1)[:-4], w=split.resolution[0],
-            h=split.resolution[1]))
+        (tmp / "README.txt").write_text(
+            README.format(
+                what=f": the inputs of the {track} track only (no ground truth)" if track else "",
+                id=split.id,
+                version=split.version,
+                sha256=split.sha256,
+                times=list(split.times),
+                first=frame_name(0)[:-4],
+                last=frame_name(split.K - 1)[:-4],
+                w=split.resolution[0],
+                h=split.resolution[1],
+            )
+        )
         if out.exists():
             out.rmdir()
         os.replace(tmp, out)

@@ -70,15 +70,40 @@ import numpy as np
 from .errors import TexmorphError, check_id
 from .method import INPUTS, PROVENANCE, TRACKS, MethodInputs, MethodSpec
 
-__all__ = ["load_method_file", "method_files", "ExternalMethod", "ExternalSpec", "ExternalProgram", "Environment",
-           "install_environment", "environment_dir", "check_timeout", "ENV_METHOD_FILES", "TASK_FORMAT_VERSION",
-           "LOG_HEAD_BYTES", "LOG_TAIL_BYTES"]
+__all__ = [
+    "load_method_file",
+    "method_files",
+    "ExternalMethod",
+    "ExternalSpec",
+    "ExternalProgram",
+    "Environment",
+    "install_environment",
+    "environment_dir",
+    "check_timeout",
+    "ENV_METHOD_FILES",
+    "TASK_FORMAT_VERSION",
+    "LOG_HEAD_BYTES",
+    "LOG_TAIL_BYTES",
+]
 
 #: os.pathsep-separated TOML files or folders of them, registered like installed methods
 ENV_METHOD_FILES = "TEXMORPH_METHOD_FILES"
 TASK_FORMAT_VERSION = 1
-_TOP = {"id", "name", "version", "track", "description", "granularity", "inputs", "url", "paper", "license", "run",
-        "config", "env"}
+_TOP = {
+    "id",
+    "name",
+    "version",
+    "track",
+    "description",
+    "granularity",
+    "inputs",
+    "url",
+    "paper",
+    "license",
+    "run",
+    "config",
+    "env",
+}
 _RUN = {"command", "python", "venv", "timeout_s", "env"}
 _ENV = {"python", "requirements", "requirements_file"}
 _DEFAULT_INPUTS = {"image-pair": ("endpoints",), "multiview": ("source_views", "target_views")}
@@ -132,9 +157,12 @@ class ExternalSpec(MethodSpec):
         spec file's name and sha256), not texmorph, whose adapter runs it."""
         rec = super().record()
         prog = self.program
-        rec["package"] = {"name": self.name, "version": self.version,
-                          "spec_file": Path(prog.spec_file).name if prog else "",
-                          "spec_sha256": prog.spec_sha256 if prog else ""}
+        rec["package"] = {
+            "name": self.name,
+            "version": self.version,
+            "spec_file": Path(prog.spec_file).name if prog else "",
+            "spec_sha256": prog.spec_sha256 if prog else "",
+        }
         return rec
 
 
@@ -152,8 +180,7 @@ def method_files(env: str | None = None) -> list[Path]:
 
 def check_timeout(value: Any, where: str) -> float:
     """A time-out in seconds: a finite number > 0 (the TOML reader and ``--set`` both check it)."""
-    if (not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value)
-            or value <= 0):
+    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value) or value <= 0:
         raise TexmorphError(f"{where}timeout_s must be a positive, finite number of seconds, got {value!r}")
     return float(value)
 
@@ -192,12 +219,16 @@ def load_method_file(path: str | Path) -> ExternalSpec:
         raise TexmorphError(f"{path}: track must be one of {list(TRACKS)}, got {track!r}")
     granularity = doc.get("granularity", "pair")
     if granularity not in ("pair", "view") or (granularity == "view" and track != "image-pair"):
-        raise TexmorphError(f"{path}: granularity must be 'pair' or (image-pair methods only) 'view', "
-                            f"got {granularity!r} for a {track} method")
+        raise TexmorphError(
+            f"{path}: granularity must be 'pair' or (image-pair methods only) 'view', "
+            f"got {granularity!r} for a {track} method"
+        )
     command = need(run, "command", list, "[run] ")
     if not command or not all(isinstance(a, str) for a in command):
-        raise TexmorphError(f"{path}: [run] command must be a non-empty list of strings (an argument list; no "
-                            "shell), e.g. [\"{python}\", \"{spec_dir}/morph.py\", \"--task\", \"{task}\"]")
+        raise TexmorphError(
+            f"{path}: [run] command must be a non-empty list of strings (an argument list; no "
+            'shell), e.g. ["{python}", "{spec_dir}/morph.py", "--task", "{task}"]'
+        )
     given = [k for k in ("python", "venv") if k in run] + (["[env]"] if "env" in doc else [])
     if len(given) > 1:
         raise TexmorphError(f"{path}: give one of [run] python, [run] venv and an [env] table, got {given}")
@@ -208,16 +239,20 @@ def load_method_file(path: str | Path) -> ExternalSpec:
         python = str(_resolve(path.parent, need(run, "venv", str, "[run] ")) / "bin" / "python")
     environment = _read_env(path, doc["env"]) if "env" in doc else None
     if "{python}" in " ".join(command) and not python and environment is None:
-        raise TexmorphError(f"{path}: [run] command uses {{python}} but gives no interpreter: add an [env] table "
-                            "(texmorph builds the environment), or [run] python or venv")
+        raise TexmorphError(
+            f"{path}: [run] command uses {{python}} but gives no interpreter: add an [env] table "
+            "(texmorph builds the environment), or [run] python or venv"
+        )
     timeout = check_timeout(run.get("timeout_s", 3600), f"{path}: [run] ")
     env = run.get("env", {})
     if not isinstance(env, dict) or not all(isinstance(k, str) and isinstance(v, str) for k, v in env.items()):
         raise TexmorphError(f"{path}: [run] env must be a table of strings")
     ours = sorted(k for k in env if k.startswith(_DROPPED_PREFIX) or k in _DROPPED_ENV)
     if ours:
-        raise TexmorphError(f"{path}: [run] env may not set {ours}: a program does not get texmorph's data paths "
-                            "or interpreter settings")
+        raise TexmorphError(
+            f"{path}: [run] env may not set {ours}: a program does not get texmorph's data paths "
+            "or interpreter settings"
+        )
     inputs = tuple(doc.get("inputs", _DEFAULT_INPUTS[track]))
     bad = [i for i in inputs if i not in INPUTS]
     if bad:
@@ -225,22 +260,44 @@ def load_method_file(path: str | Path) -> ExternalSpec:
     science = _read_config(path, doc.get("config", {}))
     for name in _CONFIG_PLACEHOLDER.findall(" ".join(command)):
         if name not in science:
-            raise TexmorphError(f"{path}: [run] command uses {{config.{name}}}, but [config] has no {name!r}; "
-                                f"[config] keys: {sorted(science) or '(none)'}")
+            raise TexmorphError(
+                f"{path}: [run] command uses {{config.{name}}}, but [config] has no {name!r}; "
+                f"[config] keys: {sorted(science) or '(none)'}"
+            )
 
     fields: list[tuple[str, str, Any]] = [(k, typ, dataclasses.field(default=v)) for k, (typ, v) in science.items()]
     fields.append(("timeout_s", "float", dataclasses.field(default=timeout, metadata={PROVENANCE: True})))
-    config = dataclasses.make_dataclass(f"ExternalConfig_{mid.replace('-', '_')}", fields, frozen=True,
-                                        namespace={"__post_init__": _check_config, "_method_id": mid})
+    config = dataclasses.make_dataclass(
+        f"ExternalConfig_{mid.replace('-', '_')}",
+        fields,
+        frozen=True,
+        namespace={"__post_init__": _check_config, "_method_id": mid},
+    )
     config.__module__ = __name__
-    program = ExternalProgram(spec_file=str(path), spec_sha256=hashlib.sha256(raw).hexdigest(),
-                              command=tuple(command), python=python, granularity=granularity,
-                              env=tuple(sorted(env.items())), environment=environment)
-    return ExternalSpec(id=mid, name=str(doc.get("name", mid)), version=str(doc.get("version", "1")),
-                        description=str(doc.get("description", f"external program ({path.name})")), track=track,
-                        implementation="texmorph.external:ExternalMethod", inputs=inputs, outputs=("rgba",),
-                        config=config, url=str(doc.get("url", "")), paper=str(doc.get("paper", "")),
-                        license=str(doc.get("license", "")), program=program)
+    program = ExternalProgram(
+        spec_file=str(path),
+        spec_sha256=hashlib.sha256(raw).hexdigest(),
+        command=tuple(command),
+        python=python,
+        granularity=granularity,
+        env=tuple(sorted(env.items())),
+        environment=environment,
+    )
+    return ExternalSpec(
+        id=mid,
+        name=str(doc.get("name", mid)),
+        version=str(doc.get("version", "1")),
+        description=str(doc.get("description", f"external program ({path.name})")),
+        track=track,
+        implementation="texmorph.external:ExternalMethod",
+        inputs=inputs,
+        outputs=("rgba",),
+        config=config,
+        url=str(doc.get("url", "")),
+        paper=str(doc.get("paper", "")),
+        license=str(doc.get("license", "")),
+        program=program,
+    )
 
 
 def _check_config(self: Any) -> None:
@@ -256,8 +313,10 @@ def _read_config(path: Path, table: Any) -> dict[str, tuple[str, Any]]:
     out: dict[str, tuple[str, Any]] = {}
     for key, value in table.items():
         if not _CONFIG_KEY.match(key) or keyword.iskeyword(key) or key in _RESERVED:
-            raise TexmorphError(f"{path}: [config] key {key!r} must match [a-z_][a-z0-9_]*, not be a Python keyword "
-                                f"and not be one of {list(_RESERVED)} (set in [run])")
+            raise TexmorphError(
+                f"{path}: [config] key {key!r} must match [a-z_][a-z0-9_]*, not be a Python keyword "
+                f"and not be one of {list(_RESERVED)} (set in [run])"
+            )
         typ = _scalar_type(value)
         if typ is None and isinstance(value, list):
             kinds = {_scalar_type(v) for v in value}
@@ -267,8 +326,10 @@ def _read_config(path: Path, table: Any) -> dict[str, tuple[str, Any]]:
             if len(kinds) <= 1 and None not in kinds:
                 typ, value = f"tuple[{next(iter(kinds), 'str')}, ...]", tuple(value)
         if typ is None:
-            raise TexmorphError(f"{path}: [config] {key} = {value!r}: a value must be a bool, an integer, a finite "
-                                "float, a string or a list of one of those")
+            raise TexmorphError(
+                f"{path}: [config] {key} = {value!r}: a value must be a bool, an integer, a finite "
+                "float, a string or a list of one of those"
+            )
         out[key] = (typ, value)
     return out
 
@@ -295,8 +356,9 @@ def _read_env(path: Path, table: Any) -> Environment:
         raise TexmorphError(f"{path}: unknown keys in [env] {unknown}; allowed: {sorted(_ENV)}")
     python = table.get("python", "")
     if not isinstance(python, str):
-        raise TexmorphError(f"{path}: [env] python must be a string (an interpreter's path or name, e.g. "
-                            f"'python3.11'), got {python!r}")
+        raise TexmorphError(
+            f"{path}: [env] python must be a string (an interpreter's path or name, e.g. 'python3.11'), got {python!r}"
+        )
     reqs = table.get("requirements", [])
     if not isinstance(reqs, list) or not all(isinstance(r, str) and r.strip() for r in reqs):
         raise TexmorphError(f"{path}: [env] requirements must be a list of pip requirement strings, got {reqs!r}")
@@ -309,10 +371,20 @@ def _read_env(path: Path, table: Any) -> Environment:
             raise TexmorphError(f"{path}: [env] requirements_file {f} does not exist")
         req_file, req_text = str(f), f.read_text(encoding="utf-8", errors="replace")
     creator = _interpreter(path.parent, python) if python else ""
-    blob = json.dumps({"python": python or f"texmorph's python {sys.version_info[0]}.{sys.version_info[1]}",
-                       "requirements": list(reqs), "requirements_file": req_text}, sort_keys=True)
-    return Environment(python=creator, requirements=tuple(reqs), requirements_file=req_file,
-                       key=hashlib.sha256(blob.encode()).hexdigest())
+    blob = json.dumps(
+        {
+            "python": python or f"texmorph's python {sys.version_info[0]}.{sys.version_info[1]}",
+            "requirements": list(reqs),
+            "requirements_file": req_text,
+        },
+        sort_keys=True,
+    )
+    return Environment(
+        python=creator,
+        requirements=tuple(reqs),
+        requirements_file=req_file,
+        key=hashlib.sha256(blob.encode()).hexdigest(),
+    )
 
 
 def _resolve(base: Path, p: str) -> Path:
@@ -337,6 +409,7 @@ def _copy(src: Path, dst: Path) -> None:
 
 # -- environments ([env]) -------------------------------------------------------------------
 
+
 def environment_dir(env: Environment, data: Path | None = None) -> Path:
     """Where the environment of ``env`` lives: ``<data>/envs/<key[:16]>`` (shared by every
     method file that declares the same environment)."""
@@ -345,8 +418,9 @@ def environment_dir(env: Environment, data: Path | None = None) -> Path:
     return data_dir(data) / "envs" / env.key[:16]
 
 
-def install_environment(spec: ExternalSpec, data: Path | None = None, force: bool = False,
-                        say: Callable[[str], None] | None = None) -> Path:
+def install_environment(
+    spec: ExternalSpec, data: Path | None = None, force: bool = False, say: Callable[[str], None] | None = None
+) -> Path:
     """The interpreter of ``spec``'s ``[env]`` environment, created first when it is not there
     (``python -m venv``, then ``pip install`` of the requirements, logged to ``install.log``
     in its folder), or again with ``force``. Concurrent calls wait for one another."""
@@ -369,30 +443,55 @@ def install_environment(spec: ExternalSpec, data: Path | None = None, force: boo
         t0 = time.perf_counter()
         creator = env.python or sys.executable
         n = len(env.requirements) + (1 if env.requirements_file else 0)
-        say(f"method {spec.id!r}: creating its environment in {root} ({Path(creator).name} -m venv"
-            f"{', then pip' if n else ''}; once, then reused)")
+        say(
+            f"method {spec.id!r}: creating its environment in {root} ({Path(creator).name} -m venv"
+            f"{', then pip' if n else ''}; once, then reused)"
+        )
         log = root.parent / f"{root.name}.install.log"
         try:
-            _run_logged([creator, "-m", "venv", str(root)], log, Path(prog.spec_file).parent, "w",
-                        f"method {spec.id!r}: cannot create a virtualenv with {creator!r}")
+            _run_logged(
+                [creator, "-m", "venv", str(root)],
+                log,
+                Path(prog.spec_file).parent,
+                "w",
+                f"method {spec.id!r}: cannot create a virtualenv with {creator!r}",
+            )
             pip = [str(python), "-m", "pip", "install", "--disable-pip-version-check", "--no-input"]
             if env.requirements_file:
                 pip += ["-r", env.requirements_file]
             if n:
-                what = [*env.requirements, *([f"-r {Path(env.requirements_file).name}"]
-                                             if env.requirements_file else [])]
+                what = [
+                    *env.requirements,
+                    *([f"-r {Path(env.requirements_file).name}"] if env.requirements_file else []),
+                ]
                 say(f"method {spec.id!r}: pip install {' '.join(what)} (log: {log})")
-                _run_logged([*pip, *env.requirements], log, Path(prog.spec_file).parent, "a",
-                            f"method {spec.id!r}: installing the requirements of [env] failed")
+                _run_logged(
+                    [*pip, *env.requirements],
+                    log,
+                    Path(prog.spec_file).parent,
+                    "a",
+                    f"method {spec.id!r}: installing the requirements of [env] failed",
+                )
         except BaseException:
             shutil.rmtree(root, ignore_errors=True)
             raise
         shutil.copyfile(log, root / "install.log")
         log.unlink()
-        marker.write_text(json.dumps({"format": "texmorph-environment", "key": env.key,
-                                      "python": env.python or sys.executable, "requirements": list(env.requirements),
-                                      "requirements_file": env.requirements_file, "spec_file": prog.spec_file,
-                                      "seconds": round(time.perf_counter() - t0, 1)}, indent=1) + "\n")
+        marker.write_text(
+            json.dumps(
+                {
+                    "format": "texmorph-environment",
+                    "key": env.key,
+                    "python": env.python or sys.executable,
+                    "requirements": list(env.requirements),
+                    "requirements_file": env.requirements_file,
+                    "spec_file": prog.spec_file,
+                    "seconds": round(time.perf_counter() - t0, 1),
+                },
+                indent=1,
+            )
+            + "\n"
+        )
         say(f"method {spec.id!r}: environment ready in {time.perf_counter() - t0:.1f} s")
     return python
 
@@ -404,8 +503,9 @@ def _run_logged(argv: list[str], log: Path, cwd: Path, mode: str, what: str) -> 
         fh.write(f"$ {' '.join(argv)}\n".encode())
         fh.flush()
         try:
-            rc = subprocess.run(argv, stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, cwd=cwd,
-                                env=_clean_env()).returncode
+            rc = subprocess.run(
+                argv, stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, cwd=cwd, env=_clean_env()
+            ).returncode
         except OSError as e:
             raise TexmorphError(f"{what}: {e.strerror}") from None
     if rc != 0:
@@ -418,13 +518,13 @@ def _clean_env(extra: Mapping[str, str] | None = None) -> dict[str, str]:
     env = {k: v for k, v in os.environ.items() if k not in _DROPPED_ENV and not k.startswith(_DROPPED_PREFIX)}
     venv = os.environ.get("VIRTUAL_ENV")
     if venv and "PATH" in env:  # an activated texmorph venv: its python is not the program's
-        env["PATH"] = os.pathsep.join(p for p in env["PATH"].split(os.pathsep)
-                                      if Path(p) != Path(venv) / "bin")
+        env["PATH"] = os.pathsep.join(p for p in env["PATH"].split(os.pathsep) if Path(p) != Path(venv) / "bin")
     env.update(extra or {})
     return env
 
 
 # -- the adapter ----------------------------------------------------------------------------
+
 
 class ExternalMethod:
     """Runs an external method's program (see the module docstring)."""
@@ -432,8 +532,10 @@ class ExternalMethod:
     def __init__(self, spec: MethodSpec, config: Any):
         prog = getattr(spec, "program", None)
         if not isinstance(prog, ExternalProgram):
-            raise TexmorphError(f"method {spec.id!r}: texmorph.external:ExternalMethod runs specs read by "
-                                "texmorph.external.load_method_file (they carry the program)")
+            raise TexmorphError(
+                f"method {spec.id!r}: texmorph.external:ExternalMethod runs specs read by "
+                "texmorph.external.load_method_file (they carry the program)"
+            )
         self.spec, self.config, self.program = spec, config, prog
         self._inputs: MethodInputs | None = None
         self._work: Path | None = None
@@ -441,8 +543,9 @@ class ExternalMethod:
         self._extra: dict[str, Any] = {}  # cameras asked for that are not evaluation cameras (multiview)
         self._runs = 0
         # [env]: built on first use (eval, test-method), before any pair runs
-        self._python = (str(install_environment(cast(ExternalSpec, spec))) if prog.environment is not None
-                        else prog.python)  # a spec that carries a program is load_method_file's ExternalSpec
+        self._python = (
+            str(install_environment(cast(ExternalSpec, spec))) if prog.environment is not None else prog.python
+        )  # a spec that carries a program is load_method_file's ExternalSpec
 
     # -- preparing and running -------------------------------------------------------
     def prepare(self, inputs: MethodInputs, workdir: Path, progress: Any) -> None:
@@ -468,8 +571,9 @@ class ExternalMethod:
             _copy(Path(inp.target.root), root / "target")
         cams = {c: (inp.cameras[c] if c in inp.cameras else self._extra[c]).to_json() for c in cameras}
         (root / "eval").mkdir(parents=True, exist_ok=True)
-        (root / "eval" / "cameras.json").write_text(json.dumps({"camera_convention": "opengl", "cameras": cams},
-                                                               indent=1))
+        (root / "eval" / "cameras.json").write_text(
+            json.dumps({"camera_convention": "opengl", "cameras": cams}, indent=1)
+        )
         for c in cameras:
             if c in inp.endpoints:
                 ga, gb = inp.endpoints[c]
@@ -489,16 +593,29 @@ class ExternalMethod:
             self._write_input(run_dir / "input", group)
             out = run_dir / "output"
             out.mkdir(parents=True, exist_ok=True)
-            task = {"format": "texmorph-task", "format_version": TASK_FORMAT_VERSION, "pair": inp.pair_id,
-                    "track": self.spec.track, "times": list(times), "resolution": list(inp.resolution),
-                    "background": list(inp.background), "cameras": group, "config": science,
-                    "input": str(run_dir / "input"), "output": str(out),
-                    "frames": "<output>/<camera>/<k>.png, k = 000 .. len(times) - 1: 8-bit RGBA PNG, straight alpha"}
+            task = {
+                "format": "texmorph-task",
+                "format_version": TASK_FORMAT_VERSION,
+                "pair": inp.pair_id,
+                "track": self.spec.track,
+                "times": list(times),
+                "resolution": list(inp.resolution),
+                "background": list(inp.background),
+                "cameras": group,
+                "config": science,
+                "input": str(run_dir / "input"),
+                "output": str(out),
+                "frames": "<output>/<camera>/<k>.png, k = 000 .. len(times) - 1: 8-bit RGBA PNG, straight alpha",
+            }
             (run_dir / "task.json").write_text(json.dumps(task, indent=1))
-            fill = {"{python}": self._python, "{task}": str(run_dir / "task.json"),
-                    "{input}": str(run_dir / "input"), "{output}": str(out),
-                    "{spec_dir}": str(Path(self.program.spec_file).parent),
-                    "{config}": json.dumps(science, sort_keys=True)}
+            fill = {
+                "{python}": self._python,
+                "{task}": str(run_dir / "task.json"),
+                "{input}": str(run_dir / "input"),
+                "{output}": str(out),
+                "{spec_dir}": str(Path(self.program.spec_file).parent),
+                "{config}": json.dumps(science, sort_keys=True),
+            }
             argv = [_fill(a, fill, science) for a in self.program.command]
             if progress:
                 where = ", ".join(group) if len(group) < 3 else f"{len(group)} cameras"
@@ -511,7 +628,8 @@ class ExternalMethod:
                         raise TexmorphError(
                             f"method {self.spec.id!r}: the program exited without writing {f.relative_to(run_dir)} "
                             f"(camera {c}, t = {t}); it must write <output>/<camera>/<k>.png for every camera and "
-                            f"k = 000 .. {len(times) - 1:03d}. {self._log_tail(run_dir / 'log.txt')}")
+                            f"k = 000 .. {len(times) - 1:03d}. {self._log_tail(run_dir / 'log.txt')}"
+                        )
                     self._frames[c, float(t)] = f
 
     def _log_tail(self, log: Path) -> str:
@@ -530,30 +648,54 @@ class ExternalMethod:
         spec_name = Path(self.program.spec_file).name
         exe = str(run_dir / argv[0]) if "/" in argv[0] else shutil.which(argv[0], path=env.get("PATH"))
         if not exe or not os.access(exe, os.X_OK) or os.path.isdir(exe):
-            raise TexmorphError(f"method {self.spec.id!r}: cannot start {argv[0]!r} (No such file or directory, or "
-                                f"not executable); check [run] command and python/venv in {spec_name}")
+            raise TexmorphError(
+                f"method {self.spec.id!r}: cannot start {argv[0]!r} (No such file or directory, or "
+                f"not executable); check [run] command and python/venv in {spec_name}"
+            )
         log = run_dir / "log.txt"
         t0 = time.perf_counter()
         with open(log, "wb") as fh:
             fh.write(f"$ {' '.join(argv)}\n".encode())
-        sup = [sys.executable, "-I", str(_SUPERVISOR), "--log", str(log), "--head", str(LOG_HEAD_BYTES),
-               "--tail", str(LOG_TAIL_BYTES), "--", *argv]
+        sup = [
+            sys.executable,
+            "-I",
+            str(_SUPERVISOR),
+            "--log",
+            str(log),
+            "--head",
+            str(LOG_HEAD_BYTES),
+            "--tail",
+            str(LOG_TAIL_BYTES),
+            "--",
+            *argv,
+        ]
         with _sigterm_raises(), open(log, "ab") as err:
-            proc = subprocess.Popen(sup, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err, cwd=run_dir,
-                                    env=env, start_new_session=True)
+            proc = subprocess.Popen(
+                sup,
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.DEVNULL,
+                stderr=err,
+                cwd=run_dir,
+                env=env,
+                start_new_session=True,
+            )
             try:
                 rc = proc.wait(timeout=self.config.timeout_s)
             except subprocess.TimeoutExpired:
                 _stop(proc)
-                raise TexmorphError(f"method {self.spec.id!r}: the program timed out after {self.config.timeout_s:g} s "
-                                    f"(timeout_s in {spec_name}, or --set timeout_s=...) and was killed, with every "
-                                    f"process it started. {self._log_tail(log)}") from None
+                raise TexmorphError(
+                    f"method {self.spec.id!r}: the program timed out after {self.config.timeout_s:g} s "
+                    f"(timeout_s in {spec_name}, or --set timeout_s=...) and was killed, with every "
+                    f"process it started. {self._log_tail(log)}"
+                ) from None
             except BaseException:  # Ctrl-C, SIGTERM: no orphan keeps running
                 _stop(proc)
                 raise
         if rc != 0:
-            raise TexmorphError(f"method {self.spec.id!r}: the program exited with status {rc} after "
-                                f"{time.perf_counter() - t0:.1f} s. {self._log_tail(log)}")
+            raise TexmorphError(
+                f"method {self.spec.id!r}: the program exited with status {rc} after "
+                f"{time.perf_counter() - t0:.1f} s. {self._log_tail(log)}"
+            )
 
     # -- the Method interface ------------------------------------------------------------
     def render(self, camera: Any, t: float) -> np.ndarray:
@@ -565,9 +707,11 @@ class ExternalMethod:
         cid = inp.camera_id(camera) or next((c for c, cam in self._extra.items() if cam == camera.with_id(c)), "")
         if not cid:
             if self.spec.track != "multiview":
-                raise TexmorphError(f"method {self.spec.id!r} is an external image-pair program: it renders at the "
-                                    f"evaluation cameras {sorted(inp.cameras)} (where the endpoint images are), got "
-                                    f"camera {camera.id or '(no id)'!r}")
+                raise TexmorphError(
+                    f"method {self.spec.id!r} is an external image-pair program: it renders at the "
+                    f"evaluation cameras {sorted(inp.cameras)} (where the endpoint images are), got "
+                    f"camera {camera.id or '(no id)'!r}"
+                )
             cid = f"extra-{len(self._extra):03d}"  # a multiview method renders anywhere: one more run
             self._extra[cid] = camera.with_id(cid)
         key = (cid, float(t))
@@ -637,8 +781,10 @@ def _sigterm_raises() -> Any:
     try:
         yield
     except _Terminated:
-        print("texmorph: terminated (SIGTERM); the external program and every process it started were stopped",
-              file=sys.stderr)
+        print(
+            "texmorph: terminated (SIGTERM); the external program and every process it started were stopped",
+            file=sys.stderr,
+        )
         signal.signal(signal.SIGTERM, prev)
         if callable(prev):
             prev(signal.SIGTERM, None)
@@ -676,5 +822,9 @@ def _tail(log: Path, n: int = _TAIL_LINES) -> str:
         cut = True
     if not joined:
         return "(empty log)"
-    return joined + (f"\n(log tail cut to {n} lines of at most {_TAIL_LINE_CHARS} characters, "
-                     f"{_TAIL_CHARS} in all; log.txt has {size} bytes)" if cut else "")
+    return joined + (
+        f"\n(log tail cut to {n} lines of at most {_TAIL_LINE_CHARS} characters, "
+        f"{_TAIL_CHARS} in all; log.txt has {size} bytes)"
+        if cut
+        else ""
+    )

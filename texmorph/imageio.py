@@ -17,8 +17,16 @@ import numpy as np
 
 from .errors import TexmorphError
 
-__all__ = ["read_rgba", "write_rgba", "png_size", "inspect_png", "PNG_SIGNATURE", "atomic_write_bytes",
-           "to_uint8", "rgb_to_rgba"]
+__all__ = [
+    "read_rgba",
+    "write_rgba",
+    "png_size",
+    "inspect_png",
+    "PNG_SIGNATURE",
+    "atomic_write_bytes",
+    "to_uint8",
+    "rgb_to_rgba",
+]
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
@@ -65,11 +73,17 @@ def inspect_png(path: str | Path, expected_size: tuple[int, int] | None = None) 
         return "PNG header (IHDR) is missing or cut short", {}
     # The header, read directly: Pillow silently reduces 16-bit RGBA to 8 bits.
     bit_depth, colour_type = head[24], head[25]
-    info = {"width": struct.unpack(">I", head[16:20])[0], "height": struct.unpack(">I", head[20:24])[0],
-            "bit_depth": bit_depth, "colour_type": colour_type}
+    info = {
+        "width": struct.unpack(">I", head[16:20])[0],
+        "height": struct.unpack(">I", head[20:24])[0],
+        "bit_depth": bit_depth,
+        "colour_type": colour_type,
+    }
     if expected_size is not None and (info["width"], info["height"]) != tuple(expected_size):
-        return (f"size {info['width']}x{info['height']} (from the PNG header, not decoded), expected "
-                f"{expected_size[0]}x{expected_size[1]}"), info
+        return (
+            f"size {info['width']}x{info['height']} (from the PNG header, not decoded), expected "
+            f"{expected_size[0]}x{expected_size[1]}"
+        ), info
     if bit_depth == 16:
         return "16-bit PNG; frames must be 8-bit per channel", info
     if colour_type == 3:
@@ -86,8 +100,9 @@ def inspect_png(path: str | Path, expected_size: tuple[int, int] | None = None) 
     return None, info
 
 
-def read_rgba(path: str | Path, background: tuple[float, float, float] | None = None,
-              dtype: type = np.float32) -> np.ndarray:
+def read_rgba(
+    path: str | Path, background: tuple[float, float, float] | None = None, dtype: type = np.float32
+) -> np.ndarray:
     """Read an 8-bit RGB(A) PNG as float ``[H, W, 4]`` in [0, 1] (float32 unless ``dtype``).
 
     An RGB file gets its alpha from ``background`` (see :func:`rgb_to_rgba`); without a

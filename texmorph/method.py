@@ -29,16 +29,27 @@ import numpy as np
 from .errors import TexmorphError, check_id
 from .types import Camera, Capture, Pair
 
-__all__ = ["MethodSpec", "Method", "MethodInputs", "Resources", "TRACKS", "INPUTS", "GROUND_TRUTH_INPUTS",
-           "OUTPUTS", "Progress", "NoConfig", "PROVENANCE", "stage_capture"]
+__all__ = [
+    "MethodSpec",
+    "Method",
+    "MethodInputs",
+    "Resources",
+    "TRACKS",
+    "INPUTS",
+    "GROUND_TRUTH_INPUTS",
+    "OUTPUTS",
+    "Progress",
+    "NoConfig",
+    "PROVENANCE",
+    "stage_capture",
+]
 
 TRACKS = ("multiview", "image-pair")
 #: What a method may ask for. ``endpoints`` (the ground-truth renders at the evaluation
 #: cameras) is allowed only on the image-pair track; ``source_mesh``, ``target_mesh`` (the
 #: ground-truth meshes) and ``source_depth``, ``target_depth`` (ground-truth depth at the
 #: input views) are ground truth: the tables mark a row that used them (docs/leaderboard.md).
-INPUTS = ("source_views", "target_views", "source_mesh", "target_mesh", "source_depth", "target_depth",
-          "endpoints")
+INPUTS = ("source_views", "target_views", "source_mesh", "target_mesh", "source_depth", "target_depth", "endpoints")
 #: the inputs that are ground truth of the objects' shape; a row given any is marked †
 GROUND_TRUTH_INPUTS = ("source_mesh", "target_mesh", "source_depth", "target_depth")
 #: What a method may write besides its frames: ``geometry/<k>.ply`` (a mesh or points per t, via
@@ -122,8 +133,10 @@ class MethodSpec:
     def __post_init__(self) -> None:
         check_id("method", self.id)
         if not isinstance(self.resources, Resources):
-            raise TexmorphError(f"method {self.id!r}: resources must be a texmorph.method.Resources, "
-                                f"got {type(self.resources).__name__}")
+            raise TexmorphError(
+                f"method {self.id!r}: resources must be a texmorph.method.Resources, "
+                f"got {type(self.resources).__name__}"
+            )
         if self.track not in TRACKS:
             raise TexmorphError(f"method {self.id!r}: track must be one of {TRACKS}, got {self.track!r}")
         bad = [i for i in self.inputs if i not in INPUTS]
@@ -132,7 +145,8 @@ class MethodSpec:
         if "endpoints" in self.inputs and self.track != "image-pair":
             raise TexmorphError(
                 f"method {self.id!r}: only image-pair methods may use the evaluation endpoints; "
-                "multiview methods see the input views only")
+                "multiview methods see the input views only"
+            )
         bad = [o for o in self.outputs if o not in OUTPUTS]
         if bad or "rgba" not in self.outputs:
             raise TexmorphError(f"method {self.id!r}: outputs must include 'rgba' and be among {list(OUTPUTS)}")
@@ -145,8 +159,7 @@ class MethodSpec:
         kwargs: dict[str, Any] = {}
         for k, v in (overrides or {}).items():
             if k not in fields:
-                raise TexmorphError(
-                    f"method {self.id!r} has no option {k!r}; options: {sorted(fields) or '(none)'}")
+                raise TexmorphError(f"method {self.id!r} has no option {k!r}; options: {sorted(fields) or '(none)'}")
             kwargs[k] = _coerce(v, fields[k], self.id)
         return self.config(**kwargs)
 
@@ -162,10 +175,18 @@ class MethodSpec:
     def record(self) -> dict[str, Any]:
         """The method record of predictions.json / results.json, with the installed package
         that provides the implementation and its version (a plugin's own, not texmorph's)."""
-        return {"id": self.id, "name": self.name, "version": self.version, "description": self.description,
-                "url": self.url, "paper": self.paper, "license": self.license, "inputs": list(self.inputs),
-                "package": _package_of(self.implementation),
-                **({"ablation_of": self.ablation_of} if self.ablation_of else {})}
+        return {
+            "id": self.id,
+            "name": self.name,
+            "version": self.version,
+            "description": self.description,
+            "url": self.url,
+            "paper": self.paper,
+            "license": self.license,
+            "inputs": list(self.inputs),
+            "package": _package_of(self.implementation),
+            **({"ablation_of": self.ablation_of} if self.ablation_of else {}),
+        }
 
     def build(self, config: Any | None = None) -> "Method":
         from .loading import import_object
@@ -185,8 +206,9 @@ def declared_inputs(spec: "MethodSpec", config: Mapping[str, Any]) -> list[str]:
     items = [i.strip() for i in given.split(",")] if isinstance(given, str) else list(given)
     bad = [i for i in items if i not in INPUTS]
     if bad or not items:
-        raise TexmorphError(f"method {spec.id!r}: inputs_used must name inputs from {list(INPUTS)} "
-                            f"(comma-separated), got {given!r}")
+        raise TexmorphError(
+            f"method {spec.id!r}: inputs_used must name inputs from {list(INPUTS)} (comma-separated), got {given!r}"
+        )
     return items
 
 
@@ -221,8 +243,10 @@ def _coerce(value: Any, f: dataclasses.Field, method_id: str) -> Any:
         detail = f" ({e})" if str(e) and str(e) != value else ""
         raise TexmorphError(f"method {method_id!r}: option {f.name!r} expects {typ}, got {value!r}{detail}") from None
     except TypeError:
-        raise TexmorphError(f"method {method_id!r}: option {f.name!r} has type {typ}, which --set cannot parse "
-                            f"(it takes bool, int, float, str, X | None and tuples or lists of those)") from None
+        raise TexmorphError(
+            f"method {method_id!r}: option {f.name!r} has type {typ}, which --set cannot parse "
+            f"(it takes bool, int, float, str, X | None and tuples or lists of those)"
+        ) from None
 
 
 def _parse_typed(value: str, typ: str) -> Any:
@@ -232,7 +256,7 @@ def _parse_typed(value: str, typ: str) -> Any:
     import math
 
     if typ.startswith("Optional[") and typ.endswith("]"):
-        typ = typ[len("Optional["):-1] + "|None"
+        typ = typ[len("Optional[") : -1] + "|None"
     if "|" in typ:
         parts = [p for p in typ.split("|") if p not in ("None", "NoneType")]
         if len(parts) != 1:
@@ -258,7 +282,7 @@ def _parse_typed(value: str, typ: str) -> Any:
             break
     else:
         raise TypeError(typ)
-    args = typ[len(kind) + 1:-1].split(",") if "[" in typ else []
+    args = typ[len(kind) + 1 : -1].split(",") if "[" in typ else []
     if any(a not in _SCALARS for a in args if a != "..."):
         raise TypeError(typ)
     text = value.strip()
@@ -310,9 +334,16 @@ class MethodInputs:
     times: tuple[float, ...] = ()
 
     @classmethod
-    def for_pair(cls, spec: MethodSpec, pair: Pair, resolution: tuple[int, int],
-                 background: tuple[float, float, float], times: tuple[float, ...] = (), *,
-                 stage: Path) -> "MethodInputs":
+    def for_pair(
+        cls,
+        spec: MethodSpec,
+        pair: Pair,
+        resolution: tuple[int, int],
+        background: tuple[float, float, float],
+        times: tuple[float, ...] = (),
+        *,
+        stage: Path,
+    ) -> "MethodInputs":
         """The inputs ``spec`` declares, copied into ``stage`` (emptied first): the input
         captures (their transforms and the images they name), the endpoint images, and the
         ground truth it declares (``source_mesh``, ``source_depth``, ...)."""
@@ -333,10 +364,16 @@ class MethodInputs:
                     _copy_file(pair.gt_source[c], ga)
                     _copy_file(pair.gt_target[c], gb)
                     endpoints[c] = (ga, gb)
-        meshes = {role: _stage_mesh(getattr(pair, f"{role}_truth"), stage / f"{role}_mesh", spec, pair, role)
-                  for role in ("source", "target") if f"{role}_mesh" in want}
-        depths = {role: _stage_depth(getattr(pair, f"{role}_truth"), stage / f"{role}_depth", spec, pair, role)
-                  for role in ("source", "target") if f"{role}_depth" in want}
+        meshes = {
+            role: _stage_mesh(getattr(pair, f"{role}_truth"), stage / f"{role}_mesh", spec, pair, role)
+            for role in ("source", "target")
+            if f"{role}_mesh" in want
+        }
+        depths = {
+            role: _stage_depth(getattr(pair, f"{role}_truth"), stage / f"{role}_depth", spec, pair, role)
+            for role in ("source", "target")
+            if f"{role}_depth" in want
+        }
         return cls(
             pair_id=pair.id,
             source=source,
@@ -375,8 +412,9 @@ def stage_capture(capture: Capture, dest: Path) -> Capture:
     root = Path(capture.root)
     dest.mkdir(parents=True, exist_ok=True)
     for f in sorted(root.iterdir()):
-        if f.is_file() and (f.name.startswith("transforms_") and f.suffix == ".json"
-                            or f.suffix.lower() in (".txt", ".md")):
+        if f.is_file() and (
+            f.name.startswith("transforms_") and f.suffix == ".json" or f.suffix.lower() in (".txt", ".md")
+        ):
             _copy_file(f, dest / f.name)
     for p in capture.image_paths:
         _copy_file(Path(p), dest / Path(p).relative_to(root))
@@ -387,8 +425,10 @@ def _stage_mesh(truth: Any, dest: Path, spec: MethodSpec, pair: Pair, role: str)
     """The ground-truth mesh of one object (with its material and texture files), copied."""
     mesh = getattr(truth, "mesh_path", None)
     if mesh is None:
-        raise TexmorphError(f"method {spec.id!r} declares {role}_mesh, but pair {pair.id!r} ({pair.kind}) has no "
-                            f"ground-truth mesh of its {role}")
+        raise TexmorphError(
+            f"method {spec.id!r} declares {role}_mesh, but pair {pair.id!r} ({pair.kind}) has no "
+            f"ground-truth mesh of its {role}"
+        )
     mesh = Path(mesh)
     for f in sorted(mesh.parent.iterdir()):
         if f.is_file() and (f.stem == mesh.stem or f.suffix.lower() in (".png", ".jpg", ".jpeg")):
@@ -404,17 +444,20 @@ def _stage_depth(truth: Any, dest: Path, spec: MethodSpec, pair: Pair, role: str
 
     paths = tuple(getattr(truth, "depth_paths", ()) or ())
     if not paths:
-        raise TexmorphError(f"method {spec.id!r} declares {role}_depth, but pair {pair.id!r} was built without "
-                            f"depth maps of its {role} (split recipes write them by default; custom splits: "
-                            "depth=true)")
+        raise TexmorphError(
+            f"method {spec.id!r} declares {role}_depth, but pair {pair.id!r} was built without "
+            f"depth maps of its {role} (split recipes write them by default; custom splits: "
+            "depth=true)"
+        )
     capture = getattr(pair, role)
     frames = []
     for img, d in zip(capture.image_paths, paths):
         rel = Path(d).relative_to(truth.root)
         _copy_file(Path(d), dest / rel)
         frames.append({"file_path": Path(img).relative_to(capture.root).as_posix(), "depth_file_path": rel.as_posix()})
-    (dest / "depth.json").write_text(json.dumps({"depth_unit_scale_factor": truth.depth_unit, "frames": frames},
-                                                indent=1))
+    (dest / "depth.json").write_text(
+        json.dumps({"depth_unit_scale_factor": truth.depth_unit, "frames": frames}, indent=1)
+    )
     return dest
 
 

@@ -64,23 +64,29 @@ class MetricSpec:
     def __post_init__(self) -> None:
         check_id("metric", self.id)
         if self.reference and self.higher_is_better is not None:
-            raise TexmorphError(f"metric {self.id!r}: a reference figure (reference=True) has no direction; "
-                                f"higher_is_better must be None, got {self.higher_is_better!r}")
+            raise TexmorphError(
+                f"metric {self.id!r}: a reference figure (reference=True) has no direction; "
+                f"higher_is_better must be None, got {self.higher_is_better!r}"
+            )
         if not self.reference and not isinstance(self.higher_is_better, bool):
-            raise TexmorphError(f"metric {self.id!r}: higher_is_better must be True or False (None only with "
-                                "reference=True, for a figure of the pair that is not a score)")
+            raise TexmorphError(
+                f"metric {self.id!r}: higher_is_better must be True or False (None only with "
+                "reference=True, for a figure of the pair that is not a score)"
+            )
         if self.scope not in SCOPES:
             raise TexmorphError(f"metric {self.id!r}: scope must be one of {SCOPES}, got {self.scope!r}")
         if self.aggregation not in AGGREGATIONS:
             raise TexmorphError(
-                f"metric {self.id!r}: aggregation must be one of {AGGREGATIONS}, got {self.aggregation!r}")
+                f"metric {self.id!r}: aggregation must be one of {AGGREGATIONS}, got {self.aggregation!r}"
+            )
         bad = [n for n in self.needs if n not in NEEDS]
         if bad:
             raise TexmorphError(f"metric {self.id!r}: unknown needs {bad}; known: {list(NEEDS)}")
         if self.scope == "view" and not set(self.needs) <= set(VIEW_NEEDS):
             raise TexmorphError(
                 f"metric {self.id!r}: a view-scope metric can only need {list(VIEW_NEEDS)} (one camera's frames and "
-                f"ground truth); {sorted(set(self.needs) - set(VIEW_NEEDS))} come with scope='pair'")
+                f"ground truth); {sorted(set(self.needs) - set(VIEW_NEEDS))} come with scope='pair'"
+            )
         if ":" not in self.compute:
             raise TexmorphError(f"metric {self.id!r}: compute must be 'module:function', got {self.compute!r}")
 
@@ -91,10 +97,17 @@ class MetricSpec:
     def record(self) -> dict[str, Any]:
         """The record stored in results.json for this metric: what it is and how tables show it
         (so that a table of old results renders as they were scored, with no registry)."""
-        return {"version": self.version, "higher_is_better": self.higher_is_better,
-                "aggregation": self.aggregation, "label": self.title, "latex": self.latex or self.title,
-                "fmt": self.fmt, "unit": self.unit, "description": self.description,
-                **({"reference": True} if self.reference else {})}
+        return {
+            "version": self.version,
+            "higher_is_better": self.higher_is_better,
+            "aggregation": self.aggregation,
+            "label": self.title,
+            "latex": self.latex or self.title,
+            "fmt": self.fmt,
+            "unit": self.unit,
+            "description": self.description,
+            **({"reference": True} if self.reference else {}),
+        }
 
     def load(self) -> Callable[..., Mapping[str, float]]:
         from .loading import import_object
@@ -119,9 +132,16 @@ class ViewData:
     images, grayscale) without knowing about each other.
     """
 
-    def __init__(self, frames: np.ndarray, ga: np.ndarray | None, gb: np.ndarray | None, times: tuple[float, ...],
-                 background: tuple[float, float, float] = (1.0, 1.0, 1.0), pair_id: str = "",
-                 camera_id: str = ""):
+    def __init__(
+        self,
+        frames: np.ndarray,
+        ga: np.ndarray | None,
+        gb: np.ndarray | None,
+        times: tuple[float, ...],
+        background: tuple[float, float, float] = (1.0, 1.0, 1.0),
+        pair_id: str = "",
+        camera_id: str = "",
+    ):
         frames = np.asarray(frames, dtype=np.float32)
         if frames.ndim != 4 or frames.shape[-1] != 4:
             raise TexmorphError(f"ViewData: frames must have shape [K, H, W, 4], got {list(frames.shape)}")
@@ -254,7 +274,6 @@ class PairData:
             return False
         if "view_pairs" in needs:
             have = {v.camera_id for v in self.views}
-            if not any(a in have and b in have and a in self.cameras and b in self.cameras
-                       for a, b in self.view_pairs):
+            if not any(a in have and b in have and a in self.cameras and b in self.cameras for a, b in self.view_pairs):
                 return False
         return True

@@ -48,13 +48,16 @@ def object_entry(arg: str) -> dict[str, Any] | None:
             raise TexmorphError(f"expected procedural:CATEGORY[:SEED], got {arg!r}")
         seed = parts[2] if len(parts) == 3 else "0"
         if not (seed.isascii() and seed.isdigit()):
-            raise TexmorphError(f"expected procedural:CATEGORY[:SEED] with SEED a whole number >= 0, got seed "
-                                f"{seed!r} in {arg!r}")
+            raise TexmorphError(
+                f"expected procedural:CATEGORY[:SEED] with SEED a whole number >= 0, got seed {seed!r} in {arg!r}"
+            )
         return {"procedural": parts[1], "seed": int(seed)}
     p = Path(arg).expanduser()
     if not p.exists():
-        raise TexmorphError(f"{arg}: no such file or folder (expected a capture folder, a mesh file, a GSO folder, "
-                            "a folder of photos, or procedural:CATEGORY[:SEED])")
+        raise TexmorphError(
+            f"{arg}: no such file or folder (expected a capture folder, a mesh file, a GSO folder, "
+            "a folder of photos, or procedural:CATEGORY[:SEED])"
+        )
     if p.is_dir() and (p / "transforms_train.json").is_file():
         return None
     if p.is_file() and p.suffix.lower() in _MESH_SUFFIXES:
@@ -68,21 +71,27 @@ def object_entry(arg: str) -> dict[str, Any] | None:
             if (p / "masks").is_dir():
                 entry["masks"] = str((p / "masks").resolve())
             return entry
-    raise TexmorphError(f"{arg}: not a capture folder (no transforms_train.json), not a mesh file "
-                        f"({', '.join(_MESH_SUFFIXES)}), not a GSO folder (meshes/model.obj) and not a folder of "
-                        "photos")
+    raise TexmorphError(
+        f"{arg}: not a capture folder (no transforms_train.json), not a mesh file "
+        f"({', '.join(_MESH_SUFFIXES)}), not a GSO folder (meshes/model.obj) and not a folder of "
+        "photos"
+    )
 
 
-def _object_capture(entry: dict[str, Any], data: Path, progress: Callable[[float, float, str], None],
-                    render: dict[str, Any]) -> Capture:
+def _object_capture(
+    entry: dict[str, Any], data: Path, progress: Callable[[float, float, str], None], render: dict[str, Any]
+) -> Capture:
     """Render (or register) one object through the ``build --pairs`` builder, cached by content."""
     import yaml
 
     from .splits import build_custom_split, custom_split_dir
     from .types import Split
 
-    doc = {"description": f"texmorph morph input {entry}", "render": render,
-           "pairs": [{"id": "object", "source": entry, "target": entry}]}
+    doc = {
+        "description": f"texmorph morph input {entry}",
+        "render": render,
+        "pairs": [{"id": "object", "source": entry, "target": entry}],
+    }
     name = "morph-" + hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:12]
     root = custom_split_dir(name, data)
     if not (root / "split.json").is_file():
@@ -97,8 +106,13 @@ def _object_capture(entry: dict[str, Any], data: Path, progress: Callable[[float
     return split.pairs[0].source
 
 
-def resolve_captures(source: str, target: str, data: Path, progress: Callable[[float, float, str], None],
-                     render: dict[str, Any] | None = None) -> tuple[Capture, Capture]:
+def resolve_captures(
+    source: str,
+    target: str,
+    data: Path,
+    progress: Callable[[float, float, str], None],
+    render: dict[str, Any] | None = None,
+) -> tuple[Capture, Capture]:
     """(capture A, capture B) for two command-line objects (module docstring): capture folders
     as they are, anything else rendered at 128x128 from 24 views (``render`` overrides)."""
     settings = {"resolution": 128, "n_input": 24, "n_eval": 8, **(render or {})}
@@ -109,8 +123,9 @@ def resolve_captures(source: str, target: str, data: Path, progress: Callable[[f
     return caps[0], caps[1]
 
 
-def orbit_cameras(n: int, size: int, elevation_deg: float = 20.0, radius: float = 2.7,
-                  fov_x_deg: float = 45.0) -> list[Camera]:
+def orbit_cameras(
+    n: int, size: int, elevation_deg: float = 20.0, radius: float = 2.7, fov_x_deg: float = 45.0
+) -> list[Camera]:
     """``n`` cameras on one turn around +Z, looking at the origin."""
     el = math.radians(elevation_deg)
     cams = []
@@ -127,16 +142,30 @@ def _over(img: np.ndarray, bg: tuple[float, float, float]) -> np.ndarray:
     return over_background(img, bg)
 
 
-def run_morph(spec: MethodSpec, config: Any, source: Capture, target: Capture, out: Path, *, frames: int = 96,
-              size: int = 256, steps: int = 11, background: tuple[float, float, float] = (1.0, 1.0, 1.0),
-              fps: int = 24, show_progress: bool = True, inputs_desc: dict[str, str] | None = None) -> dict[str, Any]:
+def run_morph(
+    spec: MethodSpec,
+    config: Any,
+    source: Capture,
+    target: Capture,
+    out: Path,
+    *,
+    frames: int = 96,
+    size: int = 256,
+    steps: int = 11,
+    background: tuple[float, float, float] = (1.0, 1.0, 1.0),
+    fps: int = 24,
+    show_progress: bool = True,
+    inputs_desc: dict[str, str] | None = None,
+) -> dict[str, Any]:
     """Prepare ``spec`` on (source, target), then write the files of the module docstring."""
     from tqdm.auto import tqdm
 
     if spec.track != "multiview":
-        raise TexmorphError(f"method {spec.id!r} is on the {spec.track} track: it needs ground-truth endpoint images "
-                            "at fixed cameras, which your own objects do not have; use a multiview method "
-                            "(texmorph ls methods)")
+        raise TexmorphError(
+            f"method {spec.id!r} is on the {spec.track} track: it needs ground-truth endpoint images "
+            "at fixed cameras, which your own objects do not have; use a multiview method "
+            "(texmorph ls methods)"
+        )
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     cams = orbit_cameras(frames, size)
@@ -152,8 +181,9 @@ def run_morph(spec: MethodSpec, config: Any, source: Capture, target: Capture, o
             bar.refresh()
 
     t0 = time.perf_counter()
-    inputs = MethodInputs(pair_id="morph", source=source, target=target, cameras=eval_cams, resolution=(size, size),
-                          background=background)
+    inputs = MethodInputs(
+        pair_id="morph", source=source, target=target, cameras=eval_cams, resolution=(size, size), background=background
+    )
     work = out / "work"
     work.mkdir(exist_ok=True)
     impl.prepare(inputs, work, progress)
@@ -189,15 +219,27 @@ def run_morph(spec: MethodSpec, config: Any, source: Capture, target: Capture, o
         from .viewer import PAGE_MB, budget_gaussians, encode_scene, scene_from_folder, write_viewer_page
 
         title = f"{(inputs_desc or {}).get('source', 'A')} → {(inputs_desc or {}).get('target', 'B')} ({spec.name})"
-        scene = scene_from_folder(out, times, background=background, title=title,
-                                  max_gaussians=budget_gaussians(PAGE_MB, steps))
-        write_viewer_page(encode_scene(scene), out / "viewer.html", title,
-                          f"{spec.name}, {steps} recorded times; the video is morph.mp4.")
+        scene = scene_from_folder(
+            out, times, background=background, title=title, max_gaussians=budget_gaussians(PAGE_MB, steps)
+        )
+        write_viewer_page(
+            encode_scene(scene),
+            out / "viewer.html",
+            title,
+            f"{spec.name}, {steps} recorded times; the video is morph.mp4.",
+        )
         written["viewer"] = "viewer.html"
-    doc = {"format": "texmorph-morph", "method": {**spec.record(), "config": spec.config_dict(config)},
-           "inputs": inputs_desc or {"source": str(source.root), "target": str(target.root)},
-           "frames": frames, "size": size, "times": times, "prepare_seconds": round(prepare_s, 2),
-           "report": summary() if callable(summary := getattr(impl, "summary", None)) else {}, "written": written}
+    doc = {
+        "format": "texmorph-morph",
+        "method": {**spec.record(), "config": spec.config_dict(config)},
+        "inputs": inputs_desc or {"source": str(source.root), "target": str(target.root)},
+        "frames": frames,
+        "size": size,
+        "times": times,
+        "prepare_seconds": round(prepare_s, 2),
+        "report": summary() if callable(summary := getattr(impl, "summary", None)) else {},
+        "written": written,
+    }
     (out / "morph.json").write_text(json.dumps(doc, indent=2, default=str) + "\n")
     return doc
 

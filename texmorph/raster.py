@@ -39,7 +39,8 @@ def _pyrender() -> Any:
     except Exception as e:  # ImportError, or OpenGL failing to find EGL
         raise TexmorphError(
             f"the mesh renderer needs pyrender with a headless OpenGL (EGL: Debian packages libegl1 and "
-            f"libgl1-mesa-dri; or PYOPENGL_PLATFORM=osmesa): {type(e).__name__}: {e}") from e
+            f"libgl1-mesa-dri; or PYOPENGL_PLATFORM=osmesa): {type(e).__name__}: {e}"
+        ) from e
     return pyrender
 
 
@@ -52,9 +53,11 @@ def _renderer(width: int, height: int) -> Any:
         try:
             cache[(width, height)] = pyrender.OffscreenRenderer(width, height)
         except Exception as e:
-            raise TexmorphError(f"pyrender could not create a {width}x{height} offscreen OpenGL context "
-                                f"(PYOPENGL_PLATFORM={os.environ.get('PYOPENGL_PLATFORM')!r}): "
-                                f"{type(e).__name__}: {e}") from e
+            raise TexmorphError(
+                f"pyrender could not create a {width}x{height} offscreen OpenGL context "
+                f"(PYOPENGL_PLATFORM={os.environ.get('PYOPENGL_PLATFORM')!r}): "
+                f"{type(e).__name__}: {e}"
+            ) from e
     return cache[(width, height)]
 
 
@@ -79,8 +82,9 @@ def as_trimesh(mesh: Any, vertex_colors: np.ndarray | None = None) -> Any:
     if vertex_colors is not None:
         c = np.asarray(vertex_colors, dtype=np.float64)
         if c.ndim != 2 or c.shape[0] != len(mesh.vertices) or c.shape[1] not in (3, 4):
-            raise TexmorphError(f"vertex_colors must have shape [V, 3] or [V, 4] with V = {len(mesh.vertices)}, "
-                                f"got {list(c.shape)}")
+            raise TexmorphError(
+                f"vertex_colors must have shape [V, 3] or [V, 4] with V = {len(mesh.vertices)}, got {list(c.shape)}"
+            )
         u8 = np.round(np.clip(c, 0.0, 1.0) * 255).astype(np.uint8)
         if u8.shape[1] == 3:
             u8 = np.concatenate([u8, np.full((len(u8), 1), 255, np.uint8)], 1)
@@ -98,8 +102,7 @@ def _texture_image(tm: Any) -> np.ndarray | None:
     return None if image is None else np.array(image.convert("RGB"), dtype=np.uint8)
 
 
-def render_mesh(mesh: Any, camera: Camera, vertex_colors: np.ndarray | None = None,
-                supersample: int = 4) -> np.ndarray:
+def render_mesh(mesh: Any, camera: Camera, vertex_colors: np.ndarray | None = None, supersample: int = 4) -> np.ndarray:
     """Render ``mesh`` (see :func:`as_trimesh`) at ``camera``: ``[H, W, 4]`` float32,
     straight-alpha sRGB in [0, 1], flat (unlit) colours, box-filtered coverage.
 
@@ -120,7 +123,10 @@ def render_mesh(mesh: Any, camera: Camera, vertex_colors: np.ndarray | None = No
         # the texture alone, as the Mitsuba renders use it (an OBJ's Kd would darken it)
         material = pyrender.MetallicRoughnessMaterial(
             baseColorTexture=pyrender.Texture(source=image, source_channels="RGB"),
-            baseColorFactor=[1.0, 1.0, 1.0, 1.0], metallicFactor=0.0, doubleSided=True)
+            baseColorFactor=[1.0, 1.0, 1.0, 1.0],
+            metallicFactor=0.0,
+            doubleSided=True,
+        )
     pm = pyrender.Mesh.from_trimesh(tm, material=material, smooth=False)
     for prim in pm.primitives:  # open meshes (scans, morph scaffolds) show their inside too
         if prim.material is not None:
@@ -128,8 +134,7 @@ def render_mesh(mesh: Any, camera: Camera, vertex_colors: np.ndarray | None = No
     scene = pyrender.Scene(bg_color=[0.0, 0.0, 0.0, 0.0], ambient_light=[1.0, 1.0, 1.0])
     scene.add(pm)
     W, H = camera.width * s, camera.height * s
-    cam = pyrender.IntrinsicsCamera(camera.fx * s, camera.fy * s, camera.cx * s, camera.cy * s, znear=1e-3,
-                                    zfar=1e4)
+    cam = pyrender.IntrinsicsCamera(camera.fx * s, camera.fy * s, camera.cx * s, camera.cy * s, znear=1e-3, zfar=1e4)
     scene.add(cam, pose=np.asarray(camera.c2w, dtype=np.float64))
     flags = pyrender.RenderFlags.RGBA | pyrender.RenderFlags.FLAT
     colour, _ = _renderer(W, H).render(scene, flags=flags)

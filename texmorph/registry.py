@@ -66,13 +66,13 @@ class _Group(Generic[T]):
                 items = list(obj) if isinstance(obj, (list, tuple)) else [obj]
                 for item in items:
                     if not isinstance(item, typ):
-                        raise TexmorphError(
-                            f"entry point resolves to {type(item).__name__}, expected {typ.__name__}")
+                        raise TexmorphError(f"entry point resolves to {type(item).__name__}, expected {typ.__name__}")
                     sid = item.id  # type: ignore[attr-defined]
                     if sid in specs:
                         raise TexmorphError(
                             f"duplicate {self.kind[:-1]} id {sid!r}: declared by {self._origin[sid]} "
-                            f"and by {declared} ({dist})")
+                            f"and by {declared} ({dist})"
+                        )
                     specs[sid] = cast(T, item)  # checked against _TYPES[kind] above
                     self._origin[sid] = f"{declared} ({dist})"
             except Exception as e:  # a broken plugin must not break the listing
@@ -86,8 +86,9 @@ class _Group(Generic[T]):
                 try:
                     item = load_method_file(f)
                     if item.id in specs:
-                        raise TexmorphError(f"duplicate method id {item.id!r}: declared by {self._origin[item.id]} "
-                                            f"and by {f}")
+                        raise TexmorphError(
+                            f"duplicate method id {item.id!r}: declared by {self._origin[item.id]} and by {f}"
+                        )
                     specs[item.id] = cast(T, item)  # the methods group: an ExternalSpec is a MethodSpec
                     self._origin[item.id] = declared
                 except Exception as e:

@@ -7,14 +7,40 @@ from typing import Any, Mapping
 
 from .metric import MetricSpec
 
-__all__ = ["results_table", "ordered_metrics", "DEFAULT_COLUMNS", "validity_notes", "validity_flags",
-           "ground_truth_copies", "ground_truth_copy_note", "ENDPOINT_PSNR_MIN_DB", "ENDPOINT_MARGIN_MIN_DB",
-           "COVERAGE_MIN", "GROUND_TRUTH_COPY_DB"]
+__all__ = [
+    "results_table",
+    "ordered_metrics",
+    "DEFAULT_COLUMNS",
+    "validity_notes",
+    "validity_flags",
+    "ground_truth_copies",
+    "ground_truth_copy_note",
+    "ENDPOINT_PSNR_MIN_DB",
+    "ENDPOINT_MARGIN_MIN_DB",
+    "COVERAGE_MIN",
+    "GROUND_TRUTH_COPY_DB",
+]
 
 #: What the terminal table shows (every metric is in results.json).
-DEFAULT_COLUMNS = ("mse_ssim", "mse_ssim_paper", "ssim_ab", "delta_e", "ei", "delta_e_max", "ei_silhouette", "ghosting",
-                   "tsed", "coverage", "endpoint_psnr", "chamfer_t0", "chamfer_t1", "arap_energy", "tear_rate",
-                   "seconds", "peak_memory_mb")
+DEFAULT_COLUMNS = (
+    "mse_ssim",
+    "mse_ssim_paper",
+    "ssim_ab",
+    "delta_e",
+    "ei",
+    "delta_e_max",
+    "ei_silhouette",
+    "ghosting",
+    "tsed",
+    "coverage",
+    "endpoint_psnr",
+    "chamfer_t0",
+    "chamfer_t1",
+    "arap_energy",
+    "tear_rate",
+    "seconds",
+    "peak_memory_mb",
+)
 
 # Validity bars (docs/metrics.md, "Validity"); tables flag rows that miss one.
 #: Endpoint PSNR (mean of t = 0 and t = 1, mean over cameras and pairs) below this.
@@ -41,8 +67,14 @@ def validity_flags(aggregate: Mapping[str, Any]) -> dict[str, bool | None]:
     """``{"endpoint": ..., "intermediate": ...}``: whether the aggregate misses the endpoint
     bars (PSNR, margin) or the coverage bar; None where it reports neither figure."""
     psnr, margin, cov = (_num(aggregate.get(k)) for k in ("endpoint_psnr", "endpoint_margin", "coverage_min"))
-    endpoint = None if psnr is None and margin is None else bool(
-        (psnr is not None and psnr < ENDPOINT_PSNR_MIN_DB) or (margin is not None and margin < ENDPOINT_MARGIN_MIN_DB))
+    endpoint = (
+        None
+        if psnr is None and margin is None
+        else bool(
+            (psnr is not None and psnr < ENDPOINT_PSNR_MIN_DB)
+            or (margin is not None and margin < ENDPOINT_MARGIN_MIN_DB)
+        )
+    )
     return {"endpoint": endpoint, "intermediate": None if cov is None else cov < COVERAGE_MIN}
 
 
@@ -57,8 +89,10 @@ def validity_notes(aggregate: Mapping[str, Any]) -> list[str]:
     if psnr is not None and psnr < ENDPOINT_PSNR_MIN_DB:
         out.append(f"endpoints: PSNR {psnr:.1f} dB (bar {ENDPOINT_PSNR_MIN_DB:g} dB)")
     if margin is not None and margin < ENDPOINT_MARGIN_MIN_DB:
-        out.append(f"endpoints: an end frame is only {margin:+.1f} dB nearer to its own object than to the other "
-                   f"(bar {ENDPOINT_MARGIN_MIN_DB:g} dB)")
+        out.append(
+            f"endpoints: an end frame is only {margin:+.1f} dB nearer to its own object than to the other "
+            f"(bar {ENDPOINT_MARGIN_MIN_DB:g} dB)"
+        )
     if cov is not None and cov < COVERAGE_MIN:
         out.append(f"intermediate frames: the worst covers {cov:.2f} of the expected area (bar {COVERAGE_MIN:g})")
     return out
@@ -73,8 +107,11 @@ def ground_truth_copies(doc: Mapping[str, Any]) -> list[str]:
     """
     if doc.get("track") != "multiview" or not isinstance(doc.get("per_pair"), Mapping):
         return []
-    return [str(pid) for pid, v in doc["per_pair"].items() if isinstance(v, Mapping)
-            and (p := _num(v.get("endpoint_psnr"))) is not None and p >= GROUND_TRUTH_COPY_DB]
+    return [
+        str(pid)
+        for pid, v in doc["per_pair"].items()
+        if isinstance(v, Mapping) and (p := _num(v.get("endpoint_psnr"))) is not None and p >= GROUND_TRUTH_COPY_DB
+    ]
 
 
 def ground_truth_copy_note(doc: Mapping[str, Any]) -> str | None:
@@ -82,9 +119,11 @@ def ground_truth_copy_note(doc: Mapping[str, Any]) -> str | None:
     pairs = ground_truth_copies(doc)
     if not pairs:
         return None
-    return (f"ground truth: on the multiview track, the end frames of {len(pairs)} pair(s) ({', '.join(pairs[:5])}"
-            f"{' ...' if len(pairs) > 5 else ''}) reproduce the held-out evaluation images (endpoint PSNR >= "
-            f"{GROUND_TRUTH_COPY_DB:g} dB), which no method can render from its input views")
+    return (
+        f"ground truth: on the multiview track, the end frames of {len(pairs)} pair(s) ({', '.join(pairs[:5])}"
+        f"{' ...' if len(pairs) > 5 else ''}) reproduce the held-out evaluation images (endpoint PSNR >= "
+        f"{GROUND_TRUTH_COPY_DB:g} dB), which no method can render from its input views"
+    )
 
 
 def ordered_metrics(specs: list[MetricSpec]) -> list[MetricSpec]:
@@ -99,8 +138,9 @@ def _fmt(v: Any, fmt: str) -> str:
     return format(v, fmt)
 
 
-def results_table(doc: Mapping[str, Any], specs: list[MetricSpec], columns: tuple[str, ...] | None = DEFAULT_COLUMNS
-                  ) -> str:
+def results_table(
+    doc: Mapping[str, Any], specs: list[MetricSpec], columns: tuple[str, ...] | None = DEFAULT_COLUMNS
+) -> str:
     """Rows: each pair, then the macro mean; columns: metrics with direction arrows.
 
     ``columns`` picks metrics (default :data:`DEFAULT_COLUMNS`, those that some pair reports; None for all of
@@ -130,15 +170,27 @@ def results_table(doc: Mapping[str, Any], specs: list[MetricSpec], columns: tupl
     intervals = (doc.get("ci") or {}).get("intervals") if isinstance(doc.get("ci"), Mapping) else None
     if isinstance(intervals, Mapping) and intervals:
         level = (doc.get("ci") or {}).get("level", 0.95)
-        rows.append((False, [f"{100 * float(level):g} % CI"] + [
-            f"[{_fmt(intervals[s.id][0], s.fmt)}, {_fmt(intervals[s.id][1], s.fmt)}]"
-            if isinstance(intervals.get(s.id), list) and len(intervals[s.id]) == 2 else "-" for s in specs]))
-    widths = [max([len(head[i])] + [len(cells[i]) for note, cells in rows if i == 0 or not note])
-              for i in range(len(head))]
+        rows.append(
+            (
+                False,
+                [f"{100 * float(level):g} % CI"]
+                + [
+                    f"[{_fmt(intervals[s.id][0], s.fmt)}, {_fmt(intervals[s.id][1], s.fmt)}]"
+                    if isinstance(intervals.get(s.id), list) and len(intervals[s.id]) == 2
+                    else "-"
+                    for s in specs
+                ],
+            )
+        )
+    widths = [
+        max([len(head[i])] + [len(cells[i]) for note, cells in rows if i == 0 or not note]) for i in range(len(head))
+    ]
     method = doc.get("method", {})
-    title = (f"{method.get('name') or method.get('id')} [{doc.get('track')}] on "
-             f"{doc.get('split', {}).get('id')} (sha256 {doc.get('split', {}).get('sha256', '')[:12]})"
-             + (f", seeds {', '.join(map(str, seeds))}: each pair's mean over its seeds" if seeds else ""))
+    title = (
+        f"{method.get('name') or method.get('id')} [{doc.get('track')}] on "
+        f"{doc.get('split', {}).get('id')} (sha256 {doc.get('split', {}).get('sha256', '')[:12]})"
+        + (f", seeds {', '.join(map(str, seeds))}: each pair's mean over its seeds" if seeds else "")
+    )
     lines = [title, "  ".join(h.rjust(w) if i else h.ljust(w) for i, (h, w) in enumerate(zip(head, widths)))]
     lines.append("  ".join("-" * w for w in widths))
     for n, (note, cells) in enumerate(rows):

@@ -16,8 +16,18 @@ from .imageio import atomic_write_bytes
 from .scoring import ScoreResult
 from .types import Split
 
-__all__ = ["RESULTS_FORMAT_VERSION", "SEEDS_FORMAT_VERSION", "build_results", "combine_seeds", "score_submission",
-           "write_results", "read_results", "git_hash", "environment", "ResultsExistError"]
+__all__ = [
+    "RESULTS_FORMAT_VERSION",
+    "SEEDS_FORMAT_VERSION",
+    "build_results",
+    "combine_seeds",
+    "score_submission",
+    "write_results",
+    "read_results",
+    "git_hash",
+    "environment",
+    "ResultsExistError",
+]
 
 #: The format of a results file of one run.
 RESULTS_FORMAT_VERSION = 1
@@ -38,8 +48,13 @@ def git_hash() -> str:
         rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5)
         if rev.returncode != 0:
             return "unknown"
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=here,
-                               capture_output=True, text=True, timeout=5)
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=here,
+            capture_output=True,
+            text=True,
+            timeout=5,
+        )
         return rev.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
     except (OSError, subprocess.SubprocessError):
         return "unknown"
@@ -54,16 +69,28 @@ def _version(dist: str) -> str:
 
 def environment(device: str = "cpu") -> dict[str, str]:
     """Versions that can change a number, read from package metadata (nothing is imported)."""
-    return {"python": platform.python_version(), "platform": platform.platform(), "numpy": _version("numpy"),
-            "torch": _version("torch"), "mitsuba": _version("mitsuba"),
-            "opencv": _version("opencv-contrib-python-headless") or _version("opencv-python"),
-            "scikit-image": _version("scikit-image"), "colour-science": _version("colour-science"),
-            "device": device}
+    return {
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "numpy": _version("numpy"),
+        "torch": _version("torch"),
+        "mitsuba": _version("mitsuba"),
+        "opencv": _version("opencv-contrib-python-headless") or _version("opencv-python"),
+        "scikit-image": _version("scikit-image"),
+        "colour-science": _version("colour-science"),
+        "device": device,
+    }
 
 
-def build_results(split: Split, manifest: Mapping[str, Any], score: ScoreResult, predictions_sha: str,
-                  config: Mapping[str, Any] | None = None, device: str = "cpu",
-                  extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
+def build_results(
+    split: Split,
+    manifest: Mapping[str, Any],
+    score: ScoreResult,
+    predictions_sha: str,
+    config: Mapping[str, Any] | None = None,
+    device: str = "cpu",
+    extra: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
     method = dict(manifest.get("method", {}))
     if config is not None:
         method["config"] = dict(config)
@@ -100,15 +127,19 @@ def _seed_mean(entries: Mapping[str, Mapping[str, Any]], how: Mapping[str, str])
         keys += [k for k, v in e.items() if k not in keys and isinstance(v, (int, float)) and not isinstance(v, bool)]
     out: dict[str, Any] = {}
     for k in keys:
-        vals = [float(e[k]) for e in entries.values() if isinstance(e.get(k), (int, float))
-                and not isinstance(e.get(k), bool)]
+        vals = [
+            float(e[k])
+            for e in entries.values()
+            if isinstance(e.get(k), (int, float)) and not isinstance(e.get(k), bool)
+        ]
         out[k] = min(vals) if how.get(k) == "min" else sum(vals) / len(vals)
     out["seeds"] = len(entries)
     return out
 
 
-def combine_seeds(split: Split, runs: Mapping[str, Mapping[str, Any]], specs: list[Any],
-                  folders: Mapping[str, str]) -> dict[str, Any]:
+def combine_seeds(
+    split: Split, runs: Mapping[str, Mapping[str, Any]], specs: list[Any], folders: Mapping[str, str]
+) -> dict[str, Any]:
     """The one results document of a multi-seed run (format :data:`SEEDS_FORMAT_VERSION`, formats.md)
     from each seed's results document (``runs``: seed as text -> document, in seed order; ``folders``:
     seed -> its run folder, relative to the results file).
@@ -150,24 +181,32 @@ def combine_seeds(split: Split, runs: Mapping[str, Mapping[str, Any]], specs: li
     method["config"] = config
     digest = hashlib.sha256("".join(f"{sd}:{runs[sd].get('predictions_sha256', '')}\n" for sd in seeds).encode())
     doc: dict[str, Any] = {k: copy.deepcopy(v) for k, v in first.items() if k not in ("method_reports",)}
-    doc.update({
-        "format_version": SEEDS_FORMAT_VERSION,
-        "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-        "git_hash": git_hash(),
-        "method": method,
-        "seeds": config["seed"],
-        "predictions_sha256": digest.hexdigest(),
-        "aggregate": aggregate(per_pair, specs),
-        "aggregate_by": aggregate_by_group(per_pair, split, specs),
-        "pairs_total": len(per_pair),
-        "pairs_failed": [p for p in order if "error" in per_pair[p] or "failed_seeds" in per_pair[p]],
-        "per_pair": per_pair,
-        "per_seed": {sd: {"folder": folders[sd], "predictions_sha256": runs[sd].get("predictions_sha256", ""),
-                          "pairs_failed": list(runs[sd].get("pairs_failed") or []),
-                          "aggregate": runs[sd].get("aggregate") or {}, "per_pair": runs[sd].get("per_pair") or {},
-                          **({"method_reports": runs[sd]["method_reports"]} if runs[sd].get("method_reports")
-                             else {})} for sd in seeds},
-    })
+    doc.update(
+        {
+            "format_version": SEEDS_FORMAT_VERSION,
+            "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+            "git_hash": git_hash(),
+            "method": method,
+            "seeds": config["seed"],
+            "predictions_sha256": digest.hexdigest(),
+            "aggregate": aggregate(per_pair, specs),
+            "aggregate_by": aggregate_by_group(per_pair, split, specs),
+            "pairs_total": len(per_pair),
+            "pairs_failed": [p for p in order if "error" in per_pair[p] or "failed_seeds" in per_pair[p]],
+            "per_pair": per_pair,
+            "per_seed": {
+                sd: {
+                    "folder": folders[sd],
+                    "predictions_sha256": runs[sd].get("predictions_sha256", ""),
+                    "pairs_failed": list(runs[sd].get("pairs_failed") or []),
+                    "aggregate": runs[sd].get("aggregate") or {},
+                    "per_pair": runs[sd].get("per_pair") or {},
+                    **({"method_reports": runs[sd]["method_reports"]} if runs[sd].get("method_reports") else {}),
+                }
+                for sd in seeds
+            },
+        }
+    )
     intervals = {}
     for sp in specs:
         if sp.aggregation != "mean" or getattr(sp, "reference", False):
@@ -175,13 +214,19 @@ def combine_seeds(split: Split, runs: Mapping[str, Mapping[str, Any]], specs: li
         ci = bootstrap_ci(cells(doc, sp.id))
         if ci is not None:
             intervals[sp.id] = [ci[0], ci[1]]
-    doc["ci"] = {"level": CONFIDENCE, "method": "percentile bootstrap over pairs, then seeds within each pair",
-                 "resamples": RESAMPLES, "rng_seed": RNG_SEED, "intervals": intervals}
+    doc["ci"] = {
+        "level": CONFIDENCE,
+        "method": "percentile bootstrap over pairs, then seeds within each pair",
+        "resamples": RESAMPLES,
+        "rng_seed": RNG_SEED,
+        "intervals": intervals,
+    }
     return doc
 
 
-def score_submission(pred: str | Path, split: Split, specs: list[Any], progress: Any = None,
-                     shown: str | Path | None = None) -> tuple[dict[str, Any], Any]:
+def score_submission(
+    pred: str | Path, split: Split, specs: list[Any], progress: Any = None, shown: str | Path | None = None
+) -> tuple[dict[str, Any], Any]:
     """Validate and score a third party's predictions folder as `texmorph score` does; returns
     the results document and the validation report (its warnings). Raises
     :class:`~texmorph.validate.SubmissionError` listing every problem; ``shown`` is the name
@@ -221,12 +266,14 @@ def _same_run(a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:
     """Results of one experiment: the same split, method, config, track and metric versions. Two
     such files differ only in which pairs had finished (a resumed or retried run), so the newer
     one replaces the older without keeping it."""
-    return (_method_identity(a) == _method_identity(b)
-            and all(a.get(k) == b.get(k) for k in ("split", "track", "metrics")))
+    return _method_identity(a) == _method_identity(b) and all(
+        a.get(k) == b.get(k) for k in ("split", "track", "metrics")
+    )
 
 
-def write_results(path: str | Path, doc: Mapping[str, Any], overwrite: bool = False,
-                  keep_previous: bool = False) -> str:
+def write_results(
+    path: str | Path, doc: Mapping[str, Any], overwrite: bool = False, keep_previous: bool = False
+) -> str:
     """Write ``doc`` atomically. Returns 'written', 'unchanged', 'updated' or 'replaced (previous
     kept as ...)'.
 
@@ -263,7 +310,8 @@ def write_results(path: str | Path, doc: Mapping[str, Any], overwrite: bool = Fa
         if not overwrite:
             raise ResultsExistError(
                 f"{path} already exists and differs from the new results; pass --overwrite to replace it, "
-                "or --out to write elsewhere")
+                "or --out to write elsewhere"
+            )
     atomic_write_bytes(path, text.encode())
     return "written"
 

@@ -42,8 +42,19 @@ from .scoring import ScoreCache, predictions_sha256, score_predictions
 from .types import Camera, Split
 from .validate import PREDICTIONS_FORMAT_VERSION, SubmissionError, frame_name, validate_predictions
 
-__all__ = ["evaluate", "EvalOutcome", "render_pair", "run_pair", "check_frame", "run_dir", "run_science", "config_hash",
-           "write_json", "changed_frames", "RunLock"]
+__all__ = [
+    "evaluate",
+    "EvalOutcome",
+    "render_pair",
+    "run_pair",
+    "check_frame",
+    "run_dir",
+    "run_science",
+    "config_hash",
+    "write_json",
+    "changed_frames",
+    "RunLock",
+]
 
 
 @dataclass
@@ -65,10 +76,13 @@ def run_science(identity: Any) -> dict[str, Any]:
         return {"damaged": True}
     method = m if isinstance(m := identity.get("method"), dict) else {}
     provenance = ("package", "ablation_of", "inputs", "description")
-    return {"method": {k: v for k, v in method.items() if k not in provenance},
-            "config": identity.get("config"),
-            "config_hash": identity.get("config_hash"), "split": identity.get("split"),
-            **({"damaged": identity["damaged"]} if "damaged" in identity else {})}
+    return {
+        "method": {k: v for k, v in method.items() if k not in provenance},
+        "config": identity.get("config"),
+        "config_hash": identity.get("config_hash"),
+        "split": identity.get("split"),
+        **({"damaged": identity["damaged"]} if "damaged" in identity else {}),
+    }
 
 
 def run_dir(out: Path, method_id: str, split_id: str) -> Path:
@@ -115,21 +129,26 @@ def check_frame(img: Any, camera: Camera, method_id: str, t: float) -> np.ndarra
     arr = np.asarray(img)
     want = (camera.height, camera.width, 4)
     if arr.shape != want:
-        raise TexmorphError(f"method {method_id!r} rendered shape {list(arr.shape)} at camera {camera.id!r}, "
-                            f"t={t:g}; expected {list(want)} (H, W, RGBA)")
+        raise TexmorphError(
+            f"method {method_id!r} rendered shape {list(arr.shape)} at camera {camera.id!r}, "
+            f"t={t:g}; expected {list(want)} (H, W, RGBA)"
+        )
     if arr.dtype != np.float64:  # float64 is kept: rounding to 8 bits happens once, at the end
         arr = arr.astype(np.float32, copy=False)
     if not np.all(np.isfinite(arr)):
         raise TexmorphError(f"method {method_id!r} rendered non-finite values at camera {camera.id!r}, t={t:g}")
     lo, hi = float(arr.min()), float(arr.max())
     if lo < -1e-3 or hi > 1 + 1e-3:
-        raise TexmorphError(f"method {method_id!r} rendered values in [{lo:.4g}, {hi:.4g}] at camera "
-                            f"{camera.id!r}, t={t:g}; expected straight-alpha RGBA in [0, 1]")
+        raise TexmorphError(
+            f"method {method_id!r} rendered values in [{lo:.4g}, {hi:.4g}] at camera "
+            f"{camera.id!r}, t={t:g}; expected straight-alpha RGBA in [0, 1]"
+        )
     return np.clip(arr, 0.0, 1.0)
 
 
-def render_pair(impl: Any, spec: MethodSpec, split: Split, pair_id: str, dest: Path,
-                tick: Callable[[str], None]) -> None:
+def render_pair(
+    impl: Any, spec: MethodSpec, split: Split, pair_id: str, dest: Path, tick: Callable[[str], None]
+) -> None:
     """Render every camera and time of one pair into ``dest`` (the final folder), atomically."""
     pair = split.pair(pair_id)
     partial = dest.parent / f".{dest.name}.partial"
@@ -169,8 +188,10 @@ def _cannot_run(spec: MethodSpec, pair: Any) -> str:
     if "endpoints" in spec.inputs:
         missing = [c for c in pair.cameras if c not in pair.gt_source or c not in pair.gt_target]
         if missing:
-            return (f"image-pair methods need both endpoint images at every evaluation camera; pair {pair.id!r} "
-                    f"({pair.kind}) has them at none of {missing[:3]}{'...' if len(missing) > 3 else ''}")
+            return (
+                f"image-pair methods need both endpoint images at every evaluation camera; pair {pair.id!r} "
+                f"({pair.kind}) has them at none of {missing[:3]}{'...' if len(missing) > 3 else ''}"
+            )
     return ""
 
 
@@ -213,17 +234,32 @@ def changed_frames(pair_dir: Path, recorded: Mapping[str, str] | None, pair: Any
     from .validate import frame_name
 
     if not recorded:
-        return [f"{c}/{frame_name(k)}" for c in pair.cameras for k in range(K)
-                if not (pair_dir / c / frame_name(k)).is_file()]
-    return [rel for rel, digest in recorded.items()
-            if not (pair_dir / rel).is_file() or file_sha256(pair_dir / rel) != digest]
+        return [
+            f"{c}/{frame_name(k)}"
+            for c in pair.cameras
+            for k in range(K)
+            if not (pair_dir / c / frame_name(k)).is_file()
+        ]
+    return [
+        rel
+        for rel, digest in recorded.items()
+        if not (pair_dir / rel).is_file() or file_sha256(pair_dir / rel) != digest
+    ]
 
 
-def evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[MetricSpec],
-             config_overrides: dict[str, Any] | None = None, force: bool = False,
-             show_progress: bool = True, pairs: list[str] | None = None,
-             ray: "RayOptions | None" = None, root: Path | None = None,
-             write_results_file: bool = True) -> EvalOutcome:
+def evaluate(
+    spec: MethodSpec,
+    split: Split,
+    out: str | Path,
+    metrics: list[MetricSpec],
+    config_overrides: dict[str, Any] | None = None,
+    force: bool = False,
+    show_progress: bool = True,
+    pairs: list[str] | None = None,
+    ray: "RayOptions | None" = None,
+    root: Path | None = None,
+    write_results_file: bool = True,
+) -> EvalOutcome:
     """Run ``spec`` on ``split`` (all pairs, or ``pairs``), then score with ``metrics``.
 
     Resumes a previous run with the same method config and split sha256; refuses to
@@ -245,8 +281,20 @@ def evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Metr
     _, digests = verified_digests(split.root)
     root = Path(root) if root is not None else run_dir(Path(out), spec.id, split.id)
     with RunLock(root):
-        return _evaluate(spec, split, out, metrics, config_overrides, force, show_progress, pairs, ray, digests,
-                         root=root, write_results_file=write_results_file)
+        return _evaluate(
+            spec,
+            split,
+            out,
+            metrics,
+            config_overrides,
+            force,
+            show_progress,
+            pairs,
+            ray,
+            digests,
+            root=root,
+            write_results_file=write_results_file,
+        )
 
 
 class RunLock:
@@ -267,8 +315,10 @@ class RunLock:
             self.fh.seek(0)
             holder = self.fh.read().strip() or "another process"
             self.fh.close()
-            raise TexmorphError(f"{self.root} is being written by another `texmorph eval` ({holder}); wait for it "
-                                "to finish, or give this run another --out") from None
+            raise TexmorphError(
+                f"{self.root} is being written by another `texmorph eval` ({holder}); wait for it "
+                "to finish, or give this run another --out"
+            ) from None
         self.fh.seek(0)
         self.fh.truncate()
         self.fh.write(f"pid {os.getpid()} since {time.strftime('%Y-%m-%d %H:%M:%S')}\n")
@@ -285,11 +335,20 @@ class RunLock:
             self.fh.close()
 
 
-def _evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[MetricSpec],
-              config_overrides: dict[str, Any] | None = None, force: bool = False,
-              show_progress: bool = True, pairs: list[str] | None = None,
-              ray: "RayOptions | None" = None, digests: Mapping[str, str] | None = None,
-              root: Path | None = None, write_results_file: bool = True) -> EvalOutcome:
+def _evaluate(
+    spec: MethodSpec,
+    split: Split,
+    out: str | Path,
+    metrics: list[MetricSpec],
+    config_overrides: dict[str, Any] | None = None,
+    force: bool = False,
+    show_progress: bool = True,
+    pairs: list[str] | None = None,
+    ray: "RayOptions | None" = None,
+    digests: Mapping[str, str] | None = None,
+    root: Path | None = None,
+    write_results_file: bool = True,
+) -> EvalOutcome:
     """:func:`evaluate` once the split is verified (``digests``: its files' hashes then) and
     the run folder (``root``) locked."""
     from tqdm.auto import tqdm
@@ -302,11 +361,16 @@ def _evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Met
     except TexmorphError:
         raise
     except Exception as e:
-        raise TexmorphError(f"method {spec.id!r} cannot be built with config {config_dict}: "
-                            f"{type(e).__name__}: {e}") from e
+        raise TexmorphError(
+            f"method {spec.id!r} cannot be built with config {config_dict}: {type(e).__name__}: {e}"
+        ) from e
     root = Path(root) if root is not None else run_dir(Path(out), spec.id, split.id)
-    identity = {"method": spec.record(), "config": config_dict, "config_hash": config_hash(spec, config_dict),
-                "split": {"id": split.id, "sha256": split.sha256}}
+    identity = {
+        "method": spec.record(),
+        "config": config_dict,
+        "config_hash": config_hash(spec, config_dict),
+        "split": {"id": split.id, "sha256": split.sha256},
+    }
     ident_path = root / "run.json"
     if ident_path.is_file():
         try:
@@ -316,10 +380,16 @@ def _evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Met
         if run_science(old) != run_science(identity):
             if not force:
                 was, now = run_science(old), run_science(identity)
-                what = ("identity (run.json damaged)" if "damaged" in old else " and ".join(
-                    k for k in ("method", "config", "split") if was.get(k) != now.get(k)))
-                fields = sorted(k for k in set(was.get("method") or {}) | set(now.get("method") or {})
-                                if (was.get("method") or {}).get(k) != (now.get("method") or {}).get(k))
+                what = (
+                    "identity (run.json damaged)"
+                    if "damaged" in old
+                    else " and ".join(k for k in ("method", "config", "split") if was.get(k) != now.get(k))
+                )
+                fields = sorted(
+                    k
+                    for k in set(was.get("method") or {}) | set(now.get("method") or {})
+                    if (was.get("method") or {}).get(k) != (now.get("method") or {}).get(k)
+                )
                 if fields:
                     what += f" ({', '.join(fields)} of the method record)"
                 raise TexmorphError(
@@ -328,7 +398,8 @@ def _evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Met
                     f"split sha {str(old.get('split', {}).get('sha256', ''))[:12]}, "
                     f"method {old.get('method', {}).get('id')} v{old.get('method', {}).get('version')}; new "
                     f"{identity['config_hash']}, {split.sha256[:12]}, {spec.id} v{spec.version}). Use --out for a "
-                    "separate run, or --force to discard the old predictions")
+                    "separate run, or --force to discard the old predictions"
+                )
             for sub in ("predictions", "pairs", ".scores"):
                 shutil.rmtree(root / sub, ignore_errors=True)
     root.mkdir(parents=True, exist_ok=True)
@@ -360,25 +431,43 @@ def _evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Met
                 statuses[pid] = st
                 resumed.append(pid)
     for pid, bad in redone.items():
-        print(f"pair {pid}: {len(bad)} frame(s) missing or changed since they were written "
-              f"({', '.join(bad[:3])}{' ...' if len(bad) > 3 else ''}); running it again", file=sys.stderr)
+        print(
+            f"pair {pid}: {len(bad)} frame(s) missing or changed since they were written "
+            f"({', '.join(bad[:3])}{' ...' if len(bad) > 3 else ''}); running it again",
+            file=sys.stderr,
+        )
 
     frames_per_pair = {pid: len(split.pair(pid).cameras) * split.K for pid in wanted}
     total = sum(frames_per_pair.values())
     done0 = sum(frames_per_pair[p] for p in resumed)
-    bar = tqdm(total=total, initial=done0, unit="frame", desc=f"{spec.id} on {split.id}", disable=not show_progress,
-               dynamic_ncols=True)
+    bar = tqdm(
+        total=total,
+        initial=done0,
+        unit="frame",
+        desc=f"{spec.id} on {split.id}",
+        disable=not show_progress,
+        dynamic_ncols=True,
+    )
     impl: Any = impl_at_start  # the first pair's (built to check the config); None: build one per pair
     provenance = _jsonable(spec.provenance(config))  # how it ran (e.g. a program's time-out), not its science
 
     def manifest() -> dict[str, Any]:
-        return {"format": "texmorph-predictions", "format_version": PREDICTIONS_FORMAT_VERSION,
-                "split": split.id, "times": list(split.times), "track": spec.track,
-                "background": list(split.background),
-                "method": {**spec.record(), "inputs": inputs_used, "config": config_dict,
-                           **({"provenance": provenance} if provenance else {})},
-                "hardware": _hardware(),
-                "seconds_per_pair": {p: s["seconds"] for p, s in statuses.items() if s.get("status") == "ok"}}
+        return {
+            "format": "texmorph-predictions",
+            "format_version": PREDICTIONS_FORMAT_VERSION,
+            "split": split.id,
+            "times": list(split.times),
+            "track": spec.track,
+            "background": list(split.background),
+            "method": {
+                **spec.record(),
+                "inputs": inputs_used,
+                "config": config_dict,
+                **({"provenance": provenance} if provenance else {}),
+            },
+            "hardware": _hardware(),
+            "seconds_per_pair": {p: s["seconds"] for p, s in statuses.items() if s.get("status") == "ok"},
+        }
 
     todo = []
     for pid in wanted:
@@ -435,19 +524,37 @@ def _evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Met
         from .splits import check_unchanged
 
         check_unchanged(split.root, digests, ok)
-    costs = {p: PairCost(statuses[p]["seconds"], statuses[p].get("peak_memory_mb"), statuses[p].get("device", ""))
-             for p in ok}
+    costs = {
+        p: PairCost(statuses[p]["seconds"], statuses[p].get("peak_memory_mb"), statuses[p].get("device", ""))
+        for p in ok
+    }
     sbar = tqdm(total=len(ok), unit="pair", desc="scoring", disable=not show_progress, dynamic_ncols=True)
     try:
-        score = score_predictions(pred, split, metrics, pairs=wanted, frame_background=split.background,
-                                  costs=costs, errors=errors, skipped=skipped, cache=ScoreCache(root / ".scores"),
-                                  progress=lambda i, n, pid: _tell(sbar, i, pid))
+        score = score_predictions(
+            pred,
+            split,
+            metrics,
+            pairs=wanted,
+            frame_background=split.background,
+            costs=costs,
+            errors=errors,
+            skipped=skipped,
+            cache=ScoreCache(root / ".scores"),
+            progress=lambda i, n, pid: _tell(sbar, i, pid),
+        )
     finally:
         sbar.close()
     devices = sorted({c.device for c in costs.values() if c.device}) or ["cpu"]
     reports = {p: statuses[p]["report"] for p in ok if "report" in statuses[p]}
-    doc = build_results(split, manifest(), score, predictions_sha256(pred), config=config_dict,
-                        device=", ".join(devices), extra={"method_reports": reports} if reports else None)
+    doc = build_results(
+        split,
+        manifest(),
+        score,
+        predictions_sha256(pred),
+        config=config_dict,
+        device=", ".join(devices),
+        extra={"method_reports": reports} if reports else None,
+    )
     res_path = root / "results.json"
     status = write_results(res_path, doc, keep_previous=True) if write_results_file else "not written"
     from .sheets import write_animations, write_sheets
@@ -457,9 +564,16 @@ def _evaluate(spec: MethodSpec, split: Split, out: str | Path, metrics: list[Met
     return EvalOutcome(doc, res_path, sheets, score.failed, resumed, status)
 
 
-def run_pair(spec: MethodSpec, config: Any, split: Split, pid: str, root: Path, impl: Any = None,
-             note: Callable[[str], None] = lambda msg: None,
-             tick: Callable[[str], None] = lambda msg: None) -> tuple[dict[str, Any], Any]:
+def run_pair(
+    spec: MethodSpec,
+    config: Any,
+    split: Split,
+    pid: str,
+    root: Path,
+    impl: Any = None,
+    note: Callable[[str], None] = lambda msg: None,
+    tick: Callable[[str], None] = lambda msg: None,
+) -> tuple[dict[str, Any], Any]:
     """Prepare ``spec`` on one pair and render its frames into ``root/predictions/<pid>``
     (atomically); returns the pair's status (ok: seconds, peak memory, device, the frames'
     sha256; error: the message and traceback) and the implementation, for reuse. Exceptions
@@ -478,15 +592,24 @@ def run_pair(spec: MethodSpec, config: Any, split: Split, pid: str, root: Path, 
             work.mkdir(parents=True, exist_ok=True)
             impl.prepare(inputs, work, lambda d, n, msg: note(msg))
             render_pair(impl, spec, split, pid, pred / pid, tick)
-        st = {"status": "ok", "seconds": time.perf_counter() - t0, "peak_memory_mb": mem.peak_mb,
-              "device": _device_of(impl), "frames_sha256": _frame_hashes(pred / pid)}
+        st = {
+            "status": "ok",
+            "seconds": time.perf_counter() - t0,
+            "peak_memory_mb": mem.peak_mb,
+            "device": _device_of(impl),
+            "frames_sha256": _frame_hashes(pred / pid),
+        }
         if callable(getattr(impl, "summary", None)):
             st["report"] = _jsonable(impl.summary())
     except (KeyboardInterrupt, SystemExit):
         raise
     except Exception as e:
-        st = {"status": "error", "error": f"{type(e).__name__}: {e}",
-              "traceback": traceback.format_exc(limit=12), "seconds": time.perf_counter() - t0}
+        st = {
+            "status": "error",
+            "error": f"{type(e).__name__}: {e}",
+            "traceback": traceback.format_exc(limit=12),
+            "seconds": time.perf_counter() - t0,
+        }
     finally:
         shutil.rmtree(stage, ignore_errors=True)
     return st, impl
@@ -494,8 +617,10 @@ def run_pair(spec: MethodSpec, config: Any, split: Split, pid: str, root: Path, 
 
 # --- Ray (texmorph.executor) -------------------------------------------------------------
 
-def _pair_task(spec: MethodSpec, config: Any, split_root: str, pid: str, root: str, threads: int,
-               *after: Any) -> dict[str, Any]:
+
+def _pair_task(
+    spec: MethodSpec, config: Any, split_root: str, pid: str, root: str, threads: int, *after: Any
+) -> dict[str, Any]:
     """A pair on a Ray worker (``after``: the object tasks it waits for). Its status is
     returned to the driver, which writes it."""
     from .executor import set_task_threads
@@ -506,8 +631,9 @@ def _pair_task(spec: MethodSpec, config: Any, split_root: str, pid: str, root: s
     return st
 
 
-def _object_task(spec: MethodSpec, config: Any, capture_root: str, background: tuple[float, float, float],
-                 threads: int) -> dict[str, Any]:
+def _object_task(
+    spec: MethodSpec, config: Any, capture_root: str, background: tuple[float, float, float], threads: int
+) -> dict[str, Any]:
     """One object's ``prepare_object`` on a Ray worker; a failure is returned, not raised (the
     pairs that use the object still run, and fail with the method's own error and traceback)."""
     from .executor import set_task_threads
@@ -543,9 +669,18 @@ def _capture_key(capture: Any) -> str:
     return capture_sha256(capture)
 
 
-def _run_on_ray(options: RayOptions, spec: MethodSpec, config: Any, impl_cls: type, split: Split, todo: list[str],
-                root: Path, bar: Any, frames_per_pair: Mapping[str, int],
-                record: Callable[[str, dict[str, Any]], None]) -> None:
+def _run_on_ray(
+    options: RayOptions,
+    spec: MethodSpec,
+    config: Any,
+    impl_cls: type,
+    split: Split,
+    todo: list[str],
+    root: Path,
+    bar: Any,
+    frames_per_pair: Mapping[str, int],
+    record: Callable[[str, dict[str, Any]], None],
+) -> None:
     """Run ``todo``'s pairs as Ray tasks (after one task per object their method prepares),
     recording each status as it comes back; the bar counts the frames of running pairs from
     their partial folders on the shared file system."""
@@ -571,14 +706,31 @@ def _run_on_ray(options: RayOptions, spec: MethodSpec, config: Any, impl_cls: ty
                     key = _capture_key(cap)
                     if key not in objects:
                         names[key] = f"{pid}/{role}"
-                        objects[key] = cluster.submit(_object_task, spec, config, str(Path(cap.root).resolve()),
-                                                      tuple(split.background), threads, options=opts,
-                                                      name=f"prepare {names[key]}")
+                        objects[key] = cluster.submit(
+                            _object_task,
+                            spec,
+                            config,
+                            str(Path(cap.root).resolve()),
+                            tuple(split.background),
+                            threads,
+                            options=opts,
+                            name=f"prepare {names[key]}",
+                        )
                     after[pid].append(objects[key])
         running: dict[Any, str] = {}
         for pid in todo:
-            ref = cluster.submit(_pair_task, spec, config, str(Path(split.root).resolve()), pid, str(root), threads,
-                                 *after[pid], options=opts, name=f"{spec.id} {pid}")
+            ref = cluster.submit(
+                _pair_task,
+                spec,
+                config,
+                str(Path(split.root).resolve()),
+                pid,
+                str(root),
+                threads,
+                *after[pid],
+                options=opts,
+                name=f"{spec.id} {pid}",
+            )
             running[ref] = pid
         counted = {pid: 0 for pid in todo}
         obj_left = dict(objects)
@@ -601,8 +753,7 @@ def _run_on_ray(options: RayOptions, spec: MethodSpec, config: Any, impl_cls: ty
                     except TaskLost as e:
                         st = {"status": "error", "error": f"TaskLost: {e}", "traceback": "", "seconds": 0.0}
                     except Exception as e:  # noqa: BLE001 - e.g. an object task it waited for was lost
-                        st = {"status": "error", "error": f"{type(e).__name__}: {e}", "traceback": "",
-                              "seconds": 0.0}
+                        st = {"status": "error", "error": f"{type(e).__name__}: {e}", "traceback": "", "seconds": 0.0}
                     bar.update(frames_per_pair[pid] - counted[pid])
                     counted[pid] = frames_per_pair[pid]
                     record(pid, st)
@@ -612,8 +763,7 @@ def _run_on_ray(options: RayOptions, spec: MethodSpec, config: Any, impl_cls: ty
                     for pid in running.values():
                         bar.update(frames_per_pair[pid] - counted[pid])
                         counted[pid] = frames_per_pair[pid]
-                        record(pid, {"status": "error", "error": f"TaskLost: {lost}", "traceback": "",
-                                     "seconds": 0.0})
+                        record(pid, {"status": "error", "error": f"TaskLost: {lost}", "traceback": "", "seconds": 0.0})
                     running.clear()
                     obj_left.clear()
                 for pid in running.values():  # frames of running pairs, as their partial folders show them
@@ -621,8 +771,9 @@ def _run_on_ray(options: RayOptions, spec: MethodSpec, config: Any, impl_cls: ty
                     if n > counted[pid]:
                         bar.update(n - counted[pid])
                         counted[pid] = n
-                bar.set_postfix_str(f"ray: {len(running)} pair(s) left"
-                                    + (f", {len(obj_left)} object(s) preparing" if obj_left else ""))
+                bar.set_postfix_str(
+                    f"ray: {len(running)} pair(s) left" + (f", {len(obj_left)} object(s) preparing" if obj_left else "")
+                )
         except BaseException:
             cluster.cancel([*running, *obj_left.values()])
             raise
@@ -630,8 +781,9 @@ def _run_on_ray(options: RayOptions, spec: MethodSpec, config: Any, impl_cls: ty
 
 def _jsonable(x: Any) -> Any:
     """A method's report as plain JSON (numpy scalars and tuples converted; NaN and inf as None)."""
-    return json.loads(json.dumps(x, default=lambda o: o.item() if hasattr(o, "item") else str(o)),
-                      parse_constant=lambda c: None)
+    return json.loads(
+        json.dumps(x, default=lambda o: o.item() if hasattr(o, "item") else str(o)), parse_constant=lambda c: None
+    )
 
 
 def _hardware() -> str:

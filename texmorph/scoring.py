@@ -25,8 +25,16 @@ from .metric import MetricSpec, PairCost, PairData, ViewData
 from .types import Pair, Split
 from .validate import frame_name
 
-__all__ = ["score_predictions", "score_pair", "pair_data", "ScoreResult", "load_view", "predictions_sha256",
-           "aggregate", "aggregate_by_group"]
+__all__ = [
+    "score_predictions",
+    "score_pair",
+    "pair_data",
+    "ScoreResult",
+    "load_view",
+    "predictions_sha256",
+    "aggregate",
+    "aggregate_by_group",
+]
 
 ProgressFn = Callable[[int, int, str], None]
 
@@ -43,26 +51,41 @@ class ScoreResult:
         return [p for p, v in self.per_pair.items() if "error" in v]
 
 
-def load_view(pred_dir: Path, split: Split, pair: Pair, camera_id: str,
-              frame_background: tuple[float, float, float] | None) -> ViewData:
+def load_view(
+    pred_dir: Path, split: Split, pair: Pair, camera_id: str, frame_background: tuple[float, float, float] | None
+) -> ViewData:
     """Frames ``[K, H, W, 4]`` of one pair/camera and its two ground-truth endpoints."""
-    frames = np.stack([read_rgba(pred_dir / pair.id / camera_id / frame_name(k), frame_background)
-                       for k in range(split.K)])
+    frames = np.stack(
+        [read_rgba(pred_dir / pair.id / camera_id / frame_name(k), frame_background) for k in range(split.K)]
+    )
     ga = read_rgba(pair.gt_source[camera_id]) if camera_id in pair.gt_source else None
     gb = read_rgba(pair.gt_target[camera_id]) if camera_id in pair.gt_target else None
     return ViewData(frames, ga, gb, split.times, split.background, pair.id, camera_id)
 
 
-def pair_data(pred_dir: Path, split: Split, pair: Pair, views: list[ViewData],
-              cost: PairCost | None = None) -> PairData:
+def pair_data(
+    pred_dir: Path, split: Split, pair: Pair, views: list[ViewData], cost: PairCost | None = None
+) -> PairData:
     """What pair-scope metrics see: the views, the cost, the optional outputs, the GT meshes."""
     geo_dir = Path(pred_dir) / pair.id / "geometry"
     geometry = {k: p for k in range(split.K) if (p := geo_dir / f"{k:03d}.ply").is_file()}
     corr = Path(pred_dir) / pair.id / "correspondence.npz"
-    return PairData(pair.id, views, cost or PairCost(), tuple(split.times), geometry, corr if corr.is_file() else None,
-                    *(getattr(pair.source_truth, "mesh_path", None), getattr(pair.target_truth, "mesh_path", None),
-                      getattr(pair.source_truth, "parts_path", None), getattr(pair.target_truth, "parts_path", None)),
-                    cameras=dict(pair.cameras), view_pairs=tuple(pair.view_pairs))
+    return PairData(
+        pair.id,
+        views,
+        cost or PairCost(),
+        tuple(split.times),
+        geometry,
+        corr if corr.is_file() else None,
+        *(
+            getattr(pair.source_truth, "mesh_path", None),
+            getattr(pair.target_truth, "mesh_path", None),
+            getattr(pair.source_truth, "parts_path", None),
+            getattr(pair.target_truth, "parts_path", None),
+        ),
+        cameras=dict(pair.cameras),
+        view_pairs=tuple(pair.view_pairs),
+    )
 
 
 def _group(specs: Iterable[MetricSpec]) -> dict[str, list[MetricSpec]]:
@@ -118,9 +141,15 @@ def library_threads(n: int) -> Iterator[None]:
         cv2.setNumThreads(before)
 
 
-def score_pair(pred_dir: Path, split: Split, pair: Pair, specs: list[MetricSpec],
-               frame_background: tuple[float, float, float] | None = None,
-               cost: PairCost | None = None, on_view: Callable[[int, int], None] | None = None) -> dict[str, float]:
+def score_pair(
+    pred_dir: Path,
+    split: Split,
+    pair: Pair,
+    specs: list[MetricSpec],
+    frame_background: tuple[float, float, float] | None = None,
+    cost: PairCost | None = None,
+    on_view: Callable[[int, int], None] | None = None,
+) -> dict[str, float]:
     """Per-pair values: mean (or minimum, by the spec's ``aggregation``) over the pair's cameras
     of each view-scope metric, plus pair-scope ones. ``on_view(done, views)`` hears of each
     camera scored (from the scoring threads).
@@ -142,8 +171,9 @@ def score_pair(pred_dir: Path, split: Split, pair: Pair, specs: list[MetricSpec]
             out = fns[compute](view)
             for s in ss:
                 if s.id not in out:
-                    raise TexmorphError(f"metric function {compute} returned no value for {s.id!r} "
-                                        f"(returned {sorted(out)})")
+                    raise TexmorphError(
+                        f"metric function {compute} returned no value for {s.id!r} (returned {sorted(out)})"
+                    )
                 got[s.id] = float(out[s.id])
         view.clear()  # keep memory flat: intermediates are per view
         if on_view is not None:
@@ -200,14 +230,18 @@ def aggregate(per_pair: Mapping[str, Mapping[str, Any]], specs: list[MetricSpec]
     return out
 
 
-def score_predictions(pred_dir: str | Path, split: Split, specs: list[MetricSpec],
-                      pairs: Iterable[str] | None = None,
-                      frame_background: tuple[float, float, float] | None = None,
-                      costs: Mapping[str, PairCost] | None = None,
-                      errors: Mapping[str, str] | None = None,
-                      skipped: Mapping[str, str] | None = None,
-                      cache: "ScoreCache | None" = None,
-                      progress: ProgressFn | None = None) -> ScoreResult:
+def score_predictions(
+    pred_dir: str | Path,
+    split: Split,
+    specs: list[MetricSpec],
+    pairs: Iterable[str] | None = None,
+    frame_background: tuple[float, float, float] | None = None,
+    costs: Mapping[str, PairCost] | None = None,
+    errors: Mapping[str, str] | None = None,
+    skipped: Mapping[str, str] | None = None,
+    cache: "ScoreCache | None" = None,
+    progress: ProgressFn | None = None,
+) -> ScoreResult:
     """Score ``pred_dir`` (already validated) on ``pairs`` (default: all of the split).
 
     ``errors`` are pairs that failed upstream (the method raised); ``skipped`` are pairs
@@ -237,13 +271,17 @@ def score_predictions(pred_dir: str | Path, split: Split, specs: list[MetricSpec
                 continue
         views_done = None
         if progress is not None:
+
             def views_done(k: int, n: int, i: int = i, pid: str = pid, tell: Callable = progress) -> None:
                 tell(i, len(todo), f"{pid}: {k}/{n} views")
+
         try:
             values = score_pair(pred_dir, split, pair, specs, frame_background, cost, views_done)
         except Exception as e:  # one broken pair must not sink the run
-            res.per_pair[pid] = {"error": f"scoring failed: {type(e).__name__}: {e}",
-                                 "traceback": traceback.format_exc(limit=8)}
+            res.per_pair[pid] = {
+                "error": f"scoring failed: {type(e).__name__}: {e}",
+                "traceback": traceback.format_exc(limit=8),
+            }
             continue
         res.per_pair[pid] = values
         if cache is not None and key is not None:
@@ -257,13 +295,17 @@ def score_predictions(pred_dir: str | Path, split: Split, specs: list[MetricSpec
     return res
 
 
-def aggregate_by_group(per_pair: Mapping[str, Mapping[str, Any]], split: Split,
-                       specs: list[MetricSpec]) -> dict[str, dict[str, dict[str, float]]]:
+def aggregate_by_group(
+    per_pair: Mapping[str, Mapping[str, Any]], split: Split, specs: list[MetricSpec]
+) -> dict[str, dict[str, dict[str, float]]]:
     """The results' ``aggregate_by``: the means per kind, and per group and per category pair
     where there is more than one."""
     out: dict[str, dict[str, dict[str, float]]] = {}
-    for field_name, key_fn in (("kind", lambda p: p.kind), ("group", lambda p: p.group),
-                               ("category", lambda p: f"{p.category[0]}->{p.category[1]}")):
+    for field_name, key_fn in (
+        ("kind", lambda p: p.kind),
+        ("group", lambda p: p.group),
+        ("category", lambda p: f"{p.category[0]}->{p.category[1]}"),
+    ):
         buckets: dict[str, dict[str, Mapping[str, Any]]] = defaultdict(dict)
         for pid, vals in per_pair.items():
             buckets[key_fn(split.pair(pid)) or "-"][pid] = vals
@@ -299,8 +341,14 @@ class ScoreCache:
     def __init__(self, root: Path):
         self.root = Path(root)
 
-    def key(self, pair_dir: Path, split: Split, specs: list[MetricSpec],
-            frame_background: tuple[float, float, float] | None, cost: PairCost | None) -> str:
+    def key(
+        self,
+        pair_dir: Path,
+        split: Split,
+        specs: list[MetricSpec],
+        frame_background: tuple[float, float, float] | None,
+        cost: PairCost | None,
+    ) -> str:
         h = hashlib.sha256()
         h.update(_sha_files(pair_dir).encode())
         h.update(f"{split.sha256}|{frame_background}|{cost}".encode())

@@ -13,8 +13,16 @@ from .imageops import over_background
 from .types import Split
 from .validate import frame_name
 
-__all__ = ["morph_sheet", "write_sheets", "split_sheet", "save_png", "orbit_frames", "write_animations", "write_mp4",
-           "sheets_dir"]
+__all__ = [
+    "morph_sheet",
+    "write_sheets",
+    "split_sheet",
+    "save_png",
+    "orbit_frames",
+    "write_animations",
+    "write_mp4",
+    "sheets_dir",
+]
 
 
 def sheets_dir(results: Path, pred: Path) -> Path:
@@ -25,12 +33,14 @@ def sheets_dir(results: Path, pred: Path) -> Path:
     results, pred = Path(results).resolve(), Path(pred).resolve()
     if results.parent == pred or pred in results.parents:
         return pred.parent / f"{pred.name}-sheets"
-    return results.parent / ("sheets" if results.name == "results.json" else results.name.removesuffix(".json")
-                             + "-sheets")
+    return results.parent / (
+        "sheets" if results.name == "results.json" else results.name.removesuffix(".json") + "-sheets"
+    )
 
 
-def morph_sheet(pred_dir: Path, split: Split, pair_id: str, max_cameras: int = 3, pad: int = 2,
-                labels: bool = True) -> np.ndarray:
+def morph_sheet(
+    pred_dir: Path, split: Split, pair_id: str, max_cameras: int = 3, pad: int = 2, labels: bool = True
+) -> np.ndarray:
     """uint8 ``[rows * (H + pad) + label, (K + 2) * (W + pad), 3]``, composited over the background.
 
     The first and last columns are the ground truth (GA, GB), framed in grey. ``labels=False``
@@ -42,15 +52,16 @@ def morph_sheet(pred_dir: Path, split: Split, pair_id: str, max_cameras: int = 3
     cams = list(pair.cameras)[:max_cameras]
     cols = split.K + 2
     label_h = 12 if labels else 0
-    geometry = _geometry_row(pred_dir / pair_id / "geometry", split, pair.cameras[cams[0]].with_id(cams[0])) \
-        if cams else None
+    geometry = (
+        _geometry_row(pred_dir / pair_id / "geometry", split, pair.cameras[cams[0]].with_id(cams[0])) if cams else None
+    )
     rows = len(cams) + (geometry is not None)
     sheet = np.full((label_h + rows * (H + pad), cols * (W + pad), 3), 0.85)
 
     def put(img: np.ndarray, r: int, c: int) -> None:
         rgb = over_background(img, bg)
         y, x = label_h + r * (H + pad), c * (W + pad)
-        sheet[y:y + H, x:x + W] = rgb
+        sheet[y : y + H, x : x + W] = rgb
 
     for r, cid in enumerate(cams):
         if cid in pair.gt_source:  # phone pairs lack ground truth at some cameras: left grey
@@ -152,8 +163,16 @@ def write_animations(pred_dir: Path, split: Split, pairs: list[str], out_dir: Pa
         frames = orbit_frames(Path(pred_dir), split, pid)
         buf = io.BytesIO()
         ims = [Image.fromarray(f) for f in frames]
-        ims[0].save(buf, format="WEBP", save_all=True, append_images=ims[1:], duration=int(1000 / fps), loop=0,
-                    quality=80, method=4)
+        ims[0].save(
+            buf,
+            format="WEBP",
+            save_all=True,
+            append_images=ims[1:],
+            duration=int(1000 / fps),
+            loop=0,
+            quality=80,
+            method=4,
+        )
         path = Path(out_dir) / f"{pid}.webp"
         atomic_write_bytes(path, buf.getvalue())
         written.append(path)
@@ -173,8 +192,9 @@ def write_mp4(path: Path, frames: list[np.ndarray], fps: int) -> bool:
     path = Path(path)
     tmp = path.with_name(f".{path.name}.partial.mp4")
     h, w = frames[0].shape[:2]
-    writer = imageio_ffmpeg.write_frames(str(tmp), (w, h), fps=fps, codec="libx264", pix_fmt_out="yuv420p",
-                                         macro_block_size=1, quality=8)
+    writer = imageio_ffmpeg.write_frames(
+        str(tmp), (w, h), fps=fps, codec="libx264", pix_fmt_out="yuv420p", macro_block_size=1, quality=8
+    )
     writer.send(None)
     for f in frames:
         writer.send(np.ascontiguousarray(f))
@@ -213,12 +233,13 @@ def split_sheet(split: Split, per_row: int = 4, camera_index: int = 0, pad: int 
             if not gts:
                 continue
             img = read_rgba(list(gts.values())[min(camera_index, len(gts) - 1)])
-            sheet[y:y + H, x + j * (W + pad):x + j * (W + pad) + W] = over_background(img, bg)
+            sheet[y : y + H, x + j * (W + pad) : x + j * (W + pad) + W] = over_background(img, bg)
     im = Image.fromarray(to_uint8(sheet))
     draw = ImageDraw.Draw(im)
     for i, pair in enumerate(split.pairs):
         r, c = divmod(i, per_row)
         cat = f" ({pair.category[0]}->{pair.category[1]})" if pair.category[0] else ""
-        draw.text((pad + c * (tile_w + pad) + 1, pad + r * (tile_h + pad)), (pair.id + cat)[: tile_w // 6],
-                  fill=(30, 30, 30))
+        draw.text(
+            (pad + c * (tile_w + pad) + 1, pad + r * (tile_h + pad)), (pair.id + cat)[: tile_w // 6], fill=(30, 30, 30)
+        )
     return np.asarray(im)

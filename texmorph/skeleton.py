@@ -31,14 +31,25 @@ def write_skeleton(name: str, out: str | Path, track: str = "multiview", externa
     cls = "".join(p.capitalize() for p in name.replace("_", "-").split("-") if p) or "Method"
     if not cls[0].isalpha():
         cls = "M" + cls
-    fill = {"NAME": name, "PKG": pkg, "CLASS": cls, "TRACK": track,
-            "INPUTS": '("endpoints",)' if track == "image-pair" else '("source_views", "target_views")',
-            "WHAT": _WHAT[track]}
+    fill = {
+        "NAME": name,
+        "PKG": pkg,
+        "CLASS": cls,
+        "TRACK": track,
+        "INPUTS": '("endpoints",)' if track == "image-pair" else '("source_views", "target_views")',
+        "WHAT": _WHAT[track],
+    }
     if external:
         files = {f"{name}.toml": _TOML, "morph.py": _PROGRAM[track], f"test_{pkg}.py": _EXTERNAL_TEST}
     else:
-        files = {"pyproject.toml": _PYPROJECT, "README.md": _README, f"src/{pkg}/__init__.py": _INIT,
-                 f"src/{pkg}/spec.py": _SPEC, f"src/{pkg}/method.py": _METHOD[track], f"tests/test_{pkg}.py": _TEST}
+        files = {
+            "pyproject.toml": _PYPROJECT,
+            "README.md": _README,
+            f"src/{pkg}/__init__.py": _INIT,
+            f"src/{pkg}/spec.py": _SPEC,
+            f"src/{pkg}/method.py": _METHOD[track],
+            f"tests/test_{pkg}.py": _TEST,
+        }
     written = []
     for rel, template in files.items():
         text = template
@@ -51,10 +62,12 @@ def write_skeleton(name: str, out: str | Path, track: str = "multiview", externa
     return written
 
 
-_WHAT = {"multiview": "at any camera, the input views of A and B nearest to it, blended over t",
-         "image-pair": "a premultiplied cross-fade of the two endpoint images of each evaluation camera"}
+_WHAT = {
+    "multiview": "at any camera, the input views of A and B nearest to it, blended over t",
+    "image-pair": "a premultiplied cross-fade of the two endpoint images of each evaluation camera",
+}
 
-_PYPROJECT = '''[build-system]
+_PYPROJECT = """[build-system]
 requires = ["setuptools>=68"]
 build-backend = "setuptools.build_meta"
 
@@ -71,9 +84,9 @@ dependencies = ["texmorph", "numpy", "pillow"]
 
 [tool.setuptools.packages.find]
 where = ["src"]
-'''
+"""
 
-_README = '''# @NAME@: a texmorph method
+_README = """# @NAME@: a texmorph method
 
     pip install -e .                       # registers the method with texmorph (entry point)
     texmorph test-method @NAME@            # the conformance checklist, on the `test` split
@@ -83,7 +96,7 @@ _README = '''# @NAME@: a texmorph method
 Today it does @WHAT@. Replace `render` in src/@PKG@/method.py with your method; options go into
 the config dataclass in src/@PKG@/spec.py (`--set KEY=VALUE`). Walk-through: texmorph's
 docs/methods.md.
-'''
+"""
 
 _INIT = '''"""The texmorph method @NAME@ (its spec is in spec.py, its implementation in method.py)."""
 '''
@@ -124,7 +137,8 @@ def blend(a: np.ndarray, b: np.ndarray, t: float) -> np.ndarray:
     return np.concatenate([rgb, alpha], axis=-1)
 '''
 
-_METHOD = {"multiview": '''"""@NAME@: @WHAT@."""
+_METHOD = {
+    "multiview": '''"""@NAME@: @WHAT@."""
 
 from __future__ import annotations
 
@@ -134,7 +148,9 @@ import numpy as np
 from PIL import Image
 
 from texmorph import Camera, MethodInputs
-''' + _BLEND + '''
+'''
+    + _BLEND
+    + '''
 
 class @CLASS@:
     def __init__(self, spec, config):
@@ -162,7 +178,8 @@ class @CLASS@:
         if not self.config.blend:
             return a if t < 0.5 else b
         return blend(a, b, t)
-''', "image-pair": '''"""@NAME@: @WHAT@."""
+''',
+    "image-pair": '''"""@NAME@: @WHAT@."""
 
 from __future__ import annotations
 
@@ -172,7 +189,9 @@ import numpy as np
 
 from texmorph import Camera, MethodInputs, TexmorphError
 from texmorph.imageio import read_rgba
-''' + _BLEND + '''
+'''
+    + _BLEND
+    + '''
 
 class @CLASS@:
     def __init__(self, spec, config):
@@ -192,7 +211,8 @@ class @CLASS@:
         if not self.config.blend:
             return a if t < 0.5 else b
         return blend(a, b, t)
-'''}
+''',
+}
 
 _TEST = '''"""@NAME@ passes texmorph's conformance checklist (what `texmorph test-method @NAME@` runs) on the
 `test` split, which is built into $TEXMORPH_HOME on first use (a few seconds)."""
@@ -208,7 +228,7 @@ def test_passes_the_conformance_checklist():
     assert [c for c in checks if c.status == "fail"] == [], checks
 '''
 
-_TOML = '''# @NAME@: an external texmorph method (a program in its own environment; texmorph's
+_TOML = """# @NAME@: an external texmorph method (a program in its own environment; texmorph's
 # docs/external_methods.md). Try it:
 #   texmorph test-method @NAME@.toml
 #   texmorph eval --method @NAME@.toml --split test
@@ -228,7 +248,7 @@ requirements = ["numpy>=1.24", "pillow>=10"]
 [run]
 command = ["{python}", "{spec_dir}/morph.py", "--task", "{task}", "--blend", "{config.blend}"]
 timeout_s = 600
-'''
+"""
 
 _PROGRAM_HEAD = '''"""@NAME@: @WHAT@.
 
@@ -262,7 +282,7 @@ def blend(a: np.ndarray, b: np.ndarray, t: float) -> np.ndarray:
     return np.concatenate([rgb, alpha], axis=-1)
 '''
 
-_PROGRAM_TAIL = '''
+_PROGRAM_TAIL = """
 
 def main() -> int:
     ap = argparse.ArgumentParser()
@@ -285,9 +305,11 @@ def main() -> int:
 
 if __name__ == "__main__":
     sys.exit(main())
-'''
+"""
 
-_PROGRAM = {"image-pair": _PROGRAM_HEAD + '''
+_PROGRAM = {
+    "image-pair": _PROGRAM_HEAD
+    + '''
 
 def endpoints(task: dict) -> dict:
     """camera -> (A, B): the endpoint images the image-pair track gives (input/eval/source|target)."""
@@ -295,7 +317,10 @@ def endpoints(task: dict) -> dict:
     return {c: (load(inp / "source" / f"{c}.png", task["resolution"]), load(inp / "target" / f"{c}.png",
                                                                             task["resolution"]))
             for c in task["cameras"]}
-''' + _PROGRAM_TAIL, "multiview": _PROGRAM_HEAD + '''
+'''
+    + _PROGRAM_TAIL,
+    "multiview": _PROGRAM_HEAD
+    + '''
 
 def nearest(capture: Path, position: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     """The input view of a capture (NeRF layout: transforms_train.json, images/) whose camera
@@ -317,7 +342,9 @@ def endpoints(task: dict) -> dict:
         pos = np.array(cams[c]["transform_matrix"])[:3, 3]
         out[c] = (nearest(inp / "source", pos, task["resolution"]), nearest(inp / "target", pos, task["resolution"]))
     return out
-''' + _PROGRAM_TAIL}
+'''
+    + _PROGRAM_TAIL,
+}
 
 _EXTERNAL_TEST = '''"""@NAME@ passes texmorph's conformance checklist (what `texmorph test-method @NAME@.toml` runs)
 on the `test` split, built into $TEXMORPH_HOME on first use, like the program's environment."""

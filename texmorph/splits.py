@@ -29,10 +29,25 @@ from .registry import registry
 from .splitspec import SplitSpec
 from .types import Split
 
-__all__ = ["SplitSpec", "data_dir", "split_dir", "build_split", "load_split", "hash_split_folder",
-           "verify_split", "verified_digests", "check_unchanged", "damaged_files", "write_files_manifest",
-           "repair_command", "FILES_MANIFEST", "build_custom_split", "custom_split_dir", "custom_splits",
-           "pending_build"]
+__all__ = [
+    "SplitSpec",
+    "data_dir",
+    "split_dir",
+    "build_split",
+    "load_split",
+    "hash_split_folder",
+    "verify_split",
+    "verified_digests",
+    "check_unchanged",
+    "damaged_files",
+    "write_files_manifest",
+    "repair_command",
+    "FILES_MANIFEST",
+    "build_custom_split",
+    "custom_split_dir",
+    "custom_splits",
+    "pending_build",
+]
 
 #: not hashed: the manifest itself, the per-file manifest and the README that `texmorph export` adds
 HASH_EXCLUDE = ("split.json", "files.sha256", "README.txt")
@@ -84,9 +99,11 @@ def damaged_files(root: Path, digests: Mapping[str, str] | None = None) -> dict[
             digest, rel = line.split("  ", 1)
             want[rel] = digest
     have = _file_digests(root) if digests is None else digests
-    return {"missing": sorted(set(want) - set(have)),
-            "changed": sorted(r for r in set(want) & set(have) if have[r] != want[r]),
-            "extra": sorted(set(have) - set(want))}
+    return {
+        "missing": sorted(set(want) - set(have)),
+        "changed": sorted(r for r in set(want) & set(have) if have[r] != want[r]),
+        "extra": sorted(set(have) - set(want)),
+    }
 
 
 def _finish(tmp: Path, dest: Path, expected_id: str, version: str) -> None:
@@ -149,8 +166,9 @@ def _build_into(dest: Path, expected_id: str, version: str, run: Callable[[Path]
     return dest
 
 
-def build_split(spec: SplitSpec, data: Path, progress: Callable[[float, float, str], None] | None = None,
-                force: bool = False) -> Path:
+def build_split(
+    spec: SplitSpec, data: Path, progress: Callable[[float, float, str], None] | None = None, force: bool = False
+) -> Path:
     """Build ``spec`` under ``data`` unless already built; returns the split folder."""
     from .loading import import_object
 
@@ -165,9 +183,13 @@ def custom_split_dir(name: str, data: Path) -> Path:
     return data / "splits" / "custom" / check_id("split", name)
 
 
-def build_custom_split(pairs_file: str | Path, name: str, data: Path,
-                       progress: Callable[[float, float, str], None] | None = None,
-                       overrides: dict[str, Any] | None = None) -> Path:
+def build_custom_split(
+    pairs_file: str | Path,
+    name: str,
+    data: Path,
+    progress: Callable[[float, float, str], None] | None = None,
+    overrides: dict[str, Any] | None = None,
+) -> Path:
     """``texmorph build --pairs FILE --name NAME``: the user's own pairs, through the builder
     registered under the ``texmorph.builders`` entry-point group as ``pairs``.
 
@@ -181,8 +203,12 @@ def build_custom_split(pairs_file: str | Path, name: str, data: Path,
         raise TexmorphError(f"pairs file {pairs_file} does not exist")
     builder = registry.builder("pairs")
     dest = custom_split_dir(name, data)
-    return _build_into(dest, name, "custom", lambda tmp: builder(pairs_file, name, tmp, progress or (lambda *a: None),
-                                                                 dict(overrides or {})))
+    return _build_into(
+        dest,
+        name,
+        "custom",
+        lambda tmp: builder(pairs_file, name, tmp, progress or (lambda *a: None), dict(overrides or {})),
+    )
 
 
 def repair_command(root: Path) -> str:
@@ -210,8 +236,10 @@ def verified_digests(root: Path) -> tuple[str, dict[str, str]]:
     try:
         manifest = json.loads((root / "split.json").read_text())
     except (OSError, ValueError) as e:
-        raise TexmorphError(f"split folder {root}: split.json cannot be read ({type(e).__name__}: {e}); "
-                            f"rebuild it with `{repair_command(root)}`") from None
+        raise TexmorphError(
+            f"split folder {root}: split.json cannot be read ({type(e).__name__}: {e}); "
+            f"rebuild it with `{repair_command(root)}`"
+        ) from None
     digests = _file_digests(root)
     actual = hash_split_folder(root, digests)
     if manifest.get("sha256") == actual:
@@ -224,7 +252,8 @@ def verified_digests(root: Path) -> tuple[str, dict[str, str]]:
     raise TexmorphError(
         f"split folder {root} does not match its recorded sha256 ({str(manifest.get('sha256'))[:12]} recorded, "
         f"{actual[:12]} found): it was modified{detail}. Scores on it would not be the benchmark's; rebuild it "
-        f"with `{repair_command(root)}` (damaged cached renders are rendered again)")
+        f"with `{repair_command(root)}` (damaged cached renders are rendered again)"
+    )
 
 
 def check_unchanged(root: Path, digests: Mapping[str, str], pairs: list[str] | tuple[str, ...]) -> None:
@@ -238,8 +267,11 @@ def check_unchanged(root: Path, digests: Mapping[str, str], pairs: list[str] | t
         for sub in ("eval", "truth"):
             prefix = f"{pid}/{sub}/"
             want = {r: d for r, d in digests.items() if r.startswith(prefix)}
-            have = {f"{prefix}{r}": d for r, d in folder_digests(root / pid / sub).items()} \
-                if (root / pid / sub).is_dir() else {}
+            have = (
+                {f"{prefix}{r}": d for r, d in folder_digests(root / pid / sub).items()}
+                if (root / pid / sub).is_dir()
+                else {}
+            )
             bad += [f"{r} (missing)" for r in sorted(set(want) - set(have))]
             bad += [f"{r} (changed)" for r in sorted(r for r in set(want) & set(have) if want[r] != have[r])]
             bad += [f"{r} (new)" for r in sorted(set(have) - set(want))]
@@ -247,7 +279,8 @@ def check_unchanged(root: Path, digests: Mapping[str, str], pairs: list[str] | t
         raise TexmorphError(
             f"the ground truth of split folder {root} changed while the run was going ({len(bad)} file(s): "
             f"{', '.join(bad[:6])}{' ...' if len(bad) > 6 else ''}): nothing is scored on it. A method must not "
-            f"write into the split; rebuild it with `{repair_command(root)}` and run again")
+            f"write into the split; rebuild it with `{repair_command(root)}` and run again"
+        )
 
 
 def pending_build(name_or_path: str, data: Path) -> SplitSpec | None:
@@ -260,8 +293,12 @@ def pending_build(name_or_path: str, data: Path) -> SplitSpec | None:
     return specs[name_or_path]
 
 
-def load_split(name_or_path: str, data: Path | None = None, build: bool = True,
-               progress: Callable[[float, float, str], None] | None = None) -> Split:
+def load_split(
+    name_or_path: str,
+    data: Path | None = None,
+    build: bool = True,
+    progress: Callable[[float, float, str], None] | None = None,
+) -> Split:
     """A split by path to a split folder, by registered id (built on first use), or by the
     name of a custom split built with `texmorph build --pairs`."""
     p = Path(name_or_path)
@@ -292,9 +329,16 @@ def custom_splits(data: Path) -> list[dict[str, Any]]:
         except (OSError, json.JSONDecodeError):
             continue
         pairs = d.get("pairs", [])
-        out.append({"id": d.get("id", m.parent.name), "version": d.get("version", "custom"), "pairs": len(pairs),
-                    "resolution": "x".join(map(str, d.get("resolution", []))), "K": len(d.get("times", [])),
-                    "groups": len({p.get("group", "") for p in pairs}),
-                    "categories": len({c for p in pairs for c in p.get("category", [])}),
-                    "description": d.get("description", f"custom split ({m.parent})")})
+        out.append(
+            {
+                "id": d.get("id", m.parent.name),
+                "version": d.get("version", "custom"),
+                "pairs": len(pairs),
+                "resolution": "x".join(map(str, d.get("resolution", []))),
+                "K": len(d.get("times", [])),
+                "groups": len({p.get("group", "") for p in pairs}),
+                "categories": len({c for p in pairs for c in p.get("category", [])}),
+                "description": d.get("description", f"custom split ({m.parent})"),
+            }
+        )
     return out

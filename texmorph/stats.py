@@ -26,8 +26,21 @@ from typing import Any, Mapping
 
 import numpy as np
 
-__all__ = ["Cells", "cells", "seeds_of", "macro_mean", "bootstrap_ci", "Comparison", "compare", "permutation_p",
-           "CONFIDENCE", "RESAMPLES", "PERMUTATIONS", "EXACT_PERMUTATION_CELLS", "RNG_SEED"]
+__all__ = [
+    "Cells",
+    "cells",
+    "seeds_of",
+    "macro_mean",
+    "bootstrap_ci",
+    "Comparison",
+    "compare",
+    "permutation_p",
+    "CONFIDENCE",
+    "RESAMPLES",
+    "PERMUTATIONS",
+    "EXACT_PERMUTATION_CELLS",
+    "RNG_SEED",
+]
 
 #: The confidence level of every interval.
 CONFIDENCE = 0.95
@@ -93,7 +106,7 @@ def _matrix(c: Cells) -> tuple[np.ndarray, np.ndarray]:
     counts = np.zeros(len(pids), dtype=np.int64)
     for i, p in enumerate(pids):
         vals = [c[p][s] for s in sorted(c[p])]
-        m[i, :len(vals)] = vals
+        m[i, : len(vals)] = vals
         counts[i] = len(vals)
     return m, counts
 
@@ -105,8 +118,9 @@ def macro_mean(c: Cells) -> float | None:
     return float(np.mean([np.mean(list(v.values())) for v in c.values()]))
 
 
-def bootstrap_ci(c: Cells, level: float = CONFIDENCE, resamples: int = RESAMPLES,
-                 seed: int = RNG_SEED) -> tuple[float, float] | None:
+def bootstrap_ci(
+    c: Cells, level: float = CONFIDENCE, resamples: int = RESAMPLES, seed: int = RNG_SEED
+) -> tuple[float, float] | None:
     """The percentile interval ``(low, high)`` at ``level`` of :func:`macro_mean` under the two-stage
     bootstrap of the module docstring; None without a cell.
 
@@ -133,7 +147,7 @@ def bootstrap_ci(c: Cells, level: float = CONFIDENCE, resamples: int = RESAMPLES
         vals = m[pick[..., None], seed_idx]  # [b, n, smax]
         valid = np.arange(smax)[None, None, :] < counts[pick][..., None]
         pair_means = np.where(valid, vals, 0.0).sum(-1) / counts[pick]
-        out[start:start + b] = pair_means.mean(-1)
+        out[start : start + b] = pair_means.mean(-1)
     if np.nanmax(m) == np.nanmin(m):  # identical cells: exactly their value, not a mean's rounding noise
         v = float(np.nanmax(m))
         return v, v
@@ -141,8 +155,9 @@ def bootstrap_ci(c: Cells, level: float = CONFIDENCE, resamples: int = RESAMPLES
     return float(lo), float(hi)
 
 
-def permutation_p(c: Cells, seed: int = RNG_SEED, permutations: int = PERMUTATIONS,
-                  exact_up_to: int = EXACT_PERMUTATION_CELLS) -> float | None:
+def permutation_p(
+    c: Cells, seed: int = RNG_SEED, permutations: int = PERMUTATIONS, exact_up_to: int = EXACT_PERMUTATION_CELLS
+) -> float | None:
     """Two-sided paired permutation p-value of the differences ``c`` (pair -> seed -> A - B): under the
     hypothesis that A and B are exchangeable within each matched cell, every difference's sign is
     equally likely to be + or -. The statistic is the macro mean (each cell weighted by 1 / (n s_p));

@@ -31,8 +31,15 @@ from .metric import MetricSpec
 from .runner import EvalOutcome, RunLock, config_hash, evaluate, run_dir, run_science, write_json
 from .types import Split
 
-__all__ = ["SEED_FIELD", "evaluate_seeds", "evaluate_sweep", "parse_seeds", "parse_sweep", "check_seed_field",
-           "SweepRun"]
+__all__ = [
+    "SEED_FIELD",
+    "evaluate_seeds",
+    "evaluate_sweep",
+    "parse_seeds",
+    "parse_sweep",
+    "check_seed_field",
+    "SweepRun",
+]
 
 #: The config field a method's seed is, where it has one.
 SEED_FIELD = "seed"
@@ -90,8 +97,9 @@ def parse_sweep(items: Sequence[str]) -> list[tuple[str, list[str]]]:
         key, text = (x.strip() for x in it.split("=", 1))
         values = _split_values(text)
         if not key or not values or any(v == "" for v in values):
-            raise TexmorphError(f"--sweep {it!r}: give a config field and comma-separated values, e.g. "
-                                "--sweep lambda_geo=0,1,10")
+            raise TexmorphError(
+                f"--sweep {it!r}: give a config field and comma-separated values, e.g. --sweep lambda_geo=0,1,10"
+            )
         if len(set(values)) < len(values):
             raise TexmorphError(f"--sweep {it!r} repeats a value")
         if key in [k for k, _ in out]:
@@ -106,13 +114,23 @@ def check_seed_field(spec: MethodSpec) -> None:
         raise TexmorphError(
             f"method {spec.id!r} has no config field {SEED_FIELD!r}, so --seeds cannot vary anything (its "
             f"options: {', '.join(fields) or '(none)'}). A method without one is deterministic given its "
-            "config: run it once, without --seeds")
+            "config: run it once, without --seeds"
+        )
 
 
-def evaluate_seeds(spec: MethodSpec, split: Split, out: str | Path, metrics: list[MetricSpec],
-                   seeds: Sequence[int], config_overrides: Mapping[str, Any] | None = None, force: bool = False,
-                   show_progress: bool = True, pairs: list[str] | None = None, ray: RayOptions | None = None,
-                   root: Path | None = None) -> EvalOutcome:
+def evaluate_seeds(
+    spec: MethodSpec,
+    split: Split,
+    out: str | Path,
+    metrics: list[MetricSpec],
+    seeds: Sequence[int],
+    config_overrides: Mapping[str, Any] | None = None,
+    force: bool = False,
+    show_progress: bool = True,
+    pairs: list[str] | None = None,
+    ray: RayOptions | None = None,
+    root: Path | None = None,
+) -> EvalOutcome:
     """Run ``spec`` once per seed (its config's ``seed`` field set to each), each in ``root/seed-<s>/``
     (default root ``out/<method>/<split>``), and write the one results file of all of them into
     ``root/results.json`` (:func:`texmorph.results.combine_seeds`).
@@ -131,12 +149,18 @@ def evaluate_seeds(spec: MethodSpec, split: Split, out: str | Path, metrics: lis
     if not seeds:
         raise TexmorphError("--seeds names no seed")
     config = spec.make_config(overrides)
-    science = {k: v for k, v in json.loads(json.dumps(spec.config_dict(config), default=str)).items()
-               if k != SEED_FIELD}
+    science = {
+        k: v for k, v in json.loads(json.dumps(spec.config_dict(config), default=str)).items() if k != SEED_FIELD
+    }
     root = Path(root) if root is not None else run_dir(Path(out), spec.id, split.id)
-    identity = {"study": "seeds", "method": spec.record(), "config": science,
-                "config_hash": config_hash(spec, science), "split": {"id": split.id, "sha256": split.sha256},
-                "seeds": seeds}
+    identity = {
+        "study": "seeds",
+        "method": spec.record(),
+        "config": science,
+        "config_hash": config_hash(spec, science),
+        "split": {"id": split.id, "sha256": split.sha256},
+        "seeds": seeds,
+    }
     with RunLock(root):
         ident_path = root / "run.json"
         if ident_path.is_file():
@@ -146,11 +170,16 @@ def evaluate_seeds(spec: MethodSpec, split: Split, out: str | Path, metrics: lis
                 old = {"damaged": str(ident_path)}
             if run_science(old) != run_science(identity) or old.get("study") != "seeds":
                 if not force:
-                    what = ("a single run (no --seeds)" if isinstance(old, dict) and old.get("study") != "seeds"
-                            and "damaged" not in old else "a run of another method, config or split")
-                    raise TexmorphError(f"{root} holds {what}: old config hash {old.get('config_hash')}, new "
-                                        f"{identity['config_hash']} (the seed aside). Use --out for a separate "
-                                        "run, or --force to discard the old one")
+                    what = (
+                        "a single run (no --seeds)"
+                        if isinstance(old, dict) and old.get("study") != "seeds" and "damaged" not in old
+                        else "a run of another method, config or split"
+                    )
+                    raise TexmorphError(
+                        f"{root} holds {what}: old config hash {old.get('config_hash')}, new "
+                        f"{identity['config_hash']} (the seed aside). Use --out for a separate "
+                        "run, or --force to discard the old one"
+                    )
                 for sub in ("predictions", "pairs", ".scores", "results.json"):
                     p = root / sub
                     shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
@@ -163,9 +192,19 @@ def evaluate_seeds(spec: MethodSpec, split: Split, out: str | Path, metrics: lis
         resumed: list[str] = []
         for s in seeds:
             seed_root = root / f"seed-{s}"
-            outcome = evaluate(spec, split, out, metrics, {**overrides, SEED_FIELD: str(s)}, force=force,
-                               show_progress=show_progress, pairs=pairs, ray=ray, root=seed_root,
-                               write_results_file=False)
+            outcome = evaluate(
+                spec,
+                split,
+                out,
+                metrics,
+                {**overrides, SEED_FIELD: str(s)},
+                force=force,
+                show_progress=show_progress,
+                pairs=pairs,
+                ray=ray,
+                root=seed_root,
+                write_results_file=False,
+            )
             runs[str(s)] = outcome.results
             folders[str(s)] = seed_root.name
             sheets += outcome.sheets
@@ -185,10 +224,19 @@ class SweepRun:
     outcome: EvalOutcome
 
 
-def evaluate_sweep(spec: MethodSpec, split: Split, out: str | Path, metrics: list[MetricSpec],
-                   sweep: Sequence[tuple[str, Sequence[str]]], config_overrides: Mapping[str, Any] | None = None,
-                   seeds: Sequence[int] | None = None, force: bool = False, show_progress: bool = True,
-                   pairs: list[str] | None = None, ray: RayOptions | None = None) -> list[SweepRun]:
+def evaluate_sweep(
+    spec: MethodSpec,
+    split: Split,
+    out: str | Path,
+    metrics: list[MetricSpec],
+    sweep: Sequence[tuple[str, Sequence[str]]],
+    config_overrides: Mapping[str, Any] | None = None,
+    seeds: Sequence[int] | None = None,
+    force: bool = False,
+    show_progress: bool = True,
+    pairs: list[str] | None = None,
+    ray: RayOptions | None = None,
+) -> list[SweepRun]:
     """Run ``spec`` on every config of the grid ``sweep`` (``[(field, [value, ...]), ...]``, their
     product, the first field varying slowest) over ``config_overrides``, each in
     ``out/<method>/<split>/<config hash>/`` (with ``seeds``, a multi-seed study there), and record the
@@ -197,13 +245,16 @@ def evaluate_sweep(spec: MethodSpec, split: Split, out: str | Path, metrics: lis
     fields = _fields(spec)
     for key, _ in sweep:
         if key not in fields:
-            raise TexmorphError(f"--sweep {key}=...: method {spec.id!r} has no option {key!r}; options: "
-                                f"{', '.join(fields) or '(none)'}")
+            raise TexmorphError(
+                f"--sweep {key}=...: method {spec.id!r} has no option {key!r}; options: {', '.join(fields) or '(none)'}"
+            )
         if key in overrides:
             raise TexmorphError(f"{key!r} is both set (--set) and swept (--sweep); give it once")
         if seeds is not None and key == SEED_FIELD:
-            raise TexmorphError(f"--sweep {SEED_FIELD}=... and --seeds both vary the seed: --seeds gives one row "
-                                f"with a CI over the seeds, --sweep {SEED_FIELD}=... a row per seed; choose one")
+            raise TexmorphError(
+                f"--sweep {SEED_FIELD}=... and --seeds both vary the seed: --seeds gives one row "
+                f"with a CI over the seeds, --sweep {SEED_FIELD}=... a row per seed; choose one"
+            )
     if seeds is not None:
         check_seed_field(spec)
     base = run_dir(Path(out), spec.id, split.id)
@@ -224,11 +275,32 @@ def evaluate_sweep(spec: MethodSpec, split: Split, out: str | Path, metrics: lis
     for values, folder in grid:
         ov = {**overrides, **values}
         if seeds is not None:
-            outcome = evaluate_seeds(spec, split, out, metrics, seeds, ov, force=force, show_progress=show_progress,
-                                     pairs=pairs, ray=ray, root=folder)
+            outcome = evaluate_seeds(
+                spec,
+                split,
+                out,
+                metrics,
+                seeds,
+                ov,
+                force=force,
+                show_progress=show_progress,
+                pairs=pairs,
+                ray=ray,
+                root=folder,
+            )
         else:
-            outcome = evaluate(spec, split, out, metrics, ov, force=force, show_progress=show_progress, pairs=pairs,
-                               ray=ray, root=folder)
+            outcome = evaluate(
+                spec,
+                split,
+                out,
+                metrics,
+                ov,
+                force=force,
+                show_progress=show_progress,
+                pairs=pairs,
+                ray=ray,
+                root=folder,
+            )
         done.append(SweepRun(values, folder, outcome))
         _record_sweep(base, spec, split, folder.name, values)
     return done
@@ -243,6 +315,11 @@ def _record_sweep(base: Path, spec: MethodSpec, split: Split, folder: str, value
         doc = {}
     if not isinstance(doc, dict) or doc.get("format") != "texmorph-sweep" or not isinstance(doc.get("runs"), dict):
         doc = {}
-    doc = {"format": "texmorph-sweep", "format_version": 1, "method": spec.id, "split": split.id,
-           "runs": {**(doc.get("runs") or {}), folder: dict(values)}}
+    doc = {
+        "format": "texmorph-sweep",
+        "format_version": 1,
+        "method": spec.id,
+        "split": split.id,
+        "runs": {**(doc.get("runs") or {}), folder: dict(values)},
+    }
     write_json(path, doc)

@@ -27,8 +27,7 @@ import numpy as np
 
 from .errors import TexmorphError, UnknownIdError, check_id
 
-__all__ = ["Camera", "Capture", "Truth", "Pair", "Split", "SPLIT_FORMAT_VERSION", "DEFAULT_TIMES",
-           "TRUTH_FOLDER"]
+__all__ = ["Camera", "Capture", "Truth", "Pair", "Split", "SPLIT_FORMAT_VERSION", "DEFAULT_TIMES", "TRUTH_FOLDER"]
 
 #: 2: a pair's ground truth (meshes, textures, part labels, depth, normals) lives in
 #: ``<pair>/truth/<role>/``, apart from the input captures ``<pair>/source|target/``, which hold
@@ -91,8 +90,17 @@ class Camera:
         return cls(width, height, fx, fx, width / 2, height / 2, c2w, id)
 
     @classmethod
-    def look_at(cls, eye: Any, target: Any = (0, 0, 0), up: Any = (0, 0, 1), *, width: int,
-                height: int, fov_x_deg: float, id: str = "") -> "Camera":
+    def look_at(
+        cls,
+        eye: Any,
+        target: Any = (0, 0, 0),
+        up: Any = (0, 0, 1),
+        *,
+        width: int,
+        height: int,
+        fov_x_deg: float,
+        id: str = "",
+    ) -> "Camera":
         """A camera at ``eye`` looking at ``target`` with ``up`` as the image's up direction."""
         eye, target, up = (np.asarray(v, dtype=np.float64) for v in (eye, target, up))
         back = eye - target  # OpenGL: the camera looks down -Z, so +Z points back
@@ -116,8 +124,14 @@ class Camera:
         return cls(width, height, K[0, 0], K[1, 1], K[0, 2], K[1, 2], c2w, id)
 
     @classmethod
-    def from_nerf(cls, frame_or_meta: Mapping[str, Any], transform_matrix: Any, width: int | None = None,
-                  height: int | None = None, id: str = "") -> "Camera":
+    def from_nerf(
+        cls,
+        frame_or_meta: Mapping[str, Any],
+        transform_matrix: Any,
+        width: int | None = None,
+        height: int | None = None,
+        id: str = "",
+    ) -> "Camera":
         """From NeRF-synthetic metadata: ``camera_angle_x`` or ``fl_x, fl_y, cx, cy, w, h``."""
         m = frame_or_meta
         w = int(m.get("w", width) or 0)
@@ -133,8 +147,7 @@ class Camera:
             fx = fy = 0.5 * w / math.tan(0.5 * float(m["camera_angle_x"]))
             cx, cy = w / 2, h / 2
         else:
-            raise TexmorphError(
-                f"NeRF camera needs 'camera_angle_x' or 'fl_x' (got keys: {sorted(m)})")
+            raise TexmorphError(f"NeRF camera needs 'camera_angle_x' or 'fl_x' (got keys: {sorted(m)})")
         return cls(w, h, fx, fy, cx, cy, transform_matrix, id)
 
     # --- conversions --------------------------------------------------------------
@@ -199,8 +212,15 @@ class Camera:
 
     def to_json(self) -> dict[str, Any]:
         """NeRF-style camera record: ``w h fl_x fl_y cx cy transform_matrix``."""
-        return {"w": self.width, "h": self.height, "fl_x": self.fx, "fl_y": self.fy, "cx": self.cx,
-                "cy": self.cy, "transform_matrix": self.c2w.tolist()}
+        return {
+            "w": self.width,
+            "h": self.height,
+            "fl_x": self.fx,
+            "fl_y": self.fy,
+            "cx": self.cx,
+            "cy": self.cy,
+            "transform_matrix": self.c2w.tolist(),
+        }
 
     @classmethod
     def from_json(cls, d: Mapping[str, Any], id: str = "") -> "Camera":
@@ -210,7 +230,13 @@ class Camera:
         if not isinstance(other, Camera):
             return NotImplemented
         return (self.width, self.height, self.fx, self.fy, self.cx, self.cy, self.id) == (
-            other.width, other.height, other.fx, other.fy, other.cx, other.cy, other.id
+            other.width,
+            other.height,
+            other.fx,
+            other.fy,
+            other.cx,
+            other.cy,
+            other.id,
         ) and bool(np.array_equal(self.c2w, other.c2w))
 
     def __hash__(self) -> int:
@@ -241,7 +267,8 @@ class Capture:
         if not names:
             raise TexmorphError(
                 f"{root} is not a capture: expected transforms_train.json (NeRF-synthetic layout); "
-                f"found: {sorted(p.name for p in root.iterdir()) if root.is_dir() else 'no such folder'}")
+                f"found: {sorted(p.name for p in root.iterdir()) if root.is_dir() else 'no such folder'}"
+            )
         cams: list[Camera] = []
         paths: list[Path] = []
         meta: dict[str, Any] = {}
@@ -256,6 +283,7 @@ class Capture:
                 size = (merged.get("w"), merged.get("h"))
                 if size[0] is None or size[1] is None:
                     from .imageio import png_size
+
                     w, h = png_size(p)
                     merged = {**merged, "w": w, "h": h}
                 cams.append(Camera.from_nerf(merged, f["transform_matrix"]))
@@ -304,8 +332,9 @@ class Truth:
         frames = doc.get("frames", [])
         depth = tuple(root / f["depth_file_path"] for f in frames if f.get("depth_file_path"))
         normals = tuple(root / f["normal_file_path"] for f in frames if f.get("normal_file_path"))
-        return cls(root, mesh, parts, depth, normals, float(doc.get("depth_unit_scale_factor", 0.0)),
-                   doc.get("texmorph", {}))
+        return cls(
+            root, mesh, parts, depth, normals, float(doc.get("depth_unit_scale_factor", 0.0)), doc.get("texmorph", {})
+        )
 
 
 @dataclass(frozen=True)
@@ -392,13 +421,15 @@ class Split:
         if int(d.get("format_version", 0)) > SPLIT_FORMAT_VERSION:
             raise TexmorphError(
                 f"{manifest}: split format_version {d['format_version']} is newer than this texmorph "
-                f"understands ({SPLIT_FORMAT_VERSION}); upgrade texmorph")
+                f"understands ({SPLIT_FORMAT_VERSION}); upgrade texmorph"
+            )
         if int(d.get("format_version", 0)) < SPLIT_FORMAT_VERSION:
             raise TexmorphError(
                 f"{manifest}: split format_version {d.get('format_version')} keeps the ground truth (meshes, part "
                 f"labels, depth) inside the input captures, where a method could read it; this texmorph reads "
                 f"format_version {SPLIT_FORMAT_VERSION}. Build it again: `texmorph build --split {d.get('id')} "
-                f"--force` (or `texmorph build --pairs FILE --name {d.get('id')} --force` for a custom split)")
+                f"--force` (or `texmorph build --pairs FILE --name {d.get('id')} --force` for a custom split)"
+            )
         check_id("split", d["id"])
         pairs = []
         for pd in d["pairs"]:
@@ -407,22 +438,31 @@ class Split:
             cams_doc = json.loads((proot / "eval" / "cameras.json").read_text())
             cams = {check_id("camera", cid): Camera.from_json(c, id=cid) for cid, c in cams_doc["cameras"].items()}
             view_pairs = _view_pairs(cams_doc.get("view_pairs", []), cams, proot / "eval" / "cameras.json")
-            pairs.append(Pair(
-                id=pid,
-                source=Capture.load(proot / "source"),
-                target=Capture.load(proot / "target"),
-                cameras=cams,
-                gt_source={c: f for c in cams if (f := proot / "eval" / "source" / f"{c}.png").is_file()},
-                gt_target={c: f for c in cams if (f := proot / "eval" / "target" / f"{c}.png").is_file()},
-                source_truth=Truth.load(proot / TRUTH_FOLDER / "source"),
-                target_truth=Truth.load(proot / TRUTH_FOLDER / "target"),
-                category=tuple(pd.get("category", ["", ""])),  # type: ignore[arg-type]
-                group=pd.get("group", ""),
-                kind=pd.get("kind", "synthetic"),
-                view_pairs=view_pairs,
-            ))
+            pairs.append(
+                Pair(
+                    id=pid,
+                    source=Capture.load(proot / "source"),
+                    target=Capture.load(proot / "target"),
+                    cameras=cams,
+                    gt_source={c: f for c in cams if (f := proot / "eval" / "source" / f"{c}.png").is_file()},
+                    gt_target={c: f for c in cams if (f := proot / "eval" / "target" / f"{c}.png").is_file()},
+                    source_truth=Truth.load(proot / TRUTH_FOLDER / "source"),
+                    target_truth=Truth.load(proot / TRUTH_FOLDER / "target"),
+                    category=tuple(pd.get("category", ["", ""])),  # type: ignore[arg-type]
+                    group=pd.get("group", ""),
+                    kind=pd.get("kind", "synthetic"),
+                    view_pairs=view_pairs,
+                )
+            )
         w, h = d["resolution"]
-        return cls(id=d["id"], version=str(d.get("version", "")), root=root, pairs=tuple(pairs),
-                   times=tuple(float(t) for t in d["times"]), resolution=(int(w), int(h)),
-                   background=tuple(float(b) for b in d.get("background", (1, 1, 1))),  # type: ignore[arg-type]
-                   sha256=d.get("sha256", ""), meta={k: v for k, v in d.items() if k not in ("pairs",)})
+        return cls(
+            id=d["id"],
+            version=str(d.get("version", "")),
+            root=root,
+            pairs=tuple(pairs),
+            times=tuple(float(t) for t in d["times"]),
+            resolution=(int(w), int(h)),
+            background=tuple(float(b) for b in d.get("background", (1, 1, 1))),  # type: ignore[arg-type]
+            sha256=d.get("sha256", ""),
+            meta={k: v for k, v in d.items() if k not in ("pairs",)},
+        )

@@ -16,8 +16,15 @@ from .errors import ID_PATTERN, TexmorphError
 from .imageio import inspect_png
 from .types import Split
 
-__all__ = ["validate_predictions", "ValidationReport", "SubmissionError", "PREDICTIONS_FORMAT_VERSION",
-           "frame_name", "MAX_GEOMETRY_BYTES", "MAX_MANIFEST_BYTES"]
+__all__ = [
+    "validate_predictions",
+    "ValidationReport",
+    "SubmissionError",
+    "PREDICTIONS_FORMAT_VERSION",
+    "frame_name",
+    "MAX_GEOMETRY_BYTES",
+    "MAX_MANIFEST_BYTES",
+]
 
 PREDICTIONS_FORMAT_VERSION = 1
 MAX_MANIFEST_BYTES = 1 << 20  # predictions.json
@@ -27,8 +34,15 @@ IGNORED_TOP_LEVEL = ("predictions.json", "results.json", "README.md", "README.tx
 MAX_LISTED = 20  # per kind of problem, before "... and N more"
 MAX_SECONDS_PER_PAIR = 30 * 24 * 3600.0  # a reported time beyond this is a typo or a game, not a measurement
 #: The method card's free-text fields in predictions.json and their length limits (characters).
-METHOD_TEXT_FIELDS = {"name": 200, "version": 100, "description": 4000, "paper": 500, "code": 500, "url": 500,
-                      "license": 200}
+METHOD_TEXT_FIELDS = {
+    "name": 200,
+    "version": 100,
+    "description": 4000,
+    "paper": 500,
+    "code": 500,
+    "url": 500,
+    "license": 200,
+}
 
 
 def frame_name(k: int) -> str:
@@ -42,8 +56,10 @@ def _check_gaussians(f: Path, root: Path, K: int, rep: "ValidationReport") -> No
 
     rel = f.relative_to(root)
     if f.parent.name != "gaussians" or f.name not in {frame_name(k).replace(".png", ".ply") for k in range(K)}:
-        rep.errors.append(f"{rel}: unexpected file; Gaussians are gaussians/000.ply .. "
-                          f"{frame_name(K - 1).replace('.png', '.ply')} for K = {K}")
+        rep.errors.append(
+            f"{rel}: unexpected file; Gaussians are gaussians/000.ply .. "
+            f"{frame_name(K - 1).replace('.png', '.ply')} for K = {K}"
+        )
     elif f.stat().st_size > MAX_GAUSSIANS_BYTES:
         rep.errors.append(f"{rel} is {f.stat().st_size} bytes; limit {MAX_GAUSSIANS_BYTES} for a gaussians/<k>.ply")
     else:
@@ -80,16 +96,21 @@ class ValidationReport:
         return not self.errors
 
     def format(self) -> str:
-        lines = [f"Predictions {self.root} against split {self.split_id!r}: "
-                 f"{len(self.errors)} problem(s), {len(self.warnings)} warning(s)."]
+        lines = [
+            f"Predictions {self.root} against split {self.split_id!r}: "
+            f"{len(self.errors)} problem(s), {len(self.warnings)} warning(s)."
+        ]
         lines += [f"  error: {e}" for e in _clip(self.errors)]
         lines += [f"  warning: {w}" for w in _clip(self.warnings)]
         return "\n".join(lines)
 
 
 def _clip(items: list[str]) -> list[str]:
-    return items if len(items) <= 3 * MAX_LISTED else items[: 3 * MAX_LISTED] + [
-        f"... and {len(items) - 3 * MAX_LISTED} more"]
+    return (
+        items
+        if len(items) <= 3 * MAX_LISTED
+        else items[: 3 * MAX_LISTED] + [f"... and {len(items) - 3 * MAX_LISTED} more"]
+    )
 
 
 def _check_manifest(root: Path, split: Split, rep: ValidationReport) -> None:
@@ -101,8 +122,7 @@ def _check_manifest(root: Path, split: Split, rep: ValidationReport) -> None:
         rep.errors.append(f"predictions.json is {path.stat().st_size} bytes; the limit is {MAX_MANIFEST_BYTES}")
         return
     try:
-        m = json.loads(path.read_text(), parse_constant=_no_constant, parse_int=_bounded_int,
-                       parse_float=_finite_float)
+        m = json.loads(path.read_text(), parse_constant=_no_constant, parse_int=_bounded_int, parse_float=_finite_float)
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         rep.errors.append(f"predictions.json is not valid JSON: {e}")
         return
@@ -117,55 +137,78 @@ def _check_manifest(root: Path, split: Split, rep: ValidationReport) -> None:
         rep.errors.append(f"predictions.json: 'format' must be 'texmorph-predictions', got {m.get('format')!r}")
     fv = m.get("format_version")
     if fv != PREDICTIONS_FORMAT_VERSION:
-        rep.errors.append(f"predictions.json: format_version {fv!r} is not supported (expected "
-                          f"{PREDICTIONS_FORMAT_VERSION})")
+        rep.errors.append(
+            f"predictions.json: format_version {fv!r} is not supported (expected {PREDICTIONS_FORMAT_VERSION})"
+        )
     if m.get("split") != split.id:
         rep.errors.append(f"predictions.json: split is {m.get('split')!r}, but scoring against {split.id!r}")
     times = m.get("times")
-    if not isinstance(times, list) or len(times) != split.K or not all(
-            isinstance(t, (int, float)) and math.isclose(t, s, abs_tol=1e-6) for t, s in zip(times, split.times)):
+    if (
+        not isinstance(times, list)
+        or len(times) != split.K
+        or not all(isinstance(t, (int, float)) and math.isclose(t, s, abs_tol=1e-6) for t, s in zip(times, split.times))
+    ):
         rep.errors.append(f"predictions.json: times must equal the split's {list(split.times)}, got {times!r}")
     if m.get("track") not in ("multiview", "image-pair"):
         rep.errors.append(f"predictions.json: track must be 'multiview' or 'image-pair', got {m.get('track')!r}")
     method = m.get("method")
     if not isinstance(method, dict) or not isinstance(method.get("id"), str) or not ID_PATTERN.match(method["id"]):
-        rep.errors.append("predictions.json: method.id must be an id matching [a-z0-9][a-z0-9_-]*, got "
-                          f"{(method or {}).get('id') if isinstance(method, dict) else method!r}")
+        rep.errors.append(
+            "predictions.json: method.id must be an id matching [a-z0-9][a-z0-9_-]*, got "
+            f"{(method or {}).get('id') if isinstance(method, dict) else method!r}"
+        )
     for key, limit in METHOD_TEXT_FIELDS.items():
         v = method.get(key) if isinstance(method, dict) else None
         if v is not None and (not isinstance(v, str) or len(v) > limit):
-            rep.errors.append(f"predictions.json: method.{key} must be text of at most {limit} characters, got "
-                              + (f"{len(v)} characters" if isinstance(v, str) else f"{type(v).__name__} {v!r:.40}"))
+            rep.errors.append(
+                f"predictions.json: method.{key} must be text of at most {limit} characters, got "
+                + (f"{len(v)} characters" if isinstance(v, str) else f"{type(v).__name__} {v!r:.40}")
+            )
     inputs = method.get("inputs") if isinstance(method, dict) else None
     if inputs is not None:
         from .method import INPUTS
 
         if not isinstance(inputs, list) or not all(isinstance(i, str) and i in INPUTS for i in inputs):
-            rep.errors.append(f"predictions.json: method.inputs must be a list of the inputs the method used, "
-                              f"from {list(INPUTS)}; got {inputs!r}")
+            rep.errors.append(
+                f"predictions.json: method.inputs must be a list of the inputs the method used, "
+                f"from {list(INPUTS)}; got {inputs!r}"
+            )
         elif "endpoints" in inputs and m.get("track") != "image-pair":
-            rep.errors.append("predictions.json: method.inputs names 'endpoints' (the ground-truth renders at the "
-                              f"evaluation cameras), which only the image-pair track may use; track is "
-                              f"{m.get('track')!r}")
+            rep.errors.append(
+                "predictions.json: method.inputs names 'endpoints' (the ground-truth renders at the "
+                f"evaluation cameras), which only the image-pair track may use; track is "
+                f"{m.get('track')!r}"
+            )
     bg = m.get("background")
-    if bg is not None and not (isinstance(bg, list) and len(bg) == 3 and all(
-            isinstance(b, (int, float)) and 0 <= b <= 1 for b in bg)):
+    if bg is not None and not (
+        isinstance(bg, list) and len(bg) == 3 and all(isinstance(b, (int, float)) and 0 <= b <= 1 for b in bg)
+    ):
         rep.errors.append(f"predictions.json: background must be three numbers in [0, 1], got {bg!r}")
     spp = m.get("seconds_per_pair", {})
     if not isinstance(spp, dict):
         rep.errors.append(f"predictions.json: seconds_per_pair must map pair ids to seconds, got {type(spp).__name__}")
         return
     known = {p.id for p in split.pairs}
-    bad = {k: v for k, v in spp.items() if isinstance(v, bool) or not isinstance(v, (int, float))
-           or not math.isfinite(v) or not 0 <= v <= MAX_SECONDS_PER_PAIR}
+    bad = {
+        k: v
+        for k, v in spp.items()
+        if isinstance(v, bool)
+        or not isinstance(v, (int, float))
+        or not math.isfinite(v)
+        or not 0 <= v <= MAX_SECONDS_PER_PAIR
+    }
     if bad:
-        rep.errors.append("predictions.json: seconds_per_pair must map pair ids to finite seconds in "
-                          f"[0, {MAX_SECONDS_PER_PAIR:g}] (30 days), got " + ", ".join(
-                              _clip([f"{k}: {v!r}" for k, v in bad.items()])))
+        rep.errors.append(
+            "predictions.json: seconds_per_pair must map pair ids to finite seconds in "
+            f"[0, {MAX_SECONDS_PER_PAIR:g}] (30 days), got " + ", ".join(_clip([f"{k}: {v!r}" for k, v in bad.items()]))
+        )
     unknown = sorted(set(spp) - known)
     if unknown:
-        rep.errors.append(f"predictions.json: seconds_per_pair names pairs that are not in split {split.id!r}: "
-                          + ", ".join(_clip(unknown)) + f" (pairs: {', '.join(_clip(sorted(known)))})")
+        rep.errors.append(
+            f"predictions.json: seconds_per_pair names pairs that are not in split {split.id!r}: "
+            + ", ".join(_clip(unknown))
+            + f" (pairs: {', '.join(_clip(sorted(known)))})"
+        )
 
 
 def _no_constant(name: str):
@@ -181,8 +224,7 @@ def _finite_float(text: str) -> float:
 
 def _bounded_int(text: str) -> int:
     if len(text.lstrip("-")) > 18:
-        raise ValueError(f"the integer {text[:20]}... has {len(text.lstrip('-'))} digits; no field takes more "
-                         "than 18")
+        raise ValueError(f"the integer {text[:20]}... has {len(text.lstrip('-'))} digits; no field takes more than 18")
     return int(text)
 
 
@@ -194,8 +236,9 @@ def _inside(root: Path, p: Path) -> bool:
         return False
 
 
-def validate_predictions(root: str | Path, split: Split, pairs: Iterable[str] | None = None,
-                         check_manifest: bool = True) -> ValidationReport:
+def validate_predictions(
+    root: str | Path, split: Split, pairs: Iterable[str] | None = None, check_manifest: bool = True
+) -> ValidationReport:
     """Check every file a submission must have, and nothing it must not.
 
     ``pairs`` limits the check to some pairs (``texmorph eval`` scores the pairs that
@@ -219,8 +262,7 @@ def validate_predictions(root: str | Path, split: Split, pairs: Iterable[str] | 
         if name in IGNORED_TOP_LEVEL or name.startswith("."):
             continue
         if not ID_PATTERN.match(name):
-            rep.errors.append(f"unexpected entry {name!r}: pair folders must be pair ids matching "
-                              "[a-z0-9][a-z0-9_-]*")
+            rep.errors.append(f"unexpected entry {name!r}: pair folders must be pair ids matching [a-z0-9][a-z0-9_-]*")
         elif name not in known:
             rep.errors.append(f"unknown pair {name!r}: split {split.id!r} has pairs {sorted(known)}")
         elif not entry.is_dir():
@@ -233,8 +275,9 @@ def validate_predictions(root: str | Path, split: Split, pairs: Iterable[str] | 
         pair = split.pair(pid)
         pdir = root / pid
         if not pdir.is_dir():
-            rep.errors.append(f"pair {pid}: folder missing (expected {pid}/<camera>/<k>.png for cameras "
-                              f"{list(pair.cameras)})")
+            rep.errors.append(
+                f"pair {pid}: folder missing (expected {pid}/<camera>/<k>.png for cameras {list(pair.cameras)})"
+            )
             continue
         for entry in sorted(pdir.iterdir()):
             if entry.name.startswith("."):
@@ -245,14 +288,17 @@ def validate_predictions(root: str | Path, split: Split, pairs: Iterable[str] | 
                     if not _inside(real_root, f):
                         rep.errors.append(f"{f.relative_to(root)} points outside the predictions folder")
                     elif f.stat().st_size > MAX_GEOMETRY_BYTES:
-                        rep.errors.append(f"{f.relative_to(root)} is {f.stat().st_size} bytes; limit "
-                                          f"{MAX_GEOMETRY_BYTES}")
+                        rep.errors.append(
+                            f"{f.relative_to(root)} is {f.stat().st_size} bytes; limit {MAX_GEOMETRY_BYTES}"
+                        )
                     elif entry.name == "gaussians":
                         _check_gaussians(f, root, split.K, rep)
                 continue
             if entry.name not in pair.cameras:
-                rep.errors.append(f"pair {pid}: unknown camera {entry.name!r}; cameras are {list(pair.cameras)}"
-                                  f" (optional entries: {list(OPTIONAL_PAIR_ENTRIES)})")
+                rep.errors.append(
+                    f"pair {pid}: unknown camera {entry.name!r}; cameras are {list(pair.cameras)}"
+                    f" (optional entries: {list(OPTIONAL_PAIR_ENTRIES)})"
+                )
         for cid in pair.cameras:
             cdir = pdir / cid
             if not cdir.is_dir():
@@ -261,8 +307,10 @@ def validate_predictions(root: str | Path, split: Split, pairs: Iterable[str] | 
             expected = {frame_name(k) for k in range(split.K)}
             for f in sorted(cdir.iterdir()):
                 if f.name not in expected and not f.name.startswith("."):
-                    rep.errors.append(f"{pid}/{cid}/{f.name}: unexpected file; frames are 000.png .. "
-                                      f"{frame_name(split.K - 1)} for K = {split.K}")
+                    rep.errors.append(
+                        f"{pid}/{cid}/{f.name}: unexpected file; frames are 000.png .. "
+                        f"{frame_name(split.K - 1)} for K = {split.K}"
+                    )
             for k in range(split.K):
                 f = cdir / frame_name(k)
                 rel = f"{pid}/{cid}/{f.name}"
@@ -288,8 +336,10 @@ def validate_predictions(root: str | Path, split: Split, pairs: Iterable[str] | 
                 elif _fully_transparent(f):
                     empty_frames += 1
     if rep.rgb_frames and check_manifest and rep.manifest and rep.manifest.get("background") is None:
-        rep.errors.append(f"{rep.rgb_frames} frame(s) are RGB without alpha, but predictions.json declares no "
-                          "'background' colour to recover alpha from")
+        rep.errors.append(
+            f"{rep.rgb_frames} frame(s) are RGB without alpha, but predictions.json declares no "
+            "'background' colour to recover alpha from"
+        )
     if empty_frames:
         rep.warnings.append(f"{empty_frames} frame(s) are entirely transparent (valid, but they score as empty)")
     return rep

@@ -30,9 +30,20 @@ import numpy as np
 from .errors import TexmorphError
 from .splats import GaussianCloud, compact, read_gaussians_ply
 
-__all__ = ["ViewerScene", "scene_from_folder", "encode_scene", "decode_header", "write_viewer_page",
-           "write_viewer_data", "has_3d_output", "budget_gaussians", "size_text", "MAGIC", "BYTES_PER_GAUSSIAN",
-           "STATIC_DIR"]
+__all__ = [
+    "ViewerScene",
+    "scene_from_folder",
+    "encode_scene",
+    "decode_header",
+    "write_viewer_page",
+    "write_viewer_data",
+    "has_3d_output",
+    "budget_gaussians",
+    "size_text",
+    "MAGIC",
+    "BYTES_PER_GAUSSIAN",
+    "STATIC_DIR",
+]
 
 MAGIC = b"TMVIEW1\0"
 #: position 3 x uint16, colour and opacity 4 x uint8, log scale 3 x uint8, quaternion 4 x uint8 (wxyz)
@@ -66,8 +77,9 @@ class ViewerScene:
 
 def has_3d_output(folder: Path) -> bool:
     """Whether a pair's (or a morph's) folder holds Gaussians or geometry per t."""
-    return any((Path(folder) / sub).is_dir() and any((Path(folder) / sub).glob("*.ply"))
-               for sub in ("gaussians", "geometry"))
+    return any(
+        (Path(folder) / sub).is_dir() and any((Path(folder) / sub).glob("*.ply")) for sub in ("gaussians", "geometry")
+    )
 
 
 def budget_gaussians(megabytes: float, K: int) -> int:
@@ -136,17 +148,25 @@ def _cluster(v: np.ndarray, c: np.ndarray, f: np.ndarray, max_faces: int) -> tup
     return nv / counts, nc / counts, faces
 
 
-def scene_from_folder(folder: str | Path, times: Sequence[float], *, max_gaussians: int = 60_000,
-                      max_faces: int = 40_000, background: Sequence[float] = (1.0, 1.0, 1.0),
-                      title: str = "") -> ViewerScene:
+def scene_from_folder(
+    folder: str | Path,
+    times: Sequence[float],
+    *,
+    max_gaussians: int = 60_000,
+    max_faces: int = 40_000,
+    background: Sequence[float] = (1.0, 1.0, 1.0),
+    title: str = "",
+) -> ViewerScene:
     """The viewer scene of one morph: ``folder/gaussians/<k>.ply`` and ``folder/geometry/<k>.ply``
     for ``k < len(times)`` (either may be absent, not both). At most ``max_gaussians`` Gaussians per t
     (the most visible) and ``max_faces`` triangles (or points) per mesh are kept; the page says so."""
     folder = Path(folder)
     K = len(times)
     if not has_3d_output(folder):
-        raise TexmorphError(f"{folder}: no gaussians/<k>.ply and no geometry/<k>.ply: the method wrote no 3D "
-                            "output to look at (image-pair methods have none; docs/viewer.md)")
+        raise TexmorphError(
+            f"{folder}: no gaussians/<k>.ply and no geometry/<k>.ply: the method wrote no 3D "
+            "output to look at (image-pair methods have none; docs/viewer.md)"
+        )
     gs: list[GaussianCloud | None] = []
     ms: list[_Mesh | None] = []
     notes = []
@@ -164,8 +184,10 @@ def scene_from_folder(folder: str | Path, times: Sequence[float], *, max_gaussia
     if reduced:
         notes.append(f"Gaussians: the {max_gaussians:,} most visible of up to {reduced:,} per t")
     if all(g is None for g in gs) and all(m is None for m in ms):
-        raise TexmorphError(f"{folder}: none of gaussians/000..{K - 1:03d}.ply or geometry/000..{K - 1:03d}.ply "
-                            f"exists for the {K} times")
+        raise TexmorphError(
+            f"{folder}: none of gaussians/000..{K - 1:03d}.ply or geometry/000..{K - 1:03d}.ply "
+            f"exists for the {K} times"
+        )
     rgb = (float(background[0]), float(background[1]), float(background[2]))
     return ViewerScene([float(t) for t in times], gs, ms, rgb, title, notes)
 
@@ -178,8 +200,9 @@ def _quantise(x: np.ndarray, lo: np.ndarray, hi: np.ndarray, levels: int) -> np.
 def encode_scene(scene: ViewerScene) -> bytes:
     """The binary the page decodes: ``MAGIC``, a little-endian uint32 header length, the JSON header,
     then 4-byte-aligned arrays at the offsets the header gives (docs/viewer.md, "Data")."""
-    pts = [g.means for g in scene.gaussians if g is not None and g.n] + \
-          [m.vertices for m in scene.meshes if m is not None and len(m.vertices)]
+    pts = [g.means for g in scene.gaussians if g is not None and g.n] + [
+        m.vertices for m in scene.meshes if m is not None and len(m.vertices)
+    ]
     if not pts:
         raise TexmorphError("the scene is empty: no Gaussian and no vertex at any t")
     allp = np.concatenate(pts)
@@ -209,20 +232,37 @@ def encode_scene(scene: ViewerScene) -> bytes:
             fr["gaussians"] = {
                 "n": g.n,
                 "position": put(_quantise(g.means, lo, hi, 65536).astype("<u2")),
-                "rgba": put(np.concatenate([np.rint(g.colours * 255), np.rint(g.opacities[:, None] * 255)], 1)
-                            .clip(0, 255).astype(np.uint8)),
-                "scale": put(_quantise(np.log(np.maximum(g.scales, 1e-12)), np.full(3, s_lo), np.full(3, s_hi), 256)
-                             .astype(np.uint8)),
-                "rotation": put(np.rint(g.quats * 127.5 + 127.5).clip(0, 255).astype(np.uint8))}
+                "rgba": put(
+                    np.concatenate([np.rint(g.colours * 255), np.rint(g.opacities[:, None] * 255)], 1)
+                    .clip(0, 255)
+                    .astype(np.uint8)
+                ),
+                "scale": put(
+                    _quantise(np.log(np.maximum(g.scales, 1e-12)), np.full(3, s_lo), np.full(3, s_hi), 256).astype(
+                        np.uint8
+                    )
+                ),
+                "rotation": put(np.rint(g.quats * 127.5 + 127.5).clip(0, 255).astype(np.uint8)),
+            }
         if m is not None and len(m.vertices):
-            fr["mesh"] = {"vertices": len(m.vertices), "faces": len(m.faces),
-                          "position": put(_quantise(m.vertices, lo, hi, 65536).astype("<u2")),
-                          "rgb": put(np.rint(m.colours * 255).clip(0, 255).astype(np.uint8)),
-                          "index": put(m.faces.astype("<u4")) if len(m.faces) else None}
+            fr["mesh"] = {
+                "vertices": len(m.vertices),
+                "faces": len(m.faces),
+                "position": put(_quantise(m.vertices, lo, hi, 65536).astype("<u2")),
+                "rgb": put(np.rint(m.colours * 255).clip(0, 255).astype(np.uint8)),
+                "index": put(m.faces.astype("<u4")) if len(m.faces) else None,
+            }
         frames.append(fr)
-    header = {"format": "texmorph-view", "format_version": 1, "title": scene.title,
-              "background": list(scene.background), "box": [lo.tolist(), hi.tolist()], "log_scale": [s_lo, s_hi],
-              "frames": frames, "notes": scene.notes}
+    header = {
+        "format": "texmorph-view",
+        "format_version": 1,
+        "title": scene.title,
+        "background": list(scene.background),
+        "box": [lo.tolist(), hi.tolist()],
+        "log_scale": [s_lo, s_hi],
+        "frames": frames,
+        "notes": scene.notes,
+    }
     hb = json.dumps(header, separators=(",", ":")).encode()
     hb += b" " * (-(len(MAGIC) + 4 + len(hb)) % 4)
     return MAGIC + struct.pack("<I", len(hb)) + hb + b"".join(blobs)
@@ -230,10 +270,10 @@ def encode_scene(scene: ViewerScene) -> bytes:
 
 def decode_header(data: bytes) -> dict[str, Any]:
     """The JSON header of :func:`encode_scene`'s binary (what the page reads first)."""
-    if data[:len(MAGIC)] != MAGIC:
+    if data[: len(MAGIC)] != MAGIC:
         raise TexmorphError("not a texmorph viewer scene (bad magic)")
     (n,) = struct.unpack_from("<I", data, len(MAGIC))
-    return json.loads(data[len(MAGIC) + 4:len(MAGIC) + 4 + n])
+    return json.loads(data[len(MAGIC) + 4 : len(MAGIC) + 4 + n])
 
 
 def size_text(n: int) -> str:
@@ -280,8 +320,10 @@ def write_viewer_data(data: bytes, path: str | Path, key: str) -> int:
     if not key.replace("-", "").replace("_", "").replace(".", "").isalnum():
         raise TexmorphError(f"viewer data key {key!r} must be letters, digits, '-', '_' or '.'")
     path = Path(path)
-    text = (f'(window.TEXMORPH_SCENES = window.TEXMORPH_SCENES || {{}})["{key}"] = '
-            f'"{base64.b64encode(data).decode("ascii")}";\n')
+    text = (
+        f'(window.TEXMORPH_SCENES = window.TEXMORPH_SCENES || {{}})["{key}"] = '
+        f'"{base64.b64encode(data).decode("ascii")}";\n'
+    )
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(text, encoding="ascii")
     return len(text)
@@ -299,8 +341,9 @@ def open_view(folder: Path, pair: str | None = None, out: Path | None = None, ma
 
     folder = Path(folder)
     if not folder.is_dir():
-        raise TexmorphError(f"{folder}: no such folder (expected a run folder, a predictions folder or a "
-                            "`texmorph morph` folder)")
+        raise TexmorphError(
+            f"{folder}: no such folder (expected a run folder, a predictions folder or a `texmorph morph` folder)"
+        )
     if max_gaussians is not None and max_gaussians < 100:
         raise TexmorphError(f"--max-gaussians must be at least 100, got {max_gaussians}")
     if (folder / "morph.json").is_file():
@@ -311,13 +354,16 @@ def open_view(folder: Path, pair: str | None = None, out: Path | None = None, ma
         name = str((doc.get("method") or {}).get("name") or (doc.get("method") or {}).get("id") or "morph")
         inputs = doc.get("inputs") or {}
         title = f"{inputs.get('source', 'A')} → {inputs.get('target', 'B')} ({name})"
-        scene = scene_from_folder(folder, times, max_gaussians=max_gaussians or budget_gaussians(PAGE_MB, len(times)),
-                                  title=title)
+        scene = scene_from_folder(
+            folder, times, max_gaussians=max_gaussians or budget_gaussians(PAGE_MB, len(times)), title=title
+        )
         return write_viewer_page(encode_scene(scene), out or folder / "viewer.html", title)
     pred = next((p for p in (folder / "predictions", folder) if (p / "predictions.json").is_file()), None)
     if pred is None:
-        raise TexmorphError(f"{folder}: neither a `texmorph morph` folder (morph.json) nor a run or predictions "
-                            "folder (predictions.json)")
+        raise TexmorphError(
+            f"{folder}: neither a `texmorph morph` folder (morph.json) nor a run or predictions "
+            "folder (predictions.json)"
+        )
     doc = _json(pred / "predictions.json")
     times = doc.get("times")
     if not _times_ok(times):
@@ -326,18 +372,27 @@ def open_view(folder: Path, pair: str | None = None, out: Path | None = None, ma
     if pair is not None:
         check_id("pair", pair)
         if pair not in with3d:
-            raise TexmorphError(f"pair {pair!r} has no gaussians/ or geometry/ in {pred}; pairs with 3D output: "
-                                f"{', '.join(with3d) or '(none: this method wrote no 3D output)'}")
+            raise TexmorphError(
+                f"pair {pair!r} has no gaussians/ or geometry/ in {pred}; pairs with 3D output: "
+                f"{', '.join(with3d) or '(none: this method wrote no 3D output)'}"
+            )
     elif not with3d:
-        raise TexmorphError(f"{pred}: no pair has gaussians/<k>.ply or geometry/<k>.ply; the method wrote no 3D "
-                            "output (image-pair methods have none)")
+        raise TexmorphError(
+            f"{pred}: no pair has gaussians/<k>.ply or geometry/<k>.ply; the method wrote no 3D "
+            "output (image-pair methods have none)"
+        )
     pid = pair or with3d[0]
     method = m if isinstance(m := doc.get("method"), dict) else {}
     name = str(method.get("name") or method.get("id") or "method")
     bg = b if isinstance(b := doc.get("background"), list) and len(b) == 3 else (1.0, 1.0, 1.0)
     title = f"{pid}: {name}"
-    scene = scene_from_folder(pred / pid, times, max_gaussians=max_gaussians or budget_gaussians(PAGE_MB, len(times)),
-                              title=title, background=bg)
+    scene = scene_from_folder(
+        pred / pid,
+        times,
+        max_gaussians=max_gaussians or budget_gaussians(PAGE_MB, len(times)),
+        title=title,
+        background=bg,
+    )
     note = f"Pair {pid} of split {doc.get('split', '?')}, {len(times)} recorded times."
     if len(with3d) > 1 and pair is None:
         note += f" Other pairs: {', '.join(with3d[1:])} (--pair)."
@@ -355,8 +410,11 @@ def _json(path: Path) -> dict[str, Any]:
 
 
 def _times_ok(times: Any) -> TypeGuard[list[float]]:
-    return isinstance(times, list) and 2 <= len(times) <= 1000 and all(
-        isinstance(t, (int, float)) and not isinstance(t, bool) and 0.0 <= t <= 1.0 for t in times)
+    return (
+        isinstance(times, list)
+        and 2 <= len(times) <= 1000
+        and all(isinstance(t, (int, float)) and not isinstance(t, bool) and 0.0 <= t <= 1.0 for t in times)
+    )
 
 
 def serve(page: Path, port: int) -> None:

@@ -32,9 +32,23 @@ from texmorph.errors import TexmorphError, WorkerError
 from .capture_io import DEPTH_UNIT, write_json
 from .recipes import LICENCE, ObjectRecipe, ScanRecipe, SplitRecipe
 
-__all__ = ["build_synthetic_split", "render_settings_for", "cache_dir_for", "object_key", "render_objects",
-           "write_split", "separate_truth", "PUBLIC_META", "ENV_WORKERS", "ENV_CACHE", "CACHE_VERSION", "ObjectJob",
-           "init_worker", "render_object", "make_jobs"]
+__all__ = [
+    "build_synthetic_split",
+    "render_settings_for",
+    "cache_dir_for",
+    "object_key",
+    "render_objects",
+    "write_split",
+    "separate_truth",
+    "PUBLIC_META",
+    "ENV_WORKERS",
+    "ENV_CACHE",
+    "CACHE_VERSION",
+    "ObjectJob",
+    "init_worker",
+    "render_object",
+    "make_jobs",
+]
 
 ENV_WORKERS = "TEXMORPH_BUILD_WORKERS"
 ENV_CACHE = "TEXMORPH_OBJECT_CACHE"
@@ -46,8 +60,13 @@ def render_settings_for(recipe: SplitRecipe, variant: str | None = None):
     """The recipe's RenderSettings with the Mitsuba variant resolved (without importing Mitsuba)."""
     from .render import STUDIO, RenderSettings, choose_variant
 
-    return RenderSettings(spp=recipe.spp, seed=recipe.seed, max_depth=recipe.max_depth, lighting=STUDIO,
-                          variant=variant or choose_variant().variant)
+    return RenderSettings(
+        spp=recipe.spp,
+        seed=recipe.seed,
+        max_depth=recipe.max_depth,
+        lighting=STUDIO,
+        variant=variant or choose_variant().variant,
+    )
 
 
 def cache_dir_for(out: Path) -> Path:
@@ -92,13 +111,23 @@ def _object_descriptor(obj: Any) -> dict[str, Any]:
         from .scan import LOADER_VERSION, content_hash, find_mesh
 
         mesh = find_mesh(obj.path)
-        files = sorted(p for p in mesh.parent.iterdir() if p.is_file() and p.suffix.lower() in
-                       (".obj", ".mtl", ".png", ".jpg", ".jpeg", ".glb", ".gltf", ".ply", ".bin"))
+        files = sorted(
+            p
+            for p in mesh.parent.iterdir()
+            if p.is_file()
+            and p.suffix.lower() in (".obj", ".mtl", ".png", ".jpg", ".jpeg", ".glb", ".gltf", ".ply", ".bin")
+        )
         tex_dir = mesh.parent.parent / "materials" / "textures"
         if tex_dir.is_dir():
             files += sorted(tex_dir.iterdir())
-        return {"kind": "scan", "category": obj.category, "up": obj.up, "yaw_deg": obj.yaw_deg,
-                "loader_version": LOADER_VERSION, "content": content_hash(*files)}
+        return {
+            "kind": "scan",
+            "category": obj.category,
+            "up": obj.up,
+            "yaw_deg": obj.yaw_deg,
+            "loader_version": LOADER_VERSION,
+            "content": content_hash(*files),
+        }
     raise TexmorphError(f"unknown object recipe {obj!r}")
 
 
@@ -106,9 +135,15 @@ def object_key(obj: Any, settings: Any, inputs: Sequence, evals: Sequence, flags
     """sha256 of everything that determines an object's rendered files."""
     from importlib.metadata import version
 
-    doc = {"cache": CACHE_VERSION, "object": _object_descriptor(obj), "settings": settings.to_json(),
-           "mitsuba": version("mitsuba"), "flags": flags,
-           "inputs": [c.to_json() for c in inputs], "evals": {c.id: c.to_json() for c in evals}}
+    doc = {
+        "cache": CACHE_VERSION,
+        "object": _object_descriptor(obj),
+        "settings": settings.to_json(),
+        "mitsuba": version("mitsuba"),
+        "flags": flags,
+        "inputs": [c.to_json() for c in inputs],
+        "evals": {c.id: c.to_json() for c in evals},
+    }
     return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:32]
 
 
@@ -138,8 +173,15 @@ def _load_object(obj: Any):
         from .shapes import make
 
         shape = make(obj.category, obj.seed)
-        meta = {"object": obj.id, "category": obj.category, "seed": obj.seed, "kind": "synthetic",
-                "generator": shape.generator, "generator_version": shape.generator_version, "licence": LICENCE}
+        meta = {
+            "object": obj.id,
+            "category": obj.category,
+            "seed": obj.seed,
+            "kind": "synthetic",
+            "generator": shape.generator,
+            "generator_version": shape.generator_version,
+            "licence": LICENCE,
+        }
         if obj.yaw_deg:
             import numpy as np
 
@@ -152,9 +194,16 @@ def _load_object(obj: Any):
     from .scan import load_textured_mesh
 
     so = load_textured_mesh(obj.path, obj.up, obj.yaw_deg)
-    meta = {"object": obj.id, "category": obj.category, "kind": "scan", "source": str(so.source.name),
-            "up": obj.up, "yaw_deg": obj.yaw_deg, "licence": _licence_of(so.attribution),
-            "attribution": so.attribution}
+    meta = {
+        "object": obj.id,
+        "category": obj.category,
+        "kind": "scan",
+        "source": str(so.source.name),
+        "up": obj.up,
+        "yaw_deg": obj.yaw_deg,
+        "licence": _licence_of(so.attribution),
+        "attribution": so.attribution,
+    }
     return so.mesh, None, meta
 
 
@@ -209,16 +258,27 @@ def render_object(job: ObjectJob) -> dict[str, Any]:
     n_in = len(job.inputs)
     try:
         rs = results[:n_in]
-        write_capture(tmp / "capture", list(job.inputs), [r.rgba for r in rs], meta,
-                      depths=[r.depth for r in rs] if job.write_depth else None, shape=shape,
-                      normals=[r.normals for r in rs] if job.write_normals else None,
-                      linear=[r.linear for r in rs] if job.write_exr else None,
-                      mesh=mesh if shape is None else None)
+        write_capture(
+            tmp / "capture",
+            list(job.inputs),
+            [r.rgba for r in rs],
+            meta,
+            depths=[r.depth for r in rs] if job.write_depth else None,
+            shape=shape,
+            normals=[r.normals for r in rs] if job.write_normals else None,
+            linear=[r.linear for r in rs] if job.write_exr else None,
+            mesh=mesh if shape is None else None,
+        )
         for cam, r in zip(job.evals, results[n_in:]):
             write_rgba(tmp / "eval" / f"{cam.id}.png", r.rgba)
-        info = {**meta, "faces": int(len(mesh.faces)), "key": job.key,
-                "parts": list(shape.labels) if shape is not None else [],
-                "render_seconds": round(seconds, 3), "views": len(cams)}
+        info = {
+            **meta,
+            "faces": int(len(mesh.faces)),
+            "key": job.key,
+            "parts": list(shape.labels) if shape is not None else [],
+            "render_seconds": round(seconds, 3),
+            "views": len(cams),
+        }
         write_json(tmp / "object.json", info)
         from texmorph.splits import write_files_manifest
 
@@ -286,8 +346,11 @@ def render_objects(jobs: list[ObjectJob], progress: Progress, views: int) -> dic
         for oid, res in _run_on_ray(cluster, todo, choice):
             results[oid] = res
             done_views[oid] = views
-            progress(sum(done_views.values()), total,
-                     f"{oid}: {'FAILED' if isinstance(res, Exception) else 'rendered'} (ray)")
+            progress(
+                sum(done_views.values()),
+                total,
+                f"{oid}: {'FAILED' if isinstance(res, Exception) else 'rendered'} (ray)",
+            )
         return results
     workers = min(_workers(len(todo)), len(todo))
     if workers <= 1:
@@ -325,8 +388,10 @@ def _run_on_ray(cluster: Any, jobs: list[ObjectJob], choice: Any):
 
     options = {"num_cpus": 1.0}
     cluster.check_fits(options, "`build --executor ray`")
-    refs = {cluster.submit(_ray_render_task, job, choice, options=options, name=f"render {job.obj.id}"): job.obj.id
-            for job in jobs}
+    refs = {
+        cluster.submit(_ray_render_task, job, choice, options=options, name=f"render {job.obj.id}"): job.obj.id
+        for job in jobs
+    }
     try:
         while refs:
             for ref in cluster.wait(list(refs), timeout=1.0):
@@ -371,8 +436,13 @@ def _run_workers(jobs: list[ObjectJob], workers: int, choice: Any, threads: int)
         return base64.b64encode(pickle.dumps(obj)).decode() + "\n"
 
     def run_one() -> None:
-        proc = subprocess.Popen(list(WORKER_ARGV or [sys.executable, "-m", "texmorph_datasets.render_worker"]),
-                                stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1)
+        proc = subprocess.Popen(
+            list(WORKER_ARGV or [sys.executable, "-m", "texmorph_datasets.render_worker"]),
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+            bufsize=1,
+        )
         current = None
         try:
             proc.stdin.write(enc((choice, threads)))
@@ -390,8 +460,7 @@ def _run_workers(jobs: list[ObjectJob], workers: int, choice: Any, threads: int)
                 while True:
                     line = proc.stdout.readline()
                     if not line:
-                        raise WorkerError(f"render worker died while rendering {current.obj.id} "
-                                          f"(status {proc.wait()})")
+                        raise WorkerError(f"render worker died while rendering {current.obj.id} (status {proc.wait()})")
                     msg = json.loads(line)
                     if "progress" in msg:
                         events.put(("progress", *msg["progress"]))
@@ -440,11 +509,13 @@ def _run_workers(jobs: list[ObjectJob], workers: int, choice: Any, threads: int)
 
 def _link_tree(src: Path, dst: Path) -> None:
     """Copy a folder as hard links (a plain copy across file systems)."""
+
     def link(s: str, d: str) -> None:
         try:
             os.link(s, d)
         except OSError:
             shutil.copy2(s, d)
+
     shutil.copytree(src, dst, copy_function=link)
 
 
@@ -454,9 +525,13 @@ PUBLIC_META = ("category", "kind", "licence", "attribution")
 _TRUTH_FRAME_KEYS = ("depth_file_path", "normal_file_path", "exr_file_path")
 
 
-def separate_truth(capture: Path, inputs: Path, truth: Path,
-                   public: Callable[[dict[str, Any]], dict[str, Any]] | None = None,
-                   skip: Sequence[str] = ()) -> None:
+def separate_truth(
+    capture: Path,
+    inputs: Path,
+    truth: Path,
+    public: Callable[[dict[str, Any]], dict[str, Any]] | None = None,
+    skip: Sequence[str] = (),
+) -> None:
     """Assemble one object of a pair from its rendered capture (a cache entry's ``capture/``):
     ``inputs`` gets the input views and nothing else (``images/`` as hard links, and a
     ``transforms_train.json`` without the frames' depth, normal and EXR paths and with only
@@ -486,8 +561,12 @@ def separate_truth(capture: Path, inputs: Path, truth: Path,
             _link_tree(item, truth / item.name)
         else:
             _link_file(item, truth / item.name)
-    truth_doc: dict[str, Any] = {"format": "texmorph-truth", "format_version": 1, "frames": frames_truth,
-                                 "texmorph": meta}
+    truth_doc: dict[str, Any] = {
+        "format": "texmorph-truth",
+        "format_version": 1,
+        "frames": frames_truth,
+        "texmorph": meta,
+    }
     if "depth_unit_scale_factor" in doc:
         truth_doc["depth_unit_scale_factor"] = doc["depth_unit_scale_factor"]
     write_json(truth / "truth.json", truth_doc)
@@ -501,20 +580,40 @@ def _link_file(src: Path, dst: Path) -> None:
         shutil.copy2(src, dst)
 
 
-def make_jobs(objects: Sequence[Any], recipe: SplitRecipe, settings: Any, inputs: Sequence, evals: Sequence,
-              cache: Path) -> list[ObjectJob]:
+def make_jobs(
+    objects: Sequence[Any], recipe: SplitRecipe, settings: Any, inputs: Sequence, evals: Sequence, cache: Path
+) -> list[ObjectJob]:
     flags = {"depth": recipe.write_depth, "normals": recipe.write_normals, "exr": recipe.write_exr}
     jobs = []
     for obj in objects:
         key = object_key(obj, settings, inputs, evals, flags)
-        jobs.append(ObjectJob(obj, settings, tuple(inputs), tuple(evals), recipe.write_depth, recipe.write_normals,
-                              recipe.write_exr, key, str(cache / key)))
+        jobs.append(
+            ObjectJob(
+                obj,
+                settings,
+                tuple(inputs),
+                tuple(evals),
+                recipe.write_depth,
+                recipe.write_normals,
+                recipe.write_exr,
+                key,
+                str(cache / key),
+            )
+        )
     return jobs
 
 
-def write_split(recipe: SplitRecipe, out: Path, pairs: Sequence[Any], jobs_by_id: dict[str, ObjectJob],
-                meta_by_id: dict[str, dict], settings: Any, inputs: Sequence, evals: Sequence,
-                extra: dict[str, Any] | None = None) -> None:
+def write_split(
+    recipe: SplitRecipe,
+    out: Path,
+    pairs: Sequence[Any],
+    jobs_by_id: dict[str, ObjectJob],
+    meta_by_id: dict[str, dict],
+    settings: Any,
+    inputs: Sequence,
+    evals: Sequence,
+    extra: dict[str, Any] | None = None,
+) -> None:
     """Assemble ``out`` from cache entries: per pair source/target captures and eval images."""
     import numpy as np
     from importlib.metadata import version
@@ -530,15 +629,19 @@ def write_split(recipe: SplitRecipe, out: Path, pairs: Sequence[Any], jobs_by_id
             separate_truth(ent / "capture", proot / role, proot / TRUTH_FOLDER / role)
             _link_tree(ent / "eval", proot / "eval" / role)
         view_pairs = companion_view_pairs([c.id for c in evals])
-        write_json(proot / "eval" / "cameras.json", {
-            "camera_convention": "opengl",
-            "cameras": {c.id: c.to_json() for c in evals},
-            **({"view_pairs": [list(vp) for vp in view_pairs]} if view_pairs else {}),
-        })
+        write_json(
+            proot / "eval" / "cameras.json",
+            {
+                "camera_convention": "opengl",
+                "cameras": {c.id: c.to_json() for c in evals},
+                **({"view_pairs": [list(vp) for vp in view_pairs]} if view_pairs else {}),
+            },
+        )
     separation = min_separation_deg(np.array([c.position for c in inputs]), np.array([c.position for c in evals]))
     used = dict.fromkeys(o.id for p in pairs for o in (p.source, p.target))
-    objects_meta = {oid: {k: v for k, v in meta_by_id[oid].items() if k not in ("key", "render_seconds", "views")}
-                    for oid in used}
+    objects_meta = {
+        oid: {k: v for k, v in meta_by_id[oid].items() if k not in ("key", "render_seconds", "views")} for oid in used
+    }
     licences = sorted({m.get("licence", "") for m in objects_meta.values()})
     attribution = {oid: m["attribution"] for oid, m in objects_meta.items() if m.get("attribution")}
     doc = {
@@ -550,9 +653,17 @@ def write_split(recipe: SplitRecipe, out: Path, pairs: Sequence[Any], jobs_by_id
         "times": list(recipe.times),
         "resolution": list(recipe.resolution),
         "background": [1.0, 1.0, 1.0],
-        "pairs": [{"id": p.id, "category": [p.source.category, p.target.category], "group": p.group,
-                   "kind": p.kind, "source_object": p.source.id, "target_object": p.target.id}
-                  for p in pairs],
+        "pairs": [
+            {
+                "id": p.id,
+                "category": [p.source.category, p.target.category],
+                "group": p.group,
+                "kind": p.kind,
+                "source_object": p.source.id,
+                "target_object": p.target.id,
+            }
+            for p in pairs
+        ],
         "objects": objects_meta,
         "render": {
             **settings.to_json(),
@@ -561,15 +672,24 @@ def write_split(recipe: SplitRecipe, out: Path, pairs: Sequence[Any], jobs_by_id
             "integrator": "aov(depth, sh_normal) around path(hide_emitters=True)",
             "film": "hdrfilm, box filter; RGB un-premultiplied and sRGB-encoded, straight alpha",
             "depth": f"z-depth along the camera's -Z axis, 16-bit PNG, value * {DEPTH_UNIT} (0 = background)"
-                     if recipe.write_depth else "not written",
+            if recipe.write_depth
+            else "not written",
             "normals": "world-space unit normals, 8-bit RGB PNG, rgb = (n + 1) / 2, background black"
-                       if recipe.write_normals else "not written",
+            if recipe.write_normals
+            else "not written",
             "exr": "linear premultiplied RGBA, half float, zip (OpenImageIO)" if recipe.write_exr else "not written",
-            "cameras": {"radius": recipe.radius, "fov_x_deg": recipe.fov_x_deg, "n_input": recipe.n_input,
-                        "input_layout": "fibonacci-sphere", "n_eval": recipe.n_eval, "eval_layout": "ring",
-                        "eval_elevation_deg": recipe.eval_elevation_deg,
-                        "eval_companion_deg": recipe.eval_companion_deg, "n_eval_views": len(evals),
-                        "min_eval_input_separation_deg": round(separation, 3)},
+            "cameras": {
+                "radius": recipe.radius,
+                "fov_x_deg": recipe.fov_x_deg,
+                "n_input": recipe.n_input,
+                "input_layout": "fibonacci-sphere",
+                "n_eval": recipe.n_eval,
+                "eval_layout": "ring",
+                "eval_elevation_deg": recipe.eval_elevation_deg,
+                "eval_companion_deg": recipe.eval_companion_deg,
+                "n_eval_views": len(evals),
+                "min_eval_input_separation_deg": round(separation, 3),
+            },
         },
         "licence": LICENCE if licences == [LICENCE] else "; ".join(x for x in licences if x),
     }
@@ -597,15 +717,22 @@ def build_synthetic_split(recipe: SplitRecipe, out: Path, progress: Progress) ->
 
     out = Path(out)
     settings = render_settings_for(recipe)
-    inputs, evals = input_and_eval_cameras(recipe.n_input, recipe.n_eval, recipe.resolution, recipe.radius,
-                                           recipe.fov_x_deg, recipe.eval_elevation_deg,
-                                           companion_deg=recipe.eval_companion_deg)
+    inputs, evals = input_and_eval_cameras(
+        recipe.n_input,
+        recipe.n_eval,
+        recipe.resolution,
+        recipe.radius,
+        recipe.fov_x_deg,
+        recipe.eval_elevation_deg,
+        companion_deg=recipe.eval_companion_deg,
+    )
     objects = list(dict.fromkeys(o for p in recipe.pairs for o in (p.source, p.target)))
     views = len(inputs) + len(evals)
     cache = cache_dir_for(out)
     jobs = make_jobs(objects, recipe, settings, inputs, evals, cache)
-    progress(0, float(len(objects) * views), f"{len(objects)} objects x {views} views ({settings.variant}); "
-             f"cache {cache}")
+    progress(
+        0, float(len(objects) * views), f"{len(objects)} objects x {views} views ({settings.variant}); cache {cache}"
+    )
     results = render_objects(jobs, progress, views)
     failed = {oid: r for oid, r in results.items() if isinstance(r, Exception)}
     if failed:

@@ -44,11 +44,19 @@ def _add_phone_pair(out: Path, root: Path, progress: Callable[[float, float, str
     tmp = out / ".phone"
     axe_dir, skull_dir = (root / n for n in PHONE_ASSETS)
     caps = []
-    for name, photos, masks, category in (("phone-axe", axe_dir, axe_dir / "masks", "axe"),
-                                           ("phone-skull", skull_dir, None, "skull")):
-        caps.append(load_photo_capture(photos / "images", tmp / name, masks=masks if masks and masks.is_dir() else None,
-                                       progress=lambda d, n, m, name=name: progress(d, n, f"{name}: {m}"),
-                                       meta={"category": category, "object": name}))
+    for name, photos, masks, category in (
+        ("phone-axe", axe_dir, axe_dir / "masks", "axe"),
+        ("phone-skull", skull_dir, None, "skull"),
+    ):
+        caps.append(
+            load_photo_capture(
+                photos / "images",
+                tmp / name,
+                masks=masks if masks and masks.is_dir() else None,
+                progress=lambda d, n, m, name=name: progress(d, n, f"{name}: {m}"),
+                meta={"category": category, "object": name},
+            )
+        )
     entry = {"id": PHONE_PAIR, "group": "phone", "source": {"id": "phone-axe"}, "target": {"id": "phone-skull"}}
     add_phone_pairs(out, [(entry, caps[0], caps[1])], full_recipe().resolution)
     shutil.rmtree(tmp, ignore_errors=True)

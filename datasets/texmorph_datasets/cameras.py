@@ -9,8 +9,15 @@ import numpy as np
 from texmorph.errors import TexmorphError
 from texmorph.types import Camera
 
-__all__ = ["fibonacci_directions", "ring_directions", "cameras_from_directions", "min_separation_deg",
-           "input_and_eval_cameras", "COMPANION_SUFFIX", "companion_view_pairs"]
+__all__ = [
+    "fibonacci_directions",
+    "ring_directions",
+    "cameras_from_directions",
+    "min_separation_deg",
+    "input_and_eval_cameras",
+    "COMPANION_SUFFIX",
+    "companion_view_pairs",
+]
 
 #: a ring camera ``ring-03`` has its close companion ``ring-03b`` (the 3D-consistency metric
 #: matches features between the two; docs/metrics.md, "tsed")
@@ -40,18 +47,29 @@ def min_separation_deg(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.degrees(np.arccos(np.clip((an @ bn.T).max(), -1.0, 1.0))))
 
 
-def cameras_from_directions(dirs: np.ndarray, radius: float, size: tuple[int, int], fov_x_deg: float,
-                            ids: list[str] | None = None) -> list[Camera]:
+def cameras_from_directions(
+    dirs: np.ndarray, radius: float, size: tuple[int, int], fov_x_deg: float, ids: list[str] | None = None
+) -> list[Camera]:
     """Cameras at ``radius * dirs`` looking at the origin, +Z up."""
     w, h = size
-    return [Camera.look_at(radius * d, (0, 0, 0), (0, 0, 1), width=w, height=h, fov_x_deg=fov_x_deg,
-                           id=ids[k] if ids else "") for k, d in enumerate(dirs)]
+    return [
+        Camera.look_at(
+            radius * d, (0, 0, 0), (0, 0, 1), width=w, height=h, fov_x_deg=fov_x_deg, id=ids[k] if ids else ""
+        )
+        for k, d in enumerate(dirs)
+    ]
 
 
-def input_and_eval_cameras(n_input: int, n_eval: int, size: tuple[int, int], radius: float = 2.7,
-                           fov_x_deg: float = 45.0, eval_elevation_deg: float = 20.0,
-                           min_sep_deg: float = 5.0, companion_deg: float = 0.0
-                           ) -> tuple[list[Camera], list[Camera]]:
+def input_and_eval_cameras(
+    n_input: int,
+    n_eval: int,
+    size: tuple[int, int],
+    radius: float = 2.7,
+    fov_x_deg: float = 45.0,
+    eval_elevation_deg: float = 20.0,
+    min_sep_deg: float = 5.0,
+    companion_deg: float = 0.0,
+) -> tuple[list[Camera], list[Camera]]:
     """Input views on a Fibonacci sphere and eval views (``ring-00`` ...) on a ring.
 
     The ring is offset by half a step in azimuth and the sphere is rotated (searching whole
@@ -69,8 +87,9 @@ def input_and_eval_cameras(n_input: int, n_eval: int, size: tuple[int, int], rad
     fib = fibonacci_directions(n_input, best)
     ids = [f"ring-{k:02d}" for k in range(n_eval)]
     if companion_deg > 0:
-        ring = np.concatenate([ring, ring_directions(n_eval, eval_elevation_deg,
-                                                     180.0 / max(n_eval, 1) + companion_deg)])
+        ring = np.concatenate(
+            [ring, ring_directions(n_eval, eval_elevation_deg, 180.0 / max(n_eval, 1) + companion_deg)]
+        )
         ids += [f"{i}{COMPANION_SUFFIX}" for i in ids]
     sep = min_separation_deg(fib, ring)
     if sep < min_sep_deg:

@@ -24,8 +24,7 @@ from texmorph.errors import TexmorphError
 from texmorph.imageio import atomic_write_bytes, write_rgba
 from texmorph.types import Camera
 
-__all__ = ["write_capture", "write_obj", "write_depth_png", "write_normal_png", "write_exr", "write_json",
-           "DEPTH_UNIT"]
+__all__ = ["write_capture", "write_obj", "write_depth_png", "write_normal_png", "write_exr", "write_json", "DEPTH_UNIT"]
 
 #: depth PNG value * DEPTH_UNIT = z-depth (0.1 mm steps; up to 6.5 units from the camera)
 DEPTH_UNIT = 1e-4
@@ -97,33 +96,47 @@ def write_obj(root: Path, mesh: Any, name: str = "mesh") -> None:
     v = np.asarray(mesh.vertices, dtype=np.float64)
     f = np.asarray(mesh.faces, dtype=np.int64) + 1
     uv = np.asarray(mesh.visual.uv, dtype=np.float64)
-    lines = ["# texmorph_datasets mesh (normalised: centred, inside the unit sphere, +Z up)",
-             f"mtllib {name}.mtl", "o object"]
+    lines = [
+        "# texmorph_datasets mesh (normalised: centred, inside the unit sphere, +Z up)",
+        f"mtllib {name}.mtl",
+        "o object",
+    ]
     lines += [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in v]
     lines += [f"vt {a:.6f} {b:.6f}" for a, b in uv]
     lines += ["usemtl material0"]
     lines += [f"f {a}/{a} {b}/{b} {c}/{c}" for a, b, c in f]
     atomic_write_bytes(root / f"{name}.obj", ("\n".join(lines) + "\n").encode())
-    mtl = "newmtl material0\nKa 1.000000 1.000000 1.000000\nKd 1.000000 1.000000 1.000000\n" \
-          "Ks 0.000000 0.000000 0.000000\nd 1.000000\nillum 1\nmap_Kd texture.png\n"
+    mtl = (
+        "newmtl material0\nKa 1.000000 1.000000 1.000000\nKd 1.000000 1.000000 1.000000\n"
+        "Ks 0.000000 0.000000 0.000000\nd 1.000000\nillum 1\nmap_Kd texture.png\n"
+    )
     atomic_write_bytes(root / f"{name}.mtl", mtl.encode())
     buf = io.BytesIO()
     mesh.visual.material.image.convert("RGB").save(buf, format="PNG", compress_level=6)
     atomic_write_bytes(root / "texture.png", buf.getvalue())
 
 
-def write_capture(root: Path, cameras: Sequence[Camera], images: Sequence[np.ndarray],
-                  meta: dict[str, Any], depths: Sequence[np.ndarray] | None = None, shape: Any = None,
-                  normals: Sequence[np.ndarray] | None = None, linear: Sequence[np.ndarray] | None = None,
-                  mesh: Any = None) -> None:
+def write_capture(
+    root: Path,
+    cameras: Sequence[Camera],
+    images: Sequence[np.ndarray],
+    meta: dict[str, Any],
+    depths: Sequence[np.ndarray] | None = None,
+    shape: Any = None,
+    normals: Sequence[np.ndarray] | None = None,
+    linear: Sequence[np.ndarray] | None = None,
+    mesh: Any = None,
+) -> None:
     """Write one capture folder. ``images[i]`` ``[H, W, 4]`` is the view from ``cameras[i]``;
     ``shape`` (a :class:`~texmorph_datasets.shapes.TexturedShape`) adds the GT mesh and parts,
     ``mesh`` (a textured trimesh mesh) the GT mesh only; ``normals`` adds normal maps and
     ``linear`` linear EXR images."""
     root = Path(root)
     if len(cameras) != len(images) or (depths is not None and len(depths) != len(cameras)):
-        raise TexmorphError(f"write_capture: {len(cameras)} cameras, {len(images)} images, "
-                            f"{len(depths) if depths is not None else 0} depths")
+        raise TexmorphError(
+            f"write_capture: {len(cameras)} cameras, {len(images)} images, "
+            f"{len(depths) if depths is not None else 0} depths"
+        )
     if not cameras:
         raise TexmorphError("write_capture: a capture needs at least one view")
     c0 = cameras[0]
@@ -148,8 +161,17 @@ def write_capture(root: Path, cameras: Sequence[Camera], images: Sequence[np.nda
         frames.append(frame)
     doc: dict[str, Any] = {
         "camera_angle_x": 2.0 * math.atan(0.5 * c0.width / c0.fx),
-        "fl_x": c0.fx, "fl_y": c0.fy, "cx": c0.cx, "cy": c0.cy, "w": c0.width, "h": c0.height,
-        "camera_model": "OPENCV", "k1": 0.0, "k2": 0.0, "p1": 0.0, "p2": 0.0,
+        "fl_x": c0.fx,
+        "fl_y": c0.fy,
+        "cx": c0.cx,
+        "cy": c0.cy,
+        "w": c0.width,
+        "h": c0.height,
+        "camera_model": "OPENCV",
+        "k1": 0.0,
+        "k2": 0.0,
+        "p1": 0.0,
+        "p2": 0.0,
         "frames": frames,
         "texmorph": meta,
     }

@@ -40,9 +40,19 @@ Progress = Callable[[float, float, str], None]
 
 #: render settings a pairs file (``render:``) or ``--set`` may override -> parser
 RENDER_KEYS: dict[str, Callable[[Any], Any]] = {
-    "resolution": lambda v: _resolution(v), "spp": int, "n_input": int, "n_eval": int, "max_depth": int,
-    "seed": int, "radius": float, "fov_x_deg": float, "eval_elevation_deg": float, "eval_companion_deg": float,
-    "depth": lambda v: _bool(v), "normals": lambda v: _bool(v), "exr": lambda v: _bool(v),
+    "resolution": lambda v: _resolution(v),
+    "spp": int,
+    "n_input": int,
+    "n_eval": int,
+    "max_depth": int,
+    "seed": int,
+    "radius": float,
+    "fov_x_deg": float,
+    "eval_elevation_deg": float,
+    "eval_companion_deg": float,
+    "depth": lambda v: _bool(v),
+    "normals": lambda v: _bool(v),
+    "exr": lambda v: _bool(v),
 }
 _FIELD = {"depth": "write_depth", "normals": "write_normals", "exr": "write_exr"}
 _KINDS = ("procedural", "gso", "mesh", "photos", "colmap")
@@ -86,8 +96,9 @@ def _apply_render(recipe: SplitRecipe, items: dict[str, Any], origin: str) -> Sp
     return replace(recipe, **changes)
 
 
-def parse_pairs_file(path: Path, name: str, overrides: dict[str, str] | None = None
-                     ) -> tuple[SplitRecipe, list[dict], list[dict]]:
+def parse_pairs_file(
+    path: Path, name: str, overrides: dict[str, str] | None = None
+) -> tuple[SplitRecipe, list[dict], list[dict]]:
     """(recipe without pairs, pair entries ``[{id, source, target, group}]`` with resolved object
     entries, entries that are already bad)."""
     import yaml
@@ -119,8 +130,10 @@ def parse_pairs_file(path: Path, name: str, overrides: dict[str, str] | None = N
             ename = f"{label}.{role}"
             if isinstance(e, str):
                 if e not in named:
-                    ents[role] = {"_error": f"{ename}: {e!r} is not an entry of 'objects' "
-                                            f"(have: {', '.join(named) or 'none'})", "_name": e}
+                    ents[role] = {
+                        "_error": f"{ename}: {e!r} is not an entry of 'objects' (have: {', '.join(named) or 'none'})",
+                        "_name": e,
+                    }
                     continue
                 ename, e = e, named[e]
             if not isinstance(e, dict):
@@ -142,8 +155,14 @@ def parse_pairs_file(path: Path, name: str, overrides: dict[str, str] | None = N
         while pid in seen:
             pid += "-2"
         seen.add(pid)
-        pairs.append({"id": pid, "source": ents["source"], "target": ents["target"],
-                      "group": _slug(str(p.get("group", "custom")))})
+        pairs.append(
+            {
+                "id": pid,
+                "source": ents["source"],
+                "target": ents["target"],
+                "group": _slug(str(p.get("group", "custom"))),
+            }
+        )
     return base, pairs, bad
 
 
@@ -177,8 +196,9 @@ def _check_entry(e: dict) -> Any:
         from .shapes import GENERATORS
 
         if e["procedural"] not in GENERATORS:
-            raise TexmorphError(f"{name}: unknown procedural category {e['procedural']!r}; available: "
-                                f"{', '.join(GENERATORS)}")
+            raise TexmorphError(
+                f"{name}: unknown procedural category {e['procedural']!r}; available: {', '.join(GENERATORS)}"
+            )
         return ObjectRecipe(str(e["procedural"]), int(e.get("seed", 0)))
     if kind in ("gso", "mesh"):
         from .scan import load_textured_mesh
@@ -205,13 +225,16 @@ def _load_phone(e: dict, out: Path, progress: Progress):
     try:
         from . import phone
     except ImportError as err:
-        raise TexmorphError(f"{name}: the phone-capture loader (texmorph_datasets.phone) is not available "
-                            f"({err})") from None
+        raise TexmorphError(
+            f"{name}: the phone-capture loader (texmorph_datasets.phone) is not available ({err})"
+        ) from None
     load = getattr(phone, "load_photo_capture", None)
     if load is None:
         raise TexmorphError(f"{name}: texmorph_datasets.phone has no load_photo_capture")
-    kwargs: dict[str, Any] = {"masks": Path(e["masks"]) if e.get("masks") else None,
-                              "progress": lambda d, n, m: progress(d, n, f"{name}: {m}")}
+    kwargs: dict[str, Any] = {
+        "masks": Path(e["masks"]) if e.get("masks") else None,
+        "progress": lambda d, n, m: progress(d, n, f"{name}: {m}"),
+    }
     if e["_kind"] == "colmap":
         photos = Path(e.get("images") or Path(e["colmap"]).parent.parent / "images")
         kwargs["colmap_model"] = Path(e["colmap"])
@@ -227,8 +250,9 @@ def _load_phone(e: dict, out: Path, progress: Progress):
         raise TexmorphError(f"{name}: phone capture failed ({type(err).__name__}: {err})") from None
 
 
-def build_pairs_split(pairs_file: Path, name: str, out: Path, progress: Progress,
-                      overrides: dict[str, str] | None = None) -> None:
+def build_pairs_split(
+    pairs_file: Path, name: str, out: Path, progress: Progress, overrides: dict[str, str] | None = None
+) -> None:
     """The ``texmorph.builders`` entry point ``pairs``: build the pairs of ``pairs_file`` into ``out``."""
     from .builder import cache_dir_for, make_jobs, render_failure, render_objects, render_settings_for, write_split
     from .cameras import input_and_eval_cameras
@@ -252,18 +276,26 @@ def build_pairs_split(pairs_file: Path, name: str, out: Path, progress: Progress
             if isinstance(checked[id(e)], TexmorphError) and str(checked[id(e)]) not in errs:
                 errs.append(str(checked[id(e)]))
         if errs:
-            failed.append({"pair": p["id"], "error": "; ".join(errs),
-                           "entry": {r: _public(p[r]) for r in ("source", "target")}})
+            failed.append(
+                {"pair": p["id"], "error": "; ".join(errs), "entry": {r: _public(p[r]) for r in ("source", "target")}}
+            )
             progress(0, 1, f"pair {p['id']} skipped: {'; '.join(errs)}")
         else:
             ok_pairs.append(p)
     # renderable objects go through the shared object cache; phone entries through the loader
     settings = render_settings_for(recipe)
-    inputs, evals = input_and_eval_cameras(recipe.n_input, recipe.n_eval, recipe.resolution, recipe.radius,
-                                           recipe.fov_x_deg, recipe.eval_elevation_deg,
-                                           companion_deg=recipe.eval_companion_deg)
-    renderable = list(dict.fromkeys(r for p in ok_pairs for r in (p["source_recipe"], p["target_recipe"])
-                                    if not isinstance(r, tuple)))
+    inputs, evals = input_and_eval_cameras(
+        recipe.n_input,
+        recipe.n_eval,
+        recipe.resolution,
+        recipe.radius,
+        recipe.fov_x_deg,
+        recipe.eval_elevation_deg,
+        companion_deg=recipe.eval_companion_deg,
+    )
+    renderable = list(
+        dict.fromkeys(r for p in ok_pairs for r in (p["source_recipe"], p["target_recipe"]) if not isinstance(r, tuple))
+    )
     views = len(inputs) + len(evals)
     cache = cache_dir_for(out)
     jobs = make_jobs(renderable, recipe, settings, inputs, evals, cache) if renderable else []
@@ -295,22 +327,32 @@ def build_pairs_split(pairs_file: Path, name: str, out: Path, progress: Progress
             elif r.id in bad_objects:
                 errs.append(f"{p[role]['_name']}: rendering failed ({bad_objects[r.id]})")
         if caps and len(caps) != 2:
-            errs.append(f"pair {p['id']}: a phone capture can only be paired with another phone capture "
-                        "(a rendered object has no photos at the phone's cameras)")
+            errs.append(
+                f"pair {p['id']}: a phone capture can only be paired with another phone capture "
+                "(a rendered object has no photos at the phone's cameras)"
+            )
         if errs:
-            failed.append({"pair": p["id"], "error": "; ".join(errs),
-                           "entry": {r: _public(p[r]) for r in ("source", "target")}})
+            failed.append(
+                {"pair": p["id"], "error": "; ".join(errs), "entry": {r: _public(p[r]) for r in ("source", "target")}}
+            )
             progress(0, 1, f"pair {p['id']} failed: {'; '.join(errs)}")
             continue
         if caps:
             phone_pairs.append((p, caps.get("source"), caps.get("target")))
         else:
-            built.append(PairRecipe(p["id"], p["source_recipe"], p["target_recipe"], p["group"],
-                                    "scan" if "scan" in (p["source_recipe"].kind, p["target_recipe"].kind)
-                                    else "synthetic"))
+            built.append(
+                PairRecipe(
+                    p["id"],
+                    p["source_recipe"],
+                    p["target_recipe"],
+                    p["group"],
+                    "scan" if "scan" in (p["source_recipe"].kind, p["target_recipe"].kind) else "synthetic",
+                )
+            )
     if not built and not phone_pairs:
-        raise TexmorphError(f"no pair of {pairs_file} could be built:\n  " +
-                            "\n  ".join(f"{f['pair']}: {f['error']}" for f in failed))
+        raise TexmorphError(
+            f"no pair of {pairs_file} could be built:\n  " + "\n  ".join(f"{f['pair']}: {f['error']}" for f in failed)
+        )
     extra: dict[str, Any] = {"failed_entries": failed, "pairs_file": str(Path(pairs_file).name)}
     recipe = replace(recipe, pairs=tuple(built))
     write_split(recipe, out, built, {j.obj.id: j for j in jobs}, results, settings, inputs, evals, extra)
@@ -351,21 +393,35 @@ def add_phone_pairs(out: Path, phone_pairs: list, resolution: tuple[int, int]) -
         proot = out / p["id"]
         cats, cams = [], {}
         for role, cap, prefix in (("source", src, "a"), ("target", tgt, "b")):
-            separate_truth(Path(cap.root), proot / role, proot / TRUTH_FOLDER / role,
-                           public=lambda m: {k: v for k, v in m.items() if k not in _PHONE_PRIVATE_META},
-                           skip=("transforms_test.json", "test"))
+            separate_truth(
+                Path(cap.root),
+                proot / role,
+                proot / TRUTH_FOLDER / role,
+                public=lambda m: {k: v for k, v in m.items() if k not in _PHONE_PRIVATE_META},
+                skip=("transforms_test.json", "test"),
+            )
             cats.append(str(cap.meta.get("category", _category(p[role]))))
             held_out = Path(cap.root) / "transforms_test.json"
             if not held_out.is_file():
-                raise TexmorphError(f"pair {p['id']}: the {role} phone capture has no held-out photos "
-                                    "(transforms_test.json), so the pair could not be scored")
+                raise TexmorphError(
+                    f"pair {p['id']}: the {role} phone capture has no held-out photos "
+                    "(transforms_test.json), so the pair could not be scored"
+                )
             frames = json.loads(held_out.read_text())["frames"]
             for k, f in enumerate(frames):
                 cid = f"{prefix}-{k:02d}"
                 cams[cid] = _phone_eval_view(Path(cap.root), f, resolution, proot / "eval" / role / f"{cid}.png")
         write_json(proot / "eval" / "cameras.json", {"camera_convention": "opengl", "cameras": cams})
-        doc["pairs"].append({"id": p["id"], "category": cats, "group": p["group"], "kind": "phone",
-                             "source_object": _object_id(p["source"]), "target_object": _object_id(p["target"])})
+        doc["pairs"].append(
+            {
+                "id": p["id"],
+                "category": cats,
+                "group": p["group"],
+                "kind": "phone",
+                "source_object": _object_id(p["source"]),
+                "target_object": _object_id(p["target"]),
+            }
+        )
     write_json(out / "split.json", doc)
 
 
@@ -391,7 +447,7 @@ def crop_to_resolution(rgba: Any, camera: Any, resolution: tuple[int, int]) -> t
     y0 = float(np.clip(v - ch / 2, 0, h - ch))
     xi, yi = int(round(x0)), int(round(y0))
     cwi, chi = min(w - xi, int(round(cw))), min(h - yi, int(round(ch)))
-    small = resize_rgba(rgba[yi:yi + chi, xi:xi + cwi], W, H)
+    small = resize_rgba(rgba[yi : yi + chi, xi : xi + cwi], W, H)
     sx, sy = W / cwi, H / chi
     cam = Camera(W, H, camera.fx * sx, camera.fy * sy, (camera.cx - xi) * sx, (camera.cy - yi) * sy, camera.c2w)
     return small, cam

@@ -47,8 +47,14 @@ def main() -> int:
             meta = builder.render_object(job)
             send({"done": job.obj.id, "meta": meta})
         except Exception as e:  # noqa: BLE001 - reported to the parent, per object
-            send({"error": job.obj.id, "message": f"{type(e).__name__}: {e}", "bad_input": isinstance(e, TexmorphError),
-                  "traceback": traceback.format_exc()[-2000:]})
+            send(
+                {
+                    "error": job.obj.id,
+                    "message": f"{type(e).__name__}: {e}",
+                    "bad_input": isinstance(e, TexmorphError),
+                    "traceback": traceback.format_exc()[-2000:],
+                }
+            )
     return 0
 
 

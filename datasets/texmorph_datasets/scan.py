@@ -23,8 +23,15 @@ import numpy as np
 
 from texmorph.errors import TexmorphError
 
-__all__ = ["ScannedObject", "find_mesh", "load_textured_mesh", "up_rotation", "source_attribution",
-           "content_hash", "LOADER_VERSION"]
+__all__ = [
+    "ScannedObject",
+    "find_mesh",
+    "load_textured_mesh",
+    "up_rotation",
+    "source_attribution",
+    "content_hash",
+    "LOADER_VERSION",
+]
 
 LOADER_VERSION = "1"
 MESH_SUFFIXES = (".obj", ".glb", ".gltf", ".ply")
@@ -55,14 +62,19 @@ def find_mesh(path: str | Path) -> Path:
     found = sorted(q for q in p.iterdir() if q.suffix.lower() in MESH_SUFFIXES)
     if len(found) == 1:
         return found[0]
-    raise TexmorphError(f"{p}: expected a GSO folder (meshes/model.obj or model.obj) or exactly one mesh file "
-                        f"({', '.join(MESH_SUFFIXES)}); found {[q.name for q in found] or 'none'}")
+    raise TexmorphError(
+        f"{p}: expected a GSO folder (meshes/model.obj or model.obj) or exactly one mesh file "
+        f"({', '.join(MESH_SUFFIXES)}); found {[q.name for q in found] or 'none'}"
+    )
 
 
 def _find_texture(mesh_file: Path) -> Path | None:
     d = mesh_file.parent
-    for cand in (d / "texture.png", d.parent / "materials" / "textures" / "texture.png",
-                 d / "materials" / "textures" / "texture.png"):
+    for cand in (
+        d / "texture.png",
+        d.parent / "materials" / "textures" / "texture.png",
+        d / "materials" / "textures" / "texture.png",
+    ):
         if cand.is_file():
             return cand
     imgs = sorted(q for q in d.iterdir() if q.suffix.lower() in IMAGE_SUFFIXES)
@@ -117,8 +129,7 @@ def content_hash(*paths: Path) -> str:
     return h.hexdigest()
 
 
-def load_textured_mesh(path: str | Path, up: str = "z", yaw_deg: float = 0.0, radius: float = 0.95
-                       ) -> ScannedObject:
+def load_textured_mesh(path: str | Path, up: str = "z", yaw_deg: float = 0.0, radius: float = 0.95) -> ScannedObject:
     """Load a textured mesh (GSO folder, flat folder or mesh file), rotate ``up`` to +Z, turn it
     by ``yaw_deg`` about +Z (e.g. to make an animal face +X), centre its bounding box and scale
     its farthest vertex to ``radius``."""
@@ -139,8 +150,9 @@ def load_textured_mesh(path: str | Path, up: str = "z", yaw_deg: float = 0.0, ra
         if len(geoms) > 1:
             images = {id(getattr(getattr(g.visual, "material", None), "image", None)) for g in geoms}
             if len(images) > 1:
-                raise TexmorphError(f"{mesh_file}: {len(geoms)} meshes with different textures; merge them into one "
-                                    "textured mesh first")
+                raise TexmorphError(
+                    f"{mesh_file}: {len(geoms)} meshes with different textures; merge them into one textured mesh first"
+                )
             loaded = loaded.dump(concatenate=True)
         else:
             loaded = loaded.dump(concatenate=True) if loaded.graph.nodes_geometry else geoms[0]
@@ -151,12 +163,15 @@ def load_textured_mesh(path: str | Path, up: str = "z", yaw_deg: float = 0.0, ra
     bad = ~np.isfinite(verts).all(axis=1)
     if bad.any():
         first = np.flatnonzero(bad)[:5].tolist()
-        raise TexmorphError(f"{mesh_file}: {int(bad.sum())} of {len(verts)} vertices are NaN or infinite (vertex "
-                            f"indices {first}{' ...' if bad.sum() > 5 else ''}); every vertex must be finite")
+        raise TexmorphError(
+            f"{mesh_file}: {int(bad.sum())} of {len(verts)} vertices are NaN or infinite (vertex "
+            f"indices {first}{' ...' if bad.sum() > 5 else ''}); every vertex must be finite"
+        )
     uv = getattr(mesh.visual, "uv", None)
     if uv is None or len(uv) != len(mesh.vertices):
-        raise TexmorphError(f"{mesh_file}: untextured mesh (no per-vertex texture coordinates); texmorph needs a "
-                            "UV-mapped texture")
+        raise TexmorphError(
+            f"{mesh_file}: untextured mesh (no per-vertex texture coordinates); texmorph needs a UV-mapped texture"
+        )
     material = getattr(mesh.visual, "material", None)
     image = getattr(material, "image", None) or getattr(material, "baseColorTexture", None)
     texture = None
@@ -175,10 +190,17 @@ def load_textured_mesh(path: str | Path, up: str = "z", yaw_deg: float = 0.0, ra
     v = np.asarray(mesh.vertices, dtype=np.float64) @ (_rot_z(yaw_deg) @ up_rotation(up)).T
     v = normalise(v, radius)
     faces = np.asarray(mesh.faces, dtype=np.int64)
-    out = trimesh.Trimesh(vertices=v, faces=faces,
-                          visual=trimesh.visual.TextureVisuals(uv=np.asarray(uv, dtype=np.float64), image=image),
-                          process=False)
+    out = trimesh.Trimesh(
+        vertices=v,
+        faces=faces,
+        visual=trimesh.visual.TextureVisuals(uv=np.asarray(uv, dtype=np.float64), image=image),
+        process=False,
+    )
     folder = mesh_file.parent if mesh_file.parent.name != "meshes" else mesh_file.parent.parent
-    return ScannedObject(out, mesh_file, texture, source_attribution(folder),
-                         {"up": up, "yaw_deg": float(yaw_deg), "faces": int(len(faces)),
-                          "source_file": mesh_file.name})
+    return ScannedObject(
+        out,
+        mesh_file,
+        texture,
+        source_attribution(folder),
+        {"up": up, "yaw_deg": float(yaw_deg), "faces": int(len(faces)), "source_file": mesh_file.name},
+    )

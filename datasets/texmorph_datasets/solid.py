@@ -51,7 +51,7 @@ class Noise3:
         """Fractal sum of octaves, normalised to [0, 1]."""
         total, amp, norm = 0.0, 1.0, 0.0
         for o in range(octaves):
-            total = total + amp * self(P, scale * 2 ** o)
+            total = total + amp * self(P, scale * 2**o)
             norm += amp
             amp *= 0.5
         return total / norm
@@ -74,8 +74,14 @@ def stripes(x: np.ndarray, period: float, duty: float = 0.5, soft: float = 0.08)
     return 1.0 - np.clip((d - duty) / soft + 0.5, 0.0, 1.0)
 
 
-def wood(P: np.ndarray, noise: Noise3, axis: int, colour: np.ndarray, ring_scale: float = 18.0,
-         centre: np.ndarray | None = None) -> np.ndarray:
+def wood(
+    P: np.ndarray,
+    noise: Noise3,
+    axis: int,
+    colour: np.ndarray,
+    ring_scale: float = 18.0,
+    centre: np.ndarray | None = None,
+) -> np.ndarray:
     """Wood grain: rings around a log axis (``axis`` 0/1/2) warped by noise, plus fine fibre."""
     p = np.asarray(P, dtype=np.float64)
     c = np.zeros(3) if centre is None else np.asarray(centre, float)
@@ -85,7 +91,7 @@ def wood(P: np.ndarray, noise: Noise3, axis: int, colour: np.ndarray, ring_scale
     warp = noise.fbm(p * np.array([1.0 if k != axis else 0.15 for k in range(3)]), 3.0, 3)
     rings = 0.5 + 0.5 * np.sin(2 * np.pi * (r * ring_scale + 2.5 * warp))
     fibre = noise(p * np.array([40.0 if k != axis else 2.0 for k in range(3)]), 1.0)
-    t = 0.55 * rings ** 3 + 0.25 * fibre
+    t = 0.55 * rings**3 + 0.25 * fibre
     col = np.asarray(colour, float)
     return np.clip(col * (1.05 - 0.45 * t)[..., None], 0, 1)
 
@@ -110,4 +116,4 @@ def photo_tile(name: str, h: int, w: int) -> np.ndarray:
     nh, nw = max(h, int(round(ih * s))), max(w, int(round(iw * s)))
     im = Image.fromarray(img[..., :3].astype(np.uint8)).resize((nw, nh), Image.LANCZOS)
     y0, x0 = (nh - h) // 2, (nw - w) // 2
-    return np.asarray(im, dtype=np.float64)[y0:y0 + h, x0:x0 + w] / 255.0
+    return np.asarray(im, dtype=np.float64)[y0 : y0 + h, x0 : x0 + w] / 255.0

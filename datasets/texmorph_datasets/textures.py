@@ -15,8 +15,23 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["uv_grid", "value_noise", "fbm", "mix", "ceramic_glaze", "apple_skin", "orange_skin",
-           "pear_skin", "banana_skin", "stem_bark", "fur", "patches", "Atlas", "Chart", "to_uint8"]
+__all__ = [
+    "uv_grid",
+    "value_noise",
+    "fbm",
+    "mix",
+    "ceramic_glaze",
+    "apple_skin",
+    "orange_skin",
+    "pear_skin",
+    "banana_skin",
+    "stem_bark",
+    "fur",
+    "patches",
+    "Atlas",
+    "Chart",
+    "to_uint8",
+]
 
 
 def to_uint8(img: np.ndarray) -> np.ndarray:
@@ -31,8 +46,9 @@ def uv_grid(h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
     return np.broadcast_to(u[None, :], (h, w)).copy(), np.broadcast_to(v[:, None], (h, w)).copy()
 
 
-def value_noise(h: int, w: int, cells: tuple[int, int], rng: np.random.Generator,
-                periodic_x: bool = True) -> np.ndarray:
+def value_noise(
+    h: int, w: int, cells: tuple[int, int], rng: np.random.Generator, periodic_x: bool = True
+) -> np.ndarray:
     """Smooth value noise ``[h, w]`` in [0, 1] on a lattice of ``cells = (cy, cx)`` cells.
 
     Bicubic (smoothstep) interpolation of a random lattice; with ``periodic_x`` the
@@ -60,13 +76,14 @@ def value_noise(h: int, w: int, cells: tuple[int, int], rng: np.random.Generator
     return top + (bot - top) * ty[:, None]
 
 
-def fbm(h: int, w: int, cells: tuple[int, int], rng: np.random.Generator, octaves: int = 4,
-        periodic_x: bool = True) -> np.ndarray:
+def fbm(
+    h: int, w: int, cells: tuple[int, int], rng: np.random.Generator, octaves: int = 4, periodic_x: bool = True
+) -> np.ndarray:
     """Fractal sum of :func:`value_noise` octaves, normalised to [0, 1]."""
     total = np.zeros((h, w))
     amp, norm = 1.0, 0.0
     for o in range(octaves):
-        f = 2 ** o
+        f = 2**o
         total += amp * value_noise(h, w, (cells[0] * f, cells[1] * f), rng, periodic_x)
         norm += amp
         amp *= 0.5
@@ -247,12 +264,11 @@ class Atlas:
         if self._x + w > self.size:
             self._x, self._y, self._shelf_h = 0, self._y + self._shelf_h, 0
         if self._y + h > self.size or w > self.size:
-            raise ValueError(f"atlas of {self.size}px is full: cannot place a {tw}x{th} tile "
-                             f"at shelf y={self._y}")
+            raise ValueError(f"atlas of {self.size}px is full: cannot place a {tw}x{th} tile at shelf y={self._y}")
         p = self.pad
         padded = np.pad(tile, ((p, p), (0, 0), (0, 0)), mode="edge")
         padded = np.pad(padded, ((0, 0), (p, p), (0, 0)), mode="wrap" if periodic_u else "edge")
-        self.image[self._y:self._y + h, self._x:self._x + w] = padded
+        self.image[self._y : self._y + h, self._x : self._x + w] = padded
         chart = Chart(self._x, self._y, w, h)
         self._x += w
         self._shelf_h = max(self._shelf_h, h)

@@ -51,10 +51,23 @@ def main() -> int:
         a, b = work / "a.png", work / "b.png"
         over(inp / "eval" / "source" / f"{cam}.png", bg).save(a)
         over(inp / "eval" / "target" / f"{cam}.png", bg).save(b)
-        frames = pipe(img_path_0=str(a), img_path_1=str(b), prompt_0="", prompt_1="",
-                      save_lora_dir=str(work / "lora"), load_lora_path_0="", load_lora_path_1="",
-                      use_adain=True, use_reschedule=False, lamd=0.6, output_path=str(work),
-                      num_frames=len(times), fix_lora=None, save_intermediates=False, use_lora=True)
+        frames = pipe(
+            img_path_0=str(a),
+            img_path_1=str(b),
+            prompt_0="",
+            prompt_1="",
+            save_lora_dir=str(work / "lora"),
+            load_lora_path_0="",
+            load_lora_path_1="",
+            use_adain=True,
+            use_reschedule=False,
+            lamd=0.6,
+            output_path=str(work),
+            num_frames=len(times),
+            fix_lora=None,
+            save_intermediates=False,
+            use_lora=True,
+        )
         (out / cam).mkdir(parents=True, exist_ok=True)
         for k, frame in enumerate(frames):
             rgb = np.asarray(frame.convert("RGB").resize((W, H), Image.LANCZOS), dtype=np.float64) / 255

@@ -44,12 +44,16 @@ def main() -> int:
             paths.append(str(p))
         lines.append(json.dumps({"image_paths": paths, "prompts": ["", ""], "exp_id": cam}))
     (work / "cases.jsonl").write_text("\n".join(lines) + "\n")
-    subprocess.run([sys.executable, str(repo / "freemorph.py"), "--json_path", str(work / "cases.jsonl")],
-                   cwd=work, check=True, env={**os.environ, "PYTHONPATH": str(repo)})
+    subprocess.run(
+        [sys.executable, str(repo / "freemorph.py"), "--json_path", str(work / "cases.jsonl")],
+        cwd=work,
+        check=True,
+        env={**os.environ, "PYTHONPATH": str(repo)},
+    )
     grid_t = np.linspace(0, 1, N)
     for cam in task["cameras"]:
         grid = np.asarray(Image.open(work / "eval_results" / "freemorph" / f"{cam}.png").convert("RGB"))
-        frames = [grid[PAD:PAD + SIZE, PAD + i * (SIZE + PAD):PAD + i * (SIZE + PAD) + SIZE] for i in range(N)]
+        frames = [grid[PAD : PAD + SIZE, PAD + i * (SIZE + PAD) : PAD + i * (SIZE + PAD) + SIZE] for i in range(N)]
         (out / cam).mkdir(parents=True, exist_ok=True)
         for k, t in enumerate(task["times"]):
             f = frames[int(np.argmin(np.abs(grid_t - t)))]

@@ -83,8 +83,9 @@ def main() -> int:
         dest.mkdir(parents=True, exist_ok=True)
         a, b = front_view(split / pid / "source"), front_view(split / pid / "target")
         print(f"{pid}: {a.name} -> {b.name}, {K} steps", flush=True)
-        outputs, _ = pipeline.run_interpolation_morphing(Image.open(a), Image.open(b), seed=args.seed,
-                                                         num_search_iterations=K)
+        outputs, _ = pipeline.run_interpolation_morphing(
+            Image.open(a), Image.open(b), seed=args.seed, num_search_iterations=K
+        )
         if len(outputs) != K:
             raise SystemExit(f"{pid}: Interp3D returned {len(outputs)} steps, expected {K}")
         for k, o in enumerate(outputs):

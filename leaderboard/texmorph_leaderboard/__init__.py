@@ -21,22 +21,53 @@ from typing import Any, Mapping, Sequence
 
 from texmorph.errors import TexmorphError
 
-from .results import (RESULTS_FORMAT, RESULTS_FORMAT_VERSION, LeaderboardWarning, RefusedSubmission, collect,
-                      collect_many, collect_with_bundles, load_splits, read_bundle)
+from .results import (
+    RESULTS_FORMAT,
+    RESULTS_FORMAT_VERSION,
+    LeaderboardWarning,
+    RefusedSubmission,
+    collect,
+    collect_many,
+    collect_with_bundles,
+    load_splits,
+    read_bundle,
+)
 from .compare import comparison
 from .tables import DEFAULT_METRICS, ENDPOINT_PSNR_MIN_DB, FLAG_MARK, FORMATS, PAPER_METRICS, TRACK_MARKS, flags, table
 
-__all__ = ["collect", "collect_many", "collect_with_bundles", "read_bundle", "table", "render_leaderboard",
-           "render_comparison", "comparison",
-           "LeaderboardWarning", "RefusedSubmission", "FORMATS", "PAPER_METRICS", "DEFAULT_METRICS",
-           "ENDPOINT_PSNR_MIN_DB", "TRACK_MARKS", "FLAG_MARK", "RESULTS_FORMAT", "RESULTS_FORMAT_VERSION",
-           "flags"]
+__all__ = [
+    "collect",
+    "collect_many",
+    "collect_with_bundles",
+    "read_bundle",
+    "table",
+    "render_leaderboard",
+    "render_comparison",
+    "comparison",
+    "LeaderboardWarning",
+    "RefusedSubmission",
+    "FORMATS",
+    "PAPER_METRICS",
+    "DEFAULT_METRICS",
+    "ENDPOINT_PSNR_MIN_DB",
+    "TRACK_MARKS",
+    "FLAG_MARK",
+    "RESULTS_FORMAT",
+    "RESULTS_FORMAT_VERSION",
+    "flags",
+]
 
 
-def render_leaderboard(root: str | Path | Sequence[str | Path], fmt: str = "markdown",
-                       metrics: Sequence[str] | None = None, splits: Sequence[str | Path] = (),
-                       data_dir: str | Path | None = None, ci: str = "auto", highlight: Sequence[str] = (),
-                       study: Mapping[str, Any] | None = None) -> str:
+def render_leaderboard(
+    root: str | Path | Sequence[str | Path],
+    fmt: str = "markdown",
+    metrics: Sequence[str] | None = None,
+    splits: Sequence[str | Path] = (),
+    data_dir: str | Path | None = None,
+    ci: str = "auto",
+    highlight: Sequence[str] = (),
+    study: Mapping[str, Any] | None = None,
+) -> str:
     """The leaderboard of every results file below ``root`` (a folder, a results file or a
     submission bundle, or a list of them), as ``fmt`` (one of :data:`FORMATS`).
 
@@ -62,9 +93,15 @@ def render_leaderboard(root: str | Path | Sequence[str | Path], fmt: str = "mark
     return table(results, fmt, metrics, ci=ci, highlight=highlight)
 
 
-def render_comparison(root: str | Path | Sequence[str | Path], a: str, b: str, fmt: str = "markdown",
-                      metrics: Sequence[str] | None = None, splits: Sequence[str | Path] = (),
-                      data_dir: str | Path | None = None) -> str:
+def render_comparison(
+    root: str | Path | Sequence[str | Path],
+    a: str,
+    b: str,
+    fmt: str = "markdown",
+    metrics: Sequence[str] | None = None,
+    splits: Sequence[str | Path] = (),
+    data_dir: str | Path | None = None,
+) -> str:
     """The paired comparison of rows ``a`` and ``b`` of the results below ``root`` (found as
     :func:`render_leaderboard` finds them): :func:`~texmorph_leaderboard.comparison`.
 
@@ -74,8 +111,9 @@ def render_comparison(root: str | Path | Sequence[str | Path], a: str, b: str, f
     return comparison(_collected(root, "markdown", splits, data_dir), a, b, fmt, metrics)
 
 
-def _collected(root: str | Path | Sequence[str | Path], fmt: str, splits: Sequence[str | Path],
-               data_dir: str | Path | None) -> list:
+def _collected(
+    root: str | Path | Sequence[str | Path], fmt: str, splits: Sequence[str | Path], data_dir: str | Path | None
+) -> list:
     """The results below ``root`` (folders, results files, bundles re-scored), or an error naming why none."""
     import tempfile
 
@@ -88,7 +126,9 @@ def _collected(root: str | Path | Sequence[str | Path], fmt: str, splits: Sequen
         given = load_splits(list(splits), data_dir) if any(is_bundle(r) for r in roots) else {}
         results, refused = collect_with_bundles(roots, Path(work), splits=given, data_dir=data_dir)
         if not results:
-            raise TexmorphError(f"no texmorph results found under {', '.join(repr(str(r)) for r in roots)} "
-                                f"(looked for results.json and *.results.json files with format {RESULTS_FORMAT!r})"
-                                + "".join(f"\n  {why}" for why in refused))
+            raise TexmorphError(
+                f"no texmorph results found under {', '.join(repr(str(r)) for r in roots)} "
+                f"(looked for results.json and *.results.json files with format {RESULTS_FORMAT!r})"
+                + "".join(f"\n  {why}" for why in refused)
+            )
         return results

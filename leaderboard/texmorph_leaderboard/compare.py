@@ -19,8 +19,19 @@ from typing import Any, Mapping, Sequence
 from texmorph.errors import TexmorphError
 
 from .results import LeaderboardWarning
-from .tables import (DEFAULT_METRICS, aggregation_of, Column, metric_columns, format_value, label_configs, md_escape,
-                     chosen_metric_ids, registered_metrics, Row, result_row)
+from .tables import (
+    DEFAULT_METRICS,
+    aggregation_of,
+    Column,
+    metric_columns,
+    format_value,
+    label_configs,
+    md_escape,
+    chosen_metric_ids,
+    registered_metrics,
+    Row,
+    result_row,
+)
 
 __all__ = ["comparison", "COMPARE_FORMATS", "SIGNIFICANCE"]
 
@@ -61,13 +72,16 @@ def _select(picks: Sequence[_Pick], name: str, split: str) -> _Pick | None:
     else:
         found = [p for p in on if p.row.name == name] or [p for p in on if p.row.method_id == name]
     if len(found) > 1:
-        raise TexmorphError(f"{name!r} names {len(found)} rows on split {split!r}; name one as METHOD@CONFIG: "
-                            + "; ".join(f"{p.handle} ({p.row.name})" for p in found))
+        raise TexmorphError(
+            f"{name!r} names {len(found)} rows on split {split!r}; name one as METHOD@CONFIG: "
+            + "; ".join(f"{p.handle} ({p.row.name})" for p in found)
+        )
     return found[0] if found else None
 
 
-def comparison(results: Sequence[Mapping[str, Any]], a: str, b: str, fmt: str = "markdown",
-               metrics: Sequence[str] | None = None) -> str:
+def comparison(
+    results: Sequence[Mapping[str, Any]], a: str, b: str, fmt: str = "markdown", metrics: Sequence[str] | None = None
+) -> str:
     """The comparison of rows ``a`` and ``b`` (module docstring) on every split that has both, as
     ``fmt`` (one of :data:`COMPARE_FORMATS`); ``metrics`` as for :func:`~texmorph_leaderboard.table`
     (default :data:`~texmorph_leaderboard.DEFAULT_METRICS`; reference figures and minima are left out)."""
@@ -92,8 +106,24 @@ def comparison(results: Sequence[Mapping[str, Any]], a: str, b: str, fmt: str = 
     out_md: list[str] = []
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["split", "a", "b", "metric", "higher_is_better", "a_mean", "b_mean", "diff", "ci_low", "ci_high", "p",
-                "pairs", "seeds", "matched_on"])
+    w.writerow(
+        [
+            "split",
+            "a",
+            "b",
+            "metric",
+            "higher_is_better",
+            "a_mean",
+            "b_mean",
+            "diff",
+            "ci_low",
+            "ci_high",
+            "p",
+            "pairs",
+            "seeds",
+            "matched_on",
+        ]
+    )
     for split, pa, pb in both:
         lines, sentences, first = [], [], None
         for c in columns:
@@ -105,13 +135,30 @@ def comparison(results: Sequence[Mapping[str, Any]], a: str, b: str, fmt: str = 
             if got is None:
                 continue
             first = first or got
-            w.writerow([split, pa.handle, pb.handle, c.id, c.higher_is_better, repr(got.a), repr(got.b),
-                        repr(got.diff), repr(got.ci[0]), repr(got.ci[1]), repr(got.p), got.pairs, got.seeds,
-                        got.matched_on])
+            w.writerow(
+                [
+                    split,
+                    pa.handle,
+                    pb.handle,
+                    c.id,
+                    c.higher_is_better,
+                    repr(got.a),
+                    repr(got.b),
+                    repr(got.diff),
+                    repr(got.ci[0]),
+                    repr(got.ci[1]),
+                    repr(got.p),
+                    got.pairs,
+                    got.seeds,
+                    got.matched_on,
+                ]
+            )
             better = _better(c, got.diff, got.p)
-            lines.append(f"| {md_escape(c.label)} {'↑' if c.higher_is_better else '↓'} | {_v(got.a, c)} | "
-                         f"{_v(got.b, c)} | {_v(got.diff, c, signed=True)} | [{_v(got.ci[0], c, signed=True)}, "
-                         f"{_v(got.ci[1], c, signed=True)}] | {got.p:.3g} | {better or '—'} |")
+            lines.append(
+                f"| {md_escape(c.label)} {'↑' if c.higher_is_better else '↓'} | {_v(got.a, c)} | "
+                f"{_v(got.b, c)} | {_v(got.diff, c, signed=True)} | [{_v(got.ci[0], c, signed=True)}, "
+                f"{_v(got.ci[1], c, signed=True)}] | {got.p:.3g} | {better or '—'} |"
+            )
             sentences.append(_sentence(c, got, "A", "B", better))
         if first is None:
             continue
@@ -120,21 +167,32 @@ def comparison(results: Sequence[Mapping[str, Any]], a: str, b: str, fmt: str = 
         elif pa.row.seeds == pb.row.seeds == 1:
             n = f"{first.pairs} pairs matched (one run of each)"
         else:
-            n = (f"{first.pairs} pairs matched (each side's seeds averaged per pair first: A has {pa.row.seeds} "
-                 f"seed(s), B {pb.row.seeds})")
-        out_md += [f"A = {md_escape(pa.row.name)} (`{pa.handle}`), B = {md_escape(pb.row.name)} (`{pb.handle}`), "
-                   f"split {md_escape(split)}: {n}", "",
-                   "| Metric | A | B | A − B | 95 % CI of A − B | p | better |",
-                   "|:---|---:|---:|---:|:---:|---:|:---:|", *lines, "", *[f"- {t}" for t in sentences], ""]
+            n = (
+                f"{first.pairs} pairs matched (each side's seeds averaged per pair first: A has {pa.row.seeds} "
+                f"seed(s), B {pb.row.seeds})"
+            )
+        out_md += [
+            f"A = {md_escape(pa.row.name)} (`{pa.handle}`), B = {md_escape(pb.row.name)} (`{pb.handle}`), "
+            f"split {md_escape(split)}: {n}",
+            "",
+            "| Metric | A | B | A − B | 95 % CI of A − B | p | better |",
+            "|:---|---:|---:|---:|:---:|---:|:---:|",
+            *lines,
+            "",
+            *[f"- {t}" for t in sentences],
+            "",
+        ]
     if not out_md:
         raise TexmorphError(f"{a!r} and {b!r} share no pair with a value of any of the metrics {list(ids)}")
     if fmt == "csv":
         return buf.getvalue()
-    out_md += [f"A − B: the mean over pairs of the paired differences (each pair's mean over its seeds, matched by "
-               f"seed when both rows ran the same seeds). 95 % CI: percentile bootstrap over pairs, then seeds "
-               f"(10 000 resamples). p: two-sided paired permutation test (signs of the matched differences "
-               f"flipped; exact up to 16 cells). better: the side the direction favours where p < {SIGNIFICANCE:g}. "
-               "Minima and figures of the pair are not compared."]
+    out_md += [
+        f"A − B: the mean over pairs of the paired differences (each pair's mean over its seeds, matched by "
+        f"seed when both rows ran the same seeds). 95 % CI: percentile bootstrap over pairs, then seeds "
+        f"(10 000 resamples). p: two-sided paired permutation test (signs of the matched differences "
+        f"flipped; exact up to 16 cells). better: the side the direction favours where p < {SIGNIFICANCE:g}. "
+        "Minima and figures of the pair are not compared."
+    ]
     return "\n".join(out_md).rstrip("\n") + "\n"
 
 

@@ -29,22 +29,53 @@ __all__ = ["write_paper", "strip_rows", "TABLE2_METRICS", "TABLE3_METRICS"]
 
 #: Table 2: the paper's three, then the honesty columns (3D consistency among them; ghosting and ΔE max
 #: are also the default order, tables.DEFAULT_SORT), then the geometry a 3D method exports and cost.
-TABLE2_METRICS = ("mse_ssim", "delta_e", "ei", "mse_ssim_paper", "delta_e_max", "ghosting", "tsed", "coverage",
-                  "endpoint_psnr", "chamfer_t0", "chamfer_t1", "seconds")
+TABLE2_METRICS = (
+    "mse_ssim",
+    "delta_e",
+    "ei",
+    "mse_ssim_paper",
+    "delta_e_max",
+    "ghosting",
+    "tsed",
+    "coverage",
+    "endpoint_psnr",
+    "chamfer_t0",
+    "chamfer_t1",
+    "seconds",
+)
 #: Table 3: the paper's ablation columns (EI, MSE-SSIM), the paper-scale reading, ΔE and ghosting, then the
 #: geometry where the ablated terms act: CD at both ends, and the distortion and tears between them.
-TABLE3_METRICS = ("ei", "mse_ssim", "mse_ssim_paper", "delta_e", "ghosting", "endpoint_psnr", "chamfer_t0",
-                  "chamfer_t1", "arap_energy", "edge_stretch_p95", "flip_rate", "tear_rate")
+TABLE3_METRICS = (
+    "ei",
+    "mse_ssim",
+    "mse_ssim_paper",
+    "delta_e",
+    "ghosting",
+    "endpoint_psnr",
+    "chamfer_t0",
+    "chamfer_t1",
+    "arap_energy",
+    "edge_stretch_p95",
+    "flip_rate",
+    "tear_rate",
+)
 
 
 def _ablation_of(res: Mapping[str, Any]) -> str:
     return str((res.get("method") or {}).get("ablation_of") or "")
 
 
-def write_paper(results: Sequence[Mapping[str, Any]], out: str | Path, strips: Sequence[str] = (),
-                camera: str | None = None, table2: Sequence[str] | None = None,
-                table3: Sequence[str] | None = None, splits: Sequence[str | Path] = (),
-                highlight: Sequence[str] = (), study: Mapping[str, Any] | None = None) -> list[Path]:
+def write_paper(
+    results: Sequence[Mapping[str, Any]],
+    out: str | Path,
+    strips: Sequence[str] = (),
+    camera: str | None = None,
+    table2: Sequence[str] | None = None,
+    table3: Sequence[str] | None = None,
+    splits: Sequence[str | Path] = (),
+    highlight: Sequence[str] = (),
+    study: Mapping[str, Any] | None = None,
+) -> list[Path]:
     """Write the paper artefacts for ``results`` into ``out``; returns the files written.
 
     Strips need the split's ground truth: found in ``splits`` (folders or ids), else the data
@@ -61,32 +92,48 @@ def write_paper(results: Sequence[Mapping[str, Any]], out: str | Path, strips: S
         results, user = join_user_scores(results, study)
     unknown = [h for h in highlight if not any(str(r["method"]["id"]) == h for r in results)]
     if unknown:
-        raise TexmorphError(f"--highlight {', '.join(unknown)}: no row of that method id; methods: "
-                            f"{', '.join(sorted({str(r['method']['id']) for r in results}))}")
+        raise TexmorphError(
+            f"--highlight {', '.join(unknown)}: no row of that method id; methods: "
+            f"{', '.join(sorted({str(r['method']['id']) for r in results}))}"
+        )
     main = [r for r in results if not _ablation_of(r)]
     if not main:
         raise TexmorphError("no non-ablation method in the results: Table 2 would be empty")
     hl2 = [h for h in highlight if any(str(r["method"]["id"]) == h for r in main)]
-    (out / "table2.tex").write_text(table(main, "latex", metrics=list(table2 or TABLE2_METRICS) + user,
-                                          highlight=hl2), encoding="utf-8")
+    (out / "table2.tex").write_text(
+        table(main, "latex", metrics=list(table2 or TABLE2_METRICS) + user, highlight=hl2), encoding="utf-8"
+    )
     written.append(out / "table2.tex")
     bases = {_ablation_of(r) for r in results if _ablation_of(r)}
     ablated = [r for r in results if _ablation_of(r) or str(r["method"]["id"]) in bases]
     inputs = ["table2"]
     if ablated:
         hl3 = [h for h in highlight if any(str(r["method"]["id"]) == h for r in ablated)]
-        (out / "table3.tex").write_text(table(ablated, "latex", metrics=list(table3 or TABLE3_METRICS) + user,
-                                              highlight=hl3), encoding="utf-8")
+        (out / "table3.tex").write_text(
+            table(ablated, "latex", metrics=list(table3 or TABLE3_METRICS) + user, highlight=hl3), encoding="utf-8"
+        )
         written.append(out / "table3.tex")
         inputs.append("table3")
-    doc = ["\\documentclass{article}", "\\usepackage{booktabs}", "\\usepackage[table]{xcolor}",
-           "\\usepackage[margin=12mm,landscape]{geometry}",
-           "\\begin{document}", "\\small"]
-    captions = {"table2": "Methods on the benchmark (texmorph, generated).",
-                "table3": "Ablations (texmorph, generated)."}
+    doc = [
+        "\\documentclass{article}",
+        "\\usepackage{booktabs}",
+        "\\usepackage[table]{xcolor}",
+        "\\usepackage[margin=12mm,landscape]{geometry}",
+        "\\begin{document}",
+        "\\small",
+    ]
+    captions = {
+        "table2": "Methods on the benchmark (texmorph, generated).",
+        "table3": "Ablations (texmorph, generated).",
+    }
     for name in inputs:
-        doc += ["\\begin{table}[h]", "\\centering", f"\\caption{{{captions[name]}}}", f"\\input{{{name}.tex}}",
-                "\\end{table}"]
+        doc += [
+            "\\begin{table}[h]",
+            "\\centering",
+            f"\\caption{{{captions[name]}}}",
+            f"\\input{{{name}.tex}}",
+            "\\end{table}",
+        ]
     doc.append("\\end{document}")
     (out / "tables.tex").write_text("\n".join(doc) + "\n", encoding="utf-8")
     written.append(out / "tables.tex")
@@ -109,12 +156,21 @@ def strip_rows(results: Sequence[Mapping[str, Any]], metrics: Sequence[str]) -> 
 
     ids = list(metrics)
     by_source = {str(r.get("_path", "")): r for r in results}
-    return [(by_source[row.source], row) for row in sort_rows(dedupe_rows([result_row(r, ids) for r in results]),
-                                                          metric_columns(results, ids)) if row.source in by_source]
+    return [
+        (by_source[row.source], row)
+        for row in sort_rows(dedupe_rows([result_row(r, ids) for r in results]), metric_columns(results, ids))
+        if row.source in by_source
+    ]
 
 
-def _strips(results: Sequence[Mapping[str, Any]], pair_id: str, out: Path, camera: str | None,
-            given: Mapping[str, Any], metrics: Sequence[str]) -> list[Path]:
+def _strips(
+    results: Sequence[Mapping[str, Any]],
+    pair_id: str,
+    out: Path,
+    camera: str | None,
+    given: Mapping[str, Any],
+    metrics: Sequence[str],
+) -> list[Path]:
     """One strip per split holding ``pair_id``: the rows in the order of the tables (their labels, configs
     told apart), GT A, the frames at one camera, GT B."""
     from PIL import Image, ImageDraw, ImageFont
@@ -134,9 +190,14 @@ def _strips(results: Sequence[Mapping[str, Any]], pair_id: str, out: Path, camer
         rows, names, split = [], [], None
         for r, trow in strip_rows(rs, metrics):
             path = Path(r["_path"])
-            pred = next((p for p in ([Path(r["_pred"])] if r.get("_pred") else []) + [path.parent / "predictions",
-                                                                                    path.parent]
-                         if (p / pair_id).is_dir()), None)
+            pred = next(
+                (
+                    p
+                    for p in ([Path(r["_pred"])] if r.get("_pred") else []) + [path.parent / "predictions", path.parent]
+                    if (p / pair_id).is_dir()
+                ),
+                None,
+            )
             if pred is None:
                 continue
             if split is None and split_id in given:
@@ -172,7 +233,7 @@ def _strips(results: Sequence[Mapping[str, Any]], pair_id: str, out: Path, camer
         for i, row in enumerate(rows):
             for j, img in enumerate(row):
                 y, x = head_h + i * (h + pad), label_w + j * (w + pad)
-                sheet[y:y + h, x:x + w] = img
+                sheet[y : y + h, x : x + w] = img
         im = Image.fromarray((sheet * 255 + 0.5).astype(np.uint8))
         draw = ImageDraw.Draw(im)
         heads = ["GT A"] + [f"t={t:.2g}" for t in split.times] + ["GT B"]

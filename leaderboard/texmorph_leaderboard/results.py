@@ -12,8 +12,19 @@ from typing import Any, Callable, Mapping
 
 from texmorph.errors import ID_PATTERN, TexmorphError
 
-__all__ = ["collect", "collect_many", "collect_with_bundles", "read_bundle", "load_splits", "RefusedSubmission",
-           "LeaderboardWarning", "RESULTS_FORMAT", "RESULTS_FORMAT_VERSION", "RESULTS_NAME", "RESCORE_TOLERANCE"]
+__all__ = [
+    "collect",
+    "collect_many",
+    "collect_with_bundles",
+    "read_bundle",
+    "load_splits",
+    "RefusedSubmission",
+    "LeaderboardWarning",
+    "RESULTS_FORMAT",
+    "RESULTS_FORMAT_VERSION",
+    "RESULTS_NAME",
+    "RESCORE_TOLERANCE",
+]
 
 RESULTS_NAME = "results.json"
 #: What `texmorph score BUNDLE` writes beside a bundle: ``<bundle>.results.json``.
@@ -55,8 +66,10 @@ def collect(root: str | Path) -> list[dict[str, Any]]:
     from texmorph.bundle import is_bundle
 
     if is_bundle(root):
-        raise TexmorphError(f"{root} is a submission bundle: its results are re-scored from its frames, through "
-                            "collect_with_bundles() or render_leaderboard() (texmorph leaderboard / site)")
+        raise TexmorphError(
+            f"{root} is a submission bundle: its results are re-scored from its frames, through "
+            "collect_with_bundles() or render_leaderboard() (texmorph leaderboard / site)"
+        )
     if root.is_file():
         paths = [root]
     elif root.is_dir():
@@ -96,8 +109,11 @@ def _read(path: Path) -> dict[str, Any] | None:
         raise TexmorphError(f"results file {str(path)!r} is not valid JSON: {e}") from e
     fmt = data.get("format") if isinstance(data, dict) else None
     if fmt != RESULTS_FORMAT:
-        warnings.warn(f"skipping {str(path)!r}: its format is {fmt!r}, expected {RESULTS_FORMAT!r}",
-                      LeaderboardWarning, stacklevel=3)
+        warnings.warn(
+            f"skipping {str(path)!r}: its format is {fmt!r}, expected {RESULTS_FORMAT!r}",
+            LeaderboardWarning,
+            stacklevel=3,
+        )
         return None
     version = data.get("format_version")
     if not isinstance(version, int) or isinstance(version, bool):
@@ -105,31 +121,39 @@ def _read(path: Path) -> dict[str, Any] | None:
     if version > RESULTS_FORMAT_VERSION:
         raise TexmorphError(
             f"results file {str(path)!r} has format_version {version}, newer than this texmorph reads "
-            f"({RESULTS_FORMAT_VERSION}); upgrade texmorph")
+            f"({RESULTS_FORMAT_VERSION}); upgrade texmorph"
+        )
     missing = [k for k in _REQUIRED if k not in data]
     if missing:
         raise TexmorphError(f"results file {str(path)!r} lacks {missing}; required: {list(_REQUIRED)}")
-    for key, typ in (("split", dict), ("method", dict), ("metrics", dict), ("aggregate", dict),
-                     ("per_pair", dict)):
+    for key, typ in (("split", dict), ("method", dict), ("metrics", dict), ("aggregate", dict), ("per_pair", dict)):
         if not isinstance(data[key], typ):
             raise TexmorphError(
-                f"results file {str(path)!r}: {key!r} must be a JSON object, got {type(data[key]).__name__}")
+                f"results file {str(path)!r}: {key!r} must be a JSON object, got {type(data[key]).__name__}"
+            )
     for key in ("split", "method"):
         if not isinstance(data[key].get("id"), str) or not ID_PATTERN.match(data[key]["id"]):
-            raise TexmorphError(f"results file {str(path)!r}: {key}.id must be an id matching [a-z0-9][a-z0-9_-]*, "
-                                f"got {data[key].get('id')!r:.80}")
+            raise TexmorphError(
+                f"results file {str(path)!r}: {key}.id must be an id matching [a-z0-9][a-z0-9_-]*, "
+                f"got {data[key].get('id')!r:.80}"
+            )
     bad = [p for p in data["per_pair"] if not ID_PATTERN.match(p)]
     if bad:
-        raise TexmorphError(f"results file {str(path)!r}: per_pair keys must be pair ids matching "
-                            f"[a-z0-9][a-z0-9_-]*, got {bad[0]!r:.80}" + (f" and {len(bad) - 1} more" if len(bad) > 1
-                                                                          else ""))
+        raise TexmorphError(
+            f"results file {str(path)!r}: per_pair keys must be pair ids matching "
+            f"[a-z0-9][a-z0-9_-]*, got {bad[0]!r:.80}" + (f" and {len(bad) - 1} more" if len(bad) > 1 else "")
+        )
     data["_path"] = str(path)
     return data
 
 
-def collect_with_bundles(roots: "list[str | Path] | tuple[str | Path, ...]", work: str | Path,
-                         splits: dict[str, Any] | None = None, data_dir: str | Path | None = None,
-                         progress: Callable[[str], None] | None = None) -> tuple[list[dict[str, Any]], list[str]]:
+def collect_with_bundles(
+    roots: "list[str | Path] | tuple[str | Path, ...]",
+    work: str | Path,
+    splits: dict[str, Any] | None = None,
+    data_dir: str | Path | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> tuple[list[dict[str, Any]], list[str]]:
     """:func:`collect_many` over the folders and results files of ``roots``, and
     :func:`read_bundle` over its bundles; returns ``(results, why each refused bundle was)``.
     ``splits`` (id -> loaded split, as :func:`load_splits` gives them) is where bundles find
@@ -176,8 +200,9 @@ def collect_with_bundles(roots: "list[str | Path] | tuple[str | Path, ...]", wor
     return results, refused
 
 
-def load_splits(splits: "list[str | Path] | tuple[str | Path, ...]" = (), data_dir: str | Path | None = None
-                ) -> dict[str, Any]:
+def load_splits(
+    splits: "list[str | Path] | tuple[str | Path, ...]" = (), data_dir: str | Path | None = None
+) -> dict[str, Any]:
     """The splits named (folders or ids, never built here), by id, each verified against its sha256."""
     from texmorph.splits import data_dir as default_data_dir
     from texmorph.splits import load_split, verify_split
@@ -190,9 +215,13 @@ def load_splits(splits: "list[str | Path] | tuple[str | Path, ...]" = (), data_d
     return out
 
 
-def read_bundle(bundle: str | Path, dest: str | Path, splits: dict[str, Any] | None = None,
-                data_dir: str | Path | None = None, progress: Callable[[int, int, str], None] | None = None
-                ) -> dict[str, Any]:
+def read_bundle(
+    bundle: str | Path,
+    dest: str | Path,
+    splits: dict[str, Any] | None = None,
+    data_dir: str | Path | None = None,
+    progress: Callable[[int, int, str], None] | None = None,
+) -> dict[str, Any]:
     """The results of a submission bundle, re-scored here from its frames; raises
     :class:`RefusedSubmission` (naming the bundle, saying why) when it cannot be trusted.
 
@@ -230,8 +259,9 @@ def read_bundle(bundle: str | Path, dest: str | Path, splits: dict[str, Any] | N
         try:
             split = load_splits([sid], data_dir)[sid]
         except TexmorphError as e:
-            raise refuse(f"its frames cannot be re-scored here: {e} (or name the split's folder with --split)"
-                         ) from None
+            raise refuse(
+                f"its frames cannot be re-scored here: {e} (or name the split's folder with --split)"
+            ) from None
         if splits is not None:
             splits[sid] = split
     try:
@@ -248,16 +278,22 @@ def read_bundle(bundle: str | Path, dest: str | Path, splits: dict[str, Any] | N
             raise refuse(f"its results.json cannot be read: {e}") from None
         actual = predictions_sha256(pred)
         if recorded.get("predictions_sha256") != actual:
-            raise refuse(f"its results.json records predictions_sha256 {str(recorded.get('predictions_sha256'))[:16]!r}"
-                         f", but its frames hash to {actual[:16]!r}: the results are not of these frames")
+            raise refuse(
+                f"its results.json records predictions_sha256 {str(recorded.get('predictions_sha256'))[:16]!r}"
+                f", but its frames hash to {actual[:16]!r}: the results are not of these frames"
+            )
     from texmorph.registry import registry
 
     known = registry.metrics.all()
     ids = [m for m in recorded["metrics"] if m in known] if recorded else list(known)
     dropped = sorted(m for m in (recorded or {}).get("metrics", {}) if m not in known)
     if dropped:
-        warnings.warn(f"{bundle}: metric(s) {', '.join(dropped)} of its results are not registered here; they are "
-                      "not re-scored and not shown", LeaderboardWarning, stacklevel=2)
+        warnings.warn(
+            f"{bundle}: metric(s) {', '.join(dropped)} of its results are not registered here; they are "
+            "not re-scored and not shown",
+            LeaderboardWarning,
+            stacklevel=2,
+        )
     if not ids:
         raise refuse("none of the metrics its results record is registered here, so none can be re-scored")
     try:
@@ -267,18 +303,28 @@ def read_bundle(bundle: str | Path, dest: str | Path, splits: dict[str, Any] | N
     if recorded is not None:
         lies = _disagreements(recorded, doc)
         if lies:
-            raise refuse(f"{len(lies)} recorded value(s) differ from its frames re-scored here (more than "
-                         f"{RESCORE_TOLERANCE:.0%}): " + "; ".join(lies[:5]) + (" ..." if len(lies) > 5 else ""))
+            raise refuse(
+                f"{len(lies)} recorded value(s) differ from its frames re-scored here (more than "
+                f"{RESCORE_TOLERANCE:.0%}): " + "; ".join(lies[:5]) + (" ..." if len(lies) > 5 else "")
+            )
         sha = str(recorded["split"].get("sha256", ""))
         if sha and sha != split.sha256:
-            warnings.warn(f"{bundle}: it was scored on split {sid!r} with sha256 {sha[:12]}, another build than the "
-                          f"one here ({split.sha256[:12]}); its row is re-scored on the one here", LeaderboardWarning,
-                          stacklevel=2)
+            warnings.warn(
+                f"{bundle}: it was scored on split {sid!r} with sha256 {sha[:12]}, another build than the "
+                f"one here ({split.sha256[:12]}); its row is re-scored on the one here",
+                LeaderboardWarning,
+                stacklevel=2,
+            )
     from texmorph import __version__
 
-    doc["rescored"] = {"bundle": bundle.name, "bundle_sha256": file_sha256(bundle), "texmorph_version": __version__,
-                       "recorded_results": recorded is not None, "not_rescored": dropped,
-                       "recorded_split_sha256": str(recorded["split"].get("sha256", "")) if recorded else ""}
+    doc["rescored"] = {
+        "bundle": bundle.name,
+        "bundle_sha256": file_sha256(bundle),
+        "texmorph_version": __version__,
+        "recorded_results": recorded is not None,
+        "not_rescored": dropped,
+        "recorded_split_sha256": str(recorded["split"].get("sha256", "")) if recorded else "",
+    }
     doc["_path"], doc["_pred"] = str(bundle), str(pred)
     return doc
 
@@ -288,8 +334,11 @@ def _disagreements(recorded: Mapping[str, Any], doc: Mapping[str, Any]) -> list[
     version, and only on the same split contents (another build gives other numbers honestly)."""
     if str(recorded["split"].get("sha256", "")) != str(doc["split"]["sha256"]):
         return []
-    same = [m for m, rec in doc["metrics"].items() if isinstance(recorded["metrics"].get(m), Mapping)
-            and recorded["metrics"][m].get("version") == rec["version"]]
+    same = [
+        m
+        for m, rec in doc["metrics"].items()
+        if isinstance(recorded["metrics"].get(m), Mapping) and recorded["metrics"][m].get("version") == rec["version"]
+    ]
     out = []
 
     def compare(where: str, rec: Mapping[str, Any], new: Mapping[str, Any]) -> None:

@@ -37,8 +37,7 @@ def inside(out: Path, rel: str | Path) -> Path:
     for p in parts:
         path = path / p
         if path.is_symlink():
-            raise TexmorphError(f"refusing to write through {path}: it is a link (the site writes only inside "
-                                f"{out})")
+            raise TexmorphError(f"refusing to write through {path}: it is a link (the site writes only inside {out})")
     return path
 
 
@@ -66,19 +65,30 @@ def _submissions(out: Path) -> Path:
     """``out/_submissions``, made and marked as the site's own, or refused when something else is there."""
     subs = out / SUBMISSIONS
     if subs.is_symlink() or (subs.exists() and not subs.is_dir()):
-        raise TexmorphError(f"{subs} is a link or a file; the site extracts bundles into a folder of its own there. "
-                            "Choose another --out")
+        raise TexmorphError(
+            f"{subs} is a link or a file; the site extracts bundles into a folder of its own there. "
+            "Choose another --out"
+        )
     if subs.is_dir() and not (subs / MARKER).is_file():
-        raise TexmorphError(f"{subs} exists but was not made by `texmorph site` (no {MARKER} in it), and the site "
-                            "replaces what is in it; choose another --out, or remove that folder")
+        raise TexmorphError(
+            f"{subs} exists but was not made by `texmorph site` (no {MARKER} in it), and the site "
+            "replaces what is in it; choose another --out, or remove that folder"
+        )
     subs.mkdir(parents=True, exist_ok=True)
-    (subs / MARKER).write_text("made by `texmorph site`: bundles are extracted here, one folder per bundle "
-                               "named by its sha256; the site replaces them on every run\n")
+    (subs / MARKER).write_text(
+        "made by `texmorph site`: bundles are extracted here, one folder per bundle "
+        "named by its sha256; the site replaces them on every run\n"
+    )
     return subs
 
 
-def collect_runs(roots: Sequence[str | Path], out: Path, given: dict[str, Any], data_dir: str | Path | None,
-                 progress: ProgressFn | None) -> tuple[list[dict[str, Any]], list[str]]:
+def collect_runs(
+    roots: Sequence[str | Path],
+    out: Path,
+    given: dict[str, Any],
+    data_dir: str | Path | None,
+    progress: ProgressFn | None,
+) -> tuple[list[dict[str, Any]], list[str]]:
     """The results below ``roots``, and why each refused bundle was; a bundle is extracted
     under ``out/_submissions/<content hash>`` and re-scored from its frames."""
     from texmorph.bundle import is_bundle
@@ -86,8 +96,10 @@ def collect_runs(roots: Sequence[str | Path], out: Path, given: dict[str, Any], 
     work = _submissions(out) if any(is_bundle(r) for r in roots) else out / SUBMISSIONS
     results, refused = collect_with_bundles(roots, work, splits=given, data_dir=data_dir, progress=progress)
     if not results:
-        raise TexmorphError(f"no texmorph results found under {', '.join(repr(str(r)) for r in roots)}"
-                            + "".join(f"\n  {why}" for why in refused))
+        raise TexmorphError(
+            f"no texmorph results found under {', '.join(repr(str(r)) for r in roots)}"
+            + "".join(f"\n  {why}" for why in refused)
+        )
     return results, refused
 
 

@@ -35,8 +35,21 @@ from texmorph.errors import TexmorphError
 
 from .results import load_splits
 from .runs import MARKER, SUBMISSIONS, ProgressFn, collect_runs, inside, load_split_or_none, locate_run
-from .tables import (DEFAULT_METRICS, TRACK_MARKS, USER_PREFIX, Row, best_cells, dedupe_rows, fewer_pairs, flags,
-                     format_value, metric_columns, pairs_note, result_row, sort_rows)
+from .tables import (
+    DEFAULT_METRICS,
+    TRACK_MARKS,
+    USER_PREFIX,
+    Row,
+    best_cells,
+    dedupe_rows,
+    fewer_pairs,
+    flags,
+    format_value,
+    metric_columns,
+    pairs_note,
+    result_row,
+    sort_rows,
+)
 
 __all__ = ["build_site", "SUBMISSIONS", "MARKER"]
 
@@ -69,8 +82,13 @@ def _cells(r: Row, columns, bold: set, index: int) -> list[dict[str, Any]]:
             cells.append({"value": "", "text": "—", "best": False})
             continue
         n = fewer_pairs(r, c.id)
-        cells.append({"value": repr(float(v)), "text": format_value(v, c.fmt, "∞") + (f" [{n}]" if n else ""),
-                      "best": (index, c.id) in bold})
+        cells.append(
+            {
+                "value": repr(float(v)),
+                "text": format_value(v, c.fmt, "∞") + (f" [{n}]" if n else ""),
+                "best": (index, c.id) in bold,
+            }
+        )
     return cells
 
 
@@ -81,9 +99,19 @@ def _table(rows: list[Row], columns, runs: Mapping[str, _Run], ours: Sequence[st
     for i, r in enumerate(rows):
         run = runs[r.source]
         notes = flags(run.res)
-        out.append({"key": f"{r.method_id}-{r.config_key[:8]}", "name": r.name, "method_page": run.page,
-                    "track": TRACK_MARKS.get(r.track, r.track), "marks": r.marks, "flag_notes": "; ".join(notes),
-                    "pairs_note": pairs_note(r), "cells": _cells(r, columns, bold, i), "ours": r.method_id in ours})
+        out.append(
+            {
+                "key": f"{r.method_id}-{r.config_key[:8]}",
+                "name": r.name,
+                "method_page": run.page,
+                "track": TRACK_MARKS.get(r.track, r.track),
+                "marks": r.marks,
+                "flag_notes": "; ".join(notes),
+                "pairs_note": pairs_note(r),
+                "cells": _cells(r, columns, bold, i),
+                "ours": r.method_id in ours,
+            }
+        )
     return {"columns": [_header(c) for c in columns], "rows": out, "sort": _sort_note(columns)}
 
 
@@ -91,7 +119,7 @@ def _header(c) -> dict[str, Any]:
     """A column title for the site: the label split from its unit, so that neither wraps."""
     label, unit = c.label, c.unit
     if unit and label.endswith(f" ({unit})"):
-        label = label[:-len(unit) - 3]
+        label = label[: -len(unit) - 3]
     # a long title may wrap at its spaces (a short one never), never inside a word ("MSE-SSIM" keeps its
     # hyphen: U+2011)
     label = label.replace("-", "\u2011")
@@ -105,14 +133,18 @@ def _sort_note(columns) -> str:
 
     cols = sort_columns(columns)
     if len(cols) > 1:
-        return (f"Default order: rows marked ‡ § ¶ after the others, then the worse of each row's ranks on "
-                f"{' and '.join(c.label for c in cols)} (no single column is safe from a degenerate submission; "
-                "docs/leaderboard.md, \"Order\"). Click a column title to sort by it.")
+        return (
+            f"Default order: rows marked ‡ § ¶ after the others, then the worse of each row's ranks on "
+            f"{' and '.join(c.label for c in cols)} (no single column is safe from a degenerate submission; "
+            'docs/leaderboard.md, "Order"). Click a column title to sort by it.'
+        )
     if not cols:
         return ""
     c = cols[0]
-    return (f"Rows are ordered by {c.label} ({'higher' if c.higher_is_better else 'lower'} is better), rows marked "
-            "‡ § ¶ after the others; click a column title to sort by it.")
+    return (
+        f"Rows are ordered by {c.label} ({'higher' if c.higher_is_better else 'lower'} is better), rows marked "
+        "‡ § ¶ after the others; click a column title to sort by it."
+    )
 
 
 def _series_specs() -> list[Any]:
@@ -141,27 +173,45 @@ def _curves(runs: list[_Run], pair_id: str) -> dict[str, dict[str, Any]]:
         pair = run.split.pair(pair_id)
         acc: dict[str, list] = {}
         meta: dict[str, dict] = {}
-        bg = (json.loads((run.pred / "predictions.json").read_text()).get("background")
-              if (run.pred / "predictions.json").is_file() else None)
+        bg = (
+            json.loads((run.pred / "predictions.json").read_text()).get("background")
+            if (run.pred / "predictions.json").is_file()
+            else None
+        )
         for cid in pair.cameras:
             view = load_view(run.pred, run.split, pair, cid, tuple(bg) if bg else None)
             for spec in fns.values():
                 if not view.provides(spec.needs):
                     continue
                 for name, ser in spec.load_series()(view).items():
-                    acc.setdefault(name, []).append((np.asarray(ser["x"]), np.asarray(ser["y"]),
-                                                     np.asarray(ser["ideal"]) if "ideal" in ser else None))
+                    acc.setdefault(name, []).append(
+                        (
+                            np.asarray(ser["x"]),
+                            np.asarray(ser["y"]),
+                            np.asarray(ser["ideal"]) if "ideal" in ser else None,
+                        )
+                    )
                     meta[name] = ser
             view.clear()
         for name, items in acc.items():
             x = items[0][0]
             y = np.mean([it[1] for it in items], axis=0)
-            entry = curves.setdefault(name, {"xlabel": meta[name].get("xlabel", "t"),
-                                             "ylabel": meta[name].get("ylabel", name), "ideal": None, "lines": {}})
+            entry = curves.setdefault(
+                name,
+                {
+                    "xlabel": meta[name].get("xlabel", "t"),
+                    "ylabel": meta[name].get("ylabel", name),
+                    "ideal": None,
+                    "lines": {},
+                },
+            )
             if items[0][2] is not None and entry["ideal"] is None:
                 entry["ideal"] = (x, np.mean([it[2] for it in items], axis=0))
-            label = run.row.name if sum(r.row.name == run.row.name for r in runs) == 1 else \
-                f"{run.row.name} [{run.row.method_id}]"
+            label = (
+                run.row.name
+                if sum(r.row.name == run.row.name for r in runs) == 1
+                else f"{run.row.name} [{run.row.method_id}]"
+            )
             entry["lines"][label] = (x, y)
     return curves
 
@@ -209,12 +259,22 @@ def _metrics_page(columns) -> list[dict[str, str]]:
     out = []
     for c in columns:
         spec = specs.get(c.id)
-        out.append({"id": c.id, "label": c.label, "arrow": _arrow(c),
-                    "direction": {True: "higher is better", False: "lower is better"}.get(c.higher_is_better, "—"),
-                    "description": getattr(spec, "description", "") or (
-                        "the method's Bradley-Terry score in a user study, on this criterion (texmorph study-score; "
-                        "docs/study.md)" if c.id.startswith(USER_PREFIX) else "not registered here: titled by its id"),
-                    "version": getattr(spec, "version", "") or "—"})
+        out.append(
+            {
+                "id": c.id,
+                "label": c.label,
+                "arrow": _arrow(c),
+                "direction": {True: "higher is better", False: "lower is better"}.get(c.higher_is_better, "—"),
+                "description": getattr(spec, "description", "")
+                or (
+                    "the method's Bradley-Terry score in a user study, on this criterion (texmorph study-score; "
+                    "docs/study.md)"
+                    if c.id.startswith(USER_PREFIX)
+                    else "not registered here: titled by its id"
+                ),
+                "version": getattr(spec, "version", "") or "—",
+            }
+        )
     return out
 
 
@@ -229,10 +289,18 @@ def _group_sizes(split: Any) -> dict[str, dict[str, int]]:
     return out
 
 
-def build_site(roots: Sequence[str | Path], out: str | Path, data_dir: str | Path | None = None,
-               metrics: Sequence[str] | None = None, splits: Sequence[str | Path] = (),
-               progress: ProgressFn | None = None, title: str = "Leaderboard", highlight: Sequence[str] = (),
-               viewer_mb: float = 4.0, study: Mapping[str, Any] | None = None) -> Path:
+def build_site(
+    roots: Sequence[str | Path],
+    out: str | Path,
+    data_dir: str | Path | None = None,
+    metrics: Sequence[str] | None = None,
+    splits: Sequence[str | Path] = (),
+    progress: ProgressFn | None = None,
+    title: str = "Leaderboard",
+    highlight: Sequence[str] = (),
+    viewer_mb: float = 4.0,
+    study: Mapping[str, Any] | None = None,
+) -> Path:
     """Write the site for the runs below ``roots`` into ``out``; returns ``out / "index.html"``.
 
     The ground truth of a split (for the curves, and pictures a run folder lacks) is found in
@@ -267,8 +335,10 @@ def build_site(roots: Sequence[str | Path], out: str | Path, data_dir: str | Pat
     ours = [highlight] if isinstance(highlight, str) else list(highlight)
     missing = [h for h in ours if not any(r.method_id == h for r in rows)]
     if missing:
-        raise TexmorphError(f"--highlight {', '.join(missing)}: no row of that method id; methods: "
-                            f"{', '.join(sorted({r.method_id for r in rows}))}")
+        raise TexmorphError(
+            f"--highlight {', '.join(missing)}: no row of that method id; methods: "
+            f"{', '.join(sorted({r.method_id for r in rows}))}"
+        )
     by_path = {r["_path"]: r for r in results}
     columns = metric_columns(results, ids)
     pair_columns = [c for c in columns if not c.id.startswith(USER_PREFIX)]  # a study scores methods, not pairs
@@ -284,8 +354,9 @@ def build_site(roots: Sequence[str | Path], out: str | Path, data_dir: str | Pat
             split = None  # another version of the split: its ground truth is not this run's
         runs[r.source] = _Run(r, res, _page_id(r), pred, sheets, split)
 
-    env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(_HERE / "templates")),
-                             autoescape=jinja2.select_autoescape(["html"]))
+    env = jinja2.Environment(
+        loader=jinja2.FileSystemLoader(str(_HERE / "templates")), autoescape=jinja2.select_autoescape(["html"])
+    )
     inside(out, "static").mkdir(exist_ok=True)
     for f in ("site.js", "site.css"):
         shutil.copyfile(_HERE / "static" / f, inside(out, f"static/{f}"))
@@ -307,11 +378,18 @@ def build_site(roots: Sequence[str | Path], out: str | Path, data_dir: str | Pat
         sruns = [runs[r.source] for r in srows]
         table = _table(srows, columns, runs, ours)
         loaded = next((run.split for run in sruns if run.split is not None), None)
-        index_splits.append({"id": s, "page": f"split-{s}.html", "table": table, "n_methods": len(srows),
-                             "n_pairs": max(r.pairs_total + r.pairs_skipped for r in srows),
-                             "sha": srows[0].split_sha256,
-                             "resolution": "×".join(map(str, loaded.resolution)) if loaded else "",
-                             "K": loaded.K if loaded else None})
+        index_splits.append(
+            {
+                "id": s,
+                "page": f"split-{s}.html",
+                "table": table,
+                "n_methods": len(srows),
+                "n_pairs": max(r.pairs_total + r.pairs_skipped for r in srows),
+                "sha": srows[0].split_sha256,
+                "resolution": "×".join(map(str, loaded.resolution)) if loaded else "",
+                "K": loaded.K if loaded else None,
+            }
+        )
         # per group / category: aggregate_by of each results file; a group of one pair is that pair's page
         groups, single = [], []
         sizes = _group_sizes(loaded)
@@ -329,26 +407,40 @@ def build_site(roots: Sequence[str | Path], out: str | Path, data_dir: str | Pat
                     agg = ((run.res.get("aggregate_by") or {}).get(fld) or {}).get(name)
                     if agg is None:
                         continue
-                    vals = {c.id: (float(agg[c.id]) if isinstance(agg.get(c.id), (int, float)) else None)
-                            for c in columns}
-                    n = sum(1 for pid, pv in (run.res.get("per_pair") or {}).items()
-                            if isinstance(pv, Mapping) and "error" not in pv and "skipped" not in pv)
+                    vals = {
+                        c.id: (float(agg[c.id]) if isinstance(agg.get(c.id), (int, float)) else None) for c in columns
+                    }
+                    n = sum(
+                        1
+                        for pid, pv in (run.res.get("per_pair") or {}).items()
+                        if isinstance(pv, Mapping) and "error" not in pv and "skipped" not in pv
+                    )
                     grows.append(Row(**{**run.row.__dict__, "values": vals, "counts": {c.id: n for c in columns}}))
                 if grows:
                     label = name.replace("->", " → ")
-                    groups.append({"field": fld, "name": label, "pairs": sizes.get(fld, {}).get(name),
-                                   "table": _table(grows, columns, runs, ours)})
+                    groups.append(
+                        {
+                            "field": fld,
+                            "name": label,
+                            "pairs": sizes.get(fld, {}).get(name),
+                            "table": _table(grows, columns, runs, ours),
+                        }
+                    )
         pairs_meta: dict[str, str] = {}
         for run in sruns:
-            for pid in (run.res.get("per_pair") or {}):
+            for pid in run.res.get("per_pair") or {}:
                 pairs_meta.setdefault(pid, "")
             if run.split is not None:
                 for p in run.split.pairs:
                     if p.id in pairs_meta:
                         pairs_meta[p.id] = f"{p.category[0]} → {p.category[1]}" if p.category[0] else p.kind
         pair_list = [{"id": p, "page": f"pair-{s}-{p}.html", "category": c} for p, c in sorted(pairs_meta.items())]
-        write(f"split-{s}.html", "split.html", title=f"Split {s}",
-              split={"table": table, "groups": groups, "single": single, "pairs": pair_list})
+        write(
+            f"split-{s}.html",
+            "split.html",
+            title=f"Split {s}",
+            split={"table": table, "groups": groups, "single": single, "pairs": pair_list},
+        )
         say(f"split {s}: {len(srows)} rows, {len(pair_list)} pairs")
 
         # pair pages: the morphs first, then the 3D views, the values, the filmstrips and the curves
@@ -361,8 +453,13 @@ def build_site(roots: Sequence[str | Path], out: str | Path, data_dir: str | Pat
                 vals = (run.res.get("per_pair") or {}).get(pid)
                 if not isinstance(vals, Mapping):
                     continue
-                entry: dict[str, Any] = {"name": r.name, "method_page": run.page, "marks": r.marks,
-                                         "ours": r.method_id in ours, "anchor": f"m-{r.method_id}-{r.config_key[:8]}"}
+                entry: dict[str, Any] = {
+                    "name": r.name,
+                    "method_page": run.page,
+                    "marks": r.marks,
+                    "ours": r.method_id in ours,
+                    "anchor": f"m-{r.method_id}-{r.config_key[:8]}",
+                }
                 if "error" in vals:
                     entry["error"] = str(vals["error"])
                 elif "skipped" in vals:
@@ -382,14 +479,28 @@ def build_site(roots: Sequence[str | Path], out: str | Path, data_dir: str | Pat
                     _plot(curve, inside(out, rel))
                     plots.append({"src": rel, "title": curve["ylabel"], "name": name})
             else:
-                note = (f"No curves: split {s!r} (the same version as the runs) is not built in the data folder, "
-                        "or no run has its predictions here.")
+                note = (
+                    f"No curves: split {s!r} (the same version as the runs) is not built in the data folder, "
+                    "or no run has its predictions here."
+                )
             ends = _endpoints(have[0] if have else None, pid, out)
-            write(p["page"], "pair.html", title=f"Pair {pid} ({s})",
-                  pair={"id": pid, "split": s, "split_page": f"split-{s}.html", "category": p["category"],
-                        "plots": plots, "plots_note": note, "methods": methods, "ends": ends,
-                        "scores": _table(vrows, pair_columns, runs, ours) if vrows else None,
-                        "viewers": [m for m in methods if m.get("viewer")]})
+            write(
+                p["page"],
+                "pair.html",
+                title=f"Pair {pid} ({s})",
+                pair={
+                    "id": pid,
+                    "split": s,
+                    "split_page": f"split-{s}.html",
+                    "category": p["category"],
+                    "plots": plots,
+                    "plots_note": note,
+                    "methods": methods,
+                    "ends": ends,
+                    "scores": _table(vrows, pair_columns, runs, ours) if vrows else None,
+                    "viewers": [m for m in methods if m.get("viewer")],
+                },
+            )
         say(f"split {s}: {len(pair_list)} pair pages")
 
     # method pages: one per method and config
@@ -406,19 +517,39 @@ def build_site(roots: Sequence[str | Path], out: str | Path, data_dir: str | Pat
             return next((v for k in keys if isinstance(v := m.get(k), str) and v), "—")
 
         rescored = first.res.get("rescored") if isinstance(first.res.get("rescored"), Mapping) else None
-        secs = [s for s in ((pv.get("seconds") if isinstance(pv, Mapping) else None)
-                            for run in mruns for pv in (run.res.get("per_pair") or {}).values())
-                if isinstance(s, (int, float)) and not isinstance(s, bool)]
-        card = [("id", m.get("id")), ("name", text("name")), ("version", text("version")),
-                ("description", text("description")), ("paper", text("paper")), ("code", text("code", "url")),
-                ("licence", text("license")), ("track", first.res.get("track")),
-                ("inputs used", inputs_in_words(m.get("inputs"), first.res.get("track"))),
-                ("hardware", first.res.get("hardware") or "—"),
-                ("scores", f"re-scored here from the frames of the submitted bundle {rescored.get('bundle')} "
-                           f"(texmorph {rescored.get('texmorph_version')})" if rescored else
-                 f"as recorded in {Path(first.res['_path']).name} (texmorph {first.res.get('texmorph_version', '?')})"),
-                ("time per pair", f"{_seconds_text(sum(secs) / len(secs), columns)} (mean over {len(secs)} pairs)"
-                 if secs else "—")]
+        secs = [
+            s
+            for s in (
+                (pv.get("seconds") if isinstance(pv, Mapping) else None)
+                for run in mruns
+                for pv in (run.res.get("per_pair") or {}).values()
+            )
+            if isinstance(s, (int, float)) and not isinstance(s, bool)
+        ]
+        card = [
+            ("id", m.get("id")),
+            ("name", text("name")),
+            ("version", text("version")),
+            ("description", text("description")),
+            ("paper", text("paper")),
+            ("code", text("code", "url")),
+            ("licence", text("license")),
+            ("track", first.res.get("track")),
+            ("inputs used", inputs_in_words(m.get("inputs"), first.res.get("track"))),
+            ("hardware", first.res.get("hardware") or "—"),
+            (
+                "scores",
+                f"re-scored here from the frames of the submitted bundle {rescored.get('bundle')} "
+                f"(texmorph {rescored.get('texmorph_version')})"
+                if rescored
+                else f"as recorded in {Path(first.res['_path']).name} "
+                f"(texmorph {first.res.get('texmorph_version', '?')})",
+            ),
+            (
+                "time per pair",
+                f"{_seconds_text(sum(secs) / len(secs), columns)} (mean over {len(secs)} pairs)" if secs else "—",
+            ),
+        ]
         mruns_out = []
         for run in sorted(mruns, key=lambda x: x.row.split):
             pairs = []
@@ -426,20 +557,48 @@ def build_site(roots: Sequence[str | Path], out: str | Path, data_dir: str | Pat
                 if not isinstance(pv, Mapping):
                     continue
                 status = "failed" if "error" in pv else ("skipped" if "skipped" in pv else "")
-                pairs.append({"id": pid, "page": f"pair-{run.row.split}-{pid}.html", "status": status,
-                              "cells": [{"value": repr(float(pv[c.id])) if isinstance(pv.get(c.id), (int, float))
-                                         else "", "text": format_value(pv[c.id], c.fmt, "∞")
-                                         if isinstance(pv.get(c.id), (int, float)) else "—"} for c in columns]})
-            mruns_out.append({"name": run.row.name, "split": run.row.split, "split_page": f"split-{run.row.split}.html",
-                              "config": json.dumps(run.row.config, sort_keys=True),
-                              "flag_notes": "; ".join(flags(run.res)),
-                              "columns": [_header(c) for c in columns], "pairs": pairs})
+                pairs.append(
+                    {
+                        "id": pid,
+                        "page": f"pair-{run.row.split}-{pid}.html",
+                        "status": status,
+                        "cells": [
+                            {
+                                "value": repr(float(pv[c.id])) if isinstance(pv.get(c.id), (int, float)) else "",
+                                "text": format_value(pv[c.id], c.fmt, "∞")
+                                if isinstance(pv.get(c.id), (int, float))
+                                else "—",
+                            }
+                            for c in columns
+                        ],
+                    }
+                )
+            mruns_out.append(
+                {
+                    "name": run.row.name,
+                    "split": run.row.split,
+                    "split_page": f"split-{run.row.split}.html",
+                    "config": json.dumps(run.row.config, sort_keys=True),
+                    "flag_notes": "; ".join(flags(run.res)),
+                    "columns": [_header(c) for c in columns],
+                    "pairs": pairs,
+                }
+            )
         write(page, "method.html", title=html.unescape(first.row.name), method={"card": card, "runs": mruns_out})
     write("metrics.html", "metrics.html", title="Columns and marks", metrics=_metrics_page(columns))
     # the index's `splits` are the navigation entries with their tables
-    inside(out, "index.html").write_text(env.get_template("index.html").render(
-        splits=index_splits, version=__version__, generated=generated, title=title, site_title=title,
-        refused=refused, index=True), encoding="utf-8")
+    inside(out, "index.html").write_text(
+        env.get_template("index.html").render(
+            splits=index_splits,
+            version=__version__,
+            generated=generated,
+            title=title,
+            site_title=title,
+            refused=refused,
+            index=True,
+        ),
+        encoding="utf-8",
+    )
     say(f"site: {out / 'index.html'}")
     return out / "index.html"
 
@@ -504,9 +663,14 @@ def _pictures(run: _Run, pid: str, out: Path) -> dict[str, Any]:
         found["sheet"] = str((dest / f"{pid}.png").relative_to(out))
         W, H = run.split.resolution
         k = _scale(W)
-        found["strip"] = {"width": sheet.shape[1] * k, "height": sheet.shape[0] * k, "cell": (W + pad) * k,
-                          "labels": ["GT A"] + [f"t = {t:.2g}" for t in run.split.times] + ["GT B"],
-                          "cameras": list(run.split.pair(pid).cameras)[:3], "row": (H + pad) * k}
+        found["strip"] = {
+            "width": sheet.shape[1] * k,
+            "height": sheet.shape[0] * k,
+            "cell": (W + pad) * k,
+            "labels": ["GT A"] + [f"t = {t:.2g}" for t in run.split.times] + ["GT B"],
+            "cameras": list(run.split.pair(pid).cameras)[:3],
+            "row": (H + pad) * k,
+        }
         if "animation" not in found:
             for p in write_animations(run.pred, run.split, [pid], dest):
                 found["animation" if p.suffix == ".webp" else "video"] = str(p.relative_to(out))
@@ -528,9 +692,14 @@ def _viewer(run: _Run, pid: str, out: Path, megabytes: float) -> dict[str, Any]:
             return {}
     bg = tuple(run.split.background) if run.split is not None else (1.0, 1.0, 1.0)
     try:
-        scene = scene_from_folder(run.pred / pid, times, max_gaussians=budget_gaussians(megabytes * 0.8, len(times)),
-                                  max_faces=max(500, int(megabytes * 0.2e6 / (len(times) * 25))), background=bg,
-                                  title=run.row.name)
+        scene = scene_from_folder(
+            run.pred / pid,
+            times,
+            max_gaussians=budget_gaussians(megabytes * 0.8, len(times)),
+            max_faces=max(500, int(megabytes * 0.2e6 / (len(times) * 25))),
+            background=bg,
+            title=run.row.name,
+        )
         data = encode_scene(scene)
     except TexmorphError as e:  # a submitted file the viewer cannot read: said on the page, not fatal
         return {"viewer_error": str(e)}
@@ -539,6 +708,14 @@ def _viewer(run: _Run, pid: str, out: Path, megabytes: float) -> dict[str, Any]:
     size = write_viewer_data(data, inside(out, rel), f"{stem}-{pid}")
     from texmorph.viewer import size_text
 
-    return {"viewer": {"src": rel, "key": f"{stem}-{pid}", "size": size_text(size), "times": len(times),
-                       "gaussians": scene.n_gaussians, "notes": "; ".join(scene.notes),
-                       "mesh": any(m is not None for m in scene.meshes)}}
+    return {
+        "viewer": {
+            "src": rel,
+            "key": f"{stem}-{pid}",
+            "size": size_text(size),
+            "times": len(times),
+            "gaussians": scene.n_gaussians,
+            "notes": "; ".join(scene.notes),
+            "mesh": any(m is not None for m in scene.meshes),
+        }
+    }

@@ -39,22 +39,41 @@ from texmorph.errors import ID_PATTERN, TexmorphError
 from .results import LeaderboardWarning
 from .tables import USER_CRITERIA, USER_PREFIX
 
-__all__ = ["build_study", "score_answers", "join_user_scores", "load_study_results", "write_study_results",
-           "format_scores", "bradley_terry", "fleiss_kappa", "CRITERIA", "STUDY_FORMAT", "ANSWERS_FORMAT",
-           "RESULTS_FORMAT"]
+__all__ = [
+    "build_study",
+    "score_answers",
+    "join_user_scores",
+    "load_study_results",
+    "write_study_results",
+    "format_scores",
+    "bradley_terry",
+    "fleiss_kappa",
+    "CRITERIA",
+    "STUDY_FORMAT",
+    "ANSWERS_FORMAT",
+    "RESULTS_FORMAT",
+]
 
 STUDY_FORMAT, ANSWERS_FORMAT, RESULTS_FORMAT = "texmorph-study", "texmorph-study-answers", "texmorph-study-results"
 #: The criteria a study may ask, with the question and the explanation participants see (the paper's four).
 CRITERIA = {
-    "structure": ("Which morph keeps the structure better?",
-                  "The shape stays a coherent object in the frames in between: no tearing, melting or parts "
-                  "that resemble neither object."),
-    "texture": ("Which morph's texture changes more smoothly?",
-                "Colours and patterns change steadily, without flicker, jumps or smearing."),
-    "edges": ("Which morph has cleaner edges?",
-              "Outlines and edges stay continuous: no breaks, holes, speckle or floating fragments."),
-    "overall": ("Which is the better morph overall?",
-                "Your overall judgement of the transformation from the first object to the second."),
+    "structure": (
+        "Which morph keeps the structure better?",
+        "The shape stays a coherent object in the frames in between: no tearing, melting or parts "
+        "that resemble neither object.",
+    ),
+    "texture": (
+        "Which morph's texture changes more smoothly?",
+        "Colours and patterns change steadily, without flicker, jumps or smearing.",
+    ),
+    "edges": (
+        "Which morph has cleaner edges?",
+        "Outlines and edges stay continuous: no breaks, holes, speckle or floating fragments.",
+    ),
+    "overall": (
+        "Which is the better morph overall?",
+        "Your overall judgement of the transformation from the first object to the second.",
+    ),
 }
 assert set(CRITERIA) == set(USER_CRITERIA)  # one list of criteria (the tables' User columns)
 #: Largest answers file read (a participant's browser wrote it; it is input, not trusted).
@@ -78,10 +97,20 @@ def _sha256(data: bytes) -> str:
 
 # ---------------------------------------------------------------------------- building a study
 
-def build_study(roots: Sequence[str | Path], out: str | Path, pairs: Sequence[str] | None = None,
-                methods: Sequence[str] | None = None, criteria: Sequence[str] = tuple(CRITERIA),
-                repeats: float = 0.2, checks: int = 2, splits: Sequence[str | Path] = (),
-                data_dir: str | Path | None = None, title: str = "Which morph is better?", seed: int = 0) -> Path:
+
+def build_study(
+    roots: Sequence[str | Path],
+    out: str | Path,
+    pairs: Sequence[str] | None = None,
+    methods: Sequence[str] | None = None,
+    criteria: Sequence[str] = tuple(CRITERIA),
+    repeats: float = 0.2,
+    checks: int = 2,
+    splits: Sequence[str | Path] = (),
+    data_dir: str | Path | None = None,
+    title: str = "Which morph is better?",
+    seed: int = 0,
+) -> Path:
     """Write a study of the morphs below ``roots`` into ``out``; returns ``out / "index.html"``.
 
     Every pair that two or more of the (chosen) methods completed gives one trial per two methods;
@@ -124,8 +153,10 @@ def build_study(roots: Sequence[str | Path], out: str | Path, pairs: Sequence[st
         if methods:
             unknown = [m for m in methods if not any(r.method_id == m for r in rows)]
             if unknown:
-                raise TexmorphError(f"--methods {', '.join(unknown)}: no run of that method; methods found: "
-                                    f"{', '.join(sorted({r.method_id for r in rows}))}")
+                raise TexmorphError(
+                    f"--methods {', '.join(unknown)}: no run of that method; methods found: "
+                    f"{', '.join(sorted({r.method_id for r in rows}))}"
+                )
             rows = [r for r in rows if r.method_id in methods]
         systems: dict[str, _System] = {}
         media: dict[tuple[str, str], dict[str, str]] = {}  # (split, pair) -> {system key: animation}
@@ -147,8 +178,12 @@ def build_study(roots: Sequence[str | Path], out: str | Path, pairs: Sequence[st
             if split is not None and split.sha256 != r.split_sha256:
                 split = None
             for pid, vals in sorted((res.get("per_pair") or {}).items()):
-                if (pairs and pid not in pairs) or not isinstance(vals, Mapping) or "error" in vals \
-                        or "skipped" in vals:
+                if (
+                    (pairs and pid not in pairs)
+                    or not isinstance(vals, Mapping)
+                    or "error" in vals
+                    or "skipped" in vals
+                ):
                     continue
                 dest = inside(out, f"media/{r.split}/{pid}")
                 dest.mkdir(parents=True, exist_ok=True)
@@ -173,46 +208,95 @@ def build_study(roots: Sequence[str | Path], out: str | Path, pairs: Sequence[st
             keys = sorted(m)
             for i in range(len(keys)):
                 for j in range(i + 1, len(keys)):
-                    trials.append({"id": f"t{len(trials) + 1:03d}", "split": split_id, "pair": pid, "a": keys[i],
-                                   "b": keys[j], "media": {keys[i]: m[keys[i]], keys[j]: m[keys[j]]}})
+                    trials.append(
+                        {
+                            "id": f"t{len(trials) + 1:03d}",
+                            "split": split_id,
+                            "pair": pid,
+                            "a": keys[i],
+                            "b": keys[j],
+                            "media": {keys[i]: m[keys[i]], keys[j]: m[keys[j]]},
+                        }
+                    )
         if not trials:
-            raise TexmorphError("no trial to make: no pair was completed by two of the chosen methods"
-                                + (f" (pairs {', '.join(pairs)})" if pairs else "")
-                                + f"; methods with animations: {', '.join(sorted(systems)) or '(none)'}")
+            raise TexmorphError(
+                "no trial to make: no pair was completed by two of the chosen methods"
+                + (f" (pairs {', '.join(pairs)})" if pairs else "")
+                + f"; methods with animations: {', '.join(sorted(systems)) or '(none)'}"
+            )
         n_rep = int(math.ceil(float(repeats) * len(trials))) if repeats else 0
         rep_ids = sorted(rng.sample([t["id"] for t in trials], min(n_rep, len(trials))))
         check_list = []
         pool = sorted(frozen)
         for c in range(int(checks)):
             split_id, pid, key = pool[rng.randrange(len(pool))]
-            check_list.append({"id": f"c{c + 1:02d}", "split": split_id, "pair": pid, "system": key,
-                               "morph": media[(split_id, pid)][key], "frozen": frozen[(split_id, pid, key)]})
-        doc = {"format": STUDY_FORMAT, "format_version": 1, "title": title,
-               "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-               "criteria": [{"id": c, "question": CRITERIA[c][0], "hint": CRITERIA[c][1]} for c in crit],
-               "systems": {k: {"method": s.method, "name": s.name, "config_key": s.config_key, "alias": alias[k],
-                               "splits": sorted({t["split"] for t in trials if k in (t["a"], t["b"])})}
-                           for k, s in sorted(systems.items())},
-               "trials": trials, "repeats": rep_ids, "checks": check_list, "seed": seed}
+            check_list.append(
+                {
+                    "id": f"c{c + 1:02d}",
+                    "split": split_id,
+                    "pair": pid,
+                    "system": key,
+                    "morph": media[(split_id, pid)][key],
+                    "frozen": frozen[(split_id, pid, key)],
+                }
+            )
+        doc = {
+            "format": STUDY_FORMAT,
+            "format_version": 1,
+            "title": title,
+            "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            "criteria": [{"id": c, "question": CRITERIA[c][0], "hint": CRITERIA[c][1]} for c in crit],
+            "systems": {
+                k: {
+                    "method": s.method,
+                    "name": s.name,
+                    "config_key": s.config_key,
+                    "alias": alias[k],
+                    "splits": sorted({t["split"] for t in trials if k in (t["a"], t["b"])}),
+                }
+                for k, s in sorted(systems.items())
+            },
+            "trials": trials,
+            "repeats": rep_ids,
+            "checks": check_list,
+            "seed": seed,
+        }
         raw = (json.dumps(doc, indent=1, sort_keys=True) + "\n").encode()
         doc["id"] = _sha256(raw)[:16]
         raw = (json.dumps(doc, indent=1, sort_keys=True) + "\n").encode()
         inside(out, "study.json").write_bytes(raw)
         sha = _sha256(raw)
         # what the page reads: the study without method names (participants must not know which is which)
-        public = {"id": doc["id"], "sha256": sha, "title": title, "criteria": doc["criteria"],
-                  "trials": [{"id": t["id"], "a": alias[t["a"]], "b": alias[t["b"]],
-                              "media": {alias[k]: v for k, v in t["media"].items()}} for t in trials],
-                  "repeats": rep_ids, "checks": [{"id": c["id"], "system": alias[c["system"]], "morph": c["morph"],
-                                                   "frozen": c["frozen"]} for c in check_list]}
-        inside(out, "study-data.js").write_text("window.TEXMORPH_STUDY = " + json.dumps(public).replace("</", "<\\/")
-                                                + ";\n", encoding="utf-8")
+        public = {
+            "id": doc["id"],
+            "sha256": sha,
+            "title": title,
+            "criteria": doc["criteria"],
+            "trials": [
+                {
+                    "id": t["id"],
+                    "a": alias[t["a"]],
+                    "b": alias[t["b"]],
+                    "media": {alias[k]: v for k, v in t["media"].items()},
+                }
+                for t in trials
+            ],
+            "repeats": rep_ids,
+            "checks": [
+                {"id": c["id"], "system": alias[c["system"]], "morph": c["morph"], "frozen": c["frozen"]}
+                for c in check_list
+            ],
+        }
+        inside(out, "study-data.js").write_text(
+            "window.TEXMORPH_STUDY = " + json.dumps(public).replace("</", "<\\/") + ";\n", encoding="utf-8"
+        )
         for f in ("study.js", "study.css"):
             shutil.copyfile(_HERE / "static" / f, inside(out, f))
         import html
 
-        page = (_HERE / "templates" / "study.html").read_text(encoding="utf-8").replace("{{ title }}",
-                                                                                        html.escape(title))
+        page = (
+            (_HERE / "templates" / "study.html").read_text(encoding="utf-8").replace("{{ title }}", html.escape(title))
+        )
         inside(out, "index.html").write_text(page, encoding="utf-8")
         return out / "index.html"
     finally:
@@ -230,6 +314,7 @@ def _first_frame(webp: Path, png: Path) -> None:
 
 # ---------------------------------------------------------------------------- reading answers
 
+
 def _load_json(path: Path, limit: int, what: str) -> Any:
     try:
         size = path.stat().st_size
@@ -238,8 +323,10 @@ def _load_json(path: Path, limit: int, what: str) -> Any:
     if size > limit:
         raise TexmorphError(f"{path}: {size} bytes; {what} files are at most {limit} bytes")
     try:
-        return json.loads(path.read_text(encoding="utf-8"), parse_constant=lambda c: (_ for _ in ()).throw(
-            ValueError(f"{c} is not JSON")))
+        return json.loads(
+            path.read_text(encoding="utf-8"),
+            parse_constant=lambda c: (_ for _ in ()).throw(ValueError(f"{c} is not JSON")),
+        )
     except (UnicodeDecodeError, ValueError) as e:
         raise TexmorphError(f"{path}: not valid JSON ({e}); expected the {what}") from e
 
@@ -274,8 +361,10 @@ def _read_answers(path: Path, study: Mapping[str, Any], sha: str) -> dict[str, A
     if not isinstance(doc, dict) or doc.get("format") != ANSWERS_FORMAT or doc.get("format_version") != 1:
         raise TexmorphError(f"{where}: not a texmorph study answers file (format {ANSWERS_FORMAT!r}, version 1)")
     if doc.get("study_sha256") != sha:
-        raise TexmorphError(f"{where}: answers to another study (study_sha256 {str(doc.get('study_sha256'))[:16]}...; "
-                            f"this study.json is {sha[:16]}...)")
+        raise TexmorphError(
+            f"{where}: answers to another study (study_sha256 {str(doc.get('study_sha256'))[:16]}...; "
+            f"this study.json is {sha[:16]}...)"
+        )
     pid = doc.get("participant")
     if not isinstance(pid, str) or not pid.strip() or len(pid) > 200:
         raise TexmorphError(f"{where}: 'participant' must be a non-empty id of at most 200 characters")
@@ -305,26 +394,38 @@ def _read_answers(path: Path, study: Mapping[str, Any], sha: str) -> dict[str, A
                 raise TexmorphError(f"{at}: unknown {kind} {tid!r}")
             want = {trials[tid]["a"], trials[tid]["b"]}
         if not isinstance(left, str) or not isinstance(right, str) or left not in alias or right not in alias:
-            raise TexmorphError(f"{at}: sides {left!r} / {right!r} are not the study's (aliases s1, s2, ... or "
-                                "'frozen')")
+            raise TexmorphError(
+                f"{at}: sides {left!r} / {right!r} are not the study's (aliases s1, s2, ... or 'frozen')"
+            )
         left, right = alias[left], alias[right]
         if {left, right} != want or left == right:
             raise TexmorphError(f"{at}: sides {left!r} / {right!r}; trial {tid} shows {sorted(want)}")
-        if not isinstance(choices, dict) or set(choices) != set(crit) or \
-                any(v not in ("left", "right") for v in choices.values()):
+        if (
+            not isinstance(choices, dict)
+            or set(choices) != set(crit)
+            or any(v not in ("left", "right") for v in choices.values())
+        ):
             raise TexmorphError(f"{at}: choices must answer each of {crit} with 'left' or 'right', got {choices!r}")
         if (kind, tid) in seen:
             raise TexmorphError(f"{at}: {kind} {tid} answered twice")
         seen.add((kind, tid))
-        out.append({"kind": kind, "trial": tid, "chosen": {c: left if choices[c] == "left" else right for c in crit},
-                    "other": {c: right if choices[c] == "left" else left for c in crit}})
+        out.append(
+            {
+                "kind": kind,
+                "trial": tid,
+                "chosen": {c: left if choices[c] == "left" else right for c in crit},
+                "other": {c: right if choices[c] == "left" else left for c in crit},
+            }
+        )
     return {"participant": pid.strip(), "answers": out, "file": where}
 
 
 # ---------------------------------------------------------------------------- statistics
 
-def bradley_terry(wins: np.ndarray, prior: float = PRIOR_WINS, iterations: int = 10_000,
-                  tol: float = 1e-10) -> np.ndarray:
+
+def bradley_terry(
+    wins: np.ndarray, prior: float = PRIOR_WINS, iterations: int = 10_000, tol: float = 1e-10
+) -> np.ndarray:
     """Bradley-Terry strengths ``[n]`` (summing to 1) from a win matrix ``wins[i, j]`` (times i was
     preferred to j), by Hunter's (2004) MM updates; ``prior`` virtual wins each way per compared pair.
 
@@ -371,8 +472,13 @@ def fleiss_kappa(counts: np.ndarray) -> tuple[float, float]:
     return float(kappa), p_obs
 
 
-def score_answers(answers: Sequence[str | Path], study_path: str | Path, bootstrap: int = 1000,
-                  max_failed_checks: int = 0, seed: int = 0) -> dict[str, Any]:
+def score_answers(
+    answers: Sequence[str | Path],
+    study_path: str | Path,
+    bootstrap: int = 1000,
+    max_failed_checks: int = 0,
+    seed: int = 0,
+) -> dict[str, Any]:
     """The study's results (docs/study.md, "Results"): per criterion, each method's Bradley-Terry score
     with a 95 % bootstrap interval over participants, its wins; Fleiss' kappa; the share of failed
     attention checks; the consistency of repeated trials."""
@@ -387,20 +493,26 @@ def score_answers(answers: Sequence[str | Path], study_path: str | Path, bootstr
     for f in _answer_files(answers):
         p = _read_answers(f, study, sha)
         if p["participant"] in parts:
-            raise TexmorphError(f"participant {p['participant']!r} answered twice ({parts[p['participant']]['file']} "
-                                f"and {f}); keep one file per participant")
+            raise TexmorphError(
+                f"participant {p['participant']!r} answered twice ({parts[p['participant']]['file']} "
+                f"and {f}); keep one file per participant"
+            )
         parts[p["participant"]] = p
     crit = [c["id"] for c in study["criteria"]]
     keys = sorted(study["systems"])
     index = {k: i for i, k in enumerate(keys)}
-    failed = {pid: sum(1 for a in p["answers"] if a["kind"] == "check" and "frozen" in a["chosen"].values())
-              for pid, p in parts.items()}
+    failed = {
+        pid: sum(1 for a in p["answers"] if a["kind"] == "check" and "frozen" in a["chosen"].values())
+        for pid, p in parts.items()
+    }
     n_checks = sum(1 for p in parts.values() for a in p["answers"] if a["kind"] == "check")
     included = sorted(pid for pid in parts if failed[pid] <= max_failed_checks)
     excluded = sorted(set(parts) - set(included))
     if not included:
-        raise TexmorphError(f"every participant failed more than {max_failed_checks} attention check(s) "
-                            f"({', '.join(f'{k}: {v}' for k, v in sorted(failed.items()))}); nothing to score")
+        raise TexmorphError(
+            f"every participant failed more than {max_failed_checks} attention check(s) "
+            f"({', '.join(f'{k}: {v}' for k, v in sorted(failed.items()))}); nothing to score"
+        )
 
     def wins_of(pids: Sequence[str], c: str) -> np.ndarray:
         w = np.zeros((len(keys), len(keys)))
@@ -420,9 +532,14 @@ def score_answers(answers: Sequence[str | Path], study_path: str | Path, bootstr
         scores[c] = {}
         for k, i in index.items():
             games = float(w[i].sum() + w[:, i].sum())
-            lo, hi = (np.percentile(boot[:, i], [2.5, 97.5]).tolist() if boot is not None else [None, None])
-            scores[c][k] = {"score": float(p[i]), "ci95": [lo, hi], "wins": float(w[i].sum()), "comparisons": games,
-                            "win_share": float(w[i].sum() / games) if games else None}
+            lo, hi = np.percentile(boot[:, i], [2.5, 97.5]).tolist() if boot is not None else [None, None]
+            scores[c][k] = {
+                "score": float(p[i]),
+                "ci95": [lo, hi],
+                "wins": float(w[i].sum()),
+                "comparisons": games,
+                "win_share": float(w[i].sum() / games) if games else None,
+            }
         counts = []
         for t in study["trials"]:
             row = [0, 0]
@@ -432,9 +549,11 @@ def score_answers(answers: Sequence[str | Path], study_path: str | Path, bootstr
                         row[0 if a["chosen"][c] == t["a"] else 1] += 1
             counts.append(row)
         kappa, observed = fleiss_kappa(np.array(counts))
-        agreement[c] = {"fleiss_kappa": None if math.isnan(kappa) else kappa,
-                        "observed": None if math.isnan(observed) else observed,
-                        "items": int(sum(1 for r in counts if sum(r) >= 2))}
+        agreement[c] = {
+            "fleiss_kappa": None if math.isnan(kappa) else kappa,
+            "observed": None if math.isnan(observed) else observed,
+            "items": int(sum(1 for r in counts if sum(r) >= 2)),
+        }
         same = total = 0
         for pid in included:
             first = {a["trial"]: a["chosen"][c] for a in parts[pid]["answers"] if a["kind"] == "trial"}
@@ -443,17 +562,38 @@ def score_answers(answers: Sequence[str | Path], study_path: str | Path, bootstr
                     total += 1
                     same += first[a["trial"]] == a["chosen"][c]
         consistency[c] = {"same": same, "repeats": total, "share": same / total if total else None}
-    return {"format": RESULTS_FORMAT, "format_version": 1, "texmorph_version": __version__,
-            "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "study": {"id": study.get("id"), "sha256": sha,
-                                                                       "title": study.get("title")},
-            "criteria": crit, "systems": study["systems"],
-            "participants": {"total": len(parts), "included": included, "excluded": excluded,
-                             "failed_checks": failed, "max_failed_checks": int(max_failed_checks)},
-            "attention": {"checks": n_checks, "failed": int(sum(failed.values())),
-                          "share_failed": sum(failed.values()) / n_checks if n_checks else None},
-            "scores": scores, "agreement": agreement, "consistency": consistency,
-            "model": {"name": "bradley-terry", "fit": "MM (Hunter 2004)", "prior_wins": PRIOR_WINS,
-                      "bootstrap": int(bootstrap), "seed": seed, "normalised": "scores sum to 1 per criterion"}}
+    return {
+        "format": RESULTS_FORMAT,
+        "format_version": 1,
+        "texmorph_version": __version__,
+        "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "study": {"id": study.get("id"), "sha256": sha, "title": study.get("title")},
+        "criteria": crit,
+        "systems": study["systems"],
+        "participants": {
+            "total": len(parts),
+            "included": included,
+            "excluded": excluded,
+            "failed_checks": failed,
+            "max_failed_checks": int(max_failed_checks),
+        },
+        "attention": {
+            "checks": n_checks,
+            "failed": int(sum(failed.values())),
+            "share_failed": sum(failed.values()) / n_checks if n_checks else None,
+        },
+        "scores": scores,
+        "agreement": agreement,
+        "consistency": consistency,
+        "model": {
+            "name": "bradley-terry",
+            "fit": "MM (Hunter 2004)",
+            "prior_wins": PRIOR_WINS,
+            "bootstrap": int(bootstrap),
+            "seed": seed,
+            "normalised": "scores sum to 1 per criterion",
+        },
+    }
 
 
 def write_study_results(res: Mapping[str, Any], path: Path) -> Path:
@@ -482,28 +622,45 @@ def format_scores(res: Mapping[str, Any]) -> str:
     att = res["attention"]
     out = [fmt(head), fmt(["-" * w for w in widths])] + [fmt(r) for r in lines]
     out.append("")
-    out.append(f"participants: {len(p['included'])} scored of {p['total']} (left out for failed attention checks: "
-               f"{', '.join(p['excluded']) or 'none'}); attention checks failed: {att['failed']} of {att['checks']}")
-    out.append("agreement (Fleiss' kappa): " + ", ".join(
-        f"{c} {a['fleiss_kappa']:.2f}" if a["fleiss_kappa"] is not None else f"{c} -"
-        for c, a in res["agreement"].items()))
-    out.append("consistency (repeated trials answered alike): " + ", ".join(
-        f"{c} {v['share']:.2f}" if v["share"] is not None else f"{c} -" for c, v in res["consistency"].items()))
+    out.append(
+        f"participants: {len(p['included'])} scored of {p['total']} (left out for failed attention checks: "
+        f"{', '.join(p['excluded']) or 'none'}); attention checks failed: {att['failed']} of {att['checks']}"
+    )
+    out.append(
+        "agreement (Fleiss' kappa): "
+        + ", ".join(
+            f"{c} {a['fleiss_kappa']:.2f}" if a["fleiss_kappa"] is not None else f"{c} -"
+            for c, a in res["agreement"].items()
+        )
+    )
+    out.append(
+        "consistency (repeated trials answered alike): "
+        + ", ".join(
+            f"{c} {v['share']:.2f}" if v["share"] is not None else f"{c} -" for c, v in res["consistency"].items()
+        )
+    )
     return "\n".join(out) + "\n"
 
 
 # ---------------------------------------------------------------------------- joining the leaderboard
+
 
 def load_study_results(path: str | Path) -> dict[str, Any]:
     """A results file of ``texmorph study-score``, checked enough to be joined to a table."""
     path = Path(path)
     doc = _load_json(path, 64 << 20, "study results")
     if not isinstance(doc, dict) or doc.get("format") != RESULTS_FORMAT or doc.get("format_version") != 1:
-        raise TexmorphError(f"{path}: not texmorph study results (format {RESULTS_FORMAT!r}, version 1; "
-                            "written by texmorph study-score)")
+        raise TexmorphError(
+            f"{path}: not texmorph study results (format {RESULTS_FORMAT!r}, version 1; "
+            "written by texmorph study-score)"
+        )
     crit, systems, scores = doc.get("criteria"), doc.get("systems"), doc.get("scores")
-    if not isinstance(crit, list) or not all(c in CRITERIA for c in crit) or not isinstance(systems, dict) or \
-            not isinstance(scores, dict):
+    if (
+        not isinstance(crit, list)
+        or not all(c in CRITERIA for c in crit)
+        or not isinstance(systems, dict)
+        or not isinstance(scores, dict)
+    ):
         raise TexmorphError(f"{path}: study results without valid criteria, systems and scores")
     for c in crit:
         for k in systems:
@@ -513,8 +670,9 @@ def load_study_results(path: str | Path) -> dict[str, Any]:
     return doc
 
 
-def join_user_scores(results: Sequence[Mapping[str, Any]], study: Mapping[str, Any]
-                     ) -> tuple[list[dict[str, Any]], list[str]]:
+def join_user_scores(
+    results: Sequence[Mapping[str, Any]], study: Mapping[str, Any]
+) -> tuple[list[dict[str, Any]], list[str]]:
     """``results`` with each studied row's scores as ``aggregate["user_<criterion>"]`` (matched by method id,
     config and split), and the column ids to show. A studied method with no row here is warned about."""
     import hashlib as _h
@@ -540,6 +698,10 @@ def join_user_scores(results: Sequence[Mapping[str, Any]], study: Mapping[str, A
         out.append({**r, "aggregate": agg, "metrics": recs})
     missing = sorted(set(study["systems"]) - matched)
     if missing:
-        warnings.warn(f"study {study.get('study', {}).get('id')}: no results here for {', '.join(missing)}; their "
-                      "User scores are not shown", LeaderboardWarning, stacklevel=2)
+        warnings.warn(
+            f"study {study.get('study', {}).get('id')}: no results here for {', '.join(missing)}; their "
+            "User scores are not shown",
+            LeaderboardWarning,
+            stacklevel=2,
+        )
     return out, ids

@@ -22,15 +22,39 @@ from dataclasses import dataclass, field, replace
 from typing import Any, Iterable, Mapping, Sequence
 
 from texmorph.errors import TexmorphError
-from texmorph.report import (COVERAGE_MIN, ENDPOINT_MARGIN_MIN_DB, ENDPOINT_PSNR_MIN_DB, GROUND_TRUTH_COPY_DB,
-                             ground_truth_copies, ground_truth_copy_note, validity_flags, validity_notes)
+from texmorph.report import (
+    COVERAGE_MIN,
+    ENDPOINT_MARGIN_MIN_DB,
+    ENDPOINT_PSNR_MIN_DB,
+    GROUND_TRUTH_COPY_DB,
+    ground_truth_copies,
+    ground_truth_copy_note,
+    validity_flags,
+    validity_notes,
+)
 from texmorph.stats import seeds_of
 
 from .results import LeaderboardWarning
 
-__all__ = ["table", "FORMATS", "CI_MODES", "PAPER_METRICS", "DEFAULT_METRICS", "DEFAULT_SORT", "ENDPOINT_PSNR_MIN_DB",
-           "ENDPOINT_MARGIN_MIN_DB", "COVERAGE_MIN", "TRACK_MARKS", "FLAG_MARK", "INTERMEDIATE_MARK", "COPY_MARK",
-           "flags", "USER_PREFIX", "USER_CRITERIA", "sweep_table"]
+__all__ = [
+    "table",
+    "FORMATS",
+    "CI_MODES",
+    "PAPER_METRICS",
+    "DEFAULT_METRICS",
+    "DEFAULT_SORT",
+    "ENDPOINT_PSNR_MIN_DB",
+    "ENDPOINT_MARGIN_MIN_DB",
+    "COVERAGE_MIN",
+    "TRACK_MARKS",
+    "FLAG_MARK",
+    "INTERMEDIATE_MARK",
+    "COPY_MARK",
+    "flags",
+    "USER_PREFIX",
+    "USER_CRITERIA",
+    "sweep_table",
+]
 
 FORMATS = ("csv", "latex", "markdown")
 #: The paper's three headline metrics (Table 2), in the paper's order.
@@ -38,9 +62,21 @@ PAPER_METRICS = ("mse_ssim", "delta_e", "ei")
 #: Default columns: the paper's three (the paper's scale beside them with s_AB, the pair's SSIM(GA, GB) that
 #: sets its floor), the metrics that keep them honest, the geometry a 3D method exports (CD at each end, its
 #: distortion and tears over t), then cost.
-DEFAULT_METRICS = PAPER_METRICS + ("mse_ssim_paper", "ssim_ab", "delta_e_max", "ei_silhouette", "ghosting", "tsed",
-                                   "coverage", "endpoint_psnr", "chamfer_t0", "chamfer_t1", "arap_energy", "tear_rate",
-                                   "seconds")
+DEFAULT_METRICS = PAPER_METRICS + (
+    "mse_ssim_paper",
+    "ssim_ab",
+    "delta_e_max",
+    "ei_silhouette",
+    "ghosting",
+    "tsed",
+    "coverage",
+    "endpoint_psnr",
+    "chamfer_t0",
+    "chamfer_t1",
+    "arap_energy",
+    "tear_rate",
+    "seconds",
+)
 #: The default order of the rows within a split (docs/leaderboard.md, "Order"): the rows with a validity
 #: mark (‡ § ¶) after the others, then the weakest link of these two columns, i.e. the worse of a row's two
 #: ranks, then the mean of the two. No single column is safe: every one is won by a submission of the
@@ -67,8 +103,21 @@ MESH_INPUTS = ("source_mesh", "target_mesh", "source_depth", "target_depth")  # 
 
 _ARROWS = {True: "↑", False: "↓", None: ""}
 _LATEX_ARROWS = {True: r"$\uparrow$", False: r"$\downarrow$", None: ""}
-_CSV_FIXED = ("method", "method_name", "method_version", "track", "split", "split_sha256", "pairs_ok",
-              "pairs_total", "pairs_skipped", "endpoint_flag", "intermediate_flag", "ground_truth_flag", "inputs")
+_CSV_FIXED = (
+    "method",
+    "method_name",
+    "method_version",
+    "track",
+    "split",
+    "split_sha256",
+    "pairs_ok",
+    "pairs_total",
+    "pairs_skipped",
+    "endpoint_flag",
+    "intermediate_flag",
+    "ground_truth_flag",
+    "inputs",
+)
 
 
 @dataclass(frozen=True)
@@ -124,8 +173,13 @@ class Row:
 
     @property
     def _flags(self) -> dict[str, bool | None]:
-        return validity_flags({"endpoint_psnr": self.endpoint_psnr, "endpoint_margin": self.endpoint_margin,
-                               "coverage_min": self.coverage_min})
+        return validity_flags(
+            {
+                "endpoint_psnr": self.endpoint_psnr,
+                "endpoint_margin": self.endpoint_margin,
+                "coverage_min": self.coverage_min,
+            }
+        )
 
     @property
     def copies_ground_truth(self) -> bool:
@@ -134,16 +188,25 @@ class Row:
 
     @property
     def marks(self) -> str:
-        return (MESH_MARK if self.uses_meshes else "") + (FLAG_MARK if self.flagged else "") + \
-            (INTERMEDIATE_MARK if self.intermediate_flagged else "") + (COPY_MARK if self.copies_ground_truth else "")
+        return (
+            (MESH_MARK if self.uses_meshes else "")
+            + (FLAG_MARK if self.flagged else "")
+            + (INTERMEDIATE_MARK if self.intermediate_flagged else "")
+            + (COPY_MARK if self.copies_ground_truth else "")
+        )
 
     @property
     def partial(self) -> bool:
         return self.pairs_ok < self.pairs_total
 
 
-def table(results: Sequence[Mapping[str, Any]], fmt: str = "markdown",
-          metrics: Sequence[str] | None = None, ci: str = "auto", highlight: Sequence[str] = ()) -> str:
+def table(
+    results: Sequence[Mapping[str, Any]],
+    fmt: str = "markdown",
+    metrics: Sequence[str] | None = None,
+    ci: str = "auto",
+    highlight: Sequence[str] = (),
+) -> str:
     """Render results (as from :func:`~texmorph_leaderboard.collect`) as a paper-style table.
 
     One row per (method, config, split), labelled by the config keys that differ when a
@@ -168,12 +231,15 @@ def table(results: Sequence[Mapping[str, Any]], fmt: str = "markdown",
         raise TexmorphError("no results to tabulate")
     ids = chosen_metric_ids(metrics)
     if metrics is not None:
-        known = {m for r in results for m in (r.get("metrics") or {})} | {m for r in results for m in
-                                                                           (r.get("aggregate") or {})}
+        known = {m for r in results for m in (r.get("metrics") or {})} | {
+            m for r in results for m in (r.get("aggregate") or {})
+        }
         unknown = [m for m in ids if m not in known and m not in registered_metrics()]
         if unknown:
-            raise TexmorphError(f"unknown metric(s) {unknown}: no results file reports them and no installed metric "
-                                f"has that id; reported: {', '.join(sorted(known)) or '(none)'}")
+            raise TexmorphError(
+                f"unknown metric(s) {unknown}: no results file reports them and no installed metric "
+                f"has that id; reported: {', '.join(sorted(known)) or '(none)'}"
+            )
     if ci not in CI_MODES:
         raise TexmorphError(f"unknown ci mode {ci!r}; available: {', '.join(CI_MODES)}")
     rows = dedupe_rows([result_row(r, ids) for r in results])
@@ -198,14 +264,17 @@ def sweep_table(results: Sequence[Mapping[str, Any]], metric_ids: Sequence[str])
         warnings.simplefilter("ignore")  # the rows are one method's configs: nothing to warn about
         return table(results, "markdown", [m for m in DEFAULT_METRICS if m in set(metric_ids)] or None)
 
+
 def _highlighted(rows: Sequence[Row], highlight: Sequence[str]) -> set[int]:
     """Indices of the rows of the ``highlight`` method ids; an id that names no row is refused."""
     if isinstance(highlight, str):
         highlight = [highlight]
     missing = [h for h in highlight if not any(r.method_id == h for r in rows)]
     if missing:
-        raise TexmorphError(f"--highlight {', '.join(missing)}: no row of that method id; methods in the table: "
-                            f"{', '.join(sorted({r.method_id for r in rows}))}")
+        raise TexmorphError(
+            f"--highlight {', '.join(missing)}: no row of that method id; methods in the table: "
+            f"{', '.join(sorted({r.method_id for r in rows}))}"
+        )
     return {i for i, r in enumerate(rows) if r.method_id in highlight}
 
 
@@ -287,6 +356,7 @@ def _n_cell(r: Row, times: str) -> str:
 
 # ---------------------------------------------------------------------------- rows & columns
 
+
 def chosen_metric_ids(metrics: Sequence[str] | None) -> list[str]:
     if metrics is None:
         return list(DEFAULT_METRICS)
@@ -331,22 +401,37 @@ def result_row(res: Mapping[str, Any], ids: Iterable[str]) -> Row:
     inputs = method.get("inputs")
     inputs = tuple(str(i) for i in inputs) if isinstance(inputs, (list, tuple)) else ()
     name = str(method.get("name") or method["id"])
-    name = name if len(name) <= MAX_NAME_CHARS else name[:MAX_NAME_CHARS - 3] + "..."
-    return Row(method_id=str(method["id"]), name=name, seeds=len(seeds_of(res)),
-               method_version=str(method.get("version", "")), track=str(res.get("track", "")),
-               split=str(split["id"]), split_sha256=str(split.get("sha256", "")), pairs_ok=len(ok),
-               pairs_total=len(entries) - len(skipped), values=values, pairs_skipped=len(skipped),
-               counts=counts, config=config, config_key=key, inputs=inputs, copies=tuple(ground_truth_copies(res)),
-               endpoint_psnr=_number(aggregate.get("endpoint_psnr")), date=str(res.get("date", "")),
-               source=str(res.get("_path", "")), endpoint_margin=_number(aggregate.get("endpoint_margin")),
-               coverage_min=_number(aggregate.get("coverage_min")))
+    name = name if len(name) <= MAX_NAME_CHARS else name[: MAX_NAME_CHARS - 3] + "..."
+    return Row(
+        method_id=str(method["id"]),
+        name=name,
+        seeds=len(seeds_of(res)),
+        method_version=str(method.get("version", "")),
+        track=str(res.get("track", "")),
+        split=str(split["id"]),
+        split_sha256=str(split.get("sha256", "")),
+        pairs_ok=len(ok),
+        pairs_total=len(entries) - len(skipped),
+        values=values,
+        pairs_skipped=len(skipped),
+        counts=counts,
+        config=config,
+        config_key=key,
+        inputs=inputs,
+        copies=tuple(ground_truth_copies(res)),
+        endpoint_psnr=_number(aggregate.get("endpoint_psnr")),
+        date=str(res.get("date", "")),
+        source=str(res.get("_path", "")),
+        endpoint_margin=_number(aggregate.get("endpoint_margin")),
+        coverage_min=_number(aggregate.get("coverage_min")),
+    )
 
 
 def flags(res: Mapping[str, Any]) -> list[str]:
     """Why a results document's row is flagged, in words (empty: not flagged).
 
-        >>> flags({"aggregate": {"coverage_min": 0.0}})
-        ['intermediate frames: the worst covers 0.00 of the expected area (bar 0.5)']
+    >>> flags({"aggregate": {"coverage_min": 0.0}})
+    ['intermediate frames: the worst covers 0.00 of the expected area (bar 0.5)']
     """
     copy = ground_truth_copy_note(res)
     return validity_notes(res.get("aggregate") or {}) + ([copy] if copy else [])
@@ -364,9 +449,12 @@ def dedupe_rows(rows: list[Row]) -> list[Row]:
             kept[key] = r
             continue
         new, dropped = (r, old) if r.date > old.date else (old, r)
-        warnings.warn(f"method {r.method_id!r} has several results with the same config on split {r.split!r}; "
-                      f"keeping the newest ({new.source or new.date!r}), ignoring {dropped.source or dropped.date!r}",
-                      LeaderboardWarning, stacklevel=4)
+        warnings.warn(
+            f"method {r.method_id!r} has several results with the same config on split {r.split!r}; "
+            f"keeping the newest ({new.source or new.date!r}), ignoring {dropped.source or dropped.date!r}",
+            LeaderboardWarning,
+            stacklevel=4,
+        )
         kept[key] = new
     return label_configs(list(kept.values()))
 
@@ -389,7 +477,7 @@ def label_configs(rows: list[Row]) -> list[Row]:
         if len({g.config_key for g in group}) < 2:
             out.append(r)
             continue
-        keys = sorted({k for g in group for k in g.config} )
+        keys = sorted({k for g in group for k in g.config})
         diff = [k for k in keys if len({json.dumps(g.config.get(k), sort_keys=True, default=str) for g in group}) > 1]
         label = ", ".join(f"{k}={_short(r.config[k])}" for k in diff if k in r.config) or "default"
         out.append(replace(r, name=f"{r.name} [{label}]"))
@@ -402,8 +490,11 @@ def registered_metrics() -> Mapping[str, Any]:
 
         return registry.metrics.all()
     except Exception as e:  # a broken plugin must not break a table of finished results
-        warnings.warn(f"metric registry unavailable ({type(e).__name__}: {e}); using metric ids as titles",
-                      LeaderboardWarning, stacklevel=4)
+        warnings.warn(
+            f"metric registry unavailable ({type(e).__name__}: {e}); using metric ids as titles",
+            LeaderboardWarning,
+            stacklevel=4,
+        )
         return {}
 
 
@@ -426,24 +517,34 @@ def metric_columns(results: Sequence[Mapping[str, Any]], ids: Sequence[str]) -> 
             hib = None  # a figure of the pair (s_AB), not a score: no arrow, no bold
         elif spec is not None:
             hib = bool(spec.higher_is_better)
-            against = [str(r.get("_path") or r["method"].get("id")) for r, rec in recs
-                       if isinstance(rec.get("higher_is_better"), bool) and rec["higher_is_better"] != hib]
+            against = [
+                str(r.get("_path") or r["method"].get("id"))
+                for r, rec in recs
+                if isinstance(rec.get("higher_is_better"), bool) and rec["higher_is_better"] != hib
+            ]
             if against:
-                warnings.warn(f"{len(against)} results file(s) state the opposite direction for metric {mid!r} "
-                              f"({', '.join(against[:3])}); the registered metric's ({'higher' if hib else 'lower'} "
-                              "is better) is used", LeaderboardWarning, stacklevel=3)
+                warnings.warn(
+                    f"{len(against)} results file(s) state the opposite direction for metric {mid!r} "
+                    f"({', '.join(against[:3])}); the registered metric's ({'higher' if hib else 'lower'} "
+                    "is better) is used",
+                    LeaderboardWarning,
+                    stacklevel=3,
+                )
         elif len(stated) == 1:
             hib = next(iter(stated))
         else:
             if len(stated) > 1:
-                warnings.warn(f"results disagree on the direction of metric {mid!r}; its column gets no arrow "
-                              "and no bold", LeaderboardWarning, stacklevel=3)
+                warnings.warn(
+                    f"results disagree on the direction of metric {mid!r}; its column gets no arrow and no bold",
+                    LeaderboardWarning,
+                    stacklevel=3,
+                )
             hib = None
         if spec is not None:
             label, latex = spec.label or mid, spec.latex or _latex_escape(spec.label or mid)
             fmt, unit = spec.fmt or ".3f", spec.unit or ""
-        elif mid.startswith(USER_PREFIX) and mid[len(USER_PREFIX):] in USER_CRITERIA:
-            crit = USER_CRITERIA[mid[len(USER_PREFIX):]]
+        elif mid.startswith(USER_PREFIX) and mid[len(USER_PREFIX) :] in USER_CRITERIA:
+            crit = USER_CRITERIA[mid[len(USER_PREFIX) :]]
             label, latex, fmt, unit, hib = f"User {crit}", f"User {crit}", ".2f", "", True
         else:
             label, latex, fmt, unit = mid, _latex_escape(mid), ".3f", ""
@@ -473,15 +574,21 @@ def _check_comparable(results: Sequence[Mapping[str, Any]], rows: Sequence[Row],
     for split, group in sorted(by_split.items()):
         shas = sorted({str(r["split"].get("sha256", "")) for r in group} - {""})
         if len(shas) > 1:
-            warnings.warn(f"split {split!r}: results were scored on different split contents "
-                          f"(sha256 {', '.join(s[:12] for s in shas)}); rows are not comparable",
-                          LeaderboardWarning, stacklevel=3)
+            warnings.warn(
+                f"split {split!r}: results were scored on different split contents "
+                f"(sha256 {', '.join(s[:12] for s in shas)}); rows are not comparable",
+                LeaderboardWarning,
+                stacklevel=3,
+            )
         for mid in ids:
             versions = sorted({str(_record(r, mid)["version"]) for r in group if "version" in _record(r, mid)})
             if len(versions) > 1:
-                warnings.warn(f"split {split!r}: metric {mid!r} was computed with different versions "
-                              f"({', '.join(versions)}); its values are not comparable",
-                              LeaderboardWarning, stacklevel=3)
+                warnings.warn(
+                    f"split {split!r}: metric {mid!r} was computed with different versions "
+                    f"({', '.join(versions)}); its values are not comparable",
+                    LeaderboardWarning,
+                    stacklevel=3,
+                )
 
 
 def _sort_key_column(columns: Sequence[Column]) -> Column | None:
@@ -578,6 +685,7 @@ def best_cells(rows: Sequence[Row], columns: Sequence[Column]) -> set[tuple[int,
 
 # ---------------------------------------------------------------------------- renderers
 
+
 def format_value(v: float, fmt: str, infinity: str) -> str:
     if math.isinf(v):
         return infinity if v > 0 else "-" + infinity
@@ -589,44 +697,64 @@ def format_value(v: float, fmt: str, infinity: str) -> str:
 
 def _legend(rows: Sequence[Row], columns: Sequence[Column], missing: str) -> list[str]:
     """Notes under the table; the flag and pair notes only when some row carries them."""
-    lines = [f"Bold: best per column within a split (ties all bold); {missing} = not reported.",
-             "Track: 2D = image-pair (the method sees only the two endpoint images), 3D = multiview."]
+    lines = [
+        f"Bold: best per column within a split (ties all bold); {missing} = not reported.",
+        "Track: 2D = image-pair (the method sees only the two endpoint images), 3D = multiview.",
+    ]
     if any(c.id == "seconds" for c in columns):
         lines.append("Time: the method's wall seconds per pair, mean over the pairs it completed.")
     if _shows_ci(rows):
-        lines.append("±: the 95 % confidence interval of the mean over pairs × seeds (percentile bootstrap, pairs "
-                     "drawn with replacement, then each drawn pair's seeds; 10 000 resamples), shown as the larger "
-                     "distance from the mean to either end of it. Pairs × seeds: the scored pairs and the seeds "
-                     "per pair. Minima (Cov. min, Ends margin) and figures of the pair (s_AB) have no interval.")
+        lines.append(
+            "±: the 95 % confidence interval of the mean over pairs × seeds (percentile bootstrap, pairs "
+            "drawn with replacement, then each drawn pair's seeds; 10 000 resamples), shown as the larger "
+            "distance from the mean to either end of it. Pairs × seeds: the scored pairs and the seeds "
+            "per pair. Minima (Cov. min, Ends margin) and figures of the pair (s_AB) have no interval."
+        )
     if any(c.higher_is_better is None and _registered_reference(c.id) for c in columns):
-        lines.append("s_AB: SSIM(GA, GB), how alike the two endpoints look: a figure of the pairs, the same for every "
-                     "method on them, not a score (no arrow, no bold); it sets the floor of MSE-SSIM (paper).")
+        lines.append(
+            "s_AB: SSIM(GA, GB), how alike the two endpoints look: a figure of the pairs, the same for every "
+            "method on them, not a score (no arrow, no bold); it sets the floor of MSE-SSIM (paper)."
+        )
     if any(r.uses_meshes for r in rows):
-        lines.append(f"{MESH_MARK} given the ground-truth meshes of A and B, not only images (declared by the "
-                     "method's inputs): a different task from the image-only rows.")
+        lines.append(
+            f"{MESH_MARK} given the ground-truth meshes of A and B, not only images (declared by the "
+            "method's inputs): a different task from the image-only rows."
+        )
     if any(r.flagged for r in rows):
-        lines.append(f"{FLAG_MARK} endpoints not reproduced (PSNR below {ENDPOINT_PSNR_MIN_DB:g} dB, or an end "
-                     f"frame within {ENDPOINT_MARGIN_MIN_DB:g} dB of the other object): its other scores are not "
-                     "comparable.")
+        lines.append(
+            f"{FLAG_MARK} endpoints not reproduced (PSNR below {ENDPOINT_PSNR_MIN_DB:g} dB, or an end "
+            f"frame within {ENDPOINT_MARGIN_MIN_DB:g} dB of the other object): its other scores are not "
+            "comparable."
+        )
     if any(r.copies_ground_truth for r in rows):
-        lines.append(f"{COPY_MARK} a multiview row whose end frames reproduce the held-out evaluation images (endpoint "
-                     f"PSNR of {GROUND_TRUTH_COPY_DB:g} dB or more at some pair): no method renders those from its "
-                     "input views, so the frames were not made from the inputs alone; its scores are not comparable.")
+        lines.append(
+            f"{COPY_MARK} a multiview row whose end frames reproduce the held-out evaluation images (endpoint "
+            f"PSNR of {GROUND_TRUTH_COPY_DB:g} dB or more at some pair): no method renders those from its "
+            "input views, so the frames were not made from the inputs alone; its scores are not comparable."
+        )
     if any(r.intermediate_flagged for r in rows):
-        lines.append(f"{INTERMEDIATE_MARK} intermediate frames empty or out of proportion (an intermediate frame "
-                     f"covers less than {COVERAGE_MIN:g} or more than {1 / COVERAGE_MIN:g} times the area the "
-                     "endpoints interpolate to): its other scores are not comparable.")
-    if any(c.id.startswith(USER_PREFIX) and c.id[len(USER_PREFIX):] in USER_CRITERIA for c in columns):
-        lines.append("User: the Bradley-Terry score of the method in a two-alternative user study, per criterion "
-                     "(the scores of a study's methods sum to 1; texmorph study-score gives their 95% intervals).")
+        lines.append(
+            f"{INTERMEDIATE_MARK} intermediate frames empty or out of proportion (an intermediate frame "
+            f"covers less than {COVERAGE_MIN:g} or more than {1 / COVERAGE_MIN:g} times the area the "
+            "endpoints interpolate to): its other scores are not comparable."
+        )
+    if any(c.id.startswith(USER_PREFIX) and c.id[len(USER_PREFIX) :] in USER_CRITERIA for c in columns):
+        lines.append(
+            "User: the Bradley-Terry score of the method in a two-alternative user study, per criterion "
+            "(the scores of a study's methods sum to 1; texmorph study-score gives their 95% intervals)."
+        )
     if any(r.partial for r in rows):
         lines.append("(k/n pairs): the method failed on n - k of the n pairs (errors in its results file).")
     if any(r.pairs_skipped for r in rows):
-        lines.append("(s skipped): pairs the method does not take by its track (e.g. image-pair methods on phone "
-                     "pairs); not failures, not in the means.")
+        lines.append(
+            "(s skipped): pairs the method does not take by its track (e.g. image-pair methods on phone "
+            "pairs); not failures, not in the means."
+        )
     if any(fewer_pairs(r, c.id) for r in rows for c in columns):
-        lines.append("[k] after a value: it is over k of the row's pairs only (the other pairs do not provide it, "
-                     "e.g. no geometry or no part labels).")
+        lines.append(
+            "[k] after a value: it is over k of the row's pairs only (the other pairs do not provide it, "
+            "e.g. no geometry or no part labels)."
+        )
     return lines
 
 
@@ -652,20 +780,27 @@ def md_escape(s: str) -> str:
     return "".join("\\" + ch if ch in _MD_SPECIAL else ch for ch in s).replace("\n", " ")
 
 
-def _markdown(rows: Sequence[Row], columns: Sequence[Column], bold: set[tuple[int, str]],
-              ours: set[int] = frozenset()) -> str:
+def _markdown(
+    rows: Sequence[Row], columns: Sequence[Column], bold: set[tuple[int, str]], ours: set[int] = frozenset()
+) -> str:
     with_ci = _shows_ci(rows)
-    header = ["Method", "Track", "Split"] + (["Pairs × seeds"] if with_ci else []) + [
-        f"{c.label} {_ARROWS[c.higher_is_better]}".rstrip() for c in columns]
+    header = (
+        ["Method", "Track", "Split"]
+        + (["Pairs × seeds"] if with_ci else [])
+        + [f"{c.label} {_ARROWS[c.higher_is_better]}".rstrip() for c in columns]
+    )
     header = [md_escape(h) for h in header]
-    lines = ["| " + " | ".join(header) + " |",
-             "|" + "|".join([":---", ":---:", ":---"] + ([":---:"] if with_ci else []) + ["---:"] * len(columns))
-             + "|"]
+    lines = [
+        "| " + " | ".join(header) + " |",
+        "|" + "|".join([":---", ":---:", ":---"] + ([":---:"] if with_ci else []) + ["---:"] * len(columns)) + "|",
+    ]
     for i, r in enumerate(rows):
-        method = md_escape(r.name) + (" " + r.marks if r.marks else "") + pairs_note(r) + (" (ours)" if i in ours
-                                                                                           else "")
+        method = (
+            md_escape(r.name) + (" " + r.marks if r.marks else "") + pairs_note(r) + (" (ours)" if i in ours else "")
+        )
         cells = [method, TRACK_MARKS.get(r.track, md_escape(r.track)), md_escape(r.split)] + (
-            [_n_cell(r, " × ")] if with_ci else [])
+            [_n_cell(r, " × ")] if with_ci else []
+        )
         for c in columns:
             v = r.values.get(c.id)
             if v is None:
@@ -673,8 +808,7 @@ def _markdown(rows: Sequence[Row], columns: Sequence[Column], bold: set[tuple[in
             else:
                 s = format_value(v, c.fmt, "∞")
                 n = fewer_pairs(r, c.id)
-                cells.append(_with_ci(f"**{s}**" if (i, c.id) in bold else s, r, c, "±")
-                             + (f" \\[{n}\\]" if n else ""))
+                cells.append(_with_ci(f"**{s}**" if (i, c.id) in bold else s, r, c, "±") + (f" \\[{n}\\]" if n else ""))
         lines.append("| " + " | ".join(cells) + " |")
     lines.append("")
     for text in _legend(rows, columns, "—"):  # our own text: nothing to escape
@@ -682,35 +816,61 @@ def _markdown(rows: Sequence[Row], columns: Sequence[Column], bold: set[tuple[in
     return "\n".join(lines).rstrip("\n") + "\n"
 
 
-_LATEX_SPECIAL = {"\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_",
-                  "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}", "^": r"\textasciicircum{}",
-                  "<": r"\textless{}", ">": r"\textgreater{}", "|": r"\textbar{}"}
+_LATEX_SPECIAL = {
+    "\\": r"\textbackslash{}",
+    "&": r"\&",
+    "%": r"\%",
+    "$": r"\$",
+    "#": r"\#",
+    "_": r"\_",
+    "{": r"\{",
+    "}": r"\}",
+    "~": r"\textasciitilde{}",
+    "^": r"\textasciicircum{}",
+    "<": r"\textless{}",
+    ">": r"\textgreater{}",
+    "|": r"\textbar{}",
+}
 
 
 def _latex_escape(s: str) -> str:
     return "".join(_LATEX_SPECIAL.get(ch, ch) for ch in s).replace("\n", " ")
 
 
-def _latex(rows: Sequence[Row], columns: Sequence[Column], bold: set[tuple[int, str]],
-           ours: set[int] = frozenset()) -> str:
+def _latex(
+    rows: Sequence[Row], columns: Sequence[Column], bold: set[tuple[int, str]], ours: set[int] = frozenset()
+) -> str:
     with_ci = _shows_ci(rows)
     ncol = 3 + len(columns) + (1 if with_ci else 0)
-    header = ["Method", "Track", "Split"] + ([r"$n \times s$"] if with_ci else []) + [
-        f"{c.latex} {_LATEX_ARROWS[c.higher_is_better]}".rstrip() for c in columns]
+    header = (
+        ["Method", "Track", "Split"]
+        + ([r"$n \times s$"] if with_ci else [])
+        + [f"{c.latex} {_LATEX_ARROWS[c.higher_is_better]}".rstrip() for c in columns]
+    )
     flag = r"\textsuperscript{\ddag}"
     iflag = r"\textsuperscript{\S}"
     mflag = r"\textsuperscript{\dag}"
     cflag = r"\textsuperscript{\P}"
-    lines = [r"\begin{tabular}{lcl" + ("c" if with_ci else "") + "r" * len(columns) + "}", r"\toprule",
-             " & ".join(header) + r" \\",
-             r"\midrule"]
+    lines = [
+        r"\begin{tabular}{lcl" + ("c" if with_ci else "") + "r" * len(columns) + "}",
+        r"\toprule",
+        " & ".join(header) + r" \\",
+        r"\midrule",
+    ]
     for i, r in enumerate(rows):
         if i > 0 and r.split != rows[i - 1].split:
             lines.append(r"\midrule")
-        method = _latex_escape(r.name) + (mflag if r.uses_meshes else "") + (flag if r.flagged else "") \
-            + (iflag if r.intermediate_flagged else "") + (cflag if r.copies_ground_truth else "") + pairs_note(r)
+        method = (
+            _latex_escape(r.name)
+            + (mflag if r.uses_meshes else "")
+            + (flag if r.flagged else "")
+            + (iflag if r.intermediate_flagged else "")
+            + (cflag if r.copies_ground_truth else "")
+            + pairs_note(r)
+        )
         cells = [method, TRACK_MARKS.get(r.track, _latex_escape(r.track)), _latex_escape(r.split)] + (
-            [_n_cell(r, r" $\times$ ")] if with_ci else [])
+            [_n_cell(r, r" $\times$ ")] if with_ci else []
+        )
         for c in columns:
             v = r.values.get(c.id)
             if v is None:
@@ -718,13 +878,21 @@ def _latex(rows: Sequence[Row], columns: Sequence[Column], bold: set[tuple[int, 
             else:
                 s = format_value(v, c.fmt, r"$\infty$")
                 n = fewer_pairs(r, c.id)
-                cells.append(_with_ci(rf"\textbf{{{s}}}" if (i, c.id) in bold else s, r, c, r"$\pm$")
-                             + (f" [{n}]" if n else ""))
+                cells.append(
+                    _with_ci(rf"\textbf{{{s}}}" if (i, c.id) in bold else s, r, c, r"$\pm$") + (f" [{n}]" if n else "")
+                )
         lines.append((r"\rowcolor{black!7} " if i in ours else "") + " & ".join(cells) + r" \\")
     lines.append(r"\bottomrule")
     for text in _legend(rows, columns, "--"):
-        note = (_latex_escape(text).replace("±", r"$\pm$").replace("×", r"$\times$").replace(FLAG_MARK, flag)
-                .replace(INTERMEDIATE_MARK, iflag).replace(MESH_MARK, mflag).replace(COPY_MARK, cflag))
+        note = (
+            _latex_escape(text)
+            .replace("±", r"$\pm$")
+            .replace("×", r"$\times$")
+            .replace(FLAG_MARK, flag)
+            .replace(INTERMEDIATE_MARK, iflag)
+            .replace(MESH_MARK, mflag)
+            .replace(COPY_MARK, cflag)
+        )
         lines.append(rf"\multicolumn{{{ncol}}}{{l}}{{\footnotesize {note}}} \\")
     lines.append(r"\end{tabular}")
     return "\n".join(lines) + "\n"
@@ -742,19 +910,33 @@ def _csv(rows: Sequence[Row], columns: Sequence[Column]) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     with_ci = _shows_ci(rows)
-    w.writerow([_csv_text(h) for h in list(_CSV_FIXED) + (["seeds"] if with_ci else [])
-                + [f"{c.id} {_ARROWS[c.higher_is_better]}".rstrip() for c in columns]
-                + [f"{c.id} pairs" for c in columns]
-                + ([f"{c.id} {end}" for c in columns for end in ("ci_low", "ci_high")] if with_ci else [])])
+    w.writerow(
+        [
+            _csv_text(h)
+            for h in list(_CSV_FIXED)
+            + (["seeds"] if with_ci else [])
+            + [f"{c.id} {_ARROWS[c.higher_is_better]}".rstrip() for c in columns]
+            + [f"{c.id} pairs" for c in columns]
+            + ([f"{c.id} {end}" for c in columns for end in ("ci_low", "ci_high")] if with_ci else [])
+        ]
+    )
     for r in rows:
         flag = "" if r.flagged is None else ("true" if r.flagged else "false")
         iflag = "" if r.intermediate_flagged is None else ("true" if r.intermediate_flagged else "false")
         fixed = [_csv_text(v) for v in (r.method_id, r.name, r.method_version, r.track, r.split, r.split_sha256)] + [
-            r.pairs_ok, r.pairs_total, r.pairs_skipped, flag, iflag, "true" if r.copies_ground_truth else "false",
-            _csv_text(" ".join(r.inputs))]
-        w.writerow(fixed + ([r.seeds] if with_ci else [])
-                   + ["" if r.values.get(c.id) is None else repr(r.values[c.id]) for c in columns]
-                   + [r.counts.get(c.id, 0) for c in columns]
-                   + ([("" if c.id not in r.ci else repr(r.ci[c.id][j])) for c in columns for j in (0, 1)]
-                      if with_ci else []))
+            r.pairs_ok,
+            r.pairs_total,
+            r.pairs_skipped,
+            flag,
+            iflag,
+            "true" if r.copies_ground_truth else "false",
+            _csv_text(" ".join(r.inputs)),
+        ]
+        w.writerow(
+            fixed
+            + ([r.seeds] if with_ci else [])
+            + ["" if r.values.get(c.id) is None else repr(r.values[c.id]) for c in columns]
+            + [r.counts.get(c.id, 0) for c in columns]
+            + ([("" if c.id not in r.ci else repr(r.ci[c.id][j])) for c in columns for j in (0, 1)] if with_ci else [])
+        )
     return buf.getvalue()

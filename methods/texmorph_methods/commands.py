@@ -8,5 +8,7 @@ from texmorph.cli.plugins import CommandSpec
 __all__ = ["FIT"]
 
 #: it parses its own arguments (``texmorph fit --help``)
-FIT = CommandSpec(help="fit 3D Gaussians to one capture, report held-out PSNR/SSIM, write a 3DGS PLY",
-                  run="texmorph_methods.gaussians.cli:fit_command")
+FIT = CommandSpec(
+    help="fit 3D Gaussians to one capture, report held-out PSNR/SSIM, write a 3DGS PLY",
+    run="texmorph_methods.gaussians.cli:fit_command",
+)

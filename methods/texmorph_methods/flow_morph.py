@@ -23,8 +23,8 @@ spec = MethodSpec(
     name="Flow morph (2D)",
     version="1",
     description="Per evaluation view, dense bidirectional optical flow between the two endpoint images "
-                "(alpha-aware: silhouette distance + grey), both warped to t and blended: a classical 2D "
-                "morph, plausible per view, not 3D-consistent.",
+    "(alpha-aware: silhouette distance + grey), both warped to t and blended: a classical 2D "
+    "morph, plausible per view, not 3D-consistent.",
     track="image-pair",
     implementation="texmorph_methods.image_pair:FlowMorph",
     inputs=("endpoints",),

@@ -47,8 +47,10 @@ class _EndpointMethod:
         if not inputs.endpoints:
             raise TexmorphError(f"method {self.spec.id!r} needs the endpoint images (image-pair track)")
         # float64, so that blending and the final rounding to 8 bits happen at full precision
-        self._ends = {cid: (read_rgba(pa, dtype=np.float64), read_rgba(pb, dtype=np.float64))
-                      for cid, (pa, pb) in inputs.endpoints.items()}
+        self._ends = {
+            cid: (read_rgba(pa, dtype=np.float64), read_rgba(pb, dtype=np.float64))
+            for cid, (pa, pb) in inputs.endpoints.items()
+        }
         self._inputs = inputs
 
     def endpoints(self, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
@@ -56,7 +58,8 @@ class _EndpointMethod:
         if cid not in self._ends:
             raise TexmorphError(
                 f"method {self.spec.id!r} is image-pair: it can only render at the evaluation cameras "
-                f"{sorted(self._ends)}, got camera {camera.id or '(no id)'!r}")
+                f"{sorted(self._ends)}, got camera {camera.id or '(no id)'!r}"
+            )
         return self._ends[cid]
 
 
@@ -95,19 +98,24 @@ def _flow_picture(img: np.ndarray, shape_weight: float, upscale: int) -> np.ndar
     return pic
 
 
-def dense_flow(src: np.ndarray, dst: np.ndarray, method: str = "dis", preset: str = "medium",
-               upscale: int = 1) -> np.ndarray:
+def dense_flow(
+    src: np.ndarray, dst: np.ndarray, method: str = "dis", preset: str = "medium", upscale: int = 1
+) -> np.ndarray:
     """Flow ``[H, W, 2]`` (x, y) in pixels of the 8-bit pictures ``src``, ``dst`` (upscaled by
     ``upscale``), brought back to the original pixel grid: ``src(p) ~ dst(p + flow(p))``."""
     import cv2
 
     if method == "dis":
-        presets = {"ultrafast": cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST, "fast": cv2.DISOPTICAL_FLOW_PRESET_FAST,
-                   "medium": cv2.DISOPTICAL_FLOW_PRESET_MEDIUM}
+        presets = {
+            "ultrafast": cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST,
+            "fast": cv2.DISOPTICAL_FLOW_PRESET_FAST,
+            "medium": cv2.DISOPTICAL_FLOW_PRESET_MEDIUM,
+        }
         flow = cv2.DISOpticalFlow_create(presets[preset]).calc(src, dst, None)
     else:
-        flow = cv2.calcOpticalFlowFarneback(src, dst, None, pyr_scale=0.5, levels=5, winsize=21, iterations=5,
-                                            poly_n=7, poly_sigma=1.5, flags=0)
+        flow = cv2.calcOpticalFlowFarneback(
+            src, dst, None, pyr_scale=0.5, levels=5, winsize=21, iterations=5, poly_n=7, poly_sigma=1.5, flags=0
+        )
     if upscale > 1:
         H, W = src.shape[0] // upscale, src.shape[1] // upscale
         flow = cv2.resize(flow, (W, H), interpolation=cv2.INTER_AREA) / upscale
@@ -120,8 +128,14 @@ def _warp(img: np.ndarray, flow: np.ndarray) -> np.ndarray:
 
     H, W = img.shape[:2]
     xs, ys = np.meshgrid(np.arange(W, dtype=np.float32), np.arange(H, dtype=np.float32))
-    return cv2.remap(img.astype(np.float32), xs + flow[..., 0], ys + flow[..., 1], cv2.INTER_LINEAR,
-                     borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    return cv2.remap(
+        img.astype(np.float32),
+        xs + flow[..., 0],
+        ys + flow[..., 1],
+        cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=0,
+    )
 
 
 class FlowMorph(_EndpointMethod):
@@ -159,8 +173,10 @@ class FlowMorph(_EndpointMethod):
             a, b = self.endpoints(camera)
             c = self.config
             pa, pb = (_flow_picture(x, c.shape_weight, int(c.upscale)) for x in (a, b))
-            self._flows[key] = (dense_flow(pa, pb, c.flow, c.preset, int(c.upscale)),
-                                dense_flow(pb, pa, c.flow, c.preset, int(c.upscale)))
+            self._flows[key] = (
+                dense_flow(pa, pb, c.flow, c.preset, int(c.upscale)),
+                dense_flow(pb, pa, c.flow, c.preset, int(c.upscale)),
+            )
         return self._flows[key]
 
     def render(self, camera: Camera, t: float) -> np.ndarray:

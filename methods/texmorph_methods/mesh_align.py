@@ -53,8 +53,10 @@ def _hull_surface(cameras: Sequence[Camera], images: np.ndarray, grid: int) -> n
     P, occ = visual_hull(cameras, images, grid)
     surf = surface_voxels(occ.reshape(grid, grid, grid)).reshape(-1)
     if surf.sum() < 20:
-        raise TexmorphError(f"align_to_views: the views' visual hull has {int(surf.sum())} surface voxels; "
-                            "are the views' alpha masks empty?")
+        raise TexmorphError(
+            f"align_to_views: the views' visual hull has {int(surf.sum())} surface voxels; "
+            "are the views' alpha masks empty?"
+        )
     return P[surf]
 
 
@@ -82,8 +84,16 @@ def silhouette_fscore(points: np.ndarray, cameras: Sequence[Camera], images: np.
     return 0.0 if p + r == 0 else 2 * p * r / (p + r)
 
 
-def align_to_views(mesh: Any, cameras: Sequence[Camera], images: np.ndarray, *, grid: int = 48,
-                   samples: int = 3000, views: int = 12, seed: int = 0) -> Alignment:
+def align_to_views(
+    mesh: Any,
+    cameras: Sequence[Camera],
+    images: np.ndarray,
+    *,
+    grid: int = 48,
+    samples: int = 3000,
+    views: int = 12,
+    seed: int = 0,
+) -> Alignment:
     """The similarity that puts ``mesh`` (a trimesh mesh) on the silhouettes of ``images``
     ``[N, H, W, 4]`` (straight-alpha RGBA) seen by ``cameras`` (module docstring); at most
     ``views`` of the views, evenly spread, score the candidates."""
@@ -91,8 +101,9 @@ def align_to_views(mesh: Any, cameras: Sequence[Camera], images: np.ndarray, *, 
 
     images = np.asarray(images)
     if images.ndim != 4 or images.shape[-1] != 4 or len(images) != len(cameras):
-        raise TexmorphError(f"align_to_views: expected images [N, H, W, 4] for {len(cameras)} cameras, got "
-                            f"{list(images.shape)}")
+        raise TexmorphError(
+            f"align_to_views: expected images [N, H, W, 4] for {len(cameras)} cameras, got {list(images.shape)}"
+        )
     target = _hull_surface(cameras, images, grid)
     src = np.asarray(trimesh.sample.sample_surface(mesh, samples, seed=seed)[0], dtype=np.float64)
     c_s, c_t = src.mean(0), target.mean(0)
@@ -107,8 +118,9 @@ def align_to_views(mesh: Any, cameras: Sequence[Camera], images: np.ndarray, *, 
         init = np.eye(4)
         init[:3, :3] = (r_t / r_s) * R
         init[:3, 3] = c_t - init[:3, :3] @ c_s
-        M, _, _ = trimesh.registration.icp(src, target, initial=init, threshold=1e-6, max_iterations=30,
-                                           reflection=False, translation=True, scale=True)
+        M, _, _ = trimesh.registration.icp(
+            src, target, initial=init, threshold=1e-6, max_iterations=30, reflection=False, translation=True, scale=True
+        )
         moved = src @ M[:3, :3].T + M[:3, 3]
         f = silhouette_fscore(moved, cams, imgs)
         scores.append(round(f, 4))

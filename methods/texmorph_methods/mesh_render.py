@@ -31,17 +31,22 @@ class MeshSequence:
     def prepare(self, inputs: MethodInputs, workdir: Path, progress: Any) -> None:
         cfg = self.config
         if not cfg.root:
-            raise TexmorphError("mesh-sequence: say where the meshes are: --set root=FOLDER (with "
-                                "FOLDER/<pair>/<k>.ply|obj|glb, k = 000 .. K-1)")
+            raise TexmorphError(
+                "mesh-sequence: say where the meshes are: --set root=FOLDER (with "
+                "FOLDER/<pair>/<k>.ply|obj|glb, k = 000 .. K-1)"
+            )
         root = Path(cfg.root).expanduser()
         folder = root / inputs.pair_id
         if not folder.is_dir():
             have = sorted(p.name for p in root.iterdir() if p.is_dir()) if root.is_dir() else []
-            raise TexmorphError(f"mesh-sequence: no folder {folder} for pair {inputs.pair_id!r}; " + (
-                f"{root} has: {', '.join(have) or 'no folders'}" if root.is_dir() else f"{root} does not exist"))
+            raise TexmorphError(
+                f"mesh-sequence: no folder {folder} for pair {inputs.pair_id!r}; "
+                + (f"{root} has: {', '.join(have) or 'no folders'}" if root.is_dir() else f"{root} does not exist")
+            )
         if not inputs.times:
-            raise TexmorphError("mesh-sequence: the runner gave no times; it needs the split's times to pick "
-                                "the mesh of each t")
+            raise TexmorphError(
+                "mesh-sequence: the runner gave no times; it needs the split's times to pick the mesh of each t"
+            )
         self.times = np.asarray(inputs.times, dtype=np.float64)
         files, missing = [], []
         for k in range(len(self.times)):
@@ -49,9 +54,11 @@ class MeshSequence:
             (files.append(found) if found is not None else missing.append(f"{k:03d}"))
         if missing:
             present = sorted(p.name for p in folder.iterdir())[:12]
-            raise TexmorphError(f"mesh-sequence: {folder} lacks the mesh of frame(s) {', '.join(missing)} "
-                                f"(expected <k>{'|'.join(MESH_SUFFIXES)} for k = 000 .. "
-                                f"{len(self.times) - 1:03d}; present: {', '.join(present) or 'nothing'})")
+            raise TexmorphError(
+                f"mesh-sequence: {folder} lacks the mesh of frame(s) {', '.join(missing)} "
+                f"(expected <k>{'|'.join(MESH_SUFFIXES)} for k = 000 .. "
+                f"{len(self.times) - 1:03d}; present: {', '.join(present) or 'nothing'})"
+            )
         self.files, self._loaded = files, {}
         from texmorph.raster import as_trimesh
 
@@ -77,8 +84,14 @@ class MeshSequence:
             m = self._loaded[k].copy()
             m.apply_transform(interpolate(fits["source"].matrix, fits["target"].matrix, float(t)))
             self._loaded[k] = m
-        self.alignment = {role: {"silhouette_fscore": round(a.fscore, 4), "scale": round(a.scale, 5),
-                                 "matrix": np.round(a.matrix, 6).tolist()} for role, a in fits.items()}
+        self.alignment = {
+            role: {
+                "silhouette_fscore": round(a.fscore, 4),
+                "scale": round(a.scale, 5),
+                "matrix": np.round(a.matrix, 6).tolist(),
+            }
+            for role, a in fits.items()
+        }
 
     def summary(self) -> dict[str, Any]:
         return {"alignment": self.alignment} if self.alignment else {}

@@ -36,7 +36,7 @@ spec = MethodSpec(
     name="Mesh sequence",
     version="1",
     description="Renders a folder of per-t meshes (PLY/OBJ/GLB, vertex colours or textures) at the evaluation "
-                "cameras with pyrender, so that any mesh-morphing method's output is scored as frames.",
+    "cameras with pyrender, so that any mesh-morphing method's output is scored as frames.",
     track="multiview",
     implementation="texmorph_methods.mesh_render:MeshSequence",
     inputs=("source_views", "target_views"),

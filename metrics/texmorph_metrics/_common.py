@@ -20,8 +20,19 @@ import numpy as np
 
 from texmorph.metric import ViewData
 
-__all__ = ["colour_module", "d65_white", "srgb_to_lab", "srgb_to_lab_reference", "to_gray_u8", "frames_gray",
-           "lab_images", "ssim_vs_endpoints", "ssim_vs_endpoints_fg", "mask_u8", "intermediate"]
+__all__ = [
+    "colour_module",
+    "d65_white",
+    "srgb_to_lab",
+    "srgb_to_lab_reference",
+    "to_gray_u8",
+    "frames_gray",
+    "lab_images",
+    "ssim_vs_endpoints",
+    "ssim_vs_endpoints_fg",
+    "mask_u8",
+    "intermediate",
+]
 
 _PREFIX = "texmorph_metrics."
 _IMPORT_LOCK = threading.Lock()
@@ -81,8 +92,9 @@ def _lab_constants() -> tuple[np.ndarray, np.ndarray, float]:
     if _LAB_CONSTANTS is None:
         colour = colour_module()
         white = d65_white()
-        M = np.asarray(colour.sRGB_to_XYZ(np.eye(3), illuminant=white, apply_cctf_decoding=False),
-                       dtype=np.float64).T  # column j = XYZ of linear primary j
+        M = np.asarray(
+            colour.sRGB_to_XYZ(np.eye(3), illuminant=white, apply_cctf_decoding=False), dtype=np.float64
+        ).T  # column j = XYZ of linear primary j
         knee = float(colour.models.eotf_inverse_sRGB(0.0031308))
         _LAB_CONSTANTS = (M, np.asarray(colour.xy_to_XYZ(white), dtype=np.float64), knee)
     return _LAB_CONSTANTS
@@ -136,6 +148,7 @@ def lab_images(view: ViewData) -> tuple[np.ndarray, np.ndarray | None, np.ndarra
     (the renders are 60-80 % background, so this is 2-4x less work; ``srgb_to_lab`` is
     elementwise, so the values are those of converting every pixel).
     """
+
     def compute() -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
         ends = [(g, rgb) for g, rgb in ((view.ga, view.ga_rgb), (view.gb, view.gb_rgb)) if g is not None]
         rgb = np.concatenate([view.frames_rgb] + [e[1][None] for e in ends])
@@ -143,10 +156,10 @@ def lab_images(view: ViewData) -> tuple[np.ndarray, np.ndarray | None, np.ndarra
         lab = np.empty_like(rgb)
         lab[...] = srgb_to_lab(np.asarray(view.background, dtype=np.float64))
         lab[covered] = srgb_to_lab(rgb[covered])
-        rest = iter(lab[view.K:])
+        rest = iter(lab[view.K :])
         lab_a = next(rest) if view.ga_rgb is not None else None
         lab_b = next(rest) if view.gb_rgb is not None else None
-        return lab[:view.K], lab_a, lab_b
+        return lab[: view.K], lab_a, lab_b
 
     return view.memo(_PREFIX + "lab", compute)
 
@@ -158,6 +171,7 @@ def ssim_vs_endpoints(view: ViewData) -> dict[str, Any]:
     ``b[k] = SSIM(F[k], GB)`` and ``ab = SSIM(GA, GB)``; keys whose endpoint the view lacks
     are absent.
     """
+
     def compute() -> dict[str, Any]:
         from ._ssim import ssim_table
 
@@ -181,6 +195,7 @@ def ssim_vs_endpoints_fg(view: ViewData) -> dict[str, Any]:
 
     Returns ``{"a": [K], "b": [K], "ab": float}`` as :func:`ssim_vs_endpoints` does.
     """
+
     def compute() -> dict[str, Any]:
         from ._ssim import ssim_table_fg
 

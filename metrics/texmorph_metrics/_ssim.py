@@ -19,8 +19,18 @@ import numpy as np
 
 from texmorph.errors import TexmorphError
 
-__all__ = ["ssim", "ssim_table", "ssim_table_fg", "ssim_reference", "ssim_fg_reference", "SIGMA", "TRUNCATE", "RADIUS",
-           "K1", "K2"]
+__all__ = [
+    "ssim",
+    "ssim_table",
+    "ssim_table_fg",
+    "ssim_reference",
+    "ssim_fg_reference",
+    "SIGMA",
+    "TRUNCATE",
+    "RADIUS",
+    "K1",
+    "K2",
+]
 
 SIGMA = 1.5
 TRUNCATE = 3.5
@@ -60,7 +70,8 @@ def _check(name: str, arr: np.ndarray) -> np.ndarray:
     if min(arr.shape[1:3]) < 2 * RADIUS + 1:
         raise TexmorphError(
             f"SSIM: images must be at least {2 * RADIUS + 1}x{2 * RADIUS + 1} pixels (the window), "
-            f"got {arr.shape[1]}x{arr.shape[2]}")
+            f"got {arr.shape[1]}x{arr.shape[2]}"
+        )
     return arr
 
 
@@ -76,8 +87,8 @@ def _ssim_maps(xs: np.ndarray, refs: np.ndarray) -> Iterator[np.ndarray]:
     r = RADIUS
     inner = (slice(None), slice(r, -r), slice(r, -r))
     for j in range(refs.shape[0]):
-        ref = refs[j:j + 1]
-        mr, vr = mu_r[j:j + 1], var_r[j:j + 1]
+        ref = refs[j : j + 1]
+        mr, vr = mu_r[j : j + 1], var_r[j : j + 1]
         cov = _blur(xs * ref) - mu_x * mr
         s = ((2 * mu_x * mr + _C1) * (2 * cov + _C2)) / ((mu_x**2 + mr**2 + _C1) * (var_x + vr + _C2))
         yield s[inner]
@@ -106,8 +117,9 @@ def ssim_table(xs: np.ndarray, refs: np.ndarray) -> np.ndarray:
     return out
 
 
-def ssim_table_fg(xs: np.ndarray, refs: np.ndarray, masks_x: np.ndarray, masks_r: np.ndarray
-                  ) -> tuple[np.ndarray, np.ndarray]:
+def ssim_table_fg(
+    xs: np.ndarray, refs: np.ndarray, masks_x: np.ndarray, masks_r: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """SSIM and foreground SSIM of every image in ``xs`` against every image in ``refs``.
 
     ``xs`` ``[N, H, W, 3]``, ``refs`` ``[M, H, W, 3]`` as in :func:`ssim_table`; ``masks_x`` ``[N, H, W]``
@@ -126,8 +138,10 @@ def ssim_table_fg(xs: np.ndarray, refs: np.ndarray, masks_x: np.ndarray, masks_r
     masks_x, masks_r = np.asarray(masks_x, dtype=bool), np.asarray(masks_r, dtype=bool)
     n, m = np.shape(xs)[0], np.shape(refs)[0]
     if masks_x.shape != tuple(np.shape(xs)[:3]) or masks_r.shape != tuple(np.shape(refs)[:3]):
-        raise TexmorphError(f"SSIM: masks must have shapes {list(np.shape(xs)[:3])} and {list(np.shape(refs)[:3])}, "
-                            f"got {list(masks_x.shape)} and {list(masks_r.shape)}")
+        raise TexmorphError(
+            f"SSIM: masks must have shapes {list(np.shape(xs)[:3])} and {list(np.shape(refs)[:3])}, "
+            f"got {list(masks_x.shape)} and {list(masks_r.shape)}"
+        )
     r = RADIUS
     mx = masks_x[:, r:-r, r:-r]
     full, fg = np.empty((n, m), dtype=np.float64), np.empty((n, m), dtype=np.float64)
@@ -153,9 +167,17 @@ def ssim_reference(x: np.ndarray, y: np.ndarray) -> float:
     """
     from skimage.metrics import structural_similarity
 
-    return float(structural_similarity(
-        np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64), gaussian_weights=True,
-        sigma=SIGMA, use_sample_covariance=False, data_range=1.0, channel_axis=-1))
+    return float(
+        structural_similarity(
+            np.asarray(x, dtype=np.float64),
+            np.asarray(y, dtype=np.float64),
+            gaussian_weights=True,
+            sigma=SIGMA,
+            use_sample_covariance=False,
+            data_range=1.0,
+            channel_axis=-1,
+        )
+    )
 
 
 def ssim_fg_reference(x: np.ndarray, y: np.ndarray, mask: np.ndarray) -> float:
@@ -166,8 +188,15 @@ def ssim_fg_reference(x: np.ndarray, y: np.ndarray, mask: np.ndarray) -> float:
     from skimage.metrics import structural_similarity
 
     _, smap = structural_similarity(
-        np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64), gaussian_weights=True,
-        sigma=SIGMA, use_sample_covariance=False, data_range=1.0, channel_axis=-1, full=True)
+        np.asarray(x, dtype=np.float64),
+        np.asarray(y, dtype=np.float64),
+        gaussian_weights=True,
+        sigma=SIGMA,
+        use_sample_covariance=False,
+        data_range=1.0,
+        channel_axis=-1,
+        full=True,
+    )
     r = RADIUS
     inner = smap[r:-r, r:-r].mean(axis=-1)
     keep = np.asarray(mask, dtype=bool)[r:-r, r:-r]

@@ -50,16 +50,26 @@ def delta_e(view: ViewData) -> dict[str, float]:
     Frames: ``view.frames`` ``[K, H, W, 4]`` with K >= 2.
     """
     steps76, steps00, unmatched = view.memo("texmorph_metrics.delta_e_steps", lambda: _delta_e_steps(view))
-    return {"delta_e": float(steps76.mean()), "delta_e_max": float(steps76.max()),
-            "delta_e_2000": float(steps00.mean()), "delta_e_unmatched": float(unmatched)}
+    return {
+        "delta_e": float(steps76.mean()),
+        "delta_e_max": float(steps76.max()),
+        "delta_e_2000": float(steps00.mean()),
+        "delta_e_unmatched": float(unmatched),
+    }
 
 
 def delta_e_series(view: ViewData) -> dict[str, dict]:
     """The CIE76 step_k of ``delta_e`` over the step midpoints (t_k + t_k+1) / 2."""
     steps76, _, _ = view.memo("texmorph_metrics.delta_e_steps", lambda: _delta_e_steps(view))
     t = np.asarray(view.times, dtype=np.float64)
-    return {"delta_e_steps": {"x": (0.5 * (t[:-1] + t[1:])).tolist(), "y": steps76.tolist(), "xlabel": "t",
-                              "ylabel": "ΔE of the step (CIE76)"}}
+    return {
+        "delta_e_steps": {
+            "x": (0.5 * (t[:-1] + t[1:])).tolist(),
+            "y": steps76.tolist(),
+            "xlabel": "t",
+            "ylabel": "ΔE of the step (CIE76)",
+        }
+    }
 
 
 def _delta_e_steps(view: ViewData) -> tuple[np.ndarray, np.ndarray, float]:

@@ -41,9 +41,22 @@ from texmorph.metric import PairData
 
 from ._common import frames_gray
 
-__all__ = ["tsed", "fundamental_matrix", "symmetric_epipolar_distance", "sift_matches", "tsed_frame_pairs",
-           "upscale_factor", "is_consistent", "checked_frames", "MAX_FRAMES", "MIN_MATCHES", "MAX_SED", "RATIO",
-           "CONTRAST_THRESHOLD", "UPSCALE_TO"]
+__all__ = [
+    "tsed",
+    "fundamental_matrix",
+    "symmetric_epipolar_distance",
+    "sift_matches",
+    "tsed_frame_pairs",
+    "upscale_factor",
+    "is_consistent",
+    "checked_frames",
+    "MAX_FRAMES",
+    "MIN_MATCHES",
+    "MAX_SED",
+    "RATIO",
+    "CONTRAST_THRESHOLD",
+    "UPSCALE_TO",
+]
 
 #: a (view pair, t) needs at least this many matches to be checked at all
 MIN_MATCHES = 10
@@ -146,8 +159,11 @@ def _features(gray: np.ndarray, sift: Any, alpha: np.ndarray | None = None) -> t
     s = upscale_factor(H, W)
     y0, y1, x0, x1 = _crop_box(alpha, H, W)
     crop = np.ascontiguousarray(gray[y0:y1, x0:x1])
-    big = crop if s == 1 else cv2.resize(crop, (round(crop.shape[1] * s), round(crop.shape[0] * s)),
-                                           interpolation=cv2.INTER_CUBIC)
+    big = (
+        crop
+        if s == 1
+        else cv2.resize(crop, (round(crop.shape[1] * s), round(crop.shape[0] * s)), interpolation=cv2.INTER_CUBIC)
+    )
     kps, desc = sift.detectAndCompute(big, None)
     # OpenCV puts the centre of pixel 0 at 0, texmorph at 0.5; resize maps centres x + 0.5 -> s (x + 0.5)
     scale = np.array([big.shape[1] / crop.shape[1], big.shape[0] / crop.shape[0]])  # exact, after rounding
@@ -155,8 +171,9 @@ def _features(gray: np.ndarray, sift: Any, alpha: np.ndarray | None = None) -> t
     return pts, desc
 
 
-def _match(f1: tuple[np.ndarray, np.ndarray | None], f2: tuple[np.ndarray, np.ndarray | None]
-           ) -> tuple[np.ndarray, np.ndarray]:
+def _match(
+    f1: tuple[np.ndarray, np.ndarray | None], f2: tuple[np.ndarray, np.ndarray | None]
+) -> tuple[np.ndarray, np.ndarray]:
     """Mutual ratio-test matches between two feature sets: points ``[M, 2]``, ``[M, 2]``.
 
     The same matches as :func:`_match_reference` (OpenCV's exact matcher), from one distance
@@ -188,8 +205,9 @@ def _match(f1: tuple[np.ndarray, np.ndarray | None], f2: tuple[np.ndarray, np.nd
     return p1[rows[keep]], p2[first[keep]]
 
 
-def _match_reference(f1: tuple[np.ndarray, np.ndarray | None], f2: tuple[np.ndarray, np.ndarray | None]
-                     ) -> tuple[np.ndarray, np.ndarray]:
+def _match_reference(
+    f1: tuple[np.ndarray, np.ndarray | None], f2: tuple[np.ndarray, np.ndarray | None]
+) -> tuple[np.ndarray, np.ndarray]:
     """The readable twin of :func:`_match`: OpenCV's brute-force matcher, twice."""
     import cv2
 
@@ -200,8 +218,11 @@ def _match_reference(f1: tuple[np.ndarray, np.ndarray | None], f2: tuple[np.ndar
     bf = cv2.BFMatcher(cv2.NORM_L2)  # exact nearest neighbours
     fwd = bf.knnMatch(d1, d2, k=2)
     back = {m[0].queryIdx: m[0].trainIdx for m in bf.knnMatch(d2, d1, k=1) if m}
-    keep = [(m[0].queryIdx, m[0].trainIdx) for m in fwd
-            if len(m) == 2 and m[0].distance < RATIO * m[1].distance and back.get(m[0].trainIdx) == m[0].queryIdx]
+    keep = [
+        (m[0].queryIdx, m[0].trainIdx)
+        for m in fwd
+        if len(m) == 2 and m[0].distance < RATIO * m[1].distance and back.get(m[0].trainIdx) == m[0].queryIdx
+    ]
     if not keep:
         return empty, empty
     i, j = np.array(keep).T
@@ -214,8 +235,13 @@ def sift_matches(gray1: np.ndarray, gray2: np.ndarray) -> tuple[np.ndarray, np.n
     return _match(_features(gray1, sift), _features(gray2, sift))
 
 
-def tsed_frame_pairs(gray1: np.ndarray, gray2: np.ndarray, F: np.ndarray, alpha1: np.ndarray | None = None,
-                     alpha2: np.ndarray | None = None) -> list[tuple[int, float, np.ndarray]]:
+def tsed_frame_pairs(
+    gray1: np.ndarray,
+    gray2: np.ndarray,
+    F: np.ndarray,
+    alpha1: np.ndarray | None = None,
+    alpha2: np.ndarray | None = None,
+) -> list[tuple[int, float, np.ndarray]]:
     """Per frame k of two views ``[N, H, W]`` uint8 (and their alphas ``[N, H, W]``, which only
     bound where features are looked for): (matches, median SED or inf, SEDs ``[M]``).
 
@@ -235,8 +261,9 @@ def tsed_frame_pairs(gray1: np.ndarray, gray2: np.ndarray, F: np.ndarray, alpha1
         return _features(job[0], local.sift, job[1])
 
     n = len(gray1)
-    jobs = [(gray1[k], None if alpha1 is None else alpha1[k]) for k in range(n)] + \
-           [(gray2[k], None if alpha2 is None else alpha2[k]) for k in range(n)]
+    jobs = [(gray1[k], None if alpha1 is None else alpha1[k]) for k in range(n)] + [
+        (gray2[k], None if alpha2 is None else alpha2[k]) for k in range(n)
+    ]
     workers = score_threads()
     if workers > 1:
         with ThreadPoolExecutor(workers) as ex, library_threads(1):
@@ -269,8 +296,9 @@ def tsed(pair: PairData) -> dict[str, float]:
         if len(ks) == 0:
             continue
         F = fundamental_matrix(pair.cameras[a], pair.cameras[b])
-        for n, med, d in tsed_frame_pairs(frames_gray(va)[ks], frames_gray(vb)[ks], F,
-                                          va.frames[ks, ..., 3], vb.frames[ks, ..., 3]):
+        for n, med, d in tsed_frame_pairs(
+            frames_gray(va)[ks], frames_gray(vb)[ks], F, va.frames[ks, ..., 3], vb.frames[ks, ..., 3]
+        ):
             consistent.append(is_consistent(n, med))
             n_matches.append(n)
             seds.append(d)
@@ -279,6 +307,8 @@ def tsed(pair: PairData) -> dict[str, float]:
     if not consistent:
         return {}
     all_d = np.concatenate(seds) if seds else np.zeros(0)
-    return {"tsed": float(np.mean(consistent)),
-            "tsed_sed": float(np.median(all_d)) if len(all_d) else float("inf"),
-            "tsed_matches": float(np.mean(n_matches))}
+    return {
+        "tsed": float(np.mean(consistent)),
+        "tsed_sed": float(np.median(all_d)) if len(all_d) else float("inf"),
+        "tsed_matches": float(np.mean(n_matches)),
+    }

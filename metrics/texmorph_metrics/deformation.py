@@ -42,9 +42,23 @@ import numpy as np
 from texmorph.errors import TexmorphError
 from texmorph.metric import PairData
 
-__all__ = ["deformation", "Sequence", "load_sequence", "edges_of", "arap_energies", "edge_stretch", "flips",
-           "tear_rate", "arap_energies_reference", "edge_stretch_reference", "flips_reference",
-           "tear_rate_reference", "NEIGHBOURS", "TEAR_FACTOR", "STRETCH_PERCENTILE"]
+__all__ = [
+    "deformation",
+    "Sequence",
+    "load_sequence",
+    "edges_of",
+    "arap_energies",
+    "edge_stretch",
+    "flips",
+    "tear_rate",
+    "arap_energies_reference",
+    "edge_stretch_reference",
+    "flips_reference",
+    "tear_rate_reference",
+    "NEIGHBOURS",
+    "TEAR_FACTOR",
+    "STRETCH_PERCENTILE",
+]
 
 #: Nearest neighbours of each point whose distances tear_rate follows.
 NEIGHBOURS = 8
@@ -91,8 +105,11 @@ def load_sequence(pair: PairData) -> Sequence | None:
         v, f = _read(pair.geometry[k])
         if k == 0:
             faces = f
-        elif len(v) != len(points[0]) or (f is None) != (faces is None) or (
-                f is not None and (f.shape != faces.shape or not np.array_equal(f, faces))):
+        elif (
+            len(v) != len(points[0])
+            or (f is None) != (faces is None)
+            or (f is not None and (f.shape != faces.shape or not np.array_equal(f, faces)))
+        ):
             return None
         points.append(v)
     if len(points[0]) < 2:
@@ -126,6 +143,7 @@ def deformation(pair: PairData) -> dict[str, float]:
 
 # ---------------------------------------------------------------------------- fast paths
 
+
 def edges_of(faces: np.ndarray) -> np.ndarray:
     """The undirected edges ``[E, 2]`` (i < j, each once, sorted) of triangles ``[F, 3]``; self-loops of
     degenerate faces left out."""
@@ -143,8 +161,9 @@ def _covariances(rest: np.ndarray, moved: np.ndarray, edges: np.ndarray) -> np.n
     outer = np.einsum("ea,eb->eab", rest[i] - rest[j], moved[i] - moved[j]).reshape(-1, 9)
     n = len(rest)
     ends = np.concatenate([i, j])
-    s = np.stack([np.bincount(ends, weights=np.concatenate([outer[:, c], outer[:, c]]), minlength=n)
-                  for c in range(9)], axis=1)
+    s = np.stack(
+        [np.bincount(ends, weights=np.concatenate([outer[:, c], outer[:, c]]), minlength=n) for c in range(9)], axis=1
+    )
     return s.reshape(n, 3, 3)
 
 
@@ -163,8 +182,9 @@ def _rotations(s: np.ndarray) -> np.ndarray:
     return r
 
 
-def _mesh_over_t(points: np.ndarray, faces: np.ndarray | None, edges: np.ndarray
-                 ) -> tuple[np.ndarray | None, float | None]:
+def _mesh_over_t(
+    points: np.ndarray, faces: np.ndarray | None, edges: np.ndarray
+) -> tuple[np.ndarray | None, float | None]:
     """``(E_k [K - 1] or None, flip_rate or None)`` in one pass over the steps (the covariances of a step
     serve both); ``faces`` None: the energies only."""
     rest = points[0]
@@ -255,6 +275,7 @@ def tear_rate(points: np.ndarray, k: int = NEIGHBOURS) -> float | None:
 
 # ---------------------------------------------------------------------------- slow twins
 
+
 def _neighbours_reference(faces: np.ndarray, n: int) -> list[set[int]]:
     nb: list[set[int]] = [set() for _ in range(n)]
     for a, b, c in np.asarray(faces).tolist():
@@ -303,8 +324,9 @@ def arap_energies_reference(points: np.ndarray, faces: np.ndarray) -> np.ndarray
 
 def edge_stretch_reference(points: np.ndarray, faces: np.ndarray) -> float | None:
     """The slow twin of :func:`edge_stretch`: edges collected from the faces one by one."""
-    edges = sorted({tuple(sorted((x, y))) for a, b, c in np.asarray(faces).tolist()
-                    for x, y in ((a, b), (b, c), (c, a)) if x != y})
+    edges = sorted(
+        {tuple(sorted((x, y))) for a, b, c in np.asarray(faces).tolist() for x, y in ((a, b), (b, c), (c, a)) if x != y}
+    )
     values = []
     for a, b in edges:
         l0 = float(np.linalg.norm(points[0][a] - points[0][b]))
@@ -342,7 +364,7 @@ def tear_rate_reference(points: np.ndarray, k: int = NEIGHBOURS) -> float | None
     pairs = set()
     for i in range(n):
         dist = [(float(np.linalg.norm(rest[i] - rest[j])), j) for j in range(n) if j != i]
-        for _, j in sorted(dist)[:min(k, n - 1)]:
+        for _, j in sorted(dist)[: min(k, n - 1)]:
             pairs.add((min(i, j), max(i, j)))
     counted = torn = 0
     for i, j in sorted(pairs):

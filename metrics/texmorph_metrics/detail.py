@@ -19,6 +19,7 @@ __all__ = ["detail_retention", "detail_retention_series", "interior_mask", "inte
 #: not interior: the silhouette's own edge, and its anti-aliased rim, must not count as texture.
 ERODE_RADIUS = 2
 
+
 def interior_mask(alpha: np.ndarray, radius: int = ERODE_RADIUS) -> np.ndarray:
     """``[H, W]`` bool: alpha > 0.5 at every pixel of the (2 radius + 1)^2 square around it, and
     the square inside the image."""
@@ -64,8 +65,10 @@ def _per_frame(view: ViewData) -> list[float]:
     rgb = view.frames_rgb
     d_a = interior_detail(view.ga_rgb, view.ga[..., 3])
     d_b = interior_detail(view.gb_rgb, view.gb[..., 3])
-    return [_ratio_score(interior_detail(rgb[k], view.frames[k, ..., 3]),
-                         (1.0 - view.times[k]) * d_a + view.times[k] * d_b) for k in range(view.K)]
+    return [
+        _ratio_score(interior_detail(rgb[k], view.frames[k, ..., 3]), (1.0 - view.times[k]) * d_a + view.times[k] * d_b)
+        for k in range(view.K)
+    ]
 
 
 def detail_retention(view: ViewData) -> dict[str, float]:
@@ -86,5 +89,12 @@ def detail_retention(view: ViewData) -> dict[str, float]:
 
 def detail_retention_series(view: ViewData) -> dict[str, dict]:
     """The per-frame scores s_k that ``detail_retention`` averages."""
-    return {"detail_retention_per_t": {"x": [float(t) for t in view.times], "y": _per_frame(view),
-                                       "ideal": [1.0] * view.K, "xlabel": "t", "ylabel": "detail retention"}}
+    return {
+        "detail_retention_per_t": {
+            "x": [float(t) for t in view.times],
+            "y": _per_frame(view),
+            "ideal": [1.0] * view.K,
+            "xlabel": "t",
+            "ylabel": "detail retention",
+        }
+    }

@@ -35,5 +35,7 @@ def ei(view: ViewData) -> dict[str, float]:
     """
     gray = frames_gray(view)
     masks = mask_u8(view.frame_masks)
-    return {"ei": float(np.mean([edge_fragments(g) for g in gray])),
-            "ei_silhouette": float(np.mean([edge_fragments(m) for m in masks]))}
+    return {
+        "ei": float(np.mean([edge_fragments(g) for g in gray])),
+        "ei_silhouette": float(np.mean([edge_fragments(m) for m in masks])),
+    }

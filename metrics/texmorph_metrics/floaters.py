@@ -37,8 +37,10 @@ def detached_fraction(alpha: np.ndarray) -> float:
 def _excess(view: ViewData) -> list[float]:
     p_a = detached_fraction(view.ga[..., 3])
     p_b = detached_fraction(view.gb[..., 3])
-    return [max(0.0, detached_fraction(view.frames[k, ..., 3]) - ((1.0 - view.times[k]) * p_a + view.times[k] * p_b))
-            for k in range(view.K)]
+    return [
+        max(0.0, detached_fraction(view.frames[k, ..., 3]) - ((1.0 - view.times[k]) * p_a + view.times[k] * p_b))
+        for k in range(view.K)
+    ]
 
 
 def floaters(view: ViewData) -> dict[str, float]:
@@ -57,5 +59,11 @@ def floaters(view: ViewData) -> dict[str, float]:
 
 def floaters_series(view: ViewData) -> dict[str, dict]:
     """The per-frame excess e_k that ``floater_excess`` averages."""
-    return {"floater_excess_per_t": {"x": [float(t) for t in view.times], "y": _excess(view), "xlabel": "t",
-                                     "ylabel": "detached area beyond the endpoints'"}}
+    return {
+        "floater_excess_per_t": {
+            "x": [float(t) for t in view.times],
+            "y": _excess(view),
+            "xlabel": "t",
+            "ylabel": "detached area beyond the endpoints'",
+        }
+    }

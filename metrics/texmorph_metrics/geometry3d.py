@@ -128,8 +128,10 @@ def part_transfer(pair: PairData) -> dict[str, float]:
             raise TexmorphError(f"{pair.correspondence}: missing arrays {missing}; has {sorted(d.files)}")
         src, tgt = np.asarray(d["source_points"], np.float64), np.asarray(d["target_points"], np.float64)
     if src.ndim != 2 or src.shape[1] != 3 or src.shape != tgt.shape or len(src) == 0:
-        raise TexmorphError(f"{pair.correspondence}: source_points and target_points must both be [N, 3] with N > 0, "
-                            f"got {list(src.shape)} and {list(tgt.shape)}")
+        raise TexmorphError(
+            f"{pair.correspondence}: source_points and target_points must both be [N, 3] with N > 0, "
+            f"got {list(src.shape)} and {list(tgt.shape)}"
+        )
     la, names_a = _label(src, pair.source_mesh, pair.source_parts)
     lb, names_b = _label(tgt, pair.target_mesh, pair.target_parts)
     lf, _ = _label(src, pair.target_mesh, pair.target_parts)

@@ -37,8 +37,12 @@ def ghosting(view: ViewData) -> dict[str, float]:
         return {"ghosting": 0.0}
     g_a = semi_transparent_fraction(view.ga[..., 3])
     g_b = semi_transparent_fraction(view.gb[..., 3])
-    excess = [max(0.0, semi_transparent_fraction(view.frames[k, ..., 3])
-                  - ((1.0 - view.times[k]) * g_a + view.times[k] * g_b)) for k in ks]
+    excess = [
+        max(
+            0.0, semi_transparent_fraction(view.frames[k, ..., 3]) - ((1.0 - view.times[k]) * g_a + view.times[k] * g_b)
+        )
+        for k in ks
+    ]
     return {"ghosting": float(np.mean(excess))}
 
 
@@ -47,7 +51,17 @@ def ghosting_series(view: ViewData) -> dict[str, dict]:
     ks = intermediate(view)
     g_a = semi_transparent_fraction(view.ga[..., 3])
     g_b = semi_transparent_fraction(view.gb[..., 3])
-    y = [max(0.0, semi_transparent_fraction(view.frames[k, ..., 3]) - ((1.0 - view.times[k]) * g_a
-                                                                         + view.times[k] * g_b)) for k in ks]
-    return {"ghosting_per_t": {"x": [float(view.times[k]) for k in ks], "y": y, "xlabel": "t",
-                               "ylabel": "excess semi-transparency"}}
+    y = [
+        max(
+            0.0, semi_transparent_fraction(view.frames[k, ..., 3]) - ((1.0 - view.times[k]) * g_a + view.times[k] * g_b)
+        )
+        for k in ks
+    ]
+    return {
+        "ghosting_per_t": {
+            "x": [float(view.times[k]) for k in ks],
+            "y": y,
+            "xlabel": "t",
+            "ylabel": "excess semi-transparency",
+        }
+    }

@@ -57,8 +57,11 @@ def mse_ssim(view: ViewData) -> dict[str, float]:
     """``{"mse_ssim": ..., "mse_ssim_paper": ..., "ssim_ab": SSIM(GA, GB)}`` for one view (frames
     ``[K, H, W, 4]``, composited over the background); one SSIM pass for all three."""
     s = ssim_vs_endpoints(view)
-    return {"mse_ssim": mse_ssim_from_ssims(view.times, s["a"], s["b"], s["ab"]),
-            "mse_ssim_paper": mse_ssim_paper_from_ssims(view.times, s["a"], s["b"]), "ssim_ab": s["ab"]}
+    return {
+        "mse_ssim": mse_ssim_from_ssims(view.times, s["a"], s["b"], s["ab"]),
+        "mse_ssim_paper": mse_ssim_paper_from_ssims(view.times, s["a"], s["b"]),
+        "ssim_ab": s["ab"],
+    }
 
 
 def mse_ssim_fg(view: ViewData) -> dict[str, float]:
@@ -72,7 +75,19 @@ def ssim_series(view: ViewData) -> dict[str, dict]:
     """SSIM(F[k], GA) and SSIM(F[k], GB) over t, with the ideal lines of ``mse_ssim``."""
     s = ssim_vs_endpoints(view)
     t = np.asarray(view.times, dtype=np.float64)
-    return {"ssim_to_a": {"x": t.tolist(), "y": np.asarray(s["a"]).tolist(),
-                          "ideal": ((1.0 - t) + t * s["ab"]).tolist(), "xlabel": "t", "ylabel": "SSIM(F_t, GA)"},
-            "ssim_to_b": {"x": t.tolist(), "y": np.asarray(s["b"]).tolist(),
-                          "ideal": ((1.0 - t) * s["ab"] + t).tolist(), "xlabel": "t", "ylabel": "SSIM(F_t, GB)"}}
+    return {
+        "ssim_to_a": {
+            "x": t.tolist(),
+            "y": np.asarray(s["a"]).tolist(),
+            "ideal": ((1.0 - t) + t * s["ab"]).tolist(),
+            "xlabel": "t",
+            "ylabel": "SSIM(F_t, GA)",
+        },
+        "ssim_to_b": {
+            "x": t.tolist(),
+            "y": np.asarray(s["b"]).tolist(),
+            "ideal": ((1.0 - t) * s["ab"] + t).tolist(),
+            "xlabel": "t",
+            "ylabel": "SSIM(F_t, GB)",
+        },
+    }

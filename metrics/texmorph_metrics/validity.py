@@ -53,8 +53,7 @@ def coverage(view: ViewData) -> dict[str, float]:
     if len(ks) == 0:
         return {"coverage": 1.0, "coverage_min": 1.0}
     a_a, a_b = covered_area(view.ga[..., 3]), covered_area(view.gb[..., 3])
-    c = [_presence(covered_area(view.frames[k, ..., 3]), (1.0 - view.times[k]) * a_a + view.times[k] * a_b)
-         for k in ks]
+    c = [_presence(covered_area(view.frames[k, ..., 3]), (1.0 - view.times[k]) * a_a + view.times[k] * a_b) for k in ks]
     return {"coverage": float(np.mean(c)), "coverage_min": float(np.min(c))}
 
 

@@ -34,9 +34,16 @@ class KillOnce(CrossFade):
             os.kill(os.getpid(), signal.SIGKILL)
 
 
-KILL_ONCE = MethodSpec(id="kill-once", name="Kill once", version="1", description="crossfade, killed once per pair",
-                       track="image-pair", implementation=f"{__name__}:KillOnce", inputs=("endpoints",),
-                       config=KillConfig)
+KILL_ONCE = MethodSpec(
+    id="kill-once",
+    name="Kill once",
+    version="1",
+    description="crossfade, killed once per pair",
+    track="image-pair",
+    implementation=f"{__name__}:KillOnce",
+    inputs=("endpoints",),
+    config=KillConfig,
+)
 
 
 @dataclass(frozen=True)
@@ -69,8 +76,16 @@ class Gated(CrossFade):
         return super().render(camera, t)
 
 
-GATED = MethodSpec(id="gated", name="Gated", version="1", description="crossfade, held mid-pair until released",
-                   track="image-pair", implementation=f"{__name__}:Gated", inputs=("endpoints",), config=GateConfig)
+GATED = MethodSpec(
+    id="gated",
+    name="Gated",
+    version="1",
+    description="crossfade, held mid-pair until released",
+    track="image-pair",
+    implementation=f"{__name__}:Gated",
+    inputs=("endpoints",),
+    config=GateConfig,
+)
 
 
 @dataclass(frozen=True)
@@ -115,15 +130,29 @@ class PerObject:
             self.colours.append(np.array(json.loads(path.read_text()), np.float32))
 
     def render(self, camera, t):
-        yy, xx = np.mgrid[0:camera.height, 0:camera.width] / camera.height
+        yy, xx = np.mgrid[0 : camera.height, 0 : camera.width] / camera.height
         alpha = (np.hypot(xx - 0.5, yy - 0.5) < 0.2 + 0.1 * t).astype(np.float32)
         rgb = (1 - t) * self.colours[0] + t * self.colours[1]
         return np.dstack([np.broadcast_to(rgb, alpha.shape + (3,)), alpha[..., None]]).astype(np.float32)
 
 
-PER_OBJECT = MethodSpec(id="per-object", name="Per object", version="1", description="per-object preparation",
-                        track="multiview", implementation=f"{__name__}:PerObject", config=ObjectConfig)
+PER_OBJECT = MethodSpec(
+    id="per-object",
+    name="Per object",
+    version="1",
+    description="per-object preparation",
+    track="multiview",
+    implementation=f"{__name__}:PerObject",
+    config=ObjectConfig,
+)
 
-NEEDS_GPU = MethodSpec(id="needs-gpu", name="Needs a GPU", version="1", description="declares one GPU",
-                       track="multiview", implementation=f"{__name__}:PerObject", config=ObjectConfig,
-                       resources=Resources(cpus=1, gpus=1))
+NEEDS_GPU = MethodSpec(
+    id="needs-gpu",
+    name="Needs a GPU",
+    version="1",
+    description="declares one GPU",
+    track="multiview",
+    implementation=f"{__name__}:PerObject",
+    config=ObjectConfig,
+    resources=Resources(cpus=1, gpus=1),
+)

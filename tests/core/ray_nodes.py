@@ -68,17 +68,40 @@ class RayNode:
 
     def start(self, args: list[str], env: dict[str, str], timeout: float = 120.0) -> None:
         ports = free_ports(24)
-        args = [*args, "--temp-dir", str(self.temp_dir), "--node-ip-address", "127.0.0.1",
-                "--node-manager-port", str(ports[0]), "--object-manager-port", str(ports[1]),
-                "--runtime-env-agent-port", str(ports[2]), "--dashboard-agent-grpc-port", str(ports[3]),
-                "--dashboard-agent-listen-port", str(ports[4]), "--metrics-export-port", str(ports[5]),
-                "--worker-port-list", ",".join(map(str, ports[8:])), "--object-store-memory", str(80 * 2**20),
-                "--disable-usage-stats"]
+        args = [
+            *args,
+            "--temp-dir",
+            str(self.temp_dir),
+            "--node-ip-address",
+            "127.0.0.1",
+            "--node-manager-port",
+            str(ports[0]),
+            "--object-manager-port",
+            str(ports[1]),
+            "--runtime-env-agent-port",
+            str(ports[2]),
+            "--dashboard-agent-grpc-port",
+            str(ports[3]),
+            "--dashboard-agent-listen-port",
+            str(ports[4]),
+            "--metrics-export-port",
+            str(ports[5]),
+            "--worker-port-list",
+            ",".join(map(str, ports[8:])),
+            "--object-store-memory",
+            str(80 * 2**20),
+            "--disable-usage-stats",
+        ]
         if "--head" in args:
             args += ["--include-dashboard", "false", "--dashboard-port", str(ports[6])]
-        proc = subprocess.Popen([str(RAY), "start", *args], start_new_session=True, stdout=subprocess.PIPE,
-                                stderr=subprocess.STDOUT, text=True,
-                                env={**os.environ, **env, NODE_ENV: self.name, "RAY_USAGE_STATS_ENABLED": "0"})
+        proc = subprocess.Popen(
+            [str(RAY), "start", *args],
+            start_new_session=True,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            env={**os.environ, **env, NODE_ENV: self.name, "RAY_USAGE_STATS_ENABLED": "0"},
+        )
         self.sid = proc.pid
         try:
             self.output, _ = proc.communicate(timeout=timeout)
@@ -87,8 +110,9 @@ class RayNode:
             raise RuntimeError(f"`ray start` of the {self.name} node took more than {timeout:g} s") from None
         if proc.returncode != 0:
             self.kill()
-            raise RuntimeError(f"`ray start` of the {self.name} node failed ({proc.returncode}):\n"
-                               f"{self.output[-3000:]}")
+            raise RuntimeError(
+                f"`ray start` of the {self.name} node failed ({proc.returncode}):\n{self.output[-3000:]}"
+            )
 
     def pids(self) -> list[int]:
         return session_pids(self.sid) if self.sid else []

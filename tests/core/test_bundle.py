@@ -60,8 +60,21 @@ def test_pack_then_score_round_trip(bundle, tiny_split_dir, tiny_split, tmp_path
     assert rc == 0
     res = json.loads((tmp_path / "sub.results.json").read_text())
     direct = tmp_path / "direct.json"
-    assert main(["score", str(pred), "--split", str(tiny_split_dir), "--metrics", "mse_ssim,endpoint_psnr",
-                 "--out", str(direct)]) == 0
+    assert (
+        main(
+            [
+                "score",
+                str(pred),
+                "--split",
+                str(tiny_split_dir),
+                "--metrics",
+                "mse_ssim,endpoint_psnr",
+                "--out",
+                str(direct),
+            ]
+        )
+        == 0
+    )
     assert res["aggregate"] == json.loads(direct.read_text())["aggregate"]
     assert res["predictions_sha256"] == json.loads(direct.read_text())["predictions_sha256"]
     assert main(["validate", str(path), "--split", str(tiny_split_dir)]) == 0
@@ -87,8 +100,9 @@ HOSTILE = {
 }
 
 
-@pytest.mark.parametrize("kind", sorted(HOSTILE) + ["symlink", "hardlink", "device", "fifo", "duplicate",
-                                                     "unlisted", "missing", "oversize"])
+@pytest.mark.parametrize(
+    "kind", sorted(HOSTILE) + ["symlink", "hardlink", "device", "fifo", "duplicate", "unlisted", "missing", "oversize"]
+)
 def test_hostile_members_are_refused_before_extraction(bundle, tmp_path, kind):
     path, _ = bundle
     first_png = {"done": False}
@@ -122,9 +136,16 @@ def test_hostile_members_are_refused_before_extraction(bundle, tmp_path, kind):
 
     bad = _rewrite(path, tmp_path / f"{kind}.tar.gz", drop_one if kind == "missing" else edit)
     dest = tmp_path / "out"
-    expected = {"symlink": "a link", "hardlink": "a link", "device": "a device, FIFO", "fifo": "a device, FIFO",
-                "duplicate": "duplicate name", "unlisted": "is not in the manifest",
-                "missing": "which the bundle does not hold", "oversize": "over the 1000-byte limit per file"}
+    expected = {
+        "symlink": "a link",
+        "hardlink": "a link",
+        "device": "a device, FIFO",
+        "fifo": "a device, FIFO",
+        "duplicate": "duplicate name",
+        "unlisted": "is not in the manifest",
+        "missing": "which the bundle does not hold",
+        "oversize": "over the 1000-byte limit per file",
+    }
     message = HOSTILE[kind][1] if kind in HOSTILE else expected[kind]
     with pytest.raises(TexmorphError, match="refused") as e:
         extract(bad, dest, max_file_bytes=1000 if kind == "oversize" else 256 << 20)
@@ -180,11 +201,14 @@ def test_tampered_content_is_refused_and_nothing_is_left(bundle, tmp_path):
 def _png_header_only(width: int, height: int) -> bytes:
     """A PNG whose header declares ``width`` x ``height`` RGBA but whose data is one tiny
     zlib stream: decoding it would allocate width * height * 4 bytes."""
+
     def chunk(kind, data):
         return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+
     ihdr = struct.pack(">IIBBBBB", width, height, 8, 6, 0, 0, 0)
-    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", zlib.compress(b"\x00" * 64)) + \
-        chunk(b"IEND", b"")
+    return (
+        b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", zlib.compress(b"\x00" * 64)) + chunk(b"IEND", b"")
+    )
 
 
 def test_a_frame_declaring_a_huge_size_is_refused_from_its_header(tiny_split, tiny_split_dir, tmp_path, capsys):
@@ -200,8 +224,8 @@ def test_a_frame_declaring_a_huge_size_is_refused_from_its_header(tiny_split, ti
     assert "100000x100000" in capsys.readouterr().err
 
 
-
 # ---------------------------------------------------------------------------- #29, #28: hostile round two
+
 
 def _cli(capsys, *argv):
     """(rc, stderr) of the real CLI in this process."""
@@ -247,8 +271,9 @@ class _Zeros(io.RawIOBase):
 
 
 @pytest.mark.slow
-def test_a_bundle_of_zeros_is_refused_from_its_headers_within_what_the_split_needs(bundle, tiny_split, tiny_split_dir,
-                                                                                  tmp_path, capsys):
+def test_a_bundle_of_zeros_is_refused_from_its_headers_within_what_the_split_needs(
+    bundle, tiny_split, tiny_split_dir, tmp_path, capsys
+):
     """#29: four 250 MiB members of zeros (1 MB compressed, correct hashes) extracted 1000 MiB before
     refusing; the general limits allow 8 GiB. Against a split, the bound is what it can need."""
     from texmorph.bundle import MAX_TOTAL_BYTES, split_limits
@@ -308,8 +333,11 @@ def test_the_card_says_what_the_submission_declared(tiny_split, tmp_path):
     pred = write_valid_predictions(tiny_split, tmp_path / "pred")
     m = json.loads((pred / "predictions.json").read_text())
     m["track"] = "multiview"
-    m["method"].update(inputs=["source_views", "target_views", "source_mesh", "target_mesh"],
-                       description="Meshes morphed by ARAP.", code="https://example.org/code")
+    m["method"].update(
+        inputs=["source_views", "target_views", "source_mesh", "target_mesh"],
+        description="Meshes morphed by ARAP.",
+        code="https://example.org/code",
+    )
     (pred / "predictions.json").write_text(json.dumps(m))
     with tarfile.open(pack(pred, tmp_path / "a.tar.gz")) as tar:
         card = json.loads(tar.extractfile(MANIFEST).read())["card"]
@@ -331,6 +359,19 @@ def test_score_writes_no_sheets_into_the_submitted_folder(tiny_split, tiny_split
     assert f"pictures: {tmp_path / 'pred-sheets'}/" in capsys.readouterr().out
     with tarfile.open(pack(pred, tmp_path / "sub.tar.gz")) as tar:
         assert not any("sheets" in n for n in tar.getnames())
-    assert main(["score", str(pred), "--split", str(tiny_split_dir), "--metrics", "mse_ssim",
-                 "--out", str(tmp_path / "elsewhere" / "mine.json")]) == 0
+    assert (
+        main(
+            [
+                "score",
+                str(pred),
+                "--split",
+                str(tiny_split_dir),
+                "--metrics",
+                "mse_ssim",
+                "--out",
+                str(tmp_path / "elsewhere" / "mine.json"),
+            ]
+        )
+        == 0
+    )
     assert (tmp_path / "elsewhere" / "mine-sheets").is_dir() and not (pred / "sheets").exists()

@@ -19,11 +19,29 @@ def test_a_skip_for_want_of_a_ci_tool_fails_under_ci(tmp_path: Path, ci: str, ex
         "import pytest\n"
         "def test_latex():\n    pytest.skip('pdflatex not installed (apt: texlive-latex-base)')\n"
         "@pytest.mark.skipif(True, reason='no headless OpenGL here: EGL missing')\ndef test_gl():\n    pass\n"
-        "def test_other():\n    pytest.skip('needs ../shared/assets')\n")
+        "def test_other():\n    pytest.skip('needs ../shared/assets')\n"
+    )
     env = {**os.environ, "CI": ci, "PYTHONPATH": str(TESTS)}
-    proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "texmorph_ci_gate", "-p", "no:cacheprovider",
-                           "-c", os.devnull, str(tmp_path / "test_skips.py")], cwd=tmp_path, env=env,
-                          capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pytest",
+            "-q",
+            "-p",
+            "texmorph_ci_gate",
+            "-p",
+            "no:cacheprovider",
+            "-c",
+            os.devnull,
+            str(tmp_path / "test_skips.py"),
+        ],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert expect in proc.stdout, proc.stdout[-2000:]
     if ci:
         assert "CI=true, but this test skipped for want of a tool .ci/run installs" in proc.stdout

@@ -33,8 +33,20 @@ def test_out_below_a_regular_file_is_bad_input_in_one_line(tiny_split, tiny_spli
     pred = write_valid_predictions(tiny_split, tmp_path / "pred")
     err = _one_line_error(capsys, main(["pack", str(pred), "--out", str(afile / "sub.tar.gz")]), "pack")
     assert str(afile) in err and "choose another --out" in err
-    rc = main(["eval", "--method", "crossfade", "--split", str(tiny_split_dir), "--out", str(afile / "runs"),
-               "--metrics", "mse_ssim", "--no-progress"])
+    rc = main(
+        [
+            "eval",
+            "--method",
+            "crossfade",
+            "--split",
+            str(tiny_split_dir),
+            "--out",
+            str(afile / "runs"),
+            "--metrics",
+            "mse_ssim",
+            "--no-progress",
+        ]
+    )
     assert str(afile) in _one_line_error(capsys, rc, "eval")
     runs = tmp_path / "runs"
     evaluate(registry.method("cut"), tiny_split, runs, registry.metric_specs(["mse_ssim"]), show_progress=False)
@@ -47,9 +59,11 @@ def test_out_below_a_regular_file_is_bad_input_in_one_line(tiny_split, tiny_spli
 def test_a_metrics_list_that_names_nothing_says_so(tiny_split, tiny_split_dir, tmp_path, capsys, command):
     """#29: `--metrics ,` said "no metrics are registered; is texmorph installed"."""
     pred = write_valid_predictions(tiny_split, tmp_path / "pred")
-    argv = {"eval": ["eval", "--method", "crossfade", "--split", str(tiny_split_dir), "--out", str(tmp_path / "r")],
-            "score": ["score", str(pred), "--split", str(tiny_split_dir)],
-            "leaderboard": ["leaderboard", str(tmp_path)]}[command]
+    argv = {
+        "eval": ["eval", "--method", "crossfade", "--split", str(tiny_split_dir), "--out", str(tmp_path / "r")],
+        "score": ["score", str(pred), "--split", str(tiny_split_dir)],
+        "leaderboard": ["leaderboard", str(tmp_path)],
+    }[command]
     err = _one_line_error(capsys, main(argv + ["--metrics", ","]), command)
     assert "',' names no id" in err and "mse_ssim,delta_e" in err and "registered" not in err
     assert not (tmp_path / "r").exists() and not (pred / "results.json").exists()
@@ -59,12 +73,34 @@ def test_morph_refuses_a_bad_seed_and_an_image_pair_method_before_rendering(tmp_
     """#29: `morph procedural:apple:notanint` gave rc 3; `morph --method crossfade` refused only after
     103 s of rendering the two objects."""
     home = tmp_path / "home"
-    rc = main(["morph", "procedural:apple:notanint", "procedural:pear", "--out", str(tmp_path / "o"),
-               "--data-dir", str(home), "--no-progress"])
+    rc = main(
+        [
+            "morph",
+            "procedural:apple:notanint",
+            "procedural:pear",
+            "--out",
+            str(tmp_path / "o"),
+            "--data-dir",
+            str(home),
+            "--no-progress",
+        ]
+    )
     err = _one_line_error(capsys, rc, "morph")
     assert "SEED a whole number" in err and "'notanint'" in err
-    rc = main(["morph", "procedural:apple", "procedural:pear", "--method", "crossfade", "--out", str(tmp_path / "o"),
-               "--data-dir", str(home), "--no-progress"])
+    rc = main(
+        [
+            "morph",
+            "procedural:apple",
+            "procedural:pear",
+            "--method",
+            "crossfade",
+            "--out",
+            str(tmp_path / "o"),
+            "--data-dir",
+            str(home),
+            "--no-progress",
+        ]
+    )
     err = _one_line_error(capsys, rc, "morph")
     assert "is on the image-pair track" in err and "semmorph3d" in err
     assert not home.exists() and not (tmp_path / "o").exists()  # nothing rendered, nothing written
@@ -80,16 +116,20 @@ def test_build_of_a_damaged_split_refuses_and_names_force(test_split, tmp_path, 
     gt = root / test_split.pairs[0].id / "eval" / "target" / f"{next(iter(test_split.pairs[0].cameras))}.png"
     os.chmod(gt, 0o644)
     gt.write_bytes(gt.read_bytes()[:-30] + bytes(30))
-    err = _one_line_error(capsys, main(["build", "--split", "test", "--data-dir", str(home), "--no-progress"]),
-                          "build")
+    err = _one_line_error(capsys, main(["build", "--split", "test", "--data-dir", str(home), "--no-progress"]), "build")
     assert "does not match its recorded sha256" in err and str(gt.relative_to(root)) in err
     assert "texmorph build --split test --force" in err
 
 
 def test_verify_of_a_run_folder_does_not_build_its_split(test_split, tmp_path, capsys):
     """#29: `verify RUNFOLDER` built a missing split silently (minutes of rendering), then verified it."""
-    out = evaluate(registry.method("crossfade"), test_split, tmp_path / "runs", registry.metric_specs(["mse_ssim"]),
-                   show_progress=False)
+    out = evaluate(
+        registry.method("crossfade"),
+        test_split,
+        tmp_path / "runs",
+        registry.metric_specs(["mse_ssim"]),
+        show_progress=False,
+    )
     run = out.results_path.parent
     assert json.loads((run / "run.json").read_text())["split"]["id"] == "test"
     empty = tmp_path / "empty-home"
@@ -101,8 +141,7 @@ def test_verify_of_a_run_folder_does_not_build_its_split(test_split, tmp_path, c
     assert main(["verify", str(run), "--split", str(test_split.root)]) == 0
 
 
-def test_score_of_a_bundle_with_a_frame_folder_below_a_file_is_one_line(tiny_split, tiny_split_dir, tmp_path,
-                                                                        capsys):
+def test_score_of_a_bundle_with_a_frame_folder_below_a_file_is_one_line(tiny_split, tiny_split_dir, tmp_path, capsys):
     """The same refusal through `validate` (the bundle tests cover `score`): rc 2, one line, the bundle named."""
     import io
     import tarfile

@@ -31,8 +31,9 @@ def test_example_plugin_passes_conformance_and_evaluates(nearest_view, tiny_spli
     checks = check_method(nearest_view, tiny_split)
     assert [c.status for c in checks if c.status == "fail"] == [], checks
     assert any("not an evaluation camera" in c.name for c in checks)
-    out = evaluate(nearest_view, tiny_split, tmp_path, registry.metric_specs(["mse_ssim", "endpoint_psnr"]),
-                   show_progress=False)
+    out = evaluate(
+        nearest_view, tiny_split, tmp_path, registry.metric_specs(["mse_ssim", "endpoint_psnr"]), show_progress=False
+    )
     assert not out.failed and out.results["track"] == "multiview"
 
 
@@ -50,8 +51,14 @@ def dissolve():
 def test_image_pair_example_plugin_passes_conformance_and_evaluates(dissolve, tiny_split, tmp_path):
     checks = check_method(dissolve, tiny_split)
     assert [c for c in checks if c.status == "fail"] == [], checks
-    out = evaluate(dissolve, tiny_split, tmp_path, registry.metric_specs(["mse_ssim", "endpoint_psnr", "coverage"]),
-                   {"softness": "0.3"}, show_progress=False)
+    out = evaluate(
+        dissolve,
+        tiny_split,
+        tmp_path,
+        registry.metric_specs(["mse_ssim", "endpoint_psnr", "coverage"]),
+        {"softness": "0.3"},
+        show_progress=False,
+    )
     assert not out.failed and out.results["track"] == "image-pair"
     assert out.results["method"]["config"] == {"seed": 0, "softness": 0.3}
     assert out.results["aggregate"]["endpoint_psnr"] == pytest.approx(100.0)  # t = 0 and 1 are A and B exactly
@@ -59,13 +66,22 @@ def test_image_pair_example_plugin_passes_conformance_and_evaluates(dissolve, ti
     pair = tiny_split.pairs[0]
     from texmorph.method import MethodInputs
 
-    impl.prepare(MethodInputs.for_pair(dissolve, pair, tiny_split.resolution, tiny_split.background,
-                                       stage=tmp_path / "inputs"), tmp_path, lambda *a: None)
+    impl.prepare(
+        MethodInputs.for_pair(dissolve, pair, tiny_split.resolution, tiny_split.background, stage=tmp_path / "inputs"),
+        tmp_path,
+        lambda *a: None,
+    )
     c0, c1 = pair.cameras.values()
     assert not np.array_equal(impl._noise(c0.id, (8, 8)), impl._noise(c1.id, (8, 8)))  # a pattern per camera
     with pytest.raises(TexmorphError, match="softness must be in"):
-        evaluate(dissolve, tiny_split, tmp_path / "bad", registry.metric_specs(["coverage"]), {"softness": "0"},
-                 show_progress=False)
+        evaluate(
+            dissolve,
+            tiny_split,
+            tmp_path / "bad",
+            registry.metric_specs(["coverage"]),
+            {"softness": "0"},
+            show_progress=False,
+        )
 
 
 class Jittery:
@@ -82,8 +98,9 @@ class Jittery:
 
 
 def test_conformance_fails_a_broken_method(tiny_split):
-    spec = MethodSpec(id="jittery", name="J", version="0", description="", track="multiview",
-                      implementation=f"{__name__}:Jittery")
+    spec = MethodSpec(
+        id="jittery", name="J", version="0", description="", track="multiview", implementation=f"{__name__}:Jittery"
+    )
     checks = {c.name.split(" (")[0]: c for c in check_method(spec, tiny_split)}
     frames = next(c for n, c in checks.items() if n.startswith("frames are"))
     assert frames.status == "fail" and "rendered values in" in frames.detail
@@ -104,8 +121,14 @@ class InRangeJittery:
 
 
 def test_conformance_fails_a_non_deterministic_method_with_valid_frames(tiny_split):
-    spec = MethodSpec(id="in-range-jittery", name="J", version="0", description="", track="multiview",
-                      implementation=f"{__name__}:InRangeJittery")
+    spec = MethodSpec(
+        id="in-range-jittery",
+        name="J",
+        version="0",
+        description="",
+        track="multiview",
+        implementation=f"{__name__}:InRangeJittery",
+    )
     checks = {c.name.split(" (")[0]: c for c in check_method(spec, tiny_split)}
     assert next(c for n, c in checks.items() if n.startswith("frames are")).status == "pass"
     det = checks["rendering is deterministic"]

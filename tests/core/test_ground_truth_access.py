@@ -47,19 +47,29 @@ class Snoop:
             starts += [str(cap.root), *map(str, cap.image_paths)]
         FOUND[inputs.pair_id] = {
             # no stop given: up to the folder that holds the copies (test-method's temporary folder)
-            "files": gt_snoop.reachable_truth(starts, self.config.stop or str(Path(inputs.source.root).parents[1]),
-                                              hashes),
-            "truth_fields": {k: str(v) for k, v in fields.items()
-                             if k in ("source_mesh", "target_mesh", "source_depth", "target_depth") and v is not None},
+            "files": gt_snoop.reachable_truth(
+                starts, self.config.stop or str(Path(inputs.source.root).parents[1]), hashes
+            ),
+            "truth_fields": {
+                k: str(v)
+                for k, v in fields.items()
+                if k in ("source_mesh", "target_mesh", "source_depth", "target_depth") and v is not None
+            },
             "endpoints": len(inputs.endpoints),
-            "capture_attrs": sorted({a for cap in (inputs.source, inputs.target)
-                                     for a in ("mesh_path", "parts_path", "depth_paths") if hasattr(cap, a)}),
+            "capture_attrs": sorted(
+                {
+                    a
+                    for cap in (inputs.source, inputs.target)
+                    for a in ("mesh_path", "parts_path", "depth_paths")
+                    if hasattr(cap, a)
+                }
+            ),
             "meta": sorted({k for cap in (inputs.source, inputs.target) for k in cap.meta}),
             "roots": [str(inputs.source.root), str(inputs.target.root)],
         }
 
     def render(self, camera, t):
-        yy, xx = np.mgrid[0:camera.height, 0:camera.width] / camera.height
+        yy, xx = np.mgrid[0 : camera.height, 0 : camera.width] / camera.height
         alpha = (np.hypot(xx - 0.5, yy - 0.5) < 0.2 + 0.1 * t).astype(np.float32)
         return np.dstack([np.full_like(alpha, 0.5)] * 3 + [alpha])
 
@@ -71,30 +81,54 @@ class Given(Snoop):
         import trimesh
 
         FOUND[inputs.pair_id] = {
-            "mesh_faces": [len(trimesh.load(m, process=False, force="mesh").faces)
-                           for m in (inputs.source_mesh, inputs.target_mesh)],
-            "depth_frames": [len(json.loads((d / "depth.json").read_text())["frames"])
-                             for d in (inputs.source_depth, inputs.target_depth)],
+            "mesh_faces": [
+                len(trimesh.load(m, process=False, force="mesh").faces)
+                for m in (inputs.source_mesh, inputs.target_mesh)
+            ],
+            "depth_frames": [
+                len(json.loads((d / "depth.json").read_text())["frames"])
+                for d in (inputs.source_depth, inputs.target_depth)
+            ],
             "depth_files": [len(list((d / "depth").glob("*.png"))) for d in (inputs.source_depth, inputs.target_depth)],
-            "under_stage": all(str(p).startswith(str(workdir.parent.parent / "inputs"))
-                               for p in (inputs.source_mesh, inputs.target_mesh, inputs.source_depth)),
+            "under_stage": all(
+                str(p).startswith(str(workdir.parent.parent / "inputs"))
+                for p in (inputs.source_mesh, inputs.target_mesh, inputs.source_depth)
+            ),
         }
 
 
-SNOOP = MethodSpec(id="gt-snoop", name="GT snoop", version="1", description="looks for ground truth",
-                   track="multiview", implementation=f"{__name__}:Snoop", config=SnoopConfig)
-GIVEN = MethodSpec(id="gt-given", name="GT given", version="1", description="declares the ground truth",
-                   track="multiview", implementation=f"{__name__}:Given", config=SnoopConfig,
-                   inputs=("source_views", "target_views", "source_mesh", "target_mesh", "source_depth",
-                           "target_depth"))
+SNOOP = MethodSpec(
+    id="gt-snoop",
+    name="GT snoop",
+    version="1",
+    description="looks for ground truth",
+    track="multiview",
+    implementation=f"{__name__}:Snoop",
+    config=SnoopConfig,
+)
+GIVEN = MethodSpec(
+    id="gt-given",
+    name="GT given",
+    version="1",
+    description="declares the ground truth",
+    track="multiview",
+    implementation=f"{__name__}:Given",
+    config=SnoopConfig,
+    inputs=("source_views", "target_views", "source_mesh", "target_mesh", "source_depth", "target_depth"),
+)
 
 
 @pytest.fixture()
 def truth_hashes(test_split, tmp_path) -> Path:
     """The sha256 of every ground-truth file of the split: truth/ and the evaluation images."""
     root = Path(test_split.root)
-    files = [f for p in test_split.pairs for sub in ("truth", "eval") for f in (root / p.id / sub).rglob("*")
-             if f.is_file() and f.name != "cameras.json"]
+    files = [
+        f
+        for p in test_split.pairs
+        for sub in ("truth", "eval")
+        for f in (root / p.id / sub).rglob("*")
+        if f.is_file() and f.name != "cameras.json"
+    ]
     assert any(f.name == "mesh.obj" for f in files) and any(f.name == "parts.json" for f in files)
     assert any("depth" in f.parts for f in files) and any(f.suffix == ".png" and "eval" in f.parts for f in files)
     path = tmp_path / "hashes.json"
@@ -114,8 +148,14 @@ def registered():
 
 def test_an_in_process_method_reaches_no_ground_truth(test_split, truth_hashes, tmp_path, registered):
     out = tmp_path / "out"
-    res = evaluate(SNOOP, test_split, out, registry.metric_specs(["mse_ssim"]),
-                   {"hashes": str(truth_hashes), "stop": str(out)}, show_progress=False)
+    res = evaluate(
+        SNOOP,
+        test_split,
+        out,
+        registry.metric_specs(["mse_ssim"]),
+        {"hashes": str(truth_hashes), "stop": str(out)},
+        show_progress=False,
+    )
     assert not res.failed and set(FOUND) == {p.id for p in test_split.pairs}
     for pid, seen in FOUND.items():
         assert seen["files"] == [], (pid, seen["files"])
@@ -125,12 +165,20 @@ def test_an_in_process_method_reaches_no_ground_truth(test_split, truth_hashes, 
         assert all(str(out) in r and str(test_split.root) not in r for r in seen["roots"])
     # the copies are gone once the pair ran; the run records what the method declared
     assert not (out / SNOOP.id / test_split.id / "inputs").exists() or not any(
-        (out / SNOOP.id / test_split.id / "inputs").iterdir())
+        (out / SNOOP.id / test_split.id / "inputs").iterdir()
+    )
     assert res.results["method"]["inputs"] == ["source_views", "target_views"]
     # a second pair after a first that was scored: the run folder holds sheets now, still no GT files
     FOUND.clear()
-    evaluate(SNOOP, test_split, out, registry.metric_specs(["mse_ssim"]),
-             {"hashes": str(truth_hashes), "stop": str(out)}, show_progress=False, force=True)
+    evaluate(
+        SNOOP,
+        test_split,
+        out,
+        registry.metric_specs(["mse_ssim"]),
+        {"hashes": str(truth_hashes), "stop": str(out)},
+        show_progress=False,
+        force=True,
+    )
     assert all(seen["files"] == [] for seen in FOUND.values())
 
 
@@ -153,7 +201,7 @@ def test_an_external_program_reaches_no_ground_truth(test_split, truth_hashes, t
 track = "multiview"
 [run]
 python = "{sys.executable}"
-command = ["{{python}}", "{HERE / 'gt_snoop.py'}", "{{task}}"]
+command = ["{{python}}", "{HERE / "gt_snoop.py"}", "{{task}}"]
 timeout_s = 120
 env = {{ SNOOP_HASHES = "{truth_hashes}", SNOOP_STOP = "{out}", SNOOP_REPORT = "{report}" }}
 ''')
@@ -202,8 +250,9 @@ def test_a_split_of_format_1_is_refused_with_the_command_that_rebuilds_it(tiny_s
     doc = json.loads((old / "split.json").read_text())
     doc["format_version"] = 1
     (old / "split.json").write_text(json.dumps(doc))
-    with pytest.raises(TexmorphError,
-                       match=r"format_version 1 keeps the ground truth.*texmorph build --split tiny --force"):
+    with pytest.raises(
+        TexmorphError, match=r"format_version 1 keeps the ground truth.*texmorph build --split tiny --force"
+    ):
         Split.load(old)
 
 
@@ -223,8 +272,15 @@ class Tamper(Snoop):
         write_rgba(Path(self.config.target), self.render(cam, 1.0))
 
 
-TAMPER = MethodSpec(id="gt-tamper", name="GT tamper", version="1", description="overwrites the ground truth",
-                    track="multiview", implementation=f"{__name__}:Tamper", config=TamperConfig)
+TAMPER = MethodSpec(
+    id="gt-tamper",
+    name="GT tamper",
+    version="1",
+    description="overwrites the ground truth",
+    track="multiview",
+    implementation=f"{__name__}:Tamper",
+    config=TamperConfig,
+)
 
 
 def test_ground_truth_changed_while_a_method_ran_is_not_scored(test_split, tmp_path):
@@ -239,8 +295,18 @@ def test_ground_truth_changed_while_a_method_ran_is_not_scored(test_split, tmp_p
     pair = split.pairs[0]
     cid = next(iter(pair.cameras))
     victim = pair.gt_target[cid]
-    with pytest.raises(TexmorphError, match=rf"ground truth .* changed while the run was going .*"
-                                            rf"{pair.id}/eval/target/{cid}.png \(changed\)"):
-        evaluate(TAMPER, split, tmp_path / "out", registry.metric_specs(["mse_ssim"]), {"target": str(victim)},
-                 show_progress=False, pairs=[pair.id])
+    with pytest.raises(
+        TexmorphError,
+        match=rf"ground truth .* changed while the run was going .*"
+        rf"{pair.id}/eval/target/{cid}.png \(changed\)",
+    ):
+        evaluate(
+            TAMPER,
+            split,
+            tmp_path / "out",
+            registry.metric_specs(["mse_ssim"]),
+            {"target": str(victim)},
+            show_progress=False,
+            pairs=[pair.id],
+        )
     assert not (tmp_path / "out" / TAMPER.id / split.id / "results.json").exists()

@@ -40,27 +40,49 @@ class Grey:
         return np.full((camera.height, camera.width, 4), 0.5, dtype=np.float32)
 
 
-SPEC = MethodSpec(id="options-test", name="O", version="1", description="", track="multiview",
-                  implementation=f"{__name__}:Grey", config=Options)
+SPEC = MethodSpec(
+    id="options-test",
+    name="O",
+    version="1",
+    description="",
+    track="multiview",
+    implementation=f"{__name__}:Grey",
+    config=Options,
+)
 
 
-@pytest.mark.parametrize("key, text, value", [
-    ("size", "8,16", (8, 16)), ("size", "[8, 16]", (8, 16)), ("weights", "0.1, 0.2, 0.3", (0.1, 0.2, 0.3)),
-    ("weights", "", ()), ("names", "a,b", ["a", "b"]), ("seed", "none", None), ("seed", "7", 7),
-    ("level", "null", None), ("level", "2.5", 2.5), ("flag", "yes", True),
-])
+@pytest.mark.parametrize(
+    "key, text, value",
+    [
+        ("size", "8,16", (8, 16)),
+        ("size", "[8, 16]", (8, 16)),
+        ("weights", "0.1, 0.2, 0.3", (0.1, 0.2, 0.3)),
+        ("weights", "", ()),
+        ("names", "a,b", ["a", "b"]),
+        ("seed", "none", None),
+        ("seed", "7", 7),
+        ("level", "null", None),
+        ("level", "2.5", 2.5),
+        ("flag", "yes", True),
+    ],
+)
 def test_set_parses_by_the_fields_type(key, text, value):
     assert getattr(SPEC.make_config({key: text}), key) == value
 
 
-@pytest.mark.parametrize("key, text, match", [
-    ("size", "8", r"expects tuple\[int, int\], got '8' \(2 comma-separated values, got 1\)"),
-    ("size", "8,x", r"expects tuple\[int, int\]"),
-    ("weights", "[1, [2]]", "expected a list of plain values"),
-    ("level", "inf", "not a finite number"), ("level", "nan", "not a finite number"),
-    ("seed", "1.5", "expects"), ("flag", "maybe", "expects bool"),
-    ("table", "{}", "which --set cannot parse"),
-])
+@pytest.mark.parametrize(
+    "key, text, match",
+    [
+        ("size", "8", r"expects tuple\[int, int\], got '8' \(2 comma-separated values, got 1\)"),
+        ("size", "8,x", r"expects tuple\[int, int\]"),
+        ("weights", "[1, [2]]", "expected a list of plain values"),
+        ("level", "inf", "not a finite number"),
+        ("level", "nan", "not a finite number"),
+        ("seed", "1.5", "expects"),
+        ("flag", "maybe", "expects bool"),
+        ("table", "{}", "which --set cannot parse"),
+    ],
+)
 def test_set_refuses_what_does_not_parse(key, text, match):
     with pytest.raises(TexmorphError, match=match):
         SPEC.make_config({key: text})
@@ -82,9 +104,19 @@ def test_provenance_fields_stay_out_of_the_config_and_do_not_block_a_resume(tiny
 
 
 def test_types_written_without_postponed_annotations_parse_too():
-    Plain = dataclasses.make_dataclass("Plain", [("size", tuple[int, int], field(default=(1, 1))),
-                                                 ("seed", Optional[int], field(default=None))], frozen=True)
-    spec = MethodSpec(id="plain-test", name="P", version="1", description="", track="multiview",
-                      implementation=f"{__name__}:Grey", config=Plain)
+    Plain = dataclasses.make_dataclass(
+        "Plain",
+        [("size", tuple[int, int], field(default=(1, 1))), ("seed", Optional[int], field(default=None))],
+        frozen=True,
+    )
+    spec = MethodSpec(
+        id="plain-test",
+        name="P",
+        version="1",
+        description="",
+        track="multiview",
+        implementation=f"{__name__}:Grey",
+        config=Plain,
+    )
     cfg = spec.make_config({"size": "2,3", "seed": "4"})
     assert (cfg.size, cfg.seed) == ((2, 3), 4)

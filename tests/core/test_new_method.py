@@ -45,21 +45,32 @@ def test_the_generated_plugin_test_passes(test_split, texmorph_home, tmp_path):
     r = texmorph_cli("new-method", "gen-test", "--out", str(tmp_path / "gen-test"))
     assert r.returncode == 0
     env = {**os.environ, "PYTHONPATH": str(tmp_path / "gen-test" / "src"), "TEXMORPH_HOME": str(texmorph_home)}
-    t = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests"],
-                       cwd=tmp_path / "gen-test", env=env, capture_output=True, text=True, timeout=600)
+    t = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests"],
+        cwd=tmp_path / "gen-test",
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert t.returncode == 0 and "1 passed" in t.stdout, t.stdout + t.stderr
 
 
 @pytest.mark.parametrize("track", TRACKS)
-def test_an_external_skeleton_passes_test_method_as_generated(track, test_split, example_env, texmorph_home,
-                                                              tmp_path):
+def test_an_external_skeleton_passes_test_method_as_generated(track, test_split, example_env, texmorph_home, tmp_path):
     name = f"ext-{track}"
     r = texmorph_cli("new-method", name, "--external", "--track", track, "--out", str(tmp_path / name))
     assert r.returncode == 0, r.stdout + r.stderr
     toml = tmp_path / name / f"{name}.toml"
     assert toml.is_file() and (tmp_path / name / "morph.py").is_file()
-    tm = texmorph_cli("test-method", str(toml), "--split", str(test_split.root), "--no-progress",
-                      env={"TEXMORPH_HOME": str(texmorph_home)})
+    tm = texmorph_cli(
+        "test-method",
+        str(toml),
+        "--split",
+        str(test_split.root),
+        "--no-progress",
+        env={"TEXMORPH_HOME": str(texmorph_home)},
+    )
     assert tm.returncode == 0 and "FAIL" not in tm.stdout, tm.stdout + tm.stderr
     assert "creating its environment" not in tm.stderr  # the same [env] as the README example: reused
 

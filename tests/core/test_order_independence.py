@@ -32,9 +32,16 @@ class Sticky(CrossFade):
         self._ends = {c: self._kept[c] for c in self._ends}
 
 
-STICKY = MethodSpec(id="sticky", name="Sticky", version="1", description="keeps the first pair's endpoints",
-                    track="image-pair", implementation=f"{__name__}:Sticky", inputs=("endpoints",),
-                    config=StickyConfig)
+STICKY = MethodSpec(
+    id="sticky",
+    name="Sticky",
+    version="1",
+    description="keeps the first pair's endpoints",
+    track="image-pair",
+    implementation=f"{__name__}:Sticky",
+    inputs=("endpoints",),
+    config=StickyConfig,
+)
 
 
 def test_test_method_catches_a_method_that_keeps_a_pair_s_state(test_split):

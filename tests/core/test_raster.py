@@ -20,8 +20,9 @@ from texmorph import raster
 
 def _renders_or_skip():
     try:
-        raster.render_mesh(trimesh.creation.icosphere(radius=0.5), Camera.look_at([3.0, 0, 0], width=8, height=8,
-                                                                                  fov_x_deg=40))
+        raster.render_mesh(
+            trimesh.creation.icosphere(radius=0.5), Camera.look_at([3.0, 0, 0], width=8, height=8, fov_x_deg=40)
+        )
     except TexmorphError as e:
         pytest.skip(f"no headless OpenGL here: {e}")
 
@@ -59,8 +60,10 @@ def test_bad_meshes_are_refused_with_the_reason(tmp_path):
         raster.as_trimesh(trimesh.Trimesh(v, [[0, 1, 2]], process=False))
     with pytest.raises(TexmorphError, match=r"vertex_colors must have shape \[V, 3\] or \[V, 4\] with V = 3"):
         raster.as_trimesh(trimesh.Trimesh(np.eye(3), [[0, 1, 2]], process=False), np.zeros((2, 3)))
-    (tmp_path / "points.ply").write_text("ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\n"
-                                         "property float y\nproperty float z\nend_header\n0 0 0\n")
+    (tmp_path / "points.ply").write_text(
+        "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\n"
+        "property float y\nproperty float z\nend_header\n0 0 0\n"
+    )
     with pytest.raises(TexmorphError, match="not a triangle mesh"):
         raster.as_trimesh(tmp_path / "points.ply")
 
@@ -80,8 +83,9 @@ def test_pyrender_and_mitsuba_agree_on_the_split_objects(test_split):
     checked = coloured = 0
     for pair in test_split.pairs:
         for cap in (pair.source_truth, pair.target_truth):
-            mitsuba = ObjectRenderer(trimesh.load(cap.mesh_path, process=False),
-                                     RenderSettings(spp=64, lighting=AMBIENT))
+            mitsuba = ObjectRenderer(
+                trimesh.load(cap.mesh_path, process=False), RenderSettings(spp=64, lighting=AMBIENT)
+            )
             for cid in list(pair.cameras)[:2]:
                 c = pair.cameras[cid]
                 cam = Camera(128, 128, c.fx * 128 / c.width, c.fy * 128 / c.height, 64.0, 64.0, c.c2w, cid)
@@ -96,8 +100,12 @@ def test_pyrender_and_mitsuba_agree_on_the_split_objects(test_split):
                 inner = cv2.erode(((ref[..., 3] > 0.999) & (got[..., 3] > 0.999)).astype(np.uint8), np.ones((5, 5)))
                 diff = np.abs(ref[..., :3] - got[..., :3])[inner > 0]
                 assert len(diff) > 2000
-                assert np.median(diff) < 2 / 255 and np.percentile(diff, 95) < 8 / 255, \
-                    (cap.root.name, cid, np.median(diff) * 255, np.percentile(diff, 95) * 255)
+                assert np.median(diff) < 2 / 255 and np.percentile(diff, 95) < 8 / 255, (
+                    cap.root.name,
+                    cid,
+                    np.median(diff) * 255,
+                    np.percentile(diff, 95) * 255,
+                )
                 coloured += 1
     assert checked == 4 * len(test_split.pairs) and coloured == 4
 
@@ -125,9 +133,9 @@ def test_contact_sheets_add_a_row_for_submitted_meshes(tiny_split, tmp_path):
         s.export(pred / pair.id / "geometry" / f"{k:03d}.ply")
     sheet = morph_sheet(pred, tiny_split, pair.id)
     assert sheet.shape[0] == 12 + (rows + 1) * (H + 2)
-    last = sheet[12 + rows * (H + 2):12 + rows * (H + 2) + H]
+    last = sheet[12 + rows * (H + 2) : 12 + rows * (H + 2) + H]
     red = (last[..., 0] > 200) & (last[..., 1] < 60)
-    cols = [red[:, (k + 1) * (W + 2):(k + 1) * (W + 2) + W].sum() for k in range(tiny_split.K)]
+    cols = [red[:, (k + 1) * (W + 2) : (k + 1) * (W + 2) + W].sum() for k in range(tiny_split.K)]
     assert cols[0] > 0 and all(b >= a for a, b in zip(cols, cols[1:])) and cols[-1] > cols[0], cols
     trimesh.PointCloud(np.zeros((3, 3))).export(pred / pair.id / "geometry" / "000.ply")  # not a mesh: skipped
     assert morph_sheet(pred, tiny_split, pair.id).shape == sheet.shape

@@ -37,8 +37,10 @@ def ray_cluster():
 
 
 def _scores(results: dict) -> dict:
-    return {pid: {m: v for m, v in p.items() if m not in ("seconds", "peak_memory_mb")}
-            for pid, p in results["per_pair"].items()}
+    return {
+        pid: {m: v for m, v in p.items() if m not in ("seconds", "peak_memory_mb")}
+        for pid, p in results["per_pair"].items()
+    }
 
 
 def test_ray_eval_equals_local_and_retries_killed_workers(ray_cluster, test_split, home_env, tmp_path):
@@ -48,8 +50,15 @@ def test_ray_eval_equals_local_and_retries_killed_workers(ray_cluster, test_spli
     local = evaluate(registry.method("crossfade"), test_split, tmp_path / "local", metrics, show_progress=False)
     markers = tmp_path / "markers"
     markers.mkdir()
-    out = evaluate(ray_methods.KILL_ONCE, test_split, tmp_path / "ray", metrics, {"marker_dir": str(markers)},
-                   show_progress=False, ray=RayOptions())
+    out = evaluate(
+        ray_methods.KILL_ONCE,
+        test_split,
+        tmp_path / "ray",
+        metrics,
+        {"marker_dir": str(markers)},
+        show_progress=False,
+        ray=RayOptions(),
+    )
     assert not out.failed
     assert sorted(p.stem for p in markers.glob("*.killed")) == sorted(p.id for p in test_split.pairs)
     assert _scores(out.results) == _scores(local.results)
@@ -69,12 +78,17 @@ def test_ray_eval_equals_local_and_retries_killed_workers(ray_cluster, test_spli
 def test_ray_failure_is_recorded_like_a_local_one_and_resumes_without_ray(ray_cluster, tiny_split, tmp_path):
     flag = tmp_path / "failing"
     flag.touch()
-    cfg = {"cache_dir": str(tmp_path / "objects"), "log": str(tmp_path / "log.txt"), "fail_on": "disc-square",
-           "fail_while": str(flag)}
+    cfg = {
+        "cache_dir": str(tmp_path / "objects"),
+        "log": str(tmp_path / "log.txt"),
+        "fail_on": "disc-square",
+        "fail_while": str(flag),
+    }
     (tmp_path / "objects").mkdir()
     metrics = registry.metric_specs(["mse_ssim", "endpoint_psnr"])
-    out = evaluate(ray_methods.PER_OBJECT, tiny_split, tmp_path / "ray", metrics, cfg, show_progress=False,
-                   ray=RayOptions())
+    out = evaluate(
+        ray_methods.PER_OBJECT, tiny_split, tmp_path / "ray", metrics, cfg, show_progress=False, ray=RayOptions()
+    )
     assert out.failed == ["disc-square"]
     st = json.loads((tmp_path / "ray" / "per-object" / tiny_split.id / "pairs" / "disc-square.json").read_text())
     assert st["status"] == "error" and st["error"] == "RuntimeError: cannot morph disc-square"
@@ -95,8 +109,9 @@ def test_ray_prepares_each_object_once_before_its_pairs(ray_cluster, tiny_split,
     log = tmp_path / "log.txt"
     cfg = {"cache_dir": str(objects), "log": str(log)}
     metrics = registry.metric_specs(["mse_ssim", "delta_e"])
-    out = evaluate(ray_methods.PER_OBJECT, tiny_split, tmp_path / "ray", metrics, cfg, show_progress=False,
-                   ray=RayOptions())
+    out = evaluate(
+        ray_methods.PER_OBJECT, tiny_split, tmp_path / "ray", metrics, cfg, show_progress=False, ray=RayOptions()
+    )
     assert not out.failed
     calls = [ln.split()[0] for ln in log.read_text().splitlines()]
     from texmorph.hashing import capture_sha256
@@ -110,14 +125,32 @@ def test_ray_prepares_each_object_once_before_its_pairs(ray_cluster, tiny_split,
 def test_ray_refuses_a_task_no_node_can_run(ray_cluster, tiny_split, tmp_path):
     from texmorph import Resources
 
-    with pytest.raises(TexmorphError, match=r"asks for CPU 1, GPU 1 per task, but no node of the Ray cluster has "
-                                            r"that \(the most one node has: CPU 2, GPU 0; 1 node alive"):
-        evaluate(ray_methods.NEEDS_GPU, tiny_split, tmp_path, registry.metric_specs(["mse_ssim"]),
-                 show_progress=False, ray=RayOptions())
-    with pytest.raises(TexmorphError, match=r"asks for CPU 3 per task, but no node of the Ray cluster has that "
-                                            r"\(the most one node has: CPU 2; 1 node alive, CPU 2 in all\)"):
-        evaluate(ray_methods.PER_OBJECT, tiny_split, tmp_path, registry.metric_specs(["mse_ssim"]),
-                 show_progress=False, ray=RayOptions(resources=Resources(cpus=3)))
+    with pytest.raises(
+        TexmorphError,
+        match=r"asks for CPU 1, GPU 1 per task, but no node of the Ray cluster has "
+        r"that \(the most one node has: CPU 2, GPU 0; 1 node alive",
+    ):
+        evaluate(
+            ray_methods.NEEDS_GPU,
+            tiny_split,
+            tmp_path,
+            registry.metric_specs(["mse_ssim"]),
+            show_progress=False,
+            ray=RayOptions(),
+        )
+    with pytest.raises(
+        TexmorphError,
+        match=r"asks for CPU 3 per task, but no node of the Ray cluster has that "
+        r"\(the most one node has: CPU 2; 1 node alive, CPU 2 in all\)",
+    ):
+        evaluate(
+            ray_methods.PER_OBJECT,
+            tiny_split,
+            tmp_path,
+            registry.metric_specs(["mse_ssim"]),
+            show_progress=False,
+            ray=RayOptions(resources=Resources(cpus=3)),
+        )
 
 
 def test_ray_build_equals_local_build(ray_cluster, test_split, tmp_path):
@@ -158,8 +191,9 @@ def test_options_and_missing_ray_are_clear(monkeypatch):
 def test_cli_refuses_cluster_flags_without_the_ray_executor(tiny_split_dir, tmp_path):
     from texmorph_testing import texmorph_cli
 
-    r = texmorph_cli("eval", "--method", "crossfade", "--split", str(tiny_split_dir), "--out", str(tmp_path),
-                     "--address", "auto")
+    r = texmorph_cli(
+        "eval", "--method", "crossfade", "--split", str(tiny_split_dir), "--out", str(tmp_path), "--address", "auto"
+    )
     assert r.returncode == 2 and "--address apply to --executor ray only" in r.stderr
     r = texmorph_cli("build", "--split", "test", "--data-dir", str(tmp_path), "--node-wait", "10")
     assert r.returncode == 2 and "--node-wait apply to --executor ray only" in r.stderr
@@ -176,11 +210,20 @@ def test_concurrent_fits_of_one_object_fit_it_once(tiny_split_dir, tmp_path):
         "init=dataclasses.replace(t.init, points=300, stereo_planes=8), densify=dataclasses.replace(t.densify, "
         "densify_from=10, densify_until=20, densify_every=10)); "
         "g, cached = fit_cached_with_hit(Capture.load(sys.argv[1]), cfg, sys.argv[2], False); "
-        "print('cached' if cached else 'fitted', g.n)")
+        "print('cached' if cached else 'fitted', g.n)"
+    )
     cap = str(tiny_split_dir / "disc-square" / "source")
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    procs = [subprocess.Popen([sys.executable, "-c", code, cap, str(tmp_path)], stdout=subprocess.PIPE,
-                              stderr=subprocess.PIPE, text=True, env=env) for _ in range(2)]
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", code, cap, str(tmp_path)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=env,
+        )
+        for _ in range(2)
+    ]
     outs = [p.communicate(timeout=600) for p in procs]
     assert all(p.returncode == 0 for p in procs), [o[1][-2000:] for o in outs]
     words = sorted(o[0].split()[0] for o in outs)

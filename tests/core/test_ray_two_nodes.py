@@ -40,8 +40,9 @@ def head():
     """A head node with 1 CPU (each test adds its worker node); every process of both is gone afterwards."""
     ray = pytest.importorskip("ray", reason="Ray is an optional extra: pip install 'texmorph[ray]'")
     assert not ray.is_initialized(), "another test left this process connected to a Ray"
-    cluster = LocalCluster(["--num-cpus", "1"], {"PYTHONPATH": os.pathsep.join(
-        [str(HERE), *filter(None, [os.environ.get("PYTHONPATH")])])})
+    cluster = LocalCluster(
+        ["--num-cpus", "1"], {"PYTHONPATH": os.pathsep.join([str(HERE), *filter(None, [os.environ.get("PYTHONPATH")])])}
+    )
     try:
         cluster.start_head()
         yield cluster
@@ -92,6 +93,7 @@ class _Writes:
 @contextlib.contextmanager
 def _deadline(seconds: float, what: str):
     """Fail (TimeoutError in this thread) instead of hanging when ``what`` runs past ``seconds``."""
+
     def alarm(signum, frame):
         raise TimeoutError(f"{what} did not end within {seconds:g} s")
 
@@ -137,12 +139,14 @@ class _Killer(threading.Thread):
 
 def _started(markers: Path) -> list[tuple[str, str, int]]:
     """(pair, node, pid) of every attempt that reached its gate."""
-    return sorted((p.name.split(".")[0], p.name.split(".")[1], int(p.name.split(".")[2]))
-                  for p in markers.glob("*.started"))
+    return sorted(
+        (p.name.split(".")[0], p.name.split(".")[1], int(p.name.split(".")[2])) for p in markers.glob("*.started")
+    )
 
 
-def test_eval_finishes_with_local_scores_when_the_worker_node_dies(head, worker_node, test_split, home_env, tmp_path,
-                                                                   monkeypatch):
+def test_eval_finishes_with_local_scores_when_the_worker_node_dies(
+    head, worker_node, test_split, home_env, tmp_path, monkeypatch
+):
     """One pair runs on each node; the worker node is killed two frames into its pair. Ray runs
     that pair again on the head; the scores and frames are the in-process cross-fade's, bit for
     bit, and each pair's status is written once."""
@@ -150,11 +154,22 @@ def test_eval_finishes_with_local_scores_when_the_worker_node_dies(head, worker_
     metrics = registry.metric_specs(METRICS)
     pairs = [p.id for p in test_split.pairs]
     # a task fits a node, not the cluster's sum: 2 CPUs on two nodes of 1 CPU is refused up front
-    with pytest.raises(TexmorphError, match=r"asks for CPU 2 per task, but no node of the Ray cluster has that "
-                                            r"\(the most one node has: CPU 1; 2 nodes alive, CPU 2 in all\)"), \
-            _deadline(120, "a run no node can place"):
-        evaluate(ray_methods.GATED, test_split, tmp_path / "refused", metrics, show_progress=False,
-                 ray=RayOptions(address=head.address, resources=Resources(cpus=2)))
+    with (
+        pytest.raises(
+            TexmorphError,
+            match=r"asks for CPU 2 per task, but no node of the Ray cluster has that "
+            r"\(the most one node has: CPU 1; 2 nodes alive, CPU 2 in all\)",
+        ),
+        _deadline(120, "a run no node can place"),
+    ):
+        evaluate(
+            ray_methods.GATED,
+            test_split,
+            tmp_path / "refused",
+            metrics,
+            show_progress=False,
+            ray=RayOptions(address=head.address, resources=Resources(cpus=2)),
+        )
     local = evaluate(registry.method("crossfade"), test_split, tmp_path / "local", metrics, show_progress=False)
     markers = tmp_path / "markers"
     markers.mkdir()
@@ -169,9 +184,15 @@ def test_eval_finishes_with_local_scores_when_the_worker_node_dies(head, worker_
     killer = _Killer(plan, markers, pairs)
     killer.start()
     with _deadline(240, "the run with the worker node killed"):
-        out = evaluate(ray_methods.GATED, test_split, tmp_path / "ray", metrics,
-                       {"marker_dir": str(markers), "timeout_s": 180.0}, show_progress=False,
-                       ray=RayOptions(address=head.address))
+        out = evaluate(
+            ray_methods.GATED,
+            test_split,
+            tmp_path / "ray",
+            metrics,
+            {"marker_dir": str(markers), "timeout_s": 180.0},
+            show_progress=False,
+            ray=RayOptions(address=head.address),
+        )
     killer.check()
     lost_pair = killed["attempt"][0]
     assert any(c.startswith("ray::gated " + lost_pair) for c in killed["processes"])  # killed mid-pair
@@ -190,8 +211,9 @@ def test_eval_finishes_with_local_scores_when_the_worker_node_dies(head, worker_
     assert not list((root / "predictions").glob(".*"))  # the lost attempt's partial frames are gone
 
 
-def test_pairs_no_node_can_run_after_a_node_is_lost_fail_then_complete_on_a_rerun(head, worker_node, test_split,
-                                                                                 home_env, tmp_path, monkeypatch):
+def test_pairs_no_node_can_run_after_a_node_is_lost_fail_then_complete_on_a_rerun(
+    head, worker_node, test_split, home_env, tmp_path, monkeypatch
+):
     """Pairs asking for 2 CPUs fit only the worker node; it is killed during the second pair.
     That pair fails as TaskLost once no node could run it for --node-wait seconds (the run
     ends instead of waiting for ever); the same call with a new worker node resumes the
@@ -217,32 +239,39 @@ def test_pairs_no_node_can_run_after_a_node_is_lost_fail_then_complete_on_a_reru
     killer = _Killer(plan, markers, pairs)
     killer.start()
     with _deadline(240, "the run whose only fitting node was killed"):
-        out = evaluate(ray_methods.GATED, test_split, tmp_path / "ray", metrics, cfg, show_progress=False,
-                       ray=options)
+        out = evaluate(ray_methods.GATED, test_split, tmp_path / "ray", metrics, cfg, show_progress=False, ray=options)
     killer.check()
     assert {n for _, n, _ in _started(markers)} == {"worker"}
     assert out.failed == [order[1]]
     root = tmp_path / "ray" / "gated" / test_split.id
     err = _status(root, order[1])["error"]
-    assert err.startswith("TaskLost: waited ") and "(--node-wait 3) for a node that can run it: it asks for CPU 2" \
-        " per task, but no node of the Ray cluster has that (the most one node has: CPU 1; 1 node alive" in err, err
+    assert (
+        err.startswith("TaskLost: waited ")
+        and "(--node-wait 3) for a node that can run it: it asks for CPU 2"
+        " per task, but no node of the Ray cluster has that (the most one node has: CPU 1; 1 node alive"
+        in err
+    ), err
     assert out.results["per_pair"][order[1]]["error"] == err
     # the node is back: the same call keeps the finished pair and runs the lost one
     worker_node(2)
     writes = _Writes(monkeypatch)
     with _deadline(240, "the rerun"):
-        again = evaluate(ray_methods.GATED, test_split, tmp_path / "ray", metrics, cfg, show_progress=False,
-                         ray=options)
+        again = evaluate(
+            ray_methods.GATED, test_split, tmp_path / "ray", metrics, cfg, show_progress=False, ray=options
+        )
     assert not again.failed and again.resumed == [order[0]]
     assert _scores(again.results) == _scores(local.results)
     assert writes.count[f"pairs/{order[1]}.json"] == 1 and writes.count[f"pairs/{order[0]}.json"] == 0
     for pid in pairs:
-        assert _status(root, pid)["frames_sha256"] == _status(tmp_path / "local" / "crossfade" / test_split.id,
-                                                              pid)["frames_sha256"]
+        assert (
+            _status(root, pid)["frames_sha256"]
+            == _status(tmp_path / "local" / "crossfade" / test_split.id, pid)["frames_sha256"]
+        )
 
 
-def test_cli_build_and_eval_across_two_nodes_with_the_worker_node_killed(head, worker_node, test_split,
-                                                                        texmorph_home, tmp_path):
+def test_cli_build_and_eval_across_two_nodes_with_the_worker_node_killed(
+    head, worker_node, test_split, texmorph_home, tmp_path
+):
     """`texmorph eval --executor ray --address` runs the cross-fade on the two-node cluster with
     the local scores; `texmorph build --executor ray --address` into an empty data folder survives
     the worker node's death mid-render and builds the split of a local build, every object
@@ -253,17 +282,48 @@ def test_cli_build_and_eval_across_two_nodes_with_the_worker_node_killed(head, w
     node = worker_node(1)
     metrics = registry.metric_specs(METRICS)
     local = evaluate(registry.method("crossfade"), test_split, tmp_path / "local", metrics, show_progress=False)
-    r = texmorph_cli("eval", "--method", "crossfade", "--split", "test", "--data-dir", str(texmorph_home),
-                     "--metrics", ",".join(METRICS), "--out", str(tmp_path / "cli"), "--no-progress",
-                     "--executor", "ray", "--address", head.address)
+    r = texmorph_cli(
+        "eval",
+        "--method",
+        "crossfade",
+        "--split",
+        "test",
+        "--data-dir",
+        str(texmorph_home),
+        "--metrics",
+        ",".join(METRICS),
+        "--out",
+        str(tmp_path / "cli"),
+        "--no-progress",
+        "--executor",
+        "ray",
+        "--address",
+        head.address,
+    )
     assert r.returncode == 0, r.stderr[-3000:]
     results = json.loads((tmp_path / "cli" / "crossfade" / test_split.id / "results.json").read_text())
     assert _scores(results) == _scores(local.results)
 
     data = tmp_path / "data"
-    build = subprocess.Popen([sys.executable, "-m", "texmorph", "build", "--split", "test", "--data-dir", str(data),
-                              "--executor", "ray", "--address", head.address], stdout=subprocess.PIPE,
-                             stderr=subprocess.PIPE, text=True)
+    build = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "texmorph",
+            "build",
+            "--split",
+            "test",
+            "--data-dir",
+            str(data),
+            "--executor",
+            "ray",
+            "--address",
+            head.address,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     renders: list[str] = []
 
     def rendering_there_or_done() -> bool:
@@ -285,8 +345,9 @@ def test_cli_build_and_eval_across_two_nodes_with_the_worker_node_killed(head, w
     assert len(entries) == 4 and not [e for e in entries if e.startswith(".")], entries  # 4 objects, each once
 
 
-def test_without_address_a_local_ray_starts_even_where_RAY_ADDRESS_names_a_cluster(head, tiny_split, tmp_path,
-                                                                                   monkeypatch):
+def test_without_address_a_local_ray_starts_even_where_RAY_ADDRESS_names_a_cluster(
+    head, tiny_split, tmp_path, monkeypatch
+):
     """Without --address the work runs on a Ray of its own on this machine (as docs/cluster.md
     says), not on the cluster that $RAY_ADDRESS (or a `ray start` here) names."""
     markers = tmp_path / "markers"
@@ -296,7 +357,14 @@ def test_without_address_a_local_ray_starts_even_where_RAY_ADDRESS_names_a_clust
     monkeypatch.setenv("RAY_ADDRESS", head.address)
     monkeypatch.setenv("PYTHONPATH", head.env["PYTHONPATH"])  # the local Ray's workers import ray_methods
     with _deadline(240, "the run on a local Ray"):
-        out = evaluate(ray_methods.GATED, tiny_split, tmp_path / "ray", registry.metric_specs(["mse_ssim"]),
-                       {"marker_dir": str(markers), "hold_at": 0}, show_progress=False, ray=RayOptions(workers=1))
+        out = evaluate(
+            ray_methods.GATED,
+            tiny_split,
+            tmp_path / "ray",
+            registry.metric_specs(["mse_ssim"]),
+            {"marker_dir": str(markers), "hold_at": 0},
+            show_progress=False,
+            ray=RayOptions(workers=1),
+        )
     assert not out.failed
     assert {node for _, node, _ in _started(markers)} == {"local"}  # no task ran on the head node

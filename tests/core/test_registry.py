@@ -18,8 +18,21 @@ def test_builtins_are_registered_through_entry_points():
     assert {"crossfade", "cut"} <= set(registry.methods.all())
     assert {"test", "mini"} <= set(registry.splits.all())
     ids = set(registry.metrics.all())
-    assert {"mse_ssim", "delta_e", "delta_e_max", "delta_e_2000", "delta_e_unmatched", "ei", "ei_silhouette",
-            "endpoint_psnr", "endpoint_ssim", "endpoint_delta_e", "ghosting", "seconds", "peak_memory_mb"} <= ids
+    assert {
+        "mse_ssim",
+        "delta_e",
+        "delta_e_max",
+        "delta_e_2000",
+        "delta_e_unmatched",
+        "ei",
+        "ei_silhouette",
+        "endpoint_psnr",
+        "endpoint_ssim",
+        "endpoint_delta_e",
+        "ghosting",
+        "seconds",
+        "peak_memory_mb",
+    } <= ids
     assert "crossfade = texmorph_methods.crossfade:spec" in registry.methods.origin("crossfade")
 
 
@@ -41,14 +54,16 @@ def test_unknown_and_duplicate_ids():
 
 
 def test_import_and_listing_load_no_heavy_module():
-    code = ("import sys, texmorph, texmorph.cli, io, contextlib\n"
-            "from texmorph.registry import registry\n"
-            "for w in ('methods', 'metrics', 'splits'):\n"
-            "    with contextlib.redirect_stdout(io.StringIO()):\n"
-            "        texmorph.cli.main(['ls', w])\n"
-            f"print([m for m in {HEAVY!r} if m in sys.modules])\n"
-            "print(sorted(m for m in sys.modules\n"
-            "             if m.startswith(('texmorph_leaderboard', 'texmorph_methods.commands'))))")
+    code = (
+        "import sys, texmorph, texmorph.cli, io, contextlib\n"
+        "from texmorph.registry import registry\n"
+        "for w in ('methods', 'metrics', 'splits'):\n"
+        "    with contextlib.redirect_stdout(io.StringIO()):\n"
+        "        texmorph.cli.main(['ls', w])\n"
+        f"print([m for m in {HEAVY!r} if m in sys.modules])\n"
+        "print(sorted(m for m in sys.modules\n"
+        "             if m.startswith(('texmorph_leaderboard', 'texmorph_methods.commands'))))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     # nor the plugin commands' modules: a built-in command loads no plugin command
     assert out.stdout.split("\n")[:2] == ["[]", "[]"], out.stdout + out.stderr
@@ -64,8 +79,9 @@ def _fake_dist(tmp_path: Path, entries: str) -> Path:
 
 
 def test_broken_plugin_is_listed_as_broken_not_crashing(tmp_path):
-    site = _fake_dist(tmp_path, "[texmorph.methods]\nghost = no_such_module_xyz:spec\n"
-                                "dupe = texmorph_methods.cut:spec\n")
+    site = _fake_dist(
+        tmp_path, "[texmorph.methods]\nghost = no_such_module_xyz:spec\ndupe = texmorph_methods.cut:spec\n"
+    )
     r = texmorph_cli("ls", "methods", "--json", env={"PYTHONPATH": str(site)})
     assert r.returncode == 0, r.stderr
     rows = {row["id"]: row for row in json.loads(r.stdout)}
@@ -83,7 +99,8 @@ def test_a_third_party_method_plugs_in_like_a_builtin(tmp_path):
         "spec = MethodSpec(id='my-blend', name='Mine', version='0.1', description='third-party test',\n"
         "                  track='image-pair', implementation='texmorph_methods.image_pair:CrossFade',\n"
         "                  inputs=('endpoints',),\n"
-        "                  config=__import__('texmorph_methods.crossfade', fromlist=['x']).CrossFadeConfig)\n")
+        "                  config=__import__('texmorph_methods.crossfade', fromlist=['x']).CrossFadeConfig)\n"
+    )
     r = texmorph_cli("ls", "methods", env={"PYTHONPATH": str(site)})
     assert r.returncode == 0 and "my-blend" in r.stdout and "third-party test" in r.stdout
 
@@ -93,8 +110,7 @@ def test_import_boundaries_hold():
     # import-linter is a test dependency (pyproject's [test] extra): missing, it is a broken setup, not a skip
     assert exe.exists(), f"{exe} not found: import-linter is a test dependency (pip install -e '.[test]')"
     root = Path(__file__).resolve().parents[2]
-    r = subprocess.run([str(exe), "--config", str(root / "pyproject.toml")], capture_output=True, text=True,
-                       cwd=root)
+    r = subprocess.run([str(exe), "--config", str(root / "pyproject.toml")], capture_output=True, text=True, cwd=root)
     assert r.returncode == 0, r.stdout + r.stderr
 
 
@@ -113,8 +129,9 @@ def test_plugin_commands_route_through_entry_points():
 
 
 def test_a_third_party_command_plugs_in_like_the_leaderboard(tmp_path):
-    site = _fake_dist(tmp_path, "[texmorph.commands]\nhello = my_hello_plugin:HELLO\n"
-                                "ghost = no_such_module_xyz:COMMAND\n")
+    site = _fake_dist(
+        tmp_path, "[texmorph.commands]\nhello = my_hello_plugin:HELLO\nghost = no_such_module_xyz:COMMAND\n"
+    )
     (site / "my_hello_plugin.py").write_text(
         "from texmorph.cli.plugins import CommandSpec\n"
         "from texmorph.errors import TexmorphError\n"
@@ -124,7 +141,8 @@ def test_a_third_party_command_plugs_in_like_the_leaderboard(tmp_path):
         "    print('hello', args.name)\n"
         "    return 0\n"
         "HELLO = CommandSpec(help='greets a name', run='my_hello_plugin:run',\n"
-        "                    arguments=lambda p: p.add_argument('name'))\n")
+        "                    arguments=lambda p: p.add_argument('name'))\n"
+    )
     env = {"PYTHONPATH": str(site)}
     r = texmorph_cli("--help", env=env)
     assert "greets a name" in r.stdout and "broken: command 'ghost'" in r.stdout
@@ -152,10 +170,12 @@ def test_a_need_the_scope_cannot_provide_is_an_error_not_a_silent_call():
     from texmorph.metric import MetricSpec
 
     with pytest.raises(TexmorphError, match=r"a view-scope metric can only need .*\['cost'\] come with scope='pair'"):
-        MetricSpec(id="x", version="1", higher_is_better=False, description="d", compute="m:f",
-                   needs=("frames", "cost"))
-    MetricSpec(id="x", version="1", higher_is_better=False, description="d", compute="m:f", scope="pair",
-               needs=("cost",))
+        MetricSpec(
+            id="x", version="1", higher_is_better=False, description="d", compute="m:f", needs=("frames", "cost")
+        )
+    MetricSpec(
+        id="x", version="1", higher_is_better=False, description="d", compute="m:f", scope="pair", needs=("cost",)
+    )
 
 
 def test_only_a_reference_figure_has_no_direction():
@@ -166,8 +186,9 @@ def test_only_a_reference_figure_has_no_direction():
         MetricSpec(id="x", version="1", higher_is_better=None, description="d", compute="m:f")
     with pytest.raises(TexmorphError, match="a reference figure .* has no direction"):
         MetricSpec(id="x", version="1", higher_is_better=True, description="d", compute="m:f", reference=True)
-    rec = MetricSpec(id="x", version="1", higher_is_better=None, description="d", compute="m:f",
-                     reference=True).record()
+    rec = MetricSpec(
+        id="x", version="1", higher_is_better=None, description="d", compute="m:f", reference=True
+    ).record()
     assert rec["higher_is_better"] is None and rec["reference"] is True
 
 
@@ -181,8 +202,9 @@ def test_flow_morph_reproduces_the_endpoints_and_moves_the_silhouette(test_split
 
     pair = test_split.pair("apple-orange")
     morph, cross = registry.method("flow-morph").build(), registry.method("crossfade").build()
-    inputs = MethodInputs.for_pair(registry.method("flow-morph"), pair, test_split.resolution, test_split.background,
-                                   stage=tmp_path / "inputs")
+    inputs = MethodInputs.for_pair(
+        registry.method("flow-morph"), pair, test_split.resolution, test_split.background, stage=tmp_path / "inputs"
+    )
     for m in (morph, cross):
         m.prepare(inputs, None, None)
     cam = pair.cameras["ring-00"]

@@ -34,13 +34,20 @@ class Flaky:
         progress(1, 1, "ready")
 
     def render(self, camera, t):
-        yy, xx = np.mgrid[0:camera.height, 0:camera.width] / camera.height
+        yy, xx = np.mgrid[0 : camera.height, 0 : camera.width] / camera.height
         alpha = (np.hypot(xx - 0.5, yy - 0.5) < 0.2 + 0.1 * t).astype(np.float32)
         return np.dstack([np.full_like(alpha, self.config.grey)] * 3 + [alpha])
 
 
-SPEC = MethodSpec(id="flaky-test", name="Flaky", version="1", description="test method", track="multiview",
-                  implementation=f"{__name__}:Flaky", config=FlakyConfig)
+SPEC = MethodSpec(
+    id="flaky-test",
+    name="Flaky",
+    version="1",
+    description="test method",
+    track="multiview",
+    implementation=f"{__name__}:Flaky",
+    config=FlakyConfig,
+)
 
 
 @pytest.fixture(autouse=True)
@@ -83,8 +90,15 @@ def test_interrupted_pair_leaves_no_finished_looking_output(tiny_split, tmp_path
                 raise KeyboardInterrupt
             return super().render(camera, t)
 
-    spec = MethodSpec(id="interrupt-test", name="I", version="1", description="", track="multiview",
-                      implementation=f"{__name__}:Flaky", config=FlakyConfig)
+    spec = MethodSpec(
+        id="interrupt-test",
+        name="I",
+        version="1",
+        description="",
+        track="multiview",
+        implementation=f"{__name__}:Flaky",
+        config=FlakyConfig,
+    )
     import texmorph.method as m
 
     orig = m.MethodSpec.build
@@ -128,8 +142,10 @@ def test_bad_frames_are_reported_with_the_expected_shape(tiny_split, tmp_path):
         out = evaluate(SPEC, tiny_split, tmp_path, metrics(), show_progress=False)
     finally:
         m.MethodSpec.build = orig
-    assert all("rendered shape [32, 32, 3]" in v["error"] and "expected [32, 32, 4]" in v["error"]
-               for v in out.results["per_pair"].values())
+    assert all(
+        "rendered shape [32, 32, 3]" in v["error"] and "expected [32, 32, 4]" in v["error"]
+        for v in out.results["per_pair"].values()
+    )
 
 
 def _rehash(root: Path) -> None:
@@ -161,8 +177,9 @@ def test_one_metric_only_prints_its_table(tiny_split, tmp_path, capsys):
     """`--metrics ei` (exactly one column) used to crash the report after results.json was written."""
     from texmorph.report import results_table
 
-    out = evaluate(registry.method("crossfade"), tiny_split, tmp_path / "runs", registry.metric_specs(["ei"]),
-                   show_progress=False)
+    out = evaluate(
+        registry.method("crossfade"), tiny_split, tmp_path / "runs", registry.metric_specs(["ei"]), show_progress=False
+    )
     text = results_table(out.results, registry.metric_specs(["ei"]))
     assert "EI ↓" in text and f"mean ({len(tiny_split.pairs)} pairs)" in text
 
@@ -173,8 +190,9 @@ class _Picky:
 
 
 def test_a_config_the_method_refuses_fails_once_at_start_and_writes_nothing(tiny_split, tmp_path):
-    spec = MethodSpec(id="picky", name="P", version="0", description="", track="multiview",
-                      implementation=f"{__name__}:_Picky")
+    spec = MethodSpec(
+        id="picky", name="P", version="0", description="", track="multiview", implementation=f"{__name__}:_Picky"
+    )
     with pytest.raises(TexmorphError, match="cannot be built with config .*ValueError: strength must be below 1"):
         evaluate(spec, tiny_split, tmp_path / "runs", registry.metric_specs(["ei"]), show_progress=False)
     assert not (tmp_path / "runs").exists() or not any((tmp_path / "runs").rglob("*.json"))
@@ -270,12 +288,21 @@ def test_a_second_writer_of_the_same_run_folder_is_refused(tiny_split, tmp_path)
     from texmorph.runner import run_dir
 
     root = run_dir(tmp_path, SPEC.id, tiny_split.id)
-    holder = subprocess.Popen([sys.executable, "-c", (
-        "import fcntl, os, sys, time\n"
-        f"os.makedirs({str(root)!r}, exist_ok=True)\n"
-        f"f = open({str(root / '.lock')!r}, 'a+'); fcntl.flock(f, fcntl.LOCK_EX)\n"
-        "f.seek(0); f.truncate(); f.write(f'pid {os.getpid()} since now'); f.flush()\n"
-        "print('locked', flush=True); time.sleep(60)\n")], stdout=subprocess.PIPE, text=True)
+    holder = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            (
+                "import fcntl, os, sys, time\n"
+                f"os.makedirs({str(root)!r}, exist_ok=True)\n"
+                f"f = open({str(root / '.lock')!r}, 'a+'); fcntl.flock(f, fcntl.LOCK_EX)\n"
+                "f.seek(0); f.truncate(); f.write(f'pid {os.getpid()} since now'); f.flush()\n"
+                "print('locked', flush=True); time.sleep(60)\n"
+            ),
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert holder.stdout.readline().strip() == "locked"
         with pytest.raises(TexmorphError, match=rf"being written by another `texmorph eval` \(pid {holder.pid} since"):
@@ -320,8 +347,15 @@ class FailsOnce(Flaky):
 
 
 def test_a_retry_of_failed_pairs_updates_the_results_without_keeping_a_previous_file(tiny_split, tmp_path):
-    spec = MethodSpec(id="fails-once", name="F", version="1", description="", track="multiview",
-                      implementation=f"{__name__}:FailsOnce", config=FlakyConfig)
+    spec = MethodSpec(
+        id="fails-once",
+        name="F",
+        version="1",
+        description="",
+        track="multiview",
+        implementation=f"{__name__}:FailsOnce",
+        config=FlakyConfig,
+    )
     FAIL_ONCE.add("disc-square")
     first = evaluate(spec, tiny_split, tmp_path, metrics(), show_progress=False)
     assert first.failed == ["disc-square"]

@@ -64,8 +64,9 @@ def test_views_without_ground_truth_score_only_what_they_can(tiny_split_dir, tmp
     assert vals["endpoint_psnr"] == pytest.approx(10 * np.log10(1 / mse), rel=1e-9)
     # and the ei value is the mean over both cameras (frames-only metric)
     ei = registry.metric("ei").load()
-    assert vals["ei"] == pytest.approx(np.mean([ei(load_view(pred, split, split.pair("disc-square"), c, None))["ei"]
-                                                for c in ("ring-00", "ring-01")]))
+    assert vals["ei"] == pytest.approx(
+        np.mean([ei(load_view(pred, split, split.pair("disc-square"), c, None))["ei"] for c in ("ring-00", "ring-01")])
+    )
 
 
 def test_min_aggregation_takes_the_worst_camera_and_pair(tiny_split, tmp_path):
@@ -110,8 +111,11 @@ def test_aggregate_by_splits_the_means_only_where_there_is_more_than_one_bucket(
     specs = registry.metric_specs(["ei"])
     res = score_predictions(pred, tiny_split, specs)
     pairs = tiny_split.pairs
-    fields = {"kind": lambda p: p.kind, "group": lambda p: p.group,
-              "category": lambda p: f"{p.category[0]}->{p.category[1]}"}
+    fields = {
+        "kind": lambda p: p.kind,
+        "group": lambda p: p.group,
+        "category": lambda p: f"{p.category[0]}->{p.category[1]}",
+    }
     for name, key in fields.items():
         buckets = {}
         for p in pairs:

@@ -62,8 +62,10 @@ def test_permutation_p_is_exact_and_matches_enumeration():
     c = {"a": {"0": 0.3}, "b": {"0": -0.1, "1": 0.4}, "c": {"0": 0.2}}
     cellsw = [(0.3, 1 / 3), (-0.1, 1 / 6), (0.4, 1 / 6), (0.2, 1 / 3)]
     obs = abs(sum(d * w for d, w in cellsw))
-    n_ge = sum(abs(sum(s * d * w for s, (d, w) in zip(signs, cellsw))) >= obs - 1e-12
-               for signs in itertools.product((1, -1), repeat=4))
+    n_ge = sum(
+        abs(sum(s * d * w for s, (d, w) in zip(signs, cellsw))) >= obs - 1e-12
+        for signs in itertools.product((1, -1), repeat=4)
+    )
     assert permutation_p(c) == n_ge / 16
 
 
@@ -83,12 +85,17 @@ def test_compare_recovers_a_known_paired_difference():
 
 
 def test_cells_of_single_and_multi_seed_documents():
-    single = {"method": {"id": "m", "config": {"seed": 3}},
-              "per_pair": {"a-b": {"x": 1.0}, "c-d": {"error": "boom"}, "e-f": {"skipped": "phone"}}}
+    single = {
+        "method": {"id": "m", "config": {"seed": 3}},
+        "per_pair": {"a-b": {"x": 1.0}, "c-d": {"error": "boom"}, "e-f": {"skipped": "phone"}},
+    }
     assert seeds_of(single) == ["3"] and cells(single, "x") == {"a-b": {"3": 1.0}}
     assert seeds_of({"method": {"id": "m", "config": {}}}) == ["-"]
-    multi = {"method": {"id": "m", "config": {"seed": [0, 1]}}, "seeds": [0, 1], "per_pair": {"a-b": {"x": 1.5}},
-             "per_seed": {"0": {"per_pair": {"a-b": {"x": 1.0}}}, "1": {"per_pair": {"a-b": {"x": 2.0},
-                                                                                     "c-d": {"x": 5.0}}}}}
+    multi = {
+        "method": {"id": "m", "config": {"seed": [0, 1]}},
+        "seeds": [0, 1],
+        "per_pair": {"a-b": {"x": 1.5}},
+        "per_seed": {"0": {"per_pair": {"a-b": {"x": 1.0}}}, "1": {"per_pair": {"a-b": {"x": 2.0}, "c-d": {"x": 5.0}}}},
+    }
     assert seeds_of(multi) == ["0", "1"]
     assert cells(multi, "x") == {"a-b": {"0": 1.0, "1": 2.0}, "c-d": {"1": 5.0}}

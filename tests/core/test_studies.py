@@ -38,8 +38,10 @@ class JitteredCrossfade:
 
     def prepare(self, inputs, workdir, progress):
         self.inputs = inputs
-        self.ends = {cid: (read_rgba(a, dtype=np.float64), read_rgba(b, dtype=np.float64))
-                     for cid, (a, b) in inputs.endpoints.items()}
+        self.ends = {
+            cid: (read_rgba(a, dtype=np.float64), read_rgba(b, dtype=np.float64))
+            for cid, (a, b) in inputs.endpoints.items()
+        }
 
     def render(self, camera, t):
         from texmorph_methods.image_pair import premultiplied_blend
@@ -51,9 +53,16 @@ class JitteredCrossfade:
         return premultiplied_blend(a, b, t)
 
 
-SPEC = MethodSpec(id="jitter-test", name="Jittered cross-fade", version="1", description="test method",
-                  track="image-pair", implementation=f"{__name__}:JitteredCrossfade", inputs=("endpoints",),
-                  config=JitterConfig)
+SPEC = MethodSpec(
+    id="jitter-test",
+    name="Jittered cross-fade",
+    version="1",
+    description="test method",
+    track="image-pair",
+    implementation=f"{__name__}:JitteredCrossfade",
+    inputs=("endpoints",),
+    config=JitterConfig,
+)
 
 
 @pytest.fixture(autouse=True)
@@ -98,8 +107,9 @@ def test_seeds_write_one_results_file_with_every_seed_and_resume(test_split, hom
     per_seed = [doc["per_seed"][str(s)]["per_pair"][pid]["mse_ssim"] for s in range(3)]
     assert len(set(per_seed)) == 3  # the seeds differ
     assert doc["per_pair"][pid]["mse_ssim"] == pytest.approx(np.mean(per_seed)) and doc["per_pair"][pid]["seeds"] == 3
-    assert doc["aggregate"]["mse_ssim"] == pytest.approx(np.mean([doc["per_pair"][p.id]["mse_ssim"]
-                                                                  for p in test_split.pairs]))
+    assert doc["aggregate"]["mse_ssim"] == pytest.approx(
+        np.mean([doc["per_pair"][p.id]["mse_ssim"] for p in test_split.pairs])
+    )
     lo, hi = doc["ci"]["intervals"]["mse_ssim"]
     assert lo < doc["aggregate"]["mse_ssim"] < hi
     assert "coverage_min" not in doc["ci"]["intervals"] and "ssim_ab" not in doc["ci"]["intervals"]
@@ -151,13 +161,19 @@ def test_a_sweep_of_two_values_gives_two_rows(test_split, home_env, tmp_path, ca
     board = capsys.readouterr().out
     assert len([ln for ln in board.splitlines() if ln.startswith("| Jittered cross-fade")]) == 2
     # with seeds: a row per config, each with its interval
-    assert _eval(test_split, tmp_path / "s", "--method", "jitter-test", "--sweep", "jitter=0,0.3", "--seeds",
-                 "0,1") == 0
+    assert (
+        _eval(test_split, tmp_path / "s", "--method", "jitter-test", "--sweep", "jitter=0,0.3", "--seeds", "0,1") == 0
+    )
     out = capsys.readouterr().out
     assert out.count(" × 2 |") == 2 and " ± " in out
     # bad sweeps are refused before anything runs
-    for bad in (["--sweep", "nope=1,2"], ["--sweep", "jitter=1,1"], ["--sweep", "jitter=0,1", "--set", "jitter=2"],
-                ["--sweep", "seed=0,1", "--seeds", "0,1"], ["--sweep", "jitter"]):
+    for bad in (
+        ["--sweep", "nope=1,2"],
+        ["--sweep", "jitter=1,1"],
+        ["--sweep", "jitter=0,1", "--set", "jitter=2"],
+        ["--sweep", "seed=0,1", "--seeds", "0,1"],
+        ["--sweep", "jitter"],
+    ):
         assert _eval(test_split, tmp_path / "bad", "--method", "jitter-test", *bad) == 2, bad
     assert not (tmp_path / "bad").exists()
 
@@ -173,23 +189,59 @@ def test_compare_recovers_the_paired_difference(test_split, home_env, tmp_path, 
     jit = _doc(runs / "jit" / "jitter-test" / test_split.id / "results.json")
     # the cross-fade against the jittered one: matched on the pairs (the cross-fade has no seed); the difference
     # is the mean over pairs of (cross-fade - the mean over the three seeds), read off the two files here
-    assert main(["leaderboard", str(runs / "crossfade"), str(runs / "jit"), "--compare", "crossfade", "jitter-test",
-                 "--format", "csv", "--metrics", "mse_ssim,ei"]) == 0
+    assert (
+        main(
+            [
+                "leaderboard",
+                str(runs / "crossfade"),
+                str(runs / "jit"),
+                "--compare",
+                "crossfade",
+                "jitter-test",
+                "--format",
+                "csv",
+                "--metrics",
+                "mse_ssim,ei",
+            ]
+        )
+        == 0
+    )
     rows = {r.split(",")[3]: r.split(",") for r in capsys.readouterr().out.strip().splitlines()[1:]}
-    want = np.mean([cross["per_pair"][p.id]["mse_ssim"] - np.mean([jit["per_seed"][str(s)]["per_pair"][p.id]["mse_ssim"]
-                                                                      for s in range(3)]) for p in test_split.pairs])
+    want = np.mean(
+        [
+            cross["per_pair"][p.id]["mse_ssim"]
+            - np.mean([jit["per_seed"][str(s)]["per_pair"][p.id]["mse_ssim"] for s in range(3)])
+            for p in test_split.pairs
+        ]
+    )
     assert float(rows["mse_ssim"][7]) == pytest.approx(want, rel=1e-12, abs=1e-15)
     assert rows["mse_ssim"][13] == "pairs (seed means)" and want < 0  # the cross-fade is nearer the ideal line
     # two seeded rows with the same seeds: matched on pairs x seeds; every one of the 6 differences has the
     # same sign, so the exact permutation p is 2 / 2^6
     zero = runs / "zero" / "jitter-test" / test_split.id / "results.json"
     jit_path = runs / "jit" / "jitter-test" / test_split.id / "results.json"
-    assert main(["leaderboard", str(zero), str(jit_path), "--compare", "jitter-test@" + _hash(zero),
-                 "jitter-test@" + _hash(jit_path), "--metrics", "mse_ssim,ei"]) == 0
+    assert (
+        main(
+            [
+                "leaderboard",
+                str(zero),
+                str(jit_path),
+                "--compare",
+                "jitter-test@" + _hash(zero),
+                "jitter-test@" + _hash(jit_path),
+                "--metrics",
+                "mse_ssim,ei",
+            ]
+        )
+        == 0
+    )
     md = capsys.readouterr().out
     z = _doc(zero)
-    diffs = [z["per_seed"][str(s)]["per_pair"][p.id]["mse_ssim"] - jit["per_seed"][str(s)]["per_pair"][p.id]["mse_ssim"]
-             for s in range(3) for p in test_split.pairs]
+    diffs = [
+        z["per_seed"][str(s)]["per_pair"][p.id]["mse_ssim"] - jit["per_seed"][str(s)]["per_pair"][p.id]["mse_ssim"]
+        for s in range(3)
+        for p in test_split.pairs
+    ]
     assert all(d < 0 for d in diffs)
     assert f"{len(test_split.pairs)} pairs × 3 seeds matched" in md
     assert "A beats B on MSE-SSIM by" in md and "paired permutation p = 0.0312" in md

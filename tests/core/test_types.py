@@ -51,7 +51,6 @@ def test_opengl_opencv_round_trip_and_projection_model():
         assert np.isclose(u, 41.0 + 70.0 * x / d) and np.isclose(v, 29.5 - 72.0 * y / d)
 
 
-
 def _project_np_as_it_was(cam, pts):
     """The projection the Gaussians' initialisation wrote out before Camera.project_points."""
     w2c = cam.opencv_w2c()
@@ -77,10 +76,12 @@ def test_project_points_is_the_old_formula_bit_for_bit():
         # Camera.project is the same map in front of the camera (and the projective one behind)
         assert np.array_equal(cam.project(pts[front]), np.stack([x[front], y[front]], -1))
         pc = (np.linalg.inv(cam.opencv_c2w()) @ np.c_[pts, np.ones(len(pts))].T).T
-        assert np.allclose(cam.project(pts[~front][3:]), (pc[~front][3:, :2] / pc[~front][3:, 2:3]) * [70.0, 72.0]
-                           + [41.0, 29.5])
+        assert np.allclose(
+            cam.project(pts[~front][3:]), (pc[~front][3:, :2] / pc[~front][3:, 2:3]) * [70.0, 72.0] + [41.0, 29.5]
+        )
     with pytest.raises(TexmorphError, match=r"project_points: points must have shape \[N, 3\], got \[4\]"):
         cam.project_points(np.zeros(4))
+
 
 def test_nerf_intrinsics_from_angle_and_json_round_trip():
     cam = Camera.from_nerf({"camera_angle_x": np.radians(90)}, np.eye(4), width=64, height=32)
@@ -168,13 +169,16 @@ def test_written_files_and_folders_follow_the_umask(tmp_path):
         os.umask(old)
 
 
-@pytest.mark.parametrize("pairs, match", [
-    ([["ring-00", "ring-01"]], None),
-    ([["ring-00", "ring-07"]], r"names unknown cameras \['ring-07'\]; cameras: \['ring-00', 'ring-01'\]"),
-    ([["ring-00", "ring-00"]], "two different camera ids"),
-    ([["ring-00"]], "two different camera ids"),
-    ({"ring-00": "ring-01"}, "must be a list"),
-])
+@pytest.mark.parametrize(
+    "pairs, match",
+    [
+        ([["ring-00", "ring-01"]], None),
+        ([["ring-00", "ring-07"]], r"names unknown cameras \['ring-07'\]; cameras: \['ring-00', 'ring-01'\]"),
+        ([["ring-00", "ring-00"]], "two different camera ids"),
+        ([["ring-00"]], "two different camera ids"),
+        ({"ring-00": "ring-01"}, "must be a list"),
+    ],
+)
 def test_view_pairs_are_loaded_and_checked(tiny_split_dir, tmp_path, pairs, match):
     import shutil
 
@@ -202,8 +206,9 @@ def test_partial_builds_of_dead_processes_are_removed(tmp_path):
     from texmorph.splits import remove_stale_partials
 
     dest = tmp_path / "splits" / "mini-v3"
-    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
-                          text=True).stdout.strip()
+    dead = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True
+    ).stdout.strip()
     stale = tmp_path / "splits" / f".mini-v3.{dead}.abc123"
     live = tmp_path / "splits" / f".mini-v3.{os.getpid()}.def456"
     other = tmp_path / "splits" / f".mini-yaw-v2.{dead}.x"

@@ -15,9 +15,18 @@ from texmorph.validate import validate_predictions
 def write_valid_predictions(split, root, frame=None):
     """A complete, valid submission: the cross-fade written by hand."""
     root.mkdir(parents=True, exist_ok=True)
-    (root / "predictions.json").write_text(json.dumps({
-        "format": "texmorph-predictions", "format_version": 1, "split": split.id, "times": list(split.times),
-        "track": "image-pair", "method": {"id": "handmade", "name": "Hand-made"}}))
+    (root / "predictions.json").write_text(
+        json.dumps(
+            {
+                "format": "texmorph-predictions",
+                "format_version": 1,
+                "split": split.id,
+                "times": list(split.times),
+                "track": "image-pair",
+                "method": {"id": "handmade", "name": "Hand-made"},
+            }
+        )
+    )
     for pair in split.pairs:
         for cid in pair.cameras:
             for k in range(split.K):
@@ -112,12 +121,26 @@ def test_rgb_frames_need_a_declared_background(tiny_split, tmp_path):
 
 def test_bad_manifest_fields(tiny_split, tmp_path):
     pred = write_valid_predictions(tiny_split, tmp_path / "pred")
-    (pred / "predictions.json").write_text(json.dumps({"format": "x", "format_version": 9, "split": "other",
-                                                      "times": list(tiny_split.times), "track": "2d",
-                                                      "method": {"id": "Bad"}}))
+    (pred / "predictions.json").write_text(
+        json.dumps(
+            {
+                "format": "x",
+                "format_version": 9,
+                "split": "other",
+                "times": list(tiny_split.times),
+                "track": "2d",
+                "method": {"id": "Bad"},
+            }
+        )
+    )
     text = validate_predictions(pred, tiny_split).format()
-    for e in ["'format' must be 'texmorph-predictions'", "format_version 9", "split is 'other'",
-              "track must be", "method.id must be"]:
+    for e in [
+        "'format' must be 'texmorph-predictions'",
+        "format_version 9",
+        "split is 'other'",
+        "track must be",
+        "method.id must be",
+    ]:
         assert e in text
     (pred / "predictions.json").write_text("{not json")
     assert "not valid JSON" in validate_predictions(pred, tiny_split).format()
@@ -177,8 +200,9 @@ def test_declared_inputs_are_checked_against_the_known_inputs_and_the_track(tiny
     doc = json.loads((pred / "predictions.json").read_text())
 
     def with_inputs(inputs, track="image-pair"):
-        (pred / "predictions.json").write_text(json.dumps({**doc, "track": track,
-                                                           "method": {**doc["method"], "inputs": inputs}}))
+        (pred / "predictions.json").write_text(
+            json.dumps({**doc, "track": track, "method": {**doc["method"], "inputs": inputs}})
+        )
         return validate_predictions(pred, tiny_split)
 
     assert with_inputs(["endpoints"]).ok
@@ -190,8 +214,9 @@ def test_declared_inputs_are_checked_against_the_known_inputs_and_the_track(tiny
     assert not with_inputs("endpoints").ok  # a string, not a list
 
 
-def test_an_overflowing_number_in_the_method_config_is_refused_at_validation(tiny_split_dir, tiny_split, tmp_path,
-                                                                             capsys):
+def test_an_overflowing_number_in_the_method_config_is_refused_at_validation(
+    tiny_split_dir, tiny_split, tmp_path, capsys
+):
     """#29: 1e999 in method.config passed validation, then `score` failed with rc 3 writing the results."""
     pred = write_valid_predictions(tiny_split, tmp_path / "pred")
     _manifest_with(pred, lambda s: s.replace('"name": "Hand-made"}', '"name": "Hand-made", "config": {"lr": 1e999}}'))
@@ -209,8 +234,13 @@ def test_the_card_fields_of_the_method_are_text_of_bounded_length(tiny_split, tm
         (pred / "predictions.json").write_text(json.dumps({**doc, "method": {**doc["method"], **fields}}))
         return validate_predictions(pred, tiny_split)
 
-    assert with_method(description="Optical flow, both ends warped to t.", paper="https://arxiv.org/abs/0000.00000",
-                       code="https://example.org/code", license="MIT", url=None).ok
+    assert with_method(
+        description="Optical flow, both ends warped to t.",
+        paper="https://arxiv.org/abs/0000.00000",
+        code="https://example.org/code",
+        license="MIT",
+        url=None,
+    ).ok
     text = with_method(description="x" * 5000, paper=["not", "text"]).format()
     assert "method.description must be text of at most 4000 characters, got 5000 characters" in text
     assert "method.paper must be text of at most 500 characters, got list" in text

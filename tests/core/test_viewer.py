@@ -136,8 +136,11 @@ def test_a_bundle_with_geometry_and_gaussians_fits_what_its_split_allows(ball_ru
     # `full` (47 pairs, 8 cameras, K = 11): a SemMorph3D bundle with every optional output fits
     from types import SimpleNamespace
 
-    full = SimpleNamespace(resolution=(256, 256), K=11,
-                           pairs=[SimpleNamespace(cameras={f"c{i}": None for i in range(8)}) for _ in range(47)])
+    full = SimpleNamespace(
+        resolution=(256, 256),
+        K=11,
+        pairs=[SimpleNamespace(cameras={f"c{i}": None for i in range(8)}) for _ in range(47)],
+    )
     per_pair = 8 * 11 + 11 + 11 + 1 + (1 + 8 + 2)  # frames, geometry, gaussians, correspondence; folders
     assert split_limits(full)["max_members"] >= 47 * per_pair + 3
 
@@ -147,11 +150,11 @@ def test_the_scene_packs_every_time_within_its_quantisation(ball_run):
     pid = split.pairs[0].id
     scene = scene_from_folder(run / "predictions" / pid, split.times, max_gaussians=200)
     data = encode_scene(scene)
-    assert data[:len(MAGIC)] == MAGIC
+    assert data[: len(MAGIC)] == MAGIC
     h = decode_header(data)
     assert [f["t"] for f in h["frames"]] == list(split.times) and h["format"] == "texmorph-view"
     assert "the 200 most visible of up to 300" in h["notes"][0]
-    body = len(MAGIC) + 4 + int.from_bytes(data[len(MAGIC):len(MAGIC) + 4], "little")
+    body = len(MAGIC) + 4 + int.from_bytes(data[len(MAGIC) : len(MAGIC) + 4], "little")
     for k, f in enumerate(h["frames"]):
         g = f["gaussians"]
         assert g["n"] == 200
@@ -162,8 +165,13 @@ def test_the_scene_packs_every_time_within_its_quantisation(ball_run):
         assert np.abs(back - truth).max() <= (hi - lo).max() / 65535 + 1e-9
         assert sum(g[a]["bytes"] for a in ("position", "rgba", "scale", "rotation")) == 200 * BYTES_PER_GAUSSIAN
         assert f["mesh"]["faces"] == 320 and f["mesh"]["index"]["bytes"] == 320 * 12  # geometry/<k>.ply too
-    assert len(data) <= body + sum(e["bytes"] + 3 for f in h["frames"] for part in ("gaussians", "mesh")
-                                   for e in f[part].values() if isinstance(e, dict))
+    assert len(data) <= body + sum(
+        e["bytes"] + 3
+        for f in h["frames"]
+        for part in ("gaussians", "mesh")
+        for e in f[part].values()
+        if isinstance(e, dict)
+    )
 
 
 def test_view_command_writes_one_page_and_refuses_what_it_cannot_show(ball_run, tmp_path, capsys):
@@ -192,17 +200,21 @@ def test_viewer_page_draws_the_morph_and_the_slider_changes_it(ball_run, tmp_pat
         pg = b.page(page.as_uri(), 1000, 800)
         pg.wait("document.getElementById('viewer').dataset.ready === 'true'")
         for k in (0, split.K - 1):
-            pg.js(f"document.querySelector('.tmv-t').value = '{k}';"
-                  "document.querySelector('.tmv-t').dispatchEvent(new Event('input'))")
+            pg.js(
+                f"document.querySelector('.tmv-t').value = '{k}';"
+                "document.querySelector('.tmv-t').dispatchEvent(new Event('input'))"
+            )
             pg.wait(f"document.getElementById('viewer').dataset.k === '{k}'")
             pg.wait("new Promise(r => requestAnimationFrame(() => requestAnimationFrame(() => r(true))))")
             shots[k] = pg.element_png("#viewer canvas", tmp_path / f"canvas-{k}.png")
         assert pg.js("document.querySelector('.tmv-tlabel').textContent").startswith(f"t = 1.00 ({split.K} of")
         pg.screenshot(artefacts_dir() / "viewer.png")
         # the mesh alone (geometry/<k>.ply): drawn flat, where the Gaussians were
-        pg.js("const m = document.querySelector('.tmv-mesh'), g = document.querySelector('.tmv-gs');"
-              "m.checked = true; m.dispatchEvent(new Event('change')); g.checked = false;"
-              "g.dispatchEvent(new Event('change'))")
+        pg.js(
+            "const m = document.querySelector('.tmv-mesh'), g = document.querySelector('.tmv-gs');"
+            "m.checked = true; m.dispatchEvent(new Event('change')); g.checked = false;"
+            "g.dispatchEvent(new Event('change'))"
+        )
         pg.wait("new Promise(r => requestAnimationFrame(() => requestAnimationFrame(() => r(true))))")
         assert "mesh of 320 triangles" in pg.js("document.querySelector('.tmv-info').textContent")
         shots["mesh"] = pg.element_png("#viewer canvas", tmp_path / "canvas-mesh.png")
@@ -227,8 +239,18 @@ def test_morph_writes_the_viewer_beside_its_video(tiny_split_dir, tmp_path):
     split = Split.load(tiny_split_dir)
     pair = split.pairs[0]
     out = tmp_path / "morph"
-    doc = run_morph(SPLAT_BALL, SPLAT_BALL.make_config(), pair.source, pair.target, out, frames=4, size=24, steps=3,
-                    show_progress=False, inputs_desc={"source": "disc", "target": "square"})
+    doc = run_morph(
+        SPLAT_BALL,
+        SPLAT_BALL.make_config(),
+        pair.source,
+        pair.target,
+        out,
+        frames=4,
+        size=24,
+        steps=3,
+        show_progress=False,
+        inputs_desc={"source": "disc", "target": "square"},
+    )
     assert doc["written"]["viewer"] == "viewer.html" and doc["written"]["gaussians"] == "gaussians/000..002.ply"
     page = (out / "viewer.html").read_text()
     assert "<title>disc → square (Splat ball) - texmorph view</title>" in page

@@ -61,8 +61,10 @@ def test_phone_entry_without_loader_is_a_per_entry_error(tmp_path, monkeypatch):
     # `from . import phone` finds an already imported submodule as a package attribute first
     monkeypatch.delattr(texmorph_datasets, "phone", raising=False)
     (tmp_path / "photos").mkdir()
-    text = TINY + ("pairs:\n  - {id: ok, source: {procedural: orange}, target: {procedural: lemon}}\n"
-                   "  - {id: ph, source: {photos: photos}, target: {photos: photos}}\n")
+    text = TINY + (
+        "pairs:\n  - {id: ok, source: {procedural: orange}, target: {procedural: lemon}}\n"
+        "  - {id: ph, source: {photos: photos}, target: {photos: photos}}\n"
+    )
     root, _ = _build(tmp_path, text)
     doc = json.loads((root / "split.json").read_text())
     assert [p["id"] for p in doc["pairs"]] == ["ok"]
@@ -88,8 +90,9 @@ def test_killed_build_resumes_from_the_cache(tmp_path):
     cache = data / "cache" / "objects"
     entries = sorted(p for p in cache.iterdir() if not p.name.startswith("."))
     assert len(entries) == 4 and all((e / "object.json").is_file() for e in entries)
-    hashes = {p.relative_to(a).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
-              for p in a.rglob("*") if p.is_file()}
+    hashes = {
+        p.relative_to(a).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest() for p in a.rglob("*") if p.is_file()
+    }
     import shutil
 
     shutil.rmtree(entries[0])  # the object being rendered when the build was killed
@@ -97,8 +100,9 @@ def test_killed_build_resumes_from_the_cache(tmp_path):
     again = []
     b = build_split(TEST, data, lambda d, t, m: again.append(m), force=True)
     assert sum(m.endswith(": cached") for m in again) == 3 and sum(m.endswith(": rendered") for m in again) == 1
-    assert {p.relative_to(b).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in b.rglob("*") if p.is_file()} == hashes
+    assert {
+        p.relative_to(b).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest() for p in b.rglob("*") if p.is_file()
+    } == hashes
 
 
 def test_exr_and_normal_maps(tmp_path):
@@ -114,8 +118,10 @@ def test_exr_and_normal_maps(tmp_path):
         pytest.skip("OpenImageIO is not installed: no EXR output")
     from texmorph.imageio import read_rgba
 
-    text = ("render: {resolution: 24, spp: 4, n_input: 2, n_eval: 1, max_depth: 2, exr: true, normals: true}\n"
-            "pairs:\n  - {id: aa, source: {procedural: apple}, target: {procedural: orange}}\n")
+    text = (
+        "render: {resolution: 24, spp: 4, n_input: 2, n_eval: 1, max_depth: 2, exr: true, normals: true}\n"
+        "pairs:\n  - {id: aa, source: {procedural: apple}, target: {procedural: orange}}\n"
+    )
     root, _ = _build(tmp_path, text)
     # split format 2: the EXR and normal maps are ground truth, in truth/, named by truth.json
     doc = json.loads((root / "aa" / "truth" / "source" / "truth.json").read_text())
@@ -125,9 +131,17 @@ def test_exr_and_normal_maps(tmp_path):
     # Read back in a child process: OpenImageIO's bindings print nanobind leak reports when the
     # interpreter that imported them exits, which would bury pytest's summary line.
     npy = tmp_path / "exr.npy"
-    subprocess.run([sys.executable, "-c", "import sys, numpy as np, OpenImageIO as oiio; "
-                    "b = oiio.ImageBuf(sys.argv[1]); np.save(sys.argv[2], np.asarray(b.get_pixels(oiio.FLOAT)))",
-                    str(root / "aa" / "truth" / "source" / frame["exr_file_path"]), str(npy)], check=True)
+    subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            "import sys, numpy as np, OpenImageIO as oiio; "
+            "b = oiio.ImageBuf(sys.argv[1]); np.save(sys.argv[2], np.asarray(b.get_pixels(oiio.FLOAT)))",
+            str(root / "aa" / "truth" / "source" / frame["exr_file_path"]),
+            str(npy),
+        ],
+        check=True,
+    )
     lin = np.load(npy).reshape(24, 24, 4)
     png = read_rgba(root / "aa" / "source" / frame["file_path"])
     assert np.allclose(lin[..., 3], png[..., 3], atol=1.5 / 255)  # same coverage (PNG alpha is 8-bit)
@@ -144,10 +158,22 @@ def test_build_prints_each_pair_it_could_not_build_in_full(tmp_path):
     from texmorph_testing import texmorph_cli
 
     f = tmp_path / "pairs.yaml"
-    f.write_text(TINY + "pairs:\n  - {id: good, source: {procedural: apple}, target: {procedural: pear}}\n"
-                        "  - {id: missing, source: {procedural: apple}, target: {gso: no/such/folder}}\n")
-    r = texmorph_cli("build", "--pairs", str(f), "--name", "mine", "--data-dir", str(tmp_path / "data"),
-                     "--set", "spp=1", "--no-progress")
+    f.write_text(
+        TINY + "pairs:\n  - {id: good, source: {procedural: apple}, target: {procedural: pear}}\n"
+        "  - {id: missing, source: {procedural: apple}, target: {gso: no/such/folder}}\n"
+    )
+    r = texmorph_cli(
+        "build",
+        "--pairs",
+        str(f),
+        "--name",
+        "mine",
+        "--data-dir",
+        str(tmp_path / "data"),
+        "--set",
+        "spp=1",
+        "--no-progress",
+    )
     assert r.returncode == 0, r.stderr
     assert "1 pair(s) of the pairs file were not built:" in r.stderr
     line = next(ln for ln in r.stderr.splitlines() if ln.startswith("  missing: "))

@@ -18,8 +18,25 @@ def _shape(category: str, seed: int):
 def test_twelve_categories_in_four_groups():
     assert len(GENERATORS) >= 12 and len(GROUPS) >= 4
     assert sorted(c for cats in GROUPS.values() for c in cats) == sorted(GENERATORS)
-    for needed in ("dog", "lion", "cow", "giraffe", "horse", "goose", "apple", "pear", "orange", "banana",
-                   "plate", "bowl", "cup", "vase", "chair", "table", "stool"):
+    for needed in (
+        "dog",
+        "lion",
+        "cow",
+        "giraffe",
+        "horse",
+        "goose",
+        "apple",
+        "pear",
+        "orange",
+        "banana",
+        "plate",
+        "bowl",
+        "cup",
+        "vase",
+        "chair",
+        "table",
+        "stool",
+    ):
         assert needed in GENERATORS
     assert group_of("goose") == "animals" and group_of("stool") == "furniture"
 
@@ -60,8 +77,10 @@ def test_category_normalised_labelled_and_seeded(category):
 def test_animals_face_plus_x_and_stand_on_legs(category):
     s = _shape(category, 0)
     v = np.asarray(s.mesh.vertices)
-    centre = {lab: v[s.mesh.faces[s.face_labels == s.labels.index(lab)]].reshape(-1, 3).mean(0)
-              for lab in ("head", "tail", "leg")}
+    centre = {
+        lab: v[s.mesh.faces[s.face_labels == s.labels.index(lab)]].reshape(-1, 3).mean(0)
+        for lab in ("head", "tail", "leg")
+    }
     assert centre["head"][0] > 0.2 and centre["tail"][0] < -0.2  # head toward +X, tail toward -X
     legs = v[s.mesh.faces[s.face_labels == s.labels.index("leg")]].reshape(-1, 3)
     assert legs[:, 2].min() == pytest.approx(v[:, 2].min(), abs=0.02)  # feet at the bottom: +Z up

@@ -21,8 +21,10 @@ ASSETS = Path(__file__).resolve().parents[2].parent / "shared" / "assets"
 AXE = ASSETS / "micropasts_socketed_axe"
 REFERENCE = AXE / "sparse_photoscan" / "0"
 
-needs_axe = pytest.mark.skipif(not (AXE / "images").is_dir() or not REFERENCE.is_dir(),
-                               reason=f"real test material not found: {AXE} (../shared/assets is absent)")
+needs_axe = pytest.mark.skipif(
+    not (AXE / "images").is_dir() or not REFERENCE.is_dir(),
+    reason=f"real test material not found: {AXE} (../shared/assets is absent)",
+)
 
 
 def umeyama(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
@@ -34,7 +36,7 @@ def umeyama(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.nda
     if np.linalg.det(U) * np.linalg.det(Vt) < 0:
         S[2, 2] = -1
     R = U @ S @ Vt
-    s = float(np.trace(np.diag(D) @ S) / ((xs ** 2).sum() / len(src)))
+    s = float(np.trace(np.diag(D) @ S) / ((xs**2).sum() / len(src)))
     return s, R, mu_d - s * R @ mu_s
 
 
@@ -49,8 +51,13 @@ def _read_reference_text():
     for head, pts in zip(lines[0::2], lines[1::2]):
         h = head.split()
         xy = np.array(pts.split(), float).reshape(-1, 3)
-        images[int(h[0])] = {"q": np.array(h[1:5], float), "t": np.array(h[5:8], float), "camera": int(h[8]),
-                             "name": h[9], "points2D": xy}
+        images[int(h[0])] = {
+            "q": np.array(h[1:5], float),
+            "t": np.array(h[5:8], float),
+            "camera": int(h[8]),
+            "name": h[9],
+            "points2D": xy,
+        }
     points = {}
     for line in (REFERENCE / "points3D.txt").read_text().splitlines():
         if line and not line.startswith("#"):
@@ -81,6 +88,7 @@ def _orbit_radius(ref) -> float:
 
 # --- cheap checks ---------------------------------------------------------------------
 
+
 def test_options_reject_bad_values():
     from texmorph_datasets.phone import SfMOptions
 
@@ -103,8 +111,12 @@ def test_mask_names_matched_and_missing_reported(tmp_path):
         match_masks(tmp_path, names)
     Image.new("L", (4, 4), 0).save(tmp_path / "d_mask.png")
     got = match_masks(tmp_path, names)
-    assert {k: v.name for k, v in got.items()} == {"a.JPG": "a.png", "b.jpg": "b_mask.png",
-                                                   "c.jpeg": "c.jpeg.png", "d.png": "d_mask.png"}
+    assert {k: v.name for k, v in got.items()} == {
+        "a.JPG": "a.png",
+        "b.jpg": "b_mask.png",
+        "c.jpeg": "c.jpeg.png",
+        "d.png": "d_mask.png",
+    }
 
 
 def test_poor_registration_message_names_images_and_options():
@@ -141,8 +153,13 @@ def test_pycolmap_log_goes_to_the_capture_log_file_not_the_terminal(tmp_path, ca
     out = tmp_path / "out"
     told: list[str] = []
     with pytest.raises(RegistrationError) as e:
-        load_photo_capture(tmp_path / "images", out, masks=tmp_path / "masks",
-                           options=SfMOptions(ladder=False, resolution=96), progress=lambda d, n, m: told.append(m))
+        load_photo_capture(
+            tmp_path / "images",
+            out,
+            masks=tmp_path / "masks",
+            options=SfMOptions(ladder=False, resolution=96),
+            progress=lambda d, n, m: told.append(m),
+        )
     log = out / "colmap" / "sfm.log"
     assert f"pycolmap's log: {log}" in str(e.value)
     text = log.read_text()
@@ -164,14 +181,16 @@ def test_registration_ladder_only_relaxes_and_skips_steps_that_change_nothing():
     assert (last.abs_pose_min_num_inliers, last.init_min_num_inliers, last.init_min_tri_angle) == (15, 50, 4.0)
     assert last.peak_threshold == 0.0033 and last.estimate_affine_shape and last.domain_size_pooling
     # a user's options already looser than a step are kept; a step that would change nothing is left out
-    mine = SfMOptions(abs_pose_min_num_inliers=10, init_min_num_inliers=20, init_min_tri_angle=2.0,
-                      peak_threshold=0.001)
+    mine = SfMOptions(
+        abs_pose_min_num_inliers=10, init_min_num_inliers=20, init_min_tri_angle=2.0, peak_threshold=0.001
+    )
     steps = ladder_steps(mine)
     assert [n for n, _ in steps] == ["given", "affine features"]
     assert steps[1][1].abs_pose_min_num_inliers == 10 and steps[1][1].peak_threshold == 0.001
 
 
 # --- the reference model --------------------------------------------------------------
+
 
 @needs_axe
 def test_reference_model_loads_with_sane_intrinsics(reference):
@@ -221,15 +240,20 @@ def test_reference_pose_matches_hand_parsed_quaternion(reference):
     views = {v.name: v for v in reference.views}
     for im in list(images.values())[::7]:
         w, x, y, z = im["q"] / np.linalg.norm(im["q"])
-        R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                      [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                      [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+        R = np.array(
+            [
+                [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+            ]
+        )
         c2w = views[im["name"]].c2w_cv
         assert np.allclose(c2w[:3, :3], R.T, atol=1e-9)
         assert np.allclose(c2w[:3, 3], -R.T @ im["t"], atol=1e-9)
 
 
 # --- captures: from the reference model (fast) and from SfM (slow) --------------------
+
 
 @pytest.fixture(scope="module")
 def reference_capture(tmp_path_factory) -> Capture:
@@ -238,8 +262,9 @@ def reference_capture(tmp_path_factory) -> Capture:
     from texmorph_datasets.phone import SfMOptions, load_photo_capture
 
     out = tmp_path_factory.mktemp("phone") / "axe_reference"
-    return load_photo_capture(AXE / "images", out, masks=AXE / "masks", colmap_model=REFERENCE,
-                              options=SfMOptions(resolution=256))
+    return load_photo_capture(
+        AXE / "images", out, masks=AXE / "masks", colmap_model=REFERENCE, options=SfMOptions(resolution=256)
+    )
 
 
 @pytest.fixture(scope="module")
@@ -252,8 +277,9 @@ def sfm_capture(tmp_path_factory) -> tuple[Capture, float]:
     out = tmp_path_factory.mktemp("phone") / "axe_sfm"
     stages = []
     t = time.perf_counter()
-    cap = load_photo_capture(AXE / "images", out, masks=AXE / "masks",
-                             progress=lambda d, n, m: stages.append((d, n, m)))
+    cap = load_photo_capture(
+        AXE / "images", out, masks=AXE / "masks", progress=lambda d, n, m: stages.append((d, n, m))
+    )
     seconds = time.perf_counter() - t
     assert stages[0][0] == 0 and stages[-1][0] == stages[-1][1]
     # the mapper's callback fires per registration after the initial pair (pycolmap does not call it for those
@@ -281,8 +307,10 @@ def test_axe_reconstruction_registers_and_recovers_poses(sfm_capture, reference)
     P, Q = np.array([ours[n] for n in names]), np.array([ref[n] for n in names])
     s, R, t = umeyama(P, Q)
     err = np.linalg.norm(s * P @ R.T + t - Q, axis=1) / _orbit_radius(reference)
-    print(f"\naxe SfM: {len(names)}/48 registered, camera-centre error median {100 * np.median(err):.2f}% "
-          f"max {100 * err.max():.2f}% of the orbit radius; whole pipeline {seconds:.0f} s; {reg}")
+    print(
+        f"\naxe SfM: {len(names)}/48 registered, camera-centre error median {100 * np.median(err):.2f}% "
+        f"max {100 * err.max():.2f}% of the orbit radius; whole pipeline {seconds:.0f} s; {reg}"
+    )
     assert np.median(err) <= 0.01
 
 

@@ -47,8 +47,9 @@ def sphere_scene(tmp_path_factory):
         truth[name] = miss < R
         img = np.full((H, W, 3), 25, np.uint8) + rng.integers(0, 12, (H, W, 3)).astype(np.uint8)
         shade = (200 - 60 * (miss / R) ** 2).clip(0, 255).astype(np.uint8)
-        img[truth[name]] = np.stack([shade, (shade * 0.8).astype(np.uint8), (shade * 0.5).astype(np.uint8)],
-                                    -1)[truth[name]]
+        img[truth[name]] = np.stack([shade, (shade * 0.8).astype(np.uint8), (shade * 0.5).astype(np.uint8)], -1)[
+            truth[name]
+        ]
         Image.fromarray(img).save(root / name)
     u = rng.normal(size=(400, 3))
     pts = R * u / np.linalg.norm(u, axis=1, keepdims=True)
@@ -81,7 +82,7 @@ def test_voted_hull_repairs_a_view_that_lost_half_the_object_and_one_that_kept_b
     seeds = {}
     for v in rec.views:  # the sparse points' pixels where they face the camera
         w2c = np.linalg.inv(v.c2w_cv)
-        front = (pts @ w2c[:3, :3].T + w2c[:3, 3])
+        front = pts @ w2c[:3, :3].T + w2c[:3, 3]
         vis = (pts @ (v.centre / np.linalg.norm(v.centre))) > 0.2
         seeds[v.name] = np.asarray(v.camera.img_from_cam(front[vis]))
     out = hull_masks(rec, root, first, pts, seeds, vote=0.9, cells=64)

@@ -26,7 +26,8 @@ def phone_split(tmp_path_factory):
         f"  axe: {{colmap: {AXE / 'sparse_photoscan' / '0'}, images: {AXE / 'images'}, masks: {AXE / 'masks'},\n"
         "        sfm: {resolution: 96, test_every: 12}}\n"
         "pairs:\n"
-        "  - {id: axe-axe, source: axe, target: axe}\n")
+        "  - {id: axe-axe, source: axe, target: axe}\n"
+    )
     return Split.load(build_custom_split(tmp / "pairs.yaml", "phone-test", tmp / "home"))
 
 

@@ -42,11 +42,15 @@ def test_uv_orientation_and_srgb_known_pixels(quad_render, quadrant_texture):
     tex = quadrant_texture.astype(float) / 255
     # the quad spans +-0.8 at distance 3: the image centres of its quadrants
     cam = _top_camera()
-    for (x, y), (ti, tj) in {(-0.4, 0.4): (16, 16), (0.4, 0.4): (16, 48), (-0.4, -0.4): (48, 16),
-                             (0.4, -0.4): (48, 48)}.items():
+    for (x, y), (ti, tj) in {
+        (-0.4, 0.4): (16, 16),
+        (0.4, 0.4): (16, 48),
+        (-0.4, -0.4): (48, 16),
+        (0.4, -0.4): (48, 48),
+    }.items():
         px, py = cam.project(np.array([[x, y, 0.0]]))[0]
         i, j = int(py), int(px)
-        patch = rgba[i - 3:i + 4, j - 3:j + 4, :3].reshape(-1, 3).mean(0)
+        patch = rgba[i - 3 : i + 4, j - 3 : j + 4, :3].reshape(-1, 3).mean(0)
         assert np.allclose(patch, tex[ti, tj], atol=3 / 255), ((x, y), patch * 255, tex[ti, tj] * 255)
 
 
@@ -173,8 +177,7 @@ def test_probe_of_a_bad_library_does_not_kill_us(tmp_path):
 
 
 def test_forced_scalar_variant(tmp_path):
-    code = ("from texmorph_datasets.render.variant import choose_variant\n"
-            "print('CHOICE', choose_variant().variant)\n")
+    code = "from texmorph_datasets.render.variant import choose_variant\nprint('CHOICE', choose_variant().variant)\n"
     env = {**__import__("os").environ, "TEXMORPH_MITSUBA_VARIANT": "scalar_rgb", "TEXMORPH_HOME": str(tmp_path)}
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
     assert "CHOICE scalar_rgb" in r.stdout, r.stderr[-2000:]

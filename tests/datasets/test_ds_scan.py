@@ -10,8 +10,9 @@ from texmorph_datasets.recipes import shared_assets_dir
 from texmorph_datasets.scan import find_mesh, load_textured_mesh, up_rotation
 
 ASSETS = shared_assets_dir()
-needs_assets = pytest.mark.skipif(ASSETS is None, reason="../shared/assets (or $TEXMORPH_SHARED_ASSETS) is absent: "
-                                  "no real scans to test on")
+needs_assets = pytest.mark.skipif(
+    ASSETS is None, reason="../shared/assets (or $TEXMORPH_SHARED_ASSETS) is absent: no real scans to test on"
+)
 
 
 def test_up_rotation():
@@ -51,7 +52,8 @@ def test_gso_layouts_and_errors(tmp_path):
     lines += [f"f {a}/{a} {b}/{b} {c}/{c}" for a, b, c in box.faces + 1]
     (tmp_path / "gso" / "meshes" / "model.obj").write_text("\n".join(lines) + "\n")
     Image.fromarray((np.random.default_rng(1).random((16, 16, 3)) * 255).astype(np.uint8)).save(
-        tmp_path / "gso" / "materials" / "textures" / "texture.png")
+        tmp_path / "gso" / "materials" / "textures" / "texture.png"
+    )
     assert find_mesh(tmp_path / "gso").name == "model.obj"
     obj = load_textured_mesh(tmp_path / "gso")
     assert obj.texture is not None and obj.texture.name == "texture.png"
@@ -78,8 +80,9 @@ def test_a_mesh_with_non_finite_vertices_is_refused_with_the_file_named(tmp_path
     lines += [f"f {a}/{a} {b}/{b} {c}/{c}" for a, b, c in box.faces + 1]
     (tmp_path / "m" / "model.obj").write_text("\n".join(lines) + "\n")
     Image.fromarray(np.full((8, 8, 3), 128, np.uint8)).save(tmp_path / "m" / "texture.png")
-    with pytest.raises(TexmorphError,
-                       match=r"model.obj: 2 of 8 vertices are NaN or infinite \(vertex indices \[3, 5\]"):
+    with pytest.raises(
+        TexmorphError, match=r"model.obj: 2 of 8 vertices are NaN or infinite \(vertex indices \[3, 5\]"
+    ):
         load_textured_mesh(tmp_path / "m")
 
 
@@ -88,8 +91,14 @@ def test_full_scan_group_objects_face_plus_x_and_its_pairs_are_listed():
     turned to face +X like the procedural ones. Checked on the geometry: an animal is longest
     along X, and its upper part (head, neck, frill, fin) lies in front (x > 0); a turn of 90
     or 180 degrees fails one of the two (the yaws were chosen on renders from -Y, +Z and +X)."""
-    from texmorph_datasets.recipes import (FULL, FULL_RECIPE, HARD_SCAN_PAIRS, SCAN_ASSETS, _scan_objects,
-                                           shared_assets_dir)
+    from texmorph_datasets.recipes import (
+        FULL,
+        FULL_RECIPE,
+        HARD_SCAN_PAIRS,
+        SCAN_ASSETS,
+        _scan_objects,
+        shared_assets_dir,
+    )
 
     root = shared_assets_dir()
     if root is None or not all((root / n).is_dir() for n in SCAN_ASSETS):
@@ -101,8 +110,10 @@ def test_full_scan_group_objects_face_plus_x_and_its_pairs_are_listed():
     assert (FULL.version, FULL.pairs) == (("5", 56) if phone else ("5-nophone", 55)) and len(scan_pairs) == 14
     assert ("phone" in FULL.groups) == phone and ({"axe", "skull"} <= set(FULL.categories)) == phone
     ids = {p.id for p in scan_pairs}
-    assert set(HARD_SCAN_PAIRS) <= ids and {"gso-unicorn-gso-horse", "gso-spinosaurus-gso-therizinosaurus",
-                                            "gso-trex-gso-styracosaurus"} <= ids
+    assert (
+        set(HARD_SCAN_PAIRS) <= ids
+        and {"gso-unicorn-gso-horse", "gso-spinosaurus-gso-therizinosaurus", "gso-trex-gso-styracosaurus"} <= ids
+    )
     objects = _scan_objects(root)
     assert {o.id for p in scan_pairs for o in (p.source, p.target) if o.kind == "scan"} == set(objects)
     for oid, r in objects.items():

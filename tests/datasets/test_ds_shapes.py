@@ -94,5 +94,6 @@ def test_obj_roundtrip(tmp_path):
     # compare per face corner (the loader drops unreferenced pole duplicates)
     assert np.allclose(back.vertices[back.faces], s.mesh.vertices[s.mesh.faces], atol=1e-5)
     assert np.allclose(back.visual.uv[back.faces], s.mesh.visual.uv[s.mesh.faces], atol=1e-5)
-    assert np.array_equal(np.asarray(back.visual.material.image.convert("RGB")),
-                          np.asarray(s.mesh.visual.material.image))
+    assert np.array_equal(
+        np.asarray(back.visual.material.image.convert("RGB")), np.asarray(s.mesh.visual.material.image)
+    )

@@ -16,9 +16,11 @@ from texmorph_datasets.recipes import MINI, MINI_RECIPE, TEST, TEST_RECIPE
 
 
 def test_recipes_import_only_texmorph():
-    code = ("import sys, texmorph_datasets.recipes as r\n"
-            "heavy = [m for m in ('mitsuba', 'drjit', 'trimesh', 'PIL', 'scipy') if m in sys.modules]\n"
-            "print('HEAVY', heavy, r.TEST.id, r.MINI.id)\n")
+    code = (
+        "import sys, texmorph_datasets.recipes as r\n"
+        "heavy = [m for m in ('mitsuba', 'drjit', 'trimesh', 'PIL', 'scipy') if m in sys.modules]\n"
+        "print('HEAVY', heavy, r.TEST.id, r.MINI.id)\n"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert "HEAVY [] test mini" in out
 
@@ -26,14 +28,17 @@ def test_recipes_import_only_texmorph():
 def test_recipes_look_at_the_shared_assets_when_full_is_first_used_not_at_import(tmp_path):
     """The records module probes no file system when imported: ``full``'s version and pairs come
     from what ../shared/assets holds when ``FULL`` is first asked for."""
-    code = ("import pathlib, sys, texmorph_datasets.recipes as r\n"
-            "root = pathlib.Path(sys.argv[1])\n"
-            "for n in r.SCAN_ASSETS:\n"
-            "    (root / n).mkdir(parents=True)\n"  # the scans arrive after the import
-            "print(r.FULL.version, r.FULL.pairs, len(r.FULL_RECIPE.pairs), r.FULL is r.full_spec())\n")
+    code = (
+        "import pathlib, sys, texmorph_datasets.recipes as r\n"
+        "root = pathlib.Path(sys.argv[1])\n"
+        "for n in r.SCAN_ASSETS:\n"
+        "    (root / n).mkdir(parents=True)\n"  # the scans arrive after the import
+        "print(r.FULL.version, r.FULL.pairs, len(r.FULL_RECIPE.pairs), r.FULL is r.full_spec())\n"
+    )
     env = {**os.environ, "TEXMORPH_SHARED_ASSETS": str(tmp_path)}
-    out = subprocess.run([sys.executable, "-c", code, str(tmp_path)], capture_output=True, text=True, env=env,
-                         check=True).stdout
+    out = subprocess.run(
+        [sys.executable, "-c", code, str(tmp_path)], capture_output=True, text=True, env=env, check=True
+    ).stdout
     assert out.split() == ["5-nophone", "55", "55", "True"]
 
 
@@ -49,20 +54,27 @@ def test_specs_match_recipes():
 def test_eval_cameras_never_input_views(recipe):
     from texmorph_datasets.cameras import input_and_eval_cameras, min_separation_deg
 
-    inputs, evals = input_and_eval_cameras(recipe.n_input, recipe.n_eval, recipe.resolution, recipe.radius,
-                                           recipe.fov_x_deg, recipe.eval_elevation_deg,
-                                           companion_deg=recipe.eval_companion_deg)
+    inputs, evals = input_and_eval_cameras(
+        recipe.n_input,
+        recipe.n_eval,
+        recipe.resolution,
+        recipe.radius,
+        recipe.fov_x_deg,
+        recipe.eval_elevation_deg,
+        companion_deg=recipe.eval_companion_deg,
+    )
     ring = [f"ring-{k:02d}" for k in range(recipe.n_eval)]
     assert len(inputs) == recipe.n_input and [c.id for c in evals] == ring + [r + "b" for r in ring]
     sep = min_separation_deg(np.array([c.position for c in inputs]), np.array([c.position for c in evals]))
     assert sep >= 5.0
     assert not any(np.allclose(a.c2w, b.c2w, atol=1e-3) for a in inputs for b in evals)
     # the companions move neither the input views nor the ring (so renders and fits carry over)
-    inputs0, evals0 = input_and_eval_cameras(recipe.n_input, recipe.n_eval, recipe.resolution, recipe.radius,
-                                             recipe.fov_x_deg, recipe.eval_elevation_deg)
+    inputs0, evals0 = input_and_eval_cameras(
+        recipe.n_input, recipe.n_eval, recipe.resolution, recipe.radius, recipe.fov_x_deg, recipe.eval_elevation_deg
+    )
     assert [c.id for c in evals0] == ring
     assert all(np.array_equal(a.c2w, b.c2w) for a, b in zip(inputs, inputs0))
-    assert all(np.array_equal(a.c2w, b.c2w) for a, b in zip(evals[:recipe.n_eval], evals0))
+    assert all(np.array_equal(a.c2w, b.c2w) for a, b in zip(evals[: recipe.n_eval], evals0))
 
 
 def test_objects_fill_the_frame():
@@ -79,13 +91,18 @@ def test_objects_fill_the_frame():
 
 
 def _file_hashes(root: Path) -> dict[str, str]:
-    return {p.relative_to(root).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(root.rglob("*")) if p.is_file()}
+    return {
+        p.relative_to(root).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(root.rglob("*"))
+        if p.is_file()
+    }
 
 
-_BUILD = ("import sys\nfrom pathlib import Path\nfrom texmorph.splits import build_split\n"
-          "from texmorph_datasets.recipes import TEST\n"
-          "print(build_split(TEST, Path(sys.argv[1])))\n")
+_BUILD = (
+    "import sys\nfrom pathlib import Path\nfrom texmorph.splits import build_split\n"
+    "from texmorph_datasets.recipes import TEST\n"
+    "print(build_split(TEST, Path(sys.argv[1])))\n"
+)
 
 
 @pytest.fixture(scope="module")
@@ -224,12 +241,14 @@ def test_a_render_worker_that_hangs_at_the_end_is_killed_and_the_build_goes_on(m
 
     from texmorph_datasets import builder
 
-    hang = ("import json, sys, time\n"
-            "sys.stdin.readline(); print(json.dumps({'ready': True}), flush=True)\n"
-            "for line in sys.stdin:\n"
-            "    if not line.strip(): break\n"
-            "    print(json.dumps({'done': 'obj', 'meta': {'ok': 1}}), flush=True)\n"
-            "while True: time.sleep(1)\n")
+    hang = (
+        "import json, sys, time\n"
+        "sys.stdin.readline(); print(json.dumps({'ready': True}), flush=True)\n"
+        "for line in sys.stdin:\n"
+        "    if not line.strip(): break\n"
+        "    print(json.dumps({'done': 'obj', 'meta': {'ok': 1}}), flush=True)\n"
+        "while True: time.sleep(1)\n"
+    )
     monkeypatch.setattr(builder, "WORKER_ARGV", [sys.executable, "-c", hang])
     monkeypatch.setattr(builder, "WORKER_EXIT_TIMEOUT_S", 0.5)
     import threading
@@ -252,9 +271,11 @@ def _dying_worker(monkeypatch) -> None:
 
     from texmorph_datasets import builder
 
-    die = ("import json, sys\n"
-           "sys.stdin.readline(); print(json.dumps({'ready': True}), flush=True)\n"
-           "sys.stdin.readline(); sys.exit(5)\n")
+    die = (
+        "import json, sys\n"
+        "sys.stdin.readline(); print(json.dumps({'ready': True}), flush=True)\n"
+        "sys.stdin.readline(); sys.exit(5)\n"
+    )
     monkeypatch.setattr(builder, "WORKER_ARGV", [sys.executable, "-c", die])
     monkeypatch.setenv("TEXMORPH_BUILD_WORKERS", "2")
 
@@ -283,8 +304,10 @@ def test_a_dying_worker_stops_a_custom_build_instead_of_failing_its_entries(tmp_
     _dying_worker(monkeypatch)
     monkeypatch.delenv("TEXMORPH_OBJECT_CACHE", raising=False)
     f = tmp_path / "pairs.yaml"
-    f.write_text("render: {resolution: 24, spp: 1, n_input: 3, n_eval: 2, max_depth: 2, normals: false}\n"
-                 "pairs:\n  - {id: a-b, source: {procedural: apple}, target: {procedural: pear}}\n")
+    f.write_text(
+        "render: {resolution: 24, spp: 1, n_input: 3, n_eval: 2, max_depth: 2, normals: false}\n"
+        "pairs:\n  - {id: a-b, source: {procedural: apple}, target: {procedural: pear}}\n"
+    )
     with pytest.raises(WorkerError, match="render worker died while rendering") as info:
         build_custom_split(f, "mine", tmp_path / "data", lambda d, t, m: None, {})
     assert not isinstance(info.value, TexmorphError)

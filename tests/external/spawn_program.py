@@ -56,8 +56,9 @@ def main() -> int:
     if mode == "daemon-exit":
         daemon()
     if mode == "env":
-        Path(os.environ["REPORT"]).write_text(json.dumps({"environ": dict(os.environ), "task": task,
-                                                          "cwd": os.getcwd(), "argv": sys.argv}))
+        Path(os.environ["REPORT"]).write_text(
+            json.dumps({"environ": dict(os.environ), "task": task, "cwd": os.getcwd(), "argv": sys.argv})
+        )
     if mode == "spam":
         sys.stdout.write("y" * int(os.environ.get("SPAM_BYTES", 20_000_000)) + "\n")
         return 1

@@ -54,8 +54,15 @@ def test_the_config_table_reaches_the_program_and_the_plumbing_stays_out(tiny_sp
     report = tmp_path / "report.json"
     f = config_spec(tmp_path, report)
     spec = load_method_file(f)
-    out = evaluate(spec, tiny_split, tmp_path / "runs", metrics(), {"ease": "smooth", "sizes": "4,2"},
-                   show_progress=False, pairs=["disc-square"])
+    out = evaluate(
+        spec,
+        tiny_split,
+        tmp_path / "runs",
+        metrics(),
+        {"ease": "smooth", "sizes": "4,2"},
+        show_progress=False,
+        pairs=["disc-square"],
+    )
     assert out.failed == []
     science = {"ease": "smooth", "steps": 3, "scale": 0.5, "sizes": [4, 2], "fast": True}
     seen = json.loads(report.read_text())
@@ -63,17 +70,27 @@ def test_the_config_table_reaches_the_program_and_the_plumbing_stays_out(tiny_sp
     assert json.loads(seen["argv"][3]) == science and seen["argv"][4:] == ["--ease=smooth", "4,2", "true"]
     method = out.results["method"]
     assert method["config"] == science and method["provenance"] == {"timeout_s": 120.0}
-    assert method["package"] == {"name": "Spawn", "version": "2", "spec_file": f.name,
-                                 "spec_sha256": hashlib.sha256(f.read_bytes()).hexdigest()}
+    assert method["package"] == {
+        "name": "Spawn",
+        "version": "2",
+        "spec_file": f.name,
+        "spec_sha256": hashlib.sha256(f.read_bytes()).hexdigest(),
+    }
     local = [str(tmp_path), str(tmp_path.resolve()), str(PROGRAM.parent), sys.executable, str(Path.home())]
     for doc in (out.results_path, out.results_path.parent / "predictions" / "predictions.json"):
         text = doc.read_text()
         assert not [p for p in local if p in text], f"{doc.name} holds a local path"
 
 
-@pytest.mark.parametrize("value, match", [("-5", "timeout_s must be a positive, finite number"),
-                                          ("0", "timeout_s must be a positive, finite number"),
-                                          ("inf", "not a finite number"), ("nan", "not a finite number")])
+@pytest.mark.parametrize(
+    "value, match",
+    [
+        ("-5", "timeout_s must be a positive, finite number"),
+        ("0", "timeout_s must be a positive, finite number"),
+        ("inf", "not a finite number"),
+        ("nan", "not a finite number"),
+    ],
+)
 def test_set_timeout_is_checked_like_the_toml_reader_checks_it(tmp_path, value, match):
     spec = load_method_file(config_spec(tmp_path, tmp_path / "r.json"))
     with pytest.raises(TexmorphError, match=match) as e:
@@ -90,17 +107,20 @@ def test_a_timeout_in_the_toml_must_be_positive_and_finite(tmp_path, value):
         load_method_file(f)
 
 
-@pytest.mark.parametrize("extra, match", [
-    ('[config]\nwhen = 1979-05-27\n', r"\[config\] when = .* must be a bool, an integer"),
-    ('[config]\nnested = { a = 1 }\n', r"\[config\] nested"),
-    ('[config]\nmixed = [1, "a"]\n', r"\[config\] mixed"),
-    ('[config]\nx = inf\n', r"\[config\] x = inf"),
-    ('[config]\nBad-Key = 1\n', r"key 'Bad-Key' must match"),
-    ('[config]\ntimeout_s = 5\n', r"key 'timeout_s' must match .* not be one of \['timeout_s'\]"),
-    ('[env]\nrequirements = "numpy"\n', r"\[env\] requirements must be a list"),
-    ('[env]\nrequirements_file = "nope.txt"\n', r"requirements_file .*nope.txt does not exist"),
-    ('[env]\ncolour = 1\n', r"unknown keys in \[env\] \['colour'\]"),
-])
+@pytest.mark.parametrize(
+    "extra, match",
+    [
+        ("[config]\nwhen = 1979-05-27\n", r"\[config\] when = .* must be a bool, an integer"),
+        ("[config]\nnested = { a = 1 }\n", r"\[config\] nested"),
+        ('[config]\nmixed = [1, "a"]\n', r"\[config\] mixed"),
+        ("[config]\nx = inf\n", r"\[config\] x = inf"),
+        ("[config]\nBad-Key = 1\n", r"key 'Bad-Key' must match"),
+        ("[config]\ntimeout_s = 5\n", r"key 'timeout_s' must match .* not be one of \['timeout_s'\]"),
+        ('[env]\nrequirements = "numpy"\n', r"\[env\] requirements must be a list"),
+        ('[env]\nrequirements_file = "nope.txt"\n', r"requirements_file .*nope.txt does not exist"),
+        ("[env]\ncolour = 1\n", r"unknown keys in \[env\] \['colour'\]"),
+    ],
+)
 def test_bad_config_and_env_tables_say_what_is_wrong(tmp_path, extra, match):
     f = tmp_path / "m.toml"
     f.write_text(f'id = "x"\ntrack = "image-pair"\n{extra}[run]\ncommand = ["a"]\n')
@@ -108,12 +128,18 @@ def test_bad_config_and_env_tables_say_what_is_wrong(tmp_path, extra, match):
         load_method_file(f)
 
 
-@pytest.mark.parametrize("run, match", [
-    ('command = ["a", "{config.stepz}"]', r"uses \{config.stepz\}, but \[config\] has no 'stepz'; \[config\] keys: "
-                                          r"\['steps'\]"),
-    ('command = ["a"]\nenv = { TEXMORPH_HOME = "/data" }', r"env may not set \['TEXMORPH_HOME'\]"),
-    ('command = ["{python}"]\npython = "/usr/bin/python3"\nvenv = "v"', "give one of"),
-])
+@pytest.mark.parametrize(
+    "run, match",
+    [
+        (
+            'command = ["a", "{config.stepz}"]',
+            r"uses \{config.stepz\}, but \[config\] has no 'stepz'; \[config\] keys: "
+            r"\['steps'\]",
+        ),
+        ('command = ["a"]\nenv = { TEXMORPH_HOME = "/data" }', r"env may not set \['TEXMORPH_HOME'\]"),
+        ('command = ["{python}"]\npython = "/usr/bin/python3"\nvenv = "v"', "give one of"),
+    ],
+)
 def test_bad_run_tables_say_what_is_wrong(tmp_path, run, match):
     f = tmp_path / "m.toml"
     f.write_text(f'id = "x"\ntrack = "image-pair"\n[config]\nsteps = 3\n[run]\n{run}\n')
@@ -140,8 +166,10 @@ def cut_spec(folder: Path) -> Path:
     shutil.copy(PROGRAM, folder / "cut.py")
     (folder / "py").symlink_to(sys.executable)
     f = folder / "cut.toml"
-    f.write_text('id = "rel-cut"\ntrack = "image-pair"\n[run]\npython = "./py"\n'
-                 'command = ["{python}", "{spec_dir}/cut.py", "{task}", "cut"]\n')
+    f.write_text(
+        'id = "rel-cut"\ntrack = "image-pair"\n[run]\npython = "./py"\n'
+        'command = ["{python}", "{spec_dir}/cut.py", "{task}", "cut"]\n'
+    )
     return f
 
 
@@ -150,9 +178,20 @@ def test_relative_method_split_and_out_work_from_any_folder(tiny_split_dir, tmp_
     spec = cut_spec(tmp_path / "specs")
     cwd = spec.parent if where == "spec folder" else tmp_path / "elsewhere" / "deeper"
     cwd.mkdir(parents=True, exist_ok=True)
-    r = texmorph_cli("eval", "--method", os.path.relpath(spec, cwd), "--split", os.path.relpath(tiny_split_dir, cwd),
-                     "--out", "runs", "--metrics", "coverage", "--no-progress",
-                     env={"TEXMORPH_HOME": str(tmp_path / "home")}, cwd=cwd)
+    r = texmorph_cli(
+        "eval",
+        "--method",
+        os.path.relpath(spec, cwd),
+        "--split",
+        os.path.relpath(tiny_split_dir, cwd),
+        "--out",
+        "runs",
+        "--metrics",
+        "coverage",
+        "--no-progress",
+        env={"TEXMORPH_HOME": str(tmp_path / "home")},
+        cwd=cwd,
+    )
     assert r.returncode == 0, r.stdout + r.stderr
     tasks = sorted((cwd / "runs" / "rel-cut" / "tiny" / "work").glob("*/run-*/task.json"))
     assert len(tasks) == 2
@@ -165,9 +204,22 @@ def test_the_readme_external_example_runs_from_a_relative_out(example_env, test_
     """README: `texmorph install-method docs/examples/my-morph/my-morph.toml` (the fixture ran it), then
     `texmorph eval --method docs/examples/my-morph/my-morph.toml --split test --set ease=smoothstep`, here
     from another folder with a relative --out."""
-    r = texmorph_cli("eval", "--method", os.path.relpath(EXAMPLE_TOML, tmp_path), "--split", "test",
-                     "--set", "ease=smoothstep", "--out", "runs", "--metrics", "coverage,mse_ssim", "--no-progress",
-                     env={"TEXMORPH_HOME": str(texmorph_home)}, cwd=tmp_path)
+    r = texmorph_cli(
+        "eval",
+        "--method",
+        os.path.relpath(EXAMPLE_TOML, tmp_path),
+        "--split",
+        "test",
+        "--set",
+        "ease=smoothstep",
+        "--out",
+        "runs",
+        "--metrics",
+        "coverage,mse_ssim",
+        "--no-progress",
+        env={"TEXMORPH_HOME": str(texmorph_home)},
+        cwd=tmp_path,
+    )
     assert r.returncode == 0, r.stdout + r.stderr
     assert "creating its environment" not in r.stderr  # install-method made it; eval reuses it
     res = json.loads((tmp_path / "runs" / "my-morph" / test_split.id / "results.json").read_text())

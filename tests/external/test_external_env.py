@@ -25,10 +25,12 @@ pytestmark = pytest.mark.slow
 def wheel(folder: Path, name: str, version: str = "1.0") -> Path:
     """A pure-Python wheel of one module ``name`` (written by hand: no build backend needed)."""
     dist = f"{name}-{version}"
-    files = {f"{name}/__init__.py": f"VALUE = {name!r}\n",
-             f"{dist}.dist-info/METADATA": f"Metadata-Version: 2.1\nName: {name}\nVersion: {version}\n",
-             f"{dist}.dist-info/WHEEL": "Wheel-Version: 1.0\nGenerator: texmorph-tests\nRoot-Is-Purelib: true\n"
-                                        "Tag: py3-none-any\n"}
+    files = {
+        f"{name}/__init__.py": f"VALUE = {name!r}\n",
+        f"{dist}.dist-info/METADATA": f"Metadata-Version: 2.1\nName: {name}\nVersion: {version}\n",
+        f"{dist}.dist-info/WHEEL": "Wheel-Version: 1.0\nGenerator: texmorph-tests\nRoot-Is-Purelib: true\n"
+        "Tag: py3-none-any\n",
+    }
     record = []
     for path, text in files.items():
         digest = base64.urlsafe_b64encode(hashlib.sha256(text.encode()).digest()).rstrip(b"=").decode()
@@ -59,19 +61,23 @@ def spec_with_env(folder: Path, mid: str, requirements: list[str], req_file: str
         "import runpy, sys\n"
         "import tinyreq_a  # only in the environment texmorph built\n"
         f"sys.argv = [{str(PROGRAM)!r}, sys.argv[1], 'cut']\n"
-        f"runpy.run_path({str(PROGRAM)!r}, run_name='__main__')\n")
+        f"runpy.run_path({str(PROGRAM)!r}, run_name='__main__')\n"
+    )
     env = f"requirements = {json.dumps(requirements)}\n"
     if req_file is not None:
         (folder / "reqs.txt").write_text(req_file)
         env += 'requirements_file = "reqs.txt"\n'
     f = folder / f"{mid}.toml"
-    f.write_text(f'id = "{mid}"\ntrack = "image-pair"\n[env]\n{env}[run]\n'
-                 'command = ["{python}", "{spec_dir}/prog.py", "{task}"]\n')
+    f.write_text(
+        f'id = "{mid}"\ntrack = "image-pair"\n[env]\n{env}[run]\n'
+        'command = ["{python}", "{spec_dir}/prog.py", "{task}"]\n'
+    )
     return f
 
 
-def test_install_method_builds_the_environment_once_and_eval_reuses_it(offline_wheels, tiny_split, tmp_path,
-                                                                       monkeypatch, capsys):
+def test_install_method_builds_the_environment_once_and_eval_reuses_it(
+    offline_wheels, tiny_split, tmp_path, monkeypatch, capsys
+):
     home = tmp_path / "home"
     f = spec_with_env(tmp_path / "m", "env-a", ["tinyreq_a==1.0"], "tinyreq_b\n")
     first = texmorph_cli("install-method", str(f), env={"TEXMORPH_HOME": str(home)})
@@ -98,8 +104,9 @@ def test_install_method_builds_the_environment_once_and_eval_reuses_it(offline_w
     # another environment (other requirements): another folder, built by eval on first use
     g = spec_with_env(tmp_path / "n", "env-b", ["tinyreq_a"], None)
     capsys.readouterr()
-    out = evaluate(load_method_file(g), tiny_split, tmp_path / "runs", registry.metric_specs(["coverage"]),
-                   show_progress=False)
+    out = evaluate(
+        load_method_file(g), tiny_split, tmp_path / "runs", registry.metric_specs(["coverage"]), show_progress=False
+    )
     assert out.failed == [] and "method 'env-b': creating its environment" in capsys.readouterr().err
     assert len([p for p in (home / "envs").iterdir() if p.is_dir()]) == 2
 
@@ -107,8 +114,10 @@ def test_install_method_builds_the_environment_once_and_eval_reuses_it(offline_w
 def test_a_failed_install_says_why_and_leaves_no_half_environment(tmp_path):
     home = tmp_path / "home"
     f = tmp_path / "m.toml"
-    f.write_text('id = "env-bad"\ntrack = "image-pair"\n[env]\npython = "/bin/false"\nrequirements = ["x"]\n'
-                 '[run]\ncommand = ["{python}"]\n')
+    f.write_text(
+        'id = "env-bad"\ntrack = "image-pair"\n[env]\npython = "/bin/false"\nrequirements = ["x"]\n'
+        '[run]\ncommand = ["{python}"]\n'
+    )
     r = texmorph_cli("install-method", str(f), env={"TEXMORPH_HOME": str(home)})
     assert r.returncode == 2 and "cannot create a virtualenv with '/bin/false' (exit status 1)" in r.stderr
     assert not environment_dir(load_method_file(f).program.environment, home).exists()

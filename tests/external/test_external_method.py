@@ -24,14 +24,16 @@ pytestmark = pytest.mark.slow
 def other_env(example_env) -> Path:
     """A second virtual environment with only numpy and Pillow (from the package registry): the one
     texmorph made for the README's example ([env] of docs/examples/my-morph)."""
-    check = subprocess.run([str(example_env / "bin" / "python"), "-c", "import texmorph"], capture_output=True,
-                           cwd=example_env)
+    check = subprocess.run(
+        [str(example_env / "bin" / "python"), "-c", "import texmorph"], capture_output=True, cwd=example_env
+    )
     assert check.returncode != 0, "the second environment must not see texmorph"
     return example_env
 
 
-def spec_file(tmp: Path, env: Path, mode: str = "ok", timeout: float = 120, granularity: str = "pair",
-              mid: str = "ext-blend") -> Path:
+def spec_file(
+    tmp: Path, env: Path, mode: str = "ok", timeout: float = 120, granularity: str = "pair", mid: str = "ext-blend"
+) -> Path:
     f = tmp / f"{mid}-{mode}-{granularity}.toml"
     f.write_text(f'''id = "{mid}"
 name = "External blend"
@@ -88,8 +90,12 @@ def test_a_hanging_program_is_killed_at_its_timeout(other_env, tiny_split, tmp_p
     assert time.perf_counter() - t0 < 60
     assert "timed out after 2 s" in out.results["per_pair"]["disc-square"]["error"]
     ps = subprocess.run(["pgrep", "-f", str(PROGRAM)], capture_output=True, text=True)
-    assert "--mode hang" not in subprocess.run(["ps", "-o", "args=", "-p", ps.stdout.replace("\n", ",") or "0"],
-                                               capture_output=True, text=True).stdout
+    assert (
+        "--mode hang"
+        not in subprocess.run(
+            ["ps", "-o", "args=", "-p", ps.stdout.replace("\n", ",") or "0"], capture_output=True, text=True
+        ).stdout
+    )
 
 
 def test_missing_frames_are_named(other_env, tiny_split, tmp_path):
@@ -117,16 +123,21 @@ def test_listed_and_checked_like_the_others(other_env, tiny_split_dir, tmp_path)
     assert tm.returncode == 0 and "FAIL" not in tm.stdout, tm.stdout + tm.stderr
 
 
-@pytest.mark.parametrize("text, match", [
-    ('id = "x"\ntrack = "image-pair"\n', "missing 'run'"),
-    ('id = "x"\ntrack = "3d"\n[run]\ncommand = ["a"]\n', r"track must be one of \['multiview', 'image-pair'\]"),
-    ('id = "x"\ntrack = "image-pair"\ncolour = 1\n[run]\ncommand = ["a"]\n', r"unknown keys \['colour'\]"),
-    ('id = "x"\ntrack = "image-pair"\n[run]\ncommand = "python run.py"\n', "must be a list"),
-    ('id = "x"\ntrack = "image-pair"\n[run]\ncommand = ["{python}", "m.py"]\n',
-     "gives no interpreter: add an \\[env\\] table"),
-    ('id = "x"\ntrack = "multiview"\ngranularity = "view"\n[run]\ncommand = ["a"]\n', "granularity"),
-    ('id = "x"\ntrack = "image-pair"\n[run]\ncommand = ["a"]\ntimeout_s = -1\n', "timeout_s must be a positive"),
-])
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ('id = "x"\ntrack = "image-pair"\n', "missing 'run'"),
+        ('id = "x"\ntrack = "3d"\n[run]\ncommand = ["a"]\n', r"track must be one of \['multiview', 'image-pair'\]"),
+        ('id = "x"\ntrack = "image-pair"\ncolour = 1\n[run]\ncommand = ["a"]\n', r"unknown keys \['colour'\]"),
+        ('id = "x"\ntrack = "image-pair"\n[run]\ncommand = "python run.py"\n', "must be a list"),
+        (
+            'id = "x"\ntrack = "image-pair"\n[run]\ncommand = ["{python}", "m.py"]\n',
+            "gives no interpreter: add an \\[env\\] table",
+        ),
+        ('id = "x"\ntrack = "multiview"\ngranularity = "view"\n[run]\ncommand = ["a"]\n', "granularity"),
+        ('id = "x"\ntrack = "image-pair"\n[run]\ncommand = ["a"]\ntimeout_s = -1\n', "timeout_s must be a positive"),
+    ],
+)
 def test_bad_spec_files_say_what_is_wrong(tmp_path, text, match):
     f = tmp_path / "m.toml"
     f.write_text(text)
@@ -136,8 +147,11 @@ def test_bad_spec_files_say_what_is_wrong(tmp_path, text, match):
 
 def test_a_missing_interpreter_is_a_clear_pair_error(tiny_split, tmp_path):
     f = tmp_path / "m.toml"
-    f.write_text('id = "nowhere"\ntrack = "image-pair"\n[run]\npython = "/no/such/python"\n'
-                 'command = ["{python}", "m.py", "{task}"]\n')
-    out = evaluate(load_method_file(f), tiny_split, tmp_path / "runs", metrics(), show_progress=False,
-                   pairs=["disc-square"])
+    f.write_text(
+        'id = "nowhere"\ntrack = "image-pair"\n[run]\npython = "/no/such/python"\n'
+        'command = ["{python}", "m.py", "{task}"]\n'
+    )
+    out = evaluate(
+        load_method_file(f), tiny_split, tmp_path / "runs", metrics(), show_progress=False, pairs=["disc-square"]
+    )
     assert "cannot start '/no/such/python'" in out.results["per_pair"]["disc-square"]["error"]

@@ -95,9 +95,27 @@ def test_killing_texmorph_eval_kills_the_program_and_its_daemon(tiny_split_dir, 
     pids = tmp_path / "pids"
     f = spec_file(tmp_path, "daemon-hang", timeout=600, env={"PIDS": pids})
     env = {**os.environ, "TEXMORPH_HOME": str(tmp_path / "home")}
-    proc = subprocess.Popen([sys.executable, "-m", "texmorph", "eval", "--method", str(f), "--split",
-                             str(tiny_split_dir), "--out", str(tmp_path / "runs"), "--metrics", "coverage",
-                             "--no-progress"], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "texmorph",
+            "eval",
+            "--method",
+            str(f),
+            "--split",
+            str(tiny_split_dir),
+            "--out",
+            str(tmp_path / "runs"),
+            "--metrics",
+            "coverage",
+            "--no-progress",
+        ],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         program, daemon = pids_of(pids, 2)
         proc.send_signal(how)
@@ -112,8 +130,7 @@ def test_killing_texmorph_eval_kills_the_program_and_its_daemon(tiny_split_dir, 
         assert not (tmp_path / "runs" / "spawn-daemon-hang" / "tiny" / "predictions" / "disc-square").exists()
 
 
-def test_the_program_cannot_find_the_split_through_its_environment(tiny_split, tiny_split_dir, tmp_path,
-                                                                   monkeypatch):
+def test_the_program_cannot_find_the_split_through_its_environment(tiny_split, tiny_split_dir, tmp_path, monkeypatch):
     data = tiny_split_dir.parent
     for var in ("TEXMORPH_HOME", "TEXMORPH_OBJECT_CACHE", "TEXMORPH_SHARED_ASSETS"):
         monkeypatch.setenv(var, str(data / var.lower()))

@@ -25,8 +25,9 @@ def rel_err(a: torch.Tensor, b: torch.Tensor) -> float:
     return float((a - b).norm()) / den if den > 0 else float(a.norm())
 
 
-def ring_cameras(n: int, size: int, radius: float = 2.7, fov: float = 45.0, elevation: float = 25.0,
-                 offset_deg: float = 0.0) -> list[Camera]:
+def ring_cameras(
+    n: int, size: int, radius: float = 2.7, fov: float = 45.0, elevation: float = 25.0, offset_deg: float = 0.0
+) -> list[Camera]:
     cams = []
     for k in range(n):
         az = np.radians(offset_deg + 360.0 * k / n)
@@ -79,8 +80,13 @@ def tray_views(size: int = 64):
     wall = np.stack([0.6 * np.cos(th), 0.6 * np.sin(th), rng.uniform(-0.3, 0.25, 4000)], 1)
     pts = np.concatenate([floor, wall])
     cols = np.concatenate([fcol, np.tile([0.8, 0.8, 0.7], (4000, 1))])
-    g = Gaussians.from_points(torch.as_tensor(pts, dtype=torch.float32), torch.as_tensor(cols, dtype=torch.float32),
-                              torch.full((pts.shape[0],), 0.02), opacity=0.95, sh_degree=0)
+    g = Gaussians.from_points(
+        torch.as_tensor(pts, dtype=torch.float32),
+        torch.as_tensor(cols, dtype=torch.float32),
+        torch.full((pts.shape[0],), 0.02),
+        opacity=0.95,
+        sh_degree=0,
+    )
     cams, imgs = [], []
     for k in range(16):
         az, el = 2 * np.pi * k / 16, np.radians([75, 55, 35, -40][k % 4])

@@ -12,16 +12,37 @@ import torch
 from texmorph.errors import TexmorphError
 from texmorph.types import Capture
 from texmorph_methods.gaussians import Gaussians, read_ply
-from texmorph_methods.gaussians.fitting import (FIT_STAGES, PRESETS, DensifyConfig, FitConfig, InitConfig,
-                                                OptimConfig, cache_path, evaluate, fit, fit_and_evaluate,
-                                                fit_cached, hull_points, prepare_views, split_views)
+from texmorph_methods.gaussians.fitting import (
+    FIT_STAGES,
+    PRESETS,
+    DensifyConfig,
+    FitConfig,
+    InitConfig,
+    OptimConfig,
+    cache_path,
+    evaluate,
+    fit,
+    fit_and_evaluate,
+    fit_cached,
+    hull_points,
+    prepare_views,
+    split_views,
+)
 
 from .helpers import mask_coverage, top_centre, tray_views, write_tiny_capture
 
-TINY = FitConfig(name="tiny", resolution=32, iterations=40, sh_degree=1, sh_increase_every=20, checkpoint_every=10,
-                 max_scale=0.1, init=InitConfig(points=300, hull_grid=32),
-                 optim=OptimConfig(lr_means=3e-3, lr_means_final=1e-4),
-                 densify=DensifyConfig(densify_from=10, densify_until=35, densify_every=10, max_gaussians=600))
+TINY = FitConfig(
+    name="tiny",
+    resolution=32,
+    iterations=40,
+    sh_degree=1,
+    sh_increase_every=20,
+    checkpoint_every=10,
+    max_scale=0.1,
+    init=InitConfig(points=300, hull_grid=32),
+    optim=OptimConfig(lr_means=3e-3, lr_means_final=1e-4),
+    densify=DensifyConfig(densify_from=10, densify_until=35, densify_every=10, max_gaussians=600),
+)
 
 
 @pytest.fixture(scope="module")
@@ -46,8 +67,9 @@ def test_presets_are_frozen_and_sane():
         DensifyConfig(max_gaussians=0)
     # the composed config's JSON (what the cache records) nests the parts
     doc = PRESETS["test"].to_json()
-    assert doc["init"]["points"] == 2000 and doc["densify"]["max_gaussians"] == 6000 and \
-        doc["optim"]["lr_means"] == 3e-3
+    assert (
+        doc["init"]["points"] == 2000 and doc["densify"]["max_gaussians"] == 6000 and doc["optim"]["lr_means"] == 3e-3
+    )
     assert all(c.rasterize_mode == "antialiased" for c in PRESETS.values())
     with pytest.raises(TexmorphError, match="rasterize_mode must be one of classic, antialiased, got 'mip'"):
         FitConfig(rasterize_mode="mip")
@@ -70,6 +92,7 @@ def test_preset_hashes_are_pinned():
     # checkpoint_every does not change a fit, so it is not part of the key
     assert config_hash(dataclasses.replace(PRESETS["test"], checkpoint_every=7)) == PINNED_PRESET_HASHES["test"]
 
+
 def test_hull_points_lie_on_the_object(capture):
     cams, imgs = prepare_views(list(capture.cameras), capture.load_images(), 32)
     pts, cols = hull_points(cams, imgs, 500, 32, torch.Generator().manual_seed(0))
@@ -79,6 +102,7 @@ def test_hull_points_lie_on_the_object(capture):
         uv = cam.project(pts)
         j, i = np.clip(uv[:, 0].astype(int), 0, 31), np.clip(uv[:, 1].astype(int), 0, 31)
         from scipy.ndimage import maximum_filter
+
         assert (maximum_filter(img[..., 3], size=5)[i, j] > 0.3).mean() > 0.97
 
 
@@ -111,14 +135,20 @@ def test_fit_reduces_the_loss_and_is_deterministic(capture):
 def test_a_fit_reports_its_stages_and_steps(capture, tmp_path):
     told: list[tuple[int, int, str]] = []
     steps: list[tuple[int, float, int]] = []
-    g = fit(capture, TINY, progress=lambda done, total, msg: told.append((done, total, msg)),
-            callback=lambda step, s: steps.append((step, s["psnr"], s["n"])))
+    g = fit(
+        capture,
+        TINY,
+        progress=lambda done, total, msg: told.append((done, total, msg)),
+        callback=lambda step, s: steps.append((step, s["psnr"], s["n"])),
+    )
     assert [s for s, _, _ in steps] == list(range(1, TINY.iterations + 1))  # the callback gets every step
     assert all(np.isfinite(p) and p > 0 and n > 0 for _, p, n in steps)
     msgs = [m for _, _, m in told]
     # the initialisation's stages, in order, then the steps with their PSNR and count
-    first = {stage: next(i for i, m in enumerate(msgs) if m.startswith(stage))
-             for stage in ("visual hull", "stereo, 128 planes: view 1/8", "photo carving, pass 1", "step 1/40")}
+    first = {
+        stage: next(i for i, m in enumerate(msgs) if m.startswith(stage))
+        for stage in ("visual hull", "stereo, 128 planes: view 1/8", "photo carving, pass 1", "step 1/40")
+    }
     assert list(first.values()) == sorted(first.values()), msgs[:12]
     assert sum(m.startswith("stereo, 128 planes: view ") for m in msgs) == 8
     last = told[-1]
@@ -159,8 +189,11 @@ def test_random_init_also_fits(capture):
 
 def test_densification_respects_the_cap(capture):
     cap = 380
-    cfg = dataclasses.replace(TINY, iterations=36, densify=dataclasses.replace(
-        TINY.densify, grad_threshold=1e-12, max_gaussians=cap, prune_opacity=0.0))
+    cfg = dataclasses.replace(
+        TINY,
+        iterations=36,
+        densify=dataclasses.replace(TINY.densify, grad_threshold=1e-12, max_gaussians=cap, prune_opacity=0.0),
+    )
     counts: list[int] = []
     events: list[dict] = []
 
@@ -189,8 +222,9 @@ def test_resume_from_checkpoint_gives_the_same_result(capture, tmp_path):
         fit(capture, TINY, progress=False, checkpoint_dir=tmp_path / "b", callback=stop_at_25)
     assert (tmp_path / "b" / "checkpoint.pt").is_file()
     steps: list[int] = []
-    resumed = fit(capture, TINY, progress=False, checkpoint_dir=tmp_path / "b",
-                  callback=lambda step, s: steps.append(step))
+    resumed = fit(
+        capture, TINY, progress=False, checkpoint_dir=tmp_path / "b", callback=lambda step, s: steps.append(step)
+    )
     assert steps[0] == 21  # restarted after the checkpoint of step 20
     assert _same(full, resumed)
     # a checkpoint of another config is ignored, not resumed
@@ -208,6 +242,7 @@ def test_fit_cache(capture, tmp_path):
     assert not ply.with_suffix(".checkpoint").exists()
     called: list[int] = []
     import texmorph_methods.gaussians.fitting as F
+
     orig = F.fit
     try:
         F.fit = lambda *a, **k: called.append(1)  # type: ignore[assignment]
@@ -241,6 +276,7 @@ def test_heldout_evaluation_never_trains_on_eval_views(capture):
     seen: list[int] = []
     cfg = dataclasses.replace(TINY, iterations=8, holdout_every=4)
     import texmorph_methods.gaussians.fitting as F
+
     orig = F.render
 
     def spy(g, cam, **kw):
@@ -263,17 +299,33 @@ def test_cli_fit_writes_ply_picture_and_reports(capture, tmp_path, capsys):
     from texmorph_methods.gaussians.cli import fit_command
 
     out, pic = tmp_path / "splat.ply", tmp_path / "views.png"
-    rc = fit_command([str(capture.root), "--out", str(out), "--preset", "test", "--iterations", "30",
-                      "--cache-dir", str(tmp_path / "cache"), "--views-out", str(pic), "--no-progress"])
+    rc = fit_command(
+        [
+            str(capture.root),
+            "--out",
+            str(out),
+            "--preset",
+            "test",
+            "--iterations",
+            "30",
+            "--cache-dir",
+            str(tmp_path / "cache"),
+            "--views-out",
+            str(pic),
+            "--no-progress",
+        ]
+    )
     text = capsys.readouterr().out
     assert rc == 0, text
     assert "held-out PSNR" in text and "SSIM" in text
     assert read_ply(out).n > 0
     from texmorph_methods.gaussians.ply import ply_comments
+
     assert "rasterize_mode antialiased" in ply_comments(out)  # how to render it
     cached = list((tmp_path / "cache").rglob("*.ply"))
     assert len(cached) == 1 and "rasterize_mode antialiased" in ply_comments(cached[0])
     from texmorph.imageio import read_rgba
+
     assert read_rgba(pic).shape[1] == 2 * 32 + 2
     rc = fit_command([str(tmp_path / "nothing"), "--out", str(out)])
     assert rc == 2

@@ -47,10 +47,17 @@ CHILD = textwrap.dedent("""
 def _config():
     from texmorph_methods.gaussians.fitting import DensifyConfig, FitConfig, InitConfig, OptimConfig
 
-    return FitConfig(name="fpstate", resolution=32, iterations=60, sh_degree=1, sh_increase_every=20, max_scale=0.1,
-                     init=InitConfig(points=300, hull_grid=32),
-                     optim=OptimConfig(lr_means=3e-3, lr_means_final=1e-4),
-                     densify=DensifyConfig(densify_from=10, densify_until=50, densify_every=10, max_gaussians=600))
+    return FitConfig(
+        name="fpstate",
+        resolution=32,
+        iterations=60,
+        sh_degree=1,
+        sh_increase_every=20,
+        max_scale=0.1,
+        init=InitConfig(points=300, hull_grid=32),
+        optim=OptimConfig(lr_means=3e-3, lr_means_final=1e-4),
+        densify=DensifyConfig(densify_from=10, densify_until=50, densify_every=10, max_gaussians=600),
+    )
 
 
 CONFIG = _config()
@@ -58,11 +65,17 @@ CONFIG = _config()
 
 def _fit_in_child(tmp_path: Path, setup: str, unpinned: bool = False) -> dict[str, str]:
     tests = str(Path(__file__).resolve().parents[1])
-    code = CHILD.format(tests=tests, root=str(tmp_path / setup.replace(" ", "_").replace(",", "")), setup=setup,
-                        unpinned=unpinned)
+    code = CHILD.format(
+        tests=tests, root=str(tmp_path / setup.replace(" ", "_").replace(",", "")), setup=setup, unpinned=unpinned
+    )
     # passive OpenMP workers: two threads spinning on a shared 2-core machine take ten times longer
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600,
-                         env=dict(os.environ, OMP_WAIT_POLICY="PASSIVE"))
+    res = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env=dict(os.environ, OMP_WAIT_POLICY="PASSIVE"),
+    )
     assert res.returncode == 0, res.stderr[-3000:]
     return json.loads(res.stdout.strip().splitlines()[-1])
 
@@ -72,8 +85,9 @@ def test_a_fit_is_the_same_bits_whatever_the_process_flushes(tmp_path):
     after_training = _fit_in_child(tmp_path, "workers, then flush", unpinned=True)
     flushing_workers = _fit_in_child(tmp_path, "flush, then workers")
     # the test can fail: unpinned, this fit comes out different once denormals are flushed
-    assert after_training["unpinned"] != fresh["pinned"], \
+    assert after_training["unpinned"] != fresh["pinned"], (
         "this fit makes no denormals, so it cannot tell a pinned fit from an unpinned one: make it one that does"
+    )
     assert after_training["pinned"] == fresh["pinned"]
     assert flushing_workers["pinned"] == fresh["pinned"]
 

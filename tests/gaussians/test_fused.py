@@ -37,10 +37,12 @@ def _scene(seed: int, n: int, dtype: torch.dtype):
 
 def _weights(seed: int, n: int, dtype: torch.dtype) -> dict[str, torch.Tensor]:
     gen = torch.Generator().manual_seed(seed)
-    return {"means2d": torch.randn(n, 2, generator=gen, dtype=dtype), "conics": torch.randn(n, 3, generator=gen,
-                                                                                              dtype=dtype),
-            "depths": torch.randn(n, generator=gen, dtype=dtype), "compensation": torch.randn(n, generator=gen,
-                                                                                              dtype=dtype)}
+    return {
+        "means2d": torch.randn(n, 2, generator=gen, dtype=dtype),
+        "conics": torch.randn(n, 3, generator=gen, dtype=dtype),
+        "depths": torch.randn(n, generator=gen, dtype=dtype),
+        "compensation": torch.randn(n, generator=gen, dtype=dtype),
+    }
 
 
 def _project_both(g: Gaussians, cam: Camera, w: dict[str, torch.Tensor], fused: bool):
@@ -70,12 +72,16 @@ def test_fused_projection_matches_the_pytorch_twin(dtype, rtol):
     for name in OUTPUTS + ("cov2d",):
         x, y = getattr(a, name).detach().double(), getattr(b, name).detach().double()
         scale = float(x.abs().max())
-        np.testing.assert_allclose(y.numpy(), x.numpy(), rtol=rtol, atol=rtol * scale,
-                                   err_msg=f"seed {seed}: {name}")
+        np.testing.assert_allclose(y.numpy(), x.numpy(), rtol=rtol, atol=rtol * scale, err_msg=f"seed {seed}: {name}")
     for name, x, y in zip(("means", "quats", "log_scales"), ga, gb):
         x, y = x.double(), y.double()
-        np.testing.assert_allclose(y.numpy(), x.numpy(), rtol=10 * rtol, atol=10 * rtol * float(x.abs().max()),
-                                   err_msg=f"seed {seed}: d/d{name}")
+        np.testing.assert_allclose(
+            y.numpy(),
+            x.numpy(),
+            rtol=10 * rtol,
+            atol=10 * rtol * float(x.abs().max()),
+            err_msg=f"seed {seed}: d/d{name}",
+        )
 
 
 def test_fused_backward_passes_gradcheck():

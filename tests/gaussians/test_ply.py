@@ -26,8 +26,7 @@ def test_comments_are_written_and_read_back(tmp_path):
 
     g = Gaussians.random(5, seed=0)
     path = write_ply(tmp_path / "c.ply", g, comments=["rasterize_mode antialiased", "made by a test"])
-    assert ply_comments(path) == ["texmorph 3D Gaussians (3DGS layout)", "rasterize_mode antialiased",
-                                  "made by a test"]
+    assert ply_comments(path) == ["texmorph 3D Gaussians (3DGS layout)", "rasterize_mode antialiased", "made by a test"]
     assert all(torch.equal(a, b) for a, b in zip(g.tensors(), read_ply(path).tensors()))
     with pytest.raises(TexmorphError, match="one ASCII line"):
         write_ply(tmp_path / "d.ply", g, comments=["two\nlines"])
@@ -44,8 +43,11 @@ def test_layout_matches_3dgs(tmp_path):
     assert lines[:2] == ["ply", "format binary_little_endian 1.0"]
     props = [ln.split()[2] for ln in lines if ln.startswith("property")]
     # the 3DGS layout written out (graphdeco-inria/gaussian-splatting's save_ply), not read from the writer
-    expected = (["x", "y", "z", "nx", "ny", "nz", "f_dc_0", "f_dc_1", "f_dc_2"] + [f"f_rest_{i}" for i in range(45)]
-                + ["opacity", "scale_0", "scale_1", "scale_2", "rot_0", "rot_1", "rot_2", "rot_3"])
+    expected = (
+        ["x", "y", "z", "nx", "ny", "nz", "f_dc_0", "f_dc_1", "f_dc_2"]
+        + [f"f_rest_{i}" for i in range(45)]
+        + ["opacity", "scale_0", "scale_1", "scale_2", "rot_0", "rot_1", "rot_2", "rot_3"]
+    )
     assert props == expected
     assert all(ln.split()[1] == "float" for ln in lines if ln.startswith("property"))
     assert "element vertex 3" in lines
@@ -68,8 +70,11 @@ def test_reads_extra_properties_and_rejects_other_files(tmp_path):
     rec = np.zeros(2, dtype=np.dtype([(p, "<f4") for p in props]))
     rec["rot_0"] = 1
     rec["f_dc_1"] = [0.5, -0.5]
-    head = "ply\nformat binary_little_endian 1.0\nelement vertex 2\n" + "".join(
-        f"property float {p}\n" for p in props) + "end_header\n"
+    head = (
+        "ply\nformat binary_little_endian 1.0\nelement vertex 2\n"
+        + "".join(f"property float {p}\n" for p in props)
+        + "end_header\n"
+    )
     (tmp_path / "x.ply").write_bytes(head.encode() + rec.tobytes())
     g = read_ply(tmp_path / "x.ply")
     assert g.sh[:, 0, 1].tolist() == [0.5, -0.5]

@@ -21,14 +21,14 @@ from .helpers import fresh_seed, rel_err
 
 def _random_scene(seed: int, n: int, width: int, height: int, sh_degree: int, opaque: bool = False):
     rng = np.random.default_rng(seed)
-    g = Gaussians.random(n, sh_degree=sh_degree, seed=seed, radius=0.9, scale_range=(0.02, 0.25),
-                         dtype=torch.float64)
+    g = Gaussians.random(n, sh_degree=sh_degree, seed=seed, radius=0.9, scale_range=(0.02, 0.25), dtype=torch.float64)
     if opaque:  # many layers of nearly opaque Gaussians: exercises the 0.99 clamp and the T cut
         g.logit_opacities += 4.0
     eye = rng.normal(size=3)
     eye = 2.2 * eye / np.linalg.norm(eye)
-    cam = Camera.look_at(eye, target=rng.normal(scale=0.1, size=3), width=width, height=height,
-                         fov_x_deg=float(rng.uniform(35, 70)))
+    cam = Camera.look_at(
+        eye, target=rng.normal(scale=0.1, size=3), width=width, height=height, fov_x_deg=float(rng.uniform(35, 70))
+    )
     bg = torch.as_tensor(rng.uniform(size=3))
     return g, cam, bg
 
@@ -37,26 +37,33 @@ def _loss_weights(seed: int, h: int, w: int) -> torch.Tensor:
     return torch.randn(h, w, 5, generator=torch.Generator().manual_seed(seed), dtype=torch.float64)
 
 
-def _render_and_grads(g: Gaussians, cam: Camera, bg: torch.Tensor, backend: str, wts: torch.Tensor,
-                      mode: str = "classic"):
+def _render_and_grads(
+    g: Gaussians, cam: Camera, bg: torch.Tensor, backend: str, wts: torch.Tensor, mode: str = "classic"
+):
     gg = g.detach().requires_grad_()
     out = render(gg, cam, background=bg, backend=backend, rasterize_mode=mode)
-    loss = (out.rgb * wts[..., :3]).sum() + (out.alpha * wts[..., 3]).sum() \
+    loss = (
+        (out.rgb * wts[..., :3]).sum()
+        + (out.alpha * wts[..., 3]).sum()
         + (out.depth * out.alpha.detach() * wts[..., 4]).sum()
+    )
     loss.backward()
     return out, [t.grad for t in gg.tensors()]
 
 
-@pytest.mark.parametrize("case", [
-    dict(n=40, width=32, height=24, sh_degree=0, opaque=False),
-    dict(n=60, width=29, height=37, sh_degree=1, opaque=False),
-    dict(n=80, width=40, height=30, sh_degree=3, opaque=True),
-    dict(n=120, width=24, height=24, sh_degree=2, opaque=True),
-    dict(n=60, width=32, height=24, sh_degree=1, opaque=True, mode="antialiased"),
-    dict(n=40, width=24, height=30, sh_degree=0, opaque=False, mode="antialiased"),
-    # 5 x 4 tiles, the last row and column partial, footprints wider than a tile
-    dict(n=150, width=70, height=52, sh_degree=1, opaque=True, mode="antialiased"),
-])
+@pytest.mark.parametrize(
+    "case",
+    [
+        dict(n=40, width=32, height=24, sh_degree=0, opaque=False),
+        dict(n=60, width=29, height=37, sh_degree=1, opaque=False),
+        dict(n=80, width=40, height=30, sh_degree=3, opaque=True),
+        dict(n=120, width=24, height=24, sh_degree=2, opaque=True),
+        dict(n=60, width=32, height=24, sh_degree=1, opaque=True, mode="antialiased"),
+        dict(n=40, width=24, height=30, sh_degree=0, opaque=False, mode="antialiased"),
+        # 5 x 4 tiles, the last row and column partial, footprints wider than a tile
+        dict(n=150, width=70, height=52, sh_degree=1, opaque=True, mode="antialiased"),
+    ],
+)
 def test_fast_matches_reference_in_value_and_gradient(case):
     seed = fresh_seed()
     g, cam, bg = _random_scene(seed, case["n"], case["width"], case["height"], case["sh_degree"], case["opaque"])
@@ -112,8 +119,7 @@ def test_transmittance_cut_and_clamp_are_exercised():
 
 def _single(opacity: float, scale: float, size: int = 33, dtype=torch.float64, rgb=(0.2, 0.6, 0.9)):
     cam = Camera.look_at([0.0, -3.0, 0.0], width=size, height=size, fov_x_deg=40)
-    g = Gaussians.from_points(torch.zeros(1, 3, dtype=dtype), torch.tensor([rgb], dtype=dtype), scale,
-                              opacity=opacity)
+    g = Gaussians.from_points(torch.zeros(1, 3, dtype=dtype), torch.tensor([rgb], dtype=dtype), scale, opacity=opacity)
     return g, cam
 
 
@@ -160,8 +166,10 @@ def test_antialiased_keeps_a_thin_footprint_s_weight(tilt_deg):
         t = min(9.0, 2 * np.log(255 * o_eff))
         return o_eff * 2 * np.pi * np.sqrt(det) * (1 - np.exp(-t / 2))
 
-    sums = {m: float(render(g, cam, background=(0.0, 0.0, 0.0), backend="cpu", rasterize_mode=m).alpha.sum())
-            for m in ("classic", "antialiased")}
+    sums = {
+        m: float(render(g, cam, background=(0.0, 0.0, 0.0), backend="cpu", rasterize_mode=m).alpha.sum())
+        for m in ("classic", "antialiased")
+    }
     assert sums["classic"] == pytest.approx(integral(o), rel=0.02)
     assert sums["antialiased"] == pytest.approx(integral(o * comp), rel=0.05)  # a small ellipse: coarser sum
     if tilt_deg == 0.0:  # facing the camera (sigma ~ 2.8 px): the filter changes little
@@ -194,8 +202,11 @@ def test_compositing_order_follows_depth():
 
 def test_background_where_nothing_is_drawn():
     g, cam = _single(0.5, 0.05)
-    behind = Gaussians.from_points(torch.tensor([[0.0, -4.0, 0.0]], dtype=torch.float64),
-                                   torch.tensor([[1.0, 0.0, 0.0]], dtype=torch.float64), 0.05)
+    behind = Gaussians.from_points(
+        torch.tensor([[0.0, -4.0, 0.0]], dtype=torch.float64),
+        torch.tensor([[1.0, 0.0, 0.0]], dtype=torch.float64),
+        0.05,
+    )
     for scene in (behind, g.index(torch.tensor([], dtype=torch.long))):
         out = render(scene, cam, background=(0.25, 0.5, 0.75), backend="cpu")
         assert float(out.alpha.abs().max()) == 0.0
@@ -205,8 +216,9 @@ def test_background_where_nothing_is_drawn():
 
 def test_sh_degree0_colour_and_basis():
     rgb = torch.tensor([[0.1, 0.5, 0.95], [0.0, 1.0, 0.3]], dtype=torch.float64)
-    g = Gaussians.from_points(torch.tensor([[0.1, 0.2, 0.0], [0.0, 0.0, 0.3]], dtype=torch.float64), rgb, 0.05,
-                              sh_degree=2)
+    g = Gaussians.from_points(
+        torch.tensor([[0.1, 0.2, 0.0], [0.0, 0.0, 0.3]], dtype=torch.float64), rgb, 0.05, sh_degree=2
+    )
     cam = Camera.look_at([2.0, 1.0, 0.5], width=16, height=16, fov_x_deg=45)
     np.testing.assert_allclose(gaussian_colors(g, cam, 2).numpy(), rgb.numpy(), atol=1e-12)  # higher = 0
     # degree 1 by hand: C0 k0 - C1 y k1 + C1 z k2 - C1 x k3, then +0.5 and clamp at 0
@@ -215,8 +227,9 @@ def test_sh_degree0_colour_and_basis():
     d = torch.tensor([[0.6, 0.0, 0.8]], dtype=torch.float64)
     c1 = 0.4886025119029199
     assert float(eval_sh(1, sh, d)[0, 0]) == pytest.approx(c1 * (2.0 * 0.8 - 3.0 * 0.6), rel=1e-12)
-    dark = Gaussians.from_points(torch.zeros(1, 3, dtype=torch.float64),
-                                 torch.tensor([[0.5, 0.5, 0.5]], dtype=torch.float64), 0.05)
+    dark = Gaussians.from_points(
+        torch.zeros(1, 3, dtype=torch.float64), torch.tensor([[0.5, 0.5, 0.5]], dtype=torch.float64), 0.05
+    )
     dark.sh[0, 0, 0] = rgb_to_sh(torch.tensor(-0.4))
     assert float(gaussian_colors(dark, cam, 0)[0, 0]) == 0.0  # clamped at 0
 
@@ -252,26 +265,36 @@ def test_factored_projection_matches_the_covariance_path():
     for factored in (False, True):
         gg = g.detach().requires_grad_()
         cov = None if factored else covariance_3d(gg.quats, gg.scales)
-        p = project(gg.means, cov, vm, K, cam.width, cam.height,
-                    factors=(quat_to_rotmat(gg.quats), gg.scales) if factored else None)
+        p = project(
+            gg.means,
+            cov,
+            vm,
+            K,
+            cam.width,
+            cam.height,
+            factors=(quat_to_rotmat(gg.quats), gg.scales) if factored else None,
+        )
         w = torch.linspace(-1, 1, 300, dtype=torch.float64)[:, None]
         ((p.cov2d * w).sum() + (p.conics * w).sum() + (p.compensation * w[:, 0]).sum()).backward()
         outs.append((p, [gg.means.grad, gg.quats.grad, gg.log_scales.grad]))
     (a, ga), (b, gb) = outs
     assert torch.equal(a.valid, b.valid) and bool(a.valid.any())
     for name in ("cov2d", "conics", "compensation", "means2d", "depths"):
-        np.testing.assert_allclose(getattr(b, name).detach().numpy(), getattr(a, name).detach().numpy(),
-                                   rtol=1e-10, atol=1e-12, err_msg=name)
+        np.testing.assert_allclose(
+            getattr(b, name).detach().numpy(), getattr(a, name).detach().numpy(), rtol=1e-10, atol=1e-12, err_msg=name
+        )
     for x, y in zip(ga, gb):
         np.testing.assert_allclose(y.numpy(), x.numpy(), rtol=1e-8, atol=1e-10)
 
 
 def _gsplat_torch_impl(name: str, what: str):
     """``gsplat.cuda._torch_impl.<name>`` (pure torch, runs on a CPU), or skip saying why."""
-    gsplat = pytest.importorskip("gsplat", reason="gsplat is not installed (optional extra): cannot compare "
-                                                  f"with its pure-torch {what}")
+    gsplat = pytest.importorskip(
+        "gsplat", reason=f"gsplat is not installed (optional extra): cannot compare with its pure-torch {what}"
+    )
     try:
         from gsplat.cuda import _torch_impl
+
         return getattr(_torch_impl, name)
     except (ImportError, AttributeError) as e:
         pytest.skip(f"gsplat {getattr(gsplat, '__version__', '?')} has no gsplat.cuda._torch_impl.{name} ({e})")
@@ -283,8 +306,9 @@ def test_projection_matches_gsplat_torch_impl():
     cam = Camera.look_at([2.0, -1.5, 0.7], width=64, height=48, fov_x_deg=50)
     vm, K = camera_tensors(cam, torch.float32)
     cov = covariance_3d(g.quats, g.scales)
-    res = _fully_fused_projection(g.means, cov, vm[None], K[None], cam.width, cam.height, eps2d=LOW_PASS,
-                                  calc_compensations=True)
+    res = _fully_fused_projection(
+        g.means, cov, vm[None], K[None], cam.width, cam.height, eps2d=LOW_PASS, calc_compensations=True
+    )
     radii, means2d, depths, conics, comp = res[0][0], res[1][0], res[2][0], res[3][0], res[4][0]
     ours = project(g.means, cov, vm, K, cam.width, cam.height)
     ok = (radii > 0).all(-1) if radii.ndim == 2 else radii > 0
@@ -303,7 +327,7 @@ def test_sh_matches_gsplat_torch_impl(degree):
     sh = torch.randn(300, 16, 3, generator=gen, dtype=torch.float64)
     dirs = torch.randn(300, 3, generator=gen, dtype=torch.float64)
     dirs = dirs / dirs.norm(dim=1, keepdim=True)
-    ours = eval_sh(degree, sh[:, :(degree + 1) ** 2], dirs)
+    ours = eval_sh(degree, sh[:, : (degree + 1) ** 2], dirs)
     theirs = _spherical_harmonics(degree, dirs, sh)
     np.testing.assert_allclose(ours.numpy(), theirs.numpy(), rtol=1e-10, atol=1e-12)
 
@@ -332,11 +356,13 @@ def test_float32_close_to_float64():
 
 
 def test_cpu_import_does_not_load_gsplat():
-    code = ("import sys, torch; from texmorph.types import Camera;"
-            "from texmorph_methods.gaussians import Gaussians, render;"
-            "out = render(Gaussians.random(10), Camera.look_at([2.7, 0, 0], width=8, height=8, fov_x_deg=45));"
-            "assert (out.backend == 'cpu') == (not torch.cuda.is_available()), out.backend;"
-            "print('gsplat' in sys.modules)")
+    code = (
+        "import sys, torch; from texmorph.types import Camera;"
+        "from texmorph_methods.gaussians import Gaussians, render;"
+        "out = render(Gaussians.random(10), Camera.look_at([2.7, 0, 0], width=8, height=8, fov_x_deg=45));"
+        "assert (out.backend == 'cpu') == (not torch.cuda.is_available()), out.backend;"
+        "print('gsplat' in sys.modules)"
+    )
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
     if not __import__("torch").cuda.is_available():

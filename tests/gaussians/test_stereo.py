@@ -10,8 +10,14 @@ import torch
 
 from texmorph_methods.gaussians.fitting import prepare_views
 from texmorph_methods.gaussians.init import stereo_carve, visual_hull
-from texmorph_methods.gaussians.stereo import (consistent_depths, features, neighbours, plane_sweep_depths,
-                                               sweep_costs, sweep_costs_reference)
+from texmorph_methods.gaussians.stereo import (
+    consistent_depths,
+    features,
+    neighbours,
+    plane_sweep_depths,
+    sweep_costs,
+    sweep_costs_reference,
+)
 
 from .helpers import fresh_seed, mask_coverage, mitsuba_tray, top_centre
 

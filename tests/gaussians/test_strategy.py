@@ -27,13 +27,29 @@ def _six() -> Gaussians:
     quats = torch.zeros(n, 4)
     quats[:, 0] = 1
     means = torch.arange(n * 3, dtype=torch.float32).reshape(n, 3) / 10
-    return trainable(Gaussians(means, quats, scales.log()[:, None].repeat(1, 3).contiguous(),
-                               torch.log(ops / (1 - ops)), torch.zeros(n, 1, 3)))
+    return trainable(
+        Gaussians(
+            means,
+            quats,
+            scales.log()[:, None].repeat(1, 3).contiguous(),
+            torch.log(ops / (1 - ops)),
+            torch.zeros(n, 1, 3),
+        )
+    )
 
 
 def _strategy(**kw) -> DensityStrategy:
-    args = dict(grad_threshold=1.0, percent_dense=0.05, max_gaussians=8, prune_opacity=0.1, prune_scale=0.5,
-                densify_from=2, densify_until=10, densify_every=2, opacity_reset_every=0)
+    args = dict(
+        grad_threshold=1.0,
+        percent_dense=0.05,
+        max_gaussians=8,
+        prune_opacity=0.1,
+        prune_scale=0.5,
+        densify_from=2,
+        densify_until=10,
+        densify_every=2,
+        opacity_reset_every=0,
+    )
     args.update(kw)
     return DensityStrategy(**args)
 

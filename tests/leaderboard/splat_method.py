@@ -13,10 +13,15 @@ import torch
 from texmorph import MethodSpec
 from texmorph.imageio import read_rgba
 
-SPEC = MethodSpec(id="splat-ball", name="Splat ball", version="1",
-                  description="A ball of Gaussians in A's colour that flattens into a disc in B's colour",
-                  track="multiview", implementation=f"{__name__}:SplatBall",
-                  outputs=("rgba", "gaussians", "geometry"))
+SPEC = MethodSpec(
+    id="splat-ball",
+    name="Splat ball",
+    version="1",
+    description="A ball of Gaussians in A's colour that flattens into a disc in B's colour",
+    track="multiview",
+    implementation=f"{__name__}:SplatBall",
+    outputs=("rgba", "gaussians", "geometry"),
+)
 
 
 def _mean_colour(capture) -> np.ndarray:
@@ -31,7 +36,7 @@ def _mean_colour(capture) -> np.ndarray:
 
 def _sphere(n: int) -> np.ndarray:
     i = np.arange(n) + 0.5
-    phi, theta = np.arccos(1 - 2 * i / n), np.pi * (1 + 5 ** 0.5) * i
+    phi, theta = np.arccos(1 - 2 * i / n), np.pi * (1 + 5**0.5) * i
     return np.stack([np.cos(theta) * np.sin(phi), np.sin(theta) * np.sin(phi), np.cos(phi)], 1)
 
 
@@ -68,7 +73,8 @@ class SplatBall:
         m = trimesh.creation.icosphere(subdivisions=2)
         v = (1 - t) * 0.45 * m.vertices + t * m.vertices * np.array([0.6, 0.6, 0.12])
         c = np.clip((1 - t) * self.ca + t * self.cb, 0, 1)
-        out = trimesh.Trimesh(v, m.faces, vertex_colors=np.tile(np.r_[np.round(c * 255), 255], (len(v), 1)),
-                              process=False)
+        out = trimesh.Trimesh(
+            v, m.faces, vertex_colors=np.tile(np.r_[np.round(c * 255), 255], (len(v), 1)), process=False
+        )
         Path(path).parent.mkdir(parents=True, exist_ok=True)
         out.export(path)

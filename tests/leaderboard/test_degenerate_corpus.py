@@ -49,8 +49,9 @@ def _smooth_warp(img: np.ndarray, seed: int, amp_px: float) -> np.ndarray:
     import cv2
 
     H, W = img.shape[:2]
-    d = cv2.resize(np.random.default_rng(seed).standard_normal((4, 4, 2)).astype(np.float32), (W, H),
-                   interpolation=cv2.INTER_CUBIC)
+    d = cv2.resize(
+        np.random.default_rng(seed).standard_normal((4, 4, 2)).astype(np.float32), (W, H), interpolation=cv2.INTER_CUBIC
+    )
     d *= amp_px / float(np.abs(d).max())
     xs, ys = np.meshgrid(np.arange(W, dtype=np.float32), np.arange(H, dtype=np.float32))
     pre = np.concatenate([img[..., :3] * img[..., 3:], img[..., 3:]], -1).astype(np.float32)
@@ -59,8 +60,9 @@ def _smooth_warp(img: np.ndarray, seed: int, amp_px: float) -> np.ndarray:
     return np.concatenate([np.where(a > 0, out[..., :3] / np.maximum(a, 1e-8), 0.0), a], -1).clip(0, 1)
 
 
-def _sequence(kind: str, ga: np.ndarray, gb: np.ndarray, times: np.ndarray, rng: np.random.Generator,
-              view: int = 0) -> list:
+def _sequence(
+    kind: str, ga: np.ndarray, gb: np.ndarray, times: np.ndarray, rng: np.random.Generator, view: int = 0
+) -> list:
     K = len(times)
     fade = [_blend(ga, gb, float(t)) for t in times]
     if kind in ("crossfade", "multiview-copy"):
@@ -122,10 +124,18 @@ def corpus(test_split, tmp_path_factory):
     for kind in CORPUS:
         pred = root / kind
         pred.mkdir()
-        (pred / "predictions.json").write_text(json.dumps({
-            "format": "texmorph-predictions", "format_version": 1, "split": export.id, "times": list(export.times),
-            "track": "multiview" if kind in MULTIVIEW else "image-pair",
-            "method": {"id": kind, "name": kind, "version": "1"}}))
+        (pred / "predictions.json").write_text(
+            json.dumps(
+                {
+                    "format": "texmorph-predictions",
+                    "format_version": 1,
+                    "split": export.id,
+                    "times": list(export.times),
+                    "track": "multiview" if kind in MULTIVIEW else "image-pair",
+                    "method": {"id": kind, "name": kind, "version": "1"},
+                }
+            )
+        )
         for pair in export.pairs:
             for v, cid in enumerate(sorted(pair.cameras)):
                 ga, gb = read_rgba(pair.gt_source[cid]), read_rgba(pair.gt_target[cid])
@@ -134,12 +144,16 @@ def corpus(test_split, tmp_path_factory):
         assert validate_predictions(pred, export).ok, kind
         res = score_predictions(pred, export, specs)
         assert not res.failed, (kind, res.per_pair)
-        results[kind] = {"format": "texmorph-results", "format_version": 1, "method": {"id": kind, "name": kind},
-                         "track": "multiview" if kind in MULTIVIEW else "image-pair",
-                         "split": {"id": export.id, "sha256": export.sha256},
-                         "metrics": {s.id: {"version": s.version, "higher_is_better": s.higher_is_better}
-                                     for s in specs},
-                         "per_pair": res.per_pair, "aggregate": res.aggregate}
+        results[kind] = {
+            "format": "texmorph-results",
+            "format_version": 1,
+            "method": {"id": kind, "name": kind},
+            "track": "multiview" if kind in MULTIVIEW else "image-pair",
+            "split": {"id": export.id, "sha256": export.sha256},
+            "metrics": {s.id: {"version": s.version, "higher_is_better": s.higher_is_better} for s in specs},
+            "per_pair": res.per_pair,
+            "aggregate": res.aggregate,
+        }
     return results
 
 
@@ -183,7 +197,6 @@ def test_flags_and_marks_appear_in_the_default_table(corpus):
     head = csv[0].split(",")
     empty = next(r.split(",") for r in csv[1:] if r.startswith("empty,"))
     assert empty[head.index("intermediate_flag")] == "true" and empty[head.index("endpoint_flag")] == "false"
-
 
 
 def test_no_degenerate_submission_heads_the_default_order(corpus):

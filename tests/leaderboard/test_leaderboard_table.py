@@ -32,21 +32,47 @@ def builtin_registry(monkeypatch):
     monkeypatch.setattr(table_mod, "registered_metrics", lambda: SPECS)
 
 
-def results(method="crossfade", name=None, split="mini", track="image-pair", aggregate=None, per_pair=None,
-            directions=None, date="2026-12-12T10:00:00", sha="ab" * 32):
+def results(
+    method="crossfade",
+    name=None,
+    split="mini",
+    track="image-pair",
+    aggregate=None,
+    per_pair=None,
+    directions=None,
+    date="2026-12-12T10:00:00",
+    sha="ab" * 32,
+):
     aggregate = dict(aggregate or {})
     directions = dict({m: False for m in LOWER}, endpoint_psnr=True, coverage=True, tsed=True, **(directions or {}))
-    return {"format": "texmorph-results", "format_version": 1, "texmorph_version": "0.1.0", "git_hash": "0" * 40,
-            "date": date, "split": {"id": split, "sha256": sha},
-            "method": {"id": method, "name": name or method, "version": "1", "url": "", "paper": "",
-                       "license": "", "config": {}},
-            "track": track, "predictions_sha256": "cd" * 32,
-            "metrics": {m: {**(SPECS[m].record() if m in SPECS else {"version": "1", "aggregation": "mean"}),
-                            "higher_is_better": d} for m, d in directions.items()},
-            "aggregate": aggregate,
-            "per_pair": per_pair if per_pair is not None else {"plate-bowl": {"seconds": 1.5},
-                                                               "dog-lion": {"seconds": 2.5}},
-            "env": {"python": "3.11", "device": "cpu"}}
+    return {
+        "format": "texmorph-results",
+        "format_version": 1,
+        "texmorph_version": "0.1.0",
+        "git_hash": "0" * 40,
+        "date": date,
+        "split": {"id": split, "sha256": sha},
+        "method": {
+            "id": method,
+            "name": name or method,
+            "version": "1",
+            "url": "",
+            "paper": "",
+            "license": "",
+            "config": {},
+        },
+        "track": track,
+        "predictions_sha256": "cd" * 32,
+        "metrics": {
+            m: {**(SPECS[m].record() if m in SPECS else {"version": "1", "aggregation": "mean"}), "higher_is_better": d}
+            for m, d in directions.items()
+        },
+        "aggregate": aggregate,
+        "per_pair": per_pair
+        if per_pair is not None
+        else {"plate-bowl": {"seconds": 1.5}, "dog-lion": {"seconds": 2.5}},
+        "env": {"python": "3.11", "device": "cpu"},
+    }
 
 
 def write(path: Path, data) -> Path:
@@ -58,19 +84,41 @@ def write(path: Path, data) -> Path:
 @pytest.fixture
 def runs(tmp_path) -> Path:
     root = tmp_path / "runs"
-    write(root / "mini" / "crossfade" / "results.json", results(
-        "crossfade", "Cross-fade", aggregate={"mse_ssim": 0.02, "delta_e": 3.1, "ei": 12.0, "ghosting": 0.3,
-                                              "endpoint_psnr": 25.0}))
-    write(root / "mini" / "cut" / "results.json", results(
-        "cut", "Cut_50% & #1", track="multiview",
-        aggregate={"mse_ssim": 0.05, "delta_e": 1.1, "ei": 9.0, "ghosting": 0.0, "endpoint_psnr": 15.0},
-        per_pair={"plate-bowl": {"seconds": 1.0}, "dog-lion": {"seconds": 3.0},
-                  "bad-pair": {"error": "ValueError: frames missing"}}))
-    write(root / "mini" / "nodelta" / "results.json", results(
-        "nodelta", "No Delta", track="multiview", aggregate={"ei": 20.0, "endpoint_psnr": 30.0}))
-    write(root / "test" / "crossfade" / "results.json", results(
-        "crossfade", "Cross-fade", split="test", aggregate={"mse_ssim": 0.5, "delta_e": 9.0, "ei": 40.0,
-                                                            "endpoint_psnr": 22.0}))
+    write(
+        root / "mini" / "crossfade" / "results.json",
+        results(
+            "crossfade",
+            "Cross-fade",
+            aggregate={"mse_ssim": 0.02, "delta_e": 3.1, "ei": 12.0, "ghosting": 0.3, "endpoint_psnr": 25.0},
+        ),
+    )
+    write(
+        root / "mini" / "cut" / "results.json",
+        results(
+            "cut",
+            "Cut_50% & #1",
+            track="multiview",
+            aggregate={"mse_ssim": 0.05, "delta_e": 1.1, "ei": 9.0, "ghosting": 0.0, "endpoint_psnr": 15.0},
+            per_pair={
+                "plate-bowl": {"seconds": 1.0},
+                "dog-lion": {"seconds": 3.0},
+                "bad-pair": {"error": "ValueError: frames missing"},
+            },
+        ),
+    )
+    write(
+        root / "mini" / "nodelta" / "results.json",
+        results("nodelta", "No Delta", track="multiview", aggregate={"ei": 20.0, "endpoint_psnr": 30.0}),
+    )
+    write(
+        root / "test" / "crossfade" / "results.json",
+        results(
+            "crossfade",
+            "Cross-fade",
+            split="test",
+            aggregate={"mse_ssim": 0.5, "delta_e": 9.0, "ei": 40.0, "endpoint_psnr": 22.0},
+        ),
+    )
     write(root / "foreign" / "results.json", {"format": "someone-elses-results", "score": 1})
     write(root / "mini" / "crossfade" / "predictions.json", {"format": "texmorph-predictions"})
     return root
@@ -80,7 +128,7 @@ def md_rows(text: str) -> tuple[list[str], dict[tuple[str, str], dict[str, str]]
     """Header, {(method cell start, split): {header: cell}}, and the lines after the table."""
     lines = text.splitlines()
     table_lines = [ln for ln in lines if ln.startswith("|")]
-    after = lines[len(table_lines):]
+    after = lines[len(table_lines) :]
     split_cells = lambda ln: [c.strip() for c in ln.strip().strip("|").split(" | ")]  # noqa: E731
     header = split_cells(table_lines[0])
     rows = {}
@@ -97,11 +145,16 @@ def render(root, fmt="markdown", **kw):
 
 # ---------------------------------------------------------------------------- collect
 
+
 def test_collect_skips_foreign_format_with_a_warning(runs):
     with pytest.warns(LeaderboardWarning, match=r"foreign.*someone-elses-results.*texmorph-results"):
         found = collect(runs)
     assert sorted((r["method"]["id"], r["split"]["id"]) for r in found) == [
-        ("crossfade", "mini"), ("crossfade", "test"), ("cut", "mini"), ("nodelta", "mini")]
+        ("crossfade", "mini"),
+        ("crossfade", "test"),
+        ("cut", "mini"),
+        ("nodelta", "mini"),
+    ]
     assert all(Path(r["_path"]).name == "results.json" for r in found)
 
 
@@ -137,17 +190,40 @@ def test_render_errors_are_clear(tmp_path, runs):
 
 # ---------------------------------------------------------------------------- markdown
 
+
 def test_markdown_columns_and_arrows(runs):
     header, _, _ = md_rows(render(runs))
-    assert header == ["Method", "Track", "Split", "MSE-SSIM ↓", "ΔE ↓", "EI ↓", "MSE-SSIM (paper) ↓", "s\\_AB",
-                      "ΔE max ↓", "EI sil. ↓", "Ghosting ↓", "TSED ↑", "Coverage ↑", "PSNR₀₁ (dB) ↑", "CD₀ ↓", "CD₁ ↓",
-                      "ARAP ↓", "Tears ↓", "Time (s) ↓"]
+    assert header == [
+        "Method",
+        "Track",
+        "Split",
+        "MSE-SSIM ↓",
+        "ΔE ↓",
+        "EI ↓",
+        "MSE-SSIM (paper) ↓",
+        "s\\_AB",
+        "ΔE max ↓",
+        "EI sil. ↓",
+        "Ghosting ↓",
+        "TSED ↑",
+        "Coverage ↑",
+        "PSNR₀₁ (dB) ↑",
+        "CD₀ ↓",
+        "CD₁ ↓",
+        "ARAP ↓",
+        "Tears ↓",
+        "Time (s) ↓",
+    ]
 
 
 def test_markdown_bold_goes_to_the_best_cell_per_direction_and_split(runs):
     _, rows, _ = md_rows(render(runs))
-    cf, cut, nod, test = rows[("Cross-fade", "mini")], rows[("Cut\\_50%", "mini")], rows[("No", "mini")], \
-        rows[("Cross-fade", "test")]
+    cf, cut, nod, test = (
+        rows[("Cross-fade", "mini")],
+        rows[("Cut\\_50%", "mini")],
+        rows[("No", "mini")],
+        rows[("Cross-fade", "test")],
+    )
     # lower is better
     assert cf["MSE-SSIM ↓"] == "**0.020**" and cut["MSE-SSIM ↓"] == "0.050"
     assert cut["ΔE ↓"] == "**1.10**" and cf["ΔE ↓"] == "3.10"
@@ -183,17 +259,21 @@ def test_no_flag_legend_without_flagged_rows(tmp_path):
 
 
 def test_ties_are_all_bold(tmp_path):
-    res = [results("a", aggregate={"mse_ssim": 0.1, "endpoint_psnr": 30.0}),
-           results("b", aggregate={"mse_ssim": 0.1, "endpoint_psnr": 30.0}),
-           results("c", aggregate={"mse_ssim": 0.3, "endpoint_psnr": 29.0})]
+    res = [
+        results("a", aggregate={"mse_ssim": 0.1, "endpoint_psnr": 30.0}),
+        results("b", aggregate={"mse_ssim": 0.1, "endpoint_psnr": 30.0}),
+        results("c", aggregate={"mse_ssim": 0.3, "endpoint_psnr": 29.0}),
+    ]
     _, rows, _ = md_rows(table(res, "markdown"))
     assert [rows[(m, "mini")]["MSE-SSIM ↓"] for m in "abc"] == ["**0.100**", "**0.100**", "0.300"]
     assert [rows[(m, "mini")]["PSNR₀₁ (dB) ↑"] for m in "abc"] == ["**30.0**", "**30.0**", "29.0"]
 
 
 def test_infinite_endpoint_psnr_is_a_value_not_a_flag():
-    res = [results("exact", aggregate={"mse_ssim": 0.2, "endpoint_psnr": math.inf}),
-           results("blur", aggregate={"mse_ssim": 0.1, "endpoint_psnr": 18.0})]
+    res = [
+        results("exact", aggregate={"mse_ssim": 0.2, "endpoint_psnr": math.inf}),
+        results("blur", aggregate={"mse_ssim": 0.1, "endpoint_psnr": 18.0}),
+    ]
     _, rows, _ = md_rows(table(res, "markdown"))
     assert rows[("exact", "mini")]["PSNR₀₁ (dB) ↑"] == "**∞**"
     assert rows[("exact", "mini")]["Method"] == "exact"
@@ -202,37 +282,55 @@ def test_infinite_endpoint_psnr_is_a_value_not_a_flag():
 
 def test_sorting_by_split_then_first_paper_metric_missing_last(runs):
     text = render(runs)
-    order = [(c[0].split(" ")[0], c[2]) for c in
-             ([x.strip() for x in ln.strip("|").split(" | ")] for ln in text.splitlines()[2:] if ln.startswith("|"))]
+    order = [
+        (c[0].split(" ")[0], c[2])
+        for c in ([x.strip() for x in ln.strip("|").split(" | ")] for ln in text.splitlines()[2:] if ln.startswith("|"))
+    ]
     assert order == [("Cross-fade", "mini"), ("Cut\\_50%", "mini"), ("No", "mini"), ("Cross-fade", "test")]
 
 
 def test_sorting_follows_the_direction_of_the_sort_column():
-    res = [results("low", aggregate={"endpoint_psnr": 21.0}), results("high", aggregate={"endpoint_psnr": 35.0}),
-           results("none", aggregate={})]
+    res = [
+        results("low", aggregate={"endpoint_psnr": 21.0}),
+        results("high", aggregate={"endpoint_psnr": 35.0}),
+        results("none", aggregate={}),
+    ]
     text = table(res, "markdown", metrics=["endpoint_psnr"])
     assert [ln.split(" | ")[0].strip("| ") for ln in text.splitlines()[2:5]] == ["high", "low", "none"]
 
 
 def test_direction_comes_from_the_results_for_unknown_metrics():
-    res = [results("a", aggregate={"my_score": 0.9}, directions={"my_score": True}),
-           results("b", aggregate={"my_score": 0.7}, directions={"my_score": True})]
+    res = [
+        results("a", aggregate={"my_score": 0.9}, directions={"my_score": True}),
+        results("b", aggregate={"my_score": 0.7}, directions={"my_score": True}),
+    ]
     _, rows, _ = md_rows(table(res, "markdown", metrics=["my_score"]))
     assert rows[("a", "mini")]["my\\_score ↑"] == "**0.900**"
     assert rows[("b", "mini")]["my\\_score ↑"] == "0.700"
 
 
 def test_contradictory_directions_warn_and_bold_nothing():
-    res = [results("a", aggregate={"x": 1.0}, directions={"x": True}),
-           results("b", aggregate={"x": 2.0}, directions={"x": False})]
+    res = [
+        results("a", aggregate={"x": 1.0}, directions={"x": True}),
+        results("b", aggregate={"x": 2.0}, directions={"x": False}),
+    ]
     with pytest.warns(LeaderboardWarning, match="disagree on the direction of metric 'x'"):
         text = table(res, "markdown", metrics=["x"])
     assert "**" not in text.split("\n\n")[0]
 
 
 def test_titles_and_formats_come_from_the_registry_else_the_escaped_id(monkeypatch):
-    spec = MetricSpec(id="mse_ssim", version="1", higher_is_better=False, description="d", compute="m:f",
-                      label="MSE(SSIM)", latex=r"MSE$_\mathrm{SSIM}$", fmt=".4f", paper=True)
+    spec = MetricSpec(
+        id="mse_ssim",
+        version="1",
+        higher_is_better=False,
+        description="d",
+        compute="m:f",
+        label="MSE(SSIM)",
+        latex=r"MSE$_\mathrm{SSIM}$",
+        fmt=".4f",
+        paper=True,
+    )
     monkeypatch.setattr(table_mod, "registered_metrics", lambda: {"mse_ssim": spec})
     res = [results(aggregate={"mse_ssim": 0.12345})]  # its records say MSE-SSIM, .3f: the registry wins
     assert "| MSE(SSIM) ↓ |" in table(res, "markdown", metrics=["mse_ssim"])
@@ -249,8 +347,12 @@ def test_presentation_is_never_taken_from_a_results_file(monkeypatch):
     format of "10000000.3f" made a 10 MB table from a 15 KB file."""
     hostile = results(aggregate={"mse_ssim": 1.23e-05, "my_score": 0.5}, directions={"my_score": False})
     for mid in ("mse_ssim", "my_score"):
-        hostile["metrics"][mid].update(label="<b>Best</b> | x", latex=r"\immediate\write18{rm -rf ~}",
-                                       fmt="10000000.3f", unit=r"\input{/etc/passwd}")
+        hostile["metrics"][mid].update(
+            label="<b>Best</b> | x",
+            latex=r"\immediate\write18{rm -rf ~}",
+            fmt="10000000.3f",
+            unit=r"\input{/etc/passwd}",
+        )
     for fmt in ("markdown", "latex", "csv"):
         text = table([hostile], fmt, metrics=["mse_ssim", "my_score"])
         assert len(text) < 4000, (fmt, len(text))
@@ -276,12 +378,20 @@ def test_the_registered_direction_wins_over_a_results_file_with_a_warning():
 
 def test_csv_cells_a_spreadsheet_would_run_are_neutralised():
     """#29: CSV cells starting with = + - @ are formulas to a spreadsheet."""
-    rows = [results(f"m{i}", name, track="multiview", aggregate={"mse_ssim": -0.5 + i, "delta_e": 1.0})
-            for i, name in enumerate(['=HYPERLINK("http://evil","x")', "+1+2", "-1+2", "@SUM(A1)", "\tcmd", "ok"])]
+    rows = [
+        results(f"m{i}", name, track="multiview", aggregate={"mse_ssim": -0.5 + i, "delta_e": 1.0})
+        for i, name in enumerate(['=HYPERLINK("http://evil","x")', "+1+2", "-1+2", "@SUM(A1)", "\tcmd", "ok"])
+    ]
     parsed = list(csv.DictReader(io.StringIO(table(rows, "csv", metrics=["mse_ssim", "delta_e"]))))
     names = {r["method"]: r["method_name"] for r in parsed}
-    assert names == {"m0": "'=HYPERLINK(\"http://evil\",\"x\")", "m1": "'+1+2", "m2": "'-1+2", "m3": "'@SUM(A1)",
-                     "m4": "'\tcmd", "m5": "ok"}
+    assert names == {
+        "m0": '\'=HYPERLINK("http://evil","x")',
+        "m1": "'+1+2",
+        "m2": "'-1+2",
+        "m3": "'@SUM(A1)",
+        "m4": "'\tcmd",
+        "m5": "ok",
+    }
     assert float(next(r for r in parsed if r["method"] == "m0")["mse_ssim ↓"]) == -0.5  # numbers stay numbers
 
 
@@ -304,26 +414,43 @@ def test_scored_bundle_results_beside_the_bundle_are_found(tmp_path):
     (and not the results.previous-* files kept beside a run's results)."""
     write(tmp_path / "subs" / "lab.their-cut.results.json", results("their-cut", aggregate={"mse_ssim": 0.2}))
     write(tmp_path / "subs" / "run" / "results.json", results("mine", aggregate={"mse_ssim": 0.3}))
-    write(tmp_path / "subs" / "run" / "results.previous-20261201T000000_0000.json",
-          results("mine", aggregate={"mse_ssim": 0.9}, date="2026-01-01"))
+    write(
+        tmp_path / "subs" / "run" / "results.previous-20261201T000000_0000.json",
+        results("mine", aggregate={"mse_ssim": 0.9}, date="2026-01-01"),
+    )
     assert sorted(r["method"]["id"] for r in collect(tmp_path / "subs")) == ["mine", "their-cut"]
 
 
 def test_a_multiview_row_whose_end_frames_are_the_ground_truth_is_flagged_in_every_format():
     """#29: a results file claiming multiview whose frames are bit-exact copies of the held-out
     ground truth (endpoint PSNR 100 dB) was accepted as a 3D method."""
-    copy = results("copycat", "Copycat", track="multiview", aggregate={"mse_ssim": 0.01, "endpoint_psnr": 100.0},
-                   per_pair={"plate-bowl": {"endpoint_psnr": 100.0}, "dog-lion": {"endpoint_psnr": 100.0}})
-    honest3d = results("gs", "GS morph", track="multiview", aggregate={"mse_ssim": 0.05, "endpoint_psnr": 31.0},
-                       per_pair={"plate-bowl": {"endpoint_psnr": 30.0}, "dog-lion": {"endpoint_psnr": 32.0}})
-    fade = results("crossfade", "Cross-fade", aggregate={"mse_ssim": 0.02, "endpoint_psnr": 100.0},
-                   per_pair={"plate-bowl": {"endpoint_psnr": 100.0}, "dog-lion": {"endpoint_psnr": 100.0}})
+    copy = results(
+        "copycat",
+        "Copycat",
+        track="multiview",
+        aggregate={"mse_ssim": 0.01, "endpoint_psnr": 100.0},
+        per_pair={"plate-bowl": {"endpoint_psnr": 100.0}, "dog-lion": {"endpoint_psnr": 100.0}},
+    )
+    honest3d = results(
+        "gs",
+        "GS morph",
+        track="multiview",
+        aggregate={"mse_ssim": 0.05, "endpoint_psnr": 31.0},
+        per_pair={"plate-bowl": {"endpoint_psnr": 30.0}, "dog-lion": {"endpoint_psnr": 32.0}},
+    )
+    fade = results(
+        "crossfade",
+        "Cross-fade",
+        aggregate={"mse_ssim": 0.02, "endpoint_psnr": 100.0},
+        per_pair={"plate-bowl": {"endpoint_psnr": 100.0}, "dog-lion": {"endpoint_psnr": 100.0}},
+    )
     md = table([copy, honest3d, fade], "markdown")
     _, rows, after = md_rows(md)
     assert rows[("Copycat", "mini")]["Method"] == "Copycat ¶"
     assert "¶" not in rows[("GS", "mini")]["Method"] and "¶" not in rows[("Cross-fade", "mini")]["Method"]
-    assert any(line.startswith("¶ a multiview row whose end frames reproduce the held-out evaluation images")
-               for line in after)
+    assert any(
+        line.startswith("¶ a multiview row whose end frames reproduce the held-out evaluation images") for line in after
+    )
     assert r"Copycat\textsuperscript{\P}" in table([copy, fade], "latex")
     flagged = {r["method"]: r["ground_truth_flag"] for r in csv.DictReader(io.StringIO(table([copy, fade], "csv")))}
     assert flagged == {"copycat": "true", "crossfade": "false"}
@@ -348,11 +475,17 @@ def test_two_configs_of_one_method_are_two_rows_labelled_by_their_difference():
     a = results("semmorph3d", "SemMorph3D", aggregate={"mse_ssim": 0.04})
     b = results("semmorph3d", "SemMorph3D", aggregate={"mse_ssim": 0.03})
     a["method"]["config"] = {"iterations": 500, "init_from": "", "seed": 0}
-    b["method"]["config"] = {"iterations": 500, "init_from": "/runs/semmorph3d/full/work/dog-lion/networks.pt",
-                             "seed": 0, "finetune_iterations": 50}
+    b["method"]["config"] = {
+        "iterations": 500,
+        "init_from": "/runs/semmorph3d/full/work/dog-lion/networks.pt",
+        "seed": 0,
+        "finetune_iterations": 50,
+    }
     rows = list(csv.DictReader(io.StringIO(table([a, b], "csv"))))  # no warning: nothing is dropped
     assert sorted(r["method_name"] for r in rows) == [
-        "SemMorph3D [finetune_iterations=50, init_from=networks.pt]", 'SemMorph3D [init_from=""]']
+        "SemMorph3D [finetune_iterations=50, init_from=networks.pt]",
+        'SemMorph3D [init_from=""]',
+    ]
     md = table([a, b], "markdown")
     assert "SemMorph3D \\[finetune\\_iterations=50, init\\_from=networks.pt\\]" in md
 
@@ -363,12 +496,20 @@ def test_several_folders_and_files_make_one_table(runs, tmp_path):
         text = render_leaderboard([runs / "mini", other, runs], "csv")  # runs/mini is found twice: once
     rows = list(csv.DictReader(io.StringIO(text)))
     assert sorted((r["method"], r["split"]) for r in rows) == [
-        ("crossfade", "mini"), ("crossfade", "test"), ("cut", "mini"), ("nodelta", "mini"), ("other", "mini")]
+        ("crossfade", "mini"),
+        ("crossfade", "test"),
+        ("cut", "mini"),
+        ("nodelta", "mini"),
+        ("other", "mini"),
+    ]
 
 
 def test_skipped_pairs_are_not_failures_and_thin_values_say_their_pair_count():
-    per_pair = {"plate-bowl": {"mse_ssim": 0.1, "chamfer_endpoints": 0.02}, "dog-cow": {"mse_ssim": 0.2},
-                "phone-pair": {"skipped": "image-pair methods need ground truth at the evaluation cameras"}}
+    per_pair = {
+        "plate-bowl": {"mse_ssim": 0.1, "chamfer_endpoints": 0.02},
+        "dog-cow": {"mse_ssim": 0.2},
+        "phone-pair": {"skipped": "image-pair methods need ground truth at the evaluation cameras"},
+    }
     res = results("m", "M", per_pair=per_pair, aggregate={"mse_ssim": 0.15, "chamfer_endpoints": 0.02})
     md = table([res], "markdown", metrics=["mse_ssim", "chamfer_endpoints"])
     row = md.splitlines()[2]
@@ -396,6 +537,7 @@ def test_different_split_contents_warn():
 
 # ---------------------------------------------------------------------------- latex
 
+
 def test_latex_block_rules_escaping_bold_and_flags(runs):
     text = render(runs, "latex")
     lines = text.splitlines()
@@ -414,8 +556,10 @@ def test_latex_block_rules_escaping_bold_and_flags(runs):
     assert "‡" not in text and "—" not in text  # no Unicode marks that pdflatex may reject
 
 
-@pytest.mark.skipif(shutil.which("pdflatex") is None, reason="pdflatex not installed (apt: texlive-latex-base "
-                                                              "texlive-latex-recommended); LaTeX not compiled")
+@pytest.mark.skipif(
+    shutil.which("pdflatex") is None,
+    reason="pdflatex not installed (apt: texlive-latex-base texlive-latex-recommended); LaTeX not compiled",
+)
 def test_latex_compiles_with_booktabs(runs, tmp_path):
     compile_latex(render(runs, "latex"), tmp_path)
     nasty = table([results("x", NASTY, split="mini_v2", aggregate={"mse_ssim": 0.1})], "latex")
@@ -427,36 +571,67 @@ NASTY = "a_b&c%d$e#f{g}h~i^j\\k<l>m|n"
 
 def test_latex_escapes_every_special_character():
     row = table([results("x", NASTY, split="mini_v2", aggregate={"mse_ssim": 0.1})], "latex").splitlines()[4]
-    assert row.startswith(r"a\_b\&c\%d\$e\#f\{g\}h\textasciitilde{}i\textasciicircum{}j\textbackslash{}k"
-                          r"\textless{}l\textgreater{}m\textbar{}n & 2D & mini\_v2 & ")
+    assert row.startswith(
+        r"a\_b\&c\%d\$e\#f\{g\}h\textasciitilde{}i\textasciicircum{}j\textbackslash{}k"
+        r"\textless{}l\textgreater{}m\textbar{}n & 2D & mini\_v2 & "
+    )
 
 
 def compile_latex(body: str, tmp_path: Path) -> None:
     doc = tmp_path / "doc.tex"
-    doc.write_text("\\documentclass{article}\n\\usepackage{booktabs}\n\\usepackage[margin=5mm,landscape]"
-                   "{geometry}\n\\begin{document}\n\\small\n" + body + "\\end{document}\n", encoding="utf-8")
-    proc = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", doc.name], cwd=tmp_path,
-                          capture_output=True, text=True, timeout=120)
+    doc.write_text(
+        "\\documentclass{article}\n\\usepackage{booktabs}\n\\usepackage[margin=5mm,landscape]"
+        "{geometry}\n\\begin{document}\n\\small\n" + body + "\\end{document}\n",
+        encoding="utf-8",
+    )
+    proc = subprocess.run(
+        ["pdflatex", "-interaction=nonstopmode", "-halt-on-error", doc.name],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert proc.returncode == 0, proc.stdout[-3000:]
     assert (tmp_path / "doc.pdf").exists()
 
 
 # ---------------------------------------------------------------------------- csv
 
+
 def test_csv_is_machine_readable_with_full_precision(tmp_path):
     precise = 0.12345678901234567
     root = tmp_path / "r"
-    write(root / "a" / "results.json", results("a", "A, \"quoted\"", aggregate={
-        "mse_ssim": precise, "delta_e": 1 / 3, "endpoint_psnr": 15.0}, per_pair={
-        "p": {"seconds": 1.0}, "q": {"error": "RuntimeError: boom"}}))
-    write(root / "b" / "results.json", results("b", track="multiview", split="test", aggregate={
-        "mse_ssim": 0.5, "endpoint_psnr": math.inf}))
+    write(
+        root / "a" / "results.json",
+        results(
+            "a",
+            'A, "quoted"',
+            aggregate={"mse_ssim": precise, "delta_e": 1 / 3, "endpoint_psnr": 15.0},
+            per_pair={"p": {"seconds": 1.0}, "q": {"error": "RuntimeError: boom"}},
+        ),
+    )
+    write(
+        root / "b" / "results.json",
+        results("b", track="multiview", split="test", aggregate={"mse_ssim": 0.5, "endpoint_psnr": math.inf}),
+    )
     text = render_leaderboard(root, "csv")
     reader = csv.DictReader(io.StringIO(text))
     fields = reader.fieldnames
-    assert fields[:13] == ["method", "method_name", "method_version", "track", "split", "split_sha256",
-                           "pairs_ok", "pairs_total", "pairs_skipped", "endpoint_flag", "intermediate_flag",
-                           "ground_truth_flag", "inputs"]
+    assert fields[:13] == [
+        "method",
+        "method_name",
+        "method_version",
+        "track",
+        "split",
+        "split_sha256",
+        "pairs_ok",
+        "pairs_total",
+        "pairs_skipped",
+        "endpoint_flag",
+        "intermediate_flag",
+        "ground_truth_flag",
+        "inputs",
+    ]
     assert fields[13:16] == ["mse_ssim ↓", "delta_e ↓", "ei ↓"] and "endpoint_psnr ↑" in fields
     a, b = list(reader)
     assert a["method"] == "a" and a["method_name"] == 'A, "quoted"' and a["track"] == "image-pair"
@@ -474,9 +649,12 @@ def test_csv_flag_is_empty_without_endpoint_psnr():
 
 # ---------------------------------------------------------------------------- package
 
+
 def test_import_is_light():
-    code = ("import sys, texmorph_leaderboard; heavy = [m for m in ('torch', 'mitsuba', 'cv2', 'texmorph_metrics', "
-            "'texmorph_methods', 'texmorph_datasets') if m in sys.modules]; print(heavy)")
+    code = (
+        "import sys, texmorph_leaderboard; heavy = [m for m in ('torch', 'mitsuba', 'cv2', 'texmorph_metrics', "
+        "'texmorph_methods', 'texmorph_datasets') if m in sys.modules]; print(heavy)"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
 
@@ -524,13 +702,12 @@ def test_a_method_given_the_ground_truth_meshes_is_marked_in_every_format():
 
 def test_default_order_is_the_weakest_link_of_ghosting_and_delta_e_max_flagged_rows_last():
     # a blend (ghosting worst), a cut (ΔE max worst), a solid morph good on both, and a flagged row best on both
-    res = [results("blend", aggregate={"ghosting": 0.21, "delta_e_max": 4.1, "mse_ssim": 0.001,
-                                       "endpoint_psnr": 100.0}),
-           results("cut", aggregate={"ghosting": 0.002, "delta_e_max": 33.0, "mse_ssim": 0.025,
-                                     "endpoint_psnr": 100.0}),
-           results("solid", aggregate={"ghosting": 0.035, "delta_e_max": 6.8, "mse_ssim": 0.022,
-                                       "endpoint_psnr": 33.7}),
-           results("grey", aggregate={"ghosting": 0.0, "delta_e_max": 0.0, "mse_ssim": 0.3, "endpoint_psnr": 11.0})]
+    res = [
+        results("blend", aggregate={"ghosting": 0.21, "delta_e_max": 4.1, "mse_ssim": 0.001, "endpoint_psnr": 100.0}),
+        results("cut", aggregate={"ghosting": 0.002, "delta_e_max": 33.0, "mse_ssim": 0.025, "endpoint_psnr": 100.0}),
+        results("solid", aggregate={"ghosting": 0.035, "delta_e_max": 6.8, "mse_ssim": 0.022, "endpoint_psnr": 33.7}),
+        results("grey", aggregate={"ghosting": 0.0, "delta_e_max": 0.0, "mse_ssim": 0.3, "endpoint_psnr": 11.0}),
+    ]
     text = table(res, "markdown")
     order = [ln.split(" | ")[0].strip("| ").split(" ")[0] for ln in text.splitlines()[2:6]]
     # solid ranks 3 and 3 (the flagged grey row is first on both, and last for its mark); blend and cut 4 on one
@@ -545,11 +722,13 @@ def test_highlight_marks_our_rows_and_refuses_an_unknown_method():
     md = table(res, "markdown", highlight=["ours"])
     assert "| ours (ours) |" in md and "| theirs |" in md
     tex = table(res, "latex", highlight=["ours"])
-    assert [ln.startswith(r"\rowcolor") for ln in tex.splitlines() if " & " in ln and "ours" in ln.split(" & ")[0]] \
-        == [True]
+    assert [ln.startswith(r"\rowcolor") for ln in tex.splitlines() if " & " in ln and "ours" in ln.split(" & ")[0]] == [
+        True
+    ]
     assert not any(ln.startswith(r"\rowcolor") and "theirs" in ln for ln in tex.splitlines())
-    with pytest.raises(TexmorphError, match="--highlight nope: no row of that method id; methods in the table: "
-                                            "ours, theirs"):
+    with pytest.raises(
+        TexmorphError, match="--highlight nope: no row of that method id; methods in the table: ours, theirs"
+    ):
         table(res, "markdown", highlight=["nope"])
 
 
@@ -566,9 +745,14 @@ def test_paper_strips_follow_the_table_order_and_tell_configs_apart(tmp_path):
     res.append({**r, "_path": str(write(tmp_path / "c" / "results.json", r))})
     rows = strip_rows(res, TABLE2_METRICS)
     md = table(res, "markdown", metrics=list(TABLE2_METRICS))
-    table_names = [ln.split(" | ")[0].lstrip("| ").replace("\\[", "[").replace("\\]", "]").replace("\\_", "_")
-                   for ln in md.splitlines()[2:5]]
+    table_names = [
+        ln.split(" | ")[0].lstrip("| ").replace("\\[", "[").replace("\\]", "]").replace("\\_", "_")
+        for ln in md.splitlines()[2:5]
+    ]
     assert [row.name for _, row in rows] == table_names
     # whole names, configs told apart; the weakest link orders them (500: ranks 1 and 2; the blend 3 and 1)
-    assert table_names == [f"{long_name} [finetune_iterations=500]", "Cross-fade",
-                           f"{long_name} [finetune_iterations=50]"]
+    assert table_names == [
+        f"{long_name} [finetune_iterations=500]",
+        "Cross-fade",
+        f"{long_name} [finetune_iterations=50]",
+    ]

@@ -47,9 +47,22 @@ def site(tiny_split_dir, tmp_path_factory):
     tiny_split = Split.load(tiny_split_dir)
     root = tmp_path_factory.mktemp("site")
     runs = root / "runs"
-    metrics = registry.metric_specs(["mse_ssim", "mse_ssim_paper", "delta_e", "ei", "delta_e_max", "ei_silhouette",
-                                     "ghosting", "coverage", "coverage_min", "endpoint_margin", "endpoint_psnr",
-                                     "seconds"])
+    metrics = registry.metric_specs(
+        [
+            "mse_ssim",
+            "mse_ssim_paper",
+            "delta_e",
+            "ei",
+            "delta_e_max",
+            "ei_silhouette",
+            "ghosting",
+            "coverage",
+            "coverage_min",
+            "endpoint_margin",
+            "endpoint_psnr",
+            "seconds",
+        ]
+    )
     for spec in (registry.method("crossfade"), registry.method("cut"), SPLAT_BALL):
         out = evaluate(spec, tiny_split, runs, metrics, show_progress=False)
         assert not out.failed
@@ -60,8 +73,19 @@ def site(tiny_split_dir, tmp_path_factory):
     (third / "results.json").unlink(missing_ok=True)
     m = (third / "predictions.json").read_text().replace('"id": "cut"', '"id": "their-cut"')
     (third / "predictions.json").write_text(m)
-    assert main(["score", str(third), "--split", str(tiny_split_dir), "--metrics", "mse_ssim,delta_e,ei,ghosting,"
-                 "coverage,coverage_min,endpoint_margin,endpoint_psnr"]) == 0
+    assert (
+        main(
+            [
+                "score",
+                str(third),
+                "--split",
+                str(tiny_split_dir),
+                "--metrics",
+                "mse_ssim,delta_e,ei,ghosting,coverage,coverage_min,endpoint_margin,endpoint_psnr",
+            ]
+        )
+        == 0
+    )
     bundle = pack(third, root / "their-cut.tar.gz")
     out = root / "www"
     index = build_site([runs, bundle], out, splits=[tiny_split_dir], title="Our morphs", highlight=["splat-ball"])
@@ -87,14 +111,19 @@ def test_every_page_link_and_image_resolves(site):
     pair_page = (out / f"pair-{split.id}-{split.pairs[0].id}.html").read_text()
     assert pair_page.count('class="anim"') == 4 and pair_page.count('class="strip"') == 4
     # the page opens on the morphs: the animations come before the 3D view, the values and the filmstrips
-    assert pair_page.index('class="anim"') < pair_page.index("In 3D") < pair_page.index("Values on this pair") \
-        < pair_page.index("Filmstrips") < pair_page.index("Curves over t")
+    assert (
+        pair_page.index('class="anim"')
+        < pair_page.index("In 3D")
+        < pair_page.index("Values on this pair")
+        < pair_page.index("Filmstrips")
+        < pair_page.index("Curves over t")
+    )
     # one 3D view, of the only method with Gaussians, its data beside the page and its size stated
     src = re.findall(r'<div class="tmv-host" data-src="([^"]+)"', pair_page)
     assert len(src) == 1 and (out / src[0]).is_file() and "splat-ball" in src[0]
     assert re.search(r"Load the 3D view \(\d+ kB\)", pair_page)
     # filmstrip titles are text of the page, not pixels of the picture
-    assert pair_page.count("<span style=\"width: ") >= 4 * (split.K + 2) and "t = 0.5" in pair_page
+    assert pair_page.count('<span style="width: ') >= 4 * (split.K + 2) and "t = 0.5" in pair_page
     index_page = (out / "index.html").read_text()
     assert "<title>Our morphs — Our morphs</title>" in index_page and "<h1>Our morphs</h1>" in index_page
     ours = re.findall(r'<tr data-method="([\w-]+)-[0-9a-f]{8}" class="ours">', index_page)
@@ -108,16 +137,34 @@ def test_every_page_link_and_image_resolves(site):
 
 
 def _chromium(url: str, *extra: str) -> subprocess.CompletedProcess:
-    return subprocess.run([CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                           "--enable-logging=stderr", "--v=0", "--virtual-time-budget=3000", *extra, url],
-                          capture_output=True, text=True, timeout=120)
+    return subprocess.run(
+        [
+            CHROMIUM,
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--disable-background-networking",
+            "--enable-logging=stderr",
+            "--v=0",
+            "--virtual-time-budget=3000",
+            *extra,
+            url,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
 
 
 def test_pages_load_in_chromium_without_errors_and_tables_sort(site):
     need_chromium()
     out, index, split = site
-    for page in ["index.html", f"split-{split.id}.html", f"pair-{split.id}-{split.pairs[0].id}.html",
-                 next(out.glob("method-cut-*.html")).name]:
+    for page in [
+        "index.html",
+        f"split-{split.id}.html",
+        f"pair-{split.id}-{split.pairs[0].id}.html",
+        next(out.glob("method-cut-*.html")).name,
+    ]:
         r = _chromium((out / page).as_uri(), "--dump-dom")
         console = [ln for ln in r.stderr.splitlines() if "CONSOLE" in ln]
         assert not console, (page, console)
@@ -156,8 +203,10 @@ def test_the_pair_page_loads_its_3d_view_on_demand_and_the_slider_moves_it(site,
         assert not b.console, b.console
 
 
-@pytest.mark.skipif(shutil.which("pdflatex") is None, reason="pdflatex not installed (apt: texlive-latex-base "
-                                                             "texlive-latex-recommended); .ci/run installs it as root")
+@pytest.mark.skipif(
+    shutil.which("pdflatex") is None,
+    reason="pdflatex not installed (apt: texlive-latex-base texlive-latex-recommended); .ci/run installs it as root",
+)
 def test_paper_tables_compile_and_strips_are_written(site, tmp_path):
     import json
 
@@ -169,13 +218,22 @@ def test_paper_tables_compile_and_strips_are_written(site, tmp_path):
     (runs / "cut-no-switch" / split.id).mkdir(parents=True)
     (runs / "cut-no-switch" / split.id / "results.json").write_text(json.dumps(ab))
     paper = tmp_path / "paper"
-    assert main(["leaderboard", str(runs), "--paper", str(paper), "--strips", split.pairs[0].id,
-                 "--split", str(split.root)]) == 0
+    assert (
+        main(
+            ["leaderboard", str(runs), "--paper", str(paper), "--strips", split.pairs[0].id, "--split", str(split.root)]
+        )
+        == 0
+    )
     t2, t3 = (paper / "table2.tex").read_text(), (paper / "table3.tex").read_text()
     assert "Cross-fade" in t2 and "Cut w/o switch" not in t2 and r"\toprule" in t2 and "MSE-SSIM" in t2
     assert "Cut w/o switch" in t3 and "Hard cut" in t3 and "Cross-fade" not in t3
-    proc = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "tables.tex"], cwd=paper,
-                          capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        ["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "tables.tex"],
+        cwd=paper,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert proc.returncode == 0, proc.stdout[-3000:]
     assert (paper / "tables.pdf").stat().st_size > 1000
     strip = paper / f"strip-{split.id}-{split.pairs[0].id}"

@@ -26,16 +26,24 @@ def builtin_registry(monkeypatch):
     monkeypatch.setattr(table_mod, "registered_metrics", lambda: SPECS)
 
 
-def doc(method: str, values: dict[str, dict[str, dict[int, float]]], seeds=(0,), name=None, config=None,
-        pairs=PAIRS) -> dict:
+def doc(
+    method: str, values: dict[str, dict[str, dict[int, float]]], seeds=(0,), name=None, config=None, pairs=PAIRS
+) -> dict:
     """A results document: ``values[metric][pair][seed]``; several seeds make a format-2 (multi-seed) file."""
+
     def per_pair(seed):
         return {p: {m: values[m][p][seed] for m in values if seed in values[m].get(p, {})} for p in pairs}
 
-    base = {"format": "texmorph-results", "format_version": 1, "date": "2026-12-20T10:00:00",
-            "split": {"id": "mini", "sha256": "ab" * 32}, "track": "multiview",
-            "method": {"id": method, "name": name or method, "version": "1", "config": dict(config or {})},
-            "metrics": {m: SPECS[m].record() for m in values}, "predictions_sha256": "cd" * 32}
+    base = {
+        "format": "texmorph-results",
+        "format_version": 1,
+        "date": "2026-12-20T10:00:00",
+        "split": {"id": "mini", "sha256": "ab" * 32},
+        "track": "multiview",
+        "method": {"id": method, "name": name or method, "version": "1", "config": dict(config or {})},
+        "metrics": {m: SPECS[m].record() for m in values},
+        "predictions_sha256": "cd" * 32,
+    }
     if len(seeds) == 1:
         base["method"]["config"].setdefault("seed", seeds[0])
         pp = per_pair(seeds[0])
@@ -51,10 +59,12 @@ def doc(method: str, values: dict[str, dict[str, dict[int, float]]], seeds=(0,),
 
 
 def _values(rng, seeds, shift=0.0):
-    return {"ei": {p: {s: 10.0 + i + rng.random() + shift for s in seeds} for i, p in enumerate(PAIRS)},
-            "mse_ssim": {p: {s: 0.01 * (i + 1) + 0.001 * rng.random() for s in seeds} for i, p in enumerate(PAIRS)},
-            "coverage_min": {p: {s: 0.9 for s in seeds} for p in PAIRS},
-            "ssim_ab": {p: {s: 0.8 for s in seeds} for p in PAIRS}}
+    return {
+        "ei": {p: {s: 10.0 + i + rng.random() + shift for s in seeds} for i, p in enumerate(PAIRS)},
+        "mse_ssim": {p: {s: 0.01 * (i + 1) + 0.001 * rng.random() for s in seeds} for i, p in enumerate(PAIRS)},
+        "coverage_min": {p: {s: 0.9 for s in seeds} for p in PAIRS},
+        "ssim_ab": {p: {s: 0.8 for s in seeds} for p in PAIRS},
+    }
 
 
 def test_intervals_are_shown_for_multi_seed_rows_and_match_the_bootstrap():
@@ -102,15 +112,19 @@ def test_identical_seeds_give_zero_width_intervals():
 def test_compare_recovers_a_known_shift_with_its_p_value():
     rng = np.random.default_rng(2)
     a_vals = _values(rng, (0, 1, 2))
-    b_vals = {m: {p: {s: v + (0.5 if m == "ei" else 0.0) for s, v in seeds.items()} for p, seeds in per.items()}
-              for m, per in a_vals.items()}  # B's EI is A's + 0.5 in every cell; everything else the same
+    b_vals = {
+        m: {p: {s: v + (0.5 if m == "ei" else 0.0) for s, v in seeds.items()} for p, seeds in per.items()}
+        for m, per in a_vals.items()
+    }  # B's EI is A's + 0.5 in every cell; everything else the same
     a = doc("semmorph3d", a_vals, seeds=(0, 1, 2), name="SemMorph3D")
     b = doc("semmorph3d-no-arap", b_vals, seeds=(0, 1, 2), name="SemMorph3D w/o ARAP")
     md = comparison([a, b], "semmorph3d", "semmorph3d-no-arap", metrics=["ei", "mse_ssim", "coverage_min", "ssim_ab"])
     assert "3 pairs × 3 seeds matched" in md
     # 9 matched cells, all -0.5: the two one-signed patterns of 2^9 are as extreme
-    assert "A beats B on EI by 0.5 (95 % CI of A − B: −0.5 to −0.5; paired permutation p = 0.00391; " \
-           "3 pairs × 3 seeds)." in md
+    assert (
+        "A beats B on EI by 0.5 (95 % CI of A − B: −0.5 to −0.5; paired permutation p = 0.00391; "
+        "3 pairs × 3 seeds)." in md
+    )
     assert "A and B do not differ measurably on MSE-SSIM: A − B = +0.000" in md and "p = 1;" in md
     assert "Cov. min" not in md and "s\\_AB" not in md  # a minimum and a figure of the pair are not compared
     rows = list(csv.DictReader(io.StringIO(comparison([a, b], "semmorph3d", "semmorph3d-no-arap", "csv", ["ei"]))))

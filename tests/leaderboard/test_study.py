@@ -49,8 +49,6 @@ def test_fleiss_kappa_matches_hand_computed_values():
     assert np.isnan(fleiss_kappa(np.array([[1, 0]]))[0])  # one rater per item: no agreement to measure
 
 
-
-
 @pytest.fixture(scope="module")
 def study(tiny_split_dir, tmp_path_factory):
     """Runs of three methods on the tiny split (two pairs), and a study of them."""
@@ -85,9 +83,11 @@ def _participant(page, study_doc: dict, order: list[str], cheat: bool, shot: Pat
     """Click through the study preferring methods in ``order`` (first best) on every criterion; a
     cheater prefers the frozen copy in the attention checks. Returns the number of trials seen."""
     rank = {v["alias"]: order.index(v["method"]) for v in study_doc["systems"].values()}
-    sides = ("(() => { const s = id => { const f = document.getElementById(id).getAttribute('src').split('/').pop();"
-             " return f.endsWith('-still.png') ? 'frozen' : f.replace('.webp', ''); };"
-             " return [s('img-left'), s('img-right')]; })()")
+    sides = (
+        "(() => { const s = id => { const f = document.getElementById(id).getAttribute('src').split('/').pop();"
+        " return f.endsWith('-still.png') ? 'frozen' : f.replace('.webp', ''); };"
+        " return [s('img-left'), s('img-right')]; })()"
+    )
     page.wait("!!document.getElementById('start')")
     page.js("document.getElementById('start').click()")
     n = 0
@@ -104,8 +104,10 @@ def _participant(page, study_doc: dict, order: list[str], cheat: bool, shot: Pat
         if shot is not None and n == 2:
             page.js("document.querySelectorAll('.question input[value=left]')[0].click()")
             page.screenshot(shot)
-        page.js(f"document.querySelectorAll('.question input[value={best}]').forEach(i => i.click());"
-                "document.getElementById('next').click()")
+        page.js(
+            f"document.querySelectorAll('.question input[value={best}]').forEach(i => i.click());"
+            "document.getElementById('next').click()"
+        )
         n += 1
 
 
@@ -125,14 +127,26 @@ def test_scripted_participants_click_through_and_their_answers_score_to_their_ra
                 time.sleep(0.1)
         assert not b.console, b.console
     files = sorted(answers.glob("answers-*.json"))
-    assert [f.name for f in files] == ["answers-cheat.json", "answers-p01.json", "answers-p02.json",
-                                       "answers-p03.json"]
+    assert [f.name for f in files] == ["answers-cheat.json", "answers-p01.json", "answers-p02.json", "answers-p03.json"]
     # each participant saw their own order: the seeded shuffles differ
     seqs = [[a["trial"] for a in json.loads(f.read_text())["answers"]] for f in files]
     assert len({tuple(s) for s in seqs}) == 4
     out = tmp_path / "results.json"
-    assert main(["study-score", str(answers), "--study", str(root / "study" / "study.json"), "--out", str(out),
-                 "--bootstrap", "200"]) == 0
+    assert (
+        main(
+            [
+                "study-score",
+                str(answers),
+                "--study",
+                str(root / "study" / "study.json"),
+                "--out",
+                str(out),
+                "--bootstrap",
+                "200",
+            ]
+        )
+        == 0
+    )
     res = json.loads(out.read_text())
     assert res["participants"]["included"] == ["p01", "p02", "p03"] and res["participants"]["excluded"] == ["cheat"]
     assert res["attention"] == {"checks": 8, "failed": 2, "share_failed": 0.25}

@@ -34,8 +34,9 @@ def runs(tiny_split_dir, tmp_path_factory):
     split = Split.load(tiny_split_dir)
     root = tmp_path_factory.mktemp("runs")
     for mid in ("crossfade", "cut"):
-        assert not evaluate(registry.method(mid), split, root, registry.metric_specs(METRICS),
-                            show_progress=False).failed
+        assert not evaluate(
+            registry.method(mid), split, root, registry.metric_specs(METRICS), show_progress=False
+        ).failed
     return root, split
 
 
@@ -52,8 +53,9 @@ def submission(runs, dest: Path, source: str = "crossfade", scored: bool = True,
     m["method"] = {**m["method"], **method}
     (dest / "predictions.json").write_text(json.dumps(m))
     if scored:
-        assert main(["score", str(dest), "--split", str(split.root), "--metrics", ",".join(METRICS),
-                     "--no-progress"]) == 0
+        assert (
+            main(["score", str(dest), "--split", str(split.root), "--metrics", ",".join(METRICS), "--no-progress"]) == 0
+        )
     return dest
 
 
@@ -68,6 +70,7 @@ def tree(root: Path) -> set[str]:
 
 
 # ---------------------------------------------------------------------------- the site's folder
+
 
 def test_an_id_that_walks_out_of_the_site_is_refused_and_nothing_is_written_outside(runs, tmp_path):
     """#29: method.id = "x/../../../ESCAPED" in a results file made `site` write outside --out."""
@@ -87,8 +90,10 @@ def test_bundles_named_by_content_never_delete_what_the_site_did_not_write(runs,
     """#29: a bundle named `...tar.gz` made a second `site` run rmtree the whole --out (.git
     included), and `lab.test-crossfade.tar.gz` and `lab.test-cut.tar.gz` extracted to one folder,
     one row silently lost."""
-    a = pack(submission(runs, tmp_path / "a", "crossfade", id="lab-fade", name="Lab fade"),
-             tmp_path / "lab.test-crossfade.tar.gz")
+    a = pack(
+        submission(runs, tmp_path / "a", "crossfade", id="lab-fade", name="Lab fade"),
+        tmp_path / "lab.test-crossfade.tar.gz",
+    )
     b = pack(submission(runs, tmp_path / "b", "cut", id="lab-cut", name="Lab cut"), tmp_path / "lab.test-cut.tar.gz")
     dots = tmp_path / "...tar.gz"
     shutil.copyfile(a, dots)
@@ -135,6 +140,7 @@ def test_the_site_does_not_write_through_a_link_in_its_folder(runs, tmp_path):
 
 # ---------------------------------------------------------------------------- results are not trusted
 
+
 def test_an_edited_bundle_is_refused_with_its_reason_and_shown_nowhere(runs, tiny_split_dir, tmp_path, capsys):
     """#29: a bundle whose results.json was edited (MSE-SSIM 1.23e-05, predictions_sha256 zeroed) was
     shown in bold as the best row; re-scored it is 0.003."""
@@ -165,9 +171,18 @@ def test_an_edited_bundle_is_refused_with_its_reason_and_shown_nowhere(runs, tin
 
 def test_a_bundle_row_is_the_re_scored_one_and_needs_no_results_inside(runs, tiny_split_dir, tmp_path):
     root, split = runs
-    folder = submission(runs, tmp_path / "plain", "cut", scored=False, id="their-cut", name="Their cut",
-                        description="A hard cut at t = 0.5, from the lab's own code.", paper="https://example.org/p",
-                        code="https://example.org/c", inputs=["endpoints"])
+    folder = submission(
+        runs,
+        tmp_path / "plain",
+        "cut",
+        scored=False,
+        id="their-cut",
+        name="Their cut",
+        description="A hard cut at t = 0.5, from the lab's own code.",
+        paper="https://example.org/p",
+        code="https://example.org/c",
+        inputs=["endpoints"],
+    )
     given = {split.id: split}
     doc = read_bundle(pack(folder, tmp_path / "plain.tar.gz"), tmp_path / "x", given)
     ref = json.loads((root / "cut" / split.id / "results.json").read_text())
@@ -196,8 +211,17 @@ def test_a_bundle_whose_split_is_not_here_is_refused_not_trusted(runs, tmp_path,
 def test_a_multiview_claim_on_ground_truth_frames_is_flagged(runs, tiny_split_dir, tmp_path):
     """#29: a multiview submission whose end frames are the held-out evaluation images (PSNR 100 dB)
     was accepted as a 3D method. The cross-fade's end frames are exactly those images."""
-    bundle = pack(submission(runs, tmp_path / "copy", id="copycat", name="Copycat", track="multiview",
-                             inputs=["source_views", "target_views"]), tmp_path / "copy.tar.gz")
+    bundle = pack(
+        submission(
+            runs,
+            tmp_path / "copy",
+            id="copycat",
+            name="Copycat",
+            track="multiview",
+            inputs=["source_views", "target_views"],
+        ),
+        tmp_path / "copy.tar.gz",
+    )
     md = render_leaderboard([bundle, runs[0]], splits=[tiny_split_dir])
     rows = {ln.split(" | ")[0].lstrip("| "): ln for ln in md.splitlines() if ln.startswith("| ")}
     assert rows["Copycat ¶"] and not any("¶" in k for k in rows if not k.startswith("Copycat"))

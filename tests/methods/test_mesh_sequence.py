@@ -37,8 +37,21 @@ def test_a_folder_of_textured_meshes_is_rendered_scored_and_marked(test_split, t
     meshes = _write_sequence(test_split, tmp_path / "meshes")
     env = {"TEXMORPH_HOME": str(texmorph_home)}
     runs = tmp_path / "runs"
-    r = texmorph_cli("eval", "--method", "mesh-sequence", "--split", "test", "--out", str(runs), "--no-progress",
-                     "--set", f"root={meshes}", "--set", "inputs_used=source_mesh,target_mesh", env=env)
+    r = texmorph_cli(
+        "eval",
+        "--method",
+        "mesh-sequence",
+        "--split",
+        "test",
+        "--out",
+        str(runs),
+        "--no-progress",
+        "--set",
+        f"root={meshes}",
+        "--set",
+        "inputs_used=source_mesh,target_mesh",
+        env=env,
+    )
     assert r.returncode == 0, r.stdout + r.stderr
     res = json.loads((runs / "mesh-sequence" / "test" / "results.json").read_text())
     assert not res["pairs_failed"]
@@ -52,8 +65,9 @@ def test_a_folder_of_textured_meshes_is_rendered_scored_and_marked(test_split, t
 
     assert "Mesh sequence †" in table([res], "markdown")
     # the conformance checklist works on it too (a time between frames shows the nearest frame)
-    r = texmorph_cli("test-method", "mesh-sequence", "--data-dir", str(texmorph_home), "--set", f"root={meshes}",
-                     env=env)
+    r = texmorph_cli(
+        "test-method", "mesh-sequence", "--data-dir", str(texmorph_home), "--set", f"root={meshes}", env=env
+    )
     assert r.returncode == 0 and "FAIL" not in r.stdout, r.stdout + r.stderr
 
 
@@ -66,19 +80,44 @@ def test_missing_frames_and_folders_are_named(test_split, texmorph_home, tmp_pat
         if k != 4:
             a.export(meshes / pair.id / f"{k:03d}.ply")
     env = {"TEXMORPH_HOME": str(texmorph_home)}
-    r = texmorph_cli("eval", "--method", "mesh-sequence", "--split", "test", "--out", str(tmp_path / "runs"),
-                     "--no-progress", "--set", f"root={meshes}", env=env)
+    r = texmorph_cli(
+        "eval",
+        "--method",
+        "mesh-sequence",
+        "--split",
+        "test",
+        "--out",
+        str(tmp_path / "runs"),
+        "--no-progress",
+        "--set",
+        f"root={meshes}",
+        env=env,
+    )
     assert r.returncode == 1  # the pairs fail, texmorph does not crash
     res = json.loads((tmp_path / "runs" / "mesh-sequence" / "test" / "results.json").read_text())
     errors = {p: v.get("error", "") for p, v in res["per_pair"].items()}
     assert "lacks the mesh of frame(s) 004" in errors[pair.id] and "000.ply" in errors[pair.id]
     other = test_split.pairs[1].id
     assert f"no folder {meshes / other}" in errors[other] and pair.id in errors[other]
-    r = texmorph_cli("eval", "--method", "mesh-sequence", "--split", "test", "--out", str(tmp_path / "runs2"),
-                     "--no-progress", "--set", f"root={meshes}", "--set", "inputs_used=gt_depth", env=env)
+    r = texmorph_cli(
+        "eval",
+        "--method",
+        "mesh-sequence",
+        "--split",
+        "test",
+        "--out",
+        str(tmp_path / "runs2"),
+        "--no-progress",
+        "--set",
+        f"root={meshes}",
+        "--set",
+        "inputs_used=gt_depth",
+        env=env,
+    )
     assert r.returncode == 2 and "inputs_used must name inputs from" in r.stdout + r.stderr
     assert not (tmp_path / "runs2" / "mesh-sequence").exists() or not any(
-        (tmp_path / "runs2" / "mesh-sequence").rglob("*.png"))
+        (tmp_path / "runs2" / "mesh-sequence").rglob("*.png")
+    )
 
 
 @pytest.mark.slow
@@ -103,8 +142,9 @@ def test_meshes_in_a_frame_of_their_own_are_placed_from_the_input_views(test_spl
     except Exception as e:  # noqa: BLE001
         pytest.skip(f"no headless OpenGL here: {e}")
     move = np.eye(4)
-    move[:3, :3] = 0.6 * (Rotation.from_euler("y", 20, degrees=True) * Rotation.from_euler("x", 90, degrees=True)
-                          ).as_matrix()
+    move[:3, :3] = (
+        0.6 * (Rotation.from_euler("y", 20, degrees=True) * Rotation.from_euler("x", 90, degrees=True)).as_matrix()
+    )
     move[:3, 3] = [0.1, -0.2, 0.05]
     root = tmp_path / "own-frame"
     for pair in test_split.pairs:
@@ -117,8 +157,9 @@ def test_meshes_in_a_frame_of_their_own_are_placed_from_the_input_views(test_spl
     for aligned in (False, True):
         impl = spec.build(spec.make_config({"root": str(root), "align": "views" if aligned else "none"}))
         for pair in test_split.pairs:
-            inputs = MethodInputs.for_pair(spec, pair, test_split.resolution, test_split.background, test_split.times,
-                                           stage=tmp_path / "inputs")
+            inputs = MethodInputs.for_pair(
+                spec, pair, test_split.resolution, test_split.background, test_split.times, stage=tmp_path / "inputs"
+            )
             impl.prepare(inputs, tmp_path, lambda *a: None)
             ious = []
             for cid, cam in pair.cameras.items():
@@ -160,12 +201,24 @@ def test_a_mesh_deformed_with_one_connectivity_is_scored_over_t(test_split, texm
         for k, t in enumerate(test_split.times):
             m = trimesh.load(pair.source_truth.mesh_path, force="mesh", process=False)
             trimesh.Trimesh(np.asarray(m.vertices) * (1 + 0.5 * t), m.faces, process=False).export(
-                root / pair.id / f"{k:03d}.ply")
+                root / pair.id / f"{k:03d}.ply"
+            )
     runs = tmp_path / "runs"
-    r = texmorph_cli("eval", "--method", "mesh-sequence", "--split", "test", "--out", str(runs), "--no-progress",
-                     "--set", f"root={root}",
-                     "--metrics", "arap_energy,edge_stretch_p95,flip_rate,tear_rate,chamfer_t0",
-                     env={"TEXMORPH_HOME": str(texmorph_home)})
+    r = texmorph_cli(
+        "eval",
+        "--method",
+        "mesh-sequence",
+        "--split",
+        "test",
+        "--out",
+        str(runs),
+        "--no-progress",
+        "--set",
+        f"root={root}",
+        "--metrics",
+        "arap_energy,edge_stretch_p95,flip_rate,tear_rate,chamfer_t0",
+        env={"TEXMORPH_HOME": str(texmorph_home)},
+    )
     assert r.returncode == 0, r.stdout + r.stderr
     res = json.loads((runs / "mesh-sequence" / "test" / "results.json").read_text())
     for pid, v in res["per_pair"].items():

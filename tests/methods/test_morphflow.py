@@ -18,14 +18,19 @@ from texmorph_methods.morphflow.spec import MORPHFLOW, MorphFlowConfig
 from texmorph_testing import texmorph_cli
 
 
-def _cloud(points: np.ndarray, rgb: tuple[float, float, float], scale: float = 0.03, opacity: float = 0.9,
-           seed: int = 0) -> Gaussians:
+def _cloud(
+    points: np.ndarray, rgb: tuple[float, float, float], scale: float = 0.03, opacity: float = 0.9, seed: int = 0
+) -> Gaussians:
     n = len(points)
     gen = torch.Generator().manual_seed(seed)
     q = torch.randn(n, 4, generator=gen)
-    return Gaussians(torch.as_tensor(points, dtype=torch.float32), q / q.norm(dim=1, keepdim=True),
-                     torch.full((n, 3), math.log(scale)), torch.full((n,), math.log(opacity / (1 - opacity))),
-                     rgb_to_sh(torch.tensor(rgb).expand(n, 3)).reshape(n, 1, 3).contiguous())
+    return Gaussians(
+        torch.as_tensor(points, dtype=torch.float32),
+        q / q.norm(dim=1, keepdim=True),
+        torch.full((n, 3), math.log(scale)),
+        torch.full((n,), math.log(opacity / (1 - opacity))),
+        rgb_to_sh(torch.tensor(rgb).expand(n, 3)).reshape(n, 1, 3).contiguous(),
+    )
 
 
 def _sphere(n: int, radius: float, centre=(0.0, 0.0, 0.0), seed: int = 0) -> np.ndarray:
@@ -81,7 +86,7 @@ def test_endpoints_are_the_fits_exactly_and_the_morph_repeats():
     for x, y in zip(mid.tensors(), runs[1].gaussians_at(0.5).tensors()):
         assert torch.equal(x, y)  # deterministic: same supports, same transport
     op = mid.opacities
-    np.testing.assert_allclose(op[:a.n].numpy(), 0.45, rtol=1e-5)  # smoothstep(0.5) = 0.5 of 0.9
+    np.testing.assert_allclose(op[: a.n].numpy(), 0.45, rtol=1e-5)  # smoothstep(0.5) = 0.5 of 0.9
 
 
 def test_geometry_is_the_gaussians_centres_in_one_order_at_every_t(tmp_path):
@@ -117,7 +122,7 @@ def test_support_pick_is_mass_weighted_seeded_and_skips_faint_gaussians():
     m = masses(g, 0.05)
     assert torch.all(m[:100] == 0) and torch.all(m[100:] > 0)
     # mass: opacity x (product of the standard deviations)^(2/3) = 0.9 x 0.03^2
-    np.testing.assert_allclose(m[100:].numpy(), 0.9 * 0.03 ** 2, rtol=1e-5)
+    np.testing.assert_allclose(m[100:].numpy(), 0.9 * 0.03**2, rtol=1e-5)
     p = support_pick(m, 50, seed=7)
     assert len(p) == 50 and torch.all(p >= 100) and torch.equal(p, support_pick(m, 50, seed=7))
     assert not torch.equal(p, support_pick(m, 50, seed=8))
@@ -143,8 +148,9 @@ SMALL = ["--set", "fit_preset=test", "--set", "support=1024"]
 def test_morphflow_on_the_test_split_end_to_end(test_split, texmorph_home, tmp_path):
     env = {"TEXMORPH_HOME": str(texmorph_home), "OMP_NUM_THREADS": "2"}
     runs = tmp_path / "runs"
-    r = texmorph_cli("eval", "--method", "morphflow", "--split", "test", "--out", str(runs), "--no-progress", *SMALL,
-                     env=env)
+    r = texmorph_cli(
+        "eval", "--method", "morphflow", "--split", "test", "--out", str(runs), "--no-progress", *SMALL, env=env
+    )
     assert r.returncode == 0, r.stdout + r.stderr
     res = json.loads((runs / "morphflow" / "test" / "results.json").read_text())
     assert not res["pairs_failed"] and set(res["per_pair"]) == {p.id for p in test_split.pairs}

@@ -47,8 +47,14 @@ def patch(size: int, rgb: tuple[float, float, float], lo: int, hi: int) -> np.nd
     return img
 
 
-def disc(size: int, cx: float, cy: float, radius: float, phase: float = 0.0,
-         tint: tuple[float, float, float] = (0.8, 0.4, 0.2)) -> np.ndarray:
+def disc(
+    size: int,
+    cx: float,
+    cy: float,
+    radius: float,
+    phase: float = 0.0,
+    tint: tuple[float, float, float] = (0.8, 0.4, 0.2),
+) -> np.ndarray:
     """A textured disc, anti-aliased over about one pixel, on a transparent ``[size, size, 4]`` image.
 
     The texture is a smooth sinusoidal pattern attached to the disc (it moves with the centre).
@@ -58,8 +64,13 @@ def disc(size: int, cx: float, cy: float, radius: float, phase: float = 0.0,
     alpha = np.clip(radius - r + 0.5, 0.0, 1.0)
     u, v = (xx - cx) / radius, (yy - cy) / radius
     pattern = 0.5 + 0.35 * np.sin(6.0 * u + phase) * np.cos(5.0 * v - phase)
-    rgb = np.clip(np.stack([tint[0] * pattern + 0.1, tint[1] * (1.2 - pattern) + 0.1,
-                            tint[2] + 0.5 * pattern * (1 - tint[2])], axis=-1), 0.0, 1.0)
+    rgb = np.clip(
+        np.stack(
+            [tint[0] * pattern + 0.1, tint[1] * (1.2 - pattern) + 0.1, tint[2] + 0.5 * pattern * (1 - tint[2])], axis=-1
+        ),
+        0.0,
+        1.0,
+    )
     return np.concatenate([rgb, alpha[..., None]], axis=-1).astype(np.float32)
 
 
@@ -119,8 +130,17 @@ def view_pair_data(frames: np.ndarray):
 
     frames = np.asarray(frames, dtype=np.float32)
     K, H, W, _ = frames.shape
-    cams = {c: Camera.look_at([2.7 * np.cos(np.radians(az)), 2.7 * np.sin(np.radians(az)), 1.0], (0, 0, 0),
-                              (0, 0, 1), width=W, height=H, fov_x_deg=45.0, id=c)
-            for c, az in (("a", 0.0), ("b", 10.0))}
+    cams = {
+        c: Camera.look_at(
+            [2.7 * np.cos(np.radians(az)), 2.7 * np.sin(np.radians(az)), 1.0],
+            (0, 0, 0),
+            (0, 0, 1),
+            width=W,
+            height=H,
+            fov_x_deg=45.0,
+            id=c,
+        )
+        for c, az in (("a", 0.0), ("b", 10.0))
+    }
     views = [ViewData(frames, None, None, times(K), camera_id=c) for c in cams]
     return PairData("p", views, times=times(K), cameras=cams, view_pairs=(("a", "b"),))

@@ -133,8 +133,14 @@ def test_fast_lab_equals_colour_science_calls() -> None:
 
     rng = np.random.default_rng(20261217)
     knee = 0.04045
-    rgb = np.concatenate([rng.random((4000, 3)), np.eye(3), [[0, 0, 0], [1, 1, 1]],
-                          np.full((3, 3), knee) + np.array([[-1e-7], [0.0], [1e-7]])])
+    rgb = np.concatenate(
+        [
+            rng.random((4000, 3)),
+            np.eye(3),
+            [[0, 0, 0], [1, 1, 1]],
+            np.full((3, 3), knee) + np.array([[-1e-7], [0.0], [1e-7]]),
+        ]
+    )
     fast, ref = srgb_to_lab(rgb), srgb_to_lab_reference(rgb)
     np.testing.assert_allclose(fast, ref, rtol=1e-10, atol=1e-10)
     stack = rng.random((3, 7, 5, 3))
@@ -193,7 +199,7 @@ def test_flow_runs_from_each_frame_to_the_next() -> None:
     g = mv.grey_of_lightness(50.0)
     frames = np.zeros((4, 64, 64, 4), dtype=np.float32)
     for k in range(4):
-        frames[k, 20:36, 8 + 3 * k:24 + 3 * k] = (g, g, g, 1.0)
+        frames[k, 20:36, 8 + 3 * k : 24 + 3 * k] = (g, g, g, 1.0)
     got = delta_e(mv.view(frames, frames[0], frames[-1]))
     assert got["delta_e_unmatched"] < 0.05
     assert got["delta_e"] == pytest.approx(0.0, abs=1e-6)

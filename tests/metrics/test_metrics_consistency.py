@@ -143,17 +143,25 @@ def test_ground_truth_is_consistent_and_per_view_warps_are_not(test_split):
 
     def warped(c: str, seed: int) -> np.ndarray:
         H, W = gt[c].shape[1:3]
-        d = cv2.resize(np.random.default_rng(seed).standard_normal((4, 4, 2)).astype(np.float32), (W, H),
-                       interpolation=cv2.INTER_CUBIC)
+        d = cv2.resize(
+            np.random.default_rng(seed).standard_normal((4, 4, 2)).astype(np.float32),
+            (W, H),
+            interpolation=cv2.INTER_CUBIC,
+        )
         d *= 0.10 * W / np.abs(d).max()
         xs, ys = np.meshgrid(np.arange(W, dtype=np.float32), np.arange(H, dtype=np.float32))
-        return np.stack([cv2.remap(f, xs + d[..., 0], ys + d[..., 1], cv2.INTER_LINEAR,
-                                   borderMode=cv2.BORDER_REPLICATE) for f in gt[c]])
+        return np.stack(
+            [
+                cv2.remap(f, xs + d[..., 0], ys + d[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+                for f in gt[c]
+            ]
+        )
 
     def score(frames) -> dict[str, float]:
         views = [ViewData(frames[c], None, None, test_split.times, camera_id=c) for c in pair.cameras]
-        return C.tsed(PairData(pair.id, views, times=test_split.times, cameras=dict(pair.cameras),
-                               view_pairs=pair.view_pairs))
+        return C.tsed(
+            PairData(pair.id, views, times=test_split.times, cameras=dict(pair.cameras), view_pairs=pair.view_pairs)
+        )
 
     good = score(gt)
     bad = score({c: warped(c, i) for i, c in enumerate(sorted(pair.cameras))})
@@ -216,8 +224,11 @@ def _opencv_features(gray: np.ndarray, alpha: np.ndarray | None = None):
         y0, y1, x0, x1 = max(0, ys.min() - 8), min(H, ys.max() + 9), max(0, xs.min() - 8), min(W, xs.max() + 9)
     crop = np.ascontiguousarray(gray[y0:y1, x0:x1])
     s = max(1.0, 256 / max(H, W))
-    big = crop if s == 1.0 else cv2.resize(crop, (round(crop.shape[1] * s), round(crop.shape[0] * s)),
-                                           interpolation=cv2.INTER_CUBIC)
+    big = (
+        crop
+        if s == 1.0
+        else cv2.resize(crop, (round(crop.shape[1] * s), round(crop.shape[0] * s)), interpolation=cv2.INTER_CUBIC)
+    )
     kps, desc = cv2.SIFT_create(contrastThreshold=0.02).detectAndCompute(big, None)
     pts = np.array([k.pt for k in kps], dtype=np.float64).reshape(-1, 2) + 0.5
     pts = pts * [crop.shape[1] / big.shape[1], crop.shape[0] / big.shape[0]] + [x0, y0]
@@ -237,9 +248,14 @@ def test_features_are_opencv_sift_of_the_cropped_upscaled_frame():
         d = mv.disc(size, cx * size, cy * size, 0.3 * size)
         cases.append((to_gray_u8(mv.view(np.stack([d, d]), d, d).frames_rgb)[0], d[..., 3]))
     tex = to_gray_u8(_texture(128)[None, ..., :3])[0]
-    cases += [(tex, None), (tex[:96], None), (tex[:, :100], None),  # s = 2 (both sides), 2.56 (not an integer)
-              (to_gray_u8(_texture(256)[None, ..., :3])[0], None),  # no upscale
-              (tex, np.zeros((128, 128))), (tex, np.ones((128, 128)))]  # nothing covered / everything: no crop
+    cases += [
+        (tex, None),
+        (tex[:96], None),
+        (tex[:, :100], None),  # s = 2 (both sides), 2.56 (not an integer)
+        (to_gray_u8(_texture(256)[None, ..., :3])[0], None),  # no upscale
+        (tex, np.zeros((128, 128))),
+        (tex, np.ones((128, 128))),
+    ]  # nothing covered / everything: no crop
     for i, (gray, alpha) in enumerate(cases):
         pts, desc = C._features(gray, C._sift(), alpha)
         ref_pts, ref_desc = _opencv_features(gray, alpha)
@@ -291,8 +307,7 @@ def test_the_ratio_test_is_strict_and_two_features_are_enough():
     got, ref = C._match((p1, d1), (p2, d2)), C._match_reference((p1, d1), (p2, d2))
     assert len(got[0]) == 2 and np.array_equal(got[0], ref[0]) and np.array_equal(got[1], ref[1])
     # one feature on a side: no second best, no match (OpenCV's knnMatch has one neighbour)
-    assert len(C._match((p1[:1], d1[:1]), (p2, d2))[0]) == 0 == len(C._match_reference((p1[:1], d1[:1]),
-                                                                                         (p2, d2))[0])
+    assert len(C._match((p1[:1], d1[:1]), (p2, d2))[0]) == 0 == len(C._match_reference((p1[:1], d1[:1]), (p2, d2))[0])
 
 
 def test_fast_matcher_equals_opencv_on_sift_features_of_a_texture():

@@ -46,6 +46,7 @@ def _rotation(axis, angle):
 
 # --- hand-computed values --------------------------------------------------------------------------
 
+
 def test_arap_energy_of_rigid_motion_and_scaling_by_hand(tmp_path):
     # t = 0.5: the square turned by 90 degrees about z and moved (rigid: energy 0); t = 1: scaled by 1.5
     # about the origin, so every rest edge e becomes 1.5 e and the best rotation is the identity:
@@ -123,14 +124,17 @@ def test_tear_rate_follows_the_nearest_neighbours_and_is_strict(tmp_path):
 
 # --- the slow twins ---------------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("seed", [0, 1])
 def test_fast_paths_agree_with_their_twins_on_a_deformed_sphere(seed):
     m = trimesh.creation.icosphere(subdivisions=1)
     rng = np.random.default_rng(seed)
     v, f = np.asarray(m.vertices), np.asarray(m.faces)
     v = v + 0.01 * rng.standard_normal(v.shape)  # no exact ties between neighbour distances
-    frames = [v] + [v @ _rotation(rng.standard_normal(3), 0.4 * k).T * (1 + 0.2 * k)
-                    + 0.15 * k * rng.standard_normal(v.shape) for k in range(1, 4)]
+    frames = [v] + [
+        v @ _rotation(rng.standard_normal(3), 0.4 * k).T * (1 + 0.2 * k) + 0.15 * k * rng.standard_normal(v.shape)
+        for k in range(1, 4)
+    ]
     pts = np.stack(frames)
     edges = D.edges_of(f)
     np.testing.assert_allclose(D.arap_energies(pts, edges), D.arap_energies_reference(pts, f), rtol=1e-10)
@@ -149,6 +153,7 @@ def test_tear_rate_twin_on_random_points():
 
 
 # --- what is and is not one sequence -----------------------------------------------------------------
+
 
 def test_sequences_without_a_correspondence_over_t_have_no_value(tmp_path):
     v, f = _grid()

@@ -19,8 +19,11 @@ def _detail_slow(rgb: np.ndarray, alpha: np.ndarray, radius: int = 2) -> float:
     vals = []
     for y in range(H):
         for x in range(W):
-            inside = all(0 <= y + dy < H and 0 <= x + dx < W and alpha[y + dy, x + dx] > 0.5
-                         for dy in range(-radius, radius + 1) for dx in range(-radius, radius + 1))
+            inside = all(
+                0 <= y + dy < H and 0 <= x + dx < W and alpha[y + dy, x + dx] > 0.5
+                for dy in range(-radius, radius + 1)
+                for dx in range(-radius, radius + 1)
+            )
             if inside:
                 for ch in range(3):
                     gx = (float(rgb[y, x + 1, ch]) - float(rgb[y, x - 1, ch])) / 2

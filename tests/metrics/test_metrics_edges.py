@@ -58,7 +58,7 @@ def test_punched_holes_score_worse_than_the_clean_morph() -> None:
         cy = int((1 - k / 10) * 0.45 * 64 + k / 10 * 0.55 * 64)
         for _ in range(3):
             y, x = cy + rng.integers(-6, 7), cx + rng.integers(-6, 7)
-            holed[k, y:y + 3, x:x + 3, 3] = 0.0
+            holed[k, y : y + 3, x : x + 3, 3] = 0.0
     clean = ei(mv.view(frames, ga, gb))
     bad = ei(mv.view(holed, ga, gb))
     assert bad["ei_silhouette"] > clean["ei_silhouette"] + 1.0

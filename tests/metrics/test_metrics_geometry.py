@@ -36,9 +36,14 @@ def test_chamfer_endpoints_of_a_shifted_box(tmp_path):
     (tmp_path / "geometry").mkdir()
     _box(tmp_path / "geometry" / "000.ply")  # exactly A
     shifted = _box(tmp_path / "geometry" / "002.ply", centre=(0.05, 0, 0), extents=(0.8, 0.8, 0.8))
-    pd = PairData("p", [], times=(0.0, 0.5, 1.0), geometry={0: tmp_path / "geometry" / "000.ply",
-                                                               2: tmp_path / "geometry" / "002.ply"},
-                  source_mesh=tmp_path / "a.ply", target_mesh=tmp_path / "b.ply")
+    pd = PairData(
+        "p",
+        [],
+        times=(0.0, 0.5, 1.0),
+        geometry={0: tmp_path / "geometry" / "000.ply", 2: tmp_path / "geometry" / "002.ply"},
+        source_mesh=tmp_path / "a.ply",
+        target_mesh=tmp_path / "b.ply",
+    )
     out = chamfer_endpoints(pd)
     r_a = float(np.linalg.norm(gt_a.vertices, axis=1).max())
     r_b = float(np.linalg.norm(gt_b.vertices, axis=1).max())
@@ -59,8 +64,7 @@ def _labelled(tmp_path, name, centre):
     right.apply_translation([centre + 0.75, 0, 0])
     m = trimesh.util.concatenate([left, right])
     m.export(tmp_path / f"{name}.ply")
-    (tmp_path / f"{name}.json").write_text(json.dumps({"labels": ["head", "tail"],
-                                                       "face_labels": [0] * 12 + [1] * 12}))
+    (tmp_path / f"{name}.json").write_text(json.dumps({"labels": ["head", "tail"], "face_labels": [0] * 12 + [1] * 12}))
     return m
 
 
@@ -72,8 +76,15 @@ def test_part_transfer_counts_matching_part_names(tmp_path):
     _labelled(tmp_path, "a", 0.0)
     _labelled(tmp_path, "b", 0.0)
     src = np.array([[-0.75, 0, 0.5], [0.75, 0, 0.5], [-0.75, 0.5, 0], [0.75, 0.5, 0]])
-    pd = PairData("p", [], correspondence=tmp_path / "correspondence.npz", source_mesh=tmp_path / "a.ply",
-                  target_mesh=tmp_path / "b.ply", source_parts=tmp_path / "a.json", target_parts=tmp_path / "b.json")
+    pd = PairData(
+        "p",
+        [],
+        correspondence=tmp_path / "correspondence.npz",
+        source_mesh=tmp_path / "a.ply",
+        target_mesh=tmp_path / "b.ply",
+        source_parts=tmp_path / "a.json",
+        target_parts=tmp_path / "b.json",
+    )
     _corr(tmp_path, src, src)  # the identity: every part to itself
     assert part_transfer(pd) == {"part_transfer": 1.0, "part_transfer_floor": 1.0, "part_transfer_margin": 0.0}
     swapped = src * [-1, 1, 1]  # head -> tail and tail -> head
@@ -91,8 +102,15 @@ def test_part_transfer_floor_drops_when_the_target_is_turned(tmp_path):
     b.export(tmp_path / "b.ply")
     src = np.array([[-0.75, 0, 0.5], [0.75, 0, 0.5]])
     _corr(tmp_path, src, src * [-1, -1, 1])  # a correspondence that knows about the turn
-    pd = PairData("p", [], correspondence=tmp_path / "correspondence.npz", source_mesh=tmp_path / "a.ply",
-                  target_mesh=tmp_path / "b.ply", source_parts=tmp_path / "a.json", target_parts=tmp_path / "b.json")
+    pd = PairData(
+        "p",
+        [],
+        correspondence=tmp_path / "correspondence.npz",
+        source_mesh=tmp_path / "a.ply",
+        target_mesh=tmp_path / "b.ply",
+        source_parts=tmp_path / "a.json",
+        target_parts=tmp_path / "b.json",
+    )
     out = part_transfer(pd)
     assert out["part_transfer"] == 1.0 and out["part_transfer_floor"] == 0.0
 
@@ -100,8 +118,15 @@ def test_part_transfer_floor_drops_when_the_target_is_turned(tmp_path):
 def test_part_transfer_refuses_a_malformed_file(tmp_path):
     _labelled(tmp_path, "a", 0.0)
     np.savez(tmp_path / "correspondence.npz", source_points=np.zeros((3, 3)))
-    pd = PairData("p", [], correspondence=tmp_path / "correspondence.npz", source_mesh=tmp_path / "a.ply",
-                  target_mesh=tmp_path / "a.ply", source_parts=tmp_path / "a.json", target_parts=tmp_path / "a.json")
+    pd = PairData(
+        "p",
+        [],
+        correspondence=tmp_path / "correspondence.npz",
+        source_mesh=tmp_path / "a.ply",
+        target_mesh=tmp_path / "a.ply",
+        source_parts=tmp_path / "a.json",
+        target_parts=tmp_path / "a.json",
+    )
     with pytest.raises(TexmorphError, match=r"missing arrays \['target_points'\]"):
         part_transfer(pd)
 
@@ -134,8 +159,9 @@ def _fan_square(half: float = 0.4):
 
 
 def _pd(tmp_path, geometry, source_mesh=None, target_mesh=None, K=3):
-    return PairData("p", [], times=tuple(np.linspace(0, 1, K)), geometry=geometry, source_mesh=source_mesh,
-                    target_mesh=target_mesh)
+    return PairData(
+        "p", [], times=tuple(np.linspace(0, 1, K)), geometry=geometry, source_mesh=source_mesh, target_mesh=target_mesh
+    )
 
 
 def test_chamfer_of_one_point_above_a_flat_square_by_integration(tmp_path):
@@ -167,8 +193,14 @@ def test_chamfer_endpoints_are_the_documented_samples(tmp_path):
     (tmp_path / "geometry").mkdir()
     _box(tmp_path / "geometry" / "000.ply")  # A itself
     _box(tmp_path / "geometry" / "002.ply", centre=(0.05, 0.02, 0), extents=(0.7, 0.9, 0.8), subdivide=2)
-    out = chamfer_endpoints(_pd(tmp_path, {0: tmp_path / "geometry" / "000.ply", 2: tmp_path / "geometry" / "002.ply"},
-                                tmp_path / "a.ply", tmp_path / "b.ply"))
+    out = chamfer_endpoints(
+        _pd(
+            tmp_path,
+            {0: tmp_path / "geometry" / "000.ply", 2: tmp_path / "geometry" / "002.ply"},
+            tmp_path / "a.ply",
+            tmp_path / "b.ply",
+        )
+    )
     assert out["chamfer_t0"] == 0.0
     sub, gt_b = (trimesh.load(tmp_path / n, force="mesh", process=False) for n in ("geometry/002.ply", "b.ply"))
     p = _sample(np.asarray(sub.vertices, float), np.asarray(sub.faces), 20_000, 0)[0]
@@ -177,8 +209,9 @@ def test_chamfer_endpoints_are_the_documented_samples(tmp_path):
     assert out["chamfer_t1"] == pytest.approx(chamfer(p, q) / r_b, rel=1e-12)
     assert out["chamfer_endpoints"] == pytest.approx(0.5 * out["chamfer_t1"], rel=1e-12)
     # t = 1 alone: no mean; a geometry file whose ground truth is missing: no value
-    only_t1 = chamfer_endpoints(_pd(tmp_path, {2: tmp_path / "geometry" / "002.ply"}, tmp_path / "a.ply",
-                                    tmp_path / "b.ply"))
+    only_t1 = chamfer_endpoints(
+        _pd(tmp_path, {2: tmp_path / "geometry" / "002.ply"}, tmp_path / "a.ply", tmp_path / "b.ply")
+    )
     assert set(only_t1) == {"chamfer_t1"}
     assert chamfer_endpoints(_pd(tmp_path, {0: tmp_path / "geometry" / "000.ply"}, None, tmp_path / "b.ply")) == {}
 
@@ -189,8 +222,9 @@ def test_unusable_geometry_is_refused(tmp_path):
     _box(tmp_path / "a.ply")
     (tmp_path / "geometry").mkdir()
     empty = tmp_path / "geometry" / "000.ply"
-    empty.write_text("ply\nformat ascii 1.0\nelement vertex 0\nproperty float x\nproperty float y\n"
-                     "property float z\nend_header\n")
+    empty.write_text(
+        "ply\nformat ascii 1.0\nelement vertex 0\nproperty float x\nproperty float y\nproperty float z\nend_header\n"
+    )
     with pytest.raises(TexmorphError, match="no vertices found"):
         chamfer_endpoints(_pd(tmp_path, {0: empty}, tmp_path / "a.ply"))
     flat = _mesh_file(tmp_path / "geometry" / "001.ply", [[0, 0, 0], [1, 0, 0], [2, 0, 0]], [[0, 1, 2]])
@@ -221,8 +255,15 @@ def test_part_labels_are_those_of_the_nearest_of_50000_samples(tmp_path):
     nearest = np.argmin((pts * pts).sum(1)[None, :] - 2.0 * src @ pts.T, axis=1)  # |p - s|^2 - |s|^2
     share_head = float(np.mean(np.array([0, 1])[fi[nearest]] == 0))
     assert 0.2 < share_head < 0.8  # the boundary really is mixed
-    pd = PairData("p", [], correspondence=tmp_path / "correspondence.npz", source_mesh=tmp_path / "a.ply",
-                  target_mesh=tmp_path / "b.ply", source_parts=tmp_path / "a.json", target_parts=tmp_path / "b.json")
+    pd = PairData(
+        "p",
+        [],
+        correspondence=tmp_path / "correspondence.npz",
+        source_mesh=tmp_path / "a.ply",
+        target_mesh=tmp_path / "b.ply",
+        source_parts=tmp_path / "a.json",
+        target_parts=tmp_path / "b.json",
+    )
     out = part_transfer(pd)
     assert out["part_transfer"] == share_head
     assert out["part_transfer_floor"] == 1.0  # B is the same labelled mesh: the identity agrees everywhere
@@ -232,12 +273,23 @@ def test_part_transfer_checks_the_shapes_and_takes_a_single_point(tmp_path):
     from texmorph.errors import TexmorphError
 
     _diagonal_square(tmp_path, "a")
-    pd = PairData("p", [], correspondence=tmp_path / "correspondence.npz", source_mesh=tmp_path / "a.ply",
-                  target_mesh=tmp_path / "a.ply", source_parts=tmp_path / "a.json", target_parts=tmp_path / "a.json")
+    pd = PairData(
+        "p",
+        [],
+        correspondence=tmp_path / "correspondence.npz",
+        source_mesh=tmp_path / "a.ply",
+        target_mesh=tmp_path / "a.ply",
+        source_parts=tmp_path / "a.json",
+        target_parts=tmp_path / "a.json",
+    )
     _corr(tmp_path, np.array([[0.9, 0.1, 0.0]]), np.array([[0.1, 0.9, 0.0]]))  # head -> tail
     assert part_transfer(pd) == {"part_transfer": 0.0, "part_transfer_floor": 1.0, "part_transfer_margin": -1.0}
-    for src, tgt in [(np.zeros((3, 3)), np.zeros((2, 3))), (np.zeros((3, 2)), np.zeros((3, 2))),
-                     (np.zeros((0, 3)), np.zeros((0, 3))), (np.zeros(3), np.zeros(3))]:
+    for src, tgt in [
+        (np.zeros((3, 3)), np.zeros((2, 3))),
+        (np.zeros((3, 2)), np.zeros((3, 2))),
+        (np.zeros((0, 3)), np.zeros((0, 3))),
+        (np.zeros(3), np.zeros(3)),
+    ]:
         _corr(tmp_path, src, tgt)
         with pytest.raises(TexmorphError, match=r"must both be \[N, 3\] with N > 0"):
             part_transfer(pd)

@@ -57,7 +57,7 @@ def test_components_are_8_connected_and_ei_is_n_minus_1():
     assert edge_fragments(img) == 1
     diag = np.zeros((32, 32), np.uint8)
     for i in range(6, 26):
-        diag[i, : i] = 255  # a staircase: its edge pixels touch only diagonally in places
+        diag[i, :i] = 255  # a staircase: its edge pixels touch only diagonally in places
     assert edge_fragments(diag) == 0
     assert edge_fragments(np.full((32, 32), 128, np.uint8)) == 0  # no edge at all: 0, not -1
 
@@ -66,8 +66,21 @@ def test_grayscale_conversion_by_hand():
     """u8 = clip(rint(rgb * 255), 0, 255), then 0.299 R + 0.587 G + 0.114 B, rounded (docs/metrics.md)."""
     from texmorph_metrics._common import to_gray_u8
 
-    rgb = np.array([[[[0.0, 0.0, 0.0], [1.0, 1.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0],
-                      [0.5, 0.5, 0.5], [1.2, -0.1, 0.5]]]])
+    rgb = np.array(
+        [
+            [
+                [
+                    [0.0, 0.0, 0.0],
+                    [1.0, 1.0, 1.0],
+                    [1.0, 0.0, 0.0],
+                    [0.0, 1.0, 0.0],
+                    [0.0, 0.0, 1.0],
+                    [0.5, 0.5, 0.5],
+                    [1.2, -0.1, 0.5],
+                ]
+            ]
+        ]
+    )
     # 255 * 0.299 = 76.2, 255 * 0.587 = 149.7, 255 * 0.114 = 29.1; 0.5 -> rint(127.5) = 128 (half to even);
     # out of range clips: (255, 0, 128) -> 76.2 + 0 + 14.6 = 90.8 -> 91
     assert to_gray_u8(rgb)[0, 0].tolist() == [0, 255, 76, 150, 29, 128, 91]

@@ -16,8 +16,9 @@ import _metric_views as mv
 
 
 def _ss(x, y):
-    return structural_similarity(x, y, gaussian_weights=True, sigma=1.5, use_sample_covariance=False, data_range=1.0,
-                                 channel_axis=-1)
+    return structural_similarity(
+        x, y, gaussian_weights=True, sigma=1.5, use_sample_covariance=False, data_range=1.0, channel_axis=-1
+    )
 
 
 @pytest.mark.parametrize("kind", ["clean", "crossfade"])
@@ -35,8 +36,10 @@ def test_ssim_series_and_its_ideal_lines_by_hand(kind):
     np.testing.assert_allclose(ser["ssim_to_b"]["y"], [_ss(f, view.gb_rgb) for f in view.frames_rgb], atol=1e-6)
     np.testing.assert_allclose(ser["ssim_to_a"]["x"], t)
     # MSE-SSIM is the mean over k of the two squared gaps of these curves
-    gap = (np.subtract(ser["ssim_to_a"]["y"], ser["ssim_to_a"]["ideal"]) ** 2
-           + np.subtract(ser["ssim_to_b"]["y"], ser["ssim_to_b"]["ideal"]) ** 2)
+    gap = (
+        np.subtract(ser["ssim_to_a"]["y"], ser["ssim_to_a"]["ideal"]) ** 2
+        + np.subtract(ser["ssim_to_b"]["y"], ser["ssim_to_b"]["ideal"]) ** 2
+    )
     assert mse_ssim(view)["mse_ssim"] == pytest.approx(gap.mean(), rel=1e-9)
 
 

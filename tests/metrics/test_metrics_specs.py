@@ -9,14 +9,38 @@ import numpy as np
 
 from texmorph.metric import MetricSpec, PairCost, PairData
 from texmorph.registry import registry
-from texmorph_metrics.specs import (ALL, COLOUR, CONSISTENCY, COST, DEFORMATION, DETAIL, EDGES, FIDELITY, FLOATERS,
-                                    GEOMETRY, GHOSTING, STRUCTURE, VALIDITY)
+from texmorph_metrics.specs import (
+    ALL,
+    COLOUR,
+    CONSISTENCY,
+    COST,
+    DEFORMATION,
+    DETAIL,
+    EDGES,
+    FIDELITY,
+    FLOATERS,
+    GEOMETRY,
+    GHOSTING,
+    STRUCTURE,
+    VALIDITY,
+)
 
 import _metric_views as mv
 
-FAMILIES = {"structure": STRUCTURE, "colour": COLOUR, "edges": EDGES, "fidelity": FIDELITY,
-            "ghosting": GHOSTING, "validity": VALIDITY, "consistency": CONSISTENCY, "cost": COST, "geometry": GEOMETRY,
-            "deformation": DEFORMATION, "detail": DETAIL, "floaters": FLOATERS}
+FAMILIES = {
+    "structure": STRUCTURE,
+    "colour": COLOUR,
+    "edges": EDGES,
+    "fidelity": FIDELITY,
+    "ghosting": GHOSTING,
+    "validity": VALIDITY,
+    "consistency": CONSISTENCY,
+    "cost": COST,
+    "geometry": GEOMETRY,
+    "deformation": DEFORMATION,
+    "detail": DETAIL,
+    "floaters": FLOATERS,
+}
 
 
 def test_every_spec_has_a_version_a_direction_and_a_label() -> None:
@@ -31,14 +55,28 @@ def test_every_spec_has_a_version_a_direction_and_a_label() -> None:
         assert s.label and s.latex, s.id
         format(1.23456, s.fmt)
     assert {s.id for s in ALL if s.paper} == {"mse_ssim", "delta_e", "ei"}
-    assert [s.id for s in ALL if s.higher_is_better] == ["endpoint_psnr", "endpoint_ssim", "coverage", "coverage_min",
-                                                         "endpoint_margin", "tsed", "tsed_matches", "part_transfer",
-                                                         "part_transfer_floor", "part_transfer_margin",
-                                                         "detail_retention", "detail_retention_min"]
+    assert [s.id for s in ALL if s.higher_is_better] == [
+        "endpoint_psnr",
+        "endpoint_ssim",
+        "coverage",
+        "coverage_min",
+        "endpoint_margin",
+        "tsed",
+        "tsed_matches",
+        "part_transfer",
+        "part_transfer_floor",
+        "part_transfer_margin",
+        "detail_retention",
+        "detail_retention_min",
+    ]
     assert [s.id for s in ALL if s.aggregation == "min"] == ["coverage_min", "endpoint_margin", "detail_retention_min"]
     assert [s.id for s in ALL if s.reference] == ["ssim_ab", "ssim_ab_fg"]
-    assert [s.id for s in ALL if s.higher_is_better is False and s.id.startswith(("arap", "edge", "flip", "tear"))] \
-        == ["arap_energy", "edge_stretch_p95", "flip_rate", "tear_rate"]
+    assert [s.id for s in ALL if s.higher_is_better is False and s.id.startswith(("arap", "edge", "flip", "tear"))] == [
+        "arap_energy",
+        "edge_stretch_p95",
+        "flip_rate",
+        "tear_rate",
+    ]
 
 
 def test_families_are_the_declared_tuples() -> None:
@@ -54,8 +92,14 @@ def test_families_are_the_declared_tuples() -> None:
     assert [s.id for s in COST] == ["seconds", "peak_memory_mb"]
     for s in COST:
         assert s.scope == "pair" and s.needs == ("cost",)
-    assert [s.id for s in GEOMETRY] == ["chamfer_endpoints", "chamfer_t0", "chamfer_t1", "part_transfer",
-                                        "part_transfer_floor", "part_transfer_margin"]
+    assert [s.id for s in GEOMETRY] == [
+        "chamfer_endpoints",
+        "chamfer_t0",
+        "chamfer_t1",
+        "part_transfer",
+        "part_transfer_floor",
+        "part_transfer_margin",
+    ]
     for s in GEOMETRY:
         assert s.scope == "pair" and "mesh" in s.needs
     assert [s.id for s in DEFORMATION] == ["arap_energy", "edge_stretch_p95", "flip_rate", "tear_rate"]
@@ -98,16 +142,20 @@ def test_compute_functions_return_the_ids_of_the_specs_naming_them() -> None:
 def test_cost_omits_what_was_not_reported() -> None:
     from texmorph_metrics.cost import cost
 
-    assert cost(PairData("p", [], PairCost(seconds=1.5, peak_memory_mb=64.0))) == {"seconds": 1.5,
-                                                                                    "peak_memory_mb": 64.0}
+    assert cost(PairData("p", [], PairCost(seconds=1.5, peak_memory_mb=64.0))) == {
+        "seconds": 1.5,
+        "peak_memory_mb": 64.0,
+    }
     assert cost(PairData("p", [], PairCost(seconds=3))) == {"seconds": 3.0}
     assert cost(PairData("p", [])) == {}
 
 
 def test_importing_the_specs_loads_no_heavy_library() -> None:
-    code = ("import sys, texmorph, texmorph_metrics.specs\n"
-            "from texmorph.registry import registry\n"
-            "registry.metric_specs()\n"
-            "print(','.join(m for m in ('cv2', 'skimage', 'colour', 'torch', 'scipy') if m in sys.modules))")
+    code = (
+        "import sys, texmorph, texmorph_metrics.specs\n"
+        "from texmorph.registry import registry\n"
+        "registry.metric_specs()\n"
+        "print(','.join(m for m in ('cv2', 'skimage', 'colour', 'torch', 'scipy') if m in sys.modules))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "", f"importing the metric specs loaded: {out.stdout.strip()}"

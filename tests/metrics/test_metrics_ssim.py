@@ -18,8 +18,11 @@ def skimage_ssim(x: np.ndarray, y: np.ndarray) -> float:
     """docs/metrics.md's definition, literally: an independent expected value."""
     from skimage.metrics import structural_similarity
 
-    return float(structural_similarity(x, y, gaussian_weights=True, sigma=1.5, use_sample_covariance=False,
-                                       data_range=1.0, channel_axis=-1))
+    return float(
+        structural_similarity(
+            x, y, gaussian_weights=True, sigma=1.5, use_sample_covariance=False, data_range=1.0, channel_axis=-1
+        )
+    )
 
 
 def _flat_ssim(a: float, b: float) -> float:
@@ -49,8 +52,13 @@ def test_fast_matches_skimage_on_photographs_and_renders() -> None:
     cat = data.chelsea()[:128, 100:228] / 255.0
     frames, ga, gb = mv.clean_morph(128, 5)
     comp = mv.view(frames, ga, gb).frames_rgb
-    pairs = [(astronaut, cat), (astronaut, np.clip(astronaut * 0.8 + 0.1, 0, 1)), (comp[0], comp[2]),
-             (comp[1], astronaut), (cat, cat)]
+    pairs = [
+        (astronaut, cat),
+        (astronaut, np.clip(astronaut * 0.8 + 0.1, 0, 1)),
+        (comp[0], comp[2]),
+        (comp[1], astronaut),
+        (cat, cat),
+    ]
     for x, y in pairs:
         assert abs(ssim(x, y) - skimage_ssim(x, y)) < TOL
 
@@ -82,8 +90,9 @@ def test_the_window_sigma_is_pinned() -> None:
 
     x = data.astronaut()[::4, ::4] / 255.0
     y = np.clip(x * 0.7 + 0.2 * np.roll(x, 3, axis=1), 0, 1)
-    other = structural_similarity(x, y, gaussian_weights=True, sigma=1.4, use_sample_covariance=False,
-                                  data_range=1.0, channel_axis=-1)
+    other = structural_similarity(
+        x, y, gaussian_weights=True, sigma=1.4, use_sample_covariance=False, data_range=1.0, channel_axis=-1
+    )
     assert abs(ssim(x, y) - skimage_ssim(x, y)) < TOL and abs(other - skimage_ssim(x, y)) > 100 * TOL
 
 

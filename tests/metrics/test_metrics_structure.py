@@ -73,9 +73,9 @@ def test_textured_crossfade_against_skimage_ssims() -> None:
 def test_formula_on_explicit_ssims() -> None:
     t = np.array([0.0, 0.5, 1.0])
     # ideal middle = 0.75 for both; actual 1.0 and 0.5: (0.0625 + 0.0625) / 3
-    assert mse_ssim_from_ssims(t, np.array([1, 1, .5]), np.array([.5, .5, 1]), 0.5) == pytest.approx(0.125 / 3)
+    assert mse_ssim_from_ssims(t, np.array([1, 1, 0.5]), np.array([0.5, 0.5, 1]), 0.5) == pytest.approx(0.125 / 3)
     # following the ideal exactly scores 0
-    assert mse_ssim_from_ssims(t, np.array([1, .75, .5]), np.array([.5, .75, 1]), 0.5) == 0.0
+    assert mse_ssim_from_ssims(t, np.array([1, 0.75, 0.5]), np.array([0.5, 0.75, 1]), 0.5) == 0.0
 
 
 def test_frozen_middle_scores_worse_than_the_clean_morph() -> None:
@@ -95,16 +95,22 @@ def test_paper_scale_reading_by_hand_and_on_the_cross_fade():
 
     t = np.array([0.0, 0.5, 1.0])
     assert mse_ssim_paper_from_ssims(t, np.array([1.0, 0.7, 0.2]), np.array([0.2, 0.4, 1.0])) == pytest.approx(
-        ((0.2 ** 2 + 0.1 ** 2) + 0.2 ** 2 + 0.2 ** 2) / 3)
+        ((0.2**2 + 0.1**2) + 0.2**2 + 0.2**2) / 3
+    )
     frames, ga, gb = mv.clean_morph(48, 5)
     view = mv.view(frames, ga, gb)
     comp = view.frames_rgb
-    ss = lambda x, y: structural_similarity(x, y, gaussian_weights=True, sigma=1.5,  # noqa: E731
-                                            use_sample_covariance=False, data_range=1.0, channel_axis=-1)
+
+    def ss(x, y):
+        return structural_similarity(
+            x, y, gaussian_weights=True, sigma=1.5, use_sample_covariance=False, data_range=1.0, channel_axis=-1
+        )
+
     ts = np.linspace(0, 1, 5)
-    expect = np.mean([((1 - tk) - ss(comp[k], view.ga_rgb)) ** 2 + (tk - ss(comp[k], view.gb_rgb)) ** 2
-                      for k, tk in enumerate(ts)])
+    expect = np.mean(
+        [((1 - tk) - ss(comp[k], view.ga_rgb)) ** 2 + (tk - ss(comp[k], view.gb_rgb)) ** 2 for k, tk in enumerate(ts)]
+    )
     assert mse_ssim(view)["mse_ssim_paper"] == pytest.approx(expect, rel=1e-6)
     # exact endpoints still score 2 s_AB^2 / K at the two ends alone: the floor is set by the pair
     s_ab = ss(view.ga_rgb, view.gb_rgb)
-    assert mse_ssim(view)["mse_ssim_paper"] >= 2 * s_ab ** 2 / 5 - 1e-12
+    assert mse_ssim(view)["mse_ssim_paper"] >= 2 * s_ab**2 / 5 - 1e-12

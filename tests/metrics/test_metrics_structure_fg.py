@@ -29,8 +29,12 @@ def test_ssim_ab_is_ssim_of_the_endpoints_by_hand():
 def test_foreground_ssim_of_opaque_images_is_the_ssim():
     # every pixel is foreground: the union is the whole crop, so the two readings agree (flat greys by hand)
     a, b = mv.flat(16, (0.3,) * 3), mv.flat(16, (0.6,) * 3)
-    full, fg = ssim_table_fg(a[None, ..., :3].astype(float), b[None, ..., :3].astype(float),
-                             np.ones((1, 16, 16), bool), np.ones((1, 16, 16), bool))
+    full, fg = ssim_table_fg(
+        a[None, ..., :3].astype(float),
+        b[None, ..., :3].astype(float),
+        np.ones((1, 16, 16), bool),
+        np.ones((1, 16, 16), bool),
+    )
     assert full[0, 0] == pytest.approx(_flat_ssim(0.3, 0.6), abs=1e-9) and fg[0, 0] == pytest.approx(full[0, 0])
 
 

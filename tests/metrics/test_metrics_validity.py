@@ -29,7 +29,8 @@ def test_coverage_by_hand():
 def test_coverage_of_a_cross_fade_is_one_and_soft_alpha_counts_by_its_value():
     ga, gb = _squares()
     assert coverage(mv.view(mv.crossfade(ga, gb, 5), ga, gb)) == pytest.approx(
-        {"coverage": 1.0, "coverage_min": 1.0}, abs=1e-6)
+        {"coverage": 1.0, "coverage_min": 1.0}, abs=1e-6
+    )
     half = gb.copy()
     half[..., 3] *= 0.5  # 32 px of coverage at every t
     frames = np.stack([ga, half, half, half, gb])
@@ -46,7 +47,8 @@ def test_endpoint_margin_by_hand_and_its_sign_for_frozen_and_swapped():
     assert m0 == pytest.approx(20 * np.log10(0.35 / 0.05), abs=1e-5)  # float32 images; m1 = 100 - PSNR(B, A)
     frozen = np.stack([ga, ga, ga])
     assert endpoint_margin(mv.view(frozen, ga, gb))["endpoint_margin"] == pytest.approx(
-        psnr(ga[..., :3], gb[..., :3]) - 100.0)
+        psnr(ga[..., :3], gb[..., :3]) - 100.0
+    )
     static = np.stack([near_a] * 3)  # one image at both ends: m1 = -m0, so the margin is never positive
     assert endpoint_margin(mv.view(static, ga, gb))["endpoint_margin"] == pytest.approx(-m0)
 

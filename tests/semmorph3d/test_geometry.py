@@ -12,12 +12,16 @@ import torch
 
 from texmorph.errors import TexmorphError
 from texmorph.types import Camera
-from texmorph_methods.geometry.arap import (arap_energy, arap_reference, best_rotations, cotangent_weights,
-                                            directed_edges)
+from texmorph_methods.geometry.arap import (
+    arap_energy,
+    arap_reference,
+    best_rotations,
+    cotangent_weights,
+    directed_edges,
+)
 from texmorph_methods.geometry.extract import density_mesh, extract_mesh
 from texmorph_methods.geometry.graph import HybridGraph, dijkstra_reference, geodesics, hybrid_graph, mesh_graph
-from texmorph_methods.geometry.mesh import (Mesh, chamfer, closest_points, closest_points_brute, decimate,
-                                            sample_surface)
+from texmorph_methods.geometry.mesh import Mesh, chamfer, closest_points, closest_points_brute, decimate, sample_surface
 
 from .helpers import box, horseshoe, icosphere, surface_gaussians
 
@@ -132,8 +136,9 @@ def test_arap_batch_equals_one_by_one():
     m = icosphere(1)
     e = torch.as_tensor(directed_edges(m.faces))
     x = _tensor(m.vertices)
-    ys = torch.stack([x * 1.1, x + 0.01 * torch.randn(x.shape, generator=torch.Generator().manual_seed(0),
-                                                    dtype=torch.float64)])
+    ys = torch.stack(
+        [x * 1.1, x + 0.01 * torch.randn(x.shape, generator=torch.Generator().manual_seed(0), dtype=torch.float64)]
+    )
     batch = arap_energy(torch.stack([x, x]), ys, e)
     assert torch.allclose(batch, torch.stack([arap_energy(x, y, e) for y in ys]), rtol=1e-12)
 
@@ -155,7 +160,7 @@ def test_arap_gradient_with_detached_rotations_equals_the_full_gradient():
     U, _, Vh = torch.linalg.svd(cov)
     R = Vh.transpose(-1, -2) @ U.transpose(-1, -2)  # no reflections for this mild deformation
     assert torch.allclose(R, best_rotations(x, y2.detach(), e, torch.ones(len(e), dtype=x.dtype)), atol=1e-10)
-    E = ((ey - (R[i] @ ex[:, :, None])[..., 0]) ** 2).sum() / (ex ** 2).sum()
+    E = ((ey - (R[i] @ ex[:, :, None])[..., 0]) ** 2).sum() / (ex**2).sum()
     E.backward()
     assert torch.allclose(g_detached, y2.grad, atol=1e-9)
 

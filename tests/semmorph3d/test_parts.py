@@ -16,8 +16,7 @@ from texmorph_methods.geometry.arap import directed_edges
 from texmorph_methods.geometry.graph import geodesics, hybrid_graph
 from texmorph_methods.geometry.mesh import Mesh, chamfer, sample_surface, unique_edges, vertex_normals
 from texmorph_methods.semmorph3d.binding import bind, rotmat_to_quat
-from texmorph_methods.semmorph3d.losses import (SMOOTH_EPS, alignment, arap_path, geodesic_distortion,
-                                                texture_smoothness)
+from texmorph_methods.semmorph3d.losses import SMOOTH_EPS, alignment, arap_path, geodesic_distortion, texture_smoothness
 from texmorph_methods.semmorph3d.networks import FeatureNet, FlowNet, normalized_adjacency, soft_correspondence
 from texmorph_methods.semmorph3d.scaffold import Scaffold
 from texmorph_methods.semmorph3d.spec import SemMorphConfig
@@ -86,10 +85,16 @@ def test_correspondence_rows_sum_to_one():
     torch.manual_seed(0)
     a, b = icosphere(2), box()
     net = FeatureNet(hidden=32)
-    fa = net(torch.as_tensor(a.vertices, dtype=torch.float32), torch.as_tensor(vertex_normals(a.vertices, a.faces),
-             dtype=torch.float32), normalized_adjacency(unique_edges(a.faces), a.n_vertices))
-    fb = net(torch.as_tensor(b.vertices, dtype=torch.float32), torch.as_tensor(vertex_normals(b.vertices, b.faces),
-             dtype=torch.float32), normalized_adjacency(unique_edges(b.faces), b.n_vertices))
+    fa = net(
+        torch.as_tensor(a.vertices, dtype=torch.float32),
+        torch.as_tensor(vertex_normals(a.vertices, a.faces), dtype=torch.float32),
+        normalized_adjacency(unique_edges(a.faces), a.n_vertices),
+    )
+    fb = net(
+        torch.as_tensor(b.vertices, dtype=torch.float32),
+        torch.as_tensor(vertex_normals(b.vertices, b.faces), dtype=torch.float32),
+        normalized_adjacency(unique_edges(b.faces), b.n_vertices),
+    )
     assert torch.allclose(fa.norm(dim=1), torch.ones(len(fa)), atol=1e-5)
     pi = soft_correspondence(fa, fb, 100.0)
     assert pi.shape == (a.n_vertices, b.n_vertices)
@@ -98,8 +103,9 @@ def test_correspondence_rows_sum_to_one():
 
 def test_normalized_adjacency_is_symmetric_with_self_loops():
     A = normalized_adjacency(np.array([[0, 1], [1, 2]]), 3).to_dense()
-    expected = np.array([[1 / 2, 1 / math.sqrt(6), 0], [1 / math.sqrt(6), 1 / 3, 1 / math.sqrt(6)],
-                         [0, 1 / math.sqrt(6), 1 / 2]])
+    expected = np.array(
+        [[1 / 2, 1 / math.sqrt(6), 0], [1 / math.sqrt(6), 1 / 3, 1 / math.sqrt(6)], [0, 1 / math.sqrt(6), 1 / 2]]
+    )
     np.testing.assert_allclose(A.numpy(), expected, rtol=1e-6)
 
 
@@ -150,8 +156,9 @@ def test_arap_path_of_a_uniform_scaling_hand_computed():
 
 def _scaffold(mesh: Mesh) -> Scaffold:
     g = hybrid_graph(mesh.vertices, mesh.faces, k=6)
-    return Scaffold(mesh.vertices, mesh.faces, vertex_normals(mesh.vertices, mesh.faces), unique_edges(mesh.faces),
-                    geodesics(g))
+    return Scaffold(
+        mesh.vertices, mesh.faces, vertex_normals(mesh.vertices, mesh.faces), unique_edges(mesh.faces), geodesics(g)
+    )
 
 
 _SMALL = dataclasses.replace(SemMorphConfig(), hidden=32, iterations=40, geo_rows=100, time_samples=2)

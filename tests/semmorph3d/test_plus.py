@@ -15,10 +15,19 @@ from texmorph.types import Camera
 from texmorph_methods.geometry.arap import arap_energy_edges, face_edges
 from texmorph_methods.geometry.graph import geodesics, hybrid_graph
 from texmorph_methods.geometry.mesh import Mesh, unique_edges, vertex_normals
-from texmorph_methods.geometry.spectral import (cotangent_laplacian, heat_kernel_signature, laplacian_eigen,
-                                                spectral_descriptors)
-from texmorph_methods.semmorph3d.correspondence import (pi_stats, rotation_angle_deg, rotation_search,
-                                                        sharp_correspondence, sinkhorn_log)
+from texmorph_methods.geometry.spectral import (
+    cotangent_laplacian,
+    heat_kernel_signature,
+    laplacian_eigen,
+    spectral_descriptors,
+)
+from texmorph_methods.semmorph3d.correspondence import (
+    pi_stats,
+    rotation_angle_deg,
+    rotation_search,
+    sharp_correspondence,
+    sinkhorn_log,
+)
 from texmorph_methods.semmorph3d.networks import soft_correspondence
 from texmorph_methods.semmorph3d.scaffold import Scaffold
 from texmorph_methods.semmorph3d.train import Alignment
@@ -40,11 +49,12 @@ def _bumpy(seed: int = 0) -> Mesh:
     for c, h, w in zip(rng.normal(size=(4, 3)), (0.35, 0.25, 0.15, 0.1), (0.3, 0.4, 0.25, 0.5)):
         c = c / np.linalg.norm(c)
         u = v / np.linalg.norm(v, axis=1, keepdims=True)
-        v = v + h * np.exp(-np.sum((u - c) ** 2, 1) / w ** 2)[:, None] * u
+        v = v + h * np.exp(-np.sum((u - c) ** 2, 1) / w**2)[:, None] * u
     return Mesh(v, m.faces)
 
 
 # --- Sinkhorn -------------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("shape", [(40, 40), (30, 50)])
 def test_sinkhorn_rows_and_columns_sum_to_their_marginals(shape):
@@ -98,6 +108,7 @@ def test_sharp_correspondence_is_near_bijective_where_the_softmax_is_not():
 
 # --- descriptors ----------------------------------------------------------------------------
 
+
 def test_laplacian_rows_sum_to_zero_and_mass_is_the_area():
     m = box()
     L, mass = cotangent_laplacian(m.vertices, m.faces)
@@ -130,6 +141,7 @@ def test_heat_kernel_signature_is_constant_on_a_sphere_and_larger_on_a_bump():
 
 # --- rotation search and the aligned trajectory ---------------------------------------------
 
+
 def test_rotation_search_recovers_a_rotation_and_keeps_an_aligned_pair_still():
     m = _bumpy()
     d = spectral_descriptors(m.vertices, m.faces)
@@ -155,8 +167,9 @@ def test_alignment_path_starts_at_the_source_and_ends_in_the_target_frame():
 
 def _scaffold(mesh: Mesh) -> Scaffold:
     g = hybrid_graph(mesh.vertices, mesh.faces, k=6)
-    return Scaffold(mesh.vertices, mesh.faces, vertex_normals(mesh.vertices, mesh.faces), unique_edges(mesh.faces),
-                    geodesics(g))
+    return Scaffold(
+        mesh.vertices, mesh.faces, vertex_normals(mesh.vertices, mesh.faces), unique_edges(mesh.faces), geodesics(g)
+    )
 
 
 def test_plus_training_turns_a_rotated_target_back_and_ends_on_it():
@@ -171,8 +184,9 @@ def test_plus_training_turns_a_rotated_target_back_and_ends_on_it():
     src = horseshoe(nu=30, nv=8)
     R = Rotation.from_euler("z", 150, degrees=True).as_matrix()
     tgt = Mesh(1.1 * src.vertices @ R.T, src.faces)
-    cfg = dataclasses.replace(_PlusConfig(), hidden=32, iterations=80, geo_rows=100, time_samples=2,
-                              flow_refine_iterations=40)
+    cfg = dataclasses.replace(
+        _PlusConfig(), hidden=32, iterations=80, geo_rows=100, time_samples=2, flow_refine_iterations=40
+    )
     traj = train_pair(_scaffold(src), _scaffold(tgt), cfg)
     assert abs(traj.stats["rotation"]["angle_deg"] - 150) < 10, traj.stats
     assert torch.equal(traj.vertices(0.0), torch.as_tensor(src.vertices, dtype=torch.float32))
@@ -182,6 +196,7 @@ def test_plus_training_turns_a_rotated_target_back_and_ends_on_it():
 
 
 # --- NeuroMorph's ARAP ------------------------------------------------------------------------
+
 
 def test_neuromorph_arap_is_zero_for_a_rigid_motion_and_known_for_a_scaling():
     m = box()
@@ -197,6 +212,7 @@ def test_neuromorph_arap_is_zero_for_a_rigid_motion_and_known_for_a_scaling():
 
 
 # --- the detail colour path ---------------------------------------------------------------------
+
 
 def test_detail_path_ends_at_its_own_colours_and_keeps_the_contrast_of_unrelated_details():
     from texmorph_methods.semmorph3d.method import _DetailPath, _local_correlation
@@ -219,13 +235,21 @@ def test_detail_path_ends_at_its_own_colours_and_keeps_the_contrast_of_unrelated
 
 # --- the refined binding (Sec. 3.1) ---------------------------------------------------------
 
+
 def _cameras(n: int = 6, size: int = 40) -> list[Camera]:
     out = []
     for k in range(n):
         a = 2 * math.pi * k / n
         el = 0.4 if k % 2 else -0.3
-        out.append(Camera.look_at([2.5 * math.cos(a) * math.cos(el), 2.5 * math.sin(a) * math.cos(el),
-                                   2.5 * math.sin(el)], width=size, height=size, fov_x_deg=45, id=f"c{k}"))
+        out.append(
+            Camera.look_at(
+                [2.5 * math.cos(a) * math.cos(el), 2.5 * math.sin(a) * math.cos(el), 2.5 * math.sin(el)],
+                width=size,
+                height=size,
+                fov_x_deg=45,
+                id=f"c{k}",
+            )
+        )
     return out
 
 

@@ -18,16 +18,29 @@ from texmorph_testing import texmorph_cli
 
 pytestmark = pytest.mark.slow
 
-SMALL = ["--set", "fit_preset=test", "--set", "mesh_vertices=400", "--set", "iterations=120", "--set",
-         "geo_rows=200", "--set", "colour_iterations=50", "--set", "mesh_resolution=64"]
+SMALL = [
+    "--set",
+    "fit_preset=test",
+    "--set",
+    "mesh_vertices=400",
+    "--set",
+    "iterations=120",
+    "--set",
+    "geo_rows=200",
+    "--set",
+    "colour_iterations=50",
+    "--set",
+    "mesh_resolution=64",
+]
 
 
 @pytest.fixture(scope="module")
 def semmorph_run(test_split, texmorph_home, tmp_path_factory):
     runs = tmp_path_factory.mktemp("semmorph_runs")
     env = {"TEXMORPH_HOME": str(texmorph_home), "OMP_NUM_THREADS": "2"}
-    r = texmorph_cli("eval", "--method", "semmorph3d", "--split", "test", "--out", str(runs), "--no-progress", *SMALL,
-                     env=env)
+    r = texmorph_cli(
+        "eval", "--method", "semmorph3d", "--split", "test", "--out", str(runs), "--no-progress", *SMALL, env=env
+    )
     assert r.returncode == 0, r.stdout + r.stderr
     return runs, env, r
 
@@ -72,19 +85,33 @@ def test_endpoint_at_t0_reproduces_the_source_fit(semmorph_run):
 
 def test_a_second_eval_resumes_without_retraining(semmorph_run):
     runs, env, _ = semmorph_run
-    r = texmorph_cli("eval", "--method", "semmorph3d", "--split", "test", "--out", str(runs), "--no-progress", *SMALL,
-                     env=env)
+    r = texmorph_cli(
+        "eval", "--method", "semmorph3d", "--split", "test", "--out", str(runs), "--no-progress", *SMALL, env=env
+    )
     assert r.returncode == 0 and "resumed: 2 finished pair(s)" in r.stderr and "(unchanged)" in r.stdout
 
 
 def test_conformance_and_bidirectional_endpoints(semmorph_run, texmorph_home):
     runs, env, _ = semmorph_run
     # the order check (two more trainings) is tested on the cheap methods (tests/core/test_order_independence.py)
-    r = texmorph_cli("test-method", "semmorph3d-bi", "--data-dir", str(texmorph_home), "--no-order-check", *SMALL,
-                     env=env)
+    r = texmorph_cli(
+        "test-method", "semmorph3d-bi", "--data-dir", str(texmorph_home), "--no-order-check", *SMALL, env=env
+    )
     assert r.returncode == 0 and "FAIL" not in r.stdout, r.stdout + r.stderr
-    r = texmorph_cli("eval", "--method", "semmorph3d-bi", "--split", "test", "--out", str(runs), "--no-progress",
-                     "--pairs", "plate-bowl", *SMALL, env=env)
+    r = texmorph_cli(
+        "eval",
+        "--method",
+        "semmorph3d-bi",
+        "--split",
+        "test",
+        "--out",
+        str(runs),
+        "--no-progress",
+        "--pairs",
+        "plate-bowl",
+        *SMALL,
+        env=env,
+    )
     assert r.returncode == 0, r.stdout + r.stderr
     bi = json.loads((runs / "semmorph3d-bi" / "test" / "results.json").read_text())["per_pair"]["plate-bowl"]
     one = json.loads((runs / "semmorph3d" / "test" / "results.json").read_text())["per_pair"]["plate-bowl"]
@@ -94,8 +121,18 @@ def test_conformance_and_bidirectional_endpoints(semmorph_run, texmorph_home):
 
 
 def test_bad_config_is_refused_with_the_choices(texmorph_home, test_split):
-    r = texmorph_cli("eval", "--method", "semmorph3d", "--split", "test", "--out", "/tmp/never", "--set",
-                     "mesh_extractor=marching", env={"TEXMORPH_HOME": str(texmorph_home)})
+    r = texmorph_cli(
+        "eval",
+        "--method",
+        "semmorph3d",
+        "--split",
+        "test",
+        "--out",
+        "/tmp/never",
+        "--set",
+        "mesh_extractor=marching",
+        env={"TEXMORPH_HOME": str(texmorph_home)},
+    )
     assert r.returncode == 2
     assert "mesh_extractor must be one of density, tsdf, poisson, got 'marching'" in (r.stdout + r.stderr)
 
@@ -104,8 +141,22 @@ def test_morph_command_writes_video_frames_and_plys(semmorph_run, test_split, tm
     runs, env, _ = semmorph_run
     pair = test_split.pairs[0]
     out = tmp_path / "morph"
-    r = texmorph_cli("morph", str(pair.source.root), str(pair.target.root), "--out", str(out), "--frames", "8",
-                     "--size", "48", "--steps", "3", "--no-progress", *SMALL, env=env)
+    r = texmorph_cli(
+        "morph",
+        str(pair.source.root),
+        str(pair.target.root),
+        "--out",
+        str(out),
+        "--frames",
+        "8",
+        "--size",
+        "48",
+        "--steps",
+        "3",
+        "--no-progress",
+        *SMALL,
+        env=env,
+    )
     assert r.returncode == 0, r.stdout + r.stderr
     doc = json.loads((out / "morph.json").read_text())
     assert doc["method"]["id"] == "semmorph3d" and doc["frames"] == 8
@@ -130,8 +181,20 @@ def test_neuromorph_shown_as_a_mesh(semmorph_run, test_split):
     except Exception as e:  # noqa: BLE001
         pytest.skip(f"no headless OpenGL here: {e}")
     runs, env, _ = semmorph_run
-    r = texmorph_cli("eval", "--method", "neuromorph-mesh", "--split", "test", "--out", str(runs), "--no-progress",
-                     "--pairs", "plate-bowl", *SMALL, env=env)
+    r = texmorph_cli(
+        "eval",
+        "--method",
+        "neuromorph-mesh",
+        "--split",
+        "test",
+        "--out",
+        str(runs),
+        "--no-progress",
+        "--pairs",
+        "plate-bowl",
+        *SMALL,
+        env=env,
+    )
     assert r.returncode == 0, r.stdout + r.stderr
     res = json.loads((runs / "neuromorph-mesh" / "test" / "results.json").read_text())
     vals = res["per_pair"]["plate-bowl"]

@@ -28,8 +28,17 @@ from . import building, evaluation, listing, methods, morphing, submissions
 from .common import EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_OK, EXIT_PAIR_FAILED
 from .plugins import PLUGIN_COMMANDS_GROUP, CommandSpec, load_command, plugin_command_names
 
-__all__ = ["main", "COMMANDS", "CommandSpec", "PLUGIN_COMMANDS_GROUP", "EXIT_OK", "EXIT_PAIR_FAILED",
-           "EXIT_BAD_INPUT", "EXIT_INTERNAL", "EXIT_INTERRUPTED"]
+__all__ = [
+    "main",
+    "COMMANDS",
+    "CommandSpec",
+    "PLUGIN_COMMANDS_GROUP",
+    "EXIT_OK",
+    "EXIT_PAIR_FAILED",
+    "EXIT_BAD_INPUT",
+    "EXIT_INTERNAL",
+    "EXIT_INTERRUPTED",
+]
 
 #: the built-in commands, in the order ``texmorph --help`` lists them: (name, add its parser, run it)
 _BUILTIN: tuple[tuple[str, Callable[[Any], None], Callable[[argparse.Namespace], int]], ...] = (
@@ -74,8 +83,9 @@ def _parser(plugins: dict[str, CommandSpec | TexmorphError | None]) -> argparse.
     p = argparse.ArgumentParser(
         prog="texmorph",
         description="texmorph: the open benchmark for textured 3D morphing. Build splits, run methods, "
-                    "score predictions, print paper tables.",
-        epilog="Data (built splits, caches) lives in $TEXMORPH_HOME (default ~/.cache/texmorph) or --data-dir.")
+        "score predictions, print paper tables.",
+        epilog="Data (built splits, caches) lives in $TEXMORPH_HOME (default ~/.cache/texmorph) or --data-dir.",
+    )
     p.add_argument("--version", action="version", version=f"texmorph {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     for _, add, _ in _BUILTIN:
@@ -130,19 +140,27 @@ def _guarded(command: str, call: Callable[[], int], argv: Sequence[str], data_di
         if e.errno in (errno.ENOTDIR, errno.EEXIST, errno.EISDIR, errno.ENAMETOOLONG):
             # e.g. --out below a regular file: the path given cannot be a folder
             where = e.filename or "a path"
-            print(f"texmorph {command}: error: cannot write {where}: {e.strerror} (a part of the path is a file "
-                  "where a folder is needed, or the reverse); choose another --out", file=sys.stderr)
+            print(
+                f"texmorph {command}: error: cannot write {where}: {e.strerror} (a part of the path is a file "
+                "where a folder is needed, or the reverse); choose another --out",
+                file=sys.stderr,
+            )
             return EXIT_BAD_INPUT
         if e.errno not in (errno.EACCES, errno.EPERM, errno.EROFS):
             raise
         where = e.filename or "a file"
-        print(f"texmorph {command}: error: cannot write {where}: {e.strerror}. Choose a writable data folder "
-              f"with --data-dir or TEXMORPH_HOME (now {data_dir or 'the default'}), and a "
-              "writable --out", file=sys.stderr)
+        print(
+            f"texmorph {command}: error: cannot write {where}: {e.strerror}. Choose a writable data folder "
+            f"with --data-dir or TEXMORPH_HOME (now {data_dir or 'the default'}), and a "
+            "writable --out",
+            file=sys.stderr,
+        )
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
-        print(f"\ntexmorph {command}: interrupted; finished work is kept, re-run the same command to resume",
-              file=sys.stderr)
+        print(
+            f"\ntexmorph {command}: interrupted; finished work is kept, re-run the same command to resume",
+            file=sys.stderr,
+        )
         return EXIT_INTERRUPTED
     except Exception as e:  # a bug of texmorph (or of a plugin): not a failed pair, not bad input
         return _internal_error(command, e, argv, data_dir)
@@ -150,8 +168,11 @@ def _guarded(command: str, call: Callable[[], int], argv: Sequence[str], data_di
 
 def _internal_error(command: str, e: BaseException, argv: Sequence[str], data_dir: str | None) -> int:
     log = _crash_log(argv, data_dir)
-    print(f"texmorph {command}: internal error: {type(e).__name__}: {e}\n"
-          f"  the traceback is in {log}; please report it with that file", file=sys.stderr)
+    print(
+        f"texmorph {command}: internal error: {type(e).__name__}: {e}\n"
+        f"  the traceback is in {log}; please report it with that file",
+        file=sys.stderr,
+    )
     return EXIT_INTERNAL
 
 
@@ -161,10 +182,14 @@ def _crash_log(argv: Sequence[str], data_dir: str | None) -> str:
     import time
     import traceback
 
-    text = (f"texmorph {__version__}, {time.strftime('%Y-%m-%d %H:%M:%S')}\n$ texmorph {' '.join(argv)}\n\n"
-            + traceback.format_exc())
-    for folder in (Path(data_dir or os.environ.get("TEXMORPH_HOME", "~/.cache/texmorph")).expanduser() / "logs",
-                   Path(tempfile.gettempdir())):
+    text = (
+        f"texmorph {__version__}, {time.strftime('%Y-%m-%d %H:%M:%S')}\n$ texmorph {' '.join(argv)}\n\n"
+        + traceback.format_exc()
+    )
+    for folder in (
+        Path(data_dir or os.environ.get("TEXMORPH_HOME", "~/.cache/texmorph")).expanduser() / "logs",
+        Path(tempfile.gettempdir()),
+    ):
         try:
             folder.mkdir(parents=True, exist_ok=True)
             path = folder / f"crash-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}.txt"

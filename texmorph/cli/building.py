@@ -8,8 +8,18 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import TexmorphError
-from .common import (EXIT_OK, EXIT_PAIR_FAILED, data_dir_arg, executor_args, load_split_shown, no_progress_arg,
-                     overrides, progress_bar, ray_options, shows_progress)
+from .common import (
+    EXIT_OK,
+    EXIT_PAIR_FAILED,
+    data_dir_arg,
+    executor_args,
+    load_split_shown,
+    no_progress_arg,
+    overrides,
+    progress_bar,
+    ray_options,
+    shows_progress,
+)
 
 __all__ = ["add_build", "cmd_build", "add_show", "cmd_show", "add_export", "cmd_export", "add_verify", "cmd_verify"]
 
@@ -18,11 +28,19 @@ def add_build(sub: Any) -> None:
     b = sub.add_parser("build", help="build a split (rendered ground truth) into the data directory")
     which = b.add_mutually_exclusive_group(required=True)
     which.add_argument("--split", help="split id (see `texmorph ls splits`)")
-    which.add_argument("--pairs", metavar="FILE.yaml", help="build a custom split from your own objects "
-                                                            "(see docs/datasets.md); needs --name")
+    which.add_argument(
+        "--pairs",
+        metavar="FILE.yaml",
+        help="build a custom split from your own objects (see docs/datasets.md); needs --name",
+    )
     b.add_argument("--name", help="id of the custom split built from --pairs")
-    b.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a render setting of a custom split (repeatable)")
+    b.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a render setting of a custom split (repeatable)",
+    )
     b.add_argument("--force", action="store_true", help="rebuild even if already built")
     data_dir_arg(b)
     no_progress_arg(b)
@@ -42,19 +60,27 @@ def add_export(sub: Any) -> None:
     x = sub.add_parser("export", help="write a split in the public layout for third-party methods")
     x.add_argument("--split", required=True)
     x.add_argument("--out", required=True, help="new folder to write")
-    x.add_argument("--track", choices=("multiview", "image-pair"),
-                   help="write only what a method of this track may see (no ground truth); default: the whole "
-                        "split, ground truth included, to score locally")
+    x.add_argument(
+        "--track",
+        choices=("multiview", "image-pair"),
+        help="write only what a method of this track may see (no ground truth); default: the whole "
+        "split, ground truth included, to score locally",
+    )
     data_dir_arg(x)
     no_progress_arg(x)
 
 
 def add_verify(sub: Any) -> None:
-    vf = sub.add_parser("verify", help="check a split (its files against the sha256 recorded at build) or a run "
-                                       "folder (its split and every finished pair's frames against their hashes)")
+    vf = sub.add_parser(
+        "verify",
+        help="check a split (its files against the sha256 recorded at build) or a run "
+        "folder (its split and every finished pair's frames against their hashes)",
+    )
     vf.add_argument("target", help="split id, split folder, or run folder (OUT/<method>/<split>, with run.json)")
-    vf.add_argument("--split", help="for a run folder: the split (id or folder) it was made on (default: the id "
-                                    "its run.json records)")
+    vf.add_argument(
+        "--split",
+        help="for a run folder: the split (id or folder) it was made on (default: the id its run.json records)",
+    )
     data_dir_arg(vf)
 
 
@@ -76,9 +102,11 @@ def cmd_build(args: argparse.Namespace) -> int:
     from ..types import Split
 
     split = Split.load(root)
-    print(f"split {split.id!r} v{split.version}: {len(split.pairs)} pairs at "
-          f"{split.resolution[0]}x{split.resolution[1]}, K={split.K}, sha256 {split.sha256}\n  {root}  "
-          f"({time.perf_counter() - t0:.1f} s)")
+    print(
+        f"split {split.id!r} v{split.version}: {len(split.pairs)} pairs at "
+        f"{split.resolution[0]}x{split.resolution[1]}, K={split.K}, sha256 {split.sha256}\n  {root}  "
+        f"({time.perf_counter() - t0:.1f} s)"
+    )
     failed = split.meta.get("failed_entries") or []
     if failed:  # in full, not only as a fragment of the progress bar
         print(f"{len(failed)} pair(s) of the pairs file were not built:", file=sys.stderr)
@@ -150,8 +178,10 @@ def cmd_verify(args: argparse.Namespace) -> int:
         split = load_split(args.split or sid, data_dir(args.data_dir), build=False)  # checked, never built here
         verify_split(split.root)
         if split.sha256 != sha:
-            raise TexmorphError(f"run {target} was made on split {sid!r} with sha256 {sha[:12]}, but the split "
-                                f"here is {split.sha256[:12]}: a different build; its scores are not comparable")
+            raise TexmorphError(
+                f"run {target} was made on split {sid!r} with sha256 {sha[:12]}, but the split "
+                f"here is {split.sha256[:12]}: a different build; its scores are not comparable"
+            )
         bad_pairs = 0
         for st_path in sorted((target / "pairs").glob("*.json")):
             st = json.loads(st_path.read_text())

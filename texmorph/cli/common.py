@@ -12,9 +12,24 @@ from typing import Any, Callable
 
 from ..errors import TexmorphError
 
-__all__ = ["EXIT_OK", "EXIT_PAIR_FAILED", "EXIT_BAD_INPUT", "EXIT_INTERNAL", "EXIT_INTERRUPTED", "data_dir_arg",
-           "no_progress_arg", "executor_args", "shows_progress", "progress_bar", "csv_ids", "overrides",
-           "metric_specs", "ray_options", "load_split_shown", "warnings_as_lines"]
+__all__ = [
+    "EXIT_OK",
+    "EXIT_PAIR_FAILED",
+    "EXIT_BAD_INPUT",
+    "EXIT_INTERNAL",
+    "EXIT_INTERRUPTED",
+    "data_dir_arg",
+    "no_progress_arg",
+    "executor_args",
+    "shows_progress",
+    "progress_bar",
+    "csv_ids",
+    "overrides",
+    "metric_specs",
+    "ray_options",
+    "load_split_shown",
+    "warnings_as_lines",
+]
 
 EXIT_OK, EXIT_PAIR_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 #: texmorph itself failed (a bug): one line on stderr, the traceback in a crash log
@@ -24,8 +39,9 @@ EXIT_INTERRUPTED = 130
 
 
 def data_dir_arg(sp: argparse.ArgumentParser) -> None:
-    sp.add_argument("--data-dir", help="where splits are built and cached (default: $TEXMORPH_HOME or "
-                                       "~/.cache/texmorph)")
+    sp.add_argument(
+        "--data-dir", help="where splits are built and cached (default: $TEXMORPH_HOME or ~/.cache/texmorph)"
+    )
 
 
 def no_progress_arg(sp: argparse.ArgumentParser) -> None:
@@ -34,19 +50,35 @@ def no_progress_arg(sp: argparse.ArgumentParser) -> None:
 
 def executor_args(sp: argparse.ArgumentParser, unit: str) -> None:
     g = sp.add_argument_group("where the work runs (docs/cluster.md)")
-    g.add_argument("--executor", choices=["local", "ray"], default="local",
-                   help=f"local: here, one after another (default); ray: one Ray task per {unit} "
-                        "(pip install 'texmorph[ray]')")
-    g.add_argument("--address", help="with --executor ray: an existing Ray cluster ('auto', HOST:PORT, "
-                                     "ray://HOST:10001); default: start a local Ray on this machine")
-    g.add_argument("--workers", type=int, help="with --executor ray and no --address: CPU slots of the local "
-                                               "Ray (default: this machine's cores)")
-    g.add_argument("--node-wait", type=float, metavar="SECONDS",
-                   help="with --executor ray: how long tasks wait while no alive node can run them (a lost "
-                        "node) before they fail as TaskLost (default 300)")
+    g.add_argument(
+        "--executor",
+        choices=["local", "ray"],
+        default="local",
+        help=f"local: here, one after another (default); ray: one Ray task per {unit} (pip install 'texmorph[ray]')",
+    )
+    g.add_argument(
+        "--address",
+        help="with --executor ray: an existing Ray cluster ('auto', HOST:PORT, "
+        "ray://HOST:10001); default: start a local Ray on this machine",
+    )
+    g.add_argument(
+        "--workers",
+        type=int,
+        help="with --executor ray and no --address: CPU slots of the local Ray (default: this machine's cores)",
+    )
+    g.add_argument(
+        "--node-wait",
+        type=float,
+        metavar="SECONDS",
+        help="with --executor ray: how long tasks wait while no alive node can run them (a lost "
+        "node) before they fail as TaskLost (default 300)",
+    )
     if unit.startswith("object preparation"):
-        g.add_argument("--resources", metavar="cpus=N,gpus=N,memory_mb=N",
-                       help="with --executor ray: what each task asks for, instead of the method spec's")
+        g.add_argument(
+            "--resources",
+            metavar="cpus=N,gpus=N,memory_mb=N",
+            help="with --executor ray: what each task asks for, instead of the method spec's",
+        )
 
 
 def shows_progress(args: argparse.Namespace) -> bool:
@@ -76,8 +108,10 @@ def csv_ids(s: str | None) -> list[str] | None:
         return None
     items = [x.strip() for x in s.split(",") if x.strip()]
     if not items:
-        raise TexmorphError(f"{s!r} names no id: give comma-separated ids, e.g. --metrics mse_ssim,delta_e "
-                            "(`texmorph ls metrics`) or --pairs PAIR,PAIR")
+        raise TexmorphError(
+            f"{s!r} names no id: give comma-separated ids, e.g. --metrics mse_ssim,delta_e "
+            "(`texmorph ls metrics`) or --pairs PAIR,PAIR"
+        )
     return items
 
 
@@ -107,8 +141,11 @@ def ray_options(args: argparse.Namespace) -> Any:
     from ..executor import RayOptions
 
     if args.executor != "ray":
-        given = [f"--{k.replace('_', '-')}" for k in ("address", "workers", "resources", "node_wait")
-                 if getattr(args, k, None) is not None]
+        given = [
+            f"--{k.replace('_', '-')}"
+            for k in ("address", "workers", "resources", "node_wait")
+            if getattr(args, k, None) is not None
+        ]
         if given:
             raise TexmorphError(f"{' and '.join(given)} apply to --executor ray only (now --executor {args.executor})")
         return None
@@ -116,8 +153,9 @@ def ray_options(args: argparse.Namespace) -> Any:
 
     res = getattr(args, "resources", None)
     wait = {} if args.node_wait is None else {"node_wait_s": args.node_wait}
-    return RayOptions(address=args.address, workers=args.workers, resources=parse_resources(res) if res else None,
-                      **wait)
+    return RayOptions(
+        address=args.address, workers=args.workers, resources=parse_resources(res) if res else None, **wait
+    )
 
 
 def load_split_shown(name: str, data_dir: str | None, show: bool) -> Any:
@@ -147,8 +185,9 @@ def warnings_as_lines(command: Callable[[argparse.Namespace], int]) -> Callable[
         import warnings
 
         with warnings.catch_warnings():
-            warnings.showwarning = lambda message, *_, **__: print(f"texmorph {args.command}: warning: {message}",
-                                                                    file=sys.stderr)
+            warnings.showwarning = lambda message, *_, **__: print(
+                f"texmorph {args.command}: warning: {message}", file=sys.stderr
+            )
             return command(args)
 
     return run

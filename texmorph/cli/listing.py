@@ -32,9 +32,15 @@ def _config_fields(spec: Any) -> list[dict[str, Any]] | str:
     for f in dataclasses.fields(cfg):
         typ = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", str(f.type))
         default = getattr(cfg, f.name)
-        out.append({"name": f.name, "type": typ,
-                    "default": default if isinstance(default, (bool, int, float, str, type(None))) else
-                    (list(default) if isinstance(default, (list, tuple)) else repr(default))})
+        out.append(
+            {
+                "name": f.name,
+                "type": typ,
+                "default": default
+                if isinstance(default, (bool, int, float, str, type(None)))
+                else (list(default) if isinstance(default, (list, tuple)) else repr(default)),
+            }
+        )
     return out
 
 
@@ -45,8 +51,13 @@ def cmd_ls(args: argparse.Namespace) -> int:
     specs = group.all()
     rows: list[dict[str, Any]] = []
     for sid, spec in specs.items():
-        row: dict[str, Any] = {"id": sid, "status": "ok", "description": spec.description,
-                               "version": spec.version, "origin": group.origin(sid)}
+        row: dict[str, Any] = {
+            "id": sid,
+            "status": "ok",
+            "description": spec.description,
+            "version": spec.version,
+            "origin": group.origin(sid),
+        }
         if args.what == "methods":
             row["track"] = spec.track
             row["config"] = _config_fields(spec)
@@ -59,8 +70,9 @@ def cmd_ls(args: argparse.Namespace) -> int:
             except (ImportError, ValueError) as e:
                 row["status"] = f"broken: {e}"
         elif args.what == "metrics":
-            row["direction"] = ("none (pair)" if spec.higher_is_better is None
-                                else "higher" if spec.higher_is_better else "lower")
+            row["direction"] = (
+                "none (pair)" if spec.higher_is_better is None else "higher" if spec.higher_is_better else "lower"
+            )
             row["scope"] = spec.scope
         else:
             row["pairs"] = spec.pairs
@@ -75,15 +87,22 @@ def cmd_ls(args: argparse.Namespace) -> int:
         built = custom_splits(data_dir(getattr(args, "data_dir", None)))
         rows += [{**r, "status": "ok (custom, built)"} for r in built]
     for br in group.broken:
-        rows.append({"id": br.id, "status": f"broken: {br.reason}", "description": "",
-                     "origin": f"{br.entry_point} ({br.distribution})"})
+        rows.append(
+            {
+                "id": br.id,
+                "status": f"broken: {br.reason}",
+                "description": "",
+                "origin": f"{br.entry_point} ({br.distribution})",
+            }
+        )
     if args.json:
         print(json.dumps(rows, indent=2))
         return EXIT_OK
-    cols = {"methods": ["id", "track", "version", "status", "description"],
-            "metrics": ["id", "direction", "version", "status", "description"],
-            "splits": ["id", "pairs", "groups", "categories", "resolution", "K", "version", "status",
-                       "description"]}[args.what]
+    cols = {
+        "methods": ["id", "track", "version", "status", "description"],
+        "metrics": ["id", "direction", "version", "status", "description"],
+        "splits": ["id", "pairs", "groups", "categories", "resolution", "K", "version", "status", "description"],
+    }[args.what]
     table = [[str(r.get(c, "")) for c in cols] for r in rows]
     widths = [max([len(c)] + [len(t[i]) for t in table]) for i, c in enumerate(cols[:-1])]
     print("  ".join(c.upper().ljust(w) for c, w in zip(cols[:-1], widths)) + "  " + cols[-1].upper())

@@ -62,5 +62,6 @@ def load_command(name: str) -> CommandSpec:
         return obj
     if callable(obj):
         return CommandSpec(help=f"provided by {eps[name].value}", run=eps[name].value)
-    raise TexmorphError(f"command {name!r} ({eps[name].value}) resolves to {type(obj).__name__}, expected a "
-                        "CommandSpec or a function")
+    raise TexmorphError(
+        f"command {name!r} ({eps[name].value}) resolves to {type(obj).__name__}, expected a CommandSpec or a function"
+    )

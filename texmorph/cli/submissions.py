@@ -7,19 +7,33 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from .common import (EXIT_BAD_INPUT, EXIT_OK, EXIT_PAIR_FAILED, csv_ids, data_dir_arg, load_split_shown, metric_specs,
-                     no_progress_arg, progress_bar, shows_progress)
+from .common import (
+    EXIT_BAD_INPUT,
+    EXIT_OK,
+    EXIT_PAIR_FAILED,
+    csv_ids,
+    data_dir_arg,
+    load_split_shown,
+    metric_specs,
+    no_progress_arg,
+    progress_bar,
+    shows_progress,
+)
 
 __all__ = ["add_score", "cmd_score", "add_validate", "cmd_validate", "add_pack", "cmd_pack"]
 
 
 def add_score(sub: Any) -> None:
     s = sub.add_parser("score", help="validate and score a predictions folder or bundle (same code as eval)")
-    s.add_argument("predictions", help="folder with predictions.json and <pair>/<camera>/<k>.png, or a bundle "
-                                       "written by `texmorph pack` (.tar.gz)")
+    s.add_argument(
+        "predictions",
+        help="folder with predictions.json and <pair>/<camera>/<k>.png, or a bundle "
+        "written by `texmorph pack` (.tar.gz)",
+    )
     s.add_argument("--split", required=True)
-    s.add_argument("--out", help="results file (default: PREDICTIONS/results.json; for a bundle "
-                                 "SUBMISSION.results.json beside it)")
+    s.add_argument(
+        "--out", help="results file (default: PREDICTIONS/results.json; for a bundle SUBMISSION.results.json beside it)"
+    )
     s.add_argument("--overwrite", action="store_true", help="replace an existing, different results file")
     s.add_argument("--metrics", help="comma-separated metric ids (default: all registered)")
     data_dir_arg(s)
@@ -52,8 +66,7 @@ def _opened(predictions: str, stack: Any, split: Any) -> tuple[Path, dict | None
 
     tmp = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="texmorph-bundle-")))
     pred, manifest = extract(predictions, tmp / "bundle", **split_limits(split))
-    print(f"bundle {predictions}: {len(manifest['files'])} files, all matching the manifest's sha256",
-          file=sys.stderr)
+    print(f"bundle {predictions}: {len(manifest['files'])} files, all matching the manifest's sha256", file=sys.stderr)
     return pred, manifest
 
 

@@ -10,6 +10,22 @@ from .masks import compute_masks, grabcut_mask, mask_iou, match_masks, read_mask
 from .options import SfMOptions
 from .sfm import Reconstruction, RegistrationError, View, load_colmap_model, reconstruct
 
-__all__ = ["load_photo_capture", "reconstruct", "load_colmap_model", "SfMOptions", "Reconstruction", "View",
-           "RegistrationError", "Similarity", "texmorph_camera", "undistort_points", "object_point_mask",
-           "object_seeds", "match_masks", "read_mask", "compute_masks", "grabcut_mask", "mask_iou"]
+__all__ = [
+    "load_photo_capture",
+    "reconstruct",
+    "load_colmap_model",
+    "SfMOptions",
+    "Reconstruction",
+    "View",
+    "RegistrationError",
+    "Similarity",
+    "texmorph_camera",
+    "undistort_points",
+    "object_point_mask",
+    "object_seeds",
+    "match_masks",
+    "read_mask",
+    "compute_masks",
+    "grabcut_mask",
+    "mask_iou",
+]

@@ -16,8 +16,15 @@ import numpy as np
 from texmorph.types import Capture
 
 from ..capture_io import write_capture, write_json
-from .geometry import (Similarity, Undistorter, convergence_point, normalisation, object_point_mask,
-                       shared_pinhole, texmorph_camera)
+from .geometry import (
+    Similarity,
+    Undistorter,
+    convergence_point,
+    normalisation,
+    object_point_mask,
+    shared_pinhole,
+    texmorph_camera,
+)
 from .masks import compute_masks, match_masks, read_mask
 from .options import SfMOptions
 from .sfm import SFM_LOG, Reconstruction, list_images, load_colmap_model, reconstruct
@@ -52,8 +59,11 @@ def read_source_notes(photos: Path) -> dict[str, Any]:
                     para.append(lines[j].strip())
                     j += 1
                 out["attribution"] = " ".join(p for p in para if p)
-        out["notice_files"] = [str(p) for p in sorted(folder.iterdir())
-                               if p.is_file() and (p.name == "SOURCE.txt" or p.name.upper().startswith("LICENSE"))]
+        out["notice_files"] = [
+            str(p)
+            for p in sorted(folder.iterdir())
+            if p.is_file() and (p.name == "SOURCE.txt" or p.name.upper().startswith("LICENSE"))
+        ]
         break
     return out
 
@@ -89,16 +99,31 @@ def _photo(path: Path) -> np.ndarray:
 def _frames_json(doc: dict[str, Any], cams: list, names: list[str], prefix: str) -> dict[str, Any]:
     """Add per-frame intrinsics and the source photo to a transforms document."""
     for f, cam, name in zip(doc["frames"], cams, names):
-        f.update({"fl_x": cam.fx, "fl_y": cam.fy, "cx": cam.cx, "cy": cam.cy, "w": cam.width, "h": cam.height,
-                  "source_image": name})
+        f.update(
+            {
+                "fl_x": cam.fx,
+                "fl_y": cam.fy,
+                "cx": cam.cx,
+                "cy": cam.cy,
+                "w": cam.width,
+                "h": cam.height,
+                "source_image": name,
+            }
+        )
         f["file_path"] = f["file_path"].replace("images/", prefix, 1)
     return doc
 
 
-def load_photo_capture(photos: str | Path, out: str | Path, masks: str | Path | None = None,
-                       colmap_model: str | Path | None = None, options: SfMOptions = SfMOptions(),
-                       progress: Callable[[int, int, str], None] | None = None, *,
-                       meta: Mapping[str, Any] | None = None) -> Capture:
+def load_photo_capture(
+    photos: str | Path,
+    out: str | Path,
+    masks: str | Path | None = None,
+    colmap_model: str | Path | None = None,
+    options: SfMOptions = SfMOptions(),
+    progress: Callable[[int, int, str], None] | None = None,
+    *,
+    meta: Mapping[str, Any] | None = None,
+) -> Capture:
     """Turn a folder of photos of one object into a normalised texmorph capture at ``out``.
 
     Structure from motion (pycolmap, CPU) unless ``colmap_model`` gives an existing model
@@ -135,8 +160,14 @@ def load_photo_capture(photos: str | Path, out: str | Path, masks: str | Path | 
         if (out / "colmap").exists():  # a model and log of an earlier run
             shutil.rmtree(out / "colmap")
         with tempfile.TemporaryDirectory(prefix="texmorph_sfm_") as work:
-            rec = reconstruct(photos, Path(work), options, masks=given, progress=lambda d, t, m: report(d, _STAGES, m),
-                              log_file=out / "colmap" / SFM_LOG)
+            rec = reconstruct(
+                photos,
+                Path(work),
+                options,
+                masks=given,
+                progress=lambda d, t, m: report(d, _STAGES, m),
+                log_file=out / "colmap" / SFM_LOG,
+            )
             shutil.copytree(Path(work) / "model", out / "colmap" / "sparse" / "0")
     log.info("%d of %d photos posed", len(rec.views), len(rec.images))
     t_sfm = time.perf_counter() - t_start
@@ -160,19 +191,29 @@ def load_photo_capture(photos: str | Path, out: str | Path, masks: str | Path | 
             from .hull import hull_masks
 
             report(3, _STAGES, f"making the {len(rec.views)} masks consistent across views (voted hull)")
-            hm = hull_masks(rec, photos, mask_of, rec.points[likely_object_points(rec)], seeds,
-                            rounds=options.mask_hull_rounds, vote=options.mask_hull_vote)
+            hm = hull_masks(
+                rec,
+                photos,
+                mask_of,
+                rec.points[likely_object_points(rec)],
+                seeds,
+                rounds=options.mask_hull_rounds,
+                vote=options.mask_hull_vote,
+            )
             mask_of = dict(hm)
             mask_timing["mask_hull"] = hm.stats["seconds"]
             mask_hull_stats = {k: v for k, v in hm.stats.items() if k != "seconds"}
-            mask_source = (f"computed (GrabCut seeded from the sparse points, refined against a voted visual hull "
-                           f"of them: vote {options.mask_hull_vote:g}, {options.mask_hull_rounds} round(s))")
+            mask_source = (
+                f"computed (GrabCut seeded from the sparse points, refined against a voted visual hull "
+                f"of them: vote {options.mask_hull_vote:g}, {options.mask_hull_rounds} round(s))"
+            )
 
     # 5: normalisation
     report(4, _STAGES, "object-centred normalisation")
     on_object = object_point_mask(rec, mask_of, options.mask_inlier_fraction)
-    T: Similarity = normalisation(rec, rec.points[on_object], options.up, options.radius_percentile,
-                                  options.object_radius)
+    T: Similarity = normalisation(
+        rec, rec.points[on_object], options.up, options.radius_percentile, options.object_radius
+    )
 
     # 6: undistort, write
     report(5, _STAGES, f"undistorting and writing {len(rec.views)} views")
@@ -190,18 +231,26 @@ def load_photo_capture(photos: str | Path, out: str | Path, masks: str | Path | 
     notes = read_source_notes(photos)
     obj = T.points(rec.points[on_object])
     doc_meta: dict[str, Any] = {
-        "source": "phone", "phone_format_version": PHONE_FORMAT_VERSION,
-        "photos": str(photos), "masks": mask_source, "colmap_model": str(colmap_model) if colmap_model else None,
+        "source": "phone",
+        "phone_format_version": PHONE_FORMAT_VERSION,
+        "photos": str(photos),
+        "masks": mask_source,
+        "colmap_model": str(colmap_model) if colmap_model else None,
         "registration": dict(rec.stats),
         **({"mask_hull": mask_hull_stats} if mask_hull_stats else {}),
         # seconds per stage (sfm: extraction, matching, mapping and any ladder steps, or reading a model)
         "stage_seconds": {"sfm": round(t_sfm, 1), **mask_timing, "undistort": round(time.perf_counter() - t_write, 1)},
-        "normalisation": {**T.to_json(), "up": options.up, "object_points": int(on_object.sum()),
-                          "object_points_inside_unit_sphere": float(np.mean(np.linalg.norm(obj, axis=1) <= 1.0))},
+        "normalisation": {
+            **T.to_json(),
+            "up": options.up,
+            "object_points": int(on_object.sum()),
+            "object_points_inside_unit_sphere": float(np.mean(np.linalg.norm(obj, axis=1) <= 1.0)),
+        },
         "undistortion": {"target": "PINHOLE", "fl": float(K_full[0, 0]), "photo_size": list(size)},
         "options": options.to_json(),
         "held_out": [view_names[k] for k in test],
-        "licence": notes.get("licence", "unknown"), "attribution": notes.get("attribution", ""),
+        "licence": notes.get("licence", "unknown"),
+        "attribution": notes.get("attribution", ""),
     }
     doc_meta.update(dict(meta or {}))
     out.mkdir(parents=True, exist_ok=True)

@@ -12,8 +12,17 @@ from texmorph.types import Camera
 
 from .sfm import Reconstruction, View
 
-__all__ = ["Similarity", "texmorph_camera", "shared_pinhole", "undistort_points", "Undistorter",
-           "project_views", "object_point_mask", "normalisation", "convergence_point"]
+__all__ = [
+    "Similarity",
+    "texmorph_camera",
+    "shared_pinhole",
+    "undistort_points",
+    "Undistorter",
+    "project_views",
+    "object_point_mask",
+    "normalisation",
+    "convergence_point",
+]
 
 
 @dataclass(frozen=True, eq=False)
@@ -41,8 +50,9 @@ class Similarity:
 IDENTITY = Similarity(1.0, np.eye(3), np.zeros(3))
 
 
-def texmorph_camera(view: View, K: np.ndarray | None = None, size: tuple[int, int] | None = None,
-                    transform: Similarity = IDENTITY) -> Camera:
+def texmorph_camera(
+    view: View, K: np.ndarray | None = None, size: tuple[int, int] | None = None, transform: Similarity = IDENTITY
+) -> Camera:
     """The texmorph (OpenGL) camera of a view: its pose (moved by ``transform``) with the
     intrinsics ``K`` at ``size`` = (width, height); by default the view's own pinhole
     part, which ignores its lens distortion (undistort the image, or its points, with
@@ -62,7 +72,7 @@ def shared_pinhole(views: Sequence[View], resolution: int) -> tuple[np.ndarray, 
     sizes = {(v.width, v.height) for v in views}
     if len(sizes) != 1:
         raise TexmorphError(f"photos of one capture must share a size, got {sorted(sizes)}")
-    (W, H), = sizes
+    ((W, H),) = sizes
     f = float(np.median([np.sqrt(v.K[0, 0] * v.K[1, 1]) for v in views]))
     K_full = np.array([[f, 0, W / 2], [0, f, H / 2], [0, 0, 1.0]])
     if resolution <= 0:
@@ -97,8 +107,10 @@ class Undistorter:
             pix = np.stack([xs.ravel(), ys.ravel(), np.ones(xs.size)], 1)
             rays = pix @ np.linalg.inv(self.K_full).T
             src = np.asarray(view.camera.img_from_cam(rays), dtype=np.float64) - 0.5  # cv2: centre at integers
-            self._maps[key] = (src[:, 0].reshape(self.H, self.W).astype(np.float32),
-                               src[:, 1].reshape(self.H, self.W).astype(np.float32))
+            self._maps[key] = (
+                src[:, 0].reshape(self.H, self.W).astype(np.float32),
+                src[:, 1].reshape(self.H, self.W).astype(np.float32),
+            )
         return self._maps[key]
 
     def rgba(self, view: View, rgb: np.ndarray, mask: np.ndarray, out_size: tuple[int, int]) -> np.ndarray:
@@ -108,10 +120,10 @@ class Undistorter:
         import cv2
 
         mx, my = self._map(view)
-        col = cv2.remap(rgb.astype(np.float32) / 255.0, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
-                        borderValue=0)
-        a = cv2.remap(mask.astype(np.float32), mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
-                      borderValue=0)
+        col = cv2.remap(
+            rgb.astype(np.float32) / 255.0, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0
+        )
+        a = cv2.remap(mask.astype(np.float32), mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
         if out_size != (self.W, self.H):
             pre = cv2.resize(col * a[..., None], out_size, interpolation=cv2.INTER_AREA)
             a = cv2.resize(a, out_size, interpolation=cv2.INTER_AREA)
@@ -139,8 +151,9 @@ def project_views(rec: Reconstruction, points: np.ndarray) -> list[tuple[np.ndar
     return [(xy, ok) for xy, _, ok in (project_view(v, points) for v in rec.views)]
 
 
-def object_point_mask(rec: Reconstruction, masks: Mapping[str, np.ndarray], min_fraction: float,
-                      min_views: int = 3) -> np.ndarray:
+def object_point_mask(
+    rec: Reconstruction, masks: Mapping[str, np.ndarray], min_fraction: float, min_views: int = 3
+) -> np.ndarray:
     """Bool ``[P]``: the sparse points inside the mask in at least ``min_fraction`` of the
     (at least ``min_views``) views that see them in frame. A silhouette covers every
     point of the object, occluded or not, so this is a visual-hull test."""
@@ -178,8 +191,9 @@ def _up_vector(views: Sequence[View], method: str) -> np.ndarray:
     return n if n @ mean_up >= 0 else -n
 
 
-def normalisation(rec: Reconstruction, object_points: np.ndarray, up: str, radius_percentile: float,
-                  object_radius: float) -> Similarity:
+def normalisation(
+    rec: Reconstruction, object_points: np.ndarray, up: str, radius_percentile: float, object_radius: float
+) -> Similarity:
     """The similarity that puts the object at the origin, +Z up, inside the unit sphere.
 
     z = the up vector (``up``: "cameras" or "orbit_plane", see SfMOptions); x = the object
@@ -189,8 +203,10 @@ def normalisation(rec: Reconstruction, object_points: np.ndarray, up: str, radiu
     of their distances from the centre at ``object_radius``."""
     pts = np.asarray(object_points, dtype=np.float64).reshape(-1, 3)
     if len(pts) < 10:
-        raise TexmorphError(f"normalisation needs at least 10 object points inside the masks, got {len(pts)}; "
-                            "are the masks white on the object?")
+        raise TexmorphError(
+            f"normalisation needs at least 10 object points inside the masks, got {len(pts)}; "
+            "are the masks white on the object?"
+        )
     z = _up_vector(rec.views, up)
     c0 = np.median(pts, 0)
     flat = (pts - c0) - np.outer((pts - c0) @ z, z)

@@ -47,9 +47,16 @@ def _grid(points: np.ndarray, cells: int, margin: float) -> tuple[np.ndarray, fl
     return centres, size, shape  # type: ignore[return-value]
 
 
-def voted_hull(rec: Reconstruction, masks: Mapping[str, np.ndarray], object_points: np.ndarray, *,
-               cells: int = 96, margin: float = 0.25, vote: float = 0.95, min_views: int = 3
-               ) -> tuple[np.ndarray, float]:
+def voted_hull(
+    rec: Reconstruction,
+    masks: Mapping[str, np.ndarray],
+    object_points: np.ndarray,
+    *,
+    cells: int = 96,
+    margin: float = 0.25,
+    vote: float = 0.95,
+    min_views: int = 3,
+) -> tuple[np.ndarray, float]:
     """Centres ``[V, 3]`` of the voxels of the voted visual hull, and the voxel size.
 
     ``masks[name]`` bool ``[H, W]`` at the photo's size; ``object_points`` ``[P, 3]`` sparse
@@ -57,8 +64,10 @@ def voted_hull(rec: Reconstruction, masks: Mapping[str, np.ndarray], object_poin
     from scipy import ndimage
 
     if len(object_points) < 10:
-        raise TexmorphError(f"voted_hull: {len(object_points)} object points; at least 10 are needed to place the "
-                            "object's box (was the capture reconstructed?)")
+        raise TexmorphError(
+            f"voted_hull: {len(object_points)} object points; at least 10 are needed to place the "
+            "object's box (was the capture reconstructed?)"
+        )
     centres, size, shape = _grid(object_points, cells, margin)
     inside = np.zeros(len(centres), np.int32)
     seen = np.zeros(len(centres), np.int32)
@@ -103,8 +112,9 @@ def hull_silhouette(view: Any, centres: np.ndarray, size: float, scale: float) -
     return sil.astype(bool)
 
 
-def _refine(rgb: np.ndarray, sil: np.ndarray, seeds_xy: np.ndarray, scale: float, band: float,
-            iterations: int) -> np.ndarray:
+def _refine(
+    rgb: np.ndarray, sil: np.ndarray, seeds_xy: np.ndarray, scale: float, band: float, iterations: int
+) -> np.ndarray:
     """GrabCut of one photo (at the silhouette's size) seeded by the hull's silhouette and the
     object points; bool ``[h, w]``."""
     import cv2
@@ -129,10 +139,21 @@ def _refine(rgb: np.ndarray, sil: np.ndarray, seeds_xy: np.ndarray, scale: float
     return grabcut_from_seeds(small, gc, core if core.any() else s8 == 1, iterations) == 1
 
 
-def hull_masks(rec: Reconstruction, images_dir: str | Path, masks: Mapping[str, np.ndarray],
-               object_points: np.ndarray, seeds: Mapping[str, np.ndarray] | None = None, *, rounds: int = 2,
-               cells: int = 96, vote: float = 0.95, band: float = 0.03, work_size: int = 640, iterations: int = 4,
-               progress: Callable[[int, int, str], None] | None = None) -> HullMasks:
+def hull_masks(
+    rec: Reconstruction,
+    images_dir: str | Path,
+    masks: Mapping[str, np.ndarray],
+    object_points: np.ndarray,
+    seeds: Mapping[str, np.ndarray] | None = None,
+    *,
+    rounds: int = 2,
+    cells: int = 96,
+    vote: float = 0.95,
+    band: float = 0.03,
+    work_size: int = 640,
+    iterations: int = 4,
+    progress: Callable[[int, int, str], None] | None = None,
+) -> HullMasks:
     """Masks of every view of ``rec`` made consistent with each other (module docstring).
 
     ``masks``: the first masks (e.g. GrabCut per view), bool ``[H, W]`` at the photos' size;
@@ -148,8 +169,9 @@ def hull_masks(rec: Reconstruction, images_dir: str | Path, masks: Mapping[str, 
         raise TexmorphError(f"hull_masks: rounds must be >= 1, got {rounds}")
     missing = [v.name for v in rec.views if v.name not in masks]
     if missing:
-        raise TexmorphError(f"hull_masks: no first mask for {len(missing)} views ({missing[:5]}); "
-                            f"masks given for {len(masks)}")
+        raise TexmorphError(
+            f"hull_masks: no first mask for {len(missing)} views ({missing[:5]}); masks given for {len(masks)}"
+        )
     t0 = time.perf_counter()
     photos = {}
     for v in rec.views:

@@ -17,8 +17,17 @@ log = logging.getLogger(__name__)
 #: Mask file names tried for a photo ``IMG_1.JPG``, in this order, in the mask folder:
 #: ``IMG_1.png`` (same stem), ``IMG_1_mask.png``, ``IMG_1.JPG.png`` (COLMAP's naming), and
 #: the same with ``.jpg``/``.jpeg`` masks (thresholded at 128).
-MASK_PATTERNS = ("{stem}.png", "{stem}_mask.png", "{name}.png", "{stem}.jpg", "{stem}_mask.jpg",
-                 "{stem}.jpeg", "{stem}_mask.jpeg", "{stem}.JPG", "{stem}_mask.JPG")
+MASK_PATTERNS = (
+    "{stem}.png",
+    "{stem}_mask.png",
+    "{name}.png",
+    "{stem}.jpg",
+    "{stem}_mask.jpg",
+    "{stem}.jpeg",
+    "{stem}_mask.jpeg",
+    "{stem}.JPG",
+    "{stem}_mask.JPG",
+)
 
 
 def match_masks(masks_dir: str | Path, names: Sequence[str]) -> dict[str, Path]:
@@ -31,8 +40,14 @@ def match_masks(masks_dir: str | Path, names: Sequence[str]) -> dict[str, Path]:
     missing = []
     for n in names:
         stem = Path(n).stem
-        hit = next((masks_dir / p.format(stem=stem, name=n) for p in MASK_PATTERNS
-                    if (masks_dir / p.format(stem=stem, name=n)).is_file()), None)
+        hit = next(
+            (
+                masks_dir / p.format(stem=stem, name=n)
+                for p in MASK_PATTERNS
+                if (masks_dir / p.format(stem=stem, name=n)).is_file()
+            ),
+            None,
+        )
         if hit is None:
             missing.append(n)
         else:
@@ -42,7 +57,8 @@ def match_masks(masks_dir: str | Path, names: Sequence[str]) -> dict[str, Path]:
         raise TexmorphError(
             f"{len(missing)} of {len(names)} photos have no mask in {masks_dir}: {missing[:10]}"
             f"{' ...' if len(missing) > 10 else ''}; for {missing[0]} expected one of "
-            f"{[p.format(stem=example, name=missing[0]) for p in MASK_PATTERNS[:3]]}")
+            f"{[p.format(stem=example, name=missing[0]) for p in MASK_PATTERNS[:3]]}"
+        )
     return out
 
 
@@ -66,8 +82,15 @@ def mask_iou(a: np.ndarray, b: np.ndarray) -> float:
     return 1.0 if union == 0 else float(np.logical_and(a, b).sum() / union)
 
 
-def grabcut_mask(rgb: np.ndarray, seeds_xy: np.ndarray, *, work_size: int = 640, hull_dilation: float = 0.12,
-                 white_level: int = 235, iterations: int = 5) -> np.ndarray:
+def grabcut_mask(
+    rgb: np.ndarray,
+    seeds_xy: np.ndarray,
+    *,
+    work_size: int = 640,
+    hull_dilation: float = 0.12,
+    white_level: int = 235,
+    iterations: int = 5,
+) -> np.ndarray:
     """Object mask of one photo by GrabCut, seeded from the projections of its object points.
 
     ``rgb`` uint8 ``[H, W, 3]``; ``seeds_xy`` ``[N, 2]`` pixel coordinates (x right, y down,
@@ -131,8 +154,13 @@ def grabcut_from_seeds(rgb: np.ndarray, gc: np.ndarray, keep: np.ndarray, iterat
     return cv2.morphologyEx(fg, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5)))
 
 
-def compute_masks(images_dir: Path, names: Sequence[str], seeds: Mapping[str, np.ndarray],
-                  progress: Callable[[int, int, str], None] | None = None, **kw) -> dict[str, np.ndarray]:
+def compute_masks(
+    images_dir: Path,
+    names: Sequence[str],
+    seeds: Mapping[str, np.ndarray],
+    progress: Callable[[int, int, str], None] | None = None,
+    **kw,
+) -> dict[str, np.ndarray]:
     """:func:`grabcut_mask` for every photo in ``names``; ``seeds[name]`` ``[N, 2]`` pixels."""
     from PIL import Image
 

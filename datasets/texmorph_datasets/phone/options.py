@@ -146,18 +146,25 @@ class SfMOptions:
         choice("camera_mode", _CAMERA_MODES)
         choice("matcher", _MATCHERS)
         choice("up", _UP)
-        for name, lo, hi in (("min_registered_fraction", 0.0, 1.0), ("mask_inlier_fraction", 0.0, 1.0),
-                             ("ladder_until", 0.0, 1.0), ("mask_hull_vote", 0.5, 1.0),
-                             ("radius_percentile", 50.0, 100.0), ("object_radius", 0.01, 1.0),
-                             ("peak_threshold", 1e-6, 1.0)):
+        for name, lo, hi in (
+            ("min_registered_fraction", 0.0, 1.0),
+            ("mask_inlier_fraction", 0.0, 1.0),
+            ("ladder_until", 0.0, 1.0),
+            ("mask_hull_vote", 0.5, 1.0),
+            ("radius_percentile", 50.0, 100.0),
+            ("object_radius", 0.01, 1.0),
+            ("peak_threshold", 1e-6, 1.0),
+        ):
             v = getattr(self, name)
             if not lo <= v <= hi:
                 raise TexmorphError(f"SfMOptions.{name} = {v!r}; expected a value in [{lo}, {hi}]")
         if self.resolution < 0 or (0 < self.resolution < 16):
             raise TexmorphError(f"SfMOptions.resolution = {self.resolution}; expected 0 (photo size) or >= 16")
         if self.mask_hull_rounds < 1:
-            raise TexmorphError(f"SfMOptions.mask_hull_rounds = {self.mask_hull_rounds}; expected >= 1 "
-                                "(mask_hull=False turns the refinement off)")
+            raise TexmorphError(
+                f"SfMOptions.mask_hull_rounds = {self.mask_hull_rounds}; expected >= 1 "
+                "(mask_hull=False turns the refinement off)"
+            )
         if self.test_every < 0 or self.test_every == 1:
             raise TexmorphError(f"SfMOptions.test_every = {self.test_every}; expected 0 (no test views) or >= 2")
 

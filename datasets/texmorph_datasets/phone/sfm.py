@@ -22,8 +22,19 @@ from texmorph.errors import TexmorphError
 
 from .options import SfMOptions
 
-__all__ = ["Reconstruction", "RegistrationError", "View", "reconstruct", "load_colmap_model", "list_images",
-           "IMAGE_SUFFIXES", "LADDER", "ladder_steps", "ColmapLog", "SFM_LOG"]
+__all__ = [
+    "Reconstruction",
+    "RegistrationError",
+    "View",
+    "reconstruct",
+    "load_colmap_model",
+    "list_images",
+    "IMAGE_SUFFIXES",
+    "LADDER",
+    "ladder_steps",
+    "ColmapLog",
+    "SFM_LOG",
+]
 
 log = logging.getLogger(__name__)
 
@@ -162,8 +173,7 @@ def list_images(folder: Path) -> list[str]:
     return names
 
 
-def _from_pycolmap(rec: Any, images: Sequence[str], stats: dict[str, Any], model_path: Path | None
-                   ) -> Reconstruction:
+def _from_pycolmap(rec: Any, images: Sequence[str], stats: dict[str, Any], model_path: Path | None) -> Reconstruction:
     by_name = {}
     for im in rec.images.values():
         if im.has_pose:
@@ -175,8 +185,17 @@ def _from_pycolmap(rec: Any, images: Sequence[str], stats: dict[str, Any], model
         cam = rec.cameras[im.camera_id]
         w2c = np.eye(4)
         w2c[:3, :4] = np.asarray(im.cam_from_world().matrix(), dtype=np.float64)
-        views.append(View(n, cam.model.name, np.asarray(cam.params, dtype=np.float64).copy(), int(cam.width),
-                          int(cam.height), np.linalg.inv(w2c), cam))
+        views.append(
+            View(
+                n,
+                cam.model.name,
+                np.asarray(cam.params, dtype=np.float64).copy(),
+                int(cam.width),
+                int(cam.height),
+                np.linalg.inv(w2c),
+                cam,
+            )
+        )
         index[im.image_id] = k
     pts, cols, tracks = [], [], []
     for pid in sorted(rec.points3D):
@@ -192,11 +211,23 @@ def _from_pycolmap(rec: Any, images: Sequence[str], stats: dict[str, Any], model
             tracks.append(tuple(obs))
     missing = sorted(set(images) - set(names)) if images else []
     all_images = tuple(sorted(set(images) | set(names)))
-    stats = {**stats, "num_images": len(all_images), "num_registered": len(names),
-             "unregistered": missing, "num_points3D": len(pts),
-             "mean_reprojection_error_px": float(rec.compute_mean_reprojection_error())}
-    return Reconstruction(all_images, tuple(views), np.array(pts).reshape(-1, 3),
-                          np.array(cols, np.uint8).reshape(-1, 3), tuple(tracks), stats, model_path)
+    stats = {
+        **stats,
+        "num_images": len(all_images),
+        "num_registered": len(names),
+        "unregistered": missing,
+        "num_points3D": len(pts),
+        "mean_reprojection_error_px": float(rec.compute_mean_reprojection_error()),
+    }
+    return Reconstruction(
+        all_images,
+        tuple(views),
+        np.array(pts).reshape(-1, 3),
+        np.array(cols, np.uint8).reshape(-1, 3),
+        tuple(tracks),
+        stats,
+        model_path,
+    )
 
 
 def load_colmap_model(path: str | Path, images_dir: str | Path | None = None) -> Reconstruction:
@@ -213,32 +244,41 @@ def load_colmap_model(path: str | Path, images_dir: str | Path | None = None) ->
     path = Path(path)
     if not path.is_dir() or not any((path / f"cameras.{e}").is_file() for e in ("bin", "txt")):
         found = sorted(p.name for p in path.iterdir()) if path.is_dir() else "no such folder"
-        raise TexmorphError(f"{path} is not a COLMAP model: expected cameras.bin or cameras.txt (+ images, "
-                            f"points3D); found: {found}")
+        raise TexmorphError(
+            f"{path} is not a COLMAP model: expected cameras.bin or cameras.txt (+ images, points3D); found: {found}"
+        )
     rec = pycolmap.Reconstruction(str(path))
     images = list_images(Path(images_dir)) if images_dir is not None else []
     rec_obj = _from_pycolmap(rec, images, {"source": "colmap_model", "model": str(path)}, path)
     unknown = sorted(set(rec_obj.registered) - set(images)) if images else []
     if unknown:
-        raise TexmorphError(f"COLMAP model {path} names {len(unknown)} images that are not in {images_dir}: "
-                            f"{unknown[:10]}{' ...' if len(unknown) > 10 else ''}")
+        raise TexmorphError(
+            f"COLMAP model {path} names {len(unknown)} images that are not in {images_dir}: "
+            f"{unknown[:10]}{' ...' if len(unknown) > 10 else ''}"
+        )
     return rec_obj
 
 
 def _advice(opts: SfMOptions, masked: bool) -> str:
     tips = []
     if not masked:
-        tips.append("give masks (masks=FOLDER; black = background): on a turntable the background does not "
-                    "move with the object")
+        tips.append(
+            "give masks (masks=FOLDER; black = background): on a turntable the background does not move with the object"
+        )
     if opts.camera_model not in ("SIMPLE_RADIAL", "SIMPLE_PINHOLE", "RADIAL"):
-        tips.append(f"camera_model='SIMPLE_RADIAL' (now {opts.camera_model!r}; many distortion parameters "
-                    "over-fit the first pairs)")
+        tips.append(
+            f"camera_model='SIMPLE_RADIAL' (now {opts.camera_model!r}; many distortion parameters "
+            "over-fit the first pairs)"
+        )
     if opts.max_image_size != -1:
-        tips.append(f"max_image_size=-1 (now {opts.max_image_size}: small objects lose features when photos "
-                    "are downscaled)")
+        tips.append(
+            f"max_image_size=-1 (now {opts.max_image_size}: small objects lose features when photos are downscaled)"
+        )
     tips.append(f"peak_threshold={opts.peak_threshold / 2:.4g} (more features on low-contrast surfaces)")
-    tips.append(f"abs_pose_min_num_inliers={max(8, opts.abs_pose_min_num_inliers // 2)} and "
-                f"init_min_num_inliers={max(30, opts.init_min_num_inliers // 2)}")
+    tips.append(
+        f"abs_pose_min_num_inliers={max(8, opts.abs_pose_min_num_inliers // 2)} and "
+        f"init_min_num_inliers={max(30, opts.init_min_num_inliers // 2)}"
+    )
     if not opts.estimate_affine_shape:
         tips.append("estimate_affine_shape=True, domain_size_pooling=True (wide baselines)")
     if opts.camera_mode == "per_image":
@@ -246,8 +286,13 @@ def _advice(opts: SfMOptions, masked: bool) -> str:
     return "; ".join(tips)
 
 
-def check_registration(rec: Reconstruction, opts: SfMOptions, masked: bool,
-                       tried: Sequence[Mapping[str, Any]] = (), log_file: Path | None = None) -> None:
+def check_registration(
+    rec: Reconstruction,
+    opts: SfMOptions,
+    masked: bool,
+    tried: Sequence[Mapping[str, Any]] = (),
+    log_file: Path | None = None,
+) -> None:
     """Raise :class:`RegistrationError` below ``opts.min_registered_fraction`` (naming what
     the ladder ``tried``, if anything, and pycolmap's ``log_file``); warn below 1."""
     n, total = len(rec.views), len(rec.images)
@@ -259,11 +304,15 @@ def check_registration(rec: Reconstruction, opts: SfMOptions, masked: bool,
     if n < opts.min_registered_fraction * total:
         ladder = ""
         if len(tried) > 1:
-            ladder = " after the ladder of options (" + "; ".join(
-                f"{e['step']}: {e['registered']}" for e in tried) + " registered)"
+            ladder = (
+                " after the ladder of options ("
+                + "; ".join(f"{e['step']}: {e['registered']}" for e in tried)
+                + " registered)"
+            )
         where = f" (pycolmap's log: {log_file})" if log_file is not None else ""
-        raise RegistrationError(f"{msg}{ladder}. Below the required {opts.min_registered_fraction:.0%}; "
-                                f"try: {_advice(opts, masked)}{where}")
+        raise RegistrationError(
+            f"{msg}{ladder}. Below the required {opts.min_registered_fraction:.0%}; try: {_advice(opts, masked)}{where}"
+        )
     warnings.warn(msg, stacklevel=3)
     log.warning(msg)
 
@@ -295,8 +344,16 @@ LADDER: tuple[tuple[str, dict[str, Any]], ...] = (
 )
 #: Options that change the SIFT features (a step that changes one extracts and matches again;
 #: the others map the same database again).
-_EXTRACTION_FIELDS = ("camera_model", "camera_mode", "max_image_size", "max_num_features", "peak_threshold",
-                      "estimate_affine_shape", "domain_size_pooling", "mask_features")
+_EXTRACTION_FIELDS = (
+    "camera_model",
+    "camera_mode",
+    "max_image_size",
+    "max_num_features",
+    "peak_threshold",
+    "estimate_affine_shape",
+    "domain_size_pooling",
+    "mask_features",
+)
 _MATCHING_FIELDS = ("matcher", "sequential_overlap", "guided_matching", "min_num_inliers")
 _LOWER = ("abs_pose_min_num_inliers", "init_min_num_inliers", "init_min_tri_angle", "peak_threshold")
 
@@ -327,8 +384,16 @@ def _changed(a: SfMOptions, b: SfMOptions) -> dict[str, Any]:
     return {k: jb[k] for k in jb if ja[k] != jb[k]}
 
 
-def _extract_and_match(pycolmap: Any, db: Path, images_dir: Path, names: Sequence[str], options: SfMOptions,
-                       masks_dir: Path | None, report: Progress, clog: ColmapLog) -> dict[str, float]:
+def _extract_and_match(
+    pycolmap: Any,
+    db: Path,
+    images_dir: Path,
+    names: Sequence[str],
+    options: SfMOptions,
+    masks_dir: Path | None,
+    report: Progress,
+    clog: ColmapLog,
+) -> dict[str, float]:
     """SIFT features of every photo into a new database ``db``, then matching and two-view
     verification; returns the seconds of each."""
     threads = int(options.num_threads)
@@ -344,15 +409,25 @@ def _extract_and_match(pycolmap: Any, db: Path, images_dir: Path, names: Sequenc
     sift.peak_threshold = float(options.peak_threshold)
     sift.estimate_affine_shape = bool(options.estimate_affine_shape)
     sift.domain_size_pooling = bool(options.domain_size_pooling)
-    mode = {"auto": pycolmap.CameraMode.AUTO, "single": pycolmap.CameraMode.SINGLE,
-            "per_image": pycolmap.CameraMode.PER_IMAGE}[options.camera_mode]
+    mode = {
+        "auto": pycolmap.CameraMode.AUTO,
+        "single": pycolmap.CameraMode.SINGLE,
+        "per_image": pycolmap.CameraMode.PER_IMAGE,
+    }[options.camera_mode]
     report(0, 3, f"SIFT features of {len(names)} photos{' (masked)' if masks_dir is not None else ''}")
     log.info("extracting features of %d photos in %s (masked: %s)", len(names), images_dir, masks_dir is not None)
     timings: dict[str, float] = {}
     t = time.perf_counter()
     with clog.capturing():
-        pycolmap.extract_features(db, images_dir, image_names=list(names), camera_mode=mode, reader_options=reader,
-                                  extraction_options=extraction, device=pycolmap.Device.cpu)
+        pycolmap.extract_features(
+            db,
+            images_dir,
+            image_names=list(names),
+            camera_mode=mode,
+            reader_options=reader,
+            extraction_options=extraction,
+            device=pycolmap.Device.cpu,
+        )
     timings["extract_s"] = time.perf_counter() - t
 
     matching = pycolmap.FeatureMatchingOptions()
@@ -367,13 +442,19 @@ def _extract_and_match(pycolmap: Any, db: Path, images_dir: Path, names: Sequenc
     t = time.perf_counter()
     with clog.capturing():
         if matcher == "exhaustive":
-            pycolmap.match_exhaustive(db, matching_options=matching, verification_options=verification,
-                                      device=pycolmap.Device.cpu)
+            pycolmap.match_exhaustive(
+                db, matching_options=matching, verification_options=verification, device=pycolmap.Device.cpu
+            )
         else:
             pairing = pycolmap.SequentialPairingOptions()
             pairing.overlap = int(options.sequential_overlap)
-            pycolmap.match_sequential(db, matching_options=matching, pairing_options=pairing,
-                                      verification_options=verification, device=pycolmap.Device.cpu)
+            pycolmap.match_sequential(
+                db,
+                matching_options=matching,
+                pairing_options=pairing,
+                verification_options=verification,
+                device=pycolmap.Device.cpu,
+            )
     timings["match_s"] = time.perf_counter() - t
     return timings
 
@@ -382,8 +463,16 @@ def _matcher(options: SfMOptions, n: int) -> str:
     return options.matcher if options.matcher != "auto" else ("exhaustive" if n <= 150 else "sequential")
 
 
-def _map(pycolmap: Any, db: Path, images_dir: Path, sparse: Path, options: SfMOptions, report: Progress,
-         clog: ColmapLog, n_photos: int) -> tuple[Any, dict[int, int], float]:
+def _map(
+    pycolmap: Any,
+    db: Path,
+    images_dir: Path,
+    sparse: Path,
+    options: SfMOptions,
+    report: Progress,
+    clog: ColmapLog,
+    n_photos: int,
+) -> tuple[Any, dict[int, int], float]:
     """Incremental mapping of ``db`` into ``sparse``; the best model (most registered photos,
     then most points, or None), every model's size and the seconds. Reports each photo the
     mapper registers (of all the models it tries: a count of work done, not of the result)."""
@@ -418,9 +507,14 @@ def _map(pycolmap: Any, db: Path, images_dir: Path, sparse: Path, options: SfMOp
     return models[best], sizes, seconds
 
 
-def reconstruct(images_dir: str | Path, work_dir: str | Path, options: SfMOptions = SfMOptions(),
-                masks: Mapping[str, Path] | None = None, progress: Progress | None = None,
-                log_file: str | Path | None = None) -> Reconstruction:
+def reconstruct(
+    images_dir: str | Path,
+    work_dir: str | Path,
+    options: SfMOptions = SfMOptions(),
+    masks: Mapping[str, Path] | None = None,
+    progress: Progress | None = None,
+    log_file: str | Path | None = None,
+) -> Reconstruction:
     """Feature extraction, matching and incremental mapping with pycolmap on the CPU.
 
     ``masks`` maps photo names to mask files (white = object), used to drop background
@@ -474,32 +568,50 @@ def reconstruct(images_dir: str | Path, work_dir: str | Path, options: SfMOption
             pycolmap.set_random_seed(int(opts.seed))
             t0 = time.perf_counter()
             timings: dict[str, float] = {}
-            reuse = db is not None and all(getattr(opts, f) == getattr(db_options, f)
-                                           for f in (*_EXTRACTION_FIELDS, *_MATCHING_FIELDS))
+            reuse = db is not None and all(
+                getattr(opts, f) == getattr(db_options, f) for f in (*_EXTRACTION_FIELDS, *_MATCHING_FIELDS)
+            )
             if not reuse:
                 db, db_options = work_dir / ("database.db" if k == 0 else f"database-{k}.db"), opts
                 timings.update(_extract_and_match(pycolmap, db, images_dir, names, opts, masks_dir, step_report, clog))
-            model, sizes, timings["map_s"] = _map(pycolmap, db, images_dir, work_dir / f"sparse-{k}", opts,
-                                                  step_report, clog, len(names))
+            model, sizes, timings["map_s"] = _map(
+                pycolmap, db, images_dir, work_dir / f"sparse-{k}", opts, step_report, clog, len(names)
+            )
             n_reg = int(model.num_reg_images()) if model is not None else 0
             n_pts = int(model.num_points3D()) if model is not None else 0
-            entry = {"step": name, "changes": _changed(options, opts), "registered": n_reg, "points3D": n_pts,
-                     "reused_features": reuse, "model_sizes": sorted(sizes.values(), reverse=True),
-                     **{key: round(v, 1) for key, v in timings.items()}, "seconds": round(time.perf_counter() - t0, 1)}
+            entry = {
+                "step": name,
+                "changes": _changed(options, opts),
+                "registered": n_reg,
+                "points3D": n_pts,
+                "reused_features": reuse,
+                "model_sizes": sorted(sizes.values(), reverse=True),
+                **{key: round(v, 1) for key, v in timings.items()},
+                "seconds": round(time.perf_counter() - t0, 1),
+            }
             tried.append(entry)
             log.info("registration step %r: %d of %d photos (%.0f s)", name, n_reg, len(names), entry["seconds"])
             if model is not None and (best is None or (n_reg, n_pts) > best[0]):
                 best = ((n_reg, n_pts), k, model, {**entry, "matcher": _matcher(opts, len(names))})
             if n_reg < options.ladder_until * len(names) and k + 1 < len(steps):
-                tell(3, 3, f"{n_reg} of {len(names)} photos registered; trying ladder step {k + 2}/{len(steps)}, "
-                           f"{steps[k + 1][0]}")
+                tell(
+                    3,
+                    3,
+                    f"{n_reg} of {len(names)} photos registered; trying ladder step {k + 2}/{len(steps)}, "
+                    f"{steps[k + 1][0]}",
+                )
     chosen_stats = best[3] if best is not None else {"matcher": _matcher(options, len(names)), "model_sizes": []}
-    stats: dict[str, Any] = {"source": "pycolmap", "pycolmap": pycolmap.__version__, "masked_features": masked,
-                             "matcher": chosen_stats["matcher"], "model_sizes": chosen_stats["model_sizes"],
-                             **{key: chosen_stats[key] for key in ("extract_s", "match_s", "map_s")
-                                if key in chosen_stats},
-                             "ladder": tried, "chosen_step": chosen_stats.get("step", "none"),
-                             "seconds": round(sum(e["seconds"] for e in tried), 1)}
+    stats: dict[str, Any] = {
+        "source": "pycolmap",
+        "pycolmap": pycolmap.__version__,
+        "masked_features": masked,
+        "matcher": chosen_stats["matcher"],
+        "model_sizes": chosen_stats["model_sizes"],
+        **{key: chosen_stats[key] for key in ("extract_s", "match_s", "map_s") if key in chosen_stats},
+        "ladder": tried,
+        "chosen_step": chosen_stats.get("step", "none"),
+        "seconds": round(sum(e["seconds"] for e in tried), 1),
+    }
     chosen_opts = steps[best[1]][1] if best is not None else options
     if best is None:
         empty = Reconstruction(tuple(names), (), np.zeros((0, 3)), np.zeros((0, 3), np.uint8), (), stats)

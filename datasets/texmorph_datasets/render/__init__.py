@@ -13,8 +13,20 @@ from .colour import linear_to_srgb, srgb_to_linear
 from .settings import AMBIENT, STUDIO, DirectionalLight, Lighting, RenderResult, RenderSettings
 from .variant import VariantChoice, activate, choose_variant
 
-__all__ = ["ObjectRenderer", "RenderSettings", "RenderResult", "Lighting", "DirectionalLight", "STUDIO",
-           "AMBIENT", "choose_variant", "activate", "VariantChoice", "linear_to_srgb", "srgb_to_linear"]
+__all__ = [
+    "ObjectRenderer",
+    "RenderSettings",
+    "RenderResult",
+    "Lighting",
+    "DirectionalLight",
+    "STUDIO",
+    "AMBIENT",
+    "choose_variant",
+    "activate",
+    "VariantChoice",
+    "linear_to_srgb",
+    "srgb_to_linear",
+]
 
 
 def __getattr__(name: str) -> Any:

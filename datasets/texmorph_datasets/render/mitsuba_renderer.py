@@ -60,7 +60,8 @@ def _texture_array(mesh: Any) -> tuple[np.ndarray, np.ndarray]:
         raise TexmorphError(
             f"ObjectRenderer needs a mesh with a UV texture (trimesh TextureVisuals with uv and an image); "
             f"got visual={type(visual).__name__}, uv={'present' if uv is not None else 'missing'}, "
-            f"image={'present' if image is not None else 'missing'}")
+            f"image={'present' if image is not None else 'missing'}"
+        )
     uv = np.asarray(uv, dtype=np.float64)
     if uv.shape != (len(mesh.vertices), 2):
         raise TexmorphError(f"mesh uv must have shape [V, 2] = [{len(mesh.vertices)}, 2], got {list(uv.shape)}")
@@ -90,52 +91,85 @@ class ObjectRenderer:
         bitmap = mi.Bitmap(image)  # uint8 -> flagged sRGB; raw=False makes Mitsuba linearise it
         bitmap.set_srgb_gamma(True)
         props = mi.Properties()
-        props["bsdf"] = mi.load_dict({
-            "type": "diffuse",
-            "reflectance": {"type": "bitmap", "bitmap": bitmap, "raw": False, "filter_type": "bilinear",
-                            "wrap_mode": "repeat"},
-        })
-        mmesh = mi.Mesh("object", len(vertices), len(faces), props=props, has_vertex_normals=True,
-                        has_vertex_texcoords=True)
+        props["bsdf"] = mi.load_dict(
+            {
+                "type": "diffuse",
+                "reflectance": {
+                    "type": "bitmap",
+                    "bitmap": bitmap,
+                    "raw": False,
+                    "filter_type": "bilinear",
+                    "wrap_mode": "repeat",
+                },
+            }
+        )
+        mmesh = mi.Mesh(
+            "object", len(vertices), len(faces), props=props, has_vertex_normals=True, has_vertex_texcoords=True
+        )
         p = mi.traverse(mmesh)
         flipped = np.stack([uv[:, 0], 1.0 - uv[:, 1]], axis=-1)  # OBJ v-up -> Mitsuba v-down
-        for key, arr, dtype in (("vertex_positions", vertices, np.float32), ("faces", faces, np.uint32),
-                                ("vertex_normals", normals, np.float32), ("vertex_texcoords", flipped, np.float32)):
+        for key, arr, dtype in (
+            ("vertex_positions", vertices, np.float32),
+            ("faces", faces, np.uint32),
+            ("vertex_normals", normals, np.float32),
+            ("vertex_texcoords", flipped, np.float32),
+        ):
             p[key] = type(p[key])(np.ascontiguousarray(arr, dtype=dtype).reshape(-1))
         p.update()
         scene: dict[str, Any] = {
             "type": "scene",
             "object": mmesh,
-            "environment": {"type": "constant",
-                            "radiance": {"type": "rgb", "value": float(settings.lighting.environment)}},
-            "integrator": {"type": "aov", "aovs": "depth:depth,normal:sh_normal",
-                           "shading": {"type": "path", "max_depth": int(settings.max_depth),
-                                       "hide_emitters": True}},
+            "environment": {
+                "type": "constant",
+                "radiance": {"type": "rgb", "value": float(settings.lighting.environment)},
+            },
+            "integrator": {
+                "type": "aov",
+                "aovs": "depth:depth,normal:sh_normal",
+                "shading": {"type": "path", "max_depth": int(settings.max_depth), "hide_emitters": True},
+            },
         }
         for i, light in enumerate(settings.lighting.lights):
-            scene[f"light{i}"] = {"type": "directional", "direction": list(map(float, light.direction)),
-                                  "irradiance": {"type": "rgb", "value": float(light.irradiance)}}
+            scene[f"light{i}"] = {
+                "type": "directional",
+                "direction": list(map(float, light.direction)),
+                "irradiance": {"type": "rgb", "value": float(light.irradiance)},
+            }
         self.scene = mi.load_dict(scene)
         self._sensors: dict[tuple[int, int, float], tuple[Any, Any]] = {}
 
     def _sensor(self, camera: Camera) -> tuple[Any, Any]:
         if abs(camera.fx - camera.fy) > 1e-6 * camera.fx:
             raise TexmorphError(f"ObjectRenderer needs square pixels, got fx={camera.fx}, fy={camera.fy}")
-        if abs(camera.cx - camera.width / 2) > 1e-6 * camera.width or \
-                abs(camera.cy - camera.height / 2) > 1e-6 * camera.height:
+        if (
+            abs(camera.cx - camera.width / 2) > 1e-6 * camera.width
+            or abs(camera.cy - camera.height / 2) > 1e-6 * camera.height
+        ):
             raise TexmorphError(
                 f"ObjectRenderer needs a centred principal point (cx, cy) = ({camera.width / 2}, "
-                f"{camera.height / 2}), got ({camera.cx}, {camera.cy})")
+                f"{camera.height / 2}), got ({camera.cx}, {camera.cy})"
+            )
         key = (camera.width, camera.height, round(camera.fx, 9))
         if key not in self._sensors:
             mi = self._mi
-            sensor = mi.load_dict({
-                "type": "perspective", "fov": camera.fov_x_deg, "fov_axis": "x",
-                "near_clip": 1e-3, "far_clip": 1e4,
-                "film": {"type": "hdrfilm", "width": camera.width, "height": camera.height,
-                         "pixel_format": "rgba", "component_format": "float32", "rfilter": {"type": "box"}},
-                "sampler": {"type": "independent", "sample_count": int(self.settings.spp)},
-            })
+            sensor = mi.load_dict(
+                {
+                    "type": "perspective",
+                    "fov": camera.fov_x_deg,
+                    "fov_axis": "x",
+                    "near_clip": 1e-3,
+                    "far_clip": 1e4,
+                    "film": {
+                        "type": "hdrfilm",
+                        "width": camera.width,
+                        "height": camera.height,
+                        "pixel_format": "rgba",
+                        "component_format": "float32",
+                        "rfilter": {"type": "box"},
+                    },
+                    "sampler": {"type": "independent", "sample_count": int(self.settings.spp)},
+                }
+            )
             self._sensors[key] = (sensor, mi.traverse(sensor))
         return self._sensors[key]
 
@@ -145,8 +179,10 @@ class ObjectRenderer:
         sensor, params = self._sensor(camera)
         params["to_world"] = mi.ScalarTransform4f(mitsuba_to_world(camera).tolist())
         params.update()
-        raw = np.array(mi.render(self.scene, sensor=sensor, seed=view_seed(self.settings.seed, index),
-                                 spp=int(self.settings.spp)), dtype=np.float64)
+        raw = np.array(
+            mi.render(self.scene, sensor=sensor, seed=view_seed(self.settings.seed, index), spp=int(self.settings.spp)),
+            dtype=np.float64,
+        )
         h, w = camera.height, camera.width
         if raw.shape != (h, w, 8):
             raise TexmorphError(f"unexpected Mitsuba output shape {list(raw.shape)}, expected [{h}, {w}, 8]")
@@ -164,8 +200,9 @@ class ObjectRenderer:
         n = np.where(nlen > 1e-12, n / np.maximum(nlen, 1e-12), 0.0)
         rgba = np.concatenate([rgb, alpha[..., None]], axis=-1)
         linear = np.concatenate([np.clip(raw[..., :3], 0.0, None), alpha[..., None]], axis=-1)
-        return RenderResult(rgba.astype(np.float32), depth.astype(np.float32), n.astype(np.float32),
-                            linear.astype(np.float32))
+        return RenderResult(
+            rgba.astype(np.float32), depth.astype(np.float32), n.astype(np.float32), linear.astype(np.float32)
+        )
 
     def render_all(self, cameras: list[Camera], start_index: int = 0, progress=None) -> list[RenderResult]:
         """Render cameras in order; view ``k`` uses seed index ``start_index + k``."""
@@ -175,4 +212,3 @@ class ObjectRenderer:
             if progress is not None:
                 progress(k + 1, len(cameras))
         return out
-

@@ -31,10 +31,14 @@ class Lighting:
 
 #: Default: soft white environment, a warm-white key light from the front-left above the
 #: +X side and a weaker fill from the opposite side, so shapes read in every view.
-STUDIO = Lighting("studio", environment=0.55, lights=(
-    DirectionalLight((-0.45, -0.35, -0.82), 1.6),
-    DirectionalLight((0.6, 0.7, -0.38), 0.5),
-))
+STUDIO = Lighting(
+    "studio",
+    environment=0.55,
+    lights=(
+        DirectionalLight((-0.45, -0.35, -0.82), 1.6),
+        DirectionalLight((0.6, 0.7, -0.38), 0.5),
+    ),
+)
 #: Only a constant environment of radiance 1: a diffuse convex surface then reflects
 #: exactly its albedo, which makes a known-pixel test of the whole colour pipeline.
 AMBIENT = Lighting("ambient", environment=1.0, lights=())

@@ -92,8 +92,9 @@ def probe_llvm(path: str | None, variant: str = "llvm_ad_rgb", timeout: float = 
     if path is not None:
         env[ENV_LLVM] = path
     try:
-        r = subprocess.run([sys.executable, "-c", _PROBE, variant], env=env, capture_output=True, text=True,
-                           timeout=timeout)
+        r = subprocess.run(
+            [sys.executable, "-c", _PROBE, variant], env=env, capture_output=True, text=True, timeout=timeout
+        )
     except subprocess.TimeoutExpired:
         return False, f"timed out after {timeout:.0f} s"
     if r.returncode == 0 and "TEXMORPH_PROBE_OK" in r.stdout:
@@ -160,9 +161,11 @@ def choose_variant(refresh: bool = False) -> VariantChoice:
         if forced.startswith("llvm"):
             c = _find_llvm(forced)
             if c is None or c.variant != forced:
-                raise TexmorphError(f"{ENV_VARIANT}={forced} but no LLVM library works with it: "
-                                    f"{c.reason if c else ''}. Install LLVM >= {MIN_LLVM} or set "
-                                    f"{ENV_VARIANT}=scalar_rgb")
+                raise TexmorphError(
+                    f"{ENV_VARIANT}={forced} but no LLVM library works with it: "
+                    f"{c.reason if c else ''}. Install LLVM >= {MIN_LLVM} or set "
+                    f"{ENV_VARIANT}=scalar_rgb"
+                )
         else:
             c = VariantChoice(forced, None, f"forced by {ENV_VARIANT}")
     else:

@@ -26,11 +26,27 @@ __all__ = ["GENERATORS", "GROUPS", "PART_VOCABULARY", "make", "group_of", "gener
 
 #: category -> generator ``f(seed) -> TexturedShape``.
 GENERATORS: dict[str, Callable[[int], TexturedShape]] = {
-    "dog": dog, "lion": lion, "cow": cow, "giraffe": giraffe, "horse": horse, "zebra": zebra, "tiger": tiger,
-    "goose": goose, "duck": duck,
-    "apple": apple, "orange": orange, "pear": pear, "lemon": lemon, "banana": banana,
-    "plate": plate, "bowl": bowl, "cup": cup, "vase": vase,
-    "chair": chair, "table": table, "stool": stool,
+    "dog": dog,
+    "lion": lion,
+    "cow": cow,
+    "giraffe": giraffe,
+    "horse": horse,
+    "zebra": zebra,
+    "tiger": tiger,
+    "goose": goose,
+    "duck": duck,
+    "apple": apple,
+    "orange": orange,
+    "pear": pear,
+    "lemon": lemon,
+    "banana": banana,
+    "plate": plate,
+    "bowl": bowl,
+    "cup": cup,
+    "vase": vase,
+    "chair": chair,
+    "table": table,
+    "stool": stool,
 }
 
 #: group -> categories (a pair of two categories of one group is intra-group).
@@ -43,10 +59,21 @@ GROUPS: dict[str, tuple[str, ...]] = {
 
 #: Every part label a generator may use (parts.json "labels" draw from this list).
 PART_VOCABULARY: tuple[str, ...] = (
-    "body", "leg", "neck", "head", "tail", "wing",  # animals (wing: birds)
-    "skin", "stem",  # fruit
-    "base", "wall", "rim", "handle",  # plate, bowl, cup; vase: base, body, neck, rim
-    "seat", "back", "top",  # furniture (with leg)
+    "body",
+    "leg",
+    "neck",
+    "head",
+    "tail",
+    "wing",  # animals (wing: birds)
+    "skin",
+    "stem",  # fruit
+    "base",
+    "wall",
+    "rim",
+    "handle",  # plate, bowl, cup; vase: base, body, neck, rim
+    "seat",
+    "back",
+    "top",  # furniture (with leg)
 )
 
 

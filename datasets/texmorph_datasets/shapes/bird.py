@@ -22,12 +22,25 @@ LABELS = ("body", "neck", "head", "wing", "leg", "tail")
 def _rot(axis: str, deg: float) -> np.ndarray:
     a = np.radians(deg)
     c, s = np.cos(a), np.sin(a)
-    return {"x": np.array([[1, 0, 0], [0, c, -s], [0, s, c]]), "y": np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]),
-            "z": np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])}[axis]
+    return {
+        "x": np.array([[1, 0, 0], [0, c, -s], [0, s, c]]),
+        "y": np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]),
+        "z": np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]),
+    }[axis]
 
 
-def _bird(rng: np.random.Generator, category: str, seed: int, body, neck_len: float, neck_r: float, head_r: float,
-          beak_len: float, leg_len: float, paint) -> TexturedShape:
+def _bird(
+    rng: np.random.Generator,
+    category: str,
+    seed: int,
+    body,
+    neck_len: float,
+    neck_r: float,
+    head_r: float,
+    beak_len: float,
+    leg_len: float,
+    paint,
+) -> TexturedShape:
     noise = Noise3(rng)
     bx, by, bz = body
     zc = leg_len + 0.8 * bz
@@ -38,31 +51,60 @@ def _bird(rng: np.random.Generator, category: str, seed: int, body, neck_len: fl
         parts.append((part, Solid(h, w, lambda P, N: paint(lab, P, N, noise)), True))
 
     R_body = _rot("y", -8)
-    add(ellipsoid([0, 0, 0], [bx, by, bz], "body", segments=64, rings=40).transformed(R_body, np.array([0, 0, zc])),
-        240, 480)
-    add(ellipsoid([0.45 * bx, 0, zc + 0.05 * bz], [0.55 * bx, 0.95 * by, 0.95 * bz], "body", segments=40,
-                  rings=28), 128, 256, "breast")
+    add(
+        ellipsoid([0, 0, 0], [bx, by, bz], "body", segments=64, rings=40).transformed(R_body, np.array([0, 0, zc])),
+        240,
+        480,
+    )
+    add(
+        ellipsoid([0.45 * bx, 0, zc + 0.05 * bz], [0.55 * bx, 0.95 * by, 0.95 * bz], "body", segments=40, rings=28),
+        128,
+        256,
+        "breast",
+    )
     base = np.array([0.75 * bx, 0, zc + 0.45 * bz])
     top = base + np.array([0.12 * neck_len, 0, neck_len])
-    path = [base - [0.1 * bx, 0, 0.15 * bz], base + [0.18 * neck_len, 0, 0.3 * neck_len],
-            base + [0.0, 0, 0.65 * neck_len], top]
+    path = [
+        base - [0.1 * bx, 0, 0.15 * bz],
+        base + [0.18 * neck_len, 0, 0.3 * neck_len],
+        base + [0.0, 0, 0.65 * neck_len],
+        top,
+    ]
     add(tube(path, [neck_r * 1.5, neck_r * 1.05, neck_r, neck_r * 0.95], "neck", 24, 40), 96, 320)
     head_c = top + np.array([0.35 * head_r, 0, 0.3 * head_r])
     add(ellipsoid(head_c, [1.35 * head_r, 0.85 * head_r, head_r], "head", segments=32, rings=24), 96, 192)
     b0 = head_c + np.array([1.0 * head_r, 0, -0.2 * head_r])
-    add(capsule(b0, b0 + np.array([beak_len, 0, -0.2 * beak_len]), 0.45 * head_r, 0.18 * head_r, "head", 20, 16),
-        48, 96, "beak")
+    add(
+        capsule(b0, b0 + np.array([beak_len, 0, -0.2 * beak_len]), 0.45 * head_r, 0.18 * head_r, "head", 20, 16),
+        48,
+        96,
+        "beak",
+    )
     for sy in (1, -1):
-        add(ellipsoid(head_c + np.array([0.55 * head_r, sy * 0.7 * head_r, 0.25 * head_r]), [0.14 * head_r] * 3,
-                      "head", segments=12, rings=8), 16, 32, "eye")
+        add(
+            ellipsoid(
+                head_c + np.array([0.55 * head_r, sy * 0.7 * head_r, 0.25 * head_r]),
+                [0.14 * head_r] * 3,
+                "head",
+                segments=12,
+                rings=8,
+            ),
+            16,
+            32,
+            "eye",
+        )
         wing = ellipsoid([0, 0, 0], [0.85 * bx, 0.14 * by, 0.55 * bz], "wing", segments=40, rings=24)
         R = _rot("y", -12) @ _rot("x", sy * 12)
         add(wing.transformed(R, np.array([-0.12 * bx, sy * 0.9 * by, zc + 0.25 * bz])), 96, 256)
         hip = np.array([0.05 * bx, sy * 0.4 * by, zc - 0.6 * bz])
         foot = np.array([0.1 * bx, sy * 0.42 * by, 0.02])
         add(capsule(hip, foot, 0.07 * by, 0.045 * by, "leg", 12, 16), 32, 64, "leg")
-        add(ellipsoid(foot + [0.16 * bx, 0, 0.0], [0.2 * bx, 0.22 * by, 0.02], "leg", segments=16, rings=10),
-            32, 64, "foot")
+        add(
+            ellipsoid(foot + [0.16 * bx, 0, 0.0], [0.2 * bx, 0.22 * by, 0.02], "leg", segments=16, rings=10),
+            32,
+            64,
+            "foot",
+        )
     tail = ellipsoid([0, 0, 0], [0.35 * bx, 0.45 * by, 0.12 * bz], "tail", segments=24, rings=16)
     add(tail.transformed(_rot("y", -25), np.array([-1.05 * bx, 0, zc + 0.35 * bz])), 64, 128)
     return assemble(parts, LABELS, Atlas(1024), category, seed, f"texmorph_datasets.shapes:{category}", VERSION)
@@ -106,8 +148,18 @@ def goose(seed: int = 0) -> TexturedShape:
         belly = np.clip(-N[..., 2] * 2 - 0.6, 0, 1)
         return c * (1 - belly[..., None]) + np.array([0.92, 0.9, 0.85]) * belly[..., None]
 
-    return _bird(rng, "goose", seed, body, rng.uniform(0.65, 0.85), rng.uniform(0.075, 0.09), rng.uniform(0.11, 0.13),
-                 rng.uniform(0.16, 0.2), rng.uniform(0.28, 0.36), paint)
+    return _bird(
+        rng,
+        "goose",
+        seed,
+        body,
+        rng.uniform(0.65, 0.85),
+        rng.uniform(0.075, 0.09),
+        rng.uniform(0.11, 0.13),
+        rng.uniform(0.16, 0.2),
+        rng.uniform(0.28, 0.36),
+        paint,
+    )
 
 
 def duck(seed: int = 0) -> TexturedShape:
@@ -141,5 +193,15 @@ def duck(seed: int = 0) -> TexturedShape:
             return _feathers(P, noise, np.array([0.42, 0.38, 0.34]), np.array([0.75, 0.72, 0.68]), 0.06)
         return np.array([0.7, 0.7, 0.68]) * n * (0.95 + 0.1 * stripes(P[..., 2], 0.015, 0.5, 0.3))[..., None]
 
-    return _bird(rng, "duck", seed, body, rng.uniform(0.28, 0.36), rng.uniform(0.09, 0.11), rng.uniform(0.13, 0.15),
-                 rng.uniform(0.14, 0.18), rng.uniform(0.18, 0.24), paint)
+    return _bird(
+        rng,
+        "duck",
+        seed,
+        body,
+        rng.uniform(0.28, 0.36),
+        rng.uniform(0.09, 0.11),
+        rng.uniform(0.13, 0.15),
+        rng.uniform(0.14, 0.18),
+        rng.uniform(0.18, 0.24),
+        paint,
+    )

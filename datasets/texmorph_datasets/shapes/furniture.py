@@ -13,8 +13,12 @@ from .geometry import Part, Solid, TexturedShape, assemble, box, cylinder
 __all__ = ["chair", "table", "stool", "VERSION", "WOODS"]
 
 VERSION = "1"
-WOODS = (np.array([0.72, 0.5, 0.3]), np.array([0.55, 0.33, 0.18]), np.array([0.85, 0.7, 0.5]),
-         np.array([0.38, 0.22, 0.12]))
+WOODS = (
+    np.array([0.72, 0.5, 0.3]),
+    np.array([0.55, 0.33, 0.18]),
+    np.array([0.85, 0.7, 0.5]),
+    np.array([0.38, 0.22, 0.12]),
+)
 
 
 def _wood_solid(noise: Noise3, colour: np.ndarray, axis: int, h: int, w: int, centre=None) -> Solid:
@@ -70,8 +74,16 @@ def chair(seed: int = 0) -> TexturedShape:
     else:
         panel = box([x, 0, sh + st + 0.5 * bh], [lr * 0.6, sw - 2 * lr, 0.35 * bh], "back", 6)
         parts.append((panel, _wood_solid(noise, col, 1, 128, 192), False))
-    return assemble(parts, ("seat", "back", "leg"), Atlas(1024), "chair", seed, "texmorph_datasets.shapes:chair",
-                    VERSION, {"round_legs": bool(round_legs)})
+    return assemble(
+        parts,
+        ("seat", "back", "leg"),
+        Atlas(1024),
+        "chair",
+        seed,
+        "texmorph_datasets.shapes:chair",
+        VERSION,
+        {"round_legs": bool(round_legs)},
+    )
 
 
 def table(seed: int = 0) -> TexturedShape:
@@ -97,6 +109,7 @@ def table(seed: int = 0) -> TexturedShape:
                 iv = np.clip(((P[..., 1] / (0.6 * W)) + 1) / 2 * 255, 0, 255).astype(int)
                 c = np.where(inlay[..., None], img[iv, iu], c)
             return c
+
         parts.append((top, Solid(256, 384, top_fn), False))
         lr = rng.uniform(0.03, 0.05)
         for sx in (1, -1):
@@ -108,8 +121,13 @@ def table(seed: int = 0) -> TexturedShape:
                     leg = box([x, y, 0.5 * (H - 2 * tt)], [lr, lr, 0.5 * (H - 2 * tt)], "leg", 4)
                 parts.append((leg, _wood_solid(noise, col, 2, 48, 96), False))
         for sy in (1, -1):
-            parts.append((box([0, sy * (W - 2 * lr), H - 2 * tt - 0.05], [L - 2 * lr, 0.012, 0.05], "top", 6),
-                          _wood_solid(noise, col, 0, 48, 192), False))
+            parts.append(
+                (
+                    box([0, sy * (W - 2 * lr), H - 2 * tt - 0.05], [L - 2 * lr, 0.012, 0.05], "top", 6),
+                    _wood_solid(noise, col, 0, 48, 192),
+                    False,
+                )
+            )
     else:  # round top on a pedestal
         R = rng.uniform(0.55, 0.8)
         top = cylinder([0, 0, H - 2 * tt], [0, 0, H], R, "top", 64, 4)
@@ -123,14 +141,22 @@ def table(seed: int = 0) -> TexturedShape:
                 iv = np.clip(((P[..., 1] / (0.6 * R)) + 1) / 2 * 255, 0, 255).astype(int)
                 c = np.where(inlay[..., None], img[iv, iu], c)
             return c
+
         parts.append((top, Solid(256, 512, rtop), True))
         pr = rng.uniform(0.05, 0.08)
-        parts.append((cylinder([0, 0, 0.06], [0, 0, H - 2 * tt], pr, "leg", 24, 12), _wood_solid(noise, col, 2, 64,
-                                                                                                 128), True))
-        parts.append((cylinder([0, 0, 0], [0, 0, 0.06], rng.uniform(0.3, 0.45), "leg", 48, 3, radius1=pr * 1.5),
-                      _wood_solid(noise, col, 0, 64, 256), True))
-    return assemble(parts, ("top", "leg"), Atlas(1024), "table", seed, "texmorph_datasets.shapes:table", VERSION,
-                    {"photo": photo})
+        parts.append(
+            (cylinder([0, 0, 0.06], [0, 0, H - 2 * tt], pr, "leg", 24, 12), _wood_solid(noise, col, 2, 64, 128), True)
+        )
+        parts.append(
+            (
+                cylinder([0, 0, 0], [0, 0, 0.06], rng.uniform(0.3, 0.45), "leg", 48, 3, radius1=pr * 1.5),
+                _wood_solid(noise, col, 0, 64, 256),
+                True,
+            )
+        )
+    return assemble(
+        parts, ("top", "leg"), Atlas(1024), "table", seed, "texmorph_datasets.shapes:table", VERSION, {"photo": photo}
+    )
 
 
 def stool(seed: int = 0) -> TexturedShape:
@@ -154,8 +180,13 @@ def stool(seed: int = 0) -> TexturedShape:
         seat = box([0, 0, H - 0.02], [R * 0.9, R * 0.9, 0.02], "seat", 6)
         periodic = False
     if painted:
-        parts.append((seat, Solid(128, 256, lambda P, N: np.clip(paint * (0.92 + 0.1 * noise(P, 30.0))[..., None],
-                                                                0, 1)), periodic))
+        parts.append(
+            (
+                seat,
+                Solid(128, 256, lambda P, N: np.clip(paint * (0.92 + 0.1 * noise(P, 30.0))[..., None], 0, 1)),
+                periodic,
+            )
+        )
     else:
         parts.append((seat, _wood_solid(noise, col, 0, 128, 256), periodic))
     feet = []
@@ -165,8 +196,9 @@ def stool(seed: int = 0) -> TexturedShape:
         top = d * 0.7 * R + [0, 0, H - 0.04]
         foot = d * (0.7 * R + splay + 0.1 * H) + [0, 0, 0]
         feet.append((top, foot))
-        parts.append((cylinder(foot, top, lr, "leg", 14, 10, radius1=lr * 1.15), _wood_solid(noise, col, 2, 48, 96),
-                      True))
+        parts.append(
+            (cylinder(foot, top, lr, "leg", 14, 10, radius1=lr * 1.15), _wood_solid(noise, col, 2, 48, 96), True)
+        )
     zr = 0.35 * H
     for k in range(n):  # rungs between neighbouring legs
         (t0, f0), (t1, f1) = feet[k], feet[(k + 1) % n]
@@ -174,5 +206,13 @@ def stool(seed: int = 0) -> TexturedShape:
         p0 = f0 + s * (t0 - f0)
         p1 = f1 + s * (t1 - f1)
         parts.append((cylinder(p0, p1, 0.6 * lr, "leg", 10, 8), _wood_solid(noise, col, 0, 32, 96), True))
-    return assemble(parts, ("seat", "leg"), Atlas(1024), "stool", seed, "texmorph_datasets.shapes:stool", VERSION,
-                    {"legs": n, "painted": bool(painted)})
+    return assemble(
+        parts,
+        ("seat", "leg"),
+        Atlas(1024),
+        "stool",
+        seed,
+        "texmorph_datasets.shapes:stool",
+        VERSION,
+        {"legs": n, "painted": bool(painted)},
+    )

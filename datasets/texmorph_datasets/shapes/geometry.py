@@ -14,8 +14,22 @@ import numpy as np
 
 from ..textures import Atlas, to_uint8
 
-__all__ = ["Part", "TexturedShape", "Solid", "chaikin", "resample", "revolve", "capsule", "ellipsoid",
-           "tube", "box", "cylinder", "assemble", "normalise", "surface_points"]
+__all__ = [
+    "Part",
+    "TexturedShape",
+    "Solid",
+    "chaikin",
+    "resample",
+    "revolve",
+    "capsule",
+    "ellipsoid",
+    "tube",
+    "box",
+    "cylinder",
+    "assemble",
+    "normalise",
+    "surface_points",
+]
 
 
 @dataclass
@@ -73,9 +87,12 @@ def resample(points: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     return out, t
 
 
-def revolve(profile: np.ndarray, segments: int, s: np.ndarray | None = None,
-            radial: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None
-            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def revolve(
+    profile: np.ndarray,
+    segments: int,
+    s: np.ndarray | None = None,
+    radial: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Revolve a profile ``[M, 2]`` of ``(r, z)`` around +Z.
 
     The profile must run so that the solid lies to its left in the (r, z) half-plane
@@ -134,8 +151,9 @@ def _frame(axis: np.ndarray) -> np.ndarray:
     return np.stack([x, y, z], axis=1)
 
 
-def capsule(p0: Sequence[float], p1: Sequence[float], r0: float, r1: float, label: str,
-            segments: int = 24, rings: int = 24) -> Part:
+def capsule(
+    p0: Sequence[float], p1: Sequence[float], r0: float, r1: float, label: str, segments: int = 24, rings: int = 24
+) -> Part:
     """A tapered capsule from ``p0`` (radius ``r0``) to ``p1`` (radius ``r1``)."""
     p0, p1 = np.asarray(p0, float), np.asarray(p1, float)
     length = float(np.linalg.norm(p1 - p0))
@@ -152,8 +170,9 @@ def capsule(p0: Sequence[float], p1: Sequence[float], r0: float, r1: float, labe
     return Part(v @ R.T + p0, f, uv, label)
 
 
-def ellipsoid(centre: Sequence[float], radii: Sequence[float], label: str, pole: str = "x",
-              segments: int = 32, rings: int = 24) -> Part:
+def ellipsoid(
+    centre: Sequence[float], radii: Sequence[float], label: str, pole: str = "x", segments: int = 32, rings: int = 24
+) -> Part:
     """An axis-aligned ellipsoid with world radii ``(rx, ry, rz)``; its UV poles lie on the
     ``pole`` axis (``"x"`` for bodies and heads, so the seams sit at the front and back)."""
     th = np.linspace(0.0, np.pi, rings)
@@ -168,9 +187,17 @@ def ellipsoid(centre: Sequence[float], radii: Sequence[float], label: str, pole:
     return Part((v @ R.T) * rx + np.asarray(centre, float), f, uv, label)
 
 
-def tube(path: Sequence[Sequence[float]], radii: Sequence[float] | float, label: str, segments: int = 20,
-         samples: int = 40, cap_rings: int = 5, squash: float = 1.0, ridges: int = 0,
-         ridge_amp: float = 0.0) -> Part:
+def tube(
+    path: Sequence[Sequence[float]],
+    radii: Sequence[float] | float,
+    label: str,
+    segments: int = 20,
+    samples: int = 40,
+    cap_rings: int = 5,
+    squash: float = 1.0,
+    ridges: int = 0,
+    ridge_amp: float = 0.0,
+) -> Part:
     """A closed tube swept along a polyline ``path [M, 3]`` with per-point ``radii [M]``,
     rounded (hemispherical) at both ends; ``squash`` scales the cross-section along the
     frame's second axis (flattened tubes: bananas' ridges are done by the caller).
@@ -240,15 +267,23 @@ def box(centre: Sequence[float], half: Sequence[float], label: str, divisions: i
             uvs.append(np.stack([u, v], -1).reshape(-1, 2))
             idx = np.arange((d + 1) ** 2).reshape(d + 1, d + 1) + off
             q0, q1, q2, q3 = idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]
-            faces.append(np.concatenate([np.stack([q0, q1, q2], -1).reshape(-1, 3),
-                                         np.stack([q0, q2, q3], -1).reshape(-1, 3)]))
+            faces.append(
+                np.concatenate([np.stack([q0, q1, q2], -1).reshape(-1, 3), np.stack([q0, q2, q3], -1).reshape(-1, 3)])
+            )
             off += (d + 1) ** 2
             cell += 1
     return Part(np.concatenate(verts), np.concatenate(faces).astype(np.int64), np.concatenate(uvs), label)
 
 
-def cylinder(p0: Sequence[float], p1: Sequence[float], radius: float, label: str, segments: int = 24,
-             rings: int = 12, radius1: float | None = None) -> Part:
+def cylinder(
+    p0: Sequence[float],
+    p1: Sequence[float],
+    radius: float,
+    label: str,
+    segments: int = 24,
+    rings: int = 12,
+    radius1: float | None = None,
+) -> Part:
     """A closed (flat-capped) cylinder or truncated cone from ``p0`` to ``p1``."""
     p0, p1 = np.asarray(p0, float), np.asarray(p1, float)
     length = float(np.linalg.norm(p1 - p0))
@@ -302,7 +337,7 @@ def surface_points(part: Part, h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
     eps = -1e-6
     inside = ok & (l0 >= eps) & (l1 >= eps) & (l2 >= eps)
     f = part.faces[fi[inside]]
-    val = (l0[inside, None] * vals[f[:, 0]] + l1[inside, None] * vals[f[:, 1]] + l2[inside, None] * vals[f[:, 2]])
+    val = l0[inside, None] * vals[f[:, 0]] + l1[inside, None] * vals[f[:, 1]] + l2[inside, None] * vals[f[:, 2]]
     out = np.zeros((h, w, 6))
     covered = np.zeros((h, w), bool)
     out[y[inside], x[inside]] = val  # shared edges: the later triangle wins (same value up to rounding)
@@ -335,9 +370,16 @@ def normalise(vertices: np.ndarray, radius: float = 0.95) -> np.ndarray:
     return v * (radius / np.linalg.norm(v, axis=1).max())
 
 
-def assemble(parts: Sequence[tuple[Part, "np.ndarray | Solid", bool]], labels: Sequence[str], atlas: Atlas,
-             category: str, seed: int, generator: str, version: str, meta: dict | None = None
-             ) -> TexturedShape:
+def assemble(
+    parts: Sequence[tuple[Part, "np.ndarray | Solid", bool]],
+    labels: Sequence[str],
+    atlas: Atlas,
+    category: str,
+    seed: int,
+    generator: str,
+    version: str,
+    meta: dict | None = None,
+) -> TexturedShape:
     """Merge parts into one normalised textured trimesh mesh.
 
     ``parts`` holds ``(part, tile, periodic_u)``: each part's chart texture ``tile``
@@ -368,5 +410,6 @@ def assemble(parts: Sequence[tuple[Part, "np.ndarray | Solid", bool]], labels: S
     image = Image.fromarray(to_uint8(atlas.image), mode="RGB")
     visual = trimesh.visual.TextureVisuals(uv=np.concatenate(uvs), image=image)
     mesh = trimesh.Trimesh(vertices=v, faces=np.concatenate(faces), visual=visual, process=False)
-    return TexturedShape(mesh, tuple(labels), np.concatenate(flabels), category, int(seed), generator,
-                         version, dict(meta or {}))
+    return TexturedShape(
+        mesh, tuple(labels), np.concatenate(flabels), category, int(seed), generator, version, dict(meta or {})
+    )

@@ -21,8 +21,17 @@ VERSION_NEW = "1"  # cup, vase
 LABELS = ("base", "wall", "rim")
 
 
-def _vessel(control: np.ndarray, rng: np.random.Generator, category: str, seed: int, generator: str,
-            base_r: float, rim_r: float, segments: int = 96, rings: int = 120) -> TexturedShape:
+def _vessel(
+    control: np.ndarray,
+    rng: np.random.Generator,
+    category: str,
+    seed: int,
+    generator: str,
+    base_r: float,
+    rim_r: float,
+    segments: int = 96,
+    rings: int = 120,
+) -> TexturedShape:
     prof, s = resample(chaikin(control, 4), rings)
     prof[0, 0] = prof[-1, 0] = 0.0
     v, f, uv, ring = revolve(prof, segments, s)
@@ -36,8 +45,7 @@ def _vessel(control: np.ndarray, rng: np.random.Generator, category: str, seed: 
     centre_v = float(s[inner[0]]) if len(inner) else 0.9
     size = 512
     tile = ceramic_glaze(size - 4, size - 4, rng, rim_v=rim_v, centre_v=centre_v)
-    return assemble([(part, tile, True)], LABELS, Atlas(size), category, seed, generator, VERSION,
-                     {"rim_v": rim_v})
+    return assemble([(part, tile, True)], LABELS, Atlas(size), category, seed, generator, VERSION, {"rim_v": rim_v})
 
 
 def plate(seed: int = 0) -> TexturedShape:
@@ -46,11 +54,22 @@ def plate(seed: int = 0) -> TexturedShape:
     h = rng.uniform(0.10, 0.16)
     well = rng.uniform(0.55, 0.65)
     t = 0.025  # wall thickness
-    control = np.array([
-        [0.0, 0.012], [well - 0.08, 0.012], [well - 0.06, 0.0], [well - 0.02, 0.0], [well, 0.018],
-        [0.97, h - 0.01], [1.0, h], [0.985, h + t * 0.6],
-        [0.95, h - 0.005 + t * 0.2], [well + 0.02, 0.012 + t * 1.2], [well - 0.04, 0.012 + t], [0.0, 0.012 + t],
-    ])
+    control = np.array(
+        [
+            [0.0, 0.012],
+            [well - 0.08, 0.012],
+            [well - 0.06, 0.0],
+            [well - 0.02, 0.0],
+            [well, 0.018],
+            [0.97, h - 0.01],
+            [1.0, h],
+            [0.985, h + t * 0.6],
+            [0.95, h - 0.005 + t * 0.2],
+            [well + 0.02, 0.012 + t * 1.2],
+            [well - 0.04, 0.012 + t],
+            [0.0, 0.012 + t],
+        ]
+    )
     return _vessel(control, rng, "plate", seed, "texmorph_datasets.shapes:plate", base_r=well, rim_r=0.9)
 
 
@@ -60,17 +79,30 @@ def bowl(seed: int = 0) -> TexturedShape:
     h = rng.uniform(0.55, 0.7)
     foot = rng.uniform(0.36, 0.44)
     t = 0.035
-    control = np.array([
-        [0.0, 0.02], [foot - 0.04, 0.02], [foot - 0.02, 0.0], [foot + 0.02, 0.0], [foot + 0.05, 0.05],
-        [0.8, 0.18], [0.97, h * 0.65], [1.0, h], [0.985, h + t * 0.7],
-        [0.96, h - 0.01], [0.93, h * 0.65], [0.76, 0.2], [foot, 0.02 + t * 1.4], [0.0, 0.02 + t * 1.3],
-    ])
-    return _vessel(control, rng, "bowl", seed, "texmorph_datasets.shapes:bowl", base_r=foot + 0.05,
-                   rim_r=0.93)
+    control = np.array(
+        [
+            [0.0, 0.02],
+            [foot - 0.04, 0.02],
+            [foot - 0.02, 0.0],
+            [foot + 0.02, 0.0],
+            [foot + 0.05, 0.05],
+            [0.8, 0.18],
+            [0.97, h * 0.65],
+            [1.0, h],
+            [0.985, h + t * 0.7],
+            [0.96, h - 0.01],
+            [0.93, h * 0.65],
+            [0.76, 0.2],
+            [foot, 0.02 + t * 1.4],
+            [0.0, 0.02 + t * 1.3],
+        ]
+    )
+    return _vessel(control, rng, "bowl", seed, "texmorph_datasets.shapes:bowl", base_r=foot + 0.05, rim_r=0.93)
 
 
-def _photo_band(tile: np.ndarray, s: np.ndarray, prof: np.ndarray, v_lo: float, v_hi: float, photo: str,
-                u0: float, u1: float) -> np.ndarray:
+def _photo_band(
+    tile: np.ndarray, s: np.ndarray, prof: np.ndarray, v_lo: float, v_hi: float, photo: str, u0: float, u1: float
+) -> np.ndarray:
     """Paste a bundled photograph into ``tile`` over the chart rectangle ``u0..u1 x v_lo..v_hi``
     (a printed decal on the outer wall), with a thin dark frame."""
     from ..solid import photo_tile
@@ -79,7 +111,7 @@ def _photo_band(tile: np.ndarray, s: np.ndarray, prof: np.ndarray, v_lo: float, 
     r0, r1 = int(round((1 - v_hi) * h)), int(round((1 - v_lo) * h))
     c0, c1 = int(round(u0 * w)), int(round(u1 * w))
     out = tile.copy()
-    out[r0 - 2:r1 + 2, c0 - 2:c1 + 2] = 0.15
+    out[r0 - 2 : r1 + 2, c0 - 2 : c1 + 2] = 0.15
     out[r0:r1, c0:c1] = photo_tile(photo, r1 - r0, c1 - c0)
     return out
 
@@ -95,11 +127,24 @@ def cup(seed: int = 0) -> TexturedShape:
     foot = rng.uniform(0.62, 0.85)
     belly = rng.uniform(0.9, 1.05)
     t = 0.05
-    control = np.array([
-        [0.0, 0.02], [foot - 0.06, 0.02], [foot - 0.03, 0.0], [foot, 0.0], [foot + 0.03, 0.04],
-        [belly, 0.35 * h], [1.0, 0.85 * h], [1.0, h], [1.0 - t * 0.5, h + t * 0.5],
-        [1.0 - t, h - 0.02], [1.0 - t, 0.85 * h], [belly - t, 0.35 * h], [foot - 0.02, 0.06 + t], [0.0, 0.06 + t],
-    ])
+    control = np.array(
+        [
+            [0.0, 0.02],
+            [foot - 0.06, 0.02],
+            [foot - 0.03, 0.0],
+            [foot, 0.0],
+            [foot + 0.03, 0.04],
+            [belly, 0.35 * h],
+            [1.0, 0.85 * h],
+            [1.0, h],
+            [1.0 - t * 0.5, h + t * 0.5],
+            [1.0 - t, h - 0.02],
+            [1.0 - t, 0.85 * h],
+            [belly - t, 0.35 * h],
+            [foot - 0.02, 0.06 + t],
+            [0.0, 0.06 + t],
+        ]
+    )
     prof, s = resample(chaikin(control, 4), 120)
     prof[0, 0] = prof[-1, 0] = 0.0
     v, f, uv, ring = revolve(prof, 96, s)
@@ -124,8 +169,16 @@ def cup(seed: int = 0) -> TexturedShape:
     handle = tube(path, rng.uniform(0.055, 0.075), "handle", 16, 40, squash=0.7)
     glaze = tile[10:60, 10:60].mean(axis=(0, 1))
     htile = np.clip(glaze * (0.95 + 0.05 * np.random.default_rng([seed, 1103]).random((48, 160, 1))), 0, 1)
-    return assemble([(body, tile, True), (handle, htile, True)], ("base", "wall", "rim", "handle"), Atlas(1024),
-                    "cup", seed, "texmorph_datasets.shapes:cup", VERSION_NEW, {"rim_v": rim_v, "photo": photo})
+    return assemble(
+        [(body, tile, True), (handle, htile, True)],
+        ("base", "wall", "rim", "handle"),
+        Atlas(1024),
+        "cup",
+        seed,
+        "texmorph_datasets.shapes:cup",
+        VERSION_NEW,
+        {"rim_v": rim_v, "photo": photo},
+    )
 
 
 def vase(seed: int = 0) -> TexturedShape:
@@ -135,24 +188,43 @@ def vase(seed: int = 0) -> TexturedShape:
 
     rng = np.random.default_rng([seed, 104])
     H = rng.uniform(1.8, 2.4)
-    foot, belly, neck, lip = rng.uniform(0.3, 0.4), rng.uniform(0.55, 0.75), rng.uniform(0.16, 0.25), rng.uniform(
-        0.25, 0.38)
+    foot, belly, neck, lip = (
+        rng.uniform(0.3, 0.4),
+        rng.uniform(0.55, 0.75),
+        rng.uniform(0.16, 0.25),
+        rng.uniform(0.25, 0.38),
+    )
     bz = rng.uniform(0.3, 0.5) * H
     nz = rng.uniform(0.72, 0.82) * H
     t = 0.03
-    control = np.array([
-        [0.0, 0.02], [foot - 0.03, 0.02], [foot, 0.0], [foot + 0.02, 0.04], [belly, bz], [neck, nz],
-        [lip, H], [lip - 0.5 * t, H + 0.5 * t], [lip - t, H - 0.01], [neck - t, nz], [belly - t, bz],
-        [foot - 0.03, 0.06], [0.0, 0.06],
-    ])
+    control = np.array(
+        [
+            [0.0, 0.02],
+            [foot - 0.03, 0.02],
+            [foot, 0.0],
+            [foot + 0.02, 0.04],
+            [belly, bz],
+            [neck, nz],
+            [lip, H],
+            [lip - 0.5 * t, H + 0.5 * t],
+            [lip - t, H - 0.01],
+            [neck - t, nz],
+            [belly - t, bz],
+            [foot - 0.03, 0.06],
+            [0.0, 0.06],
+        ]
+    )
     prof, s = resample(chaikin(control, 4), 140)
     prof[0, 0] = prof[-1, 0] = 0.0
     v, f, uv, ring = revolve(prof, 96, s)
     mid_r = 0.5 * (prof[:-1, 0] + prof[1:, 0])
     mid_z = 0.5 * (prof[:-1, 1] + prof[1:, 1])
     labels = ("base", "body", "neck", "rim")
-    seg_label = np.where(mid_z > H - 0.06, 3, np.where(mid_z > 0.5 * (bz + nz), 2,
-                                                       np.where((mid_z < 0.07) & (mid_r < foot + 0.02), 0, 1)))
+    seg_label = np.where(
+        mid_z > H - 0.06,
+        3,
+        np.where(mid_z > 0.5 * (bz + nz), 2, np.where((mid_z < 0.07) & (mid_r < foot + 0.02), 0, 1)),
+    )
     part = Part(v, f, uv, "body", seg_label[ring], labels)
     rim_v = float(s[int(np.argmax(prof[:, 1]))])
     tile = ceramic_glaze(1020, 508, rng, rim_v=rim_v, centre_v=0.99)
@@ -160,5 +232,13 @@ def vase(seed: int = 0) -> TexturedShape:
     if photo is not None:
         outer = np.nonzero((prof[:, 1] > 0.15 * H) & (prof[:, 1] < 0.5 * (bz + nz)) & (s < rim_v))[0]
         tile = _photo_band(tile, s, prof, float(s[outer[0]]), float(s[outer[-1]]), photo, 0.05, 0.45)
-    return assemble([(part, tile, True)], labels, Atlas(1024), "vase", seed, "texmorph_datasets.shapes:vase",
-                    VERSION_NEW, {"rim_v": rim_v, "photo": photo})
+    return assemble(
+        [(part, tile, True)],
+        labels,
+        Atlas(1024),
+        "vase",
+        seed,
+        "texmorph_datasets.shapes:vase",
+        VERSION_NEW,
+        {"rim_v": rim_v, "photo": photo},
+    )

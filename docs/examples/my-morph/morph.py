@@ -35,11 +35,14 @@ def main() -> int:
     args = ap.parse_args()
     task = json.loads(Path(args.task).read_text())
     inp, out = Path(task["input"]), Path(task["output"])
-    print(f"my-morph: pair {task['pair']}, {len(task['cameras'])} camera(s), {len(task['times'])} times, "
-          f"ease {args.ease}")
+    print(
+        f"my-morph: pair {task['pair']}, {len(task['cameras'])} camera(s), {len(task['times'])} times, ease {args.ease}"
+    )
     for cam in task["cameras"]:
-        a, b = (np.asarray(Image.open(inp / "eval" / side / f"{cam}.png").convert("RGBA"), dtype=np.float64) / 255
-                for side in ("source", "target"))
+        a, b = (
+            np.asarray(Image.open(inp / "eval" / side / f"{cam}.png").convert("RGBA"), dtype=np.float64) / 255
+            for side in ("source", "target")
+        )
         (out / cam).mkdir(parents=True, exist_ok=True)
         for k, t in enumerate(task["times"]):
             frame = np.clip(np.rint(blend(a, b, weight(t, args.ease)) * 255), 0, 255).astype(np.uint8)

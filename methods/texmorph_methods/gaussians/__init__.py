@@ -12,13 +12,36 @@ from .model import Gaussians, eval_sh, rgb_to_sh, sh_to_rgb
 from .ply import ply_comments, read_ply, write_ply
 from .render import RenderOutput, render
 
-__all__ = ["Gaussians", "render", "RenderOutput", "eval_sh", "rgb_to_sh", "sh_to_rgb", "read_ply", "write_ply",
-           "ply_comments", "fit", "FitConfig", "PRESETS", "fit_cached", "evaluate", "fit_and_evaluate", "FitReport"]
+__all__ = [
+    "Gaussians",
+    "render",
+    "RenderOutput",
+    "eval_sh",
+    "rgb_to_sh",
+    "sh_to_rgb",
+    "read_ply",
+    "write_ply",
+    "ply_comments",
+    "fit",
+    "FitConfig",
+    "PRESETS",
+    "fit_cached",
+    "evaluate",
+    "fit_and_evaluate",
+    "FitReport",
+]
 
 
 #: the fitting's names, imported on first use (they pull in scipy, the stereo and the training loop)
-_LAZY = {"fit": "fitting", "FitConfig": "fitting", "PRESETS": "fitting", "fit_cached": "cache",
-         "evaluate": "evaluation", "fit_and_evaluate": "evaluation", "FitReport": "evaluation"}
+_LAZY = {
+    "fit": "fitting",
+    "FitConfig": "fitting",
+    "PRESETS": "fitting",
+    "fit_cached": "cache",
+    "evaluate": "evaluation",
+    "fit_and_evaluate": "evaluation",
+    "FitReport": "evaluation",
+}
 
 
 def __getattr__(name: str):

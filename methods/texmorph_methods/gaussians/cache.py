@@ -31,8 +31,9 @@ def default_cache_dir() -> Path:
     return data_dir() / "gaussians"
 
 
-def fit_cached(capture: Capture, config: FitConfig, cache_dir: str | os.PathLike | None = None,
-               progress: bool | Progress = True) -> Gaussians:
+def fit_cached(
+    capture: Capture, config: FitConfig, cache_dir: str | os.PathLike | None = None, progress: bool | Progress = True
+) -> Gaussians:
     """``fit`` with a cache: ``cache_dir/<capture hash>-<config hash>.ply`` (default
     ``$TEXMORPH_HOME/gaussians``); an interrupted fit resumes from its checkpoint.
     ``progress`` is ``fit``'s (a callable also hears of a cache hit, and of a wait for
@@ -51,9 +52,13 @@ def ply_comments_for(config: FitConfig) -> list[str]:
     return [f"rasterize_mode {config.rasterize_mode}", f"fit preset {config.name}, FIT_VERSION {FIT_VERSION}"]
 
 
-def fit_cached_with_hit(capture: Capture, config: FitConfig, cache_dir: str | os.PathLike | None,
-                        progress: bool | Progress,
-                        stage_seconds: dict[str, float] | None = None) -> tuple[Gaussians, bool]:
+def fit_cached_with_hit(
+    capture: Capture,
+    config: FitConfig,
+    cache_dir: str | os.PathLike | None,
+    progress: bool | Progress,
+    stage_seconds: dict[str, float] | None = None,
+) -> tuple[Gaussians, bool]:
     """The cached fit and whether it was a hit (fit_cached's work, with what fit_and_evaluate
     needs to know); ``stage_seconds`` gets ``cache_read`` on a hit, the fit's stages and
     ``cache_write`` otherwise."""
@@ -100,8 +105,9 @@ def _cache_lock(path: Path, waiting: Callable[[], None] = lambda: None):
             fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
 
 
-def _fit_into_cache(capture: Capture, config: FitConfig, ply: Path, progress: bool | Progress,
-                    stage_seconds: dict[str, float]) -> Gaussians:
+def _fit_into_cache(
+    capture: Capture, config: FitConfig, ply: Path, progress: bool | Progress, stage_seconds: dict[str, float]
+) -> Gaussians:
     """Fit into the cache entry ``ply`` (under its lock): resumable checkpoints beside it while
     it runs, then its JSON record, the PLY last; ``stage_seconds`` gets the fit's stages and
     ``cache_write`` (writing the PLY), as the record does."""
@@ -114,9 +120,15 @@ def _fit_into_cache(capture: Capture, config: FitConfig, ply: Path, progress: bo
     partial = root / f"{stem}.ply.partial"  # the PLY under another name first: the record says what it cost
     write_ply(partial, g, comments=ply_comments_for(config))
     stage_seconds["cache_write"] = time.perf_counter() - t1
-    meta = {"capture": str(capture.root), "config": config.to_json(), "fit_version": FIT_VERSION,
-            "seconds": round(t1 - t0, 2), "n_gaussians": g.n, "torch": torch.__version__,
-            "stage_seconds": {k: round(v, 3) for k, v in stage_seconds.items()}}
+    meta = {
+        "capture": str(capture.root),
+        "config": config.to_json(),
+        "fit_version": FIT_VERSION,
+        "seconds": round(t1 - t0, 2),
+        "n_gaussians": g.n,
+        "torch": torch.__version__,
+        "stage_seconds": {k: round(v, 3) for k, v in stage_seconds.items()},
+    }
     (root / f"{stem}.json").write_text(json.dumps(meta, indent=2) + "\n")
     os.replace(partial, ply)  # last (atomic): a PLY in the cache is a finished fit
     for p in ckpt.glob("*"):

@@ -34,19 +34,27 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="texmorph fit",
         description="Fit 3D Gaussians to a capture (NeRF-synthetic folder), print PSNR/SSIM on views never "
-                    "trained on, write a 3DGS PLY.")
+        "trained on, write a 3DGS PLY.",
+    )
     p.add_argument("capture_dir", help="capture folder (transforms_train.json + RGBA images)")
     p.add_argument("--out", required=True, help="output PLY (standard 3DGS layout)")
-    p.add_argument("--preset", default="default", choices=sorted(PRESETS),
-                   help="fit preset (test: 64 px, < 1 min; default: 128 px, <= 10 min on 2 CPU cores; "
-                        "quality: for a GPU)")
+    p.add_argument(
+        "--preset",
+        default="default",
+        choices=sorted(PRESETS),
+        help="fit preset (test: 64 px, < 1 min; default: 128 px, <= 10 min on 2 CPU cores; quality: for a GPU)",
+    )
     p.add_argument("--seed", type=int, default=None, help="random seed (default: the preset's, 0)")
     p.add_argument("--iterations", type=int, default=None, help="override the preset's number of steps")
-    p.add_argument("--cache-dir", default=None,
-                   help="fit cache (default: $TEXMORPH_HOME/gaussians); a repeated fit is read from it")
+    p.add_argument(
+        "--cache-dir",
+        default=None,
+        help="fit cache (default: $TEXMORPH_HOME/gaussians); a repeated fit is read from it",
+    )
     p.add_argument("--no-cache", action="store_true", help="always fit afresh (no cache read or write)")
-    p.add_argument("--eval-capture", default=None,
-                   help="capture of evaluation views; without it every 8th input view is held out")
+    p.add_argument(
+        "--eval-capture", default=None, help="capture of evaluation views; without it every 8th input view is held out"
+    )
     p.add_argument("--views-out", default=None, help="PNG: ground truth | render for a few held-out views")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
@@ -85,8 +93,10 @@ def _run(args: argparse.Namespace) -> int:
     capture = Capture.load(args.capture_dir)
     eval_views = Capture.load(args.eval_capture) if args.eval_capture else None
     if eval_views is None and len(capture) < 2:
-        raise TexmorphError(f"{args.capture_dir} has {len(capture)} view(s); holding out every 8th view needs "
-                            "at least 2 (or give --eval-capture)")
+        raise TexmorphError(
+            f"{args.capture_dir} has {len(capture)} view(s); holding out every 8th view needs "
+            "at least 2 (or give --eval-capture)"
+        )
     cache = None if args.no_cache else (Path(args.cache_dir) if args.cache_dir else default_cache_dir())
     device = "cuda (gsplat)" if cfg.backend in ("auto", "gsplat") and torch.cuda.is_available() else "cpu"
     print(f"fitting {capture.root} ({len(capture)} views) with preset {cfg.name!r}, seed {cfg.seed}, on {device}")
@@ -98,8 +108,10 @@ def _run(args: argparse.Namespace) -> int:
     if rep.eval is None:
         print("no held-out views: nothing to evaluate")
         return 0
-    print(f"held-out PSNR {rep.eval.psnr:.2f} dB, SSIM {rep.eval.ssim:.4f} on {rep.n_eval} views "
-          f"({rep.eval_source}, background {list(cfg.background)})")
+    print(
+        f"held-out PSNR {rep.eval.psnr:.2f} dB, SSIM {rep.eval.ssim:.4f} on {rep.n_eval} views "
+        f"({rep.eval_source}, background {list(cfg.background)})"
+    )
     for k, (p, s) in enumerate(rep.eval.per_view):
         print(f"  view {k}: PSNR {p:.2f} dB, SSIM {s:.4f}")
     if args.views_out:

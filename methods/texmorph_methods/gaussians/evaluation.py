@@ -37,17 +37,23 @@ class EvalResult:
 
 
 @torch.no_grad()
-def evaluate(gaussians: Gaussians, cameras: Sequence[Camera], images: np.ndarray,
-             background: Sequence[float] = (1.0, 1.0, 1.0), backend: str = "auto",
-             rasterize_mode: str = "antialiased") -> EvalResult:
+def evaluate(
+    gaussians: Gaussians,
+    cameras: Sequence[Camera],
+    images: np.ndarray,
+    background: Sequence[float] = (1.0, 1.0, 1.0),
+    backend: str = "auto",
+    rasterize_mode: str = "antialiased",
+) -> EvalResult:
     """PSNR / SSIM of renders against straight-alpha ``images`` ``[N, H, W, 4]`` composited over
     ``background`` (the cameras must match the images' sizes)."""
     from skimage.metrics import structural_similarity
 
     images = np.asarray(images, dtype=np.float32)
     if images.ndim != 4 or images.shape[0] != len(cameras) or images.shape[-1] != 4:
-        raise TexmorphError(f"evaluate: need images [N, H, W, 4] for N = {len(cameras)} cameras, got "
-                            f"{list(images.shape)}")
+        raise TexmorphError(
+            f"evaluate: need images [N, H, W, 4] for N = {len(cameras)} cameras, got {list(images.shape)}"
+        )
     bg = np.asarray(background, dtype=np.float32)
     from .render import resolve_backend
 
@@ -56,18 +62,27 @@ def evaluate(gaussians: Gaussians, cameras: Sequence[Camera], images: np.ndarray
     dev = gaussians.device
     renders, truth, per = [], [], []
     for cam, img in zip(cameras, images):
-        out = render(gaussians, cam, background=torch.as_tensor(bg, device=dev), backend=backend,
-                     rasterize_mode=rasterize_mode)
+        out = render(
+            gaussians, cam, background=torch.as_tensor(bg, device=dev), backend=backend, rasterize_mode=rasterize_mode
+        )
         r = out.rgb.clamp(0, 1).cpu().numpy().astype(np.float64)
         t = over_background(img, bg)
         p = psnr(r, t)
-        s = float(structural_similarity(r, t, channel_axis=-1, data_range=1.0, gaussian_weights=True, sigma=1.5,
-                                        use_sample_covariance=False))
+        s = float(
+            structural_similarity(
+                r, t, channel_axis=-1, data_range=1.0, gaussian_weights=True, sigma=1.5, use_sample_covariance=False
+            )
+        )
         renders.append(r.astype(np.float32))
         truth.append(t.astype(np.float32))
         per.append((p, s))
-    return EvalResult(float(np.mean([p for p, _ in per])), float(np.mean([s for _, s in per])), tuple(per),
-                      np.stack(renders), np.stack(truth))
+    return EvalResult(
+        float(np.mean([p for p, _ in per])),
+        float(np.mean([s for _, s in per])),
+        tuple(per),
+        np.stack(renders),
+        np.stack(truth),
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -84,10 +99,14 @@ class FitReport:
     stage_seconds: dict[str, float] = field(default_factory=dict)
 
 
-def fit_and_evaluate(capture: Capture, config: FitConfig,
-                     eval_views: tuple[Sequence[Camera], np.ndarray] | Capture | None = None,
-                     progress: bool | fitting.Progress = True, checkpoint_dir: str | os.PathLike | None = None,
-                     cache_dir: str | os.PathLike | None = None) -> FitReport:
+def fit_and_evaluate(
+    capture: Capture,
+    config: FitConfig,
+    eval_views: tuple[Sequence[Camera], np.ndarray] | Capture | None = None,
+    progress: bool | fitting.Progress = True,
+    checkpoint_dir: str | os.PathLike | None = None,
+    cache_dir: str | os.PathLike | None = None,
+) -> FitReport:
     """Fit and score on views never trained on.
 
     With ``eval_views`` (a Capture, or (cameras, straight-alpha images)), train on all the

@@ -38,10 +38,31 @@ from .render import render
 from .strategy import DensifyConfig, DensityStrategy
 from .views import prepare_views
 
-__all__ = ["FitConfig", "InitConfig", "OptimConfig", "DensifyConfig", "PRESETS", "preset", "fit", "fit_cached",
-           "fit_and_evaluate", "evaluate", "FitReport", "EvalResult", "capture_hash", "config_hash", "prepare_views",
-           "hull_points", "visual_hull", "photo_carve", "stereo_carve", "split_views", "STEREO_MAX_SIDE",
-           "FIT_VERSION", "FIT_STAGES"]
+__all__ = [
+    "FitConfig",
+    "InitConfig",
+    "OptimConfig",
+    "DensifyConfig",
+    "PRESETS",
+    "preset",
+    "fit",
+    "fit_cached",
+    "fit_and_evaluate",
+    "evaluate",
+    "FitReport",
+    "EvalResult",
+    "capture_hash",
+    "config_hash",
+    "prepare_views",
+    "hull_points",
+    "visual_hull",
+    "photo_carve",
+    "stereo_carve",
+    "split_views",
+    "STEREO_MAX_SIDE",
+    "FIT_VERSION",
+    "FIT_STAGES",
+]
 
 #: Bumped when a change to the fitting code changes its results (part of the cache key).
 #: 6: the tile rasterizer (compositing in float64) and OpenCV's box filter in the stereo
@@ -92,11 +113,13 @@ class FitConfig:
         from .render import RASTERIZE_MODES
 
         if self.rasterize_mode not in RASTERIZE_MODES:
-            raise TexmorphError(f"FitConfig.rasterize_mode must be one of {', '.join(RASTERIZE_MODES)}, got "
-                                f"{self.rasterize_mode!r}")
+            raise TexmorphError(
+                f"FitConfig.rasterize_mode must be one of {', '.join(RASTERIZE_MODES)}, got {self.rasterize_mode!r}"
+            )
         if self.iterations < 0 or self.coarse_steps < 0:
-            raise TexmorphError(f"FitConfig.iterations and coarse_steps must be >= 0, got {self.iterations} and "
-                                f"{self.coarse_steps}")
+            raise TexmorphError(
+                f"FitConfig.iterations and coarse_steps must be >= 0, got {self.iterations} and {self.coarse_steps}"
+            )
         for name, kind in (("init", InitConfig), ("optim", OptimConfig), ("densify", DensifyConfig)):
             if not isinstance(getattr(self, name), kind):
                 raise TexmorphError(f"FitConfig.{name} must be a {kind.__name__}, got {getattr(self, name)!r}")
@@ -107,19 +130,34 @@ class FitConfig:
 
 PRESETS: dict[str, FitConfig] = {
     # CI: 64 px, a few hundred steps, under a minute on 2 CPU cores
-    "test": FitConfig(name="test", resolution=64, iterations=300, sh_degree=0, max_scale=0.08, checkpoint_every=100,
-                      init=InitConfig(points=2000, stereo_planes=64),
-                      optim=OptimConfig(lr_means=3e-3, lr_means_final=1e-4),
-                      densify=DensifyConfig(densify_from=100, densify_until=250, densify_every=50,
-                                            max_gaussians=6000)),
+    "test": FitConfig(
+        name="test",
+        resolution=64,
+        iterations=300,
+        sh_degree=0,
+        max_scale=0.08,
+        checkpoint_every=100,
+        init=InitConfig(points=2000, stereo_planes=64),
+        optim=OptimConfig(lr_means=3e-3, lr_means_final=1e-4),
+        densify=DensifyConfig(densify_from=100, densify_until=250, densify_every=50, max_gaussians=6000),
+    ),
     # the benchmark's own fits: 128 px, at most 10 minutes per object on 2 CPU cores
     "default": FitConfig(name="default", densify=DensifyConfig(opacity_reset_every=500)),
     # GPU (gsplat): native resolution, the 3DGS schedule
-    "quality": FitConfig(name="quality", resolution=0, iterations=30_000, sh_degree=3, sh_increase_every=1000,
-                         max_scale=0.1, checkpoint_every=2000, init=InitConfig(points=20_000),
-                         optim=OptimConfig(lr_means=1.6e-4, lr_means_final=1.6e-6),
-                         densify=DensifyConfig(densify_from=500, densify_until=15_000, densify_every=100,
-                                               max_gaussians=1_000_000, opacity_reset_every=3000)),
+    "quality": FitConfig(
+        name="quality",
+        resolution=0,
+        iterations=30_000,
+        sh_degree=3,
+        sh_increase_every=1000,
+        max_scale=0.1,
+        checkpoint_every=2000,
+        init=InitConfig(points=20_000),
+        optim=OptimConfig(lr_means=1.6e-4, lr_means_final=1.6e-6),
+        densify=DensifyConfig(
+            densify_from=500, densify_until=15_000, densify_every=100, max_gaussians=1_000_000, opacity_reset_every=3000
+        ),
+    ),
 }
 
 
@@ -144,16 +182,32 @@ def capture_hash(capture: Capture) -> str:
 # --- data ---------------------------------------------------------------------------
 
 
-def _initial_gaussians(cfg: FitConfig, cameras: Sequence[Camera], images: np.ndarray, gen: torch.Generator,
-                       stage_seconds: dict[str, float] | None = None,
-                       progress: Callable[[str], None] | None = None) -> Gaussians:
+def _initial_gaussians(
+    cfg: FitConfig,
+    cameras: Sequence[Camera],
+    images: np.ndarray,
+    gen: torch.Generator,
+    stage_seconds: dict[str, float] | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> Gaussians:
     """The Gaussians a fit starts from: isotropic, at the hull points or at random in the unit
     ball, scaled by the distance to their 3 nearest neighbours (``stage_seconds``, ``progress``:
     as :func:`hull_points`)."""
     ic = cfg.init
     if ic.kind == "hull":
-        pts, cols = hull_points(cameras, images, ic.points, ic.hull_grid, gen, ic.hull_volume,
-                                ic.carve_tau, ic.stereo_planes, ic.stereo_patch_in_mask, stage_seconds, progress)
+        pts, cols = hull_points(
+            cameras,
+            images,
+            ic.points,
+            ic.hull_grid,
+            gen,
+            ic.hull_volume,
+            ic.carve_tau,
+            ic.stereo_planes,
+            ic.stereo_patch_in_mask,
+            stage_seconds,
+            progress,
+        )
     else:
         d = torch.randn(ic.points, 3, generator=gen, dtype=torch.float64)
         r = torch.rand(ic.points, 1, generator=gen, dtype=torch.float64) ** (1 / 3)
@@ -164,9 +218,13 @@ def _initial_gaussians(cfg: FitConfig, cameras: Sequence[Camera], images: np.nda
     dist, _ = cKDTree(pts).query(pts, k=4)
     scale = np.sqrt(np.mean(dist[:, 1:] ** 2, axis=1))
     scale = np.clip(scale, 1e-4, cfg.max_scale)
-    g = Gaussians.from_points(torch.as_tensor(pts, dtype=torch.float32), torch.as_tensor(cols, dtype=torch.float32),
-                              torch.as_tensor(scale, dtype=torch.float32), opacity=ic.opacity,
-                              sh_degree=cfg.sh_degree)
+    g = Gaussians.from_points(
+        torch.as_tensor(pts, dtype=torch.float32),
+        torch.as_tensor(cols, dtype=torch.float32),
+        torch.as_tensor(scale, dtype=torch.float32),
+        opacity=ic.opacity,
+        sh_degree=cfg.sh_degree,
+    )
     return g
 
 
@@ -226,12 +284,14 @@ class _FitProgress:
     def step(self, step: int, stats: dict[str, float], n_views: int) -> None:
         self.psnr = (self.psnr + [stats["psnr"]])[-n_views:]  # the mean over the last pass over the views
         if self.bar is not None:
-            self.bar.set_postfix(loss=f"{stats['loss']:.4f}", psnr=f"{stats['psnr']:.2f}", n=stats["n"],
-                                 refresh=False)
+            self.bar.set_postfix(loss=f"{stats['loss']:.4f}", psnr=f"{stats['psnr']:.2f}", n=stats["n"], refresh=False)
             self.bar.update(1)
         if self.fn is not None and (step % self.every == 0 or step == self.total):
-            self.fn(step, self.total, f"step {step}/{self.total}, PSNR {np.mean(self.psnr):.2f} dB, "
-                                      f"{int(stats['n'])} Gaussians")
+            self.fn(
+                step,
+                self.total,
+                f"step {step}/{self.total}, PSNR {np.mean(self.psnr):.2f} dB, {int(stats['n'])} Gaussians",
+            )
 
     def close(self) -> None:
         if self.bar is not None:
@@ -239,11 +299,15 @@ class _FitProgress:
 
 
 @pinned_float_state(flush_denormal=False)  # the same bits whatever ran before in the process (module fpstate)
-def fit(capture: Capture, config: FitConfig, progress: bool | Progress = True,
-        checkpoint_dir: str | os.PathLike | None = None,
-        callback: Callable[[int, dict[str, float]], None] | None = None,
-        views: tuple[Sequence[Camera], np.ndarray] | None = None,
-        stage_seconds: dict[str, float] | None = None) -> Gaussians:
+def fit(
+    capture: Capture,
+    config: FitConfig,
+    progress: bool | Progress = True,
+    checkpoint_dir: str | os.PathLike | None = None,
+    callback: Callable[[int, dict[str, float]], None] | None = None,
+    views: tuple[Sequence[Camera], np.ndarray] | None = None,
+    stage_seconds: dict[str, float] | None = None,
+) -> Gaussians:
     """Fit Gaussians to ``capture`` (its training views: all but the held-out ones).
 
     ``progress``: ``True``, a tqdm bar with loss, PSNR and count; a callable
@@ -307,14 +371,20 @@ def fit(capture: Capture, config: FitConfig, progress: bool | Progress = True,
         g = trainable(_initial_gaussians(cfg, cams, imgs, gen, times, progress=shown.stage).to(dev))
         adam = GaussianAdam(g, {})
         strategy.reset_state(g.n, dev)
-        times["init_gaussians"] = (time.perf_counter() - t0 - times["visual_hull"] - times["stereo_carve"]
-                                   - times["photo_carve"])
+        times["init_gaussians"] = (
+            time.perf_counter() - t0 - times["visual_hull"] - times["stereo_carve"] - times["photo_carve"]
+        )
     k = num_sh_bases(cfg.sh_degree)
     oc = cfg.optim
     lr_sh = torch.full((1, k, 1), oc.lr_shN, device=dev)
     lr_sh[0, 0, 0] = oc.lr_sh0
-    adam.lrs = {"means": _lr_means(cfg, start), "quats": oc.lr_quats, "log_scales": oc.lr_scales,
-                "logit_opacities": oc.lr_opacity, "sh": lr_sh}
+    adam.lrs = {
+        "means": _lr_means(cfg, start),
+        "quats": oc.lr_quats,
+        "log_scales": oc.lr_scales,
+        "logit_opacities": oc.lr_opacity,
+        "sh": lr_sh,
+    }
     shown.start(start, progress)
     fixed_bg = torch.tensor(cfg.background, dtype=torch.float32, device=dev)
     max_log_scale = math.log(cfg.max_scale)
@@ -330,8 +400,11 @@ def fit(capture: Capture, config: FitConfig, progress: bool | Progress = True,
         strategy.step_pre_backward(out)
         gt = pm + (1 - am)[..., None] * bg
         l1 = (out.rgb - gt).abs().mean()
-        loss = (1 - oc.lambda_dssim) * l1 + oc.lambda_dssim * (1 - ssim(out.rgb, gt)) \
+        loss = (
+            (1 - oc.lambda_dssim) * l1
+            + oc.lambda_dssim * (1 - ssim(out.rgb, gt))
             + oc.lambda_alpha * (out.alpha - am).abs().mean()
+        )
         loss.backward()
         strategy.step_post_backward(out, cam)
         with torch.no_grad():
@@ -345,10 +418,19 @@ def fit(capture: Capture, config: FitConfig, progress: bool | Progress = True,
         shown.step(step, stats, len(cams))
         if ckpt_path is not None and (step % cfg.checkpoint_every == 0 or step == cfg.iterations):
             t0 = time.perf_counter()
-            _save_checkpoint(ckpt_path, {"key": key, "step": step, "gaussians": g.state_dict(),
-                                         "adam": adam.state_dict(), **strategy.state_dict(),
-                                         "gen": gen.get_state(), "torch_rng": torch.get_rng_state(),
-                                         "order": list(order)})
+            _save_checkpoint(
+                ckpt_path,
+                {
+                    "key": key,
+                    "step": step,
+                    "gaussians": g.state_dict(),
+                    "adam": adam.state_dict(),
+                    **strategy.state_dict(),
+                    "gen": gen.get_state(),
+                    "torch_rng": torch.get_rng_state(),
+                    "order": list(order),
+                },
+            )
             t_ckpt += time.perf_counter() - t0
         if callback is not None:
             callback(step, stats)
@@ -384,9 +466,16 @@ def _load_checkpoint(path: Path | None, key: str) -> dict[str, Any] | None:
 
 #: the public names of the cache and the evaluation, importable from here as they always were
 #: (lazily: those modules import this one)
-_ELSEWHERE = {"default_cache_dir": "cache", "fit_cached": "cache", "cache_path": "cache", "ply_comments_for": "cache",
-              "evaluate": "evaluation", "EvalResult": "evaluation", "fit_and_evaluate": "evaluation",
-              "FitReport": "evaluation"}
+_ELSEWHERE = {
+    "default_cache_dir": "cache",
+    "fit_cached": "cache",
+    "cache_path": "cache",
+    "ply_comments_for": "cache",
+    "evaluate": "evaluation",
+    "EvalResult": "evaluation",
+    "fit_and_evaluate": "evaluation",
+    "FitReport": "evaluation",
+}
 
 
 def __getattr__(name: str) -> Any:

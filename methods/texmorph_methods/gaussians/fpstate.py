@@ -71,8 +71,9 @@ class _OpenMP:
 
         try:
             with open("/proc/self/maps") as f:
-                paths = sorted({line.split()[-1] for line in f if "libgomp" in line or "libiomp" in line
-                                or "libomp" in line})
+                paths = sorted(
+                    {line.split()[-1] for line in f if "libgomp" in line or "libiomp" in line or "libomp" in line}
+                )
         except OSError:  # not Linux: no way to reach the workers
             return None
         for path in paths:

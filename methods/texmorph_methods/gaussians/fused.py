@@ -28,9 +28,21 @@ def _rotmat(q0, q1, q2, q3):  # pragma: no cover - compiled
     and the normalised quaternion and the norm used."""
     n = max(np.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3), 1e-12)
     w, x, y, z = q0 / n, q1 / n, q2 / n, q3 / n
-    return (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-            2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-            2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)), (w, x, y, z), n
+    return (
+        (
+            1 - 2 * (y * y + z * z),
+            2 * (x * y - w * z),
+            2 * (x * z + w * y),
+            2 * (x * y + w * z),
+            1 - 2 * (x * x + z * z),
+            2 * (y * z - w * x),
+            2 * (x * z - w * y),
+            2 * (y * z + w * x),
+            1 - 2 * (x * x + y * y),
+        ),
+        (w, x, y, z),
+        n,
+    )
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
@@ -82,7 +94,8 @@ def _forward(means, quats, scales, V, cam, near, low_pass, out, valid):  # pragm
     ju, jv, pu, pv = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
     for n in range(means.shape[0]):
         _, _, tz, _, _, u, v, _, _, _, _, _, a, b, c, det, ok, det_raw = _project_one(
-            n, means, quats, scales, V, cam, near, low_pass, ju, jv, pu, pv)
+            n, means, quats, scales, V, cam, near, low_pass, ju, jv, pu, pv
+        )
         out[n, 0] = fx * u + cx
         out[n, 1] = fy * v + cy
         out[n, 2] = c / det
@@ -97,8 +110,9 @@ def _forward(means, quats, scales, V, cam, near, low_pass, out, valid):  # pragm
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def _backward(means, quats, scales, V, cam, near, low_pass, g_out, g_means, g_quats,
-              g_scales):  # pragma: no cover - compiled
+def _backward(
+    means, quats, scales, V, cam, near, low_pass, g_out, g_means, g_quats, g_scales
+):  # pragma: no cover - compiled
     """dL/d(means, quats, scales) from ``g_out`` ``[N, 7]`` (dL/d means2d, conic, depth,
     compensation), recomputing the forward's intermediates per Gaussian."""
     fx, fy, lxn, lxp, lyn, lyp = cam[0], cam[1], cam[4], cam[5], cam[6], cam[7]
@@ -108,7 +122,8 @@ def _backward(means, quats, scales, V, cam, near, low_pass, g_out, g_means, g_qu
     gR = np.empty(9)
     for n in range(means.shape[0]):
         tx, ty, _, ok0, z, u, v, uc, vc, Rq, qh, qn, a, b, c, det, ok, det_raw = _project_one(
-            n, means, quats, scales, V, cam, near, low_pass, ju, jv, pu, pv)
+            n, means, quats, scales, V, cam, near, low_pass, ju, jv, pu, pv
+        )
         # conic = (c, -b, a) / det
         gc0, gc1, gc2 = g_out[n, 2], g_out[n, 3], g_out[n, 4]
         ga = gc2 / det
@@ -187,8 +202,18 @@ def _camera_consts(viewmat: torch.Tensor, K: torch.Tensor, width: int, height: i
     Kd = K.detach().double().cpu().numpy()
     fx, fy, cx, cy = Kd[0, 0], Kd[1, 1], Kd[0, 2], Kd[1, 2]
     tan_fovx, tan_fovy = 0.5 * width / fx, 0.5 * height / fy
-    cam = np.array([fx, fy, cx, cy, cx / fx + 0.3 * tan_fovx, (width - cx) / fx + 0.3 * tan_fovx,
-                    cy / fy + 0.3 * tan_fovy, (height - cy) / fy + 0.3 * tan_fovy])
+    cam = np.array(
+        [
+            fx,
+            fy,
+            cx,
+            cy,
+            cx / fx + 0.3 * tan_fovx,
+            (width - cx) / fx + 0.3 * tan_fovx,
+            cy / fy + 0.3 * tan_fovy,
+            (height - cy) / fy + 0.3 * tan_fovy,
+        ]
+    )
     return np.ascontiguousarray(V), cam
 
 
@@ -207,8 +232,14 @@ class _ProjectFused(torch.autograd.Function):
         cov2d = o[:, 7:10].contiguous()
         valid_t = torch.from_numpy(valid)
         ctx.mark_non_differentiable(cov2d, valid_t)
-        return o[:, 0:2].contiguous(), o[:, 2:5].contiguous(), o[:, 5].contiguous(), o[:, 6].contiguous(), cov2d, \
-            valid_t
+        return (
+            o[:, 0:2].contiguous(),
+            o[:, 2:5].contiguous(),
+            o[:, 5].contiguous(),
+            o[:, 6].contiguous(),
+            cov2d,
+            valid_t,
+        )
 
     @staticmethod
     def backward(ctx, g_m2d, g_conic, g_depth, g_comp, _g_cov, _g_valid):
@@ -221,13 +252,28 @@ class _ProjectFused(torch.autograd.Function):
         gm, gq, gs = np.empty((n, 3)), np.empty((n, 4)), np.empty((n, 3))
         _backward(m, q, s, V, cam, near, low_pass, g, gm, gq, gs)
         dt = ctx.dtype
-        return torch.from_numpy(gm).to(dt), torch.from_numpy(gq).to(dt), torch.from_numpy(gs).to(dt), None, None, \
-            None, None
+        return (
+            torch.from_numpy(gm).to(dt),
+            torch.from_numpy(gq).to(dt),
+            torch.from_numpy(gs).to(dt),
+            None,
+            None,
+            None,
+            None,
+        )
 
 
-def project_fused(means: torch.Tensor, quats: torch.Tensor, scales: torch.Tensor, viewmat: torch.Tensor,
-                  K: torch.Tensor, width: int, height: int, near: float | None = None,
-                  low_pass: float | None = None):
+def project_fused(
+    means: torch.Tensor,
+    quats: torch.Tensor,
+    scales: torch.Tensor,
+    viewmat: torch.Tensor,
+    K: torch.Tensor,
+    width: int,
+    height: int,
+    near: float | None = None,
+    low_pass: float | None = None,
+):
     """:func:`.rasterize.project` with ``factors=(quat_to_rotmat(quats), scales)``, fused
     (CPU tensors): ``means`` ``[N, 3]``, ``quats`` ``[N, 4]`` (wxyz, any non-zero length),
     ``scales`` ``[N, 3]``, ``viewmat`` ``[4, 4]`` (OpenCV world-to-camera), ``K`` ``[3, 3]``.
@@ -245,13 +291,21 @@ def project_fused(means: torch.Tensor, quats: torch.Tensor, scales: torch.Tensor
 
     n = means.shape[0] if means.ndim == 2 else -1
     if means.ndim != 2 or means.shape[1] != 3 or tuple(quats.shape) != (n, 4) or tuple(scales.shape) != (n, 3):
-        raise TexmorphError(f"project_fused: need means [N, 3], quats [N, 4] and scales [N, 3], got "
-                            f"{list(means.shape)}, {list(quats.shape)} and {list(scales.shape)}")
+        raise TexmorphError(
+            f"project_fused: need means [N, 3], quats [N, 4] and scales [N, 3], got "
+            f"{list(means.shape)}, {list(quats.shape)} and {list(scales.shape)}"
+        )
     if means.device.type != "cpu":
         raise TexmorphError(f"project_fused runs on the CPU; the Gaussians are on {means.device}")
     check_camera_mats(viewmat, K)
     V, cam = _camera_consts(viewmat, K, int(width), int(height))
     m2d, conics, depths, comp, cov2d, valid = _ProjectFused.apply(
-        means, quats, scales, V, cam, float(NEAR_PLANE if near is None else near),
-        float(LOW_PASS if low_pass is None else low_pass))
+        means,
+        quats,
+        scales,
+        V,
+        cam,
+        float(NEAR_PLANE if near is None else near),
+        float(LOW_PASS if low_pass is None else low_pass),
+    )
     return Projected(m2d, cov2d, conics, depths, valid, comp)

@@ -21,8 +21,15 @@ from texmorph.types import Camera
 
 from .views import prepare_views
 
-__all__ = ["InitConfig", "visual_hull", "photo_carve", "stereo_carve", "hull_points", "surface_voxels",
-           "STEREO_MAX_SIDE"]
+__all__ = [
+    "InitConfig",
+    "visual_hull",
+    "photo_carve",
+    "stereo_carve",
+    "hull_points",
+    "surface_voxels",
+    "STEREO_MAX_SIDE",
+]
 
 
 @dataclass(frozen=True)
@@ -141,8 +148,16 @@ class _VoxelViews:
         return alive
 
 
-def photo_carve(cameras: Sequence[Camera], images: np.ndarray, P: np.ndarray, occ: np.ndarray, grid: int,
-                tau: float, max_iter: int = 100, progress: Callable[[str], None] | None = None) -> np.ndarray:
+def photo_carve(
+    cameras: Sequence[Camera],
+    images: np.ndarray,
+    P: np.ndarray,
+    occ: np.ndarray,
+    grid: int,
+    tau: float,
+    max_iter: int = 100,
+    progress: Callable[[str], None] | None = None,
+) -> np.ndarray:
     """Space carving (Kutulakos and Seitz 2000) of the occupancy ``occ`` ``[grid**3]``.
 
     A visual hull cannot carve concavities: it closes a plate or a bowl with a lid at the
@@ -155,7 +170,7 @@ def photo_carve(cameras: Sequence[Camera], images: np.ndarray, P: np.ndarray, oc
     idx = np.flatnonzero(occ)
     vv = _VoxelViews(cameras, images, P[idx])
     alive = np.ones(idx.size, bool)
-    full = np.zeros(grid ** 3, bool)
+    full = np.zeros(grid**3, bool)
     for k in range(max_iter):
         if progress is not None:
             progress(f"photo carving, pass {k + 1}, {int(alive.sum())} voxels")
@@ -174,7 +189,7 @@ def photo_carve(cameras: Sequence[Camera], images: np.ndarray, P: np.ndarray, oc
         if not bad.any():
             break
         alive[s_ix[bad]] = False
-    out = np.zeros(grid ** 3, bool)
+    out = np.zeros(grid**3, bool)
     out[idx[alive]] = True
     return out
 
@@ -183,9 +198,16 @@ def photo_carve(cameras: Sequence[Camera], images: np.ndarray, P: np.ndarray, oc
 STEREO_MAX_SIDE = 256
 
 
-def stereo_carve(cameras: Sequence[Camera], images: np.ndarray, P: np.ndarray, occ: np.ndarray, grid: int,
-                 planes: int = 128, patch_in_mask: bool = False,
-                 progress: Callable[[str], None] | None = None) -> np.ndarray:
+def stereo_carve(
+    cameras: Sequence[Camera],
+    images: np.ndarray,
+    P: np.ndarray,
+    occ: np.ndarray,
+    grid: int,
+    planes: int = 128,
+    patch_in_mask: bool = False,
+    progress: Callable[[str], None] | None = None,
+) -> np.ndarray:
     """``occ`` without the free space that plane-sweep stereo proves (:mod:`.stereo`).
 
     Depth maps (``planes`` planes, ZNCC over 5x5 colour patches, the best 2 of the 4
@@ -205,9 +227,16 @@ def stereo_carve(cameras: Sequence[Camera], images: np.ndarray, P: np.ndarray, o
     else:
         cams, imgs = list(cameras), images
     voxel = 2.0 / grid
-    depths = plane_sweep_depths(cams, imgs, P, occ, grid, planes=planes, patch_in_mask=patch_in_mask,
-                                progress=None if progress is None else
-                                lambda k, n: progress(f"stereo, {planes} planes: view {k + 1}/{n}"))
+    depths = plane_sweep_depths(
+        cams,
+        imgs,
+        P,
+        occ,
+        grid,
+        planes=planes,
+        patch_in_mask=patch_in_mask,
+        progress=None if progress is None else lambda k, n: progress(f"stereo, {planes} planes: view {k + 1}/{n}"),
+    )
     depths = consistent_depths(cams, depths, tol=0.6 * voxel, min_views=1)
     carved = free_space_carve(cams, depths, P, occ, grid, margin=1.5 * voxel, min_votes=2)
     # as photo_carve: never uncover a silhouette (wrong depths at a rim would punch through a
@@ -219,11 +248,19 @@ def stereo_carve(cameras: Sequence[Camera], images: np.ndarray, P: np.ndarray, o
     return carved
 
 
-def hull_points(cameras: Sequence[Camera], images: np.ndarray, n_points: int, grid: int,
-                gen: torch.Generator, volume: float = 0.0, carve_tau: float = 0.0,
-                stereo_planes: int = 0, stereo_patch_in_mask: bool = False,
-                stage_seconds: dict[str, float] | None = None,
-                progress: Callable[[str], None] | None = None) -> tuple[np.ndarray, np.ndarray]:
+def hull_points(
+    cameras: Sequence[Camera],
+    images: np.ndarray,
+    n_points: int,
+    grid: int,
+    gen: torch.Generator,
+    volume: float = 0.0,
+    carve_tau: float = 0.0,
+    stereo_planes: int = 0,
+    stereo_patch_in_mask: bool = False,
+    stage_seconds: dict[str, float] | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """Points ``[n, 3]`` and colours ``[n, 3]`` on the surface of the visual hull.
 
     Voxel centres in the unit ball are carved by every view whose (1-pixel dilated) alpha
@@ -251,8 +288,10 @@ def hull_points(cameras: Sequence[Camera], images: np.ndarray, n_points: int, gr
     vox = occ.reshape(grid, grid, grid)
     surface = np.flatnonzero(surface_voxels(vox).reshape(-1))
     if surface.size == 0:
-        raise TexmorphError("visual hull is empty: the alpha masks carve away the whole unit sphere "
-                            "(are the cameras and masks consistent? is the object inside the unit sphere?)")
+        raise TexmorphError(
+            "visual hull is empty: the alpha masks carve away the whole unit sphere "
+            "(are the cameras and masks consistent? is the object inside the unit sphere?)"
+        )
     n_vol = int(round(n_points * min(max(volume, 0.0), 1.0)))
     pick = torch.randint(0, surface.size, (n_points - n_vol,), generator=gen).numpy()
     idx = surface[pick]

@@ -14,7 +14,7 @@ __all__ = ["ssim", "psnr", "gaussian_window"]
 def gaussian_window(size: int = 11, sigma: float = 1.5, dtype: torch.dtype = torch.float32) -> torch.Tensor:
     """Normalised 1D Gaussian ``[size]`` (the SSIM window of Wang et al. and of 3DGS)."""
     x = torch.arange(size, dtype=dtype) - (size - 1) / 2
-    w = torch.exp(-(x ** 2) / (2 * sigma ** 2))
+    w = torch.exp(-(x**2) / (2 * sigma**2))
     return w / w.sum()
 
 
@@ -22,8 +22,9 @@ def ssim(a: torch.Tensor, b: torch.Tensor, window: int = 11, sigma: float = 1.5)
     """Mean SSIM of images ``a``, ``b`` ``[H, W, C]`` in [0, 1] (separable Gaussian window,
     zero padding as in 3DGS's ``ssim``; C1 = 0.01^2, C2 = 0.03^2)."""
     if a.shape != b.shape or a.ndim != 3:
-        raise TexmorphError(f"ssim: need two [H, W, C] images of the same shape, got {list(a.shape)} and "
-                            f"{list(b.shape)}")
+        raise TexmorphError(
+            f"ssim: need two [H, W, C] images of the same shape, got {list(a.shape)} and {list(b.shape)}"
+        )
     C = a.shape[2]
     g = gaussian_window(window, sigma, a.dtype).to(a.device)
     k = 5 * C  # the five blurred maps of every channel in one grouped convolution
@@ -34,9 +35,9 @@ def ssim(a: torch.Tensor, b: torch.Tensor, window: int = 11, sigma: float = 1.5)
     maps = torch.cat([x, y, x * x, y * y, x * y], 0)[None]
     maps = F.conv2d(F.conv2d(maps, kx, padding=(0, p), groups=k), ky, padding=(p, 0), groups=k)[0]
     mu_x, mu_y, exx, eyy, exy = maps.split(C, 0)
-    sxx, syy, sxy = exx - mu_x ** 2, eyy - mu_y ** 2, exy - mu_x * mu_y
-    c1, c2 = 0.01 ** 2, 0.03 ** 2
-    m = ((2 * mu_x * mu_y + c1) * (2 * sxy + c2)) / ((mu_x ** 2 + mu_y ** 2 + c1) * (sxx + syy + c2))
+    sxx, syy, sxy = exx - mu_x**2, eyy - mu_y**2, exy - mu_x * mu_y
+    c1, c2 = 0.01**2, 0.03**2
+    m = ((2 * mu_x * mu_y + c1) * (2 * sxy + c2)) / ((mu_x**2 + mu_y**2 + c1) * (sxx + syy + c2))
     return m.mean()
 
 

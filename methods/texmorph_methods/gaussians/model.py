@@ -14,16 +14,34 @@ import torch
 
 from texmorph.errors import TexmorphError
 
-__all__ = ["Gaussians", "SH_C0", "SH_C1", "SH_C2", "SH_C3", "eval_sh", "sh_to_rgb", "rgb_to_sh",
-           "quat_to_rotmat", "covariance_3d", "num_sh_bases", "sh_degree_from_bases"]
+__all__ = [
+    "Gaussians",
+    "SH_C0",
+    "SH_C1",
+    "SH_C2",
+    "SH_C3",
+    "eval_sh",
+    "sh_to_rgb",
+    "rgb_to_sh",
+    "quat_to_rotmat",
+    "covariance_3d",
+    "num_sh_bases",
+    "sh_degree_from_bases",
+]
 
 # The real spherical-harmonics constants of the 3DGS code (utils/sh_utils.py), degrees 0..3.
 SH_C0 = 0.28209479177387814
 SH_C1 = 0.4886025119029199
-SH_C2 = (1.0925484305920792, -1.0925484305920792, 0.31539156525252005, -1.0925484305920792,
-         0.5462742152960396)
-SH_C3 = (-0.5900435899266435, 2.890611442640554, -0.4570457994644658, 0.3731763325901154,
-         -0.4570457994644658, 1.445305721320277, -0.5900435899266435)
+SH_C2 = (1.0925484305920792, -1.0925484305920792, 0.31539156525252005, -1.0925484305920792, 0.5462742152960396)
+SH_C3 = (
+    -0.5900435899266435,
+    2.890611442640554,
+    -0.4570457994644658,
+    0.3731763325901154,
+    -0.4570457994644658,
+    1.445305721320277,
+    -0.5900435899266435,
+)
 
 
 def num_sh_bases(degree: int) -> int:
@@ -54,23 +72,35 @@ def eval_sh(degree: int, sh: torch.Tensor, dirs: torch.Tensor) -> torch.Tensor:
     ``[N, 3]``; returns ``[N, C]`` (without the +0.5 offset). Same basis and signs as 3DGS."""
     k_needed = num_sh_bases(degree)
     if sh.ndim != 3 or sh.shape[1] < k_needed or dirs.shape != (sh.shape[0], 3):
-        raise TexmorphError(f"eval_sh: need sh [N, >={k_needed}, C] and dirs [N, 3], got sh "
-                            f"{list(sh.shape)} and dirs {list(dirs.shape)}")
-    x, y, z = (dirs[:, i:i + 1] for i in range(3))
+        raise TexmorphError(
+            f"eval_sh: need sh [N, >={k_needed}, C] and dirs [N, 3], got sh "
+            f"{list(sh.shape)} and dirs {list(dirs.shape)}"
+        )
+    x, y, z = (dirs[:, i : i + 1] for i in range(3))
     res = SH_C0 * sh[:, 0]
     if degree >= 1:
         res = res - SH_C1 * y * sh[:, 1] + SH_C1 * z * sh[:, 2] - SH_C1 * x * sh[:, 3]
     if degree >= 2:
         xx, yy, zz, xy, yz, xz = x * x, y * y, z * z, x * y, y * z, x * z
-        res = (res + SH_C2[0] * xy * sh[:, 4] + SH_C2[1] * yz * sh[:, 5]
-               + SH_C2[2] * (2.0 * zz - xx - yy) * sh[:, 6] + SH_C2[3] * xz * sh[:, 7]
-               + SH_C2[4] * (xx - yy) * sh[:, 8])
+        res = (
+            res
+            + SH_C2[0] * xy * sh[:, 4]
+            + SH_C2[1] * yz * sh[:, 5]
+            + SH_C2[2] * (2.0 * zz - xx - yy) * sh[:, 6]
+            + SH_C2[3] * xz * sh[:, 7]
+            + SH_C2[4] * (xx - yy) * sh[:, 8]
+        )
         if degree >= 3:
-            res = (res + SH_C3[0] * y * (3.0 * xx - yy) * sh[:, 9] + SH_C3[1] * xy * z * sh[:, 10]
-                   + SH_C3[2] * y * (4.0 * zz - xx - yy) * sh[:, 11]
-                   + SH_C3[3] * z * (2.0 * zz - 3.0 * xx - 3.0 * yy) * sh[:, 12]
-                   + SH_C3[4] * x * (4.0 * zz - xx - yy) * sh[:, 13]
-                   + SH_C3[5] * z * (xx - yy) * sh[:, 14] + SH_C3[6] * x * (xx - 3.0 * yy) * sh[:, 15])
+            res = (
+                res
+                + SH_C3[0] * y * (3.0 * xx - yy) * sh[:, 9]
+                + SH_C3[1] * xy * z * sh[:, 10]
+                + SH_C3[2] * y * (4.0 * zz - xx - yy) * sh[:, 11]
+                + SH_C3[3] * z * (2.0 * zz - 3.0 * xx - 3.0 * yy) * sh[:, 12]
+                + SH_C3[4] * x * (4.0 * zz - xx - yy) * sh[:, 13]
+                + SH_C3[5] * z * (xx - yy) * sh[:, 14]
+                + SH_C3[6] * x * (xx - 3.0 * yy) * sh[:, 15]
+            )
     return res
 
 
@@ -78,11 +108,20 @@ def quat_to_rotmat(quats: torch.Tensor) -> torch.Tensor:
     """Rotation matrices ``[N, 3, 3]`` from quaternions ``[N, 4]`` (wxyz, any non-zero length)."""
     q = quats / quats.norm(dim=-1, keepdim=True).clamp_min(1e-12)
     w, x, y, z = q.unbind(-1)
-    return torch.stack([
-        1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-        2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-        2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
-    ], -1).reshape(-1, 3, 3)
+    return torch.stack(
+        [
+            1 - 2 * (y * y + z * z),
+            2 * (x * y - w * z),
+            2 * (x * z + w * y),
+            2 * (x * y + w * z),
+            1 - 2 * (x * x + z * z),
+            2 * (y * z - w * x),
+            2 * (x * z - w * y),
+            2 * (y * z + w * x),
+            1 - 2 * (x * x + y * y),
+        ],
+        -1,
+    ).reshape(-1, 3, 3)
 
 
 def covariance_3d(quats: torch.Tensor, scales: torch.Tensor) -> torch.Tensor:
@@ -110,12 +149,19 @@ class Gaussians:
         n = self.means.shape[0] if self.means.ndim == 2 else -1
         expected = {"means": (n, 3), "quats": (n, 4), "log_scales": (n, 3), "logit_opacities": (n,)}
         got = {k: tuple(getattr(self, k).shape) for k in expected}
-        if n < 0 or any(got[k] != v for k, v in expected.items()) or self.sh.ndim != 3 or \
-                self.sh.shape[0] != n or self.sh.shape[2] != 3:
+        if (
+            n < 0
+            or any(got[k] != v for k, v in expected.items())
+            or self.sh.ndim != 3
+            or self.sh.shape[0] != n
+            or self.sh.shape[2] != 3
+        ):
             raise TexmorphError(
                 "Gaussians: inconsistent shapes; expected means [N, 3], quats [N, 4], log_scales [N, 3], "
-                "logit_opacities [N], sh [N, K, 3]; got " +
-                ", ".join(f"{k} {list(v)}" for k, v in got.items()) + f", sh {list(self.sh.shape)}")
+                "logit_opacities [N], sh [N, K, 3]; got "
+                + ", ".join(f"{k} {list(v)}" for k, v in got.items())
+                + f", sh {list(self.sh.shape)}"
+            )
         sh_degree_from_bases(self.sh.shape[1])
         dtypes = {t.dtype for t in self.tensors()}
         if len(dtypes) != 1 or not next(iter(dtypes)).is_floating_point:
@@ -196,12 +242,19 @@ class Gaussians:
 
     # --- constructors --------------------------------------------------------------
     @classmethod
-    def from_points(cls, points: torch.Tensor, colors: torch.Tensor, scale: float | torch.Tensor,
-                    opacity: float = 0.1, sh_degree: int = 0) -> "Gaussians":
+    def from_points(
+        cls,
+        points: torch.Tensor,
+        colors: torch.Tensor,
+        scale: float | torch.Tensor,
+        opacity: float = 0.1,
+        sh_degree: int = 0,
+    ) -> "Gaussians":
         """Isotropic Gaussians at ``points`` ``[N, 3]`` with RGB ``colors`` ``[N, 3]`` in [0, 1]."""
         if points.ndim != 2 or points.shape[1] != 3 or colors.shape != points.shape:
-            raise TexmorphError(f"from_points: need points [N, 3] and colors [N, 3], got "
-                                f"{list(points.shape)} and {list(colors.shape)}")
+            raise TexmorphError(
+                f"from_points: need points [N, 3] and colors [N, 3], got {list(points.shape)} and {list(colors.shape)}"
+            )
         n = points.shape[0]
         dt = points.dtype
         quats = torch.zeros(n, 4, dtype=dt)
@@ -214,8 +267,15 @@ class Gaussians:
         return cls(points.clone(), quats, log_scales.contiguous(), logit, sh)
 
     @classmethod
-    def random(cls, n: int, sh_degree: int = 0, seed: int = 0, radius: float = 0.8,
-               scale_range: tuple[float, float] = (0.01, 0.06), dtype: torch.dtype = torch.float32) -> "Gaussians":
+    def random(
+        cls,
+        n: int,
+        sh_degree: int = 0,
+        seed: int = 0,
+        radius: float = 0.8,
+        scale_range: tuple[float, float] = (0.01, 0.06),
+        dtype: torch.dtype = torch.float32,
+    ) -> "Gaussians":
         """``n`` random anisotropic Gaussians inside a ball of ``radius`` (tests, benchmarks)."""
         g = torch.Generator().manual_seed(int(seed))
         d = torch.randn(n, 3, generator=g, dtype=torch.float64)

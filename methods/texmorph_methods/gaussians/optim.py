@@ -43,7 +43,7 @@ class GaussianAdam:
     def step(self, g: Gaussians) -> None:
         self.step_count += 1
         b1, b2 = self.betas
-        bc1, bc2 = 1 - b1 ** self.step_count, 1 - b2 ** self.step_count
+        bc1, bc2 = 1 - b1**self.step_count, 1 - b2**self.step_count
         for k in Gaussians.FIELDS:
             p = getattr(g, k)
             if p.grad is None:

@@ -30,9 +30,12 @@ __all__ = ["write_ply", "read_ply", "ply_comments", "ply_property_names"]
 
 def ply_property_names(sh_degree: int) -> list[str]:
     k = (sh_degree + 1) ** 2
-    return (["x", "y", "z", "nx", "ny", "nz", "f_dc_0", "f_dc_1", "f_dc_2"]
-            + [f"f_rest_{i}" for i in range(3 * (k - 1))] + ["opacity", "scale_0", "scale_1", "scale_2"]
-            + [f"rot_{i}" for i in range(4)])
+    return (
+        ["x", "y", "z", "nx", "ny", "nz", "f_dc_0", "f_dc_1", "f_dc_2"]
+        + [f"f_rest_{i}" for i in range(3 * (k - 1))]
+        + ["opacity", "scale_0", "scale_1", "scale_2"]
+        + [f"rot_{i}" for i in range(4)]
+    )
 
 
 def write_ply(path: str | os.PathLike, gaussians: Gaussians, comments: Sequence[str] = ()) -> Path:
@@ -47,25 +50,50 @@ def write_ply(path: str | os.PathLike, gaussians: Gaussians, comments: Sequence[
     n, k = g.n, g.sh.shape[1]
     names = ply_property_names(g.sh_degree)
     sh = g.sh.numpy()  # [N, K, 3]
-    cols = [g.means.numpy(), np.zeros((n, 3), np.float32), sh[:, 0, :],
-            sh[:, 1:, :].transpose(0, 2, 1).reshape(n, 3 * (k - 1)),  # channel-major f_rest
-            g.logit_opacities.numpy()[:, None], g.log_scales.numpy(), g.quats.numpy()]
+    cols = [
+        g.means.numpy(),
+        np.zeros((n, 3), np.float32),
+        sh[:, 0, :],
+        sh[:, 1:, :].transpose(0, 2, 1).reshape(n, 3 * (k - 1)),  # channel-major f_rest
+        g.logit_opacities.numpy()[:, None],
+        g.log_scales.numpy(),
+        g.quats.numpy(),
+    ]
     data = np.concatenate(cols, axis=1).astype("<f4")
     if data.shape[1] != len(names):
         raise AssertionError(f"internal: {data.shape[1]} columns for {len(names)} properties")
     rec = np.empty(n, dtype=np.dtype([(nm, "<f4") for nm in names]))
     rec[:] = np.ascontiguousarray(data).view(rec.dtype).reshape(n)
-    header = ("ply\nformat binary_little_endian 1.0\ncomment texmorph 3D Gaussians (3DGS layout)\n"
-              + "".join(f"comment {c}\n" for c in comments) + f"element vertex {n}\n"
-              + "".join(f"property float {nm}\n" for nm in names) + "end_header\n")
+    header = (
+        "ply\nformat binary_little_endian 1.0\ncomment texmorph 3D Gaussians (3DGS layout)\n"
+        + "".join(f"comment {c}\n" for c in comments)
+        + f"element vertex {n}\n"
+        + "".join(f"property float {nm}\n" for nm in names)
+        + "end_header\n"
+    )
     path = Path(path)
     atomic_write_bytes(path, header.encode("ascii") + rec.tobytes())
     return path
 
 
-_PLY_TYPES = {"float": "f4", "float32": "f4", "double": "f8", "float64": "f8", "uchar": "u1", "uint8": "u1",
-              "char": "i1", "int8": "i1", "ushort": "u2", "uint16": "u2", "short": "i2", "int16": "i2",
-              "uint": "u4", "uint32": "u4", "int": "i4", "int32": "i4"}
+_PLY_TYPES = {
+    "float": "f4",
+    "float32": "f4",
+    "double": "f8",
+    "float64": "f8",
+    "uchar": "u1",
+    "uint8": "u1",
+    "char": "i1",
+    "int8": "i1",
+    "ushort": "u2",
+    "uint16": "u2",
+    "short": "i2",
+    "int16": "i2",
+    "uint": "u4",
+    "uint32": "u4",
+    "int": "i4",
+    "int32": "i4",
+}
 
 
 def ply_comments(path: str | os.PathLike) -> list[str]:
@@ -111,11 +139,12 @@ def read_ply(path: str | os.PathLike, dtype: torch.dtype = torch.float32) -> Gau
                     raise TexmorphError(f"{path}: unsupported PLY property type {parts[1]!r}")
                 current["props"].append((_PLY_TYPES[parts[1]], parts[2]))
     if fmt not in ("binary_little_endian", "binary_big_endian"):
-        raise TexmorphError(f"{path}: PLY format {fmt!r} is not supported; expected binary_little_endian "
-                            "(as 3DGS writes) or binary_big_endian")
+        raise TexmorphError(
+            f"{path}: PLY format {fmt!r} is not supported; expected binary_little_endian "
+            "(as 3DGS writes) or binary_big_endian"
+        )
     if not elements or elements[0]["name"] != "vertex":
-        raise TexmorphError(f"{path}: the first PLY element must be 'vertex', got "
-                            f"{[e['name'] for e in elements]}")
+        raise TexmorphError(f"{path}: the first PLY element must be 'vertex', got {[e['name'] for e in elements]}")
     vert = elements[0]
     if any(t == "list" for t, _ in vert["props"]):
         raise TexmorphError(f"{path}: list properties in 'vertex' are not supported")
@@ -139,9 +168,17 @@ def read_ply(path: str | os.PathLike, dtype: torch.dtype = torch.float32) -> Gau
     n = vert["count"]
     means = col("x", "y", "z")
     dc = col("f_dc_0", "f_dc_1", "f_dc_2")
-    rest = col(*[f"f_rest_{i}" for i in range(n_rest)]).reshape(n, 3, k - 1).transpose(0, 2, 1) if k > 1 \
+    rest = (
+        col(*[f"f_rest_{i}" for i in range(n_rest)]).reshape(n, 3, k - 1).transpose(0, 2, 1)
+        if k > 1
         else np.zeros((n, 0, 3))
+    )
     sh = np.concatenate([dc[:, None, :], rest], axis=1)
     t = lambda a: torch.as_tensor(np.ascontiguousarray(a), dtype=dtype)  # noqa: E731
-    return Gaussians(t(means), t(col("rot_0", "rot_1", "rot_2", "rot_3")), t(col("scale_0", "scale_1", "scale_2")),
-                     t(np.asarray(rec["opacity"], dtype=np.float64)), t(sh))
+    return Gaussians(
+        t(means),
+        t(col("rot_0", "rot_1", "rot_2", "rot_3")),
+        t(col("scale_0", "scale_1", "scale_2")),
+        t(np.asarray(rec["opacity"], dtype=np.float64)),
+        t(sh),
+    )

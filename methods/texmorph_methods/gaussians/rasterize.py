@@ -39,9 +39,23 @@ from texmorph.errors import TexmorphError
 
 from .fpstate import flushes_denormals, set_thread_state
 
-__all__ = ["Projected", "project", "rasterize_fast", "RasterOutput", "LOW_PASS", "ALPHA_MIN", "ALPHA_MAX",
-           "T_MIN", "SIGMA_EXTENT", "NEAR_PLANE", "DEFAULT_MAX_PAIRS", "pair_thresholds", "check_camera_mats",
-           "check_raster_inputs", "run_jobs"]
+__all__ = [
+    "Projected",
+    "project",
+    "rasterize_fast",
+    "RasterOutput",
+    "LOW_PASS",
+    "ALPHA_MIN",
+    "ALPHA_MAX",
+    "T_MIN",
+    "SIGMA_EXTENT",
+    "NEAR_PLANE",
+    "DEFAULT_MAX_PAIRS",
+    "pair_thresholds",
+    "check_camera_mats",
+    "check_raster_inputs",
+    "run_jobs",
+]
 
 LOW_PASS = 0.3  # px^2 added to the projected covariance (3DGS / gsplat eps2d)
 ALPHA_MIN = 1.0 / 255.0  # pairs with a smaller alpha are skipped
@@ -66,13 +80,22 @@ class Projected:
 
 def check_camera_mats(viewmat: torch.Tensor, K: torch.Tensor) -> None:
     if tuple(viewmat.shape) != (4, 4) or tuple(K.shape) != (3, 3):
-        raise TexmorphError(f"project: viewmat must be [4, 4] and K [3, 3], got {list(viewmat.shape)} "
-                            f"and {list(K.shape)}")
+        raise TexmorphError(
+            f"project: viewmat must be [4, 4] and K [3, 3], got {list(viewmat.shape)} and {list(K.shape)}"
+        )
 
 
-def project(means: torch.Tensor, covars: torch.Tensor | None, viewmat: torch.Tensor, K: torch.Tensor,
-            width: int, height: int, near: float = NEAR_PLANE, low_pass: float = LOW_PASS,
-            factors: tuple[torch.Tensor, torch.Tensor] | None = None) -> Projected:
+def project(
+    means: torch.Tensor,
+    covars: torch.Tensor | None,
+    viewmat: torch.Tensor,
+    K: torch.Tensor,
+    width: int,
+    height: int,
+    near: float = NEAR_PLANE,
+    low_pass: float = LOW_PASS,
+    factors: tuple[torch.Tensor, torch.Tensor] | None = None,
+) -> Projected:
     """EWA-project world Gaussians: ``means`` ``[N, 3]``, ``covars`` ``[N, 3, 3]``,
     ``viewmat`` ``[4, 4]`` (OpenCV world-to-camera), ``K`` ``[3, 3]``.
 
@@ -84,11 +107,15 @@ def project(means: torch.Tensor, covars: torch.Tensor | None, viewmat: torch.Ten
     if factors is not None:
         rot, sc = factors
         if means.ndim != 2 or means.shape[1] != 3 or tuple(rot.shape) != (n, 3, 3) or tuple(sc.shape) != (n, 3):
-            raise TexmorphError(f"project: need means [N, 3], rotations [N, 3, 3] and scales [N, 3], got "
-                                f"{list(means.shape)}, {list(rot.shape)} and {list(sc.shape)}")
+            raise TexmorphError(
+                f"project: need means [N, 3], rotations [N, 3, 3] and scales [N, 3], got "
+                f"{list(means.shape)}, {list(rot.shape)} and {list(sc.shape)}"
+            )
     elif covars is None or means.ndim != 2 or means.shape[1] != 3 or tuple(covars.shape) != (n, 3, 3):
-        raise TexmorphError(f"project: need means [N, 3] and covars [N, 3, 3], got {list(means.shape)} "
-                            f"and {None if covars is None else list(covars.shape)}")
+        raise TexmorphError(
+            f"project: need means [N, 3] and covars [N, 3, 3], got {list(means.shape)} "
+            f"and {None if covars is None else list(covars.shape)}"
+        )
     check_camera_mats(viewmat, K)
     R, t = viewmat[:3, :3], viewmat[:3, 3]
     pc = means @ R.T + t
@@ -130,7 +157,7 @@ def project(means: torch.Tensor, covars: torch.Tensor | None, viewmat: torch.Ten
 def pair_thresholds(opacities: torch.Tensor) -> torch.Tensor:
     """Largest ``d^2`` at which a pair can still be drawn: ``min(9, 2 ln(255 o))`` ``[N]``
     (``alpha >= 1/255`` needs ``o exp(-d^2/2) >= 1/255``; <= 0 means never)."""
-    return torch.clamp(2.0 * torch.log(opacities.clamp_min(1e-30) / ALPHA_MIN), max=SIGMA_EXTENT ** 2)
+    return torch.clamp(2.0 * torch.log(opacities.clamp_min(1e-30) / ALPHA_MIN), max=SIGMA_EXTENT**2)
 
 
 @dataclass(eq=False)
@@ -155,8 +182,9 @@ def _run_sliced(kernel, tiles_by_cost: np.ndarray, *args) -> None:
         return
     pool = _pool(n)
     flush = flushes_denormals()  # the pool's threads compute in the caller's floating-point state (.fpstate)
-    futures = [pool.submit(_in_state, flush, kernel, np.ascontiguousarray(tiles_by_cost[c::n]), *args)
-               for c in range(n)]
+    futures = [
+        pool.submit(_in_state, flush, kernel, np.ascontiguousarray(tiles_by_cost[c::n]), *args) for c in range(n)
+    ]
     for f in futures:
         f.result()
 
@@ -212,8 +240,25 @@ class _Composite(torch.autograd.Function):
         t_final = np.ones(H * W)
         stop = np.zeros(H * W, np.int64)
         drawn = np.zeros(len(start) - 1, np.int64)
-        _run_sliced(tk.composite_tiles, tiles, start, entries, P, Fe, thr, box, W, H, ntx, T_MIN, ALPHA_MAX, out,
-                    t_final, stop, drawn)
+        _run_sliced(
+            tk.composite_tiles,
+            tiles,
+            start,
+            entries,
+            P,
+            Fe,
+            thr,
+            box,
+            W,
+            H,
+            ntx,
+            T_MIN,
+            ALPHA_MAX,
+            out,
+            t_final,
+            stop,
+            drawn,
+        )
         stats["n_pairs"] = int(drawn.sum())
         ctx.tiling, ctx.P, ctx.Fe, ctx.t_final, ctx.stop = tiling, P, Fe, t_final, stop
         ctx.shapes = (params.shape, feats.shape, params.dtype, feats.dtype)
@@ -228,30 +273,59 @@ class _Composite(torch.autograd.Function):
         (n, _), (_, F), pdt, fdt = ctx.shapes
         G = np.ascontiguousarray(grad_out.detach().double().numpy())
         per_entry = np.zeros((len(entries), 6 + F))
-        _run_sliced(tk.composite_grad_tiles, tiles, start, entries, P, Fe, thr, box, W, H, ntx, ALPHA_MAX,
-                    ctx.t_final, ctx.stop, G, per_entry)
+        _run_sliced(
+            tk.composite_grad_tiles,
+            tiles,
+            start,
+            entries,
+            P,
+            Fe,
+            thr,
+            box,
+            W,
+            H,
+            ntx,
+            ALPHA_MAX,
+            ctx.t_final,
+            ctx.stop,
+            G,
+            per_entry,
+        )
         g = torch.from_numpy(tk.reduce_entries(entries, per_entry, len(idx)))
         grad_params = torch.zeros(n, 6, dtype=pdt).index_copy_(0, idx, g[:, :6].to(pdt))
         grad_feats = torch.zeros(n, F, dtype=fdt).index_copy_(0, idx, g[:, 6:].to(fdt))
         return grad_params, grad_feats, None, None
 
 
-def check_raster_inputs(proj: Projected, colors: torch.Tensor, opacities: torch.Tensor,
-                        background: torch.Tensor, width: int, height: int) -> int:
+def check_raster_inputs(
+    proj: Projected, colors: torch.Tensor, opacities: torch.Tensor, background: torch.Tensor, width: int, height: int
+) -> int:
     n = proj.means2d.shape[0]
-    if colors.ndim != 2 or colors.shape[0] != n or tuple(opacities.shape) != (n,) or \
-            tuple(background.shape) != (colors.shape[1],):
+    if (
+        colors.ndim != 2
+        or colors.shape[0] != n
+        or tuple(opacities.shape) != (n,)
+        or tuple(background.shape) != (colors.shape[1],)
+    ):
         raise TexmorphError(
             f"rasterize: need colors [N, D], opacities [N], background [D] for N = {n} projected Gaussians; "
             f"got colors {list(colors.shape)}, opacities {list(opacities.shape)}, background "
-            f"{list(background.shape)}")
+            f"{list(background.shape)}"
+        )
     if int(width) <= 0 or int(height) <= 0:
         raise TexmorphError(f"rasterize: image size must be positive, got {width}x{height}")
     return n
 
 
-def rasterize_fast(proj: Projected, colors: torch.Tensor, opacities: torch.Tensor, background: torch.Tensor,
-                   width: int, height: int, max_pairs: int = DEFAULT_MAX_PAIRS) -> RasterOutput:
+def rasterize_fast(
+    proj: Projected,
+    colors: torch.Tensor,
+    opacities: torch.Tensor,
+    background: torch.Tensor,
+    width: int,
+    height: int,
+    max_pairs: int = DEFAULT_MAX_PAIRS,
+) -> RasterOutput:
     """Composite projected Gaussians: ``colors`` ``[N, D]``, ``opacities`` ``[N]`` (in (0, 1)),
     ``background`` ``[D]``. Differentiable in everything but the (discrete) pair selection."""
     check_raster_inputs(proj, colors, opacities, background, width, height)
@@ -267,14 +341,16 @@ def rasterize_fast(proj: Projected, colors: torch.Tensor, opacities: torch.Tenso
         idx_np = np.flatnonzero(cand)
         idx_np = idx_np[np.argsort(proj.depths.detach().numpy()[idx_np], kind="stable")]
         thr_np = thr.double().numpy()
-        box, counts = tk.footprint_boxes(idx_np, proj.means2d.detach().double().numpy(),
-                                         proj.cov2d.detach().double().numpy(), thr_np, W, H)
+        box, counts = tk.footprint_boxes(
+            idx_np, proj.means2d.detach().double().numpy(), proj.cov2d.detach().double().numpy(), thr_np, W, H
+        )
         n_cand = int(counts.sum())
         if n_cand > max_pairs:
             raise TexmorphError(
                 f"rasterize: {n_cand} (pixel, Gaussian) pairs in the footprints of {len(idx_np)} Gaussians at "
                 f"{W}x{H} exceeds max_pairs={max_pairs}; lower the resolution, shrink the Gaussians "
-                f"(scale clamp) or raise max_pairs (the time grows with the pairs)")
+                f"(scale clamp) or raise max_pairs (the time grows with the pairs)"
+            )
         # 2. the tile lists (each tile's Gaussians in depth order), costliest tiles first
         ntx, nty = -(-W // tk.TILE), -(-H // tk.TILE)
         start, entries = tk.bin_tiles(box, ntx, nty)
@@ -291,5 +367,6 @@ def rasterize_fast(proj: Projected, colors: torch.Tensor, opacities: torch.Tenso
     depth = acc[:, D] / acc_alpha.clamp_min(1e-10)
     touched = torch.zeros(proj.means2d.shape[0], dtype=torch.bool)
     touched[torch.from_numpy(idx_np[counts > 0])] = True
-    return RasterOutput(rgb.reshape(H, W, D), acc_alpha.reshape(H, W), depth.reshape(H, W), stats["n_pairs"],
-                        n_cand, touched)
+    return RasterOutput(
+        rgb.reshape(H, W, D), acc_alpha.reshape(H, W), depth.reshape(H, W), stats["n_pairs"], n_cand, touched
+    )

@@ -18,14 +18,17 @@ __all__ = ["rasterize_reference", "MAX_DENSE_ELEMENTS"]
 MAX_DENSE_ELEMENTS = 60_000_000  # H * W * N above this is refused (several GB with autograd)
 
 
-def rasterize_reference(proj: Projected, colors: torch.Tensor, opacities: torch.Tensor,
-                        background: torch.Tensor, width: int, height: int) -> RasterOutput:
+def rasterize_reference(
+    proj: Projected, colors: torch.Tensor, opacities: torch.Tensor, background: torch.Tensor, width: int, height: int
+) -> RasterOutput:
     """Dense compositing: ``colors`` ``[N, D]``, ``opacities`` ``[N]``, ``background`` ``[D]``."""
     n = check_raster_inputs(proj, colors, opacities, background, width, height)
     W, H = int(width), int(height)
     if H * W * n > MAX_DENSE_ELEMENTS:
-        raise TexmorphError(f"rasterize_reference: {H}x{W} pixels x {n} Gaussians = {H * W * n} elements "
-                            f"exceeds {MAX_DENSE_ELEMENTS}; the dense twin is for small scenes")
+        raise TexmorphError(
+            f"rasterize_reference: {H}x{W} pixels x {n} Gaussians = {H * W * n} elements "
+            f"exceeds {MAX_DENSE_ELEMENTS}; the dense twin is for small scenes"
+        )
     dt = colors.dtype
     order = torch.argsort(proj.depths.detach(), stable=True)  # front to back
     m = proj.means2d[order]
@@ -36,9 +39,9 @@ def rasterize_reference(proj: Projected, colors: torch.Tensor, opacities: torch.
     py = (ii.reshape(-1) + 0.5)[:, None]
     dx = px - m[None, :, 0]  # [HW, N]
     dy = py - m[None, :, 1]
-    d2 = con[None, :, 0] * dx ** 2 + 2 * con[None, :, 1] * dx * dy + con[None, :, 2] * dy ** 2
+    d2 = con[None, :, 0] * dx**2 + 2 * con[None, :, 1] * dx * dy + con[None, :, 2] * dy**2
     alpha = torch.clamp(op[None, :] * torch.exp(-0.5 * d2), max=ALPHA_MAX)
-    drawn = proj.valid[order][None, :] & (d2 <= SIGMA_EXTENT ** 2) & (alpha >= ALPHA_MIN)
+    drawn = proj.valid[order][None, :] & (d2 <= SIGMA_EXTENT**2) & (alpha >= ALPHA_MIN)
     alpha = torch.where(drawn, alpha, torch.zeros_like(alpha))
     # a pixel stops before the Gaussian that would take its transmittance below T_MIN
     t_after = torch.cumprod(1 - alpha, dim=1)
@@ -53,5 +56,6 @@ def rasterize_reference(proj: Projected, colors: torch.Tensor, opacities: torch.
     D = colors.shape[1]
     touched = torch.zeros(n, dtype=torch.bool)
     touched[order] = drawn.any(0)
-    return RasterOutput(rgb.reshape(H, W, D), acc.reshape(H, W), depth.reshape(H, W), n_pairs, int(drawn.sum()),
-                        touched)
+    return RasterOutput(
+        rgb.reshape(H, W, D), acc.reshape(H, W), depth.reshape(H, W), n_pairs, int(drawn.sum()), touched
+    )

@@ -20,8 +20,16 @@ from texmorph.types import Camera
 from .model import Gaussians, covariance_3d, eval_sh, num_sh_bases, quat_to_rotmat
 from .rasterize import DEFAULT_MAX_PAIRS, LOW_PASS, NEAR_PLANE, Projected, project, rasterize_fast
 
-__all__ = ["RenderOutput", "render", "render_rgba", "camera_tensors", "gaussian_colors", "BACKENDS",
-           "RASTERIZE_MODES", "resolve_backend"]
+__all__ = [
+    "RenderOutput",
+    "render",
+    "render_rgba",
+    "camera_tensors",
+    "gaussian_colors",
+    "BACKENDS",
+    "RASTERIZE_MODES",
+    "resolve_backend",
+]
 
 BACKENDS = ("auto", "cpu", "reference", "gsplat")
 RASTERIZE_MODES = ("classic", "antialiased")  # gsplat's names; see docs/gaussians.md
@@ -38,11 +46,14 @@ class RenderOutput:
     backend: str  # "cpu", "reference" or "gsplat"
 
 
-def camera_tensors(camera: Camera, dtype: torch.dtype = torch.float32,
-                   device: torch.device | str = "cpu") -> tuple[torch.Tensor, torch.Tensor]:
+def camera_tensors(
+    camera: Camera, dtype: torch.dtype = torch.float32, device: torch.device | str = "cpu"
+) -> tuple[torch.Tensor, torch.Tensor]:
     """(viewmat ``[4, 4]`` OpenCV world-to-camera, K ``[3, 3]``) as tensors."""
-    return (torch.as_tensor(camera.opencv_w2c(), dtype=dtype, device=device),
-            torch.as_tensor(camera.K, dtype=dtype, device=device))
+    return (
+        torch.as_tensor(camera.opencv_w2c(), dtype=dtype, device=device),
+        torch.as_tensor(camera.K, dtype=dtype, device=device),
+    )
 
 
 def gaussian_colors(g: Gaussians, camera: Camera, sh_degree: int) -> torch.Tensor:
@@ -78,9 +89,15 @@ def _background(background: Sequence[float] | torch.Tensor, dtype, device) -> to
     return bg
 
 
-def render(gaussians: Gaussians, camera: Camera, background: Sequence[float] | torch.Tensor = (1.0, 1.0, 1.0),
-           sh_degree: int | None = None, backend: str = "auto",
-           max_pairs: int = DEFAULT_MAX_PAIRS, rasterize_mode: str = "antialiased") -> RenderOutput:
+def render(
+    gaussians: Gaussians,
+    camera: Camera,
+    background: Sequence[float] | torch.Tensor = (1.0, 1.0, 1.0),
+    sh_degree: int | None = None,
+    backend: str = "auto",
+    max_pairs: int = DEFAULT_MAX_PAIRS,
+    rasterize_mode: str = "antialiased",
+) -> RenderOutput:
     """Render ``gaussians`` from ``camera`` (differentiable).
 
     ``sh_degree`` (default: all stored) uses the first ``(sh_degree + 1)^2`` coefficients.
@@ -98,8 +115,10 @@ def render(gaussians: Gaussians, camera: Camera, background: Sequence[float] | t
     """
     deg = gaussians.sh_degree if sh_degree is None else int(sh_degree)
     if deg > gaussians.sh_degree or deg < 0:
-        raise TexmorphError(f"render: sh_degree={deg} but the Gaussians store degree {gaussians.sh_degree} "
-                            f"(use 0..{gaussians.sh_degree})")
+        raise TexmorphError(
+            f"render: sh_degree={deg} but the Gaussians store degree {gaussians.sh_degree} "
+            f"(use 0..{gaussians.sh_degree})"
+        )
     if rasterize_mode not in RASTERIZE_MODES:
         raise TexmorphError(f"Unknown rasterize_mode {rasterize_mode!r}. Available: {', '.join(RASTERIZE_MODES)}")
     be = resolve_backend(backend)
@@ -112,11 +131,19 @@ def render(gaussians: Gaussians, camera: Camera, background: Sequence[float] | t
     if be == "cpu":  # the compiled projection; the reference back end keeps the PyTorch twin
         from .fused import project_fused
 
-        proj = project_fused(gaussians.means, gaussians.quats, gaussians.scales, viewmat, K, camera.width,
-                             camera.height)
+        proj = project_fused(
+            gaussians.means, gaussians.quats, gaussians.scales, viewmat, K, camera.width, camera.height
+        )
     else:
-        proj = project(gaussians.means, None, viewmat, K, camera.width, camera.height,
-                       factors=(quat_to_rotmat(gaussians.quats), gaussians.scales))
+        proj = project(
+            gaussians.means,
+            None,
+            viewmat,
+            K,
+            camera.width,
+            camera.height,
+            factors=(quat_to_rotmat(gaussians.quats), gaussians.scales),
+        )
     colors = gaussian_colors(gaussians, camera, deg)
     opac = gaussians.opacities
     if rasterize_mode == "antialiased":
@@ -146,8 +173,9 @@ def render_rgba(gaussians: Gaussians, camera: Camera, device: str = "cpu") -> np
 def project_gaussians(gaussians: Gaussians, camera: Camera) -> Projected:
     """Our EWA projection of ``gaussians`` for ``camera`` (for tests and tools)."""
     viewmat, K = camera_tensors(camera, gaussians.dtype, gaussians.device)
-    return project(gaussians.means, covariance_3d(gaussians.quats, gaussians.scales), viewmat, K,
-                   camera.width, camera.height)
+    return project(
+        gaussians.means, covariance_3d(gaussians.quats, gaussians.scales), viewmat, K, camera.width, camera.height
+    )
 
 
 def _render_gsplat(g: Gaussians, camera: Camera, bg: torch.Tensor, deg: int, mode: str) -> RenderOutput:
@@ -156,15 +184,26 @@ def _render_gsplat(g: Gaussians, camera: Camera, bg: torch.Tensor, deg: int, mod
 
     dev = g.device
     if dev.type != "cuda":
-        raise TexmorphError(f"the gsplat back end needs the Gaussians on a CUDA device, got {dev} "
-                            f"(use g.to('cuda'))")
+        raise TexmorphError(f"the gsplat back end needs the Gaussians on a CUDA device, got {dev} (use g.to('cuda'))")
     viewmat, K = camera_tensors(camera, torch.float32, dev)
     k = num_sh_bases(deg)
     colors, alphas, meta = gsplat.rasterization(
-        means=g.means, quats=g.quats, scales=g.scales, opacities=g.opacities, colors=g.sh[:, :k],
-        viewmats=viewmat[None], Ks=K[None], width=camera.width, height=camera.height,
-        near_plane=NEAR_PLANE, eps2d=LOW_PASS, sh_degree=deg, packed=False, render_mode="RGB+ED",
-        rasterize_mode=mode)
+        means=g.means,
+        quats=g.quats,
+        scales=g.scales,
+        opacities=g.opacities,
+        colors=g.sh[:, :k],
+        viewmats=viewmat[None],
+        Ks=K[None],
+        width=camera.width,
+        height=camera.height,
+        near_plane=NEAR_PLANE,
+        eps2d=LOW_PASS,
+        sh_degree=deg,
+        packed=False,
+        render_mode="RGB+ED",
+        rasterize_mode=mode,
+    )
     alpha = alphas[0, ..., 0]
     rgb = colors[0, ..., :3] + (1.0 - alpha)[..., None] * bg  # no `backgrounds=`: D would be 4 here
     depth = colors[0, ..., 3]  # "ED": gsplat already divides by alpha.clamp(min=1e-10)

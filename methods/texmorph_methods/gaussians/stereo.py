@@ -22,8 +22,15 @@ import torch.nn.functional as F
 from texmorph.imageops import over_background
 from texmorph.types import Camera
 
-__all__ = ["features", "neighbours", "sweep_costs", "sweep_costs_reference", "plane_sweep_depths", "consistent_depths",
-           "free_space_carve"]
+__all__ = [
+    "features",
+    "neighbours",
+    "sweep_costs",
+    "sweep_costs_reference",
+    "plane_sweep_depths",
+    "consistent_depths",
+    "free_space_carve",
+]
 
 
 def features(img: np.ndarray) -> np.ndarray:
@@ -51,9 +58,15 @@ def _box(x: torch.Tensor, r: int) -> torch.Tensor:
     h, w = shape[-2:]
     a = x.detach().reshape(-1, h, w).permute(1, 2, 0).contiguous().numpy()  # [h, w, n]
     k = (2 * r + 1, 2 * r + 1)
-    sums = np.concatenate([cv2.boxFilter(a[:, :, c:c + 128], -1, k, normalize=False,
-                                         borderType=cv2.BORDER_CONSTANT).reshape(h, w, -1)
-                           for c in range(0, a.shape[2], 128)], 2)
+    sums = np.concatenate(
+        [
+            cv2.boxFilter(a[:, :, c : c + 128], -1, k, normalize=False, borderType=cv2.BORDER_CONSTANT).reshape(
+                h, w, -1
+            )
+            for c in range(0, a.shape[2], 128)
+        ],
+        2,
+    )
     counts = cv2.boxFilter(np.ones((h, w), np.float32), -1, k, normalize=False, borderType=cv2.BORDER_CONSTANT)
     return torch.from_numpy(sums / counts[:, :, None]).permute(2, 0, 1).reshape(shape)
 
@@ -62,8 +75,9 @@ def _backproject(cam: Camera, depth: torch.Tensor, rows: slice, cols: slice) -> 
     """World points ``[..., h, w, 3]`` at z-depth ``depth`` (``[D, 1, 1]`` or ``[h, w]``) of the pixel
     centres in ``rows`` x ``cols``."""
     jj, ii = np.meshgrid(np.arange(cam.width)[cols] + 0.5, np.arange(cam.height)[rows] + 0.5)
-    rays = torch.as_tensor(np.stack([(jj - cam.cx) / cam.fx, (ii - cam.cy) / cam.fy, np.ones_like(jj)], -1),
-                           dtype=torch.float32)
+    rays = torch.as_tensor(
+        np.stack([(jj - cam.cx) / cam.fx, (ii - cam.cy) / cam.fy, np.ones_like(jj)], -1), dtype=torch.float32
+    )
     c2w = torch.as_tensor(cam.opencv_c2w(), dtype=torch.float32)
     return (rays * depth[..., None]) @ c2w[:3, :3].T + c2w[:3, 3]
 
@@ -80,14 +94,24 @@ def _sample(cam: Camera, maps: torch.Tensor, X: torch.Tensor) -> torch.Tensor:
     g = torch.stack([x / cam.width * 2 - 1, y / cam.height * 2 - 1], -1)
     g = torch.where((z > 1e-6)[..., None], g, torch.full_like(g, -9.0))
     shape = X.shape[:-1]
-    s = F.grid_sample(maps[None], g.reshape(1, -1, shape[-1], 2), mode="bilinear", padding_mode="zeros",
-                      align_corners=False)[0]
+    s = F.grid_sample(
+        maps[None], g.reshape(1, -1, shape[-1], 2), mode="bilinear", padding_mode="zeros", align_corners=False
+    )[0]
     return s.reshape(maps.shape[0], *shape)
 
 
-def sweep_costs(cameras: Sequence[Camera], feats: torch.Tensor, alphas: torch.Tensor, ref: int, nbrs: Sequence[int],
-                depths: torch.Tensor, window: int = 2, rows: slice = slice(None),
-                cols: slice = slice(None), valid: torch.Tensor | None = None) -> torch.Tensor:
+def sweep_costs(
+    cameras: Sequence[Camera],
+    feats: torch.Tensor,
+    alphas: torch.Tensor,
+    ref: int,
+    nbrs: Sequence[int],
+    depths: torch.Tensor,
+    window: int = 2,
+    rows: slice = slice(None),
+    cols: slice = slice(None),
+    valid: torch.Tensor | None = None,
+) -> torch.Tensor:
     """ZNCC ``[K, D, h, w]`` of view ``ref``'s ``(2 window + 1)^2`` patches (``feats``
     ``[V, C, H, W]``: each channel's patch mean removed, the C patches as one vector) with
     each neighbour's, warped through the fronto-parallel planes at z-depths ``depths``
@@ -110,8 +134,11 @@ def sweep_costs(cameras: Sequence[Camera], feats: torch.Tensor, alphas: torch.Te
     c2w = cam.opencv_c2w()
     d = np.ascontiguousarray(depths.detach().double().numpy().reshape(-1))
     out = np.empty((len(nbrs), d.size, r1 - r0, c1 - c0), np.float32)
-    ok = (np.ones(out.shape[1:], np.bool_) if valid is None
-          else np.ascontiguousarray(valid.numpy().reshape(out.shape[1:]), dtype=np.bool_))
+    ok = (
+        np.ones(out.shape[1:], np.bool_)
+        if valid is None
+        else np.ascontiguousarray(valid.numpy().reshape(out.shape[1:]), dtype=np.bool_)
+    )
     from scipy.ndimage import maximum_filter1d
 
     need = ok.view(np.uint8)  # the patches of valid pixels: ok dilated by the window, per plane
@@ -125,8 +152,9 @@ def sweep_costs(cameras: Sequence[Camera], feats: torch.Tensor, alphas: torch.Te
         a = np.ascontiguousarray(rays @ (w2c[:3, :3] @ c2w[:3, :3]).T)  # camera-n coordinates: d * a + b
         b = w2c[:3, :3] @ c2w[:3, 3] + w2c[:3, 3]
         maps = np.ascontiguousarray(torch.cat([feats[n], alphas[n][None]]).numpy(), dtype=np.float64)
-        jobs.append((Iref, a, b, float(cn.fx), float(cn.fy), float(cn.cx), float(cn.cy), maps, d, int(window),
-                     ok, need, out[k]))
+        jobs.append(
+            (Iref, a, b, float(cn.fx), float(cn.fy), float(cn.cx), float(cn.cy), maps, d, int(window), ok, need, out[k])
+        )
     from .rasterize import run_jobs
 
     run_jobs(_zncc_planes, jobs)
@@ -243,8 +271,15 @@ def _zncc_planes(Iref, a, b, fx, fy, cx, cy, maps, depths, r, ok, need, out):  #
                 out[k, i, j] = cov / np.sqrt(var_w * var_i[i, j] + 1e-8)
 
 
-def sweep_costs_reference(cameras: Sequence[Camera], feats: torch.Tensor, alphas: torch.Tensor, ref: int,
-                          nbrs: Sequence[int], depths: torch.Tensor, window: int = 2) -> torch.Tensor:
+def sweep_costs_reference(
+    cameras: Sequence[Camera],
+    feats: torch.Tensor,
+    alphas: torch.Tensor,
+    ref: int,
+    nbrs: Sequence[int],
+    depths: torch.Tensor,
+    window: int = 2,
+) -> torch.Tensor:
     """Slow twin of :func:`sweep_costs` over the whole image: one explicit patch (clipped at
     the image border) per pixel, plane and neighbour, ZNCC by its definition."""
     cam = cameras[ref]
@@ -269,10 +304,21 @@ def sweep_costs_reference(cameras: Sequence[Camera], feats: torch.Tensor, alphas
     return out
 
 
-def plane_sweep_depths(cameras: Sequence[Camera], images: np.ndarray, P: np.ndarray, occ: np.ndarray, grid: int,
-                       planes: int = 64, n_neighbours: int = 4, best: int = 2, window: int = 2,
-                       min_std: float = 0.02, min_ncc: float = 0.6, patch_in_mask: bool = True,
-                       progress: Callable[[int, int], None] | None = None) -> list[np.ndarray]:
+def plane_sweep_depths(
+    cameras: Sequence[Camera],
+    images: np.ndarray,
+    P: np.ndarray,
+    occ: np.ndarray,
+    grid: int,
+    planes: int = 64,
+    n_neighbours: int = 4,
+    best: int = 2,
+    window: int = 2,
+    min_std: float = 0.02,
+    min_ncc: float = 0.6,
+    patch_in_mask: bool = True,
+    progress: Callable[[int, int], None] | None = None,
+) -> list[np.ndarray]:
     """A z-depth map ``[H, W]`` per view (0 where no reliable depth) by plane sweep.
 
     The planes span the depths of the occupied voxels ``P[occ]`` in that view; a plane's
@@ -343,8 +389,9 @@ def _pixels(cam: Camera, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nd
     return np.where(inside, i, 0), np.where(inside, j, 0), z, inside
 
 
-def consistent_depths(cameras: Sequence[Camera], depths: Sequence[np.ndarray], tol: float,
-                      min_views: int = 1) -> list[np.ndarray]:
+def consistent_depths(
+    cameras: Sequence[Camera], depths: Sequence[np.ndarray], tol: float, min_views: int = 1
+) -> list[np.ndarray]:
     """``depths`` with each depth kept only where at least ``min_views`` other views' depth
     maps agree within ``tol`` (world units) at the pixel where its point projects."""
     out = []
@@ -369,8 +416,15 @@ def consistent_depths(cameras: Sequence[Camera], depths: Sequence[np.ndarray], t
     return out
 
 
-def free_space_carve(cameras: Sequence[Camera], depths: Sequence[np.ndarray], P: np.ndarray, occ: np.ndarray,
-                     grid: int, margin: float, min_votes: int = 2) -> np.ndarray:
+def free_space_carve(
+    cameras: Sequence[Camera],
+    depths: Sequence[np.ndarray],
+    P: np.ndarray,
+    occ: np.ndarray,
+    grid: int,
+    margin: float,
+    min_votes: int = 2,
+) -> np.ndarray:
     """``occ`` without the voxels that at least ``min_votes`` views see more than ``margin``
     (world units) in front of their depth (the ray to the surface passed through them)."""
     idx = np.flatnonzero(occ)

@@ -102,13 +102,15 @@ class DensityStrategy:
             return
         # pixels -> NDC units, as the 3DGS threshold expects (gsplat's means2d: [1, N, 2])
         gr = out.means2d.grad.reshape(-1, 2).float() * torch.tensor(
-            [camera.width / 2, camera.height / 2], device=self.grad_acc.device)
+            [camera.width / 2, camera.height / 2], device=self.grad_acc.device
+        )
         vis = out.visible
         self.grad_acc[vis] += gr[vis].norm(dim=1)
         self.count[vis] += 1
 
-    def step_post_optimizer(self, g: Gaussians, adam: GaussianAdam, step: int,
-                            gen: torch.Generator) -> tuple[Gaussians, dict[str, int]]:
+    def step_post_optimizer(
+        self, g: Gaussians, adam: GaussianAdam, step: int, gen: torch.Generator
+    ) -> tuple[Gaussians, dict[str, int]]:
         """After the optimiser's ``step``-th step (1-based): densify and prune, then reset the
         opacities, where the schedule says. Returns the Gaussians (new leaf tensors after a
         densification) and the densification's counts (empty if none ran)."""
@@ -121,15 +123,18 @@ class DensityStrategy:
 
     # --- the operations --------------------------------------------------------------------
     @torch.no_grad()
-    def densify_and_prune(self, g: Gaussians, adam: GaussianAdam,
-                          gen: torch.Generator) -> tuple[Gaussians, dict[str, int]]:
+    def densify_and_prune(
+        self, g: Gaussians, adam: GaussianAdam, gen: torch.Generator
+    ) -> tuple[Gaussians, dict[str, int]]:
         """Clone / split under ``max_gaussians`` (the largest gradients first), then prune;
         ``adam``'s moments follow and the statistics restart at zero. Returns the new Gaussians
         (leaf tensors) and the counts ``cloned``, ``split``, ``pruned`` and ``n``."""
         n0 = g.n
         if self.grad_acc.shape != (n0,) or self.count.shape != (n0,):
-            raise TexmorphError(f"DensityStrategy: statistics for {list(self.grad_acc.shape)} Gaussians, got {n0} "
-                                "(call reset_state after changing the Gaussians)")
+            raise TexmorphError(
+                f"DensityStrategy: statistics for {list(self.grad_acc.shape)} Gaussians, got {n0} "
+                "(call reset_state after changing the Gaussians)"
+            )
         avg = self.grad_acc / self.count.clamp_min(1)
         cand = avg >= self.grad_threshold
         smax = g.log_scales.exp().max(1).values
@@ -144,8 +149,9 @@ class DensityStrategy:
         s = g.log_scales[reps].exp()
         samples = torch.randn(reps.numel(), 3, generator=gen, dtype=g.dtype).to(g.device) * s
         new_means = (quat_to_rotmat(g.quats[reps]) @ samples[:, :, None])[:, :, 0] + g.means[reps]
-        split_g = Gaussians(new_means, g.quats[reps], g.log_scales[reps] - math.log(1.6), g.logit_opacities[reps],
-                            g.sh[reps])
+        split_g = Gaussians(
+            new_means, g.quats[reps], g.log_scales[reps] - math.log(1.6), g.logit_opacities[reps], g.sh[reps]
+        )
         keep = torch.ones(n0, dtype=torch.bool, device=g.device)
         keep[split_i] = False
         g2 = Gaussians.cat([g.index(keep), g.index(clone_i), split_g])
@@ -159,8 +165,12 @@ class DensityStrategy:
         g3 = g2.index(alive)
         adam.select(alive)
         self.reset_state(g3.n, self.grad_acc.device)
-        stats = {"cloned": int(clone_i.numel()), "split": int(split_i.numel()), "pruned": int((~alive).sum()),
-                 "n": g3.n}
+        stats = {
+            "cloned": int(clone_i.numel()),
+            "split": int(split_i.numel()),
+            "pruned": int((~alive).sum()),
+            "n": g3.n,
+        }
         return trainable(g3), stats
 
     @torch.no_grad()

@@ -18,8 +18,15 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["TILE", "BOX_SLACK", "footprint_boxes", "bin_tiles", "composite_tiles", "composite_grad_tiles",
-           "reduce_entries"]
+__all__ = [
+    "TILE",
+    "BOX_SLACK",
+    "footprint_boxes",
+    "bin_tiles",
+    "composite_tiles",
+    "composite_grad_tiles",
+    "reduce_entries",
+]
 
 TILE = 16  # pixels per tile side
 
@@ -116,8 +123,9 @@ def _d2(j, mx, a, b, c, dy):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def composite_tiles(tiles, start, entries, P, Fe, thr, box, W, H, ntx, t_min, alpha_max, out, t_final, stop,
-                    drawn):  # pragma: no cover - compiled
+def composite_tiles(
+    tiles, start, entries, P, Fe, thr, box, W, H, ntx, t_min, alpha_max, out, t_final, stop, drawn
+):  # pragma: no cover - compiled
     """Front-to-back compositing of ``tiles`` (int64 ``[k]``). ``P`` ``[R, 6]`` (mean x, y,
     conic a, b, c, opacity) and ``Fe`` ``[R, F]`` in depth order, ``thr`` ``[R]`` (largest
     drawn d^2), ``box`` ``[R, 4]`` (x0, x1, y0, y1). Adds ``sum w f`` and ``sum w`` to
@@ -173,8 +181,9 @@ def composite_tiles(tiles, start, entries, P, Fe, thr, box, W, H, ntx, t_min, al
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def composite_grad_tiles(tiles, start, entries, P, Fe, thr, box, W, H, ntx, alpha_max, t_final, stop, G,
-                         grad):  # pragma: no cover - compiled
+def composite_grad_tiles(
+    tiles, start, entries, P, Fe, thr, box, W, H, ntx, alpha_max, t_final, stop, G, grad
+):  # pragma: no cover - compiled
     """The gradient of :func:`composite_tiles` for ``G`` ``[H * W, F + 1]`` (dL/d out), per
     tile-list entry: ``grad`` ``[L, 6 + F]`` gets dL/d P (6) and dL/d Fe (F) of the pairs
     of that entry. Walks each tile back to front from ``t_final`` and ``stop`` (the

@@ -34,8 +34,9 @@ def prepare_views(cameras: Sequence[Camera], images: np.ndarray, resolution: int
         else:
             w, h = cam.width, cam.height
         if img.shape[:2] != (cam.height, cam.width):
-            raise TexmorphError(f"image of shape {list(img.shape)} does not match its camera "
-                                f"({cam.width}x{cam.height})")
+            raise TexmorphError(
+                f"image of shape {list(img.shape)} does not match its camera ({cam.width}x{cam.height})"
+            )
         out_c.append(_scaled_camera(cam, w, h))
         out_i.append(resize_rgba(img, w, h))
     return out_c, np.stack(out_i)

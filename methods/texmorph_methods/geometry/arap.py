@@ -24,8 +24,15 @@ import torch
 
 from texmorph.errors import TexmorphError
 
-__all__ = ["directed_edges", "cotangent_weights", "arap_energy", "arap_reference", "best_rotations", "face_edges",
-           "arap_energy_edges"]
+__all__ = [
+    "directed_edges",
+    "cotangent_weights",
+    "arap_energy",
+    "arap_reference",
+    "best_rotations",
+    "face_edges",
+    "arap_energy_edges",
+]
 
 
 def directed_edges(faces: np.ndarray) -> np.ndarray:
@@ -69,8 +76,9 @@ def best_rotations(x: torch.Tensor, y: torch.Tensor, edges: torch.Tensor, weight
     return (V * D[..., None, :]) @ U.transpose(-1, -2)
 
 
-def arap_energy(x: torch.Tensor, y: torch.Tensor, edges: torch.Tensor, weights: torch.Tensor | None = None
-                ) -> torch.Tensor:
+def arap_energy(
+    x: torch.Tensor, y: torch.Tensor, edges: torch.Tensor, weights: torch.Tensor | None = None
+) -> torch.Tensor:
     """Normalised ARAP energy of deforming ``x`` into ``y`` (module docstring).
 
     ``x``, ``y``: ``[..., V, 3]`` (a leading batch of state pairs is allowed); ``edges``
@@ -88,7 +96,7 @@ def arap_energy(x: torch.Tensor, y: torch.Tensor, edges: torch.Tensor, weights: 
     ey = y[..., j, :] - y[..., i, :]
     rx = (R[..., i, :, :] @ ex[..., :, None])[..., 0]
     num = (w * ((ey - rx) ** 2).sum(-1)).sum(-1)
-    den = (w * (ex ** 2).sum(-1)).sum(-1).clamp_min(1e-20)
+    den = (w * (ex**2).sum(-1)).sum(-1).clamp_min(1e-20)
     return num / den
 
 
@@ -148,4 +156,4 @@ def arap_energy_edges(x: torch.Tensor, y: torch.Tensor, edges: torch.Tensor, reg
         R = (U * D[:, None, :]) @ Vh  # maps x-differences onto y-differences
         Re = 0.5 * (R[i] + R[j])
     r = ey - (Re @ ex[:, :, None])[..., 0]
-    return (r ** 2).sum() + reg * ((y - x) ** 2).sum()
+    return (r**2).sum() + reg * ((y - x) ** 2).sum()

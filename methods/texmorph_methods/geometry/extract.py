@@ -31,8 +31,17 @@ from texmorph.types import Camera
 from ..gaussians.model import Gaussians, covariance_3d
 from .mesh import Mesh, clean, decimate, largest_component
 
-__all__ = ["EXTRACTORS", "Grid", "density_grid", "density_mesh", "tsdf_mesh", "poisson_mesh", "extract_mesh",
-           "render_depths", "ExtractResult"]
+__all__ = [
+    "EXTRACTORS",
+    "Grid",
+    "density_grid",
+    "density_mesh",
+    "tsdf_mesh",
+    "poisson_mesh",
+    "extract_mesh",
+    "render_depths",
+    "ExtractResult",
+]
 
 EXTRACTORS = ("density", "tsdf", "poisson")
 
@@ -65,8 +74,7 @@ def _bounds(g: Gaussians, resolution: int, pad_voxels: int = 3) -> tuple[np.ndar
 
 
 @torch.no_grad()
-def density_grid(g: Gaussians, resolution: int = 128, lowpass: float = 0.5,
-                 max_chunk: int = 4_000_000) -> Grid:
+def density_grid(g: Gaussians, resolution: int = 128, lowpass: float = 0.5, max_chunk: int = 4_000_000) -> Grid:
     """Sum of the Gaussians' densities on a grid whose longest side has ``resolution`` voxels.
 
     Each Gaussian's covariance is widened by ``(lowpass * voxel)^2 I`` and evaluated on the
@@ -93,7 +101,7 @@ def density_grid(g: Gaussians, resolution: int = 128, lowpass: float = 0.5,
         off = torch.stack(torch.meshgrid(ar, ar, ar, indexing="ij"), -1).reshape(-1, 3)  # [M, 3]
         step = max(1, max_chunk // len(off))
         for s in range(0, len(sel), step):
-            idx = sel[s:s + step]
+            idx = sel[s : s + step]
             vox = centre[idx][:, None, :] + off[None]  # [n, M, 3]
             inside = ((vox >= 0) & (vox < dims_t)).all(-1)
             pos = org + (vox.to(dt) + 0.5) * voxel
@@ -101,21 +109,25 @@ def density_grid(g: Gaussians, resolution: int = 128, lowpass: float = 0.5,
             q = torch.einsum("nmi,nij,nmj->nm", d, prec[idx], d)
             val = op[idx][:, None] * torch.exp(-0.5 * q)
             val = torch.where(inside & (q < 9.0), val, torch.zeros((), dtype=dt))
-            flat = (vox[..., 0].clamp(0, dims[0] - 1) * dims[1] + vox[..., 1].clamp(0, dims[1] - 1)) * dims[2] \
-                + vox[..., 2].clamp(0, dims[2] - 1)
+            flat = (vox[..., 0].clamp(0, dims[0] - 1) * dims[1] + vox[..., 1].clamp(0, dims[1] - 1)) * dims[2] + vox[
+                ..., 2
+            ].clamp(0, dims[2] - 1)
             out.index_add_(0, flat.reshape(-1), val.reshape(-1))
     return Grid(out.reshape(dims).numpy(), origin, voxel)
 
 
-def _marching_cubes(values: np.ndarray, level: float, origin: np.ndarray, voxel: float,
-                    inside_high: bool = True) -> Mesh:
+def _marching_cubes(
+    values: np.ndarray, level: float, origin: np.ndarray, voxel: float, inside_high: bool = True
+) -> Mesh:
     """The ``level`` surface of a field that is above it inside (occupancy) or below it
     inside (signed distance, ``inside_high=False``), closed at the grid's border."""
     from skimage.measure import marching_cubes
 
     if not (values.min() < level < values.max()):
-        raise TexmorphError(f"marching cubes: level {level} is outside the field's range "
-                            f"[{values.min():.3g}, {values.max():.3g}]: no surface")
+        raise TexmorphError(
+            f"marching cubes: level {level} is outside the field's range "
+            f"[{values.min():.3g}, {values.max():.3g}]: no surface"
+        )
     outside = min(values.min(), level - 1) if inside_high else max(values.max(), level + 1)
     padded = np.pad(values, 1, constant_values=outside)  # closes the surface at the box
     v, f, _, _ = marching_cubes(padded, level=level)
@@ -147,9 +159,15 @@ def _solid(occ: np.ndarray, close_iterations: int = 1) -> np.ndarray:
     return occ
 
 
-def density_mesh(g: Gaussians, cameras: Sequence[Camera] | None = None, resolution: int = 128,
-                 level: float = 0.3, blur: float = 1.0, close_iterations: int = 1,
-                 progress: Callable[[str], None] | None = None) -> Mesh:
+def density_mesh(
+    g: Gaussians,
+    cameras: Sequence[Camera] | None = None,
+    resolution: int = 128,
+    level: float = 0.3,
+    blur: float = 1.0,
+    close_iterations: int = 1,
+    progress: Callable[[str], None] | None = None,
+) -> Mesh:
     """The ``"density"`` extractor (module docstring), before decimation.
 
     With ``cameras`` the inside is also taken from the rendered depth maps (what no view
@@ -185,9 +203,15 @@ def _project_grid(cam: Camera, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray,
     return np.clip(i, 0, cam.height - 1), np.clip(j, 0, cam.width - 1), z, inimg
 
 
-def free_space(g: Gaussians, cameras: Sequence[Camera], grid: Grid, alpha_min: float = 0.5,
-               margin_voxels: float = 2.0, min_views: int = 2,
-               depth_resolution: int = 128) -> tuple[np.ndarray, np.ndarray]:
+def free_space(
+    g: Gaussians,
+    cameras: Sequence[Camera],
+    grid: Grid,
+    alpha_min: float = 0.5,
+    margin_voxels: float = 2.0,
+    min_views: int = 2,
+    depth_resolution: int = 128,
+) -> tuple[np.ndarray, np.ndarray]:
     """Voxels the fitted model shows to be empty: (free, outside a silhouette), both [R, R, R].
 
     A voxel is outside a silhouette if it projects where the rendered alpha is below
@@ -213,8 +237,9 @@ def free_space(g: Gaussians, cameras: Sequence[Camera], grid: Grid, alpha_min: f
 
 
 @torch.no_grad()
-def render_depths(g: Gaussians, cameras: Sequence[Camera], resolution: int = 128,
-                  rasterize_mode: str = "antialiased") -> tuple[list[Camera], np.ndarray, np.ndarray]:
+def render_depths(
+    g: Gaussians, cameras: Sequence[Camera], resolution: int = 128, rasterize_mode: str = "antialiased"
+) -> tuple[list[Camera], np.ndarray, np.ndarray]:
     """The fitted model's expected depth and alpha at ``cameras`` (downscaled so the longer
     side is ``resolution``): (cameras, depth [N, H, W], alpha [N, H, W])."""
     from ..gaussians.render import render
@@ -223,8 +248,16 @@ def render_depths(g: Gaussians, cameras: Sequence[Camera], resolution: int = 128
     for cam in cameras:
         s = min(1.0, resolution / max(cam.width, cam.height))
         w, h = max(1, round(cam.width * s)), max(1, round(cam.height * s))
-        c = Camera(w, h, cam.fx * w / cam.width, cam.fy * h / cam.height, cam.cx * w / cam.width,
-                   cam.cy * h / cam.height, cam.c2w, cam.id)
+        c = Camera(
+            w,
+            h,
+            cam.fx * w / cam.width,
+            cam.fy * h / cam.height,
+            cam.cx * w / cam.width,
+            cam.cy * h / cam.height,
+            cam.c2w,
+            cam.id,
+        )
         out = render(g, c, background=(0.0, 0.0, 0.0), backend="cpu", rasterize_mode=rasterize_mode)
         cams.append(c)
         depths.append(out.depth.numpy())
@@ -232,8 +265,14 @@ def render_depths(g: Gaussians, cameras: Sequence[Camera], resolution: int = 128
     return cams, np.stack(depths), np.stack(alphas)
 
 
-def tsdf_mesh(g: Gaussians, cameras: Sequence[Camera], resolution: int = 128, truncation_voxels: float = 4.0,
-              alpha_min: float = 0.5, depth_resolution: int = 128) -> Mesh:
+def tsdf_mesh(
+    g: Gaussians,
+    cameras: Sequence[Camera],
+    resolution: int = 128,
+    truncation_voxels: float = 4.0,
+    alpha_min: float = 0.5,
+    depth_resolution: int = 128,
+) -> Mesh:
     """The ``"tsdf"`` extractor (module docstring), before decimation.
 
     Truncated signed distances to the rendered depth (3x3 median) are averaged over the
@@ -270,8 +309,9 @@ def tsdf_mesh(g: Gaussians, cameras: Sequence[Camera], resolution: int = 128, tr
     return largest_component(_marching_cubes(field.astype(np.float32), 0.0, origin, voxel, inside_high=False))
 
 
-def _depth_points(cams: Sequence[Camera], depths: np.ndarray, alphas: np.ndarray,
-                  alpha_min: float) -> tuple[np.ndarray, np.ndarray]:
+def _depth_points(
+    cams: Sequence[Camera], depths: np.ndarray, alphas: np.ndarray, alpha_min: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Back-projected pixels [N, 3] and their normals [N, 3] (from the depth map's gradient,
     turned towards the camera)."""
     pts_all, nrm_all = [], []
@@ -288,7 +328,7 @@ def _depth_points(cams: Sequence[Camera], depths: np.ndarray, alphas: np.ndarray
         du[:, 1:-1] = pw[:, 2:] - pw[:, :-2]
         dv[1:-1] = pw[2:] - pw[:-2]
         n = np.cross(du, dv)
-        ok = (alpha > alpha_min)
+        ok = alpha > alpha_min
         ok[:, 1:-1] &= (alpha[:, 2:] > alpha_min) & (alpha[:, :-2] > alpha_min)
         ok[1:-1] &= (alpha[2:] > alpha_min) & (alpha[:-2] > alpha_min)
         ok[[0, -1]] = False
@@ -306,8 +346,15 @@ def _depth_points(cams: Sequence[Camera], depths: np.ndarray, alphas: np.ndarray
     return np.concatenate(pts_all), np.concatenate(nrm_all)
 
 
-def poisson_mesh(g: Gaussians, cameras: Sequence[Camera], depth: int = 8, alpha_min: float = 0.9,
-                 depth_resolution: int = 128, max_points: int = 60_000, seed: int = 0) -> Mesh:
+def poisson_mesh(
+    g: Gaussians,
+    cameras: Sequence[Camera],
+    depth: int = 8,
+    alpha_min: float = 0.9,
+    depth_resolution: int = 128,
+    max_points: int = 60_000,
+    seed: int = 0,
+) -> Mesh:
     """The ``"poisson"`` extractor (module docstring), before decimation."""
     import pymeshlab
 
@@ -343,9 +390,14 @@ class ExtractResult:
     method: str
 
 
-def extract_mesh(g: Gaussians, method: str = "density", n_vertices: int = 2000, resolution: int = 128,
-                 cameras: Sequence[Camera] | None = None,
-                 progress: Callable[[str], None] | None = None) -> ExtractResult:
+def extract_mesh(
+    g: Gaussians,
+    method: str = "density",
+    n_vertices: int = 2000,
+    resolution: int = 128,
+    cameras: Sequence[Camera] | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> ExtractResult:
     """A closed one-component mesh of the fitted Gaussians ``g``, decimated to about
     ``n_vertices`` vertices. ``cameras`` (the training views) are needed by ``"tsdf"`` and
     ``"poisson"``. ``progress(message)`` hears of each stage."""

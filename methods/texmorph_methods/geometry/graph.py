@@ -41,9 +41,10 @@ class HybridGraph:
         from scipy.sparse import coo_matrix
 
         e, w = self.edges, self.lengths
-        return coo_matrix((np.concatenate([w, w]), (np.concatenate([e[:, 0], e[:, 1]]),
-                                                    np.concatenate([e[:, 1], e[:, 0]]))),
-                          shape=(self.n, self.n)).tocsr()
+        return coo_matrix(
+            (np.concatenate([w, w]), (np.concatenate([e[:, 0], e[:, 1]]), np.concatenate([e[:, 1], e[:, 0]]))),
+            shape=(self.n, self.n),
+        ).tocsr()
 
 
 def mesh_graph(vertices: np.ndarray, faces: np.ndarray) -> HybridGraph:
@@ -53,8 +54,14 @@ def mesh_graph(vertices: np.ndarray, faces: np.ndarray) -> HybridGraph:
     return HybridGraph(len(vertices), e, w, len(e), 0, 0)
 
 
-def hybrid_graph(vertices: np.ndarray, faces: np.ndarray, k: int = 8, max_edge_factor: float = 2.0,
-                 shortcut_ratio: float = 2.0, reject_shortcuts: bool = True) -> HybridGraph:
+def hybrid_graph(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    k: int = 8,
+    max_edge_factor: float = 2.0,
+    shortcut_ratio: float = 2.0,
+    reject_shortcuts: bool = True,
+) -> HybridGraph:
     """Mesh edges plus the ``k`` nearest neighbours of every vertex.
 
     A k-NN edge is dropped when it is longer than ``max_edge_factor`` times the median mesh
@@ -98,8 +105,10 @@ def geodesics(graph: HybridGraph, dtype=np.float32) -> np.ndarray:
 
     d = dijkstra(graph.csr(), directed=False)
     if not np.isfinite(d).all():
-        raise TexmorphError(f"geodesics: the graph of {graph.n} vertices is disconnected "
-                            f"({int((~np.isfinite(d[0])).sum())} vertices unreachable from vertex 0)")
+        raise TexmorphError(
+            f"geodesics: the graph of {graph.n} vertices is disconnected "
+            f"({int((~np.isfinite(d[0])).sum())} vertices unreachable from vertex 0)"
+        )
     return d.astype(dtype)
 
 

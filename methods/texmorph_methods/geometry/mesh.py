@@ -13,8 +13,20 @@ import numpy as np
 
 from texmorph.errors import TexmorphError
 
-__all__ = ["Mesh", "face_normals", "vertex_normals", "unique_edges", "largest_component", "decimate",
-           "sample_surface", "closest_points", "closest_points_brute", "chamfer", "load_mesh", "clean"]
+__all__ = [
+    "Mesh",
+    "face_normals",
+    "vertex_normals",
+    "unique_edges",
+    "largest_component",
+    "decimate",
+    "sample_surface",
+    "closest_points",
+    "closest_points_brute",
+    "chamfer",
+    "load_mesh",
+    "clean",
+]
 
 
 @dataclass(frozen=True, eq=False)
@@ -29,8 +41,7 @@ class Mesh:
         v = np.ascontiguousarray(self.vertices, dtype=np.float64)
         f = np.ascontiguousarray(self.faces, dtype=np.int64)
         if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3:
-            raise TexmorphError(f"Mesh: need vertices [V, 3] and faces [F, 3], got {list(v.shape)} and "
-                                f"{list(f.shape)}")
+            raise TexmorphError(f"Mesh: need vertices [V, 3] and faces [F, 3], got {list(v.shape)} and {list(f.shape)}")
         if f.size and (f.min() < 0 or f.max() >= len(v)):
             raise TexmorphError(f"Mesh: face indices must lie in [0, {len(v)}), got [{f.min()}, {f.max()}]")
         object.__setattr__(self, "vertices", v)
@@ -62,8 +73,9 @@ class Mesh:
         m = trimesh.Trimesh(self.vertices, self.faces, process=False)
         if vertex_colors is not None:
             c = np.clip(np.asarray(vertex_colors, dtype=np.float64), 0, 1)
-            m.visual = trimesh.visual.ColorVisuals(m, vertex_colors=np.concatenate(
-                [np.round(c * 255), np.full((len(c), 1), 255.0)], 1).astype(np.uint8))
+            m.visual = trimesh.visual.ColorVisuals(
+                m, vertex_colors=np.concatenate([np.round(c * 255), np.full((len(c), 1), 255.0)], 1).astype(np.uint8)
+            )
         from pathlib import Path
 
         Path(path).parent.mkdir(parents=True, exist_ok=True)
@@ -156,8 +168,9 @@ def decimate(mesh: Mesh, n_vertices: int) -> Mesh:
 
     ms = pymeshlab.MeshSet()
     ms.add_mesh(pymeshlab.Mesh(mesh.vertices, mesh.faces.astype(np.int32)))
-    ms.meshing_decimation_quadric_edge_collapse(targetfacenum=target_faces, preservetopology=True,
-                                                preservenormal=True, planarquadric=True, qualitythr=0.3)
+    ms.meshing_decimation_quadric_edge_collapse(
+        targetfacenum=target_faces, preservetopology=True, preservenormal=True, planarquadric=True, qualitythr=0.3
+    )
     m = ms.current_mesh()
     return largest_component(Mesh(m.vertex_matrix(), m.face_matrix()))
 
@@ -211,8 +224,9 @@ def _closest_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.nda
     return out
 
 
-def closest_points(mesh: Mesh, points: np.ndarray, candidates: int = 24,
-                   chunk: int = 8192) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def closest_points(
+    mesh: Mesh, points: np.ndarray, candidates: int = 24, chunk: int = 8192
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Closest point on ``mesh`` to each of ``points [N, 3]``: (points [N, 3], distances [N],
     face ids [N]).
 
@@ -242,7 +256,7 @@ def closest_points(mesh: Mesh, points: np.ndarray, candidates: int = 24,
     out_d = np.empty(len(pts))
     out_f = np.empty(len(pts), dtype=np.int64)
     for s in range(0, len(pts), chunk):
-        p = pts[s:s + chunk]
+        p = pts[s : s + chunk]
         _, cand = tree.query(p, k=k)
         cand = cand.reshape(len(p), -1)
         _, nv = vtree.query(p, k=1)
@@ -253,9 +267,9 @@ def closest_points(mesh: Mesh, points: np.ndarray, candidates: int = 24,
         d = np.linalg.norm(q - p[:, None, :], axis=-1)
         j = d.argmin(1)
         idx = np.arange(len(p))
-        out_p[s:s + chunk] = q[idx, j]
-        out_d[s:s + chunk] = d[idx, j]
-        out_f[s:s + chunk] = cand[idx, j]
+        out_p[s : s + chunk] = q[idx, j]
+        out_d[s : s + chunk] = d[idx, j]
+        out_f[s : s + chunk] = cand[idx, j]
     return out_p, out_d, out_f
 
 

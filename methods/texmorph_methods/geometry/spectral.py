@@ -21,8 +21,14 @@ import numpy as np
 
 from texmorph.errors import TexmorphError
 
-__all__ = ["cotangent_laplacian", "laplacian_eigen", "heat_kernel_signature", "wave_kernel_signature",
-           "spectral_descriptors", "Spectrum"]
+__all__ = [
+    "cotangent_laplacian",
+    "laplacian_eigen",
+    "heat_kernel_signature",
+    "wave_kernel_signature",
+    "spectral_descriptors",
+    "Spectrum",
+]
 
 
 def cotangent_laplacian(vertices: np.ndarray, faces: np.ndarray):
@@ -33,8 +39,9 @@ def cotangent_laplacian(vertices: np.ndarray, faces: np.ndarray):
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
     if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3:
-        raise TexmorphError(f"cotangent_laplacian: need vertices [V, 3] and faces [F, 3], got {list(v.shape)} and "
-                            f"{list(f.shape)}")
+        raise TexmorphError(
+            f"cotangent_laplacian: need vertices [V, 3] and faces [F, 3], got {list(v.shape)} and {list(f.shape)}"
+        )
     n = len(v)
     rows, cols, vals = [], [], []
     for a, b, c in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
@@ -83,7 +90,7 @@ def heat_kernel_signature(spec: Spectrum, n: int = 16) -> np.ndarray:
     lam, phi = spec.evals[1:], spec.evecs[:, 1:]
     lo, hi = 4 * np.log(10) / lam[-1], 4 * np.log(10) / max(lam[0], 1e-12)
     ts = np.geomspace(lo, hi, n)
-    return (phi ** 2) @ np.exp(-np.outer(lam, ts))
+    return (phi**2) @ np.exp(-np.outer(lam, ts))
 
 
 def wave_kernel_signature(spec: Spectrum, n: int = 16, variance: float = 6.0) -> np.ndarray:
@@ -94,18 +101,21 @@ def wave_kernel_signature(spec: Spectrum, n: int = 16, variance: float = 6.0) ->
     log_l = np.log(np.maximum(lam, 1e-12))
     e = np.linspace(log_l[0], log_l[-1], n + 2)[1:-1]
     sigma = variance * (e[1] - e[0]) if n > 1 else 1.0
-    g = np.exp(-(e[None, :] - log_l[:, None]) ** 2 / (2 * sigma ** 2))  # [k, n]
-    return ((phi ** 2) @ g) / np.maximum(g.sum(0, keepdims=True), 1e-300)
+    g = np.exp(-((e[None, :] - log_l[:, None]) ** 2) / (2 * sigma**2))  # [k, n]
+    return ((phi**2) @ g) / np.maximum(g.sum(0, keepdims=True), 1e-300)
 
 
-def spectral_descriptors(vertices: np.ndarray, faces: np.ndarray, k: int = 64, n_hks: int = 8,
-                         n_wks: int = 16) -> np.ndarray:
+def spectral_descriptors(
+    vertices: np.ndarray, faces: np.ndarray, k: int = 64, n_hks: int = 8, n_wks: int = 16
+) -> np.ndarray:
     """``[V, n_hks + n_wks]`` float64: log of each HKS and WKS channel divided by its mean over
     the vertices (module docstring); invariant to a rigid motion of the mesh."""
     spec = laplacian_eigen(vertices, faces, k)
     cols = []
-    for d in (heat_kernel_signature(spec, n_hks) if n_hks else None,
-              wave_kernel_signature(spec, n_wks) if n_wks else None):
+    for d in (
+        heat_kernel_signature(spec, n_hks) if n_hks else None,
+        wave_kernel_signature(spec, n_wks) if n_wks else None,
+    ):
         if d is not None:
             cols.append(np.log(np.maximum(d / np.maximum(d.mean(0, keepdims=True), 1e-300), 1e-12)))
     if not cols:

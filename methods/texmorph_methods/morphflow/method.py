@@ -165,8 +165,7 @@ class MorphFlow:
         from ..gaussians.fitting import PRESETS
 
         if config.fit_preset not in PRESETS:
-            raise TexmorphError(f"morphflow: unknown fit_preset {config.fit_preset!r}. Available: "
-                                f"{', '.join(PRESETS)}")
+            raise TexmorphError(f"morphflow: unknown fit_preset {config.fit_preset!r}. Available: {', '.join(PRESETS)}")
         self.spec, self.config = spec, config
         self.stage_seconds: dict[str, float] = {}
         self.device = "cpu"
@@ -175,8 +174,11 @@ class MorphFlow:
         """One object's Gaussian fit, into the cache where :meth:`prepare` finds it."""
         from ..gaussians.fitting import PRESETS, fit_cached
 
-        fit_cached(capture, dataclasses.replace(PRESETS[self.config.fit_preset], background=tuple(background)),
-                   progress=lambda d, n, m: progress(d, n, f"Gaussian fit: {m}"))
+        fit_cached(
+            capture,
+            dataclasses.replace(PRESETS[self.config.fit_preset], background=tuple(background)),
+            progress=lambda d, n, m: progress(d, n, f"Gaussian fit: {m}"),
+        )
 
     def prepare(self, inputs: MethodInputs, workdir: Path, progress: Any) -> None:
         from ..gaussians.fitting import PRESETS, fit_cached
@@ -192,8 +194,9 @@ class MorphFlow:
         for name, cap in (("fit_a", inputs.source), ("fit_b", inputs.target)):
             progress(0, 1, f"{name}: Gaussian fit ({cfg.fit_preset}, cached per object)")
             t0 = time.perf_counter()
-            fits.append(fit_cached(cap, fcfg, progress=lambda d, n, m, name=name: progress(d, n, f"{name}: {m}"))
-                        .detach())
+            fits.append(
+                fit_cached(cap, fcfg, progress=lambda d, n, m, name=name: progress(d, n, f"{name}: {m}")).detach()
+            )
             self.stage_seconds[name] = time.perf_counter() - t0
         self.a, self.b = fits
         progress(0, 1, f"transport: debiased Sinkhorn between {cfg.support} + {cfg.support} support points")
@@ -269,6 +272,9 @@ class MorphFlow:
 
     def summary(self) -> dict[str, Any]:
         """Per-pair facts: stage seconds, support sizes, the mean shift of each flow."""
-        return {"stages": {k: round(v, 3) for k, v in self.stage_seconds.items()},
-                "gaussians": [self.a.n, self.b.n], "support": [self.fwd.support, self.bwd.support],
-                "mean_shift": [round(self.fwd.mean_shift, 4), round(self.bwd.mean_shift, 4)]}
+        return {
+            "stages": {k: round(v, 3) for k, v in self.stage_seconds.items()},
+            "gaussians": [self.a.n, self.b.n],
+            "support": [self.fwd.support, self.bwd.support],
+            "mean_shift": [round(self.fwd.mean_shift, 4), round(self.bwd.mean_shift, 4)],
+        }

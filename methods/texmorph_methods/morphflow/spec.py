@@ -31,22 +31,34 @@ class MorphFlowConfig:
 
     def __post_init__(self) -> None:
         if self.support < 16 or self.neighbours < 1:
-            raise TexmorphError(f"morphflow: need support >= 16 and neighbours >= 1, got {self.support}, "
-                                f"{self.neighbours}")
+            raise TexmorphError(
+                f"morphflow: need support >= 16 and neighbours >= 1, got {self.support}, {self.neighbours}"
+            )
         if self.blur <= 0 or not 0.0 < self.scaling < 1.0 or self.colour_weight < 0:
-            raise TexmorphError(f"morphflow: need blur > 0, 0 < scaling < 1 and colour_weight >= 0, got "
-                                f"{self.blur}, {self.scaling}, {self.colour_weight}")
+            raise TexmorphError(
+                f"morphflow: need blur > 0, 0 < scaling < 1 and colour_weight >= 0, got "
+                f"{self.blur}, {self.scaling}, {self.colour_weight}"
+            )
         if not 0.0 <= self.min_opacity < 1.0:
             raise TexmorphError(f"morphflow: min_opacity must be in [0, 1), got {self.min_opacity}")
         if not 0.0 <= self.handover_start < self.handover_end <= 1.0:
-            raise TexmorphError(f"morphflow: need 0 <= handover_start < handover_end <= 1, got "
-                                f"{self.handover_start}, {self.handover_end}")
+            raise TexmorphError(
+                f"morphflow: need 0 <= handover_start < handover_end <= 1, got "
+                f"{self.handover_start}, {self.handover_end}"
+            )
 
 
 MORPHFLOW = MethodSpec(
-    id="morphflow", name="MorphFlow-like", version="1",
+    id="morphflow",
+    name="MorphFlow-like",
+    version="1",
     description="Debiased Sinkhorn transport between the two Gaussian fits (position + colour, mass from opacity "
-                "and size), dual flows, both sets rendered along their flows with opacities handed over",
-    track="multiview", implementation="texmorph_methods.morphflow.method:MorphFlow",
-    inputs=("source_views", "target_views"), outputs=("rgba", "geometry", "gaussians"), config=MorphFlowConfig,
-    paper="Tsai, Sun and Chen, Multiview Regenerative Morphing with Dual Flows, ECCV 2022", license="Apache-2.0")
+    "and size), dual flows, both sets rendered along their flows with opacities handed over",
+    track="multiview",
+    implementation="texmorph_methods.morphflow.method:MorphFlow",
+    inputs=("source_views", "target_views"),
+    outputs=("rgba", "geometry", "gaussians"),
+    config=MorphFlowConfig,
+    paper="Tsai, Sun and Chen, Multiview Regenerative Morphing with Dual Flows, ECCV 2022",
+    license="Apache-2.0",
+)

@@ -27,8 +27,9 @@ def canonical_colours(g: Gaussians) -> torch.Tensor:
     return (g.sh[:, 0].detach().float() * SH_C0 + 0.5).clamp(0, 1)
 
 
-def vertex_weights_filled(weights: torch.Tensor, vertices: np.ndarray, means: np.ndarray,
-                          candidates: np.ndarray | None = None) -> torch.Tensor:
+def vertex_weights_filled(
+    weights: torch.Tensor, vertices: np.ndarray, means: np.ndarray, candidates: np.ndarray | None = None
+) -> torch.Tensor:
     """``weights`` (sparse ``[V, N]``, row-normalised) with each empty row given weight 1 on
     the Gaussian nearest to that vertex (among ``candidates``, indices into ``means``, if
     given), so that every vertex has a colour."""
@@ -62,9 +63,18 @@ class ColourPath:
     def at(self, t: float) -> torch.Tensor:
         return ((1 - t) * self.c0 + t * self.c1 + t * (1 - t) * self.delta).clamp(0, 1)
 
-    def optimise(self, weights: torch.Tensor, edges: np.ndarray, edge_geodesic: np.ndarray, lambda_smooth: float,
-                 fidelity: float, iterations: int, seed: int = 0, lr: float = 0.05,
-                 batch_times: int = 4) -> list[float]:
+    def optimise(
+        self,
+        weights: torch.Tensor,
+        edges: np.ndarray,
+        edge_geodesic: np.ndarray,
+        lambda_smooth: float,
+        fidelity: float,
+        iterations: int,
+        seed: int = 0,
+        lr: float = 0.05,
+        batch_times: int = 4,
+    ) -> list[float]:
         """Fit ``delta`` (module docstring); returns the loss per step. No-op if
         ``lambda_smooth`` is 0 (the colours stay linear)."""
         if lambda_smooth <= 0 or iterations <= 0:

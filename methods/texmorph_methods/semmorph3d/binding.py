@@ -60,8 +60,9 @@ class Binding:
         rows, cols, vals = rows[keep], cols[keep], vals[keep]
         tot = torch.zeros(n_vertices).index_add_(0, rows, vals)
         vals = vals / tot[rows].clamp_min(1e-12)
-        return torch.sparse_coo_tensor(torch.stack([rows, cols]), vals, (n_vertices, self.n),
-                                       check_invariants=True).coalesce()
+        return torch.sparse_coo_tensor(
+            torch.stack([rows, cols]), vals, (n_vertices, self.n), check_invariants=True
+        ).coalesce()
 
 
 def _unit_normals(tri: torch.Tensor) -> torch.Tensor:
@@ -91,8 +92,12 @@ def bind(mesh: Mesh, means: np.ndarray | torch.Tensor) -> Binding:
     b2 = (d22 * p1 - d12 * p2) / det
     b3 = (d11 * p2 - d12 * p1) / det
     bary = np.stack([1 - b2 - b3, b2, b3], 1)
-    return Binding(torch.as_tensor(face, dtype=torch.int64), torch.as_tensor(bary, dtype=torch.float32),
-                   torch.as_tensor(d, dtype=torch.float32), torch.as_tensor(mesh.faces, dtype=torch.int64))
+    return Binding(
+        torch.as_tensor(face, dtype=torch.int64),
+        torch.as_tensor(bary, dtype=torch.float32),
+        torch.as_tensor(d, dtype=torch.float32),
+        torch.as_tensor(mesh.faces, dtype=torch.int64),
+    )
 
 
 def face_frames(vertices: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
@@ -109,19 +114,50 @@ def rotmat_to_quat(R: torch.Tensor) -> torch.Tensor:
     """Unit quaternions ``[..., 4]`` (wxyz) of rotation matrices ``[..., 3, 3]`` (Shepperd's method)."""
     m = R
     tr = m[..., 0, 0] + m[..., 1, 1] + m[..., 2, 2]
-    cands = torch.stack([
-        torch.stack([1 + tr, m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0],
-                     m[..., 1, 0] - m[..., 0, 1]], -1),
-        torch.stack([m[..., 2, 1] - m[..., 1, 2], 1 + m[..., 0, 0] - m[..., 1, 1] - m[..., 2, 2],
-                     m[..., 0, 1] + m[..., 1, 0], m[..., 0, 2] + m[..., 2, 0]], -1),
-        torch.stack([m[..., 0, 2] - m[..., 2, 0], m[..., 0, 1] + m[..., 1, 0],
-                     1 - m[..., 0, 0] + m[..., 1, 1] - m[..., 2, 2], m[..., 1, 2] + m[..., 2, 1]], -1),
-        torch.stack([m[..., 1, 0] - m[..., 0, 1], m[..., 0, 2] + m[..., 2, 0], m[..., 1, 2] + m[..., 2, 1],
-                     1 - m[..., 0, 0] - m[..., 1, 1] + m[..., 2, 2]], -1),
-    ], -2)  # [..., 4, 4]: candidate k is 4 q_k q (well conditioned when q_k is largest)
-    diag = torch.stack([1 + tr, 1 + m[..., 0, 0] - m[..., 1, 1] - m[..., 2, 2],
-                        1 - m[..., 0, 0] + m[..., 1, 1] - m[..., 2, 2],
-                        1 - m[..., 0, 0] - m[..., 1, 1] + m[..., 2, 2]], -1)
+    cands = torch.stack(
+        [
+            torch.stack(
+                [1 + tr, m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]], -1
+            ),
+            torch.stack(
+                [
+                    m[..., 2, 1] - m[..., 1, 2],
+                    1 + m[..., 0, 0] - m[..., 1, 1] - m[..., 2, 2],
+                    m[..., 0, 1] + m[..., 1, 0],
+                    m[..., 0, 2] + m[..., 2, 0],
+                ],
+                -1,
+            ),
+            torch.stack(
+                [
+                    m[..., 0, 2] - m[..., 2, 0],
+                    m[..., 0, 1] + m[..., 1, 0],
+                    1 - m[..., 0, 0] + m[..., 1, 1] - m[..., 2, 2],
+                    m[..., 1, 2] + m[..., 2, 1],
+                ],
+                -1,
+            ),
+            torch.stack(
+                [
+                    m[..., 1, 0] - m[..., 0, 1],
+                    m[..., 0, 2] + m[..., 2, 0],
+                    m[..., 1, 2] + m[..., 2, 1],
+                    1 - m[..., 0, 0] - m[..., 1, 1] + m[..., 2, 2],
+                ],
+                -1,
+            ),
+        ],
+        -2,
+    )  # [..., 4, 4]: candidate k is 4 q_k q (well conditioned when q_k is largest)
+    diag = torch.stack(
+        [
+            1 + tr,
+            1 + m[..., 0, 0] - m[..., 1, 1] - m[..., 2, 2],
+            1 - m[..., 0, 0] + m[..., 1, 1] - m[..., 2, 2],
+            1 - m[..., 0, 0] - m[..., 1, 1] + m[..., 2, 2],
+        ],
+        -1,
+    )
     k = diag.argmax(-1)
     q = torch.gather(cands, -2, k[..., None, None].expand(*k.shape, 1, 4))[..., 0, :]
     q = q / q.norm(dim=-1, keepdim=True).clamp_min(1e-12)
@@ -132,5 +168,12 @@ def quat_multiply(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """Hamilton product ``a * b`` of wxyz quaternions ``[..., 4]``."""
     aw, ax, ay, az = a.unbind(-1)
     bw, bx, by, bz = b.unbind(-1)
-    return torch.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-                        aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], -1)
+    return torch.stack(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ],
+        -1,
+    )

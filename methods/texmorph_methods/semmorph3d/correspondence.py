@@ -25,13 +25,26 @@ import torch
 
 from texmorph.errors import TexmorphError
 
-__all__ = ["sinkhorn_log", "sharp_correspondence", "pi_from_potentials", "rotation_search", "RotationFit",
-           "rotation_angle_deg", "pi_stats"]
+__all__ = [
+    "sinkhorn_log",
+    "sharp_correspondence",
+    "pi_from_potentials",
+    "rotation_search",
+    "RotationFit",
+    "rotation_angle_deg",
+    "pi_stats",
+]
 
 
-def sinkhorn_log(scores: torch.Tensor, eps: float, iterations: int, log_a: torch.Tensor | None = None,
-                 log_b: torch.Tensor | None = None, f: torch.Tensor | None = None,
-                 g: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+def sinkhorn_log(
+    scores: torch.Tensor,
+    eps: float,
+    iterations: int,
+    log_a: torch.Tensor | None = None,
+    log_b: torch.Tensor | None = None,
+    f: torch.Tensor | None = None,
+    g: torch.Tensor | None = None,
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Potentials ``(f [n], g [m])`` after ``iterations`` rounds (g then f, so the rows of
     ``P = exp((S + f + g) / eps)`` sum exactly to a). ``scores [n, m]`` (its dtype is kept);
     marginals as logs (default uniform, 1/n and 1/m); ``f``, ``g`` warm starts."""
@@ -51,8 +64,14 @@ def sinkhorn_log(scores: torch.Tensor, eps: float, iterations: int, log_a: torch
     return f, g
 
 
-def sharp_correspondence(fa: torch.Tensor, fb: torch.Tensor, eps_start: float = 0.05, eps_end: float = 0.005,
-                         stages: int = 6, iterations: int = 20) -> tuple[torch.Tensor, dict[str, Any]]:
+def sharp_correspondence(
+    fa: torch.Tensor,
+    fb: torch.Tensor,
+    eps_start: float = 0.05,
+    eps_end: float = 0.005,
+    stages: int = 6,
+    iterations: int = 20,
+) -> tuple[torch.Tensor, dict[str, Any]]:
     """Row-stochastic ``Pi [n, m]`` from unit descriptors ``fa [n, d]``, ``fb [m, d]`` by annealed
     log-domain Sinkhorn on their cosines (module docstring), uniform marginals; and the
     potentials that rebuild it (:func:`pi_from_potentials`)."""
@@ -80,8 +99,11 @@ def pi_stats(pi: torch.Tensor) -> dict[str, float]:
     ent = float(-(p * torch.log(p.clamp_min(1e-300))).sum(1).mean())
     cov = float(len(torch.unique(p.argmax(1)))) / p.shape[1]
     col = p.sum(0)
-    return {"entropy": round(ent, 4), "coverage": round(cov, 4),
-            "column_max_over_mean": round(float(col.max() / col.mean()), 3)}
+    return {
+        "entropy": round(ent, 4),
+        "coverage": round(cov, 4),
+        "column_max_over_mean": round(float(col.max() / col.mean()), 3),
+    }
 
 
 @dataclass(frozen=True)
@@ -121,10 +143,19 @@ def _kabsch(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     return u @ np.diag([1.0, 1.0, d]) @ vt
 
 
-def rotation_search(src: np.ndarray, tgt: np.ndarray, desc_src: np.ndarray | None = None,
-                    desc_tgt: np.ndarray | None = None, descriptor_weight: float = 0.1, n_rotations: int = 2048,
-                    n_points: int = 400, refine: int = 12, icp_steps: int = 15, tie: float = 0.1,
-                    seed: int = 0) -> RotationFit:
+def rotation_search(
+    src: np.ndarray,
+    tgt: np.ndarray,
+    desc_src: np.ndarray | None = None,
+    desc_tgt: np.ndarray | None = None,
+    descriptor_weight: float = 0.1,
+    n_rotations: int = 2048,
+    n_points: int = 400,
+    refine: int = 12,
+    icp_steps: int = 15,
+    tie: float = 0.1,
+    seed: int = 0,
+) -> RotationFit:
     """The rotation about the centroids taking ``src [n, 3]`` onto ``tgt [m, 3]`` (module docstring).
 
     ``desc_*``: per-point descriptors ``[n, d]``, ``[m, d]`` (rotation invariant, e.g.
@@ -141,8 +172,9 @@ def rotation_search(src: np.ndarray, tgt: np.ndarray, desc_src: np.ndarray | Non
 
     src, tgt = np.asarray(src, dtype=np.float64), np.asarray(tgt, dtype=np.float64)
     if src.ndim != 2 or src.shape[1] != 3 or tgt.ndim != 2 or tgt.shape[1] != 3:
-        raise TexmorphError(f"rotation_search: need points [n, 3] and [m, 3], got {list(src.shape)} and "
-                            f"{list(tgt.shape)}")
+        raise TexmorphError(
+            f"rotation_search: need points [n, 3] and [m, 3], got {list(src.shape)} and {list(tgt.shape)}"
+        )
     rng = np.random.default_rng(seed)
     ia = rng.choice(len(src), min(n_points, len(src)), replace=False)
     ib = rng.choice(len(tgt), min(n_points, len(tgt)), replace=False)

@@ -21,8 +21,9 @@ __all__ = ["geodesic_distortion", "arap_path", "texture_smoothness", "alignment"
 SMOOTH_EPS = 1e-5
 
 
-def geodesic_distortion(pi: torch.Tensor, d_source: torch.Tensor, d_target: torch.Tensor,
-                        rows: torch.Tensor | None = None) -> torch.Tensor:
+def geodesic_distortion(
+    pi: torch.Tensor, d_source: torch.Tensor, d_target: torch.Tensor, rows: torch.Tensor | None = None
+) -> torch.Tensor:
     """Eq. 5: ``mean((Pi D_T Pi^T - D_S)^2)`` over the ``rows x rows`` block (all rows if None).
 
     ``pi [n, m]``, ``d_source [n, n]``, ``d_target [m, m]``; ``rows [s]`` a subset of
@@ -31,8 +32,10 @@ def geodesic_distortion(pi: torch.Tensor, d_source: torch.Tensor, d_target: torc
     """
     n, m = pi.shape
     if d_source.shape != (n, n) or d_target.shape != (m, m):
-        raise TexmorphError(f"geodesic_distortion: Pi is {[n, m]}, so D_S must be {[n, n]} and D_T {[m, m]}; got "
-                            f"{list(d_source.shape)} and {list(d_target.shape)}")
+        raise TexmorphError(
+            f"geodesic_distortion: Pi is {[n, m]}, so D_S must be {[n, n]} and D_T {[m, m]}; got "
+            f"{list(d_source.shape)} and {list(d_target.shape)}"
+        )
     if rows is not None:
         pi = pi[rows]
         d_source = d_source[rows][:, rows]
@@ -40,8 +43,9 @@ def geodesic_distortion(pi: torch.Tensor, d_source: torch.Tensor, d_target: torc
     return ((g - d_source) ** 2).mean()
 
 
-def arap_path(states: Sequence[torch.Tensor], times: Sequence[float], edges: torch.Tensor,
-              weights: torch.Tensor | None = None) -> torch.Tensor:
+def arap_path(
+    states: Sequence[torch.Tensor], times: Sequence[float], edges: torch.Tensor, weights: torch.Tensor | None = None
+) -> torch.Tensor:
     """Eq. 6 as a path energy: ``sum_k E_arap(X(t_k), X(t_k+1)) / (t_k+1 - t_k)`` over the
     sampled times ``0 = t_0 < ... < t_T = 1``.
 
@@ -66,7 +70,7 @@ def texture_smoothness(colours: torch.Tensor, edges: torch.Tensor, geodesic: tor
     each edge's ends, in object units).
     """
     diff = colours[..., edges[:, 0], :] - colours[..., edges[:, 1], :]
-    return ((diff ** 2).sum(-1) / (geodesic + SMOOTH_EPS)).mean()
+    return ((diff**2).sum(-1) / (geodesic + SMOOTH_EPS)).mean()
 
 
 def alignment(v_end: torch.Tensor, pi: torch.Tensor, v_target: torch.Tensor) -> torch.Tensor:

@@ -33,6 +33,7 @@ from .train import COLOUR_FIELDS, TRAIN_FIELDS, TRAIN_VERSION, Trajectory, load_
 
 __all__ = ["SemMorph3D", "check_config"]
 
+
 def check_config(cfg: Any) -> None:
     """What the config record cannot check without importing the engine: the fit preset."""
     from ..gaussians.fitting import PRESETS
@@ -70,10 +71,20 @@ class _Anchored:
         node = torch.as_tensor(nn, dtype=torch.int64)
         off = torch.as_tensor(mu - sc.vertices[nn], dtype=torch.float32)
         tot = torch.zeros(sc.n).index_add_(0, node, op)
-        w = torch.sparse_coo_tensor(torch.stack([node, torch.arange(len(nn))]), op / tot[node].clamp_min(1e-12),
-                                    (sc.n, len(nn)), check_invariants=True)
-        return cls(g, sc, None, node, off, vertex_weights_filled(w.coalesce(), sc.vertices, mu,
-                                                                  np.nonzero(op.numpy() > 0.5)[0]))
+        w = torch.sparse_coo_tensor(
+            torch.stack([node, torch.arange(len(nn))]),
+            op / tot[node].clamp_min(1e-12),
+            (sc.n, len(nn)),
+            check_invariants=True,
+        )
+        return cls(
+            g,
+            sc,
+            None,
+            node,
+            off,
+            vertex_weights_filled(w.coalesce(), sc.vertices, mu, np.nonzero(op.numpy() > 0.5)[0]),
+        )
 
     def means(self, vertices: torch.Tensor) -> torch.Tensor:
         if self.binding is not None:
@@ -147,7 +158,7 @@ class _DetailPath:
     sh_rest_other: torch.Tensor  # [N, K - 1, 3] the partner's view-dependent SH (the other end's)
 
     def at(self, t: float) -> torch.Tensor:
-        norm = torch.sqrt((1 - t) ** 2 + t ** 2 + 2 * t * (1 - t) * self.rho).clamp_min(1e-6)[:, None]
+        norm = torch.sqrt((1 - t) ** 2 + t**2 + 2 * t * (1 - t) * self.rho).clamp_min(1e-6)[:, None]
         return ((1 - t) * self.lf0 + t * self.lf1 + ((1 - t) * self.hf0 + t * self.hf1) / norm).clamp(0, 1)
 
 
@@ -182,8 +193,13 @@ class SemMorph3D:
         progress(0, 2, f"Gaussian fit ({self.config.fit_preset})")
         g = fit_cached(capture, fcfg, progress=lambda d, n, m: progress(d, n, f"Gaussian fit: {m}"))
         progress(1, 2, f"scaffold ({self.config.anchor})")
-        build_scaffold(g, list(capture.cameras), self.config, default_cache_dir().parent / "semmorph3d" / "scaffolds",
-                       cache_path(capture, fcfg).stem)
+        build_scaffold(
+            g,
+            list(capture.cameras),
+            self.config,
+            default_cache_dir().parent / "semmorph3d" / "scaffolds",
+            cache_path(capture, fcfg).stem,
+        )
 
     def prepare(self, inputs: MethodInputs, workdir: Path, progress: Any) -> None:
         from ..gaussians.fitting import PRESETS, cache_path, default_cache_dir, fit_cached
@@ -209,14 +225,17 @@ class SemMorph3D:
         t0 = time.perf_counter()
         for g, cap, fid in zip(fits, (inputs.source, inputs.target), fit_ids):
             progress(0, 1, f"scaffold: {cfg.anchor} ({cfg.mesh_extractor}, {cfg.mesh_vertices} vertices), geodesics")
-            scs.append(build_scaffold(g, list(cap.cameras), cfg, sc_dir, fid,
-                                      lambda m: progress(0, 1, f"scaffold: {m}")))
+            scs.append(
+                build_scaffold(g, list(cap.cameras), cfg, sc_dir, fid, lambda m: progress(0, 1, f"scaffold: {m}"))
+            )
         self.stage_seconds["scaffolds"] = time.perf_counter() - t0
         # what building the scaffolds cost now (0 for a scaffold read from the cache; its stats keep the build time)
-        self.stage_seconds["mesh"] = sum(float(s.stats.get("mesh_seconds", 0)) for s in scs
-                                         if not s.stats.get("cached"))
-        self.stage_seconds["geodesics"] = sum(float(s.stats.get("geodesic_seconds", 0)) for s in scs
-                                              if not s.stats.get("cached"))
+        self.stage_seconds["mesh"] = sum(
+            float(s.stats.get("mesh_seconds", 0)) for s in scs if not s.stats.get("cached")
+        )
+        self.stage_seconds["geodesics"] = sum(
+            float(s.stats.get("geodesic_seconds", 0)) for s in scs if not s.stats.get("cached")
+        )
         self.scaffold_stats = [s.stats for s in scs]
         t0 = time.perf_counter()
         self.refine_stats: list[dict[str, Any]] = []
@@ -229,23 +248,29 @@ class SemMorph3D:
                 with torch.no_grad():
                     anchored.append(_Anchored.of(model.gaussians(v0), sc, model.binding))
             self.a, self.b = anchored
-            self.stage_seconds["refine"] = sum(float(st.get("seconds", 0)) for st in self.refine_stats
-                                               if not st.get("cached"))
+            self.stage_seconds["refine"] = sum(
+                float(st.get("seconds", 0)) for st in self.refine_stats if not st.get("cached")
+            )
         else:
             self.a = _Anchored.of(fits[0], scs[0])
             self.b = _Anchored.of(fits[1], scs[1])
         self.stage_seconds["binding"] = time.perf_counter() - t0
         colours = None
         if cfg.smooth_in_training:
-            colours = (self.a.vertex_colours(canonical_colours(self.a.g)),
-                       self.b.vertex_colours(canonical_colours(self.b.g)))
+            colours = (
+                self.a.vertex_colours(canonical_colours(self.a.g)),
+                self.b.vertex_colours(canonical_colours(self.b.g)),
+            )
 
         train_doc = {"fits": fit_ids, "version": TRAIN_VERSION, **{k: getattr(cfg, k) for k in TRAIN_FIELDS}}
         if cfg.smooth_in_training:
             train_doc.update({k: getattr(cfg, k) for k in COLOUR_FIELDS})
         if cfg.init_from:
-            train_doc["init_from_sha256"] = hashlib.sha256(Path(cfg.init_from).read_bytes()).hexdigest() \
-                if Path(cfg.init_from).is_file() else "missing"
+            train_doc["init_from_sha256"] = (
+                hashlib.sha256(Path(cfg.init_from).read_bytes()).hexdigest()
+                if Path(cfg.init_from).is_file()
+                else "missing"
+            )
         key = hashlib.sha256(json.dumps(train_doc, sort_keys=True).encode()).hexdigest()
         net_path = Path(workdir) / "networks.pt"
         t0 = time.perf_counter()
@@ -258,8 +283,14 @@ class SemMorph3D:
             except TexmorphError:
                 cached = None
         if cached is not None:
-            traj = train_pair(scs[0], scs[1], dataclasses.replace(cfg, finetune_iterations=0, flow_refine_iterations=0),
-                              None, init=cached, colours=colours)
+            traj = train_pair(
+                scs[0],
+                scs[1],
+                dataclasses.replace(cfg, finetune_iterations=0, flow_refine_iterations=0),
+                None,
+                init=cached,
+                colours=colours,
+            )
             traj.history, traj.seconds = cached.get("history", []), float(cached.get("seconds", 0.0))
             self.trained_from_cache = True
         else:
@@ -280,16 +311,30 @@ class SemMorph3D:
         from .refine import REFINE_FIELDS, REFINE_VERSION, BoundModel, refine_binding
 
         cfg = self.config
-        doc = {"version": REFINE_VERSION, "fit": fit_id, "scaffold": scaffold_key(fit_id, cfg), "seed": cfg.seed,
-               **{k: getattr(cfg, k) for k in REFINE_FIELDS}}
+        doc = {
+            "version": REFINE_VERSION,
+            "fit": fit_id,
+            "scaffold": scaffold_key(fit_id, cfg),
+            "seed": cfg.seed,
+            **{k: getattr(cfg, k) for k in REFINE_FIELDS},
+        }
         key = hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:20]
         path = default_cache_dir().parent / "semmorph3d" / "bound" / f"{key}.pt"
         if path.is_file():
             d = torch.load(path, weights_only=False)
             return BoundModel.from_state(d["model"]), {**d["stats"], "cached": True}
-        model, stats = refine_binding(g, sc.mesh, list(capture.cameras), capture.load_images(), fcfg, cfg.refine_steps,
-                                      cfg.refine_offset_weight, cfg.refine_lr_offset, cfg.seed,
-                                      lambda i, n, msg: progress(i, n, msg))
+        model, stats = refine_binding(
+            g,
+            sc.mesh,
+            list(capture.cameras),
+            capture.load_images(),
+            fcfg,
+            cfg.refine_steps,
+            cfg.refine_offset_weight,
+            cfg.refine_lr_offset,
+            cfg.seed,
+            lambda i, n, msg: progress(i, n, msg),
+        )
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(path.name + ".tmp")
         torch.save({"model": model.state(), "stats": stats, "doc": doc}, tmp)
@@ -319,8 +364,15 @@ class SemMorph3D:
             target = cb[self.partner]
         self.path_a = ColourPath.linear(ca, target)
         if cfg.appearance == "paper":
-            self.path_a.optimise(a.weights, a.scaffold.edges, a.scaffold.edge_geodesic(), cfg.lambda_smooth,
-                                 cfg.colour_fidelity, cfg.colour_iterations, cfg.seed)
+            self.path_a.optimise(
+                a.weights,
+                a.scaffold.edges,
+                a.scaffold.edge_geodesic(),
+                cfg.lambda_smooth,
+                cfg.colour_fidelity,
+                cfg.colour_iterations,
+                cfg.seed,
+            )
         self.path_b = None
         if cfg.bidirectional:
             self._setup_reverse(vc_a, cb)
@@ -364,10 +416,22 @@ class SemMorph3D:
         _, nn = cKDTree(a.g.means.detach().double().numpy()[pool_a]).query(mu_b0.double().numpy(), k=1)
         partner_a = torch.as_tensor(pool_a[nn], dtype=torch.int64)
         pa, pb = self.partner, partner_a
-        self._detail_a = _DetailPath(lf_a, self._gaussian_from_vertices(a, traj.pi @ lf_vb), hf_a, hf_b[pa],
-                                     _local_correlation(a.g.means.detach(), hf_a, hf_b[pa]), b.g.sh[pa, 1:])
-        self._detail_b = _DetailPath(self._gaussian_from_vertices(b, traj.pi_reverse @ lf_va), lf_b, hf_a[pb], hf_b,
-                                     _local_correlation(b.g.means.detach(), hf_a[pb], hf_b), a.g.sh[pb, 1:])
+        self._detail_a = _DetailPath(
+            lf_a,
+            self._gaussian_from_vertices(a, traj.pi @ lf_vb),
+            hf_a,
+            hf_b[pa],
+            _local_correlation(a.g.means.detach(), hf_a, hf_b[pa]),
+            b.g.sh[pa, 1:],
+        )
+        self._detail_b = _DetailPath(
+            self._gaussian_from_vertices(b, traj.pi_reverse @ lf_va),
+            lf_b,
+            hf_a[pb],
+            hf_b,
+            _local_correlation(b.g.means.detach(), hf_a[pb], hf_b),
+            a.g.sh[pb, 1:],
+        )
 
     @staticmethod
     def _gaussian_from_vertices(side: _Anchored, vertex_values: torch.Tensor) -> torch.Tensor:
@@ -402,8 +466,15 @@ class SemMorph3D:
         self.path_b = ColourPath.linear(src_col, cb)
         cfg = self.config
         if cfg.appearance == "paper":
-            self.path_b.optimise(b.weights, b.scaffold.edges, b.scaffold.edge_geodesic(), cfg.lambda_smooth,
-                                 cfg.colour_fidelity, cfg.colour_iterations, cfg.seed + 1)
+            self.path_b.optimise(
+                b.weights,
+                b.scaffold.edges,
+                b.scaffold.edge_geodesic(),
+                cfg.lambda_smooth,
+                cfg.colour_fidelity,
+                cfg.colour_iterations,
+                cfg.seed + 1,
+            )
         gen = torch.Generator().manual_seed(cfg.seed)
         self._switch_a = torch.rand(a.g.n, generator=gen)
         self._switch_b = torch.rand(b.g.n, generator=gen)
@@ -469,8 +540,11 @@ class SemMorph3D:
                 shb[:, 1:] = (1 - t) * self._detail_b.sh_rest_other + t * gb.sh[:, 1:]
             vb0 = torch.as_tensor(b.scaffold.vertices, dtype=torch.float32)
             qb = b.rotations(vb, vb0) if cfg.face_rotations else gb.quats
-            fade_b = 1.0 if self._fade_b is None else torch.where(self._fade_b,
-                                                                  _smoothstep(torch.tensor((t - 0.9) / 0.1)), 1.0)
+            fade_b = (
+                1.0
+                if self._fade_b is None
+                else torch.where(self._fade_b, _smoothstep(torch.tensor((t - 0.9) / 0.1)), 1.0)
+            )
             op_b = gb.opacities * self._handover(t, self._switch_b) * fade_b
             side_b = Gaussians(b.means(vb), qb, gb.log_scales, torch.logit(op_b.clamp(1e-6, 1 - 1e-6)), shb)
             keep_a, keep_b = op_a > 1e-4, op_b > 1e-4
@@ -486,15 +560,18 @@ class SemMorph3D:
         ``[V, 3]`` in [0, 1] (what :meth:`export_geometry` writes)."""
         t = float(t)
         if self.a.scaffold.faces is None:
-            raise TexmorphError(f"method {self.spec.id!r}: render='mesh' needs a mesh anchor (anchor='mesh'), "
-                                f"got anchor={self.config.anchor!r}")
+            raise TexmorphError(
+                f"method {self.spec.id!r}: render='mesh' needs a mesh anchor (anchor='mesh'), "
+                f"got anchor={self.config.anchor!r}"
+            )
         v = self.vertices_at(t)
         side, verts = self.a, v
         colours = self.a.vertex_colours(self.path_a.at(t))
         if self.config.bidirectional and t >= 0.5:
             side = self.b
-            verts = ((self._rev_bary[..., None] * v[self._rev_face]).sum(1)
-                     + self._residual_weight(t) * self._rev_residual)
+            verts = (self._rev_bary[..., None] * v[self._rev_face]).sum(1) + self._residual_weight(
+                t
+            ) * self._rev_residual
             colours = self.b.vertex_colours(self.path_b.at(t))
         return verts.double().numpy(), side.scaffold.faces, colours.clamp(0, 1).double().numpy()
 
@@ -539,29 +616,37 @@ class SemMorph3D:
         """The morph's Gaussians at ``t`` as a 3DGS PLY (antialiased rasterize mode)."""
         from ..gaussians.ply import write_ply
 
-        write_ply(Path(path), self.gaussians_at(float(t)), comments=["rasterize_mode antialiased",
-                                                                       f"semmorph3d {self.spec.id} t={float(t):g}"])
+        write_ply(
+            Path(path),
+            self.gaussians_at(float(t)),
+            comments=["rasterize_mode antialiased", f"semmorph3d {self.spec.id} t={float(t):g}"],
+        )
 
     def correspondence(self) -> dict[str, np.ndarray]:
         """Where each source scaffold vertex goes on the target: ``source_points [n, 3]`` (A's
         vertices at t = 0), ``target_points [n, 3]`` (the target vertex of highest Pi) and
         ``target_points_soft [n, 3]`` (``Pi V_T``), all in the normalised frames."""
         pi = self.traj.pi
-        return {"source_points": self.traj.v_src.double().numpy(),
-                "target_points": self.traj.v_tgt[pi.argmax(1)].double().numpy(),
-                "target_points_soft": (pi @ self.traj.v_tgt).double().numpy()}
+        return {
+            "source_points": self.traj.v_src.double().numpy(),
+            "target_points": self.traj.v_tgt[pi.argmax(1)].double().numpy(),
+            "target_points_soft": (pi @ self.traj.v_tgt).double().numpy(),
+        }
 
     def summary(self) -> dict[str, Any]:
         """Per-pair facts worth recording: stage seconds, scaffold statistics, final losses."""
         last = self.traj.history[-1] if self.traj.history else {}
         pi = self.traj.pi
         ent = float(-(pi * torch.log(pi.clamp_min(1e-12))).sum(1).mean())
-        out = {"stages": {k: round(v, 3) for k, v in self.stage_seconds.items()},
-               "training_seconds_when_trained": round(self.traj.seconds, 3),
-               "resumed_training": self.trained_from_cache,
-               "scaffolds": self.scaffold_stats, "final_losses": {k: v for k, v in last.items() if k != "it"},
-               "pi_entropy": round(ent, 4),
-               "pi_coverage": round(float(len(torch.unique(pi.argmax(1)))) / pi.shape[1], 4)}
+        out = {
+            "stages": {k: round(v, 3) for k, v in self.stage_seconds.items()},
+            "training_seconds_when_trained": round(self.traj.seconds, 3),
+            "resumed_training": self.trained_from_cache,
+            "scaffolds": self.scaffold_stats,
+            "final_losses": {k: v for k, v in last.items() if k != "it"},
+            "pi_entropy": round(ent, 4),
+            "pi_coverage": round(float(len(torch.unique(pi.argmax(1)))) / pi.shape[1], 4),
+        }
         if self.traj.stats:
             out["correspondence"] = self.traj.stats
         if self.refine_stats:

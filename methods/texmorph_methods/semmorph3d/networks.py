@@ -26,8 +26,12 @@ def normalized_adjacency(edges: np.ndarray, n: int) -> torch.Tensor:
     cols = np.concatenate([e[:, 1], e[:, 0], np.arange(n)])
     deg = np.bincount(rows, minlength=n).astype(np.float64)
     vals = 1.0 / np.sqrt(deg[rows] * deg[cols])
-    return torch.sparse_coo_tensor(torch.as_tensor(np.stack([rows, cols])), torch.as_tensor(vals, dtype=torch.float32),
-                                   (n, n), check_invariants=True).coalesce()
+    return torch.sparse_coo_tensor(
+        torch.as_tensor(np.stack([rows, cols])),
+        torch.as_tensor(vals, dtype=torch.float32),
+        (n, n),
+        check_invariants=True,
+    ).coalesce()
 
 
 class GCN(nn.Module):
@@ -58,8 +62,9 @@ class FeatureNet(nn.Module):
         self.extra_inputs = int(extra_inputs)
         self.gcn = GCN(6 + self.extra_inputs, dim, hidden, layers)
 
-    def forward(self, vertices: torch.Tensor, normals: torch.Tensor, adj: torch.Tensor,
-                extra: torch.Tensor | None = None) -> torch.Tensor:
+    def forward(
+        self, vertices: torch.Tensor, normals: torch.Tensor, adj: torch.Tensor, extra: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """``vertices``, ``normals`` ``[V, 3]``, ``extra`` ``[V, extra_inputs]`` -> unit ``[V, dim]``."""
         got = 0 if extra is None else int(extra.shape[1])
         if got != self.extra_inputs:
@@ -78,8 +83,9 @@ class FlowNet(nn.Module):
         super().__init__()
         self.gcn = GCN(7, 3, hidden, layers)
 
-    def forward(self, vertices: torch.Tensor, displacement: torch.Tensor, t: float | torch.Tensor,
-                adj: torch.Tensor) -> torch.Tensor:
+    def forward(
+        self, vertices: torch.Tensor, displacement: torch.Tensor, t: float | torch.Tensor, adj: torch.Tensor
+    ) -> torch.Tensor:
         """Vertices at time ``t`` ``[V, 3]`` from rest ``vertices`` and ``displacement = Pi V_T - V``."""
         tt = torch.as_tensor(t, dtype=vertices.dtype)
         if tt.ndim != 0:

@@ -63,28 +63,52 @@ class BoundModel:
         v = torch.as_tensor(mesh.vertices, dtype=torch.float32)
         q_face = rotmat_to_quat(face_frames(v, b.faces)[b.face])
         q = g.quats.detach() / g.quats.detach().norm(dim=1, keepdim=True).clamp_min(1e-12)
-        return cls(b, quat_multiply(_conj(q_face), q), g.log_scales.detach().clone(),
-                   g.logit_opacities.detach().clone(), g.sh.detach().clone())
+        return cls(
+            b,
+            quat_multiply(_conj(q_face), q),
+            g.log_scales.detach().clone(),
+            g.logit_opacities.detach().clone(),
+            g.sh.detach().clone(),
+        )
 
     def gaussians(self, vertices: torch.Tensor) -> Gaussians:
         """The Gaussians for mesh vertices ``[V, 3]`` (rotations carried by their faces)."""
         q_face = rotmat_to_quat(face_frames(vertices, self.binding.faces)[self.binding.face])
-        return Gaussians(self.binding.positions(vertices), quat_multiply(q_face, self.q_local), self.log_scales,
-                         self.logit_opacities, self.sh)
+        return Gaussians(
+            self.binding.positions(vertices),
+            quat_multiply(q_face, self.q_local),
+            self.log_scales,
+            self.logit_opacities,
+            self.sh,
+        )
 
     def state(self) -> dict[str, torch.Tensor]:
         b = self.binding
-        return {"face": b.face, "bary": b.bary, "offset": b.offset, "faces": b.faces, "q_local": self.q_local,
-                "log_scales": self.log_scales, "logit_opacities": self.logit_opacities, "sh": self.sh}
+        return {
+            "face": b.face,
+            "bary": b.bary,
+            "offset": b.offset,
+            "faces": b.faces,
+            "q_local": self.q_local,
+            "log_scales": self.log_scales,
+            "logit_opacities": self.logit_opacities,
+            "sh": self.sh,
+        }
 
     @classmethod
     def from_state(cls, d: dict[str, torch.Tensor]) -> "BoundModel":
-        return cls(Binding(d["face"], d["bary"], d["offset"], d["faces"]), d["q_local"], d["log_scales"],
-                   d["logit_opacities"], d["sh"])
+        return cls(
+            Binding(d["face"], d["bary"], d["offset"], d["faces"]),
+            d["q_local"],
+            d["log_scales"],
+            d["logit_opacities"],
+            d["sh"],
+        )
 
 
-def offset_histogram(offset: torch.Tensor, edge: float, edges_in_h: Sequence[float] = (0.1, 0.25, 0.5, 1, 2, 4)
-                     ) -> dict[str, float]:
+def offset_histogram(
+    offset: torch.Tensor, edge: float, edges_in_h: Sequence[float] = (0.1, 0.25, 0.5, 1, 2, 4)
+) -> dict[str, float]:
     """Share of Gaussians by |d| / h, h the mean edge length: ``{"<0.1h": .., "0.1-0.25h": .., ..., ">4h": ..}``."""
     r = (offset.abs().double() / max(edge, 1e-12)).numpy()
     bounds = [0.0, *edges_in_h, np.inf]
@@ -95,9 +119,18 @@ def offset_histogram(offset: torch.Tensor, edge: float, edges_in_h: Sequence[flo
     return out
 
 
-def refine_binding(g: Gaussians, mesh: Mesh, cameras: Sequence[Camera], images: np.ndarray, fit_config: Any,
-                   steps: int, offset_weight: float, lr_offset: float, seed: int = 0,
-                   progress: Any = None) -> tuple[BoundModel, dict[str, Any]]:
+def refine_binding(
+    g: Gaussians,
+    mesh: Mesh,
+    cameras: Sequence[Camera],
+    images: np.ndarray,
+    fit_config: Any,
+    steps: int,
+    offset_weight: float,
+    lr_offset: float,
+    seed: int = 0,
+    progress: Any = None,
+) -> tuple[BoundModel, dict[str, Any]]:
     """Bind ``g`` to ``mesh`` and optimise the bound model on the input views (module docstring).
 
     ``cameras``, ``images [N, H, W, 4]``: the capture's input views (downscaled to
@@ -127,24 +160,38 @@ def refine_binding(g: Gaussians, mesh: Mesh, cameras: Sequence[Camera], images: 
 
     def view_psnr(gs: Gaussians) -> float:
         with torch.no_grad():
-            vals = [psnr(render(gs, c, background=white, rasterize_mode=mode).rgb, prem[i] + (1 - alpha[i])[..., None])
-                    for i, c in enumerate(cams)]
+            vals = [
+                psnr(render(gs, c, background=white, rasterize_mode=mode).rgb, prem[i] + (1 - alpha[i])[..., None])
+                for i, c in enumerate(cams)
+            ]
         return float(np.mean(vals))
 
-    stats: dict[str, Any] = {"mean_edge": round(h, 5), "gaussians": g.n, "steps": steps,
-                             "offset_hist_before": offset_histogram(model.binding.offset, h)}
+    stats: dict[str, Any] = {
+        "mean_edge": round(h, 5),
+        "gaussians": g.n,
+        "steps": steps,
+        "offset_hist_before": offset_histogram(model.binding.offset, h),
+    }
     stats["psnr_free_fit"] = round(view_psnr(g), 3)
     stats["psnr_bound_before"] = round(view_psnr(model.gaussians(v)), 3)
     if steps > 0:
         oc = fit_config.optim
-        params = {"offset": model.binding.offset.clone().requires_grad_(True),
-                  "q_local": model.q_local.clone().requires_grad_(True),
-                  "log_scales": model.log_scales.clone().requires_grad_(True),
-                  "logit_opacities": model.logit_opacities.clone().requires_grad_(True),
-                  "sh0": model.sh[:, :1].clone().requires_grad_(True),
-                  "shN": model.sh[:, 1:].clone().requires_grad_(True)}
-        lrs = {"offset": lr_offset, "q_local": oc.lr_quats, "log_scales": oc.lr_scales,
-               "logit_opacities": oc.lr_opacity, "sh0": oc.lr_sh0, "shN": oc.lr_shN}
+        params = {
+            "offset": model.binding.offset.clone().requires_grad_(True),
+            "q_local": model.q_local.clone().requires_grad_(True),
+            "log_scales": model.log_scales.clone().requires_grad_(True),
+            "logit_opacities": model.logit_opacities.clone().requires_grad_(True),
+            "sh0": model.sh[:, :1].clone().requires_grad_(True),
+            "shN": model.sh[:, 1:].clone().requires_grad_(True),
+        }
+        lrs = {
+            "offset": lr_offset,
+            "q_local": oc.lr_quats,
+            "log_scales": oc.lr_scales,
+            "logit_opacities": oc.lr_opacity,
+            "sh0": oc.lr_sh0,
+            "shN": oc.lr_shN,
+        }
         opt = torch.optim.Adam([{"params": [params[k]], "lr": lrs[k]} for k in params], eps=1e-15)
         gen = torch.Generator().manual_seed(seed)
         b0 = model.binding
@@ -155,17 +202,28 @@ def refine_binding(g: Gaussians, mesh: Mesh, cameras: Sequence[Camera], images: 
             if not order:
                 order = torch.randperm(len(cams), generator=gen).tolist()
             i = order.pop()
-            bg = torch.rand(3, generator=gen) if oc.random_background else torch.as_tensor(
-                fit_config.background, dtype=torch.float32)
+            bg = (
+                torch.rand(3, generator=gen)
+                if oc.random_background
+                else torch.as_tensor(fit_config.background, dtype=torch.float32)
+            )
             b = Binding(b0.face, b0.bary, params["offset"], b0.faces)
-            gs = Gaussians(b.positions(v), quat_multiply(q_face, params["q_local"]), params["log_scales"],
-                           params["logit_opacities"], torch.cat([params["sh0"], params["shN"]], 1))
+            gs = Gaussians(
+                b.positions(v),
+                quat_multiply(q_face, params["q_local"]),
+                params["log_scales"],
+                params["logit_opacities"],
+                torch.cat([params["sh0"], params["shN"]], 1),
+            )
             out = render(gs, cams[i], background=bg, rasterize_mode=mode)
             target = prem[i] + (1 - alpha[i])[..., None] * bg
             l1 = (out.rgb - target).abs().mean()
-            loss = (1 - oc.lambda_dssim) * l1 + oc.lambda_dssim * (1 - ssim(out.rgb, target)) \
-                + oc.lambda_alpha * (out.alpha - alpha[i]).abs().mean() \
+            loss = (
+                (1 - oc.lambda_dssim) * l1
+                + oc.lambda_dssim * (1 - ssim(out.rgb, target))
+                + oc.lambda_alpha * (out.alpha - alpha[i]).abs().mean()
                 + offset_weight * ((params["offset"] / h) ** 2).mean()
+            )
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -175,9 +233,13 @@ def refine_binding(g: Gaussians, mesh: Mesh, cameras: Sequence[Camera], images: 
                 progress(it + 1, steps, f"refine binding {it + 1}/{steps} loss {float(loss.detach()):.4f}")
         with torch.no_grad():
             q = params["q_local"] / params["q_local"].norm(dim=1, keepdim=True).clamp_min(1e-12)
-            model = BoundModel(Binding(b0.face, b0.bary, params["offset"].detach().clone(), b0.faces), q.detach(),
-                               params["log_scales"].detach().clone(), params["logit_opacities"].detach().clone(),
-                               torch.cat([params["sh0"], params["shN"]], 1).detach().clone())
+            model = BoundModel(
+                Binding(b0.face, b0.bary, params["offset"].detach().clone(), b0.faces),
+                q.detach(),
+                params["log_scales"].detach().clone(),
+                params["logit_opacities"].detach().clone(),
+                torch.cat([params["sh0"], params["shN"]], 1).detach().clone(),
+            )
     stats["psnr_bound_after"] = round(view_psnr(model.gaussians(v)), 3)
     stats["offset_hist_after"] = offset_histogram(model.binding.offset, h)
     stats["seconds"] = round(time.perf_counter() - t0, 2)

@@ -67,16 +67,29 @@ class Scaffold:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(path.name + ".tmp.npz")
         faces = self.faces if self.faces is not None else np.zeros((0, 3), np.int64)
-        np.savez(tmp, vertices=self.vertices, faces=faces, normals=self.normals, edges=self.edges,
-                 geodesic=self.geodesic, stats=np.frombuffer(json.dumps(self.stats).encode(), dtype=np.uint8))
+        np.savez(
+            tmp,
+            vertices=self.vertices,
+            faces=faces,
+            normals=self.normals,
+            edges=self.edges,
+            geodesic=self.geodesic,
+            stats=np.frombuffer(json.dumps(self.stats).encode(), dtype=np.uint8),
+        )
         tmp.replace(path)
 
     @classmethod
     def load(cls, path: Path) -> "Scaffold":
         d = np.load(path)
         faces = d["faces"]
-        return cls(d["vertices"], faces if len(faces) else None, d["normals"], d["edges"], d["geodesic"],
-                   json.loads(bytes(d["stats"]).decode()))
+        return cls(
+            d["vertices"],
+            faces if len(faces) else None,
+            d["normals"],
+            d["edges"],
+            d["geodesic"],
+            json.loads(bytes(d["stats"]).decode()),
+        )
 
 
 def scaffold_key(fit_id: str, config: Any) -> str:
@@ -137,8 +150,14 @@ def _knn_graph(p: np.ndarray, k: int) -> HybridGraph:
     return g
 
 
-def build_scaffold(g: Gaussians, cameras: Sequence[Camera], config: Any, cache_dir: Path | None = None,
-                   fit_id: str = "", progress: Callable[[str], None] = lambda msg: None) -> Scaffold:
+def build_scaffold(
+    g: Gaussians,
+    cameras: Sequence[Camera],
+    config: Any,
+    cache_dir: Path | None = None,
+    fit_id: str = "",
+    progress: Callable[[str], None] = lambda msg: None,
+) -> Scaffold:
     """The scaffold of one fitted object (cached under ``cache_dir`` by ``fit_id`` and the
     scaffold fields of ``config`` when both are given); ``progress(message)`` hears of each stage."""
     path = None
@@ -155,9 +174,15 @@ def build_scaffold(g: Gaussians, cameras: Sequence[Camera], config: Any, cache_d
         mesh = res.mesh
         v, f = mesh.vertices, mesh.faces
         normals = vertex_normals(v, f)
-        stats.update(mesh_seconds=round(res.seconds, 3), mesh_vertices=mesh.n_vertices, mesh_faces=mesh.n_faces,
-                     watertight=mesh.is_watertight(), euler=mesh.euler_number(), extractor=config.mesh_extractor,
-                     full_vertices=res.full.n_vertices)
+        stats.update(
+            mesh_seconds=round(res.seconds, 3),
+            mesh_vertices=mesh.n_vertices,
+            mesh_faces=mesh.n_faces,
+            watertight=mesh.is_watertight(),
+            euler=mesh.euler_number(),
+            extractor=config.mesh_extractor,
+            full_vertices=res.full.n_vertices,
+        )
         t1 = time.perf_counter()
         if config.graph == "hybrid":
             graph = hybrid_graph(v, f, k=config.knn, reject_shortcuts=config.reject_shortcuts)
@@ -181,8 +206,12 @@ def build_scaffold(g: Gaussians, cameras: Sequence[Camera], config: Any, cache_d
         raise TexmorphError(f"semmorph3d: anchor must be 'mesh' or 'points', got {config.anchor!r}")
     progress(f"geodesics between {len(v)} vertices")
     D = geodesics(graph)
-    stats.update(geodesic_seconds=round(time.perf_counter() - t1, 3), graph_edges=int(len(graph.edges)),
-                 knn_added=graph.n_knn_added, knn_rejected=graph.n_knn_rejected)
+    stats.update(
+        geodesic_seconds=round(time.perf_counter() - t1, 3),
+        graph_edges=int(len(graph.edges)),
+        knn_added=graph.n_knn_added,
+        knn_rejected=graph.n_knn_rejected,
+    )
     sc = Scaffold(v, f, normals, edges, D, stats)
     if path is not None:
         sc.save(path)

@@ -12,16 +12,37 @@ from dataclasses import dataclass
 
 from texmorph import MethodSpec, TexmorphError
 
-__all__ = ["SemMorphConfig", "SEMMORPH3D", "SEMMORPH3D_BI", "SEMMORPH3D_PLUS", "NO_MESH", "NO_SMOOTH", "NO_GEO",
-           "NO_ARAP", "NEUROMORPH", "NEUROMORPH_MESH", "SPECS"]
+__all__ = [
+    "SemMorphConfig",
+    "SEMMORPH3D",
+    "SEMMORPH3D_BI",
+    "SEMMORPH3D_PLUS",
+    "NO_MESH",
+    "NO_SMOOTH",
+    "NO_GEO",
+    "NO_ARAP",
+    "NEUROMORPH",
+    "NEUROMORPH_MESH",
+    "SPECS",
+]
 
 #: Fields with a fixed set of values.
-CHOICES = {"mesh_extractor": ("density", "tsdf", "poisson"), "anchor": ("mesh", "points"),
-           "graph": ("hybrid", "mesh"), "colour_target": ("pi", "nearest"), "handover": ("fade", "dissolve"),
-           "geo_schedule": ("always", "warmup"), "render": ("gaussians", "mesh"),
-           "recipe": ("semmorph3d", "neuromorph"), "descriptors": ("none", "spectral"), "align": ("none", "rotation"),
-           "correspondence": ("softmax", "sinkhorn"), "appearance": ("paper", "detail"), "partners": ("all", "opaque"),
-           "residual": ("linear", "late")}
+CHOICES = {
+    "mesh_extractor": ("density", "tsdf", "poisson"),
+    "anchor": ("mesh", "points"),
+    "graph": ("hybrid", "mesh"),
+    "colour_target": ("pi", "nearest"),
+    "handover": ("fade", "dissolve"),
+    "geo_schedule": ("always", "warmup"),
+    "render": ("gaussians", "mesh"),
+    "recipe": ("semmorph3d", "neuromorph"),
+    "descriptors": ("none", "spectral"),
+    "align": ("none", "rotation"),
+    "correspondence": ("softmax", "sinkhorn"),
+    "appearance": ("paper", "detail"),
+    "partners": ("all", "opaque"),
+    "residual": ("linear", "late"),
+}
 PAPER = "Li et al., SemMorph3D: Unsupervised Semantic-Aware 3D Morphing via Mesh-Guided Gaussians"
 IMPL = "texmorph_methods.semmorph3d.method:SemMorph3D"
 
@@ -99,33 +120,58 @@ class SemMorphConfig:
             if getattr(self, k) not in choices:
                 raise TexmorphError(f"semmorph3d: {k} must be one of {', '.join(choices)}, got {getattr(self, k)!r}")
         if self.render == "mesh" and self.anchor != "mesh":
-            raise TexmorphError(f"semmorph3d: render='mesh' shows the morphed mesh, which needs anchor='mesh', got "
-                                f"anchor={self.anchor!r}")
+            raise TexmorphError(
+                f"semmorph3d: render='mesh' shows the morphed mesh, which needs anchor='mesh', got "
+                f"anchor={self.anchor!r}"
+            )
         if not 0.0 <= self.handover_start < self.handover_end <= 1.0:
-            raise TexmorphError(f"semmorph3d: need 0 <= handover_start < handover_end <= 1, got "
-                                f"{self.handover_start}, {self.handover_end}")
-        for k in ("iterations", "time_samples", "geo_rows", "colour_iterations", "finetune_iterations", "knn",
-                  "refine_steps", "flow_refine_iterations", "detail_lowpass"):
+            raise TexmorphError(
+                f"semmorph3d: need 0 <= handover_start < handover_end <= 1, got "
+                f"{self.handover_start}, {self.handover_end}"
+            )
+        for k in (
+            "iterations",
+            "time_samples",
+            "geo_rows",
+            "colour_iterations",
+            "finetune_iterations",
+            "knn",
+            "refine_steps",
+            "flow_refine_iterations",
+            "detail_lowpass",
+        ):
             if getattr(self, k) < 0:
                 raise TexmorphError(f"semmorph3d: {k} must be >= 0, got {getattr(self, k)}")
         if self.mesh_vertices < 50 or self.mesh_resolution < 16 or self.layers < 1 or self.hidden < 1:
-            raise TexmorphError(f"semmorph3d: need mesh_vertices >= 50, mesh_resolution >= 16, layers >= 1 and "
-                                f"hidden >= 1, got {self.mesh_vertices}, {self.mesh_resolution}, {self.layers}, "
-                                f"{self.hidden}")
+            raise TexmorphError(
+                f"semmorph3d: need mesh_vertices >= 50, mesh_resolution >= 16, layers >= 1 and "
+                f"hidden >= 1, got {self.mesh_vertices}, {self.mesh_resolution}, {self.layers}, "
+                f"{self.hidden}"
+            )
         if self.appearance == "detail" and not self.bidirectional:
-            raise TexmorphError("semmorph3d: appearance='detail' draws B's own Gaussians too: it needs "
-                                "bidirectional=true")
+            raise TexmorphError(
+                "semmorph3d: appearance='detail' draws B's own Gaussians too: it needs bidirectional=true"
+            )
         if (self.refine_steps or self.descriptors != "none" or self.align != "none") and self.anchor != "mesh":
-            raise TexmorphError(f"semmorph3d: refine_steps, descriptors and align need a mesh (anchor='mesh'), got "
-                                f"anchor={self.anchor!r}")
-        if self.sinkhorn_eps <= 0 or self.refine_offset_weight < 0 or self.refine_lr_offset <= 0 \
-                or self.floater_offset < 0:
-            raise TexmorphError(f"semmorph3d: need sinkhorn_eps > 0, refine_offset_weight >= 0, refine_lr_offset > 0 "
-                                f"and floater_offset >= 0, got {self.sinkhorn_eps}, {self.refine_offset_weight}, "
-                                f"{self.refine_lr_offset}, {self.floater_offset}")
+            raise TexmorphError(
+                f"semmorph3d: refine_steps, descriptors and align need a mesh (anchor='mesh'), got "
+                f"anchor={self.anchor!r}"
+            )
+        if (
+            self.sinkhorn_eps <= 0
+            or self.refine_offset_weight < 0
+            or self.refine_lr_offset <= 0
+            or self.floater_offset < 0
+        ):
+            raise TexmorphError(
+                f"semmorph3d: need sinkhorn_eps > 0, refine_offset_weight >= 0, refine_lr_offset > 0 "
+                f"and floater_offset >= 0, got {self.sinkhorn_eps}, {self.refine_offset_weight}, "
+                f"{self.refine_lr_offset}, {self.floater_offset}"
+            )
         if not 0.0 <= self.warmup <= 1.0 or self.sigma <= 0 or self.lr <= 0:
-            raise TexmorphError(f"semmorph3d: need warmup in [0, 1], sigma > 0 and lr > 0, got {self.warmup}, "
-                                f"{self.sigma}, {self.lr}")
+            raise TexmorphError(
+                f"semmorph3d: need warmup in [0, 1], sigma > 0 and lr > 0, got {self.warmup}, {self.sigma}, {self.lr}"
+            )
 
 
 @dataclass(frozen=True)
@@ -189,42 +235,82 @@ class _NeuroMorphMeshConfig(_NeuroMorphConfig):
     render: str = "mesh"
 
 
-def _spec(id: str, name: str, description: str, config: type, paper: str = PAPER,
-          ablation_of: str = "") -> MethodSpec:
-    return MethodSpec(id=id, name=name, version="1", description=description, track="multiview",
-                      implementation=IMPL, inputs=("source_views", "target_views"),
-                      outputs=("rgba", "geometry", "correspondence", "gaussians"), config=config, paper=paper,
-                      license="Apache-2.0", ablation_of=ablation_of)
+def _spec(id: str, name: str, description: str, config: type, paper: str = PAPER, ablation_of: str = "") -> MethodSpec:
+    return MethodSpec(
+        id=id,
+        name=name,
+        version="1",
+        description=description,
+        track="multiview",
+        implementation=IMPL,
+        inputs=("source_views", "target_views"),
+        outputs=("rgba", "geometry", "correspondence", "gaussians"),
+        config=config,
+        paper=paper,
+        license="Apache-2.0",
+        ablation_of=ablation_of,
+    )
 
 
-SEMMORPH3D = _spec("semmorph3d", "SemMorph3D",
-                   "Mesh-guided Gaussian morph: GCN correspondence and flow on extracted meshes, dual-domain losses",
-                   SemMorphConfig)
-SEMMORPH3D_BI = _spec("semmorph3d-bi", "SemMorph3D (bidirectional)",
-                      "SemMorph3D with B's own Gaussians carried backwards and a handover, so both endpoints are fits",
-                      _BiConfig)
-SEMMORPH3D_PLUS = _spec("semmorph3d-plus", "SemMorph3D+ (ours)",
-                        "Beyond the paper: intrinsic descriptors and a rotation search before Pi, a sharp Sinkhorn Pi, "
-                        "refined mesh-bound Gaussians, detail carried from both objects, no floaters", _PlusConfig,
-                        paper="texmorph's extension of " + PAPER)
-NO_MESH = _spec("semmorph3d-no-mesh", "SemMorph3D w/o mesh guidance",
-                "Ablation: the flow on Gaussian centres over a k-NN graph, no mesh anchor", _NoMeshConfig,
-                ablation_of="semmorph3d")
-NO_SMOOTH = _spec("semmorph3d-no-smooth", "SemMorph3D w/o L_smooth",
-                  "Ablation: no texture-aware smoothness loss (colours interpolated linearly)", _NoSmoothConfig,
-                  ablation_of="semmorph3d")
-NO_GEO = _spec("semmorph3d-no-geo", "SemMorph3D w/o L_geo", "Ablation: no geodesic distortion loss", _NoGeoConfig,
-               ablation_of="semmorph3d")
-NO_ARAP = _spec("semmorph3d-no-arap", "SemMorph3D w/o L_arap", "Ablation: no ARAP loss", _NoArapConfig,
-                ablation_of="semmorph3d")
-NEUROMORPH = _spec("neuromorph", "NeuroMorph-like",
-                   "NeuroMorph's training recipe (its weights, lr, time schedule, symmetric ARAP) with our GCNs on the "
-                   "same meshes; no texture loss",
-                   _NeuroMorphConfig, paper="Eisenberger et al., NeuroMorph: Unsupervised Shape Interpolation and "
-                                            "Correspondence in One Go, CVPR 2021")
-NEUROMORPH_MESH = _spec("neuromorph-mesh", "NeuroMorph-like (mesh)",
-                        "The NeuroMorph recipe shown as the paper shows it: the morphed mesh with vertex colours, "
-                        "rendered flat (pyrender), no Gaussians",
-                        _NeuroMorphMeshConfig, paper=NEUROMORPH.paper)
+SEMMORPH3D = _spec(
+    "semmorph3d",
+    "SemMorph3D",
+    "Mesh-guided Gaussian morph: GCN correspondence and flow on extracted meshes, dual-domain losses",
+    SemMorphConfig,
+)
+SEMMORPH3D_BI = _spec(
+    "semmorph3d-bi",
+    "SemMorph3D (bidirectional)",
+    "SemMorph3D with B's own Gaussians carried backwards and a handover, so both endpoints are fits",
+    _BiConfig,
+)
+SEMMORPH3D_PLUS = _spec(
+    "semmorph3d-plus",
+    "SemMorph3D+ (ours)",
+    "Beyond the paper: intrinsic descriptors and a rotation search before Pi, a sharp Sinkhorn Pi, "
+    "refined mesh-bound Gaussians, detail carried from both objects, no floaters",
+    _PlusConfig,
+    paper="texmorph's extension of " + PAPER,
+)
+NO_MESH = _spec(
+    "semmorph3d-no-mesh",
+    "SemMorph3D w/o mesh guidance",
+    "Ablation: the flow on Gaussian centres over a k-NN graph, no mesh anchor",
+    _NoMeshConfig,
+    ablation_of="semmorph3d",
+)
+NO_SMOOTH = _spec(
+    "semmorph3d-no-smooth",
+    "SemMorph3D w/o L_smooth",
+    "Ablation: no texture-aware smoothness loss (colours interpolated linearly)",
+    _NoSmoothConfig,
+    ablation_of="semmorph3d",
+)
+NO_GEO = _spec(
+    "semmorph3d-no-geo",
+    "SemMorph3D w/o L_geo",
+    "Ablation: no geodesic distortion loss",
+    _NoGeoConfig,
+    ablation_of="semmorph3d",
+)
+NO_ARAP = _spec(
+    "semmorph3d-no-arap", "SemMorph3D w/o L_arap", "Ablation: no ARAP loss", _NoArapConfig, ablation_of="semmorph3d"
+)
+NEUROMORPH = _spec(
+    "neuromorph",
+    "NeuroMorph-like",
+    "NeuroMorph's training recipe (its weights, lr, time schedule, symmetric ARAP) with our GCNs on the "
+    "same meshes; no texture loss",
+    _NeuroMorphConfig,
+    paper="Eisenberger et al., NeuroMorph: Unsupervised Shape Interpolation and Correspondence in One Go, CVPR 2021",
+)
+NEUROMORPH_MESH = _spec(
+    "neuromorph-mesh",
+    "NeuroMorph-like (mesh)",
+    "The NeuroMorph recipe shown as the paper shows it: the morphed mesh with vertex colours, "
+    "rendered flat (pyrender), no Gaussians",
+    _NeuroMorphMeshConfig,
+    paper=NEUROMORPH.paper,
+)
 
 SPECS = (SEMMORPH3D, SEMMORPH3D_BI, SEMMORPH3D_PLUS, NO_MESH, NO_SMOOTH, NO_GEO, NO_ARAP, NEUROMORPH, NEUROMORPH_MESH)

@@ -46,19 +46,56 @@ from .losses import alignment, arap_path, geodesic_distortion, texture_smoothnes
 from .networks import FeatureNet, FlowNet, soft_correspondence
 from .scaffold import Scaffold
 
-__all__ = ["MorphNets", "Trajectory", "Alignment", "train_pair", "save_networks", "load_networks", "NETWORKS_FORMAT",
-           "TRAIN_FIELDS", "COLOUR_FIELDS", "TRAIN_VERSION"]
+__all__ = [
+    "MorphNets",
+    "Trajectory",
+    "Alignment",
+    "train_pair",
+    "save_networks",
+    "load_networks",
+    "NETWORKS_FORMAT",
+    "TRAIN_FIELDS",
+    "COLOUR_FIELDS",
+    "TRAIN_VERSION",
+]
 
 NETWORKS_FORMAT = "texmorph-semmorph3d-networks-1"
 #: Bumped when a change here changes what training produces (part of the cache key).
 TRAIN_VERSION = "1"
 #: The config fields training depends on; variants that differ only elsewhere (colours,
 #: handover, Gaussian rotations) share one trained pair.
-TRAIN_FIELDS = ("mesh_extractor", "mesh_resolution", "mesh_vertices", "anchor", "graph", "knn", "reject_shortcuts",
-                "hidden", "layers", "sigma", "iterations", "lr", "time_samples", "warmup", "geo_rows", "lambda_geo",
-                "lambda_arap", "lambda_align", "align_reverse", "geo_schedule", "seed", "init_from",
-                "finetune_iterations", "recipe", "smooth_in_training", "descriptors", "align", "correspondence",
-                "sinkhorn_eps", "flow_refine_iterations")
+TRAIN_FIELDS = (
+    "mesh_extractor",
+    "mesh_resolution",
+    "mesh_vertices",
+    "anchor",
+    "graph",
+    "knn",
+    "reject_shortcuts",
+    "hidden",
+    "layers",
+    "sigma",
+    "iterations",
+    "lr",
+    "time_samples",
+    "warmup",
+    "geo_rows",
+    "lambda_geo",
+    "lambda_arap",
+    "lambda_align",
+    "align_reverse",
+    "geo_schedule",
+    "seed",
+    "init_from",
+    "finetune_iterations",
+    "recipe",
+    "smooth_in_training",
+    "descriptors",
+    "align",
+    "correspondence",
+    "sinkhorn_eps",
+    "flow_refine_iterations",
+)
 #: with smooth_in_training, the colours enter training: the fields that decide them are part of the key
 COLOUR_FIELDS = ("fit_preset", "refine_steps", "refine_offset_weight", "refine_lr_offset", "lambda_smooth")
 #: HKS and WKS channels of the ``descriptors="spectral"`` GCN inputs, from this many eigenpairs
@@ -90,9 +127,15 @@ class _Side:
         dir_edges = np.concatenate([sc.edges, sc.edges[:, ::-1]])
         geo = torch.as_tensor(sc.geodesic, dtype=torch.float32)
         fe = None if sc.faces is None else torch.as_tensor(face_edges(sc.faces), dtype=torch.int64)
-        return cls(torch.as_tensor(sc.vertices, dtype=torch.float32), torch.as_tensor(sc.normals, dtype=torch.float32),
-                   sc.adjacency(), torch.as_tensor(np.ascontiguousarray(dir_edges), dtype=torch.int64),
-                   geo / geo.mean().clamp_min(1e-12), geo, fe)
+        return cls(
+            torch.as_tensor(sc.vertices, dtype=torch.float32),
+            torch.as_tensor(sc.normals, dtype=torch.float32),
+            sc.adjacency(),
+            torch.as_tensor(np.ascontiguousarray(dir_edges), dtype=torch.int64),
+            geo / geo.mean().clamp_min(1e-12),
+            geo,
+            fe,
+        )
 
 
 @dataclass(frozen=True, eq=False)
@@ -209,9 +252,14 @@ def _times(k: int, gen: torch.Generator) -> list[float]:
 
 
 @pinned_float_state(flush_denormal=True)  # in every thread torch uses, and back as it was after (gaussians.fpstate)
-def train_pair(src: Scaffold, tgt: Scaffold, config: Any, progress: Callable[[int, int, str], None] | None = None,
-               init: dict[str, Any] | None = None,
-               colours: tuple[torch.Tensor, torch.Tensor] | None = None) -> Trajectory:
+def train_pair(
+    src: Scaffold,
+    tgt: Scaffold,
+    config: Any,
+    progress: Callable[[int, int, str], None] | None = None,
+    init: dict[str, Any] | None = None,
+    colours: tuple[torch.Tensor, torch.Tensor] | None = None,
+) -> Trajectory:
     """Optimise the networks for ``src -> tgt`` (module docstring). ``init``: networks from
     :func:`load_networks` to start from (then ``config.finetune_iterations`` steps).
     ``colours``: the vertex colours ``([n, 3], [m, 3])`` of both scaffolds, needed with
@@ -235,14 +283,23 @@ def train_pair(src: Scaffold, tgt: Scaffold, config: Any, progress: Callable[[in
     elif config.align == "rotation":
         from .correspondence import rotation_search
 
-        fit = rotation_search(src.vertices, tgt.vertices,
-                              None if a.desc is None else a.desc.double().numpy(),
-                              None if b.desc is None else b.desc.double().numpy(), seed=config.seed)
-        align = Alignment(torch.as_tensor(fit.R, dtype=torch.float32),
-                          torch.as_tensor(fit.centre_src, dtype=torch.float32),
-                          torch.as_tensor(fit.centre_tgt, dtype=torch.float32))
-        stats["rotation"] = {"angle_deg": round(fit.angle_deg, 2), "score": round(fit.score, 5),
-                             "identity_score": round(fit.identity_score, 5)}
+        fit = rotation_search(
+            src.vertices,
+            tgt.vertices,
+            None if a.desc is None else a.desc.double().numpy(),
+            None if b.desc is None else b.desc.double().numpy(),
+            seed=config.seed,
+        )
+        align = Alignment(
+            torch.as_tensor(fit.R, dtype=torch.float32),
+            torch.as_tensor(fit.centre_src, dtype=torch.float32),
+            torch.as_tensor(fit.centre_tgt, dtype=torch.float32),
+        )
+        stats["rotation"] = {
+            "angle_deg": round(fit.angle_deg, 2),
+            "score": round(fit.score, 5),
+            "identity_score": round(fit.identity_score, 5),
+        }
         if not align.is_identity:
             a.v = align.forward(a.v)
             a.nrm = a.nrm @ align.R.T
@@ -283,8 +340,10 @@ def train_pair(src: Scaffold, tgt: Scaffold, config: Any, progress: Callable[[in
             terms["align_reverse"] = scale * ((b.v - pi_rev @ states[-1]) ** 2).sum()
             loss = config.lambda_align * (terms["align"] + terms["align_reverse"])
             if config.lambda_arap > 0:
-                terms["arap"] = sum(arap_energy_edges(x, y, a.face_edges) + arap_energy_edges(y, x, a.face_edges)
-                                    for x, y in zip(states[:-1], states[1:]))
+                terms["arap"] = sum(
+                    arap_energy_edges(x, y, a.face_edges) + arap_energy_edges(y, x, a.face_edges)
+                    for x, y in zip(states[:-1], states[1:])
+                )
                 loss = loss + config.lambda_arap * terms["arap"]
             if config.lambda_geo > 0 and warm:
                 rows = torch.randperm(n, generator=gen)[:n_rows]
@@ -312,8 +371,12 @@ def train_pair(src: Scaffold, tgt: Scaffold, config: Any, progress: Callable[[in
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
-        rec = {"it": it, "loss": float(loss.detach()), **{k: float(v.detach()) for k, v in terms.items()},
-               "seconds": time.perf_counter() - t0}
+        rec = {
+            "it": it,
+            "loss": float(loss.detach()),
+            **{k: float(v.detach()) for k, v in terms.items()},
+            "seconds": time.perf_counter() - t0,
+        }
         history.append(rec)
         if progress is not None and (it % 10 == 0 or it == iterations - 1):
             progress(it + 1, iterations, f"train {it + 1}/{iterations} loss {rec['loss']:.4g}")
@@ -335,13 +398,32 @@ def train_pair(src: Scaffold, tgt: Scaffold, config: Any, progress: Callable[[in
     if config.correspondence == "sinkhorn" and config.flow_refine_iterations > 0:
         history += _refine_flow(nets, a, b, pi, pi_rev, config, gen, progress, t0)
     nets.eval()
-    return Trajectory(nets, torch.as_tensor(src.vertices, dtype=torch.float32), b.v, pi, pi_rev, a.adj, history,
-                      time.perf_counter() - t0, align, stats, potentials)
+    return Trajectory(
+        nets,
+        torch.as_tensor(src.vertices, dtype=torch.float32),
+        b.v,
+        pi,
+        pi_rev,
+        a.adj,
+        history,
+        time.perf_counter() - t0,
+        align,
+        stats,
+        potentials,
+    )
 
 
-def _refine_flow(nets: MorphNets, a: _Side, b: _Side, pi: torch.Tensor, pi_rev: torch.Tensor, config: Any,
-                 gen: torch.Generator, progress: Callable[[int, int, str], None] | None, t0: float
-                 ) -> list[dict[str, float]]:
+def _refine_flow(
+    nets: MorphNets,
+    a: _Side,
+    b: _Side,
+    pi: torch.Tensor,
+    pi_rev: torch.Tensor,
+    config: Any,
+    gen: torch.Generator,
+    progress: Callable[[int, int, str], None] | None,
+    t0: float,
+) -> list[dict[str, float]]:
     """Train the flow alone for ``flow_refine_iterations`` steps against a fixed (sharp) Pi:
     alignment forward and reverse, and the ARAP path over stratified times."""
     opt = torch.optim.Adam(nets.flow.parameters(), lr=config.lr)
@@ -352,8 +434,10 @@ def _refine_flow(nets: MorphNets, a: _Side, b: _Side, pi: torch.Tensor, pi_rev: 
     for it in range(n_it):
         times = _times(config.time_samples, gen)
         states = [a.v] + [nets.flow(a.v, disp, t, a.adj) for t in times[1:]]
-        terms = {"align": ((states[-1] - target) ** 2).sum(-1).mean(),
-                 "align_reverse": ((b.v - pi_rev @ states[-1]) ** 2).sum(-1).mean()}
+        terms = {
+            "align": ((states[-1] - target) ** 2).sum(-1).mean(),
+            "align_reverse": ((b.v - pi_rev @ states[-1]) ** 2).sum(-1).mean(),
+        }
         loss = config.lambda_align * (terms["align"] + config.align_reverse * terms["align_reverse"])
         if config.lambda_arap > 0:
             terms["arap"] = arap_path(states, times, a.arap_edges)
@@ -361,8 +445,14 @@ def _refine_flow(nets: MorphNets, a: _Side, b: _Side, pi: torch.Tensor, pi_rev: 
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
-        out.append({"it": config.iterations + it, "loss": float(loss.detach()),
-                    **{k: float(v.detach()) for k, v in terms.items()}, "seconds": time.perf_counter() - t0})
+        out.append(
+            {
+                "it": config.iterations + it,
+                "loss": float(loss.detach()),
+                **{k: float(v.detach()) for k, v in terms.items()},
+                "seconds": time.perf_counter() - t0,
+            }
+        )
         if progress is not None and (it % 10 == 0 or it == n_it - 1):
             progress(it + 1, n_it, f"flow against the sharp Pi {it + 1}/{n_it} loss {out[-1]['loss']:.4g}")
     return out
@@ -373,21 +463,34 @@ def save_networks(path: Path, traj: Trajectory, config: Any, key: str) -> None:
 
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
-    torch.save({"format": NETWORKS_FORMAT, "key": key, "config": dataclasses.asdict(config),
-                "state": traj.nets.state_dict(), "history": traj.history, "seconds": traj.seconds,
-                "align": {"R": traj.align.R, "c_src": traj.align.c_src, "c_tgt": traj.align.c_tgt},
-                "potentials": traj.potentials, "stats": traj.stats}, tmp)
+    torch.save(
+        {
+            "format": NETWORKS_FORMAT,
+            "key": key,
+            "config": dataclasses.asdict(config),
+            "state": traj.nets.state_dict(),
+            "history": traj.history,
+            "seconds": traj.seconds,
+            "align": {"R": traj.align.R, "c_src": traj.align.c_src, "c_tgt": traj.align.c_tgt},
+            "potentials": traj.potentials,
+            "stats": traj.stats,
+        },
+        tmp,
+    )
     tmp.replace(path)
 
 
 def load_networks(path: str | Path) -> dict[str, Any]:
     p = Path(path)
     if not p.is_file():
-        raise TexmorphError(f"init_from: {p} does not exist (expected the networks.pt of an earlier semmorph3d run, "
-                            "in its work/<pair>/ folder)")
+        raise TexmorphError(
+            f"init_from: {p} does not exist (expected the networks.pt of an earlier semmorph3d run, "
+            "in its work/<pair>/ folder)"
+        )
     d = torch.load(p, weights_only=False)
     if not isinstance(d, dict) or d.get("format") != NETWORKS_FORMAT:
         got = d.get("format") if isinstance(d, dict) else type(d).__name__
-        raise TexmorphError(f"init_from: {p} is not a semmorph3d networks file (format {got!r}, "
-                            f"expected {NETWORKS_FORMAT})")
+        raise TexmorphError(
+            f"init_from: {p} is not a semmorph3d networks file (format {got!r}, expected {NETWORKS_FORMAT})"
+        )
     return d

@@ -36,8 +36,10 @@ class Dissolve:
         """[H, W, 4] straight-alpha sRGB in [0, 1] at an evaluation camera, any t in [0, 1]."""
         cid = self.inputs.camera_id(camera)  # camera.id, or the evaluation camera equal to this one
         if cid not in self.ends:
-            raise TexmorphError(f"dissolve: no endpoint images at camera {camera.id or '(no id)'!r}; "
-                                f"an image-pair method renders at the evaluation cameras {sorted(self.ends)}")
+            raise TexmorphError(
+                f"dissolve: no endpoint images at camera {camera.id or '(no id)'!r}; "
+                f"an image-pair method renders at the evaluation cameras {sorted(self.ends)}"
+            )
         a, b = self.ends[cid]
         s = self.config.softness
         x = np.clip((t - self._noise(cid, a.shape[:2]) * (1 - s)) / s, 0.0, 1.0)

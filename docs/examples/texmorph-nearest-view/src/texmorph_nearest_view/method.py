@@ -27,8 +27,15 @@ class NearestView:
         d = camera.position / np.linalg.norm(camera.position)
         img = images[int(np.argmax(dirs @ d))]
         if img.shape[:2] != (camera.height, camera.width):
-            img = np.asarray(Image.fromarray((img * 255).round().astype(np.uint8)).resize(
-                (camera.width, camera.height), Image.BILINEAR), dtype=np.float32) / 255
+            img = (
+                np.asarray(
+                    Image.fromarray((img * 255).round().astype(np.uint8)).resize(
+                        (camera.width, camera.height), Image.BILINEAR
+                    ),
+                    dtype=np.float32,
+                )
+                / 255
+            )
         return img
 
     def render(self, camera: Camera, t: float) -> np.ndarray:
