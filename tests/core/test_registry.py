@@ -1,5 +1,6 @@
 """Plugins through entry points; cheap imports; import boundaries."""
 
+import errno
 import json
 import subprocess
 import sys
@@ -237,3 +238,25 @@ def test_an_internal_error_has_its_own_exit_code_and_a_crash_log(tmp_path, monke
     log = re.search(r"the traceback is in (\S+);", err).group(1)
     text = open(log).read()
     assert "$ texmorph ls methods" in text and "Traceback" in text and "boom in a command" in text
+
+
+@pytest.mark.parametrize(
+    "err, code, says",
+    [
+        (OSError(errno.ENOSPC, "No space left on device", "/data/x.png"), 3, "Free some space"),
+        (OSError(errno.EIO, "Input/output error", "/data/x.png"), 3, "internal error: OSError"),
+        (OSError(errno.EACCES, "Permission denied", "/data/x.png"), 2, "Choose a writable data folder"),
+    ],
+)
+def test_an_os_error_exits_with_a_documented_code_not_a_traceback(tmp_path, monkeypatch, capsys, err, code, says):
+    # a full disk or an I/O error is not a failed pair (1) nor the user's input (2): it exits 3 with one line
+    from texmorph import cli
+
+    def fails(args):
+        raise err
+
+    monkeypatch.setenv("TEXMORPH_HOME", str(tmp_path))
+    monkeypatch.setitem(cli.COMMANDS, "ls", fails)
+    assert cli.main(["ls", "methods"]) == code
+    out = capsys.readouterr().err
+    assert says in out and "/data/x.png" in out and "Traceback" not in out

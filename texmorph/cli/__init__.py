@@ -9,8 +9,9 @@ Exit codes:
   damaged pairs;
 * 2 bad input (unknown id, invalid submission, refused overwrite, a path that cannot be
   written, a plugin command that cannot be loaded), and argparse's usage errors;
-* 3 an internal error of texmorph or of a plugin (a bug): one line on stderr, the traceback
-  in a crash log (``$TEXMORPH_HOME/logs/crash-*.txt``);
+* 3 an internal error of texmorph or of a plugin (a bug), or of the machine (a full disk, an
+  unexpected I/O error): one line on stderr, for a bug the traceback in a crash log
+  (``$TEXMORPH_HOME/logs/crash-*.txt``);
 * 130 interrupted (Ctrl-C): finished work is kept, the same command resumes.
 """
 
@@ -146,8 +147,17 @@ def _guarded(command: str, call: Callable[[], int], argv: Sequence[str], data_di
                 file=sys.stderr,
             )
             return EXIT_BAD_INPUT
+        if e.errno in (errno.ENOSPC, getattr(errno, "EDQUOT", errno.ENOSPC)):
+            where = e.filename or "a file"
+            print(
+                f"texmorph {command}: error: cannot write {where}: {e.strerror}. Free some space, or choose a "
+                f"data folder (--data-dir or TEXMORPH_HOME, now {data_dir or 'the default'}) and an --out on "
+                "another disk; finished work is kept, the same command resumes",
+                file=sys.stderr,
+            )
+            return EXIT_INTERNAL
         if e.errno not in (errno.EACCES, errno.EPERM, errno.EROFS):
-            raise
+            return _internal_error(command, e, argv, data_dir)  # not the user's input: a bug or the machine's
         where = e.filename or "a file"
         print(
             f"texmorph {command}: error: cannot write {where}: {e.strerror}. Choose a writable data folder "
