@@ -21,7 +21,7 @@ import argparse
 import os
 import sys
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Sequence, cast
 
 from .. import __version__
 from ..errors import TexmorphError
@@ -121,10 +121,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command in COMMANDS:
         run = COMMANDS[args.command]
         return _guarded(args.command, lambda: int(run(args)), argv, getattr(args, "data_dir", None))
-    found = plugins[args.command]  # loaded by _plugins_for: it is the command of this call
-    if not isinstance(found, CommandSpec):  # argparse knew it, so it loaded; kept for the type checker
-        raise RuntimeError(f"texmorph {args.command}: the command's plugin did not load: {found}")
-    command = found
+    command = cast(CommandSpec, plugins[args.command])  # loaded by _plugins_for: it is the command of this call
     return _guarded(args.command, lambda: int(command.function()(args)), argv, getattr(args, "data_dir", None))
 
 

@@ -251,7 +251,9 @@ def _times(k: int, gen: torch.Generator) -> list[float]:
     return [0.0] + [(i + 0.05 + 0.9 * ui) / k for i, ui in enumerate(u)] + [1.0]
 
 
-@pinned_float_state(flush_denormal=True)  # in every thread torch uses, and back as it was after (gaussians.fpstate)
+# denormals flushed (softmax(100 cos) underflows to them: 8x slower without) in every thread torch uses, the
+# caller's included, and back as it was after (gaussians.fpstate)
+@pinned_float_state(flush_denormal=True)
 def train_pair(
     src: Scaffold,
     tgt: Scaffold,
@@ -264,7 +266,6 @@ def train_pair(
     :func:`load_networks` to start from (then ``config.finetune_iterations`` steps).
     ``colours``: the vertex colours ``([n, 3], [m, 3])`` of both scaffolds, needed with
     ``config.smooth_in_training``."""
-    torch.set_flush_denormal(True)  # softmax(100 cos) underflows to denormals: 8x slower without
     torch.manual_seed(config.seed)
     gen = torch.Generator().manual_seed(config.seed)
     t0 = time.perf_counter()
