@@ -10,6 +10,7 @@ from .metric import MetricSpec
 __all__ = [
     "results_table",
     "ordered_metrics",
+    "PAPER_METRICS",
     "DEFAULT_COLUMNS",
     "validity_notes",
     "validity_flags",
@@ -21,7 +22,10 @@ __all__ = [
     "GROUND_TRUTH_COPY_DB",
 ]
 
-#: What the terminal table shows (every metric is in results.json).
+#: The paper's three headline metrics (its Table 2), in the paper's order.
+PAPER_METRICS = ("mse_ssim", "delta_e", "ei")
+#: What the terminal table shows (every metric is in results.json); the leaderboard's default columns are
+#: these too (texmorph_leaderboard.tables.DEFAULT_METRICS says how they differ).
 DEFAULT_COLUMNS = (
     "mse_ssim",
     "mse_ssim_paper",
@@ -128,8 +132,9 @@ def ground_truth_copy_note(doc: Mapping[str, Any]) -> str | None:
 
 def ordered_metrics(specs: list[MetricSpec]) -> list[MetricSpec]:
     """The paper's three first (in the paper's order), then the rest in registry order."""
-    paper_order = {"mse_ssim": 0, "delta_e": 1, "ei": 2}
-    return sorted(specs, key=lambda s: (0 if s.paper else 1, paper_order.get(s.id, 99)))
+    return sorted(
+        specs, key=lambda s: (0 if s.paper else 1, PAPER_METRICS.index(s.id) if s.id in PAPER_METRICS else 99)
+    )
 
 
 def _fmt(v: Any, fmt: str) -> str:

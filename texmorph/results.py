@@ -11,30 +11,40 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from . import __version__
-from .errors import TexmorphError
+from .errors import ID_PATTERN, TexmorphError
 from .imageio import atomic_write_bytes
 from .scoring import ScoreResult
 from .types import Split
 
 __all__ = [
+    "RESULTS_FORMAT",
     "RESULTS_FORMAT_VERSION",
+    "READ_FORMAT_VERSION",
+    "REQUIRED_KEYS",
     "SEEDS_FORMAT_VERSION",
     "build_results",
     "combine_seeds",
     "score_submission",
     "write_results",
     "read_results",
+    "NotResultsError",
     "git_hash",
     "environment",
     "ResultsExistError",
 ]
 
+#: What a results file's ``format`` says.
+RESULTS_FORMAT = "texmorph-results"
 #: The format of a results file of one run.
 RESULTS_FORMAT_VERSION = 1
 #: The format of the results file of a multi-seed run (``texmorph eval --seeds``): ``per_pair`` holds the
 #: means over the seeds, ``per_seed`` each seed's own values (formats.md); a reader of format 1 must not
 #: take its ``per_pair`` for one run's.
 SEEDS_FORMAT_VERSION = 2
+#: The newest format this texmorph reads.
+READ_FORMAT_VERSION = SEEDS_FORMAT_VERSION
+#: Keys a results file must have (what a table row reads).
+REQUIRED_KEYS = ("split", "method", "track", "metrics", "aggregate", "per_pair")
 
 
 class ResultsExistError(TexmorphError):
@@ -96,7 +106,7 @@ def build_results(
         method["config"] = dict(config)
     method.setdefault("config", {})
     doc: dict[str, Any] = {
-        "format": "texmorph-results",
+        "format": RESULTS_FORMAT,
         "format_version": RESULTS_FORMAT_VERSION,
         "texmorph_version": __version__,
         "git_hash": git_hash(),
@@ -137,6 +147,65 @@ def _seed_mean(entries: Mapping[str, Mapping[str, Any]], how: Mapping[str, str])
     return out
 
 
+def _seed_pairs(
+    runs: Mapping[str, Mapping[str, Any]], seeds: list[str], how: Mapping[str, str]
+) -> tuple[dict[str, Any], list[str]]:
+    """(``per_pair`` of a multi-seed run, its pairs in order): each pair's mean over the seeds that scored it,
+    with the seeds that failed it, or the errors of all of them, or why it was skipped."""
+    order = list(runs[seeds[0]].get("per_pair") or {})
+    for run in runs.values():
+        order += [p for p in run.get("per_pair") or {} if p not in order]
+    per_pair: dict[str, Any] = {}
+    for pid in order:
+        entries = {sd: runs[sd]["per_pair"][pid] for sd in seeds if pid in (runs[sd].get("per_pair") or {})}
+        ok = {sd: e for sd, e in entries.items() if "error" not in e and "skipped" not in e}
+        errors = {sd: str(e["error"]) for sd, e in entries.items() if "error" in e}
+        if ok:
+            per_pair[pid] = _seed_mean(ok, how)
+            if errors:
+                per_pair[pid]["failed_seeds"] = errors
+        elif errors:
+            per_pair[pid] = {"error": "; ".join(f"seed {sd}: {e}" for sd, e in errors.items())}
+        else:
+            per_pair[pid] = {"skipped": next(str(e["skipped"]) for e in entries.values())}
+    return per_pair, order
+
+
+def _per_seed(runs: Mapping[str, Mapping[str, Any]], folders: Mapping[str, str]) -> dict[str, Any]:
+    """Each seed's own record in a multi-seed results document: its folder, hash, failures and values."""
+    return {
+        sd: {
+            "folder": folders[sd],
+            "predictions_sha256": run.get("predictions_sha256", ""),
+            "pairs_failed": list(run.get("pairs_failed") or []),
+            "aggregate": run.get("aggregate") or {},
+            "per_pair": run.get("per_pair") or {},
+            **({"method_reports": run["method_reports"]} if run.get("method_reports") else {}),
+        }
+        for sd, run in runs.items()
+    }
+
+
+def _intervals(doc: Mapping[str, Any], specs: list[Any]) -> dict[str, Any]:
+    """The ``ci`` record: the 95 % interval of each mean aggregate (not of minima or figures of the pair)."""
+    from .stats import CONFIDENCE, RESAMPLES, RNG_SEED, bootstrap_ci, cells
+
+    intervals = {}
+    for sp in specs:
+        if sp.aggregation != "mean" or getattr(sp, "reference", False):
+            continue
+        ci = bootstrap_ci(cells(doc, sp.id))
+        if ci is not None:
+            intervals[sp.id] = [ci[0], ci[1]]
+    return {
+        "level": CONFIDENCE,
+        "method": "percentile bootstrap over pairs, then seeds within each pair",
+        "resamples": RESAMPLES,
+        "rng_seed": RNG_SEED,
+        "intervals": intervals,
+    }
+
+
 def combine_seeds(
     split: Split, runs: Mapping[str, Mapping[str, Any]], specs: list[Any], folders: Mapping[str, str]
 ) -> dict[str, Any]:
@@ -153,28 +222,11 @@ def combine_seeds(
     import copy
     import hashlib
 
-    from .scoring import aggregate_by_group, aggregate
-    from .stats import CONFIDENCE, RESAMPLES, RNG_SEED, bootstrap_ci, cells
+    from .scoring import aggregate, aggregate_by_group
 
     seeds = list(runs)
     first = runs[seeds[0]]
-    how = {sp.id: sp.aggregation for sp in specs}
-    order = list(first.get("per_pair") or {})
-    for run in runs.values():
-        order += [p for p in run.get("per_pair") or {} if p not in order]
-    per_pair: dict[str, Any] = {}
-    for pid in order:
-        entries = {sd: runs[sd]["per_pair"][pid] for sd in seeds if pid in (runs[sd].get("per_pair") or {})}
-        ok = {sd: e for sd, e in entries.items() if "error" not in e and "skipped" not in e}
-        errors = {sd: str(e["error"]) for sd, e in entries.items() if "error" in e}
-        if ok:
-            per_pair[pid] = _seed_mean(ok, how)
-            if errors:
-                per_pair[pid]["failed_seeds"] = errors
-        elif errors:
-            per_pair[pid] = {"error": "; ".join(f"seed {sd}: {e}" for sd, e in errors.items())}
-        else:
-            per_pair[pid] = {"skipped": next(str(e["skipped"]) for e in entries.values())}
+    per_pair, order = _seed_pairs(runs, seeds, {sp.id: sp.aggregation for sp in specs})
     method = copy.deepcopy(dict(first.get("method") or {}))
     config = dict(method.get("config") or {})
     config["seed"] = [int(sd) if sd.lstrip("-").isdigit() else sd for sd in seeds]
@@ -194,33 +246,10 @@ def combine_seeds(
             "pairs_total": len(per_pair),
             "pairs_failed": [p for p in order if "error" in per_pair[p] or "failed_seeds" in per_pair[p]],
             "per_pair": per_pair,
-            "per_seed": {
-                sd: {
-                    "folder": folders[sd],
-                    "predictions_sha256": runs[sd].get("predictions_sha256", ""),
-                    "pairs_failed": list(runs[sd].get("pairs_failed") or []),
-                    "aggregate": runs[sd].get("aggregate") or {},
-                    "per_pair": runs[sd].get("per_pair") or {},
-                    **({"method_reports": runs[sd]["method_reports"]} if runs[sd].get("method_reports") else {}),
-                }
-                for sd in seeds
-            },
+            "per_seed": _per_seed(runs, folders),
         }
     )
-    intervals = {}
-    for sp in specs:
-        if sp.aggregation != "mean" or getattr(sp, "reference", False):
-            continue
-        ci = bootstrap_ci(cells(doc, sp.id))
-        if ci is not None:
-            intervals[sp.id] = [ci[0], ci[1]]
-    doc["ci"] = {
-        "level": CONFIDENCE,
-        "method": "percentile bootstrap over pairs, then seeds within each pair",
-        "resamples": RESAMPLES,
-        "rng_seed": RNG_SEED,
-        "intervals": intervals,
-    }
+    doc["ci"] = _intervals(doc, specs)
     return doc
 
 
@@ -316,11 +345,78 @@ def write_results(
     return "written"
 
 
-def read_results(path: str | Path) -> dict[str, Any]:
+class NotResultsError(TexmorphError):
+    """A JSON file that is not a texmorph results file (its ``format`` is another); a folder of results may
+    hold such files, so readers of folders skip them."""
+
+    def __init__(self, path: str | Path, found: Any):
+        self.path, self.found = str(path), found
+        super().__init__(
+            f"{self.path!r} is not a texmorph results file: its format is {found!r}, expected {RESULTS_FORMAT!r}"
+        )
+
+
+def _load(path: Path) -> Any:
     try:
-        d = json.loads(Path(path).read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise TexmorphError(f"cannot read results file {path}: {e}") from e
-    if d.get("format") != "texmorph-results":
-        raise TexmorphError(f"{path} is not a texmorph results file (format={d.get('format')!r})")
-    return d
+        text = path.read_text(encoding="utf-8")
+        return json.loads(text)
+    except (OSError, UnicodeDecodeError) as e:
+        raise TexmorphError(f"cannot read results file {str(path)!r}: {type(e).__name__}: {e}") from e
+    except json.JSONDecodeError as e:
+        raise TexmorphError(f"results file {str(path)!r} is not valid JSON: {e}") from e
+
+
+def _check_version(path: Path, data: Mapping[str, Any]) -> None:
+    version = data.get("format_version")
+    if not isinstance(version, int) or isinstance(version, bool):
+        raise TexmorphError(f"results file {str(path)!r}: format_version must be an integer, got {version!r}")
+    if version > READ_FORMAT_VERSION:
+        raise TexmorphError(
+            f"results file {str(path)!r} has format_version {version}, newer than this texmorph reads "
+            f"({READ_FORMAT_VERSION}); upgrade texmorph"
+        )
+
+
+def _check_layout(path: Path, data: Mapping[str, Any]) -> None:
+    """The keys a table row reads, of the right types, and ids that can name pages and files."""
+    missing = [k for k in REQUIRED_KEYS if k not in data]
+    if missing:
+        raise TexmorphError(f"results file {str(path)!r} lacks {missing}; required: {list(REQUIRED_KEYS)}")
+    for key in ("split", "method", "metrics", "aggregate", "per_pair"):
+        if not isinstance(data[key], dict):
+            raise TexmorphError(
+                f"results file {str(path)!r}: {key!r} must be a JSON object, got {type(data[key]).__name__}"
+            )
+    for key in ("split", "method"):
+        if not isinstance(data[key].get("id"), str) or not ID_PATTERN.match(data[key]["id"]):
+            raise TexmorphError(
+                f"results file {str(path)!r}: {key}.id must be an id matching [a-z0-9][a-z0-9_-]*, "
+                f"got {data[key].get('id')!r:.80}"
+            )
+    bad = [p for p in data["per_pair"] if not ID_PATTERN.match(p)]
+    if bad:
+        raise TexmorphError(
+            f"results file {str(path)!r}: per_pair keys must be pair ids matching "
+            f"[a-z0-9][a-z0-9_-]*, got {bad[0]!r:.80}" + (f" and {len(bad) - 1} more" if len(bad) > 1 else "")
+        )
+
+
+def read_results(path: str | Path) -> dict[str, Any]:
+    """A results file (formats.md, "Results"), checked: the one reader of the format (the leaderboard's
+    tables, site and bundles read through it).
+
+    Raises :class:`NotResultsError` for JSON of another ``format``, and
+    :class:`~texmorph.errors.TexmorphError` naming the file for unreadable JSON, a ``format_version``
+    newer than :data:`READ_FORMAT_VERSION`, a missing required key (:data:`REQUIRED_KEYS`) or one of the
+    wrong type, or a method, split or pair id that is not an id. Returns the file's content plus
+    ``"_path"`` (where it was read from).
+    """
+    path = Path(path)
+    data = _load(path)
+    fmt = data.get("format") if isinstance(data, dict) else None
+    if fmt != RESULTS_FORMAT:
+        raise NotResultsError(path, fmt)
+    _check_version(path, data)
+    _check_layout(path, data)
+    data["_path"] = str(path)
+    return data
