@@ -84,13 +84,7 @@ def render_leaderboard(
 
     ``ci``: confidence intervals, as :func:`~texmorph_leaderboard.table` takes it.
     """
-    results = _collected(root, fmt, splits, data_dir)
-    if study is not None:
-        from .study import join_user_scores
-
-        results, user_ids = join_user_scores(results, study)
-        metrics = list(metrics or DEFAULT_METRICS) + [u for u in user_ids if u not in (metrics or ())]
-    return table(results, fmt, metrics, ci=ci, highlight=highlight)
+    return table(_collected(root, fmt, splits, data_dir), fmt, metrics, ci=ci, highlight=highlight, study=study)
 
 
 def render_comparison(

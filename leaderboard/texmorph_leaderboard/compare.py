@@ -19,19 +19,17 @@ from typing import Any, Mapping, Sequence
 from texmorph.errors import TexmorphError
 
 from .results import LeaderboardWarning
-from .tables import (
+from .tables.columns import (
     DEFAULT_METRICS,
-    aggregation_of,
     Column,
-    metric_columns,
-    format_value,
-    label_configs,
-    md_escape,
+    aggregation_of,
     chosen_metric_ids,
-    registered_metrics,
-    Row,
-    result_row,
+    format_value,
+    is_reference,
+    metric_columns,
 )
+from .tables.rows import Row, label_configs, result_row
+from .tables.text import md_escape
 
 __all__ = ["comparison", "COMPARE_FORMATS", "SIGNIFICANCE"]
 
@@ -51,7 +49,8 @@ class _Pick:
 
 
 def _rows(results: Sequence[Mapping[str, Any]], ids: Sequence[str]) -> list[_Pick]:
-    """One row per (method, config, split) as the tables have them (the newest of reruns), labelled."""
+    """One row per (method, config, split) as the tables have them (the newest of reruns), labelled, each
+    with its own document (results given in Python need not have a ``_path`` to tell them apart)."""
     kept: dict[tuple[str, str, str], _Pick] = {}
     for res in results:
         r = result_row(res, ids)
@@ -79,113 +78,121 @@ def _select(picks: Sequence[_Pick], name: str, split: str) -> _Pick | None:
     return found[0] if found else None
 
 
-def comparison(
-    results: Sequence[Mapping[str, Any]], a: str, b: str, fmt: str = "markdown", metrics: Sequence[str] | None = None
-) -> str:
-    """The comparison of rows ``a`` and ``b`` (module docstring) on every split that has both, as
-    ``fmt`` (one of :data:`COMPARE_FORMATS`); ``metrics`` as for :func:`~texmorph_leaderboard.table`
-    (default :data:`~texmorph_leaderboard.DEFAULT_METRICS`; reference figures and minima are left out)."""
-    from texmorph.stats import compare, cells
-
-    if fmt not in COMPARE_FORMATS:
-        raise TexmorphError(f"--compare writes {' or '.join(COMPARE_FORMATS)}, not {fmt!r}")
-    if not results:
-        raise TexmorphError("no results to compare")
-    ids = chosen_metric_ids(metrics if metrics is not None else DEFAULT_METRICS)
-    picks = _rows(results, ids)
+def _both(picks: Sequence[_Pick], a: str, b: str) -> list[tuple[str, _Pick, _Pick]]:
+    """(split, row A, row B) on every split that has both; an error naming every row when none has."""
     splits = sorted({p.row.split for p in picks})
     found = [(sp, _select(picks, a, sp), _select(picks, b, sp)) for sp in splits]
     both = [(sp, pa, pb) for sp, pa, pb in found if pa is not None and pb is not None]
     if not both:
         have = sorted({f"{p.handle} ({p.row.name}, {p.row.split})" for p in picks})
         raise TexmorphError(f"no split has both {a!r} and {b!r}; rows: " + "; ".join(have))
+    return both
+
+
+def _compared(pa: _Pick, pb: _Pick, columns: Sequence[Column]) -> list[tuple[Column, Any]]:
+    """Each column's paired comparison of two rows (:func:`texmorph.stats.compare`): columns of a mean with a
+    direction only (reference figures and minima are not compared), where the rows share a pair."""
+    from texmorph.stats import cells, compare
+
+    out = []
+    for c in columns:
+        if c.higher_is_better is None or is_reference(c.id) or aggregation_of(pa.doc, c.id) != "mean":
+            continue
+        got = compare(cells(pa.doc, c.id), cells(pb.doc, c.id), c.id)
+        if got is not None:
+            out.append((c, got))
+    return out
+
+
+_CSV_HEADER = (
+    "split",
+    "a",
+    "b",
+    "metric",
+    "higher_is_better",
+    "a_mean",
+    "b_mean",
+    "diff",
+    "ci_low",
+    "ci_high",
+    "p",
+    "pairs",
+    "seeds",
+    "matched_on",
+)
+
+
+def _csv(found: Sequence[tuple[str, _Pick, _Pick, list[tuple[Column, Any]]]]) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(_CSV_HEADER)
+    for split, pa, pb, got_all in found:
+        for c, got in got_all:
+            w.writerow(
+                [split, pa.handle, pb.handle, c.id, c.higher_is_better]
+                + [repr(x) for x in (got.a, got.b, got.diff, got.ci[0], got.ci[1], got.p)]
+                + [got.pairs, got.seeds, got.matched_on]
+            )
+    return buf.getvalue()
+
+
+def _matched(pa: _Pick, pb: _Pick, first: Any) -> str:
+    """What the comparison of two rows is over, in words."""
+    if first.matched_on == "pairs x seeds":
+        return f"{first.pairs} pairs × {first.seeds} seeds matched"
+    if pa.row.seeds == pb.row.seeds == 1:
+        return f"{first.pairs} pairs matched (one run of each)"
+    return (
+        f"{first.pairs} pairs matched (each side's seeds averaged per pair first: A has {pa.row.seeds} "
+        f"seed(s), B {pb.row.seeds})"
+    )
+
+
+def _markdown_split(split: str, pa: _Pick, pb: _Pick, got_all: list[tuple[Column, Any]]) -> list[str]:
+    """One split's comparison: who A and B are, the table, one sentence per metric."""
+    lines, sentences = [], []
+    for c, got in got_all:
+        better = _better(c, got.diff, got.p)
+        lines.append(
+            f"| {md_escape(c.label)} {'↑' if c.higher_is_better else '↓'} | {_v(got.a, c)} | "
+            f"{_v(got.b, c)} | {_v(got.diff, c, signed=True)} | [{_v(got.ci[0], c, signed=True)}, "
+            f"{_v(got.ci[1], c, signed=True)}] | {got.p:.3g} | {better or '—'} |"
+        )
+        sentences.append(_sentence(c, got, "A", "B", better))
+    return [
+        f"A = {md_escape(pa.row.name)} (`{pa.handle}`), B = {md_escape(pb.row.name)} (`{pb.handle}`), "
+        f"split {md_escape(split)}: {_matched(pa, pb, got_all[0][1])}",
+        "",
+        "| Metric | A | B | A − B | 95 % CI of A − B | p | better |",
+        "|:---|---:|---:|---:|:---:|---:|:---:|",
+        *lines,
+        "",
+        *[f"- {t}" for t in sentences],
+        "",
+    ]
+
+
+def comparison(
+    results: Sequence[Mapping[str, Any]], a: str, b: str, fmt: str = "markdown", metrics: Sequence[str] | None = None
+) -> str:
+    """The comparison of rows ``a`` and ``b`` (module docstring) on every split that has both, as
+    ``fmt`` (one of :data:`COMPARE_FORMATS`); ``metrics`` as for :func:`~texmorph_leaderboard.table`
+    (default :data:`~texmorph_leaderboard.DEFAULT_METRICS`; reference figures and minima are left out)."""
+    if fmt not in COMPARE_FORMATS:
+        raise TexmorphError(f"--compare writes {' or '.join(COMPARE_FORMATS)}, not {fmt!r}")
+    if not results:
+        raise TexmorphError("no results to compare")
+    ids = chosen_metric_ids(metrics if metrics is not None else DEFAULT_METRICS)
+    both = _both(_rows(results, ids), a, b)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", LeaderboardWarning)  # the table of the same results says them
         columns = metric_columns(results, ids)
-    registered = registered_metrics()
-    out_md: list[str] = []
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(
-        [
-            "split",
-            "a",
-            "b",
-            "metric",
-            "higher_is_better",
-            "a_mean",
-            "b_mean",
-            "diff",
-            "ci_low",
-            "ci_high",
-            "p",
-            "pairs",
-            "seeds",
-            "matched_on",
-        ]
-    )
-    for split, pa, pb in both:
-        lines, sentences, first = [], [], None
-        for c in columns:
-            if c.higher_is_better is None or getattr(registered.get(c.id), "reference", False):
-                continue
-            if aggregation_of(pa.doc, c.id) != "mean":
-                continue
-            got = compare(cells(pa.doc, c.id), cells(pb.doc, c.id), c.id)
-            if got is None:
-                continue
-            first = first or got
-            w.writerow(
-                [
-                    split,
-                    pa.handle,
-                    pb.handle,
-                    c.id,
-                    c.higher_is_better,
-                    repr(got.a),
-                    repr(got.b),
-                    repr(got.diff),
-                    repr(got.ci[0]),
-                    repr(got.ci[1]),
-                    repr(got.p),
-                    got.pairs,
-                    got.seeds,
-                    got.matched_on,
-                ]
-            )
-            better = _better(c, got.diff, got.p)
-            lines.append(
-                f"| {md_escape(c.label)} {'↑' if c.higher_is_better else '↓'} | {_v(got.a, c)} | "
-                f"{_v(got.b, c)} | {_v(got.diff, c, signed=True)} | [{_v(got.ci[0], c, signed=True)}, "
-                f"{_v(got.ci[1], c, signed=True)}] | {got.p:.3g} | {better or '—'} |"
-            )
-            sentences.append(_sentence(c, got, "A", "B", better))
-        if first is None:
-            continue
-        if first.matched_on == "pairs x seeds":
-            n = f"{first.pairs} pairs × {first.seeds} seeds matched"
-        elif pa.row.seeds == pb.row.seeds == 1:
-            n = f"{first.pairs} pairs matched (one run of each)"
-        else:
-            n = (
-                f"{first.pairs} pairs matched (each side's seeds averaged per pair first: A has {pa.row.seeds} "
-                f"seed(s), B {pb.row.seeds})"
-            )
-        out_md += [
-            f"A = {md_escape(pa.row.name)} (`{pa.handle}`), B = {md_escape(pb.row.name)} (`{pb.handle}`), "
-            f"split {md_escape(split)}: {n}",
-            "",
-            "| Metric | A | B | A − B | 95 % CI of A − B | p | better |",
-            "|:---|---:|---:|---:|:---:|---:|:---:|",
-            *lines,
-            "",
-            *[f"- {t}" for t in sentences],
-            "",
-        ]
-    if not out_md:
+    found = [(split, pa, pb, got) for split, pa, pb in both if (got := _compared(pa, pb, columns))]
+    if not found:
         raise TexmorphError(f"{a!r} and {b!r} share no pair with a value of any of the metrics {list(ids)}")
     if fmt == "csv":
-        return buf.getvalue()
+        return _csv(found)
+    out_md = [line for split, pa, pb, got in found for line in _markdown_split(split, pa, pb, got)]
     out_md += [
         f"A − B: the mean over pairs of the paired differences (each pair's mean over its seeds, matched by "
         f"seed when both rows ran the same seeds). 95 % CI: percentile bootstrap over pairs, then seeds "

@@ -24,6 +24,9 @@ from texmorph.errors import TexmorphError
 from texmorph.imageops import over_background
 
 from .tables import table
+from .tables.columns import metric_columns
+from .tables.model import check_highlight, sort_rows
+from .tables.rows import table_rows, with_study
 
 __all__ = ["write_paper", "strip_rows", "TABLE2_METRICS", "TABLE3_METRICS"]
 
@@ -65,6 +68,60 @@ def _ablation_of(res: Mapping[str, Any]) -> str:
     return str((res.get("method") or {}).get("ablation_of") or "")
 
 
+def _tables(
+    results: Sequence[Mapping[str, Any]],
+    out: Path,
+    table2: Sequence[str],
+    table3: Sequence[str],
+    highlight: Sequence[str],
+) -> list[str]:
+    """Write Table 2 (the rows that are not ablations) and, when the results hold ablations, Table 3 (each
+    ablated method with its ablations); returns the names of the tables written."""
+    main = [r for r in results if not _ablation_of(r)]
+    if not main:
+        raise TexmorphError("no non-ablation method in the results: Table 2 would be empty")
+    written = []
+    bases = {_ablation_of(r) for r in results if _ablation_of(r)}
+    ablated = [r for r in results if _ablation_of(r) or str(r["method"]["id"]) in bases]
+    for name, rows, metrics in (("table2", main, table2), ("table3", ablated, table3)):
+        if not rows:
+            continue
+        ids = {str(r["method"]["id"]) for r in rows}
+        text = table(rows, "latex", metrics=list(metrics), highlight=[h for h in highlight if h in ids])
+        (out / f"{name}.tex").write_text(text, encoding="utf-8")
+        written.append(name)
+    return written
+
+
+_CAPTIONS = {
+    "table2": "Methods on the benchmark (texmorph, generated).",
+    "table3": "Ablations (texmorph, generated).",
+}
+
+
+def _standalone(out: Path, inputs: Sequence[str]) -> Path:
+    """``tables.tex``: a document that inputs the tables written (``pdflatex tables.tex``)."""
+    doc = [
+        "\\documentclass{article}",
+        "\\usepackage{booktabs}",
+        "\\usepackage[table]{xcolor}",
+        "\\usepackage[margin=12mm,landscape]{geometry}",
+        "\\begin{document}",
+        "\\small",
+    ]
+    for name in inputs:
+        doc += [
+            "\\begin{table}[h]",
+            "\\centering",
+            f"\\caption{{{_CAPTIONS[name]}}}",
+            f"\\input{{{name}.tex}}",
+            "\\end{table}",
+        ]
+    doc.append("\\end{document}")
+    (out / "tables.tex").write_text("\n".join(doc) + "\n", encoding="utf-8")
+    return out / "tables.tex"
+
+
 def write_paper(
     results: Sequence[Mapping[str, Any]],
     out: str | Path,
@@ -84,59 +141,11 @@ def write_paper(
     (texmorph study-score), whose "User" columns join both tables, as the paper's Table 3 has one."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    written = []
-    user: list[str] = []
-    if study is not None:
-        from .study import join_user_scores
-
-        results, user = join_user_scores(results, study)
-    unknown = [h for h in highlight if not any(str(r["method"]["id"]) == h for r in results)]
-    if unknown:
-        raise TexmorphError(
-            f"--highlight {', '.join(unknown)}: no row of that method id; methods: "
-            f"{', '.join(sorted({str(r['method']['id']) for r in results}))}"
-        )
-    main = [r for r in results if not _ablation_of(r)]
-    if not main:
-        raise TexmorphError("no non-ablation method in the results: Table 2 would be empty")
-    hl2 = [h for h in highlight if any(str(r["method"]["id"]) == h for r in main)]
-    (out / "table2.tex").write_text(
-        table(main, "latex", metrics=list(table2 or TABLE2_METRICS) + user, highlight=hl2), encoding="utf-8"
-    )
-    written.append(out / "table2.tex")
-    bases = {_ablation_of(r) for r in results if _ablation_of(r)}
-    ablated = [r for r in results if _ablation_of(r) or str(r["method"]["id"]) in bases]
-    inputs = ["table2"]
-    if ablated:
-        hl3 = [h for h in highlight if any(str(r["method"]["id"]) == h for r in ablated)]
-        (out / "table3.tex").write_text(
-            table(ablated, "latex", metrics=list(table3 or TABLE3_METRICS) + user, highlight=hl3), encoding="utf-8"
-        )
-        written.append(out / "table3.tex")
-        inputs.append("table3")
-    doc = [
-        "\\documentclass{article}",
-        "\\usepackage{booktabs}",
-        "\\usepackage[table]{xcolor}",
-        "\\usepackage[margin=12mm,landscape]{geometry}",
-        "\\begin{document}",
-        "\\small",
-    ]
-    captions = {
-        "table2": "Methods on the benchmark (texmorph, generated).",
-        "table3": "Ablations (texmorph, generated).",
-    }
-    for name in inputs:
-        doc += [
-            "\\begin{table}[h]",
-            "\\centering",
-            f"\\caption{{{captions[name]}}}",
-            f"\\input{{{name}.tex}}",
-            "\\end{table}",
-        ]
-    doc.append("\\end{document}")
-    (out / "tables.tex").write_text("\n".join(doc) + "\n", encoding="utf-8")
-    written.append(out / "tables.tex")
+    results, user = with_study(results, study)
+    highlight = check_highlight(highlight, (str(r["method"]["id"]) for r in results))
+    metrics2 = list(table2 or TABLE2_METRICS)
+    names = _tables(results, out, metrics2 + user, list(table3 or TABLE3_METRICS) + user, highlight)
+    written = [out / f"{name}.tex" for name in names] + [_standalone(out, names)]
     given = {}
     if strips:
         from texmorph.splits import load_split
@@ -145,22 +154,88 @@ def write_paper(
             loaded = load_split(str(sp), build=False)
             given[loaded.id] = loaded
     for pid in strips:
-        written += _strips(results, pid, out, camera, given, list(table2 or TABLE2_METRICS))
+        written += _strips(results, pid, out, camera, given, metrics2)
     return written
 
 
 def strip_rows(results: Sequence[Mapping[str, Any]], metrics: Sequence[str]) -> list[tuple[Mapping[str, Any], Any]]:
     """(results, table row) in the order the table of ``metrics`` shows them, one per row (a rerun's
     older results left out as the table leaves them out); the row's ``name`` is its label."""
-    from .tables import metric_columns, dedupe_rows, result_row, sort_rows
-
     ids = list(metrics)
     by_source = {str(r.get("_path", "")): r for r in results}
     return [
         (by_source[row.source], row)
-        for row in sort_rows(dedupe_rows([result_row(r, ids) for r in results]), metric_columns(results, ids))
+        for row in sort_rows(table_rows(results, ids), metric_columns(results, ids))
         if row.source in by_source
     ]
+
+
+def _predictions(r: Mapping[str, Any], pair_id: str) -> Path | None:
+    """The predictions folder of a results document that holds the frames of ``pair_id``, if any is here."""
+    path = Path(r["_path"])
+    candidates = ([Path(r["_pred"])] if r.get("_pred") else []) + [path.parent / "predictions", path.parent]
+    return next((p for p in candidates if (p / pair_id).is_dir()), None)
+
+
+def _strip_split(split_id: str, pair_id: str, given: Mapping[str, Any]) -> Any:
+    """The split a strip's ground truth comes from: one of ``given``, else the data folder's (never built)."""
+    from texmorph.splits import load_split
+
+    if split_id in given:
+        return given[split_id]
+    try:
+        return load_split(split_id, build=False)
+    except TexmorphError as e:  # unknown here, or not built
+        raise TexmorphError(f"--strips {pair_id}: split {split_id!r} is not built here ({e})") from e
+
+
+def _strip_row(pred: Path, split: Any, pair_id: str, camera: str | None) -> list[np.ndarray]:
+    """One method's row of a strip: GT A, its frames at the camera, GT B (each over the background)."""
+    from texmorph.imageio import read_rgba
+    from texmorph.validate import frame_name
+
+    pair = split.pair(pair_id)
+    cam = camera or next(iter(pair.cameras))
+    if cam not in pair.cameras:
+        raise TexmorphError(f"--camera {cam!r}: pair {pair_id} has cameras {list(pair.cameras)}")
+    bg = np.asarray(split.background)
+
+    def comp(img: np.ndarray) -> np.ndarray:
+        return np.clip(over_background(img, bg), 0, 1)
+
+    blank = np.full((split.resolution[1], split.resolution[0], 3), 0.85)
+    ga = comp(read_rgba(pair.gt_source[cam])) if cam in pair.gt_source else blank
+    gb = comp(read_rgba(pair.gt_target[cam])) if cam in pair.gt_target else blank
+    frames = [comp(read_rgba(pred / pair_id / cam / frame_name(k), split.background)) for k in range(split.K)]
+    return [ga] + frames + [gb]
+
+
+def _draw_strip(
+    rows: Sequence[Sequence[np.ndarray]], names: Sequence[str], times: Sequence[float], stem: Path
+) -> list[Path]:
+    """The strip as PNG and PDF: the frames in a grid, the times above, each row's name on its left."""
+    from PIL import Image, ImageDraw, ImageFont
+
+    h, w = rows[0][0].shape[:2]
+    font = ImageFont.load_default(size=max(11, min(18, h // 5)))
+    measure = ImageDraw.Draw(Image.new("RGB", (8, 8)))
+    label_w = 12 + max(int(measure.textlength(n, font=font)) for n in names)
+    head_h, pad = 6 + int(font.size * 1.3), 2
+    sheet = np.ones((head_h + len(rows) * (h + pad), label_w + len(rows[0]) * (w + pad), 3))
+    for i, row in enumerate(rows):
+        for j, img in enumerate(row):
+            y, x = head_h + i * (h + pad), label_w + j * (w + pad)
+            sheet[y : y + h, x : x + w] = img
+    im = Image.fromarray((sheet * 255 + 0.5).astype(np.uint8))
+    draw = ImageDraw.Draw(im)
+    heads = ["GT A"] + [f"t={t:.2g}" for t in times] + ["GT B"]
+    for j, text in enumerate(heads):
+        draw.text((label_w + j * (w + pad) + w / 2, head_h / 2), text, fill=(30, 30, 30), font=font, anchor="mm")
+    for i, name in enumerate(names):
+        draw.text((6, head_h + i * (h + pad) + h / 2), name, fill=(30, 30, 30), font=font, anchor="lm")
+    im.save(stem.with_suffix(".png"))
+    im.save(stem.with_suffix(".pdf"), resolution=150)
+    return [stem.with_suffix(".png"), stem.with_suffix(".pdf")]
 
 
 def _strips(
@@ -173,12 +248,6 @@ def _strips(
 ) -> list[Path]:
     """One strip per split holding ``pair_id``: the rows in the order of the tables (their labels, configs
     told apart), GT A, the frames at one camera, GT B."""
-    from PIL import Image, ImageDraw, ImageFont
-
-    from texmorph.imageio import read_rgba
-    from texmorph.splits import load_split
-    from texmorph.validate import frame_name
-
     written = []
     by_split: dict[str, list[Mapping[str, Any]]] = {}
     for r in results:
@@ -189,60 +258,13 @@ def _strips(
     for split_id, rs in sorted(by_split.items()):
         rows, names, split = [], [], None
         for r, trow in strip_rows(rs, metrics):
-            path = Path(r["_path"])
-            pred = next(
-                (
-                    p
-                    for p in ([Path(r["_pred"])] if r.get("_pred") else []) + [path.parent / "predictions", path.parent]
-                    if (p / pair_id).is_dir()
-                ),
-                None,
-            )
+            pred = _predictions(r, pair_id)
             if pred is None:
                 continue
-            if split is None and split_id in given:
-                split = given[split_id]
             if split is None:
-                try:
-                    split = load_split(split_id, build=False)
-                except Exception as e:
-                    raise TexmorphError(f"--strips {pair_id}: split {split_id!r} is not built here ({e})") from e
-            pair = split.pair(pair_id)
-            cam = camera or next(iter(pair.cameras))
-            if cam not in pair.cameras:
-                raise TexmorphError(f"--camera {cam!r}: pair {pair_id} has cameras {list(pair.cameras)}")
-            bg = np.asarray(split.background)
-
-            def comp(img, bg=bg):
-                return np.clip(over_background(img, bg), 0, 1)
-
-            blank = np.full((split.resolution[1], split.resolution[0], 3), 0.85)
-            ga = comp(read_rgba(pair.gt_source[cam])) if cam in pair.gt_source else blank
-            gb = comp(read_rgba(pair.gt_target[cam])) if cam in pair.gt_target else blank
-            frames = [comp(read_rgba(pred / pair_id / cam / frame_name(k), split.background)) for k in range(split.K)]
-            rows.append([ga] + frames + [gb])
+                split = _strip_split(split_id, pair_id, given)
+            rows.append(_strip_row(pred, split, pair_id, camera))
             names.append(trow.name + (" " + trow.marks if trow.marks else ""))
-        if not rows:
-            continue
-        h, w = rows[0][0].shape[:2]
-        font = ImageFont.load_default(size=max(11, min(18, h // 5)))
-        measure = ImageDraw.Draw(Image.new("RGB", (8, 8)))
-        label_w = 12 + max(int(measure.textlength(n, font=font)) for n in names)
-        head_h, pad = 6 + int(font.size * 1.3), 2
-        sheet = np.ones((head_h + len(rows) * (h + pad), label_w + len(rows[0]) * (w + pad), 3))
-        for i, row in enumerate(rows):
-            for j, img in enumerate(row):
-                y, x = head_h + i * (h + pad), label_w + j * (w + pad)
-                sheet[y : y + h, x : x + w] = img
-        im = Image.fromarray((sheet * 255 + 0.5).astype(np.uint8))
-        draw = ImageDraw.Draw(im)
-        heads = ["GT A"] + [f"t={t:.2g}" for t in split.times] + ["GT B"]
-        for j, text in enumerate(heads):
-            draw.text((label_w + j * (w + pad) + w / 2, head_h / 2), text, fill=(30, 30, 30), font=font, anchor="mm")
-        for i, name in enumerate(names):
-            draw.text((6, head_h + i * (h + pad) + h / 2), name, fill=(30, 30, 30), font=font, anchor="lm")
-        stem = out / f"strip-{split_id}-{pair_id}"
-        im.save(stem.with_suffix(".png"))
-        im.save(stem.with_suffix(".pdf"), resolution=150)
-        written += [stem.with_suffix(".png"), stem.with_suffix(".pdf")]
+        if rows:
+            written += _draw_strip(rows, names, split.times, out / f"strip-{split_id}-{pair_id}")
     return written

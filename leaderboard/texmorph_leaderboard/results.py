@@ -4,13 +4,13 @@ re-scores its frames (docs/leaderboard.md, "Submissions")."""
 
 from __future__ import annotations
 
-import json
 import math
 import warnings
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
 from texmorph.errors import ID_PATTERN, TexmorphError
+from texmorph.results import READ_FORMAT_VERSION, RESULTS_FORMAT, NotResultsError, read_results
 
 __all__ = [
     "collect",
@@ -32,12 +32,9 @@ RESULTS_SUFFIX = ".results.json"
 #: Recorded and re-scored values of a bundle may differ by this much (relative) before the
 #: bundle is refused (other library builds move the last digits; the row shows the re-scored ones).
 RESCORE_TOLERANCE = 0.01
-RESULTS_FORMAT = "texmorph-results"
-#: The newest results format_version this package reads.
-#: The newest results format read: 2 is a multi-seed run's (texmorph eval --seeds; docs/formats.md).
-RESULTS_FORMAT_VERSION = 2
-#: Keys a texmorph results file must have for a table row.
-_REQUIRED = ("split", "method", "track", "metrics", "aggregate", "per_pair")
+#: The newest results format read (texmorph.results.READ_FORMAT_VERSION: the format is the core's, and so
+#: is its reader; 2 is a multi-seed run's, texmorph eval --seeds; docs/formats.md).
+RESULTS_FORMAT_VERSION = READ_FORMAT_VERSION
 
 
 class LeaderboardWarning(UserWarning):
@@ -100,51 +97,17 @@ def collect_many(roots: "str | Path | list[str | Path] | tuple[str | Path, ...]"
 
 
 def _read(path: Path) -> dict[str, Any] | None:
+    """A results file (:func:`texmorph.results.read_results`, the one reader of the format), or None with a
+    :class:`LeaderboardWarning` for JSON of another format (a folder of runs may hold such files)."""
     try:
-        text = path.read_text(encoding="utf-8")
-        data = json.loads(text)
-    except (OSError, UnicodeDecodeError) as e:
-        raise TexmorphError(f"cannot read results file {str(path)!r}: {type(e).__name__}: {e}") from e
-    except json.JSONDecodeError as e:
-        raise TexmorphError(f"results file {str(path)!r} is not valid JSON: {e}") from e
-    fmt = data.get("format") if isinstance(data, dict) else None
-    if fmt != RESULTS_FORMAT:
-        warnings.warn(
-            f"skipping {str(path)!r}: its format is {fmt!r}, expected {RESULTS_FORMAT!r}",
-            LeaderboardWarning,
-            stacklevel=3,
-        )
+        return read_results(path)
+    except NotResultsError as e:
+        warnings.warn(_skipping(e), LeaderboardWarning, stacklevel=3)
         return None
-    version = data.get("format_version")
-    if not isinstance(version, int) or isinstance(version, bool):
-        raise TexmorphError(f"results file {str(path)!r}: format_version must be an integer, got {version!r}")
-    if version > RESULTS_FORMAT_VERSION:
-        raise TexmorphError(
-            f"results file {str(path)!r} has format_version {version}, newer than this texmorph reads "
-            f"({RESULTS_FORMAT_VERSION}); upgrade texmorph"
-        )
-    missing = [k for k in _REQUIRED if k not in data]
-    if missing:
-        raise TexmorphError(f"results file {str(path)!r} lacks {missing}; required: {list(_REQUIRED)}")
-    for key, typ in (("split", dict), ("method", dict), ("metrics", dict), ("aggregate", dict), ("per_pair", dict)):
-        if not isinstance(data[key], typ):
-            raise TexmorphError(
-                f"results file {str(path)!r}: {key!r} must be a JSON object, got {type(data[key]).__name__}"
-            )
-    for key in ("split", "method"):
-        if not isinstance(data[key].get("id"), str) or not ID_PATTERN.match(data[key]["id"]):
-            raise TexmorphError(
-                f"results file {str(path)!r}: {key}.id must be an id matching [a-z0-9][a-z0-9_-]*, "
-                f"got {data[key].get('id')!r:.80}"
-            )
-    bad = [p for p in data["per_pair"] if not ID_PATTERN.match(p)]
-    if bad:
-        raise TexmorphError(
-            f"results file {str(path)!r}: per_pair keys must be pair ids matching "
-            f"[a-z0-9][a-z0-9_-]*, got {bad[0]!r:.80}" + (f" and {len(bad) - 1} more" if len(bad) > 1 else "")
-        )
-    data["_path"] = str(path)
-    return data
+
+
+def _skipping(e: NotResultsError) -> str:
+    return f"skipping {e.path!r}: its format is {e.found!r}, expected {RESULTS_FORMAT!r}"
 
 
 def collect_with_bundles(
@@ -215,6 +178,95 @@ def load_splits(
     return out
 
 
+def _refuse(bundle: Path, why: str) -> RefusedSubmission:
+    return RefusedSubmission(f"submission {str(bundle)!r} refused: {why}")
+
+
+def _bundle_split(bundle: Path, splits: dict[str, Any] | None, data_dir: str | Path | None) -> Any:
+    """The split a bundle's manifest names, from ``splits`` or else the data folder (then added to ``splits``)."""
+    from texmorph.bundle import read_manifest
+
+    try:
+        manifest = read_manifest(bundle)
+    except TexmorphError as e:
+        raise _refuse(bundle, str(e)) from None
+    card = manifest.get("card") if isinstance(manifest.get("card"), dict) else {}
+    sid = card.get("split")
+    if not isinstance(sid, str) or not ID_PATTERN.match(sid):
+        raise _refuse(bundle, f"its manifest names no split (card.split is {sid!r:.40})")
+    split = (splits or {}).get(sid)
+    if split is None:
+        try:
+            split = load_splits([sid], data_dir)[sid]
+        except TexmorphError as e:
+            raise _refuse(
+                bundle, f"its frames cannot be re-scored here: {e} (or name the split's folder with --split)"
+            ) from None
+        if splits is not None:
+            splits[sid] = split
+    return split
+
+
+def _recorded(bundle: Path, pred: Path) -> dict[str, Any] | None:
+    """The results a bundle records (None when it has none), refused when they cannot be read or are not
+    of its frames (their ``predictions_sha256``)."""
+    from texmorph.scoring import predictions_sha256
+
+    if not (pred / RESULTS_NAME).is_file():
+        return None
+    try:
+        recorded = read_results(pred / RESULTS_NAME)
+    except NotResultsError as e:
+        raise _refuse(bundle, f"its results.json cannot be read: {_skipping(e)}") from None
+    except TexmorphError as e:
+        raise _refuse(bundle, f"its results.json cannot be read: {e}") from None
+    actual = predictions_sha256(pred)
+    if recorded.get("predictions_sha256") != actual:
+        raise _refuse(
+            bundle,
+            f"its results.json records predictions_sha256 {str(recorded.get('predictions_sha256'))[:16]!r}"
+            f", but its frames hash to {actual[:16]!r}: the results are not of these frames",
+        )
+    return recorded
+
+
+def _rescored_ids(bundle: Path, recorded: Mapping[str, Any] | None, known: Mapping[str, Any]) -> tuple[list, list]:
+    """(the metrics to re-score: those its results record that are registered here, all of them when it
+    records none; those left out, warned about)."""
+    ids = [m for m in recorded["metrics"] if m in known] if recorded else list(known)
+    dropped = sorted(m for m in (recorded or {}).get("metrics", {}) if m not in known)
+    if dropped:
+        warnings.warn(
+            f"{bundle}: metric(s) {', '.join(dropped)} of its results are not registered here; they are "
+            "not re-scored and not shown",
+            LeaderboardWarning,
+            stacklevel=3,
+        )
+    if not ids:
+        raise _refuse(bundle, "none of the metrics its results record is registered here, so none can be re-scored")
+    return ids, dropped
+
+
+def _check_recorded(bundle: Path, recorded: Mapping[str, Any], doc: Mapping[str, Any], split: Any) -> None:
+    """Refuse a bundle whose recorded values its frames do not give; warn when it was scored on another build
+    of the split."""
+    lies = _disagreements(recorded, doc)
+    if lies:
+        raise _refuse(
+            bundle,
+            f"{len(lies)} recorded value(s) differ from its frames re-scored here (more than "
+            f"{RESCORE_TOLERANCE:.0%}): " + "; ".join(lies[:5]) + (" ..." if len(lies) > 5 else ""),
+        )
+    sha = str(recorded["split"].get("sha256", ""))
+    if sha and sha != split.sha256:
+        warnings.warn(
+            f"{bundle}: it was scored on split {split.id!r} with sha256 {sha[:12]}, another build than the "
+            f"one here ({split.sha256[:12]}); its row is re-scored on the one here",
+            LeaderboardWarning,
+            stacklevel=3,
+        )
+
+
 def read_bundle(
     bundle: str | Path,
     dest: str | Path,
@@ -235,88 +287,27 @@ def read_bundle(
     :data:`RESCORE_TOLERANCE`. The returned document is the re-scored one, plus ``"rescored"``
     (what was checked), ``"_path"`` (the bundle) and ``"_pred"`` (the extracted predictions).
     """
-    from texmorph.bundle import extract, read_manifest, split_limits
+    from texmorph import __version__
+    from texmorph.bundle import extract, split_limits
     from texmorph.hashing import file_sha256
+    from texmorph.registry import registry
     from texmorph.results import score_submission
-    from texmorph.scoring import predictions_sha256
     from texmorph.validate import SubmissionError
 
     bundle, dest = Path(bundle), Path(dest)
-
-    def refuse(why: str) -> RefusedSubmission:
-        return RefusedSubmission(f"submission {str(bundle)!r} refused: {why}")
-
-    try:
-        manifest = read_manifest(bundle)
-    except TexmorphError as e:
-        raise refuse(str(e)) from None
-    card = manifest.get("card") if isinstance(manifest.get("card"), dict) else {}
-    sid = card.get("split")
-    if not isinstance(sid, str) or not ID_PATTERN.match(sid):
-        raise refuse(f"its manifest names no split (card.split is {sid!r:.40})")
-    split = (splits or {}).get(sid)
-    if split is None:
-        try:
-            split = load_splits([sid], data_dir)[sid]
-        except TexmorphError as e:
-            raise refuse(
-                f"its frames cannot be re-scored here: {e} (or name the split's folder with --split)"
-            ) from None
-        if splits is not None:
-            splits[sid] = split
+    split = _bundle_split(bundle, splits, data_dir)
     try:
         pred, _ = extract(bundle, dest, **split_limits(split))
     except TexmorphError as e:
-        raise refuse(str(e).removeprefix(f"{bundle}: ").removeprefix("refused, ")) from None
-    recorded: dict[str, Any] | None = None
-    if (pred / RESULTS_NAME).is_file():
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("error", LeaderboardWarning)
-                recorded = _read(pred / RESULTS_NAME)
-        except (TexmorphError, LeaderboardWarning) as e:
-            raise refuse(f"its results.json cannot be read: {e}") from None
-        actual = predictions_sha256(pred)
-        if recorded.get("predictions_sha256") != actual:
-            raise refuse(
-                f"its results.json records predictions_sha256 {str(recorded.get('predictions_sha256'))[:16]!r}"
-                f", but its frames hash to {actual[:16]!r}: the results are not of these frames"
-            )
-    from texmorph.registry import registry
-
-    known = registry.metrics.all()
-    ids = [m for m in recorded["metrics"] if m in known] if recorded else list(known)
-    dropped = sorted(m for m in (recorded or {}).get("metrics", {}) if m not in known)
-    if dropped:
-        warnings.warn(
-            f"{bundle}: metric(s) {', '.join(dropped)} of its results are not registered here; they are "
-            "not re-scored and not shown",
-            LeaderboardWarning,
-            stacklevel=2,
-        )
-    if not ids:
-        raise refuse("none of the metrics its results record is registered here, so none can be re-scored")
+        raise _refuse(bundle, str(e).removeprefix(f"{bundle}: ").removeprefix("refused, ")) from None
+    recorded = _recorded(bundle, pred)
+    ids, dropped = _rescored_ids(bundle, recorded, registry.metrics.all())
     try:
         doc, _ = score_submission(pred, split, registry.metric_specs(ids), progress=progress, shown=bundle)
     except SubmissionError as e:
-        raise refuse(str(e)) from None
+        raise _refuse(bundle, str(e)) from None
     if recorded is not None:
-        lies = _disagreements(recorded, doc)
-        if lies:
-            raise refuse(
-                f"{len(lies)} recorded value(s) differ from its frames re-scored here (more than "
-                f"{RESCORE_TOLERANCE:.0%}): " + "; ".join(lies[:5]) + (" ..." if len(lies) > 5 else "")
-            )
-        sha = str(recorded["split"].get("sha256", ""))
-        if sha and sha != split.sha256:
-            warnings.warn(
-                f"{bundle}: it was scored on split {sid!r} with sha256 {sha[:12]}, another build than the "
-                f"one here ({split.sha256[:12]}); its row is re-scored on the one here",
-                LeaderboardWarning,
-                stacklevel=2,
-            )
-    from texmorph import __version__
-
+        _check_recorded(bundle, recorded, doc, split)
     doc["rescored"] = {
         "bundle": bundle.name,
         "bundle_sha256": file_sha256(bundle),

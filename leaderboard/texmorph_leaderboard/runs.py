@@ -10,12 +10,13 @@ site's own (``.texmorph-site``) when it is made.
 from __future__ import annotations
 
 import re
+import warnings
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
 from texmorph.errors import TexmorphError
 
-from .results import collect_with_bundles
+from .results import LeaderboardWarning, collect_with_bundles
 
 __all__ = ["inside", "locate_run", "collect_runs", "load_split_or_none", "SUBMISSIONS", "MARKER", "ProgressFn"]
 
@@ -105,12 +106,20 @@ def collect_runs(
 
 def load_split_or_none(split_id: str, data_dir: Path | None, given: Mapping[str, Any]) -> Any:
     """The split ``split_id``: one of ``given`` (by id), else the data folder's if it is built there, else None."""
+    from texmorph.splits import data_dir as default_data_dir
+    from texmorph.splits import load_split
+
     if split_id in given:
         return given[split_id]
     try:
-        from texmorph.splits import data_dir as default_data_dir
-        from texmorph.splits import load_split
-
         return load_split(split_id, default_data_dir(data_dir), build=False)
-    except Exception:  # not built here, or unknown: pictures from sheets only, no curves
+    except TexmorphError:  # not built here, or unknown: pictures from sheets only, no curves
+        return None
+    except (OSError, ValueError) as e:  # built, but its files cannot be read: said, and treated as absent
+        warnings.warn(
+            f"split {split_id!r} in the data folder cannot be read ({type(e).__name__}: {e}); its pages have "
+            "the runs' own pictures only, and no curves",
+            LeaderboardWarning,
+            stacklevel=2,
+        )
         return None

@@ -27,7 +27,6 @@ import math
 import random
 import shutil
 import time
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -36,8 +35,8 @@ import numpy as np
 
 from texmorph.errors import ID_PATTERN, TexmorphError
 
-from .results import LeaderboardWarning
-from .tables import USER_CRITERIA, USER_PREFIX
+from .tables.columns import USER_CRITERIA
+from .tables.rows import Row, join_user_scores, table_rows
 
 __all__ = [
     "build_study",
@@ -98,6 +97,182 @@ def _sha256(data: bytes) -> str:
 # ---------------------------------------------------------------------------- building a study
 
 
+def _check_options(
+    crit: Sequence[str],
+    repeats: float,
+    checks: int,
+    title: str,
+    pairs: Sequence[str] | None,
+    methods: Sequence[str] | None,
+    out: Path,
+) -> None:
+    bad = [c for c in crit if c not in CRITERIA]
+    if not crit or bad or len(set(crit)) != len(crit):
+        raise TexmorphError(f"--criteria {','.join(crit)!r}: expected distinct criteria among {', '.join(CRITERIA)}")
+    if not 0.0 <= float(repeats) <= 1.0:
+        raise TexmorphError(f"--repeats is a share of the trials, in [0, 1]; got {repeats}")
+    if not 0 <= int(checks) <= 50:
+        raise TexmorphError(f"--checks must be between 0 and 50, got {checks}")
+    if not isinstance(title, str) or not title.strip() or len(title) > 200:
+        raise TexmorphError(f"--title must be text of 1 to 200 characters, got {title!r}")
+    for kind, ids in (("pair", pairs), ("method", methods)):
+        for i in ids or ():
+            if not ID_PATTERN.match(i):
+                raise TexmorphError(f"--{kind}s: {i!r} is not an id ([a-z0-9][a-z0-9_-]*)")
+    if out.is_symlink():
+        raise TexmorphError(f"--out {out} is a link; give the folder itself")
+
+
+def _chosen_rows(results: Sequence[Mapping[str, Any]], methods: Sequence[str] | None) -> list[Row]:
+    """The rows of the results (as the tables have them) of the chosen methods; an unknown method is refused."""
+    rows = table_rows(results, [])
+    if methods:
+        unknown = [m for m in methods if not any(r.method_id == m for r in rows)]
+        if unknown:
+            raise TexmorphError(
+                f"--methods {', '.join(unknown)}: no run of that method; methods found: "
+                f"{', '.join(sorted({r.method_id for r in rows}))}"
+            )
+        rows = [r for r in rows if r.method_id in methods]
+    return rows
+
+
+@dataclass
+class _Media:
+    """The animations a study shows, copied (or made) under ``out/media/`` with aliases for names."""
+
+    systems: dict[str, _System]
+    media: dict[tuple[str, str], dict[str, str]]  # (split, pair) -> {system key: animation}
+    frozen: dict[tuple[str, str, str], str]  # (split, pair, system key) -> its first frame, held
+
+
+def _write_media(
+    out: Path,
+    rows: Sequence[Row],
+    results: Sequence[Mapping[str, Any]],
+    alias: Mapping[str, str],
+    pairs: Sequence[str] | None,
+    data_dir: str | Path | None,
+    given: Mapping[str, Any],
+) -> _Media:
+    """Each row's animation of each pair it completed (its sheets' WebP, else made from its frames and the
+    split's cameras) and its frozen copy, named by alias; a pair with neither is left out."""
+    from .runs import inside, load_split_or_none, locate_run
+
+    found = _Media({}, {}, {})
+    by_path = {r["_path"]: r for r in results}
+    loaded: dict[str, Any] = {}
+    for r in sorted(rows, key=lambda r: (r.split, r.method_id, r.config_key)):
+        res = by_path[r.source]
+        pred, sheets = locate_run(res)
+        if r.split not in loaded:
+            loaded[r.split] = load_split_or_none(r.split, Path(data_dir) if data_dir else None, given)
+        split = loaded[r.split]
+        if split is not None and split.sha256 != r.split_sha256:
+            split = None
+        for pid, vals in sorted((res.get("per_pair") or {}).items()):
+            if (pairs and pid not in pairs) or not isinstance(vals, Mapping) or "error" in vals or "skipped" in vals:
+                continue
+            base = f"media/{r.split}/{pid}/{alias[r.key]}"
+            dest = inside(out, f"media/{r.split}/{pid}")
+            dest.mkdir(parents=True, exist_ok=True)
+            anim = inside(out, f"{base}.webp")
+            if sheets is not None and (sheets / f"{pid}.webp").is_file():
+                shutil.copyfile(sheets / f"{pid}.webp", anim)
+            elif pred is not None and split is not None and (pred / pid).is_dir():
+                from texmorph.sheets import write_animations
+
+                for p in write_animations(pred, split, [pid], dest):
+                    p.replace(inside(out, f"{base}{p.suffix}"))
+            else:
+                continue
+            _first_frame(anim, inside(out, f"{base}-still.png"))
+            found.systems[r.key] = _System(r.key, r.method_id, r.name, r.config_key)
+            found.media.setdefault((r.split, pid), {})[r.key] = f"{base}.webp"
+            found.frozen[(r.split, pid, r.key)] = f"{base}-still.png"
+    return found
+
+
+def _trials(media: Mapping[tuple[str, str], Mapping[str, str]]) -> list[dict[str, Any]]:
+    """One trial per pair and two systems that both have its animation."""
+    trials: list[dict[str, Any]] = []
+    for (split_id, pid), m in sorted(media.items()):
+        keys = sorted(m)
+        for i in range(len(keys)):
+            for j in range(i + 1, len(keys)):
+                trials.append(
+                    {
+                        "id": f"t{len(trials) + 1:03d}",
+                        "split": split_id,
+                        "pair": pid,
+                        "a": keys[i],
+                        "b": keys[j],
+                        "media": {keys[i]: m[keys[i]], keys[j]: m[keys[j]]},
+                    }
+                )
+    return trials
+
+
+def _attention_checks(found: _Media, checks: int, rng: random.Random) -> list[dict[str, Any]]:
+    """``checks`` attention checks: a morph drawn at random against its own frozen copy."""
+    out = []
+    pool = sorted(found.frozen)
+    for c in range(int(checks)):
+        split_id, pid, key = pool[rng.randrange(len(pool))]
+        out.append(
+            {
+                "id": f"c{c + 1:02d}",
+                "split": split_id,
+                "pair": pid,
+                "system": key,
+                "morph": found.media[(split_id, pid)][key],
+                "frozen": found.frozen[(split_id, pid, key)],
+            }
+        )
+    return out
+
+
+def _write_page(out: Path, doc: Mapping[str, Any], sha: str, alias: Mapping[str, str]) -> Path:
+    """What participants open: the study without method names (they must not know which is which), its
+    script, style and page."""
+    import html
+
+    from .runs import inside
+
+    public = {
+        "id": doc["id"],
+        "sha256": sha,
+        "title": doc["title"],
+        "criteria": doc["criteria"],
+        "trials": [
+            {
+                "id": t["id"],
+                "a": alias[t["a"]],
+                "b": alias[t["b"]],
+                "media": {alias[k]: v for k, v in t["media"].items()},
+            }
+            for t in doc["trials"]
+        ],
+        "repeats": doc["repeats"],
+        "checks": [
+            {"id": c["id"], "system": alias[c["system"]], "morph": c["morph"], "frozen": c["frozen"]}
+            for c in doc["checks"]
+        ],
+    }
+    inside(out, "study-data.js").write_text(
+        "window.TEXMORPH_STUDY = " + json.dumps(public).replace("</", "<\\/") + ";\n", encoding="utf-8"
+    )
+    for f in ("study.js", "study.css"):
+        shutil.copyfile(_HERE / "static" / f, inside(out, f))
+    page = (
+        (_HERE / "templates" / "study.html")
+        .read_text(encoding="utf-8")
+        .replace("{{ title }}", html.escape(doc["title"]))
+    )
+    inside(out, "index.html").write_text(page, encoding="utf-8")
+    return out / "index.html"
+
+
 def build_study(
     roots: Sequence[str | Path],
     out: str | Path,
@@ -119,127 +294,36 @@ def build_study(
     re-scored); a method's animation is its run's ``sheets/<pair>.webp``, else made from its frames
     and the split's cameras. Writes only inside ``out``.
     """
-    from .runs import collect_runs, inside, load_split_or_none, locate_run
-    from .tables import dedupe_rows, result_row
+    import tempfile
+
+    from .results import load_splits
+    from .runs import collect_runs, inside
 
     out = Path(out)
     crit = list(criteria)
-    bad = [c for c in crit if c not in CRITERIA]
-    if not crit or bad or len(set(crit)) != len(crit):
-        raise TexmorphError(f"--criteria {','.join(crit)!r}: expected distinct criteria among {', '.join(CRITERIA)}")
-    if not 0.0 <= float(repeats) <= 1.0:
-        raise TexmorphError(f"--repeats is a share of the trials, in [0, 1]; got {repeats}")
-    if not 0 <= int(checks) <= 50:
-        raise TexmorphError(f"--checks must be between 0 and 50, got {checks}")
-    if not isinstance(title, str) or not title.strip() or len(title) > 200:
-        raise TexmorphError(f"--title must be text of 1 to 200 characters, got {title!r}")
-    for kind, ids in (("pair", pairs), ("method", methods)):
-        for i in ids or ():
-            if not ID_PATTERN.match(i):
-                raise TexmorphError(f"--{kind}s: {i!r} is not an id ([a-z0-9][a-z0-9_-]*)")
-    if out.is_symlink():
-        raise TexmorphError(f"--out {out} is a link; give the folder itself")
+    _check_options(crit, repeats, checks, title, pairs, methods, out)
     out.mkdir(parents=True, exist_ok=True)
-    from .results import load_splits
-
     given = load_splits(list(splits), data_dir)
-    import tempfile
-
     work = tempfile.mkdtemp(prefix="texmorph-study-")  # bundles are extracted (and re-scored) here, not in out
     try:
         results, _ = collect_runs([str(r) for r in roots], Path(work), given, data_dir, None)
-        rows = dedupe_rows([result_row(r, []) for r in results])
-        by_path = {r["_path"]: r for r in results}
-        if methods:
-            unknown = [m for m in methods if not any(r.method_id == m for r in rows)]
-            if unknown:
-                raise TexmorphError(
-                    f"--methods {', '.join(unknown)}: no run of that method; methods found: "
-                    f"{', '.join(sorted({r.method_id for r in rows}))}"
-                )
-            rows = [r for r in rows if r.method_id in methods]
-        systems: dict[str, _System] = {}
-        media: dict[tuple[str, str], dict[str, str]] = {}  # (split, pair) -> {system key: animation}
-        frozen: dict[tuple[str, str, str], str] = {}
-        loaded: dict[str, Any] = {}
+        rows = _chosen_rows(results, methods)
         # participants see aliases, never method ids (file names and the page's data included)
         rng = random.Random(seed)
-        all_keys = sorted({f"{r.method_id}-{r.config_key[:8]}" for r in rows})
+        all_keys = sorted({r.key for r in rows})
         order = list(range(1, len(all_keys) + 1))
         rng.shuffle(order)
         alias = {k: f"s{n}" for k, n in zip(all_keys, order)}
-        for r in sorted(rows, key=lambda r: (r.split, r.method_id, r.config_key)):
-            key = f"{r.method_id}-{r.config_key[:8]}"
-            res = by_path[r.source]
-            pred, sheets = locate_run(res)
-            if r.split not in loaded:
-                loaded[r.split] = load_split_or_none(r.split, Path(data_dir) if data_dir else None, given)
-            split = loaded[r.split]
-            if split is not None and split.sha256 != r.split_sha256:
-                split = None
-            for pid, vals in sorted((res.get("per_pair") or {}).items()):
-                if (
-                    (pairs and pid not in pairs)
-                    or not isinstance(vals, Mapping)
-                    or "error" in vals
-                    or "skipped" in vals
-                ):
-                    continue
-                dest = inside(out, f"media/{r.split}/{pid}")
-                dest.mkdir(parents=True, exist_ok=True)
-                anim = inside(out, f"media/{r.split}/{pid}/{alias[key]}.webp")
-                if sheets is not None and (sheets / f"{pid}.webp").is_file():
-                    shutil.copyfile(sheets / f"{pid}.webp", anim)
-                elif pred is not None and split is not None and (pred / pid).is_dir():
-                    from texmorph.sheets import write_animations
-
-                    made = write_animations(pred, split, [pid], dest)
-                    for p in made:
-                        p.replace(inside(out, f"media/{r.split}/{pid}/{alias[key]}{p.suffix}"))
-                else:
-                    continue
-                still = inside(out, f"media/{r.split}/{pid}/{alias[key]}-still.png")
-                _first_frame(anim, still)
-                systems[key] = _System(key, r.method_id, r.name, r.config_key)
-                media.setdefault((r.split, pid), {})[key] = f"media/{r.split}/{pid}/{alias[key]}.webp"
-                frozen[(r.split, pid, key)] = f"media/{r.split}/{pid}/{alias[key]}-still.png"
-        trials = []
-        for (split_id, pid), m in sorted(media.items()):
-            keys = sorted(m)
-            for i in range(len(keys)):
-                for j in range(i + 1, len(keys)):
-                    trials.append(
-                        {
-                            "id": f"t{len(trials) + 1:03d}",
-                            "split": split_id,
-                            "pair": pid,
-                            "a": keys[i],
-                            "b": keys[j],
-                            "media": {keys[i]: m[keys[i]], keys[j]: m[keys[j]]},
-                        }
-                    )
+        found = _write_media(out, rows, results, alias, pairs, data_dir, given)
+        trials = _trials(found.media)
         if not trials:
             raise TexmorphError(
                 "no trial to make: no pair was completed by two of the chosen methods"
                 + (f" (pairs {', '.join(pairs)})" if pairs else "")
-                + f"; methods with animations: {', '.join(sorted(systems)) or '(none)'}"
+                + f"; methods with animations: {', '.join(sorted(found.systems)) or '(none)'}"
             )
         n_rep = int(math.ceil(float(repeats) * len(trials))) if repeats else 0
         rep_ids = sorted(rng.sample([t["id"] for t in trials], min(n_rep, len(trials))))
-        check_list = []
-        pool = sorted(frozen)
-        for c in range(int(checks)):
-            split_id, pid, key = pool[rng.randrange(len(pool))]
-            check_list.append(
-                {
-                    "id": f"c{c + 1:02d}",
-                    "split": split_id,
-                    "pair": pid,
-                    "system": key,
-                    "morph": media[(split_id, pid)][key],
-                    "frozen": frozen[(split_id, pid, key)],
-                }
-            )
         doc = {
             "format": STUDY_FORMAT,
             "format_version": 1,
@@ -254,51 +338,18 @@ def build_study(
                     "alias": alias[k],
                     "splits": sorted({t["split"] for t in trials if k in (t["a"], t["b"])}),
                 }
-                for k, s in sorted(systems.items())
+                for k, s in sorted(found.systems.items())
             },
             "trials": trials,
             "repeats": rep_ids,
-            "checks": check_list,
+            "checks": _attention_checks(found, checks, rng),
             "seed": seed,
         }
         raw = (json.dumps(doc, indent=1, sort_keys=True) + "\n").encode()
         doc["id"] = _sha256(raw)[:16]
         raw = (json.dumps(doc, indent=1, sort_keys=True) + "\n").encode()
         inside(out, "study.json").write_bytes(raw)
-        sha = _sha256(raw)
-        # what the page reads: the study without method names (participants must not know which is which)
-        public = {
-            "id": doc["id"],
-            "sha256": sha,
-            "title": title,
-            "criteria": doc["criteria"],
-            "trials": [
-                {
-                    "id": t["id"],
-                    "a": alias[t["a"]],
-                    "b": alias[t["b"]],
-                    "media": {alias[k]: v for k, v in t["media"].items()},
-                }
-                for t in trials
-            ],
-            "repeats": rep_ids,
-            "checks": [
-                {"id": c["id"], "system": alias[c["system"]], "morph": c["morph"], "frozen": c["frozen"]}
-                for c in check_list
-            ],
-        }
-        inside(out, "study-data.js").write_text(
-            "window.TEXMORPH_STUDY = " + json.dumps(public).replace("</", "<\\/") + ";\n", encoding="utf-8"
-        )
-        for f in ("study.js", "study.css"):
-            shutil.copyfile(_HERE / "static" / f, inside(out, f))
-        import html
-
-        page = (
-            (_HERE / "templates" / "study.html").read_text(encoding="utf-8").replace("{{ title }}", html.escape(title))
-        )
-        inside(out, "index.html").write_text(page, encoding="utf-8")
-        return out / "index.html"
+        return _write_page(out, doc, _sha256(raw), alias)
     finally:
         shutil.rmtree(work, ignore_errors=True)
 
@@ -472,6 +523,83 @@ def fleiss_kappa(counts: np.ndarray) -> tuple[float, float]:
     return float(kappa), p_obs
 
 
+def _participants(answers: Sequence[str | Path], study: Mapping[str, Any], sha: str) -> dict[str, dict[str, Any]]:
+    """Every participant's checked answers, by participant id; one id with two files is refused."""
+    parts: dict[str, dict[str, Any]] = {}
+    for f in _answer_files(answers):
+        p = _read_answers(f, study, sha)
+        if p["participant"] in parts:
+            raise TexmorphError(
+                f"participant {p['participant']!r} answered twice ({parts[p['participant']]['file']} "
+                f"and {f}); keep one file per participant"
+            )
+        parts[p["participant"]] = p
+    return parts
+
+
+def _wins(parts: Mapping[str, Mapping[str, Any]], pids: Sequence[str], c: str, index: Mapping[str, int]) -> np.ndarray:
+    """``wins[i, j]``: how often the participants ``pids`` preferred system i to j on criterion ``c``, over
+    the first presentations (repeats measure consistency, checks attention)."""
+    w = np.zeros((len(index), len(index)))
+    for pid in pids:
+        for a in parts[pid]["answers"]:
+            if a["kind"] == "trial":
+                w[index[a["chosen"][c]], index[a["other"][c]]] += 1
+    return w
+
+
+def _scores(
+    parts: Mapping[str, Mapping[str, Any]], included: Sequence[str], c: str, index: Mapping[str, int], draws: list
+) -> dict[str, dict[str, Any]]:
+    """Each system's Bradley-Terry score on criterion ``c``, its 95 % interval over the bootstrap ``draws``
+    of the participants, its wins and comparisons."""
+    w = _wins(parts, included, c, index)
+    p = bradley_terry(w)
+    boot = np.array([bradley_terry(_wins(parts, [included[i] for i in d], c, index)) for d in draws]) if draws else None
+    out = {}
+    for k, i in index.items():
+        games = float(w[i].sum() + w[:, i].sum())
+        lo, hi = np.percentile(boot[:, i], [2.5, 97.5]).tolist() if boot is not None else [None, None]
+        out[k] = {
+            "score": float(p[i]),
+            "ci95": [lo, hi],
+            "wins": float(w[i].sum()),
+            "comparisons": games,
+            "win_share": float(w[i].sum() / games) if games else None,
+        }
+    return out
+
+
+def _agreement(parts: Mapping[str, Mapping[str, Any]], included: Sequence[str], c: str, trials: list) -> dict:
+    """Fleiss' kappa of the participants on criterion ``c``, over the trials (first presentations)."""
+    counts = []
+    for t in trials:
+        row = [0, 0]
+        for pid in included:
+            for a in parts[pid]["answers"]:
+                if a["kind"] == "trial" and a["trial"] == t["id"]:
+                    row[0 if a["chosen"][c] == t["a"] else 1] += 1
+        counts.append(row)
+    kappa, observed = fleiss_kappa(np.array(counts))
+    return {
+        "fleiss_kappa": None if math.isnan(kappa) else kappa,
+        "observed": None if math.isnan(observed) else observed,
+        "items": int(sum(1 for r in counts if sum(r) >= 2)),
+    }
+
+
+def _consistency(parts: Mapping[str, Mapping[str, Any]], included: Sequence[str], c: str) -> dict[str, Any]:
+    """How often a repeated trial (sides swapped) was answered as its first presentation, on criterion ``c``."""
+    same = total = 0
+    for pid in included:
+        first = {a["trial"]: a["chosen"][c] for a in parts[pid]["answers"] if a["kind"] == "trial"}
+        for a in parts[pid]["answers"]:
+            if a["kind"] == "repeat" and a["trial"] in first:
+                total += 1
+                same += first[a["trial"]] == a["chosen"][c]
+    return {"same": same, "repeats": total, "share": same / total if total else None}
+
+
 def score_answers(
     answers: Sequence[str | Path],
     study_path: str | Path,
@@ -489,79 +617,22 @@ def score_answers(
         raise TexmorphError(f"--bootstrap must be between 0 and 100000, got {bootstrap}")
     if int(max_failed_checks) < 0:
         raise TexmorphError(f"--max-failed-checks must be >= 0, got {max_failed_checks}")
-    parts: dict[str, dict[str, Any]] = {}
-    for f in _answer_files(answers):
-        p = _read_answers(f, study, sha)
-        if p["participant"] in parts:
-            raise TexmorphError(
-                f"participant {p['participant']!r} answered twice ({parts[p['participant']]['file']} "
-                f"and {f}); keep one file per participant"
-            )
-        parts[p["participant"]] = p
+    parts = _participants(answers, study, sha)
     crit = [c["id"] for c in study["criteria"]]
-    keys = sorted(study["systems"])
-    index = {k: i for i, k in enumerate(keys)}
+    index = {k: i for i, k in enumerate(sorted(study["systems"]))}
     failed = {
         pid: sum(1 for a in p["answers"] if a["kind"] == "check" and "frozen" in a["chosen"].values())
         for pid, p in parts.items()
     }
     n_checks = sum(1 for p in parts.values() for a in p["answers"] if a["kind"] == "check")
     included = sorted(pid for pid in parts if failed[pid] <= max_failed_checks)
-    excluded = sorted(set(parts) - set(included))
     if not included:
         raise TexmorphError(
             f"every participant failed more than {max_failed_checks} attention check(s) "
             f"({', '.join(f'{k}: {v}' for k, v in sorted(failed.items()))}); nothing to score"
         )
-
-    def wins_of(pids: Sequence[str], c: str) -> np.ndarray:
-        w = np.zeros((len(keys), len(keys)))
-        for pid in pids:
-            for a in parts[pid]["answers"]:
-                if a["kind"] == "trial":
-                    w[index[a["chosen"][c]], index[a["other"][c]]] += 1
-        return w
-
     rng = np.random.default_rng(seed)
     draws = [rng.choice(len(included), len(included), replace=True) for _ in range(int(bootstrap))]
-    scores, agreement, consistency = {}, {}, {}
-    for c in crit:
-        w = wins_of(included, c)
-        p = bradley_terry(w)
-        boot = np.array([bradley_terry(wins_of([included[i] for i in d], c)) for d in draws]) if draws else None
-        scores[c] = {}
-        for k, i in index.items():
-            games = float(w[i].sum() + w[:, i].sum())
-            lo, hi = np.percentile(boot[:, i], [2.5, 97.5]).tolist() if boot is not None else [None, None]
-            scores[c][k] = {
-                "score": float(p[i]),
-                "ci95": [lo, hi],
-                "wins": float(w[i].sum()),
-                "comparisons": games,
-                "win_share": float(w[i].sum() / games) if games else None,
-            }
-        counts = []
-        for t in study["trials"]:
-            row = [0, 0]
-            for pid in included:
-                for a in parts[pid]["answers"]:
-                    if a["kind"] == "trial" and a["trial"] == t["id"]:
-                        row[0 if a["chosen"][c] == t["a"] else 1] += 1
-            counts.append(row)
-        kappa, observed = fleiss_kappa(np.array(counts))
-        agreement[c] = {
-            "fleiss_kappa": None if math.isnan(kappa) else kappa,
-            "observed": None if math.isnan(observed) else observed,
-            "items": int(sum(1 for r in counts if sum(r) >= 2)),
-        }
-        same = total = 0
-        for pid in included:
-            first = {a["trial"]: a["chosen"][c] for a in parts[pid]["answers"] if a["kind"] == "trial"}
-            for a in parts[pid]["answers"]:
-                if a["kind"] == "repeat" and a["trial"] in first:
-                    total += 1
-                    same += first[a["trial"]] == a["chosen"][c]
-        consistency[c] = {"same": same, "repeats": total, "share": same / total if total else None}
     return {
         "format": RESULTS_FORMAT,
         "format_version": 1,
@@ -573,7 +644,7 @@ def score_answers(
         "participants": {
             "total": len(parts),
             "included": included,
-            "excluded": excluded,
+            "excluded": sorted(set(parts) - set(included)),
             "failed_checks": failed,
             "max_failed_checks": int(max_failed_checks),
         },
@@ -582,9 +653,9 @@ def score_answers(
             "failed": int(sum(failed.values())),
             "share_failed": sum(failed.values()) / n_checks if n_checks else None,
         },
-        "scores": scores,
-        "agreement": agreement,
-        "consistency": consistency,
+        "scores": {c: _scores(parts, included, c, index, draws) for c in crit},
+        "agreement": {c: _agreement(parts, included, c, study["trials"]) for c in crit},
+        "consistency": {c: _consistency(parts, included, c) for c in crit},
         "model": {
             "name": "bradley-terry",
             "fit": "MM (Hunter 2004)",
@@ -668,40 +739,3 @@ def load_study_results(path: str | Path) -> dict[str, Any]:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.0 <= float(v) <= 1.0:
                 raise TexmorphError(f"{path}: score of {k!r} on {c!r} must be a number in [0, 1], got {v!r}")
     return doc
-
-
-def join_user_scores(
-    results: Sequence[Mapping[str, Any]], study: Mapping[str, Any]
-) -> tuple[list[dict[str, Any]], list[str]]:
-    """``results`` with each studied row's scores as ``aggregate["user_<criterion>"]`` (matched by method id,
-    config and split), and the column ids to show. A studied method with no row here is warned about."""
-    import hashlib as _h
-
-    crit = list(study["criteria"])
-    ids = [USER_PREFIX + c for c in crit]
-    out, matched = [], set()
-    for r in results:
-        m = r.get("method") or {}
-        config = m.get("config") if isinstance(m.get("config"), Mapping) else {}
-        key = f"{m.get('id')}-{_h.sha256(json.dumps(config, sort_keys=True, default=str).encode()).hexdigest()[:8]}"
-        sysrec = study["systems"].get(key)
-        split = str((r.get("split") or {}).get("id", ""))
-        if sysrec is None or split not in (sysrec.get("splits") or []):
-            out.append(dict(r))
-            continue
-        matched.add(key)
-        agg = dict(r.get("aggregate") or {})
-        recs = dict(r.get("metrics") or {})
-        for c, mid in zip(crit, ids):
-            agg[mid] = float(study["scores"][c][key]["score"])
-            recs[mid] = {"version": "bradley-terry-1", "higher_is_better": True, "aggregation": "study"}
-        out.append({**r, "aggregate": agg, "metrics": recs})
-    missing = sorted(set(study["systems"]) - matched)
-    if missing:
-        warnings.warn(
-            f"study {study.get('study', {}).get('id')}: no results here for {', '.join(missing)}; their "
-            "User scores are not shown",
-            LeaderboardWarning,
-            stacklevel=2,
-        )
-    return out, ids

@@ -17,10 +17,10 @@ import pytest
 from texmorph.errors import TexmorphError
 from texmorph.metric import MetricSpec
 from texmorph_leaderboard import LeaderboardWarning, collect, render_leaderboard, table
-from texmorph_leaderboard import tables as table_mod
+from texmorph_leaderboard.tables import columns as table_columns
 from texmorph_metrics.specs import ALL as ALL_SPECS
 
-REAL_REGISTRY = table_mod.registered_metrics
+REAL_REGISTRY = table_columns.registered_metrics
 #: The records results files carry (written from the specs when they were scored).
 SPECS = {s.id: s for s in ALL_SPECS}
 LOWER = ("mse_ssim", "mse_ssim_paper", "delta_e", "ei", "delta_e_max", "ei_silhouette", "ghosting", "seconds")
@@ -29,7 +29,7 @@ LOWER = ("mse_ssim", "mse_ssim_paper", "delta_e", "ei", "delta_e_max", "ei_silho
 @pytest.fixture(autouse=True)
 def builtin_registry(monkeypatch):
     """Titles from the built-in metric specs, whatever other metric plugins are installed."""
-    monkeypatch.setattr(table_mod, "registered_metrics", lambda: SPECS)
+    monkeypatch.setattr(table_columns, "registered_metrics", lambda: SPECS)
 
 
 def results(
@@ -331,12 +331,12 @@ def test_titles_and_formats_come_from_the_registry_else_the_escaped_id(monkeypat
         fmt=".4f",
         paper=True,
     )
-    monkeypatch.setattr(table_mod, "registered_metrics", lambda: {"mse_ssim": spec})
+    monkeypatch.setattr(table_columns, "registered_metrics", lambda: {"mse_ssim": spec})
     res = [results(aggregate={"mse_ssim": 0.12345})]  # its records say MSE-SSIM, .3f: the registry wins
     assert "| MSE(SSIM) ↓ |" in table(res, "markdown", metrics=["mse_ssim"])
     assert "**0.1235**" in table(res, "markdown", metrics=["mse_ssim"])
     assert r"MSE$_\mathrm{SSIM}$ $\downarrow$" in table(res, "latex", metrics=["mse_ssim"])
-    monkeypatch.setattr(table_mod, "registered_metrics", lambda: {})
+    monkeypatch.setattr(table_columns, "registered_metrics", lambda: {})
     md = table(res, "markdown", metrics=["mse_ssim"])
     assert "| mse\\_ssim ↓ |" in md and "**0.123**" in md  # not registered: the id, the default format
     assert r"mse\_ssim $\downarrow$" in table(res, "latex", metrics=["mse_ssim"])
@@ -460,7 +460,7 @@ def test_a_multiview_row_whose_end_frames_are_the_ground_truth_is_flagged_in_eve
 
 
 def test_renders_with_the_installed_metric_plugins(monkeypatch, runs, tmp_path):
-    monkeypatch.setattr(table_mod, "registered_metrics", REAL_REGISTRY)
+    monkeypatch.setattr(table_columns, "registered_metrics", REAL_REGISTRY)
     header, rows, _ = md_rows(render(runs))
     assert len(header) == 19 and header[3].endswith("↓") and len(rows) == 4
     assert sum("↑" in h for h in header) == 3  # tsed, coverage and endpoint PSNR
@@ -726,10 +726,75 @@ def test_highlight_marks_our_rows_and_refuses_an_unknown_method():
         True
     ]
     assert not any(ln.startswith(r"\rowcolor") and "theirs" in ln for ln in tex.splitlines())
-    with pytest.raises(
-        TexmorphError, match="--highlight nope: no row of that method id; methods in the table: ours, theirs"
-    ):
-        table(res, "markdown", highlight=["nope"])
+    for fmt in ("markdown", "latex", "csv"):  # the CSV shows no highlight, but a typo in it is still refused
+        with pytest.raises(
+            TexmorphError, match="--highlight nope: no row of that method id; methods in the table: ours, theirs"
+        ):
+            table(res, fmt, highlight=["nope"])
+
+
+def test_paper_refuses_an_unknown_highlight_as_the_table_does(tmp_path):
+    from texmorph_leaderboard.paper import write_paper
+
+    res = [results("ours", aggregate={"mse_ssim": 0.1}), results("theirs", aggregate={"mse_ssim": 0.2})]
+    with pytest.raises(TexmorphError, match="--highlight nope: no row of that method id; methods in the table: ours"):
+        write_paper(res, tmp_path / "paper", highlight=["nope"])
+
+
+def test_every_format_renders_the_one_table_model(runs):
+    """Markdown, LaTeX, CSV and the site read the same cells: the bold of each format is the model's best
+    cells, the order of the rows is the model's, and the site's table dicts carry the same flags."""
+    import csv as csv_mod
+
+    from texmorph_leaderboard.site.tables import Run, site_table
+    from texmorph_leaderboard.tables import render
+    from texmorph_leaderboard.tables.model import compile_table
+
+    with pytest.warns(LeaderboardWarning):
+        found = collect(runs)
+    model = compile_table(found, ["mse_ssim", "delta_e", "ghosting", "seconds"])
+    best = [[c.best for c in cells] for _, _, cells in model.lines()]
+    assert any(any(b) for b in best) and not all(all(b) for b in best)
+    md = [ln for ln in render(model, "markdown").splitlines()[2:] if ln.startswith("| ")]
+    assert [[("**" in cell) for cell in ln.split(" | ")[3:]] for ln in md] == best
+    tex = [ln for ln in render(model, "latex").splitlines() if ln.endswith(r"\\") and " & " in ln][1:]
+    assert [[(r"\textbf" in cell) for cell in ln.split(" & ")[3:]] for ln in tex] == best
+    rows = list(csv_mod.reader(io.StringIO(render(model, "csv"))))[1:]
+    assert [(r[0], r[4]) for r in rows] == [(row.method_id, row.split) for row in model.rows]
+    runs_by = {r.source: Run(r, next(d for d in found if d["_path"] == r.source), "p.html") for r in model.rows}
+    site = site_table(list(model.rows), list(model.columns), runs_by)
+    assert [[c["best"] for c in r["cells"]] for r in site["rows"]] == best
+
+
+def test_default_columns_are_the_terminal_tables_but_for_peak_memory_and_the_paper_first():
+    from texmorph.report import DEFAULT_COLUMNS, PAPER_METRICS
+    from texmorph_leaderboard import DEFAULT_METRICS
+
+    assert DEFAULT_METRICS[:3] == PAPER_METRICS == ("mse_ssim", "delta_e", "ei")
+    assert set(DEFAULT_METRICS) == set(DEFAULT_COLUMNS) - {"peak_memory_mb"}
+    rest = [m for m in DEFAULT_COLUMNS if m not in PAPER_METRICS and m != "peak_memory_mb"]
+    assert list(DEFAULT_METRICS[3:]) == rest
+
+
+def test_results_are_read_by_the_core_reader(tmp_path):
+    from texmorph.results import NotResultsError, read_results
+
+    path = write(tmp_path / "r" / "results.json", results())
+    assert read_results(path) == collect(tmp_path)[0]
+    write(tmp_path / "f" / "results.json", {"format": "someone-elses-results"})
+    with pytest.raises(NotResultsError, match="its format is 'someone-elses-results'"):
+        read_results(tmp_path / "f" / "results.json")
+    with pytest.warns(LeaderboardWarning, match="skipping .*someone-elses-results"):
+        assert collect(tmp_path / "f") == []
+
+
+def test_a_split_in_the_data_folder_that_cannot_be_read_is_said_and_left_out(tmp_path):
+    from texmorph_leaderboard.runs import load_split_or_none
+
+    assert load_split_or_none("nosuch", tmp_path, {}) is None  # not here: no pictures from it, nothing to say
+    write(tmp_path / "splits" / "custom" / "broken" / "split.json", "{not json")
+    with pytest.warns(LeaderboardWarning, match="split 'broken' in the data folder cannot be read"):
+        assert load_split_or_none("broken", tmp_path, {}) is None
 
 
 def test_paper_strips_follow_the_table_order_and_tell_configs_apart(tmp_path):

@@ -14,7 +14,8 @@ import pytest
 from texmorph.errors import TexmorphError
 from texmorph.stats import bootstrap_ci
 from texmorph_leaderboard import comparison, table
-from texmorph_leaderboard import tables as table_mod
+from texmorph_leaderboard.tables import columns as table_columns
+from texmorph_leaderboard.tables.rows import result_row
 from texmorph_metrics.specs import ALL as ALL_SPECS
 
 SPECS = {s.id: s for s in ALL_SPECS}
@@ -23,7 +24,7 @@ PAIRS = ("apple-orange", "dog-cow", "plate-bowl")
 
 @pytest.fixture(autouse=True)
 def builtin_registry(monkeypatch):
-    monkeypatch.setattr(table_mod, "registered_metrics", lambda: SPECS)
+    monkeypatch.setattr(table_columns, "registered_metrics", lambda: SPECS)
 
 
 def doc(
@@ -139,7 +140,7 @@ def test_compare_names_rows_and_refuses_what_it_cannot_match():
     b = doc("crossfade", _values(rng, (0,)))
     with pytest.raises(TexmorphError, match=r"'semmorph3d' names 2 rows on split 'mini'; name one as METHOD@CONFIG"):
         comparison([a, a2, b], "semmorph3d", "crossfade", metrics=["ei"])
-    key = table_mod.result_row(a2, ["ei"]).config_key
+    key = result_row(a2, ["ei"]).config_key
     md = comparison([a, a2, b], f"semmorph3d@{key[:6]}", "crossfade", metrics=["ei"])
     assert f"(`semmorph3d@{key[:8]}`)" in md and "3 pairs matched" in md
     # by the name the table shows
