@@ -22,7 +22,7 @@ import numpy as np
 
 from .imageio import read_rgba
 from .method import MethodInputs, MethodSpec
-from .runner import check_frame
+from .pairrun import check_frame
 from .types import Camera, Split
 
 __all__ = ["check_method", "Check"]

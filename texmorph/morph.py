@@ -189,7 +189,7 @@ def run_morph(
     impl.prepare(inputs, work, progress)
     bar.close()
     prepare_s = time.perf_counter() - t0
-    from .runner import check_frame
+    from .pairrun import check_frame
 
     video: list[np.ndarray] = []
     for i, cam in enumerate(tqdm(cams, desc="orbit frames", disable=not show_progress, dynamic_ncols=True)):

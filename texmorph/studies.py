@@ -28,7 +28,8 @@ from .errors import TexmorphError
 from .executor import RayOptions
 from .method import MethodSpec
 from .metric import MetricSpec
-from .runner import EvalOutcome, RunLock, config_hash, evaluate, run_dir, run_science, write_json
+from .runfolder import RunLock, config_hash, run_dir, run_science, write_json
+from .runner import EvalOutcome, evaluate
 from .types import Split
 
 __all__ = [

@@ -75,19 +75,19 @@ def _status(root: Path, pid: str) -> dict:
 
 
 class _Writes:
-    """Counts the run-folder files the driver writes (texmorph.runner.write_json, still writing)."""
+    """Counts the run-folder files the driver writes (texmorph.runfolder.write_json, still writing)."""
 
     def __init__(self, monkeypatch):
-        import texmorph.runner as runner
+        import texmorph.runfolder as runfolder
 
         self.count: Counter = Counter()
-        real = runner.write_json
+        real = runfolder.write_json
 
         def spy(path, doc):
             self.count[Path(path).relative_to(Path(path).parents[1]).as_posix()] += 1
             real(path, doc)
 
-        monkeypatch.setattr(runner, "write_json", spy)
+        monkeypatch.setattr(runfolder, "write_json", spy)
 
 
 @contextlib.contextmanager

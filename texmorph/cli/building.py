@@ -166,14 +166,13 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 
 def cmd_verify(args: argparse.Namespace) -> int:
-    import json
-
-    from ..runner import changed_frames
+    from ..runfolder import RunFolder
     from ..splits import data_dir, load_split, verify_split
 
     target = Path(args.target)
     if (target / "run.json").is_file():
-        ident = json.loads((target / "run.json").read_text())
+        folder = RunFolder(target)
+        ident = folder.identity()
         sid, sha = ident.get("split", {}).get("id", ""), ident.get("split", {}).get("sha256", "")
         split = load_split(args.split or sid, data_dir(args.data_dir), build=False)  # checked, never built here
         verify_split(split.root)
@@ -183,20 +182,16 @@ def cmd_verify(args: argparse.Namespace) -> int:
                 f"here is {split.sha256[:12]}: a different build; its scores are not comparable"
             )
         bad_pairs = 0
-        for st_path in sorted((target / "pairs").glob("*.json")):
-            st = json.loads(st_path.read_text())
-            pid = st_path.stem
-            if st.get("status") != "ok":
-                print(f"{pid}: {st.get('status')} (not checked)")
-                continue
-            bad = changed_frames(target / "predictions" / pid, st.get("frames_sha256"), split.pair(pid), split.K)
-            how = "hashes" if st.get("frames_sha256") else "presence only (run of before the frame hashes)"
-            if bad:
+        for check in folder.check(split):
+            if check.status != "ok":
+                print(f"{check.pair}: {check.status} (not checked)")
+            elif check.changed:
                 bad_pairs += 1
-                more = " ..." if len(bad) > 5 else ""
-                print(f"{pid}: {len(bad)} file(s) missing or changed: {', '.join(bad[:5])}{more}")
+                shown = ", ".join(check.changed[:5]) + (" ..." if len(check.changed) > 5 else "")
+                print(f"{check.pair}: {len(check.changed)} file(s) missing or changed: {shown}")
             else:
-                print(f"{pid}: ok ({how})")
+                how = "hashes" if check.by_hashes else "presence only (run of before the frame hashes)"
+                print(f"{check.pair}: ok ({how})")
         print(f"split {split.id} v{split.version}: ok (sha256 {split.sha256[:12]})")
         if bad_pairs:
             print(f"{bad_pairs} pair(s) damaged: `texmorph eval` with the same --out renders them again")

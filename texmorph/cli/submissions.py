@@ -118,26 +118,21 @@ def cmd_score(args: argparse.Namespace) -> int:
 
 
 def _score_folder(pred: Path, split, specs, out: Path, args: argparse.Namespace, shown: Path | None = None) -> int:
+    """`score` of a folder: :func:`texmorph.scorefolder.score_folder`, the code the end of `eval` runs; the
+    pictures go beside the results, never inside the submitted folder (they would travel in its bundle)."""
     from ..report import results_table
-    from ..results import score_submission, write_results
-    from ..splits import verify_split
+    from ..scorefolder import score_folder
+    from ..sheets import sheets_dir
 
-    verify_split(split.root)  # ground truth that changed since it was built would give other scores
+    sheets = sheets_dir(out, pred)
     bar, cb = progress_bar("scoring", shows_progress(args))
     try:
-        doc, rep = score_submission(pred, split, specs, progress=cb, shown=shown)
+        scored = score_folder(pred, split, specs, out, sheets, overwrite=args.overwrite, progress=cb, shown=shown)
     finally:
         bar.close()
-    for w in rep.warnings:
+    for w in scored.report.warnings:
         print(f"warning: {w}", file=sys.stderr)
-    status = write_results(out, doc, overwrite=args.overwrite)
-    print(results_table(doc, specs))
-    print(f"\nresults: {out} ({status})")
-    from ..sheets import sheets_dir, write_animations, write_sheets
-
-    ok = [p for p, v in doc["per_pair"].items() if "error" not in v and "skipped" not in v]
-    sheets = sheets_dir(out, pred)  # never inside the submitted folder: they would travel in its bundle
-    write_sheets(pred, split, ok, sheets)
-    write_animations(pred, split, ok, sheets)
+    print(results_table(scored.results, specs))
+    print(f"\nresults: {out} ({scored.write_status})")
     print(f"pictures: {sheets}/ (contact sheet and orbit-and-morph animation per pair)")
-    return EXIT_PAIR_FAILED if doc["pairs_failed"] else EXIT_OK
+    return EXIT_PAIR_FAILED if scored.results["pairs_failed"] else EXIT_OK
