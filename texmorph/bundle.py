@@ -235,126 +235,161 @@ def extract(
     if dest.exists() and any(dest.iterdir()):
         raise TexmorphError(f"{dest} exists and is not empty; extract a bundle into a new folder")
     problems: list[str] = []
-    members: list[tarfile.TarInfo] = []
-    seen: set[str] = set()
-    total = 0
     try:
         tar = tarfile.open(bundle, "r:*")
     except (tarfile.TarError, OSError, EOFError) as e:
         raise TexmorphError(f"{bundle}: not a readable .tar.gz bundle ({type(e).__name__}: {e})") from e
     with tar:
-        try:
-            for info in tar:  # streamed: headers are read one by one, so the limits stop a bomb early
-                if len(members) >= max_members:
-                    problems.append(f"more than {max_members} members (limit {max_members})")
-                    break
-                name = info.name.rstrip("/")
-                why = _check_name(info.name)
-                if why:
-                    problems.append(f"member {info.name!r}: {why}")
-                    continue
-                norm = str(PurePosixPath(name))
-                if norm in seen:
-                    problems.append(f"member {info.name!r}: duplicate name")
-                    continue
-                seen.add(norm)
-                if info.issym() or info.islnk():
-                    problems.append(f"member {info.name!r}: a link (to {info.linkname!r}); bundles hold files only")
-                    continue
-                if not (info.isreg() or info.isdir()):
-                    problems.append(f"member {info.name!r}: a device, FIFO or other special file")
-                    continue
-                if info.isreg():
-                    if info.size > max_file_bytes:
-                        problems.append(
-                            f"member {info.name!r}: {info.size} bytes, over the {max_file_bytes}-byte limit per file"
-                        )
-                        break  # reading on would decompress it: stop here
-                    total += info.size
-                    if total > max_total_bytes:
-                        problems.append(f"the members add up to more than {max_total_bytes} bytes (limit)")
-                        break
-                members.append(info)
-        except (tarfile.TarError, OSError, EOFError, zlib_error()) as e:
-            problems.append(f"the archive is damaged ({type(e).__name__}: {e})")
+        members = _scan_members(tar, max_members, max_file_bytes, max_total_bytes, problems)
         by_name = {str(PurePosixPath(m.name.rstrip("/"))): m for m in members}
-        files = {n for n, m in by_name.items() if m.isreg()}
-        if PREDICTIONS in files:
-            problems.append(f"member {PREDICTIONS!r} is a file; it must be the folder that holds the predictions")
-        below: dict[str, list[str]] = {}
-        for n in sorted(by_name):
-            under = next((str(p) for p in PurePosixPath(n).parents if str(p) in files), None)
-            if under is not None:
-                below.setdefault(under, []).append(n)
-        for under, names in below.items():
-            problems.append(
-                f"{len(names)} member(s) lie below {under!r}, which is a file, not a folder (e.g. {names[0]!r})"
-            )
-        man_info = by_name.get(MANIFEST)
-        manifest: Any = {}
-        listed: dict[str, Any] | None = None
-        if man_info is None or not man_info.isreg():
-            problems.append(f"no {MANIFEST} (a bundle is written by `texmorph pack`)")
-        elif man_info.size > MAX_MANIFEST_BYTES:
-            problems.append(f"{MANIFEST} is {man_info.size} bytes (limit {MAX_MANIFEST_BYTES})")
-        elif not problems:
-            try:
-                member = tar.extractfile(man_info)
-                if member is None:
-                    raise ValueError(f"{MANIFEST} is not a regular file")
-                manifest = json.loads(member.read())
-            except (ValueError, UnicodeDecodeError) as e:
-                problems.append(f"{MANIFEST} is not valid JSON: {e}")
-        if man_info is not None and not problems and not isinstance(manifest, dict):
-            problems.append(f"{MANIFEST} must hold a JSON object")
-        elif isinstance(manifest, dict) and manifest:
-            if manifest.get("format") != BUNDLE_FORMAT:
-                problems.append(f"{MANIFEST}: format must be {BUNDLE_FORMAT!r}, got {manifest.get('format')!r}")
-            elif manifest.get("format_version") != BUNDLE_FORMAT_VERSION:
-                problems.append(
-                    f"{MANIFEST}: format_version {manifest.get('format_version')!r} is not supported "
-                    f"(expected {BUNDLE_FORMAT_VERSION})"
-                )
-            listed = manifest.get("files") if isinstance(manifest.get("files"), dict) else None
-            if listed is None:
-                problems.append(f"{MANIFEST}: 'files' must map names to size and sha256")
-            else:
-                present = {n for n, m in by_name.items() if m.isreg() and n != MANIFEST}
-                for n in sorted(present - set(listed)):
-                    problems.append(f"member {n!r} is not in the manifest")
-                for n in sorted(set(listed) - present):
-                    problems.append(f"the manifest lists {n!r}, which the bundle does not hold")
-                for n in sorted(present & set(listed)):
-                    rec = listed[n]
-                    if not isinstance(rec, dict) or rec.get("size") != by_name[n].size:
-                        problems.append(
-                            f"member {n!r}: size {by_name[n].size}, the manifest says "
-                            f"{rec.get('size') if isinstance(rec, dict) else rec!r}"
-                        )
+        _check_layout(by_name, problems)
+        manifest = _read_manifest(tar, by_name, problems)
+        listed = _check_listing(manifest, by_name, problems) if isinstance(manifest, dict) and manifest else None
         if problems:
             raise TexmorphError(
                 f"{bundle}: refused, {len(problems)} problem(s):\n  "
                 + "\n  ".join(problems[:50])
                 + (f"\n  ... and {len(problems) - 50} more" if len(problems) > 50 else "")
             )
-        dest.mkdir(parents=True, exist_ok=True)
-        try:
-            tar.extractall(dest, members=[m for m in members if m.name.rstrip("/") != MANIFEST], filter="data")
-            bad = []
-            for n, rec in (listed or {}).items():
-                got = _sha256(dest / n)
-                if got != rec.get("sha256"):
-                    bad.append(f"{n}: sha256 {got[:16]}..., the manifest says {str(rec.get('sha256'))[:16]}...")
-            if bad:
-                raise TexmorphError(
-                    f"{bundle}: refused, {len(bad)} file(s) do not match the manifest:\n  " + "\n  ".join(bad[:50])
-                )
-        except BaseException:
-            import shutil
-
-            shutil.rmtree(dest, ignore_errors=True)
-            raise
+        _extract_checked(tar, bundle, dest, members, listed or {})
     return dest / PREDICTIONS, manifest
+
+
+def _scan_members(
+    tar: tarfile.TarFile, max_members: int, max_file_bytes: int, max_total_bytes: int, problems: list[str]
+) -> list[tarfile.TarInfo]:
+    """The archive's members that may be extracted (plain files and folders with safe, distinct names),
+    read header by header so that the limits stop a bomb early; what is wrong goes to ``problems``."""
+    members: list[tarfile.TarInfo] = []
+    seen: set[str] = set()
+    total = 0
+    try:
+        for info in tar:  # streamed: headers are read one by one, so the limits stop a bomb early
+            if len(members) >= max_members:
+                problems.append(f"more than {max_members} members (limit {max_members})")
+                break
+            name = info.name.rstrip("/")
+            why = _check_name(info.name)
+            if why:
+                problems.append(f"member {info.name!r}: {why}")
+                continue
+            norm = str(PurePosixPath(name))
+            if norm in seen:
+                problems.append(f"member {info.name!r}: duplicate name")
+                continue
+            seen.add(norm)
+            if info.issym() or info.islnk():
+                problems.append(f"member {info.name!r}: a link (to {info.linkname!r}); bundles hold files only")
+                continue
+            if not (info.isreg() or info.isdir()):
+                problems.append(f"member {info.name!r}: a device, FIFO or other special file")
+                continue
+            if info.isreg():
+                if info.size > max_file_bytes:
+                    problems.append(
+                        f"member {info.name!r}: {info.size} bytes, over the {max_file_bytes}-byte limit per file"
+                    )
+                    break  # reading on would decompress it: stop here
+                total += info.size
+                if total > max_total_bytes:
+                    problems.append(f"the members add up to more than {max_total_bytes} bytes (limit)")
+                    break
+            members.append(info)
+    except (tarfile.TarError, OSError, EOFError, zlib_error()) as e:
+        problems.append(f"the archive is damaged ({type(e).__name__}: {e})")
+    return members
+
+
+def _check_layout(by_name: dict[str, tarfile.TarInfo], problems: list[str]) -> None:
+    """The predictions are a folder, and no member lies below a member that is a file."""
+    files = {n for n, m in by_name.items() if m.isreg()}
+    if PREDICTIONS in files:
+        problems.append(f"member {PREDICTIONS!r} is a file; it must be the folder that holds the predictions")
+    below: dict[str, list[str]] = {}
+    for n in sorted(by_name):
+        under = next((str(p) for p in PurePosixPath(n).parents if str(p) in files), None)
+        if under is not None:
+            below.setdefault(under, []).append(n)
+    for under, names in below.items():
+        problems.append(
+            f"{len(names)} member(s) lie below {under!r}, which is a file, not a folder (e.g. {names[0]!r})"
+        )
+
+
+def _read_manifest(tar: tarfile.TarFile, by_name: dict[str, tarfile.TarInfo], problems: list[str]) -> Any:
+    """The bundle's manifest (read only when nothing else is wrong, and within its size limit), or {}."""
+    man_info = by_name.get(MANIFEST)
+    manifest: Any = {}
+    if man_info is None or not man_info.isreg():
+        problems.append(f"no {MANIFEST} (a bundle is written by `texmorph pack`)")
+    elif man_info.size > MAX_MANIFEST_BYTES:
+        problems.append(f"{MANIFEST} is {man_info.size} bytes (limit {MAX_MANIFEST_BYTES})")
+    elif not problems:
+        try:
+            member = tar.extractfile(man_info)
+            if member is None:
+                raise ValueError(f"{MANIFEST} is not a regular file")
+            manifest = json.loads(member.read())
+        except (ValueError, UnicodeDecodeError) as e:
+            problems.append(f"{MANIFEST} is not valid JSON: {e}")
+    if man_info is not None and not problems and not isinstance(manifest, dict):
+        problems.append(f"{MANIFEST} must hold a JSON object")
+    return manifest
+
+
+def _check_listing(
+    manifest: dict[str, Any], by_name: dict[str, tarfile.TarInfo], problems: list[str]
+) -> dict[str, Any] | None:
+    """The manifest's format and its ``files`` against the members (names and sizes; the sha256 are checked
+    once extracted); returns ``files``, or None if it is not a mapping."""
+    if manifest.get("format") != BUNDLE_FORMAT:
+        problems.append(f"{MANIFEST}: format must be {BUNDLE_FORMAT!r}, got {manifest.get('format')!r}")
+    elif manifest.get("format_version") != BUNDLE_FORMAT_VERSION:
+        problems.append(
+            f"{MANIFEST}: format_version {manifest.get('format_version')!r} is not supported "
+            f"(expected {BUNDLE_FORMAT_VERSION})"
+        )
+    listed = manifest.get("files") if isinstance(manifest.get("files"), dict) else None
+    if listed is None:
+        problems.append(f"{MANIFEST}: 'files' must map names to size and sha256")
+        return None
+    present = {n for n, m in by_name.items() if m.isreg() and n != MANIFEST}
+    for n in sorted(present - set(listed)):
+        problems.append(f"member {n!r} is not in the manifest")
+    for n in sorted(set(listed) - present):
+        problems.append(f"the manifest lists {n!r}, which the bundle does not hold")
+    for n in sorted(present & set(listed)):
+        rec = listed[n]
+        if not isinstance(rec, dict) or rec.get("size") != by_name[n].size:
+            problems.append(
+                f"member {n!r}: size {by_name[n].size}, the manifest says "
+                f"{rec.get('size') if isinstance(rec, dict) else rec!r}"
+            )
+    return listed
+
+
+def _extract_checked(
+    tar: tarfile.TarFile, bundle: Path, dest: Path, members: list[tarfile.TarInfo], listed: dict[str, Any]
+) -> None:
+    """Extract the members but the manifest into ``dest`` and check every listed file's sha256; on any
+    failure, nothing is left under ``dest``."""
+    dest.mkdir(parents=True, exist_ok=True)
+    try:
+        tar.extractall(dest, members=[m for m in members if m.name.rstrip("/") != MANIFEST], filter="data")
+        bad = []
+        for n, rec in listed.items():
+            got = _sha256(dest / n)
+            if got != rec.get("sha256"):
+                bad.append(f"{n}: sha256 {got[:16]}..., the manifest says {str(rec.get('sha256'))[:16]}...")
+        if bad:
+            raise TexmorphError(
+                f"{bundle}: refused, {len(bad)} file(s) do not match the manifest:\n  " + "\n  ".join(bad[:50])
+            )
+    except BaseException:
+        import shutil
+
+        shutil.rmtree(dest, ignore_errors=True)
+        raise
 
 
 def zlib_error() -> type[BaseException]:

@@ -114,25 +114,42 @@ def _clip(items: list[str]) -> list[str]:
 
 
 def _check_manifest(root: Path, split: Split, rep: ValidationReport) -> None:
-    path = root / "predictions.json"
+    """``predictions.json``: read within its limits, then its header, its method record and its costs."""
+    m = _read_manifest(root / "predictions.json", rep)
+    if m is None:
+        return
+    rep.manifest = m
+    _check_header(m, split, rep)
+    _check_method(m, rep)
+    _check_background(m, rep)
+    _check_seconds(m, split, rep)
+
+
+def _read_manifest(path: Path, rep: ValidationReport) -> dict[str, Any] | None:
+    """The manifest as a JSON object (no NaN, no number beyond a double, no integer of more than 18 digits),
+    or None with the reason in ``rep``."""
     if not path.is_file():
         rep.errors.append("predictions.json is missing (see docs/formats.md, 'Predictions')")
-        return
+        return None
     if path.stat().st_size > MAX_MANIFEST_BYTES:
         rep.errors.append(f"predictions.json is {path.stat().st_size} bytes; the limit is {MAX_MANIFEST_BYTES}")
-        return
+        return None
     try:
         m = json.loads(path.read_text(), parse_constant=_no_constant, parse_int=_bounded_int, parse_float=_finite_float)
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         rep.errors.append(f"predictions.json is not valid JSON: {e}")
-        return
+        return None
     except ValueError as e:  # NaN / Infinity / 1e999, or an integer too long to be a count or a time
         rep.errors.append(f"predictions.json: {e}")
-        return
+        return None
     if not isinstance(m, dict):
         rep.errors.append("predictions.json must hold a JSON object")
-        return
-    rep.manifest = m
+        return None
+    return m
+
+
+def _check_header(m: dict[str, Any], split: Split, rep: ValidationReport) -> None:
+    """Format, version, split, times and track: what the frames are of."""
     if m.get("format") != "texmorph-predictions":
         rep.errors.append(f"predictions.json: 'format' must be 'texmorph-predictions', got {m.get('format')!r}")
     fv = m.get("format_version")
@@ -151,6 +168,10 @@ def _check_manifest(root: Path, split: Split, rep: ValidationReport) -> None:
         rep.errors.append(f"predictions.json: times must equal the split's {list(split.times)}, got {times!r}")
     if m.get("track") not in ("multiview", "image-pair"):
         rep.errors.append(f"predictions.json: track must be 'multiview' or 'image-pair', got {m.get('track')!r}")
+
+
+def _check_method(m: dict[str, Any], rep: ValidationReport) -> None:
+    """The method record: its id, its text fields within their limits, the inputs it declares (within its track)."""
     method = m.get("method")
     if not isinstance(method, dict) or not isinstance(method.get("id"), str) or not ID_PATTERN.match(method["id"]):
         rep.errors.append(
@@ -179,11 +200,19 @@ def _check_manifest(root: Path, split: Split, rep: ValidationReport) -> None:
                 f"evaluation cameras), which only the image-pair track may use; track is "
                 f"{m.get('track')!r}"
             )
+
+
+def _check_background(m: dict[str, Any], rep: ValidationReport) -> None:
+    """The colour RGB frames were composited over, if declared: three numbers in [0, 1]."""
     bg = m.get("background")
     if bg is not None and not (
         isinstance(bg, list) and len(bg) == 3 and all(isinstance(b, (int, float)) and 0 <= b <= 1 for b in bg)
     ):
         rep.errors.append(f"predictions.json: background must be three numbers in [0, 1], got {bg!r}")
+
+
+def _check_seconds(m: dict[str, Any], split: Split, rep: ValidationReport) -> None:
+    """``seconds_per_pair``: pairs of the split, each a finite time within 30 days."""
     spp = m.get("seconds_per_pair", {})
     if not isinstance(spp, dict):
         rep.errors.append(f"predictions.json: seconds_per_pair must map pair ids to seconds, got {type(spp).__name__}")
@@ -252,11 +281,23 @@ def validate_predictions(
     real_root = root.resolve()
     if check_manifest:
         _check_manifest(root, split, rep)
-    wanted = list(pairs) if pairs is not None else [p.id for p in split.pairs]
-    known = {p.id for p in split.pairs}
-    W, H = split.resolution
-    limit = max_frame_bytes(W, H)
+    _check_top_level(root, real_root, split, rep)
+    empty_frames = 0
+    for pid in list(pairs) if pairs is not None else [p.id for p in split.pairs]:
+        empty_frames += _check_pair(root, real_root, split, pid, rep)
+    if rep.rgb_frames and check_manifest and rep.manifest and rep.manifest.get("background") is None:
+        rep.errors.append(
+            f"{rep.rgb_frames} frame(s) are RGB without alpha, but predictions.json declares no "
+            "'background' colour to recover alpha from"
+        )
+    if empty_frames:
+        rep.warnings.append(f"{empty_frames} frame(s) are entirely transparent (valid, but they score as empty)")
+    return rep
 
+
+def _check_top_level(root: Path, real_root: Path, split: Split, rep: ValidationReport) -> None:
+    """The folder's entries: pair folders of the split (and the files it may hold beside them), no link out."""
+    known = {p.id for p in split.pairs}
     for entry in sorted(root.iterdir()):
         name = entry.name
         if name in IGNORED_TOP_LEVEL or name.startswith("."):
@@ -270,79 +311,80 @@ def validate_predictions(
         if entry.is_symlink() and not _inside(real_root, entry):
             rep.errors.append(f"{name} is a link that points outside the predictions folder")
 
-    empty_frames = 0
-    for pid in wanted:
-        pair = split.pair(pid)
-        pdir = root / pid
-        if not pdir.is_dir():
-            rep.errors.append(
-                f"pair {pid}: folder missing (expected {pid}/<camera>/<k>.png for cameras {list(pair.cameras)})"
-            )
-            continue
-        for entry in sorted(pdir.iterdir()):
-            if entry.name.startswith("."):
-                continue
-            if entry.name in OPTIONAL_PAIR_ENTRIES:
-                files = [entry] if entry.is_file() else [f for f in entry.rglob("*") if f.is_file()]
-                for f in files:
-                    if not _inside(real_root, f):
-                        rep.errors.append(f"{f.relative_to(root)} points outside the predictions folder")
-                    elif f.stat().st_size > MAX_GEOMETRY_BYTES:
-                        rep.errors.append(
-                            f"{f.relative_to(root)} is {f.stat().st_size} bytes; limit {MAX_GEOMETRY_BYTES}"
-                        )
-                    elif entry.name == "gaussians":
-                        _check_gaussians(f, root, split.K, rep)
-                continue
-            if entry.name not in pair.cameras:
-                rep.errors.append(
-                    f"pair {pid}: unknown camera {entry.name!r}; cameras are {list(pair.cameras)}"
-                    f" (optional entries: {list(OPTIONAL_PAIR_ENTRIES)})"
-                )
-        for cid in pair.cameras:
-            cdir = pdir / cid
-            if not cdir.is_dir():
-                rep.errors.append(f"pair {pid}, camera {cid}: folder missing")
-                continue
-            expected = {frame_name(k) for k in range(split.K)}
-            for f in sorted(cdir.iterdir()):
-                if f.name not in expected and not f.name.startswith("."):
-                    rep.errors.append(
-                        f"{pid}/{cid}/{f.name}: unexpected file; frames are 000.png .. "
-                        f"{frame_name(split.K - 1)} for K = {split.K}"
-                    )
-            for k in range(split.K):
-                f = cdir / frame_name(k)
-                rel = f"{pid}/{cid}/{f.name}"
-                if not f.exists() and not f.is_symlink():
-                    rep.errors.append(f"{rel}: missing (t = {split.times[k]:g})")
-                    continue
-                if not _inside(real_root, f):
-                    rep.errors.append(f"{rel}: points outside the predictions folder")
-                    continue
-                if not f.is_file():
-                    rep.errors.append(f"{rel}: not a regular file")
-                    continue
-                size = f.stat().st_size
-                if size > limit:
-                    rep.errors.append(f"{rel}: {size} bytes, over the {limit}-byte limit for a {W}x{H} frame")
-                    continue
-                problem, info = inspect_png(f, expected_size=(W, H))  # the size from the header, before decoding
-                if problem:
-                    rep.errors.append(f"{rel}: {problem}")
-                    continue
-                if info["mode"] == "RGB":
-                    rep.rgb_frames += 1
-                elif _fully_transparent(f):
-                    empty_frames += 1
-    if rep.rgb_frames and check_manifest and rep.manifest and rep.manifest.get("background") is None:
+
+def _check_pair(root: Path, real_root: Path, split: Split, pid: str, rep: ValidationReport) -> int:
+    """One pair's folder: its camera folders and optional entries, then every frame; returns how many of
+    its frames are entirely transparent."""
+    pair = split.pair(pid)
+    pdir = root / pid
+    if not pdir.is_dir():
         rep.errors.append(
-            f"{rep.rgb_frames} frame(s) are RGB without alpha, but predictions.json declares no "
-            "'background' colour to recover alpha from"
+            f"pair {pid}: folder missing (expected {pid}/<camera>/<k>.png for cameras {list(pair.cameras)})"
         )
-    if empty_frames:
-        rep.warnings.append(f"{empty_frames} frame(s) are entirely transparent (valid, but they score as empty)")
-    return rep
+        return 0
+    for entry in sorted(pdir.iterdir()):
+        if entry.name.startswith("."):
+            continue
+        if entry.name in OPTIONAL_PAIR_ENTRIES:
+            files = [entry] if entry.is_file() else [f for f in entry.rglob("*") if f.is_file()]
+            for f in files:
+                if not _inside(real_root, f):
+                    rep.errors.append(f"{f.relative_to(root)} points outside the predictions folder")
+                elif f.stat().st_size > MAX_GEOMETRY_BYTES:
+                    rep.errors.append(f"{f.relative_to(root)} is {f.stat().st_size} bytes; limit {MAX_GEOMETRY_BYTES}")
+                elif entry.name == "gaussians":
+                    _check_gaussians(f, root, split.K, rep)
+            continue
+        if entry.name not in pair.cameras:
+            rep.errors.append(
+                f"pair {pid}: unknown camera {entry.name!r}; cameras are {list(pair.cameras)}"
+                f" (optional entries: {list(OPTIONAL_PAIR_ENTRIES)})"
+            )
+    empty_frames = 0
+    for cid in pair.cameras:
+        cdir = pdir / cid
+        if not cdir.is_dir():
+            rep.errors.append(f"pair {pid}, camera {cid}: folder missing")
+            continue
+        expected = {frame_name(k) for k in range(split.K)}
+        for f in sorted(cdir.iterdir()):
+            if f.name not in expected and not f.name.startswith("."):
+                rep.errors.append(
+                    f"{pid}/{cid}/{f.name}: unexpected file; frames are 000.png .. "
+                    f"{frame_name(split.K - 1)} for K = {split.K}"
+                )
+        frames = (f"{pid}/{cid}/{frame_name(k)}" for k in range(split.K))
+        empty_frames += sum(_check_frame(root, real_root, split, rel, k, rep) for k, rel in enumerate(frames))
+    return empty_frames
+
+
+def _check_frame(root: Path, real_root: Path, split: Split, rel: str, k: int, rep: ValidationReport) -> bool:
+    """One frame: present, a regular file inside the folder, within the size limit, a PNG of the split's
+    resolution (from its header, before decoding); returns whether it is entirely transparent."""
+    W, H = split.resolution
+    limit = max_frame_bytes(W, H)
+    f = root / rel
+    if not f.exists() and not f.is_symlink():
+        rep.errors.append(f"{rel}: missing (t = {split.times[k]:g})")
+        return False
+    if not _inside(real_root, f):
+        rep.errors.append(f"{rel}: points outside the predictions folder")
+        return False
+    if not f.is_file():
+        rep.errors.append(f"{rel}: not a regular file")
+        return False
+    size = f.stat().st_size
+    if size > limit:
+        rep.errors.append(f"{rel}: {size} bytes, over the {limit}-byte limit for a {W}x{H} frame")
+        return False
+    problem, info = inspect_png(f, expected_size=(W, H))  # the size from the header, before decoding
+    if problem:
+        rep.errors.append(f"{rel}: {problem}")
+        return False
+    if info["mode"] == "RGB":
+        rep.rgb_frames += 1
+        return False
+    return _fully_transparent(f)
 
 
 def _fully_transparent(path: Path) -> bool:
