@@ -31,6 +31,7 @@ import numpy as np
 from .errors import TexmorphError
 from .imageio import write_rgba
 from .method import MethodInputs, MethodSpec
+from .pairrun import check_frame
 from .types import Camera, Capture
 
 __all__ = ["object_entry", "resolve_captures", "orbit_cameras", "run_morph"]
@@ -158,8 +159,6 @@ def run_morph(
     inputs_desc: dict[str, str] | None = None,
 ) -> dict[str, Any]:
     """Prepare ``spec`` on (source, target), then write the files of the module docstring."""
-    from tqdm.auto import tqdm
-
     if spec.track != "multiview":
         raise TexmorphError(
             f"method {spec.id!r} is on the {spec.track} track: it needs ground-truth endpoint images "
@@ -169,65 +168,18 @@ def run_morph(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     cams = orbit_cameras(frames, size)
-    eval_cams = {c.id: c for c in orbit_cameras(8, size)}
     impl = spec.build(config)
-    bar = tqdm(total=1, desc=f"{spec.id}: prepare", disable=not show_progress, dynamic_ncols=True)
-
-    def progress(done: float, total: float, msg: str) -> None:
-        bar.set_description_str(f"{spec.id}: {msg}"[:70])
-        if total:
-            bar.total = total
-            bar.n = min(done, total)
-            bar.refresh()
-
     t0 = time.perf_counter()
-    inputs = MethodInputs(
-        pair_id="morph", source=source, target=target, cameras=eval_cams, resolution=(size, size), background=background
-    )
-    work = out / "work"
-    work.mkdir(exist_ok=True)
-    impl.prepare(inputs, work, progress)
-    bar.close()
+    _prepare(impl, spec, source, target, out, size, background, show_progress)
     prepare_s = time.perf_counter() - t0
-    from .pairrun import check_frame
-
-    video: list[np.ndarray] = []
-    for i, cam in enumerate(tqdm(cams, desc="orbit frames", disable=not show_progress, dynamic_ncols=True)):
-        t = i / max(1, frames - 1)
-        img = check_frame(impl.render(cam, t), cam, spec.id, t)
-        write_rgba(out / "frames" / f"{i:04d}.png", img)
-        video.append(np.clip(np.rint(_over(img, background) * 255), 0, 255).astype(np.uint8))
+    video = _render_orbit(impl, spec, cams, out, background, show_progress)
     times = [k / max(1, steps - 1) for k in range(steps)]
-    strip = [_over(check_frame(impl.render(cams[0], t), cams[0], spec.id, t), background) for t in times]
-    from PIL import Image
-
-    Image.fromarray(np.clip(np.rint(np.concatenate(strip, 1) * 255), 0, 255).astype(np.uint8)).save(out / "strip.png")
-    written = {"frames": len(video), "strip": "strip.png"}
-    export_geometry = getattr(impl, "export_geometry", None)
-    if callable(export_geometry):
-        for k, t in enumerate(tqdm(times, desc="geometry", disable=not show_progress, dynamic_ncols=True)):
-            export_geometry(t, out / "geometry" / f"{k:03d}.ply")
-        written["geometry"] = f"geometry/000..{steps - 1:03d}.ply"
-    export_gaussians = getattr(impl, "export_gaussians", None)
-    if callable(export_gaussians):
-        for k, t in enumerate(times):
-            export_gaussians(t, out / "gaussians" / f"{k:03d}.ply")
-        written["gaussians"] = f"gaussians/000..{steps - 1:03d}.ply"
-    video_note = _write_video(out / "morph.mp4", video, fps)
-    written["video"] = video_note
+    _write_strip(impl, spec, cams[0], times, out / "strip.png", background)
+    written: dict[str, Any] = {"frames": len(video), "strip": "strip.png"}
+    written.update(_export_3d(impl, times, out, show_progress))
+    written["video"] = _write_video(out / "morph.mp4", video, fps)
     if "geometry" in written or "gaussians" in written:  # the 3D view beside the video (docs/viewer.md)
-        from .viewer import PAGE_MB, budget_gaussians, encode_scene, scene_from_folder, write_viewer_page
-
-        title = f"{(inputs_desc or {}).get('source', 'A')} → {(inputs_desc or {}).get('target', 'B')} ({spec.name})"
-        scene = scene_from_folder(
-            out, times, background=background, title=title, max_gaussians=budget_gaussians(PAGE_MB, steps)
-        )
-        write_viewer_page(
-            encode_scene(scene),
-            out / "viewer.html",
-            title,
-            f"{spec.name}, {steps} recorded times; the video is morph.mp4.",
-        )
+        _write_viewer(spec, out, times, background, inputs_desc)
         written["viewer"] = "viewer.html"
     doc = {
         "format": "texmorph-morph",
@@ -242,6 +194,107 @@ def run_morph(
     }
     (out / "morph.json").write_text(json.dumps(doc, indent=2, default=str) + "\n")
     return doc
+
+
+def _prepare(
+    impl: Any,
+    spec: MethodSpec,
+    source: Capture,
+    target: Capture,
+    out: Path,
+    size: int,
+    background: tuple[float, float, float],
+    show_progress: bool,
+) -> None:
+    """The method's ``prepare`` on the two captures (eight orbit cameras stand for the evaluation cameras),
+    its scratch space ``out/work``, under a progress bar."""
+    from tqdm.auto import tqdm
+
+    eval_cams = {c.id: c for c in orbit_cameras(8, size)}
+    bar = tqdm(total=1, desc=f"{spec.id}: prepare", disable=not show_progress, dynamic_ncols=True)
+
+    def progress(done: float, total: float, msg: str) -> None:
+        bar.set_description_str(f"{spec.id}: {msg}"[:70])
+        if total:
+            bar.total = total
+            bar.n = min(done, total)
+            bar.refresh()
+
+    inputs = MethodInputs(
+        pair_id="morph", source=source, target=target, cameras=eval_cams, resolution=(size, size), background=background
+    )
+    work = out / "work"
+    work.mkdir(exist_ok=True)
+    impl.prepare(inputs, work, progress)
+    bar.close()
+
+
+def _render_orbit(
+    impl: Any, spec: MethodSpec, cams: list[Camera], out: Path, background: tuple[float, float, float], show: bool
+) -> list[np.ndarray]:
+    """Frame i at orbit camera i and t = i / (frames - 1), written to ``out/frames``; returns the video's
+    frames (8-bit RGB over the background)."""
+    from tqdm.auto import tqdm
+
+    video: list[np.ndarray] = []
+    for i, cam in enumerate(tqdm(cams, desc="orbit frames", disable=not show, dynamic_ncols=True)):
+        t = i / max(1, len(cams) - 1)
+        img = check_frame(impl.render(cam, t), cam, spec.id, t)
+        write_rgba(out / "frames" / f"{i:04d}.png", img)
+        video.append(np.clip(np.rint(_over(img, background) * 255), 0, 255).astype(np.uint8))
+    return video
+
+
+def _write_strip(
+    impl: Any, spec: MethodSpec, cam: Camera, times: list[float], path: Path, background: tuple[float, float, float]
+) -> None:
+    """The morph at ``times`` from one camera, side by side."""
+    from PIL import Image
+
+    strip = [_over(check_frame(impl.render(cam, t), cam, spec.id, t), background) for t in times]
+    Image.fromarray(np.clip(np.rint(np.concatenate(strip, 1) * 255), 0, 255).astype(np.uint8)).save(path)
+
+
+def _export_3d(impl: Any, times: list[float], out: Path, show_progress: bool) -> dict[str, str]:
+    """The geometry and Gaussians at ``times``, where the method exports them; returns what was written."""
+    from tqdm.auto import tqdm
+
+    written = {}
+    steps = len(times)
+    export_geometry = getattr(impl, "export_geometry", None)
+    if callable(export_geometry):
+        for k, t in enumerate(tqdm(times, desc="geometry", disable=not show_progress, dynamic_ncols=True)):
+            export_geometry(t, out / "geometry" / f"{k:03d}.ply")
+        written["geometry"] = f"geometry/000..{steps - 1:03d}.ply"
+    export_gaussians = getattr(impl, "export_gaussians", None)
+    if callable(export_gaussians):
+        for k, t in enumerate(times):
+            export_gaussians(t, out / "gaussians" / f"{k:03d}.ply")
+        written["gaussians"] = f"gaussians/000..{steps - 1:03d}.ply"
+    return written
+
+
+def _write_viewer(
+    spec: MethodSpec,
+    out: Path,
+    times: list[float],
+    background: tuple[float, float, float],
+    inputs_desc: dict[str, str] | None,
+) -> None:
+    """``out/viewer.html``: the exported geometry or Gaussians in the interactive 3D viewer."""
+    from .viewer import PAGE_MB, budget_gaussians, encode_scene, scene_from_folder, write_viewer_page
+
+    steps = len(times)
+    title = f"{(inputs_desc or {}).get('source', 'A')} → {(inputs_desc or {}).get('target', 'B')} ({spec.name})"
+    scene = scene_from_folder(
+        out, times, background=background, title=title, max_gaussians=budget_gaussians(PAGE_MB, steps)
+    )
+    write_viewer_page(
+        encode_scene(scene),
+        out / "viewer.html",
+        title,
+        f"{spec.name}, {steps} recorded times; the video is morph.mp4.",
+    )
 
 
 def _write_video(path: Path, frames: list[np.ndarray], fps: int) -> str:

@@ -149,44 +149,10 @@ def evaluate_seeds(
     seeds = list(seeds)
     if not seeds:
         raise TexmorphError("--seeds names no seed")
-    config = spec.make_config(overrides)
-    science = {
-        k: v for k, v in json.loads(json.dumps(spec.config_dict(config), default=str)).items() if k != SEED_FIELD
-    }
     root = Path(root) if root is not None else run_dir(Path(out), spec.id, split.id)
-    identity = {
-        "study": "seeds",
-        "method": spec.record(),
-        "config": science,
-        "config_hash": config_hash(spec, science),
-        "split": {"id": split.id, "sha256": split.sha256},
-        "seeds": seeds,
-    }
+    identity = _seeds_identity(spec, split, overrides, seeds)
     with RunLock(root):
-        ident_path = root / "run.json"
-        if ident_path.is_file():
-            try:
-                old = json.loads(ident_path.read_text())
-            except (ValueError, UnicodeDecodeError):
-                old = {"damaged": str(ident_path)}
-            if run_science(old) != run_science(identity) or old.get("study") != "seeds":
-                if not force:
-                    what = (
-                        "a single run (no --seeds)"
-                        if isinstance(old, dict) and old.get("study") != "seeds" and "damaged" not in old
-                        else "a run of another method, config or split"
-                    )
-                    raise TexmorphError(
-                        f"{root} holds {what}: old config hash {old.get('config_hash')}, new "
-                        f"{identity['config_hash']} (the seed aside). Use --out for a separate "
-                        "run, or --force to discard the old one"
-                    )
-                for sub in ("predictions", "pairs", ".scores", "results.json"):
-                    p = root / sub
-                    shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
-                for old_seed in root.glob("seed-*"):
-                    shutil.rmtree(old_seed, ignore_errors=True)
-        write_json(ident_path, identity)
+        _claim_study(root, identity, force)
         runs: dict[str, dict[str, Any]] = {}
         folders: dict[str, str] = {}
         sheets: list[Path] = []
@@ -214,6 +180,52 @@ def evaluate_seeds(
         res_path = root / "results.json"
         status = write_results(res_path, doc, keep_previous=True)
     return EvalOutcome(doc, res_path, sheets, list(doc["pairs_failed"]), resumed, status)
+
+
+def _seeds_identity(spec: MethodSpec, split: Split, overrides: dict[str, Any], seeds: list[int]) -> dict[str, Any]:
+    """The ``run.json`` of a seed study: a run's identity with the config without its seed, and the seeds."""
+    config = spec.make_config(overrides)
+    science = {
+        k: v for k, v in json.loads(json.dumps(spec.config_dict(config), default=str)).items() if k != SEED_FIELD
+    }
+    return {
+        "study": "seeds",
+        "method": spec.record(),
+        "config": science,
+        "config_hash": config_hash(spec, science),
+        "split": {"id": split.id, "sha256": split.sha256},
+        "seeds": seeds,
+    }
+
+
+def _claim_study(root: Path, identity: dict[str, Any], force: bool) -> None:
+    """Make ``root`` hold the seed study ``identity``: refuse a folder that holds a single run or a study of
+    another method, config or split, or with ``force`` discard it (its seeds' folders too); then write
+    ``run.json``."""
+    ident_path = root / "run.json"
+    if ident_path.is_file():
+        try:
+            old = json.loads(ident_path.read_text())
+        except (ValueError, UnicodeDecodeError):
+            old = {"damaged": str(ident_path)}
+        if run_science(old) != run_science(identity) or old.get("study") != "seeds":
+            if not force:
+                what = (
+                    "a single run (no --seeds)"
+                    if isinstance(old, dict) and old.get("study") != "seeds" and "damaged" not in old
+                    else "a run of another method, config or split"
+                )
+                raise TexmorphError(
+                    f"{root} holds {what}: old config hash {old.get('config_hash')}, new "
+                    f"{identity['config_hash']} (the seed aside). Use --out for a separate "
+                    "run, or --force to discard the old one"
+                )
+            for sub in ("predictions", "pairs", ".scores", "results.json"):
+                p = root / sub
+                shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
+            for old_seed in root.glob("seed-*"):
+                shutil.rmtree(old_seed, ignore_errors=True)
+    write_json(ident_path, identity)
 
 
 @dataclass(frozen=True)
