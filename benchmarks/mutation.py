@@ -75,8 +75,14 @@ TESTS_FOR = {
     # under load, on every surviving mutant); re-run the survivors with --full, which includes it
     "metrics/texmorph_metrics/consistency.py": ["-m", "not slow", f"{_M}consistency.py", f"{_M}specs.py", _CORE],
     # the scoring path: per-pair scoring and aggregation (test_scoring), and what the runner
-    # builds on it (the score cache, predictions hashes, aggregate_by, resume: test_runner)
-    "texmorph/scoring.py": [_CORE, "tests/core/test_runner.py", "tests/core/test_validate.py"],
+    # builds on it (the score cache, predictions hashes, aggregate_by, resume: test_runner; eval's
+    # and score's one scoring tail, texmorph.scorefolder: test_score_folder)
+    "texmorph/scoring.py": [
+        _CORE,
+        "tests/core/test_runner.py",
+        "tests/core/test_validate.py",
+        "tests/core/test_score_folder.py",
+    ],
 }
 _SWAP = {
     ast.Lt: ast.LtE,
