@@ -24,7 +24,6 @@ __all__ = [
     "SEEDS_FORMAT_VERSION",
     "build_results",
     "combine_seeds",
-    "score_submission",
     "write_results",
     "read_results",
     "NotResultsError",
@@ -251,30 +250,6 @@ def combine_seeds(
     )
     doc["ci"] = _intervals(doc, specs)
     return doc
-
-
-def score_submission(
-    pred: str | Path, split: Split, specs: list[Any], progress: Any = None, shown: str | Path | None = None
-) -> tuple[dict[str, Any], Any]:
-    """Validate and score a third party's predictions folder as `texmorph score` does; returns
-    the results document and the validation report (its warnings). Raises
-    :class:`~texmorph.validate.SubmissionError` listing every problem; ``shown`` is the name
-    its messages give the submission (a bundle, not the temporary folder it was extracted into)."""
-    from .metric import PairCost
-    from .scoring import predictions_sha256, score_predictions
-    from .validate import SubmissionError, validate_predictions
-
-    pred = Path(pred)
-    rep = validate_predictions(pred, split)
-    if shown is not None:
-        rep.root = Path(shown)
-    if not rep.ok:
-        raise SubmissionError(rep)
-    bg = rep.manifest.get("background")
-    frame_bg = (float(bg[0]), float(bg[1]), float(bg[2])) if bg else None
-    costs = {p: PairCost(seconds=float(s)) for p, s in rep.manifest.get("seconds_per_pair", {}).items()}
-    score = score_predictions(pred, split, specs, frame_background=frame_bg, costs=costs, progress=progress)
-    return build_results(split, rep.manifest, score, predictions_sha256(pred), device="unknown (submitted)"), rep
 
 
 def _same_science(a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:

@@ -55,7 +55,7 @@ def score_folder(
     split: Split,
     metrics: list[MetricSpec],
     results_path: Path | None,
-    sheets: Path,
+    sheets: Path | None,
     run: RunFacts | None = None,
     overwrite: bool = False,
     keep_previous: bool = False,
@@ -64,7 +64,8 @@ def score_folder(
 ) -> Scored:
     """Validate ``pred`` against ``split``, score it with ``metrics``, write the results to ``results_path``
     (None: not written; ``overwrite`` and ``keep_previous`` as :func:`texmorph.results.write_results`
-    takes them) and the contact sheets and animations of its finished pairs into ``sheets``.
+    takes them) and the contact sheets and animations of its finished pairs into ``sheets`` (None: none drawn,
+    as the leaderboard re-scores a bundle).
 
     Without ``run`` (`score`: a third party's folder) the split's files are verified first and every pair
     of the manifest is validated; with it (`eval`) the pairs that finished are, and the ground truth is
@@ -105,8 +106,10 @@ def score_folder(
         if run is not None
         else [p for p, v in doc["per_pair"].items() if "error" not in v and "skipped" not in v]
     )
-    drawn = write_sheets(pred, split, ok, sheets)
-    write_animations(pred, split, ok, sheets)  # <pair>.webp / .mp4 beside each contact sheet
+    drawn: list[Path] = []
+    if sheets is not None:
+        drawn = write_sheets(pred, split, ok, sheets)
+        write_animations(pred, split, ok, sheets)  # <pair>.webp / .mp4 beside each contact sheet
     return Scored(doc, rep, status, drawn, score.failed)
 
 

@@ -291,7 +291,7 @@ def read_bundle(
     from texmorph.bundle import extract, split_limits
     from texmorph.hashing import file_sha256
     from texmorph.registry import registry
-    from texmorph.results import score_submission
+    from texmorph.scorefolder import score_folder
     from texmorph.validate import SubmissionError
 
     bundle, dest = Path(bundle), Path(dest)
@@ -303,9 +303,10 @@ def read_bundle(
     recorded = _recorded(bundle, pred)
     ids, dropped = _rescored_ids(bundle, recorded, registry.metrics.all())
     try:
-        doc, _ = score_submission(pred, split, registry.metric_specs(ids), progress=progress, shown=bundle)
+        scored = score_folder(pred, split, registry.metric_specs(ids), None, None, progress=progress, shown=bundle)
     except SubmissionError as e:
         raise _refuse(bundle, str(e)) from None
+    doc = scored.results
     if recorded is not None:
         _check_recorded(bundle, recorded, doc, split)
     doc["rescored"] = {
