@@ -1,12 +1,13 @@
 """A render worker process: ``python -m texmorph_datasets.render_worker``.
 
-The builder starts one per core (a fresh interpreter, so Mitsuba is never forked and the
-caller's ``__main__`` is never re-imported). Protocol, one line per message: the parent
-writes a base64 pickle of ``(variant choice, Dr.Jit threads)``, then one base64 pickled
-:class:`~texmorph_datasets.builder.ObjectJob` per line (an empty line ends the worker);
-the worker answers JSON lines ``{"progress": [id, k, n]}``, ``{"done": id, "meta": {...}}``
-or ``{"error": id, "message": "...", "bad_input": bool}`` (``bad_input``: the object's own fault,
-a :class:`~texmorph.errors.TexmorphError`; the parent reports anything else as an internal error).
+The process pool of :mod:`texmorph_datasets.render_exec` starts one per core (a fresh
+interpreter, so Mitsuba is never forked and the caller's ``__main__`` is never re-imported).
+Protocol, one line per message: the parent writes a base64 pickle of ``(variant choice,
+Dr.Jit threads)``, then one base64 pickled :class:`~texmorph_datasets.objects.ObjectJob`
+per line (an empty line ends the worker); the worker answers JSON lines ``{"progress":
+[id, k, n]}``, ``{"done": id, "meta": {...}}`` or ``{"error": id, "message": "...",
+"bad_input": bool}`` (``bad_input``: the object's own fault, a
+:class:`~texmorph.errors.TexmorphError`; the parent reports anything else as an internal error).
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ def main() -> int:
 
     from texmorph.errors import TexmorphError
 
-    from . import builder
+    from . import objects
 
     choice, threads = pickle.loads(base64.b64decode(sys.stdin.readline()))
 
@@ -36,7 +37,7 @@ def main() -> int:
         def put(self, item):
             send({"progress": list(item)})
 
-    builder.init_worker(choice, threads, _Q())
+    objects.init_worker(choice, threads, _Q())
     send({"ready": True})
     for line in sys.stdin:
         line = line.strip()
@@ -44,7 +45,7 @@ def main() -> int:
             break
         job = pickle.loads(base64.b64decode(line))
         try:
-            meta = builder.render_object(job)
+            meta = objects.render_object(job)
             send({"done": job.obj.id, "meta": meta})
         except Exception as e:  # noqa: BLE001 - reported to the parent, per object
             send(

@@ -240,7 +240,7 @@ def test_build_gives_up_the_renders_no_node_is_left_to_run():
     from types import SimpleNamespace
 
     from texmorph.executor import TaskLost
-    from texmorph_datasets.builder import _run_on_ray
+    from texmorph_datasets.render_exec import RayRenders
 
     class Stranded:
         def __init__(self):
@@ -264,7 +264,7 @@ def test_build_gives_up_the_renders_no_node_is_left_to_run():
 
     cluster = Stranded()
     jobs = [SimpleNamespace(obj=SimpleNamespace(id=i)) for i in ("apple", "orange")]
-    out = dict(_run_on_ray(cluster, jobs, None))
+    out = {oid: res for _, oid, res in RayRenders(cluster, None).run(jobs)}
     assert sorted(out) == ["apple", "orange"] and all(isinstance(e, TaskLost) for e in out.values())
     assert str(out["apple"]) == "waited 5 s (--node-wait 5) for a node that can run it"
     assert sorted(cluster.cancelled) == ["render apple", "render orange"]

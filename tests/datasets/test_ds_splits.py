@@ -239,7 +239,7 @@ def test_a_render_worker_that_hangs_at_the_end_is_killed_and_the_build_goes_on(m
     import time
     from types import SimpleNamespace
 
-    from texmorph_datasets import builder
+    from texmorph_datasets import render_exec
 
     hang = (
         "import json, sys, time\n"
@@ -249,13 +249,14 @@ def test_a_render_worker_that_hangs_at_the_end_is_killed_and_the_build_goes_on(m
         "    print(json.dumps({'done': 'obj', 'meta': {'ok': 1}}), flush=True)\n"
         "while True: time.sleep(1)\n"
     )
-    monkeypatch.setattr(builder, "WORKER_ARGV", [sys.executable, "-c", hang])
-    monkeypatch.setattr(builder, "WORKER_EXIT_TIMEOUT_S", 0.5)
+    monkeypatch.setattr(render_exec, "WORKER_ARGV", [sys.executable, "-c", hang])
+    monkeypatch.setattr(render_exec, "WORKER_EXIT_TIMEOUT_S", 0.5)
     import threading
 
     job = SimpleNamespace(obj=SimpleNamespace(id="obj"))
     events: list = []
-    consumer = threading.Thread(target=lambda: events.extend(builder._run_workers([job], 1, None, 1)), daemon=True)
+    pool = render_exec.ProcessPool(1, None, 1)
+    consumer = threading.Thread(target=lambda: events.extend(pool.run([job])), daemon=True)
     consumer.start()
     consumer.join(20)
     assert not consumer.is_alive(), "the build waits forever for a worker that does not exit"
@@ -269,14 +270,14 @@ def _dying_worker(monkeypatch) -> None:
     """Render workers that start, take their first job and die (exit 5) before answering."""
     import sys
 
-    from texmorph_datasets import builder
+    from texmorph_datasets import render_exec
 
     die = (
         "import json, sys\n"
         "sys.stdin.readline(); print(json.dumps({'ready': True}), flush=True)\n"
         "sys.stdin.readline(); sys.exit(5)\n"
     )
-    monkeypatch.setattr(builder, "WORKER_ARGV", [sys.executable, "-c", die])
+    monkeypatch.setattr(render_exec, "WORKER_ARGV", [sys.executable, "-c", die])
     monkeypatch.setenv("TEXMORPH_BUILD_WORKERS", "2")
 
 
