@@ -62,17 +62,39 @@ def _sample(rng: np.random.Generator, ranges: dict) -> Skeleton:
     return Skeleton(**{k: draw(v) for k, v in ranges.items()})
 
 
+Add = Callable[..., None]  # add(part, texture height, texture width, coat key = the part's label)
+
+
 def build_animal(
     sk: Skeleton, coat: Coat, category: str, seed: int, features: dict, rng: np.random.Generator
 ) -> TexturedShape:
-    """Assemble body, legs, neck, head (+ snout, ears, eyes, horns), tail from ``sk``."""
-    bx, by, bz = sk.body
-    zc = sk.leg_len + bz * 0.75
+    """Assemble body, legs, neck, head (+ snout, ears, eyes, horns), tail from ``sk``. The parts
+    are added in a fixed order: it is the mesh's face order, so it is part of every split's hash."""
+    zc = sk.leg_len + sk.body[2] * 0.75
     parts: list[tuple[Part, object, bool]] = []
 
     def add(part: Part, h: int, w: int, key: str | None = None):
         parts.append((part, Solid(h, w, coat(key or part.label)), True))
 
+    _body_and_legs(sk, features, zc, add)
+    neck_end = _neck(sk, features, zc, add)
+    _head(sk, features, neck_end, add)
+    _tail(sk, features, zc, add)
+    return assemble(
+        parts,
+        LABELS,
+        Atlas(1024),
+        category,
+        seed,
+        f"texmorph_datasets.shapes:{category}",
+        VERSION,
+        {"skeleton": {k: getattr(sk, k) for k in sk.__dataclass_fields__}},
+    )
+
+
+def _body_and_legs(sk: Skeleton, features: dict, zc: float, add: Add) -> None:
+    """The body (and a chest), and four legs of two capsules each (and hooves)."""
+    bx, by, bz = sk.body
     add(ellipsoid([0, 0, zc], [bx, by, bz], "body", segments=64, rings=40), 240, 480)
     if features.get("chest"):
         add(
@@ -105,7 +127,11 @@ def build_animal(
                     64,
                     "hoof",
                 )
-    # neck: from the shoulder up and forward
+
+
+def _neck(sk: Skeleton, features: dict, zc: float, add: Add) -> np.ndarray:
+    """The neck from the shoulder up and forward (and a horse's mane ridge); returns its end."""
+    bx, _, bz = sk.body
     na = np.radians(sk.neck_angle)
     shoulder = np.array([0.72 * bx, 0, zc + 0.25 * bz])
     neck_dir = np.array([np.cos(na), 0, np.sin(na)])
@@ -138,7 +164,12 @@ def build_animal(
             160,
             "mane",
         )
-    # head: an ellipsoid pitched down, with a snout in front
+    return neck_end
+
+
+def _head(sk: Skeleton, features: dict, neck_end: np.ndarray, add: Add) -> None:
+    """The head at the neck's end: skull, snout, eyes, ears, horns or ossicones, a lion's mane."""
+    # an ellipsoid pitched down, with a snout in front
     hx_, hy_, hz_ = sk.head
     R = _rot_y(sk.head_pitch)
     fwd = R @ np.array([1.0, 0, 0])
@@ -156,63 +187,7 @@ def build_animal(
     ears = features.get("ears", "up")
     for sy in (1, -1):
         base = head_c + R @ np.array([-0.45 * hx_, sy * 0.6 * hy_, 0.7 * hz_])
-        if ears == "floppy":
-            add(
-                ellipsoid(
-                    base + [0, sy * 0.25 * hy_, -0.5 * hz_],
-                    [0.3 * hx_, 0.12 * hy_, 0.75 * hz_],
-                    "head",
-                    pole="z",
-                    segments=16,
-                    rings=12,
-                ),
-                32,
-                64,
-                "ear",
-            )
-        elif ears == "round":
-            add(
-                ellipsoid(
-                    base + [0, sy * 0.1 * hy_, 0.2 * hz_],
-                    [0.12 * hx_, 0.3 * hy_, 0.3 * hz_],
-                    "head",
-                    pole="y",
-                    segments=16,
-                    rings=12,
-                ),
-                32,
-                64,
-                "ear",
-            )
-        elif ears == "side":
-            add(
-                ellipsoid(
-                    base + [0, sy * 0.55 * hy_, -0.1 * hz_],
-                    [0.2 * hx_, 0.55 * hy_, 0.18 * hz_],
-                    "head",
-                    pole="y",
-                    segments=16,
-                    rings=12,
-                ),
-                32,
-                64,
-                "ear",
-            )
-        else:
-            add(
-                capsule(
-                    base,
-                    base + R @ np.array([-0.1 * hx_, sy * 0.15 * hy_, 0.75 * hz_]),
-                    0.2 * hy_,
-                    0.05 * hy_,
-                    "head",
-                    14,
-                    12,
-                ),
-                32,
-                64,
-                "ear",
-            )
+        _ear(ears, base, sy, R, sk.head, add)
         if features.get("horns"):
             hb = head_c + R @ np.array([-0.3 * hx_, sy * 0.55 * hy_, 0.75 * hz_])
             tip = hb + np.array([0.1 * hx_, sy * features["horns"], 0.6 * features["horns"]])
@@ -244,7 +219,73 @@ def build_animal(
             256,
             "mane",
         )
-    # tail: a curved tube from the rump
+
+
+def _ear(ears: str, base: np.ndarray, sy: int, R: np.ndarray, head: tuple[float, float, float], add: Add) -> None:
+    """One ear (on side ``sy``) at ``base``, in a style: floppy, round, side, or up (the default)."""
+    hx_, hy_, hz_ = head
+    if ears == "floppy":
+        add(
+            ellipsoid(
+                base + [0, sy * 0.25 * hy_, -0.5 * hz_],
+                [0.3 * hx_, 0.12 * hy_, 0.75 * hz_],
+                "head",
+                pole="z",
+                segments=16,
+                rings=12,
+            ),
+            32,
+            64,
+            "ear",
+        )
+    elif ears == "round":
+        add(
+            ellipsoid(
+                base + [0, sy * 0.1 * hy_, 0.2 * hz_],
+                [0.12 * hx_, 0.3 * hy_, 0.3 * hz_],
+                "head",
+                pole="y",
+                segments=16,
+                rings=12,
+            ),
+            32,
+            64,
+            "ear",
+        )
+    elif ears == "side":
+        add(
+            ellipsoid(
+                base + [0, sy * 0.55 * hy_, -0.1 * hz_],
+                [0.2 * hx_, 0.55 * hy_, 0.18 * hz_],
+                "head",
+                pole="y",
+                segments=16,
+                rings=12,
+            ),
+            32,
+            64,
+            "ear",
+        )
+    else:
+        add(
+            capsule(
+                base,
+                base + R @ np.array([-0.1 * hx_, sy * 0.15 * hy_, 0.75 * hz_]),
+                0.2 * hy_,
+                0.05 * hy_,
+                "head",
+                14,
+                12,
+            ),
+            32,
+            64,
+            "ear",
+        )
+
+
+def _tail(sk: Skeleton, features: dict, zc: float, add: Add) -> None:
+    """A curved tube from the rump (and a tuft at its end)."""
+    bx, _, bz = sk.body
     ta = np.radians(sk.tail_angle)
     root = np.array([-0.9 * bx, 0, zc + 0.4 * bz])
     d0 = np.array([-np.cos(ta), 0, np.sin(ta)])
@@ -265,16 +306,6 @@ def build_animal(
             64,
             "tuft",
         )
-    return assemble(
-        parts,
-        LABELS,
-        Atlas(1024),
-        category,
-        seed,
-        f"texmorph_datasets.shapes:{category}",
-        VERSION,
-        {"skeleton": {k: getattr(sk, k) for k in sk.__dataclass_fields__}},
-    )
 
 
 # --- coats ---------------------------------------------------------------------------------
