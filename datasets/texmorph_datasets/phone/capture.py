@@ -8,6 +8,7 @@ import re
 import shutil
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
@@ -27,7 +28,7 @@ from .geometry import (
 )
 from .masks import compute_masks, match_masks, read_mask
 from .options import SfMOptions
-from .sfm import SFM_LOG, Reconstruction, list_images, load_colmap_model, reconstruct
+from .sfm import SFM_LOG, Reconstruction, check_registration, list_images, load_colmap_model, reconstruct
 
 __all__ = ["load_photo_capture", "object_seeds", "read_source_notes", "PHONE_FORMAT_VERSION"]
 
@@ -147,13 +148,86 @@ def load_photo_capture(
     report = progress or (lambda done, total, msg: None)
     names = list_images(photos)
     given = match_masks(masks, names) if masks is not None else None
+    rec = _poses(photos, out, given, colmap_model, options, report)  # 1-3
+    t_sfm = time.perf_counter() - t_start
+    m = _masks(rec, photos, given, options, report)  # 4
 
-    # 1-3: poses
+    # 5: normalisation
+    report(4, _STAGES, "object-centred normalisation")
+    on_object = object_point_mask(rec, m.of, options.mask_inlier_fraction)
+    T: Similarity = normalisation(
+        rec, rec.points[on_object], options.up, options.radius_percentile, options.object_radius
+    )
+
+    # 6: undistort, write
+    report(5, _STAGES, f"undistorting and writing {len(rec.views)} views")
+    t_write = time.perf_counter()
+    cams, imgs, K_full = _undistort(rec, photos, m.of, options, T)
+    idx = np.arange(len(cams))
+    test = idx[idx % options.test_every == 0] if options.test_every else idx[:0]
+    notes = read_source_notes(photos)
+    obj = T.points(rec.points[on_object])
+    doc_meta: dict[str, Any] = {
+        "source": "phone",
+        "phone_format_version": PHONE_FORMAT_VERSION,
+        "photos": str(photos),
+        "masks": m.source,
+        "colmap_model": str(colmap_model) if colmap_model else None,
+        "registration": dict(rec.stats),
+        **({"mask_hull": m.hull_stats} if m.hull_stats else {}),
+        # seconds per stage (sfm: extraction, matching, mapping and any ladder steps, or reading a model)
+        "stage_seconds": {"sfm": round(t_sfm, 1), **m.timing, "undistort": round(time.perf_counter() - t_write, 1)},
+        "normalisation": {
+            **T.to_json(),
+            "up": options.up,
+            "object_points": int(on_object.sum()),
+            "object_points_inside_unit_sphere": float(np.mean(np.linalg.norm(obj, axis=1) <= 1.0)),
+        },
+        "undistortion": {
+            "target": "PINHOLE",
+            "fl": float(K_full[0, 0]),
+            "photo_size": [rec.views[0].width, rec.views[0].height],
+        },
+        "options": options.to_json(),
+        "held_out": [rec.views[k].name for k in test],
+        "licence": notes.get("licence", "unknown"),
+        "attribution": notes.get("attribution", ""),
+    }
+    doc_meta.update(dict(meta or {}))
+    _write_views(out, cams, imgs, [v.name for v in rec.views], test, doc_meta)
+    for f in notes.get("notice_files", []):
+        shutil.copyfile(f, out / Path(f).name)
+    report(_STAGES, _STAGES, f"capture written to {out} in {time.perf_counter() - t_start:.0f} s")
+    return Capture.load(out)
+
+
+def _undistort(
+    rec: Reconstruction, photos: Path, mask_of: Mapping[str, np.ndarray], options: SfMOptions, T: Similarity
+) -> tuple[list, list, np.ndarray]:
+    """Every posed photo undistorted to one shared pinhole at ``options.resolution``, its mask as
+    alpha: (normalised cameras, RGBA float images, the photos' pinhole matrix)."""
+    K_full, out_size, K_out = shared_pinhole(rec.views, options.resolution)
+    und = Undistorter(K_full, (rec.views[0].width, rec.views[0].height))
+    cams, imgs = [], []
+    for v in rec.views:
+        cams.append(texmorph_camera(v, K_out, out_size, T))
+        imgs.append(und.rgba(v, _photo(photos / v.name), mask_of[v.name], out_size).astype(np.float32))
+    return cams, imgs, K_full
+
+
+def _poses(
+    photos: Path,
+    out: Path,
+    given: Mapping[str, Path] | None,
+    colmap_model: str | Path | None,
+    options: SfMOptions,
+    report: Callable[[int, int, str], None],
+) -> Reconstruction:
+    """Stages 1-3: the photos' poses, from the given COLMAP model or by structure from motion
+    (whose model and log are kept in ``out/colmap/``)."""
     if colmap_model is not None:
         report(0, _STAGES, f"reading COLMAP model {colmap_model}")
         rec = load_colmap_model(colmap_model, photos)
-        from .sfm import check_registration
-
         check_registration(rec, options, masked=given is not None)
         report(3, _STAGES, f"COLMAP model: {len(rec.views)} of {len(rec.images)} photos posed")
     else:
@@ -170,89 +244,66 @@ def load_photo_capture(
             )
             shutil.copytree(Path(work) / "model", out / "colmap" / "sparse" / "0")
     log.info("%d of %d photos posed", len(rec.views), len(rec.images))
-    t_sfm = time.perf_counter() - t_start
+    return rec
 
-    # 4: masks at the photos' resolution
-    size = (rec.views[0].width, rec.views[0].height)
-    mask_timing: dict[str, float] = {}
-    mask_hull_stats: dict[str, Any] = {}
+
+@dataclass(frozen=True)
+class _Masks:
+    """The object masks of the posed photos, at the photos' resolution, and how they were made."""
+
+    of: dict[str, np.ndarray]  # photo name -> mask
+    source: str  # "given", or how they were computed
+    timing: dict[str, float]  # seconds per mask stage
+    hull_stats: dict[str, Any]  # the voted hull's statistics (empty without it)
+
+
+def _masks(
+    rec: Reconstruction,
+    photos: Path,
+    given: Mapping[str, Path] | None,
+    options: SfMOptions,
+    report: Callable[[int, int, str], None],
+) -> _Masks:
+    """Stage 4: the given masks, or GrabCut seeded from the sparse points (made consistent across
+    the views by a voted visual hull when ``options.mask_hull``)."""
     if given is not None:
         report(3, _STAGES, "reading masks")
-        mask_of = {v.name: read_mask(given[v.name], (v.width, v.height)) for v in rec.views}
-        mask_source = "given"
-    else:
-        report(3, _STAGES, f"computing {len(rec.views)} masks with GrabCut")
-        t = time.perf_counter()
-        seeds = object_seeds(rec)
-        mask_of = compute_masks(photos, [v.name for v in rec.views], seeds)
-        mask_timing["grabcut"] = round(time.perf_counter() - t, 1)
-        mask_source = "computed (GrabCut seeded from the sparse points)"
-        if options.mask_hull:
-            from .hull import hull_masks
+        return _Masks({v.name: read_mask(given[v.name], (v.width, v.height)) for v in rec.views}, "given", {}, {})
+    report(3, _STAGES, f"computing {len(rec.views)} masks with GrabCut")
+    t = time.perf_counter()
+    seeds = object_seeds(rec)
+    mask_of = compute_masks(photos, [v.name for v in rec.views], seeds)
+    timing = {"grabcut": round(time.perf_counter() - t, 1)}
+    if not options.mask_hull:
+        return _Masks(mask_of, "computed (GrabCut seeded from the sparse points)", timing, {})
+    from .hull import hull_masks
 
-            report(3, _STAGES, f"making the {len(rec.views)} masks consistent across views (voted hull)")
-            hm = hull_masks(
-                rec,
-                photos,
-                mask_of,
-                rec.points[likely_object_points(rec)],
-                seeds,
-                rounds=options.mask_hull_rounds,
-                vote=options.mask_hull_vote,
-            )
-            mask_of = dict(hm)
-            mask_timing["mask_hull"] = hm.stats["seconds"]
-            mask_hull_stats = {k: v for k, v in hm.stats.items() if k != "seconds"}
-            mask_source = (
-                f"computed (GrabCut seeded from the sparse points, refined against a voted visual hull "
-                f"of them: vote {options.mask_hull_vote:g}, {options.mask_hull_rounds} round(s))"
-            )
-
-    # 5: normalisation
-    report(4, _STAGES, "object-centred normalisation")
-    on_object = object_point_mask(rec, mask_of, options.mask_inlier_fraction)
-    T: Similarity = normalisation(
-        rec, rec.points[on_object], options.up, options.radius_percentile, options.object_radius
+    report(3, _STAGES, f"making the {len(rec.views)} masks consistent across views (voted hull)")
+    hm = hull_masks(
+        rec,
+        photos,
+        mask_of,
+        rec.points[likely_object_points(rec)],
+        seeds,
+        rounds=options.mask_hull_rounds,
+        vote=options.mask_hull_vote,
     )
+    timing["mask_hull"] = hm.stats["seconds"]
+    source = (
+        f"computed (GrabCut seeded from the sparse points, refined against a voted visual hull "
+        f"of them: vote {options.mask_hull_vote:g}, {options.mask_hull_rounds} round(s))"
+    )
+    return _Masks(dict(hm), source, timing, {k: v for k, v in hm.stats.items() if k != "seconds"})
 
-    # 6: undistort, write
-    report(5, _STAGES, f"undistorting and writing {len(rec.views)} views")
-    t_write = time.perf_counter()
-    K_full, out_size, K_out = shared_pinhole(rec.views, options.resolution)
-    und = Undistorter(K_full, size)
-    cams, imgs = [], []
-    for v in rec.views:
-        cams.append(texmorph_camera(v, K_out, out_size, T))
-        imgs.append(und.rgba(v, _photo(photos / v.name), mask_of[v.name], out_size).astype(np.float32))
-    idx = np.arange(len(cams))
-    test = idx[idx % options.test_every == 0] if options.test_every else idx[:0]
-    train = np.setdiff1d(idx, test)
-    view_names = [v.name for v in rec.views]
-    notes = read_source_notes(photos)
-    obj = T.points(rec.points[on_object])
-    doc_meta: dict[str, Any] = {
-        "source": "phone",
-        "phone_format_version": PHONE_FORMAT_VERSION,
-        "photos": str(photos),
-        "masks": mask_source,
-        "colmap_model": str(colmap_model) if colmap_model else None,
-        "registration": dict(rec.stats),
-        **({"mask_hull": mask_hull_stats} if mask_hull_stats else {}),
-        # seconds per stage (sfm: extraction, matching, mapping and any ladder steps, or reading a model)
-        "stage_seconds": {"sfm": round(t_sfm, 1), **mask_timing, "undistort": round(time.perf_counter() - t_write, 1)},
-        "normalisation": {
-            **T.to_json(),
-            "up": options.up,
-            "object_points": int(on_object.sum()),
-            "object_points_inside_unit_sphere": float(np.mean(np.linalg.norm(obj, axis=1) <= 1.0)),
-        },
-        "undistortion": {"target": "PINHOLE", "fl": float(K_full[0, 0]), "photo_size": list(size)},
-        "options": options.to_json(),
-        "held_out": [view_names[k] for k in test],
-        "licence": notes.get("licence", "unknown"),
-        "attribution": notes.get("attribution", ""),
-    }
-    doc_meta.update(dict(meta or {}))
+
+def _write_views(
+    out: Path, cams: list, imgs: list, view_names: list[str], test: np.ndarray, doc_meta: dict[str, Any]
+) -> None:
+    """Write the training views (``images/``, ``transforms_train.json``) and the held-out ones
+    (``test/``, ``transforms_test.json``) into ``out``, replacing those of an earlier run."""
+    import json
+
+    train = np.setdiff1d(np.arange(len(cams)), test)
     out.mkdir(parents=True, exist_ok=True)
     for stale in ("images", "test", "transforms_train.json", "transforms_test.json"):
         p = out / stale
@@ -262,8 +313,6 @@ def load_photo_capture(
             p.unlink()
     tr_cams = [cams[k] for k in train]
     write_capture(out, tr_cams, [imgs[k] for k in train], doc_meta)
-    import json
-
     doc = json.loads((out / "transforms_train.json").read_text())
     write_json(out / "transforms_train.json", _frames_json(doc, tr_cams, [view_names[k] for k in train], "images/"))
     if len(test):
@@ -275,7 +324,3 @@ def load_photo_capture(
                 os.replace(f, out / "test" / f.name)
             doc = json.loads((Path(tmp) / "transforms_train.json").read_text())
             write_json(out / "transforms_test.json", _frames_json(doc, te_cams, [view_names[k] for k in test], "test/"))
-    for f in notes.get("notice_files", []):
-        shutil.copyfile(f, out / Path(f).name)
-    report(_STAGES, _STAGES, f"capture written to {out} in {time.perf_counter() - t_start:.0f} s")
-    return Capture.load(out)
