@@ -121,7 +121,7 @@ def test_mask_names_matched_and_missing_reported(tmp_path):
 
 def test_poor_registration_message_names_images_and_options():
     from texmorph_datasets.phone import RegistrationError, SfMOptions
-    from texmorph_datasets.phone.sfm import Reconstruction, check_registration
+    from texmorph_datasets.phone.model import Reconstruction, check_registration
 
     names = tuple(f"IMG_{k}.JPG" for k in range(10))
     rec = Reconstruction(names, (), np.zeros((0, 3)), np.zeros((0, 3), np.uint8), (), {})

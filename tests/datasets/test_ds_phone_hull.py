@@ -25,7 +25,7 @@ def _look_at(centre: np.ndarray) -> np.ndarray:
 def sphere_scene(tmp_path_factory):
     import pycolmap
 
-    from texmorph_datasets.phone.sfm import Reconstruction, View
+    from texmorph_datasets.phone.model import Reconstruction, View
 
     root = tmp_path_factory.mktemp("sphere")
     W, H, R = 160, 120, 0.5

@@ -93,7 +93,7 @@ def cmd_build(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     ray = ray_options(args)
     with contextlib.ExitStack() as stack:
-        if ray is not None:  # the objects' renders become Ray tasks (texmorph_datasets.builder.render_objects)
+        if ray is not None:  # the objects' renders become Ray tasks (texmorph_datasets.render_exec.RayRenders)
             from ..executor import use_ray
 
             args.data_dir = str(data_dir(args.data_dir).resolve())  # workers may start elsewhere

@@ -7,8 +7,9 @@ OpenCV are imported only when a function needs them.
 from .capture import load_photo_capture, object_seeds
 from .geometry import Similarity, object_point_mask, texmorph_camera, undistort_points
 from .masks import compute_masks, grabcut_mask, mask_iou, match_masks, read_mask
+from .model import Reconstruction, RegistrationError, View, load_colmap_model
 from .options import SfMOptions
-from .sfm import Reconstruction, RegistrationError, View, load_colmap_model, reconstruct
+from .sfm import reconstruct
 
 __all__ = [
     "load_photo_capture",

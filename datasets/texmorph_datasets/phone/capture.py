@@ -26,9 +26,11 @@ from .geometry import (
     shared_pinhole,
     texmorph_camera,
 )
+from .colmap_log import SFM_LOG
 from .masks import compute_masks, match_masks, read_mask
+from .model import Reconstruction, check_registration, list_images, load_colmap_model
 from .options import SfMOptions
-from .sfm import SFM_LOG, Reconstruction, check_registration, list_images, load_colmap_model, reconstruct
+from .sfm import reconstruct
 
 __all__ = ["load_photo_capture", "object_seeds", "read_source_notes", "PHONE_FORMAT_VERSION"]
 

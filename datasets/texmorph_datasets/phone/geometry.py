@@ -10,7 +10,7 @@ import numpy as np
 from texmorph.errors import TexmorphError
 from texmorph.types import Camera
 
-from .sfm import Reconstruction, View
+from .model import Reconstruction, View
 
 __all__ = [
     "Similarity",

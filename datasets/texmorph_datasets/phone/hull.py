@@ -23,7 +23,7 @@ from texmorph.errors import TexmorphError
 
 from .geometry import project_view
 from .masks import grabcut_from_seeds
-from .sfm import Reconstruction
+from .model import Reconstruction
 
 __all__ = ["HullMasks", "hull_masks", "voted_hull", "hull_silhouette"]
 
