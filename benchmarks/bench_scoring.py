@@ -77,6 +77,110 @@ def old_path() -> Iterator[None]:
             os.environ["TEXMORPH_SCORE_THREADS"] = saved[2]
 
 
+def _time_views(pred, split, pair, cams, families, repeats):
+    """PNG decoding per view, and each metric family's seconds on fresh views (no shared memo)."""
+    decode = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        views = [load_view(pred, split, pair, c, split.background) for c in cams]
+        decode.append((time.perf_counter() - t0) / len(cams))
+    per_family: dict[str, list[float]] = defaultdict(list)
+    for _ in range(repeats):
+        for v in views:
+            fresh = ViewData(v.frames, v.ga, v.gb, split.times, split.background)
+            for compute in families:
+                fn = registry.metric(families[compute][0]).load()
+                t0 = time.perf_counter()
+                fn(fresh)
+                per_family[compute].append(time.perf_counter() - t0)
+    return views, decode, per_family
+
+
+def _time_tsed(pred, split, pair, cams, views, repeats):
+    """The pair-scope TSED's seconds on the decoded views."""
+    tsed_spec = registry.metric("tsed")
+    tsed_times = []
+    for _ in range(repeats):
+        pdata = pair_data(
+            pred,
+            split,
+            pair,
+            [ViewData(v.frames, v.ga, v.gb, split.times, split.background, pair.id, c) for v, c in zip(views, cams)],
+        )
+        t0 = time.perf_counter()
+        tsed_spec.load()(pdata)
+        tsed_times.append(time.perf_counter() - t0)
+    return tsed_times
+
+
+def _time_paths(pred, split, pair, repeats):
+    """score_pair on the old and today's path, view metrics only and all with TSED; the largest relative
+    difference of any value between the two paths."""
+    timings: dict[tuple[str, bool], list[float]] = defaultdict(list)
+    values: dict[tuple[str, bool], dict[str, float]] = {}
+    full = [s for s in registry.metric_specs() if s.scope == "view" or s.id.startswith("tsed")]
+    for _ in range(repeats):
+        for label in PATHS:
+            with old_path() if label == OLD else contextlib.nullcontext():
+                for only_view in (True, False):
+                    ss = [s for s in full if s.scope == "view"] if only_view else full
+                    t0 = time.perf_counter()
+                    vals = score_pair(pred, split, pair, ss, split.background)
+                    timings[(label, only_view)].append(time.perf_counter() - t0)
+                    values[(label, only_view)] = vals
+    old, new = values[(OLD, False)], values[(NEW, False)]
+    assert set(old) == set(new), (sorted(old), sorted(new))
+    worst = max(abs(new[k] - old[k]) / max(abs(old[k]), 1e-12) for k in old)
+    return timings, worst
+
+
+def _print_views(split, decode, per_family, families):
+    """Per view: decoding and each family, in ms and as a share; returns the view's total seconds."""
+    view_decode = float(np.median(decode))
+    fam = {c: float(np.median(ts)) for c, ts in per_family.items()}
+    view_total = view_decode + sum(fam.values())
+    frames_per_view = split.K + 2
+    print(f"\nper view ({split.K} frames + 2 endpoints):")
+    print(
+        f"  {'PNG decoding':<44} {view_decode * 1e3:8.1f} ms  ({100 * view_decode / view_total:4.1f} %)"
+        f"  = {view_decode / frames_per_view * 1e3:.2f} ms per PNG"
+    )
+    for c, t in sorted(fam.items(), key=lambda kv: -kv[1]):
+        name = f"{c.split(':')[1]} ({', '.join(families[c])})"
+        print(
+            f"  {name[:44]:<44} {t * 1e3:8.1f} ms  ({100 * t / view_total:4.1f} %)"
+            f"  = {t / split.K * 1e3:.2f} ms per frame"
+        )
+    print(f"  {'sum':<44} {view_total * 1e3:8.1f} ms")
+    print(
+        "  (intermediates shared through ViewData.memo, e.g. the SSIM table, are charged to the family that runs first)"
+    )
+    return view_decode
+
+
+def _print_pairs(split, pair, cams, timings, worst, view_decode, repeats):
+    """Per pair: both paths, their ratio, the values' agreement, decoding's share, the whole split."""
+    print(f"\nper pair ({len(cams)} views, score_pair as eval/score run it, median of {repeats}):")
+    for label in PATHS:
+        v_only, every = np.median(timings[(label, True)]), np.median(timings[(label, False)])
+        print(f"  {label:<24} view metrics {v_only:6.2f} s   all metrics with tsed {every:6.2f} s")
+    o, n = np.median(timings[(OLD, True)]), np.median(timings[(NEW, True)])
+    o_all, n_all = float(np.median(timings[(OLD, False)])), float(np.median(timings[(NEW, False)]))
+    print(
+        f"  view metrics: today's path takes {n / o:.2f} of the old path's time ({o / n:.1f}x faster); "
+        f"tsed adds {n_all / n - 1:+.0%} to today's view metrics"
+    )
+    print(
+        f"  all metrics with tsed: today's path takes {n_all / o_all:.2f} of the old path's time "
+        f"({o_all / n_all:.1f}x faster), {n_all / o:.2f} of the old path's view metrics alone"
+    )
+    print(f"  largest relative difference of any value between the two paths: {worst:.2e} (bar 1e-6)")
+    pair_total = float(np.median(timings[(NEW, True)]))
+    print(f"  PNG decoding share of today's view metrics: {100 * view_decode * len(cams) / pair_total:.1f} %")
+    n_pairs = len(split.pairs)
+    print(f"whole split ({n_pairs} pairs, one process, all metrics): ~{n_all * n_pairs:.1f} s")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--split", default="mini")
@@ -103,74 +207,11 @@ def main() -> None:
         )
         pred = Path(tmp) / "crossfade" / split.id / "predictions"
         cams = list(pair.cameras)
+        views, decode, per_family = _time_views(pred, split, pair, cams, families, args.repeats)
+        tsed_times = _time_tsed(pred, split, pair, cams, views, args.repeats)
+        timings, worst = _time_paths(pred, split, pair, args.repeats)
 
-        decode = []
-        for _ in range(args.repeats):
-            t0 = time.perf_counter()
-            views = [load_view(pred, split, pair, c, split.background) for c in cams]
-            decode.append((time.perf_counter() - t0) / len(cams))
-        per_family: dict[str, list[float]] = defaultdict(list)
-        for _ in range(args.repeats):
-            for v in views:
-                fresh = ViewData(v.frames, v.ga, v.gb, split.times, split.background)
-                for compute in families:
-                    fn = registry.metric(families[compute][0]).load()
-                    t0 = time.perf_counter()
-                    fn(fresh)
-                    per_family[compute].append(time.perf_counter() - t0)
-        tsed_spec = registry.metric("tsed")
-        tsed_times = []
-        for _ in range(args.repeats):
-            pdata = pair_data(
-                pred,
-                split,
-                pair,
-                [
-                    ViewData(v.frames, v.ga, v.gb, split.times, split.background, pair.id, c)
-                    for v, c in zip(views, cams)
-                ],
-            )
-            t0 = time.perf_counter()
-            tsed_spec.load()(pdata)
-            tsed_times.append(time.perf_counter() - t0)
-
-        timings: dict[tuple[str, bool], list[float]] = defaultdict(list)
-        values: dict[tuple[str, bool], dict[str, float]] = {}
-        full = [s for s in registry.metric_specs() if s.scope == "view" or s.id.startswith("tsed")]
-        for _ in range(args.repeats):
-            for label in PATHS:
-                with old_path() if label == OLD else contextlib.nullcontext():
-                    for only_view in (True, False):
-                        ss = [s for s in full if s.scope == "view"] if only_view else full
-                        t0 = time.perf_counter()
-                        vals = score_pair(pred, split, pair, ss, split.background)
-                        timings[(label, only_view)].append(time.perf_counter() - t0)
-                        values[(label, only_view)] = vals
-        old, new = values[(OLD, False)], values[(NEW, False)]
-        assert set(old) == set(new), (sorted(old), sorted(new))
-        worst = max(abs(new[k] - old[k]) / max(abs(old[k]), 1e-12) for k in old)
-        pair_times = timings[(NEW, True)]
-
-    view_decode = float(np.median(decode))
-    fam = {c: float(np.median(ts)) for c, ts in per_family.items()}
-    view_total = view_decode + sum(fam.values())
-    pair_total = float(np.median(pair_times))
-    frames_per_view = split.K + 2
-    print(f"\nper view ({split.K} frames + 2 endpoints):")
-    print(
-        f"  {'PNG decoding':<44} {view_decode * 1e3:8.1f} ms  ({100 * view_decode / view_total:4.1f} %)"
-        f"  = {view_decode / frames_per_view * 1e3:.2f} ms per PNG"
-    )
-    for c, t in sorted(fam.items(), key=lambda kv: -kv[1]):
-        name = f"{c.split(':')[1]} ({', '.join(families[c])})"
-        print(
-            f"  {name[:44]:<44} {t * 1e3:8.1f} ms  ({100 * t / view_total:4.1f} %)"
-            f"  = {t / split.K * 1e3:.2f} ms per frame"
-        )
-    print(f"  {'sum':<44} {view_total * 1e3:8.1f} ms")
-    print(
-        "  (intermediates shared through ViewData.memo, e.g. the SSIM table, are charged to the family that runs first)"
-    )
+    view_decode = _print_views(split, decode, per_family, families)
     from texmorph_metrics.consistency import checked_frames
 
     print(
@@ -178,24 +219,7 @@ def main() -> None:
         f"checked frames): "
         f"{np.median(tsed_times):.2f} s"
     )
-    print(f"\nper pair ({len(cams)} views, score_pair as eval/score run it, median of {args.repeats}):")
-    for label in PATHS:
-        v_only, every = np.median(timings[(label, True)]), np.median(timings[(label, False)])
-        print(f"  {label:<24} view metrics {v_only:6.2f} s   all metrics with tsed {every:6.2f} s")
-    o, n = np.median(timings[(OLD, True)]), np.median(timings[(NEW, True)])
-    o_all, n_all = float(np.median(timings[(OLD, False)])), float(np.median(timings[(NEW, False)]))
-    print(
-        f"  view metrics: today's path takes {n / o:.2f} of the old path's time ({o / n:.1f}x faster); "
-        f"tsed adds {n_all / n - 1:+.0%} to today's view metrics"
-    )
-    print(
-        f"  all metrics with tsed: today's path takes {n_all / o_all:.2f} of the old path's time "
-        f"({o_all / n_all:.1f}x faster), {n_all / o:.2f} of the old path's view metrics alone"
-    )
-    print(f"  largest relative difference of any value between the two paths: {worst:.2e} (bar 1e-6)")
-    print(f"  PNG decoding share of today's view metrics: {100 * view_decode * len(cams) / pair_total:.1f} %")
-    n_pairs = len(split.pairs)
-    print(f"whole split ({n_pairs} pairs, one process, all metrics): ~{n_all * n_pairs:.1f} s")
+    _print_pairs(split, pair, cams, timings, worst, view_decode, args.repeats)
 
 
 if __name__ == "__main__":

@@ -276,7 +276,8 @@ def _selected(m: Mutant, only: list[str]) -> bool:
     return any(o in here for o in only)
 
 
-def main() -> None:
+def _parse_args() -> argparse.Namespace:
+    """The command line: which files to mutate, how many mutants, how many jobs, where the log goes."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument(
         "--files",
@@ -301,23 +302,21 @@ def main() -> None:
         "--log", default=None, help="where to write the log (default: a new benchmarks/logs/mutation-<date>*.md)"
     )
     ap.add_argument("--list", action="store_true", help="count the mutants per file (each one with --only) and exit")
-    args = ap.parse_args()
-    mutants = [m for f in args.files for m in mutants_of(ROOT / f)]
+    return ap.parse_args()
+
+
+def _print_list(args: argparse.Namespace, mutants: list[Mutant]) -> None:
+    """`--list`: the mutants per file (each one with --only) and the tests each file's mutants meet."""
     if args.only:
-        mutants = [m for m in mutants if _selected(m, args.only)]
-    if args.list:
-        if args.only:
-            for m in mutants:
-                print(f"{m.file}:{m.line}:{m.col} {m.what}")
-        for f in args.files:
-            print(f"{sum(m.file == f for m in mutants):5d}  {f}  (tests: {shlex.join(tests_for(f, args.full))})")
-        print(f"{len(mutants):5d}  in all")
-        return
-    if args.limit:
-        mutants = mutants[: args.limit]
-    files = [f for f in args.files if any(m.file == f for m in mutants)]
-    t0 = time.perf_counter()
-    # each distinct test list once on the unmutated copy: it must pass, and its time sets the timeout
+        for m in mutants:
+            print(f"{m.file}:{m.line}:{m.col} {m.what}")
+    for f in args.files:
+        print(f"{sum(m.file == f for m in mutants):5d}  {f}  (tests: {shlex.join(tests_for(f, args.full))})")
+    print(f"{len(mutants):5d}  in all")
+
+
+def _clean_runs(files: list[str], full: bool) -> dict[tuple[str, ...], float]:
+    """Each distinct test list once on an unmutated copy: it must pass, and its time sets the timeout."""
     clean: dict[tuple[str, ...], float] = {}
     with tempfile.TemporaryDirectory() as tmp:
         copy = Path(tmp) / "repo"
@@ -327,7 +326,7 @@ def main() -> None:
             ignore=shutil.ignore_patterns(".venv", ".git", "__pycache__", ".pytest_cache", ".pytest_artifacts"),
         )
         for f in files:
-            tests = tuple(tests_for(f, args.full))
+            tests = tuple(tests_for(f, full))
             if tests in clean:
                 continue
             t = time.perf_counter()
@@ -336,17 +335,23 @@ def main() -> None:
             if status != "survived":
                 sys.exit(f"the clean tests of {f} fail on the copy ({shlex.join(tests)}): fix that first")
             print(f"clean run {clean[tests]:5.1f} s: {shlex.join(tests)}", flush=True)
-    timeouts = {f: max(300.0, 10 * clean[tuple(tests_for(f, args.full))] + 30) for f in files}
-    print(f"{len(mutants)} mutants over {len(files)} files", flush=True)
-    results: dict[Mutant, str] = {}
-    jobs = max(1, min(args.jobs, len(mutants)))
-    chunks = [mutants[i::jobs] for i in range(jobs)]
-    with cf.ThreadPoolExecutor(jobs) as ex:
-        list(ex.map(lambda ch: _worker(ch, timeouts, args.full, results), chunks))
+    return clean
+
+
+def _report(
+    args: argparse.Namespace,
+    mutants: list[Mutant],
+    files: list[str],
+    clean: dict[tuple[str, ...], float],
+    results: dict[Mutant, str],
+    seconds: float,
+    jobs: int,
+) -> str:
+    """The log: the tests each file's mutants met, killed / survived / timeout per file, the survivors."""
     lines = [
         f"# Mutation testing, {time.strftime('%Y-%m-%d')}",
         "",
-        f"{len(mutants)} mutants, {time.perf_counter() - t0:.0f} s, {jobs} job(s)"
+        f"{len(mutants)} mutants, {seconds:.0f} s, {jobs} job(s)"
         + (f"; only {' '.join(args.only)}" if args.only else ""),
         "",
         "Tests run against each mutant (`pytest -x`), and their clean run:",
@@ -372,7 +377,30 @@ def main() -> None:
         "",
     ]
     lines += [f"- `{m.file}:{m.line}` (col {m.col}) {m.what}" for m in mutants if results.get(m) == "survived"]
-    text = "\n".join(lines) + "\n"
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    args = _parse_args()
+    mutants = [m for f in args.files for m in mutants_of(ROOT / f)]
+    if args.only:
+        mutants = [m for m in mutants if _selected(m, args.only)]
+    if args.list:
+        _print_list(args, mutants)
+        return
+    if args.limit:
+        mutants = mutants[: args.limit]
+    files = [f for f in args.files if any(m.file == f for m in mutants)]
+    t0 = time.perf_counter()
+    clean = _clean_runs(files, args.full)
+    timeouts = {f: max(300.0, 10 * clean[tuple(tests_for(f, args.full))] + 30) for f in files}
+    print(f"{len(mutants)} mutants over {len(files)} files", flush=True)
+    results: dict[Mutant, str] = {}
+    jobs = max(1, min(args.jobs, len(mutants)))
+    chunks = [mutants[i::jobs] for i in range(jobs)]
+    with cf.ThreadPoolExecutor(jobs) as ex:
+        list(ex.map(lambda ch: _worker(ch, timeouts, args.full, results), chunks))
+    text = _report(args, mutants, files, clean, results, time.perf_counter() - t0, jobs)
     print(text)
     log = _log_path(args.log)
     log.parent.mkdir(parents=True, exist_ok=True)
