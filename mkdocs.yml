@@ -39,7 +39,7 @@ plugins:
   - mkdocstrings:
       handlers:
         python:
-          paths: [".", "methods", "metrics", "datasets", "leaderboard"]
+          paths: [".", "gaussians", "methods", "metrics", "datasets", "leaderboard"]
           options:
             docstring_style: sphinx
             show_source: false

@@ -10,7 +10,7 @@ from pathlib import Path
 HERE = str(Path(__file__).resolve().parents[1])
 
 #: the folders of a checkout that hold its packages (texmorph and the prefixed ones)
-PACKAGE_DIRS = ("", "methods", "datasets", "metrics", "leaderboard")
+PACKAGE_DIRS = ("", "gaussians", "methods", "datasets", "metrics", "leaderboard")
 
 
 def checkout_env(checkout: str | os.PathLike) -> dict[str, str]:

@@ -104,7 +104,7 @@ def render_scan(name: str, assets: Path, out: Path):
     return name, "scan", cap, list(evals), imgs
 
 
-def main(argv: list[str] | None = None) -> int:
+def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--home", required=True, help="TEXMORPH_HOME for the mini split and the rendered scans")
     p.add_argument("--assets", default=str(Path(__file__).resolve().parents[2] / "shared" / "assets"))
@@ -130,18 +130,26 @@ def main(argv: list[str] | None = None) -> int:
         help="a fit cache folder (e.g. $TEXMORPH_HOME/gaussians): fits found there are scored "
         "without refitting (seconds 0), the others are fitted and cached",
     )
-    a = p.parse_args(argv)
-    if a.baseline:
-        return side_by_side_run(a)
+    return p
 
-    import torch
 
-    from texmorph_methods.gaussians.fitting import fit_and_evaluate, preset
+def _engine():
+    """(``fit_and_evaluate``, ``preset``, the module whose ``fit`` the cache and the evaluation call) of the
+    checkout this runs in: ``texmorph_gaussians``, or ``texmorph_methods.gaussians`` in a ``--baseline``
+    checkout from before the engine was its own package."""
+    try:
+        from texmorph_gaussians.fitting import fit_and_evaluate, preset, train
 
-    if a.threads > 0:
-        torch.set_num_threads(a.threads)
+        return fit_and_evaluate, preset, train
+    except ImportError:
+        from texmorph_methods.gaussians import fitting
+
+        return fitting.fit_and_evaluate, fitting.preset, fitting
+
+
+def _objects(a: argparse.Namespace) -> list:
+    """(id, kind, capture, evaluation cameras, evaluation images) of the objects asked for."""
     home = Path(a.home)
-    cfg = dataclasses.replace(preset(a.preset), seed=a.seed)
     wanted = {o for o in a.objects.split(",") if o}
     objects = []
     sets = a.set.split(",")
@@ -155,36 +163,65 @@ def main(argv: list[str] | None = None) -> int:
             for name in SCANS:
                 if not wanted or name in wanted:
                     objects.append(render_scan(name, assets, home / "bench_scans"))
+    return objects
+
+
+def _fit_row(a: argparse.Namespace, cfg, oid: str, kind: str, cap, cams, imgs) -> dict:
+    """Fit one object, score it on its evaluation views; its row (and its picture with ``--pictures``)."""
+    import torch
+
+    fit_and_evaluate = _engine()[0]
+    t0, c0 = time.perf_counter(), _cpu_seconds()
+    with _counting_work() as work:
+        rep = fit_and_evaluate(cap, cfg, eval_views=(cams, imgs), progress=sys.stderr.isatty(), cache_dir=a.cache)
+    row = {
+        "object": oid,
+        "kind": kind,
+        "preset": cfg.name,
+        "psnr": round(rep.eval.psnr, 3),
+        "ssim": round(rep.eval.ssim, 4),
+        "seconds": round(rep.seconds, 1),
+        "n_gaussians": rep.gaussians.n,
+        "n_train": rep.n_train,
+        "n_eval": rep.n_eval,
+        "threads": torch.get_num_threads(),
+        "load_avg": round(os.getloadavg()[0], 2),
+        "wall": round(time.perf_counter() - t0, 1),
+        "cpu_seconds": round(_cpu_seconds() - c0, 1),
+        **work,
+        "stage_seconds": {k: round(v, 2) for k, v in rep.stage_seconds.items()},
+    }
+    if a.pictures:
+        from texmorph.imageio import write_rgba
+
+        Path(a.pictures).mkdir(parents=True, exist_ok=True)
+        write_rgba(Path(a.pictures) / f"{oid}.png", _side_by_side(rep.eval.truth, rep.eval.renders, max_views=4))
+    return row
+
+
+def _side_by_side(truth, renders, max_views: int):
+    try:
+        from texmorph_gaussians.cli import side_by_side
+    except ImportError:  # a --baseline checkout from before the engine was its own package
+        from texmorph_methods.gaussians.cli import side_by_side
+    return side_by_side(truth, renders, max_views=max_views)
+
+
+def main(argv: list[str] | None = None) -> int:
+    a = _parser().parse_args(argv)
+    if a.baseline:
+        return side_by_side_run(a)
+
+    import torch
+
+    if a.threads > 0:
+        torch.set_num_threads(a.threads)
+    cfg = dataclasses.replace(_engine()[1](a.preset), seed=a.seed)
     rows = []
-    for oid, kind, cap, cams, imgs in objects:
-        t0, c0 = time.perf_counter(), _cpu_seconds()
-        with _counting_work() as work:
-            rep = fit_and_evaluate(cap, cfg, eval_views=(cams, imgs), progress=sys.stderr.isatty(), cache_dir=a.cache)
-        row = {
-            "object": oid,
-            "kind": kind,
-            "preset": cfg.name,
-            "psnr": round(rep.eval.psnr, 3),
-            "ssim": round(rep.eval.ssim, 4),
-            "seconds": round(rep.seconds, 1),
-            "n_gaussians": rep.gaussians.n,
-            "n_train": rep.n_train,
-            "n_eval": rep.n_eval,
-            "threads": torch.get_num_threads(),
-            "load_avg": round(os.getloadavg()[0], 2),
-            "wall": round(time.perf_counter() - t0, 1),
-            "cpu_seconds": round(_cpu_seconds() - c0, 1),
-            **work,
-            "stage_seconds": {k: round(v, 2) for k, v in rep.stage_seconds.items()},
-        }
+    for oid, kind, cap, cams, imgs in _objects(a):
+        row = _fit_row(a, cfg, oid, kind, cap, cams, imgs)
         rows.append(row)
         print(json.dumps(row), flush=True)
-        if a.pictures:
-            from texmorph.imageio import write_rgba
-            from texmorph_methods.gaussians.cli import side_by_side
-
-            Path(a.pictures).mkdir(parents=True, exist_ok=True)
-            write_rgba(Path(a.pictures) / f"{oid}.png", side_by_side(rep.eval.truth, rep.eval.renders, max_views=4))
         if a.json:
             with open(a.json, "a") as f:
                 f.write(json.dumps(row) + "\n")
@@ -211,8 +248,7 @@ def _counting_work():
     """The work of the fits inside the block: steps, the sum over steps of the Gaussians and
     of the (pixel, Gaussian) pairs drawn (from ``fit``'s per-step callback, which every
     FIT_VERSION has, so a baseline checkout is counted the same way)."""
-    from texmorph_methods.gaussians import fitting
-
+    fitting = _engine()[2]
     work = {"steps": 0, "gaussian_steps": 0, "pairs": 0}
     orig = fitting.fit
 

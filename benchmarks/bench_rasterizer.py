@@ -32,11 +32,24 @@ def _scene(n: int, res: int):
     import torch
 
     from texmorph.types import Camera
-    from texmorph_methods.gaussians import Gaussians
 
+    Gaussians = _engine().Gaussians
     g = Gaussians.random(n, sh_degree=0, seed=1, radius=0.8, scale_range=(0.005, 0.03), dtype=torch.float32)
     cam = Camera.look_at([2.6, 0.0, 0.9], width=res, height=res, fov_x_deg=45)
     return g, cam
+
+
+def _engine():
+    """The Gaussian engine of the checkout this runs in: ``texmorph_gaussians``, or
+    ``texmorph_methods.gaussians`` in a ``--baseline`` checkout from before it was its own package."""
+    try:
+        import texmorph_gaussians
+
+        return texmorph_gaussians
+    except ImportError:
+        from texmorph_methods import gaussians
+
+        return gaussians
 
 
 def _rss_kib() -> int:
@@ -49,8 +62,7 @@ def child(backend: str, n: int, res: int, repeats: int, threads: int, mode: str)
 
     import torch
 
-    from texmorph_methods.gaussians import render
-
+    render = _engine().render
     torch.set_num_threads(threads)
     g, cam = _scene(n, res)
     cuda = backend == "gsplat"
@@ -96,7 +108,7 @@ def child(backend: str, n: int, res: int, repeats: int, threads: int, mode: str)
     }
 
 
-def main(argv: list[str] | None = None) -> int:
+def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--repeats", type=int, default=7)
@@ -112,52 +124,39 @@ def main(argv: list[str] | None = None) -> int:
         help="a checkout of another revision: its cpu back end is timed too, as backend 'baseline'",
     )
     p.add_argument("--child", default=None, help=argparse.SUPPRESS)
-    a = p.parse_args(argv)
-    if a.child:
-        be, n, res = a.child.split(":")
-        print(json.dumps(child(be, int(n), int(res), a.repeats, a.threads, a.mode)))
-        return 0
-    import torch
+    return p
+
+
+def _timed(a: argparse.Namespace, be: str, n: int, res: int) -> dict:
+    """One row: back end ``be`` timed on N Gaussians at res² in a child process that imports the
+    packages of the checkout timed (the baseline's, or this file's)."""
     from _checkout import HERE, checkout_env
 
-    backends = a.backends.split(",")
-    if "gsplat" in backends and not torch.cuda.is_available():
-        backends.remove("gsplat")
-        print("gsplat: skipped (no CUDA device here)")
-    rows = []
-    for res in map(int, a.sizes.split(",")):
-        for n in map(int, a.counts.split(",")):
-            for be in (["baseline"] if a.baseline else []) + backends:
-                if be == "reference" and res * res * n > a.reference_limit:
-                    rows.append(
-                        {
-                            "backend": be,
-                            "n": n,
-                            "res": res,
-                            "skipped": f"H*W*N = {res * res * n:.3g} > {a.reference_limit:.3g}",
-                        }
-                    )
-                    continue
-                # the packages of the checkout timed first on the path: the baseline's, or this file's
-                env = checkout_env(a.baseline if be == "baseline" else HERE)
-                cmd = [
-                    sys.executable,
-                    __file__,
-                    "--child",
-                    f"{'cpu' if be == 'baseline' else be}:{n}:{res}",
-                    "--repeats",
-                    str(a.repeats if be != "reference" else max(3, a.repeats // 2)),
-                    "--threads",
-                    str(a.threads),
-                    "--mode",
-                    a.mode,
-                ]
-                r = subprocess.run(cmd, capture_output=True, text=True, env=env)
-                if r.returncode != 0:
-                    rows.append({"backend": be, "n": n, "res": res, "skipped": r.stderr.strip().splitlines()[-1]})
-                else:
-                    rows.append(dict(json.loads(r.stdout.strip().splitlines()[-1]), backend=be))
-                _print_row(rows[-1])
+    if be == "reference" and res * res * n > a.reference_limit:
+        return {"backend": be, "n": n, "res": res, "skipped": f"H*W*N = {res * res * n:.3g} > {a.reference_limit:.3g}"}
+    env = checkout_env(a.baseline if be == "baseline" else HERE)
+    cmd = [
+        sys.executable,
+        __file__,
+        "--child",
+        f"{'cpu' if be == 'baseline' else be}:{n}:{res}",
+        "--repeats",
+        str(a.repeats if be != "reference" else max(3, a.repeats // 2)),
+        "--threads",
+        str(a.threads),
+        "--mode",
+        a.mode,
+    ]
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    if r.returncode != 0:
+        return {"backend": be, "n": n, "res": res, "skipped": r.stderr.strip().splitlines()[-1]}
+    return dict(json.loads(r.stdout.strip().splitlines()[-1]), backend=be)
+
+
+def _print_tables(a: argparse.Namespace, rows: list[dict]) -> None:
+    """The rows as a Markdown table, and the cpu back end against the baseline's."""
+    import torch
+
     print()
     print(
         f"torch {torch.__version__}, rasterize_mode {a.mode}, {a.threads} threads, "
@@ -183,6 +182,27 @@ def main(argv: list[str] | None = None) -> int:
             if r["backend"] == "cpu" and "ms" in r and (r["n"], r["res"]) in base:
                 b = base[(r["n"], r["res"])]
                 print(f"| {r['n']} | {r['res']}² | {b:.1f} | {r['ms']:.1f} | {b / r['ms']:.2f}x |")
+
+
+def main(argv: list[str] | None = None) -> int:
+    a = _parser().parse_args(argv)
+    if a.child:
+        be, n, res = a.child.split(":")
+        print(json.dumps(child(be, int(n), int(res), a.repeats, a.threads, a.mode)))
+        return 0
+    import torch
+
+    backends = a.backends.split(",")
+    if "gsplat" in backends and not torch.cuda.is_available():
+        backends.remove("gsplat")
+        print("gsplat: skipped (no CUDA device here)")
+    rows = []
+    for res in map(int, a.sizes.split(",")):
+        for n in map(int, a.counts.split(",")):
+            for be in (["baseline"] if a.baseline else []) + backends:
+                rows.append(_timed(a, be, n, res))
+                _print_row(rows[-1])
+    _print_tables(a, rows)
     if a.json:
         with open(a.json, "w") as f:
             json.dump(rows, f, indent=2)

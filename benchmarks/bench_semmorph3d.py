@@ -34,65 +34,65 @@ def _timed(fn, repeat: int = 5) -> float:
     return (time.perf_counter() - t0) / repeat
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--split", default="mini")
-    ap.add_argument("--pair", default="dog-cow")
-    ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--skip-extractors", action="store_true", help="only the default (density) extractor")
-    args = ap.parse_args()
-    torch.set_num_threads(args.threads)
-
-    from texmorph.splits import load_split
-    from texmorph_methods.gaussians.fitting import PRESETS, fit_cached
-    from texmorph_methods.geometry.extract import EXTRACTORS, extract_mesh
-    from texmorph_methods.geometry.graph import geodesics, hybrid_graph, mesh_graph
-    from texmorph_methods.geometry.mesh import chamfer, load_mesh, sample_surface
-    from texmorph_methods.semmorph3d.losses import alignment, arap_path, geodesic_distortion
+def _scaffolds(pair, cfg, skip_extractors: bool) -> list:
+    """Both objects' fits (through the fit cache), each mesh extractor's time and chamfer distance to the
+    ground truth, and the scaffolds with their graph and geodesics' costs; returns the scaffolds."""
+    from texmorph.surface import chamfer, sample_surface
+    from texmorph_gaussians.fitting import PRESETS, fit_cached
+    from texmorph_gaussians.geometry.extract import EXTRACTORS, extract_mesh
+    from texmorph_gaussians.geometry.mesh import load_mesh
+    from texmorph_methods.fits import default_cache_dir
     from texmorph_methods.semmorph3d.scaffold import build_scaffold
-    from texmorph_methods.semmorph3d.spec import SemMorphConfig
-    from texmorph_methods.semmorph3d.train import MorphNets, _pis, _Side
 
-    split = load_split(args.split)
-    pair = split.pair(args.pair)
-    cfg = SemMorphConfig()
-    print(f"pair {pair.id} of {split.id}, {torch.get_num_threads()} threads")
     scaffolds = []
     for role, cap, truth in (("A", pair.source, pair.source_truth), ("B", pair.target, pair.target_truth)):
-        g = fit_cached(cap, PRESETS[cfg.fit_preset], progress=False)
+        g = fit_cached(cap, PRESETS[cfg.fit_preset], default_cache_dir(), progress=False)
         gt = load_mesh(truth.mesh_path)
         radius = float(np.linalg.norm(gt.vertices, axis=1).max())
-        gs, _ = sample_surface(gt, 20000, 0)
-        for method in ("density",) if args.skip_extractors else EXTRACTORS:
+        gs, _ = sample_surface(gt.vertices, gt.faces, 20000, 0)
+        for method in ("density",) if skip_extractors else EXTRACTORS:
             res = extract_mesh(g, method, cfg.mesh_vertices, cfg.mesh_resolution, list(cap.cameras))
-            ps, _ = sample_surface(res.mesh, 20000, 1)
+            ps, _ = sample_surface(res.mesh.vertices, res.mesh.faces, 20000, 1)
             print(
                 f"  {role} {truth.meta.get('object', '?'):12s} {method:8s} {res.seconds:6.2f} s  chamfer "
                 f"{chamfer(ps, gs) / radius:.4f}  watertight {res.mesh.is_watertight()}  "
                 f"euler {res.mesh.euler_number()}  ({res.full.n_vertices} -> {res.mesh.n_vertices} vertices)"
             )
         sc = build_scaffold(g, list(cap.cameras), cfg)
-        v, f = sc.vertices, sc.faces
-        t0 = time.perf_counter()
-        kept = hybrid_graph(v, f, k=cfg.knn)
-        t_graph = time.perf_counter() - t0
-        leaky = hybrid_graph(v, f, k=cfg.knn, reject_shortcuts=False)
-        t0 = time.perf_counter()
-        d_kept = geodesics(kept, np.float64)
-        t_geo = time.perf_counter() - t0
-        d_leaky = geodesics(leaky, np.float64)
-        d_mesh = geodesics(mesh_graph(v, f), np.float64)
-        off = ~np.eye(len(v), dtype=bool)
-        changed = np.abs(d_leaky - d_kept)[off] > 0.05 * d_kept[off]
-        print(
-            f"  {role} hybrid graph: {kept.n_mesh_edges} mesh edges, {kept.n_knn_added} k-NN edges kept, "
-            f"{kept.n_knn_rejected} rejected as shortcuts; graph {t_graph:.2f} s, all-pairs Dijkstra {t_geo:.2f} s"
-        )
-        print(
-            f"  {role} without the rejection {100 * changed.mean():.2f} % of vertex pairs get >5 % shorter; "
-            f"k-NN edges shorten mesh paths by {100 * np.median(1 - d_kept[off] / d_mesh[off]):.1f} % (median)"
-        )
+        _graph_costs(role, sc.vertices, sc.faces, cfg)
         scaffolds.append(sc)
+    return scaffolds
+
+
+def _graph_costs(role: str, v: np.ndarray, f: np.ndarray, cfg) -> None:
+    """The hybrid graph's edges and cost, and what its shortcut rejection changes in the geodesics."""
+    from texmorph_methods.semmorph3d.graph import geodesics, hybrid_graph, mesh_graph
+
+    t0 = time.perf_counter()
+    kept = hybrid_graph(v, f, k=cfg.knn)
+    t_graph = time.perf_counter() - t0
+    leaky = hybrid_graph(v, f, k=cfg.knn, reject_shortcuts=False)
+    t0 = time.perf_counter()
+    d_kept = geodesics(kept, np.float64)
+    t_geo = time.perf_counter() - t0
+    d_leaky = geodesics(leaky, np.float64)
+    d_mesh = geodesics(mesh_graph(v, f), np.float64)
+    off = ~np.eye(len(v), dtype=bool)
+    changed = np.abs(d_leaky - d_kept)[off] > 0.05 * d_kept[off]
+    print(
+        f"  {role} hybrid graph: {kept.n_mesh_edges} mesh edges, {kept.n_knn_added} k-NN edges kept, "
+        f"{kept.n_knn_rejected} rejected as shortcuts; graph {t_graph:.2f} s, all-pairs Dijkstra {t_geo:.2f} s"
+    )
+    print(
+        f"  {role} without the rejection {100 * changed.mean():.2f} % of vertex pairs get >5 % shorter; "
+        f"k-NN edges shorten mesh paths by {100 * np.median(1 - d_kept[off] / d_mesh[off]):.1f} % (median)"
+    )
+
+
+def _step_costs(scaffolds: list, cfg) -> None:
+    """One training step's cost, forward + backward, and its forward parts'."""
+    from texmorph_methods.semmorph3d.losses import alignment, arap_path, geodesic_distortion
+    from texmorph_methods.semmorph3d.train import MorphNets, _pis, _Side
 
     a, b = _Side.of(scaffolds[0]), _Side.of(scaffolds[1])
     nets = MorphNets(cfg.hidden, cfg.layers)
@@ -129,14 +129,17 @@ def main() -> None:
         f"geodesic term ({cfg.geo_rows} rows) {t_geo * 1000:.0f} ms"
     )
 
+
+def _render_costs(split, pair, cfg) -> None:
+    """The cost of the Gaussians at t = 0.5 and of a frame, after a short prepare of the pair."""
+    import tempfile
+    from pathlib import Path
+
     from texmorph.method import MethodInputs
     from texmorph.registry import registry
 
     spec = registry.method("semmorph3d")
     impl = spec.build(dataclasses.replace(cfg, iterations=20, colour_iterations=20))
-    import tempfile
-    from pathlib import Path
-
     with tempfile.TemporaryDirectory() as work:
         impl.prepare(
             MethodInputs.for_pair(spec, pair, split.resolution, split.background, stage=Path(work) / "inputs"),
@@ -150,6 +153,27 @@ def main() -> None:
         f"  render at t = 0.5 ({impl.gaussians_at(0.5).n} Gaussians, {cam.width}x{cam.height}): Gaussians at t "
         f"{t_build * 1000:.0f} ms, a frame {t_frame * 1000:.0f} ms (cached state)"
     )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--split", default="mini")
+    ap.add_argument("--pair", default="dog-cow")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--skip-extractors", action="store_true", help="only the default (density) extractor")
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+
+    from texmorph.splits import load_split
+    from texmorph_methods.semmorph3d.spec import SemMorphConfig
+
+    split = load_split(args.split)
+    pair = split.pair(args.pair)
+    cfg = SemMorphConfig()
+    print(f"pair {pair.id} of {split.id}, {torch.get_num_threads()} threads")
+    scaffolds = _scaffolds(pair, cfg, args.skip_extractors)
+    _step_costs(scaffolds, cfg)
+    _render_costs(split, pair, cfg)
 
 
 if __name__ == "__main__":

@@ -69,8 +69,8 @@ def compare() -> bool:
     import torch
 
     from texmorph.types import Camera
-    from texmorph_methods.gaussians.model import Gaussians
-    from texmorph_methods.gaussians.render import render
+    from texmorph_gaussians.model import Gaussians
+    from texmorph_gaussians.rendering import render
 
     _say("\n## CPU rasterizer vs gsplat (CUDA)\n")
     _say("| scene | mode | SH | camera | rgb max abs | alpha max abs | grad | rel L2 | ok |")
@@ -115,7 +115,7 @@ def compare() -> bool:
 
 def fits(capture_dir: str | None, quality_iterations: int | None) -> None:
     from texmorph.types import Capture
-    from texmorph_methods.gaussians.fitting import PRESETS, fit_and_evaluate
+    from texmorph_gaussians.fitting import PRESETS, fit_and_evaluate
 
     if capture_dir is None:
         from texmorph.splits import load_split

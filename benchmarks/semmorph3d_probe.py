@@ -33,7 +33,7 @@ def _parse_set(items: list[str]) -> dict[str, str]:
     return out
 
 
-def main() -> None:
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--method", default="semmorph3d-plus")
     ap.add_argument("--split", default="mini")
@@ -50,19 +50,115 @@ def main() -> None:
         help="networks.pt of an earlier run with the same training fields "
         "(e.g. a `texmorph eval` work folder): used instead of training",
     )
-    args = ap.parse_args()
+    return ap
+
+
+def _rekeyed_networks(networks: str, config, split, pair, work: Path) -> None:
+    """``networks`` (trained by an earlier run whose code computed the same training) under this
+    code's key, into ``work``, where the method's prepare finds it."""
+    import torch
+
+    from texmorph_gaussians.fitting import PRESETS, cache_path
+    from texmorph_methods.fits import default_cache_dir
+    from texmorph_methods.semmorph3d.train import COLOUR_FIELDS, TRAIN_FIELDS, TRAIN_VERSION
+
+    fcfg = dataclasses.replace(PRESETS[config.fit_preset], background=tuple(split.background))
+    doc = {
+        "fits": [cache_path(cap, fcfg, default_cache_dir()).stem for cap in (pair.source, pair.target)],
+        "version": TRAIN_VERSION,
+        **{k: getattr(config, k) for k in TRAIN_FIELDS},
+    }
+    if config.smooth_in_training:
+        doc.update({k: getattr(config, k) for k in COLOUR_FIELDS})
+    d = torch.load(networks, weights_only=False)
+    d["key"] = hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
+    torch.save(d, work / "networks.pt")
+
+
+def _scores(args, pred: Path, split, pair) -> tuple[dict, np.ndarray, np.ndarray, float]:
+    """The pair's scores (with the endpoints' PSNR), detail retention and floaters per camera and t, and
+    the seconds scoring took."""
+    from texmorph.registry import registry
+    from texmorph.scoring import load_view, score_pair
+    from texmorph_metrics.detail import detail_retention_series
+    from texmorph_metrics.fidelity import psnr
+    from texmorph_metrics.floaters import floaters_series
+
+    metrics = [
+        m
+        for m in registry.metric_specs(None)
+        if (not args.no_3d or m.scope == "view")
+        and m.id not in ("seconds", "peak_memory_mb")
+        and (args.tsed or not m.id.startswith("tsed"))
+    ]
+    t0 = time.perf_counter()
+    vals = score_pair(pred, split, pair, metrics)
+    t_score = time.perf_counter() - t0
+    views = [load_view(pred, split, pair, c, None) for c in pair.cameras]
+    det = np.array([detail_retention_series(v)["detail_retention_per_t"]["y"] for v in views])
+    flo = np.array([floaters_series(v)["floater_excess_per_t"]["y"] for v in views])
+    vals["psnr_t0"] = float(np.mean([psnr(v.frames_rgb[0], v.ga_rgb) for v in views]))
+    vals["psnr_t1"] = float(np.mean([psnr(v.frames_rgb[-1], v.gb_rgb) for v in views]))
+    return vals, det, flo, t_score
+
+
+#: the scores printed, in this order
+KEYS = (
+    "psnr_t0",
+    "psnr_t1",
+    "endpoint_psnr",
+    "endpoint_margin",
+    "mse_ssim",
+    "delta_e",
+    "delta_e_max",
+    "ei",
+    "ei_silhouette",
+    "ghosting",
+    "coverage_min",
+    "detail_retention",
+    "detail_retention_min",
+    "floater_excess",
+    "floater_excess_max",
+    "tsed",
+    "chamfer_t1",
+    "part_transfer",
+    "part_transfer_margin",
+)
+
+
+def _print_report(vals: dict, det: np.ndarray, flo: np.ndarray, rep: dict) -> None:
+    print("  " + "  ".join(f"{k}={vals[k]:.4g}" for k in KEYS if k in vals))
+    print("  detail per t (mean over cameras): " + " ".join(f"{x:.2f}" for x in det.mean(0)))
+    print("  detail per t (worst camera):      " + " ".join(f"{x:.2f}" for x in det.min(0)))
+    print("  floaters per t (worst camera):    " + " ".join(f"{x:.3f}" for x in flo.max(0)))
+    print("  stages: " + json.dumps(rep.get("stages", {})))
+    print(
+        f"  pi entropy {rep.get('pi_entropy')} coverage {rep.get('pi_coverage')}  "
+        + json.dumps(rep.get("correspondence", {}))
+    )
+    shown = (
+        "psnr_free_fit",
+        "psnr_bound_before",
+        "psnr_bound_after",
+        "offset_hist_before",
+        "offset_hist_after",
+        "seconds",
+        "cached",
+    )
+    for st in rep.get("refined_binding") or []:
+        print("  refined: " + json.dumps({k: st.get(k) for k in shown}))
+
+
+def main() -> None:
+    args = _parser().parse_args()
 
     import torch
 
     torch.set_num_threads(args.threads)
+    from texmorph.method import MethodInputs
     from texmorph.registry import registry
     from texmorph.runner import render_pair
-    from texmorph.scoring import score_pair
     from texmorph.splits import load_split
-    from texmorph_metrics.detail import detail_retention_series
-    from texmorph_metrics.floaters import floaters_series
-    from texmorph.scoring import load_view
-
     from texmorph_methods.semmorph3d.train import TRAIN_FIELDS
 
     spec = registry.method(args.method)
@@ -78,24 +174,8 @@ def main() -> None:
     work = out / "work" / args.split / args.pair / train_key
     work.mkdir(parents=True, exist_ok=True)
     impl = spec.build(config)
-    from texmorph.method import MethodInputs
-
-    if args.networks:  # trained by an earlier run whose code computed the same training: rekey it for this one
-        from texmorph_methods.semmorph3d.train import COLOUR_FIELDS, TRAIN_VERSION
-        from texmorph_methods.gaussians.fitting import PRESETS, cache_path
-
-        fcfg = dataclasses.replace(PRESETS[config.fit_preset], background=tuple(split.background))
-        doc = {
-            "fits": [cache_path(pair.source, fcfg).stem, cache_path(pair.target, fcfg).stem],
-            "version": TRAIN_VERSION,
-            **{k: getattr(config, k) for k in TRAIN_FIELDS},
-        }
-        if config.smooth_in_training:
-            doc.update({k: getattr(config, k) for k in COLOUR_FIELDS})
-        d = torch.load(args.networks, weights_only=False)
-        d["key"] = hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
-        torch.save(d, work / "networks.pt")
-
+    if args.networks:
+        _rekeyed_networks(args.networks, config, split, pair, work)
     inputs = MethodInputs.for_pair(spec, pair, split.resolution, split.background, split.times)
     t0 = time.perf_counter()
     impl.prepare(inputs, work, lambda i, n, msg: None)
@@ -104,75 +184,10 @@ def main() -> None:
     t0 = time.perf_counter()
     render_pair(impl, spec, split, pair.id, pred / pair.id, lambda msg: None)
     t_render = time.perf_counter() - t0
-    metrics = [
-        m
-        for m in registry.metric_specs(None)
-        if (not args.no_3d or m.scope == "view")
-        and m.id not in ("seconds", "peak_memory_mb")
-        and (args.tsed or not m.id.startswith("tsed"))
-    ]
-    t0 = time.perf_counter()
-    vals = score_pair(pred, split, pair, metrics)
-    t_score = time.perf_counter() - t0
-    det = np.array(
-        [
-            detail_retention_series(load_view(pred, split, pair, c, None))["detail_retention_per_t"]["y"]
-            for c in pair.cameras
-        ]
-    )
-    flo = np.array(
-        [floaters_series(load_view(pred, split, pair, c, None))["floater_excess_per_t"]["y"] for c in pair.cameras]
-    )
-    from texmorph_metrics.fidelity import psnr
-
-    views = [load_view(pred, split, pair, c, None) for c in pair.cameras]
-    p0 = np.mean([psnr(v.frames_rgb[0], v.ga_rgb) for v in views])
-    p1 = np.mean([psnr(v.frames_rgb[-1], v.gb_rgb) for v in views])
-    vals["psnr_t0"], vals["psnr_t1"] = float(p0), float(p1)
+    vals, det, flo, t_score = _scores(args, pred, split, pair)
     rep = impl.summary()
-    keys = [
-        "psnr_t0",
-        "psnr_t1",
-        "endpoint_psnr",
-        "endpoint_margin",
-        "mse_ssim",
-        "delta_e",
-        "delta_e_max",
-        "ei",
-        "ei_silhouette",
-        "ghosting",
-        "coverage_min",
-        "detail_retention",
-        "detail_retention_min",
-        "floater_excess",
-        "floater_excess_max",
-        "tsed",
-        "chamfer_t1",
-        "part_transfer",
-        "part_transfer_margin",
-    ]
     print(f"{tag}  {args.split}/{pair.id}  prepare {t_prep:.1f} s  render {t_render:.1f} s  score {t_score:.1f} s")
-    print("  " + "  ".join(f"{k}={vals[k]:.4g}" for k in keys if k in vals))
-    print("  detail per t (mean over cameras): " + " ".join(f"{x:.2f}" for x in det.mean(0)))
-    print("  detail per t (worst camera):      " + " ".join(f"{x:.2f}" for x in det.min(0)))
-    print("  floaters per t (worst camera):    " + " ".join(f"{x:.3f}" for x in flo.max(0)))
-    print("  stages: " + json.dumps(rep.get("stages", {})))
-    print(
-        f"  pi entropy {rep.get('pi_entropy')} coverage {rep.get('pi_coverage')}  "
-        + json.dumps(rep.get("correspondence", {}))
-    )
-    if rep.get("refined_binding"):
-        for st in rep["refined_binding"]:
-            shown = (
-                "psnr_free_fit",
-                "psnr_bound_before",
-                "psnr_bound_after",
-                "offset_hist_before",
-                "offset_hist_after",
-                "seconds",
-                "cached",
-            )
-            print("  refined: " + json.dumps({k: st.get(k) for k in shown}))
+    _print_report(vals, det, flo, rep)
     rec = {
         "tag": tag,
         "method": args.method,

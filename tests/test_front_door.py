@@ -157,16 +157,19 @@ def test_the_full_split_without_assets_and_its_views_are_as_the_docs_say(split_f
 
 
 def test_the_gaussians_api_table_imports_from_the_package():
-    """docs/gaussians.md promised names the package did not export (``fit_and_evaluate``)."""
-    import texmorph_methods.gaussians as gaussians
+    """docs/gaussians.md promised names the package did not export (``fit_and_evaluate``), and the
+    package exported names the page did not document."""
+    import texmorph_gaussians as gaussians
 
     text = (ROOT / "docs" / "gaussians.md").read_text()
     api = text[text.index("## API") : text.index("## Semantics")]
-    names = {m.group(1) for m in re.finditer(r"^\| `(?:texmorph_methods\.gaussians\.)?([A-Za-z_]\w*)\(", api, re.M)}
+    names = {m.group(1) for m in re.finditer(r"^\| `(?:texmorph_gaussians\.)?([A-Za-z_]\w*)\(", api, re.M)}
     names |= set(re.findall(r"`([a-z_]+)\(path", api))
     assert {"Gaussians", "render", "fit", "fit_cached", "fit_and_evaluate", "evaluate", "read_ply"} <= names
     missing = sorted(n for n in names if not hasattr(gaussians, n) and n != "fit_command")
-    assert not missing, f"docs/gaussians.md's API table names {missing}, which texmorph_methods.gaussians lacks"
+    assert not missing, f"docs/gaussians.md's API table names {missing}, which texmorph_gaussians lacks"
+    undocumented = sorted(n for n in gaussians.__all__ if not re.search(rf"`[^`]*\b{n}\b", text))
+    assert not undocumented, f"texmorph_gaussians exports {undocumented}, which docs/gaussians.md never names"
 
 
 def test_the_modules_named_in_pyproject_comments_exist():

@@ -1,7 +1,7 @@
 """3D Gaussians as files, with numpy only: the 3DGS PLY a method writes per t
 (``<pair>/gaussians/<k>.ply``, docs/formats.md) and the compact form the viewer loads.
 
-The PLY is the layout of the original 3DGS code (``texmorph_methods.gaussians.ply`` writes
+The PLY is the layout of the original 3DGS code (``texmorph_gaussians.ply`` writes
 it): one ``vertex`` element of float properties ``x y z``, ``f_dc_0..2`` (SH degree 0),
 ``opacity`` (a logit), ``scale_0..2`` (log scales), ``rot_0..3`` (a wxyz quaternion), and
 optionally normals and ``f_rest_*``. This module reads it without torch, checks it as input

@@ -48,7 +48,7 @@ def axis_rotations() -> list[np.ndarray]:
 
 
 def _hull_surface(cameras: Sequence[Camera], images: np.ndarray, grid: int) -> np.ndarray:
-    from .gaussians.init import surface_voxels, visual_hull
+    from texmorph_gaussians.fitting.init import surface_voxels, visual_hull
 
     P, occ = visual_hull(cameras, images, grid)
     surf = surface_voxels(occ.reshape(grid, grid, grid)).reshape(-1)

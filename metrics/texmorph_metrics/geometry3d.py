@@ -6,7 +6,8 @@ sampled uniformly by area (20 000 points, seed 0); a point cloud is used as it i
 chamfer distance of point sets P and Q is ``(mean_p min_q |p-q| + mean_q min_p |p-q|) / 2``
 (Euclidean, not squared), divided by the ground-truth object's radius (its farthest vertex
 from the origin, 0.95 for the procedural objects), so 0.01 is 1 % of the object's size.
-``chamfer_endpoints`` is the mean of the t = 0 and t = 1 values.
+``chamfer_endpoints`` is the mean of the t = 0 and t = 1 values. The sampling and the chamfer
+distance are the core's (:mod:`texmorph.surface`), the ones the methods' benches use too.
 
 ``part_transfer``: each source point of ``correspondence.npz`` gets the part of the nearest
 sample of A's ground-truth mesh, its ``target_points`` entry the part of the nearest
@@ -28,34 +29,12 @@ import numpy as np
 
 from texmorph.errors import TexmorphError
 from texmorph.metric import PairData
+from texmorph.surface import chamfer, sample_surface
 
-__all__ = ["chamfer_endpoints", "part_transfer", "chamfer", "SAMPLES", "LABEL_SAMPLES"]
+__all__ = ["chamfer_endpoints", "part_transfer", "SAMPLES", "LABEL_SAMPLES"]
 
 SAMPLES = 20_000
 LABEL_SAMPLES = 50_000
-
-
-def chamfer(a: np.ndarray, b: np.ndarray) -> float:
-    """``(mean_a min_b |a-b| + mean_b min_a |a-b|) / 2`` of ``a [N, 3]`` and ``b [M, 3]``."""
-    from scipy.spatial import cKDTree
-
-    da, _ = cKDTree(b).query(a, k=1)
-    db, _ = cKDTree(a).query(b, k=1)
-    return float(0.5 * (da.mean() + db.mean()))
-
-
-def _sample(vertices: np.ndarray, faces: np.ndarray, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """Area-uniform samples ``[n, 3]`` and their faces ``[n]`` (fixed seed: scores repeat)."""
-    v, f = vertices, faces
-    area = 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
-    if not area.sum() > 0:
-        raise TexmorphError("cannot sample a mesh with zero area")
-    rng = np.random.default_rng(seed)
-    fi = rng.choice(len(f), size=n, p=area / area.sum())
-    r1, r2 = rng.random(n), rng.random(n)
-    s = np.sqrt(r1)
-    w = np.stack([1 - s, s * (1 - r2), s * r2], 1)
-    return np.einsum("nk,nkd->nd", w, v[f[fi]]), fi
 
 
 @lru_cache(maxsize=16)
@@ -76,7 +55,9 @@ def _points_of(path: Path) -> np.ndarray:
         raise TexmorphError(f"{path}: cannot read the geometry ({type(e).__name__}: {e})") from e
     faces = getattr(m, "faces", None)
     if faces is not None and len(faces):
-        return _sample(np.asarray(m.vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64), SAMPLES, 0)[0]
+        return sample_surface(np.asarray(m.vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64), SAMPLES, 0)[
+            0
+        ]
     pts = np.asarray(getattr(m, "vertices", np.zeros((0, 3))), dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) == 0:
         raise TexmorphError(f"{path}: no vertices found")
@@ -85,7 +66,7 @@ def _points_of(path: Path) -> np.ndarray:
 
 def _gt(path: Path) -> tuple[np.ndarray, float]:
     v, f = _mesh(str(path))
-    return _sample(v, f, SAMPLES, 0)[0], float(np.linalg.norm(v, axis=1).max())
+    return sample_surface(v, f, SAMPLES, 0)[0], float(np.linalg.norm(v, axis=1).max())
 
 
 def chamfer_endpoints(pair: PairData) -> dict[str, float]:
@@ -108,7 +89,7 @@ def _labelled_samples(mesh_path: str, parts_path: str) -> tuple[np.ndarray, np.n
     labels, face_labels = tuple(d["labels"]), np.asarray(d["face_labels"], dtype=np.int64)
     if len(face_labels) != len(f):
         raise TexmorphError(f"{parts_path}: {len(face_labels)} face labels for a mesh of {len(f)} faces ({mesh_path})")
-    pts, fi = _sample(v, f, LABEL_SAMPLES, 0)
+    pts, fi = sample_surface(v, f, LABEL_SAMPLES, 0)
     return pts, face_labels[fi], labels
 
 

@@ -204,8 +204,8 @@ def test_concurrent_fits_of_one_object_fit_it_once(tiny_split_dir, tmp_path):
     for its lock and reads the PLY (the cache entry is written once)."""
     code = (
         "import sys, dataclasses; from texmorph.types import Capture; "
-        "from texmorph_methods.gaussians.cache import fit_cached_with_hit; "
-        "from texmorph_methods.gaussians.fitting import PRESETS; "
+        "from texmorph_gaussians.fitting.cache import fit_cached_with_hit; "
+        "from texmorph_gaussians.fitting import PRESETS; "
         "t = PRESETS['test']; cfg = dataclasses.replace(t, resolution=32, iterations=30, checkpoint_every=10, "
         "init=dataclasses.replace(t.init, points=300, stereo_planes=8), densify=dataclasses.replace(t.densify, "
         "densify_from=10, densify_until=20, densify_every=10)); "

@@ -63,7 +63,7 @@ def test_import_and_listing_load_no_heavy_module():
         "        texmorph.cli.main(['ls', w])\n"
         f"print([m for m in {HEAVY!r} if m in sys.modules])\n"
         "print(sorted(m for m in sys.modules\n"
-        "             if m.startswith(('texmorph_leaderboard', 'texmorph_methods.commands'))))"
+        "             if m.startswith(('texmorph_leaderboard', 'texmorph_gaussians.commands'))))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     # nor the plugin commands' modules: a built-in command loads no plugin command

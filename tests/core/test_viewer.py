@@ -19,8 +19,8 @@ from texmorph.splats import compact, inspect_gaussians_ply, read_gaussians_ply
 from texmorph.types import Split
 from texmorph.validate import validate_predictions
 from texmorph.viewer import BYTES_PER_GAUSSIAN, MAGIC, decode_header, encode_scene, scene_from_folder
-from texmorph_methods.gaussians.model import SH_C0, Gaussians
-from texmorph_methods.gaussians.ply import write_ply
+from texmorph_gaussians.model import SH_C0, Gaussians
+from texmorph_gaussians.ply import write_ply
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "leaderboard"))
 from splat_method import SPEC as SPLAT_BALL  # noqa: E402
@@ -49,7 +49,7 @@ def test_ply_is_read_without_torch_as_the_engine_wrote_it(tmp_path):
 
 def test_eval_keeps_the_most_visible_gaussians_at_sh_degree_0_bit_for_bit(tmp_path):
     from texmorph.splats import reduce_gaussians_ply
-    from texmorph_methods.gaussians.ply import read_ply
+    from texmorph_gaussians.ply import read_ply
 
     g = _gaussians(500, seed=3)
     full = write_ply(tmp_path / "full.ply", g)

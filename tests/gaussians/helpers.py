@@ -39,7 +39,7 @@ def ring_cameras(
 
 def render_rgba(g, cam: Camera) -> np.ndarray:
     """Straight-alpha RGBA ``[H, W, 4]`` of Gaussians ``g`` seen by ``cam`` (CPU rasterizer)."""
-    from texmorph_methods.gaussians import render
+    from texmorph_gaussians import render
 
     with torch.no_grad():
         out = render(g, cam, background=(0.0, 0.0, 0.0), backend="cpu")
@@ -52,7 +52,7 @@ def write_tiny_capture(root: Path, n_views: int = 8, size: int = 32, seed: int =
     """A capture of an 'object' made of 300 opaque-ish random Gaussians, rendered with our
     rasterizer (straight-alpha RGBA PNG + transforms_train.json)."""
     from texmorph.imageio import write_rgba
-    from texmorph_methods.gaussians import Gaussians
+    from texmorph_gaussians import Gaussians
 
     g = Gaussians.random(300, seed=seed, radius=0.55, scale_range=(0.04, 0.12))
     g.logit_opacities += 2.0
@@ -68,7 +68,7 @@ def tray_views(size: int = 64):
     """A concave 'tray' of small opaque Gaussians: a checkered floor at z = -0.3 (radius
     0.6) and a plain wall up to z = 0.25, seen from 16 cameras above and below. Returns the
     cameras, the straight-alpha images and the Gaussians."""
-    from texmorph_methods.gaussians import Gaussians
+    from texmorph_gaussians import Gaussians
 
     rng = np.random.default_rng(0)
     r = 0.6 * np.sqrt(rng.random(6000))
@@ -163,7 +163,7 @@ def top_centre(P: np.ndarray, occ: np.ndarray, grid: int) -> float:
 def mask_coverage(P: np.ndarray, occ: np.ndarray, grid: int, cam: Camera, img: np.ndarray) -> float:
     """Fraction of the mask pixels of ``img`` whose 2x2 cell (as the carvers count) holds the
     projection of a surface voxel of ``occ``."""
-    from texmorph_methods.gaussians.init import surface_voxels
+    from texmorph_gaussians.fitting.init import surface_voxels
 
     s = P[surface_voxels(occ.reshape(grid, grid, grid)).reshape(-1)]
     uv = cam.project(s)

@@ -11,8 +11,8 @@ import torch
 
 from texmorph.errors import TexmorphError
 from texmorph.types import Capture
-from texmorph_methods.gaussians import Gaussians, read_ply
-from texmorph_methods.gaussians.fitting import (
+from texmorph_gaussians import Gaussians, read_ply
+from texmorph_gaussians.fitting import (
     FIT_STAGES,
     PRESETS,
     DensifyConfig,
@@ -85,7 +85,7 @@ PINNED_PRESET_HASHES = {
 
 
 def test_preset_hashes_are_pinned():
-    from texmorph_methods.gaussians.fitting import FIT_VERSION, config_hash
+    from texmorph_gaussians.fitting import FIT_VERSION, config_hash
 
     assert FIT_VERSION == "8"
     assert {name: config_hash(cfg) for name, cfg in PRESETS.items()} == PINNED_PRESET_HASHES
@@ -164,7 +164,7 @@ def test_a_fit_reports_its_stages_and_steps(capture, tmp_path):
 
 
 def test_coarse_steps_train_at_half_the_resolution_first(capture, monkeypatch):
-    import texmorph_methods.gaussians.fitting as F
+    import texmorph_gaussians.fitting.train as F
 
     widths: list[int] = []
     orig = F.render
@@ -241,7 +241,7 @@ def test_fit_cache(capture, tmp_path):
     assert ply.is_file() and json.loads(ply.with_suffix(".json").read_text())["n_gaussians"] == g1.n
     assert not ply.with_suffix(".checkpoint").exists()
     called: list[int] = []
-    import texmorph_methods.gaussians.fitting as F
+    import texmorph_gaussians.fitting.train as F
 
     orig = F.fit
     try:
@@ -251,6 +251,39 @@ def test_fit_cache(capture, tmp_path):
         F.fit = orig
     assert not called and _same(g1, g2)
     assert cache_path(capture, dataclasses.replace(cfg, seed=3), tmp_path) != ply
+
+
+def test_fit_endpoints_fits_both_objects_once_through_the_cache(capture, tmp_path, monkeypatch):
+    # the prologue of morphflow and semmorph3d: A's and B's fits, each message labelled with its side;
+    # a pair whose two objects are one capture fits it once, and the cache folder is the caller's alone
+    from texmorph_gaussians.fitting import fit_endpoints
+
+    monkeypatch.setenv("TEXMORPH_HOME", str(tmp_path / "home"))
+    cfg = dataclasses.replace(TINY, iterations=8)
+    told: list[str] = []
+    ends = fit_endpoints(capture, capture, cfg, tmp_path / "cache", lambda d, n, m: told.append(m))
+    stem = cache_path(capture, cfg, tmp_path / "cache").stem
+    assert ends.ids == (stem, stem) and _same(*ends.gaussians) and all(s >= 0 for s in ends.seconds)
+    assert _same(ends.gaussians[0], read_ply(tmp_path / "cache" / f"{stem}.ply"))
+    assert told[0] == "fit_a: Gaussian fit (tiny, cached per object)" and told[-1].startswith(
+        "fit_b: reading the cached"
+    )
+    assert any(m.startswith("fit_a: step 8/8") for m in told) and not any(m.startswith("fit_b: step") for m in told)
+    assert not (tmp_path / "home").exists()  # the engine looked up no data folder
+
+
+def test_the_engines_errors_are_the_cores_bad_input(capture, tmp_path, capsys):
+    # a GaussianError is a TexmorphError: `texmorph fit` exits 2 with one line, and so does the core's
+    # CLI for it, without knowing the engine
+    import texmorph.cli
+    from texmorph_gaussians import GaussianError
+
+    assert issubclass(GaussianError, TexmorphError)
+    with pytest.raises(GaussianError, match="SH degree must be 0, 1, 2 or 3, got 4"):
+        FitConfig(sh_degree=4)
+    rc = texmorph.cli.main(["fit", str(capture.root), "--out", str(tmp_path / "g.ply"), "--iterations", "-1"])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.strip() == "texmorph fit: error: --iterations must be >= 0, got -1", err
 
 
 def test_stage_seconds_in_the_cache_record_and_the_report(capture, tmp_path):
@@ -275,7 +308,7 @@ def test_heldout_evaluation_never_trains_on_eval_views(capture):
     assert held == [0] and 0 not in train
     seen: list[int] = []
     cfg = dataclasses.replace(TINY, iterations=8, holdout_every=4)
-    import texmorph_methods.gaussians.fitting as F
+    import texmorph_gaussians.fitting.train as F
 
     orig = F.render
 
@@ -296,7 +329,7 @@ def test_heldout_evaluation_never_trains_on_eval_views(capture):
 
 @pytest.mark.slow
 def test_cli_fit_writes_ply_picture_and_reports(capture, tmp_path, capsys):
-    from texmorph_methods.gaussians.cli import fit_command
+    from texmorph_gaussians.cli import fit_command
 
     out, pic = tmp_path / "splat.ply", tmp_path / "views.png"
     rc = fit_command(
@@ -319,7 +352,7 @@ def test_cli_fit_writes_ply_picture_and_reports(capture, tmp_path, capsys):
     assert rc == 0, text
     assert "held-out PSNR" in text and "SSIM" in text
     assert read_ply(out).n > 0
-    from texmorph_methods.gaussians.ply import ply_comments
+    from texmorph_gaussians.ply import ply_comments
 
     assert "rasterize_mode antialiased" in ply_comments(out)  # how to render it
     cached = list((tmp_path / "cache").rglob("*.ply"))
@@ -334,7 +367,7 @@ def test_cli_fit_writes_ply_picture_and_reports(capture, tmp_path, capsys):
 
 
 def test_photo_carving_opens_a_concavity_and_keeps_the_silhouettes():
-    from texmorph_methods.gaussians.init import photo_carve, visual_hull
+    from texmorph_gaussians.fitting.init import photo_carve, visual_hull
 
     cams, imgs, _ = tray_views()
     grid = 40

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from texmorph_methods.gaussians.fpstate import flushes_denormals, pinned_float_state, worker_states
+from texmorph_gaussians.fpstate import flushes_denormals, pinned_float_state, worker_states
 
 #: a child process: write the tiny capture, set up the floating-point state of ``SETUP``, fit it with
 #: two threads and print the sha256 of the Gaussians' bytes (the fit pinned, and optionally not)
@@ -23,7 +23,7 @@ CHILD = textwrap.dedent("""
     from gaussians.helpers import write_tiny_capture
     from gaussians.test_fpstate import CONFIG
     from texmorph.types import Capture
-    from texmorph_methods.gaussians.fitting import fit
+    from texmorph_gaussians.fitting import fit
 
     torch.set_num_threads(2)
     cap = Capture.load(write_tiny_capture(__import__("pathlib").Path({root!r})))
@@ -45,7 +45,7 @@ CHILD = textwrap.dedent("""
 
 
 def _config():
-    from texmorph_methods.gaussians.fitting import DensifyConfig, FitConfig, InitConfig, OptimConfig
+    from texmorph_gaussians.fitting import DensifyConfig, FitConfig, InitConfig, OptimConfig
 
     return FitConfig(
         name="fpstate",

@@ -10,11 +10,11 @@ import torch
 
 from texmorph.errors import TexmorphError
 from texmorph.types import Camera
-from texmorph_methods.gaussians import Gaussians
-from texmorph_methods.gaussians.fused import _camera_consts, _ProjectFused, project_fused
-from texmorph_methods.gaussians.model import quat_to_rotmat
-from texmorph_methods.gaussians.rasterize import LOW_PASS, NEAR_PLANE, project
-from texmorph_methods.gaussians.render import camera_tensors
+from texmorph_gaussians import Gaussians
+from texmorph_gaussians.model import quat_to_rotmat
+from texmorph_gaussians.rendering import camera_tensors
+from texmorph_gaussians.rendering.fused import _camera_consts, _ProjectFused, project_fused
+from texmorph_gaussians.rendering.rasterize import LOW_PASS, NEAR_PLANE, project
 
 from .helpers import fresh_seed
 

@@ -7,8 +7,8 @@ import pytest
 import torch
 
 from texmorph.errors import TexmorphError
-from texmorph_methods.gaussians import Gaussians, read_ply, write_ply
-from texmorph_methods.gaussians.ply import ply_property_names
+from texmorph_gaussians import Gaussians, read_ply, write_ply
+from texmorph_gaussians.ply import ply_property_names
 
 
 @pytest.mark.parametrize("degree", [0, 1, 3])
@@ -22,7 +22,7 @@ def test_round_trip_is_exact(tmp_path, degree):
 
 
 def test_comments_are_written_and_read_back(tmp_path):
-    from texmorph_methods.gaussians.ply import ply_comments
+    from texmorph_gaussians.ply import ply_comments
 
     g = Gaussians.random(5, seed=0)
     path = write_ply(tmp_path / "c.ply", g, comments=["rasterize_mode antialiased", "made by a test"])

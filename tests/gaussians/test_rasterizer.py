@@ -11,10 +11,10 @@ import torch
 
 from texmorph.errors import TexmorphError
 from texmorph.types import Camera
-from texmorph_methods.gaussians import Gaussians, render, rgb_to_sh
-from texmorph_methods.gaussians.model import covariance_3d, eval_sh, quat_to_rotmat
-from texmorph_methods.gaussians.rasterize import LOW_PASS, project
-from texmorph_methods.gaussians.render import camera_tensors, gaussian_colors, project_gaussians
+from texmorph_gaussians import Gaussians, render, rgb_to_sh
+from texmorph_gaussians.model import covariance_3d, eval_sh, quat_to_rotmat
+from texmorph_gaussians.rendering import camera_tensors, gaussian_colors, project_gaussians
+from texmorph_gaussians.rendering.rasterize import LOW_PASS, project
 
 from .helpers import fresh_seed, rel_err
 
@@ -108,7 +108,7 @@ def test_transmittance_cut_and_clamp_are_exercised():
     """In an opaque scene some pixels stop early: fewer pairs are drawn than the footprints hold."""
     g, cam, bg = _random_scene(fresh_seed(), 150, 24, 24, 0, opaque=True)
     out = render(g, cam, backend="reference")
-    from texmorph_methods.gaussians.reference import rasterize_reference
+    from texmorph_gaussians.rendering.reference import rasterize_reference
 
     vm, K = camera_tensors(cam, torch.float64)
     proj = project(g.means, covariance_3d(g.quats, g.scales), vm, K, 24, 24)
@@ -358,7 +358,7 @@ def test_float32_close_to_float64():
 def test_cpu_import_does_not_load_gsplat():
     code = (
         "import sys, torch; from texmorph.types import Camera;"
-        "from texmorph_methods.gaussians import Gaussians, render;"
+        "from texmorph_gaussians import Gaussians, render;"
         "out = render(Gaussians.random(10), Camera.look_at([2.7, 0, 0], width=8, height=8, fov_x_deg=45));"
         "assert (out.backend == 'cpu') == (not torch.cuda.is_available()), out.backend;"
         "print('gsplat' in sys.modules)"

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 import torch
 
-from texmorph_methods.gaussians.fitting import prepare_views
-from texmorph_methods.gaussians.init import stereo_carve, visual_hull
-from texmorph_methods.gaussians.stereo import (
+from texmorph_gaussians.fitting import prepare_views
+from texmorph_gaussians.fitting.init import stereo_carve, visual_hull
+from texmorph_gaussians.fitting.stereo import (
     consistent_depths,
     features,
     neighbours,

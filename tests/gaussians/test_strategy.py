@@ -12,9 +12,9 @@ import torch
 
 from texmorph.errors import TexmorphError
 from texmorph.types import Camera
-from texmorph_methods.gaussians import Gaussians
-from texmorph_methods.gaussians.optim import GaussianAdam, trainable
-from texmorph_methods.gaussians.strategy import DensityStrategy
+from texmorph_gaussians import Gaussians
+from texmorph_gaussians.fitting.optim import GaussianAdam, trainable
+from texmorph_gaussians.fitting.strategy import DensityStrategy
 
 CAM = Camera(4, 2, 1.0, 1.0, 2.0, 1.0, np.eye(4))  # NDC gradient = pixel gradient * (2, 1)
 
@@ -134,7 +134,7 @@ def test_schedule_and_opacity_reset():
 
 
 def test_from_config_reads_the_fields_of_the_same_names():
-    from texmorph_methods.gaussians.fitting import PRESETS
+    from texmorph_gaussians.fitting import PRESETS
 
     cfg = PRESETS["default"].densify
     s = DensityStrategy.from_config(cfg)

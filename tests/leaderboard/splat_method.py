@@ -50,19 +50,19 @@ class SplatBall:
         self.ca, self.cb = _mean_colour(inputs.source), _mean_colour(inputs.target)
 
     def gaussians_at(self, t: float):
-        from texmorph_methods.gaussians.model import Gaussians
+        from texmorph_gaussians.model import Gaussians
 
         means = torch.as_tensor((1 - t) * self.a + t * self.b, dtype=torch.float32)
         cols = torch.as_tensor(np.tile((1 - t) * self.ca + t * self.cb, (len(self.a), 1)), dtype=torch.float32)
         return Gaussians.from_points(means, cols.clamp(0, 1), scale=0.07, opacity=0.8)
 
     def render(self, camera, t: float) -> np.ndarray:
-        from texmorph_methods.gaussians.render import render_rgba
+        from texmorph_gaussians.rendering import render_rgba
 
         return render_rgba(self.gaussians_at(float(t)), camera)
 
     def export_gaussians(self, t: float, path: Path) -> None:
-        from texmorph_methods.gaussians.ply import write_ply
+        from texmorph_gaussians.ply import write_ply
 
         write_ply(Path(path), self.gaussians_at(float(t)), comments=[f"splat-ball t={float(t):g}"])
 

@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from texmorph.errors import TexmorphError
-from texmorph_methods.gaussians.model import SH_C0, Gaussians, rgb_to_sh
+from texmorph_gaussians.model import SH_C0, Gaussians, rgb_to_sh
 from texmorph_methods.morphflow.method import MorphFlow, dual_flows, masses, support_pick
 from texmorph_methods.morphflow.spec import MORPHFLOW, MorphFlowConfig
 from texmorph_testing import texmorph_cli

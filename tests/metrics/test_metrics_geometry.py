@@ -11,7 +11,8 @@ import trimesh
 from texmorph.errors import TexmorphError
 from texmorph.metric import PairData
 from texmorph.scoring import pair_data
-from texmorph_metrics.geometry3d import chamfer, chamfer_endpoints, part_transfer
+from texmorph.surface import chamfer
+from texmorph_metrics.geometry3d import chamfer_endpoints, part_transfer
 
 
 def _box(path, centre=(0.0, 0.0, 0.0), extents=(1.0, 1.0, 1.0), subdivide=3):
@@ -186,7 +187,7 @@ def test_chamfer_of_one_point_above_a_flat_square_by_integration(tmp_path):
 def test_chamfer_endpoints_are_the_documented_samples(tmp_path):
     # P and Q: 20 000 area-uniform samples with seed 0 each, so a mesh submitted as its own ground
     # truth scores exactly 0, and any other mesh scores the chamfer of those two sample sets / r
-    from texmorph_metrics.geometry3d import _sample
+    from texmorph.surface import sample_surface as _sample
 
     _box(tmp_path / "a.ply")
     _box(tmp_path / "b.ply", extents=(0.8, 0.8, 0.8))
@@ -244,7 +245,7 @@ def test_part_labels_are_those_of_the_nearest_of_50000_samples(tmp_path):
     # Source points on the part boundary (the diagonal): each takes the part of its nearest
     # labelled sample (50 000, seed 0), found here by brute force. All target points lie deep in
     # B's 'head', so part_transfer is the share of source points labelled 'head' on A.
-    from texmorph_metrics.geometry3d import _sample
+    from texmorph.surface import sample_surface as _sample
 
     v, f = _diagonal_square(tmp_path, "a")
     _diagonal_square(tmp_path, "b")

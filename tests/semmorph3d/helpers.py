@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from texmorph_methods.geometry.mesh import Mesh
+from texmorph_gaussians.geometry.mesh import Mesh
 
 
 def icosphere(subdivisions: int = 2, radius: float = 1.0) -> Mesh:
@@ -55,18 +55,19 @@ def horseshoe(gap_angle_deg: float = 20.0, R: float = 0.7, r: float = 0.12, nu: 
     for j in range(nv):
         faces.append([c0, j, (j + 1) % nv])
         faces.append([c1, last + (j + 1) % nv, last + j])
-    from texmorph_methods.geometry.extract import orient_outward
+    from texmorph_gaussians.geometry.extract import orient_outward
 
     return orient_outward(Mesh(verts, np.array(faces)))
 
 
 def surface_gaussians(mesh: Mesh, n: int = 4000, seed: int = 0, scale: float = 0.02, opacity: float = 0.9):
     """Flat Gaussians on a mesh's surface (tangent discs, thin along the normal), grey."""
-    from texmorph_methods.gaussians.model import Gaussians, rgb_to_sh
-    from texmorph_methods.geometry.mesh import face_normals, sample_surface
+    from texmorph_gaussians.model import Gaussians, rgb_to_sh
+    from texmorph.surface import sample_surface
+    from texmorph_gaussians.geometry.mesh import face_normals
     from texmorph_methods.semmorph3d.binding import rotmat_to_quat
 
-    pts, fi = sample_surface(mesh, n, seed)
+    pts, fi = sample_surface(mesh.vertices, mesh.faces, n, seed)
     nrm = face_normals(mesh.vertices, mesh.faces)[fi]
     a = np.cross(nrm, [0.3, 0.5, 0.8])
     a /= np.linalg.norm(a, axis=1, keepdims=True)

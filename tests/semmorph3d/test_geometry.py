@@ -11,17 +11,18 @@ import pytest
 import torch
 
 from texmorph.errors import TexmorphError
+from texmorph.surface import chamfer, sample_surface
 from texmorph.types import Camera
-from texmorph_methods.geometry.arap import (
+from texmorph_gaussians.geometry.extract import density_mesh, extract_mesh
+from texmorph_gaussians.geometry.mesh import Mesh, closest_points, closest_points_brute, decimate
+from texmorph_methods.semmorph3d.arap import (
     arap_energy,
     arap_reference,
     best_rotations,
     cotangent_weights,
     directed_edges,
 )
-from texmorph_methods.geometry.extract import density_mesh, extract_mesh
-from texmorph_methods.geometry.graph import HybridGraph, dijkstra_reference, geodesics, hybrid_graph, mesh_graph
-from texmorph_methods.geometry.mesh import Mesh, chamfer, closest_points, closest_points_brute, decimate, sample_surface
+from texmorph_methods.semmorph3d.graph import HybridGraph, dijkstra_reference, geodesics, hybrid_graph, mesh_graph
 
 from .helpers import box, horseshoe, icosphere, surface_gaussians
 
@@ -38,15 +39,15 @@ def test_closest_points_match_the_brute_force_twin(mesh):
 
 def test_closest_point_of_a_point_on_the_surface_is_itself():
     m = icosphere(2)
-    pts, fi = sample_surface(m, 200, seed=3)
+    pts, fi = sample_surface(m.vertices, m.faces, 200, seed=3)
     p, d, f = closest_points(m, pts)
     assert d.max() < 1e-12 and np.array_equal(f, fi)
 
 
 def test_sample_surface_is_seeded_and_on_the_mesh():
     m = box()
-    a, _ = sample_surface(m, 500, seed=7)
-    b, _ = sample_surface(m, 500, seed=7)
+    a, _ = sample_surface(m.vertices, m.faces, 500, seed=7)
+    b, _ = sample_surface(m.vertices, m.faces, 500, seed=7)
     assert np.array_equal(a, b)
     half = np.array([0.5, 0.3, 0.2])
     assert np.abs(np.abs(a) - half).min(1).max() < 1e-12  # every sample lies on one of the faces
@@ -186,8 +187,8 @@ def sphere_gaussians():
 
 
 def _surface_error(mesh: Mesh, truth: Mesh) -> float:
-    a, _ = sample_surface(mesh, 5000, 1)
-    b, _ = sample_surface(truth, 5000, 2)
+    a, _ = sample_surface(mesh.vertices, mesh.faces, 5000, 1)
+    b, _ = sample_surface(truth.vertices, truth.faces, 5000, 2)
     return chamfer(a, b)
 
 
@@ -208,7 +209,7 @@ def test_density_mesh_fills_a_shell_with_a_gap_when_given_cameras(sphere_gaussia
     """A shell of Gaussians with a small hole: fill-holes alone leaves an inner surface all
     round; the rendered depth maps show that the inside is not empty."""
     truth, g = sphere_gaussians
-    from texmorph_methods.geometry.mesh import vertex_normals
+    from texmorph_gaussians.geometry.mesh import vertex_normals
 
     hollow = g.index(g.means[:, 2] < 0.57)  # a cap 0.2 across is missing
 

@@ -11,11 +11,12 @@ import pytest
 import torch
 
 from texmorph.errors import TexmorphError
-from texmorph_methods.gaussians.model import quat_to_rotmat
-from texmorph_methods.geometry.arap import directed_edges
-from texmorph_methods.geometry.graph import geodesics, hybrid_graph
-from texmorph_methods.geometry.mesh import Mesh, chamfer, sample_surface, unique_edges, vertex_normals
+from texmorph.surface import chamfer, sample_surface
+from texmorph_gaussians.geometry.mesh import Mesh, unique_edges, vertex_normals
+from texmorph_gaussians.model import quat_to_rotmat
+from texmorph_methods.semmorph3d.arap import directed_edges
 from texmorph_methods.semmorph3d.binding import bind, rotmat_to_quat
+from texmorph_methods.semmorph3d.graph import geodesics, hybrid_graph
 from texmorph_methods.semmorph3d.losses import SMOOTH_EPS, alignment, arap_path, geodesic_distortion, texture_smoothness
 from texmorph_methods.semmorph3d.networks import FeatureNet, FlowNet, normalized_adjacency, soft_correspondence
 from texmorph_methods.semmorph3d.scaffold import Scaffold
@@ -47,7 +48,7 @@ def test_binding_round_trip_reproduces_every_mean():
 def test_binding_follows_a_rigid_motion_of_the_mesh():
     m = box()
     rng = np.random.default_rng(1)
-    means, _ = sample_surface(m, 500, seed=2)
+    means, _ = sample_surface(m.vertices, m.faces, 500, seed=2)
     means = means + 0.02 * rng.normal(size=means.shape)
     b = bind(m, means)
     R, tvec = _random_rotation(3), np.array([0.2, -0.1, 0.4])
@@ -181,7 +182,7 @@ def test_training_moves_the_source_onto_the_target():
     a, b = _scaffold(sphere), _scaffold(target)
     cfg = dataclasses.replace(_SMALL, iterations=150)
     traj = train_pair(a, b, cfg)
-    tb, _ = sample_surface(target, 5000, 0)
+    tb, _ = sample_surface(target.vertices, target.faces, 5000, 0)
     before = chamfer(sphere.vertices, tb)
     after = chamfer(traj.vertices(1.0).double().numpy(), tb)
     assert after < 0.4 * before, (before, after)
@@ -199,7 +200,7 @@ def test_vertex_colours_average_bound_gaussians_and_never_go_black():
 
     m = icosphere(2, 0.7)
     rng = np.random.default_rng(0)
-    means, _ = sample_surface(m, 3000, seed=1)
+    means, _ = sample_surface(m.vertices, m.faces, 3000, seed=1)
     means = means + 0.01 * rng.normal(size=means.shape)
     b = bind(m, means)
     op = torch.as_tensor(rng.uniform(0.05, 1.0, len(means)), dtype=torch.float32)

@@ -12,15 +12,8 @@ import pytest
 import torch
 
 from texmorph.types import Camera
-from texmorph_methods.geometry.arap import arap_energy_edges, face_edges
-from texmorph_methods.geometry.graph import geodesics, hybrid_graph
-from texmorph_methods.geometry.mesh import Mesh, unique_edges, vertex_normals
-from texmorph_methods.geometry.spectral import (
-    cotangent_laplacian,
-    heat_kernel_signature,
-    laplacian_eigen,
-    spectral_descriptors,
-)
+from texmorph_gaussians.geometry.mesh import Mesh, unique_edges, vertex_normals
+from texmorph_methods.semmorph3d.arap import arap_energy_edges, face_edges
 from texmorph_methods.semmorph3d.correspondence import (
     pi_stats,
     rotation_angle_deg,
@@ -28,8 +21,15 @@ from texmorph_methods.semmorph3d.correspondence import (
     sharp_correspondence,
     sinkhorn_log,
 )
+from texmorph_methods.semmorph3d.graph import geodesics, hybrid_graph
 from texmorph_methods.semmorph3d.networks import soft_correspondence
 from texmorph_methods.semmorph3d.scaffold import Scaffold
+from texmorph_methods.semmorph3d.spectral import (
+    cotangent_laplacian,
+    heat_kernel_signature,
+    laplacian_eigen,
+    spectral_descriptors,
+)
 from texmorph_methods.semmorph3d.train import Alignment
 
 from .helpers import box, horseshoe, icosphere, surface_gaussians
@@ -270,8 +270,8 @@ def test_bound_model_round_trip_reproduces_the_gaussians():
 
 
 def test_refine_binding_pulls_offsets_in_keeps_the_images_and_round_trips():
-    from texmorph_methods.gaussians.fitting import PRESETS
-    from texmorph_methods.gaussians.render import render
+    from texmorph_gaussians.fitting import PRESETS
+    from texmorph_gaussians.rendering import render
     from texmorph_methods.semmorph3d.refine import BoundModel, refine_binding
 
     truth = icosphere(2, 0.6)

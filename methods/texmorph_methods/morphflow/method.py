@@ -26,8 +26,7 @@ import numpy as np
 import torch
 
 from texmorph import Camera, Capture, MethodInputs, MethodSpec, TexmorphError
-
-from ..gaussians.model import SH_C0, Gaussians
+from texmorph_gaussians.model import SH_C0, Gaussians
 
 __all__ = ["MorphFlow", "Flow", "dual_flows", "support_pick", "masses"]
 
@@ -162,7 +161,7 @@ def _along(g: Gaussians, flow: Flow, other: Gaussians, s: float, opacity_weight:
 
 class MorphFlow:
     def __init__(self, spec: MethodSpec, config: Any):
-        from ..gaussians.fitting import PRESETS
+        from texmorph_gaussians.fitting import PRESETS
 
         if config.fit_preset not in PRESETS:
             raise TexmorphError(f"morphflow: unknown fit_preset {config.fit_preset!r}. Available: {', '.join(PRESETS)}")
@@ -172,17 +171,22 @@ class MorphFlow:
 
     def prepare_object(self, capture: Capture, background: tuple[float, float, float], progress: Any) -> None:
         """One object's Gaussian fit, into the cache where :meth:`prepare` finds it."""
-        from ..gaussians.fitting import PRESETS, fit_cached
+        from texmorph_gaussians.fitting import PRESETS, fit_cached
+
+        from ..fits import default_cache_dir
 
         fit_cached(
             capture,
             dataclasses.replace(PRESETS[self.config.fit_preset], background=tuple(background)),
-            progress=lambda d, n, m: progress(d, n, f"Gaussian fit: {m}"),
+            default_cache_dir(),
+            lambda d, n, m: progress(d, n, f"Gaussian fit: {m}"),
         )
 
     def prepare(self, inputs: MethodInputs, workdir: Path, progress: Any) -> None:
-        from ..gaussians.fitting import PRESETS, fit_cached
-        from ..gaussians.render import resolve_backend
+        from texmorph_gaussians.fitting import PRESETS, fit_endpoints
+        from texmorph_gaussians.rendering import resolve_backend
+
+        from ..fits import default_cache_dir
 
         cfg = self.config
         if inputs.source is None or inputs.target is None:
@@ -190,15 +194,9 @@ class MorphFlow:
         self.stage_seconds = {}
         fcfg = dataclasses.replace(PRESETS[cfg.fit_preset], background=tuple(inputs.background))
         self.device = "cuda" if resolve_backend(fcfg.backend) == "gsplat" else "cpu"
-        fits = []
-        for name, cap in (("fit_a", inputs.source), ("fit_b", inputs.target)):
-            progress(0, 1, f"{name}: Gaussian fit ({cfg.fit_preset}, cached per object)")
-            t0 = time.perf_counter()
-            fits.append(
-                fit_cached(cap, fcfg, progress=lambda d, n, m, name=name: progress(d, n, f"{name}: {m}")).detach()
-            )
-            self.stage_seconds[name] = time.perf_counter() - t0
-        self.a, self.b = fits
+        ends = fit_endpoints(inputs.source, inputs.target, fcfg, default_cache_dir(), progress)
+        self.a, self.b = (g.detach() for g in ends.gaussians)
+        self.stage_seconds.update(fit_a=ends.seconds[0], fit_b=ends.seconds[1])
         progress(0, 1, f"transport: debiased Sinkhorn between {cfg.support} + {cfg.support} support points")
         self.fwd, self.bwd = dual_flows(self.a, self.b, cfg)
         self.stage_seconds["transport"] = self.fwd.seconds
@@ -229,7 +227,7 @@ class MorphFlow:
         return out
 
     def render(self, camera: Camera, t: float) -> np.ndarray:
-        from ..gaussians.render import render_rgba
+        from texmorph_gaussians.rendering import render_rgba
 
         t0 = time.perf_counter()
         out = render_rgba(self.gaussians_at(float(t)), camera, self.device)
@@ -266,7 +264,7 @@ class MorphFlow:
 
     def export_gaussians(self, t: float, path: Path) -> None:
         """The Gaussians rendered at ``t`` (both sets, opacities handed over) as a 3DGS PLY, for viewers."""
-        from ..gaussians.ply import write_ply
+        from texmorph_gaussians.ply import write_ply
 
         write_ply(Path(path), self.gaussians_at(float(t)), comments=[f"morphflow {self.spec.id} t={float(t):g}"])
 

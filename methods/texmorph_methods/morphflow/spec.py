@@ -18,7 +18,7 @@ __all__ = ["MorphFlowConfig", "MORPHFLOW"]
 
 @dataclass(frozen=True)
 class MorphFlowConfig:
-    fit_preset: str = "default"  # Gaussian fits of A and B (texmorph_methods.gaussians.PRESETS), cached per object
+    fit_preset: str = "default"  # Gaussian fits of A and B (texmorph_gaussians.fitting.PRESETS), cached per object
     support: int = 4096  # Gaussians per side the transport is solved between (a seeded, mass-weighted pick)
     blur: float = 0.02  # geomloss's blur: the entropic scale in object units (epsilon = blur^2)
     scaling: float = 0.9  # geomloss's epsilon-scaling ratio (closer to 1: more Sinkhorn iterations, more exact)

@@ -16,7 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from ..gaussians.model import SH_C0, Gaussians
+from texmorph_gaussians.model import SH_C0, Gaussians
+
 from .losses import texture_smoothness
 
 __all__ = ["canonical_colours", "ColourPath", "vertex_weights_filled"]

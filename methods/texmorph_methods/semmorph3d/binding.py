@@ -20,8 +20,7 @@ import numpy as np
 import torch
 
 from texmorph.errors import TexmorphError
-
-from ..geometry.mesh import Mesh, closest_points
+from texmorph_gaussians.geometry.mesh import Mesh, closest_points
 
 __all__ = ["Binding", "bind", "face_frames", "rotmat_to_quat", "quat_multiply"]
 

@@ -13,7 +13,7 @@ import torch
 
 from texmorph.errors import TexmorphError
 
-from ..geometry.arap import arap_energy
+from .arap import arap_energy
 
 __all__ = ["geodesic_distortion", "arap_path", "texture_smoothness", "alignment", "SMOOTH_EPS"]
 

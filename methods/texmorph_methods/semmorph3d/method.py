@@ -23,9 +23,9 @@ import numpy as np
 import torch
 
 from texmorph import Camera, Capture, MethodInputs, MethodSpec, TexmorphError
+from texmorph_gaussians.geometry.mesh import Mesh, closest_points
+from texmorph_gaussians.model import SH_C0, Gaussians, rgb_to_sh
 
-from ..gaussians.model import SH_C0, Gaussians, rgb_to_sh
-from ..geometry.mesh import Mesh, closest_points
 from .appearance import ColourPath, canonical_colours, vertex_weights_filled
 from .binding import Binding, bind, face_frames, quat_multiply, rotmat_to_quat
 from .scaffold import Scaffold, build_scaffold, scaffold_key
@@ -36,7 +36,7 @@ __all__ = ["SemMorph3D", "check_config"]
 
 def check_config(cfg: Any) -> None:
     """What the config record cannot check without importing the engine: the fit preset."""
-    from ..gaussians.fitting import PRESETS
+    from texmorph_gaussians.fitting import PRESETS
 
     if cfg.fit_preset not in PRESETS:
         raise TexmorphError(f"semmorph3d: unknown fit_preset {cfg.fit_preset!r}. Available: {', '.join(PRESETS)}")
@@ -187,23 +187,27 @@ class SemMorph3D:
     def prepare_object(self, capture: Capture, background: tuple[float, float, float], progress: Any) -> None:
         """One object's Gaussian fit and scaffold (mesh, graph, geodesics), into the caches where
         :meth:`prepare` finds them; a cluster executor runs it once per object of a split."""
-        from ..gaussians.fitting import PRESETS, cache_path, default_cache_dir, fit_cached
+        from texmorph_gaussians.fitting import PRESETS, cache_path, fit_cached
+
+        from ..fits import default_cache_dir
 
         fcfg = dataclasses.replace(PRESETS[self.config.fit_preset], background=tuple(background))
         progress(0, 2, f"Gaussian fit ({self.config.fit_preset})")
-        g = fit_cached(capture, fcfg, progress=lambda d, n, m: progress(d, n, f"Gaussian fit: {m}"))
+        g = fit_cached(capture, fcfg, default_cache_dir(), lambda d, n, m: progress(d, n, f"Gaussian fit: {m}"))
         progress(1, 2, f"scaffold ({self.config.anchor})")
         build_scaffold(
             g,
             list(capture.cameras),
             self.config,
             default_cache_dir().parent / "semmorph3d" / "scaffolds",
-            cache_path(capture, fcfg).stem,
+            cache_path(capture, fcfg, default_cache_dir()).stem,
         )
 
     def prepare(self, inputs: MethodInputs, workdir: Path, progress: Any) -> None:
-        from ..gaussians.fitting import PRESETS, cache_path, default_cache_dir, fit_cached
-        from ..gaussians.render import resolve_backend
+        from texmorph_gaussians.fitting import PRESETS, fit_endpoints
+        from texmorph_gaussians.rendering import resolve_backend
+
+        from ..fits import default_cache_dir
 
         cfg = self.config
         if inputs.source is None or inputs.target is None:
@@ -213,13 +217,9 @@ class SemMorph3D:
         self.background = tuple(inputs.background)
         fcfg = dataclasses.replace(PRESETS[cfg.fit_preset], background=tuple(inputs.background))
         self.device = "cuda" if resolve_backend(fcfg.backend) == "gsplat" else "cpu"
-        fits, fit_ids = [], []
-        for name, cap in (("fit_a", inputs.source), ("fit_b", inputs.target)):
-            progress(0, 1, f"{name}: Gaussian fit ({cfg.fit_preset}, cached per object)")
-            t0 = time.perf_counter()
-            fits.append(fit_cached(cap, fcfg, progress=lambda d, n, m, name=name: progress(d, n, f"{name}: {m}")))
-            fit_ids.append(cache_path(cap, fcfg).stem)
-            self.stage_seconds[name] = time.perf_counter() - t0
+        ends = fit_endpoints(inputs.source, inputs.target, fcfg, default_cache_dir(), progress)
+        fits, fit_ids = list(ends.gaussians), list(ends.ids)
+        self.stage_seconds.update(fit_a=ends.seconds[0], fit_b=ends.seconds[1])
         sc_dir = default_cache_dir().parent / "semmorph3d" / "scaffolds"
         scs = []
         t0 = time.perf_counter()
@@ -307,7 +307,7 @@ class SemMorph3D:
     def _refined(self, g: Gaussians, capture: Capture, sc: Scaffold, fcfg: Any, fit_id: str, progress: Any):
         """The mesh-bound model of one object refined on its input views (:mod:`.refine`),
         cached beside the scaffolds by fit, scaffold and refinement fields."""
-        from ..gaussians.fitting import default_cache_dir
+        from ..fits import default_cache_dir
         from .refine import REFINE_FIELDS, REFINE_VERSION, BoundModel, refine_binding
 
         cfg = self.config
@@ -576,7 +576,7 @@ class SemMorph3D:
         return verts.double().numpy(), side.scaffold.faces, colours.clamp(0, 1).double().numpy()
 
     def render(self, camera: Camera, t: float) -> np.ndarray:
-        from ..gaussians.render import render_rgba
+        from texmorph_gaussians.rendering import render_rgba
 
         t0 = time.perf_counter()
         if self.config.render == "mesh":
@@ -614,7 +614,7 @@ class SemMorph3D:
 
     def export_gaussians(self, t: float, path: Path) -> None:
         """The morph's Gaussians at ``t`` as a 3DGS PLY (antialiased rasterize mode)."""
-        from ..gaussians.ply import write_ply
+        from texmorph_gaussians.ply import write_ply
 
         write_ply(
             Path(path),

@@ -28,9 +28,9 @@ import torch
 
 from texmorph.errors import TexmorphError
 from texmorph.types import Camera
+from texmorph_gaussians.geometry.mesh import Mesh
+from texmorph_gaussians.model import Gaussians
 
-from ..gaussians.model import Gaussians
-from ..geometry.mesh import Mesh
 from .binding import Binding, bind, face_frames, quat_multiply, rotmat_to_quat
 
 __all__ = ["BoundModel", "refine_binding", "offset_histogram", "REFINE_VERSION", "REFINE_FIELDS"]
@@ -139,9 +139,8 @@ def refine_binding(
     model and statistics: PSNR on the views (white background) before and after, the |d|
     histograms before and after, seconds.
     """
-    from ..gaussians.fitting import prepare_views, split_views
-    from ..gaussians.losses import psnr, ssim
-    from ..gaussians.render import render
+    from texmorph_gaussians.fitting import prepare_views, psnr, split_views, ssim
+    from texmorph_gaussians.rendering import render
 
     if steps < 0:
         raise TexmorphError(f"refine_binding: steps must be >= 0, got {steps}")

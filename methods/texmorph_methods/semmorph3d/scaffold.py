@@ -21,11 +21,11 @@ import torch
 
 from texmorph.errors import TexmorphError
 from texmorph.types import Camera
+from texmorph_gaussians.geometry.extract import extract_mesh
+from texmorph_gaussians.geometry.mesh import Mesh, vertex_normals
+from texmorph_gaussians.model import Gaussians
 
-from ..gaussians.model import Gaussians
-from ..geometry.extract import extract_mesh
-from ..geometry.graph import HybridGraph, geodesics, hybrid_graph, mesh_graph
-from ..geometry.mesh import Mesh, vertex_normals
+from .graph import HybridGraph, geodesics, hybrid_graph, mesh_graph
 from .networks import normalized_adjacency
 
 __all__ = ["Scaffold", "build_scaffold", "scaffold_key", "SCAFFOLD_VERSION", "farthest_points"]

@@ -39,9 +39,9 @@ import torch
 from torch import nn
 
 from texmorph.errors import TexmorphError
+from texmorph_gaussians.fpstate import pinned_float_state
 
-from ..gaussians.fpstate import pinned_float_state
-from ..geometry.arap import arap_energy_edges, face_edges
+from .arap import arap_energy_edges, face_edges
 from .losses import alignment, arap_path, geodesic_distortion, texture_smoothness
 from .networks import FeatureNet, FlowNet, soft_correspondence
 from .scaffold import Scaffold
@@ -232,7 +232,7 @@ def _neuromorph_times(it: int, iterations: int) -> list[float]:
 def _spectral_inputs(a: Scaffold, b: Scaffold) -> tuple[torch.Tensor, torch.Tensor]:
     """HKS / WKS of both scaffolds, standardised by the statistics of the two together (the same
     affine map for both, so that equal descriptors stay equal)."""
-    from ..geometry.spectral import spectral_descriptors
+    from .spectral import spectral_descriptors
 
     if a.faces is None or b.faces is None:
         raise TexmorphError("semmorph3d: descriptors='spectral' needs mesh scaffolds (anchor='mesh')")

@@ -1,7 +1,8 @@
 """``texmorph fit CAPTURE_DIR --out splat.ply``: fit one capture, report held-out quality.
 
-Wired into the core CLI as ``texmorph fit`` by :data:`texmorph_methods.commands.FIT` (the core calls
-:func:`fit_command` lazily).
+Wired into the core CLI as ``texmorph fit`` by :data:`texmorph_gaussians.commands.FIT` (the core calls
+:func:`fit_command` lazily). The command is the engine's caller: it alone looks up the data folder
+(``$TEXMORPH_HOME``), for the default cache folder it passes on.
 """
 
 from __future__ import annotations
@@ -14,6 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from texmorph.errors import TexmorphError
+
+from .errors import GaussianError
 
 __all__ = ["fit_command", "side_by_side"]
 
@@ -29,7 +32,7 @@ def side_by_side(truth: np.ndarray, renders: np.ndarray, max_views: int = 4, gap
 
 
 def _parser() -> argparse.ArgumentParser:
-    from .fitting import PRESETS
+    from .fitting.config import PRESETS
 
     p = argparse.ArgumentParser(
         prog="texmorph fit",
@@ -73,12 +76,13 @@ def fit_command(argv: list[str]) -> int:
 def _run(args: argparse.Namespace) -> int:
     import torch
 
+    from texmorph.home import data_dir
     from texmorph.imageio import write_rgba
     from texmorph.types import Capture
 
-    from .cache import default_cache_dir, ply_comments_for
-    from .evaluation import fit_and_evaluate
-    from .fitting import preset
+    from .fitting.cache import cache_dir_in, ply_comments_for
+    from .fitting.config import preset
+    from .fitting.evaluation import fit_and_evaluate
     from .ply import write_ply
 
     cfg = preset(args.preset)
@@ -87,17 +91,17 @@ def _run(args: argparse.Namespace) -> int:
         changes["seed"] = args.seed
     if args.iterations is not None:
         if args.iterations < 0:
-            raise TexmorphError(f"--iterations must be >= 0, got {args.iterations}")
+            raise GaussianError(f"--iterations must be >= 0, got {args.iterations}")
         changes["iterations"] = args.iterations
     cfg = dataclasses.replace(cfg, **changes)
     capture = Capture.load(args.capture_dir)
     eval_views = Capture.load(args.eval_capture) if args.eval_capture else None
     if eval_views is None and len(capture) < 2:
-        raise TexmorphError(
+        raise GaussianError(
             f"{args.capture_dir} has {len(capture)} view(s); holding out every 8th view needs "
             "at least 2 (or give --eval-capture)"
         )
-    cache = None if args.no_cache else (Path(args.cache_dir) if args.cache_dir else default_cache_dir())
+    cache = None if args.no_cache else (Path(args.cache_dir) if args.cache_dir else cache_dir_in(data_dir()))
     device = "cuda (gsplat)" if cfg.backend in ("auto", "gsplat") and torch.cuda.is_available() else "cpu"
     print(f"fitting {capture.root} ({len(capture)} views) with preset {cfg.name!r}, seed {cfg.seed}, on {device}")
     rep = fit_and_evaluate(capture, cfg, eval_views=eval_views, progress=not args.no_progress, cache_dir=cache)

@@ -1,7 +1,7 @@
 """EWA projection and the fast differentiable CPU rasterizer (a torch autograd Function over numba kernels).
 
 ``project`` is the projection in PyTorch: the twin of :func:`.fused.project_fused`, the
-compiled projection that :func:`.render.render` uses on the CPU back end (the reference
+compiled projection that :func:`.frontend.render` uses on the CPU back end (the reference
 back end uses ``project``).
 
 Semantics (shared with :mod:`.reference`, the slow dense twin, and documented in
@@ -35,9 +35,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from texmorph.errors import TexmorphError
-
-from .fpstate import flushes_denormals, set_thread_state
+from ..errors import GaussianError
+from ..fpstate import flushes_denormals, set_thread_state
 
 __all__ = [
     "Projected",
@@ -80,7 +79,7 @@ class Projected:
 
 def check_camera_mats(viewmat: torch.Tensor, K: torch.Tensor) -> None:
     if tuple(viewmat.shape) != (4, 4) or tuple(K.shape) != (3, 3):
-        raise TexmorphError(
+        raise GaussianError(
             f"project: viewmat must be [4, 4] and K [3, 3], got {list(viewmat.shape)} and {list(K.shape)}"
         )
 
@@ -102,17 +101,17 @@ def project(
     ``factors`` = (rotations ``[N, 3, 3]``, scales ``[N, 3]``) instead of ``covars``: the
     same ``J W Sigma W^T J^T`` from ``Sigma = R diag(s)^2 R^T`` without forming ``Sigma``,
     as the two rows of ``J W R diag(s)`` (elementwise; several times cheaper than the
-    batched 3x3 products, forward and backward). What :func:`.render.render` uses."""
+    batched 3x3 products, forward and backward). What :func:`.frontend.render` uses."""
     n = means.shape[0] if means.ndim == 2 else -1
     if factors is not None:
         rot, sc = factors
         if means.ndim != 2 or means.shape[1] != 3 or tuple(rot.shape) != (n, 3, 3) or tuple(sc.shape) != (n, 3):
-            raise TexmorphError(
+            raise GaussianError(
                 f"project: need means [N, 3], rotations [N, 3, 3] and scales [N, 3], got "
                 f"{list(means.shape)}, {list(rot.shape)} and {list(sc.shape)}"
             )
     elif covars is None or means.ndim != 2 or means.shape[1] != 3 or tuple(covars.shape) != (n, 3, 3):
-        raise TexmorphError(
+        raise GaussianError(
             f"project: need means [N, 3] and covars [N, 3, 3], got {list(means.shape)} "
             f"and {None if covars is None else list(covars.shape)}"
         )
@@ -307,13 +306,13 @@ def check_raster_inputs(
         or tuple(opacities.shape) != (n,)
         or tuple(background.shape) != (colors.shape[1],)
     ):
-        raise TexmorphError(
+        raise GaussianError(
             f"rasterize: need colors [N, D], opacities [N], background [D] for N = {n} projected Gaussians; "
             f"got colors {list(colors.shape)}, opacities {list(opacities.shape)}, background "
             f"{list(background.shape)}"
         )
     if int(width) <= 0 or int(height) <= 0:
-        raise TexmorphError(f"rasterize: image size must be positive, got {width}x{height}")
+        raise GaussianError(f"rasterize: image size must be positive, got {width}x{height}")
     return n
 
 
@@ -346,7 +345,7 @@ def rasterize_fast(
         )
         n_cand = int(counts.sum())
         if n_cand > max_pairs:
-            raise TexmorphError(
+            raise GaussianError(
                 f"rasterize: {n_cand} (pixel, Gaussian) pairs in the footprints of {len(idx_np)} Gaussians at "
                 f"{W}x{H} exceeds max_pairs={max_pairs}; lower the resolution, shrink the Gaussians "
                 f"(scale clamp) or raise max_pairs (the time grows with the pairs)"

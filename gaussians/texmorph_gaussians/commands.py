@@ -1,5 +1,5 @@
-"""The methods package's command, ``texmorph fit`` (entry-point group ``texmorph.commands``): a
-cheap record, so that ``texmorph --help`` lists it without importing the Gaussian engine."""
+"""The engine's command, ``texmorph fit`` (entry-point group ``texmorph.commands``): a cheap
+record, so that ``texmorph --help`` lists it without importing the engine's modules."""
 
 from __future__ import annotations
 
@@ -10,5 +10,5 @@ __all__ = ["FIT"]
 #: it parses its own arguments (``texmorph fit --help``)
 FIT = CommandSpec(
     help="fit 3D Gaussians to one capture, report held-out PSNR/SSIM, write a 3DGS PLY",
-    run="texmorph_methods.gaussians.cli:fit_command",
+    run="texmorph_gaussians.cli:fit_command",
 )

@@ -1,5 +1,5 @@
-"""Triangle-mesh helpers on plain arrays: normals, edges, components, decimation, sampling,
-closest points and chamfer distances.
+"""Triangle-mesh helpers on plain arrays: normals, edges, components, decimation and closest
+points (surface sampling and chamfer distances are the core's, :mod:`texmorph.surface`).
 
 Meshes are ``(vertices [V, 3] float64, faces [F, 3] int64)`` pairs; nothing here keeps
 state. trimesh and fast-simplification do the heavy lifting where they are good at it.
@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from texmorph.errors import TexmorphError
+from ..errors import GaussianError
 
 __all__ = [
     "Mesh",
@@ -20,10 +20,8 @@ __all__ = [
     "unique_edges",
     "largest_component",
     "decimate",
-    "sample_surface",
     "closest_points",
     "closest_points_brute",
-    "chamfer",
     "load_mesh",
     "clean",
 ]
@@ -41,9 +39,9 @@ class Mesh:
         v = np.ascontiguousarray(self.vertices, dtype=np.float64)
         f = np.ascontiguousarray(self.faces, dtype=np.int64)
         if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3:
-            raise TexmorphError(f"Mesh: need vertices [V, 3] and faces [F, 3], got {list(v.shape)} and {list(f.shape)}")
+            raise GaussianError(f"Mesh: need vertices [V, 3] and faces [F, 3], got {list(v.shape)} and {list(f.shape)}")
         if f.size and (f.min() < 0 or f.max() >= len(v)):
-            raise TexmorphError(f"Mesh: face indices must lie in [0, {len(v)}), got [{f.min()}, {f.max()}]")
+            raise GaussianError(f"Mesh: face indices must lie in [0, {len(v)}), got [{f.min()}, {f.max()}]")
         object.__setattr__(self, "vertices", v)
         object.__setattr__(self, "faces", f)
 
@@ -88,7 +86,7 @@ def load_mesh(path) -> Mesh:
 
     m = trimesh.load(str(path), force="mesh", process=False)
     if not hasattr(m, "faces") or len(m.faces) == 0:
-        raise TexmorphError(f"{path}: no triangles found (got {type(m).__name__})")
+        raise GaussianError(f"{path}: no triangles found (got {type(m).__name__})")
     return Mesh(np.asarray(m.vertices), np.asarray(m.faces))
 
 
@@ -137,7 +135,7 @@ def largest_component(mesh: Mesh) -> Mesh:
     from scipy.sparse.csgraph import connected_components
 
     if mesh.n_faces == 0:
-        raise TexmorphError("largest_component: the mesh has no faces")
+        raise GaussianError("largest_component: the mesh has no faces")
     e = unique_edges(mesh.faces)
     n = mesh.n_vertices
     adj = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
@@ -173,21 +171,6 @@ def decimate(mesh: Mesh, n_vertices: int) -> Mesh:
     )
     m = ms.current_mesh()
     return largest_component(Mesh(m.vertex_matrix(), m.face_matrix()))
-
-
-def sample_surface(mesh: Mesh, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """``n`` points uniformly by area ``[n, 3]`` and the face of each ``[n]`` (seeded)."""
-    v, f = mesh.vertices, mesh.faces
-    area = 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
-    if area.sum() <= 0:
-        raise TexmorphError("sample_surface: the mesh has zero area")
-    rng = np.random.default_rng(seed)
-    fi = rng.choice(len(f), size=n, p=area / area.sum())
-    r1, r2 = rng.random(n), rng.random(n)
-    s = np.sqrt(r1)
-    w = np.stack([1 - s, s * (1 - r2), s * r2], 1)
-    pts = np.einsum("nk,nkd->nd", w, v[f[fi]])
-    return pts, fi
 
 
 def _closest_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
@@ -286,13 +269,3 @@ def closest_points_brute(mesh: Mesh, points: np.ndarray) -> tuple[np.ndarray, np
         out_d.append(d[j])
         out_f.append(j)
     return np.array(out_p), np.array(out_d), np.array(out_f)
-
-
-def chamfer(a: np.ndarray, b: np.ndarray) -> float:
-    """Symmetric chamfer distance of point sets ``a [N, 3]`` and ``b [M, 3]``: the mean of the
-    two mean nearest-neighbour Euclidean distances, ``(mean_a min_b |a-b| + mean_b min_a |a-b|) / 2``."""
-    from scipy.spatial import cKDTree
-
-    da, _ = cKDTree(b).query(a, k=1)
-    db, _ = cKDTree(a).query(b, k=1)
-    return float(0.5 * (da.mean() + db.mean()))

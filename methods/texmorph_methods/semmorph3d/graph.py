@@ -20,8 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from texmorph.errors import TexmorphError
-
-from .mesh import unique_edges
+from texmorph_gaussians.geometry.mesh import unique_edges
 
 __all__ = ["HybridGraph", "hybrid_graph", "geodesics", "dijkstra_reference", "mesh_graph"]
 

@@ -3,7 +3,7 @@
 between densifications and, on its schedule, clones / splits / prunes under a cap on the
 count and resets the opacities, keeping the optimiser's moments in step.
 
-In a training step (what :func:`~.fitting.fit` does)::
+In a training step (what :func:`~.train.fit` does)::
 
     out = render(g, cam, ...)
     strategy.step_pre_backward(out)
@@ -21,14 +21,14 @@ from typing import TYPE_CHECKING, Any
 
 import torch
 
-from texmorph.errors import TexmorphError
 from texmorph.types import Camera
 
-from .model import Gaussians, quat_to_rotmat
+from ..errors import GaussianError
+from ..model import Gaussians, quat_to_rotmat
 from .optim import GaussianAdam, trainable
 
 if TYPE_CHECKING:
-    from .render import RenderOutput
+    from ..rendering.frontend import RenderOutput
 
 __all__ = ["DensifyConfig", "DensityStrategy"]
 
@@ -49,7 +49,7 @@ class DensifyConfig:
 
     def __post_init__(self) -> None:
         if self.max_gaussians < 1:
-            raise TexmorphError(f"DensifyConfig.max_gaussians must be >= 1, got {self.max_gaussians}")
+            raise GaussianError(f"DensifyConfig.max_gaussians must be >= 1, got {self.max_gaussians}")
 
 
 @dataclass(eq=False)
@@ -86,7 +86,7 @@ class DensityStrategy:
     def load_state_dict(self, d: dict[str, Any]) -> None:
         missing = [k for k in ("grad_acc", "count") if k not in d]
         if missing:
-            raise TexmorphError(f"DensityStrategy state is missing {missing}; has {sorted(d)}")
+            raise GaussianError(f"DensityStrategy state is missing {missing}; has {sorted(d)}")
         self.grad_acc, self.count = d["grad_acc"], d["count"]
 
     # --- the hooks of a training step ----------------------------------------------------
@@ -131,7 +131,7 @@ class DensityStrategy:
         (leaf tensors) and the counts ``cloned``, ``split``, ``pruned`` and ``n``."""
         n0 = g.n
         if self.grad_acc.shape != (n0,) or self.count.shape != (n0,):
-            raise TexmorphError(
+            raise GaussianError(
                 f"DensityStrategy: statistics for {list(self.grad_acc.shape)} Gaussians, got {n0} "
                 "(call reset_state after changing the Gaussians)"
             )

@@ -4,7 +4,7 @@ Gaussians on them (or at random in the unit ball).
 
 ``hull_points`` runs the stages in order: ``visual_hull`` (the masks), ``stereo_carve``
 (the free space that stereo depths prove), ``photo_carve`` (space carving, Kutulakos and
-Seitz 2000); the fit (:mod:`.fitting`) places its first Gaussians on the points.
+Seitz 2000); the fit (:mod:`.train`) places its first Gaussians on the points.
 """
 
 from __future__ import annotations
@@ -16,9 +16,10 @@ from typing import Callable, Sequence
 import numpy as np
 import torch
 
-from texmorph.errors import TexmorphError
 from texmorph.types import Camera
 
+from ..errors import GaussianError
+from ..model import Gaussians
 from .views import prepare_views
 
 __all__ = [
@@ -28,6 +29,7 @@ __all__ = [
     "stereo_carve",
     "hull_points",
     "surface_voxels",
+    "initial_gaussians",
     "STEREO_MAX_SIDE",
 ]
 
@@ -47,9 +49,9 @@ class InitConfig:
 
     def __post_init__(self) -> None:
         if self.kind not in ("hull", "random"):
-            raise TexmorphError(f"InitConfig.kind must be 'hull' or 'random', got {self.kind!r}")
+            raise GaussianError(f"InitConfig.kind must be 'hull' or 'random', got {self.kind!r}")
         if self.points < 1:
-            raise TexmorphError(f"InitConfig.points must be >= 1, got {self.points}")
+            raise GaussianError(f"InitConfig.points must be >= 1, got {self.points}")
 
 
 def surface_voxels(vox: np.ndarray) -> np.ndarray:
@@ -288,7 +290,7 @@ def hull_points(
     vox = occ.reshape(grid, grid, grid)
     surface = np.flatnonzero(surface_voxels(vox).reshape(-1))
     if surface.size == 0:
-        raise TexmorphError(
+        raise GaussianError(
             "visual hull is empty: the alpha masks carve away the whole unit sphere "
             "(are the cameras and masks consistent? is the object inside the unit sphere?)"
         )
@@ -307,3 +309,50 @@ def hull_points(
     grid_col[surface] = np.where(nv[:, None] > 0, mean, 0.5)
     colors = grid_col[idx]
     return pts, colors
+
+
+def initial_gaussians(
+    ic: InitConfig,
+    max_scale: float,
+    sh_degree: int,
+    cameras: Sequence[Camera],
+    images: np.ndarray,
+    gen: torch.Generator,
+    stage_seconds: dict[str, float] | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> Gaussians:
+    """The Gaussians a fit starts from: isotropic, at the hull points or at random in the unit
+    ball, scaled by the distance to their 3 nearest neighbours (at most ``max_scale``), with SH of
+    ``sh_degree`` (``stage_seconds``, ``progress``: as :func:`hull_points`)."""
+    if ic.kind == "hull":
+        pts, cols = hull_points(
+            cameras,
+            images,
+            ic.points,
+            ic.hull_grid,
+            gen,
+            ic.hull_volume,
+            ic.carve_tau,
+            ic.stereo_planes,
+            ic.stereo_patch_in_mask,
+            stage_seconds,
+            progress,
+        )
+    else:
+        d = torch.randn(ic.points, 3, generator=gen, dtype=torch.float64)
+        r = torch.rand(ic.points, 1, generator=gen, dtype=torch.float64) ** (1 / 3)
+        pts = (d / d.norm(dim=1, keepdim=True) * r).numpy()
+        cols = torch.rand(ic.points, 3, generator=gen, dtype=torch.float64).numpy()
+    from scipy.spatial import cKDTree
+
+    dist, _ = cKDTree(pts).query(pts, k=4)
+    scale = np.sqrt(np.mean(dist[:, 1:] ** 2, axis=1))
+    scale = np.clip(scale, 1e-4, max_scale)
+    g = Gaussians.from_points(
+        torch.as_tensor(pts, dtype=torch.float32),
+        torch.as_tensor(cols, dtype=torch.float32),
+        torch.as_tensor(scale, dtype=torch.float32),
+        opacity=ic.opacity,
+        sh_degree=sh_degree,
+    )
+    return g

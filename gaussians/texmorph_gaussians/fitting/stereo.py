@@ -155,7 +155,7 @@ def sweep_costs(
         jobs.append(
             (Iref, a, b, float(cn.fx), float(cn.fy), float(cn.cx), float(cn.cy), maps, d, int(window), ok, need, out[k])
         )
-    from .rasterize import run_jobs
+    from ..rendering.rasterize import run_jobs
 
     run_jobs(_zncc_planes, jobs)
     return torch.from_numpy(out)
@@ -184,7 +184,24 @@ def _zncc_planes(Iref, a, b, fx, fy, cx, cy, maps, depths, r, ok, need, out):  #
     where ``ok[k]`` is False; samples are taken only where ``need[k]`` (``ok`` dilated by
     the patch) says a patch uses them."""
     C, h, w = Iref.shape
-    Hn, Wn = maps.shape[1], maps.shape[2]
+    cnt, mu_i, var_i = _reference_patches(Iref, r)
+    Wp = np.empty((C, h, w))
+    ap = np.empty((h, w))
+    sw = np.empty((C, h + 1, w + 1))
+    sww = np.empty((C, h + 1, w + 1))
+    swi = np.empty((C, h + 1, w + 1))
+    prod = np.empty((h, w))
+    for k in range(depths.size):
+        _warp_plane(depths[k], a, b, fx, fy, cx, cy, maps, need[k], Wp, ap)
+        _warped_sums(Wp, Iref, sw, sww, swi, prod)
+        _plane_zncc(sw, sww, swi, mu_i, var_i, cnt, ap, ok[k], r, out[k])
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _reference_patches(Iref, r):  # pragma: no cover - compiled
+    """The reference's patches (``(2r + 1)^2``, cut at the border): their pixel counts ``[h, w]``,
+    each channel's mean ``[C, h, w]`` and the variance summed over the channels ``[h, w]``."""
+    C, h, w = Iref.shape
     cnt = np.empty((h, w))
     for i in range(h):
         for j in range(w):
@@ -204,71 +221,87 @@ def _zncc_planes(Iref, a, b, fx, fy, cx, cy, maps, depths, r, ok, need, out):  #
                 e = (t2[i1, j1] - t2[i0, j1] - t2[i1, j0] + t2[i0, j0]) / cnt[i, j]
                 mu_i[c, i, j] = m
                 var_i[i, j] += max(e - m * m, 0.0)
-    Wp = np.empty((C, h, w))
-    ap = np.empty((h, w))
-    sw = np.empty((C, h + 1, w + 1))
-    sww = np.empty((C, h + 1, w + 1))
-    swi = np.empty((C, h + 1, w + 1))
-    prod = np.empty((h, w))
-    for k in range(depths.size):
-        dk = depths[k]
-        for i in range(h):
-            for j in range(w):
-                z = dk * a[i, j, 2] + b[2]
-                for c in range(C):
-                    Wp[c, i, j] = 0.0
-                ap[i, j] = 0.0
-                if z <= 1e-6 or not need[k, i, j]:
+    return cnt, mu_i, var_i
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _warp_plane(dk, a, b, fx, fy, cx, cy, maps, need, Wp, ap):  # pragma: no cover - compiled
+    """The neighbour's colours ``Wp`` ``[C, h, w]`` and alpha ``ap`` ``[h, w]`` sampled bilinearly
+    (as ``grid_sample`` with zero padding) where each reference pixel at depth ``dk`` lands; 0
+    behind the camera, outside the image and where ``need`` is False."""
+    C, h, w = Wp.shape
+    Hn, Wn = maps.shape[1], maps.shape[2]
+    for i in range(h):
+        for j in range(w):
+            z = dk * a[i, j, 2] + b[2]
+            for c in range(C):
+                Wp[c, i, j] = 0.0
+            ap[i, j] = 0.0
+            if z <= 1e-6 or not need[i, j]:
+                continue
+            x = fx * (dk * a[i, j, 0] + b[0]) / z + cx - 0.5  # grid_sample, align_corners=False
+            y = fy * (dk * a[i, j, 1] + b[1]) / z + cy - 0.5
+            if not (x > -1.0 and y > -1.0 and x < Wn and y < Hn):
+                continue
+            x0, y0 = int(np.floor(x)), int(np.floor(y))
+            fx1, fy1 = x - x0, y - y0
+            for dy in range(2):
+                yy = y0 + dy
+                if yy < 0 or yy >= Hn:
                     continue
-                x = fx * (dk * a[i, j, 0] + b[0]) / z + cx - 0.5  # grid_sample, align_corners=False
-                y = fy * (dk * a[i, j, 1] + b[1]) / z + cy - 0.5
-                if not (x > -1.0 and y > -1.0 and x < Wn and y < Hn):
-                    continue
-                x0, y0 = int(np.floor(x)), int(np.floor(y))
-                fx1, fy1 = x - x0, y - y0
-                for dy in range(2):
-                    yy = y0 + dy
-                    if yy < 0 or yy >= Hn:
+                wy = fy1 if dy else 1.0 - fy1
+                for dx in range(2):
+                    xx = x0 + dx
+                    if xx < 0 or xx >= Wn:
                         continue
-                    wy = fy1 if dy else 1.0 - fy1
-                    for dx in range(2):
-                        xx = x0 + dx
-                        if xx < 0 or xx >= Wn:
-                            continue
-                        wgt = wy * (fx1 if dx else 1.0 - fx1)
-                        for c in range(C):
-                            Wp[c, i, j] += wgt * maps[c, yy, xx]
-                        ap[i, j] += wgt * maps[C, yy, xx]
-        for c in range(C):
-            _sat(Wp[c], sw[c])
-            for i in range(h):
-                for j in range(w):
-                    prod[i, j] = Wp[c, i, j] * Wp[c, i, j]
-            _sat(prod, sww[c])
-            for i in range(h):
-                for j in range(w):
-                    prod[i, j] = Wp[c, i, j] * Iref[c, i, j]
-            _sat(prod, swi[c])
+                    wgt = wy * (fx1 if dx else 1.0 - fx1)
+                    for c in range(C):
+                        Wp[c, i, j] += wgt * maps[c, yy, xx]
+                    ap[i, j] += wgt * maps[C, yy, xx]
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _warped_sums(Wp, Iref, sw, sww, swi, prod):  # pragma: no cover - compiled
+    """Summed-area tables, per channel, of the warped colours, their squares and their products
+    with the reference (``prod`` ``[h, w]``: scratch)."""
+    C, h, w = Wp.shape
+    for c in range(C):
+        _sat(Wp[c], sw[c])
         for i in range(h):
-            i0, i1 = max(i - r, 0), min(i + r, h - 1) + 1
             for j in range(w):
-                if not ok[k, i, j]:
-                    out[k, i, j] = -2.0
-                    continue
-                if ap[i, j] <= 0.5:
-                    out[k, i, j] = -1.0
-                    continue
-                j0, j1 = max(j - r, 0), min(j + r, w - 1) + 1
-                n = cnt[i, j]
-                var_w = 0.0
-                cov = 0.0
-                for c in range(C):
-                    m = (sw[c, i1, j1] - sw[c, i0, j1] - sw[c, i1, j0] + sw[c, i0, j0]) / n
-                    e = (sww[c, i1, j1] - sww[c, i0, j1] - sww[c, i1, j0] + sww[c, i0, j0]) / n
-                    x = (swi[c, i1, j1] - swi[c, i0, j1] - swi[c, i1, j0] + swi[c, i0, j0]) / n
-                    var_w += max(e - m * m, 0.0)
-                    cov += x - m * mu_i[c, i, j]
-                out[k, i, j] = cov / np.sqrt(var_w * var_i[i, j] + 1e-8)
+                prod[i, j] = Wp[c, i, j] * Wp[c, i, j]
+        _sat(prod, sww[c])
+        for i in range(h):
+            for j in range(w):
+                prod[i, j] = Wp[c, i, j] * Iref[c, i, j]
+        _sat(prod, swi[c])
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _plane_zncc(sw, sww, swi, mu_i, var_i, cnt, ap, ok, r, out):  # pragma: no cover - compiled
+    """``out`` ``[h, w]``: each patch's ZNCC at one plane from the sums (-2 where not ``ok``, -1
+    where the sampled alpha is <= 0.5)."""
+    C, h, w = mu_i.shape
+    for i in range(h):
+        i0, i1 = max(i - r, 0), min(i + r, h - 1) + 1
+        for j in range(w):
+            if not ok[i, j]:
+                out[i, j] = -2.0
+                continue
+            if ap[i, j] <= 0.5:
+                out[i, j] = -1.0
+                continue
+            j0, j1 = max(j - r, 0), min(j + r, w - 1) + 1
+            n = cnt[i, j]
+            var_w = 0.0
+            cov = 0.0
+            for c in range(C):
+                m = (sw[c, i1, j1] - sw[c, i0, j1] - sw[c, i1, j0] + sw[c, i0, j0]) / n
+                e = (sww[c, i1, j1] - sww[c, i0, j1] - sww[c, i1, j0] + sww[c, i0, j0]) / n
+                x = (swi[c, i1, j1] - swi[c, i0, j1] - swi[c, i1, j0] + swi[c, i0, j0]) / n
+                var_w += max(e - m * m, 0.0)
+                cov += x - m * mu_i[c, i, j]
+            out[i, j] = cov / np.sqrt(var_w * var_i[i, j] + 1e-8)
 
 
 def sweep_costs_reference(

@@ -14,15 +14,16 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 
-from texmorph.errors import TexmorphError
 from texmorph.imageops import over_background, psnr
 from texmorph.types import Camera, Capture
 
-from . import fitting
+from ..errors import GaussianError
+from ..model import Gaussians
+from ..rendering.frontend import render, resolve_backend
+from . import train
 from .cache import fit_cached_with_hit
-from .fitting import FitConfig, prepare_views, split_views
-from .model import Gaussians
-from .render import render
+from .config import FitConfig, split_views
+from .views import prepare_views
 
 __all__ = ["evaluate", "EvalResult", "fit_and_evaluate", "FitReport"]
 
@@ -51,12 +52,10 @@ def evaluate(
 
     images = np.asarray(images, dtype=np.float32)
     if images.ndim != 4 or images.shape[0] != len(cameras) or images.shape[-1] != 4:
-        raise TexmorphError(
+        raise GaussianError(
             f"evaluate: need images [N, H, W, 4] for N = {len(cameras)} cameras, got {list(images.shape)}"
         )
     bg = np.asarray(background, dtype=np.float32)
-    from .render import resolve_backend
-
     if resolve_backend(backend) == "gsplat":
         gaussians = gaussians.to("cuda")
     dev = gaussians.device
@@ -94,7 +93,7 @@ class FitReport:
     n_train: int
     n_eval: int
     extra: dict[str, Any] = field(default_factory=dict)
-    #: seconds per stage of this call: the fit's (fitting.FIT_STAGES) and ``cache_write`` when it
+    #: seconds per stage of this call: the fit's (config.FIT_STAGES) and ``cache_write`` when it
     #: fitted, ``cache_read`` on a cache hit, ``evaluation`` (preparing and scoring the views) always
     stage_seconds: dict[str, float] = field(default_factory=dict)
 
@@ -103,7 +102,7 @@ def fit_and_evaluate(
     capture: Capture,
     config: FitConfig,
     eval_views: tuple[Sequence[Camera], np.ndarray] | Capture | None = None,
-    progress: bool | fitting.Progress = True,
+    progress: bool | train.Progress = True,
     checkpoint_dir: str | os.PathLike | None = None,
     cache_dir: str | os.PathLike | None = None,
 ) -> FitReport:
@@ -136,7 +135,7 @@ def fit_and_evaluate(
     if cache_dir is not None:
         g, hit = fit_cached_with_hit(capture, cfg, cache_dir, progress, stages)
     else:
-        g = fitting.fit(capture, cfg, progress=progress, checkpoint_dir=checkpoint_dir, stage_seconds=stages)
+        g = train.fit(capture, cfg, progress=progress, checkpoint_dir=checkpoint_dir, stage_seconds=stages)
         hit = False
     seconds = 0.0 if hit else time.perf_counter() - t0
     t0 = time.perf_counter()

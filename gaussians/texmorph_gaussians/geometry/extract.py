@@ -25,10 +25,10 @@ from typing import Callable, Sequence
 import numpy as np
 import torch
 
-from texmorph.errors import TexmorphError
 from texmorph.types import Camera
 
-from ..gaussians.model import Gaussians, covariance_3d
+from ..errors import GaussianError
+from ..model import Gaussians, covariance_3d
 from .mesh import Mesh, clean, decimate, largest_component
 
 __all__ = [
@@ -124,7 +124,7 @@ def _marching_cubes(
     from skimage.measure import marching_cubes
 
     if not (values.min() < level < values.max()):
-        raise TexmorphError(
+        raise GaussianError(
             f"marching cubes: level {level} is outside the field's range "
             f"[{values.min():.3g}, {values.max():.3g}]: no surface"
         )
@@ -152,7 +152,7 @@ def _solid(occ: np.ndarray, close_iterations: int = 1) -> np.ndarray:
     occ = ndimage.binary_fill_holes(occ)
     lab, n = ndimage.label(occ)
     if n == 0:
-        raise TexmorphError("mesh extraction: the occupancy grid is empty (no Gaussian reaches the level)")
+        raise GaussianError("mesh extraction: the occupancy grid is empty (no Gaussian reaches the level)")
     if n > 1:
         sizes = ndimage.sum_labels(occ, lab, index=np.arange(1, n + 1))
         occ = lab == (1 + int(np.argmax(sizes)))
@@ -242,7 +242,7 @@ def render_depths(
 ) -> tuple[list[Camera], np.ndarray, np.ndarray]:
     """The fitted model's expected depth and alpha at ``cameras`` (downscaled so the longer
     side is ``resolution``): (cameras, depth [N, H, W], alpha [N, H, W])."""
-    from ..gaussians.render import render
+    from ..rendering.frontend import render
 
     cams, depths, alphas = [], [], []
     for cam in cameras:
@@ -371,7 +371,7 @@ def poisson_mesh(
     ok = (gl[:, 0] > 1e-6) & ((gn * nrm).sum(1) > 0)  # fall back to the depth normal where they disagree
     nrm = np.where(ok[:, None], gn / np.maximum(gl, 1e-12), nrm)
     if len(pts) < 100:
-        raise TexmorphError(f"poisson extraction: only {len(pts)} surface samples with alpha > {alpha_min}")
+        raise GaussianError(f"poisson extraction: only {len(pts)} surface samples with alpha > {alpha_min}")
     if len(pts) > max_points:
         idx = np.random.default_rng(seed).choice(len(pts), max_points, replace=False)
         pts, nrm = pts[idx], nrm[idx]
@@ -402,14 +402,14 @@ def extract_mesh(
     ``n_vertices`` vertices. ``cameras`` (the training views) are needed by ``"tsdf"`` and
     ``"poisson"``. ``progress(message)`` hears of each stage."""
     if method not in EXTRACTORS:
-        raise TexmorphError(f"Unknown mesh extractor {method!r}. Available: {', '.join(EXTRACTORS)}")
+        raise GaussianError(f"Unknown mesh extractor {method!r}. Available: {', '.join(EXTRACTORS)}")
     report = progress or (lambda msg: None)
     t0 = time.perf_counter()
     if method == "density":
         full = density_mesh(g, cameras, resolution, progress=report)
     else:
         if not cameras:
-            raise TexmorphError(f"mesh extractor {method!r} needs the training cameras")
+            raise GaussianError(f"mesh extractor {method!r} needs the training cameras")
         report(f"{method} mesh from {len(cameras)} depth renders")
         full = tsdf_mesh(g, cameras, resolution) if method == "tsdf" else poisson_mesh(g, cameras)
     full = largest_component(full)

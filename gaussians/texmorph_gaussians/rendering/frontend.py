@@ -14,10 +14,10 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from texmorph.errors import TexmorphError
 from texmorph.types import Camera
 
-from .model import Gaussians, covariance_3d, eval_sh, num_sh_bases, quat_to_rotmat
+from ..errors import GaussianError
+from ..model import Gaussians, covariance_3d, eval_sh, num_sh_bases, quat_to_rotmat
 from .rasterize import DEFAULT_MAX_PAIRS, LOW_PASS, NEAR_PLANE, Projected, project, rasterize_fast
 
 __all__ = [
@@ -76,7 +76,7 @@ def _gsplat_available() -> bool:
 
 def resolve_backend(backend: str) -> str:
     if backend not in BACKENDS:
-        raise TexmorphError(f"Unknown render backend {backend!r}. Available: {', '.join(BACKENDS)}")
+        raise GaussianError(f"Unknown render backend {backend!r}. Available: {', '.join(BACKENDS)}")
     if backend == "auto":
         return "gsplat" if _gsplat_available() else "cpu"
     return backend
@@ -85,7 +85,7 @@ def resolve_backend(backend: str) -> str:
 def _background(background: Sequence[float] | torch.Tensor, dtype, device) -> torch.Tensor:
     bg = torch.as_tensor(background, dtype=dtype, device=device).reshape(-1)
     if bg.shape != (3,):
-        raise TexmorphError(f"background must be 3 values (RGB), got shape {list(bg.shape)}")
+        raise GaussianError(f"background must be 3 values (RGB), got shape {list(bg.shape)}")
     return bg
 
 
@@ -115,18 +115,18 @@ def render(
     """
     deg = gaussians.sh_degree if sh_degree is None else int(sh_degree)
     if deg > gaussians.sh_degree or deg < 0:
-        raise TexmorphError(
+        raise GaussianError(
             f"render: sh_degree={deg} but the Gaussians store degree {gaussians.sh_degree} "
             f"(use 0..{gaussians.sh_degree})"
         )
     if rasterize_mode not in RASTERIZE_MODES:
-        raise TexmorphError(f"Unknown rasterize_mode {rasterize_mode!r}. Available: {', '.join(RASTERIZE_MODES)}")
+        raise GaussianError(f"Unknown rasterize_mode {rasterize_mode!r}. Available: {', '.join(RASTERIZE_MODES)}")
     be = resolve_backend(backend)
     bg = _background(background, gaussians.dtype, gaussians.device)
     if be == "gsplat":
         return _render_gsplat(gaussians, camera, bg, deg, rasterize_mode)
     if gaussians.device.type != "cpu":
-        raise TexmorphError(f"the {be!r} back end runs on the CPU; the Gaussians are on {gaussians.device}")
+        raise GaussianError(f"the {be!r} back end runs on the CPU; the Gaussians are on {gaussians.device}")
     viewmat, K = camera_tensors(camera, gaussians.dtype)
     if be == "cpu":  # the compiled projection; the reference back end keeps the PyTorch twin
         from .fused import project_fused
@@ -184,7 +184,7 @@ def _render_gsplat(g: Gaussians, camera: Camera, bg: torch.Tensor, deg: int, mod
 
     dev = g.device
     if dev.type != "cuda":
-        raise TexmorphError(f"the gsplat back end needs the Gaussians on a CUDA device, got {dev} (use g.to('cuda'))")
+        raise GaussianError(f"the gsplat back end needs the Gaussians on a CUDA device, got {dev} (use g.to('cuda'))")
     viewmat, K = camera_tensors(camera, torch.float32, dev)
     k = num_sh_bases(deg)
     colors, alphas, meta = gsplat.rasterization(

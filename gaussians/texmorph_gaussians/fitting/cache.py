@@ -1,7 +1,9 @@
 """The cache of fits: ``fit_cached`` stores a fit per capture content hash and config hash
 (``<capture hash>-<config hash>.ply`` with a ``.json`` record beside it: config, versions,
 count, seconds and ``stage_seconds``), one fitter per entry across processes (an ``flock``),
-and resumes an interrupted fit from its checkpoint.
+and resumes an interrupted fit from its checkpoint; ``fit_endpoints`` fits a pair's two
+objects through it. The cache folder is the caller's (texmorph's methods pass
+``$TEXMORPH_HOME/gaussians``): the engine looks up no data folder.
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ import contextlib
 import json
 import os
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -17,34 +20,40 @@ import torch
 
 from texmorph.types import Capture
 
-from . import fitting
-from .fitting import FIT_VERSION, FitConfig, Progress, capture_hash, config_hash
-from .model import Gaussians
-from .ply import read_ply, write_ply
+from ..model import Gaussians
+from ..ply import read_ply, write_ply
+from . import train
+from .config import FIT_VERSION, FitConfig, capture_hash, config_hash
+from .train import Progress
 
-__all__ = ["fit_cached", "cache_path", "default_cache_dir", "ply_comments_for", "fit_cached_with_hit"]
+__all__ = [
+    "fit_cached",
+    "cache_path",
+    "cache_dir_in",
+    "ply_comments_for",
+    "fit_cached_with_hit",
+    "fit_endpoints",
+    "EndpointFits",
+]
 
 
-def default_cache_dir() -> Path:
-    from texmorph.splits import data_dir
-
-    return data_dir() / "gaussians"
+def cache_dir_in(data_dir: str | os.PathLike) -> Path:
+    """The fit cache's folder inside a data folder (texmorph's ``$TEXMORPH_HOME``): ``<data_dir>/gaussians``."""
+    return Path(data_dir) / "gaussians"
 
 
 def fit_cached(
-    capture: Capture, config: FitConfig, cache_dir: str | os.PathLike | None = None, progress: bool | Progress = True
+    capture: Capture, config: FitConfig, cache_dir: str | os.PathLike, progress: bool | Progress = True
 ) -> Gaussians:
-    """``fit`` with a cache: ``cache_dir/<capture hash>-<config hash>.ply`` (default
-    ``$TEXMORPH_HOME/gaussians``); an interrupted fit resumes from its checkpoint.
-    ``progress`` is ``fit``'s (a callable also hears of a cache hit, and of a wait for
-    another process fitting the same object)."""
+    """``fit`` with a cache: ``cache_dir/<capture hash>-<config hash>.ply``; an interrupted fit
+    resumes from its checkpoint. ``progress`` is ``fit``'s (a callable also hears of a cache hit,
+    and of a wait for another process fitting the same object)."""
     return fit_cached_with_hit(capture, config, cache_dir, progress)[0]
 
 
-def cache_path(capture: Capture, config: FitConfig, cache_dir: str | os.PathLike | None = None) -> Path:
-    """Where :func:`fit_cached` stores the fit of ``capture`` with ``config``."""
-    root = Path(cache_dir) if cache_dir is not None else default_cache_dir()
-    return root / f"{capture_hash(capture)[:20]}-{config_hash(config)[:12]}.ply"
+def cache_path(capture: Capture, config: FitConfig, cache_dir: str | os.PathLike) -> Path:
+    """Where :func:`fit_cached` stores the fit of ``capture`` with ``config`` (its stem is the fit's id)."""
+    return Path(cache_dir) / f"{capture_hash(capture)[:20]}-{config_hash(config)[:12]}.ply"
 
 
 def ply_comments_for(config: FitConfig) -> list[str]:
@@ -55,7 +64,7 @@ def ply_comments_for(config: FitConfig) -> list[str]:
 def fit_cached_with_hit(
     capture: Capture,
     config: FitConfig,
-    cache_dir: str | os.PathLike | None,
+    cache_dir: str | os.PathLike,
     progress: bool | Progress,
     stage_seconds: dict[str, float] | None = None,
 ) -> tuple[Gaussians, bool]:
@@ -114,8 +123,8 @@ def _fit_into_cache(
     root, stem = ply.parent, ply.stem
     t0 = time.perf_counter()
     ckpt = root / f"{stem}.checkpoint"
-    # fitting.fit looked up now, not at import: a replaced fit is the one called
-    g = fitting.fit(capture, config, progress=progress, checkpoint_dir=ckpt, stage_seconds=stage_seconds)
+    # train.fit looked up now, not at import: a replaced fit is the one called
+    g = train.fit(capture, config, progress=progress, checkpoint_dir=ckpt, stage_seconds=stage_seconds)
     t1 = time.perf_counter()
     partial = root / f"{stem}.ply.partial"  # the PLY under another name first: the record says what it cost
     write_ply(partial, g, comments=ply_comments_for(config))
@@ -135,3 +144,32 @@ def _fit_into_cache(
         p.unlink()
     ckpt.rmdir()
     return read_ply(ply)  # what a later cache hit returns (float32 PLY), bit for bit
+
+
+@dataclass(frozen=True, eq=False)
+class EndpointFits:
+    """The fits of a pair's two objects, A's then B's."""
+
+    gaussians: tuple[Gaussians, Gaussians]
+    ids: tuple[str, str]  # their cache entries' stems (capture hash, config hash): what later caches key on
+    seconds: tuple[float, float]  # wall time of each (a cache hit: the read)
+
+
+def fit_endpoints(
+    source: Capture,
+    target: Capture,
+    config: FitConfig,
+    cache_dir: str | os.PathLike,
+    progress: Callable[[int, int, str], None],
+) -> EndpointFits:
+    """Fit both objects of a pair through the cache (a split's pairs that share an object fit it
+    once), telling ``progress`` which one (``fit_a``, ``fit_b``) each message is about: the
+    prologue of every method that starts from Gaussian fits of A and B."""
+    fits, ids, seconds = [], [], []
+    for name, cap in (("fit_a", source), ("fit_b", target)):
+        progress(0, 1, f"{name}: Gaussian fit ({config.name}, cached per object)")
+        t0 = time.perf_counter()
+        fits.append(fit_cached(cap, config, cache_dir, lambda d, n, m, name=name: progress(d, n, f"{name}: {m}")))
+        ids.append(cache_path(cap, config, cache_dir).stem)
+        seconds.append(time.perf_counter() - t0)
+    return EndpointFits((fits[0], fits[1]), (ids[0], ids[1]), (seconds[0], seconds[1]))

@@ -8,7 +8,7 @@ from typing import Any
 
 import torch
 
-from .model import Gaussians
+from ..model import Gaussians
 
 __all__ = ["OptimConfig", "GaussianAdam", "trainable"]
 

@@ -20,9 +20,9 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from texmorph.errors import TexmorphError
 from texmorph.imageio import atomic_write_bytes
 
+from .errors import GaussianError
 from .model import Gaussians, sh_degree_from_bases
 
 __all__ = ["write_ply", "read_ply", "ply_comments", "ply_property_names"]
@@ -45,7 +45,7 @@ def write_ply(path: str | os.PathLike, gaussians: Gaussians, comments: Sequence[
     ``rasterize_mode`` the Gaussians were fitted with; readers ignore them."""
     for c in comments:
         if "\n" in c or "\r" in c or not c.isascii():
-            raise TexmorphError(f"write_ply: a comment must be one ASCII line, got {c!r}")
+            raise GaussianError(f"write_ply: a comment must be one ASCII line, got {c!r}")
     g = gaussians.detach().to(device="cpu", dtype=torch.float32)
     n, k = g.n, g.sh.shape[1]
     names = ply_property_names(g.sh_degree)
@@ -109,13 +109,13 @@ def _header_lines(path: Path, raw: bytes) -> tuple[list[str], int]:
     """(header lines, offset of the binary body) of a PLY whose first bytes are ``raw``."""
     end = raw.find(b"end_header\n")
     if not raw.startswith(b"ply") or end < 0:
-        raise TexmorphError(f"{path}: not a PLY file (no 'ply' magic / 'end_header')")
+        raise GaussianError(f"{path}: not a PLY file (no 'ply' magic / 'end_header')")
     return raw[:end].decode("ascii", errors="replace").splitlines(), end + len(b"end_header\n")
 
 
 def read_ply(path: str | os.PathLike, dtype: torch.dtype = torch.float32) -> Gaussians:
     """Read a 3DGS PLY (binary little- or big-endian; extra properties and elements after
-    ``vertex`` are ignored). Raises :class:`TexmorphError` saying which property is missing."""
+    ``vertex`` are ignored). Raises :class:`GaussianError` saying which property is missing."""
     path = Path(path)
     raw = path.read_bytes()
     lines, body = _header_lines(path, raw)
@@ -131,36 +131,36 @@ def read_ply(path: str | os.PathLike, dtype: torch.dtype = torch.float32) -> Gau
             elements.append(current)
         elif parts[0] == "property":
             if current is None:
-                raise TexmorphError(f"{path}: property before any element")
+                raise GaussianError(f"{path}: property before any element")
             if parts[1] == "list":
                 current["props"].append(("list", parts[-1]))
             else:
                 if parts[1] not in _PLY_TYPES:
-                    raise TexmorphError(f"{path}: unsupported PLY property type {parts[1]!r}")
+                    raise GaussianError(f"{path}: unsupported PLY property type {parts[1]!r}")
                 current["props"].append((_PLY_TYPES[parts[1]], parts[2]))
     if fmt not in ("binary_little_endian", "binary_big_endian"):
-        raise TexmorphError(
+        raise GaussianError(
             f"{path}: PLY format {fmt!r} is not supported; expected binary_little_endian "
             "(as 3DGS writes) or binary_big_endian"
         )
     if not elements or elements[0]["name"] != "vertex":
-        raise TexmorphError(f"{path}: the first PLY element must be 'vertex', got {[e['name'] for e in elements]}")
+        raise GaussianError(f"{path}: the first PLY element must be 'vertex', got {[e['name'] for e in elements]}")
     vert = elements[0]
     if any(t == "list" for t, _ in vert["props"]):
-        raise TexmorphError(f"{path}: list properties in 'vertex' are not supported")
+        raise GaussianError(f"{path}: list properties in 'vertex' are not supported")
     endian = "<" if fmt == "binary_little_endian" else ">"
     dt = np.dtype([(nm, endian + t) for t, nm in vert["props"]])
     rec = np.frombuffer(raw, dtype=dt, count=vert["count"], offset=body)
     have = set(dt.names)
     n_rest = len([nm for nm in dt.names if nm.startswith("f_rest_")])
     if n_rest % 3:
-        raise TexmorphError(f"{path}: {n_rest} f_rest_* properties; expected a multiple of 3")
+        raise GaussianError(f"{path}: {n_rest} f_rest_* properties; expected a multiple of 3")
     k = n_rest // 3 + 1
     sh_degree_from_bases(k)
     need = ply_property_names(sh_degree_from_bases(k))
     missing = [nm for nm in need if nm not in have and nm not in ("nx", "ny", "nz")]
     if missing:
-        raise TexmorphError(f"{path}: not a 3DGS PLY; missing properties {missing}; has {list(dt.names)}")
+        raise GaussianError(f"{path}: not a 3DGS PLY; missing properties {missing}; has {list(dt.names)}")
 
     def col(*names: str) -> np.ndarray:
         return np.stack([np.asarray(rec[nm], dtype=np.float64) for nm in names], axis=1)

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import torch
 
-from texmorph.errors import TexmorphError
+from .errors import GaussianError
 
 __all__ = [
     "Gaussians",
@@ -47,7 +47,7 @@ SH_C3 = (
 def num_sh_bases(degree: int) -> int:
     """Number of SH coefficients per channel for ``degree`` (0..3): ``(degree + 1)^2``."""
     if not 0 <= int(degree) <= 3:
-        raise TexmorphError(f"SH degree must be 0, 1, 2 or 3, got {degree}")
+        raise GaussianError(f"SH degree must be 0, 1, 2 or 3, got {degree}")
     return (int(degree) + 1) ** 2
 
 
@@ -55,7 +55,7 @@ def sh_degree_from_bases(k: int) -> int:
     for d in range(4):
         if (d + 1) ** 2 == k:
             return d
-    raise TexmorphError(f"sh must have 1, 4, 9 or 16 coefficients per channel (degree 0..3), got {k}")
+    raise GaussianError(f"sh must have 1, 4, 9 or 16 coefficients per channel (degree 0..3), got {k}")
 
 
 def rgb_to_sh(rgb: torch.Tensor) -> torch.Tensor:
@@ -72,7 +72,7 @@ def eval_sh(degree: int, sh: torch.Tensor, dirs: torch.Tensor) -> torch.Tensor:
     ``[N, 3]``; returns ``[N, C]`` (without the +0.5 offset). Same basis and signs as 3DGS."""
     k_needed = num_sh_bases(degree)
     if sh.ndim != 3 or sh.shape[1] < k_needed or dirs.shape != (sh.shape[0], 3):
-        raise TexmorphError(
+        raise GaussianError(
             f"eval_sh: need sh [N, >={k_needed}, C] and dirs [N, 3], got sh "
             f"{list(sh.shape)} and dirs {list(dirs.shape)}"
         )
@@ -156,7 +156,7 @@ class Gaussians:
             or self.sh.shape[0] != n
             or self.sh.shape[2] != 3
         ):
-            raise TexmorphError(
+            raise GaussianError(
                 "Gaussians: inconsistent shapes; expected means [N, 3], quats [N, 4], log_scales [N, 3], "
                 "logit_opacities [N], sh [N, K, 3]; got "
                 + ", ".join(f"{k} {list(v)}" for k, v in got.items())
@@ -165,7 +165,7 @@ class Gaussians:
         sh_degree_from_bases(self.sh.shape[1])
         dtypes = {t.dtype for t in self.tensors()}
         if len(dtypes) != 1 or not next(iter(dtypes)).is_floating_point:
-            raise TexmorphError(f"Gaussians: all tensors must share one floating dtype, got {sorted(map(str, dtypes))}")
+            raise GaussianError(f"Gaussians: all tensors must share one floating dtype, got {sorted(map(str, dtypes))}")
 
     # --- views ---------------------------------------------------------------------
     @property
@@ -237,7 +237,7 @@ class Gaussians:
     def from_state_dict(cls, d: dict[str, torch.Tensor]) -> "Gaussians":
         missing = [k for k in cls.FIELDS if k not in d]
         if missing:
-            raise TexmorphError(f"Gaussians state is missing {missing}; has {sorted(d)}")
+            raise GaussianError(f"Gaussians state is missing {missing}; has {sorted(d)}")
         return cls(*(d[k] for k in cls.FIELDS))
 
     # --- constructors --------------------------------------------------------------
@@ -252,7 +252,7 @@ class Gaussians:
     ) -> "Gaussians":
         """Isotropic Gaussians at ``points`` ``[N, 3]`` with RGB ``colors`` ``[N, 3]`` in [0, 1]."""
         if points.ndim != 2 or points.shape[1] != 3 or colors.shape != points.shape:
-            raise TexmorphError(
+            raise GaussianError(
                 f"from_points: need points [N, 3] and colors [N, 3], got {list(points.shape)} and {list(colors.shape)}"
             )
         n = points.shape[0]

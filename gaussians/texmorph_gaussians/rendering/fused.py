@@ -7,7 +7,7 @@ factors=(quat_to_rotmat(quats), scales))``: the same formulas (the rows of ``J W
 the low-pass, the conic, the compensation, the culling), evaluated in float64 per Gaussian
 instead of as some forty float32 tensor operations, and one pass back instead of their
 autograd graph. The two agree to float32 rounding in values and gradients (tested, with
-:func:`torch.autograd.gradcheck` on the fused pass in float64); what :func:`.render.render`
+:func:`torch.autograd.gradcheck` on the fused pass in float64); what :func:`.frontend.render`
 uses on the CPU back end. ``cov2d`` and ``valid`` carry no gradient.
 """
 
@@ -17,7 +17,7 @@ import numba
 import numpy as np
 import torch
 
-from texmorph.errors import TexmorphError
+from ..errors import GaussianError
 
 __all__ = ["project_fused"]
 
@@ -109,6 +109,53 @@ def _forward(means, quats, scales, V, cam, near, low_pass, out, valid):  # pragm
         valid[n] = ok
 
 
+@numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _grad_cov2d(gc0, gc1, gc2, g_comp, a, b, c, det, ok, det_raw, low_pass):  # pragma: no cover - compiled
+    """dL/d(a, b, c) of the 2D covariance (low-pass included) from dL/d conic ``(gc0, gc1, gc2)``
+    and dL/d compensation ``g_comp``: conic = (c, -b, a) / det, compensation =
+    sqrt(clamp(det_raw / det, 1e-20, 1)), det = a c - b^2 where ``ok`` (else the constant 1)."""
+    ga = gc2 / det
+    gb = -gc1 / det
+    gc = gc0 / det
+    g_det = -(gc0 * c - gc1 * b + gc2 * a) / (det * det)
+    r = det_raw / det
+    if 1e-20 <= r <= 1.0:
+        gr = g_comp * 0.5 / np.sqrt(r)
+        g_raw = gr / det
+        g_det -= gr * det_raw / (det * det)
+        ga += g_raw * (c - low_pass)
+        gc += g_raw * (a - low_pass)
+        gb -= 2.0 * b * g_raw
+    if ok:
+        ga += g_det * c
+        gc += g_det * a
+        gb -= 2.0 * b * g_det
+    return ga, gb, gc
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _grad_quat(qh, qn, gR, g_q):  # pragma: no cover - compiled
+    """dL/d quaternion into ``g_q`` ``[4]`` from dL/d R (``gR``, 9 values, row major), R that of the
+    normalised quaternion ``qh`` (w, x, y, z) of norm ``qn``."""
+    w, x, y, zq = qh
+    G00, G01, G02, G10, G11, G12, G20, G21, G22 = gR[0], gR[1], gR[2], gR[3], gR[4], gR[5], gR[6], gR[7], gR[8]
+    gw = 2.0 * (-zq * G01 + y * G02 + zq * G10 - x * G12 - y * G20 + x * G21)
+    gx = 2.0 * (y * G01 + zq * G02 + y * G10 - 2.0 * x * G11 - w * G12 + zq * G20 + w * G21 - 2.0 * x * G22)
+    gy = 2.0 * (-2.0 * y * G00 + x * G01 + w * G02 + x * G10 + zq * G12 - w * G20 + zq * G21 - 2.0 * y * G22)
+    gzq = 2.0 * (-2.0 * zq * G00 - w * G01 + x * G02 + w * G10 - 2.0 * zq * G11 + y * G12 + x * G20 + y * G21)
+    if qn > 1e-12:  # q / |q|: remove the radial part
+        dot = w * gw + x * gx + y * gy + zq * gzq
+        g_q[0] = (gw - w * dot) / qn
+        g_q[1] = (gx - x * dot) / qn
+        g_q[2] = (gy - y * dot) / qn
+        g_q[3] = (gzq - zq * dot) / qn
+    else:
+        g_q[0] = gw / qn
+        g_q[1] = gx / qn
+        g_q[2] = gy / qn
+        g_q[3] = gzq / qn
+
+
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _backward(
     means, quats, scales, V, cam, near, low_pass, g_out, g_means, g_quats, g_scales
@@ -124,25 +171,8 @@ def _backward(
         tx, ty, _, ok0, z, u, v, uc, vc, Rq, qh, qn, a, b, c, det, ok, det_raw = _project_one(
             n, means, quats, scales, V, cam, near, low_pass, ju, jv, pu, pv
         )
-        # conic = (c, -b, a) / det
-        gc0, gc1, gc2 = g_out[n, 2], g_out[n, 3], g_out[n, 4]
-        ga = gc2 / det
-        gb = -gc1 / det
-        gc = gc0 / det
-        g_det = -(gc0 * c - gc1 * b + gc2 * a) / (det * det)
-        # compensation = sqrt(clamp(det_raw / det, 1e-20, 1))
-        r = det_raw / det
-        if 1e-20 <= r <= 1.0:
-            gr = g_out[n, 6] * 0.5 / np.sqrt(r)
-            g_raw = gr / det
-            g_det -= gr * det_raw / (det * det)
-            ga += g_raw * (c - low_pass)
-            gc += g_raw * (a - low_pass)
-            gb -= 2.0 * b * g_raw
-        if ok:  # det = a c - b^2 (else the constant 1)
-            ga += g_det * c
-            gc += g_det * a
-            gb -= 2.0 * b * g_det
+        g_conic = (g_out[n, 2], g_out[n, 3], g_out[n, 4])
+        ga, gb, gc = _grad_cov2d(g_conic[0], g_conic[1], g_conic[2], g_out[n, 6], a, b, c, det, ok, det_raw, low_pass)
         # a = |mu|^2 + lp, b = mu.mv, c = |mv|^2 + lp with mu = (R^T ju) * s, mv = (R^T jv) * s
         for i in range(3):
             gju[i] = 0.0
@@ -175,24 +205,7 @@ def _backward(
         gtz = g_out[n, 5] + (gz if ok0 else 0.0)
         for i in range(3):
             g_means[n, i] = V[0, i] * gtx + V[1, i] * gty + V[2, i] * gtz
-        # R from the normalised quaternion (w, x, y, z)
-        w, x, y, zq = qh
-        G00, G01, G02, G10, G11, G12, G20, G21, G22 = gR[0], gR[1], gR[2], gR[3], gR[4], gR[5], gR[6], gR[7], gR[8]
-        gw = 2.0 * (-zq * G01 + y * G02 + zq * G10 - x * G12 - y * G20 + x * G21)
-        gx = 2.0 * (y * G01 + zq * G02 + y * G10 - 2.0 * x * G11 - w * G12 + zq * G20 + w * G21 - 2.0 * x * G22)
-        gy = 2.0 * (-2.0 * y * G00 + x * G01 + w * G02 + x * G10 + zq * G12 - w * G20 + zq * G21 - 2.0 * y * G22)
-        gzq = 2.0 * (-2.0 * zq * G00 - w * G01 + x * G02 + w * G10 - 2.0 * zq * G11 + y * G12 + x * G20 + y * G21)
-        if qn > 1e-12:  # q / |q|: remove the radial part
-            dot = w * gw + x * gx + y * gy + zq * gzq
-            g_quats[n, 0] = (gw - w * dot) / qn
-            g_quats[n, 1] = (gx - x * dot) / qn
-            g_quats[n, 2] = (gy - y * dot) / qn
-            g_quats[n, 3] = (gzq - zq * dot) / qn
-        else:
-            g_quats[n, 0] = gw / qn
-            g_quats[n, 1] = gx / qn
-            g_quats[n, 2] = gy / qn
-            g_quats[n, 3] = gzq / qn
+        _grad_quat(qh, qn, gR, g_quats[n])
 
 
 def _camera_consts(viewmat: torch.Tensor, K: torch.Tensor, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
@@ -278,8 +291,8 @@ def project_fused(
     (CPU tensors): ``means`` ``[N, 3]``, ``quats`` ``[N, 4]`` (wxyz, any non-zero length),
     ``scales`` ``[N, 3]``, ``viewmat`` ``[4, 4]`` (OpenCV world-to-camera), ``K`` ``[3, 3]``.
 
-    >>> from texmorph_methods.gaussians import Gaussians
-    >>> from texmorph_methods.gaussians.render import camera_tensors
+    >>> from texmorph_gaussians import Gaussians
+    >>> from texmorph_gaussians.rendering import camera_tensors
     >>> from texmorph.types import Camera
     >>> g = Gaussians.random(50, seed=0)
     >>> cam = Camera.look_at([2.7, 0, 0], width=32, height=24, fov_x_deg=45)
@@ -291,12 +304,12 @@ def project_fused(
 
     n = means.shape[0] if means.ndim == 2 else -1
     if means.ndim != 2 or means.shape[1] != 3 or tuple(quats.shape) != (n, 4) or tuple(scales.shape) != (n, 3):
-        raise TexmorphError(
+        raise GaussianError(
             f"project_fused: need means [N, 3], quats [N, 4] and scales [N, 3], got "
             f"{list(means.shape)}, {list(quats.shape)} and {list(scales.shape)}"
         )
     if means.device.type != "cpu":
-        raise TexmorphError(f"project_fused runs on the CPU; the Gaussians are on {means.device}")
+        raise GaussianError(f"project_fused runs on the CPU; the Gaussians are on {means.device}")
     check_camera_mats(viewmat, K)
     V, cam = _camera_consts(viewmat, K, int(width), int(height))
     m2d, conics, depths, comp, cov2d, valid = _ProjectFused.apply(

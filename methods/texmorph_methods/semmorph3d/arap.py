@@ -37,7 +37,7 @@ __all__ = [
 
 def directed_edges(faces: np.ndarray) -> np.ndarray:
     """Both directions of every mesh edge ``[2E, 2]``."""
-    from .mesh import unique_edges
+    from texmorph_gaussians.geometry.mesh import unique_edges
 
     e = unique_edges(np.asarray(faces))
     return np.concatenate([e, e[:, ::-1]])

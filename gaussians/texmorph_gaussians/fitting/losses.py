@@ -5,8 +5,9 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-from texmorph.errors import TexmorphError
 from texmorph.imageops import psnr_from_mse
+
+from ..errors import GaussianError
 
 __all__ = ["ssim", "psnr", "gaussian_window"]
 
@@ -22,7 +23,7 @@ def ssim(a: torch.Tensor, b: torch.Tensor, window: int = 11, sigma: float = 1.5)
     """Mean SSIM of images ``a``, ``b`` ``[H, W, C]`` in [0, 1] (separable Gaussian window,
     zero padding as in 3DGS's ``ssim``; C1 = 0.01^2, C2 = 0.03^2)."""
     if a.shape != b.shape or a.ndim != 3:
-        raise TexmorphError(
+        raise GaussianError(
             f"ssim: need two [H, W, C] images of the same shape, got {list(a.shape)} and {list(b.shape)}"
         )
     C = a.shape[2]

@@ -7,9 +7,10 @@ from typing import Sequence
 
 import numpy as np
 
-from texmorph.errors import TexmorphError
 from texmorph.imageops import resize_rgba
 from texmorph.types import Camera
+
+from ..errors import GaussianError
 
 __all__ = ["prepare_views"]
 
@@ -25,7 +26,7 @@ def prepare_views(cameras: Sequence[Camera], images: np.ndarray, resolution: int
     at most ``resolution`` (0: as they are; images are never upscaled)."""
     images = np.asarray(images)
     if images.ndim != 4 or images.shape[-1] != 4 or len(cameras) != images.shape[0]:
-        raise TexmorphError(f"need images [N, H, W, 4] for N = {len(cameras)} cameras, got {list(images.shape)}")
+        raise GaussianError(f"need images [N, H, W, 4] for N = {len(cameras)} cameras, got {list(images.shape)}")
     out_c, out_i = [], []
     for cam, img in zip(cameras, images):
         if resolution and max(cam.width, cam.height) > resolution:
@@ -34,7 +35,7 @@ def prepare_views(cameras: Sequence[Camera], images: np.ndarray, resolution: int
         else:
             w, h = cam.width, cam.height
         if img.shape[:2] != (cam.height, cam.width):
-            raise TexmorphError(
+            raise GaussianError(
                 f"image of shape {list(img.shape)} does not match its camera ({cam.width}x{cam.height})"
             )
         out_c.append(_scaled_camera(cam, w, h))

@@ -9,8 +9,7 @@ from __future__ import annotations
 
 import torch
 
-from texmorph.errors import TexmorphError
-
+from ..errors import GaussianError
 from .rasterize import ALPHA_MAX, ALPHA_MIN, SIGMA_EXTENT, T_MIN, Projected, RasterOutput, check_raster_inputs
 
 __all__ = ["rasterize_reference", "MAX_DENSE_ELEMENTS"]
@@ -25,7 +24,7 @@ def rasterize_reference(
     n = check_raster_inputs(proj, colors, opacities, background, width, height)
     W, H = int(width), int(height)
     if H * W * n > MAX_DENSE_ELEMENTS:
-        raise TexmorphError(
+        raise GaussianError(
             f"rasterize_reference: {H}x{W} pixels x {n} Gaussians = {H * W * n} elements "
             f"exceeds {MAX_DENSE_ELEMENTS}; the dense twin is for small scenes"
         )
