@@ -22,7 +22,7 @@ from texmorph.types import Capture
 
 from ..model import Gaussians
 from ..ply import read_ply, write_ply
-from . import train
+from . import train as training
 from .config import FIT_VERSION, FitConfig, capture_hash, config_hash
 from .train import Progress
 
@@ -123,8 +123,8 @@ def _fit_into_cache(
     root, stem = ply.parent, ply.stem
     t0 = time.perf_counter()
     ckpt = root / f"{stem}.checkpoint"
-    # train.fit looked up now, not at import: a replaced fit is the one called
-    g = train.fit(capture, config, progress=progress, checkpoint_dir=ckpt, stage_seconds=stage_seconds)
+    # training.fit looked up now, not at import: a replaced fit is the one called
+    g = training.fit(capture, config, progress=progress, checkpoint_dir=ckpt, stage_seconds=stage_seconds)
     t1 = time.perf_counter()
     partial = root / f"{stem}.ply.partial"  # the PLY under another name first: the record says what it cost
     write_ply(partial, g, comments=ply_comments_for(config))

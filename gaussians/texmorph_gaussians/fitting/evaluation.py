@@ -20,7 +20,7 @@ from texmorph.types import Camera, Capture
 from ..errors import GaussianError
 from ..model import Gaussians
 from ..rendering.frontend import render, resolve_backend
-from . import train
+from . import train as training
 from .cache import fit_cached_with_hit
 from .config import FitConfig, split_views
 from .views import prepare_views
@@ -102,7 +102,7 @@ def fit_and_evaluate(
     capture: Capture,
     config: FitConfig,
     eval_views: tuple[Sequence[Camera], np.ndarray] | Capture | None = None,
-    progress: bool | train.Progress = True,
+    progress: bool | training.Progress = True,
     checkpoint_dir: str | os.PathLike | None = None,
     cache_dir: str | os.PathLike | None = None,
 ) -> FitReport:
@@ -135,7 +135,7 @@ def fit_and_evaluate(
     if cache_dir is not None:
         g, hit = fit_cached_with_hit(capture, cfg, cache_dir, progress, stages)
     else:
-        g = train.fit(capture, cfg, progress=progress, checkpoint_dir=checkpoint_dir, stage_seconds=stages)
+        g = training.fit(capture, cfg, progress=progress, checkpoint_dir=checkpoint_dir, stage_seconds=stages)
         hit = False
     seconds = 0.0 if hit else time.perf_counter() - t0
     t0 = time.perf_counter()
