@@ -71,6 +71,8 @@ TESTS_FOR = {
     ],
     # chamfer_endpoints, part_transfer (nothing else imports geometry3d; test_metrics_specs skips them)
     "metrics/texmorph_metrics/geometry3d.py": [f"{_M}geometry.py", _CORE],
+    # the surface samples and chamfer distances geometry3d's metrics (and the methods' benches) use
+    "texmorph/surface.py": [f"{_M}geometry.py", _CORE],
     # tsed, without its slow calibration test (it renders the `test` split: 9 s quiet, a minute
     # under load, on every surviving mutant); re-run the survivors with --full, which includes it
     "metrics/texmorph_metrics/consistency.py": ["-m", "not slow", f"{_M}consistency.py", f"{_M}specs.py", _CORE],
@@ -221,7 +223,7 @@ def _run_tests(copy: Path, timeout: float, tests: list[str]) -> str:
     env = dict(
         os.environ,
         PYTHONPATH=os.pathsep.join(
-            str(copy / p) for p in (".", "metrics", "methods", "datasets", "leaderboard", "tests")
+            str(copy / p) for p in (".", "metrics", "methods", "gaussians", "datasets", "leaderboard", "tests")
         ),
         OMP_NUM_THREADS="1",
         PYTHONDONTWRITEBYTECODE="1",
