@@ -6,7 +6,8 @@ zig-zag of mesh paths and bridge small cracks of an extracted mesh. A k-NN edge 
 jump across a gap between parts (two legs, a handle and its cup); :func:`hybrid_graph`
 rejects an edge whose two ends are far apart along the mesh (more than
 ``shortcut_ratio`` times their Euclidean distance, found by a Dijkstra search limited to
-that length) and counts how many it rejected.
+that length) and counts how many it rejected. :func:`bridging_edges` joins the pieces a graph
+leaves apart (a mesh of several components, floaters of a k-NN graph) by their closest pairs.
 
 :func:`geodesics` is scipy's all-pairs Dijkstra; :func:`dijkstra_reference` is its slow,
 readable twin for the tests.
@@ -23,7 +24,7 @@ from texmorph.errors import TexmorphError
 
 from .mesh import unique_edges
 
-__all__ = ["HybridGraph", "hybrid_graph", "geodesics", "dijkstra_reference", "mesh_graph"]
+__all__ = ["HybridGraph", "hybrid_graph", "geodesics", "dijkstra_reference", "mesh_graph", "bridging_edges", "bridged"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -96,6 +97,39 @@ def hybrid_graph(
     edges = np.concatenate([mg.edges, cand[ok]])
     lengths = np.concatenate([mg.lengths, length[ok]])
     return HybridGraph(len(v), edges, lengths, len(mg.edges), int(ok.sum()), n_rej)
+
+
+def bridging_edges(points: np.ndarray, graph: HybridGraph) -> np.ndarray:
+    """Edges ``[B, 2]`` (i < j) that join every connected component of ``graph`` but the largest to the
+    largest, each by the closest pair of ``points [n, 3]`` between the two (none for a connected graph)."""
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    ncomp, lab = connected_components(graph.csr(), directed=False)
+    if ncomp <= 1:
+        return np.zeros((0, 2), dtype=np.int64)
+    main = np.bincount(lab).argmax()
+    tree = cKDTree(points[lab == main])
+    main_idx = np.nonzero(lab == main)[0]
+    extra = []
+    for c in range(ncomp):
+        if c == main:
+            continue
+        members = np.nonzero(lab == c)[0]
+        d, j = tree.query(points[members], k=1)
+        a = int(np.argmin(d))
+        extra.append((min(members[a], main_idx[j[a]]), max(members[a], main_idx[j[a]])))
+    return np.array(extra, dtype=np.int64)
+
+
+def bridged(points: np.ndarray, graph: HybridGraph) -> tuple[HybridGraph, int]:
+    """``graph`` with its :func:`bridging_edges` added (Euclidean lengths), and how many were added."""
+    extra = bridging_edges(points, graph)
+    if not len(extra):
+        return graph, 0
+    e = np.concatenate([graph.edges, extra])
+    w = np.concatenate([graph.lengths, np.linalg.norm(points[extra[:, 0]] - points[extra[:, 1]], axis=1)])
+    return HybridGraph(graph.n, e, w, graph.n_mesh_edges, graph.n_knn_added, graph.n_knn_rejected), len(extra)
 
 
 def geodesics(graph: HybridGraph, dtype=np.float32) -> np.ndarray:

@@ -49,19 +49,23 @@ class _Anchored:
     g: Gaussians
     scaffold: Scaffold
     binding: Binding | None  # mesh anchor
-    node: torch.Tensor | None  # [N] nearest scaffold point (point anchor)
+    node: torch.Tensor | None  # [N] nearest scaffold point (point and vertex anchors)
     node_offset: torch.Tensor | None  # [N, 3]
     weights: torch.Tensor  # sparse [V, N]: Gaussians -> vertex colours
 
     @classmethod
-    def of(cls, g: Gaussians, sc: Scaffold, binding: Binding | None = None) -> "_Anchored":
-        """Bind ``g`` to ``sc`` (or take ``binding``, e.g. a refined one, which reproduces ``g``).
+    def of(
+        cls, g: Gaussians, sc: Scaffold, binding: Binding | None = None, nearest_vertex: bool = False
+    ) -> "_Anchored":
+        """Bind ``g`` to ``sc`` (or take ``binding``, e.g. a refined one, which reproduces ``g``):
+        to its faces (Eq. 1), or, for a point scaffold or with ``nearest_vertex``, each Gaussian to
+        its nearest vertex with its offset from it.
         Vertex colours average the bound Gaussians weighted by opacity: a faint Gaussian inside
         the object (its colour is whatever the fit left there) must not set the colour of the
         surface around it."""
         mu = g.means.detach().double().numpy()
         op = g.opacities.detach().float()
-        if sc.faces is not None:
+        if sc.faces is not None and not nearest_vertex:
             b = bind(sc.mesh, mu) if binding is None else binding
             w = vertex_weights_filled(b.vertex_weights(sc.n, op), sc.vertices, mu, np.nonzero(op.numpy() > 0.5)[0])
             return cls(g, sc, b, None, None, w)
@@ -202,7 +206,8 @@ class SemMorph3D:
         )
 
     def prepare(self, inputs: MethodInputs, workdir: Path, progress: Any) -> None:
-        from ..gaussians.fitting import PRESETS, cache_path, default_cache_dir, fit_cached
+        """Fits, scaffolds, binding, training and colour paths of one pair (module docstring), each stage timed."""
+        from ..gaussians.fitting import PRESETS
         from ..gaussians.render import resolve_backend
 
         cfg = self.config
@@ -213,23 +218,50 @@ class SemMorph3D:
         self.background = tuple(inputs.background)
         fcfg = dataclasses.replace(PRESETS[cfg.fit_preset], background=tuple(inputs.background))
         self.device = "cuda" if resolve_backend(fcfg.backend) == "gsplat" else "cpu"
+        captures = (inputs.source, inputs.target)
+        fits, fit_ids = self._fits(captures, fcfg, progress)
+        scs = self._scaffolds(fits, captures, fit_ids, progress)
+        t0 = time.perf_counter()
+        self._bind(fits, captures, scs, fcfg, fit_ids, progress)
+        self.stage_seconds["binding"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        self.traj: Trajectory = self._trained(scs, fit_ids, Path(workdir), progress)
+        self.stage_seconds["training"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        self._setup_paths()
+        self.stage_seconds["colours"] = time.perf_counter() - t0
+        self.stage_seconds["rendering"] = 0.0
+
+    def _fits(self, captures: tuple[Capture, Capture], fcfg: Any, progress: Any) -> tuple[list[Gaussians], list[str]]:
+        """The Gaussian fits of A and B (cached per object) and their cache ids."""
+        from ..gaussians.fitting import cache_path, fit_cached
+
         fits, fit_ids = [], []
-        for name, cap in (("fit_a", inputs.source), ("fit_b", inputs.target)):
-            progress(0, 1, f"{name}: Gaussian fit ({cfg.fit_preset}, cached per object)")
+        for name, cap in zip(("fit_a", "fit_b"), captures):
+            progress(0, 1, f"{name}: Gaussian fit ({self.config.fit_preset}, cached per object)")
             t0 = time.perf_counter()
             fits.append(fit_cached(cap, fcfg, progress=lambda d, n, m, name=name: progress(d, n, f"{name}: {m}")))
             fit_ids.append(cache_path(cap, fcfg).stem)
             self.stage_seconds[name] = time.perf_counter() - t0
+        return fits, fit_ids
+
+    def _scaffolds(
+        self, fits: list[Gaussians], captures: tuple[Capture, Capture], fit_ids: list[str], progress: Any
+    ) -> list[Scaffold]:
+        """Both scaffolds (cached per fit), with what building them cost now (0 for a cached one; its stats
+        keep the build time)."""
+        from ..gaussians.fitting import default_cache_dir
+
+        cfg = self.config
         sc_dir = default_cache_dir().parent / "semmorph3d" / "scaffolds"
         scs = []
         t0 = time.perf_counter()
-        for g, cap, fid in zip(fits, (inputs.source, inputs.target), fit_ids):
+        for g, cap, fid in zip(fits, captures, fit_ids):
             progress(0, 1, f"scaffold: {cfg.anchor} ({cfg.mesh_extractor}, {cfg.mesh_vertices} vertices), geodesics")
             scs.append(
                 build_scaffold(g, list(cap.cameras), cfg, sc_dir, fid, lambda m: progress(0, 1, f"scaffold: {m}"))
             )
         self.stage_seconds["scaffolds"] = time.perf_counter() - t0
-        # what building the scaffolds cost now (0 for a scaffold read from the cache; its stats keep the build time)
         self.stage_seconds["mesh"] = sum(
             float(s.stats.get("mesh_seconds", 0)) for s in scs if not s.stats.get("cached")
         )
@@ -237,11 +269,23 @@ class SemMorph3D:
             float(s.stats.get("geodesic_seconds", 0)) for s in scs if not s.stats.get("cached")
         )
         self.scaffold_stats = [s.stats for s in scs]
-        t0 = time.perf_counter()
+        return scs
+
+    def _bind(
+        self,
+        fits: list[Gaussians],
+        captures: tuple[Capture, Capture],
+        scs: list[Scaffold],
+        fcfg: Any,
+        fit_ids: list[str],
+        progress: Any,
+    ) -> None:
+        """``self.a``, ``self.b``: each fit bound to its scaffold, or its refined bound model (``refine_steps``)."""
+        cfg = self.config
         self.refine_stats: list[dict[str, Any]] = []
         if cfg.refine_steps > 0:
             anchored = []
-            for g, cap, sc, fid in zip(fits, (inputs.source, inputs.target), scs, fit_ids):
+            for g, cap, sc, fid in zip(fits, captures, scs, fit_ids):
                 model, st = self._refined(g, cap, sc, fcfg, fid, progress)
                 self.refine_stats.append(st)
                 v0 = torch.as_tensor(sc.vertices, dtype=torch.float32)
@@ -252,17 +296,16 @@ class SemMorph3D:
                 float(st.get("seconds", 0)) for st in self.refine_stats if not st.get("cached")
             )
         else:
-            self.a = _Anchored.of(fits[0], scs[0])
-            self.b = _Anchored.of(fits[1], scs[1])
-        self.stage_seconds["binding"] = time.perf_counter() - t0
-        colours = None
-        if cfg.smooth_in_training:
-            colours = (
-                self.a.vertex_colours(canonical_colours(self.a.g)),
-                self.b.vertex_colours(canonical_colours(self.b.g)),
-            )
+            nearest = cfg.anchor == "vertex"
+            self.a = _Anchored.of(fits[0], scs[0], nearest_vertex=nearest)
+            self.b = _Anchored.of(fits[1], scs[1], nearest_vertex=nearest)
 
+    def _train_key(self, fit_ids: list[str]) -> str:
+        """The key of a trained pair: the fits and the fields training depends on (a resumed run reuses it)."""
+        cfg = self.config
         train_doc = {"fits": fit_ids, "version": TRAIN_VERSION, **{k: getattr(cfg, k) for k in TRAIN_FIELDS}}
+        if cfg.anchor == "vertex":  # the same scaffolds and losses as 'mesh': the same training
+            train_doc["anchor"] = "mesh"
         if cfg.smooth_in_training:
             train_doc.update({k: getattr(cfg, k) for k in COLOUR_FIELDS})
         if cfg.init_from:
@@ -271,9 +314,20 @@ class SemMorph3D:
                 if Path(cfg.init_from).is_file()
                 else "missing"
             )
-        key = hashlib.sha256(json.dumps(train_doc, sort_keys=True).encode()).hexdigest()
-        net_path = Path(workdir) / "networks.pt"
-        t0 = time.perf_counter()
+        return hashlib.sha256(json.dumps(train_doc, sort_keys=True).encode()).hexdigest()
+
+    def _trained(self, scs: list[Scaffold], fit_ids: list[str], workdir: Path, progress: Any) -> Trajectory:
+        """The trained pair: the networks of ``workdir/networks.pt`` when a resumed run left them with this
+        key, else a training (from ``init_from`` if set), saved there."""
+        cfg = self.config
+        colours = None
+        if cfg.smooth_in_training:
+            colours = (
+                self.a.vertex_colours(canonical_colours(self.a.g)),
+                self.b.vertex_colours(canonical_colours(self.b.g)),
+            )
+        key = self._train_key(fit_ids)
+        net_path = workdir / "networks.pt"
         init = load_networks(cfg.init_from) if cfg.init_from else None
         cached = None
         if net_path.is_file():  # a resumed run: this pair was trained, its frames were not all written
@@ -292,17 +346,13 @@ class SemMorph3D:
                 colours=colours,
             )
             traj.history, traj.seconds = cached.get("history", []), float(cached.get("seconds", 0.0))
+            traj.grad_ratios = cached.get("grad_ratios", [])
             self.trained_from_cache = True
         else:
             traj = train_pair(scs[0], scs[1], cfg, lambda i, n, msg: progress(i, n, msg), init=init, colours=colours)
             save_networks(net_path, traj, cfg, key)  # kept with the run: init_from=<run>/work/<pair>/networks.pt
             self.trained_from_cache = False
-        self.traj: Trajectory = traj
-        self.stage_seconds["training"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        self._setup_paths()
-        self.stage_seconds["colours"] = time.perf_counter() - t0
-        self.stage_seconds["rendering"] = 0.0
+        return traj
 
     def _refined(self, g: Gaussians, capture: Capture, sc: Scaffold, fcfg: Any, fit_id: str, progress: Any):
         """The mesh-bound model of one object refined on its input views (:mod:`.refine`),
@@ -561,7 +611,7 @@ class SemMorph3D:
         t = float(t)
         if self.a.scaffold.faces is None:
             raise TexmorphError(
-                f"method {self.spec.id!r}: render='mesh' needs a mesh anchor (anchor='mesh'), "
+                f"method {self.spec.id!r}: render='mesh' needs a mesh (anchor='mesh' or 'vertex'), "
                 f"got anchor={self.config.anchor!r}"
             )
         v = self.vertices_at(t)
@@ -594,7 +644,7 @@ class SemMorph3D:
     @torch.no_grad()
     def export_geometry(self, t: float, path: Path) -> None:
         """The morph's geometry at ``t`` as PLY: the deformed mesh with vertex colours (A's
-        mesh; for the bidirectional morph B's mesh from t = 0.5 on); for anchor='points',
+        mesh, also for anchor='vertex'; for the bidirectional morph B's mesh from t = 0.5 on); for anchor='points',
         the centres of the Gaussians with opacity above 0.5 (at most 20 000, evenly chosen)."""
         t = float(t)
         path = Path(path)
@@ -647,6 +697,11 @@ class SemMorph3D:
             "pi_entropy": round(ent, 4),
             "pi_coverage": round(float(len(torch.unique(pi.argmax(1)))) / pi.shape[1], 4),
         }
+        if self.traj.grad_ratios:  # how much of each step each weighted loss term drives (docs/semmorph3d.md)
+            out["grad_norm_ratio"] = {k: round(v, 4) for k, v in self.traj.grad_ratio_means().items()}
+            out["grad_norm_ratio_steps"] = [
+                {k: (v if k == "it" else round(v, 4)) for k, v in r.items()} for r in self.traj.grad_ratios
+            ]
         if self.traj.stats:
             out["correspondence"] = self.traj.stats
         if self.refine_stats:

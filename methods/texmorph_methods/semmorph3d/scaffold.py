@@ -24,7 +24,7 @@ from texmorph.types import Camera
 
 from ..gaussians.model import Gaussians
 from ..geometry.extract import extract_mesh
-from ..geometry.graph import HybridGraph, geodesics, hybrid_graph, mesh_graph
+from ..geometry.graph import HybridGraph, bridged, bridging_edges, geodesics, hybrid_graph, mesh_graph
 from ..geometry.mesh import Mesh, vertex_normals
 from .networks import normalized_adjacency
 
@@ -93,7 +93,10 @@ class Scaffold:
 
 
 def scaffold_key(fit_id: str, config: Any) -> str:
+    """The cache key of a scaffold; ``anchor='vertex'`` deforms the same mesh as ``'mesh'`` and shares its scaffold."""
     doc = {"version": SCAFFOLD_VERSION, "fit": fit_id, **{k: getattr(config, k) for k in _FIELDS}}
+    if doc["anchor"] == "vertex":
+        doc["anchor"] = "mesh"
     return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:20]
 
 
@@ -125,27 +128,15 @@ def _point_normals(p: np.ndarray, k: int = 12) -> np.ndarray:
 
 
 def _knn_graph(p: np.ndarray, k: int) -> HybridGraph:
-    from scipy.sparse.csgraph import connected_components
     from scipy.spatial import cKDTree
 
     _, nn = cKDTree(p).query(p, k=min(k + 1, len(p)))
     e = np.stack([np.repeat(np.arange(len(p)), nn.shape[1] - 1), nn[:, 1:].ravel()], 1)
     e = np.unique(np.sort(e, axis=1), axis=0)
     g = HybridGraph(len(p), e, np.linalg.norm(p[e[:, 0]] - p[e[:, 1]], axis=1), 0, len(e), 0)
-    ncomp, lab = connected_components(g.csr(), directed=False)
-    if ncomp > 1:  # join each smaller piece to the largest by its closest pair (floaters, thin gaps)
-        main = np.bincount(lab).argmax()
-        extra = []
-        tree = cKDTree(p[lab == main])
-        main_idx = np.nonzero(lab == main)[0]
-        for c in range(ncomp):
-            if c == main:
-                continue
-            members = np.nonzero(lab == c)[0]
-            d, j = tree.query(p[members], k=1)
-            a = int(np.argmin(d))
-            extra.append((min(members[a], main_idx[j[a]]), max(members[a], main_idx[j[a]])))
-        e = np.concatenate([e, np.array(extra, dtype=np.int64)])
+    extra = bridging_edges(p, g)
+    if len(extra):  # join each smaller piece to the largest by its closest pair (floaters, thin gaps)
+        e = np.concatenate([e, extra])
         g = HybridGraph(len(p), e, np.linalg.norm(p[e[:, 0]] - p[e[:, 1]], axis=1), 0, len(e), 0)
     return g
 
@@ -169,8 +160,15 @@ def build_scaffold(
             return sc
     stats: dict[str, Any] = {}
     t0 = time.perf_counter()
-    if config.anchor == "mesh":
-        res = extract_mesh(g, config.mesh_extractor, config.mesh_vertices, config.mesh_resolution, cameras, progress)
+    if config.anchor in ("mesh", "vertex"):
+        if config.mesh_extractor == "density-parts":
+            from .parts import parts_mesh
+
+            res = parts_mesh(g, cameras, config.mesh_vertices, config.mesh_resolution, progress=progress)
+        else:
+            res = extract_mesh(
+                g, config.mesh_extractor, config.mesh_vertices, config.mesh_resolution, cameras, progress
+            )
         mesh = res.mesh
         v, f = mesh.vertices, mesh.faces
         normals = vertex_normals(v, f)
@@ -190,6 +188,13 @@ def build_scaffold(
             graph = mesh_graph(v, f)
         else:
             raise TexmorphError(f"semmorph3d: graph must be 'hybrid' or 'mesh', got {config.graph!r}")
+        if config.mesh_extractor == "density-parts":  # pieces the k-NN edges leave apart: joined by closest pairs
+            from .parts import mesh_components
+
+            graph, stats["bridges"] = bridged(v, graph)
+            piece = mesh_components(mesh)
+            stats["mesh_components"] = int(piece.max()) + 1
+            stats["edges_between_pieces"] = int((piece[graph.edges[:, 0]] != piece[graph.edges[:, 1]]).sum())
         edges = mesh_graph(v, f).edges  # ARAP, L_smooth and the GCN use the mesh's own edges
     elif config.anchor == "points":
         mu = g.means.detach().double().numpy()
@@ -203,7 +208,7 @@ def build_scaffold(
         graph = _knn_graph(v, config.knn)
         edges = graph.edges
     else:
-        raise TexmorphError(f"semmorph3d: anchor must be 'mesh' or 'points', got {config.anchor!r}")
+        raise TexmorphError(f"semmorph3d: anchor must be 'mesh', 'vertex' or 'points', got {config.anchor!r}")
     progress(f"geodesics between {len(v)} vertices")
     D = geodesics(graph)
     stats.update(

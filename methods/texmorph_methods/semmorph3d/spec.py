@@ -17,7 +17,11 @@ __all__ = [
     "SEMMORPH3D",
     "SEMMORPH3D_BI",
     "SEMMORPH3D_PLUS",
+    "PointMorphConfig",
     "NO_MESH",
+    "KNN",
+    "NEAREST_VERTEX",
+    "HYBRID_GRAPH",
     "NO_SMOOTH",
     "NO_GEO",
     "NO_ARAP",
@@ -28,8 +32,8 @@ __all__ = [
 
 #: Fields with a fixed set of values.
 CHOICES = {
-    "mesh_extractor": ("density", "tsdf", "poisson"),
-    "anchor": ("mesh", "points"),
+    "mesh_extractor": ("density", "tsdf", "poisson", "density-parts"),
+    "anchor": ("mesh", "points", "vertex"),
     "graph": ("hybrid", "mesh"),
     "colour_target": ("pi", "nearest"),
     "handover": ("fade", "dissolve"),
@@ -51,10 +55,14 @@ IMPL = "texmorph_methods.semmorph3d.method:SemMorph3D"
 class SemMorphConfig:
     # --- inputs: fits and base meshes ---
     fit_preset: str = "default"  # Gaussian fit of A and B (texmorph_methods.gaussians.PRESETS), shared by every pair
-    mesh_extractor: str = "density"  # density | tsdf | poisson (texmorph_methods.geometry.extract)
+    # density | tsdf | poisson (texmorph_methods.geometry.extract: one closed component); density-parts: the
+    # density extractor keeping every piece of the object, not only the largest (.parts)
+    mesh_extractor: str = "density"
     mesh_resolution: int = 128  # voxels along the longest side of the extraction grid
     mesh_vertices: int = 2000  # vertices after decimation (the size of Pi and of the geodesic matrices)
-    anchor: str = "mesh"  # mesh: Gaussians bound to faces (Eq. 1); points: flow on Gaussian centres (no-mesh ablation)
+    # mesh: Gaussians bound to faces (Eq. 1); vertex: each Gaussian follows its nearest mesh vertex, offset kept
+    # (semmorph3d-nearest-vertex); points: the flow on samples of the Gaussian centres over a k-NN graph (-knn)
+    anchor: str = "mesh"
     refine_steps: int = 0  # steps of the mesh-bound model on the input views after binding (0: bind the fit as it is)
     refine_offset_weight: float = 0.01  # penalty on (d / mean edge length)^2 during the refinement
     refine_lr_offset: float = 2e-4  # Adam step of the normal offsets d (object units)
@@ -119,9 +127,9 @@ class SemMorphConfig:
         for k, choices in CHOICES.items():
             if getattr(self, k) not in choices:
                 raise TexmorphError(f"semmorph3d: {k} must be one of {', '.join(choices)}, got {getattr(self, k)!r}")
-        if self.render == "mesh" and self.anchor != "mesh":
+        if self.render == "mesh" and self.anchor == "points":
             raise TexmorphError(
-                f"semmorph3d: render='mesh' shows the morphed mesh, which needs anchor='mesh', got "
+                f"semmorph3d: render='mesh' shows the morphed mesh, which needs anchor='mesh' or 'vertex', got "
                 f"anchor={self.anchor!r}"
             )
         if not 0.0 <= self.handover_start < self.handover_end <= 1.0:
@@ -152,9 +160,14 @@ class SemMorphConfig:
             raise TexmorphError(
                 "semmorph3d: appearance='detail' draws B's own Gaussians too: it needs bidirectional=true"
             )
-        if (self.refine_steps or self.descriptors != "none" or self.align != "none") and self.anchor != "mesh":
+        if (self.refine_steps or self.descriptors != "none" or self.align != "none") and self.anchor == "points":
             raise TexmorphError(
-                f"semmorph3d: refine_steps, descriptors and align need a mesh (anchor='mesh'), got "
+                f"semmorph3d: refine_steps, descriptors and align need a mesh (anchor='mesh' or 'vertex'), got "
+                f"anchor={self.anchor!r}"
+            )
+        if self.refine_steps and self.anchor != "mesh":
+            raise TexmorphError(
+                f"semmorph3d: refine_steps refines Gaussians bound to faces, which needs anchor='mesh', got "
                 f"anchor={self.anchor!r}"
             )
         if (
@@ -195,8 +208,46 @@ class _PlusConfig(SemMorphConfig):
 
 
 @dataclass(frozen=True)
-class _NoMeshConfig(SemMorphConfig):
+class _KnnConfig(SemMorphConfig):
     anchor: str = "points"
+
+
+@dataclass(frozen=True)
+class _NearestVertexConfig(SemMorphConfig):
+    anchor: str = "vertex"
+
+
+@dataclass(frozen=True)
+class _HybridGraphConfig(SemMorphConfig):
+    mesh_extractor: str = "density-parts"
+    reject_shortcuts: bool = False
+
+
+@dataclass(frozen=True)
+class PointMorphConfig:
+    """``semmorph3d-no-mesh``: the transport of ``morphflow`` (its fields, its defaults) and no mesh (.points)."""
+
+    fit_preset: str = "default"  # Gaussian fits of A and B (texmorph_methods.gaussians.PRESETS), shared with semmorph3d
+    support: int = 4096  # Gaussians per side the transport is solved between (a seeded, mass-weighted pick)
+    blur: float = 0.02  # geomloss's blur: the entropic scale in object units (epsilon = blur^2)
+    scaling: float = 0.9  # geomloss's epsilon-scaling ratio (closer to 1: more Sinkhorn iterations, more exact)
+    colour_weight: float = 0.25  # weight of colour (RGB in [0, 1]) against position in the transport cost
+    min_opacity: float = 0.05  # Gaussians fainter than this carry no mass (they still follow the flow)
+    neighbours: int = 4  # support points whose flow each other Gaussian follows (inverse-distance weights)
+    seed: int = 0  # seeds the support pick
+
+    def __post_init__(self) -> None:
+        if self.support < 16 or self.neighbours < 1:
+            raise TexmorphError(
+                f"semmorph3d-no-mesh: need support >= 16 and neighbours >= 1, got {self.support}, {self.neighbours}"
+            )
+        if self.blur <= 0 or not 0.0 < self.scaling < 1.0 or self.colour_weight < 0:
+            raise TexmorphError(
+                f"semmorph3d-no-mesh: need blur > 0, 0 < scaling < 1 and colour_weight >= 0, got "
+                f"{self.blur}, {self.scaling}, {self.colour_weight}"
+            )
+        if not 0.0 <= self.min_opacity < 1.0:
+            raise TexmorphError(f"semmorph3d-no-mesh: min_opacity must be in [0, 1), got {self.min_opacity}")
 
 
 @dataclass(frozen=True)
@@ -235,14 +286,22 @@ class _NeuroMorphMeshConfig(_NeuroMorphConfig):
     render: str = "mesh"
 
 
-def _spec(id: str, name: str, description: str, config: type, paper: str = PAPER, ablation_of: str = "") -> MethodSpec:
+def _spec(
+    id: str,
+    name: str,
+    description: str,
+    config: type,
+    paper: str = PAPER,
+    ablation_of: str = "",
+    implementation: str = IMPL,
+) -> MethodSpec:
     return MethodSpec(
         id=id,
         name=name,
         version="1",
         description=description,
         track="multiview",
-        implementation=IMPL,
+        implementation=implementation,
         inputs=("source_views", "target_views"),
         outputs=("rgba", "geometry", "correspondence", "gaussians"),
         config=config,
@@ -275,8 +334,32 @@ SEMMORPH3D_PLUS = _spec(
 NO_MESH = _spec(
     "semmorph3d-no-mesh",
     "SemMorph3D w/o mesh guidance",
+    "Ablation, the paper's point-based morph: a transport between the Gaussians (position + colour, as "
+    "morphflow's), each Gaussian interpolated on its own; no mesh, graph, networks or ARAP",
+    PointMorphConfig,
+    ablation_of="semmorph3d",
+    implementation="texmorph_methods.semmorph3d.points:PointMorph",
+)
+KNN = _spec(
+    "semmorph3d-knn",
+    "SemMorph3D on a k-NN graph",
     "Ablation: the flow on Gaussian centres over a k-NN graph, no mesh anchor",
-    _NoMeshConfig,
+    _KnnConfig,
+    ablation_of="semmorph3d",
+)
+NEAREST_VERTEX = _spec(
+    "semmorph3d-nearest-vertex",
+    "SemMorph3D, nearest-vertex binding",
+    "Ablation: each Gaussian follows its nearest mesh vertex instead of its face (no barycentric binding)",
+    _NearestVertexConfig,
+    ablation_of="semmorph3d",
+)
+HYBRID_GRAPH = _spec(
+    "semmorph3d-hybrid-graph",
+    "SemMorph3D, hybrid graph across pieces",
+    "Every piece of the extracted mesh kept and the k-NN shortcuts between them too: the hybrid graph "
+    "bridging the gaps, as the paper claims it",
+    _HybridGraphConfig,
     ablation_of="semmorph3d",
 )
 NO_SMOOTH = _spec(
@@ -313,4 +396,17 @@ NEUROMORPH_MESH = _spec(
     paper=NEUROMORPH.paper,
 )
 
-SPECS = (SEMMORPH3D, SEMMORPH3D_BI, SEMMORPH3D_PLUS, NO_MESH, NO_SMOOTH, NO_GEO, NO_ARAP, NEUROMORPH, NEUROMORPH_MESH)
+SPECS = (
+    SEMMORPH3D,
+    SEMMORPH3D_BI,
+    SEMMORPH3D_PLUS,
+    NO_MESH,
+    KNN,
+    NEAREST_VERTEX,
+    HYBRID_GRAPH,
+    NO_SMOOTH,
+    NO_GEO,
+    NO_ARAP,
+    NEUROMORPH,
+    NEUROMORPH_MESH,
+)

@@ -51,6 +51,8 @@ __all__ = [
     "Trajectory",
     "Alignment",
     "train_pair",
+    "grad_checkpoints",
+    "GRAD_CHECKPOINTS",
     "save_networks",
     "load_networks",
     "NETWORKS_FORMAT",
@@ -97,7 +99,7 @@ TRAIN_FIELDS = (
     "flow_refine_iterations",
 )
 #: with smooth_in_training, the colours enter training: the fields that decide them are part of the key
-COLOUR_FIELDS = ("fit_preset", "refine_steps", "refine_offset_weight", "refine_lr_offset", "lambda_smooth")
+COLOUR_FIELDS = ("fit_preset", "refine_steps", "refine_offset_weight", "refine_lr_offset", "lambda_smooth", "anchor")
 #: HKS and WKS channels of the ``descriptors="spectral"`` GCN inputs, from this many eigenpairs
 N_HKS, N_WKS, N_EIGEN = 8, 16, 64
 
@@ -190,6 +192,13 @@ class Trajectory:
     align: Alignment = field(default_factory=Alignment.identity)  # source -> target frame (identity: none)
     stats: dict[str, Any] = field(default_factory=dict)  # rotation search, Pi's sharpness
     potentials: dict[str, Any] | None = None  # the Sinkhorn potentials f, g and eps of a sharp Pi (to rebuild it)
+    # |grad (weight x term)| / |grad loss| of each loss term at the steps of grad_checkpoints
+    grad_ratios: list[dict[str, float]] = field(default_factory=list)
+
+    def grad_ratio_means(self) -> dict[str, float]:
+        """Each term's gradient-norm ratio averaged over the measured steps (``{}`` when none was)."""
+        keys = sorted({k for r in self.grad_ratios for k in r if k != "it"})
+        return {k: float(np.mean([r[k] for r in self.grad_ratios if k in r])) for k in keys}
 
     @property
     def v_flow(self) -> torch.Tensor:
@@ -251,24 +260,11 @@ def _times(k: int, gen: torch.Generator) -> list[float]:
     return [0.0] + [(i + 0.05 + 0.9 * ui) / k for i, ui in enumerate(u)] + [1.0]
 
 
-# denormals flushed (softmax(100 cos) underflows to them: 8x slower without) in every thread torch uses, the
-# caller's included, and back as it was after (gaussians.fpstate)
-@pinned_float_state(flush_denormal=True)
-def train_pair(
-    src: Scaffold,
-    tgt: Scaffold,
-    config: Any,
-    progress: Callable[[int, int, str], None] | None = None,
-    init: dict[str, Any] | None = None,
-    colours: tuple[torch.Tensor, torch.Tensor] | None = None,
-) -> Trajectory:
-    """Optimise the networks for ``src -> tgt`` (module docstring). ``init``: networks from
-    :func:`load_networks` to start from (then ``config.finetune_iterations`` steps).
-    ``colours``: the vertex colours ``([n, 3], [m, 3])`` of both scaffolds, needed with
-    ``config.smooth_in_training``."""
-    torch.manual_seed(config.seed)
-    gen = torch.Generator().manual_seed(config.seed)
-    t0 = time.perf_counter()
+def _aligned_sides(
+    src: Scaffold, tgt: Scaffold, config: Any, init: dict[str, Any] | None
+) -> tuple[_Side, _Side, Alignment, dict[str, Any]]:
+    """Both scaffolds as tensors with their descriptors, the source turned into the target's frame by
+    the alignment (the one ``init`` was trained in, or a new rotation search), and the search's stats."""
     a, b = _Side.of(src), _Side.of(tgt)
     stats: dict[str, Any] = {}
     if config.descriptors == "spectral":
@@ -278,9 +274,6 @@ def train_pair(
         d = init["align"]  # the alignment the networks were trained in (a search again could differ)
         align = Alignment(d["R"], d["c_src"], d["c_tgt"])
         stats.update(init.get("stats") or {})
-        if not align.is_identity:
-            a.v = align.forward(a.v)
-            a.nrm = a.nrm @ align.R.T
     elif config.align == "rotation":
         from .correspondence import rotation_search
 
@@ -301,36 +294,37 @@ def train_pair(
             "score": round(fit.score, 5),
             "identity_score": round(fit.identity_score, 5),
         }
-        if not align.is_identity:
-            a.v = align.forward(a.v)
-            a.nrm = a.nrm @ align.R.T
-    stats["prepare_seconds"] = round(time.perf_counter() - t0, 3)
-    if config.smooth_in_training and colours is None:
-        raise TexmorphError("semmorph3d: smooth_in_training needs the vertex colours of both scaffolds")
-    nets = MorphNets(config.hidden, config.layers, 0 if a.desc is None else a.desc.shape[1])
-    iterations = config.iterations
-    if init is not None:
-        nets.load_state_dict(init["state"])
-        iterations = config.finetune_iterations
-    if config.geo_schedule not in ("always", "warmup"):
-        raise TexmorphError(f"semmorph3d: geo_schedule must be 'always' or 'warmup', got {config.geo_schedule!r}")
-    neuro = config.recipe == "neuromorph"
-    opt = torch.optim.Adam(nets.parameters(), lr=config.lr)
-    n = a.v.shape[0]
-    n_rows = min(config.geo_rows, n)
-    warm_steps = int(round(config.warmup * iterations))
-    if config.smooth_in_training:
-        c_a, c_b = (c.float() for c in colours)
-        s_edges = torch.as_tensor(src.edges, dtype=torch.int64)
-        s_geo = torch.as_tensor(src.edge_geodesic(), dtype=torch.float32)
-    history: list[dict[str, float]] = []
-    for it in range(iterations):
-        warm = it < warm_steps
+    if config.align == "rotation" and not align.is_identity:
+        a.v = align.forward(a.v)
+        a.nrm = a.nrm @ align.R.T
+    return a, b, align, stats
+
+
+@dataclass(eq=False)
+class _Step:
+    """What one training step needs besides the networks: the sides, the colours of L_smooth, the generator."""
+
+    a: _Side
+    b: _Side
+    config: Any
+    gen: torch.Generator
+    iterations: int
+    colours: tuple[torch.Tensor, torch.Tensor] | None  # [n, 3], [m, 3] vertex colours (smooth_in_training)
+    smooth_edges: torch.Tensor | None  # [E, 2] the source's edges and their geodesic lengths [E] (L_smooth)
+    smooth_geo: torch.Tensor | None
+
+    def loss(self, nets: MorphNets, it: int) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """The loss of step ``it`` and its unweighted terms (module docstring: the two recipes)."""
+        a, b, config, gen = self.a, self.b, self.config, self.gen
+        n = a.v.shape[0]
+        n_rows = min(config.geo_rows, n)
+        neuro = config.recipe == "neuromorph"
+        warm = it < int(round(config.warmup * self.iterations))
         pi, pi_rev = _pis(nets, a, b, config.sigma)
         disp = pi @ b.v - a.v
         if neuro:
-            times = _neuromorph_times(it, iterations)
-            warm = it < iterations // 2
+            times = _neuromorph_times(it, self.iterations)
+            warm = it < self.iterations // 2
         else:
             times = _times(0 if warm else config.time_samples, gen)
         states = [a.v] + [nets.flow(a.v, disp, t, a.adj) for t in times[1:]]
@@ -363,14 +357,35 @@ def train_pair(
                 rows = torch.randperm(n, generator=gen)[:n_rows]
                 terms["geo"] = geodesic_distortion(pi, a.geo, b.geo, rows)
                 loss = loss + config.lambda_geo * terms["geo"]
-        if config.smooth_in_training and config.lambda_smooth > 0:
+        if self.colours is not None and config.lambda_smooth > 0:
+            c_a, c_b = self.colours
             ts = times[1:-1] or [float(torch.rand(1, generator=gen))]
             tt = torch.as_tensor(ts, dtype=torch.float32)[:, None, None]
             cols = (1 - tt) * c_a + tt * (pi @ c_b)  # [T, n, 3]: the target colours carried through Pi
-            terms["smooth"] = texture_smoothness(cols, s_edges, s_geo)
+            terms["smooth"] = texture_smoothness(cols, self.smooth_edges, self.smooth_geo)
             loss = loss + config.lambda_smooth * terms["smooth"]
+        return loss, terms
+
+
+def _optimise(
+    nets: MorphNets, step: _Step, progress: Callable[[int, int, str], None] | None, t0: float
+) -> tuple[list[dict[str, float]], list[dict[str, float]]]:
+    """Adam on both networks for ``step.iterations`` steps: the history of losses and terms, and the
+    gradient-norm ratios of the terms at the steps of :func:`grad_checkpoints`."""
+    config, iterations = step.config, step.iterations
+    opt = torch.optim.Adam(nets.parameters(), lr=config.lr)
+    params = [p for p in nets.parameters() if p.requires_grad]
+    checkpoints = grad_checkpoints(iterations)
+    weights = _term_weights(config)
+    history: list[dict[str, float]] = []
+    grad_ratios: list[dict[str, float]] = []
+    for it in range(iterations):
+        loss, terms = step.loss(nets, it)
         opt.zero_grad(set_to_none=True)
-        loss.backward()
+        if it in checkpoints:
+            grad_ratios.append(_grad_ratios(it, loss, terms, weights, params))
+        else:
+            loss.backward()
         opt.step()
         rec = {
             "it": it,
@@ -381,21 +396,74 @@ def train_pair(
         history.append(rec)
         if progress is not None and (it % 10 == 0 or it == iterations - 1):
             progress(it + 1, iterations, f"train {it + 1}/{iterations} loss {rec['loss']:.4g}")
-    with torch.no_grad():
-        pi, pi_rev = _pis(nets, a, b, config.sigma)
-        potentials = None
-        if config.correspondence == "sinkhorn":
-            from .correspondence import pi_from_potentials, sharp_correspondence
+    return history, grad_ratios
 
-            t1 = time.perf_counter()
-            fa, fb = _features(nets, a, b)
-            if init is not None and init.get("potentials") is not None and iterations == 0:
-                potentials = init["potentials"]
-                pi = pi_from_potentials(fa, fb, potentials)
-            else:
-                pi, potentials = sharp_correspondence(fa, fb, eps_end=config.sinkhorn_eps)
-                stats["sinkhorn_seconds"] = round(time.perf_counter() - t1, 3)
-            pi_rev = pi.T / pi.T.sum(1, keepdim=True).clamp_min(1e-30)
+
+@torch.no_grad()
+def _final_correspondence(
+    nets: MorphNets, a: _Side, b: _Side, config: Any, init: dict[str, Any] | None, iterations: int, stats: dict
+) -> tuple[torch.Tensor, torch.Tensor, dict[str, Any] | None]:
+    """Pi and its reverse from the trained features: the softmax of Eq. 2, or the sharp Sinkhorn plan
+    (rebuilt from ``init``'s potentials when no step was taken), with its potentials."""
+    pi, pi_rev = _pis(nets, a, b, config.sigma)
+    potentials = None
+    if config.correspondence == "sinkhorn":
+        from .correspondence import pi_from_potentials, sharp_correspondence
+
+        t1 = time.perf_counter()
+        fa, fb = _features(nets, a, b)
+        if init is not None and init.get("potentials") is not None and iterations == 0:
+            potentials = init["potentials"]
+            pi = pi_from_potentials(fa, fb, potentials)
+        else:
+            pi, potentials = sharp_correspondence(fa, fb, eps_end=config.sinkhorn_eps)
+            stats["sinkhorn_seconds"] = round(time.perf_counter() - t1, 3)
+        pi_rev = pi.T / pi.T.sum(1, keepdim=True).clamp_min(1e-30)
+    return pi, pi_rev, potentials
+
+
+# denormals flushed (softmax(100 cos) underflows to them: 8x slower without) in every thread torch uses, the
+# caller's included, and back as it was after (gaussians.fpstate)
+@pinned_float_state(flush_denormal=True)
+def train_pair(
+    src: Scaffold,
+    tgt: Scaffold,
+    config: Any,
+    progress: Callable[[int, int, str], None] | None = None,
+    init: dict[str, Any] | None = None,
+    colours: tuple[torch.Tensor, torch.Tensor] | None = None,
+) -> Trajectory:
+    """Optimise the networks for ``src -> tgt`` (module docstring). ``init``: networks from
+    :func:`load_networks` to start from (then ``config.finetune_iterations`` steps).
+    ``colours``: the vertex colours ``([n, 3], [m, 3])`` of both scaffolds, needed with
+    ``config.smooth_in_training``."""
+    torch.manual_seed(config.seed)
+    gen = torch.Generator().manual_seed(config.seed)
+    t0 = time.perf_counter()
+    a, b, align, stats = _aligned_sides(src, tgt, config, init)
+    stats["prepare_seconds"] = round(time.perf_counter() - t0, 3)
+    if config.smooth_in_training and colours is None:
+        raise TexmorphError("semmorph3d: smooth_in_training needs the vertex colours of both scaffolds")
+    nets = MorphNets(config.hidden, config.layers, 0 if a.desc is None else a.desc.shape[1])
+    iterations = config.iterations
+    if init is not None:
+        nets.load_state_dict(init["state"])
+        iterations = config.finetune_iterations
+    if config.geo_schedule not in ("always", "warmup"):
+        raise TexmorphError(f"semmorph3d: geo_schedule must be 'always' or 'warmup', got {config.geo_schedule!r}")
+    smooth = config.smooth_in_training and colours is not None
+    step = _Step(
+        a,
+        b,
+        config,
+        gen,
+        iterations,
+        tuple(c.float() for c in colours) if smooth else None,  # type: ignore[arg-type, union-attr]
+        torch.as_tensor(src.edges, dtype=torch.int64) if smooth else None,
+        torch.as_tensor(src.edge_geodesic(), dtype=torch.float32) if smooth else None,
+    )
+    history, grad_ratios = _optimise(nets, step, progress, t0)
+    pi, pi_rev, potentials = _final_correspondence(nets, a, b, config, init, iterations, stats)
     if config.correspondence == "sinkhorn" and config.flow_refine_iterations > 0:
         history += _refine_flow(nets, a, b, pi, pi_rev, config, gen, progress, t0)
     nets.eval()
@@ -411,7 +479,55 @@ def train_pair(
         align,
         stats,
         potentials,
+        grad_ratios,
     )
+
+
+#: Training steps at which the gradient norm of each loss term is measured (:func:`grad_checkpoints`).
+GRAD_CHECKPOINTS = 10
+
+
+def grad_checkpoints(iterations: int) -> set[int]:
+    """The steps whose per-term gradient norms are measured: ``GRAD_CHECKPOINTS`` evenly spaced ones,
+    the first and the last included (each costs one extra backward pass per term)."""
+    if iterations <= 0:
+        return set()
+    return {int(round(k * (iterations - 1) / GRAD_CHECKPOINTS)) for k in range(GRAD_CHECKPOINTS + 1)}
+
+
+def _term_weights(config: Any) -> dict[str, float]:
+    """The weight of each loss term in the training loss, as :func:`train_pair` sums them."""
+    reverse = 1.0 if config.recipe == "neuromorph" else config.align_reverse
+    return {
+        "align": config.lambda_align,
+        "align_reverse": config.lambda_align * reverse,
+        "arap": config.lambda_arap,
+        "geo": config.lambda_geo,
+        "smooth": config.lambda_smooth,
+    }
+
+
+def _grad_ratios(
+    it: int,
+    loss: torch.Tensor,
+    terms: dict[str, torch.Tensor],
+    weights: dict[str, float],
+    params: list[torch.Tensor],
+) -> dict[str, float]:
+    """``|grad (weight x term)| / |grad loss|`` over all the networks' parameters for each term of one
+    step, and ``loss.backward()`` (what the step applies: the same gradient as without the measurement)."""
+
+    def norm(grads: Any) -> float:
+        return float(torch.sqrt(sum((g.double() ** 2).sum() for g in grads if g is not None)))
+
+    per_term = {
+        k: norm(torch.autograd.grad(weights[k] * v, params, retain_graph=True, allow_unused=True))
+        for k, v in terms.items()
+        if v.requires_grad
+    }
+    loss.backward()
+    total = norm(p.grad for p in params)
+    return {"it": it, **{k: v / max(total, 1e-30) for k, v in per_term.items()}}
 
 
 def _refine_flow(
@@ -475,6 +591,7 @@ def save_networks(path: Path, traj: Trajectory, config: Any, key: str) -> None:
             "align": {"R": traj.align.R, "c_src": traj.align.c_src, "c_tgt": traj.align.c_tgt},
             "potentials": traj.potentials,
             "stats": traj.stats,
+            "grad_ratios": traj.grad_ratios,
         },
         tmp,
     )
