@@ -119,6 +119,133 @@ def offset_histogram(
     return out
 
 
+@dataclass(frozen=True, eq=False)
+class _Views:
+    """The input views the refinement trains on: the fit's training split at its resolution."""
+
+    cameras: list[Camera]
+    prem: torch.Tensor  # [N, H, W, 3] premultiplied colours
+    alpha: torch.Tensor  # [N, H, W]
+
+    @classmethod
+    def of(cls, cameras: Sequence[Camera], images: np.ndarray, fit_config: Any) -> "_Views":
+        from ..gaussians.fitting import prepare_views, split_views
+
+        cams, imgs = prepare_views(list(cameras), np.asarray(images), fit_config.resolution)
+        train, _ = split_views(len(cams), fit_config.holdout_every)
+        gt = torch.as_tensor(imgs[train], dtype=torch.float32)
+        return cls([cams[i] for i in train], gt[..., :3] * gt[..., 3:], gt[..., 3])
+
+    def psnr(self, gs: Gaussians, rasterize_mode: str) -> float:
+        """Mean PSNR of ``gs`` over the views, on a white background."""
+        from ..gaussians.losses import psnr
+        from ..gaussians.render import render
+
+        white = torch.ones(3)
+        with torch.no_grad():
+            vals = [
+                psnr(
+                    render(gs, c, background=white, rasterize_mode=rasterize_mode).rgb,
+                    self.prem[i] + (1 - self.alpha[i])[..., None],
+                )
+                for i, c in enumerate(self.cameras)
+            ]
+        return float(np.mean(vals))
+
+
+def _trainable(model: BoundModel, fit_config: Any, lr_offset: float) -> tuple[dict[str, torch.Tensor], Any]:
+    """The bound model's fields as leaf tensors and their Adam optimiser (the fit's learning rates)."""
+    oc = fit_config.optim
+    params = {
+        "offset": model.binding.offset.clone().requires_grad_(True),
+        "q_local": model.q_local.clone().requires_grad_(True),
+        "log_scales": model.log_scales.clone().requires_grad_(True),
+        "logit_opacities": model.logit_opacities.clone().requires_grad_(True),
+        "sh0": model.sh[:, :1].clone().requires_grad_(True),
+        "shN": model.sh[:, 1:].clone().requires_grad_(True),
+    }
+    lrs = {
+        "offset": lr_offset,
+        "q_local": oc.lr_quats,
+        "log_scales": oc.lr_scales,
+        "logit_opacities": oc.lr_opacity,
+        "sh0": oc.lr_sh0,
+        "shN": oc.lr_shN,
+    }
+    opt = torch.optim.Adam([{"params": [params[k]], "lr": lrs[k]} for k in params], eps=1e-15)
+    return params, opt
+
+
+def _optimised(
+    model: BoundModel,
+    v: torch.Tensor,
+    views: _Views,
+    fit_config: Any,
+    steps: int,
+    offset_weight: float,
+    lr_offset: float,
+    h: float,
+    seed: int,
+    progress: Any,
+) -> BoundModel:
+    """``steps`` Adam steps of the bound model on the views (the fit's loss and learning rates, the offsets
+    at ``lr_offset`` with the penalty ``offset_weight * mean((d / h)^2)``), random view order and backgrounds."""
+    from ..gaussians.losses import ssim
+    from ..gaussians.render import render
+
+    oc = fit_config.optim
+    mode = fit_config.rasterize_mode
+    cams, prem, alpha = views.cameras, views.prem, views.alpha
+    params, opt = _trainable(model, fit_config, lr_offset)
+    gen = torch.Generator().manual_seed(seed)
+    b0 = model.binding
+    q_face = rotmat_to_quat(face_frames(v, b0.faces)[b0.face])
+    max_log_scale = float(np.log(fit_config.max_scale))
+    order: list[int] = []
+    for it in range(steps):
+        if not order:
+            order = torch.randperm(len(cams), generator=gen).tolist()
+        i = order.pop()
+        bg = (
+            torch.rand(3, generator=gen)
+            if oc.random_background
+            else torch.as_tensor(fit_config.background, dtype=torch.float32)
+        )
+        b = Binding(b0.face, b0.bary, params["offset"], b0.faces)
+        gs = Gaussians(
+            b.positions(v),
+            quat_multiply(q_face, params["q_local"]),
+            params["log_scales"],
+            params["logit_opacities"],
+            torch.cat([params["sh0"], params["shN"]], 1),
+        )
+        out = render(gs, cams[i], background=bg, rasterize_mode=mode)
+        target = prem[i] + (1 - alpha[i])[..., None] * bg
+        l1 = (out.rgb - target).abs().mean()
+        loss = (
+            (1 - oc.lambda_dssim) * l1
+            + oc.lambda_dssim * (1 - ssim(out.rgb, target))
+            + oc.lambda_alpha * (out.alpha - alpha[i]).abs().mean()
+            + offset_weight * ((params["offset"] / h) ** 2).mean()
+        )
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        with torch.no_grad():
+            params["log_scales"].clamp_(max=max_log_scale)
+        if progress is not None and (it % 25 == 0 or it == steps - 1):
+            progress(it + 1, steps, f"refine binding {it + 1}/{steps} loss {float(loss.detach()):.4f}")
+    with torch.no_grad():
+        q = params["q_local"] / params["q_local"].norm(dim=1, keepdim=True).clamp_min(1e-12)
+        return BoundModel(
+            Binding(b0.face, b0.bary, params["offset"].detach().clone(), b0.faces),
+            q.detach(),
+            params["log_scales"].detach().clone(),
+            params["logit_opacities"].detach().clone(),
+            torch.cat([params["sh0"], params["shN"]], 1).detach().clone(),
+        )
+
+
 def refine_binding(
     g: Gaussians,
     mesh: Mesh,
@@ -139,10 +266,6 @@ def refine_binding(
     model and statistics: PSNR on the views (white background) before and after, the |d|
     histograms before and after, seconds.
     """
-    from ..gaussians.fitting import prepare_views, split_views
-    from ..gaussians.losses import psnr, ssim
-    from ..gaussians.render import render
-
     if steps < 0:
         raise TexmorphError(f"refine_binding: steps must be >= 0, got {steps}")
     t0 = time.perf_counter()
@@ -150,97 +273,19 @@ def refine_binding(
     v = torch.as_tensor(mesh.vertices, dtype=torch.float32)
     e = mesh.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
     h = float(np.linalg.norm(mesh.vertices[e[:, 0]] - mesh.vertices[e[:, 1]], axis=1).mean())
-    cams, imgs = prepare_views(list(cameras), np.asarray(images), fit_config.resolution)
-    train, _ = split_views(len(cams), fit_config.holdout_every)
-    cams = [cams[i] for i in train]
-    gt = torch.as_tensor(imgs[train], dtype=torch.float32)
-    prem, alpha = gt[..., :3] * gt[..., 3:], gt[..., 3]
-    white = torch.ones(3)
+    views = _Views.of(cameras, images, fit_config)
     mode = fit_config.rasterize_mode
-
-    def view_psnr(gs: Gaussians) -> float:
-        with torch.no_grad():
-            vals = [
-                psnr(render(gs, c, background=white, rasterize_mode=mode).rgb, prem[i] + (1 - alpha[i])[..., None])
-                for i, c in enumerate(cams)
-            ]
-        return float(np.mean(vals))
-
     stats: dict[str, Any] = {
         "mean_edge": round(h, 5),
         "gaussians": g.n,
         "steps": steps,
         "offset_hist_before": offset_histogram(model.binding.offset, h),
     }
-    stats["psnr_free_fit"] = round(view_psnr(g), 3)
-    stats["psnr_bound_before"] = round(view_psnr(model.gaussians(v)), 3)
+    stats["psnr_free_fit"] = round(views.psnr(g, mode), 3)
+    stats["psnr_bound_before"] = round(views.psnr(model.gaussians(v), mode), 3)
     if steps > 0:
-        oc = fit_config.optim
-        params = {
-            "offset": model.binding.offset.clone().requires_grad_(True),
-            "q_local": model.q_local.clone().requires_grad_(True),
-            "log_scales": model.log_scales.clone().requires_grad_(True),
-            "logit_opacities": model.logit_opacities.clone().requires_grad_(True),
-            "sh0": model.sh[:, :1].clone().requires_grad_(True),
-            "shN": model.sh[:, 1:].clone().requires_grad_(True),
-        }
-        lrs = {
-            "offset": lr_offset,
-            "q_local": oc.lr_quats,
-            "log_scales": oc.lr_scales,
-            "logit_opacities": oc.lr_opacity,
-            "sh0": oc.lr_sh0,
-            "shN": oc.lr_shN,
-        }
-        opt = torch.optim.Adam([{"params": [params[k]], "lr": lrs[k]} for k in params], eps=1e-15)
-        gen = torch.Generator().manual_seed(seed)
-        b0 = model.binding
-        q_face = rotmat_to_quat(face_frames(v, b0.faces)[b0.face])
-        max_log_scale = float(np.log(fit_config.max_scale))
-        order: list[int] = []
-        for it in range(steps):
-            if not order:
-                order = torch.randperm(len(cams), generator=gen).tolist()
-            i = order.pop()
-            bg = (
-                torch.rand(3, generator=gen)
-                if oc.random_background
-                else torch.as_tensor(fit_config.background, dtype=torch.float32)
-            )
-            b = Binding(b0.face, b0.bary, params["offset"], b0.faces)
-            gs = Gaussians(
-                b.positions(v),
-                quat_multiply(q_face, params["q_local"]),
-                params["log_scales"],
-                params["logit_opacities"],
-                torch.cat([params["sh0"], params["shN"]], 1),
-            )
-            out = render(gs, cams[i], background=bg, rasterize_mode=mode)
-            target = prem[i] + (1 - alpha[i])[..., None] * bg
-            l1 = (out.rgb - target).abs().mean()
-            loss = (
-                (1 - oc.lambda_dssim) * l1
-                + oc.lambda_dssim * (1 - ssim(out.rgb, target))
-                + oc.lambda_alpha * (out.alpha - alpha[i]).abs().mean()
-                + offset_weight * ((params["offset"] / h) ** 2).mean()
-            )
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            with torch.no_grad():
-                params["log_scales"].clamp_(max=max_log_scale)
-            if progress is not None and (it % 25 == 0 or it == steps - 1):
-                progress(it + 1, steps, f"refine binding {it + 1}/{steps} loss {float(loss.detach()):.4f}")
-        with torch.no_grad():
-            q = params["q_local"] / params["q_local"].norm(dim=1, keepdim=True).clamp_min(1e-12)
-            model = BoundModel(
-                Binding(b0.face, b0.bary, params["offset"].detach().clone(), b0.faces),
-                q.detach(),
-                params["log_scales"].detach().clone(),
-                params["logit_opacities"].detach().clone(),
-                torch.cat([params["sh0"], params["shN"]], 1).detach().clone(),
-            )
-    stats["psnr_bound_after"] = round(view_psnr(model.gaussians(v)), 3)
+        model = _optimised(model, v, views, fit_config, steps, offset_weight, lr_offset, h, seed, progress)
+    stats["psnr_bound_after"] = round(views.psnr(model.gaussians(v), mode), 3)
     stats["offset_hist_after"] = offset_histogram(model.binding.offset, h)
     stats["seconds"] = round(time.perf_counter() - t0, 2)
     return model, stats
