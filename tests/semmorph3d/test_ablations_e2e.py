@@ -33,8 +33,20 @@ def test_the_variants_are_listed_as_ablations_of_semmorph3d():
 def test_variant_passes_test_method(method, test_split, texmorph_home):
     env = {"TEXMORPH_HOME": str(texmorph_home), "OMP_NUM_THREADS": "2"}
     small = POINT_SMALL if method == "semmorph3d-no-mesh" else SMALL
-    r = texmorph_cli("test-method", method, "--data-dir", str(texmorph_home), "--no-order-check", *small, env=env)
+    # the hybrid graph on the pair whose target (the orange) has a mesh of several pieces on this preset
+    pair = ["--pair", "apple-orange"] if method == "semmorph3d-hybrid-graph" else []
+    r = texmorph_cli(
+        "test-method", method, "--data-dir", str(texmorph_home), "--no-order-check", *pair, *small, env=env
+    )
     assert r.returncode == 0 and "FAIL" not in r.stdout, r.stdout + r.stderr
+    if method == "semmorph3d-hybrid-graph":
+        from texmorph_methods.semmorph3d.scaffold import Scaffold
+
+        stats = [Scaffold.load(p).stats for p in (texmorph_home / "semmorph3d" / "scaffolds").glob("*.npz")]
+        pieces = [st for st in stats if "mesh_components" in st]
+        assert len(pieces) == 2, stats
+        assert max(st["mesh_components"] for st in pieces) >= 2, pieces
+        assert all(st["edges_between_pieces"] > 0 for st in pieces if st["mesh_components"] > 1), pieces
 
 
 @pytest.mark.slow
