@@ -2,8 +2,10 @@
 
 One implementation (``texmorph_methods.semmorph3d.method:SemMorph3D``), one config class;
 each variant is its own method id whose config differs only in its defaults, so that
-tables show it as a row and ``--set`` can still change any field. docs/semmorph3d.md
-describes every field and where it departs from the paper.
+tables show it as a row and ``--set`` can still change any field. The exception is
+``semmorph3d-no-mesh``, the paper's point-based morph, which has no mesh, graph or networks:
+its own implementation (``.points:PointMorph``) and config (:class:`PointMorphConfig`).
+docs/semmorph3d.md describes every field and where it departs from the paper.
 """
 
 from __future__ import annotations
