@@ -159,7 +159,7 @@ def rotation_search(
     """The rotation about the centroids taking ``src [n, 3]`` onto ``tgt [m, 3]`` (module docstring).
 
     ``desc_*``: per-point descriptors ``[n, d]``, ``[m, d]`` (rotation invariant, e.g.
-    :func:`~texmorph_methods.geometry.spectral.spectral_descriptors`), standardised jointly and
+    :func:`~texmorph_methods.semmorph3d.spectral.spectral_descriptors`), standardised jointly and
     weighted by ``descriptor_weight`` against positions. Candidates: the identity and
     ``n_rotations`` seeded uniform rotations, ranked by the one-sided distance of the turned
     source's positions to the target's; the ``refine`` best go through ``icp_steps`` steps of
