@@ -92,18 +92,18 @@ def _graph_costs(role: str, v: np.ndarray, f: np.ndarray, cfg) -> None:
 def _step_costs(scaffolds: list, cfg) -> None:
     """One training step's cost, forward + backward, and its forward parts'."""
     from texmorph_methods.semmorph3d.losses import alignment, arap_path, geodesic_distortion
-    from texmorph_methods.semmorph3d.train import MorphNets, _pis, _Side
+    from texmorph_methods.semmorph3d.train import MorphNets, pis, Side
 
-    a, b = _Side.of(scaffolds[0]), _Side.of(scaffolds[1])
+    a, b = Side.of(scaffolds[0]), Side.of(scaffolds[1])
     nets = MorphNets(cfg.hidden, cfg.layers)
     rows = torch.randperm(a.v.shape[0])[: cfg.geo_rows]
     times = [0.0, 0.3, 0.6, 0.85, 1.0]
 
     def features():
-        return _pis(nets, a, b, cfg.sigma)
+        return pis(nets, a, b, cfg.sigma)
 
     def step():
-        pi, pr = _pis(nets, a, b, cfg.sigma)
+        pi, pr = pis(nets, a, b, cfg.sigma)
         disp = pi @ b.v - a.v
         states = [a.v] + [nets.flow(a.v, disp, t, a.adj) for t in times[1:]]
         loss = (

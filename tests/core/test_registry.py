@@ -115,6 +115,25 @@ def test_import_boundaries_hold():
     assert r.returncode == 0, r.stdout + r.stderr
 
 
+def test_no_module_imports_another_modules_private_names():
+    """A name that starts with ``_`` is private to its module (docs/architecture.md): no package module
+    or benchmark imports one from another module (the package's own tests may)."""
+    import ast
+
+    root = Path(__file__).resolve().parents[2]
+    found = []
+    for folder in ("texmorph", "methods", "metrics", "datasets", "leaderboard", "gaussians", "benchmarks"):
+        for path in sorted((root / folder).rglob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text(), str(path))):
+                if isinstance(node, ast.ImportFrom):
+                    found += [
+                        f"{path.relative_to(root)}:{node.lineno} imports {a.name} from {node.module or '.'}"
+                        for a in node.names
+                        if a.name.startswith("_") and not a.name.startswith("__") and a.name != "_supervise"
+                    ]
+    assert not found, "\n".join(found)
+
+
 def test_plugin_commands_route_through_entry_points():
     r = texmorph_cli("--help")
     listed = r.stdout.split()

@@ -16,7 +16,7 @@ from texmorph_gaussians.geometry.mesh import Mesh, unique_edges, vertex_normals
 from texmorph_methods.semmorph3d.graph import bridged, bridging_edges, geodesics, hybrid_graph, mesh_graph
 from texmorph_methods.morphflow.method import dual_flows
 from texmorph_methods.semmorph3d import train as train_mod
-from texmorph_methods.semmorph3d.method import _Anchored
+from texmorph_methods.semmorph3d.anchored import Anchored
 from texmorph_methods.semmorph3d.parts import mesh_components, parts_mesh
 from texmorph_methods.semmorph3d.points import PointPath
 from texmorph_methods.semmorph3d.scaffold import Scaffold, scaffold_key
@@ -89,8 +89,8 @@ def test_nearest_vertex_binding_reproduces_the_fit_and_ignores_the_faces_turn():
     sc = _scaffold(mesh)
     g = surface_gaussians(icosphere(4, 0.52), 800, seed=2)
     v0 = torch.as_tensor(mesh.vertices, dtype=torch.float32)
-    face = _Anchored.of(g, sc)
-    near = _Anchored.of(g, sc, nearest_vertex=True)
+    face = Anchored.of(g, sc)
+    near = Anchored.of(g, sc, nearest_vertex=True)
     assert face.binding is not None and near.binding is None
     assert torch.allclose(near.means(v0), g.means, atol=1e-6) and torch.allclose(face.means(v0), g.means, atol=1e-5)
     nn = np.linalg.norm(g.means.double().numpy()[:, None] - mesh.vertices[None], axis=2).argmin(1)

@@ -215,21 +215,21 @@ def test_neuromorph_arap_is_zero_for_a_rigid_motion_and_known_for_a_scaling():
 
 
 def test_detail_path_ends_at_its_own_colours_and_keeps_the_contrast_of_unrelated_details():
-    from texmorph_methods.semmorph3d.method import _DetailPath, _local_correlation
+    from texmorph_methods.semmorph3d.appearance import DetailPath, local_correlation
 
     g = torch.Generator().manual_seed(0)
     n = 4000
     lf0, lf1 = torch.full((n, 3), 0.4), torch.full((n, 3), 0.6)
     hf0, hf1 = 0.1 * torch.randn(n, 3, generator=g), 0.1 * torch.randn(n, 3, generator=g)
     pos = torch.rand(n, 3, generator=g)
-    rho = _local_correlation(pos, hf0, hf1)
+    rho = local_correlation(pos, hf0, hf1)
     assert float(rho.mean()) < 0.15  # unrelated details: nearly uncorrelated
-    p = _DetailPath(lf0, lf1, hf0, hf1, rho, torch.zeros(n, 0, 3))
+    p = DetailPath(lf0, lf1, hf0, hf1, rho, torch.zeros(n, 0, 3))
     torch.testing.assert_close(p.at(0.0), (lf0 + hf0).clamp(0, 1))
     torch.testing.assert_close(p.at(1.0), (lf1 + hf1).clamp(0, 1))
     mid = p.at(0.5) - 0.5
     assert float(mid.std()) == pytest.approx(0.1, rel=0.15)  # a plain average would keep 0.071
-    same = _DetailPath(lf0, lf1, hf0, hf0.clone(), _local_correlation(pos, hf0, hf0), torch.zeros(n, 0, 3))
+    same = DetailPath(lf0, lf1, hf0, hf0.clone(), local_correlation(pos, hf0, hf0), torch.zeros(n, 0, 3))
     torch.testing.assert_close(same.at(0.5), (0.5 + hf0).clamp(0, 1), atol=1e-5, rtol=0)  # alike: linear
 
 

@@ -20,7 +20,16 @@ from texmorph_gaussians.model import SH_C0, Gaussians
 
 from .losses import texture_smoothness
 
-__all__ = ["canonical_colours", "ColourPath", "vertex_weights_filled"]
+__all__ = [
+    "canonical_colours",
+    "ColourPath",
+    "vertex_weights_filled",
+    "smooth_vertices",
+    "local_correlation",
+    "DetailPath",
+    "smoothstep",
+    "axis_matched",
+]
 
 
 def canonical_colours(g: Gaussians) -> torch.Tensor:
@@ -100,3 +109,59 @@ class ColourPath:
             out.append(float(loss.detach()))
         self.delta = delta.detach()
         return out
+
+
+def smooth_vertices(values: torch.Tensor, edges: np.ndarray, rounds: int, lam: float = 0.5) -> torch.Tensor:
+    """``values [V, C]`` after ``rounds`` of ``x <- (1 - lam) x + lam mean(neighbours)``."""
+    e = torch.as_tensor(edges, dtype=torch.int64)
+    i = torch.cat([e[:, 0], e[:, 1]])
+    j = torch.cat([e[:, 1], e[:, 0]])
+    deg = torch.zeros(values.shape[0]).index_add_(0, i, torch.ones(len(i))).clamp_min(1)[:, None]
+    x = values.float()
+    for _ in range(rounds):
+        x = (1 - lam) * x + lam * torch.zeros_like(x).index_add_(0, i, x[j]) / deg
+    return x
+
+
+def local_correlation(pos: torch.Tensor, x: torch.Tensor, y: torch.Tensor, k: int = 16) -> torch.Tensor:
+    """``[N]`` in [0, 1]: the correlation of ``x`` and ``y`` (``[N, C]``, all channels together)
+    over each point's ``k`` nearest neighbours in ``pos [N, 3]``, negative values clamped to 0."""
+    from scipy.spatial import cKDTree
+
+    _, nn = cKDTree(pos.double().numpy()).query(pos.double().numpy(), k=min(k, len(pos)))
+    nn = torch.as_tensor(nn, dtype=torch.int64).reshape(len(pos), -1)
+    xs, ys = x[nn], y[nn]  # [N, k, C]
+    xs = xs - xs.mean(1, keepdim=True)
+    ys = ys - ys.mean(1, keepdim=True)
+    num = (xs * ys).sum((1, 2))
+    den = (xs.pow(2).sum((1, 2)) * ys.pow(2).sum((1, 2))).sqrt().clamp_min(1e-12)
+    return (num / den).clamp(0, 1)
+
+
+@dataclass(eq=False)
+class DetailPath:
+    """Colours of one object's Gaussians for ``appearance='detail'`` (SemMorph3D._setup_detail)."""
+
+    lf0: torch.Tensor  # [N, 3] low-frequency colour at t = 0
+    lf1: torch.Tensor  # [N, 3] ... at t = 1
+    hf0: torch.Tensor  # [N, 3] detail at t = 0
+    hf1: torch.Tensor  # [N, 3] ... at t = 1
+    rho: torch.Tensor  # [N] how alike the two details are, in [0, 1]
+    sh_rest_other: torch.Tensor  # [N, K - 1, 3] the partner's view-dependent SH (the other end's)
+
+    def at(self, t: float) -> torch.Tensor:
+        norm = torch.sqrt((1 - t) ** 2 + t**2 + 2 * t * (1 - t) * self.rho).clamp_min(1e-6)[:, None]
+        return ((1 - t) * self.lf0 + t * self.lf1 + ((1 - t) * self.hf0 + t * self.hf1) / norm).clamp(0, 1)
+
+
+def smoothstep(x: torch.Tensor) -> torch.Tensor:
+    x = x.clamp(0, 1)
+    return x * x * (3 - 2 * x)
+
+
+def axis_matched(log_a: torch.Tensor, log_b: torch.Tensor) -> torch.Tensor:
+    """B's log-scales assigned to A's axes by rank (A's flattest axis gets B's flattest scale)."""
+    order = torch.argsort(log_a, dim=1)
+    out = torch.empty_like(log_a)
+    out.scatter_(1, order, torch.sort(log_b, dim=1).values)
+    return out

@@ -15,7 +15,6 @@ import dataclasses
 import hashlib
 import json
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -26,8 +25,17 @@ from texmorph import Camera, Capture, MethodInputs, MethodSpec, TexmorphError
 from texmorph_gaussians.geometry.mesh import Mesh, closest_points
 from texmorph_gaussians.model import SH_C0, Gaussians, rgb_to_sh
 
-from .appearance import ColourPath, canonical_colours, vertex_weights_filled
-from .binding import Binding, bind, face_frames, quat_multiply, rotmat_to_quat
+from .anchored import Anchored
+from .appearance import (
+    ColourPath,
+    DetailPath,
+    axis_matched,
+    canonical_colours,
+    local_correlation,
+    smooth_vertices,
+    smoothstep,
+)
+from .binding import bind
 from .scaffold import Scaffold, build_scaffold, scaffold_key
 from .train import COLOUR_FIELDS, TRAIN_FIELDS, TRAIN_VERSION, Trajectory, load_networks, save_networks, train_pair
 
@@ -40,143 +48,6 @@ def check_config(cfg: Any) -> None:
 
     if cfg.fit_preset not in PRESETS:
         raise TexmorphError(f"semmorph3d: unknown fit_preset {cfg.fit_preset!r}. Available: {', '.join(PRESETS)}")
-
-
-@dataclass(eq=False)
-class _Anchored:
-    """One object's Gaussians bound to its scaffold."""
-
-    g: Gaussians
-    scaffold: Scaffold
-    binding: Binding | None  # mesh anchor
-    node: torch.Tensor | None  # [N] nearest scaffold point (point and vertex anchors)
-    node_offset: torch.Tensor | None  # [N, 3]
-    weights: torch.Tensor  # sparse [V, N]: Gaussians -> vertex colours
-
-    @classmethod
-    def of(
-        cls, g: Gaussians, sc: Scaffold, binding: Binding | None = None, nearest_vertex: bool = False
-    ) -> "_Anchored":
-        """Bind ``g`` to ``sc`` (or take ``binding``, e.g. a refined one, which reproduces ``g``):
-        to its faces (Eq. 1), or, for a point scaffold or with ``nearest_vertex``, each Gaussian to
-        its nearest vertex with its offset from it.
-        Vertex colours average the bound Gaussians weighted by opacity: a faint Gaussian inside
-        the object (its colour is whatever the fit left there) must not set the colour of the
-        surface around it."""
-        mu = g.means.detach().double().numpy()
-        op = g.opacities.detach().float()
-        if sc.faces is not None and not nearest_vertex:
-            b = bind(sc.mesh, mu) if binding is None else binding
-            w = vertex_weights_filled(b.vertex_weights(sc.n, op), sc.vertices, mu, np.nonzero(op.numpy() > 0.5)[0])
-            return cls(g, sc, b, None, None, w)
-        from scipy.spatial import cKDTree
-
-        _, nn = cKDTree(sc.vertices).query(mu, k=1)
-        node = torch.as_tensor(nn, dtype=torch.int64)
-        off = torch.as_tensor(mu - sc.vertices[nn], dtype=torch.float32)
-        tot = torch.zeros(sc.n).index_add_(0, node, op)
-        w = torch.sparse_coo_tensor(
-            torch.stack([node, torch.arange(len(nn))]),
-            op / tot[node].clamp_min(1e-12),
-            (sc.n, len(nn)),
-            check_invariants=True,
-        )
-        return cls(
-            g,
-            sc,
-            None,
-            node,
-            off,
-            vertex_weights_filled(w.coalesce(), sc.vertices, mu, np.nonzero(op.numpy() > 0.5)[0]),
-        )
-
-    def means(self, vertices: torch.Tensor) -> torch.Tensor:
-        if self.binding is not None:
-            return self.binding.positions(vertices)
-        return vertices[self.node] + self.node_offset
-
-    def rotations(self, vertices: torch.Tensor, rest: torch.Tensor) -> torch.Tensor:
-        """Quaternions with each Gaussian's rotation carried by its face's rotation from ``rest``."""
-        if self.binding is None:
-            return self.g.quats
-        fr = face_frames(vertices, self.binding.faces)[self.binding.face]
-        f0 = face_frames(rest, self.binding.faces)[self.binding.face]
-        q = rotmat_to_quat(fr @ f0.transpose(-1, -2))
-        return quat_multiply(q, self.g.quats / self.g.quats.norm(dim=1, keepdim=True))
-
-    def vertex_colours(self, colours: torch.Tensor) -> torch.Tensor:
-        return torch.sparse.mm(self.weights, colours)
-
-    @property
-    def mean_edge(self) -> float:
-        e = self.scaffold.edges
-        v = self.scaffold.vertices
-        return float(np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1).mean())
-
-    def near_surface(self, opacity_min: float = 0.5, offset_edges: float = 2.0) -> np.ndarray:
-        """Indices of the opaque Gaussians near the surface: opacity above ``opacity_min`` and (mesh
-        anchor) within ``offset_edges`` mean edge lengths of their face (all of them if none is)."""
-        keep = self.g.opacities.detach() > opacity_min
-        if self.binding is not None:
-            keep &= self.binding.offset.abs() <= offset_edges * self.mean_edge
-        idx = torch.nonzero(keep).squeeze(1).numpy()
-        return idx if len(idx) else np.arange(self.g.n)
-
-
-def _smooth_vertices(values: torch.Tensor, edges: np.ndarray, rounds: int, lam: float = 0.5) -> torch.Tensor:
-    """``values [V, C]`` after ``rounds`` of ``x <- (1 - lam) x + lam mean(neighbours)``."""
-    e = torch.as_tensor(edges, dtype=torch.int64)
-    i = torch.cat([e[:, 0], e[:, 1]])
-    j = torch.cat([e[:, 1], e[:, 0]])
-    deg = torch.zeros(values.shape[0]).index_add_(0, i, torch.ones(len(i))).clamp_min(1)[:, None]
-    x = values.float()
-    for _ in range(rounds):
-        x = (1 - lam) * x + lam * torch.zeros_like(x).index_add_(0, i, x[j]) / deg
-    return x
-
-
-def _local_correlation(pos: torch.Tensor, x: torch.Tensor, y: torch.Tensor, k: int = 16) -> torch.Tensor:
-    """``[N]`` in [0, 1]: the correlation of ``x`` and ``y`` (``[N, C]``, all channels together)
-    over each point's ``k`` nearest neighbours in ``pos [N, 3]``, negative values clamped to 0."""
-    from scipy.spatial import cKDTree
-
-    _, nn = cKDTree(pos.double().numpy()).query(pos.double().numpy(), k=min(k, len(pos)))
-    nn = torch.as_tensor(nn, dtype=torch.int64).reshape(len(pos), -1)
-    xs, ys = x[nn], y[nn]  # [N, k, C]
-    xs = xs - xs.mean(1, keepdim=True)
-    ys = ys - ys.mean(1, keepdim=True)
-    num = (xs * ys).sum((1, 2))
-    den = (xs.pow(2).sum((1, 2)) * ys.pow(2).sum((1, 2))).sqrt().clamp_min(1e-12)
-    return (num / den).clamp(0, 1)
-
-
-@dataclass(eq=False)
-class _DetailPath:
-    """Colours of one object's Gaussians for ``appearance='detail'`` (SemMorph3D._setup_detail)."""
-
-    lf0: torch.Tensor  # [N, 3] low-frequency colour at t = 0
-    lf1: torch.Tensor  # [N, 3] ... at t = 1
-    hf0: torch.Tensor  # [N, 3] detail at t = 0
-    hf1: torch.Tensor  # [N, 3] ... at t = 1
-    rho: torch.Tensor  # [N] how alike the two details are, in [0, 1]
-    sh_rest_other: torch.Tensor  # [N, K - 1, 3] the partner's view-dependent SH (the other end's)
-
-    def at(self, t: float) -> torch.Tensor:
-        norm = torch.sqrt((1 - t) ** 2 + t**2 + 2 * t * (1 - t) * self.rho).clamp_min(1e-6)[:, None]
-        return ((1 - t) * self.lf0 + t * self.lf1 + ((1 - t) * self.hf0 + t * self.hf1) / norm).clamp(0, 1)
-
-
-def _smoothstep(x: torch.Tensor) -> torch.Tensor:
-    x = x.clamp(0, 1)
-    return x * x * (3 - 2 * x)
-
-
-def _axis_matched(log_a: torch.Tensor, log_b: torch.Tensor) -> torch.Tensor:
-    """B's log-scales assigned to A's axes by rank (A's flattest axis gets B's flattest scale)."""
-    order = torch.argsort(log_a, dim=1)
-    out = torch.empty_like(log_a)
-    out.scatter_(1, order, torch.sort(log_b, dim=1).values)
-    return out
 
 
 class SemMorph3D:
@@ -289,15 +160,15 @@ class SemMorph3D:
                 self.refine_stats.append(st)
                 v0 = torch.as_tensor(sc.vertices, dtype=torch.float32)
                 with torch.no_grad():
-                    anchored.append(_Anchored.of(model.gaussians(v0), sc, model.binding))
+                    anchored.append(Anchored.of(model.gaussians(v0), sc, model.binding))
             self.a, self.b = anchored
             self.stage_seconds["refine"] = sum(
                 float(st.get("seconds", 0)) for st in self.refine_stats if not st.get("cached")
             )
         else:
             nearest = cfg.anchor == "vertex"
-            self.a = _Anchored.of(fits[0], scs[0], nearest_vertex=nearest)
-            self.b = _Anchored.of(fits[1], scs[1], nearest_vertex=nearest)
+            self.a = Anchored.of(fits[0], scs[0], nearest_vertex=nearest)
+            self.b = Anchored.of(fits[1], scs[1], nearest_vertex=nearest)
 
     def _train_key(self, fit_ids: list[str]) -> str:
         """The key of a trained pair: the fits and the fields training depends on (a resumed run reuses it)."""
@@ -431,7 +302,7 @@ class SemMorph3D:
         if cfg.appearance == "detail":
             self._setup_detail(ca, cb, vc_a, vc_b)
 
-    def _far_or_faint(self, side: _Anchored) -> torch.Tensor:
+    def _far_or_faint(self, side: Anchored) -> torch.Tensor:
         """``[N]`` bool: Gaussians that leave the morph at its start (A) or join it at its end (B):
         farther than ``floater_offset`` mean edge lengths off their face, or nearly transparent."""
         far = side.g.opacities.detach() < 0.05
@@ -452,8 +323,8 @@ class SemMorph3D:
         from scipy.spatial import cKDTree
 
         a, b, traj = self.a, self.b, self.traj
-        lf_va = _smooth_vertices(vc_a, a.scaffold.edges, self.config.detail_lowpass)
-        lf_vb = _smooth_vertices(vc_b, b.scaffold.edges, self.config.detail_lowpass)
+        lf_va = smooth_vertices(vc_a, a.scaffold.edges, self.config.detail_lowpass)
+        lf_vb = smooth_vertices(vc_b, b.scaffold.edges, self.config.detail_lowpass)
         lf_a = self._gaussian_from_vertices(a, lf_va)
         lf_b = self._gaussian_from_vertices(b, lf_vb)
         hf_a, hf_b = ca - lf_a, cb - lf_b
@@ -465,25 +336,25 @@ class SemMorph3D:
         _, nn = cKDTree(a.g.means.detach().double().numpy()[pool_a]).query(mu_b0.double().numpy(), k=1)
         partner_a = torch.as_tensor(pool_a[nn], dtype=torch.int64)
         pa, pb = self.partner, partner_a
-        self._detail_a = _DetailPath(
+        self._detail_a = DetailPath(
             lf_a,
             self._gaussian_from_vertices(a, traj.pi @ lf_vb),
             hf_a,
             hf_b[pa],
-            _local_correlation(a.g.means.detach(), hf_a, hf_b[pa]),
+            local_correlation(a.g.means.detach(), hf_a, hf_b[pa]),
             b.g.sh[pa, 1:],
         )
-        self._detail_b = _DetailPath(
+        self._detail_b = DetailPath(
             self._gaussian_from_vertices(b, traj.pi_reverse @ lf_va),
             lf_b,
             hf_a[pb],
             hf_b,
-            _local_correlation(b.g.means.detach(), hf_a[pb], hf_b),
+            local_correlation(b.g.means.detach(), hf_a[pb], hf_b),
             a.g.sh[pb, 1:],
         )
 
     @staticmethod
-    def _gaussian_from_vertices(side: _Anchored, vertex_values: torch.Tensor) -> torch.Tensor:
+    def _gaussian_from_vertices(side: Anchored, vertex_values: torch.Tensor) -> torch.Tensor:
         """Per-Gaussian values ``[N, C]`` interpolated from vertex values ``[V, C]`` (barycentric)."""
         if side.binding is not None:
             w = side.binding.bary.clamp(0, 1)
@@ -535,17 +406,17 @@ class SemMorph3D:
         if self.config.residual == "linear":
             return float(t)
         lo = self.config.handover_end
-        return float(_smoothstep(torch.tensor((t - lo) / max(1e-9, 1.0 - lo)))) if lo < 1 else float(t >= 1)
+        return float(smoothstep(torch.tensor((t - lo) / max(1e-9, 1.0 - lo)))) if lo < 1 else float(t >= 1)
 
     def _handover(self, t: float, switch: torch.Tensor) -> torch.Tensor:
         """Weight of B's Gaussians at t (A's get 1 minus it), per Gaussian ``[N]``."""
         cfg = self.config
         lo, hi = cfg.handover_start, cfg.handover_end
         if cfg.handover == "fade":
-            return _smoothstep(torch.full_like(switch, (t - lo) / (hi - lo)))
+            return smoothstep(torch.full_like(switch, (t - lo) / (hi - lo)))
         width = 0.1 * (hi - lo)
         centre = lo + width / 2 + switch * (hi - lo - width)
-        return _smoothstep((t - centre) / width + 0.5)
+        return smoothstep((t - centre) / width + 0.5)
 
     @torch.no_grad()
     def vertices_at(self, t: float) -> torch.Tensor:
@@ -567,12 +438,12 @@ class SemMorph3D:
         sh = ga.sh.clone()
         detail = cfg.appearance == "detail"
         sh[:, 0] = rgb_to_sh(self._detail_a.at(t) if detail else self.path_a.at(t))
-        fade_a = 1.0 if self._fade_a is None else torch.where(self._fade_a, 1 - _smoothstep(torch.tensor(t / 0.1)), 1.0)
+        fade_a = 1.0 if self._fade_a is None else torch.where(self._fade_a, 1 - smoothstep(torch.tensor(t / 0.1)), 1.0)
         if not cfg.bidirectional:
             gp = b.g.index(self.partner)
             if sh.shape[1] > 1 and gp.sh.shape[1] == sh.shape[1]:
                 sh[:, 1:] = (1 - t) * ga.sh[:, 1:] + t * gp.sh[:, 1:]
-            scales = (1 - t) * ga.scales + t * torch.exp(_axis_matched(ga.log_scales, gp.log_scales))
+            scales = (1 - t) * ga.scales + t * torch.exp(axis_matched(ga.log_scales, gp.log_scales))
             op = ((1 - t) * ga.opacities + t * gp.opacities) * fade_a
             out = Gaussians(means, quats, torch.log(scales), torch.logit(op.clamp(1e-6, 1 - 1e-6)), sh)
         else:
@@ -592,7 +463,7 @@ class SemMorph3D:
             fade_b = (
                 1.0
                 if self._fade_b is None
-                else torch.where(self._fade_b, _smoothstep(torch.tensor((t - 0.9) / 0.1)), 1.0)
+                else torch.where(self._fade_b, smoothstep(torch.tensor((t - 0.9) / 0.1)), 1.0)
             )
             op_b = gb.opacities * self._handover(t, self._switch_b) * fade_b
             side_b = Gaussians(b.means(vb), qb, gb.log_scales, torch.logit(op_b.clamp(1e-6, 1 - 1e-6)), shb)

@@ -27,7 +27,7 @@ from texmorph import Camera, Capture, MethodInputs, MethodSpec, TexmorphError
 from texmorph_gaussians.model import SH_C0, Gaussians
 
 from ..morphflow.method import Flow, dual_flows
-from .method import _axis_matched
+from .appearance import axis_matched
 
 __all__ = ["PointMorph", "PointPath", "GEOMETRY_POINTS"]
 
@@ -47,7 +47,7 @@ class PointPath:
     @classmethod
     def of(cls, a: Gaussians, b: Gaussians, flow: Flow) -> "PointPath":
         p = b.index(flow.partner)
-        return cls(a, flow, p, torch.exp(_axis_matched(a.log_scales, p.log_scales)))
+        return cls(a, flow, p, torch.exp(axis_matched(a.log_scales, p.log_scales)))
 
     @torch.no_grad()
     def at(self, t: float) -> Gaussians:

@@ -112,7 +112,7 @@ class MorphNets(nn.Module):
 
 
 @dataclass
-class _Side:
+class Side:
     """A scaffold as tensors."""
 
     v: torch.Tensor  # [V, 3]
@@ -125,7 +125,7 @@ class _Side:
     desc: torch.Tensor | None = None  # [V, D] extra GCN inputs (intrinsic descriptors)
 
     @classmethod
-    def of(cls, sc: Scaffold) -> "_Side":
+    def of(cls, sc: Scaffold) -> "Side":
         dir_edges = np.concatenate([sc.edges, sc.edges[:, ::-1]])
         geo = torch.as_tensor(sc.geodesic, dtype=torch.float32)
         fe = None if sc.faces is None else torch.as_tensor(face_edges(sc.faces), dtype=torch.int64)
@@ -221,11 +221,11 @@ class Trajectory:
         return self.align.to_world(self.nets.flow(self.v_flow, self.displacement, t, self.adj), t)
 
 
-def _features(nets: MorphNets, a: _Side, b: _Side) -> tuple[torch.Tensor, torch.Tensor]:
+def _features(nets: MorphNets, a: Side, b: Side) -> tuple[torch.Tensor, torch.Tensor]:
     return nets.features(a.v, a.nrm, a.adj, a.desc), nets.features(b.v, b.nrm, b.adj, b.desc)
 
 
-def _pis(nets: MorphNets, a: _Side, b: _Side, sigma: float) -> tuple[torch.Tensor, torch.Tensor]:
+def pis(nets: MorphNets, a: Side, b: Side, sigma: float) -> tuple[torch.Tensor, torch.Tensor]:
     fa, fb = _features(nets, a, b)
     return soft_correspondence(fa, fb, sigma), soft_correspondence(fb, fa, sigma)
 
@@ -262,10 +262,10 @@ def _times(k: int, gen: torch.Generator) -> list[float]:
 
 def _aligned_sides(
     src: Scaffold, tgt: Scaffold, config: Any, init: dict[str, Any] | None
-) -> tuple[_Side, _Side, Alignment, dict[str, Any]]:
+) -> tuple[Side, Side, Alignment, dict[str, Any]]:
     """Both scaffolds as tensors with their descriptors, the source turned into the target's frame by
     the alignment (the one ``init`` was trained in, or a new rotation search), and the search's stats."""
-    a, b = _Side.of(src), _Side.of(tgt)
+    a, b = Side.of(src), Side.of(tgt)
     stats: dict[str, Any] = {}
     if config.descriptors == "spectral":
         a.desc, b.desc = _spectral_inputs(src, tgt)
@@ -304,8 +304,8 @@ def _aligned_sides(
 class _Step:
     """What one training step needs besides the networks: the sides, the colours of L_smooth, the generator."""
 
-    a: _Side
-    b: _Side
+    a: Side
+    b: Side
     config: Any
     gen: torch.Generator
     iterations: int
@@ -320,7 +320,7 @@ class _Step:
         n_rows = min(config.geo_rows, n)
         neuro = config.recipe == "neuromorph"
         warm = it < int(round(config.warmup * self.iterations))
-        pi, pi_rev = _pis(nets, a, b, config.sigma)
+        pi, pi_rev = pis(nets, a, b, config.sigma)
         disp = pi @ b.v - a.v
         if neuro:
             times = _neuromorph_times(it, self.iterations)
@@ -401,11 +401,11 @@ def _optimise(
 
 @torch.no_grad()
 def _final_correspondence(
-    nets: MorphNets, a: _Side, b: _Side, config: Any, init: dict[str, Any] | None, iterations: int, stats: dict
+    nets: MorphNets, a: Side, b: Side, config: Any, init: dict[str, Any] | None, iterations: int, stats: dict
 ) -> tuple[torch.Tensor, torch.Tensor, dict[str, Any] | None]:
     """Pi and its reverse from the trained features: the softmax of Eq. 2, or the sharp Sinkhorn plan
     (rebuilt from ``init``'s potentials when no step was taken), with its potentials."""
-    pi, pi_rev = _pis(nets, a, b, config.sigma)
+    pi, pi_rev = pis(nets, a, b, config.sigma)
     potentials = None
     if config.correspondence == "sinkhorn":
         from .correspondence import pi_from_potentials, sharp_correspondence
@@ -532,8 +532,8 @@ def _grad_ratios(
 
 def _refine_flow(
     nets: MorphNets,
-    a: _Side,
-    b: _Side,
+    a: Side,
+    b: Side,
     pi: torch.Tensor,
     pi_rev: torch.Tensor,
     config: Any,
