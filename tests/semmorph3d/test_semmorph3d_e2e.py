@@ -134,7 +134,8 @@ def test_bad_config_is_refused_with_the_choices(texmorph_home, test_split):
         env={"TEXMORPH_HOME": str(texmorph_home)},
     )
     assert r.returncode == 2
-    assert "mesh_extractor must be one of density, tsdf, poisson, density-parts, got 'marching'" in (r.stdout + r.stderr)
+    choices = "density, tsdf, poisson, density-parts"
+    assert f"mesh_extractor must be one of {choices}, got 'marching'" in (r.stdout + r.stderr)
 
 
 def test_morph_command_writes_video_frames_and_plys(semmorph_run, test_split, tmp_path):
