@@ -32,6 +32,7 @@ from ..model import Gaussians, covariance_3d
 from .mesh import Mesh, clean, decimate, largest_component
 
 __all__ = [
+    "occupancy",
     "EXTRACTORS",
     "Grid",
     "density_grid",
@@ -159,6 +160,21 @@ def _solid(occ: np.ndarray, close_iterations: int = 1) -> np.ndarray:
     return occ
 
 
+def occupancy(
+    g: Gaussians, cameras: Sequence[Camera] | None, resolution: int, level: float, report: Callable[[str], None]
+) -> tuple[Grid, np.ndarray]:
+    """The density grid of ``g`` and its occupied voxels (density above ``level``); with ``cameras`` also
+    what no view sees as free space, less the voxels outside a rendered silhouette (:func:`free_space`)."""
+    report(f"density grid of {g.n} Gaussians, {resolution} voxels a side")
+    grid = density_grid(g, resolution)
+    occ = grid.values > level
+    if cameras:
+        report(f"free space from {len(cameras)} depth renders")
+        free, sil_free = free_space(g, cameras, grid)
+        occ = (occ | ~free) & ~sil_free
+    return grid, occ
+
+
 def density_mesh(
     g: Gaussians,
     cameras: Sequence[Camera] | None = None,
@@ -177,13 +193,7 @@ def density_mesh(
     from scipy import ndimage
 
     report = progress or (lambda msg: None)
-    report(f"density grid of {g.n} Gaussians, {resolution} voxels a side")
-    grid = density_grid(g, resolution)
-    occ = grid.values > level
-    if cameras:
-        report(f"free space from {len(cameras)} depth renders")
-        free, sil_free = free_space(g, cameras, grid)
-        occ = (occ | ~free) & ~sil_free
+    grid, occ = occupancy(g, cameras, resolution, level, report)
     report("solid and marching cubes")
     occ = _solid(occ, close_iterations)
     field = ndimage.gaussian_filter(occ.astype(np.float32), blur) if blur > 0 else occ.astype(np.float32)

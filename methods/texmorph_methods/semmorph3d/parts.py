@@ -19,7 +19,7 @@ import numpy as np
 from texmorph.errors import TexmorphError
 from texmorph.types import Camera
 
-from texmorph_gaussians.geometry.extract import ExtractResult, density_grid, free_space, orient_outward
+from texmorph_gaussians.geometry.extract import ExtractResult, occupancy, orient_outward
 from texmorph_gaussians.geometry.mesh import Mesh, clean, decimate, unique_edges
 from texmorph_gaussians.model import Gaussians
 
@@ -69,13 +69,7 @@ def parts_mesh(
 
     report = progress or (lambda msg: None)
     t0 = time.perf_counter()
-    report(f"density grid of {g.n} Gaussians, {resolution} voxels a side")
-    grid = density_grid(g, resolution)
-    occ = grid.values > level
-    if cameras:
-        report(f"free space from {len(cameras)} depth renders")
-        free, sil_free = free_space(g, cameras, grid)
-        occ = (occ | ~free) & ~sil_free
+    grid, occ = occupancy(g, cameras, resolution, level, report)
     report("pieces and marching cubes")
     field = ndimage.gaussian_filter(_pieces(occ, min_share).astype(np.float32), 1.0)
     v, f, _, _ = marching_cubes(np.pad(field, 1), level=0.5)
