@@ -10,10 +10,25 @@ departs from the original.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 from texmorph import MethodSpec, TexmorphError
 
-__all__ = ["MorphFlowConfig", "MORPHFLOW"]
+__all__ = ["MorphFlowConfig", "MORPHFLOW", "check_transport_fields"]
+
+
+def check_transport_fields(cfg: Any, method: str) -> None:
+    """The transport's fields (support, neighbours, blur, scaling, colour_weight, min_opacity) of a config
+    that solves morphflow's transport: morphflow's own and semmorph3d-no-mesh's."""
+    if cfg.support < 16 or cfg.neighbours < 1:
+        raise TexmorphError(f"{method}: need support >= 16 and neighbours >= 1, got {cfg.support}, {cfg.neighbours}")
+    if cfg.blur <= 0 or not 0.0 < cfg.scaling < 1.0 or cfg.colour_weight < 0:
+        raise TexmorphError(
+            f"{method}: need blur > 0, 0 < scaling < 1 and colour_weight >= 0, got "
+            f"{cfg.blur}, {cfg.scaling}, {cfg.colour_weight}"
+        )
+    if not 0.0 <= cfg.min_opacity < 1.0:
+        raise TexmorphError(f"{method}: min_opacity must be in [0, 1), got {cfg.min_opacity}")
 
 
 @dataclass(frozen=True)
@@ -30,17 +45,7 @@ class MorphFlowConfig:
     seed: int = 0  # seeds the support pick
 
     def __post_init__(self) -> None:
-        if self.support < 16 or self.neighbours < 1:
-            raise TexmorphError(
-                f"morphflow: need support >= 16 and neighbours >= 1, got {self.support}, {self.neighbours}"
-            )
-        if self.blur <= 0 or not 0.0 < self.scaling < 1.0 or self.colour_weight < 0:
-            raise TexmorphError(
-                f"morphflow: need blur > 0, 0 < scaling < 1 and colour_weight >= 0, got "
-                f"{self.blur}, {self.scaling}, {self.colour_weight}"
-            )
-        if not 0.0 <= self.min_opacity < 1.0:
-            raise TexmorphError(f"morphflow: min_opacity must be in [0, 1), got {self.min_opacity}")
+        check_transport_fields(self, "morphflow")
         if not 0.0 <= self.handover_start < self.handover_end <= 1.0:
             raise TexmorphError(
                 f"morphflow: need 0 <= handover_start < handover_end <= 1, got "

@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 from texmorph import MethodSpec, TexmorphError
 
+from ..morphflow.spec import check_transport_fields
+
 __all__ = [
     "SemMorphConfig",
     "SEMMORPH3D",
@@ -239,17 +241,7 @@ class PointMorphConfig:
     seed: int = 0  # seeds the support pick
 
     def __post_init__(self) -> None:
-        if self.support < 16 or self.neighbours < 1:
-            raise TexmorphError(
-                f"semmorph3d-no-mesh: need support >= 16 and neighbours >= 1, got {self.support}, {self.neighbours}"
-            )
-        if self.blur <= 0 or not 0.0 < self.scaling < 1.0 or self.colour_weight < 0:
-            raise TexmorphError(
-                f"semmorph3d-no-mesh: need blur > 0, 0 < scaling < 1 and colour_weight >= 0, got "
-                f"{self.blur}, {self.scaling}, {self.colour_weight}"
-            )
-        if not 0.0 <= self.min_opacity < 1.0:
-            raise TexmorphError(f"semmorph3d-no-mesh: min_opacity must be in [0, 1), got {self.min_opacity}")
+        check_transport_fields(self, "semmorph3d-no-mesh")
 
 
 @dataclass(frozen=True)
