@@ -18,7 +18,15 @@ from texmorph_methods.semmorph3d.arap import directed_edges
 from texmorph_methods.semmorph3d.binding import bind, rotmat_to_quat
 from texmorph_methods.semmorph3d.graph import geodesics, hybrid_graph
 from texmorph_methods.semmorph3d.losses import SMOOTH_EPS, alignment, arap_path, geodesic_distortion, texture_smoothness
-from texmorph_methods.semmorph3d.networks import FeatureNet, FlowNet, normalized_adjacency, soft_correspondence
+from texmorph_methods.semmorph3d.networks import (
+    FeatureNet,
+    FlowNet,
+    column_softmax_product,
+    normalized_adjacency,
+    row_softmax_products,
+    soft_correspondence,
+    soft_correspondences,
+)
 from texmorph_methods.semmorph3d.scaffold import Scaffold
 from texmorph_methods.semmorph3d.spec import SemMorphConfig
 from texmorph_methods.semmorph3d.train import train_pair
@@ -100,6 +108,70 @@ def test_correspondence_rows_sum_to_one():
     pi = soft_correspondence(fa, fb, 100.0)
     assert pi.shape == (a.n_vertices, b.n_vertices)
     assert torch.allclose(pi.sum(1), torch.ones(len(pi)), atol=1e-5) and (pi >= 0).all()
+
+
+def test_both_correspondences_from_one_similarity_match_two_softmaxes():
+    torch.manual_seed(1)
+    fa = torch.nn.functional.normalize(torch.randn(40, 16), dim=1)
+    fb = torch.nn.functional.normalize(torch.randn(30, 16), dim=1)
+    for floor in (True, False):
+        pi, rev = soft_correspondences(fa, fb, 100.0, floor)
+        assert pi.shape == (40, 30) and rev.shape == (30, 40)
+        torch.testing.assert_close(pi, soft_correspondence(fa, fb, 100.0), rtol=1e-4, atol=1e-6)
+        torch.testing.assert_close(rev, soft_correspondence(fb, fa, 100.0), rtol=1e-4, atol=1e-6)
+    # the floor keeps every entry at or above exp(-60) of its row's largest
+    pi, rev = soft_correspondences(fa * 3, fb, 100.0)
+    assert (pi >= pi.amax(1, keepdim=True) * math.exp(-60.5)).all()
+    assert (rev >= rev.amax(1, keepdim=True) * math.exp(-60.5)).all()
+
+
+def test_softmax_products_match_autograd_and_finite_differences():
+    """Training's fused Pi products: the values and gradients of softmax, product and gather."""
+    gen = torch.Generator().manual_seed(4)
+    z = (3 * torch.randn(6, 5, dtype=torch.float64, generator=gen)).requires_grad_()
+    v = torch.randn(5, 3, dtype=torch.float64, generator=gen)
+    x = torch.randn(6, 3, dtype=torch.float64, generator=gen).requires_grad_()
+    rows = torch.tensor([4, 1])
+    assert torch.autograd.gradcheck(lambda z: row_softmax_products(z, v, rows), (z,))
+    assert torch.autograd.gradcheck(lambda z: row_softmax_products(z, v, rows)[1], (z,))  # only the rows used
+    assert torch.autograd.gradcheck(lambda z, x: column_softmax_product(z, x), (z, x))
+    out, p_rows = row_softmax_products(z, v, rows)
+    torch.testing.assert_close(out, torch.softmax(z, 1) @ v)
+    torch.testing.assert_close(p_rows, torch.softmax(z, 1)[rows])
+    assert row_softmax_products(z, v)[1].shape == (0, 5)
+    torch.testing.assert_close(column_softmax_product(z, x), torch.softmax(z, 0).T @ x)
+
+
+def test_flow_states_at_many_times_equal_one_time_each():
+    torch.manual_seed(2)
+    m = icosphere(1)
+    v = torch.as_tensor(m.vertices, dtype=torch.float32)
+    adj = normalized_adjacency(unique_edges(m.faces), m.n_vertices)
+    flow, disp = FlowNet(hidden=16, layers=3), torch.randn(m.n_vertices, 3)
+    times = [0.2, 0.55, 1.0]
+    batched = flow.states(v, disp, times, adj)
+    assert batched.shape == (3, m.n_vertices, 3)
+    for k, t in enumerate(times):
+        torch.testing.assert_close(batched[k], flow(v, disp, t, adj), rtol=1e-5, atol=1e-6)
+
+
+def test_geodesic_distortion_gradient_with_a_symmetric_target():
+    """The symmetric target's own backward ((G + G^T) P D) against autograd's and finite differences."""
+    gen = torch.Generator().manual_seed(3)
+    pi = torch.rand(7, 9, dtype=torch.float64, generator=gen).requires_grad_()
+    d_t = torch.rand(9, 9, dtype=torch.float64, generator=gen)
+    d_t = d_t + d_t.T
+    d_s = torch.rand(7, 7, dtype=torch.float64, generator=gen)
+    rows = torch.tensor([0, 2, 5])
+    for r in (None, rows):
+        assert torch.autograd.gradcheck(lambda p, r=r: geodesic_distortion(p, d_s, d_t, r, symmetric=True), (pi,))
+        fast = torch.autograd.grad(geodesic_distortion(pi, d_s, d_t, r, symmetric=True), pi)[0]
+        plain = torch.autograd.grad(geodesic_distortion(pi, d_s, d_t, r, symmetric=False), pi)[0]
+        torch.testing.assert_close(fast, plain)
+    # an asymmetric target is never given the symmetric backward (checked when not told)
+    d_a = d_t.clone()
+    d_a[0, 1] += 1.0
+    assert torch.autograd.gradcheck(lambda p: geodesic_distortion(p, d_s, d_a), (pi,))
 
 
 def test_normalized_adjacency_is_symmetric_with_self_loops():

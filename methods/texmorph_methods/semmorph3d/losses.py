@@ -7,7 +7,7 @@ this with the other choices.
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Any, Sequence
 
 import torch
 
@@ -15,20 +15,25 @@ from texmorph.errors import TexmorphError
 
 from .arap import arap_energy
 
-__all__ = ["geodesic_distortion", "arap_path", "texture_smoothness", "alignment", "SMOOTH_EPS"]
+__all__ = ["geodesic_distortion", "arap_path", "texture_smoothness", "alignment", "alignment_to", "SMOOTH_EPS"]
 
 #: The constant of Eq. 7 ("a small constant 1e-5 to ensure numerical stability").
 SMOOTH_EPS = 1e-5
 
 
 def geodesic_distortion(
-    pi: torch.Tensor, d_source: torch.Tensor, d_target: torch.Tensor, rows: torch.Tensor | None = None
+    pi: torch.Tensor,
+    d_source: torch.Tensor,
+    d_target: torch.Tensor,
+    rows: torch.Tensor | None = None,
+    symmetric: bool | None = None,
 ) -> torch.Tensor:
     """Eq. 5: ``mean((Pi D_T Pi^T - D_S)^2)`` over the ``rows x rows`` block (all rows if None).
 
     ``pi [n, m]``, ``d_source [n, n]``, ``d_target [m, m]``; ``rows [s]`` a subset of
     source vertices (the same subset of rows and columns: an unbiased estimate of the full
-    mean at ``s^2 / n^2`` of its cost).
+    mean at ``s^2 / n^2`` of its cost). ``symmetric``: whether ``d_target`` is symmetric (a
+    geodesic matrix), which makes the backward one ``s x m x m`` product cheaper; None checks.
     """
     n, m = pi.shape
     if d_source.shape != (n, n) or d_target.shape != (m, m):
@@ -39,8 +44,30 @@ def geodesic_distortion(
     if rows is not None:
         pi = pi[rows]
         d_source = d_source[rows][:, rows]
-    g = pi @ d_target @ pi.T
+    if symmetric is None:
+        symmetric = bool(torch.equal(d_target, d_target.T))
+    if symmetric and not d_target.requires_grad:
+        g = _SymmetricSandwich.apply(pi, d_target)
+    else:
+        g = pi @ d_target @ pi.T
     return ((g - d_source) ** 2).mean()
+
+
+class _SymmetricSandwich(torch.autograd.Function):
+    """``P D P^T`` for a constant symmetric ``D`` (a geodesic matrix). Its gradient with respect to P
+    is ``G P D^T + G^T P D = (G + G^T) Q`` with the forward's ``Q = P D``: autograd would form
+    ``(G P) D`` anew, one more ``s x m x m`` product, the largest of the training step."""
+
+    @staticmethod
+    def forward(ctx: Any, p: torch.Tensor, d: torch.Tensor) -> torch.Tensor:
+        q = p @ d
+        ctx.save_for_backward(q)
+        return q @ p.T
+
+    @staticmethod
+    def backward(ctx: Any, grad: torch.Tensor) -> tuple[torch.Tensor, None]:
+        (q,) = ctx.saved_tensors
+        return (grad + grad.T) @ q, None
 
 
 def arap_path(
@@ -75,4 +102,9 @@ def texture_smoothness(colours: torch.Tensor, edges: torch.Tensor, geodesic: tor
 
 def alignment(v_end: torch.Tensor, pi: torch.Tensor, v_target: torch.Tensor) -> torch.Tensor:
     """Eq. 8: ``mean_i |V_S(1)_i - (Pi V_T)_i|^2``."""
-    return ((v_end - pi @ v_target) ** 2).sum(-1).mean()
+    return alignment_to(v_end, pi @ v_target)
+
+
+def alignment_to(v_end: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Eq. 8 for a ``target = Pi V_T`` already computed (training shares it with the flow's input)."""
+    return ((v_end - target) ** 2).sum(-1).mean()

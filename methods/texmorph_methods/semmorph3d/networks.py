@@ -10,13 +10,24 @@ vertex's own signal).
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import torch
 from torch import nn
 
 from texmorph.errors import TexmorphError
 
-__all__ = ["normalized_adjacency", "GCN", "FeatureNet", "FlowNet", "soft_correspondence"]
+__all__ = [
+    "normalized_adjacency",
+    "GCN",
+    "FeatureNet",
+    "FlowNet",
+    "soft_correspondence",
+    "soft_correspondences",
+    "row_softmax_products",
+    "column_softmax_product",
+]
 
 
 def normalized_adjacency(edges: np.ndarray, n: int) -> torch.Tensor:
@@ -44,10 +55,13 @@ class GCN(nn.Module):
         self.out = nn.Linear(hidden, out_dim)
 
     def forward(self, x: torch.Tensor, adj: torch.Tensor) -> torch.Tensor:
-        """``x [V, in_dim]``, ``adj`` sparse ``[V, V]`` -> ``[V, out_dim]``."""
+        """``x [V, in_dim]`` or ``[V, B, in_dim]`` (a batch of B signals on the same graph, e.g. the
+        flow at B times: one sparse product per layer for all of them), ``adj`` sparse ``[V, V]``
+        -> ``[V, out_dim]`` or ``[V, B, out_dim]``."""
         h = torch.relu(self.lift(x))
         for conv in self.convs:
-            h = h + torch.relu(torch.sparse.mm(adj, conv(h)))
+            c = conv(h)
+            h = h + torch.relu(torch.sparse.mm(adj, c.reshape(c.shape[0], -1)).reshape(c.shape))
         return self.out(h)
 
 
@@ -93,6 +107,23 @@ class FlowNet(nn.Module):
         x = torch.cat([vertices, displacement, tt.expand(vertices.shape[0], 1)], 1)
         return vertices + tt * self.gcn(x, adj)
 
+    def states(
+        self, vertices: torch.Tensor, displacement: torch.Tensor, times: list[float], adj: torch.Tensor
+    ) -> torch.Tensor:
+        """The vertices at each of ``times`` at once, ``[T, V, 3]``: the same values as ``forward``
+        at each t (one batched pass through the GCN instead of T)."""
+        n, k = vertices.shape[0], len(times)
+        tt = torch.as_tensor(times, dtype=vertices.dtype)
+        x = torch.cat(
+            [
+                vertices[:, None].expand(n, k, 3),
+                displacement[:, None].expand(n, k, 3),
+                tt[None, :, None].expand(n, k, 1),
+            ],
+            2,
+        )
+        return (vertices[:, None] + tt[None, :, None] * self.gcn(x, adj)).transpose(0, 1)
+
 
 #: Logits more than this below a row's maximum are clamped there: exp(-60) = 9e-27 keeps every
 #: entry of Pi, and every product of it in the losses' backward, a normal float32. Denormal
@@ -109,3 +140,87 @@ def soft_correspondence(fa: torch.Tensor, fb: torch.Tensor, sigma: float) -> tor
     z = sigma * (fa @ fb.T)
     floor = z.detach().amax(dim=1, keepdim=True) - LOGIT_FLOOR
     return torch.softmax(torch.maximum(z, floor), dim=1)
+
+
+def soft_correspondences(
+    fa: torch.Tensor, fb: torch.Tensor, sigma: float, floor: bool = True
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(soft_correspondence(fa, fb), soft_correspondence(fb, fa))`` from one similarity matrix:
+    the reverse map ``[m, n]`` is the column softmax of the same ``sigma <fa_i, fb_j>`` (returned
+    as a transposed view), so the ``n x m`` product and its backward are computed once.
+
+    ``floor=False`` leaves out the ``LOGIT_FLOOR`` clamp (and its two passes over ``n x m``
+    forward and back): only where denormals are flushed to zero in every thread, as in
+    training (:func:`~texmorph_methods.semmorph3d.train.train_pair`'s pinned state); the
+    entries it would have raised are below ``exp(-60)`` of their row's largest."""
+    z = (sigma * fa) @ fb.T  # sigma on the n x d factor, not on the n x m product
+    if not floor:
+        return torch.softmax(z, dim=1), torch.softmax(z, dim=0).T
+    zd = z.detach()
+    row_floor = zd.amax(dim=1, keepdim=True) - LOGIT_FLOOR
+    col_floor = zd.amax(dim=0, keepdim=True) - LOGIT_FLOOR
+    pi = torch.softmax(torch.maximum(z, row_floor), dim=1)
+    pi_rev = torch.softmax(torch.maximum(z, col_floor), dim=0).T
+    return pi, pi_rev
+
+
+def row_softmax_products(
+    z: torch.Tensor, v: torch.Tensor, rows: torch.Tensor | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(softmax(z, 1) @ v, softmax(z, 1)[rows])`` for logits ``z [n, m]`` and a constant ``v
+    [m, k]``, ``rows`` distinct row indices (None: none), without the ``LOGIT_FLOOR`` clamp (for
+    training, where denormals are flushed). The same values and gradient as autograd's, whose
+    softmax, product, gather and the sums of their gradients take about six passes over the
+    ``n x m`` matrices in the backward; this one takes two (:class:`_RowSoftmaxProducts`)."""
+    r = torch.zeros(0, dtype=torch.int64) if rows is None else rows
+    return _RowSoftmaxProducts.apply(z, v, r)
+
+
+def column_softmax_product(z: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+    """``softmax(z, 0).T @ x`` ``[m, k]`` for logits ``z [n, m]`` and ``x [n, k]`` (both with a
+    gradient): the reverse correspondence of the same similarities applied to ``x``, without the
+    floor (as :func:`row_softmax_products`)."""
+    return _ColumnSoftmaxProduct.apply(z, x)
+
+
+class _RowSoftmaxProducts(torch.autograd.Function):
+    """With ``P = softmax(z, 1)`` and ``out = P v``: ``dz = P * (g v^T - rowsum(g * out))`` (the
+    softmax's backward through the product, in one ``addmm`` and one in-place product), plus the
+    softmax's backward of the gathered rows added at those rows."""
+
+    @staticmethod
+    def forward(ctx: Any, z: torch.Tensor, v: torch.Tensor, rows: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        p = torch.softmax(z, 1)
+        out = p @ v
+        p_rows = p[rows]
+        ctx.save_for_backward(p, v, out, rows, p_rows)
+        return out, p_rows
+
+    @staticmethod
+    def backward(ctx: Any, g_out: torch.Tensor | None, g_rows: torch.Tensor | None) -> tuple[Any, None, None]:
+        p, v, out, rows, p_rows = ctx.saved_tensors
+        if g_out is None:
+            dz = torch.zeros_like(p)
+        else:
+            dz = torch.addmm(-(g_out * out).sum(1, keepdim=True), g_out, v.T).mul_(p)
+        if g_rows is not None and rows.numel():
+            dz.index_add_(0, rows, p_rows * (g_rows - (g_rows * p_rows).sum(1, keepdim=True)))
+        return dz, None, None
+
+
+class _ColumnSoftmaxProduct(torch.autograd.Function):
+    """With ``Q = softmax(z, 0)`` and ``out = Q^T x``: ``dx = Q g`` and
+    ``dz = Q * (x g^T - colsum(g * out))``."""
+
+    @staticmethod
+    def forward(ctx: Any, z: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        q = torch.softmax(z, 0)
+        out = q.T @ x
+        ctx.save_for_backward(q, x, out)
+        return out
+
+    @staticmethod
+    def backward(ctx: Any, g: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        q, x, out = ctx.saved_tensors
+        dz = torch.addmm(-(g * out).sum(1)[None, :], x, g.T).mul_(q)
+        return dz, q @ g

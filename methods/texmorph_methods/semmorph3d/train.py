@@ -42,8 +42,8 @@ from texmorph.errors import TexmorphError
 from texmorph_gaussians.fpstate import pinned_float_state
 
 from .arap import arap_energy_edges, face_edges
-from .losses import alignment, arap_path, geodesic_distortion, texture_smoothness
-from .networks import FeatureNet, FlowNet, soft_correspondence
+from .losses import alignment_to, arap_path, geodesic_distortion, texture_smoothness
+from .networks import FeatureNet, FlowNet, column_softmax_product, row_softmax_products, soft_correspondences
 from .scaffold import Scaffold
 
 __all__ = [
@@ -63,7 +63,7 @@ __all__ = [
 
 NETWORKS_FORMAT = "texmorph-semmorph3d-networks-1"
 #: Bumped when a change here changes what training produces (part of the cache key).
-TRAIN_VERSION = "1"
+TRAIN_VERSION = "2"
 #: The config fields training depends on; variants that differ only elsewhere (colours,
 #: handover, Gaussian rotations) share one trained pair.
 TRAIN_FIELDS = (
@@ -123,6 +123,7 @@ class Side:
     geo_raw: torch.Tensor  # [V, V] object units (NeuroMorph's)
     face_edges: torch.Tensor | None  # [3F, 2] the edges of every face (NeuroMorph's ARAP)
     desc: torch.Tensor | None = None  # [V, D] extra GCN inputs (intrinsic descriptors)
+    geo_symmetric: bool = False  # geo is exactly symmetric (the geodesic term's cheaper backward)
 
     @classmethod
     def of(cls, sc: Scaffold) -> "Side":
@@ -137,6 +138,7 @@ class Side:
             geo / geo.mean().clamp_min(1e-12),
             geo,
             fe,
+            geo_symmetric=bool(torch.equal(geo, geo.T)),
         )
 
 
@@ -225,9 +227,11 @@ def _features(nets: MorphNets, a: Side, b: Side) -> tuple[torch.Tensor, torch.Te
     return nets.features(a.v, a.nrm, a.adj, a.desc), nets.features(b.v, b.nrm, b.adj, b.desc)
 
 
-def pis(nets: MorphNets, a: Side, b: Side, sigma: float) -> tuple[torch.Tensor, torch.Tensor]:
+def pis(nets: MorphNets, a: Side, b: Side, sigma: float, floor: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
+    """Pi ``[n, m]`` and its reverse ``[m, n]`` (a transposed view) from the features of both sides
+    (``floor``: :func:`~texmorph_methods.semmorph3d.networks.soft_correspondences`)."""
     fa, fb = _features(nets, a, b)
-    return soft_correspondence(fa, fb, sigma), soft_correspondence(fb, fa, sigma)
+    return soft_correspondences(fa, fb, sigma, floor)
 
 
 def _neuromorph_times(it: int, iterations: int) -> list[float]:
@@ -314,57 +318,60 @@ class _Step:
     smooth_geo: torch.Tensor | None
 
     def loss(self, nets: MorphNets, it: int) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """The loss of step ``it`` and its unweighted terms (module docstring: the two recipes)."""
+        """The loss of step ``it`` and its unweighted terms (module docstring: the two recipes). Pi enters
+        through its products only (:func:`~.networks.row_softmax_products`), without the logit floor:
+        denormals are flushed in training (:func:`train_pair`)."""
         a, b, config, gen = self.a, self.b, self.config, self.gen
         n = a.v.shape[0]
-        n_rows = min(config.geo_rows, n)
         neuro = config.recipe == "neuromorph"
-        warm = it < int(round(config.warmup * self.iterations))
-        pi, pi_rev = pis(nets, a, b, config.sigma)
-        disp = pi @ b.v - a.v
         if neuro:
             times = _neuromorph_times(it, self.iterations)
             warm = it < self.iterations // 2
+            geo_on = config.lambda_geo > 0 and warm
         else:
+            warm = it < int(round(config.warmup * self.iterations))
             times = _times(0 if warm else config.time_samples, gen)
-        states = [a.v] + [nets.flow(a.v, disp, t, a.adj) for t in times[1:]]
+            geo_on = config.lambda_geo > 0 and (config.geo_schedule == "always" or warm)
+        rows = torch.randperm(n, generator=gen)[: min(config.geo_rows, n)] if geo_on else None
+        smooth = self.colours is not None and config.lambda_smooth > 0
+        fa, fb = _features(nets, a, b)
+        z = (config.sigma * fa) @ fb.T  # Eq. 2's logits; Pi is their row softmax, Pi' their column softmax
+        carried = torch.cat([b.v, self.colours[1]], 1) if smooth else b.v  # type: ignore[index]
+        through_pi, pi_rows = row_softmax_products(z, carried, rows)
+        target = through_pi[:, :3]  # Pi V_T
+        states = [a.v, *nets.flow.states(a.v, target - a.v, times[1:], a.adj).unbind(0)]
+        reverse = column_softmax_product(z, states[-1]) if neuro or config.align_reverse > 0 else None  # Pi' X(1)
         terms: dict[str, torch.Tensor] = {}
         if neuro:
             scale = 201.0 / n
-            terms["align"] = scale * ((pi @ b.v - states[-1]) ** 2).sum()
-            terms["align_reverse"] = scale * ((b.v - pi_rev @ states[-1]) ** 2).sum()
-            loss = config.lambda_align * (terms["align"] + terms["align_reverse"])
+            terms["align"] = scale * ((target - states[-1]) ** 2).sum()
+            terms["align_reverse"] = scale * ((b.v - reverse) ** 2).sum()  # type: ignore[operator]
+            weights = {"align": config.lambda_align, "align_reverse": config.lambda_align}
             if config.lambda_arap > 0:
                 terms["arap"] = sum(
                     arap_energy_edges(x, y, a.face_edges) + arap_energy_edges(y, x, a.face_edges)
                     for x, y in zip(states[:-1], states[1:])
                 )
-                loss = loss + config.lambda_arap * terms["arap"]
-            if config.lambda_geo > 0 and warm:
-                rows = torch.randperm(n, generator=gen)[:n_rows]
-                terms["geo"] = geodesic_distortion(pi, a.geo_raw, b.geo_raw, rows)
-                loss = loss + config.lambda_geo * terms["geo"]
+            geo = (a.geo_raw, b.geo_raw)
         else:
-            terms["align"] = alignment(states[-1], pi, b.v)
-            loss = config.lambda_align * terms["align"]
-            if config.align_reverse > 0:
-                terms["align_reverse"] = ((b.v - pi_rev @ states[-1]) ** 2).sum(-1).mean()
-                loss = loss + config.lambda_align * config.align_reverse * terms["align_reverse"]
+            terms["align"] = alignment_to(states[-1], target)
+            weights = {"align": config.lambda_align, "align_reverse": config.lambda_align * config.align_reverse}
+            if reverse is not None:
+                terms["align_reverse"] = ((b.v - reverse) ** 2).sum(-1).mean()
             if config.lambda_arap > 0:
                 terms["arap"] = arap_path(states, times, a.arap_edges)
-                loss = loss + config.lambda_arap * terms["arap"]
-            if config.lambda_geo > 0 and (config.geo_schedule == "always" or warm):
-                rows = torch.randperm(n, generator=gen)[:n_rows]
-                terms["geo"] = geodesic_distortion(pi, a.geo, b.geo, rows)
-                loss = loss + config.lambda_geo * terms["geo"]
-        if self.colours is not None and config.lambda_smooth > 0:
-            c_a, c_b = self.colours
+            geo = (a.geo, b.geo)
+        if rows is not None:
+            terms["geo"] = geodesic_distortion(pi_rows, geo[0][rows][:, rows], geo[1], None, b.geo_symmetric)
+        if smooth:
+            c_a = self.colours[0]  # type: ignore[index]
             ts = times[1:-1] or [float(torch.rand(1, generator=gen))]
             tt = torch.as_tensor(ts, dtype=torch.float32)[:, None, None]
-            cols = (1 - tt) * c_a + tt * (pi @ c_b)  # [T, n, 3]: the target colours carried through Pi
+            cols = (1 - tt) * c_a + tt * through_pi[:, 3:]  # [T, n, 3]: the target colours carried through Pi
             terms["smooth"] = texture_smoothness(cols, self.smooth_edges, self.smooth_geo)
-            loss = loss + config.lambda_smooth * terms["smooth"]
-        return loss, terms
+        weights.update(arap=config.lambda_arap, geo=config.lambda_geo, smooth=config.lambda_smooth)
+        loss = sum(weights[k] * v for k, v in terms.items())
+        return loss, terms  # type: ignore[return-value]
 
 
 def _optimise(
@@ -550,9 +557,9 @@ def _refine_flow(
     n_it = config.flow_refine_iterations
     for it in range(n_it):
         times = _times(config.time_samples, gen)
-        states = [a.v] + [nets.flow(a.v, disp, t, a.adj) for t in times[1:]]
+        states = [a.v, *nets.flow.states(a.v, disp, times[1:], a.adj).unbind(0)]
         terms = {
-            "align": ((states[-1] - target) ** 2).sum(-1).mean(),
+            "align": alignment_to(states[-1], target),
             "align_reverse": ((b.v - pi_rev @ states[-1]) ** 2).sum(-1).mean(),
         }
         loss = config.lambda_align * (terms["align"] + config.align_reverse * terms["align_reverse"])
