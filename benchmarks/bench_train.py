@@ -25,6 +25,7 @@ import dataclasses
 import json
 import os
 import resource
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -155,8 +156,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _table(pairs: list[str], rows: dict, args: argparse.Namespace) -> None:
     def med(rs: list[dict], key: str) -> float:
-        vals = sorted(r[key] for r in rs)
-        return vals[len(vals) // 2]
+        return statistics.median(r[key] for r in rs)
 
     print(
         f"\n{args.split}, {args.threads} threads, {args.repeat} run(s) per checkout (medians); --set {args.set or '-'}"
