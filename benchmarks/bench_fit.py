@@ -1,8 +1,15 @@
 """Fitting quality and time: the mini split's objects and the real scans in ../shared/assets.
 
     .venv/bin/python benchmarks/bench_fit.py --home /tmp/texmorph_home [--preset default]
-        [--set mini,scans] [--objects plate-s0,spot] [--threads 2] [--json out.json] [--pictures DIR]
-        [--baseline CHECKOUT]
+        [--steps N] [--override KEY=VALUE ...] [--set mini,scans] [--objects plate-s0,spot]
+        [--threads 2] [--json out.json] [--pictures DIR] [--baseline CHECKOUT]
+
+``--steps N`` fits with the preset's schedule scaled to N steps (``fitting.scaled``: the
+densification window, opacity resets, SH increases and coarse steps in proportion) and
+``--override`` sets any ``FitConfig`` field, dotted into its parts (``iterations=1200``,
+``densify.densify_until=900``, ``init.stereo_planes=64``; the value is read as JSON), after
+``--steps``: a schedule tried without editing the presets. The row's ``config`` records what
+changed. With ``--baseline`` both apply to this checkout's fits only.
 
 ``--baseline`` fits every object with another checkout's code too (e.g. ``git worktree add
 /tmp/base HEAD~3``), in the same run, each object first with the baseline and then with
@@ -109,6 +116,14 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--home", required=True, help="TEXMORPH_HOME for the mini split and the rendered scans")
     p.add_argument("--assets", default=str(Path(__file__).resolve().parents[2] / "shared" / "assets"))
     p.add_argument("--preset", default="default")
+    p.add_argument("--steps", type=int, default=0, help="the preset's schedule scaled to this many steps (0: as is)")
+    p.add_argument(
+        "--override",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="set a FitConfig field (dotted: densify.densify_until=900; the value read as JSON), repeatable",
+    )
     p.add_argument("--set", default="mini,scans")
     p.add_argument("--objects", default="", help="comma-separated object ids to run (default: all)")
     p.add_argument(
@@ -145,6 +160,49 @@ def _engine():
         from texmorph_methods.gaussians import fitting
 
         return fitting.fit_and_evaluate, fitting.preset, fitting
+
+
+def _config(a: argparse.Namespace):
+    """The preset, scaled to ``--steps`` and with the ``--override`` fields set, and the seed."""
+    cfg = dataclasses.replace(_engine()[1](a.preset), seed=a.seed)
+    if a.steps:
+        from texmorph_gaussians.fitting import scaled
+
+        cfg = scaled(cfg, a.steps)
+    for item in a.override:
+        key, sep, text = item.partition("=")
+        if not sep:
+            raise SystemExit(f"--override {item!r}: expected KEY=VALUE (e.g. densify.densify_until=900)")
+        try:
+            value = json.loads(text)
+        except json.JSONDecodeError:
+            value = text
+        cfg = _replace_field(cfg, key.split("."), value)
+    return cfg
+
+
+def _replace_field(cfg, path: list[str], value):
+    """``cfg`` with the (nested) field ``path`` set to ``value``, a clear error for an unknown one."""
+    names = [f.name for f in dataclasses.fields(cfg)]
+    if path[0] not in names:
+        raise SystemExit(f"--override: {type(cfg).__name__} has no field {path[0]!r}; it has {', '.join(names)}")
+    if len(path) > 1:
+        value = _replace_field(getattr(cfg, path[0]), path[1:], value)
+    elif isinstance(getattr(cfg, path[0]), tuple):
+        value = tuple(value)
+    return dataclasses.replace(cfg, **{path[0]: value})
+
+
+def _changes(cfg, base, prefix: str = "") -> dict:
+    """The fields of ``cfg`` that differ from ``base`` (dotted names), what a row records."""
+    out = {}
+    for f in dataclasses.fields(cfg):
+        v, b = getattr(cfg, f.name), getattr(base, f.name)
+        if dataclasses.is_dataclass(v):
+            out.update(_changes(v, b, f"{prefix}{f.name}."))
+        elif v != b:
+            out[prefix + f.name] = v
+    return out
 
 
 def _objects(a: argparse.Namespace) -> list:
@@ -190,6 +248,7 @@ def _fit_row(a: argparse.Namespace, cfg, oid: str, kind: str, cap, cams, imgs) -
         "cpu_seconds": round(_cpu_seconds() - c0, 1),
         **work,
         "stage_seconds": {k: round(v, 2) for k, v in rep.stage_seconds.items()},
+        "config": _changes(cfg, _engine()[1](cfg.name)),
     }
     if a.pictures:
         from texmorph.imageio import write_rgba
@@ -216,7 +275,7 @@ def main(argv: list[str] | None = None) -> int:
 
     if a.threads > 0:
         torch.set_num_threads(a.threads)
-    cfg = dataclasses.replace(_engine()[1](a.preset), seed=a.seed)
+    cfg = _config(a)
     rows = []
     for oid, kind, cap, cams, imgs in _objects(a):
         row = _fit_row(a, cfg, oid, kind, cap, cams, imgs)
@@ -287,10 +346,11 @@ def side_by_side_run(a) -> int:
     root = os.path.abspath(a.baseline)
     base_env = checkout_env(root)
     here_env = checkout_env(HERE)  # this file's checkout, wherever it is
+    changes = [f"--steps={a.steps}"] * bool(a.steps) + [f"--override={o}" for o in a.override]
     pairs = []
     for which, oid in ids:
         row = {}
-        for label, env in (("baseline", base_env), ("current", here_env)):
+        for label, env, extra in (("baseline", base_env, []), ("current", here_env, changes)):
             with tempfile.NamedTemporaryFile("r", suffix=".jsonl") as out:
                 cmd = [
                     sys.executable,
@@ -311,6 +371,7 @@ def side_by_side_run(a) -> int:
                     str(a.seed),
                     "--json",
                     out.name,
+                    *extra,
                 ]
                 res = subprocess.run(cmd, env=env, stdout=subprocess.DEVNULL)
                 lines = out.read().splitlines()
@@ -324,7 +385,10 @@ def side_by_side_run(a) -> int:
                     f.write(json.dumps(dict(row[label], code=label)) + "\n")
         if len(row) == 2:
             pairs.append((oid, row["baseline"], row["current"]))
-    print(f"\nbaseline: {root}; {a.preset}, {a.threads or 'default'} threads; each object's two fits back to back")
+    print(
+        f"\nbaseline: {root}; {a.preset}{' (current: ' + ' '.join(changes) + ')' if changes else ''}, "
+        f"{a.threads or 'default'} threads; each object's two fits back to back"
+    )
     print(
         "| object | baseline PSNR | current PSNR | change dB | baseline s | current s | wall ratio | "
         "CPU s (baseline / current) | CPU ratio | steps | Gaussian-steps ratio | pairs ratio |"

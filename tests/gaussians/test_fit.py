@@ -26,6 +26,7 @@ from texmorph_gaussians.fitting import (
     fit_cached,
     hull_points,
     prepare_views,
+    scaled,
     split_views,
 )
 
@@ -75,8 +76,9 @@ def test_presets_are_frozen_and_sane():
         FitConfig(rasterize_mode="mip")
 
 
-#: config_hash of each preset, as cached fits were keyed when it was pinned: a change here
-#: orphans every cached fit, so it must come with a FIT_VERSION bump (and a new pin)
+#: config_hash of each preset, as cached fits were keyed when it was pinned: a change of every
+#: pin orphans every cached fit (a change of the fitting code's results must come with a
+#: FIT_VERSION bump and new pins); a preset's new values change its own pin only
 PINNED_PRESET_HASHES = {
     "test": "00443f0da704d3f6ff5e32295e2ab999b0f8f990feafad312ccc3b02091e0ab5",
     "default": "04ab7d00e4a85f0eab583dcfdbfb5bf2a1055bf3dfb0e6f86561f5e63c787bcf",
@@ -91,6 +93,27 @@ def test_preset_hashes_are_pinned():
     assert {name: config_hash(cfg) for name, cfg in PRESETS.items()} == PINNED_PRESET_HASHES
     # checkpoint_every does not change a fit, so it is not part of the key
     assert config_hash(dataclasses.replace(PRESETS["test"], checkpoint_every=7)) == PINNED_PRESET_HASHES["test"]
+
+
+def test_scaled_moves_the_whole_schedule_with_the_step_count():
+    base = dataclasses.replace(PRESETS["default"], coarse_steps=400)
+    half = scaled(base, 1000)
+    assert (half.iterations, half.coarse_steps, half.sh_increase_every) == (1000, 200, 300)
+    d = half.densify
+    assert (d.densify_from, d.densify_until, d.densify_every, d.opacity_reset_every) == (150, 700, 50, 250)
+    # everything else (thresholds, cap, learning rates, init) is the preset's
+    assert (d.grad_threshold, d.max_gaussians, half.optim, half.init) == (
+        base.densify.grad_threshold,
+        base.densify.max_gaussians,
+        base.optim,
+        base.init,
+    )
+    assert scaled(base, base.iterations) == base
+    # an interval that is off stays off; one that would round to 0 steps becomes 1
+    tiny = scaled(dataclasses.replace(base, densify=dataclasses.replace(base.densify, opacity_reset_every=0)), 5)
+    assert tiny.densify.opacity_reset_every == 0 and tiny.densify.densify_every == 1 and tiny.sh_increase_every == 2
+    with pytest.raises(TexmorphError, match="scaled: iterations must be >= 1, got 0"):
+        scaled(base, 0)
 
 
 def test_hull_points_lie_on_the_object(capture):

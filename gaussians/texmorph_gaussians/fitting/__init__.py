@@ -18,7 +18,17 @@ from .cache import (
     fit_endpoints,
     ply_comments_for,
 )
-from .config import FIT_STAGES, FIT_VERSION, PRESETS, FitConfig, capture_hash, config_hash, preset, split_views
+from .config import (
+    FIT_STAGES,
+    FIT_VERSION,
+    PRESETS,
+    FitConfig,
+    capture_hash,
+    config_hash,
+    preset,
+    scaled,
+    split_views,
+)
 from .evaluation import EvalResult, FitReport, evaluate, fit_and_evaluate
 from .init import (
     STEREO_MAX_SIDE,
@@ -45,6 +55,7 @@ __all__ = [
     "DensifyConfig",
     "PRESETS",
     "preset",
+    "scaled",
     "FIT_VERSION",
     "FIT_STAGES",
     "capture_hash",

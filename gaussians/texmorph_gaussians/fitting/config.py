@@ -25,6 +25,7 @@ __all__ = [
     "FitConfig",
     "PRESETS",
     "preset",
+    "scaled",
     "config_hash",
     "capture_hash",
     "split_views",
@@ -131,6 +132,39 @@ def preset(name: str) -> FitConfig:
     if name not in PRESETS:
         raise UnknownIdError("fit preset", name, PRESETS)
     return PRESETS[name]
+
+
+def scaled(config: FitConfig, iterations: int) -> FitConfig:
+    """``config`` with ``iterations`` steps and its schedule scaled by the same factor: the coarse
+    steps, the SH increases, the densification window and interval and the opacity resets (each
+    rounded, the intervals to at least 1); the position learning rate's decay already follows the
+    step count.
+
+    >>> c = scaled(PRESETS["default"], 1000)
+    >>> c.iterations, c.sh_increase_every, c.densify.densify_until, c.densify.opacity_reset_every
+    (1000, 300, 700, 250)
+    """
+    if iterations < 1:
+        raise GaussianError(f"scaled: iterations must be >= 1, got {iterations}")
+    f = iterations / max(1, config.iterations)
+    d = config.densify
+
+    def every(k: int) -> int:  # an interval: 0 stays off
+        return max(1, round(k * f)) if k else 0
+
+    return dataclasses.replace(
+        config,
+        iterations=iterations,
+        coarse_steps=round(config.coarse_steps * f),
+        sh_increase_every=every(config.sh_increase_every),
+        densify=dataclasses.replace(
+            d,
+            densify_from=round(d.densify_from * f),
+            densify_until=round(d.densify_until * f),
+            densify_every=every(d.densify_every),
+            opacity_reset_every=every(d.opacity_reset_every),
+        ),
+    )
 
 
 def config_hash(config: FitConfig) -> str:
