@@ -81,7 +81,7 @@ def test_presets_are_frozen_and_sane():
 #: FIT_VERSION bump and new pins); a preset's new values change its own pin only
 PINNED_PRESET_HASHES = {
     "test": "00443f0da704d3f6ff5e32295e2ab999b0f8f990feafad312ccc3b02091e0ab5",
-    "default": "04ab7d00e4a85f0eab583dcfdbfb5bf2a1055bf3dfb0e6f86561f5e63c787bcf",
+    "default": "726a0efa2403227fd237074b5dbab3e548ec33a5b2bddb4d2f99487aae42ee4d",
     "quality": "5b270a2e0634c70966e276319afe991b413dec7f007d210a473c8ee3b0469185",
 }
 
@@ -96,7 +96,7 @@ def test_preset_hashes_are_pinned():
 
 
 def test_scaled_moves_the_whole_schedule_with_the_step_count():
-    base = dataclasses.replace(PRESETS["default"], coarse_steps=400)
+    base = FitConfig(iterations=2000, coarse_steps=400, densify=DensifyConfig(opacity_reset_every=500))
     half = scaled(base, 1000)
     assert (half.iterations, half.coarse_steps, half.sh_increase_every) == (1000, 200, 300)
     d = half.densify

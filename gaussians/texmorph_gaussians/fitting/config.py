@@ -108,8 +108,11 @@ PRESETS: dict[str, FitConfig] = {
         optim=OptimConfig(lr_means=3e-3, lr_means_final=1e-4),
         densify=DensifyConfig(densify_from=100, densify_until=250, densify_every=50, max_gaussians=6000),
     ),
-    # the benchmark's own fits: 128 px, at most 10 minutes per object on 2 CPU cores
-    "default": FitConfig(name="default", densify=DensifyConfig(opacity_reset_every=500)),
+    # the benchmark's own fits: 128 px, 1700 steps: seven densifications (300..900), one opacity
+    # reset (500), then 800 steps at the final count (docs/gaussians.md, "Measured quality and time")
+    "default": FitConfig(
+        name="default", iterations=1700, densify=DensifyConfig(densify_until=1000, opacity_reset_every=500)
+    ),
     # GPU (gsplat): native resolution, the 3DGS schedule
     "quality": FitConfig(
         name="quality",
@@ -140,7 +143,7 @@ def scaled(config: FitConfig, iterations: int) -> FitConfig:
     rounded, the intervals to at least 1); the position learning rate's decay already follows the
     step count.
 
-    >>> c = scaled(PRESETS["default"], 1000)
+    >>> c = scaled(FitConfig(iterations=2000, densify=DensifyConfig(opacity_reset_every=500)), 1000)
     >>> c.iterations, c.sh_increase_every, c.densify.densify_until, c.densify.opacity_reset_every
     (1000, 300, 700, 250)
     """
