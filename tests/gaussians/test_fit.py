@@ -81,7 +81,7 @@ def test_presets_are_frozen_and_sane():
 #: FIT_VERSION bump and new pins); a preset's new values change its own pin only
 PINNED_PRESET_HASHES = {
     "test": "00443f0da704d3f6ff5e32295e2ab999b0f8f990feafad312ccc3b02091e0ab5",
-    "default": "726a0efa2403227fd237074b5dbab3e548ec33a5b2bddb4d2f99487aae42ee4d",
+    "default": "672b29ea96cd3b812fa9c54cf3c324f0f33e79199371f4c7b1e9b14682bd3f04",
     "quality": "5b270a2e0634c70966e276319afe991b413dec7f007d210a473c8ee3b0469185",
 }
 

@@ -95,48 +95,6 @@ class FitConfig:
         return dataclasses.asdict(self)
 
 
-PRESETS: dict[str, FitConfig] = {
-    # CI: 64 px, a few hundred steps, under a minute on 2 CPU cores
-    "test": FitConfig(
-        name="test",
-        resolution=64,
-        iterations=300,
-        sh_degree=0,
-        max_scale=0.08,
-        checkpoint_every=100,
-        init=InitConfig(points=2000, stereo_planes=64),
-        optim=OptimConfig(lr_means=3e-3, lr_means_final=1e-4),
-        densify=DensifyConfig(densify_from=100, densify_until=250, densify_every=50, max_gaussians=6000),
-    ),
-    # the benchmark's own fits: 128 px, 1700 steps: seven densifications (300..900), one opacity
-    # reset (500), then 800 steps at the final count (docs/gaussians.md, "Measured quality and time")
-    "default": FitConfig(
-        name="default", iterations=1700, densify=DensifyConfig(densify_until=1000, opacity_reset_every=500)
-    ),
-    # GPU (gsplat): native resolution, the 3DGS schedule
-    "quality": FitConfig(
-        name="quality",
-        resolution=0,
-        iterations=30_000,
-        sh_degree=3,
-        sh_increase_every=1000,
-        max_scale=0.1,
-        checkpoint_every=2000,
-        init=InitConfig(points=20_000),
-        optim=OptimConfig(lr_means=1.6e-4, lr_means_final=1.6e-6),
-        densify=DensifyConfig(
-            densify_from=500, densify_until=15_000, densify_every=100, max_gaussians=1_000_000, opacity_reset_every=3000
-        ),
-    ),
-}
-
-
-def preset(name: str) -> FitConfig:
-    if name not in PRESETS:
-        raise UnknownIdError("fit preset", name, PRESETS)
-    return PRESETS[name]
-
-
 def scaled(config: FitConfig, iterations: int) -> FitConfig:
     """``config`` with ``iterations`` steps and its schedule scaled by the same factor: the coarse
     steps, the SH increases, the densification window and interval and the opacity resets (each
@@ -168,6 +126,47 @@ def scaled(config: FitConfig, iterations: int) -> FitConfig:
             opacity_reset_every=every(d.opacity_reset_every),
         ),
     )
+
+
+PRESETS: dict[str, FitConfig] = {
+    # CI: 64 px, a few hundred steps, under a minute on 2 CPU cores
+    "test": FitConfig(
+        name="test",
+        resolution=64,
+        iterations=300,
+        sh_degree=0,
+        max_scale=0.08,
+        checkpoint_every=100,
+        init=InitConfig(points=2000, stereo_planes=64),
+        optim=OptimConfig(lr_means=3e-3, lr_means_final=1e-4),
+        densify=DensifyConfig(densify_from=100, densify_until=250, densify_every=50, max_gaussians=6000),
+    ),
+    # the benchmark's own fits: 128 px, 3DGS's schedule of 2000 steps (densify 300..1400 every 100,
+    # opacity reset every 500, SH +1 every 600) scaled to 1750 steps (docs/gaussians.md, "Measured
+    # quality and time")
+    "default": scaled(FitConfig(name="default", densify=DensifyConfig(opacity_reset_every=500)), 1750),
+    # GPU (gsplat): native resolution, the 3DGS schedule
+    "quality": FitConfig(
+        name="quality",
+        resolution=0,
+        iterations=30_000,
+        sh_degree=3,
+        sh_increase_every=1000,
+        max_scale=0.1,
+        checkpoint_every=2000,
+        init=InitConfig(points=20_000),
+        optim=OptimConfig(lr_means=1.6e-4, lr_means_final=1.6e-6),
+        densify=DensifyConfig(
+            densify_from=500, densify_until=15_000, densify_every=100, max_gaussians=1_000_000, opacity_reset_every=3000
+        ),
+    ),
+}
+
+
+def preset(name: str) -> FitConfig:
+    if name not in PRESETS:
+        raise UnknownIdError("fit preset", name, PRESETS)
+    return PRESETS[name]
 
 
 def config_hash(config: FitConfig) -> str:
