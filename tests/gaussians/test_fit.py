@@ -81,7 +81,7 @@ def test_presets_are_frozen_and_sane():
 #: FIT_VERSION bump and new pins); a preset's new values change its own pin only
 PINNED_PRESET_HASHES = {
     "test": "00443f0da704d3f6ff5e32295e2ab999b0f8f990feafad312ccc3b02091e0ab5",
-    "default": "672b29ea96cd3b812fa9c54cf3c324f0f33e79199371f4c7b1e9b14682bd3f04",
+    "default": "04ab7d00e4a85f0eab583dcfdbfb5bf2a1055bf3dfb0e6f86561f5e63c787bcf",
     "quality": "5b270a2e0634c70966e276319afe991b413dec7f007d210a473c8ee3b0469185",
 }
 

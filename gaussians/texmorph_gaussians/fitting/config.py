@@ -141,10 +141,9 @@ PRESETS: dict[str, FitConfig] = {
         optim=OptimConfig(lr_means=3e-3, lr_means_final=1e-4),
         densify=DensifyConfig(densify_from=100, densify_until=250, densify_every=50, max_gaussians=6000),
     ),
-    # the benchmark's own fits: 128 px, 3DGS's schedule of 2000 steps (densify 300..1400 every 100,
-    # opacity reset every 500, SH +1 every 600) scaled to 1750 steps (docs/gaussians.md, "Measured
-    # quality and time")
-    "default": scaled(FitConfig(name="default", densify=DensifyConfig(opacity_reset_every=500)), 1750),
+    # the benchmark's own fits: 128 px, at most 10 minutes per object on 2 CPU cores (shorter
+    # schedules, fitting.scaled, lose more than 0.3 dB on some object: benchmarks/logs/fit-schedule-2026-12-21.md)
+    "default": FitConfig(name="default", densify=DensifyConfig(opacity_reset_every=500)),
     # GPU (gsplat): native resolution, the 3DGS schedule
     "quality": FitConfig(
         name="quality",
