@@ -25,6 +25,7 @@ __all__ = [
     "FitConfig",
     "PRESETS",
     "preset",
+    "scaled",
     "config_hash",
     "capture_hash",
     "split_views",
@@ -94,6 +95,39 @@ class FitConfig:
         return dataclasses.asdict(self)
 
 
+def scaled(config: FitConfig, iterations: int) -> FitConfig:
+    """``config`` with ``iterations`` steps and its schedule scaled by the same factor: the coarse
+    steps, the SH increases, the densification window and interval and the opacity resets (each
+    rounded, the intervals to at least 1); the position learning rate's decay already follows the
+    step count.
+
+    >>> c = scaled(FitConfig(iterations=2000, densify=DensifyConfig(opacity_reset_every=500)), 1000)
+    >>> c.iterations, c.sh_increase_every, c.densify.densify_until, c.densify.opacity_reset_every
+    (1000, 300, 700, 250)
+    """
+    if iterations < 1:
+        raise GaussianError(f"scaled: iterations must be >= 1, got {iterations}")
+    f = iterations / max(1, config.iterations)
+    d = config.densify
+
+    def every(k: int) -> int:  # an interval: 0 stays off
+        return max(1, round(k * f)) if k else 0
+
+    return dataclasses.replace(
+        config,
+        iterations=iterations,
+        coarse_steps=round(config.coarse_steps * f),
+        sh_increase_every=every(config.sh_increase_every),
+        densify=dataclasses.replace(
+            d,
+            densify_from=round(d.densify_from * f),
+            densify_until=round(d.densify_until * f),
+            densify_every=every(d.densify_every),
+            opacity_reset_every=every(d.opacity_reset_every),
+        ),
+    )
+
+
 PRESETS: dict[str, FitConfig] = {
     # CI: 64 px, a few hundred steps, under a minute on 2 CPU cores
     "test": FitConfig(
@@ -107,7 +141,8 @@ PRESETS: dict[str, FitConfig] = {
         optim=OptimConfig(lr_means=3e-3, lr_means_final=1e-4),
         densify=DensifyConfig(densify_from=100, densify_until=250, densify_every=50, max_gaussians=6000),
     ),
-    # the benchmark's own fits: 128 px, at most 10 minutes per object on 2 CPU cores
+    # the benchmark's own fits: 128 px, at most 10 minutes per object on 2 CPU cores (shorter
+    # schedules, fitting.scaled, lose more than 0.3 dB on some object: benchmarks/logs/fit-schedule-2026-12-21.md)
     "default": FitConfig(name="default", densify=DensifyConfig(opacity_reset_every=500)),
     # GPU (gsplat): native resolution, the 3DGS schedule
     "quality": FitConfig(
