@@ -5,14 +5,15 @@ scaffolds of a split's pairs.
         [--threads 2] [--repeat 1] [--set KEY=VALUE ...] [--baseline CHECKOUT] [--json out.jsonl]
 
 Each pair is trained ``--repeat`` times by each checkout, alternately (baseline, current,
-baseline, ...), each training in its own process, with the same config (``SemMorphConfig``
-and ``--set`` overrides) and the same scaffolds: the fits and scaffolds come from the caches
-under ``$TEXMORPH_HOME`` (one ``texmorph eval`` of the pair fills them; missing ones are
-built first, in this process, before any timing). A row reports the training's wall and CPU
-seconds (``getrusage`` of the child: all its threads), the seconds per step, the final loss
-and its terms, and Pi's entropy (nats, mean over rows) and coverage (the share of target
-vertices that are some source vertex's argmax), so that a faster training can be checked to
-train the same thing. Without ``--baseline`` only this checkout is timed.
+baseline, ...), each training in its own process, with the same config (``semmorph3d``'s,
+with ``--set`` overrides as ``texmorph eval --set`` takes them) and the same scaffolds: the
+fits and scaffolds come from the caches under ``$TEXMORPH_HOME`` (one ``texmorph eval`` of
+the pair fills them; missing ones are built first, in this process, before any timing). A
+row reports the training's wall and CPU seconds (``getrusage`` of the child: all its
+threads), the seconds per step, the final loss and its terms, and Pi's entropy (nats, mean
+over rows) and coverage (the share of target vertices that are some source vertex's
+argmax), so that a faster training can be checked to train the same thing. Without
+``--baseline`` only this checkout is timed.
 
 The figure to read is the ratio of the two columns of one run: the machine's load moves
 seconds from one run to the next.
@@ -33,36 +34,29 @@ import time
 
 
 def _config(sets: list[str]):
-    from texmorph_methods.semmorph3d.spec import SemMorphConfig
+    """``semmorph3d``'s config with the ``--set`` overrides, parsed as ``texmorph eval --set`` parses them."""
+    from texmorph.cli.common import overrides
+    from texmorph.registry import registry
 
-    cfg = SemMorphConfig()
-    for kv in sets:
-        key, _, value = kv.partition("=")
-        if key not in {f.name for f in dataclasses.fields(cfg)}:
-            raise SystemExit(f"--set {kv}: SemMorphConfig has no field {key!r}")
-        kind = type(getattr(cfg, key))
-        cfg = dataclasses.replace(cfg, **{key: kind(value) if kind is not bool else value.lower() in ("1", "true")})
-    return cfg
+    return registry.method("semmorph3d").make_config(overrides(sets))
 
 
 def _scaffolds(split_id: str, pair_id: str, cfg) -> list:
     """Both scaffolds of the pair, through the fit and scaffold caches the method uses."""
     from texmorph.splits import load_split
-    from texmorph_gaussians.fitting import PRESETS, cache_path, fit_cached
+    from texmorph_gaussians.fitting import PRESETS, fit_endpoints
     from texmorph_methods.fits import default_cache_dir
     from texmorph_methods.semmorph3d.scaffold import build_scaffold
 
     split = load_split(split_id)
     pair = split.pair(pair_id)
     fcfg = dataclasses.replace(PRESETS[cfg.fit_preset], background=tuple(split.background))
-    out = []
-    for cap in (pair.source, pair.target):
-        g = fit_cached(cap, fcfg, default_cache_dir(), progress=False)
-        fid = cache_path(cap, fcfg, default_cache_dir()).stem
-        out.append(
-            build_scaffold(g, list(cap.cameras), cfg, default_cache_dir().parent / "semmorph3d" / "scaffolds", fid)
-        )
-    return out
+    ends = fit_endpoints(pair.source, pair.target, fcfg, default_cache_dir(), lambda *_: None)
+    sc_dir = default_cache_dir().parent / "semmorph3d" / "scaffolds"
+    return [
+        build_scaffold(g, list(cap.cameras), cfg, sc_dir, fid)
+        for g, cap, fid in zip(ends.gaussians, (pair.source, pair.target), ends.ids)
+    ]
 
 
 def child(args: argparse.Namespace) -> int:

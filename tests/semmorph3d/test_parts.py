@@ -114,11 +114,10 @@ def test_both_correspondences_from_one_similarity_match_two_softmaxes():
     torch.manual_seed(1)
     fa = torch.nn.functional.normalize(torch.randn(40, 16), dim=1)
     fb = torch.nn.functional.normalize(torch.randn(30, 16), dim=1)
-    for floor in (True, False):
-        pi, rev = soft_correspondences(fa, fb, 100.0, floor)
-        assert pi.shape == (40, 30) and rev.shape == (30, 40)
-        torch.testing.assert_close(pi, soft_correspondence(fa, fb, 100.0), rtol=1e-4, atol=1e-6)
-        torch.testing.assert_close(rev, soft_correspondence(fb, fa, 100.0), rtol=1e-4, atol=1e-6)
+    pi, rev = soft_correspondences(fa, fb, 100.0)
+    assert pi.shape == (40, 30) and rev.shape == (30, 40)
+    torch.testing.assert_close(pi, soft_correspondence(fa, fb, 100.0), rtol=1e-4, atol=1e-6)
+    torch.testing.assert_close(rev, soft_correspondence(fb, fa, 100.0), rtol=1e-4, atol=1e-6)
     # the floor keeps every entry at or above exp(-60) of its row's largest
     pi, rev = soft_correspondences(fa * 3, fb, 100.0)
     assert (pi >= pi.amax(1, keepdim=True) * math.exp(-60.5)).all()

@@ -142,20 +142,11 @@ def soft_correspondence(fa: torch.Tensor, fb: torch.Tensor, sigma: float) -> tor
     return torch.softmax(torch.maximum(z, floor), dim=1)
 
 
-def soft_correspondences(
-    fa: torch.Tensor, fb: torch.Tensor, sigma: float, floor: bool = True
-) -> tuple[torch.Tensor, torch.Tensor]:
+def soft_correspondences(fa: torch.Tensor, fb: torch.Tensor, sigma: float) -> tuple[torch.Tensor, torch.Tensor]:
     """``(soft_correspondence(fa, fb), soft_correspondence(fb, fa))`` from one similarity matrix:
     the reverse map ``[m, n]`` is the column softmax of the same ``sigma <fa_i, fb_j>`` (returned
-    as a transposed view), so the ``n x m`` product and its backward are computed once.
-
-    ``floor=False`` leaves out the ``LOGIT_FLOOR`` clamp (and its two passes over ``n x m``
-    forward and back): only where denormals are flushed to zero in every thread, as in
-    training (:func:`~texmorph_methods.semmorph3d.train.train_pair`'s pinned state); the
-    entries it would have raised are below ``exp(-60)`` of their row's largest."""
+    as a transposed view), so the ``n x m`` product is computed once."""
     z = (sigma * fa) @ fb.T  # sigma on the n x d factor, not on the n x m product
-    if not floor:
-        return torch.softmax(z, dim=1), torch.softmax(z, dim=0).T
     zd = z.detach()
     row_floor = zd.amax(dim=1, keepdim=True) - LOGIT_FLOOR
     col_floor = zd.amax(dim=0, keepdim=True) - LOGIT_FLOOR

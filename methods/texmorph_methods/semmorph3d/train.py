@@ -227,11 +227,10 @@ def _features(nets: MorphNets, a: Side, b: Side) -> tuple[torch.Tensor, torch.Te
     return nets.features(a.v, a.nrm, a.adj, a.desc), nets.features(b.v, b.nrm, b.adj, b.desc)
 
 
-def pis(nets: MorphNets, a: Side, b: Side, sigma: float, floor: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
-    """Pi ``[n, m]`` and its reverse ``[m, n]`` (a transposed view) from the features of both sides
-    (``floor``: :func:`~texmorph_methods.semmorph3d.networks.soft_correspondences`)."""
+def pis(nets: MorphNets, a: Side, b: Side, sigma: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """Pi ``[n, m]`` and its reverse ``[m, n]`` (a transposed view) from the features of both sides."""
     fa, fb = _features(nets, a, b)
-    return soft_correspondences(fa, fb, sigma, floor)
+    return soft_correspondences(fa, fb, sigma)
 
 
 def _neuromorph_times(it: int, iterations: int) -> list[float]:
@@ -346,7 +345,6 @@ class _Step:
             scale = 201.0 / n
             terms["align"] = scale * ((target - states[-1]) ** 2).sum()
             terms["align_reverse"] = scale * ((b.v - reverse) ** 2).sum()  # type: ignore[operator]
-            weights = {"align": config.lambda_align, "align_reverse": config.lambda_align}
             if config.lambda_arap > 0:
                 terms["arap"] = sum(
                     arap_energy_edges(x, y, a.face_edges) + arap_energy_edges(y, x, a.face_edges)
@@ -355,7 +353,6 @@ class _Step:
             geo = (a.geo_raw, b.geo_raw)
         else:
             terms["align"] = alignment_to(states[-1], target)
-            weights = {"align": config.lambda_align, "align_reverse": config.lambda_align * config.align_reverse}
             if reverse is not None:
                 terms["align_reverse"] = ((b.v - reverse) ** 2).sum(-1).mean()
             if config.lambda_arap > 0:
@@ -369,7 +366,7 @@ class _Step:
             tt = torch.as_tensor(ts, dtype=torch.float32)[:, None, None]
             cols = (1 - tt) * c_a + tt * through_pi[:, 3:]  # [T, n, 3]: the target colours carried through Pi
             terms["smooth"] = texture_smoothness(cols, self.smooth_edges, self.smooth_geo)
-        weights.update(arap=config.lambda_arap, geo=config.lambda_geo, smooth=config.lambda_smooth)
+        weights = _term_weights(config)
         loss = sum(weights[k] * v for k, v in terms.items())
         return loss, terms  # type: ignore[return-value]
 
