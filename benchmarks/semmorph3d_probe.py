@@ -176,7 +176,9 @@ def main() -> None:
     impl = spec.build(config)
     if args.networks:
         _rekeyed_networks(args.networks, config, split, pair, work)
-    inputs = MethodInputs.for_pair(spec, pair, split.resolution, split.background, split.times)
+    inputs = MethodInputs.for_pair(
+        spec, pair, split.resolution, split.background, split.times, stage=out / "inputs" / args.split / args.pair
+    )
     t0 = time.perf_counter()
     impl.prepare(inputs, work, lambda i, n, msg: None)
     t_prep = time.perf_counter() - t0

@@ -64,9 +64,50 @@ def test_binding_follows_a_rigid_motion_of_the_mesh():
     np.testing.assert_allclose(b.positions(moved).double().numpy(), means @ R.T + tvec, atol=3e-6)
 
 
+def test_closest_binding_reproduces_means_and_keeps_coordinates_on_the_face():
+    m = box()
+    rng = np.random.default_rng(3)
+    means, _ = sample_surface(m.vertices, m.faces, 400, seed=4)
+    means = means + 0.05 * rng.normal(size=means.shape)  # many beyond an edge or corner of their face
+    b = bind(m, means, "closest")
+    v = torch.as_tensor(m.vertices, dtype=torch.float32)
+    assert np.abs(b.positions(v).double().numpy() - means).max() < 2e-6
+    assert b.bary.min() >= 0 and torch.allclose(b.bary.sum(1), torch.ones(b.n), atol=1e-6)
+    p = bind(m, means)  # the projection binding
+    assert p.bary.min() < -0.01  # the projections of some fall outside their face
+    inside = p.bary.min(1).values >= 0
+    assert inside.any() and (~inside).any()
+    # where the projection is inside its face, the two bindings are the same
+    torch.testing.assert_close(b.bary[inside], p.bary[inside], atol=1e-5, rtol=0)
+    torch.testing.assert_close(b.offset[inside], p.offset[inside], atol=1e-5, rtol=0)
+    assert b.tangent[inside].abs().max() < 1e-5
+    # both follow a rigid motion
+    R, tvec = _random_rotation(5), np.array([0.1, 0.3, -0.2])
+    moved = torch.as_tensor(m.vertices @ R.T + tvec, dtype=torch.float32)
+    np.testing.assert_allclose(b.positions(moved).double().numpy(), means @ R.T + tvec, atol=3e-6)
+
+
+def test_closest_binding_stays_near_a_sliver_that_opens():
+    """A point beside a thin sliver projects far outside it: the projection binding throws it away
+    when the sliver opens, the closest-point binding keeps it at its distance from the face."""
+    v = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.5, 0.01, 0.0]])  # a sliver 0.01 high
+    m = Mesh(v, np.array([[0, 1, 2]]))
+    mu = np.array([[0.5, 0.3, 0.02]])  # 0.29 beyond the sliver's top vertex, in its plane's direction
+    proj, close = bind(m, mu), bind(m, mu, "closest")
+    assert proj.bary.max() > 20  # the projection lies 30 sliver heights beyond the face
+    opened = torch.as_tensor([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.5, 0.5, 0.0]], dtype=torch.float32)
+    far = (proj.positions(opened)[0] - opened[2]).norm()
+    near = (close.positions(opened)[0] - opened[2]).norm()
+    dist = float(np.linalg.norm(mu[0] - v[2]))  # the point's distance to the mesh (to the sliver's tip)
+    assert far > 10 * dist
+    assert near <= dist + 1e-6
+
+
 def test_binding_rejects_bad_shapes():
     with pytest.raises(TexmorphError, match=r"means must be \[N, 3\]"):
         bind(icosphere(1), np.zeros((4, 2)))
+    with pytest.raises(TexmorphError, match=r"unknown mode 'nearest'; expected one of projection, closest"):
+        bind(icosphere(1), np.zeros((4, 3)), "nearest")
 
 
 def test_rotmat_to_quat_round_trip():

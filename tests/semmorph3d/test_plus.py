@@ -299,3 +299,40 @@ def test_refine_binding_pulls_offsets_in_keeps_the_images_and_round_trips():
     torch.testing.assert_close(gs.means, b.positions(v))  # the refined Gaussians are their binding's
     assert set(st["offset_hist_after"]) == set(st["offset_hist_before"])
     assert sum(st["offset_hist_after"].values()) == pytest.approx(1.0, abs=1e-3)
+
+
+# --- stretch_fade -----------------------------------------------------------------------------
+
+
+def test_stretch_fade_keeps_unstretched_gaussians_and_fades_those_on_grown_faces():
+    """A's Gaussians' opacity factor: 1 where the face grew less than ``stretch_fade`` times in area,
+    0 beyond twice that, 0.5 half way (smoothstep); the config refuses it without B's Gaussians."""
+    from types import SimpleNamespace
+
+    from texmorph.errors import TexmorphError
+    from texmorph_methods.semmorph3d.binding import bind
+    from texmorph_methods.semmorph3d.method import SemMorph3D, _face_areas
+    from texmorph_methods.semmorph3d.spec import SemMorphConfig
+
+    # a flat strip of triangles in z = 0; stretching x by k multiplies every face's area by k
+    xs = np.arange(5, dtype=np.float64)
+    v0 = np.array([[x, y, 0.0] for x in xs for y in (0.0, 1.0)])
+    faces = np.array(
+        [[2 * i, 2 * i + 2, 2 * i + 1] for i in range(4)] + [[2 * i + 1, 2 * i + 2, 2 * i + 3] for i in range(4)]
+    )
+    mesh = Mesh(v0, faces)
+    means = np.array([[0.5 + i, 0.4, 0.02] for i in range(4)])
+    m = SemMorph3D.__new__(SemMorph3D)
+    m.config = SemMorphConfig(bidirectional=True, stretch_fade=1.5)
+    m.a = SimpleNamespace(binding=bind(mesh, means, "closest"))
+    rest = torch.as_tensor(v0, dtype=torch.float32)
+    m._rest_area_a = _face_areas(rest, m.a.binding.faces[m.a.binding.face])
+    assert torch.allclose(m._unstretched(rest), torch.ones(4))
+    for k, want in ((1.4, 1.0), (2.25, 0.5), (3.0, 0.0), (5.0, 0.0)):
+        v = rest * torch.tensor([k, 1.0, 1.0])
+        assert torch.allclose(m._unstretched(v), torch.full((4,), want), atol=1e-5), k
+    m.config = SemMorphConfig()
+    m._rest_area_a = None  # stretch_fade = 0: no factor
+    assert m._unstretched(rest) == 1.0
+    with pytest.raises(TexmorphError, match="stretch_fade .* needs bidirectional=true"):
+        SemMorphConfig(stretch_fade=1.5)

@@ -29,17 +29,24 @@ class Anchored:
     weights: torch.Tensor  # sparse [V, N]: Gaussians -> vertex colours
 
     @classmethod
-    def of(cls, g: Gaussians, sc: Scaffold, binding: Binding | None = None, nearest_vertex: bool = False) -> "Anchored":
+    def of(
+        cls,
+        g: Gaussians,
+        sc: Scaffold,
+        binding: Binding | None = None,
+        nearest_vertex: bool = False,
+        mode: str = "projection",
+    ) -> "Anchored":
         """Bind ``g`` to ``sc`` (or take ``binding``, e.g. a refined one, which reproduces ``g``):
-        to its faces (Eq. 1), or, for a point scaffold or with ``nearest_vertex``, each Gaussian to
-        its nearest vertex with its offset from it.
+        to its faces (Eq. 1; ``mode`` that of :func:`~.binding.bind`), or, for a point scaffold or
+        with ``nearest_vertex``, each Gaussian to its nearest vertex with its offset from it.
         Vertex colours average the bound Gaussians weighted by opacity: a faint Gaussian inside
         the object (its colour is whatever the fit left there) must not set the colour of the
         surface around it."""
         mu = g.means.detach().double().numpy()
         op = g.opacities.detach().float()
         if sc.faces is not None and not nearest_vertex:
-            b = bind(sc.mesh, mu) if binding is None else binding
+            b = bind(sc.mesh, mu, mode) if binding is None else binding
             w = vertex_weights_filled(b.vertex_weights(sc.n, op), sc.vertices, mu, np.nonzero(op.numpy() > 0.5)[0])
             return cls(g, sc, b, None, None, w)
         from scipy.spatial import cKDTree

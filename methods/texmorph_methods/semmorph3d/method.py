@@ -42,6 +42,12 @@ from .train import COLOUR_FIELDS, TRAIN_FIELDS, TRAIN_VERSION, Trajectory, load_
 __all__ = ["SemMorph3D", "check_config"]
 
 
+def _face_areas(vertices: torch.Tensor, tri: torch.Tensor) -> torch.Tensor:
+    """Areas ``[N]`` of the triangles ``tri [N, 3]`` (vertex indices) at ``vertices [V, 3]``."""
+    p = vertices[tri]
+    return torch.linalg.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0], dim=-1).norm(dim=-1) / 2
+
+
 def check_config(cfg: Any) -> None:
     """What the config record cannot check without importing the engine: the fit preset."""
     from texmorph_gaussians.fitting import PRESETS
@@ -167,8 +173,8 @@ class SemMorph3D:
             )
         else:
             nearest = cfg.anchor == "vertex"
-            self.a = Anchored.of(fits[0], scs[0], nearest_vertex=nearest)
-            self.b = Anchored.of(fits[1], scs[1], nearest_vertex=nearest)
+            self.a = Anchored.of(fits[0], scs[0], nearest_vertex=nearest, mode=cfg.binding)
+            self.b = Anchored.of(fits[1], scs[1], nearest_vertex=nearest, mode=cfg.binding)
 
     def _train_key(self, fit_ids: list[str]) -> str:
         """The key of a trained pair: the fits and the fields training depends on (a resumed run reuses it)."""
@@ -254,6 +260,7 @@ class SemMorph3D:
             cfg.refine_lr_offset,
             cfg.seed,
             lambda i, n, msg: progress(i, n, msg),
+            binding=cfg.binding,
         )
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(path.name + ".tmp")
@@ -297,10 +304,24 @@ class SemMorph3D:
         if cfg.bidirectional:
             self._setup_reverse(vc_a, cb)
         self._fade_a = self._fade_b = None
+        self._rest_area_a = None
+        if cfg.stretch_fade > 0 and a.binding is not None:
+            self._rest_area_a = _face_areas(traj.v_src, a.binding.faces[a.binding.face])
         if cfg.floater_offset > 0:
             self._fade_a, self._fade_b = self._far_or_faint(a), self._far_or_faint(b)
         if cfg.appearance == "detail":
             self._setup_detail(ca, cb, vc_a, vc_b)
+
+    def _unstretched(self, v: torch.Tensor) -> torch.Tensor | float:
+        """``[N]`` in [0, 1], A's Gaussians' opacity factor at vertices ``v`` for ``stretch_fade``: 1 where the
+        face has grown less than ``stretch_fade`` times in area since rest, 0 beyond twice that (a
+        smoothstep between)."""
+        if self._rest_area_a is None:
+            return 1.0
+        a = self.a
+        ratio = _face_areas(v, a.binding.faces[a.binding.face]) / self._rest_area_a.clamp_min(1e-12)
+        s0 = self.config.stretch_fade
+        return 1 - smoothstep((ratio - s0) / s0)
 
     def _far_or_faint(self, side: Anchored) -> torch.Tensor:
         """``[N]`` bool: Gaussians that leave the morph at its start (A) or join it at its end (B):
@@ -448,7 +469,7 @@ class SemMorph3D:
             out = Gaussians(means, quats, torch.log(scales), torch.logit(op.clamp(1e-6, 1 - 1e-6)), sh)
         else:
             h_a = self._handover(t, self._switch_a)
-            op_a = ga.opacities * (1 - h_a) * fade_a
+            op_a = ga.opacities * (1 - h_a) * fade_a * self._unstretched(v)
             if detail and sh.shape[1] > 1 and self._detail_a.sh_rest_other.shape[1] == sh.shape[1] - 1:
                 sh[:, 1:] = (1 - t) * ga.sh[:, 1:] + t * self._detail_a.sh_rest_other
             side_a = Gaussians(means, quats, ga.log_scales, torch.logit(op_a.clamp(1e-6, 1 - 1e-6)), sh)

@@ -38,7 +38,7 @@ __all__ = ["BoundModel", "refine_binding", "offset_histogram", "REFINE_VERSION",
 #: Bumped when a change here changes what refinement produces (part of the cache key).
 REFINE_VERSION = "1"
 #: The config fields the refined binding depends on.
-REFINE_FIELDS = ("refine_steps", "refine_offset_weight", "refine_lr_offset")
+REFINE_FIELDS = ("refine_steps", "refine_offset_weight", "refine_lr_offset", "binding")
 
 
 def _conj(q: torch.Tensor) -> torch.Tensor:
@@ -57,9 +57,10 @@ class BoundModel:
     sh: torch.Tensor  # [N, K, 3]
 
     @classmethod
-    def from_gaussians(cls, g: Gaussians, mesh: Mesh) -> "BoundModel":
-        """Bind ``g`` to ``mesh`` (:func:`~.binding.bind`) and express its rotations in the face frames."""
-        b = bind(mesh, g.means.detach().double().numpy())
+    def from_gaussians(cls, g: Gaussians, mesh: Mesh, binding: str = "projection") -> "BoundModel":
+        """Bind ``g`` to ``mesh`` (:func:`~.binding.bind`, ``binding`` its mode) and express its rotations
+        in the face frames."""
+        b = bind(mesh, g.means.detach().double().numpy(), binding)
         v = torch.as_tensor(mesh.vertices, dtype=torch.float32)
         q_face = rotmat_to_quat(face_frames(v, b.faces)[b.face])
         q = g.quats.detach() / g.quats.detach().norm(dim=1, keepdim=True).clamp_min(1e-12)
@@ -83,12 +84,8 @@ class BoundModel:
         )
 
     def state(self) -> dict[str, torch.Tensor]:
-        b = self.binding
         return {
-            "face": b.face,
-            "bary": b.bary,
-            "offset": b.offset,
-            "faces": b.faces,
+            **self.binding.state(),
             "q_local": self.q_local,
             "log_scales": self.log_scales,
             "logit_opacities": self.logit_opacities,
@@ -98,7 +95,7 @@ class BoundModel:
     @classmethod
     def from_state(cls, d: dict[str, torch.Tensor]) -> "BoundModel":
         return cls(
-            Binding(d["face"], d["bary"], d["offset"], d["faces"]),
+            Binding.from_state(d),
             d["q_local"],
             d["log_scales"],
             d["logit_opacities"],
@@ -211,7 +208,7 @@ def _optimised(
             if oc.random_background
             else torch.as_tensor(fit_config.background, dtype=torch.float32)
         )
-        b = Binding(b0.face, b0.bary, params["offset"], b0.faces)
+        b = b0.with_offset(params["offset"])
         gs = Gaussians(
             b.positions(v),
             quat_multiply(q_face, params["q_local"]),
@@ -238,7 +235,7 @@ def _optimised(
     with torch.no_grad():
         q = params["q_local"] / params["q_local"].norm(dim=1, keepdim=True).clamp_min(1e-12)
         return BoundModel(
-            Binding(b0.face, b0.bary, params["offset"].detach().clone(), b0.faces),
+            b0.with_offset(params["offset"].detach().clone()),
             q.detach(),
             params["log_scales"].detach().clone(),
             params["logit_opacities"].detach().clone(),
@@ -257,19 +254,21 @@ def refine_binding(
     lr_offset: float,
     seed: int = 0,
     progress: Any = None,
+    binding: str = "projection",
 ) -> tuple[BoundModel, dict[str, Any]]:
     """Bind ``g`` to ``mesh`` and optimise the bound model on the input views (module docstring).
 
     ``cameras``, ``images [N, H, W, 4]``: the capture's input views (downscaled to
     ``fit_config.resolution``, the fit's training split); the loss is the fit's (L1, D-SSIM,
-    alpha) over random backgrounds, plus ``offset_weight * mean((d / h)^2)``. Returns the
+    alpha) over random backgrounds, plus ``offset_weight * mean((d / h)^2)``; ``binding`` the
+    mode of :func:`~.binding.bind` (the closest-point binding's in-plane offsets stay fixed). Returns the
     model and statistics: PSNR on the views (white background) before and after, the |d|
     histograms before and after, seconds.
     """
     if steps < 0:
         raise TexmorphError(f"refine_binding: steps must be >= 0, got {steps}")
     t0 = time.perf_counter()
-    model = BoundModel.from_gaussians(g, mesh)
+    model = BoundModel.from_gaussians(g, mesh, binding)
     v = torch.as_tensor(mesh.vertices, dtype=torch.float32)
     e = mesh.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
     h = float(np.linalg.norm(mesh.vertices[e[:, 0]] - mesh.vertices[e[:, 1]], axis=1).mean())

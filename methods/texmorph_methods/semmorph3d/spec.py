@@ -38,6 +38,7 @@ __all__ = [
 CHOICES = {
     "mesh_extractor": ("density", "tsdf", "poisson", "density-parts"),
     "anchor": ("mesh", "points", "vertex"),
+    "binding": ("projection", "closest"),
     "graph": ("hybrid", "mesh"),
     "colour_target": ("pi", "nearest"),
     "handover": ("fade", "dissolve"),
@@ -67,6 +68,9 @@ class SemMorphConfig:
     # mesh: Gaussians bound to faces (Eq. 1); vertex: each Gaussian follows its nearest mesh vertex, offset kept
     # (semmorph3d-nearest-vertex); points: the flow on samples of the Gaussian centres over a k-NN graph (-knn)
     anchor: str = "mesh"
+    # mesh anchor: projection: the mean's projection onto its nearest face's plane plus the normal offset (Eq. 1);
+    # closest: its closest point on the face plus the rest in the face's frame (no extrapolated coordinates; .binding)
+    binding: str = "projection"
     refine_steps: int = 0  # steps of the mesh-bound model on the input views after binding (0: bind the fit as it is)
     refine_offset_weight: float = 0.01  # penalty on (d / mean edge length)^2 during the refinement
     refine_lr_offset: float = 2e-4  # Adam step of the normal offsets d (object units)
@@ -113,6 +117,8 @@ class SemMorphConfig:
     # part colours (carried through Pi); the rest is the detail (carried by the partners)
     floater_offset: float = 0.0  # > 0: Gaussians farther than this many mean edge lengths off their face, or with
     # opacity < 0.05, fade out over t in [0, 0.1] (B's: fade in over [0.9, 1]) instead of swinging with it
+    stretch_fade: float = 0.0  # > 0 (bidirectional, mesh anchor): A's Gaussians fade out where their face's area has
+    # grown over this many times its rest area (fully at twice that): spread apart there, they show as haze; B's cover
     # --- bidirectional morph (semmorph3d-bi) ---
     bidirectional: bool = False  # also carry B's own Gaussians backwards and hand over from A's to B's
     handover: str = "fade"  # fade: all of A's Gaussians fade out as B's fade in; dissolve: each at its own random time
@@ -179,11 +185,17 @@ class SemMorphConfig:
             or self.refine_offset_weight < 0
             or self.refine_lr_offset <= 0
             or self.floater_offset < 0
+            or self.stretch_fade < 0
         ):
             raise TexmorphError(
                 f"semmorph3d: need sinkhorn_eps > 0, refine_offset_weight >= 0, refine_lr_offset > 0 "
-                f"and floater_offset >= 0, got {self.sinkhorn_eps}, {self.refine_offset_weight}, "
-                f"{self.refine_lr_offset}, {self.floater_offset}"
+                f"and floater_offset, stretch_fade >= 0, got {self.sinkhorn_eps}, {self.refine_offset_weight}, "
+                f"{self.refine_lr_offset}, {self.floater_offset}, {self.stretch_fade}"
+            )
+        if self.stretch_fade and (not self.bidirectional or self.anchor != "mesh"):
+            raise TexmorphError(
+                f"semmorph3d: stretch_fade hands A's stretched regions over to B's Gaussians, which needs "
+                f"bidirectional=true and anchor='mesh', got bidirectional={self.bidirectional}, anchor={self.anchor!r}"
             )
         if not 0.0 <= self.warmup <= 1.0 or self.sigma <= 0 or self.lr <= 0:
             raise TexmorphError(
@@ -200,6 +212,8 @@ class _BiConfig(SemMorphConfig):
 class _PlusConfig(SemMorphConfig):
     iterations: int = 300
     refine_steps: int = 300
+    refine_offset_weight: float = 0.001  # 0.01 cost the dog 1.8 dB on its input views; 0.001: all within 0.5 dB
+    binding: str = "closest"
     face_rotations: bool = True
     descriptors: str = "spectral"
     align: str = "rotation"
@@ -209,6 +223,7 @@ class _PlusConfig(SemMorphConfig):
     appearance: str = "detail"
     partners: str = "opaque"
     floater_offset: float = 3.0
+    stretch_fade: float = 1.5
 
 
 @dataclass(frozen=True)

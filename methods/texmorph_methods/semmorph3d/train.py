@@ -99,7 +99,15 @@ TRAIN_FIELDS = (
     "flow_refine_iterations",
 )
 #: with smooth_in_training, the colours enter training: the fields that decide them are part of the key
-COLOUR_FIELDS = ("fit_preset", "refine_steps", "refine_offset_weight", "refine_lr_offset", "lambda_smooth", "anchor")
+COLOUR_FIELDS = (
+    "fit_preset",
+    "refine_steps",
+    "refine_offset_weight",
+    "refine_lr_offset",
+    "binding",
+    "lambda_smooth",
+    "anchor",
+)
 #: HKS and WKS channels of the ``descriptors="spectral"`` GCN inputs, from this many eigenpairs
 N_HKS, N_WKS, N_EIGEN = 8, 16, 64
 
