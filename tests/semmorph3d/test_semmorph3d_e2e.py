@@ -120,6 +120,26 @@ def test_conformance_and_bidirectional_endpoints(semmorph_run, texmorph_home):
     assert bi["ghosting"] < 0.1
 
 
+def test_plus_passes_conformance(semmorph_run, texmorph_home):
+    """``semmorph3d-plus`` (refinement, closest binding, Sinkhorn, detail path, stretch fade) behind the
+    Method contract, with a short refinement and flow refinement."""
+    _, env, _ = semmorph_run
+    r = texmorph_cli(
+        "test-method",
+        "semmorph3d-plus",
+        "--data-dir",
+        str(texmorph_home),
+        "--no-order-check",
+        *SMALL,
+        "--set",
+        "refine_steps=40",
+        "--set",
+        "flow_refine_iterations=30",
+        env=env,
+    )
+    assert r.returncode == 0 and "FAIL" not in r.stdout and "7/7 checks passed" in r.stdout, r.stdout + r.stderr
+
+
 def test_bad_config_is_refused_with_the_choices(texmorph_home, test_split):
     r = texmorph_cli(
         "eval",
