@@ -336,7 +336,8 @@ SEMMORPH3D_PLUS = _spec(
     "semmorph3d-plus",
     "SemMorph3D+ (ours)",
     "Beyond the paper: intrinsic descriptors and a rotation search before Pi, a sharp Sinkhorn Pi, "
-    "refined mesh-bound Gaussians, detail carried from both objects, no floaters",
+    "refined Gaussians bound to the closest points of their faces, detail carried from both objects, "
+    "stretched regions handed over to B's Gaussians",
     _PlusConfig,
     paper="texmorph's extension of " + PAPER,
 )
