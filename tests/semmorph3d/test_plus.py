@@ -326,7 +326,7 @@ def test_stretch_fade_keeps_unstretched_gaussians_and_fades_those_on_grown_faces
     m.config = SemMorphConfig(bidirectional=True, stretch_fade=1.5)
     m.a = SimpleNamespace(binding=bind(mesh, means, "closest"))
     rest = torch.as_tensor(v0, dtype=torch.float32)
-    m._rest_area_a = _face_areas(rest, m.a.binding.faces[m.a.binding.face])
+    m._rest_area_a = _face_areas(rest, m.a.binding.faces)
     assert torch.allclose(m._unstretched(rest), torch.ones(4))
     for k, want in ((1.4, 1.0), (2.25, 0.5), (3.0, 0.0), (5.0, 0.0)):
         v = rest * torch.tensor([k, 1.0, 1.0])

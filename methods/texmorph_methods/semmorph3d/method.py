@@ -42,9 +42,9 @@ from .train import COLOUR_FIELDS, TRAIN_FIELDS, TRAIN_VERSION, Trajectory, load_
 __all__ = ["SemMorph3D", "check_config"]
 
 
-def _face_areas(vertices: torch.Tensor, tri: torch.Tensor) -> torch.Tensor:
-    """Areas ``[N]`` of the triangles ``tri [N, 3]`` (vertex indices) at ``vertices [V, 3]``."""
-    p = vertices[tri]
+def _face_areas(vertices: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
+    """Areas ``[F]`` of the triangles ``faces [F, 3]`` (vertex indices) at ``vertices [V, 3]``."""
+    p = vertices[faces]
     return torch.linalg.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0], dim=-1).norm(dim=-1) / 2
 
 
@@ -260,7 +260,7 @@ class SemMorph3D:
             cfg.refine_lr_offset,
             cfg.seed,
             lambda i, n, msg: progress(i, n, msg),
-            binding=cfg.binding,
+            mode=cfg.binding,
         )
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(path.name + ".tmp")
@@ -306,7 +306,7 @@ class SemMorph3D:
         self._fade_a = self._fade_b = None
         self._rest_area_a = None
         if cfg.stretch_fade > 0 and a.binding is not None:
-            self._rest_area_a = _face_areas(traj.v_src, a.binding.faces[a.binding.face])
+            self._rest_area_a = _face_areas(traj.v_src, a.binding.faces)  # per face
         if cfg.floater_offset > 0:
             self._fade_a, self._fade_b = self._far_or_faint(a), self._far_or_faint(b)
         if cfg.appearance == "detail":
@@ -318,10 +318,10 @@ class SemMorph3D:
         smoothstep between)."""
         if self._rest_area_a is None:
             return 1.0
-        a = self.a
-        ratio = _face_areas(v, a.binding.faces[a.binding.face]) / self._rest_area_a.clamp_min(1e-12)
+        b = self.a.binding
+        ratio = _face_areas(v, b.faces) / self._rest_area_a.clamp_min(1e-12)
         s0 = self.config.stretch_fade
-        return 1 - smoothstep((ratio - s0) / s0)
+        return 1 - smoothstep((ratio[b.face] - s0) / s0)
 
     def _far_or_faint(self, side: Anchored) -> torch.Tensor:
         """``[N]`` bool: Gaussians that leave the morph at its start (A) or join it at its end (B):

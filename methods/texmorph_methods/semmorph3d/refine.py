@@ -57,10 +57,10 @@ class BoundModel:
     sh: torch.Tensor  # [N, K, 3]
 
     @classmethod
-    def from_gaussians(cls, g: Gaussians, mesh: Mesh, binding: str = "projection") -> "BoundModel":
-        """Bind ``g`` to ``mesh`` (:func:`~.binding.bind`, ``binding`` its mode) and express its rotations
-        in the face frames."""
-        b = bind(mesh, g.means.detach().double().numpy(), binding)
+    def from_gaussians(cls, g: Gaussians, mesh: Mesh, mode: str = "projection") -> "BoundModel":
+        """Bind ``g`` to ``mesh`` (:func:`~.binding.bind` with ``mode``) and express its rotations in the
+        face frames."""
+        b = bind(mesh, g.means.detach().double().numpy(), mode)
         v = torch.as_tensor(mesh.vertices, dtype=torch.float32)
         q_face = rotmat_to_quat(face_frames(v, b.faces)[b.face])
         q = g.quats.detach() / g.quats.detach().norm(dim=1, keepdim=True).clamp_min(1e-12)
@@ -254,21 +254,21 @@ def refine_binding(
     lr_offset: float,
     seed: int = 0,
     progress: Any = None,
-    binding: str = "projection",
+    mode: str = "projection",
 ) -> tuple[BoundModel, dict[str, Any]]:
     """Bind ``g`` to ``mesh`` and optimise the bound model on the input views (module docstring).
 
     ``cameras``, ``images [N, H, W, 4]``: the capture's input views (downscaled to
     ``fit_config.resolution``, the fit's training split); the loss is the fit's (L1, D-SSIM,
-    alpha) over random backgrounds, plus ``offset_weight * mean((d / h)^2)``; ``binding`` the
-    mode of :func:`~.binding.bind` (the closest-point binding's in-plane offsets stay fixed). Returns the
+    alpha) over random backgrounds, plus ``offset_weight * mean((d / h)^2)``; ``mode`` that of
+    :func:`~.binding.bind` (the closest-point binding's in-plane offsets stay fixed). Returns the
     model and statistics: PSNR on the views (white background) before and after, the |d|
     histograms before and after, seconds.
     """
     if steps < 0:
         raise TexmorphError(f"refine_binding: steps must be >= 0, got {steps}")
     t0 = time.perf_counter()
-    model = BoundModel.from_gaussians(g, mesh, binding)
+    model = BoundModel.from_gaussians(g, mesh, mode)
     v = torch.as_tensor(mesh.vertices, dtype=torch.float32)
     e = mesh.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
     h = float(np.linalg.norm(mesh.vertices[e[:, 0]] - mesh.vertices[e[:, 1]], axis=1).mean())
