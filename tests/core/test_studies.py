@@ -52,6 +52,10 @@ class JitteredCrossfade:
             t = min(1.0, max(0.0, t + self.config.jitter * u))
         return premultiplied_blend(a, b, t)
 
+    def summary(self):
+        # a report as SemMorph3D's training writes one, with a known value: the sweep's share table averages it
+        return {"grad_norm_ratio": {"jitter": self.config.jitter + self.config.seed}}
+
 
 SPEC = MethodSpec(
     id="jitter-test",
@@ -166,6 +170,9 @@ def test_a_sweep_of_two_values_gives_two_rows(test_split, home_env, tmp_path, ca
     )
     out = capsys.readouterr().out
     assert out.count(" × 2 |") == 2 and " ± " in out
+    # the gradient-share table reads every seed's reports: the mean of jitter + seed over pairs x seeds
+    runs = len(test_split.pairs) * 2
+    assert f"| jitter=0.0 | {runs} | 0.5000 |" in out and f"| jitter=0.3 | {runs} | 0.8000 |" in out, out
     # bad sweeps are refused before anything runs
     for bad in (
         ["--sweep", "nope=1,2"],

@@ -81,7 +81,7 @@ def test_a_weight_sweep_gives_a_row_per_weight_with_the_gradient_ratios(test_spl
     assert "geo" not in ratios["0"] and ratios["50"]["geo"] > 0
     assert ratios["0"]["align"] > 0 and ratios["0"]["arap"] > 0
     # the printed sweep table ends with each config's gradient shares, the reports' numbers
-    header = next((ln for ln in r.stdout.splitlines() if ln.startswith("| config | pairs |")), None)
+    header = next((ln for ln in r.stdout.splitlines() if ln.startswith("| config | runs |")), None)
     assert header is not None, r.stdout
     terms = [c.strip() for c in header.strip("|").split("|")][2:]
     for value in ("0", "50"):

@@ -118,11 +118,11 @@ def sweep_table(results: Sequence[Mapping[str, Any]], metric_ids: Sequence[str])
 
 def gradient_share_table(results: Sequence[Mapping[str, Any]]) -> str:
     """Each loss term's share of the training gradient, one Markdown row per results document (a sweep's
-    configs, labelled by the config values that differ): the mean over its pairs of
+    configs, labelled by the config values that differ): the mean over its runs (pairs, and for a
+    multi-seed document the pairs of every seed, ``per_seed[seed].method_reports``) of
     ``method_reports[pair].grad_norm_ratio[term]`` (``|grad(lambda_k L_k)| / |grad L|``, what
-    SemMorph3D's training measures; docs/semmorph3d.md), with the number of pairs it is over. "—" where a
-    config did not compute the term (its weight is 0). Empty when no document reports ratios (methods
-    without them, multi-seed results, which keep no method reports).
+    SemMorph3D's training measures; docs/semmorph3d.md), with the number of runs it is over. "—" where a
+    config did not compute the term (its weight is 0). Empty when no document reports ratios.
 
     >>> zero = {"a": {"grad_norm_ratio": {"align": 1.0}}}  # labels as the table's rows: lambda_geo=0.0
     >>> fifty = {"a": {"grad_norm_ratio": {"align": 1.0, "geo": 0.25}},
@@ -130,18 +130,23 @@ def gradient_share_table(results: Sequence[Mapping[str, Any]]) -> str:
     >>> docs = [{"method": {"config": {"lambda_geo": 0.0}}, "method_reports": zero},
     ...         {"method": {"config": {"lambda_geo": 50.0}}, "method_reports": fifty}]
     >>> print("\\n".join(gradient_share_table(docs).splitlines()[:4]))
-    | config | pairs | align | geo |
+    | config | runs | align | geo |
     |:---|---:|---:|---:|
     | lambda_geo=0.0 | 1 | 1.0000 | — |
     | lambda_geo=50.0 | 2 | 0.7500 | 0.5000 |
+
+    A multi-seed document (``texmorph eval --seeds``) keeps each seed's reports; its row is over all of them:
+
+    >>> seeds = {"method": {"config": {"lambda_geo": 50.0}},
+    ...          "per_seed": {"0": {"method_reports": fifty}, "1": {"method_reports": zero}}}
+    >>> print(gradient_share_table([docs[0], seeds]).splitlines()[3])
+    | lambda_geo=50.0 | 3 | 0.8333 | 0.5000 |
     """
     rows = []
     for doc in results:
-        reports = doc.get("method_reports")
-        if not isinstance(reports, Mapping):
-            continue
         ratios = [
             r["grad_norm_ratio"]
+            for reports in _method_reports(doc)
             for r in reports.values()
             if isinstance(r, Mapping) and isinstance(r.get("grad_norm_ratio"), Mapping)
         ]
@@ -153,7 +158,7 @@ def gradient_share_table(results: Sequence[Mapping[str, Any]]) -> str:
     configs = [cfg for cfg, _ in rows]
     terms = sorted({t for _, ratios in rows for r in ratios for t in r})
     lines = [
-        "| config | pairs | " + " | ".join(terms) + " |",
+        "| config | runs | " + " | ".join(terms) + " |",
         "|:---|---:|" + "---:|" * len(terms),
     ]
     for cfg, ratios in rows:
@@ -169,7 +174,22 @@ def gradient_share_table(results: Sequence[Mapping[str, Any]]) -> str:
     lines.append(
         "Each loss term's share of the training gradient, |∇(λ_k L_k)| / |∇L| over both networks' "
         "parameters, measured at 11 steps of each training and averaged over them and over the pairs "
-        "(`method_reports[pair].grad_norm_ratio`); shares need not sum to 1. —: the term was not computed "
-        "(weight 0)."
+        "(`method_reports[pair].grad_norm_ratio`); runs: the trainings averaged (pairs x seeds); shares need "
+        "not sum to 1. —: the term was not computed (weight 0)."
     )
     return "\n".join(lines)
+
+
+def _method_reports(doc: Mapping[str, Any]) -> list[Mapping[str, Any]]:
+    """A results document's method reports (``{pair: report}``): its own, or each seed's for a multi-seed one."""
+    own = doc.get("method_reports")
+    if isinstance(own, Mapping):
+        return [own]
+    per_seed = doc.get("per_seed")
+    if not isinstance(per_seed, Mapping):
+        return []
+    return [
+        run["method_reports"]
+        for run in per_seed.values()
+        if isinstance(run, Mapping) and isinstance(run.get("method_reports"), Mapping)
+    ]
