@@ -152,3 +152,33 @@ def test_a_cross_dissolve_of_two_textures_loses_contrast_and_blur_loses_more():
     blurred = fade.copy()
     blurred[1, ..., :3] = cv2.GaussianBlur(fade[1, ..., :3], (0, 0), 2.0)
     assert detail_retention(mv.view(blurred, ga, gb))["detail_retention_min"] < 0.3
+
+
+def test_any_linear_blend_of_two_uncorrelated_textures_bottoms_at_one_over_root_two():
+    """Whatever the two contrasts, (1 - t) X_A + t X_B of uncorrelated textures keeps
+    sqrt((1-t)^2 D_A^2 + t^2 D_B^2) / ((1-t) D_A + t D_B) of the reference, 1/sqrt(2) at
+    t = D_A / (D_A + D_B) (docs/metrics.md): a blend with that contrast scaled back up to the
+    reference's (variance-preserving weights) scores 1 at every t."""
+    rng = np.random.default_rng(1)
+    size, K, k = 96, 11, 4.0  # B's texture has 4 times A's contrast: the bottom is at t = 1 / (1 + 4) = 0.2
+    mean = np.full((size, size, 1), 0.5)
+    xa, xb = rng.normal(0, 0.04, (size, size, 1)), rng.normal(0, 0.04 * k, (size, size, 1))
+
+    def rgba(rgb: np.ndarray) -> np.ndarray:
+        img = np.zeros((size, size, 4), dtype=np.float32)
+        img[..., :3] = np.clip(rgb, 0, 1)
+        img[8:-8, 8:-8, 3] = 1.0
+        return img
+
+    ga, gb = rgba(mean + xa), rgba(mean + xb)
+    fade = mv.crossfade(ga, gb, K)
+    s = np.asarray(detail_retention_series(mv.view(fade, ga, gb))["detail_retention_per_t"]["y"])
+    t = np.linspace(0, 1, K)
+    predicted = np.sqrt((1 - t) ** 2 + (t * k) ** 2) / ((1 - t) + t * k)
+    np.testing.assert_allclose(s, predicted, atol=0.03)
+    assert int(np.argmin(s)) == 2 and s[2] == pytest.approx(math.sqrt(0.5), abs=0.03)
+    gained = np.stack(
+        [rgba(mean + ((1 - tk) * xa + tk * xb) / p) for tk, p in zip(t, predicted)]
+    )  # the same blend, its contrast scaled by the reference over what it keeps
+    kept = detail_retention(mv.view(gained, ga, gb))
+    assert kept["detail_retention_min"] > 0.97, kept
