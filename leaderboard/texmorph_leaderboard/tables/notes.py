@@ -20,7 +20,11 @@ def table_notes(table: Table, missing: str) -> list[str]:
         "Track: 2D = image-pair (the method sees only the two endpoint images), 3D = multiview.",
     ]
     if any(c.id == "seconds" for c in columns):
-        lines.append("Time: the method's wall seconds per pair, mean over the pairs it completed.")
+        lines.append(
+            "Time: the method's wall seconds per pair, mean over the pairs it completed (what this run did: "
+            "work a pair resumed from its run folder, e.g. networks trained before an interruption, is not "
+            "in it; the pair's method report says what was reused)."
+        )
     if table.with_ci:
         lines.append(
             "±: the 95 % confidence interval of the mean over pairs × seeds (percentile bootstrap, pairs "
