@@ -41,6 +41,7 @@ from .validate import PREDICTIONS_FORMAT_VERSION
 
 __all__ = [
     "evaluate",
+    "pair_seconds",
     "EvalOutcome",
     # where they lived before texmorph.runfolder and texmorph.pairrun: kept importable from here
     "render_pair",
@@ -185,7 +186,7 @@ class _Run:
                 **({"provenance": self.provenance} if self.provenance else {}),
             },
             "hardware": _hardware(),
-            "seconds_per_pair": {p: s["seconds"] for p, s in self.statuses.items() if s.get("status") == "ok"},
+            "seconds_per_pair": {p: pair_seconds(s) for p, s in self.statuses.items() if s.get("status") == "ok"},
         }
 
     def record(self, pid: str, st: dict[str, Any]) -> None:
@@ -273,6 +274,18 @@ def _run_here(run: _Run, todo: list[str], bar: Any, record: Any) -> None:
         record(pid, st)
 
 
+def pair_seconds(status: dict[str, Any]) -> float:
+    """A finished pair's cost in seconds: what this run measured (``status["seconds"]``) plus the work it
+    resumed from its work folder, as the method's report says that work took (``reused_seconds``, e.g.
+    SemMorph3D's networks trained before an interruption), so that a resumed pair costs what it would
+    have cost in one go. A report without a finite, non-negative ``reused_seconds`` adds nothing."""
+    report = status.get("report")
+    reused = report.get("reused_seconds") if isinstance(report, dict) else None
+    if isinstance(reused, bool) or not isinstance(reused, (int, float)) or not 0 <= reused < float("inf"):
+        reused = 0.0
+    return float(status["seconds"]) + float(reused)
+
+
 def _score(run: _Run, metrics: list[MetricSpec], digests: Any, show_progress: bool, write_results_file: bool) -> Scored:
     """The run's predictions scored, its results written and its pictures drawn, by `texmorph score`'s code
     told what the run knows (failed and skipped pairs, costs, config, the score cache)."""
@@ -283,7 +296,7 @@ def _score(run: _Run, metrics: list[MetricSpec], digests: Any, show_progress: bo
     facts = RunFacts(
         pairs=run.wanted,
         ok=ok,
-        costs={p: PairCost(st[p]["seconds"], st[p].get("peak_memory_mb"), st[p].get("device", "")) for p in ok},
+        costs={p: PairCost(pair_seconds(st[p]), st[p].get("peak_memory_mb"), st[p].get("device", "")) for p in ok},
         errors={p: st[p]["error"] for p in run.with_status("error")},
         skipped={p: st[p]["reason"] for p in run.with_status("skipped")},
         manifest=run.manifest(),

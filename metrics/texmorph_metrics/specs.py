@@ -309,9 +309,9 @@ _COST = f"{_PKG}.cost:cost"
 COST: tuple[MetricSpec, ...] = (
     MetricSpec(
         id="seconds",
-        version="1",
+        version="2",
         higher_is_better=False,
-        description="Wall-clock seconds the method took for the pair",
+        description="Wall-clock seconds the method took for the pair, work resumed from an earlier attempt included",
         compute=_COST,
         scope="pair",
         needs=("cost",),

@@ -366,3 +366,53 @@ def test_a_retry_of_failed_pairs_updates_the_results_without_keeping_a_previous_
     assert json.loads(res.read_text())["pairs_failed"] == []
     forced = evaluate(spec, tiny_split, tmp_path, metrics(), {"grey": "0.6"}, force=True, show_progress=False)
     assert "previous results kept" in forced.write_status and len(list(res.parent.glob("results.previous-*"))) == 1
+
+
+class Resumes(Flaky):
+    """Saves its 'training' in the work folder and fails on the first attempt at a pair (an interruption after
+    training); on the next, finds it there and says how long it took (``reused_seconds``), as SemMorph3D does."""
+
+    TRAINING_SECONDS = 1000.0
+
+    def prepare(self, inputs, workdir, progress):
+        done = Path(workdir) / "trained.json"
+        self.reused = done.is_file()
+        if not self.reused:
+            done.write_text(json.dumps({"seconds": self.TRAINING_SECONDS}))
+            raise RuntimeError("interrupted after training")
+        super().prepare(inputs, workdir, progress)
+
+    def summary(self):
+        return {"reused_seconds": self.TRAINING_SECONDS if self.reused else 0.0, "resumed_training": self.reused}
+
+
+def test_a_resumed_pair_costs_the_work_it_reused(tiny_split, tmp_path):
+    from texmorph.runner import pair_seconds
+
+    spec = MethodSpec(
+        id="resumes-test",
+        name="R",
+        version="1",
+        description="",
+        track="multiview",
+        implementation=f"{__name__}:Resumes",
+        config=FlakyConfig,
+    )
+    first = evaluate(spec, tiny_split, tmp_path, metrics(), show_progress=False)
+    assert sorted(first.failed) == sorted(p.id for p in tiny_split.pairs)
+    again = evaluate(spec, tiny_split, tmp_path, metrics(), show_progress=False)
+    assert again.failed == []
+    root = again.results_path.parent
+    for p in tiny_split.pairs:
+        status = json.loads((root / "pairs" / f"{p.id}.json").read_text())
+        assert status["seconds"] < 60  # this attempt's own wall time stays in the pair's status
+        cost = again.results["per_pair"][p.id]["seconds"]
+        assert cost == pytest.approx(status["seconds"] + Resumes.TRAINING_SECONDS)
+        assert again.results["method_reports"][p.id]["reused_seconds"] == Resumes.TRAINING_SECONDS
+    manifest = json.loads((root / "predictions" / "predictions.json").read_text())
+    assert all(s > Resumes.TRAINING_SECONDS for s in manifest["seconds_per_pair"].values())
+    # what a report may say is checked: only a finite, non-negative number adds
+    for bad in (-5, float("inf"), "100", True, None):
+        assert pair_seconds({"seconds": 2.0, "report": {"reused_seconds": bad}}) == 2.0
+    assert pair_seconds({"seconds": 2.0}) == 2.0
+    assert pair_seconds({"seconds": 2.0, "report": {"reused_seconds": 3}}) == 5.0

@@ -48,12 +48,14 @@ def test_every_spec_has_a_version_a_direction_and_a_label() -> None:
     assert len(ids) == len(set(ids))
     for s in ALL:
         assert isinstance(s, MetricSpec)
-        assert s.version == "1", s.id
+        assert s.version.isdigit() and int(s.version) >= 1, s.id
         # a direction, except for the reference figures of the pair, which have none by declaration
         assert isinstance(s.higher_is_better, bool) if not s.reference else s.higher_is_better is None, s.id
         assert s.description and "\n" not in s.description, s.id
         assert s.label and s.latex, s.id
         format(1.23456, s.fmt)
+    # a version moves only with its definition (docs/metrics.md names each change)
+    assert {s.id: s.version for s in ALL if s.version != "1"} == {"seconds": "2"}
     assert {s.id for s in ALL if s.paper} == {"mse_ssim", "delta_e", "ei"}
     assert [s.id for s in ALL if s.higher_is_better] == [
         "endpoint_psnr",

@@ -21,9 +21,9 @@ def table_notes(table: Table, missing: str) -> list[str]:
     ]
     if any(c.id == "seconds" for c in columns):
         lines.append(
-            "Time: the method's wall seconds per pair, mean over the pairs it completed (what this run did: "
-            "work a pair resumed from its run folder, e.g. networks trained before an interruption, is not "
-            "in it; the pair's method report says what was reused)."
+            "Time: the method's wall seconds per pair, mean over the pairs it completed (with the work a "
+            "resumed pair took on an earlier attempt, as its method reports it; without the shared object fits "
+            "an earlier run cached)."
         )
     if table.with_ci:
         lines.append(

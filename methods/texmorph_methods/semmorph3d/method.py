@@ -583,6 +583,8 @@ class SemMorph3D:
             "stages": {k: round(v, 3) for k, v in self.stage_seconds.items()},
             "training_seconds_when_trained": round(self.traj.seconds, 3),
             "resumed_training": self.trained_from_cache,
+            # the training this pair did not redo (texmorph adds it to the pair's seconds: docs/methods.md)
+            "reused_seconds": round(self.traj.seconds, 3) if self.trained_from_cache else 0.0,
             "scaffolds": self.scaffold_stats,
             "final_losses": {k: v for k, v in last.items() if k != "it"},
             "pi_entropy": round(ent, 4),
