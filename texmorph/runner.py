@@ -37,7 +37,7 @@ from .scorefolder import RunFacts, Scored, score_folder
 from .scoring import ScoreCache
 from .splits import verified_digests
 from .types import Split
-from .validate import PREDICTIONS_FORMAT_VERSION
+from .validate import MAX_SECONDS_PER_PAIR, PREDICTIONS_FORMAT_VERSION
 
 __all__ = [
     "evaluate",
@@ -278,12 +278,13 @@ def pair_seconds(status: dict[str, Any]) -> float:
     """A finished pair's cost in seconds: what this run measured (``status["seconds"]``) plus the work it
     resumed from its work folder, as the method's report says that work took (``reused_seconds``, e.g.
     SemMorph3D's networks trained before an interruption), so that a resumed pair costs what it would
-    have cost in one go. A report without a finite, non-negative ``reused_seconds`` adds nothing."""
+    have cost in one go. A ``reused_seconds`` that is not a number in [0, 30 days] adds nothing, and the sum
+    stays within the 30 days a predictions file may state (:data:`texmorph.validate.MAX_SECONDS_PER_PAIR`)."""
     report = status.get("report")
     reused = report.get("reused_seconds") if isinstance(report, dict) else None
-    if isinstance(reused, bool) or not isinstance(reused, (int, float)) or not 0 <= reused < float("inf"):
+    if isinstance(reused, bool) or not isinstance(reused, (int, float)) or not 0 <= reused <= MAX_SECONDS_PER_PAIR:
         reused = 0.0
-    return float(status["seconds"]) + float(reused)
+    return min(float(status["seconds"]) + float(reused), MAX_SECONDS_PER_PAIR)
 
 
 def _score(run: _Run, metrics: list[MetricSpec], digests: Any, show_progress: bool, write_results_file: bool) -> Scored:

@@ -412,7 +412,9 @@ def test_a_resumed_pair_costs_the_work_it_reused(tiny_split, tmp_path):
     manifest = json.loads((root / "predictions" / "predictions.json").read_text())
     assert all(s > Resumes.TRAINING_SECONDS for s in manifest["seconds_per_pair"].values())
     # what a report may say is checked: only a finite, non-negative number adds
-    for bad in (-5, float("inf"), "100", True, None):
+    for bad in (-5, float("inf"), float("nan"), 1e12, "100", True, None):
         assert pair_seconds({"seconds": 2.0, "report": {"reused_seconds": bad}}) == 2.0
     assert pair_seconds({"seconds": 2.0}) == 2.0
     assert pair_seconds({"seconds": 2.0, "report": {"reused_seconds": 3}}) == 5.0
+    month = 30 * 24 * 3600.0  # what predictions.json may state (validate.MAX_SECONDS_PER_PAIR)
+    assert pair_seconds({"seconds": 10.0, "report": {"reused_seconds": month}}) == month
