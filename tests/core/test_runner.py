@@ -50,6 +50,19 @@ SPEC = MethodSpec(
 )
 
 
+def _flaky_spec(method_id: str, impl: str) -> MethodSpec:
+    """A test method of this module (``impl``, a class name) with Flaky's config, under ``method_id``."""
+    return MethodSpec(
+        id=method_id,
+        name=method_id,
+        version="1",
+        description="",
+        track="multiview",
+        implementation=f"{__name__}:{impl}",
+        config=FlakyConfig,
+    )
+
+
 @pytest.fixture(autouse=True)
 def registered():
     registry.methods.add(SPEC)
@@ -90,15 +103,7 @@ def test_interrupted_pair_leaves_no_finished_looking_output(tiny_split, tmp_path
                 raise KeyboardInterrupt
             return super().render(camera, t)
 
-    spec = MethodSpec(
-        id="interrupt-test",
-        name="I",
-        version="1",
-        description="",
-        track="multiview",
-        implementation=f"{__name__}:Flaky",
-        config=FlakyConfig,
-    )
+    spec = _flaky_spec("interrupt-test", "Flaky")
     import texmorph.method as m
 
     orig = m.MethodSpec.build
@@ -347,15 +352,7 @@ class FailsOnce(Flaky):
 
 
 def test_a_retry_of_failed_pairs_updates_the_results_without_keeping_a_previous_file(tiny_split, tmp_path):
-    spec = MethodSpec(
-        id="fails-once",
-        name="F",
-        version="1",
-        description="",
-        track="multiview",
-        implementation=f"{__name__}:FailsOnce",
-        config=FlakyConfig,
-    )
+    spec = _flaky_spec("fails-once", "FailsOnce")
     FAIL_ONCE.add("disc-square")
     first = evaluate(spec, tiny_split, tmp_path, metrics(), show_progress=False)
     assert first.failed == ["disc-square"]
@@ -389,15 +386,7 @@ class Resumes(Flaky):
 def test_a_resumed_pair_costs_the_work_it_reused(tiny_split, tmp_path):
     from texmorph.runner import pair_seconds
 
-    spec = MethodSpec(
-        id="resumes-test",
-        name="R",
-        version="1",
-        description="",
-        track="multiview",
-        implementation=f"{__name__}:Resumes",
-        config=FlakyConfig,
-    )
+    spec = _flaky_spec("resumes-test", "Resumes")
     first = evaluate(spec, tiny_split, tmp_path, metrics(), show_progress=False)
     assert sorted(first.failed) == sorted(p.id for p in tiny_split.pairs)
     again = evaluate(spec, tiny_split, tmp_path, metrics(), show_progress=False)
