@@ -211,6 +211,7 @@ class _BiConfig(SemMorphConfig):
 @dataclass(frozen=True)
 class _PlusConfig(SemMorphConfig):
     iterations: int = 300
+    lambda_arap: float = 10.0  # 10x the faithful row: lower ghosting and EI in all six mini (pair, seed) cells
     refine_steps: int = 300
     refine_offset_weight: float = 0.001  # 0.01 cost the dog 1.8 dB on its input views; 0.001: all within 0.5 dB
     binding: str = "closest"
