@@ -46,13 +46,14 @@ def _scaffolds(split_id: str, pair_id: str, cfg) -> list:
     from texmorph.splits import load_split
     from texmorph_gaussians.fitting import PRESETS, fit_endpoints
     from texmorph_methods.fits import default_cache_dir
+    from texmorph_methods.semmorph3d.method import cache_dir
     from texmorph_methods.semmorph3d.scaffold import build_scaffold
 
     split = load_split(split_id)
     pair = split.pair(pair_id)
     fcfg = dataclasses.replace(PRESETS[cfg.fit_preset], background=tuple(split.background))
     ends = fit_endpoints(pair.source, pair.target, fcfg, default_cache_dir(), lambda *_: None)
-    sc_dir = default_cache_dir().parent / "semmorph3d" / "scaffolds"
+    sc_dir = cache_dir("scaffolds")
     return [
         build_scaffold(g, list(cap.cameras), cfg, sc_dir, fid)
         for g, cap, fid in zip(ends.gaussians, (pair.source, pair.target), ends.ids)

@@ -39,7 +39,15 @@ from .binding import bind
 from .scaffold import Scaffold, build_scaffold, scaffold_key
 from .train import COLOUR_FIELDS, TRAIN_FIELDS, TRAIN_VERSION, Trajectory, load_networks, save_networks, train_pair
 
-__all__ = ["SemMorph3D", "check_config"]
+__all__ = ["SemMorph3D", "check_config", "cache_dir"]
+
+
+def cache_dir(kind: str) -> Path:
+    """Where SemMorph3D keeps what it caches per object beside the fits: ``kind`` is ``scaffolds``
+    (meshes, graphs, geodesics) or ``bound`` (refined mesh-bound models); under ``$TEXMORPH_HOME``."""
+    from ..fits import default_cache_dir
+
+    return default_cache_dir().parent / "semmorph3d" / kind
 
 
 def _face_areas(vertices: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
@@ -80,7 +88,7 @@ class SemMorph3D:
             g,
             list(capture.cameras),
             self.config,
-            default_cache_dir().parent / "semmorph3d" / "scaffolds",
+            cache_dir("scaffolds"),
             cache_path(capture, fcfg, default_cache_dir()).stem,
         )
 
@@ -126,10 +134,9 @@ class SemMorph3D:
     ) -> list[Scaffold]:
         """Both scaffolds (cached per fit), with what building them cost now (0 for a cached one; its stats
         keep the build time)."""
-        from ..fits import default_cache_dir
 
         cfg = self.config
-        sc_dir = default_cache_dir().parent / "semmorph3d" / "scaffolds"
+        sc_dir = cache_dir("scaffolds")
         scs = []
         t0 = time.perf_counter()
         for g, cap, fid in zip(fits, captures, fit_ids):
@@ -233,7 +240,6 @@ class SemMorph3D:
     def _refined(self, g: Gaussians, capture: Capture, sc: Scaffold, fcfg: Any, fit_id: str, progress: Any):
         """The mesh-bound model of one object refined on its input views (:mod:`.refine`),
         cached beside the scaffolds by fit, scaffold and refinement fields."""
-        from ..fits import default_cache_dir
         from .refine import REFINE_FIELDS, REFINE_VERSION, BoundModel, refine_binding
 
         cfg = self.config
@@ -245,7 +251,7 @@ class SemMorph3D:
             **{k: getattr(cfg, k) for k in REFINE_FIELDS},
         }
         key = hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:20]
-        path = default_cache_dir().parent / "semmorph3d" / "bound" / f"{key}.pt"
+        path = cache_dir("bound") / f"{key}.pt"
         if path.is_file():
             d = torch.load(path, weights_only=False)
             return BoundModel.from_state(d["model"]), {**d["stats"], "cached": True}
