@@ -9,8 +9,9 @@ Prints, for the pair's two fitted objects (fits must be cached, e.g. by one `tex
 * the hybrid graph: k-NN edges added and rejected as shortcuts, and how much rejecting
   them changes the geodesic matrix (share of vertex pairs whose distance changes by more
   than 5 %), against mesh-only geodesics;
-* one training step split into its parts (features + Pi, flow, ARAP path, geodesic term,
-  backward), measured against each other in the same process;
+* one training step of the method's own loop (``train_pair``, forward and backward) and the
+  forward of its parts as the loop computes them (features, Pi's fused products, the flow at
+  every time of a step, ARAP path, geodesic term), measured against each other in the same process;
 * rendering one frame of the morph.
 
 Figures depend on the machine's load: compare the rows of one run, not runs.
@@ -90,43 +91,51 @@ def _graph_costs(role: str, v: np.ndarray, f: np.ndarray, cfg) -> None:
 
 
 def _step_costs(scaffolds: list, cfg) -> None:
-    """One training step's cost, forward + backward, and its forward parts'."""
-    from texmorph_methods.semmorph3d.losses import alignment, arap_path, geodesic_distortion
-    from texmorph_methods.semmorph3d.train import MorphNets, pis, Side
+    """One training step of the method's own loop (``train_pair``, after the warm-up: ``time_samples``
+    intermediate times, with the geodesic term), and the forward of its parts as the loop computes them
+    (features, Pi's fused products, the flow at every time of a step, the ARAP path, L_geo)."""
+    import dataclasses
 
+    from texmorph_gaussians.fpstate import pinned_float_state
+    from texmorph_methods.semmorph3d.losses import arap_path, geodesic_distortion
+    from texmorph_methods.semmorph3d.networks import row_softmax_products
+    from texmorph_methods.semmorph3d.train import MorphNets, Side, grad_checkpoints, train_pair
+
+    steps = 40
+    traj = train_pair(
+        scaffolds[0], scaffolds[1], dataclasses.replace(cfg, iterations=steps, warmup=0.0, flow_refine_iterations=0)
+    )
+    secs = np.diff([0.0] + [h["seconds"] for h in traj.history])
+    # the steps that also measure each term's gradient norm (one more backward per term) are left out,
+    # and the first two (the allocator's warm-up)
+    plain = [i for i in range(2, steps) if i not in grad_checkpoints(steps)]
+    secs = secs[plain]
     a, b = Side.of(scaffolds[0]), Side.of(scaffolds[1])
     nets = MorphNets(cfg.hidden, cfg.layers)
-    rows = torch.randperm(a.v.shape[0])[: cfg.geo_rows]
-    times = [0.0, 0.3, 0.6, 0.85, 1.0]
+    n = a.v.shape[0]
+    rows = torch.randperm(n)[: min(cfg.geo_rows, n)]
+    times = [0.0, 0.3, 0.6, 0.85, 1.0][: cfg.time_samples + 2]
+    times[-1] = 1.0
 
     def features():
-        return pis(nets, a, b, cfg.sigma)
+        return nets.features(a.v, a.nrm, a.adj, a.desc), nets.features(b.v, b.nrm, b.adj, b.desc)
 
-    def step():
-        pi, pr = pis(nets, a, b, cfg.sigma)
-        disp = pi @ b.v - a.v
-        states = [a.v] + [nets.flow(a.v, disp, t, a.adj) for t in times[1:]]
-        loss = (
-            cfg.lambda_align * (alignment(states[-1], pi, b.v) + ((b.v - pr @ states[-1]) ** 2).sum(-1).mean())
-            + arap_path(states, times, a.arap_edges)
-            + geodesic_distortion(pi, a.geo, b.geo, rows)
-        )
-        loss.backward()
-
-    with torch.no_grad():
-        pi, _ = features()
-        disp = pi @ b.v - a.v
-        st = [a.v] + [nets.flow(a.v, disp, t, a.adj) for t in times[1:]]
-    t_feat = _timed(lambda: features())
-    t_flow = _timed(lambda: [nets.flow(a.v, disp, t, a.adj) for t in times[1:]])
-    t_arap = _timed(lambda: arap_path(st, times, a.arap_edges))
-    t_geo = _timed(lambda: geodesic_distortion(pi, a.geo, b.geo, rows))
-    t_step = _timed(step)
+    with torch.no_grad(), pinned_float_state(flush_denormal=True):  # as train_pair runs
+        fa, fb = features()
+        z = (cfg.sigma * fa) @ fb.T
+        target, pi_rows = row_softmax_products(z, b.v, rows)
+        states = [a.v, *nets.flow.states(a.v, target - a.v, times[1:], a.adj).unbind(0)]
+        t_feat = _timed(features)
+        t_pi = _timed(lambda: row_softmax_products((cfg.sigma * fa) @ fb.T, b.v, rows))
+        t_flow = _timed(lambda: nets.flow.states(a.v, target - a.v, times[1:], a.adj))
+        t_arap = _timed(lambda: arap_path(states, times, a.arap_edges))
+        t_geo = _timed(lambda: geodesic_distortion(pi_rows, a.geo[rows][:, rows], b.geo, None, b.geo_symmetric))
     print(
-        f"  one training step ({len(times) - 2} intermediate times, {a.v.shape[0]}x{b.v.shape[0]} Pi): "
-        f"{t_step * 1000:.0f} ms forward + backward; forward parts: features + Pi {t_feat * 1000:.0f} ms, "
-        f"flow x{len(times) - 1} {t_flow * 1000:.0f} ms, ARAP path {t_arap * 1000:.0f} ms, "
-        f"geodesic term ({cfg.geo_rows} rows) {t_geo * 1000:.0f} ms"
+        f"  one training step of train_pair ({cfg.time_samples} intermediate times, {n}x{b.v.shape[0]} Pi, "
+        f"median of {len(secs)}): {np.median(secs) * 1000:.0f} ms forward + backward; forward parts: "
+        f"features {t_feat * 1000:.0f} ms, Pi's products {t_pi * 1000:.0f} ms, flow at {len(times) - 1} times "
+        f"{t_flow * 1000:.0f} ms, ARAP path {t_arap * 1000:.0f} ms, geodesic term ({len(rows)} rows) "
+        f"{t_geo * 1000:.0f} ms"
     )
 
 
