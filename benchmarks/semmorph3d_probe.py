@@ -60,13 +60,13 @@ def _rekeyed_networks(networks: str, config, split, pair, work: Path) -> None:
 
     from texmorph_gaussians.fitting import PRESETS, cache_path
     from texmorph_methods.fits import default_cache_dir
-    from texmorph_methods.semmorph3d.train import COLOUR_FIELDS, TRAIN_FIELDS, TRAIN_VERSION
+    from texmorph_methods.semmorph3d.train import COLOUR_FIELDS, TRAIN_VERSION, training_fields
 
     fcfg = dataclasses.replace(PRESETS[config.fit_preset], background=tuple(split.background))
     doc = {
         "fits": [cache_path(cap, fcfg, default_cache_dir()).stem for cap in (pair.source, pair.target)],
         "version": TRAIN_VERSION,
-        **{k: getattr(config, k) for k in TRAIN_FIELDS},
+        **training_fields(config),
     }
     if config.smooth_in_training:
         doc.update({k: getattr(config, k) for k in COLOUR_FIELDS})
@@ -159,15 +159,15 @@ def main() -> None:
     from texmorph.registry import registry
     from texmorph.runner import render_pair
     from texmorph.splits import load_split
-    from texmorph_methods.semmorph3d.train import TRAIN_FIELDS
+    from texmorph_methods.semmorph3d.train import training_fields
 
     spec = registry.method(args.method)
     config = spec.make_config(_parse_set(args.set))
     split = load_split(args.split)
     pair = split.pair(args.pair)
-    train_key = hashlib.sha256(
-        json.dumps({k: getattr(config, k) for k in TRAIN_FIELDS}, sort_keys=True, default=str).encode()
-    ).hexdigest()[:12]
+    train_key = hashlib.sha256(json.dumps(training_fields(config), sort_keys=True, default=str).encode()).hexdigest()[
+        :12
+    ]
     out = Path(args.out)
     config_json = json.dumps(dataclasses.asdict(config), sort_keys=True, default=str)
     tag = args.tag or f"{args.method}-{hashlib.sha256(config_json.encode()).hexdigest()[:8]}"

@@ -85,6 +85,64 @@ def test_sinkhorn_is_stable_at_a_tiny_temperature_and_refuses_bad_arguments():
         sinkhorn_log(s[0], 0.1, 10)
 
 
+def _unbalanced_twin(s: np.ndarray, eps: float, rho: float, iterations: int) -> np.ndarray:
+    """The plan of KL-relaxed columns (Chizat et al. 2018) by plain scaling in the probability domain:
+    v = (b / K^T u)^(rho / (rho + eps)), u = a / (K v), P = diag(u) K diag(v), K = exp(S / eps)."""
+    n, m = s.shape
+    a, b = np.full(n, 1 / n), np.full(m, 1 / m)
+    k = np.exp(s / eps)
+    u, v = np.ones(n), np.ones(m)
+    for _ in range(iterations):
+        v = (b / (k.T @ u)) ** (rho / (rho + eps))
+        u = a / (k @ v)
+    return u[:, None] * k * v[None, :]
+
+
+@pytest.mark.parametrize("rho", [0.02, 0.3, 5.0])
+def test_unbalanced_sinkhorn_matches_its_slow_twin(rho):
+    g = torch.Generator().manual_seed(3)
+    s = torch.randn(30, 45, generator=g, dtype=torch.float64)
+    f, gg = sinkhorn_log(s, 0.4, 300, column_kl=rho)
+    p = torch.exp((s + f[:, None] + gg[None, :]) / 0.4)
+    np.testing.assert_allclose(p.numpy(), _unbalanced_twin(s.numpy(), 0.4, rho, 300), rtol=1e-9, atol=1e-15)
+    torch.testing.assert_close(p.sum(1), torch.full((30,), 1 / 30, dtype=torch.float64), rtol=1e-12, atol=0)
+
+
+def test_the_column_penalty_moves_the_plan_from_the_row_softmax_to_the_balanced_plan():
+    g = torch.Generator().manual_seed(4)
+    s = torch.randn(30, 45, generator=g, dtype=torch.float64)
+    eps = 0.4
+
+    def plan(rho):
+        f, gg = sinkhorn_log(s, eps, 400, column_kl=rho)
+        return torch.exp((s + f[:, None] + gg[None, :]) / eps)
+
+    def spread(p):  # the columns' largest relative distance from their share 1/45
+        return float((p.sum(0) * 45 - 1).abs().max())
+
+    spreads = [spread(plan(r)) for r in (0.001, 0.03, 0.3, 5.0, 500.0)]
+    assert all(x > y for x, y in zip(spreads, spreads[1:])), spreads  # heavier penalty, columns nearer b
+    soft, balanced = torch.softmax(s / eps, 1) / 30, plan(0.0)
+    assert spread(balanced) < 1e-9
+    assert float((plan(500.0) - balanced).abs().max()) < 0.01 * float(balanced.max())
+    assert float((plan(0.001) - soft).abs().max()) < 0.01 * float(soft.max())
+    with pytest.raises(Exception, match="column_kl >= 0"):
+        sinkhorn_log(s, eps, 10, column_kl=-1.0)
+
+
+def test_a_relaxed_column_marginal_enters_the_training_key_only_when_set():
+    from texmorph.errors import TexmorphError
+    from texmorph_methods.semmorph3d.spec import SemMorphConfig
+    from texmorph_methods.semmorph3d.train import TRAIN_FIELDS, training_fields
+
+    cfg = SemMorphConfig(correspondence="sinkhorn")
+    assert set(training_fields(cfg)) == set(TRAIN_FIELDS)  # trainings from before the field keep their key
+    relaxed = training_fields(dataclasses.replace(cfg, sinkhorn_column_kl=0.1))
+    assert relaxed["sinkhorn_column_kl"] == 0.1 and set(relaxed) == set(TRAIN_FIELDS) | {"sinkhorn_column_kl"}
+    with pytest.raises(TexmorphError, match="sinkhorn_column_kl >= 0"):
+        SemMorphConfig(sinkhorn_column_kl=-0.5)
+
+
 def test_sharp_correspondence_is_near_bijective_where_the_softmax_is_not():
     """Descriptors of the target are a permutation of the source's plus noise, with a hub: one
     target descriptor near many sources. The row softmax sends those sources to the hub; the

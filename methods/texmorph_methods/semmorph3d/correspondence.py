@@ -8,7 +8,11 @@ not in the paper).
   from ``eps_start`` to ``eps_end`` (each stage warm-started from the last), returned as a
   row-stochastic Pi = P / a. Where the paper's row softmax lets many source vertices pick
   the same target vertex (about half the target is nobody's best match), the column
-  marginal makes every target vertex receive its share.
+  marginal makes every target vertex receive its share. With ``column_kl = rho > 0`` the
+  column marginal is only held by a penalty ``rho KL(P^T 1 | b)`` (unbalanced transport,
+  Chizat et al. 2018: the column update damped by ``rho / (rho + eps)``); ``rho -> 0`` is the
+  row softmax, ``rho -> inf`` the balanced plan. Objects whose parts differ in size (a
+  giraffe's neck, a cow's) need it: a balanced plan must send the surplus of a part elsewhere.
 * :func:`rotation_search`: the rotation about the centroids that best superimposes two point
   sets with per-point descriptors (coarse over a fixed grid of rotations, then a few ICP
   steps with descriptor-augmented matches), preferring the smallest angle among near-ties
@@ -44,14 +48,19 @@ def sinkhorn_log(
     log_b: torch.Tensor | None = None,
     f: torch.Tensor | None = None,
     g: torch.Tensor | None = None,
+    column_kl: float = 0.0,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Potentials ``(f [n], g [m])`` after ``iterations`` rounds (g then f, so the rows of
     ``P = exp((S + f + g) / eps)`` sum exactly to a). ``scores [n, m]`` (its dtype is kept);
-    marginals as logs (default uniform, 1/n and 1/m); ``f``, ``g`` warm starts."""
+    marginals as logs (default uniform, 1/n and 1/m); ``f``, ``g`` warm starts;
+    ``column_kl``: 0 holds the columns to b exactly, ``rho > 0`` by ``rho KL(P^T 1 | b)``."""
     if scores.ndim != 2:
         raise TexmorphError(f"sinkhorn_log: scores must be [n, m], got {list(scores.shape)}")
-    if eps <= 0 or iterations < 1:
-        raise TexmorphError(f"sinkhorn_log: need eps > 0 and iterations >= 1, got {eps}, {iterations}")
+    if eps <= 0 or iterations < 1 or column_kl < 0:
+        raise TexmorphError(
+            f"sinkhorn_log: need eps > 0, iterations >= 1 and column_kl >= 0, got {eps}, {iterations}, {column_kl}"
+        )
+    damp = 1.0 if column_kl == 0 else column_kl / (column_kl + eps)
     n, m = scores.shape
     s = scores
     la = torch.full((n,), -np.log(n), dtype=s.dtype) if log_a is None else log_a.to(s.dtype)
@@ -59,7 +68,7 @@ def sinkhorn_log(
     f = torch.zeros(n, dtype=s.dtype) if f is None else f.to(s.dtype)
     g = torch.zeros(m, dtype=s.dtype) if g is None else g.to(s.dtype)
     for _ in range(iterations):
-        g = eps * (lb - torch.logsumexp((s + f[:, None]) / eps, dim=0))
+        g = damp * eps * (lb - torch.logsumexp((s + f[:, None]) / eps, dim=0))
         f = eps * (la - torch.logsumexp((s + g[None, :]) / eps, dim=1))
     return f, g
 
@@ -71,15 +80,17 @@ def sharp_correspondence(
     eps_end: float = 0.005,
     stages: int = 6,
     iterations: int = 20,
+    column_kl: float = 0.0,
 ) -> tuple[torch.Tensor, dict[str, Any]]:
     """Row-stochastic ``Pi [n, m]`` from unit descriptors ``fa [n, d]``, ``fb [m, d]`` by annealed
-    log-domain Sinkhorn on their cosines (module docstring), uniform marginals; and the
-    potentials that rebuild it (:func:`pi_from_potentials`)."""
+    log-domain Sinkhorn on their cosines (module docstring), uniform marginals, the columns'
+    held exactly (``column_kl=0``) or by a KL penalty of that weight; and the potentials that
+    rebuild it (:func:`pi_from_potentials`)."""
     with torch.no_grad():
         s = fa.float() @ fb.float().T  # float32: logsumexp keeps it exact enough, at half the cost of float64
         f = g = None
         for eps in np.geomspace(eps_start, eps_end, max(1, stages)):
-            f, g = sinkhorn_log(s, float(eps), iterations, f=f, g=g)
+            f, g = sinkhorn_log(s, float(eps), iterations, f=f, g=g, column_kl=column_kl)
         pot = {"f": f, "g": g, "eps": float(eps_end)}
         return pi_from_potentials(fa, fb, pot), pot
 

@@ -37,7 +37,7 @@ from .appearance import (
 )
 from .binding import bind
 from .scaffold import Scaffold, build_scaffold, scaffold_key
-from .train import COLOUR_FIELDS, TRAIN_FIELDS, TRAIN_VERSION, Trajectory, load_networks, save_networks, train_pair
+from .train import COLOUR_FIELDS, TRAIN_VERSION, Trajectory, load_networks, save_networks, train_pair, training_fields
 
 __all__ = ["SemMorph3D", "check_config", "cache_dir"]
 
@@ -186,7 +186,7 @@ class SemMorph3D:
     def _train_key(self, fit_ids: list[str]) -> str:
         """The key of a trained pair: the fits and the fields training depends on (a resumed run reuses it)."""
         cfg = self.config
-        train_doc = {"fits": fit_ids, "version": TRAIN_VERSION, **{k: getattr(cfg, k) for k in TRAIN_FIELDS}}
+        train_doc = {"fits": fit_ids, "version": TRAIN_VERSION, **training_fields(cfg)}
         if cfg.anchor == "vertex":  # the same scaffolds and losses as 'mesh': the same training
             train_doc["anchor"] = "mesh"
         if cfg.smooth_in_training:

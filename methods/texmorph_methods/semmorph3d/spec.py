@@ -101,6 +101,7 @@ class SemMorphConfig:
     align: str = "none"  # none | rotation: global rotation search before Pi; the morph turns from A's pose to B's
     correspondence: str = "softmax"  # softmax: Eq. 2; sinkhorn: annealed log-domain Sinkhorn on the trained cosines
     sinkhorn_eps: float = 0.005  # final entropic temperature of the Sinkhorn correspondence (cosine units)
+    sinkhorn_column_kl: float = 0.0  # 0: every target vertex receives its share exactly; > 0: held by a KL weight
     flow_refine_iterations: int = 0  # flow-only Adam steps against the Sinkhorn Pi (features frozen)
     seed: int = 0  # seeds the networks, the row subsets and the time samples
     # --- appearance ---
@@ -182,15 +183,17 @@ class SemMorphConfig:
             )
         if (
             self.sinkhorn_eps <= 0
+            or self.sinkhorn_column_kl < 0
             or self.refine_offset_weight < 0
             or self.refine_lr_offset <= 0
             or self.floater_offset < 0
             or self.stretch_fade < 0
         ):
             raise TexmorphError(
-                f"semmorph3d: need sinkhorn_eps > 0, refine_offset_weight >= 0, refine_lr_offset > 0 "
-                f"and floater_offset, stretch_fade >= 0, got {self.sinkhorn_eps}, {self.refine_offset_weight}, "
-                f"{self.refine_lr_offset}, {self.floater_offset}, {self.stretch_fade}"
+                f"semmorph3d: need sinkhorn_eps > 0, sinkhorn_column_kl >= 0, refine_offset_weight >= 0, "
+                f"refine_lr_offset > 0 and floater_offset, stretch_fade >= 0, got {self.sinkhorn_eps}, "
+                f"{self.sinkhorn_column_kl}, {self.refine_offset_weight}, {self.refine_lr_offset}, "
+                f"{self.floater_offset}, {self.stretch_fade}"
             )
         if self.stretch_fade and (not self.bidirectional or self.anchor != "mesh"):
             raise TexmorphError(

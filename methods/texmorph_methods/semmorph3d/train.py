@@ -57,6 +57,8 @@ __all__ = [
     "load_networks",
     "NETWORKS_FORMAT",
     "TRAIN_FIELDS",
+    "LATER_TRAIN_FIELDS",
+    "training_fields",
     "COLOUR_FIELDS",
     "TRAIN_VERSION",
 ]
@@ -98,6 +100,19 @@ TRAIN_FIELDS = (
     "sinkhorn_eps",
     "flow_refine_iterations",
 )
+#: fields added after TRAIN_VERSION 2, with the default at which training is what it was before them:
+#: they enter a training's key only when set otherwise, so earlier trainings keep their keys
+LATER_TRAIN_FIELDS = {"sinkhorn_column_kl": 0.0}
+
+
+def training_fields(config: Any) -> dict[str, Any]:
+    """The config fields a training depends on, as its cache key holds them (TRAIN_FIELDS, and each of
+    LATER_TRAIN_FIELDS that differs from its default)."""
+    out = {k: getattr(config, k) for k in TRAIN_FIELDS}
+    out.update({k: getattr(config, k) for k, d in LATER_TRAIN_FIELDS.items() if getattr(config, k, d) != d})
+    return out
+
+
 #: with smooth_in_training, the colours enter training: the fields that decide them are part of the key
 COLOUR_FIELDS = (
     "fit_preset",
@@ -428,7 +443,9 @@ def _final_correspondence(
             potentials = init["potentials"]
             pi = pi_from_potentials(fa, fb, potentials)
         else:
-            pi, potentials = sharp_correspondence(fa, fb, eps_end=config.sinkhorn_eps)
+            pi, potentials = sharp_correspondence(
+                fa, fb, eps_end=config.sinkhorn_eps, column_kl=config.sinkhorn_column_kl
+            )
             stats["sinkhorn_seconds"] = round(time.perf_counter() - t1, 3)
         pi_rev = pi.T / pi.T.sum(1, keepdim=True).clamp_min(1e-30)
     return pi, pi_rev, potentials
