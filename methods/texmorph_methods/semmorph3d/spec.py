@@ -222,6 +222,7 @@ class _PlusConfig(SemMorphConfig):
     descriptors: str = "spectral"
     align: str = "rotation"
     correspondence: str = "sinkhorn"
+    sinkhorn_column_kl: float = 0.1  # a balanced Pi sends a part's surplus elsewhere (a giraffe's neck): ghosting
     flow_refine_iterations: int = 150
     bidirectional: bool = True
     appearance: str = "detail"
