@@ -60,18 +60,12 @@ def _rekeyed_networks(networks: str, config, split, pair, work: Path) -> None:
 
     from texmorph_gaussians.fitting import PRESETS, cache_path
     from texmorph_methods.fits import default_cache_dir
-    from texmorph_methods.semmorph3d.train import COLOUR_FIELDS, TRAIN_VERSION, training_fields
+    from texmorph_methods.semmorph3d.method import train_key
 
     fcfg = dataclasses.replace(PRESETS[config.fit_preset], background=tuple(split.background))
-    doc = {
-        "fits": [cache_path(cap, fcfg, default_cache_dir()).stem for cap in (pair.source, pair.target)],
-        "version": TRAIN_VERSION,
-        **training_fields(config),
-    }
-    if config.smooth_in_training:
-        doc.update({k: getattr(config, k) for k in COLOUR_FIELDS})
+    fit_ids = [cache_path(cap, fcfg, default_cache_dir()).stem for cap in (pair.source, pair.target)]
     d = torch.load(networks, weights_only=False)
-    d["key"] = hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
+    d["key"] = train_key(config, fit_ids)
     torch.save(d, work / "networks.pt")
 
 

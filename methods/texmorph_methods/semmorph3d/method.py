@@ -39,7 +39,7 @@ from .binding import bind
 from .scaffold import Scaffold, build_scaffold, scaffold_key
 from .train import COLOUR_FIELDS, TRAIN_VERSION, Trajectory, load_networks, save_networks, train_pair, training_fields
 
-__all__ = ["SemMorph3D", "check_config", "cache_dir"]
+__all__ = ["SemMorph3D", "check_config", "cache_dir", "train_key"]
 
 
 def cache_dir(kind: str) -> Path:
@@ -48,6 +48,21 @@ def cache_dir(kind: str) -> Path:
     from ..fits import default_cache_dir
 
     return default_cache_dir().parent / "semmorph3d" / kind
+
+
+def train_key(cfg: Any, fit_ids: list[str]) -> str:
+    """The key of a trained pair (``networks.pt``'s ``key``): the fits' cache ids and the fields training
+    depends on, so that a resumed run, or a probe re-rendering saved networks, finds the same training."""
+    train_doc = {"fits": fit_ids, "version": TRAIN_VERSION, **training_fields(cfg)}
+    if cfg.anchor == "vertex":  # the same scaffolds and losses as 'mesh': the same training
+        train_doc["anchor"] = "mesh"
+    if cfg.smooth_in_training:
+        train_doc.update({k: getattr(cfg, k) for k in COLOUR_FIELDS})
+    if cfg.init_from:
+        train_doc["init_from_sha256"] = (
+            hashlib.sha256(Path(cfg.init_from).read_bytes()).hexdigest() if Path(cfg.init_from).is_file() else "missing"
+        )
+    return hashlib.sha256(json.dumps(train_doc, sort_keys=True).encode()).hexdigest()
 
 
 def _face_areas(vertices: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
@@ -134,7 +149,6 @@ class SemMorph3D:
     ) -> list[Scaffold]:
         """Both scaffolds (cached per fit), with what building them cost now (0 for a cached one; its stats
         keep the build time)."""
-
         cfg = self.config
         sc_dir = cache_dir("scaffolds")
         scs = []
@@ -183,22 +197,6 @@ class SemMorph3D:
             self.a = Anchored.of(fits[0], scs[0], nearest_vertex=nearest, mode=cfg.binding)
             self.b = Anchored.of(fits[1], scs[1], nearest_vertex=nearest, mode=cfg.binding)
 
-    def _train_key(self, fit_ids: list[str]) -> str:
-        """The key of a trained pair: the fits and the fields training depends on (a resumed run reuses it)."""
-        cfg = self.config
-        train_doc = {"fits": fit_ids, "version": TRAIN_VERSION, **training_fields(cfg)}
-        if cfg.anchor == "vertex":  # the same scaffolds and losses as 'mesh': the same training
-            train_doc["anchor"] = "mesh"
-        if cfg.smooth_in_training:
-            train_doc.update({k: getattr(cfg, k) for k in COLOUR_FIELDS})
-        if cfg.init_from:
-            train_doc["init_from_sha256"] = (
-                hashlib.sha256(Path(cfg.init_from).read_bytes()).hexdigest()
-                if Path(cfg.init_from).is_file()
-                else "missing"
-            )
-        return hashlib.sha256(json.dumps(train_doc, sort_keys=True).encode()).hexdigest()
-
     def _trained(self, scs: list[Scaffold], fit_ids: list[str], workdir: Path, progress: Any) -> Trajectory:
         """The trained pair: the networks of ``workdir/networks.pt`` when a resumed run left them with this
         key, else a training (from ``init_from`` if set), saved there."""
@@ -209,7 +207,7 @@ class SemMorph3D:
                 self.a.vertex_colours(canonical_colours(self.a.g)),
                 self.b.vertex_colours(canonical_colours(self.b.g)),
             )
-        key = self._train_key(fit_ids)
+        key = train_key(cfg, fit_ids)
         net_path = workdir / "networks.pt"
         init = load_networks(cfg.init_from) if cfg.init_from else None
         cached = None
