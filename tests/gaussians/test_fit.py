@@ -80,16 +80,16 @@ def test_presets_are_frozen_and_sane():
 #: pin orphans every cached fit (a change of the fitting code's results must come with a
 #: FIT_VERSION bump and new pins); a preset's new values change its own pin only
 PINNED_PRESET_HASHES = {
-    "test": "00443f0da704d3f6ff5e32295e2ab999b0f8f990feafad312ccc3b02091e0ab5",
-    "default": "04ab7d00e4a85f0eab583dcfdbfb5bf2a1055bf3dfb0e6f86561f5e63c787bcf",
-    "quality": "5b270a2e0634c70966e276319afe991b413dec7f007d210a473c8ee3b0469185",
+    "test": "86a3c94e8c43a0a59648d37cad730e5139ef00ad4385d880daf1ba2213742f69",
+    "default": "fe02b235bd75ebb17e823db42e12e82df1ef7c45a6f268d10e911f149e4778be",
+    "quality": "aa26901c4c685f33bfa0f55863572a29dbc69f4bfac3120539d2d176f65e24f8",
 }
 
 
 def test_preset_hashes_are_pinned():
     from texmorph_gaussians.fitting import FIT_VERSION, config_hash
 
-    assert FIT_VERSION == "8"
+    assert FIT_VERSION == "9"
     assert {name: config_hash(cfg) for name, cfg in PRESETS.items()} == PINNED_PRESET_HASHES
     # checkpoint_every does not change a fit, so it is not part of the key
     assert config_hash(dataclasses.replace(PRESETS["test"], checkpoint_every=7)) == PINNED_PRESET_HASHES["test"]

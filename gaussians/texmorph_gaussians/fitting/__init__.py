@@ -4,9 +4,9 @@ resumable checkpoints and evaluation on held-out views.
 The modules: :mod:`.config` (``FitConfig``, the presets, the hashes that key the cache),
 :mod:`.train` (the training loop ``fit``), :mod:`.init` (the carving initialisation: visual hull,
 stereo and photo carving, the initial Gaussians), :mod:`.stereo` (plane-sweep depths),
-:mod:`.strategy` (adaptive density control), :mod:`.optim` (Adam), :mod:`.losses`,
-:mod:`.views`, :mod:`.cache` (``fit_cached``, ``fit_endpoints``) and :mod:`.evaluation`
-(``evaluate``, ``fit_and_evaluate``).
+:mod:`.strategy` (adaptive density control), :mod:`.optim` (Adam), :mod:`.losses`, :mod:`.fused`
+(the compiled SSIM and Adam update), :mod:`.views`, :mod:`.cache` (``fit_cached``, ``fit_endpoints``)
+and :mod:`.evaluation` (``evaluate``, ``fit_and_evaluate``).
 """
 
 from .cache import (
@@ -40,7 +40,7 @@ from .init import (
     surface_voxels,
     visual_hull,
 )
-from .losses import psnr, ssim
+from .losses import fused_ssim, psnr, ssim
 from .optim import GaussianAdam, OptimConfig, trainable
 from .strategy import DensifyConfig, DensityStrategy
 from .train import Progress, fit
@@ -84,5 +84,6 @@ __all__ = [
     "trainable",
     "DensityStrategy",
     "ssim",
+    "fused_ssim",
     "psnr",
 ]

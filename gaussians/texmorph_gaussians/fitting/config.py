@@ -41,7 +41,10 @@ __all__ = [
 #: nests ``init``, ``optim`` and ``densify``), so the config hashes changed too.
 #: 8: the plane sweep's cost volume compiled (float64, only where the hull is) and
 #: ``FitConfig.coarse_steps``; the same stereo, the rounding differs.
-FIT_VERSION = "8"
+#: 9: a step's SSIM and its gradient in float64 (:func:`.losses.fused_ssim`), Adam compiled
+#: (:mod:`.fused`), and torch's operations at one thread during the steps (:mod:`..threads`):
+#: the same method, the rounding differs, and a fit no longer depends on the thread count.
+FIT_VERSION = "9"
 
 #: the stages whose seconds ``fit`` reports (``stage_seconds``): loading, downscaling and hashing
 #: the training views; the initialisation's visual hull, stereo carving, photo carving and the

@@ -1,7 +1,12 @@
-"""Image losses and metrics used by the fitter: L1, SSIM (Gaussian window), PSNR."""
+"""Image losses and metrics used by the fitter: L1, SSIM (Gaussian window), PSNR.
+
+:func:`ssim` is written in PyTorch (any device, autograd); :func:`fused_ssim` is the same
+value and gradient in one compiled pass on the CPU (:mod:`.fused`), what a fit's step uses
+there (its twin test: tests/gaussians/test_fit_fused.py)."""
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 
@@ -9,7 +14,7 @@ from texmorph.imageops import psnr_from_mse
 
 from ..errors import GaussianError
 
-__all__ = ["ssim", "psnr", "gaussian_window"]
+__all__ = ["ssim", "fused_ssim", "psnr", "gaussian_window"]
 
 
 def gaussian_window(size: int = 11, sigma: float = 1.5, dtype: torch.dtype = torch.float32) -> torch.Tensor:
@@ -40,6 +45,51 @@ def ssim(a: torch.Tensor, b: torch.Tensor, window: int = 11, sigma: float = 1.5)
     c1, c2 = 0.01**2, 0.03**2
     m = ((2 * mu_x * mu_y + c1) * (2 * sxy + c2)) / ((mu_x**2 + mu_y**2 + c1) * (sxx + syy + c2))
     return m.mean()
+
+
+class _FusedSSIM(torch.autograd.Function):
+    """Mean SSIM (:func:`ssim`'s) with its gradient in the first image, both from :mod:`.fused`."""
+
+    @staticmethod
+    def forward(ctx, a, b, window, sigma):
+        from . import fused
+
+        x = a.detach().permute(2, 0, 1).double().contiguous().numpy()  # planes [C, H, W]
+        y = b.detach().permute(2, 0, 1).double().contiguous().numpy()
+        g = gaussian_window(window, sigma, torch.float64).numpy()
+        partials = np.empty((3 * x.shape[0], *x.shape[1:]))
+        value = fused.ssim_kernel(x, y, g, 0.01**2, 0.03**2, partials)
+        ctx.saved = (x, y, g, partials)
+        ctx.dtype = a.dtype
+        return torch.tensor(value, dtype=a.dtype)
+
+    @staticmethod
+    def backward(ctx, grad):
+        from . import fused
+
+        x, y, g, partials = ctx.saved
+        out = np.empty_like(x)
+        fused.ssim_grad_kernel(x, y, g, partials, float(grad) / x.size, out)
+        return torch.from_numpy(out).permute(1, 2, 0).to(ctx.dtype), None, None, None
+
+
+def fused_ssim(a: torch.Tensor, b: torch.Tensor, window: int = 11, sigma: float = 1.5) -> torch.Tensor:
+    """:func:`ssim` of CPU images ``a``, ``b`` ``[H, W, C]``, differentiable in ``a`` only (``b`` is
+    the target), computed in float64 by one compiled pass and its hand-written backward.
+
+    >>> a, b = torch.rand(16, 16, 3), torch.rand(16, 16, 3)
+    >>> bool(torch.isclose(fused_ssim(a, b), ssim(a, b), atol=1e-6))
+    True
+    """
+    if a.shape != b.shape or a.ndim != 3:
+        raise GaussianError(
+            f"fused_ssim: need two [H, W, C] images of the same shape, got {list(a.shape)} and {list(b.shape)}"
+        )
+    if a.device.type != "cpu" or b.device.type != "cpu":
+        raise GaussianError(f"fused_ssim runs on the CPU; the images are on {a.device} and {b.device} (use ssim)")
+    if b.requires_grad:
+        raise GaussianError("fused_ssim: differentiable in the first image only; the second requires grad (use ssim)")
+    return _FusedSSIM.apply(a, b, int(window), float(sigma))
 
 
 def psnr(a: torch.Tensor, b: torch.Tensor) -> float:

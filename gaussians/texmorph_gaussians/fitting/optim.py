@@ -6,6 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 import torch
 
 from ..model import Gaussians
@@ -41,6 +42,17 @@ class GaussianAdam:
 
     @torch.no_grad()
     def step(self, g: Gaussians) -> None:
+        """One Adam update of every tensor of ``g`` that has a gradient (then cleared): compiled
+        (:func:`.fused.adam_kernel`) for contiguous float32 CPU tensors, else the PyTorch
+        operations of :meth:`step_reference`, its twin."""
+        self._step(g, fused=True)
+
+    @torch.no_grad()
+    def step_reference(self, g: Gaussians) -> None:
+        """:meth:`step` in PyTorch operations (any device and dtype; the compiled step's twin)."""
+        self._step(g, fused=False)
+
+    def _step(self, g: Gaussians, fused: bool) -> None:
         self.step_count += 1
         b1, b2 = self.betas
         bc1, bc2 = 1 - b1**self.step_count, 1 - b2**self.step_count
@@ -48,11 +60,21 @@ class GaussianAdam:
             p = getattr(g, k)
             if p.grad is None:
                 continue
-            m, v = self.m[k], self.v[k]
-            m.mul_(b1).add_(p.grad, alpha=1 - b1)
-            v.mul_(b2).addcmul_(p.grad, p.grad, value=1 - b2)
-            upd = (m / bc1) / ((v / bc2).sqrt_().add_(self.eps))
-            p.sub_(upd * self.lrs[k])
+            m, v, lr = self.m[k], self.v[k], self.lrs[k]
+            ts = (p, p.grad, m, v)
+            if fused and all(t.device.type == "cpu" and t.dtype == torch.float32 and t.is_contiguous() for t in ts):
+                from .fused import adam_kernel
+
+                if isinstance(lr, torch.Tensor):  # one rate per SH coefficient ([1, K, 1]): its pattern along a row
+                    lr_row = torch.broadcast_to(lr, (1, *p.shape[1:])).reshape(-1).float().contiguous().numpy()
+                else:
+                    lr_row = np.array([lr], np.float32)
+                adam_kernel(*(t.detach().view(-1).numpy() for t in ts), lr_row, b1, b2, bc1, bc2, self.eps)
+            else:
+                m.mul_(b1).add_(p.grad, alpha=1 - b1)
+                v.mul_(b2).addcmul_(p.grad, p.grad, value=1 - b2)
+                upd = (m / bc1) / ((v / bc2).sqrt_().add_(self.eps))
+                p.sub_(upd * lr)
             p.grad = None
 
     def select(self, keep: torch.Tensor) -> None:

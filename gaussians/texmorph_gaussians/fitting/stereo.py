@@ -122,7 +122,7 @@ def sweep_costs(
     A compiled pass per neighbour and plane (:func:`_zncc_planes`, float64): bilinear samples
     of the neighbour (zero outside it, as ``grid_sample``) where a valid pixel's patch needs
     them, then the patch moments from summed-area tables; the neighbours run in
-    ``torch.get_num_threads()`` threads.
+    :func:`~texmorph_gaussians.threads.kernel_threads` threads.
     """
     cam = cameras[ref]
     H, W = cam.height, cam.width

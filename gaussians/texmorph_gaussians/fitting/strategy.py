@@ -104,9 +104,9 @@ class DensityStrategy:
         gr = out.means2d.grad.reshape(-1, 2).float() * torch.tensor(
             [camera.width / 2, camera.height / 2], device=self.grad_acc.device
         )
-        vis = out.visible
-        self.grad_acc[vis] += gr[vis].norm(dim=1)
-        self.count[vis] += 1
+        vis = out.visible.to(self.grad_acc.dtype)  # as a factor: the same sums as a masked update, fewer operations
+        self.grad_acc += gr.norm(dim=1) * vis
+        self.count += vis
 
     def step_post_optimizer(
         self, g: Gaussians, adam: GaussianAdam, step: int, gen: torch.Generator

@@ -9,6 +9,7 @@ raised over time and a clamp on the scales; resumable checkpoints on the way.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
@@ -26,9 +27,10 @@ from texmorph.types import Camera, Capture
 from ..fpstate import pinned_float_state
 from ..model import Gaussians, num_sh_bases
 from ..rendering.frontend import RenderOutput, render, resolve_backend
+from ..threads import serial_torch_ops
 from .config import FIT_STAGES, FitConfig, config_hash, split_views
 from .init import initial_gaussians
-from .losses import psnr, ssim
+from .losses import fused_ssim, psnr, ssim
 from .optim import GaussianAdam, OptimConfig, trainable
 from .strategy import DensityStrategy
 from .views import prepare_views
@@ -137,34 +139,36 @@ def fit(
     fixed_bg = torch.tensor(cfg.background, dtype=torch.float32, device=dev)
     max_log_scale = math.log(cfg.max_scale)
     t_loop, t_ckpt = time.perf_counter(), 0.0
-    for it in range(start, cfg.iterations):
-        if not order:
-            order = torch.randperm(len(tv.cameras), generator=gen).tolist()
-        v = order.pop()
-        bg = torch.rand(3, generator=gen).to(dev) if oc.random_background else fixed_bg
-        deg = min(cfg.sh_degree, it // max(1, cfg.sh_increase_every))
-        cam, pm, am = tv.view(v, coarse=it < cfg.coarse_steps)
-        out = render(g, cam, background=bg, sh_degree=deg, backend=cfg.backend, rasterize_mode=cfg.rasterize_mode)
-        strategy.step_pre_backward(out)
-        gt = pm + (1 - am)[..., None] * bg
-        loss = _loss(oc, out, gt, am)
-        loss.backward()
-        strategy.step_post_backward(out, cam)
-        with torch.no_grad():
-            adam.lrs["means"] = _lr_means(cfg, it)
-            adam.step(g)
-            g.log_scales.clamp_(max=max_log_scale)
-        step = it + 1
-        stats = {"loss": float(loss.detach()), "psnr": psnr(out.rgb, gt), "n": g.n, "pairs": out.n_pairs}
-        g, dstats = strategy.step_post_optimizer(g, adam, step, gen)
-        stats.update(dstats)
-        shown.step(step, stats, len(tv.cameras))
-        if ckpt_path is not None and (step % cfg.checkpoint_every == 0 or step == cfg.iterations):
-            t0 = time.perf_counter()
-            _save_checkpoint(ckpt_path, _checkpoint(tv.key, step, g, adam, strategy, gen, order))
-            t_ckpt += time.perf_counter() - t0
-        if callback is not None:
-            callback(step, stats)
+    # on the CPU, torch's operations at one thread and the rasterizer's kernels at torch's count (module threads)
+    with serial_torch_ops() if dev.type == "cpu" else contextlib.nullcontext():
+        for it in range(start, cfg.iterations):
+            if not order:
+                order = torch.randperm(len(tv.cameras), generator=gen).tolist()
+            v = order.pop()
+            bg = torch.rand(3, generator=gen).to(dev) if oc.random_background else fixed_bg
+            deg = min(cfg.sh_degree, it // max(1, cfg.sh_increase_every))
+            cam, pm, am = tv.view(v, coarse=it < cfg.coarse_steps)
+            out = render(g, cam, background=bg, sh_degree=deg, backend=cfg.backend, rasterize_mode=cfg.rasterize_mode)
+            strategy.step_pre_backward(out)
+            gt = pm + (1 - am)[..., None] * bg
+            loss = _loss(oc, out, gt, am)
+            loss.backward()
+            strategy.step_post_backward(out, cam)
+            with torch.no_grad():
+                adam.lrs["means"] = _lr_means(cfg, it)
+                adam.step(g)
+                g.log_scales.clamp_(max=max_log_scale)
+            step = it + 1
+            stats = {"loss": float(loss.detach()), "psnr": psnr(out.rgb, gt), "n": g.n, "pairs": out.n_pairs}
+            g, dstats = strategy.step_post_optimizer(g, adam, step, gen)
+            stats.update(dstats)
+            shown.step(step, stats, len(tv.cameras))
+            if ckpt_path is not None and (step % cfg.checkpoint_every == 0 or step == cfg.iterations):
+                t0 = time.perf_counter()
+                _save_checkpoint(ckpt_path, _checkpoint(tv.key, step, g, adam, strategy, gen, order))
+                t_ckpt += time.perf_counter() - t0
+            if callback is not None:
+                callback(step, stats)
     times["training"] = time.perf_counter() - t_loop - t_ckpt
     times["checkpoints"] += t_ckpt
     shown.close()
@@ -263,13 +267,11 @@ def _learning_rates(cfg: FitConfig, start: int, dev: torch.device) -> dict[str, 
 
 
 def _loss(oc: OptimConfig, out: RenderOutput, gt: torch.Tensor, alpha: torch.Tensor) -> torch.Tensor:
-    """What a step minimises: ``(1 - l) L1 + l (1 - SSIM)`` of the colour and ``lambda_alpha`` L1 of the alpha."""
+    """What a step minimises: ``(1 - l) L1 + l (1 - SSIM)`` of the colour and ``lambda_alpha`` L1 of the alpha
+    (SSIM compiled on the CPU, :func:`.losses.fused_ssim`; its PyTorch twin elsewhere)."""
     l1 = (out.rgb - gt).abs().mean()
-    return (
-        (1 - oc.lambda_dssim) * l1
-        + oc.lambda_dssim * (1 - ssim(out.rgb, gt))
-        + oc.lambda_alpha * (out.alpha - alpha).abs().mean()
-    )
+    s = fused_ssim(out.rgb, gt) if out.rgb.device.type == "cpu" else ssim(out.rgb, gt)
+    return (1 - oc.lambda_dssim) * l1 + oc.lambda_dssim * (1 - s) + oc.lambda_alpha * (out.alpha - alpha).abs().mean()
 
 
 def _checkpoint(

@@ -23,7 +23,7 @@ The fast path (:mod:`.tiles`, compiled with numba) bins the Gaussians' footprint
 (the bounding box of the ellipse where both conditions can hold) into 16 x 16 pixel tiles
 in depth order and, per tile, walks them front to back over the pixels of each box: no
 pair list and no sort. Its backward recomputes the tile's pairs and walks them back to
-front, as 3DGS and gsplat do. All of it in float64, split over ``torch.get_num_threads()``
+front, as 3DGS and gsplat do. All of it in float64, split over :func:`~texmorph_gaussians.threads.kernel_threads`
 threads by tile.
 """
 
@@ -37,6 +37,7 @@ import torch
 
 from ..errors import GaussianError
 from ..fpstate import flushes_denormals, set_thread_state
+from ..threads import kernel_threads
 
 __all__ = [
     "Projected",
@@ -174,24 +175,28 @@ _POOLS: dict = {}  # (process id, thread count) -> ThreadPoolExecutor, made on f
 
 def _run_sliced(kernel, tiles_by_cost: np.ndarray, *args) -> None:
     """Run ``kernel(tiles, *args)`` over the tiles, dealt round-robin (costliest first) to
-    ``torch.get_num_threads()`` Python threads (the kernels release the GIL)."""
-    n = max(1, min(torch.get_num_threads(), len(tiles_by_cost)))
+    :func:`~texmorph_gaussians.threads.kernel_threads` Python threads (the kernels release the GIL)."""
+    n = max(1, min(kernel_threads(), len(tiles_by_cost)))
     if n == 1:
         kernel(tiles_by_cost, *args)
         return
-    pool = _pool(n)
+    pool = _pool(n - 1)
     flush = flushes_denormals()  # the pool's threads compute in the caller's floating-point state (.fpstate)
     futures = [
-        pool.submit(_in_state, flush, kernel, np.ascontiguousarray(tiles_by_cost[c::n]), *args) for c in range(n)
+        pool.submit(_in_state, flush, kernel, np.ascontiguousarray(tiles_by_cost[c::n]), *args) for c in range(1, n)
     ]
-    for f in futures:
-        f.result()
+    try:
+        kernel(np.ascontiguousarray(tiles_by_cost[0::n]), *args)  # the first slice here, while the others run
+    finally:
+        for f in futures:
+            f.result()
 
 
 def run_jobs(kernel, jobs: list[tuple]) -> None:
-    """``kernel(*job)`` for each job, over ``torch.get_num_threads()`` Python threads (the pool of
-    :func:`_run_sliced`; compiled kernels release the GIL), each job writing its own output."""
-    n = max(1, min(torch.get_num_threads(), len(jobs)))
+    """``kernel(*job)`` for each job, over :func:`~texmorph_gaussians.threads.kernel_threads` Python
+    threads (the pool of :func:`_run_sliced`; compiled kernels release the GIL), each job writing its own
+    output."""
+    n = max(1, min(kernel_threads(), len(jobs)))
     if n == 1:
         for job in jobs:
             kernel(*job)

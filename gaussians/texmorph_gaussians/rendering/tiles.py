@@ -2,7 +2,7 @@
 
 Compiled with numba on first use (``cache=True``: later processes load the machine code
 from ``__pycache__``) and run with the GIL released, one Python thread per slice of the
-tiles, so the image is shared by ``torch.get_num_threads()`` cores. Every kernel walks
+tiles, so the image is shared by :func:`~texmorph_gaussians.threads.kernel_threads` cores. Every kernel walks
 the Gaussians in depth order and, inside each, the pixels of its footprint box that lie
 in the tile: only (pixel, Gaussian) pairs of the box are ever tested, no pair list is
 built and nothing is sorted. The semantics are those of :mod:`.rasterize` (and of the
