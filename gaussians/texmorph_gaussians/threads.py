@@ -7,8 +7,9 @@ stereo sweep share their work out to Python threads (the kernels release the GIL
 A fit's step at 128 x 128 is some hundreds of small PyTorch operations around the kernels.
 Spread over two threads, each waits for the other (libgomp's workers spin after every
 operation, on the cores the kernels' threads need), and the step is slower than at one: 42
-against 32 ms for the dog of ``mini`` on two cores. :func:`.fitting.fit` runs its steps under
-:func:`serial_torch_ops`: torch at one thread, the kernels at the count torch had
+against 32 ms for the dog of ``mini`` on two cores. :func:`.fitting.fit` runs under
+:func:`serial_torch_ops`: torch at one thread, the kernels at the count torch had; and
+:func:`.fitting.fit_endpoints` runs two fits side by side, each with one thread
 (benchmarks/logs/fit-speed-2026-12-21.md).
 
 >>> import torch
@@ -23,31 +24,42 @@ True
 from __future__ import annotations
 
 import contextlib
+import threading
 from typing import Iterator
 
 import torch
 
 __all__ = ["kernel_threads", "serial_torch_ops"]
 
-_HELD: list[int] = []  # the kernels' thread counts set by the serial_torch_ops blocks being run, innermost last
+_LOCAL = threading.local()  # .held: the kernels' counts of this thread's serial_torch_ops blocks, innermost last
+
+
+def _held() -> list[int]:
+    if not hasattr(_LOCAL, "held"):
+        _LOCAL.held = []
+    return _LOCAL.held
 
 
 def kernel_threads() -> int:
-    """The number of threads the compiled kernels share their work out to."""
-    return _HELD[-1] if _HELD else max(1, torch.get_num_threads())
+    """The number of threads the compiled kernels called from this thread share their work out to."""
+    held = _held()
+    return held[-1] if held else max(1, torch.get_num_threads())
 
 
 @contextlib.contextmanager
-def serial_torch_ops() -> Iterator[None]:
-    """Run the block with torch's intra-op threads at 1 and the compiled kernels at
-    :func:`kernel_threads` (torch's count before the block); both restored on exit. Usable
-    as a decorator. It sets process-wide state: other threads' torch operations run serially
-    meanwhile."""
+def serial_torch_ops(kernels: int | None = None) -> Iterator[None]:
+    """Run the block with torch's intra-op threads at 1 and the compiled kernels it calls at
+    ``kernels`` threads (default :func:`kernel_threads`, i.e. torch's count before the block);
+    both restored on exit. Usable as a decorator. Torch's count is the process's: other
+    threads' torch operations run serially meanwhile too; the kernels' count is this thread's."""
+    if kernels is not None and kernels < 1:
+        raise ValueError(f"serial_torch_ops: kernels must be >= 1, got {kernels}")
     before = torch.get_num_threads()
-    _HELD.append(kernel_threads())
+    held = _held()
+    held.append(kernel_threads() if kernels is None else int(kernels))
     torch.set_num_threads(1)
     try:
         yield
     finally:
         torch.set_num_threads(before)
-        _HELD.pop()
+        held.pop()

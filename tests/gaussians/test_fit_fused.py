@@ -120,3 +120,36 @@ def test_a_fits_steps_run_torch_serially_and_the_kernels_at_torchs_count(tmp_pat
         assert all(torch.equal(x, y) for x, y in zip(g.tensors(), again.tensors()))
     finally:
         torch.set_num_threads(n)
+
+
+def test_fit_endpoints_fits_two_new_objects_side_by_side_to_the_same_bits(tmp_path):
+    import threading
+
+    from texmorph.types import Capture
+    from texmorph_gaussians.fitting import fit, fit_endpoints
+
+    from .helpers import write_tiny_capture
+    from .test_fit import TINY
+
+    caps = [Capture.load(write_tiny_capture(tmp_path / f"object{s}", seed=s)) for s in (0, 1)]
+    where: dict[str, set[tuple[str, int, int]]] = {"fit_a": set(), "fit_b": set()}
+
+    def told(done, total, msg):
+        name = msg.split(":")[0]
+        if name in where and "step" in msg:
+            where[name].add((threading.current_thread().name.split("_")[0], torch.get_num_threads(), kernel_threads()))
+
+    n = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        ends = fit_endpoints(caps[0], caps[1], TINY, tmp_path / "cache", told)
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(n)
+    # each fit in a thread of its own, torch and its kernels at one thread there
+    assert where == {"fit_a": {("texmorph-fit", 1, 1)}, "fit_b": {("texmorph-fit", 1, 1)}}
+    for g, cap in zip(ends.gaussians, caps):
+        alone = fit(cap, TINY, progress=False)  # in this thread, one after the other
+        assert all(torch.equal(x, y) for x, y in zip(g.tensors(), alone.tensors()))
+    again = fit_endpoints(caps[0], caps[1], TINY, tmp_path / "cache", lambda *_: None)  # both cached now
+    assert all(torch.equal(x, y) for x, y in zip(again.gaussians[1].tensors(), ends.gaussians[1].tensors()))

@@ -22,6 +22,8 @@ from texmorph.types import Capture
 
 from ..model import Gaussians
 from ..ply import read_ply, write_ply
+from ..rendering.frontend import resolve_backend
+from ..threads import kernel_threads, serial_torch_ops
 from . import train as training
 from .config import FIT_VERSION, FitConfig, capture_hash, config_hash
 from .train import Progress
@@ -152,7 +154,7 @@ class EndpointFits:
 
     gaussians: tuple[Gaussians, Gaussians]
     ids: tuple[str, str]  # their cache entries' stems (capture hash, config hash): what later caches key on
-    seconds: tuple[float, float]  # wall time of each (a cache hit: the read)
+    seconds: tuple[float, float]  # wall time of each (a cache hit: the read); they overlap if fitted side by side
 
 
 def fit_endpoints(
@@ -164,12 +166,40 @@ def fit_endpoints(
 ) -> EndpointFits:
     """Fit both objects of a pair through the cache (a split's pairs that share an object fit it
     once), telling ``progress`` which one (``fit_a``, ``fit_b``) each message is about: the
-    prologue of every method that starts from Gaussian fits of A and B."""
-    fits, ids, seconds = [], [], []
-    for name, cap in (("fit_a", source), ("fit_b", target)):
+    prologue of every method that starts from Gaussian fits of A and B.
+
+    When neither is cached, the fits run on the CPU and the kernels have two threads or more
+    (:func:`~texmorph_gaussians.threads.kernel_threads`), the two fits run side by side in two
+    threads, each with torch and its kernels at one thread: most of a fit's step is one
+    thread's work, so two fits fill two cores that one fit leaves half idle
+    (benchmarks/logs/fit-speed-2026-12-21.md). A fit is the same bits either way (its result
+    does not depend on the thread count)."""
+    caps = (("fit_a", source), ("fit_b", target))
+
+    def one(name: str, cap: Capture) -> tuple[Gaussians, str, float]:
         progress(0, 1, f"{name}: Gaussian fit ({config.name}, cached per object)")
         t0 = time.perf_counter()
-        fits.append(fit_cached(cap, config, cache_dir, lambda d, n, m, name=name: progress(d, n, f"{name}: {m}")))
-        ids.append(cache_path(cap, config, cache_dir).stem)
-        seconds.append(time.perf_counter() - t0)
-    return EndpointFits((fits[0], fits[1]), (ids[0], ids[1]), (seconds[0], seconds[1]))
+        g = fit_cached(cap, config, cache_dir, lambda d, n, m: progress(d, n, f"{name}: {m}"))
+        return g, cache_path(cap, config, cache_dir).stem, time.perf_counter() - t0
+
+    paths = [cache_path(cap, config, cache_dir) for _, cap in caps]
+    side_by_side = (
+        resolve_backend(config.backend) == "cpu"
+        and kernel_threads() >= 2
+        and paths[0] != paths[1]
+        and not any(p.is_file() for p in paths)
+    )
+    if side_by_side:
+        from concurrent.futures import ThreadPoolExecutor
+
+        def alone(name: str, cap: Capture) -> tuple[Gaussians, str, float]:
+            with serial_torch_ops(kernels=1):
+                return one(name, cap)
+
+        with serial_torch_ops(), ThreadPoolExecutor(2, thread_name_prefix="texmorph-fit") as pool:
+            futures = [pool.submit(alone, name, cap) for name, cap in caps]
+            done = [f.result() for f in futures]
+    else:
+        done = [one(name, cap) for name, cap in caps]
+    (ga, ida, sa), (gb, idb, sb) = done
+    return EndpointFits((ga, gb), (ida, idb), (sa, sb))

@@ -116,11 +116,29 @@ def fit(
     after every step. ``views`` replaces the capture's (cameras, images) if given.
     ``stage_seconds``, if given, gets the seconds of each of :data:`FIT_STAGES` (0 for a stage
     that did not run, e.g. the initialisation of a resumed fit); timing changes nothing else.
-    Deterministic for a seed on the CPU (same torch version and thread count). Runs on CUDA
+    Deterministic for a seed on the CPU (same torch version), at any thread count: torch's
+    operations run at one thread during a fit and the compiled kernels' results do not depend on
+    theirs (:func:`~texmorph_gaussians.threads.serial_torch_ops`). Runs on CUDA
     through gsplat when ``config.backend`` resolves to it; returns CPU tensors either way.
 
     >>> g = fit(Capture.load("capture/"), PRESETS["test"])  # doctest: +SKIP
     """
+    # on the CPU, torch's operations at one thread and the rasterizer's kernels at torch's count (module threads)
+    serial = serial_torch_ops() if resolve_backend(config.backend) != "gsplat" else contextlib.nullcontext()
+    with serial:
+        return _fit(capture, config, progress, checkpoint_dir, callback, views, stage_seconds)
+
+
+def _fit(
+    capture: Capture,
+    config: FitConfig,
+    progress: bool | Progress,
+    checkpoint_dir: str | os.PathLike | None,
+    callback: Callable[[int, dict[str, float]], None] | None,
+    views: tuple[Sequence[Camera], np.ndarray] | None,
+    stage_seconds: dict[str, float] | None,
+) -> Gaussians:
+    """:func:`fit`'s body, in the floating-point state and thread policy ``fit`` sets."""
     cfg = config
     shown = _FitProgress(progress, cfg)
     times = stage_seconds if stage_seconds is not None else {}
@@ -139,36 +157,34 @@ def fit(
     fixed_bg = torch.tensor(cfg.background, dtype=torch.float32, device=dev)
     max_log_scale = math.log(cfg.max_scale)
     t_loop, t_ckpt = time.perf_counter(), 0.0
-    # on the CPU, torch's operations at one thread and the rasterizer's kernels at torch's count (module threads)
-    with serial_torch_ops() if dev.type == "cpu" else contextlib.nullcontext():
-        for it in range(start, cfg.iterations):
-            if not order:
-                order = torch.randperm(len(tv.cameras), generator=gen).tolist()
-            v = order.pop()
-            bg = torch.rand(3, generator=gen).to(dev) if oc.random_background else fixed_bg
-            deg = min(cfg.sh_degree, it // max(1, cfg.sh_increase_every))
-            cam, pm, am = tv.view(v, coarse=it < cfg.coarse_steps)
-            out = render(g, cam, background=bg, sh_degree=deg, backend=cfg.backend, rasterize_mode=cfg.rasterize_mode)
-            strategy.step_pre_backward(out)
-            gt = pm + (1 - am)[..., None] * bg
-            loss = _loss(oc, out, gt, am)
-            loss.backward()
-            strategy.step_post_backward(out, cam)
-            with torch.no_grad():
-                adam.lrs["means"] = _lr_means(cfg, it)
-                adam.step(g)
-                g.log_scales.clamp_(max=max_log_scale)
-            step = it + 1
-            stats = {"loss": float(loss.detach()), "psnr": psnr(out.rgb, gt), "n": g.n, "pairs": out.n_pairs}
-            g, dstats = strategy.step_post_optimizer(g, adam, step, gen)
-            stats.update(dstats)
-            shown.step(step, stats, len(tv.cameras))
-            if ckpt_path is not None and (step % cfg.checkpoint_every == 0 or step == cfg.iterations):
-                t0 = time.perf_counter()
-                _save_checkpoint(ckpt_path, _checkpoint(tv.key, step, g, adam, strategy, gen, order))
-                t_ckpt += time.perf_counter() - t0
-            if callback is not None:
-                callback(step, stats)
+    for it in range(start, cfg.iterations):
+        if not order:
+            order = torch.randperm(len(tv.cameras), generator=gen).tolist()
+        v = order.pop()
+        bg = torch.rand(3, generator=gen).to(dev) if oc.random_background else fixed_bg
+        deg = min(cfg.sh_degree, it // max(1, cfg.sh_increase_every))
+        cam, pm, am = tv.view(v, coarse=it < cfg.coarse_steps)
+        out = render(g, cam, background=bg, sh_degree=deg, backend=cfg.backend, rasterize_mode=cfg.rasterize_mode)
+        strategy.step_pre_backward(out)
+        gt = pm + (1 - am)[..., None] * bg
+        loss = _loss(oc, out, gt, am)
+        loss.backward()
+        strategy.step_post_backward(out, cam)
+        with torch.no_grad():
+            adam.lrs["means"] = _lr_means(cfg, it)
+            adam.step(g)
+            g.log_scales.clamp_(max=max_log_scale)
+        step = it + 1
+        stats = {"loss": float(loss.detach()), "psnr": psnr(out.rgb, gt), "n": g.n, "pairs": out.n_pairs}
+        g, dstats = strategy.step_post_optimizer(g, adam, step, gen)
+        stats.update(dstats)
+        shown.step(step, stats, len(tv.cameras))
+        if ckpt_path is not None and (step % cfg.checkpoint_every == 0 or step == cfg.iterations):
+            t0 = time.perf_counter()
+            _save_checkpoint(ckpt_path, _checkpoint(tv.key, step, g, adam, strategy, gen, order))
+            t_ckpt += time.perf_counter() - t0
+        if callback is not None:
+            callback(step, stats)
     times["training"] = time.perf_counter() - t_loop - t_ckpt
     times["checkpoints"] += t_ckpt
     shown.close()
