@@ -9,7 +9,7 @@ readable twin and a test comparing the two (:func:`.losses.ssim` through autogra
 * :func:`ssim_kernel` / :func:`ssim_grad_kernel`: the mean SSIM of :func:`.losses.ssim` (a
   separable Gaussian window with zero padding, C1 = 0.01^2, C2 = 0.03^2) in float64, and its
   gradient in the first image. At 128 x 128 x 3 the grouped ``conv2d`` of the twin and its
-  backward took about 10 ms of a step (2000 steps: 20 s of a fit); this takes about 1.
+  backward took about 10 ms of a step (2000 steps: 20 s of a fit); this takes about 3.
 * :func:`adam_kernel`: one Adam update of a flat parameter in place, in float32 as the twin.
 """
 
