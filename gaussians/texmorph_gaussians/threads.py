@@ -12,6 +12,13 @@ against 32 ms for the dog of ``mini`` on two cores. :func:`.fitting.fit` runs un
 :func:`.fitting.fit_endpoints` runs two fits side by side, each with one thread
 (benchmarks/logs/fit-speed-2026-12-21.md).
 
+Some of torch's CPU operators are not repeatable at more than one thread: the backward of an
+index (``x[..., j, :]``, an ``index_put`` that accumulates) adds into its output with atomic
+float additions from every thread once it has 32768 elements, in whatever order the threads
+arrive, and SemMorph3D's training at two threads ended 5.450 and 5.495 from the same inputs in
+two processes. :func:`deterministic_torch_ops` runs a block with torch's deterministic
+algorithms (on the CPU: those additions in one thread, in order); the training runs under it.
+
 >>> import torch
 >>> n = kernel_threads()
 >>> with serial_torch_ops():
@@ -29,7 +36,7 @@ from typing import Iterator
 
 import torch
 
-__all__ = ["kernel_threads", "serial_torch_ops"]
+__all__ = ["kernel_threads", "serial_torch_ops", "deterministic_torch_ops"]
 
 _LOCAL = threading.local()  # .held: the kernels' counts of this thread's serial_torch_ops blocks, innermost last
 
@@ -63,3 +70,23 @@ def serial_torch_ops(kernels: int | None = None) -> Iterator[None]:
     finally:
         torch.set_num_threads(before)
         held.pop()
+
+
+@contextlib.contextmanager
+def deterministic_torch_ops() -> Iterator[None]:
+    """Run the block with ``torch.use_deterministic_algorithms(True)`` (an operator with no
+    deterministic implementation raises), restored on exit; usable as a decorator. Meant for
+    CPU work: on CUDA it also needs ``CUBLAS_WORKSPACE_CONFIG`` set before any matrix product.
+    The setting is the process's, not the thread's.
+
+    >>> with deterministic_torch_ops():
+    ...     torch.are_deterministic_algorithms_enabled()
+    True
+    """
+    before = torch.are_deterministic_algorithms_enabled()
+    warn_only = torch.is_deterministic_algorithms_warn_only_enabled()
+    torch.use_deterministic_algorithms(True)
+    try:
+        yield
+    finally:
+        torch.use_deterministic_algorithms(before, warn_only=warn_only)

@@ -287,6 +287,28 @@ def test_training_is_deterministic():
     assert not torch.equal(t1.pi, t3.pi)
 
 
+def test_training_is_deterministic_at_two_threads_on_a_mesh_past_torchs_grain():
+    """At two threads torch adds the backward of an index (``x[..., j, :]``, 32768 elements or
+    more) with atomics in arrival order: two trainings from the same inputs ended apart until
+    the training ran under torch's deterministic operators (gaussians.threads)."""
+    sphere = icosphere(4, 0.6)  # 2562 vertices: 15360 face edges, their [E, 3] index past torch's grain
+    order = np.random.default_rng(0).permutation(len(sphere.vertices))  # a vertex's edges all over the list, as
+    sphere = Mesh(sphere.vertices[order], np.argsort(order)[sphere.faces])  # in an extracted mesh
+    a = _scaffold(sphere)
+    b = _scaffold(Mesh(sphere.vertices * np.array([1.3, 0.8, 0.7]), sphere.faces))
+    cfg = dataclasses.replace(_SMALL, iterations=10)  # the warm-up's single state: both threads add into one batch
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        runs = [train_pair(a, b, cfg) for _ in range(3)]  # the race is not lost every time
+    finally:
+        torch.set_num_threads(before)
+    for other in runs[1:]:
+        assert torch.equal(runs[0].vertices(0.61), other.vertices(0.61))
+        assert runs[0].history[-1]["loss"] == other.history[-1]["loss"]
+    assert not torch.are_deterministic_algorithms_enabled()  # restored after the training
+
+
 def test_training_moves_the_source_onto_the_target():
     """A sphere morphs into a box: at t = 1 the deformed sphere lies on the box, at t = 0 it is
     the sphere exactly, and the path in between is continuous."""

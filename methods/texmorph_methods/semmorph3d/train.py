@@ -40,6 +40,7 @@ from torch import nn
 
 from texmorph.errors import TexmorphError
 from texmorph_gaussians.fpstate import pinned_float_state
+from texmorph_gaussians.threads import deterministic_torch_ops
 
 from .arap import arap_energy_edges, face_edges
 from .losses import alignment_to, arap_path, geodesic_distortion, texture_smoothness
@@ -452,8 +453,10 @@ def _final_correspondence(
 
 
 # denormals flushed (softmax(100 cos) underflows to them: 8x slower without) in every thread torch uses, the
-# caller's included, and back as it was after (gaussians.fpstate)
+# caller's included, and back as it was after (gaussians.fpstate); torch's deterministic operators (at two threads
+# the backward of an index adds with atomics in arrival order: gaussians.threads)
 @pinned_float_state(flush_denormal=True)
+@deterministic_torch_ops()
 def train_pair(
     src: Scaffold,
     tgt: Scaffold,
