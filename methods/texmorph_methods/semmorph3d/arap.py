@@ -11,7 +11,8 @@ The normalisation makes the energy free of the object's scale (0 for any rigid m
 about the squared relative stretch otherwise). The rotations are computed without a
 gradient: at the optimal R_i the energy's derivative with respect to R_i is zero, so the
 gradient with respect to Y is the same (checked in the tests), and the SVD's backward,
-unstable at repeated singular values, is never needed.
+unstable at repeated singular values, is never needed. They come from
+:func:`.kernels.nearest_rotations` (compiled on the CPU; torch's SVD is its twin).
 
 :func:`arap_energy` is vectorised over a batch of state pairs; :func:`arap_reference`
 is its slow twin, one vertex at a time.
@@ -23,6 +24,8 @@ import numpy as np
 import torch
 
 from texmorph.errors import TexmorphError
+
+from .kernels import nearest_rotations
 
 __all__ = [
     "directed_edges",
@@ -68,12 +71,7 @@ def best_rotations(x: torch.Tensor, y: torch.Tensor, edges: torch.Tensor, weight
     outer = weights[:, None, None] * ex[..., :, None] * ey[..., None, :]  # [..., E, 3, 3]
     cov = torch.zeros(*x.shape[:-1], 3, 3, dtype=x.dtype, device=x.device)
     cov.index_add_(cov.ndim - 3, i, outer)
-    U, _, Vh = torch.linalg.svd(cov)
-    V = Vh.transpose(-1, -2)
-    det = torch.det(V @ U.transpose(-1, -2))
-    D = torch.ones(*det.shape, 3, dtype=x.dtype, device=x.device)
-    D[..., 2] = torch.where(det < 0, -1.0, 1.0).to(x.dtype)
-    return (V * D[..., None, :]) @ U.transpose(-1, -2)
+    return nearest_rotations(cov)
 
 
 def arap_energy(
@@ -149,11 +147,7 @@ def arap_energy_edges(x: torch.Tensor, y: torch.Tensor, edges: torch.Tensor, reg
         S = torch.zeros(x.shape[0], 3, 3, dtype=x.dtype)
         S.index_add_(0, i, outer)
         S.index_add_(0, j, outer)
-        U, _, Vh = torch.linalg.svd(S)
-        det = torch.det(U @ Vh)
-        D = torch.ones(x.shape[0], 3, dtype=x.dtype)
-        D[:, 2] = torch.where(det < 0, -1.0, 1.0).to(x.dtype)
-        R = (U * D[:, None, :]) @ Vh  # maps x-differences onto y-differences
+        R = nearest_rotations(S.transpose(1, 2))  # maps x-differences onto y-differences
         Re = 0.5 * (R[i] + R[j])
     r = ey - (Re @ ex[:, :, None])[..., 0]
     return (r**2).sum() + reg * ((y - x) ** 2).sum()

@@ -18,6 +18,8 @@ from torch import nn
 
 from texmorph.errors import TexmorphError
 
+from .kernels import symmetric_product
+
 __all__ = [
     "normalized_adjacency",
     "GCN",
@@ -57,11 +59,12 @@ class GCN(nn.Module):
     def forward(self, x: torch.Tensor, adj: torch.Tensor) -> torch.Tensor:
         """``x [V, in_dim]`` or ``[V, B, in_dim]`` (a batch of B signals on the same graph, e.g. the
         flow at B times: one sparse product per layer for all of them), ``adj`` sparse ``[V, V]``
-        -> ``[V, out_dim]`` or ``[V, B, out_dim]``."""
+        and symmetric (:func:`normalized_adjacency`; the compiled product of :mod:`.kernels`
+        relies on it) -> ``[V, out_dim]`` or ``[V, B, out_dim]``."""
         h = torch.relu(self.lift(x))
         for conv in self.convs:
             c = conv(h)
-            h = h + torch.relu(torch.sparse.mm(adj, c.reshape(c.shape[0], -1)).reshape(c.shape))
+            h = h + torch.relu(symmetric_product(adj, c.reshape(c.shape[0], -1)).reshape(c.shape))
         return self.out(h)
 
 
@@ -205,8 +208,9 @@ class _ColumnSoftmaxProduct(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx: Any, z: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
-        q = torch.softmax(z, 0)
-        out = q.T @ x
+        q = (z - z.amax(0, keepdim=True)).exp_()  # softmax(z, 0): torch's takes 9.5 ms down the columns of
+        q = q.div_(q.sum(0, keepdim=True))  # a 2002 x 2002 matrix (2 threads), these three passes 5.3
+        out = (x.T @ q).T  # Q^T x: as [n, m]^T @ [n, k] MKL took 8.9 ms at 2002 x 2002 x 3 (2 threads), this 1.2
         ctx.save_for_backward(q, x, out)
         return out
 
