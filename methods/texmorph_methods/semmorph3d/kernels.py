@@ -1,4 +1,5 @@
-"""The graph convolution's sparse product ``A_hat X``, compiled, for a symmetric ``A_hat``.
+"""Two compiled parts of SemMorph3D's training step: the graph convolution's product ``A_hat X``
+for a symmetric ``A_hat``, and ARAP's nearest rotations.
 
 The GCNs of :mod:`.networks` multiply the normalised adjacency (``[V, V]``, about 7 entries a row
 on a 2000-vertex scaffold) by ``[V, 128]`` features, and the flow by ``[V, 4 x 128]`` (four times
@@ -14,7 +15,7 @@ values and gradients.
 :func:`nearest_rotations` is ARAP's rotation per vertex, ``R = V diag(1, 1, det(V U^T)) U^T`` for
 ``C = U S V^T``: torch's batched SVD calls LAPACK once per 3 x 3 matrix (19.5 ms for the 8008 of
 a training step at four states of 2002 vertices); :func:`rotations_kernel` takes a Jacobi
-eigendecomposition of ``C^T C`` in float64 instead (under 1 ms), with LAPACK's SVD kept for the
+eigendecomposition of ``C^T C`` in float64 instead (4.8 ms), with LAPACK's SVD kept for the
 matrices of rank below two (or nearly). Its twin is :func:`nearest_rotations_reference` (torch's SVD).
 """
 
@@ -67,7 +68,6 @@ def _compiled_ok(adj: torch.Tensor, x: torch.Tensor) -> bool:
         and x.device.type == "cpu"
         and x.dtype == adj.dtype
         and x.dtype in (torch.float32, torch.float64)
-        and x.ndim == 2
         and not adj.requires_grad
     )
 

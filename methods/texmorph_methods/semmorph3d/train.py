@@ -66,7 +66,7 @@ __all__ = [
 
 NETWORKS_FORMAT = "texmorph-semmorph3d-networks-1"
 #: Bumped when a change here changes what training produces (part of the cache key).
-TRAIN_VERSION = "3"  # 3: deterministic operators at any thread count, the compiled graph product and rotations
+TRAIN_VERSION = "3"  # 3: torch's deterministic operators, the compiled graph product and rotations
 #: The config fields training depends on; variants that differ only elsewhere (colours,
 #: handover, Gaussian rotations) share one trained pair.
 TRAIN_FIELDS = (
