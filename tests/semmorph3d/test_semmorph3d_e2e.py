@@ -91,6 +91,31 @@ def test_a_second_eval_resumes_without_retraining(semmorph_run):
     assert r.returncode == 0 and "resumed: 2 finished pair(s)" in r.stderr and "(unchanged)" in r.stdout
 
 
+def test_a_fresh_out_reuses_the_cached_training_with_the_same_frames_and_its_cost(semmorph_run, tmp_path):
+    """A second run into another ``--out`` (the same data folder) reads the trained pair from the shared
+    cache instead of training it again: the same frames byte for byte, and ``seconds`` still counts
+    the training (``reused_seconds``), so a warm run costs what a cold one did."""
+    runs, env, _ = semmorph_run
+    r = texmorph_cli(
+        "eval", "--method", "semmorph3d", "--split", "test", "--out", str(tmp_path), "--no-progress",
+        "--pairs", "plate-bowl", *SMALL, env=env,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stdout + r.stderr
+    first = json.loads((runs / "semmorph3d" / "test" / "results.json").read_text())
+    again = json.loads((tmp_path / "semmorph3d" / "test" / "results.json").read_text())
+    rep0, rep = first["method_reports"]["plate-bowl"], again["method_reports"]["plate-bowl"]
+    assert rep["networks_from"] == "cache" and rep["resumed_training"], rep
+    assert rep["training_seconds_when_trained"] == rep0["training_seconds_when_trained"] > 0
+    assert rep["reused_seconds"] == rep0["training_seconds_when_trained"]
+    assert again["per_pair"]["plate-bowl"]["seconds"] > rep["reused_seconds"]
+    frames0 = sorted((runs / "semmorph3d" / "test" / "predictions" / "plate-bowl").rglob("*.png"))
+    frames = sorted((tmp_path / "semmorph3d" / "test" / "predictions" / "plate-bowl").rglob("*.png"))
+    assert len(frames) == len(frames0) > 0
+    assert all(a.read_bytes() == b.read_bytes() for a, b in zip(frames0, frames))
+    # the run keeps its own copy, for init_from=<run>/work/<pair>/networks.pt
+    assert (tmp_path / "semmorph3d" / "test" / "work" / "plate-bowl" / "networks.pt").is_file()
+
+
 def test_conformance_and_bidirectional_endpoints(semmorph_run, texmorph_home):
     runs, env, _ = semmorph_run
     # the order check (two more trainings) is tested on the cheap methods (tests/core/test_order_independence.py)

@@ -8,7 +8,6 @@ objects through it. The cache folder is the caller's (texmorph's methods pass
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 import time
@@ -18,6 +17,7 @@ from typing import Callable
 
 import torch
 
+from texmorph.filelock import exclusive
 from texmorph.types import Capture
 
 from ..model import Gaussians
@@ -81,8 +81,8 @@ def fit_cached_with_hit(
         tell(0, 0, f"reading the cached fit {ply.name}")
         return _read_entry(ply, times), True
     root.mkdir(parents=True, exist_ok=True)
-    # one fitter per entry; others wait, then read its PLY
-    with _cache_lock(root / f"{stem}.lock", lambda: tell(0, 0, "waiting for another process fitting this object")):
+    # one fitter per entry (two pairs of a split on two Ray workers fit an object once); others wait, then read its PLY
+    with exclusive(root / f"{stem}.lock", lambda: tell(0, 0, "waiting for another process fitting this object")):
         if ply.is_file():
             tell(0, 0, f"reading the cached fit {ply.name}")
             return _read_entry(ply, times), True
@@ -95,25 +95,6 @@ def _read_entry(ply: Path, stage_seconds: dict[str, float]) -> Gaussians:
     g = read_ply(ply)
     stage_seconds["cache_read"] = time.perf_counter() - t0
     return g
-
-
-@contextlib.contextmanager
-def _cache_lock(path: Path, waiting: Callable[[], None] = lambda: None):
-    """An exclusive ``flock`` on ``path`` (blocking, after ``waiting()`` if another process holds
-    it; released by the kernel if the process dies): two processes fitting the same object, e.g.
-    two pairs of a split on two Ray workers, fit it once."""
-    import fcntl
-
-    with open(path, "a") as fh:
-        try:
-            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            waiting()
-            fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
 
 
 def _fit_into_cache(

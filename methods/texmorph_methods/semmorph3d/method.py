@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import pickle
 import time
 from pathlib import Path
 from typing import Any
@@ -37,14 +38,23 @@ from .appearance import (
 )
 from .binding import bind
 from .scaffold import Scaffold, build_scaffold, scaffold_key
-from .train import COLOUR_FIELDS, TRAIN_VERSION, Trajectory, load_networks, save_networks, train_pair, training_fields
+from .train import (
+    COLOUR_FIELDS,
+    TRAIN_VERSION,
+    Trajectory,
+    load_networks,
+    save_networks,
+    train_pair,
+    training_code_digest,
+    training_fields,
+)
 
-__all__ = ["SemMorph3D", "check_config", "cache_dir", "train_key"]
+__all__ = ["SemMorph3D", "check_config", "cache_dir", "train_key", "networks_cache_key"]
 
 
 def cache_dir(kind: str) -> Path:
-    """Where SemMorph3D keeps what it caches per object beside the fits: ``kind`` is ``scaffolds``
-    (meshes, graphs, geodesics) or ``bound`` (refined mesh-bound models); under ``$TEXMORPH_HOME``."""
+    """Where SemMorph3D keeps what it caches beside the fits: ``kind`` is ``scaffolds`` (meshes, graphs,
+    geodesics), ``bound`` (refined mesh-bound models) or ``networks`` (trained pairs); under ``$TEXMORPH_HOME``."""
     from ..fits import default_cache_dir
 
     return default_cache_dir().parent / "semmorph3d" / kind
@@ -65,6 +75,19 @@ def train_key(cfg: Any, fit_ids: list[str]) -> str:
     return hashlib.sha256(json.dumps(train_doc, sort_keys=True).encode()).hexdigest()
 
 
+def networks_cache_key(cfg: Any, key: str, fit_ids: list[str]) -> str:
+    """The name of a trained pair in the shared cache (``cache_dir("networks")``): its :func:`train_key`,
+    both scaffolds' keys, and the digest of the code that trains (``training_code_digest``: the
+    training's modules and the torch and numba versions), so that a trained pair is reused only by a
+    training that would compute the same bits (TRAIN_VERSION 3 and later: the same bits in any process)."""
+    doc = {
+        "train_key": key,
+        "scaffolds": [scaffold_key(f, cfg) for f in fit_ids],
+        "code": training_code_digest(bool(cfg.smooth_in_training)),
+    }
+    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:24]
+
+
 def _face_areas(vertices: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
     """Areas ``[F]`` of the triangles ``faces [F, 3]`` (vertex indices) at ``vertices [V, 3]``."""
     p = vertices[faces]
@@ -77,6 +100,25 @@ def check_config(cfg: Any) -> None:
 
     if cfg.fit_preset not in PRESETS:
         raise TexmorphError(f"semmorph3d: unknown fit_preset {cfg.fit_preset!r}. Available: {', '.join(PRESETS)}")
+
+
+def _saved_networks(path: Path, key: str) -> dict[str, Any] | None:
+    """The networks saved at ``path`` if they are a training of ``key`` (None if absent, unreadable or another key)."""
+    if not path.is_file():
+        return None
+    try:
+        d = load_networks(path)
+    except (TexmorphError, OSError, RuntimeError, EOFError, pickle.UnpicklingError):  # torn or foreign: train again
+        return None
+    return d if d.get("key") == key else None
+
+
+def _copy_atomically(src: Path, dst: Path) -> None:
+    """``src``'s bytes at ``dst``, written under another name first so that no reader sees half a file."""
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dst.with_name(dst.name + ".tmp")
+    tmp.write_bytes(src.read_bytes())
+    tmp.replace(dst)
 
 
 class SemMorph3D:
@@ -199,7 +241,11 @@ class SemMorph3D:
 
     def _trained(self, scs: list[Scaffold], fit_ids: list[str], workdir: Path, progress: Any) -> Trajectory:
         """The trained pair: the networks of ``workdir/networks.pt`` when a resumed run left them with this
-        key, else a training (from ``init_from`` if set), saved there."""
+        key, else those of the shared cache (an earlier run, or another variant with the same training),
+        else a training (from ``init_from`` if set); saved in both. One process trains a key at a time
+        (a lock beside the entry): another that needs it waits and reads it."""
+        from texmorph.filelock import exclusive
+
         cfg = self.config
         colours = None
         if cfg.smooth_in_training:
@@ -209,30 +255,42 @@ class SemMorph3D:
             )
         key = train_key(cfg, fit_ids)
         net_path = workdir / "networks.pt"
-        init = load_networks(cfg.init_from) if cfg.init_from else None
-        cached = None
-        if net_path.is_file():  # a resumed run: this pair was trained, its frames were not all written
-            try:
-                d = load_networks(net_path)
-                cached = d if d.get("key") == key else None
-            except TexmorphError:
-                cached = None
-        if cached is not None:
-            traj = train_pair(
-                scs[0],
-                scs[1],
-                dataclasses.replace(cfg, finetune_iterations=0, flow_refine_iterations=0),
-                None,
-                init=cached,
-                colours=colours,
-            )
-            traj.history, traj.seconds = cached.get("history", []), float(cached.get("seconds", 0.0))
-            traj.grad_ratios = cached.get("grad_ratios", [])
-            self.trained_from_cache = True
-        else:
-            traj = train_pair(scs[0], scs[1], cfg, lambda i, n, msg: progress(i, n, msg), init=init, colours=colours)
-            save_networks(net_path, traj, cfg, key)  # kept with the run: init_from=<run>/work/<pair>/networks.pt
-            self.trained_from_cache = False
+        shared = cache_dir("networks") / f"{networks_cache_key(cfg, key, fit_ids)}.pt"
+        self.networks_source = "run folder"
+        saved = _saved_networks(net_path, key)  # a resumed run: this pair was trained, its frames were not all written
+        if saved is None:
+            with exclusive(
+                shared.with_suffix(".lock"), lambda: progress(0, 1, "waiting for another process training this pair")
+            ):
+                saved = _saved_networks(shared, key)
+                self.networks_source = "cache"
+                if saved is None:
+                    init = load_networks(cfg.init_from) if cfg.init_from else None
+                    traj = train_pair(
+                        scs[0], scs[1], cfg, lambda i, n, msg: progress(i, n, msg), init=init, colours=colours
+                    )
+                    save_networks(shared, traj, cfg, key)
+                    _copy_atomically(shared, net_path)  # kept with the run: init_from=<run>/work/<pair>/networks.pt
+                    self.trained_from_cache = False
+                    self.networks_source = "trained"
+                    return traj
+                _copy_atomically(shared, net_path)
+        progress(
+            0,
+            1,
+            f"trained networks from the {self.networks_source} (trained in {float(saved.get('seconds', 0)):.0f} s)",
+        )
+        traj = train_pair(
+            scs[0],
+            scs[1],
+            dataclasses.replace(cfg, finetune_iterations=0, flow_refine_iterations=0),
+            None,
+            init=saved,
+            colours=colours,
+        )
+        traj.history, traj.seconds = saved.get("history", []), float(saved.get("seconds", 0.0))
+        traj.grad_ratios = saved.get("grad_ratios", [])
+        self.trained_from_cache = True
         return traj
 
     def _refined(self, g: Gaussians, capture: Capture, sc: Scaffold, fcfg: Any, fit_id: str, progress: Any):
@@ -587,6 +645,7 @@ class SemMorph3D:
             "stages": {k: round(v, 3) for k, v in self.stage_seconds.items()},
             "training_seconds_when_trained": round(self.traj.seconds, 3),
             "resumed_training": self.trained_from_cache,
+            "networks_from": self.networks_source,  # trained | cache (an earlier run's) | run folder (resumed)
             # the training this pair did not redo (texmorph adds it to the pair's seconds: docs/methods.md)
             "reused_seconds": round(self.traj.seconds, 3) if self.trained_from_cache else 0.0,
             "scaffolds": self.scaffold_stats,

@@ -29,6 +29,8 @@ trained features' cosines) against which the flow alone is trained for
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -60,6 +62,8 @@ __all__ = [
     "TRAIN_FIELDS",
     "LATER_TRAIN_FIELDS",
     "training_fields",
+    "training_code_digest",
+    "TRAINING_MODULES",
     "COLOUR_FIELDS",
     "TRAIN_VERSION",
 ]
@@ -104,6 +108,45 @@ TRAIN_FIELDS = (
 #: fields added after TRAIN_VERSION 2, with the default at which training is what it was before them:
 #: they enter a training's key only when set otherwise, so earlier trainings keep their keys
 LATER_TRAIN_FIELDS = {"sinkhorn_column_kl": 0.0}
+
+
+#: the modules whose code decides what a training produces (besides its inputs and config): a trained
+#: pair is cached under a digest of their bytes, so that an edit to any of them trains again even when
+#: TRAIN_VERSION was not bumped; with smooth_in_training the colours' modules too
+TRAINING_MODULES = (
+    "texmorph_methods.semmorph3d.train",
+    "texmorph_methods.semmorph3d.networks",
+    "texmorph_methods.semmorph3d.losses",
+    "texmorph_methods.semmorph3d.arap",
+    "texmorph_methods.semmorph3d.kernels",
+    "texmorph_methods.semmorph3d.correspondence",
+    "texmorph_methods.semmorph3d.spectral",
+    "texmorph_gaussians.fpstate",
+    "texmorph_gaussians.threads",
+)
+COLOUR_MODULES = (
+    "texmorph_methods.semmorph3d.anchored",
+    "texmorph_methods.semmorph3d.appearance",
+    "texmorph_methods.semmorph3d.binding",
+    "texmorph_methods.semmorph3d.refine",
+)
+
+
+@functools.lru_cache(maxsize=2)
+def training_code_digest(colours: bool = False) -> str:
+    """sha256 over the source files of :data:`TRAINING_MODULES` (and :data:`COLOUR_MODULES` when
+    ``colours``) and the versions of torch and numba, which compute the training's numbers."""
+    import importlib.util
+
+    import numba
+
+    h = hashlib.sha256(f"torch {torch.__version__}\nnumba {numba.__version__}\n".encode())
+    for name in TRAINING_MODULES + (COLOUR_MODULES if colours else ()):
+        spec = importlib.util.find_spec(name)
+        if spec is None or spec.origin is None:
+            raise TexmorphError(f"semmorph3d: cannot find the source of {name} to key the trained networks")
+        h.update(name.encode() + b"\0" + Path(spec.origin).read_bytes() + b"\0")
+    return h.hexdigest()
 
 
 def training_fields(config: Any) -> dict[str, Any]:
