@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Callable
 
 from ..errors import TexmorphError
+from ..filelock import exclusive
 from .process import clean_env, tail
 from .spec import Environment, ExternalSpec
 
@@ -32,8 +33,6 @@ def install_environment(
     """The interpreter of ``spec``'s ``[env]`` environment, created first when it is not there
     (``python -m venv``, then ``pip install`` of the requirements, logged to ``install.log``
     in its folder), or again with ``force``. Concurrent calls wait for one another."""
-    import fcntl
-
     prog = spec.program
     if prog is None or prog.environment is None:
         raise TexmorphError(f"method {spec.id!r} declares no [env] table; texmorph builds no environment for it")
@@ -42,8 +41,7 @@ def install_environment(
     root = environment_dir(env, data)
     marker, python = root / "texmorph-env.json", root / "bin" / "python"
     root.parent.mkdir(parents=True, exist_ok=True)
-    with open(root.parent / f"{root.name}.lock", "a") as lock:
-        fcntl.flock(lock.fileno(), fcntl.LOCK_EX)
+    with exclusive(root.parent / f"{root.name}.lock"):
         if marker.is_file() and python.exists() and not force:
             return python
         if root.exists():

@@ -23,6 +23,7 @@ import numpy as np
 import torch
 
 from texmorph import Camera, Capture, MethodInputs, MethodSpec, TexmorphError
+from texmorph.imageio import atomic_write_bytes
 from texmorph_gaussians.geometry.mesh import Mesh, closest_points
 from texmorph_gaussians.model import SH_C0, Gaussians, rgb_to_sh
 
@@ -111,14 +112,6 @@ def _saved_networks(path: Path, key: str) -> dict[str, Any] | None:
     except (TexmorphError, OSError, RuntimeError, EOFError, pickle.UnpicklingError):  # torn or foreign: train again
         return None
     return d if d.get("key") == key else None
-
-
-def _copy_atomically(src: Path, dst: Path) -> None:
-    """``src``'s bytes at ``dst``, written under another name first so that no reader sees half a file."""
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    tmp = dst.with_name(dst.name + ".tmp")
-    tmp.write_bytes(src.read_bytes())
-    tmp.replace(dst)
 
 
 class SemMorph3D:
@@ -263,18 +256,17 @@ class SemMorph3D:
                 shared.with_suffix(".lock"), lambda: progress(0, 1, "waiting for another process training this pair")
             ):
                 saved = _saved_networks(shared, key)
-                self.networks_source = "cache"
                 if saved is None:
                     init = load_networks(cfg.init_from) if cfg.init_from else None
                     traj = train_pair(
                         scs[0], scs[1], cfg, lambda i, n, msg: progress(i, n, msg), init=init, colours=colours
                     )
                     save_networks(shared, traj, cfg, key)
-                    _copy_atomically(shared, net_path)  # kept with the run: init_from=<run>/work/<pair>/networks.pt
-                    self.trained_from_cache = False
-                    self.networks_source = "trained"
+                self.networks_source = "cache" if saved is not None else "trained"
+                # kept with the run too: init_from=<run>/work/<pair>/networks.pt
+                atomic_write_bytes(net_path, shared.read_bytes())
+                if saved is None:
                     return traj
-                _copy_atomically(shared, net_path)
         progress(
             0,
             1,
@@ -290,8 +282,12 @@ class SemMorph3D:
         )
         traj.history, traj.seconds = saved.get("history", []), float(saved.get("seconds", 0.0))
         traj.grad_ratios = saved.get("grad_ratios", [])
-        self.trained_from_cache = True
         return traj
+
+    @property
+    def trained_from_cache(self) -> bool:
+        """Whether this pair's networks were read (from the run folder or the shared cache), not trained now."""
+        return self.networks_source != "trained"
 
     def _refined(self, g: Gaussians, capture: Capture, sc: Scaffold, fcfg: Any, fit_id: str, progress: Any):
         """The mesh-bound model of one object refined on its input views (:mod:`.refine`),
