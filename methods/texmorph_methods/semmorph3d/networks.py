@@ -134,6 +134,13 @@ class FlowNet(nn.Module):
 #: torch.set_flush_denormal reaches only threads created after it is called).
 LOGIT_FLOOR = 60.0
 
+#: Exponents are clamped at ``-EXP_FLOOR`` before ``exp`` in training's column softmax: ``exp(-87)``
+#: = 1.6e-38 is still a normal float32, so no entry underflows. torch's vectorised ``exp`` takes a
+#: slow path for arguments that underflow (a trained Pi's columns: 90 % of a 2002 x 2002 matrix,
+#: 60 ms against 6 at two threads); a clamped entry is 1.6e-38 instead of 0, which a column sum
+#: of at least 1 cannot see and whose products are denormals, flushed to 0 in training.
+EXP_FLOOR = 87.0
+
 
 def soft_correspondence(fa: torch.Tensor, fb: torch.Tensor, sigma: float) -> torch.Tensor:
     """``Pi [n, m] = softmax_j(sigma * <fa_i, fb_j>)`` for unit descriptors (Eq. 2); rows sum to 1.
@@ -196,7 +203,7 @@ class _RowSoftmaxProducts(torch.autograd.Function):
         if g_out is None:
             dz = torch.zeros_like(p)
         else:
-            dz = torch.addmm(-(g_out * out).sum(1, keepdim=True), g_out, v.T).mul_(p)
+            dz = (g_out @ v.T).sub_((g_out * out).sum(1, keepdim=True)).mul_(p)  # addmm's broadcast bias: 3x slower
         if g_rows is not None and rows.numel():
             dz.index_add_(0, rows, p_rows * (g_rows - (g_rows * p_rows).sum(1, keepdim=True)))
         return dz, None, None
@@ -208,8 +215,10 @@ class _ColumnSoftmaxProduct(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx: Any, z: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
-        q = (z - z.amax(0, keepdim=True)).exp_()  # softmax(z, 0): torch's takes 9.5 ms down the columns of
-        q = q.div_(q.sum(0, keepdim=True))  # a 2002 x 2002 matrix (2 threads), these three passes 5.3
+        # softmax(z, 0): torch's takes 9.5 ms down the columns of a 2002 x 2002 matrix (2 threads), these passes
+        # 5.3; the clamp keeps exp from underflowing, which is its slow path (60 ms once most entries underflow)
+        q = (z - z.amax(0, keepdim=True)).clamp_min_(-EXP_FLOOR).exp_()
+        q = q.div_(q.sum(0, keepdim=True))
         out = (x.T @ q).T  # Q^T x: as [n, m]^T @ [n, k] MKL took 8.9 ms at 2002 x 2002 x 3 (2 threads), this 1.2
         ctx.save_for_backward(q, x, out)
         return out
@@ -217,5 +226,5 @@ class _ColumnSoftmaxProduct(torch.autograd.Function):
     @staticmethod
     def backward(ctx: Any, g: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         q, x, out = ctx.saved_tensors
-        dz = torch.addmm(-(g * out).sum(1)[None, :], x, g.T).mul_(q)
+        dz = (x @ g.T).sub_((g * out).sum(1)[None, :]).mul_(q)
         return dz, q @ g
