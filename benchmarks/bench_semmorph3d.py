@@ -129,12 +129,14 @@ def _step_costs(scaffolds: list, cfg) -> None:
         t_pi = _timed(lambda: row_softmax_products((cfg.sigma * fa) @ fb.T, b.v, rows))
         t_flow = _timed(lambda: nets.flow.states(a.v, target - a.v, times[1:], a.adj))
         t_arap = _timed(lambda: arap_path(states, times, a.arap_edges))
-        t_geo = _timed(lambda: geodesic_distortion(pi_rows, a.geo[rows][:, rows], b.geo, None, b.geo_symmetric))
+        d_rows = a.geo[rows][:, rows]
+        t_geo = _timed(lambda: geodesic_distortion(pi_rows, d_rows, b.geo, None, b.geo_symmetric, cfg.geo_topk))
     print(
         f"  one training step of train_pair ({cfg.time_samples} intermediate times, {n}x{b.v.shape[0]} Pi, "
         f"median of {len(secs)}): {np.median(secs) * 1000:.0f} ms forward + backward; forward parts: "
         f"features {t_feat * 1000:.0f} ms, Pi's products {t_pi * 1000:.0f} ms, flow at {len(times) - 1} times "
-        f"{t_flow * 1000:.0f} ms, ARAP path {t_arap * 1000:.0f} ms, geodesic term ({len(rows)} rows) "
+        f"{t_flow * 1000:.0f} ms, ARAP path {t_arap * 1000:.0f} ms, geodesic term ({len(rows)} rows, top "
+        f"{cfg.geo_topk or 'all'}) "
         f"{t_geo * 1000:.0f} ms"
     )
 

@@ -214,6 +214,60 @@ def test_geodesic_distortion_gradient_with_a_symmetric_target():
     assert torch.autograd.gradcheck(lambda p: geodesic_distortion(p, d_s, d_a), (pi,))
 
 
+def test_truncated_geodesic_term_is_its_dense_twin_on_each_rows_largest_entries():
+    """``topk``: the sparse products (CSR, sampled gradient) against the dense sandwich of Pi with all but
+    each row's k largest entries zeroed, values and gradients through a softmax; k >= m is the full term."""
+    from texmorph_methods.semmorph3d.losses import _SymmetricSandwich
+
+    gen = torch.Generator().manual_seed(5)
+    for dtype in (torch.float32, torch.float64):
+        z = (3 * torch.randn(12, 40, generator=gen)).to(dtype).requires_grad_()
+        d_t = torch.rand(40, 40, generator=gen).to(dtype)
+        d_t = d_t + d_t.T
+        d_s = torch.rand(12, 12, generator=gen).to(dtype)
+        pi = torch.softmax(z, 1)
+        sparse = geodesic_distortion(pi, d_s, d_t, symmetric=True, topk=7)
+        (g_sparse,) = torch.autograd.grad(sparse, z, retain_graph=True)
+        vals, idx = pi.topk(7, 1)
+        pk = torch.zeros_like(pi).scatter(1, idx, vals)
+        dense = ((_SymmetricSandwich.apply(pk, d_t) - d_s) ** 2).mean()
+        (g_dense,) = torch.autograd.grad(dense, z, retain_graph=True)
+        tol = {"rtol": 1e-5, "atol": 1e-7} if dtype == torch.float32 else {}
+        torch.testing.assert_close(sparse, dense, **tol)
+        torch.testing.assert_close(g_sparse, g_dense, **tol)
+        full = geodesic_distortion(pi, d_s, d_t, symmetric=True)
+        torch.testing.assert_close(geodesic_distortion(pi, d_s, d_t, symmetric=True, topk=40), full)
+        assert not torch.isclose(sparse, full)  # 7 of 40 entries is a different term
+    pi = torch.rand(5, 9, dtype=torch.float64, generator=gen).requires_grad_()
+    d_t = torch.rand(9, 9, dtype=torch.float64, generator=gen)
+    d_t = d_t + d_t.T
+    d_s = torch.rand(5, 5, dtype=torch.float64, generator=gen)
+    assert torch.autograd.gradcheck(lambda p: geodesic_distortion(p, d_s, d_t, symmetric=True, topk=4), (pi,))
+    with pytest.raises(TexmorphError, match="topk must be >= 0"):
+        geodesic_distortion(pi, d_s, d_t, topk=-1)
+    with pytest.raises(TexmorphError, match="geo_topk must be >= 0"):
+        SemMorphConfig(geo_topk=-1)
+
+
+def test_column_softmax_product_where_most_of_a_column_underflows():
+    """Logits 90+ below their column's largest (a trained Pi's columns) are clamped before exp: the
+    same product and gradient as softmax's, whose exp gives 0 for them."""
+    gen = torch.Generator().manual_seed(6)
+    fa = torch.nn.functional.normalize(torch.randn(300, 16, generator=gen), dim=1)
+    fb = torch.nn.functional.normalize(torch.randn(200, 16, generator=gen), dim=1)
+    z = (500 * fa @ fb.T).requires_grad_()
+    assert ((z - z.amax(0)).detach() < -87).float().mean() > 0.5
+    x = torch.randn(300, 3, generator=gen).requires_grad_()
+    g = torch.randn(200, 3, generator=gen)
+    out = column_softmax_product(z, x)
+    ref = torch.softmax(z, 0).T @ x
+    torch.testing.assert_close(out, ref)
+    grads = torch.autograd.grad(out, (z, x), g)
+    ref_grads = torch.autograd.grad(ref, (z, x), g)
+    for a, b in zip(grads, ref_grads):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
+
+
 def test_normalized_adjacency_is_symmetric_with_self_loops():
     A = normalized_adjacency(np.array([[0, 1], [1, 2]]), 3).to_dense()
     expected = np.array(

@@ -7,6 +7,7 @@ this with the other choices.
 
 from __future__ import annotations
 
+import warnings
 from typing import Any, Sequence
 
 import torch
@@ -27,6 +28,7 @@ def geodesic_distortion(
     d_target: torch.Tensor,
     rows: torch.Tensor | None = None,
     symmetric: bool | None = None,
+    topk: int = 0,
 ) -> torch.Tensor:
     """Eq. 5: ``mean((Pi D_T Pi^T - D_S)^2)`` over the ``rows x rows`` block (all rows if None).
 
@@ -34,6 +36,18 @@ def geodesic_distortion(
     source vertices (the same subset of rows and columns: an unbiased estimate of the full
     mean at ``s^2 / n^2`` of its cost). ``symmetric``: whether ``d_target`` is symmetric (a
     geodesic matrix), which makes the backward one ``s x m x m`` product cheaper; None checks.
+    ``topk``: with a symmetric ``d_target``, only the ``topk`` largest entries of each row of Pi
+    enter the products (:class:`_TruncatedSandwich`; 0: every entry). A trained Pi's rows put
+    99.9 % of their mass or more on their 64 largest of 2000 entries, and an entry's gradient
+    through the softmax is proportional to it, so the rest changes the term by about that share.
+
+    >>> pi = torch.softmax(20 * torch.eye(4), 1)
+    >>> d = torch.tensor([[0.0, 1, 2, 1], [1, 0, 1, 2], [2, 1, 0, 1], [1, 2, 1, 0]])
+    >>> full = geodesic_distortion(pi, d, d)
+    >>> bool(torch.isclose(geodesic_distortion(pi, d, d, topk=2), full))
+    True
+    >>> float(geodesic_distortion(pi, d, d, topk=1))  # each row's argmax only: Pi the identity
+    0.0
     """
     n, m = pi.shape
     if d_source.shape != (n, n) or d_target.shape != (m, m):
@@ -46,7 +60,11 @@ def geodesic_distortion(
         d_source = d_source[rows][:, rows]
     if symmetric is None:
         symmetric = bool(torch.equal(d_target, d_target.T))
-    if symmetric and not d_target.requires_grad:
+    if topk < 0:
+        raise TexmorphError(f"geodesic_distortion: topk must be >= 0 (0: every entry of a row), got {topk}")
+    if symmetric and not d_target.requires_grad and 0 < topk < m and pi.device.type == "cpu":
+        g = _TruncatedSandwich.apply(pi, d_target, topk)
+    elif symmetric and not d_target.requires_grad:
         g = _SymmetricSandwich.apply(pi, d_target)
     else:
         g = pi @ d_target @ pi.T
@@ -68,6 +86,43 @@ class _SymmetricSandwich(torch.autograd.Function):
     def backward(ctx: Any, grad: torch.Tensor) -> tuple[torch.Tensor, None]:
         (q,) = ctx.saved_tensors
         return (grad + grad.T) @ q, None
+
+
+class _TruncatedSandwich(torch.autograd.Function):
+    """``P_k D P_k^T`` for a constant symmetric ``D [m, m]``, ``P_k`` the ``k`` largest entries of each
+    row of ``P [s, m]`` (the rest zero), as a sparse CSR matrix: ``Q = P_k D`` (``s k m`` products
+    instead of ``s m m``), ``P_k Q^T``, and the gradient ``(G + G^T) Q`` only at ``P_k``'s entries
+    (``torch.sparse.sampled_addmm``); the other entries get none. The dense twin is
+    :class:`_SymmetricSandwich` of ``P_k`` (a test compares values and gradients)."""
+
+    @staticmethod
+    def forward(ctx: Any, p: torch.Tensor, d: torch.Tensor, k: int) -> torch.Tensor:
+        s, m = p.shape
+        vals, idx = p.detach().topk(k, 1)
+        idx, order = idx.sort(1)  # CSR: columns in order within a row
+        pk = _csr_rows(idx, vals.gather(1, order), m)
+        q = torch.sparse.mm(pk, d)  # [s, m]
+        ctx.save_for_backward(q, pk)
+        return torch.sparse.mm(pk, q.T.contiguous())  # P_k Q^T = P_k D P_k^T, D symmetric
+
+    @staticmethod
+    def backward(ctx: Any, grad: torch.Tensor) -> tuple[torch.Tensor, None, None]:
+        q, pk = ctx.saved_tensors
+        dk = torch.sparse.sampled_addmm(pk, grad + grad.T, q, beta=0.0)  # ((G + G^T) Q) at P_k's entries
+        dp = torch.zeros(q.shape, dtype=q.dtype)
+        rows = torch.repeat_interleave(torch.arange(q.shape[0]), dk.crow_indices().diff())
+        dp[rows, dk.col_indices()] = dk.values()
+        return dp, None, None
+
+
+def _csr_rows(idx: torch.Tensor, vals: torch.Tensor, m: int) -> torch.Tensor:
+    """The ``[s, m]`` CSR matrix with ``vals[i, j]`` at column ``idx[i, j]`` of row ``i`` (``[s, k]`` each,
+    columns sorted within a row)."""
+    s, k = idx.shape
+    crow = torch.arange(0, s * k + 1, k, dtype=torch.int64)
+    with warnings.catch_warnings():  # "CSR support is in beta state"
+        warnings.simplefilter("ignore", UserWarning)
+        return torch.sparse_csr_tensor(crow, idx.reshape(-1), vals.reshape(-1).contiguous(), (s, m))
 
 
 def arap_path(

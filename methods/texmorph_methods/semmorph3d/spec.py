@@ -88,6 +88,7 @@ class SemMorphConfig:
     time_samples: int = 3  # intermediate times per step after the warm-up (ARAP path, Eq. 6)
     warmup: float = 0.5  # fraction of the steps with no intermediate time (NeuroMorph's schedule)
     geo_rows: int = 500  # rows of Pi per step in the geodesic term (unbiased subset of Eq. 5)
+    geo_topk: int = 64  # entries of each of those rows in the geodesic term's products, its largest (0: all; losses.py)
     lambda_geo: float = 1.0  # weight of L_geo (geodesic distances normalised by their mean)
     lambda_arap: float = 1.0  # weight of L_arap
     lambda_align: float = 2000.0  # weight of L_align (mean squared distance, object units)
@@ -152,6 +153,7 @@ class SemMorphConfig:
             "iterations",
             "time_samples",
             "geo_rows",
+            "geo_topk",
             "colour_iterations",
             "finetune_iterations",
             "knn",

@@ -70,7 +70,8 @@ __all__ = [
 
 NETWORKS_FORMAT = "texmorph-semmorph3d-networks-1"
 #: Bumped when a change here changes what training produces (part of the cache key).
-TRAIN_VERSION = "3"  # 3: torch's deterministic operators, the compiled graph product and rotations
+TRAIN_VERSION = "4"  # 3: torch's deterministic operators, the compiled graph product and rotations; 4: the
+# geodesic term on the 64 largest entries of each row of Pi (geo_topk)
 #: The config fields training depends on; variants that differ only elsewhere (colours,
 #: handover, Gaussian rotations) share one trained pair.
 TRAIN_FIELDS = (
@@ -89,6 +90,7 @@ TRAIN_FIELDS = (
     "time_samples",
     "warmup",
     "geo_rows",
+    "geo_topk",
     "lambda_geo",
     "lambda_arap",
     "lambda_align",
@@ -426,7 +428,9 @@ class _Step:
                 terms["arap"] = arap_path(states, times, a.arap_edges)
             geo = (a.geo, b.geo)
         if rows is not None:
-            terms["geo"] = geodesic_distortion(pi_rows, geo[0][rows][:, rows], geo[1], None, b.geo_symmetric)
+            terms["geo"] = geodesic_distortion(
+                pi_rows, geo[0][rows][:, rows], geo[1], None, b.geo_symmetric, config.geo_topk
+            )
         if smooth:
             c_a = self.colours[0]  # type: ignore[index]
             ts = times[1:-1] or [float(torch.rand(1, generator=gen))]
@@ -477,6 +481,9 @@ def _final_correspondence(
     """Pi and its reverse from the trained features: the softmax of Eq. 2, or the sharp Sinkhorn plan
     (rebuilt from ``init``'s potentials when no step was taken), with its potentials."""
     pi, pi_rev = pis(nets, a, b, config.sigma)
+    if config.lambda_geo > 0 and 0 < config.geo_topk < pi.shape[1]:  # the share of Pi the geodesic term sees
+        kept = pi.topk(config.geo_topk, 1).values.sum(1)
+        stats["geo_topk_mass"] = {"mean": round(float(kept.mean()), 6), "min": round(float(kept.min()), 6)}
     potentials = None
     if config.correspondence == "sinkhorn":
         from .correspondence import pi_from_potentials, sharp_correspondence
