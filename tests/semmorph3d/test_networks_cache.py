@@ -24,6 +24,7 @@ def test_the_key_changes_with_what_decides_the_training_and_not_otherwise():
     assert _key(SemMorphConfig()) == k  # a pure function of its inputs
     assert _key(dataclasses.replace(cfg, seed=1)) != k
     assert _key(dataclasses.replace(cfg, lambda_arap=10.0)) != k
+    assert _key(dataclasses.replace(cfg, geo_topk=0)) != k  # the dense geodesic term
     assert _key(dataclasses.replace(cfg, mesh_vertices=1500)) != k  # another scaffold
     assert _key(cfg, [FITS[0], FITS[0]]) != k  # another object
     # fields that act after the training (colours, rendering) share the trained pair, as the variants do

@@ -37,9 +37,10 @@ def geodesic_distortion(
     mean at ``s^2 / n^2`` of its cost). ``symmetric``: whether ``d_target`` is symmetric (a
     geodesic matrix), which makes the backward one ``s x m x m`` product cheaper; None checks.
     ``topk``: with a symmetric ``d_target``, only the ``topk`` largest entries of each row of Pi
-    enter the products (:class:`_TruncatedSandwich`; 0: every entry). A trained Pi's rows put
-    99.9 % of their mass or more on their 64 largest of 2000 entries, and an entry's gradient
-    through the softmax is proportional to it, so the rest changes the term by about that share.
+    enter the products (:class:`_TruncatedSandwich`; 0: every entry). A trained Pi of `mini`
+    puts 99.97 % of a row's mass or more on average on its 64 largest of 2000 entries (the least
+    row 99.6 %), and an entry's gradient through the softmax is proportional to it, so the rest
+    changes the term by about that share.
 
     >>> pi = torch.softmax(20 * torch.eye(4), 1)
     >>> d = torch.tensor([[0.0, 1, 2, 1], [1, 0, 1, 2], [2, 1, 0, 1], [1, 2, 1, 0]])
@@ -62,7 +63,7 @@ def geodesic_distortion(
         symmetric = bool(torch.equal(d_target, d_target.T))
     if topk < 0:
         raise TexmorphError(f"geodesic_distortion: topk must be >= 0 (0: every entry of a row), got {topk}")
-    if symmetric and not d_target.requires_grad and 0 < topk < m and pi.device.type == "cpu":
+    if symmetric and not d_target.requires_grad and 0 < topk < m:
         g = _TruncatedSandwich.apply(pi, d_target, topk)
     elif symmetric and not d_target.requires_grad:
         g = _SymmetricSandwich.apply(pi, d_target)
@@ -102,24 +103,21 @@ class _TruncatedSandwich(torch.autograd.Function):
         idx, order = idx.sort(1)  # CSR: columns in order within a row
         pk = _csr_rows(idx, vals.gather(1, order), m)
         q = torch.sparse.mm(pk, d)  # [s, m]
-        ctx.save_for_backward(q, pk)
+        ctx.save_for_backward(q, pk, idx)
         return torch.sparse.mm(pk, q.T.contiguous())  # P_k Q^T = P_k D P_k^T, D symmetric
 
     @staticmethod
     def backward(ctx: Any, grad: torch.Tensor) -> tuple[torch.Tensor, None, None]:
-        q, pk = ctx.saved_tensors
+        q, pk, idx = ctx.saved_tensors
         dk = torch.sparse.sampled_addmm(pk, grad + grad.T, q, beta=0.0)  # ((G + G^T) Q) at P_k's entries
-        dp = torch.zeros(q.shape, dtype=q.dtype)
-        rows = torch.repeat_interleave(torch.arange(q.shape[0]), dk.crow_indices().diff())
-        dp[rows, dk.col_indices()] = dk.values()
-        return dp, None, None
+        return torch.zeros_like(q).scatter_(1, idx, dk.values().reshape(idx.shape)), None, None
 
 
 def _csr_rows(idx: torch.Tensor, vals: torch.Tensor, m: int) -> torch.Tensor:
     """The ``[s, m]`` CSR matrix with ``vals[i, j]`` at column ``idx[i, j]`` of row ``i`` (``[s, k]`` each,
     columns sorted within a row)."""
     s, k = idx.shape
-    crow = torch.arange(0, s * k + 1, k, dtype=torch.int64)
+    crow = torch.arange(0, s * k + 1, k, dtype=torch.int64, device=idx.device)
     with warnings.catch_warnings():  # "CSR support is in beta state"
         warnings.simplefilter("ignore", UserWarning)
         return torch.sparse_csr_tensor(crow, idx.reshape(-1), vals.reshape(-1).contiguous(), (s, m))
