@@ -39,7 +39,7 @@ def geodesic_distortion(
     ``topk``: with a symmetric ``d_target``, only the ``topk`` largest entries of each row of Pi
     enter the products (:class:`_TruncatedSandwich`; 0: every entry). A trained Pi of `mini`
     puts 99.97 % of a row's mass or more on average on its 64 largest of 2000 entries (the least
-    row 99.6 %), and an entry's gradient through the softmax is proportional to it, so the rest
+    row 99.5 %), and an entry's gradient through the softmax is proportional to it, so the rest
     changes the term by about that share.
 
     >>> pi = torch.softmax(20 * torch.eye(4), 1)
