@@ -98,10 +98,9 @@ class _TruncatedSandwich(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx: Any, p: torch.Tensor, d: torch.Tensor, k: int) -> torch.Tensor:
-        s, m = p.shape
         vals, idx = p.detach().topk(k, 1)
         idx, order = idx.sort(1)  # CSR: columns in order within a row
-        pk = _csr_rows(idx, vals.gather(1, order), m)
+        pk = _csr_rows(idx, vals.gather(1, order), p.shape[1])
         q = torch.sparse.mm(pk, d)  # [s, m]
         ctx.save_for_backward(q, pk, idx)
         return torch.sparse.mm(pk, q.T.contiguous())  # P_k Q^T = P_k D P_k^T, D symmetric
